@@ -1,0 +1,417 @@
+//! Arm skills on the simulated Panda: joint-space and Cartesian motions through IK (every
+//! set point goes to the joint motors; nothing teleports), top-down grasp selection from a
+//! point cloud, closing by force, and the pick-and-place protocol of the paper (place at the
+//! target pose plus 3 cm and release), with a retreat.
+
+use crate::kin::{self, M4};
+use crate::world::{World, DT};
+use rapier3d::math::{Pose, Rotation, Vector};
+
+/// Grasp force per finger (N).
+pub const GRASP_FORCE: f32 = 40.0;
+/// Release height above the target (the paper's protocol).
+pub const PLACE_CLEARANCE: f32 = 0.03;
+/// Speed of free Cartesian motions (m/s) and of approach/descent.
+pub const TRANSIT_SPEED: f64 = 0.35;
+pub const APPROACH_SPEED: f64 = 0.12;
+
+/// A top-down grasp: tool-centre point and tool yaw.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grasp {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub yaw: f32,
+    /// Estimated width across the fingers (m).
+    pub width: f32,
+}
+
+/// Chooses a top-down grasp from an object's point cloud: the fingers close along the
+/// planar direction in which the cloud is narrowest, centred on the cloud's extent along that axis, at
+/// a depth that keeps the palm above the object and the fingertips above the table.
+pub fn grasp_from_cloud(pts: &[[f32; 3]]) -> Option<Grasp> {
+    if pts.len() < 10 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p[0] as f64 / n, a.1 + p[1] as f64 / n));
+    // closing direction: the planar direction of least extent (1 degree search over a half turn)
+    let extent = |a: (f64, f64)| {
+        pts.iter().fold((f64::MAX, f64::MIN), |acc, p| {
+            let t = (p[0] as f64 - mx) * a.0 + (p[1] as f64 - my) * a.1;
+            (acc.0.min(t), acc.1.max(t))
+        })
+    };
+    let mut best = (f64::MAX, 0.0f64);
+    for k in 0..180 {
+        let th = (k as f64).to_radians();
+        let (lo, hi) = extent((th.cos(), th.sin()));
+        if hi - lo < best.0 - 1e-9 {
+            best = (hi - lo, th);
+        }
+    }
+    let th = best.1;
+    let minor = (th.cos(), th.sin());
+    let major = (-minor.1, minor.0);
+    let (lo, hi) = extent(minor);
+    let (lo_m, hi_m) = extent(major);
+    let width = (hi - lo) as f32;
+    // centre: middle of the extent across, middle of the extent along the major axis
+    let cm = 0.5 * (lo + hi);
+    let ca = 0.5 * (lo_m + hi_m);
+    let cx = mx + cm * minor.0 + ca * major.0;
+    let cy = my + cm * minor.1 + ca * major.1;
+    let top = pts.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
+    let z = (top - 0.03).max(0.014);
+    // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the minor axis
+    let yaw = kin::wrap_grasp_yaw(minor.0.atan2(-minor.1)) as f32;
+    Some(Grasp { x: cx as f32, y: cy as f32, z, yaw, width })
+}
+
+/// Why a skill failed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SkillError {
+    Unreachable(String),
+    GraspMissed,
+    Dropped,
+    TooWide(f32),
+}
+
+impl std::fmt::Display for SkillError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            SkillError::Unreachable(s) => write!(f, "unreachable: {s}"),
+            SkillError::GraspMissed => write!(f, "grasp missed"),
+            SkillError::Dropped => write!(f, "object dropped in transit"),
+            SkillError::TooWide(w) => write!(f, "object too wide for the hand ({w:.3} m)"),
+        }
+    }
+}
+
+/// Motion executor holding the commanded joint state.
+pub struct Controller {
+    /// The last commanded configuration (IK warm start and trajectory origin).
+    pub q_cmd: [f64; 7],
+}
+
+fn smooth(s: f64) -> (f64, f64) {
+    // minimum-jerk time scaling and its derivative
+    let p = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+    let v = 30.0 * s * s * (1.0 - s) * (1.0 - s);
+    (p, v)
+}
+
+impl Controller {
+    pub fn new(world: &World) -> Self {
+        Controller { q_cmd: world.arm_q() }
+    }
+
+    /// Joint-space motion to `q`, within the joint speed limits.
+    pub fn move_joints(&mut self, w: &mut World, q: &[f64; 7]) {
+        let q0 = self.q_cmd;
+        // min-jerk peak speed is 1.875 x mean: keep it under half the limit
+        let t = (0..7).map(|k| 1.875 * (q[k] - q0[k]).abs() / (0.5 * kin::QD_MAX[k])).fold(0.3, f64::max);
+        let n = (t / DT as f64).ceil() as usize;
+        for i in 1..=n {
+            let (p, v) = smooth(i as f64 / n as f64);
+            let qi: [f64; 7] = std::array::from_fn(|k| q0[k] + (q[k] - q0[k]) * p);
+            let qd: [f64; 7] = std::array::from_fn(|k| (q[k] - q0[k]) * v / t);
+            w.command_arm(&qi, &qd);
+            w.step();
+        }
+        self.q_cmd = *q;
+        w.command_arm(q, &[0.0; 7]);
+        self.settle(w, 0.15);
+    }
+
+    /// Lets the joint servos converge.
+    pub fn settle(&mut self, w: &mut World, secs: f32) {
+        w.run((secs / DT) as usize);
+    }
+
+    /// Joint path of a straight-line Cartesian motion of the TCP to a top-down pose (IK at
+    /// every step, warm-started), turning the tool by `dyaw`.
+    fn plan_linear(&self, x: f32, y: f32, z: f32, yaw0: f64, dyaw: f64, speed: f64) -> Option<Vec<[f64; 7]>> {
+        let p0 = kin::pos(&kin::fk_tcp(&self.q_cmd));
+        let d = ((x as f64 - p0[0]).powi(2) + (y as f64 - p0[1]).powi(2) + (z as f64 - p0[2]).powi(2)).sqrt();
+        let t = (1.875 * d / speed).max(1.875 * dyaw.abs() / 0.8).max(0.2);
+        let n = (t / DT as f64).ceil() as usize;
+        let mut q = self.q_cmd;
+        let mut path = Vec::with_capacity(n);
+        for i in 1..=n {
+            let (s, _) = smooth(i as f64 / n as f64);
+            let g = kin::top_down(p0[0] + (x as f64 - p0[0]) * s, p0[1] + (y as f64 - p0[1]) * s, p0[2] + (z as f64 - p0[2]) * s, yaw0 + dyaw * s);
+            let sol = kin::ik_dls(&g, &q, 30);
+            if sol.pos_err > 2e-3 || sol.rot_err > 2e-2 {
+                return None;
+            }
+            // respect the joint speed limits
+            if (0..7).any(|k| (sol.q[k] - q[k]).abs() > kin::QD_MAX[k] * DT as f64) {
+                return None;
+            }
+            q = sol.q;
+            path.push(q);
+        }
+        Some(path)
+    }
+
+    /// Straight-line Cartesian motion of the TCP to a top-down pose. The tool turns the short
+    /// way round unless the wrist limits require the long way.
+    pub fn move_linear(&mut self, w: &mut World, x: f32, y: f32, z: f32, yaw: f32, speed: f64) -> Result<(), SkillError> {
+        let start = kin::fk_tcp(&self.q_cmd);
+        let yaw0 = start[1][0].atan2(start[0][0]);
+        let mut dyaw = yaw as f64 - yaw0;
+        while dyaw > std::f64::consts::PI {
+            dyaw -= std::f64::consts::TAU;
+        }
+        while dyaw < -std::f64::consts::PI {
+            dyaw += std::f64::consts::TAU;
+        }
+        let long = dyaw - std::f64::consts::TAU * dyaw.signum();
+        let path = [1.0, 0.5]
+            .iter()
+            .find_map(|&f| self.plan_linear(x, y, z, yaw0, dyaw, speed * f).or_else(|| self.plan_linear(x, y, z, yaw0, long, speed * f)))
+            .ok_or_else(|| SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}")))?;
+        let mut prev = self.q_cmd;
+        for q in &path {
+            let qd: [f64; 7] = std::array::from_fn(|k| (q[k] - prev[k]) / DT as f64);
+            w.command_arm(q, &qd);
+            w.step();
+            prev = *q;
+        }
+        self.q_cmd = prev;
+        w.command_arm(&prev, &[0.0; 7]);
+        Ok(())
+    }
+
+    /// Joint-space move to a top-down pose (used for the first approach from home).
+    pub fn move_to_pose(&mut self, w: &mut World, goal: &M4) -> Result<(), SkillError> {
+        let sol = kin::ik(goal, &self.q_cmd).ok_or_else(|| SkillError::Unreachable(format!("{:?}", kin::pos(goal))))?;
+        self.move_joints(w, &sol.q);
+        Ok(())
+    }
+
+    pub fn open(&mut self, w: &mut World) {
+        w.command_gripper(kin::FINGER_MAX as f32, 30.0);
+        self.settle(w, 0.35);
+    }
+
+    /// Closes by force; returns the finger positions once they stopped.
+    pub fn close(&mut self, w: &mut World) -> [f32; 2] {
+        w.command_gripper(0.0, GRASP_FORCE);
+        let mut last = w.fingers();
+        for _ in 0..(0.8 / DT) as usize {
+            w.step();
+            let f = w.fingers();
+            if (f[0] - last[0]).abs() < 1e-6 && (f[1] - last[1]).abs() < 1e-6 && w.time > 0.0 {
+                break;
+            }
+            last = f;
+        }
+        self.settle(w, 0.1);
+        w.fingers()
+    }
+}
+
+/// Parameters of one pick-and-place.
+#[derive(Clone, Copy, Debug)]
+pub struct PickPlace {
+    pub object: usize,
+    pub grasp: Grasp,
+    /// Target pose of the object frame (world).
+    pub target: Pose,
+    /// TCP height for transit.
+    pub safe_z: f32,
+}
+
+/// Picks `object` with `grasp` and places it at `target` (+3 cm, released), then retreats.
+/// The object's pose in the hand is read once it is lifted (perfect in-hand estimation).
+pub fn pick_and_place(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Result<(), SkillError> {
+    let r = pick_and_place_inner(c, w, pp);
+    if r.is_err() {
+        // let go and back off, so a failure does not carry the object around
+        c.open(w);
+        let tcp = kin::pos(&kin::fk_tcp(&c.q_cmd));
+        let yaw = {
+            let t = kin::fk_tcp(&c.q_cmd);
+            t[1][0].atan2(t[0][0]) as f32
+        };
+        let _ = c.move_linear(w, tcp[0] as f32, tcp[1] as f32, pp.safe_z.max(tcp[2] as f32), yaw, APPROACH_SPEED);
+    }
+    r
+}
+
+fn wrap(a: f32) -> f32 {
+    a.sin().atan2(a.cos())
+}
+
+/// Expected tool yaw at the placement for a grasp at tool yaw `gy`.
+fn place_yaw(gy: f32, cur_yaw: f32, target_yaw: f32, symmetry: u32) -> f32 {
+    let t = wrap(target_yaw + gy - cur_yaw);
+    match symmetry {
+        0 => gy,
+        2 if wrap(t + std::f32::consts::PI - gy).abs() < wrap(t - gy).abs() => wrap(t + std::f32::consts::PI),
+        _ => t,
+    }
+}
+
+/// Tool pose (x, y, z, yaw) that puts the held object (pose `rel` in the tool frame) at the
+/// target plus the release clearance, the tool yaw chosen near `near` where the object's
+/// symmetry allows.
+fn place_tool(rel: &Pose, pp: &PickPlace, near: f32, symmetry: u32) -> (f32, f32, f32, f32) {
+    let want = pp.target * rel.inverse();
+    let x_axis = want.rotation * Vector::X;
+    let mut tyaw = x_axis.y.atan2(x_axis.x);
+    match symmetry {
+        // any yaw will do: keep the tool's
+        0 => tyaw = near,
+        // a half turn of the object is the same placement
+        2 => {
+            let alt = wrap(tyaw + std::f32::consts::PI);
+            if wrap(alt - near).abs() < wrap(tyaw - near).abs() {
+                tyaw = alt;
+            }
+        }
+        _ => {}
+    }
+    let tool = Rotation::from_rotation_z(tyaw) * Rotation::from_rotation_x(std::f32::consts::PI);
+    let off = tool * rel.translation;
+    let tx = pp.target.translation.x - off.x;
+    let ty = pp.target.translation.y - off.y;
+    let tz = pp.target.translation.z - off.z + PLACE_CLEARANCE;
+    (tx, ty, tz, tyaw)
+}
+
+fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Result<(), SkillError> {
+    let mut g = pp.grasp;
+    // the hand is symmetric under a half turn: of the two equivalent grasps take the one
+    // whose placement keeps the wrist nearest its middle
+    let sym = w.objects[pp.object].spec.symmetry;
+    let cur_yaw = crate::world::yaw_of(&w.object_pose(pp.object));
+    let target_yaw = crate::world::yaw_of(&pp.target);
+    let cost = |gy: f32| wrap(gy).abs() + place_yaw(gy, cur_yaw, target_yaw, sym).abs();
+    let alt = wrap(g.yaw + std::f32::consts::PI);
+    if cost(alt) < cost(g.yaw) {
+        g.yaw = alt;
+    }
+    if g.width > 2.0 * kin::FINGER_MAX as f32 - 0.006 {
+        return Err(SkillError::TooWide(g.width));
+    }
+    c.open(w);
+    let above = pp.safe_z.max(g.z + 0.12);
+    c.move_linear(w, g.x, g.y, above, g.yaw, TRANSIT_SPEED)?;
+    c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
+    c.settle(w, 0.1);
+    let f = c.close(w);
+    if f[0] + f[1] < 0.003 || !w.fingers_touch(pp.object) {
+        c.open(w);
+        let _ = c.move_linear(w, g.x, g.y, above, g.yaw, APPROACH_SPEED);
+        return Err(SkillError::GraspMissed);
+    }
+    c.move_linear(w, g.x, g.y, above, g.yaw, APPROACH_SPEED)?;
+    c.settle(w, 0.1);
+    if !w.fingers_touch(pp.object) {
+        return Err(SkillError::Dropped);
+    }
+    // transit above the target with the tool computed from the in-hand pose measured after
+    // the lift, then re-measure (in-hand slip in transit) and correct before descending
+    let mut rel = w.tcp_pose().inverse() * w.object_pose(pp.object);
+    let (mut tx, mut ty, mut tz, mut tyaw) = place_tool(&rel, pp, g.yaw, w.objects[pp.object].spec.symmetry);
+    c.move_linear(w, tx, ty, above, tyaw, TRANSIT_SPEED)?;
+    for _ in 0..2 {
+        c.settle(w, 0.1);
+        if !w.fingers_touch(pp.object) {
+            return Err(SkillError::Dropped);
+        }
+        rel = w.tcp_pose().inverse() * w.object_pose(pp.object);
+        (tx, ty, tz, tyaw) = place_tool(&rel, pp, tyaw, w.objects[pp.object].spec.symmetry);
+        c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
+    }
+    c.move_linear(w, tx, ty, tz, tyaw, APPROACH_SPEED)?;
+    c.settle(w, 0.15);
+    if std::env::var_os("FWSIM_DEBUG").is_some() {
+        let o = w.object_pose(pp.object);
+        let rel2 = w.tcp_pose().inverse() * o;
+        eprintln!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
+    }
+    c.open(w);
+    if std::env::var_os("FWSIM_DEBUG").is_some() {
+        let o = w.object_pose(pp.object);
+        eprintln!("after release: obj yaw {:.3} pos {:?}", crate::world::yaw_of(&o), o.translation);
+    }
+    c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
+    Ok(())
+}
+
+/// Object surface points (ground truth) for tests and the oracle's bookkeeping.
+pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
+    // a dense grid of rays straight down over the object's footprint
+    let p = w.object_pose(i);
+    let r = w.objects[i].spec.footprint_radius() + 0.01;
+    let mut out = Vec::new();
+    let qp = w.pw.query_pipeline();
+    let steps = 24;
+    for a in 0..=steps {
+        for b in 0..=steps {
+            let x = p.translation.x - r + 2.0 * r * a as f32 / steps as f32;
+            let y = p.translation.y - r + 2.0 * r * b as f32 / steps as f32;
+            let ray = rapier3d::prelude::Ray::new(Vector::new(x, y, 1.0), Vector::new(0.0, 0.0, -1.0));
+            if let Some((h, t)) = qp.cast_ray(&ray, 2.0, true) {
+                let ud = w.pw.colliders[h].user_data;
+                if ud == crate::world::TAG_OBJECT | i as u128 {
+                    out.push([x, y, 1.0 - t]);
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use crate::world::{pose_xyz_yaw, tilt_of, yaw_of};
+
+    #[test]
+    fn grasp_axis_is_across_the_short_side() {
+        // points of a 10 x 4 cm box rotated 30 degrees
+        let th = 0.5f32;
+        let mut pts = Vec::new();
+        for i in 0..40 {
+            for j in 0..16 {
+                let (a, b) = (-0.05 + 0.1 * i as f32 / 39.0, -0.02 + 0.04 * j as f32 / 15.0);
+                pts.push([0.5 + a * th.cos() - b * th.sin(), 0.1 + a * th.sin() + b * th.cos(), 0.03]);
+            }
+        }
+        let g = grasp_from_cloud(&pts).unwrap();
+        assert!((g.width - 0.04).abs() < 2e-3, "{g:?}");
+        assert!((g.x - 0.5).abs() < 1e-3 && (g.y - 0.1).abs() < 1e-3);
+        // closing direction (sin yaw, -cos yaw) is perpendicular to the long side
+        let close = (g.yaw.sin(), -g.yaw.cos());
+        assert!((close.0 * th.cos() + close.1 * th.sin()).abs() < 1e-2, "{g:?}");
+        assert!((g.z - 0.014).abs() < 1e-6);
+    }
+
+    #[test]
+    fn pick_and_place_moves_a_box_to_its_target() {
+        let mut w = World::new(&kin::Q_HOME);
+        let b = crate::objects::make("Box", "red", "plastic", &mut Rng::new(4));
+        let i = w.add_object(&b, pose_xyz_yaw(0.45, 0.2, 0.0, 0.4));
+        w.run(60);
+        let mut c = Controller::new(&w);
+        let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
+        let target = pose_xyz_yaw(0.6, -0.15, 0.0, -0.3);
+        let t0 = w.time;
+        pick_and_place(&mut c, &mut w, &PickPlace { object: i, grasp: g, target, safe_z: 0.2 }).unwrap();
+        w.run(120);
+        let p = w.object_pose(i);
+        let d = (p.translation - target.translation).length();
+        let dyaw = (yaw_of(&p) - yaw_of(&target)).rem_euclid(std::f32::consts::PI);
+        let dyaw = dyaw.min(std::f32::consts::PI - dyaw);
+        eprintln!("placed within {d:.4} m, yaw {dyaw:.3}, sim {:.2} s", w.time - t0);
+        assert!(d < 0.01, "position error {d}");
+        assert!(dyaw < 0.08, "yaw error {dyaw}");
+        assert!(tilt_of(&p) < 0.05);
+    }
+}

@@ -1,0 +1,215 @@
+//! RGB-D camera: pinhole intrinsics, ray-cast depth through rapier's query pipeline, depth
+//! noise, shaded color, instance segmentation, and per-object partial-view point clouds
+//! resampled to `num_pts`.
+
+use crate::objects::color_rgb;
+use crate::rng::Rng;
+use crate::world::{World, TAG_ARM, TAG_OBJECT, TAG_TABLE};
+use rapier3d::math::{Pose, Vector};
+use rapier3d::prelude::*;
+
+/// Segmentation labels: 0 nothing, 1 table, 2 arm, 3 + i object i.
+pub const SEG_NONE: u16 = 0;
+pub const SEG_TABLE: u16 = 1;
+pub const SEG_ARM: u16 = 2;
+pub const SEG_OBJECT0: u16 = 3;
+
+#[derive(Clone, Debug)]
+pub struct Camera {
+    pub width: usize,
+    pub height: usize,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    /// Camera-to-world pose; camera axes x right, y down, z forward (optical frame).
+    pub pose: Pose,
+    /// Depth noise: sigma = a + b * depth^2 (m).
+    pub noise: (f32, f32),
+    pub max_depth: f32,
+}
+
+/// Optical-frame pose looking from `eye` at `target` with world z up.
+pub fn look_at(eye: Vector, target: Vector) -> Pose {
+    let f = (target - eye).normalize();
+    let r = f.cross(Vector::Z).normalize(); // camera x (right)
+    let d = f.cross(r); // camera y (down)
+    let m = rapier3d::glamx::Mat3::from_cols(r, d, f);
+    Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize())
+}
+
+impl Camera {
+    /// The scene camera: opposite the robot, above the table, looking at the work area.
+    pub fn scene(width: usize, height: usize) -> Camera {
+        let f = 0.9 * width as f32;
+        Camera {
+            width,
+            height,
+            fx: f,
+            fy: f,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
+            pose: look_at(Vector::new(1.15, 0.0, 0.75), Vector::new(0.5, 0.0, 0.0)),
+            noise: (0.0005, 0.001),
+            max_depth: 3.0,
+        }
+    }
+
+    /// A top-down view of the table (for pictures).
+    pub fn top_down(width: usize, height: usize) -> Camera {
+        let f = 1.0 * width as f32;
+        let eye = Vector::new(0.5, 0.0, 1.6);
+        let m = rapier3d::glamx::Mat3::from_cols(Vector::new(0.0, -1.0, 0.0), Vector::new(-1.0, 0.0, 0.0), Vector::new(0.0, 0.0, -1.0));
+        Camera {
+            width,
+            height,
+            fx: f,
+            fy: f,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
+            pose: Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize()),
+            noise: (0.0, 0.0),
+            max_depth: 3.0,
+        }
+    }
+
+    pub fn ray_dir_cam(&self, u: usize, v: usize) -> Vector {
+        Vector::new((u as f32 + 0.5 - self.cx) / self.fx, (v as f32 + 0.5 - self.cy) / self.fy, 1.0)
+    }
+}
+
+/// One RGB-D frame.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub width: usize,
+    pub height: usize,
+    /// Depth along the optical axis (m); 0 where nothing was hit.
+    pub depth: Vec<f32>,
+    pub rgb: Vec<[u8; 3]>,
+    pub seg: Vec<u16>,
+    /// Back-projected (noisy) points in the world frame.
+    pub points: Vec<[f32; 3]>,
+}
+
+fn shade(base: [u8; 3], normal: Vector) -> [u8; 3] {
+    let light = Vector::new(-0.3, 0.2, 1.0).normalize();
+    let k = 0.45 + 0.55 * normal.dot(light).abs();
+    base.map(|c| (c as f32 * k).min(255.0) as u8)
+}
+
+/// Renders a frame. `rng` drives the depth noise (None: noiseless).
+pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame {
+    let n = cam.width * cam.height;
+    let mut fr = Frame { width: cam.width, height: cam.height, depth: vec![0.0; n], rgb: vec![[235, 235, 240]; n], seg: vec![SEG_NONE; n], points: vec![[0.0; 3]; n] };
+    let qp = world.pw.query_pipeline();
+    for v in 0..cam.height {
+        for u in 0..cam.width {
+            let i = v * cam.width + u;
+            let dc = cam.ray_dir_cam(u, v);
+            let dir = cam.pose.rotation * dc;
+            let ray = Ray::new(cam.pose.translation, dir);
+            let Some((h, hit)) = qp.cast_ray_and_get_normal(&ray, cam.max_depth, true) else { continue };
+            let co = &world.pw.colliders[h];
+            let tag = co.user_data & !((1u128 << 64) - 1);
+            let idx = (co.user_data & ((1u128 << 64) - 1)) as usize;
+            let (seg, base) = match tag {
+                TAG_TABLE => (SEG_TABLE, [150, 120, 90]),
+                TAG_ARM => (SEG_ARM, [200, 200, 205]),
+                TAG_OBJECT => (SEG_OBJECT0 + idx as u16, color_rgb(&world.objects[idx].spec.color)),
+                _ => (SEG_NONE, [0, 0, 0]),
+            };
+            // depth along the optical axis (dc.z = 1)
+            let mut z = hit.time_of_impact;
+            if let Some(r) = rng.as_deref_mut() {
+                let s = cam.noise.0 + cam.noise.1 * z * z;
+                z += s * r.normal() as f32;
+            }
+            fr.depth[i] = z;
+            fr.seg[i] = seg;
+            fr.rgb[i] = shade(base, hit.normal);
+            let p = cam.pose.translation + dir * z;
+            fr.points[i] = [p.x, p.y, p.z];
+        }
+    }
+    fr
+}
+
+/// A segmented object's point cloud.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ObjectCloud {
+    pub xyz: Vec<[f32; 3]>,
+    pub rgb: Vec<[f32; 3]>,
+    /// Pixels seen before resampling.
+    pub observed: usize,
+}
+
+/// Per-object clouds for objects `0..n_objects`, each resampled to `num_pts` (random subset
+/// without replacement when enough pixels were seen, with replacement otherwise). Objects
+/// not seen at all get an empty cloud.
+pub fn object_clouds(fr: &Frame, n_objects: usize, num_pts: usize, rng: &mut Rng) -> Vec<ObjectCloud> {
+    let mut idx: Vec<Vec<usize>> = vec![Vec::new(); n_objects];
+    for (i, &s) in fr.seg.iter().enumerate() {
+        if s >= SEG_OBJECT0 && ((s - SEG_OBJECT0) as usize) < n_objects {
+            idx[(s - SEG_OBJECT0) as usize].push(i);
+        }
+    }
+    idx.into_iter()
+        .map(|mut ids| {
+            let observed = ids.len();
+            if ids.is_empty() {
+                return ObjectCloud::default();
+            }
+            let chosen: Vec<usize> = if ids.len() >= num_pts {
+                rng.shuffle(&mut ids);
+                ids.truncate(num_pts);
+                ids
+            } else {
+                (0..num_pts).map(|_| ids[rng.below(ids.len())]).collect()
+            };
+            ObjectCloud {
+                xyz: chosen.iter().map(|&i| fr.points[i]).collect(),
+                rgb: chosen.iter().map(|&i| fr.rgb[i].map(|c| c as f32 / 255.0)).collect(),
+                observed,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kin;
+    use crate::world::pose_xyz_yaw;
+
+    #[test]
+    fn depth_of_the_bare_table_matches_geometry_and_objects_are_segmented() {
+        let mut w = World::new(&kin::Q_HOME);
+        let b = crate::objects::make("Box", "green", "plastic", &mut Rng::new(2));
+        let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.0));
+        w.step();
+        let cam = Camera::scene(160, 120);
+        let fr = capture(&w, &cam, None);
+        // table pixels back-project onto z = 0
+        let mut n_table = 0;
+        for (k, &s) in fr.seg.iter().enumerate() {
+            if s == SEG_TABLE {
+                assert!(fr.points[k][2].abs() < 1e-3, "{:?}", fr.points[k]);
+                n_table += 1;
+            }
+        }
+        assert!(n_table > 1000);
+        let clouds = object_clouds(&fr, 1, 256, &mut Rng::new(1));
+        assert!(clouds[i].observed > 30, "{}", clouds[i].observed);
+        assert_eq!(clouds[i].xyz.len(), 256);
+        let top = clouds[i].xyz.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
+        assert!((top - b.height).abs() < 3e-3, "top {top} vs {}", b.height);
+        let c: [f32; 2] = [0, 1].map(|a| clouds[i].xyz.iter().map(|p| p[a]).sum::<f32>() / 256.0);
+        assert!((c[0] - 0.55).abs() < 0.04 && (c[1] + 0.1).abs() < 0.04, "{c:?}");
+        assert!(clouds[i].rgb.iter().all(|p| p[1] > p[0] && p[1] > p[2]), "green object");
+        // noise is deterministic per seed and actually perturbs depth
+        let a = capture(&w, &cam, Some(&mut Rng::new(9)));
+        let a2 = capture(&w, &cam, Some(&mut Rng::new(9)));
+        assert_eq!(a.depth, a2.depth);
+        assert!(a.depth.iter().zip(&fr.depth).any(|(x, y)| (x - y).abs() > 1e-4));
+    }
+}

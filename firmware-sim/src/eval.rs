@@ -1,0 +1,287 @@
+//! Episodes and their verdicts.
+//!
+//! Success criteria (all must hold):
+//! - selection: the planner selected exactly the query objects;
+//! - placement, per query object against its goal (the generator's settled goal pose):
+//!   circle / line / dinner: planar position within [`POS_TOL`] (3 cm) and yaw within
+//!   [`YAW_TOL`] (15 degrees; modulo the object's symmetry: none for rotationally symmetric
+//!   objects, a half turn for two-fold ones); tower: planar position within [`TOWER_POS_TOL`]
+//!   (2.5 cm), height within [`TOWER_Z_TOL`] (1.5 cm, i.e. stacked in order), same yaw rule;
+//! - physical validity, over every object after a 1 s wait: settled (below 2 cm/s and
+//!   0.2 rad/s), upright (tilt below 10 degrees: nothing knocked over), on the table,
+//!   no interpenetration deeper than 5 mm.
+//!
+//! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
+//! fail the episode only if knocked over or pushed off the table.
+
+use crate::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace};
+use crate::camera::{capture, object_clouds, Camera, ObjectCloud};
+use crate::frames::over_table;
+use crate::kin;
+use crate::planner::{Observation, Plan, Planner};
+use crate::rng::Rng;
+use crate::scene::{generate, Scenario, StructureKind};
+use crate::vocab::Vocab;
+use crate::world::{tilt_of, yaw_of, World, DT};
+use serde::Serialize;
+use std::f32::consts::PI;
+
+pub const POS_TOL: f32 = 0.03;
+pub const TOWER_POS_TOL: f32 = 0.025;
+pub const TOWER_Z_TOL: f32 = 0.015;
+pub const YAW_TOL: f32 = 15.0 * PI / 180.0;
+pub const TILT_TOL: f32 = 10.0 * PI / 180.0;
+pub const MOVED_TOL: f32 = 0.01;
+
+#[derive(Clone, Debug)]
+pub struct Config {
+    pub num_pts: usize,
+    pub cam_width: usize,
+    pub cam_height: usize,
+    pub original_comparators: bool,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config { num_pts: 1024, cam_width: 320, cam_height: 240, original_comparators: false }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ObjectResult {
+    pub object: usize,
+    pub class: String,
+    pub pos_err: f32,
+    pub z_err: f32,
+    pub yaw_err: f32,
+    pub tilt: f32,
+    pub ok: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeResult {
+    pub structure: String,
+    pub seed: u64,
+    pub instruction: String,
+    pub structure_tokens: Vec<String>,
+    pub selection_tokens: Vec<String>,
+    pub success: bool,
+    pub selection_correct: bool,
+    pub failures: Vec<String>,
+    pub objects: Vec<ObjectResult>,
+    pub distractors_moved: usize,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub plan: Option<Plan>,
+}
+
+fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
+    if symmetry == 0 {
+        return 0.0;
+    }
+    let period = 2.0 * PI / symmetry as f32;
+    let d = (a - b).rem_euclid(period);
+    d.min(period - d)
+}
+
+/// Renders the world from `cam` into an RGB image.
+pub fn picture(w: &World, cam: &Camera) -> image::RgbImage {
+    let fr = capture(w, cam, None);
+    image::RgbImage::from_fn(cam.width as u32, cam.height as u32, |u, v| image::Rgb(fr.rgb[v as usize * cam.width + u as usize]))
+}
+
+/// Pictures of an episode (before / after, top-down / perspective).
+#[derive(Default)]
+pub struct Pictures {
+    pub before_top: Option<image::RgbImage>,
+    pub before_persp: Option<image::RgbImage>,
+    pub after_top: Option<image::RgbImage>,
+    pub after_persp: Option<image::RgbImage>,
+}
+
+fn observe(w: &World, s: &Scenario, cfg: &Config, vocab: &Vocab, rng: &mut Rng) -> Observation {
+    let cam = Camera::scene(cfg.cam_width, cfg.cam_height);
+    let fr = capture(w, &cam, Some(rng));
+    let clouds = object_clouds(&fr, w.objects.len(), cfg.num_pts, rng);
+    Observation { clouds, structure_tokens: s.structured.structure_ids(vocab), selection_tokens: s.structured.selection_ids(vocab), text: s.text.clone() }
+}
+
+/// Builds the world of a scenario (objects at their initial poses, arm at home).
+pub fn world_of(s: &Scenario) -> World {
+    let mut w = World::new(&kin::Q_HOME);
+    for (o, p) in s.objects.iter().zip(&s.initial) {
+        w.add_object(o, *p);
+    }
+    w.run((0.3 / DT) as usize);
+    w
+}
+
+/// Runs one episode with the planner `make_planner` builds for its scenario.
+pub fn run_episode(
+    kind: StructureKind,
+    seed: u64,
+    cfg: &Config,
+    vocab: &Vocab,
+    make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>,
+    mut pictures: Option<&mut Pictures>,
+) -> EpisodeResult {
+    let t_wall = std::time::Instant::now();
+    let s = generate(kind, seed, vocab, cfg.original_comparators);
+    let mut w = world_of(&s);
+    let mut rng = Rng::derive(seed, 0xca3e_0000 + kind as u64);
+    if let Some(p) = pictures.as_deref_mut() {
+        p.before_top = Some(picture(&w, &Camera::top_down(400, 400)));
+        p.before_persp = Some(picture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height)));
+    }
+    let obs = observe(&w, &s, cfg, vocab, &mut rng);
+    let mut planner = make_planner(&s);
+    let mut failures = Vec::new();
+    let plan = match planner.plan(&obs) {
+        Ok(p) => Some(p),
+        Err(e) => {
+            failures.push(format!("planner: {e}"));
+            None
+        }
+    };
+    let mut sel = plan.as_ref().map(|p| p.selection.clone()).unwrap_or_default();
+    sel.sort_unstable();
+    let mut want = s.query.clone();
+    want.sort_unstable();
+    let selection_correct = sel == want;
+    if !selection_correct {
+        failures.push(format!("selection {sel:?} != {want:?}"));
+    }
+    let mut ctl = Controller::new(&w);
+    if let Some(plan) = &plan {
+        for mv in &plan.moves {
+            if mv.object >= w.objects.len() {
+                failures.push(format!("move of unknown object {}", mv.object));
+                continue;
+            }
+            // perceive the object where it is now
+            let mut cloud: ObjectCloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
+            if cloud.observed < 20 {
+                let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::arm::TRANSIT_SPEED);
+                cloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
+            }
+            let Some(grasp) = grasp_from_cloud(&cloud.xyz) else {
+                failures.push(format!("object {} not visible", mv.object));
+                continue;
+            };
+            let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
+            let safe_z = (max_top + grasp.z + 0.05).max(0.22);
+            let pp = PickPlace { object: mv.object, grasp, target: mv.target(), safe_z };
+            if let Err(e) = pick_and_place(&mut ctl, &mut w, &pp) {
+                failures.push(format!("object {} ({}): {e}", mv.object, w.objects[mv.object].spec.class));
+            }
+        }
+    }
+    // back home, then let everything settle
+    let tcp = kin::pos(&kin::fk_tcp(&ctl.q_cmd));
+    let _ = ctl.move_linear(&mut w, tcp[0] as f32, tcp[1] as f32, (tcp[2] as f32).max(0.35), 0.0, crate::arm::APPROACH_SPEED);
+    ctl.move_joints(&mut w, &kin::Q_HOME);
+    w.run((1.0 / DT) as usize);
+
+    // verdict
+    let mut objects = Vec::new();
+    for (k, (&i, g)) in s.query.iter().zip(&s.goals).enumerate() {
+        let p = w.object_pose(i);
+        let spec = &w.objects[i].spec;
+        let pos_err = (p.translation.truncate() - g.translation.truncate()).length();
+        let z_err = (p.translation.z - g.translation.z).abs();
+        let yaw_err = yaw_error(yaw_of(&p), yaw_of(g), spec.symmetry);
+        let tilt = tilt_of(&p);
+        let ok = if kind == StructureKind::Tower { pos_err < TOWER_POS_TOL && z_err < TOWER_Z_TOL } else { pos_err < POS_TOL } && yaw_err < YAW_TOL && tilt < TILT_TOL;
+        if !ok {
+            failures.push(format!("query object {k} ({}) off goal: pos {pos_err:.3} m, z {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg", spec.class, yaw_err.to_degrees(), tilt.to_degrees()));
+        }
+        objects.push(ObjectResult { object: i, class: spec.class.clone(), pos_err, z_err, yaw_err, tilt, ok });
+    }
+    let mut distractors_moved = 0;
+    for i in 0..w.objects.len() {
+        let p = w.object_pose(i);
+        let name = &w.objects[i].spec.class;
+        let (v, av) = w.object_speed(i);
+        if v > 0.02 || av > 0.2 {
+            failures.push(format!("object {i} ({name}) not settled"));
+        }
+        if !over_table(p.translation.x, p.translation.y) || p.translation.z < -0.02 {
+            failures.push(format!("object {i} ({name}) off the table"));
+        }
+        if tilt_of(&p) > TILT_TOL && !s.query.contains(&i) {
+            failures.push(format!("object {i} ({name}) knocked over"));
+        }
+        if w.max_penetration(i) > 0.005 {
+            failures.push(format!("object {i} ({name}) interpenetrates"));
+        }
+        if !s.query.contains(&i) && (p.translation - s.initial[i].translation).length() > MOVED_TOL {
+            distractors_moved += 1;
+        }
+    }
+    if let Some(p) = pictures {
+        p.after_top = Some(picture(&w, &Camera::top_down(400, 400)));
+        p.after_persp = Some(picture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height)));
+    }
+    EpisodeResult {
+        structure: kind.name().into(),
+        seed,
+        instruction: s.text.clone(),
+        structure_tokens: s.structured.structure.to_vec(),
+        selection_tokens: s.structured.selection.to_vec(),
+        success: failures.is_empty(),
+        selection_correct,
+        failures,
+        objects,
+        distractors_moved,
+        sim_time_s: w.time,
+        wall_time_s: t_wall.elapsed().as_secs_f64(),
+        plan,
+    }
+}
+
+/// Seed of episode `k` of an evaluation with seed `seed`.
+pub fn episode_seed(seed: u64, k: u64) -> u64 {
+    crate::rng::mix64(seed ^ crate::rng::mix64(k + 1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::Oracle;
+
+    fn oracle(s: &Scenario) -> Box<dyn Planner> {
+        Box::new(Oracle::new(s))
+    }
+
+    #[test]
+    fn oracle_episode_succeeds_and_is_deterministic() {
+        let v = Vocab::project();
+        let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
+        let a = run_episode(StructureKind::Line, 5, &cfg, &v, &mut oracle, None);
+        eprintln!("{:?} sim {:.1}s wall {:.2}s", a.failures, a.sim_time_s, a.wall_time_s);
+        assert!(a.success, "{:?}", a.failures);
+        let b = run_episode(StructureKind::Line, 5, &cfg, &v, &mut oracle, None);
+        assert_eq!(a.sim_time_s, b.sim_time_s);
+        let ea: Vec<f32> = a.objects.iter().map(|o| o.pos_err).collect();
+        let eb: Vec<f32> = b.objects.iter().map(|o| o.pos_err).collect();
+        assert_eq!(ea, eb, "bit-identical outcome for the same seed");
+    }
+
+    #[test]
+    fn doing_nothing_fails_the_criteria() {
+        struct Idle;
+        impl Planner for Idle {
+            fn name(&self) -> &str {
+                "idle"
+            }
+            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::planner::PlanError> {
+                Ok(Plan { selection: vec![], moves: vec![] })
+            }
+        }
+        let v = Vocab::project();
+        let cfg = Config { cam_width: 80, cam_height: 60, ..Default::default() };
+        let r = run_episode(StructureKind::Circle, 1, &cfg, &v, &mut |_: &Scenario| Box::new(Idle) as Box<dyn Planner>, None);
+        assert!(!r.success && !r.selection_correct);
+        assert!(r.objects.iter().all(|o| !o.ok));
+    }
+}

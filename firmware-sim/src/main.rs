@@ -1,0 +1,273 @@
+//! `firmware-sim`: demo and evaluation of the simulated robot.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use firmware_sim::eval::{episode_seed, run_episode, Config, EpisodeResult, Pictures};
+use firmware_sim::planner::{Oracle, Planner};
+use firmware_sim::scene::{Scenario, StructureKind};
+use firmware_sim::vocab::Vocab;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "firmware-sim", about = "Table-top Panda simulator driving the StructFormer firmware")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum PlannerArg {
+    Oracle,
+    Model,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum StructureArg {
+    Circle,
+    Line,
+    Tower,
+    Dinner,
+    All,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// One episode: prints the instruction, selection, poses and verdict; writes pictures.
+    Demo {
+        /// Instruction text (keywords: circle/line/tower/dinner|table; a color, material or class;
+        /// small/medium/large; top/middle/bottom; left/center/right; north/east/south/west).
+        #[arg(long)]
+        instruction: Option<String>,
+        /// Scene seed (the `seed` of an episode in an eval JSON reproduces that episode).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Structure (default: chosen by the instruction, else by the seed).
+        #[arg(long, value_enum)]
+        structure: Option<StructureArg>,
+        #[arg(long, default_value = "demo_out")]
+        out: PathBuf,
+    },
+    /// Evaluation over many episodes with a JSON summary.
+    Eval {
+        #[arg(long, value_enum)]
+        planner: PlannerArg,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "all")]
+        structure: StructureArg,
+        #[arg(long, default_value_t = 20)]
+        episodes: u64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Map comparators to `type:MASK` as the original tokenizer does.
+        #[arg(long)]
+        original_comparators: bool,
+    },
+    /// Prints the Panda URDF generated from the modified-DH parameters.
+    Urdf,
+}
+
+type PlannerFactory = Box<dyn FnMut(&Scenario) -> Box<dyn Planner>>;
+
+fn make_planner(kind: PlannerArg, model: &Option<PathBuf>) -> Result<PlannerFactory, String> {
+    match kind {
+        PlannerArg::Oracle => Ok(Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>)),
+        PlannerArg::Model => Err(format!(
+            "the model planner ({}) needs the structformer-runtime firmware, which is not wired in yet: \
+             implement firmware_sim::link::Firmware on the runtime and wrap it in link::LinkPlanner",
+            model.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "no --model".into())
+        )),
+    }
+}
+
+/// Picks a structure and a seed whose generated instruction matches the keywords of `text`.
+fn match_instruction(text: &str, seed: u64, vocab: &Vocab) -> Option<(StructureKind, u64)> {
+    let t = text.to_lowercase();
+    let words: Vec<&str> = t.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
+    let kind = if words.contains(&"circle") {
+        StructureKind::Circle
+    } else if words.contains(&"line") {
+        StructureKind::Line
+    } else if words.contains(&"tower") || words.contains(&"stack") {
+        StructureKind::Tower
+    } else if words.contains(&"dinner") || words.contains(&"table") && words.contains(&"set") {
+        StructureKind::Dinner
+    } else {
+        return None;
+    };
+    let keywords: Vec<&str> = words
+        .iter()
+        .copied()
+        .filter(|w| {
+            firmware_sim::objects::COLORS.contains(w)
+                || firmware_sim::objects::MATERIALS.contains(w)
+                || firmware_sim::scene::SIZE_WORDS.contains(w)
+                || ["top", "middle", "bottom", "left", "right", "center", "north", "east", "south", "west", "taller", "shorter", "bigger", "smaller", "same"].contains(w)
+        })
+        .collect();
+    let cfg = Config::default();
+    // scan seeds for the generated instruction containing the most keywords (bounded search)
+    let mut best: Option<(usize, u64)> = None;
+    for k in 0..300u64 {
+        let s = seed.wrapping_add(k);
+        let sc = firmware_sim::scene::generate(kind, s, vocab, cfg.original_comparators);
+        let tx = sc.text.to_lowercase();
+        let tw: Vec<&str> = tx.split(|c: char| !c.is_alphanumeric()).collect();
+        let hits = keywords.iter().filter(|w| tw.contains(w)).count();
+        if best.is_none_or(|b| hits > b.0) {
+            best = Some((hits, s));
+        }
+        if hits == keywords.len() {
+            break;
+        }
+    }
+    best.map(|b| (kind, b.1))
+}
+
+fn print_result(r: &EpisodeResult) {
+    println!("instruction: {}", r.instruction);
+    println!("structure tokens: {:?}", r.structure_tokens);
+    println!("selection tokens: {:?}", r.selection_tokens);
+    if let Some(p) = &r.plan {
+        println!("selection: {:?}", p.selection);
+        for m in &p.moves {
+            println!("  object {} -> x {:.3} y {:.3} z {:.3} yaw {:.3}", m.object, m.x, m.y, m.z, m.yaw);
+        }
+    }
+    for o in &r.objects {
+        println!("  placed object {} ({}): pos err {:.4} m, z err {:.4} m, yaw err {:.1} deg, tilt {:.1} deg, {}", o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(), if o.ok { "ok" } else { "FAIL" });
+    }
+    println!("distractors moved: {}", r.distractors_moved);
+    println!("verdict: {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
+    println!("time: simulated {:.1} s, wall {:.2} s", r.sim_time_s, r.wall_time_s);
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let vocab = Vocab::project();
+    match cli.cmd {
+        Cmd::Urdf => {
+            print!("{}", firmware_sim::kin::panda_urdf());
+            ExitCode::SUCCESS
+        }
+        Cmd::Demo { instruction, seed, structure, out } => {
+            let forced = match structure {
+                Some(StructureArg::Circle) => Some(StructureKind::Circle),
+                Some(StructureArg::Line) => Some(StructureKind::Line),
+                Some(StructureArg::Tower) => Some(StructureKind::Tower),
+                Some(StructureArg::Dinner) => Some(StructureKind::Dinner),
+                _ => None,
+            };
+            let (kind, s) = match &instruction {
+                _ if forced.is_some() && instruction.is_none() => (forced.unwrap_or(StructureKind::Circle), seed),
+                Some(t) => match match_instruction(t, seed, &vocab) {
+                    Some(x) => x,
+                    None => {
+                        eprintln!("could not find a structure (circle, line, tower, dinner) in the instruction");
+                        return ExitCode::from(2);
+                    }
+                },
+                None => (StructureKind::ALL[(seed % 4) as usize], seed),
+            };
+            let mut pics = Pictures::default();
+            let mut mk = make_planner(PlannerArg::Oracle, &None).expect("oracle");
+            let r = run_episode(kind, s, &Config::default(), &vocab, &mut *mk, Some(&mut pics));
+            print_result(&r);
+            if let Err(e) = std::fs::create_dir_all(&out) {
+                eprintln!("cannot create {}: {e}", out.display());
+                return ExitCode::FAILURE;
+            }
+            for (name, img) in [("before_top.png", &pics.before_top), ("before_perspective.png", &pics.before_persp), ("after_top.png", &pics.after_top), ("after_perspective.png", &pics.after_persp)] {
+                if let Some(img) = img {
+                    let p = out.join(name);
+                    if let Err(e) = img.save(&p) {
+                        eprintln!("cannot write {}: {e}", p.display());
+                        return ExitCode::FAILURE;
+                    }
+                }
+            }
+            println!("pictures in {}", out.display());
+            if r.success { ExitCode::SUCCESS } else { ExitCode::from(1) }
+        }
+        Cmd::Eval { planner, model, structure, episodes, seed, json, original_comparators } => {
+            let mut mk = match make_planner(planner, &model) {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let kinds: Vec<StructureKind> = match structure {
+                StructureArg::All => StructureKind::ALL.to_vec(),
+                StructureArg::Circle => vec![StructureKind::Circle],
+                StructureArg::Line => vec![StructureKind::Line],
+                StructureArg::Tower => vec![StructureKind::Tower],
+                StructureArg::Dinner => vec![StructureKind::Dinner],
+            };
+            let cfg = Config { original_comparators, ..Default::default() };
+            let bar = ProgressBar::new(episodes * kinds.len() as u64);
+            bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
+            let mut results: Vec<EpisodeResult> = Vec::new();
+            for &kind in &kinds {
+                for k in 0..episodes {
+                    let r = run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk, None);
+                    bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
+                    bar.inc(1);
+                    results.push(r);
+                }
+            }
+            bar.finish();
+            let mut per = BTreeMap::new();
+            for &kind in &kinds {
+                let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.structure == kind.name()).collect();
+                let n = rs.len();
+                let ok = rs.iter().filter(|r| r.success).count();
+                let mut modes: BTreeMap<String, usize> = BTreeMap::new();
+                for r in rs.iter().filter(|r| !r.success) {
+                    for f in &r.failures {
+                        let key = f.split(':').next_back().unwrap_or(f).split(" off goal").next().unwrap_or(f);
+                        let key = if f.contains("off goal") { "placement off goal".to_string() } else { key.trim().split(" (").next().unwrap_or(key).to_string() };
+                        *modes.entry(key).or_default() += 1;
+                    }
+                }
+                per.insert(
+                    kind.name(),
+                    json!({
+                        "episodes": n,
+                        "successes": ok,
+                        "success_rate": ok as f64 / n.max(1) as f64,
+                        "selection_accuracy": rs.iter().filter(|r| r.selection_correct).count() as f64 / n.max(1) as f64,
+                        "distractors_moved": rs.iter().map(|r| r.distractors_moved).sum::<usize>(),
+                        "mean_sim_time_s": rs.iter().map(|r| r.sim_time_s).sum::<f64>() / n.max(1) as f64,
+                        "mean_wall_time_s": rs.iter().map(|r| r.wall_time_s).sum::<f64>() / n.max(1) as f64,
+                        "failure_modes": modes,
+                    }),
+                );
+                println!("{:>7}: {ok}/{n} ({:.1}%)", kind.name(), 100.0 * ok as f64 / n.max(1) as f64);
+            }
+            let total_ok = results.iter().filter(|r| r.success).count();
+            let summary = json!({
+                "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
+                "seed": seed,
+                "per_structure": per,
+                "success_rate": total_ok as f64 / results.len().max(1) as f64,
+                "mean_sim_time_s": results.iter().map(|r| r.sim_time_s).sum::<f64>() / results.len().max(1) as f64,
+                "mean_wall_time_s": results.iter().map(|r| r.wall_time_s).sum::<f64>() / results.len().max(1) as f64,
+                "episodes": results,
+            });
+            println!("overall: {total_ok}/{} ({:.1}%)", results.len(), 100.0 * summary["success_rate"].as_f64().unwrap_or(0.0));
+            if let Some(p) = json {
+                if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
+                    eprintln!("cannot write {}: {e}", p.display());
+                    return ExitCode::FAILURE;
+                }
+            }
+            ExitCode::SUCCESS
+        }
+    }
+}

@@ -1,0 +1,302 @@
+//! Procedural object library: every class of the vocabulary built from primitives (boxes,
+//! upright or lying cylinders, balls) with random dimensions, a color and a material.
+//! Object frame: origin at the centre of the footprint on the support surface, z up.
+//! Dimensions are chosen so that every object has a top-down grasp that fits the Panda hand
+//! (opening 8 cm): a horizontal extent of at most 6.5 cm across some direction.
+
+use crate::rng::Rng;
+use serde::{Deserialize, Serialize};
+
+pub const CLASSES: [&str; 35] = [
+    "Bag", "Basket", "BeerBottle", "Book", "Bottle", "Bowl", "Box", "Calculator", "Can", "Candle", "Cap", "CellPhone",
+    "Controller", "Cup", "Donut", "Flashlight", "Fork", "Glasses", "Hammer", "Jar", "Keyboard", "Knife", "Lamp", "Laptop",
+    "Marker", "Mouse", "Mug", "Pan", "Pen", "Plate", "Pot", "Remote", "Scissors", "Spoon", "Teapot",
+];
+pub const MATERIALS: [&str; 3] = ["glass", "metal", "plastic"];
+pub const COLORS: [&str; 6] = ["blue", "cyan", "green", "magenta", "red", "yellow"];
+
+/// RGB of each color name.
+pub fn color_rgb(c: &str) -> [u8; 3] {
+    match c {
+        "blue" => [40, 70, 220],
+        "cyan" => [40, 210, 220],
+        "green" => [50, 190, 60],
+        "magenta" => [210, 50, 200],
+        "red" => [220, 40, 40],
+        _ => [230, 210, 40],
+    }
+}
+
+/// Density (kg/m^3), friction, restitution of each material. The solids stand in for
+/// hollow objects, so densities are those of the object as a whole, not of the bulk material.
+pub fn material_props(m: &str) -> (f32, f32, f32) {
+    match m {
+        "glass" => (600.0, 0.7, 0.05),
+        "metal" => (900.0, 0.8, 0.02),
+        _ => (350.0, 0.9, 0.05),
+    }
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub enum Shape {
+    /// Half extents.
+    Cuboid { hx: f32, hy: f32, hz: f32 },
+    /// Upright cylinder (axis z), radius and half height.
+    Cylinder { r: f32, hh: f32 },
+    /// Cylinder lying along x.
+    LyingCylinder { r: f32, hh: f32 },
+    Ball { r: f32 },
+}
+
+/// One primitive of an object, centred at `offset` (object frame), turned `yaw` about z.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Part {
+    pub shape: Shape,
+    pub offset: [f32; 3],
+    pub yaw: f32,
+}
+
+impl Part {
+    fn at(shape: Shape, x: f32, y: f32, z: f32) -> Self {
+        Part { shape, offset: [x, y, z], yaw: 0.0 }
+    }
+    pub fn volume(&self) -> f32 {
+        use std::f32::consts::PI;
+        match self.shape {
+            Shape::Cuboid { hx, hy, hz } => 8.0 * hx * hy * hz,
+            Shape::Cylinder { r, hh } | Shape::LyingCylinder { r, hh } => PI * r * r * 2.0 * hh,
+            Shape::Ball { r } => 4.0 / 3.0 * PI * r * r * r,
+        }
+    }
+    /// Local axis-aligned half extents (before yaw).
+    pub fn half_extents(&self) -> [f32; 3] {
+        match self.shape {
+            Shape::Cuboid { hx, hy, hz } => [hx, hy, hz],
+            Shape::Cylinder { r, hh } => [r, r, hh],
+            Shape::LyingCylinder { r, hh } => [hh, r, r],
+            Shape::Ball { r } => [r, r, r],
+        }
+    }
+    pub fn top(&self) -> f32 {
+        self.offset[2] + self.half_extents()[2]
+    }
+}
+
+/// An object instance.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ObjectSpec {
+    pub class: String,
+    pub color: String,
+    pub material: String,
+    pub parts: Vec<Part>,
+    /// Height above the support (m).
+    pub height: f32,
+    /// Volume (m^3, sum of the primitives; parts overlap little by construction).
+    pub volume: f32,
+    /// Whether the top is a flat face large enough to stack on.
+    pub flat_top: bool,
+    /// Rotational symmetry order about z used by the success criteria (0 = continuous).
+    pub symmetry: u32,
+}
+
+impl ObjectSpec {
+    fn finish(class: &str, color: &str, material: &str, parts: Vec<Part>, flat_top: bool, symmetry: u32) -> Self {
+        let height = parts.iter().map(|p| p.top()).fold(0.0, f32::max);
+        let volume = parts.iter().map(|p| p.volume()).sum();
+        ObjectSpec { class: class.into(), color: color.into(), material: material.into(), parts, height, volume, flat_top, symmetry }
+    }
+
+    /// Footprint radius (bounding circle of the parts in the plane).
+    pub fn footprint_radius(&self) -> f32 {
+        self.parts
+            .iter()
+            .map(|p| {
+                let e = p.half_extents();
+                (p.offset[0].hypot(p.offset[1])) + e[0].hypot(e[1])
+            })
+            .fold(0.0, f32::max)
+    }
+
+    /// Half extents of the planar bounding box in the object frame (x, y).
+    pub fn planar_half_extents(&self) -> [f32; 2] {
+        let mut m = [0f32; 2];
+        for p in &self.parts {
+            let e = p.half_extents();
+            let (s, c) = p.yaw.sin_cos();
+            let ex = (c * e[0]).abs() + (s * e[1]).abs();
+            let ey = (s * e[0]).abs() + (c * e[1]).abs();
+            m[0] = m[0].max(p.offset[0].abs() + ex);
+            m[1] = m[1].max(p.offset[1].abs() + ey);
+        }
+        m
+    }
+
+    /// Half extents of the top face's support (for stacking): the largest part touching the top.
+    pub fn top_support_half(&self) -> [f32; 2] {
+        let h = self.height;
+        self.parts
+            .iter()
+            .filter(|p| (p.top() - h).abs() < 1e-4)
+            .map(|p| {
+                let e = p.half_extents();
+                [e[0], e[1]]
+            })
+            .fold([0.0, 0.0], |a, b| if b[0] * b[1] > a[0] * a[1] { b } else { a })
+    }
+}
+
+fn cyl(r: f32, h: f32, z0: f32) -> Part {
+    Part::at(Shape::Cylinder { r, hh: h / 2.0 }, 0.0, 0.0, z0 + h / 2.0)
+}
+fn cuboid(lx: f32, ly: f32, lz: f32, x: f32, y: f32, z0: f32) -> Part {
+    Part::at(Shape::Cuboid { hx: lx / 2.0, hy: ly / 2.0, hz: lz / 2.0 }, x, y, z0 + lz / 2.0)
+}
+fn lying(r: f32, len: f32, x: f32, z0: f32) -> Part {
+    Part::at(Shape::LyingCylinder { r, hh: len / 2.0 }, x, 0.0, z0 + r)
+}
+
+/// Builds one object of `class` with random dimensions.
+pub fn make(class: &str, color: &str, material: &str, r: &mut Rng) -> ObjectSpec {
+    let mut u = |lo: f32, hi: f32| r.uniform_f32(lo, hi);
+    let (parts, flat, sym): (Vec<Part>, bool, u32) = match class {
+        "Bag" => {
+            let (w, d, h) = (u(0.08, 0.11), u(0.045, 0.06), u(0.05, 0.08));
+            (vec![cuboid(w, d, h, 0.0, 0.0, 0.0), cuboid(w * 0.6, 0.012, 0.02, 0.0, 0.0, h)], false, 2)
+        }
+        "Basket" => {
+            let (w, d, h) = (u(0.08, 0.1), u(0.05, 0.062), u(0.04, 0.06));
+            (vec![cuboid(w, d, h, 0.0, 0.0, 0.0)], true, 2)
+        }
+        "BeerBottle" | "Bottle" => {
+            let (rr, h) = if class == "Bottle" { (u(0.025, 0.031), u(0.08, 0.12)) } else { (u(0.024, 0.028), u(0.09, 0.12)) };
+            (vec![cyl(rr, h, 0.0), cyl(rr * 0.45, u(0.03, 0.05), h)], false, 0)
+        }
+        "Book" => (vec![cuboid(u(0.09, 0.13), u(0.05, 0.062), u(0.025, 0.04), 0.0, 0.0, 0.0)], true, 2),
+        "Bowl" => (vec![cyl(u(0.028, 0.032), u(0.035, 0.05), 0.0)], true, 0),
+        "Box" => {
+            let s = u(0.045, 0.06);
+            (vec![cuboid(s * u(1.0, 1.4), s, u(0.035, 0.07), 0.0, 0.0, 0.0)], true, 2)
+        }
+        "Calculator" => (vec![cuboid(u(0.08, 0.1), u(0.05, 0.06), u(0.02, 0.028), 0.0, 0.0, 0.0)], true, 2),
+        "Can" => (vec![cyl(u(0.026, 0.031), u(0.06, 0.11), 0.0)], true, 0),
+        "Candle" => (vec![cyl(u(0.02, 0.03), u(0.05, 0.1), 0.0)], true, 0),
+        "Cap" => {
+            let rr = u(0.028, 0.031);
+            (vec![cyl(rr, u(0.035, 0.045), 0.0), cuboid(0.03, rr * 1.6, 0.008, rr + 0.012, 0.0, 0.0)], false, 1)
+        }
+        "CellPhone" => (vec![cuboid(u(0.09, 0.12), u(0.045, 0.055), 0.02, 0.0, 0.0, 0.0)], true, 2),
+        "Controller" => {
+            let w = u(0.1, 0.12);
+            (vec![cuboid(w * 0.5, 0.05, 0.03, 0.0, 0.0, 0.0), cyl_at(0.025, 0.03, -w * 0.3), cyl_at(0.025, 0.03, w * 0.3)], false, 2)
+        }
+        "Cup" => (vec![cyl(u(0.026, 0.031), u(0.06, 0.09), 0.0)], true, 0),
+        "Donut" => (vec![cyl(u(0.028, 0.032), u(0.025, 0.035), 0.0)], true, 0),
+        "Flashlight" => {
+            let (rr, l) = (u(0.016, 0.02), u(0.11, 0.15));
+            (vec![lying(rr, l, 0.0, 0.0), lying(rr * 1.3, 0.03, l / 2.0, 0.0)], false, 1)
+        }
+        "Fork" | "Knife" | "Spoon" => {
+            let l = u(0.13, 0.16);
+            // flat enough not to roll: 2.6 cm wide, 1.8 cm tall handle
+            let mut p = vec![cuboid(l * 0.7, 0.026, 0.018, -l * 0.15, 0.0, 0.0)];
+            let head_w = match class {
+                "Fork" => 0.034,
+                "Spoon" => 0.038,
+                _ => 0.028,
+            };
+            p.push(cuboid(l * 0.3, head_w, 0.018, l * 0.35, 0.0, 0.0));
+            (p, false, 1)
+        }
+        "Glasses" => (vec![cuboid(u(0.11, 0.13), 0.04, u(0.025, 0.03), 0.0, 0.0, 0.0)], false, 2),
+        "Hammer" => {
+            let l = u(0.13, 0.16);
+            (vec![cuboid(l, 0.025, 0.025, 0.0, 0.0, 0.0), cuboid(0.03, 0.05, 0.03, l / 2.0 - 0.015, 0.0, 0.0)], false, 1)
+        }
+        "Jar" => {
+            let (rr, h) = (u(0.028, 0.032), u(0.06, 0.09));
+            (vec![cyl(rr, h, 0.0), cyl(rr * 0.85, 0.015, h)], true, 0)
+        }
+        "Keyboard" => (vec![cuboid(u(0.16, 0.2), u(0.055, 0.062), 0.025, 0.0, 0.0, 0.0)], true, 2),
+        "Lamp" => {
+            let h = u(0.1, 0.14);
+            (vec![cyl(0.032, 0.02, 0.0), cyl(0.008, h - 0.05, 0.02), cyl(0.03, 0.03, h - 0.03)], false, 0)
+        }
+        "Laptop" => (vec![cuboid(u(0.12, 0.15), u(0.055, 0.062), u(0.025, 0.03), 0.0, 0.0, 0.0)], true, 2),
+        "Marker" | "Pen" => {
+            let (rr, l) = if class == "Pen" { (0.011, u(0.11, 0.14)) } else { (u(0.013, 0.016), u(0.1, 0.13)) };
+            (vec![lying(rr, l, 0.0, 0.0)], false, 2)
+        }
+        "Mouse" => (vec![cuboid(u(0.08, 0.1), u(0.05, 0.06), u(0.03, 0.04), 0.0, 0.0, 0.0)], true, 2),
+        "Mug" => {
+            let (rr, h) = (u(0.027, 0.031), u(0.07, 0.09));
+            (vec![cyl(rr, h, 0.0), cuboid(0.02, 0.012, h * 0.6, rr + 0.008, 0.0, h * 0.2)], true, 1)
+        }
+        "Pan" => {
+            let rr = u(0.029, 0.032);
+            (vec![cyl(rr, 0.03, 0.0), cuboid(0.07, 0.018, 0.015, rr + 0.033, 0.0, 0.012)], false, 1)
+        }
+        "Plate" => (vec![cyl(u(0.03, 0.032), u(0.018, 0.022), 0.0)], true, 0),
+        "Pot" => {
+            let (rr, h) = (u(0.029, 0.032), u(0.05, 0.07));
+            (vec![cyl(rr, h, 0.0), cuboid(0.015, 0.02, 0.012, rr + 0.006, 0.0, h - 0.02), cuboid(0.015, 0.02, 0.012, -rr - 0.006, 0.0, h - 0.02)], true, 2)
+        }
+        "Remote" => (vec![cuboid(u(0.12, 0.16), u(0.04, 0.05), 0.022, 0.0, 0.0, 0.0)], true, 2),
+        "Scissors" => (vec![cuboid(u(0.1, 0.13), 0.03, 0.02, 0.0, 0.0, 0.0), cuboid(0.035, 0.055, 0.02, -0.05, 0.0, 0.0)], false, 1),
+        "Teapot" => {
+            let (rr, h) = (u(0.028, 0.031), u(0.06, 0.08));
+            (
+                vec![cyl(rr, h, 0.0), cuboid(0.03, 0.012, 0.012, rr + 0.012, 0.0, h * 0.5), cuboid(0.012, 0.012, h * 0.5, -rr - 0.006, 0.0, h * 0.3)],
+                false,
+                1,
+            )
+        }
+        _ => panic!("unknown class {class}"),
+    };
+    ObjectSpec::finish(class, color, material, parts, flat, sym)
+}
+
+fn cyl_at(r: f32, h: f32, x: f32) -> Part {
+    Part::at(Shape::Cylinder { r, hh: h / 2.0 }, x, 0.0, h / 2.0)
+}
+
+/// A random object of a random class, color and material.
+pub fn random_object(r: &mut Rng) -> ObjectSpec {
+    let class = *r.pick(&CLASSES);
+    let color = *r.pick(&COLORS);
+    let material = *r.pick(&MATERIALS);
+    make(class, color, material, r)
+}
+
+/// Classes with a flat top and bottom that stack (tower members).
+pub fn stackable(class: &str) -> bool {
+    matches!(
+        class,
+        "Basket" | "Book" | "Bowl" | "Box" | "Calculator" | "Can" | "Candle" | "CellPhone" | "Cup" | "Donut" | "Laptop" | "Mouse" | "Plate" | "Remote" | "Keyboard"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_class_builds_within_the_vocab_ranges_and_is_graspable() {
+        let v = crate::vocab::Vocab::project();
+        assert_eq!(v.discrete("class"), CLASSES.map(String::from));
+        assert_eq!(v.discrete("color"), COLORS.map(String::from));
+        assert_eq!(v.discrete("material"), MATERIALS.map(String::from));
+        let hv = v.continuous("height").unwrap();
+        let vv = v.continuous("volumn").unwrap();
+        let mut r = Rng::new(5);
+        for c in CLASSES {
+            for _ in 0..20 {
+                let o = make(c, "red", "metal", &mut r);
+                assert!(o.height > 0.015 && hv.bin(o.height as f64).is_some(), "{c} height {}", o.height);
+                assert!(o.volume > 0.0 && vv.bin(o.volume as f64).is_some(), "{c} volume {}", o.volume);
+                let e = o.planar_half_extents();
+                assert!(2.0 * e[0].min(e[1]) <= 0.066, "{c} not graspable: {e:?}");
+                assert!(o.parts.iter().all(|p| p.offset[2] - p.half_extents()[2] >= -1e-6), "{c} below its support");
+            }
+        }
+    }
+}

@@ -1,0 +1,135 @@
+//! Planners: what the robot is told to do from an observation. The `oracle` reads the
+//! generator's ground truth; a runtime-backed `model` planner talks to the firmware through
+//! [`crate::link::LinkPlanner`] (its firmware side implements [`crate::link::Firmware`]).
+
+use crate::camera::ObjectCloud;
+use crate::scene::Scenario;
+use rapier3d::math::{Pose, Rotation, Vector};
+use serde::{Deserialize, Serialize};
+
+/// What the planner sees: one segmented, resampled cloud per object id, and the instruction
+/// as token ids (structure sentence and selection sentence).
+#[derive(Clone, Debug)]
+pub struct Observation {
+    pub clouds: Vec<ObjectCloud>,
+    pub structure_tokens: [u32; 5],
+    pub selection_tokens: [u32; 9],
+    pub text: String,
+}
+
+/// A rigid motion restricted to what a top-down placement can do: a translation and a turn
+/// about the world z axis through the object's frame origin.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Move {
+    pub object: usize,
+    /// Target pose of the object: position of its frame and yaw.
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub yaw: f32,
+}
+
+impl Move {
+    pub fn target(&self) -> Pose {
+        crate::world::pose_xyz_yaw(self.x, self.y, self.z, self.yaw)
+    }
+}
+
+/// The plan: selected objects and their placements, in execution order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub selection: Vec<usize>,
+    pub moves: Vec<Move>,
+}
+
+#[derive(Debug)]
+pub enum PlanError {
+    Link(String),
+    Firmware(String),
+    Unsupported(String),
+}
+
+impl std::fmt::Display for PlanError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            PlanError::Link(s) => write!(f, "link: {s}"),
+            PlanError::Firmware(s) => write!(f, "firmware: {s}"),
+            PlanError::Unsupported(s) => write!(f, "{s}"),
+        }
+    }
+}
+
+pub trait Planner {
+    fn name(&self) -> &str;
+    fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError>;
+}
+
+/// Ground-truth planner: the generator's query objects and settled goal poses.
+pub struct Oracle {
+    plan: Plan,
+}
+
+impl Oracle {
+    pub fn new(s: &Scenario) -> Self {
+        let moves = s
+            .query
+            .iter()
+            .zip(&s.goals)
+            .map(|(&i, g)| Move { object: i, x: g.translation.x, y: g.translation.y, z: g.translation.z, yaw: crate::world::yaw_of(g) })
+            .collect();
+        Oracle { plan: Plan { selection: s.query.clone(), moves } }
+    }
+}
+
+impl Planner for Oracle {
+    fn name(&self) -> &str {
+        "oracle"
+    }
+    fn plan(&mut self, _obs: &Observation) -> Result<Plan, PlanError> {
+        Ok(self.plan.clone())
+    }
+}
+
+/// A pose as StructFormer writes it: `x, y, z, R00..R22` (row-major).
+pub fn pose_from12(p: &[f32; 12]) -> Pose {
+    let m = rapier3d::glamx::Mat3::from_cols(Vector::new(p[3], p[6], p[9]), Vector::new(p[4], p[7], p[10]), Vector::new(p[5], p[8], p[11]));
+    Pose::from_parts(Vector::new(p[0], p[1], p[2]), Rotation::from_mat3(&m).normalize())
+}
+
+/// Converts a StructFormer prediction for one object (SPEC section 5: the object's points move
+/// as `p' = T_s (R_k (p - c_k) + t_k)`) into a placement of the object frame `current`,
+/// keeping only the yaw part of the rotation (top-down placement).
+pub fn move_from_structformer(object: usize, struct_pose: &[f32; 12], obj_pose: &[f32; 12], centroid: [f32; 3], current: &Pose) -> Move {
+    let ts = pose_from12(struct_pose);
+    let tk = pose_from12(obj_pose);
+    let c = Vector::new(centroid[0], centroid[1], centroid[2]);
+    let motion = ts * tk * Pose::from_translation(-c);
+    let target = motion * *current;
+    let yaw = crate::world::yaw_of(&target);
+    Move { object, x: target.translation.x, y: target.translation.y, z: target.translation.z.max(0.0), yaw }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{pose_xyz_yaw, yaw_of};
+
+    #[test]
+    fn structformer_pose_conversion_moves_the_centroid_to_the_predicted_place() {
+        // structure frame at (0.5, 0.1, 0) turned 90 degrees; object to (0.1, 0, 0.02) in it, turned 30 degrees
+        let rs = Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2);
+        let m = rapier3d::glamx::Mat3::from_quat(rs);
+        let row = |m: &rapier3d::glamx::Mat3, t: [f32; 3]| [t[0], t[1], t[2], m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, m.x_axis.z, m.y_axis.z, m.z_axis.z];
+        let sp = row(&m, [0.5, 0.1, 0.0]);
+        let mk = rapier3d::glamx::Mat3::from_quat(Rotation::from_rotation_z(std::f32::consts::FRAC_PI_6));
+        let op = row(&mk, [0.1, 0.0, 0.02]);
+        let current = pose_xyz_yaw(0.3, -0.2, 0.0, 0.2);
+        let centroid = [0.3, -0.2, 0.01];
+        let mv = move_from_structformer(3, &sp, &op, centroid, &current);
+        // centroid goes to T_s * t_k = (0.5, 0.2, 0.02); frame origin is 1 cm below the centroid
+        assert!((mv.x - 0.5).abs() < 1e-5 && (mv.y - 0.2).abs() < 1e-5 && (mv.z - 0.01).abs() < 1e-5, "{mv:?}");
+        let want_yaw = 0.2 + std::f32::consts::FRAC_PI_2 + std::f32::consts::FRAC_PI_6;
+        assert!((mv.yaw - want_yaw).abs() < 1e-4, "{} vs {want_yaw}", mv.yaw);
+        assert!((yaw_of(&mv.target()) - want_yaw).abs() < 1e-4);
+    }
+}

@@ -1,0 +1,344 @@
+//! The rapier world: table, gravity, materials, the Panda loaded from the committed URDF as a
+//! multibody driven by joint motors under position control, and dynamic objects.
+
+use crate::kin;
+use crate::objects::{material_props, ObjectSpec, Shape};
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use std::f32::consts::FRAC_PI_2;
+
+/// Simulation step (s).
+pub const DT: f32 = 1.0 / 240.0;
+
+const G_TABLE: Group = Group::GROUP_1;
+const G_ARM: Group = Group::GROUP_2;
+const G_HAND: Group = Group::GROUP_3;
+const G_OBJ: Group = Group::GROUP_4;
+
+/// User-data tags on colliders (used by the camera's instance segmentation).
+pub const TAG_TABLE: u128 = 1 << 64;
+pub const TAG_ARM: u128 = 2 << 64;
+pub const TAG_OBJECT: u128 = 3 << 64;
+
+/// Arm handles.
+pub struct Arm {
+    pub multibody_joint: MultibodyJointHandle,
+    /// Multibody link ids of joints 1..7.
+    pub joint_links: [usize; 7],
+    /// Multibody link ids of the two fingers.
+    pub finger_links: [usize; 2],
+    pub hand_body: RigidBodyHandle,
+    pub finger_colliders: Vec<ColliderHandle>,
+    pub link_bodies: Vec<RigidBodyHandle>,
+}
+
+pub struct SimObject {
+    pub spec: ObjectSpec,
+    pub body: RigidBodyHandle,
+}
+
+pub struct World {
+    pub pw: PhysicsWorld,
+    pub arm: Arm,
+    pub objects: Vec<SimObject>,
+    pub time: f64,
+    pub steps: u64,
+}
+
+pub fn pose_xyz_yaw(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
+    Pose::from_parts(Vector::new(x, y, z), Rotation::from_rotation_z(yaw))
+}
+
+/// Yaw of a pose (rotation of its x axis in the table plane).
+pub fn yaw_of(p: &Pose) -> f32 {
+    let x = p.rotation * Vector::X;
+    x.y.atan2(x.x)
+}
+
+/// Tilt of a pose: angle between its z axis and the world z.
+pub fn tilt_of(p: &Pose) -> f32 {
+    (p.rotation * Vector::Z).z.clamp(-1.0, 1.0).acos()
+}
+
+fn shape_pose(shape: &Shape, offset: [f32; 3], yaw: f32) -> (Pose, SharedShape) {
+    let t = Vector::new(offset[0], offset[1], offset[2]);
+    let ry = Rotation::from_rotation_z(yaw);
+    match *shape {
+        Shape::Cuboid { hx, hy, hz } => (Pose::from_parts(t, ry), SharedShape::cuboid(hx, hy, hz)),
+        Shape::Cylinder { r, hh } => (Pose::from_parts(t, ry * Rotation::from_rotation_x(FRAC_PI_2)), SharedShape::cylinder(hh, r)),
+        Shape::LyingCylinder { r, hh } => (Pose::from_parts(t, ry * Rotation::from_rotation_z(FRAC_PI_2)), SharedShape::cylinder(hh, r)),
+        Shape::Ball { r } => (Pose::from_parts(t, ry), SharedShape::ball(r)),
+    }
+}
+
+impl World {
+    /// A world with the table and the arm at `q` (fingers open).
+    pub fn new(q: &[f64; 7]) -> World {
+        let mut pw = PhysicsWorld::new();
+        pw.gravity = Vector::new(0.0, 0.0, -9.81);
+        pw.integration_parameters.dt = DT;
+        pw.integration_parameters.num_solver_iterations = 8;
+        // table: 1.6 x 1.4 m slab whose top is z = 0
+        let table = pw.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.4, 0.0, -0.05)));
+        pw.insert_collider(
+            ColliderBuilder::cuboid(0.8, 0.7, 0.05)
+                .friction(0.6)
+                .collision_groups(InteractionGroups::new(G_TABLE, G_HAND | G_OBJ, InteractionTestMode::And))
+                .user_data(TAG_TABLE),
+            Some(table),
+        );
+        let opts = UrdfLoaderOptions {
+            make_roots_fixed: true,
+            rigid_body_blueprint: RigidBodyBuilder::dynamic().gravity_scale(0.0).can_sleep(false),
+            collider_blueprint: ColliderBuilder::default().density(0.0).friction(1.5).friction_combine_rule(CoefficientCombineRule::Max),
+            ..Default::default()
+        };
+        let (robot, _) = UrdfRobot::from_str(kin::PANDA_URDF, opts, std::path::Path::new(".")).expect("panda.urdf loads");
+        let handles = robot.insert_using_multibody_joints(
+            &mut pw.bodies,
+            &mut pw.colliders,
+            &mut pw.multibody_joints,
+            UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
+        );
+        // links: 0..7 = panda_link0..7, 8 = hand, 9/10 = fingers (URDF order)
+        let link_bodies: Vec<RigidBodyHandle> = handles.links.iter().map(|l| l.body).collect();
+        for (i, l) in handles.links.iter().enumerate() {
+            let g = if i >= 8 { G_HAND } else { G_ARM };
+            for c in &l.colliders {
+                let co = &mut pw.colliders[c.handle];
+                co.set_collision_groups(InteractionGroups::new(g, G_OBJ | if g == G_HAND { G_TABLE } else { Group::NONE }, InteractionTestMode::And));
+                co.user_data = TAG_ARM | i as u128;
+            }
+        }
+        let finger_colliders = handles.links[9].colliders.iter().chain(&handles.links[10].colliders).map(|c| c.handle).collect();
+        let jh: Vec<MultibodyJointHandle> = handles.joints.iter().map(|j| j.joint.expect("multibody joint")).collect();
+        // joints in URDF order: 7 revolute, hand (fixed), 2 fingers
+        let link_of = |h: MultibodyJointHandle, pw: &PhysicsWorld| pw.multibody_joints.get(h).map(|(_, l)| l).unwrap();
+        let joint_links: [usize; 7] = std::array::from_fn(|i| link_of(jh[i], &pw));
+        let finger_links = [link_of(jh[8], &pw), link_of(jh[9], &pw)];
+        let arm = Arm { multibody_joint: jh[0], joint_links, finger_links, hand_body: link_bodies[8], finger_colliders, link_bodies };
+        let mut w = World { pw, arm, objects: Vec::new(), time: 0.0, steps: 0 };
+        w.set_arm_configuration(q, kin::FINGER_MAX as f32);
+        w.command_arm(q, &[0.0; 7]);
+        w.command_gripper(kin::FINGER_MAX as f32, 20.0);
+        w
+    }
+
+    /// Places the arm at `q` directly (initialisation only: not used during an episode).
+    pub fn set_arm_configuration(&mut self, q: &[f64; 7], finger: f32) {
+        let (mb, _) = self.pw.multibody_joints.get_mut(self.arm.multibody_joint).unwrap();
+        let cur = Self::read_q(mb, &self.arm);
+        let curf = mb.link(self.arm.finger_links[0]).unwrap().joint.coords()[0];
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        for i in 0..7 {
+            let a = mb.link(self.arm.joint_links[i]).unwrap().assembly_id();
+            disp[a] = (q[i] - cur[i]) as f32;
+        }
+        for fl in self.arm.finger_links {
+            let a = mb.link(fl).unwrap().assembly_id();
+            disp[a] = finger - curf;
+        }
+        mb.apply_displacements(&disp);
+        mb.generalized_velocity_mut().fill(0.0);
+        mb.forward_kinematics(&self.pw.bodies, false);
+        mb.update_rigid_bodies(&mut self.pw.bodies, true);
+    }
+
+    fn read_q(mb: &Multibody, arm: &Arm) -> [f64; 7] {
+        std::array::from_fn(|i| mb.link(arm.joint_links[i]).unwrap().joint.coords()[3] as f64)
+    }
+
+    /// Measured joint positions.
+    pub fn arm_q(&self) -> [f64; 7] {
+        let (mb, _) = self.pw.multibody_joints.get(self.arm.multibody_joint).unwrap();
+        Self::read_q(mb, &self.arm)
+    }
+
+    /// Measured finger positions (m, each).
+    pub fn fingers(&self) -> [f32; 2] {
+        let (mb, _) = self.pw.multibody_joints.get(self.arm.multibody_joint).unwrap();
+        self.arm.finger_links.map(|l| mb.link(l).unwrap().joint.coords()[0])
+    }
+
+    /// Pose of a link body.
+    pub fn link_pose(&self, i: usize) -> Pose {
+        *self.pw.bodies[self.arm.link_bodies[i]].position()
+    }
+
+    /// Tool-centre-point pose from the simulated hand.
+    pub fn tcp_pose(&self) -> Pose {
+        self.link_pose(8) * Pose::from_translation(Vector::new(0.0, 0.0, kin::TCP_D as f32))
+    }
+
+    /// Position-control set points for the seven joints (with feed-forward velocity).
+    pub fn command_arm(&mut self, q: &[f64; 7], qd: &[f64; 7]) {
+        let (mb, _) = self.pw.multibody_joints.get_mut(self.arm.multibody_joint).unwrap();
+        for i in 0..7 {
+            let l = mb.link_mut(self.arm.joint_links[i]).unwrap();
+            l.joint.data.set_motor(JointAxis::AngX, q[i] as f32, qd[i] as f32, 4000.0, 130.0);
+            l.joint.data.set_motor_max_force(JointAxis::AngX, 1e4);
+        }
+    }
+
+    /// Gripper: each finger driven towards `width_each` with at most `max_force` newtons.
+    pub fn command_gripper(&mut self, width_each: f32, max_force: f32) {
+        let (mb, _) = self.pw.multibody_joints.get_mut(self.arm.multibody_joint).unwrap();
+        for fl in self.arm.finger_links {
+            let l = mb.link_mut(fl).unwrap();
+            l.joint.data.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+            l.joint.data.set_motor(JointAxis::LinX, width_each, 0.0, 2000.0, 40.0);
+            l.joint.data.set_motor_max_force(JointAxis::LinX, max_force);
+        }
+    }
+
+    /// Adds an object at `pose` (object frame: footprint centre on its support).
+    pub fn add_object(&mut self, spec: &ObjectSpec, pose: Pose) -> usize {
+        let (density, friction, restitution) = material_props(&spec.material);
+        let idx = self.objects.len();
+        let body = self.pw.insert_body(
+            RigidBodyBuilder::dynamic().pose(pose).angular_damping(0.2).linear_damping(0.05).user_data(idx as u128),
+        );
+        for p in &spec.parts {
+            let (lp, shape) = shape_pose(&p.shape, p.offset, p.yaw);
+            self.pw.insert_collider(
+                ColliderBuilder::new(shape)
+                    .position(lp)
+                    .density(density)
+                    .friction(friction)
+                    .restitution(restitution)
+                    .collision_groups(InteractionGroups::new(G_OBJ, G_OBJ | G_TABLE | G_HAND | G_ARM, InteractionTestMode::And))
+                    .user_data(TAG_OBJECT | idx as u128),
+                Some(body),
+            );
+        }
+        self.objects.push(SimObject { spec: spec.clone(), body });
+        idx
+    }
+
+    pub fn object_pose(&self, i: usize) -> Pose {
+        *self.pw.bodies[self.objects[i].body].position()
+    }
+
+    pub fn object_speed(&self, i: usize) -> (f32, f32) {
+        let b = &self.pw.bodies[self.objects[i].body];
+        (b.linvel().length(), b.angvel().length())
+    }
+
+    pub fn step(&mut self) {
+        self.pw.step();
+        self.time += DT as f64;
+        self.steps += 1;
+    }
+
+    /// Steps `n` times.
+    pub fn run(&mut self, n: usize) {
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    /// Whether both fingers touch object `i`.
+    pub fn fingers_touch(&self, i: usize) -> bool {
+        let body = self.objects[i].body;
+        let cols: Vec<ColliderHandle> = self.pw.bodies[body].colliders().to_vec();
+        let mut touched = [false; 2];
+        for (k, fc) in self.arm.finger_colliders.iter().enumerate() {
+            for c in &cols {
+                if let Some(p) = self.pw.contact_pair(*fc, *c) {
+                    if p.has_any_active_contact() {
+                        touched[k.min(1)] = true;
+                    }
+                }
+            }
+        }
+        touched[0] && touched[1]
+    }
+
+    /// Deepest penetration between object `i` and any other object or the table (m, >= 0).
+    pub fn max_penetration(&self, i: usize) -> f32 {
+        let body = self.objects[i].body;
+        let mut worst = 0.0f32;
+        for c in self.pw.bodies[body].colliders() {
+            for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
+                for m in pair.manifolds() {
+                    for pt in &m.points {
+                        worst = worst.max(-pt.dist);
+                    }
+                }
+            }
+        }
+        worst
+    }
+}
+
+/// Converts a kinematics transform to a rapier pose.
+pub fn m4_to_pose(m: &kin::M4) -> Pose {
+    let mat = rapier3d::glamx::Mat3::from_cols(
+        Vector::new(m[0][0] as f32, m[1][0] as f32, m[2][0] as f32),
+        Vector::new(m[0][1] as f32, m[1][1] as f32, m[2][1] as f32),
+        Vector::new(m[0][2] as f32, m[1][2] as f32, m[2][2] as f32),
+    );
+    Pose::from_parts(Vector::new(m[0][3] as f32, m[1][3] as f32, m[2][3] as f32), Rotation::from_mat3(&mat).normalize())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn urdf_fk_in_rapier_equals_modified_dh_fk() {
+        let mut r = Rng::new(21);
+        let mut w = World::new(&kin::Q_HOME);
+        for _ in 0..20 {
+            let q: [f64; 7] = std::array::from_fn(|k| r.uniform(kin::Q_MIN[k], kin::Q_MAX[k]));
+            w.set_arm_configuration(&q, 0.02);
+            let got = w.arm_q();
+            for k in 0..7 {
+                assert!((got[k] - q[k]).abs() < 1e-5, "joint {k}");
+            }
+            let frames = kin::fk_frames(&q);
+            for (link, fr) in [(1usize, 0usize), (2, 1), (3, 2), (4, 3), (7, 6), (8, 8)] {
+                let a = w.link_pose(link);
+                let b = m4_to_pose(&frames[fr]);
+                assert!((a.translation - b.translation).length() < 1e-4, "link {link}: {:?} vs {:?}", a.translation, b.translation);
+                let d = a.rotation.inverse() * b.rotation;
+                let ang = 2.0 * d.xyz().length().min(1.0).asin();
+                assert!(ang < 1e-3, "link {link} rotation off by {ang}");
+            }
+            let tcp = w.tcp_pose();
+            let b = m4_to_pose(&frames[9]);
+            assert!((tcp.translation - b.translation).length() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn joint_motors_hold_and_track_position_targets() {
+        let mut w = World::new(&kin::Q_HOME);
+        let mut goal = kin::Q_HOME;
+        goal[0] += 0.3;
+        goal[3] += 0.2;
+        goal[5] -= 0.2;
+        w.command_arm(&goal, &[0.0; 7]);
+        w.run(480);
+        let q = w.arm_q();
+        for k in 0..7 {
+            assert!((q[k] - goal[k]).abs() < 2e-3, "joint {k}: {} vs {}", q[k], goal[k]);
+        }
+        // fingers open under their motor
+        let f = w.fingers();
+        assert!((f[0] - 0.04).abs() < 2e-3 && (f[1] - 0.04).abs() < 2e-3, "{f:?}");
+    }
+
+    #[test]
+    fn an_object_settles_on_the_table() {
+        let mut w = World::new(&kin::Q_HOME);
+        let o = crate::objects::make("Can", "red", "metal", &mut Rng::new(1));
+        let i = w.add_object(&o, pose_xyz_yaw(0.5, 0.1, 0.01, 0.3));
+        w.run(240);
+        let p = w.object_pose(i);
+        assert!(p.translation.z.abs() < 2e-3, "{:?}", p.translation);
+        assert!(tilt_of(&p) < 0.01);
+    }
+}

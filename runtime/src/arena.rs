@@ -1,0 +1,186 @@
+//! Bump allocator over the caller's working memory.
+//!
+//! The caller gives one `&mut [u8]`; the runtime aligns it for f32 once and hands out
+//! disjoint `&mut [f32]` pieces. [`Arena::scope`] opens a child arena over the remaining
+//! space; everything taken from the child is released when the child is dropped, so phases
+//! (one object's point encoder, the encoder pass, ...) reuse the same bytes.
+//! The high-water mark is tracked so tests can check the up-front size computation.
+
+use core::cell::Cell;
+
+use crate::error::Error;
+
+/// Size bookkeeping in f32 elements, with checked arithmetic.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Floats(pub usize);
+
+impl Floats {
+    pub fn plus(self, n: usize) -> Result<Floats, Error> {
+        self.0.checked_add(n).map(Floats).ok_or(Error::SizeOverflow)
+    }
+    pub fn max(self, o: Floats) -> Floats {
+        Floats(self.0.max(o.0))
+    }
+}
+
+/// Checked `a * b`.
+pub fn mul(a: usize, b: usize) -> Result<usize, Error> {
+    a.checked_mul(b).ok_or(Error::SizeOverflow)
+}
+
+/// Checked `a * b * c`.
+pub fn mul3(a: usize, b: usize, c: usize) -> Result<usize, Error> {
+    mul(mul(a, b)?, c)
+}
+
+/// Usable f32 elements of a byte buffer and the bytes lost to alignment.
+pub fn f32_capacity(buf: &[u8]) -> (usize, usize) {
+    let addr = buf.as_ptr() as usize;
+    let pad = (4 - addr % 4) % 4;
+    if pad > buf.len() {
+        return (0, buf.len());
+    }
+    ((buf.len() - pad) / 4, pad)
+}
+
+/// Bytes a caller must provide for `floats` elements in the worst alignment case.
+pub fn bytes_for(floats: usize) -> Result<usize, Error> {
+    mul(floats, 4)?.checked_add(3).ok_or(Error::SizeOverflow)
+}
+
+/// Views the caller's bytes as f32 storage, or says how many bytes would be needed.
+pub fn as_f32_storage(buf: &mut [u8], floats_needed: usize) -> Result<&mut [f32], Error> {
+    let given = buf.len();
+    let (cap, pad) = f32_capacity(buf);
+    if cap < floats_needed {
+        let needed = mul(floats_needed, 4)?
+            .checked_add(pad)
+            .ok_or(Error::SizeOverflow)?;
+        return Err(Error::ArenaTooSmall { needed, given });
+    }
+    let body = buf.get_mut(pad..).ok_or(Error::Internal)?;
+    let n = cap.checked_mul(4).ok_or(Error::SizeOverflow)?;
+    let body = body.get_mut(..n).ok_or(Error::Internal)?;
+    // SAFETY: `body` starts at a 4-byte aligned address (pad computed from the address),
+    // has exactly `cap * 4` bytes, is uniquely borrowed for the returned lifetime, and every
+    // bit pattern of 4 bytes is a valid f32 (and f32 has no padding or invalid values).
+    Ok(unsafe { core::slice::from_raw_parts_mut(body.as_mut_ptr().cast::<f32>(), cap) })
+}
+
+/// A bump allocator over `&mut [f32]`.
+pub struct Arena<'a> {
+    rest: &'a mut [f32],
+    offset: usize,
+    peak: &'a Cell<usize>,
+}
+
+impl core::fmt::Debug for Arena<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Arena")
+            .field("used", &self.offset)
+            .field("remaining", &self.rest.len())
+            .finish()
+    }
+}
+
+impl<'a> Arena<'a> {
+    /// Wraps f32 storage; `peak` receives the high-water mark (in f32 elements).
+    pub fn new(storage: &'a mut [f32], peak: &'a Cell<usize>) -> Self {
+        Arena {
+            rest: storage,
+            offset: 0,
+            peak,
+        }
+    }
+
+    /// Takes `n` zeroed elements.
+    pub fn take(&mut self, n: usize) -> Result<&'a mut [f32], Error> {
+        let rest = core::mem::take(&mut self.rest);
+        if n > rest.len() {
+            let given = self.offset.saturating_add(rest.len());
+            self.rest = rest;
+            let needed = self.offset.saturating_add(n);
+            return Err(Error::ArenaTooSmall {
+                needed: needed.saturating_mul(4),
+                given: given.saturating_mul(4),
+            });
+        }
+        let (a, b) = rest.split_at_mut(n);
+        self.rest = b;
+        self.offset += n;
+        if self.offset > self.peak.get() {
+            self.peak.set(self.offset);
+        }
+        a.fill(0.0);
+        Ok(a)
+    }
+
+    /// A child arena over the remaining space; its allocations end when it is dropped.
+    pub fn scope(&mut self) -> Arena<'_> {
+        Arena {
+            rest: &mut *self.rest,
+            offset: self.offset,
+            peak: self.peak,
+        }
+    }
+
+    /// Elements taken so far (including by parents).
+    pub fn used(&self) -> usize {
+        self.offset
+    }
+
+    /// Elements still available.
+    pub fn remaining(&self) -> usize {
+        self.rest.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn take_scope_peak() {
+        let mut storage = [1.0f32; 100];
+        let peak = Cell::new(0);
+        let mut a = Arena::new(&mut storage, &peak);
+        let x = a.take(10).unwrap();
+        assert!(x.iter().all(|&v| v == 0.0));
+        x[0] = 5.0;
+        {
+            let mut s = a.scope();
+            let y = s.take(50).unwrap();
+            assert_eq!(y.len(), 50);
+            assert_eq!(s.used(), 60);
+            assert!(matches!(
+                s.take(41),
+                Err(Error::ArenaTooSmall {
+                    needed: 404,
+                    given: 400
+                })
+            ));
+        }
+        assert_eq!(a.used(), 10);
+        assert_eq!(a.remaining(), 90);
+        let z = a.take(90).unwrap();
+        assert_eq!(z.len(), 90);
+        assert_eq!(peak.get(), 100);
+        assert_eq!(x[0], 5.0);
+    }
+
+    #[test]
+    fn storage_alignment() {
+        let mut buf = [0u8; 67];
+        for off in 0..4 {
+            let b = &mut buf[off..off + 64];
+            let (cap, pad) = f32_capacity(b);
+            assert!(pad < 4);
+            assert_eq!(cap, (64 - pad) / 4);
+            let s = as_f32_storage(b, cap).unwrap();
+            assert_eq!(s.len(), cap);
+        }
+        let b = &mut buf[1..9];
+        let e = as_f32_storage(b, 10).unwrap_err();
+        assert!(matches!(e, Error::ArenaTooSmall { given: 8, .. }));
+    }
+}

@@ -1,0 +1,239 @@
+//! The one error type of the runtime. Every bad input, bad file or too-small
+//! buffer comes back as one of these variants; the runtime never panics on input.
+
+use core::fmt;
+
+/// Which network a tensor, configuration or call refers to.
+pub use crate::format::NetworkKind;
+
+/// Everything that can go wrong when loading a model file or running a network.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Error {
+    // ---- model file ----
+    /// The file does not start with the `.sfw` magic bytes.
+    BadMagic,
+    /// The file's format version is not one this runtime reads.
+    UnsupportedVersion { found: u32, supported: u32 },
+    /// The file (or a section of it) ends before its declared length.
+    Truncated { needed: u64, given: u64 },
+    /// CRC-32 of the file does not match the stored checksum.
+    CrcMismatch { stored: u32, computed: u32 },
+    /// The postcard-encoded header could not be decoded.
+    HeaderDecode,
+    /// A header value is outside what this runtime supports (layer count, sizes, ...).
+    UnsupportedConfig { what: &'static str, value: u64 },
+    /// A tensor's dtype is not supported by this build (only `F32` is implemented).
+    UnsupportedDtype,
+    /// A tensor the network needs is absent from the tensor table.
+    TensorMissing {
+        network: NetworkKind,
+        name: TensorName,
+    },
+    /// A tensor has a shape other than the one the configuration implies.
+    TensorShape {
+        network: NetworkKind,
+        name: TensorName,
+        expected: [u32; 4],
+        found: [u32; 4],
+    },
+    /// A tensor's byte range lies outside the file or disagrees with its shape.
+    TensorOutOfBounds {
+        offset: u64,
+        len: u64,
+        file_len: u64,
+    },
+    /// A tensor's data is not aligned for in-place use (the buffer must be 4-byte aligned,
+    /// tensor offsets 64-byte aligned); the runtime never copies weights.
+    Misaligned { offset: u64 },
+    /// The file bundles the same network twice.
+    DuplicateNetwork,
+    /// The model file does not contain the network this call needs.
+    WrongNetwork { wanted: NetworkKind },
+    /// This platform is big-endian; tensor data is little-endian and used in place.
+    UnsupportedPlatform,
+
+    // ---- inputs ----
+    /// A point coordinate (or colour) of an object is NaN or infinite.
+    NonFinitePoint { object: u16, point: u32 },
+    /// An object has no points.
+    EmptyObject { object: u16 },
+    /// An object's point count differs from the configured `num_pts` (no resampling is done).
+    PointCount {
+        object: u16,
+        given: u32,
+        expected: u32,
+    },
+    /// The network needs colours and this object has none, or a colour count differs from the point count.
+    MissingRgb { object: u16 },
+    /// More objects than the configured maxima.
+    TooManyObjects { given: u32, max: u32 },
+    /// A token id is not below the vocabulary size.
+    TokenOutOfRange { id: u32, vocab: u32 },
+    /// A sentence has no non-PAD token and there is no object: nothing to attend to.
+    EmptySequence,
+    /// The caller's output buffer is too small (e.g. no slot for sampled poses).
+    OutputTooSmall { needed: u32, given: u32 },
+
+    // ---- tokenizer ----
+    /// The vocabulary has no such type, value or comparator.
+    UnknownToken,
+    /// A continuous value lies outside the type's `[min, max]` (or is not finite).
+    ValueOutOfRange,
+    /// The model file carries no vocabulary.
+    NoVocabulary,
+
+    // ---- memory ----
+    /// The caller's arena is smaller than this call needs (bytes).
+    ArenaTooSmall { needed: usize, given: usize },
+    /// A size computation overflowed `usize`.
+    SizeOverflow,
+    /// An internal consistency check failed (a bug; reported instead of panicking).
+    Internal,
+}
+
+/// A tensor name small enough to carry inside an error without allocating
+/// (the name is truncated to 63 bytes if longer).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct TensorName {
+    len: u8,
+    bytes: [u8; 63],
+}
+
+impl TensorName {
+    /// Copies (and truncates at a char boundary) `s`.
+    pub fn new(s: &str) -> Self {
+        let mut bytes = [0u8; 63];
+        let mut len = s.len().min(63);
+        while len > 0 && !s.is_char_boundary(len) {
+            len -= 1;
+        }
+        let src = s.as_bytes().get(..len).unwrap_or(&[]);
+        for (d, s) in bytes.iter_mut().zip(src.iter()) {
+            *d = *s;
+        }
+        TensorName {
+            len: len as u8,
+            bytes,
+        }
+    }
+    /// The (possibly truncated) name.
+    pub fn as_str(&self) -> &str {
+        let b = self.bytes.get(..self.len as usize).unwrap_or(&[]);
+        core::str::from_utf8(b).unwrap_or("?")
+    }
+}
+
+impl fmt::Debug for TensorName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt::Debug::fmt(self.as_str(), f)
+    }
+}
+
+impl fmt::Display for TensorName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::BadMagic => write!(f, "not a .sfw model file (bad magic)"),
+            Error::UnsupportedVersion { found, supported } => {
+                write!(
+                    f,
+                    "unsupported .sfw format version {found} (this runtime reads {supported})"
+                )
+            }
+            Error::Truncated { needed, given } => {
+                write!(f, "file truncated: needs {needed} bytes, has {given}")
+            }
+            Error::CrcMismatch { stored, computed } => {
+                write!(
+                    f,
+                    "CRC-32 mismatch: stored {stored:#010x}, computed {computed:#010x}"
+                )
+            }
+            Error::HeaderDecode => write!(f, "model header could not be decoded"),
+            Error::UnsupportedConfig { what, value } => {
+                write!(f, "unsupported configuration: {what} = {value}")
+            }
+            Error::UnsupportedDtype => {
+                write!(f, "unsupported tensor dtype (only f32 is implemented)")
+            }
+            Error::TensorMissing { network, name } => {
+                write!(f, "{network:?} network: tensor {name} missing")
+            }
+            Error::TensorShape {
+                network,
+                name,
+                expected,
+                found,
+            } => write!(
+                f,
+                "{network:?} network: tensor {name} has shape {found:?}, expected {expected:?}"
+            ),
+            Error::TensorOutOfBounds {
+                offset,
+                len,
+                file_len,
+            } => {
+                write!(f, "tensor data [{offset}, +{len}) outside the file ({file_len} bytes) or inconsistent with its shape")
+            }
+            Error::Misaligned { offset } => write!(
+                f,
+                "tensor data at offset {offset} is not aligned for in-place f32 use"
+            ),
+            Error::DuplicateNetwork => write!(f, "the file holds the same network twice"),
+            Error::WrongNetwork { wanted } => write!(f, "the model file has no {wanted:?} network"),
+            Error::UnsupportedPlatform => write!(f, "big-endian platforms are not supported"),
+            Error::NonFinitePoint { object, point } => {
+                write!(f, "object {object}: point {point} is not finite")
+            }
+            Error::EmptyObject { object } => write!(f, "object {object} has no points"),
+            Error::PointCount {
+                object,
+                given,
+                expected,
+            } => {
+                write!(
+                    f,
+                    "object {object} has {given} points, the model needs exactly {expected}"
+                )
+            }
+            Error::MissingRgb { object } => write!(
+                f,
+                "object {object}: colours missing or count differs from points"
+            ),
+            Error::TooManyObjects { given, max } => {
+                write!(f, "{given} objects given, at most {max} supported")
+            }
+            Error::TokenOutOfRange { id, vocab } => {
+                write!(f, "token id {id} out of range (vocabulary has {vocab})")
+            }
+            Error::EmptySequence => {
+                write!(f, "no token to attend to (all words PAD and no objects)")
+            }
+            Error::OutputTooSmall { needed, given } => {
+                write!(f, "output buffer too small: need {needed}, given {given}")
+            }
+            Error::UnknownToken => {
+                write!(f, "unknown type, value or comparator for this vocabulary")
+            }
+            Error::ValueOutOfRange => write!(f, "continuous value outside the type's range"),
+            Error::NoVocabulary => write!(f, "the model file carries no vocabulary"),
+            Error::ArenaTooSmall { needed, given } => {
+                write!(f, "arena too small: need {needed} bytes, given {given}")
+            }
+            Error::SizeOverflow => write!(f, "size computation overflowed"),
+            Error::Internal => write!(f, "internal consistency check failed"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+extern crate std;
+
+#[cfg(feature = "std")]
+impl std::error::Error for Error {}

@@ -1,0 +1,48 @@
+//! Deterministic embedded runtime for StructFormer (Liu et al., ICRA 2022): the object
+//! selection network and the autoregressive pose generator.
+//!
+//! * `#![no_std]`, never allocates: weights are used in place from the model bytes
+//!   (`&[u8]`, e.g. flash or mmap), all working memory comes from one caller-supplied
+//!   `&mut [u8]` arena whose size [`Model::arena_bytes`] computes from the header.
+//! * Bit-reproducible: fixed summation orders, no FMA, software `libm`, counter-based
+//!   dropout masks; the same inputs give the same bits on every platform and run.
+//! * Every bad input or file returns a typed [`Error`]; nothing panics on input.
+//!
+//! ```ignore
+//! let model = Model::load(bytes)?;
+//! let mut arena = [0u8; 600 * 1024]; // or model.arena_bytes()
+//! let sel = model.select(&mut arena, &objects, &sentence9)?;
+//! let poses = model.generate_poses(&mut arena, &query, &others, &sentence5)?;
+//! ```
+#![no_std]
+#![forbid(unsafe_op_in_unsafe_fn)]
+#![warn(missing_debug_implementations)]
+// `is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
+#![allow(clippy::manual_is_multiple_of)]
+
+pub mod arena;
+pub mod crc32;
+pub mod error;
+pub mod format;
+pub mod kernels;
+pub mod mlp;
+pub mod model;
+pub mod pct;
+pub mod pipeline;
+pub mod pose;
+pub mod rotation;
+pub mod sampler;
+pub mod selection;
+pub mod tokenizer;
+pub mod transformer;
+pub mod weights;
+
+pub use error::{Error, TensorName};
+pub use format::{NetworkConfig, NetworkKind};
+pub use model::{Model, ObjectCloud, MAX_OBJECTS};
+pub use pipeline::RearrangeOutput;
+pub use pose::PoseOutput;
+pub use rotation::{Pose12, Transform};
+pub use sampler::Sampling;
+pub use selection::SelectionOutput;
+pub use tokenizer::{StructureInstruction, Tokenizer, Word};

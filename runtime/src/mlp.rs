@@ -1,0 +1,58 @@
+//! SPEC §3: the object embedding MLP (`EncoderMLP(256, 240)`).
+
+use crate::arena::Arena;
+use crate::error::Error;
+use crate::kernels::{layer_norm, linear, relu};
+use crate::weights::{Lin, MlpW};
+
+/// f32 elements of arena scratch [`embed`] needs.
+pub fn scratch_floats(uses_pt: bool) -> usize {
+    if uses_pt {
+        256 + 256 + 512 + 480 + 480
+    } else {
+        480 + 480
+    }
+}
+
+fn lin1(y: &mut [f32], x: &[f32], l: &Lin<'_>) -> Result<(), Error> {
+    linear(y, x, l.w, l.b, 1, l.inp, l.out)
+}
+
+/// `out[..240] = fc_block([feature, encode_position(center)])` (pose) or `fc_block(feature)`.
+pub fn embed(
+    w: &MlpW<'_>,
+    feature: &[f32; 256],
+    center: &[f32; 3],
+    out: &mut [f32],
+    arena: &mut Arena<'_>,
+) -> Result<(), Error> {
+    let mut a = arena.scope();
+    let input: &[f32] = match &w.pos {
+        Some((l0, n1, l3, n4)) => {
+            let e1 = a.take(256)?;
+            let e2 = a.take(256)?;
+            let inp = a.take(512)?;
+            lin1(e1, center, l0)?;
+            layer_norm(e1, n1.g, n1.b);
+            relu(e1);
+            lin1(e2, e1, l3)?;
+            layer_norm(e2, n4.g, n4.b);
+            relu(e2);
+            let (fa, fb) = inp.split_at_mut(256);
+            fa.copy_from_slice(feature);
+            fb.copy_from_slice(e2);
+            inp
+        }
+        None => feature,
+    };
+    let h1 = a.take(480)?;
+    let h2 = a.take(480)?;
+    lin1(h1, input, &w.fc0)?;
+    layer_norm(h1, w.ln1.g, w.ln1.b);
+    relu(h1);
+    lin1(h2, h1, &w.fc3)?;
+    layer_norm(h2, w.ln4.g, w.ln4.b);
+    relu(h2);
+    let out = out.get_mut(..240).ok_or(Error::Internal)?;
+    lin1(out, h2, &w.fc6)
+}

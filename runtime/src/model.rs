@@ -1,0 +1,276 @@
+//! `Model::load`: parse and validate a `.sfw` file and resolve every tensor in place.
+
+use crate::arena::{bytes_for, Floats};
+use crate::error::Error;
+use crate::format::{self, f32_view, Header, NetworkConfig, NetworkKind, Records, TensorEntry};
+use crate::pct::{PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS};
+use crate::transformer::{Dims, MAX_SEQ};
+use crate::weights::{self, tname, PoseW, SelectionW, TensorSource, MAX_LAYERS};
+
+/// Most objects of any kind a call may pass (the configured maxima must not exceed this).
+pub const MAX_OBJECTS: usize = 16;
+/// Fixed transformer width of StructFormer (240 content + 8 position + 8 type).
+pub const D_MODEL: usize = 256;
+/// Selection sentence length.
+pub const SELECTION_SENTENCE: usize = 9;
+/// Structure (pose) sentence length.
+pub const STRUCTURE_SENTENCE: usize = 5;
+
+/// One object's point cloud. `xyz.len()` must equal the model's `num_pts`; `rgb`, when the
+/// network uses colour, must have the same length.
+#[derive(Clone, Copy, Debug)]
+pub struct ObjectCloud<'a> {
+    pub xyz: &'a [[f32; 3]],
+    pub rgb: Option<&'a [[f32; 3]]>,
+}
+
+/// A loaded selection network.
+#[derive(Clone, Debug)]
+pub struct SelectionNet<'a> {
+    pub cfg: NetworkConfig,
+    pub w: SelectionW<'a>,
+}
+
+/// A loaded pose generator.
+#[derive(Clone, Debug)]
+pub struct PoseNet<'a> {
+    pub cfg: NetworkConfig,
+    pub w: PoseW<'a>,
+}
+
+/// A loaded model file (one or both networks), borrowing the file bytes.
+#[derive(Clone)]
+pub struct Model<'a> {
+    pub(crate) header: Header<'a>,
+    pub(crate) selection: Option<SelectionNet<'a>>,
+    pub(crate) pose: Option<PoseNet<'a>>,
+}
+
+struct TableSource<'h, 'a> {
+    header: &'h Header<'a>,
+    cursor: Records<'a, TensorEntry<'a>>,
+}
+
+impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
+    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], Error> {
+        // Fast path: files written in canonical order match the next entry.
+        let mut probe = self.cursor;
+        let entry = match probe.next() {
+            Some(e) if e.name == name => {
+                self.cursor = probe;
+                e
+            }
+            _ => {
+                let mut it = self.header.tensors();
+                loop {
+                    match it.next() {
+                        Some(e) if e.name == name => {
+                            self.cursor = it;
+                            break e;
+                        }
+                        Some(_) => {}
+                        None => {
+                            return Err(Error::TensorMissing {
+                                network: kind,
+                                name: tname(name),
+                            })
+                        }
+                    }
+                }
+            }
+        };
+        let r = (entry.shape.rank as usize).min(4);
+        let ok = r == shape.len() && entry.shape.dims.get(..r) == Some(shape);
+        if !ok {
+            let mut expected = [0u32; 4];
+            for (e, s) in expected.iter_mut().zip(shape.iter()) {
+                *e = *s;
+            }
+            return Err(Error::TensorShape {
+                network: kind,
+                name: tname(name),
+                expected,
+                found: entry.shape.dims,
+            });
+        }
+        f32_view(self.header.bytes, entry.offset, entry.len)
+    }
+}
+
+fn unsupported(what: &'static str, value: u32) -> Error {
+    Error::UnsupportedConfig {
+        what,
+        value: value as u64,
+    }
+}
+
+/// Checks a network configuration against what this runtime supports.
+pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
+    if c.d_model as usize != D_MODEL {
+        return Err(unsupported("d_model", c.d_model));
+    }
+    if c.num_heads == 0 || c.d_model % c.num_heads != 0 {
+        return Err(unsupported("num_heads", c.num_heads));
+    }
+    if c.num_layers == 0 || c.num_layers as usize > MAX_LAYERS {
+        return Err(unsupported("num_layers", c.num_layers));
+    }
+    if c.ff_dim == 0 || c.ff_dim > 8192 {
+        return Err(unsupported("ff_dim", c.ff_dim));
+    }
+    let n = c.num_pts as usize;
+    if n == 0 || n > MAX_POINTS {
+        return Err(unsupported("num_pts", c.num_pts));
+    }
+    let [s1, s2] = c.pct_samples;
+    let [k1, k2] = c.pct_neighbours;
+    if s1 == 0 || s1 as usize > MAX_CENTRES || s1 > c.num_pts {
+        return Err(unsupported("pct_samples[0]", s1));
+    }
+    if s2 == 0 || s2 > s1 || s2 as usize > MAX_SEQ.max(MAX_CENTRES) {
+        return Err(unsupported("pct_samples[1]", s2));
+    }
+    if k1 == 0 || k1 as usize > MAX_NEIGHBOURS || k1 > c.num_pts {
+        return Err(unsupported("pct_neighbours[0]", k1));
+    }
+    if k2 == 0 || k2 as usize > MAX_NEIGHBOURS || k2 > s1 {
+        return Err(unsupported("pct_neighbours[1]", k2));
+    }
+    for p in [c.structure_dropout, c.object_dropout, c.encoder_dropout] {
+        if !(0.0..1.0).contains(&p) {
+            return Err(Error::UnsupportedConfig {
+                what: "dropout rate",
+                value: 0,
+            });
+        }
+    }
+    if c.vocab_size == 0 {
+        return Err(unsupported("vocab_size", c.vocab_size));
+    }
+    if c.max_objects == 0 || c.max_objects as usize > MAX_OBJECTS {
+        return Err(unsupported("max_objects", c.max_objects));
+    }
+    if c.max_other_objects as usize > MAX_OBJECTS {
+        return Err(unsupported("max_other_objects", c.max_other_objects));
+    }
+    match c.kind {
+        NetworkKind::Selection => {
+            if c.sentence_len as usize != SELECTION_SENTENCE {
+                return Err(unsupported("sentence_len", c.sentence_len));
+            }
+            if c.position_rows < c.max_objects.max(c.sentence_len) {
+                return Err(unsupported("position_rows", c.position_rows));
+            }
+        }
+        NetworkKind::Pose => {
+            if c.sentence_len as usize != STRUCTURE_SENTENCE {
+                return Err(unsupported("sentence_len", c.sentence_len));
+            }
+            if c.position_rows < c.max_objects.max(c.sentence_len).max(c.max_other_objects) {
+                return Err(unsupported("position_rows", c.position_rows));
+            }
+            let src = c.sentence_len + c.max_objects + c.max_other_objects;
+            if src as usize > MAX_SEQ {
+                return Err(unsupported("source length", src));
+            }
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn pct_dims(c: &NetworkConfig) -> PctDims {
+    PctDims {
+        n: c.num_pts as usize,
+        c: c.in_channels(),
+        s1: c.pct_samples[0] as usize,
+        k1: c.pct_neighbours[0] as usize,
+        s2: c.pct_samples[1] as usize,
+        k2: c.pct_neighbours[1] as usize,
+    }
+}
+
+pub(crate) fn tf_dims(c: &NetworkConfig) -> Dims {
+    Dims {
+        d: c.d_model as usize,
+        heads: c.num_heads as usize,
+        ff: c.ff_dim as usize,
+    }
+}
+
+impl core::fmt::Debug for Model<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Model")
+            .field("header", &self.header)
+            .field("selection", &self.selection.as_ref().map(|s| s.cfg))
+            .field("pose", &self.pose.as_ref().map(|p| p.cfg))
+            .finish()
+    }
+}
+
+impl<'a> Model<'a> {
+    /// Parses, checks (magic, version, CRC, header, every tensor's presence, shape, bounds and
+    /// alignment) and resolves all weights in place. `bytes` must be 4-byte aligned.
+    pub fn load(bytes: &'a [u8]) -> Result<Model<'a>, Error> {
+        let header = format::parse(bytes)?;
+        let mut selection = None;
+        let mut pose = None;
+        for cfg in header.networks.iter().flatten() {
+            validate_config(cfg)?;
+            let mut src = TableSource {
+                header: &header,
+                cursor: header.tensors(),
+            };
+            match cfg.kind {
+                NetworkKind::Selection => {
+                    let w = weights::load_selection(&mut src, cfg)?;
+                    selection = Some(SelectionNet { cfg: *cfg, w });
+                }
+                NetworkKind::Pose => {
+                    let w = weights::load_pose(&mut src, cfg)?;
+                    pose = Some(PoseNet { cfg: *cfg, w });
+                }
+            }
+        }
+        Ok(Model {
+            header,
+            selection,
+            pose,
+        })
+    }
+
+    /// The parsed header (configuration, vocabulary, tensor table).
+    pub fn header(&self) -> &Header<'a> {
+        &self.header
+    }
+
+    /// The selection network's configuration, if the file has one.
+    pub fn selection_config(&self) -> Option<&NetworkConfig> {
+        self.selection.as_ref().map(|s| &s.cfg)
+    }
+
+    /// The pose network's configuration, if the file has one.
+    pub fn pose_config(&self) -> Option<&NetworkConfig> {
+        self.pose.as_ref().map(|s| &s.cfg)
+    }
+
+    /// Bytes of working memory that suffice for every call on this model with inputs up to
+    /// the configured maxima (any buffer alignment; 3 fewer bytes suffice if 4-byte aligned).
+    pub fn arena_bytes(&self) -> usize {
+        let mut f = Floats(0);
+        if let Some(s) = &self.selection {
+            f = f.max(Floats(
+                crate::selection::arena_floats(&s.cfg, s.cfg.max_objects as usize)
+                    .unwrap_or(usize::MAX / 8),
+            ));
+        }
+        if let Some(p) = &self.pose {
+            let need = crate::pose::arena_floats(
+                &p.cfg,
+                p.cfg.max_objects as usize,
+                p.cfg.max_other_objects as usize,
+            );
+            f = f.max(Floats(need.unwrap_or(usize::MAX / 8)));
+        }
+        bytes_for(f.0).unwrap_or(usize::MAX)
+    }
+}

@@ -1,0 +1,311 @@
+//! SPEC §5: pose generator (`PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects`),
+//! encoder once, decoder incrementally with cached cross- and self-attention keys/values.
+//!
+//! PAD words and absent objects are masked keys (encoder self-attention and decoder
+//! cross-attention) in the original; they are left out of the source sequence. Absent query
+//! slots come after every real one and the decoder is causal, so they are never computed.
+
+use core::cell::Cell;
+
+use crate::arena::{as_f32_storage, mul, Arena, Floats};
+use crate::error::Error;
+use crate::format::{NetworkConfig, NetworkKind};
+use crate::kernels::linear;
+use crate::model::{
+    pct_dims, tf_dims, Model, ObjectCloud, PoseNet, MAX_OBJECTS, STRUCTURE_SENTENCE,
+};
+use crate::rotation::{pose_from_output, Pose12, Transform};
+use crate::sampler::{head, Mask, Sampling, HEAD_SCRATCH};
+use crate::selection::{check_tokens, token_tail, PAD};
+use crate::transformer::{
+    cache_floats, decoder_step, encoder_layer, encoder_scratch, final_norm, step_scratch,
+    DecoderCache,
+};
+use crate::{mlp, pct};
+
+/// Token types of the pose generator.
+const TYPE_WORD: usize = 0;
+const TYPE_OTHER: usize = 1;
+const TYPE_QUERY: usize = 2;
+const TYPE_STRUCT: usize = 3;
+
+/// One prediction of the pose generator.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct PoseOutput {
+    /// Structure frame `T_s` in the world frame: `[x, y, z, R row-major]`.
+    pub structure: Pose12,
+    /// Per query object (decoding order): target centroid position in the structure frame
+    /// and rotation about the centroid, `[x, y, z, R row-major]`.
+    pub objects: heapless::Vec<Pose12, MAX_OBJECTS>,
+    /// Per query object: world motion of its points `p' = T_s (R_k (p - c_k) + t_k)`.
+    pub world: heapless::Vec<Transform, MAX_OBJECTS>,
+    /// Per query object: the centroid `c_k` used (f64 mean of its points, cast to f32).
+    pub centroids: heapless::Vec<[f32; 3], MAX_OBJECTS>,
+}
+
+/// f32 elements of arena a pose call with `nq` query and `no` other objects needs
+/// (all five words present).
+pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, Error> {
+    let ls = STRUCTURE_SENTENCE
+        .checked_add(nq)
+        .and_then(|v| v.checked_add(no))
+        .ok_or(Error::SizeOverflow)?;
+    arena_floats_l(cfg, nq, ls)
+}
+
+fn arena_floats_l(cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<usize, Error> {
+    let d = cfg.d_model as usize;
+    let dims = tf_dims(cfg);
+    let layers = cfg.num_layers as usize;
+    let persistent = Floats(0).plus(mul(ls, d)?)?.plus(mul(nq, 120)?)?;
+    let obj = pct::scratch_floats(&pct_dims(cfg))?.max(mlp::scratch_floats(true));
+    let enc = encoder_scratch(ls, &dims)?;
+    let dec = Floats(cache_floats(layers, ls, nq + 1, d)?)
+        .plus(d)? // x
+        .plus(d)? // slot-0 decoder output
+        .plus(step_scratch(&dims).max(HEAD_SCRATCH))?;
+    persistent.plus(obj.max(enc).max(dec.0)).map(|f| f.0)
+}
+
+fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], Error> {
+    buf.get_mut(i * w..i * w + w).ok_or(Error::Internal)
+}
+
+pub(crate) fn run(
+    net: &PoseNet<'_>,
+    arena: &mut [u8],
+    query: &[ObjectCloud<'_>],
+    others: &[ObjectCloud<'_>],
+    sentence: &[u32; STRUCTURE_SENTENCE],
+    mode: Sampling,
+    out: &mut [PoseOutput],
+) -> Result<usize, Error> {
+    let cfg = &net.cfg;
+    let w = &net.w;
+    let (nq, no) = (query.len(), others.len());
+    if nq > cfg.max_objects as usize {
+        return Err(Error::TooManyObjects {
+            given: u32::try_from(nq).unwrap_or(u32::MAX),
+            max: cfg.max_objects,
+        });
+    }
+    if no > cfg.max_other_objects as usize {
+        return Err(Error::TooManyObjects {
+            given: u32::try_from(no).unwrap_or(u32::MAX),
+            max: cfg.max_other_objects,
+        });
+    }
+    check_tokens(sentence, cfg.vocab_size)?;
+    let pd = pct_dims(cfg);
+    for (i, o) in others.iter().chain(query.iter()).enumerate() {
+        pct::validate(i, o.xyz, o.rgb, &pd, cfg.use_rgb)?;
+    }
+    let samples = match mode {
+        Sampling::Deterministic => 1,
+        Sampling::Sampled { .. } => out.len(),
+    };
+    if out.is_empty() {
+        return Err(Error::OutputTooSmall {
+            needed: 1,
+            given: 0,
+        });
+    }
+    let nw = sentence.iter().filter(|&&t| t != PAD).count();
+    let ls = nw + no + nq;
+    if ls == 0 {
+        return Err(Error::EmptySequence);
+    }
+    let floats = arena_floats_l(cfg, nq, ls)?;
+    let storage = as_f32_storage(arena, floats)?;
+    let peak = Cell::new(0);
+    let mut a = Arena::new(storage, &peak);
+    let d = cfg.d_model as usize;
+    let dims = tf_dims(cfg);
+
+    let src = a.take(mul(ls, d)?)?;
+    let down = a.take(mul(nq, 120)?)?;
+    let mut centroids = [[0.0f32; 3]; MAX_OBJECTS];
+    // ---- source tokens ----
+    let mut r = 0usize;
+    for (pos, &id) in sentence.iter().enumerate() {
+        if id == PAD {
+            continue;
+        }
+        let dst = row_mut(src, r, d)?;
+        let e = w
+            .word
+            .get(id as usize * 240..id as usize * 240 + 240)
+            .ok_or(Error::Internal)?;
+        dst.get_mut(..240)
+            .ok_or(Error::Internal)?
+            .copy_from_slice(e);
+        token_tail(dst, w.position, pos, w.token_type, TYPE_WORD)?;
+        r += 1;
+    }
+    for (i, o) in others.iter().chain(query.iter()).enumerate() {
+        let (pos, ty) = if i < no {
+            (i, TYPE_OTHER)
+        } else {
+            (i - no, TYPE_QUERY)
+        };
+        let mut s = a.scope();
+        let enc = pct::encode(&w.pct, &pd, o.xyz, o.rgb, &mut s)?;
+        let dst = row_mut(src, nw + i, d)?;
+        mlp::embed(&w.mlp, &enc.feature, &enc.center, dst, &mut s)?;
+        token_tail(dst, w.position, pos, w.token_type, ty)?;
+        if ty == TYPE_QUERY {
+            *centroids.get_mut(pos).ok_or(Error::Internal)? = enc.center;
+            let ds = w.downscale;
+            let content = dst.get(..240).ok_or(Error::Internal)?;
+            linear(
+                row_mut(down, pos, 120)?,
+                content,
+                ds.w,
+                ds.b,
+                1,
+                ds.inp,
+                ds.out,
+            )?;
+        }
+    }
+    // ---- encoder ----
+    for lw in w.enc_layers.iter() {
+        encoder_layer(lw, &dims, src, ls, &mut a)?;
+    }
+    final_norm(src, d, &w.enc_norm);
+    // ---- decoder ----
+    let t = nq + 1;
+    let mut cache = DecoderCache::new(&mut a, w.dec_layers.len(), ls, t, d)?;
+    cache.fill_cross(&w.dec_layers, src, d)?;
+    let x = a.take(d)?;
+    let dec0 = a.take(d)?;
+    // slot 0 does not depend on any sample
+    x.get_mut(..240)
+        .ok_or(Error::Internal)?
+        .copy_from_slice(w.start_token.get(..240).ok_or(Error::Internal)?);
+    token_tail(x, w.position, 0, w.token_type, TYPE_STRUCT)?;
+    decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, 0, x, &mut a)?;
+    dec0.copy_from_slice(x);
+
+    let (seed, sampled) = match mode {
+        Sampling::Deterministic => (0, false),
+        Sampling::Sampled { seed } => (seed, true),
+    };
+    let mask = |b: usize, step: usize, p: f32| -> Option<Mask> {
+        if sampled {
+            Some(Mask {
+                seed,
+                sample: b as u64,
+                step: step as u64,
+                p,
+            })
+        } else {
+            None
+        }
+    };
+    for (b, o) in out.iter_mut().take(samples).enumerate() {
+        *o = PoseOutput::default();
+        let s_out = head(
+            &w.struct_head,
+            dec0,
+            mask(b, 0, cfg.structure_dropout),
+            &mut a,
+        )?;
+        let structure = pose_from_output(&s_out);
+        o.structure = structure;
+        let mut prev = structure;
+        for k in 0..nq {
+            let pe = w.position_encoder;
+            linear(
+                x.get_mut(..120).ok_or(Error::Internal)?,
+                &prev,
+                pe.w,
+                pe.b,
+                1,
+                pe.inp,
+                pe.out,
+            )?;
+            x.get_mut(120..240)
+                .ok_or(Error::Internal)?
+                .copy_from_slice(row_mut(down, k, 120)?);
+            token_tail(x, w.position, k, w.token_type, TYPE_QUERY)?;
+            decoder_step(
+                &w.dec_layers,
+                &w.dec_norm,
+                &dims,
+                &mut cache,
+                k + 1,
+                x,
+                &mut a,
+            )?;
+            let o_out = head(&w.obj_head, x, mask(b, k + 1, cfg.object_dropout), &mut a)?;
+            let pose = pose_from_output(&o_out);
+            let c = *centroids.get(k).ok_or(Error::Internal)?;
+            o.objects.push(pose).map_err(|_| Error::Internal)?;
+            o.world
+                .push(Transform::world_motion(&structure, &pose, &c))
+                .map_err(|_| Error::Internal)?;
+            o.centroids.push(c).map_err(|_| Error::Internal)?;
+            prev = pose;
+        }
+    }
+    if peak.get() > floats {
+        return Err(Error::Internal);
+    }
+    Ok(samples)
+}
+
+impl<'a> Model<'a> {
+    fn pose_net(&self) -> Result<&PoseNet<'a>, Error> {
+        self.pose.as_ref().ok_or(Error::WrongNetwork {
+            wanted: NetworkKind::Pose,
+        })
+    }
+
+    /// Deterministic pose generation (dropout off) for `query` objects (decoding order),
+    /// with `others` as context and the 5-token structure sentence.
+    pub fn generate_poses(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+    ) -> Result<PoseOutput, Error> {
+        let mut out = [PoseOutput::default()];
+        run(
+            self.pose_net()?,
+            arena,
+            query,
+            others,
+            sentence,
+            Sampling::Deterministic,
+            &mut out,
+        )?;
+        let [o] = out;
+        Ok(o)
+    }
+
+    /// Pose generation in the given mode; `Sampled` fills every element of `out` (sample `b`
+    /// = `out[b]`, B = `out.len()`, samples run one after another reusing the cached encoder
+    /// state, so memory does not depend on B). `Deterministic` fills `out[0]`.
+    /// Returns the number of outputs written.
+    pub fn generate_poses_into(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+        mode: Sampling,
+        out: &mut [PoseOutput],
+    ) -> Result<usize, Error> {
+        run(self.pose_net()?, arena, query, others, sentence, mode, out)
+    }
+
+    /// Arena f32 elements a pose call needs (for tests of the size computation).
+    #[doc(hidden)]
+    pub fn pose_arena_floats(&self, nq: usize, no: usize) -> Option<usize> {
+        self.pose
+            .as_ref()
+            .and_then(|p| arena_floats(&p.cfg, nq, no).ok())
+    }
+}

@@ -1,0 +1,110 @@
+//! SPEC §5: counter-based dropout masks and the `DropoutSampler` heads.
+
+use crate::arena::Arena;
+use crate::error::Error;
+use crate::kernels::{linear, relu};
+use crate::weights::HeadW;
+
+/// How the pose generator's dropout heads run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampling {
+    /// Dropout off (`p = 0`): one deterministic prediction.
+    Deterministic,
+    /// Dropout on with the counter-based masks of SPEC §5; sample `b` uses counter `b`.
+    Sampled { seed: u64 },
+}
+
+/// The SplitMix64 finaliser of SPEC §5 (wrapping u64 arithmetic).
+#[inline]
+pub fn mix(mut z: u64) -> u64 {
+    z ^= z >> 30;
+    z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z ^= z >> 27;
+    z = z.wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Uniform in `[0, 1)` with 24 bits for sample `b`, step `s`, feature `j`.
+#[inline]
+pub fn uniform(seed: u64, b: u64, s: u64, j: u64) -> f32 {
+    let c = (b << 40) | (s << 20) | j;
+    (mix(seed ^ mix(c)) >> 40) as f32 / 16_777_216.0
+}
+
+/// Whether feature `j` survives dropout `p`: `u >= p`.
+#[inline]
+pub fn keep(seed: u64, b: u64, s: u64, j: u64, p: f32) -> bool {
+    uniform(seed, b, s, j) >= p
+}
+
+/// Scratch of [`head`].
+pub const HEAD_SCRATCH: usize = 512;
+
+/// Dropout applied in a head call: `(seed, sample, step, p)`.
+#[derive(Clone, Copy, Debug)]
+pub struct Mask {
+    pub seed: u64,
+    pub sample: u64,
+    pub step: u64,
+    pub p: f32,
+}
+
+/// `predict(relu(linear(dropout(relu(linear x)))))`: the original applies `linear` twice
+/// and never `linear2`.
+pub fn head(
+    w: &HeadW<'_>,
+    x: &[f32],
+    mask: Option<Mask>,
+    arena: &mut Arena<'_>,
+) -> Result<[f32; 9], Error> {
+    let mut a = arena.scope();
+    let h1 = a.take(256)?;
+    let h2 = a.take(256)?;
+    let l = &w.linear;
+    linear(h1, x, l.w, l.b, 1, l.inp, l.out)?;
+    relu(h1);
+    if let Some(m) = mask {
+        if m.p > 0.0 {
+            let scale = 1.0 / (1.0 - m.p);
+            for (j, v) in h1.iter_mut().enumerate() {
+                if keep(m.seed, m.sample, m.step, j as u64, m.p) {
+                    *v *= scale;
+                } else {
+                    *v = 0.0;
+                }
+            }
+        }
+    }
+    linear(h2, h1, l.w, l.b, 1, l.inp, l.out)?;
+    relu(h2);
+    let mut out = [0.0f32; 9];
+    let p = &w.predict;
+    linear(&mut out, h2, p.w, p.b, 1, p.inp, p.out)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mix_known_values() {
+        // SplitMix64 finaliser reference values (computed independently in Python).
+        assert_eq!(mix(0), 0);
+        assert_eq!(mix(1), 0x5692_161D_100B_05E5);
+    }
+
+    #[test]
+    fn uniform_range_and_bits() {
+        for j in 0..256 {
+            let u = uniform(42, 3, 1, j);
+            assert!((0.0..1.0).contains(&u));
+            // exactly representable 24-bit fraction
+            assert_eq!((u * 16_777_216.0).fract(), 0.0);
+        }
+        assert_eq!(
+            uniform(7, 0, 0, 0),
+            (mix(7 ^ mix(0)) >> 40) as f32 / 16_777_216.0
+        );
+    }
+}

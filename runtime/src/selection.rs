@@ -1,0 +1,191 @@
+//! SPEC §4: object selection network (`RearrangeObjectsPredictorPCT`).
+//!
+//! PAD words and absent objects are masked as keys in the original; masked keys get exactly
+//! zero attention weight and only object outputs are read, so they are left out of the
+//! sequence entirely (same result, less work).
+
+use core::cell::Cell;
+
+use crate::arena::{as_f32_storage, mul, Arena, Floats};
+use crate::error::Error;
+use crate::kernels::{layer_norm, linear, relu};
+use crate::model::{
+    pct_dims, tf_dims, Model, ObjectCloud, SelectionNet, MAX_OBJECTS, SELECTION_SENTENCE,
+};
+use crate::transformer::{encoder_layer, encoder_scratch};
+use crate::{mlp, pct};
+
+/// Token id of PAD.
+pub const PAD: u32 = 0;
+
+/// Result of the selection network.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct SelectionOutput {
+    /// One logit per object, in input order.
+    pub logits: heapless::Vec<f32, MAX_OBJECTS>,
+    /// `logit > 0`.
+    pub selected: heapless::Vec<bool, MAX_OBJECTS>,
+}
+
+fn words(sentence: &[u32; SELECTION_SENTENCE]) -> usize {
+    sentence.iter().filter(|&&t| t != PAD).count()
+}
+
+/// f32 elements of arena a selection call with `n` objects and all 9 words needs.
+pub fn arena_floats(cfg: &crate::format::NetworkConfig, n: usize) -> Result<usize, Error> {
+    arena_floats_l(cfg, n, SELECTION_SENTENCE + n)
+}
+
+fn arena_floats_l(cfg: &crate::format::NetworkConfig, _n: usize, l: usize) -> Result<usize, Error> {
+    let d = cfg.d_model as usize;
+    let seq = mul(l, d)?;
+    let obj = pct::scratch_floats(&pct_dims(cfg))?.max(mlp::scratch_floats(false));
+    let enc = encoder_scratch(l, &tf_dims(cfg))?;
+    let head = 256 + 256 + 128;
+    Floats(seq).plus(obj.max(enc).max(head)).map(|f| f.0)
+}
+
+pub(crate) fn check_tokens(sentence: &[u32], vocab: u32) -> Result<(), Error> {
+    for &id in sentence {
+        if id >= vocab {
+            return Err(Error::TokenOutOfRange { id, vocab });
+        }
+    }
+    Ok(())
+}
+
+fn embedding_row(table: &[f32], row: usize, width: usize) -> Result<&[f32], Error> {
+    table
+        .get(row * width..row * width + width)
+        .ok_or(Error::Internal)
+}
+
+/// Writes `[content(240), position(8), type(8)]`.
+pub(crate) fn token_tail(
+    dst: &mut [f32],
+    pos_table: &[f32],
+    pos: usize,
+    type_table: &[f32],
+    ty: usize,
+) -> Result<(), Error> {
+    let p = embedding_row(pos_table, pos, 8)?;
+    let t = embedding_row(type_table, ty, 8)?;
+    dst.get_mut(240..248)
+        .ok_or(Error::Internal)?
+        .copy_from_slice(p);
+    dst.get_mut(248..256)
+        .ok_or(Error::Internal)?
+        .copy_from_slice(t);
+    Ok(())
+}
+
+pub(crate) fn run(
+    net: &SelectionNet<'_>,
+    arena: &mut [u8],
+    objects: &[ObjectCloud<'_>],
+    sentence: &[u32; SELECTION_SENTENCE],
+) -> Result<SelectionOutput, Error> {
+    let cfg = &net.cfg;
+    let w = &net.w;
+    let n = objects.len();
+    if n > cfg.max_objects as usize {
+        return Err(Error::TooManyObjects {
+            given: u32::try_from(n).unwrap_or(u32::MAX),
+            max: cfg.max_objects,
+        });
+    }
+    check_tokens(sentence, cfg.vocab_size)?;
+    let pd = pct_dims(cfg);
+    for (i, o) in objects.iter().enumerate() {
+        pct::validate(i, o.xyz, o.rgb, &pd, cfg.use_rgb)?;
+    }
+    let mut out = SelectionOutput::default();
+    if n == 0 {
+        return Ok(out);
+    }
+    let nw = words(sentence);
+    let l = nw + n;
+    let floats = arena_floats_l(cfg, n, l)?;
+    let storage = as_f32_storage(arena, floats)?;
+    let peak = Cell::new(0);
+    let mut a = Arena::new(storage, &peak);
+    let d = cfg.d_model as usize;
+    let seq = a.take(mul(l, d)?)?;
+    // words
+    let mut r = 0usize;
+    for (pos, &id) in sentence.iter().enumerate() {
+        if id == PAD {
+            continue;
+        }
+        let dst = seq.get_mut(r * d..r * d + d).ok_or(Error::Internal)?;
+        dst.get_mut(..240)
+            .ok_or(Error::Internal)?
+            .copy_from_slice(embedding_row(w.word, id as usize, 240)?);
+        token_tail(dst, w.position, pos, w.token_type, 0)?;
+        r += 1;
+    }
+    // objects
+    for (i, o) in objects.iter().enumerate() {
+        let mut s = a.scope();
+        let enc = pct::encode(&w.pct, &pd, o.xyz, o.rgb, &mut s)?;
+        let dst = seq
+            .get_mut((nw + i) * d..(nw + i) * d + d)
+            .ok_or(Error::Internal)?;
+        mlp::embed(&w.mlp, &enc.feature, &enc.center, dst, &mut s)?;
+        token_tail(dst, w.position, i, w.token_type, 1)?;
+    }
+    let dims = tf_dims(cfg);
+    for lw in w.layers.iter() {
+        encoder_layer(lw, &dims, seq, l, &mut a)?;
+    }
+    let mut s = a.scope();
+    let h0 = s.take(256)?;
+    let h1 = s.take(256)?;
+    let h2 = s.take(128)?;
+    for i in 0..n {
+        let x = seq
+            .get((nw + i) * d..(nw + i) * d + d)
+            .ok_or(Error::Internal)?;
+        h0.copy_from_slice(x);
+        linear(h1, h0, w.fier0.w, w.fier0.b, 1, w.fier0.inp, w.fier0.out)?;
+        layer_norm(h1, w.fier1.g, w.fier1.b);
+        relu(h1);
+        linear(h2, h1, w.fier3.w, w.fier3.b, 1, w.fier3.inp, w.fier3.out)?;
+        layer_norm(h2, w.fier4.g, w.fier4.b);
+        relu(h2);
+        let mut logit = [0.0f32; 1];
+        linear(&mut logit, h2, w.fier6.w, w.fier6.b, 1, w.fier6.inp, 1)?;
+        out.logits.push(logit[0]).map_err(|_| Error::Internal)?;
+        out.selected
+            .push(logit[0] > 0.0)
+            .map_err(|_| Error::Internal)?;
+    }
+    if peak.get() > floats {
+        return Err(Error::Internal);
+    }
+    Ok(out)
+}
+
+impl<'a> Model<'a> {
+    /// Runs the selection network: which of `objects` does the 9-token `sentence` refer to.
+    /// `arena` must hold at least [`Model::arena_bytes`] (checked up front).
+    pub fn select(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+    ) -> Result<SelectionOutput, Error> {
+        let net = self.selection.as_ref().ok_or(Error::WrongNetwork {
+            wanted: crate::format::NetworkKind::Selection,
+        })?;
+        run(net, arena, objects, sentence)
+    }
+
+    /// Arena f32 elements peak-used by a selection call (for tests of the size computation).
+    #[doc(hidden)]
+    pub fn selection_arena_floats(&self, n: usize) -> Option<usize> {
+        self.selection
+            .as_ref()
+            .and_then(|s| arena_floats(&s.cfg, n).ok())
+    }
+}

@@ -1,0 +1,619 @@
+//! Property tests of the runtime on synthetic model files (random weights): file validation
+//! and its typed errors, input errors, arena accounting, determinism, sampling masks,
+//! tokenizer. Numerical conformance against the PyTorch reference is checked by the golden
+//! cases (weights-tool `convert::tests::golden_cases_conform`).
+mod common;
+
+use common::*;
+use structformer_runtime::format::{NetworkConfig, NetworkKind};
+use structformer_runtime::sampler::{keep, mix, uniform};
+use structformer_runtime::{
+    Error, Model, ObjectCloud, PoseOutput, Sampling, StructureInstruction, Word,
+};
+
+const NPTS: u32 = 160;
+
+fn small_configs() -> [NetworkConfig; 2] {
+    [
+        config(NetworkKind::Selection, 2, 32, NPTS),
+        config(NetworkKind::Pose, 2, 64, NPTS),
+    ]
+}
+
+type Obj = (Vec<[f32; 3]>, Vec<[f32; 3]>);
+
+struct Scene {
+    objs: Vec<Obj>,
+}
+
+impl Scene {
+    fn new(n: usize, seed: u64) -> Self {
+        let mut rng = Rng(seed);
+        Scene {
+            objs: (0..n)
+                .map(|i| {
+                    object(
+                        &mut rng,
+                        NPTS as usize,
+                        [0.2 + 0.07 * i as f32, -0.1 * i as f32, 0.03],
+                        0.05,
+                    )
+                })
+                .collect(),
+        }
+    }
+    fn clouds(&self) -> Vec<ObjectCloud<'_>> {
+        self.objs
+            .iter()
+            .map(|(x, c)| ObjectCloud {
+                xyz: x,
+                rgb: Some(c),
+            })
+            .collect()
+    }
+}
+
+fn load(bytes: &[u8]) -> (Aligned, usize) {
+    let a = Aligned::new(bytes);
+    let n = Model::load(a.bytes()).expect("loads").arena_bytes();
+    (a, n)
+}
+
+const S9: [u32; 9] = [3, 8, 0, 0, 9, 11, 0, 0, 0];
+const S5: [u32; 5] = [3, 8, 0, 0, 9];
+
+#[test]
+fn file_errors_are_typed() {
+    let good = build(&small_configs(), 5);
+    assert!(Model::load(Aligned::new(&good).bytes()).is_ok());
+
+    let mut b = good.clone();
+    b[0] = b'X';
+    assert_eq!(
+        Model::load(Aligned::new(&b).bytes()).unwrap_err(),
+        Error::BadMagic
+    );
+
+    let mut b = good.clone();
+    b[8] = 9;
+    assert!(matches!(
+        Model::load(Aligned::new(&b).bytes()),
+        Err(Error::UnsupportedVersion { found: 9, .. })
+    ));
+
+    let b = &good[..good.len() - 10];
+    assert!(matches!(
+        Model::load(Aligned::new(b).bytes()),
+        Err(Error::Truncated { .. })
+    ));
+
+    let mut b = good.clone();
+    let last = b.len() - 1;
+    b[last] ^= 0x55;
+    assert!(matches!(
+        Model::load(Aligned::new(&b).bytes()),
+        Err(Error::CrcMismatch { .. })
+    ));
+
+    // a header that does not decode (resealed so the CRC passes)
+    let mut b = good.clone();
+    for v in &mut b[32..40] {
+        *v = 0xFF;
+    }
+    reseal(&mut b);
+    assert_eq!(
+        Model::load(Aligned::new(&b).bytes()).unwrap_err(),
+        Error::HeaderDecode
+    );
+
+    // not 4-byte aligned: never copied, refused
+    assert!(matches!(
+        Model::load(Aligned::with_shift(&good, 1).bytes()),
+        Err(Error::Misaligned { .. })
+    ));
+
+    // a missing tensor and a misshapen tensor
+    let cfgs = small_configs();
+    let mut tensors = Vec::new();
+    let mut rng = Rng(1);
+    for c in &cfgs {
+        structformer_runtime::weights::for_each_tensor(c, &mut |name, shape| {
+            let n: usize = shape.iter().map(|&v| v as usize).product();
+            tensors.push((
+                name.to_string(),
+                shape.to_vec(),
+                (0..n).map(|_| rng.uni()).collect::<Vec<f32>>(),
+            ));
+            Ok(())
+        })
+        .unwrap();
+    }
+    let mut missing = tensors.clone();
+    missing.retain(|t| t.0 != "pose/encoder.decoder.layers.1.norm3.bias");
+    match Model::load(Aligned::new(&write(&cfgs, &missing, true)).bytes()) {
+        Err(Error::TensorMissing {
+            network: NetworkKind::Pose,
+            name,
+        }) => {
+            assert_eq!(name.as_str(), "pose/encoder.decoder.layers.1.norm3.bias")
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut bad = tensors.clone();
+    let t = bad
+        .iter_mut()
+        .find(|t| t.0 == "selection/rearrange_object_fier.3.weight")
+        .unwrap();
+    t.1 = vec![256, 128];
+    assert!(matches!(
+        Model::load(Aligned::new(&write(&cfgs, &bad, true)).bytes()),
+        Err(Error::TensorShape {
+            network: NetworkKind::Selection,
+            expected: [128, 256, 0, 0],
+            found: [256, 128, 0, 0],
+            ..
+        })
+    ));
+    // shuffled tensor order still loads (slow path of the lookup)
+    let mut shuffled = tensors.clone();
+    shuffled.reverse();
+    assert!(Model::load(Aligned::new(&write(&cfgs, &shuffled, true)).bytes()).is_ok());
+
+    // unsupported configuration
+    let mut c = small_configs();
+    c[1].num_heads = 7;
+    assert!(matches!(
+        Model::load(Aligned::new(&write(&c, &tensors, true)).bytes()),
+        Err(Error::UnsupportedConfig { .. })
+    ));
+}
+
+#[test]
+fn wrong_network() {
+    let only_sel = build(&[config(NetworkKind::Selection, 1, 32, NPTS)], 2);
+    let (a, n) = load(&only_sel);
+    let m = Model::load(a.bytes()).unwrap();
+    let mut arena = vec![0u8; n];
+    let scene = Scene::new(2, 1);
+    assert_eq!(
+        m.generate_poses(&mut arena, &scene.clouds(), &[], &S5)
+            .unwrap_err(),
+        Error::WrongNetwork {
+            wanted: NetworkKind::Pose
+        }
+    );
+    assert!(m.select(&mut arena, &scene.clouds(), &S9).is_ok());
+}
+
+#[test]
+fn input_errors_are_typed() {
+    let (a, n) = load(&build(&small_configs(), 3));
+    let m = Model::load(a.bytes()).unwrap();
+    let mut arena = vec![0u8; n];
+    let scene = Scene::new(3, 4);
+    let clouds = scene.clouds();
+
+    let mut xyz = scene.objs[1].0.clone();
+    xyz[17][2] = f32::NAN;
+    let mut bad = clouds.clone();
+    bad[1].xyz = &xyz;
+    assert_eq!(
+        m.select(&mut arena, &bad, &S9).unwrap_err(),
+        Error::NonFinitePoint {
+            object: 1,
+            point: 17
+        }
+    );
+
+    let mut bad = clouds.clone();
+    bad[2].xyz = &[];
+    assert_eq!(
+        m.select(&mut arena, &bad, &S9).unwrap_err(),
+        Error::EmptyObject { object: 2 }
+    );
+
+    let mut bad = clouds.clone();
+    bad[0].xyz = &scene.objs[0].0[..NPTS as usize - 1];
+    assert!(matches!(
+        m.select(&mut arena, &bad, &S9),
+        Err(Error::PointCount {
+            object: 0,
+            given: 159,
+            expected: 160
+        })
+    ));
+
+    let mut bad = clouds.clone();
+    bad[0].rgb = None;
+    assert_eq!(
+        m.select(&mut arena, &bad, &S9).unwrap_err(),
+        Error::MissingRgb { object: 0 }
+    );
+
+    let many = Scene::new(12, 5);
+    assert_eq!(
+        m.select(&mut arena, &many.clouds(), &S9).unwrap_err(),
+        Error::TooManyObjects { given: 12, max: 11 }
+    );
+    assert_eq!(
+        m.generate_poses(&mut arena, &many.clouds()[..8], &[], &S5)
+            .unwrap_err(),
+        Error::TooManyObjects { given: 8, max: 7 }
+    );
+    assert_eq!(
+        m.generate_poses(&mut arena, &many.clouds()[..2], &many.clouds()[2..8], &S5)
+            .unwrap_err(),
+        Error::TooManyObjects { given: 6, max: 5 }
+    );
+
+    let mut s = S9;
+    s[3] = 12;
+    assert_eq!(
+        m.select(&mut arena, &clouds, &s).unwrap_err(),
+        Error::TokenOutOfRange { id: 12, vocab: 12 }
+    );
+
+    assert_eq!(
+        m.generate_poses(&mut arena, &[], &[], &[0; 5]).unwrap_err(),
+        Error::EmptySequence
+    );
+    assert!(matches!(
+        m.generate_poses_into(
+            &mut arena,
+            &clouds,
+            &[],
+            &S5,
+            Sampling::Sampled { seed: 1 },
+            &mut []
+        ),
+        Err(Error::OutputTooSmall { .. })
+    ));
+
+    let mut small = vec![0u8; 1000];
+    assert!(matches!(
+        m.select(&mut small, &clouds, &S9),
+        Err(Error::ArenaTooSmall { given: 1000, .. })
+    ));
+}
+
+#[test]
+fn arena_bytes_suffice_exactly_for_maxima() {
+    let (a, n) = load(&build(&small_configs(), 6));
+    let m = Model::load(a.bytes()).unwrap();
+    let sel_floats = m.selection_arena_floats(11).unwrap();
+    let pose_floats = m.pose_arena_floats(7, 5).unwrap();
+    assert_eq!(n, sel_floats.max(pose_floats) * 4 + 3);
+    let scene = Scene::new(12, 7);
+    let c = scene.clouds();
+    // a 4-byte aligned buffer of exactly the computed size works for the largest calls
+    let mut words = vec![0u32; sel_floats.max(pose_floats)];
+    let bytes: &mut [u8] =
+        unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr() as *mut u8, words.len() * 4) };
+    m.select(
+        &mut bytes[..sel_floats * 4],
+        &c[..11],
+        &[3, 8, 4, 5, 9, 11, 2, 6, 7],
+    )
+    .unwrap();
+    m.generate_poses(
+        &mut bytes[..pose_floats * 4],
+        &c[..7],
+        &c[7..12],
+        &[3, 8, 4, 5, 9],
+    )
+    .unwrap();
+    // one f32 less is refused up front
+    assert!(matches!(
+        m.select(
+            &mut bytes[..sel_floats * 4 - 4],
+            &c[..11],
+            &[3, 8, 4, 5, 9, 11, 2, 6, 7]
+        ),
+        Err(Error::ArenaTooSmall { .. })
+    ));
+    assert!(matches!(
+        m.generate_poses(
+            &mut bytes[..pose_floats * 4 - 4],
+            &c[..7],
+            &c[7..12],
+            &[3, 8, 4, 5, 9]
+        ),
+        Err(Error::ArenaTooSmall { .. })
+    ));
+}
+
+#[test]
+fn original_configuration_arena_under_512k() {
+    // Model::arena_bytes() = max over networks of these, times 4, plus 3 alignment bytes
+    // (checked against a loaded model in `arena_bytes_suffice_exactly_for_maxima`).
+    let [sel, pose] = original_configs();
+    let s = structformer_runtime::selection::arena_floats(&sel, 11).unwrap();
+    let p = structformer_runtime::pose::arena_floats(&pose, 7, 5).unwrap();
+    let n = s.max(p) * 4 + 3;
+    eprintln!(
+        "original configuration: selection {} B, pose {} B, arena_bytes = {n} ({:.1} KiB)",
+        s * 4,
+        p * 4,
+        n as f64 / 1024.0
+    );
+    assert!(n <= 512 * 1024, "{n}");
+}
+
+#[test]
+fn deterministic_and_arena_independent() {
+    let (a, n) = load(&build(&small_configs(), 8));
+    let m = Model::load(a.bytes()).unwrap();
+    let scene = Scene::new(5, 9);
+    let c = scene.clouds();
+    let mut arena = vec![0u8; n];
+    let s1 = m.select(&mut arena, &c, &S9).unwrap();
+    let p1 = m.generate_poses(&mut arena, &c[..3], &c[3..], &S5).unwrap();
+    let mut dirty = vec![0xA5u8; n + 17];
+    let s2 = m.select(&mut dirty[5..], &c, &S9).unwrap();
+    let p2 = m
+        .generate_poses(&mut dirty[3..], &c[..3], &c[3..], &S5)
+        .unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&s1.logits), bits(&s2.logits));
+    assert_eq!(bits(&p1.structure), bits(&p2.structure));
+    for (a, b) in p1.objects.iter().zip(p2.objects.iter()) {
+        assert_eq!(bits(a), bits(b));
+    }
+    assert_eq!(s1.selected.len(), 5);
+    assert_eq!(p1.objects.len(), 3);
+    assert!(p1
+        .structure
+        .iter()
+        .chain(p1.objects.iter().flatten())
+        .all(|v| v.is_finite()));
+}
+
+#[test]
+fn sampled_masks_are_counter_based() {
+    let (a, n) = load(&build(&small_configs(), 10));
+    let m = Model::load(a.bytes()).unwrap();
+    let scene = Scene::new(4, 11);
+    let c = scene.clouds();
+    let mut arena = vec![0u8; n];
+    let mut five = vec![PoseOutput::default(); 5];
+    let mut two = vec![PoseOutput::default(); 2];
+    assert_eq!(
+        m.generate_poses_into(
+            &mut arena,
+            &c[..3],
+            &c[3..],
+            &S5,
+            Sampling::Sampled { seed: 77 },
+            &mut five
+        )
+        .unwrap(),
+        5
+    );
+    m.generate_poses_into(
+        &mut arena,
+        &c[..3],
+        &c[3..],
+        &S5,
+        Sampling::Sampled { seed: 77 },
+        &mut two,
+    )
+    .unwrap();
+    assert_eq!(two[..], five[..2]);
+    assert_ne!(five[0].structure, five[1].structure);
+    let det = m.generate_poses(&mut arena, &c[..3], &c[3..], &S5).unwrap();
+    assert_ne!(det.structure, five[0].structure);
+    // world transform is T_s (R_k (p - c_k) + t_k)
+    let o = &five[3];
+    let p = scene.objs[1].0[5];
+    let (ts, tk, ck) = (o.structure, o.objects[1], o.centroids[1]);
+    let rk = |v: [f32; 3]| {
+        [
+            tk[3] * v[0] + tk[4] * v[1] + tk[5] * v[2],
+            tk[6] * v[0] + tk[7] * v[1] + tk[8] * v[2],
+            tk[9] * v[0] + tk[10] * v[1] + tk[11] * v[2],
+        ]
+    };
+    let rs = |v: [f32; 3]| {
+        [
+            ts[3] * v[0] + ts[4] * v[1] + ts[5] * v[2],
+            ts[6] * v[0] + ts[7] * v[1] + ts[8] * v[2],
+            ts[9] * v[0] + ts[10] * v[1] + ts[11] * v[2],
+        ]
+    };
+    let l = rk([p[0] - ck[0], p[1] - ck[1], p[2] - ck[2]]);
+    let w = rs([l[0] + tk[0], l[1] + tk[1], l[2] + tk[2]]);
+    let want = [w[0] + ts[0], w[1] + ts[1], w[2] + ts[2]];
+    let got = o.world[1].apply(&p);
+    for k in 0..3 {
+        assert!((got[k] - want[k]).abs() < 1e-4, "{got:?} {want:?}");
+    }
+}
+
+#[test]
+fn mask_formula_by_hand() {
+    // SPEC §5: u = (mix(seed ^ mix((b << 40) | (s << 20) | j)) >> 40) / 2^24
+    let c = (3u64 << 40) | (2 << 20) | 17;
+    let u = uniform(1234, 3, 2, 17);
+    assert_eq!(u, (mix(1234 ^ mix(c)) >> 40) as f32 / 16777216.0);
+    assert!(keep(1234, 3, 2, 17, u));
+    assert!(!keep(1234, 3, 2, 17, u + 1e-6));
+    // fraction kept is close to 1 - p
+    let kept = (0..256u64).filter(|&j| keep(9, 0, 0, j, 0.5)).count();
+    assert!((100..156).contains(&kept), "{kept}");
+}
+
+#[test]
+fn pipeline_selects_then_places() {
+    let (a, n) = load(&build(&small_configs(), 12));
+    let m = Model::load(a.bytes()).unwrap();
+    let scene = Scene::new(6, 13);
+    let c = scene.clouds();
+    let mut arena = vec![0u8; n];
+    let mut out = vec![PoseOutput::default(); 1];
+    match m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut out) {
+        Ok(r) => {
+            let sel: Vec<usize> = r
+                .selection
+                .selected
+                .iter()
+                .enumerate()
+                .filter(|x| *x.1)
+                .map(|x| x.0)
+                .collect();
+            assert_eq!(r.query.iter().map(|&q| q as usize).collect::<Vec<_>>(), sel);
+            assert_eq!(out[0].objects.len(), sel.len());
+            let q: Vec<_> = sel.iter().map(|&i| c[i]).collect();
+            let o: Vec<_> = (0..6).filter(|i| !sel.contains(i)).map(|i| c[i]).collect();
+            let direct = m
+                .generate_poses(&mut arena, &q, &o, &[3, 8, 0, 0, 9])
+                .unwrap();
+            assert_eq!(direct, out[0]);
+        }
+        Err(Error::TooManyObjects { .. }) => {} // more than 5 unselected or 7 selected with random weights
+        Err(e) => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn tokenizer_uses_file_vocabulary() {
+    let (a, _) = load(&build(&small_configs(), 14));
+    let m = Model::load(a.bytes()).unwrap();
+    let t = m.tokenizer().unwrap();
+    assert_eq!(
+        t.token_id(&Word::Discrete {
+            ty: "shape",
+            value: "line"
+        })
+        .unwrap(),
+        4
+    );
+    assert_eq!(
+        t.token_id(&Word::Continuous {
+            ty: "radius",
+            value: 0.15
+        })
+        .unwrap(),
+        9
+    );
+    assert_eq!(
+        t.token_id(&Word::Continuous {
+            ty: "radius",
+            value: 0.3
+        })
+        .unwrap(),
+        10
+    ); // max -> last bin
+    assert_eq!(
+        t.token_id(&Word::Continuous {
+            ty: "radius_c",
+            value: 0.0
+        })
+        .unwrap(),
+        8
+    );
+    assert_eq!(
+        t.token_id(&Word::Continuous {
+            ty: "radius",
+            value: 0.31
+        })
+        .unwrap_err(),
+        Error::ValueOutOfRange
+    );
+    assert_eq!(
+        t.token_id(&Word::Continuous {
+            ty: "radius",
+            value: f64::NAN
+        })
+        .unwrap_err(),
+        Error::ValueOutOfRange
+    );
+    // original quirk: comparator -> MASK; explicit tokens when switched off
+    assert_eq!(
+        t.token_id(&Word::Compare {
+            ty: "radius",
+            comparator: "less"
+        })
+        .unwrap(),
+        5
+    );
+    assert_eq!(
+        t.comparator_as_mask(false)
+            .token_id(&Word::Compare {
+                ty: "radius",
+                comparator: "less"
+            })
+            .unwrap(),
+        6
+    );
+    assert_eq!(
+        t.token_id(&Word::Compare {
+            ty: "radius",
+            comparator: "equal"
+        })
+        .unwrap_err(),
+        Error::UnknownToken
+    );
+    assert_eq!(
+        t.token_id(&Word::Discrete {
+            ty: "color",
+            value: "blue"
+        })
+        .unwrap_err(),
+        Error::UnknownToken
+    );
+    assert_eq!(
+        t.token_id(&Word::Discrete {
+            ty: "weight",
+            value: "red"
+        })
+        .unwrap_err(),
+        Error::UnknownToken
+    );
+    let s = StructureInstruction {
+        shape: "circle",
+        rotation: 0.0,
+        position_x: 0.0,
+        position_y: 0.0,
+        radius: Some(0.05),
+    };
+    assert_eq!(t.token_id(&Word::Pad).unwrap(), 0);
+    // the test vocabulary has no rotation/position types
+    assert_eq!(t.structure_sentence(&s).unwrap_err(), Error::UnknownToken);
+}
+
+#[test]
+fn corrupted_headers_never_panic() {
+    let cfg = [config(NetworkKind::Selection, 1, 32, 128)];
+    let good = build(&cfg, 21);
+    let hlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let mut rng = Rng(99);
+    let mut errors = 0;
+    for _ in 0..40 {
+        let mut b = good.clone();
+        for _ in 0..1 + rng.next_u32() % 4 {
+            let at = 32 + (rng.next_u32() as usize) % hlen;
+            b[at] = rng.next_u32() as u8;
+        }
+        reseal(&mut b);
+        if Model::load(Aligned::new(&b).bytes()).is_err() {
+            errors += 1;
+        }
+    }
+    // preamble fields too
+    for at in 8..32 {
+        let mut b = good.clone();
+        b[at] ^= 0xFF;
+        assert!(Model::load(Aligned::new(&b).bytes()).is_err(), "byte {at}");
+    }
+    for cut in [0, 7, 31, 33, good.len() / 2] {
+        assert!(Model::load(Aligned::new(&good[..cut]).bytes()).is_err());
+    }
+    assert!(errors > 0);
+}
+
+#[test]
+fn model_struct_is_small() {
+    let size = std::mem::size_of::<Model<'static>>();
+    eprintln!("size_of::<Model>() = {size} bytes");
+    assert!(size < 16 * 1024, "{size}");
+}

@@ -1,0 +1,79 @@
+//! Bit-identical outputs over repeated runs, whatever the arena held before, and padding
+//! (a larger arena, the maxima, other calls in between) never changes a result.
+
+use structformer::{clouds, golden_case, golden_model_bytes, objects};
+use structformer_runtime::{Model, PoseOutput, Sampling, SelectionOutput};
+use weights_tool::golden::GoldenCase;
+
+fn selection(model: &Model<'_>, arena: &mut [u8]) -> SelectionOutput {
+    let case = golden_case("sel_max_objects_relational");
+    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
+    let (x, c) = (clouds(xyzs), clouds(rgbs));
+    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
+    model.select(arena, &objects(&x, Some(&c)), &s).expect("select")
+}
+
+fn sampled(model: &Model<'_>, arena: &mut [u8], seed: u64) -> Vec<PoseOutput> {
+    let case = golden_case("pose_sampled_max_objects");
+    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &case.case else { unreachable!() };
+    let (q, o) = (clouds(xyzs), clouds(other_xyzs));
+    let s: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
+    let mut out = vec![PoseOutput::default(); 3];
+    model
+        .generate_poses_into(arena, &objects(&q, None), &objects(&o, None), &s, Sampling::Sampled { seed }, &mut out)
+        .expect("poses");
+    out
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|f| f.to_bits()).collect()
+}
+
+fn pose_bits(p: &[PoseOutput]) -> Vec<u32> {
+    p.iter().flat_map(|o| bits(&o.structure).into_iter().chain(o.objects.iter().flat_map(|x| bits(x)))).collect()
+}
+
+#[test]
+fn repeated_runs_are_bit_identical() {
+    let model = Model::load(golden_model_bytes()).expect("load");
+    let n = model.arena_bytes();
+    let mut arena = vec![0u8; n];
+    let first_sel = bits(&selection(&model, &mut arena).logits);
+    let first_pose = pose_bits(&sampled(&model, &mut arena, 11));
+    for fill in [0x00u8, 0xFF, 0x7F, 0xA5] {
+        // stale data (NaN patterns included) in the arena must not leak into results
+        let mut dirty = vec![fill; n + 4096];
+        assert_eq!(bits(&selection(&model, &mut dirty).logits), first_sel);
+        assert_eq!(pose_bits(&sampled(&model, &mut dirty, 11)), first_pose);
+    }
+    // a fresh load of the same bytes gives the same bits
+    let again = Model::load(golden_model_bytes()).expect("load");
+    assert_eq!(pose_bits(&sampled(&again, &mut arena, 11)), first_pose);
+}
+
+#[test]
+fn seeds_and_samples_differ() {
+    let model = Model::load(golden_model_bytes()).expect("load");
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let a = sampled(&model, &mut arena, 11);
+    let b = sampled(&model, &mut arena, 12);
+    assert_ne!(pose_bits(&a), pose_bits(&b));
+    assert_ne!(bits(&a[0].structure), bits(&a[1].structure));
+}
+
+#[test]
+fn object_subsets_do_not_depend_on_call_history() {
+    // The selection of the first 5 objects is the same whether or not an 11-object call ran
+    // before with the same arena (no state survives a call).
+    let model = Model::load(golden_model_bytes()).expect("load");
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let case = golden_case("sel_max_objects_relational");
+    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
+    let (x, c) = (clouds(xyzs), clouds(rgbs));
+    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
+    let objs = objects(&x, Some(&c));
+    let alone = model.select(&mut vec![0u8; model.arena_bytes()], &objs[..5], &s).expect("select");
+    let _ = model.select(&mut arena, &objs, &s).expect("select");
+    let after = model.select(&mut arena, &objs[..5], &s).expect("select");
+    assert_eq!(bits(&alone.logits), bits(&after.logits));
+}

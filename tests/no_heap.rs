@@ -1,0 +1,68 @@
+//! Zero heap allocations during inference: a counting global allocator wraps the system one,
+//! and every runtime call between the two readings must leave the count unchanged.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use structformer::{clouds, golden_case, golden_model_bytes, objects};
+use structformer_runtime::{Model, PoseOutput, Sampling, StructureInstruction, Word};
+use weights_tool::golden::GoldenCase;
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn inference_allocates_nothing() {
+    // Everything the test itself needs is prepared before the first reading.
+    let bytes = golden_model_bytes();
+    let sel_case = golden_case("sel_max_objects_relational");
+    let pose_case = golden_case("pose_sampled_max_objects");
+    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &sel_case.case else { unreachable!() };
+    let (sx, sc) = (clouds(xyzs), clouds(rgbs));
+    let ss: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
+    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &pose_case.case else { unreachable!() };
+    let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
+    let ps: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
+    let sel_objs = objects(&sx, Some(&sc));
+    let (q, o) = (objects(&qx, None), objects(&ox, None));
+    let mut out = vec![PoseOutput::default(); 8];
+    let mut arena = vec![0u8; 1 << 20];
+
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let model = Model::load(bytes).expect("load");
+    let sel = model.select(&mut arena, &sel_objs, &ss).expect("select");
+    let det = model.generate_poses(&mut arena, &q, &o, &ps).expect("poses");
+    let n = model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 3 }, &mut out).expect("sampled");
+    let tok = model.tokenizer().expect("tokenizer");
+    let s = StructureInstruction { shape: "circle", rotation: 0.5, position_x: 0.5, position_y: 0.0, radius: Some(0.1) };
+    let structure = tok.structure_sentence(&s).expect("tokenize");
+    let words = tok.selection_sentence(&s, &Word::Discrete { ty: "color", value: "red" }, &[]).expect("tokenize");
+    let bad = model.select(&mut arena[..16], &sel_objs, &ss);
+    let after = ALLOCS.load(Ordering::SeqCst);
+
+    assert_eq!(after - before, 0, "the runtime allocated {} times", after - before);
+    // and the counter does count
+    let boxed = std::hint::black_box(Box::new([0u8; 64]));
+    assert!(ALLOCS.load(Ordering::SeqCst) > after && boxed[0] == 0);
+    assert_eq!(sel.logits.len(), 11);
+    assert_eq!(det.objects.len(), 7);
+    assert_eq!(n, 8);
+    assert!(structure[0] != 0 && words[5] != 0 && bad.is_err());
+}

@@ -1,0 +1,8 @@
+pub mod checkpoint;
+pub mod config;
+pub mod golden;
+pub mod vocab;
+pub mod convert;
+pub mod fold;
+pub mod sfw_writer;
+pub mod conform;

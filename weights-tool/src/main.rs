@@ -1,0 +1,214 @@
+//! `weights-tool`: convert original StructFormer checkpoints to `.sfw`, inspect model files,
+//! and check conformance against golden cases.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use structformer_runtime::format::{DType, NetworkConfig};
+use structformer_runtime::Model;
+use weights_tool::checkpoint::read_checkpoint;
+use weights_tool::conform::run_case;
+use weights_tool::config::read_config;
+use weights_tool::convert::{convert_with, ConvertOptions, ModelDirInput};
+use weights_tool::golden::read_case;
+use weights_tool::sfw_writer::AlignedBytes;
+use weights_tool::vocab::read_vocab;
+
+#[derive(Parser)]
+#[command(name = "weights-tool", version, about = "Convert, inspect and check StructFormer model files (.sfw)")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Quant {
+    F32,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Convert original-layout model directories (model.tar + config.yaml + type_vocabs*.json)
+    /// into one .sfw file. Give the selection network, the pose generator, or both.
+    Convert {
+        /// Model directories written by the original StructFormer training code.
+        #[arg(required = true)]
+        model_dirs: Vec<PathBuf>,
+        /// Vocabulary file; default: the type_vocabs*.json beside config.yaml, else dataset.vocab_dir.
+        #[arg(long)]
+        vocab: Option<PathBuf>,
+        /// Weight type of the output file.
+        #[arg(long, value_enum, default_value = "f32")]
+        quant: Quant,
+        /// Tokenize comparators as explicit `type:less` tokens (models trained here);
+        /// the default keeps the original quirk (comparator -> `type:MASK`) original checkpoints need.
+        #[arg(long)]
+        explicit_comparators: bool,
+        /// Output file.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Print a model file's configuration, vocabulary size, tensor table and arena size.
+    Inspect {
+        file: PathBuf,
+        /// List every tensor.
+        #[arg(long)]
+        tensors: bool,
+    },
+    /// Run golden cases (SPEC section 7) and print the largest absolute error per output;
+    /// exits 1 when any exceeds the tolerance.
+    Conform {
+        file: PathBuf,
+        #[arg(required = true)]
+        cases: Vec<PathBuf>,
+        /// Largest absolute error allowed (default 1e-3 for f32 weights).
+        #[arg(long)]
+        tol: Option<f32>,
+    },
+}
+
+fn find_vocab(dir: &Path, explicit: Option<&Path>, vocab_dir: Option<&str>) -> Result<PathBuf, String> {
+    if let Some(v) = explicit {
+        return Ok(v.to_path_buf());
+    }
+    let mut local: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            n.starts_with("type_vocabs") && n.ends_with(".json")
+        })
+        .collect();
+    local.sort();
+    if let Some(p) = local.into_iter().next() {
+        return Ok(p);
+    }
+    match vocab_dir {
+        Some(v) if Path::new(v).is_file() => Ok(PathBuf::from(v)),
+        Some(v) => Err(format!(
+            "{}: no type_vocabs*.json here and dataset.vocab_dir ({v}) does not exist on this machine; pass --vocab FILE",
+            dir.display()
+        )),
+        None => Err(format!("{}: no type_vocabs*.json and no dataset.vocab_dir; pass --vocab FILE", dir.display())),
+    }
+}
+
+fn read_dir_input(dir: &Path, vocab: Option<&Path>) -> Result<ModelDirInput, String> {
+    let config = read_config(&dir.join("config.yaml")).map_err(|e| format!("{}/config.yaml: {e}", dir.display()))?;
+    let vpath = find_vocab(dir, vocab, config.dataset.vocab_dir.as_deref())?;
+    let vocab = read_vocab(&vpath).map_err(|e| format!("{}: {e}", vpath.display()))?;
+    let ckpt = read_checkpoint(&dir.join("model.tar")).map_err(|e| format!("{}/model.tar: {e}", dir.display()))?;
+    Ok(ModelDirInput { state_dict: ckpt.state_dict, config, vocab: Some(vocab) })
+}
+
+fn load_file(path: &Path) -> Result<AlignedBytes, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(AlignedBytes::from_slice(&bytes))
+}
+
+fn describe(c: &NetworkConfig) -> String {
+    format!(
+        "{:?}: {} layers, {} heads, d {}, ff {}, num_pts {}, rgb {}, dropout struct {} / object {}",
+        c.kind, c.num_layers, c.num_heads, c.d_model, c.ff_dim, c.num_pts, c.use_rgb, c.structure_dropout, c.object_dropout
+    )
+}
+
+fn dtype_name(d: &DType) -> &'static str {
+    match d {
+        DType::F32 => "f32",
+        DType::F16 => "f16",
+        DType::I8RowScaled { .. } => "i8",
+    }
+}
+
+fn inspect(path: &Path, list: bool) -> Result<(), String> {
+    let bytes = load_file(path)?;
+    let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    let h = model.header();
+    println!("{}: {} bytes, producer {:?}", path.display(), bytes.as_bytes().len(), h.file.producer);
+    for c in [model.selection_config(), model.pose_config()].into_iter().flatten() {
+        println!("  {}", describe(c));
+    }
+    println!(
+        "  vocabulary: {} tokens, {} types, comparators as {}",
+        h.tokens().count(),
+        h.types().count(),
+        if h.file.comparator_as_mask { "MASK (original quirk)" } else { "explicit tokens" }
+    );
+    let (mut n, mut bytes_total) = (0usize, 0u64);
+    let mut by_type = std::collections::BTreeMap::<&str, (usize, u64)>::new();
+    for t in h.tensors() {
+        n += 1;
+        bytes_total += t.len;
+        let e = by_type.entry(dtype_name(&t.dtype)).or_default();
+        e.0 += 1;
+        e.1 += t.len;
+        if list {
+            let dims = &t.shape.dims[..(t.shape.rank as usize).min(4)];
+            println!("    {:<70} {:>4} {:?} @{}", t.name, dtype_name(&t.dtype), dims, t.offset);
+        }
+    }
+    println!("  tensors: {n}, {bytes_total} bytes of weights");
+    for (k, (c, b)) in by_type {
+        println!("    {k}: {c} tensors, {b} bytes");
+    }
+    println!("  arena: {} bytes ({:.1} KiB)", model.arena_bytes(), model.arena_bytes() as f64 / 1024.0);
+    Ok(())
+}
+
+fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, String> {
+    let bytes = load_file(path)?;
+    let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    let tol = tol.unwrap_or(1e-3);
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let mut ok = true;
+    println!("{:<40} {:<12} {:>12} {:>6}", "case", "output", "max |err|", "");
+    for c in cases {
+        let case = read_case(c).map_err(|e| format!("{}: {e}", c.display()))?;
+        match run_case(&model, &mut arena, &case) {
+            Ok(r) => {
+                for (out, err, _) in &r.errors {
+                    let pass = *err <= tol;
+                    ok &= pass;
+                    println!("{:<40} {:<12} {:>12.3e} {:>6}", r.name, out, err, if pass { "ok" } else { "FAIL" });
+                }
+                if r.flipped > 0 {
+                    println!("{:<40} {:<12} {:>12} decisions differ", r.name, "selected", r.flipped);
+                }
+            }
+            Err(e) => {
+                ok = false;
+                println!("{e}");
+            }
+        }
+    }
+    println!("{} (tolerance {tol:e})", if ok { "all cases within tolerance" } else { "FAILED" });
+    Ok(ok)
+}
+
+fn run(cli: Cli) -> Result<bool, String> {
+    match cli.cmd {
+        Cmd::Convert { model_dirs, vocab, quant: Quant::F32, explicit_comparators, out } => {
+            let inputs = model_dirs.iter().map(|d| read_dir_input(d, vocab.as_deref())).collect::<Result<Vec<_>, _>>()?;
+            let opts = ConvertOptions { comparator_as_mask: !explicit_comparators };
+            let bytes = convert_with(&inputs, opts).map_err(|e| e.to_string())?;
+            std::fs::write(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
+            eprintln!("wrote {} ({} bytes)", out.display(), bytes.len());
+            Ok(true)
+        }
+        Cmd::Inspect { file, tensors } => inspect(&file, tensors).map(|_| true),
+        Cmd::Conform { file, cases, tol } => conform(&file, &cases, tol),
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

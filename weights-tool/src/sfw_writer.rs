@@ -1,0 +1,243 @@
+//! Writes `.sfw` model files (see `runtime/FORMAT.md`): preamble, postcard header records,
+//! 64-byte aligned little-endian f32 tensor data in the runtime's canonical order, CRC-32.
+
+use std::collections::BTreeMap;
+
+use structformer_runtime::format::{
+    DType, FileHeader, NetworkConfig, Shape, TensorEntry, TypeDesc, TypeKind, FORMAT_VERSION,
+    MAGIC, PREAMBLE_LEN, TENSOR_ALIGN,
+};
+use structformer_runtime::weights::for_each_tensor;
+
+/// One network's section: configuration and its tensors by full name (`pose/...`).
+#[derive(Debug, Clone)]
+pub struct NetworkSection {
+    pub config: NetworkConfig,
+    /// Full name -> (shape, data).
+    pub tensors: BTreeMap<String, (Vec<u32>, Vec<f32>)>,
+}
+
+/// The vocabulary stored in the file.
+#[derive(Debug, Clone, Default)]
+pub struct VocabSection {
+    pub comparator_as_mask: bool,
+    pub comparators: Vec<String>,
+    pub types: Vec<(String, TypeKind)>,
+    pub tokens: Vec<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("{network:?} network: tensors missing for the runtime layout: {names:?}")]
+    Missing {
+        network: structformer_runtime::NetworkKind,
+        names: Vec<String>,
+    },
+    #[error("{network:?} network: tensors not part of the runtime layout: {names:?}")]
+    Unexpected {
+        network: structformer_runtime::NetworkKind,
+        names: Vec<String>,
+    },
+    #[error("{network:?} network: tensor {name} has shape {found:?} / {len} values, runtime expects {expected:?}")]
+    Shape {
+        network: structformer_runtime::NetworkKind,
+        name: String,
+        expected: Vec<u32>,
+        found: Vec<u32>,
+        len: usize,
+    },
+    #[error("invalid network configuration: {0}")]
+    Config(structformer_runtime::Error),
+    #[error("header encoding failed: {0}")]
+    Encode(String),
+    #[error("written file does not load: {0}")]
+    Verify(structformer_runtime::Error),
+}
+
+fn align_up(v: u64) -> u64 {
+    v.div_ceil(TENSOR_ALIGN) * TENSOR_ALIGN
+}
+
+struct Planned<'n> {
+    name: &'n str,
+    shape: Vec<u32>,
+    data: &'n [f32],
+}
+
+/// Builds the file bytes. Tensors are laid out in the runtime's canonical order; every
+/// network tensor must be present with the canonical shape and nothing else may be given.
+pub fn write_sfw(
+    producer: &str,
+    networks: &[NetworkSection],
+    vocab: &VocabSection,
+) -> Result<Vec<u8>, WriteError> {
+    let mut plan: Vec<Planned<'_>> = Vec::new();
+    for net in networks {
+        structformer_runtime::model::validate_config(&net.config).map_err(WriteError::Config)?;
+        let kind = net.config.kind;
+        let mut missing = Vec::new();
+        let mut shape_err = None;
+        let mut seen = std::collections::BTreeSet::new();
+        for_each_tensor(&net.config, &mut |name, shape| {
+            match net.tensors.get(name) {
+                None => missing.push(name.to_string()),
+                Some((s, d)) => {
+                    let n: usize = shape.iter().map(|&v| v as usize).product();
+                    if s.as_slice() != shape || d.len() != n {
+                        shape_err.get_or_insert(WriteError::Shape {
+                            network: kind,
+                            name: name.to_string(),
+                            expected: shape.to_vec(),
+                            found: s.clone(),
+                            len: d.len(),
+                        });
+                    } else {
+                        seen.insert(name.to_string());
+                        plan.push(Planned {
+                            name: net
+                                .tensors
+                                .get_key_value(name)
+                                .map(|(k, _)| k.as_str())
+                                .unwrap_or(""),
+                            shape: shape.to_vec(),
+                            data: d,
+                        });
+                    }
+                }
+            }
+            Ok(())
+        })
+        .map_err(WriteError::Config)?;
+        if !missing.is_empty() {
+            return Err(WriteError::Missing {
+                network: kind,
+                names: missing,
+            });
+        }
+        if let Some(e) = shape_err {
+            return Err(e);
+        }
+        let unexpected: Vec<String> = net
+            .tensors
+            .keys()
+            .filter(|k| !seen.contains(*k))
+            .cloned()
+            .collect();
+        if !unexpected.is_empty() {
+            return Err(WriteError::Unexpected {
+                network: kind,
+                names: unexpected,
+            });
+        }
+    }
+
+    let encode = |data_start: u64| -> Result<(Vec<u8>, Vec<u64>), WriteError> {
+        let enc = |e: postcard::Error| WriteError::Encode(e.to_string());
+        let mut h = Vec::new();
+        let fh = FileHeader {
+            producer,
+            comparator_as_mask: vocab.comparator_as_mask,
+            n_networks: networks.len() as u32,
+            n_comparators: vocab.comparators.len() as u32,
+            n_types: vocab.types.len() as u32,
+            n_tokens: vocab.tokens.len() as u32,
+            n_tensors: plan.len() as u32,
+        };
+        h.extend(postcard::to_allocvec(&fh).map_err(enc)?);
+        for n in networks {
+            h.extend(postcard::to_allocvec(&n.config).map_err(enc)?);
+        }
+        for c in &vocab.comparators {
+            h.extend(postcard::to_allocvec(&c.as_str()).map_err(enc)?);
+        }
+        for (name, kind) in &vocab.types {
+            h.extend(postcard::to_allocvec(&TypeDesc { name, kind: *kind }).map_err(enc)?);
+        }
+        for t in &vocab.tokens {
+            h.extend(postcard::to_allocvec(&t.as_str()).map_err(enc)?);
+        }
+        let mut offsets = Vec::with_capacity(plan.len());
+        let mut off = data_start;
+        for p in &plan {
+            off = align_up(off);
+            let len = (p.data.len() * 4) as u64;
+            let shape = Shape::new(&p.shape)
+                .ok_or_else(|| WriteError::Encode(format!("rank of {}", p.name)))?;
+            let e = TensorEntry {
+                name: p.name,
+                dtype: DType::F32,
+                shape,
+                offset: off,
+                len,
+            };
+            h.extend(postcard::to_allocvec(&e).map_err(enc)?);
+            offsets.push(off);
+            off += len;
+        }
+        Ok((h, offsets))
+    };
+    let mut start = align_up(PREAMBLE_LEN as u64);
+    let (header, offsets) = loop {
+        let (h, offs) = encode(start)?;
+        let need = align_up(PREAMBLE_LEN as u64 + h.len() as u64);
+        if need == start {
+            break (h, offs);
+        }
+        start = need;
+    };
+    let end = plan
+        .iter()
+        .zip(&offsets)
+        .map(|(p, o)| o + (p.data.len() * 4) as u64)
+        .max()
+        .unwrap_or(start)
+        .max(start);
+    let mut out = vec![0u8; end as usize];
+    out[..8].copy_from_slice(&MAGIC);
+    out[8..12].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out[12..16].copy_from_slice(&(header.len() as u32).to_le_bytes());
+    out[16..24].copy_from_slice(&end.to_le_bytes());
+    out[PREAMBLE_LEN..PREAMBLE_LEN + header.len()].copy_from_slice(&header);
+    for (p, &o) in plan.iter().zip(&offsets) {
+        let o = o as usize;
+        for (i, v) in p.data.iter().enumerate() {
+            out[o + 4 * i..o + 4 * i + 4].copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    let crc = structformer_runtime::crc32::crc32(&out[PREAMBLE_LEN..]);
+    out[24..28].copy_from_slice(&crc.to_le_bytes());
+    // Verify with the runtime itself (from a 4-byte aligned copy).
+    let aligned = AlignedBytes::from_slice(&out);
+    structformer_runtime::Model::load(aligned.as_bytes()).map_err(WriteError::Verify)?;
+    Ok(out)
+}
+
+/// A byte buffer with 64-byte alignment (for loading `.sfw` bytes in place).
+#[derive(Debug, Clone)]
+pub struct AlignedBytes {
+    words: Vec<[u64; 8]>,
+    len: usize,
+}
+
+impl AlignedBytes {
+    pub fn from_slice(b: &[u8]) -> Self {
+        let mut words = vec![[0u64; 8]; b.len().div_ceil(64)];
+        let len = b.len();
+        for (i, chunk) in b.chunks(64).enumerate() {
+            let mut block = [0u8; 64];
+            block[..chunk.len()].copy_from_slice(chunk);
+            for (j, w) in words[i].iter_mut().enumerate() {
+                let mut a = [0u8; 8];
+                a.copy_from_slice(&block[8 * j..8 * j + 8]);
+                *w = u64::from_ne_bytes(a);
+            }
+        }
+        AlignedBytes { words, len }
+    }
+    pub fn as_bytes(&self) -> &[u8] {
+        let ptr = self.words.as_ptr() as *const u8;
+        // SAFETY: `words` owns at least `len` initialised bytes (64 per element, len <= 64 * count);
+        // u8 has alignment 1; the slice borrows `self`.
+        unsafe { std::slice::from_raw_parts(ptr, self.len) }
+    }
+}
