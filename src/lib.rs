@@ -68,3 +68,55 @@ pub fn objects<'a>(xyz: &'a [Vec<[f32; 3]>], rgb: Option<&'a [Vec<[f32; 3]>]>) -
         .map(|(i, x)| ObjectCloud { xyz: x, rgb: rgb.and_then(|r| r.get(i)).map(|r| r.as_slice()) })
         .collect()
 }
+
+/// The original configuration (8 layers, SPEC appendix key lists in `reference/keys/`) with
+/// deterministic synthetic weights and the project vocabulary: what benchmarks and size
+/// measurements run on (timing and memory do not depend on weight values).
+pub fn original_config_model_bytes() -> AlignedBytes {
+    use weights_tool::checkpoint::{StateDict, Tensor, TensorData};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let vocab = read_vocab(&root.join("models").join("type_vocabs.json")).expect("vocabulary");
+    let mut inputs = Vec::new();
+    for (keys, golden) in [("selection_network.txt", "selection"), ("pose_generator.txt", "pose")] {
+        let text = std::fs::read_to_string(root.join("reference").join("keys").join(keys)).expect("key list");
+        let mut sd = StateDict::new();
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        for line in text.lines() {
+            // `name [d0, d1] dtype`
+            let (name, rest) = line.split_once(' ').expect("key line");
+            let (dims, dtype) = rest.rsplit_once(' ').expect("key line");
+            let mut shape: Vec<usize> =
+                dims.trim_matches(|c| c == '[' || c == ']').split(',').filter_map(|d| d.trim().parse().ok()).collect();
+            if name == "word_embeddings.weight" {
+                shape[0] = vocab.tokens.len();
+            }
+            let n: usize = shape.iter().product();
+            let data = if dtype == "int64" {
+                TensorData::I64(vec![0; n.max(1)])
+            } else {
+                let positive = name.ends_with("running_var") || name.contains("norm") && name.ends_with("weight");
+                TensorData::F32(
+                    (0..n)
+                        .map(|_| {
+                            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                            let u = (state >> 40) as f32 / 16_777_216.0 - 0.5;
+                            if positive { 1.0 + 0.2 * u } else { 0.1 * u }
+                        })
+                        .collect(),
+                )
+            };
+            sd.insert(name.to_string(), Tensor { shape, data });
+        }
+        // the architecture shares one matrix between q_conv and k_conv
+        for sa in ["sa1", "sa2"] {
+            let k = sd[&format!("object_encoder.pt_last.{sa}.k_conv.weight")].clone();
+            sd.insert(format!("object_encoder.pt_last.{sa}.q_conv.weight"), k);
+        }
+        let yaml = std::fs::read_to_string(golden_dir().join(golden).join("config.yaml")).expect("config");
+        let yaml = yaml.replace("encoder_num_layers: 2", "encoder_num_layers: 8");
+        let config = weights_tool::config::parse_config(&yaml).expect("config");
+        assert_eq!(config.model.encoder_num_layers, 8);
+        inputs.push(ModelDirInput { state_dict: sd, config, vocab: Some(vocab.clone()) });
+    }
+    AlignedBytes::from_slice(&convert_with(&inputs, ConvertOptions::default()).expect("convert original configuration"))
+}

@@ -62,7 +62,8 @@ pub fn grasp_from_cloud(pts: &[[f32; 3]]) -> Option<Grasp> {
     let cx = mx + cm * minor.0 + ca * major.0;
     let cy = my + cm * minor.1 + ca * major.1;
     let top = pts.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
-    let z = (top - 0.03).max(0.014);
+    // palm 4.8 cm above the TCP, finger pads from 4.1 cm above it to 0.9 cm below it
+    let z = (top - 0.04).max(0.014);
     // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the minor axis
     let yaw = kin::wrap_grasp_yaw(minor.0.atan2(-minor.1)) as f32;
     Some(Grasp { x: cx as f32, y: cy as f32, z, yaw, width })
@@ -168,10 +169,22 @@ impl Controller {
             dyaw += std::f64::consts::TAU;
         }
         let long = dyaw - std::f64::consts::TAU * dyaw.signum();
-        let path = [1.0, 0.5]
-            .iter()
-            .find_map(|&f| self.plan_linear(x, y, z, yaw0, dyaw, speed * f).or_else(|| self.plan_linear(x, y, z, yaw0, long, speed * f)))
-            .ok_or_else(|| SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}")))?;
+        let plan = |c: &Self| {
+            [1.0, 0.5].iter().find_map(|&f| c.plan_linear(x, y, z, yaw0, dyaw, speed * f).or_else(|| c.plan_linear(x, y, z, yaw0, long, speed * f)))
+        };
+        let path = match plan(self) {
+            Some(p) => p,
+            None => {
+                // reconfigure the arm in place (same tool pose, joints nearer the middle of
+                // their ranges, found from the goal's IK) and try again
+                let cur = kin::fk_tcp(&self.q_cmd);
+                let goal = kin::top_down(x as f64, y as f64, z as f64, yaw as f64);
+                let seed = kin::ik(&goal, &kin::Q_HOME).map(|s| s.q).unwrap_or(kin::Q_HOME);
+                let re = kin::ik(&cur, &seed).ok_or_else(|| SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}")))?;
+                self.move_joints(w, &re.q);
+                plan(self).ok_or_else(|| SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}")))?
+            }
+        };
         let mut prev = self.q_cmd;
         for q in &path {
             let qd: [f64; 7] = std::array::from_fn(|k| (q[k] - prev[k]) / DT as f64);
@@ -241,6 +254,13 @@ pub fn pick_and_place(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Resu
     r
 }
 
+/// How far a top-down tool yaw at (x, y) is from the middle of the wrist's range: the tool
+/// yaw is about `q1 - (q7 - pi/4)`, q1 about `atan2(y, x)`, q7 within +-2.8973, so the
+/// range is centred on `atan2(y, x) + pi/4` with a dead zone half a turn away.
+pub fn wrist_strain(x: f32, y: f32, yaw: f32) -> f32 {
+    wrap(yaw - (y.atan2(x) + std::f32::consts::FRAC_PI_4)).abs()
+}
+
 fn wrap(a: f32) -> f32 {
     a.sin().atan2(a.cos())
 }
@@ -289,7 +309,9 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
     let sym = w.objects[pp.object].spec.symmetry;
     let cur_yaw = crate::world::yaw_of(&w.object_pose(pp.object));
     let target_yaw = crate::world::yaw_of(&pp.target);
-    let cost = |gy: f32| wrap(gy).abs() + place_yaw(gy, cur_yaw, target_yaw, sym).abs();
+    let (gx, gyy) = (g.x, g.y);
+    let (px, py) = (pp.target.translation.x, pp.target.translation.y);
+    let cost = |gy: f32| wrist_strain(gx, gyy, gy).max(wrist_strain(px, py, place_yaw(gy, cur_yaw, target_yaw, sym)));
     let alt = wrap(g.yaw + std::f32::consts::PI);
     if cost(alt) < cost(g.yaw) {
         g.yaw = alt;
@@ -303,16 +325,18 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
     let f = c.close(w);
-    if f[0] + f[1] < 0.003 || !w.fingers_touch(pp.object) {
-        c.open(w);
-        let _ = c.move_linear(w, g.x, g.y, above, g.yaw, APPROACH_SPEED);
+    if f[0] + f[1] < 0.003 {
         return Err(SkillError::GraspMissed);
     }
+    let z0 = w.object_pose(pp.object).translation.z;
     c.move_linear(w, g.x, g.y, above, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
-    if !w.fingers_touch(pp.object) {
-        return Err(SkillError::Dropped);
+    // held: the object came up with the hand
+    if w.object_pose(pp.object).translation.z - z0 < 0.5 * (above - g.z) {
+        return Err(SkillError::GraspMissed);
     }
+    let rel_lift = w.tcp_pose().inverse() * w.object_pose(pp.object);
+    let held = |w: &World| (w.tcp_pose().inverse() * w.object_pose(pp.object)).translation.distance(rel_lift.translation) < 0.03;
     // transit above the target with the tool computed from the in-hand pose measured after
     // the lift, then re-measure (in-hand slip in transit) and correct before descending
     let mut rel = w.tcp_pose().inverse() * w.object_pose(pp.object);
@@ -320,7 +344,7 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
     c.move_linear(w, tx, ty, above, tyaw, TRANSIT_SPEED)?;
     for _ in 0..2 {
         c.settle(w, 0.1);
-        if !w.fingers_touch(pp.object) {
+        if !held(w) {
             return Err(SkillError::Dropped);
         }
         rel = w.tcp_pose().inverse() * w.object_pose(pp.object);

@@ -274,3 +274,23 @@ impl<'a> Model<'a> {
         bytes_for(f.0).unwrap_or(usize::MAX)
     }
 }
+
+impl<'a> Model<'a> {
+    /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
+    /// centre and 256-d feature. The pipeline calls this once per object; it is public for
+    /// benchmarks and for firmware that caches object features between instructions.
+    pub fn encode_object(&self, arena: &mut [u8], kind: NetworkKind, object: &ObjectCloud<'_>) -> Result<crate::pct::Encoded, Error> {
+        let (cfg, w) = match kind {
+            NetworkKind::Selection => self.selection.as_ref().map(|n| (&n.cfg, &n.w.pct)),
+            NetworkKind::Pose => self.pose.as_ref().map(|n| (&n.cfg, &n.w.pct)),
+        }
+        .ok_or(Error::WrongNetwork { wanted: kind })?;
+        let pd = pct_dims(cfg);
+        crate::pct::validate(0, object.xyz, object.rgb, &pd, cfg.use_rgb)?;
+        let floats = crate::pct::scratch_floats(&pd)?;
+        let storage = crate::arena::as_f32_storage(arena, floats)?;
+        let peak = core::cell::Cell::new(0);
+        let mut a = crate::arena::Arena::new(storage, &peak);
+        crate::pct::encode(w, &pd, object.xyz, object.rgb, &mut a)
+    }
+}

@@ -1,0 +1,31 @@
+//! The original configuration (8 layers, 1024 points, 11 / 7 + 5 objects, f32) runs in at
+//! most 512 KiB of arena, with the maxima, through both networks and the pipeline.
+
+use structformer::{clouds, golden_case, objects, original_config_model_bytes};
+use structformer_runtime::{Model, PoseOutput, Sampling};
+use weights_tool::golden::GoldenCase;
+
+#[test]
+fn original_configuration_fits_512_kib_of_arena() {
+    let bytes = original_config_model_bytes();
+    let model = Model::load(bytes.as_bytes()).expect("load");
+    let (sel, pose) = (model.selection_config().expect("selection"), model.pose_config().expect("pose"));
+    assert_eq!((sel.num_layers, sel.ff_dim, pose.num_layers, pose.ff_dim), (8, 32, 8, 512));
+    let need = model.arena_bytes();
+    println!("original configuration: arena {need} bytes ({:.1} KiB), file {} bytes", need as f64 / 1024.0, bytes.as_bytes().len());
+    assert!(need <= 512 * 1024, "arena {need} bytes > 512 KiB");
+
+    let case = golden_case("sel_max_objects_relational");
+    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
+    let (x, c) = (clouds(xyzs), clouds(rgbs));
+    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
+    let objs = objects(&x, Some(&c));
+    let mut arena = vec![0u8; need];
+    let out = model.select(&mut arena, &objs, &s).expect("11 objects in arena_bytes()");
+    assert!(out.logits.iter().all(|l| l.is_finite()));
+    let mut poses = vec![PoseOutput::default(); 2];
+    model
+        .generate_poses_into(&mut arena, &objs[..7], &objs[7..], &[s[0], s[1], s[2], s[3], s[4]], Sampling::Sampled { seed: 5 }, &mut poses)
+        .expect("7 query + 4 others");
+    assert!(poses.iter().all(|p| p.structure.iter().all(|v| v.is_finite())));
+}
