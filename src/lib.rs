@@ -73,6 +73,17 @@ pub fn objects<'a>(xyz: &'a [Vec<[f32; 3]>], rgb: Option<&'a [Vec<[f32; 3]>]>) -
 /// deterministic synthetic weights and the project vocabulary: what benchmarks and size
 /// measurements run on (timing and memory do not depend on weight values).
 pub fn original_config_model_bytes() -> AlignedBytes {
+    original_config_model_bytes_quant(weights_tool::quant::Quant::F32)
+}
+
+/// [`original_config_model_bytes`] with the linear-layer matrices stored as `quant`.
+pub fn original_config_model_bytes_quant(quant: weights_tool::quant::Quant) -> AlignedBytes {
+    let opts = ConvertOptions { quant, ..ConvertOptions::default() };
+    AlignedBytes::from_slice(&convert_with(&original_config_inputs(), opts).expect("convert original configuration"))
+}
+
+/// The two synthetic original-configuration model directories (see [`original_config_model_bytes`]).
+pub fn original_config_inputs() -> Vec<ModelDirInput> {
     use weights_tool::checkpoint::{StateDict, Tensor, TensorData};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let vocab = read_vocab(&root.join("models").join("type_vocabs.json")).expect("vocabulary");
@@ -118,5 +129,5 @@ pub fn original_config_model_bytes() -> AlignedBytes {
         assert_eq!(config.model.encoder_num_layers, 8);
         inputs.push(ModelDirInput { state_dict: sd, config, vocab: Some(vocab.clone()) });
     }
-    AlignedBytes::from_slice(&convert_with(&inputs, ConvertOptions::default()).expect("convert original configuration"))
+    inputs
 }

@@ -23,7 +23,8 @@ pub enum Error {
     HeaderDecode,
     /// A header value is outside what this runtime supports (layer count, sizes, ...).
     UnsupportedConfig { what: &'static str, value: u64 },
-    /// A tensor's dtype is not supported by this build (only `F32` is implemented).
+    /// A tensor's dtype is not allowed for that tensor (embeddings, norms and biases must be
+    /// `F32`; int8 needs a rank-2 shape and finite, non-negative row scales).
     UnsupportedDtype,
     /// A tensor the network needs is absent from the tensor table.
     TensorMissing {
@@ -160,7 +161,7 @@ impl fmt::Display for Error {
                 write!(f, "unsupported configuration: {what} = {value}")
             }
             Error::UnsupportedDtype => {
-                write!(f, "unsupported tensor dtype (only f32 is implemented)")
+                write!(f, "unsupported tensor dtype for this tensor (or invalid int8 scales)")
             }
             Error::TensorMissing { network, name } => {
                 write!(f, "{network:?} network: tensor {name} missing")

@@ -124,16 +124,28 @@ pub struct TypeDesc<'a> {
     pub kind: TypeKind,
 }
 
-/// Element type of a tensor. Only `F32` is implemented; the others are reserved so that
-/// quantised files can be described without a format change.
+/// Element type of a tensor. Embeddings, norms and biases are always `F32`; a linear
+/// layer's `[out][in]` matrix may be any of the three (FORMAT.md, "Quantised weights").
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DType {
     /// Little-endian IEEE f32.
     F32,
-    /// Little-endian IEEE f16 (reserved).
+    /// Little-endian IEEE binary16 (`len` = elements * 2).
     F16,
-    /// Signed 8-bit with one f32 scale per row (`dims[0]` rows) stored at `scales_offset` (reserved).
+    /// Symmetric signed 8-bit, `w[r][c] = q[r][c] as f32 * scale[r]`, with one f32 scale per
+    /// row (`dims[0]` rows; rank 2) stored at `scales_offset` (`len` = elements).
     I8RowScaled { scales_offset: u64 },
+}
+
+impl DType {
+    /// Bytes per stored element.
+    pub fn elem_bytes(&self) -> u64 {
+        match self {
+            DType::F32 => 4,
+            DType::F16 => 2,
+            DType::I8RowScaled { .. } => 1,
+        }
+    }
 }
 
 /// Tensor shape: `rank` used entries of `dims`, rest zero.
@@ -409,9 +421,6 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
 }
 
 fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
-    if t.dtype != DType::F32 {
-        return Err(Error::UnsupportedDtype);
-    }
     if t.shape.rank > 4 {
         return Err(Error::HeaderDecode);
     }
@@ -421,7 +430,7 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
         file_len,
     };
     let elems = t.shape.elements().ok_or(oob)?;
-    if elems.checked_mul(4) != Some(t.len) {
+    if elems.checked_mul(t.dtype.elem_bytes()) != Some(t.len) {
         return Err(oob);
     }
     let end = t.offset.checked_add(t.len).ok_or(oob)?;
@@ -430,6 +439,26 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
     }
     if t.offset % TENSOR_ALIGN != 0 {
         return Err(Error::Misaligned { offset: t.offset });
+    }
+    if let DType::I8RowScaled { scales_offset } = t.dtype {
+        if t.shape.rank != 2 {
+            return Err(Error::UnsupportedDtype);
+        }
+        let len = (t.shape.dims[0] as u64) * 4;
+        let oob = Error::TensorOutOfBounds {
+            offset: scales_offset,
+            len,
+            file_len,
+        };
+        let end = scales_offset.checked_add(len).ok_or(oob)?;
+        if end > file_len {
+            return Err(oob);
+        }
+        if scales_offset % TENSOR_ALIGN != 0 {
+            return Err(Error::Misaligned {
+                offset: scales_offset,
+            });
+        }
     }
     Ok(())
 }
@@ -459,4 +488,44 @@ pub(crate) fn f32_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[f32], Er
     // is aligned for f32 (checked above); every bit pattern is a valid f32; the returned slice
     // has the lifetime of `bytes` and covers exactly the same bytes (`n / 4` elements).
     Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<f32>(), n / 4) })
+}
+
+/// Bytes `offset..offset + len` of `bytes`, aligned for `T` (the runtime never copies).
+fn sub_aligned<T>(bytes: &[u8], offset: u64, len: u64) -> Result<&[u8], Error> {
+    if cfg!(target_endian = "big") {
+        return Err(Error::UnsupportedPlatform);
+    }
+    let oob = Error::TensorOutOfBounds {
+        offset,
+        len,
+        file_len: bytes.len() as u64,
+    };
+    let start = usize::try_from(offset).map_err(|_| oob)?;
+    let n = usize::try_from(len).map_err(|_| oob)?;
+    let end = start.checked_add(n).ok_or(oob)?;
+    let sub = bytes.get(start..end).ok_or(oob)?;
+    if n % core::mem::size_of::<T>() != 0 {
+        return Err(oob);
+    }
+    if (sub.as_ptr() as usize) % core::mem::align_of::<T>() != 0 {
+        return Err(Error::Misaligned { offset });
+    }
+    Ok(sub)
+}
+
+/// Views `len` bytes at `offset` as binary16 bit patterns, in place.
+pub(crate) fn u16_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[u16], Error> {
+    let sub = sub_aligned::<u16>(bytes, offset, len)?;
+    // SAFETY: `sub` is a live, immutably borrowed byte range whose start is aligned for u16
+    // (checked) and whose length is a multiple of 2; every bit pattern is a valid u16; the
+    // slice covers exactly the same bytes with the lifetime of `bytes`.
+    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<u16>(), sub.len() / 2) })
+}
+
+/// Views `len` bytes at `offset` as i8 values, in place.
+pub(crate) fn i8_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[i8], Error> {
+    let sub = sub_aligned::<i8>(bytes, offset, len)?;
+    // SAFETY: i8 has the size and alignment of u8 and every bit pattern is valid; same bytes,
+    // same lifetime.
+    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<i8>(), sub.len()) })
 }

@@ -7,6 +7,10 @@
 //! ...) but cannot change the result: no fast-math, no FMA contraction (Rust never
 //! contracts), no `mul_add`. Multi-row variants do exactly the per-row arithmetic of the
 //! single-row one, so results do not depend on how rows are grouped.
+//!
+//! f16 and int8 weights ([`Wt`]) are dequantised 8 at a time inside the same loops, exactly
+//! (f16 -> f32 is exact, int8 is `q as f32 * row_scale`), so every weight type runs the f32
+//! arithmetic on its dequantised values: same order, same bits as an f32 copy of them.
 
 use crate::error::Error;
 
@@ -44,6 +48,100 @@ fn reduce(a: &[f32; 8]) -> f32 {
 /// Dot product of equal-length slices (extra elements of the longer one are ignored).
 #[inline]
 pub fn dot(w: &[f32], x: &[f32]) -> f32 {
+    dot_g(DF32, w, x)
+}
+
+/// Exact conversion of stored weights to f32 (one weight type of [`Wt`]).
+pub(crate) trait Deq: Copy {
+    type E: Copy;
+    fn deq8(self, w: &[Self::E; 8]) -> [f32; 8];
+    fn deq1(self, w: Self::E) -> f32;
+}
+
+#[derive(Clone, Copy)]
+struct DF32;
+impl Deq for DF32 {
+    type E = f32;
+    #[inline(always)]
+    fn deq8(self, w: &[f32; 8]) -> [f32; 8] {
+        *w
+    }
+    #[inline(always)]
+    fn deq1(self, w: f32) -> f32 {
+        w
+    }
+}
+
+#[derive(Clone, Copy)]
+struct DF16;
+impl Deq for DF16 {
+    type E = u16;
+    #[inline(always)]
+    fn deq8(self, w: &[u16; 8]) -> [f32; 8] {
+        core::array::from_fn(|l| f16_to_f32(w[l]))
+    }
+    #[inline(always)]
+    fn deq1(self, w: u16) -> f32 {
+        f16_to_f32(w)
+    }
+}
+
+/// One row of int8 weights with its scale: `w = q as f32 * scale` (one f32 multiply).
+#[derive(Clone, Copy)]
+struct DI8(f32);
+impl Deq for DI8 {
+    type E = i8;
+    #[inline(always)]
+    fn deq8(self, w: &[i8; 8]) -> [f32; 8] {
+        core::array::from_fn(|l| w[l] as f32 * self.0)
+    }
+    #[inline(always)]
+    fn deq1(self, w: i8) -> f32 {
+        w as f32 * self.0
+    }
+}
+
+/// IEEE binary16 bits to f32, exactly (same bits as `half::f16::to_f32`, NaNs quieted; checked
+/// for all 65536 inputs in the tests). Branch-free selects, so the dequantising loops
+/// vectorise; subnormals go through an exact int->float conversion and a power-of-two
+/// multiply whose operands and result are normal f32 (no denormal-mode dependence).
+#[inline(always)]
+pub fn f16_to_f32(h: u16) -> f32 {
+    let a = (h & 0x7fff) as u32;
+    let sign = ((h & 0x8000) as u32) << 16;
+    let normal = (a << 13) + (112 << 23);
+    let sub = (a as f32 * (1.0 / 16_777_216.0)).to_bits();
+    let man = (a & 0x3ff) << 13;
+    let special = 0x7f80_0000 | man | if man != 0 { 0x0040_0000 } else { 0 };
+    let bits = if a < 0x400 {
+        sub
+    } else if a >= 0x7c00 {
+        special
+    } else {
+        normal
+    };
+    f32::from_bits(bits | sign)
+}
+
+#[inline(always)]
+fn arr8g<E>(s: &[E]) -> Option<&[E; 8]> {
+    <&[E; 8]>::try_from(s).ok()
+}
+
+/// Dequantised tail (fewer than 8 elements) of a row.
+#[inline(always)]
+fn deq_tail<D: Deq>(d: D, w: &[D::E]) -> ([f32; 8], usize) {
+    let mut t = [0.0f32; 8];
+    for (o, e) in t.iter_mut().zip(w.iter()) {
+        *o = d.deq1(*e);
+    }
+    (t, w.len().min(8))
+}
+
+/// [`dot`] of a stored weight row (dequantised chunk by chunk) with `x`: the arithmetic of
+/// `dot(dequantised w, x)`, bit for bit.
+#[inline]
+fn dot_g<D: Deq>(d: D, w: &[D::E], x: &[f32]) -> f32 {
     let n = w.len().min(x.len());
     let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
     let mut a = [0.0f32; 8];
@@ -51,15 +149,17 @@ pub fn dot(w: &[f32], x: &[f32]) -> f32 {
     let xc = x.chunks_exact(8);
     let (wr, xr) = (wc.remainder(), xc.remainder());
     for (w8, x8) in wc.zip(xc) {
-        lanes(&mut a, arr8(w8), arr8(x8));
+        let Some(w8) = arr8g(w8) else { continue };
+        lanes(&mut a, &d.deq8(w8), arr8(x8));
     }
-    tail(&mut a, wr, xr);
+    let (t, tn) = deq_tail(d, wr);
+    tail(&mut a, t.get(..tn).unwrap_or(&[]), xr);
     reduce(&a)
 }
 
 /// Four dot products of one weight row with four input rows (all of length `w.len()`).
 #[inline(never)]
-fn dot4(w: &[f32], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32]) -> [f32; 4] {
+fn dot_x4<D: Deq>(d: D, w: &[D::E], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32]) -> [f32; 4] {
     let mut a0 = [0.0f32; 8];
     let mut a1 = [0.0f32; 8];
     let mut a2 = [0.0f32; 8];
@@ -77,16 +177,60 @@ fn dot4(w: &[f32], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32]) -> [f32; 4] {
         c3.remainder(),
     );
     for ((((w8, v0), v1), v2), v3) in wc.zip(c0).zip(c1).zip(c2).zip(c3) {
-        let w8 = arr8(w8);
-        lanes(&mut a0, w8, arr8(v0));
-        lanes(&mut a1, w8, arr8(v1));
-        lanes(&mut a2, w8, arr8(v2));
-        lanes(&mut a3, w8, arr8(v3));
+        let Some(w8) = arr8g(w8) else { continue };
+        let w8 = d.deq8(w8);
+        lanes(&mut a0, &w8, arr8(v0));
+        lanes(&mut a1, &w8, arr8(v1));
+        lanes(&mut a2, &w8, arr8(v2));
+        lanes(&mut a3, &w8, arr8(v3));
     }
-    tail(&mut a0, wr, r0);
-    tail(&mut a1, wr, r1);
-    tail(&mut a2, wr, r2);
-    tail(&mut a3, wr, r3);
+    let (t, tn) = deq_tail(d, wr);
+    let t = t.get(..tn).unwrap_or(&[]);
+    tail(&mut a0, t, r0);
+    tail(&mut a1, t, r1);
+    tail(&mut a2, t, r2);
+    tail(&mut a3, t, r3);
+    reduce4(&a0, &a1, &a2, &a3)
+}
+
+/// Four dot products of one input row with four weight rows (each with its own
+/// dequantiser). Products commute exactly, so each equals `dot_g(d[i], w[i], x)` bit for bit.
+#[inline(never)]
+fn dot_w4<D: Deq>(x: &[f32], d: [D; 4], w: [&[D::E]; 4]) -> [f32; 4] {
+    let mut a0 = [0.0f32; 8];
+    let mut a1 = [0.0f32; 8];
+    let mut a2 = [0.0f32; 8];
+    let mut a3 = [0.0f32; 8];
+    let xc = x.chunks_exact(8);
+    let c0 = w[0].chunks_exact(8);
+    let c1 = w[1].chunks_exact(8);
+    let c2 = w[2].chunks_exact(8);
+    let c3 = w[3].chunks_exact(8);
+    let (xr, r0, r1, r2, r3) = (
+        xc.remainder(),
+        c0.remainder(),
+        c1.remainder(),
+        c2.remainder(),
+        c3.remainder(),
+    );
+    for ((((x8, v0), v1), v2), v3) in xc.zip(c0).zip(c1).zip(c2).zip(c3) {
+        let x8 = arr8(x8);
+        let (Some(v0), Some(v1), Some(v2), Some(v3)) = (arr8g(v0), arr8g(v1), arr8g(v2), arr8g(v3))
+        else {
+            continue;
+        };
+        lanes(&mut a0, &d[0].deq8(v0), x8);
+        lanes(&mut a1, &d[1].deq8(v1), x8);
+        lanes(&mut a2, &d[2].deq8(v2), x8);
+        lanes(&mut a3, &d[3].deq8(v3), x8);
+    }
+    for (a, (dd, r)) in [&mut a0, &mut a1, &mut a2, &mut a3]
+        .into_iter()
+        .zip(d.into_iter().zip([r0, r1, r2, r3]))
+    {
+        let (t, tn) = deq_tail(dd, r);
+        tail(a, t.get(..tn).unwrap_or(&[]), xr);
+    }
     reduce4(&a0, &a1, &a2, &a3)
 }
 
@@ -136,11 +280,109 @@ fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, Error> {
         .ok_or(Error::SizeOverflow)
 }
 
+/// A weight matrix as stored in the model file, `[rows][cols]` row-major (PyTorch
+/// `[out][in]`), used in place. Every kernel computes exactly what the f32 kernel computes on
+/// the dequantised matrix (dequantisation is exact for f16 and one f32 multiply for int8),
+/// so a weight type changes the values, never the evaluation order.
+/// (Nested so that `Wt` is two words smaller: `Lin` appears ~200 times in `Model`.)
+#[derive(Clone, Copy, Debug)]
+pub enum Wt<'a> {
+    /// Unscaled f32 or f16 values.
+    Float(FloatWt<'a>),
+    /// Symmetric int8 with one f32 scale per row: `w[o][i] = q[o][i] as f32 * scales[o]`.
+    I8 { q: &'a [i8], scales: &'a [f32] },
+}
+
+/// The unscaled weight types of [`Wt`].
+#[derive(Clone, Copy, Debug)]
+pub enum FloatWt<'a> {
+    F32(&'a [f32]),
+    /// IEEE binary16 bit patterns.
+    F16(&'a [u16]),
+}
+
+impl<'a> Wt<'a> {
+    pub fn f32(w: &'a [f32]) -> Self {
+        Wt::Float(FloatWt::F32(w))
+    }
+    pub fn f16(w: &'a [u16]) -> Self {
+        Wt::Float(FloatWt::F16(w))
+    }
+    /// Stored elements.
+    pub fn len(&self) -> usize {
+        match self {
+            Wt::Float(FloatWt::F32(w)) => w.len(),
+            Wt::Float(FloatWt::F16(w)) => w.len(),
+            Wt::I8 { q, .. } => q.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Rows `r0..r0 + n` of a matrix with `cols` columns.
+    pub fn rows(self, r0: usize, n: usize, cols: usize) -> Result<Wt<'a>, Error> {
+        let (a, b) = (mul_c(r0, cols)?, mul_c(r0 + n, cols)?);
+        Ok(match self {
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(Error::Internal)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(Error::Internal)?),
+            Wt::I8 { q, scales } => Wt::I8 {
+                q: q.get(a..b).ok_or(Error::Internal)?,
+                scales: scales.get(r0..r0 + n).ok_or(Error::Internal)?,
+            },
+        })
+    }
+    /// The view starting `c` columns into every row (for a column block of a wider matrix,
+    /// used with the full row stride; `c` must be below the stride). Row scales stay indexed
+    /// by row.
+    pub fn skip_cols(self, c: usize) -> Result<Wt<'a>, Error> {
+        Ok(match self {
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(c..).ok_or(Error::Internal)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(c..).ok_or(Error::Internal)?),
+            Wt::I8 { q, scales } => Wt::I8 {
+                q: q.get(c..).ok_or(Error::Internal)?,
+                scales,
+            },
+        })
+    }
+}
+
+fn mul_c(a: usize, b: usize) -> Result<usize, Error> {
+    a.checked_mul(b).ok_or(Error::SizeOverflow)
+}
+
 /// `y[r][o] = dot(w[o][..k], x[r][..k]) + bias[o]` with arbitrary row strides.
 pub fn linear_ex(
     y: &mut [f32],
     x: &[f32],
     w: &[f32],
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), Error> {
+    linear_ex_w(y, x, Wt::f32(w), bias, l)
+}
+
+/// [`linear_ex`] for any stored weight type (dispatch once per call, not per element).
+pub fn linear_ex_w(
+    y: &mut [f32],
+    x: &[f32],
+    w: Wt<'_>,
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), Error> {
+    match w {
+        Wt::Float(FloatWt::F32(w)) => linear_core(y, x, w, |_| Some(DF32), bias, l),
+        Wt::Float(FloatWt::F16(w)) => linear_core(y, x, w, |_| Some(DF16), bias, l),
+        Wt::I8 { q, scales } => {
+            linear_core(y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l)
+        }
+    }
+}
+
+fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
+    y: &mut [f32],
+    x: &[f32],
+    w: &[D::E],
+    deq: F,
     bias: Option<&[f32]>,
     l: Layout,
 ) -> Result<(), Error> {
@@ -154,20 +396,26 @@ pub fn linear_ex(
         || w.len() < need(l.out, l.w_stride, l.k)?
         || y.len() < need(l.rows, l.y_stride, l.out)?
         || bias.is_some_and(|b| b.len() < l.out)
+        || deq(l.out - 1).is_none()
     {
         return Err(Error::Internal);
     }
     let row = |r: usize| -> &[f32] { x.get(r * l.x_stride..r * l.x_stride + l.k).unwrap_or(&[]) };
+    let wr = |o: usize| -> Result<(D, &[D::E]), Error> {
+        let d = deq(o).ok_or(Error::Internal)?;
+        let s = w
+            .get(o * l.w_stride..o * l.w_stride + l.k)
+            .ok_or(Error::Internal)?;
+        Ok((d, s))
+    };
     let mut r = 0;
     while r + 4 <= l.rows {
         let (x0, x1, x2, x3) = (row(r), row(r + 1), row(r + 2), row(r + 3));
         for o in 0..l.out {
-            let wrow = w
-                .get(o * l.w_stride..o * l.w_stride + l.k)
-                .ok_or(Error::Internal)?;
-            let d = dot4(wrow, x0, x1, x2, x3);
+            let (d, wrow) = wr(o)?;
+            let v = dot_x4(d, wrow, x0, x1, x2, x3);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-            for (i, v) in d.iter().enumerate() {
+            for (i, v) in v.iter().enumerate() {
                 let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
                 *dst = *v + b;
             }
@@ -182,12 +430,10 @@ pub fn linear_ex(
         let x1 = row(r + 1);
         let x2 = if left > 2 { row(r + 2) } else { x1 };
         for o in 0..l.out {
-            let wrow = w
-                .get(o * l.w_stride..o * l.w_stride + l.k)
-                .ok_or(Error::Internal)?;
-            let d = dot4(wrow, x0, x1, x2, x2);
+            let (d, wrow) = wr(o)?;
+            let v = dot_x4(d, wrow, x0, x1, x2, x2);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-            for (i, v) in d.iter().enumerate().take(left) {
+            for (i, v) in v.iter().enumerate().take(left) {
                 let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
                 *dst = *v + b;
             }
@@ -197,16 +443,15 @@ pub fn linear_ex(
         let yr = y
             .get_mut(r * l.y_stride..r * l.y_stride + l.out)
             .ok_or(Error::Internal)?;
-        let wr = |o: usize| {
-            w.get(o * l.w_stride..o * l.w_stride + l.k)
-                .ok_or(Error::Internal)
-        };
         let mut o = 0;
-        // four weight rows per pass over x; `dot4` computes `acc += x*w` lane by lane, and
-        // multiplication commutes exactly, so each output equals `dot(w_o, x)` bit for bit
+        // four weight rows per pass over x; each output equals `dot_g(w_o, x)` bit for bit
         while o + 4 <= l.out {
-            let d = dot4(x0, wr(o)?, wr(o + 1)?, wr(o + 2)?, wr(o + 3)?);
-            for (i, v) in d.iter().enumerate() {
+            let (d0, w0) = wr(o)?;
+            let (d1, w1) = wr(o + 1)?;
+            let (d2, w2) = wr(o + 2)?;
+            let (d3, w3) = wr(o + 3)?;
+            let v = dot_w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
+            for (i, v) in v.iter().enumerate() {
                 let b = bias.and_then(|b| b.get(o + i).copied()).unwrap_or(0.0);
                 *yr.get_mut(o + i).ok_or(Error::Internal)? = *v + b;
             }
@@ -214,7 +459,8 @@ pub fn linear_ex(
         }
         while o < l.out {
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-            *yr.get_mut(o).ok_or(Error::Internal)? = dot(wr(o)?, x0) + b;
+            let (d, wrow) = wr(o)?;
+            *yr.get_mut(o).ok_or(Error::Internal)? = dot_g(d, wrow, x0) + b;
             o += 1;
         }
     }
@@ -231,7 +477,20 @@ pub fn linear(
     k: usize,
     out: usize,
 ) -> Result<(), Error> {
-    linear_ex(
+    linear_w(y, x, Wt::f32(w), bias, rows, k, out)
+}
+
+/// [`linear`] for any stored weight type.
+pub fn linear_w(
+    y: &mut [f32],
+    x: &[f32],
+    w: Wt<'_>,
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), Error> {
+    linear_ex_w(
         y,
         x,
         w,
@@ -452,15 +711,44 @@ pub fn transpose(
     k: usize,
     w_stride: usize,
 ) -> Result<(), Error> {
+    transpose_w(wt, Wt::f32(w), out, k, w_stride)
+}
+
+/// [`transpose`] of any stored weight type, dequantising (exactly as the dot kernels do).
+pub fn transpose_w(
+    wt: &mut [f32],
+    w: Wt<'_>,
+    out: usize,
+    k: usize,
+    w_stride: usize,
+) -> Result<(), Error> {
+    match w {
+        Wt::Float(FloatWt::F32(w)) => transpose_core(wt, w, |_| Some(DF32), out, k, w_stride),
+        Wt::Float(FloatWt::F16(w)) => transpose_core(wt, w, |_| Some(DF16), out, k, w_stride),
+        Wt::I8 { q, scales } => {
+            transpose_core(wt, q, |o| scales.get(o).map(|&s| DI8(s)), out, k, w_stride)
+        }
+    }
+}
+
+fn transpose_core<D: Deq, F: Fn(usize) -> Option<D>>(
+    wt: &mut [f32],
+    w: &[D::E],
+    deq: F,
+    out: usize,
+    k: usize,
+    w_stride: usize,
+) -> Result<(), Error> {
     if wt.len() < out * k || (out > 0 && w.len() < need(out, w_stride, k)?) || k > w_stride {
         return Err(Error::Internal);
     }
     for o in 0..out {
+        let d = deq(o).ok_or(Error::Internal)?;
         let row = w
             .get(o * w_stride..o * w_stride + k)
             .ok_or(Error::Internal)?;
         for (i, v) in row.iter().enumerate() {
-            *wt.get_mut(i * out + o).ok_or(Error::Internal)? = *v;
+            *wt.get_mut(i * out + o).ok_or(Error::Internal)? = d.deq1(*v);
         }
     }
     Ok(())
@@ -587,5 +875,80 @@ mod tests_t {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests_quant {
+    use super::*;
+
+    #[test]
+    fn f16_conversion_matches_half_for_every_pattern() {
+        for h in 0..=u16::MAX {
+            let want = half::f16::from_bits(h).to_f32();
+            let got = f16_to_f32(h);
+            assert_eq!(got.to_bits(), want.to_bits(), "{h:#06x}");
+        }
+    }
+
+    fn rnd_state(seed: u32) -> impl FnMut() -> u32 {
+        let mut s = seed;
+        move || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            s >> 8
+        }
+    }
+
+    /// Every weight type gives the f32 kernel's bits on the dequantised matrix, for every
+    /// row grouping path (4-row, 2/3-row, 1-row x 4 outputs, 1-row tail) and a column view.
+    #[test]
+    fn quantised_kernels_equal_f32_on_dequantised_weights() {
+        let mut r = rnd_state(99);
+        for &(rows, k, out) in &[(1usize, 13usize, 7usize), (5, 64, 9), (7, 33, 4), (3, 8, 16), (1, 256, 13), (6, 20, 5)] {
+            let x: [f32; 7 * 256] = core::array::from_fn(|_| r() as f32 / 16777216.0 - 0.5);
+            let q: [i8; 16 * 256] = core::array::from_fn(|_| (r() % 255) as i32 as i8 ^ 0x40);
+            let h: [u16; 16 * 256] = core::array::from_fn(|_| (r() as u16 & 0x3fff) | 0x2000);
+            let scales: [f32; 16] = core::array::from_fn(|_| r() as f32 / 1e9);
+            let b: [f32; 16] = core::array::from_fn(|_| r() as f32 / 16777216.0);
+            for wt in [Wt::I8 { q: &q, scales: &scales }, Wt::f16(&h)] {
+                let mut deq = [0.0f32; 16 * 256];
+                for o in 0..out {
+                    for i in 0..k {
+                        deq[o * k + i] = match wt {
+                            Wt::I8 { q, scales } => q[o * k + i] as f32 * scales[o],
+                            Wt::Float(FloatWt::F16(h)) => half::f16::from_bits(h[o * k + i]).to_f32(),
+                            Wt::Float(FloatWt::F32(w)) => w[o * k + i],
+                        };
+                    }
+                }
+                let mut y = [0.0f32; 7 * 16];
+                let mut e = [0.0f32; 7 * 16];
+                linear_w(&mut y, &x, wt, Some(&b), rows, k, out).unwrap();
+                linear(&mut e, &x, &deq, Some(&b), rows, k, out).unwrap();
+                assert!(y.iter().zip(&e).all(|(a, b)| a.to_bits() == b.to_bits()), "{rows} {k} {out}");
+                let mut t = [0.0f32; 16 * 256];
+                let mut te = [0.0f32; 16 * 256];
+                transpose_w(&mut t, wt, out, k, k).unwrap();
+                transpose(&mut te, &deq, out, k, k).unwrap();
+                assert!(t.iter().zip(&te).all(|(a, b)| a.to_bits() == b.to_bits()));
+            }
+        }
+        // a column block of a wider matrix keeps each row's scale
+        let q: [i8; 4 * 16] = core::array::from_fn(|i| (i as i8).wrapping_mul(7));
+        let s = [0.5f32, 0.25, 2.0, 1.0];
+        let x = [1.0f32; 8];
+        let mut y = [0.0f32; 4];
+        let l = Layout { rows: 1, k: 8, out: 4, x_stride: 8, w_stride: 16, y_stride: 4 };
+        let w = Wt::I8 { q: &q, scales: &s }.skip_cols(8).unwrap();
+        linear_ex_w(&mut y, &x, w, None, l).unwrap();
+        for o in 0..4 {
+            let want: f32 = (0..8).map(|i| q[o * 16 + 8 + i] as f32 * s[o]).sum();
+            assert_eq!(y[o], want);
+        }
+        // missing scales are an error, not a panic
+        assert_eq!(
+            linear_w(&mut y, &x, Wt::I8 { q: &q, scales: &s[..2] }, None, 1, 8, 4),
+            Err(Error::Internal)
+        );
     }
 }

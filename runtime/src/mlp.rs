@@ -2,7 +2,7 @@
 
 use crate::arena::Arena;
 use crate::error::Error;
-use crate::kernels::{layer_norm, linear, relu};
+use crate::kernels::{layer_norm, linear_w, relu};
 use crate::weights::{Lin, MlpW};
 
 /// f32 elements of arena scratch [`embed`] needs.
@@ -15,7 +15,7 @@ pub fn scratch_floats(uses_pt: bool) -> usize {
 }
 
 fn lin1(y: &mut [f32], x: &[f32], l: &Lin<'_>) -> Result<(), Error> {
-    linear(y, x, l.w, l.b, 1, l.inp, l.out)
+    linear_w(y, x, l.w, l.b, 1, l.inp(), l.out())
 }
 
 /// `out[..240] = fc_block([feature, encode_position(center)])` (pose) or `fc_block(feature)`.

@@ -2,10 +2,13 @@
 
 use crate::arena::{bytes_for, Floats};
 use crate::error::Error;
-use crate::format::{self, f32_view, Header, NetworkConfig, NetworkKind, Records, TensorEntry};
+use crate::format::{
+    self, f32_view, i8_view, u16_view, DType, Header, NetworkConfig, NetworkKind, Records,
+    TensorEntry,
+};
 use crate::pct::{PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS};
 use crate::transformer::{Dims, MAX_SEQ};
-use crate::weights::{self, tname, PoseW, SelectionW, TensorSource, MAX_LAYERS};
+use crate::weights::{self, tname, PoseW, SelectionW, TensorSource, Wt, MAX_LAYERS};
 
 /// Most objects of any kind a call may pass (the configured maxima must not exceed this).
 pub const MAX_OBJECTS: usize = 16;
@@ -53,6 +56,35 @@ struct TableSource<'h, 'a> {
 
 impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
     fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], Error> {
+        let e = self.entry(kind, name, shape)?;
+        if e.dtype != DType::F32 {
+            return Err(Error::UnsupportedDtype);
+        }
+        f32_view(self.header.bytes, e.offset, e.len)
+    }
+
+    fn take_weight(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
+        let e = self.entry(kind, name, shape)?;
+        let b = self.header.bytes;
+        Ok(match e.dtype {
+            DType::F32 => Wt::f32(f32_view(b, e.offset, e.len)?),
+            DType::F16 => Wt::f16(u16_view(b, e.offset, e.len)?),
+            DType::I8RowScaled { scales_offset } => {
+                let rows = e.shape.dims[0] as u64;
+                let scales = f32_view(b, scales_offset, rows * 4)?;
+                // a NaN, infinite or negative scale would poison every output silently
+                if !scales.iter().all(|s| s.is_finite() && *s >= 0.0) {
+                    return Err(Error::UnsupportedDtype);
+                }
+                Wt::I8 { q: i8_view(b, e.offset, e.len)?, scales }
+            }
+        })
+    }
+}
+
+impl<'a> TableSource<'_, 'a> {
+    /// The table entry `name`, checked against the expected shape.
+    fn entry(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<TensorEntry<'a>, Error> {
         // Fast path: files written in canonical order match the next entry.
         let mut probe = self.cursor;
         let entry = match probe.next() {
@@ -93,7 +125,7 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
                 found: entry.shape.dims,
             });
         }
-        f32_view(self.header.bytes, entry.offset, entry.len)
+        Ok(entry)
     }
 }
 

@@ -8,7 +8,7 @@
 
 use crate::arena::{mul, Arena, Floats};
 use crate::error::Error;
-use crate::kernels::{self, dot, leaky, linear, linear_ex, relu, Layout};
+use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
 use crate::weights::{Lin, PctW, SaW};
 
 /// Largest supported FPS sample count (stage 1).
@@ -491,13 +491,13 @@ fn lin_t(
     arena: &mut Arena<'_>,
 ) -> Result<(), Error> {
     let mut a = arena.scope();
-    let wt = a.take(mul(l.out, l.inp)?)?;
-    kernels::transpose(wt, l.w, l.out, l.inp, l.inp)?;
-    kernels::linear_t(y, x, wt, l.b, rows, l.inp, l.out)
+    let wt = a.take(mul(l.out(), l.inp())?)?;
+    kernels::transpose_w(wt, l.w, l.out(), l.inp(), l.inp())?;
+    kernels::linear_t(y, x, wt, l.b, rows, l.inp(), l.out())
 }
 
 fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), Error> {
-    linear(y, x, l.w, l.b, rows, l.inp, l.out)
+    linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())
 }
 
 /// `y[r][o] = W[o][off..off+64] . x[r] (+ bias)` for a `[64][128]` gather conv half.
@@ -510,12 +510,12 @@ fn half_conv(
     bias: bool,
 ) -> Result<(), Error> {
     let w = if second_half {
-        l.w.get(64..).ok_or(Error::Internal)?
+        l.w.skip_cols(64)?
     } else {
         l.w
     };
     let b = if bias { l.b } else { None };
-    linear_ex(
+    linear_ex_w(
         y,
         x,
         w,
@@ -710,9 +710,9 @@ pub fn encode(
         let hc = g.take(QBLOCK * 64)?;
         let q = g.take(QBLOCK * 64)?;
         let conv1_t = g.take(mul(c, 64)?)?;
-        kernels::transpose(conv1_t, w.conv1.w, 64, c, c)?;
+        kernels::transpose_w(conv1_t, w.conv1.w, 64, c, c)?;
         let gl0_t = g.take(64 * 64)?;
-        kernels::transpose(gl0_t, w.gl0.w, 64, 64, 128)?;
+        kernels::transpose_w(gl0_t, w.gl0.w, 64, 64, 128)?;
         let mut start = 0usize;
         while start < n {
             let rows = blk.min(n - start);
@@ -771,7 +771,7 @@ pub fn encode(
         {
             let mut t = g.scope();
             let gl1_t = t.take(64 * 64)?;
-            kernels::transpose(gl1_t, w.gl1.w, 64, 64, 128)?;
+            kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
             kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
         }
         let mut idx2 = [0u32; MAX_CENTRES];

@@ -10,7 +10,7 @@ use core::cell::Cell;
 use crate::arena::{as_f32_storage, mul, Arena, Floats};
 use crate::error::Error;
 use crate::format::{NetworkConfig, NetworkKind};
-use crate::kernels::linear;
+use crate::kernels::linear_w;
 use crate::model::{
     pct_dims, tf_dims, Model, ObjectCloud, PoseNet, MAX_OBJECTS, STRUCTURE_SENTENCE,
 };
@@ -157,14 +157,14 @@ pub(crate) fn run(
             *centroids.get_mut(pos).ok_or(Error::Internal)? = enc.center;
             let ds = w.downscale;
             let content = dst.get(..240).ok_or(Error::Internal)?;
-            linear(
+            linear_w(
                 row_mut(down, pos, 120)?,
                 content,
                 ds.w,
                 ds.b,
                 1,
-                ds.inp,
-                ds.out,
+                ds.inp(),
+                ds.out(),
             )?;
         }
     }
@@ -216,14 +216,14 @@ pub(crate) fn run(
         let mut prev = structure;
         for k in 0..nq {
             let pe = w.position_encoder;
-            linear(
+            linear_w(
                 x.get_mut(..120).ok_or(Error::Internal)?,
                 &prev,
                 pe.w,
                 pe.b,
                 1,
-                pe.inp,
-                pe.out,
+                pe.inp(),
+                pe.out(),
             )?;
             x.get_mut(120..240)
                 .ok_or(Error::Internal)?

@@ -2,7 +2,7 @@
 
 use crate::arena::Arena;
 use crate::error::Error;
-use crate::kernels::{linear, relu};
+use crate::kernels::{linear_w, relu};
 use crate::weights::HeadW;
 
 /// How the pose generator's dropout heads run.
@@ -61,7 +61,7 @@ pub fn head(
     let h1 = a.take(256)?;
     let h2 = a.take(256)?;
     let l = &w.linear;
-    linear(h1, x, l.w, l.b, 1, l.inp, l.out)?;
+    linear_w(h1, x, l.w, l.b, 1, l.inp(), l.out())?;
     relu(h1);
     if let Some(m) = mask {
         if m.p > 0.0 {
@@ -75,11 +75,11 @@ pub fn head(
             }
         }
     }
-    linear(h2, h1, l.w, l.b, 1, l.inp, l.out)?;
+    linear_w(h2, h1, l.w, l.b, 1, l.inp(), l.out())?;
     relu(h2);
     let mut out = [0.0f32; 9];
     let p = &w.predict;
-    linear(&mut out, h2, p.w, p.b, 1, p.inp, p.out)?;
+    linear_w(&mut out, h2, p.w, p.b, 1, p.inp(), p.out())?;
     Ok(out)
 }
 

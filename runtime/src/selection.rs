@@ -8,7 +8,7 @@ use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena, Floats};
 use crate::error::Error;
-use crate::kernels::{layer_norm, linear, relu};
+use crate::kernels::{layer_norm, linear_w, relu};
 use crate::model::{
     pct_dims, tf_dims, Model, ObjectCloud, SelectionNet, MAX_OBJECTS, SELECTION_SENTENCE,
 };
@@ -147,14 +147,14 @@ pub(crate) fn run(
             .get((nw + i) * d..(nw + i) * d + d)
             .ok_or(Error::Internal)?;
         h0.copy_from_slice(x);
-        linear(h1, h0, w.fier0.w, w.fier0.b, 1, w.fier0.inp, w.fier0.out)?;
+        linear_w(h1, h0, w.fier0.w, w.fier0.b, 1, w.fier0.inp(), w.fier0.out())?;
         layer_norm(h1, w.fier1.g, w.fier1.b);
         relu(h1);
-        linear(h2, h1, w.fier3.w, w.fier3.b, 1, w.fier3.inp, w.fier3.out)?;
+        linear_w(h2, h1, w.fier3.w, w.fier3.b, 1, w.fier3.inp(), w.fier3.out())?;
         layer_norm(h2, w.fier4.g, w.fier4.b);
         relu(h2);
         let mut logit = [0.0f32; 1];
-        linear(&mut logit, h2, w.fier6.w, w.fier6.b, 1, w.fier6.inp, 1)?;
+        linear_w(&mut logit, h2, w.fier6.w, w.fier6.b, 1, w.fier6.inp(), 1)?;
         out.logits.push(logit[0]).map_err(|_| Error::Internal)?;
         out.selected
             .push(logit[0] > 0.0)

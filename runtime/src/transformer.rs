@@ -6,7 +6,7 @@
 use crate::arena::{mul, Arena, Floats};
 use crate::error::Error;
 use crate::kernels::{
-    add_assign, axpy, dot, layer_norm, layer_norm_rows, linear, linear_ex, relu, softmax, Layout,
+    add_assign, axpy, dot, layer_norm, layer_norm_rows, linear_ex_w, linear_w, relu, softmax, Layout,
 };
 use crate::weights::{AttnW, DecLayerW, EncLayerW, Lin, Norm};
 
@@ -28,7 +28,7 @@ impl Dims {
 }
 
 fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), Error> {
-    linear(y, x, l.w, l.b, rows, l.inp, l.out)
+    linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())
 }
 
 /// Attention of one query row over `nk` keys/values stored as rows with the given strides.
@@ -197,8 +197,8 @@ impl<'a> DecoderCache<'a> {
         for (li, lw) in layers.iter().enumerate() {
             let w = lw.cross.in_proj.w;
             let b = lw.cross.in_proj.b.ok_or(Error::Internal)?;
-            let kw = w.get(d * d..2 * d * d).ok_or(Error::Internal)?;
-            let vw = w.get(2 * d * d..3 * d * d).ok_or(Error::Internal)?;
+            let kw = w.rows(d, d, d)?;
+            let vw = w.rows(2 * d, d, d)?;
             let kb = b.get(d..2 * d).ok_or(Error::Internal)?;
             let vb = b.get(2 * d..3 * d).ok_or(Error::Internal)?;
             let lay = Layout {
@@ -213,12 +213,12 @@ impl<'a> DecoderCache<'a> {
                 .cross_k
                 .get_mut(li * s * d..(li + 1) * s * d)
                 .ok_or(Error::Internal)?;
-            linear_ex(ck, memory, kw, Some(kb), lay)?;
+            linear_ex_w(ck, memory, kw, Some(kb), lay)?;
             let cv = self
                 .cross_v
                 .get_mut(li * s * d..(li + 1) * s * d)
                 .ok_or(Error::Internal)?;
-            linear_ex(cv, memory, vw, Some(vb), lay)?;
+            linear_ex_w(cv, memory, vw, Some(vb), lay)?;
         }
         Ok(())
     }
@@ -289,9 +289,9 @@ pub fn decoder_step(
         add_assign(x, o);
         layer_norm(x, lw.norm1.g, lw.norm1.b);
         // cross attention over the memory
-        let qw = lw.cross.in_proj.w.get(..d * d).ok_or(Error::Internal)?;
+        let qw = lw.cross.in_proj.w.rows(0, d, d)?;
         let qb = lw.cross.in_proj.b.and_then(|b| b.get(..d));
-        linear(q, x, qw, qb, 1, d, d)?;
+        linear_w(q, x, qw, qb, 1, d, d)?;
         let cb = li * s * d;
         let ck = cache.cross_k.get(cb..cb + s * d).ok_or(Error::Internal)?;
         let cv = cache.cross_v.get(cb..cb + s * d).ok_or(Error::Internal)?;

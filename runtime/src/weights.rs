@@ -8,22 +8,54 @@ use core::fmt::Write as _;
 
 use crate::error::{Error, TensorName};
 use crate::format::{NetworkConfig, NetworkKind};
+pub use crate::kernels::Wt;
 
 /// Hard cap on transformer layers (keeps `Model` a fixed, modest size).
 pub const MAX_LAYERS: usize = 12;
 
 /// Something that hands out a named tensor of an expected shape.
 pub trait TensorSource<'a> {
+    /// An f32 tensor (embeddings, norms, biases).
     fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], Error>;
+    /// A linear layer's `[out][in]` weight matrix, in any stored weight type.
+    fn take_weight(
+        &mut self,
+        kind: NetworkKind,
+        name: &str,
+        shape: &[u32],
+    ) -> Result<Wt<'a>, Error> {
+        self.take(kind, name, shape).map(Wt::f32)
+    }
+}
+
+/// What a tensor is to the runtime: which may be stored quantised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TensorRole {
+    /// A linear layer's `[out][in]` matrix: f32, f16 or int8 with row scales.
+    Weight,
+    /// Embedding table, norm parameter or bias: always f32.
+    F32Only,
 }
 
 /// A linear layer (`[out][inp]` weight, PyTorch layout) or a folded 1x1 conv.
 #[derive(Clone, Copy, Debug)]
 pub struct Lin<'a> {
-    pub w: &'a [f32],
+    pub w: Wt<'a>,
     pub b: Option<&'a [f32]>,
-    pub out: usize,
-    pub inp: usize,
+    /// `u32` keeps `Lin` (and so `Model`) small; use [`Lin::out`] / [`Lin::inp`].
+    pub out_features: u32,
+    pub in_features: u32,
+}
+
+impl Lin<'_> {
+    /// Output features.
+    pub fn out(&self) -> usize {
+        self.out_features as usize
+    }
+    /// Input features.
+    pub fn inp(&self) -> usize {
+        self.in_features as usize
+    }
 }
 
 /// LayerNorm affine parameters.
@@ -158,8 +190,12 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
         let full = name(format_args!("{}{}", self.kind.prefix(), n))?;
         self.src.take(self.kind, &full, shape)
     }
+    fn wt(&mut self, n: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
+        let full = name(format_args!("{}{}", self.kind.prefix(), n))?;
+        self.src.take_weight(self.kind, &full, shape)
+    }
     fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, Error> {
-        let w = self.t(
+        let w = self.wt(
             &name(format_args!("{n}.weight"))?,
             &[u32c(out)?, u32c(inp)?],
         )?;
@@ -168,7 +204,7 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
         } else {
             None
         };
-        Ok(Lin { w, b, out, inp })
+        Ok(Lin { w, b, out_features: u32c(out)?, in_features: u32c(inp)? })
     }
     fn norm(&mut self, n: &str, dim: usize) -> Result<Norm<'a>, Error> {
         let g = self.t(&name(format_args!("{n}.weight"))?, &[u32c(dim)?])?;
@@ -176,7 +212,7 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
         Ok(Norm { g, b })
     }
     fn attn(&mut self, n: &str, d: usize) -> Result<AttnW<'a>, Error> {
-        let w = self.t(
+        let w = self.wt(
             &name(format_args!("{n}.in_proj_weight"))?,
             &[u32c(3 * d)?, u32c(d)?],
         )?;
@@ -186,8 +222,8 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
             in_proj: Lin {
                 w,
                 b: Some(b),
-                out: 3 * d,
-                inp: d,
+                out_features: u32c(3 * d)?,
+                in_features: u32c(d)?,
             },
             out,
         })
@@ -400,14 +436,21 @@ pub fn load_pose<'a, S: TensorSource<'a>>(
     })
 }
 
-/// Calls `f(full_name, shape)` for every tensor of the network, in canonical file order.
-/// Used by writers to lay out a file the loader accepts. `cfg` must already be valid.
 /// Visitor of [`for_each_tensor`]: `(full name, shape)`.
 pub type TensorVisitor<'f> = dyn FnMut(&str, &[u32]) -> Result<(), Error> + 'f;
+/// Visitor of [`for_each_tensor_role`]: `(full name, shape, role)`.
+pub type RoleVisitor<'f> = dyn FnMut(&str, &[u32], TensorRole) -> Result<(), Error> + 'f;
 
+/// Calls `f(full_name, shape)` for every tensor of the network, in canonical file order.
+/// Used by writers to lay out a file the loader accepts. `cfg` must already be valid.
 pub fn for_each_tensor(cfg: &NetworkConfig, f: &mut TensorVisitor<'_>) -> Result<(), Error> {
+    for_each_tensor_role(cfg, &mut |n, s, _| f(n, s))
+}
+
+/// [`for_each_tensor`] with each tensor's [`TensorRole`] (what a writer may quantise).
+pub fn for_each_tensor_role(cfg: &NetworkConfig, f: &mut RoleVisitor<'_>) -> Result<(), Error> {
     struct Rec<'f, 'g> {
-        f: &'f mut TensorVisitor<'g>,
+        f: &'f mut RoleVisitor<'g>,
     }
     impl<'a> TensorSource<'a> for Rec<'_, '_> {
         fn take(
@@ -416,8 +459,17 @@ pub fn for_each_tensor(cfg: &NetworkConfig, f: &mut TensorVisitor<'_>) -> Result
             name: &str,
             shape: &[u32],
         ) -> Result<&'a [f32], Error> {
-            (self.f)(name, shape)?;
+            (self.f)(name, shape, TensorRole::F32Only)?;
             Ok(&[])
+        }
+        fn take_weight(
+            &mut self,
+            _kind: NetworkKind,
+            name: &str,
+            shape: &[u32],
+        ) -> Result<Wt<'a>, Error> {
+            (self.f)(name, shape, TensorRole::Weight)?;
+            Ok(Wt::f32(&[]))
         }
     }
     let mut r = Rec { f };

@@ -13,6 +13,10 @@ pub struct CaseReport {
     pub errors: Vec<(&'static str, f32, usize)>,
     /// Selection only: objects whose decision (logit > 0) differs from the reference.
     pub flipped: usize,
+    /// Mean absolute error per output, in the order of `errors`.
+    pub mean: Vec<f32>,
+    /// Selection only: differing decisions where the reference is confident (|logit| >= 1).
+    pub flipped_confident: usize,
 }
 
 impl CaseReport {
@@ -47,18 +51,21 @@ fn objects<'a>(xyz: &'a [Vec<[f32; 3]>], rgb: Option<&'a [Vec<[f32; 3]>]>) -> Ve
 }
 
 /// Non-finite differences count as infinitely wrong (NaN must never pass a tolerance).
-fn max_abs(got: impl IntoIterator<Item = f32>, want: &[f32]) -> (f32, usize) {
+/// `(largest, count, mean)` absolute error.
+fn max_abs(got: impl IntoIterator<Item = f32>, want: &[f32]) -> (f32, usize, f32) {
     let mut worst = 0.0f32;
+    let mut sum = 0.0f64;
     let mut n = 0;
     for (g, w) in got.into_iter().zip(want) {
         let d = (g - w).abs();
         worst = if d.is_finite() { worst.max(d) } else { f32::INFINITY };
+        sum += d as f64;
         n += 1;
     }
     if n != want.len() {
         worst = f32::INFINITY;
     }
-    (worst, n)
+    (worst, n, (sum / n.max(1) as f64) as f32)
 }
 
 fn sentence<const N: usize>(case: &str, ids: &[i64]) -> Result<[u32; N], ConformError> {
@@ -84,9 +91,12 @@ pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &CaseFile) -> Result<
             let objs = objects(&x, Some(&c));
             let s = sentence::<9>(&name, ids)?;
             let out = model.select(arena, &objs, &s).map_err(rt)?;
-            let (err, n) = max_abs(out.logits.iter().copied(), &logits.data);
-            let flipped = out.logits.iter().zip(&logits.data).filter(|(g, w)| (**g > 0.0) != (**w > 0.0)).count();
-            Ok(CaseReport { name, errors: vec![("logits", err, n)], flipped })
+            let (err, n, mean) = max_abs(out.logits.iter().copied(), &logits.data);
+            let differ = |(g, w): &(&f32, &f32)| (**g > 0.0) != (**w > 0.0);
+            let flipped = out.logits.iter().zip(&logits.data).filter(differ).count();
+            let flipped_confident =
+                out.logits.iter().zip(&logits.data).filter(|p| differ(p) && p.1.abs() >= 1.0).count();
+            Ok(CaseReport { name, errors: vec![("logits", err, n)], flipped, mean: vec![mean], flipped_confident })
         }
         GoldenCase::Pose { xyzs, rgbs, other_xyzs, other_rgbs, sentence: ids, dropout, struct_pose, obj_poses } => {
             let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
@@ -106,9 +116,15 @@ pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &CaseFile) -> Result<
             }
             let st = outs.iter().flat_map(|p| p.structure.iter().copied());
             let ob = outs.iter().flat_map(|p| p.objects.iter().flat_map(|o| o.iter().copied()));
-            let (es, ns) = max_abs(st, &struct_pose.data);
-            let (eo, no) = max_abs(ob, &obj_poses.data);
-            Ok(CaseReport { name, errors: vec![("struct_pose", es, ns), ("obj_poses", eo, no)], flipped: 0 })
+            let (es, ns, ms) = max_abs(st, &struct_pose.data);
+            let (eo, no, mo) = max_abs(ob, &obj_poses.data);
+            Ok(CaseReport {
+                name,
+                errors: vec![("struct_pose", es, ns), ("obj_poses", eo, no)],
+                flipped: 0,
+                mean: vec![ms, mo],
+                flipped_confident: 0,
+            })
         }
     }
 }

@@ -19,7 +19,8 @@ use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
 use crate::checkpoint::{StateDict, Tensor, TensorData};
 use crate::config::ModelDirConfig;
 use crate::fold::{fold_bn, BatchNorm};
-use crate::sfw_writer::{write_sfw, NetworkSection, VocabSection, WriteError};
+use crate::quant::Quant;
+use crate::sfw_writer::{write_sfw_quant, NetworkSection, VocabSection, WriteError};
 use crate::vocab::{VocabKind, Vocabulary};
 
 /// One original model directory, already read.
@@ -36,12 +37,15 @@ pub struct ModelDirInput {
 pub struct ConvertOptions {
     /// Tokenizer compatibility flag stored in the file (`true`: original comparator->MASK quirk).
     pub comparator_as_mask: bool,
+    /// Storage of the linear-layer matrices (embeddings, norms, biases stay f32).
+    pub quant: Quant,
 }
 
 impl Default for ConvertOptions {
     fn default() -> Self {
         ConvertOptions {
             comparator_as_mask: true,
+            quant: Quant::F32,
         }
     }
 }
@@ -97,6 +101,22 @@ pub fn convert(dirs: &[ModelDirInput]) -> Result<Vec<u8>, ConvertError> {
 
 /// [`convert`] with options.
 pub fn convert_with(dirs: &[ModelDirInput], opts: ConvertOptions) -> Result<Vec<u8>, ConvertError> {
+    let (sections, vs) = convert_sections(dirs, opts)?;
+    write_file(&sections, &vs, opts.quant)
+}
+
+/// Writes converted sections (from [`convert_sections`]) as a `.sfw` file.
+pub fn write_file(sections: &[NetworkSection], vocab: &VocabSection, quant: Quant) -> Result<Vec<u8>, ConvertError> {
+    let producer = concat!("weights-tool ", env!("CARGO_PKG_VERSION"));
+    Ok(write_sfw_quant(producer, sections, vocab, quant)?)
+}
+
+/// The runtime tensors (f32, BatchNorms folded) and vocabulary of the converted file, before
+/// writing (measurements transform these, e.g. `quant::fake_quantize`).
+pub fn convert_sections(
+    dirs: &[ModelDirInput],
+    opts: ConvertOptions,
+) -> Result<(Vec<NetworkSection>, VocabSection), ConvertError> {
     if dirs.is_empty() {
         return Err(ConvertError::NoInput);
     }
@@ -150,8 +170,7 @@ pub fn convert_with(dirs: &[ModelDirInput], opts: ConvertOptions) -> Result<Vec<
             tokens: v.tokens.clone(),
         },
     };
-    let producer = concat!("weights-tool ", env!("CARGO_PKG_VERSION"));
-    Ok(write_sfw(producer, &sections, &vs)?)
+    Ok((sections, vs))
 }
 
 /// Expected original keys with shapes; `int` marks int64 `num_batches_tracked`.

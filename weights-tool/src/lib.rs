@@ -6,3 +6,6 @@ pub mod convert;
 pub mod fold;
 pub mod sfw_writer;
 pub mod conform;
+pub mod quant;
+#[cfg(test)]
+mod test_fixtures;

@@ -24,7 +24,22 @@ struct Cli {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum Quant {
+    /// f32 everywhere.
     F32,
+    /// Linear-layer matrices as IEEE f16 (about half the f32 file).
+    F16,
+    /// Linear-layer matrices as int8 with one f32 scale per output row (about a quarter).
+    Int8,
+}
+
+impl From<Quant> for weights_tool::quant::Quant {
+    fn from(q: Quant) -> Self {
+        match q {
+            Quant::F32 => weights_tool::quant::Quant::F32,
+            Quant::F16 => weights_tool::quant::Quant::F16,
+            Quant::Int8 => weights_tool::quant::Quant::Int8,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -62,7 +77,8 @@ enum Cmd {
         file: PathBuf,
         #[arg(required = true)]
         cases: Vec<PathBuf>,
-        /// Largest absolute error allowed (default 1e-3 for f32 weights).
+        /// Largest absolute error allowed (default by the file's weight types: 1e-3 f32,
+        /// 0.05 f16, 0.25 int8).
         #[arg(long)]
         tol: Option<f32>,
     },
@@ -140,10 +156,12 @@ fn inspect(path: &Path, list: bool) -> Result<(), String> {
     let mut by_type = std::collections::BTreeMap::<&str, (usize, u64)>::new();
     for t in h.tensors() {
         n += 1;
-        bytes_total += t.len;
+        // int8 tensors also own their f32 row scales
+        let len = t.len + if let DType::I8RowScaled { .. } = t.dtype { t.shape.dims[0] as u64 * 4 } else { 0 };
+        bytes_total += len;
         let e = by_type.entry(dtype_name(&t.dtype)).or_default();
         e.0 += 1;
-        e.1 += t.len;
+        e.1 += len;
         if list {
             let dims = &t.shape.dims[..(t.shape.rank as usize).min(4)];
             println!("    {:<70} {:>4} {:?} @{}", t.name, dtype_name(&t.dtype), dims, t.offset);
@@ -151,7 +169,7 @@ fn inspect(path: &Path, list: bool) -> Result<(), String> {
     }
     println!("  tensors: {n}, {bytes_total} bytes of weights");
     for (k, (c, b)) in by_type {
-        println!("    {k}: {c} tensors, {b} bytes");
+        println!("    {k}: {c} tensors, {b} bytes{}", if k == "i8" { " (with row scales)" } else { "" });
     }
     println!("  arena: {} bytes ({:.1} KiB)", model.arena_bytes(), model.arena_bytes() as f64 / 1024.0);
     Ok(())
@@ -160,18 +178,26 @@ fn inspect(path: &Path, list: bool) -> Result<(), String> {
 fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, String> {
     let bytes = load_file(path)?;
     let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
-    let tol = tol.unwrap_or(1e-3);
+    // default by the file's weight types: f32 1e-3, f16 0.05, int8 0.25 (docs/quantization.md)
+    let kinds: Vec<&str> = model.header().tensors().map(|t| dtype_name(&t.dtype)).collect();
+    let tol = tol.unwrap_or(if kinds.contains(&"i8") {
+        0.25
+    } else if kinds.contains(&"f16") {
+        0.05
+    } else {
+        1e-3
+    });
     let mut arena = vec![0u8; model.arena_bytes()];
     let mut ok = true;
-    println!("{:<40} {:<12} {:>12} {:>6}", "case", "output", "max |err|", "");
+    println!("{:<40} {:<12} {:>12} {:>12} {:>6}", "case", "output", "max |err|", "mean |err|", "");
     for c in cases {
         let case = read_case(c).map_err(|e| format!("{}: {e}", c.display()))?;
         match run_case(&model, &mut arena, &case) {
             Ok(r) => {
-                for (out, err, _) in &r.errors {
+                for ((out, err, _), mean) in r.errors.iter().zip(&r.mean) {
                     let pass = *err <= tol;
                     ok &= pass;
-                    println!("{:<40} {:<12} {:>12.3e} {:>6}", r.name, out, err, if pass { "ok" } else { "FAIL" });
+                    println!("{:<40} {:<12} {:>12.3e} {:>12.3e} {:>6}", r.name, out, err, mean, if pass { "ok" } else { "FAIL" });
                 }
                 if r.flipped > 0 {
                     println!("{:<40} {:<12} {:>12} decisions differ", r.name, "selected", r.flipped);
@@ -189,9 +215,9 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
 
 fn run(cli: Cli) -> Result<bool, String> {
     match cli.cmd {
-        Cmd::Convert { model_dirs, vocab, quant: Quant::F32, explicit_comparators, out } => {
+        Cmd::Convert { model_dirs, vocab, quant, explicit_comparators, out } => {
             let inputs = model_dirs.iter().map(|d| read_dir_input(d, vocab.as_deref())).collect::<Result<Vec<_>, _>>()?;
-            let opts = ConvertOptions { comparator_as_mask: !explicit_comparators };
+            let opts = ConvertOptions { comparator_as_mask: !explicit_comparators, quant: quant.into() };
             let bytes = convert_with(&inputs, opts).map_err(|e| e.to_string())?;
             std::fs::write(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
             eprintln!("wrote {} ({} bytes)", out.display(), bytes.len());

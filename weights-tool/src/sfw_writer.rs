@@ -1,5 +1,6 @@
 //! Writes `.sfw` model files (see `runtime/FORMAT.md`): preamble, postcard header records,
-//! 64-byte aligned little-endian f32 tensor data in the runtime's canonical order, CRC-32.
+//! 64-byte aligned little-endian tensor data in the runtime's canonical order, CRC-32.
+//! Linear-layer matrices are stored as f32, f16 or int8 (`crate::quant`); everything else f32.
 
 use std::collections::BTreeMap;
 
@@ -7,7 +8,9 @@ use structformer_runtime::format::{
     DType, FileHeader, NetworkConfig, Shape, TensorEntry, TypeDesc, TypeKind, FORMAT_VERSION,
     MAGIC, PREAMBLE_LEN, TENSOR_ALIGN,
 };
-use structformer_runtime::weights::for_each_tensor;
+use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
+
+use crate::quant::{f16_bits, int8_rows, storage, Quant};
 
 /// One network's section: configuration and its tensors by full name (`pose/...`).
 #[derive(Debug, Clone)]
@@ -50,6 +53,8 @@ pub enum WriteError {
     Config(structformer_runtime::Error),
     #[error("header encoding failed: {0}")]
     Encode(String),
+    #[error("{name}: {msg}")]
+    Quantise { name: String, msg: String },
     #[error("written file does not load: {0}")]
     Verify(structformer_runtime::Error),
 }
@@ -62,6 +67,33 @@ struct Planned<'n> {
     name: &'n str,
     shape: Vec<u32>,
     data: &'n [f32],
+    role: TensorRole,
+}
+
+/// One tensor's stored bytes: the data and, for int8, the row scales.
+struct Payload {
+    kind: Quant,
+    data: Vec<u8>,
+    scales: Vec<u8>,
+}
+
+fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
+    let kind = storage(quant, p.role, p.name);
+    let err = |msg: String| WriteError::Quantise { name: p.name.to_string(), msg };
+    let le = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    Ok(match kind {
+        Quant::F32 => Payload { kind, data: le(p.data), scales: vec![] },
+        Quant::F16 => Payload {
+            kind,
+            data: f16_bits(p.data).map_err(err)?.iter().flat_map(|h| h.to_le_bytes()).collect(),
+            scales: vec![],
+        },
+        Quant::Int8 => {
+            let cols = p.shape.get(1).copied().unwrap_or(1) as usize;
+            let (q, s) = int8_rows(p.data, cols).map_err(err)?;
+            Payload { kind, data: q.iter().map(|v| *v as u8).collect(), scales: le(&s) }
+        }
+    })
 }
 
 /// Builds the file bytes. Tensors are laid out in the runtime's canonical order; every
@@ -71,6 +103,16 @@ pub fn write_sfw(
     networks: &[NetworkSection],
     vocab: &VocabSection,
 ) -> Result<Vec<u8>, WriteError> {
+    write_sfw_quant(producer, networks, vocab, Quant::F32)
+}
+
+/// [`write_sfw`] storing every linear-layer matrix as `quant`.
+pub fn write_sfw_quant(
+    producer: &str,
+    networks: &[NetworkSection],
+    vocab: &VocabSection,
+    quant: Quant,
+) -> Result<Vec<u8>, WriteError> {
     let mut plan: Vec<Planned<'_>> = Vec::new();
     for net in networks {
         structformer_runtime::model::validate_config(&net.config).map_err(WriteError::Config)?;
@@ -78,7 +120,7 @@ pub fn write_sfw(
         let mut missing = Vec::new();
         let mut shape_err = None;
         let mut seen = std::collections::BTreeSet::new();
-        for_each_tensor(&net.config, &mut |name, shape| {
+        for_each_tensor_role(&net.config, &mut |name, shape, role| {
             match net.tensors.get(name) {
                 None => missing.push(name.to_string()),
                 Some((s, d)) => {
@@ -101,6 +143,7 @@ pub fn write_sfw(
                                 .unwrap_or(""),
                             shape: shape.to_vec(),
                             data: d,
+                            role,
                         });
                     }
                 }
@@ -131,7 +174,22 @@ pub fn write_sfw(
         }
     }
 
-    let encode = |data_start: u64| -> Result<(Vec<u8>, Vec<u64>), WriteError> {
+    let payloads = plan.iter().map(|p| encode_tensor(p, quant)).collect::<Result<Vec<_>, _>>()?;
+    // (data offset, scales offset) of every tensor, given where the data region starts
+    let place = |data_start: u64| -> Vec<(u64, u64)> {
+        let mut off = data_start;
+        payloads
+            .iter()
+            .map(|pl| {
+                let d = align_up(off);
+                let s = align_up(d + pl.data.len() as u64);
+                off = if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 };
+                (d, s)
+            })
+            .collect()
+    };
+    type Encoded = (Vec<u8>, Vec<(u64, u64)>);
+    let encode = |data_start: u64| -> Result<Encoded, WriteError> {
         let enc = |e: postcard::Error| WriteError::Encode(e.to_string());
         let mut h = Vec::new();
         let fh = FileHeader {
@@ -156,23 +214,23 @@ pub fn write_sfw(
         for t in &vocab.tokens {
             h.extend(postcard::to_allocvec(&t.as_str()).map_err(enc)?);
         }
-        let mut offsets = Vec::with_capacity(plan.len());
-        let mut off = data_start;
-        for p in &plan {
-            off = align_up(off);
-            let len = (p.data.len() * 4) as u64;
+        let offsets = place(data_start);
+        for ((p, pl), &(off, scales_offset)) in plan.iter().zip(&payloads).zip(&offsets) {
             let shape = Shape::new(&p.shape)
                 .ok_or_else(|| WriteError::Encode(format!("rank of {}", p.name)))?;
+            let dtype = match pl.kind {
+                Quant::F32 => DType::F32,
+                Quant::F16 => DType::F16,
+                Quant::Int8 => DType::I8RowScaled { scales_offset },
+            };
             let e = TensorEntry {
                 name: p.name,
-                dtype: DType::F32,
+                dtype,
                 shape,
                 offset: off,
-                len,
+                len: pl.data.len() as u64,
             };
             h.extend(postcard::to_allocvec(&e).map_err(enc)?);
-            offsets.push(off);
-            off += len;
         }
         Ok((h, offsets))
     };
@@ -185,10 +243,10 @@ pub fn write_sfw(
         }
         start = need;
     };
-    let end = plan
+    let end = payloads
         .iter()
         .zip(&offsets)
-        .map(|(p, o)| o + (p.data.len() * 4) as u64)
+        .map(|(pl, &(d, s))| if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 })
         .max()
         .unwrap_or(start)
         .max(start);
@@ -198,10 +256,10 @@ pub fn write_sfw(
     out[12..16].copy_from_slice(&(header.len() as u32).to_le_bytes());
     out[16..24].copy_from_slice(&end.to_le_bytes());
     out[PREAMBLE_LEN..PREAMBLE_LEN + header.len()].copy_from_slice(&header);
-    for (p, &o) in plan.iter().zip(&offsets) {
-        let o = o as usize;
-        for (i, v) in p.data.iter().enumerate() {
-            out[o + 4 * i..o + 4 * i + 4].copy_from_slice(&v.to_le_bytes());
+    for (pl, &(d, s)) in payloads.iter().zip(&offsets) {
+        out[d as usize..d as usize + pl.data.len()].copy_from_slice(&pl.data);
+        if !pl.scales.is_empty() {
+            out[s as usize..s as usize + pl.scales.len()].copy_from_slice(&pl.scales);
         }
     }
     let crc = structformer_runtime::crc32::crc32(&out[PREAMBLE_LEN..]);

@@ -255,17 +255,7 @@ mod tests {
     use super::*;
     use serde_json::Value as Json;
 
-    fn fixture(name: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/fixtures")
-            .join(name)
-    }
-
-    fn expected(name: &str) -> Json {
-        let text = std::fs::read_to_string(fixture("expected.json")).unwrap();
-        let all: Json = serde_json::from_str(&text).unwrap();
-        all[name].clone()
-    }
+    use crate::test_fixtures::{expected, fixture};
 
     fn strings(j: &Json) -> Vec<String> {
         j.as_array()

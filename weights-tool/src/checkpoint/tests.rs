@@ -2,11 +2,7 @@ use super::*;
 
 use serde_json::Value as Json;
 
-fn fixture(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
-}
+use crate::test_fixtures::fixture;
 
 fn expected() -> Json {
     let text = std::fs::read_to_string(fixture("expected.json")).unwrap();

@@ -1,0 +1,42 @@
+//! Criterion benchmarks of the weight types side by side on the original configuration
+//! (8 layers, 1024 points per object, one thread): selection on 11 objects
+//! (`sel_max_objects_relational`) and pose generation for 7 query + 5 other objects, one
+//! sample (`pose_max_objects`), with f32, f16 and int8 weights (f32 activations throughout).
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use structformer::{clouds, golden_case, objects, original_config_model_bytes_quant};
+use structformer_runtime::{Model, PoseOutput, Sampling};
+use weights_tool::golden::GoldenCase;
+use weights_tool::quant::Quant;
+
+fn benches(c: &mut Criterion) {
+    let sel = golden_case("sel_max_objects_relational");
+    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &sel.case else { unreachable!() };
+    let (sx, sc) = (clouds(xyzs), clouds(rgbs));
+    let ss: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
+    let sel_objs = objects(&sx, Some(&sc));
+    let pose = golden_case("pose_max_objects");
+    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &pose.case else { unreachable!() };
+    let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
+    let ps: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
+    let (q, o) = (objects(&qx, None), objects(&ox, None));
+
+    let mut g = c.benchmark_group("original_config_weights");
+    g.sample_size(10);
+    for (name, quant) in [("f32", Quant::F32), ("f16", Quant::F16), ("int8", Quant::Int8)] {
+        let bytes = original_config_model_bytes_quant(quant);
+        let model = Model::load(bytes.as_bytes()).expect("load");
+        let mut arena = vec![0u8; model.arena_bytes()];
+        g.bench_function(format!("selection_11_objects/{name}"), |b| {
+            b.iter(|| model.select(&mut arena, &sel_objs, &ss).expect("select"))
+        });
+        let mut out1 = vec![PoseOutput::default(); 1];
+        g.bench_function(format!("pose_7q_5o_b1/{name}"), |b| {
+            b.iter(|| model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out1).expect("pose"))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(quant, benches);
+criterion_main!(quant);
