@@ -78,7 +78,8 @@
   </joint>
   <link name="panda_leftfinger">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="0.0004" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0004"/></inertial>
-    <collision><origin xyz="0 0.006 0.029" rpy="0 0 0"/><geometry><box size="0.02 0.012 0.05"/></geometry></collision>
+    <collision><origin xyz="0 0.006 0.015" rpy="0 0 0"/><geometry><box size="0.02 0.012 0.022"/></geometry></collision>
+    <collision><origin xyz="0 0.006 0.043" rpy="0 0 0"/><geometry><box size="0.02 0.012 0.022"/></geometry></collision>
   </link>
   <joint name="panda_finger_joint1" type="prismatic">
     <parent link="panda_hand"/><child link="panda_leftfinger"/>
@@ -87,7 +88,8 @@
   </joint>
   <link name="panda_rightfinger">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="0.0004" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0004"/></inertial>
-    <collision><origin xyz="0 -0.006 0.029" rpy="0 0 0"/><geometry><box size="0.02 0.012 0.05"/></geometry></collision>
+    <collision><origin xyz="0 -0.006 0.015" rpy="0 0 0"/><geometry><box size="0.02 0.012 0.022"/></geometry></collision>
+    <collision><origin xyz="0 -0.006 0.043" rpy="0 0 0"/><geometry><box size="0.02 0.012 0.022"/></geometry></collision>
   </link>
   <joint name="panda_finger_joint2" type="prismatic">
     <parent link="panda_hand"/><child link="panda_rightfinger"/>

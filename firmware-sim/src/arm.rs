@@ -8,7 +8,7 @@ use crate::world::{World, DT};
 use rapier3d::math::{Pose, Rotation, Vector};
 
 /// Grasp force per finger (N).
-pub const GRASP_FORCE: f32 = 40.0;
+pub const GRASP_FORCE: f32 = 15.0;
 /// Release height above the target (the paper's protocol).
 pub const PLACE_CLEARANCE: f32 = 0.03;
 /// Speed of free Cartesian motions (m/s) and of approach/descent.
@@ -180,9 +180,17 @@ impl Controller {
                 let cur = kin::fk_tcp(&self.q_cmd);
                 let goal = kin::top_down(x as f64, y as f64, z as f64, yaw as f64);
                 let seed = kin::ik(&goal, &kin::Q_HOME).map(|s| s.q).unwrap_or(kin::Q_HOME);
-                let re = kin::ik(&cur, &seed).ok_or_else(|| SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}")))?;
+                let unreachable = || SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}"));
+                let p0 = kin::pos(&cur);
+                if p0[2] >= 0.15 && z >= 0.15 {
+                    // free space above everything: a joint-space move will do
+                    let sol = kin::ik(&goal, &seed).ok_or_else(unreachable)?;
+                    self.move_joints(w, &sol.q);
+                    return Ok(());
+                }
+                let re = kin::ik(&cur, &seed).ok_or_else(unreachable)?;
                 self.move_joints(w, &re.q);
-                plan(self).ok_or_else(|| SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}")))?
+                plan(self).ok_or_else(unreachable)?
             }
         };
         let mut prev = self.q_cmd;
@@ -204,24 +212,42 @@ impl Controller {
         Ok(())
     }
 
+    /// Opens at the hand's speed (set point ramping open at 5 cm/s per finger).
     pub fn open(&mut self, w: &mut World) {
-        w.command_gripper(kin::FINGER_MAX as f32, 30.0);
-        self.settle(w, 0.35);
+        let mut set = w.fingers()[0].min(w.fingers()[1]).max(0.0);
+        while set < kin::FINGER_MAX as f32 {
+            set = (set + 0.05 * DT).min(kin::FINGER_MAX as f32);
+            w.command_gripper(set, 20.0);
+            w.step();
+        }
+        self.settle(w, 0.1);
     }
 
-    /// Closes by force; returns the finger positions once they stopped.
+    /// Closes by force: the finger set point ramps shut at the hand's speed (5 cm/s per
+    /// finger) and the motor force is capped at [`GRASP_FORCE`]; returns the finger
+    /// positions once they stopped.
     pub fn close(&mut self, w: &mut World) -> [f32; 2] {
-        w.command_gripper(0.0, GRASP_FORCE);
+        let mut set = w.fingers()[0].max(w.fingers()[1]);
         let mut last = w.fingers();
-        for _ in 0..(0.8 / DT) as usize {
+        let mut still = 0;
+        for _ in 0..(1.5 / DT) as usize {
+            set = (set - 0.05 * DT).max(-0.01);
+            w.command_gripper(set, GRASP_FORCE);
             w.step();
             let f = w.fingers();
-            if (f[0] - last[0]).abs() < 1e-6 && (f[1] - last[1]).abs() < 1e-6 && w.time > 0.0 {
-                break;
+            if (f[0] - last[0]).abs() < 2e-6 && (f[1] - last[1]).abs() < 2e-6 {
+                still += 1;
+                if still > 12 {
+                    break;
+                }
+            } else {
+                still = 0;
             }
             last = f;
         }
-        self.settle(w, 0.1);
+        // squeeze: set point well inside the object, force-limited
+        w.command_gripper(-0.02, GRASP_FORCE);
+        self.settle(w, 0.15);
         w.fingers()
     }
 }
@@ -325,6 +351,23 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
     let f = c.close(w);
+    if std::env::var_os("FWSIM_DEBUG").is_some() {
+        let o = w.object_pose(pp.object);
+        eprintln!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
+    }
+    if std::env::var_os("FWSIM_DEBUG").is_some() {
+        let body = w.objects[pp.object].body;
+        for c in w.pw.bodies[body].colliders() {
+            for pair in w.pw.narrow_phase.contact_pairs_with(*c) {
+                if pair.has_any_active_contact() {
+                    let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
+                    let ud = w.pw.colliders[other].user_data;
+                    let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
+                    eprintln!("  contact with tag {} idx {} depth {depth:.4} pos {:?}", ud >> 64, ud & 0xffff, w.pw.colliders[other].position().translation);
+                }
+            }
+        }
+    }
     if f[0] + f[1] < 0.003 {
         return Err(SkillError::GraspMissed);
     }
@@ -356,6 +399,7 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
     if std::env::var_os("FWSIM_DEBUG").is_some() {
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
+        eprintln!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
         eprintln!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
     c.open(w);
@@ -434,8 +478,8 @@ mod tests {
         let dyaw = (yaw_of(&p) - yaw_of(&target)).rem_euclid(std::f32::consts::PI);
         let dyaw = dyaw.min(std::f32::consts::PI - dyaw);
         eprintln!("placed within {d:.4} m, yaw {dyaw:.3}, sim {:.2} s", w.time - t0);
-        assert!(d < 0.01, "position error {d}");
-        assert!(dyaw < 0.08, "yaw error {dyaw}");
+        assert!(d < 0.005, "position error {d}");
+        assert!(dyaw < 0.035, "yaw error {dyaw}");
         assert!(tilt_of(&p) < 0.05);
     }
 }

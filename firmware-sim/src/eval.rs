@@ -14,7 +14,7 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace};
+use crate::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
 use crate::camera::{capture, object_clouds, Camera, ObjectCloud};
 use crate::frames::over_table;
 use crate::kin;
@@ -70,6 +70,8 @@ pub struct EpisodeResult {
     pub failures: Vec<String>,
     pub objects: Vec<ObjectResult>,
     pub distractors_moved: usize,
+    /// Picks repeated after a missed grasp or a slip.
+    pub retries: usize,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub plan: Option<Plan>,
@@ -152,27 +154,41 @@ pub fn run_episode(
         failures.push(format!("selection {sel:?} != {want:?}"));
     }
     let mut ctl = Controller::new(&w);
+    let mut retries = 0;
     if let Some(plan) = &plan {
         for mv in &plan.moves {
             if mv.object >= w.objects.len() {
                 failures.push(format!("move of unknown object {}", mv.object));
                 continue;
             }
-            // perceive the object where it is now
-            let mut cloud: ObjectCloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
-            if cloud.observed < 20 {
-                let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::arm::TRANSIT_SPEED);
-                cloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
-            }
-            let Some(grasp) = grasp_from_cloud(&cloud.xyz) else {
-                failures.push(format!("object {} not visible", mv.object));
-                continue;
-            };
-            let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
-            let safe_z = (max_top + grasp.z + 0.05).max(0.22);
-            let pp = PickPlace { object: mv.object, grasp, target: mv.target(), safe_z };
-            if let Err(e) = pick_and_place(&mut ctl, &mut w, &pp) {
-                failures.push(format!("object {} ({}): {e}", mv.object, w.objects[mv.object].spec.class));
+            // perceive the object where it is now, pick and place it; one retry (perceiving
+            // again) when the grasp missed or the object slipped out
+            for attempt in 0..2 {
+                let mut cloud: ObjectCloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
+                if cloud.observed < 20 {
+                    let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::arm::TRANSIT_SPEED);
+                    cloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
+                }
+                let Some(grasp) = grasp_from_cloud(&cloud.xyz) else {
+                    failures.push(format!("object {} not visible", mv.object));
+                    break;
+                };
+                let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
+                let safe_z = (max_top + grasp.z + 0.05).max(0.22);
+                let pp = PickPlace { object: mv.object, grasp, target: mv.target(), safe_z };
+                match pick_and_place(&mut ctl, &mut w, &pp) {
+                    Ok(()) => break,
+                    Err(e) => {
+                        let upright = tilt_of(&w.object_pose(mv.object)) < TILT_TOL;
+                        let retry = attempt == 0 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
+                        if retry {
+                            retries += 1;
+                        } else {
+                            failures.push(format!("object {} ({}): {e}", mv.object, w.objects[mv.object].spec.class));
+                            break;
+                        }
+                    }
+                }
             }
         }
     }
@@ -211,8 +227,9 @@ pub fn run_episode(
         if tilt_of(&p) > TILT_TOL && !s.query.contains(&i) {
             failures.push(format!("object {i} ({name}) knocked over"));
         }
-        if w.max_penetration(i) > 0.005 {
-            failures.push(format!("object {i} ({name}) interpenetrates"));
+        let pen = w.max_penetration(i);
+        if pen > 0.005 {
+            failures.push(format!("object {i} ({name}) interpenetrates ({:.1} mm)", pen * 1000.0));
         }
         if !s.query.contains(&i) && (p.translation - s.initial[i].translation).length() > MOVED_TOL {
             distractors_moved += 1;
@@ -233,6 +250,7 @@ pub fn run_episode(
         failures,
         objects,
         distractors_moved,
+        retries,
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan,
@@ -254,17 +272,29 @@ mod tests {
     }
 
     #[test]
-    fn oracle_episode_succeeds_and_is_deterministic() {
+    fn oracle_succeeds_on_one_scene_of_every_structure_deterministically() {
         let v = Vocab::project();
         let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
-        let a = run_episode(StructureKind::Line, 5, &cfg, &v, &mut oracle, None);
-        eprintln!("{:?} sim {:.1}s wall {:.2}s", a.failures, a.sim_time_s, a.wall_time_s);
-        assert!(a.success, "{:?}", a.failures);
-        let b = run_episode(StructureKind::Line, 5, &cfg, &v, &mut oracle, None);
-        assert_eq!(a.sim_time_s, b.sim_time_s);
-        let ea: Vec<f32> = a.objects.iter().map(|o| o.pos_err).collect();
-        let eb: Vec<f32> = b.objects.iter().map(|o| o.pos_err).collect();
-        assert_eq!(ea, eb, "bit-identical outcome for the same seed");
+        let cases = [
+            (StructureKind::Circle, 7104948020671887413u64),
+            (StructureKind::Line, 13382970043324668455),
+            (StructureKind::Tower, 7104948020671887413),
+            (StructureKind::Dinner, 13382970043324668455),
+        ];
+        for (kind, seed) in cases {
+            let a = run_episode(kind, seed, &cfg, &v, &mut oracle, None);
+            eprintln!("{kind:?}: {:?} sim {:.1}s wall {:.2}s", a.failures, a.sim_time_s, a.wall_time_s);
+            assert!(a.success, "{kind:?}: {:?}", a.failures);
+            assert!(a.objects.iter().all(|o| o.ok) && a.selection_correct);
+            if kind == StructureKind::Tower {
+                // bit-identical outcome for the same seed
+                let b = run_episode(kind, seed, &cfg, &v, &mut oracle, None);
+                assert_eq!(a.sim_time_s, b.sim_time_s);
+                let ea: Vec<f32> = a.objects.iter().map(|o| o.pos_err).collect();
+                let eb: Vec<f32> = b.objects.iter().map(|o| o.pos_err).collect();
+                assert_eq!(ea, eb);
+            }
+        }
     }
 
     #[test]

@@ -326,11 +326,16 @@ pub fn panda_urdf() -> String {
     for (k, sign) in [(1, 1.0), (2, -1.0)] {
         s.push_str(&format!("  <link name=\"panda_leftfinger{k}\">\n"));
         s.push_str(&inertial(0.1));
-        // finger pad: 2 cm wide (x), 1.2 cm thick (y, outward of the inner face), 5 cm tall
-        s.push_str(&format!(
-            "    <collision><origin xyz=\"0 {} 0.029\" rpy=\"0 0 0\"/><geometry><box size=\"0.02 0.012 0.05\"/></geometry></collision>\n  </link>\n",
-            f(sign * 0.006)
-        ));
+        // finger pad, 2 cm wide (x), 1.2 cm thick (y, outward of the inner face), 5 cm tall,
+        // as two 2.2 cm segments so that a round object is held at two heights (a single
+        // line contact would let it pivot about the closing axis)
+        for z in [0.015, 0.043] {
+            s.push_str(&format!(
+                "    <collision><origin xyz=\"0 {} {z}\" rpy=\"0 0 0\"/><geometry><box size=\"0.02 0.012 0.022\"/></geometry></collision>\n",
+                f(sign * 0.006)
+            ));
+        }
+        s.push_str("  </link>\n");
         s.push_str(&format!(
             "  <joint name=\"panda_finger_joint{k}\" type=\"prismatic\">\n    <parent link=\"panda_hand\"/><child link=\"panda_leftfinger{k}\"/>\n    <origin xyz=\"0 0 {}\" rpy=\"0 0 0\"/><axis xyz=\"0 {} 0\"/>\n    <limit lower=\"0\" upper=\"{}\" effort=\"70\" velocity=\"0.2\"/>\n  </joint>\n",
             f(FINGER_Z), f(sign), FINGER_MAX

@@ -1,19 +1,32 @@
-//! Host-side simulator for the StructFormer firmware: a rapier table-top world with a Panda
-//! arm, procedural objects, scenes and instructions, structures, an RGB-D camera, planners
-//! (the oracle; the runtime-backed model planner plugs in through [`planner::Planner`] and
-//! the firmware message link of [`link`]), and the evaluation.
+//! Host-side simulator for the StructFormer firmware (issue 5).
+//!
+//! - [`kin`]: Panda modified-DH kinematics, damped-least-squares IK with joint limits, and
+//!   the URDF generated from the same numbers (`assets/panda.urdf`).
+//! - [`world`]: the rapier world (table, materials, the URDF arm as a multibody under
+//!   joint-motor position control, coupled fingers closing by force, objects).
+//! - [`objects`], [`scene`]: the procedural library of the 35 classes; scenes,
+//!   instructions (structured tokens + natural language) and physically validated goal
+//!   structures with time-reversed initial scenes.
+//! - [`camera`]: RGB-D ray-cast camera, segmentation, per-object point clouds.
+//! - [`arm`]: motions, grasp selection from a point cloud, pick-and-place.
+//! - [`planner`], [`link`]: the `Planner` trait, the oracle, and the postcard + COBS
+//!   firmware link. **The model planner plugs in as a [`link::Firmware`] implementation
+//!   over `structformer-runtime`, wrapped in [`link::LinkPlanner`]**, and is selected in
+//!   `main.rs` (`make_planner`, `PlannerArg::Model`).
+//! - [`eval`]: episodes, the success criteria, pictures.
 
 pub mod arm;
-pub mod eval;
 pub mod camera;
+pub mod eval;
 pub mod kin;
 pub mod link;
 pub mod objects;
 pub mod planner;
-pub mod vocab;
-pub mod world;
 pub mod rng;
 pub mod scene;
+pub mod vocab;
+pub mod world;
+
 /// The table-top frame of SPEC section 6: robot base at the origin, table surface at z = 0,
 /// x forward from the robot, y lateral, z up. Metres.
 pub mod frames {

@@ -126,7 +126,10 @@ fn match_instruction(text: &str, seed: u64, vocab: &Vocab) -> Option<(StructureK
             break;
         }
     }
-    best.map(|b| (kind, b.1))
+    best.map(|b| {
+        println!("instruction matched by keywords: {}/{} of {:?} in the scene generated with seed {}", b.0, keywords.len(), keywords, b.1);
+        (kind, b.1)
+    })
 }
 
 fn print_result(r: &EpisodeResult) {

@@ -79,6 +79,9 @@ impl World {
         pw.gravity = Vector::new(0.0, 0.0, -9.81);
         pw.integration_parameters.dt = DT;
         pw.integration_parameters.num_solver_iterations = 8;
+        // stiffer contacts than the default 30 Hz: light objects squeezed by the gripper
+        // would otherwise sink centimetres into the finger pads
+        pw.integration_parameters.contact_softness.natural_frequency = 100.0;
         // table: 1.6 x 1.4 m slab whose top is z = 0
         let table = pw.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.4, 0.0, -0.05)));
         pw.insert_collider(
@@ -118,6 +121,11 @@ impl World {
         let joint_links: [usize; 7] = std::array::from_fn(|i| link_of(jh[i], &pw));
         let finger_links = [link_of(jh[8], &pw), link_of(jh[9], &pw)];
         let arm = Arm { multibody_joint: jh[0], joint_links, finger_links, hand_body: link_bodies[8], finger_colliders, link_bodies };
+        // the two fingers are mechanically coupled, as in the Franka hand (a mimic joint)
+        {
+            let (mb, _) = pw.multibody_joints.get_mut(arm.multibody_joint).unwrap();
+            mb.add_dof_coupling(MultibodyDofCoupling { link1: arm.finger_links[0], dof1: 0, axis1: 0, link2: arm.finger_links[1], dof2: 0, axis2: 0, coeff: 1.0, offset: 0.0 });
+        }
         let mut w = World { pw, arm, objects: Vec::new(), time: 0.0, steps: 0 };
         w.set_arm_configuration(q, kin::FINGER_MAX as f32);
         w.command_arm(q, &[0.0; 7]);
@@ -255,16 +263,23 @@ impl World {
         touched[0] && touched[1]
     }
 
-    /// Deepest penetration between object `i` and any other object or the table (m, >= 0).
+    /// Deepest penetration between object `i` and any other object or the table (m, >= 0),
+    /// from exact shape queries at the current poses (not the solver's contact cache).
     pub fn max_penetration(&self, i: usize) -> f32 {
         let body = self.objects[i].body;
         let mut worst = 0.0f32;
         for c in self.pw.bodies[body].colliders() {
-            for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
-                for m in pair.manifolds() {
-                    for pt in &m.points {
-                        worst = worst.max(-pt.dist);
-                    }
+            let a = &self.pw.colliders[*c];
+            for (h, b) in self.pw.colliders.iter() {
+                if b.parent() == Some(body) || h == *c {
+                    continue;
+                }
+                let tag = b.user_data & !((1u128 << 64) - 1);
+                if tag != TAG_OBJECT && tag != TAG_TABLE {
+                    continue;
+                }
+                if let Ok(Some(ct)) = rapier3d::parry::query::contact(a.position(), a.shape(), b.position(), b.shape(), 0.0) {
+                    worst = worst.max(-ct.dist);
                 }
             }
         }
