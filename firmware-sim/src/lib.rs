@@ -13,6 +13,7 @@
 //!   firmware link. **The model planner plugs in as a [`link::Firmware`] implementation
 //!   over `structformer-runtime`, wrapped in [`link::LinkPlanner`]**, and is selected in
 //!   `main.rs` (`make_planner`, `PlannerArg::Model`).
+//! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
 //! - [`eval`]: episodes, the success criteria, pictures.
 
 pub mod arm;
@@ -20,6 +21,7 @@ pub mod camera;
 pub mod eval;
 pub mod kin;
 pub mod link;
+pub mod model_planner;
 pub mod objects;
 pub mod planner;
 pub mod rng;

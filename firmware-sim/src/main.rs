@@ -2,13 +2,17 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::eval::{episode_seed, run_episode, Config, EpisodeResult, Pictures};
-use firmware_sim::planner::{Oracle, Planner};
+use firmware_sim::link::LinkPlanner;
+use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
+use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner};
 use firmware_sim::scene::{Scenario, StructureKind};
 use firmware_sim::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -49,13 +53,26 @@ enum Cmd {
         structure: Option<StructureArg>,
         #[arg(long, default_value = "demo_out")]
         out: PathBuf,
+        /// `oracle` (ground truth) or `model` (structformer-runtime behind the firmware link).
+        #[arg(long, value_enum, default_value = "oracle")]
+        planner: PlannerArg,
+        /// Model file for `--planner model` (default: models/default.sfw).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Sample the pose generator with this dropout seed (default: deterministic decoding).
+        #[arg(long)]
+        sample_seed: Option<u64>,
     },
     /// Evaluation over many episodes with a JSON summary.
     Eval {
         #[arg(long, value_enum)]
         planner: PlannerArg,
+        /// Model file for `--planner model` (default: models/default.sfw).
         #[arg(long)]
         model: Option<PathBuf>,
+        /// Sample the pose generator with this dropout seed (default: deterministic decoding).
+        #[arg(long)]
+        sample_seed: Option<u64>,
         #[arg(long, value_enum, default_value = "all")]
         structure: StructureArg,
         #[arg(long, default_value_t = 20)]
@@ -74,14 +91,47 @@ enum Cmd {
 
 type PlannerFactory = Box<dyn FnMut(&Scenario) -> Box<dyn Planner>>;
 
-fn make_planner(kind: PlannerArg, model: &Option<PathBuf>) -> Result<PlannerFactory, String> {
+/// Where `--planner model` looks for a model when `--model` is not given.
+const DEFAULT_MODEL: &str = "models/default.sfw";
+
+/// One firmware (one model buffer, one arena) serving every episode of a run.
+struct SharedPlanner(Rc<RefCell<LinkPlanner<RuntimeFirmware>>>);
+
+impl Planner for SharedPlanner {
+    fn name(&self) -> &str {
+        "model"
+    }
+    fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError> {
+        self.0.borrow_mut().plan(obs)
+    }
+}
+
+fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
+    if let Some(p) = model {
+        return Ok(p.clone());
+    }
+    let candidates = [PathBuf::from(DEFAULT_MODEL), Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(DEFAULT_MODEL)];
+    candidates.into_iter().find(|p| p.is_file()).ok_or_else(|| {
+        format!(
+            "no --model given and no {DEFAULT_MODEL}: trained models come with a later issue. \
+             For a plumbing test (randomised 2-layer golden networks, expect ~0% success), convert the golden checkpoints \
+             and pass the file: `cargo run --release -p weights-tool -- convert tests/golden/selection tests/golden/pose -o target/golden.sfw` \
+             then `--planner model --model target/golden.sfw`"
+        )
+    })
+}
+
+fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u64>) -> Result<PlannerFactory, String> {
     match kind {
         PlannerArg::Oracle => Ok(Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>)),
-        PlannerArg::Model => Err(format!(
-            "the model planner ({}) needs the structformer-runtime firmware, which is not wired in yet: \
-             implement firmware_sim::link::Firmware on the runtime and wrap it in link::LinkPlanner",
-            model.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "no --model".into())
-        )),
+        PlannerArg::Model => {
+            let path = model_path(model)?;
+            let bytes = ModelBytes::read(&path)?;
+            let fw = RuntimeFirmware::new(bytes).map_err(|e| format!("{}: {e}", path.display()))?.with_sampling_seed(sample_seed);
+            println!("model planner: {} (arena {} bytes, {})", path.display(), fw.arena_bytes(), match sample_seed { Some(s) => format!("sampled, seed {s}"), None => "deterministic".into() });
+            let shared = Rc::new(RefCell::new(LinkPlanner::new(fw)));
+            Ok(Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>))
+        }
     }
 }
 
@@ -158,7 +208,14 @@ fn main() -> ExitCode {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out } => {
+        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed } => {
+            let mut mk = match make_planner(planner, &model, sample_seed) {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             let forced = match structure {
                 Some(StructureArg::Circle) => Some(StructureKind::Circle),
                 Some(StructureArg::Line) => Some(StructureKind::Line),
@@ -178,7 +235,6 @@ fn main() -> ExitCode {
                 None => (StructureKind::ALL[(seed % 4) as usize], seed),
             };
             let mut pics = Pictures::default();
-            let mut mk = make_planner(PlannerArg::Oracle, &None).expect("oracle");
             let r = run_episode(kind, s, &Config::default(), &vocab, &mut *mk, Some(&mut pics));
             print_result(&r);
             if let Err(e) = std::fs::create_dir_all(&out) {
@@ -197,8 +253,8 @@ fn main() -> ExitCode {
             println!("pictures in {}", out.display());
             if r.success { ExitCode::SUCCESS } else { ExitCode::from(1) }
         }
-        Cmd::Eval { planner, model, structure, episodes, seed, json, original_comparators } => {
-            let mut mk = match make_planner(planner, &model) {
+        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, original_comparators } => {
+            let mut mk = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");

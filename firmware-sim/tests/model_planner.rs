@@ -1,0 +1,109 @@
+//! The model planner's plumbing: the golden checkpoints (randomised 2-layer networks,
+//! converted in-process) run as firmware behind the postcard + COBS link on generated
+//! scenes. Planning step only (no pick-and-place physics); success is not asserted.
+
+use firmware_sim::camera::{capture, object_clouds, Camera};
+use firmware_sim::eval::{world_of, Config};
+use firmware_sim::link::{encode, Deframer, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
+use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
+use firmware_sim::planner::{Observation, PlanError, Planner};
+use firmware_sim::rng::Rng;
+use firmware_sim::scene::{generate, StructureKind};
+use firmware_sim::vocab::Vocab;
+use std::path::Path;
+use weights_tool::checkpoint::read_checkpoint;
+use weights_tool::config::read_config;
+use weights_tool::convert::{convert_with, ConvertOptions, ModelDirInput};
+use weights_tool::vocab::read_vocab;
+
+fn golden_model() -> ModelBytes {
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden");
+    let input = |net: &str| {
+        let dir = golden.join(net);
+        ModelDirInput {
+            state_dict: read_checkpoint(&dir.join("model.tar")).expect("model.tar").state_dict,
+            config: read_config(&dir.join("config.yaml")).expect("config.yaml"),
+            vocab: Some(read_vocab(&dir.join("type_vocabs.json")).expect("vocabulary")),
+        }
+    };
+    let bytes = convert_with(&[input("selection"), input("pose")], ConvertOptions::default()).expect("convert golden checkpoints");
+    ModelBytes::new(&bytes)
+}
+
+/// The observation an episode starts from (as `eval::run_episode` takes it).
+fn observation(kind: StructureKind, seed: u64) -> Observation {
+    let v = Vocab::project();
+    let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
+    let s = generate(kind, seed, &v, cfg.original_comparators);
+    let w = world_of(&s);
+    let mut rng = Rng::derive(seed, 0xca3e_0000 + kind as u64);
+    let fr = capture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height), Some(&mut rng));
+    let clouds = object_clouds(&fr, w.objects.len(), cfg.num_pts, &mut rng);
+    Observation { clouds, structure_tokens: s.structured.structure_ids(&v), selection_tokens: s.structured.selection_ids(&v), text: s.text.clone() }
+}
+
+#[test]
+fn golden_model_plans_through_the_link_deterministically() {
+    let model = golden_model();
+    let mut planned = 0;
+    for (kind, seed) in [(StructureKind::Circle, 1u64), (StructureKind::Line, 2), (StructureKind::Tower, 3), (StructureKind::Dinner, 4)] {
+        let obs = observation(kind, seed);
+        let sent = obs.clouds.iter().filter(|c| !c.xyz.is_empty()).count();
+        let mut p = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap());
+        match p.plan(&obs) {
+            Ok(plan) => {
+                eprintln!("{kind:?}: {} of {sent} selected", plan.selection.len());
+                planned += 1;
+                // one logit per object sent, in its order; the selection is the positive ones
+                assert_eq!(p.last_selection.len(), sent, "{kind:?}");
+                let positive: Vec<usize> = p.last_selection.iter().filter(|(_, l)| *l > 0.0).map(|(i, _)| *i as usize).collect();
+                assert_eq!(plan.selection, positive);
+                // one PickPlace per selected object, in decoding order (input order), all finite
+                assert_eq!(plan.moves.len(), plan.selection.len(), "{kind:?}");
+                assert_eq!(plan.moves.iter().map(|m| m.object).collect::<Vec<_>>(), plan.selection);
+                assert!(plan.moves.iter().all(|m| [m.x, m.y, m.z, m.yaw].iter().all(|v| v.is_finite())));
+                let (structure, poses) = p.last_poses.clone().expect("poses reported");
+                assert!(structure.iter().all(|v| v.is_finite()));
+                assert_eq!(poses.iter().map(|(i, _)| *i as usize).collect::<Vec<_>>(), plan.selection);
+                // deterministic: a fresh firmware and the same firmware again give the same bytes
+                let bytes = postcard::to_allocvec(&plan).unwrap();
+                let mut q = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap());
+                assert_eq!(postcard::to_allocvec(&q.plan(&obs).unwrap()).unwrap(), bytes, "{kind:?}");
+                assert_eq!(postcard::to_allocvec(&p.plan(&obs).unwrap()).unwrap(), bytes, "{kind:?}");
+                // sampled decoding: same seed, same bits
+                let mut a = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_sampling_seed(Some(7)));
+                let mut b = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_sampling_seed(Some(7)));
+                let pa = a.plan(&obs).unwrap();
+                assert_eq!(postcard::to_allocvec(&pa).unwrap(), postcard::to_allocvec(&b.plan(&obs).unwrap()).unwrap());
+                assert_eq!(pa.selection, plan.selection, "sampling affects only the poses");
+            }
+            // the random networks may select more objects than the pose network takes (7 query,
+            // 5 others): that must come back as a firmware error, not a panic
+            Err(PlanError::Firmware(m)) => {
+                eprintln!("{kind:?}: {m}");
+                assert!(m.contains("runtime:"), "{kind:?}: {m}")
+            }
+            Err(e) => panic!("{kind:?}: {e}"),
+        }
+    }
+    assert!(planned >= 2, "only {planned} of 4 scenes planned");
+}
+
+#[test]
+fn bad_inputs_become_error_messages() {
+    let mut fw = RuntimeFirmware::new(golden_model()).unwrap();
+    assert_eq!(fw.handle(HostMsg::Ping { seq: 3 }), vec![FirmwareMsg::Pong { seq: 3 }]);
+    let obj = |n: usize, v: f32| WireObject { id: 0, xyz: vec![[0.5, 0.0, v]; n], rgb: vec![[0.5; 3]; n] };
+    for objects in [vec![obj(10, 0.0)], vec![obj(1024, f32::NAN)], (0..20).map(|_| obj(1024, 0.0)).collect()] {
+        let r = fw.handle(HostMsg::Observe { seq: 9, structure: [0; 5], selection: [0; 9], objects });
+        assert!(matches!(&r[..], [FirmwareMsg::Error { seq: 9, .. }]), "{r:?}");
+    }
+    // the replies of an error survive the framing
+    let r = fw.handle(HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects: vec![obj(3, 0.0)] });
+    let mut wire = Vec::new();
+    encode(&r[0], &mut wire);
+    let back: Vec<Result<FirmwareMsg, String>> = Deframer::default().push(&wire);
+    assert_eq!(back, vec![Ok(r[0].clone())]);
+    // a file that is not a model is refused at construction
+    assert!(RuntimeFirmware::new(ModelBytes::new(b"not a model file")).is_err());
+}
