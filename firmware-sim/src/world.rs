@@ -82,6 +82,11 @@ impl World {
         // stiffer contacts than the default 30 Hz: light objects squeezed by the gripper
         // would otherwise sink centimetres into the finger pads
         pw.integration_parameters.contact_softness.natural_frequency = 100.0;
+        // rapier recycles a pair's contact points until it has moved 5 % of its size: a
+        // descending hand then keeps pushing on stale points near a cup's rim (10 N through an
+        // 8 mm gap, traced), tipping tall round objects. Refresh after 2 mm; stacks at rest
+        // still recycle (turning recycling off made towers jitter).
+        pw.integration_parameters.normalized_contact_recycle_distance = 0.002;
         // table: 1.6 x 1.4 m slab whose top is z = 0
         let table = pw.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.4, 0.0, -0.05)));
         pw.insert_collider(
