@@ -3,26 +3,18 @@
 //! golden cases `sel_max_objects_relational` (11 objects) and `pose_max_objects` (7 + 5).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use structformer::{clouds, golden_case, objects, original_config_model_bytes};
+use structformer::{original_config_model_bytes, pose_inputs, selection_inputs};
 use structformer_runtime::{Model, PoseOutput, Sampling};
-use weights_tool::golden::GoldenCase;
 
 fn benches(c: &mut Criterion) {
     let bytes = original_config_model_bytes();
     let model = Model::load(bytes.as_bytes()).expect("load");
     let mut arena = vec![0u8; model.arena_bytes()];
 
-    let sel = golden_case("sel_max_objects_relational");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &sel.case else { unreachable!() };
-    let (sx, sc) = (clouds(xyzs), clouds(rgbs));
-    let ss: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let sel_objs = objects(&sx, Some(&sc));
-
-    let pose = golden_case("pose_max_objects");
-    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &pose.case else { unreachable!() };
-    let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
-    let ps: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
-    let (q, o) = (objects(&qx, None), objects(&ox, None));
+    let sel = selection_inputs("sel_max_objects_relational");
+    let (sel_objs, ss) = (sel.objects(), sel.sentence);
+    let pose = pose_inputs("pose_max_objects");
+    let (q, o, ps) = (pose.query_objects(), pose.other_objects(), pose.sentence);
 
     let mut g = c.benchmark_group("original_config_f32");
     g.sample_size(20);

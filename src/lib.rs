@@ -131,3 +131,82 @@ pub fn original_config_inputs() -> Vec<ModelDirInput> {
     }
     inputs
 }
+
+/// A selection golden case as runtime inputs.
+pub struct SelectionInputs {
+    pub xyz: Vec<Vec<[f32; 3]>>,
+    pub rgb: Vec<Vec<[f32; 3]>>,
+    pub sentence: [u32; 9],
+}
+
+impl SelectionInputs {
+    pub fn objects(&self) -> Vec<ObjectCloud<'_>> {
+        objects(&self.xyz, Some(&self.rgb))
+    }
+}
+
+pub fn selection_inputs(case: &str) -> SelectionInputs {
+    let c = golden_case(case);
+    let weights_tool::golden::GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &c.case else {
+        panic!("{case} is not a selection case")
+    };
+    SelectionInputs { xyz: clouds(xyzs), rgb: clouds(rgbs), sentence: core::array::from_fn(|i| sentence[i] as u32) }
+}
+
+/// A pose golden case as runtime inputs (colours left out: the pose generator ignores them).
+pub struct PoseInputs {
+    pub query: Vec<Vec<[f32; 3]>>,
+    pub others: Vec<Vec<[f32; 3]>>,
+    pub sentence: [u32; 5],
+}
+
+impl PoseInputs {
+    pub fn query_objects(&self) -> Vec<ObjectCloud<'_>> {
+        objects(&self.query, None)
+    }
+    pub fn other_objects(&self) -> Vec<ObjectCloud<'_>> {
+        objects(&self.others, None)
+    }
+}
+
+pub fn pose_inputs(case: &str) -> PoseInputs {
+    let c = golden_case(case);
+    let weights_tool::golden::GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &c.case else {
+        panic!("{case} is not a pose case")
+    };
+    PoseInputs { query: clouds(xyzs), others: clouds(other_xyzs), sentence: core::array::from_fn(|i| sentence[i] as u32) }
+}
+
+/// SplitMix64: a seeded, dependency-free source of positions and bytes for property tests.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}
+
+/// Recomputes a model file's CRC (over bytes 32..file_len), so a corruption reaches the
+/// header decoder instead of stopping at the checksum.
+pub fn reseal(b: &mut [u8]) {
+    let len = u64::from_le_bytes(b[16..24].try_into().expect("preamble")).min(b.len() as u64) as usize;
+    let crc = structformer_runtime::crc32::crc32(&b[32..len]);
+    b[24..28].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// Loads a (possibly corrupted) model file and, if that succeeds, runs a selection case:
+/// either may fail, neither may panic.
+pub fn load_and_run_selection(b: &[u8]) -> Result<(), structformer_runtime::Error> {
+    let a = AlignedBytes::from_slice(b);
+    let m = structformer_runtime::Model::load(a.as_bytes())?;
+    let inp = selection_inputs("sel_single_object");
+    let mut arena = vec![0u8; m.arena_bytes().min(64 << 20)];
+    m.select(&mut arena, &inp.objects(), &inp.sentence).map(|_| ())
+}

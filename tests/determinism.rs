@@ -1,26 +1,19 @@
 //! Bit-identical outputs over repeated runs, whatever the arena held before, and padding
 //! (a larger arena, the maxima, other calls in between) never changes a result.
 
-use structformer::{clouds, golden_case, golden_model_bytes, objects};
+use structformer::{golden_model_bytes, pose_inputs, selection_inputs};
 use structformer_runtime::{Model, PoseOutput, Sampling, SelectionOutput};
-use weights_tool::golden::GoldenCase;
 
 fn selection(model: &Model<'_>, arena: &mut [u8]) -> SelectionOutput {
-    let case = golden_case("sel_max_objects_relational");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
-    let (x, c) = (clouds(xyzs), clouds(rgbs));
-    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    model.select(arena, &objects(&x, Some(&c)), &s).expect("select")
+    let inp = selection_inputs("sel_max_objects_relational");
+    model.select(arena, &inp.objects(), &inp.sentence).expect("select")
 }
 
 fn sampled(model: &Model<'_>, arena: &mut [u8], seed: u64) -> Vec<PoseOutput> {
-    let case = golden_case("pose_sampled_max_objects");
-    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &case.case else { unreachable!() };
-    let (q, o) = (clouds(xyzs), clouds(other_xyzs));
-    let s: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
+    let inp = pose_inputs("pose_sampled_max_objects");
     let mut out = vec![PoseOutput::default(); 3];
     model
-        .generate_poses_into(arena, &objects(&q, None), &objects(&o, None), &s, Sampling::Sampled { seed }, &mut out)
+        .generate_poses_into(arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed }, &mut out)
         .expect("poses");
     out
 }
@@ -67,11 +60,8 @@ fn object_subsets_do_not_depend_on_call_history() {
     // before with the same arena (no state survives a call).
     let model = Model::load(golden_model_bytes()).expect("load");
     let mut arena = vec![0u8; model.arena_bytes()];
-    let case = golden_case("sel_max_objects_relational");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
-    let (x, c) = (clouds(xyzs), clouds(rgbs));
-    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let objs = objects(&x, Some(&c));
+    let inp = selection_inputs("sel_max_objects_relational");
+    let (objs, s) = (inp.objects(), inp.sentence);
     let alone = model.select(&mut vec![0u8; model.arena_bytes()], &objs[..5], &s).expect("select");
     let _ = model.select(&mut arena, &objs, &s).expect("select");
     let after = model.select(&mut arena, &objs[..5], &s).expect("select");

@@ -2,56 +2,13 @@
 //! truncations, byte flips and CRC-resealed header corruptions of a real converted file, and a
 //! model that still loads after a corruption must also run without panicking.
 
-use structformer::{clouds, golden_case, golden_dir, model_dir_input};
-use structformer_runtime::{Error, Model};
+use structformer::{golden_dir, load_and_run_selection as load, model_dir_input, reseal, Rng};
+use structformer_runtime::Error;
 use weights_tool::convert::{convert_with, ConvertOptions};
-use weights_tool::golden::GoldenCase;
-use weights_tool::sfw_writer::AlignedBytes;
-
-/// SplitMix64: a seeded, dependency-free source of positions and bytes.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-}
 
 fn selection_file() -> Vec<u8> {
     let dirs = [model_dir_input(&golden_dir().join("selection"))];
     convert_with(&dirs, ConvertOptions::default()).expect("convert")
-}
-
-/// Recomputes the CRC (IEEE, over bytes 32..file_len) so corruption reaches the header decoder.
-fn reseal(b: &mut [u8]) {
-    let len = u64::from_le_bytes(b[16..24].try_into().unwrap()).min(b.len() as u64) as usize;
-    let mut crc = !0u32;
-    for &x in &b[32..len] {
-        crc ^= x as u32;
-        for _ in 0..8 {
-            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
-        }
-    }
-    b[24..28].copy_from_slice(&(!crc).to_le_bytes());
-}
-
-fn load(b: &[u8]) -> Result<(), Error> {
-    let a = AlignedBytes::from_slice(b);
-    let m = Model::load(a.as_bytes())?;
-    // still-loadable corruptions (a changed dropout rate, a renamed token, ...) must run too
-    let case = golden_case("sel_single_object");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
-    let (x, c) = (clouds(xyzs), clouds(rgbs));
-    let objs = structformer::objects(&x, Some(&c));
-    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let mut arena = vec![0u8; m.arena_bytes().min(64 << 20)];
-    m.select(&mut arena, &objs, &s).map(|_| ())
 }
 
 #[test]

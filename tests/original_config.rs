@@ -1,9 +1,8 @@
 //! The original configuration (8 layers, 1024 points, 11 / 7 + 5 objects, f32) runs in at
 //! most 512 KiB of arena, with the maxima, through both networks and the pipeline.
 
-use structformer::{clouds, golden_case, objects, original_config_model_bytes};
+use structformer::{original_config_model_bytes, selection_inputs};
 use structformer_runtime::{Model, PoseOutput, Sampling};
-use weights_tool::golden::GoldenCase;
 
 #[test]
 fn original_configuration_fits_512_kib_of_arena() {
@@ -15,11 +14,8 @@ fn original_configuration_fits_512_kib_of_arena() {
     println!("original configuration: arena {need} bytes ({:.1} KiB), file {} bytes", need as f64 / 1024.0, bytes.as_bytes().len());
     assert!(need <= 512 * 1024, "arena {need} bytes > 512 KiB");
 
-    let case = golden_case("sel_max_objects_relational");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
-    let (x, c) = (clouds(xyzs), clouds(rgbs));
-    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let objs = objects(&x, Some(&c));
+    let inp = selection_inputs("sel_max_objects_relational");
+    let (objs, s) = (inp.objects(), inp.sentence);
     let mut arena = vec![0u8; need];
     let out = model.select(&mut arena, &objs, &s).expect("11 objects in arena_bytes()");
     assert!(out.logits.iter().all(|l| l.is_finite()));

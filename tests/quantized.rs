@@ -8,7 +8,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::OnceLock;
 
-use structformer::{clouds, golden_case, golden_cases, golden_dir, model_dir_input, objects, original_config_model_bytes_quant};
+use structformer::{clouds, golden_case, golden_cases, golden_dir, load_and_run_selection, model_dir_input, objects, original_config_model_bytes_quant, reseal, Rng};
 use structformer_runtime::format::DType;
 use structformer_runtime::{Error, Model, PoseOutput, Sampling};
 use weights_tool::conform::run_case;
@@ -252,53 +252,21 @@ fn quantised_inference_allocates_nothing() {
 
 // ---- corrupted quantised files ----
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-}
-
-fn reseal(b: &mut [u8]) {
-    let len = u64::from_le_bytes(b[16..24].try_into().unwrap()).min(b.len() as u64) as usize;
-    let crc = structformer_runtime::crc32::crc32(&b[32..len]);
-    b[24..28].copy_from_slice(&crc.to_le_bytes());
-}
-
-/// Loads and, if that succeeds, runs a selection case: either may fail, neither may panic.
-fn load_and_run(b: &[u8]) -> Result<(), Error> {
-    let a = AlignedBytes::from_slice(b);
-    let m = Model::load(a.as_bytes())?;
-    let case = golden_case("sel_single_object");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &case.case else { unreachable!() };
-    let (x, c) = (clouds(xyzs), clouds(rgbs));
-    let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let mut arena = vec![0u8; m.arena_bytes().min(64 << 20)];
-    m.select(&mut arena, &objects(&x, Some(&c)), &s).map(|_| ())
-}
-
 #[test]
 fn corrupted_quantised_files_error_cleanly() {
     for q in [Quant::F16, Quant::Int8] {
         let good = convert_with(&[model_dir_input(&golden_dir().join("selection"))], ConvertOptions { quant: q, ..Default::default() }).expect("convert");
-        assert!(load_and_run(&good).is_ok());
+        assert!(load_and_run_selection(&good).is_ok());
         let hlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
         let mut rng = Rng(11);
         for cut in (0..32 + hlen + 64).step_by(7).chain((0..100).map(|_| rng.below(good.len()))) {
-            assert!(load_and_run(&good[..cut]).is_err(), "{} truncated at {cut} loads", name(q));
+            assert!(load_and_run_selection(&good[..cut]).is_err(), "{} truncated at {cut} loads", name(q));
         }
         for _ in 0..200 {
             let mut b = good.clone();
             let at = rng.below(b.len());
             b[at] ^= 1 << rng.below(8);
-            assert!(load_and_run(&b).is_err(), "{} flip at {at} loads", name(q));
+            assert!(load_and_run_selection(&b).is_err(), "{} flip at {at} loads", name(q));
         }
         let (mut errs, mut kinds) = (0, std::collections::BTreeSet::new());
         for _ in 0..800 {
@@ -308,7 +276,7 @@ fn corrupted_quantised_files_error_cleanly() {
                 b[at] = if rng.below(2) == 0 { b[at] ^ (1 << rng.below(8)) } else { rng.next() as u8 };
             }
             reseal(&mut b);
-            if let Err(e) = load_and_run(&b) {
+            if let Err(e) = load_and_run_selection(&b) {
                 errs += 1;
                 kinds.insert(format!("{e:?}").split([' ', '{', '(']).next().unwrap_or("").to_string());
             }
@@ -328,5 +296,5 @@ fn corrupted_quantised_files_error_cleanly() {
     let mut b = good.clone();
     b[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);
-    assert_eq!(load_and_run(&b).unwrap_err(), Error::UnsupportedDtype);
+    assert_eq!(load_and_run_selection(&b).unwrap_err(), Error::UnsupportedDtype);
 }
