@@ -466,28 +466,11 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
 /// Views `len` bytes at `offset` of `bytes` as f32 values, in place.
 /// Fails with `Misaligned` when the address is not 4-byte aligned (the runtime never copies).
 pub(crate) fn f32_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[f32], Error> {
-    if cfg!(target_endian = "big") {
-        return Err(Error::UnsupportedPlatform);
-    }
-    let oob = Error::TensorOutOfBounds {
-        offset,
-        len,
-        file_len: bytes.len() as u64,
-    };
-    let start = usize::try_from(offset).map_err(|_| oob)?;
-    let n = usize::try_from(len).map_err(|_| oob)?;
-    let end = start.checked_add(n).ok_or(oob)?;
-    let sub = bytes.get(start..end).ok_or(oob)?;
-    if n % 4 != 0 {
-        return Err(oob);
-    }
-    if (sub.as_ptr() as usize) % core::mem::align_of::<f32>() != 0 {
-        return Err(Error::Misaligned { offset });
-    }
-    // SAFETY: `sub` is a live, immutably borrowed byte range of exactly `n` bytes whose start
-    // is aligned for f32 (checked above); every bit pattern is a valid f32; the returned slice
-    // has the lifetime of `bytes` and covers exactly the same bytes (`n / 4` elements).
-    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<f32>(), n / 4) })
+    let sub = sub_aligned::<f32>(bytes, offset, len)?;
+    // SAFETY: `sub` is a live, immutably borrowed byte range whose start is aligned for f32
+    // (checked) and whose length is a multiple of 4; every bit pattern is a valid f32; the
+    // slice covers exactly the same bytes with the lifetime of `bytes`.
+    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<f32>(), sub.len() / 4) })
 }
 
 /// Bytes `offset..offset + len` of `bytes`, aligned for `T` (the runtime never copies).

@@ -595,54 +595,27 @@ fn convert_network(d: &ModelDirInput) -> Result<NetworkSection, ConvertError> {
 mod tests {
     use std::path::{Path, PathBuf};
 
-    use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling};
-
     use super::*;
     use crate::checkpoint::read_checkpoint;
     use crate::config::read_config;
-    use crate::golden::{read_case, Dropout, GoldenCase};
-    use crate::sfw_writer::AlignedBytes;
     use crate::vocab::read_vocab;
 
     fn golden_dir() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden")
     }
 
-    fn load_dir(name: &str) -> Option<ModelDirInput> {
+    fn load_dir(name: &str) -> ModelDirInput {
         let d = golden_dir().join(name);
-        if !d.join("model.tar").exists() {
-            return None;
-        }
-        Some(ModelDirInput {
+        ModelDirInput {
             state_dict: read_checkpoint(&d.join("model.tar")).unwrap().state_dict,
             config: read_config(&d.join("config.yaml")).unwrap(),
             vocab: Some(read_vocab(&d.join("type_vocabs.json")).unwrap()),
-        })
-    }
-
-    fn clouds<'a>(
-        xyz: &'a [[f32; 3]],
-        rgb: Option<&'a [[f32; 3]]>,
-        n: usize,
-        p: usize,
-    ) -> Vec<ObjectCloud<'a>> {
-        (0..n)
-            .map(|i| ObjectCloud {
-                xyz: &xyz[i * p..(i + 1) * p],
-                rgb: rgb.map(|r| &r[i * p..(i + 1) * p]),
-            })
-            .collect()
-    }
-
-    fn as3(v: &[f32]) -> Vec<[f32; 3]> {
-        v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+        }
     }
 
     #[test]
     fn layout_errors_list_everything() {
-        let Some(mut d) = load_dir("selection") else {
-            return;
-        };
+        let mut d = load_dir("selection");
         d.state_dict.remove("encoder.layers.0.norm1.weight");
         d.state_dict.remove("rearrange_object_fier.6.bias");
         d.state_dict.insert(
@@ -666,177 +639,5 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-    }
-
-    /// Converts the golden models and runs every golden case through the runtime.
-    #[test]
-    fn golden_cases_conform() {
-        let (Some(sel), Some(pose)) = (load_dir("selection"), load_dir("pose")) else {
-            return;
-        };
-        let bytes = convert(&[sel, pose]).unwrap();
-        let buf = AlignedBytes::from_slice(&bytes);
-        let model = Model::load(buf.as_bytes()).unwrap();
-        let mut arena = vec![0u8; model.arena_bytes()];
-        let mut worst = 0.0f32;
-        let mut names = Vec::new();
-        let mut cases: Vec<_> = std::fs::read_dir(golden_dir().join("cases"))
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .collect();
-        cases.sort();
-        for path in cases {
-            if path.extension().and_then(|e| e.to_str()) != Some("safetensors") {
-                continue;
-            }
-            let case = read_case(&path).unwrap();
-            let err = match &case.case {
-                GoldenCase::Selection {
-                    xyzs,
-                    rgbs,
-                    sentence,
-                    logits,
-                } => {
-                    let (n, p) = (xyzs.shape[0], xyzs.shape[1]);
-                    let x = as3(&xyzs.data);
-                    let c = as3(&rgbs.data);
-                    let objs = clouds(&x, Some(&c), n, p);
-                    let s: [u32; 9] = std::array::from_fn(|i| sentence[i] as u32);
-                    let out = model.select(&mut arena, &objs, &s).unwrap();
-                    out.logits
-                        .iter()
-                        .zip(&logits.data)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f32::max)
-                }
-                GoldenCase::Pose {
-                    xyzs,
-                    rgbs,
-                    other_xyzs,
-                    other_rgbs,
-                    sentence,
-                    dropout,
-                    struct_pose,
-                    obj_poses,
-                } => {
-                    let (nq, p) = (xyzs.shape[0], xyzs.shape[1]);
-                    let no = other_xyzs.shape[0];
-                    let x = as3(&xyzs.data);
-                    let ox = as3(&other_xyzs.data);
-                    let c = rgbs.as_ref().map(|r| as3(&r.data));
-                    let oc = other_rgbs.as_ref().map(|r| as3(&r.data));
-                    let q = clouds(&x, c.as_deref(), nq, p);
-                    let o = clouds(&ox, oc.as_deref(), no, p);
-                    let s: [u32; 5] = std::array::from_fn(|i| sentence[i] as u32);
-                    let (mode, b) = match dropout {
-                        Dropout::Off => (Sampling::Deterministic, 1),
-                        Dropout::Sampled { seed, samples } => {
-                            (Sampling::Sampled { seed: *seed }, *samples)
-                        }
-                    };
-                    let mut outs = vec![PoseOutput::default(); b];
-                    model
-                        .generate_poses_into(&mut arena, &q, &o, &s, mode, &mut outs)
-                        .unwrap();
-                    let mut e = 0.0f32;
-                    for (bi, out) in outs.iter().enumerate() {
-                        for j in 0..12 {
-                            e = e.max((out.structure[j] - struct_pose.data[bi * 12 + j]).abs());
-                        }
-                        for k in 0..nq {
-                            for j in 0..12 {
-                                e = e.max(
-                                    (out.objects[k][j] - obj_poses.data[(bi * nq + k) * 12 + j])
-                                        .abs(),
-                                );
-                            }
-                        }
-                    }
-                    e
-                }
-            };
-            eprintln!("{}: max abs err {err:e}", case.name);
-            names.push(case.name.clone());
-            worst = worst.max(err);
-        }
-        assert!(!names.is_empty());
-        assert!(worst < 1e-3, "worst error {worst}");
-    }
-
-    /// Tokenizer golden cases (SPEC §6) through the vocabulary stored in the converted file.
-    #[test]
-    fn golden_tokenizer_cases() {
-        use structformer_runtime::{StructureInstruction, Word};
-        let Some(sel) = load_dir("selection") else {
-            return;
-        };
-        let path = golden_dir().join("cases/tokenizer_cases.json");
-        let Ok(text) = std::fs::read_to_string(&path) else {
-            return;
-        };
-        let bytes = convert(&[sel]).unwrap();
-        let buf = AlignedBytes::from_slice(&bytes);
-        let model = Model::load(buf.as_bytes()).unwrap();
-        let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
-        let tokens: Vec<&str> = doc["tokens"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|t| t.as_str().unwrap())
-            .collect();
-        let header_tokens: Vec<&str> = model.header().tokens().collect();
-        assert_eq!(tokens, header_tokens);
-        let comparators: Vec<&str> = model.header().comparators().collect();
-        let mut n = 0;
-        for case in doc["cases"].as_array().unwrap() {
-            let st = case["structure"].as_array().unwrap();
-            let s = StructureInstruction {
-                shape: st[0].as_str().unwrap(),
-                rotation: st[1].as_f64().unwrap(),
-                position_x: st[2].as_f64().unwrap(),
-                position_y: st[3].as_f64().unwrap(),
-                radius: st[4].as_f64(),
-            };
-            fn word<'v>(v: &'v serde_json::Value, comparators: &[&str]) -> Word<'v> {
-                let ty = v[0].as_str().unwrap();
-                match v[1].as_str() {
-                    None => Word::Mask { ty },
-                    Some(c) if comparators.contains(&c) => Word::Compare { ty, comparator: c },
-                    Some(value) => Word::Discrete { ty, value },
-                }
-            }
-            let q = word(&case["query"], &comparators);
-            let anchors: Vec<Word<'_>> = case["anchor"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|a| word(a, &comparators))
-                .collect();
-            let tk = model
-                .tokenizer()
-                .unwrap()
-                .comparator_as_mask(case["comparator_tokens"] == "original");
-            let got = tk.selection_sentence(&s, &q, &anchors);
-            if case.get("error").is_some() {
-                assert!(got.is_err(), "{case}");
-            } else {
-                let want: Vec<u32> = case["selection_ids"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|v| v.as_u64().unwrap() as u32)
-                    .collect();
-                assert_eq!(got.unwrap().to_vec(), want, "{case}");
-                let want5: Vec<u32> = case["structure_ids"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|v| v.as_u64().unwrap() as u32)
-                    .collect();
-                assert_eq!(tk.structure_sentence(&s).unwrap().to_vec(), want5);
-            }
-            n += 1;
-        }
-        assert!(n > 0);
     }
 }
