@@ -101,11 +101,19 @@ pub struct Pictures {
     pub after_persp: Option<image::RgbImage>,
 }
 
-fn observe(w: &World, s: &Scenario, cfg: &Config, vocab: &Vocab, rng: &mut Rng) -> Observation {
+/// What the planner is given: a noisy capture of the scene camera (`cfg`'s resolution, depth
+/// noise drawn from `rng`), per-object clouds of `cfg.num_pts` points and the instruction's
+/// token ids. `gen-data` ([`crate::datagen`]) records exactly this.
+pub fn observe(w: &World, s: &Scenario, cfg: &Config, vocab: &Vocab, rng: &mut Rng) -> Observation {
     let cam = Camera::scene(cfg.cam_width, cfg.cam_height);
     let fr = capture(w, &cam, Some(rng));
     let clouds = object_clouds(&fr, w.objects.len(), cfg.num_pts, rng);
     Observation { clouds, structure_tokens: s.structured.structure_ids(vocab), selection_tokens: s.structured.selection_ids(vocab), text: s.text.clone() }
+}
+
+/// The random stream of an episode's observations (depth noise, cloud resampling).
+pub fn observation_rng(kind: StructureKind, seed: u64) -> Rng {
+    Rng::derive(seed, 0xca3e_0000 + kind as u64)
 }
 
 /// Builds the world of a scenario (objects at their initial poses, arm at home).
@@ -130,7 +138,7 @@ pub fn run_episode(
     let t_wall = std::time::Instant::now();
     let s = generate(kind, seed, vocab, cfg.original_comparators);
     let mut w = world_of(&s);
-    let mut rng = Rng::derive(seed, 0xca3e_0000 + kind as u64);
+    let mut rng = observation_rng(kind, seed);
     if let Some(p) = pictures.as_deref_mut() {
         p.before_top = Some(picture(&w, &Camera::top_down(400, 400)));
         p.before_persp = Some(picture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height)));
@@ -276,7 +284,7 @@ mod tests {
         let v = Vocab::project();
         let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
         let cases = [
-            (StructureKind::Circle, 7104948020671887413u64),
+            (StructureKind::Circle, 13382970043324668455u64),
             (StructureKind::Line, 13382970043324668455),
             (StructureKind::Tower, 7104948020671887413),
             (StructureKind::Dinner, 13382970043324668455),

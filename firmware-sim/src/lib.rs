@@ -15,9 +15,11 @@
 //!   `main.rs` (`make_planner`, `PlannerArg::Model`).
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
 //! - [`eval`]: episodes, the success criteria, pictures.
+//! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
 pub mod arm;
 pub mod camera;
+pub mod datagen;
 pub mod eval;
 pub mod kin;
 pub mod link;

@@ -85,6 +85,38 @@ enum Cmd {
         #[arg(long)]
         original_comparators: bool,
     },
+    /// Training data for StructFormer: safetensors shards of observed scenes with selection
+    /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
+    GenData {
+        #[arg(long, value_enum)]
+        structure: StructureArg,
+        /// Total scenes over all splits (and structures: `all` takes them round-robin).
+        #[arg(long)]
+        scenes: usize,
+        #[arg(long)]
+        seed: u64,
+        /// Output directory (must be empty or absent unless --force).
+        #[arg(long)]
+        out: PathBuf,
+        /// Points per object cloud.
+        #[arg(long, default_value_t = 512)]
+        num_pts: usize,
+        /// Share of the scenes in the validation split (objects from the training dimension band).
+        #[arg(long, default_value_t = 0.1)]
+        val_frac: f64,
+        /// Share of the scenes in the test split (novel objects: the upper 20% of every dimension range).
+        #[arg(long, default_value_t = 0.1)]
+        test_frac: f64,
+        /// Scenes per shard file.
+        #[arg(long, default_value_t = 256)]
+        shard_size: usize,
+        /// Worker threads (the output does not depend on it).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
+        #[arg(long)]
+        force: bool,
+    },
     /// Prints the Panda URDF generated from the modified-DH parameters.
     Urdf,
 }
@@ -204,6 +236,37 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
+        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force } => {
+            let structures = match structure {
+                StructureArg::All => StructureKind::ALL.to_vec(),
+                StructureArg::Circle => vec![StructureKind::Circle],
+                StructureArg::Line => vec![StructureKind::Line],
+                StructureArg::Tower => vec![StructureKind::Tower],
+                StructureArg::Dinner => vec![StructureKind::Dinner],
+            };
+            let cfg = firmware_sim::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true };
+            match firmware_sim::datagen::run(&cfg, &vocab) {
+                Ok(s) => {
+                    for (name, sp) in &s.manifest.splits {
+                        println!("{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}", sp.scenes, sp.shards, sp.rejects, sp.per_structure);
+                    }
+                    println!(
+                        "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) in {}",
+                        scenes,
+                        s.seconds,
+                        scenes as f64 / s.seconds.max(1e-9),
+                        s.bytes,
+                        s.bytes as f64 / scenes.max(1) as f64,
+                        out.display()
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         Cmd::Urdf => {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS

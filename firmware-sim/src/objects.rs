@@ -155,9 +155,55 @@ fn lying(r: f32, len: f32, x: f32, z0: f32) -> Part {
     Part::at(Shape::LyingCylinder { r, hh: len / 2.0 }, x, 0.0, z0 + r)
 }
 
-/// Builds one object of `class` with random dimensions.
+/// Which part of each dimension's range an object draws from. Every uniform dimension draw
+/// `u(lo, hi)` of [`make_in`] maps into the lower [`TRAIN_FRACTION`] of `[lo, hi]` for
+/// [`DimBand::Train`] and the upper rest for [`DimBand::Test`], so test-split objects
+/// ("novel objects") have dimensions never drawn in training; [`DimBand::Any`] is the full
+/// range (what demo and eval use). One random number per draw in every band.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DimBand {
+    Train,
+    Test,
+    Any,
+}
+
+/// Share of each dimension range (from its low end) that [`DimBand::Train`] draws from.
+pub const TRAIN_FRACTION: f64 = 0.8;
+
+impl DimBand {
+    /// The sub-range of `[lo, hi]` this band draws from.
+    pub fn range(self, lo: f32, hi: f32) -> (f64, f64) {
+        let (l, h) = (lo as f64, hi as f64);
+        let cut = l + (h - l) * TRAIN_FRACTION;
+        match self {
+            DimBand::Train => (l, cut),
+            DimBand::Test => (cut, h),
+            DimBand::Any => (l, h),
+        }
+    }
+
+    /// One uniform draw in this band's part of `[lo, hi]`.
+    pub fn draw(self, r: &mut Rng, lo: f32, hi: f32) -> f32 {
+        match self {
+            // exactly the historical draw, so full-range scenes stay what they were
+            DimBand::Any => r.uniform_f32(lo, hi),
+            _ => {
+                let (l, h) = self.range(lo, hi);
+                (r.uniform(l, h) as f32).clamp(lo.min(hi), hi.max(lo))
+            }
+        }
+    }
+}
+
+/// Builds one object of `class` with random dimensions over their full ranges.
 pub fn make(class: &str, color: &str, material: &str, r: &mut Rng) -> ObjectSpec {
-    let mut u = |lo: f32, hi: f32| r.uniform_f32(lo, hi);
+    make_in(class, color, material, r, DimBand::Any)
+}
+
+/// Builds one object of `class` with random dimensions drawn in `band`.
+pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimBand) -> ObjectSpec {
+    let mut u = |lo: f32, hi: f32| band.draw(r, lo, hi);
     let (parts, flat, sym): (Vec<Part>, bool, u32) = match class {
         "Bag" => {
             let (w, d, h) = (u(0.08, 0.11), u(0.045, 0.06), u(0.05, 0.08));
@@ -261,10 +307,15 @@ fn cyl_at(r: f32, h: f32, x: f32) -> Part {
 
 /// A random object of a random class, color and material.
 pub fn random_object(r: &mut Rng) -> ObjectSpec {
+    random_object_in(r, DimBand::Any)
+}
+
+/// A random object of a random class, color and material, dimensions drawn in `band`.
+pub fn random_object_in(r: &mut Rng, band: DimBand) -> ObjectSpec {
     let class = *r.pick(&CLASSES);
     let color = *r.pick(&COLORS);
     let material = *r.pick(&MATERIALS);
-    make(class, color, material, r)
+    make_in(class, color, material, r, band)
 }
 
 /// Classes with a flat top and bottom that stack (tower members).
@@ -280,6 +331,24 @@ mod tests {
     use super::*;
 
     #[test]
+    fn dimension_bands_split_every_range_80_20() {
+        assert_eq!(DimBand::Train.range(1.0, 2.0), (1.0, 1.8));
+        assert_eq!(DimBand::Test.range(1.0, 2.0), (1.8, 2.0));
+        assert_eq!(DimBand::Any.range(1.0, 2.0), (1.0, 2.0));
+        // Any is the historical draw, bit for bit
+        let (mut a, mut b) = (Rng::new(4), Rng::new(4));
+        assert_eq!(DimBand::Any.draw(&mut a, 0.026, 0.031), b.uniform_f32(0.026, 0.031));
+        let mut r = Rng::new(6);
+        for _ in 0..200 {
+            let (tr, te) = (make_in("Can", "red", "metal", &mut r, DimBand::Train), make_in("Can", "red", "metal", &mut r, DimBand::Test));
+            let Shape::Cylinder { r: r0, hh: h0 } = tr.parts[0].shape else { panic!() };
+            let Shape::Cylinder { r: r1, hh: h1 } = te.parts[0].shape else { panic!() };
+            assert!((0.026..=0.030 + 1e-6).contains(&r0) && (0.030 - 1e-6..=0.031).contains(&r1), "{r0} {r1}");
+            assert!((0.03..=0.05 + 1e-6).contains(&h0) && (0.05 - 1e-6..=0.055).contains(&h1), "{h0} {h1}");
+        }
+    }
+
+    #[test]
     fn every_class_builds_within_the_vocab_ranges_and_is_graspable() {
         let v = crate::vocab::Vocab::project();
         assert_eq!(v.discrete("class"), CLASSES.map(String::from));
@@ -289,8 +358,9 @@ mod tests {
         let vv = v.continuous("volumn").unwrap();
         let mut r = Rng::new(5);
         for c in CLASSES {
-            for _ in 0..20 {
-                let o = make(c, "red", "metal", &mut r);
+            for k in 0..30 {
+                let band = [DimBand::Any, DimBand::Train, DimBand::Test][k % 3];
+                let o = make_in(c, "red", "metal", &mut r, band);
                 assert!(o.height > 0.015 && hv.bin(o.height as f64).is_some(), "{c} height {}", o.height);
                 assert!(o.volume > 0.0 && vv.bin(o.volume as f64).is_some(), "{c} volume {}", o.volume);
                 let e = o.planar_half_extents();

@@ -90,6 +90,14 @@ impl Planner for Oracle {
     }
 }
 
+/// A pose in StructFormer's 12 numbers, `x, y, z, R00..R22` (row-major): the inverse of
+/// [`pose_from12`].
+pub fn pose_to12(p: &Pose) -> [f32; 12] {
+    let m = rapier3d::glamx::Mat3::from_quat(p.rotation);
+    let t = p.translation;
+    [t.x, t.y, t.z, m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, m.x_axis.z, m.y_axis.z, m.z_axis.z]
+}
+
 /// A pose as StructFormer writes it: `x, y, z, R00..R22` (row-major).
 pub fn pose_from12(p: &[f32; 12]) -> Pose {
     let m = rapier3d::glamx::Mat3::from_cols(Vector::new(p[3], p[6], p[9]), Vector::new(p[4], p[7], p[10]), Vector::new(p[5], p[8], p[11]));

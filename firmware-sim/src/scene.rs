@@ -6,7 +6,7 @@
 //! collision-free poses (the paper's time reversal).
 
 use crate::kin;
-use crate::objects::{self, ObjectSpec, CLASSES, COLORS, MATERIALS};
+use crate::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS, MATERIALS};
 use crate::rng::Rng;
 use crate::vocab::Vocab;
 use crate::world::{pose_xyz_yaw, tilt_of, World};
@@ -303,7 +303,8 @@ pub struct Scenario {
     pub objects: Vec<ObjectSpec>,
     /// Initial (settled) poses of all objects.
     pub initial: Vec<Pose>,
-    /// Query objects, in placement order.
+    /// Query objects, in placement order: increasing scene index (the runtime decodes the
+    /// selected objects in input order; slot k of the structure is `query[k]`'s).
     pub query: Vec<usize>,
     /// Goal poses of the query objects (settled in simulation), parallel to `query`.
     pub goals: Vec<Pose>,
@@ -397,11 +398,11 @@ struct Cast {
     query_spec: Query,
 }
 
-fn random_with(r: &mut Rng, class: Option<&str>, color: Option<&str>, material: Option<&str>) -> ObjectSpec {
+fn random_with(r: &mut Rng, band: DimBand, class: Option<&str>, color: Option<&str>, material: Option<&str>) -> ObjectSpec {
     let class = class.map(String::from).unwrap_or_else(|| r.pick(&CLASSES).to_string());
     let color = color.map(String::from).unwrap_or_else(|| r.pick(&COLORS).to_string());
     let material = material.map(String::from).unwrap_or_else(|| r.pick(&MATERIALS).to_string());
-    objects::make(&class, &color, &material, r)
+    objects::make_in(&class, &color, &material, r, band)
 }
 
 fn member_classes(kind: StructureKind, n: usize, r: &mut Rng) -> Vec<Option<String>> {
@@ -425,7 +426,7 @@ fn member_classes(kind: StructureKind, n: usize, r: &mut Rng) -> Vec<Option<Stri
     }
 }
 
-fn cast(kind: StructureKind, r: &mut Rng) -> Result<Cast, Reject> {
+fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Cast, Reject> {
     let n = match kind {
         StructureKind::Circle | StructureKind::Line => 3 + r.below(3),
         StructureKind::Tower => 2 + r.below(2),
@@ -448,15 +449,15 @@ fn cast(kind: StructureKind, r: &mut Rng) -> Result<Cast, Reject> {
         };
         for c in &classes {
             let o = match attr {
-                Attr::Class => random_with(r, Some(&value), None, None),
-                Attr::Color => random_with(r, c.as_deref(), Some(&value), None),
-                Attr::Material => random_with(r, c.as_deref(), None, Some(&value)),
+                Attr::Class => random_with(r, band, Some(&value), None, None),
+                Attr::Color => random_with(r, band, c.as_deref(), Some(&value), None),
+                Attr::Material => random_with(r, band, c.as_deref(), None, Some(&value)),
             };
             objs.push(o);
         }
         for _ in 0..n_distract {
             let o = loop {
-                let o = objects::random_object(r);
+                let o = objects::random_object_in(r, band);
                 if attr.of(&o) != value {
                     break o;
                 }
@@ -466,18 +467,18 @@ fn cast(kind: StructureKind, r: &mut Rng) -> Result<Cast, Reject> {
         query_spec = Query::Direct { attr, value };
     } else if mode < 8 {
         let attr = if fixed_class { *r.pick(&[Attr::Color, Attr::Material]) } else { *r.pick(&[Attr::Class, Attr::Color, Attr::Material]) };
-        let a = objects::random_object(r);
+        let a = objects::random_object_in(r, band);
         let value = attr.of(&a).to_string();
         for c in &classes {
             objs.push(match attr {
-                Attr::Class => random_with(r, Some(&value), None, None),
-                Attr::Color => random_with(r, c.as_deref(), Some(&value), None),
-                Attr::Material => random_with(r, c.as_deref(), None, Some(&value)),
+                Attr::Class => random_with(r, band, Some(&value), None, None),
+                Attr::Color => random_with(r, band, c.as_deref(), Some(&value), None),
+                Attr::Material => random_with(r, band, c.as_deref(), None, Some(&value)),
             });
         }
         for _ in 0..n_distract {
             objs.push(loop {
-                let o = objects::random_object(r);
+                let o = objects::random_object_in(r, band);
                 if attr.of(&o) != value {
                     break o;
                 }
@@ -489,13 +490,13 @@ fn cast(kind: StructureKind, r: &mut Rng) -> Result<Cast, Reject> {
     } else {
         let prop = *r.pick(&[Prop::Height, Prop::Volume]);
         let cmp = *r.pick(&[Cmp::Less, Cmp::Greater, Cmp::Equal]);
-        let a = objects::random_object(r);
+        let a = objects::random_object_in(r, band);
         let av = prop.of(&a);
         let m = prop.margin();
         for c in &classes {
             let mut found = None;
             for _ in 0..400 {
-                let o = if cmp == Cmp::Equal && c.is_none() && r.chance(0.5) { random_with(r, Some(&a.class), None, None) } else { random_with(r, c.as_deref(), None, None) };
+                let o = if cmp == Cmp::Equal && c.is_none() && r.chance(0.5) { random_with(r, band, Some(&a.class), None, None) } else { random_with(r, band, c.as_deref(), None, None) };
                 if cmp.holds(prop.of(&o), av, m) {
                     found = Some(o);
                     break;
@@ -506,7 +507,7 @@ fn cast(kind: StructureKind, r: &mut Rng) -> Result<Cast, Reject> {
         for _ in 0..n_distract {
             let mut found = None;
             for _ in 0..400 {
-                let o = objects::random_object(r);
+                let o = objects::random_object_in(r, band);
                 if cmp.clearly_not(prop.of(&o), av, m) {
                     found = Some(o);
                     break;
@@ -588,7 +589,8 @@ fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng) -> Result
             None
         }
         StructureKind::Dinner => {
-            let rp = objs[0].footprint_radius();
+            // the plate's footprint sets the layout (query objects come in scene-index order)
+            let rp = objs.iter().find(|o| o.class == "Plate").ok_or(Reject("table setting without a plate"))?.footprint_radius();
             for o in objs {
                 let (lx, ly) = match o.class.as_str() {
                     "Plate" => (0.0, 0.0),
@@ -671,19 +673,40 @@ fn initial_layout(objs: &[ObjectSpec], query: &[usize], goals: &[Pose], r: &mut 
     Ok(poses)
 }
 
-/// Generates an episode for `kind` from `seed` (deterministic; retries internally).
+/// Generates an episode for `kind` from `seed` (deterministic; retries internally), object
+/// dimensions over their full ranges.
 pub fn generate(kind: StructureKind, seed: u64, vocab: &Vocab, original_comparators: bool) -> Scenario {
+    generate_with(kind, seed, vocab, original_comparators, DimBand::Any)
+}
+
+/// [`generate`] with every object's dimensions drawn in `band` (training data: `Train` for
+/// train / val scenes, `Test` for the novel-object test split).
+pub fn generate_with(kind: StructureKind, seed: u64, vocab: &Vocab, original_comparators: bool, band: DimBand) -> Scenario {
     for attempt in 0..1000u64 {
         let mut r = Rng::derive(seed, attempt * 4 + kind as u64);
-        if let Ok(s) = try_generate(kind, seed, &mut r, vocab, original_comparators) {
+        if let Ok(s) = try_generate(kind, seed, &mut r, vocab, original_comparators, band) {
             return s;
         }
     }
-    panic!("could not generate a {kind:?} scene for seed {seed}");
+    panic!("could not generate a {kind:?} scene for seed {seed} ({band:?} dimensions)");
 }
 
-fn try_generate(kind: StructureKind, seed: u64, r: &mut Rng, vocab: &Vocab, oc: bool) -> Result<Scenario, Reject> {
-    let c = cast(kind, r)?;
+/// Puts the objects of a cast in a random order: query objects interleave with the others,
+/// so an object's index says nothing about its role. `query` stays in increasing index order.
+fn shuffle_cast(c: &mut Cast, r: &mut Rng) {
+    let mut perm: Vec<usize> = (0..c.objects.len()).collect(); // new index -> old index
+    r.shuffle(&mut perm);
+    let objects = perm.iter().map(|&o| c.objects[o].clone()).collect();
+    let mut query: Vec<usize> = (0..perm.len()).filter(|&j| c.query.contains(&perm[j])).collect();
+    query.sort_unstable();
+    c.anchor = c.anchor.map(|a| perm.iter().position(|&o| o == a).expect("anchor in the permutation"));
+    c.objects = objects;
+    c.query = query;
+}
+
+fn try_generate(kind: StructureKind, seed: u64, r: &mut Rng, vocab: &Vocab, oc: bool, band: DimBand) -> Result<Scenario, Reject> {
+    let mut c = cast(kind, r, band)?;
+    shuffle_cast(&mut c, r);
     let anchor = c.anchor.map(|a| &c.objects[a]);
     // the query must select exactly the query objects
     for (i, o) in c.objects.iter().enumerate() {
@@ -741,8 +764,32 @@ mod tests {
                         assert!(s.goals[k].translation.z > s.goals[k - 1].translation.z + 0.01);
                     }
                 }
+                // query objects listed in increasing scene index
+                assert!(s.query.windows(2).all(|w| w[0] < w[1]), "{:?}", s.query);
             }
         }
+    }
+
+    #[test]
+    fn query_objects_are_interleaved_with_the_others() {
+        // the object order is shuffled: the query is not always the first objects, and the
+        // anchor (built last) is not always the last object
+        let v = Vocab::project();
+        let (mut not_prefix, mut anchor_not_last) = (0, 0);
+        for seed in 0..12 {
+            let s = generate(StructureKind::ALL[seed as usize % 4], 100 + seed, &v, false);
+            let n = s.query.len();
+            not_prefix += (s.query != (0..n).collect::<Vec<_>>()) as usize;
+            anchor_not_last += s.anchor.is_some_and(|a| a + 1 != s.objects.len()) as usize;
+            // a table setting has its plate among the query objects and the layout centred on it
+            if s.instruction.structure.kind == StructureKind::Dinner {
+                let k = s.query.iter().position(|&i| s.objects[i].class == "Plate").expect("plate");
+                let (p, st) = (&s.goals[k], &s.instruction.structure);
+                assert!((p.translation.x - st.x).abs() < 0.01 && (p.translation.y - st.y).abs() < 0.01, "{p:?} {st:?}");
+            }
+        }
+        assert!(not_prefix >= 6, "{not_prefix}");
+        assert!(anchor_not_last >= 1, "{anchor_not_last}");
     }
 
     #[test]

@@ -1,0 +1,627 @@
+//! `gen-data`: training data for StructFormer from the simulator, in safetensors shards
+//! (format: `firmware-sim/DATA.md`).
+//!
+//! Each scene is a [`crate::scene::generate_with`] scenario (object dimensions from the
+//! split's [`DimBand`]: train / val draw the lower 80% of every dimension range, test the
+//! upper 20%, so test objects are novel), its world built as the evaluation builds it
+//! ([`crate::eval::world_of`]) and observed as the evaluation observes it
+//! ([`crate::eval::observe`], same camera, noise stream and resampling). Labels are the
+//! SPEC 5 targets that move each query object's observed cloud onto its settled goal.
+//!
+//! Determinism: a scene is a pure function of (seed, split, index); workers take scene
+//! indices from a shared counter and the writer puts the scenes in index order, so the
+//! shards are byte-identical for any `jobs`.
+
+use crate::eval::{self, Config};
+use crate::objects::DimBand;
+use crate::rng::Rng;
+use crate::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
+use crate::vocab::{Vocab, VOCAB_JSON};
+use rapier3d::math::Pose;
+use safetensors::tensor::TensorView;
+use safetensors::Dtype;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
+
+/// Objects per scene in a shard (padded): the selection network's maximum.
+pub const MAX_OBJECTS: usize = 11;
+/// Query objects per scene at most (the pose generator's `max_num_objects`).
+pub const MAX_QUERY: usize = 7;
+/// Other objects per scene at most (the pose generator's `max_num_other_objects`).
+pub const MAX_OTHER: usize = 5;
+/// A scene is rejected (and the next seed tried) if an object shows fewer pixels.
+pub const MIN_OBSERVED: usize = 30;
+/// Attempts per scene slot before giving up.
+const MAX_ATTEMPTS: u64 = 4096;
+
+/// `reference_type` values, by index.
+pub const REFERENCE_TYPES: [&str; 12] = [
+    "direct_class",
+    "direct_color",
+    "direct_material",
+    "same_class",
+    "same_color",
+    "same_material",
+    "height_less",
+    "height_greater",
+    "height_equal",
+    "volume_less",
+    "volume_greater",
+    "volume_equal",
+];
+
+/// `structure_kind` values, by index.
+pub const STRUCTURE_KINDS: [&str; 4] = ["circle", "line", "tower", "dinner"];
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Split {
+    Train,
+    Val,
+    Test,
+}
+
+impl Split {
+    pub const ALL: [Split; 3] = [Split::Train, Split::Val, Split::Test];
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        }
+    }
+    /// Dimension band of the split's objects (test: novel objects).
+    pub fn band(self) -> DimBand {
+        match self {
+            Split::Train | Split::Val => DimBand::Train,
+            Split::Test => DimBand::Test,
+        }
+    }
+    pub fn parse(s: &str) -> Option<Split> {
+        Split::ALL.into_iter().find(|x| x.name() == s)
+    }
+}
+
+/// What `gen-data` generates.
+#[derive(Clone, Debug)]
+pub struct GenConfig {
+    /// Structures, taken round-robin over the scene index of each split.
+    pub structures: Vec<StructureKind>,
+    /// Total scenes over all splits.
+    pub scenes: usize,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub num_pts: usize,
+    pub val_frac: f64,
+    pub test_frac: f64,
+    pub shard_size: usize,
+    pub jobs: usize,
+    /// Overwrite the dataset files of an existing non-empty `out`.
+    pub force: bool,
+    /// Show a progress bar (stderr).
+    pub progress: bool,
+}
+
+/// Scenes per split, `[train, val, test]`: val and test are rounded shares of `scenes`,
+/// train the rest.
+pub fn split_sizes(scenes: usize, val_frac: f64, test_frac: f64) -> Result<[usize; 3], String> {
+    for (name, f) in [("--val-frac", val_frac), ("--test-frac", test_frac)] {
+        if !(0.0..=1.0).contains(&f) {
+            return Err(format!("{name} must be in [0, 1], got {f}"));
+        }
+    }
+    if val_frac + test_frac > 1.0 {
+        return Err(format!("--val-frac + --test-frac must be at most 1, got {}", val_frac + test_frac));
+    }
+    let test = ((scenes as f64 * test_frac).round() as usize).min(scenes);
+    let val = ((scenes as f64 * val_frac).round() as usize).min(scenes - test);
+    Ok([scenes - val - test, val, test])
+}
+
+/// Seed of attempt `attempt` for scene `index` of `split`.
+pub fn scene_seed(seed: u64, split: Split, index: usize, attempt: u64) -> u64 {
+    let stream = ((split as u64 + 1) << 60) ^ ((index as u64) << 12) ^ attempt;
+    Rng::derive(seed ^ 0xda7a_0000_0000_0000, stream).next_u64()
+}
+
+/// Structure of scene `index` (round-robin).
+pub fn scene_kind(structures: &[StructureKind], index: usize) -> StructureKind {
+    structures[index % structures.len()]
+}
+
+/// `reference_type` of a query (index into [`REFERENCE_TYPES`]).
+pub fn reference_type(q: &Query) -> usize {
+    let attr = |a: &Attr| match a {
+        Attr::Class => 0,
+        Attr::Color => 1,
+        Attr::Material => 2,
+    };
+    match q {
+        Query::Direct { attr: a, .. } => attr(a),
+        Query::SameAs { attr: a } => 3 + attr(a),
+        Query::Compare { prop, cmp } => {
+            6 + 3 * matches!(prop, Prop::Volume) as usize
+                + match cmp {
+                    Cmp::Less => 0,
+                    Cmp::Greater => 1,
+                    Cmp::Equal => 2,
+                }
+        }
+    }
+}
+
+/// One scene's tensors, unpadded where the shard pads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneRecord {
+    pub seed: u64,
+    pub kind: StructureKind,
+    /// Per object: `num_pts` points and colours.
+    pub xyz: Vec<Vec<[f32; 3]>>,
+    pub rgb: Vec<Vec<[f32; 3]>>,
+    pub is_query: Vec<bool>,
+    pub centroids: Vec<[f32; 3]>,
+    pub selection: [u32; 9],
+    pub structure: [u32; 5],
+    pub struct_pose: [f32; 12],
+    /// Per object (zeros for non-query objects).
+    pub obj_poses: Vec<[f32; 12]>,
+    pub reference_type: usize,
+    pub num_query: usize,
+}
+
+type M3 = [[f64; 3]; 3];
+
+fn mat_of(p: &Pose) -> M3 {
+    let [x, y, z, w] = p.rotation.to_array().map(|v| v as f64);
+    let n = (x * x + y * y + z * z + w * w).sqrt();
+    let (x, y, z, w) = (x / n, y / n, z / n, w / n);
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+fn mul(a: &M3, b: &M3) -> M3 {
+    let mut m = [[0.0; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    m
+}
+
+fn transpose(a: &M3) -> M3 {
+    let mut m = [[0.0; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = a[j][i];
+        }
+    }
+    m
+}
+
+fn apply(a: &M3, v: [f64; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|i| a[i][0] * v[0] + a[i][1] * v[1] + a[i][2] * v[2])
+}
+
+fn t64(p: &Pose) -> [f64; 3] {
+    [p.translation.x as f64, p.translation.y as f64, p.translation.z as f64]
+}
+
+fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
+    let mut o = [0f32; 12];
+    for k in 0..3 {
+        o[k] = t[k] as f32;
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            o[3 + 3 * i + j] = r[i][j] as f32;
+        }
+    }
+    o
+}
+
+/// SPEC 5 labels of a scene: the structure frame `T_s = (Rz(rotation), (x, y, 0))`, and per
+/// query object `k` (parallel to `s.query`), with `T_i` its pose when observed (`observed`),
+/// `T_g` its settled goal and `c` its cloud centroid: `R_delta = R_g R_i^T`,
+/// `c' = R_delta (c - o_i) + o_g`, `R_k = R_s^T R_delta`, `t_k = R_s^T (c' - t_s)`.
+/// Computed in f64, stored as f32.
+pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32; 12], Vec<[f32; 12]>) {
+    let st = &s.instruction.structure;
+    let (sn, cs) = (st.rotation as f64).sin_cos();
+    let rs: M3 = [[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]];
+    let ts = [st.x as f64, st.y as f64, 0.0];
+    let rst = transpose(&rs);
+    let poses = s
+        .query
+        .iter()
+        .zip(&s.goals)
+        .map(|(&i, g)| {
+            let (ri, oi) = (mat_of(&observed[i]), t64(&observed[i]));
+            let (rg, og) = (mat_of(g), t64(g));
+            let c = centroids[i].map(|v| v as f64);
+            let rd = mul(&rg, &transpose(&ri));
+            let d = apply(&rd, [c[0] - oi[0], c[1] - oi[1], c[2] - oi[2]]);
+            let cg = [d[0] + og[0], d[1] + og[1], d[2] + og[2]];
+            let tk = apply(&rst, [cg[0] - ts[0], cg[1] - ts[1], cg[2] - ts[2]]);
+            to12(tk, &mul(&rst, &rd))
+        })
+        .collect();
+    (to12(ts, &rs), poses)
+}
+
+/// Why a scene attempt was not kept.
+#[derive(Debug)]
+pub enum SceneReject {
+    /// An object showed fewer than [`MIN_OBSERVED`] pixels.
+    Occluded,
+    /// More objects than a shard holds.
+    TooMany,
+}
+
+/// Generates, observes and labels one scene from `seed` (no retry).
+pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, vocab: &Vocab) -> Result<SceneRecord, SceneReject> {
+    let s = generate_with(kind, seed, vocab, false, band);
+    let n = s.objects.len();
+    if n > MAX_OBJECTS || s.query.len() > MAX_QUERY || n - s.query.len() > MAX_OTHER {
+        return Err(SceneReject::TooMany);
+    }
+    let w = eval::world_of(&s);
+    let cfg = Config { num_pts, original_comparators: false, ..Config::default() };
+    let obs = eval::observe(&w, &s, &cfg, vocab, &mut eval::observation_rng(kind, seed));
+    if obs.clouds.iter().any(|c| c.observed < MIN_OBSERVED) {
+        return Err(SceneReject::Occluded);
+    }
+    let observed: Vec<Pose> = (0..n).map(|i| w.object_pose(i)).collect();
+    let centroids: Vec<[f32; 3]> = obs.clouds.iter().map(|c| structformer_runtime::pct::center(&c.xyz)).collect();
+    let (struct_pose, qposes) = labels(&s, &observed, &centroids);
+    let mut obj_poses = vec![[0f32; 12]; n];
+    for (&i, p) in s.query.iter().zip(qposes) {
+        obj_poses[i] = p;
+    }
+    Ok(SceneRecord {
+        seed,
+        kind,
+        is_query: (0..n).map(|i| s.query.contains(&i)).collect(),
+        xyz: obs.clouds.iter().map(|c| c.xyz.clone()).collect(),
+        rgb: obs.clouds.iter().map(|c| c.rgb.clone()).collect(),
+        centroids,
+        selection: obs.selection_tokens,
+        structure: obs.structure_tokens,
+        struct_pose,
+        obj_poses,
+        reference_type: reference_type(&s.instruction.query),
+        num_query: s.query.len(),
+    })
+}
+
+/// Scene `index` of `split`: the first attempt seed that gives a kept scene, and the number
+/// of rejected attempts before it.
+pub fn make_scene(cfg: &GenConfig, split: Split, index: usize, vocab: &Vocab) -> Result<(SceneRecord, usize), String> {
+    let kind = scene_kind(&cfg.structures, index);
+    for attempt in 0..MAX_ATTEMPTS {
+        let seed = scene_seed(cfg.seed, split, index, attempt);
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| try_scene(kind, seed, split.band(), cfg.num_pts, vocab)));
+        match r {
+            Ok(Ok(rec)) => return Ok((rec, attempt as usize)),
+            Ok(Err(_)) => continue,
+            Err(e) => {
+                let msg = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
+                return Err(format!("{} scene {index} ({}, seed {seed}): generation failed: {msg}", split.name(), kind.name()));
+            }
+        }
+    }
+    Err(format!("{} scene {index} ({}): no scene without an occluded object in {MAX_ATTEMPTS} seeds", split.name(), kind.name()))
+}
+
+fn bytes_f32<'a>(it: impl Iterator<Item = &'a f32>) -> Vec<u8> {
+    it.flat_map(|v| v.to_le_bytes()).collect()
+}
+
+fn bytes_i64(it: impl Iterator<Item = i64>) -> Vec<u8> {
+    it.flat_map(|v| v.to_le_bytes()).collect()
+}
+
+/// The safetensors bytes of a shard (padded to [`MAX_OBJECTS`], `num_pts` points).
+pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, String> {
+    let s = recs.len();
+    let (m, p) = (MAX_OBJECTS, num_pts);
+    static ZERO3: [f32; 3] = [0.0; 3];
+    static ZERO12: [f32; 12] = [0.0; 12];
+    let pad_pts = |v: &Vec<Vec<[f32; 3]>>, k: usize| -> Vec<[f32; 3]> { v.get(k).cloned().unwrap_or_else(|| vec![ZERO3; p]) };
+    let mut xyz = Vec::with_capacity(s * m * p * 12);
+    let mut rgb = Vec::with_capacity(s * m * p * 12);
+    for r in recs {
+        for k in 0..m {
+            let (a, b) = (pad_pts(&r.xyz, k), pad_pts(&r.rgb, k));
+            if a.len() != p || b.len() != p {
+                return Err(format!("scene {}: object {k} has {} points, expected {p}", r.seed, a.len()));
+            }
+            xyz.extend(bytes_f32(a.iter().flatten()));
+            rgb.extend(bytes_f32(b.iter().flatten()));
+        }
+    }
+    let num_objects = bytes_i64(recs.iter().map(|r| r.xyz.len() as i64));
+    let is_query = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.is_query.get(k).map_or(-1, |&q| q as i64))));
+    let centroids = bytes_f32(recs.iter().flat_map(|r| (0..m).flat_map(move |k| r.centroids.get(k).unwrap_or(&ZERO3).iter())));
+    let sel = bytes_i64(recs.iter().flat_map(|r| r.selection.iter().map(|&t| t as i64)));
+    let stru = bytes_i64(recs.iter().flat_map(|r| r.structure.iter().map(|&t| t as i64)));
+    let struct_pose = bytes_f32(recs.iter().flat_map(|r| r.struct_pose.iter()));
+    let obj_poses = bytes_f32(recs.iter().flat_map(|r| (0..m).flat_map(move |k| r.obj_poses.get(k).unwrap_or(&ZERO12).iter())));
+    let kind = bytes_i64(recs.iter().map(|r| r.kind as i64));
+    let reft = bytes_i64(recs.iter().map(|r| r.reference_type as i64));
+    let seed = bytes_i64(recs.iter().map(|r| r.seed as i64));
+    let nq = bytes_i64(recs.iter().map(|r| r.num_query as i64));
+    let tensors: Vec<(&str, Dtype, Vec<usize>, &[u8])> = vec![
+        ("xyzs", Dtype::F32, vec![s, m, p, 3], &xyz),
+        ("rgbs", Dtype::F32, vec![s, m, p, 3], &rgb),
+        ("num_objects", Dtype::I64, vec![s], &num_objects),
+        ("is_query", Dtype::I64, vec![s, m], &is_query),
+        ("centroids", Dtype::F32, vec![s, m, 3], &centroids),
+        ("selection_sentence", Dtype::I64, vec![s, 9], &sel),
+        ("structure_sentence", Dtype::I64, vec![s, 5], &stru),
+        ("struct_pose", Dtype::F32, vec![s, 12], &struct_pose),
+        ("obj_poses", Dtype::F32, vec![s, m, 12], &obj_poses),
+        ("structure_kind", Dtype::I64, vec![s], &kind),
+        ("reference_type", Dtype::I64, vec![s], &reft),
+        ("seed", Dtype::I64, vec![s], &seed),
+        ("num_query", Dtype::I64, vec![s], &nq),
+    ];
+    let views = tensors
+        .into_iter()
+        .map(|(n, d, sh, b)| TensorView::new(d, sh, b).map(|v| (n, v)).map_err(|e| format!("tensor {n}: {e}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    // no metadata map: safetensors would write it in hash order (not reproducible)
+    safetensors::serialize(views, None).map_err(|e| format!("safetensors: {e}"))
+}
+
+/// Format tag (manifest `format`).
+pub const FORMAT: &str = "firmware-sim gen-data v1";
+
+#[derive(Serialize, Clone, Debug, Default, PartialEq)]
+pub struct SplitSummary {
+    pub scenes: usize,
+    pub shards: usize,
+    /// Shard files, relative to the dataset directory.
+    pub files: Vec<String>,
+    /// Scene attempts rejected because an object showed fewer than `min_observed_pixels`.
+    pub rejects: usize,
+    /// Dimension band of the objects: `train` (lower 80% of each range) or `test` (upper 20%).
+    pub dim_band: &'static str,
+    /// Scenes per structure.
+    pub per_structure: BTreeMap<&'static str, usize>,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct Manifest {
+    pub format: &'static str,
+    pub num_pts: usize,
+    pub max_objects: usize,
+    pub max_query: usize,
+    pub max_other: usize,
+    pub vocab: &'static str,
+    pub explicit_comparators: bool,
+    pub splits: BTreeMap<&'static str, SplitSummary>,
+    pub structures: Vec<&'static str>,
+    pub structure_kinds: [&'static str; 4],
+    pub seed: u64,
+    pub reference_types: [&'static str; 12],
+    pub shard_size: usize,
+    pub camera: [usize; 2],
+    pub min_observed_pixels: usize,
+    pub train_fraction_of_dimension_ranges: f64,
+}
+
+/// What a run did.
+#[derive(Clone, Debug)]
+pub struct GenSummary {
+    pub manifest: Manifest,
+    pub seconds: f64,
+    pub bytes: u64,
+}
+
+fn prepare_out(out: &Path, force: bool) -> Result<(), String> {
+    if out.exists() {
+        if !out.is_dir() {
+            return Err(format!("{} exists and is not a directory", out.display()));
+        }
+        let non_empty = std::fs::read_dir(out).map_err(|e| format!("cannot read {}: {e}", out.display()))?.next().is_some();
+        if non_empty {
+            if !force {
+                return Err(format!("{} exists and is not empty (pass --force to overwrite its dataset)", out.display()));
+            }
+            for sp in Split::ALL {
+                let d = out.join(sp.name());
+                if d.exists() {
+                    std::fs::remove_dir_all(&d).map_err(|e| format!("cannot remove {}: {e}", d.display()))?;
+                }
+            }
+            for f in ["manifest.json", "type_vocabs.json"] {
+                let p = out.join(f);
+                if p.exists() {
+                    std::fs::remove_file(&p).map_err(|e| format!("cannot remove {}: {e}", p.display()))?;
+                }
+            }
+        }
+    }
+    for sp in Split::ALL {
+        let d = out.join(sp.name());
+        std::fs::create_dir_all(&d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
+    }
+    Ok(())
+}
+
+/// Runs `gen-data`.
+pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
+    if cfg.structures.is_empty() {
+        return Err("no structure given".into());
+    }
+    if cfg.num_pts == 0 || cfg.shard_size == 0 || cfg.jobs == 0 {
+        return Err("--num-pts, --shard-size and --jobs must be positive".into());
+    }
+    let sizes = split_sizes(cfg.scenes, cfg.val_frac, cfg.test_frac)?;
+    prepare_out(&cfg.out, cfg.force)?;
+    let t0 = std::time::Instant::now();
+    let items: Vec<(Split, usize)> = Split::ALL.iter().zip(sizes).flat_map(|(&sp, n)| (0..n).map(move |i| (sp, i))).collect();
+    let bar = if cfg.progress { indicatif::ProgressBar::new(items.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} scenes, {per_sec}, {msg} [{elapsed_precise} < {eta_precise}]")
+            .expect("progress template"),
+    );
+    let mut splits: BTreeMap<&'static str, SplitSummary> = Split::ALL
+        .iter()
+        .zip(sizes)
+        .map(|(sp, n)| (sp.name(), SplitSummary { scenes: n, dim_band: if sp.band() == DimBand::Test { "test" } else { "train" }, ..Default::default() }))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let mut bytes = 0u64;
+    let mut result: Result<(), String> = Ok(());
+    std::thread::scope(|scope| {
+        let (tx, rx) = mpsc::channel::<(usize, Result<(SceneRecord, usize), String>)>();
+        for _ in 0..cfg.jobs.min(items.len().max(1)) {
+            let tx = tx.clone();
+            let (items, next, stop) = (&items, &next, &stop);
+            scope.spawn(move || loop {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(sp, i)) = items.get(k) else { break };
+                let r = make_scene(cfg, sp, i, vocab);
+                if tx.send((k, r)).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        // write in index order: results wait in `pending` until their turn
+        let mut pending: BTreeMap<usize, (SceneRecord, usize)> = BTreeMap::new();
+        let mut shard: Vec<SceneRecord> = Vec::new();
+        let mut written = 0usize;
+        let mut rejects = 0usize;
+        for (k, r) in rx {
+            match r {
+                Ok(x) => {
+                    pending.insert(k, x);
+                }
+                Err(e) => {
+                    stop.store(true, Ordering::Relaxed);
+                    result = Err(e);
+                    break;
+                }
+            }
+            while let Some((rec, rej)) = pending.remove(&written) {
+                let (sp, i) = items[written];
+                let summ = splits.get_mut(sp.name()).expect("split");
+                summ.rejects += rej;
+                *summ.per_structure.entry(rec.kind.name()).or_default() += 1;
+                rejects += rej;
+                shard.push(rec);
+                written += 1;
+                let last_of_split = i + 1 == summ.scenes;
+                if shard.len() == cfg.shard_size || last_of_split {
+                    let name = format!("{}/shard_{:05}.safetensors", sp.name(), summ.shards);
+                    let data = match shard_bytes(&shard, cfg.num_pts) {
+                        Ok(d) => d,
+                        Err(e) => {
+                            result = Err(e);
+                            break;
+                        }
+                    };
+                    let path = cfg.out.join(&name);
+                    if let Err(e) = std::fs::write(&path, &data) {
+                        result = Err(format!("cannot write {}: {e}", path.display()));
+                        break;
+                    }
+                    bytes += data.len() as u64;
+                    summ.files.push(name);
+                    summ.shards += 1;
+                    shard.clear();
+                }
+                bar.inc(1);
+                bar.set_message(format!("{rejects} rejects"));
+            }
+            if result.is_err() {
+                stop.store(true, Ordering::Relaxed);
+                break;
+            }
+        }
+    });
+    bar.finish();
+    result?;
+    let manifest = Manifest {
+        format: FORMAT,
+        num_pts: cfg.num_pts,
+        max_objects: MAX_OBJECTS,
+        max_query: MAX_QUERY,
+        max_other: MAX_OTHER,
+        vocab: "type_vocabs.json",
+        explicit_comparators: true,
+        splits,
+        structures: cfg.structures.iter().map(|k| k.name()).collect(),
+        structure_kinds: STRUCTURE_KINDS,
+        seed: cfg.seed,
+        reference_types: REFERENCE_TYPES,
+        shard_size: cfg.shard_size,
+        camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
+        min_observed_pixels: MIN_OBSERVED,
+        train_fraction_of_dimension_ranges: crate::objects::TRAIN_FRACTION,
+    };
+    let mpath = cfg.out.join("manifest.json");
+    let mut mjson = serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
+    mjson.push('\n');
+    std::fs::write(&mpath, mjson).map_err(|e| format!("cannot write {}: {e}", mpath.display()))?;
+    let vpath = cfg.out.join("type_vocabs.json");
+    std::fs::write(&vpath, VOCAB_JSON).map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
+    Ok(GenSummary { manifest, seconds: t0.elapsed().as_secs_f64(), bytes })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_sizes_and_bad_fractions() {
+        assert_eq!(split_sizes(400, 0.1, 0.1).unwrap(), [320, 40, 40]);
+        assert_eq!(split_sizes(5, 0.1, 0.1).unwrap(), [3, 1, 1]);
+        assert_eq!(split_sizes(1, 0.5, 0.5).unwrap(), [0, 0, 1]);
+        assert_eq!(split_sizes(10, 0.0, 0.0).unwrap(), [10, 0, 0]);
+        assert!(split_sizes(10, -0.1, 0.1).is_err());
+        assert!(split_sizes(10, 0.6, 0.6).is_err());
+        assert!(split_sizes(10, f64::NAN, 0.1).is_err());
+    }
+
+    #[test]
+    fn reference_types_cover_the_table() {
+        use Query::*;
+        assert_eq!(reference_type(&Direct { attr: Attr::Material, value: "glass".into() }), 2);
+        assert_eq!(reference_type(&SameAs { attr: Attr::Class }), 3);
+        assert_eq!(reference_type(&Compare { prop: Prop::Height, cmp: Cmp::Equal }), 8);
+        assert_eq!(reference_type(&Compare { prop: Prop::Volume, cmp: Cmp::Less }), 9);
+        assert_eq!(reference_type(&Compare { prop: Prop::Volume, cmp: Cmp::Equal }), 11);
+    }
+
+    #[test]
+    fn pose_to12_inverts_pose_from12() {
+        use crate::planner::{pose_from12, pose_to12};
+        let p = Pose::from_parts(rapier3d::math::Vector::new(0.3, -0.1, 0.05), rapier3d::math::Rotation::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.1, -0.2, 1.3));
+        let q = pose_from12(&pose_to12(&p));
+        assert!((q.translation - p.translation).length() < 1e-7 && q.rotation.angle_between(p.rotation) < 1e-4);
+        // row-major: R01 is the x component of the y axis
+        let m = rapier3d::glamx::Mat3::from_quat(p.rotation);
+        assert_eq!(pose_to12(&p)[4], m.y_axis.x);
+        // and the f64 label matrix agrees with glam's
+        let r = mat_of(&p);
+        let v = pose_to12(&p);
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((r[i][j] as f32 - v[3 + 3 * i + j]).abs() < 1e-6);
+            }
+        }
+    }
+}
