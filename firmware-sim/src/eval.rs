@@ -2,7 +2,10 @@
 //!
 //! Success criteria (all must hold):
 //! - selection: the planner selected exactly the query objects;
-//! - placement, per query object against its goal (the generator's settled goal pose):
+//! - placement, by [`Config::criteria`]: [`Criteria::Instruction`] checks the instructed
+//!   structure to the resolution of its tokens ([`crate::criteria`], for learned planners);
+//!   [`Criteria::Goal`] (the oracle's) checks each query object against its goal (the
+//!   generator's settled goal pose):
 //!   circle / line / dinner: planar position within [`POS_TOL`] (3 cm) and yaw within
 //!   [`YAW_TOL`] (15 degrees; modulo the object's symmetry: none for rotationally symmetric
 //!   objects, a half turn for two-fold ones); tower: planar position within [`TOWER_POS_TOL`]
@@ -36,6 +39,8 @@ pub const MOVED_TOL: f32 = 0.01;
 #[derive(Clone, Debug)]
 pub struct Config {
     pub num_pts: usize,
+    /// Which placement criteria decide success (both are always reported).
+    pub criteria: Criteria,
     pub cam_width: usize,
     pub cam_height: usize,
     pub original_comparators: bool,
@@ -43,8 +48,20 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { num_pts: 1024, cam_width: 320, cam_height: 240, original_comparators: false }
+        Config { num_pts: 1024, criteria: Criteria::Goal, cam_width: 320, cam_height: 240, original_comparators: false }
     }
+}
+
+/// Placement criteria.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Criteria {
+    /// Every query object at the generator's goal (positions and yaw within the tolerances
+    /// above): the oracle's test, since it is given those goals.
+    Goal,
+    /// The structure the instruction names, to the resolution of its tokens
+    /// ([`crate::criteria`]): the test for a learned planner, which sees only the tokens.
+    Instruction,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -67,6 +84,13 @@ pub struct EpisodeResult {
     pub selection_tokens: Vec<String>,
     pub success: bool,
     pub selection_correct: bool,
+    /// Every query object at its generator goal ([`Criteria::Goal`]).
+    pub goals_reached: bool,
+    /// The instructed structure was built ([`Criteria::Instruction`]); reasons if not.
+    pub structure_built: bool,
+    pub instruction_failures: Vec<String>,
+    /// Physically valid: nothing unsettled, knocked over, off the table or interpenetrating.
+    pub physically_valid: bool,
     pub failures: Vec<String>,
     pub objects: Vec<ObjectResult>,
     pub distractors_moved: usize,
@@ -144,6 +168,8 @@ pub fn run_episode(
         p.before_persp = Some(picture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height)));
     }
     let obs = observe(&w, &s, cfg, vocab, &mut rng);
+    // object poses when the plan's observation was taken: relative motions apply to these
+    let observed: Vec<rapier3d::math::Pose> = (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
     let mut planner = make_planner(&s);
     let mut failures = Vec::new();
     let plan = match planner.plan(&obs) {
@@ -183,7 +209,7 @@ pub fn run_episode(
                 };
                 let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
                 let safe_z = (max_top + grasp.z + 0.05).max(0.22);
-                let pp = PickPlace { object: mv.object, grasp, target: mv.target(), safe_z };
+                let pp = PickPlace { object: mv.object, grasp, target: mv.target(&observed[mv.object]), safe_z };
                 match pick_and_place(&mut ctl, &mut w, &pp) {
                     Ok(()) => break,
                     Err(e) => {
@@ -207,6 +233,7 @@ pub fn run_episode(
     w.run((1.0 / DT) as usize);
 
     // verdict
+    let mut goal_failures = Vec::new();
     let mut objects = Vec::new();
     for (k, (&i, g)) in s.query.iter().zip(&s.goals).enumerate() {
         let p = w.object_pose(i);
@@ -217,10 +244,13 @@ pub fn run_episode(
         let tilt = tilt_of(&p);
         let ok = if kind == StructureKind::Tower { pos_err < TOWER_POS_TOL && z_err < TOWER_Z_TOL } else { pos_err < POS_TOL } && yaw_err < YAW_TOL && tilt < TILT_TOL;
         if !ok {
-            failures.push(format!("query object {k} ({}) off goal: pos {pos_err:.3} m, z {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg", spec.class, yaw_err.to_degrees(), tilt.to_degrees()));
+            goal_failures.push(format!("query object {k} ({}) off goal: pos {pos_err:.3} m, z {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg", spec.class, yaw_err.to_degrees(), tilt.to_degrees()));
         }
         objects.push(ObjectResult { object: i, class: spec.class.clone(), pos_err, z_err, yaw_err, tilt, ok });
     }
+    let placed: Vec<(&crate::objects::ObjectSpec, rapier3d::math::Pose)> = s.query.iter().map(|&i| (&w.objects[i].spec, w.object_pose(i))).collect();
+    let instruction_failures = crate::criteria::instruction_failures(kind, &s.structured.structure, vocab, &placed);
+    let n_before_physics = failures.len();
     let mut distractors_moved = 0;
     for i in 0..w.objects.len() {
         let p = w.object_pose(i);
@@ -232,8 +262,8 @@ pub fn run_episode(
         if !over_table(p.translation.x, p.translation.y) || p.translation.z < -0.02 {
             failures.push(format!("object {i} ({name}) off the table"));
         }
-        if tilt_of(&p) > TILT_TOL && !s.query.contains(&i) {
-            failures.push(format!("object {i} ({name}) knocked over"));
+        if tilt_of(&p) > TILT_TOL {
+            failures.push(format!("object {i} ({name}) {}", if s.query.contains(&i) { "tipped over" } else { "knocked over" }));
         }
         let pen = w.max_penetration(i);
         if pen > 0.005 {
@@ -242,6 +272,13 @@ pub fn run_episode(
         if !s.query.contains(&i) && (p.translation - s.initial[i].translation).length() > MOVED_TOL {
             distractors_moved += 1;
         }
+    }
+    let physically_valid = failures.len() == n_before_physics;
+    let goals_reached = goal_failures.is_empty();
+    let structure_built = instruction_failures.is_empty();
+    match cfg.criteria {
+        Criteria::Goal => failures.extend(goal_failures),
+        Criteria::Instruction => failures.extend(instruction_failures.iter().map(|f| format!("instruction: {f}"))),
     }
     if let Some(p) = pictures {
         p.after_top = Some(picture(&w, &Camera::top_down(400, 400)));
@@ -255,6 +292,10 @@ pub fn run_episode(
         selection_tokens: s.structured.selection.to_vec(),
         success: failures.is_empty(),
         selection_correct,
+        goals_reached,
+        structure_built,
+        instruction_failures,
+        physically_valid,
         failures,
         objects,
         distractors_moved,

@@ -20,6 +20,7 @@
 pub mod arm;
 pub mod camera;
 pub mod datagen;
+pub mod criteria;
 pub mod eval;
 pub mod kin;
 pub mod link;

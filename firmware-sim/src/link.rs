@@ -7,7 +7,7 @@
 //! then the pose generator on the selected clouds, then [`crate::planner::move_from_structformer`]
 //! to turn predicted poses into [`ArmCommand::PickPlace`]), and hand it to [`LinkPlanner`].
 
-use crate::planner::{Move, Observation, Plan, PlanError, Planner};
+use crate::planner::{Move, Observation, Plan, PlanError, Planner, Target};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -76,6 +76,10 @@ pub enum HostMsg {
 pub enum ArmCommand {
     /// Pick `object` and place its frame at (x, y, z) with yaw (world frame).
     PickPlace { object: u16, x: f32, y: f32, z: f32, yaw: f32 },
+    /// Pick `object` and move it rigidly: turn by `yaw` about the vertical through `from`
+    /// (its observed centroid), carrying `from` to `to` (world frame). The host applies the
+    /// motion to the grasp, so the firmware needs no object frame.
+    MoveBy { object: u16, from: [f32; 3], to: [f32; 3], yaw: f32 },
     Home,
 }
 
@@ -217,7 +221,10 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
                     }
                     FirmwareMsg::Poses { structure, objects, .. } => self.last_poses = Some((structure, objects)),
                     FirmwareMsg::Arm { command: ArmCommand::PickPlace { object, x, y, z, yaw }, .. } => {
-                        plan.moves.push(Move { object: object as usize, x, y, z, yaw })
+                        plan.moves.push(Move { object: object as usize, target: Target::Pose { x, y, z, yaw } })
+                    }
+                    FirmwareMsg::Arm { command: ArmCommand::MoveBy { object, from, to, yaw }, .. } => {
+                        plan.moves.push(Move { object: object as usize, target: Target::Motion { from, to, yaw } })
                     }
                     FirmwareMsg::Arm { command: ArmCommand::Home, .. } | FirmwareMsg::Pong { .. } => {}
                     FirmwareMsg::Done { .. } => return Ok(plan),
@@ -288,7 +295,7 @@ mod tests {
         assert_eq!(plan.selection, vec![0, 3]);
         assert_eq!(plan.moves.len(), 2);
         assert_eq!(plan.moves[1].object, 3);
-        assert!((plan.moves[1].y - 0.2).abs() < 1e-6);
+        assert_eq!(plan.moves[1].target, Target::Pose { x: 0.5, y: 0.2, z: 0.0, yaw: 0.0 });
         assert_eq!(p.last_selection.len(), 3, "the unseen object is not sent");
         // 3 clouds x 1024 x 6 floats went over the wire
         assert!(p.link.bytes_sent > 3 * 1024 * 6 * 4);

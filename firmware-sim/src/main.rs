@@ -1,10 +1,10 @@
 //! `firmware-sim`: demo and evaluation of the simulated robot.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use firmware_sim::eval::{episode_seed, run_episode, Config, EpisodeResult, Pictures};
+use firmware_sim::eval::{episode_seed, run_episode, Config, Criteria, EpisodeResult, Pictures};
 use firmware_sim::link::LinkPlanner;
 use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner};
+use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
 use firmware_sim::scene::{Scenario, StructureKind};
 use firmware_sim::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -62,6 +62,11 @@ enum Cmd {
         /// Sample the pose generator with this dropout seed (default: deterministic decoding).
         #[arg(long)]
         sample_seed: Option<u64>,
+        /// Placement criteria deciding success: `goal` (each object at the generator's goal;
+        /// default for the oracle) or `instruction` (the instructed structure to the resolution
+        /// of its tokens; default for the model). Both are always reported.
+        #[arg(long, value_enum)]
+        criteria: Option<CriteriaArg>,
     },
     /// Evaluation over many episodes with a JSON summary.
     Eval {
@@ -81,6 +86,9 @@ enum Cmd {
         seed: u64,
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Placement criteria deciding success (see `demo --help`).
+        #[arg(long, value_enum)]
+        criteria: Option<CriteriaArg>,
         /// Map comparators to `type:MASK` as the original tokenizer does.
         #[arg(long)]
         original_comparators: bool,
@@ -121,6 +129,19 @@ enum Cmd {
     Urdf,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum CriteriaArg {
+    Goal,
+    Instruction,
+}
+
+fn criteria_for(arg: Option<CriteriaArg>, planner: PlannerArg) -> Criteria {
+    match (arg, planner) {
+        (Some(CriteriaArg::Goal), _) | (None, PlannerArg::Oracle) => Criteria::Goal,
+        (Some(CriteriaArg::Instruction), _) | (None, PlannerArg::Model) => Criteria::Instruction,
+    }
+}
+
 type PlannerFactory = Box<dyn FnMut(&Scenario) -> Box<dyn Planner>>;
 
 /// Where `--planner model` looks for a model when `--model` is not given.
@@ -153,16 +174,18 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
     })
 }
 
-fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u64>) -> Result<PlannerFactory, String> {
+/// The planner factory and the points per cloud it wants (the model's `num_pts`).
+fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u64>) -> Result<(PlannerFactory, usize), String> {
     match kind {
-        PlannerArg::Oracle => Ok(Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>)),
+        PlannerArg::Oracle => Ok((Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>), Config::default().num_pts)),
         PlannerArg::Model => {
             let path = model_path(model)?;
             let bytes = ModelBytes::read(&path)?;
             let fw = RuntimeFirmware::new(bytes).map_err(|e| format!("{}: {e}", path.display()))?.with_sampling_seed(sample_seed);
             println!("model planner: {} (arena {} bytes, {})", path.display(), fw.arena_bytes(), match sample_seed { Some(s) => format!("sampled, seed {s}"), None => "deterministic".into() });
+            let num_pts = fw.num_pts();
             let shared = Rc::new(RefCell::new(LinkPlanner::new(fw)));
-            Ok(Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>))
+            Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts))
         }
     }
 }
@@ -221,13 +244,27 @@ fn print_result(r: &EpisodeResult) {
     if let Some(p) = &r.plan {
         println!("selection: {:?}", p.selection);
         for m in &p.moves {
-            println!("  object {} -> x {:.3} y {:.3} z {:.3} yaw {:.3}", m.object, m.x, m.y, m.z, m.yaw);
+            match m.target {
+                Target::Pose { x, y, z, yaw } => println!("  object {} -> frame at x {x:.3} y {y:.3} z {z:.3}, yaw {yaw:.3}", m.object),
+                Target::Motion { from, to, yaw } => println!(
+                    "  object {} -> centroid ({:.3}, {:.3}, {:.3}) to ({:.3}, {:.3}, {:.3}), turn {:.3} rad",
+                    m.object, from[0], from[1], from[2], to[0], to[1], to[2], yaw
+                ),
+            }
         }
     }
     for o in &r.objects {
         println!("  placed object {} ({}): pos err {:.4} m, z err {:.4} m, yaw err {:.1} deg, tilt {:.1} deg, {}", o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(), if o.ok { "ok" } else { "FAIL" });
     }
     println!("distractors moved: {}", r.distractors_moved);
+    println!(
+        "selection right: {}; structure built (instruction criteria): {}{}; goals reached: {}; physically valid: {}",
+        r.selection_correct,
+        r.structure_built,
+        if r.instruction_failures.is_empty() { String::new() } else { format!(" ({})", r.instruction_failures.join("; ")) },
+        r.goals_reached,
+        r.physically_valid
+    );
     println!("verdict: {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
     println!("time: simulated {:.1} s, wall {:.2} s", r.sim_time_s, r.wall_time_s);
 }
@@ -271,8 +308,8 @@ fn main() -> ExitCode {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed } => {
-            let mut mk = match make_planner(planner, &model, sample_seed) {
+        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed, criteria } => {
+            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -298,7 +335,8 @@ fn main() -> ExitCode {
                 None => (StructureKind::ALL[(seed % 4) as usize], seed),
             };
             let mut pics = Pictures::default();
-            let r = run_episode(kind, s, &Config::default(), &vocab, &mut *mk, Some(&mut pics));
+            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), ..Default::default() };
+            let r = run_episode(kind, s, &cfg, &vocab, &mut *mk, Some(&mut pics));
             print_result(&r);
             if let Err(e) = std::fs::create_dir_all(&out) {
                 eprintln!("cannot create {}: {e}", out.display());
@@ -316,8 +354,8 @@ fn main() -> ExitCode {
             println!("pictures in {}", out.display());
             if r.success { ExitCode::SUCCESS } else { ExitCode::from(1) }
         }
-        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, original_comparators } => {
-            let mut mk = match make_planner(planner, &model, sample_seed) {
+        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, original_comparators } => {
+            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -331,7 +369,7 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = Config { original_comparators, ..Default::default() };
+            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), original_comparators, ..Default::default() };
             let bar = ProgressBar::new(episodes * kinds.len() as u64);
             bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
             let mut results: Vec<EpisodeResult> = Vec::new();
@@ -364,18 +402,32 @@ fn main() -> ExitCode {
                         "successes": ok,
                         "success_rate": ok as f64 / n.max(1) as f64,
                         "selection_accuracy": rs.iter().filter(|r| r.selection_correct).count() as f64 / n.max(1) as f64,
+                        "structure_built_rate": rs.iter().filter(|r| r.structure_built).count() as f64 / n.max(1) as f64,
+                        "goals_reached_rate": rs.iter().filter(|r| r.goals_reached).count() as f64 / n.max(1) as f64,
+                        "physically_valid_rate": rs.iter().filter(|r| r.physically_valid).count() as f64 / n.max(1) as f64,
                         "distractors_moved": rs.iter().map(|r| r.distractors_moved).sum::<usize>(),
                         "mean_sim_time_s": rs.iter().map(|r| r.sim_time_s).sum::<f64>() / n.max(1) as f64,
                         "mean_wall_time_s": rs.iter().map(|r| r.wall_time_s).sum::<f64>() / n.max(1) as f64,
                         "failure_modes": modes,
                     }),
                 );
-                println!("{:>7}: {ok}/{n} ({:.1}%)", kind.name(), 100.0 * ok as f64 / n.max(1) as f64);
+                let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
+                println!(
+                    "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}",
+                    kind.name(),
+                    100.0 * ok as f64 / n.max(1) as f64,
+                    count(|r| r.selection_correct),
+                    count(|r| r.structure_built),
+                    count(|r| r.goals_reached),
+                    count(|r| r.physically_valid)
+                );
             }
             let total_ok = results.iter().filter(|r| r.success).count();
             let summary = json!({
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
                 "seed": seed,
+                "criteria": cfg.criteria,
+                "num_pts": cfg.num_pts,
                 "per_structure": per,
                 "success_rate": total_ok as f64 / results.len().max(1) as f64,
                 "mean_sim_time_s": results.iter().map(|r| r.sim_time_s).sum::<f64>() / results.len().max(1) as f64,

@@ -6,21 +6,18 @@
 //! [`HostMsg::Observe`] it runs [`Model::rearrange`] on the clouds and the 9-token selection
 //! sentence and answers, in order: [`FirmwareMsg::Selection`] (one logit per object sent),
 //! [`FirmwareMsg::Poses`] (structure pose, then each query object's SPEC 5 pose in decoding
-//! order), one [`ArmCommand::PickPlace`] per selected object in decoding order, then
+//! order), one [`ArmCommand::MoveBy`] per selected object in decoding order, then
 //! [`FirmwareMsg::Done`]. A runtime error becomes one [`FirmwareMsg::Error`] (the host's
 //! [`crate::planner::PlanError::Firmware`]); nothing panics on input.
 //!
-//! **Object frame estimate.** [`crate::planner::move_from_structformer`] needs the object's
-//! current frame; the firmware only sees the object's cloud, so it estimates that frame
-//! ([`estimated_frame`]): origin at the cloud centroid's `(x, y)` at the lowest observed
-//! point's height (the object frame is the centre of the footprint on its support,
-//! `objects.rs`), yaw 0. An object's yaw is not observable from an unlabelled partial cloud,
-//! so a placement's yaw is `yaw(R_s R_k)`: right only if the model's rotations are trained
-//! against a current yaw of 0. An arm command carrying the relative motion (applied by the
-//! host to the object's actual pose) would remove that assumption.
+//! **Arm commands are relative motions.** The firmware only sees clouds, and an object's yaw
+//! is not observable from an unlabelled partial cloud, so it cannot name a target pose for
+//! the object's frame. It sends [`ArmCommand::MoveBy`]: turn by the yaw part of `R_s R_k`
+//! about the observed centroid `c_k` and carry `c_k` to `T_s t_k`; the host applies that
+//! motion to the grasp it makes ([`crate::planner::Target::Motion`]).
 
 use crate::link::{ArmCommand, Firmware, FirmwareMsg, HostMsg, WireObject};
-use crate::planner::move_from_structformer;
+use crate::planner::{move_from_structformer, Target};
 use std::sync::Arc;
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
 
@@ -56,6 +53,7 @@ pub struct RuntimeFirmware {
     arena: Vec<u8>,
     poses: [PoseOutput; 1],
     sampling: Sampling,
+    num_pts: usize,
 }
 
 impl RuntimeFirmware {
@@ -66,9 +64,14 @@ impl RuntimeFirmware {
         if m.selection_config().is_none() || m.pose_config().is_none() {
             return Err("model file: the model planner needs both networks (selection and pose) in one .sfw".into());
         }
+        let (Some(sc), Some(pc)) = (m.selection_config(), m.pose_config()) else { unreachable!("checked above") };
+        if sc.num_pts != pc.num_pts {
+            return Err(format!("model file: the networks take different clouds ({} and {} points); the firmware sends one cloud per object to both", sc.num_pts, pc.num_pts));
+        }
+        let num_pts = sc.num_pts as usize;
         let arena = vec![0u8; m.arena_bytes()];
         drop(m);
-        Ok(RuntimeFirmware { model, arena, poses: [PoseOutput::default()], sampling: Sampling::Deterministic })
+        Ok(RuntimeFirmware { model, arena, poses: [PoseOutput::default()], sampling: Sampling::Deterministic, num_pts })
     }
 
     /// One sample with the SPEC 5 dropout masks of `seed` instead of deterministic decoding
@@ -83,6 +86,11 @@ impl RuntimeFirmware {
 
     pub fn arena_bytes(&self) -> usize {
         self.arena.len()
+    }
+
+    /// Points per object cloud the model takes (both networks must agree, checked in `new`).
+    pub fn num_pts(&self) -> usize {
+        self.num_pts
     }
 
     fn observe(&mut self, seq: u32, selection: &[u32; 9], objects: &[WireObject]) -> Result<Vec<FirmwareMsg>, String> {
@@ -110,24 +118,18 @@ impl RuntimeFirmware {
         }
         replies.push(FirmwareMsg::Poses { seq, structure: pose.structure, objects: query.iter().zip(&pose.objects).map(|(&q, p)| (ids[q], *p)).collect() });
         for (k, &q) in query.iter().enumerate() {
-            let current = estimated_frame(&objects[q].xyz, pose.centroids[k]);
-            let mv = move_from_structformer(ids[q] as usize, &pose.structure, &pose.objects[k], pose.centroids[k], &current);
-            if ![mv.x, mv.y, mv.z, mv.yaw].iter().all(|v| v.is_finite()) {
+            let mv = move_from_structformer(ids[q] as usize, &pose.structure, &pose.objects[k], pose.centroids[k]);
+            let Target::Motion { from, to, yaw } = mv.target else {
+                return Err("internal: expected a relative motion".into());
+            };
+            if !mv.is_finite() {
                 return Err(format!("runtime: non-finite placement for object {}", ids[q]));
             }
-            replies.push(FirmwareMsg::Arm { seq, command: ArmCommand::PickPlace { object: ids[q], x: mv.x, y: mv.y, z: mv.z, yaw: mv.yaw } });
+            replies.push(FirmwareMsg::Arm { seq, command: ArmCommand::MoveBy { object: ids[q], from, to, yaw } });
         }
         replies.push(FirmwareMsg::Done { seq });
         Ok(replies)
     }
-}
-
-/// The object frame as the firmware can estimate it from the cloud: centroid `(x, y)`, the
-/// lowest point's height, yaw 0 (see the module documentation).
-pub fn estimated_frame(xyz: &[[f32; 3]], centroid: [f32; 3]) -> rapier3d::math::Pose {
-    let zmin = xyz.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
-    let z = if zmin.is_finite() { zmin.max(0.0) } else { 0.0 };
-    crate::world::pose_xyz_yaw(centroid[0], centroid[1], z, 0.0)
 }
 
 impl Firmware for RuntimeFirmware {

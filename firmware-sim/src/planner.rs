@@ -17,21 +17,46 @@ pub struct Observation {
     pub text: String,
 }
 
-/// A rigid motion restricted to what a top-down placement can do: a translation and a turn
-/// about the world z axis through the object's frame origin.
+/// Where a top-down placement puts an object: only a translation and a turn about the
+/// world z axis are possible.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Target {
+    /// Place the object frame at (x, y, z) with `yaw` (world frame).
+    Pose { x: f32, y: f32, z: f32, yaw: f32 },
+    /// Move the object rigidly: turn it by `yaw` about the vertical through `from` (the
+    /// centroid of its observed cloud) and carry `from` to `to`. Resolved against the
+    /// object's pose at observation time, which is what a real host does when it applies
+    /// a relative motion to the grasp it makes (the held object moves with the hand), so
+    /// the firmware never needs the object's yaw, which a partial cloud does not reveal.
+    Motion { from: [f32; 3], to: [f32; 3], yaw: f32 },
+}
+
+/// One pick-and-place of the plan.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Move {
     pub object: usize,
-    /// Target pose of the object: position of its frame and yaw.
-    pub x: f32,
-    pub y: f32,
-    pub z: f32,
-    pub yaw: f32,
+    pub target: Target,
 }
 
 impl Move {
-    pub fn target(&self) -> Pose {
-        crate::world::pose_xyz_yaw(self.x, self.y, self.z, self.yaw)
+    /// Target pose of the object frame, given its pose `observed` when the plan was made.
+    pub fn target(&self, observed: &Pose) -> Pose {
+        match self.target {
+            Target::Pose { x, y, z, yaw } => crate::world::pose_xyz_yaw(x, y, z, yaw),
+            Target::Motion { from, to, yaw } => {
+                let turn = Rotation::from_rotation_z(yaw);
+                let p = turn * (observed.translation - Vector::new(from[0], from[1], from[2])) + Vector::new(to[0], to[1], to[2]);
+                crate::world::pose_xyz_yaw(p.x, p.y, p.z.max(0.0), crate::world::yaw_of(observed) + yaw)
+            }
+        }
+    }
+
+    /// Whether every number of the move is finite.
+    pub fn is_finite(&self) -> bool {
+        match self.target {
+            Target::Pose { x, y, z, yaw } => [x, y, z, yaw].iter().all(|v| v.is_finite()),
+            Target::Motion { from, to, yaw } => from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite()),
+        }
     }
 }
 
@@ -75,7 +100,7 @@ impl Oracle {
             .query
             .iter()
             .zip(&s.goals)
-            .map(|(&i, g)| Move { object: i, x: g.translation.x, y: g.translation.y, z: g.translation.z, yaw: crate::world::yaw_of(g) })
+            .map(|(&i, g)| Move { object: i, target: Target::Pose { x: g.translation.x, y: g.translation.y, z: g.translation.z, yaw: crate::world::yaw_of(g) } })
             .collect();
         Oracle { plan: Plan { selection: s.query.clone(), moves } }
     }
@@ -105,16 +130,14 @@ pub fn pose_from12(p: &[f32; 12]) -> Pose {
 }
 
 /// Converts a StructFormer prediction for one object (SPEC section 5: the object's points move
-/// as `p' = T_s (R_k (p - c_k) + t_k)`) into a placement of the object frame `current`,
-/// keeping only the yaw part of the rotation (top-down placement).
-pub fn move_from_structformer(object: usize, struct_pose: &[f32; 12], obj_pose: &[f32; 12], centroid: [f32; 3], current: &Pose) -> Move {
+/// as `p' = T_s (R_k (p - c_k) + t_k)`) into a top-down motion: the centroid `c_k` goes to
+/// `T_s t_k`, and the object turns by the yaw part of `R_s R_k` (tilts cannot be placed).
+pub fn move_from_structformer(object: usize, struct_pose: &[f32; 12], obj_pose: &[f32; 12], centroid: [f32; 3]) -> Move {
     let ts = pose_from12(struct_pose);
     let tk = pose_from12(obj_pose);
-    let c = Vector::new(centroid[0], centroid[1], centroid[2]);
-    let motion = ts * tk * Pose::from_translation(-c);
-    let target = motion * *current;
-    let yaw = crate::world::yaw_of(&target);
-    Move { object, x: target.translation.x, y: target.translation.y, z: target.translation.z.max(0.0), yaw }
+    let to = ts * tk.translation;
+    let yaw = crate::world::yaw_of(&(ts * tk));
+    Move { object, target: Target::Motion { from: centroid, to: [to.x, to.y, to.z], yaw } }
 }
 
 #[cfg(test)]
@@ -133,11 +156,17 @@ mod tests {
         let op = row(&mk, [0.1, 0.0, 0.02]);
         let current = pose_xyz_yaw(0.3, -0.2, 0.0, 0.2);
         let centroid = [0.3, -0.2, 0.01];
-        let mv = move_from_structformer(3, &sp, &op, centroid, &current);
+        let mv = move_from_structformer(3, &sp, &op, centroid);
+        let t = mv.target(&current);
         // centroid goes to T_s * t_k = (0.5, 0.2, 0.02); frame origin is 1 cm below the centroid
-        assert!((mv.x - 0.5).abs() < 1e-5 && (mv.y - 0.2).abs() < 1e-5 && (mv.z - 0.01).abs() < 1e-5, "{mv:?}");
+        assert!((t.translation.x - 0.5).abs() < 1e-5 && (t.translation.y - 0.2).abs() < 1e-5 && (t.translation.z - 0.01).abs() < 1e-5, "{t:?}");
         let want_yaw = 0.2 + std::f32::consts::FRAC_PI_2 + std::f32::consts::FRAC_PI_6;
-        assert!((mv.yaw - want_yaw).abs() < 1e-4, "{} vs {want_yaw}", mv.yaw);
-        assert!((yaw_of(&mv.target()) - want_yaw).abs() < 1e-4);
+        assert!((yaw_of(&t) - want_yaw).abs() < 1e-4, "{} vs {want_yaw}", yaw_of(&t));
+        // the same motion applied to an object whose frame is off its centroid turns that
+        // offset too: a rigid motion, not a placement of the frame
+        let off = pose_xyz_yaw(0.32, -0.2, 0.0, 0.2);
+        let t2 = mv.target(&off);
+        let r = Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2 + std::f32::consts::FRAC_PI_6) * Vector::new(0.02, 0.0, 0.0);
+        assert!((t2.translation.x - (0.5 + r.x)).abs() < 1e-5 && (t2.translation.y - (0.2 + r.y)).abs() < 1e-5, "{t2:?}");
     }
 }

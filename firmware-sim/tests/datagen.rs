@@ -209,7 +209,7 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
             // the firmware's conversion, applied to the object's true pose when observed
             // (a placement never goes below the table, z >= 0; settled goals rest up to a few
             // tenths of a millimetre into it, the contact solver's penetration)
-            let t = move_from_structformer(i, &sc.struct_pose, op, c, &initial[i]).target();
+            let t = move_from_structformer(i, &sc.struct_pose, op, c).target(&initial[i]);
             let mut gz = goal.translation;
             gz.z = gz.z.max(0.0);
             let pos = (t.translation - gz).length();

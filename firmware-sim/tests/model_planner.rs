@@ -6,7 +6,7 @@ use firmware_sim::camera::{capture, object_clouds, Camera};
 use firmware_sim::eval::{world_of, Config};
 use firmware_sim::link::{encode, Deframer, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
 use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::planner::{Observation, PlanError, Planner};
+use firmware_sim::planner::{Observation, PlanError, Planner, Target};
 use firmware_sim::rng::Rng;
 use firmware_sim::scene::{generate, StructureKind};
 use firmware_sim::vocab::Vocab;
@@ -61,7 +61,7 @@ fn golden_model_plans_through_the_link_deterministically() {
                 // one PickPlace per selected object, in decoding order (input order), all finite
                 assert_eq!(plan.moves.len(), plan.selection.len(), "{kind:?}");
                 assert_eq!(plan.moves.iter().map(|m| m.object).collect::<Vec<_>>(), plan.selection);
-                assert!(plan.moves.iter().all(|m| [m.x, m.y, m.z, m.yaw].iter().all(|v| v.is_finite())));
+                assert!(plan.moves.iter().all(|m| m.is_finite() && matches!(m.target, Target::Motion { .. })));
                 let (structure, poses) = p.last_poses.clone().expect("poses reported");
                 assert!(structure.iter().all(|v| v.is_finite()));
                 assert_eq!(poses.iter().map(|(i, _)| *i as usize).collect::<Vec<_>>(), plan.selection);
