@@ -85,11 +85,18 @@ class RearrangeObjectsPredictorPCT(nn.Module):
             nn.Linear(128, 1),
         )
 
-    def forward(self, xyzs, rgbs, object_pad_mask, sentence, sentence_pad_mask):
-        """xyzs/rgbs [B, O, P, 3]; masks are bool, True = padding; sentence [B, L] ids -> logits [B, O]."""
-        bsz, n_obj, n_pts, _ = xyzs.shape
-        centre, feat = self.object_encoder(xyzs.reshape(-1, n_pts, 3), rgbs.reshape(-1, n_pts, 3))
-        obj = self.mlp(feat, centre).reshape(bsz, n_obj, -1)
+    def encode_pc(self, xyzs, rgbs, groups=None):
+        """Object embeddings [..., 240] of clouds xyzs/rgbs [..., P, 3] (groups: see pct.py)."""
+        lead, n_pts = xyzs.shape[:-2], xyzs.shape[-2]
+        centre, feat = self.object_encoder(xyzs.reshape(-1, n_pts, 3), rgbs.reshape(-1, n_pts, 3), groups)
+        return self.mlp(feat, centre).reshape(lead + (-1,))
+
+    def forward(self, xyzs, rgbs, object_pad_mask, sentence, sentence_pad_mask, obj_emb=None):
+        """xyzs/rgbs [B, O, P, 3]; masks are bool, True = padding; sentence [B, L] ids -> logits [B, O].
+
+        obj_emb: precomputed `encode_pc` embeddings [B, O, 240] (xyzs/rgbs are then unused)."""
+        bsz, n_obj = object_pad_mask.shape
+        obj = self.encode_pc(xyzs, rgbs) if obj_emb is None else obj_emb
         words = self.word_embeddings(sentence)
         n_words = sentence.shape[1]
         position_index = torch.cat([torch.arange(n_words), torch.arange(n_obj)]).expand(bsz, -1)
@@ -130,27 +137,32 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
         self.struct_dist = DropoutSampler(256, 3 + 6, dropout_rate=structure_dropout)
         self.obj_dist = DropoutSampler(256, 3 + 6, dropout_rate=object_dropout)
 
-    def encode_pc(self, xyzs, rgbs):
-        bsz, n_obj, n_pts, _ = xyzs.shape
+    def encode_pc(self, xyzs, rgbs, groups=None):
+        """Object embeddings [..., 240] of clouds xyzs [..., P, 3] (groups: see pct.py)."""
+        lead, n_pts = xyzs.shape[:-2], xyzs.shape[-2]
         flat = xyzs.reshape(-1, n_pts, 3)
-        centre, feat = self.object_encoder(flat, None if self.ignore_rgb else rgbs.reshape(-1, n_pts, 3))
-        return self.mlp(feat, centre).reshape(bsz, n_obj, -1)
+        centre, feat = self.object_encoder(flat, None if self.ignore_rgb else rgbs.reshape(-1, n_pts, 3), groups)
+        return self.mlp(feat, centre).reshape(lead + (-1,))
 
     def forward(self, xyzs, rgbs, object_pad_mask, other_xyzs, other_rgbs, other_object_pad_mask,
                 sentence, sentence_pad_mask, struct_pose_inputs, obj_pose_inputs,
-                struct_mask=None, obj_masks=None):
+                struct_mask=None, obj_masks=None, obj_emb=None, other_emb=None):
         """One full pass (the original's procedure).
 
         xyzs [B, Nq, P, 3] (query, padded), other_xyzs [B, No, P, 3]; pad masks bool, True = pad;
         sentence [B, 5]; struct_pose_inputs [B, 12], obj_pose_inputs [B, Nq, 12] (12-number poses);
         struct_mask [B, 256], obj_masks [B, Nq, 256]: sampled-mode dropout multipliers or None.
+        obj_emb [B, Nq, 240], other_emb [B, No, 240]: precomputed `encode_pc` embeddings (the
+        clouds are then unused), so training can encode only the real objects.
         Returns raw head outputs struct [B, 9] and objects [B, Nq, 9].
         """
         bsz, n_q = object_pad_mask.shape
         n_o = other_object_pad_mask.shape[1]
         n_w = sentence.shape[1]
-        obj_emb = self.encode_pc(xyzs, rgbs)
-        other_emb = self.encode_pc(other_xyzs, other_rgbs)
+        if obj_emb is None:
+            obj_emb = self.encode_pc(xyzs, rgbs)
+        if other_emb is None:
+            other_emb = self.encode_pc(other_xyzs, other_rgbs)
 
         # decoder slot k+1 gets the pose of slot k (structure first) and query object k's embedding
         poses_in = torch.cat([struct_pose_inputs[:, None, :], obj_pose_inputs], dim=1)
