@@ -23,7 +23,7 @@ use crate::frames::over_table;
 use crate::kin;
 use crate::planner::{Observation, Plan, Planner};
 use crate::rng::Rng;
-use crate::scene::{generate, Scenario, StructureKind};
+use crate::scene::{Scenario, StructureKind};
 use crate::vocab::Vocab;
 use crate::world::{tilt_of, yaw_of, World, DT};
 use serde::Serialize;
@@ -41,6 +41,8 @@ pub struct Config {
     pub num_pts: usize,
     /// Which placement criteria decide success (both are always reported).
     pub criteria: Criteria,
+    /// Which dimension band objects are drawn from (`Test`: the held-out novel objects).
+    pub band: crate::objects::DimBand,
     pub cam_width: usize,
     pub cam_height: usize,
     pub original_comparators: bool,
@@ -48,7 +50,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { num_pts: 1024, criteria: Criteria::Goal, cam_width: 320, cam_height: 240, original_comparators: false }
+        Config { num_pts: 1024, criteria: Criteria::Goal, band: crate::objects::DimBand::Any, cam_width: 320, cam_height: 240, original_comparators: false }
     }
 }
 
@@ -160,7 +162,7 @@ pub fn run_episode(
     mut pictures: Option<&mut Pictures>,
 ) -> EpisodeResult {
     let t_wall = std::time::Instant::now();
-    let s = generate(kind, seed, vocab, cfg.original_comparators);
+    let s = crate::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
     let mut w = world_of(&s);
     let mut rng = observation_rng(kind, seed);
     if let Some(p) = pictures.as_deref_mut() {

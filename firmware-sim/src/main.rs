@@ -6,6 +6,7 @@ use firmware_sim::link::LinkPlanner;
 use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
 use firmware_sim::scene::{Scenario, StructureKind};
+use firmware_sim::objects::DimBand;
 use firmware_sim::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
@@ -53,8 +54,9 @@ enum Cmd {
         structure: Option<StructureArg>,
         #[arg(long, default_value = "demo_out")]
         out: PathBuf,
-        /// `oracle` (ground truth) or `model` (structformer-runtime behind the firmware link).
-        #[arg(long, value_enum, default_value = "oracle")]
+        /// `model` (structformer-runtime behind the firmware link; the shipped
+        /// models/default.sfw unless --model is given) or `oracle` (the generator's goals).
+        #[arg(long, value_enum, default_value = "model")]
         planner: PlannerArg,
         /// Model file for `--planner model` (default: models/default.sfw).
         #[arg(long)]
@@ -67,6 +69,10 @@ enum Cmd {
         /// of its tokens; default for the model). Both are always reported.
         #[arg(long, value_enum)]
         criteria: Option<CriteriaArg>,
+        /// Object dimensions: `any` (full ranges), `train` (the 80% training bands) or
+        /// `test` (the held-out 20%: the novel objects of gen-data's test split).
+        #[arg(long, value_enum, default_value = "any")]
+        objects: BandArg,
     },
     /// Evaluation over many episodes with a JSON summary.
     Eval {
@@ -89,6 +95,10 @@ enum Cmd {
         /// Placement criteria deciding success (see `demo --help`).
         #[arg(long, value_enum)]
         criteria: Option<CriteriaArg>,
+        /// Object dimensions: `any` (full ranges), `train` (the 80% training bands) or
+        /// `test` (the held-out 20%: the novel objects of gen-data's test split).
+        #[arg(long, value_enum, default_value = "any")]
+        objects: BandArg,
         /// Map comparators to `type:MASK` as the original tokenizer does.
         #[arg(long)]
         original_comparators: bool,
@@ -133,6 +143,21 @@ enum Cmd {
 enum CriteriaArg {
     Goal,
     Instruction,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BandArg {
+    Any,
+    Train,
+    Test,
+}
+
+fn band_of(b: BandArg) -> DimBand {
+    match b {
+        BandArg::Any => DimBand::Any,
+        BandArg::Train => DimBand::Train,
+        BandArg::Test => DimBand::Test,
+    }
 }
 
 fn criteria_for(arg: Option<CriteriaArg>, planner: PlannerArg) -> Criteria {
@@ -308,7 +333,7 @@ fn main() -> ExitCode {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed, criteria } => {
+        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed, criteria, objects } => {
             let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
@@ -335,7 +360,7 @@ fn main() -> ExitCode {
                 None => (StructureKind::ALL[(seed % 4) as usize], seed),
             };
             let mut pics = Pictures::default();
-            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), ..Default::default() };
+            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), ..Default::default() };
             let r = run_episode(kind, s, &cfg, &vocab, &mut *mk, Some(&mut pics));
             print_result(&r);
             if let Err(e) = std::fs::create_dir_all(&out) {
@@ -352,9 +377,10 @@ fn main() -> ExitCode {
                 }
             }
             println!("pictures in {}", out.display());
-            if r.success { ExitCode::SUCCESS } else { ExitCode::from(1) }
+            // a structure not built is a result, not an error: the verdict above says which
+            ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, original_comparators } => {
+        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, objects, original_comparators } => {
             let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
@@ -369,7 +395,7 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), original_comparators, ..Default::default() };
+            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), original_comparators, ..Default::default() };
             let bar = ProgressBar::new(episodes * kinds.len() as u64);
             bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
             let mut results: Vec<EpisodeResult> = Vec::new();
@@ -427,6 +453,7 @@ fn main() -> ExitCode {
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
                 "seed": seed,
                 "criteria": cfg.criteria,
+                "objects": format!("{:?}", cfg.band).to_lowercase(),
                 "num_pts": cfg.num_pts,
                 "per_structure": per,
                 "success_rate": total_ok as f64 / results.len().max(1) as f64,
