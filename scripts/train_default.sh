@@ -22,16 +22,46 @@ cd "$ROOT/reference"
 from structformer_ref.data import SceneSet
 for s in ('train', 'val', 'test'):
     SceneSet('$DATA', s, num_pts=512, rgb=False).groups()"
-common=(--data "$DATA" --num-pts 512 --warmup 0 --batch-size 32 --lr 2e-4 --epochs 8 --lr-restart 8
-        --threads 1 --time-budget-min "$BUDGET")
-"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose" --layers 4 --hidden 512 "${common[@]}" > "$OUT/pose.log" 2>&1 &
-"$PY" -m structformer_ref.train --kind selection --out "$OUT/selection" --layers 4 --hidden 128 "${common[@]}" > "$OUT/selection.log" 2>&1 &
+common=(--data "$DATA" --num-pts 512 --warmup 0 --batch-size 32 --lr 2e-4 --threads 1)
+# selection: 8 epochs (cosine over 8), about 45 minutes
+"$PY" -m structformer_ref.train --kind selection --out "$OUT/selection" --layers 4 --hidden 128 "${common[@]}" \
+    --epochs 8 --lr-restart 8 --time-budget-min 45 > "$OUT/selection.log" 2>&1 &
+# pose, stage 1: the original loss; stopped after 4 epochs (the loss, dominated by the
+# rotation term, had flattened); model.tar keeps the best by validation loss
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_stage1" --layers 4 --hidden 512 "${common[@]}" \
+    --epochs 4 --lr-restart 8 > "$OUT/pose_stage1.log" 2>&1
+# pose, stage 2: position MSE weighted 20x (in metres it is ~20x below the rotation term,
+# whose labels are ambiguous for symmetric objects), 4 epochs (cosine over 4)
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose" --layers 4 --hidden 512 "${common[@]}" \
+    --epochs 4 --lr-restart 4 --pos-weight 20 --init-from "$OUT/pose_stage1" > "$OUT/pose.log" 2>&1
 wait
+# the shipped pose model is the LAST epoch (best object position error on validation, 3.4 cm
+# teacher-forced; the validation loss is dominated by the structure position, which the
+# instruction's bins fix only to ~13 cm): an original-layout model.tar from last.tar
+"$PY" - "$OUT" <<'PY'
+import os, shutil, sys, torch
+out = sys.argv[1]
+src, dst = os.path.join(out, "pose"), os.path.join(out, "pose_final")
+os.makedirs(dst, exist_ok=True)
+ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
+torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
+           os.path.join(dst, "model.tar"))
+for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
+    shutil.copy(os.path.join(src, f), dst)
+PY
 
 # 3. Table II and selection F1 on the test split (novel objects)
-"$PY" -m structformer_ref.evaluate --pose "$OUT/pose" --selection "$OUT/selection" --data "$DATA" \
+"$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection" --data "$DATA" \
     --split test --json "$OUT/eval_test.json" --markdown "$OUT/eval_test.md"
 
 # 4. one int8 file with both networks (explicit comparator tokens, as in the data)
 cd "$ROOT"
-cargo run --release -p weights-tool -- convert "$OUT/selection" "$OUT/pose" --explicit-comparators --quant int8 -o models/default.sfw
+cargo run --release -p weights-tool -- convert "$OUT/selection" "$OUT/pose_final" --explicit-comparators --quant int8 -o models/default.sfw
+# 5. real-scene conformance cases for tests/default_model.rs
+(cd reference && "$PY" -m structformer_ref.cases_from_data --selection-dir "$OUT/selection" --pose-dir "$OUT/pose_final" \
+    --data "$DATA" --split test --per-structure 2 --out "$ROOT/tests/golden/default_cases")
+# 6. the simulator, model next to oracle, on novel objects
+for p in oracle model; do
+  cargo run --release -p firmware-sim -- eval --planner $p --objects test --structure all --episodes 20 --seed 11 --json "$OUT/sim_$p.json"
+done
+python3 scripts/summarize_eval.py "$OUT/sim_oracle.json" "$OUT/sim_model.json"

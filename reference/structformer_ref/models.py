@@ -199,13 +199,13 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
         rot = rotation_from_6d(raw[..., 3:9])
         return torch.cat([raw[..., :3], rot.reshape(rot.shape[:-2] + (9,))], dim=-1)
 
-    def criterion(self, struct_pred, obj_pred, struct_gt, obj_gt, obj_valid):
+    def criterion(self, struct_pred, obj_pred, struct_gt, obj_gt, obj_valid, pos_weight=1.0):
         """The original loss: one MSE per output key (x, y, z, rotation) summed, rotation MSE
         divided by theta_loss_divide, padded objects ignored."""
         div = self.theta_loss_divide or 1.0
 
         def keyed(pred, gt):
-            per_coord = ((pred[:, :3] - gt[:, :3]) ** 2).mean(dim=0).sum()
+            per_coord = pos_weight * ((pred[:, :3] - gt[:, :3]) ** 2).mean(dim=0).sum()
             return per_coord + ((pred[:, 3:] - gt[:, 3:]) ** 2).mean() / div
 
         loss = keyed(self.to_pose12(struct_pred), struct_gt)

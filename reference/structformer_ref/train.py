@@ -182,7 +182,7 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
             loss = selection_loss(logits, labels, valid)
         else:
             s_raw, o_raw, b = pose_forward(model, ds, scenes, True, args.encode_padding)
-            loss = model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"])
+            loss = model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], args.pos_weight)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, GRAD_CLIP)
         opt.step()
@@ -195,7 +195,7 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
 
 
 @torch.no_grad()
-def validate(model, kind, ds, bsz, encode_padding=False, fused=True):
+def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=1.0):
     """Validation loss (the training loss in eval mode, teacher forced) and metrics."""
     model.eval()
     total, count = 0.0, 0
@@ -222,7 +222,7 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True):
     for i in range(0, len(scenes_all), bsz):
         scenes = scenes_all[i:i + bsz]
         s_raw, o_raw, b = pose_forward(model, ds, scenes, fused, encode_padding)
-        total += float(model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"])) * len(scenes)
+        total += float(model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], pos_weight)) * len(scenes)
         count += len(scenes)
         s_err += float((s_raw[:, :3] - b["struct_pose"][:, :3]).norm(dim=-1).sum())
         valid = ~b["qpad"]
@@ -293,6 +293,10 @@ def parse_args(argv=None):
     ap.add_argument("--encode-padding", action="store_true",
                     help="also encode the all-zero padding clouds, as the original (slower; BatchNorm sees them)")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write DIR/split/groups_np*.pt")
+    ap.add_argument("--pos-weight", type=float, default=1.0,
+                    help="weight of the position MSE in the pose loss (original: 1). In metres it is ~20x smaller "
+                         "than the rotation term, whose labels are ambiguous for symmetric objects")
+    ap.add_argument("--init-from", help="start from this model directory's model.tar weights (fresh optimizer and schedule)")
     a = ap.parse_args(argv)
     if a.hidden is None:
         a.hidden = 512 if a.kind == "pose" else 32
@@ -347,6 +351,10 @@ def main(argv=None):
     sched = WarmupCosine(opt, args.lr, args.warmup, args.lr_restart)
     start_epoch, best_val, best_epoch = 0, float("inf"), -1
     log_path = os.path.join(out, "log.csv")
+    if args.init_from and not args.resume:
+        ck = torch.load(os.path.join(args.init_from, "model.tar"), map_location="cpu", weights_only=True)
+        model.load_state_dict(ck["model_state_dict"])
+        print(f"initialised from {args.init_from}/model.tar (epoch {ck.get('epoch')})", file=sys.stderr)
     if args.resume:
         ck = torch.load(last_path, map_location="cpu", weights_only=True)
         model.load_state_dict(ck["model_state_dict"])
@@ -381,7 +389,7 @@ def main(argv=None):
         sched.step()  # the original steps its warm-up scheduler once per epoch, after training
         rng_state = torch.get_rng_state()
         if val is not None:
-            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding)
+            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding, pos_weight=args.pos_weight)
         else:
             val_loss, metrics = train_loss, {}
         best = val_loss < best_val

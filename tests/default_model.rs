@@ -1,0 +1,57 @@
+//! The shipped `models/default.sfw` (trained networks, int8): within the size budget, both
+//! networks present, and conforming on real test-split scenes to the PyTorch reference of the
+//! trained checkpoints it was converted from (`tests/golden/default_cases/`, written by
+//! `python -m structformer_ref.cases_from_data`; see `scripts/train_default.sh`).
+
+use std::path::PathBuf;
+use structformer_runtime::Model;
+use weights_tool::conform::run_case;
+use weights_tool::golden::{read_case, GoldenCase};
+use weights_tool::sfw_writer::AlignedBytes;
+
+/// Bounds for the int8 default on these cases: measured max 0.0043 (poses) and 0.0061 (logits)
+/// (README, "Trained models"); 0.05 keeps a margin of about 10x.
+const POSE_TOL: f32 = 0.05;
+const LOGIT_TOL: f32 = 0.05;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn default_model() -> AlignedBytes {
+    let bytes = std::fs::read(root().join("models").join("default.sfw")).expect("models/default.sfw is shipped");
+    assert!(bytes.len() <= 30 * 1024 * 1024, "default model {} bytes > 30 MiB", bytes.len());
+    AlignedBytes::from_slice(&bytes) // aligned, as firmware would place it in flash
+}
+
+#[test]
+fn the_default_model_conforms_on_real_scenes() {
+    let bytes = default_model();
+    let model = Model::load(bytes.as_bytes()).expect("default model loads");
+    assert!(model.selection_config().is_some() && model.pose_config().is_some(), "both networks shipped");
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(root().join("tests").join("golden").join("default_cases"))
+        .expect("tests/golden/default_cases")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
+        .collect();
+    paths.sort();
+    let (mut sel, mut pose) = (0, 0);
+    for p in &paths {
+        let case = read_case(p).expect("case");
+        let is_sel = matches!(case.case, GoldenCase::Selection { .. });
+        if is_sel {
+            sel += 1
+        } else {
+            pose += 1
+        }
+        let r = run_case(&model, &mut arena, &case).unwrap_or_else(|e| panic!("{e}"));
+        for (out, err, n) in &r.errors {
+            assert!(*n > 0, "{}: {out}: nothing compared", r.name);
+            let tol = if is_sel { LOGIT_TOL } else { POSE_TOL };
+            assert!(*err <= tol, "{}: {out}: max |err| {err} > {tol}", r.name);
+        }
+        assert_eq!(r.flipped_confident, 0, "{}: a confident selection decision differs from the reference", r.name);
+    }
+    assert!(sel >= 8 && pose >= 8, "real-scene cases missing: {sel} selection, {pose} pose");
+}
