@@ -2,6 +2,14 @@
 //! set point goes to the joint motors; nothing teleports), top-down grasp selection from a
 //! point cloud, closing by force, and the pick-and-place protocol of the paper (place at the
 //! target pose plus 3 cm and release), with a retreat.
+//!
+//! [`pick_and_place`] takes the scene camera's grasp only to get above the object; there a
+//! downward wrist camera ([`wrist_view`]) images the object and its neighbours, and the grasp
+//! is chosen among the object's narrow closing directions, slid along it and turned half a
+//! turn, so that the open hand clears the neighbours at both ends and the wrist reaches
+//! both ends. An object whose turn would take the wrist near the end of its range is turned
+//! in two goes. The release still happens 3 cm above the target; the grip force ramps down
+//! before the fingers open ([`Controller::release`]).
 
 use crate::kin::{self, M4};
 use crate::world::{World, DT};
@@ -9,6 +17,10 @@ use rapier3d::math::{Pose, Rotation, Vector};
 
 /// Grasp force per finger (N).
 pub const GRASP_FORCE: f32 = 15.0;
+/// Time over which the grip force ramps down at a release (s), and the force per finger it
+/// ramps down to, still well above what holds the objects (N).
+pub const RELEASE_TIME: f32 = 0.2;
+pub const RELEASE_FORCE: f32 = 1.5;
 /// Release height above the target (the paper's protocol).
 pub const PLACE_CLEARANCE: f32 = 0.03;
 /// Speed of free Cartesian motions (m/s) and of approach/descent.
@@ -26,48 +38,205 @@ pub struct Grasp {
     pub width: f32,
 }
 
+/// A grasp candidate is any closing direction at most this much wider than the narrowest (m).
+pub const GRASP_WIDTH_SLACK: f32 = 0.003;
+/// Half size of the square the wrist camera images below the hand (m) and its ray spacing
+/// there (the object itself is then imaged at 1.5 mm).
+pub const WRIST_VIEW_HALF: f32 = 0.12;
+pub const WRIST_VIEW_STEP: f32 = 0.004;
+
 /// Chooses a top-down grasp from an object's point cloud: the fingers close along the
 /// planar direction in which the cloud is narrowest, centred on the cloud's extent along that axis, at
 /// a depth that keeps the palm above the object and the fingertips above the table.
 pub fn grasp_from_cloud(pts: &[[f32; 3]]) -> Option<Grasp> {
-    if pts.len() < 10 {
-        return None;
-    }
-    let n = pts.len() as f64;
-    let (mx, my) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p[0] as f64 / n, a.1 + p[1] as f64 / n));
-    // closing direction: the planar direction of least extent (1 degree search over a half turn)
-    let extent = |a: (f64, f64)| {
-        pts.iter().fold((f64::MAX, f64::MIN), |acc, p| {
-            let t = (p[0] as f64 - mx) * a.0 + (p[1] as f64 - my) * a.1;
-            (acc.0.min(t), acc.1.max(t))
-        })
-    };
-    let mut best = (f64::MAX, 0.0f64);
-    for k in 0..180 {
-        let th = (k as f64).to_radians();
-        let (lo, hi) = extent((th.cos(), th.sin()));
-        if hi - lo < best.0 - 1e-9 {
-            best = (hi - lo, th);
-        }
-    }
-    let th = best.1;
-    let minor = (th.cos(), th.sin());
-    let major = (-minor.1, minor.0);
-    let (lo, hi) = extent(minor);
-    let (lo_m, hi_m) = extent(major);
+    grasp_candidates(pts).into_iter().next()
+}
+
+/// Extents (min, max) of `pts` along the planar direction at angle `th`.
+fn extent(pts: &[[f32; 3]], th: f64) -> (f64, f64) {
+    let (c, s) = (th.cos(), th.sin());
+    pts.iter().fold((f64::MAX, f64::MIN), |acc, p| {
+        let t = p[0] as f64 * c + p[1] as f64 * s;
+        (acc.0.min(t), acc.1.max(t))
+    })
+}
+
+/// The grasp closing along the planar direction at angle `th`: centred on the cloud's
+/// extent across and along, the palm above the cloud's top.
+fn grasp_across(pts: &[[f32; 3]], th: f64) -> Grasp {
+    let (lo, hi) = extent(pts, th);
+    let (lo_m, hi_m) = extent(pts, th + std::f64::consts::FRAC_PI_2);
     let width = (hi - lo) as f32;
     // centre: middle of the extent across, middle of the extent along the major axis
-    let cm = 0.5 * (lo + hi);
-    let ca = 0.5 * (lo_m + hi_m);
-    let cx = mx + cm * minor.0 + ca * major.0;
-    let cy = my + cm * minor.1 + ca * major.1;
+    let (cm, ca) = (0.5 * (lo + hi), 0.5 * (lo_m + hi_m));
+    let cx = cm * th.cos() - ca * th.sin();
+    let cy = cm * th.sin() + ca * th.cos();
     let top = pts.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
     // palm 4.8 cm above the TCP, finger pads from 4.1 cm above it to 0.9 cm below it
     let z = (top - 0.04).max(0.014);
-    // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the minor axis
-    let yaw = kin::wrap_grasp_yaw(minor.0.atan2(-minor.1)) as f32;
-    Some(Grasp { x: cx as f32, y: cy as f32, z, yaw, width })
+    // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the closing direction
+    let yaw = kin::wrap_grasp_yaw(th.cos().atan2(-th.sin())) as f32;
+    Grasp { x: cx as f32, y: cy as f32, z, yaw, width }
 }
+
+/// Top-down grasps of a cloud, the narrowest first: every closing direction at most
+/// [`GRASP_WIDTH_SLACK`] wider than the narrowest (1 degree search over a half turn), 5
+/// degrees apart. A box has one; a cylinder, or a mug away from its handle, has many, which
+/// lets [`pick_and_place`] pick one the wrist can turn to at both ends and whose open
+/// fingers clear the neighbours.
+pub fn grasp_candidates(pts: &[[f32; 3]]) -> Vec<Grasp> {
+    if pts.len() < 10 {
+        return Vec::new();
+    }
+    let widths: Vec<f64> = (0..180).map(|k| {
+        let (lo, hi) = extent(pts, (k as f64).to_radians());
+        hi - lo
+    }).collect();
+    let best = (0..180).fold(0, |b, k| if widths[k] < widths[b] - 1e-9 { k } else { b });
+    let mut out = vec![grasp_across(pts, (best as f64).to_radians())];
+    for d in (5..180).step_by(5) {
+        let k = (best + d) % 180;
+        if widths[k] <= widths[best] + GRASP_WIDTH_SLACK as f64 {
+            out.push(grasp_across(pts, (k as f64).to_radians()));
+        }
+    }
+    // and the other narrow directions the hand spans (a box's long side, if it fits)
+    let max_w = 2.0 * kin::FINGER_MAX - 0.012;
+    for k in 0..180 {
+        let (a, b) = (widths[(k + 179) % 180], widths[(k + 1) % 180]);
+        if widths[k] <= a && widths[k] < b && widths[k] > widths[best] + GRASP_WIDTH_SLACK as f64 && widths[k] < max_w {
+            out.push(grasp_across(pts, (k as f64).to_radians()));
+        }
+    }
+    out
+}
+
+/// The wrist camera: a depth image straight down from above the hand, around (x, y), made
+/// of rays on a [`WRIST_VIEW_STEP`] grid that see through the arm (it is mounted below the
+/// palm, looking past the open fingers), segmented like the scene camera. Returns the
+/// points of object `i` and those of every other object.
+pub fn wrist_view(w: &World, i: usize, x: f32, y: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let scan = |x0: f32, x1: f32, y0: f32, y1: f32, step: f32, own: &mut Vec<[f32; 3]>, others: &mut Vec<[f32; 3]>| {
+        let (na, nb) = (((x1 - x0) / step).ceil() as i32, ((y1 - y0) / step).ceil() as i32);
+        for a in 0..=na {
+            for b in 0..=nb {
+                let (px, py) = (x0 + a as f32 * step, y0 + b as f32 * step);
+                if let Some((k, z)) = w.cast_down(px, py, 1.0) {
+                    if k == i { own.push([px, py, z]) } else { others.push([px, py, z]) }
+                }
+            }
+        }
+    };
+    let h = WRIST_VIEW_HALF;
+    let (mut own, mut others) = (Vec::new(), Vec::new());
+    scan(x - h, x + h, y - h, y + h, WRIST_VIEW_STEP, &mut own, &mut others);
+    if own.is_empty() {
+        return (own, others);
+    }
+    // then the object alone at the full resolution of the camera (1.5 mm), over its box
+    let (x0, x1, y0, y1) = own.iter().fold((f32::MAX, f32::MIN, f32::MAX, f32::MIN), |b, p| (b.0.min(p[0]), b.1.max(p[0]), b.2.min(p[1]), b.3.max(p[1])));
+    let m = WRIST_VIEW_STEP;
+    let mut fine = Vec::new();
+    scan(x0 - m, x1 + m, y0 - m, y1 + m, 0.0015, &mut fine, &mut Vec::new());
+    (fine, others)
+}
+
+/// How far (m) any of the points `obst` rises into the space the hand sweeps at a top-down
+/// tool pose: the finger pads opening from `inner` (half the gap between them) to fully
+/// open, down to the fingertips 0.9 cm below the TCP, and the palm from 4.8 cm above the
+/// TCP (0 or less: clear).
+fn hand_intrusion(obst: &[[f32; 3]], x: f32, y: f32, z: f32, yaw: f32, inner: f32) -> f32 {
+    // closing direction (sin yaw, -cos yaw); pads 2 cm wide, 1.2 cm thick; palm 20 x 5 cm
+    let (s, c) = yaw.sin_cos();
+    let m = 0.004;
+    obst.iter().fold(f32::MIN, |worst, p| {
+        let (dx, dy) = (p[0] - x, p[1] - y);
+        let along = (dx * s - dy * c).abs();
+        let across = (dx * c + dy * s).abs();
+        let mut v = worst;
+        if across < 0.01 + m && along > inner - m && along < kin::FINGER_MAX as f32 + 0.012 + m {
+            v = v.max(p[2] - (z - 0.009) + 0.002);
+        }
+        if across < 0.025 + m && along < 0.1 + m {
+            v = v.max(p[2] - (z + 0.048) + 0.002);
+        }
+        v
+    })
+}
+
+fn tool_pose(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
+    Pose::from_parts(Vector::new(x, y, z), Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI))
+}
+
+/// Chooses the grasp for `pp` among the candidates of the wrist view `own`, slid along the
+/// object and turned by half a turn: by how far the open fingers and the palm would run
+/// into the other objects at the pick (`others`) and at the release (`at_target`), then the
+/// least slid, then the narrowest, then the least wrist strain, the first of those that
+/// the arm reaches (IK) at the grasp and at the predicted placement.
+fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]], at_target: &[[f32; 3]]) -> Option<Choice> {
+    let sym = w.objects[pp.object].spec.symmetry;
+    let obj = w.object_pose(pp.object);
+    let mut scored = Vec::new();
+    let cands = grasp_candidates(own);
+    let narrowest = cands.first()?.width;
+    // each candidate also slid along the object's long axis (a knife can be held anywhere
+    // on its handle), if the pads there still close on it: a shifted grasp clears what the
+    // 20 cm long palm would hit beside the object
+    let shifted = |g0: &Grasp, d: f32| -> Option<Grasp> {
+        if d == 0.0 {
+            return Some(*g0);
+        }
+        let (s, c) = g0.yaw.sin_cos();
+        let (cx, cy) = (g0.x + d * c, g0.y + d * s);
+        let slice: Vec<&[f32; 3]> = own.iter().filter(|p| ((p[0] - cx) * c + (p[1] - cy) * s).abs() < 0.008).collect();
+        if slice.len() < 20 {
+            return None;
+        }
+        let (lo, hi) = slice.iter().fold((f32::MAX, f32::MIN), |a, p| {
+            let t = (p[0] - cx) * s - (p[1] - cy) * c;
+            (a.0.min(t), a.1.max(t))
+        });
+        let top = slice.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
+        let m = 0.5 * (lo + hi);
+        Some(Grasp { x: cx + m * s, y: cy - m * c, z: (top - 0.04).max(0.014), yaw: g0.yaw, width: hi - lo })
+    };
+    for g0 in cands {
+        for d in [0.0f32, 0.02, -0.02, 0.04, -0.04] {
+            let Some(g0) = shifted(&g0, d) else { continue };
+            for flip in [0.0, std::f32::consts::PI] {
+                let g = Grasp { yaw: wrap(g0.yaw + flip), ..g0 };
+                let rel = tool_pose(g.x, g.y, g.z, g.yaw).inverse() * obj;
+                let (tx, ty, tz, tyaw) = place_tool(&rel, pp, g.yaw, sym);
+                // how deep the hand would run into other objects, in 5 mm steps
+                let steps = |v: f32| if v > 0.0 { 1 + (v / 0.005) as u8 } else { 0 };
+                let pick_hit = steps(hand_intrusion(others, g.x, g.y, g.z, g.yaw, kin::FINGER_MAX as f32));
+                let place_hit = steps(hand_intrusion(at_target, tx, ty, tz, tyaw, 0.5 * g.width));
+                let strain = wrist_strain(g.x, g.y, g.yaw).max(wrist_strain(tx, ty, tyaw));
+                let wide = g.width > narrowest + GRASP_WIDTH_SLACK + 1e-4;
+                scored.push(((pick_hit, place_hit, (d.abs() * 50.0).round() as u8, wide as u8, strain), g, (tx, ty, tz, tyaw)));
+            }
+        }
+    }
+    scored.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal));
+    let reach = |x: f32, y: f32, z: f32, yaw: f32| kin::ik(&kin::top_down(x as f64, y as f64, z as f64, yaw as f64), &kin::Q_HOME).is_some();
+    let chosen = scored.iter().take(12).find(|(_, g, t)| reach(g.x, g.y, g.z, g.yaw) && reach(t.0, t.1, t.2, t.3)).or(scored.first());
+    chosen.map(|s| Choice { grasp: s.1, place_yaw: s.2 .3, strain: s.0 .4 })
+}
+
+/// A grasp chosen by [`choose_grasp`], with the tool yaw it predicts at the placement and
+/// its wrist strain (the larger of the two ends).
+struct Choice {
+    grasp: Grasp,
+    place_yaw: f32,
+    strain: f32,
+}
+
+/// Wrist strain (rad, see [`wrist_strain`]) above which an object is turned in two goes:
+/// put down at the target turned only as far as [`SPLIT_TO`] from the middle of the wrist's
+/// range, then grasped again there and turned the rest of the way. The straight descents
+/// near the end of the range fail (traced: a knife to be turned by half a turn, 2.6 rad).
+pub const SPLIT_STRAIN: f32 = 2.3;
+pub const SPLIT_TO: f32 = 1.2;
 
 /// Why a skill failed.
 #[derive(Clone, Debug, PartialEq)]
@@ -190,7 +359,25 @@ impl Controller {
                 }
                 let re = kin::ik(&cur, &seed).ok_or_else(unreachable)?;
                 self.move_joints(w, &re.q);
-                plan(self).ok_or_else(unreachable)?
+                match plan(self) {
+                    Some(p) => p,
+                    None => {
+                        // plan it backwards, from the goal's IK solution up to here, and
+                        // run it in reverse after turning the arm into the configuration
+                        // that path starts from: a descent warm-started from above can
+                        // drift along the arm's redundancy into a joint limit (traced: a
+                        // knife picked with the wrist 2.6 rad from the middle of its range)
+                        let sol = kin::ik(&goal, &seed).ok_or_else(unreachable)?;
+                        let back = Controller { q_cmd: sol.q };
+                        let (bx, by, bz) = (p0[0] as f32, p0[1] as f32, p0[2] as f32);
+                        let path = [1.0, 0.5]
+                            .iter()
+                            .find_map(|&f| back.plan_linear(bx, by, bz, yaw as f64, -dyaw, speed * f).or_else(|| back.plan_linear(bx, by, bz, yaw as f64, -long, speed * f)))
+                            .ok_or_else(unreachable)?;
+                        self.move_joints(w, path.last().expect("a path has steps"));
+                        path.iter().rev().skip(1).copied().chain(std::iter::once(sol.q)).collect()
+                    }
+                }
             }
         };
         let mut prev = self.q_cmd;
@@ -221,6 +408,21 @@ impl Controller {
             w.step();
         }
         self.settle(w, 0.1);
+    }
+
+    /// Lets go of a held object: the grip force ramps down to [`RELEASE_FORCE`] over
+    /// [`RELEASE_TIME`], then the fingers open ([`Controller::open`]). Opening from the full
+    /// squeeze lets the pads' contacts go unevenly: a pen spun off them at 2 rad/s and
+    /// landed rolled 11 degrees. Ramping the force to nothing is worse: the object slides
+    /// out between the pads and their contacts throw it (a pen at 11 rad/s).
+    pub fn release(&mut self, w: &mut World) {
+        let n = ((RELEASE_TIME / DT) as usize).max(1);
+        for k in 1..=n {
+            let f = k as f32 / n as f32;
+            w.command_gripper(-0.02, GRASP_FORCE + (RELEASE_FORCE - GRASP_FORCE) * f);
+            w.step();
+        }
+        self.open(w);
     }
 
     /// Closes by force: the finger set point ramps shut at the hand's speed (5 cm/s per
@@ -266,7 +468,7 @@ pub struct PickPlace {
 /// Picks `object` with `grasp` and places it at `target` (+3 cm, released), then retreats.
 /// The object's pose in the hand is read once it is lifted (perfect in-hand estimation).
 pub fn pick_and_place(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Result<(), SkillError> {
-    let r = pick_and_place_inner(c, w, pp);
+    let r = pick_and_place_inner(c, w, pp, 0);
     if r.is_err() {
         // let go and back off, so a failure does not carry the object around
         c.open(w);
@@ -328,7 +530,7 @@ fn place_tool(rel: &Pose, pp: &PickPlace, near: f32, symmetry: u32) -> (f32, f32
     (tx, ty, tz, tyaw)
 }
 
-fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Result<(), SkillError> {
+fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth: u32) -> Result<(), SkillError> {
     let mut g = pp.grasp;
     // the hand is symmetric under a half turn: of the two equivalent grasps take the one
     // whose placement keeps the wrist nearest its middle
@@ -342,12 +544,36 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
     if cost(alt) < cost(g.yaw) {
         g.yaw = alt;
     }
+    // the approach only needs to be reachable: the grasp is chosen again from the wrist
+    let approach_yaw = if wrist_strain(gx, gyy, g.yaw) > 2.6 { wrap(g.yaw + std::f32::consts::PI) } else { g.yaw };
+    c.open(w);
+    let mut above = pp.safe_z.max(g.z + 0.12);
+    c.move_linear(w, g.x, g.y, above, approach_yaw, TRANSIT_SPEED)?;
+    // look down from the wrist, then grasp what it sees: the scene camera's cloud is often
+    // partial (the arm or other objects in the way), and a grasp off by a centimetre lands
+    // a finger on the rim of a cup and knocks it over
+    let (own, others) = wrist_view(w, pp.object, g.x, g.y);
+    let (tx0, ty0) = (pp.target.translation.x, pp.target.translation.y);
+    if let Some(ch) = choose_grasp(w, pp, &own, &others, &wrist_view(w, pp.object, tx0, ty0).1) {
+        if ch.strain > SPLIT_STRAIN && sym != 0 && depth == 0 {
+            // turn it in two goes: first to the target turned only part of the way
+            let centre = ty0.atan2(tx0) + std::f32::consts::FRAC_PI_4;
+            // with the grasp the wrist takes comfortably (the hand's half turn if need be)
+            let flip = if wrist_strain(ch.grasp.x, ch.grasp.y, ch.grasp.yaw) > SPLIT_STRAIN { std::f32::consts::PI } else { 0.0 };
+            let d = wrap(ch.place_yaw + flip - centre);
+            let turn = if d.abs() > SPLIT_TO { wrap(centre + SPLIT_TO * d.signum() - ch.place_yaw - flip) } else { 0.0 };
+            let first = Pose::from_parts(pp.target.translation, Rotation::from_rotation_z(turn) * pp.target.rotation);
+            pick_and_place_inner(c, w, &PickPlace { target: first, ..*pp }, depth + 1)?;
+            let g2 = grasp_from_cloud(&wrist_view(w, pp.object, tx0, ty0).0).ok_or(SkillError::GraspMissed)?;
+            return pick_and_place_inner(c, w, &PickPlace { grasp: g2, ..*pp }, depth + 1);
+        }
+        g = ch.grasp;
+        above = above.max(g.z + 0.12);
+        c.move_linear(w, g.x, g.y, above, g.yaw, APPROACH_SPEED)?;
+    }
     if g.width > 2.0 * kin::FINGER_MAX as f32 - 0.006 {
         return Err(SkillError::TooWide(g.width));
     }
-    c.open(w);
-    let above = pp.safe_z.max(g.z + 0.12);
-    c.move_linear(w, g.x, g.y, above, g.yaw, TRANSIT_SPEED)?;
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
     let f = c.close(w);
@@ -402,7 +628,7 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Re
         eprintln!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
         eprintln!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
-    c.open(w);
+    c.release(w);
     if std::env::var_os("FWSIM_DEBUG").is_some() {
         let o = w.object_pose(pp.object);
         eprintln!("after release: obj yaw {:.3} pos {:?}", crate::world::yaw_of(&o), o.translation);
@@ -481,5 +707,101 @@ mod tests {
         assert!(d < 0.005, "position error {d}");
         assert!(dyaw < 0.035, "yaw error {dyaw}");
         assert!(tilt_of(&p) < 0.05);
+    }
+
+    /// Release stress: `FWSIM_STRESS="Cup,Can" FWSIM_STRESS_N=10 cargo test --release -p
+    /// firmware-sim stress -- --ignored --nocapture` picks each class from the table and
+    /// places it on the table and on a box (a tower step), counting tipped or misplaced ones.
+    #[test]
+    #[ignore]
+    fn stress_release() {
+        let classes = std::env::var("FWSIM_STRESS").unwrap_or("Bottle,BeerBottle,Can,Candle,Cup,Jar,Mug,Lamp,Teapot,Pot,Cap".into());
+        let n: u64 = std::env::var("FWSIM_STRESS_N").ok().and_then(|s| s.parse().ok()).unwrap_or(8);
+        let mut total = [0usize; 2];
+        let t_wall = std::time::Instant::now();
+        let mut sim = 0.0;
+        for class in classes.split(',') {
+            let mut bad = [0usize; 2];
+            for k in 0..n {
+                for stack in [false, true] {
+                    if let Ok(only) = std::env::var("FWSIM_STRESS_ONLY") {
+                        if only != format!("{k},{}", stack as u8) {
+                            continue;
+                        }
+                    }
+                    let mut r = Rng::derive(k, 0x5745 + stack as u64 + class.len() as u64 * 7);
+                    let mut w = World::new(&kin::Q_HOME);
+                    let o = crate::objects::make(class, "red", *r.pick(&crate::objects::MATERIALS), &mut r);
+                    let sx = r.uniform_f32(0.35, 0.6);
+                    let sy = r.uniform_f32(-0.3, 0.3);
+                    let i = w.add_object(&o, pose_xyz_yaw(sx, sy, 0.0, r.uniform_f32(-3.1, 3.1)));
+                    let (tx, ty) = loop {
+                        let (x, y) = (r.uniform_f32(0.35, 0.65), r.uniform_f32(-0.3, 0.3));
+                        if (x - sx).hypot(y - sy) > 0.15 && crate::scene::in_work_area(x, y, 0.03) {
+                            break (x, y);
+                        }
+                    };
+                    let mut tz = 0.0;
+                    if stack {
+                        let base = crate::objects::make("Box", "blue", "plastic", &mut r);
+                        tz = base.height;
+                        w.add_object(&base, pose_xyz_yaw(tx, ty, 0.0, r.uniform_f32(-3.1, 3.1)));
+                    }
+                    w.run(120);
+                    let mut c = Controller::new(&w);
+                    let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
+                    let target = pose_xyz_yaw(tx, ty, tz, r.uniform_f32(-3.1, 3.1));
+                    let t0 = w.time;
+                    let res = pick_and_place(&mut c, &mut w, &PickPlace { object: i, grasp: g, target, safe_z: 0.25 });
+                    w.run(240);
+                    sim += w.time - t0;
+                    let p = w.object_pose(i);
+                    let d = (p.translation - target.translation).truncate().length();
+                    let dz = (p.translation.z - target.translation.z).abs();
+                    let dyaw = if o.symmetry == 0 { 0.0 } else { (yaw_of(&p) - yaw_of(&target)).rem_euclid(std::f32::consts::TAU / o.symmetry as f32) };
+                    let dyaw = if o.symmetry == 0 { 0.0 } else { dyaw.min(std::f32::consts::TAU / o.symmetry as f32 - dyaw) };
+                    let ok = res.is_ok() && d < 0.02 && dz < 0.01 && tilt_of(&p) < 0.17 && dyaw < 0.2;
+                    if !ok {
+                        bad[stack as usize] += 1;
+                        eprintln!("  FAIL {class} k {k} stack {stack}: {res:?} pos {d:.3} z {dz:.3} tilt {:.1} yaw {:.1} h {:.3} grasp z {:.3} w {:.3}", tilt_of(&p).to_degrees(), dyaw.to_degrees(), o.height, g.z, g.width);
+                    }
+                }
+            }
+            eprintln!("{class}: table {}/{n} bad, stacked {}/{n} bad", bad[0], bad[1]);
+            total[0] += bad[0];
+            total[1] += bad[1];
+        }
+        eprintln!("total bad: table {} stacked {}; sim {sim:.1} s wall {:.1} s", total[0], total[1], t_wall.elapsed().as_secs_f64());
+    }
+
+    /// In-hand droop of long light objects held off their centre:
+    /// `cargo test --release -p firmware-sim droop -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn droop() {
+        for class in ["Pen", "Marker", "Knife", "Fork", "Flashlight", "Hammer"] {
+            let mut out = String::new();
+            for off in [0.0f32, 0.02, 0.04] {
+                let mut w = World::new(&kin::Q_HOME);
+                let o = crate::objects::make(class, "red", "metal", &mut Rng::new(3));
+                let i = w.add_object(&o, pose_xyz_yaw(0.5, 0.0, 0.0, 0.0));
+                w.run(60);
+                let mut c = Controller::new(&w);
+                let mut g = grasp_from_cloud(&top_points(&w, i)).unwrap();
+                g.x += off;
+                c.open(&mut w);
+                c.move_linear(&mut w, g.x, g.y, 0.2, g.yaw, TRANSIT_SPEED).unwrap();
+                c.move_linear(&mut w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED).unwrap();
+                c.close(&mut w);
+                c.move_linear(&mut w, g.x, g.y, 0.2, g.yaw, APPROACH_SPEED).unwrap();
+                let t0 = tilt_of(&w.object_pose(i)).to_degrees();
+                c.move_linear(&mut w, 0.4, 0.3, 0.2, g.yaw + 1.0, TRANSIT_SPEED).unwrap();
+                c.settle(&mut w, 2.0);
+                let p = w.object_pose(i);
+                let droop = (p.rotation * Vector::X).z.asin().to_degrees();
+                out += &format!(" off {off}: {t0:.1} -> {:.1} deg (droop {droop:.1});", tilt_of(&p).to_degrees());
+            }
+            eprintln!("{class}:{out}");
+        }
     }
 }
