@@ -302,6 +302,17 @@ impl Controller {
     /// Joint path of a straight-line Cartesian motion of the TCP to a top-down pose (IK at
     /// every step, warm-started), turning the tool by `dyaw`.
     fn plan_linear(&self, x: f32, y: f32, z: f32, yaw0: f64, dyaw: f64, speed: f64) -> Option<Vec<[f64; 7]>> {
+        self.plan_linear_with(x, y, z, yaw0, dyaw, speed, false)
+    }
+
+    /// [`Controller::plan_linear`]; with `rate_limit`, a step that would exceed a joint's
+    /// speed limit is scaled down to it (and kept if the tool stays on the line) instead of
+    /// failing the plan. The IK's pull towards the home posture moves the arm along its
+    /// redundancy by a fixed fraction per step, whatever the speed: from a configuration
+    /// far from home that alone exceeds the limits (traced: a spoon's release 4 cm above
+    /// the table with the wrist turned 1.9 rad, unreachable by every other plan).
+    #[allow(clippy::too_many_arguments)]
+    fn plan_linear_with(&self, x: f32, y: f32, z: f32, yaw0: f64, dyaw: f64, speed: f64, rate_limit: bool) -> Option<Vec<[f64; 7]>> {
         let p0 = kin::pos(&kin::fk_tcp(&self.q_cmd));
         let d = ((x as f64 - p0[0]).powi(2) + (y as f64 - p0[1]).powi(2) + (z as f64 - p0[2]).powi(2)).sqrt();
         let t = (1.875 * d / speed).max(1.875 * dyaw.abs() / 0.8).max(0.2);
@@ -311,13 +322,21 @@ impl Controller {
         for i in 1..=n {
             let (s, _) = smooth(i as f64 / n as f64);
             let g = kin::top_down(p0[0] + (x as f64 - p0[0]) * s, p0[1] + (y as f64 - p0[1]) * s, p0[2] + (z as f64 - p0[2]) * s, yaw0 + dyaw * s);
-            let sol = kin::ik_dls(&g, &q, 30);
+            let mut sol = kin::ik_dls(&g, &q, 30);
             if sol.pos_err > 2e-3 || sol.rot_err > 2e-2 {
                 return None;
             }
             // respect the joint speed limits
-            if (0..7).any(|k| (sol.q[k] - q[k]).abs() > kin::QD_MAX[k] * DT as f64) {
-                return None;
+            let over = (0..7).map(|k| (sol.q[k] - q[k]).abs() / (kin::QD_MAX[k] * DT as f64)).fold(0.0, f64::max);
+            if over > 1.0 {
+                if !rate_limit {
+                    return None;
+                }
+                sol.q = std::array::from_fn(|k| q[k] + (sol.q[k] - q[k]) / over);
+                let e = kin::pose_error(&kin::fk_tcp(&sol.q), &g);
+                if e[..3].iter().map(|v| v * v).sum::<f64>().sqrt() > 2e-3 || e[3..].iter().map(|v| v * v).sum::<f64>().sqrt() > 2e-2 {
+                    return None;
+                }
             }
             q = sol.q;
             path.push(q);
@@ -372,16 +391,26 @@ impl Controller {
                         let (bx, by, bz) = (p0[0] as f32, p0[1] as f32, p0[2] as f32);
                         let path = [1.0, 0.5]
                             .iter()
-                            .find_map(|&f| back.plan_linear(bx, by, bz, yaw as f64, -dyaw, speed * f).or_else(|| back.plan_linear(bx, by, bz, yaw as f64, -long, speed * f)))
-                            .ok_or_else(unreachable)?;
+                            .find_map(|&f| back.plan_linear(bx, by, bz, yaw as f64, -dyaw, speed * f).or_else(|| back.plan_linear(bx, by, bz, yaw as f64, -long, speed * f)));
+                        let Some(path) = path else {
+                            // last resort: the forward plan, its redundancy drift rate-limited
+                            let path = self.plan_linear_with(x, y, z, yaw0, dyaw, 0.5 * speed, true).ok_or_else(unreachable)?;
+                            return Ok(self.follow(w, &path));
+                        };
                         self.move_joints(w, path.last().expect("a path has steps"));
                         path.iter().rev().skip(1).copied().chain(std::iter::once(sol.q)).collect()
                     }
                 }
             }
         };
+        self.follow(w, &path);
+        Ok(())
+    }
+
+    /// Commands a joint path step by step, with its velocities as feed-forward.
+    fn follow(&mut self, w: &mut World, path: &[[f64; 7]]) {
         let mut prev = self.q_cmd;
-        for q in &path {
+        for q in path {
             let qd: [f64; 7] = std::array::from_fn(|k| (q[k] - prev[k]) / DT as f64);
             w.command_arm(q, &qd);
             w.step();
@@ -389,7 +418,6 @@ impl Controller {
         }
         self.q_cmd = prev;
         w.command_arm(&prev, &[0.0; 7]);
-        Ok(())
     }
 
     /// Joint-space move to a top-down pose (used for the first approach from home).
@@ -501,6 +529,24 @@ fn place_yaw(gy: f32, cur_yaw: f32, target_yaw: f32, symmetry: u32) -> f32 {
         2 if wrap(t + std::f32::consts::PI - gy).abs() < wrap(t - gy).abs() => wrap(t + std::f32::consts::PI),
         _ => t,
     }
+}
+
+/// Most the release may be raised above [`PLACE_CLEARANCE`] to keep the hand clear (m).
+pub const MAX_RELEASE_LIFT: f32 = 0.08;
+
+/// How much higher than planned (m, up to [`MAX_RELEASE_LIFT`]) the tool must release
+/// object `i`, held `width` wide, at tool pose (x, y, z, yaw) so that the hand clears
+/// the objects already there, as the wrist camera sees them. The palm is 20 cm long
+/// across the object: lowered beside a taller neighbour in a line it lands on it, and
+/// the arm, stopped there, let go centimetres off the goal (traced: a bag beside a
+/// bottle, a knife beside a lamp).
+fn release_lift(w: &World, i: usize, x: f32, y: f32, z: f32, yaw: f32, width: f32) -> f32 {
+    let (_, others) = wrist_view(w, i, x, y);
+    let hit = hand_intrusion(&others, x, y, z, yaw, 0.5 * width);
+    if hit <= 0.0 {
+        return 0.0;
+    }
+    (hit + 0.003).min(MAX_RELEASE_LIFT)
 }
 
 /// Tool pose (x, y, z, yaw) that puts the held object (pose `rel` in the tool frame) at the
@@ -620,6 +666,7 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
         (tx, ty, tz, tyaw) = place_tool(&rel, pp, tyaw, w.objects[pp.object].spec.symmetry);
         c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     }
+    tz += release_lift(w, pp.object, tx, ty, tz, tyaw, g.width);
     c.move_linear(w, tx, ty, tz, tyaw, APPROACH_SPEED)?;
     c.settle(w, 0.15);
     if std::env::var_os("FWSIM_DEBUG").is_some() {
@@ -805,3 +852,4 @@ mod tests {
         }
     }
 }
+
