@@ -169,6 +169,8 @@ pub struct SceneRecord {
     pub obj_poses: Vec<[f32; 12]>,
     pub reference_type: usize,
     pub num_query: usize,
+    /// Per object: rotational symmetry order about its z axis (0 round, 1 none, n n-fold).
+    pub symmetry: Vec<u32>,
 }
 
 type M3 = [[f64; 3]; 3];
@@ -229,6 +231,7 @@ fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
 /// query object `k` (parallel to `s.query`), with `T_i` its pose when observed (`observed`),
 /// `T_g` its settled goal and `c` its cloud centroid: `R_delta = R_g R_i^T`,
 /// `c' = R_delta (c - o_i) + o_g`, `R_k = R_s^T R_delta`, `t_k = R_s^T (c' - t_s)`.
+/// `R_g` is first made canonical modulo the object's symmetry ([`canonical_goal`]).
 /// Computed in f64, stored as f32.
 pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32; 12], Vec<[f32; 12]>) {
     let st = &s.instruction.structure;
@@ -242,7 +245,8 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
         .zip(&s.goals)
         .map(|(&i, g)| {
             let (ri, oi) = (mat_of(&observed[i]), t64(&observed[i]));
-            let (rg, og) = (mat_of(g), t64(g));
+            let og = t64(g);
+            let rg = canonical_goal(&rst, &mat_of(g), &ri, s.objects[i].symmetry);
             let c = centroids[i].map(|v| v as f64);
             let rd = mul(&rg, &transpose(&ri));
             let d = apply(&rd, [c[0] - oi[0], c[1] - oi[1], c[2] - oi[2]]);
@@ -252,6 +256,37 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
         })
         .collect();
     (to12(ts, &rs), poses)
+}
+
+/// The goal rotation `R_g Rz(theta)`, turned about the object's own z axis by the angle of its
+/// symmetry group (any angle for a round object, a multiple of 2 pi / n for n-fold, none for
+/// 1) that brings the label's yaw, `yaw(R_s^T R_g Rz(theta) R_i^T)`, nearest to 0. The
+/// object occupies the same space either way, but without this the label of a round object
+/// carries its unobservable initial yaw, and a box's is ambiguous by a half turn: noise the
+/// network can only average. The canonical label is a function of what the network sees.
+pub fn canonical_goal(rst: &M3, rg: &M3, ri: &M3, symmetry: u32) -> M3 {
+    if symmetry == 1 {
+        return *rg;
+    }
+    let rk = mul(rst, &mul(rg, &transpose(ri)));
+    let yaw = rk[1][0].atan2(rk[0][0]);
+    let theta = match symmetry {
+        0 => -yaw,
+        n => {
+            let step = std::f64::consts::TAU / n as f64;
+            -(yaw / step).round() * step
+        }
+    };
+    let (sn, cs) = theta.sin_cos();
+    let turned = mul(rg, &[[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]);
+    // with tilted poses one step can leave a small yaw: a second one removes it
+    if symmetry == 0 {
+        let rk = mul(rst, &mul(&turned, &transpose(ri)));
+        let yaw = rk[1][0].atan2(rk[0][0]);
+        let (sn, cs) = (-yaw).sin_cos();
+        return mul(&turned, &[[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]);
+    }
+    turned
 }
 
 /// Why a scene attempt was not kept.
@@ -296,6 +331,7 @@ pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, 
         obj_poses,
         reference_type: reference_type(&s.instruction.query),
         num_query: s.query.len(),
+        symmetry: s.objects.iter().map(|o| o.symmetry).collect(),
     })
 }
 
@@ -356,6 +392,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
     let reft = bytes_i64(recs.iter().map(|r| r.reference_type as i64));
     let seed = bytes_i64(recs.iter().map(|r| r.seed as i64));
     let nq = bytes_i64(recs.iter().map(|r| r.num_query as i64));
+    let sym = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.symmetry.get(k).map_or(-1, |&n| n as i64))));
     let tensors: Vec<(&str, Dtype, Vec<usize>, &[u8])> = vec![
         ("xyzs", Dtype::F32, vec![s, m, p, 3], &xyz),
         ("rgbs", Dtype::F32, vec![s, m, p, 3], &rgb),
@@ -370,6 +407,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
         ("reference_type", Dtype::I64, vec![s], &reft),
         ("seed", Dtype::I64, vec![s], &seed),
         ("num_query", Dtype::I64, vec![s], &nq),
+        ("symmetry", Dtype::I64, vec![s, m], &sym),
     ];
     let views = tensors
         .into_iter()
@@ -380,7 +418,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
 }
 
 /// Format tag (manifest `format`).
-pub const FORMAT: &str = "firmware-sim gen-data v1";
+pub const FORMAT: &str = "firmware-sim gen-data v2";
 
 #[derive(Serialize, Clone, Debug, Default, PartialEq)]
 pub struct SplitSummary {

@@ -100,6 +100,7 @@ struct Scene {
     obj_poses: Vec<[f32; 12]>,
     reference_type: i64,
     num_query: i64,
+    symmetry: Vec<i64>,
 }
 
 impl Scene {
@@ -136,6 +137,7 @@ fn scenes() -> Vec<Scene> {
             let (nobj, isq, sel, st) = (i64s(&t, "num_objects"), i64s(&t, "is_query"), i64s(&t, "selection_sentence"), i64s(&t, "structure_sentence"));
             let (kind, rt, seed, nq) = (i64s(&t, "structure_kind"), i64s(&t, "reference_type"), i64s(&t, "seed"), i64s(&t, "num_query"));
             let rgb = f32s(&t, "rgbs");
+            let sym = i64s(&t, "symmetry");
             assert!(rgb.iter().all(|c| (0.0..=1.0).contains(c)));
             let m = MAX_OBJECTS;
             for j in 0..s {
@@ -147,6 +149,7 @@ fn scenes() -> Vec<Scene> {
                 assert!(pts[n * NUM_PTS..].iter().all(|p| *p == [0.0; 3]));
                 assert!(rgb[(j * m + n) * NUM_PTS * 3..(j + 1) * m * NUM_PTS * 3].iter().all(|&c| c == 0.0));
                 assert!(isq[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
+                assert!(sym[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
                 out.push(Scene {
                     split,
                     index,
@@ -162,6 +165,7 @@ fn scenes() -> Vec<Scene> {
                     obj_poses: x12(&op[j * m * 12..(j + 1) * m * 12]),
                     reference_type: rt[j],
                     num_query: nq[j],
+                    symmetry: sym[j * m..j * m + n].to_vec(),
                 });
                 index += 1;
             }
@@ -193,10 +197,21 @@ fn v3(a: [f32; 3]) -> Vector {
     Vector::new(a[0], a[1], a[2])
 }
 
+/// Smallest yaw difference modulo a symmetry order (0: round, every yaw is the same).
+fn yaw_diff(a: f32, b: f32, symmetry: i64) -> f32 {
+    if symmetry == 0 {
+        return 0.0;
+    }
+    let period = std::f32::consts::TAU / symmetry as f32;
+    let d = (a - b).rem_euclid(period);
+    d.min(period - d)
+}
+
 #[test]
 fn pose_labels_move_every_query_object_onto_its_goal() {
     let v = Vocab::project();
     let (mut checked, mut worst_pos, mut worst_yaw) = (0, 0f32, 0f32);
+    let mut symmetric = 0;
     for sc in scenes() {
         let (s, initial) = regenerate(&sc, &v);
         let st = &s.instruction.structure;
@@ -204,8 +219,11 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
         let ts = pose_from12(&sc.struct_pose);
         assert!((ts.translation - Vector::new(st.x, st.y, 0.0)).length() < 1e-6);
         assert!((yaw_of(&ts) - st.rotation).abs() < 1e-5 && (ts.rotation * Vector::Z - Vector::Z).length() < 1e-6);
+        for (i, o) in s.objects.iter().enumerate() {
+            assert_eq!(sc.symmetry[i], o.symmetry as i64, "scene {} object {i}", sc.seed);
+        }
         for (k, (&i, goal)) in s.query.iter().zip(&s.goals).enumerate() {
-            let (c, op) = (sc.centroids[i], &sc.obj_poses[i]);
+            let (c, op, sym) = (sc.centroids[i], &sc.obj_poses[i], sc.symmetry[i]);
             // the firmware's conversion, applied to the object's true pose when observed
             // (a placement never goes below the table, z >= 0; settled goals rest up to a few
             // tenths of a millimetre into it, the contact solver's penetration)
@@ -213,16 +231,31 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
             let mut gz = goal.translation;
             gz.z = gz.z.max(0.0);
             let pos = (t.translation - gz).length();
-            let yaw = { let d = (yaw_of(&t) - yaw_of(goal)).rem_euclid(std::f32::consts::TAU); d.min(std::f32::consts::TAU - d) };
+            // the goal is reached modulo the object's symmetry about its own z axis
+            let yaw = yaw_diff(yaw_of(&t), yaw_of(goal), sym);
+            let tilt = (t.rotation * Vector::Z).angle_between(goal.rotation * Vector::Z);
             (worst_pos, worst_yaw) = (worst_pos.max(pos), worst_yaw.max(yaw));
             assert!(pos < 1e-4, "scene {} query {k}: goal missed by {pos} m", sc.seed);
-            assert!(yaw < 1e-3, "scene {} query {k}: yaw off by {yaw} rad", sc.seed);
-            // the full SPEC 5 motion p' = T_s (R_k (p - c) + t_k) takes the object frame to the goal
+            assert!(yaw < 1e-3, "scene {} query {k}: yaw off by {yaw} rad (symmetry {sym})", sc.seed);
+            assert!(tilt < 1e-3, "scene {} query {k}: tilt off by {tilt} rad", sc.seed);
+            // the full SPEC 5 motion p' = T_s (R_k (p - c) + t_k) takes the object frame to the
+            // goal modulo symmetry
             let motion = ts * pose_from12(op) * Pose::from_translation(-v3(c));
             let g = motion * initial[i];
-            assert!((g.translation - goal.translation).length() < 1e-4 && g.rotation.angle_between(goal.rotation) < 1e-3);
+            assert!((g.translation - goal.translation).length() < 1e-4);
+            assert!(yaw_diff(yaw_of(&g), yaw_of(goal), sym) < 1e-3);
+            assert!((g.rotation * Vector::Z).angle_between(goal.rotation * Vector::Z) < 1e-3);
+            // the label's yaw is canonical: 0 for round objects, within half a period for
+            // n-fold ones, and the goal itself for objects without symmetry
+            let lyaw = op[6].atan2(op[3]);
+            match sym {
+                0 => assert!(lyaw.abs() < 1e-3, "scene {} query {k}: round object's label yaw {lyaw}", sc.seed),
+                1 => assert!(g.rotation.angle_between(goal.rotation) < 1e-3),
+                n => assert!(lyaw.abs() <= std::f32::consts::PI / n as f32 + 1e-3, "scene {} query {k}: label yaw {lyaw}", sc.seed),
+            }
+            symmetric += (sym != 1) as usize;
             // and the moved cloud's centroid is c' = R_delta (c - o_i) + o_g
-            let rd = goal.rotation * initial[i].rotation.inverse();
+            let rd = g.rotation * initial[i].rotation.inverse();
             let want = rd * (v3(c) - initial[i].translation) + goal.translation;
             let moved: Vec<[f32; 3]> = sc.cloud(i).iter().map(|p| { let q = motion * v3(*p); [q.x, q.y, q.z] }).collect();
             let got = v3(structformer_runtime::pct::center(&moved));
@@ -234,6 +267,7 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
             assert_eq!(sc.obj_poses[i], [0.0; 12]);
         }
     }
+    assert!(symmetric >= 5, "only {symmetric} symmetric query objects checked");
     eprintln!("{checked} query objects; worst position error {worst_pos:.2e} m, yaw {worst_yaw:.2e} rad");
     assert!(checked >= 25);
 }

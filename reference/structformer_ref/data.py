@@ -62,7 +62,7 @@ class SceneSet:
         self.cache = cache
         per_scene = {k: [] for k in ("num_objects", "is_query", "selection_sentence", "structure_sentence",
                                      "struct_pose", "obj_poses", "structure_kind", "reference_type",
-                                     "num_query", "seed", "centroids")}
+                                     "num_query", "seed", "centroids", "symmetry")}
         xyz, col = [], []
         data_pts = None
         for path in self.shards:
@@ -83,7 +83,7 @@ class SceneSet:
                 for k in per_scene:
                     if k in keys:
                         per_scene[k].append(f.get_tensor(k))
-                    elif k not in ("seed", "centroids"):
+                    elif k not in ("seed", "centroids", "symmetry"):  # symmetry: format v2
                         raise KeyError(f"{path}: tensor {k!r} missing")
         self.data_pts = data_pts
         self.num_pts = data_pts if num_pts is None else num_pts
@@ -195,7 +195,11 @@ class SceneSet:
         obj_poses = torch.zeros(bsz, MAX_QUERY, 12)
         obj_poses[qb, qs] = self.obj_poses[scenes[qb], self.query_slot[scenes][qb, qs]]
         sent = self.structure_sentence[scenes]
-        return {"scenes": scenes, "q_ids": q[qb, qs], "qb": qb, "qs": qs, "o_ids": o[ob, os_], "ob": ob,
+        # per query slot: the object's symmetry order about its z axis (-1 padding or unknown)
+        obj_sym = torch.full((bsz, MAX_QUERY), -1, dtype=torch.long)
+        if self.symmetry is not None:
+            obj_sym[qb, qs] = self.symmetry[scenes[qb], self.query_slot[scenes][qb, qs]].long()
+        return {"obj_symmetry": obj_sym, "scenes": scenes, "q_ids": q[qb, qs], "qb": qb, "qs": qs, "o_ids": o[ob, os_], "ob": ob,
                 "os": os_, "qpad": qpad, "opad": opad, "sentence": sent, "sentence_pad": sent == 0,
                 "struct_pose": self.struct_pose[scenes].float(), "obj_poses": obj_poses}
 

@@ -9,7 +9,11 @@
     slot's pose input (the original's one full pass per step, batched over scenes), the pose
     model given the ground-truth query objects in decoding order. An object's position error is
     the distance between the predicted and the true goal centroid in the WORLD frame
-    (T_s t_k), its rotation error that of the world rotation R_s R_k.
+    (T_s t_k), its rotation error that of the world rotation R_s R_k. Two more columns separate
+    the shape from the structure frame, which the instruction's bins fix only loosely: "shape
+    pos", the distance between predicted and true t_k (each in its own structure frame), and
+    "obj rot sym", the rotation error modulo the object's symmetry about its own (upright) z
+    axis (format v2 data: round objects count only tilt, n-fold ones the nearest of n turns).
 (b) Selection precision / recall / F1 (selected iff logit > 0) per reference type and overall,
     plus the share of scenes whose whole selection is right.
 Either model may be left out. Object encodings use the precomputed-grouping path of pct.py,
@@ -82,8 +86,37 @@ def _rot(p):
     return p[..., 3:].reshape(p.shape[:-1] + (3, 3)).double()
 
 
-def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid):
-    """Per scene structure errors (cm, deg) and per real object world-frame errors (cm, deg)."""
+def _rz(theta):
+    c, s = torch.cos(theta), torch.sin(theta)
+    z, o = torch.zeros_like(c), torch.ones_like(c)
+    return torch.stack([torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1), torch.stack([z, z, o], -1)], -2)
+
+
+def symmetric_rotation_error(r_pred, r_gt, symmetry):
+    """Angle (rad) between the motions r_pred and r_gt [..., 3, 3] modulo an object's symmetry
+    about its own z axis. The object ends at R R_i; its equivalent goals are r_gt R_i Rz(theta),
+    and with R_i a pure yaw (objects stand upright when observed) R_i Rz = Rz R_i, so the error is
+    min over the group of angle(r_pred, r_gt Rz(theta)). symmetry [...]: 0 round (only the tilt
+    counts: the angle between the turned z axes), 1 or negative (unknown) none, n n-fold."""
+    plain = geodesic_distance(r_pred, r_gt)
+    out = plain.clone()
+    round_ = symmetry == 0
+    if bool(round_.any()):
+        zp, zg = r_pred[..., :, 2], r_gt[..., :, 2]
+        out = torch.where(round_, torch.arccos(torch.clamp((zp * zg).sum(-1), -1.0, 1.0)), out)
+    for n in sorted({int(v) for v in symmetry.flatten().tolist() if int(v) > 1}):
+        sel = symmetry == n
+        best = plain
+        for m in range(1, n):
+            turn = _rz(torch.full(plain.shape, 2 * math.pi * m / n, dtype=r_gt.dtype))
+            best = torch.minimum(best, geodesic_distance(r_pred, r_gt @ turn))
+        out = torch.where(sel, best, out)
+    return out
+
+
+def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid, symmetry=None):
+    """Per scene structure errors (cm, deg) and per real object world-frame errors (cm, deg),
+    structure-frame position errors (cm) and rotation errors modulo symmetry (deg)."""
     rs_p, rs_g = _rot(struct_pred), _rot(struct_gt)
     ts_p, ts_g = struct_pred[:, :3].double(), struct_gt[:, :3].double()
     s_pos = 100 * (ts_p - ts_g).norm(dim=-1)
@@ -92,8 +125,12 @@ def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid):
     w_p = torch.einsum("bij,bkj->bki", rs_p, obj_pred[..., :3].double()) + ts_p[:, None]
     w_g = torch.einsum("bij,bkj->bki", rs_g, obj_gt[..., :3].double()) + ts_g[:, None]
     o_pos = 100 * (w_p - w_g).norm(dim=-1)
-    o_rot = torch.rad2deg(geodesic_distance(rs_p[:, None] @ rk_p, rs_g[:, None] @ rk_g))
-    return s_pos, s_rot, o_pos[valid], o_rot[valid], valid.nonzero()[:, 0]
+    o_shape = 100 * (obj_pred[..., :3].double() - obj_gt[..., :3].double()).norm(dim=-1)
+    rw_p, rw_g = rs_p[:, None] @ rk_p, rs_g[:, None] @ rk_g
+    o_rot = torch.rad2deg(geodesic_distance(rw_p, rw_g))
+    sym = symmetry if symmetry is not None else torch.full(valid.shape, -1, dtype=torch.long)
+    o_rot_sym = torch.rad2deg(symmetric_rotation_error(rw_p, rw_g, sym))
+    return s_pos, s_rot, o_pos[valid], o_rot[valid], valid.nonzero()[:, 0], o_shape[valid], o_rot_sym[valid]
 
 
 def evaluate_pose(model_dir, data_dir, split, batch_size=32, log=True):
@@ -102,13 +139,16 @@ def evaluate_pose(model_dir, data_dir, split, batch_size=32, log=True):
     ds = D.SceneSet(data_dir, split, cfg["dataset"]["num_pts"], rgb=not cfg["model"]["ignore_rgb"])
     ds.groups(verbose=log)
     scenes_all = ds.pose_scenes
-    acc = {k: [] for k in ("s_pos", "s_rot", "o_pos", "o_rot", "o_kind", "kind")}
+    acc = {k: [] for k in ("s_pos", "s_rot", "o_pos", "o_rot", "o_kind", "kind", "o_shape", "o_rot_sym")}
+    has_sym = ds.symmetry is not None
     for i in range(0, len(scenes_all), batch_size):
         scenes = scenes_all[i:i + batch_size]
         sp, op, b = decode_batch(model, ds, scenes)
-        s_pos, s_rot, o_pos, o_rot, o_scene = pose_errors(sp, op, b["struct_pose"], b["obj_poses"], ~b["qpad"])
+        s_pos, s_rot, o_pos, o_rot, o_scene, o_shape, o_rot_sym = pose_errors(
+            sp, op, b["struct_pose"], b["obj_poses"], ~b["qpad"], b["obj_symmetry"])
         kind = ds.structure_kind[scenes]
         for k, v in (("s_pos", s_pos), ("s_rot", s_rot), ("o_pos", o_pos), ("o_rot", o_rot),
+                     ("o_shape", o_shape), ("o_rot_sym", o_rot_sym),
                      ("kind", kind), ("o_kind", kind[o_scene])):
             acc[k].append(v)
         if log:
@@ -128,7 +168,9 @@ def evaluate_pose(model_dir, data_dir, split, batch_size=32, log=True):
 
         rows[name] = {"scenes": int(sm.sum()), "objects": int(om.sum()),
                       "struct_pos_cm": mean(cat["s_pos"], sm), "struct_rot_deg": mean(cat["s_rot"], sm),
-                      "obj_pos_cm": mean(cat["o_pos"], om), "obj_rot_deg": mean(cat["o_rot"], om)}
+                      "obj_pos_cm": mean(cat["o_pos"], om), "obj_rot_deg": mean(cat["o_rot"], om),
+                      "shape_pos_cm": mean(cat["o_shape"], om),
+                      "obj_rot_sym_deg": mean(cat["o_rot_sym"], om) if has_sym else None}
     skipped = len(ds) - len(scenes_all)
     return {"model": os.path.abspath(model_dir), "split": split, "scenes_skipped": skipped, "by_structure": rows}
 
@@ -185,11 +227,13 @@ def markdown(result):
     if "pose" in result:
         p = result["pose"]
         out += [f"### Pose generator on `{p['split']}` (deterministic autoregressive decoding)", "",
-                "| structure | scenes | objects | struct pos (cm) | struct rot (deg) | obj pos (cm) | obj rot (deg) |",
-                "|---|---:|---:|---:|---:|---:|---:|"]
+                "| structure | scenes | objects | struct pos (cm) | struct rot (deg) | obj pos (cm) | obj rot (deg) "
+                "| shape pos (cm) | obj rot sym (deg) |",
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for name, r in p["by_structure"].items():
             out.append(f"| {name} | {r['scenes']} | {r['objects']} | {_f(r['struct_pos_cm'])} | "
-                       f"{_f(r['struct_rot_deg'])} | {_f(r['obj_pos_cm'])} | {_f(r['obj_rot_deg'])} |")
+                       f"{_f(r['struct_rot_deg'])} | {_f(r['obj_pos_cm'])} | {_f(r['obj_rot_deg'])} | "
+                       f"{_f(r.get('shape_pos_cm'))} | {_f(r.get('obj_rot_sym_deg'))} |")
         out.append("")
     if "selection" in result:
         s = result["selection"]

@@ -57,7 +57,8 @@ def _scene(rng, tok, num_pts, n=None, nq=None):
     return dict(xyzs=xyzs, rgbs=rgbs, num_objects=n, is_query=np.concatenate([is_q, -np.ones(11 - n, np.int64)]),
                 centroids=cents, selection_sentence=np.asarray(sel, np.int64),
                 structure_sentence=np.asarray(struct_ids, np.int64), struct_pose=struct_pose, obj_poses=obj_poses,
-                structure_kind=kind, reference_type=1, seed=int(rng.integers(1 << 62)), num_query=nq)
+                structure_kind=kind, reference_type=1, seed=int(rng.integers(1 << 62)), num_query=nq,
+                symmetry=np.array([i % 3 if i < n else -1 for i in range(11)], np.int64))
 
 
 def write_dataset(out, vocab, splits=None, num_pts=128, seed=0, shard_size=16, n_objects=None, n_query=None):

@@ -214,7 +214,10 @@ def test_evaluate_writes_tables(tiny, trained, tmp_path):
     assert set(res["pose"]["by_structure"]) <= {"circle", "line", "tower", "dinner", "all"}
     sel = res["selection"]["by_reference_type"]["all"]
     assert sel["objects"] > 0 and 0 <= sel["scene_accuracy"] <= 1
-    assert "obj rot (deg)" in md.read_text()
+    assert "obj rot (deg)" in md.read_text() and "shape pos (cm)" in md.read_text()
+    row = res["pose"]["by_structure"]["all"]
+    # modulo symmetry never exceeds the plain rotation error
+    assert row["obj_rot_sym_deg"] is not None and row["obj_rot_sym_deg"] <= row["obj_rot_deg"] + 1e-9
 
 
 def test_pose_errors_in_world_frame():
@@ -225,9 +228,16 @@ def test_pose_errors_in_world_frame():
     sg = sp.clone()
     op = torch.cat([torch.tensor([0.1, 0.0, 0.0]), eye.reshape(-1)])[None, None]
     og = torch.cat([torch.tensor([0.0, 0.0, 0.0]), rz.reshape(-1)])[None, None]
-    s_pos, s_rot, o_pos, o_rot, _ = evaluate.pose_errors(sp, op, sg, og, torch.ones(1, 1, dtype=torch.bool))
+    valid = torch.ones(1, 1, dtype=torch.bool)
+    s_pos, s_rot, o_pos, o_rot, _, o_shape, o_sym = evaluate.pose_errors(sp, op, sg, og, valid)
     assert float(s_pos) == 0 and float(s_rot) < 1e-3
     assert abs(float(o_pos) - 10.0) < 1e-4 and abs(float(o_rot) - 90.0) < 1e-3
+    # the same offset in the structure frame; no symmetry known: the plain error
+    assert abs(float(o_shape) - 10.0) < 1e-4 and abs(float(o_sym) - 90.0) < 1e-3
+    # a quarter turn about z: nothing for a round or 4-fold object, still 90 for a 2-fold one
+    for sym, want in ((0, 0.0), (1, 90.0), (2, 90.0), (4, 0.0)):
+        got = evaluate.pose_errors(sp, op, sg, og, valid, torch.tensor([[sym]]))[6]
+        assert abs(float(got) - want) < 1e-3, (sym, float(got))
 
 
 def _no_dropout_train_mode(model):
