@@ -13,7 +13,9 @@
     the shape from the structure frame, which the instruction's bins fix only loosely: "shape
     pos", the distance between predicted and true t_k (each in its own structure frame), and
     "obj rot sym", the rotation error modulo the object's symmetry about its own (upright) z
-    axis (format v2 data: round objects count only tilt, n-fold ones the nearest of n turns).
+    axis (format v2 data: round objects count only tilt, n-fold ones the nearest of n turns),
+    and "shape rot sym", the same for R_k alone (the object's turn within the structure frame:
+    what makes it tangent to a circle or across a line whatever the frame's own error).
 (b) Selection precision / recall / F1 (selected iff logit > 0) per reference type and overall,
     plus the share of scenes whose whole selection is right.
 Either model may be left out. Object encodings use the precomputed-grouping path of pct.py,
@@ -130,7 +132,9 @@ def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid, symmetry=None):
     o_rot = torch.rad2deg(geodesic_distance(rw_p, rw_g))
     sym = symmetry if symmetry is not None else torch.full(valid.shape, -1, dtype=torch.long)
     o_rot_sym = torch.rad2deg(symmetric_rotation_error(rw_p, rw_g, sym))
-    return s_pos, s_rot, o_pos[valid], o_rot[valid], valid.nonzero()[:, 0], o_shape[valid], o_rot_sym[valid]
+    o_shape_rot = torch.rad2deg(symmetric_rotation_error(rk_p, rk_g, sym))
+    return (s_pos, s_rot, o_pos[valid], o_rot[valid], valid.nonzero()[:, 0], o_shape[valid], o_rot_sym[valid],
+            o_shape_rot[valid])
 
 
 def evaluate_pose(model_dir, data_dir, split, batch_size=32, log=True):
@@ -139,16 +143,17 @@ def evaluate_pose(model_dir, data_dir, split, batch_size=32, log=True):
     ds = D.SceneSet(data_dir, split, cfg["dataset"]["num_pts"], rgb=not cfg["model"]["ignore_rgb"])
     ds.groups(verbose=log)
     scenes_all = ds.pose_scenes
-    acc = {k: [] for k in ("s_pos", "s_rot", "o_pos", "o_rot", "o_kind", "kind", "o_shape", "o_rot_sym")}
+    acc = {k: [] for k in ("s_pos", "s_rot", "o_pos", "o_rot", "o_kind", "kind", "o_shape", "o_rot_sym",
+                           "o_shape_rot")}
     has_sym = ds.symmetry is not None
     for i in range(0, len(scenes_all), batch_size):
         scenes = scenes_all[i:i + batch_size]
         sp, op, b = decode_batch(model, ds, scenes)
-        s_pos, s_rot, o_pos, o_rot, o_scene, o_shape, o_rot_sym = pose_errors(
+        s_pos, s_rot, o_pos, o_rot, o_scene, o_shape, o_rot_sym, o_shape_rot = pose_errors(
             sp, op, b["struct_pose"], b["obj_poses"], ~b["qpad"], b["obj_symmetry"])
         kind = ds.structure_kind[scenes]
         for k, v in (("s_pos", s_pos), ("s_rot", s_rot), ("o_pos", o_pos), ("o_rot", o_rot),
-                     ("o_shape", o_shape), ("o_rot_sym", o_rot_sym),
+                     ("o_shape", o_shape), ("o_rot_sym", o_rot_sym), ("o_shape_rot", o_shape_rot),
                      ("kind", kind), ("o_kind", kind[o_scene])):
             acc[k].append(v)
         if log:
@@ -170,7 +175,8 @@ def evaluate_pose(model_dir, data_dir, split, batch_size=32, log=True):
                       "struct_pos_cm": mean(cat["s_pos"], sm), "struct_rot_deg": mean(cat["s_rot"], sm),
                       "obj_pos_cm": mean(cat["o_pos"], om), "obj_rot_deg": mean(cat["o_rot"], om),
                       "shape_pos_cm": mean(cat["o_shape"], om),
-                      "obj_rot_sym_deg": mean(cat["o_rot_sym"], om) if has_sym else None}
+                      "obj_rot_sym_deg": mean(cat["o_rot_sym"], om) if has_sym else None,
+                      "shape_rot_sym_deg": mean(cat["o_shape_rot"], om) if has_sym else None}
     skipped = len(ds) - len(scenes_all)
     return {"model": os.path.abspath(model_dir), "split": split, "scenes_skipped": skipped, "by_structure": rows}
 
@@ -228,12 +234,13 @@ def markdown(result):
         p = result["pose"]
         out += [f"### Pose generator on `{p['split']}` (deterministic autoregressive decoding)", "",
                 "| structure | scenes | objects | struct pos (cm) | struct rot (deg) | obj pos (cm) | obj rot (deg) "
-                "| shape pos (cm) | obj rot sym (deg) |",
-                "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                "| shape pos (cm) | obj rot sym (deg) | shape rot sym (deg) |",
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for name, r in p["by_structure"].items():
             out.append(f"| {name} | {r['scenes']} | {r['objects']} | {_f(r['struct_pos_cm'])} | "
                        f"{_f(r['struct_rot_deg'])} | {_f(r['obj_pos_cm'])} | {_f(r['obj_rot_deg'])} | "
-                       f"{_f(r.get('shape_pos_cm'))} | {_f(r.get('obj_rot_sym_deg'))} |")
+                       f"{_f(r.get('shape_pos_cm'))} | {_f(r.get('obj_rot_sym_deg'))} | "
+                       f"{_f(r.get('shape_rot_sym_deg'))} |")
         out.append("")
     if "selection" in result:
         s = result["selection"]

@@ -229,11 +229,13 @@ def test_pose_errors_in_world_frame():
     op = torch.cat([torch.tensor([0.1, 0.0, 0.0]), eye.reshape(-1)])[None, None]
     og = torch.cat([torch.tensor([0.0, 0.0, 0.0]), rz.reshape(-1)])[None, None]
     valid = torch.ones(1, 1, dtype=torch.bool)
-    s_pos, s_rot, o_pos, o_rot, _, o_shape, o_sym = evaluate.pose_errors(sp, op, sg, og, valid)
+    s_pos, s_rot, o_pos, o_rot, _, o_shape, o_sym, k_sym = evaluate.pose_errors(sp, op, sg, og, valid)
     assert float(s_pos) == 0 and float(s_rot) < 1e-3
     assert abs(float(o_pos) - 10.0) < 1e-4 and abs(float(o_rot) - 90.0) < 1e-3
     # the same offset in the structure frame; no symmetry known: the plain error
     assert abs(float(o_shape) - 10.0) < 1e-4 and abs(float(o_sym) - 90.0) < 1e-3
+    # within the structure frame: R_k = I against R_k = Rz(90)
+    assert abs(float(k_sym) - 90.0) < 1e-3
     # a quarter turn about z: nothing for a round or 4-fold object, still 90 for a 2-fold one
     for sym, want in ((0, 0.0), (1, 90.0), (2, 90.0), (4, 0.0)):
         got = evaluate.pose_errors(sp, op, sg, og, valid, torch.tensor([[sym]]))[6]
