@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Rebuilds models/default.sfw from scratch: training data, both networks, evaluation, int8
-# conversion. This is how the shipped default was made (CPU only, 2 cores, about 90 minutes in
-# all). Needs the PyTorch venv (bash reference/setup.sh).
+# conversion. This is how the shipped default was made (CPU only, 2 cores, about 2.5 hours in
+# all). Needs the PyTorch venv (bash reference/setup.sh). One difference from the shipped run:
+# its pose stages 1 and 2 were trained on gen-data format v1 (rotation labels not yet canonical
+# modulo object symmetry), stage 3 on v2; from scratch all three see v2 labels.
 #   DATA=target/data OUT=target/trained BUDGET=52 bash scripts/train_default.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,12 +34,28 @@ common=(--data "$DATA" --num-pts 512 --warmup 0 --batch-size 32 --lr 2e-4 --thre
     --epochs 4 --lr-restart 8 > "$OUT/pose_stage1.log" 2>&1
 # pose, stage 2: position MSE weighted 20x (in metres it is ~20x below the rotation term,
 # whose labels are ambiguous for symmetric objects), 4 epochs (cosine over 4)
-"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose" --layers 4 --hidden 512 "${common[@]}" \
-    --epochs 4 --lr-restart 4 --pos-weight 20 --init-from "$OUT/pose_stage1" > "$OUT/pose.log" 2>&1
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_stage2" --layers 4 --hidden 512 "${common[@]}" \
+    --epochs 4 --lr-restart 4 --pos-weight 20 --init-from "$OUT/pose_stage1" > "$OUT/pose_stage2.log" 2>&1
 wait
-# the shipped pose model is the LAST epoch (best object position error on validation, 3.4 cm
-# teacher-forced; the validation loss is dominated by the structure position, which the
-# instruction's bins fix only to ~13 cm): an original-layout model.tar from last.tar
+# pose, stage 3: 12 more epochs (cosine over 12, stopped by a 62-minute budget), from stage 2's
+# last epoch; both cores free of the selection run, one thread
+"$PY" - "$OUT" <<'PY'
+import os, shutil, sys, torch
+out = sys.argv[1]
+src, dst = os.path.join(out, "pose_stage2"), os.path.join(out, "pose_stage2_last")
+os.makedirs(dst, exist_ok=True)
+ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
+torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
+           os.path.join(dst, "model.tar"))
+for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
+    shutil.copy(os.path.join(src, f), dst)
+PY
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose" --layers 4 --hidden 512 "${common[@]}" \
+    --epochs 12 --lr-restart 12 --pos-weight 20 --init-from "$OUT/pose_stage2_last" --time-budget-min 62 \
+    > "$OUT/pose.log" 2>&1
+# the shipped pose model is the LAST epoch (the validation loss is dominated by the structure
+# position, which the instruction's bins fix only to ~13 cm, so "best" tracks noise): an
+# original-layout model.tar from last.tar
 "$PY" - "$OUT" <<'PY'
 import os, shutil, sys, torch
 out = sys.argv[1]
