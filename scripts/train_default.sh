@@ -14,6 +14,21 @@ OUT=$(realpath -m "${OUT:-target/trained}")
 BUDGET=${BUDGET:-52}   # minutes per network; both train at once, one thread each
 mkdir -p "$OUT"
 
+# last_epoch_dir SRC DST: a model directory whose model.tar is SRC's LAST epoch (last.tar, in
+# the original layout) instead of its best-by-validation one
+last_epoch_dir() {
+  "$PY" - "$1" "$2" <<'PY'
+import os, shutil, sys, torch
+src, dst = sys.argv[1], sys.argv[2]
+os.makedirs(dst, exist_ok=True)
+ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
+torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
+           os.path.join(dst, "model.tar"))
+for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
+    shutil.copy(os.path.join(src, f), dst)
+PY
+}
+
 # 1. 8000 scenes: train 6400 / val 800 / test 800 (test: held-out object dimensions)
 [ -f "$DATA/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure all \
     --scenes 8000 --seed 2026 --out "$DATA" --num-pts 512 --jobs 2
@@ -39,34 +54,14 @@ common=(--data "$DATA" --num-pts 512 --warmup 0 --batch-size 32 --lr 2e-4 --thre
 wait
 # pose, stage 3: 12 more epochs (cosine over 12, stopped by a 62-minute budget), from stage 2's
 # last epoch; both cores free of the selection run, one thread
-"$PY" - "$OUT" <<'PY'
-import os, shutil, sys, torch
-out = sys.argv[1]
-src, dst = os.path.join(out, "pose_stage2"), os.path.join(out, "pose_stage2_last")
-os.makedirs(dst, exist_ok=True)
-ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
-torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
-           os.path.join(dst, "model.tar"))
-for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
-    shutil.copy(os.path.join(src, f), dst)
-PY
+last_epoch_dir "$OUT/pose_stage2" "$OUT/pose_stage2_last"
 "$PY" -m structformer_ref.train --kind pose --out "$OUT/pose" --layers 4 --hidden 512 "${common[@]}" \
     --epochs 12 --lr-restart 12 --pos-weight 20 --init-from "$OUT/pose_stage2_last" --time-budget-min 62 \
     > "$OUT/pose.log" 2>&1
 # the shipped pose model is the LAST epoch (the validation loss is dominated by the structure
 # position, which the instruction's bins fix only to ~13 cm, so "best" tracks noise): an
 # original-layout model.tar from last.tar
-"$PY" - "$OUT" <<'PY'
-import os, shutil, sys, torch
-out = sys.argv[1]
-src, dst = os.path.join(out, "pose"), os.path.join(out, "pose_final")
-os.makedirs(dst, exist_ok=True)
-ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
-torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
-           os.path.join(dst, "model.tar"))
-for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
-    shutil.copy(os.path.join(src, f), dst)
-PY
+last_epoch_dir "$OUT/pose" "$OUT/pose_final"
 
 # 3. Table II and selection F1 on the test split (novel objects)
 "$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection" --data "$DATA" \
