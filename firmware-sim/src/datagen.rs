@@ -235,8 +235,7 @@ fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
 /// Computed in f64, stored as f32.
 pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32; 12], Vec<[f32; 12]>) {
     let st = &s.instruction.structure;
-    let (sn, cs) = (st.rotation as f64).sin_cos();
-    let rs: M3 = [[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]];
+    let rs = rz(st.rotation as f64);
     let ts = [st.x as f64, st.y as f64, 0.0];
     let rst = transpose(&rs);
     let poses = s
@@ -265,28 +264,25 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
 /// carries its unobservable initial yaw, and a box's is ambiguous by a half turn: noise the
 /// network can only average. The canonical label is a function of what the network sees.
 pub fn canonical_goal(rst: &M3, rg: &M3, ri: &M3, symmetry: u32) -> M3 {
-    if symmetry == 1 {
-        return *rg;
-    }
-    let rk = mul(rst, &mul(rg, &transpose(ri)));
-    let yaw = rk[1][0].atan2(rk[0][0]);
-    let theta = match symmetry {
-        0 => -yaw,
+    let label_yaw = |r: &M3| {
+        let rk = mul(rst, &mul(r, &transpose(ri)));
+        rk[1][0].atan2(rk[0][0])
+    };
+    match symmetry {
+        1 => *rg,
+        // with tilted poses one turn can leave a small yaw: a second one removes it
+        0 => (0..2).fold(*rg, |r, _| mul(&r, &rz(-label_yaw(&r)))),
         n => {
             let step = std::f64::consts::TAU / n as f64;
-            -(yaw / step).round() * step
+            mul(rg, &rz(-(label_yaw(rg) / step).round() * step))
         }
-    };
-    let (sn, cs) = theta.sin_cos();
-    let turned = mul(rg, &[[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]);
-    // with tilted poses one step can leave a small yaw: a second one removes it
-    if symmetry == 0 {
-        let rk = mul(rst, &mul(&turned, &transpose(ri)));
-        let yaw = rk[1][0].atan2(rk[0][0]);
-        let (sn, cs) = (-yaw).sin_cos();
-        return mul(&turned, &[[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]);
     }
-    turned
+}
+
+/// The rotation by `theta` about z.
+fn rz(theta: f64) -> M3 {
+    let (sn, cs) = theta.sin_cos();
+    [[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]
 }
 
 /// Why a scene attempt was not kept.
