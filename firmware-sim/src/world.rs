@@ -692,28 +692,4 @@ mod tests {
         let av = w.object_speed(i).1;
         assert!(av < 0.05, "{av} rad/s");
     }
-
-    /// Release statistics over classes, tilts and spins, on the table and on a box:
-    /// `cargo test --release -p firmware-sim drop_statistics -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn drop_statistics() {
-        let classes = ["Bottle", "BeerBottle", "Can", "Candle", "Cup", "Jar", "Mug", "Lamp"];
-        for on_box in [false, true] {
-            let mut fell = 0;
-            for class in classes {
-                let mut cf = 0;
-                for seed in 0..4u64 {
-                    for (tilt, w) in [(3.0f32, [0.0, 2.0, 0.0]), (4.0, [0.0, 3.0, 1.0]), (2.0, [1.0, 2.0, 0.0]), (6.0, [0.0, 1.0, 0.0])] {
-                        if drop_tilted(class, seed, on_box, tilt, w) > 10.0 {
-                            cf += 1;
-                        }
-                    }
-                }
-                eprintln!("{class} (on a box: {on_box}): {cf}/16 fell");
-                fell += cf;
-            }
-            eprintln!("on a box: {on_box}: {fell}/{} fell", 16 * classes.len());
-        }
-    }
 }
