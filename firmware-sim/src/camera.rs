@@ -91,10 +91,53 @@ pub struct Frame {
     pub points: Vec<[f32; 3]>,
 }
 
-fn shade(base: [u8; 3], normal: Vector) -> [u8; 3] {
+/// How a surface's material looks: plastic is matte, metal is darker and desaturated with a
+/// sharp highlight, glass is pale (the bright background shows through) with a faint diffuse
+/// term. Without this a material instruction ("the metal objects") could not be seen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Finish {
+    Matte,
+    Plastic,
+    Metal,
+    Glass,
+}
+
+impl Finish {
+    pub fn of_material(m: &str) -> Finish {
+        match m {
+            "metal" => Finish::Metal,
+            "glass" => Finish::Glass,
+            _ => Finish::Plastic,
+        }
+    }
+}
+
+/// Shaded color of a surface of color `base` and finish `f` with normal `normal`, seen along
+/// the ray direction `view` (unit). Every term mixes the base color with grey or white, so the
+/// order of its channels, and with it the color's hue, is kept.
+fn shade(base: [u8; 3], f: Finish, normal: Vector, view: Vector) -> [u8; 3] {
     let light = Vector::new(-0.3, 0.2, 1.0).normalize();
-    let k = 0.45 + 0.55 * normal.dot(light).abs();
-    base.map(|c| (c as f32 * k).min(255.0) as u8)
+    let diffuse = normal.dot(light).abs();
+    // Blinn-Phong half vector between the light and the eye
+    let half = (light - view).normalize();
+    let spec = normal.dot(half).abs();
+    let b = base.map(|c| c as f32);
+    let (body, white) = match f {
+        Finish::Matte | Finish::Plastic => {
+            let k = 0.45 + 0.55 * diffuse;
+            let hl = if f == Finish::Plastic { 0.25 * spec.powi(20) } else { 0.0 };
+            (b.map(|c| c * k), hl)
+        }
+        Finish::Metal => {
+            let k = 0.3 + 0.5 * diffuse;
+            (b.map(|c| (0.55 * c + 0.45 * 110.0) * k), 0.6 * spec.powi(12))
+        }
+        Finish::Glass => {
+            let k = 0.75 + 0.25 * diffuse;
+            (b.map(|c| 0.45 * c * k + 0.55 * 228.0), 0.5 * spec.powi(60))
+        }
+    };
+    body.map(|c| (c + (255.0 - c) * white).clamp(0.0, 255.0) as u8)
 }
 
 /// Renders a frame. `rng` drives the depth noise (None: noiseless).
@@ -112,11 +155,14 @@ pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame 
             let co = &world.pw.colliders[h];
             let tag = co.user_data & !((1u128 << 64) - 1);
             let idx = (co.user_data & ((1u128 << 64) - 1)) as usize;
-            let (seg, base) = match tag {
-                TAG_TABLE => (SEG_TABLE, [150, 120, 90]),
-                TAG_ARM => (SEG_ARM, [200, 200, 205]),
-                TAG_OBJECT => (SEG_OBJECT0 + idx as u16, color_rgb(&world.objects[idx].spec.color)),
-                _ => (SEG_NONE, [0, 0, 0]),
+            let (seg, base, finish) = match tag {
+                TAG_TABLE => (SEG_TABLE, [150, 120, 90], Finish::Matte),
+                TAG_ARM => (SEG_ARM, [200, 200, 205], Finish::Matte),
+                TAG_OBJECT => {
+                    let spec = &world.objects[idx].spec;
+                    (SEG_OBJECT0 + idx as u16, color_rgb(&spec.color), Finish::of_material(&spec.material))
+                }
+                _ => (SEG_NONE, [0, 0, 0], Finish::Matte),
             };
             // depth along the optical axis (dc.z = 1)
             let mut z = hit.time_of_impact;
@@ -126,7 +172,7 @@ pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame 
             }
             fr.depth[i] = z;
             fr.seg[i] = seg;
-            fr.rgb[i] = shade(base, hit.normal);
+            fr.rgb[i] = shade(base, finish, hit.normal, dir.normalize());
             let p = cam.pose.translation + dir * z;
             fr.points[i] = [p.x, p.y, p.z];
         }
@@ -180,6 +226,31 @@ mod tests {
     use super::*;
     use crate::kin;
     use crate::world::pose_xyz_yaw;
+
+    #[test]
+    fn materials_look_different_and_keep_the_hue() {
+        let cam = Camera::scene(160, 120);
+        for color in crate::objects::COLORS {
+            let base = color_rgb(color);
+            let top = (0..3).max_by_key(|&c| base[c]).unwrap();
+            let mut means = Vec::new();
+            for material in crate::objects::MATERIALS {
+                let mut w = World::new(&kin::Q_HOME);
+                let b = crate::objects::make("Box", color, material, &mut Rng::new(2));
+                let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.4));
+                w.step();
+                let cl = &object_clouds(&capture(&w, &cam, None), 1, 256, &mut Rng::new(1))[i];
+                assert!(cl.rgb.iter().all(|p| (0..3).all(|c| p[top] >= p[c])), "{color} {material}: hue lost");
+                means.push([0, 1, 2].map(|c| cl.rgb.iter().map(|p| p[c]).sum::<f32>() / cl.rgb.len() as f32));
+            }
+            for a in 0..3 {
+                for b in a + 1..3 {
+                    let d = (0..3).map(|c| (means[a][c] - means[b][c]).abs()).fold(0.0, f32::max);
+                    assert!(d > 0.1, "{color}: materials {a} and {b} look alike ({:?} vs {:?})", means[a], means[b]);
+                }
+            }
+        }
+    }
 
     #[test]
     fn depth_of_the_bare_table_matches_geometry_and_objects_are_segmented() {

@@ -414,7 +414,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
 }
 
 /// Format tag (manifest `format`).
-pub const FORMAT: &str = "firmware-sim gen-data v2";
+pub const FORMAT: &str = "firmware-sim gen-data v3";
 
 #[derive(Serialize, Clone, Debug, Default, PartialEq)]
 pub struct SplitSummary {
