@@ -34,7 +34,7 @@ import torch
 
 from . import data as D
 from .checkpoint import load_model_dir
-from .rotation import geodesic_distance
+from .rotation import geodesic_distance, symmetric_rotation_error
 from .tokenizer import Tokenizer
 
 warnings.filterwarnings("ignore", message=".*enable_nested_tensor.*")
@@ -86,34 +86,6 @@ def decode_batch(model, ds, scenes):
 
 def _rot(p):
     return p[..., 3:].reshape(p.shape[:-1] + (3, 3)).double()
-
-
-def _rz(theta):
-    c, s = torch.cos(theta), torch.sin(theta)
-    z, o = torch.zeros_like(c), torch.ones_like(c)
-    return torch.stack([torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1), torch.stack([z, z, o], -1)], -2)
-
-
-def symmetric_rotation_error(r_pred, r_gt, symmetry):
-    """Angle (rad) between the motions r_pred and r_gt [..., 3, 3] modulo an object's symmetry
-    about its own z axis. The object ends at R R_i; its equivalent goals are r_gt R_i Rz(theta),
-    and with R_i a pure yaw (objects stand upright when observed) R_i Rz = Rz R_i, so the error is
-    min over the group of angle(r_pred, r_gt Rz(theta)). symmetry [...]: 0 round (only the tilt
-    counts: the angle between the turned z axes), 1 or negative (unknown) none, n n-fold."""
-    plain = geodesic_distance(r_pred, r_gt)
-    out = plain.clone()
-    round_ = symmetry == 0
-    if bool(round_.any()):
-        zp, zg = r_pred[..., :, 2], r_gt[..., :, 2]
-        out = torch.where(round_, torch.arccos(torch.clamp((zp * zg).sum(-1), -1.0, 1.0)), out)
-    for n in sorted({int(v) for v in symmetry.flatten().tolist() if int(v) > 1}):
-        sel = symmetry == n
-        best = plain
-        for m in range(1, n):
-            turn = _rz(torch.full(plain.shape, 2 * math.pi * m / n, dtype=r_gt.dtype))
-            best = torch.minimum(best, geodesic_distance(r_pred, r_gt @ turn))
-        out = torch.where(sel, best, out)
-    return out
 
 
 def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid, symmetry=None):

@@ -199,16 +199,19 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
         rot = rotation_from_6d(raw[..., 3:9])
         return torch.cat([raw[..., :3], rot.reshape(rot.shape[:-2] + (9,))], dim=-1)
 
-    def criterion(self, struct_pred, obj_pred, struct_gt, obj_gt, obj_valid, pos_weight=1.0):
+    def criterion(self, struct_pred, obj_pred, struct_gt, obj_gt, obj_valid, pos_weight=1.0,
+                  struct_pos_weight=None):
         """The original loss: one MSE per output key (x, y, z, rotation) summed, rotation MSE
-        divided by theta_loss_divide, padded objects ignored."""
+        divided by theta_loss_divide, padded objects ignored. pos_weight scales the position
+        MSEs (original: 1); struct_pos_weight, if given, the structure's instead."""
         div = self.theta_loss_divide or 1.0
 
-        def keyed(pred, gt):
-            per_coord = pos_weight * ((pred[:, :3] - gt[:, :3]) ** 2).mean(dim=0).sum()
+        def keyed(pred, gt, w):
+            per_coord = w * ((pred[:, :3] - gt[:, :3]) ** 2).mean(dim=0).sum()
             return per_coord + ((pred[:, 3:] - gt[:, 3:]) ** 2).mean() / div
 
-        loss = keyed(self.to_pose12(struct_pred), struct_gt)
+        spw = pos_weight if struct_pos_weight is None else struct_pos_weight
+        loss = keyed(self.to_pose12(struct_pred), struct_gt, spw)
         if bool(obj_valid.any()):
-            loss = loss + keyed(self.to_pose12(obj_pred)[obj_valid], obj_gt[obj_valid])
+            loss = loss + keyed(self.to_pose12(obj_pred)[obj_valid], obj_gt[obj_valid], pos_weight)
         return loss

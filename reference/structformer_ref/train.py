@@ -43,6 +43,7 @@ import yaml
 
 from . import data as D
 from .checkpoint import POSE_CONFIG, SELECTION_CONFIG, build_model, focal_loss
+from .rotation import symmetric_rotation_error
 from .tokenizer import Tokenizer
 
 warnings.filterwarnings("ignore", message=".*enable_nested_tensor.*")
@@ -182,7 +183,8 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
             loss = selection_loss(logits, labels, valid)
         else:
             s_raw, o_raw, b = pose_forward(model, ds, scenes, True, args.encode_padding)
-            loss = model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], args.pos_weight)
+            loss = model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], args.pos_weight,
+                                   args.struct_pos_weight)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, GRAD_CLIP)
         opt.step()
@@ -195,7 +197,7 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
 
 
 @torch.no_grad()
-def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=1.0):
+def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=1.0, struct_pos_weight=None):
     """Validation loss (the training loss in eval mode, teacher forced) and metrics."""
     model.eval()
     total, count = 0.0, 0
@@ -218,18 +220,23 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=
         f1 = 2 * prec * rec / max(prec + rec, 1e-12)
         return total / max(count, 1), {"acc": correct / max(n_obj, 1), "precision": prec, "recall": rec, "f1": f1}
     scenes_all = ds.pose_scenes
-    s_err, o_err, n_o = 0.0, 0.0, 0
+    s_err, o_err, r_err, n_o = 0.0, 0.0, 0.0, 0
     for i in range(0, len(scenes_all), bsz):
         scenes = scenes_all[i:i + bsz]
         s_raw, o_raw, b = pose_forward(model, ds, scenes, fused, encode_padding)
-        total += float(model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], pos_weight)) * len(scenes)
+        total += float(model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], pos_weight,
+                                       struct_pos_weight)) * len(scenes)
         count += len(scenes)
         s_err += float((s_raw[:, :3] - b["struct_pose"][:, :3]).norm(dim=-1).sum())
         valid = ~b["qpad"]
         o_err += float((o_raw[..., :3] - b["obj_poses"][..., :3]).norm(dim=-1)[valid].sum())
+        rot = symmetric_rotation_error(model.to_pose12(o_raw)[..., 3:].reshape(o_raw.shape[:-1] + (3, 3)),
+                                       b["obj_poses"][..., 3:].reshape(o_raw.shape[:-1] + (3, 3)), b["obj_symmetry"])
+        r_err += float(torch.rad2deg(rot)[valid].sum())
         n_o += int(valid.sum())
     return total / max(count, 1), {"struct_pos_cm": 100 * s_err / max(count, 1),
-                                   "obj_pos_cm": 100 * o_err / max(n_o, 1)}
+                                   "obj_pos_cm": 100 * o_err / max(n_o, 1),
+                                   "obj_rot_deg": r_err / max(n_o, 1)}
 
 
 # --- saving ----------------------------------------------------------------------------------------
@@ -251,7 +258,7 @@ def write_model_files(out, cfg, vocab_src):
 
 def _log_fields(kind):
     extra = ["val_acc", "val_precision", "val_recall", "val_f1"] if kind == "selection" else \
-        ["val_struct_pos_cm", "val_obj_pos_cm"]
+        ["val_struct_pos_cm", "val_obj_pos_cm", "val_obj_rot_deg"]
     return ["epoch", "lr", "train_loss", "val_loss"] + extra + ["best", "epoch_s", "elapsed_s"]
 
 
@@ -296,6 +303,10 @@ def parse_args(argv=None):
     ap.add_argument("--pos-weight", type=float, default=1.0,
                     help="weight of the position MSE in the pose loss (original: 1). In metres it is ~20x smaller "
                          "than the rotation term, whose labels are ambiguous for symmetric objects")
+    ap.add_argument("--struct-pos-weight", type=float, default=None,
+                    help="weight of the structure's position MSE (default: --pos-weight). The structure position "
+                         "is fixed by the instruction only to a third of the table, so a high weight lets its "
+                         "irreducible error dominate the gradient and the object rotations are not learnt")
     ap.add_argument("--init-from", help="start from this model directory's model.tar weights (fresh optimizer and schedule)")
     a = ap.parse_args(argv)
     if a.hidden is None:
@@ -389,7 +400,8 @@ def main(argv=None):
         sched.step()  # the original steps its warm-up scheduler once per epoch, after training
         rng_state = torch.get_rng_state()
         if val is not None:
-            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding, pos_weight=args.pos_weight)
+            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding,
+                                         pos_weight=args.pos_weight, struct_pos_weight=args.struct_pos_weight)
         else:
             val_loss, metrics = train_loss, {}
         best = val_loss < best_val

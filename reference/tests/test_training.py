@@ -161,6 +161,8 @@ def test_two_epochs_learn_and_save_original_layout(trained, kind):
     log = logs[kind]
     assert [int(r["epoch"]) for r in log] == [0, 1]
     assert float(log[1]["train_loss"]) < float(log[0]["train_loss"])
+    if kind == "pose":  # teacher-forced object rotation error modulo symmetry, in degrees
+        assert 0 <= float(log[1]["val_obj_rot_deg"]) <= 180
     d = root / kind
     ck = torch.load(d / "model.tar", map_location="cpu", weights_only=True)
     assert set(ck) == {"epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict"}
@@ -240,6 +242,23 @@ def test_pose_errors_in_world_frame():
     for sym, want in ((0, 0.0), (1, 90.0), (2, 90.0), (4, 0.0)):
         got = evaluate.pose_errors(sp, op, sg, og, valid, torch.tensor([[sym]]))[6]
         assert abs(float(got) - want) < 1e-3, (sym, float(got))
+
+
+def test_struct_pos_weight_scales_only_the_structure_position(trained):
+    root, _ = trained
+    _, _, model = load_model_dir(str(root / "pose"))
+    g = torch.Generator().manual_seed(3)
+    sp, op = torch.randn(2, 9, generator=g), torch.randn(2, 3, 9, generator=g)
+    sg, og = model.to_pose12(torch.randn(2, 9, generator=g)), model.to_pose12(torch.randn(2, 3, 9, generator=g))
+    valid = torch.tensor([[True, True, False], [True, False, False]])
+    s_pos = ((sp[:, :3] - sg[:, :3]) ** 2).mean(dim=0).sum()
+    o_pos = ((op[valid][:, :3] - og[valid][:, :3]) ** 2).mean(dim=0).sum()
+    base = model.criterion(sp, op, sg, og, valid, 1.0)
+    # default: the structure position shares pos_weight
+    assert torch.isclose(model.criterion(sp, op, sg, og, valid, 5.0), base + 4 * (s_pos + o_pos))
+    assert torch.isclose(model.criterion(sp, op, sg, og, valid, 5.0, 5.0), base + 4 * (s_pos + o_pos))
+    # its own weight: only the structure's position term changes
+    assert torch.isclose(model.criterion(sp, op, sg, og, valid, 5.0, 0.5), base + 4 * o_pos - 0.5 * s_pos)
 
 
 def _no_dropout_train_mode(model):
