@@ -34,7 +34,7 @@ import torch
 
 from . import data as D
 from .checkpoint import load_model_dir
-from .rotation import geodesic_distance, symmetric_rotation_error
+from .rotation import geodesic_distance, rotation_of12, symmetric_rotation_error
 from .tokenizer import Tokenizer
 
 warnings.filterwarnings("ignore", message=".*enable_nested_tensor.*")
@@ -85,7 +85,7 @@ def decode_batch(model, ds, scenes):
 
 
 def _rot(p):
-    return p[..., 3:].reshape(p.shape[:-1] + (3, 3)).double()
+    return rotation_of12(p).double()
 
 
 def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid, symmetry=None):

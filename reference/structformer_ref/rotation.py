@@ -20,6 +20,11 @@ def pose12(xyz, rot):
     return torch.cat([xyz, rot.reshape(rot.shape[:-2] + (9,))], dim=-1)
 
 
+def rotation_of12(p):
+    """The rotation R [..., 3, 3] of 12-number poses p [..., 12] (inverse of pose12's R)."""
+    return p[..., 3:].reshape(p.shape[:-1] + (3, 3))
+
+
 def geodesic_distance(r1, r2):
     """Rotation angle (rad) between batches of rotation matrices."""
     m = r1 @ r2.transpose(-1, -2)

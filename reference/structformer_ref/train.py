@@ -43,7 +43,7 @@ import yaml
 
 from . import data as D
 from .checkpoint import POSE_CONFIG, SELECTION_CONFIG, build_model, focal_loss
-from .rotation import symmetric_rotation_error
+from .rotation import rotation_of12, symmetric_rotation_error
 from .tokenizer import Tokenizer
 
 warnings.filterwarnings("ignore", message=".*enable_nested_tensor.*")
@@ -230,8 +230,8 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=
         s_err += float((s_raw[:, :3] - b["struct_pose"][:, :3]).norm(dim=-1).sum())
         valid = ~b["qpad"]
         o_err += float((o_raw[..., :3] - b["obj_poses"][..., :3]).norm(dim=-1)[valid].sum())
-        rot = symmetric_rotation_error(model.to_pose12(o_raw)[..., 3:].reshape(o_raw.shape[:-1] + (3, 3)),
-                                       b["obj_poses"][..., 3:].reshape(o_raw.shape[:-1] + (3, 3)), b["obj_symmetry"])
+        rot = symmetric_rotation_error(rotation_of12(model.to_pose12(o_raw)), rotation_of12(b["obj_poses"]),
+                                       b["obj_symmetry"])
         r_err += float(torch.rad2deg(rot)[valid].sum())
         n_o += int(valid.sum())
     return total / max(count, 1), {"struct_pos_cm": 100 * s_err / max(count, 1),
@@ -301,8 +301,9 @@ def parse_args(argv=None):
                     help="also encode the all-zero padding clouds, as the original (slower; BatchNorm sees them)")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write DIR/split/groups_np*.pt")
     ap.add_argument("--pos-weight", type=float, default=1.0,
-                    help="weight of the position MSE in the pose loss (original: 1). In metres it is ~20x smaller "
-                         "than the rotation term, whose labels are ambiguous for symmetric objects")
+                    help="weight of the objects' position MSE in the pose loss (original: 1; also the structure's unless "
+                         "--struct-pos-weight is given). In metres it is far smaller than the rotation term; "
+                         "too high a weight, though, keeps the rotations from being learnt (20: not at all)")
     ap.add_argument("--struct-pos-weight", type=float, default=None,
                     help="weight of the structure's position MSE (default: --pos-weight). The structure position "
                          "is fixed by the instruction only to a third of the table, so a high weight lets its "
