@@ -309,10 +309,43 @@ def parse_args(argv=None):
                          "is fixed by the instruction only to a third of the table, so a high weight lets its "
                          "irreducible error dominate the gradient and the object rotations are not learnt")
     ap.add_argument("--init-from", help="start from this model directory's model.tar weights (fresh optimizer and schedule)")
+    ap.add_argument("--repeat-reference", action="append", default=[], metavar="TYPE=K",
+                    help="show the training scenes whose instruction uses reference TYPE (one of the manifest's "
+                         "reference_types, e.g. volume_equal) K times per epoch instead of once; repeatable. "
+                         "The rare relational references (8%% of scenes) are where the selection fails")
     a = ap.parse_args(argv)
     if a.hidden is None:
         a.hidden = 512 if a.kind == "pose" else 32
     return a
+
+
+def parse_repeats(specs, names):
+    """{reference type index: K} from --repeat-reference TYPE=K strings."""
+    out = {}
+    for spec in specs:
+        name, sep, k = spec.partition("=")
+        if not sep or name not in names:
+            raise SystemExit(f"--repeat-reference {spec!r}: expected TYPE=K with TYPE one of {', '.join(names)}")
+        try:
+            k = int(k)
+        except ValueError:
+            k = 0
+        if k < 1:
+            raise SystemExit(f"--repeat-reference {spec!r}: K must be a whole number >= 1")
+        out[names.index(name)] = k
+    return out
+
+
+def epoch_scenes(scenes, reference_type, repeats):
+    """The training scenes of one epoch, before shuffling: each scene once, or K times where its
+    reference type has a repeat K."""
+    if not repeats:
+        return scenes
+    k = torch.ones(len(scenes), dtype=torch.long)
+    ref = reference_type[scenes]
+    for t, r in repeats.items():
+        k[ref == t] = r
+    return torch.repeat_interleave(scenes, k)
 
 
 def main(argv=None):
@@ -387,6 +420,13 @@ def main(argv=None):
     n_params = sum(p.numel() for p in model.parameters())
     print(f"{args.kind}: {n_params} parameters, {len(scenes)} training scenes, {len(train.xyz)} objects, "
           f"num_pts {num_pts}, layers {args.layers}, hidden {args.hidden}", file=sys.stderr)
+    names = list(manifest.get("reference_types") or D.REFERENCE_TYPES)
+    repeats = parse_repeats(args.repeat_reference, names)
+    if repeats:
+        n = len(scenes)
+        scenes = epoch_scenes(scenes, train.reference_type, repeats)
+        print(f"{len(scenes)} scene presentations per epoch ({n} scenes; repeated: "
+              + ", ".join(f"{names[t]} x{k}" for t, k in sorted(repeats.items())) + ")", file=sys.stderr)
     prior = 0.0
     if args.resume and os.path.exists(log_path):
         with open(log_path) as fh:

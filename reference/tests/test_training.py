@@ -295,3 +295,18 @@ def test_fast_training_forward_is_the_original_forward(tiny, trained, kind):
             l0 = model(x, c, b["pad"], b["sentence"], b["sentence_pad"])
             l1, _, v = train.selection_forward(model, ds, scenes, fused=True, encode_padding=True)
             assert torch.allclose(l0[v], l1[v], atol=1e-4)
+
+
+def test_repeat_reference_repeats_only_the_named_types():
+    from structformer_ref.train import epoch_scenes, parse_repeats
+    names = list(D.REFERENCE_TYPES)
+    reps = parse_repeats(["volume_equal=3", "same_class=2"], names)
+    assert reps == {names.index("volume_equal"): 3, names.index("same_class"): 2}
+    ref = torch.tensor([names.index(n) for n in ("direct_color", "volume_equal", "same_class", "volume_equal")])
+    scenes = torch.tensor([3, 1, 0])  # a subset, in any order (pose skips scenes)
+    got = epoch_scenes(scenes, ref, reps)
+    assert got.tolist() == [3, 3, 3, 1, 1, 1, 0]
+    assert epoch_scenes(scenes, ref, {}) is scenes
+    for bad in (["volume_equal"], ["nonsense=2"], ["volume_equal=0"], ["volume_equal=x"]):
+        with pytest.raises(SystemExit):
+            parse_repeats(bad, names)
