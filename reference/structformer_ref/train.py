@@ -368,6 +368,9 @@ def main(argv=None):
             raise SystemExit("--resume with different " + ", ".join(
                 f"{k} ({prev.get(k)} before, {getattr(args, k)} now)" for k in bad))
 
+    # checked before the data load and grouping cache, which take minutes
+    names = list(D.load_manifest(args.data).get("reference_types") or D.REFERENCE_TYPES)
+    repeats = parse_repeats(args.repeat_reference, names)
     rgb = args.kind == "selection"
     train = D.SceneSet(args.data, "train", args.num_pts, rgb=rgb, cache=not args.no_cache)
     num_pts = train.num_pts
@@ -420,8 +423,6 @@ def main(argv=None):
     n_params = sum(p.numel() for p in model.parameters())
     print(f"{args.kind}: {n_params} parameters, {len(scenes)} training scenes, {len(train.xyz)} objects, "
           f"num_pts {num_pts}, layers {args.layers}, hidden {args.hidden}", file=sys.stderr)
-    names = list(manifest.get("reference_types") or D.REFERENCE_TYPES)
-    repeats = parse_repeats(args.repeat_reference, names)
     if repeats:
         n = len(scenes)
         scenes = epoch_scenes(scenes, train.reference_type, repeats)
