@@ -326,13 +326,9 @@ def parse_repeats(specs, names):
         name, sep, k = spec.partition("=")
         if not sep or name not in names:
             raise SystemExit(f"--repeat-reference {spec!r}: expected TYPE=K with TYPE one of {', '.join(names)}")
-        try:
-            k = int(k)
-        except ValueError:
-            k = 0
-        if k < 1:
+        if not k.isdigit() or int(k) < 1:
             raise SystemExit(f"--repeat-reference {spec!r}: K must be a whole number >= 1")
-        out[names.index(name)] = k
+        out[names.index(name)] = int(k)
     return out
 
 
