@@ -98,6 +98,11 @@ pub struct EpisodeResult {
     pub distractors_moved: usize,
     /// Picks repeated after a missed grasp or a slip.
     pub retries: usize,
+    /// Objects in the order their moves were executed ([`crate::execution`]).
+    pub execution_order: Vec<usize>,
+    /// Places shifted clear of an object already there ([`crate::execution::clear_shift`]):
+    /// (object, planar shift in m), one per placement attempt.
+    pub place_shifts: Vec<(usize, [f32; 2])>,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub plan: Option<Plan>,
@@ -191,27 +196,58 @@ pub fn run_episode(
     }
     let mut ctl = Controller::new(&w);
     let mut retries = 0;
+    let mut executed = Vec::new();
+    let mut place_shifts = Vec::new();
     if let Some(plan) = &plan {
-        for mv in &plan.moves {
-            if mv.object >= w.objects.len() {
-                failures.push(format!("move of unknown object {}", mv.object));
-                continue;
-            }
+        let moves: Vec<&crate::planner::Move> = plan
+            .moves
+            .iter()
+            .filter(|mv| {
+                let known = mv.object < w.objects.len();
+                if !known {
+                    failures.push(format!("move of unknown object {}", mv.object));
+                }
+                known
+            })
+            .collect();
+        // footprints from the planner's observation: where each object stands, and the same
+        // points carried by its move
+        let now: Vec<Vec<[f32; 2]>> = moves.iter().map(|mv| obs.clouds[mv.object].xyz.iter().map(|p| [p[0], p[1]]).collect()).collect();
+        let goal: Vec<Vec<[f32; 2]>> = moves
+            .iter()
+            .map(|mv| {
+                let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
+                obs.clouds[mv.object].xyz.iter().map(|p| carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2]) + carry.translation).map(|q| [q.x, q.y]).collect()
+            })
+            .collect();
+        for k in crate::execution::execution_order(&now, &goal) {
+            let mv = moves[k];
+            executed.push(mv.object);
             // perceive the object where it is now, pick and place it; one retry (perceiving
             // again) when the grasp missed or the object slipped out
             for attempt in 0..2 {
-                let mut cloud: ObjectCloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
-                if cloud.observed < 20 {
+                let mut clouds: Vec<ObjectCloud> = observe(&w, &s, cfg, vocab, &mut rng).clouds;
+                if clouds[mv.object].observed < 20 {
                     let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::arm::TRANSIT_SPEED);
-                    cloud = observe(&w, &s, cfg, vocab, &mut rng).clouds.swap_remove(mv.object);
+                    clouds = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 }
-                let Some(grasp) = grasp_from_cloud(&cloud.xyz) else {
+                let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
                     failures.push(format!("object {} not visible", mv.object));
                     break;
                 };
                 let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
                 let safe_z = (max_top + grasp.z + 0.05).max(0.22);
-                let pp = PickPlace { object: mv.object, grasp, target: mv.target(&observed[mv.object]), safe_z };
+                let mut target = mv.target(&observed[mv.object]);
+                if target.translation.z < crate::execution::ON_TABLE_Z {
+                    // a place on the table that something already covers: shift it clear
+                    let others: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != mv.object).flat_map(|(_, c)| c.xyz.iter().map(|p| [p[0], p[1]])).collect();
+                    if let Some(d) = crate::execution::clear_shift(&goal[k], &others).filter(|d| *d != [0.0, 0.0]) {
+                        target.translation.x += d[0];
+                        target.translation.y += d[1];
+                        place_shifts.push((mv.object, d));
+                    }
+                }
+                let pp = PickPlace { object: mv.object, grasp, target, safe_z };
                 match pick_and_place(&mut ctl, &mut w, &pp) {
                     Ok(()) => break,
                     Err(e) => {
@@ -302,6 +338,8 @@ pub fn run_episode(
         objects,
         distractors_moved,
         retries,
+        execution_order: executed,
+        place_shifts,
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan,
@@ -337,6 +375,12 @@ mod tests {
             eprintln!("{kind:?}: {:?} sim {:.1}s wall {:.2}s", a.failures, a.sim_time_s, a.wall_time_s);
             assert!(a.success, "{kind:?}: {:?}", a.failures);
             assert!(a.objects.iter().all(|o| o.ok) && a.selection_correct);
+            // every move executed once, whatever the order
+            let mut done = a.execution_order.clone();
+            done.sort_unstable();
+            let mut planned: Vec<usize> = a.plan.as_ref().unwrap().moves.iter().map(|m| m.object).collect();
+            planned.sort_unstable();
+            assert_eq!(done, planned);
             if kind == StructureKind::Tower {
                 // bit-identical outcome for the same seed
                 let b = run_episode(kind, seed, &cfg, &v, &mut oracle, None);

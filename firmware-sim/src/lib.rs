@@ -14,6 +14,7 @@
 //!   over `structformer-runtime`, wrapped in [`link::LinkPlanner`]**, and is selected in
 //!   `main.rs` (`make_planner`, `PlannerArg::Model`).
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
+//! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
 //! - [`eval`]: episodes, the success criteria, pictures.
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
@@ -22,6 +23,7 @@ pub mod camera;
 pub mod datagen;
 pub mod criteria;
 pub mod eval;
+pub mod execution;
 pub mod kin;
 pub mod link;
 pub mod model_planner;

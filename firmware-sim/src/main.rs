@@ -277,6 +277,13 @@ fn print_result(r: &EpisodeResult) {
                 ),
             }
         }
+        let decoded: Vec<usize> = p.moves.iter().map(|m| m.object).collect();
+        if decoded != r.execution_order {
+            println!("executed in the order {:?} (a place was still occupied)", r.execution_order);
+        }
+        for (i, d) in &r.place_shifts {
+            println!("  place of object {i} shifted by ({:.3}, {:.3}) m, clear of an object already there", d[0], d[1]);
+        }
     }
     for o in &r.objects {
         println!("  placed object {} ({}): pos err {:.4} m, z err {:.4} m, yaw err {:.1} deg, tilt {:.1} deg, {}", o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(), if o.ok { "ok" } else { "FAIL" });
