@@ -53,6 +53,9 @@ warnings.filterwarnings("ignore", message=".*Sparse.*")
 GRAD_CLIP = 1.0  # the original train_model's grad_clipping default
 ARCH_ARGS = ("kind", "layers", "hidden", "num_pts", "batch_size", "lr", "l2", "warmup", "lr_restart", "seed",
              "encode_padding")
+# what each epoch trains on and for: a resumed run must keep these too (the values stand for runs
+# recorded before the option existed)
+LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": []}
 
 
 # --- learning-rate schedule ---------------------------------------------------------------------
@@ -359,10 +362,11 @@ def main(argv=None):
         # the data layout and architecture must match the interrupted run; epochs/budget may change
         if args.num_pts is None:
             args.num_pts = prev.get("num_pts")
-        bad = [k for k in ARCH_ARGS if prev.get(k) != getattr(args, k)]
+        before = {k: prev.get(k) for k in ARCH_ARGS} | {k: prev.get(k, v) for k, v in LOSS_ARGS.items()}
+        bad = [k for k in before if before[k] != getattr(args, k)]
         if bad:
             raise SystemExit("--resume with different " + ", ".join(
-                f"{k} ({prev.get(k)} before, {getattr(args, k)} now)" for k in bad))
+                f"{k} ({before[k]} before, {getattr(args, k)} now)" for k in bad))
 
     # checked before the data load and grouping cache, which take minutes
     names = list(D.load_manifest(args.data).get("reference_types") or D.REFERENCE_TYPES)

@@ -188,6 +188,10 @@ def test_resume_gives_the_uninterrupted_run(tiny, trained, tmp_path):
         assert torch.equal(a["exp_avg"], b["exp_avg"])
     keys = ("epoch", "lr", "train_loss", "val_loss", "val_obj_pos_cm")
     assert [{k: r[k] for k in keys} for r in log] == [{k: r[k] for k in keys} for r in logs["pose"]]
+    # a resume that would train on other scenes or another loss is refused
+    for extra, name in ((["--repeat-reference", "volume_equal=2"], "repeat_reference"), (["--pos-weight", "3"], "pos_weight")):
+        with pytest.raises(SystemExit, match=name):
+            _train(tiny, out, "pose", 3, ["--resume"] + extra)
 
 
 def test_batched_decoding_matches_reference_decoding(tiny, trained):
