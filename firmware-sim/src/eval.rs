@@ -393,6 +393,36 @@ mod tests {
     }
 
     #[test]
+    fn a_move_onto_an_object_still_in_place_waits_for_it() {
+        // a plan that first puts query object a where query object b still stands, then b at
+        // its goal: the host moves b first, and a lands upright where b stood
+        struct Swap(crate::planner::Plan);
+        impl Planner for Swap {
+            fn name(&self) -> &str {
+                "swap"
+            }
+            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::planner::PlanError> {
+                Ok(self.0.clone())
+            }
+        }
+        let v = Vocab::project();
+        let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
+        let seed = 13382970043324668455u64;
+        let s = crate::scene::generate_with(StructureKind::Line, seed, &v, false, cfg.band);
+        let (a, b) = (s.query[0], s.query[1]);
+        let pose = |p: &rapier3d::math::Pose| crate::planner::Target::Pose { x: p.translation.x, y: p.translation.y, z: p.translation.z, yaw: yaw_of(p) };
+        let moves = vec![crate::planner::Move { object: a, target: pose(&s.initial[b]) }, crate::planner::Move { object: b, target: pose(&s.goals[1]) }];
+        let plan = Plan { selection: vec![a, b], moves };
+        let r = run_episode(StructureKind::Line, seed, &cfg, &v, &mut |_: &Scenario| Box::new(Swap(plan.clone())) as Box<dyn Planner>, None);
+        assert_eq!(r.execution_order, vec![b, a], "{:?}", r.failures);
+        let (oa, ob) = (&r.objects[0], &r.objects[1]);
+        assert!(ob.pos_err < POS_TOL && ob.tilt < TILT_TOL, "{ob:?}");
+        // a is judged against its own goal, which it was not sent to; it is upright
+        assert!(oa.tilt < TILT_TOL, "{oa:?} {:?}", r.failures);
+        assert!(!r.failures.iter().any(|f| f.contains("tipped") || f.contains("knocked")), "{:?}", r.failures);
+    }
+
+    #[test]
     fn doing_nothing_fails_the_criteria() {
         struct Idle;
         impl Planner for Idle {
