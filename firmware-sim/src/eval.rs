@@ -19,6 +19,7 @@
 
 use crate::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
 use crate::camera::{capture, object_clouds, Camera, ObjectCloud};
+use crate::execution::{clear_shift, execution_order, planar, ON_TABLE_Z};
 use crate::frames::over_table;
 use crate::kin;
 use crate::planner::{Observation, Plan, Planner};
@@ -212,7 +213,7 @@ pub fn run_episode(
             .collect();
         // footprints from the planner's observation: where each object stands, and the same
         // points carried by its move
-        let now: Vec<Vec<[f32; 2]>> = moves.iter().map(|mv| obs.clouds[mv.object].xyz.iter().map(|p| [p[0], p[1]]).collect()).collect();
+        let now: Vec<Vec<[f32; 2]>> = moves.iter().map(|mv| planar(&obs.clouds[mv.object].xyz).collect()).collect();
         let goal: Vec<Vec<[f32; 2]>> = moves
             .iter()
             .map(|mv| {
@@ -220,7 +221,7 @@ pub fn run_episode(
                 obs.clouds[mv.object].xyz.iter().map(|p| carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2]) + carry.translation).map(|q| [q.x, q.y]).collect()
             })
             .collect();
-        for k in crate::execution::execution_order(&now, &goal) {
+        for k in execution_order(&now, &goal) {
             let mv = moves[k];
             executed.push(mv.object);
             // perceive the object where it is now, pick and place it; one retry (perceiving
@@ -238,10 +239,10 @@ pub fn run_episode(
                 let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
                 let safe_z = (max_top + grasp.z + 0.05).max(0.22);
                 let mut target = mv.target(&observed[mv.object]);
-                if target.translation.z < crate::execution::ON_TABLE_Z {
+                if target.translation.z < ON_TABLE_Z {
                     // a place on the table that something already covers: shift it clear
-                    let others: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != mv.object).flat_map(|(_, c)| c.xyz.iter().map(|p| [p[0], p[1]])).collect();
-                    if let Some(d) = crate::execution::clear_shift(&goal[k], &others).filter(|d| *d != [0.0, 0.0]) {
+                    let others: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != mv.object).flat_map(|(_, c)| planar(&c.xyz)).collect();
+                    if let Some(d) = clear_shift(&goal[k], &others).filter(|d| *d != [0.0, 0.0]) {
                         target.translation.x += d[0];
                         target.translation.y += d[1];
                         place_shifts.push((mv.object, d));

@@ -82,6 +82,11 @@ impl Occupancy {
     }
 }
 
+/// The planar (x, y) points of a cloud.
+pub fn planar(xyz: &[[f32; 3]]) -> impl Iterator<Item = [f32; 2]> + '_ {
+    xyz.iter().map(|p| [p[0], p[1]])
+}
+
 /// Whether two planar point sets come within `margin` of each other.
 pub fn footprints_overlap(a: &[[f32; 2]], b: &[[f32; 2]], margin: f32) -> bool {
     let occ = Occupancy::new(b, margin);
@@ -126,7 +131,8 @@ pub fn clear_shift(goal: &[[f32; 2]], others: &[[f32; 2]]) -> Option<[f32; 2]> {
 /// cycle, the first decoded move whose overlapping predecessors are done goes anyway.
 pub fn execution_order(now: &[Vec<[f32; 2]>], goal: &[Vec<[f32; 2]>]) -> Vec<usize> {
     let n = now.len().min(goal.len());
-    // before[i][j]: j must go before i
+    // stack[i][j]: i's place overlaps j's (j decoded first), so j goes first, always;
+    // clear[i][j]: i's place overlaps where j stands now, so j goes first where it can
     let mut stack = vec![vec![false; n]; n];
     let mut clear = vec![vec![false; n]; n];
     for i in 0..n {

@@ -369,7 +369,8 @@ def main(argv=None):
                 f"{k} ({before[k]} before, {getattr(args, k)} now)" for k in bad))
 
     # checked before the data load and grouping cache, which take minutes
-    names = list(D.load_manifest(args.data).get("reference_types") or D.REFERENCE_TYPES)
+    manifest = D.load_manifest(args.data)
+    names = list(manifest.get("reference_types") or D.REFERENCE_TYPES)
     repeats = parse_repeats(args.repeat_reference, names)
     rgb = args.kind == "selection"
     train = D.SceneSet(args.data, "train", args.num_pts, rgb=rgb, cache=not args.no_cache)
@@ -388,7 +389,6 @@ def main(argv=None):
     tok = Tokenizer(vocab_src)
     cfg = make_config(args, args.data, out, num_pts)
     write_model_files(out, cfg, vocab_src)
-    manifest = D.load_manifest(args.data)
     with open(os.path.join(out, "train_args.json"), "w") as fh:
         json.dump(dict(vars(args), explicit_comparators=manifest.get("explicit_comparators"),
                        manifest=manifest), fh, indent=1)
