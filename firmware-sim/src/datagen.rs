@@ -102,6 +102,10 @@ pub struct GenConfig {
     pub force: bool,
     /// Show a progress bar (stderr).
     pub progress: bool,
+    /// Keep only scenes whose reference type is one of these (indices into
+    /// [`REFERENCE_TYPES`]); empty keeps every type. Targeted data for a weak reference type:
+    /// the others are rejected like occluded scenes, so seeds stay a function of the index.
+    pub references: Vec<usize>,
 }
 
 /// Scenes per split, `[train, val, test]`: val and test are rounded shares of `scenes`,
@@ -292,11 +296,23 @@ pub enum SceneReject {
     Occluded,
     /// More objects than a shard holds.
     TooMany,
+    /// A reference type the run does not keep.
+    Reference,
+}
+
+/// Whether the scene generator can refer to a `kind` structure's objects by reference type
+/// `t`: towers and table settings have fixed member classes, so never by class.
+pub fn reference_possible(kind: StructureKind, t: usize) -> bool {
+    let by_class = matches!(REFERENCE_TYPES.get(t), Some(&"direct_class") | Some(&"same_class"));
+    !(by_class && matches!(kind, StructureKind::Tower | StructureKind::Dinner))
 }
 
 /// Generates, observes and labels one scene from `seed` (no retry).
-pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, vocab: &Vocab) -> Result<SceneRecord, SceneReject> {
+pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, vocab: &Vocab, references: &[usize]) -> Result<SceneRecord, SceneReject> {
     let s = generate_with(kind, seed, vocab, false, band);
+    if !references.is_empty() && !references.contains(&reference_type(&s.instruction.query)) {
+        return Err(SceneReject::Reference);
+    }
     let n = s.objects.len();
     if n > MAX_OBJECTS || s.query.len() > MAX_QUERY || n - s.query.len() > MAX_OTHER {
         return Err(SceneReject::TooMany);
@@ -337,7 +353,7 @@ pub fn make_scene(cfg: &GenConfig, split: Split, index: usize, vocab: &Vocab) ->
     let kind = scene_kind(&cfg.structures, index);
     for attempt in 0..MAX_ATTEMPTS {
         let seed = scene_seed(cfg.seed, split, index, attempt);
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| try_scene(kind, seed, split.band(), cfg.num_pts, vocab)));
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| try_scene(kind, seed, split.band(), cfg.num_pts, vocab, &cfg.references)));
         match r {
             Ok(Ok(rec)) => return Ok((rec, attempt as usize)),
             Ok(Err(_)) => continue,
@@ -347,7 +363,7 @@ pub fn make_scene(cfg: &GenConfig, split: Split, index: usize, vocab: &Vocab) ->
             }
         }
     }
-    Err(format!("{} scene {index} ({}): no scene without an occluded object in {MAX_ATTEMPTS} seeds", split.name(), kind.name()))
+    Err(format!("{} scene {index} ({}): no kept scene (objects visible, a kept reference type) in {MAX_ATTEMPTS} seeds", split.name(), kind.name()))
 }
 
 fn bytes_f32<'a>(it: impl Iterator<Item = &'a f32>) -> Vec<u8> {
@@ -444,6 +460,9 @@ pub struct Manifest {
     pub structure_kinds: [&'static str; 4],
     pub seed: u64,
     pub reference_types: [&'static str; 12],
+    /// The reference types kept (`--reference`); absent when all are.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub references: Vec<&'static str>,
     pub shard_size: usize,
     pub camera: [usize; 2],
     pub min_observed_pixels: usize,
@@ -496,6 +515,17 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
     }
     if cfg.num_pts == 0 || cfg.shard_size == 0 || cfg.jobs == 0 {
         return Err("--num-pts, --shard-size and --jobs must be positive".into());
+    }
+    if let Some(&bad) = cfg.references.iter().find(|&&t| t >= REFERENCE_TYPES.len()) {
+        return Err(format!("reference type index {bad} out of range"));
+    }
+    if !cfg.references.is_empty() {
+        for &k in &cfg.structures {
+            if !cfg.references.iter().any(|&t| reference_possible(k, t)) {
+                let kept: Vec<&str> = cfg.references.iter().map(|&t| REFERENCE_TYPES[t]).collect();
+                return Err(format!("no {} scene refers to its objects by {} (towers and table settings never refer by class)", k.name(), kept.join(" or ")));
+            }
+        }
     }
     let sizes = split_sizes(cfg.scenes, cfg.val_frac, cfg.test_frac)?;
     prepare_out(&cfg.out, cfg.force)?;
@@ -601,6 +631,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         structure_kinds: STRUCTURE_KINDS,
         seed: cfg.seed,
         reference_types: REFERENCE_TYPES,
+        references: cfg.references.iter().map(|&i| REFERENCE_TYPES[i]).collect(),
         shard_size: cfg.shard_size,
         camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
         min_observed_pixels: MIN_OBSERVED,

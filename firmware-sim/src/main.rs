@@ -134,6 +134,12 @@ enum Cmd {
         /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
         #[arg(long)]
         force: bool,
+        /// Keep only scenes of these reference types (comma-separated: direct_class, direct_color,
+        /// direct_material, same_class, same_color, same_material, height_less, height_greater,
+        /// height_equal, volume_less, volume_greater, volume_equal); default all. Extra data for
+        /// a weak type, e.g. `--structure circle --reference direct_class,same_class`.
+        #[arg(long, value_delimiter = ',')]
+        reference: Vec<String>,
     },
     /// Prints the Panda URDF generated from the modified-DH parameters.
     Urdf,
@@ -305,7 +311,18 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
-        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force } => {
+        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference } => {
+            let types = firmware_sim::datagen::REFERENCE_TYPES;
+            let mut references = Vec::new();
+            for r in &reference {
+                match types.iter().position(|t| t == r) {
+                    Some(i) => references.push(i),
+                    None => {
+                        eprintln!("error: unknown reference type {r:?}; one of: {}", types.join(", "));
+                        std::process::exit(2);
+                    }
+                }
+            }
             let structures = match structure {
                 StructureArg::All => StructureKind::ALL.to_vec(),
                 StructureArg::Circle => vec![StructureKind::Circle],
@@ -313,7 +330,7 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = firmware_sim::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true };
+            let cfg = firmware_sim::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references };
             match firmware_sim::datagen::run(&cfg, &vocab) {
                 Ok(s) => {
                     for (name, sp) in &s.manifest.splits {

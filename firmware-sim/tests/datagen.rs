@@ -30,6 +30,7 @@ fn config(out: PathBuf, jobs: usize) -> GenConfig {
         jobs,
         force: true,
         progress: false,
+        references: Vec::new(),
     }
 }
 
@@ -352,4 +353,30 @@ fn test_split_objects_have_novel_dimensions() {
     }
     eprintln!("{train} train-band and {test} test-band objects checked");
     assert!(train >= 5 && test >= 3, "{train} {test}");
+}
+
+#[test]
+fn a_reference_filter_keeps_only_its_types_and_refuses_impossible_ones() {
+    let v = Vocab::project();
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("datagen_class_only");
+    let keep = ["direct_class", "same_class"].map(|n| REFERENCE_TYPES.iter().position(|t| *t == n).unwrap());
+    let cfg = GenConfig { structures: vec![StructureKind::Circle, StructureKind::Line], scenes: 6, val_frac: 0.0, test_frac: 0.0, references: keep.to_vec(), ..config(out.clone(), 2) };
+    let sum = run(&cfg, &v).expect("class-only gen-data");
+    // most circle and line scenes refer by colour, material or a comparison: they were rejected
+    assert!(sum.manifest.splits["train"].rejects >= 3, "{:?}", sum.manifest.splits["train"]);
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["references"], serde_json::json!(["direct_class", "same_class"]));
+    let mut seen = 0;
+    for f in files(&out) {
+        let bytes = std::fs::read(&f).unwrap();
+        let t = SafeTensors::deserialize(&bytes).unwrap();
+        for rt in i64s(&t, "reference_type") {
+            assert!(keep.contains(&(rt as usize)), "{}: reference type {}", f.display(), REFERENCE_TYPES[rt as usize]);
+            seen += 1;
+        }
+    }
+    assert_eq!(seen, 6);
+    // towers never refer by class: an error, not 4096 rejected seeds per scene
+    let e = run(&GenConfig { structures: vec![StructureKind::Tower], ..cfg }, &v).unwrap_err();
+    assert!(e.contains("tower") && e.contains("direct_class"), "{e}");
 }
