@@ -52,8 +52,9 @@ def main(argv):
     for d in extras:
         e = manifests[d]["splits"]["train"]
         tr["scenes"] += e["scenes"]
-        for k, n in e["per_structure"].items():
-            tr["per_structure"][k] = tr["per_structure"].get(k, 0) + n
+        per = tr.setdefault("per_structure", {})
+        for k, n in e.get("per_structure", {}).items():
+            per[k] = per.get(k, 0) + n
     m["combined_from"] = {"base": base, "extra_train": {d: manifests[d].get("references", "all reference types") for d in extras}}
     with open(os.path.join(out, "manifest.json"), "w") as f:
         json.dump(m, f, indent=1)
