@@ -134,11 +134,9 @@ enum Cmd {
         /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
         #[arg(long)]
         force: bool,
-        /// Keep only scenes of these reference types (comma-separated: direct_class, direct_color,
-        /// direct_material, same_class, same_color, same_material, height_less, height_greater,
-        /// height_equal, volume_less, volume_greater, volume_equal); default all. Extra data for
-        /// a weak type, e.g. `--structure circle --reference direct_class,same_class`.
-        #[arg(long, value_delimiter = ',')]
+        /// Keep only scenes of these reference types (comma-separated); default all. Extra data
+        /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
+        #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::datagen::REFERENCE_TYPES))]
         reference: Vec<String>,
     },
     /// Prints the Panda URDF generated from the modified-DH parameters.
@@ -312,17 +310,8 @@ fn main() -> ExitCode {
     let vocab = Vocab::project();
     match cli.cmd {
         Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference } => {
-            let types = firmware_sim::datagen::REFERENCE_TYPES;
-            let mut references = Vec::new();
-            for r in &reference {
-                match types.iter().position(|t| t == r) {
-                    Some(i) => references.push(i),
-                    None => {
-                        eprintln!("error: unknown reference type {r:?}; one of: {}", types.join(", "));
-                        std::process::exit(2);
-                    }
-                }
-            }
+            // clap checked the names
+            let references: Vec<usize> = reference.iter().filter_map(|r| firmware_sim::datagen::REFERENCE_TYPES.iter().position(|t| t == r)).collect();
             let structures = match structure {
                 StructureArg::All => StructureKind::ALL.to_vec(),
                 StructureArg::Circle => vec![StructureKind::Circle],
