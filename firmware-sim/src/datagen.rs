@@ -300,11 +300,10 @@ pub enum SceneReject {
     Reference,
 }
 
-/// Whether the scene generator can refer to a `kind` structure's objects by reference type
-/// `t`: towers and table settings have fixed member classes, so never by class.
+/// Whether the scene generator can refer to a `kind` structure's objects by reference type `t`.
 pub fn reference_possible(kind: StructureKind, t: usize) -> bool {
     let by_class = matches!(REFERENCE_TYPES.get(t), Some(&"direct_class") | Some(&"same_class"));
-    !(by_class && matches!(kind, StructureKind::Tower | StructureKind::Dinner))
+    !by_class || crate::scene::refers_by_class(kind)
 }
 
 /// Generates, observes and labels one scene from `seed` (no retry).

@@ -426,6 +426,13 @@ fn member_classes(kind: StructureKind, n: usize, r: &mut Rng) -> Vec<Option<Stri
     }
 }
 
+/// Whether a `kind` scene may refer to its objects by class (direct or "the same class as"):
+/// towers and table settings have fixed member classes, so they refer by colour, material or a
+/// comparison only.
+pub fn refers_by_class(kind: StructureKind) -> bool {
+    matches!(kind, StructureKind::Circle | StructureKind::Line)
+}
+
 fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Cast, Reject> {
     let n = match kind {
         StructureKind::Circle | StructureKind::Line => 3 + r.below(3),
@@ -434,7 +441,7 @@ fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Cast, Reject>
     };
     let n_distract = 1 + r.below(3);
     let classes = member_classes(kind, n, r);
-    let fixed_class = !matches!(kind, StructureKind::Circle | StructureKind::Line);
+    let fixed_class = !refers_by_class(kind);
     let mode = r.below(10);
     let mut objs = Vec::new();
     let query_spec;
