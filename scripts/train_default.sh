@@ -119,11 +119,11 @@ last_epoch_dir "$OUT/pose_rot4" "$OUT/pose_rot4_last"
 "$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot5" --layers 4 --hidden 512 "${common[@]}" \
     --lr 5e-5 --epochs 8 --lr-restart 8 "${rot[@]}" --threads 2 --init-from "$OUT/pose_rot4_last" \
     > "$OUT/pose_rot5.log" 2>&1
-# selection, stage 5: class references. Circle and line scenes refer by class only in about a
-# quarter of them (830 of the 6400 training scenes), too few for 35 classes: 4800 more class-only
+# selection, stage 5: class references. Circle and line scenes refer by class in fewer than a
+# third of them (967 of the 6400 training scenes), too few for 35 classes: 4800 more class-only
 # scenes (gen-data --reference, new seeds, training dimensions), appended to the training split
 # (validation and test unchanged); 6 epochs (cosine over 6, lr 1e-4), two threads, from stage 4,
-# the rare relations still shown more often (class references now once: they are 5630 of the
+# the rare relations still shown more often (class references now once: they are 5767 of the
 # 11200 scenes); model.tar is its best epoch by validation loss (epoch 4)
 for s in circle line; do
   sd=$([ $s = circle ] && echo 2027 || echo 2028)
