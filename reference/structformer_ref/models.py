@@ -4,13 +4,15 @@ Forward passes take already tokenised, already padded batches; `inference.py` bu
 them from unpadded objects the way the original datasets do.
 """
 
+import math
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from torch.nn import Transformer, TransformerEncoder, TransformerEncoderLayer
 
 from .pct import PointTransformerEncoderSmall
-from .rotation import rotation_from_6d
+from .rotation import _rz, rotation_from_6d
 
 D_MODEL = 256
 
@@ -200,18 +202,35 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
         return torch.cat([raw[..., :3], rot.reshape(rot.shape[:-2] + (9,))], dim=-1)
 
     def criterion(self, struct_pred, obj_pred, struct_gt, obj_gt, obj_valid, pos_weight=1.0,
-                  struct_pos_weight=None):
+                  struct_pos_weight=None, obj_symmetry=None, sym_min=False, asym_rot_weight=1.0):
         """The original loss: one MSE per output key (x, y, z, rotation) summed, rotation MSE
         divided by theta_loss_divide, padded objects ignored. pos_weight scales the position
-        MSEs (original: 1); struct_pos_weight, if given, the structure's instead."""
+        MSEs (original: 1); struct_pos_weight, if given, the structure's instead.
+
+        Not original, with obj_symmetry [B, Q]: sym_min makes an n-fold object's rotation error
+        the smallest over its n equivalent labels R_k Rz(2 pi m / n). The data's canonical label
+        (yaw nearest 0, within (-pi/n, pi/n]) jumps by 2 pi / n where a turn crosses the
+        boundary, and near it the plain MSE can only be met by averaging two far-apart labels;
+        the minimum has no such jump. asym_rot_weight scales asymmetric (symmetry 1) objects'
+        rotation errors, the ones whose front and back must be told apart."""
         div = self.theta_loss_divide or 1.0
-
-        def keyed(pred, gt, w):
-            per_coord = w * ((pred[:, :3] - gt[:, :3]) ** 2).mean(dim=0).sum()
-            return per_coord + ((pred[:, 3:] - gt[:, 3:]) ** 2).mean() / div
-
         spw = pos_weight if struct_pos_weight is None else struct_pos_weight
-        loss = keyed(self.to_pose12(struct_pred), struct_gt, spw)
-        if bool(obj_valid.any()):
-            loss = loss + keyed(self.to_pose12(obj_pred)[obj_valid], obj_gt[obj_valid], pos_weight)
-        return loss
+        sp, sg = self.to_pose12(struct_pred), struct_gt
+        loss = spw * ((sp[:, :3] - sg[:, :3]) ** 2).mean(dim=0).sum() + ((sp[:, 3:] - sg[:, 3:]) ** 2).mean() / div
+        if not bool(obj_valid.any()):
+            return loss
+        op, og = self.to_pose12(obj_pred)[obj_valid], obj_gt[obj_valid]
+        loss = loss + pos_weight * ((op[:, :3] - og[:, :3]) ** 2).mean(dim=0).sum()
+        per_obj = ((op[:, 3:] - og[:, 3:]) ** 2).mean(dim=-1)               # [N]
+        if obj_symmetry is not None:
+            sym = obj_symmetry[obj_valid]
+            rp, rg = op[:, 3:].reshape(-1, 3, 3), og[:, 3:].reshape(-1, 3, 3)
+            for n in sorted({int(v) for v in sym.tolist() if int(v) > 1} if sym_min else ()):
+                sel = sym == n
+                for m in range(1, n):
+                    turn = _rz(torch.full((rg.shape[0],), 2 * math.pi * m / n, dtype=rg.dtype))
+                    alt = ((rp - rg @ turn) ** 2).flatten(1).mean(dim=-1)
+                    per_obj = torch.where(sel, torch.minimum(per_obj, alt), per_obj)
+            if asym_rot_weight != 1.0:
+                per_obj = per_obj * torch.where(sym == 1, asym_rot_weight, 1.0)
+        return loss + per_obj.mean() / div

@@ -55,7 +55,8 @@ ARCH_ARGS = ("kind", "layers", "hidden", "num_pts", "batch_size", "lr", "l2", "w
              "encode_padding")
 # what each epoch trains on and for: a resumed run must keep these too (the values stand for runs
 # recorded before the option existed)
-LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": []}
+LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": [], "sym_loss": False,
+             "asym_rot_weight": 1.0}
 
 
 # --- learning-rate schedule ---------------------------------------------------------------------
@@ -187,7 +188,7 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
         else:
             s_raw, o_raw, b = pose_forward(model, ds, scenes, True, args.encode_padding)
             loss = model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], args.pos_weight,
-                                   args.struct_pos_weight)
+                                   args.struct_pos_weight, *_sym_args(args, b))
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, GRAD_CLIP)
         opt.step()
@@ -200,7 +201,19 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
 
 
 @torch.no_grad()
-def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=1.0, struct_pos_weight=None):
+def _sym_args(args, b):
+    """criterion's (obj_symmetry, sym_min, asym_rot_weight) for --sym-loss / --asym-rot-weight."""
+    sym_min, w = getattr(args, "sym_loss", False), getattr(args, "asym_rot_weight", 1.0)
+    if not sym_min and w == 1.0:
+        return None, False, 1.0
+    sym = b["obj_symmetry"]
+    if not bool((sym[~b["qpad"]] >= 0).all()):
+        raise SystemExit("--sym-loss / --asym-rot-weight need every object's symmetry (gen-data format v2 or later)")
+    return sym, sym_min, w
+
+
+def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=1.0, struct_pos_weight=None,
+             args=None):
     """Validation loss (the training loss in eval mode, teacher forced) and metrics."""
     model.eval()
     total, count = 0.0, 0
@@ -228,7 +241,7 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=
         scenes = scenes_all[i:i + bsz]
         s_raw, o_raw, b = pose_forward(model, ds, scenes, fused, encode_padding)
         total += float(model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], pos_weight,
-                                       struct_pos_weight)) * len(scenes)
+                                       struct_pos_weight, *_sym_args(args, b))) * len(scenes)
         count += len(scenes)
         s_err += float((s_raw[:, :3] - b["struct_pose"][:, :3]).norm(dim=-1).sum())
         valid = ~b["qpad"]
@@ -312,6 +325,13 @@ def parse_args(argv=None):
                          "is fixed by the instruction only to a third of the table, so a high weight lets its "
                          "irreducible error dominate the gradient and the object rotations are not learnt")
     ap.add_argument("--init-from", help="start from this model directory's model.tar weights (fresh optimizer and schedule)")
+    ap.add_argument("--sym-loss", action="store_true",
+                    help="pose: an n-fold symmetric object's rotation loss is the smallest over its n equivalent "
+                         "labels. The data's canonical label jumps by a half turn where a box's turn crosses +-90 "
+                         "degrees; near there the plain loss can only be met by averaging the two")
+    ap.add_argument("--asym-rot-weight", type=float, default=1.0,
+                    help="pose: weight of asymmetric objects' rotation loss (utensils, teapots, caps; symmetry 1), "
+                         "which must tell front from back: a circle needs them all turned the same way round")
     ap.add_argument("--repeat-reference", action="append", default=[], metavar="TYPE=K",
                     help="show the training scenes whose instruction uses reference TYPE (one of the manifest's "
                          "reference_types, e.g. volume_equal) K times per epoch instead of once; repeatable. "
@@ -443,7 +463,7 @@ def main(argv=None):
         rng_state = torch.get_rng_state()
         if val is not None:
             val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding,
-                                         pos_weight=args.pos_weight, struct_pos_weight=args.struct_pos_weight)
+                                         pos_weight=args.pos_weight, struct_pos_weight=args.struct_pos_weight, args=args)
         else:
             val_loss, metrics = train_loss, {}
         best = val_loss < best_val

@@ -314,3 +314,31 @@ def test_repeat_reference_repeats_only_the_named_types():
     for bad in (["volume_equal"], ["nonsense=2"], ["volume_equal=0"], ["volume_equal=x"]):
         with pytest.raises(SystemExit):
             parse_repeats(bad, names)
+
+
+def test_sym_loss_forgives_only_the_turns_an_objects_symmetry_hides(trained):
+    root, _ = trained
+    _, _, model = load_model_dir(str(root / "pose"))
+    g = torch.Generator().manual_seed(4)
+    sp, sg = torch.randn(1, 9, generator=g), model.to_pose12(torch.randn(1, 9, generator=g))
+    op = torch.randn(1, 3, 9, generator=g)
+    pred = model.to_pose12(op)
+    # labels: the prediction itself turned a half turn about the object's z axis
+    half = torch.tensor([[-1.0, 0, 0], [0, -1.0, 0], [0, 0, 1.0]])
+    og = pred.clone()
+    og[..., 3:] = (pred[..., 3:].reshape(1, 3, 3, 3) @ half).reshape(1, 3, 9)
+    valid = torch.ones(1, 3, dtype=torch.bool)
+    sym = torch.tensor([[2, 1, 0]])
+    div = model.theta_loss_divide
+    exact = model.criterion(sp, op, sg, pred, valid, 1.0)  # everything right: only the structure's loss
+    plain = model.criterion(sp, op, sg, og, valid, 1.0)
+    per_obj = ((pred[0, :, 3:] - og[0, :, 3:]) ** 2).mean(-1)
+    assert torch.isclose(plain, exact + per_obj.mean() / div)
+    # the 2-fold object's half turn is forgiven, the asymmetric one's is not; a round object's
+    # label has no yaw to forgive (the data make it 0), so it keeps the plain error
+    got = model.criterion(sp, op, sg, og, valid, 1.0, None, sym, True)
+    assert torch.isclose(got, exact + (per_obj[1] + per_obj[2]) / 3 / div, atol=1e-6)
+    # a symmetry tensor alone changes nothing; the asymmetric weight scales only symmetry 1
+    assert torch.isclose(model.criterion(sp, op, sg, og, valid, 1.0, None, sym, False), plain)
+    got = model.criterion(sp, op, sg, og, valid, 1.0, None, sym, True, 3.0)
+    assert torch.isclose(got, exact + (3 * per_obj[1] + per_obj[2]) / 3 / div, atol=1e-6)
