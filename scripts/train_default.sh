@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Rebuilds models/default.sfw from scratch: training data, both networks, evaluation, int8
-# conversion. This is how the shipped default was made (CPU only, 2 cores, about 6 hours: 30
+# conversion. This is how the shipped default was made (CPU only, 2 cores, about 6.5 hours: 30
 # minutes of data, the networks, 13 minutes of class-reference data for selection stage 5).
 # Needs the PyTorch venv (bash reference/setup.sh).
 # Differences from the shipped run, which grew over sessions: its pose stages 1 and 2 were
@@ -119,26 +119,41 @@ last_epoch_dir "$OUT/pose_rot4" "$OUT/pose_rot4_last"
 "$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot5" --layers 4 --hidden 512 "${common[@]}" \
     --lr 5e-5 --epochs 8 --lr-restart 8 "${rot[@]}" --threads 2 --init-from "$OUT/pose_rot4_last" \
     > "$OUT/pose_rot5.log" 2>&1
+# pose, stage 8: the rotation loss modulo symmetry (--sym-loss: a box's error is the smaller
+# over its two equivalent labels; the canonical label jumps by a half turn at +-90 degrees, and
+# near there the plain loss could only be met by averaging the two) and the asymmetric objects'
+# rotation weighted 3x (--asym-rot-weight 3: they must be turned the right way round on a
+# circle, and half the circle failures were these). 10 epochs (cosine over 10, lr 7e-5), one
+# thread, from stage 7's last epoch, beside the class-reference data and selection stage 5
+# (in the shipped run, beside the same stage with --sym-loss alone, which did less; README)
+last_epoch_dir "$OUT/pose_rot5" "$OUT/pose_rot5_last"
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot6" --layers 4 --hidden 512 "${common[@]}" \
+    --lr 7e-5 --epochs 10 --lr-restart 10 "${rot[@]}" --sym-loss --asym-rot-weight 3 --init-from "$OUT/pose_rot5_last" \
+    > "$OUT/pose_rot6.log" 2>&1 &
+pose8=$!
 # selection, stage 5: class references. Circle and line scenes refer by class in fewer than a
 # third of them (967 of the 6400 training scenes), too few for 35 classes: 4800 more class-only
 # scenes (gen-data --reference, new seeds, training dimensions), appended to the training split
 # (validation and test unchanged); 6 epochs (cosine over 6, lr 1e-4), two threads, from stage 4,
 # the rare relations still shown more often (class references now once: they are 5767 of the
 # 11200 scenes); model.tar is its best epoch by validation loss (epoch 4)
+gen=()
 for s in circle line; do
   sd=$([ $s = circle ] && echo 2027 || echo 2028)
   [ -f "$DATA-class-$s/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure $s --scenes 2400 \
       --seed $sd --out "$DATA-class-$s" --num-pts 512 --val-frac 0 --test-frac 0 --jobs 1 --reference direct_class,same_class &
+  gen+=($!)
 done
-wait
+wait "${gen[@]}"   # not pose stage 8, which goes on beside selection stage 5
 [ -f "$DATA-combined/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined" "$DATA" "$DATA-class-circle" "$DATA-class-line"
 "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft4" --layers 4 --hidden 128 "${common[@]}" \
     --data "$DATA-combined" --lr 1e-4 --epochs 6 --lr-restart 6 "${rel[@]}" --threads 2 --init-from "$OUT/selection_ft3" --time-budget-min 62 \
     > "$OUT/selection_ft4.log" 2>&1
+wait $pose8
 # the shipped pose model is the LAST epoch (the validation loss is dominated by the structure
 # position, which the instruction's bins fix only to ~13 cm, so "best" tracks noise): an
 # original-layout model.tar from last.tar
-last_epoch_dir "$OUT/pose_rot5" "$OUT/pose_final"
+last_epoch_dir "$OUT/pose_rot6" "$OUT/pose_final"
 
 # 3. Table II and selection F1 on the test split (novel objects)
 "$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection_ft4" --data "$DATA" \
