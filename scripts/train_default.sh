@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Rebuilds models/default.sfw from scratch: training data, both networks, evaluation, int8
-# conversion. This is how the shipped default was made (CPU only, 2 cores, about 6.5 hours: 30
+# conversion. This is how the shipped default was made (CPU only, 2 cores, about 7 hours: 30
 # minutes of data, the networks, 13 minutes of class-reference data for selection stage 5).
 # Needs the PyTorch venv (bash reference/setup.sh).
 # Differences from the shipped run, which grew over sessions: its pose stages 1 and 2 were
@@ -150,10 +150,16 @@ wait "${gen[@]}"   # not pose stage 8, which goes on beside selection stage 5
     --data "$DATA-combined" --lr 1e-4 --epochs 6 --lr-restart 6 "${rel[@]}" --threads 2 --init-from "$OUT/selection_ft3" --time-budget-min 62 \
     > "$OUT/selection_ft4.log" 2>&1
 wait $pose8
+# pose, stage 9: the same loss, 8 more epochs (cosine over 8, lr 5e-5), one thread, from stage
+# 8's last epoch (in the shipped run beside the simulator runs that measured stage 8)
+last_epoch_dir "$OUT/pose_rot6" "$OUT/pose_rot6_last"
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot7" --layers 4 --hidden 512 "${common[@]}" \
+    --lr 5e-5 --epochs 8 --lr-restart 8 "${rot[@]}" --sym-loss --asym-rot-weight 3 --init-from "$OUT/pose_rot6_last" \
+    > "$OUT/pose_rot7.log" 2>&1
 # the shipped pose model is the LAST epoch (the validation loss is dominated by the structure
 # position, which the instruction's bins fix only to ~13 cm, so "best" tracks noise): an
 # original-layout model.tar from last.tar
-last_epoch_dir "$OUT/pose_rot6" "$OUT/pose_final"
+last_epoch_dir "$OUT/pose_rot7" "$OUT/pose_final"
 
 # 3. Table II and selection F1 on the test split (novel objects)
 "$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection_ft4" --data "$DATA" \
