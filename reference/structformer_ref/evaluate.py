@@ -88,6 +88,14 @@ def _rot(p):
     return rotation_of12(p).double()
 
 
+def world_motions(struct_pose, obj_poses):
+    """Each object's goal centroid in the world, T_s t_k [B, Q, 3], and its world motion
+    R_s R_k [B, Q, 3, 3] (float64)."""
+    rs = _rot(struct_pose)
+    w = torch.einsum("bij,bkj->bki", rs, obj_poses[..., :3].double()) + struct_pose[:, None, :3].double()
+    return w, rs[:, None] @ _rot(obj_poses)
+
+
 def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid, symmetry=None):
     """Per scene structure errors (cm, deg) and per real object world-frame errors (cm, deg),
     structure-frame position errors (cm) and rotation errors modulo symmetry (deg)."""
@@ -96,11 +104,10 @@ def pose_errors(struct_pred, obj_pred, struct_gt, obj_gt, valid, symmetry=None):
     s_pos = 100 * (ts_p - ts_g).norm(dim=-1)
     s_rot = torch.rad2deg(geodesic_distance(rs_p, rs_g))
     rk_p, rk_g = _rot(obj_pred), _rot(obj_gt)
-    w_p = torch.einsum("bij,bkj->bki", rs_p, obj_pred[..., :3].double()) + ts_p[:, None]
-    w_g = torch.einsum("bij,bkj->bki", rs_g, obj_gt[..., :3].double()) + ts_g[:, None]
+    w_p, rw_p = world_motions(struct_pred, obj_pred)
+    w_g, rw_g = world_motions(struct_gt, obj_gt)
     o_pos = 100 * (w_p - w_g).norm(dim=-1)
     o_shape = 100 * (obj_pred[..., :3].double() - obj_gt[..., :3].double()).norm(dim=-1)
-    rw_p, rw_g = rs_p[:, None] @ rk_p, rs_g[:, None] @ rk_g
     o_rot = torch.rad2deg(geodesic_distance(rw_p, rw_g))
     sym = symmetry if symmetry is not None else torch.full(valid.shape, -1, dtype=torch.long)
     o_rot_sym = torch.rad2deg(symmetric_rotation_error(rw_p, rw_g, sym))

@@ -4,15 +4,13 @@ Forward passes take already tokenised, already padded batches; `inference.py` bu
 them from unpadded objects the way the original datasets do.
 """
 
-import math
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from torch.nn import Transformer, TransformerEncoder, TransformerEncoderLayer
 
 from .pct import PointTransformerEncoderSmall
-from .rotation import _rz, rotation_from_6d
+from .rotation import min_over_turns, rotation_from_6d
 
 D_MODEL = 256
 
@@ -224,13 +222,10 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
         per_obj = ((op[:, 3:] - og[:, 3:]) ** 2).mean(dim=-1)               # [N]
         if obj_symmetry is not None:
             sym = obj_symmetry[obj_valid]
-            rp, rg = op[:, 3:].reshape(-1, 3, 3), og[:, 3:].reshape(-1, 3, 3)
-            for n in sorted({int(v) for v in sym.tolist() if int(v) > 1} if sym_min else ()):
-                sel = sym == n
-                for m in range(1, n):
-                    turn = _rz(torch.full((rg.shape[0],), 2 * math.pi * m / n, dtype=rg.dtype))
-                    alt = ((rp - rg @ turn) ** 2).flatten(1).mean(dim=-1)
-                    per_obj = torch.where(sel, torch.minimum(per_obj, alt), per_obj)
+            if sym_min:
+                rp = op[:, 3:].reshape(-1, 3, 3)
+                per_obj = min_over_turns(lambda g: ((rp - g) ** 2).flatten(1).mean(dim=-1),
+                                         og[:, 3:].reshape(-1, 3, 3), sym, per_obj)
             if asym_rot_weight != 1.0:
                 per_obj = per_obj * torch.where(sym == 1, asym_rot_weight, 1.0)
         return loss + per_obj.mean() / div

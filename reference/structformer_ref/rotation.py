@@ -38,23 +38,28 @@ def _rz(theta):
     return torch.stack([torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1), torch.stack([z, z, o], -1)], -2)
 
 
+def min_over_turns(err, r_gt, symmetry, base):
+    """`base` [...] (an error against the labels r_gt [..., 3, 3]) with every n-fold entry
+    (symmetry n > 1) replaced by the smallest of err(r_gt Rz(2 pi m / n)) over its n turns
+    (m = 0 is base itself): the error against the nearest equivalent label."""
+    out = base
+    for n in sorted({int(v) for v in symmetry.flatten().tolist() if int(v) > 1}):
+        best = base
+        for m in range(1, n):
+            best = torch.minimum(best, err(r_gt @ _rz(torch.full(base.shape, 2 * math.pi * m / n, dtype=r_gt.dtype))))
+        out = torch.where(symmetry == n, best, out)
+    return out
+
+
 def symmetric_rotation_error(r_pred, r_gt, symmetry):
     """Angle (rad) between the motions r_pred and r_gt [..., 3, 3] modulo an object's symmetry
     about its own z axis. The object ends at R R_i; its equivalent goals are r_gt R_i Rz(theta),
     and with R_i a pure yaw (objects stand upright when observed) R_i Rz = Rz R_i, so the error is
     min over the group of angle(r_pred, r_gt Rz(theta)). symmetry [...]: 0 round (only the tilt
     counts: the angle between the turned z axes), 1 or negative (unknown) none, n n-fold."""
-    plain = geodesic_distance(r_pred, r_gt)
-    out = plain.clone()
+    out = min_over_turns(lambda g: geodesic_distance(r_pred, g), r_gt, symmetry, geodesic_distance(r_pred, r_gt))
     round_ = symmetry == 0
     if bool(round_.any()):
         zp, zg = r_pred[..., :, 2], r_gt[..., :, 2]
         out = torch.where(round_, torch.arccos(torch.clamp((zp * zg).sum(-1), -1.0, 1.0)), out)
-    for n in sorted({int(v) for v in symmetry.flatten().tolist() if int(v) > 1}):
-        sel = symmetry == n
-        best = plain
-        for m in range(1, n):
-            turn = _rz(torch.full(plain.shape, 2 * math.pi * m / n, dtype=r_gt.dtype))
-            best = torch.minimum(best, geodesic_distance(r_pred, r_gt @ turn))
-        out = torch.where(sel, best, out)
     return out

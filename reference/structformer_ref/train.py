@@ -187,8 +187,7 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
             loss = selection_loss(logits, labels, valid)
         else:
             s_raw, o_raw, b = pose_forward(model, ds, scenes, True, args.encode_padding)
-            loss = model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], args.pos_weight,
-                                   args.struct_pos_weight, *_sym_args(args, b))
+            loss = pose_loss(model, s_raw, o_raw, b, args)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, GRAD_CLIP)
         opt.step()
@@ -200,20 +199,20 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
     return total / max(count, 1)
 
 
+def pose_loss(model, s_raw, o_raw, b, args=None):
+    """The pose criterion with the loss options of `args` (LOSS_ARGS' defaults when None)."""
+    opt = LOSS_ARGS | ({k: getattr(args, k) for k in LOSS_ARGS} if args is not None else {})
+    sym = None
+    if opt["sym_loss"] or opt["asym_rot_weight"] != 1.0:
+        sym = b["obj_symmetry"]
+        if not bool((sym[~b["qpad"]] >= 0).all()):
+            raise SystemExit("--sym-loss / --asym-rot-weight need every object's symmetry (gen-data format v2 or later)")
+    return model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], opt["pos_weight"],
+                           opt["struct_pos_weight"], sym, opt["sym_loss"], opt["asym_rot_weight"])
+
+
 @torch.no_grad()
-def _sym_args(args, b):
-    """criterion's (obj_symmetry, sym_min, asym_rot_weight) for --sym-loss / --asym-rot-weight."""
-    sym_min, w = getattr(args, "sym_loss", False), getattr(args, "asym_rot_weight", 1.0)
-    if not sym_min and w == 1.0:
-        return None, False, 1.0
-    sym = b["obj_symmetry"]
-    if not bool((sym[~b["qpad"]] >= 0).all()):
-        raise SystemExit("--sym-loss / --asym-rot-weight need every object's symmetry (gen-data format v2 or later)")
-    return sym, sym_min, w
-
-
-def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=1.0, struct_pos_weight=None,
-             args=None):
+def validate(model, kind, ds, bsz, encode_padding=False, fused=True, args=None):
     """Validation loss (the training loss in eval mode, teacher forced) and metrics."""
     model.eval()
     total, count = 0.0, 0
@@ -240,8 +239,7 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True, pos_weight=
     for i in range(0, len(scenes_all), bsz):
         scenes = scenes_all[i:i + bsz]
         s_raw, o_raw, b = pose_forward(model, ds, scenes, fused, encode_padding)
-        total += float(model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], pos_weight,
-                                       struct_pos_weight, *_sym_args(args, b))) * len(scenes)
+        total += float(pose_loss(model, s_raw, o_raw, b, args)) * len(scenes)
         count += len(scenes)
         s_err += float((s_raw[:, :3] - b["struct_pose"][:, :3]).norm(dim=-1).sum())
         valid = ~b["qpad"]
@@ -462,8 +460,7 @@ def main(argv=None):
         sched.step()  # the original steps its warm-up scheduler once per epoch, after training
         rng_state = torch.get_rng_state()
         if val is not None:
-            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding,
-                                         pos_weight=args.pos_weight, struct_pos_weight=args.struct_pos_weight, args=args)
+            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding, args=args)
         else:
             val_loss, metrics = train_loss, {}
         best = val_loss < best_val

@@ -28,7 +28,7 @@ import torch
 
 from . import data as D
 from .checkpoint import load_model_dir
-from .evaluate import _rot, decode_batch
+from .evaluate import decode_batch, world_motions
 
 
 def _wrap(a, per):
@@ -37,9 +37,7 @@ def _wrap(a, per):
 
 def _world(struct_pose, obj_poses):
     """World centroids [B, Q, 3] and yaws [B, Q] of the motions R_s R_k."""
-    rs = _rot(struct_pose)
-    w = torch.einsum("bij,bkj->bki", rs, obj_poses[..., :3].double()) + struct_pose[:, None, :3].double()
-    rw = rs[:, None] @ _rot(obj_poses)
+    w, rw = world_motions(struct_pose, obj_poses)
     return w, torch.atan2(rw[..., 1, 0], rw[..., 0, 0])
 
 
