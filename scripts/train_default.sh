@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Rebuilds models/default.sfw from scratch: training data, both networks, evaluation, int8
-# conversion. This is how the shipped default was made (CPU only, 2 cores, about 7 hours: 30
-# minutes of data, the networks, 13 minutes of class-reference data for selection stage 5).
+# conversion. This is how the shipped default was made (CPU only, 2 cores, about 7.5 hours: 30
+# minutes of data, the networks, 13 and 10 minutes of extra reference data for selection
+# stages 5 and 6).
 # Needs the PyTorch venv (bash reference/setup.sh).
 # Differences from the shipped run, which grew over sessions: its pose stages 1 and 2 were
 # trained on gen-data format v1 (rotation labels not yet canonical modulo object symmetry),
@@ -150,6 +151,36 @@ wait "${gen[@]}"   # not pose stage 8, which goes on beside selection stage 5
     --data "$DATA-combined" --lr 1e-4 --epochs 6 --lr-restart 6 "${rel[@]}" --threads 2 --init-from "$OUT/selection_ft3" --time-budget-min 62 \
     > "$OUT/selection_ft4.log" 2>&1
 wait $pose8
+# selection, stage 6: every reference that names an object the network must recognise (class,
+# same class, the anchors of same colour / same material, height and volume; not direct colour
+# or material, already right in 99.5-100% of the test scenes). Wrong selections were still 21 of
+# 100 circle and 21 of 100 line episodes, and stage 5's new data had helped where its extra
+# epochs had not. 4800 more circle and line scenes (new seeds, training dimensions; 10 min),
+# appended to stage 5's training set (16000 scenes; the training run first groups the combined
+# set's points, about 10 minutes), 5 epochs (cosine over 5, lr 1e-4), one thread, from stage 5,
+# height and volume relations 2x (17888 presentations per epoch), beside pose stage 9 (in the
+# shipped run beside a pose stage 10 that was not kept; README); model.tar is its best epoch by
+# validation loss (the last)
+(
+  hard=direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
+  gen=()
+  for s in circle line; do
+    sd=$([ $s = circle ] && echo 2031 || echo 2032)
+    [ -f "$DATA-hard-$s/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure $s --scenes 2400 \
+        --seed $sd --out "$DATA-hard-$s" --num-pts 512 --val-frac 0 --test-frac 0 --jobs 1 --reference $hard &
+    gen+=($!)
+  done
+  wait "${gen[@]}"
+  [ -f "$DATA-combined2/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined2" "$DATA-combined" "$DATA-hard-circle" "$DATA-hard-line"
+  rel2=()
+  for t in height_less height_greater height_equal volume_less volume_greater volume_equal; do
+    rel2+=(--repeat-reference "$t=2")
+  done
+  "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft5" --layers 4 --hidden 128 "${common[@]}" \
+      --data "$DATA-combined2" --lr 1e-4 --epochs 5 --lr-restart 5 "${rel2[@]}" --init-from "$OUT/selection_ft4" \
+      > "$OUT/selection_ft5.log" 2>&1
+) &
+sel6=$!
 # pose, stage 9: the same loss, 8 more epochs (cosine over 8, lr 5e-5), one thread, from stage
 # 8's last epoch (in the shipped run beside the simulator runs that measured stage 8)
 last_epoch_dir "$OUT/pose_rot6" "$OUT/pose_rot6_last"
@@ -160,16 +191,17 @@ last_epoch_dir "$OUT/pose_rot6" "$OUT/pose_rot6_last"
 # position, which the instruction's bins fix only to ~13 cm, so "best" tracks noise): an
 # original-layout model.tar from last.tar
 last_epoch_dir "$OUT/pose_rot7" "$OUT/pose_final"
+wait $sel6
 
 # 3. Table II and selection F1 on the test split (novel objects)
-"$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection_ft4" --data "$DATA" \
+"$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection_ft5" --data "$DATA" \
     --split test --json "$OUT/eval_test.json" --markdown "$OUT/eval_test.md"
 
 # 4. one int8 file with both networks (explicit comparator tokens, as in the data)
 cd "$ROOT"
-cargo run --release -p weights-tool -- convert "$OUT/selection_ft4" "$OUT/pose_final" --explicit-comparators --quant int8 -o models/default.sfw
+cargo run --release -p weights-tool -- convert "$OUT/selection_ft5" "$OUT/pose_final" --explicit-comparators --quant int8 -o models/default.sfw
 # 5. real-scene conformance cases for tests/default_model.rs
-(cd reference && "$PY" -m structformer_ref.cases_from_data --selection-dir "$OUT/selection_ft4" --pose-dir "$OUT/pose_final" \
+(cd reference && "$PY" -m structformer_ref.cases_from_data --selection-dir "$OUT/selection_ft5" --pose-dir "$OUT/pose_final" \
     --data "$DATA" --split test --per-structure 2 --out "$ROOT/tests/golden/default_cases")
 # 6. the simulator, model next to oracle, on novel objects
 for p in oracle model; do
