@@ -35,6 +35,31 @@ for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
 PY
 }
 
+# relation_repeats ARRAY K: appends "--repeat-reference T=K" for the six height and volume
+# relations to the bash array named ARRAY
+relation_repeats() {
+  local -n into=$1
+  local t
+  for t in height_less height_greater height_equal volume_less volume_greater volume_equal; do
+    into+=(--repeat-reference "$t=$2")
+  done
+}
+
+# extra_scenes NAME CIRCLE_SEED LINE_SEED REFERENCES: 2400 more training-only circle and line
+# scenes of the given reference types (gen-data --reference, training dimensions), in
+# $DATA-NAME-circle and $DATA-NAME-line, both at once with one job each; skips what exists and
+# waits only on its own jobs (a plain `wait` would also wait on a pose stage running beside)
+extra_scenes() {
+  local s sd pids=()
+  for s in circle line; do
+    sd=$([ $s = circle ] && echo "$2" || echo "$3")
+    [ -f "$DATA-$1-$s/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure $s --scenes 2400 \
+        --seed "$sd" --out "$DATA-$1-$s" --num-pts 512 --val-frac 0 --test-frac 0 --jobs 1 --reference "$4" &
+    pids+=($!)
+  done
+  wait "${pids[@]}"
+}
+
 # 1. 8000 scenes: train 6400 / val 800 / test 800 (test: held-out object dimensions)
 [ -f "$DATA/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure all \
     --scenes 8000 --seed 2026 --out "$DATA" --num-pts 512 --jobs 2
@@ -104,9 +129,7 @@ last_epoch_dir "$OUT/pose_rot3" "$OUT/pose_rot3_last"
 # per epoch instead of 6400); model.tar is its best epoch by validation loss
 # (stage 5 keeps `rel` and drops the class repeats)
 rel=(--repeat-reference same_color=2 --repeat-reference same_material=2)
-for t in height_less height_greater height_equal volume_less volume_greater volume_equal; do
-  rel+=(--repeat-reference "$t=4")
-done
+relation_repeats rel 4
 rep=(--repeat-reference direct_class=2 --repeat-reference same_class=3 "${rel[@]}")
 "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft3" --layers 4 --hidden 128 "${common[@]}" \
     --lr 1e-4 --epochs 9 --lr-restart 9 "${rep[@]}" --init-from "$OUT/selection_ft2" --time-budget-min 66 \
@@ -138,14 +161,7 @@ pose8=$!
 # (validation and test unchanged); 6 epochs (cosine over 6, lr 1e-4), two threads, from stage 4,
 # the rare relations still shown more often (class references now once: they are 5767 of the
 # 11200 scenes); model.tar is its best epoch by validation loss (epoch 4)
-gen=()
-for s in circle line; do
-  sd=$([ $s = circle ] && echo 2027 || echo 2028)
-  [ -f "$DATA-class-$s/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure $s --scenes 2400 \
-      --seed $sd --out "$DATA-class-$s" --num-pts 512 --val-frac 0 --test-frac 0 --jobs 1 --reference direct_class,same_class &
-  gen+=($!)
-done
-wait "${gen[@]}"   # not pose stage 8, which goes on beside selection stage 5
+extra_scenes class 2027 2028 direct_class,same_class   # pose stage 8 goes on beside
 [ -f "$DATA-combined/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined" "$DATA" "$DATA-class-circle" "$DATA-class-line"
 "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft4" --layers 4 --hidden 128 "${common[@]}" \
     --data "$DATA-combined" --lr 1e-4 --epochs 6 --lr-restart 6 "${rel[@]}" --threads 2 --init-from "$OUT/selection_ft3" --time-budget-min 62 \
@@ -162,20 +178,10 @@ wait $pose8
 # shipped run beside a pose stage 10 that was not kept; README); model.tar is its best epoch by
 # validation loss (the last)
 (
-  hard=direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
-  gen=()
-  for s in circle line; do
-    sd=$([ $s = circle ] && echo 2031 || echo 2032)
-    [ -f "$DATA-hard-$s/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure $s --scenes 2400 \
-        --seed $sd --out "$DATA-hard-$s" --num-pts 512 --val-frac 0 --test-frac 0 --jobs 1 --reference $hard &
-    gen+=($!)
-  done
-  wait "${gen[@]}"
+  extra_scenes hard 2031 2032 direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
   [ -f "$DATA-combined2/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined2" "$DATA-combined" "$DATA-hard-circle" "$DATA-hard-line"
   rel2=()
-  for t in height_less height_greater height_equal volume_less volume_greater volume_equal; do
-    rel2+=(--repeat-reference "$t=2")
-  done
+  relation_repeats rel2 2
   "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft5" --layers 4 --hidden 128 "${common[@]}" \
       --data "$DATA-combined2" --lr 1e-4 --epochs 5 --lr-restart 5 "${rel2[@]}" --init-from "$OUT/selection_ft4" \
       > "$OUT/selection_ft5.log" 2>&1
