@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Rebuilds models/default.sfw from scratch: training data, both networks, evaluation, int8
-# conversion. This is how the shipped default was made (CPU only, 2 cores, about 7.5 hours: 30
-# minutes of data, the networks, 13 and 10 minutes of extra reference data for selection
-# stages 5 and 6).
+# conversion. This is how the shipped default was made (CPU only, 2 cores, about 8.7 hours: 30
+# minutes of data, the networks, 13, 10 and 6 minutes of extra reference data for selection
+# stages 5, 6 and 7).
 # Needs the PyTorch venv (bash reference/setup.sh).
 # Differences from the shipped run, which grew over sessions: its pose stages 1 and 2 were
 # trained on gen-data format v1 (rotation labels not yet canonical modulo object symmetry),
@@ -193,21 +193,44 @@ last_epoch_dir "$OUT/pose_rot6" "$OUT/pose_rot6_last"
 "$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot7" --layers 4 --hidden 512 "${common[@]}" \
     --lr 5e-5 --epochs 8 --lr-restart 8 "${rot[@]}" --sym-loss --asym-rot-weight 3 --init-from "$OUT/pose_rot6_last" \
     > "$OUT/pose_rot7.log" 2>&1
+wait $sel6
+# selection, stage 7: stage 6 again with 4800 more scenes of the same reference types (new
+# seeds; 6 min) appended (20800 training scenes), 5 epochs (cosine over 5, lr 1e-4), one
+# thread, from stage 6, height and volume 2x, about 62 min; model.tar is its best epoch by
+# validation loss (the last). Beside it:
+(
+  extra_scenes hard2 2033 2034 direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
+  [ -f "$DATA-combined3/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined3" "$DATA-combined2" "$DATA-hard2-circle" "$DATA-hard2-line"
+  rel2=()
+  relation_repeats rel2 2
+  "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft6" --layers 4 --hidden 128 "${common[@]}" \
+      --data "$DATA-combined3" --lr 1e-4 --epochs 5 --lr-restart 5 "${rel2[@]}" --init-from "$OUT/selection_ft5" \
+      > "$OUT/selection_ft6.log" 2>&1
+) &
+sel7=$!
+# pose, stage 11 (a stage 10, 8 more epochs on the same 6400 scenes, did not help; README):
+# stage 9's loss on stage 6's selection set, whose 9600 extra circle and line scenes carry goal
+# poses too (16000 scenes, 4 of them circles or lines for every tower or table setting), 4
+# epochs (cosine over 4, lr 5e-5), one thread, from stage 9's last epoch, 44 min
+last_epoch_dir "$OUT/pose_rot7" "$OUT/pose_rot7_last"
+"$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot8" --layers 4 --hidden 512 "${common[@]}" \
+    --data "$DATA-combined2" --lr 5e-5 --epochs 4 --lr-restart 4 "${rot[@]}" --sym-loss --asym-rot-weight 3 \
+    --init-from "$OUT/pose_rot7_last" > "$OUT/pose_rot8.log" 2>&1
 # the shipped pose model is the LAST epoch (the validation loss is dominated by the structure
 # position, which the instruction's bins fix only to ~13 cm, so "best" tracks noise): an
 # original-layout model.tar from last.tar
-last_epoch_dir "$OUT/pose_rot7" "$OUT/pose_final"
-wait $sel6
+last_epoch_dir "$OUT/pose_rot8" "$OUT/pose_final"
+wait $sel7
 
 # 3. Table II and selection F1 on the test split (novel objects)
-"$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection_ft5" --data "$DATA" \
+"$PY" -m structformer_ref.evaluate --pose "$OUT/pose_final" --selection "$OUT/selection_ft6" --data "$DATA" \
     --split test --json "$OUT/eval_test.json" --markdown "$OUT/eval_test.md"
 
 # 4. one int8 file with both networks (explicit comparator tokens, as in the data)
 cd "$ROOT"
-cargo run --release -p weights-tool -- convert "$OUT/selection_ft5" "$OUT/pose_final" --explicit-comparators --quant int8 -o models/default.sfw
+cargo run --release -p weights-tool -- convert "$OUT/selection_ft6" "$OUT/pose_final" --explicit-comparators --quant int8 -o models/default.sfw
 # 5. real-scene conformance cases for tests/default_model.rs
-(cd reference && "$PY" -m structformer_ref.cases_from_data --selection-dir "$OUT/selection_ft5" --pose-dir "$OUT/pose_final" \
+(cd reference && "$PY" -m structformer_ref.cases_from_data --selection-dir "$OUT/selection_ft6" --pose-dir "$OUT/pose_final" \
     --data "$DATA" --split test --per-structure 2 --out "$ROOT/tests/golden/default_cases")
 # 6. the simulator, model next to oracle, on novel objects
 for p in oracle model; do
