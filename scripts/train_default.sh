@@ -60,6 +60,19 @@ extra_scenes() {
   wait "${pids[@]}"
 }
 
+# hard_selection_stage NAME CIRCLE_SEED LINE_SEED BASE SET INIT STAGE: selection stages 6 and 7.
+# extra_scenes NAME of every reference that names an object the network must recognise (all but
+# direct colour and material), appended to BASE's training split as SET, then 5 epochs (cosine
+# over 5, lr 1e-4), one thread, height and volume relations 2x, from INIT into $OUT/STAGE
+hard_selection_stage() {
+  local rr=()
+  extra_scenes "$1" "$2" "$3" direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
+  [ -f "$5/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$5" "$4" "$DATA-$1-circle" "$DATA-$1-line"
+  relation_repeats rr 2
+  "$PY" -m structformer_ref.train --kind selection --out "$OUT/$7" --layers 4 --hidden 128 "${common[@]}" \
+      --data "$5" --lr 1e-4 --epochs 5 --lr-restart 5 "${rr[@]}" --init-from "$6" > "$OUT/$7.log" 2>&1
+}
+
 # 1. 8000 scenes: train 6400 / val 800 / test 800 (test: held-out object dimensions)
 [ -f "$DATA/manifest.json" ] || cargo run --release -p firmware-sim -- gen-data --structure all \
     --scenes 8000 --seed 2026 --out "$DATA" --num-pts 512 --jobs 2
@@ -177,15 +190,7 @@ wait $pose8
 # height and volume relations 2x (17888 presentations per epoch), beside pose stage 9 (in the
 # shipped run beside a pose stage 10 that was not kept; README); model.tar is its best epoch by
 # validation loss (the last)
-(
-  extra_scenes hard 2031 2032 direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
-  [ -f "$DATA-combined2/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined2" "$DATA-combined" "$DATA-hard-circle" "$DATA-hard-line"
-  rel2=()
-  relation_repeats rel2 2
-  "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft5" --layers 4 --hidden 128 "${common[@]}" \
-      --data "$DATA-combined2" --lr 1e-4 --epochs 5 --lr-restart 5 "${rel2[@]}" --init-from "$OUT/selection_ft4" \
-      > "$OUT/selection_ft5.log" 2>&1
-) &
+hard_selection_stage hard 2031 2032 "$DATA-combined" "$DATA-combined2" "$OUT/selection_ft4" selection_ft5 &
 sel6=$!
 # pose, stage 9: the same loss, 8 more epochs (cosine over 8, lr 5e-5), one thread, from stage
 # 8's last epoch (in the shipped run beside the simulator runs that measured stage 8)
@@ -198,15 +203,7 @@ wait $sel6
 # seeds; 6 min) appended (20800 training scenes), 5 epochs (cosine over 5, lr 1e-4), one
 # thread, from stage 6, height and volume 2x, about 62 min; model.tar is its best epoch by
 # validation loss (the last). Beside it:
-(
-  extra_scenes hard2 2033 2034 direct_class,same_class,same_color,same_material,height_less,height_greater,height_equal,volume_less,volume_greater,volume_equal
-  [ -f "$DATA-combined3/manifest.json" ] || python3 "$ROOT/scripts/combine_data.py" "$DATA-combined3" "$DATA-combined2" "$DATA-hard2-circle" "$DATA-hard2-line"
-  rel2=()
-  relation_repeats rel2 2
-  "$PY" -m structformer_ref.train --kind selection --out "$OUT/selection_ft6" --layers 4 --hidden 128 "${common[@]}" \
-      --data "$DATA-combined3" --lr 1e-4 --epochs 5 --lr-restart 5 "${rel2[@]}" --init-from "$OUT/selection_ft5" \
-      > "$OUT/selection_ft6.log" 2>&1
-) &
+hard_selection_stage hard2 2033 2034 "$DATA-combined2" "$DATA-combined3" "$OUT/selection_ft5" selection_ft6 &
 sel7=$!
 # pose, stage 11 (a stage 10, 8 more epochs on the same 6400 scenes, did not help; README):
 # stage 9's loss on stage 6's selection set, whose 9600 extra circle and line scenes carry goal
