@@ -609,6 +609,23 @@ pub fn softmax(x: &mut [f32]) {
     }
 }
 
+/// `copy_from_slice` that returns `Internal` on a length mismatch instead of panicking (the
+/// panic path would pull `core::fmt` into firmware images).
+pub trait CopyChecked {
+    fn copy_checked(&mut self, src: &[f32]) -> Result<(), Error>;
+}
+
+impl CopyChecked for [f32] {
+    #[inline]
+    fn copy_checked(&mut self, src: &[f32]) -> Result<(), Error> {
+        if self.len() != src.len() {
+            return Err(Error::Internal);
+        }
+        self.copy_from_slice(src);
+        Ok(())
+    }
+}
+
 /// `y += x` element-wise.
 #[inline]
 pub fn add_assign(y: &mut [f32], x: &[f32]) {

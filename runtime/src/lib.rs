@@ -23,6 +23,7 @@
 pub mod arena;
 pub mod crc32;
 pub mod error;
+pub mod error_code;
 pub mod format;
 pub mod kernels;
 pub mod mlp;
@@ -38,10 +39,11 @@ pub mod transformer;
 pub mod weights;
 
 pub use error::{Error, TensorName};
+pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};
 pub use pipeline::RearrangeOutput;
-pub use pose::PoseOutput;
+pub use pose::{PoseOutput, PoseSink};
 pub use rotation::{Pose12, Transform};
 pub use sampler::Sampling;
 pub use selection::SelectionOutput;

@@ -2,6 +2,7 @@
 
 use crate::arena::Arena;
 use crate::error::Error;
+use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
 use crate::weights::{Lin, MlpW};
 
@@ -39,8 +40,8 @@ pub fn embed(
             layer_norm(e2, n4.g, n4.b);
             relu(e2);
             let (fa, fb) = inp.split_at_mut(256);
-            fa.copy_from_slice(feature);
-            fb.copy_from_slice(e2);
+            fa.copy_checked(feature)?;
+            fb.copy_checked(e2)?;
             inp
         }
         None => feature,

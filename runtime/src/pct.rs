@@ -8,6 +8,7 @@
 
 use crate::arena::{mul, Arena, Floats};
 use crate::error::Error;
+use crate::kernels::CopyChecked;
 use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
 use crate::weights::{Lin, PctW, SaW};
 
@@ -330,8 +331,8 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
         *orig.get_mut(pos).ok_or(Error::Internal)? = f32::from_bits(i as u32);
         *pos_of.get_mut(i).ok_or(Error::Internal)? = f32::from_bits(pos as u32);
     }
-    let (xs, rest) = buf.split_at_mut(n);
-    let (ys, zs) = rest.split_at_mut(n);
+    let (xs, rest) = buf.split_at_mut_checked(n).ok_or(Error::Internal)?;
+    let (ys, zs) = rest.split_at_mut_checked(n).ok_or(Error::Internal)?;
     for (pos, o) in orig.iter().enumerate() {
         let v = p.get(o.to_bits() as usize)?;
         if let (Some(x), Some(y), Some(z)) = (xs.get_mut(pos), ys.get_mut(pos), zs.get_mut(pos)) {
@@ -395,8 +396,12 @@ pub fn knn_ordered(
     // visit a window around the start first (spatial neighbours in the order), then the rest
     let a = start.saturating_sub(k);
     let b = start.saturating_add(k).min(n);
-    let (left, rest) = dists.split_at(a);
-    let (mid, right) = rest.split_at(b - a);
+    let Some((left, rest)) = dists.split_at_checked(a) else {
+        return 0;
+    };
+    let Some((mid, right)) = rest.split_at_checked(b - a) else {
+        return 0;
+    };
     for (part, base) in [(mid, a), (right, b), (left, 0usize)] {
         let mut pos0 = base;
         for chunk in part.chunks(8) {
@@ -666,8 +671,8 @@ pub fn encode(
     let n = d.n;
     let pbuf = a.take(mul(n, 3)?)?;
     {
-        let (px, rest) = pbuf.split_at_mut(n);
-        let (py, pz) = rest.split_at_mut(n);
+        let (px, rest) = pbuf.split_at_mut_checked(n).ok_or(Error::Internal)?;
+        let (py, pz) = rest.split_at_mut_checked(n).ok_or(Error::Internal)?;
         for ((((x, y), z), q), _) in px
             .iter_mut()
             .zip(py.iter_mut())
@@ -687,11 +692,11 @@ pub fn encode(
     let c = d.c;
     let input_row = |i: usize, dst: &mut [f32]| -> Result<(), Error> {
         let q = p.get(i)?;
-        let (a3, b3) = dst.split_at_mut(3.min(dst.len()));
-        a3.copy_from_slice(q.get(..a3.len()).ok_or(Error::Internal)?);
+        let (a3, b3) = dst.split_at_mut_checked(3.min(dst.len())).ok_or(Error::Internal)?;
+        a3.copy_checked(q.get(..a3.len()).ok_or(Error::Internal)?)?;
         if c == 6 {
             let col = rgb.and_then(|r| r.get(i)).ok_or(Error::Internal)?;
-            b3.copy_from_slice(col.get(..b3.len()).ok_or(Error::Internal)?);
+            b3.copy_checked(col.get(..b3.len()).ok_or(Error::Internal)?)?;
         }
         Ok(())
     };
@@ -730,8 +735,8 @@ pub fn encode(
         fps(&p, dist, tmp, idx1)?;
         {
             let s1 = d.s1;
-            let (cxs, rest) = cbuf.split_at_mut(s1);
-            let (cys, czs) = rest.split_at_mut(s1);
+            let (cxs, rest) = cbuf.split_at_mut_checked(s1).ok_or(Error::Internal)?;
+            let (cys, czs) = rest.split_at_mut_checked(s1).ok_or(Error::Internal)?;
             for ((((x, y), z), &ci), _) in cxs
                 .iter_mut()
                 .zip(cys.iter_mut())
@@ -780,7 +785,7 @@ pub fn encode(
         let f0r: &[f32] = f0;
         let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), Error> {
             for (r, &ci) in blk.iter().enumerate() {
-                row_mut(gath, r, 64)?.copy_from_slice(row(f0r, ci as usize, 64)?);
+                row_mut(gath, r, 64)?.copy_checked(row(f0r, ci as usize, 64)?)?;
             }
             half_conv(qout, gath, &w.gl1, blk.len(), true, true)
         };
@@ -806,11 +811,11 @@ pub fn encode(
     let hid = h.take(256)?;
     for i in 0..m {
         let zr = row_mut(z, i, 192)?;
-        let (za, rest) = zr.split_at_mut(64);
-        let (zb, zc) = rest.split_at_mut(64);
-        za.copy_from_slice(row(y1, i, 64)?);
-        zb.copy_from_slice(row(y2, i, 64)?);
-        zc.copy_from_slice(row(f1, i, 64)?);
+        let (za, rest) = zr.split_at_mut_checked(64).ok_or(Error::Internal)?;
+        let (zb, zc) = rest.split_at_mut_checked(64).ok_or(Error::Internal)?;
+        za.copy_checked(row(y1, i, 64)?)?;
+        zb.copy_checked(row(y2, i, 64)?)?;
+        zc.copy_checked(row(f1, i, 64)?)?;
     }
     lin_rows(u, z, &w.fuse, m)?;
     gmax.fill(f32::NEG_INFINITY);

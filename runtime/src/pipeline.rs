@@ -3,7 +3,7 @@
 
 use crate::error::Error;
 use crate::model::{Model, ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
-use crate::pose::PoseOutput;
+use crate::pose::{PoseOutput, PoseSink};
 use crate::sampler::Sampling;
 use crate::selection::SelectionOutput;
 
@@ -31,6 +31,24 @@ impl<'a> Model<'a> {
         mode: Sampling,
         out: &mut [PoseOutput],
     ) -> Result<RearrangeOutput, Error> {
+        let n = out.len();
+        self.rearrange_with(arena, objects, sentence, mode, n, &mut |b, p| {
+            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
+            Ok(())
+        })
+    }
+
+    /// [`Model::rearrange`] handing each of `samples` pose predictions to `sink` (see
+    /// [`Model::generate_poses_with`]) instead of writing an array.
+    pub fn rearrange_with(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+        mode: Sampling,
+        samples: usize,
+        sink: &mut PoseSink<'_>,
+    ) -> Result<RearrangeOutput, Error> {
         let pose_cfg = self.pose_config().ok_or(Error::WrongNetwork {
             wanted: crate::format::NetworkKind::Pose,
         })?;
@@ -56,7 +74,7 @@ impl<'a> Model<'a> {
         for (d, s) in st.iter_mut().zip(sentence.iter()) {
             *d = *s;
         }
-        let samples = self.generate_poses_into(arena, &q, &o, &st, mode, out)?;
+        let samples = self.generate_poses_with(arena, &q, &o, &st, mode, samples, sink)?;
         Ok(RearrangeOutput {
             selection,
             query,

@@ -9,6 +9,7 @@ use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena, Floats};
 use crate::error::Error;
+use crate::kernels::CopyChecked;
 use crate::format::{NetworkConfig, NetworkKind};
 use crate::kernels::linear_w;
 use crate::model::{
@@ -43,6 +44,9 @@ pub struct PoseOutput {
     pub centroids: heapless::Vec<[f32; 3], MAX_OBJECTS>,
 }
 
+/// Receiver of each pose prediction: `(sample index, prediction)`.
+pub type PoseSink<'f> = dyn FnMut(usize, &PoseOutput) -> Result<(), Error> + 'f;
+
 /// f32 elements of arena a pose call with `nq` query and `no` other objects needs
 /// (all five words present).
 pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, Error> {
@@ -71,6 +75,7 @@ fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], Error> {
     buf.get_mut(i * w..i * w + w).ok_or(Error::Internal)
 }
 
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn run(
     net: &PoseNet<'_>,
     arena: &mut [u8],
@@ -78,7 +83,8 @@ pub(crate) fn run(
     others: &[ObjectCloud<'_>],
     sentence: &[u32; STRUCTURE_SENTENCE],
     mode: Sampling,
-    out: &mut [PoseOutput],
+    requested: usize,
+    sink: &mut PoseSink<'_>,
 ) -> Result<usize, Error> {
     let cfg = &net.cfg;
     let w = &net.w;
@@ -102,9 +108,9 @@ pub(crate) fn run(
     }
     let samples = match mode {
         Sampling::Deterministic => 1,
-        Sampling::Sampled { .. } => out.len(),
+        Sampling::Sampled { .. } => requested,
     };
-    if out.is_empty() {
+    if requested == 0 {
         return Err(Error::OutputTooSmall {
             needed: 1,
             given: 0,
@@ -138,7 +144,7 @@ pub(crate) fn run(
             .ok_or(Error::Internal)?;
         dst.get_mut(..240)
             .ok_or(Error::Internal)?
-            .copy_from_slice(e);
+            .copy_checked(e)?;
         token_tail(dst, w.position, pos, w.token_type, TYPE_WORD)?;
         r += 1;
     }
@@ -182,10 +188,10 @@ pub(crate) fn run(
     // slot 0 does not depend on any sample
     x.get_mut(..240)
         .ok_or(Error::Internal)?
-        .copy_from_slice(w.start_token.get(..240).ok_or(Error::Internal)?);
+        .copy_checked(w.start_token.get(..240).ok_or(Error::Internal)?)?;
     token_tail(x, w.position, 0, w.token_type, TYPE_STRUCT)?;
     decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, 0, x, &mut a)?;
-    dec0.copy_from_slice(x);
+    dec0.copy_checked(x)?;
 
     let (seed, sampled) = match mode {
         Sampling::Deterministic => (0, false),
@@ -203,8 +209,12 @@ pub(crate) fn run(
             None
         }
     };
-    for (b, o) in out.iter_mut().take(samples).enumerate() {
-        *o = PoseOutput::default();
+    // one output at a time: memory does not depend on the number of samples
+    let mut o = PoseOutput::default();
+    for b in 0..samples {
+        o.objects.clear();
+        o.world.clear();
+        o.centroids.clear();
         let s_out = head(
             &w.struct_head,
             dec0,
@@ -227,7 +237,7 @@ pub(crate) fn run(
             )?;
             x.get_mut(120..240)
                 .ok_or(Error::Internal)?
-                .copy_from_slice(row_mut(down, k, 120)?);
+                .copy_checked(row_mut(down, k, 120)?)?;
             token_tail(x, w.position, k, w.token_type, TYPE_QUERY)?;
             decoder_step(
                 &w.dec_layers,
@@ -248,6 +258,7 @@ pub(crate) fn run(
             o.centroids.push(c).map_err(|_| Error::Internal)?;
             prev = pose;
         }
+        sink(b, &o)?;
     }
     if peak.get() > floats {
         return Err(Error::Internal);
@@ -271,7 +282,7 @@ impl<'a> Model<'a> {
         others: &[ObjectCloud<'_>],
         sentence: &[u32; STRUCTURE_SENTENCE],
     ) -> Result<PoseOutput, Error> {
-        let mut out = [PoseOutput::default()];
+        let mut o = PoseOutput::default();
         run(
             self.pose_net()?,
             arena,
@@ -279,9 +290,12 @@ impl<'a> Model<'a> {
             others,
             sentence,
             Sampling::Deterministic,
-            &mut out,
+            1,
+            &mut |_, p| {
+                o.clone_from(p);
+                Ok(())
+            },
         )?;
-        let [o] = out;
         Ok(o)
     }
 
@@ -298,7 +312,29 @@ impl<'a> Model<'a> {
         mode: Sampling,
         out: &mut [PoseOutput],
     ) -> Result<usize, Error> {
-        run(self.pose_net()?, arena, query, others, sentence, mode, out)
+        let n = out.len();
+        run(self.pose_net()?, arena, query, others, sentence, mode, n, &mut |b, p| {
+            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
+            Ok(())
+        })
+    }
+
+    /// [`Model::generate_poses_into`] without an output array: `sink(b, &pose)` receives
+    /// sample `b` (0..`samples`; `Deterministic` gives one) as soon as it is decoded, so a
+    /// caller with its own output layout (the C ABI) needs no `PoseOutput` per sample.
+    /// An error from `sink` stops the call and is returned.
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate_poses_with(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+        mode: Sampling,
+        samples: usize,
+        sink: &mut PoseSink<'_>,
+    ) -> Result<usize, Error> {
+        run(self.pose_net()?, arena, query, others, sentence, mode, samples, sink)
     }
 
     /// Arena f32 elements a pose call needs (for tests of the size computation).

@@ -8,6 +8,7 @@ use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena, Floats};
 use crate::error::Error;
+use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
 use crate::model::{
     pct_dims, tf_dims, Model, ObjectCloud, SelectionNet, MAX_OBJECTS, SELECTION_SENTENCE,
@@ -72,10 +73,10 @@ pub(crate) fn token_tail(
     let t = embedding_row(type_table, ty, 8)?;
     dst.get_mut(240..248)
         .ok_or(Error::Internal)?
-        .copy_from_slice(p);
+        .copy_checked(p)?;
     dst.get_mut(248..256)
         .ok_or(Error::Internal)?
-        .copy_from_slice(t);
+        .copy_checked(t)?;
     Ok(())
 }
 
@@ -120,7 +121,7 @@ pub(crate) fn run(
         let dst = seq.get_mut(r * d..r * d + d).ok_or(Error::Internal)?;
         dst.get_mut(..240)
             .ok_or(Error::Internal)?
-            .copy_from_slice(embedding_row(w.word, id as usize, 240)?);
+            .copy_checked(embedding_row(w.word, id as usize, 240)?)?;
         token_tail(dst, w.position, pos, w.token_type, 0)?;
         r += 1;
     }
@@ -146,7 +147,7 @@ pub(crate) fn run(
         let x = seq
             .get((nw + i) * d..(nw + i) * d + d)
             .ok_or(Error::Internal)?;
-        h0.copy_from_slice(x);
+        h0.copy_checked(x)?;
         linear_w(h1, h0, w.fier0.w, w.fier0.b, 1, w.fier0.inp(), w.fier0.out())?;
         layer_norm(h1, w.fier1.g, w.fier1.b);
         relu(h1);

@@ -5,6 +5,7 @@
 
 use crate::arena::{mul, Arena, Floats};
 use crate::error::Error;
+use crate::kernels::CopyChecked;
 use crate::kernels::{
     add_assign, axpy, dot, layer_norm, layer_norm_rows, linear_ex_w, linear_w, relu, softmax, Layout,
 };
@@ -260,12 +261,12 @@ pub fn decoder_step(
                 .self_k
                 .get_mut(base + pos * d..base + pos * d + d)
                 .ok_or(Error::Internal)?;
-            kd.copy_from_slice(qkv.get(d..2 * d).ok_or(Error::Internal)?);
+            kd.copy_checked(qkv.get(d..2 * d).ok_or(Error::Internal)?)?;
             let vd = cache
                 .self_v
                 .get_mut(base + pos * d..base + pos * d + d)
                 .ok_or(Error::Internal)?;
-            vd.copy_from_slice(qkv.get(2 * d..3 * d).ok_or(Error::Internal)?);
+            vd.copy_checked(qkv.get(2 * d..3 * d).ok_or(Error::Internal)?)?;
         }
         let ks = cache
             .self_k

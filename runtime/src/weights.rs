@@ -4,8 +4,6 @@
 //! configuration implies; the order and names here ARE the file's canonical tensor list
 //! (`weights-tool` enumerates them through [`for_each_tensor`]).
 
-use core::fmt::Write as _;
-
 use crate::error::{Error, TensorName};
 use crate::format::{NetworkConfig, NetworkKind};
 pub use crate::kernels::Wt;
@@ -173,10 +171,37 @@ pub struct PoseW<'a> {
 
 type Name = heapless::String<128>;
 
-fn name(args: core::fmt::Arguments<'_>) -> Result<Name, Error> {
+/// `parts` concatenated. Plain concatenation, not `format_args!`: the formatting machinery
+/// would otherwise be linked into every firmware image just for tensor names.
+fn name(parts: &[&str]) -> Result<Name, Error> {
     let mut s = Name::new();
-    s.write_fmt(args).map_err(|_| Error::Internal)?;
+    for p in parts {
+        s.push_str(p).map_err(|_| Error::Internal)?;
+    }
     Ok(s)
+}
+
+/// Decimal digits of a layer index.
+fn dec(v: usize) -> heapless::String<20> {
+    let mut buf = [0u8; 20];
+    let mut i = buf.len();
+    let mut v = v;
+    loop {
+        i -= 1;
+        if let Some(b) = buf.get_mut(i) {
+            *b = b'0' + (v % 10) as u8;
+        }
+        v /= 10;
+        if v == 0 || i == 0 {
+            break;
+        }
+    }
+    let mut s = heapless::String::new();
+    for &b in buf.get(i..).unwrap_or(&[]) {
+        // ASCII digits only; 20 always fit
+        let _ = s.push(b as char);
+    }
+    s
 }
 
 struct B<'s, 'a, S: TensorSource<'a>> {
@@ -187,37 +212,37 @@ struct B<'s, 'a, S: TensorSource<'a>> {
 
 impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
     fn t(&mut self, n: &str, shape: &[u32]) -> Result<&'a [f32], Error> {
-        let full = name(format_args!("{}{}", self.kind.prefix(), n))?;
+        let full = name(&[self.kind.prefix(), n])?;
         self.src.take(self.kind, &full, shape)
     }
     fn wt(&mut self, n: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
-        let full = name(format_args!("{}{}", self.kind.prefix(), n))?;
+        let full = name(&[self.kind.prefix(), n])?;
         self.src.take_weight(self.kind, &full, shape)
     }
     fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, Error> {
         let w = self.wt(
-            &name(format_args!("{n}.weight"))?,
+            &name(&[n, ".weight"])?,
             &[u32c(out)?, u32c(inp)?],
         )?;
         let b = if bias {
-            Some(self.t(&name(format_args!("{n}.bias"))?, &[u32c(out)?])?)
+            Some(self.t(&name(&[n, ".bias"])?, &[u32c(out)?])?)
         } else {
             None
         };
         Ok(Lin { w, b, out_features: u32c(out)?, in_features: u32c(inp)? })
     }
     fn norm(&mut self, n: &str, dim: usize) -> Result<Norm<'a>, Error> {
-        let g = self.t(&name(format_args!("{n}.weight"))?, &[u32c(dim)?])?;
-        let b = self.t(&name(format_args!("{n}.bias"))?, &[u32c(dim)?])?;
+        let g = self.t(&name(&[n, ".weight"])?, &[u32c(dim)?])?;
+        let b = self.t(&name(&[n, ".bias"])?, &[u32c(dim)?])?;
         Ok(Norm { g, b })
     }
     fn attn(&mut self, n: &str, d: usize) -> Result<AttnW<'a>, Error> {
         let w = self.wt(
-            &name(format_args!("{n}.in_proj_weight"))?,
+            &name(&[n, ".in_proj_weight"])?,
             &[u32c(3 * d)?, u32c(d)?],
         )?;
-        let b = self.t(&name(format_args!("{n}.in_proj_bias"))?, &[u32c(3 * d)?])?;
-        let out = self.lin(&name(format_args!("{n}.out_proj"))?, d, d, true)?;
+        let b = self.t(&name(&[n, ".in_proj_bias"])?, &[u32c(3 * d)?])?;
+        let out = self.lin(&name(&[n, ".out_proj"])?, d, d, true)?;
         Ok(AttnW {
             in_proj: Lin {
                 w,
@@ -230,59 +255,59 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
     }
     fn enc_layer(&mut self, p: &str, d: usize, ff: usize) -> Result<EncLayerW<'a>, Error> {
         Ok(EncLayerW {
-            attn: self.attn(&name(format_args!("{p}.self_attn"))?, d)?,
-            ff1: self.lin(&name(format_args!("{p}.linear1"))?, ff, d, true)?,
-            ff2: self.lin(&name(format_args!("{p}.linear2"))?, d, ff, true)?,
-            norm1: self.norm(&name(format_args!("{p}.norm1"))?, d)?,
-            norm2: self.norm(&name(format_args!("{p}.norm2"))?, d)?,
+            attn: self.attn(&name(&[p, ".self_attn"])?, d)?,
+            ff1: self.lin(&name(&[p, ".linear1"])?, ff, d, true)?,
+            ff2: self.lin(&name(&[p, ".linear2"])?, d, ff, true)?,
+            norm1: self.norm(&name(&[p, ".norm1"])?, d)?,
+            norm2: self.norm(&name(&[p, ".norm2"])?, d)?,
         })
     }
     fn dec_layer(&mut self, p: &str, d: usize, ff: usize) -> Result<DecLayerW<'a>, Error> {
         Ok(DecLayerW {
-            self_attn: self.attn(&name(format_args!("{p}.self_attn"))?, d)?,
-            cross: self.attn(&name(format_args!("{p}.multihead_attn"))?, d)?,
-            ff1: self.lin(&name(format_args!("{p}.linear1"))?, ff, d, true)?,
-            ff2: self.lin(&name(format_args!("{p}.linear2"))?, d, ff, true)?,
-            norm1: self.norm(&name(format_args!("{p}.norm1"))?, d)?,
-            norm2: self.norm(&name(format_args!("{p}.norm2"))?, d)?,
-            norm3: self.norm(&name(format_args!("{p}.norm3"))?, d)?,
+            self_attn: self.attn(&name(&[p, ".self_attn"])?, d)?,
+            cross: self.attn(&name(&[p, ".multihead_attn"])?, d)?,
+            ff1: self.lin(&name(&[p, ".linear1"])?, ff, d, true)?,
+            ff2: self.lin(&name(&[p, ".linear2"])?, d, ff, true)?,
+            norm1: self.norm(&name(&[p, ".norm1"])?, d)?,
+            norm2: self.norm(&name(&[p, ".norm2"])?, d)?,
+            norm3: self.norm(&name(&[p, ".norm3"])?, d)?,
         })
     }
     fn pct(&mut self, c: usize) -> Result<PctW<'a>, Error> {
         let oe = "object_encoder";
-        let conv1 = self.lin(&name(format_args!("{oe}.conv1"))?, 64, c, true)?;
+        let conv1 = self.lin(&name(&[oe, ".conv1"])?, 64, c, true)?;
         let gl0 = self.lin(
-            &name(format_args!("{oe}.gather_local_0.conv1"))?,
+            &name(&[oe, ".gather_local_0.conv1"])?,
             64,
             128,
             true,
         )?;
         let gl1 = self.lin(
-            &name(format_args!("{oe}.gather_local_1.conv1"))?,
+            &name(&[oe, ".gather_local_1.conv1"])?,
             64,
             128,
             true,
         )?;
-        let pt_conv1 = self.lin(&name(format_args!("{oe}.pt_last.conv1"))?, 64, 64, true)?;
-        let pt_conv2 = self.lin(&name(format_args!("{oe}.pt_last.conv2"))?, 64, 64, true)?;
+        let pt_conv1 = self.lin(&name(&[oe, ".pt_last.conv1"])?, 64, 64, true)?;
+        let pt_conv2 = self.lin(&name(&[oe, ".pt_last.conv2"])?, 64, 64, true)?;
         let mut sa = [None, None];
         for (i, s) in sa.iter_mut().enumerate() {
             let k = i + 1;
             *s = Some(SaW {
                 qk: self.lin(
-                    &name(format_args!("{oe}.pt_last.sa{k}.qk_conv"))?,
+                    &name(&[oe, ".pt_last.sa", &dec(k), ".qk_conv"])?,
                     16,
                     64,
                     false,
                 )?,
                 v: self.lin(
-                    &name(format_args!("{oe}.pt_last.sa{k}.v_conv"))?,
+                    &name(&[oe, ".pt_last.sa", &dec(k), ".v_conv"])?,
                     64,
                     64,
                     true,
                 )?,
                 trans: self.lin(
-                    &name(format_args!("{oe}.pt_last.sa{k}.trans_conv"))?,
+                    &name(&[oe, ".pt_last.sa", &dec(k), ".trans_conv"])?,
                     64,
                     64,
                     true,
@@ -292,9 +317,9 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
         let [Some(sa1), Some(sa2)] = sa else {
             return Err(Error::Internal);
         };
-        let fuse = self.lin(&name(format_args!("{oe}.conv_fuse"))?, 256, 192, true)?;
-        let linear1 = self.lin(&name(format_args!("{oe}.linear1"))?, 256, 256, true)?;
-        let linear2 = self.lin(&name(format_args!("{oe}.linear2"))?, 256, 256, true)?;
+        let fuse = self.lin(&name(&[oe, ".conv_fuse"])?, 256, 192, true)?;
+        let linear1 = self.lin(&name(&[oe, ".linear1"])?, 256, 256, true)?;
+        let linear2 = self.lin(&name(&[oe, ".linear2"])?, 256, 256, true)?;
         Ok(PctW {
             conv1,
             gl0,
@@ -353,7 +378,7 @@ pub fn load_selection<'a, S: TensorSource<'a>>(
     let position = b.t("position_embeddings.weight", &[cfg.position_rows, 8])?;
     let mut layers = heapless::Vec::new();
     for i in 0..cfg.num_layers as usize {
-        let l = b.enc_layer(&name(format_args!("encoder.layers.{i}"))?, d, ff)?;
+        let l = b.enc_layer(&name(&["encoder.layers.", &dec(i)])?, d, ff)?;
         layers.push(l).map_err(|_| Error::UnsupportedConfig {
             what: "num_layers",
             value: cfg.num_layers as u64,
@@ -400,13 +425,13 @@ pub fn load_pose<'a, S: TensorSource<'a>>(
     };
     let mut enc_layers = heapless::Vec::new();
     for i in 0..cfg.num_layers as usize {
-        let l = b.enc_layer(&name(format_args!("encoder.encoder.layers.{i}"))?, d, ff)?;
+        let l = b.enc_layer(&name(&["encoder.encoder.layers.", &dec(i)])?, d, ff)?;
         enc_layers.push(l).map_err(|_| too_many)?;
     }
     let enc_norm = b.norm("encoder.encoder.norm", d)?;
     let mut dec_layers = heapless::Vec::new();
     for i in 0..cfg.num_layers as usize {
-        let l = b.dec_layer(&name(format_args!("encoder.decoder.layers.{i}"))?, d, ff)?;
+        let l = b.dec_layer(&name(&["encoder.decoder.layers.", &dec(i)])?, d, ff)?;
         dec_layers.push(l).map_err(|_| too_many)?;
     }
     let dec_norm = b.norm("encoder.decoder.norm", d)?;
