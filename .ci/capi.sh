@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# CI for the C ABI (runtime/capi): header matches the Rust signatures (cbindgen), the static
+# library's symbol table holds no allocator, no std and no formatting or panic machinery,
+# and the C test program, built with `cc` against the library, passes the golden cases and
+# the bad-input checks. About 4 minutes on 2 cores from a clean clone (most of it compiling).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+
+need=()
+command -v cc >/dev/null || need+=(gcc libc6-dev)
+command -v nm >/dev/null || need+=(binutils)
+command -v cbindgen >/dev/null || need+=(cbindgen)
+if ((${#need[@]})); then
+    apt-get update -qq && apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+
+echo "== capi: build the static library and its Rust unit tests"
+(cd runtime/capi && cargo build --release --locked && cargo test --release --locked -q)
+lib=runtime/capi/target/release/libstructformer.a
+header=runtime/capi/include/structformer.h
+
+echo "== capi: the committed header is what cbindgen generates ($(cbindgen --version))"
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+(cd runtime/capi && cbindgen --quiet --config cbindgen.toml --output "$tmp/structformer.h")
+diff -u "$header" "$tmp/structformer.h" || { echo "header out of date: cd runtime/capi && cbindgen --config cbindgen.toml --output include/structformer.h"; exit 1; }
+
+echo "== capi: symbol table of $lib"
+fail=0
+# archive members: our LTO object and compiler_builtins (its Rust objects and the compiler-rt
+# C objects it bundles) only: no std, no alloc crate
+if ar t "$lib" | grep -Ev '^((structformer-[0-9a-f]+\.structformer|compiler_builtins-[0-9a-f]+\.compiler_builtins)\..*\.rcgu\.o|[0-9a-f]{16}-[a-z0-9_]+\.o)$'; then
+    echo "unexpected archive members above"; fail=1
+fi
+nm -C "$lib" 2>/dev/null >"$tmp/nm.txt"
+defined=$(awk 'NF == 3 && $2 !~ /^[Uu]$/ {print $3}' "$tmp/nm.txt" | sort -u)
+undefined=$(awk 'NF == 2 && $1 ~ /^[Uu]$/ {print $2}' "$tmp/nm.txt" | sort -u)
+for pat in 'core::fmt' 'panic_fmt' 'core::panicking' '__rust_alloc' '__rust_dealloc' '__rust_realloc' '__rg_alloc' '__rust_alloc_error_handler' '^std::' 'alloc::alloc' 'rust_eh_personality' '_Unwind_' '^(malloc|free|calloc|realloc|aligned_alloc|posix_memalign|memalign)$'; do
+    if grep -E -- "$pat" <<<"$defined
+$undefined" >/dev/null; then
+        echo "forbidden symbol ($pat):"; grep -E -- "$pat" <<<"$defined
+$undefined" | head -5; fail=1
+    fi
+done
+# what our object needs from outside the archive (compiler-rt's unused C objects aside)
+ours=$(ar t "$lib" | grep '^structformer-')
+(cd "$tmp" && ar x "$root/$lib" $ours)
+external=$(nm -u "$tmp"/$ours | awk '{print $2}' | sort -u | comm -23 - <(echo "$defined"))
+for s in $external; do
+    case $s in
+        memcpy | memmove | memset | memcmp | bcmp) ;;
+        *) echo "unexpected external symbol: $s (allowed: memcpy memmove memset memcmp bcmp)"; fail=1 ;;
+    esac
+done
+# every exported function is in the header and vice versa
+exported=$(awk '$2 == "T" && $3 ~ /^sf_/ {print $3}' "$tmp/nm.txt" | sort -u)
+declared=$(grep -oE '\bsf_[a-z_0-9]+\(' "$header" | tr -d '(' | sort -u)
+if [[ "$exported" != "$declared" ]]; then
+    echo "exported and declared functions differ:"; diff <(echo "$exported") <(echo "$declared"); fail=1
+fi
+((fail == 0)) || exit 1
+obj_text=$(size -A "$tmp"/$ours | awk '$1 ~ /^\.text/ {t += $2} END {print t}')
+echo "ok: $(echo "$exported" | wc -l) functions, no allocator, no std, no core::fmt, no panic_fmt; archive $(stat -c %s "$lib") bytes, library code (.text) $obj_text bytes"
+
+echo "== capi: C test against the golden cases"
+cargo build --release --locked -p weights-tool --bin weights-tool
+cargo build --release --locked --example capi_cases --example golden_digest
+./target/release/weights-tool convert tests/golden/selection tests/golden/pose -o "$tmp/golden.sfw"
+./target/release/examples/capi_cases "$tmp/cases.bin"
+cflags=(-std=c11 -O2 -Wall -Wextra -Werror -pedantic -I runtime/capi/include)
+cc "${cflags[@]}" runtime/capi/tests/golden.c "$lib" -lm -o "$tmp/golden"
+"$tmp/golden" "$tmp/golden.sfw" "$tmp/cases.bin" | tee "$tmp/c.txt"
+echo "linked C test binary: $(stat -c %s "$tmp/golden") bytes"
+# the comparison must be able to fail: with a 1e-6 tolerance the f32 errors (~1e-5) fail it
+cc "${cflags[@]}" -DTOL=1e-6f runtime/capi/tests/golden.c "$lib" -lm -o "$tmp/golden_strict"
+if "$tmp/golden_strict" "$tmp/golden.sfw" "$tmp/cases.bin" >/dev/null 2>&1; then
+    echo "the C test passed with a 1e-6 tolerance: it cannot fail"; exit 1
+fi
+
+echo "== capi: the C ABI passes the runtime's bits through unchanged (digest)"
+rust=$(./target/release/examples/golden_digest | grep '^digest f32 ')
+c=$(grep '^digest f32 ' "$tmp/c.txt")
+echo "Rust: $rust; C: $c"
+[[ "$rust" == "$c" ]] || { echo "C ABI outputs differ from the Rust API's"; exit 1; }
+echo "capi: ok"

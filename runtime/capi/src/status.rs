@@ -1,0 +1,182 @@
+//! Status codes returned by every `sf_` function, and their messages.
+//!
+//! Codes 1..=28 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
+//! are errors of the C layer itself (null pointers, bad enum values, model storage).
+
+use core::ffi::c_char;
+
+use structformer_runtime::Error;
+
+/// What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
+/// names one failure and `sf_status_message` describes it.
+#[repr(i32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SfStatus {
+    Ok = 0,
+    BadMagic = 1,
+    UnsupportedVersion = 2,
+    Truncated = 3,
+    CrcMismatch = 4,
+    HeaderDecode = 5,
+    UnsupportedConfig = 6,
+    UnsupportedDtype = 7,
+    TensorMissing = 8,
+    TensorShape = 9,
+    TensorOutOfBounds = 10,
+    Misaligned = 11,
+    DuplicateNetwork = 12,
+    WrongNetwork = 13,
+    UnsupportedPlatform = 14,
+    NonFinitePoint = 15,
+    EmptyObject = 16,
+    PointCount = 17,
+    MissingRgb = 18,
+    TooManyObjects = 19,
+    TokenOutOfRange = 20,
+    EmptySequence = 21,
+    OutputTooSmall = 22,
+    UnknownToken = 23,
+    ValueOutOfRange = 24,
+    NoVocabulary = 25,
+    ArenaTooSmall = 26,
+    SizeOverflow = 27,
+    Internal = 28,
+    /// A required pointer argument is null.
+    NullPointer = 100,
+    /// An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
+    InvalidArgument = 101,
+    /// The model storage is smaller than `sf_model_storage_size()` or not aligned to
+    /// `sf_model_storage_align()`.
+    BadStorage = 102,
+    /// A string argument is not valid UTF-8.
+    InvalidUtf8 = 103,
+}
+
+/// A failed call: a runtime error or a C-layer status.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Fail {
+    Runtime(Error),
+    Layer(SfStatus),
+}
+
+impl From<Error> for Fail {
+    fn from(e: Error) -> Self {
+        Fail::Runtime(e)
+    }
+}
+
+impl From<SfStatus> for Fail {
+    fn from(s: SfStatus) -> Self {
+        Fail::Layer(s)
+    }
+}
+
+/// The `int32_t` an `sf_` function returns for `r`.
+pub(crate) fn status_of(r: Result<(), Fail>) -> i32 {
+    match r {
+        Ok(()) => SfStatus::Ok as i32,
+        Err(Fail::Runtime(e)) => i32::from(e.code()),
+        Err(Fail::Layer(s)) => s as i32,
+    }
+}
+
+/// Static, NUL-terminated description of a status code (byte strings, not `c""`
+/// literals: the Debian cbindgen that CI uses cannot parse those).
+pub(crate) fn message(code: i32) -> &'static [u8] {
+    match code {
+        0 => b"ok\0",
+        1 => b"not a .sfw model file (bad magic)\0",
+        2 => b"unsupported .sfw format version\0",
+        3 => b"model file truncated\0",
+        4 => b"model file CRC-32 mismatch\0",
+        5 => b"model header could not be decoded\0",
+        6 => b"unsupported network configuration\0",
+        7 => b"unsupported tensor dtype for this tensor (or invalid int8 scales)\0",
+        8 => b"a tensor the network needs is missing\0",
+        9 => b"a tensor has the wrong shape\0",
+        10 => b"tensor data outside the file or inconsistent with its shape\0",
+        11 => b"model bytes or tensor data not aligned for in-place use (bytes must be 4-byte aligned)\0",
+        12 => b"the file holds the same network twice\0",
+        13 => b"the model file has no network of the kind this call needs\0",
+        14 => b"big-endian platforms are not supported\0",
+        15 => b"a point coordinate or colour is not finite\0",
+        16 => b"an object has no points\0",
+        17 => b"an object's point count differs from the model's num_pts\0",
+        18 => b"colours missing or colour count differs from point count\0",
+        19 => b"more objects than the model supports\0",
+        20 => b"token id out of range of the vocabulary\0",
+        21 => b"no token to attend to (all words PAD and no objects)\0",
+        22 => b"output buffer too small\0",
+        23 => b"unknown type, value or comparator for this vocabulary\0",
+        24 => b"continuous value outside the type's range\0",
+        25 => b"the model file carries no vocabulary\0",
+        26 => b"arena too small (see sf_model_arena_bytes)\0",
+        27 => b"size computation overflowed\0",
+        28 => b"internal consistency check failed\0",
+        100 => b"a required pointer argument is null\0",
+        101 => b"invalid argument (unknown enum value or misaligned float array)\0",
+        102 => b"model storage too small or misaligned (see sf_model_storage_size/_align)\0",
+        103 => b"string argument is not valid UTF-8\0",
+        _ => b"unknown status code\0",
+    }
+}
+
+/// A static, NUL-terminated English description of `status` (any value; unknown codes give
+/// "unknown status code"). Never null; the caller must not free it.
+#[no_mangle]
+pub extern "C" fn sf_status_message(status: i32) -> *const c_char {
+    message(status).as_ptr().cast::<c_char>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use structformer_runtime::{NetworkKind, TensorName, MAX_ERROR_CODE};
+
+    #[test]
+    fn runtime_codes_match_the_c_enum_and_have_messages() {
+        let n = TensorName::new("x");
+        let k = NetworkKind::Pose;
+        let pairs = [
+            (Error::BadMagic, SfStatus::BadMagic),
+            (Error::UnsupportedVersion { found: 0, supported: 1 }, SfStatus::UnsupportedVersion),
+            (Error::Truncated { needed: 1, given: 0 }, SfStatus::Truncated),
+            (Error::CrcMismatch { stored: 0, computed: 1 }, SfStatus::CrcMismatch),
+            (Error::HeaderDecode, SfStatus::HeaderDecode),
+            (Error::UnsupportedConfig { what: "x", value: 0 }, SfStatus::UnsupportedConfig),
+            (Error::UnsupportedDtype, SfStatus::UnsupportedDtype),
+            (Error::TensorMissing { network: k, name: n }, SfStatus::TensorMissing),
+            (Error::TensorShape { network: k, name: n, expected: [0; 4], found: [1; 4] }, SfStatus::TensorShape),
+            (Error::TensorOutOfBounds { offset: 0, len: 1, file_len: 0 }, SfStatus::TensorOutOfBounds),
+            (Error::Misaligned { offset: 1 }, SfStatus::Misaligned),
+            (Error::DuplicateNetwork, SfStatus::DuplicateNetwork),
+            (Error::WrongNetwork { wanted: k }, SfStatus::WrongNetwork),
+            (Error::UnsupportedPlatform, SfStatus::UnsupportedPlatform),
+            (Error::NonFinitePoint { object: 0, point: 0 }, SfStatus::NonFinitePoint),
+            (Error::EmptyObject { object: 0 }, SfStatus::EmptyObject),
+            (Error::PointCount { object: 0, given: 1, expected: 2 }, SfStatus::PointCount),
+            (Error::MissingRgb { object: 0 }, SfStatus::MissingRgb),
+            (Error::TooManyObjects { given: 2, max: 1 }, SfStatus::TooManyObjects),
+            (Error::TokenOutOfRange { id: 9, vocab: 1 }, SfStatus::TokenOutOfRange),
+            (Error::EmptySequence, SfStatus::EmptySequence),
+            (Error::OutputTooSmall { needed: 1, given: 0 }, SfStatus::OutputTooSmall),
+            (Error::UnknownToken, SfStatus::UnknownToken),
+            (Error::ValueOutOfRange, SfStatus::ValueOutOfRange),
+            (Error::NoVocabulary, SfStatus::NoVocabulary),
+            (Error::ArenaTooSmall { needed: 1, given: 0 }, SfStatus::ArenaTooSmall),
+            (Error::SizeOverflow, SfStatus::SizeOverflow),
+            (Error::Internal, SfStatus::Internal),
+        ];
+        assert_eq!(pairs.len(), MAX_ERROR_CODE as usize, "a runtime error has no SfStatus");
+        let unknown = message(-1);
+        for (e, s) in pairs {
+            assert_eq!(i32::from(e.code()), s as i32, "{e:?}");
+            assert_eq!(status_of(Err(Fail::Runtime(e))), s as i32);
+            assert_ne!(message(s as i32), unknown, "{s:?} has no message");
+        }
+        for s in [SfStatus::NullPointer, SfStatus::InvalidArgument, SfStatus::BadStorage, SfStatus::InvalidUtf8] {
+            assert_ne!(message(s as i32), unknown, "{s:?} has no message");
+            assert!(s as i32 > i32::from(MAX_ERROR_CODE));
+        }
+    }
+}
