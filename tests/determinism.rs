@@ -67,3 +67,52 @@ fn object_subsets_do_not_depend_on_call_history() {
     let after = model.select(&mut arena, &objs[..5], &s).expect("select");
     assert_eq!(bits(&alone.logits), bits(&after.logits));
 }
+
+#[test]
+fn per_sample_sinks_give_the_output_slice_bits() {
+    // generate_poses_with / rearrange_with (what the C ABI uses) against the slice APIs
+    let model = Model::load(golden_model_bytes()).expect("load");
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let want = sampled(&model, &mut arena, 11);
+    let inp = pose_inputs("pose_sampled_max_objects");
+    let mut got = Vec::new();
+    let n = model
+        .generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 11 }, 3, &mut |b, p| {
+            assert_eq!(b, got.len());
+            got.push(p.clone());
+            Ok(())
+        })
+        .expect("poses");
+    assert_eq!(n, 3);
+    assert_eq!(pose_bits(&got), pose_bits(&want));
+
+    let sel = selection_inputs("sel_duplicate_points");
+    let mut slice_out = vec![PoseOutput::default(); 2];
+    let r1 = model.rearrange(&mut arena, &sel.objects(), &sel.sentence, Sampling::Sampled { seed: 5 }, &mut slice_out).expect("rearrange");
+    let mut sink_out = Vec::new();
+    let r2 = model
+        .rearrange_with(&mut arena, &sel.objects(), &sel.sentence, Sampling::Sampled { seed: 5 }, 2, &mut |_, p| {
+            sink_out.push(p.clone());
+            Ok(())
+        })
+        .expect("rearrange_with");
+    assert_eq!(r1, r2);
+    assert_eq!(pose_bits(&slice_out), pose_bits(&sink_out));
+}
+
+#[test]
+fn a_sink_error_stops_the_call() {
+    let model = Model::load(golden_model_bytes()).expect("load");
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let inp = pose_inputs("pose_sampled_circle");
+    let mut calls = 0;
+    let stop = structformer_runtime::Error::OutputTooSmall { needed: 2, given: 1 };
+    let r = model.generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 7 }, 4, &mut |b, _| {
+        calls += 1;
+        if b == 1 { Err(stop) } else { Ok(()) }
+    });
+    assert_eq!(r, Err(stop));
+    assert_eq!(calls, 2);
+    let none = model.generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 7 }, 0, &mut |_, _| Ok(()));
+    assert!(matches!(none, Err(structformer_runtime::Error::OutputTooSmall { needed: 1, given: 0 })));
+}

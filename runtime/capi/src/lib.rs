@@ -4,7 +4,8 @@
 //!   panic machinery (checked by `.ci/capi.sh` on the symbol table).
 //! * Every function returns an `int32_t` status (`SF_STATUS_OK` = 0, otherwise an
 //!   `SfStatus`; `sf_status_message` describes it) and writes results only through the
-//!   caller's pointers, and only on success.
+//!   caller's pointers. Only a successful call's outputs are meaningful (a failing sampled
+//!   call may have written some of its pose outputs).
 //! * The caller owns all memory: the model bytes (4-byte aligned, alive as long as the
 //!   model is used), the model storage (`sf_model_storage_size`/`_align`), the arena
 //!   (`sf_model_arena_bytes`) and every output.

@@ -1,6 +1,6 @@
 //! Checked conversions of C pointer arguments into Rust references and slices.
 
-use core::mem::align_of;
+use core::mem::{align_of, size_of};
 
 use structformer_runtime::{Error, ObjectCloud};
 
@@ -40,7 +40,9 @@ pub(crate) unsafe fn slice<'a, T>(p: *const T, len: usize) -> Result<&'a [T], Fa
     if p.is_null() {
         return Err(SfStatus::NullPointer.into());
     }
-    if !p.is_aligned() {
+    // a length no allocation can have (from_raw_parts requires <= isize::MAX bytes)
+    let fits = len.checked_mul(size_of::<T>()).is_some_and(|b| b <= isize::MAX as usize);
+    if !p.is_aligned() || !fits {
         return Err(SfStatus::InvalidArgument.into());
     }
     // SAFETY: non-null, aligned, valid for `len` reads by the caller's contract.
@@ -58,6 +60,9 @@ pub(crate) unsafe fn arena<'a>(p: *mut u8, len: usize) -> Result<&'a mut [u8], F
     }
     if p.is_null() {
         return Err(SfStatus::NullPointer.into());
+    }
+    if len > isize::MAX as usize {
+        return Err(SfStatus::InvalidArgument.into());
     }
     // SAFETY: the caller's contract.
     Ok(unsafe { core::slice::from_raw_parts_mut(p, len) })
@@ -95,13 +100,16 @@ pub(crate) unsafe fn object<'a>(o: &SfObject) -> Result<ObjectCloud<'a>, Fail> {
 /// # Safety
 /// As [`slice`] for `p`, `n`, and [`object`] for each element.
 pub(crate) unsafe fn objects<'a>(p: *const SfObject, n: usize) -> Result<heapless::Vec<ObjectCloud<'a>, SF_MAX_OBJECTS>, Fail> {
+    if n > SF_MAX_OBJECTS {
+        return Err(Error::TooManyObjects { given: u32::try_from(n).unwrap_or(u32::MAX), max: SF_MAX_OBJECTS as u32 }.into());
+    }
     // SAFETY: forwarded.
     let src = unsafe { slice(p, n) }?;
     let mut out = heapless::Vec::new();
     for o in src {
         // SAFETY: forwarded.
         let c = unsafe { object(o) }?;
-        out.push(c).map_err(|_| Error::TooManyObjects { given: u32::try_from(n).unwrap_or(u32::MAX), max: SF_MAX_OBJECTS as u32 })?;
+        out.push(c).map_err(|_| Error::Internal)?;
     }
     Ok(out)
 }

@@ -262,7 +262,10 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     EXPECT_STATUS(sf_select(model, arena, arena_len, objs, sel_n, NULL, &so), SF_STATUS_NULL_POINTER);
     EXPECT_STATUS(sf_select(model, arena, arena_len, objs, sel_n, sel_sentence, NULL), SF_STATUS_NULL_POINTER);
     EXPECT_STATUS(sf_select(model, arena, arena_len, objs, SF_MAX_OBJECTS + 1, sel_sentence, &so), SF_STATUS_TOO_MANY_OBJECTS);
+    EXPECT_STATUS(sf_select(model, arena, arena_len, objs, SIZE_MAX, sel_sentence, &so), SF_STATUS_TOO_MANY_OBJECTS);
     SfObject bad = objs[0];
+    bad.num_points = SIZE_MAX / 4; /* no array is that long */
+    EXPECT_STATUS(sf_select(model, arena, arena_len, &bad, 1, sel_sentence, &so), SF_STATUS_INVALID_ARGUMENT);
     bad.num_points = sel_p - 1;
     EXPECT_STATUS(sf_select(model, arena, arena_len, &bad, 1, sel_sentence, &so), SF_STATUS_POINT_COUNT);
     bad = objs[0];
