@@ -14,6 +14,7 @@
 //!   over `structformer-runtime`, wrapped in [`link::LinkPlanner`]**, and is selected in
 //!   `main.rs` (`make_planner`, `PlannerArg::Model`).
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
+//! - [`qemu`]: the same firmware on an emulated Cortex-M7 (`firmware-sim/mcu` under QEMU), hardware in the loop.
 //! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
 //! - [`eval`]: episodes, the success criteria, pictures.
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
@@ -29,6 +30,7 @@ pub mod link;
 pub mod model_planner;
 pub mod objects;
 pub mod planner;
+pub mod qemu;
 pub mod rng;
 pub mod scene;
 pub mod vocab;

@@ -2,7 +2,8 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::eval::{episode_seed, run_episode, Config, Criteria, EpisodeResult, Pictures};
-use firmware_sim::link::LinkPlanner;
+use firmware_sim::link::{Firmware, LinkPlanner};
+use firmware_sim::qemu::QemuFirmware;
 use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
 use firmware_sim::scene::{Scenario, StructureKind};
@@ -64,6 +65,12 @@ enum Cmd {
         /// Sample the pose generator with this dropout seed (default: deterministic decoding).
         #[arg(long)]
         sample_seed: Option<u64>,
+        /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
+        /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
+        /// every inference on the emulated microcontroller; needs qemu-system-arm and the
+        /// firmware built, the error says how).
+        #[arg(long, value_enum, default_value = "in-process")]
+        firmware: FirmwareArg,
         /// Placement criteria deciding success: `goal` (each object at the generator's goal;
         /// default for the oracle) or `instruction` (the instructed structure to the resolution
         /// of its tokens; default for the model). Both are always reported.
@@ -84,6 +91,12 @@ enum Cmd {
         /// Sample the pose generator with this dropout seed (default: deterministic decoding).
         #[arg(long)]
         sample_seed: Option<u64>,
+        /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
+        /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
+        /// every inference on the emulated microcontroller; needs qemu-system-arm and the
+        /// firmware built, the error says how).
+        #[arg(long, value_enum, default_value = "in-process")]
+        firmware: FirmwareArg,
         #[arg(long, value_enum, default_value = "all")]
         structure: StructureArg,
         #[arg(long, default_value_t = 20)]
@@ -143,6 +156,12 @@ enum Cmd {
     Urdf,
 }
 
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum FirmwareArg {
+    InProcess,
+    Qemu,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum CriteriaArg {
     Goal,
@@ -177,9 +196,9 @@ type PlannerFactory = Box<dyn FnMut(&Scenario) -> Box<dyn Planner>>;
 const DEFAULT_MODEL: &str = "models/default.sfw";
 
 /// One firmware (one model buffer, one arena) serving every episode of a run.
-struct SharedPlanner(Rc<RefCell<LinkPlanner<RuntimeFirmware>>>);
+struct SharedPlanner<F: Firmware>(Rc<RefCell<LinkPlanner<F>>>);
 
-impl Planner for SharedPlanner {
+impl<F: Firmware> Planner for SharedPlanner<F> {
     fn name(&self) -> &str {
         "model"
     }
@@ -204,7 +223,10 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
 }
 
 /// The planner factory and the points per cloud it wants (the model's `num_pts`).
-fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u64>) -> Result<(PlannerFactory, usize), String> {
+fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u64>, firmware: FirmwareArg) -> Result<(PlannerFactory, usize), String> {
+    if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
+        return Err("--firmware qemu runs the model planner's firmware: use it with --planner model".into());
+    }
     match kind {
         PlannerArg::Oracle => Ok((Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>), Config::default().num_pts)),
         PlannerArg::Model => {
@@ -213,6 +235,13 @@ fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u
             let fw = RuntimeFirmware::new(bytes).map_err(|e| format!("{}: {e}", path.display()))?.with_sampling_seed(sample_seed);
             println!("model planner: {} (arena {} bytes, {})", path.display(), fw.arena_bytes(), match sample_seed { Some(s) => format!("sampled, seed {s}"), None => "deterministic".into() });
             let num_pts = fw.num_pts();
+            if firmware == FirmwareArg::Qemu {
+                let elf = firmware_sim::qemu::firmware_elf();
+                let board = QemuFirmware::boot(&elf, &std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?, sample_seed)?;
+                println!("firmware: {} on {} (mps2-an500, Cortex-M7)", elf.display(), firmware_sim::qemu::QEMU);
+                let shared = Rc::new(RefCell::new(LinkPlanner::new(board)));
+                return Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts));
+            }
             let shared = Rc::new(RefCell::new(LinkPlanner::new(fw)));
             Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts))
         }
@@ -346,8 +375,8 @@ fn main() -> ExitCode {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed, criteria, objects } => {
-            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
+        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed, firmware, criteria, objects } => {
+            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed, firmware) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -393,8 +422,8 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, objects, original_comparators } => {
-            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
+        Cmd::Eval { planner, model, sample_seed, firmware, structure, episodes, seed, json, criteria, objects, original_comparators } => {
+            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed, firmware) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");

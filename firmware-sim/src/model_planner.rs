@@ -8,7 +8,8 @@
 //! [`FirmwareMsg::Poses`] (structure pose, then each query object's SPEC 5 pose in decoding
 //! order), one [`ArmCommand::MoveBy`] per selected object in decoding order, then
 //! [`FirmwareMsg::Done`]. A runtime error becomes one [`FirmwareMsg::Error`] (the host's
-//! [`crate::planner::PlanError::Firmware`]); nothing panics on input.
+//! [`crate::planner::PlanError::Firmware`]); nothing panics on input. The handler is
+//! `firmware_proto::observe`, the code the Cortex-M firmware (`firmware-sim/mcu`) runs.
 //!
 //! **Arm commands are relative motions.** The firmware only sees clouds, and an object's yaw
 //! is not observable from an unlabelled partial cloud, so it cannot name a target pose for
@@ -17,7 +18,8 @@
 //! motion to the grasp it makes ([`crate::planner::Target::Motion`]).
 
 use crate::link::{ArmCommand, Firmware, FirmwareMsg, HostMsg, WireObject};
-use crate::planner::{move_from_structformer, Target};
+use firmware_proto::observe::{observe, ObserveError};
+use firmware_proto::wire::{self as proto, Reply};
 use std::sync::Arc;
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
 
@@ -95,40 +97,41 @@ impl RuntimeFirmware {
 
     fn observe(&mut self, seq: u32, selection: &[u32; 9], objects: &[WireObject]) -> Result<Vec<FirmwareMsg>, String> {
         // zero-copy parse of the owned buffer (header + CRC check; no allocation)
-        let model = Model::load(self.model.as_bytes()).map_err(|e| format!("model file: {e}"))?;
+        let model = Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
         if objects.len() > MAX_OBJECTS {
-            return Err(format!("{} objects observed, the firmware takes at most {MAX_OBJECTS}", objects.len()));
+            return Err(ObserveError::TooManyObjects(objects.len()).to_string());
         }
         let mut clouds = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
-        for (c, o) in clouds.iter_mut().zip(objects) {
+        let mut ids = [0u16; MAX_OBJECTS];
+        for ((c, id), o) in clouds.iter_mut().zip(&mut ids).zip(objects) {
             *c = ObjectCloud { xyz: &o.xyz, rgb: if o.rgb.is_empty() { None } else { Some(&o.rgb) } };
+            *id = o.id;
         }
-        let clouds = &clouds[..objects.len()];
-        let out = model.rearrange(&mut self.arena, clouds, selection, self.sampling, &mut self.poses).map_err(|e| format!("runtime: {e}"))?;
-        if out.samples == 0 {
-            return Err("runtime: no pose sample written".into());
-        }
-        let pose = &self.poses[0];
-        let ids: Vec<u16> = objects.iter().map(|o| o.id).collect();
-        let mut replies = Vec::with_capacity(3 + out.query.len());
-        replies.push(FirmwareMsg::Selection { seq, ids: ids.clone(), logits: out.selection.logits.to_vec() });
-        let query: Vec<usize> = out.query.iter().map(|&q| q as usize).collect();
-        if query.len() != pose.objects.len() || query.len() != pose.centroids.len() || query.iter().any(|&q| q >= objects.len()) {
-            return Err(format!("runtime: {} query objects but {} poses", query.len(), pose.objects.len()));
-        }
-        replies.push(FirmwareMsg::Poses { seq, structure: pose.structure, objects: query.iter().zip(&pose.objects).map(|(&q, p)| (ids[q], *p)).collect() });
-        for (k, &q) in query.iter().enumerate() {
-            let mv = move_from_structformer(ids[q] as usize, &pose.structure, &pose.objects[k], pose.centroids[k]);
-            let Target::Motion { from, to, yaw } = mv.target else {
-                return Err("internal: expected a relative motion".into());
-            };
-            if !mv.is_finite() {
-                return Err(format!("runtime: non-finite placement for object {}", ids[q]));
-            }
-            replies.push(FirmwareMsg::Arm { seq, command: ArmCommand::MoveBy { object: ids[q], from, to, yaw } });
-        }
-        replies.push(FirmwareMsg::Done { seq });
+        let n = objects.len();
+        // the handler the Cortex-M firmware runs too (same replies, same bits)
+        let r = observe(&model, &mut self.arena, &ids[..n], &clouds[..n], selection, self.sampling, &mut self.poses).map_err(|e| e.to_string())?;
+        let mut replies = Vec::with_capacity(3 + r.moves.len());
+        r.emit(seq, &mut |m| replies.push(owned(m)));
         Ok(replies)
+    }
+}
+
+/// The host's message for a reply of the shared handler (the same postcard bytes).
+fn owned(r: &Reply<'_>) -> FirmwareMsg {
+    match *r {
+        Reply::Pong { seq } => FirmwareMsg::Pong { seq },
+        Reply::Selection { seq, ids, logits } => FirmwareMsg::Selection { seq, ids: ids.to_vec(), logits: logits.to_vec() },
+        Reply::Poses { seq, structure, objects } => FirmwareMsg::Poses { seq, structure, objects: objects.to_vec() },
+        Reply::Arm { seq, command } => FirmwareMsg::Arm {
+            seq,
+            command: match command {
+                proto::ArmCommand::PickPlace { object, x, y, z, yaw } => ArmCommand::PickPlace { object, x, y, z, yaw },
+                proto::ArmCommand::MoveBy { object, from, to, yaw } => ArmCommand::MoveBy { object, from, to, yaw },
+                proto::ArmCommand::Home => ArmCommand::Home,
+            },
+        },
+        Reply::Done { seq } => FirmwareMsg::Done { seq },
+        Reply::Error { seq, message } => FirmwareMsg::Error { seq, message: message.into() },
     }
 }
 

@@ -132,12 +132,10 @@ pub fn pose_from12(p: &[f32; 12]) -> Pose {
 /// Converts a StructFormer prediction for one object (SPEC section 5: the object's points move
 /// as `p' = T_s (R_k (p - c_k) + t_k)`) into a top-down motion: the centroid `c_k` goes to
 /// `T_s t_k`, and the object turns by the yaw part of `R_s R_k` (tilts cannot be placed).
+/// The arithmetic is `firmware_proto::motion::move_by`, the firmware's (host and Cortex-M).
 pub fn move_from_structformer(object: usize, struct_pose: &[f32; 12], obj_pose: &[f32; 12], centroid: [f32; 3]) -> Move {
-    let ts = pose_from12(struct_pose);
-    let tk = pose_from12(obj_pose);
-    let to = ts * tk.translation;
-    let yaw = crate::world::yaw_of(&(ts * tk));
-    Move { object, target: Target::Motion { from: centroid, to: [to.x, to.y, to.z], yaw } }
+    let (from, to, yaw) = firmware_proto::motion::move_by(struct_pose, obj_pose, centroid);
+    Move { object, target: Target::Motion { from, to, yaw } }
 }
 
 #[cfg(test)]

@@ -1,0 +1,186 @@
+//! StructFormer firmware for QEMU `mps2-an500` (Cortex-M7, single-precision FPU).
+//!
+//! The model lives in the PSRAM used as external flash (`board::PSRAM`, filled by the host's
+//! QEMU loader). Two modes, chosen by what the host loaded:
+//! - **link** (default): the simulator's postcard + COBS protocol over UART0, answered by
+//!   `firmware_proto::observe` exactly as the host's in-process firmware answers it;
+//! - **golden** (a case blob at `board::CASES`): runs every case and prints, per case, the
+//!   CRC-32 of its outputs and its instruction count, then the stack high-water mark, and
+//!   exits through semihosting.
+#![no_std]
+#![no_main]
+
+mod board;
+
+use board::{Clock, Stack, Uart};
+use core::fmt::Write;
+use cortex_m_rt::entry;
+use firmware_proto::cases::{run_case, Cases, MAGIC};
+use firmware_proto::observe::{observe, ObserveError};
+use firmware_proto::wire::{decode_host, frame_reply, Host, Observation, Reply, MAX_HOST_MSG};
+use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
+
+/// Working memory of the runtime (the golden models need 404 KiB, models/default.sfw 254 KiB).
+const ARENA_BYTES: usize = 640 << 10;
+
+#[repr(C, align(16))]
+struct Arena([u8; ARENA_BYTES]);
+
+static mut ARENA: Arena = Arena([0; ARENA_BYTES]);
+static mut OBSERVATION: Observation = Observation::new();
+/// One received COBS frame (decoded in place).
+static mut FRAME: [u8; MAX_HOST_MSG + MAX_HOST_MSG / 254 + 2] = [0; MAX_HOST_MSG + MAX_HOST_MSG / 254 + 2];
+
+#[entry]
+fn main() -> ! {
+    let stack = Stack::paint();
+    let cp = cortex_m::Peripherals::take().unwrap_or_else(|| fail("peripherals taken twice"));
+    let clock = Clock::start(cp.SYST);
+    let mut uart = Uart::init();
+    // SAFETY: `main` runs once and is the only user of these statics.
+    let (arena, obs, frame) = unsafe {
+        (&mut (*core::ptr::addr_of_mut!(ARENA)).0, &mut *core::ptr::addr_of_mut!(OBSERVATION), &mut *core::ptr::addr_of_mut!(FRAME))
+    };
+    let len = board::word(board::PSRAM) as usize;
+    let sampling = match board::word(board::PSRAM + 4) {
+        0 => Sampling::Deterministic,
+        _ => Sampling::Sampled { seed: board::word(board::PSRAM + 8) as u64 | (board::word(board::PSRAM + 12) as u64) << 32 },
+    };
+    // no model (or a length past the PSRAM): load an empty file, the runtime's typed error
+    let len = if len > board::PSRAM_LEN - board::MODEL_HEADER { 0 } else { len };
+    let model = Model::load(board::memory(board::PSRAM + board::MODEL_HEADER, len));
+    if board::word(board::CASES) == u32::from_le_bytes(MAGIC) {
+        golden(&model, arena, &clock, &stack, &mut uart)
+    } else {
+        serve(&model, arena, obs, frame, sampling, &mut uart)
+    }
+}
+
+/// Link mode: frames in, replies out, forever.
+fn serve(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8], obs: &mut Observation, frame: &mut [u8], sampling: Sampling, uart: &mut Uart) -> ! {
+    let mut scratch = [0u8; 2048];
+    let mut out = [0u8; 2048 + 2048 / 254 + 2];
+    let mut send = |uart: &mut Uart, r: &Reply<'_>| match frame_reply(r, &mut scratch, &mut out) {
+        Some(n) => uart.write(&out[..n]),
+        None => fail("reply larger than the transmit buffer"),
+    };
+    loop {
+        // one frame: bytes up to the delimiter; an over-long one is dropped whole
+        let mut n = 0;
+        let mut overflow = false;
+        loop {
+            let b = uart.read();
+            if b == 0 {
+                break;
+            }
+            if n < frame.len() {
+                frame[n] = b;
+                n += 1;
+            } else {
+                overflow = true;
+            }
+        }
+        if n == 0 && !overflow {
+            continue;
+        }
+        let mut msg: heapless::String<160> = heapless::String::new();
+        let host = if overflow {
+            let _ = write!(msg, "bad frame: longer than the firmware's {} byte buffer", frame.len());
+            None
+        } else {
+            match firmware_proto::cobs::decode_in_place(&mut frame[..n]) {
+                Err(e) => {
+                    let _ = write!(msg, "bad frame: {e:?}");
+                    None
+                }
+                Ok(m) => match decode_host(&frame[..m], obs) {
+                    Ok(h) => Some(h),
+                    Err(e) => {
+                        let _ = write!(msg, "bad frame: {e}");
+                        None
+                    }
+                },
+            }
+        };
+        match host {
+            None => send(uart, &Reply::Error { seq: 0, message: &msg }),
+            Some(Host::Ping { seq }) => send(uart, &Reply::Pong { seq }),
+            Some(Host::Observe { seq, selection, .. }) => {
+                let result = match model {
+                    Err(e) => Err(ObserveError::Model(*e)),
+                    Ok(model) => {
+                        let mut clouds = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
+                        for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
+                            *c = ObjectCloud { xyz: obs.xyz(i), rgb: obs.rgb(i) };
+                        }
+                        let mut pose = [PoseOutput::default()];
+                        observe(model, arena, &obs.ids[..obs.count], &clouds[..obs.count], &selection, sampling, &mut pose)
+                    }
+                };
+                match result {
+                    Ok(replies) => replies.emit(seq, &mut |r| send(uart, r)),
+                    Err(e) => {
+                        let mut m: heapless::String<256> = heapless::String::new();
+                        let _ = write!(m, "{e}");
+                        send(uart, &Reply::Error { seq, message: &m });
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Golden mode: one line per case, then the stack high-water mark; exits QEMU.
+fn golden(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8], clock: &Clock, stack: &Stack, uart: &mut Uart) -> ! {
+    let model = match model {
+        Ok(m) => m,
+        Err(e) => {
+            let _ = writeln!(uart, "error model file: {e}");
+            exit(false)
+        }
+    };
+    let words = unsafe { core::slice::from_raw_parts(board::CASES as *const u32, board::CASES_LEN / 4) };
+    let cases = match Cases::new(words) {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = writeln!(uart, "error {e}");
+            exit(false)
+        }
+    };
+    let _ = writeln!(uart, "model {} bytes arena {} of {} bytes cases {}", board::word(board::PSRAM), model.arena_bytes(), arena.len(), cases.len());
+    let mut poses: [PoseOutput; 8] = Default::default();
+    let mut ok = true;
+    for (i, case) in cases.enumerate() {
+        let t0 = clock.ticks();
+        let r = case.and_then(|c| run_case(model, arena, &c, &mut poses));
+        let insns = (clock.ticks() - t0) * board::INSNS_PER_TICK;
+        match r {
+            Ok(crc) => {
+                let _ = writeln!(uart, "case {i} crc {crc:08x} insns {insns}");
+            }
+            Err(e) => {
+                ok = false;
+                let _ = writeln!(uart, "case {i} error {e}");
+            }
+        }
+    }
+    let _ = writeln!(uart, "stack {} of {} bytes", stack.high_water(), stack.size());
+    exit(ok)
+}
+
+fn exit(ok: bool) -> ! {
+    use cortex_m_semihosting::debug;
+    debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
+    loop {}
+}
+
+fn fail(why: &str) -> ! {
+    let mut u = Uart;
+    let _ = writeln!(u, "error {why}");
+    exit(false)
+}
+
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo) -> ! {
+    fail("panic")
+}

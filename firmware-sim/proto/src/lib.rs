@@ -1,0 +1,19 @@
+//! The firmware's side of the simulator link, written once for the host and the Cortex-M
+//! firmware (`firmware-sim/mcu`): `no_std`, no allocator.
+//!
+//! - [`cobs`]: COBS framing on slices, the same bytes as `firmware_sim::link::cobs_encode`.
+//! - [`wire`]: decoding `HostMsg` into caller-owned buffers and the borrowed reply messages
+//!   (postcard bytes identical to `firmware_sim::link::FirmwareMsg`).
+//! - [`motion`]: predicted poses to the relative arm motion the firmware sends.
+//! - [`observe`]: the whole `Observe` handler (runtime call, replies) both sides run.
+//! - [`cases`]: golden cases packed for the firmware and the output digest.
+#![no_std]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
+pub mod cases;
+pub mod cobs;
+pub mod motion;
+pub mod observe;
+pub mod wire;

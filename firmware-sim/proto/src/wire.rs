@@ -1,0 +1,172 @@
+//! The link's messages as the firmware sees them (postcard wire format; the host's types are
+//! `firmware_sim::link::{HostMsg, FirmwareMsg}`, and a test there checks the bytes agree).
+//!
+//! Host messages are decoded field by field with postcard's own primitive decoding into a
+//! caller-owned [`Observation`] (the clouds are too large to move by value on an MCU stack).
+//! Replies are borrowed mirrors of `FirmwareMsg` serialised with postcard: a slice encodes
+//! like a `Vec`, a `&str` like a `String`.
+
+use serde::{Deserialize, Serialize};
+use structformer_runtime::MAX_OBJECTS;
+
+/// Points per object cloud the firmware buffers take (the golden and default models use
+/// 1024 and 512).
+pub const MAX_POINTS: usize = 1024;
+
+/// Largest `Observe` frame payload: tag, seq, 14 tokens, count, and per object id, two
+/// lengths and the points (varints at their widest).
+pub const MAX_HOST_MSG: usize = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * MAX_POINTS * 12);
+
+/// Mirror of `firmware_sim::link::ArmCommand` (same variants, same order).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ArmCommand {
+    PickPlace { object: u16, x: f32, y: f32, z: f32, yaw: f32 },
+    MoveBy { object: u16, from: [f32; 3], to: [f32; 3], yaw: f32 },
+    Home,
+}
+
+/// Borrowed mirror of `firmware_sim::link::FirmwareMsg` (same variants, fields and order).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum Reply<'a> {
+    Pong { seq: u32 },
+    Selection { seq: u32, ids: &'a [u16], logits: &'a [f32] },
+    Poses { seq: u32, structure: [f32; 12], objects: &'a [(u16, [f32; 12])] },
+    Arm { seq: u32, command: ArmCommand },
+    Done { seq: u32 },
+    Error { seq: u32, message: &'a str },
+}
+
+/// The objects of one `Observe`, in message order.
+pub struct Observation {
+    pub count: usize,
+    pub ids: [u16; MAX_OBJECTS],
+    pub xyz: [[[f32; 3]; MAX_POINTS]; MAX_OBJECTS],
+    pub rgb: [[[f32; 3]; MAX_POINTS]; MAX_OBJECTS],
+    pub xyz_len: [usize; MAX_OBJECTS],
+    pub rgb_len: [usize; MAX_OBJECTS],
+}
+
+impl Observation {
+    pub const fn new() -> Self {
+        Observation {
+            count: 0,
+            ids: [0; MAX_OBJECTS],
+            xyz: [[[0.0; 3]; MAX_POINTS]; MAX_OBJECTS],
+            rgb: [[[0.0; 3]; MAX_POINTS]; MAX_OBJECTS],
+            xyz_len: [0; MAX_OBJECTS],
+            rgb_len: [0; MAX_OBJECTS],
+        }
+    }
+
+    pub fn xyz(&self, i: usize) -> &[[f32; 3]] {
+        &self.xyz[i][..self.xyz_len[i]]
+    }
+
+    /// `None` when the host sent no colours for object `i`.
+    pub fn rgb(&self, i: usize) -> Option<&[[f32; 3]]> {
+        let n = self.rgb_len[i];
+        if n == 0 {
+            None
+        } else {
+            Some(&self.rgb[i][..n])
+        }
+    }
+}
+
+impl Default for Observation {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A decoded host message; `Observe`'s objects are in the [`Observation`] passed to [`decode_host`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Host {
+    Ping { seq: u32 },
+    Observe { seq: u32, structure: [u32; 5], selection: [u32; 9] },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WireError {
+    /// Truncated message or a malformed varint.
+    Malformed,
+    /// A message tag this firmware does not know.
+    UnknownMessage(u32),
+    TooManyObjects(usize),
+    TooManyPoints(usize),
+    /// Bytes left after a complete message.
+    Trailing,
+}
+
+impl core::fmt::Display for WireError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            WireError::Malformed => f.write_str("truncated or malformed message"),
+            WireError::UnknownMessage(t) => write!(f, "unknown message tag {t}"),
+            WireError::TooManyObjects(n) => write!(f, "{n} objects observed, the firmware takes at most {MAX_OBJECTS}"),
+            WireError::TooManyPoints(n) => write!(f, "a cloud of {n} points, the firmware buffers take at most {MAX_POINTS}"),
+            WireError::Trailing => f.write_str("bytes after the end of the message"),
+        }
+    }
+}
+
+fn take<'a, T: Deserialize<'a>>(buf: &mut &'a [u8]) -> Result<T, WireError> {
+    let (v, rest) = postcard::take_from_bytes(buf).map_err(|_| WireError::Malformed)?;
+    *buf = rest;
+    Ok(v)
+}
+
+fn take_points<'a>(buf: &mut &'a [u8], out: &mut [[f32; 3]; MAX_POINTS]) -> Result<usize, WireError> {
+    let n: usize = take(buf)?;
+    if n > MAX_POINTS {
+        return Err(WireError::TooManyPoints(n));
+    }
+    if buf.len() < n * 12 {
+        return Err(WireError::Malformed);
+    }
+    let (pts, rest) = buf.split_at(n * 12);
+    for (p, b) in out.iter_mut().zip(pts.chunks_exact(12)) {
+        for (v, w) in p.iter_mut().zip(b.chunks_exact(4)) {
+            *v = f32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+        }
+    }
+    *buf = rest;
+    Ok(n)
+}
+
+/// Decodes one postcard `HostMsg` (a whole decoded frame).
+pub fn decode_host(mut buf: &[u8], obs: &mut Observation) -> Result<Host, WireError> {
+    let tag: u32 = take(&mut buf)?;
+    let msg = match tag {
+        0 => Host::Ping { seq: take(&mut buf)? },
+        1 => {
+            let seq = take(&mut buf)?;
+            let structure = take(&mut buf)?;
+            let selection = take(&mut buf)?;
+            let count: usize = take(&mut buf)?;
+            if count > MAX_OBJECTS {
+                return Err(WireError::TooManyObjects(count));
+            }
+            obs.count = 0;
+            for i in 0..count {
+                obs.ids[i] = take(&mut buf)?;
+                obs.xyz_len[i] = take_points(&mut buf, &mut obs.xyz[i])?;
+                obs.rgb_len[i] = take_points(&mut buf, &mut obs.rgb[i])?;
+            }
+            obs.count = count;
+            Host::Observe { seq, structure, selection }
+        }
+        t => return Err(WireError::UnknownMessage(t)),
+    };
+    if !buf.is_empty() {
+        return Err(WireError::Trailing);
+    }
+    Ok(msg)
+}
+
+/// Serialises `reply` with postcard and COBS-frames it into `out` (delimiter included);
+/// `scratch` holds the unframed bytes. `None` if either buffer is too short.
+pub fn frame_reply(reply: &Reply<'_>, scratch: &mut [u8], out: &mut [u8]) -> Option<usize> {
+    let bytes = postcard::to_slice(reply, scratch).ok()?;
+    crate::cobs::encode(bytes, out)
+}

@@ -1,0 +1,213 @@
+//! Hardware in the loop: the Cortex-M firmware (`firmware-sim/mcu`) on QEMU's `mps2-an500`
+//! (Cortex-M7), its UART0 on QEMU's stdin/stdout.
+//!
+//! [`QemuFirmware`] is a [`Firmware`] whose `handle` sends the message's exact wire bytes
+//! (postcard + COBS, [`link::encode`]) to the emulated board and returns the board's decoded
+//! replies, so a [`crate::link::LinkPlanner`] over it runs every inference on the emulated
+//! microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
+//! loader, after a 16-byte header: length, sampling flag, seed low and high words.
+
+use crate::link::{self, Deframer, Firmware, FirmwareMsg, HostMsg};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::time::Duration;
+
+pub const QEMU: &str = "qemu-system-arm";
+/// The board's PSRAM and where the firmware expects the model (see `firmware-sim/mcu/src/board.rs`).
+pub const PSRAM: u32 = 0x6000_0000;
+pub const PSRAM_LEN: usize = 16 << 20;
+pub const MODEL_HEADER: usize = 16;
+/// Where the firmware looks for a golden-case blob, and its room.
+pub const CASES: u32 = 0x0010_0000;
+pub const CASES_LEN: usize = 3 << 20;
+/// How long one reply may take (a default-model call is about 10 s of emulation).
+const REPLY_TIMEOUT: Duration = Duration::from_secs(600);
+
+const BUILD: &str = "rustup target add thumbv7em-none-eabihf && cargo build --release --manifest-path firmware-sim/mcu/Cargo.toml";
+
+/// The firmware ELF: `$SF_MCU_ELF`, else the release build inside the source tree.
+pub fn firmware_elf() -> PathBuf {
+    match std::env::var_os("SF_MCU_ELF") {
+        Some(p) => PathBuf::from(p),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("mcu/target/thumbv7em-none-eabihf/release/sf-mcu"),
+    }
+}
+
+/// Checks that QEMU and the firmware are there; the error says which command to run.
+pub fn check_ready(elf: &Path) -> Result<(), String> {
+    let found = std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(QEMU).is_file()));
+    if !found {
+        return Err(format!("{QEMU} not found on PATH: install it (Debian/Ubuntu: `sudo apt-get install qemu-system-arm`)"));
+    }
+    if !elf.is_file() {
+        return Err(format!("firmware not built ({} is missing): run `{BUILD}` in the repository root (or set SF_MCU_ELF)", elf.display()));
+    }
+    Ok(())
+}
+
+/// A scratch directory for the loader images, removed on drop.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new() -> Result<Self, String> {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        static N: AtomicUsize = AtomicUsize::new(0);
+        let d = std::env::temp_dir().join(format!("sf-qemu-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+        std::fs::create_dir_all(&d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
+        Ok(Scratch(d))
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The PSRAM image: header then the model file.
+pub fn psram_image(model: &[u8], sample_seed: Option<u64>) -> Result<Vec<u8>, String> {
+    if model.len() > PSRAM_LEN - MODEL_HEADER {
+        return Err(format!("the model file is {} bytes; the board's 16 MiB PSRAM holds at most {} after the header", model.len(), PSRAM_LEN - MODEL_HEADER));
+    }
+    let seed = sample_seed.unwrap_or(0);
+    let mut img = Vec::with_capacity(MODEL_HEADER + model.len());
+    for w in [model.len() as u32, sample_seed.is_some() as u32, seed as u32, (seed >> 32) as u32] {
+        img.extend_from_slice(&w.to_le_bytes());
+    }
+    img.extend_from_slice(model);
+    Ok(img)
+}
+
+/// A running emulated board: its UART as a byte stream.
+pub struct Board {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    rx: Receiver<Vec<u8>>,
+    _scratch: Scratch,
+}
+
+impl Board {
+    /// Boots `elf` with `psram` in the PSRAM and, if given, a golden-case blob.
+    pub fn boot(elf: &Path, psram: &[u8], cases: Option<&[u8]>) -> Result<Self, String> {
+        check_ready(elf)?;
+        let scratch = Scratch::new()?;
+        let write = |name: &str, bytes: &[u8]| {
+            let p = scratch.0.join(name);
+            std::fs::write(&p, bytes).map(|_| p.clone()).map_err(|e| format!("cannot write {}: {e}", p.display()))
+        };
+        let mut cmd = Command::new(QEMU);
+        cmd.args(["-M", "mps2-an500", "-display", "none", "-monitor", "none", "-serial", "stdio"]);
+        cmd.args(["-semihosting-config", "enable=on,target=native", "-icount", "shift=0", "-kernel"]).arg(elf);
+        let p = write("psram.bin", psram)?;
+        cmd.arg("-device").arg(format!("loader,file={},addr={PSRAM:#x},force-raw=on", p.display()));
+        if let Some(c) = cases {
+            if c.len() > CASES_LEN {
+                return Err(format!("the case blob is {} bytes, the board holds {CASES_LEN}", c.len()));
+            }
+            let p = write("cases.bin", c)?;
+            cmd.arg("-device").arg(format!("loader,file={},addr={CASES:#x},force-raw=on", p.display()));
+        }
+        let mut child = cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().map_err(|e| format!("cannot start {QEMU}: {e}"))?;
+        let mut stdout = child.stdout.take().ok_or("no stdout")?;
+        let (tx, rx) = channel();
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 1 << 16];
+            while let Ok(n) = stdout.read(&mut buf) {
+                if n == 0 || tx.send(buf[..n].to_vec()).is_err() {
+                    break;
+                }
+            }
+        });
+        Ok(Board { stdin: child.stdin.take(), child, rx, _scratch: scratch })
+    }
+
+    pub fn write(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let stdin = self.stdin.as_mut().ok_or("board input closed")?;
+        stdin.write_all(bytes).and_then(|_| stdin.flush()).map_err(|e| format!("writing to the board: {e} ({})", self.exit_status()))
+    }
+
+    /// The next bytes from the board; `None` once it has exited (or after the timeout).
+    pub fn read(&mut self, timeout: Duration) -> Option<Vec<u8>> {
+        self.rx.recv_timeout(timeout).ok()
+    }
+
+    /// Everything the board prints until it exits (golden mode).
+    pub fn read_to_end(mut self, timeout: Duration) -> Result<(Vec<u8>, bool), String> {
+        drop(self.stdin.take());
+        let mut out = Vec::new();
+        let deadline = std::time::Instant::now() + timeout;
+        while let Some(chunk) = self.read(deadline.saturating_duration_since(std::time::Instant::now())) {
+            out.extend_from_slice(&chunk);
+        }
+        let ok = self.child.wait().map(|s| s.success()).unwrap_or(false);
+        Ok((out, ok))
+    }
+
+    fn exit_status(&mut self) -> String {
+        match self.child.try_wait() {
+            Ok(Some(s)) => format!("QEMU exited: {s}"),
+            _ => "QEMU still running".into(),
+        }
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The firmware on the emulated board, behind the [`Firmware`] trait.
+pub struct QemuFirmware {
+    board: Board,
+    rx: Deframer,
+    pub bytes_sent: usize,
+}
+
+impl QemuFirmware {
+    /// Boots the firmware with `model` in its external flash (`sample_seed`: one dropout
+    /// sample with that seed instead of deterministic decoding).
+    pub fn boot(elf: &Path, model: &[u8], sample_seed: Option<u64>) -> Result<Self, String> {
+        let board = Board::boot(elf, &psram_image(model, sample_seed)?, None)?;
+        Ok(QemuFirmware { board, rx: Deframer::default(), bytes_sent: 0 })
+    }
+
+    fn exchange(&mut self, msg: &HostMsg) -> Result<Vec<FirmwareMsg>, String> {
+        let seq = match msg {
+            HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
+        };
+        let mut bytes = Vec::new();
+        link::encode(msg, &mut bytes);
+        self.bytes_sent += bytes.len();
+        self.board.write(&bytes)?;
+        let mut replies = Vec::new();
+        loop {
+            let chunk = self.board.read(REPLY_TIMEOUT).ok_or_else(|| format!("the emulated firmware went quiet ({})", self.board.exit_status()))?;
+            for m in self.rx.push::<FirmwareMsg>(&chunk) {
+                let m = m.map_err(|e| format!("bad frame from the emulated firmware: {e}"))?;
+                let last = match &m {
+                    FirmwareMsg::Done { .. } | FirmwareMsg::Pong { .. } => true,
+                    // an error for a frame it could not read has seq 0
+                    FirmwareMsg::Error { seq: s, .. } => *s == seq || *s == 0,
+                    _ => false,
+                };
+                replies.push(m);
+                if last {
+                    return Ok(replies);
+                }
+            }
+        }
+    }
+}
+
+impl Firmware for QemuFirmware {
+    fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
+        let seq = match &msg {
+            HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
+        };
+        self.exchange(&msg).unwrap_or_else(|message| vec![FirmwareMsg::Error { seq, message: format!("qemu: {message}") }])
+    }
+}
