@@ -10,9 +10,17 @@ root=$PWD
 need=()
 command -v cc >/dev/null || need+=(gcc libc6-dev)
 command -v nm >/dev/null || need+=(binutils)
-command -v cbindgen >/dev/null || need+=(cbindgen)
-if ((${#need[@]})); then
-    apt-get update -qq && apt-get install -y -qq "${need[@]}" >/dev/null
+if ((${#need[@]})) || ! command -v cbindgen >/dev/null; then
+    apt-get update -qq
+    ((${#need[@]} == 0)) || apt-get install -y -qq "${need[@]}" >/dev/null
+    command -v cbindgen >/dev/null || apt-get install -y -qq cbindgen >/dev/null || true
+fi
+# the committed header is cbindgen 0.24.3's output (Debian 12's package); other versions
+# format differently, so build that one where the distribution has another
+cbindgen_version=0.24.3
+if [[ "$(cbindgen --version 2>/dev/null || true)" != "cbindgen $cbindgen_version" ]]; then
+    cargo install -q cbindgen --version "$cbindgen_version" --locked --root "target/cbindgen-$cbindgen_version"
+    export PATH="$root/target/cbindgen-$cbindgen_version/bin:$PATH"
 fi
 
 echo "== capi: build the static library and its Rust unit tests"

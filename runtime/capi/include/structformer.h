@@ -8,6 +8,9 @@
 #include <stddef.h>
 #include <stdint.h>
 
+// Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
+#define SF_STATUS_LAST_RUNTIME 28
+
 // Most objects of any kind a call may pass (the runtime's `MAX_OBJECTS`).
 #define SF_MAX_OBJECTS 16
 

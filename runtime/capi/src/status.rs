@@ -2,6 +2,10 @@
 //!
 //! Codes 1..=28 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
 //! are errors of the C layer itself (null pointers, bad enum values, model storage).
+//!
+//! A new runtime `Error` variant: give it the next code in `runtime/src/error_code.rs`, add
+//! the `SfStatus` variant and its message here, raise `SF_STATUS_LAST_RUNTIME`, add it to the
+//! test below, and regenerate the header (`.ci/capi.sh` says how when it differs).
 
 use core::ffi::c_char;
 
@@ -51,6 +55,9 @@ pub enum SfStatus {
     /// A string argument is not valid UTF-8.
     InvalidUtf8 = 103,
 }
+
+/// Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
+pub const SF_STATUS_LAST_RUNTIME: i32 = 28;
 
 /// A failed call: a runtime error or a C-layer status.
 #[derive(Clone, Copy, Debug)]
@@ -168,6 +175,7 @@ mod tests {
             (Error::Internal, SfStatus::Internal),
         ];
         assert_eq!(pairs.len(), MAX_ERROR_CODE as usize, "a runtime error has no SfStatus");
+        assert_eq!(SF_STATUS_LAST_RUNTIME, i32::from(MAX_ERROR_CODE));
         let unknown = message(-1);
         for (e, s) in pairs {
             assert_eq!(i32::from(e.code()), s as i32, "{e:?}");

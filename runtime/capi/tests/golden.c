@@ -391,7 +391,7 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     /* ---- messages ---- */
     const char *unknown = sf_status_message(99);
     CHECK(unknown && strstr(unknown, "unknown"), "code 99 should be unknown");
-    for (int c = 0; c <= 28; c++) CHECK(sf_status_message(c) && strcmp(sf_status_message(c), unknown) != 0, "code %d has no message", c);
+    for (int c = 0; c <= SF_STATUS_LAST_RUNTIME; c++) CHECK(sf_status_message(c) && strcmp(sf_status_message(c), unknown) != 0, "code %d has no message", c);
     for (int c = 100; c <= 103; c++) CHECK(strcmp(sf_status_message(c), unknown) != 0, "code %d has no message", c);
 }
 
