@@ -25,7 +25,7 @@ pub const CASES_LEN: usize = 3 << 20;
 /// How long one reply may take (a default-model call is about 10 s of emulation).
 const REPLY_TIMEOUT: Duration = Duration::from_secs(600);
 
-const BUILD: &str = "rustup target add thumbv7em-none-eabihf && cargo build --release --manifest-path firmware-sim/mcu/Cargo.toml";
+const BUILD: &str = "rustup target add thumbv7em-none-eabihf && (cd firmware-sim/mcu && cargo build --release)";
 
 /// The firmware ELF: `$SF_MCU_ELF`, else the release build inside the source tree.
 pub fn firmware_elf() -> PathBuf {
@@ -37,7 +37,12 @@ pub fn firmware_elf() -> PathBuf {
 
 /// Checks that QEMU and the firmware are there; the error says which command to run.
 pub fn check_ready(elf: &Path) -> Result<(), String> {
-    let found = std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(QEMU).is_file()));
+    check_ready_with(std::env::var_os("PATH").as_deref(), elf)
+}
+
+/// [`check_ready`] with `path` as the `PATH` to search.
+pub fn check_ready_with(path: Option<&std::ffi::OsStr>, elf: &Path) -> Result<(), String> {
+    let found = path.is_some_and(|p| std::env::split_paths(p).any(|d| d.join(QEMU).is_file()));
     if !found {
         return Err(format!("{QEMU} not found on PATH: install it (Debian/Ubuntu: `sudo apt-get install qemu-system-arm`)"));
     }
@@ -209,5 +214,36 @@ impl Firmware for QemuFirmware {
             HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
         };
         self.exchange(&msg).unwrap_or_else(|message| vec![FirmwareMsg::Error { seq, message: format!("qemu: {message}") }])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_qemu_or_firmware_names_the_command_to_run() {
+        let e = check_ready_with(Some(std::ffi::OsStr::new("/nonexistent")), Path::new("/nonexistent/sf-mcu")).unwrap_err();
+        assert!(e.contains("qemu-system-arm not found") && e.contains("apt-get install qemu-system-arm"), "{e}");
+        let e = check_ready_with(None, Path::new("/nonexistent/sf-mcu")).unwrap_err();
+        assert!(e.contains("apt-get install qemu-system-arm"), "{e}");
+        // a directory holding a file named qemu-system-arm passes the first check
+        let dir = Scratch::new().unwrap();
+        std::fs::write(dir.0.join(QEMU), b"").unwrap();
+        let e = check_ready_with(Some(dir.0.as_os_str()), Path::new("/nonexistent/sf-mcu")).unwrap_err();
+        assert!(e.contains("firmware not built") && e.contains("(cd firmware-sim/mcu && cargo build --release)") && e.contains("rustup target add thumbv7em-none-eabihf"), "{e}");
+        let elf = dir.0.join("sf-mcu");
+        std::fs::write(&elf, b"").unwrap();
+        assert_eq!(check_ready_with(Some(dir.0.as_os_str()), &elf), Ok(()));
+    }
+
+    #[test]
+    fn the_psram_image_is_header_then_model_and_refuses_what_does_not_fit() {
+        let img = psram_image(&[1, 2, 3], Some(0x1_0000_0002)).unwrap();
+        assert_eq!(img, [3, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 1, 2, 3]);
+        assert_eq!(&psram_image(&[9], None).unwrap()[..8], &[1, 0, 0, 0, 0, 0, 0, 0]);
+        let e = psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER + 1], None).unwrap_err();
+        assert!(e.contains("16 MiB PSRAM"), "{e}");
+        assert!(psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER], None).is_ok());
     }
 }

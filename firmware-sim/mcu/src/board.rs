@@ -80,6 +80,17 @@ pub struct Clock {
 }
 
 pub const INSNS_PER_TICK: u64 = 40;
+
+/// Runs a loop of exactly `2 * n` instructions (`subs`, `bne`) and returns its SysTick
+/// ticks: a check of [`INSNS_PER_TICK`] on the emulator at hand.
+pub fn calibration_ticks(clock: &Clock, n: u32) -> u64 {
+    let t0 = clock.ticks();
+    // SAFETY: register-only loop.
+    unsafe {
+        core::arch::asm!("2:", "subs {0}, #1", "bne 2b", inout(reg) n => _, options(nomem, nostack));
+    }
+    clock.ticks() - t0
+}
 static mut WRAPS: u64 = 0;
 
 #[cortex_m_rt::exception]

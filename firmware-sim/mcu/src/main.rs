@@ -148,6 +148,8 @@ fn golden(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u
         }
     };
     let _ = writeln!(uart, "model {} bytes arena {} of {} bytes cases {}", board::word(board::PSRAM), model.arena_bytes(), arena.len(), cases.len());
+    let n = 10_000_000;
+    let _ = writeln!(uart, "calibration {} instructions in {} ticks", 2 * n as u64, board::calibration_ticks(clock, n));
     let mut poses: [PoseOutput; 8] = Default::default();
     let mut ok = true;
     for (i, case) in cases.enumerate() {

@@ -114,7 +114,7 @@ fn run(cli: Cli) -> Result<bool, String> {
                     }
                 }
             }
-            ["model", ..] | ["stack", ..] => println!("board: {line}"),
+            ["model", ..] | ["stack", ..] | ["calibration", ..] => println!("board: {line}"),
             _ => {
                 println!("board: {line}");
                 ok = false;

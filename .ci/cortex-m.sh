@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Cortex-M in CI (issue 20): builds the firmware (firmware-sim/mcu) for thumbv7em-none-eabihf,
+# runs the golden cases on it under qemu-system-arm (mps2-an500, Cortex-M7) and compares each
+# case's output digest with x86-64's (f32 per network: the two-network f32 file is over the
+# board's 16 MiB PSRAM; f16 and int8 with both networks; models/default.sfw on its own
+# cases), then checks that `firmware-sim eval --firmware qemu` writes the in-process JSON.
+# Run time: 11 min wall after `cargo test --workspace --release`, measured 2026-12-17 on a
+# 2-core machine shared with other builds (the golden cases on the board 5.1 min of it; the
+# firmware build, the conversions and the two 2-episode evals the rest).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+sudo=""
+[ "$(id -u)" -ne 0 ] && sudo="sudo"
+if ! command -v qemu-system-arm >/dev/null || ! command -v jq >/dev/null; then
+    $sudo apt-get update -qq
+    $sudo apt-get install -y -qq qemu-system-arm jq >/dev/null
+fi
+# the target's standard library present (however it came) or added now
+[ -d "$(rustc --print sysroot)/lib/rustlib/thumbv7em-none-eabihf/lib" ] || rustup target add thumbv7em-none-eabihf
+qemu-system-arm --version | head -n1
+
+# from its own directory: its .cargo/config.toml picks the target and the linker script
+(cd firmware-sim/mcu && cargo build --release)
+cargo build --release -p weights-tool -p firmware-sim
+out=target/cortex-m
+mkdir -p "$out"
+
+wt=target/release/weights-tool
+$wt convert tests/golden/selection --quant f32 -o "$out/golden_selection_f32.sfw"
+$wt convert tests/golden/pose --quant f32 -o "$out/golden_pose_f32.sfw"
+for q in f16 int8; do
+    $wt convert tests/golden/selection tests/golden/pose --quant "$q" -o "$out/golden_$q.sfw"
+done
+
+golden=target/release/mcu-golden
+for m in golden_selection_f32 golden_pose_f32 golden_f16 golden_int8; do
+    $golden --model "$out/$m.sfw" tests/golden/cases/*.safetensors
+done
+$golden --model models/default.sfw tests/golden/default_cases/*.safetensors
+
+# hardware in the loop: the same episodes, every inference on the emulated board
+sim=target/release/firmware-sim
+args=(eval --planner model --structure tower --episodes 2 --seed 5)
+$sim "${args[@]}" --json "$out/in_process.json"
+$sim "${args[@]}" --firmware qemu --json "$out/qemu.json"
+untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s) else . end)'
+if ! cmp <(jq -S "$untimed" "$out/in_process.json") <(jq -S "$untimed" "$out/qemu.json"); then
+    diff <(jq -S "$untimed" "$out/in_process.json") <(jq -S "$untimed" "$out/qemu.json") | head -n 40
+    echo "FAIL: the QEMU firmware's episode JSON differs from the in-process run's" >&2
+    exit 1
+fi
+echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's"
