@@ -16,6 +16,8 @@
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
 //! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
 //! - [`eval`]: episodes, the success criteria, pictures.
+//! - [`instruction_json`]: the JSON form of an English instruction parsed by
+//!   `structformer_runtime::language` (`firmware-sim parse`).
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
 pub mod arm;
@@ -24,6 +26,7 @@ pub mod datagen;
 pub mod criteria;
 pub mod eval;
 pub mod execution;
+pub mod instruction_json;
 pub mod kin;
 pub mod link;
 pub mod model_planner;

@@ -141,6 +141,16 @@ enum Cmd {
     },
     /// Prints the Panda URDF generated from the modified-DH parameters.
     Urdf,
+    /// Parses an English instruction and prints its structured fields as one JSON object:
+    /// {"shape", "radius", "position_x", "position_y", "rotation", "query",
+    /// "anchor": {"class", "color", "material"}}, each a vocabulary token ("shape:circle",
+    /// "height:greater", "material:MASK") or null where the sentence does not say.
+    /// Exits with status 2 and a message if the sentence cannot be parsed.
+    #[command(after_help = "Examples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\"")]
+    Parse {
+        /// The instruction (quote it).
+        text: String,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -342,6 +352,16 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Cmd::Parse { text } => match structformer_runtime::language::parse(&text) {
+            Ok(p) => {
+                println!("{}", firmware_sim::instruction_json::to_json(&p));
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
         Cmd::Urdf => {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
