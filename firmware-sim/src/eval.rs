@@ -165,11 +165,25 @@ pub fn run_episode(
     cfg: &Config,
     vocab: &Vocab,
     make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>,
-    mut pictures: Option<&mut Pictures>,
+    pictures: Option<&mut Pictures>,
 ) -> EpisodeResult {
     let t_wall = std::time::Instant::now();
     let s = crate::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
-    let mut w = world_of(&s);
+    run_scenario(&s, t_wall, cfg, vocab, make_planner, pictures)
+}
+
+/// Runs the episode of a given scenario (e.g. one built for a typed instruction,
+/// [`crate::instructed_scene`]); `t_wall`: when its wall time started.
+pub fn run_scenario(
+    s: &Scenario,
+    t_wall: std::time::Instant,
+    cfg: &Config,
+    vocab: &Vocab,
+    make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>,
+    mut pictures: Option<&mut Pictures>,
+) -> EpisodeResult {
+    let (kind, seed) = (s.instruction.structure.kind, s.seed);
+    let mut w = world_of(s);
     let mut rng = observation_rng(kind, seed);
     if let Some(p) = pictures.as_deref_mut() {
         p.before_top = Some(picture(&w, &Camera::top_down(400, 400)));

@@ -18,6 +18,8 @@
 //! - [`eval`]: episodes, the success criteria, pictures.
 //! - [`instruction_json`]: the JSON form of an English instruction parsed by
 //!   `structformer_runtime::language` (`firmware-sim parse`).
+//! - [`instructed_scene`]: the scene built for a typed instruction (`demo --instruction`),
+//!   with the defaults it applied.
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
 pub mod arm;
@@ -26,6 +28,7 @@ pub mod datagen;
 pub mod criteria;
 pub mod eval;
 pub mod execution;
+pub mod instructed_scene;
 pub mod instruction_json;
 pub mod kin;
 pub mod link;

@@ -1,7 +1,7 @@
 //! `firmware-sim`: demo and evaluation of the simulated robot.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use firmware_sim::eval::{episode_seed, run_episode, Config, Criteria, EpisodeResult, Pictures};
+use firmware_sim::eval::{episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures};
 use firmware_sim::link::LinkPlanner;
 use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
@@ -42,14 +42,15 @@ enum StructureArg {
 enum Cmd {
     /// One episode: prints the instruction, selection, poses and verdict; writes pictures.
     Demo {
-        /// Instruction text (keywords: circle/line/tower/dinner|table; a color, material or class;
-        /// small/medium/large; top/middle/bottom; left/center/right; north/east/south/west).
+        /// An English instruction (see `firmware-sim parse --help`): parsed, then carried out in
+        /// a scene built for it (seeded by --seed); the defaults for what it leaves open are
+        /// printed. E.g. "put all the blue things in a line on the left".
         #[arg(long)]
         instruction: Option<String>,
         /// Scene seed (the `seed` of an episode in an eval JSON reproduces that episode).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Structure (default: chosen by the instruction, else by the seed).
+        /// Structure (default: the instruction's, else chosen by the seed).
         #[arg(long, value_enum)]
         structure: Option<StructureArg>,
         #[arg(long, default_value = "demo_out")]
@@ -102,6 +103,10 @@ enum Cmd {
         /// Map comparators to `type:MASK` as the original tokenizer does.
         #[arg(long)]
         original_comparators: bool,
+        /// Evaluate one English instruction: every episode builds a scene for it (as
+        /// `demo --instruction` does) from the episode's seed; --structure is then ignored.
+        #[arg(long)]
+        instruction: Option<String>,
     },
     /// Training data for StructFormer: safetensors shards of observed scenes with selection
     /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
@@ -229,51 +234,31 @@ fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u
     }
 }
 
-/// Picks a structure and a seed whose generated instruction matches the keywords of `text`.
-fn match_instruction(text: &str, seed: u64, vocab: &Vocab) -> Option<(StructureKind, u64)> {
-    let t = text.to_lowercase();
-    let words: Vec<&str> = t.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
-    let kind = if words.contains(&"circle") {
-        StructureKind::Circle
-    } else if words.contains(&"line") {
-        StructureKind::Line
-    } else if words.contains(&"tower") || words.contains(&"stack") {
-        StructureKind::Tower
-    } else if words.contains(&"dinner") || words.contains(&"table") && words.contains(&"set") {
-        StructureKind::Dinner
-    } else {
-        return None;
-    };
-    let keywords: Vec<&str> = words
-        .iter()
-        .copied()
-        .filter(|w| {
-            firmware_sim::objects::COLORS.contains(w)
-                || firmware_sim::objects::MATERIALS.contains(w)
-                || firmware_sim::scene::SIZE_WORDS.contains(w)
-                || ["top", "middle", "bottom", "left", "right", "center", "north", "east", "south", "west", "taller", "shorter", "bigger", "smaller", "same"].contains(w)
-        })
-        .collect();
-    let cfg = Config::default();
-    // scan seeds for the generated instruction containing the most keywords (bounded search)
-    let mut best: Option<(usize, u64)> = None;
-    for k in 0..300u64 {
-        let s = seed.wrapping_add(k);
-        let sc = firmware_sim::scene::generate(kind, s, vocab, cfg.original_comparators);
-        let tx = sc.text.to_lowercase();
-        let tw: Vec<&str> = tx.split(|c: char| !c.is_alphanumeric()).collect();
-        let hits = keywords.iter().filter(|w| tw.contains(w)).count();
-        if best.is_none_or(|b| hits > b.0) {
-            best = Some((hits, s));
-        }
-        if hits == keywords.len() {
-            break;
+/// The scene for a typed instruction: parses it, applies and prints the defaults for what it
+/// leaves open (`forced`: `--structure`, the shape when the sentence names none).
+fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg: &Config, vocab: &Vocab) -> Result<Scenario, String> {
+    use structformer_runtime::language::{parse, Shape};
+    let mut p = parse(text).map_err(|e| format!("cannot parse the instruction: {e}"))?;
+    println!("parsed: {}", firmware_sim::instruction_json::to_json(&p));
+    if let Some(k) = forced {
+        let shape = [Shape::Circle, Shape::Line, Shape::Tower, Shape::Dinner][k as usize];
+        match p.shape {
+            Some(s) if s != shape => return Err(format!("--structure {} contradicts the instruction's {}", k.name(), s.describe())),
+            Some(_) => {}
+            None => {
+                println!("default applied: shape = {} (--structure)", shape.token());
+                p.shape = Some(shape);
+            }
         }
     }
-    best.map(|b| {
-        println!("instruction matched by keywords: {}/{} of {:?} in the scene generated with seed {}", b.0, keywords.len(), keywords, b.1);
-        (kind, b.1)
-    })
+    let built = firmware_sim::instructed_scene::build(&p, text, seed, vocab, cfg.original_comparators, cfg.band)?;
+    for d in &built.defaults {
+        println!("default applied: {} = {} ({})", d.field, d.token, d.why);
+    }
+    let s = built.scenario;
+    let anchor = s.anchor.map(|a| &s.objects[a]);
+    println!("as the simulator words it: {}", firmware_sim::scene::render(&s.instruction, anchor, vocab));
+    Ok(s)
 }
 
 fn print_result(r: &EpisodeResult) {
@@ -381,20 +366,21 @@ fn main() -> ExitCode {
                 Some(StructureArg::Dinner) => Some(StructureKind::Dinner),
                 _ => None,
             };
-            let (kind, s) = match &instruction {
-                _ if forced.is_some() && instruction.is_none() => (forced.unwrap_or(StructureKind::Circle), seed),
-                Some(t) => match match_instruction(t, seed, &vocab) {
-                    Some(x) => x,
-                    None => {
-                        eprintln!("could not find a structure (circle, line, tower, dinner) in the instruction");
+            let mut pics = Pictures::default();
+            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), ..Default::default() };
+            let r = match &instruction {
+                Some(t) => match instructed_scenario(t, forced, seed, &cfg, &vocab) {
+                    Ok(sc) => run_scenario(&sc, std::time::Instant::now(), &cfg, &vocab, &mut *mk, Some(&mut pics)),
+                    Err(e) => {
+                        eprintln!("error: {e}");
                         return ExitCode::from(2);
                     }
                 },
-                None => (StructureKind::ALL[(seed % 4) as usize], seed),
+                None => {
+                    let kind = forced.unwrap_or(StructureKind::ALL[(seed % 4) as usize]);
+                    run_episode(kind, seed, &cfg, &vocab, &mut *mk, Some(&mut pics))
+                }
             };
-            let mut pics = Pictures::default();
-            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), ..Default::default() };
-            let r = run_episode(kind, s, &cfg, &vocab, &mut *mk, Some(&mut pics));
             print_result(&r);
             if let Err(e) = std::fs::create_dir_all(&out) {
                 eprintln!("cannot create {}: {e}", out.display());
@@ -413,7 +399,14 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, objects, original_comparators } => {
+        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, objects, original_comparators, instruction } => {
+            let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("error: cannot parse the instruction: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
@@ -422,6 +415,7 @@ fn main() -> ExitCode {
                 }
             };
             let kinds: Vec<StructureKind> = match structure {
+                _ if parsed.is_some() => vec![StructureKind::Circle], // one run of instructed episodes
                 StructureArg::All => StructureKind::ALL.to_vec(),
                 StructureArg::Circle => vec![StructureKind::Circle],
                 StructureArg::Line => vec![StructureKind::Line],
@@ -434,7 +428,17 @@ fn main() -> ExitCode {
             let mut results: Vec<EpisodeResult> = Vec::new();
             for &kind in &kinds {
                 for k in 0..episodes {
-                    let r = run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk, None);
+                    let r = match (&parsed, &instruction) {
+                        (Some(p), Some(text)) => match firmware_sim::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band) {
+                            Ok(b) => run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut *mk, None),
+                            Err(e) => {
+                                bar.finish_and_clear();
+                                eprintln!("error: episode {k}: {e}");
+                                return ExitCode::from(2);
+                            }
+                        },
+                        _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk, None),
+                    };
                     bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
                     bar.inc(1);
                     results.push(r);
@@ -442,6 +446,7 @@ fn main() -> ExitCode {
             }
             bar.finish();
             let mut per = BTreeMap::new();
+            let kinds: Vec<StructureKind> = if parsed.is_some() { results.first().and_then(|r| StructureKind::parse(&r.structure)).into_iter().collect() } else { kinds };
             for &kind in &kinds {
                 let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.structure == kind.name()).collect();
                 let n = rs.len();
@@ -484,6 +489,7 @@ fn main() -> ExitCode {
             let total_ok = results.iter().filter(|r| r.success).count();
             let summary = json!({
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
+                "instruction": instruction,
                 "seed": seed,
                 "criteria": cfg.criteria,
                 "objects": format!("{:?}", cfg.band).to_lowercase(),

@@ -398,14 +398,14 @@ struct Cast {
     query_spec: Query,
 }
 
-fn random_with(r: &mut Rng, band: DimBand, class: Option<&str>, color: Option<&str>, material: Option<&str>) -> ObjectSpec {
+pub(crate) fn random_with(r: &mut Rng, band: DimBand, class: Option<&str>, color: Option<&str>, material: Option<&str>) -> ObjectSpec {
     let class = class.map(String::from).unwrap_or_else(|| r.pick(&CLASSES).to_string());
     let color = color.map(String::from).unwrap_or_else(|| r.pick(&COLORS).to_string());
     let material = material.map(String::from).unwrap_or_else(|| r.pick(&MATERIALS).to_string());
     objects::make_in(&class, &color, &material, r, band)
 }
 
-fn member_classes(kind: StructureKind, n: usize, r: &mut Rng) -> Vec<Option<String>> {
+pub(crate) fn member_classes(kind: StructureKind, n: usize, r: &mut Rng) -> Vec<Option<String>> {
     match kind {
         StructureKind::Tower => (0..n)
             .map(|_| loop {
@@ -545,14 +545,30 @@ pub fn matches_query(q: &Query, o: &ObjectSpec, anchor: Option<&ObjectSpec>) -> 
     }
 }
 
+/// Ranges an instructed scene's structure parameters must fall in (the bins its sentence
+/// names); `None`: the generator's own range. Unbounded, the draws are exactly the generator's.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LayoutBounds {
+    pub rotation: Option<(f32, f32)>,
+    pub x: Option<(f32, f32)>,
+    pub y: Option<(f32, f32)>,
+    pub radius: Option<(f32, f32)>,
+}
+
+/// A draw in `bound`, else in `[lo, hi)`.
+fn draw_in(r: &mut Rng, bound: Option<(f32, f32)>, lo: f32, hi: f32) -> f32 {
+    let (lo, hi) = bound.unwrap_or((lo, hi));
+    r.uniform_f32(lo, hi)
+}
+
 /// Goal poses (object frames) for the structure, before physical validation.
-fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng) -> Result<(StructureParams, Vec<Pose>), Reject> {
-    let rot = r.uniform_f32(-PI, PI);
+pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng, b: &LayoutBounds) -> Result<(StructureParams, Vec<Pose>), Reject> {
+    let rot = draw_in(r, b.rotation, -PI, PI);
     let n = objs.len();
     let fp: Vec<f32> = objs.iter().map(|o| o.footprint_radius()).collect();
     let (cs, sn) = (rot.cos(), rot.sin());
     let frame = |x: f32, y: f32, lx: f32, ly: f32| (x + cs * lx - sn * ly, y + sn * lx + cs * ly);
-    let (cx, cy) = (r.uniform_f32(0.4, 0.62), r.uniform_f32(-0.22, 0.22));
+    let (cx, cy) = (draw_in(r, b.x, 0.4, 0.62), draw_in(r, b.y, -0.22, 0.22));
     let mut poses = Vec::new();
     let radius = match kind {
         StructureKind::Circle => {
@@ -562,7 +578,16 @@ fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng) -> Result
             if rmin > 0.2 {
                 return Err(Reject("circle too large"));
             }
-            let rad = r.uniform_f32(rmin, (rmin * 1.3).min(0.22));
+            let rad = match b.radius {
+                None => r.uniform_f32(rmin, (rmin * 1.3).min(0.22)),
+                Some((lo, hi)) => {
+                    let (lo, hi) = (lo.max(rmin), hi.min(0.22));
+                    if lo >= hi {
+                        return Err(Reject("circle does not fit the size"));
+                    }
+                    r.uniform_f32(lo, hi)
+                }
+            };
             for k in 0..n {
                 let th = rot + TAU * k as f32 / n as f32;
                 let (x, y) = (cx + rad * th.cos(), cy + rad * th.sin());
@@ -573,7 +598,17 @@ fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng) -> Result
         StructureKind::Line => {
             // objects across the line direction, spaced to clear each other
             let spacing = (0..n - 1).map(|k| objs[k].planar_half_extents()[1] + objs[k + 1].planar_half_extents()[1]).fold(0.0, f32::max) + 0.035;
-            let half = spacing * (n - 1) as f32 / 2.0 * r.uniform_f32(1.0, 1.25);
+            let need = spacing * (n - 1) as f32 / 2.0;
+            let half = match b.radius {
+                None => need * r.uniform_f32(1.0, 1.25),
+                Some((lo, hi)) => {
+                    let (lo, hi) = (lo.max(need), hi.min(0.24));
+                    if lo >= hi {
+                        return Err(Reject("line does not fit the size"));
+                    }
+                    r.uniform_f32(lo, hi)
+                }
+            };
             if half > 0.24 {
                 return Err(Reject("line too long"));
             }
@@ -658,7 +693,7 @@ pub fn settle(objs: &[&ObjectSpec], poses: &[Pose], secs: f32) -> Result<Vec<Pos
 }
 
 /// Random collision-free initial poses for all objects, clear of the goal footprints.
-fn initial_layout(objs: &[ObjectSpec], query: &[usize], goals: &[Pose], r: &mut Rng) -> Result<Vec<Pose>, Reject> {
+pub(crate) fn initial_layout(objs: &[ObjectSpec], query: &[usize], goals: &[Pose], r: &mut Rng) -> Result<Vec<Pose>, Reject> {
     let goal_boxes: Vec<Obb> = query.iter().zip(goals).map(|(&i, p)| obb(&objs[i], p.translation.x, p.translation.y, crate::world::yaw_of(p))).collect();
     let mut placed: Vec<Obb> = Vec::new();
     let mut poses = Vec::new();
@@ -725,7 +760,7 @@ fn try_generate(kind: StructureKind, seed: u64, r: &mut Rng, vocab: &Vocab, oc: 
         }
     }
     let qobjs: Vec<&ObjectSpec> = c.query.iter().map(|&i| &c.objects[i]).collect();
-    let (params, layout) = goal_layout(kind, &qobjs, r)?;
+    let (params, layout) = goal_layout(kind, &qobjs, r, &LayoutBounds::default())?;
     let goals = settle(&qobjs, &layout, 0.8)?;
     let init = initial_layout(&c.objects, &c.query, &goals, r)?;
     let all: Vec<&ObjectSpec> = c.objects.iter().collect();
