@@ -151,7 +151,7 @@ enum Cmd {
     /// "anchor": {"class", "color", "material"}}, each a vocabulary token ("shape:circle",
     /// "height:greater", "material:MASK") or null where the sentence does not say.
     /// Exits with status 2 and a message if the sentence cannot be parsed.
-    #[command(after_help = "Examples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\"")]
+    #[command(after_help = "What it understands (words, bins, defaults): docs/instructions.md\n\nExamples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\"")]
     Parse {
         /// The instruction (quote it).
         text: String,
