@@ -209,6 +209,7 @@ impl Field {
         }
     }
     /// `[min, max]` of the field in the project vocabulary.
+    #[allow(clippy::approx_constant)] // the vocabulary file's own limits, as written there
     pub fn range(self) -> (f64, f64) {
         match self {
             Field::Radius => (0.0, 0.3),
