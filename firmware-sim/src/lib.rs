@@ -17,6 +17,10 @@
 //! - [`qemu`]: the same firmware on an emulated Cortex-M7 (`firmware-sim/mcu` under QEMU), hardware in the loop.
 //! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
 //! - [`eval`]: episodes, the success criteria, pictures.
+//! - [`instruction_json`]: the JSON form of an English instruction parsed by
+//!   `structformer_runtime::language` (`firmware-sim parse`).
+//! - [`instructed_scene`]: the scene built for a typed instruction (`demo --instruction`),
+//!   with the defaults it applied.
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
 pub mod arm;
@@ -25,6 +29,8 @@ pub mod datagen;
 pub mod criteria;
 pub mod eval;
 pub mod execution;
+pub mod instructed_scene;
+pub mod instruction_json;
 pub mod kin;
 pub mod link;
 pub mod model_planner;

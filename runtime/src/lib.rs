@@ -26,6 +26,7 @@ pub mod error;
 pub mod error_code;
 pub mod format;
 pub mod kernels;
+pub mod language;
 pub mod mlp;
 pub mod model;
 pub mod pct;
