@@ -124,13 +124,16 @@ pub fn picture(w: &World, cam: &Camera) -> image::RgbImage {
     image::RgbImage::from_fn(cam.width as u32, cam.height as u32, |u, v| image::Rgb(fr.rgb[v as usize * cam.width + u as usize]))
 }
 
-/// Pictures of an episode (before / after, top-down / perspective).
+/// What an episode records for its pictures ([`crate::pictures`]): top-down frames before
+/// and after, the plan's moves as footprints and, with `animate`, animation frames.
 #[derive(Default)]
 pub struct Pictures {
-    pub before_top: Option<image::RgbImage>,
-    pub before_persp: Option<image::RgbImage>,
-    pub after_top: Option<image::RgbImage>,
-    pub after_persp: Option<image::RgbImage>,
+    /// Record the animation (costs a render per frame).
+    pub animate: bool,
+    pub before: Option<crate::camera::Frame>,
+    pub after: Option<crate::camera::Frame>,
+    pub footprints: Vec<crate::pictures::Footprint>,
+    pub frames: Vec<(image::RgbImage, String)>,
 }
 
 /// What the planner is given: a noisy capture of the scene camera (`cfg`'s resolution, depth
@@ -172,8 +175,7 @@ pub fn run_episode(
     let mut w = world_of(&s);
     let mut rng = observation_rng(kind, seed);
     if let Some(p) = pictures.as_deref_mut() {
-        p.before_top = Some(picture(&w, &Camera::top_down(400, 400)));
-        p.before_persp = Some(picture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height)));
+        p.before = Some(capture(&w, &crate::pictures::top_camera(crate::pictures::TOP_SIZE), None));
     }
     let obs = observe(&w, &s, cfg, vocab, &mut rng);
     // object poses when the plan's observation was taken: relative motions apply to these
@@ -221,9 +223,31 @@ pub fn run_episode(
                 obs.clouds[mv.object].xyz.iter().map(|p| carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2]) + carry.translation).map(|q| [q.x, q.y]).collect()
             })
             .collect();
-        for k in execution_order(&now, &goal) {
+        if let Some(p) = pictures.as_deref_mut() {
+            p.footprints = moves
+                .iter()
+                .enumerate()
+                .map(|(k, mv)| {
+                    let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
+                    let from = obs.clouds[mv.object].xyz.clone();
+                    let to = from.iter().map(|p| carry * rapier3d::math::Vector::new(p[0], p[1], p[2])).map(|q| [q.x, q.y, q.z]).collect();
+                    let o = &w.objects[mv.object].spec;
+                    crate::pictures::Footprint { object: mv.object, order: k, label: format!("{} {} {}", o.color, o.material, o.class), from, to }
+                })
+                .collect();
+            if p.animate {
+                let every = (crate::pictures::GIF_EVERY_S / DT).round() as u64;
+                w.recorder = Some(crate::pictures::Recorder::new(crate::pictures::gif_camera(), every));
+            }
+        }
+        let order = execution_order(&now, &goal);
+        for (n, &k) in order.iter().enumerate() {
             let mv = moves[k];
             executed.push(mv.object);
+            if let Some(r) = w.recorder.as_mut() {
+                let o = &w.objects[mv.object].spec;
+                r.caption = format!("move {} of {}: goal {}, object {} ({} {} {})", n + 1, order.len(), k + 1, mv.object, o.color, o.material, o.class);
+            }
             // perceive the object where it is now, pick and place it; one retry (perceiving
             // again) when the grasp missed or the object slipped out
             for attempt in 0..2 {
@@ -268,8 +292,14 @@ pub fn run_episode(
     // back home, then let everything settle
     let tcp = kin::pos(&kin::fk_tcp(&ctl.q_cmd));
     let _ = ctl.move_linear(&mut w, tcp[0] as f32, tcp[1] as f32, (tcp[2] as f32).max(0.35), 0.0, crate::arm::APPROACH_SPEED);
+    if let Some(r) = w.recorder.as_mut() {
+        r.caption = "back home, settling".into();
+    }
     ctl.move_joints(&mut w, &kin::Q_HOME);
     w.run((1.0 / DT) as usize);
+    if let (Some(r), Some(p)) = (w.recorder.take(), pictures.as_deref_mut()) {
+        p.frames = r.frames;
+    }
 
     // verdict
     let mut goal_failures = Vec::new();
@@ -320,8 +350,7 @@ pub fn run_episode(
         Criteria::Instruction => failures.extend(instruction_failures.iter().map(|f| format!("instruction: {f}"))),
     }
     if let Some(p) = pictures {
-        p.after_top = Some(picture(&w, &Camera::top_down(400, 400)));
-        p.after_persp = Some(picture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height)));
+        p.after = Some(capture(&w, &crate::pictures::top_camera(crate::pictures::TOP_SIZE), None));
     }
     EpisodeResult {
         structure: kind.name().into(),

@@ -15,7 +15,9 @@
 //!   `main.rs` (`make_planner`, `PlannerArg::Model`).
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
 //! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
-//! - [`eval`]: episodes, the success criteria, pictures.
+//! - [`eval`]: episodes, the success criteria; [`pictures`]: the annotated demo pictures and animation.
+//! - [`ply_scene`], [`user_plan`]: `plan` on a user's own segmented scene (one PLY file per
+//!   object) and a structured instruction, answered in JSON (`docs/plan.md`).
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
 pub mod arm;
@@ -28,9 +30,12 @@ pub mod kin;
 pub mod link;
 pub mod model_planner;
 pub mod objects;
+pub mod pictures;
 pub mod planner;
+pub mod ply_scene;
 pub mod rng;
 pub mod scene;
+pub mod user_plan;
 pub mod vocab;
 pub mod world;
 

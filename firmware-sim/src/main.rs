@@ -52,8 +52,13 @@ enum Cmd {
         /// Structure (default: chosen by the instruction, else by the seed).
         #[arg(long, value_enum)]
         structure: Option<StructureArg>,
+        /// Directory for the pictures: plan.png (the plan over the scene before execution),
+        /// result.png (after, with the verdict), summary.png (both) and execution.gif.
         #[arg(long, default_value = "demo_out")]
         out: PathBuf,
+        /// Skip the animated GIF of the arm (rendering its frames adds a few seconds).
+        #[arg(long)]
+        no_gif: bool,
         /// `model` (structformer-runtime behind the firmware link; the shipped
         /// models/default.sfw unless --model is given) or `oracle` (the generator's goals).
         #[arg(long, value_enum, default_value = "model")]
@@ -138,6 +143,44 @@ enum Cmd {
         /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
         #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::datagen::REFERENCE_TYPES))]
         reference: Vec<String>,
+    },
+    /// Selection and goal poses for your own segmented scene, printed as JSON: one PLY file
+    /// per object (points in the table frame, metres) and a structured instruction.
+    /// Format and output: docs/plan.md. Example:
+    /// `plan scene/ --shape circle --size large --select color:blue`
+    Plan {
+        /// A directory of .ply files (read in file-name order) or the object files themselves.
+        #[arg(required = true)]
+        scene: Vec<PathBuf>,
+        /// circle, line, tower or dinner (the table setting).
+        #[arg(long)]
+        shape: String,
+        /// small, medium or large (circles and lines; default medium).
+        #[arg(long)]
+        size: Option<String>,
+        /// Where along x, away from the robot: bottom, middle or top (default middle).
+        #[arg(long)]
+        x: Option<String>,
+        /// Where along y: right, center or left (default center).
+        #[arg(long)]
+        y: Option<String>,
+        /// north, east, south or west (default north).
+        #[arg(long)]
+        facing: Option<String>,
+        /// The objects to move: color:blue, material:metal, class:Mug; same:color,
+        /// same:material, same:class; height:greater|less|equal, volume:greater|less|equal.
+        #[arg(long)]
+        select: String,
+        /// The anchor of same: and comparisons, by any of class, color, material
+        /// (comma-separated, e.g. class:Mug,color:red).
+        #[arg(long, value_delimiter = ',')]
+        anchor: Vec<String>,
+        /// Model file (default: models/default.sfw).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Seed of the resampling of each cloud to the model's point count.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Prints the Panda URDF generated from the modified-DH parameters.
     Urdf,
@@ -342,11 +385,30 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Cmd::Plan { scene, shape, size, x, y, facing, select, anchor, model, seed } => {
+            let ins = firmware_sim::user_plan::PlanInstruction { shape, size, x, y, facing, select, anchor };
+            let result = (|| -> Result<serde_json::Value, String> {
+                let tokens = ins.tokens(&vocab)?;
+                let objects = firmware_sim::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
+                let bytes = ModelBytes::read(&model_path(&model)?)?;
+                firmware_sim::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
+            })();
+            match result {
+                Ok(doc) => {
+                    println!("{}", serde_json::to_string_pretty(&doc).expect("json"));
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         Cmd::Urdf => {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out, planner, model, sample_seed, criteria, objects } => {
+        Cmd::Demo { instruction, seed, structure, out, no_gif, planner, model, sample_seed, criteria, objects } => {
             let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed) {
                 Ok(m) => m,
                 Err(e) => {
@@ -372,24 +434,19 @@ fn main() -> ExitCode {
                 },
                 None => (StructureKind::ALL[(seed % 4) as usize], seed),
             };
-            let mut pics = Pictures::default();
+            let mut pics = Pictures { animate: !no_gif, ..Default::default() };
             let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), ..Default::default() };
             let r = run_episode(kind, s, &cfg, &vocab, &mut *mk, Some(&mut pics));
             print_result(&r);
-            if let Err(e) = std::fs::create_dir_all(&out) {
-                eprintln!("cannot create {}: {e}", out.display());
-                return ExitCode::FAILURE;
-            }
-            for (name, img) in [("before_top.png", &pics.before_top), ("before_perspective.png", &pics.before_persp), ("after_top.png", &pics.after_top), ("after_perspective.png", &pics.after_persp)] {
-                if let Some(img) = img {
-                    let p = out.join(name);
-                    if let Err(e) = img.save(&p) {
-                        eprintln!("cannot write {}: {e}", p.display());
-                        return ExitCode::FAILURE;
-                    }
+            let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
+            let captions = firmware_sim::pictures::Captions { instruction: &r.instruction, tokens: &tokens, success: r.success, reasons: &r.failures };
+            match firmware_sim::pictures::write_all(&out, &pics, &captions) {
+                Ok(paths) => println!("pictures: {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
                 }
             }
-            println!("pictures in {}", out.display());
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }

@@ -53,6 +53,8 @@ pub struct World {
     pub time: f64,
     pub steps: u64,
     hooks: PadContactFilter,
+    /// Renders animation frames while the world steps (demo pictures only; it only reads).
+    pub recorder: Option<crate::pictures::Recorder>,
 }
 
 pub fn pose_xyz_yaw(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
@@ -340,7 +342,7 @@ impl World {
             let (mb, _) = pw.multibody_joints.get_mut(arm.multibody_joint).unwrap();
             mb.add_dof_coupling(MultibodyDofCoupling { link1: arm.finger_links[0], dof1: 0, axis1: 0, link2: arm.finger_links[1], dof2: 0, axis2: 0, coeff: 1.0, offset: 0.0 });
         }
-        let mut w = World { pw, arm, objects: Vec::new(), time: 0.0, steps: 0, hooks: PadContactFilter::default() };
+        let mut w = World { pw, arm, objects: Vec::new(), time: 0.0, steps: 0, hooks: PadContactFilter::default(), recorder: None };
         w.set_arm_configuration(q, kin::FINGER_MAX as f32);
         w.command_arm(q, &[0.0; 7]);
         w.command_gripper(kin::FINGER_MAX as f32, 20.0);
@@ -504,6 +506,10 @@ impl World {
         self.pw.step_with_events(&self.hooks, &());
         self.time += DT as f64;
         self.steps += 1;
+        if let Some(mut r) = self.recorder.take() {
+            r.on_step(self);
+            self.recorder = Some(r);
+        }
     }
 
     /// Steps `n` times.
