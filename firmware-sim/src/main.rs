@@ -182,6 +182,21 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Writes a simulated scene as one PLY file per object (what `plan` reads) and prints
+    /// the `plan` command for its instruction: a sample of the format to start from.
+    ExportScene {
+        /// Scene seed (as `demo --seed`; the structure follows from it unless --structure).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, value_enum)]
+        structure: Option<StructureArg>,
+        /// Output directory (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// Points per object (the shipped model takes 512; other counts are resampled).
+        #[arg(long, default_value_t = 512)]
+        num_pts: usize,
+    },
     /// Prints the Panda URDF generated from the modified-DH parameters.
     Urdf,
 }
@@ -403,6 +418,35 @@ fn main() -> ExitCode {
                     ExitCode::from(2)
                 }
             }
+        }
+        Cmd::ExportScene { seed, structure, out, num_pts } => {
+            let kind = match structure {
+                Some(StructureArg::Circle) => StructureKind::Circle,
+                Some(StructureArg::Line) => StructureKind::Line,
+                Some(StructureArg::Tower) => StructureKind::Tower,
+                Some(StructureArg::Dinner) => StructureKind::Dinner,
+                _ => StructureKind::ALL[(seed % 4) as usize],
+            };
+            let s = firmware_sim::scene::generate(kind, seed, &vocab, false);
+            let w = firmware_sim::eval::world_of(&s);
+            let cfg = Config { num_pts, ..Default::default() };
+            let obs = firmware_sim::eval::observe(&w, &s, &cfg, &vocab, &mut firmware_sim::eval::observation_rng(kind, seed));
+            if let Err(e) = std::fs::create_dir_all(&out) {
+                eprintln!("error: cannot create {}: {e}", out.display());
+                return ExitCode::from(2);
+            }
+            for (i, c) in obs.clouds.iter().enumerate().filter(|(_, c)| !c.xyz.is_empty()) {
+                let p = out.join(format!("object_{i:02}.ply"));
+                if let Err(e) = firmware_sim::ply_scene::write_object(&p, &c.xyz, &c.rgb) {
+                    eprintln!("error: cannot write {}: {e}", p.display());
+                    return ExitCode::from(2);
+                }
+                let o = &s.objects[i];
+                println!("{}: {} {} {}{}", p.display(), o.color, o.material, o.class, if s.query.contains(&i) { " (to move)" } else { "" });
+            }
+            println!("instruction: {}", s.text);
+            println!("plan it: cargo run --release -p firmware-sim -- plan {} {}", out.display(), firmware_sim::user_plan::flags_for(&s.structured.selection).join(" "));
+            ExitCode::SUCCESS
         }
         Cmd::Urdf => {
             print!("{}", firmware_sim::kin::panda_urdf());

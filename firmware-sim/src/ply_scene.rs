@@ -150,6 +150,24 @@ pub fn read_scene(paths: &[PathBuf]) -> Result<Vec<UserObject>, SceneError> {
     files.iter().map(|f| read_object(f)).collect()
 }
 
+/// Writes one object as a binary little-endian PLY file (float x, y, z and float colours in
+/// [0, 1] when `rgb` has one per point).
+pub fn write_object(path: &Path, xyz: &[[f32; 3]], rgb: &[[f32; 3]]) -> std::io::Result<()> {
+    let colour = !rgb.is_empty() && rgb.len() == xyz.len();
+    let mut b = format!("ply\nformat binary_little_endian 1.0\ncomment one segmented object, table frame (x forward, y left, z up; metres)\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\n", xyz.len()).into_bytes();
+    if colour {
+        b.extend_from_slice(b"property float red\nproperty float green\nproperty float blue\n");
+    }
+    b.extend_from_slice(b"end_header\n");
+    for (i, p) in xyz.iter().enumerate() {
+        p.iter().for_each(|v| b.extend(v.to_le_bytes()));
+        if colour {
+            rgb[i].iter().for_each(|v| b.extend(v.to_le_bytes()));
+        }
+    }
+    std::fs::write(path, b)
+}
+
 /// The object's cloud with exactly `num_pts` points, as the camera makes them: a random
 /// subset without replacement when there are enough points, with replacement otherwise.
 /// Deterministic in (`seed`, `index`). Objects without colours get none.
@@ -206,7 +224,15 @@ mod tests {
         }
         let o = read_object(&write(&d, "b.ply", &b)).unwrap();
         assert_eq!(o.xyz, vec![[0.5, 0.1, 0.02], [0.6, -0.2, 0.05]]);
-        assert_eq!(o.rgb.unwrap()[1], [0.0, 0.5, 1.0]);
+        assert_eq!(o.rgb.as_ref().unwrap()[1], [0.0, 0.5, 1.0]);
+        // what write_object writes reads back exactly, with and without colours
+        write_object(&d.join("c.ply"), &o.xyz, o.rgb.as_ref().unwrap()).unwrap();
+        assert_eq!(read_object(&d.join("c.ply")).unwrap().rgb, o.rgb);
+        write_object(&d.join("d.ply"), &o.xyz, &[]).unwrap();
+        let back = read_object(&d.join("d.ply")).unwrap();
+        assert_eq!((back.xyz, back.rgb), (o.xyz.clone(), None));
+        std::fs::remove_file(d.join("c.ply")).unwrap();
+        std::fs::remove_file(d.join("d.ply")).unwrap();
         // a directory reads in file-name order, other files skipped
         write(&d, "notes.txt", b"not an object");
         let scene = read_scene(&[d.clone()]).unwrap();

@@ -118,6 +118,29 @@ impl PlanInstruction {
     }
 }
 
+/// The `plan` flags that say what a 9-token selection sentence says (the inverse of
+/// [`PlanInstruction::tokens`] for the sentences the generator writes).
+pub fn flags_for(tokens: &[String; 9]) -> Vec<String> {
+    let bin = |t: &str| t.split(':').nth(1).and_then(|b| b.parse::<usize>().ok()).unwrap_or(0);
+    let word = |words: &[&str], t: &str| words.get(bin(t)).copied().unwrap_or("?").to_string();
+    let mut f = vec!["--shape".into(), tokens[0].trim_start_matches("shape:").to_string()];
+    if tokens[4] != "PAD" {
+        f.extend(["--size".into(), word(&SIZE_WORDS, &tokens[4])]);
+    }
+    f.extend(["--x".into(), word(&X_WORDS, &tokens[2]), "--y".into(), word(&Y_WORDS, &tokens[3]), "--facing".into(), word(&ROT_WORDS, &tokens[1])]);
+    let select = match tokens[5].split_once(':') {
+        Some((t, "MASK")) => format!("same:{t}"),
+        Some(("volumn", c)) => format!("volume:{c}"),
+        _ => tokens[5].clone(),
+    };
+    f.extend(["--select".into(), select]);
+    let anchor: Vec<&str> = tokens[6..].iter().filter(|t| *t != "PAD" && !t.ends_with(":MASK")).map(|t| t.as_str()).collect();
+    if !anchor.is_empty() {
+        f.extend(["--anchor".into(), anchor.join(",")]);
+    }
+    f
+}
+
 fn choices(v: &Vocab, ty: &str) -> String {
     match v.types.iter().find(|(t, _)| t == ty) {
         Some((_, crate::vocab::TypeDef::Discrete(values))) => format!(" (one of {})", values.join(", ")),
