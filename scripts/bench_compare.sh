@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the criterion benchmarks and the PyTorch reference timer on the same inputs, one after
-# the other on this machine, and prints the README's table (median times and ratios).
+# the other on this machine, and prints the speed table of docs/runtime.md (median times and ratios).
 # Usage: bash scripts/bench_compare.sh   (needs the reference venv: bash reference/setup.sh)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"

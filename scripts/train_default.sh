@@ -162,7 +162,7 @@ last_epoch_dir "$OUT/pose_rot4" "$OUT/pose_rot4_last"
 # rotation weighted 3x (--asym-rot-weight 3: they must be turned the right way round on a
 # circle, and half the circle failures were these). 10 epochs (cosine over 10, lr 7e-5), one
 # thread, from stage 7's last epoch, beside the class-reference data and selection stage 5
-# (in the shipped run, beside the same stage with --sym-loss alone, which did less; README)
+# (in the shipped run, beside the same stage with --sym-loss alone, which did less; docs/training.md)
 last_epoch_dir "$OUT/pose_rot5" "$OUT/pose_rot5_last"
 "$PY" -m structformer_ref.train --kind pose --out "$OUT/pose_rot6" --layers 4 --hidden 512 "${common[@]}" \
     --lr 7e-5 --epochs 10 --lr-restart 10 "${rot[@]}" --sym-loss --asym-rot-weight 3 --init-from "$OUT/pose_rot5_last" \
@@ -188,7 +188,7 @@ wait $pose8
 # appended to stage 5's training set (16000 scenes; the training run first groups the combined
 # set's points, about 10 minutes), 5 epochs (cosine over 5, lr 1e-4), one thread, from stage 5,
 # height and volume relations 2x (17888 presentations per epoch), beside pose stage 9 (in the
-# shipped run beside a pose stage 10 that was not kept; README); model.tar is its best epoch by
+# shipped run beside a pose stage 10 that was not kept; docs/training.md); model.tar is its best epoch by
 # validation loss (the last)
 hard_selection_stage hard 2031 2032 "$DATA-combined" "$DATA-combined2" "$OUT/selection_ft4" selection_ft5 &
 sel6=$!
@@ -205,7 +205,7 @@ wait $sel6
 # validation loss (the last). Beside it:
 hard_selection_stage hard2 2033 2034 "$DATA-combined2" "$DATA-combined3" "$OUT/selection_ft5" selection_ft6 &
 sel7=$!
-# pose, stage 11 (a stage 10, 8 more epochs on the same 6400 scenes, did not help; README):
+# pose, stage 11 (a stage 10, 8 more epochs on the same 6400 scenes, did not help; docs/training.md):
 # stage 9's loss on stage 6's selection set, whose 9600 extra circle and line scenes carry goal
 # poses too (16000 scenes, 4 of them circles or lines for every tower or table setting), 4
 # epochs (cosine over 4, lr 5e-5), one thread, from stage 9's last epoch, 44 min

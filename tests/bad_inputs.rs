@@ -1,4 +1,4 @@
-//! Each bad input gets its typed error (README, "Errors"), never a panic.
+//! Each bad input gets its typed error (docs/runtime.md, "Errors"), never a panic.
 
 use structformer::{clouds, golden_case, golden_model_bytes, objects};
 use structformer_runtime::{Error, Model, ObjectCloud, PoseOutput, Sampling, StructureInstruction, Word};

@@ -9,8 +9,8 @@ use weights_tool::conform::run_case;
 use weights_tool::golden::{read_case, GoldenCase};
 use weights_tool::sfw_writer::AlignedBytes;
 
-/// Bounds for the int8 default on these cases: measured max 0.0072 (poses) and 0.010 (logits)
-/// (README, "Trained models"); 0.05 keeps a margin of 5-10x.
+/// Bounds for the int8 default on these cases: measured max 0.0040 (poses) and 0.0137 (logits)
+/// (docs/quantization.md, "On the trained default model"); 0.05 keeps a margin of 4-12x.
 const POSE_TOL: f32 = 0.05;
 const LOGIT_TOL: f32 = 0.05;
 

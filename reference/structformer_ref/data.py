@@ -1,4 +1,4 @@
-"""Training data: the safetensors shards of `firmware-sim gen-data` (format: notes/dataformat.md).
+"""Training data: the safetensors shards of `firmware-sim gen-data` (format: firmware-sim/DATA.md).
 
 A split (all shards of DIR/split) is held compactly: per-scene arrays plus one flat array of the
 REAL objects' clouds (scene order, index order), cut to the first `num_pts` points (the data's

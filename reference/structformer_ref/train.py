@@ -1,4 +1,4 @@
-"""Train a StructFormer network on the shards of `firmware-sim gen-data` (notes/dataformat.md).
+"""Train a StructFormer network on the shards of `firmware-sim gen-data` (firmware-sim/DATA.md).
 
     python -m structformer_ref.train --kind pose|selection --data DIR --out MODEL_DIR
         [--layers N] [--hidden N] [--num-pts N] [--epochs N] [--batch-size 32] [--lr 1e-4]

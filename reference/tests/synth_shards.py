@@ -1,4 +1,4 @@
-"""A tiny synthetic data set in the shard format of notes/dataformat.md (tests only).
+"""A tiny synthetic data set in the shard format of firmware-sim/DATA.md (tests only).
 
 Learnable on purpose: query objects are red, the others blue, and the selection sentence asks
 for red; goal poses are a circle of the sentence's radius bin around the structure frame.
