@@ -18,6 +18,8 @@
 //! - [`eval`]: episodes, the success criteria; [`pictures`]: the annotated demo pictures and animation.
 //! - [`ply_scene`], [`user_plan`]: `plan` on a user's own segmented scene (one PLY file per
 //!   object) and a structured instruction, answered in JSON (`docs/plan.md`).
+//! - [`instruction_json`]: the JSON form of an English instruction parsed by
+//!   `structformer_runtime::language` (`firmware-sim parse`).
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
 
 pub mod arm;
@@ -26,6 +28,7 @@ pub mod datagen;
 pub mod criteria;
 pub mod eval;
 pub mod execution;
+pub mod instruction_json;
 pub mod kin;
 pub mod link;
 pub mod model_planner;
