@@ -152,9 +152,13 @@ enum Cmd {
         /// A directory of .ply files (read in file-name order) or the object files themselves.
         #[arg(required = true)]
         scene: Vec<PathBuf>,
+        /// The instruction in English (as `parse` reads it), instead of the flags below, e.g.
+        /// "put the blue objects in a large circle on the left".
+        #[arg(long, conflicts_with_all = ["shape", "size", "x", "y", "facing", "select", "anchor"])]
+        instruction: Option<String>,
         /// circle, line, tower or dinner (the table setting).
-        #[arg(long)]
-        shape: String,
+        #[arg(long, required_unless_present = "instruction")]
+        shape: Option<String>,
         /// small, medium or large (circles and lines; default medium).
         #[arg(long)]
         size: Option<String>,
@@ -169,8 +173,8 @@ enum Cmd {
         facing: Option<String>,
         /// The objects to move: color:blue, material:metal, class:Mug; same:color,
         /// same:material, same:class; height:greater|less|equal, volume:greater|less|equal.
-        #[arg(long)]
-        select: String,
+        #[arg(long, required_unless_present = "instruction")]
+        select: Option<String>,
         /// The anchor of same: and comparisons, by any of class, color, material
         /// (comma-separated, e.g. class:Mug,color:red).
         #[arg(long, value_delimiter = ',')]
@@ -410,9 +414,13 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Cmd::Plan { scene, shape, size, x, y, facing, select, anchor, model, seed } => {
-            let ins = firmware_sim::user_plan::PlanInstruction { shape, size, x, y, facing, select, anchor };
+        Cmd::Plan { scene, instruction, shape, size, x, y, facing, select, anchor, model, seed } => {
             let result = (|| -> Result<serde_json::Value, String> {
+                let ins = match instruction {
+                    Some(text) => firmware_sim::user_plan::PlanInstruction::from_english(&text)?,
+                    // clap requires both without --instruction
+                    None => firmware_sim::user_plan::PlanInstruction { shape: shape.unwrap_or_default(), size, x, y, facing, select: select.unwrap_or_default(), anchor },
+                };
                 let tokens = ins.tokens(&vocab)?;
                 let objects = firmware_sim::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
                 let bytes = ModelBytes::read(&model_path(&model)?)?;

@@ -33,6 +33,33 @@ pub struct PlanInstruction {
     pub anchor: Vec<String>,
 }
 
+impl PlanInstruction {
+    /// The words an English sentence gives (`structformer_runtime::language::parse`); the
+    /// fields it leaves unsaid stay `None`, so [`PlanInstruction::tokens`] applies and reports
+    /// the same defaults as for flags.
+    pub fn from_english(text: &str) -> Result<Self, String> {
+        let p = structformer_runtime::language::parse(text).map_err(|e| e.to_string())?;
+        let shape = p.shape.ok_or("the sentence names no structure (circle, line, tower or table setting)")?;
+        let query = p.query.ok_or("the sentence does not say which objects to move")?;
+        let select = match query.token().split_once(':') {
+            Some((ty, "MASK")) => format!("same:{ty}"),
+            _ => query.token().to_string(),
+        };
+        let word = |words: &[&str], b: Option<u8>| b.and_then(|b| words.get(b as usize)).map(|w| w.to_string());
+        let a = p.anchor;
+        let anchor = [a.class.map(|c| c.token()), a.color.map(|c| c.token()), a.material.map(|m| m.token())].into_iter().flatten().map(String::from).collect();
+        Ok(PlanInstruction {
+            shape: shape.name().to_string(),
+            size: word(&SIZE_WORDS, p.radius),
+            x: word(&X_WORDS, p.position_x),
+            y: word(&Y_WORDS, p.position_y),
+            facing: word(&ROT_WORDS, p.rotation),
+            select,
+            anchor,
+        })
+    }
+}
+
 /// The sentence the firmware gets and what was filled in.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Tokens {
@@ -253,6 +280,21 @@ mod tests {
         for tok in &t.selection {
             assert!(tok == "PAD" || v.id(tok).is_some(), "{tok}");
         }
+    }
+
+    #[test]
+    fn english_gives_the_same_tokens_as_the_flags() {
+        let v = Vocab::project();
+        let flags = PlanInstruction { size: Some("large".into()), y: Some("left".into()), ..ins("circle", "color:blue", &[]) };
+        let english = PlanInstruction::from_english("Please put the blue objects in a large circle on the left").unwrap();
+        assert_eq!(english, flags);
+        assert_eq!(english.tokens(&v).unwrap(), flags.tokens(&v).unwrap());
+        let t = PlanInstruction::from_english("stack the objects taller than the red mug into a tower").unwrap().tokens(&v).unwrap();
+        assert_eq!(t.selection[5..], ["height:greater", "class:Mug", "color:red", "material:MASK"].map(String::from));
+        let t = PlanInstruction::from_english("line up the things made of the same material as the glass bowl, facing west").unwrap().tokens(&v).unwrap();
+        assert_eq!(t.selection[..6], ["shape:line", "rotation:3", "position_x:1", "position_y:1", "radius:1", "material:MASK"].map(String::from));
+        assert!(PlanInstruction::from_english("put the blue objects somewhere").is_err());
+        assert!(PlanInstruction::from_english("make a circle").unwrap_err().contains("which objects"));
     }
 
     #[test]

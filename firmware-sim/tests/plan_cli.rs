@@ -58,6 +58,10 @@ fn a_scene_saved_as_ply_files_plans_as_the_firmware_does() {
         let (code, stdout, stderr) = run(&args);
         assert_eq!(code, 0, "{args:?}: {stderr}");
         let doc: serde_json::Value = serde_json::from_str(&stdout).expect("one JSON document");
+        // the scene's own English sentence gives the same answer as the flags
+        let (code, english, stderr) = run(&[dir.to_str().unwrap(), "--model", model_path.to_str().unwrap(), "--instruction", &s.text]);
+        assert_eq!(code, 0, "{}: {stderr}", s.text);
+        assert_eq!(english, stdout, "{}", s.text);
         // the words gave the scene's own tokens
         let tokens: Vec<String> = doc["instruction"]["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap().to_string()).collect();
         assert_eq!(tokens, s.structured.selection.to_vec(), "{flags:?}");
@@ -115,12 +119,15 @@ fn bad_scenes_and_bad_words_exit_2_with_a_message_naming_them() {
         (vec![s(&good), "--shape".into(), "pyramid".into()], "--shape pyramid"),
         (vec![s(&good), "--select".into(), "colour:blue".into()], "unknown type `colour`"),
         (vec![s(&good), "--select".into(), "height:greater".into()], "needs --anchor"),
+        (vec![s(&good), "--instruction".into(), "put the blue things in a pyramid".into()], "pyramid"),
+        (vec![s(&good), "--instruction".into(), "put them in a circle".into()], "which objects"),
     ];
     for (mut args, want) in cases {
-        if !args.iter().any(|a| a == "--shape") {
+        let english = args.iter().any(|a| a == "--instruction");
+        if !english && !args.iter().any(|a| a == "--shape") {
             args.extend(["--shape".into(), "circle".into()]);
         }
-        if !args.iter().any(|a| a == "--select") {
+        if !english && !args.iter().any(|a| a == "--select") {
             args.extend(["--select".into(), "color:red".into()]);
         }
         args.extend(["--model".into(), m.into()]);
