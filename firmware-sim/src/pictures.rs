@@ -81,7 +81,7 @@ impl Recorder {
 
     /// Called by [`World::step`] after each step.
     pub fn on_step(&mut self, w: &World) {
-        if w.steps % self.every == 0 {
+        if w.steps.is_multiple_of(self.every) {
             self.frames.push((render(&capture(w, &self.cam, None)), self.caption.clone()));
         }
     }

@@ -235,7 +235,7 @@ mod tests {
         std::fs::remove_file(d.join("d.ply")).unwrap();
         // a directory reads in file-name order, other files skipped
         write(&d, "notes.txt", b"not an object");
-        let scene = read_scene(&[d.clone()]).unwrap();
+        let scene = read_scene(std::slice::from_ref(&d)).unwrap();
         assert_eq!(scene.iter().map(|o| o.file.file_name().unwrap().to_str().unwrap()).collect::<Vec<_>>(), ["a.ply", "b.ply"]);
         let _ = std::fs::remove_dir_all(&d);
     }
@@ -245,7 +245,8 @@ mod tests {
         let d = tmp("bad");
         let header = |props: &str, n: usize| format!("ply\nformat ascii 1.0\nelement vertex {n}\n{props}end_header\n");
         let xyz = "property float x\nproperty float y\nproperty float z\n";
-        let cases: Vec<(&str, String, fn(&SceneError) -> bool)> = vec![
+        type Case = (&'static str, String, fn(&SceneError) -> bool);
+        let cases: Vec<Case> = vec![
             ("text.ply", "hello".into(), |e| matches!(e, SceneError::NotPly { .. })),
             ("trunc.ply", format!("{}0.1 0.2\n", header(xyz, 2)), |e| matches!(e, SceneError::NotPly { .. })),
             ("noz.ply", format!("{}0.1 0.2\n", header("property float x\nproperty float y\n", 1)), |e| matches!(e, SceneError::MissingProperty { property, .. } if property == "z")),
@@ -264,7 +265,7 @@ mod tests {
         let missing = read_object(&d.join("absent.ply")).unwrap_err();
         assert!(matches!(missing, SceneError::Io { .. }) && missing.to_string().contains("absent.ply"));
         let empty_dir = tmp("emptydir");
-        assert!(matches!(read_scene(&[empty_dir.clone()]), Err(SceneError::NoObjects { .. })));
+        assert!(matches!(read_scene(std::slice::from_ref(&empty_dir)), Err(SceneError::NoObjects { .. })));
         let _ = std::fs::remove_dir_all(&d);
         let _ = std::fs::remove_dir_all(&empty_dir);
     }
