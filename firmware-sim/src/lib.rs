@@ -16,7 +16,9 @@
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
 //! - [`qemu`]: the same firmware on an emulated Cortex-M7 (`firmware-sim/mcu` under QEMU), hardware in the loop.
 //! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
-//! - [`eval`]: episodes, the success criteria, pictures.
+//! - [`eval`]: episodes, the success criteria; [`pictures`]: the annotated demo pictures and animation.
+//! - [`ply_scene`], [`user_plan`]: `plan` on a user's own segmented scene (one PLY file per
+//!   object) and a structured instruction, answered in JSON (`docs/plan.md`).
 //! - [`instruction_json`]: the JSON form of an English instruction parsed by
 //!   `structformer_runtime::language` (`firmware-sim parse`).
 //! - [`instructed_scene`]: the scene built for a typed instruction (`demo --instruction`),
@@ -35,10 +37,13 @@ pub mod kin;
 pub mod link;
 pub mod model_planner;
 pub mod objects;
+pub mod pictures;
 pub mod planner;
+pub mod ply_scene;
 pub mod qemu;
 pub mod rng;
 pub mod scene;
+pub mod user_plan;
 pub mod vocab;
 pub mod world;
 
