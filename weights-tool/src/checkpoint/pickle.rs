@@ -8,8 +8,13 @@
 //!
 //! Containers live in an arena and are referenced by index, because the pickle
 //! memo shares them: a dict is memoised while still empty and filled later.
+//!
+//! Hostile input is bounded: every allocation the machine makes (stack, marks,
+//! memo, containers, strings) is charged to [`MEMORY_BUDGET`], and nested tuples
+//! are dropped iteratively, so a million-deep nesting cannot overflow the stack.
 
 use std::collections::HashMap;
+use std::ops::Deref;
 use std::rc::Rc;
 
 use super::CheckpointError;
@@ -115,7 +120,7 @@ pub enum Value {
     Float(f64),
     Str(Rc<str>),
     Bytes(Rc<[u8]>),
-    Tuple(Rc<[Value]>),
+    Tuple(Tup),
     /// Index into [`Unpickled::objects`].
     List(usize),
     /// Index into [`Unpickled::objects`].
@@ -124,6 +129,55 @@ pub enum Value {
     Storage(Rc<StorageRef>),
     Tensor(Rc<TensorRef>),
 }
+
+/// A tuple's items, shared (the memo may hold the same tuple several times).
+#[derive(Debug, Clone)]
+pub struct Tup(Rc<[Value]>);
+
+impl Tup {
+    fn new(items: Vec<Value>) -> Self {
+        Tup(Rc::from(items))
+    }
+}
+
+impl Deref for Tup {
+    type Target = [Value];
+    fn deref(&self) -> &[Value] {
+        &self.0
+    }
+}
+
+impl Drop for Tup {
+    /// Iterative: the derived drop recurses once per nesting level, and a 1 MB
+    /// pickle can nest a million tuples (a stack overflow aborts the process).
+    fn drop(&mut self) {
+        let mut pending: Vec<Rc<[Value]>> = Vec::new();
+        detach_children(&mut self.0, &mut pending);
+        while let Some(mut rc) = pending.pop() {
+            detach_children(&mut rc, &mut pending);
+            // `rc` drops here with no tuple left inside it.
+        }
+    }
+}
+
+/// Moves the tuples directly inside `rc` (when no one else shares it) to `out`.
+fn detach_children(rc: &mut Rc<[Value]>, out: &mut Vec<Rc<[Value]>>) {
+    if let Some(items) = Rc::get_mut(rc) {
+        for v in items.iter_mut() {
+            if let Value::Tuple(t) = v {
+                out.push(std::mem::replace(&mut t.0, Rc::from(Vec::new())));
+            }
+        }
+    }
+}
+
+/// Bytes of values, containers, memo entries and strings one pickle may
+/// allocate, counted as they are created (pops do not refund). Real state dicts
+/// need a few MB; a hostile one is refused well before memory runs out.
+pub const MEMORY_BUDGET: u64 = 64 << 20;
+
+/// Bytes charged per value slot (stack, list, tuple or dict entry).
+const VALUE_BYTES: u64 = std::mem::size_of::<Value>() as u64;
 
 /// Hashable view of the key types that occur in practice, for SETITEM dedup.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -206,6 +260,8 @@ struct Machine<'a> {
     objects: Vec<Obj>,
     /// Offset of the opcode being executed, for error messages.
     op_at: usize,
+    /// Bytes charged so far against [`MEMORY_BUDGET`].
+    spent: u64,
 }
 
 /// Runs the pickle in `data` to its STOP opcode.
@@ -218,6 +274,7 @@ pub fn unpickle(data: &[u8]) -> Result<Unpickled, CheckpointError> {
         memo: HashMap::new(),
         objects: Vec::new(),
         op_at: 0,
+        spent: 0,
     };
     let root = m.run()?;
     Ok(Unpickled {
@@ -232,6 +289,30 @@ impl<'a> Machine<'a> {
             offset: self.op_at,
             msg: msg.into(),
         }
+    }
+
+    /// Charges `bytes` against the budget before the allocation is made.
+    fn charge(&mut self, bytes: u64) -> Result<(), CheckpointError> {
+        self.spent = self.spent.saturating_add(bytes);
+        if self.spent > MEMORY_BUDGET {
+            return Err(CheckpointError::PickleBudget {
+                offset: self.op_at,
+                limit: MEMORY_BUDGET,
+            });
+        }
+        Ok(())
+    }
+
+    /// Charges `n` values.
+    fn charge_values(&mut self, n: usize) -> Result<(), CheckpointError> {
+        self.charge((n as u64).saturating_mul(VALUE_BYTES))
+    }
+
+    /// Pushes a value onto the stack (charged).
+    fn push(&mut self, v: Value) -> Result<(), CheckpointError> {
+        self.charge_values(1)?;
+        self.stack.push(v);
+        Ok(())
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], CheckpointError> {
@@ -277,7 +358,8 @@ impl<'a> Machine<'a> {
         Ok(s)
     }
 
-    fn utf8(&self, b: &[u8]) -> Result<Value, CheckpointError> {
+    fn utf8(&mut self, b: &[u8]) -> Result<Value, CheckpointError> {
+        self.charge(b.len() as u64)?;
         let s = std::str::from_utf8(b).map_err(|_| self.err("string is not UTF-8"))?;
         Ok(Value::Str(Rc::from(s)))
     }
@@ -303,9 +385,16 @@ impl<'a> Machine<'a> {
         Ok(self.stack.split_off(m))
     }
 
-    fn new_obj(&mut self, o: Obj) -> usize {
+    fn new_obj(&mut self, o: Obj) -> Result<usize, CheckpointError> {
+        self.charge(std::mem::size_of::<Obj>() as u64)?;
         self.objects.push(o);
-        self.objects.len() - 1
+        Ok(self.objects.len() - 1)
+    }
+
+    /// A new tuple of `items` (charged: the items are copied into a new allocation).
+    fn tuple(&mut self, items: Vec<Value>) -> Result<Value, CheckpointError> {
+        self.charge_values(items.len() + 1)?;
+        Ok(Value::Tuple(Tup::new(items)))
     }
 
     fn memo_put(&mut self, idx: u32) -> Result<(), CheckpointError> {
@@ -314,6 +403,7 @@ impl<'a> Machine<'a> {
             .last()
             .cloned()
             .ok_or_else(|| self.err("memoising an empty stack"))?;
+        self.charge(VALUE_BYTES + 16)?; // value, key and hash-table overhead
         self.memo.insert(idx, v);
         Ok(())
     }
@@ -324,8 +414,7 @@ impl<'a> Machine<'a> {
             .get(&idx)
             .cloned()
             .ok_or_else(|| self.err(format!("memo key {idx} not set")))?;
-        self.stack.push(v);
-        Ok(())
+        self.push(v)
     }
 
     fn list_mut(&mut self, target: &Value) -> Result<&mut Vec<Value>, CheckpointError> {
@@ -363,6 +452,7 @@ impl<'a> Machine<'a> {
     }
 
     fn append(&mut self, items: Vec<Value>) -> Result<(), CheckpointError> {
+        self.charge_values(items.len())?;
         let target = self.top()?.clone();
         self.list_mut(&target)?.extend(items);
         Ok(())
@@ -372,6 +462,8 @@ impl<'a> Machine<'a> {
         if items.len() % 2 != 0 {
             return Err(self.err("SETITEMS with an odd number of values"));
         }
+        // two values, the hash key and its index entry per item
+        self.charge((items.len() as u64).saturating_mul(2 * VALUE_BYTES))?;
         let target = self.top()?.clone();
         let d = self.dict_mut(&target)?;
         let mut it = items.into_iter();
@@ -421,7 +513,10 @@ impl<'a> Machine<'a> {
                     let v = self.pop()?;
                     return Ok(v);
                 }
-                b'(' => self.marks.push(self.stack.len()),
+                b'(' => {
+                    self.charge(8)?;
+                    self.marks.push(self.stack.len());
+                }
                 b'0' => {
                     self.pop()?;
                 }
@@ -430,37 +525,40 @@ impl<'a> Machine<'a> {
                 }
                 b'2' => {
                     let v = self.top()?.clone();
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 b'}' => {
-                    let i = self.new_obj(Obj::Dict(Dict::default()));
-                    self.stack.push(Value::Dict(i));
+                    let i = self.new_obj(Obj::Dict(Dict::default()))?;
+                    self.push(Value::Dict(i))?;
                 }
                 b']' | 0x8f => {
                     // EMPTY_LIST, EMPTY_SET (a set is kept as a list: order is irrelevant to us)
-                    let i = self.new_obj(Obj::List(Vec::new()));
-                    self.stack.push(Value::List(i));
+                    let i = self.new_obj(Obj::List(Vec::new()))?;
+                    self.push(Value::List(i))?;
                 }
-                b')' => self.stack.push(Value::Tuple(Rc::from(Vec::new()))),
+                b')' => {
+                    let t = self.tuple(Vec::new())?;
+                    self.push(t)?;
+                }
                 b'X' => {
                     let n = u32::from_le_bytes(self.arr()?) as u64;
                     let n = self.len_u64(n)?;
                     let b = self.take(n)?;
                     let v = self.utf8(b)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 0x8c => {
                     let n = self.u8()? as usize;
                     let b = self.take(n)?;
                     let v = self.utf8(b)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 0x8d => {
                     let n = u64::from_le_bytes(self.arr()?);
                     let n = self.len_u64(n)?;
                     let b = self.take(n)?;
                     let v = self.utf8(b)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 b'C' | b'B' | 0x8e | 0x96 => {
                     // SHORT_BINBYTES, BINBYTES, BINBYTES8, BYTEARRAY8
@@ -471,19 +569,20 @@ impl<'a> Machine<'a> {
                     };
                     let n = self.len_u64(n)?;
                     let b = self.take(n)?;
-                    self.stack.push(Value::Bytes(Rc::from(b)));
+                    self.charge(b.len() as u64)?;
+                    self.push(Value::Bytes(Rc::from(b)))?;
                 }
                 b'J' => {
                     let v = i32::from_le_bytes(self.arr()?);
-                    self.stack.push(Value::Int(v.into()));
+                    self.push(Value::Int(v.into()))?;
                 }
                 b'K' => {
                     let v = self.u8()?;
-                    self.stack.push(Value::Int(v.into()));
+                    self.push(Value::Int(v.into()))?;
                 }
                 b'M' => {
                     let v = u16::from_le_bytes(self.arr()?);
-                    self.stack.push(Value::Int(v.into()));
+                    self.push(Value::Int(v.into()))?;
                 }
                 0x8a | 0x8b => {
                     // LONG1, LONG4
@@ -496,18 +595,19 @@ impl<'a> Machine<'a> {
                     let n = self.len_u64(n)?;
                     let b = self.take(n)?;
                     let v = self.int_from_le(b);
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 b'G' => {
                     let v = f64::from_be_bytes(self.arr()?);
-                    self.stack.push(Value::Float(v));
+                    self.push(Value::Float(v))?;
                 }
-                0x88 => self.stack.push(Value::Bool(true)),
-                0x89 => self.stack.push(Value::Bool(false)),
-                b'N' => self.stack.push(Value::None),
+                0x88 => self.push(Value::Bool(true))?,
+                0x89 => self.push(Value::Bool(false))?,
+                b'N' => self.push(Value::None)?,
                 b't' => {
                     let items = self.pop_mark()?;
-                    self.stack.push(Value::Tuple(Rc::from(items)));
+                    let t = self.tuple(items)?;
+                    self.push(t)?;
                 }
                 0x85..=0x87 => {
                     let n = (op - 0x84) as usize;
@@ -515,17 +615,19 @@ impl<'a> Machine<'a> {
                         return Err(self.err("stack underflow"));
                     }
                     let items = self.stack.split_off(self.stack.len() - n);
-                    self.stack.push(Value::Tuple(Rc::from(items)));
+                    let t = self.tuple(items)?;
+                    self.push(t)?;
                 }
                 b'l' => {
                     let items = self.pop_mark()?;
-                    let i = self.new_obj(Obj::List(items));
-                    self.stack.push(Value::List(i));
+                    let i = self.new_obj(Obj::List(items))?;
+                    self.push(Value::List(i))?;
                 }
                 0x91 => {
                     // FROZENSET
                     let items = self.pop_mark()?;
-                    self.stack.push(Value::Tuple(Rc::from(items)));
+                    let t = self.tuple(items)?;
+                    self.push(t)?;
                 }
                 b'a' => {
                     let v = self.pop()?;
@@ -538,8 +640,8 @@ impl<'a> Machine<'a> {
                 }
                 b'd' => {
                     let items = self.pop_mark()?;
-                    let i = self.new_obj(Obj::Dict(Dict::default()));
-                    self.stack.push(Value::Dict(i));
+                    let i = self.new_obj(Obj::Dict(Dict::default()))?;
+                    self.push(Value::Dict(i))?;
                     self.set_items(items)?;
                 }
                 b's' => {
@@ -576,7 +678,7 @@ impl<'a> Machine<'a> {
                     let module = self.line()?;
                     let name = self.line()?;
                     let g = resolve_global(module, name)?;
-                    self.stack.push(Value::Global(g));
+                    self.push(Value::Global(g))?;
                 }
                 0x93 => {
                     let name = self.pop()?;
@@ -585,20 +687,20 @@ impl<'a> Machine<'a> {
                         return Err(self.err("STACK_GLOBAL needs two strings"));
                     };
                     let g = resolve_global(&module, &name)?;
-                    self.stack.push(Value::Global(g));
+                    self.push(Value::Global(g))?;
                 }
                 b'R' => {
                     let args = self.pop()?;
                     let func = self.pop()?;
                     let v = self.call(func, args)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 0x81 => {
                     // NEWOBJ: cls.__new__(cls, *args); only dicts can be created this way.
                     let _args = self.pop()?;
                     let cls = self.pop()?;
                     let v = self.new_instance(cls)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 0x92 => {
                     // NEWOBJ_EX
@@ -606,7 +708,7 @@ impl<'a> Machine<'a> {
                     let _args = self.pop()?;
                     let cls = self.pop()?;
                     let v = self.new_instance(cls)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 b'b' => {
                     let _state = self.pop()?;
@@ -619,7 +721,7 @@ impl<'a> Machine<'a> {
                 b'Q' => {
                     let pid = self.pop()?;
                     let v = self.persistent_load(pid)?;
-                    self.stack.push(v);
+                    self.push(v)?;
                 }
                 _ => {
                     return Err(CheckpointError::UnsupportedOpcode {
@@ -634,7 +736,7 @@ impl<'a> Machine<'a> {
     fn new_instance(&mut self, cls: Value) -> Result<Value, CheckpointError> {
         match cls {
             Value::Global(Global::OrderedDict) => {
-                let i = self.new_obj(Obj::Dict(Dict::default()));
+                let i = self.new_obj(Obj::Dict(Dict::default()))?;
                 Ok(Value::Dict(i))
             }
             _ => Err(self.err("NEWOBJ of a class other than OrderedDict")),
@@ -668,7 +770,7 @@ impl<'a> Machine<'a> {
                 if !args.is_empty() {
                     return Err(self.err("OrderedDict(...) with arguments is not supported"));
                 }
-                let i = self.new_obj(Obj::Dict(Dict::default()));
+                let i = self.new_obj(Obj::Dict(Dict::default()))?;
                 Ok(Value::Dict(i))
             }
             Global::RebuildTensorV2 => self.rebuild_tensor(&args),

@@ -464,3 +464,91 @@ fn corrupted_pickles_in_valid_archives_never_panic() {
     }
     assert!(outcomes[0] > 0 && outcomes[1] > 0, "{outcomes:?}");
 }
+
+/// Runs `f` on a thread with a 256 KiB stack: a recursive drop of a deep value
+/// would overflow it (and abort the whole test binary, not just fail).
+fn on_small_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    std::thread::Builder::new()
+        .stack_size(256 << 10)
+        .spawn(f)
+        .unwrap()
+        .join()
+        .unwrap()
+}
+
+/// Finding 1 of issue 18: a million nested tuples aborted the process on drop.
+#[test]
+fn deeply_nested_tuples_drop_without_overflow() {
+    // N, then TUPLE1 n times, then STOP: ((((None,),),)...)
+    let nested = |n: usize| {
+        let mut p = vec![0x80, 2, b'N'];
+        p.extend(std::iter::repeat_n(0x85u8, n));
+        p.push(b'.');
+        on_small_stack(move || pickle::unpickle(&p).map(|u| u.as_dict(&u.root).is_some()))
+    };
+    assert!(!nested(600_000).unwrap(), "the root is a tuple, not a dict");
+    // the issue's million: over the memory budget now, and still no abort
+    assert!(matches!(
+        nested(1_000_000),
+        Err(CheckpointError::PickleBudget { .. })
+    ));
+    // the same through MARK ... TUPLE, inside a state dict position: a clean layout error
+    let mut p = vec![0x80, 2];
+    for _ in 0..500_000 {
+        p.push(b'(');
+    }
+    p.push(b'N');
+    p.extend(std::iter::repeat_n(b't', 500_000));
+    p.push(b'.');
+    let ok = on_small_stack(move || pickle::unpickle(&p).is_ok());
+    assert!(ok);
+    // and a deep tuple kept in a memo slot and in a list, dropped with the arena
+    let mut p = vec![0x80, 2, b']', b'N'];
+    p.extend(std::iter::repeat_n(0x85u8, 300_000));
+    p.extend([0x94, b'a', b'h', 0, b'a', b'.']);
+    let ok = on_small_stack(move || pickle::unpickle(&p).is_ok());
+    assert!(ok);
+}
+
+/// Finding 2 of issue 18: 20 MB of EMPTY_LIST grew to 1.66 GB before aborting.
+#[test]
+fn pickle_allocations_are_budgeted() {
+    let limit = pickle::MEMORY_BUDGET;
+    let bomb = |op: &[u8], times: usize| {
+        let mut p = vec![0x80, 2];
+        for _ in 0..times {
+            p.extend_from_slice(op);
+        }
+        p.push(b'.');
+        pickle::unpickle(&p)
+    };
+    for (what, op) in [
+        ("EMPTY_LIST", &b"]"[..]),
+        ("EMPTY_DICT", b"}"),
+        ("MARK", b"("),
+        ("NONE", b"N"),
+        ("MEMOIZE", b"N\x94"),
+    ] {
+        match bomb(op, 20_000_000 / op.len()) {
+            Err(CheckpointError::PickleBudget { limit: l, .. }) => assert_eq!(l, limit),
+            other => panic!("{what}: {other:?}"),
+        }
+    }
+    // DUP, and list growth with APPEND
+    let mut p = vec![0x80, 2, b'N'];
+    p.extend(std::iter::repeat_n(b'2', 20_000_000));
+    p.push(b'.');
+    assert!(matches!(
+        pickle::unpickle(&p),
+        Err(CheckpointError::PickleBudget { .. })
+    ));
+    let mut p = vec![0x80, 2, b']'];
+    p.extend(std::iter::repeat_n(b"2a".as_slice(), 10_000_000).flatten());
+    p.push(b'.');
+    assert!(matches!(
+        pickle::unpickle(&p),
+        Err(CheckpointError::PickleBudget { .. })
+    ));
+    let msg = bomb(b"]", 20_000_000).unwrap_err().to_string();
+    assert!(msg.contains(&limit.to_string()), "{msg}");
+}
