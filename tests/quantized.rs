@@ -296,5 +296,5 @@ fn corrupted_quantised_files_error_cleanly() {
     let mut b = good.clone();
     b[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);
-    assert_eq!(load_and_run_selection(&b).unwrap_err(), Error::UnsupportedDtype);
+    assert!(matches!(load_and_run_selection(&b).unwrap_err(), Error::ScaleOutOfRange { .. }));
 }

@@ -100,10 +100,18 @@ pub fn encode<T: Serialize>(msg: &T, out: &mut Vec<u8>) {
     cobs_encode(&bytes, out);
 }
 
-/// Splits a byte stream into frames at the delimiter, decoding complete ones.
+/// Most bytes of one encoded frame (without its delimiter). The largest legitimate
+/// message, an `Observe` of 16 objects at the runtime's 8192-point limit with colours, is
+/// about 3.2 MB; anything longer is refused instead of buffered without bound.
+pub const MAX_FRAME: usize = 4 << 20;
+
+/// Splits a byte stream into frames at the delimiter, decoding complete ones. A frame
+/// longer than [`MAX_FRAME`] yields one error and is skipped up to the next delimiter.
 #[derive(Default)]
 pub struct Deframer {
     buf: Vec<u8>,
+    /// The current frame overran [`MAX_FRAME`] (already reported); drop bytes until 0.
+    overrun: bool,
 }
 
 impl Deframer {
@@ -111,15 +119,27 @@ impl Deframer {
         let mut out = Vec::new();
         for &b in bytes {
             if b == 0 {
-                if !self.buf.is_empty() {
+                if !self.buf.is_empty() && !self.overrun {
                     out.push(cobs_decode(&self.buf).and_then(|d| postcard::from_bytes(&d).map_err(|e| e.to_string())));
                 }
                 self.buf.clear();
+                self.overrun = false;
+            } else if self.overrun {
+                // skipping the rest of an oversized frame
+            } else if self.buf.len() == MAX_FRAME {
+                out.push(Err(format!("frame longer than {MAX_FRAME} bytes")));
+                self.buf = Vec::new(); // give the memory back, not just the length
+                self.overrun = true;
             } else {
                 self.buf.push(b);
             }
         }
         out
+    }
+
+    /// Bytes buffered for the frame in progress (at most [`MAX_FRAME`]).
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
     }
 }
 
@@ -255,6 +275,33 @@ mod tests {
         cobs_encode(&[0x11, 0x22, 0x00, 0x33], &mut enc);
         assert_eq!(enc, [0x03, 0x11, 0x22, 0x02, 0x33, 0x00]);
         assert!(cobs_decode(&[0x05, 0x11]).is_err());
+    }
+
+    /// Issue 18, finding 7: 64 MiB without a delimiter used to be buffered whole.
+    #[test]
+    fn oversized_frames_are_refused_and_skipped() {
+        let mut d = Deframer::default();
+        let mut errors = 0;
+        for _ in 0..64 {
+            let got: Vec<Result<HostMsg, String>> = d.push(&vec![0x55u8; 1 << 20]);
+            for g in got {
+                assert_eq!(g, Err(format!("frame longer than {MAX_FRAME} bytes")));
+                errors += 1;
+            }
+            assert!(d.buffered() <= MAX_FRAME);
+        }
+        assert_eq!(errors, 1, "one error per oversized frame");
+        // the stream resynchronises at the next delimiter: the tail is dropped, the next frame decodes
+        let mut wire = vec![0x55, 0x55, 0];
+        encode(&HostMsg::Ping { seq: 5 }, &mut wire);
+        let got: Vec<Result<HostMsg, String>> = d.push(&wire);
+        assert_eq!(got, vec![Ok(HostMsg::Ping { seq: 5 })]);
+        // a frame of exactly MAX_FRAME bytes is still accepted (and fails only in decoding)
+        let mut big = vec![0x55u8; MAX_FRAME];
+        big.push(0);
+        let got: Vec<Result<HostMsg, String>> = d.push(&big);
+        assert_eq!(got.len(), 1);
+        assert_ne!(got[0], Err(format!("frame longer than {MAX_FRAME} bytes")));
     }
 
     /// A stand-in firmware: selects objects whose mean color is red-dominant and asks to put

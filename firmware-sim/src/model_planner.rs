@@ -21,6 +21,10 @@ use crate::planner::{move_from_structformer, Target};
 use std::sync::Arc;
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
 
+/// Most working memory the simulated firmware gives the runtime (a microcontroller-class
+/// budget with room to spare: the original configuration needs about 430 KiB).
+pub const MAX_ARENA_BYTES: usize = 16 << 20;
+
 /// A model file copied into a 4-byte-aligned, immutable buffer (shared between the
 /// firmwares of successive episodes without copying again).
 #[derive(Clone)]
@@ -60,6 +64,12 @@ impl RuntimeFirmware {
     /// Validates the model file (both networks needed) and allocates the arena. Deterministic
     /// decoding (dropout off); see [`RuntimeFirmware::with_sampling_seed`].
     pub fn new(model: ModelBytes) -> Result<Self, String> {
+        Self::with_arena_limit(model, MAX_ARENA_BYTES)
+    }
+
+    /// [`RuntimeFirmware::new`] on a firmware with `limit` bytes of working memory: a model
+    /// whose [`Model::arena_bytes`] exceeds it is refused here, before anything is allocated.
+    pub fn with_arena_limit(model: ModelBytes, limit: usize) -> Result<Self, String> {
         let m = Model::load(model.as_bytes()).map_err(|e| format!("model file: {e}"))?;
         if m.selection_config().is_none() || m.pose_config().is_none() {
             return Err("model file: the model planner needs both networks (selection and pose) in one .sfw".into());
@@ -69,7 +79,11 @@ impl RuntimeFirmware {
             return Err(format!("model file: the networks take different clouds ({} and {} points); the firmware sends one cloud per object to both", sc.num_pts, pc.num_pts));
         }
         let num_pts = sc.num_pts as usize;
-        let arena = vec![0u8; m.arena_bytes()];
+        let need = m.arena_bytes();
+        if need > limit {
+            return Err(format!("model file: needs a {need}-byte arena, the firmware has {limit} bytes"));
+        }
+        let arena = vec![0u8; need];
         drop(m);
         Ok(RuntimeFirmware { model, arena, poses: [PoseOutput::default()], sampling: Sampling::Deterministic, num_pts })
     }

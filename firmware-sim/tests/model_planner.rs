@@ -107,3 +107,15 @@ fn bad_inputs_become_error_messages() {
     // a file that is not a model is refused at construction
     assert!(RuntimeFirmware::new(ModelBytes::new(b"not a model file")).is_err());
 }
+
+/// Issue 18, finding 4: the arena is checked against the firmware's memory before it is
+/// allocated (and the runtime's limits keep any accepted file's arena small).
+#[test]
+fn arena_beyond_the_firmware_memory_is_refused() {
+    let model = golden_model();
+    let need = RuntimeFirmware::new(model.clone()).unwrap().arena_bytes();
+    assert!(need <= firmware_sim::model_planner::MAX_ARENA_BYTES);
+    let err = RuntimeFirmware::with_arena_limit(model.clone(), need - 1).err().expect("refused");
+    assert!(err.contains(&need.to_string()) && err.contains(&(need - 1).to_string()), "{err}");
+    assert_eq!(RuntimeFirmware::with_arena_limit(model, need).unwrap().arena_bytes(), need);
+}

@@ -91,6 +91,31 @@ pub enum Error {
     SizeOverflow,
     /// An internal consistency check failed (a bug; reported instead of panicking).
     Internal,
+
+    // ---- added for issue 18 (kept last: other code maps variants to stable codes) ----
+    /// A point coordinate or colour is finite but beyond `limits::MAX_ABS_COORD` /
+    /// `limits::MAX_ABS_COLOUR`.
+    PointOutOfRange { object: u16, point: u32 },
+    /// A tensor's data holds a NaN or infinity (checked once at load).
+    NonFiniteWeight {
+        network: NetworkKind,
+        name: TensorName,
+    },
+    /// An int8 row scale is NaN, negative or above `limits::MAX_INT8_SCALE`.
+    ScaleOutOfRange {
+        network: NetworkKind,
+        name: TensorName,
+    },
+    /// A tensor's bytes overlap the header or the previous tensor in table order
+    /// (tensor data must be laid out in table order without overlap).
+    TensorOverlap { offset: u64 },
+    /// `rearrange`: more objects were selected than the pose network takes as queries.
+    TooManySelected { selected: u32, max: u32 },
+    /// `rearrange`: more objects were left unselected than the pose network's context
+    /// (`max_other_objects`) holds.
+    TooManyUnselected { unselected: u32, max: u32 },
+    /// A network produced a NaN or infinity (reported instead of a poisoned result).
+    NonFiniteOutput,
 }
 
 /// A tensor name small enough to carry inside an error without allocating
@@ -229,6 +254,30 @@ impl fmt::Display for Error {
             }
             Error::SizeOverflow => write!(f, "size computation overflowed"),
             Error::Internal => write!(f, "internal consistency check failed"),
+            Error::PointOutOfRange { object, point } => write!(
+                f,
+                "object {object}: point {point} has a coordinate or colour beyond the supported range"
+            ),
+            Error::NonFiniteWeight { network, name } => {
+                write!(f, "{network:?} network: tensor {name} holds a NaN or infinity")
+            }
+            Error::ScaleOutOfRange { network, name } => write!(
+                f,
+                "{network:?} network: tensor {name} has an int8 row scale that is NaN, negative or too large"
+            ),
+            Error::TensorOverlap { offset } => write!(
+                f,
+                "tensor data at offset {offset} overlaps the header or the previous tensor"
+            ),
+            Error::TooManySelected { selected, max } => write!(
+                f,
+                "{selected} objects selected, the pose network takes at most {max} query objects"
+            ),
+            Error::TooManyUnselected { unselected, max } => write!(
+                f,
+                "{unselected} objects not selected, the pose network's context holds at most {max}"
+            ),
+            Error::NonFiniteOutput => write!(f, "the network produced a non-finite value"),
         }
     }
 }

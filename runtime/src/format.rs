@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::crc32::crc32;
 use crate::error::Error;
+use crate::limits::MAX_TENSORS;
 
 /// First 8 bytes of every model file.
 pub const MAGIC: [u8; 8] = *b"SFWMODEL";
@@ -404,8 +405,29 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
         tensors,
         bytes: file,
     };
+    if fh.n_tensors > MAX_TENSORS {
+        return Err(Error::UnsupportedConfig {
+            what: "n_tensors",
+            value: fh.n_tensors as u64,
+        });
+    }
+    // Tensor bytes follow the header in table order without overlap: one linear pass
+    // proves that no two tensors (or int8 scales) share bytes and none aliases the header.
+    let mut free_from = header_end;
     for t in header.tensors() {
         check_entry(&t, file_len)?;
+        if t.offset < free_from {
+            return Err(Error::TensorOverlap { offset: t.offset });
+        }
+        free_from = t.offset + t.len; // no overflow: check_entry bounded it by file_len
+        if let DType::I8RowScaled { scales_offset } = t.dtype {
+            if scales_offset < free_from {
+                return Err(Error::TensorOverlap {
+                    offset: scales_offset,
+                });
+            }
+            free_from = scales_offset + (t.shape.dims[0] as u64) * 4;
+        }
     }
     for t in header.types() {
         if let TypeKind::Continuous { min, max, bins } = t.kind {

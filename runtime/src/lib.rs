@@ -25,6 +25,7 @@ pub mod crc32;
 pub mod error;
 pub mod format;
 pub mod kernels;
+pub mod limits;
 pub mod mlp;
 pub mod model;
 pub mod pct;

@@ -1,7 +1,8 @@
 //! `Model::load`: parse and validate a `.sfw` file and resolve every tensor in place.
 
 use crate::arena::{bytes_for, Floats};
-use crate::error::Error;
+use crate::error::{Error, TensorName};
+use crate::limits::{MAX_FF_DIM, MAX_INT8_SCALE, MAX_POSITION_ROWS, MAX_VOCAB};
 use crate::format::{
     self, f32_view, i8_view, u16_view, DType, Header, NetworkConfig, NetworkKind, Records,
     TensorEntry,
@@ -60,21 +61,34 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
         if e.dtype != DType::F32 {
             return Err(Error::UnsupportedDtype);
         }
-        f32_view(self.header.bytes, e.offset, e.len)
+        let v = f32_view(self.header.bytes, e.offset, e.len)?;
+        all_finite(v, kind, name)?;
+        Ok(v)
     }
 
     fn take_weight(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
         let e = self.entry(kind, name, shape)?;
         let b = self.header.bytes;
         Ok(match e.dtype {
-            DType::F32 => Wt::f32(f32_view(b, e.offset, e.len)?),
-            DType::F16 => Wt::f16(u16_view(b, e.offset, e.len)?),
+            DType::F32 => {
+                let v = f32_view(b, e.offset, e.len)?;
+                all_finite(v, kind, name)?;
+                Wt::f32(v)
+            }
+            DType::F16 => {
+                let v = u16_view(b, e.offset, e.len)?;
+                // exponent all ones: infinity or NaN
+                if v.iter().any(|h| h & 0x7c00 == 0x7c00) {
+                    return Err(Error::NonFiniteWeight { network: kind, name: TensorName::new(name) });
+                }
+                Wt::f16(v)
+            }
             DType::I8RowScaled { scales_offset } => {
                 let rows = e.shape.dims[0] as u64;
                 let scales = f32_view(b, scales_offset, rows * 4)?;
-                // a NaN, infinite or negative scale would poison every output silently
-                if !scales.iter().all(|s| s.is_finite() && *s >= 0.0) {
-                    return Err(Error::UnsupportedDtype);
+                // a NaN, negative or huge scale would poison every output silently
+                if !scales.iter().all(|s| (0.0..=MAX_INT8_SCALE).contains(s)) {
+                    return Err(Error::ScaleOutOfRange { network: kind, name: TensorName::new(name) });
                 }
                 Wt::I8 { q: i8_view(b, e.offset, e.len)?, scales }
             }
@@ -82,35 +96,46 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
     }
 }
 
+/// Weights are checked once here, so no call can be poisoned by a NaN or infinity in the file.
+fn all_finite(v: &[f32], kind: NetworkKind, name: &str) -> Result<(), Error> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::NonFiniteWeight { network: kind, name: TensorName::new(name) })
+    }
+}
+
 impl<'a> TableSource<'_, 'a> {
-    /// The table entry `name`, checked against the expected shape.
+    /// The table entry `name`, checked against the expected shape. The search starts after
+    /// the previous hit and wraps around once, so a file in canonical order (with any extra
+    /// entries between) resolves in one pass over the table, and any order in at most
+    /// `n_tensors` (<= `limits::MAX_TENSORS`) steps per tensor.
     fn entry(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<TensorEntry<'a>, Error> {
-        // Fast path: files written in canonical order match the next entry.
-        let mut probe = self.cursor;
-        let entry = match probe.next() {
-            Some(e) if e.name == name => {
-                self.cursor = probe;
-                e
-            }
-            _ => {
-                let mut it = self.header.tensors();
-                loop {
+        let mut it = self.cursor;
+        let mut found = None;
+        for _ in 0..self.header.file.n_tensors {
+            let e = match it.next() {
+                Some(e) => e,
+                None => {
+                    it = self.header.tensors();
                     match it.next() {
-                        Some(e) if e.name == name => {
-                            self.cursor = it;
-                            break e;
-                        }
-                        Some(_) => {}
-                        None => {
-                            return Err(Error::TensorMissing {
-                                network: kind,
-                                name: tname(name),
-                            })
-                        }
+                        Some(e) => e,
+                        None => break,
                     }
                 }
+            };
+            if e.name == name {
+                found = Some(e);
+                break;
             }
+        }
+        let Some(entry) = found else {
+            return Err(Error::TensorMissing {
+                network: kind,
+                name: tname(name),
+            });
         };
+        self.cursor = it;
         let r = (entry.shape.rank as usize).min(4);
         let ok = r == shape.len() && entry.shape.dims.get(..r) == Some(shape);
         if !ok {
@@ -147,7 +172,7 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
     if c.num_layers == 0 || c.num_layers as usize > MAX_LAYERS {
         return Err(unsupported("num_layers", c.num_layers));
     }
-    if c.ff_dim == 0 || c.ff_dim > 8192 {
+    if c.ff_dim == 0 || c.ff_dim > MAX_FF_DIM {
         return Err(unsupported("ff_dim", c.ff_dim));
     }
     let n = c.num_pts as usize;
@@ -176,7 +201,7 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
             });
         }
     }
-    if c.vocab_size == 0 {
+    if c.vocab_size == 0 || c.vocab_size > MAX_VOCAB {
         return Err(unsupported("vocab_size", c.vocab_size));
     }
     if c.max_objects == 0 || c.max_objects as usize > MAX_OBJECTS {
@@ -184,6 +209,9 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
     }
     if c.max_other_objects as usize > MAX_OBJECTS {
         return Err(unsupported("max_other_objects", c.max_other_objects));
+    }
+    if c.position_rows > MAX_POSITION_ROWS {
+        return Err(unsupported("position_rows", c.position_rows));
     }
     match c.kind {
         NetworkKind::Selection => {
@@ -240,8 +268,9 @@ impl core::fmt::Debug for Model<'_> {
 }
 
 impl<'a> Model<'a> {
-    /// Parses, checks (magic, version, CRC, header, every tensor's presence, shape, bounds and
-    /// alignment) and resolves all weights in place. `bytes` must be 4-byte aligned.
+    /// Parses, checks (magic, version, CRC, header, configuration limits, every tensor's
+    /// presence, shape, bounds, alignment and non-overlap, every weight finite, int8 scales in
+    /// range) and resolves all weights in place. `bytes` must be 4-byte aligned.
     pub fn load(bytes: &'a [u8]) -> Result<Model<'a>, Error> {
         let header = format::parse(bytes)?;
         let mut selection = None;
@@ -323,6 +352,10 @@ impl<'a> Model<'a> {
         let storage = crate::arena::as_f32_storage(arena, floats)?;
         let peak = core::cell::Cell::new(0);
         let mut a = crate::arena::Arena::new(storage, &peak);
-        crate::pct::encode(w, &pd, object.xyz, object.rgb, &mut a)
+        let e = crate::pct::encode(w, &pd, object.xyz, object.rgb, &mut a)?;
+        if !(e.center.iter().chain(e.feature.iter()).all(|v| v.is_finite())) {
+            return Err(Error::NonFiniteOutput);
+        }
+        Ok(e)
     }
 }

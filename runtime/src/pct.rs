@@ -9,14 +9,15 @@
 use crate::arena::{mul, Arena, Floats};
 use crate::error::Error;
 use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
+use crate::limits::{within, MAX_ABS_COLOUR, MAX_ABS_COORD};
 use crate::weights::{Lin, PctW, SaW};
 
 /// Largest supported FPS sample count (stage 1).
 pub const MAX_CENTRES: usize = 1024;
 /// Largest supported kNN neighbourhood.
 pub const MAX_NEIGHBOURS: usize = 128;
-/// Largest supported `num_pts`.
-pub const MAX_POINTS: usize = 1 << 20;
+/// Largest supported `num_pts` (`limits::MAX_NUM_PTS`).
+pub const MAX_POINTS: usize = crate::limits::MAX_NUM_PTS as usize;
 /// Points processed per block when computing per-point features.
 const BLOCK: usize = 32;
 /// Initial running-minimum distance of FPS (as the reference: +inf).
@@ -104,12 +105,7 @@ pub fn validate(
         });
     }
     for (i, p) in xyz.iter().enumerate() {
-        if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
-            return Err(Error::NonFinitePoint {
-                object,
-                point: u32::try_from(i).unwrap_or(u32::MAX),
-            });
-        }
+        check_point(object, i, p, MAX_ABS_COORD)?;
     }
     if use_rgb {
         let rgb = rgb.ok_or(Error::MissingRgb { object })?;
@@ -117,15 +113,23 @@ pub fn validate(
             return Err(Error::MissingRgb { object });
         }
         for (i, p) in rgb.iter().enumerate() {
-            if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
-                return Err(Error::NonFinitePoint {
-                    object,
-                    point: u32::try_from(i).unwrap_or(u32::MAX),
-                });
-            }
+            check_point(object, i, p, MAX_ABS_COLOUR)?;
         }
     }
     Ok(())
+}
+
+/// Non-finite values and finite ones beyond `max` are different errors.
+fn check_point(object: u16, i: usize, p: &[f32; 3], max: f32) -> Result<(), Error> {
+    if within(p, max) {
+        return Ok(());
+    }
+    let point = u32::try_from(i).unwrap_or(u32::MAX);
+    if p.iter().all(|v| v.is_finite()) {
+        Err(Error::PointOutOfRange { object, point })
+    } else {
+        Err(Error::NonFinitePoint { object, point })
+    }
 }
 
 /// Object centre as agreed with the reference: f32 coordinates summed as f64 in point order,

@@ -35,21 +35,31 @@ impl<'a> Model<'a> {
             wanted: crate::format::NetworkKind::Pose,
         })?;
         let selection = self.select(arena, objects, sentence)?;
+        // Checked before any pose work, naming the counts that broke the pose network's
+        // limits (not the total object count).
+        let selected = selection.selected.iter().filter(|s| **s).count();
+        let unselected = selection.selected.len() - selected;
+        if selected > pose_cfg.max_objects as usize {
+            return Err(Error::TooManySelected {
+                selected: selected as u32,
+                max: pose_cfg.max_objects,
+            });
+        }
+        if unselected > pose_cfg.max_other_objects as usize {
+            return Err(Error::TooManyUnselected {
+                unselected: unselected as u32,
+                max: pose_cfg.max_other_objects,
+            });
+        }
         let mut q: heapless::Vec<ObjectCloud<'_>, MAX_OBJECTS> = heapless::Vec::new();
         let mut o: heapless::Vec<ObjectCloud<'_>, MAX_OBJECTS> = heapless::Vec::new();
         let mut query = heapless::Vec::new();
         for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
             if *sel {
-                q.push(*obj).map_err(|_| Error::TooManyObjects {
-                    given: objects.len() as u32,
-                    max: pose_cfg.max_objects,
-                })?;
+                q.push(*obj).map_err(|_| Error::Internal)?;
                 query.push(i as u8).map_err(|_| Error::Internal)?;
             } else {
-                o.push(*obj).map_err(|_| Error::TooManyObjects {
-                    given: objects.len() as u32,
-                    max: pose_cfg.max_other_objects,
-                })?;
+                o.push(*obj).map_err(|_| Error::Internal)?;
             }
         }
         let mut st = [0u32; STRUCTURE_SENTENCE];

@@ -67,6 +67,17 @@ fn arena_floats_l(cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<usize, Er
     persistent.plus(obj.max(enc).max(dec.0)).map(|f| f.0)
 }
 
+/// Every number of one output is finite.
+fn all_finite(o: &PoseOutput) -> bool {
+    let fin = |v: &[f32]| v.iter().all(|x| x.is_finite());
+    fin(&o.structure)
+        && o.objects.iter().all(|p| fin(p))
+        && o.centroids.iter().all(|c| fin(c))
+        && o.world
+            .iter()
+            .all(|t| t.rotation.iter().all(|r| fin(r)) && fin(&t.translation))
+}
+
 fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], Error> {
     buf.get_mut(i * w..i * w + w).ok_or(Error::Internal)
 }
@@ -251,6 +262,9 @@ pub(crate) fn run(
     }
     if peak.get() > floats {
         return Err(Error::Internal);
+    }
+    if !out.iter().take(samples).all(all_finite) {
+        return Err(Error::NonFiniteOutput);
     }
     Ok(samples)
 }

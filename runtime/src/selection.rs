@@ -155,6 +155,9 @@ pub(crate) fn run(
         relu(h2);
         let mut logit = [0.0f32; 1];
         linear_w(&mut logit, h2, w.fier6.w, w.fier6.b, 1, w.fier6.inp(), 1)?;
+        if !logit[0].is_finite() {
+            return Err(Error::NonFiniteOutput); // a NaN logit would read as "not selected"
+        }
         out.logits.push(logit[0]).map_err(|_| Error::Internal)?;
         out.selected
             .push(logit[0] > 0.0)

@@ -469,7 +469,8 @@ fn pipeline_selects_then_places() {
                 .unwrap();
             assert_eq!(direct, out[0]);
         }
-        Err(Error::TooManyObjects { .. }) => {} // more than 5 unselected or 7 selected with random weights
+        // more than 5 unselected or 7 selected with random weights
+        Err(Error::TooManyUnselected { .. } | Error::TooManySelected { .. }) => {}
         Err(e) => panic!("{e:?}"),
     }
 }

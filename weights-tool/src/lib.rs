@@ -4,6 +4,7 @@ pub mod golden;
 pub mod vocab;
 pub mod convert;
 pub mod fold;
+pub mod sfw_edit;
 pub mod sfw_writer;
 pub mod conform;
 pub mod quant;

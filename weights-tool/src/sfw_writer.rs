@@ -8,6 +8,7 @@ use structformer_runtime::format::{
     DType, FileHeader, NetworkConfig, Shape, TensorEntry, TypeDesc, TypeKind, FORMAT_VERSION,
     MAGIC, PREAMBLE_LEN, TENSOR_ALIGN,
 };
+use structformer_runtime::limits::MAX_INT8_SCALE;
 use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
 
 use crate::quant::{f16_bits, int8_rows, storage, Quant};
@@ -81,6 +82,11 @@ fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
     let kind = storage(quant, p.role, p.name);
     let err = |msg: String| WriteError::Quantise { name: p.name.to_string(), msg };
     let le = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    // Refused for every storage type: the runtime would refuse the file anyway, and a
+    // named tensor and index say more than a failed verification.
+    if let Some((i, v)) = p.data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(err(format!("non-finite weight {v} at element {i}")));
+    }
     Ok(match kind {
         Quant::F32 => Payload { kind, data: le(p.data), scales: vec![] },
         Quant::F16 => Payload {
@@ -91,6 +97,11 @@ fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
         Quant::Int8 => {
             let cols = p.shape.get(1).copied().unwrap_or(1) as usize;
             let (q, s) = int8_rows(p.data, cols).map_err(err)?;
+            if let Some(big) = s.iter().find(|v| **v > MAX_INT8_SCALE) {
+                return Err(err(format!(
+                    "int8 row scale {big} exceeds the runtime's limit {MAX_INT8_SCALE} (weights beyond the f16 range)"
+                )));
+            }
             Payload { kind, data: q.iter().map(|v| *v as u8).collect(), scales: le(&s) }
         }
     })
