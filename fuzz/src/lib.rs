@@ -1,0 +1,139 @@
+//! A structure-aware mutation fuzzer on stable Rust (no nightly, no cargo-fuzz) for the
+//! inputs issue 18 found failures in: model files, runtime inputs, checkpoints and the link.
+//!
+//! Each iteration mutates a valid seed with the target's own mutators ([`targets::generate`]),
+//! runs it ([`targets::run`]) under `catch_unwind` and a counting global allocator, and
+//! records a failure when the call panics, returns a non-finite number in an `Ok`, allocates
+//! where it must not (the runtime) or beyond its budget (the readers), or takes too long.
+//! Failing inputs are written to `<corpus>/<target>/<hash>.bin`; `tests/replay.rs` replays
+//! the committed corpus in `tests/fuzz_corpus/`.
+
+pub mod alloc_count;
+pub mod mutate;
+pub mod seeds;
+pub mod targets;
+
+use std::collections::BTreeMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[global_allocator]
+static ALLOC: alloc_count::Counting = alloc_count::Counting;
+
+pub use targets::Target;
+
+/// How one input went wrong.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Failure {
+    Panic(String),
+    /// A non-finite `Ok`, an allocation in the runtime, an arena beyond the maximum, ...
+    Bad(String),
+    OverBudget { peak: usize, budget: usize },
+    Slow { ms: u128, limit: u128 },
+}
+
+impl Failure {
+    /// What makes two failures "the same" for counting unique ones (sizes and times vary).
+    pub fn signature(&self) -> String {
+        match self {
+            Failure::Panic(m) => format!("panic: {m}"),
+            Failure::Bad(m) => format!("bad: {}", m.split(|c: char| c.is_ascii_digit()).next().unwrap_or(m)),
+            Failure::OverBudget { .. } => "over heap budget".into(),
+            Failure::Slow { .. } => "too slow".into(),
+        }
+    }
+}
+
+/// Runs one input through `target`, checking every failure condition.
+pub fn check(target: Target, input: &[u8]) -> Result<(), Failure> {
+    check_with(target.heap_budget(input.len()), target.time_limit_ms(), || targets::run(target, input))
+}
+
+/// Runs `f` under `catch_unwind`, the allocation counter and a clock: a panic, an `Err`,
+/// a heap peak above `budget` bytes or more than `limit_ms` is a [`Failure`].
+pub fn check_with(budget: usize, limit_ms: u128, f: impl FnOnce() -> Result<(), String>) -> Result<(), Failure> {
+    let t = Instant::now();
+    let (r, usage) = alloc_count::measure(|| catch_unwind(AssertUnwindSafe(f)));
+    let ms = t.elapsed().as_millis();
+    match r {
+        Err(p) => {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "non-string panic".into());
+            return Err(Failure::Panic(msg));
+        }
+        Ok(Err(m)) => return Err(Failure::Bad(m)),
+        Ok(Ok(())) => {}
+    }
+    if usage.peak > budget {
+        return Err(Failure::OverBudget { peak: usage.peak, budget });
+    }
+    if ms > limit_ms {
+        return Err(Failure::Slow { ms, limit: limit_ms });
+    }
+    Ok(())
+}
+
+/// Outcome of a campaign on one target.
+#[derive(Debug, Default)]
+pub struct Report {
+    pub iterations: u64,
+    pub failures: u64,
+    /// Unique failure signature -> (count, saved file).
+    pub unique: BTreeMap<String, (u64, PathBuf)>,
+    pub elapsed: Duration,
+}
+
+/// FNV-1a, to name saved inputs by content.
+fn hash(b: &[u8]) -> u64 {
+    b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| (h ^ x as u64).wrapping_mul(0x100_0000_01b3))
+}
+
+/// Fuzzes `target` for `seconds` (or `max_iters`, whichever first) from `seed`, saving every
+/// failing input under `corpus/<target>/`. `tick` is called after each iteration.
+pub fn campaign(target: Target, seconds: f64, max_iters: u64, seed: u64, corpus: &Path, mut tick: impl FnMut(&Report)) -> std::io::Result<Report> {
+    let mut rep = Report::default();
+    let mut rng = mutate::Rng(seed ^ (target as u64).wrapping_mul(0x9E37_79B9));
+    let start = Instant::now();
+    // the default hook would print every caught panic; failures are reported instead
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    while start.elapsed().as_secs_f64() < seconds && rep.iterations < max_iters {
+        let input = targets::generate(target, &mut rng);
+        rep.iterations += 1;
+        if let Err(f) = check(target, &input) {
+            rep.failures += 1;
+            let dir = corpus.join(target.name());
+            std::fs::create_dir_all(&dir)?;
+            let path = dir.join(format!("{:016x}.bin", hash(&input)));
+            std::fs::write(&path, &input)?;
+            let e = rep.unique.entry(f.signature()).or_insert((0, path));
+            e.0 += 1;
+        }
+        rep.elapsed = start.elapsed();
+        tick(&rep);
+    }
+    std::panic::set_hook(hook);
+    rep.elapsed = start.elapsed();
+    Ok(rep)
+}
+
+/// Replays every file in `dir`; returns `(file, failure)` for each that still fails.
+pub fn replay(target: Target, dir: &Path) -> std::io::Result<Vec<(PathBuf, Failure)>> {
+    let mut bad = Vec::new();
+    if !dir.exists() {
+        return Ok(bad);
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?.map(|e| e.map(|e| e.path())).collect::<Result<_, _>>()?;
+    files.sort();
+    for f in files.into_iter().filter(|f| f.is_file()) {
+        let input = std::fs::read(&f)?;
+        if let Err(e) = check(target, &input) {
+            bad.push((f, e));
+        }
+    }
+    Ok(bad)
+}

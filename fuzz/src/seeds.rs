@@ -1,0 +1,235 @@
+//! Valid starting points the mutators work from: a small two-network model (f32, f16 and
+//! int8), input descriptions, checkpoints and link messages.
+
+use std::collections::BTreeMap;
+
+use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
+use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
+use weights_tool::quant::Quant;
+use weights_tool::sfw_writer::{write_sfw_quant, NetworkSection, VocabSection};
+
+use crate::mutate::Rng;
+
+/// Tokens of the seed model's vocabulary (id = index).
+pub const TOKENS: [&str; 12] = [
+    "PAD", "CLS", "shape:MASK", "shape:circle", "shape:line", "radius:MASK", "radius:less",
+    "radius:greater", "radius:0", "radius:1", "radius:2", "color:red",
+];
+
+/// A small configuration (1 layer, 64 points) so one run takes milliseconds.
+pub fn small_config(kind: NetworkKind) -> NetworkConfig {
+    let sel = kind == NetworkKind::Selection;
+    NetworkConfig {
+        kind,
+        num_layers: 1,
+        num_heads: 8,
+        d_model: 256,
+        ff_dim: 16,
+        encoder_dropout: 0.0,
+        structure_dropout: if sel { 0.0 } else { 0.5 },
+        object_dropout: if sel { 0.0 } else { 0.1 },
+        num_pts: 64,
+        use_rgb: sel,
+        pct_samples: [32, 8],
+        pct_neighbours: [8, 4],
+        max_objects: if sel { 11 } else { 7 },
+        max_other_objects: if sel { 0 } else { 5 },
+        sentence_len: if sel { 9 } else { 5 },
+        vocab_size: TOKENS.len() as u32,
+        position_rows: if sel { 11 } else { 7 },
+    }
+}
+
+/// Both networks of [`small_config`] with deterministic weights scaled like an initialised
+/// network (so activations stay in a realistic range), stored as `quant`.
+pub fn small_model(quant: Quant) -> Vec<u8> {
+    let mut r = Rng(0x5eed);
+    let mut sections = Vec::new();
+    for kind in [NetworkKind::Selection, NetworkKind::Pose] {
+        let config = small_config(kind);
+        let mut tensors = BTreeMap::new();
+        for_each_tensor_role(&config, &mut |name, shape, role| {
+            let n: usize = shape.iter().map(|&d| d as usize).product();
+            let fan_in = shape.last().copied().unwrap_or(1).max(1) as f32;
+            let norm_gain = role == TensorRole::F32Only && name.contains("norm") && name.ends_with(".weight");
+            let data = (0..n)
+                .map(|_| {
+                    let u = (r.next() >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+                    if norm_gain { 1.0 + 0.1 * u } else { 2.0 * u / fan_in.sqrt() }
+                })
+                .collect();
+            tensors.insert(name.to_string(), (shape.to_vec(), data));
+            Ok(())
+        })
+        .expect("canonical tensor list");
+        sections.push(NetworkSection { config, tensors });
+    }
+    let vocab = VocabSection {
+        comparator_as_mask: true,
+        comparators: vec!["less".into(), "greater".into()],
+        types: vec![
+            ("shape".into(), TypeKind::Discrete),
+            ("radius".into(), TypeKind::Continuous { min: 0.0, max: 0.3, bins: 3 }),
+            ("color".into(), TypeKind::Discrete),
+        ],
+        tokens: TOKENS.iter().map(|s| s.to_string()).collect(),
+    };
+    write_sfw_quant("structformer-fuzz seed", &sections, &vocab, quant).expect("seed model writes")
+}
+
+/// A stored (uncompressed) zip archive, as `torch.save` writes them.
+pub fn zip(entries: &[(&str, &[u8])]) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut central = Vec::new();
+    for (name, data) in entries {
+        let crc = crc32(data);
+        let off = out.len() as u32;
+        let head = |sig: u32, central: bool| {
+            let mut h = Vec::new();
+            h.extend(sig.to_le_bytes());
+            if central {
+                h.extend(20u16.to_le_bytes()); // version made by
+            }
+            h.extend(20u16.to_le_bytes()); // version needed
+            h.extend(0u16.to_le_bytes()); // flags
+            h.extend(0u16.to_le_bytes()); // method: stored
+            h.extend(0u32.to_le_bytes()); // time, date
+            h.extend(crc.to_le_bytes());
+            h.extend((data.len() as u32).to_le_bytes());
+            h.extend((data.len() as u32).to_le_bytes());
+            h.extend((name.len() as u16).to_le_bytes());
+            h.extend(0u16.to_le_bytes()); // extra
+            if central {
+                h.extend(0u16.to_le_bytes()); // comment
+                h.extend(0u16.to_le_bytes()); // disk
+                h.extend(0u16.to_le_bytes()); // internal attributes
+                h.extend(0u32.to_le_bytes()); // external attributes
+                h.extend(off.to_le_bytes());
+            }
+            h.extend(name.as_bytes());
+            h
+        };
+        out.extend(head(0x0403_4b50, false));
+        out.extend_from_slice(data);
+        central.extend(head(0x0201_4b50, true));
+    }
+    let cd_off = out.len() as u32;
+    out.extend(&central);
+    out.extend(0x0605_4b50u32.to_le_bytes());
+    out.extend([0u8; 4]);
+    out.extend((entries.len() as u16).to_le_bytes());
+    out.extend((entries.len() as u16).to_le_bytes());
+    out.extend((central.len() as u32).to_le_bytes());
+    out.extend(cd_off.to_le_bytes());
+    out.extend(0u16.to_le_bytes());
+    out
+}
+
+fn crc32(d: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in d {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// A protocol-2 pickle of `{"model_state_dict": {name: tensor}, "epoch": 3}` with one
+/// float storage per tensor, in the shape `torch.save` writes (globals, persistent ids,
+/// `_rebuild_tensor_v2`, memo puts and gets).
+pub fn state_dict_pickle(tensors: &[(&str, &[u32], &str, u32)]) -> Vec<u8> {
+    let s = |p: &mut Vec<u8>, t: &str| {
+        p.push(b'X');
+        p.extend((t.len() as u32).to_le_bytes());
+        p.extend(t.as_bytes());
+    };
+    let int = |p: &mut Vec<u8>, v: u32| {
+        p.push(b'J');
+        p.extend((v as i32).to_le_bytes());
+    };
+    let mut p = vec![0x80, 2, b'}', b'q', 0, b'('];
+    s(&mut p, "epoch");
+    int(&mut p, 3);
+    s(&mut p, "model_state_dict");
+    p.extend(b"ccollections\nOrderedDict\nq\x01)R");
+    p.push(b'(');
+    for (name, shape, key, numel) in tensors {
+        s(&mut p, name);
+        p.extend(b"ctorch._utils\n_rebuild_tensor_v2\n(");
+        p.push(b'(');
+        s(&mut p, "storage");
+        p.extend(b"ctorch\nFloatStorage\n");
+        s(&mut p, key);
+        s(&mut p, "cpu");
+        int(&mut p, *numel);
+        p.extend(b"tQ");
+        int(&mut p, 0);
+        p.push(b'(');
+        for d in *shape {
+            int(&mut p, *d);
+        }
+        p.push(b't');
+        p.push(b'(');
+        let mut stride: Vec<u32> = Vec::new();
+        let mut acc = 1;
+        for d in shape.iter().rev() {
+            stride.push(acc);
+            acc *= d;
+        }
+        for st in stride.iter().rev() {
+            int(&mut p, *st);
+        }
+        p.push(b't');
+        p.push(0x89); // requires_grad False
+        p.extend(b"ccollections\nOrderedDict\n)R");
+        p.extend(b"tR");
+    }
+    p.extend(b"u"); // SETITEMS into the OrderedDict
+    p.extend(b"u."); // SETITEMS into the top dict, STOP
+    p
+}
+
+/// A small checkpoint archive with three tensors.
+pub fn small_checkpoint() -> (Vec<u8>, Vec<(String, Vec<u8>)>) {
+    let tensors: [(&str, &[u32], &str, u32); 3] =
+        [("linear.weight", &[4, 3], "0", 12), ("linear.bias", &[4], "1", 4), ("norm.weight", &[2, 2], "2", 4)];
+    let pkl = state_dict_pickle(&tensors);
+    let storages: Vec<(String, Vec<u8>)> = tensors
+        .iter()
+        .map(|(_, _, key, n)| (format!("archive/data/{key}"), (0..*n).flat_map(|i| (i as f32 * 0.25).to_le_bytes()).collect()))
+        .collect();
+    (pkl, storages)
+}
+
+/// The archive around a (mutated) pickle.
+pub fn checkpoint_archive(pkl: &[u8], storages: &[(String, Vec<u8>)]) -> Vec<u8> {
+    let mut entries: Vec<(&str, &[u8])> = vec![("archive/data.pkl", pkl), ("archive/byteorder", b"little")];
+    entries.extend(storages.iter().map(|(n, d)| (n.as_str(), d.as_slice())));
+    zip(&entries)
+}
+
+/// `parts` with only the `kind` network, its tensors and their bytes (a smaller, faster
+/// seed; offsets moved down with the data).
+pub fn single_network(parts: &weights_tool::sfw_edit::SfwParts, kind: NetworkKind) -> weights_tool::sfw_edit::SfwParts {
+    use structformer_runtime::format::DType;
+    let mut p = parts.clone();
+    p.networks.retain(|n| n.kind == kind);
+    p.tensors.retain(|t| t.name.starts_with(kind.prefix()));
+    let end = |t: &weights_tool::sfw_edit::Entry| match t.dtype {
+        DType::I8RowScaled { scales_offset } => scales_offset + t.shape.dims[0] as u64 * 4,
+        _ => t.offset + t.len,
+    };
+    let lo = p.tensors.iter().map(|t| t.offset).min().unwrap_or(p.data_start);
+    let hi = p.tensors.iter().map(end).max().unwrap_or(p.data_start);
+    let shift = lo - p.data_start; // both multiples of 64
+    p.data = p.data[(lo - p.data_start) as usize..(hi - p.data_start) as usize].to_vec();
+    for t in &mut p.tensors {
+        t.offset -= shift;
+        if let DType::I8RowScaled { scales_offset } = &mut t.dtype {
+            *scales_offset -= shift;
+        }
+    }
+    p
+}
