@@ -50,12 +50,13 @@ pub fn check(target: Target, input: &[u8]) -> Result<(), Failure> {
     check_with(target.heap_budget(input.len()), target.time_limit_ms(), || targets::run(target, input))
 }
 
-/// Runs `f` under `catch_unwind`, the allocation counter and a clock: a panic, an `Err`,
-/// a heap peak above `budget` bytes or more than `limit_ms` is a [`Failure`].
+/// Runs `f` under `catch_unwind`, the allocation counter and the thread's CPU clock: a
+/// panic, an `Err`, a heap peak above `budget` bytes or more than `limit_ms` of CPU time is
+/// a [`Failure`].
 pub fn check_with(budget: usize, limit_ms: u128, f: impl FnOnce() -> Result<(), String>) -> Result<(), Failure> {
-    let t = Instant::now();
+    let t = thread_cpu();
     let (r, usage) = alloc_count::measure(|| catch_unwind(AssertUnwindSafe(f)));
-    let ms = t.elapsed().as_millis();
+    let ms = thread_cpu().saturating_sub(t).as_millis();
     match r {
         Err(p) => {
             let msg = p
@@ -75,6 +76,18 @@ pub fn check_with(budget: usize, limit_ms: u128, f: impl FnOnce() -> Result<(), 
         return Err(Failure::Slow { ms, limit: limit_ms });
     }
     Ok(())
+}
+
+/// CPU time this thread has used: the time limit is about the code under test, not about
+/// how busy the machine is (a campaign runs under `nice` beside other work).
+pub fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; the call only writes it.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
 }
 
 /// Outcome of a campaign on one target.

@@ -60,7 +60,12 @@ fn harness_detects_failures() {
     });
     assert!(matches!(over, Err(Failure::OverBudget { budget: 1000, peak }) if peak >= 4096), "{over:?}");
     let slow = check_with(1 << 20, 5, || {
-        std::thread::sleep(std::time::Duration::from_millis(30));
+        // busy for 30 ms of CPU time (sleeping would not count)
+        let t = structformer_fuzz::thread_cpu();
+        let mut x = 0u64;
+        while structformer_fuzz::thread_cpu() - t < std::time::Duration::from_millis(30) {
+            x = std::hint::black_box(x.wrapping_add(1));
+        }
         Ok(())
     });
     assert!(matches!(slow, Err(Failure::Slow { limit: 5, .. })), "{slow:?}");
