@@ -12,7 +12,8 @@ pub const MAX_FF_DIM: u32 = 8192;
 pub const MAX_VOCAB: u32 = 65_536;
 /// Most position-embedding rows (`position_rows`; 11 and 7 in the original).
 pub const MAX_POSITION_ROWS: u32 = 256;
-/// Most tensor-table entries (both networks at 12 layers need about 660).
+/// Most tensor-table entries (both networks need 449 in the original configuration, 617 at
+/// 12 layers).
 pub const MAX_TENSORS: u32 = 4096;
 /// Largest int8 row scale: dequantised weights then stay within the f16 range (65504),
 /// which f16 files are held to as well.
