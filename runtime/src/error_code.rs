@@ -37,12 +37,19 @@ impl Error {
             Error::ArenaTooSmall { .. } => 26,
             Error::SizeOverflow => 27,
             Error::Internal => 28,
+            Error::PointOutOfRange { .. } => 29,
+            Error::NonFiniteWeight { .. } => 30,
+            Error::ScaleOutOfRange { .. } => 31,
+            Error::TensorOverlap { .. } => 32,
+            Error::TooManySelected { .. } => 33,
+            Error::TooManyUnselected { .. } => 34,
+            Error::NonFiniteOutput => 35,
         }
     }
 }
 
 /// Highest code [`Error::code`] returns.
-pub const MAX_ERROR_CODE: u16 = 28;
+pub const MAX_ERROR_CODE: u16 = 35;
 
 #[cfg(test)]
 mod tests {
@@ -83,6 +90,13 @@ mod tests {
             Error::ArenaTooSmall { needed: 1, given: 0 },
             Error::SizeOverflow,
             Error::Internal,
+            Error::PointOutOfRange { object: 0, point: 0 },
+            Error::NonFiniteWeight { network: k, name: n },
+            Error::ScaleOutOfRange { network: k, name: n },
+            Error::TensorOverlap { offset: 0 },
+            Error::TooManySelected { selected: 6, max: 5 },
+            Error::TooManyUnselected { unselected: 6, max: 5 },
+            Error::NonFiniteOutput,
         ]
     }
 

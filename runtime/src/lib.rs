@@ -27,6 +27,7 @@ pub mod error_code;
 pub mod format;
 pub mod kernels;
 pub mod language;
+pub mod limits;
 pub mod mlp;
 pub mod model;
 pub mod pct;

@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 // Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
-#define SF_STATUS_LAST_RUNTIME 28
+#define SF_STATUS_LAST_RUNTIME 35
 
 // Most objects of any kind a call may pass (the runtime's `MAX_OBJECTS`).
 #define SF_MAX_OBJECTS 16
@@ -95,6 +95,13 @@ enum SfStatus
   SF_STATUS_ARENA_TOO_SMALL = 26,
   SF_STATUS_SIZE_OVERFLOW = 27,
   SF_STATUS_INTERNAL = 28,
+  SF_STATUS_POINT_OUT_OF_RANGE = 29,
+  SF_STATUS_NON_FINITE_WEIGHT = 30,
+  SF_STATUS_SCALE_OUT_OF_RANGE = 31,
+  SF_STATUS_TENSOR_OVERLAP = 32,
+  SF_STATUS_TOO_MANY_SELECTED = 33,
+  SF_STATUS_TOO_MANY_UNSELECTED = 34,
+  SF_STATUS_NON_FINITE_OUTPUT = 35,
   // A required pointer argument is null.
   SF_STATUS_NULL_POINTER = 100,
   // An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.

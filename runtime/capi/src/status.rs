@@ -1,6 +1,6 @@
 //! Status codes returned by every `sf_` function, and their messages.
 //!
-//! Codes 1..=28 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
+//! Codes 1..=35 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
 //! are errors of the C layer itself (null pointers, bad enum values, model storage).
 //!
 //! A new runtime `Error` variant: give it the next code in `runtime/src/error_code.rs`, add
@@ -45,6 +45,13 @@ pub enum SfStatus {
     ArenaTooSmall = 26,
     SizeOverflow = 27,
     Internal = 28,
+    PointOutOfRange = 29,
+    NonFiniteWeight = 30,
+    ScaleOutOfRange = 31,
+    TensorOverlap = 32,
+    TooManySelected = 33,
+    TooManyUnselected = 34,
+    NonFiniteOutput = 35,
     /// A required pointer argument is null.
     NullPointer = 100,
     /// An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
@@ -57,7 +64,7 @@ pub enum SfStatus {
 }
 
 /// Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
-pub const SF_STATUS_LAST_RUNTIME: i32 = 28;
+pub const SF_STATUS_LAST_RUNTIME: i32 = 35;
 
 /// A failed call: a runtime error or a C-layer status.
 #[derive(Clone, Copy, Debug)]
@@ -120,6 +127,13 @@ pub(crate) fn message(code: i32) -> &'static [u8] {
         26 => b"arena too small (see sf_model_arena_bytes)\0",
         27 => b"size computation overflowed\0",
         28 => b"internal consistency check failed\0",
+        29 => b"a point coordinate or colour is finite but outside the supported range\0",
+        30 => b"a weight tensor holds a NaN or infinity\0",
+        31 => b"an int8 row scale is NaN, negative or above the supported maximum\0",
+        32 => b"tensor data overlaps the header or another tensor\0",
+        33 => b"more objects selected than the pose network takes as queries\0",
+        34 => b"more objects left unselected than the pose network's context holds\0",
+        35 => b"a network produced a NaN or infinity\0",
         100 => b"a required pointer argument is null\0",
         101 => b"invalid argument (unknown enum value or misaligned float array)\0",
         102 => b"model storage too small or misaligned (see sf_model_storage_size/_align)\0",
@@ -173,6 +187,13 @@ mod tests {
             (Error::ArenaTooSmall { needed: 1, given: 0 }, SfStatus::ArenaTooSmall),
             (Error::SizeOverflow, SfStatus::SizeOverflow),
             (Error::Internal, SfStatus::Internal),
+            (Error::PointOutOfRange { object: 0, point: 0 }, SfStatus::PointOutOfRange),
+            (Error::NonFiniteWeight { network: k, name: n }, SfStatus::NonFiniteWeight),
+            (Error::ScaleOutOfRange { network: k, name: n }, SfStatus::ScaleOutOfRange),
+            (Error::TensorOverlap { offset: 0 }, SfStatus::TensorOverlap),
+            (Error::TooManySelected { selected: 6, max: 5 }, SfStatus::TooManySelected),
+            (Error::TooManyUnselected { unselected: 6, max: 5 }, SfStatus::TooManyUnselected),
+            (Error::NonFiniteOutput, SfStatus::NonFiniteOutput),
         ];
         assert_eq!(pairs.len(), MAX_ERROR_CODE as usize, "a runtime error has no SfStatus");
         assert_eq!(SF_STATUS_LAST_RUNTIME, i32::from(MAX_ERROR_CODE));
