@@ -269,13 +269,14 @@ pub(crate) fn run(
             o.centroids.push(c).map_err(|_| Error::Internal)?;
             prev = pose;
         }
+        // checked before the sink sees it: no caller ever holds a non-finite pose
+        if !all_finite(&o) {
+            return Err(Error::NonFiniteOutput);
+        }
         sink(b, &o)?;
     }
     if peak.get() > floats {
         return Err(Error::Internal);
-    }
-    if !out.iter().take(samples).all(all_finite) {
-        return Err(Error::NonFiniteOutput);
     }
     Ok(samples)
 }
