@@ -1,6 +1,8 @@
 //! Shared support for the workspace's integration tests (`tests/`) and benchmarks (`benches/`):
 //! the golden checkpoints converted in-process, and golden cases as runtime inputs.
 
+pub mod alloc_count;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 

@@ -1,29 +1,10 @@
 //! Zero heap allocations during inference: a counting global allocator wraps the system one,
 //! and every runtime call between the two readings must leave the count unchanged.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use structformer::{clouds, golden_case, golden_model_bytes, objects};
 use structformer_runtime::{Model, PoseOutput, Sampling, StructureInstruction, Word};
 use weights_tool::golden::GoldenCase;
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use structformer::alloc_count::{calls, Counting};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -45,7 +26,7 @@ fn inference_allocates_nothing() {
     let mut out = vec![PoseOutput::default(); 8];
     let mut arena = vec![0u8; 1 << 20];
 
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = calls();
     let model = Model::load(bytes).expect("load");
     let sel = model.select(&mut arena, &sel_objs, &ss).expect("select");
     let det = model.generate_poses(&mut arena, &q, &o, &ps).expect("poses");
@@ -55,12 +36,12 @@ fn inference_allocates_nothing() {
     let structure = tok.structure_sentence(&s).expect("tokenize");
     let words = tok.selection_sentence(&s, &Word::Discrete { ty: "color", value: "red" }, &[]).expect("tokenize");
     let bad = model.select(&mut arena[..16], &sel_objs, &ss);
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = calls();
 
     assert_eq!(after - before, 0, "the runtime allocated {} times", after - before);
     // and the counter does count
     let boxed = std::hint::black_box(Box::new([0u8; 64]));
-    assert!(ALLOCS.load(Ordering::SeqCst) > after && boxed[0] == 0);
+    assert!(calls() > after && boxed[0] == 0);
     assert_eq!(sel.logits.len(), 11);
     assert_eq!(det.objects.len(), 7);
     assert_eq!(n, 8);

@@ -4,8 +4,6 @@
 //!
 //! `cargo test --release --test quantized -- --nocapture accuracy` prints the accuracy table.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::OnceLock;
 
 use structformer::{clouds, golden_case, golden_cases, golden_dir, load_and_run_selection, model_dir_input, objects, original_config_model_bytes_quant, reseal, Rng};
@@ -17,32 +15,10 @@ use weights_tool::golden::GoldenCase;
 use weights_tool::quant::{fake_quantize, Quant};
 use weights_tool::sfw_writer::AlignedBytes;
 
-// ---- a per-thread counting allocator (tests in this binary run in parallel) ----
-struct Counting;
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-fn count() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+// the shared per-thread counting allocator (tests in this binary run in parallel)
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-fn allocs() -> usize {
-    ALLOCS.with(|c| c.get())
-}
+static GLOBAL: structformer::alloc_count::Counting = structformer::alloc_count::Counting;
+use structformer::alloc_count::calls as allocs;
 
 const TYPES: [Quant; 3] = [Quant::F32, Quant::F16, Quant::Int8];
 

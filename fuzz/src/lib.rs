@@ -8,7 +8,7 @@
 //! Failing inputs are written to `<corpus>/<target>/<hash>.bin`; `tests/replay.rs` replays
 //! the committed corpus in `tests/fuzz_corpus/`.
 
-pub mod alloc_count;
+pub use structformer::alloc_count;
 pub mod mutate;
 pub mod seeds;
 pub mod targets;

@@ -22,6 +22,7 @@
 
 pub mod arena;
 pub mod crc32;
+mod digits;
 pub mod error;
 pub mod error_code;
 pub mod format;

@@ -5,6 +5,7 @@
 //! `min(floor((v - min) / ((max - min) / bins)), bins - 1)`, computed in f64; values outside
 //! `[min, max]` are errors. Type names ending in `_c` / `_d` are accepted as the original does.
 
+use crate::digits::fmt_u32;
 use crate::error::Error;
 use crate::format::{Header, TypeKind};
 use crate::model::{Model, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
@@ -51,25 +52,6 @@ fn strip_suffix(ty: &str) -> &str {
     ty.strip_suffix("_c")
         .or_else(|| ty.strip_suffix("_d"))
         .unwrap_or(ty)
-}
-
-/// Formats `v` in decimal into `buf`, returning the digits.
-fn fmt_u32(v: u32, buf: &mut [u8; 10]) -> &str {
-    let mut i = buf.len();
-    let mut v = v;
-    loop {
-        i -= 1;
-        if let Some(b) = buf.get_mut(i) {
-            *b = b'0' + (v % 10) as u8;
-        }
-        v /= 10;
-        if v == 0 || i == 0 {
-            break;
-        }
-    }
-    buf.get(i..)
-        .and_then(|s| core::str::from_utf8(s).ok())
-        .unwrap_or("")
 }
 
 impl core::fmt::Debug for Tokenizer<'_> {
@@ -263,17 +245,5 @@ impl<'a> Model<'a> {
     /// A tokenizer over this file's vocabulary (fails with `NoVocabulary` if it has none).
     pub fn tokenizer(&self) -> Result<Tokenizer<'a>, Error> {
         Tokenizer::new(self.header)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::fmt_u32;
-    #[test]
-    fn digits() {
-        let mut b = [0u8; 10];
-        assert_eq!(fmt_u32(0, &mut b), "0");
-        assert_eq!(fmt_u32(17, &mut b), "17");
-        assert_eq!(fmt_u32(4294967295, &mut b), "4294967295");
     }
 }

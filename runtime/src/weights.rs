@@ -4,6 +4,7 @@
 //! configuration implies; the order and names here ARE the file's canonical tensor list
 //! (`weights-tool` enumerates them through [`for_each_tensor`]).
 
+use crate::digits::fmt_u32;
 use crate::error::{Error, TensorName};
 use crate::format::{NetworkConfig, NetworkKind};
 pub use crate::kernels::Wt;
@@ -181,26 +182,12 @@ fn name(parts: &[&str]) -> Result<Name, Error> {
     Ok(s)
 }
 
-/// Decimal digits of a layer index.
-fn dec(v: usize) -> heapless::String<20> {
-    let mut buf = [0u8; 20];
-    let mut i = buf.len();
-    let mut v = v;
-    loop {
-        i -= 1;
-        if let Some(b) = buf.get_mut(i) {
-            *b = b'0' + (v % 10) as u8;
-        }
-        v /= 10;
-        if v == 0 || i == 0 {
-            break;
-        }
-    }
+/// Decimal digits of a layer index (below `MAX_LAYERS`, so always within `u32`).
+fn dec(v: usize) -> heapless::String<10> {
+    let mut buf = [0u8; 10];
     let mut s = heapless::String::new();
-    for &b in buf.get(i..).unwrap_or(&[]) {
-        // ASCII digits only; 20 always fit
-        let _ = s.push(b as char);
-    }
+    // at most 10 ASCII digits: always fits
+    let _ = s.push_str(fmt_u32(u32::try_from(v).unwrap_or(u32::MAX), &mut buf));
     s
 }
 

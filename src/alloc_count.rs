@@ -1,6 +1,7 @@
-//! A counting global allocator: the harness measures what each call under test allocates
-//! (the runtime must allocate nothing; the host-side readers stay within stated budgets).
-//! Counters are per thread, so parallel test threads do not see each other's allocations.
+//! A counting global allocator, the one every no-heap check uses (the tests' and the fuzzer's):
+//! install it with `#[global_allocator] static A: Counting = Counting;`, then read
+//! [`calls`] or [`measure`] a call. Counters are per thread, so parallel test threads do not
+//! see each other's allocations.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -49,6 +50,11 @@ fn grow(n: usize) {
 
 fn shrink(n: usize) {
     let _ = LIVE.try_with(|live| live.set(live.get() - n as isize));
+}
+
+/// Allocation calls made so far on this thread (allocations and reallocations).
+pub fn calls() -> usize {
+    CALLS.with(Cell::get)
 }
 
 /// What a measured call allocated.
