@@ -61,10 +61,9 @@ pub fn as_f32_storage(buf: &mut [u8], floats_needed: usize) -> Result<&mut [f32]
     let body = buf.get_mut(pad..).ok_or(Error::Internal)?;
     let n = cap.checked_mul(4).ok_or(Error::SizeOverflow)?;
     let body = body.get_mut(..n).ok_or(Error::Internal)?;
-    // SAFETY: `body` starts at a 4-byte aligned address (pad computed from the address),
-    // has exactly `cap * 4` bytes, is uniquely borrowed for the returned lifetime, and every
-    // bit pattern of 4 bytes is a valid f32 (and f32 has no padding or invalid values).
-    Ok(unsafe { core::slice::from_raw_parts_mut(body.as_mut_ptr().cast::<f32>(), cap) })
+    // `body` starts at a 4-byte aligned address (pad computed from the address) and has
+    // exactly `cap * 4` bytes, so the cast cannot fail
+    bytemuck::try_cast_slice_mut(body).map_err(|_| Error::Internal)
 }
 
 /// A bump allocator over `&mut [f32]`.

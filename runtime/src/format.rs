@@ -489,10 +489,8 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
 /// Fails with `Misaligned` when the address is not 4-byte aligned (the runtime never copies).
 pub(crate) fn f32_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[f32], Error> {
     let sub = sub_aligned::<f32>(bytes, offset, len)?;
-    // SAFETY: `sub` is a live, immutably borrowed byte range whose start is aligned for f32
-    // (checked) and whose length is a multiple of 4; every bit pattern is a valid f32; the
-    // slice covers exactly the same bytes with the lifetime of `bytes`.
-    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<f32>(), sub.len() / 4) })
+    // alignment and length were checked by `sub_aligned`
+    bytemuck::try_cast_slice(sub).map_err(|_| Error::Misaligned { offset })
 }
 
 /// Bytes `offset..offset + len` of `bytes`, aligned for `T` (the runtime never copies).
@@ -521,16 +519,13 @@ fn sub_aligned<T>(bytes: &[u8], offset: u64, len: u64) -> Result<&[u8], Error> {
 /// Views `len` bytes at `offset` as binary16 bit patterns, in place.
 pub(crate) fn u16_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[u16], Error> {
     let sub = sub_aligned::<u16>(bytes, offset, len)?;
-    // SAFETY: `sub` is a live, immutably borrowed byte range whose start is aligned for u16
-    // (checked) and whose length is a multiple of 2; every bit pattern is a valid u16; the
-    // slice covers exactly the same bytes with the lifetime of `bytes`.
-    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<u16>(), sub.len() / 2) })
+    // alignment and length were checked by `sub_aligned`
+    bytemuck::try_cast_slice(sub).map_err(|_| Error::Misaligned { offset })
 }
 
 /// Views `len` bytes at `offset` as i8 values, in place.
 pub(crate) fn i8_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[i8], Error> {
     let sub = sub_aligned::<i8>(bytes, offset, len)?;
-    // SAFETY: i8 has the size and alignment of u8 and every bit pattern is valid; same bytes,
-    // same lifetime.
-    Ok(unsafe { core::slice::from_raw_parts(sub.as_ptr().cast::<i8>(), sub.len()) })
+    // alignment and length were checked by `sub_aligned`
+    bytemuck::try_cast_slice(sub).map_err(|_| Error::Misaligned { offset })
 }
