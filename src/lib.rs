@@ -179,7 +179,9 @@ pub fn pose_inputs(case: &str) -> PoseInputs {
     PoseInputs { query: clouds(xyzs), others: clouds(other_xyzs), sentence: core::array::from_fn(|i| sentence[i] as u32) }
 }
 
-/// SplitMix64: a seeded, dependency-free source of positions and bytes for property tests.
+/// SplitMix64: a seeded, dependency-free source of positions and bytes for property tests
+/// and the fuzzer (`structformer-fuzz` re-exports it); the same sequence everywhere.
+#[derive(Clone, Debug)]
 pub struct Rng(pub u64);
 
 impl Rng {
@@ -190,18 +192,42 @@ impl Rng {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
+    /// Uniform in `0..n` (0 when `n` is 0).
     pub fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
+        if n == 0 { 0 } else { (self.next() % n as u64) as usize }
+    }
+    pub fn chance(&mut self, one_in: usize) -> bool {
+        self.below(one_in) == 0
+    }
+    pub fn pick<'a, T>(&mut self, xs: &'a [T]) -> &'a T {
+        &xs[self.below(xs.len())]
+    }
+    /// A u32 biased to boundary values.
+    pub fn interesting_u32(&mut self) -> u32 {
+        match self.below(8) {
+            0 => *self.pick(&[0, 1, 2, 3, 7, 8, 16, 63, 64, 255, 256, 1024]),
+            1 => *self.pick(&[u32::MAX, u32::MAX - 1, i32::MAX as u32, 1 << 20, 1 << 16, 65_535, 8192, 8193]),
+            2 => 1u32 << self.below(32),
+            3 => (1u32 << self.below(32)).wrapping_sub(1),
+            _ => self.next() as u32 % 4096,
+        }
+    }
+    /// An f32 biased to special and extreme values.
+    pub fn interesting_f32(&mut self) -> f32 {
+        match self.below(10) {
+            0 => f32::NAN,
+            1 => f32::INFINITY,
+            2 => f32::NEG_INFINITY,
+            3 => *self.pick(&[f32::MAX, f32::MIN, f32::MIN_POSITIVE, -0.0, 1e30, 1e19, 1e4, -1e4, 65504.0]),
+            4 => f32::from_bits(self.next() as u32),
+            _ => (self.next() as u32 as f32 / u32::MAX as f32 - 0.5) * 4.0,
+        }
     }
 }
 
-/// Recomputes a model file's CRC (over bytes 32..file_len), so a corruption reaches the
-/// header decoder instead of stopping at the checksum.
-pub fn reseal(b: &mut [u8]) {
-    let len = u64::from_le_bytes(b[16..24].try_into().expect("preamble")).min(b.len() as u64) as usize;
-    let crc = structformer_runtime::crc32::crc32(&b[32..len]);
-    b[24..28].copy_from_slice(&crc.to_le_bytes());
-}
+/// Recomputes a model file's CRC after an edit (over bytes 32..file_len, as the loader
+/// checks it), so a corruption reaches the header decoder instead of stopping at the checksum.
+pub use weights_tool::sfw_edit::reseal;
 
 /// Loads a (possibly corrupted) model file and, if that succeeds, runs a selection case:
 /// either may fail, neither may panic.

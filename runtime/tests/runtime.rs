@@ -53,9 +53,9 @@ impl Scene {
     }
 }
 
-fn load(bytes: &[u8]) -> (Aligned, usize) {
-    let a = Aligned::new(bytes);
-    let n = Model::load(a.bytes()).expect("loads").arena_bytes();
+fn load(bytes: &[u8]) -> (AlignedBytes, usize) {
+    let a = AlignedBytes::from_slice(bytes);
+    let n = Model::load(a.as_bytes()).expect("loads").arena_bytes();
     (a, n)
 }
 
@@ -65,25 +65,25 @@ const S5: [u32; 5] = [3, 8, 0, 0, 9];
 #[test]
 fn file_errors_are_typed() {
     let good = build(&small_configs(), 5);
-    assert!(Model::load(Aligned::new(&good).bytes()).is_ok());
+    assert!(Model::load(AlignedBytes::from_slice(&good).as_bytes()).is_ok());
 
     let mut b = good.clone();
     b[0] = b'X';
     assert_eq!(
-        Model::load(Aligned::new(&b).bytes()).unwrap_err(),
+        Model::load(AlignedBytes::from_slice(&b).as_bytes()).unwrap_err(),
         Error::BadMagic
     );
 
     let mut b = good.clone();
     b[8] = 9;
     assert!(matches!(
-        Model::load(Aligned::new(&b).bytes()),
+        Model::load(AlignedBytes::from_slice(&b).as_bytes()),
         Err(Error::UnsupportedVersion { found: 9, .. })
     ));
 
     let b = &good[..good.len() - 10];
     assert!(matches!(
-        Model::load(Aligned::new(b).bytes()),
+        Model::load(AlignedBytes::from_slice(b).as_bytes()),
         Err(Error::Truncated { .. })
     ));
 
@@ -91,7 +91,7 @@ fn file_errors_are_typed() {
     let last = b.len() - 1;
     b[last] ^= 0x55;
     assert!(matches!(
-        Model::load(Aligned::new(&b).bytes()),
+        Model::load(AlignedBytes::from_slice(&b).as_bytes()),
         Err(Error::CrcMismatch { .. })
     ));
 
@@ -102,13 +102,13 @@ fn file_errors_are_typed() {
     }
     reseal(&mut b);
     assert_eq!(
-        Model::load(Aligned::new(&b).bytes()).unwrap_err(),
+        Model::load(AlignedBytes::from_slice(&b).as_bytes()).unwrap_err(),
         Error::HeaderDecode
     );
 
     // not 4-byte aligned: never copied, refused
     assert!(matches!(
-        Model::load(Aligned::with_shift(&good, 1).bytes()),
+        Model::load(AlignedBytes::with_shift(&good, 1).as_bytes()),
         Err(Error::Misaligned { .. })
     ));
 
@@ -130,7 +130,7 @@ fn file_errors_are_typed() {
     }
     let mut missing = tensors.clone();
     missing.retain(|t| t.0 != "pose/encoder.decoder.layers.1.norm3.bias");
-    match Model::load(Aligned::new(&write(&cfgs, &missing, true)).bytes()) {
+    match Model::load(AlignedBytes::from_slice(&write(&cfgs, &missing, true)).as_bytes()) {
         Err(Error::TensorMissing {
             network: NetworkKind::Pose,
             name,
@@ -146,7 +146,7 @@ fn file_errors_are_typed() {
         .unwrap();
     t.1 = vec![256, 128];
     assert!(matches!(
-        Model::load(Aligned::new(&write(&cfgs, &bad, true)).bytes()),
+        Model::load(AlignedBytes::from_slice(&write(&cfgs, &bad, true)).as_bytes()),
         Err(Error::TensorShape {
             network: NetworkKind::Selection,
             expected: [128, 256, 0, 0],
@@ -157,13 +157,13 @@ fn file_errors_are_typed() {
     // shuffled tensor order still loads (slow path of the lookup)
     let mut shuffled = tensors.clone();
     shuffled.reverse();
-    assert!(Model::load(Aligned::new(&write(&cfgs, &shuffled, true)).bytes()).is_ok());
+    assert!(Model::load(AlignedBytes::from_slice(&write(&cfgs, &shuffled, true)).as_bytes()).is_ok());
 
     // unsupported configuration
     let mut c = small_configs();
     c[1].num_heads = 7;
     assert!(matches!(
-        Model::load(Aligned::new(&write(&c, &tensors, true)).bytes()),
+        Model::load(AlignedBytes::from_slice(&write(&c, &tensors, true)).as_bytes()),
         Err(Error::UnsupportedConfig { .. })
     ));
 }
@@ -172,7 +172,7 @@ fn file_errors_are_typed() {
 fn wrong_network() {
     let only_sel = build(&[config(NetworkKind::Selection, 1, 32, NPTS)], 2);
     let (a, n) = load(&only_sel);
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let mut arena = vec![0u8; n];
     let scene = Scene::new(2, 1);
     assert_eq!(
@@ -188,7 +188,7 @@ fn wrong_network() {
 #[test]
 fn input_errors_are_typed() {
     let (a, n) = load(&build(&small_configs(), 3));
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let mut arena = vec![0u8; n];
     let scene = Scene::new(3, 4);
     let clouds = scene.clouds();
@@ -279,7 +279,7 @@ fn input_errors_are_typed() {
 #[test]
 fn arena_bytes_suffice_exactly_for_maxima() {
     let (a, n) = load(&build(&small_configs(), 6));
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let sel_floats = m.selection_arena_floats(11).unwrap();
     let pose_floats = m.pose_arena_floats(7, 5).unwrap();
     assert_eq!(n, sel_floats.max(pose_floats) * 4 + 3);
@@ -342,7 +342,7 @@ fn original_configuration_arena_under_512k() {
 #[test]
 fn deterministic_and_arena_independent() {
     let (a, n) = load(&build(&small_configs(), 8));
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let scene = Scene::new(5, 9);
     let c = scene.clouds();
     let mut arena = vec![0u8; n];
@@ -371,7 +371,7 @@ fn deterministic_and_arena_independent() {
 #[test]
 fn sampled_masks_are_counter_based() {
     let (a, n) = load(&build(&small_configs(), 10));
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let scene = Scene::new(4, 11);
     let c = scene.clouds();
     let mut arena = vec![0u8; n];
@@ -445,7 +445,7 @@ fn mask_formula_by_hand() {
 #[test]
 fn pipeline_selects_then_places() {
     let (a, n) = load(&build(&small_configs(), 12));
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let scene = Scene::new(6, 13);
     let c = scene.clouds();
     let mut arena = vec![0u8; n];
@@ -478,7 +478,7 @@ fn pipeline_selects_then_places() {
 #[test]
 fn tokenizer_uses_file_vocabulary() {
     let (a, _) = load(&build(&small_configs(), 14));
-    let m = Model::load(a.bytes()).unwrap();
+    let m = Model::load(a.as_bytes()).unwrap();
     let t = m.tokenizer().unwrap();
     assert_eq!(
         t.token_id(&Word::Discrete {
@@ -596,7 +596,7 @@ fn corrupted_headers_never_panic() {
             b[at] = rng.next_u32() as u8;
         }
         reseal(&mut b);
-        if Model::load(Aligned::new(&b).bytes()).is_err() {
+        if Model::load(AlignedBytes::from_slice(&b).as_bytes()).is_err() {
             errors += 1;
         }
     }
@@ -604,10 +604,10 @@ fn corrupted_headers_never_panic() {
     for at in 8..32 {
         let mut b = good.clone();
         b[at] ^= 0xFF;
-        assert!(Model::load(Aligned::new(&b).bytes()).is_err(), "byte {at}");
+        assert!(Model::load(AlignedBytes::from_slice(&b).as_bytes()).is_err(), "byte {at}");
     }
     for cut in [0, 7, 31, 33, good.len() / 2] {
-        assert!(Model::load(Aligned::new(&good[..cut]).bytes()).is_err());
+        assert!(Model::load(AlignedBytes::from_slice(&good[..cut]).as_bytes()).is_err());
     }
     assert!(errors > 0);
 }

@@ -134,11 +134,15 @@ impl SfwParts {
     }
 }
 
-/// Recomputes the CRC-32 of `b` after an edit (no-op on a buffer shorter than the preamble).
+/// Recomputes the CRC-32 of `b` after an edit, over what the loader checks: bytes
+/// `PREAMBLE_LEN..file_len` (the preamble's length field, clamped to the buffer). A no-op
+/// on a buffer shorter than the preamble. The one `reseal` of the workspace: the root
+/// package's tests, the fuzzer and the runtime's tests use it.
 pub fn reseal(b: &mut [u8]) {
-    if b.len() < PREAMBLE_LEN {
+    let Some(len) = b.get(16..24).and_then(|f| f.try_into().ok()).map(u64::from_le_bytes) else {
         return;
-    }
-    let crc = structformer_runtime::crc32::crc32(&b[PREAMBLE_LEN..]);
+    };
+    let end = usize::try_from(len).unwrap_or(usize::MAX).min(b.len());
+    let crc = structformer_runtime::crc32::crc32(b.get(PREAMBLE_LEN..end).unwrap_or(&[]));
     b[24..28].copy_from_slice(&crc.to_le_bytes());
 }

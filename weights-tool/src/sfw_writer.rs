@@ -186,12 +186,30 @@ pub fn write_sfw_quant(
     }
 
     let payloads = plan.iter().map(|p| encode_tensor(p, quant)).collect::<Result<Vec<_>, _>>()?;
+    let configs: Vec<&NetworkConfig> = networks.iter().map(|n| &n.config).collect();
+    let tensors: Vec<(&str, &[u32], Payload)> =
+        plan.iter().zip(payloads).map(|(p, pl)| (p.name, p.shape.as_slice(), pl)).collect();
+    let out = lay_out(producer, &configs, vocab, &tensors)?;
+    // Verify with the runtime itself (from a 4-byte aligned copy).
+    let aligned = AlignedBytes::from_slice(&out);
+    structformer_runtime::Model::load(aligned.as_bytes()).map_err(WriteError::Verify)?;
+    Ok(out)
+}
+
+/// Lays out a file: preamble, header records, each tensor's payload 64-byte aligned in the
+/// given order, CRC. Checks nothing about the tensors (the callers do, or mean not to).
+fn lay_out(
+    producer: &str,
+    configs: &[&NetworkConfig],
+    vocab: &VocabSection,
+    tensors: &[(&str, &[u32], Payload)],
+) -> Result<Vec<u8>, WriteError> {
     // (data offset, scales offset) of every tensor, given where the data region starts
     let place = |data_start: u64| -> Vec<(u64, u64)> {
         let mut off = data_start;
-        payloads
+        tensors
             .iter()
-            .map(|pl| {
+            .map(|(_, _, pl)| {
                 let d = align_up(off);
                 let s = align_up(d + pl.data.len() as u64);
                 off = if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 };
@@ -206,15 +224,15 @@ pub fn write_sfw_quant(
         let fh = FileHeader {
             producer,
             comparator_as_mask: vocab.comparator_as_mask,
-            n_networks: networks.len() as u32,
+            n_networks: configs.len() as u32,
             n_comparators: vocab.comparators.len() as u32,
             n_types: vocab.types.len() as u32,
             n_tokens: vocab.tokens.len() as u32,
-            n_tensors: plan.len() as u32,
+            n_tensors: tensors.len() as u32,
         };
         h.extend(postcard::to_allocvec(&fh).map_err(enc)?);
-        for n in networks {
-            h.extend(postcard::to_allocvec(&n.config).map_err(enc)?);
+        for n in configs {
+            h.extend(postcard::to_allocvec(*n).map_err(enc)?);
         }
         for c in &vocab.comparators {
             h.extend(postcard::to_allocvec(&c.as_str()).map_err(enc)?);
@@ -226,16 +244,16 @@ pub fn write_sfw_quant(
             h.extend(postcard::to_allocvec(&t.as_str()).map_err(enc)?);
         }
         let offsets = place(data_start);
-        for ((p, pl), &(off, scales_offset)) in plan.iter().zip(&payloads).zip(&offsets) {
-            let shape = Shape::new(&p.shape)
-                .ok_or_else(|| WriteError::Encode(format!("rank of {}", p.name)))?;
+        for (&(name, shape, ref pl), &(off, scales_offset)) in tensors.iter().zip(&offsets) {
+            let shape = Shape::new(shape)
+                .ok_or_else(|| WriteError::Encode(format!("rank of {name}")))?;
             let dtype = match pl.kind {
                 Quant::F32 => DType::F32,
                 Quant::F16 => DType::F16,
                 Quant::Int8 => DType::I8RowScaled { scales_offset },
             };
             let e = TensorEntry {
-                name: p.name,
+                name,
                 dtype,
                 shape,
                 offset: off,
@@ -254,10 +272,10 @@ pub fn write_sfw_quant(
         }
         start = need;
     };
-    let end = payloads
+    let end = tensors
         .iter()
         .zip(&offsets)
-        .map(|(pl, &(d, s))| if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 })
+        .map(|((_, _, pl), &(d, s))| if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 })
         .max()
         .unwrap_or(start)
         .max(start);
@@ -267,46 +285,56 @@ pub fn write_sfw_quant(
     out[12..16].copy_from_slice(&(header.len() as u32).to_le_bytes());
     out[16..24].copy_from_slice(&end.to_le_bytes());
     out[PREAMBLE_LEN..PREAMBLE_LEN + header.len()].copy_from_slice(&header);
-    for (pl, &(d, s)) in payloads.iter().zip(&offsets) {
+    for ((_, _, pl), &(d, s)) in tensors.iter().zip(&offsets) {
         out[d as usize..d as usize + pl.data.len()].copy_from_slice(&pl.data);
         if !pl.scales.is_empty() {
             out[s as usize..s as usize + pl.scales.len()].copy_from_slice(&pl.scales);
         }
     }
-    let crc = structformer_runtime::crc32::crc32(&out[PREAMBLE_LEN..]);
-    out[24..28].copy_from_slice(&crc.to_le_bytes());
-    // Verify with the runtime itself (from a 4-byte aligned copy).
-    let aligned = AlignedBytes::from_slice(&out);
-    structformer_runtime::Model::load(aligned.as_bytes()).map_err(WriteError::Verify)?;
+    crate::sfw_edit::reseal(&mut out);
     Ok(out)
 }
 
-/// A byte buffer with 64-byte alignment (for loading `.sfw` bytes in place).
+/// Writes f32 `tensors` (name, shape, data) in the given order, with no check against the
+/// runtime's layout and no verification: for tests that need files the loader must refuse
+/// (missing, misshapen or reordered tensors, no vocabulary). Otherwise use [`write_sfw`].
+pub fn write_sfw_unchecked(
+    producer: &str,
+    configs: &[NetworkConfig],
+    vocab: &VocabSection,
+    tensors: &[(String, Vec<u32>, Vec<f32>)],
+) -> Result<Vec<u8>, WriteError> {
+    let configs: Vec<&NetworkConfig> = configs.iter().collect();
+    let tensors: Vec<(&str, &[u32], Payload)> = tensors
+        .iter()
+        .map(|(n, s, d)| {
+            let data = d.iter().flat_map(|x| x.to_le_bytes()).collect();
+            (n.as_str(), s.as_slice(), Payload { kind: Quant::F32, data, scales: vec![] })
+        })
+        .collect();
+    lay_out(producer, &configs, vocab, &tensors)
+}
+
+/// A byte buffer with 64-byte alignment (for loading `.sfw` bytes in place), or a chosen
+/// offset from it (to test misalignment). The workspace's one aligned-buffer type.
 #[derive(Debug, Clone)]
 pub struct AlignedBytes {
     words: Vec<[u64; 8]>,
+    shift: usize,
     len: usize,
 }
 
 impl AlignedBytes {
     pub fn from_slice(b: &[u8]) -> Self {
-        let mut words = vec![[0u64; 8]; b.len().div_ceil(64)];
-        let len = b.len();
-        for (i, chunk) in b.chunks(64).enumerate() {
-            let mut block = [0u8; 64];
-            block[..chunk.len()].copy_from_slice(chunk);
-            for (j, w) in words[i].iter_mut().enumerate() {
-                let mut a = [0u8; 8];
-                a.copy_from_slice(&block[8 * j..8 * j + 8]);
-                *w = u64::from_ne_bytes(a);
-            }
-        }
-        AlignedBytes { words, len }
+        Self::with_shift(b, 0)
+    }
+    /// Places the bytes `shift` bytes after a 64-byte boundary.
+    pub fn with_shift(b: &[u8], shift: usize) -> Self {
+        let mut a = AlignedBytes { words: vec![[0u64; 8]; (b.len() + shift).div_ceil(64)], shift, len: b.len() };
+        bytemuck::cast_slice_mut::<[u64; 8], u8>(&mut a.words)[shift..shift + b.len()].copy_from_slice(b);
+        a
     }
     pub fn as_bytes(&self) -> &[u8] {
-        let ptr = self.words.as_ptr() as *const u8;
-        // SAFETY: `words` owns at least `len` initialised bytes (64 per element, len <= 64 * count);
-        // u8 has alignment 1; the slice borrows `self`.
-        unsafe { std::slice::from_raw_parts(ptr, self.len) }
+        &bytemuck::cast_slice::<[u64; 8], u8>(&self.words)[self.shift..self.shift + self.len]
     }
 }

@@ -1,12 +1,13 @@
-//! Test/bench helper: builds synthetic `.sfw` files (random weights, any configuration)
-//! with the runtime's own canonical tensor list. Independent of weights-tool.
+//! Test helper: builds synthetic `.sfw` files (random weights, any configuration) with the
+//! runtime's own canonical tensor list, through weights-tool's writer
+//! (`write_sfw_unchecked`, so that tests can also write files the loader must refuse).
 #![allow(dead_code)]
 
-use structformer_runtime::format::{
-    DType, FileHeader, NetworkConfig, NetworkKind, Shape, TensorEntry, TypeDesc, TypeKind,
-    FORMAT_VERSION, MAGIC, PREAMBLE_LEN,
-};
+use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
 use structformer_runtime::weights::for_each_tensor;
+pub use weights_tool::sfw_edit::reseal;
+use weights_tool::sfw_writer::{write_sfw_unchecked, VocabSection};
+pub use weights_tool::sfw_writer::AlignedBytes;
 
 pub struct Rng(pub u64);
 impl Rng {
@@ -76,12 +77,6 @@ pub const TOKENS: [&str; 12] = [
     "color:red",
 ];
 
-fn enc<T: serde::Serialize>(v: &T, out: &mut Vec<u8>) {
-    let mut buf = vec![0u8; 4096];
-    let s = postcard::to_slice(v, &mut buf).expect("encode");
-    out.extend_from_slice(s);
-}
-
 /// Writes a file with the given networks and random weights (scaled by 1/sqrt(fan_in);
 /// LayerNorm gammas around 1). `seed` varies the weights.
 pub fn build(nets: &[NetworkConfig], seed: u64) -> Vec<u8> {
@@ -128,134 +123,21 @@ pub fn write(
     tensors: &[(String, Vec<u32>, Vec<f32>)],
     with_vocab: bool,
 ) -> Vec<u8> {
-    let comparators = ["less", "greater"];
-    let types = [
-        TypeDesc {
-            name: "shape",
-            kind: TypeKind::Discrete,
-        },
-        TypeDesc {
-            name: "radius",
-            kind: TypeKind::Continuous {
-                min: 0.0,
-                max: 0.3,
-                bins: 3,
-            },
-        },
-        TypeDesc {
-            name: "color",
-            kind: TypeKind::Discrete,
-        },
-    ];
-    let header = |start: u64| -> (Vec<u8>, Vec<u64>) {
-        let mut h = Vec::new();
-        let fh = FileHeader {
-            producer: "runtime tests",
+    let vocab = if with_vocab {
+        VocabSection {
             comparator_as_mask: true,
-            n_networks: nets.len() as u32,
-            n_comparators: if with_vocab { 2 } else { 0 },
-            n_types: if with_vocab { 3 } else { 0 },
-            n_tokens: if with_vocab { TOKENS.len() as u32 } else { 0 },
-            n_tensors: tensors.len() as u32,
-        };
-        enc(&fh, &mut h);
-        for n in nets {
-            enc(n, &mut h);
+            comparators: vec!["less".into(), "greater".into()],
+            types: vec![
+                ("shape".into(), TypeKind::Discrete),
+                ("radius".into(), TypeKind::Continuous { min: 0.0, max: 0.3, bins: 3 }),
+                ("color".into(), TypeKind::Discrete),
+            ],
+            tokens: TOKENS.iter().map(|t| t.to_string()).collect(),
         }
-        if with_vocab {
-            for c in comparators {
-                enc(&c, &mut h);
-            }
-            for t in &types {
-                enc(t, &mut h);
-            }
-            for t in TOKENS {
-                enc(&t, &mut h);
-            }
-        }
-        let mut offs = Vec::new();
-        let mut off = start;
-        for (name, shape, data) in tensors {
-            off = off.div_ceil(64) * 64;
-            let e = TensorEntry {
-                name,
-                dtype: DType::F32,
-                shape: Shape::new(shape).unwrap(),
-                offset: off,
-                len: data.len() as u64 * 4,
-            };
-            enc(&e, &mut h);
-            offs.push(off);
-            off += data.len() as u64 * 4;
-        }
-        (h, offs)
+    } else {
+        VocabSection { comparator_as_mask: true, ..VocabSection::default() }
     };
-    let mut start = 64u64;
-    let (h, offs) = loop {
-        let (h, o) = header(start);
-        let need = (PREAMBLE_LEN as u64 + h.len() as u64).div_ceil(64) * 64;
-        if need == start {
-            break (h, o);
-        }
-        start = need;
-    };
-    let end = tensors
-        .iter()
-        .zip(&offs)
-        .map(|((_, _, d), o)| o + d.len() as u64 * 4)
-        .max()
-        .unwrap_or(start)
-        .max(start);
-    let mut out = vec![0u8; end as usize];
-    out[..8].copy_from_slice(&MAGIC);
-    out[8..12].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
-    out[12..16].copy_from_slice(&(h.len() as u32).to_le_bytes());
-    out[16..24].copy_from_slice(&end.to_le_bytes());
-    out[32..32 + h.len()].copy_from_slice(&h);
-    for ((_, _, d), &o) in tensors.iter().zip(&offs) {
-        for (i, v) in d.iter().enumerate() {
-            let p = o as usize + 4 * i;
-            out[p..p + 4].copy_from_slice(&v.to_le_bytes());
-        }
-    }
-    reseal(&mut out);
-    out
-}
-
-/// Recomputes the CRC after an edit.
-pub fn reseal(b: &mut [u8]) {
-    let crc = structformer_runtime::crc32::crc32(&b[PREAMBLE_LEN..]);
-    b[24..28].copy_from_slice(&crc.to_le_bytes());
-}
-
-/// 64-byte aligned copy of `b` (the runtime requires 4-byte alignment for in-place use).
-pub struct Aligned {
-    words: Vec<[u64; 8]>,
-    len: usize,
-    shift: usize,
-}
-impl Aligned {
-    pub fn new(b: &[u8]) -> Self {
-        Self::with_shift(b, 0)
-    }
-    /// Places the bytes `shift` bytes after a 64-byte boundary (to test misalignment).
-    pub fn with_shift(b: &[u8], shift: usize) -> Self {
-        let mut a = Aligned {
-            words: vec![[0u64; 8]; (b.len() + shift).div_ceil(64) + 1],
-            len: b.len(),
-            shift,
-        };
-        a.bytes_mut()[..b.len()].copy_from_slice(b);
-        a
-    }
-    fn bytes_mut(&mut self) -> &mut [u8] {
-        let p = self.words.as_mut_ptr() as *mut u8;
-        unsafe { std::slice::from_raw_parts_mut(p.add(self.shift), self.len) }
-    }
-    pub fn bytes(&self) -> &[u8] {
-        let p = self.words.as_ptr() as *const u8;
-        unsafe { std::slice::from_raw_parts(p.add(self.shift), self.len) }
-    }
+    write_sfw_unchecked("runtime tests", nets, &vocab, tensors).expect("encode")
 }
 
 /// A synthetic object: `n` points on a noisy ellipsoid around `c`, colours in [0, 1].
