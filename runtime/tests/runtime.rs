@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use structformer_runtime::format::{NetworkConfig, NetworkKind};
-use structformer_runtime::sampler::{keep, mix, uniform};
+use structformer_runtime::sampler::{keep, uniform};
 use structformer_runtime::{
     Error, Model, ObjectCloud, PoseOutput, Sampling, StructureInstruction, Word,
 };
@@ -431,48 +431,61 @@ fn sampled_masks_are_counter_based() {
 
 #[test]
 fn mask_formula_by_hand() {
-    // SPEC §5: u = (mix(seed ^ mix((b << 40) | (s << 20) | j)) >> 40) / 2^24
-    let c = (3u64 << 40) | (2 << 20) | 17;
+    // docs/contract.md: u = (mix(seed ^ mix((b << 40) | (s << 20) | j)) >> 40) / 2^24.
+    // The 24-bit integers below were computed outside the runtime (Python, from the formula
+    // and the SplitMix64 finaliser; its mix(1) = 0x5692161d100b05e5 matches the reference).
     let u = uniform(1234, 3, 2, 17);
-    assert_eq!(u, (mix(1234 ^ mix(c)) >> 40) as f32 / 16777216.0);
+    assert_eq!(u, 4_785_436.0 / 16_777_216.0);
+    for (j, want) in [8_547_434u32, 16_249_902, 3_857_006, 13_088_996].into_iter().enumerate() {
+        assert_eq!(uniform(9, 0, 0, j as u64), want as f32 / 16_777_216.0, "j {j}");
+    }
+    // keep is u >= p
     assert!(keep(1234, 3, 2, 17, u));
     assert!(!keep(1234, 3, 2, 17, u + 1e-6));
-    // fraction kept is close to 1 - p
+    // of features 0..256 with seed 9, exactly 124 have u >= 0.5 (same Python computation)
     let kept = (0..256u64).filter(|&j| keep(9, 0, 0, j, 0.5)).count();
-    assert!((100..156).contains(&kept), "{kept}");
+    assert_eq!(kept, 124);
 }
 
 #[test]
 fn pipeline_selects_then_places() {
-    let (a, n) = load(&build(&small_configs(), 12));
-    let m = Model::load(a.as_bytes()).unwrap();
+    // A case that must succeed: 6 objects, the pose network takes up to 7 query and 5 other
+    // objects, so any selection of 1 to 6 objects fits. The random weights decide how many
+    // are selected; take the first weight seed that selects at least one.
     let scene = Scene::new(6, 13);
     let c = scene.clouds();
+    let (a, n) = (12..40)
+        .map(|seed| load(&build(&small_configs(), seed)))
+        .find(|(a, n)| {
+            let m = Model::load(a.as_bytes()).unwrap();
+            let sel = m.select(&mut vec![0u8; *n], &c, &S9).unwrap();
+            sel.selected.iter().any(|s| *s)
+        })
+        .expect("a weight seed in 12..40 that selects at least one of the 6 objects");
+    let m = Model::load(a.as_bytes()).unwrap();
     let mut arena = vec![0u8; n];
     let mut out = vec![PoseOutput::default(); 1];
-    match m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut out) {
-        Ok(r) => {
-            let sel: Vec<usize> = r
-                .selection
-                .selected
-                .iter()
-                .enumerate()
-                .filter(|x| *x.1)
-                .map(|x| x.0)
-                .collect();
-            assert_eq!(r.query.iter().map(|&q| q as usize).collect::<Vec<_>>(), sel);
-            assert_eq!(out[0].objects.len(), sel.len());
-            let q: Vec<_> = sel.iter().map(|&i| c[i]).collect();
-            let o: Vec<_> = (0..6).filter(|i| !sel.contains(i)).map(|i| c[i]).collect();
-            let direct = m
-                .generate_poses(&mut arena, &q, &o, &[3, 8, 0, 0, 9])
-                .unwrap();
-            assert_eq!(direct, out[0]);
-        }
-        // more than 5 unselected or 7 selected with random weights
-        Err(Error::TooManyUnselected { .. } | Error::TooManySelected { .. }) => {}
-        Err(e) => panic!("{e:?}"),
-    }
+    let r = m
+        .rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut out)
+        .expect("1 to 6 selected of 6 fits the pose network");
+    let sel: Vec<usize> = r
+        .selection
+        .selected
+        .iter()
+        .enumerate()
+        .filter(|x| *x.1)
+        .map(|x| x.0)
+        .collect();
+    assert!(!sel.is_empty() && sel.len() <= 6);
+    assert_eq!(r.samples, 1);
+    assert_eq!(r.query.iter().map(|&q| q as usize).collect::<Vec<_>>(), sel);
+    assert_eq!(out[0].objects.len(), sel.len());
+    let q: Vec<_> = sel.iter().map(|&i| c[i]).collect();
+    let o: Vec<_> = (0..6).filter(|i| !sel.contains(i)).map(|i| c[i]).collect();
+    let direct = m
+        .generate_poses(&mut arena, &q, &o, &[3, 8, 0, 0, 9])
+        .unwrap();
+    assert_eq!(direct, out[0]);
 }
 
 #[test]
