@@ -28,18 +28,19 @@ pub mod error_code;
 pub mod format;
 pub mod kernels;
 pub mod language;
+pub mod layers;
 pub mod limits;
-pub mod mlp;
 pub mod model;
-pub mod pct;
+pub mod nets;
 pub mod pipeline;
-pub mod pose;
 pub mod rotation;
 pub mod sampler;
-pub mod selection;
 pub mod tokenizer;
-pub mod transformer;
 pub mod weights;
+
+// the layers' and networks' modules under their former top-level paths
+pub use layers::{mlp, pct, transformer};
+pub use nets::{pose, selection};
 
 pub use error::{Error, TensorName};
 pub use error_code::MAX_ERROR_CODE;

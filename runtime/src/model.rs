@@ -1,4 +1,5 @@
-//! `Model::load`: parse and validate a `.sfw` file and resolve every tensor in place.
+//! `Model`: every method of the public API. `Model::load` parses and validates a `.sfw` file
+//! and resolves every tensor in place; the calls run the networks of `nets`.
 
 use crate::arena::{bytes_for, Floats};
 use crate::error::{Error, TensorName};
@@ -7,40 +8,16 @@ use crate::format::{
     self, f32_view, i8_view, u16_view, DType, Header, NetworkConfig, NetworkKind, Records,
     TensorEntry,
 };
-use crate::pct::{PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS};
-use crate::transformer::{Dims, MAX_SEQ};
-use crate::weights::{self, tname, PoseW, SelectionW, TensorSource, Wt, MAX_LAYERS};
+use crate::layers::pct::{self, PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS};
+use crate::layers::transformer::MAX_SEQ;
+use crate::nets::pose::{self, PoseNet, PoseOutput, PoseSink};
+use crate::nets::selection::{self, SelectionNet, SelectionOutput};
+use crate::pipeline::RearrangeOutput;
+use crate::sampler::Sampling;
+use crate::tokenizer::Tokenizer;
+use crate::weights::{self, tname, TensorSource, Wt, MAX_LAYERS};
 
-/// Most objects of any kind a call may pass (the configured maxima must not exceed this).
-pub const MAX_OBJECTS: usize = 16;
-/// Fixed transformer width of StructFormer (240 content + 8 position + 8 type).
-pub const D_MODEL: usize = 256;
-/// Selection sentence length.
-pub const SELECTION_SENTENCE: usize = 9;
-/// Structure (pose) sentence length.
-pub const STRUCTURE_SENTENCE: usize = 5;
-
-/// One object's point cloud. `xyz.len()` must equal the model's `num_pts`; `rgb`, when the
-/// network uses colour, must have the same length.
-#[derive(Clone, Copy, Debug)]
-pub struct ObjectCloud<'a> {
-    pub xyz: &'a [[f32; 3]],
-    pub rgb: Option<&'a [[f32; 3]]>,
-}
-
-/// A loaded selection network.
-#[derive(Clone, Debug)]
-pub struct SelectionNet<'a> {
-    pub cfg: NetworkConfig,
-    pub w: SelectionW<'a>,
-}
-
-/// A loaded pose generator.
-#[derive(Clone, Debug)]
-pub struct PoseNet<'a> {
-    pub cfg: NetworkConfig,
-    pub w: PoseW<'a>,
-}
+pub use crate::nets::{ObjectCloud, D_MODEL, MAX_OBJECTS, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
 
 /// A loaded model file (one or both networks), borrowing the file bytes.
 #[derive(Clone)]
@@ -238,25 +215,6 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
     Ok(())
 }
 
-pub(crate) fn pct_dims(c: &NetworkConfig) -> PctDims {
-    PctDims {
-        n: c.num_pts as usize,
-        c: c.in_channels(),
-        s1: c.pct_samples[0] as usize,
-        k1: c.pct_neighbours[0] as usize,
-        s2: c.pct_samples[1] as usize,
-        k2: c.pct_neighbours[1] as usize,
-    }
-}
-
-pub(crate) fn tf_dims(c: &NetworkConfig) -> Dims {
-    Dims {
-        d: c.d_model as usize,
-        heads: c.num_heads as usize,
-        ff: c.ff_dim as usize,
-    }
-}
-
 impl core::fmt::Debug for Model<'_> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Model")
@@ -320,12 +278,12 @@ impl<'a> Model<'a> {
         let mut f = Floats(0);
         if let Some(s) = &self.selection {
             f = f.max(Floats(
-                crate::selection::arena_floats(&s.cfg, s.cfg.max_objects as usize)
+                selection::arena_floats(&s.cfg, s.cfg.max_objects as usize)
                     .unwrap_or(usize::MAX / 8),
             ));
         }
         if let Some(p) = &self.pose {
-            let need = crate::pose::arena_floats(
+            let need = pose::arena_floats(
                 &p.cfg,
                 p.cfg.max_objects as usize,
                 p.cfg.max_other_objects as usize,
@@ -340,22 +298,208 @@ impl<'a> Model<'a> {
     /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
     /// centre and 256-d feature. The pipeline calls this once per object; it is public for
     /// benchmarks and for firmware that caches object features between instructions.
-    pub fn encode_object(&self, arena: &mut [u8], kind: NetworkKind, object: &ObjectCloud<'_>) -> Result<crate::pct::Encoded, Error> {
+    pub fn encode_object(&self, arena: &mut [u8], kind: NetworkKind, object: &ObjectCloud<'_>) -> Result<pct::Encoded, Error> {
         let (cfg, w) = match kind {
             NetworkKind::Selection => self.selection.as_ref().map(|n| (&n.cfg, &n.w.pct)),
             NetworkKind::Pose => self.pose.as_ref().map(|n| (&n.cfg, &n.w.pct)),
         }
         .ok_or(Error::WrongNetwork { wanted: kind })?;
-        let pd = pct_dims(cfg);
-        crate::pct::validate(0, object.xyz, object.rgb, &pd, cfg.use_rgb)?;
-        let floats = crate::pct::scratch_floats(&pd)?;
+        let pd = PctDims::of(cfg);
+        pct::validate(0, object.xyz, object.rgb, &pd, cfg.use_rgb)?;
+        let floats = pct::scratch_floats(&pd)?;
         let storage = crate::arena::as_f32_storage(arena, floats)?;
         let peak = core::cell::Cell::new(0);
         let mut a = crate::arena::Arena::new(storage, &peak);
-        let e = crate::pct::encode(w, &pd, object.xyz, object.rgb, &mut a)?;
+        let e = pct::encode(w, &pd, object.xyz, object.rgb, &mut a)?;
         if !(e.center.iter().chain(e.feature.iter()).all(|v| v.is_finite())) {
             return Err(Error::NonFiniteOutput);
         }
         Ok(e)
+    }
+}
+
+impl<'a> Model<'a> {
+    /// Runs the selection network: which of `objects` does the 9-token `sentence` refer to.
+    /// `arena` must hold at least [`Model::arena_bytes`] (checked up front).
+    pub fn select(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+    ) -> Result<SelectionOutput, Error> {
+        let net = self.selection.as_ref().ok_or(Error::WrongNetwork {
+            wanted: crate::format::NetworkKind::Selection,
+        })?;
+        selection::run(net, arena, objects, sentence)
+    }
+
+    /// Arena f32 elements peak-used by a selection call (for tests of the size computation).
+    #[doc(hidden)]
+    pub fn selection_arena_floats(&self, n: usize) -> Option<usize> {
+        self.selection
+            .as_ref()
+            .and_then(|s| selection::arena_floats(&s.cfg, n).ok())
+    }
+}
+
+impl<'a> Model<'a> {
+    fn pose_net(&self) -> Result<&PoseNet<'a>, Error> {
+        self.pose.as_ref().ok_or(Error::WrongNetwork {
+            wanted: NetworkKind::Pose,
+        })
+    }
+
+    /// Deterministic pose generation (dropout off) for `query` objects (decoding order),
+    /// with `others` as context and the 5-token structure sentence.
+    pub fn generate_poses(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+    ) -> Result<PoseOutput, Error> {
+        let mut o = PoseOutput::default();
+        pose::run(
+            self.pose_net()?,
+            arena,
+            query,
+            others,
+            sentence,
+            Sampling::Deterministic,
+            1,
+            &mut |_, p| {
+                o.clone_from(p);
+                Ok(())
+            },
+        )?;
+        Ok(o)
+    }
+
+    /// Pose generation in the given mode; `Sampled` fills every element of `out` (sample `b`
+    /// = `out[b]`, B = `out.len()`, samples run one after another reusing the cached encoder
+    /// state, so memory does not depend on B). `Deterministic` fills `out[0]`.
+    /// Returns the number of outputs written.
+    pub fn generate_poses_into(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+        mode: Sampling,
+        out: &mut [PoseOutput],
+    ) -> Result<usize, Error> {
+        let n = out.len();
+        pose::run(self.pose_net()?, arena, query, others, sentence, mode, n, &mut |b, p| {
+            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
+            Ok(())
+        })
+    }
+
+    /// [`Model::generate_poses_into`] without an output array: `sink(b, &pose)` receives
+    /// sample `b` (0..`samples`; `Deterministic` gives one) as soon as it is decoded, so a
+    /// caller with its own output layout (the C ABI) needs no `PoseOutput` per sample.
+    /// An error from `sink` stops the call and is returned.
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate_poses_with(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+        mode: Sampling,
+        samples: usize,
+        sink: &mut PoseSink<'_>,
+    ) -> Result<usize, Error> {
+        pose::run(self.pose_net()?, arena, query, others, sentence, mode, samples, sink)
+    }
+
+    /// Arena f32 elements a pose call needs (for tests of the size computation).
+    #[doc(hidden)]
+    pub fn pose_arena_floats(&self, nq: usize, no: usize) -> Option<usize> {
+        self.pose
+            .as_ref()
+            .and_then(|p| pose::arena_floats(&p.cfg, nq, no).ok())
+    }
+}
+
+impl<'a> Model<'a> {
+    /// Runs the whole pipeline. The structure sentence is the first 5 tokens of the 9-token
+    /// selection sentence. Selected objects (logit > 0) become the query objects in input
+    /// order, the others the context objects. With no object selected, only the structure
+    /// pose is predicted. Needs a file with both networks.
+    pub fn rearrange(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+        mode: Sampling,
+        out: &mut [PoseOutput],
+    ) -> Result<RearrangeOutput, Error> {
+        let n = out.len();
+        self.rearrange_with(arena, objects, sentence, mode, n, &mut |b, p| {
+            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
+            Ok(())
+        })
+    }
+
+    /// [`Model::rearrange`] handing each of `samples` pose predictions to `sink` (see
+    /// [`Model::generate_poses_with`]) instead of writing an array.
+    pub fn rearrange_with(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+        mode: Sampling,
+        samples: usize,
+        sink: &mut PoseSink<'_>,
+    ) -> Result<RearrangeOutput, Error> {
+        let pose_cfg = self.pose_config().ok_or(Error::WrongNetwork {
+            wanted: crate::format::NetworkKind::Pose,
+        })?;
+        let selection = self.select(arena, objects, sentence)?;
+        // Checked before any pose work, naming the counts that broke the pose network's
+        // limits (not the total object count).
+        let selected = selection.selected.iter().filter(|s| **s).count();
+        let unselected = selection.selected.len() - selected;
+        if selected > pose_cfg.max_objects as usize {
+            return Err(Error::TooManySelected {
+                selected: selected as u32,
+                max: pose_cfg.max_objects,
+            });
+        }
+        if unselected > pose_cfg.max_other_objects as usize {
+            return Err(Error::TooManyUnselected {
+                unselected: unselected as u32,
+                max: pose_cfg.max_other_objects,
+            });
+        }
+        let mut q: heapless::Vec<ObjectCloud<'_>, MAX_OBJECTS> = heapless::Vec::new();
+        let mut o: heapless::Vec<ObjectCloud<'_>, MAX_OBJECTS> = heapless::Vec::new();
+        let mut query = heapless::Vec::new();
+        for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
+            if *sel {
+                q.push(*obj).map_err(|_| Error::Internal)?;
+                query.push(i as u8).map_err(|_| Error::Internal)?;
+            } else {
+                o.push(*obj).map_err(|_| Error::Internal)?;
+            }
+        }
+        let mut st = [0u32; STRUCTURE_SENTENCE];
+        for (d, s) in st.iter_mut().zip(sentence.iter()) {
+            *d = *s;
+        }
+        let samples = self.generate_poses_with(arena, &q, &o, &st, mode, samples, sink)?;
+        Ok(RearrangeOutput {
+            selection,
+            query,
+            samples,
+        })
+    }
+}
+
+impl<'a> Model<'a> {
+    /// A tokenizer over this file's vocabulary (fails with `NoVocabulary` if it has none).
+    pub fn tokenizer(&self) -> Result<Tokenizer<'a>, Error> {
+        Tokenizer::new(self.header)
     }
 }

@@ -8,7 +8,7 @@
 use crate::digits::fmt_u32;
 use crate::error::Error;
 use crate::format::{Header, TypeKind};
-use crate::model::{Model, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
+use crate::nets::{SELECTION_SENTENCE, STRUCTURE_SENTENCE};
 
 /// One word of a structured instruction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -238,12 +238,5 @@ impl<'a> Tokenizer<'a> {
             *o = self.token_id(a)?;
         }
         Ok(out)
-    }
-}
-
-impl<'a> Model<'a> {
-    /// A tokenizer over this file's vocabulary (fails with `NoVocabulary` if it has none).
-    pub fn tokenizer(&self) -> Result<Tokenizer<'a>, Error> {
-        Tokenizer::new(self.header)
     }
 }

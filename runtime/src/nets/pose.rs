@@ -10,25 +10,32 @@ use core::cell::Cell;
 use crate::arena::{as_f32_storage, mul, Arena, Floats};
 use crate::error::Error;
 use crate::kernels::CopyChecked;
-use crate::format::{NetworkConfig, NetworkKind};
+use crate::format::NetworkConfig;
 use crate::kernels::linear_w;
-use crate::model::{
-    pct_dims, tf_dims, Model, ObjectCloud, PoseNet, MAX_OBJECTS, STRUCTURE_SENTENCE,
-};
 use crate::rotation::{pose_from_output, Pose12, Transform};
 use crate::sampler::{head, Mask, Sampling, HEAD_SCRATCH};
-use crate::selection::{check_tokens, token_tail, PAD};
-use crate::transformer::{
+use crate::layers::embeddings::{check_tokens, token_tail, PAD};
+use crate::layers::pct::PctDims;
+use crate::layers::transformer::{
     cache_floats, decoder_step, encoder_layer, encoder_scratch, final_norm, step_scratch,
-    DecoderCache,
+    DecoderCache, Dims,
 };
-use crate::{mlp, pct};
+use crate::layers::{mlp, pct};
+use crate::nets::{ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
+use crate::weights::PoseW;
 
 /// Token types of the pose generator.
 const TYPE_WORD: usize = 0;
 const TYPE_OTHER: usize = 1;
 const TYPE_QUERY: usize = 2;
 const TYPE_STRUCT: usize = 3;
+
+/// A loaded pose generator.
+#[derive(Clone, Debug)]
+pub struct PoseNet<'a> {
+    pub cfg: NetworkConfig,
+    pub w: PoseW<'a>,
+}
 
 /// One prediction of the pose generator.
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -59,10 +66,10 @@ pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, 
 
 fn arena_floats_l(cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<usize, Error> {
     let d = cfg.d_model as usize;
-    let dims = tf_dims(cfg);
+    let dims = Dims::of(cfg);
     let layers = cfg.num_layers as usize;
     let persistent = Floats(0).plus(mul(ls, d)?)?.plus(mul(nq, 120)?)?;
-    let obj = pct::scratch_floats(&pct_dims(cfg))?.max(mlp::scratch_floats(true));
+    let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(true));
     let enc = encoder_scratch(ls, &dims)?;
     let dec = Floats(cache_floats(layers, ls, nq + 1, d)?)
         .plus(d)? // x
@@ -113,7 +120,7 @@ pub(crate) fn run(
         });
     }
     check_tokens(sentence, cfg.vocab_size)?;
-    let pd = pct_dims(cfg);
+    let pd = PctDims::of(cfg);
     for (i, o) in others.iter().chain(query.iter()).enumerate() {
         pct::validate(i, o.xyz, o.rgb, &pd, cfg.use_rgb)?;
     }
@@ -137,7 +144,7 @@ pub(crate) fn run(
     let peak = Cell::new(0);
     let mut a = Arena::new(storage, &peak);
     let d = cfg.d_model as usize;
-    let dims = tf_dims(cfg);
+    let dims = Dims::of(cfg);
 
     let src = a.take(mul(ls, d)?)?;
     let down = a.take(mul(nq, 120)?)?;
@@ -279,84 +286,4 @@ pub(crate) fn run(
         return Err(Error::Internal);
     }
     Ok(samples)
-}
-
-impl<'a> Model<'a> {
-    fn pose_net(&self) -> Result<&PoseNet<'a>, Error> {
-        self.pose.as_ref().ok_or(Error::WrongNetwork {
-            wanted: NetworkKind::Pose,
-        })
-    }
-
-    /// Deterministic pose generation (dropout off) for `query` objects (decoding order),
-    /// with `others` as context and the 5-token structure sentence.
-    pub fn generate_poses(
-        &self,
-        arena: &mut [u8],
-        query: &[ObjectCloud<'_>],
-        others: &[ObjectCloud<'_>],
-        sentence: &[u32; STRUCTURE_SENTENCE],
-    ) -> Result<PoseOutput, Error> {
-        let mut o = PoseOutput::default();
-        run(
-            self.pose_net()?,
-            arena,
-            query,
-            others,
-            sentence,
-            Sampling::Deterministic,
-            1,
-            &mut |_, p| {
-                o.clone_from(p);
-                Ok(())
-            },
-        )?;
-        Ok(o)
-    }
-
-    /// Pose generation in the given mode; `Sampled` fills every element of `out` (sample `b`
-    /// = `out[b]`, B = `out.len()`, samples run one after another reusing the cached encoder
-    /// state, so memory does not depend on B). `Deterministic` fills `out[0]`.
-    /// Returns the number of outputs written.
-    pub fn generate_poses_into(
-        &self,
-        arena: &mut [u8],
-        query: &[ObjectCloud<'_>],
-        others: &[ObjectCloud<'_>],
-        sentence: &[u32; STRUCTURE_SENTENCE],
-        mode: Sampling,
-        out: &mut [PoseOutput],
-    ) -> Result<usize, Error> {
-        let n = out.len();
-        run(self.pose_net()?, arena, query, others, sentence, mode, n, &mut |b, p| {
-            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
-            Ok(())
-        })
-    }
-
-    /// [`Model::generate_poses_into`] without an output array: `sink(b, &pose)` receives
-    /// sample `b` (0..`samples`; `Deterministic` gives one) as soon as it is decoded, so a
-    /// caller with its own output layout (the C ABI) needs no `PoseOutput` per sample.
-    /// An error from `sink` stops the call and is returned.
-    #[allow(clippy::too_many_arguments)]
-    pub fn generate_poses_with(
-        &self,
-        arena: &mut [u8],
-        query: &[ObjectCloud<'_>],
-        others: &[ObjectCloud<'_>],
-        sentence: &[u32; STRUCTURE_SENTENCE],
-        mode: Sampling,
-        samples: usize,
-        sink: &mut PoseSink<'_>,
-    ) -> Result<usize, Error> {
-        run(self.pose_net()?, arena, query, others, sentence, mode, samples, sink)
-    }
-
-    /// Arena f32 elements a pose call needs (for tests of the size computation).
-    #[doc(hidden)]
-    pub fn pose_arena_floats(&self, nq: usize, no: usize) -> Option<usize> {
-        self.pose
-            .as_ref()
-            .and_then(|p| arena_floats(&p.cfg, nq, no).ok())
-    }
 }

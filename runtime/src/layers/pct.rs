@@ -35,6 +35,20 @@ pub struct PctDims {
     pub k2: usize,
 }
 
+impl PctDims {
+    /// The dimensions a network configuration gives.
+    pub fn of(c: &crate::format::NetworkConfig) -> Self {
+        PctDims {
+            n: c.num_pts as usize,
+            c: c.in_channels(),
+            s1: c.pct_samples[0] as usize,
+            k1: c.pct_neighbours[0] as usize,
+            s2: c.pct_samples[1] as usize,
+            k2: c.pct_neighbours[1] as usize,
+        }
+    }
+}
+
 /// Output of the object encoder.
 #[derive(Clone, Copy, Debug)]
 pub struct Encoded {

@@ -8,16 +8,22 @@ use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena, Floats};
 use crate::error::Error;
+use crate::format::NetworkConfig;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
-use crate::model::{
-    pct_dims, tf_dims, Model, ObjectCloud, SelectionNet, MAX_OBJECTS, SELECTION_SENTENCE,
-};
-use crate::transformer::{encoder_layer, encoder_scratch};
-use crate::{mlp, pct};
+use crate::layers::embeddings::{check_tokens, embedding_row, token_tail, PAD};
+use crate::layers::pct::PctDims;
+use crate::layers::transformer::{encoder_layer, encoder_scratch, Dims};
+use crate::layers::{mlp, pct};
+use crate::nets::{ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE};
+use crate::weights::SelectionW;
 
-/// Token id of PAD.
-pub const PAD: u32 = 0;
+/// A loaded selection network.
+#[derive(Clone, Debug)]
+pub struct SelectionNet<'a> {
+    pub cfg: NetworkConfig,
+    pub w: SelectionW<'a>,
+}
 
 /// Result of the selection network.
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -40,44 +46,10 @@ pub fn arena_floats(cfg: &crate::format::NetworkConfig, n: usize) -> Result<usiz
 fn arena_floats_l(cfg: &crate::format::NetworkConfig, _n: usize, l: usize) -> Result<usize, Error> {
     let d = cfg.d_model as usize;
     let seq = mul(l, d)?;
-    let obj = pct::scratch_floats(&pct_dims(cfg))?.max(mlp::scratch_floats(false));
-    let enc = encoder_scratch(l, &tf_dims(cfg))?;
+    let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(false));
+    let enc = encoder_scratch(l, &Dims::of(cfg))?;
     let head = 256 + 256 + 128;
     Floats(seq).plus(obj.max(enc).max(head)).map(|f| f.0)
-}
-
-pub(crate) fn check_tokens(sentence: &[u32], vocab: u32) -> Result<(), Error> {
-    for &id in sentence {
-        if id >= vocab {
-            return Err(Error::TokenOutOfRange { id, vocab });
-        }
-    }
-    Ok(())
-}
-
-fn embedding_row(table: &[f32], row: usize, width: usize) -> Result<&[f32], Error> {
-    table
-        .get(row * width..row * width + width)
-        .ok_or(Error::Internal)
-}
-
-/// Writes `[content(240), position(8), type(8)]`.
-pub(crate) fn token_tail(
-    dst: &mut [f32],
-    pos_table: &[f32],
-    pos: usize,
-    type_table: &[f32],
-    ty: usize,
-) -> Result<(), Error> {
-    let p = embedding_row(pos_table, pos, 8)?;
-    let t = embedding_row(type_table, ty, 8)?;
-    dst.get_mut(240..248)
-        .ok_or(Error::Internal)?
-        .copy_checked(p)?;
-    dst.get_mut(248..256)
-        .ok_or(Error::Internal)?
-        .copy_checked(t)?;
-    Ok(())
 }
 
 pub(crate) fn run(
@@ -96,7 +68,7 @@ pub(crate) fn run(
         });
     }
     check_tokens(sentence, cfg.vocab_size)?;
-    let pd = pct_dims(cfg);
+    let pd = PctDims::of(cfg);
     for (i, o) in objects.iter().enumerate() {
         pct::validate(i, o.xyz, o.rgb, &pd, cfg.use_rgb)?;
     }
@@ -135,7 +107,7 @@ pub(crate) fn run(
         mlp::embed(&w.mlp, &enc.feature, &enc.center, dst, &mut s)?;
         token_tail(dst, w.position, i, w.token_type, 1)?;
     }
-    let dims = tf_dims(cfg);
+    let dims = Dims::of(cfg);
     for lw in w.layers.iter() {
         encoder_layer(lw, &dims, seq, l, &mut a)?;
     }
@@ -168,28 +140,4 @@ pub(crate) fn run(
         return Err(Error::Internal);
     }
     Ok(out)
-}
-
-impl<'a> Model<'a> {
-    /// Runs the selection network: which of `objects` does the 9-token `sentence` refer to.
-    /// `arena` must hold at least [`Model::arena_bytes`] (checked up front).
-    pub fn select(
-        &self,
-        arena: &mut [u8],
-        objects: &[ObjectCloud<'_>],
-        sentence: &[u32; SELECTION_SENTENCE],
-    ) -> Result<SelectionOutput, Error> {
-        let net = self.selection.as_ref().ok_or(Error::WrongNetwork {
-            wanted: crate::format::NetworkKind::Selection,
-        })?;
-        run(net, arena, objects, sentence)
-    }
-
-    /// Arena f32 elements peak-used by a selection call (for tests of the size computation).
-    #[doc(hidden)]
-    pub fn selection_arena_floats(&self, n: usize) -> Option<usize> {
-        self.selection
-            .as_ref()
-            .and_then(|s| arena_floats(&s.cfg, n).ok())
-    }
 }

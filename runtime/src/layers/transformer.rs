@@ -23,6 +23,14 @@ pub struct Dims {
 }
 
 impl Dims {
+    /// The dimensions a network configuration gives.
+    pub fn of(c: &crate::format::NetworkConfig) -> Self {
+        Dims {
+            d: c.d_model as usize,
+            heads: c.num_heads as usize,
+            ff: c.ff_dim as usize,
+        }
+    }
     fn head_dim(&self) -> usize {
         self.d / self.heads.max(1)
     }

@@ -1,0 +1,44 @@
+//! Token embeddings: word, position and type tables into `[content(240), position(8),
+//! type(8)]` rows of the transformer input.
+
+use crate::error::Error;
+use crate::kernels::CopyChecked;
+
+/// Token id of PAD.
+pub const PAD: u32 = 0;
+
+/// Every token id is below the vocabulary size.
+pub(crate) fn check_tokens(sentence: &[u32], vocab: u32) -> Result<(), Error> {
+    for &id in sentence {
+        if id >= vocab {
+            return Err(Error::TokenOutOfRange { id, vocab });
+        }
+    }
+    Ok(())
+}
+
+/// Row `row` of a `width`-wide embedding table.
+pub(crate) fn embedding_row(table: &[f32], row: usize, width: usize) -> Result<&[f32], Error> {
+    table
+        .get(row * width..row * width + width)
+        .ok_or(Error::Internal)
+}
+
+/// Writes `[content(240), position(8), type(8)]`.
+pub(crate) fn token_tail(
+    dst: &mut [f32],
+    pos_table: &[f32],
+    pos: usize,
+    type_table: &[f32],
+    ty: usize,
+) -> Result<(), Error> {
+    let p = embedding_row(pos_table, pos, 8)?;
+    let t = embedding_row(type_table, ty, 8)?;
+    dst.get_mut(240..248)
+        .ok_or(Error::Internal)?
+        .copy_checked(p)?;
+    dst.get_mut(248..256)
+        .ok_or(Error::Internal)?
+        .copy_checked(t)?;
+    Ok(())
+}

@@ -1,0 +1,8 @@
+//! Network building blocks over `kernels`: the point cloud transformer (`pct`), the
+//! transformer encoder/decoder (`transformer`), the centroid MLP (`mlp`) and the token
+//! embeddings (`embeddings`). Each keeps its weights' use, forward pass and scratch size.
+
+pub mod embeddings;
+pub mod mlp;
+pub mod pct;
+pub mod transformer;
