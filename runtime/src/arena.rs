@@ -114,6 +114,12 @@ impl<'a> Arena<'a> {
         Ok(a)
     }
 
+    /// `n` zeroed u32 (index arrays) from the same storage, counted as `n` floats.
+    pub fn take_u32(&mut self, n: usize) -> Result<&'a mut [u32], Error> {
+        // f32 and u32 have the same size and alignment: the cast cannot fail
+        bytemuck::try_cast_slice_mut(self.take(n)?).map_err(|_| Error::Internal)
+    }
+
     /// A child arena over the remaining space; its allocations end when it is dropped.
     pub fn scope(&mut self) -> Arena<'_> {
         Arena {

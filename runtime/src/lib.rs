@@ -3,7 +3,12 @@
 //!
 //! * `#![no_std]`, never allocates: weights are used in place from the model bytes
 //!   (`&[u8]`, e.g. flash or mmap), all working memory comes from one caller-supplied
-//!   `&mut [u8]` arena whose size [`Model::arena_bytes`] computes from the header.
+//!   `&mut [u8]` arena whose size [`Model::arena_bytes`] computes from the header. Every
+//!   buffer whose size depends on the configuration (activations, caches, the PCT's centre
+//!   index lists) is taken from the arena; the stack holds only fixed-size locals, the
+//!   largest being the PCT's counting-sort buckets (2 KiB), its kNN heap (1 KiB) and
+//!   neighbour list (512 B), and the 1 KiB object feature (the Cortex-M firmware measures
+//!   its whole stack high-water mark, `docs/firmware.md`).
 //! * Bit-reproducible: fixed summation orders, no FMA, software `libm`, counter-based
 //!   dropout masks; the same inputs give the same bits on every platform and run.
 //! * Every bad input or file returns a typed [`Error`]; nothing panics on input.
@@ -20,6 +25,10 @@
 // `is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
 #![allow(clippy::manual_is_multiple_of)]
 
+// Layers, each using only those below it: `model` (every `Model` method) -> `pipeline`,
+// `tokenizer` -> `nets` (selection, pose: weights, forward pass and arena size of each
+// network) -> `layers` (pct, transformer, mlp, embeddings) -> `kernels`, `sampler`,
+// `weights`, `arena` -> `format`, `error`, `limits`.
 pub mod arena;
 pub mod crc32;
 mod digits;

@@ -63,7 +63,8 @@ pub fn scratch_floats(d: &PctDims) -> Result<usize, Error> {
         .plus(mul(d.n, 3)?)?
         .plus(mul(d.s1, 3)?)?
         .plus(mul(d.s1, 64)?)?
-        .plus(mul(d.s2, 64)?)?;
+        .plus(mul(d.s2, 64)?)?
+        .plus(d.s1)?; // stage-1 centre indices
     let g1 = Floats(0)
         .plus(d.n)?
         .plus(d.n)?
@@ -81,7 +82,8 @@ pub fn scratch_floats(d: &PctDims) -> Result<usize, Error> {
         .plus(QBLOCK * 64)?
         .plus(mul(d.s1, 64)?)?
         .plus(QBLOCK * 64)?
-        .plus(4096)?;
+        .plus(4096)?
+        .plus(d.s2)?; // stage-2 centre indices
     let m = d.s2;
     let sa = Floats(0)
         .plus(mul(m, 16)?)?
@@ -719,8 +721,7 @@ pub fn encode(
         Ok(())
     };
 
-    let mut idx1 = [0u32; MAX_CENTRES];
-    let idx1 = idx1.get_mut(..d.s1).ok_or(Error::Internal)?;
+    let idx1 = a.take_u32(d.s1)?;
     // ---- stage 1: per-point features, FPS, kNN, gather_local_0 ----
     {
         let mut g = a.scope();
@@ -797,8 +798,7 @@ pub fn encode(
             kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
             kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
         }
-        let mut idx2 = [0u32; MAX_CENTRES];
-        let idx2 = idx2.get_mut(..d.s2).ok_or(Error::Internal)?;
+        let idx2 = g.take_u32(d.s2)?;
         fps(&cx, dist, tmp, idx2)?;
         let f0r: &[f32] = f0;
         let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), Error> {
