@@ -71,6 +71,18 @@ pub struct Arena<'a> {
     rest: &'a mut [f32],
     offset: usize,
     peak: &'a Cell<usize>,
+    mode: Mode,
+}
+
+/// What running out means.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// The caller's buffer: `ArenaTooSmall`.
+    Caller,
+    /// A region a layout sized: a sizing bug, `Internal`.
+    Region,
+    /// No storage: `take` only counts (see [`Arena::count`]).
+    Count,
 }
 
 impl core::fmt::Debug for Arena<'_> {
@@ -89,13 +101,49 @@ impl<'a> Arena<'a> {
             rest: storage,
             offset: 0,
             peak,
+            mode: Mode::Caller,
         }
+    }
+
+    /// An arena over a region that a layout sized (a network's `State`): running out of it
+    /// is a bug in that sizing and fails with `Internal`.
+    pub fn region(storage: &'a mut [f32], peak: &'a Cell<usize>) -> Self {
+        Arena {
+            mode: Mode::Region,
+            ..Arena::new(storage, peak)
+        }
+    }
+
+    /// f32 elements `lay_out` takes, from running it on an arena without storage that only
+    /// counts (its slices are empty). A layout sized this way and the same layout run on
+    /// real storage cannot disagree.
+    pub fn count(lay_out: impl FnOnce(&mut Arena<'_>) -> Result<(), Error>) -> Result<usize, Error> {
+        let peak = Cell::new(0);
+        let mut a = Arena {
+            rest: &mut [],
+            offset: 0,
+            peak: &peak,
+            mode: Mode::Count,
+        };
+        lay_out(&mut a)?;
+        Ok(peak.get())
     }
 
     /// Takes `n` zeroed elements.
     pub fn take(&mut self, n: usize) -> Result<&'a mut [f32], Error> {
+        if self.mode == Mode::Count {
+            self.offset = self.offset.checked_add(n).ok_or(Error::SizeOverflow)?;
+            if self.offset > self.peak.get() {
+                self.peak.set(self.offset);
+            }
+            return Ok(Default::default());
+        }
         let rest = core::mem::take(&mut self.rest);
         if n > rest.len() {
+            if self.mode == Mode::Region {
+                self.rest = rest;
+                return Err(Error::Internal);
+            }
             let given = self.offset.saturating_add(rest.len());
             self.rest = rest;
             let needed = self.offset.saturating_add(n);
@@ -126,6 +174,7 @@ impl<'a> Arena<'a> {
             rest: &mut *self.rest,
             offset: self.offset,
             peak: self.peak,
+            mode: self.mode,
         }
     }
 

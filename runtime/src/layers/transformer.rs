@@ -155,13 +155,6 @@ pub struct DecoderCache<'a> {
     pub t: usize,
 }
 
-/// f32 elements of a [`DecoderCache`].
-pub fn cache_floats(layers: usize, s: usize, t: usize, d: usize) -> Result<usize, Error> {
-    let c = mul3c(layers, s, d)?;
-    let sf = mul3c(layers, t, d)?;
-    Floats(0).plus(c)?.plus(c)?.plus(sf)?.plus(sf).map(|f| f.0)
-}
-
 fn mul3c(a: usize, b: usize, c: usize) -> Result<usize, Error> {
     crate::arena::mul3(a, b, c)
 }

@@ -7,7 +7,7 @@
 
 use core::cell::Cell;
 
-use crate::arena::{as_f32_storage, mul, Arena, Floats};
+use crate::arena::{as_f32_storage, mul, Arena};
 use crate::error::Error;
 use crate::kernels::CopyChecked;
 use crate::format::NetworkConfig;
@@ -17,7 +17,7 @@ use crate::sampler::{head, Mask, Sampling, HEAD_SCRATCH};
 use crate::layers::embeddings::{check_tokens, token_tail, PAD};
 use crate::layers::pct::PctDims;
 use crate::layers::transformer::{
-    cache_floats, decoder_step, encoder_layer, encoder_scratch, final_norm, step_scratch,
+    decoder_step, encoder_layer, encoder_scratch, final_norm, step_scratch,
     DecoderCache, Dims,
 };
 use crate::layers::{mlp, pct};
@@ -61,21 +61,55 @@ pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, 
         .checked_add(nq)
         .and_then(|v| v.checked_add(no))
         .ok_or(Error::SizeOverflow)?;
-    arena_floats_l(cfg, nq, ls)
+    State::floats(cfg, nq, ls)
 }
 
-fn arena_floats_l(cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<usize, Error> {
-    let d = cfg.d_model as usize;
-    let dims = Dims::of(cfg);
-    let layers = cfg.num_layers as usize;
-    let persistent = Floats(0).plus(mul(ls, d)?)?.plus(mul(nq, 120)?)?;
-    let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(true));
-    let enc = encoder_scratch(ls, &dims)?;
-    let dec = Floats(cache_floats(layers, ls, nq + 1, d)?)
-        .plus(d)? // x
-        .plus(d)? // slot-0 decoder output
-        .plus(step_scratch(&dims).max(HEAD_SCRATCH))?;
-    persistent.plus(obj.max(enc).max(dec.0)).map(|f| f.0)
+/// The arena of one pose call with `nq` query objects and `ls` source tokens: the source
+/// sequence and the query objects' downscaled contents for the whole call, then one region
+/// used first by the object encoder and the encoder layers, then by the decoder
+/// ([`Decoder`]). The sizes come from running the same `lay_out`s on a counting arena.
+struct State<'a> {
+    src: &'a mut [f32],
+    down: &'a mut [f32],
+    region: &'a mut [f32],
+}
+
+impl<'a> State<'a> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<Self, Error> {
+        let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(true));
+        let enc = encoder_scratch(ls, &Dims::of(cfg))?;
+        let dec = Arena::count(|a| Decoder::lay_out(a, cfg, nq, ls).map(|_| ()))?;
+        Ok(State {
+            src: a.take(mul(ls, cfg.d_model as usize)?)?,
+            down: a.take(mul(nq, 120)?)?,
+            region: a.take(obj.max(enc).max(dec))?,
+        })
+    }
+
+    fn floats(cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<usize, Error> {
+        Arena::count(|a| State::lay_out(a, cfg, nq, ls).map(|_| ()))
+    }
+}
+
+/// The decoder's part of the region: key/value caches for `nq + 1` slots, the input row,
+/// slot 0's output (shared by every sample) and the scratch of one step and one head.
+struct Decoder<'a> {
+    cache: DecoderCache<'a>,
+    x: &'a mut [f32],
+    dec0: &'a mut [f32],
+    scratch: &'a mut [f32],
+}
+
+impl<'a> Decoder<'a> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<Self, Error> {
+        let d = cfg.d_model as usize;
+        Ok(Decoder {
+            cache: DecoderCache::new(a, cfg.num_layers as usize, ls, nq + 1, d)?,
+            x: a.take(d)?,
+            dec0: a.take(d)?,
+            scratch: a.take(step_scratch(&Dims::of(cfg)).max(HEAD_SCRATCH))?,
+        })
+    }
 }
 
 /// Every number of one output is finite.
@@ -139,15 +173,12 @@ pub(crate) fn run(
     if ls == 0 {
         return Err(Error::EmptySequence);
     }
-    let floats = arena_floats_l(cfg, nq, ls)?;
-    let storage = as_f32_storage(arena, floats)?;
+    let storage = as_f32_storage(arena, State::floats(cfg, nq, ls)?)?;
     let peak = Cell::new(0);
-    let mut a = Arena::new(storage, &peak);
+    let State { src, down, region } = State::lay_out(&mut Arena::new(storage, &peak), cfg, nq, ls)?;
+    let mut region = Arena::region(region, &peak);
     let d = cfg.d_model as usize;
     let dims = Dims::of(cfg);
-
-    let src = a.take(mul(ls, d)?)?;
-    let down = a.take(mul(nq, 120)?)?;
     let mut centroids = [[0.0f32; 3]; MAX_OBJECTS];
     // ---- source tokens ----
     let mut r = 0usize;
@@ -172,7 +203,7 @@ pub(crate) fn run(
         } else {
             (i - no, TYPE_QUERY)
         };
-        let mut s = a.scope();
+        let mut s = region.scope();
         let enc = pct::encode(&w.pct, &pd, o.xyz, o.rgb, &mut s)?;
         let dst = row_mut(src, nw + i, d)?;
         mlp::embed(&w.mlp, &enc.feature, &enc.center, dst, &mut s)?;
@@ -194,15 +225,14 @@ pub(crate) fn run(
     }
     // ---- encoder ----
     for lw in w.enc_layers.iter() {
-        encoder_layer(lw, &dims, src, ls, &mut a)?;
+        encoder_layer(lw, &dims, src, ls, &mut region.scope())?;
     }
     final_norm(src, d, &w.enc_norm);
     // ---- decoder ----
-    let t = nq + 1;
-    let mut cache = DecoderCache::new(&mut a, w.dec_layers.len(), ls, t, d)?;
+    // the decoder takes the region over from the encoder
+    let Decoder { mut cache, x, dec0, scratch } = Decoder::lay_out(&mut region, cfg, nq, ls)?;
+    let mut a = Arena::region(scratch, &peak);
     cache.fill_cross(&w.dec_layers, src, d)?;
-    let x = a.take(d)?;
-    let dec0 = a.take(d)?;
     // slot 0 does not depend on any sample
     x.get_mut(..240)
         .ok_or(Error::Internal)?
@@ -281,9 +311,6 @@ pub(crate) fn run(
             return Err(Error::NonFiniteOutput);
         }
         sink(b, &o)?;
-    }
-    if peak.get() > floats {
-        return Err(Error::Internal);
     }
     Ok(samples)
 }

@@ -6,7 +6,7 @@
 
 use core::cell::Cell;
 
-use crate::arena::{as_f32_storage, mul, Arena, Floats};
+use crate::arena::{as_f32_storage, mul, Arena};
 use crate::error::Error;
 use crate::format::NetworkConfig;
 use crate::kernels::CopyChecked;
@@ -39,17 +39,34 @@ fn words(sentence: &[u32; SELECTION_SENTENCE]) -> usize {
 }
 
 /// f32 elements of arena a selection call with `n` objects and all 9 words needs.
-pub fn arena_floats(cfg: &crate::format::NetworkConfig, n: usize) -> Result<usize, Error> {
-    arena_floats_l(cfg, n, SELECTION_SENTENCE + n)
+pub fn arena_floats(cfg: &NetworkConfig, n: usize) -> Result<usize, Error> {
+    State::floats(cfg, SELECTION_SENTENCE + n)
 }
 
-fn arena_floats_l(cfg: &crate::format::NetworkConfig, _n: usize, l: usize) -> Result<usize, Error> {
-    let d = cfg.d_model as usize;
-    let seq = mul(l, d)?;
-    let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(false));
-    let enc = encoder_scratch(l, &Dims::of(cfg))?;
-    let head = 256 + 256 + 128;
-    Floats(seq).plus(obj.max(enc).max(head)).map(|f| f.0)
+/// Scratch of the selection head (`fier`: 256 -> 256 -> 128 -> 1).
+const HEAD_SCRATCH: usize = 256 + 256 + 128;
+
+/// The arena of one selection call with `l` tokens: the token sequence, then one region that
+/// the object encoder, the encoder layers and the head use in turn. [`State::floats`] runs
+/// the same [`State::lay_out`] on a counting arena, so size and layout cannot disagree.
+struct State<'a> {
+    seq: &'a mut [f32],
+    region: &'a mut [f32],
+}
+
+impl<'a> State<'a> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, l: usize) -> Result<Self, Error> {
+        let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(false));
+        let enc = encoder_scratch(l, &Dims::of(cfg))?;
+        Ok(State {
+            seq: a.take(mul(l, cfg.d_model as usize)?)?,
+            region: a.take(obj.max(enc).max(HEAD_SCRATCH))?,
+        })
+    }
+
+    fn floats(cfg: &NetworkConfig, l: usize) -> Result<usize, Error> {
+        Arena::count(|a| State::lay_out(a, cfg, l).map(|_| ()))
+    }
 }
 
 pub(crate) fn run(
@@ -78,12 +95,11 @@ pub(crate) fn run(
     }
     let nw = words(sentence);
     let l = nw + n;
-    let floats = arena_floats_l(cfg, n, l)?;
-    let storage = as_f32_storage(arena, floats)?;
+    let storage = as_f32_storage(arena, State::floats(cfg, l)?)?;
     let peak = Cell::new(0);
-    let mut a = Arena::new(storage, &peak);
+    let State { seq, region } = State::lay_out(&mut Arena::new(storage, &peak), cfg, l)?;
+    let mut a = Arena::region(region, &peak);
     let d = cfg.d_model as usize;
-    let seq = a.take(mul(l, d)?)?;
     // words
     let mut r = 0usize;
     for (pos, &id) in sentence.iter().enumerate() {
@@ -135,9 +151,6 @@ pub(crate) fn run(
         out.selected
             .push(logit[0] > 0.0)
             .map_err(|_| Error::Internal)?;
-    }
-    if peak.get() > floats {
-        return Err(Error::Internal);
     }
     Ok(out)
 }
