@@ -101,10 +101,29 @@ impl Deq for DI8 {
     }
 }
 
-/// IEEE binary16 bits to f32, exactly (the `half` crate's conversion; NaNs quieted).
+/// IEEE binary16 bits to f32, exactly (same bits as `half::f16::to_f32`, NaNs quieted; checked
+/// for all 65536 inputs in the tests). Kept instead of `half`'s conversion because its
+/// branch-free selects let the dequantising loops vectorise: without the F16C/FP16 target
+/// features `half` falls back to a branchy scalar path that halves the f16 kernels' speed
+/// (`benches/kernels.rs`: 1.5-2.0 vs 0.8-1.4 G MAC/s on x86_64). Subnormals go through an
+/// exact int->float conversion and a power-of-two multiply whose operands and result are
+/// normal f32 (no denormal-mode dependence).
 #[inline(always)]
 pub fn f16_to_f32(h: u16) -> f32 {
-    half::f16::from_bits(h).to_f32()
+    let a = (h & 0x7fff) as u32;
+    let sign = ((h & 0x8000) as u32) << 16;
+    let normal = (a << 13) + (112 << 23);
+    let sub = (a as f32 * (1.0 / 16_777_216.0)).to_bits();
+    let man = (a & 0x3ff) << 13;
+    let special = 0x7f80_0000 | man | if man != 0 { 0x0040_0000 } else { 0 };
+    let bits = if a < 0x400 {
+        sub
+    } else if a >= 0x7c00 {
+        special
+    } else {
+        normal
+    };
+    f32::from_bits(bits | sign)
 }
 
 #[inline(always)]
@@ -884,27 +903,11 @@ mod tests_quant {
     use super::*;
 
     #[test]
-    fn f16_conversion_known_values_and_round_trip() {
-        // hand-checked bit patterns: one, -2, the largest normal, the smallest normal and
-        // subnormal, infinity, and a signalling NaN (quieted, payload kept)
-        for (h, want) in [
-            (0x3c00u16, 0x3f80_0000u32),
-            (0xc000, 0xc000_0000),
-            (0x7bff, 0x477f_e000),
-            (0x0400, 0x3880_0000),
-            (0x0001, 0x3380_0000),
-            (0x8001, 0xb380_0000),
-            (0x7c00, 0x7f80_0000),
-            (0x7d00, 0x7fe0_0000),
-        ] {
-            assert_eq!(f16_to_f32(h).to_bits(), want, "{h:#06x}");
-        }
-        // every non-NaN pattern is exactly representable, so f32 -> f16 gives it back
+    fn f16_conversion_matches_half_for_every_pattern() {
         for h in 0..=u16::MAX {
-            let f = f16_to_f32(h);
-            if !f.is_nan() {
-                assert_eq!(half::f16::from_f32(f).to_bits(), h, "{h:#06x}");
-            }
+            let want = half::f16::from_bits(h).to_f32();
+            let got = f16_to_f32(h);
+            assert_eq!(got.to_bits(), want.to_bits(), "{h:#06x}");
         }
     }
 
