@@ -292,9 +292,7 @@ impl<'a> Model<'a> {
         }
         bytes_for(f.0).unwrap_or(usize::MAX)
     }
-}
 
-impl<'a> Model<'a> {
     /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
     /// centre and 256-d feature. The pipeline calls this once per object; it is public for
     /// benchmarks and for firmware that caches object features between instructions.
@@ -316,9 +314,7 @@ impl<'a> Model<'a> {
         }
         Ok(e)
     }
-}
 
-impl<'a> Model<'a> {
     /// Runs the selection network: which of `objects` does the 9-token `sentence` refer to.
     /// `arena` must hold at least [`Model::arena_bytes`] (checked up front).
     pub fn select(
@@ -340,9 +336,7 @@ impl<'a> Model<'a> {
             .as_ref()
             .and_then(|s| selection::arena_floats(&s.cfg, n).ok())
     }
-}
 
-impl<'a> Model<'a> {
     fn pose_net(&self) -> Result<&PoseNet<'a>, Error> {
         self.pose.as_ref().ok_or(Error::WrongNetwork {
             wanted: NetworkKind::Pose,
@@ -420,9 +414,7 @@ impl<'a> Model<'a> {
             .as_ref()
             .and_then(|p| pose::arena_floats(&p.cfg, nq, no).ok())
     }
-}
 
-impl<'a> Model<'a> {
     /// Runs the whole pipeline. The structure sentence is the first 5 tokens of the 9-token
     /// selection sentence. Selected objects (logit > 0) become the query objects in input
     /// order, the others the context objects. With no object selected, only the structure
@@ -495,9 +487,7 @@ impl<'a> Model<'a> {
             samples,
         })
     }
-}
 
-impl<'a> Model<'a> {
     /// A tokenizer over this file's vocabulary (fails with `NoVocabulary` if it has none).
     pub fn tokenizer(&self) -> Result<Tokenizer<'a>, Error> {
         Tokenizer::new(self.header)

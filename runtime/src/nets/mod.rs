@@ -1,8 +1,21 @@
 //! The two networks, each one block: its loaded weights, forward pass and arena size
 //! together. They use `layers` (PCT, transformer, MLP, embeddings) and never `model`.
 
+use crate::error::Error;
+
 pub mod pose;
 pub mod selection;
+
+/// `n` objects where at most `max` may be given, or `TooManyObjects`.
+pub(crate) fn check_count(n: usize, max: u32) -> Result<(), Error> {
+    if n > max as usize {
+        return Err(Error::TooManyObjects {
+            given: u32::try_from(n).unwrap_or(u32::MAX),
+            max,
+        });
+    }
+    Ok(())
+}
 
 /// Most objects of any kind a call may pass (the configured maxima must not exceed this).
 pub const MAX_OBJECTS: usize = 16;

@@ -21,7 +21,7 @@ use crate::layers::transformer::{
     DecoderCache, Dims,
 };
 use crate::layers::{mlp, pct};
-use crate::nets::{ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
+use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
 use crate::weights::PoseW;
 
 /// Token types of the pose generator.
@@ -141,18 +141,8 @@ pub(crate) fn run(
     let cfg = &net.cfg;
     let w = &net.w;
     let (nq, no) = (query.len(), others.len());
-    if nq > cfg.max_objects as usize {
-        return Err(Error::TooManyObjects {
-            given: u32::try_from(nq).unwrap_or(u32::MAX),
-            max: cfg.max_objects,
-        });
-    }
-    if no > cfg.max_other_objects as usize {
-        return Err(Error::TooManyObjects {
-            given: u32::try_from(no).unwrap_or(u32::MAX),
-            max: cfg.max_other_objects,
-        });
-    }
+    check_count(nq, cfg.max_objects)?;
+    check_count(no, cfg.max_other_objects)?;
     check_tokens(sentence, cfg.vocab_size)?;
     let pd = PctDims::of(cfg);
     for (i, o) in others.iter().chain(query.iter()).enumerate() {

@@ -15,7 +15,7 @@ use crate::layers::embeddings::{check_tokens, embedding_row, token_tail, PAD};
 use crate::layers::pct::PctDims;
 use crate::layers::transformer::{encoder_layer, encoder_scratch, Dims};
 use crate::layers::{mlp, pct};
-use crate::nets::{ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE};
+use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE};
 use crate::weights::SelectionW;
 
 /// A loaded selection network.
@@ -78,12 +78,7 @@ pub(crate) fn run(
     let cfg = &net.cfg;
     let w = &net.w;
     let n = objects.len();
-    if n > cfg.max_objects as usize {
-        return Err(Error::TooManyObjects {
-            given: u32::try_from(n).unwrap_or(u32::MAX),
-            max: cfg.max_objects,
-        });
-    }
+    check_count(n, cfg.max_objects)?;
     check_tokens(sentence, cfg.vocab_size)?;
     let pd = PctDims::of(cfg);
     for (i, o) in objects.iter().enumerate() {
