@@ -39,7 +39,7 @@ pub fn embed(
             lin1(e2, e1, l3)?;
             layer_norm(e2, n4.g, n4.b);
             relu(e2);
-            let (fa, fb) = inp.split_at_mut(256);
+            let (fa, fb) = inp.split_at_mut_checked(256).ok_or(Error::Internal)?;
             fa.copy_checked(feature)?;
             fb.copy_checked(e2)?;
             inp
