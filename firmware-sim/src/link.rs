@@ -8,54 +8,30 @@
 //! to turn predicted poses into [`ArmCommand::PickPlace`]), and hand it to [`LinkPlanner`].
 
 use crate::planner::{Move, Observation, Plan, PlanError, Planner, Target};
+use firmware_proto::cobs;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
-/// COBS encoding (no zero bytes in the output) followed by the 0x00 frame delimiter.
+/// COBS encoding (no zero bytes in the output) followed by the 0x00 frame delimiter: the
+/// firmware's framing ([`firmware_proto::cobs`], over the `cobs` crate) on a `Vec`.
 pub fn cobs_encode(data: &[u8], out: &mut Vec<u8>) {
-    let mut code_idx = out.len();
-    out.push(0);
-    let mut code = 1u8;
-    for &b in data {
-        if b == 0 {
-            out[code_idx] = code;
-            code_idx = out.len();
-            out.push(0);
-            code = 1;
-        } else {
-            out.push(b);
-            code += 1;
-            if code == 0xFF {
-                out[code_idx] = code;
-                code_idx = out.len();
-                out.push(0);
-                code = 1;
-            }
-        }
-    }
-    out[code_idx] = code;
-    out.push(0);
+    let start = out.len();
+    out.resize(start + cobs::max_encoded_len(data.len()), 0);
+    let n = cobs::encode(data, &mut out[start..]).expect("sized for the worst case");
+    out.truncate(start + n);
 }
 
 /// Decodes one COBS frame (without its delimiter).
 pub fn cobs_decode(frame: &[u8]) -> Result<Vec<u8>, String> {
-    let mut out = Vec::with_capacity(frame.len());
-    let mut i = 0;
-    while i < frame.len() {
-        let code = frame[i] as usize;
-        if code == 0 {
-            return Err("zero byte inside a COBS frame".into());
+    let mut out = frame.to_vec();
+    match cobs::decode_in_place(&mut out) {
+        Ok(n) => {
+            out.truncate(n);
+            Ok(out)
         }
-        if i + code > frame.len() {
-            return Err("truncated COBS frame".into());
-        }
-        out.extend_from_slice(&frame[i + 1..i + code]);
-        i += code;
-        if code < 0xFF && i < frame.len() {
-            out.push(0);
-        }
+        Err(cobs::CobsError::ZeroInFrame) => Err("zero byte inside a COBS frame".into()),
+        Err(cobs::CobsError::Truncated) => Err("truncated COBS frame".into()),
     }
-    Ok(out)
 }
 
 /// One object as sent to the firmware.
@@ -72,16 +48,8 @@ pub enum HostMsg {
     Observe { seq: u32, structure: [u32; 5], selection: [u32; 9], objects: Vec<WireObject> },
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub enum ArmCommand {
-    /// Pick `object` and place its frame at (x, y, z) with yaw (world frame).
-    PickPlace { object: u16, x: f32, y: f32, z: f32, yaw: f32 },
-    /// Pick `object` and move it rigidly: turn by `yaw` about the vertical through `from`
-    /// (its observed centroid), carrying `from` to `to` (world frame). The host applies the
-    /// motion to the grasp, so the firmware needs no object frame.
-    MoveBy { object: u16, from: [f32; 3], to: [f32; 3], yaw: f32 },
-    Home,
-}
+/// An arm command, the same type the firmware sends.
+pub use firmware_proto::wire::ArmCommand;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum FirmwareMsg {

@@ -97,6 +97,28 @@ fn the_firmware_replies_are_the_host_messages_bytes() {
     assert_eq!(frame_reply(&Reply::Error { seq: 5, message: &long }, &mut [0u8; 64], &mut [0u8; 2100]), None);
 }
 
+/// The link's original hand-written COBS encoder, kept here as the reference the bytes on
+/// the wire must still match now that both sides frame with the `cobs` crate.
+fn reference_cobs(data: &[u8]) -> Vec<u8> {
+    let mut out = vec![0];
+    let (mut code_idx, mut code) = (0, 1u8);
+    for &b in data {
+        if b != 0 {
+            out.push(b);
+            code += 1;
+        }
+        if b == 0 || code == 0xFF {
+            out[code_idx] = code;
+            code_idx = out.len();
+            out.push(0);
+            code = 1;
+        }
+    }
+    out[code_idx] = code;
+    out.push(0);
+    out
+}
+
 #[test]
 fn cobs_framing_is_the_hosts() {
     for len in [0usize, 1, 2, 253, 254, 255, 256, 508, 509, 1000] {
@@ -104,6 +126,7 @@ fn cobs_framing_is_the_hosts() {
             let data: Vec<u8> = (0..len).map(|i| if zeros > 0 && i % zeros == 0 { 0 } else { (i * 7 % 255 + 1) as u8 }).collect();
             let mut want = Vec::new();
             cobs_encode(&data, &mut want);
+            assert_eq!(want, reference_cobs(&data), "len {len} zeros every {zeros}: the original bytes");
             let mut out = vec![0u8; cobs::max_encoded_len(len)];
             let n = cobs::encode(&data, &mut out).unwrap();
             assert_eq!(&out[..n], &want[..], "len {len} zeros every {zeros}");

@@ -1,7 +1,7 @@
 //! The firmware's side of the simulator link, written once for the host and the Cortex-M
 //! firmware (`firmware-sim/mcu`): `no_std`, no allocator.
 //!
-//! - [`cobs`]: COBS framing on slices, the same bytes as `firmware_sim::link::cobs_encode`.
+//! - [`cobs`]: COBS framing on slices over the `cobs` crate, in the link's original bytes.
 //! - [`wire`]: decoding `HostMsg` into caller-owned buffers and the borrowed reply messages
 //!   (postcard bytes identical to `firmware_sim::link::FirmwareMsg`).
 //! - [`motion`]: predicted poses to the relative arm motion the firmware sends.

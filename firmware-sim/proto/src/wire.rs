@@ -17,10 +17,14 @@ pub const MAX_POINTS: usize = 1024;
 /// lengths and the points (varints at their widest).
 pub const MAX_HOST_MSG: usize = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * MAX_POINTS * 12);
 
-/// Mirror of `firmware_sim::link::ArmCommand` (same variants, same order).
+/// An arm command (the host's `firmware_sim::link::ArmCommand` is this type).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ArmCommand {
+    /// Pick `object` and place its frame at (x, y, z) with yaw (world frame).
     PickPlace { object: u16, x: f32, y: f32, z: f32, yaw: f32 },
+    /// Pick `object` and move it rigidly: turn by `yaw` about the vertical through `from`
+    /// (its observed centroid), carrying `from` to `to` (world frame). The host applies the
+    /// motion to the grasp, so the firmware needs no object frame.
     MoveBy { object: u16, from: [f32; 3], to: [f32; 3], yaw: f32 },
     Home,
 }
