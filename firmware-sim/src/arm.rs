@@ -11,6 +11,7 @@
 //! in two goes. The release still happens 3 cm above the target; the grip force ramps down
 //! before the fingers open ([`Controller::release`]).
 
+use log::debug;
 use crate::kin::{self, M4};
 use crate::world::{World, DT};
 use rapier3d::math::{Pose, Rotation, Vector};
@@ -623,11 +624,9 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
     let f = c.close(w);
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+    if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        eprintln!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
-    }
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+        debug!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
         let body = w.objects[pp.object].body;
         for c in w.pw.bodies[body].colliders() {
             for pair in w.pw.narrow_phase.contact_pairs_with(*c) {
@@ -635,7 +634,7 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
                     let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
                     let ud = w.pw.colliders[other].user_data;
                     let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
-                    eprintln!("  contact with tag {} idx {} depth {depth:.4} pos {:?}", ud >> 64, ud & 0xffff, w.pw.colliders[other].position().translation);
+                    debug!("  contact with tag {} idx {} depth {depth:.4} pos {:?}", ud >> 64, ud & 0xffff, w.pw.colliders[other].position().translation);
                 }
             }
         }
@@ -669,16 +668,16 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     tz += release_lift(w, pp.object, tx, ty, tz, tyaw, g.width);
     c.move_linear(w, tx, ty, tz, tyaw, APPROACH_SPEED)?;
     c.settle(w, 0.15);
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+    if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
-        eprintln!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
-        eprintln!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
+        debug!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
+        debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
     c.release(w);
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+    if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        eprintln!("after release: obj yaw {:.3} pos {:?}", crate::world::yaw_of(&o), o.translation);
+        debug!("after release: obj yaw {:.3} pos {:?}", crate::world::yaw_of(&o), o.translation);
     }
     c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     Ok(())

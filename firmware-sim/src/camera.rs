@@ -39,38 +39,23 @@ pub fn look_at(eye: Vector, target: Vector) -> Pose {
 }
 
 impl Camera {
+    /// A pinhole camera of focal length `f` pixels, centred, at `pose`, seeing up to 3 m.
+    fn pinhole(width: usize, height: usize, f: f32, pose: Pose, noise: (f32, f32)) -> Camera {
+        Camera { width, height, fx: f, fy: f, cx: width as f32 / 2.0, cy: height as f32 / 2.0, pose, noise, max_depth: 3.0 }
+    }
+
     /// The scene camera: opposite the robot, above the table, looking at the work area.
     pub fn scene(width: usize, height: usize) -> Camera {
-        let f = 0.9 * width as f32;
-        Camera {
-            width,
-            height,
-            fx: f,
-            fy: f,
-            cx: width as f32 / 2.0,
-            cy: height as f32 / 2.0,
-            pose: look_at(Vector::new(1.15, 0.0, 0.75), Vector::new(0.5, 0.0, 0.0)),
-            noise: (0.0005, 0.001),
-            max_depth: 3.0,
-        }
+        let pose = look_at(Vector::new(1.15, 0.0, 0.75), Vector::new(0.5, 0.0, 0.0));
+        Camera::pinhole(width, height, 0.9 * width as f32, pose, (0.0005, 0.001))
     }
 
     /// A top-down view of the table (for pictures).
     pub fn top_down(width: usize, height: usize) -> Camera {
-        let f = 1.0 * width as f32;
         let eye = Vector::new(0.5, 0.0, 1.6);
         let m = rapier3d::glamx::Mat3::from_cols(Vector::new(0.0, -1.0, 0.0), Vector::new(-1.0, 0.0, 0.0), Vector::new(0.0, 0.0, -1.0));
-        Camera {
-            width,
-            height,
-            fx: f,
-            fy: f,
-            cx: width as f32 / 2.0,
-            cy: height as f32 / 2.0,
-            pose: Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize()),
-            noise: (0.0, 0.0),
-            max_depth: 3.0,
-        }
+        let pose = Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize());
+        Camera::pinhole(width, height, 1.0 * width as f32, pose, (0.0, 0.0))
     }
 
     pub fn ray_dir_cam(&self, u: usize, v: usize) -> Vector {

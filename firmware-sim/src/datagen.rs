@@ -17,6 +17,7 @@ use crate::objects::DimBand;
 use crate::rng::Rng;
 use crate::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
 use crate::vocab::{Vocab, VOCAB_JSON};
+use rapier3d::glamx::{DMat3, DQuat, DVec3, DVec4};
 use rapier3d::math::Pose;
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
@@ -177,56 +178,21 @@ pub struct SceneRecord {
     pub symmetry: Vec<u32>,
 }
 
-type M3 = [[f64; 3]; 3];
-
-fn mat_of(p: &Pose) -> M3 {
-    let [x, y, z, w] = p.rotation.to_array().map(|v| v as f64);
-    let n = (x * x + y * y + z * z + w * w).sqrt();
-    let (x, y, z, w) = (x / n, y / n, z / n, w / n);
-    [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
+/// The rotation of `p` in f64 (its quaternion normalised in f64 first).
+fn mat_of(p: &Pose) -> DMat3 {
+    let q = DVec4::from_array(p.rotation.to_array().map(f64::from));
+    DMat3::from_quat(DQuat::from_vec4(q / q.length()))
 }
 
-fn mul(a: &M3, b: &M3) -> M3 {
-    let mut m = [[0.0; 3]; 3];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
+fn t64(p: &Pose) -> DVec3 {
+    p.translation.as_dvec3()
 }
 
-fn transpose(a: &M3) -> M3 {
-    let mut m = [[0.0; 3]; 3];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = a[j][i];
-        }
-    }
-    m
-}
-
-fn apply(a: &M3, v: [f64; 3]) -> [f64; 3] {
-    [0, 1, 2].map(|i| a[i][0] * v[0] + a[i][1] * v[1] + a[i][2] * v[2])
-}
-
-fn t64(p: &Pose) -> [f64; 3] {
-    [p.translation.x as f64, p.translation.y as f64, p.translation.z as f64]
-}
-
-fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
+/// SPEC 5's 12 numbers: the translation, then the rotation row by row.
+fn to12(t: DVec3, r: &DMat3) -> [f32; 12] {
     let mut o = [0f32; 12];
-    for k in 0..3 {
-        o[k] = t[k] as f32;
-    }
-    for i in 0..3 {
-        for j in 0..3 {
-            o[3 + 3 * i + j] = r[i][j] as f32;
-        }
+    for (o, v) in o.iter_mut().zip(t.to_array().into_iter().chain(r.transpose().to_cols_array())) {
+        *o = v as f32;
     }
     o
 }
@@ -239,9 +205,9 @@ fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
 /// Computed in f64, stored as f32.
 pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32; 12], Vec<[f32; 12]>) {
     let st = &s.instruction.structure;
-    let rs = rz(st.rotation as f64);
-    let ts = [st.x as f64, st.y as f64, 0.0];
-    let rst = transpose(&rs);
+    let rs = DMat3::from_rotation_z(st.rotation as f64);
+    let ts = DVec3::new(st.x as f64, st.y as f64, 0.0);
+    let rst = rs.transpose();
     let poses = s
         .query
         .iter()
@@ -250,12 +216,11 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
             let (ri, oi) = (mat_of(&observed[i]), t64(&observed[i]));
             let og = t64(g);
             let rg = canonical_goal(&rst, &mat_of(g), &ri, s.objects[i].symmetry);
-            let c = centroids[i].map(|v| v as f64);
-            let rd = mul(&rg, &transpose(&ri));
-            let d = apply(&rd, [c[0] - oi[0], c[1] - oi[1], c[2] - oi[2]]);
-            let cg = [d[0] + og[0], d[1] + og[1], d[2] + og[2]];
-            let tk = apply(&rst, [cg[0] - ts[0], cg[1] - ts[1], cg[2] - ts[2]]);
-            to12(tk, &mul(&rst, &rd))
+            let c = DVec3::from_array(centroids[i].map(f64::from));
+            let rd = rg * ri.transpose();
+            let cg = rd * (c - oi) + og;
+            let tk = rst * (cg - ts);
+            to12(tk, &(rst * rd))
         })
         .collect();
     (to12(ts, &rs), poses)
@@ -267,26 +232,20 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
 /// object occupies the same space either way, but without this the label of a round object
 /// carries its unobservable initial yaw, and a box's is ambiguous by a half turn: noise the
 /// network can only average. The canonical label is a function of what the network sees.
-pub fn canonical_goal(rst: &M3, rg: &M3, ri: &M3, symmetry: u32) -> M3 {
-    let label_yaw = |r: &M3| {
-        let rk = mul(rst, &mul(r, &transpose(ri)));
-        rk[1][0].atan2(rk[0][0])
+pub fn canonical_goal(rst: &DMat3, rg: &DMat3, ri: &DMat3, symmetry: u32) -> DMat3 {
+    let label_yaw = |r: &DMat3| {
+        let rk = *rst * (*r * ri.transpose());
+        rk.x_axis.y.atan2(rk.x_axis.x)
     };
     match symmetry {
         1 => *rg,
         // with tilted poses one turn can leave a small yaw: a second one removes it
-        0 => (0..2).fold(*rg, |r, _| mul(&r, &rz(-label_yaw(&r)))),
+        0 => (0..2).fold(*rg, |r, _| r * DMat3::from_rotation_z(-label_yaw(&r))),
         n => {
             let step = std::f64::consts::TAU / n as f64;
-            mul(rg, &rz(-(label_yaw(rg) / step).round() * step))
+            *rg * DMat3::from_rotation_z(-(label_yaw(rg) / step).round() * step)
         }
     }
-}
-
-/// The rotation by `theta` about z.
-fn rz(theta: f64) -> M3 {
-    let (sn, cs) = theta.sin_cos();
-    [[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]
 }
 
 /// Why a scene attempt was not kept.

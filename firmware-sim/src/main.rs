@@ -39,6 +39,23 @@ enum StructureArg {
     All,
 }
 
+/// How `--planner model` runs (demo and eval).
+#[derive(clap::Args)]
+struct ModelArgs {
+    /// Model file for `--planner model` (default: models/default.sfw).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Sample the pose generator with this dropout seed (default: deterministic decoding).
+    #[arg(long)]
+    sample_seed: Option<u64>,
+    /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
+    /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
+    /// every inference on the emulated microcontroller; needs qemu-system-arm and the
+    /// firmware built, the error says how).
+    #[arg(long, value_enum, default_value = "in-process")]
+    firmware: FirmwareArg,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// One episode: prints the instruction, selection, poses and verdict; writes pictures.
@@ -65,18 +82,8 @@ enum Cmd {
         /// models/default.sfw unless --model is given) or `oracle` (the generator's goals).
         #[arg(long, value_enum, default_value = "model")]
         planner: PlannerArg,
-        /// Model file for `--planner model` (default: models/default.sfw).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Sample the pose generator with this dropout seed (default: deterministic decoding).
-        #[arg(long)]
-        sample_seed: Option<u64>,
-        /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
-        /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
-        /// every inference on the emulated microcontroller; needs qemu-system-arm and the
-        /// firmware built, the error says how).
-        #[arg(long, value_enum, default_value = "in-process")]
-        firmware: FirmwareArg,
+        #[command(flatten)]
+        fw: ModelArgs,
         /// Placement criteria deciding success: `goal` (each object at the generator's goal;
         /// default for the oracle) or `instruction` (the instructed structure to the resolution
         /// of its tokens; default for the model). Both are always reported.
@@ -91,18 +98,8 @@ enum Cmd {
     Eval {
         #[arg(long, value_enum)]
         planner: PlannerArg,
-        /// Model file for `--planner model` (default: models/default.sfw).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Sample the pose generator with this dropout seed (default: deterministic decoding).
-        #[arg(long)]
-        sample_seed: Option<u64>,
-        /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
-        /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
-        /// every inference on the emulated microcontroller; needs qemu-system-arm and the
-        /// firmware built, the error says how).
-        #[arg(long, value_enum, default_value = "in-process")]
-        firmware: FirmwareArg,
+        #[command(flatten)]
+        fw: ModelArgs,
         #[arg(long, value_enum, default_value = "all")]
         structure: StructureArg,
         #[arg(long, default_value_t = 20)]
@@ -300,7 +297,9 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
 }
 
 /// The planner factory and the points per cloud it wants (the model's `num_pts`).
-fn make_planner(kind: PlannerArg, model: &Option<PathBuf>, sample_seed: Option<u64>, firmware: FirmwareArg) -> Result<(PlannerFactory, usize), String> {
+fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
+    let ModelArgs { model, sample_seed, firmware } = fw_args;
+    let (sample_seed, firmware) = (*sample_seed, *firmware);
     if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
         return Err("--firmware qemu runs the model planner's firmware: use it with --planner model".into());
     }
@@ -392,6 +391,8 @@ fn print_result(r: &EpisodeResult) {
 }
 
 fn main() -> ExitCode {
+    // RUST_LOG=firmware_sim=debug for the arm's grasp traces
+    env_logger::init();
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
@@ -494,8 +495,8 @@ fn main() -> ExitCode {
             print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out, no_gif, planner, model, sample_seed, firmware, criteria, objects } => {
-            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed, firmware) {
+        Cmd::Demo { instruction, seed, structure, out, no_gif, planner, fw, criteria, objects } => {
+            let (mut mk, num_pts) = match make_planner(planner, &fw) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -537,7 +538,7 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, model, sample_seed, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, firmware } => {
+        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction } => {
             let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
                 Ok(p) => p,
                 Err(e) => {
@@ -545,7 +546,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let (mut mk, num_pts) = match make_planner(planner, &model, sample_seed, firmware) {
+            let (mut mk, num_pts) = match make_planner(planner, &fw) {
                 Ok(m) => m,
                 Err(e) => {
                     eprintln!("error: {e}");
