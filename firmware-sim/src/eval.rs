@@ -3,7 +3,7 @@
 //! Success criteria (all must hold):
 //! - selection: the planner selected exactly the query objects;
 //! - placement, by [`Config::criteria`]: [`Criteria::Instruction`] checks the instructed
-//!   structure to the resolution of its tokens ([`crate::criteria`], for learned planners);
+//!   structure to the resolution of its tokens ([`crate::task::criteria`], for learned planners);
 //!   [`Criteria::Goal`] (the oracle's) checks each query object against its goal (the
 //!   generator's settled goal pose):
 //!   circle / line / dinner: planar position within [`POS_TOL`] (3 cm) and yaw within
@@ -17,16 +17,16 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
-use crate::camera::{capture, object_clouds, Camera, ObjectCloud};
-use crate::execution::{clear_shift, execution_order, planar, ON_TABLE_Z};
+use crate::robot::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
+use crate::sim::camera::{capture, object_clouds, Camera, ObjectCloud};
+use crate::robot::execution::{clear_shift, execution_order, planar, ON_TABLE_Z};
 use crate::frames::over_table;
-use crate::kin;
-use crate::planner::{Observation, Plan, Planner};
+use crate::robot::kin;
+use crate::firmware::planner::{Observation, Plan, Planner};
 use crate::rng::Rng;
-use crate::scene::{Scenario, StructureKind};
-use crate::vocab::Vocab;
-use crate::world::{tilt_of, yaw_of, World, DT};
+use crate::task::scene::{Scenario, StructureKind};
+use crate::task::vocab::Vocab;
+use crate::sim::world::{tilt_of, yaw_of, World, DT};
 use serde::Serialize;
 use std::f32::consts::PI;
 
@@ -43,7 +43,7 @@ pub struct Config {
     /// Which placement criteria decide success (both are always reported).
     pub criteria: Criteria,
     /// Which dimension band objects are drawn from (`Test`: the held-out novel objects).
-    pub band: crate::objects::DimBand,
+    pub band: crate::task::objects::DimBand,
     pub cam_width: usize,
     pub cam_height: usize,
     pub original_comparators: bool,
@@ -51,7 +51,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { num_pts: 1024, criteria: Criteria::Goal, band: crate::objects::DimBand::Any, cam_width: 320, cam_height: 240, original_comparators: false }
+        Config { num_pts: 1024, criteria: Criteria::Goal, band: crate::task::objects::DimBand::Any, cam_width: 320, cam_height: 240, original_comparators: false }
     }
 }
 
@@ -63,7 +63,7 @@ pub enum Criteria {
     /// above): the oracle's test, since it is given those goals.
     Goal,
     /// The structure the instruction names, to the resolution of its tokens
-    /// ([`crate::criteria`]): the test for a learned planner, which sees only the tokens.
+    /// ([`crate::task::criteria`]): the test for a learned planner, which sees only the tokens.
     Instruction,
 }
 
@@ -99,9 +99,9 @@ pub struct EpisodeResult {
     pub distractors_moved: usize,
     /// Picks repeated after a missed grasp or a slip.
     pub retries: usize,
-    /// Objects in the order their moves were executed ([`crate::execution`]).
+    /// Objects in the order their moves were executed ([`crate::robot::execution`]).
     pub execution_order: Vec<usize>,
-    /// Places shifted clear of an object already there ([`crate::execution::clear_shift`]):
+    /// Places shifted clear of an object already there ([`crate::robot::execution::clear_shift`]):
     /// (object, planar shift in m), one per placement attempt.
     pub place_shifts: Vec<(usize, [f32; 2])>,
     pub sim_time_s: f64,
@@ -124,21 +124,21 @@ pub fn picture(w: &World, cam: &Camera) -> image::RgbImage {
     image::RgbImage::from_fn(cam.width as u32, cam.height as u32, |u, v| image::Rgb(fr.rgb[v as usize * cam.width + u as usize]))
 }
 
-/// What an episode records for its pictures ([`crate::pictures`]): top-down frames before
+/// What an episode records for its pictures ([`crate::sim::pictures`]): top-down frames before
 /// and after, the plan's moves as footprints and, with `animate`, animation frames.
 #[derive(Default)]
 pub struct Pictures {
     /// Record the animation (costs a render per frame).
     pub animate: bool,
-    pub before: Option<crate::camera::Frame>,
-    pub after: Option<crate::camera::Frame>,
-    pub footprints: Vec<crate::pictures::Footprint>,
+    pub before: Option<crate::sim::camera::Frame>,
+    pub after: Option<crate::sim::camera::Frame>,
+    pub footprints: Vec<crate::sim::pictures::Footprint>,
     pub frames: Vec<(image::RgbImage, String)>,
 }
 
 /// What the planner is given: a noisy capture of the scene camera (`cfg`'s resolution, depth
 /// noise drawn from `rng`), per-object clouds of `cfg.num_pts` points and the instruction's
-/// token ids. `gen-data` ([`crate::datagen`]) records exactly this.
+/// token ids. `gen-data` ([`crate::task::datagen`]) records exactly this.
 pub fn observe(w: &World, s: &Scenario, cfg: &Config, vocab: &Vocab, rng: &mut Rng) -> Observation {
     let cam = Camera::scene(cfg.cam_width, cfg.cam_height);
     let fr = capture(w, &cam, Some(rng));
@@ -171,12 +171,12 @@ pub fn run_episode(
     pictures: Option<&mut Pictures>,
 ) -> EpisodeResult {
     let t_wall = std::time::Instant::now();
-    let s = crate::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
+    let s = crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
     run_scenario(&s, t_wall, cfg, vocab, make_planner, pictures)
 }
 
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
-/// [`crate::instructed_scene`]); `t_wall`: when its wall time started.
+/// [`crate::task::instructed_scene`]); `t_wall`: when its wall time started.
 pub fn run_scenario(
     s: &Scenario,
     t_wall: std::time::Instant,
@@ -189,7 +189,7 @@ pub fn run_scenario(
     let mut w = world_of(s);
     let mut rng = observation_rng(kind, seed);
     if let Some(p) = pictures.as_deref_mut() {
-        p.before = Some(capture(&w, &crate::pictures::top_camera(crate::pictures::TOP_SIZE), None));
+        p.before = Some(capture(&w, &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE), None));
     }
     let obs = observe(&w, &s, cfg, vocab, &mut rng);
     // object poses when the plan's observation was taken: relative motions apply to these
@@ -216,7 +216,7 @@ pub fn run_scenario(
     let mut executed = Vec::new();
     let mut place_shifts = Vec::new();
     if let Some(plan) = &plan {
-        let moves: Vec<&crate::planner::Move> = plan
+        let moves: Vec<&crate::firmware::planner::Move> = plan
             .moves
             .iter()
             .filter(|mv| {
@@ -246,12 +246,12 @@ pub fn run_scenario(
                     let from = obs.clouds[mv.object].xyz.clone();
                     let to = from.iter().map(|p| carry * rapier3d::math::Vector::new(p[0], p[1], p[2])).map(|q| [q.x, q.y, q.z]).collect();
                     let o = &w.objects[mv.object].spec;
-                    crate::pictures::Footprint { object: mv.object, order: k, label: format!("{} {} {}", o.color, o.material, o.class), from, to }
+                    crate::sim::pictures::Footprint { object: mv.object, order: k, label: format!("{} {} {}", o.color, o.material, o.class), from, to }
                 })
                 .collect();
             if p.animate {
-                let every = (crate::pictures::GIF_EVERY_S / DT).round() as u64;
-                w.recorder = Some(crate::pictures::Recorder::new(crate::pictures::gif_camera(), every));
+                let every = (crate::sim::pictures::GIF_EVERY_S / DT).round() as u64;
+                w.recorder = Some(crate::sim::pictures::Recorder::new(crate::sim::pictures::gif_camera(), every));
             }
         }
         let order = execution_order(&now, &goal);
@@ -267,7 +267,7 @@ pub fn run_scenario(
             for attempt in 0..2 {
                 let mut clouds: Vec<ObjectCloud> = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 if clouds[mv.object].observed < 20 {
-                    let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::arm::TRANSIT_SPEED);
+                    let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::robot::arm::TRANSIT_SPEED);
                     clouds = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 }
                 let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
@@ -305,7 +305,7 @@ pub fn run_scenario(
     }
     // back home, then let everything settle
     let tcp = kin::pos(&kin::fk_tcp(&ctl.q_cmd));
-    let _ = ctl.move_linear(&mut w, tcp[0] as f32, tcp[1] as f32, (tcp[2] as f32).max(0.35), 0.0, crate::arm::APPROACH_SPEED);
+    let _ = ctl.move_linear(&mut w, tcp[0] as f32, tcp[1] as f32, (tcp[2] as f32).max(0.35), 0.0, crate::robot::arm::APPROACH_SPEED);
     if let Some(r) = w.recorder.as_mut() {
         r.caption = "back home, settling".into();
     }
@@ -331,8 +331,8 @@ pub fn run_scenario(
         }
         objects.push(ObjectResult { object: i, class: spec.class.clone(), pos_err, z_err, yaw_err, tilt, ok });
     }
-    let placed: Vec<(&crate::objects::ObjectSpec, rapier3d::math::Pose)> = s.query.iter().map(|&i| (&w.objects[i].spec, w.object_pose(i))).collect();
-    let instruction_failures = crate::criteria::instruction_failures(kind, &s.structured.structure, vocab, &placed);
+    let placed: Vec<(&crate::task::objects::ObjectSpec, rapier3d::math::Pose)> = s.query.iter().map(|&i| (&w.objects[i].spec, w.object_pose(i))).collect();
+    let instruction_failures = crate::task::criteria::instruction_failures(kind, &s.structured.structure, vocab, &placed);
     let n_before_physics = failures.len();
     let mut distractors_moved = 0;
     for i in 0..w.objects.len() {
@@ -364,7 +364,7 @@ pub fn run_scenario(
         Criteria::Instruction => failures.extend(instruction_failures.iter().map(|f| format!("instruction: {f}"))),
     }
     if let Some(p) = pictures {
-        p.after = Some(capture(&w, &crate::pictures::top_camera(crate::pictures::TOP_SIZE), None));
+        p.after = Some(capture(&w, &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE), None));
     }
     EpisodeResult {
         structure: kind.name().into(),
@@ -398,7 +398,7 @@ pub fn episode_seed(seed: u64, k: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planner::Oracle;
+    use crate::firmware::planner::Oracle;
 
     fn oracle(s: &Scenario) -> Box<dyn Planner> {
         Box::new(Oracle::new(s))
@@ -440,22 +440,22 @@ mod tests {
     fn a_move_onto_an_object_still_in_place_waits_for_it() {
         // a plan that first puts query object a where query object b still stands, then b at
         // its goal: the host moves b first, and a lands upright where b stood
-        struct Swap(crate::planner::Plan);
+        struct Swap(crate::firmware::planner::Plan);
         impl Planner for Swap {
             fn name(&self) -> &str {
                 "swap"
             }
-            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::planner::PlanError> {
+            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::firmware::planner::PlanError> {
                 Ok(self.0.clone())
             }
         }
         let v = Vocab::project();
         let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
         let seed = 13382970043324668455u64;
-        let s = crate::scene::generate_with(StructureKind::Line, seed, &v, false, cfg.band);
+        let s = crate::task::scene::generate_with(StructureKind::Line, seed, &v, false, cfg.band);
         let (a, b) = (s.query[0], s.query[1]);
-        let pose = |p: &rapier3d::math::Pose| crate::planner::Target::Pose { x: p.translation.x, y: p.translation.y, z: p.translation.z, yaw: yaw_of(p) };
-        let moves = vec![crate::planner::Move { object: a, target: pose(&s.initial[b]) }, crate::planner::Move { object: b, target: pose(&s.goals[1]) }];
+        let pose = |p: &rapier3d::math::Pose| crate::firmware::planner::Target::Pose { x: p.translation.x, y: p.translation.y, z: p.translation.z, yaw: yaw_of(p) };
+        let moves = vec![crate::firmware::planner::Move { object: a, target: pose(&s.initial[b]) }, crate::firmware::planner::Move { object: b, target: pose(&s.goals[1]) }];
         let plan = Plan { selection: vec![a, b], moves };
         let r = run_episode(StructureKind::Line, seed, &cfg, &v, &mut |_: &Scenario| Box::new(Swap(plan.clone())) as Box<dyn Planner>, None);
         assert_eq!(r.execution_order, vec![b, a], "{:?}", r.failures);
@@ -473,7 +473,7 @@ mod tests {
             fn name(&self) -> &str {
                 "idle"
             }
-            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::planner::PlanError> {
+            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::firmware::planner::PlanError> {
                 Ok(Plan { selection: vec![], moves: vec![] })
             }
         }

@@ -1,51 +1,26 @@
 //! Host-side simulator for the StructFormer firmware (issue 5).
 //!
-//! - [`kin`]: Panda modified-DH kinematics, damped-least-squares IK with joint limits, and
-//!   the URDF generated from the same numbers (`assets/panda.urdf`).
-//! - [`world`]: the rapier world (table, materials, the URDF arm as a multibody under
-//!   joint-motor position control, coupled fingers closing by force, objects).
-//! - [`objects`], [`scene`]: the procedural library of the 35 classes; scenes,
-//!   instructions (structured tokens + natural language) and physically validated goal
-//!   structures with time-reversed initial scenes.
-//! - [`camera`]: RGB-D ray-cast camera, segmentation, per-object point clouds.
-//! - [`arm`]: motions, grasp selection from a point cloud, pick-and-place.
-//! - [`planner`], [`link`]: the `Planner` trait, the oracle, and the postcard + COBS
-//!   firmware link. **The model planner plugs in as a [`link::Firmware`] implementation
-//!   over `structformer-runtime`, wrapped in [`link::LinkPlanner`]**, and is selected in
-//!   `main.rs` (`make_planner`, `PlannerArg::Model`).
-//! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
-//! - [`qemu`]: the same firmware on an emulated Cortex-M7 (`firmware-sim/mcu` under QEMU), hardware in the loop.
-//! - [`execution`]: how the host executes a plan: the order of its moves, and a clear place for each.
-//! - [`eval`]: episodes, the success criteria; [`pictures`]: the annotated demo pictures and animation.
-//! - [`ply_scene`], [`user_plan`]: `plan` on a user's own segmented scene (one PLY file per
-//!   object) and a structured instruction, answered in JSON (`docs/plan.md`).
-//! - [`instruction_json`]: the JSON form of an English instruction parsed by
-//!   `structformer_runtime::language` (`firmware-sim parse`).
-//! - [`instructed_scene`]: the scene built for a typed instruction (`demo --instruction`),
-//!   with the defaults it applied.
-//! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
+//! The source is grouped in rooms:
+//!
+//! - [`sim`]: the physics world, the RGB-D camera and the demo pictures.
+//! - [`robot`]: the Panda's kinematics, its motions and grasps, and plan execution.
+//! - [`task`]: objects, scenes, instructions, success criteria and training data.
+//! - [`firmware`]: the planners, the postcard + COBS link and the firmware behind it
+//!   (in-process or on an emulated Cortex-M7).
+//! - [`eval`]: episodes and their results; [`rng`]: the deterministic random numbers;
+//!   [`frames`]: the table-top frame.
 
-pub mod arm;
-pub mod camera;
-pub mod datagen;
-pub mod criteria;
 pub mod eval;
-pub mod execution;
-pub mod instructed_scene;
-pub mod instruction_json;
-pub mod kin;
-pub mod link;
-pub mod model_planner;
-pub mod objects;
-pub mod pictures;
-pub mod planner;
-pub mod ply_scene;
-pub mod qemu;
+pub mod firmware;
 pub mod rng;
-pub mod scene;
-pub mod user_plan;
-pub mod vocab;
-pub mod world;
+pub mod robot;
+pub mod sim;
+pub mod task;
+
+/// The link under its old path, for the fuzz crate (`fuzz/src/targets.rs`) until it imports
+/// `firmware_sim::firmware::link`.
+#[doc(hidden)]
+pub use firmware::link;
 
 /// The table-top frame of SPEC section 6: robot base at the origin, table surface at z = 0,
 /// x forward from the robot, y lateral, z up. Metres.

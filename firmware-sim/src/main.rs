@@ -2,13 +2,13 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::eval::{episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures};
-use firmware_sim::link::{Firmware, LinkPlanner};
-use firmware_sim::qemu::QemuFirmware;
-use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
-use firmware_sim::scene::{Scenario, StructureKind};
-use firmware_sim::objects::DimBand;
-use firmware_sim::vocab::Vocab;
+use firmware_sim::firmware::link::{Firmware, LinkPlanner};
+use firmware_sim::firmware::qemu::QemuFirmware;
+use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
+use firmware_sim::firmware::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
+use firmware_sim::task::scene::{Scenario, StructureKind};
+use firmware_sim::task::objects::DimBand;
+use firmware_sim::task::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -156,7 +156,7 @@ enum Cmd {
         force: bool,
         /// Keep only scenes of these reference types (comma-separated); default all. Extra data
         /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
-        #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::datagen::REFERENCE_TYPES))]
+        #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::task::datagen::REFERENCE_TYPES))]
         reference: Vec<String>,
     },
     /// Selection and goal poses for your own segmented scene, printed as JSON: one PLY file
@@ -312,9 +312,9 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             println!("model planner: {} (arena {} bytes, {})", path.display(), fw.arena_bytes(), match sample_seed { Some(s) => format!("sampled, seed {s}"), None => "deterministic".into() });
             let num_pts = fw.num_pts();
             if firmware == FirmwareArg::Qemu {
-                let elf = firmware_sim::qemu::firmware_elf();
+                let elf = firmware_sim::firmware::qemu::firmware_elf();
                 let board = QemuFirmware::boot(&elf, &std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?, sample_seed)?;
-                println!("firmware: {} on {} (mps2-an500, Cortex-M7)", elf.display(), firmware_sim::qemu::QEMU);
+                println!("firmware: {} on {} (mps2-an500, Cortex-M7)", elf.display(), firmware_sim::firmware::qemu::QEMU);
                 let shared = Rc::new(RefCell::new(LinkPlanner::new(board)));
                 return Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts));
             }
@@ -329,7 +329,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
 fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg: &Config, vocab: &Vocab) -> Result<Scenario, String> {
     use structformer_runtime::language::{parse, Shape};
     let mut p = parse(text).map_err(|e| format!("cannot parse the instruction: {e}"))?;
-    println!("parsed: {}", firmware_sim::instruction_json::to_json(&p));
+    println!("parsed: {}", firmware_sim::task::instruction_json::to_json(&p));
     if let Some(k) = forced {
         let shape = [Shape::Circle, Shape::Line, Shape::Tower, Shape::Dinner][k as usize];
         match p.shape {
@@ -341,13 +341,13 @@ fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg
             }
         }
     }
-    let built = firmware_sim::instructed_scene::build(&p, text, seed, vocab, cfg.original_comparators, cfg.band)?;
+    let built = firmware_sim::task::instructed_scene::build(&p, text, seed, vocab, cfg.original_comparators, cfg.band)?;
     for d in &built.defaults {
         println!("default applied: {} = {} ({})", d.field, d.token, d.why);
     }
     let s = built.scenario;
     let anchor = s.anchor.map(|a| &s.objects[a]);
-    println!("as the simulator words it: {}", firmware_sim::scene::render(&s.instruction, anchor, vocab));
+    println!("as the simulator words it: {}", firmware_sim::task::scene::render(&s.instruction, anchor, vocab));
     Ok(s)
 }
 
@@ -398,7 +398,7 @@ fn main() -> ExitCode {
     match cli.cmd {
         Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference } => {
             // clap checked the names
-            let references: Vec<usize> = reference.iter().filter_map(|r| firmware_sim::datagen::REFERENCE_TYPES.iter().position(|t| t == r)).collect();
+            let references: Vec<usize> = reference.iter().filter_map(|r| firmware_sim::task::datagen::REFERENCE_TYPES.iter().position(|t| t == r)).collect();
             let structures = match structure {
                 StructureArg::All => StructureKind::ALL.to_vec(),
                 StructureArg::Circle => vec![StructureKind::Circle],
@@ -406,8 +406,8 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = firmware_sim::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references };
-            match firmware_sim::datagen::run(&cfg, &vocab) {
+            let cfg = firmware_sim::task::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references };
+            match firmware_sim::task::datagen::run(&cfg, &vocab) {
                 Ok(s) => {
                     for (name, sp) in &s.manifest.splits {
                         println!("{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}", sp.scenes, sp.shards, sp.rejects, sp.per_structure);
@@ -432,14 +432,14 @@ fn main() -> ExitCode {
         Cmd::Plan { scene, instruction, shape, size, x, y, facing, select, anchor, model, seed } => {
             let result = (|| -> Result<serde_json::Value, String> {
                 let ins = match instruction {
-                    Some(text) => firmware_sim::user_plan::PlanInstruction::from_english(&text)?,
+                    Some(text) => firmware_sim::task::user_plan::PlanInstruction::from_english(&text)?,
                     // clap requires both without --instruction
-                    None => firmware_sim::user_plan::PlanInstruction { shape: shape.unwrap_or_default(), size, x, y, facing, select: select.unwrap_or_default(), anchor },
+                    None => firmware_sim::task::user_plan::PlanInstruction { shape: shape.unwrap_or_default(), size, x, y, facing, select: select.unwrap_or_default(), anchor },
                 };
                 let tokens = ins.tokens(&vocab)?;
-                let objects = firmware_sim::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
+                let objects = firmware_sim::task::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
                 let bytes = ModelBytes::read(&model_path(&model)?)?;
-                firmware_sim::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
+                firmware_sim::task::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
             })();
             match result {
                 Ok(doc) => {
@@ -460,7 +460,7 @@ fn main() -> ExitCode {
                 Some(StructureArg::Dinner) => StructureKind::Dinner,
                 _ => StructureKind::ALL[(seed % 4) as usize],
             };
-            let s = firmware_sim::scene::generate(kind, seed, &vocab, false);
+            let s = firmware_sim::task::scene::generate(kind, seed, &vocab, false);
             let w = firmware_sim::eval::world_of(&s);
             let cfg = Config { num_pts, ..Default::default() };
             let obs = firmware_sim::eval::observe(&w, &s, &cfg, &vocab, &mut firmware_sim::eval::observation_rng(kind, seed));
@@ -470,7 +470,7 @@ fn main() -> ExitCode {
             }
             for (i, c) in obs.clouds.iter().enumerate().filter(|(_, c)| !c.xyz.is_empty()) {
                 let p = out.join(format!("object_{i:02}.ply"));
-                if let Err(e) = firmware_sim::ply_scene::write_object(&p, &c.xyz, &c.rgb) {
+                if let Err(e) = firmware_sim::task::ply_scene::write_object(&p, &c.xyz, &c.rgb) {
                     eprintln!("error: cannot write {}: {e}", p.display());
                     return ExitCode::from(2);
                 }
@@ -478,12 +478,12 @@ fn main() -> ExitCode {
                 println!("{}: {} {} {}{}", p.display(), o.color, o.material, o.class, if s.query.contains(&i) { " (to move)" } else { "" });
             }
             println!("instruction: {}", s.text);
-            println!("plan it: cargo run --release -p firmware-sim -- plan {} {}", out.display(), firmware_sim::user_plan::flags_for(&s.structured.selection).join(" "));
+            println!("plan it: cargo run --release -p firmware-sim -- plan {} {}", out.display(), firmware_sim::task::user_plan::flags_for(&s.structured.selection).join(" "));
             ExitCode::SUCCESS
         }
         Cmd::Parse { text } => match structformer_runtime::language::parse(&text) {
             Ok(p) => {
-                println!("{}", firmware_sim::instruction_json::to_json(&p));
+                println!("{}", firmware_sim::task::instruction_json::to_json(&p));
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -492,7 +492,7 @@ fn main() -> ExitCode {
             }
         },
         Cmd::Urdf => {
-            print!("{}", firmware_sim::kin::panda_urdf());
+            print!("{}", firmware_sim::robot::kin::panda_urdf());
             ExitCode::SUCCESS
         }
         Cmd::Demo { instruction, seed, structure, out, no_gif, planner, fw, criteria, objects } => {
@@ -527,8 +527,8 @@ fn main() -> ExitCode {
             };
             print_result(&r);
             let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
-            let captions = firmware_sim::pictures::Captions { instruction: &r.instruction, tokens: &tokens, success: r.success, reasons: &r.failures };
-            match firmware_sim::pictures::write_all(&out, &pics, &captions) {
+            let captions = firmware_sim::sim::pictures::Captions { instruction: &r.instruction, tokens: &tokens, success: r.success, reasons: &r.failures };
+            match firmware_sim::sim::pictures::write_all(&out, &pics, &captions) {
                 Ok(paths) => println!("pictures: {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -568,7 +568,7 @@ fn main() -> ExitCode {
             for &kind in &kinds {
                 for k in 0..episodes {
                     let r = match (&parsed, &instruction) {
-                        (Some(p), Some(text)) => match firmware_sim::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band) {
+                        (Some(p), Some(text)) => match firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band) {
                             Ok(b) => run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut *mk, None),
                             Err(e) => {
                                 bar.finish_and_clear();

@@ -3,13 +3,13 @@
 //! One small dataset (10 scenes over all structures and splits, 2-scene shards) is generated
 //! twice, with 1 and with 2 workers, and shared by the tests.
 
-use firmware_sim::datagen::{run, scene_kind, GenConfig, Split, MAX_OBJECTS, REFERENCE_TYPES};
+use firmware_sim::task::datagen::{run, scene_kind, GenConfig, Split, MAX_OBJECTS, REFERENCE_TYPES};
 use firmware_sim::eval::{observation_rng, observe, world_of, Config};
-use firmware_sim::objects::{DimBand, ObjectSpec, Shape};
-use firmware_sim::planner::{move_from_structformer, pose_from12};
-use firmware_sim::scene::{generate_with, matches_query, Scenario, StructureKind};
-use firmware_sim::vocab::Vocab;
-use firmware_sim::world::yaw_of;
+use firmware_sim::task::objects::{DimBand, ObjectSpec, Shape};
+use firmware_sim::firmware::planner::{move_from_structformer, pose_from12};
+use firmware_sim::task::scene::{generate_with, matches_query, Scenario, StructureKind};
+use firmware_sim::task::vocab::Vocab;
+use firmware_sim::sim::world::yaw_of;
 use rapier3d::math::{Pose, Vector};
 use safetensors::SafeTensors;
 use std::path::{Path, PathBuf};
@@ -73,7 +73,7 @@ fn shards_do_not_depend_on_the_number_of_workers() {
         assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{} differs", x.display());
     }
     assert_eq!(std::fs::read(a.join("manifest.json")).unwrap(), std::fs::read(b.join("manifest.json")).unwrap());
-    assert_eq!(std::fs::read_to_string(a.join("type_vocabs.json")).unwrap(), firmware_sim::vocab::VOCAB_JSON);
+    assert_eq!(std::fs::read_to_string(a.join("type_vocabs.json")).unwrap(), firmware_sim::task::vocab::VOCAB_JSON);
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(m["splits"]["train"]["scenes"], 5);
     assert_eq!(m["splits"]["test"]["shards"], 2);

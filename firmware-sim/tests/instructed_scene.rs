@@ -4,11 +4,11 @@
 //! as defaults, and the oracle carries one out.
 
 use firmware_sim::eval::{run_scenario, Config};
-use firmware_sim::instructed_scene::build;
-use firmware_sim::objects::DimBand;
-use firmware_sim::planner::{Oracle, Planner};
-use firmware_sim::scene::{matches_query, Scenario};
-use firmware_sim::vocab::Vocab;
+use firmware_sim::task::instructed_scene::build;
+use firmware_sim::task::objects::DimBand;
+use firmware_sim::firmware::planner::{Oracle, Planner};
+use firmware_sim::task::scene::{matches_query, Scenario};
+use firmware_sim::task::vocab::Vocab;
 use structformer_runtime::language::parse;
 
 fn staged(text: &str, seed: u64) -> (Scenario, Vec<String>) {

@@ -2,14 +2,14 @@
 //! converted in-process) run as firmware behind the postcard + COBS link on generated
 //! scenes. Planning step only (no pick-and-place physics); success is not asserted.
 
-use firmware_sim::camera::{capture, object_clouds, Camera};
+use firmware_sim::sim::camera::{capture, object_clouds, Camera};
 use firmware_sim::eval::{world_of, Config};
-use firmware_sim::link::{encode, Deframer, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
-use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::planner::{Observation, PlanError, Planner, Target};
+use firmware_sim::firmware::link::{encode, Deframer, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
+use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
+use firmware_sim::firmware::planner::{Observation, PlanError, Planner, Target};
 use firmware_sim::rng::Rng;
-use firmware_sim::scene::{generate, StructureKind};
-use firmware_sim::vocab::Vocab;
+use firmware_sim::task::scene::{generate, StructureKind};
+use firmware_sim::task::vocab::Vocab;
 use std::path::Path;
 use weights_tool::checkpoint::read_checkpoint;
 use weights_tool::config::read_config;
@@ -114,7 +114,7 @@ fn bad_inputs_become_error_messages() {
 fn arena_beyond_the_firmware_memory_is_refused() {
     let model = golden_model();
     let need = RuntimeFirmware::new(model.clone()).unwrap().arena_bytes();
-    assert!(need <= firmware_sim::model_planner::MAX_ARENA_BYTES);
+    assert!(need <= firmware_sim::firmware::model_planner::MAX_ARENA_BYTES);
     let err = RuntimeFirmware::with_arena_limit(model.clone(), need - 1).err().expect("refused");
     assert!(err.contains(&need.to_string()) && err.contains(&(need - 1).to_string()), "{err}");
     assert_eq!(RuntimeFirmware::with_arena_limit(model, need).unwrap().arena_bytes(), need);

@@ -3,10 +3,10 @@
 //! its bins are the vocabulary's, and every sentence `scene::render` writes parses back to
 //! the tokens `scene::structured` gives.
 
-use firmware_sim::objects;
+use firmware_sim::task::objects;
 use firmware_sim::rng::Rng;
-use firmware_sim::scene::{self, Attr, Cmp, Instruction, Prop, Query, StructureKind, StructureParams};
-use firmware_sim::vocab::Vocab;
+use firmware_sim::task::scene::{self, Attr, Cmp, Instruction, Prop, Query, StructureKind, StructureParams};
+use firmware_sim::task::vocab::Vocab;
 use structformer_runtime::language::{self, vocab as lv};
 
 #[test]

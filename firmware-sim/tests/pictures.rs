@@ -3,12 +3,12 @@
 //! top views, the selected objects outlined, the footprints drawn, the verdict band coloured
 //! by the outcome, and an animation of more than one frame.
 
-use firmware_sim::camera::SEG_OBJECT0;
+use firmware_sim::sim::camera::SEG_OBJECT0;
 use firmware_sim::eval::{run_episode, Config, Pictures};
-use firmware_sim::pictures::{top_camera, write_all, Captions, TOP_SIZE};
-use firmware_sim::planner::{Oracle, Planner};
-use firmware_sim::scene::{Scenario, StructureKind};
-use firmware_sim::vocab::Vocab;
+use firmware_sim::sim::pictures::{top_camera, write_all, Captions, TOP_SIZE};
+use firmware_sim::firmware::planner::{Oracle, Planner};
+use firmware_sim::task::scene::{Scenario, StructureKind};
+use firmware_sim::task::vocab::Vocab;
 
 #[test]
 fn pictures_change_nothing_and_show_the_plan_and_the_verdict() {
@@ -54,8 +54,8 @@ fn pictures_change_nothing_and_show_the_plan_and_the_verdict() {
     }
     // the footprints: projected goal points fall on lightened or inked pixels of the view
     let cam = top_camera(TOP_SIZE);
-    let raw = firmware_sim::pictures::render(before);
-    let changed = pics.footprints.iter().flat_map(|f| f.to.iter()).filter_map(|&p| firmware_sim::pictures::project(&cam, p)).filter(|&(x, y)| x >= 0.0 && y >= 0.0 && (x as usize) < TOP_SIZE && (y as usize) < TOP_SIZE);
+    let raw = firmware_sim::sim::pictures::render(before);
+    let changed = pics.footprints.iter().flat_map(|f| f.to.iter()).filter_map(|&p| firmware_sim::sim::pictures::project(&cam, p)).filter(|&(x, y)| x >= 0.0 && y >= 0.0 && (x as usize) < TOP_SIZE && (y as usize) < TOP_SIZE);
     let (mut n, mut differ) = (0, 0);
     for (x, y) in changed {
         n += 1;

@@ -4,12 +4,12 @@
 //! bad words fail with exit status 2 and a message that names them.
 
 use firmware_sim::eval::{observation_rng, observe, world_of, Config};
-use firmware_sim::link::LinkPlanner;
-use firmware_sim::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::planner::{Planner, Target};
-use firmware_sim::scene::{generate, StructureKind};
-use firmware_sim::user_plan::flags_for;
-use firmware_sim::vocab::Vocab;
+use firmware_sim::firmware::link::LinkPlanner;
+use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
+use firmware_sim::firmware::planner::{Planner, Target};
+use firmware_sim::task::scene::{generate, StructureKind};
+use firmware_sim::task::user_plan::flags_for;
+use firmware_sim::task::vocab::Vocab;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -27,7 +27,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn write_ply(path: &Path, xyz: &[[f32; 3]], rgb: &[[f32; 3]]) {
-    firmware_sim::ply_scene::write_object(path, xyz, rgb).unwrap();
+    firmware_sim::task::ply_scene::write_object(path, xyz, rgb).unwrap();
 }
 
 fn run(args: &[&str]) -> (i32, String, String) {

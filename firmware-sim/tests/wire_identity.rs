@@ -1,9 +1,9 @@
 //! The Cortex-M firmware's side of the link (`firmware-proto`) against the host's
-//! (`firmware_sim::link`): the same bytes on the wire both ways, and typed errors for bad frames.
+//! (`firmware_sim::firmware::link`): the same bytes on the wire both ways, and typed errors for bad frames.
 
 use firmware_proto::cobs;
 use firmware_proto::wire::{decode_host, frame_reply, ArmCommand as PArm, Host, Observation, Reply, WireError, MAX_POINTS};
-use firmware_sim::link::{cobs_decode, cobs_encode, encode, ArmCommand, FirmwareMsg, HostMsg, WireObject};
+use firmware_sim::firmware::link::{cobs_decode, cobs_encode, encode, ArmCommand, FirmwareMsg, HostMsg, WireObject};
 use structformer_runtime::MAX_OBJECTS;
 
 fn host_frame(msg: &HostMsg) -> Vec<u8> {

@@ -5,7 +5,7 @@
 
 use clap::Parser;
 use firmware_proto::cases::{blob_header, push_case, run_case, Cases};
-use firmware_sim::qemu::{firmware_elf, psram_image, Board};
+use firmware_sim::firmware::qemu::{firmware_elf, psram_image, Board};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -54,7 +54,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<bool, String> {
     let bytes = std::fs::read(&cli.model).map_err(|e| format!("cannot read {}: {e}", cli.model.display()))?;
-    let aligned = firmware_sim::model_planner::ModelBytes::new(&bytes);
+    let aligned = firmware_sim::firmware::model_planner::ModelBytes::new(&bytes);
     let model = Model::load(aligned.as_bytes()).map_err(|e| format!("{}: {e}", cli.model.display()))?;
     let (has_sel, has_pose) = (model.selection_config().is_some(), model.pose_config().is_some());
     // pack the cases the model can run

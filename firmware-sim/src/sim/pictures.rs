@@ -7,8 +7,8 @@
 //! frames with their segmentation, and the planner's own clouds moved by its moves, so a
 //! footprint shows exactly where the plan sends the points the firmware saw.
 
-use crate::camera::{capture, Camera, Frame, SEG_OBJECT0};
-use crate::world::World;
+use crate::sim::camera::{capture, Camera, Frame, SEG_OBJECT0};
+use crate::sim::world::World;
 use ab_glyph::{FontRef, PxScale};
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_polygon_mut, draw_text_mut, text_size};
@@ -415,7 +415,7 @@ pub fn write_all(out: &Path, pics: &crate::eval::Pictures, c: &Captions) -> Resu
 /// close over the work area so the arm and the objects fill the frame.
 pub fn gif_camera() -> Camera {
     let mut c = Camera::scene(GIF_SIZE.0, GIF_SIZE.1);
-    c.pose = crate::camera::look_at(Vector::new(1.0, -0.35, 0.62), Vector::new(0.45, 0.0, 0.05));
+    c.pose = crate::sim::camera::look_at(Vector::new(1.0, -0.35, 0.62), Vector::new(0.45, 0.0, 0.05));
     c.fx = 1.05 * GIF_SIZE.0 as f32;
     c.fy = c.fx;
     c

@@ -3,11 +3,11 @@
 //!
 //! [`QemuFirmware`] is a [`Firmware`] whose `handle` sends the message's exact wire bytes
 //! (postcard + COBS, [`link::encode`]) to the emulated board and returns the board's decoded
-//! replies, so a [`crate::link::LinkPlanner`] over it runs every inference on the emulated
+//! replies, so a [`crate::firmware::link::LinkPlanner`] over it runs every inference on the emulated
 //! microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
 //! loader, after a 16-byte header: length, sampling flag, seed low and high words.
 
-use crate::link::{self, Deframer, Firmware, FirmwareMsg, HostMsg};
+use crate::firmware::link::{self, Deframer, Firmware, FirmwareMsg, HostMsg};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};

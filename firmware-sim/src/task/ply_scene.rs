@@ -6,7 +6,7 @@
 //! floats). ASCII and both binary encodings are read; faces and other elements are ignored.
 //! A directory is read in file-name order, which is the object order of the output.
 
-use crate::camera::ObjectCloud;
+use crate::sim::camera::ObjectCloud;
 use crate::rng::Rng;
 use ply_rs_bw::ply::{DefaultElement, Property};
 use std::fmt;

@@ -4,10 +4,10 @@
 //!
 //! The `model` planner plugs in here: implement [`Firmware`] on top of
 //! `structformer-runtime` (selection network on the selection sentence and the clouds,
-//! then the pose generator on the selected clouds, then [`crate::planner::move_from_structformer`]
+//! then the pose generator on the selected clouds, then [`crate::firmware::planner::move_from_structformer`]
 //! to turn predicted poses into [`ArmCommand::PickPlace`]), and hand it to [`LinkPlanner`].
 
-use crate::planner::{Move, Observation, Plan, PlanError, Planner, Target};
+use crate::firmware::planner::{Move, Observation, Plan, PlanError, Planner, Target};
 use firmware_proto::cobs;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -226,7 +226,7 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::ObjectCloud;
+    use crate::sim::camera::ObjectCloud;
 
     #[test]
     fn cobs_round_trips_edge_cases_without_zero_bytes() {

@@ -9,8 +9,8 @@
 //! finger-pad contacts that appear centimetres deep out of nothing, EPA artefacts, are
 //! dropped ([`PAD_DEPTH_JUMP`]).
 
-use crate::kin;
-use crate::objects::{material_props, ObjectSpec, Shape};
+use crate::robot::kin;
+use crate::task::objects::{material_props, ObjectSpec, Shape};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
@@ -54,7 +54,7 @@ pub struct World {
     pub steps: u64,
     hooks: PadContactFilter,
     /// Renders animation frames while the world steps (demo pictures only; it only reads).
-    pub recorder: Option<crate::pictures::Recorder>,
+    pub recorder: Option<crate::sim::pictures::Recorder>,
 }
 
 pub fn pose_xyz_yaw(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
@@ -521,7 +521,7 @@ impl World {
 
     /// A straight-down ray from `(x, y, z0)` that ignores the arm: the object index and the
     /// height of the first object hit, or `None` (table or nothing). The depth camera at
-    /// the wrist of [`crate::arm`] is made of these.
+    /// the wrist of [`crate::robot::arm`] is made of these.
     pub fn cast_down(&self, x: f32, y: f32, z0: f32) -> Option<(usize, f32)> {
         let not_arm = |_: ColliderHandle, co: &Collider| co.user_data & !((1u128 << 64) - 1) != TAG_ARM;
         let qp = self.pw.query_pipeline_with_filter(QueryFilter::default().predicate(&not_arm));
@@ -634,7 +634,7 @@ mod tests {
     #[test]
     fn an_object_settles_on_the_table() {
         let mut w = World::new(&kin::Q_HOME);
-        let o = crate::objects::make("Can", "red", "metal", &mut Rng::new(1));
+        let o = crate::task::objects::make("Can", "red", "metal", &mut Rng::new(1));
         let i = w.add_object(&o, pose_xyz_yaw(0.5, 0.1, 0.01, 0.3));
         w.run(240);
         let p = w.object_pose(i);
@@ -646,10 +646,10 @@ mod tests {
     /// release from the gripper can leave it; returns the largest tilt after the first second.
     fn drop_tilted(class: &str, seed: u64, on_box: bool, tilt_deg: f32, angvel: [f32; 3]) -> f32 {
         let mut w = World::new(&kin::Q_HOME);
-        let o = crate::objects::make(class, "red", *Rng::new(seed).pick(&crate::objects::MATERIALS), &mut Rng::new(seed));
+        let o = crate::task::objects::make(class, "red", *Rng::new(seed).pick(&crate::task::objects::MATERIALS), &mut Rng::new(seed));
         let mut z0 = 0.0;
         if on_box {
-            let base = crate::objects::make("Box", "blue", "plastic", &mut Rng::new(seed + 100));
+            let base = crate::task::objects::make("Box", "blue", "plastic", &mut Rng::new(seed + 100));
             z0 = base.height;
             w.add_object(&base, pose_xyz_yaw(0.5, 0.1, 0.0, 0.2));
         }
@@ -683,7 +683,7 @@ mod tests {
         // fresh ones the substeps still sped it up to 2.4 rad/s in 3 s; rolling resistance
         // stops it
         let mut w = World::new(&kin::Q_HOME);
-        let o = crate::objects::make("Can", "red", "metal", &mut Rng::new(0));
+        let o = crate::task::objects::make("Can", "red", "metal", &mut Rng::new(0));
         let r = o.planar_half_extents()[0];
         let i = w.add_object(&o, Pose::from_parts(Vector::new(0.5, 0.0, r + 0.0005), Rotation::from_rotation_y(FRAC_PI_2)));
         let b = w.objects[i].body;

@@ -1,7 +1,7 @@
 //! `gen-data`: training data for StructFormer from the simulator, in safetensors shards
 //! (format: `firmware-sim/DATA.md`).
 //!
-//! Each scene is a [`crate::scene::generate_with`] scenario (object dimensions from the
+//! Each scene is a [`crate::task::scene::generate_with`] scenario (object dimensions from the
 //! split's [`DimBand`]: train / val draw the lower 80% of every dimension range, test the
 //! upper 20%, so test objects are novel), its world built as the evaluation builds it
 //! ([`crate::eval::world_of`]) and observed as the evaluation observes it
@@ -13,10 +13,10 @@
 //! shards are byte-identical for any `jobs`.
 
 use crate::eval::{self, Config};
-use crate::objects::DimBand;
+use crate::task::objects::DimBand;
 use crate::rng::Rng;
-use crate::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
-use crate::vocab::{Vocab, VOCAB_JSON};
+use crate::task::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
+use crate::task::vocab::{Vocab, VOCAB_JSON};
 use rapier3d::glamx::{DMat3, DQuat, DVec3, DVec4};
 use rapier3d::math::Pose;
 use safetensors::tensor::TensorView;
@@ -262,7 +262,7 @@ pub enum SceneReject {
 /// Whether the scene generator can refer to a `kind` structure's objects by reference type `t`.
 pub fn reference_possible(kind: StructureKind, t: usize) -> bool {
     let by_class = matches!(REFERENCE_TYPES.get(t), Some(&"direct_class") | Some(&"same_class"));
-    !by_class || crate::scene::refers_by_class(kind)
+    !by_class || crate::task::scene::refers_by_class(kind)
 }
 
 /// Generates, observes and labels one scene from `seed` (no retry).
@@ -593,7 +593,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         shard_size: cfg.shard_size,
         camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
         min_observed_pixels: MIN_OBSERVED,
-        train_fraction_of_dimension_ranges: crate::objects::TRAIN_FRACTION,
+        train_fraction_of_dimension_ranges: crate::task::objects::TRAIN_FRACTION,
     };
     let mpath = cfg.out.join("manifest.json");
     let mut mjson = serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
@@ -631,7 +631,7 @@ mod tests {
 
     #[test]
     fn pose_to12_inverts_pose_from12() {
-        use crate::planner::{pose_from12, pose_to12};
+        use crate::firmware::planner::{pose_from12, pose_to12};
         let p = Pose::from_parts(rapier3d::math::Vector::new(0.3, -0.1, 0.05), rapier3d::math::Rotation::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.1, -0.2, 1.3));
         let q = pose_from12(&pose_to12(&p));
         assert!((q.translation - p.translation).length() < 1e-7 && q.rotation.angle_between(p.rotation) < 1e-4);

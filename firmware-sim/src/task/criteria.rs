@@ -24,10 +24,10 @@
 //!
 //! Yaw checks respect an object's symmetry (none for round objects, a half turn for two-fold).
 
-use crate::objects::ObjectSpec;
-use crate::scene::StructureKind;
-use crate::vocab::Vocab;
-use crate::world::yaw_of;
+use crate::task::objects::ObjectSpec;
+use crate::task::scene::StructureKind;
+use crate::task::vocab::Vocab;
+use crate::sim::world::yaw_of;
 use rapier3d::math::Pose;
 use std::f32::consts::{PI, TAU};
 
@@ -243,16 +243,16 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::generate;
-    use crate::world::pose_xyz_yaw;
+    use crate::task::scene::generate;
+    use crate::sim::world::pose_xyz_yaw;
 
-    fn goals(kind: StructureKind, seed: u64) -> (crate::scene::Scenario, Vec<Pose>) {
+    fn goals(kind: StructureKind, seed: u64) -> (crate::task::scene::Scenario, Vec<Pose>) {
         let s = generate(kind, seed, &Vocab::project(), false);
         let g = s.goals.clone();
         (s, g)
     }
 
-    fn check(s: &crate::scene::Scenario, poses: &[Pose]) -> Vec<String> {
+    fn check(s: &crate::task::scene::Scenario, poses: &[Pose]) -> Vec<String> {
         let placed: Vec<(&ObjectSpec, Pose)> = s.query.iter().zip(poses).map(|(&i, p)| (&s.objects[i], *p)).collect();
         instruction_failures(s.instruction.structure.kind, &s.structured.structure, &Vocab::project(), &placed)
     }

@@ -350,7 +350,7 @@ mod tests {
 
     #[test]
     fn every_class_builds_within_the_vocab_ranges_and_is_graspable() {
-        let v = crate::vocab::Vocab::project();
+        let v = crate::task::vocab::Vocab::project();
         assert_eq!(v.discrete("class"), CLASSES.map(String::from));
         assert_eq!(v.discrete("color"), COLORS.map(String::from));
         assert_eq!(v.discrete("material"), MATERIALS.map(String::from));

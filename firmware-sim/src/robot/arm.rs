@@ -12,8 +12,8 @@
 //! before the fingers open ([`Controller::release`]).
 
 use log::debug;
-use crate::kin::{self, M4};
-use crate::world::{World, DT};
+use crate::robot::kin::{self, M4};
+use crate::sim::world::{World, DT};
 use rapier3d::math::{Pose, Rotation, Vector};
 
 /// Grasp force per finger (N).
@@ -582,8 +582,8 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     // the hand is symmetric under a half turn: of the two equivalent grasps take the one
     // whose placement keeps the wrist nearest its middle
     let sym = w.objects[pp.object].spec.symmetry;
-    let cur_yaw = crate::world::yaw_of(&w.object_pose(pp.object));
-    let target_yaw = crate::world::yaw_of(&pp.target);
+    let cur_yaw = crate::sim::world::yaw_of(&w.object_pose(pp.object));
+    let target_yaw = crate::sim::world::yaw_of(&pp.target);
     let (gx, gyy) = (g.x, g.y);
     let (px, py) = (pp.target.translation.x, pp.target.translation.y);
     let cost = |gy: f32| wrist_strain(gx, gyy, gy).max(wrist_strain(px, py, place_yaw(gy, cur_yaw, target_yaw, sym)));
@@ -672,12 +672,12 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
         debug!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
-        debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
+        debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), crate::sim::world::yaw_of(&rel), crate::sim::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
     c.release(w);
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        debug!("after release: obj yaw {:.3} pos {:?}", crate::world::yaw_of(&o), o.translation);
+        debug!("after release: obj yaw {:.3} pos {:?}", crate::sim::world::yaw_of(&o), o.translation);
     }
     c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     Ok(())
@@ -698,7 +698,7 @@ pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
             let ray = rapier3d::prelude::Ray::new(Vector::new(x, y, 1.0), Vector::new(0.0, 0.0, -1.0));
             if let Some((h, t)) = qp.cast_ray(&ray, 2.0, true) {
                 let ud = w.pw.colliders[h].user_data;
-                if ud == crate::world::TAG_OBJECT | i as u128 {
+                if ud == crate::sim::world::TAG_OBJECT | i as u128 {
                     out.push([x, y, 1.0 - t]);
                 }
             }
@@ -711,7 +711,7 @@ pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
 mod tests {
     use super::*;
     use crate::rng::Rng;
-    use crate::world::{pose_xyz_yaw, tilt_of, yaw_of};
+    use crate::sim::world::{pose_xyz_yaw, tilt_of, yaw_of};
 
     #[test]
     fn grasp_axis_is_across_the_short_side() {
@@ -736,7 +736,7 @@ mod tests {
     #[test]
     fn pick_and_place_moves_a_box_to_its_target() {
         let mut w = World::new(&kin::Q_HOME);
-        let b = crate::objects::make("Box", "red", "plastic", &mut Rng::new(4));
+        let b = crate::task::objects::make("Box", "red", "plastic", &mut Rng::new(4));
         let i = w.add_object(&b, pose_xyz_yaw(0.45, 0.2, 0.0, 0.4));
         w.run(60);
         let mut c = Controller::new(&w);

@@ -4,7 +4,7 @@
 use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};
 use std::collections::HashMap;
 
-pub const VOCAB_JSON: &str = include_str!("../../models/type_vocabs.json");
+pub const VOCAB_JSON: &str = include_str!("../../../models/type_vocabs.json");
 
 /// A JSON value with object keys in file order (serde_json's `Value` sorts them).
 enum Node {

@@ -6,18 +6,18 @@
 //! [`HostMsg::Observe`] it runs [`Model::rearrange`] on the clouds and the 9-token selection
 //! sentence and answers, in order: [`FirmwareMsg::Selection`] (one logit per object sent),
 //! [`FirmwareMsg::Poses`] (structure pose, then each query object's SPEC 5 pose in decoding
-//! order), one [`ArmCommand::MoveBy`](crate::link::ArmCommand::MoveBy) per selected object in decoding order, then
+//! order), one [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy) per selected object in decoding order, then
 //! [`FirmwareMsg::Done`]. A runtime error becomes one [`FirmwareMsg::Error`] (the host's
-//! [`crate::planner::PlanError::Firmware`]); nothing panics on input. The handler is
+//! [`crate::firmware::planner::PlanError::Firmware`]); nothing panics on input. The handler is
 //! `firmware_proto::observe`, the code the Cortex-M firmware (`firmware-sim/mcu`) runs.
 //!
 //! **Arm commands are relative motions.** The firmware only sees clouds, and an object's yaw
 //! is not observable from an unlabelled partial cloud, so it cannot name a target pose for
-//! the object's frame. It sends [`ArmCommand::MoveBy`](crate::link::ArmCommand::MoveBy): turn by the yaw part of `R_s R_k`
+//! the object's frame. It sends [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy): turn by the yaw part of `R_s R_k`
 //! about the observed centroid `c_k` and carry `c_k` to `T_s t_k`; the host applies that
-//! motion to the grasp it makes ([`crate::planner::Target::Motion`]).
+//! motion to the grasp it makes ([`crate::firmware::planner::Target::Motion`]).
 
-use crate::link::{Firmware, FirmwareMsg, HostMsg, WireObject};
+use crate::firmware::link::{Firmware, FirmwareMsg, HostMsg, WireObject};
 use firmware_proto::observe::{observe, ObserveError};
 use firmware_proto::wire::Reply;
 use std::sync::Arc;

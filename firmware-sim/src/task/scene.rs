@@ -5,11 +5,11 @@
 //! physics engine, and the initial scene obtained by moving the query objects out to random
 //! collision-free poses (the paper's time reversal).
 
-use crate::kin;
-use crate::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS, MATERIALS};
+use crate::robot::kin;
+use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS, MATERIALS};
 use crate::rng::Rng;
-use crate::vocab::Vocab;
-use crate::world::{pose_xyz_yaw, tilt_of, World};
+use crate::task::vocab::Vocab;
+use crate::sim::world::{pose_xyz_yaw, tilt_of, World};
 use rapier3d::math::Pose;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::{PI, TAU};
@@ -648,7 +648,7 @@ pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng
         }
     };
     // footprints inside the work area and (except the tower) apart from each other
-    let boxes: Vec<Obb> = objs.iter().zip(&poses).map(|(o, p)| obb(o, p.translation.x, p.translation.y, crate::world::yaw_of(p))).collect();
+    let boxes: Vec<Obb> = objs.iter().zip(&poses).map(|(o, p)| obb(o, p.translation.x, p.translation.y, crate::sim::world::yaw_of(p))).collect();
     if !boxes.iter().all(obb_in_area) {
         return Err(Reject("structure leaves the work area"));
     }
@@ -673,7 +673,7 @@ pub fn settle(objs: &[&ObjectSpec], poses: &[Pose], secs: f32) -> Result<Vec<Pos
         p.translation.z += 0.001;
         w.add_object(o, p);
     }
-    w.run((secs / crate::world::DT) as usize);
+    w.run((secs / crate::sim::world::DT) as usize);
     let mut out = Vec::new();
     for (i, p) in poses.iter().enumerate() {
         let q = w.object_pose(i);
@@ -694,7 +694,7 @@ pub fn settle(objs: &[&ObjectSpec], poses: &[Pose], secs: f32) -> Result<Vec<Pos
 
 /// Random collision-free initial poses for all objects, clear of the goal footprints.
 pub(crate) fn initial_layout(objs: &[ObjectSpec], query: &[usize], goals: &[Pose], r: &mut Rng) -> Result<Vec<Pose>, Reject> {
-    let goal_boxes: Vec<Obb> = query.iter().zip(goals).map(|(&i, p)| obb(&objs[i], p.translation.x, p.translation.y, crate::world::yaw_of(p))).collect();
+    let goal_boxes: Vec<Obb> = query.iter().zip(goals).map(|(&i, p)| obb(&objs[i], p.translation.x, p.translation.y, crate::sim::world::yaw_of(p))).collect();
     let mut placed: Vec<Obb> = Vec::new();
     let mut poses = Vec::new();
     for o in objs {
@@ -789,7 +789,7 @@ mod tests {
                 // the tokens exist in the vocabulary, the shape token is right
                 let ids = s.structured.selection_ids(&v);
                 assert_eq!(v.token(ids[0]), Some(format!("shape:{}", kind.name()).as_str()));
-                assert_eq!(s.structured.structure_ids(&v)[4] == crate::vocab::PAD, matches!(kind, StructureKind::Tower | StructureKind::Dinner));
+                assert_eq!(s.structured.structure_ids(&v)[4] == crate::task::vocab::PAD, matches!(kind, StructureKind::Tower | StructureKind::Dinner));
                 // the query selects exactly the query objects
                 let anchor = s.anchor.map(|a| &s.objects[a]);
                 for (i, o) in s.objects.iter().enumerate() {

@@ -1,9 +1,9 @@
 //! Planners: what the robot is told to do from an observation. The `oracle` reads the
 //! generator's ground truth; a runtime-backed `model` planner talks to the firmware through
-//! [`crate::link::LinkPlanner`] (its firmware side implements [`crate::link::Firmware`]).
+//! [`crate::firmware::link::LinkPlanner`] (its firmware side implements [`crate::firmware::link::Firmware`]).
 
-use crate::camera::ObjectCloud;
-use crate::scene::Scenario;
+use crate::sim::camera::ObjectCloud;
+use crate::task::scene::Scenario;
 use rapier3d::math::{Pose, Rotation, Vector};
 use serde::{Deserialize, Serialize};
 
@@ -42,11 +42,11 @@ impl Move {
     /// Target pose of the object frame, given its pose `observed` when the plan was made.
     pub fn target(&self, observed: &Pose) -> Pose {
         match self.target {
-            Target::Pose { x, y, z, yaw } => crate::world::pose_xyz_yaw(x, y, z, yaw),
+            Target::Pose { x, y, z, yaw } => crate::sim::world::pose_xyz_yaw(x, y, z, yaw),
             Target::Motion { from, to, yaw } => {
                 let turn = Rotation::from_rotation_z(yaw);
                 let p = turn * (observed.translation - Vector::new(from[0], from[1], from[2])) + Vector::new(to[0], to[1], to[2]);
-                crate::world::pose_xyz_yaw(p.x, p.y, p.z.max(0.0), crate::world::yaw_of(observed) + yaw)
+                crate::sim::world::pose_xyz_yaw(p.x, p.y, p.z.max(0.0), crate::sim::world::yaw_of(observed) + yaw)
             }
         }
     }
@@ -100,7 +100,7 @@ impl Oracle {
             .query
             .iter()
             .zip(&s.goals)
-            .map(|(&i, g)| Move { object: i, target: Target::Pose { x: g.translation.x, y: g.translation.y, z: g.translation.z, yaw: crate::world::yaw_of(g) } })
+            .map(|(&i, g)| Move { object: i, target: Target::Pose { x: g.translation.x, y: g.translation.y, z: g.translation.z, yaw: crate::sim::world::yaw_of(g) } })
             .collect();
         Oracle { plan: Plan { selection: s.query.clone(), moves } }
     }
@@ -141,7 +141,7 @@ pub fn move_from_structformer(object: usize, struct_pose: &[f32; 12], obj_pose: 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::{pose_xyz_yaw, yaw_of};
+    use crate::sim::world::{pose_xyz_yaw, yaw_of};
 
     #[test]
     fn structformer_pose_conversion_moves_the_centroid_to_the_predicted_place() {

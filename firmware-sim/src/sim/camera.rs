@@ -2,9 +2,9 @@
 //! noise, shaded color, instance segmentation, and per-object partial-view point clouds
 //! resampled to `num_pts`.
 
-use crate::objects::color_rgb;
+use crate::task::objects::color_rgb;
 use crate::rng::Rng;
-use crate::world::{World, TAG_ARM, TAG_OBJECT, TAG_TABLE};
+use crate::sim::world::{World, TAG_ARM, TAG_OBJECT, TAG_TABLE};
 use rapier3d::math::{Pose, Vector};
 use rapier3d::prelude::*;
 
@@ -209,19 +209,19 @@ pub fn object_clouds(fr: &Frame, n_objects: usize, num_pts: usize, rng: &mut Rng
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin;
-    use crate::world::pose_xyz_yaw;
+    use crate::robot::kin;
+    use crate::sim::world::pose_xyz_yaw;
 
     #[test]
     fn materials_look_different_and_keep_the_hue() {
         let cam = Camera::scene(160, 120);
-        for color in crate::objects::COLORS {
+        for color in crate::task::objects::COLORS {
             let base = color_rgb(color);
             let top = (0..3).max_by_key(|&c| base[c]).unwrap();
             let mut means = Vec::new();
-            for material in crate::objects::MATERIALS {
+            for material in crate::task::objects::MATERIALS {
                 let mut w = World::new(&kin::Q_HOME);
-                let b = crate::objects::make("Box", color, material, &mut Rng::new(2));
+                let b = crate::task::objects::make("Box", color, material, &mut Rng::new(2));
                 let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.4));
                 w.step();
                 let cl = &object_clouds(&capture(&w, &cam, None), 1, 256, &mut Rng::new(1))[i];
@@ -240,7 +240,7 @@ mod tests {
     #[test]
     fn depth_of_the_bare_table_matches_geometry_and_objects_are_segmented() {
         let mut w = World::new(&kin::Q_HOME);
-        let b = crate::objects::make("Box", "green", "plastic", &mut Rng::new(2));
+        let b = crate::task::objects::make("Box", "green", "plastic", &mut Rng::new(2));
         let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.0));
         w.step();
         let cam = Camera::scene(160, 120);

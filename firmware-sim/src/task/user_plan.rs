@@ -3,10 +3,10 @@
 //! `docs/contract.md` §6, and the runtime selects the objects and predicts their poses; the
 //! answer is one JSON document (`docs/plan.md`).
 
-use crate::planner::{move_from_structformer, Target};
-use crate::ply_scene::{resample, UserObject};
-use crate::scene::{ROT_WORDS, SIZE_WORDS, X_WORDS, Y_WORDS};
-use crate::vocab::Vocab;
+use crate::firmware::planner::{move_from_structformer, Target};
+use crate::task::ply_scene::{resample, UserObject};
+use crate::task::scene::{ROT_WORDS, SIZE_WORDS, X_WORDS, Y_WORDS};
+use crate::task::vocab::Vocab;
 use serde_json::{json, Value};
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
 
@@ -170,7 +170,7 @@ pub fn flags_for(tokens: &[String; 9]) -> Vec<String> {
 
 fn choices(v: &Vocab, ty: &str) -> String {
     match v.types.iter().find(|(t, _)| t == ty) {
-        Some((_, crate::vocab::TypeDef::Discrete(values))) => format!(" (one of {})", values.join(", ")),
+        Some((_, crate::task::vocab::TypeDef::Discrete(values))) => format!(" (one of {})", values.join(", ")),
         _ => String::new(),
     }
 }
@@ -193,7 +193,7 @@ pub fn plan(model_bytes: &[u8], objects: &[UserObject], tokens: &Tokens, seed: u
     if let Some(o) = objects.iter().find(|o| needs_rgb && o.rgb.is_none()) {
         return Err(format!("{}: no colours (red, green, blue), which the selection network needs", o.file.display()));
     }
-    let clouds: Vec<crate::camera::ObjectCloud> = objects.iter().enumerate().map(|(i, o)| resample(o, num_pts, seed, i)).collect();
+    let clouds: Vec<crate::sim::camera::ObjectCloud> = objects.iter().enumerate().map(|(i, o)| resample(o, num_pts, seed, i)).collect();
     // ids from the model file's own vocabulary (a model trained elsewhere may number them
     // differently from models/type_vocabs.json)
     let tok = model.tokenizer().map_err(|e| format!("model file: {e}"))?;

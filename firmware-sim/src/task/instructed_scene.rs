@@ -5,10 +5,10 @@
 //! (identified by the features the sentence gives it), and a goal structure inside the bins
 //! the sentence names, validated in the physics engine like the generator's.
 
-use crate::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS};
+use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS};
 use crate::rng::Rng;
-use crate::scene::{self, Attr, Cmp, Instruction, LayoutBounds, Prop, Query, Reject, Scenario, StructureKind};
-use crate::vocab::Vocab;
+use crate::task::scene::{self, Attr, Cmp, Instruction, LayoutBounds, Prop, Query, Reject, Scenario, StructureKind};
+use crate::task::vocab::Vocab;
 use structformer_runtime::language::{self as lang, Field, ParsedInstruction};
 
 /// Attempts before giving up on an instruction.
