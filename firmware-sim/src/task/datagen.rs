@@ -643,7 +643,7 @@ mod tests {
         let v = pose_to12(&p);
         for i in 0..3 {
             for j in 0..3 {
-                assert!((r[i][j] as f32 - v[3 + 3 * i + j]).abs() < 1e-6);
+                assert!((r.row(i)[j] as f32 - v[3 + 3 * i + j]).abs() < 1e-6);
             }
         }
     }
