@@ -11,9 +11,10 @@
 //! in two goes. The release still happens 3 cm above the target; the grip force ramps down
 //! before the fingers open ([`Controller::release`]).
 
-use log::debug;
 use crate::robot::kin::{self, M4};
+use crate::sim::tag::ColliderTag;
 use crate::sim::world::{World, DT};
+use log::debug;
 use rapier3d::math::{Pose, Rotation, Vector};
 
 /// Grasp force per finger (N).
@@ -627,16 +628,8 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         debug!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
-        let body = w.objects[pp.object].body;
-        for c in w.pw.bodies[body].colliders() {
-            for pair in w.pw.narrow_phase.contact_pairs_with(*c) {
-                if pair.has_any_active_contact() {
-                    let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
-                    let ud = w.pw.colliders[other].user_data;
-                    let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
-                    debug!("  contact with tag {} idx {} depth {depth:.4} pos {:?}", ud >> 64, ud & 0xffff, w.pw.colliders[other].position().translation);
-                }
-            }
+        for (tag, depth, pos) in w.contacts_of(pp.object) {
+            debug!("  contact with {tag:?} depth {depth:.4} pos {pos:?}");
         }
     }
     if f[0] + f[1] < 0.003 {
@@ -689,16 +682,15 @@ pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
     let p = w.object_pose(i);
     let r = w.objects[i].spec.footprint_radius() + 0.01;
     let mut out = Vec::new();
-    let qp = w.pw.query_pipeline();
+    let rays = w.rays();
     let steps = 24;
     for a in 0..=steps {
         for b in 0..=steps {
             let x = p.translation.x - r + 2.0 * r * a as f32 / steps as f32;
             let y = p.translation.y - r + 2.0 * r * b as f32 / steps as f32;
             let ray = rapier3d::prelude::Ray::new(Vector::new(x, y, 1.0), Vector::new(0.0, 0.0, -1.0));
-            if let Some((h, t)) = qp.cast_ray(&ray, 2.0, true) {
-                let ud = w.pw.colliders[h].user_data;
-                if ud == crate::sim::world::TAG_OBJECT | i as u128 {
+            if let Some((Some(ColliderTag::Object(hit)), t)) = rays.cast(&ray, 2.0) {
+                if hit == i {
                     out.push([x, y, 1.0 - t]);
                 }
             }

@@ -4,7 +4,8 @@
 
 use crate::task::objects::color_rgb;
 use crate::rng::Rng;
-use crate::sim::world::{World, TAG_ARM, TAG_OBJECT, TAG_TABLE};
+use crate::sim::tag::ColliderTag;
+use crate::sim::world::World;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::prelude::*;
 
@@ -129,25 +130,22 @@ fn shade(base: [u8; 3], f: Finish, normal: Vector, view: Vector) -> [u8; 3] {
 pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame {
     let n = cam.width * cam.height;
     let mut fr = Frame { width: cam.width, height: cam.height, depth: vec![0.0; n], rgb: vec![[235, 235, 240]; n], seg: vec![SEG_NONE; n], points: vec![[0.0; 3]; n] };
-    let qp = world.pw.query_pipeline();
+    let rays = world.rays();
     for v in 0..cam.height {
         for u in 0..cam.width {
             let i = v * cam.width + u;
             let dc = cam.ray_dir_cam(u, v);
             let dir = cam.pose.rotation * dc;
             let ray = Ray::new(cam.pose.translation, dir);
-            let Some((h, hit)) = qp.cast_ray_and_get_normal(&ray, cam.max_depth, true) else { continue };
-            let co = &world.pw.colliders[h];
-            let tag = co.user_data & !((1u128 << 64) - 1);
-            let idx = (co.user_data & ((1u128 << 64) - 1)) as usize;
+            let Some((tag, hit)) = rays.cast_with_normal(&ray, cam.max_depth) else { continue };
             let (seg, base, finish) = match tag {
-                TAG_TABLE => (SEG_TABLE, [150, 120, 90], Finish::Matte),
-                TAG_ARM => (SEG_ARM, [200, 200, 205], Finish::Matte),
-                TAG_OBJECT => {
+                Some(ColliderTag::Table) => (SEG_TABLE, [150, 120, 90], Finish::Matte),
+                Some(ColliderTag::Arm(_)) => (SEG_ARM, [200, 200, 205], Finish::Matte),
+                Some(ColliderTag::Object(idx)) => {
                     let spec = &world.objects[idx].spec;
                     (SEG_OBJECT0 + idx as u16, color_rgb(&spec.color), Finish::of_material(&spec.material))
                 }
-                _ => (SEG_NONE, [0, 0, 0], Finish::Matte),
+                None => (SEG_NONE, [0, 0, 0], Finish::Matte),
             };
             // depth along the optical axis (dc.z = 1)
             let mut z = hit.time_of_impact;

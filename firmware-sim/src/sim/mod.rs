@@ -2,9 +2,13 @@
 //!
 //! - [`world`]: the rapier world (table, materials, the URDF arm as a multibody under
 //!   joint-motor position control, coupled fingers closing by force, objects).
+//! - [`contacts`]: the contact workarounds the world installs, one module each.
+//! - [`tag`]: [`tag::ColliderTag`], what each collider belongs to.
 //! - [`camera`]: RGB-D ray-cast camera, segmentation, per-object point clouds.
 //! - [`pictures`]: the annotated demo pictures and animation.
 
 pub mod camera;
+pub mod contacts;
 pub mod pictures;
+pub mod tag;
 pub mod world;

@@ -1,14 +1,12 @@
 //! The rapier world: table, gravity, materials, the Panda loaded from the committed URDF as a
 //! multibody driven by joint motors under position control, and dynamic objects.
 //!
-//! Contact handling beyond rapier's defaults, each traced to a failure of the oracle:
-//! contacts involving cylinders are recomputed every step and put on the cylinder's
-//! support line ([`FreshCylinderContacts`]: frozen points made rolling cylinders and
-//! bottles wobbling on their rims gain energy and fall), except those of the finger pads
-//! (kept points hold objects without creep); rolling resistance ([`ROLLING_RESISTANCE`]);
-//! finger-pad contacts that appear centimetres deep out of nothing, EPA artefacts, are
-//! dropped ([`PAD_DEPTH_JUMP`]).
+//! Contact handling beyond rapier's defaults is in [`crate::sim::contacts`], one module per
+//! workaround; colliders carry a [`ColliderTag`]. rapier stays inside: the rest of the
+//! simulator reaches the world through its methods.
 
+use super::contacts::{cylinders::FreshCylinderContacts, pads::PadContactFilter, rolling};
+use super::tag::ColliderTag;
 use crate::robot::kin;
 use crate::task::objects::{material_props, ObjectSpec, Shape};
 use rapier3d::math::{Pose, Rotation, Vector};
@@ -24,31 +22,25 @@ const G_ARM: Group = Group::GROUP_2;
 const G_HAND: Group = Group::GROUP_3;
 const G_OBJ: Group = Group::GROUP_4;
 
-/// User-data tags on colliders (used by the camera's instance segmentation).
-pub const TAG_TABLE: u128 = 1 << 64;
-pub const TAG_ARM: u128 = 2 << 64;
-pub const TAG_OBJECT: u128 = 3 << 64;
-
 /// Arm handles.
-pub struct Arm {
-    pub multibody_joint: MultibodyJointHandle,
+struct Arm {
+    multibody_joint: MultibodyJointHandle,
     /// Multibody link ids of joints 1..7.
-    pub joint_links: [usize; 7],
+    joint_links: [usize; 7],
     /// Multibody link ids of the two fingers.
-    pub finger_links: [usize; 2],
-    pub hand_body: RigidBodyHandle,
-    pub finger_colliders: Vec<ColliderHandle>,
-    pub link_bodies: Vec<RigidBodyHandle>,
+    finger_links: [usize; 2],
+    finger_colliders: Vec<ColliderHandle>,
+    link_bodies: Vec<RigidBodyHandle>,
 }
 
 pub struct SimObject {
     pub spec: ObjectSpec,
-    pub body: RigidBodyHandle,
+    body: RigidBodyHandle,
 }
 
 pub struct World {
-    pub pw: PhysicsWorld,
-    pub arm: Arm,
+    pw: PhysicsWorld,
+    arm: Arm,
     pub objects: Vec<SimObject>,
     pub time: f64,
     pub steps: u64,
@@ -70,201 +62,6 @@ pub fn yaw_of(p: &Pose) -> f32 {
 /// Tilt of a pose: angle between its z axis and the world z.
 pub fn tilt_of(p: &Pose) -> f32 {
     (p.rotation * Vector::Z).z.clamp(-1.0, 1.0).acos()
-}
-
-/// Narrow-phase dispatcher that recomputes every contact manifold involving a cylinder at
-/// every step (parry's default, otherwise delegated to). parry keeps a manifold's contact
-/// points frozen on the bodies while the normal turns less than 1 degree per update, which
-/// at 240 Hz covers any cylinder rolling slower than 4.2 rad/s: the frozen point trails the
-/// true support point, the normal force acts behind it and speeds the roll up. Measured: a
-/// can lying on the table, rolled at 2 rad/s, sped up to 4.2 rad/s in 1.5 s; a bottle put
-/// down 3 degrees off upright and turning at 2 rad/s rolled round its rim with the wobble
-/// growing until it fell (5 of 6). Recomputing the points (impulses are still carried over
-/// for warm starting) removes both.
-///
-/// Not for the finger pads (`pads`: the addresses of their shapes): a held object must
-/// keep its contact points, or static friction creeps: pens and markers held fresh drooped
-/// 8 to 19 degrees in the hand within 2 s, held with kept points 0.1.
-struct FreshCylinderContacts {
-    pads: Vec<usize>,
-}
-
-fn shape_addr(g: &dyn rapier3d::parry::shape::Shape) -> usize {
-    g as *const dyn rapier3d::parry::shape::Shape as *const () as usize
-}
-
-fn involves_cylinder(g1: &dyn rapier3d::parry::shape::Shape, g2: &dyn rapier3d::parry::shape::Shape) -> bool {
-    use rapier3d::parry::shape::ShapeType;
-    g1.shape_type() == ShapeType::Cylinder || g2.shape_type() == ShapeType::Cylinder
-}
-
-mod dispatch {
-    use rapier3d::math::{Pose, Real, Vector};
-    use rapier3d::parry::query::{
-        ClosestPoints, Contact, ContactManifold, ContactManifoldsWorkspace, DefaultQueryDispatcher, NonlinearRigidMotion, PersistentQueryDispatcher,
-        QueryDispatcher, ShapeCastHit, ShapeCastOptions, ShapeDistance, ShapeIntersection, Unsupported,
-    };
-    use rapier3d::parry::query::details::NormalConstraints;
-    use rapier3d::parry::shape::Shape;
-
-    /// Moves the points of a contact on a cylinder's side onto the cylinder's support line
-    /// for the manifold's normal, so that every normal force passes through the axis. GJK
-    /// converges on a curved surface only to a fraction of a degree, and a contact a quarter
-    /// of a millimetre off the support line rolls a pen dropped 1 mm onto the table by a few
-    /// tenths of a degree (about 0.1 mm at a goal's frame origin).
-    fn snap_to_cylinder_side<M, C: Copy>(pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape, m: &mut ContactManifold<M, C>) {
-        let side = |c: &rapier3d::parry::shape::Cylinder, n: Vector| -> Option<(f32, f32)> {
-            let l = (n.x * n.x + n.z * n.z).sqrt();
-            // parry's side feature is used below 60 degrees from the side
-            (n.y.abs() < 0.5 && l > 1e-6).then(|| (c.radius * n.x / l, c.radius * n.z / l))
-        };
-        if let Some(c) = g1.as_cylinder() {
-            if let Some((x, z)) = side(c, m.local_n1) {
-                for p in m.points.iter_mut() {
-                    p.local_p1.x = x;
-                    p.local_p1.z = z;
-                }
-            }
-        } else if let Some(c) = g2.as_cylinder() {
-            if let Some((x, z)) = side(c, m.local_n2) {
-                for p in m.points.iter_mut() {
-                    p.local_p2.x = x;
-                    p.local_p2.z = z;
-                }
-            }
-        } else {
-            return;
-        }
-        let n1 = m.local_n1;
-        for p in m.points.iter_mut() {
-            p.dist = (*pos12 * p.local_p2 - p.local_p1).dot(n1);
-        }
-    }
-
-    impl QueryDispatcher for super::FreshCylinderContacts {
-        fn intersection_test(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape) -> Result<ShapeIntersection, Unsupported> {
-            DefaultQueryDispatcher.intersection_test(pos12, g1, g2)
-        }
-        fn distance(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape) -> Result<ShapeDistance, Unsupported> {
-            DefaultQueryDispatcher.distance(pos12, g1, g2)
-        }
-        fn contact(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape, prediction: Real) -> Result<Option<Contact>, Unsupported> {
-            DefaultQueryDispatcher.contact(pos12, g1, g2, prediction)
-        }
-        fn closest_points(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape, max_dist: Real) -> Result<ClosestPoints, Unsupported> {
-            DefaultQueryDispatcher.closest_points(pos12, g1, g2, max_dist)
-        }
-        fn cast_shapes(&self, pos12: &Pose, vel12: Vector, g1: &dyn Shape, g2: &dyn Shape, options: ShapeCastOptions) -> Result<Option<ShapeCastHit>, Unsupported> {
-            DefaultQueryDispatcher.cast_shapes(pos12, vel12, g1, g2, options)
-        }
-        fn cast_shapes_nonlinear(
-            &self,
-            m1: &NonlinearRigidMotion,
-            g1: &dyn Shape,
-            m2: &NonlinearRigidMotion,
-            g2: &dyn Shape,
-            t0: Real,
-            t1: Real,
-            stop_at_penetration: bool,
-        ) -> Result<Option<ShapeCastHit>, Unsupported> {
-            DefaultQueryDispatcher.cast_shapes_nonlinear(m1, g1, m2, g2, t0, t1, stop_at_penetration)
-        }
-    }
-
-    impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync> PersistentQueryDispatcher<M, C> for super::FreshCylinderContacts {
-        fn contact_manifolds(
-            &self,
-            pos12: &Pose,
-            g1: &dyn Shape,
-            g2: &dyn Shape,
-            prediction: Real,
-            manifolds: &mut Vec<ContactManifold<M, C>>,
-            workspace: &mut Option<ContactManifoldsWorkspace>,
-        ) -> Result<(), Unsupported> {
-            let pad = |g: &dyn Shape| self.pads.contains(&super::shape_addr(g));
-            let fresh = super::involves_cylinder(g1, g2) && !pad(g1) && !pad(g2);
-            if fresh {
-                for m in manifolds.iter_mut() {
-                    m.mark_shapes_deformed();
-                }
-            }
-            DefaultQueryDispatcher.contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
-            if fresh {
-                for m in manifolds.iter_mut() {
-                    snap_to_cylinder_side(pos12, g1, g2, m);
-                }
-            }
-            Ok(())
-        }
-        fn contact_manifold_convex_convex(
-            &self,
-            pos12: &Pose,
-            g1: &dyn Shape,
-            g2: &dyn Shape,
-            n1: Option<&dyn NormalConstraints>,
-            n2: Option<&dyn NormalConstraints>,
-            prediction: Real,
-            manifold: &mut ContactManifold<M, C>,
-        ) -> Result<(), Unsupported> {
-            DefaultQueryDispatcher.contact_manifold_convex_convex(pos12, g1, g2, n1, n2, prediction, manifold)
-        }
-    }
-}
-
-/// Rolling resistance of objects on the table and on each other, as a lever arm (m): the
-/// torque against rolling is this times the normal force. Besides being physical (a
-/// rigid cylinder rolled on a table stops), it holds off a discretisation artefact: the
-/// solver's 8 substeps keep a contact's anchor on the body while it turns, so the normal
-/// force on a rolling cylinder acts a fraction of a millimetre behind the support line and
-/// speeds the roll up (a can rolled at 2 rad/s reached 2.4 rad/s in 3 s; a bottle wobbling
-/// round its rim at 8 degrees kept wobbling for seconds, then fell).
-pub const ROLLING_RESISTANCE: f32 = 0.0005;
-
-/// Finger-pad contacts that appear deeper than this (m) within one step are dropped with
-/// their manifold. A pad closing by force presses in under 2 mm and a contact deepens by a
-/// fraction of a millimetre per step; parry's EPA, though, answers a pad edge passing an
-/// object's rim with a contact 15 to 28 mm deep along a diagonal normal, out of nothing
-/// (traced at release: 0.25 to 0.4 N s into a 0.1 kg cup or mug, which spun off at
-/// 12 rad/s and fell over). Dropping every deep pad contact instead lets a pad that really
-/// presses into an object sink through it (seen on caps), hence the jump test.
-pub const PAD_DEPTH_JUMP: f32 = 0.005;
-
-/// Physics hooks of the world (called for finger-pad pairs only): see [`PAD_DEPTH_JUMP`].
-#[derive(Default)]
-struct PadContactFilter {
-    /// Step counter and, per pad/object collider pair, the step and depth last given to the
-    /// solver.
-    state: std::sync::Mutex<(u64, std::collections::HashMap<(u32, u32), (u64, f32)>)>,
-}
-
-impl PhysicsHooks for PadContactFilter {
-    fn modify_solver_contacts(&self, ctx: &mut ContactModificationContext) {
-        let key = (ctx.collider1.into_raw_parts().0, ctx.collider2.into_raw_parts().0);
-        let Some(m) = ctx.rigid_mut() else { return };
-        let depth = -m.solver_contacts.iter().map(|c| c.dist).fold(0.0f32, f32::min);
-        let mut st = self.state.lock().unwrap();
-        let step = st.0;
-        let prev = match st.1.get(&key) {
-            Some(&(s, d)) if s + 1 == step => d,
-            _ => 0.0,
-        };
-        if depth > PAD_DEPTH_JUMP && depth - prev > PAD_DEPTH_JUMP {
-            m.solver_contacts.clear();
-            // keep the last plausible depth, so that an artefact lasting several steps stays out
-            st.1.insert(key, (step, prev));
-        } else {
-            st.1.insert(key, (step, depth));
-        }
-    }
-}
-
-impl PadContactFilter {
-    fn next_step(&self) {
-        let mut st = self.state.lock().unwrap();
-        st.0 += 1;
-        let step = st.0;
-        st.1.retain(|_, v| v.0 + 1 >= step);
-    }
 }
 
 fn shape_pose(shape: &Shape, offset: [f32; 3], yaw: f32) -> (Pose, SharedShape) {
@@ -299,7 +96,7 @@ impl World {
             ColliderBuilder::cuboid(0.8, 0.7, 0.05)
                 .friction(0.6)
                 .collision_groups(InteractionGroups::new(G_TABLE, G_HAND | G_OBJ, InteractionTestMode::And))
-                .user_data(TAG_TABLE),
+                .user_data(ColliderTag::Table.encode()),
             Some(table),
         );
         let opts = UrdfLoaderOptions {
@@ -322,21 +119,20 @@ impl World {
             for c in &l.colliders {
                 let co = &mut pw.colliders[c.handle];
                 co.set_collision_groups(InteractionGroups::new(g, G_OBJ | if g == G_HAND { G_TABLE } else { Group::NONE }, InteractionTestMode::And));
-                co.user_data = TAG_ARM | i as u128;
+                co.user_data = ColliderTag::Arm(i).encode();
             }
         }
         let finger_colliders: Vec<ColliderHandle> = handles.links[9].colliders.iter().chain(&handles.links[10].colliders).map(|c| c.handle).collect();
         for h in &finger_colliders {
             pw.colliders[*h].set_active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
         }
-        let pads = finger_colliders.iter().map(|h| shape_addr(pw.colliders[*h].shape())).collect();
-        pw.narrow_phase.set_query_dispatcher(FreshCylinderContacts { pads });
+        pw.narrow_phase.set_query_dispatcher(FreshCylinderContacts::new(&pw.colliders));
         let jh: Vec<MultibodyJointHandle> = handles.joints.iter().map(|j| j.joint.expect("multibody joint")).collect();
         // joints in URDF order: 7 revolute, hand (fixed), 2 fingers
         let link_of = |h: MultibodyJointHandle, pw: &PhysicsWorld| pw.multibody_joints.get(h).map(|(_, l)| l).unwrap();
         let joint_links: [usize; 7] = std::array::from_fn(|i| link_of(jh[i], &pw));
         let finger_links = [link_of(jh[8], &pw), link_of(jh[9], &pw)];
-        let arm = Arm { multibody_joint: jh[0], joint_links, finger_links, hand_body: link_bodies[8], finger_colliders, link_bodies };
+        let arm = Arm { multibody_joint: jh[0], joint_links, finger_links, finger_colliders, link_bodies };
         // the two fingers are mechanically coupled, as in the Franka hand (a mimic joint)
         {
             let (mb, _) = pw.multibody_joints.get_mut(arm.multibody_joint).unwrap();
@@ -432,7 +228,7 @@ impl World {
                     .friction(friction)
                     .restitution(restitution)
                     .collision_groups(InteractionGroups::new(G_OBJ, G_OBJ | G_TABLE | G_HAND | G_ARM, InteractionTestMode::And))
-                    .user_data(TAG_OBJECT | idx as u128),
+                    .user_data(ColliderTag::Object(idx).encode()),
                 Some(body),
             );
         }
@@ -449,59 +245,18 @@ impl World {
         (b.linvel().length(), b.angvel().length())
     }
 
-    /// Rolling resistance (see [`ROLLING_RESISTANCE`]): before each step, every object
-    /// touching the table or another object gets an angular impulse against its rolling
-    /// (the angular velocity relative to the other body, across the contact normal) of
-    /// `ROLLING_RESISTANCE` times the normal impulse of the last step, never reversing it.
-    fn resist_rolling(&mut self) {
-        let mut kicks: Vec<(RigidBodyHandle, Vector, Vector)> = Vec::new();
-        for o in &self.objects {
-            let rb = &self.pw.bodies[o.body];
-            if rb.is_sleeping() {
-                continue;
-            }
-            for &c in rb.colliders() {
-                for pair in self.pw.narrow_phase.contact_pairs_with(c) {
-                    let other = if pair.collider1 == c { pair.collider2 } else { pair.collider1 };
-                    let ocol = &self.pw.colliders[other];
-                    let tag = ocol.user_data & !((1u128 << 64) - 1);
-                    // object pairs once, from their first collider
-                    if tag == TAG_ARM || (tag == TAG_OBJECT && pair.collider1 != c) {
-                        continue;
-                    }
-                    let ob = ocol.parent().filter(|h| self.pw.bodies[*h].is_dynamic());
-                    let w_rel = rb.angvel() - ob.map(|h| self.pw.bodies[h].angvel()).unwrap_or(Vector::ZERO);
-                    for m in pair.solver_manifolds() {
-                        let j: f32 = m.points.iter().map(|p| p.data.impulse).sum();
-                        let n = m.data.normal;
-                        let wp = w_rel - n * w_rel.dot(n);
-                        let len = wp.length();
-                        if j > 0.0 && len > 1e-6 {
-                            let imp = -wp / len * (ROLLING_RESISTANCE * j);
-                            kicks.push((o.body, imp, wp));
-                            if let Some(h) = ob {
-                                kicks.push((h, -imp, -wp));
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        for (h, imp, wp) in kicks {
-            let rb = &mut self.pw.bodies[h];
-            rb.apply_torque_impulse(imp, false);
-            // resistance stops a roll, it does not reverse it
-            let u = wp.normalize();
-            let after = rb.angvel();
-            let along = after.dot(u);
-            if along < 0.0 {
-                rb.set_angvel(after - u * along, false);
-            }
-        }
+    /// Sets object `i`'s angular velocity (rad/s), waking it.
+    pub fn set_object_angvel(&mut self, i: usize, w: Vector) {
+        self.pw.bodies[self.objects[i].body].set_angvel(w, true);
+    }
+
+    /// Sets object `i`'s linear velocity (m/s), waking it.
+    pub fn set_object_linvel(&mut self, i: usize, v: Vector) {
+        self.pw.bodies[self.objects[i].body].set_linvel(v, true);
     }
 
     pub fn step(&mut self) {
-        self.resist_rolling();
+        rolling::resist_rolling(&mut self.pw, self.objects.iter().map(|o| o.body));
         self.hooks.next_step();
         self.pw.step_with_events(&self.hooks, &());
         self.time += DT as f64;
@@ -523,12 +278,35 @@ impl World {
     /// height of the first object hit, or `None` (table or nothing). The depth camera at
     /// the wrist of [`crate::robot::arm`] is made of these.
     pub fn cast_down(&self, x: f32, y: f32, z0: f32) -> Option<(usize, f32)> {
-        let not_arm = |_: ColliderHandle, co: &Collider| co.user_data & !((1u128 << 64) - 1) != TAG_ARM;
+        let not_arm = |_: ColliderHandle, co: &Collider| !matches!(ColliderTag::of(co), Some(ColliderTag::Arm(_)));
         let qp = self.pw.query_pipeline_with_filter(QueryFilter::default().predicate(&not_arm));
         let ray = Ray::new(Vector::new(x, y, z0), Vector::new(0.0, 0.0, -1.0));
         let (h, t) = qp.cast_ray(&ray, z0 + 0.05, true)?;
-        let ud = self.pw.colliders[h].user_data;
-        (ud & !((1u128 << 64) - 1) == TAG_OBJECT).then(|| ((ud & 0xffff_ffff) as usize, z0 - t))
+        match ColliderTag::of(&self.pw.colliders[h]) {
+            Some(ColliderTag::Object(i)) => Some((i, z0 - t)),
+            _ => None,
+        }
+    }
+
+    /// Ray casts against every collider of the world, each hit with its collider's tag.
+    pub fn rays(&self) -> Rays<'_> {
+        Rays { qp: self.pw.query_pipeline(), colliders: &self.pw.colliders }
+    }
+
+    /// Object `i`'s active contacts: the other collider's tag, the deepest point's signed
+    /// distance (m, negative when penetrating) and the other collider's position.
+    pub fn contacts_of(&self, i: usize) -> Vec<(Option<ColliderTag>, f32, Vector)> {
+        let mut out = Vec::new();
+        for c in self.pw.bodies[self.objects[i].body].colliders() {
+            for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
+                if pair.has_any_active_contact() {
+                    let other = &self.pw.colliders[if pair.collider1 == *c { pair.collider2 } else { pair.collider1 }];
+                    let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
+                    out.push((ColliderTag::of(other), depth, other.position().translation));
+                }
+            }
+        }
+        out
     }
 
     /// Whether both fingers touch object `i`.
@@ -559,8 +337,7 @@ impl World {
                 if b.parent() == Some(body) || h == *c {
                     continue;
                 }
-                let tag = b.user_data & !((1u128 << 64) - 1);
-                if tag != TAG_OBJECT && tag != TAG_TABLE {
+                if !matches!(ColliderTag::of(b), Some(ColliderTag::Object(_) | ColliderTag::Table)) {
                     continue;
                 }
                 if let Ok(Some(ct)) = rapier3d::parry::query::contact(a.position(), a.shape(), b.position(), b.shape(), 0.0) {
@@ -569,6 +346,27 @@ impl World {
             }
         }
         worst
+    }
+}
+
+/// Ray casts against the world ([`World::rays`]).
+pub struct Rays<'a> {
+    qp: QueryPipeline<'a>,
+    colliders: &'a ColliderSet,
+}
+
+impl Rays<'_> {
+    /// The first hit along `ray` within `max_toi` (solid shapes): its collider's tag and the
+    /// distance along the ray (in units of the ray's direction).
+    pub fn cast(&self, ray: &Ray, max_toi: f32) -> Option<(Option<ColliderTag>, f32)> {
+        let (h, t) = self.qp.cast_ray(ray, max_toi, true)?;
+        Some((ColliderTag::of(&self.colliders[h]), t))
+    }
+
+    /// As [`Rays::cast`], with the surface normal at the hit.
+    pub fn cast_with_normal(&self, ray: &Ray, max_toi: f32) -> Option<(Option<ColliderTag>, RayIntersection)> {
+        let (h, hit) = self.qp.cast_ray_and_get_normal(ray, max_toi, true)?;
+        Some((ColliderTag::of(&self.colliders[h]), hit))
     }
 }
 
@@ -655,8 +453,7 @@ mod tests {
         }
         let p = Pose::from_parts(Vector::new(0.5, 0.1, z0 + 0.03), Rotation::from_rotation_x(tilt_deg.to_radians()) * Rotation::from_rotation_z(0.3 * seed as f32));
         let i = w.add_object(&o, p);
-        let b = w.objects[i].body;
-        w.pw.bodies[b].set_angvel(Vector::new(angvel[0], angvel[1], angvel[2]), true);
+        w.set_object_angvel(i, Vector::new(angvel[0], angvel[1], angvel[2]));
         let mut worst = 0.0f32;
         for k in 0..(4.0 / DT) as usize {
             w.step();
@@ -675,27 +472,5 @@ mod tests {
             let t = drop_tilted("Bottle", seed, false, 3.0, [0.0, 2.0, 0.0]);
             assert!(t < 5.0, "seed {seed}: tilted {t:.1} degrees");
         }
-    }
-
-    #[test]
-    fn a_rolling_can_slows_down_and_stops() {
-        // frozen contact points sped a can rolled at 2 rad/s up to 4.2 rad/s in 1.5 s; with
-        // fresh ones the substeps still sped it up to 2.4 rad/s in 3 s; rolling resistance
-        // stops it
-        let mut w = World::new(&kin::Q_HOME);
-        let o = crate::task::objects::make("Can", "red", "metal", &mut Rng::new(0));
-        let r = o.planar_half_extents()[0];
-        let i = w.add_object(&o, Pose::from_parts(Vector::new(0.5, 0.0, r + 0.0005), Rotation::from_rotation_y(FRAC_PI_2)));
-        let b = w.objects[i].body;
-        w.pw.bodies[b].set_angvel(Vector::new(2.0, 0.0, 0.0), true);
-        w.pw.bodies[b].set_linvel(Vector::new(0.0, -2.0 * r, 0.0), true);
-        let mut out = String::new();
-        for _ in 0..6 {
-            w.run((0.5 / DT) as usize);
-            out += &format!(" {:.3}", w.object_speed(i).1);
-        }
-        eprintln!("angular speed every 0.5 s:{out}");
-        let av = w.object_speed(i).1;
-        assert!(av < 0.05, "{av} rad/s");
     }
 }
