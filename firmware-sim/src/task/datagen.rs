@@ -1,7 +1,7 @@
 //! `gen-data`: training data for StructFormer from the simulator, in safetensors shards
 //! (format: `firmware-sim/DATA.md`).
 //!
-//! Each scene is a [`crate::scene::generate_with`] scenario (object dimensions from the
+//! Each scene is a [`crate::task::scene::generate_with`] scenario (object dimensions from the
 //! split's [`DimBand`]: train / val draw the lower 80% of every dimension range, test the
 //! upper 20%, so test objects are novel), its world built as the evaluation builds it
 //! ([`crate::eval::world_of`]) and observed as the evaluation observes it
@@ -13,10 +13,11 @@
 //! shards are byte-identical for any `jobs`.
 
 use crate::eval::{self, Config};
-use crate::objects::DimBand;
+use crate::task::objects::DimBand;
 use crate::rng::Rng;
-use crate::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
-use crate::vocab::{Vocab, VOCAB_JSON};
+use crate::task::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
+use crate::task::vocab::{Vocab, VOCAB_JSON};
+use rapier3d::glamx::{DMat3, DQuat, DVec3, DVec4};
 use rapier3d::math::Pose;
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
@@ -177,56 +178,21 @@ pub struct SceneRecord {
     pub symmetry: Vec<u32>,
 }
 
-type M3 = [[f64; 3]; 3];
-
-fn mat_of(p: &Pose) -> M3 {
-    let [x, y, z, w] = p.rotation.to_array().map(|v| v as f64);
-    let n = (x * x + y * y + z * z + w * w).sqrt();
-    let (x, y, z, w) = (x / n, y / n, z / n, w / n);
-    [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
+/// The rotation of `p` in f64 (its quaternion normalised in f64 first).
+fn mat_of(p: &Pose) -> DMat3 {
+    let q = DVec4::from_array(p.rotation.to_array().map(f64::from));
+    DMat3::from_quat(DQuat::from_vec4(q / q.length()))
 }
 
-fn mul(a: &M3, b: &M3) -> M3 {
-    let mut m = [[0.0; 3]; 3];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
+fn t64(p: &Pose) -> DVec3 {
+    p.translation.as_dvec3()
 }
 
-fn transpose(a: &M3) -> M3 {
-    let mut m = [[0.0; 3]; 3];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = a[j][i];
-        }
-    }
-    m
-}
-
-fn apply(a: &M3, v: [f64; 3]) -> [f64; 3] {
-    [0, 1, 2].map(|i| a[i][0] * v[0] + a[i][1] * v[1] + a[i][2] * v[2])
-}
-
-fn t64(p: &Pose) -> [f64; 3] {
-    [p.translation.x as f64, p.translation.y as f64, p.translation.z as f64]
-}
-
-fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
+/// SPEC 5's 12 numbers: the translation, then the rotation row by row.
+fn to12(t: DVec3, r: &DMat3) -> [f32; 12] {
     let mut o = [0f32; 12];
-    for k in 0..3 {
-        o[k] = t[k] as f32;
-    }
-    for i in 0..3 {
-        for j in 0..3 {
-            o[3 + 3 * i + j] = r[i][j] as f32;
-        }
+    for (o, v) in o.iter_mut().zip(t.to_array().into_iter().chain(r.transpose().to_cols_array())) {
+        *o = v as f32;
     }
     o
 }
@@ -239,9 +205,9 @@ fn to12(t: [f64; 3], r: &M3) -> [f32; 12] {
 /// Computed in f64, stored as f32.
 pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32; 12], Vec<[f32; 12]>) {
     let st = &s.instruction.structure;
-    let rs = rz(st.rotation as f64);
-    let ts = [st.x as f64, st.y as f64, 0.0];
-    let rst = transpose(&rs);
+    let rs = DMat3::from_rotation_z(st.rotation as f64);
+    let ts = DVec3::new(st.x as f64, st.y as f64, 0.0);
+    let rst = rs.transpose();
     let poses = s
         .query
         .iter()
@@ -250,12 +216,11 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
             let (ri, oi) = (mat_of(&observed[i]), t64(&observed[i]));
             let og = t64(g);
             let rg = canonical_goal(&rst, &mat_of(g), &ri, s.objects[i].symmetry);
-            let c = centroids[i].map(|v| v as f64);
-            let rd = mul(&rg, &transpose(&ri));
-            let d = apply(&rd, [c[0] - oi[0], c[1] - oi[1], c[2] - oi[2]]);
-            let cg = [d[0] + og[0], d[1] + og[1], d[2] + og[2]];
-            let tk = apply(&rst, [cg[0] - ts[0], cg[1] - ts[1], cg[2] - ts[2]]);
-            to12(tk, &mul(&rst, &rd))
+            let c = DVec3::from_array(centroids[i].map(f64::from));
+            let rd = rg * ri.transpose();
+            let cg = rd * (c - oi) + og;
+            let tk = rst * (cg - ts);
+            to12(tk, &(rst * rd))
         })
         .collect();
     (to12(ts, &rs), poses)
@@ -267,26 +232,20 @@ pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32;
 /// object occupies the same space either way, but without this the label of a round object
 /// carries its unobservable initial yaw, and a box's is ambiguous by a half turn: noise the
 /// network can only average. The canonical label is a function of what the network sees.
-pub fn canonical_goal(rst: &M3, rg: &M3, ri: &M3, symmetry: u32) -> M3 {
-    let label_yaw = |r: &M3| {
-        let rk = mul(rst, &mul(r, &transpose(ri)));
-        rk[1][0].atan2(rk[0][0])
+pub fn canonical_goal(rst: &DMat3, rg: &DMat3, ri: &DMat3, symmetry: u32) -> DMat3 {
+    let label_yaw = |r: &DMat3| {
+        let rk = *rst * (*r * ri.transpose());
+        rk.x_axis.y.atan2(rk.x_axis.x)
     };
     match symmetry {
         1 => *rg,
         // with tilted poses one turn can leave a small yaw: a second one removes it
-        0 => (0..2).fold(*rg, |r, _| mul(&r, &rz(-label_yaw(&r)))),
+        0 => (0..2).fold(*rg, |r, _| r * DMat3::from_rotation_z(-label_yaw(&r))),
         n => {
             let step = std::f64::consts::TAU / n as f64;
-            mul(rg, &rz(-(label_yaw(rg) / step).round() * step))
+            *rg * DMat3::from_rotation_z(-(label_yaw(rg) / step).round() * step)
         }
     }
-}
-
-/// The rotation by `theta` about z.
-fn rz(theta: f64) -> M3 {
-    let (sn, cs) = theta.sin_cos();
-    [[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]]
 }
 
 /// Why a scene attempt was not kept.
@@ -303,7 +262,7 @@ pub enum SceneReject {
 /// Whether the scene generator can refer to a `kind` structure's objects by reference type `t`.
 pub fn reference_possible(kind: StructureKind, t: usize) -> bool {
     let by_class = matches!(REFERENCE_TYPES.get(t), Some(&"direct_class") | Some(&"same_class"));
-    !by_class || crate::scene::refers_by_class(kind)
+    !by_class || crate::task::scene::refers_by_class(kind)
 }
 
 /// Generates, observes and labels one scene from `seed` (no retry).
@@ -634,7 +593,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         shard_size: cfg.shard_size,
         camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
         min_observed_pixels: MIN_OBSERVED,
-        train_fraction_of_dimension_ranges: crate::objects::TRAIN_FRACTION,
+        train_fraction_of_dimension_ranges: crate::task::objects::TRAIN_FRACTION,
     };
     let mpath = cfg.out.join("manifest.json");
     let mut mjson = serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
@@ -672,7 +631,7 @@ mod tests {
 
     #[test]
     fn pose_to12_inverts_pose_from12() {
-        use crate::planner::{pose_from12, pose_to12};
+        use crate::firmware::planner::{pose_from12, pose_to12};
         let p = Pose::from_parts(rapier3d::math::Vector::new(0.3, -0.1, 0.05), rapier3d::math::Rotation::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.1, -0.2, 1.3));
         let q = pose_from12(&pose_to12(&p));
         assert!((q.translation - p.translation).length() < 1e-7 && q.rotation.angle_between(p.rotation) < 1e-4);
@@ -684,7 +643,7 @@ mod tests {
         let v = pose_to12(&p);
         for i in 0..3 {
             for j in 0..3 {
-                assert!((r[i][j] as f32 - v[3 + 3 * i + j]).abs() < 1e-6);
+                assert!((r.row(i)[j] as f32 - v[3 + 3 * i + j]).abs() < 1e-6);
             }
         }
     }

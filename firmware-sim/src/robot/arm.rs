@@ -11,8 +11,10 @@
 //! in two goes. The release still happens 3 cm above the target; the grip force ramps down
 //! before the fingers open ([`Controller::release`]).
 
-use crate::kin::{self, M4};
-use crate::world::{World, DT};
+use crate::robot::kin::{self, M4};
+use crate::sim::tag::ColliderTag;
+use crate::sim::world::{World, DT};
+use log::debug;
 use rapier3d::math::{Pose, Rotation, Vector};
 
 /// Grasp force per finger (N).
@@ -581,8 +583,8 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     // the hand is symmetric under a half turn: of the two equivalent grasps take the one
     // whose placement keeps the wrist nearest its middle
     let sym = w.objects[pp.object].spec.symmetry;
-    let cur_yaw = crate::world::yaw_of(&w.object_pose(pp.object));
-    let target_yaw = crate::world::yaw_of(&pp.target);
+    let cur_yaw = crate::sim::world::yaw_of(&w.object_pose(pp.object));
+    let target_yaw = crate::sim::world::yaw_of(&pp.target);
     let (gx, gyy) = (g.x, g.y);
     let (px, py) = (pp.target.translation.x, pp.target.translation.y);
     let cost = |gy: f32| wrist_strain(gx, gyy, gy).max(wrist_strain(px, py, place_yaw(gy, cur_yaw, target_yaw, sym)));
@@ -623,21 +625,11 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
     let f = c.close(w);
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+    if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        eprintln!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
-    }
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
-        let body = w.objects[pp.object].body;
-        for c in w.pw.bodies[body].colliders() {
-            for pair in w.pw.narrow_phase.contact_pairs_with(*c) {
-                if pair.has_any_active_contact() {
-                    let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
-                    let ud = w.pw.colliders[other].user_data;
-                    let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
-                    eprintln!("  contact with tag {} idx {} depth {depth:.4} pos {:?}", ud >> 64, ud & 0xffff, w.pw.colliders[other].position().translation);
-                }
-            }
+        debug!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
+        for (tag, depth, pos) in w.contacts_of(pp.object) {
+            debug!("  contact with {tag:?} depth {depth:.4} pos {pos:?}");
         }
     }
     if f[0] + f[1] < 0.003 {
@@ -669,16 +661,16 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     tz += release_lift(w, pp.object, tx, ty, tz, tyaw, g.width);
     c.move_linear(w, tx, ty, tz, tyaw, APPROACH_SPEED)?;
     c.settle(w, 0.15);
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+    if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
-        eprintln!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
-        eprintln!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::world::yaw_of(&o), crate::world::yaw_of(&pp.target), crate::world::yaw_of(&rel), crate::world::yaw_of(&rel2), o.translation, pp.target.translation);
+        debug!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
+        debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), crate::sim::world::yaw_of(&rel), crate::sim::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
     c.release(w);
-    if std::env::var_os("FWSIM_DEBUG").is_some() {
+    if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        eprintln!("after release: obj yaw {:.3} pos {:?}", crate::world::yaw_of(&o), o.translation);
+        debug!("after release: obj yaw {:.3} pos {:?}", crate::sim::world::yaw_of(&o), o.translation);
     }
     c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     Ok(())
@@ -690,16 +682,15 @@ pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
     let p = w.object_pose(i);
     let r = w.objects[i].spec.footprint_radius() + 0.01;
     let mut out = Vec::new();
-    let qp = w.pw.query_pipeline();
+    let rays = w.rays();
     let steps = 24;
     for a in 0..=steps {
         for b in 0..=steps {
             let x = p.translation.x - r + 2.0 * r * a as f32 / steps as f32;
             let y = p.translation.y - r + 2.0 * r * b as f32 / steps as f32;
             let ray = rapier3d::prelude::Ray::new(Vector::new(x, y, 1.0), Vector::new(0.0, 0.0, -1.0));
-            if let Some((h, t)) = qp.cast_ray(&ray, 2.0, true) {
-                let ud = w.pw.colliders[h].user_data;
-                if ud == crate::world::TAG_OBJECT | i as u128 {
+            if let Some((Some(ColliderTag::Object(hit)), t)) = rays.cast(&ray, 2.0) {
+                if hit == i {
                     out.push([x, y, 1.0 - t]);
                 }
             }
@@ -712,7 +703,7 @@ pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
 mod tests {
     use super::*;
     use crate::rng::Rng;
-    use crate::world::{pose_xyz_yaw, tilt_of, yaw_of};
+    use crate::sim::world::{pose_xyz_yaw, tilt_of, yaw_of};
 
     #[test]
     fn grasp_axis_is_across_the_short_side() {
@@ -737,7 +728,7 @@ mod tests {
     #[test]
     fn pick_and_place_moves_a_box_to_its_target() {
         let mut w = World::new(&kin::Q_HOME);
-        let b = crate::objects::make("Box", "red", "plastic", &mut Rng::new(4));
+        let b = crate::task::objects::make("Box", "red", "plastic", &mut Rng::new(4));
         let i = w.add_object(&b, pose_xyz_yaw(0.45, 0.2, 0.0, 0.4));
         w.run(60);
         let mut c = Controller::new(&w);

@@ -2,9 +2,10 @@
 //! noise, shaded color, instance segmentation, and per-object partial-view point clouds
 //! resampled to `num_pts`.
 
-use crate::objects::color_rgb;
+use crate::task::objects::color_rgb;
 use crate::rng::Rng;
-use crate::world::{World, TAG_ARM, TAG_OBJECT, TAG_TABLE};
+use crate::sim::tag::ColliderTag;
+use crate::sim::world::World;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::prelude::*;
 
@@ -39,38 +40,23 @@ pub fn look_at(eye: Vector, target: Vector) -> Pose {
 }
 
 impl Camera {
+    /// A pinhole camera of focal length `f` pixels, centred, at `pose`, seeing up to 3 m.
+    fn pinhole(width: usize, height: usize, f: f32, pose: Pose, noise: (f32, f32)) -> Camera {
+        Camera { width, height, fx: f, fy: f, cx: width as f32 / 2.0, cy: height as f32 / 2.0, pose, noise, max_depth: 3.0 }
+    }
+
     /// The scene camera: opposite the robot, above the table, looking at the work area.
     pub fn scene(width: usize, height: usize) -> Camera {
-        let f = 0.9 * width as f32;
-        Camera {
-            width,
-            height,
-            fx: f,
-            fy: f,
-            cx: width as f32 / 2.0,
-            cy: height as f32 / 2.0,
-            pose: look_at(Vector::new(1.15, 0.0, 0.75), Vector::new(0.5, 0.0, 0.0)),
-            noise: (0.0005, 0.001),
-            max_depth: 3.0,
-        }
+        let pose = look_at(Vector::new(1.15, 0.0, 0.75), Vector::new(0.5, 0.0, 0.0));
+        Camera::pinhole(width, height, 0.9 * width as f32, pose, (0.0005, 0.001))
     }
 
     /// A top-down view of the table (for pictures).
     pub fn top_down(width: usize, height: usize) -> Camera {
-        let f = 1.0 * width as f32;
         let eye = Vector::new(0.5, 0.0, 1.6);
         let m = rapier3d::glamx::Mat3::from_cols(Vector::new(0.0, -1.0, 0.0), Vector::new(-1.0, 0.0, 0.0), Vector::new(0.0, 0.0, -1.0));
-        Camera {
-            width,
-            height,
-            fx: f,
-            fy: f,
-            cx: width as f32 / 2.0,
-            cy: height as f32 / 2.0,
-            pose: Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize()),
-            noise: (0.0, 0.0),
-            max_depth: 3.0,
-        }
+        let pose = Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize());
+        Camera::pinhole(width, height, 1.0 * width as f32, pose, (0.0, 0.0))
     }
 
     pub fn ray_dir_cam(&self, u: usize, v: usize) -> Vector {
@@ -144,25 +130,22 @@ fn shade(base: [u8; 3], f: Finish, normal: Vector, view: Vector) -> [u8; 3] {
 pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame {
     let n = cam.width * cam.height;
     let mut fr = Frame { width: cam.width, height: cam.height, depth: vec![0.0; n], rgb: vec![[235, 235, 240]; n], seg: vec![SEG_NONE; n], points: vec![[0.0; 3]; n] };
-    let qp = world.pw.query_pipeline();
+    let rays = world.rays();
     for v in 0..cam.height {
         for u in 0..cam.width {
             let i = v * cam.width + u;
             let dc = cam.ray_dir_cam(u, v);
             let dir = cam.pose.rotation * dc;
             let ray = Ray::new(cam.pose.translation, dir);
-            let Some((h, hit)) = qp.cast_ray_and_get_normal(&ray, cam.max_depth, true) else { continue };
-            let co = &world.pw.colliders[h];
-            let tag = co.user_data & !((1u128 << 64) - 1);
-            let idx = (co.user_data & ((1u128 << 64) - 1)) as usize;
+            let Some((tag, hit)) = rays.cast_with_normal(&ray, cam.max_depth) else { continue };
             let (seg, base, finish) = match tag {
-                TAG_TABLE => (SEG_TABLE, [150, 120, 90], Finish::Matte),
-                TAG_ARM => (SEG_ARM, [200, 200, 205], Finish::Matte),
-                TAG_OBJECT => {
+                Some(ColliderTag::Table) => (SEG_TABLE, [150, 120, 90], Finish::Matte),
+                Some(ColliderTag::Arm(_)) => (SEG_ARM, [200, 200, 205], Finish::Matte),
+                Some(ColliderTag::Object(idx)) => {
                     let spec = &world.objects[idx].spec;
                     (SEG_OBJECT0 + idx as u16, color_rgb(&spec.color), Finish::of_material(&spec.material))
                 }
-                _ => (SEG_NONE, [0, 0, 0], Finish::Matte),
+                None => (SEG_NONE, [0, 0, 0], Finish::Matte),
             };
             // depth along the optical axis (dc.z = 1)
             let mut z = hit.time_of_impact;
@@ -224,19 +207,19 @@ pub fn object_clouds(fr: &Frame, n_objects: usize, num_pts: usize, rng: &mut Rng
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin;
-    use crate::world::pose_xyz_yaw;
+    use crate::robot::kin;
+    use crate::sim::world::pose_xyz_yaw;
 
     #[test]
     fn materials_look_different_and_keep_the_hue() {
         let cam = Camera::scene(160, 120);
-        for color in crate::objects::COLORS {
+        for color in crate::task::objects::COLORS {
             let base = color_rgb(color);
             let top = (0..3).max_by_key(|&c| base[c]).unwrap();
             let mut means = Vec::new();
-            for material in crate::objects::MATERIALS {
+            for material in crate::task::objects::MATERIALS {
                 let mut w = World::new(&kin::Q_HOME);
-                let b = crate::objects::make("Box", color, material, &mut Rng::new(2));
+                let b = crate::task::objects::make("Box", color, material, &mut Rng::new(2));
                 let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.4));
                 w.step();
                 let cl = &object_clouds(&capture(&w, &cam, None), 1, 256, &mut Rng::new(1))[i];
@@ -255,7 +238,7 @@ mod tests {
     #[test]
     fn depth_of_the_bare_table_matches_geometry_and_objects_are_segmented() {
         let mut w = World::new(&kin::Q_HOME);
-        let b = crate::objects::make("Box", "green", "plastic", &mut Rng::new(2));
+        let b = crate::task::objects::make("Box", "green", "plastic", &mut Rng::new(2));
         let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.0));
         w.step();
         let cam = Camera::scene(160, 120);
