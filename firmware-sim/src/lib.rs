@@ -17,11 +17,6 @@ pub mod robot;
 pub mod sim;
 pub mod task;
 
-/// The link under its old path, for the fuzz crate (`fuzz/src/targets.rs`) until it imports
-/// `firmware_sim::firmware::link`.
-#[doc(hidden)]
-pub use firmware::link;
-
 /// The table-top frame of SPEC section 6: robot base at the origin, table surface at z = 0,
 /// x forward from the robot, y lateral, z up. Metres.
 pub mod frames {

@@ -4,7 +4,7 @@
 
 use std::sync::OnceLock;
 
-use firmware_sim::link::{encode, Deframer, HostMsg, WireObject, MAX_FRAME};
+use firmware_sim::firmware::link::{encode, Deframer, HostMsg, WireObject, MAX_FRAME};
 use structformer_runtime::format::NetworkKind;
 use structformer_runtime::limits::{MAX_ABS_COLOUR, MAX_ABS_COORD, MAX_ARENA_BYTES};
 use structformer_runtime::{Error, Model, ObjectCloud, PoseOutput, Sampling};

@@ -4,7 +4,7 @@
 use core::fmt;
 
 /// Which network a tensor, configuration or call refers to.
-pub use crate::format::NetworkKind;
+pub use crate::network_kind::NetworkKind;
 
 /// Everything that can go wrong when loading a model file or running a network.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -19,24 +19,7 @@ pub const PREAMBLE_LEN: usize = 32;
 /// Every tensor's data starts at a multiple of this (absolute file offset).
 pub const TENSOR_ALIGN: u64 = 64;
 
-/// Which network a section describes.
-#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum NetworkKind {
-    /// `object_selection_network` (`RearrangeObjectsPredictorPCT`); tensor prefix `selection/`.
-    Selection,
-    /// `structformer` (`PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects`); prefix `pose/`.
-    Pose,
-}
-
-impl NetworkKind {
-    /// Tensor-name prefix of this network's section, including the slash.
-    pub fn prefix(self) -> &'static str {
-        match self {
-            NetworkKind::Selection => "selection/",
-            NetworkKind::Pose => "pose/",
-        }
-    }
-}
+pub use crate::network_kind::NetworkKind;
 
 /// First header record.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]

@@ -28,7 +28,7 @@
 // Layers, each using only those below it: `model` (every `Model` method) -> `pipeline`,
 // `tokenizer` -> `nets` (selection, pose: weights, forward pass and arena size of each
 // network) -> `layers` (pct, transformer, mlp, embeddings) -> `kernels`, `sampler`,
-// `weights`, `arena` -> `format`, `error`, `limits`.
+// `weights`, `arena` -> `format` -> `error` -> `network_kind`, `limits`.
 pub mod arena;
 pub mod crc32;
 mod digits;
@@ -41,6 +41,7 @@ pub mod layers;
 pub mod limits;
 pub mod model;
 pub mod nets;
+mod network_kind;
 pub mod pipeline;
 pub mod rotation;
 pub mod sampler;
