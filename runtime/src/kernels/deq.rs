@@ -1,0 +1,80 @@
+//! Exact dequantisation of the stored weight types (f32, f16, int8 with row scales).
+
+#![allow(unused_imports)]
+use super::*;
+use crate::error::Error;
+
+/// Exact conversion of stored weights to f32 (one weight type of [`Wt`]).
+pub(crate) trait Deq: Copy {
+    type E: Copy;
+    fn deq8(self, w: &[Self::E; 8]) -> [f32; 8];
+    fn deq1(self, w: Self::E) -> f32;
+}
+
+#[derive(Clone, Copy)]
+pub(super) struct DF32;
+impl Deq for DF32 {
+    type E = f32;
+    #[inline(always)]
+    fn deq8(self, w: &[f32; 8]) -> [f32; 8] {
+        *w
+    }
+    #[inline(always)]
+    fn deq1(self, w: f32) -> f32 {
+        w
+    }
+}
+
+#[derive(Clone, Copy)]
+pub(super) struct DF16;
+impl Deq for DF16 {
+    type E = u16;
+    #[inline(always)]
+    fn deq8(self, w: &[u16; 8]) -> [f32; 8] {
+        core::array::from_fn(|l| f16_to_f32(w[l]))
+    }
+    #[inline(always)]
+    fn deq1(self, w: u16) -> f32 {
+        f16_to_f32(w)
+    }
+}
+
+/// One row of int8 weights with its scale: `w = q as f32 * scale` (one f32 multiply).
+#[derive(Clone, Copy)]
+pub(super) struct DI8(pub(super) f32);
+impl Deq for DI8 {
+    type E = i8;
+    #[inline(always)]
+    fn deq8(self, w: &[i8; 8]) -> [f32; 8] {
+        core::array::from_fn(|l| w[l] as f32 * self.0)
+    }
+    #[inline(always)]
+    fn deq1(self, w: i8) -> f32 {
+        w as f32 * self.0
+    }
+}
+
+/// IEEE binary16 bits to f32, exactly (same bits as `half::f16::to_f32`, NaNs quieted; checked
+/// for all 65536 inputs in the tests). Kept instead of `half`'s conversion because its
+/// branch-free selects let the dequantising loops vectorise: without the F16C/FP16 target
+/// features `half` falls back to a branchy scalar path that halves the f16 kernels' speed
+/// (`benches/kernels.rs`: 1.5-2.0 vs 0.8-1.4 G MAC/s on x86_64). Subnormals go through an
+/// exact int->float conversion and a power-of-two multiply whose operands and result are
+/// normal f32 (no denormal-mode dependence).
+#[inline(always)]
+pub fn f16_to_f32(h: u16) -> f32 {
+    let a = (h & 0x7fff) as u32;
+    let sign = ((h & 0x8000) as u32) << 16;
+    let normal = (a << 13) + (112 << 23);
+    let sub = (a as f32 * (1.0 / 16_777_216.0)).to_bits();
+    let man = (a & 0x3ff) << 13;
+    let special = 0x7f80_0000 | man | if man != 0 { 0x0040_0000 } else { 0 };
+    let bits = if a < 0x400 {
+        sub
+    } else if a >= 0x7c00 {
+        special
+    } else {
+        normal
+    };
+    f32::from_bits(bits | sign)
+}

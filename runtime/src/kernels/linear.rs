@@ -1,0 +1,258 @@
+//! `y = x W^T + b` over stored weight matrices ([`Wt`]), with strided layouts.
+
+#![allow(unused_imports)]
+use super::*;
+use crate::error::Error;
+
+/// Strided matrix view description for [`linear_ex`].
+#[derive(Clone, Copy, Debug)]
+pub struct Layout {
+    /// Input rows.
+    pub rows: usize,
+    /// Inner dimension (input features used).
+    pub k: usize,
+    /// Output features.
+    pub out: usize,
+    /// Distance between input rows in `x`.
+    pub x_stride: usize,
+    /// Distance between weight rows in `w` (PyTorch `[out][in]` layout).
+    pub w_stride: usize,
+    /// Distance between output rows in `y`.
+    pub y_stride: usize,
+}
+
+pub(super) fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, Error> {
+    if n_rows == 0 {
+        return Ok(0);
+    }
+    (n_rows - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(width))
+        .ok_or(Error::SizeOverflow)
+}
+
+/// A weight matrix as stored in the model file, `[rows][cols]` row-major (PyTorch
+/// `[out][in]`), used in place. Every kernel computes exactly what the f32 kernel computes on
+/// the dequantised matrix (dequantisation is exact for f16 and one f32 multiply for int8),
+/// so a weight type changes the values, never the evaluation order.
+/// (Nested so that `Wt` is two words smaller: `Lin` appears ~200 times in `Model`.)
+#[derive(Clone, Copy, Debug)]
+pub enum Wt<'a> {
+    /// Unscaled f32 or f16 values.
+    Float(FloatWt<'a>),
+    /// Symmetric int8 with one f32 scale per row: `w[o][i] = q[o][i] as f32 * scales[o]`.
+    I8 { q: &'a [i8], scales: &'a [f32] },
+}
+
+/// The unscaled weight types of [`Wt`].
+#[derive(Clone, Copy, Debug)]
+pub enum FloatWt<'a> {
+    F32(&'a [f32]),
+    /// IEEE binary16 bit patterns.
+    F16(&'a [u16]),
+}
+
+impl<'a> Wt<'a> {
+    pub fn f32(w: &'a [f32]) -> Self {
+        Wt::Float(FloatWt::F32(w))
+    }
+    pub fn f16(w: &'a [u16]) -> Self {
+        Wt::Float(FloatWt::F16(w))
+    }
+    /// Stored elements.
+    pub fn len(&self) -> usize {
+        match self {
+            Wt::Float(FloatWt::F32(w)) => w.len(),
+            Wt::Float(FloatWt::F16(w)) => w.len(),
+            Wt::I8 { q, .. } => q.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Rows `r0..r0 + n` of a matrix with `cols` columns.
+    pub fn rows(self, r0: usize, n: usize, cols: usize) -> Result<Wt<'a>, Error> {
+        let (a, b) = (mul_c(r0, cols)?, mul_c(r0 + n, cols)?);
+        Ok(match self {
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(Error::Internal)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(Error::Internal)?),
+            Wt::I8 { q, scales } => Wt::I8 {
+                q: q.get(a..b).ok_or(Error::Internal)?,
+                scales: scales.get(r0..r0 + n).ok_or(Error::Internal)?,
+            },
+        })
+    }
+    /// The view starting `c` columns into every row (for a column block of a wider matrix,
+    /// used with the full row stride; `c` must be below the stride). Row scales stay indexed
+    /// by row.
+    pub fn skip_cols(self, c: usize) -> Result<Wt<'a>, Error> {
+        Ok(match self {
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(c..).ok_or(Error::Internal)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(c..).ok_or(Error::Internal)?),
+            Wt::I8 { q, scales } => Wt::I8 {
+                q: q.get(c..).ok_or(Error::Internal)?,
+                scales,
+            },
+        })
+    }
+}
+
+pub(super) fn mul_c(a: usize, b: usize) -> Result<usize, Error> {
+    a.checked_mul(b).ok_or(Error::SizeOverflow)
+}
+
+/// `y[r][o] = dot(w[o][..k], x[r][..k]) + bias[o]` with arbitrary row strides.
+pub fn linear_ex(
+    y: &mut [f32],
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), Error> {
+    linear_ex_w(y, x, Wt::f32(w), bias, l)
+}
+
+/// [`linear_ex`] for any stored weight type (dispatch once per call, not per element).
+pub fn linear_ex_w(
+    y: &mut [f32],
+    x: &[f32],
+    w: Wt<'_>,
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), Error> {
+    match w {
+        Wt::Float(FloatWt::F32(w)) => linear_core(y, x, w, |_| Some(DF32), bias, l),
+        Wt::Float(FloatWt::F16(w)) => linear_core(y, x, w, |_| Some(DF16), bias, l),
+        Wt::I8 { q, scales } => {
+            linear_core(y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l)
+        }
+    }
+}
+
+pub(super) fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
+    y: &mut [f32],
+    x: &[f32],
+    w: &[D::E],
+    deq: F,
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), Error> {
+    if l.rows == 0 || l.out == 0 {
+        return Ok(());
+    }
+    if l.k > l.x_stride || l.k > l.w_stride || l.out > l.y_stride {
+        return Err(Error::Internal);
+    }
+    if x.len() < need(l.rows, l.x_stride, l.k)?
+        || w.len() < need(l.out, l.w_stride, l.k)?
+        || y.len() < need(l.rows, l.y_stride, l.out)?
+        || bias.is_some_and(|b| b.len() < l.out)
+        || deq(l.out - 1).is_none()
+    {
+        return Err(Error::Internal);
+    }
+    let row = |r: usize| -> &[f32] { x.get(r * l.x_stride..r * l.x_stride + l.k).unwrap_or(&[]) };
+    let wr = |o: usize| -> Result<(D, &[D::E]), Error> {
+        let d = deq(o).ok_or(Error::Internal)?;
+        let s = w
+            .get(o * l.w_stride..o * l.w_stride + l.k)
+            .ok_or(Error::Internal)?;
+        Ok((d, s))
+    };
+    let mut r = 0;
+    while r + 4 <= l.rows {
+        let (x0, x1, x2, x3) = (row(r), row(r + 1), row(r + 2), row(r + 3));
+        for o in 0..l.out {
+            let (d, wrow) = wr(o)?;
+            let v = dot_x4(d, wrow, x0, x1, x2, x3);
+            let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+            for (i, v) in v.iter().enumerate() {
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
+                *dst = *v + b;
+            }
+        }
+        r += 4;
+    }
+    let left = l.rows - r;
+    if left > 1 {
+        // 2 or 3 rows left: one more 4-row pass (rows repeated), so the weights are streamed
+        // once; per-row arithmetic is identical to the single-row path.
+        let x0 = row(r);
+        let x1 = row(r + 1);
+        let x2 = if left > 2 { row(r + 2) } else { x1 };
+        for o in 0..l.out {
+            let (d, wrow) = wr(o)?;
+            let v = dot_x4(d, wrow, x0, x1, x2, x2);
+            let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+            for (i, v) in v.iter().enumerate().take(left) {
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
+                *dst = *v + b;
+            }
+        }
+    } else if left == 1 {
+        let x0 = row(r);
+        let yr = y
+            .get_mut(r * l.y_stride..r * l.y_stride + l.out)
+            .ok_or(Error::Internal)?;
+        let mut o = 0;
+        // four weight rows per pass over x; each output equals `dot_g(w_o, x)` bit for bit
+        while o + 4 <= l.out {
+            let (d0, w0) = wr(o)?;
+            let (d1, w1) = wr(o + 1)?;
+            let (d2, w2) = wr(o + 2)?;
+            let (d3, w3) = wr(o + 3)?;
+            let v = dot_w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
+            for (i, v) in v.iter().enumerate() {
+                let b = bias.and_then(|b| b.get(o + i).copied()).unwrap_or(0.0);
+                *yr.get_mut(o + i).ok_or(Error::Internal)? = *v + b;
+            }
+            o += 4;
+        }
+        while o < l.out {
+            let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+            let (d, wrow) = wr(o)?;
+            *yr.get_mut(o).ok_or(Error::Internal)? = dot_g(d, wrow, x0) + b;
+            o += 1;
+        }
+    }
+    Ok(())
+}
+
+/// Dense `y[rows][out] = x[rows][k] W^T + b` with `W` in PyTorch `[out][k]` layout.
+pub fn linear(
+    y: &mut [f32],
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), Error> {
+    linear_w(y, x, Wt::f32(w), bias, rows, k, out)
+}
+
+/// [`linear`] for any stored weight type.
+pub fn linear_w(
+    y: &mut [f32],
+    x: &[f32],
+    w: Wt<'_>,
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), Error> {
+    linear_ex_w(
+        y,
+        x,
+        w,
+        bias,
+        Layout {
+            rows,
+            k,
+            out,
+            x_stride: k,
+            w_stride: k,
+            y_stride: out,
+        },
+    )
+}

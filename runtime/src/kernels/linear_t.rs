@@ -1,0 +1,173 @@
+//! The transposed-weight (outer-product) linear kernel and the transposes that feed it.
+
+#![allow(unused_imports)]
+use super::*;
+use crate::error::Error;
+
+/// Writes `wt[i][o] = w[o][i]` for a `[out][k]` weight block (rows `w_stride` apart).
+pub fn transpose(
+    wt: &mut [f32],
+    w: &[f32],
+    out: usize,
+    k: usize,
+    w_stride: usize,
+) -> Result<(), Error> {
+    transpose_w(wt, Wt::f32(w), out, k, w_stride)
+}
+
+/// [`transpose`] of any stored weight type, dequantising (exactly as the dot kernels do).
+pub fn transpose_w(
+    wt: &mut [f32],
+    w: Wt<'_>,
+    out: usize,
+    k: usize,
+    w_stride: usize,
+) -> Result<(), Error> {
+    match w {
+        Wt::Float(FloatWt::F32(w)) => transpose_core(wt, w, |_| Some(DF32), out, k, w_stride),
+        Wt::Float(FloatWt::F16(w)) => transpose_core(wt, w, |_| Some(DF16), out, k, w_stride),
+        Wt::I8 { q, scales } => {
+            transpose_core(wt, q, |o| scales.get(o).map(|&s| DI8(s)), out, k, w_stride)
+        }
+    }
+}
+
+pub(super) fn transpose_core<D: Deq, F: Fn(usize) -> Option<D>>(
+    wt: &mut [f32],
+    w: &[D::E],
+    deq: F,
+    out: usize,
+    k: usize,
+    w_stride: usize,
+) -> Result<(), Error> {
+    if wt.len() < out * k || (out > 0 && w.len() < need(out, w_stride, k)?) || k > w_stride {
+        return Err(Error::Internal);
+    }
+    for o in 0..out {
+        let d = deq(o).ok_or(Error::Internal)?;
+        let row = w
+            .get(o * w_stride..o * w_stride + k)
+            .ok_or(Error::Internal)?;
+        for (i, v) in row.iter().enumerate() {
+            *wt.get_mut(i * out + o).ok_or(Error::Internal)? = d.deq1(*v);
+        }
+    }
+    Ok(())
+}
+
+/// `y[r][o] = (sum_i x[r][i] * wt[i][o]) + bias[o]` with the transposed weight `wt [k][out]`,
+/// summed sequentially over `i` for every output (outer-product form; vectorises over
+/// outputs, no horizontal reductions). Every output is computed with the same sequence of
+/// operations whatever the grouping of rows and outputs.
+pub fn linear_t(
+    y: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), Error> {
+    if rows == 0 || out == 0 {
+        return Ok(());
+    }
+    if x.len() < rows * k
+        || wt.len() < k * out
+        || y.len() < rows * out
+        || bias.is_some_and(|b| b.len() < out)
+    {
+        return Err(Error::Internal);
+    }
+    let wt = wt.get(..k * out).ok_or(Error::Internal)?;
+    let blocks = out / 16;
+    let mut r = 0;
+    while r < rows {
+        let two = r + 1 < rows;
+        let x0 = x.get(r * k..r * k + k).ok_or(Error::Internal)?;
+        let x1 = if two {
+            x.get((r + 1) * k..(r + 2) * k).ok_or(Error::Internal)?
+        } else {
+            x0
+        };
+        for ob in 0..blocks {
+            let o0 = ob * 16;
+            let mut a0 = [0.0f32; 16];
+            let mut a1 = [0.0f32; 16];
+            for ((wr, &v0), &v1) in wt.chunks_exact(out).zip(x0.iter()).zip(x1.iter()) {
+                let w16 = arr16(wr.get(o0..o0 + 16).unwrap_or(&ZERO16));
+                for l in 0..16 {
+                    a0[l] += v0 * w16[l];
+                    a1[l] += v1 * w16[l];
+                }
+            }
+            let b16 = bias.and_then(|b| b.get(o0..o0 + 16));
+            let y0 = y
+                .get_mut(r * out + o0..r * out + o0 + 16)
+                .ok_or(Error::Internal)?;
+            for (l, d) in y0.iter_mut().enumerate() {
+                *d = a0[l] + b16.map(|b| b[l]).unwrap_or(0.0);
+            }
+            if two {
+                let y1 = y
+                    .get_mut((r + 1) * out + o0..(r + 1) * out + o0 + 16)
+                    .ok_or(Error::Internal)?;
+                for (l, d) in y1.iter_mut().enumerate() {
+                    *d = a1[l] + b16.map(|b| b[l]).unwrap_or(0.0);
+                }
+            }
+        }
+        // remaining outputs: same per-output arithmetic
+        for o in blocks * 16..out {
+            for (rr, xr) in [(r, x0), (r + 1, x1)]
+                .into_iter()
+                .take(if two { 2 } else { 1 })
+            {
+                let mut acc = 0.0f32;
+                for (wr, &v) in wt.chunks_exact(out).zip(xr.iter()) {
+                    acc += v * wr.get(o).copied().unwrap_or(0.0);
+                }
+                let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+                *y.get_mut(rr * out + o).ok_or(Error::Internal)? = acc + b;
+            }
+        }
+        r += 2;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests_t {
+    use super::*;
+
+    #[test]
+    fn linear_t_matches_sequential_sum_bits() {
+        let mut s = 99u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / 16777216.0 - 0.5
+        };
+        for &(rows, k, out) in &[
+            (1usize, 3usize, 64usize),
+            (5, 6, 20),
+            (3, 64, 16),
+            (4, 13, 35),
+        ] {
+            let x: [f32; 5 * 64] = core::array::from_fn(|_| rnd());
+            let w: [f32; 64 * 64] = core::array::from_fn(|_| rnd());
+            let b: [f32; 64] = core::array::from_fn(|_| rnd());
+            let mut wt = [0.0f32; 64 * 64];
+            transpose(&mut wt, &w, out, k, k).unwrap();
+            let mut y = [0.0f32; 5 * 64];
+            linear_t(&mut y, &x, &wt, Some(&b), rows, k, out).unwrap();
+            for r in 0..rows {
+                for o in 0..out {
+                    let mut acc = 0.0f32;
+                    for i in 0..k {
+                        acc += x[r * k + i] * w[o * k + i];
+                    }
+                    assert_eq!(y[r * out + o].to_bits(), (acc + b[o]).to_bits());
+                }
+            }
+        }
+    }
+}
