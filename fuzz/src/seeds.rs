@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use structformer_runtime::crc32::crc32;
 use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
 use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
 use weights_tool::quant::Quant;
@@ -123,17 +124,6 @@ pub fn zip(entries: &[(&str, &[u8])]) -> Vec<u8> {
     out.extend(cd_off.to_le_bytes());
     out.extend(0u16.to_le_bytes());
     out
-}
-
-fn crc32(d: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in d {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
-        }
-    }
-    !c
 }
 
 /// A protocol-2 pickle of `{"model_state_dict": {name: tensor}, "epoch": 3}` with one
