@@ -9,7 +9,9 @@ use structformer_runtime::{Model, PoseOutput, Sampling};
 fn benches(c: &mut Criterion) {
     let bytes = original_config_model_bytes();
     let model = Model::load(bytes.as_bytes()).expect("load");
-    let mut arena = vec![0u8; model.arena_bytes()];
+    // room for the pose decoder's largest batch (B samples decoded together, 8 at most); the
+    // minimum, `arena_bytes()`, decodes them one at a time with the same bits
+    let mut arena = vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
 
     let sel = selection_inputs("sel_max_objects_relational");
     let (sel_objs, ss) = (sel.objects(), sel.sentence);

@@ -37,7 +37,9 @@ fn main() {
     for (q, label) in [(Quant::F32, "f32"), (Quant::F16, "f16"), (Quant::Int8, "int8")] {
         let bytes = AlignedBytes::from_slice(&convert_with(&dirs, ConvertOptions { quant: q, ..Default::default() }).expect("convert golden checkpoints"));
         let model = Model::load(bytes.as_bytes()).expect("load");
-        let mut arena = vec![0u8; model.arena_bytes()];
+        // room for the largest pose batch: the digests then cover the batched decoder (the
+        // minimum arena decodes one sample at a time, with the same bits: tests/quantized.rs)
+        let mut arena = vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
         let mut crc = Crc32::new();
         for c in &cases {
             match &c.case {

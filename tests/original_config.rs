@@ -13,6 +13,13 @@ fn original_configuration_fits_512_kib_of_arena() {
     let need = model.arena_bytes();
     println!("original configuration: arena {need} bytes ({:.1} KiB), file {} bytes", need as f64 / 1024.0, bytes.as_bytes().len());
     assert!(need <= 512 * 1024, "arena {need} bytes > 512 KiB");
+    // decoding pose samples together costs per sample one self-attention cache (8 layers x
+    // 8 slots x 256 x 2 floats = 128 KiB) and its rows of step scratch (8.4 KiB); the minimum
+    // above decodes them one at a time
+    let batched: Vec<usize> = (1..=8).map(|b| model.arena_bytes_batched(b)).collect();
+    println!("arena with b pose samples decoded together, b = 1..=8: {batched:?}");
+    assert_eq!(batched[0], need);
+    assert!(batched.windows(2).all(|w| w[1] - w[0] == (8 * 8 * 256 * 2 + 256 + 8 * 12 + 6 * 256 + 512) * 4), "{batched:?}");
 
     let inp = selection_inputs("sel_max_objects_relational");
     let (objs, s) = (inp.objects(), inp.sentence);

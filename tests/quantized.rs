@@ -154,6 +154,33 @@ fn two_runs_are_bit_identical_per_type() {
     }
 }
 
+/// Pose samples decoded together (an arena with room for the batch) have the bits of samples
+/// decoded one at a time (`arena_bytes()`), for every weight type: the kernels' per-row
+/// arithmetic does not depend on how many rows a call takes.
+#[test]
+fn batched_samples_equal_one_at_a_time_per_type() {
+    let c = golden_case("pose_sampled_max_objects");
+    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &c.case else { unreachable!() };
+    let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
+    let s: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
+    let bits = |o: &[PoseOutput]| -> Vec<u32> {
+        o.iter().flat_map(|o| o.structure.iter().chain(o.objects.iter().flatten()).map(|v| v.to_bits()).collect::<Vec<_>>()).collect()
+    };
+    for q in TYPES {
+        let model = Model::load(golden(q)).expect("load");
+        let mut run = |bytes: usize| {
+            let mut arena = vec![0u8; bytes];
+            let mut outs = vec![PoseOutput::default(); 11];
+            model.generate_poses_into(&mut arena, &objects(&qx, None), &objects(&ox, None), &s, Sampling::Sampled { seed: 4 }, &mut outs).expect("poses");
+            bits(&outs)
+        };
+        let one = run(model.arena_bytes());
+        assert!(model.arena_bytes_batched(8) > model.arena_bytes());
+        assert!(run(model.arena_bytes_batched(8)) == one, "{}", name(q));
+        assert!(run(model.arena_bytes_batched(3)) == one, "{}", name(q));
+    }
+}
+
 fn dtype_bytes(bytes: &[u8]) -> std::collections::BTreeMap<&'static str, u64> {
     let m = Model::load(bytes).expect("load");
     let mut by = std::collections::BTreeMap::new();

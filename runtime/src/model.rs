@@ -293,6 +293,25 @@ impl<'a> Model<'a> {
         bytes_for(f.0).unwrap_or(usize::MAX)
     }
 
+    /// [`Model::arena_bytes`] with room to decode `batch` pose samples together (at most
+    /// `pose::MAX_BATCH`): a pose call uses the largest batch its arena holds, reading each
+    /// decoder weight once per step for the whole batch. The results are the same bits
+    /// whatever the batch.
+    pub fn arena_bytes_batched(&self, batch: usize) -> usize {
+        let base = self.arena_bytes();
+        match &self.pose {
+            Some(p) => pose::arena_floats_batch(
+                &p.cfg,
+                p.cfg.max_objects as usize,
+                p.cfg.max_other_objects as usize,
+                batch,
+            )
+            .and_then(bytes_for)
+            .map_or(usize::MAX, |b| b.max(base)),
+            None => base,
+        }
+    }
+
     /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
     /// centre and 256-d feature. The pipeline calls this once per object; it is public for
     /// benchmarks and for firmware that caches object features between instructions.
@@ -335,6 +354,24 @@ impl<'a> Model<'a> {
         self.selection
             .as_ref()
             .and_then(|s| selection::arena_floats(&s.cfg, n).ok())
+    }
+
+    /// [`Model::generate_poses_with`] decoding `batch` samples together instead of the
+    /// file's batch: every batch gives the same bits, which the tests check through this.
+    #[doc(hidden)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate_poses_batched(
+        &self,
+        arena: &mut [u8],
+        query: &[ObjectCloud<'_>],
+        others: &[ObjectCloud<'_>],
+        sentence: &[u32; STRUCTURE_SENTENCE],
+        mode: Sampling,
+        samples: usize,
+        sink: &mut PoseSink<'_>,
+        batch: usize,
+    ) -> Result<usize, Error> {
+        pose::run_batched(self.pose_net()?, arena, query, others, sentence, mode, samples, sink, Some(batch))
     }
 
     fn pose_net(&self) -> Result<&PoseNet<'a>, Error> {

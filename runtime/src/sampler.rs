@@ -37,7 +37,7 @@ pub fn keep(seed: u64, b: u64, s: u64, j: u64, p: f32) -> bool {
     uniform(seed, b, s, j) >= p
 }
 
-/// Scratch of [`head`].
+/// Scratch of [`head`] per row.
 pub const HEAD_SCRATCH: usize = 512;
 
 /// Dropout applied in a head call: `(seed, sample, step, p)`.
@@ -57,16 +57,34 @@ pub fn head(
     mask: Option<Mask>,
     arena: &mut Arena<'_>,
 ) -> Result<[f32; 9], Error> {
+    let mut out = [[0.0f32; 9]; 1];
+    head_rows(w, x, &mut out, |_| mask, arena)?;
+    let [o] = out;
+    Ok(o)
+}
+
+/// [`head`] of each row of `x [out.len()][256]`, row `r` with dropout `mask(r)`: each layer
+/// takes every row at once (weights read once), with the per-row bits of [`head`].
+/// Scratch: `HEAD_SCRATCH` per row.
+pub fn head_rows(
+    w: &HeadW<'_>,
+    x: &[f32],
+    out: &mut [[f32; 9]],
+    mask: impl Fn(usize) -> Option<Mask>,
+    arena: &mut Arena<'_>,
+) -> Result<(), Error> {
+    let rows = out.len();
     let mut a = arena.scope();
-    let h1 = a.take(256)?;
-    let h2 = a.take(256)?;
+    let h1 = a.take(256 * rows)?;
+    let h2 = a.take(256 * rows)?;
     let l = &w.linear;
-    linear_w(h1, x, l.w, l.b, 1, l.inp(), l.out())?;
+    linear_w(h1, x, l.w, l.b, rows, l.inp(), l.out())?;
     relu(h1);
-    if let Some(m) = mask {
+    for (r, h) in h1.chunks_exact_mut(256).enumerate() {
+        let Some(m) = mask(r) else { continue };
         if m.p > 0.0 {
             let scale = 1.0 / (1.0 - m.p);
-            for (j, v) in h1.iter_mut().enumerate() {
+            for (j, v) in h.iter_mut().enumerate() {
                 if keep(m.seed, m.sample, m.step, j as u64, m.p) {
                     *v *= scale;
                 } else {
@@ -75,12 +93,10 @@ pub fn head(
             }
         }
     }
-    linear_w(h2, h1, l.w, l.b, 1, l.inp(), l.out())?;
+    linear_w(h2, h1, l.w, l.b, rows, l.inp(), l.out())?;
     relu(h2);
-    let mut out = [0.0f32; 9];
     let p = &w.predict;
-    linear_w(&mut out, h2, p.w, p.b, 1, p.inp(), p.out())?;
-    Ok(out)
+    linear_w(out.as_flattened_mut(), h2, p.w, p.b, rows, p.inp(), p.out())
 }
 
 #[cfg(test)]

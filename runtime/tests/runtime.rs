@@ -631,3 +631,89 @@ fn model_struct_is_small() {
     eprintln!("size_of::<Model>() = {size} bytes");
     assert!(size < 16 * 1024, "{size}");
 }
+
+fn pose_bits(p: &PoseOutput) -> Vec<u32> {
+    p.structure
+        .iter()
+        .chain(p.objects.iter().flatten())
+        .chain(p.world.iter().flat_map(|t| t.rotation.iter().flatten().chain(t.translation.iter())))
+        .chain(p.centroids.iter().flatten())
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+#[test]
+fn linear_rows_equal_one_row_for_every_weight_type() {
+    // The batched decoder relies on this: a row's output does not depend on how many rows
+    // one call takes (the 4-row pass, its 2- and 3-row tail, the 1-row pass).
+    use structformer_runtime::kernels::{linear_w, Wt};
+    let mut rng = Rng(41);
+    for &(k, out) in &[(12usize, 120usize), (256, 256), (37, 9), (256, 1027)] {
+        let wf: Vec<f32> = (0..k * out).map(|_| rng.uni() * 0.3).collect();
+        let wh: Vec<u16> = (0..k * out)
+            .map(|_| {
+                let h = rng.next_u32() as u16;
+                // exponent all ones is infinity or NaN: flip it to a finite value
+                if h & 0x7c00 == 0x7c00 { h ^ 0x4000 } else { h }
+            })
+            .collect();
+        let wq: Vec<i8> = (0..k * out).map(|_| rng.next_u32() as i8).collect();
+        let sc: Vec<f32> = (0..out).map(|_| 0.001 + 0.01 * rng.uni().abs()).collect();
+        let bias: Vec<f32> = (0..out).map(|_| rng.uni()).collect();
+        for wt in [Wt::f32(&wf), Wt::f16(&wh), Wt::I8 { q: &wq, scales: &sc }] {
+            for rows in 1..=9 {
+                let x: Vec<f32> = (0..rows * k).map(|_| rng.uni()).collect();
+                let mut y = vec![0.0f32; rows * out];
+                linear_w(&mut y, &x, wt, Some(&bias), rows, k, out).unwrap();
+                for r in 0..rows {
+                    let mut y1 = vec![0.0f32; out];
+                    linear_w(&mut y1, &x[r * k..(r + 1) * k], wt, Some(&bias), 1, k, out).unwrap();
+                    let b = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(b(&y[r * out..(r + 1) * out]), b(&y1), "k {k} out {out} rows {rows} row {r}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn batched_decoding_equals_one_sample_at_a_time() {
+    let (a, n) = load(&build(&small_configs(), 12));
+    let m = Model::load(a.as_bytes()).unwrap();
+    let scene = Scene::new(8, 13);
+    let c = scene.clouds();
+    // each further sample of a batch costs arena (its own self-attention cache)
+    let sizes: Vec<usize> = (1..=9).map(|b| m.arena_bytes_batched(b)).collect();
+    assert_eq!(sizes[0], n);
+    assert!(sizes.windows(2).take(7).all(|w| w[0] < w[1]), "{sizes:?}");
+    assert_eq!(sizes[8], sizes[7], "at most 8 together");
+    let mut arena = vec![0u8; sizes[7]];
+    let run = |arena: &mut [u8], samples: usize, seed: u64, batch: usize| -> Vec<Vec<u32>> {
+        let mut v = Vec::new();
+        let got = m
+            .generate_poses_batched(arena, &c[..5], &c[5..8], &S5, Sampling::Sampled { seed }, samples, &mut |b, p| {
+                assert_eq!(b, v.len(), "samples in order");
+                v.push(pose_bits(p));
+                Ok(())
+            }, batch)
+            .unwrap();
+        assert_eq!(got, samples);
+        v
+    };
+    for seed in [1, 77] {
+        let one = run(&mut arena, 17, seed, 1);
+        assert_ne!(one[0], one[1]);
+        for batch in [2, 3, 8] {
+            for samples in [1, 2, 3, 7, 8, 9, 17] {
+                assert!(run(&mut arena, samples, seed, batch) == one[..samples], "seed {seed} batch {batch} samples {samples}");
+            }
+        }
+        // the minimum arena decodes one sample at a time, a middle one 3 together: same bits
+        assert!(run(&mut arena[..n], 9, seed, 8) == one[..9]);
+        assert!(run(&mut arena[..sizes[2]], 9, seed, 8) == one[..9]);
+    }
+    // deterministic: one prediction, whatever the arena
+    let det = |arena: &mut [u8]| pose_bits(&m.generate_poses(arena, &c[..5], &c[5..8], &S5).unwrap());
+    let full = det(&mut arena);
+    assert_eq!(det(&mut arena[..n]), full);
+}

@@ -143,16 +143,19 @@ pub fn final_norm(x: &mut [f32], d: usize, n: &Norm<'_>) {
     layer_norm_rows(x, d, n.g, n.b);
 }
 
-/// Cached keys/values of an incremental decoder.
+/// Cached keys/values of an incremental decoder decoding `rows` sequences together (the
+/// samples of one batch): the memory is shared, the target slots are per row.
 pub struct DecoderCache<'a> {
     /// `[layers][s][d]` cross-attention keys of the memory.
     pub cross_k: &'a mut [f32],
     pub cross_v: &'a mut [f32],
-    /// `[layers][t][d]` self-attention keys/values of the target slots decoded so far.
+    /// `[rows][layers][t][d]` self-attention keys/values of the target slots decoded so far.
     pub self_k: &'a mut [f32],
     pub self_v: &'a mut [f32],
     pub s: usize,
     pub t: usize,
+    pub rows: usize,
+    layers: usize,
 }
 
 fn mul3c(a: usize, b: usize, c: usize) -> Result<usize, Error> {
@@ -164,6 +167,7 @@ impl core::fmt::Debug for DecoderCache<'_> {
         f.debug_struct("DecoderCache")
             .field("s", &self.s)
             .field("t", &self.t)
+            .field("rows", &self.rows)
             .finish()
     }
 }
@@ -175,9 +179,10 @@ impl<'a> DecoderCache<'a> {
         s: usize,
         t: usize,
         d: usize,
+        rows: usize,
     ) -> Result<Self, Error> {
         let c = mul3c(layers, s, d)?;
-        let sf = mul3c(layers, t, d)?;
+        let sf = mul(mul3c(layers, t, d)?, rows)?;
         Ok(DecoderCache {
             cross_k: arena.take(c)?,
             cross_v: arena.take(c)?,
@@ -185,7 +190,35 @@ impl<'a> DecoderCache<'a> {
             self_v: arena.take(sf)?,
             s,
             t,
+            rows,
+            layers,
         })
+    }
+
+    /// Copies row 0's self-attention keys/values of slot `pos` (every layer) to rows
+    /// `1..rows`: a slot decoded once for all rows (the start token) is then every row's.
+    pub fn share_slot(&mut self, pos: usize, d: usize) -> Result<(), Error> {
+        if pos >= self.t {
+            return Err(Error::Internal);
+        }
+        let per_row = self.layers * self.t * d;
+        for buf in [&mut *self.self_k, &mut *self.self_v] {
+            let (first, rest) = buf.split_at_mut_checked(per_row).ok_or(Error::Internal)?;
+            for li in 0..self.layers {
+                let at = (li * self.t + pos) * d;
+                let src = first.get(at..at + d).ok_or(Error::Internal)?;
+                for r in rest.chunks_exact_mut(per_row) {
+                    r.get_mut(at..at + d).ok_or(Error::Internal)?.copy_checked(src)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Row `r`'s keys or values of layer `li`, `[t][d]`.
+    fn self_rows(buf: &[f32], r: usize, li: usize, layers: usize, t: usize, d: usize) -> Result<&[f32], Error> {
+        let at = (r * layers + li) * t * d;
+        buf.get(at..at + t * d).ok_or(Error::Internal)
     }
 
     /// Projects the memory `[s][d]` to every layer's cross-attention keys and values.
@@ -226,13 +259,18 @@ impl<'a> DecoderCache<'a> {
     }
 }
 
-/// Scratch of one [`decoder_step`].
-pub fn step_scratch(dims: &Dims) -> usize {
-    3 * dims.d + dims.d + dims.d + dims.d + dims.ff
+/// Scratch of one [`decoder_step`] over `rows` rows.
+pub fn step_scratch(dims: &Dims, rows: usize) -> Result<usize, Error> {
+    mul(3 * dims.d + dims.d + dims.d + dims.d + dims.ff, rows)
 }
 
-/// Runs target slot `pos` through every decoder layer (causal: attends to slots `0..=pos`,
-/// whose keys/values are in the cache), in place on `x [d]`, then the final norm.
+/// Runs target slot `pos` of the first `rows` cached sequences through every decoder layer
+/// (causal: row `r` attends to its own slots `0..=pos`, whose keys/values are in the cache),
+/// in place on `x [rows][d]`, then the final norm. Every linear layer takes all rows at
+/// once, so each weight is read once per step; the per-row arithmetic is that of one row
+/// (the kernels' row grouping never changes a result), so a row's bits do not depend on
+/// `rows`.
+#[allow(clippy::too_many_arguments)]
 pub fn decoder_step(
     layers: &[DecLayerW<'_>],
     final_n: &Norm<'_>,
@@ -240,74 +278,73 @@ pub fn decoder_step(
     cache: &mut DecoderCache<'_>,
     pos: usize,
     x: &mut [f32],
+    rows: usize,
     arena: &mut Arena<'_>,
 ) -> Result<(), Error> {
     let d = dims.d;
-    if pos >= cache.t {
+    if pos >= cache.t || rows == 0 || rows > cache.rows {
         return Err(Error::Internal);
     }
+    let x = x.get_mut(..mul(rows, d)?).ok_or(Error::Internal)?;
     let mut a = arena.scope();
-    let qkv = a.take(3 * d)?;
-    let att = a.take(d)?;
-    let o = a.take(d)?;
-    let q = a.take(d)?;
-    let ff = a.take(dims.ff)?;
-    let (s, t) = (cache.s, cache.t);
+    let qkv = a.take(mul(rows, 3 * d)?)?;
+    let att = a.take(mul(rows, d)?)?;
+    let o = a.take(mul(rows, d)?)?;
+    let q = a.take(mul(rows, d)?)?;
+    let ff = a.take(mul(rows, dims.ff)?)?;
+    let (s, t, nl) = (cache.s, cache.t, cache.layers);
     for (li, lw) in layers.iter().enumerate() {
-        // self attention (causal)
-        lin_rows(qkv, x, &lw.self_attn.in_proj, 1)?;
-        let base = li * t * d;
-        {
-            let kd = cache
+        // self attention (causal), each row over its own slots
+        lin_rows(qkv, x, &lw.self_attn.in_proj, rows)?;
+        for r in 0..rows {
+            let qkv_r = qkv.get(r * 3 * d..(r + 1) * 3 * d).ok_or(Error::Internal)?;
+            let at = ((r * nl + li) * t + pos) * d;
+            cache
                 .self_k
-                .get_mut(base + pos * d..base + pos * d + d)
-                .ok_or(Error::Internal)?;
-            kd.copy_checked(qkv.get(d..2 * d).ok_or(Error::Internal)?)?;
-            let vd = cache
+                .get_mut(at..at + d)
+                .ok_or(Error::Internal)?
+                .copy_checked(qkv_r.get(d..2 * d).ok_or(Error::Internal)?)?;
+            cache
                 .self_v
-                .get_mut(base + pos * d..base + pos * d + d)
-                .ok_or(Error::Internal)?;
-            vd.copy_checked(qkv.get(2 * d..3 * d).ok_or(Error::Internal)?)?;
+                .get_mut(at..at + d)
+                .ok_or(Error::Internal)?
+                .copy_checked(qkv_r.get(2 * d..3 * d).ok_or(Error::Internal)?)?;
+            let ks = DecoderCache::self_rows(cache.self_k, r, li, nl, t, d)?;
+            let vs = DecoderCache::self_rows(cache.self_v, r, li, nl, t, d)?;
+            let att_r = att.get_mut(r * d..(r + 1) * d).ok_or(Error::Internal)?;
+            attend(qkv_r.get(..d).ok_or(Error::Internal)?, ks, d, vs, d, pos + 1, dims, att_r)?;
         }
-        let ks = cache
-            .self_k
-            .get(base..base + t * d)
-            .ok_or(Error::Internal)?;
-        let vs = cache
-            .self_v
-            .get(base..base + t * d)
-            .ok_or(Error::Internal)?;
-        attend(
-            qkv.get(..d).ok_or(Error::Internal)?,
-            ks,
-            d,
-            vs,
-            d,
-            pos + 1,
-            dims,
-            att,
-        )?;
-        lin_rows(o, att, &lw.self_attn.out, 1)?;
+        lin_rows(o, att, &lw.self_attn.out, rows)?;
         add_assign(x, o);
-        layer_norm(x, lw.norm1.g, lw.norm1.b);
-        // cross attention over the memory
+        norm_rows(x, d, &lw.norm1);
+        // cross attention over the shared memory
         let qw = lw.cross.in_proj.w.rows(0, d, d)?;
         let qb = lw.cross.in_proj.b.and_then(|b| b.get(..d));
-        linear_w(q, x, qw, qb, 1, d, d)?;
+        linear_w(q, x, qw, qb, rows, d, d)?;
         let cb = li * s * d;
         let ck = cache.cross_k.get(cb..cb + s * d).ok_or(Error::Internal)?;
         let cv = cache.cross_v.get(cb..cb + s * d).ok_or(Error::Internal)?;
-        attend(q, ck, d, cv, d, s, dims, att)?;
-        lin_rows(o, att, &lw.cross.out, 1)?;
+        for (qr, ar) in q.chunks_exact(d).zip(att.chunks_exact_mut(d)) {
+            attend(qr, ck, d, cv, d, s, dims, ar)?;
+        }
+        lin_rows(o, att, &lw.cross.out, rows)?;
         add_assign(x, o);
-        layer_norm(x, lw.norm2.g, lw.norm2.b);
+        norm_rows(x, d, &lw.norm2);
         // feed-forward
-        lin_rows(ff, x, &lw.ff1, 1)?;
+        lin_rows(ff, x, &lw.ff1, rows)?;
         relu(ff);
-        lin_rows(o, ff, &lw.ff2, 1)?;
+        lin_rows(o, ff, &lw.ff2, rows)?;
         add_assign(x, o);
-        layer_norm(x, lw.norm3.g, lw.norm3.b);
+        norm_rows(x, d, &lw.norm3);
     }
-    layer_norm(x, final_n.g, final_n.b);
+    norm_rows(x, d, final_n);
     Ok(())
+}
+
+/// [`layer_norm`] of each `d`-wide row (the one-row kernel, so the bits are those of a
+/// single-row step).
+fn norm_rows(x: &mut [f32], d: usize, n: &Norm<'_>) {
+    for r in x.chunks_exact_mut(d) {
+        layer_norm(r, n.g, n.b);
+    }
 }

@@ -11,9 +11,9 @@ use crate::arena::{as_f32_storage, mul, Arena};
 use crate::error::Error;
 use crate::kernels::CopyChecked;
 use crate::format::NetworkConfig;
-use crate::kernels::linear_w;
+use crate::kernels::{linear_ex_w, linear_w, Layout};
 use crate::rotation::{pose_from_output, Pose12, Transform};
-use crate::sampler::{head, Mask, Sampling, HEAD_SCRATCH};
+use crate::sampler::{head_rows, Mask, Sampling, HEAD_SCRATCH};
 use crate::layers::embeddings::{check_tokens, token_tail, PAD};
 use crate::layers::pct::PctDims;
 use crate::layers::transformer::{
@@ -54,20 +54,34 @@ pub struct PoseOutput {
 /// Receiver of each pose prediction: `(sample index, prediction)`.
 pub type PoseSink<'f> = dyn FnMut(usize, &PoseOutput) -> Result<(), Error> + 'f;
 
+/// Most samples decoded together. Each decoder and head weight is read once per step for
+/// the whole batch, but each sample in it needs its own self-attention cache
+/// (`layers * (nq + 1) * d * 2` floats: 128 KiB on the original configuration), so the batch
+/// is what the caller's arena allows: [`arena_floats`] (one sample at a time) is the
+/// minimum, [`arena_floats_batch`] what decodes `b` samples together. The batch never changes
+/// a result (the kernels' per-row arithmetic does not depend on the row grouping).
+pub const MAX_BATCH: usize = 8;
+
 /// f32 elements of arena a pose call with `nq` query and `no` other objects needs
-/// (all five words present).
+/// (all five words present): samples decoded one at a time.
 pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, Error> {
+    arena_floats_batch(cfg, nq, no, 1)
+}
+
+/// [`arena_floats`] for decoding `batch` samples together (clamped to `1..=MAX_BATCH`).
+pub fn arena_floats_batch(cfg: &NetworkConfig, nq: usize, no: usize, batch: usize) -> Result<usize, Error> {
     let ls = STRUCTURE_SENTENCE
         .checked_add(nq)
         .and_then(|v| v.checked_add(no))
         .ok_or(Error::SizeOverflow)?;
-    State::floats(cfg, nq, ls)
+    State::floats(cfg, nq, ls, batch.clamp(1, MAX_BATCH))
 }
 
-/// The arena of one pose call with `nq` query objects and `ls` source tokens: the source
-/// sequence and the query objects' downscaled contents for the whole call, then one region
-/// used first by the object encoder and the encoder layers, then by the decoder
-/// ([`Decoder`]). The sizes come from running the same `lay_out`s on a counting arena.
+/// The arena of one pose call with `nq` query objects, `ls` source tokens and `bc` samples
+/// decoded together: the source sequence and the query objects' downscaled contents for the
+/// whole call, then one region used first by the object encoder and the encoder layers, then
+/// by the decoder ([`Decoder`]). The sizes come from running the same `lay_out`s on a
+/// counting arena.
 struct State<'a> {
     src: &'a mut [f32],
     down: &'a mut [f32],
@@ -75,10 +89,10 @@ struct State<'a> {
 }
 
 impl<'a> State<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<Self, Error> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, Error> {
         let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(true));
         let enc = encoder_scratch(ls, &Dims::of(cfg))?;
-        let dec = Arena::count(|a| Decoder::lay_out(a, cfg, nq, ls).map(|_| ()))?;
+        let dec = Arena::count(|a| Decoder::lay_out(a, cfg, nq, ls, bc).map(|_| ()))?;
         Ok(State {
             src: a.take(mul(ls, cfg.d_model as usize)?)?,
             down: a.take(mul(nq, 120)?)?,
@@ -86,28 +100,36 @@ impl<'a> State<'a> {
         })
     }
 
-    fn floats(cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<usize, Error> {
-        Arena::count(|a| State::lay_out(a, cfg, nq, ls).map(|_| ()))
+    fn floats(cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<usize, Error> {
+        Arena::count(|a| State::lay_out(a, cfg, nq, ls, bc).map(|_| ()))
     }
 }
 
-/// The decoder's part of the region: key/value caches for `nq + 1` slots, the input row,
-/// slot 0's output (shared by every sample) and the scratch of one step and one head.
+/// The decoder's part of the region, for a batch of `bc` samples: the shared cross-attention
+/// keys/values and `bc` self-attention caches of `nq + 1` slots, the input rows, slot 0's
+/// output (shared by every sample), each sample's previous pose and poses so far, the head
+/// outputs, and the scratch of one step and one head over the batch.
 struct Decoder<'a> {
     cache: DecoderCache<'a>,
     x: &'a mut [f32],
     dec0: &'a mut [f32],
+    /// `[bc][12]`: the pose each sample decoded last (the next slot's input).
+    prev: &'a mut [f32],
+    /// `[bc][nq][12]`: each sample's object poses.
+    poses: &'a mut [f32],
     scratch: &'a mut [f32],
 }
 
 impl<'a> Decoder<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize) -> Result<Self, Error> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, Error> {
         let d = cfg.d_model as usize;
         Ok(Decoder {
-            cache: DecoderCache::new(a, cfg.num_layers as usize, ls, nq + 1, d)?,
-            x: a.take(d)?,
+            cache: DecoderCache::new(a, cfg.num_layers as usize, ls, nq + 1, d, bc)?,
+            x: a.take(mul(bc, d)?)?,
             dec0: a.take(d)?,
-            scratch: a.take(step_scratch(&Dims::of(cfg)).max(HEAD_SCRATCH))?,
+            prev: a.take(mul(bc, 12)?)?,
+            poses: a.take(crate::arena::mul3(bc, nq, 12)?)?,
+            scratch: a.take(step_scratch(&Dims::of(cfg), bc)?.max(mul(HEAD_SCRATCH, bc)?))?,
         })
     }
 }
@@ -138,6 +160,25 @@ pub(crate) fn run(
     requested: usize,
     sink: &mut PoseSink<'_>,
 ) -> Result<usize, Error> {
+    run_batched(net, arena, query, others, sentence, mode, requested, sink, None)
+}
+
+/// [`run`] decoding at most `batch` samples together (`None`: [`MAX_BATCH`]); fewer where
+/// the arena holds fewer. The results are the same bits whatever the batch, which is what
+/// choosing it exists to test.
+#[doc(hidden)]
+#[allow(clippy::too_many_arguments)]
+pub fn run_batched(
+    net: &PoseNet<'_>,
+    arena: &mut [u8],
+    query: &[ObjectCloud<'_>],
+    others: &[ObjectCloud<'_>],
+    sentence: &[u32; STRUCTURE_SENTENCE],
+    mode: Sampling,
+    requested: usize,
+    sink: &mut PoseSink<'_>,
+    batch: Option<usize>,
+) -> Result<usize, Error> {
     let cfg = &net.cfg;
     let w = &net.w;
     let (nq, no) = (query.len(), others.len());
@@ -163,9 +204,15 @@ pub(crate) fn run(
     if ls == 0 {
         return Err(Error::EmptySequence);
     }
-    let storage = as_f32_storage(arena, State::floats(cfg, nq, ls)?)?;
+    // the largest batch the arena holds (one sample at a time is the minimum), or the test's
+    let cap = crate::arena::f32_capacity(arena).0;
+    let mut bc = batch.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH.min(samples.max(1)));
+    while bc > 1 && State::floats(cfg, nq, ls, bc)? > cap {
+        bc -= 1;
+    }
+    let storage = as_f32_storage(arena, State::floats(cfg, nq, ls, bc)?)?;
     let peak = Cell::new(0);
-    let State { src, down, region } = State::lay_out(&mut Arena::new(storage, &peak), cfg, nq, ls)?;
+    let State { src, down, region } = State::lay_out(&mut Arena::new(storage, &peak), cfg, nq, ls, bc)?;
     let mut region = Arena::region(region, &peak);
     let d = cfg.d_model as usize;
     let dims = Dims::of(cfg);
@@ -220,16 +267,20 @@ pub(crate) fn run(
     final_norm(src, d, &w.enc_norm);
     // ---- decoder ----
     // the decoder takes the region over from the encoder
-    let Decoder { mut cache, x, dec0, scratch } = Decoder::lay_out(&mut region, cfg, nq, ls)?;
+    let Decoder { mut cache, x, dec0, prev, poses, scratch } = Decoder::lay_out(&mut region, cfg, nq, ls, bc)?;
     let mut a = Arena::region(scratch, &peak);
     cache.fill_cross(&w.dec_layers, src, d)?;
-    // slot 0 does not depend on any sample
-    x.get_mut(..240)
-        .ok_or(Error::Internal)?
-        .copy_checked(w.start_token.get(..240).ok_or(Error::Internal)?)?;
-    token_tail(x, w.position, 0, w.token_type, TYPE_STRUCT)?;
-    decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, 0, x, &mut a)?;
-    dec0.copy_checked(x)?;
+    // slot 0 does not depend on any sample: decoded once (row 0), its keys/values shared
+    {
+        let x0 = x.get_mut(..d).ok_or(Error::Internal)?;
+        x0.get_mut(..240)
+            .ok_or(Error::Internal)?
+            .copy_checked(w.start_token.get(..240).ok_or(Error::Internal)?)?;
+        token_tail(x0, w.position, 0, w.token_type, TYPE_STRUCT)?;
+    }
+    decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, 0, x, 1, &mut a)?;
+    cache.share_slot(0, d)?;
+    dec0.copy_checked(x.get(..d).ok_or(Error::Internal)?)?;
 
     let (seed, sampled) = match mode {
         Sampling::Deterministic => (0, false),
@@ -247,60 +298,79 @@ pub(crate) fn run(
             None
         }
     };
-    // one output at a time: memory does not depend on the number of samples
+    let pe = w.position_encoder;
+    let mut heads = [[0.0f32; 9]; MAX_BATCH];
+    // the samples `b0..b0 + rows` decoded together, step by step; then handed out in order,
+    // one output at a time
     let mut o = PoseOutput::default();
-    for b in 0..samples {
-        o.objects.clear();
-        o.world.clear();
-        o.centroids.clear();
-        let s_out = head(
-            &w.struct_head,
-            dec0,
-            mask(b, 0, cfg.structure_dropout),
-            &mut a,
-        )?;
-        let structure = pose_from_output(&s_out);
-        o.structure = structure;
-        let mut prev = structure;
+    let mut b0 = 0;
+    while b0 < samples {
+        let rows = bc.min(samples - b0);
+        let heads = heads.get_mut(..rows).ok_or(Error::Internal)?;
+        let xs = x.get_mut(..rows * d).ok_or(Error::Internal)?;
+        for xr in xs.chunks_exact_mut(d) {
+            xr.copy_checked(dec0)?;
+        }
+        head_rows(&w.struct_head, xs, heads, |r| mask(b0 + r, 0, cfg.structure_dropout), &mut a)?;
+        for (h, p) in heads.iter().zip(prev.chunks_exact_mut(12)) {
+            p.copy_checked(&pose_from_output(h))?;
+        }
+        let structures: [Pose12; MAX_BATCH] =
+            core::array::from_fn(|r| heads.get(r).map(pose_from_output).unwrap_or_default());
         for k in 0..nq {
-            let pe = w.position_encoder;
-            linear_w(
-                x.get_mut(..120).ok_or(Error::Internal)?,
-                &prev,
+            // position encoder of every sample's previous pose, then the shared content
+            linear_ex_w(
+                xs,
+                prev,
                 pe.w,
                 pe.b,
-                1,
-                pe.inp(),
-                pe.out(),
+                Layout {
+                    rows,
+                    k: pe.inp(),
+                    out: pe.out(),
+                    x_stride: 12,
+                    w_stride: pe.inp(),
+                    y_stride: d,
+                },
             )?;
-            x.get_mut(120..240)
-                .ok_or(Error::Internal)?
-                .copy_checked(row_mut(down, k, 120)?)?;
-            token_tail(x, w.position, k, w.token_type, TYPE_QUERY)?;
-            decoder_step(
-                &w.dec_layers,
-                &w.dec_norm,
-                &dims,
-                &mut cache,
-                k + 1,
-                x,
-                &mut a,
-            )?;
-            let o_out = head(&w.obj_head, x, mask(b, k + 1, cfg.object_dropout), &mut a)?;
-            let pose = pose_from_output(&o_out);
-            let c = *centroids.get(k).ok_or(Error::Internal)?;
-            o.objects.push(pose).map_err(|_| Error::Internal)?;
-            o.world
-                .push(Transform::world_motion(&structure, &pose, &c))
-                .map_err(|_| Error::Internal)?;
-            o.centroids.push(c).map_err(|_| Error::Internal)?;
-            prev = pose;
+            let content = row_mut(down, k, 120)?;
+            for xr in xs.chunks_exact_mut(d) {
+                xr.get_mut(120..240)
+                    .ok_or(Error::Internal)?
+                    .copy_checked(content)?;
+                token_tail(xr, w.position, k, w.token_type, TYPE_QUERY)?;
+            }
+            decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, k + 1, xs, rows, &mut a)?;
+            head_rows(&w.obj_head, xs, heads, |r| mask(b0 + r, k + 1, cfg.object_dropout), &mut a)?;
+            for (r, h) in heads.iter().enumerate() {
+                let pose = pose_from_output(h);
+                row_mut(prev, r, 12)?.copy_checked(&pose)?;
+                row_mut(poses, r * nq + k, 12)?.copy_checked(&pose)?;
+            }
         }
-        // checked before the sink sees it: no caller ever holds a non-finite pose
-        if !all_finite(&o) {
-            return Err(Error::NonFiniteOutput);
+        for r in 0..rows {
+            let structure = *structures.get(r).ok_or(Error::Internal)?;
+            o.structure = structure;
+            o.objects.clear();
+            o.world.clear();
+            o.centroids.clear();
+            for k in 0..nq {
+                let mut pose: Pose12 = [0.0; 12];
+                pose.copy_checked(row_mut(poses, r * nq + k, 12)?)?;
+                let c = *centroids.get(k).ok_or(Error::Internal)?;
+                o.objects.push(pose).map_err(|_| Error::Internal)?;
+                o.world
+                    .push(Transform::world_motion(&structure, &pose, &c))
+                    .map_err(|_| Error::Internal)?;
+                o.centroids.push(c).map_err(|_| Error::Internal)?;
+            }
+            // checked before the sink sees it: no caller ever holds a non-finite pose
+            if !all_finite(&o) {
+                return Err(Error::NonFiniteOutput);
+            }
+            sink(b0 + r, &o)?;
         }
-        sink(b, &o)?;
+        b0 += rows;
     }
     Ok(samples)
 }
