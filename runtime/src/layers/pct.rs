@@ -67,7 +67,6 @@ pub fn scratch_floats(d: &PctDims) -> Result<usize, Error> {
         .plus(d.s1)?; // stage-1 centre indices
     let g1 = Floats(0)
         .plus(d.n)?
-        .plus(d.n)?
         .plus(mul(d.n, 64)?)?
         .plus(mul(blk, 64)?)?
         .plus(mul(blk, d.c)?)?
@@ -77,7 +76,6 @@ pub fn scratch_floats(d: &PctDims) -> Result<usize, Error> {
         .plus(4096)?
         .plus(order_floats(d.n)?)?;
     let g2 = Floats(0)
-        .plus(d.s1)?
         .plus(d.s1)?
         .plus(QBLOCK * 64)?
         .plus(mul(d.s1, 64)?)?
@@ -217,38 +215,56 @@ impl<'a> Soa<'a> {
 }
 
 /// Farthest point sampling: first index 0, then the point with the largest running-minimum
-/// squared distance, ties to the lowest index. `dist` and `tmp`: one f32 per point.
-pub fn fps(pts: &Soa<'_>, dist: &mut [f32], tmp: &mut [f32], out: &mut [u32]) -> Result<(), Error> {
+/// squared distance, ties to the lowest index. `dist`: one f32 per point.
+///
+/// Per sample, one pass computes the distances, updates the running minimum and keeps the
+/// largest value in 8 lanes; a second finds the first chunk of 8 whose largest value is the
+/// overall one, and the first index in it holding that value.
+pub fn fps(pts: &Soa<'_>, dist: &mut [f32], out: &mut [u32]) -> Result<(), Error> {
     let n = pts.len();
     let dist = dist.get_mut(..n).ok_or(Error::Internal)?;
-    let tmp = tmp.get_mut(..n).ok_or(Error::Internal)?;
+    let (xs, ys, zs) = (
+        pts.x.get(..n).ok_or(Error::Internal)?,
+        pts.y.get(..n).ok_or(Error::Internal)?,
+        pts.z.get(..n).ok_or(Error::Internal)?,
+    );
     dist.fill(FPS_INIT);
     let mut far = 0usize;
     for slot in out.iter_mut() {
         *slot = u32::try_from(far).map_err(|_| Error::Internal)?;
         let c = pts.get(far)?;
-        pts.dists(&c, tmp);
-        for (d, t) in dist.iter_mut().zip(tmp.iter()) {
-            *d = if *t < *d { *t } else { *d };
-        }
-        // max is exact and order-independent (no NaN: inputs are finite)
         let mut m = [f32::NEG_INFINITY; 8];
-        let ch = dist.chunks_exact(8);
-        let rem = ch.remainder();
-        for c8 in ch {
-            for (a, b) in m.iter_mut().zip(c8.iter()) {
-                *a = if *b > *a { *b } else { *a };
-            }
+        let mut dc = dist.chunks_exact_mut(8);
+        let (xc, yc, zc) = (xs.chunks_exact(8), ys.chunks_exact(8), zs.chunks_exact(8));
+        let (xr, yr, zr) = (xc.remainder(), yc.remainder(), zc.remainder());
+        for (((d8, x8), y8), z8) in (&mut dc).zip(xc).zip(yc).zip(zc) {
+            fps_lanes(&mut m, d8, x8, y8, z8, &c);
         }
-        for (a, b) in m.iter_mut().zip(rem.iter()) {
-            *a = if *b > *a { *b } else { *a };
-        }
+        fps_lanes(&mut m, dc.into_remainder(), xr, yr, zr, &c);
         let best = m
             .iter()
             .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
-        far = dist.iter().position(|&v| v == best).unwrap_or(0);
+        let (ci, chunk) = dist
+            .chunks(8)
+            .enumerate()
+            .find(|(_, c8)| max8(c8) == best)
+            .ok_or(Error::Internal)?;
+        far = ci * 8 + chunk.iter().position(|&v| v == best).ok_or(Error::Internal)?;
     }
     Ok(())
+}
+
+/// One chunk of [`fps`]: distance to `c`, running minimum `d`, lane maxima `m`. Branch-free
+/// selects (vectorise); min and max are exact, no NaN: inputs are finite.
+#[inline(always)]
+fn fps_lanes(m: &mut [f32; 8], d: &mut [f32], x: &[f32], y: &[f32], z: &[f32], c: &[f32; 3]) {
+    for ((((a, d), x), y), z) in m.iter_mut().zip(d.iter_mut()).zip(x).zip(y).zip(z) {
+        let (dx, dy, dz) = (*x - c[0], *y - c[1], *z - c[2]);
+        let t = (dx * dx + dy * dy) + dz * dz;
+        let v = if t < *d { t } else { *d };
+        *d = v;
+        *a = if v > *a { v } else { *a };
+    }
 }
 
 /// The set of the `k` nearest points of `pts` to `c` (squared distance, ties to the lower
@@ -428,13 +444,10 @@ pub fn knn_ordered(
             let p0 = pos0;
             pos0 += chunk.len();
             if filled == k {
-                // whole chunk rejected at once (vector compare) in the common case; `<=`
-                // because an equal distance with a lower original index must still enter
-                let mut any = false;
-                for &d in chunk {
-                    any |= d <= worst;
-                }
-                if !any {
+                // whole chunk rejected at once (its minimum, a vectorised select tree) in the
+                // common case; kept at equality because an equal distance with a lower
+                // original index must still enter
+                if min8(chunk) > worst {
                     continue;
                 }
             }
@@ -465,6 +478,33 @@ pub fn knn_ordered(
         *o = *key as u32;
     }
     k
+}
+
+/// Smallest value of a chunk of at most 8 (`+inf` if empty): a select tree on a full chunk
+/// (vectorises), exact and order-independent (no NaN: inputs are finite).
+#[inline(always)]
+fn min8(c: &[f32]) -> f32 {
+    let m = |a: f32, b: f32| if b < a { b } else { a };
+    match <&[f32; 8]>::try_from(c) {
+        Ok(v) => {
+            let a = [m(v[0], v[4]), m(v[1], v[5]), m(v[2], v[6]), m(v[3], v[7])];
+            m(m(a[0], a[2]), m(a[1], a[3]))
+        }
+        Err(_) => c.iter().fold(f32::INFINITY, |a, &b| m(a, b)),
+    }
+}
+
+/// Largest value of a chunk of at most 8 (`-inf` if empty), as [`min8`].
+#[inline(always)]
+fn max8(c: &[f32]) -> f32 {
+    let m = |a: f32, b: f32| if b > a { b } else { a };
+    match <&[f32; 8]>::try_from(c) {
+        Ok(v) => {
+            let a = [m(v[0], v[4]), m(v[1], v[5]), m(v[2], v[6]), m(v[3], v[7])];
+            m(m(a[0], a[2]), m(a[1], a[3]))
+        }
+        Err(_) => c.iter().fold(f32::NEG_INFINITY, |a, &b| m(a, b)),
+    }
 }
 
 /// Restores the max-heap property below `i`.
@@ -726,7 +766,6 @@ pub fn encode(
     {
         let mut g = a.scope();
         let dist = g.take(n)?;
-        let tmp = g.take(n)?;
         let pm = g.take(mul(n, 64)?)?;
         let blk = BLOCK.min(n);
         let hb = g.take(mul(blk, 64)?)?;
@@ -751,7 +790,7 @@ pub fn encode(
             kernels::linear_t(dst, hb, gl0_t, None, rows, 64, 64)?;
             start += rows;
         }
-        fps(&p, dist, tmp, idx1)?;
+        fps(&p, dist, idx1)?;
         {
             let s1 = d.s1;
             let (cxs, rest) = cbuf.split_at_mut_checked(s1).ok_or(Error::Internal)?;
@@ -788,7 +827,6 @@ pub fn encode(
     {
         let mut g = a.scope();
         let dist = g.take(d.s1)?;
-        let tmp = g.take(d.s1)?;
         let gath = g.take(QBLOCK * 64)?;
         let pm = g.take(mul(d.s1, 64)?)?;
         let q = g.take(QBLOCK * 64)?;
@@ -799,7 +837,7 @@ pub fn encode(
             kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
         }
         let idx2 = g.take_u32(d.s2)?;
-        fps(&cx, dist, tmp, idx2)?;
+        fps(&cx, dist, idx2)?;
         let f0r: &[f32] = f0;
         let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), Error> {
             for (r, &ci) in blk.iter().enumerate() {
@@ -865,10 +903,50 @@ mod tests {
         let flat = [0.0, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         let pts = Soa::from_flat(&flat, 4).unwrap();
         let mut dist = [0.0f32; 4];
-        let mut tmp = [0.0f32; 4];
         let mut out = [0u32; 3];
-        fps(&pts, &mut dist, &mut tmp, &mut out).unwrap();
+        fps(&pts, &mut dist, &mut out).unwrap();
         assert_eq!(out, [0, 3, 1]);
+    }
+
+    #[test]
+    fn fps_equals_scalar_reference_with_ties() {
+        // coarse coordinates: many equal running minima, so the tie rule decides often
+        const N: usize = 203;
+        let mut st = 11u32;
+        let mut flat = [0.0f32; 3 * N];
+        for v in flat.iter_mut() {
+            st = st.wrapping_mul(1664525).wrapping_add(1013904223);
+            *v = ((st >> 24) % 7) as f32 * 0.5 - 1.0;
+        }
+        for n in [1usize, 7, 8, 9, 64, N] {
+            let sub: [f32; 3 * N] = core::array::from_fn(|i| {
+                let (a, j) = (i / N, i % N);
+                if j < n { flat[a * N + j] } else { 0.0 }
+            });
+            let (x, y, z) = (&sub[..n], &sub[N..N + n], &sub[2 * N..2 * N + n]);
+            let pts = Soa { x, y, z };
+            let s = n.min(40);
+            let mut dist = [0.0f32; N];
+            let mut out = [0u32; 40];
+            fps(&pts, &mut dist, &mut out[..s]).unwrap();
+            // reference: scalar running minimum, first index of the largest
+            let mut d = [f32::INFINITY; N];
+            let mut far = 0usize;
+            for (step, got) in out[..s].iter().enumerate() {
+                assert_eq!(*got as usize, far, "n {n} step {step}");
+                let c = pts.get(far).unwrap();
+                for (j, dj) in d[..n].iter_mut().enumerate() {
+                    *dj = dj.min(dist2(&pts.get(j).unwrap(), &c));
+                }
+                let mut best = 0;
+                for j in 1..n {
+                    if d[j] > d[best] {
+                        best = j;
+                    }
+                }
+                far = best;
+            }
+        }
     }
 
     #[test]
