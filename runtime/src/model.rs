@@ -407,8 +407,10 @@ impl<'a> Model<'a> {
     }
 
     /// Pose generation in the given mode; `Sampled` fills every element of `out` (sample `b`
-    /// = `out[b]`, B = `out.len()`, samples run one after another reusing the cached encoder
-    /// state, so memory does not depend on B). `Deterministic` fills `out[0]`.
+    /// = `out[b]`, B = `out.len()`; samples reuse the cached encoder state and are decoded
+    /// together in batches as large as the arena holds, up to 8 (see
+    /// [`Model::arena_bytes_batched`]), so memory does not depend on B and the bits do not
+    /// depend on the arena). `Deterministic` fills `out[0]`.
     /// Returns the number of outputs written.
     pub fn generate_poses_into(
         &self,
