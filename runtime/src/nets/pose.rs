@@ -204,7 +204,7 @@ pub fn run_batched(
     if ls == 0 {
         return Err(Error::EmptySequence);
     }
-    // the largest batch the arena holds (one sample at a time is the minimum), or the test's
+    // the largest batch the arena holds, at most `batch` (one sample at a time needs least)
     let cap = crate::arena::f32_capacity(arena).0;
     let mut bc = batch.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH.min(samples.max(1)));
     while bc > 1 && State::floats(cfg, nq, ls, bc)? > cap {
@@ -312,11 +312,11 @@ pub fn run_batched(
             xr.copy_checked(dec0)?;
         }
         head_rows(&w.struct_head, xs, heads, |r| mask(b0 + r, 0, cfg.structure_dropout), &mut a)?;
-        for (h, p) in heads.iter().zip(prev.chunks_exact_mut(12)) {
-            p.copy_checked(&pose_from_output(h))?;
-        }
         let structures: [Pose12; MAX_BATCH] =
             core::array::from_fn(|r| heads.get(r).map(pose_from_output).unwrap_or_default());
+        for (s, p) in structures.iter().zip(prev.chunks_exact_mut(12)).take(rows) {
+            p.copy_checked(s)?;
+        }
         for k in 0..nq {
             // position encoder of every sample's previous pose, then the shared content
             linear_ex_w(
