@@ -119,9 +119,8 @@ def import_original(checkout):
     from structformer.models.object_selection_network import RearrangeObjectsPredictorPCT
     from structformer.models.pose_generation_network import \
         PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects as PoseNet
-    from structformer.utils.rearrangement import generate_square_subsequent_mask
     return types.SimpleNamespace(sel_train=sel_train, pose_train=pose_train, SelNet=RearrangeObjectsPredictorPCT,
-                                 PoseNet=PoseNet, square_mask=generate_square_subsequent_mask)
+                                 PoseNet=PoseNet)
 
 
 def load(name):
@@ -157,7 +156,7 @@ def selection_batch(s, max_objects=11):
     }
 
 
-def pose_batch(p, beam, square_mask, max_q=7, max_o=5):
+def pose_batch(p, beam, max_q=7, max_o=5):
     """The original SequenceDataset's test tensors (prepare_test_data + collate_fn) for one scene,
     repeated `beam` times as run_full_pipeline.py's beam_data."""
     nq, pts = p["xyzs"].shape[:2]
@@ -187,7 +186,7 @@ def pose_batch(p, beam, square_mask, max_q=7, max_o=5):
 
 def decode(orig, model, cfg, p, beam):
     """run_full_pipeline.py's autoregressive decoding: the structure pose, then each query object."""
-    batch, nq = pose_batch(p, beam, orig.square_mask)
+    batch, nq = pose_batch(p, beam)
 
     def step():
         pr = orig.pose_train.infer_once(cfg, model, batch, "cpu")
