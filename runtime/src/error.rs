@@ -116,6 +116,11 @@ pub enum Error {
     TooManyUnselected { unselected: u32, max: u32 },
     /// A network produced a NaN or infinity (reported instead of a poisoned result).
     NonFiniteOutput,
+    /// The critic's table geometry is not finite or has an empty extent.
+    BadTable,
+    /// A plan handed to the critic does not match its objects (pose count) or holds a NaN
+    /// or infinity.
+    BadPlan,
 }
 
 /// A tensor name small enough to carry inside an error without allocating
@@ -278,6 +283,8 @@ impl fmt::Display for Error {
                 "{unselected} objects not selected, the pose network's context holds at most {max}"
             ),
             Error::NonFiniteOutput => write!(f, "the network produced a non-finite value"),
+            Error::BadTable => write!(f, "table geometry not finite or with an empty extent"),
+            Error::BadPlan => write!(f, "plan does not match its objects or is not finite"),
         }
     }
 }

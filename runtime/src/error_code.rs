@@ -44,12 +44,14 @@ impl Error {
             Error::TooManySelected { .. } => 33,
             Error::TooManyUnselected { .. } => 34,
             Error::NonFiniteOutput => 35,
+            Error::BadTable => 36,
+            Error::BadPlan => 37,
         }
     }
 }
 
 /// Highest code [`Error::code`] returns.
-pub const MAX_ERROR_CODE: u16 = 35;
+pub const MAX_ERROR_CODE: u16 = 37;
 
 #[cfg(test)]
 mod tests {
@@ -97,6 +99,8 @@ mod tests {
             Error::TooManySelected { selected: 6, max: 5 },
             Error::TooManyUnselected { unselected: 6, max: 5 },
             Error::NonFiniteOutput,
+            Error::BadTable,
+            Error::BadPlan,
         ]
     }
 

@@ -26,10 +26,11 @@
 #![allow(clippy::manual_is_multiple_of)]
 
 // Layers, each using only those below it: `model` (every `Model` method) -> `pipeline`,
-// `tokenizer` -> `nets` (selection, pose: weights, forward pass and arena size of each
+// `tokenizer`, `critic` -> `nets` (selection, pose: weights, forward pass and arena size of each
 // network) -> `layers` (pct, transformer, mlp, embeddings) -> `kernels`, `sampler`,
 // `weights`, `arena` -> `format` -> `error` -> `network_kind`, `limits`.
 pub mod arena;
+pub mod critic;
 pub mod crc32;
 mod digits;
 pub mod error;
@@ -56,7 +57,8 @@ pub use error::{Error, TensorName};
 pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};
-pub use pipeline::RearrangeOutput;
+pub use critic::{Score, Table};
+pub use pipeline::{PlanOutput, Planning, RearrangeOutput};
 pub use pose::{PoseOutput, PoseSink};
 pub use rotation::{Pose12, Transform};
 pub use sampler::Sampling;

@@ -12,7 +12,9 @@ use crate::layers::pct::{self, PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS}
 use crate::layers::transformer::MAX_SEQ;
 use crate::nets::pose::{self, PoseNet, PoseOutput, PoseSink};
 use crate::nets::selection::{self, SelectionNet, SelectionOutput};
-use crate::pipeline::RearrangeOutput;
+use crate::critic::{self, Score, Table};
+use crate::language::Shape;
+use crate::pipeline::{PlanOutput, Planning, RearrangeOutput, Split};
 use crate::sampler::Sampling;
 use crate::tokenizer::Tokenizer;
 use crate::weights::{self, tname, TensorSource, Wt, MAX_LAYERS};
@@ -445,6 +447,23 @@ impl<'a> Model<'a> {
         samples: usize,
         sink: &mut PoseSink<'_>,
     ) -> Result<RearrangeOutput, Error> {
+        let sp = self.select_split(arena, objects, sentence)?;
+        let samples = self.generate_poses_with(arena, &sp.query, &sp.others, &sp.sentence, mode, samples, sink)?;
+        Ok(RearrangeOutput {
+            selection: sp.selection,
+            query: sp.indices,
+            samples,
+        })
+    }
+
+    /// Selection, then the selected objects as queries (input order) and the rest as
+    /// context, checked against the pose network's limits before any pose work.
+    fn select_split<'o>(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'o>],
+        sentence: &[u32; SELECTION_SENTENCE],
+    ) -> Result<Split<'o>, Error> {
         let pose_cfg = self.pose_config().ok_or(Error::WrongNetwork {
             wanted: crate::format::NetworkKind::Pose,
         })?;
@@ -465,26 +484,111 @@ impl<'a> Model<'a> {
                 max: pose_cfg.max_other_objects,
             });
         }
-        let mut q: heapless::Vec<ObjectCloud<'_>, MAX_OBJECTS> = heapless::Vec::new();
-        let mut o: heapless::Vec<ObjectCloud<'_>, MAX_OBJECTS> = heapless::Vec::new();
-        let mut query = heapless::Vec::new();
+        let mut sp = Split {
+            selection: SelectionOutput::default(),
+            query: heapless::Vec::new(),
+            others: heapless::Vec::new(),
+            indices: heapless::Vec::new(),
+            sentence: [0u32; STRUCTURE_SENTENCE],
+        };
         for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
             if *sel {
-                q.push(*obj).map_err(|_| Error::Internal)?;
-                query.push(i as u8).map_err(|_| Error::Internal)?;
+                sp.query.push(*obj).map_err(|_| Error::Internal)?;
+                sp.indices.push(i as u8).map_err(|_| Error::Internal)?;
             } else {
-                o.push(*obj).map_err(|_| Error::Internal)?;
+                sp.others.push(*obj).map_err(|_| Error::Internal)?;
             }
         }
-        let mut st = [0u32; STRUCTURE_SENTENCE];
-        for (d, s) in st.iter_mut().zip(sentence.iter()) {
+        for (d, s) in sp.sentence.iter_mut().zip(sentence.iter()) {
             *d = *s;
         }
-        let samples = self.generate_poses_with(arena, &q, &o, &st, mode, samples, sink)?;
-        Ok(RearrangeOutput {
-            selection,
-            query,
-            samples,
+        sp.selection = selection;
+        Ok(sp)
+    }
+
+    /// The structure the sentence's `shape` token names, for the critic (`None` when the
+    /// file has no vocabulary or the sentence no known shape token).
+    pub fn shape_of(&self, sentence: &[u32]) -> Option<Shape> {
+        for &id in sentence {
+            let Some(value) = self.header.tokens().nth(id as usize).and_then(|t| t.strip_prefix("shape:")) else { continue };
+            return Shape::ALL.into_iter().find(|s| s.name() == value);
+        }
+        None
+    }
+
+    /// The whole pipeline with the plan chosen by `planning`: `One(mode)` is
+    /// [`Model::rearrange`] with one prediction; `Best { seed, samples }` draws `samples`
+    /// seeded samples (as `Sampled { seed }`: sample `b` is the same bits either way) and
+    /// keeps the one the critic ([`crate::critic`], on `table`) scores lowest, the first on a
+    /// tie. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
+    /// samples, else `OutputTooSmall`); `best` receives the chosen prediction. The critic
+    /// takes no arena (see its module), so the arena size is [`Model::arena_bytes`] as ever.
+    #[allow(clippy::too_many_arguments)]
+    pub fn plan(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+        planning: Planning,
+        table: &Table,
+        scores: &mut [Score],
+        best: &mut PoseOutput,
+    ) -> Result<PlanOutput, Error> {
+        let n = planning.samples();
+        if scores.len() < n {
+            return Err(Error::OutputTooSmall {
+                needed: u32::try_from(n).unwrap_or(u32::MAX),
+                given: u32::try_from(scores.len()).unwrap_or(u32::MAX),
+            });
+        }
+        self.plan_with(arena, objects, sentence, planning, table, &mut |b, s| {
+            *scores.get_mut(b).ok_or(Error::Internal)? = *s;
+            Ok(())
+        }, best)
+    }
+
+    /// [`Model::plan`] handing each sample's score to `on_score(b, &score)` instead of
+    /// writing an array (the C ABI's own layout). `samples` 0 is `OutputTooSmall`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn plan_with(
+        &self,
+        arena: &mut [u8],
+        objects: &[ObjectCloud<'_>],
+        sentence: &[u32; SELECTION_SENTENCE],
+        planning: Planning,
+        table: &Table,
+        on_score: &mut dyn FnMut(usize, &Score) -> Result<(), Error>,
+        best: &mut PoseOutput,
+    ) -> Result<PlanOutput, Error> {
+        table.check()?;
+        let samples = planning.samples();
+        if samples == 0 {
+            return Err(Error::OutputTooSmall { needed: 1, given: 0 });
+        }
+        let mode = match planning {
+            Planning::One(mode) => mode,
+            Planning::Best { seed, .. } => Sampling::Sampled { seed },
+        };
+        let sp = self.select_split(arena, objects, sentence)?;
+        let shape = self.shape_of(&sp.sentence);
+        let mut chosen: Option<(usize, f32)> = None;
+        let n = self.generate_poses_with(arena, &sp.query, &sp.others, &sp.sentence, mode, samples, &mut |b, p| {
+            let s = critic::score(table, &sp.query, &sp.others, p, shape)?;
+            on_score(b, &s)?;
+            if chosen.is_none_or(|(_, t)| s.total < t) {
+                chosen = Some((b, s.total));
+                best.clone_from(p);
+            }
+            Ok(())
+        })?;
+        let (index, _) = chosen.ok_or(Error::Internal)?;
+        Ok(PlanOutput {
+            rearrange: RearrangeOutput {
+                selection: sp.selection,
+                query: sp.indices,
+                samples: n,
+            },
+            best: index,
         })
     }
 

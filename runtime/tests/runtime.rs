@@ -6,9 +6,10 @@ mod common;
 
 use common::*;
 use structformer_runtime::format::{NetworkConfig, NetworkKind};
+use structformer_runtime::language::Shape;
 use structformer_runtime::sampler::{keep, uniform};
 use structformer_runtime::{
-    Error, Model, ObjectCloud, PoseOutput, Sampling, StructureInstruction, Word,
+    critic, Error, Model, ObjectCloud, Planning, PoseOutput, Sampling, Score, StructureInstruction, Table, Word,
 };
 
 const NPTS: u32 = 160;
@@ -486,6 +487,68 @@ fn pipeline_selects_then_places() {
         .generate_poses(&mut arena, &q, &o, &[3, 8, 0, 0, 9])
         .unwrap();
     assert_eq!(direct, out[0]);
+}
+
+/// `Best` scores every sample exactly as the critic scores the `Sampled` sample of the same
+/// index, and keeps the lowest; `One` is `rearrange` with its score.
+#[test]
+fn best_of_samples_is_the_lowest_critic_score() {
+    let scene = Scene::new(6, 13);
+    let c = scene.clouds();
+    let (a, n) = (12..40)
+        .map(|seed| load(&build(&small_configs(), seed)))
+        .find(|(a, n)| {
+            let m = Model::load(a.as_bytes()).unwrap();
+            let sel = m.select(&mut vec![0u8; *n], &c, &S9).unwrap();
+            sel.selected.iter().filter(|s| **s).count() >= 2
+        })
+        .expect("a weight seed in 12..40 that selects at least two of the 6 objects");
+    let m = Model::load(a.as_bytes()).unwrap();
+    assert_eq!(m.shape_of(&S5), Some(Shape::Circle));
+    assert_eq!(m.shape_of(&[0, 8, 9, 0, 0]), None);
+    assert_eq!(m.shape_of(&[2, 0, 0, 0, 0]), None, "shape:MASK names no shape");
+    let mut arena = vec![0u8; n];
+    let t = Table::default();
+    const B: usize = 6;
+    let mut samples = vec![PoseOutput::default(); B];
+    let r = m.rearrange(&mut arena, &c, &S9, Sampling::Sampled { seed: 5 }, &mut samples).unwrap();
+    let q: Vec<_> = r.query.iter().map(|&i| c[i as usize]).collect();
+    let o: Vec<_> = (0..6).filter(|i| !r.query.contains(&(*i as u8))).map(|i| c[i]).collect();
+    let expect: Vec<Score> = samples.iter().map(|p| critic::score(&t, &q, &o, p, Some(Shape::Circle)).unwrap()).collect();
+
+    let mut scores = vec![Score::default(); B + 2];
+    let mut best = PoseOutput::default();
+    let p = m.plan(&mut arena, &c, &S9, Planning::Best { seed: 5, samples: B as u32 }, &t, &mut scores, &mut best).unwrap();
+    assert_eq!(p.rearrange.samples, B);
+    assert_eq!(p.rearrange.query, r.query);
+    assert_eq!(scores[..B], expect[..]);
+    assert_eq!(scores[B], Score::default(), "only the samples drawn are written");
+    assert_eq!(Some(p.best), critic::best(&expect));
+    assert_eq!(best, samples[p.best]);
+    assert!(expect.iter().all(|s| s.total.is_finite() && s.total >= scores[p.best].total));
+    // the random weights give samples that differ in score, so the choice is not trivially 0
+    assert!(expect.iter().any(|s| s.total != expect[0].total));
+    // same call, same bits
+    let mut again = vec![Score::default(); B];
+    let mut best2 = PoseOutput::default();
+    let p2 = m.plan(&mut arena, &c, &S9, Planning::Best { seed: 5, samples: B as u32 }, &t, &mut again, &mut best2).unwrap();
+    assert_eq!((p2.best, &best2), (p.best, &best));
+    assert!(again.iter().zip(&scores).all(|(x, y)| x.total.to_bits() == y.total.to_bits()));
+
+    let mut one = PoseOutput::default();
+    let p1 = m.plan(&mut arena, &c, &S9, Planning::One(Sampling::Deterministic), &t, &mut scores, &mut one).unwrap();
+    let mut det = vec![PoseOutput::default(); 1];
+    m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut det).unwrap();
+    assert_eq!((p1.best, p1.rearrange.samples, &one), (0, 1, &det[0]));
+    assert_eq!(scores[0], critic::score(&t, &q, &o, &det[0], Some(Shape::Circle)).unwrap());
+
+    let best_of = |samples: u32, scores: &mut [Score], table: &Table| {
+        m.plan(&mut vec![0u8; n], &c, &S9, Planning::Best { seed: 5, samples }, table, scores, &mut PoseOutput::default())
+    };
+    assert_eq!(best_of(0, &mut scores, &t).unwrap_err(), Error::OutputTooSmall { needed: 1, given: 0 });
+    assert_eq!(best_of(4, &mut scores[..3], &t).unwrap_err(), Error::OutputTooSmall { needed: 4, given: 3 });
+    let bad = Table { x: [0.5, 0.5], ..t };
+    assert_eq!(best_of(2, &mut scores, &bad).unwrap_err(), Error::BadTable);
 }
 
 #[test]

@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 // Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
-#define SF_STATUS_LAST_RUNTIME 35
+#define SF_STATUS_LAST_RUNTIME 37
 
 // Most objects of any kind a call may pass (the runtime's `MAX_OBJECTS`).
 #define SF_MAX_OBJECTS 16
@@ -102,6 +102,8 @@ enum SfStatus
   SF_STATUS_TOO_MANY_SELECTED = 33,
   SF_STATUS_TOO_MANY_UNSELECTED = 34,
   SF_STATUS_NON_FINITE_OUTPUT = 35,
+  SF_STATUS_BAD_TABLE = 36,
+  SF_STATUS_BAD_PLAN = 37,
   // A required pointer argument is null.
   SF_STATUS_NULL_POINTER = 100,
   // An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
@@ -200,6 +202,25 @@ typedef struct {
   uint32_t vocab_size;
   uint32_t position_rows;
 } SfNetworkConfig;
+
+// The table in the clouds' frame, for the critic. `sf_table_default` gives the simulator's
+// table-top frame: surface `z` = 0, `x` 0..1 m, `y` -0.5..0.5 m.
+typedef struct {
+  float z;
+  float x_min;
+  float x_max;
+  float y_min;
+  float y_max;
+} SfTable;
+
+// One sample's critic costs (metres, lower is better) and their sum.
+typedef struct {
+  float table;
+  float collision;
+  float support;
+  float structure;
+  float total;
+} SfScore;
 
 // A string as pointer + length in bytes (UTF-8, no NUL needed). `ptr` may be null when
 // `len` is 0.
@@ -336,6 +357,38 @@ int32_t sf_model_config(const SfModel *model,
 // # Safety
 // `model` is null or from `sf_model_load`.
 size_t sf_model_arena_bytes(const SfModel *model);
+
+// Writes the default table (the simulator's) to `*out`.
+//
+// # Safety
+// `out` valid for one write.
+int32_t sf_table_default(SfTable *out);
+
+// The whole pipeline as `sf_rearrange`, drawing `samples` dropout samples from `seed`
+// (sample `b` has the bits `sf_rearrange` in `SF_SAMPLING_SAMPLED` gives) and keeping the
+// one the critic scores lowest on `table` (null: `sf_table_default`), the first on a tie.
+// `scores[b]` receives sample `b`'s score (`scores_len` >= `samples`, else
+// `SF_STATUS_OUTPUT_TOO_SMALL`), `best` the chosen prediction, `out` the selection and the
+// sample count, `*best_index` (if not null) the chosen sample. The arena size is
+// `sf_model_arena_bytes` (the critic takes none).
+//
+// # Safety
+// As `sf_rearrange`; `table` null or valid for one read, `scores` for `scores_len`
+// writes, `best` and `out` for one write each.
+int32_t sf_rearrange_best(const SfModel *model,
+                          uint8_t *arena,
+                          size_t arena_len,
+                          const SfObject *objects,
+                          size_t num_objects,
+                          const uint32_t *sentence,
+                          uint64_t seed,
+                          uint32_t samples,
+                          const SfTable *table,
+                          SfScore *scores,
+                          size_t scores_len,
+                          SfPoseOutput *best,
+                          SfRearrangeOutput *out,
+                          uint32_t *best_index);
 
 // A static, NUL-terminated English description of `status` (any value; unknown codes give
 // "unknown status code"). Never null; the caller must not free it.

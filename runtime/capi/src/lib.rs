@@ -15,6 +15,7 @@
 
 mod infer;
 mod model;
+mod plan;
 mod ptr;
 mod status;
 mod tokens;
@@ -22,6 +23,7 @@ mod types;
 
 pub use infer::*;
 pub use model::*;
+pub use plan::*;
 pub use status::*;
 pub use tokens::*;
 pub use types::*;

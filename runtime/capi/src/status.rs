@@ -1,6 +1,6 @@
 //! Status codes returned by every `sf_` function, and their messages.
 //!
-//! Codes 1..=35 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
+//! Codes 1..=37 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
 //! are errors of the C layer itself (null pointers, bad enum values, model storage).
 //!
 //! A new runtime `Error` variant: give it the next code in `runtime/src/error_code.rs`, add
@@ -52,6 +52,8 @@ pub enum SfStatus {
     TooManySelected = 33,
     TooManyUnselected = 34,
     NonFiniteOutput = 35,
+    BadTable = 36,
+    BadPlan = 37,
     /// A required pointer argument is null.
     NullPointer = 100,
     /// An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
@@ -64,7 +66,7 @@ pub enum SfStatus {
 }
 
 /// Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
-pub const SF_STATUS_LAST_RUNTIME: i32 = 35;
+pub const SF_STATUS_LAST_RUNTIME: i32 = 37;
 
 /// A failed call: a runtime error or a C-layer status.
 #[derive(Clone, Copy, Debug)]
@@ -134,6 +136,8 @@ pub(crate) fn message(code: i32) -> &'static [u8] {
         33 => b"more objects selected than the pose network takes as queries\0",
         34 => b"more objects left unselected than the pose network's context holds\0",
         35 => b"a network produced a NaN or infinity\0",
+        36 => b"critic table geometry not finite or with an empty extent\0",
+        37 => b"plan does not match its objects or is not finite\0",
         100 => b"a required pointer argument is null\0",
         101 => b"invalid argument (unknown enum value or misaligned float array)\0",
         102 => b"model storage too small or misaligned (see sf_model_storage_size/_align)\0",
@@ -194,6 +198,8 @@ mod tests {
             (Error::TooManySelected { selected: 6, max: 5 }, SfStatus::TooManySelected),
             (Error::TooManyUnselected { unselected: 6, max: 5 }, SfStatus::TooManyUnselected),
             (Error::NonFiniteOutput, SfStatus::NonFiniteOutput),
+            (Error::BadTable, SfStatus::BadTable),
+            (Error::BadPlan, SfStatus::BadPlan),
         ];
         assert_eq!(pairs.len(), MAX_ERROR_CODE as usize, "a runtime error has no SfStatus");
         assert_eq!(SF_STATUS_LAST_RUNTIME, i32::from(MAX_ERROR_CODE));

@@ -328,6 +328,37 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_DETERMINISTIC, 0, NULL, 1, &ro), SF_STATUS_NULL_POINTER);
     EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_DETERMINISTIC, 0, rp, 1, NULL), SF_STATUS_NULL_POINTER);
 
+    /* ---- best of 3 samples by the critic: sample b is sf_rearrange's sample b ---- */
+    SfTable tb;
+    EXPECT_STATUS(sf_table_default(&tb), SF_STATUS_OK);
+    CHECK(tb.z == 0.0f && tb.x_min == 0.0f && tb.x_max == 1.0f && tb.y_min == -0.5f && tb.y_max == 0.5f, "default table");
+    SfPoseOutput rp3[3], bp, bp2;
+    SfScore sc[3], sc2[3];
+    SfRearrangeOutput bo;
+    uint32_t bi = 99, bi2 = 98;
+    EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_SAMPLED, 5, rp3, 3, &ro), SF_STATUS_OK);
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &tb, sc, 3, &bp, &bo, &bi), SF_STATUS_OK);
+    CHECK(bi < 3 && bo.samples == 3 && memcmp(&bo.selection, &ro.selection, sizeof so) == 0, "best: index %u, %u samples", bi, bo.samples);
+    if (bi < 3) {
+        CHECK(memcmp(&bp, &rp3[bi], sizeof bp) == 0, "the best prediction is not sample %u", bi);
+        for (int b = 0; b < 3; b++) {
+            CHECK(isfinite(sc[b].total) && sc[b].total >= sc[bi].total, "score %d: %g, best %g", b, sc[b].total, sc[bi].total);
+            CHECK(sc[b].total == ((sc[b].table + sc[b].collision) + sc[b].support) + sc[b].structure, "score %d is not its terms' sum", b);
+        }
+    }
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, NULL, sc2, 3, &bp2, &bo, &bi2), SF_STATUS_OK);
+    CHECK(bi2 == bi && memcmp(sc, sc2, sizeof sc) == 0 && memcmp(&bp, &bp2, sizeof bp) == 0, "best: a second run (default table) differs");
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 0, &tb, sc, 3, &bp, &bo, NULL), SF_STATUS_OUTPUT_TOO_SMALL);
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &tb, sc, 2, &bp, &bo, NULL), SF_STATUS_OUTPUT_TOO_SMALL);
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &tb, NULL, 3, &bp, &bo, NULL), SF_STATUS_NULL_POINTER);
+    SfTable flat = tb;
+    flat.x_max = flat.x_min;
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &flat, sc, 3, &bp, &bo, NULL), SF_STATUS_BAD_TABLE);
+    flat = tb;
+    flat.z = NAN;
+    EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &flat, sc, 3, &bp, &bo, NULL), SF_STATUS_BAD_TABLE);
+    EXPECT_STATUS(sf_table_default(NULL), SF_STATUS_NULL_POINTER);
+
     /* ---- one object's encoding: deterministic, finite ---- */
     SfEncoded e1, e2;
     EXPECT_STATUS(sf_encode_object(model, arena, arena_len, SF_NETWORK_SELECTION, &objs[0], &e1), SF_STATUS_OK);

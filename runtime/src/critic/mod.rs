@@ -1,0 +1,151 @@
+//! A deterministic critic of one plan, from the clouds alone (issue 23): the placed objects'
+//! observed clouds moved by the plan's world motions, the objects that stay where they were
+//! seen. Four costs, each in metres, 0 for a plan that satisfies the check:
+//!
+//! * `table` ([`terms::table`]): a placed object's points below the table plane (beyond
+//!   [`BELOW_TOLERANCE`]) or outside the table's extents;
+//! * `collision` ([`terms::collision`]): interpenetration of a placed object with any other
+//!   object (placed or staying), a point-in-column test with [`CLEARANCE`];
+//! * `support` ([`terms::support`]): a placed object whose bottom is off the table must rest
+//!   on points of other objects within [`CONTACT`] of its bottom, under its mean;
+//! * `structure` ([`structure::consistency`]): the predicted positions in the structure frame
+//!   form their own shape (equal radii and spacing on a circle, evenly spaced on a line,
+//!   one column for a tower).
+//!
+//! Memory: no arena. Everything lives in fixed-size locals bounded by [`MAX_OBJECTS`]
+//! (per body a slice, a motion index and a bounding box: under 1.5 KiB for 32 bodies), so the
+//! critic can run inside a pose sink while the pose network holds the arena.
+//! Bits: f32 arithmetic in fixed loop order and `libm`, so the same plan scores the same bits
+//! on every target. A plan that moves anything beyond `limits::MAX_ABS_COORD` scores `f32::MAX` in every
+//! term, which keeps every product below overflow; a term that still is not finite scores
+//! `f32::MAX` too.
+
+mod bodies;
+pub mod structure;
+pub mod terms;
+
+use crate::error::Error;
+use crate::language::Shape;
+use crate::limits::{within, MAX_ABS_COORD};
+use crate::nets::pose::PoseOutput;
+use crate::nets::{ObjectCloud, MAX_OBJECTS};
+
+pub use bodies::Bodies;
+
+/// Horizontal radius within which a point counts as over another object's surface, and the
+/// depth tolerance of the interpenetration test (m). Below the 8 mm gap the scene generator
+/// keeps between footprints, so its own layouts score 0.
+pub const CLEARANCE: f32 = 0.006;
+/// Vertical band (m) in which an object's bottom counts as resting on the table or on
+/// another object's points (depth noise and the unseen underside of a partial view).
+pub const CONTACT: f32 = 0.02;
+/// How far (m) a placed cloud may reach below the table plane before it counts.
+pub const BELOW_TOLERANCE: f32 = 0.01;
+
+/// The table in the frame of the clouds. The defaults are the simulator's table-top frame
+/// (`firmware_sim::frames`, SPEC §6): surface at z = 0, usable top x 0..1 m forward of the
+/// robot base, y -0.5..0.5 m.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Table {
+    /// Height of the surface.
+    pub z: f32,
+    /// Forward extent `[min, max]`.
+    pub x: [f32; 2],
+    /// Lateral extent `[min, max]`.
+    pub y: [f32; 2],
+}
+
+impl Default for Table {
+    fn default() -> Self {
+        Table { z: 0.0, x: [0.0, 1.0], y: [-0.5, 0.5] }
+    }
+}
+
+impl Table {
+    /// Finite, with non-empty extents, or `BadTable`.
+    pub fn check(&self) -> Result<(), Error> {
+        let ok = [self.z, self.x[0], self.x[1], self.y[0], self.y[1]].iter().all(|v| v.is_finite())
+            && self.x[0] < self.x[1]
+            && self.y[0] < self.y[1];
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::BadTable)
+        }
+    }
+}
+
+/// One plan's costs (m; lower is better) and their sum.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Score {
+    pub table: f32,
+    pub collision: f32,
+    pub support: f32,
+    pub structure: f32,
+    /// `table + collision + support + structure`.
+    pub total: f32,
+}
+
+/// A finite cost: overflow (only from absurd but finite inputs) becomes the worst score.
+fn finite(v: f32) -> f32 {
+    if v.is_finite() {
+        v
+    } else {
+        f32::MAX
+    }
+}
+
+/// Scores `pose` as a plan for the `query` clouds (decoding order, `pose.world[k]` moves
+/// `query[k]`) with `others` staying put, as the structure `shape` (`None`: unknown, no
+/// consistency term). Fails with `BadTable`, `BadPlan` (the pose does
+/// not match the query count, or holds a non-finite number), `TooManyObjects`,
+/// `EmptyObject`, `NonFinitePoint` or `PointOutOfRange` (as the networks).
+pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>], pose: &PoseOutput, shape: Option<Shape>) -> Result<Score, Error> {
+    table.check()?;
+    let n = query.len();
+    if n != pose.world.len() || n != pose.objects.len() || n != pose.centroids.len() {
+        return Err(Error::BadPlan);
+    }
+    let fin = |v: &[f32]| v.iter().all(|x| x.is_finite());
+    let pose_ok = fin(&pose.structure)
+        && pose.objects.iter().all(|p| fin(p))
+        && pose.centroids.iter().all(|c| fin(c))
+        && pose.world.iter().all(|t| fin(&t.translation) && t.rotation.iter().all(|r| fin(r)));
+    if !pose_ok {
+        return Err(Error::BadPlan);
+    }
+    // Beyond these the plan is off any table; bounding them keeps every product below
+    // overflow (points are bounded the same way in `Bodies::new`).
+    let rot_ok = |r: &[f32; 3]| within(r, 1.001);
+    let in_range = pose.world.iter().all(|t| within(&t.translation, MAX_ABS_COORD) && t.rotation.iter().all(rot_ok))
+        && pose.objects.iter().all(|o| within(&[o[0], o[1], o[2]], MAX_ABS_COORD))
+        && pose.centroids.iter().all(|c| within(c, MAX_ABS_COORD));
+    let bodies = Bodies::new(query, others, pose)?;
+    if !in_range {
+        let w = f32::MAX;
+        return Ok(Score { table: w, collision: w, support: w, structure: w, total: w });
+    }
+    let table_cost = finite(terms::table(table, &bodies));
+    let collision = finite(terms::collision(&bodies));
+    let support = finite(terms::support(table, &bodies));
+    let structure = finite(structure::consistency(shape, pose));
+    let total = finite(((table_cost + collision) + support) + structure);
+    Ok(Score { table: table_cost, collision, support, structure, total })
+}
+
+/// Index of the lowest total among `scores` (the first on a tie), `None` if empty.
+pub fn best(scores: &[Score]) -> Option<usize> {
+    let mut best: Option<(usize, f32)> = None;
+    for (i, s) in scores.iter().enumerate() {
+        if best.is_none_or(|(_, t)| s.total < t) {
+            best = Some((i, s.total));
+        }
+    }
+    best.map(|(i, _)| i)
+}
+
+/// Most objects (placed plus staying) one critic call sees.
+pub const MAX_BODIES: usize = 2 * MAX_OBJECTS;
+
+#[cfg(test)]
+mod tests;
