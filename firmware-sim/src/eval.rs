@@ -106,6 +106,9 @@ pub struct EpisodeResult {
     pub place_shifts: Vec<(usize, [f32; 2])>,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
+    /// Wall time of the one planner call (observation in, plan out; for the model planner
+    /// the firmware's whole inference, critic included).
+    pub plan_time_s: f64,
     pub plan: Option<Plan>,
 }
 
@@ -196,7 +199,10 @@ pub fn run_scenario(
     let observed: Vec<rapier3d::math::Pose> = (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
     let mut planner = make_planner(&s);
     let mut failures = Vec::new();
-    let plan = match planner.plan(&obs) {
+    let t_plan = std::time::Instant::now();
+    let planned = planner.plan(&obs);
+    let plan_time_s = t_plan.elapsed().as_secs_f64();
+    let plan = match planned {
         Ok(p) => Some(p),
         Err(e) => {
             failures.push(format!("planner: {e}"));
@@ -386,6 +392,7 @@ pub fn run_scenario(
         place_shifts,
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
+        plan_time_s,
         plan,
     }
 }

@@ -10,6 +10,7 @@ use firmware_sim::task::scene::{Scenario, StructureKind};
 use firmware_sim::task::objects::DimBand;
 use firmware_sim::task::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
+use structformer_runtime::{Planning, Sampling};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::cell::RefCell;
@@ -48,6 +49,11 @@ struct ModelArgs {
     /// Sample the pose generator with this dropout seed (default: deterministic decoding).
     #[arg(long)]
     sample_seed: Option<u64>,
+    /// Draw this many dropout samples (seed: --sample-seed, default 0) and carry out the one
+    /// the runtime's critic scores best (on the table, no interpenetration, supported,
+    /// consistent with its structure: docs/critic.md). At most 64.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
+    best_of: Option<u32>,
     /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
     /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
     /// every inference on the emulated microcontroller; needs qemu-system-arm and the
@@ -298,8 +304,13 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
 
 /// The planner factory and the points per cloud it wants (the model's `num_pts`).
 fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
-    let ModelArgs { model, sample_seed, firmware } = fw_args;
+    let ModelArgs { model, sample_seed, best_of, firmware } = fw_args;
     let (sample_seed, firmware) = (*sample_seed, *firmware);
+    let planning = match (*best_of, sample_seed) {
+        (Some(samples), seed) => Planning::Best { seed: seed.unwrap_or(0), samples },
+        (None, Some(seed)) => Planning::One(Sampling::Sampled { seed }),
+        (None, None) => Planning::One(Sampling::Deterministic),
+    };
     if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
         return Err("--firmware qemu runs the model planner's firmware: use it with --planner model".into());
     }
@@ -308,12 +319,17 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
         PlannerArg::Model => {
             let path = model_path(model)?;
             let bytes = ModelBytes::read(&path)?;
-            let fw = RuntimeFirmware::new(bytes).map_err(|e| format!("{}: {e}", path.display()))?.with_sampling_seed(sample_seed);
-            println!("model planner: {} (arena {} bytes, {})", path.display(), fw.arena_bytes(), match sample_seed { Some(s) => format!("sampled, seed {s}"), None => "deterministic".into() });
+            let fw = RuntimeFirmware::new(bytes).map_err(|e| format!("{}: {e}", path.display()))?.with_planning(planning);
+            let how = match planning {
+                Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
+                Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
+                Planning::Best { seed, samples } => format!("best of {samples} samples by the critic, seed {seed}"),
+            };
+            println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
             let num_pts = fw.num_pts();
             if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
-                let board = QemuFirmware::boot(&elf, &std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?, sample_seed)?;
+                let board = QemuFirmware::boot(&elf, &std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?, planning)?;
                 println!("firmware: {} on {} (mps2-an500, Cortex-M7)", elf.display(), firmware_sim::firmware::qemu::QEMU);
                 let shared = Rc::new(RefCell::new(LinkPlanner::new(board)));
                 return Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts));
@@ -611,18 +627,20 @@ fn main() -> ExitCode {
                         "distractors_moved": rs.iter().map(|r| r.distractors_moved).sum::<usize>(),
                         "mean_sim_time_s": rs.iter().map(|r| r.sim_time_s).sum::<f64>() / n.max(1) as f64,
                         "mean_wall_time_s": rs.iter().map(|r| r.wall_time_s).sum::<f64>() / n.max(1) as f64,
+                        "mean_plan_time_s": rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64,
                         "failure_modes": modes,
                     }),
                 );
                 let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
                 println!(
-                    "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}",
+                    "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}; plan {:.1} ms per call",
                     kind.name(),
                     100.0 * ok as f64 / n.max(1) as f64,
                     count(|r| r.selection_correct),
                     count(|r| r.structure_built),
                     count(|r| r.goals_reached),
-                    count(|r| r.physically_valid)
+                    count(|r| r.physically_valid),
+                    1e3 * rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64
                 );
             }
             let total_ok = results.iter().filter(|r| r.success).count();

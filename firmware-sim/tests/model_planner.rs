@@ -11,6 +11,7 @@ use firmware_sim::rng::Rng;
 use firmware_sim::task::scene::{generate, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use std::path::Path;
+use structformer_runtime::Planning;
 use weights_tool::checkpoint::read_checkpoint;
 use weights_tool::config::read_config;
 use weights_tool::convert::{convert_with, ConvertOptions, ModelDirInput};
@@ -76,6 +77,22 @@ fn golden_model_plans_through_the_link_deterministically() {
                 let pa = a.plan(&obs).unwrap();
                 assert_eq!(postcard::to_allocvec(&pa).unwrap(), postcard::to_allocvec(&b.plan(&obs).unwrap()).unwrap());
                 assert_eq!(pa.selection, plan.selection, "sampling affects only the poses");
+                assert!(a.last_scores.is_none(), "one sample reports no scores");
+                // best of 4 by the critic: every score reported, the lowest chosen, same bits again
+                let best = Planning::Best { seed: 7, samples: 4 };
+                let mut c = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_planning(best));
+                let pc = c.plan(&obs).unwrap();
+                let (chosen, scores) = c.last_scores.clone().expect("scores reported");
+                assert_eq!(scores.len(), 4);
+                assert!(scores.iter().all(|s| s.iter().all(|v| v.is_finite()) && s[4] >= scores[chosen as usize][4]), "{scores:?}");
+                assert!(scores.iter().take(chosen as usize).all(|s| s[4] > scores[chosen as usize][4]), "the first lowest wins");
+                assert_eq!(pc.selection, plan.selection);
+                if chosen == 0 {
+                    assert_eq!(postcard::to_allocvec(&pc).unwrap(), postcard::to_allocvec(&pa).unwrap(), "sample 0 is the one-sample plan");
+                }
+                let mut d = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_planning(best));
+                assert_eq!(postcard::to_allocvec(&d.plan(&obs).unwrap()).unwrap(), postcard::to_allocvec(&pc).unwrap());
+                assert_eq!(d.last_scores, c.last_scores);
             }
             // the random networks may select more objects than the pose network takes (7 query,
             // 5 others): that must come back as a firmware error, not a panic
@@ -98,6 +115,10 @@ fn bad_inputs_become_error_messages() {
         let r = fw.handle(HostMsg::Observe { seq: 9, structure: [0; 5], selection: [0; 9], objects });
         assert!(matches!(&r[..], [FirmwareMsg::Error { seq: 9, .. }]), "{r:?}");
     }
+    // more samples than the firmware keeps scores for
+    let mut many = RuntimeFirmware::new(golden_model()).unwrap().with_planning(Planning::Best { seed: 1, samples: 65 });
+    let r = many.handle(HostMsg::Observe { seq: 4, structure: [0; 5], selection: [0; 9], objects: vec![obj(1024, 0.0)] });
+    assert!(matches!(&r[..], [FirmwareMsg::Error { seq: 4, message }] if message.contains("65 samples")), "{r:?}");
     // the replies of an error survive the framing
     let r = fw.handle(HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects: vec![obj(3, 0.0)] });
     let mut wire = Vec::new();

@@ -75,6 +75,8 @@ fn the_firmware_replies_are_the_host_messages_bytes() {
     pose.iter_mut().enumerate().for_each(|(i, v)| *v = i as f32 * -0.37);
     let objs = [(3u16, pose), (65535, [1.0; 12])];
     let long = "x".repeat(300);
+    // the most scores an Observe may carry, with values of every size
+    let scores: Vec<[f32; 5]> = (0..firmware_proto::observe::MAX_SAMPLES).map(|i| [i as f32 * 1e-3, 0.0, f32::MAX, -0.0, 1.0]).collect();
     let pairs: Vec<(Reply, FirmwareMsg)> = vec![
         (Reply::Pong { seq: 1 }, FirmwareMsg::Pong { seq: 1 }),
         (Reply::Selection { seq: 2, ids: &ids, logits: &logits }, FirmwareMsg::Selection { seq: 2, ids: ids.to_vec(), logits: logits.to_vec() }),
@@ -85,6 +87,7 @@ fn the_firmware_replies_are_the_host_messages_bytes() {
         (Reply::Arm { seq: 4, command: PArm::Home }, FirmwareMsg::Arm { seq: 4, command: ArmCommand::Home }),
         (Reply::Done { seq: u32::MAX }, FirmwareMsg::Done { seq: u32::MAX }),
         (Reply::Error { seq: 5, message: &long }, FirmwareMsg::Error { seq: 5, message: long.clone() }),
+        (Reply::Scores { seq: 6, best: 63, scores: &scores }, FirmwareMsg::Scores { seq: 6, best: 63, scores: scores.clone() }),
     ];
     for (reply, msg) in pairs {
         let mut want = Vec::new();

@@ -4,7 +4,8 @@
 use core::ptr::{read_volatile, write_volatile};
 
 /// External memory (the board's 16 MiB PSRAM) used as flash for the model: the host's QEMU
-/// loader writes a 16-byte header (model length, sampling flag, seed low, seed high) and the
+/// loader writes a 16-byte header (model length, planning flag: 0 deterministic, 1 one
+/// sample, 2 | B << 16 best of B; seed low, seed high) and the
 /// model file after it.
 pub const PSRAM: usize = 0x6000_0000;
 pub const PSRAM_LEN: usize = 16 << 20;

@@ -18,7 +18,7 @@ use cortex_m_rt::entry;
 use firmware_proto::cases::{run_case, Cases, MAGIC};
 use firmware_proto::observe::{observe, ObserveError};
 use firmware_proto::wire::{decode_host, frame_reply, Host, Observation, Reply, MAX_HOST_MSG};
-use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
+use structformer_runtime::{Model, ObjectCloud, Planning, PoseOutput, Sampling, MAX_OBJECTS};
 
 /// Working memory of the runtime (the golden models need 404 KiB, models/default.sfw 254 KiB).
 const ARENA_BYTES: usize = 640 << 10;
@@ -42,9 +42,13 @@ fn main() -> ! {
         (&mut (*core::ptr::addr_of_mut!(ARENA)).0, &mut *core::ptr::addr_of_mut!(OBSERVATION), &mut *core::ptr::addr_of_mut!(FRAME))
     };
     let len = board::word(board::PSRAM) as usize;
-    let sampling = match board::word(board::PSRAM + 4) {
-        0 => Sampling::Deterministic,
-        _ => Sampling::Sampled { seed: board::word(board::PSRAM + 8) as u64 | (board::word(board::PSRAM + 12) as u64) << 32 },
+    let seed = board::word(board::PSRAM + 8) as u64 | (board::word(board::PSRAM + 12) as u64) << 32;
+    // the flag word: 0 deterministic, 1 one sample, 2 | B << 16 the best of B by the critic
+    let flag = board::word(board::PSRAM + 4);
+    let planning = match flag & 0xffff {
+        0 => Planning::One(Sampling::Deterministic),
+        2 => Planning::Best { seed, samples: flag >> 16 },
+        _ => Planning::One(Sampling::Sampled { seed }),
     };
     // no model (or a length past the PSRAM): load an empty file, the runtime's typed error
     let len = if len > board::PSRAM_LEN - board::MODEL_HEADER { 0 } else { len };
@@ -52,12 +56,12 @@ fn main() -> ! {
     if board::word(board::CASES) == u32::from_le_bytes(MAGIC) {
         golden(&model, arena, &clock, &stack, &mut uart)
     } else {
-        serve(&model, arena, obs, frame, sampling, &mut uart)
+        serve(&model, arena, obs, frame, planning, &mut uart)
     }
 }
 
 /// Link mode: frames in, replies out, forever.
-fn serve(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8], obs: &mut Observation, frame: &mut [u8], sampling: Sampling, uart: &mut Uart) -> ! {
+fn serve(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8], obs: &mut Observation, frame: &mut [u8], planning: Planning, uart: &mut Uart) -> ! {
     let mut scratch = [0u8; 2048];
     let mut out = [0u8; 2048 + 2048 / 254 + 2];
     let mut send = |uart: &mut Uart, r: &Reply<'_>| match frame_reply(r, &mut scratch, &mut out) {
@@ -113,8 +117,8 @@ fn serve(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8
                         for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
                             *c = ObjectCloud { xyz: obs.xyz(i), rgb: obs.rgb(i) };
                         }
-                        let mut pose = [PoseOutput::default()];
-                        observe(model, arena, &obs.ids[..obs.count], &clouds[..obs.count], &selection, sampling, &mut pose)
+                        let mut pose = PoseOutput::default();
+                        observe(model, arena, &obs.ids[..obs.count], &clouds[..obs.count], &selection, planning, &mut pose)
                     }
                 };
                 match result {

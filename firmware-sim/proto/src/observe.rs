@@ -2,16 +2,21 @@
 //! (`firmware_sim::model_planner::RuntimeFirmware`) and by the Cortex-M firmware alike, so the
 //! replies are the same bits on both.
 //!
-//! [`Model::rearrange`] on the clouds and the 9-token selection sentence, then the replies in
+//! [`Model::plan`] on the clouds and the 9-token selection sentence, then the replies in
 //! order: `Selection` (one logit per object sent), `Poses` (structure pose, then each query
-//! object's SPEC 5 pose in decoding order), one `MoveBy` per query object, `Done`. Everything
-//! is computed before the first reply is emitted: an error gives one `Error` reply and nothing
-//! else.
+//! object's SPEC 5 pose in decoding order), with [`Planning::Best`] a `Scores` reply (the
+//! chosen sample and every sample's critic score), one `MoveBy` per query object, `Done`.
+//! Everything is computed before the first reply is emitted: an error gives one `Error` reply
+//! and nothing else.
 
 use crate::motion::move_by;
 use crate::wire::{ArmCommand, Reply};
 use heapless::Vec;
-use structformer_runtime::{Error, Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
+use structformer_runtime::{Error, Model, ObjectCloud, Planning, PoseOutput, Score, Table, MAX_OBJECTS};
+
+/// Most samples one `Observe` may score ([`Planning::Best`]); the scores are kept for the
+/// `Scores` reply (20 bytes each).
+pub const MAX_SAMPLES: usize = 64;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ObserveError {
@@ -22,6 +27,7 @@ pub enum ObserveError {
     NoSample,
     QueryMismatch { query: usize, poses: usize },
     NonFinite { object: u16 },
+    TooManySamples(usize),
 }
 
 impl core::fmt::Display for ObserveError {
@@ -33,6 +39,7 @@ impl core::fmt::Display for ObserveError {
             ObserveError::NoSample => f.write_str("runtime: no pose sample written"),
             ObserveError::QueryMismatch { query, poses } => write!(f, "runtime: {query} query objects but {poses} poses"),
             ObserveError::NonFinite { object } => write!(f, "runtime: non-finite placement for object {object}"),
+            ObserveError::TooManySamples(n) => write!(f, "{n} samples asked, the firmware scores at most {MAX_SAMPLES}"),
         }
     }
 }
@@ -45,6 +52,10 @@ pub struct Replies {
     pub structure: [f32; 12],
     pub poses: Vec<(u16, [f32; 12]), MAX_OBJECTS>,
     pub moves: Vec<ArmCommand, MAX_OBJECTS>,
+    /// With [`Planning::Best`]: the chosen sample and each sample's score as
+    /// `[table, collision, support, structure, total]`; empty otherwise.
+    pub best: u32,
+    pub scores: Vec<[f32; 5], MAX_SAMPLES>,
 }
 
 impl Replies {
@@ -52,6 +63,9 @@ impl Replies {
     pub fn emit(&self, seq: u32, emit: &mut dyn FnMut(&Reply<'_>)) {
         emit(&Reply::Selection { seq, ids: &self.ids, logits: &self.logits });
         emit(&Reply::Poses { seq, structure: self.structure, objects: &self.poses });
+        if !self.scores.is_empty() {
+            emit(&Reply::Scores { seq, best: self.best, scores: &self.scores });
+        }
         for &command in &self.moves {
             emit(&Reply::Arm { seq, command });
         }
@@ -60,25 +74,36 @@ impl Replies {
 }
 
 /// Runs the model on one observation (`ids[i]` names `clouds[i]`). `pose` receives the
-/// pose sample (one: deterministic or one seeded dropout sample).
+/// plan carried out: the one prediction, or with [`Planning::Best`] the sample the critic
+/// (on the default table, the simulator's frame) scores lowest.
 pub fn observe(
     model: &Model<'_>,
     arena: &mut [u8],
     ids: &[u16],
     clouds: &[ObjectCloud<'_>],
     selection: &[u32; 9],
-    sampling: Sampling,
-    pose: &mut [PoseOutput; 1],
+    planning: Planning,
+    pose: &mut PoseOutput,
 ) -> Result<Replies, ObserveError> {
     if clouds.len() > MAX_OBJECTS || ids.len() != clouds.len() {
         return Err(ObserveError::TooManyObjects(clouds.len().max(ids.len())));
     }
-    let out = model.rearrange(arena, clouds, selection, sampling, pose).map_err(ObserveError::Runtime)?;
-    if out.samples == 0 {
+    if planning.samples() > MAX_SAMPLES {
+        return Err(ObserveError::TooManySamples(planning.samples()));
+    }
+    let mut scores: Vec<[f32; 5], MAX_SAMPLES> = Vec::new();
+    let mut keep = |_: usize, s: &Score| scores.push([s.table, s.collision, s.support, s.structure, s.total]).map_err(|_| Error::Internal);
+    let out = model.plan_with(arena, clouds, selection, planning, &Table::default(), &mut keep, pose).map_err(ObserveError::Runtime)?;
+    if out.rearrange.samples == 0 {
         return Err(ObserveError::NoSample);
     }
-    let p = &pose[0];
+    let p = &*pose;
     let mut r = Replies { structure: p.structure, ..Replies::default() };
+    if matches!(planning, Planning::Best { .. }) {
+        r.best = u32::try_from(out.best).unwrap_or(u32::MAX);
+        r.scores = scores;
+    }
+    let out = out.rearrange;
     // capacities equal MAX_OBJECTS, checked above and by the runtime
     let _ = r.ids.extend_from_slice(ids);
     let _ = r.logits.extend_from_slice(&out.selection.logits);

@@ -38,6 +38,9 @@ pub enum Reply<'a> {
     Arm { seq: u32, command: ArmCommand },
     Done { seq: u32 },
     Error { seq: u32, message: &'a str },
+    /// With best-of-B planning: the chosen sample and every sample's critic score
+    /// `[table, collision, support, structure, total]` (after `Poses`, before the moves).
+    Scores { seq: u32, best: u32, scores: &'a [[f32; 5]] },
 }
 
 /// The objects of one `Observe`, in message order.

@@ -97,7 +97,7 @@ fn run(cli: Cli) -> Result<bool, String> {
     }
     // the board
     let t0 = Instant::now();
-    let board = Board::boot(&firmware_elf(), &psram_image(&bytes, None)?, Some(&blob))?;
+    let board = Board::boot(&firmware_elf(), &psram_image(&bytes, structformer_runtime::Planning::One(Sampling::Deterministic))?, Some(&blob))?;
     let (out, exited_ok) = board.read_to_end(Duration::from_secs(cli.timeout))?;
     let text = String::from_utf8_lossy(&out);
     let mut board_crc = vec![None; names.len()];

@@ -61,6 +61,9 @@ pub enum FirmwareMsg {
     Arm { seq: u32, command: ArmCommand },
     Done { seq: u32 },
     Error { seq: u32, message: String },
+    /// Best-of-B planning: the chosen sample and each sample's critic score
+    /// `[table, collision, support, structure, total]` (metres).
+    Scores { seq: u32, best: u32, scores: Vec<[f32; 5]> },
 }
 
 pub fn encode<T: Serialize>(msg: &T, out: &mut Vec<u8>) {
@@ -169,11 +172,13 @@ pub struct LinkPlanner<F: Firmware> {
     /// The last selection and poses reported (for logging).
     pub last_selection: Vec<(u16, f32)>,
     pub last_poses: Option<PosesReport>,
+    /// The last critic scores reported (best-of-B planning): chosen sample, every score.
+    pub last_scores: Option<(u32, Vec<[f32; 5]>)>,
 }
 
 impl<F: Firmware> LinkPlanner<F> {
     pub fn new(firmware: F) -> Self {
-        LinkPlanner { link: ByteLink::new(firmware), rx: Deframer::default(), seq: 0, last_selection: Vec::new(), last_poses: None }
+        LinkPlanner { link: ByteLink::new(firmware), rx: Deframer::default(), seq: 0, last_selection: Vec::new(), last_poses: None, last_scores: None }
     }
 }
 
@@ -184,6 +189,7 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
 
     fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError> {
         self.seq += 1;
+        self.last_scores = None;
         let seq = self.seq;
         let objects = obs
             .clouds
@@ -208,6 +214,7 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
                         plan.selection = ids.iter().zip(&logits).filter(|(_, &l)| l > 0.0).map(|(&i, _)| i as usize).collect();
                     }
                     FirmwareMsg::Poses { structure, objects, .. } => self.last_poses = Some((structure, objects)),
+                    FirmwareMsg::Scores { best, scores, .. } => self.last_scores = Some((best, scores)),
                     FirmwareMsg::Arm { command: ArmCommand::PickPlace { object, x, y, z, yaw }, .. } => {
                         plan.moves.push(Move { object: object as usize, target: Target::Pose { x, y, z, yaw } })
                     }

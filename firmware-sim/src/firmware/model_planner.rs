@@ -3,10 +3,10 @@
 //! [`RuntimeFirmware`] owns the model file in a 4-byte-aligned buffer and one arena of
 //! [`Model::arena_bytes`] allocated at construction (firmware has fixed memory: a call
 //! allocates nothing beyond the reply messages the link layer needs). On
-//! [`HostMsg::Observe`] it runs [`Model::rearrange`] on the clouds and the 9-token selection
+//! [`HostMsg::Observe`] it runs [`Model::plan`] on the clouds and the 9-token selection
 //! sentence and answers, in order: [`FirmwareMsg::Selection`] (one logit per object sent),
 //! [`FirmwareMsg::Poses`] (structure pose, then each query object's SPEC 5 pose in decoding
-//! order), one [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy) per selected object in decoding order, then
+//! order), with best-of-B planning [`FirmwareMsg::Scores`], one [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy) per selected object in decoding order, then
 //! [`FirmwareMsg::Done`]. A runtime error becomes one [`FirmwareMsg::Error`] (the host's
 //! [`crate::firmware::planner::PlanError::Firmware`]); nothing panics on input. The handler is
 //! `firmware_proto::observe`, the code the Cortex-M firmware (`firmware-sim/mcu`) runs.
@@ -21,7 +21,7 @@ use crate::firmware::link::{Firmware, FirmwareMsg, HostMsg, WireObject};
 use firmware_proto::observe::{observe, ObserveError};
 use firmware_proto::wire::Reply;
 use std::sync::Arc;
-use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
+use structformer_runtime::{Model, ObjectCloud, Planning, PoseOutput, Sampling, MAX_OBJECTS};
 
 /// Most working memory the simulated firmware gives the runtime (a microcontroller-class
 /// budget with room to spare: the original configuration needs about 430 KiB).
@@ -57,8 +57,8 @@ impl ModelBytes {
 pub struct RuntimeFirmware {
     model: ModelBytes,
     arena: Vec<u8>,
-    poses: [PoseOutput; 1],
-    sampling: Sampling,
+    pose: PoseOutput,
+    planning: Planning,
     num_pts: usize,
 }
 
@@ -87,16 +87,22 @@ impl RuntimeFirmware {
         }
         let arena = vec![0u8; need];
         drop(m);
-        Ok(RuntimeFirmware { model, arena, poses: [PoseOutput::default()], sampling: Sampling::Deterministic, num_pts })
+        Ok(RuntimeFirmware { model, arena, pose: PoseOutput::default(), planning: Planning::One(Sampling::Deterministic), num_pts })
     }
 
     /// One sample with the SPEC 5 dropout masks of `seed` instead of deterministic decoding
     /// (`None`: deterministic).
-    pub fn with_sampling_seed(mut self, seed: Option<u64>) -> Self {
-        self.sampling = match seed {
+    pub fn with_sampling_seed(self, seed: Option<u64>) -> Self {
+        self.with_planning(Planning::One(match seed {
             Some(seed) => Sampling::Sampled { seed },
             None => Sampling::Deterministic,
-        };
+        }))
+    }
+
+    /// How the plan is chosen: one prediction, or the best of B samples by the runtime's
+    /// critic (`Planning::Best`; the replies then carry every sample's score).
+    pub fn with_planning(mut self, planning: Planning) -> Self {
+        self.planning = planning;
         self
     }
 
@@ -123,7 +129,7 @@ impl RuntimeFirmware {
         }
         let n = objects.len();
         // the handler the Cortex-M firmware runs too (same replies, same bits)
-        let r = observe(&model, &mut self.arena, &ids[..n], &clouds[..n], selection, self.sampling, &mut self.poses).map_err(|e| e.to_string())?;
+        let r = observe(&model, &mut self.arena, &ids[..n], &clouds[..n], selection, self.planning, &mut self.pose).map_err(|e| e.to_string())?;
         let mut replies = Vec::with_capacity(3 + r.moves.len());
         r.emit(seq, &mut |m| replies.push(owned(m)));
         Ok(replies)
@@ -139,6 +145,7 @@ fn owned(r: &Reply<'_>) -> FirmwareMsg {
         Reply::Arm { seq, command } => FirmwareMsg::Arm { seq, command },
         Reply::Done { seq } => FirmwareMsg::Done { seq },
         Reply::Error { seq, message } => FirmwareMsg::Error { seq, message: message.into() },
+        Reply::Scores { seq, best, scores } => FirmwareMsg::Scores { seq, best, scores: scores.to_vec() },
     }
 }
 

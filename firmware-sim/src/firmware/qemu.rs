@@ -5,10 +5,11 @@
 //! (postcard + COBS, [`link::encode`]) to the emulated board and returns the board's decoded
 //! replies, so a [`crate::firmware::link::LinkPlanner`] over it runs every inference on the emulated
 //! microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
-//! loader, after a 16-byte header: length, sampling flag, seed low and high words.
+//! loader, after a 16-byte header: length, planning flag, seed low and high words.
 
 use crate::firmware::link::{self, Deframer, Firmware, FirmwareMsg, HostMsg};
 use std::io::{Read, Write};
+use structformer_runtime::{Planning, Sampling};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{channel, Receiver};
@@ -71,14 +72,21 @@ impl Drop for Scratch {
     }
 }
 
-/// The PSRAM image: header then the model file.
-pub fn psram_image(model: &[u8], sample_seed: Option<u64>) -> Result<Vec<u8>, String> {
+/// The PSRAM image: header then the model file. The header's flag word is 0
+/// (deterministic), 1 (one sample from the seed) or `2 | B << 16` (the best of B samples by
+/// the critic, B < 65536).
+pub fn psram_image(model: &[u8], planning: Planning) -> Result<Vec<u8>, String> {
     if model.len() > PSRAM_LEN - MODEL_HEADER {
         return Err(format!("the model file is {} bytes; the board's 16 MiB PSRAM holds at most {} after the header", model.len(), PSRAM_LEN - MODEL_HEADER));
     }
-    let seed = sample_seed.unwrap_or(0);
+    let (flag, seed) = match planning {
+        Planning::One(Sampling::Deterministic) => (0, 0),
+        Planning::One(Sampling::Sampled { seed }) => (1, seed),
+        Planning::Best { seed, samples } if samples < 1 << 16 => (2 | samples << 16, seed),
+        Planning::Best { samples, .. } => return Err(format!("{samples} samples: the firmware header holds at most 65535")),
+    };
     let mut img = Vec::with_capacity(MODEL_HEADER + model.len());
-    for w in [model.len() as u32, sample_seed.is_some() as u32, seed as u32, (seed >> 32) as u32] {
+    for w in [model.len() as u32, flag, seed as u32, (seed >> 32) as u32] {
         img.extend_from_slice(&w.to_le_bytes());
     }
     img.extend_from_slice(model);
@@ -173,10 +181,9 @@ pub struct QemuFirmware {
 }
 
 impl QemuFirmware {
-    /// Boots the firmware with `model` in its external flash (`sample_seed`: one dropout
-    /// sample with that seed instead of deterministic decoding).
-    pub fn boot(elf: &Path, model: &[u8], sample_seed: Option<u64>) -> Result<Self, String> {
-        let board = Board::boot(elf, &psram_image(model, sample_seed)?, None)?;
+    /// Boots the firmware with `model` in its external flash, planning as `planning`.
+    pub fn boot(elf: &Path, model: &[u8], planning: Planning) -> Result<Self, String> {
+        let board = Board::boot(elf, &psram_image(model, planning)?, None)?;
         Ok(QemuFirmware { board, rx: Deframer::default(), bytes_sent: 0 })
     }
 
@@ -239,11 +246,15 @@ mod tests {
 
     #[test]
     fn the_psram_image_is_header_then_model_and_refuses_what_does_not_fit() {
-        let img = psram_image(&[1, 2, 3], Some(0x1_0000_0002)).unwrap();
+        let det = Planning::One(Sampling::Deterministic);
+        let img = psram_image(&[1, 2, 3], Planning::One(Sampling::Sampled { seed: 0x1_0000_0002 })).unwrap();
         assert_eq!(img, [3, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 1, 2, 3]);
-        assert_eq!(&psram_image(&[9], None).unwrap()[..8], &[1, 0, 0, 0, 0, 0, 0, 0]);
-        let e = psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER + 1], None).unwrap_err();
+        assert_eq!(&psram_image(&[9], det).unwrap()[..8], &[1, 0, 0, 0, 0, 0, 0, 0]);
+        let best = psram_image(&[9], Planning::Best { seed: 7, samples: 32 }).unwrap();
+        assert_eq!(&best[4..12], &[2, 0, 32, 0, 7, 0, 0, 0]);
+        assert!(psram_image(&[9], Planning::Best { seed: 7, samples: 1 << 16 }).is_err());
+        let e = psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER + 1], det).unwrap_err();
         assert!(e.contains("16 MiB PSRAM"), "{e}");
-        assert!(psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER], None).is_ok());
+        assert!(psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER], det).is_ok());
     }
 }
