@@ -44,7 +44,7 @@ sim=target/release/firmware-sim
 args=(eval --planner model --structure tower --episodes 2 --seed 5)
 $sim "${args[@]}" --json "$out/in_process.json"
 $sim "${args[@]}" --firmware qemu --json "$out/qemu.json"
-untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s) else . end)'
+untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s) else . end)'
 if ! cmp <(jq -S "$untimed" "$out/in_process.json") <(jq -S "$untimed" "$out/qemu.json"); then
     diff <(jq -S "$untimed" "$out/in_process.json") <(jq -S "$untimed" "$out/qemu.json") | head -n 40
     echo "FAIL: the QEMU firmware's episode JSON differs from the in-process run's" >&2
