@@ -44,10 +44,16 @@ sim=target/release/firmware-sim
 args=(eval --planner model --structure tower --episodes 2 --seed 5)
 $sim "${args[@]}" --json "$out/in_process.json"
 $sim "${args[@]}" --firmware qemu --json "$out/qemu.json"
+# and best-of-B planning (the critic on the board, its Scores reply through the link)
+best=(eval --planner model --structure tower --episodes 1 --seed 5 --best-of 4)
+$sim "${best[@]}" --json "$out/in_process_best.json"
+$sim "${best[@]}" --firmware qemu --json "$out/qemu_best.json"
 untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s) else . end)'
-if ! cmp <(jq -S "$untimed" "$out/in_process.json") <(jq -S "$untimed" "$out/qemu.json"); then
-    diff <(jq -S "$untimed" "$out/in_process.json") <(jq -S "$untimed" "$out/qemu.json") | head -n 40
-    echo "FAIL: the QEMU firmware's episode JSON differs from the in-process run's" >&2
-    exit 1
-fi
-echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's"
+for run in "" _best; do
+    if ! cmp <(jq -S "$untimed" "$out/in_process$run.json") <(jq -S "$untimed" "$out/qemu$run.json"); then
+        diff <(jq -S "$untimed" "$out/in_process$run.json") <(jq -S "$untimed" "$out/qemu$run.json") | head -n 40
+        echo "FAIL: the QEMU firmware's episode JSON differs from the in-process run's${run:+ (best of 4)}" >&2
+        exit 1
+    fi
+done
+echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's (deterministic and best of 4)"
