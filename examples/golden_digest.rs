@@ -3,7 +3,8 @@
 //! `.ci/cross-aarch64.sh` runs it on x86-64 and under qemu-aarch64 and requires equal
 //! lines: the runtime promises the same bits on every target.
 //!
-//! `cargo run --release --example golden_digest`
+//! `cargo run --release --example golden_digest` (`STRUCTFORMER_PORTABLE=1` forces the portable
+//! kernels instead of the CPU's SIMD path; the digests must not change).
 //!
 //! Digested, per case in name order, little-endian f32 bits: selection logits; pose:
 //! per sample the structure pose (12) then every object pose (12 each). The C ABI test
@@ -32,6 +33,10 @@ fn main() {
         eprintln!("usage: golden_digest (no arguments)\n\nPrints `digest <type> <crc32>` over every golden case's outputs for f32, f16 and int8 weights.");
         std::process::exit(2);
     }
+    if std::env::var_os("STRUCTFORMER_PORTABLE").is_some_and(|v| v == "1") {
+        structformer_runtime::kernels::force_portable(true);
+    }
+    eprintln!("kernels: {}", structformer_runtime::kernels::simd_path());
     let dirs = [model_dir_input(&golden_dir().join("selection")), model_dir_input(&golden_dir().join("pose"))];
     let cases = golden_cases();
     for (q, label) in [(Quant::F32, "f32"), (Quant::F16, "f16"), (Quant::Int8, "int8")] {

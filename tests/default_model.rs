@@ -9,8 +9,9 @@ use weights_tool::conform::run_case;
 use weights_tool::golden::{read_case, GoldenCase};
 use weights_tool::sfw_writer::AlignedBytes;
 
-/// Bounds for the int8 default on these cases: measured max 0.0040 (poses) and 0.0137 (logits)
-/// (docs/quantization.md, "On the trained default model"); 0.05 keeps a margin of 4-12x.
+/// Bounds for the int8 default on these cases: measured max 0.0040 (poses) and 0.0354 (logits,
+/// with the selection network's int8 activations; 0.0137 with f32 activations)
+/// (docs/quantization.md, "On the trained default model"); 0.05 keeps a margin of 1.4-12x.
 const POSE_TOL: f32 = 0.05;
 const LOGIT_TOL: f32 = 0.05;
 

@@ -1,5 +1,5 @@
 //! Quantised weights (f16, int8 with row scales; `docs/quantization.md`): accuracy bounds on
-//! the golden suite, file sizes, exactness against the dequantised f32 twin, determinism, no
+//! the golden suite, file sizes, exactness of f16 against the dequantised f32 twin, determinism, no
 //! heap use, and clean errors for corrupted quantised files.
 //!
 //! `cargo test --release --test quantized -- --nocapture accuracy` prints the accuracy table.
@@ -103,12 +103,14 @@ fn accuracy_table_and_bounds() {
     assert!(failures.is_empty(), "{failures:#?}");
 }
 
-/// A quantised file runs to exactly the bits of an f32 file holding its dequantised weights:
-/// the kernels dequantise exactly and keep the f32 evaluation order.
+/// An f16 file runs to exactly the bits of an f32 file holding its dequantised weights: the
+/// kernels dequantise exactly and keep the f32 evaluation order. (Int8 files compute in int8
+/// with quantised activations, so their twin differs; the kernel's own tests check it against
+/// its specification, and `accuracy_table_and_bounds` measures it against the reference.)
 #[test]
-fn quantised_files_equal_their_dequantised_f32_twin() {
+fn f16_files_equal_their_dequantised_f32_twin() {
     let dirs = golden_inputs();
-    for q in [Quant::F16, Quant::Int8] {
+    for q in [Quant::F16] {
         let (mut secs, vocab) = convert_sections(&dirs, ConvertOptions::default()).expect("sections");
         fake_quantize(&mut secs, q).expect("fake quantise");
         let twin = AlignedBytes::from_slice(&write_file(&secs, &vocab, Quant::F32).expect("write"));

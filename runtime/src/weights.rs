@@ -204,7 +204,8 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
     }
     fn wt(&mut self, n: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
         let full = name(&[self.kind.prefix(), n])?;
-        self.src.take_weight(self.kind, &full, shape)
+        let w = self.src.take_weight(self.kind, &full, shape)?;
+        Ok(if int8_activations(self.kind, n) { w } else { w.f32_activations() })
     }
     fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, Error> {
         let w = self.wt(
@@ -340,6 +341,17 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
             fc6: self.lin("mlp.fc_block.6", 240, 480, true)?,
         })
     }
+}
+
+/// Whether an int8 matrix computes in int8 (activations quantised at run time) or with f32
+/// activations (weights dequantised into the f32 kernel). Measured per layer group in
+/// docs/quantization.md ("Int8 activations"): int8 activations in the selection network's
+/// object MLP and transformer layers keep every selection decision and the trained model's
+/// logits within 0.036 of the reference; in the pose network every large group alone pushes
+/// the golden pose outputs past their bounds, so the pose network, the point cloud encoder
+/// (f16 in shipped int8 files anyway) and the small selection heads keep f32 activations.
+fn int8_activations(kind: NetworkKind, n: &str) -> bool {
+    kind == NetworkKind::Selection && (n.starts_with("mlp.") || n.starts_with("encoder.layers."))
 }
 
 fn u32c(v: usize) -> Result<u32, Error> {

@@ -629,5 +629,6 @@ fn corrupted_headers_never_panic() {
 fn model_struct_is_small() {
     let size = std::mem::size_of::<Model<'static>>();
     eprintln!("size_of::<Model>() = {size} bytes");
-    assert!(size < 16 * 1024, "{size}");
+    // 17,376 B: about 215 weight views of 40 B (int8 views carry which activations they use)
+    assert!(size < 18 * 1024, "{size}");
 }

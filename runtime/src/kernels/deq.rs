@@ -9,6 +9,11 @@ pub(crate) trait Deq: Copy {
     type E: Copy;
     fn deq8(self, w: &[Self::E; 8]) -> [f32; 8];
     fn deq1(self, w: Self::E) -> f32;
+    /// The row scale (1 for unscaled types), for SIMD paths that convert in hardware.
+    #[inline(always)]
+    fn scale(self) -> f32 {
+        1.0
+    }
 }
 
 #[derive(Clone, Copy)]
@@ -51,6 +56,10 @@ impl Deq for DI8 {
     #[inline(always)]
     fn deq1(self, w: i8) -> f32 {
         w as f32 * self.0
+    }
+    #[inline(always)]
+    fn scale(self) -> f32 {
+        self.0
     }
 }
 

@@ -40,8 +40,12 @@ pub(super) fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, 
 pub enum Wt<'a> {
     /// Unscaled f32 or f16 values.
     Float(FloatWt<'a>),
-    /// Symmetric int8 with one f32 scale per row: `w[o][i] = q[o][i] as f32 * scales[o]`.
+    /// Symmetric int8 with one f32 scale per row: `w[o][i] = q[o][i] as f32 * scales[o]`,
+    /// computed in int8: activations quantised at run time, exact i32 sums (`int8.rs`).
     I8 { q: &'a [i8], scales: &'a [f32] },
+    /// The same stored int8 weights, dequantised into the f32 kernel (f32 activations): for
+    /// the layers where int8 activations cost accuracy (`weights.rs`, docs/quantization.md).
+    I8F32 { q: &'a [i8], scales: &'a [f32] },
 }
 
 /// The unscaled weight types of [`Wt`].
@@ -64,7 +68,7 @@ impl<'a> Wt<'a> {
         match self {
             Wt::Float(FloatWt::F32(w)) => w.len(),
             Wt::Float(FloatWt::F16(w)) => w.len(),
-            Wt::I8 { q, .. } => q.len(),
+            Wt::I8 { q, .. } | Wt::I8F32 { q, .. } => q.len(),
         }
     }
     pub fn is_empty(&self) -> bool {
@@ -77,6 +81,10 @@ impl<'a> Wt<'a> {
             Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(Error::Internal)?),
             Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(Error::Internal)?),
             Wt::I8 { q, scales } => Wt::I8 {
+                q: q.get(a..b).ok_or(Error::Internal)?,
+                scales: scales.get(r0..r0 + n).ok_or(Error::Internal)?,
+            },
+            Wt::I8F32 { q, scales } => Wt::I8F32 {
                 q: q.get(a..b).ok_or(Error::Internal)?,
                 scales: scales.get(r0..r0 + n).ok_or(Error::Internal)?,
             },
@@ -93,7 +101,18 @@ impl<'a> Wt<'a> {
                 q: q.get(c..).ok_or(Error::Internal)?,
                 scales,
             },
+            Wt::I8F32 { q, scales } => Wt::I8F32 {
+                q: q.get(c..).ok_or(Error::Internal)?,
+                scales,
+            },
         })
+    }
+    /// This view computing with f32 activations: `I8` becomes `I8F32`, others unchanged.
+    pub fn f32_activations(self) -> Wt<'a> {
+        match self {
+            Wt::I8 { q, scales } => Wt::I8F32 { q, scales },
+            w => w,
+        }
     }
 }
 
@@ -113,6 +132,9 @@ pub fn linear_ex(
 }
 
 /// [`linear_ex`] for any stored weight type (dispatch once per call, not per element).
+/// Float weights run the f32 arithmetic on the exactly dequantised values; int8 weights run
+/// in int8 with run-time quantised activations (`int8.rs`). The SIMD path, where the CPU has
+/// one, gives the portable path's bits ([`simd_path`]).
 pub fn linear_ex_w(
     y: &mut [f32],
     x: &[f32],
@@ -120,16 +142,73 @@ pub fn linear_ex_w(
     bias: Option<&[f32]>,
     l: Layout,
 ) -> Result<(), Error> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(t) = simd::avx2() {
+        return match w {
+            Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), bias, l),
+            Wt::Float(FloatWt::F16(w)) => linear_core(t, y, x, w, |_| Some(DF16), bias, l),
+            Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, bias, l),
+            Wt::I8F32 { q, scales } => linear_core(t, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
+        };
+    }
+    #[cfg(target_arch = "aarch64")]
+    if let Some(t) = simd::neon() {
+        return match w {
+            Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), bias, l),
+            Wt::Float(FloatWt::F16(w)) => linear_core(Portable, y, x, w, |_| Some(DF16), bias, l),
+            Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, bias, l),
+            Wt::I8F32 { q, scales } => linear_core(Portable, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
+        };
+    }
+    linear_ex_w_portable(y, x, w, bias, l)
+}
+
+/// [`linear_ex_w`] on the portable kernels (the reference the SIMD paths are tested against).
+pub(super) fn linear_ex_w_portable(
+    y: &mut [f32],
+    x: &[f32],
+    w: Wt<'_>,
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), Error> {
     match w {
-        Wt::Float(FloatWt::F32(w)) => linear_core(y, x, w, |_| Some(DF32), bias, l),
-        Wt::Float(FloatWt::F16(w)) => linear_core(y, x, w, |_| Some(DF16), bias, l),
-        Wt::I8 { q, scales } => {
-            linear_core(y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l)
-        }
+        Wt::Float(FloatWt::F32(w)) => linear_core(Portable, y, x, w, |_| Some(DF32), bias, l),
+        Wt::Float(FloatWt::F16(w)) => linear_core(Portable, y, x, w, |_| Some(DF16), bias, l),
+        Wt::I8 { q, scales } => linear_i8(PortableI8, y, x, q, scales, bias, l),
+        Wt::I8F32 { q, scales } => linear_core(Portable, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
     }
 }
 
-pub(super) fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
+/// The three dot-product shapes [`linear_core`] uses, for one weight type: portable, or a
+/// SIMD implementation with the same bits.
+pub(super) trait Kern<D: Deq>: Copy {
+    fn one(self, d: D, w: &[D::E], x: &[f32]) -> f32;
+    /// One weight row with four input rows.
+    fn x4(self, d: D, w: &[D::E], x: [&[f32]; 4]) -> [f32; 4];
+    /// One input row with four weight rows.
+    fn w4(self, x: &[f32], d: [D; 4], w: [&[D::E]; 4]) -> [f32; 4];
+}
+
+/// The portable kernels of `dot.rs`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Portable;
+impl<D: Deq> Kern<D> for Portable {
+    #[inline]
+    fn one(self, d: D, w: &[D::E], x: &[f32]) -> f32 {
+        dot_g(d, w, x)
+    }
+    #[inline]
+    fn x4(self, d: D, w: &[D::E], x: [&[f32]; 4]) -> [f32; 4] {
+        dot_x4(d, w, x[0], x[1], x[2], x[3])
+    }
+    #[inline]
+    fn w4(self, x: &[f32], d: [D; 4], w: [&[D::E]; 4]) -> [f32; 4] {
+        dot_w4(x, d, w)
+    }
+}
+
+pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
+    kern: K,
     y: &mut [f32],
     x: &[f32],
     w: &[D::E],
@@ -164,7 +243,7 @@ pub(super) fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
         let (x0, x1, x2, x3) = (row(r), row(r + 1), row(r + 2), row(r + 3));
         for o in 0..l.out {
             let (d, wrow) = wr(o)?;
-            let v = dot_x4(d, wrow, x0, x1, x2, x3);
+            let v = kern.x4(d, wrow, [x0, x1, x2, x3]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate() {
                 let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
@@ -182,7 +261,7 @@ pub(super) fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
         let x2 = if left > 2 { row(r + 2) } else { x1 };
         for o in 0..l.out {
             let (d, wrow) = wr(o)?;
-            let v = dot_x4(d, wrow, x0, x1, x2, x2);
+            let v = kern.x4(d, wrow, [x0, x1, x2, x2]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate().take(left) {
                 let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
@@ -201,7 +280,7 @@ pub(super) fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
             let (d1, w1) = wr(o + 1)?;
             let (d2, w2) = wr(o + 2)?;
             let (d3, w3) = wr(o + 3)?;
-            let v = dot_w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
+            let v = kern.w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
             for (i, v) in v.iter().enumerate() {
                 let b = bias.and_then(|b| b.get(o + i).copied()).unwrap_or(0.0);
                 *yr.get_mut(o + i).ok_or(Error::Internal)? = *v + b;
@@ -211,7 +290,7 @@ pub(super) fn linear_core<D: Deq, F: Fn(usize) -> Option<D>>(
         while o < l.out {
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             let (d, wrow) = wr(o)?;
-            *yr.get_mut(o).ok_or(Error::Internal)? = dot_g(d, wrow, x0) + b;
+            *yr.get_mut(o).ok_or(Error::Internal)? = kern.one(d, wrow, x0) + b;
             o += 1;
         }
     }

@@ -26,7 +26,7 @@ pub fn transpose_w(
     match w {
         Wt::Float(FloatWt::F32(w)) => transpose_core(wt, w, |_| Some(DF32), out, k, w_stride),
         Wt::Float(FloatWt::F16(w)) => transpose_core(wt, w, |_| Some(DF16), out, k, w_stride),
-        Wt::I8 { q, scales } => {
+        Wt::I8 { q, scales } | Wt::I8F32 { q, scales } => {
             transpose_core(wt, q, |o| scales.get(o).map(|&s| DI8(s)), out, k, w_stride)
         }
     }

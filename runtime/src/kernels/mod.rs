@@ -8,24 +8,40 @@
 //! contracts), no `mul_add`. Multi-row variants do exactly the per-row arithmetic of the
 //! single-row one, so results do not depend on how rows are grouped.
 //!
-//! f16 and int8 weights ([`Wt`]) are dequantised 8 at a time inside the same loops, exactly
-//! (f16 -> f32 is exact, int8 is `q as f32 * row_scale`), so every weight type runs the f32
-//! arithmetic on its dequantised values: same order, same bits as an f32 copy of them.
+//! f16 weights and int8 weights with f32 activations ([`Wt::I8F32`]) are dequantised 8 at a
+//! time inside the same loops, exactly (f16 -> f32 is exact, int8 is `q as f32 * row_scale`),
+//! so they run the f32 arithmetic on their dequantised values: same order, same bits as an f32
+//! copy of them. Int8 weights [`Wt::I8`] compute in int8 (`int8.rs`): activations quantised
+//! at run time, exact i32 sums, one fixed float epilogue.
+//!
+//! SIMD (`simd.rs`): x86-64 AVX2 + F16C (`x86.rs`, detected at run time) and aarch64 NEON
+//! (`arm.rs`) implement the same dot products with the same per-lane operations (float) or
+//! exact integer sums (int8), so every path gives the portable path's bits; the tests compare
+//! them, and [`force_portable`] selects the portable path. Unsafe code is allowed only in
+//! those two files (intrinsics' loads and stores, and calls into `target_feature` functions).
 
+#[cfg(target_arch = "aarch64")]
+mod arm;
 mod deq;
 mod dot;
+mod int8;
 mod lanes;
 mod linear;
 mod linear_t;
 mod norms;
+mod simd;
 mod vec;
+#[cfg(target_arch = "x86_64")]
+mod x86;
 
 pub use deq::*;
 pub use dot::*;
+use int8::*;
 use lanes::*;
 pub use linear::*;
 pub use linear_t::*;
 pub use norms::*;
+pub use simd::{force_portable, simd_path};
 pub use vec::*;
 
 #[cfg(test)]
