@@ -1,7 +1,9 @@
 //! Criterion benchmarks of the weight types side by side on the original configuration
 //! (8 layers, 1024 points per object, one thread): selection on 11 objects
 //! (`sel_max_objects_relational`) and pose generation for 7 query + 5 other objects, one
-//! sample (`pose_max_objects`), with f32, f16 and int8 weights (f32 activations throughout).
+//! sample (`pose_max_objects`), with f32, f16 and int8 weights (int8 activations in the
+//! selection network's MLP and transformer layers, f32 elsewhere: docs/quantization.md).
+//! `STRUCTFORMER_PORTABLE=1` times the portable kernels instead of the CPU's SIMD path.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
@@ -9,6 +11,8 @@ use structformer_runtime::{Model, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 
 fn benches(c: &mut Criterion) {
+    structformer_runtime::kernels::force_portable(std::env::var_os("STRUCTFORMER_PORTABLE").is_some_and(|v| v == "1"));
+    eprintln!("kernels: {}", structformer_runtime::kernels::simd_path());
     let sel = selection_inputs("sel_max_objects_relational");
     let (sel_objs, ss) = (sel.objects(), sel.sentence);
     let pose = pose_inputs("pose_max_objects");

@@ -10,6 +10,7 @@ pub(crate) trait Deq: Copy {
     fn deq8(self, w: &[Self::E; 8]) -> [f32; 8];
     fn deq1(self, w: Self::E) -> f32;
     /// The row scale (1 for unscaled types), for SIMD paths that convert in hardware.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     #[inline(always)]
     fn scale(self) -> f32 {
         1.0

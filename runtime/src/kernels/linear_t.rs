@@ -68,6 +68,26 @@ pub fn linear_t(
     k: usize,
     out: usize,
 ) -> Result<(), Error> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(t) = simd::avx2() {
+        return super::x86::linear_t_avx2(t, y, x, wt, bias, rows, k, out);
+    }
+    linear_t_core(y, x, wt, bias, rows, k, out)
+}
+
+/// [`linear_t`]'s portable body. Its lanes are independent element-wise operations, so the
+/// AVX2 build of the same source (`x86::linear_t_avx2`, 8-wide instead of SSE2's 4) performs
+/// the same operations per output: same bits (no reassociation, no FMA contraction in Rust).
+#[inline(always)]
+pub(super) fn linear_t_core(
+    y: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), Error> {
     if rows == 0 || out == 0 {
         return Ok(());
     }
@@ -159,6 +179,9 @@ mod tests_t {
             transpose(&mut wt, &w, out, k, k).unwrap();
             let mut y = [0.0f32; 5 * 64];
             linear_t(&mut y, &x, &wt, Some(&b), rows, k, out).unwrap();
+            let mut yp = [0.0f32; 5 * 64];
+            linear_t_core(&mut yp, &x, &wt, Some(&b), rows, k, out).unwrap();
+            assert!(y.iter().zip(&yp).all(|(a, b)| a.to_bits() == b.to_bits()), "SIMD path differs");
             for r in 0..rows {
                 for o in 0..out {
                     let mut acc = 0.0f32;

@@ -15,6 +15,7 @@ use super::int8::{dot_i8, DotI8, NB, QB};
 use super::lanes::{reduce, reduce4, tail};
 use super::linear::Kern;
 use super::*;
+use crate::error::Error;
 
 cpufeatures::new!(avx2_f16c, "avx2", "f16c");
 
@@ -300,4 +301,25 @@ pub(super) fn f16x8(t: Avx2, h: &[u16; 8]) -> [f32; 8] {
     }
     // SAFETY: `t` proves F16C.
     unsafe { go(h) }
+}
+
+/// [`linear_t`] compiled for AVX2: the portable source, vectorised 8-wide (same bits).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn linear_t_avx2(
+    t: Avx2,
+    y: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), Error> {
+    let _ = t;
+    #[target_feature(enable = "avx2")]
+    fn go(y: &mut [f32], x: &[f32], wt: &[f32], bias: Option<&[f32]>, rows: usize, k: usize, out: usize) -> Result<(), Error> {
+        super::linear_t::linear_t_core(y, x, wt, bias, rows, k, out)
+    }
+    // SAFETY: `t` proves AVX2.
+    unsafe { go(y, x, wt, bias, rows, k, out) }
 }
