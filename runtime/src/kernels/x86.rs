@@ -237,39 +237,42 @@ fn hsum4(a: &[__m256i; 4]) -> [i32; 4] {
     o
 }
 
-/// [`DotI8::blocks`]: every full [`QB`]-column block in registers, the last partial one by
-/// [`i8_dot4`] / [`i8_dot1`].
+/// [`DotI8::blocks`]: every full [`QB`]-column block in registers (two 32-byte steps), the
+/// last partial one by [`i8_dot4`] / [`i8_dot1`].
 #[target_feature(enable = "avx2")]
 fn i8_blocks(w: &[i8], x: [&[i8]; 4], g: usize, acc: &mut [[i32; 4]; NB]) {
     let n = w.len();
-    for (b, a) in acc.iter_mut().enumerate() {
-        let (c0, c1) = (b * QB, (b * QB + QB).min(n));
-        if c0 >= n {
-            break;
+    let rows = if g == 1 { 1 } else { 4 };
+    if x.iter().take(rows).any(|r| r.len() < n) {
+        // (callers pass rows of w's length) block by block, as the trait's default
+        for ((b, wb), a) in w.chunks(QB).enumerate().zip(acc.iter_mut()) {
+            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(b * QB..b * QB + wb.len()).unwrap_or(&[]));
+            *a = if g == 1 { [i8_dot1(wb, xb[0]), 0, 0, 0] } else { i8_dot4(wb, xb) };
         }
-        let Some(wb) = w.get(c0..c1) else { break };
-        let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..c1).unwrap_or(&[]));
-        if g == 1 {
-            a[0] = i8_dot1(wb, xb[0]);
-            continue;
-        }
-        if wb.len() < QB || xb.iter().any(|r| r.len() < QB) {
-            *a = i8_dot4(wb, xb);
-            continue;
-        }
-        let wc = wb.as_chunks::<32>().0;
-        let c = xb.map(|r| r.as_chunks::<32>().0);
+        return;
+    }
+    let full = n / QB;
+    let wc = w.as_chunks::<32>().0;
+    let xc = x.map(|r| r.as_chunks::<32>().0);
+    for (b, a) in acc.iter_mut().enumerate().take(full) {
+        let (Some(w0), Some(w1)) = (wc.get(2 * b), wc.get(2 * b + 1)) else { break };
+        let (w0, w1) = (load32(w0), load32(w1));
+        let (a0, a1) = (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1));
         let mut v = [_mm256_setzero_si256(); 4];
-        for (j, w32) in wc.iter().enumerate() {
-            let wv = load32(w32);
-            let wa = _mm256_abs_epi8(wv);
-            for (vr, cr) in v.iter_mut().zip(&c) {
-                if let Some(x32) = cr.get(j) {
-                    *vr = _mm256_add_epi32(*vr, madd(wa, wv, load32(x32)));
-                }
+        for (vr, xr) in v.iter_mut().zip(&xc).take(rows) {
+            if let (Some(x0), Some(x1)) = (xr.get(2 * b), xr.get(2 * b + 1)) {
+                *vr = _mm256_add_epi32(madd(a0, w0, load32(x0)), madd(a1, w1, load32(x1)));
             }
         }
         *a = hsum4(&v);
+    }
+    if full * QB < n && full < NB {
+        let c0 = full * QB;
+        let wb = w.get(c0..).unwrap_or(&[]);
+        let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..n).unwrap_or(&[]));
+        if let Some(a) = acc.get_mut(full) {
+            *a = if g == 1 { [i8_dot1(wb, xb[0]), 0, 0, 0] } else { i8_dot4(wb, xb) };
+        }
     }
 }
 
