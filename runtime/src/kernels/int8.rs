@@ -69,8 +69,12 @@ pub(super) trait DotI8: Copy {
     /// not needed): `acc[b][r] = Σ_{i in block b} w[i] * x[r][i]`.
     #[inline]
     fn blocks(self, w: &[i8], x: [&[i8]; 4], g: usize, acc: &mut [[i32; 4]; NB]) {
-        for ((b, wb), a) in w.chunks(QB).enumerate().zip(acc.iter_mut()) {
-            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(b * QB..b * QB + wb.len()).unwrap_or(&[]));
+        // index loops, not `chunks(QB)`: its zip's size_hint divides at run time, and the
+        // division's panic path must not reach firmware and C ABI builds
+        for (b, a) in acc.iter_mut().enumerate() {
+            let (c0, c1) = (b * QB, (b * QB + QB).min(w.len()));
+            let Some(wb) = w.get(c0..c1).filter(|_| c0 < c1) else { break };
+            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..c1).unwrap_or(&[]));
             *a = if g == 1 { [self.dot1(wb, xb[0]), 0, 0, 0] } else { self.dot4(wb, xb) };
         }
     }
@@ -138,7 +142,9 @@ pub(super) fn linear_i8<K: DotI8>(
             for i in 0..g {
                 let s = (r + i) * l.x_stride + c0;
                 let xr = x.get(s..s + n).ok_or(Error::Internal)?;
-                for ((qb, xb), sb) in xq[i].chunks_mut(QB).zip(xr.chunks(QB)).zip(sx[i].iter_mut()) {
+                for (b, sb) in sx[i].iter_mut().enumerate().take(n.div_ceil(QB)) {
+                    let (b0, b1) = (b * QB, (b * QB + QB).min(n));
+                    let (Some(qb), Some(xb)) = (xq[i].get_mut(b0..b1), xr.get(b0..b1)) else { break };
                     *sb = quantise(qb, xb);
                 }
             }

@@ -245,8 +245,10 @@ fn i8_blocks(w: &[i8], x: [&[i8]; 4], g: usize, acc: &mut [[i32; 4]; NB]) {
     let rows = if g == 1 { 1 } else { 4 };
     if x.iter().take(rows).any(|r| r.len() < n) {
         // (callers pass rows of w's length) block by block, as the trait's default
-        for ((b, wb), a) in w.chunks(QB).enumerate().zip(acc.iter_mut()) {
-            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(b * QB..b * QB + wb.len()).unwrap_or(&[]));
+        for (b, a) in acc.iter_mut().enumerate() {
+            let (c0, c1) = (b * QB, (b * QB + QB).min(n));
+            let Some(wb) = w.get(c0..c1).filter(|_| c0 < c1) else { break };
+            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..c1).unwrap_or(&[]));
             *a = if g == 1 { [i8_dot1(wb, xb[0]), 0, 0, 0] } else { i8_dot4(wb, xb) };
         }
         return;
