@@ -207,8 +207,10 @@ impl<'a> DecoderCache<'a> {
             for li in 0..self.layers {
                 let at = (li * self.t + pos) * d;
                 let src = first.get(at..at + d).ok_or(Error::Internal)?;
-                for r in rest.chunks_exact_mut(per_row) {
-                    r.get_mut(at..at + d).ok_or(Error::Internal)?.copy_checked(src)?;
+                // by index, not chunks_exact_mut: a zero chunk size would link core's panic
+                for r in 0..self.rows.saturating_sub(1) {
+                    let dst = mul(r, per_row)? + at;
+                    rest.get_mut(dst..dst + d).ok_or(Error::Internal)?.copy_checked(src)?;
                 }
             }
         }
@@ -316,7 +318,7 @@ pub fn decoder_step(
         }
         lin_rows(o, att, &lw.self_attn.out, rows)?;
         add_assign(x, o);
-        norm_rows(x, d, &lw.norm1);
+        norm_rows(x, rows, d, &lw.norm1)?;
         // cross attention over the shared memory
         let qw = lw.cross.in_proj.w.rows(0, d, d)?;
         let qb = lw.cross.in_proj.b.and_then(|b| b.get(..d));
@@ -324,27 +326,32 @@ pub fn decoder_step(
         let cb = li * s * d;
         let ck = cache.cross_k.get(cb..cb + s * d).ok_or(Error::Internal)?;
         let cv = cache.cross_v.get(cb..cb + s * d).ok_or(Error::Internal)?;
-        for (qr, ar) in q.chunks_exact(d).zip(att.chunks_exact_mut(d)) {
+        for r in 0..rows {
+            let qr = q.get(r * d..(r + 1) * d).ok_or(Error::Internal)?;
+            let ar = att.get_mut(r * d..(r + 1) * d).ok_or(Error::Internal)?;
             attend(qr, ck, d, cv, d, s, dims, ar)?;
         }
         lin_rows(o, att, &lw.cross.out, rows)?;
         add_assign(x, o);
-        norm_rows(x, d, &lw.norm2);
+        norm_rows(x, rows, d, &lw.norm2)?;
         // feed-forward
         lin_rows(ff, x, &lw.ff1, rows)?;
         relu(ff);
         lin_rows(o, ff, &lw.ff2, rows)?;
         add_assign(x, o);
-        norm_rows(x, d, &lw.norm3);
+        norm_rows(x, rows, d, &lw.norm3)?;
     }
-    norm_rows(x, d, final_n);
+    norm_rows(x, rows, d, final_n)?;
     Ok(())
 }
 
 /// [`layer_norm`] of each `d`-wide row (the one-row kernel, so the bits are those of a
 /// single-row step).
-fn norm_rows(x: &mut [f32], d: usize, n: &Norm<'_>) {
-    for r in x.chunks_exact_mut(d) {
-        layer_norm(r, n.g, n.b);
+/// Rows by index, not `chunks_exact_mut(d)`, whose zero-size check would link core's panic
+/// machinery into the C library (`.ci/capi.sh` forbids it).
+fn norm_rows(x: &mut [f32], rows: usize, d: usize, n: &Norm<'_>) -> Result<(), Error> {
+    for r in 0..rows {
+        layer_norm(x.get_mut(r * d..(r + 1) * d).ok_or(Error::Internal)?, n.g, n.b);
     }
+    Ok(())
 }

@@ -308,8 +308,9 @@ pub fn run_batched(
         let rows = bc.min(samples - b0);
         let heads = heads.get_mut(..rows).ok_or(Error::Internal)?;
         let xs = x.get_mut(..rows * d).ok_or(Error::Internal)?;
-        for xr in xs.chunks_exact_mut(d) {
-            xr.copy_checked(dec0)?;
+        // rows by index (row_mut), not chunks_exact_mut(d): no zero-size panic path
+        for r in 0..rows {
+            row_mut(xs, r, d)?.copy_checked(dec0)?;
         }
         head_rows(&w.struct_head, xs, heads, |r| mask(b0 + r, 0, cfg.structure_dropout), &mut a)?;
         let structures: [Pose12; MAX_BATCH] =
@@ -334,7 +335,8 @@ pub fn run_batched(
                 },
             )?;
             let content = row_mut(down, k, 120)?;
-            for xr in xs.chunks_exact_mut(d) {
+            for r in 0..rows {
+                let xr = row_mut(xs, r, d)?;
                 xr.get_mut(120..240)
                     .ok_or(Error::Internal)?
                     .copy_checked(content)?;
