@@ -229,6 +229,12 @@ impl Rng {
 /// checks it), so a corruption reaches the header decoder instead of stopping at the checksum.
 pub use weights_tool::sfw_edit::reseal;
 
+/// The phase and variant of `e`, e.g. `Load(TensorShape`: tests count the kinds of error
+/// their corruptions reach.
+pub fn error_kind(e: &structformer_runtime::Error) -> String {
+    format!("{e:?}").split([' ', '{', ')']).next().unwrap_or("").to_string()
+}
+
 /// Loads a (possibly corrupted) model file and, if that succeeds, runs a selection case:
 /// either may fail, neither may panic.
 pub fn load_and_run_selection(b: &[u8]) -> Result<(), structformer_runtime::Error> {
@@ -236,5 +242,6 @@ pub fn load_and_run_selection(b: &[u8]) -> Result<(), structformer_runtime::Erro
     let m = structformer_runtime::Model::load(a.as_bytes())?;
     let inp = selection_inputs("sel_single_object");
     let mut arena = vec![0u8; m.arena_bytes().min(64 << 20)];
-    m.select(&mut arena, &inp.objects(), &inp.sentence).map(|_| ())
+    m.select(&mut arena, &inp.objects(), &inp.sentence)?;
+    Ok(())
 }

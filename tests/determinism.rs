@@ -106,7 +106,7 @@ fn a_sink_error_stops_the_call() {
     let mut arena = vec![0u8; model.arena_bytes()];
     let inp = pose_inputs("pose_sampled_circle");
     let mut calls = 0;
-    let stop = structformer_runtime::Error::OutputTooSmall { needed: 2, given: 1 };
+    let stop = structformer_runtime::RunError::OutputTooSmall { needed: 2, given: 1 };
     let r = model.generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 7 }, 4, &mut |b, _| {
         calls += 1;
         if b == 1 { Err(stop) } else { Ok(()) }
@@ -114,5 +114,5 @@ fn a_sink_error_stops_the_call() {
     assert_eq!(r, Err(stop));
     assert_eq!(calls, 2);
     let none = model.generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 7 }, 0, &mut |_, _| Ok(()));
-    assert!(matches!(none, Err(structformer_runtime::Error::OutputTooSmall { needed: 1, given: 0 })));
+    assert!(matches!(none, Err(structformer_runtime::RunError::OutputTooSmall { needed: 1, given: 0 })));
 }

@@ -6,14 +6,14 @@
 use structformer::{clouds, golden_case, golden_dir, golden_model_bytes, model_dir_input, objects};
 use structformer_runtime::format::{DType, NetworkKind};
 use structformer_runtime::limits::*;
-use structformer_runtime::{Error, Model, PoseOutput, Sampling};
+use structformer_runtime::{LoadError, RunError, Model, PoseOutput, Sampling};
 use weights_tool::convert::{convert_with, ConvertError, ConvertOptions};
 use weights_tool::golden::GoldenCase;
 use weights_tool::quant::Quant;
 use weights_tool::sfw_edit::{Entry, SfwParts};
 use weights_tool::sfw_writer::{AlignedBytes, WriteError};
 
-fn load(b: &[u8]) -> Result<(), Error> {
+fn load(b: &[u8]) -> Result<(), LoadError> {
     Model::load(AlignedBytes::from_slice(b).as_bytes()).map(|_| ())
 }
 
@@ -56,7 +56,7 @@ fn finding_4_configuration_limits_are_checked_at_load() {
         for net in 0..2 {
             let mut p = parts();
             edit(&mut p.networks[net]);
-            assert_eq!(load(&p.build()), Err(Error::UnsupportedConfig { what, value }), "{what}");
+            assert_eq!(load(&p.build()), Err(LoadError::UnsupportedConfig { what, value }), "{what}");
         }
     }
     // the largest configuration the limits admit has a bounded arena (FORMAT.md states it)
@@ -106,7 +106,7 @@ fn finding_5_tensor_table_is_bounded_and_resolved_in_one_pass() {
     // the million junk entries are refused by count before any lookup
     let e = p.tensors[0].clone();
     p.tensors.resize(MAX_TENSORS as usize + 1, e);
-    assert_eq!(load(&p.build()), Err(Error::UnsupportedConfig { what: "n_tensors", value: MAX_TENSORS as u64 + 1 }));
+    assert_eq!(load(&p.build()), Err(LoadError::UnsupportedConfig { what: "n_tensors", value: MAX_TENSORS as u64 + 1 }));
 }
 
 trait ZeroShape {
@@ -124,12 +124,12 @@ fn finding_6_weights_are_checked_once_at_load() {
     for v in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
         let mut p = parts();
         set_f32(&mut p, name, v);
-        assert!(matches!(load(&p.build()), Err(Error::NonFiniteWeight { network: NetworkKind::Selection, name: n }) if n.as_str() == name));
+        assert!(matches!(load(&p.build()), Err(LoadError::NonFiniteWeight { network: NetworkKind::Selection, name: n }) if n.as_str() == name));
     }
     // a bias (always f32) too
     let mut p = parts();
     set_f32(&mut p, "pose/obj_dist.predict.bias", f32::NAN);
-    assert!(matches!(load(&p.build()), Err(Error::NonFiniteWeight { network: NetworkKind::Pose, .. })));
+    assert!(matches!(load(&p.build()), Err(LoadError::NonFiniteWeight { network: NetworkKind::Pose, .. })));
     // f16 and int8 files
     let dirs = [model_dir_input(&golden_dir().join("selection"))];
     for quant in [Quant::F16, Quant::Int8] {
@@ -140,7 +140,7 @@ fn finding_6_weights_are_checked_once_at_load() {
             let mut p = base.clone();
             let at = p.data_index(f16.offset).unwrap() + 2 * 7;
             p.data[at..at + 2].copy_from_slice(&bits.to_le_bytes());
-            assert!(matches!(load(&p.build()), Err(Error::NonFiniteWeight { .. })), "{quant:?} {bits:#x}");
+            assert!(matches!(load(&p.build()), Err(LoadError::NonFiniteWeight { .. })), "{quant:?} {bits:#x}");
         }
         if quant == Quant::Int8 {
             let (e, so) = base.tensors.iter().find_map(|t| match t.dtype { DType::I8RowScaled { scales_offset } => Some((t.clone(), scales_offset)), _ => None }).unwrap();
@@ -148,7 +148,7 @@ fn finding_6_weights_are_checked_once_at_load() {
                 let mut p = base.clone();
                 let at = p.data_index(so).unwrap();
                 p.data[at..at + 4].copy_from_slice(&s.to_le_bytes());
-                assert!(matches!(load(&p.build()), Err(Error::ScaleOutOfRange { name, .. }) if name.as_str() == e.name), "scale {s}");
+                assert!(matches!(load(&p.build()), Err(LoadError::ScaleOutOfRange { name, .. }) if name.as_str() == e.name), "scale {s}");
             }
             let mut p = base.clone();
             let at = p.data_index(so).unwrap();
@@ -160,10 +160,10 @@ fn finding_6_weights_are_checked_once_at_load() {
     let mut p = parts();
     let prev = p.tensors[10].offset;
     p.tensors[11].offset = prev;
-    assert_eq!(load(&p.build()), Err(Error::TensorOverlap { offset: prev }));
+    assert_eq!(load(&p.build()), Err(LoadError::TensorOverlap { offset: prev }));
     let mut p = parts();
     p.tensors[0].offset = 0;
-    assert_eq!(load(&p.build()), Err(Error::TensorOverlap { offset: 0 }));
+    assert_eq!(load(&p.build()), Err(LoadError::TensorOverlap { offset: 0 }));
 }
 
 #[test]
@@ -190,18 +190,18 @@ fn finding_3_inputs_beyond_the_stated_ranges_are_errors() {
     let mut arena = vec![0u8; m.arena_bytes()];
     let (mut x, mut c, sel) = selection_inputs();
     x[3][5][0] = 1e19;
-    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(Error::PointOutOfRange { object: 3, point: 5 }));
+    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(RunError::PointOutOfRange { object: 3, point: 5 }));
     let q = objects(&x[..4], None);
     let pose_sentence = [sel[0], sel[1], sel[2], sel[3], sel[4]];
-    assert_eq!(m.generate_poses(&mut arena, &q, &[], &pose_sentence), Err(Error::PointOutOfRange { object: 3, point: 5 }));
+    assert_eq!(m.generate_poses(&mut arena, &q, &[], &pose_sentence), Err(RunError::PointOutOfRange { object: 3, point: 5 }));
     x[3][5][0] = -MAX_ABS_COORD * 1.0001;
-    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(Error::PointOutOfRange { object: 3, point: 5 }));
+    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(RunError::PointOutOfRange { object: 3, point: 5 }));
     let (x0, _, _) = selection_inputs();
     x = x0;
     for p in c[7].iter_mut() {
         *p = [1e30; 3];
     }
-    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(Error::PointOutOfRange { object: 7, point: 0 }));
+    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(RunError::PointOutOfRange { object: 7, point: 0 }));
     // at the stated bounds everything is finite: one object far out, colours at the limit
     for p in c[7].iter_mut() {
         *p = [MAX_ABS_COLOUR, -MAX_ABS_COLOUR, MAX_ABS_COLOUR];
@@ -227,14 +227,14 @@ fn non_finite_results_are_errors_not_ok() {
     let m = Model::load(b.as_bytes()).unwrap();
     let mut arena = vec![0u8; m.arena_bytes()];
     let (x, c, sel) = selection_inputs();
-    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(Error::NonFiniteOutput));
+    assert_eq!(m.select(&mut arena, &objects(&x, Some(&c)), &sel), Err(RunError::NonFiniteOutput));
     let mut p = parts();
     set_f32(&mut p, "pose/obj_dist.predict.bias", 3e38);
     set_f32(&mut p, "pose/obj_dist.predict.weight", 3e38);
     let b = AlignedBytes::from_slice(&p.build());
     let m = Model::load(b.as_bytes()).unwrap();
     let q = objects(&x[..3], None);
-    assert_eq!(m.generate_poses(&mut arena, &q, &[], &[sel[0], sel[1], sel[2], sel[3], sel[4]]), Err(Error::NonFiniteOutput));
+    assert_eq!(m.generate_poses(&mut arena, &q, &[], &[sel[0], sel[1], sel[2], sel[3], sel[4]]), Err(RunError::NonFiniteOutput));
 }
 
 #[test]
@@ -248,7 +248,7 @@ fn finding_8_too_many_unselected_objects_names_the_context_limit() {
     assert!(unselected > 5, "the case leaves {unselected} unselected");
     let mut out = [PoseOutput::default()];
     let r = m.rearrange(&mut arena, &objs, &sel, Sampling::Deterministic, &mut out);
-    assert_eq!(r, Err(Error::TooManyUnselected { unselected: unselected as u32, max: 5 }));
+    assert_eq!(r, Err(RunError::TooManyUnselected { unselected: unselected as u32, max: 5 }));
     let msg = r.unwrap_err().to_string();
     assert!(msg.contains("not selected") && msg.contains("context"), "{msg}");
 }

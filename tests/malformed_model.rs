@@ -3,7 +3,7 @@
 //! model that still loads after a corruption must also run without panicking.
 
 use structformer::{golden_dir, load_and_run_selection as load, model_dir_input, reseal, Rng};
-use structformer_runtime::Error;
+use structformer_runtime::{Error, LoadError};
 use weights_tool::convert::{convert_with, ConvertOptions};
 
 fn selection_file() -> Vec<u8> {
@@ -30,16 +30,16 @@ fn truncations_and_flips_are_errors() {
         b[at] ^= 1 << rng.below(8);
         let e = load(&b).unwrap_err();
         assert!(
-            matches!(e, Error::CrcMismatch { .. } | Error::BadMagic | Error::UnsupportedVersion { .. } | Error::Truncated { .. } | Error::HeaderDecode),
+            matches!(e, Error::Load(LoadError::CrcMismatch { .. }) | Error::Load(LoadError::BadMagic) | Error::Load(LoadError::UnsupportedVersion { .. }) | Error::Load(LoadError::Truncated { .. }) | Error::Load(LoadError::HeaderDecode)),
             "flip at {at}: {e:?}"
         );
     }
     let mut b = good.clone();
     b[..8].copy_from_slice(b"GGUFMODL");
-    assert_eq!(load(&b).unwrap_err(), Error::BadMagic);
+    assert_eq!(load(&b).unwrap_err(), Error::Load(LoadError::BadMagic));
     let mut b = good.clone();
     b[8..12].copy_from_slice(&2u32.to_le_bytes());
-    assert!(matches!(load(&b).unwrap_err(), Error::UnsupportedVersion { found: 2, .. }));
+    assert!(matches!(load(&b).unwrap_err(), Error::Load(LoadError::UnsupportedVersion { found: 2, .. })));
 }
 
 #[test]
@@ -60,7 +60,7 @@ fn resealed_header_corruptions_never_panic() {
             Ok(()) => oks += 1,
             Err(e) => {
                 errs += 1;
-                kinds.insert(format!("{e:?}").split([' ', '{', '(']).next().unwrap_or("").to_string());
+                kinds.insert(structformer::error_kind(&e));
             }
         }
     }
@@ -79,6 +79,6 @@ fn out_of_range_tensor_data_is_refused() {
         b[16..24].copy_from_slice(&keep.to_le_bytes());
         reseal(&mut b);
         let e = load(&b).unwrap_err();
-        assert!(matches!(e, Error::TensorOutOfBounds { file_len, .. } if file_len == keep), "keep {keep}: {e:?}");
+        assert!(matches!(e, Error::Load(LoadError::TensorOutOfBounds { file_len, .. }) if file_len == keep), "keep {keep}: {e:?}");
     }
 }

@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 
 use structformer::{clouds, golden_case, golden_cases, golden_dir, load_and_run_selection, model_dir_input, objects, original_config_model_bytes_quant, reseal, Rng};
 use structformer_runtime::format::DType;
-use structformer_runtime::{Error, Model, PoseOutput, Sampling};
+use structformer_runtime::{Error, LoadError, Model, PoseOutput, Sampling};
 use weights_tool::conform::run_case;
 use weights_tool::convert::{convert_sections, convert_with, write_file, ConvertOptions, ModelDirInput};
 use weights_tool::golden::GoldenCase;
@@ -283,7 +283,7 @@ fn corrupted_quantised_files_error_cleanly() {
             reseal(&mut b);
             if let Err(e) = load_and_run_selection(&b) {
                 errs += 1;
-                kinds.insert(format!("{e:?}").split([' ', '{', '(']).next().unwrap_or("").to_string());
+                kinds.insert(structformer::error_kind(&e));
             }
         }
         println!("{}: 800 resealed header corruptions, {errs} errors {kinds:?}", name(q));
@@ -301,5 +301,5 @@ fn corrupted_quantised_files_error_cleanly() {
     let mut b = good.clone();
     b[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);
-    assert!(matches!(load_and_run_selection(&b).unwrap_err(), Error::ScaleOutOfRange { .. }));
+    assert!(matches!(load_and_run_selection(&b).unwrap_err(), Error::Load(LoadError::ScaleOutOfRange { .. })));
 }

@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 use firmware_sim::firmware::link::{encode, Deframer, HostMsg, WireObject, MAX_FRAME};
 use structformer_runtime::format::NetworkKind;
 use structformer_runtime::limits::{MAX_ABS_COLOUR, MAX_ABS_COORD, MAX_ARENA_BYTES};
-use structformer_runtime::{Error, Model, ObjectCloud, PoseOutput, Sampling};
+use structformer_runtime::{Model, ObjectCloud, PoseOutput, RunError, Sampling};
 use weights_tool::checkpoint::read_checkpoint_bytes;
 use weights_tool::quant::Quant;
 use weights_tool::sfw_edit::{reseal, SfwParts};
@@ -392,6 +392,17 @@ fn no_alloc<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, Finding> {
     Ok(v)
 }
 
+/// [`no_alloc`] for a runtime call, which must also not fail with `Internal` or
+/// `BadLayout`: the runtime hands its kernels shapes from a validated configuration, so
+/// either means a bug, not a bad input.
+fn run_call<T>(what: &str, f: impl FnOnce() -> Result<T, RunError>) -> Result<Result<T, RunError>, Finding> {
+    let r = no_alloc(what, f)?;
+    if let Err(e @ (RunError::Internal | RunError::BadLayout)) = r {
+        return Err(format!("{what}: {e:?}"));
+    }
+    Ok(r)
+}
+
 /// Object clouds described by the input bytes: counts, shapes, scales and extremes.
 struct Clouds {
     xyz: Vec<Vec<[f32; 3]>>,
@@ -480,29 +491,28 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
     let mut out = vec![PoseOutput::default(); 1 + byte(4) as usize % 3];
     let arena_len = if byte(5) % 11 == 0 { arena.len() / 2 } else { arena.len() };
     let arena = &mut arena[..arena_len];
-    if let Ok(s) = no_alloc("select", || m.select(arena, &objs, &sel))? {
+    if let Ok(s) = run_call("select", || m.select(arena, &objs, &sel))? {
         if !s.logits.iter().all(|l| l.is_finite()) {
             return Err(format!("select: Ok with logits {:?}", s.logits));
         }
     }
     let nq = (byte(6) as usize % 9).min(objs.len());
     let (q, o) = objs.split_at(nq);
-    match no_alloc("generate_poses_into", || m.generate_poses_into(arena, q, o, &st, mode, &mut out))? {
+    match run_call("generate_poses_into", || m.generate_poses_into(arena, q, o, &st, mode, &mut out))? {
         Ok(k) if !out[..k.min(out.len())].iter().all(finite_pose) => return Err("generate_poses: Ok with a non-finite pose".into()),
         _ => {}
     }
-    match no_alloc("rearrange", || m.rearrange(arena, &objs, &sel, mode, &mut out))? {
+    match run_call("rearrange", || m.rearrange(arena, &objs, &sel, mode, &mut out))? {
         Ok(res) => {
             if !res.selection.logits.iter().all(|l| l.is_finite()) || !out[..res.samples.min(out.len())].iter().all(finite_pose) {
                 return Err("rearrange: Ok with a non-finite number".into());
             }
         }
-        Err(Error::Internal) => return Err("rearrange: Error::Internal".into()),
         Err(_) => {}
     }
     if let Some(obj) = objs.first() {
         for kind in [NetworkKind::Selection, NetworkKind::Pose] {
-            if let Ok(e) = no_alloc("encode_object", || m.encode_object(arena, kind, obj))? {
+            if let Ok(e) = run_call("encode_object", || m.encode_object(arena, kind, obj))? {
                 if !e.feature.iter().chain(e.center.iter()).all(|v| v.is_finite()) {
                     return Err("encode_object: Ok with a non-finite feature".into());
                 }

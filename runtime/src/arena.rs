@@ -8,15 +8,15 @@
 
 use core::cell::Cell;
 
-use crate::error::Error;
+use crate::error::RunError;
 
 /// Size bookkeeping in f32 elements, with checked arithmetic.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Floats(pub usize);
 
 impl Floats {
-    pub fn plus(self, n: usize) -> Result<Floats, Error> {
-        self.0.checked_add(n).map(Floats).ok_or(Error::SizeOverflow)
+    pub fn plus(self, n: usize) -> Result<Floats, RunError> {
+        self.0.checked_add(n).map(Floats).ok_or(RunError::SizeOverflow)
     }
     pub fn max(self, o: Floats) -> Floats {
         Floats(self.0.max(o.0))
@@ -24,12 +24,12 @@ impl Floats {
 }
 
 /// Checked `a * b`.
-pub fn mul(a: usize, b: usize) -> Result<usize, Error> {
-    a.checked_mul(b).ok_or(Error::SizeOverflow)
+pub fn mul(a: usize, b: usize) -> Result<usize, RunError> {
+    a.checked_mul(b).ok_or(RunError::SizeOverflow)
 }
 
 /// Checked `a * b * c`.
-pub fn mul3(a: usize, b: usize, c: usize) -> Result<usize, Error> {
+pub fn mul3(a: usize, b: usize, c: usize) -> Result<usize, RunError> {
     mul(mul(a, b)?, c)
 }
 
@@ -44,26 +44,26 @@ pub fn f32_capacity(buf: &[u8]) -> (usize, usize) {
 }
 
 /// Bytes a caller must provide for `floats` elements in the worst alignment case.
-pub fn bytes_for(floats: usize) -> Result<usize, Error> {
-    mul(floats, 4)?.checked_add(3).ok_or(Error::SizeOverflow)
+pub fn bytes_for(floats: usize) -> Result<usize, RunError> {
+    mul(floats, 4)?.checked_add(3).ok_or(RunError::SizeOverflow)
 }
 
 /// Views the caller's bytes as f32 storage, or says how many bytes would be needed.
-pub fn as_f32_storage(buf: &mut [u8], floats_needed: usize) -> Result<&mut [f32], Error> {
+pub fn as_f32_storage(buf: &mut [u8], floats_needed: usize) -> Result<&mut [f32], RunError> {
     let given = buf.len();
     let (cap, pad) = f32_capacity(buf);
     if cap < floats_needed {
         let needed = mul(floats_needed, 4)?
             .checked_add(pad)
-            .ok_or(Error::SizeOverflow)?;
-        return Err(Error::ArenaTooSmall { needed, given });
+            .ok_or(RunError::SizeOverflow)?;
+        return Err(RunError::ArenaTooSmall { needed, given });
     }
-    let body = buf.get_mut(pad..).ok_or(Error::Internal)?;
-    let n = cap.checked_mul(4).ok_or(Error::SizeOverflow)?;
-    let body = body.get_mut(..n).ok_or(Error::Internal)?;
+    let body = buf.get_mut(pad..).ok_or(RunError::Internal)?;
+    let n = cap.checked_mul(4).ok_or(RunError::SizeOverflow)?;
+    let body = body.get_mut(..n).ok_or(RunError::Internal)?;
     // `body` starts at a 4-byte aligned address (pad computed from the address) and has
     // exactly `cap * 4` bytes, so the cast cannot fail
-    bytemuck::try_cast_slice_mut(body).map_err(|_| Error::Internal)
+    bytemuck::try_cast_slice_mut(body).map_err(|_| RunError::Internal)
 }
 
 /// A bump allocator over `&mut [f32]`.
@@ -117,7 +117,7 @@ impl<'a> Arena<'a> {
     /// f32 elements `lay_out` takes, from running it on an arena without storage that only
     /// counts (its slices are empty). A layout sized this way and the same layout run on
     /// real storage cannot disagree.
-    pub fn count(lay_out: impl FnOnce(&mut Arena<'_>) -> Result<(), Error>) -> Result<usize, Error> {
+    pub fn count(lay_out: impl FnOnce(&mut Arena<'_>) -> Result<(), RunError>) -> Result<usize, RunError> {
         let peak = Cell::new(0);
         let mut a = Arena {
             rest: &mut [],
@@ -130,9 +130,9 @@ impl<'a> Arena<'a> {
     }
 
     /// Takes `n` zeroed elements.
-    pub fn take(&mut self, n: usize) -> Result<&'a mut [f32], Error> {
+    pub fn take(&mut self, n: usize) -> Result<&'a mut [f32], RunError> {
         if self.mode == Mode::Count {
-            self.offset = self.offset.checked_add(n).ok_or(Error::SizeOverflow)?;
+            self.offset = self.offset.checked_add(n).ok_or(RunError::SizeOverflow)?;
             if self.offset > self.peak.get() {
                 self.peak.set(self.offset);
             }
@@ -142,12 +142,12 @@ impl<'a> Arena<'a> {
         if n > rest.len() {
             if self.mode == Mode::Region {
                 self.rest = rest;
-                return Err(Error::Internal);
+                return Err(RunError::Internal);
             }
             let given = self.offset.saturating_add(rest.len());
             self.rest = rest;
             let needed = self.offset.saturating_add(n);
-            return Err(Error::ArenaTooSmall {
+            return Err(RunError::ArenaTooSmall {
                 needed: needed.saturating_mul(4),
                 given: given.saturating_mul(4),
             });
@@ -163,9 +163,9 @@ impl<'a> Arena<'a> {
     }
 
     /// `n` zeroed u32 (index arrays) from the same storage, counted as `n` floats.
-    pub fn take_u32(&mut self, n: usize) -> Result<&'a mut [u32], Error> {
+    pub fn take_u32(&mut self, n: usize) -> Result<&'a mut [u32], RunError> {
         // f32 and u32 have the same size and alignment: the cast cannot fail
-        bytemuck::try_cast_slice_mut(self.take(n)?).map_err(|_| Error::Internal)
+        bytemuck::try_cast_slice_mut(self.take(n)?).map_err(|_| RunError::Internal)
     }
 
     /// A child arena over the remaining space; its allocations end when it is dropped.
@@ -208,7 +208,7 @@ mod tests {
             assert_eq!(s.used(), 60);
             assert!(matches!(
                 s.take(41),
-                Err(Error::ArenaTooSmall {
+                Err(RunError::ArenaTooSmall {
                     needed: 404,
                     given: 400
                 })
@@ -235,6 +235,6 @@ mod tests {
         }
         let b = &mut buf[1..9];
         let e = as_f32_storage(b, 10).unwrap_err();
-        assert!(matches!(e, Error::ArenaTooSmall { given: 8, .. }));
+        assert!(matches!(e, RunError::ArenaTooSmall { given: 8, .. }));
     }
 }

@@ -1,16 +1,19 @@
-//! The one error type of the runtime. Every bad input, bad file or too-small
-//! buffer comes back as one of these variants; the runtime never panics on input.
+//! The runtime's errors, one type per phase: [`LoadError`] (the model file),
+//! [`RunError`] (a call's inputs, memory and outputs) and [`TokenizerError`] (words to
+//! token ids). [`Error`] holds any of the three, for calls that span phases and for the C
+//! ABI. Every bad input, bad file or too-small buffer comes back as one of these; the
+//! runtime never panics on input. Each variant has a stable code (`error_code.rs`).
 
 use core::fmt;
 
 /// Which network a tensor, configuration or call refers to.
 pub use crate::network_kind::NetworkKind;
 
-/// Everything that can go wrong when loading a model file or running a network.
+/// A model file (`.sfw`) that cannot be used: returned by [`crate::Model::load`] and the
+/// format and weight-table functions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
-pub enum Error {
-    // ---- model file ----
+pub enum LoadError {
     /// The file does not start with the `.sfw` magic bytes.
     BadMagic,
     /// The file's format version is not one this runtime reads.
@@ -49,14 +52,37 @@ pub enum Error {
     Misaligned { offset: u64 },
     /// The file bundles the same network twice.
     DuplicateNetwork,
-    /// The model file does not contain the network this call needs.
-    WrongNetwork { wanted: NetworkKind },
     /// This platform is big-endian; tensor data is little-endian and used in place.
     UnsupportedPlatform,
+    /// A size computed from the header overflowed `usize`.
+    SizeOverflow,
+    /// A tensor's data holds a NaN or infinity (checked once at load).
+    NonFiniteWeight {
+        network: NetworkKind,
+        name: TensorName,
+    },
+    /// An int8 row scale is NaN, negative or above `limits::MAX_INT8_SCALE`.
+    ScaleOutOfRange {
+        network: NetworkKind,
+        name: TensorName,
+    },
+    /// A tensor's bytes overlap the header or the previous tensor in table order
+    /// (tensor data must be laid out in table order without overlap).
+    TensorOverlap { offset: u64 },
+}
 
-    // ---- inputs ----
+/// A call on a loaded model that cannot run: bad inputs, too little memory, too small an
+/// output, or a network output that is not finite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum RunError {
+    /// The model file does not contain the network this call needs.
+    WrongNetwork { wanted: NetworkKind },
     /// A point coordinate (or colour) of an object is NaN or infinite.
     NonFinitePoint { object: u16, point: u32 },
+    /// A point coordinate or colour is finite but beyond `limits::MAX_ABS_COORD` /
+    /// `limits::MAX_ABS_COLOUR`.
+    PointOutOfRange { object: u16, point: u32 },
     /// An object has no points.
     EmptyObject { object: u16 },
     /// An object's point count differs from the configured `num_pts` (no resampling is done).
@@ -75,40 +101,10 @@ pub enum Error {
     EmptySequence,
     /// The caller's output buffer is too small (e.g. no slot for sampled poses).
     OutputTooSmall { needed: u32, given: u32 },
-
-    // ---- tokenizer ----
-    /// The vocabulary has no such type, value or comparator.
-    UnknownToken,
-    /// A continuous value lies outside the type's `[min, max]` (or is not finite).
-    ValueOutOfRange,
-    /// The model file carries no vocabulary.
-    NoVocabulary,
-
-    // ---- memory ----
     /// The caller's arena is smaller than this call needs (bytes).
     ArenaTooSmall { needed: usize, given: usize },
     /// A size computation overflowed `usize`.
     SizeOverflow,
-    /// An internal consistency check failed (a bug; reported instead of panicking).
-    Internal,
-
-    // ---- added for issue 18 (kept last: other code maps variants to stable codes) ----
-    /// A point coordinate or colour is finite but beyond `limits::MAX_ABS_COORD` /
-    /// `limits::MAX_ABS_COLOUR`.
-    PointOutOfRange { object: u16, point: u32 },
-    /// A tensor's data holds a NaN or infinity (checked once at load).
-    NonFiniteWeight {
-        network: NetworkKind,
-        name: TensorName,
-    },
-    /// An int8 row scale is NaN, negative or above `limits::MAX_INT8_SCALE`.
-    ScaleOutOfRange {
-        network: NetworkKind,
-        name: TensorName,
-    },
-    /// A tensor's bytes overlap the header or the previous tensor in table order
-    /// (tensor data must be laid out in table order without overlap).
-    TensorOverlap { offset: u64 },
     /// `rearrange`: more objects were selected than the pose network takes as queries.
     TooManySelected { selected: u32, max: u32 },
     /// `rearrange`: more objects were left unselected than the pose network's context
@@ -121,6 +117,54 @@ pub enum Error {
     /// A plan handed to the critic does not match its objects (pose count) or holds a NaN
     /// or infinity.
     BadPlan,
+    /// A kernel was given buffers shorter than, or strides inconsistent with, the shape it
+    /// was told (the kernels are public; inside the runtime the shapes come from the
+    /// validated configuration).
+    BadLayout,
+    /// A consistency check that the runtime's own layout guarantees failed: a slice of the
+    /// arena shorter than the layout made it, or a bounded list fuller than its earlier
+    /// check allows. Unreachable unless the runtime has a bug; reported instead of panicking.
+    Internal,
+}
+
+/// Words that cannot be turned into token ids with the model's vocabulary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TokenizerError {
+    /// The vocabulary has no such type, value or comparator.
+    UnknownToken,
+    /// A continuous value lies outside the type's `[min, max]` (or is not finite).
+    ValueOutOfRange,
+    /// The model file carries no vocabulary.
+    NoVocabulary,
+}
+
+/// Any of the runtime's errors, by phase. Calls that span phases (tokenise then run) and
+/// the C ABI use this; `?` converts each phase's error into it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Error {
+    Load(LoadError),
+    Run(RunError),
+    Tokenizer(TokenizerError),
+}
+
+impl From<LoadError> for Error {
+    fn from(e: LoadError) -> Self {
+        Error::Load(e)
+    }
+}
+
+impl From<RunError> for Error {
+    fn from(e: RunError) -> Self {
+        Error::Run(e)
+    }
+}
+
+impl From<TokenizerError> for Error {
+    fn from(e: TokenizerError) -> Self {
+        Error::Tokenizer(e)
+    }
 }
 
 /// A tensor name small enough to carry inside an error without allocating
@@ -167,36 +211,36 @@ impl fmt::Display for TensorName {
     }
 }
 
-impl fmt::Display for Error {
+impl fmt::Display for LoadError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Error::BadMagic => write!(f, "not a .sfw model file (bad magic)"),
-            Error::UnsupportedVersion { found, supported } => {
+            LoadError::BadMagic => write!(f, "not a .sfw model file (bad magic)"),
+            LoadError::UnsupportedVersion { found, supported } => {
                 write!(
                     f,
                     "unsupported .sfw format version {found} (this runtime reads {supported})"
                 )
             }
-            Error::Truncated { needed, given } => {
+            LoadError::Truncated { needed, given } => {
                 write!(f, "file truncated: needs {needed} bytes, has {given}")
             }
-            Error::CrcMismatch { stored, computed } => {
+            LoadError::CrcMismatch { stored, computed } => {
                 write!(
                     f,
                     "CRC-32 mismatch: stored {stored:#010x}, computed {computed:#010x}"
                 )
             }
-            Error::HeaderDecode => write!(f, "model header could not be decoded"),
-            Error::UnsupportedConfig { what, value } => {
+            LoadError::HeaderDecode => write!(f, "model header could not be decoded"),
+            LoadError::UnsupportedConfig { what, value } => {
                 write!(f, "unsupported configuration: {what} = {value}")
             }
-            Error::UnsupportedDtype => {
+            LoadError::UnsupportedDtype => {
                 write!(f, "unsupported tensor dtype for this tensor (or invalid int8 scales)")
             }
-            Error::TensorMissing { network, name } => {
+            LoadError::TensorMissing { network, name } => {
                 write!(f, "{network:?} network: tensor {name} missing")
             }
-            Error::TensorShape {
+            LoadError::TensorShape {
                 network,
                 name,
                 expected,
@@ -205,25 +249,48 @@ impl fmt::Display for Error {
                 f,
                 "{network:?} network: tensor {name} has shape {found:?}, expected {expected:?}"
             ),
-            Error::TensorOutOfBounds {
+            LoadError::TensorOutOfBounds {
                 offset,
                 len,
                 file_len,
             } => {
                 write!(f, "tensor data [{offset}, +{len}) outside the file ({file_len} bytes) or inconsistent with its shape")
             }
-            Error::Misaligned { offset } => write!(
+            LoadError::Misaligned { offset } => write!(
                 f,
                 "tensor data at offset {offset} is not aligned for in-place f32 use"
             ),
-            Error::DuplicateNetwork => write!(f, "the file holds the same network twice"),
-            Error::WrongNetwork { wanted } => write!(f, "the model file has no {wanted:?} network"),
-            Error::UnsupportedPlatform => write!(f, "big-endian platforms are not supported"),
-            Error::NonFinitePoint { object, point } => {
+            LoadError::DuplicateNetwork => write!(f, "the file holds the same network twice"),
+            LoadError::UnsupportedPlatform => write!(f, "big-endian platforms are not supported"),
+            LoadError::SizeOverflow => write!(f, "size computation overflowed"),
+            LoadError::NonFiniteWeight { network, name } => {
+                write!(f, "{network:?} network: tensor {name} holds a NaN or infinity")
+            }
+            LoadError::ScaleOutOfRange { network, name } => write!(
+                f,
+                "{network:?} network: tensor {name} has an int8 row scale that is NaN, negative or too large"
+            ),
+            LoadError::TensorOverlap { offset } => write!(
+                f,
+                "tensor data at offset {offset} overlaps the header or the previous tensor"
+            ),
+        }
+    }
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RunError::WrongNetwork { wanted } => write!(f, "the model file has no {wanted:?} network"),
+            RunError::NonFinitePoint { object, point } => {
                 write!(f, "object {object}: point {point} is not finite")
             }
-            Error::EmptyObject { object } => write!(f, "object {object} has no points"),
-            Error::PointCount {
+            RunError::PointOutOfRange { object, point } => write!(
+                f,
+                "object {object}: point {point} has a coordinate or colour beyond the supported range"
+            ),
+            RunError::EmptyObject { object } => write!(f, "object {object} has no points"),
+            RunError::PointCount {
                 object,
                 given,
                 expected,
@@ -233,58 +300,63 @@ impl fmt::Display for Error {
                     "object {object} has {given} points, the model needs exactly {expected}"
                 )
             }
-            Error::MissingRgb { object } => write!(
+            RunError::MissingRgb { object } => write!(
                 f,
                 "object {object}: colours missing or count differs from points"
             ),
-            Error::TooManyObjects { given, max } => {
+            RunError::TooManyObjects { given, max } => {
                 write!(f, "{given} objects given, at most {max} supported")
             }
-            Error::TokenOutOfRange { id, vocab } => {
+            RunError::TokenOutOfRange { id, vocab } => {
                 write!(f, "token id {id} out of range (vocabulary has {vocab})")
             }
-            Error::EmptySequence => {
+            RunError::EmptySequence => {
                 write!(f, "no token to attend to (all words PAD and no objects)")
             }
-            Error::OutputTooSmall { needed, given } => {
+            RunError::OutputTooSmall { needed, given } => {
                 write!(f, "output buffer too small: need {needed}, given {given}")
             }
-            Error::UnknownToken => {
-                write!(f, "unknown type, value or comparator for this vocabulary")
-            }
-            Error::ValueOutOfRange => write!(f, "continuous value outside the type's range"),
-            Error::NoVocabulary => write!(f, "the model file carries no vocabulary"),
-            Error::ArenaTooSmall { needed, given } => {
+            RunError::ArenaTooSmall { needed, given } => {
                 write!(f, "arena too small: need {needed} bytes, given {given}")
             }
-            Error::SizeOverflow => write!(f, "size computation overflowed"),
-            Error::Internal => write!(f, "internal consistency check failed"),
-            Error::PointOutOfRange { object, point } => write!(
-                f,
-                "object {object}: point {point} has a coordinate or colour beyond the supported range"
-            ),
-            Error::NonFiniteWeight { network, name } => {
-                write!(f, "{network:?} network: tensor {name} holds a NaN or infinity")
-            }
-            Error::ScaleOutOfRange { network, name } => write!(
-                f,
-                "{network:?} network: tensor {name} has an int8 row scale that is NaN, negative or too large"
-            ),
-            Error::TensorOverlap { offset } => write!(
-                f,
-                "tensor data at offset {offset} overlaps the header or the previous tensor"
-            ),
-            Error::TooManySelected { selected, max } => write!(
+            RunError::SizeOverflow => write!(f, "size computation overflowed"),
+            RunError::TooManySelected { selected, max } => write!(
                 f,
                 "{selected} objects selected, the pose network takes at most {max} query objects"
             ),
-            Error::TooManyUnselected { unselected, max } => write!(
+            RunError::TooManyUnselected { unselected, max } => write!(
                 f,
                 "{unselected} objects not selected, the pose network's context holds at most {max}"
             ),
-            Error::NonFiniteOutput => write!(f, "the network produced a non-finite value"),
-            Error::BadTable => write!(f, "table geometry not finite or with an empty extent"),
-            Error::BadPlan => write!(f, "plan does not match its objects or is not finite"),
+            RunError::NonFiniteOutput => write!(f, "the network produced a non-finite value"),
+            RunError::BadTable => write!(f, "table geometry not finite or with an empty extent"),
+            RunError::BadPlan => write!(f, "plan does not match its objects or is not finite"),
+            RunError::BadLayout => write!(f, "kernel buffers shorter than, or strides inconsistent with, the stated shape"),
+            RunError::Internal => write!(f, "internal consistency check failed"),
+        }
+    }
+}
+
+impl fmt::Display for TokenizerError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TokenizerError::UnknownToken => {
+                write!(f, "unknown type, value or comparator for this vocabulary")
+            }
+            TokenizerError::ValueOutOfRange => {
+                write!(f, "continuous value outside the type's range")
+            }
+            TokenizerError::NoVocabulary => write!(f, "the model file carries no vocabulary"),
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Load(e) => e.fmt(f),
+            Error::Run(e) => e.fmt(f),
+            Error::Tokenizer(e) => e.fmt(f),
         }
     }
 }
@@ -294,3 +366,9 @@ extern crate std;
 
 #[cfg(feature = "std")]
 impl std::error::Error for Error {}
+#[cfg(feature = "std")]
+impl std::error::Error for LoadError {}
+#[cfg(feature = "std")]
+impl std::error::Error for RunError {}
+#[cfg(feature = "std")]
+impl std::error::Error for TokenizerError {}

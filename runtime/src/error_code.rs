@@ -1,113 +1,216 @@
-//! Stable integer codes of [`Error`] variants, for the C ABI and for firmware that reports
+//! Stable integer codes of the runtime's errors, for the C ABI and for firmware that reports
 //! errors over a byte link. A code is never reused or renumbered; new variants get the next
-//! free number. The match is exhaustive (no wildcard) on purpose: a new variant does not
-//! compile until it has a code.
+//! free number. Codes are unique across the phases, except `SizeOverflow` (27), which can
+//! arise while loading and while running and means the same in both. The matches are
+//! exhaustive (no wildcard) on purpose: a new variant does not compile until it has a code.
 
-use crate::error::Error;
+use crate::error::{Error, LoadError, RunError, TokenizerError};
 
 impl Error {
-    /// The variant's stable code (1..; 0 is "no error" in the C ABI).
+    /// The stable code of the error inside (1..; 0 is "no error" in the C ABI).
     pub const fn code(&self) -> u16 {
         match self {
-            Error::BadMagic => 1,
-            Error::UnsupportedVersion { .. } => 2,
-            Error::Truncated { .. } => 3,
-            Error::CrcMismatch { .. } => 4,
-            Error::HeaderDecode => 5,
-            Error::UnsupportedConfig { .. } => 6,
-            Error::UnsupportedDtype => 7,
-            Error::TensorMissing { .. } => 8,
-            Error::TensorShape { .. } => 9,
-            Error::TensorOutOfBounds { .. } => 10,
-            Error::Misaligned { .. } => 11,
-            Error::DuplicateNetwork => 12,
-            Error::WrongNetwork { .. } => 13,
-            Error::UnsupportedPlatform => 14,
-            Error::NonFinitePoint { .. } => 15,
-            Error::EmptyObject { .. } => 16,
-            Error::PointCount { .. } => 17,
-            Error::MissingRgb { .. } => 18,
-            Error::TooManyObjects { .. } => 19,
-            Error::TokenOutOfRange { .. } => 20,
-            Error::EmptySequence => 21,
-            Error::OutputTooSmall { .. } => 22,
-            Error::UnknownToken => 23,
-            Error::ValueOutOfRange => 24,
-            Error::NoVocabulary => 25,
-            Error::ArenaTooSmall { .. } => 26,
-            Error::SizeOverflow => 27,
-            Error::Internal => 28,
-            Error::PointOutOfRange { .. } => 29,
-            Error::NonFiniteWeight { .. } => 30,
-            Error::ScaleOutOfRange { .. } => 31,
-            Error::TensorOverlap { .. } => 32,
-            Error::TooManySelected { .. } => 33,
-            Error::TooManyUnselected { .. } => 34,
-            Error::NonFiniteOutput => 35,
-            Error::BadTable => 36,
-            Error::BadPlan => 37,
+            Error::Load(e) => e.code(),
+            Error::Run(e) => e.code(),
+            Error::Tokenizer(e) => e.code(),
+        }
+    }
+}
+
+impl LoadError {
+    /// The variant's stable code.
+    pub const fn code(&self) -> u16 {
+        match self {
+            LoadError::BadMagic => 1,
+            LoadError::UnsupportedVersion { .. } => 2,
+            LoadError::Truncated { .. } => 3,
+            LoadError::CrcMismatch { .. } => 4,
+            LoadError::HeaderDecode => 5,
+            LoadError::UnsupportedConfig { .. } => 6,
+            LoadError::UnsupportedDtype => 7,
+            LoadError::TensorMissing { .. } => 8,
+            LoadError::TensorShape { .. } => 9,
+            LoadError::TensorOutOfBounds { .. } => 10,
+            LoadError::Misaligned { .. } => 11,
+            LoadError::DuplicateNetwork => 12,
+            LoadError::UnsupportedPlatform => 14,
+            LoadError::SizeOverflow => 27,
+            LoadError::NonFiniteWeight { .. } => 30,
+            LoadError::ScaleOutOfRange { .. } => 31,
+            LoadError::TensorOverlap { .. } => 32,
+        }
+    }
+}
+
+impl RunError {
+    /// The variant's stable code.
+    pub const fn code(&self) -> u16 {
+        match self {
+            RunError::WrongNetwork { .. } => 13,
+            RunError::NonFinitePoint { .. } => 15,
+            RunError::PointOutOfRange { .. } => 29,
+            RunError::EmptyObject { .. } => 16,
+            RunError::PointCount { .. } => 17,
+            RunError::MissingRgb { .. } => 18,
+            RunError::TooManyObjects { .. } => 19,
+            RunError::TokenOutOfRange { .. } => 20,
+            RunError::EmptySequence => 21,
+            RunError::OutputTooSmall { .. } => 22,
+            RunError::ArenaTooSmall { .. } => 26,
+            RunError::SizeOverflow => 27,
+            RunError::TooManySelected { .. } => 33,
+            RunError::TooManyUnselected { .. } => 34,
+            RunError::NonFiniteOutput => 35,
+            RunError::BadTable => 36,
+            RunError::BadPlan => 37,
+            RunError::BadLayout => 38,
+            RunError::Internal => 28,
+        }
+    }
+}
+
+impl TokenizerError {
+    /// The variant's stable code.
+    pub const fn code(&self) -> u16 {
+        match self {
+            TokenizerError::UnknownToken => 23,
+            TokenizerError::ValueOutOfRange => 24,
+            TokenizerError::NoVocabulary => 25,
         }
     }
 }
 
 /// Highest code [`Error::code`] returns.
-pub const MAX_ERROR_CODE: u16 = 37;
+pub const MAX_ERROR_CODE: u16 = 38;
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::error::TensorName;
     use crate::format::NetworkKind;
 
-    /// One value of every variant, in declaration order.
-    pub(crate) fn every_variant() -> [Error; MAX_ERROR_CODE as usize] {
+    /// One value of every variant of every phase.
+    pub(crate) fn every_variant() -> impl Iterator<Item = Error> {
         let n = TensorName::new("x");
         let k = NetworkKind::Pose;
         [
-            Error::BadMagic,
-            Error::UnsupportedVersion { found: 0, supported: 1 },
-            Error::Truncated { needed: 1, given: 0 },
-            Error::CrcMismatch { stored: 0, computed: 1 },
-            Error::HeaderDecode,
-            Error::UnsupportedConfig { what: "x", value: 0 },
-            Error::UnsupportedDtype,
-            Error::TensorMissing { network: k, name: n },
-            Error::TensorShape { network: k, name: n, expected: [0; 4], found: [1; 4] },
-            Error::TensorOutOfBounds { offset: 0, len: 1, file_len: 0 },
-            Error::Misaligned { offset: 1 },
-            Error::DuplicateNetwork,
-            Error::WrongNetwork { wanted: k },
-            Error::UnsupportedPlatform,
-            Error::NonFinitePoint { object: 0, point: 0 },
-            Error::EmptyObject { object: 0 },
-            Error::PointCount { object: 0, given: 1, expected: 2 },
-            Error::MissingRgb { object: 0 },
-            Error::TooManyObjects { given: 2, max: 1 },
-            Error::TokenOutOfRange { id: 9, vocab: 1 },
-            Error::EmptySequence,
-            Error::OutputTooSmall { needed: 1, given: 0 },
-            Error::UnknownToken,
-            Error::ValueOutOfRange,
-            Error::NoVocabulary,
-            Error::ArenaTooSmall { needed: 1, given: 0 },
-            Error::SizeOverflow,
-            Error::Internal,
-            Error::PointOutOfRange { object: 0, point: 0 },
-            Error::NonFiniteWeight { network: k, name: n },
-            Error::ScaleOutOfRange { network: k, name: n },
-            Error::TensorOverlap { offset: 0 },
-            Error::TooManySelected { selected: 6, max: 5 },
-            Error::TooManyUnselected { unselected: 6, max: 5 },
-            Error::NonFiniteOutput,
-            Error::BadTable,
-            Error::BadPlan,
+            LoadError::BadMagic,
+            LoadError::UnsupportedVersion {
+                found: 0,
+                supported: 1,
+            },
+            LoadError::Truncated {
+                needed: 1,
+                given: 0,
+            },
+            LoadError::CrcMismatch {
+                stored: 0,
+                computed: 1,
+            },
+            LoadError::HeaderDecode,
+            LoadError::UnsupportedConfig {
+                what: "x",
+                value: 0,
+            },
+            LoadError::UnsupportedDtype,
+            LoadError::TensorMissing {
+                network: k,
+                name: n,
+            },
+            LoadError::TensorShape {
+                network: k,
+                name: n,
+                expected: [0; 4],
+                found: [1; 4],
+            },
+            LoadError::TensorOutOfBounds {
+                offset: 0,
+                len: 1,
+                file_len: 0,
+            },
+            LoadError::Misaligned { offset: 1 },
+            LoadError::DuplicateNetwork,
+            LoadError::UnsupportedPlatform,
+            LoadError::SizeOverflow,
+            LoadError::NonFiniteWeight {
+                network: k,
+                name: n,
+            },
+            LoadError::ScaleOutOfRange {
+                network: k,
+                name: n,
+            },
+            LoadError::TensorOverlap { offset: 0 },
         ]
+        .map(Error::Load)
+        .into_iter()
+        .chain(
+            [
+                RunError::WrongNetwork { wanted: k },
+                RunError::NonFinitePoint {
+                    object: 0,
+                    point: 0,
+                },
+                RunError::PointOutOfRange {
+                    object: 0,
+                    point: 0,
+                },
+                RunError::EmptyObject { object: 0 },
+                RunError::PointCount {
+                    object: 0,
+                    given: 1,
+                    expected: 2,
+                },
+                RunError::MissingRgb { object: 0 },
+                RunError::TooManyObjects { given: 2, max: 1 },
+                RunError::TokenOutOfRange { id: 9, vocab: 1 },
+                RunError::EmptySequence,
+                RunError::OutputTooSmall {
+                    needed: 1,
+                    given: 0,
+                },
+                RunError::ArenaTooSmall {
+                    needed: 1,
+                    given: 0,
+                },
+                RunError::SizeOverflow,
+                RunError::TooManySelected {
+                    selected: 6,
+                    max: 5,
+                },
+                RunError::TooManyUnselected {
+                    unselected: 6,
+                    max: 5,
+                },
+                RunError::NonFiniteOutput,
+                RunError::BadTable,
+                RunError::BadPlan,
+                RunError::BadLayout,
+                RunError::Internal,
+            ]
+            .map(Error::Run),
+        )
+        .chain(
+            [
+                TokenizerError::UnknownToken,
+                TokenizerError::ValueOutOfRange,
+                TokenizerError::NoVocabulary,
+            ]
+            .map(Error::Tokenizer),
+        )
     }
 
     #[test]
-    fn codes_are_one_to_n_in_declaration_order() {
-        for (i, e) in every_variant().iter().enumerate() {
-            assert_eq!(e.code() as usize, i + 1, "{e:?}");
+    fn every_code_from_one_to_max_names_one_variant_per_phase() {
+        let mut seen = [0u8; MAX_ERROR_CODE as usize + 1];
+        for e in every_variant() {
+            let c = e.code() as usize;
+            assert!((1..=MAX_ERROR_CODE as usize).contains(&c), "{e:?}");
+            seen[c] += 1;
+        }
+        for (c, &n) in seen.iter().enumerate().skip(1) {
+            // SizeOverflow (27) is the one code two phases share
+            assert_eq!(n, if c == 27 { 2 } else { 1 }, "code {c}");
         }
     }
 }

@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::crc32::crc32;
-use crate::error::Error;
+use crate::error::LoadError;
 use crate::limits::MAX_TENSORS;
 
 /// First 8 bytes of every model file.
@@ -201,10 +201,10 @@ impl<'a, T: Deserialize<'a>> Records<'a, T> {
         }
     }
     /// Skips all records, returning the bytes after them (validating that they decode).
-    fn skip_all(mut self) -> Result<&'a [u8], Error> {
+    fn skip_all(mut self) -> Result<&'a [u8], LoadError> {
         while self.left > 0 {
             let (_, rest) =
-                postcard::take_from_bytes::<T>(self.rest).map_err(|_| Error::HeaderDecode)?;
+                postcard::take_from_bytes::<T>(self.rest).map_err(|_| LoadError::HeaderDecode)?;
             self.rest = rest;
             self.left -= 1;
         }
@@ -273,8 +273,8 @@ impl<'a> Header<'a> {
     }
 }
 
-fn u32_at(b: &[u8], at: usize) -> Result<u32, Error> {
-    let s = b.get(at..at + 4).ok_or(Error::Truncated {
+fn u32_at(b: &[u8], at: usize) -> Result<u32, LoadError> {
+    let s = b.get(at..at + 4).ok_or(LoadError::Truncated {
         needed: (at + 4) as u64,
         given: b.len() as u64,
     })?;
@@ -283,8 +283,8 @@ fn u32_at(b: &[u8], at: usize) -> Result<u32, Error> {
     Ok(u32::from_le_bytes(a))
 }
 
-fn u64_at(b: &[u8], at: usize) -> Result<u64, Error> {
-    let s = b.get(at..at + 8).ok_or(Error::Truncated {
+fn u64_at(b: &[u8], at: usize) -> Result<u64, LoadError> {
+    let s = b.get(at..at + 8).ok_or(LoadError::Truncated {
         needed: (at + 8) as u64,
         given: b.len() as u64,
     })?;
@@ -296,19 +296,19 @@ fn u64_at(b: &[u8], at: usize) -> Result<u64, Error> {
 /// Parses the preamble, checks magic, version, length and CRC, and decodes the header records.
 /// Tensor entries are checked for bounds, alignment and dtype; network configurations are
 /// checked by the model loader.
-pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
+pub fn parse(bytes: &[u8]) -> Result<Header<'_>, LoadError> {
     if bytes.len() < 8 || bytes.get(..8) != Some(&MAGIC[..]) {
-        return Err(Error::BadMagic);
+        return Err(LoadError::BadMagic);
     }
     if bytes.len() < PREAMBLE_LEN {
-        return Err(Error::Truncated {
+        return Err(LoadError::Truncated {
             needed: PREAMBLE_LEN as u64,
             given: bytes.len() as u64,
         });
     }
     let version = u32_at(bytes, 8)?;
     if version != FORMAT_VERSION {
-        return Err(Error::UnsupportedVersion {
+        return Err(LoadError::UnsupportedVersion {
             found: version,
             supported: FORMAT_VERSION,
         });
@@ -317,55 +317,60 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
     let file_len = u64_at(bytes, 16)?;
     let stored_crc = u32_at(bytes, 24)?;
     if u32_at(bytes, 28)? != 0 {
-        return Err(Error::HeaderDecode); // reserved field must be zero
+        return Err(LoadError::HeaderDecode); // reserved field must be zero
     }
     if file_len > bytes.len() as u64 {
-        return Err(Error::Truncated {
+        return Err(LoadError::Truncated {
             needed: file_len,
             given: bytes.len() as u64,
         });
     }
-    let file_len_us = usize::try_from(file_len).map_err(|_| Error::SizeOverflow)?;
+    let file_len_us = usize::try_from(file_len).map_err(|_| LoadError::SizeOverflow)?;
     let header_end = (PREAMBLE_LEN as u64)
         .checked_add(header_len)
-        .ok_or(Error::SizeOverflow)?;
+        .ok_or(LoadError::SizeOverflow)?;
     if header_end > file_len {
-        return Err(Error::Truncated {
+        return Err(LoadError::Truncated {
             needed: header_end,
             given: file_len,
         });
     }
-    let file = bytes.get(..file_len_us).ok_or(Error::Internal)?;
-    let covered = file.get(PREAMBLE_LEN..).ok_or(Error::Internal)?;
+    // file_len <= bytes.len() and PREAMBLE_LEN <= header_end <= file_len were checked above
+    let truncated = LoadError::Truncated {
+        needed: header_end,
+        given: bytes.len() as u64,
+    };
+    let file = bytes.get(..file_len_us).ok_or(truncated)?;
+    let covered = file.get(PREAMBLE_LEN..).ok_or(truncated)?;
     let computed = crc32(covered);
     if computed != stored_crc {
-        return Err(Error::CrcMismatch {
+        return Err(LoadError::CrcMismatch {
             stored: stored_crc,
             computed,
         });
     }
     let hdr = file
         .get(PREAMBLE_LEN..header_end as usize)
-        .ok_or(Error::Internal)?;
+        .ok_or(truncated)?;
 
     let (fh, mut rest) =
-        postcard::take_from_bytes::<FileHeader<'_>>(hdr).map_err(|_| Error::HeaderDecode)?;
+        postcard::take_from_bytes::<FileHeader<'_>>(hdr).map_err(|_| LoadError::HeaderDecode)?;
     if fh.n_networks == 0 || fh.n_networks > 2 {
-        return Err(Error::UnsupportedConfig {
+        return Err(LoadError::UnsupportedConfig {
             what: "network count",
             value: fh.n_networks as u64,
         });
     }
     let mut networks = [None, None];
     for slot in networks.iter_mut().take(fh.n_networks as usize) {
-        let (cfg, r) =
-            postcard::take_from_bytes::<NetworkConfig>(rest).map_err(|_| Error::HeaderDecode)?;
+        let (cfg, r) = postcard::take_from_bytes::<NetworkConfig>(rest)
+            .map_err(|_| LoadError::HeaderDecode)?;
         *slot = Some(cfg);
         rest = r;
     }
     if let [Some(a), Some(b)] = &networks {
         if a.kind == b.kind {
-            return Err(Error::DuplicateNetwork);
+            return Err(LoadError::DuplicateNetwork);
         }
     }
     let comparators = rest;
@@ -377,7 +382,7 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
     let tensors = rest;
     let after = Records::<TensorEntry<'_>>::new(rest, fh.n_tensors).skip_all()?;
     if !after.is_empty() {
-        return Err(Error::HeaderDecode);
+        return Err(LoadError::HeaderDecode);
     }
     let header = Header {
         file: fh,
@@ -389,7 +394,7 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
         bytes: file,
     };
     if fh.n_tensors > MAX_TENSORS {
-        return Err(Error::UnsupportedConfig {
+        return Err(LoadError::UnsupportedConfig {
             what: "n_tensors",
             value: fh.n_tensors as u64,
         });
@@ -400,12 +405,12 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
     for t in header.tensors() {
         check_entry(&t, file_len)?;
         if t.offset < free_from {
-            return Err(Error::TensorOverlap { offset: t.offset });
+            return Err(LoadError::TensorOverlap { offset: t.offset });
         }
         free_from = t.offset + t.len; // no overflow: check_entry bounded it by file_len
         if let DType::I8RowScaled { scales_offset } = t.dtype {
             if scales_offset < free_from {
-                return Err(Error::TensorOverlap {
+                return Err(LoadError::TensorOverlap {
                     offset: scales_offset,
                 });
             }
@@ -415,7 +420,7 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
     for t in header.types() {
         if let TypeKind::Continuous { min, max, bins } = t.kind {
             if !(min.is_finite() && max.is_finite() && max > min && bins > 0) {
-                return Err(Error::UnsupportedConfig {
+                return Err(LoadError::UnsupportedConfig {
                     what: "continuous vocabulary type range",
                     value: bins as u64,
                 });
@@ -425,11 +430,11 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, Error> {
     Ok(header)
 }
 
-fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
+fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), LoadError> {
     if t.shape.rank > 4 {
-        return Err(Error::HeaderDecode);
+        return Err(LoadError::HeaderDecode);
     }
-    let oob = Error::TensorOutOfBounds {
+    let oob = LoadError::TensorOutOfBounds {
         offset: t.offset,
         len: t.len,
         file_len,
@@ -443,14 +448,14 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
         return Err(oob);
     }
     if t.offset % TENSOR_ALIGN != 0 {
-        return Err(Error::Misaligned { offset: t.offset });
+        return Err(LoadError::Misaligned { offset: t.offset });
     }
     if let DType::I8RowScaled { scales_offset } = t.dtype {
         if t.shape.rank != 2 {
-            return Err(Error::UnsupportedDtype);
+            return Err(LoadError::UnsupportedDtype);
         }
         let len = (t.shape.dims[0] as u64) * 4;
-        let oob = Error::TensorOutOfBounds {
+        let oob = LoadError::TensorOutOfBounds {
             offset: scales_offset,
             len,
             file_len,
@@ -460,7 +465,7 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
             return Err(oob);
         }
         if scales_offset % TENSOR_ALIGN != 0 {
-            return Err(Error::Misaligned {
+            return Err(LoadError::Misaligned {
                 offset: scales_offset,
             });
         }
@@ -470,18 +475,18 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), Error> {
 
 /// Views `len` bytes at `offset` of `bytes` as f32 values, in place.
 /// Fails with `Misaligned` when the address is not 4-byte aligned (the runtime never copies).
-pub(crate) fn f32_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[f32], Error> {
+pub(crate) fn f32_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[f32], LoadError> {
     let sub = sub_aligned::<f32>(bytes, offset, len)?;
     // alignment and length were checked by `sub_aligned`
-    bytemuck::try_cast_slice(sub).map_err(|_| Error::Misaligned { offset })
+    bytemuck::try_cast_slice(sub).map_err(|_| LoadError::Misaligned { offset })
 }
 
 /// Bytes `offset..offset + len` of `bytes`, aligned for `T` (the runtime never copies).
-fn sub_aligned<T>(bytes: &[u8], offset: u64, len: u64) -> Result<&[u8], Error> {
+fn sub_aligned<T>(bytes: &[u8], offset: u64, len: u64) -> Result<&[u8], LoadError> {
     if cfg!(target_endian = "big") {
-        return Err(Error::UnsupportedPlatform);
+        return Err(LoadError::UnsupportedPlatform);
     }
-    let oob = Error::TensorOutOfBounds {
+    let oob = LoadError::TensorOutOfBounds {
         offset,
         len,
         file_len: bytes.len() as u64,
@@ -494,21 +499,21 @@ fn sub_aligned<T>(bytes: &[u8], offset: u64, len: u64) -> Result<&[u8], Error> {
         return Err(oob);
     }
     if (sub.as_ptr() as usize) % core::mem::align_of::<T>() != 0 {
-        return Err(Error::Misaligned { offset });
+        return Err(LoadError::Misaligned { offset });
     }
     Ok(sub)
 }
 
 /// Views `len` bytes at `offset` as binary16 bit patterns, in place.
-pub(crate) fn u16_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[u16], Error> {
+pub(crate) fn u16_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[u16], LoadError> {
     let sub = sub_aligned::<u16>(bytes, offset, len)?;
     // alignment and length were checked by `sub_aligned`
-    bytemuck::try_cast_slice(sub).map_err(|_| Error::Misaligned { offset })
+    bytemuck::try_cast_slice(sub).map_err(|_| LoadError::Misaligned { offset })
 }
 
 /// Views `len` bytes at `offset` as i8 values, in place.
-pub(crate) fn i8_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[i8], Error> {
+pub(crate) fn i8_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[i8], LoadError> {
     let sub = sub_aligned::<i8>(bytes, offset, len)?;
     // alignment and length were checked by `sub_aligned`
-    bytemuck::try_cast_slice(sub).map_err(|_| Error::Misaligned { offset })
+    bytemuck::try_cast_slice(sub).map_err(|_| LoadError::Misaligned { offset })
 }

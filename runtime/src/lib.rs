@@ -53,7 +53,7 @@ pub mod weights;
 pub use layers::{mlp, pct, transformer};
 pub use nets::{pose, selection};
 
-pub use error::{Error, TensorName};
+pub use error::{Error, LoadError, RunError, TensorName, TokenizerError};
 pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};

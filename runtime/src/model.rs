@@ -2,7 +2,7 @@
 //! and resolves every tensor in place; the calls run the networks of `nets`.
 
 use crate::arena::{bytes_for, Floats};
-use crate::error::{Error, TensorName};
+use crate::error::{LoadError, RunError, TensorName, TokenizerError};
 use crate::limits::{MAX_FF_DIM, MAX_INT8_SCALE, MAX_POSITION_ROWS, MAX_VOCAB};
 use crate::format::{
     self, f32_view, i8_view, u16_view, DType, Header, NetworkConfig, NetworkKind, Records,
@@ -35,17 +35,17 @@ struct TableSource<'h, 'a> {
 }
 
 impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
-    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], Error> {
+    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], LoadError> {
         let e = self.entry(kind, name, shape)?;
         if e.dtype != DType::F32 {
-            return Err(Error::UnsupportedDtype);
+            return Err(LoadError::UnsupportedDtype);
         }
         let v = f32_view(self.header.bytes, e.offset, e.len)?;
         all_finite(v, kind, name)?;
         Ok(v)
     }
 
-    fn take_weight(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
+    fn take_weight(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<Wt<'a>, LoadError> {
         let e = self.entry(kind, name, shape)?;
         let b = self.header.bytes;
         Ok(match e.dtype {
@@ -58,7 +58,7 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
                 let v = u16_view(b, e.offset, e.len)?;
                 // exponent all ones: infinity or NaN
                 if v.iter().any(|h| h & 0x7c00 == 0x7c00) {
-                    return Err(Error::NonFiniteWeight { network: kind, name: TensorName::new(name) });
+                    return Err(LoadError::NonFiniteWeight { network: kind, name: TensorName::new(name) });
                 }
                 Wt::f16(v)
             }
@@ -67,7 +67,7 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
                 let scales = f32_view(b, scales_offset, rows * 4)?;
                 // a NaN, negative or huge scale would poison every output silently
                 if !scales.iter().all(|s| (0.0..=MAX_INT8_SCALE).contains(s)) {
-                    return Err(Error::ScaleOutOfRange { network: kind, name: TensorName::new(name) });
+                    return Err(LoadError::ScaleOutOfRange { network: kind, name: TensorName::new(name) });
                 }
                 Wt::I8 { q: i8_view(b, e.offset, e.len)?, scales }
             }
@@ -76,11 +76,11 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
 }
 
 /// Weights are checked once here, so no call can be poisoned by a NaN or infinity in the file.
-fn all_finite(v: &[f32], kind: NetworkKind, name: &str) -> Result<(), Error> {
+fn all_finite(v: &[f32], kind: NetworkKind, name: &str) -> Result<(), LoadError> {
     if v.iter().all(|x| x.is_finite()) {
         Ok(())
     } else {
-        Err(Error::NonFiniteWeight { network: kind, name: TensorName::new(name) })
+        Err(LoadError::NonFiniteWeight { network: kind, name: TensorName::new(name) })
     }
 }
 
@@ -89,7 +89,7 @@ impl<'a> TableSource<'_, 'a> {
     /// the previous hit and wraps around once, so a file in canonical order (with any extra
     /// entries between) resolves in one pass over the table, and any order in at most
     /// `n_tensors` (<= `limits::MAX_TENSORS`) steps per tensor.
-    fn entry(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<TensorEntry<'a>, Error> {
+    fn entry(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<TensorEntry<'a>, LoadError> {
         let mut it = self.cursor;
         let mut found = None;
         for _ in 0..self.header.file.n_tensors {
@@ -109,7 +109,7 @@ impl<'a> TableSource<'_, 'a> {
             }
         }
         let Some(entry) = found else {
-            return Err(Error::TensorMissing {
+            return Err(LoadError::TensorMissing {
                 network: kind,
                 name: tname(name),
             });
@@ -122,7 +122,7 @@ impl<'a> TableSource<'_, 'a> {
             for (e, s) in expected.iter_mut().zip(shape.iter()) {
                 *e = *s;
             }
-            return Err(Error::TensorShape {
+            return Err(LoadError::TensorShape {
                 network: kind,
                 name: tname(name),
                 expected,
@@ -133,15 +133,15 @@ impl<'a> TableSource<'_, 'a> {
     }
 }
 
-fn unsupported(what: &'static str, value: u32) -> Error {
-    Error::UnsupportedConfig {
+fn unsupported(what: &'static str, value: u32) -> LoadError {
+    LoadError::UnsupportedConfig {
         what,
         value: value as u64,
     }
 }
 
 /// Checks a network configuration against what this runtime supports.
-pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
+pub fn validate_config(c: &NetworkConfig) -> Result<(), LoadError> {
     if c.d_model as usize != D_MODEL {
         return Err(unsupported("d_model", c.d_model));
     }
@@ -174,7 +174,7 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), Error> {
     }
     for p in [c.structure_dropout, c.object_dropout, c.encoder_dropout] {
         if !(0.0..1.0).contains(&p) {
-            return Err(Error::UnsupportedConfig {
+            return Err(LoadError::UnsupportedConfig {
                 what: "dropout rate",
                 value: 0,
             });
@@ -231,7 +231,7 @@ impl<'a> Model<'a> {
     /// Parses, checks (magic, version, CRC, header, configuration limits, every tensor's
     /// presence, shape, bounds, alignment and non-overlap, every weight finite, int8 scales in
     /// range) and resolves all weights in place. `bytes` must be 4-byte aligned.
-    pub fn load(bytes: &'a [u8]) -> Result<Model<'a>, Error> {
+    pub fn load(bytes: &'a [u8]) -> Result<Model<'a>, LoadError> {
         let header = format::parse(bytes)?;
         let mut selection = None;
         let mut pose = None;
@@ -317,12 +317,12 @@ impl<'a> Model<'a> {
     /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
     /// centre and 256-d feature. The pipeline calls this once per object; it is public for
     /// benchmarks and for firmware that caches object features between instructions.
-    pub fn encode_object(&self, arena: &mut [u8], kind: NetworkKind, object: &ObjectCloud<'_>) -> Result<pct::Encoded, Error> {
+    pub fn encode_object(&self, arena: &mut [u8], kind: NetworkKind, object: &ObjectCloud<'_>) -> Result<pct::Encoded, RunError> {
         let (cfg, w) = match kind {
             NetworkKind::Selection => self.selection.as_ref().map(|n| (&n.cfg, &n.w.pct)),
             NetworkKind::Pose => self.pose.as_ref().map(|n| (&n.cfg, &n.w.pct)),
         }
-        .ok_or(Error::WrongNetwork { wanted: kind })?;
+        .ok_or(RunError::WrongNetwork { wanted: kind })?;
         let pd = PctDims::of(cfg);
         pct::validate(0, object.xyz, object.rgb, &pd, cfg.use_rgb)?;
         let floats = pct::scratch_floats(&pd)?;
@@ -331,7 +331,7 @@ impl<'a> Model<'a> {
         let mut a = crate::arena::Arena::new(storage, &peak);
         let e = pct::encode(w, &pd, object.xyz, object.rgb, &mut a)?;
         if !(e.center.iter().chain(e.feature.iter()).all(|v| v.is_finite())) {
-            return Err(Error::NonFiniteOutput);
+            return Err(RunError::NonFiniteOutput);
         }
         Ok(e)
     }
@@ -343,8 +343,8 @@ impl<'a> Model<'a> {
         arena: &mut [u8],
         objects: &[ObjectCloud<'_>],
         sentence: &[u32; SELECTION_SENTENCE],
-    ) -> Result<SelectionOutput, Error> {
-        let net = self.selection.as_ref().ok_or(Error::WrongNetwork {
+    ) -> Result<SelectionOutput, RunError> {
+        let net = self.selection.as_ref().ok_or(RunError::WrongNetwork {
             wanted: crate::format::NetworkKind::Selection,
         })?;
         selection::run(net, arena, objects, sentence)
@@ -372,12 +372,12 @@ impl<'a> Model<'a> {
         samples: usize,
         sink: &mut PoseSink<'_>,
         batch: usize,
-    ) -> Result<usize, Error> {
+    ) -> Result<usize, RunError> {
         pose::run_batched(self.pose_net()?, arena, query, others, sentence, mode, samples, sink, Some(batch))
     }
 
-    fn pose_net(&self) -> Result<&PoseNet<'a>, Error> {
-        self.pose.as_ref().ok_or(Error::WrongNetwork {
+    fn pose_net(&self) -> Result<&PoseNet<'a>, RunError> {
+        self.pose.as_ref().ok_or(RunError::WrongNetwork {
             wanted: NetworkKind::Pose,
         })
     }
@@ -390,7 +390,7 @@ impl<'a> Model<'a> {
         query: &[ObjectCloud<'_>],
         others: &[ObjectCloud<'_>],
         sentence: &[u32; STRUCTURE_SENTENCE],
-    ) -> Result<PoseOutput, Error> {
+    ) -> Result<PoseOutput, RunError> {
         let mut o = PoseOutput::default();
         pose::run(
             self.pose_net()?,
@@ -422,10 +422,10 @@ impl<'a> Model<'a> {
         sentence: &[u32; STRUCTURE_SENTENCE],
         mode: Sampling,
         out: &mut [PoseOutput],
-    ) -> Result<usize, Error> {
+    ) -> Result<usize, RunError> {
         let n = out.len();
         pose::run(self.pose_net()?, arena, query, others, sentence, mode, n, &mut |b, p| {
-            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
+            out.get_mut(b).ok_or(RunError::Internal)?.clone_from(p);
             Ok(())
         })
     }
@@ -444,7 +444,7 @@ impl<'a> Model<'a> {
         mode: Sampling,
         samples: usize,
         sink: &mut PoseSink<'_>,
-    ) -> Result<usize, Error> {
+    ) -> Result<usize, RunError> {
         pose::run(self.pose_net()?, arena, query, others, sentence, mode, samples, sink)
     }
 
@@ -467,10 +467,10 @@ impl<'a> Model<'a> {
         sentence: &[u32; SELECTION_SENTENCE],
         mode: Sampling,
         out: &mut [PoseOutput],
-    ) -> Result<RearrangeOutput, Error> {
+    ) -> Result<RearrangeOutput, RunError> {
         let n = out.len();
         self.rearrange_with(arena, objects, sentence, mode, n, &mut |b, p| {
-            out.get_mut(b).ok_or(Error::Internal)?.clone_from(p);
+            out.get_mut(b).ok_or(RunError::Internal)?.clone_from(p);
             Ok(())
         })
     }
@@ -485,7 +485,7 @@ impl<'a> Model<'a> {
         mode: Sampling,
         samples: usize,
         sink: &mut PoseSink<'_>,
-    ) -> Result<RearrangeOutput, Error> {
+    ) -> Result<RearrangeOutput, RunError> {
         let sp = self.select_split(arena, objects, sentence)?;
         let samples = self.generate_poses_with(arena, &sp.query, &sp.others, &sp.sentence, mode, samples, sink)?;
         Ok(RearrangeOutput {
@@ -502,8 +502,8 @@ impl<'a> Model<'a> {
         arena: &mut [u8],
         objects: &[ObjectCloud<'o>],
         sentence: &[u32; SELECTION_SENTENCE],
-    ) -> Result<Split<'o>, Error> {
-        let pose_cfg = self.pose_config().ok_or(Error::WrongNetwork {
+    ) -> Result<Split<'o>, RunError> {
+        let pose_cfg = self.pose_config().ok_or(RunError::WrongNetwork {
             wanted: crate::format::NetworkKind::Pose,
         })?;
         let selection = self.select(arena, objects, sentence)?;
@@ -512,13 +512,13 @@ impl<'a> Model<'a> {
         let selected = selection.selected.iter().filter(|s| **s).count();
         let unselected = selection.selected.len() - selected;
         if selected > pose_cfg.max_objects as usize {
-            return Err(Error::TooManySelected {
+            return Err(RunError::TooManySelected {
                 selected: selected as u32,
                 max: pose_cfg.max_objects,
             });
         }
         if unselected > pose_cfg.max_other_objects as usize {
-            return Err(Error::TooManyUnselected {
+            return Err(RunError::TooManyUnselected {
                 unselected: unselected as u32,
                 max: pose_cfg.max_other_objects,
             });
@@ -532,10 +532,10 @@ impl<'a> Model<'a> {
         };
         for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
             if *sel {
-                sp.query.push(*obj).map_err(|_| Error::Internal)?;
-                sp.indices.push(i as u8).map_err(|_| Error::Internal)?;
+                sp.query.push(*obj).map_err(|_| RunError::Internal)?;
+                sp.indices.push(i as u8).map_err(|_| RunError::Internal)?;
             } else {
-                sp.others.push(*obj).map_err(|_| Error::Internal)?;
+                sp.others.push(*obj).map_err(|_| RunError::Internal)?;
             }
         }
         for (d, s) in sp.sentence.iter_mut().zip(sentence.iter()) {
@@ -572,16 +572,16 @@ impl<'a> Model<'a> {
         table: &Table,
         scores: &mut [Score],
         best: &mut PoseOutput,
-    ) -> Result<PlanOutput, Error> {
+    ) -> Result<PlanOutput, RunError> {
         let n = planning.samples();
         if scores.len() < n {
-            return Err(Error::OutputTooSmall {
+            return Err(RunError::OutputTooSmall {
                 needed: u32::try_from(n).unwrap_or(u32::MAX),
                 given: u32::try_from(scores.len()).unwrap_or(u32::MAX),
             });
         }
         self.plan_with(arena, objects, sentence, planning, table, &mut |b, s| {
-            *scores.get_mut(b).ok_or(Error::Internal)? = *s;
+            *scores.get_mut(b).ok_or(RunError::Internal)? = *s;
             Ok(())
         }, best)
     }
@@ -596,13 +596,13 @@ impl<'a> Model<'a> {
         sentence: &[u32; SELECTION_SENTENCE],
         planning: Planning,
         table: &Table,
-        on_score: &mut dyn FnMut(usize, &Score) -> Result<(), Error>,
+        on_score: &mut dyn FnMut(usize, &Score) -> Result<(), RunError>,
         best: &mut PoseOutput,
-    ) -> Result<PlanOutput, Error> {
+    ) -> Result<PlanOutput, RunError> {
         table.check()?;
         let samples = planning.samples();
         if samples == 0 {
-            return Err(Error::OutputTooSmall { needed: 1, given: 0 });
+            return Err(RunError::OutputTooSmall { needed: 1, given: 0 });
         }
         let mode = match planning {
             Planning::One(mode) => mode,
@@ -620,7 +620,7 @@ impl<'a> Model<'a> {
             }
             Ok(())
         })?;
-        let (index, _) = chosen.ok_or(Error::Internal)?;
+        let (index, _) = chosen.ok_or(RunError::Internal)?;
         Ok(PlanOutput {
             rearrange: RearrangeOutput {
                 selection: sp.selection,
@@ -632,7 +632,7 @@ impl<'a> Model<'a> {
     }
 
     /// A tokenizer over this file's vocabulary (fails with `NoVocabulary` if it has none).
-    pub fn tokenizer(&self) -> Result<Tokenizer<'a>, Error> {
+    pub fn tokenizer(&self) -> Result<Tokenizer<'a>, TokenizerError> {
         Tokenizer::new(self.header)
     }
 }

@@ -1,7 +1,7 @@
 //! SPEC §5: counter-based dropout masks and the `DropoutSampler` heads.
 
 use crate::arena::Arena;
-use crate::error::Error;
+use crate::error::RunError;
 use crate::kernels::{linear_w, relu};
 use crate::weights::HeadW;
 
@@ -56,7 +56,7 @@ pub fn head(
     x: &[f32],
     mask: Option<Mask>,
     arena: &mut Arena<'_>,
-) -> Result<[f32; 9], Error> {
+) -> Result<[f32; 9], RunError> {
     let mut out = [[0.0f32; 9]; 1];
     head_rows(w, x, &mut out, |_| mask, arena)?;
     let [o] = out;
@@ -72,7 +72,7 @@ pub fn head_rows(
     out: &mut [[f32; 9]],
     mask: impl Fn(usize) -> Option<Mask>,
     arena: &mut Arena<'_>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let rows = out.len();
     let mut a = arena.scope();
     let h1 = a.take(256 * rows)?;

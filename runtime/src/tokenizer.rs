@@ -6,7 +6,7 @@
 //! `[min, max]` are errors. Type names ending in `_c` / `_d` are accepted as the original does.
 
 use crate::digits::fmt_u32;
-use crate::error::Error;
+use crate::error::TokenizerError;
 use crate::format::{Header, TypeKind};
 use crate::nets::{SELECTION_SENTENCE, STRUCTURE_SENTENCE};
 
@@ -65,9 +65,9 @@ impl core::fmt::Debug for Tokenizer<'_> {
 
 impl<'a> Tokenizer<'a> {
     /// A tokenizer over the file's vocabulary, with the file's compatibility flag.
-    pub fn new(header: Header<'a>) -> Result<Self, Error> {
+    pub fn new(header: Header<'a>) -> Result<Self, TokenizerError> {
         if header.file.n_tokens == 0 {
-            return Err(Error::NoVocabulary);
+            return Err(TokenizerError::NoVocabulary);
         }
         Ok(Tokenizer {
             comparator_as_mask: header.file.comparator_as_mask,
@@ -88,7 +88,7 @@ impl<'a> Tokenizer<'a> {
     }
 
     /// Id of the token `"{ty}:{value}"`.
-    pub fn lookup(&self, ty: &str, value: &str) -> Result<u32, Error> {
+    pub fn lookup(&self, ty: &str, value: &str) -> Result<u32, TokenizerError> {
         let n = ty.len() + 1 + value.len();
         for (i, tok) in self.header.tokens().enumerate() {
             if tok.len() == n
@@ -96,26 +96,27 @@ impl<'a> Tokenizer<'a> {
                 && tok.ends_with(value)
                 && tok.as_bytes().get(ty.len()) == Some(&b':')
             {
-                return u32::try_from(i).map_err(|_| Error::Internal);
+                // an index past u32 cannot be a token id
+                return u32::try_from(i).map_err(|_| TokenizerError::UnknownToken);
             }
         }
-        Err(Error::UnknownToken)
+        Err(TokenizerError::UnknownToken)
     }
 
-    fn type_kind(&self, ty: &str) -> Result<TypeKind, Error> {
+    fn type_kind(&self, ty: &str) -> Result<TypeKind, TokenizerError> {
         self.header
             .types()
             .find(|t| t.name == ty)
             .map(|t| t.kind)
-            .ok_or(Error::UnknownToken)
+            .ok_or(TokenizerError::UnknownToken)
     }
 
     /// Continuous bin index of `v` for `ty`.
-    pub fn bin(&self, ty: &str, v: f64) -> Result<u32, Error> {
+    pub fn bin(&self, ty: &str, v: f64) -> Result<u32, TokenizerError> {
         match self.type_kind(strip_suffix(ty))? {
             TypeKind::Continuous { min, max, bins } => {
                 if !v.is_finite() || v < min || v > max {
-                    return Err(Error::ValueOutOfRange);
+                    return Err(TokenizerError::ValueOutOfRange);
                 }
                 let q = libm::floor((v - min) / ((max - min) / bins as f64));
                 let b = if q < 0.0 {
@@ -127,19 +128,19 @@ impl<'a> Tokenizer<'a> {
                 };
                 Ok(b.min(bins.saturating_sub(1)))
             }
-            TypeKind::Discrete => Err(Error::UnknownToken),
+            TypeKind::Discrete => Err(TokenizerError::UnknownToken),
         }
     }
 
     /// Id of one word.
-    pub fn token_id(&self, w: &Word<'_>) -> Result<u32, Error> {
+    pub fn token_id(&self, w: &Word<'_>) -> Result<u32, TokenizerError> {
         match *w {
             Word::Pad => Ok(0),
             Word::Discrete { ty, value } => {
                 let ty = strip_suffix(ty);
                 match self.type_kind(ty)? {
                     TypeKind::Discrete => self.lookup(ty, value),
-                    TypeKind::Continuous { .. } => Err(Error::UnknownToken),
+                    TypeKind::Continuous { .. } => Err(TokenizerError::UnknownToken),
                 }
             }
             Word::Continuous { ty, value } => {
@@ -156,10 +157,10 @@ impl<'a> Tokenizer<'a> {
             Word::Compare { ty, comparator } => {
                 let ty = strip_suffix(ty);
                 if !matches!(self.type_kind(ty)?, TypeKind::Continuous { .. }) {
-                    return Err(Error::UnknownToken);
+                    return Err(TokenizerError::UnknownToken);
                 }
                 if !self.header.comparators().any(|c| c == comparator) {
-                    return Err(Error::UnknownToken);
+                    return Err(TokenizerError::UnknownToken);
                 }
                 if self.comparator_as_mask {
                     self.lookup(ty, "MASK")
@@ -171,7 +172,10 @@ impl<'a> Tokenizer<'a> {
     }
 
     /// Ids of `N` words.
-    pub fn encode<const N: usize>(&self, words: &[Word<'_>; N]) -> Result<[u32; N], Error> {
+    pub fn encode<const N: usize>(
+        &self,
+        words: &[Word<'_>; N],
+    ) -> Result<[u32; N], TokenizerError> {
         let mut out = [0u32; N];
         for (o, w) in out.iter_mut().zip(words.iter()) {
             *o = self.token_id(w)?;
@@ -212,7 +216,7 @@ impl<'a> Tokenizer<'a> {
     pub fn structure_sentence(
         &self,
         s: &StructureInstruction<'_>,
-    ) -> Result<[u32; STRUCTURE_SENTENCE], Error> {
+    ) -> Result<[u32; STRUCTURE_SENTENCE], TokenizerError> {
         self.encode(&Self::structure_words(s))
     }
 
@@ -222,9 +226,9 @@ impl<'a> Tokenizer<'a> {
         s: &StructureInstruction<'_>,
         query: &Word<'_>,
         anchors: &[Word<'_>],
-    ) -> Result<[u32; SELECTION_SENTENCE], Error> {
+    ) -> Result<[u32; SELECTION_SENTENCE], TokenizerError> {
         if anchors.len() > 3 {
-            return Err(Error::UnknownToken);
+            return Err(TokenizerError::UnknownToken);
         }
         let mut out = [0u32; SELECTION_SENTENCE];
         let st = self.structure_sentence(s)?;

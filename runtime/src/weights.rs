@@ -5,7 +5,7 @@
 //! (`weights-tool` enumerates them through [`for_each_tensor`]).
 
 use crate::digits::fmt_u32;
-use crate::error::{Error, TensorName};
+use crate::error::{LoadError, TensorName};
 use crate::format::{NetworkConfig, NetworkKind};
 pub use crate::kernels::Wt;
 
@@ -15,14 +15,14 @@ pub const MAX_LAYERS: usize = 12;
 /// Something that hands out a named tensor of an expected shape.
 pub trait TensorSource<'a> {
     /// An f32 tensor (embeddings, norms, biases).
-    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], Error>;
+    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], LoadError>;
     /// A linear layer's `[out][in]` weight matrix, in any stored weight type.
     fn take_weight(
         &mut self,
         kind: NetworkKind,
         name: &str,
         shape: &[u32],
-    ) -> Result<Wt<'a>, Error> {
+    ) -> Result<Wt<'a>, LoadError> {
         self.take(kind, name, shape).map(Wt::f32)
     }
 }
@@ -174,10 +174,11 @@ type Name = heapless::String<128>;
 
 /// `parts` concatenated. Plain concatenation, not `format_args!`: the formatting machinery
 /// would otherwise be linked into every firmware image just for tensor names.
-fn name(parts: &[&str]) -> Result<Name, Error> {
+fn name(parts: &[&str]) -> Result<Name, LoadError> {
     let mut s = Name::new();
     for p in parts {
-        s.push_str(p).map_err(|_| Error::Internal)?;
+        // longer than every name the layout builds
+        s.push_str(p).map_err(|_| LoadError::SizeOverflow)?;
     }
     Ok(s)
 }
@@ -198,16 +199,16 @@ struct B<'s, 'a, S: TensorSource<'a>> {
 }
 
 impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
-    fn t(&mut self, n: &str, shape: &[u32]) -> Result<&'a [f32], Error> {
+    fn t(&mut self, n: &str, shape: &[u32]) -> Result<&'a [f32], LoadError> {
         let full = name(&[self.kind.prefix(), n])?;
         self.src.take(self.kind, &full, shape)
     }
-    fn wt(&mut self, n: &str, shape: &[u32]) -> Result<Wt<'a>, Error> {
+    fn wt(&mut self, n: &str, shape: &[u32]) -> Result<Wt<'a>, LoadError> {
         let full = name(&[self.kind.prefix(), n])?;
         let w = self.src.take_weight(self.kind, &full, shape)?;
         Ok(if int8_activations(self.kind, n) { w } else { w.f32_activations() })
     }
-    fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, Error> {
+    fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, LoadError> {
         let w = self.wt(
             &name(&[n, ".weight"])?,
             &[u32c(out)?, u32c(inp)?],
@@ -219,12 +220,12 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
         };
         Ok(Lin { w, b, out_features: u32c(out)?, in_features: u32c(inp)? })
     }
-    fn norm(&mut self, n: &str, dim: usize) -> Result<Norm<'a>, Error> {
+    fn norm(&mut self, n: &str, dim: usize) -> Result<Norm<'a>, LoadError> {
         let g = self.t(&name(&[n, ".weight"])?, &[u32c(dim)?])?;
         let b = self.t(&name(&[n, ".bias"])?, &[u32c(dim)?])?;
         Ok(Norm { g, b })
     }
-    fn attn(&mut self, n: &str, d: usize) -> Result<AttnW<'a>, Error> {
+    fn attn(&mut self, n: &str, d: usize) -> Result<AttnW<'a>, LoadError> {
         let w = self.wt(
             &name(&[n, ".in_proj_weight"])?,
             &[u32c(3 * d)?, u32c(d)?],
@@ -241,7 +242,7 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
             out,
         })
     }
-    fn enc_layer(&mut self, p: &str, d: usize, ff: usize) -> Result<EncLayerW<'a>, Error> {
+    fn enc_layer(&mut self, p: &str, d: usize, ff: usize) -> Result<EncLayerW<'a>, LoadError> {
         Ok(EncLayerW {
             attn: self.attn(&name(&[p, ".self_attn"])?, d)?,
             ff1: self.lin(&name(&[p, ".linear1"])?, ff, d, true)?,
@@ -250,7 +251,7 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
             norm2: self.norm(&name(&[p, ".norm2"])?, d)?,
         })
     }
-    fn dec_layer(&mut self, p: &str, d: usize, ff: usize) -> Result<DecLayerW<'a>, Error> {
+    fn dec_layer(&mut self, p: &str, d: usize, ff: usize) -> Result<DecLayerW<'a>, LoadError> {
         Ok(DecLayerW {
             self_attn: self.attn(&name(&[p, ".self_attn"])?, d)?,
             cross: self.attn(&name(&[p, ".multihead_attn"])?, d)?,
@@ -261,7 +262,30 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
             norm3: self.norm(&name(&[p, ".norm3"])?, d)?,
         })
     }
-    fn pct(&mut self, c: usize) -> Result<PctW<'a>, Error> {
+    /// One of the PCT's two offset-attention layers (`k` = 1 or 2).
+    fn sa(&mut self, oe: &str, k: usize) -> Result<SaW<'a>, LoadError> {
+        Ok(SaW {
+            qk: self.lin(
+                &name(&[oe, ".pt_last.sa", &dec(k), ".qk_conv"])?,
+                16,
+                64,
+                false,
+            )?,
+            v: self.lin(
+                &name(&[oe, ".pt_last.sa", &dec(k), ".v_conv"])?,
+                64,
+                64,
+                true,
+            )?,
+            trans: self.lin(
+                &name(&[oe, ".pt_last.sa", &dec(k), ".trans_conv"])?,
+                64,
+                64,
+                true,
+            )?,
+        })
+    }
+    fn pct(&mut self, c: usize) -> Result<PctW<'a>, LoadError> {
         let oe = "object_encoder";
         let conv1 = self.lin(&name(&[oe, ".conv1"])?, 64, c, true)?;
         let gl0 = self.lin(
@@ -278,33 +302,8 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
         )?;
         let pt_conv1 = self.lin(&name(&[oe, ".pt_last.conv1"])?, 64, 64, true)?;
         let pt_conv2 = self.lin(&name(&[oe, ".pt_last.conv2"])?, 64, 64, true)?;
-        let mut sa = [None, None];
-        for (i, s) in sa.iter_mut().enumerate() {
-            let k = i + 1;
-            *s = Some(SaW {
-                qk: self.lin(
-                    &name(&[oe, ".pt_last.sa", &dec(k), ".qk_conv"])?,
-                    16,
-                    64,
-                    false,
-                )?,
-                v: self.lin(
-                    &name(&[oe, ".pt_last.sa", &dec(k), ".v_conv"])?,
-                    64,
-                    64,
-                    true,
-                )?,
-                trans: self.lin(
-                    &name(&[oe, ".pt_last.sa", &dec(k), ".trans_conv"])?,
-                    64,
-                    64,
-                    true,
-                )?,
-            });
-        }
-        let [Some(sa1), Some(sa2)] = sa else {
-            return Err(Error::Internal);
-        };
+        let sa1 = self.sa(oe, 1)?;
+        let sa2 = self.sa(oe, 2)?;
         let fuse = self.lin(&name(&[oe, ".conv_fuse"])?, 256, 192, true)?;
         let linear1 = self.lin(&name(&[oe, ".linear1"])?, 256, 256, true)?;
         let linear2 = self.lin(&name(&[oe, ".linear2"])?, 256, 256, true)?;
@@ -320,7 +319,7 @@ impl<'s, 'a, S: TensorSource<'a>> B<'s, 'a, S> {
             linear2,
         })
     }
-    fn mlp(&mut self, uses_pt: bool) -> Result<MlpW<'a>, Error> {
+    fn mlp(&mut self, uses_pt: bool) -> Result<MlpW<'a>, LoadError> {
         let pos = if uses_pt {
             Some((
                 self.lin("mlp.encode_position.0", 256, 3, true)?,
@@ -354,15 +353,15 @@ fn int8_activations(kind: NetworkKind, n: &str) -> bool {
     kind == NetworkKind::Selection && (n.starts_with("mlp.") || n.starts_with("encoder.layers."))
 }
 
-fn u32c(v: usize) -> Result<u32, Error> {
-    u32::try_from(v).map_err(|_| Error::SizeOverflow)
+fn u32c(v: usize) -> Result<u32, LoadError> {
+    u32::try_from(v).map_err(|_| LoadError::SizeOverflow)
 }
 
 /// Loads the selection network's tensors from `src` (canonical order).
 pub fn load_selection<'a, S: TensorSource<'a>>(
     src: &mut S,
     cfg: &NetworkConfig,
-) -> Result<SelectionW<'a>, Error> {
+) -> Result<SelectionW<'a>, LoadError> {
     let mut b = B {
         src,
         kind: NetworkKind::Selection,
@@ -378,7 +377,7 @@ pub fn load_selection<'a, S: TensorSource<'a>>(
     let mut layers = heapless::Vec::new();
     for i in 0..cfg.num_layers as usize {
         let l = b.enc_layer(&name(&["encoder.layers.", &dec(i)])?, d, ff)?;
-        layers.push(l).map_err(|_| Error::UnsupportedConfig {
+        layers.push(l).map_err(|_| LoadError::UnsupportedConfig {
             what: "num_layers",
             value: cfg.num_layers as u64,
         })?;
@@ -402,7 +401,7 @@ pub fn load_selection<'a, S: TensorSource<'a>>(
 pub fn load_pose<'a, S: TensorSource<'a>>(
     src: &mut S,
     cfg: &NetworkConfig,
-) -> Result<PoseW<'a>, Error> {
+) -> Result<PoseW<'a>, LoadError> {
     let mut b = B {
         src,
         kind: NetworkKind::Pose,
@@ -418,7 +417,7 @@ pub fn load_pose<'a, S: TensorSource<'a>>(
     let word = b.t("word_embeddings.weight", &[cfg.vocab_size, 240])?;
     let token_type = b.t("token_type_embeddings.weight", &[4, 8])?;
     let position = b.t("position_embeddings.weight", &[cfg.position_rows, 8])?;
-    let too_many = Error::UnsupportedConfig {
+    let too_many = LoadError::UnsupportedConfig {
         what: "num_layers",
         value: cfg.num_layers as u64,
     };
@@ -461,18 +460,18 @@ pub fn load_pose<'a, S: TensorSource<'a>>(
 }
 
 /// Visitor of [`for_each_tensor`]: `(full name, shape)`.
-pub type TensorVisitor<'f> = dyn FnMut(&str, &[u32]) -> Result<(), Error> + 'f;
+pub type TensorVisitor<'f> = dyn FnMut(&str, &[u32]) -> Result<(), LoadError> + 'f;
 /// Visitor of [`for_each_tensor_role`]: `(full name, shape, role)`.
-pub type RoleVisitor<'f> = dyn FnMut(&str, &[u32], TensorRole) -> Result<(), Error> + 'f;
+pub type RoleVisitor<'f> = dyn FnMut(&str, &[u32], TensorRole) -> Result<(), LoadError> + 'f;
 
 /// Calls `f(full_name, shape)` for every tensor of the network, in canonical file order.
 /// Used by writers to lay out a file the loader accepts. `cfg` must already be valid.
-pub fn for_each_tensor(cfg: &NetworkConfig, f: &mut TensorVisitor<'_>) -> Result<(), Error> {
+pub fn for_each_tensor(cfg: &NetworkConfig, f: &mut TensorVisitor<'_>) -> Result<(), LoadError> {
     for_each_tensor_role(cfg, &mut |n, s, _| f(n, s))
 }
 
 /// [`for_each_tensor`] with each tensor's [`TensorRole`] (what a writer may quantise).
-pub fn for_each_tensor_role(cfg: &NetworkConfig, f: &mut RoleVisitor<'_>) -> Result<(), Error> {
+pub fn for_each_tensor_role(cfg: &NetworkConfig, f: &mut RoleVisitor<'_>) -> Result<(), LoadError> {
     struct Rec<'f, 'g> {
         f: &'f mut RoleVisitor<'g>,
     }
@@ -482,7 +481,7 @@ pub fn for_each_tensor_role(cfg: &NetworkConfig, f: &mut RoleVisitor<'_>) -> Res
             _kind: NetworkKind,
             name: &str,
             shape: &[u32],
-        ) -> Result<&'a [f32], Error> {
+        ) -> Result<&'a [f32], LoadError> {
             (self.f)(name, shape, TensorRole::F32Only)?;
             Ok(&[])
         }
@@ -491,7 +490,7 @@ pub fn for_each_tensor_role(cfg: &NetworkConfig, f: &mut RoleVisitor<'_>) -> Res
             _kind: NetworkKind,
             name: &str,
             shape: &[u32],
-        ) -> Result<Wt<'a>, Error> {
+        ) -> Result<Wt<'a>, LoadError> {
             (self.f)(name, shape, TensorRole::Weight)?;
             Ok(Wt::f32(&[]))
         }

@@ -9,7 +9,7 @@ use structformer_runtime::format::{NetworkConfig, NetworkKind};
 use structformer_runtime::language::Shape;
 use structformer_runtime::sampler::{keep, uniform};
 use structformer_runtime::{
-    critic, Error, Model, ObjectCloud, Planning, PoseOutput, Sampling, Score, StructureInstruction, Table, Word,
+    critic, LoadError, RunError, TokenizerError, Model, ObjectCloud, Planning, PoseOutput, Sampling, Score, StructureInstruction, Table, Word,
 };
 
 const NPTS: u32 = 160;
@@ -72,20 +72,20 @@ fn file_errors_are_typed() {
     b[0] = b'X';
     assert_eq!(
         Model::load(AlignedBytes::from_slice(&b).as_bytes()).unwrap_err(),
-        Error::BadMagic
+        LoadError::BadMagic
     );
 
     let mut b = good.clone();
     b[8] = 9;
     assert!(matches!(
         Model::load(AlignedBytes::from_slice(&b).as_bytes()),
-        Err(Error::UnsupportedVersion { found: 9, .. })
+        Err(LoadError::UnsupportedVersion { found: 9, .. })
     ));
 
     let b = &good[..good.len() - 10];
     assert!(matches!(
         Model::load(AlignedBytes::from_slice(b).as_bytes()),
-        Err(Error::Truncated { .. })
+        Err(LoadError::Truncated { .. })
     ));
 
     let mut b = good.clone();
@@ -93,7 +93,7 @@ fn file_errors_are_typed() {
     b[last] ^= 0x55;
     assert!(matches!(
         Model::load(AlignedBytes::from_slice(&b).as_bytes()),
-        Err(Error::CrcMismatch { .. })
+        Err(LoadError::CrcMismatch { .. })
     ));
 
     // a header that does not decode (resealed so the CRC passes)
@@ -104,13 +104,13 @@ fn file_errors_are_typed() {
     reseal(&mut b);
     assert_eq!(
         Model::load(AlignedBytes::from_slice(&b).as_bytes()).unwrap_err(),
-        Error::HeaderDecode
+        LoadError::HeaderDecode
     );
 
     // not 4-byte aligned: never copied, refused
     assert!(matches!(
         Model::load(AlignedBytes::with_shift(&good, 1).as_bytes()),
-        Err(Error::Misaligned { .. })
+        Err(LoadError::Misaligned { .. })
     ));
 
     // a missing tensor and a misshapen tensor
@@ -132,7 +132,7 @@ fn file_errors_are_typed() {
     let mut missing = tensors.clone();
     missing.retain(|t| t.0 != "pose/encoder.decoder.layers.1.norm3.bias");
     match Model::load(AlignedBytes::from_slice(&write(&cfgs, &missing, true)).as_bytes()) {
-        Err(Error::TensorMissing {
+        Err(LoadError::TensorMissing {
             network: NetworkKind::Pose,
             name,
         }) => {
@@ -148,7 +148,7 @@ fn file_errors_are_typed() {
     t.1 = vec![256, 128];
     assert!(matches!(
         Model::load(AlignedBytes::from_slice(&write(&cfgs, &bad, true)).as_bytes()),
-        Err(Error::TensorShape {
+        Err(LoadError::TensorShape {
             network: NetworkKind::Selection,
             expected: [128, 256, 0, 0],
             found: [256, 128, 0, 0],
@@ -165,7 +165,7 @@ fn file_errors_are_typed() {
     c[1].num_heads = 7;
     assert!(matches!(
         Model::load(AlignedBytes::from_slice(&write(&c, &tensors, true)).as_bytes()),
-        Err(Error::UnsupportedConfig { .. })
+        Err(LoadError::UnsupportedConfig { .. })
     ));
 }
 
@@ -179,7 +179,7 @@ fn wrong_network() {
     assert_eq!(
         m.generate_poses(&mut arena, &scene.clouds(), &[], &S5)
             .unwrap_err(),
-        Error::WrongNetwork {
+        RunError::WrongNetwork {
             wanted: NetworkKind::Pose
         }
     );
@@ -200,7 +200,7 @@ fn input_errors_are_typed() {
     bad[1].xyz = &xyz;
     assert_eq!(
         m.select(&mut arena, &bad, &S9).unwrap_err(),
-        Error::NonFinitePoint {
+        RunError::NonFinitePoint {
             object: 1,
             point: 17
         }
@@ -210,14 +210,14 @@ fn input_errors_are_typed() {
     bad[2].xyz = &[];
     assert_eq!(
         m.select(&mut arena, &bad, &S9).unwrap_err(),
-        Error::EmptyObject { object: 2 }
+        RunError::EmptyObject { object: 2 }
     );
 
     let mut bad = clouds.clone();
     bad[0].xyz = &scene.objs[0].0[..NPTS as usize - 1];
     assert!(matches!(
         m.select(&mut arena, &bad, &S9),
-        Err(Error::PointCount {
+        Err(RunError::PointCount {
             object: 0,
             given: 159,
             expected: 160
@@ -228,35 +228,35 @@ fn input_errors_are_typed() {
     bad[0].rgb = None;
     assert_eq!(
         m.select(&mut arena, &bad, &S9).unwrap_err(),
-        Error::MissingRgb { object: 0 }
+        RunError::MissingRgb { object: 0 }
     );
 
     let many = Scene::new(12, 5);
     assert_eq!(
         m.select(&mut arena, &many.clouds(), &S9).unwrap_err(),
-        Error::TooManyObjects { given: 12, max: 11 }
+        RunError::TooManyObjects { given: 12, max: 11 }
     );
     assert_eq!(
         m.generate_poses(&mut arena, &many.clouds()[..8], &[], &S5)
             .unwrap_err(),
-        Error::TooManyObjects { given: 8, max: 7 }
+        RunError::TooManyObjects { given: 8, max: 7 }
     );
     assert_eq!(
         m.generate_poses(&mut arena, &many.clouds()[..2], &many.clouds()[2..8], &S5)
             .unwrap_err(),
-        Error::TooManyObjects { given: 6, max: 5 }
+        RunError::TooManyObjects { given: 6, max: 5 }
     );
 
     let mut s = S9;
     s[3] = 12;
     assert_eq!(
         m.select(&mut arena, &clouds, &s).unwrap_err(),
-        Error::TokenOutOfRange { id: 12, vocab: 12 }
+        RunError::TokenOutOfRange { id: 12, vocab: 12 }
     );
 
     assert_eq!(
         m.generate_poses(&mut arena, &[], &[], &[0; 5]).unwrap_err(),
-        Error::EmptySequence
+        RunError::EmptySequence
     );
     assert!(matches!(
         m.generate_poses_into(
@@ -267,13 +267,13 @@ fn input_errors_are_typed() {
             Sampling::Sampled { seed: 1 },
             &mut []
         ),
-        Err(Error::OutputTooSmall { .. })
+        Err(RunError::OutputTooSmall { .. })
     ));
 
     let mut small = vec![0u8; 1000];
     assert!(matches!(
         m.select(&mut small, &clouds, &S9),
-        Err(Error::ArenaTooSmall { given: 1000, .. })
+        Err(RunError::ArenaTooSmall { given: 1000, .. })
     ));
 }
 
@@ -310,7 +310,7 @@ fn arena_bytes_suffice_exactly_for_maxima() {
             &c[..11],
             &[3, 8, 4, 5, 9, 11, 2, 6, 7]
         ),
-        Err(Error::ArenaTooSmall { .. })
+        Err(RunError::ArenaTooSmall { .. })
     ));
     assert!(matches!(
         m.generate_poses(
@@ -319,7 +319,7 @@ fn arena_bytes_suffice_exactly_for_maxima() {
             &c[7..12],
             &[3, 8, 4, 5, 9]
         ),
-        Err(Error::ArenaTooSmall { .. })
+        Err(RunError::ArenaTooSmall { .. })
     ));
 }
 
@@ -545,10 +545,10 @@ fn best_of_samples_is_the_lowest_critic_score() {
     let best_of = |samples: u32, scores: &mut [Score], table: &Table| {
         m.plan(&mut vec![0u8; n], &c, &S9, Planning::Best { seed: 5, samples }, table, scores, &mut PoseOutput::default())
     };
-    assert_eq!(best_of(0, &mut scores, &t).unwrap_err(), Error::OutputTooSmall { needed: 1, given: 0 });
-    assert_eq!(best_of(4, &mut scores[..3], &t).unwrap_err(), Error::OutputTooSmall { needed: 4, given: 3 });
+    assert_eq!(best_of(0, &mut scores, &t).unwrap_err(), RunError::OutputTooSmall { needed: 1, given: 0 });
+    assert_eq!(best_of(4, &mut scores[..3], &t).unwrap_err(), RunError::OutputTooSmall { needed: 4, given: 3 });
     let bad = Table { x: [0.5, 0.5], ..t };
-    assert_eq!(best_of(2, &mut scores, &bad).unwrap_err(), Error::BadTable);
+    assert_eq!(best_of(2, &mut scores, &bad).unwrap_err(), RunError::BadTable);
 }
 
 #[test]
@@ -594,7 +594,7 @@ fn tokenizer_uses_file_vocabulary() {
             value: 0.31
         })
         .unwrap_err(),
-        Error::ValueOutOfRange
+        TokenizerError::ValueOutOfRange
     );
     assert_eq!(
         t.token_id(&Word::Continuous {
@@ -602,7 +602,7 @@ fn tokenizer_uses_file_vocabulary() {
             value: f64::NAN
         })
         .unwrap_err(),
-        Error::ValueOutOfRange
+        TokenizerError::ValueOutOfRange
     );
     // original quirk: comparator -> MASK; explicit tokens when switched off
     assert_eq!(
@@ -628,7 +628,7 @@ fn tokenizer_uses_file_vocabulary() {
             comparator: "equal"
         })
         .unwrap_err(),
-        Error::UnknownToken
+        TokenizerError::UnknownToken
     );
     assert_eq!(
         t.token_id(&Word::Discrete {
@@ -636,7 +636,7 @@ fn tokenizer_uses_file_vocabulary() {
             value: "blue"
         })
         .unwrap_err(),
-        Error::UnknownToken
+        TokenizerError::UnknownToken
     );
     assert_eq!(
         t.token_id(&Word::Discrete {
@@ -644,7 +644,7 @@ fn tokenizer_uses_file_vocabulary() {
             value: "red"
         })
         .unwrap_err(),
-        Error::UnknownToken
+        TokenizerError::UnknownToken
     );
     let s = StructureInstruction {
         shape: "circle",
@@ -655,7 +655,7 @@ fn tokenizer_uses_file_vocabulary() {
     };
     assert_eq!(t.token_id(&Word::Pad).unwrap(), 0);
     // the test vocabulary has no rotation/position types
-    assert_eq!(t.structure_sentence(&s).unwrap_err(), Error::UnknownToken);
+    assert_eq!(t.structure_sentence(&s).unwrap_err(), TokenizerError::UnknownToken);
 }
 
 #[test]

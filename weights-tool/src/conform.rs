@@ -28,7 +28,7 @@ impl CaseReport {
 #[derive(Debug, thiserror::Error)]
 pub enum ConformError {
     #[error("{case}: runtime error: {err}")]
-    Runtime { case: String, err: structformer_runtime::Error },
+    Runtime { case: String, err: structformer_runtime::RunError },
     #[error("{case}: {msg}")]
     Case { case: String, msg: String },
 }

@@ -35,7 +35,7 @@ pub struct SfwParts {
 
 impl SfwParts {
     /// Decodes a file that passes the runtime's header parse (CRC included).
-    pub fn parse(bytes: &[u8]) -> Result<Self, structformer_runtime::Error> {
+    pub fn parse(bytes: &[u8]) -> Result<Self, structformer_runtime::LoadError> {
         let h = format::parse(bytes)?;
         let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap_or([0; 4])) as u64;
         let data_start = (PREAMBLE_LEN as u64 + header_len).div_ceil(TENSOR_ALIGN) * TENSOR_ALIGN;

@@ -51,13 +51,13 @@ pub enum WriteError {
         len: usize,
     },
     #[error("invalid network configuration: {0}")]
-    Config(structformer_runtime::Error),
+    Config(structformer_runtime::LoadError),
     #[error("header encoding failed: {0}")]
     Encode(String),
     #[error("{name}: {msg}")]
     Quantise { name: String, msg: String },
     #[error("written file does not load: {0}")]
-    Verify(structformer_runtime::Error),
+    Verify(structformer_runtime::LoadError),
 }
 
 fn align_up(v: u64) -> u64 {

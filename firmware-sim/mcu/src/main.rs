@@ -61,7 +61,7 @@ fn main() -> ! {
 }
 
 /// Link mode: frames in, replies out, forever.
-fn serve(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8], obs: &mut Observation, frame: &mut [u8], planning: Planning, uart: &mut Uart) -> ! {
+fn serve(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], obs: &mut Observation, frame: &mut [u8], planning: Planning, uart: &mut Uart) -> ! {
     let mut scratch = [0u8; 2048];
     let mut out = [0u8; 2048 + 2048 / 254 + 2];
     let mut send = |uart: &mut Uart, r: &Reply<'_>| match frame_reply(r, &mut scratch, &mut out) {
@@ -135,7 +135,7 @@ fn serve(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8
 }
 
 /// Golden mode: one line per case, then the stack high-water mark; exits QEMU.
-fn golden(model: &Result<Model<'_>, structformer_runtime::Error>, arena: &mut [u8], clock: &Clock, stack: &Stack, uart: &mut Uart) -> ! {
+fn golden(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], clock: &Clock, stack: &Stack, uart: &mut Uart) -> ! {
     let model = match model {
         Ok(m) => m,
         Err(e) => {

@@ -12,7 +12,7 @@
 //! samples, then the f32 clouds: query xyz, query rgb, other xyz, other rgb (those present).
 
 use structformer_runtime::crc32::Crc32;
-use structformer_runtime::{Error, Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
+use structformer_runtime::{Model, ObjectCloud, PoseOutput, RunError, Sampling, MAX_OBJECTS};
 
 pub const MAGIC: [u8; 4] = *b"SFGC";
 pub const VERSION: u32 = 1;
@@ -22,7 +22,7 @@ const HEADER_WORDS: usize = 18;
 pub enum CaseError {
     /// The blob is truncated, has a bad magic or version, or a field out of range.
     Blob(&'static str),
-    Runtime(Error),
+    Runtime(RunError),
     /// More samples asked than the caller's pose buffer holds.
     TooManySamples(usize),
 }

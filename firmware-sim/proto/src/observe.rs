@@ -12,7 +12,7 @@
 use crate::motion::move_by;
 use crate::wire::{ArmCommand, Reply};
 use heapless::Vec;
-use structformer_runtime::{Error, Model, ObjectCloud, Planning, PoseOutput, Score, Table, MAX_OBJECTS};
+use structformer_runtime::{LoadError, Model, ObjectCloud, Planning, PoseOutput, RunError, Score, Table, MAX_OBJECTS};
 
 /// Most samples one `Observe` may score ([`Planning::Best`]); the scores are kept for the
 /// `Scores` reply (20 bytes each).
@@ -21,9 +21,9 @@ pub const MAX_SAMPLES: usize = 64;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ObserveError {
     /// The model file did not load.
-    Model(Error),
+    Model(LoadError),
     TooManyObjects(usize),
-    Runtime(Error),
+    Runtime(RunError),
     NoSample,
     QueryMismatch { query: usize, poses: usize },
     NonFinite { object: u16 },
@@ -92,7 +92,7 @@ pub fn observe(
         return Err(ObserveError::TooManySamples(planning.samples()));
     }
     let mut scores: Vec<[f32; 5], MAX_SAMPLES> = Vec::new();
-    let mut keep = |_: usize, s: &Score| scores.push([s.table, s.collision, s.support, s.structure, s.total]).map_err(|_| Error::Internal);
+    let mut keep = |_: usize, s: &Score| scores.push([s.table, s.collision, s.support, s.structure, s.total]).map_err(|_| RunError::Internal);
     let out = model.plan_with(arena, clouds, selection, planning, &Table::default(), &mut keep, pose).map_err(ObserveError::Runtime)?;
     if out.rearrange.samples == 0 {
         return Err(ObserveError::NoSample);

@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 // Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
-#define SF_STATUS_LAST_RUNTIME 37
+#define SF_STATUS_LAST_RUNTIME 38
 
 // Most objects of any kind a call may pass (the runtime's `MAX_OBJECTS`).
 #define SF_MAX_OBJECTS 16
@@ -104,6 +104,7 @@ enum SfStatus
   SF_STATUS_NON_FINITE_OUTPUT = 35,
   SF_STATUS_BAD_TABLE = 36,
   SF_STATUS_BAD_PLAN = 37,
+  SF_STATUS_BAD_LAYOUT = 38,
   // A required pointer argument is null.
   SF_STATUS_NULL_POINTER = 100,
   // An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.

@@ -1,7 +1,7 @@
 //! Inference calls: selection, pose generation (deterministic or B seeded samples), the
 //! whole rearrangement pipeline, and one object's encoding.
 
-use structformer_runtime::{Error, PoseOutput, Sampling};
+use structformer_runtime::{RunError, PoseOutput, Sampling};
 
 use crate::model::{kind, SfModel};
 use crate::ptr::{arena, get, objects, put, tokens};
@@ -20,10 +20,10 @@ fn sampling(mode: u32, seed: u64) -> Result<Sampling, Fail> {
 }
 
 /// A sink writing prediction `b` to `out[b]` (`out` valid for `len` writes).
-fn writer(out: *mut SfPoseOutput, len: usize) -> impl FnMut(usize, &PoseOutput) -> Result<(), Error> {
+fn writer(out: *mut SfPoseOutput, len: usize) -> impl FnMut(usize, &PoseOutput) -> Result<(), RunError> {
     move |b, p| {
         if b >= len {
-            return Err(Error::Internal);
+            return Err(RunError::Internal);
         }
         // SAFETY: `b < len` and `out` is valid for `len` writes (checked non-null by the
         // caller of `writer`).
@@ -145,7 +145,7 @@ pub unsafe extern "C" fn sf_rearrange(
             selection: selection_out(&r.selection),
             num_query: r.query.len() as u32,
             query,
-            samples: u32::try_from(r.samples).map_err(|_| Error::SizeOverflow)?,
+            samples: u32::try_from(r.samples).map_err(|_| RunError::SizeOverflow)?,
         };
         unsafe { put(out, res) }
     })())

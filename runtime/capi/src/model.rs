@@ -3,7 +3,7 @@
 use core::ffi::c_void;
 use core::mem::{align_of, size_of};
 
-use structformer_runtime::{Error, Model, NetworkKind};
+use structformer_runtime::{RunError, Model, NetworkKind};
 
 use crate::ptr::{get, put, slice};
 use crate::status::{status_of, Fail, SfStatus};
@@ -84,7 +84,7 @@ pub unsafe extern "C" fn sf_model_config(model: *const SfModel, kind: u32, out: 
             NetworkKind::Selection => m.model.selection_config(),
             NetworkKind::Pose => m.model.pose_config(),
         }
-        .ok_or(Error::WrongNetwork { wanted: k })?;
+        .ok_or(RunError::WrongNetwork { wanted: k })?;
         // SAFETY: contract.
         unsafe { put(out, config_out(c)) }
     })())

@@ -1,6 +1,6 @@
 //! Best of B seeded samples by the runtime's critic (`structformer_runtime::critic`).
 
-use structformer_runtime::{Error, Planning, PoseOutput, Score, Table};
+use structformer_runtime::{RunError, Planning, PoseOutput, Score, Table};
 
 use crate::model::SfModel;
 use crate::ptr::{arena, get, objects, put, tokens};
@@ -89,12 +89,12 @@ pub unsafe extern "C" fn sf_rearrange_best(
             return Err(SfStatus::NullPointer.into());
         }
         if scores_len < samples as usize {
-            return Err(Error::OutputTooSmall { needed: samples, given: u32::try_from(scores_len).unwrap_or(u32::MAX) }.into());
+            return Err(RunError::OutputTooSmall { needed: samples, given: u32::try_from(scores_len).unwrap_or(u32::MAX) }.into());
         }
         let mut chosen = PoseOutput::default();
         let mut write = |b: usize, sc: &Score| {
             if b >= scores_len {
-                return Err(Error::Internal);
+                return Err(RunError::Internal);
             }
             // SAFETY: `b < scores_len` and `scores` is valid for `scores_len` writes.
             unsafe { scores.add(b).write(score_out(sc)) };
@@ -110,12 +110,12 @@ pub unsafe extern "C" fn sf_rearrange_best(
             selection: selection_out(&r.selection),
             num_query: r.query.len() as u32,
             query,
-            samples: u32::try_from(r.samples).map_err(|_| Error::SizeOverflow)?,
+            samples: u32::try_from(r.samples).map_err(|_| RunError::SizeOverflow)?,
         };
         unsafe { put(best, pose_out(&chosen)) }?;
         unsafe { put(out, res) }?;
         if !best_index.is_null() {
-            unsafe { put(best_index, u32::try_from(p.best).map_err(|_| Error::SizeOverflow)?) }?;
+            unsafe { put(best_index, u32::try_from(p.best).map_err(|_| RunError::SizeOverflow)?) }?;
         }
         Ok::<(), Fail>(())
     })())

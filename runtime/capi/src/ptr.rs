@@ -2,7 +2,7 @@
 
 use core::mem::{align_of, size_of};
 
-use structformer_runtime::{Error, ObjectCloud};
+use structformer_runtime::{RunError, ObjectCloud};
 
 use crate::status::{Fail, SfStatus};
 use crate::types::{SfObject, SfStr, SF_MAX_OBJECTS};
@@ -101,7 +101,7 @@ pub(crate) unsafe fn object<'a>(o: &SfObject) -> Result<ObjectCloud<'a>, Fail> {
 /// As [`slice`] for `p`, `n`, and [`object`] for each element.
 pub(crate) unsafe fn objects<'a>(p: *const SfObject, n: usize) -> Result<heapless::Vec<ObjectCloud<'a>, SF_MAX_OBJECTS>, Fail> {
     if n > SF_MAX_OBJECTS {
-        return Err(Error::TooManyObjects { given: u32::try_from(n).unwrap_or(u32::MAX), max: SF_MAX_OBJECTS as u32 }.into());
+        return Err(RunError::TooManyObjects { given: u32::try_from(n).unwrap_or(u32::MAX), max: SF_MAX_OBJECTS as u32 }.into());
     }
     // SAFETY: forwarded.
     let src = unsafe { slice(p, n) }?;
@@ -109,7 +109,7 @@ pub(crate) unsafe fn objects<'a>(p: *const SfObject, n: usize) -> Result<heaples
     for o in src {
         // SAFETY: forwarded.
         let c = unsafe { object(o) }?;
-        out.push(c).map_err(|_| Error::Internal)?;
+        out.push(c).map_err(|_| RunError::Internal)?;
     }
     Ok(out)
 }

@@ -1,6 +1,6 @@
 //! Status codes returned by every `sf_` function, and their messages.
 //!
-//! Codes 1..=37 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
+//! Codes 1..=38 are the runtime's `Error::code()` (stable, never renumbered); codes from 100
 //! are errors of the C layer itself (null pointers, bad enum values, model storage).
 //!
 //! A new runtime `Error` variant: give it the next code in `runtime/src/error_code.rs`, add
@@ -10,6 +10,8 @@
 use core::ffi::c_char;
 
 use structformer_runtime::Error;
+#[cfg(test)]
+use structformer_runtime::{LoadError, RunError, TokenizerError};
 
 /// What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
 /// names one failure and `sf_status_message` describes it.
@@ -54,6 +56,7 @@ pub enum SfStatus {
     NonFiniteOutput = 35,
     BadTable = 36,
     BadPlan = 37,
+    BadLayout = 38,
     /// A required pointer argument is null.
     NullPointer = 100,
     /// An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
@@ -66,7 +69,7 @@ pub enum SfStatus {
 }
 
 /// Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
-pub const SF_STATUS_LAST_RUNTIME: i32 = 37;
+pub const SF_STATUS_LAST_RUNTIME: i32 = 38;
 
 /// A failed call: a runtime error or a C-layer status.
 #[derive(Clone, Copy, Debug)]
@@ -75,9 +78,9 @@ pub(crate) enum Fail {
     Layer(SfStatus),
 }
 
-impl From<Error> for Fail {
-    fn from(e: Error) -> Self {
-        Fail::Runtime(e)
+impl<E: Into<Error>> From<E> for Fail {
+    fn from(e: E) -> Self {
+        Fail::Runtime(e.into())
     }
 }
 
@@ -138,6 +141,7 @@ pub(crate) fn message(code: i32) -> &'static [u8] {
         35 => b"a network produced a NaN or infinity\0",
         36 => b"critic table geometry not finite or with an empty extent\0",
         37 => b"plan does not match its objects or is not finite\0",
+        38 => b"kernel buffers shorter than, or strides inconsistent with, the stated shape\0",
         100 => b"a required pointer argument is null\0",
         101 => b"invalid argument (unknown enum value or misaligned float array)\0",
         102 => b"model storage too small or misaligned (see sf_model_storage_size/_align)\0",
@@ -163,45 +167,48 @@ mod tests {
         let n = TensorName::new("x");
         let k = NetworkKind::Pose;
         let pairs = [
-            (Error::BadMagic, SfStatus::BadMagic),
-            (Error::UnsupportedVersion { found: 0, supported: 1 }, SfStatus::UnsupportedVersion),
-            (Error::Truncated { needed: 1, given: 0 }, SfStatus::Truncated),
-            (Error::CrcMismatch { stored: 0, computed: 1 }, SfStatus::CrcMismatch),
-            (Error::HeaderDecode, SfStatus::HeaderDecode),
-            (Error::UnsupportedConfig { what: "x", value: 0 }, SfStatus::UnsupportedConfig),
-            (Error::UnsupportedDtype, SfStatus::UnsupportedDtype),
-            (Error::TensorMissing { network: k, name: n }, SfStatus::TensorMissing),
-            (Error::TensorShape { network: k, name: n, expected: [0; 4], found: [1; 4] }, SfStatus::TensorShape),
-            (Error::TensorOutOfBounds { offset: 0, len: 1, file_len: 0 }, SfStatus::TensorOutOfBounds),
-            (Error::Misaligned { offset: 1 }, SfStatus::Misaligned),
-            (Error::DuplicateNetwork, SfStatus::DuplicateNetwork),
-            (Error::WrongNetwork { wanted: k }, SfStatus::WrongNetwork),
-            (Error::UnsupportedPlatform, SfStatus::UnsupportedPlatform),
-            (Error::NonFinitePoint { object: 0, point: 0 }, SfStatus::NonFinitePoint),
-            (Error::EmptyObject { object: 0 }, SfStatus::EmptyObject),
-            (Error::PointCount { object: 0, given: 1, expected: 2 }, SfStatus::PointCount),
-            (Error::MissingRgb { object: 0 }, SfStatus::MissingRgb),
-            (Error::TooManyObjects { given: 2, max: 1 }, SfStatus::TooManyObjects),
-            (Error::TokenOutOfRange { id: 9, vocab: 1 }, SfStatus::TokenOutOfRange),
-            (Error::EmptySequence, SfStatus::EmptySequence),
-            (Error::OutputTooSmall { needed: 1, given: 0 }, SfStatus::OutputTooSmall),
-            (Error::UnknownToken, SfStatus::UnknownToken),
-            (Error::ValueOutOfRange, SfStatus::ValueOutOfRange),
-            (Error::NoVocabulary, SfStatus::NoVocabulary),
-            (Error::ArenaTooSmall { needed: 1, given: 0 }, SfStatus::ArenaTooSmall),
-            (Error::SizeOverflow, SfStatus::SizeOverflow),
-            (Error::Internal, SfStatus::Internal),
-            (Error::PointOutOfRange { object: 0, point: 0 }, SfStatus::PointOutOfRange),
-            (Error::NonFiniteWeight { network: k, name: n }, SfStatus::NonFiniteWeight),
-            (Error::ScaleOutOfRange { network: k, name: n }, SfStatus::ScaleOutOfRange),
-            (Error::TensorOverlap { offset: 0 }, SfStatus::TensorOverlap),
-            (Error::TooManySelected { selected: 6, max: 5 }, SfStatus::TooManySelected),
-            (Error::TooManyUnselected { unselected: 6, max: 5 }, SfStatus::TooManyUnselected),
-            (Error::NonFiniteOutput, SfStatus::NonFiniteOutput),
-            (Error::BadTable, SfStatus::BadTable),
-            (Error::BadPlan, SfStatus::BadPlan),
+            (Error::Load(LoadError::BadMagic), SfStatus::BadMagic),
+            (Error::Load(LoadError::UnsupportedVersion { found: 0, supported: 1 }), SfStatus::UnsupportedVersion),
+            (Error::Load(LoadError::Truncated { needed: 1, given: 0 }), SfStatus::Truncated),
+            (Error::Load(LoadError::CrcMismatch { stored: 0, computed: 1 }), SfStatus::CrcMismatch),
+            (Error::Load(LoadError::HeaderDecode), SfStatus::HeaderDecode),
+            (Error::Load(LoadError::UnsupportedConfig { what: "x", value: 0 }), SfStatus::UnsupportedConfig),
+            (Error::Load(LoadError::UnsupportedDtype), SfStatus::UnsupportedDtype),
+            (Error::Load(LoadError::TensorMissing { network: k, name: n }), SfStatus::TensorMissing),
+            (Error::Load(LoadError::TensorShape { network: k, name: n, expected: [0; 4], found: [1; 4] }), SfStatus::TensorShape),
+            (Error::Load(LoadError::TensorOutOfBounds { offset: 0, len: 1, file_len: 0 }), SfStatus::TensorOutOfBounds),
+            (Error::Load(LoadError::Misaligned { offset: 1 }), SfStatus::Misaligned),
+            (Error::Load(LoadError::DuplicateNetwork), SfStatus::DuplicateNetwork),
+            (Error::Run(RunError::WrongNetwork { wanted: k }), SfStatus::WrongNetwork),
+            (Error::Load(LoadError::UnsupportedPlatform), SfStatus::UnsupportedPlatform),
+            (Error::Run(RunError::NonFinitePoint { object: 0, point: 0 }), SfStatus::NonFinitePoint),
+            (Error::Run(RunError::EmptyObject { object: 0 }), SfStatus::EmptyObject),
+            (Error::Run(RunError::PointCount { object: 0, given: 1, expected: 2 }), SfStatus::PointCount),
+            (Error::Run(RunError::MissingRgb { object: 0 }), SfStatus::MissingRgb),
+            (Error::Run(RunError::TooManyObjects { given: 2, max: 1 }), SfStatus::TooManyObjects),
+            (Error::Run(RunError::TokenOutOfRange { id: 9, vocab: 1 }), SfStatus::TokenOutOfRange),
+            (Error::Run(RunError::EmptySequence), SfStatus::EmptySequence),
+            (Error::Run(RunError::OutputTooSmall { needed: 1, given: 0 }), SfStatus::OutputTooSmall),
+            (Error::Tokenizer(TokenizerError::UnknownToken), SfStatus::UnknownToken),
+            (Error::Tokenizer(TokenizerError::ValueOutOfRange), SfStatus::ValueOutOfRange),
+            (Error::Tokenizer(TokenizerError::NoVocabulary), SfStatus::NoVocabulary),
+            (Error::Run(RunError::ArenaTooSmall { needed: 1, given: 0 }), SfStatus::ArenaTooSmall),
+            (Error::Run(RunError::SizeOverflow), SfStatus::SizeOverflow),
+            (Error::Run(RunError::Internal), SfStatus::Internal),
+            (Error::Run(RunError::PointOutOfRange { object: 0, point: 0 }), SfStatus::PointOutOfRange),
+            (Error::Load(LoadError::NonFiniteWeight { network: k, name: n }), SfStatus::NonFiniteWeight),
+            (Error::Load(LoadError::ScaleOutOfRange { network: k, name: n }), SfStatus::ScaleOutOfRange),
+            (Error::Load(LoadError::TensorOverlap { offset: 0 }), SfStatus::TensorOverlap),
+            (Error::Run(RunError::TooManySelected { selected: 6, max: 5 }), SfStatus::TooManySelected),
+            (Error::Run(RunError::TooManyUnselected { unselected: 6, max: 5 }), SfStatus::TooManyUnselected),
+            (Error::Run(RunError::NonFiniteOutput), SfStatus::NonFiniteOutput),
+            (Error::Run(RunError::BadTable), SfStatus::BadTable),
+            (Error::Run(RunError::BadPlan), SfStatus::BadPlan),
+            (Error::Run(RunError::BadLayout), SfStatus::BadLayout),
+            (Error::Load(LoadError::SizeOverflow), SfStatus::SizeOverflow),
         ];
-        assert_eq!(pairs.len(), MAX_ERROR_CODE as usize, "a runtime error has no SfStatus");
+        // every code once, and SizeOverflow from both phases
+        assert_eq!(pairs.len(), MAX_ERROR_CODE as usize + 1, "a runtime error has no SfStatus");
         assert_eq!(SF_STATUS_LAST_RUNTIME, i32::from(MAX_ERROR_CODE));
         let unknown = message(-1);
         for (e, s) in pairs {

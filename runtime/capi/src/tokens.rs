@@ -2,7 +2,7 @@
 
 use core::ffi::c_char;
 
-use structformer_runtime::{Error, StructureInstruction, Tokenizer, Word};
+use structformer_runtime::{TokenizerError, StructureInstruction, Tokenizer, Word};
 
 use crate::model::SfModel;
 use crate::ptr::{get, put, slice, str};
@@ -158,7 +158,7 @@ pub unsafe extern "C" fn sf_selection_sentence(
         let q = unsafe { self::word(get(query)?) }?;
         let src = unsafe { slice(anchors, num_anchors) }?;
         if src.len() > MAX_ANCHORS {
-            return Err(Error::UnknownToken.into());
+            return Err(TokenizerError::UnknownToken.into());
         }
         let mut a = [Word::Pad; MAX_ANCHORS];
         for (d, w) in a.iter_mut().zip(src) {

@@ -1,7 +1,7 @@
 //! The objects of one plan where the plan leaves them: placed clouds moved by their world
 //! motion, staying clouds as observed, each with its bounding box.
 
-use crate::error::Error;
+use crate::error::RunError;
 use crate::limits::{within, MAX_ABS_COORD};
 use crate::nets::pose::PoseOutput;
 use crate::nets::ObjectCloud;
@@ -38,21 +38,21 @@ pub fn stride(n: usize, k: usize) -> usize {
 }
 
 impl<'c, 'p> Bodies<'c, 'p> {
-    pub fn new(query: &[ObjectCloud<'c>], others: &[ObjectCloud<'c>], pose: &'p PoseOutput) -> Result<Self, Error> {
+    pub fn new(query: &[ObjectCloud<'c>], others: &[ObjectCloud<'c>], pose: &'p PoseOutput) -> Result<Self, RunError> {
         let total = query.len() + others.len();
         if total > MAX_BODIES {
-            return Err(Error::TooManyObjects { given: u32::try_from(total).unwrap_or(u32::MAX), max: MAX_BODIES as u32 });
+            return Err(RunError::TooManyObjects { given: u32::try_from(total).unwrap_or(u32::MAX), max: MAX_BODIES as u32 });
         }
         let mut list = heapless::Vec::new();
         for (i, c) in query.iter().chain(others.iter()).enumerate() {
             let object = u16::try_from(i).unwrap_or(u16::MAX);
             if c.xyz.is_empty() {
-                return Err(Error::EmptyObject { object });
+                return Err(RunError::EmptyObject { object });
             }
             if let Some(j) = c.xyz.iter().position(|p| !within(p, MAX_ABS_COORD)) {
                 let point = u32::try_from(j).unwrap_or(u32::MAX);
                 let finite = c.xyz.get(j).is_some_and(|p| p.iter().all(|v| v.is_finite()));
-                return Err(if finite { Error::PointOutOfRange { object, point } } else { Error::NonFinitePoint { object, point } });
+                return Err(if finite { RunError::PointOutOfRange { object, point } } else { RunError::NonFinitePoint { object, point } });
             }
             let placed = (i < query.len()).then_some(i);
             let mut b = Body { xyz: c.xyz, placed, lo: [f32::MAX; 3], hi: [f32::MIN; 3] };
@@ -64,7 +64,7 @@ impl<'c, 'p> Bodies<'c, 'p> {
                 }
             }
             // capacity checked above
-            list.push(b).map_err(|_| Error::Internal)?;
+            list.push(b).map_err(|_| RunError::Internal)?;
         }
         Ok(Bodies { list, pose })
     }

@@ -24,7 +24,7 @@ mod bodies;
 pub mod structure;
 pub mod terms;
 
-use crate::error::Error;
+use crate::error::RunError;
 use crate::language::Shape;
 use crate::limits::{within, MAX_ABS_COORD};
 use crate::nets::pose::PoseOutput;
@@ -63,14 +63,14 @@ impl Default for Table {
 
 impl Table {
     /// Finite, with non-empty extents, or `BadTable`.
-    pub fn check(&self) -> Result<(), Error> {
+    pub fn check(&self) -> Result<(), RunError> {
         let ok = [self.z, self.x[0], self.x[1], self.y[0], self.y[1]].iter().all(|v| v.is_finite())
             && self.x[0] < self.x[1]
             && self.y[0] < self.y[1];
         if ok {
             Ok(())
         } else {
-            Err(Error::BadTable)
+            Err(RunError::BadTable)
         }
     }
 }
@@ -100,11 +100,11 @@ fn finite(v: f32) -> f32 {
 /// consistency term). Fails with `BadTable`, `BadPlan` (the pose does
 /// not match the query count, or holds a non-finite number), `TooManyObjects`,
 /// `EmptyObject`, `NonFinitePoint` or `PointOutOfRange` (as the networks).
-pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>], pose: &PoseOutput, shape: Option<Shape>) -> Result<Score, Error> {
+pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>], pose: &PoseOutput, shape: Option<Shape>) -> Result<Score, RunError> {
     table.check()?;
     let n = query.len();
     if n != pose.world.len() || n != pose.objects.len() || n != pose.centroids.len() {
-        return Err(Error::BadPlan);
+        return Err(RunError::BadPlan);
     }
     let fin = |v: &[f32]| v.iter().all(|x| x.is_finite());
     let pose_ok = fin(&pose.structure)
@@ -112,7 +112,7 @@ pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>
         && pose.centroids.iter().all(|c| fin(c))
         && pose.world.iter().all(|t| fin(&t.translation) && t.rotation.iter().all(|r| fin(r)));
     if !pose_ok {
-        return Err(Error::BadPlan);
+        return Err(RunError::BadPlan);
     }
     // Beyond these the plan is off any table; bounding them keeps every product below
     // overflow (points are bounded the same way in `Bodies::new`).

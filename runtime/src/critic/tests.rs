@@ -181,24 +181,24 @@ fn bad_inputs_are_typed_errors() {
         Table { x: [1.0, 0.0], ..Table::default() },
         Table { y: [0.2, 0.2], ..Table::default() },
     ] {
-        assert_eq!(score(&t, &c, &[], &p, None), Err(Error::BadTable));
+        assert_eq!(score(&t, &c, &[], &p, None), Err(RunError::BadTable));
     }
     let t = Table::default();
-    assert_eq!(score(&t, &[], &[], &p, None), Err(Error::BadPlan));
+    assert_eq!(score(&t, &[], &[], &p, None), Err(RunError::BadPlan));
     let mut nan = p.clone();
     nan.world[0].translation[1] = f32::INFINITY;
-    assert_eq!(score(&t, &c, &[], &nan, None), Err(Error::BadPlan));
-    assert_eq!(score(&t, &[ObjectCloud { xyz: &[], rgb: None }], &[], &p, None), Err(Error::EmptyObject { object: 0 }));
+    assert_eq!(score(&t, &c, &[], &nan, None), Err(RunError::BadPlan));
+    assert_eq!(score(&t, &[ObjectCloud { xyz: &[], rgb: None }], &[], &p, None), Err(RunError::EmptyObject { object: 0 }));
     let mut bad = cube();
     bad[3][2] = f32::NAN;
     let b = [bad];
-    assert_eq!(score(&t, &c, &clouds(&b), &p, None), Err(Error::NonFinitePoint { object: 1, point: 3 }));
+    assert_eq!(score(&t, &c, &clouds(&b), &p, None), Err(RunError::NonFinitePoint { object: 1, point: 3 }));
     let many: Vec<ObjectCloud<'_>> = (0..33).map(|_| c[0]).collect();
-    assert!(matches!(score(&t, &c, &many[1..], &p, None), Err(Error::TooManyObjects { given: 33, .. })));
+    assert!(matches!(score(&t, &c, &many[1..], &p, None), Err(RunError::TooManyObjects { given: 33, .. })));
     let mut big = cube();
     big[2][0] = 2e4;
     let b = [big];
-    assert_eq!(score(&t, &clouds(&b), &[], &p, None), Err(Error::PointOutOfRange { object: 0, point: 2 }));
+    assert_eq!(score(&t, &clouds(&b), &[], &p, None), Err(RunError::PointOutOfRange { object: 0, point: 2 }));
     // absurd but finite plans: the worst finite score, never infinity or NaN
     let q2 = [cube(), cube()];
     for (moves, at) in [([[0.0; 3], [3e38, 0.0, 0.0]], [[0.0; 2]; 2]), ([[0.0; 3]; 2], [[-3e38, 0.0], [3e38, 0.0]])] {

@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::Error;
+use crate::error::RunError;
 
 /// Dot product of equal-length slices (extra elements of the longer one are ignored).
 #[inline]

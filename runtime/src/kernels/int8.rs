@@ -13,7 +13,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::Error;
+use crate::error::RunError;
 
 /// Columns per activation scale. Finer than a row because it measurably helps the trained
 /// selection logits (docs/quantization.md: worst 0.047 per row, 0.036 per 64, 0.028 per 32).
@@ -115,21 +115,14 @@ pub(super) fn linear_i8<K: DotI8>(
     scales: &[f32],
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), Error> {
-    if l.rows == 0 || l.out == 0 {
+) -> Result<(), RunError> {
+    if !check_layout(&l, x.len(), q.len(), y.len(), bias)? {
         return Ok(());
     }
-    if l.k > l.x_stride || l.k > l.w_stride || l.out > l.y_stride {
-        return Err(Error::Internal);
+    if scales.len() < l.out {
+        return Err(RunError::BadLayout);
     }
-    if x.len() < need(l.rows, l.x_stride, l.k)?
-        || q.len() < need(l.out, l.w_stride, l.k)?
-        || y.len() < need(l.rows, l.y_stride, l.out)?
-        || bias.is_some_and(|b| b.len() < l.out)
-        || scales.len() < l.out
-    {
-        return Err(Error::Internal);
-    }
+    // past the checks above, every index below is in range: `Internal` marks the unreachable
     let mut xq = [[0i8; CH]; 4];
     let mut sx = [[0.0f32; NB]; 4];
     let mut acc = [[0i32; 4]; NB];
@@ -141,7 +134,7 @@ pub(super) fn linear_i8<K: DotI8>(
             let n = (l.k - c0).min(CH);
             for i in 0..g {
                 let s = (r + i) * l.x_stride + c0;
-                let xr = x.get(s..s + n).ok_or(Error::Internal)?;
+                let xr = x.get(s..s + n).ok_or(RunError::Internal)?;
                 for (b, sb) in sx[i].iter_mut().enumerate().take(n.div_ceil(QB)) {
                     let (b0, b1) = (b * QB, (b * QB + QB).min(n));
                     let (Some(qb), Some(xb)) = (xq[i].get_mut(b0..b1), xr.get(b0..b1)) else { break };
@@ -152,10 +145,10 @@ pub(super) fn linear_i8<K: DotI8>(
             let nb = n.div_ceil(QB);
             for o in 0..l.out {
                 let s = o * l.w_stride + c0;
-                let w = q.get(s..s + n).ok_or(Error::Internal)?;
+                let w = q.get(s..s + n).ok_or(RunError::Internal)?;
                 kern.blocks(w, xs, g, &mut acc);
                 for i in 0..g {
-                    let d = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
+                    let d = y.get_mut((r + i) * l.y_stride + o).ok_or(RunError::Internal)?;
                     // t = Σ_b acc_b * sx_b, blocks in column order
                     let mut t = if c0 == 0 { 0.0 } else { *d };
                     for (b, a) in acc.iter().enumerate().take(nb) {
@@ -170,7 +163,7 @@ pub(super) fn linear_i8<K: DotI8>(
         for i in 0..g {
             let yr = y
                 .get_mut((r + i) * l.y_stride..(r + i) * l.y_stride + l.out)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             for (o, d) in yr.iter_mut().enumerate() {
                 let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
                 *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;

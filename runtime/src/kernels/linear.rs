@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::Error;
+use crate::error::RunError;
 
 /// Strided matrix view description for [`linear_ex`].
 #[derive(Clone, Copy, Debug)]
@@ -21,14 +21,14 @@ pub struct Layout {
     pub y_stride: usize,
 }
 
-pub(super) fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, Error> {
+pub(super) fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, RunError> {
     if n_rows == 0 {
         return Ok(0);
     }
     (n_rows - 1)
         .checked_mul(stride)
         .and_then(|v| v.checked_add(width))
-        .ok_or(Error::SizeOverflow)
+        .ok_or(RunError::SizeOverflow)
 }
 
 /// A weight matrix as stored in the model file, `[rows][cols]` row-major (PyTorch
@@ -75,34 +75,34 @@ impl<'a> Wt<'a> {
         self.len() == 0
     }
     /// Rows `r0..r0 + n` of a matrix with `cols` columns.
-    pub fn rows(self, r0: usize, n: usize, cols: usize) -> Result<Wt<'a>, Error> {
+    pub fn rows(self, r0: usize, n: usize, cols: usize) -> Result<Wt<'a>, RunError> {
         let (a, b) = (mul_c(r0, cols)?, mul_c(r0 + n, cols)?);
         Ok(match self {
-            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(Error::Internal)?),
-            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(Error::Internal)?),
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(RunError::BadLayout)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(RunError::BadLayout)?),
             Wt::I8 { q, scales } => Wt::I8 {
-                q: q.get(a..b).ok_or(Error::Internal)?,
-                scales: scales.get(r0..r0 + n).ok_or(Error::Internal)?,
+                q: q.get(a..b).ok_or(RunError::BadLayout)?,
+                scales: scales.get(r0..r0 + n).ok_or(RunError::BadLayout)?,
             },
             Wt::I8F32 { q, scales } => Wt::I8F32 {
-                q: q.get(a..b).ok_or(Error::Internal)?,
-                scales: scales.get(r0..r0 + n).ok_or(Error::Internal)?,
+                q: q.get(a..b).ok_or(RunError::BadLayout)?,
+                scales: scales.get(r0..r0 + n).ok_or(RunError::BadLayout)?,
             },
         })
     }
     /// The view starting `c` columns into every row (for a column block of a wider matrix,
     /// used with the full row stride; `c` must be below the stride). Row scales stay indexed
     /// by row.
-    pub fn skip_cols(self, c: usize) -> Result<Wt<'a>, Error> {
+    pub fn skip_cols(self, c: usize) -> Result<Wt<'a>, RunError> {
         Ok(match self {
-            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(c..).ok_or(Error::Internal)?),
-            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(c..).ok_or(Error::Internal)?),
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(c..).ok_or(RunError::BadLayout)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(c..).ok_or(RunError::BadLayout)?),
             Wt::I8 { q, scales } => Wt::I8 {
-                q: q.get(c..).ok_or(Error::Internal)?,
+                q: q.get(c..).ok_or(RunError::BadLayout)?,
                 scales,
             },
             Wt::I8F32 { q, scales } => Wt::I8F32 {
-                q: q.get(c..).ok_or(Error::Internal)?,
+                q: q.get(c..).ok_or(RunError::BadLayout)?,
                 scales,
             },
         })
@@ -116,8 +116,8 @@ impl<'a> Wt<'a> {
     }
 }
 
-pub(super) fn mul_c(a: usize, b: usize) -> Result<usize, Error> {
-    a.checked_mul(b).ok_or(Error::SizeOverflow)
+pub(super) fn mul_c(a: usize, b: usize) -> Result<usize, RunError> {
+    a.checked_mul(b).ok_or(RunError::SizeOverflow)
 }
 
 /// `y[r][o] = dot(w[o][..k], x[r][..k]) + bias[o]` with arbitrary row strides.
@@ -127,7 +127,7 @@ pub fn linear_ex(
     w: &[f32],
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     linear_ex_w(y, x, Wt::f32(w), bias, l)
 }
 
@@ -141,7 +141,7 @@ pub fn linear_ex_w(
     w: Wt<'_>,
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
         return match w {
@@ -170,7 +170,7 @@ pub(super) fn linear_ex_w_portable(
     w: Wt<'_>,
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     match w {
         Wt::Float(FloatWt::F32(w)) => linear_core(Portable, y, x, w, |_| Some(DF32), bias, l),
         Wt::Float(FloatWt::F16(w)) => linear_core(Portable, y, x, w, |_| Some(DF16), bias, l),
@@ -207,6 +207,25 @@ impl<D: Deq> Kern<D> for Portable {
     }
 }
 
+/// Checks the kernels' contract: `x`, `w` and `y` (their lengths given) and `bias` hold
+/// the rows and strides `l` states. `Ok(false)` means there is nothing to compute.
+pub(super) fn check_layout(l: &Layout, x: usize, w: usize, y: usize, bias: Option<&[f32]>) -> Result<bool, RunError> {
+    if l.rows == 0 || l.out == 0 {
+        return Ok(false);
+    }
+    if l.k > l.x_stride
+        || l.k > l.w_stride
+        || l.out > l.y_stride
+        || x < need(l.rows, l.x_stride, l.k)?
+        || w < need(l.out, l.w_stride, l.k)?
+        || y < need(l.rows, l.y_stride, l.out)?
+        || bias.is_some_and(|b| b.len() < l.out)
+    {
+        return Err(RunError::BadLayout);
+    }
+    Ok(true)
+}
+
 pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
     kern: K,
     y: &mut [f32],
@@ -215,27 +234,20 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
     deq: F,
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), Error> {
-    if l.rows == 0 || l.out == 0 {
+) -> Result<(), RunError> {
+    if !check_layout(&l, x.len(), w.len(), y.len(), bias)? {
         return Ok(());
     }
-    if l.k > l.x_stride || l.k > l.w_stride || l.out > l.y_stride {
-        return Err(Error::Internal);
+    if deq(l.out - 1).is_none() {
+        return Err(RunError::BadLayout);
     }
-    if x.len() < need(l.rows, l.x_stride, l.k)?
-        || w.len() < need(l.out, l.w_stride, l.k)?
-        || y.len() < need(l.rows, l.y_stride, l.out)?
-        || bias.is_some_and(|b| b.len() < l.out)
-        || deq(l.out - 1).is_none()
-    {
-        return Err(Error::Internal);
-    }
+    // past the checks above, every index below is in range: `Internal` marks the unreachable
     let row = |r: usize| -> &[f32] { x.get(r * l.x_stride..r * l.x_stride + l.k).unwrap_or(&[]) };
-    let wr = |o: usize| -> Result<(D, &[D::E]), Error> {
-        let d = deq(o).ok_or(Error::Internal)?;
+    let wr = |o: usize| -> Result<(D, &[D::E]), RunError> {
+        let d = deq(o).ok_or(RunError::Internal)?;
         let s = w
             .get(o * l.w_stride..o * l.w_stride + l.k)
-            .ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
         Ok((d, s))
     };
     let mut r = 0;
@@ -246,7 +258,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.x4(d, wrow, [x0, x1, x2, x3]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate() {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(RunError::Internal)?;
                 *dst = *v + b;
             }
         }
@@ -264,7 +276,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.x4(d, wrow, [x0, x1, x2, x2]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate().take(left) {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(Error::Internal)?;
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(RunError::Internal)?;
                 *dst = *v + b;
             }
         }
@@ -272,7 +284,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
         let x0 = row(r);
         let yr = y
             .get_mut(r * l.y_stride..r * l.y_stride + l.out)
-            .ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
         let mut o = 0;
         // four weight rows per pass over x; each output equals `dot_g(w_o, x)` bit for bit
         while o + 4 <= l.out {
@@ -283,14 +295,14 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
             for (i, v) in v.iter().enumerate() {
                 let b = bias.and_then(|b| b.get(o + i).copied()).unwrap_or(0.0);
-                *yr.get_mut(o + i).ok_or(Error::Internal)? = *v + b;
+                *yr.get_mut(o + i).ok_or(RunError::Internal)? = *v + b;
             }
             o += 4;
         }
         while o < l.out {
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             let (d, wrow) = wr(o)?;
-            *yr.get_mut(o).ok_or(Error::Internal)? = kern.one(d, wrow, x0) + b;
+            *yr.get_mut(o).ok_or(RunError::Internal)? = kern.one(d, wrow, x0) + b;
             o += 1;
         }
     }
@@ -306,7 +318,7 @@ pub fn linear(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     linear_w(y, x, Wt::f32(w), bias, rows, k, out)
 }
 
@@ -319,7 +331,7 @@ pub fn linear_w(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     linear_ex_w(
         y,
         x,

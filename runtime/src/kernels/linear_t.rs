@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::Error;
+use crate::error::RunError;
 
 /// Writes `wt[i][o] = w[o][i]` for a `[out][k]` weight block (rows `w_stride` apart).
 pub fn transpose(
@@ -11,7 +11,7 @@ pub fn transpose(
     out: usize,
     k: usize,
     w_stride: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     transpose_w(wt, Wt::f32(w), out, k, w_stride)
 }
 
@@ -22,7 +22,7 @@ pub fn transpose_w(
     out: usize,
     k: usize,
     w_stride: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     match w {
         Wt::Float(FloatWt::F32(w)) => transpose_core(wt, w, |_| Some(DF32), out, k, w_stride),
         Wt::Float(FloatWt::F16(w)) => transpose_core(wt, w, |_| Some(DF16), out, k, w_stride),
@@ -39,17 +39,17 @@ pub(super) fn transpose_core<D: Deq, F: Fn(usize) -> Option<D>>(
     out: usize,
     k: usize,
     w_stride: usize,
-) -> Result<(), Error> {
-    if wt.len() < out * k || (out > 0 && w.len() < need(out, w_stride, k)?) || k > w_stride {
-        return Err(Error::Internal);
+) -> Result<(), RunError> {
+    if wt.len() < mul_c(out, k)? || (out > 0 && w.len() < need(out, w_stride, k)?) || k > w_stride {
+        return Err(RunError::BadLayout);
     }
     for o in 0..out {
-        let d = deq(o).ok_or(Error::Internal)?;
+        let d = deq(o).ok_or(RunError::BadLayout)?;
         let row = w
             .get(o * w_stride..o * w_stride + k)
-            .ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
         for (i, v) in row.iter().enumerate() {
-            *wt.get_mut(i * out + o).ok_or(Error::Internal)? = d.deq1(*v);
+            *wt.get_mut(i * out + o).ok_or(RunError::Internal)? = d.deq1(*v);
         }
     }
     Ok(())
@@ -67,7 +67,7 @@ pub fn linear_t(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
         return super::x86::linear_t_avx2(t, y, x, wt, bias, rows, k, out);
@@ -87,25 +87,26 @@ pub(super) fn linear_t_core(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     if rows == 0 || out == 0 {
         return Ok(());
     }
-    if x.len() < rows * k
-        || wt.len() < k * out
-        || y.len() < rows * out
+    if x.len() < mul_c(rows, k)?
+        || wt.len() < mul_c(k, out)?
+        || y.len() < mul_c(rows, out)?
         || bias.is_some_and(|b| b.len() < out)
     {
-        return Err(Error::Internal);
+        return Err(RunError::BadLayout);
     }
-    let wt = wt.get(..k * out).ok_or(Error::Internal)?;
+    // past the check above, every index below is in range: `Internal` marks the unreachable
+    let wt = wt.get(..k * out).ok_or(RunError::Internal)?;
     let blocks = out / 16;
     let mut r = 0;
     while r < rows {
         let two = r + 1 < rows;
-        let x0 = x.get(r * k..r * k + k).ok_or(Error::Internal)?;
+        let x0 = x.get(r * k..r * k + k).ok_or(RunError::Internal)?;
         let x1 = if two {
-            x.get((r + 1) * k..(r + 2) * k).ok_or(Error::Internal)?
+            x.get((r + 1) * k..(r + 2) * k).ok_or(RunError::Internal)?
         } else {
             x0
         };
@@ -123,14 +124,14 @@ pub(super) fn linear_t_core(
             let b16 = bias.and_then(|b| b.get(o0..o0 + 16));
             let y0 = y
                 .get_mut(r * out + o0..r * out + o0 + 16)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             for (l, d) in y0.iter_mut().enumerate() {
                 *d = a0[l] + b16.map(|b| b[l]).unwrap_or(0.0);
             }
             if two {
                 let y1 = y
                     .get_mut((r + 1) * out + o0..(r + 1) * out + o0 + 16)
-                    .ok_or(Error::Internal)?;
+                    .ok_or(RunError::Internal)?;
                 for (l, d) in y1.iter_mut().enumerate() {
                     *d = a1[l] + b16.map(|b| b[l]).unwrap_or(0.0);
                 }
@@ -147,7 +148,7 @@ pub(super) fn linear_t_core(
                     acc += v * wr.get(o).copied().unwrap_or(0.0);
                 }
                 let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                *y.get_mut(rr * out + o).ok_or(Error::Internal)? = acc + b;
+                *y.get_mut(rr * out + o).ok_or(RunError::Internal)? = acc + b;
             }
         }
         r += 2;

@@ -2,19 +2,19 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::Error;
+use crate::error::RunError;
 
 /// `copy_from_slice` that returns `Internal` on a length mismatch instead of panicking (the
 /// panic path would pull `core::fmt` into firmware images).
 pub trait CopyChecked {
-    fn copy_checked(&mut self, src: &[f32]) -> Result<(), Error>;
+    fn copy_checked(&mut self, src: &[f32]) -> Result<(), RunError>;
 }
 
 impl CopyChecked for [f32] {
     #[inline]
-    fn copy_checked(&mut self, src: &[f32]) -> Result<(), Error> {
+    fn copy_checked(&mut self, src: &[f32]) -> Result<(), RunError> {
         if self.len() != src.len() {
-            return Err(Error::Internal);
+            return Err(RunError::BadLayout);
         }
         self.copy_from_slice(src);
         Ok(())

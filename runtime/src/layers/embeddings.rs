@@ -1,27 +1,27 @@
 //! Token embeddings: word, position and type tables into `[content(240), position(8),
 //! type(8)]` rows of the transformer input.
 
-use crate::error::Error;
+use crate::error::RunError;
 use crate::kernels::CopyChecked;
 
 /// Token id of PAD.
 pub const PAD: u32 = 0;
 
 /// Every token id is below the vocabulary size.
-pub(crate) fn check_tokens(sentence: &[u32], vocab: u32) -> Result<(), Error> {
+pub(crate) fn check_tokens(sentence: &[u32], vocab: u32) -> Result<(), RunError> {
     for &id in sentence {
         if id >= vocab {
-            return Err(Error::TokenOutOfRange { id, vocab });
+            return Err(RunError::TokenOutOfRange { id, vocab });
         }
     }
     Ok(())
 }
 
 /// Row `row` of a `width`-wide embedding table.
-pub(crate) fn embedding_row(table: &[f32], row: usize, width: usize) -> Result<&[f32], Error> {
+pub(crate) fn embedding_row(table: &[f32], row: usize, width: usize) -> Result<&[f32], RunError> {
     table
         .get(row * width..row * width + width)
-        .ok_or(Error::Internal)
+        .ok_or(RunError::Internal)
 }
 
 /// Writes `[content(240), position(8), type(8)]`.
@@ -31,14 +31,14 @@ pub(crate) fn token_tail(
     pos: usize,
     type_table: &[f32],
     ty: usize,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let p = embedding_row(pos_table, pos, 8)?;
     let t = embedding_row(type_table, ty, 8)?;
     dst.get_mut(240..248)
-        .ok_or(Error::Internal)?
+        .ok_or(RunError::Internal)?
         .copy_checked(p)?;
     dst.get_mut(248..256)
-        .ok_or(Error::Internal)?
+        .ok_or(RunError::Internal)?
         .copy_checked(t)?;
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! SPEC §3: the object embedding MLP (`EncoderMLP(256, 240)`).
 
 use crate::arena::Arena;
-use crate::error::Error;
+use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
 use crate::weights::{Lin, MlpW};
@@ -15,7 +15,7 @@ pub fn scratch_floats(uses_pt: bool) -> usize {
     }
 }
 
-fn lin1(y: &mut [f32], x: &[f32], l: &Lin<'_>) -> Result<(), Error> {
+fn lin1(y: &mut [f32], x: &[f32], l: &Lin<'_>) -> Result<(), RunError> {
     linear_w(y, x, l.w, l.b, 1, l.inp(), l.out())
 }
 
@@ -26,7 +26,7 @@ pub fn embed(
     center: &[f32; 3],
     out: &mut [f32],
     arena: &mut Arena<'_>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let mut a = arena.scope();
     let input: &[f32] = match &w.pos {
         Some((l0, n1, l3, n4)) => {
@@ -39,7 +39,7 @@ pub fn embed(
             lin1(e2, e1, l3)?;
             layer_norm(e2, n4.g, n4.b);
             relu(e2);
-            let (fa, fb) = inp.split_at_mut_checked(256).ok_or(Error::Internal)?;
+            let (fa, fb) = inp.split_at_mut_checked(256).ok_or(RunError::Internal)?;
             fa.copy_checked(feature)?;
             fb.copy_checked(e2)?;
             inp
@@ -54,6 +54,6 @@ pub fn embed(
     lin1(h2, h1, &w.fc3)?;
     layer_norm(h2, w.ln4.g, w.ln4.b);
     relu(h2);
-    let out = out.get_mut(..240).ok_or(Error::Internal)?;
+    let out = out.get_mut(..240).ok_or(RunError::Internal)?;
     lin1(out, h2, &w.fc6)
 }

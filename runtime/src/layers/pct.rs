@@ -7,7 +7,7 @@
 //! monotone, `max_n relu(P_n + Q_c) = relu(max_n P_n + Q_c)` exactly.
 
 use crate::arena::{mul, Arena, Floats};
-use crate::error::Error;
+use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
 use crate::limits::{within, MAX_ABS_COLOUR, MAX_ABS_COORD};
@@ -57,7 +57,7 @@ pub struct Encoded {
 }
 
 /// f32 elements of arena scratch [`encode`] needs.
-pub fn scratch_floats(d: &PctDims) -> Result<usize, Error> {
+pub fn scratch_floats(d: &PctDims) -> Result<usize, RunError> {
     let blk = BLOCK.min(d.n);
     let outer = Floats(0)
         .plus(mul(d.n, 3)?)?
@@ -107,13 +107,13 @@ pub fn validate(
     rgb: Option<&[[f32; 3]]>,
     d: &PctDims,
     use_rgb: bool,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let object = u16::try_from(object).unwrap_or(u16::MAX);
     if xyz.is_empty() {
-        return Err(Error::EmptyObject { object });
+        return Err(RunError::EmptyObject { object });
     }
     if xyz.len() != d.n {
-        return Err(Error::PointCount {
+        return Err(RunError::PointCount {
             object,
             given: u32::try_from(xyz.len()).unwrap_or(u32::MAX),
             expected: u32::try_from(d.n).unwrap_or(u32::MAX),
@@ -123,9 +123,9 @@ pub fn validate(
         check_point(object, i, p, MAX_ABS_COORD)?;
     }
     if use_rgb {
-        let rgb = rgb.ok_or(Error::MissingRgb { object })?;
+        let rgb = rgb.ok_or(RunError::MissingRgb { object })?;
         if rgb.len() != xyz.len() {
-            return Err(Error::MissingRgb { object });
+            return Err(RunError::MissingRgb { object });
         }
         for (i, p) in rgb.iter().enumerate() {
             check_point(object, i, p, MAX_ABS_COLOUR)?;
@@ -135,15 +135,15 @@ pub fn validate(
 }
 
 /// Non-finite values and finite ones beyond `max` are different errors.
-fn check_point(object: u16, i: usize, p: &[f32; 3], max: f32) -> Result<(), Error> {
+fn check_point(object: u16, i: usize, p: &[f32; 3], max: f32) -> Result<(), RunError> {
     if within(p, max) {
         return Ok(());
     }
     let point = u32::try_from(i).unwrap_or(u32::MAX);
     if p.iter().all(|v| v.is_finite()) {
-        Err(Error::PointOutOfRange { object, point })
+        Err(RunError::PointOutOfRange { object, point })
     } else {
-        Err(Error::NonFinitePoint { object, point })
+        Err(RunError::NonFinitePoint { object, point })
     }
 }
 
@@ -179,10 +179,10 @@ pub struct Soa<'a> {
 
 impl<'a> Soa<'a> {
     /// Splits a `[3 * n]` buffer into x, y, z thirds.
-    pub fn from_flat(buf: &'a [f32], n: usize) -> Result<Self, Error> {
-        let x = buf.get(..n).ok_or(Error::Internal)?;
-        let y = buf.get(n..2 * n).ok_or(Error::Internal)?;
-        let z = buf.get(2 * n..3 * n).ok_or(Error::Internal)?;
+    pub fn from_flat(buf: &'a [f32], n: usize) -> Result<Self, RunError> {
+        let x = buf.get(..n).ok_or(RunError::BadLayout)?;
+        let y = buf.get(n..2 * n).ok_or(RunError::BadLayout)?;
+        let z = buf.get(2 * n..3 * n).ok_or(RunError::BadLayout)?;
         Ok(Soa { x, y, z })
     }
     pub fn len(&self) -> usize {
@@ -191,10 +191,10 @@ impl<'a> Soa<'a> {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    pub fn get(&self, i: usize) -> Result<[f32; 3], Error> {
+    pub fn get(&self, i: usize) -> Result<[f32; 3], RunError> {
         match (self.x.get(i), self.y.get(i), self.z.get(i)) {
             (Some(a), Some(b), Some(c)) => Ok([*a, *b, *c]),
-            _ => Err(Error::Internal),
+            _ => Err(RunError::BadLayout),
         }
     }
     /// `out[j] = dist2(p_j, c)` for every point.
@@ -220,18 +220,19 @@ impl<'a> Soa<'a> {
 /// Per sample, one pass computes the distances, updates the running minimum and keeps the
 /// largest value in 8 lanes; a second finds the first chunk of 8 whose largest value is the
 /// overall one, and the first index in it holding that value.
-pub fn fps(pts: &Soa<'_>, dist: &mut [f32], out: &mut [u32]) -> Result<(), Error> {
+pub fn fps(pts: &Soa<'_>, dist: &mut [f32], out: &mut [u32]) -> Result<(), RunError> {
     let n = pts.len();
-    let dist = dist.get_mut(..n).ok_or(Error::Internal)?;
+    let dist = dist.get_mut(..n).ok_or(RunError::BadLayout)?;
+    // n is the shortest coordinate's length, so these cannot fail
     let (xs, ys, zs) = (
-        pts.x.get(..n).ok_or(Error::Internal)?,
-        pts.y.get(..n).ok_or(Error::Internal)?,
-        pts.z.get(..n).ok_or(Error::Internal)?,
+        pts.x.get(..n).ok_or(RunError::Internal)?,
+        pts.y.get(..n).ok_or(RunError::Internal)?,
+        pts.z.get(..n).ok_or(RunError::Internal)?,
     );
     dist.fill(FPS_INIT);
     let mut far = 0usize;
     for slot in out.iter_mut() {
-        *slot = u32::try_from(far).map_err(|_| Error::Internal)?;
+        *slot = u32::try_from(far).map_err(|_| RunError::Internal)?;
         let c = pts.get(far)?;
         let mut m = [f32::NEG_INFINITY; 8];
         let mut dc = dist.chunks_exact_mut(8);
@@ -248,8 +249,8 @@ pub fn fps(pts: &Soa<'_>, dist: &mut [f32], out: &mut [u32]) -> Result<(), Error
             .chunks(8)
             .enumerate()
             .find(|(_, c8)| max8(c8) == best)
-            .ok_or(Error::Internal)?;
-        far = ci * 8 + chunk.iter().position(|&v| v == best).ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
+        far = ci * 8 + chunk.iter().position(|&v| v == best).ok_or(RunError::Internal)?;
     }
     Ok(())
 }
@@ -299,7 +300,7 @@ const MORTON_BITS: u32 = 3;
 const MORTON_CELLS: usize = 1 << (3 * MORTON_BITS);
 
 /// f32 elements [`order_points`] takes from the arena.
-pub fn order_floats(n: usize) -> Result<usize, Error> {
+pub fn order_floats(n: usize) -> Result<usize, RunError> {
     Floats(0)
         .plus(mul(n, 3)?)?
         .plus(n)?
@@ -322,7 +323,7 @@ fn morton_cell(v: [f32; 3], lo: &[f32; 3], inv: &[f32; 3]) -> usize {
 }
 
 /// Builds the spatial order of `p`.
-pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a>, Error> {
+pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a>, RunError> {
     let n = p.len();
     let buf = arena.take(mul(n, 3)?)?;
     let orig = arena.take(n)?;
@@ -361,14 +362,14 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
     }
     for (i, cl) in cell.iter().enumerate() {
         let m = cl.to_bits() as usize;
-        let slot = cnt.get_mut(m).ok_or(Error::Internal)?;
+        let slot = cnt.get_mut(m).ok_or(RunError::Internal)?;
         let pos = *slot as usize;
         *slot += 1;
-        *orig.get_mut(pos).ok_or(Error::Internal)? = f32::from_bits(i as u32);
-        *pos_of.get_mut(i).ok_or(Error::Internal)? = f32::from_bits(pos as u32);
+        *orig.get_mut(pos).ok_or(RunError::Internal)? = f32::from_bits(i as u32);
+        *pos_of.get_mut(i).ok_or(RunError::Internal)? = f32::from_bits(pos as u32);
     }
-    let (xs, rest) = buf.split_at_mut_checked(n).ok_or(Error::Internal)?;
-    let (ys, zs) = rest.split_at_mut_checked(n).ok_or(Error::Internal)?;
+    let (xs, rest) = buf.split_at_mut_checked(n).ok_or(RunError::Internal)?;
+    let (ys, zs) = rest.split_at_mut_checked(n).ok_or(RunError::Internal)?;
     for (pos, o) in orig.iter().enumerate() {
         let v = p.get(o.to_bits() as usize)?;
         if let (Some(x), Some(y), Some(z)) = (xs.get_mut(pos), ys.get_mut(pos), zs.get_mut(pos)) {
@@ -538,12 +539,12 @@ fn sift_down(h: &mut [u64], mut i: usize) {
     }
 }
 
-fn row(buf: &[f32], i: usize, w: usize) -> Result<&[f32], Error> {
-    buf.get(i * w..i * w + w).ok_or(Error::Internal)
+fn row(buf: &[f32], i: usize, w: usize) -> Result<&[f32], RunError> {
+    buf.get(i * w..i * w + w).ok_or(RunError::Internal)
 }
 
-fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], Error> {
-    buf.get_mut(i * w..i * w + w).ok_or(Error::Internal)
+fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], RunError> {
+    buf.get_mut(i * w..i * w + w).ok_or(RunError::Internal)
 }
 
 /// `y = x W^T + b` through the transposed (outer-product) kernel; the transposed weight
@@ -554,14 +555,14 @@ fn lin_t(
     l: &Lin<'_>,
     rows: usize,
     arena: &mut Arena<'_>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let mut a = arena.scope();
     let wt = a.take(mul(l.out(), l.inp())?)?;
     kernels::transpose_w(wt, l.w, l.out(), l.inp(), l.inp())?;
     kernels::linear_t(y, x, wt, l.b, rows, l.inp(), l.out())
 }
 
-fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), Error> {
+fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), RunError> {
     linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())
 }
 
@@ -573,7 +574,7 @@ fn half_conv(
     rows: usize,
     second_half: bool,
     bias: bool,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let w = if second_half {
         l.w.skip_cols(64)?
     } else {
@@ -597,7 +598,7 @@ fn half_conv(
 }
 
 /// Computes `W2 f_c + b` for a block of centres into `[block][64]`.
-type CentreFn<'f> = dyn FnMut(&[u32], &mut [f32]) -> Result<(), Error> + 'f;
+type CentreFn<'f> = dyn FnMut(&[u32], &mut [f32]) -> Result<(), RunError> + 'f;
 
 /// Centres whose `Q` rows are computed together.
 const QBLOCK: usize = 32;
@@ -615,10 +616,10 @@ fn group(
     out: &mut [f32],
     scratch: &mut [f32],
     ordered: Option<&Ordered<'_>>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let mut nb = [0u32; MAX_NEIGHBOURS];
     for (bi, block) in centres.chunks(QBLOCK).enumerate() {
-        let qb = q.get_mut(..block.len() * 64).ok_or(Error::Internal)?;
+        let qb = q.get_mut(..block.len() * 64).ok_or(RunError::Internal)?;
         fc(block, qb)?; // q = W2 f_c + b
         for (ii, &ci) in block.iter().enumerate() {
             let i = bi * QBLOCK + ii;
@@ -636,14 +637,14 @@ fn group(
                         .pos_of
                         .get(ci)
                         .map(|v| v.to_bits() as usize)
-                        .ok_or(Error::Internal)?;
+                        .ok_or(RunError::Internal)?;
                     knn_ordered(&o.pts, Some(o.orig), start, &c, k, &mut nb, scratch)
                 }
                 None => knn(coords, &c, k, &mut nb, scratch),
             };
             let o = row_mut(out, i, 64)?;
             o.fill(f32::NEG_INFINITY);
-            for &j in nb.get(..cnt).ok_or(Error::Internal)? {
+            for &j in nb.get(..cnt).ok_or(RunError::Internal)? {
                 let pj = row(pm, j as usize, 64)?;
                 for (ov, pv) in o.iter_mut().zip(pj.iter()) {
                     // branch-free select (vectorises); no NaN here
@@ -665,7 +666,7 @@ fn sa_layer(
     m: usize,
     out: &mut [f32],
     arena: &mut Arena<'_>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let mut a = arena.scope();
     let qk = a.take(mul(m, 16)?)?;
     let e = a.take(mul(m, m)?)?;
@@ -696,7 +697,7 @@ fn sa_layer(
     for j in 0..m {
         let rj = row_mut(r, j, 64)?;
         for i in 0..m {
-            let aij = *e.get(i * m + j).ok_or(Error::Internal)?;
+            let aij = *e.get(i * m + j).ok_or(RunError::Internal)?;
             kernels::axpy(rj, aij, row(v, i, 64)?);
         }
         // d = x - r
@@ -717,22 +718,22 @@ pub fn encode(
     xyz: &[[f32; 3]],
     rgb: Option<&[[f32; 3]]>,
     arena: &mut Arena<'_>,
-) -> Result<Encoded, Error> {
+) -> Result<Encoded, RunError> {
     if d.s1 > MAX_CENTRES
         || d.k1 > MAX_NEIGHBOURS
         || d.k2 > MAX_NEIGHBOURS
         || d.s2 > d.s1
         || xyz.len() != d.n
     {
-        return Err(Error::Internal);
+        return Err(RunError::BadLayout);
     }
     let ctr = center(xyz);
     let mut a = arena.scope();
     let n = d.n;
     let pbuf = a.take(mul(n, 3)?)?;
     {
-        let (px, rest) = pbuf.split_at_mut_checked(n).ok_or(Error::Internal)?;
-        let (py, pz) = rest.split_at_mut_checked(n).ok_or(Error::Internal)?;
+        let (px, rest) = pbuf.split_at_mut_checked(n).ok_or(RunError::Internal)?;
+        let (py, pz) = rest.split_at_mut_checked(n).ok_or(RunError::Internal)?;
         for ((((x, y), z), q), _) in px
             .iter_mut()
             .zip(py.iter_mut())
@@ -750,13 +751,13 @@ pub fn encode(
     let f0 = a.take(mul(d.s1, 64)?)?;
     let f1 = a.take(mul(d.s2, 64)?)?;
     let c = d.c;
-    let input_row = |i: usize, dst: &mut [f32]| -> Result<(), Error> {
+    let input_row = |i: usize, dst: &mut [f32]| -> Result<(), RunError> {
         let q = p.get(i)?;
-        let (a3, b3) = dst.split_at_mut_checked(3.min(dst.len())).ok_or(Error::Internal)?;
-        a3.copy_checked(q.get(..a3.len()).ok_or(Error::Internal)?)?;
+        let (a3, b3) = dst.split_at_mut_checked(3.min(dst.len())).ok_or(RunError::Internal)?;
+        a3.copy_checked(q.get(..a3.len()).ok_or(RunError::Internal)?)?;
         if c == 6 {
-            let col = rgb.and_then(|r| r.get(i)).ok_or(Error::Internal)?;
-            b3.copy_checked(col.get(..b3.len()).ok_or(Error::Internal)?)?;
+            let col = rgb.and_then(|r| r.get(i)).ok_or(RunError::Internal)?;
+            b3.copy_checked(col.get(..b3.len()).ok_or(RunError::Internal)?)?;
         }
         Ok(())
     };
@@ -786,15 +787,15 @@ pub fn encode(
             relu(hb);
             let dst = pm
                 .get_mut(start * 64..(start + rows) * 64)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             kernels::linear_t(dst, hb, gl0_t, None, rows, 64, 64)?;
             start += rows;
         }
         fps(&p, dist, idx1)?;
         {
             let s1 = d.s1;
-            let (cxs, rest) = cbuf.split_at_mut_checked(s1).ok_or(Error::Internal)?;
-            let (cys, czs) = rest.split_at_mut_checked(s1).ok_or(Error::Internal)?;
+            let (cxs, rest) = cbuf.split_at_mut_checked(s1).ok_or(RunError::Internal)?;
+            let (cys, czs) = rest.split_at_mut_checked(s1).ok_or(RunError::Internal)?;
             for ((((x, y), z), &ci), _) in cxs
                 .iter_mut()
                 .zip(cys.iter_mut())
@@ -809,12 +810,12 @@ pub fn encode(
             }
         }
         let mut xc = [0.0f32; QBLOCK * 6];
-        let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), Error> {
+        let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
             let rows = blk.len();
             for (r, &ci) in blk.iter().enumerate() {
-                input_row(ci as usize, xc.get_mut(r * c..r * c + c).ok_or(Error::Internal)?)?;
+                input_row(ci as usize, xc.get_mut(r * c..r * c + c).ok_or(RunError::Internal)?)?;
             }
-            let hcb = hc.get_mut(..rows * 64).ok_or(Error::Internal)?;
+            let hcb = hc.get_mut(..rows * 64).ok_or(RunError::Internal)?;
             kernels::linear_t(hcb, &xc, conv1_t, w.conv1.b, rows, c, 64)?;
             relu(hcb);
             half_conv(qout, hcb, &w.gl0, rows, true, true)
@@ -839,7 +840,7 @@ pub fn encode(
         let idx2 = g.take_u32(d.s2)?;
         fps(&cx, dist, idx2)?;
         let f0r: &[f32] = f0;
-        let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), Error> {
+        let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
             for (r, &ci) in blk.iter().enumerate() {
                 row_mut(gath, r, 64)?.copy_checked(row(f0r, ci as usize, 64)?)?;
             }
@@ -867,8 +868,8 @@ pub fn encode(
     let hid = h.take(256)?;
     for i in 0..m {
         let zr = row_mut(z, i, 192)?;
-        let (za, rest) = zr.split_at_mut_checked(64).ok_or(Error::Internal)?;
-        let (zb, zc) = rest.split_at_mut_checked(64).ok_or(Error::Internal)?;
+        let (za, rest) = zr.split_at_mut_checked(64).ok_or(RunError::Internal)?;
+        let (zb, zc) = rest.split_at_mut_checked(64).ok_or(RunError::Internal)?;
         za.copy_checked(row(y1, i, 64)?)?;
         zb.copy_checked(row(y2, i, 64)?)?;
         zc.copy_checked(row(f1, i, 64)?)?;

@@ -4,7 +4,7 @@
 //! key set: their softmax weight is exactly zero in PyTorch as well.
 
 use crate::arena::{mul, Arena, Floats};
-use crate::error::Error;
+use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{
     add_assign, axpy, dot, layer_norm, layer_norm_rows, linear_ex_w, linear_w, relu, softmax, Layout,
@@ -36,7 +36,7 @@ impl Dims {
     }
 }
 
-fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), Error> {
+fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), RunError> {
     linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())
 }
 
@@ -52,30 +52,30 @@ fn attend(
     nk: usize,
     dims: &Dims,
     out: &mut [f32],
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     if nk == 0 || nk > MAX_SEQ {
-        return Err(Error::Internal);
+        return Err(RunError::BadLayout);
     }
     let hd = dims.head_dim();
     let scale = 1.0 / libm::sqrtf(hd as f32);
     let mut scores = [0.0f32; MAX_SEQ];
-    let scores = scores.get_mut(..nk).ok_or(Error::Internal)?;
+    let scores = scores.get_mut(..nk).ok_or(RunError::Internal)?;
     for h in 0..dims.heads {
         let off = h * hd;
-        let qh = q.get(off..off + hd).ok_or(Error::Internal)?;
+        let qh = q.get(off..off + hd).ok_or(RunError::Internal)?;
         for (j, s) in scores.iter_mut().enumerate() {
             let kj = k
                 .get(j * k_stride + off..j * k_stride + off + hd)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             *s = dot(qh, kj) * scale;
         }
         softmax(scores);
-        let oh = out.get_mut(off..off + hd).ok_or(Error::Internal)?;
+        let oh = out.get_mut(off..off + hd).ok_or(RunError::Internal)?;
         oh.fill(0.0);
         for (j, s) in scores.iter().enumerate() {
             let vj = v
                 .get(j * v_stride + off..j * v_stride + off + hd)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             axpy(oh, *s, vj);
         }
     }
@@ -83,7 +83,7 @@ fn attend(
 }
 
 /// Scratch of one encoder layer over `l` tokens.
-pub fn encoder_scratch(l: usize, dims: &Dims) -> Result<usize, Error> {
+pub fn encoder_scratch(l: usize, dims: &Dims) -> Result<usize, RunError> {
     Floats(0)
         .plus(mul(l, 3 * dims.d)?)?
         .plus(mul(l, dims.d)?)?
@@ -99,7 +99,7 @@ pub fn encoder_layer(
     x: &mut [f32],
     l: usize,
     arena: &mut Arena<'_>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let d = dims.d;
     let mut a = arena.scope();
     let qkv = a.take(mul(l, 3 * d)?)?;
@@ -125,14 +125,14 @@ fn self_attention(
     qkv: &mut [f32],
     att: &mut [f32],
     proj: &mut [f32],
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let d = dims.d;
     lin_rows(qkv, x, &w.in_proj, l)?;
-    let ks = qkv.get(d..).ok_or(Error::Internal)?;
-    let vs = qkv.get(2 * d..).ok_or(Error::Internal)?;
+    let ks = qkv.get(d..).ok_or(RunError::Internal)?;
+    let vs = qkv.get(2 * d..).ok_or(RunError::Internal)?;
     for i in 0..l {
-        let qi = qkv.get(i * 3 * d..i * 3 * d + d).ok_or(Error::Internal)?;
-        let oi = att.get_mut(i * d..i * d + d).ok_or(Error::Internal)?;
+        let qi = qkv.get(i * 3 * d..i * 3 * d + d).ok_or(RunError::Internal)?;
+        let oi = att.get_mut(i * d..i * d + d).ok_or(RunError::Internal)?;
         attend(qi, ks, 3 * d, vs, 3 * d, l, dims, oi)?;
     }
     lin_rows(proj, att, &w.out, l)
@@ -158,7 +158,7 @@ pub struct DecoderCache<'a> {
     layers: usize,
 }
 
-fn mul3c(a: usize, b: usize, c: usize) -> Result<usize, Error> {
+fn mul3c(a: usize, b: usize, c: usize) -> Result<usize, RunError> {
     crate::arena::mul3(a, b, c)
 }
 
@@ -180,7 +180,7 @@ impl<'a> DecoderCache<'a> {
         t: usize,
         d: usize,
         rows: usize,
-    ) -> Result<Self, Error> {
+    ) -> Result<Self, RunError> {
         let c = mul3c(layers, s, d)?;
         let sf = mul(mul3c(layers, t, d)?, rows)?;
         Ok(DecoderCache {
@@ -197,20 +197,20 @@ impl<'a> DecoderCache<'a> {
 
     /// Copies row 0's self-attention keys/values of slot `pos` (every layer) to rows
     /// `1..rows`: a slot decoded once for all rows (the start token) is then every row's.
-    pub fn share_slot(&mut self, pos: usize, d: usize) -> Result<(), Error> {
+    pub fn share_slot(&mut self, pos: usize, d: usize) -> Result<(), RunError> {
         if pos >= self.t {
-            return Err(Error::Internal);
+            return Err(RunError::BadLayout);
         }
         let per_row = self.layers * self.t * d;
         for buf in [&mut *self.self_k, &mut *self.self_v] {
-            let (first, rest) = buf.split_at_mut_checked(per_row).ok_or(Error::Internal)?;
+            let (first, rest) = buf.split_at_mut_checked(per_row).ok_or(RunError::Internal)?;
             for li in 0..self.layers {
                 let at = (li * self.t + pos) * d;
-                let src = first.get(at..at + d).ok_or(Error::Internal)?;
+                let src = first.get(at..at + d).ok_or(RunError::Internal)?;
                 // by index, not chunks_exact_mut: a zero chunk size would link core's panic
                 for r in 0..self.rows.saturating_sub(1) {
                     let dst = mul(r, per_row)? + at;
-                    rest.get_mut(dst..dst + d).ok_or(Error::Internal)?.copy_checked(src)?;
+                    rest.get_mut(dst..dst + d).ok_or(RunError::Internal)?.copy_checked(src)?;
                 }
             }
         }
@@ -218,9 +218,9 @@ impl<'a> DecoderCache<'a> {
     }
 
     /// Row `r`'s keys or values of layer `li`, `[t][d]`.
-    fn self_rows(buf: &[f32], r: usize, li: usize, layers: usize, t: usize, d: usize) -> Result<&[f32], Error> {
+    fn self_rows(buf: &[f32], r: usize, li: usize, layers: usize, t: usize, d: usize) -> Result<&[f32], RunError> {
         let at = (r * layers + li) * t * d;
-        buf.get(at..at + t * d).ok_or(Error::Internal)
+        buf.get(at..at + t * d).ok_or(RunError::Internal)
     }
 
     /// Projects the memory `[s][d]` to every layer's cross-attention keys and values.
@@ -229,15 +229,15 @@ impl<'a> DecoderCache<'a> {
         layers: &[DecLayerW<'_>],
         memory: &[f32],
         d: usize,
-    ) -> Result<(), Error> {
+    ) -> Result<(), RunError> {
         let s = self.s;
         for (li, lw) in layers.iter().enumerate() {
             let w = lw.cross.in_proj.w;
-            let b = lw.cross.in_proj.b.ok_or(Error::Internal)?;
+            let b = lw.cross.in_proj.b.ok_or(RunError::Internal)?;
             let kw = w.rows(d, d, d)?;
             let vw = w.rows(2 * d, d, d)?;
-            let kb = b.get(d..2 * d).ok_or(Error::Internal)?;
-            let vb = b.get(2 * d..3 * d).ok_or(Error::Internal)?;
+            let kb = b.get(d..2 * d).ok_or(RunError::Internal)?;
+            let vb = b.get(2 * d..3 * d).ok_or(RunError::Internal)?;
             let lay = Layout {
                 rows: s,
                 k: d,
@@ -249,12 +249,12 @@ impl<'a> DecoderCache<'a> {
             let ck = self
                 .cross_k
                 .get_mut(li * s * d..(li + 1) * s * d)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             linear_ex_w(ck, memory, kw, Some(kb), lay)?;
             let cv = self
                 .cross_v
                 .get_mut(li * s * d..(li + 1) * s * d)
-                .ok_or(Error::Internal)?;
+                .ok_or(RunError::Internal)?;
             linear_ex_w(cv, memory, vw, Some(vb), lay)?;
         }
         Ok(())
@@ -262,7 +262,7 @@ impl<'a> DecoderCache<'a> {
 }
 
 /// Scratch of one [`decoder_step`] over `rows` rows.
-pub fn step_scratch(dims: &Dims, rows: usize) -> Result<usize, Error> {
+pub fn step_scratch(dims: &Dims, rows: usize) -> Result<usize, RunError> {
     mul(3 * dims.d + dims.d + dims.d + dims.d + dims.ff, rows)
 }
 
@@ -282,12 +282,12 @@ pub fn decoder_step(
     x: &mut [f32],
     rows: usize,
     arena: &mut Arena<'_>,
-) -> Result<(), Error> {
+) -> Result<(), RunError> {
     let d = dims.d;
     if pos >= cache.t || rows == 0 || rows > cache.rows {
-        return Err(Error::Internal);
+        return Err(RunError::BadLayout);
     }
-    let x = x.get_mut(..mul(rows, d)?).ok_or(Error::Internal)?;
+    let x = x.get_mut(..mul(rows, d)?).ok_or(RunError::BadLayout)?;
     let mut a = arena.scope();
     let qkv = a.take(mul(rows, 3 * d)?)?;
     let att = a.take(mul(rows, d)?)?;
@@ -299,22 +299,22 @@ pub fn decoder_step(
         // self attention (causal), each row over its own slots
         lin_rows(qkv, x, &lw.self_attn.in_proj, rows)?;
         for r in 0..rows {
-            let qkv_r = qkv.get(r * 3 * d..(r + 1) * 3 * d).ok_or(Error::Internal)?;
+            let qkv_r = qkv.get(r * 3 * d..(r + 1) * 3 * d).ok_or(RunError::Internal)?;
             let at = ((r * nl + li) * t + pos) * d;
             cache
                 .self_k
                 .get_mut(at..at + d)
-                .ok_or(Error::Internal)?
-                .copy_checked(qkv_r.get(d..2 * d).ok_or(Error::Internal)?)?;
+                .ok_or(RunError::Internal)?
+                .copy_checked(qkv_r.get(d..2 * d).ok_or(RunError::Internal)?)?;
             cache
                 .self_v
                 .get_mut(at..at + d)
-                .ok_or(Error::Internal)?
-                .copy_checked(qkv_r.get(2 * d..3 * d).ok_or(Error::Internal)?)?;
+                .ok_or(RunError::Internal)?
+                .copy_checked(qkv_r.get(2 * d..3 * d).ok_or(RunError::Internal)?)?;
             let ks = DecoderCache::self_rows(cache.self_k, r, li, nl, t, d)?;
             let vs = DecoderCache::self_rows(cache.self_v, r, li, nl, t, d)?;
-            let att_r = att.get_mut(r * d..(r + 1) * d).ok_or(Error::Internal)?;
-            attend(qkv_r.get(..d).ok_or(Error::Internal)?, ks, d, vs, d, pos + 1, dims, att_r)?;
+            let att_r = att.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?;
+            attend(qkv_r.get(..d).ok_or(RunError::Internal)?, ks, d, vs, d, pos + 1, dims, att_r)?;
         }
         lin_rows(o, att, &lw.self_attn.out, rows)?;
         add_assign(x, o);
@@ -324,11 +324,11 @@ pub fn decoder_step(
         let qb = lw.cross.in_proj.b.and_then(|b| b.get(..d));
         linear_w(q, x, qw, qb, rows, d, d)?;
         let cb = li * s * d;
-        let ck = cache.cross_k.get(cb..cb + s * d).ok_or(Error::Internal)?;
-        let cv = cache.cross_v.get(cb..cb + s * d).ok_or(Error::Internal)?;
+        let ck = cache.cross_k.get(cb..cb + s * d).ok_or(RunError::Internal)?;
+        let cv = cache.cross_v.get(cb..cb + s * d).ok_or(RunError::Internal)?;
         for r in 0..rows {
-            let qr = q.get(r * d..(r + 1) * d).ok_or(Error::Internal)?;
-            let ar = att.get_mut(r * d..(r + 1) * d).ok_or(Error::Internal)?;
+            let qr = q.get(r * d..(r + 1) * d).ok_or(RunError::Internal)?;
+            let ar = att.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?;
             attend(qr, ck, d, cv, d, s, dims, ar)?;
         }
         lin_rows(o, att, &lw.cross.out, rows)?;
@@ -349,9 +349,9 @@ pub fn decoder_step(
 /// single-row step).
 /// Rows by index, not `chunks_exact_mut(d)`, whose zero-size check would link core's panic
 /// machinery into the C library (`.ci/capi.sh` forbids it).
-fn norm_rows(x: &mut [f32], rows: usize, d: usize, n: &Norm<'_>) -> Result<(), Error> {
+fn norm_rows(x: &mut [f32], rows: usize, d: usize, n: &Norm<'_>) -> Result<(), RunError> {
     for r in 0..rows {
-        layer_norm(x.get_mut(r * d..(r + 1) * d).ok_or(Error::Internal)?, n.g, n.b);
+        layer_norm(x.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?, n.g, n.b);
     }
     Ok(())
 }

@@ -1,15 +1,15 @@
 //! The two networks, each one block: its loaded weights, forward pass and arena size
 //! together. They use `layers` (PCT, transformer, MLP, embeddings) and never `model`.
 
-use crate::error::Error;
+use crate::error::RunError;
 
 pub mod pose;
 pub mod selection;
 
 /// `n` objects where at most `max` may be given, or `TooManyObjects`.
-pub(crate) fn check_count(n: usize, max: u32) -> Result<(), Error> {
+pub(crate) fn check_count(n: usize, max: u32) -> Result<(), RunError> {
     if n > max as usize {
-        return Err(Error::TooManyObjects {
+        return Err(RunError::TooManyObjects {
             given: u32::try_from(n).unwrap_or(u32::MAX),
             max,
         });

@@ -8,7 +8,7 @@
 use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena};
-use crate::error::Error;
+use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::format::NetworkConfig;
 use crate::kernels::{linear_ex_w, linear_w, Layout};
@@ -52,7 +52,7 @@ pub struct PoseOutput {
 }
 
 /// Receiver of each pose prediction: `(sample index, prediction)`.
-pub type PoseSink<'f> = dyn FnMut(usize, &PoseOutput) -> Result<(), Error> + 'f;
+pub type PoseSink<'f> = dyn FnMut(usize, &PoseOutput) -> Result<(), RunError> + 'f;
 
 /// Most samples decoded together. Each decoder and head weight is read once per step for
 /// the whole batch, but each sample in it needs its own self-attention cache
@@ -64,16 +64,16 @@ pub const MAX_BATCH: usize = 8;
 
 /// f32 elements of arena a pose call with `nq` query and `no` other objects needs
 /// (all five words present): samples decoded one at a time.
-pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, Error> {
+pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, RunError> {
     arena_floats_batch(cfg, nq, no, 1)
 }
 
 /// [`arena_floats`] for decoding `batch` samples together (clamped to `1..=MAX_BATCH`).
-pub fn arena_floats_batch(cfg: &NetworkConfig, nq: usize, no: usize, batch: usize) -> Result<usize, Error> {
+pub fn arena_floats_batch(cfg: &NetworkConfig, nq: usize, no: usize, batch: usize) -> Result<usize, RunError> {
     let ls = STRUCTURE_SENTENCE
         .checked_add(nq)
         .and_then(|v| v.checked_add(no))
-        .ok_or(Error::SizeOverflow)?;
+        .ok_or(RunError::SizeOverflow)?;
     State::floats(cfg, nq, ls, batch.clamp(1, MAX_BATCH))
 }
 
@@ -89,7 +89,7 @@ struct State<'a> {
 }
 
 impl<'a> State<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, Error> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, RunError> {
         let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(true));
         let enc = encoder_scratch(ls, &Dims::of(cfg))?;
         let dec = Arena::count(|a| Decoder::lay_out(a, cfg, nq, ls, bc).map(|_| ()))?;
@@ -100,7 +100,7 @@ impl<'a> State<'a> {
         })
     }
 
-    fn floats(cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<usize, Error> {
+    fn floats(cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<usize, RunError> {
         Arena::count(|a| State::lay_out(a, cfg, nq, ls, bc).map(|_| ()))
     }
 }
@@ -121,7 +121,7 @@ struct Decoder<'a> {
 }
 
 impl<'a> Decoder<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, Error> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, RunError> {
         let d = cfg.d_model as usize;
         Ok(Decoder {
             cache: DecoderCache::new(a, cfg.num_layers as usize, ls, nq + 1, d, bc)?,
@@ -145,8 +145,8 @@ fn all_finite(o: &PoseOutput) -> bool {
             .all(|t| t.rotation.iter().all(|r| fin(r)) && fin(&t.translation))
 }
 
-fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], Error> {
-    buf.get_mut(i * w..i * w + w).ok_or(Error::Internal)
+fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], RunError> {
+    buf.get_mut(i * w..i * w + w).ok_or(RunError::Internal)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -159,7 +159,7 @@ pub(crate) fn run(
     mode: Sampling,
     requested: usize,
     sink: &mut PoseSink<'_>,
-) -> Result<usize, Error> {
+) -> Result<usize, RunError> {
     run_batched(net, arena, query, others, sentence, mode, requested, sink, None)
 }
 
@@ -178,7 +178,7 @@ pub fn run_batched(
     requested: usize,
     sink: &mut PoseSink<'_>,
     batch: Option<usize>,
-) -> Result<usize, Error> {
+) -> Result<usize, RunError> {
     let cfg = &net.cfg;
     let w = &net.w;
     let (nq, no) = (query.len(), others.len());
@@ -194,7 +194,7 @@ pub fn run_batched(
         Sampling::Sampled { .. } => requested,
     };
     if requested == 0 {
-        return Err(Error::OutputTooSmall {
+        return Err(RunError::OutputTooSmall {
             needed: 1,
             given: 0,
         });
@@ -202,7 +202,7 @@ pub fn run_batched(
     let nw = sentence.iter().filter(|&&t| t != PAD).count();
     let ls = nw + no + nq;
     if ls == 0 {
-        return Err(Error::EmptySequence);
+        return Err(RunError::EmptySequence);
     }
     // the largest batch the arena holds, at most `batch` (one sample at a time needs least)
     let cap = crate::arena::f32_capacity(arena).0;
@@ -227,9 +227,9 @@ pub fn run_batched(
         let e = w
             .word
             .get(id as usize * 240..id as usize * 240 + 240)
-            .ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
         dst.get_mut(..240)
-            .ok_or(Error::Internal)?
+            .ok_or(RunError::Internal)?
             .copy_checked(e)?;
         token_tail(dst, w.position, pos, w.token_type, TYPE_WORD)?;
         r += 1;
@@ -246,9 +246,9 @@ pub fn run_batched(
         mlp::embed(&w.mlp, &enc.feature, &enc.center, dst, &mut s)?;
         token_tail(dst, w.position, pos, w.token_type, ty)?;
         if ty == TYPE_QUERY {
-            *centroids.get_mut(pos).ok_or(Error::Internal)? = enc.center;
+            *centroids.get_mut(pos).ok_or(RunError::Internal)? = enc.center;
             let ds = w.downscale;
-            let content = dst.get(..240).ok_or(Error::Internal)?;
+            let content = dst.get(..240).ok_or(RunError::Internal)?;
             linear_w(
                 row_mut(down, pos, 120)?,
                 content,
@@ -272,15 +272,15 @@ pub fn run_batched(
     cache.fill_cross(&w.dec_layers, src, d)?;
     // slot 0 does not depend on any sample: decoded once (row 0), its keys/values shared
     {
-        let x0 = x.get_mut(..d).ok_or(Error::Internal)?;
+        let x0 = x.get_mut(..d).ok_or(RunError::Internal)?;
         x0.get_mut(..240)
-            .ok_or(Error::Internal)?
-            .copy_checked(w.start_token.get(..240).ok_or(Error::Internal)?)?;
+            .ok_or(RunError::Internal)?
+            .copy_checked(w.start_token.get(..240).ok_or(RunError::Internal)?)?;
         token_tail(x0, w.position, 0, w.token_type, TYPE_STRUCT)?;
     }
     decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, 0, x, 1, &mut a)?;
     cache.share_slot(0, d)?;
-    dec0.copy_checked(x.get(..d).ok_or(Error::Internal)?)?;
+    dec0.copy_checked(x.get(..d).ok_or(RunError::Internal)?)?;
 
     let (seed, sampled) = match mode {
         Sampling::Deterministic => (0, false),
@@ -306,8 +306,8 @@ pub fn run_batched(
     let mut b0 = 0;
     while b0 < samples {
         let rows = bc.min(samples - b0);
-        let heads = heads.get_mut(..rows).ok_or(Error::Internal)?;
-        let xs = x.get_mut(..rows * d).ok_or(Error::Internal)?;
+        let heads = heads.get_mut(..rows).ok_or(RunError::Internal)?;
+        let xs = x.get_mut(..rows * d).ok_or(RunError::Internal)?;
         // rows by index (row_mut), not chunks_exact_mut(d): no zero-size panic path
         for r in 0..rows {
             row_mut(xs, r, d)?.copy_checked(dec0)?;
@@ -338,7 +338,7 @@ pub fn run_batched(
             for r in 0..rows {
                 let xr = row_mut(xs, r, d)?;
                 xr.get_mut(120..240)
-                    .ok_or(Error::Internal)?
+                    .ok_or(RunError::Internal)?
                     .copy_checked(content)?;
                 token_tail(xr, w.position, k, w.token_type, TYPE_QUERY)?;
             }
@@ -351,7 +351,7 @@ pub fn run_batched(
             }
         }
         for r in 0..rows {
-            let structure = *structures.get(r).ok_or(Error::Internal)?;
+            let structure = *structures.get(r).ok_or(RunError::Internal)?;
             o.structure = structure;
             o.objects.clear();
             o.world.clear();
@@ -359,16 +359,16 @@ pub fn run_batched(
             for k in 0..nq {
                 let mut pose: Pose12 = [0.0; 12];
                 pose.copy_checked(row_mut(poses, r * nq + k, 12)?)?;
-                let c = *centroids.get(k).ok_or(Error::Internal)?;
-                o.objects.push(pose).map_err(|_| Error::Internal)?;
+                let c = *centroids.get(k).ok_or(RunError::Internal)?;
+                o.objects.push(pose).map_err(|_| RunError::Internal)?;
                 o.world
                     .push(Transform::world_motion(&structure, &pose, &c))
-                    .map_err(|_| Error::Internal)?;
-                o.centroids.push(c).map_err(|_| Error::Internal)?;
+                    .map_err(|_| RunError::Internal)?;
+                o.centroids.push(c).map_err(|_| RunError::Internal)?;
             }
             // checked before the sink sees it: no caller ever holds a non-finite pose
             if !all_finite(&o) {
-                return Err(Error::NonFiniteOutput);
+                return Err(RunError::NonFiniteOutput);
             }
             sink(b0 + r, &o)?;
         }

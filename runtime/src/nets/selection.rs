@@ -7,7 +7,7 @@
 use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena};
-use crate::error::Error;
+use crate::error::RunError;
 use crate::format::NetworkConfig;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
@@ -39,7 +39,7 @@ fn words(sentence: &[u32; SELECTION_SENTENCE]) -> usize {
 }
 
 /// f32 elements of arena a selection call with `n` objects and all 9 words needs.
-pub fn arena_floats(cfg: &NetworkConfig, n: usize) -> Result<usize, Error> {
+pub fn arena_floats(cfg: &NetworkConfig, n: usize) -> Result<usize, RunError> {
     State::floats(cfg, SELECTION_SENTENCE + n)
 }
 
@@ -55,7 +55,7 @@ struct State<'a> {
 }
 
 impl<'a> State<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, l: usize) -> Result<Self, Error> {
+    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, l: usize) -> Result<Self, RunError> {
         let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(false));
         let enc = encoder_scratch(l, &Dims::of(cfg))?;
         Ok(State {
@@ -64,7 +64,7 @@ impl<'a> State<'a> {
         })
     }
 
-    fn floats(cfg: &NetworkConfig, l: usize) -> Result<usize, Error> {
+    fn floats(cfg: &NetworkConfig, l: usize) -> Result<usize, RunError> {
         Arena::count(|a| State::lay_out(a, cfg, l).map(|_| ()))
     }
 }
@@ -74,7 +74,7 @@ pub(crate) fn run(
     arena: &mut [u8],
     objects: &[ObjectCloud<'_>],
     sentence: &[u32; SELECTION_SENTENCE],
-) -> Result<SelectionOutput, Error> {
+) -> Result<SelectionOutput, RunError> {
     let cfg = &net.cfg;
     let w = &net.w;
     let n = objects.len();
@@ -101,9 +101,9 @@ pub(crate) fn run(
         if id == PAD {
             continue;
         }
-        let dst = seq.get_mut(r * d..r * d + d).ok_or(Error::Internal)?;
+        let dst = seq.get_mut(r * d..r * d + d).ok_or(RunError::Internal)?;
         dst.get_mut(..240)
-            .ok_or(Error::Internal)?
+            .ok_or(RunError::Internal)?
             .copy_checked(embedding_row(w.word, id as usize, 240)?)?;
         token_tail(dst, w.position, pos, w.token_type, 0)?;
         r += 1;
@@ -114,7 +114,7 @@ pub(crate) fn run(
         let enc = pct::encode(&w.pct, &pd, o.xyz, o.rgb, &mut s)?;
         let dst = seq
             .get_mut((nw + i) * d..(nw + i) * d + d)
-            .ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
         mlp::embed(&w.mlp, &enc.feature, &enc.center, dst, &mut s)?;
         token_tail(dst, w.position, i, w.token_type, 1)?;
     }
@@ -129,7 +129,7 @@ pub(crate) fn run(
     for i in 0..n {
         let x = seq
             .get((nw + i) * d..(nw + i) * d + d)
-            .ok_or(Error::Internal)?;
+            .ok_or(RunError::Internal)?;
         h0.copy_checked(x)?;
         linear_w(h1, h0, w.fier0.w, w.fier0.b, 1, w.fier0.inp(), w.fier0.out())?;
         layer_norm(h1, w.fier1.g, w.fier1.b);
@@ -140,12 +140,12 @@ pub(crate) fn run(
         let mut logit = [0.0f32; 1];
         linear_w(&mut logit, h2, w.fier6.w, w.fier6.b, 1, w.fier6.inp(), 1)?;
         if !logit[0].is_finite() {
-            return Err(Error::NonFiniteOutput); // a NaN logit would read as "not selected"
+            return Err(RunError::NonFiniteOutput); // a NaN logit would read as "not selected"
         }
-        out.logits.push(logit[0]).map_err(|_| Error::Internal)?;
+        out.logits.push(logit[0]).map_err(|_| RunError::Internal)?;
         out.selected
             .push(logit[0] > 0.0)
-            .map_err(|_| Error::Internal)?;
+            .map_err(|_| RunError::Internal)?;
     }
     Ok(out)
 }
