@@ -7,7 +7,7 @@ use crate::model::{kind, SfModel};
 use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
 use crate::types::{
-    pose_out, selection_out, SfEncoded, SfObject, SfPoseOutput, SfRearrangeOutput, SF_MAX_OBJECTS, SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED,
+    pose_out, rearrange_out, selection_out, SfEncoded, SfObject, SfPoseOutput, SfRearrangeOutput, SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED,
     SF_SELECTION_SENTENCE, SF_STRUCTURE_SENTENCE,
 };
 
@@ -137,17 +137,7 @@ pub unsafe extern "C" fn sf_rearrange(
             return Err(SfStatus::NullPointer.into());
         }
         let r = m.model.rearrange_with(a, &objs, &s, mode, poses_len, &mut writer(poses, poses_len))?;
-        let mut query = [0u8; SF_MAX_OBJECTS];
-        for (d, v) in query.iter_mut().zip(r.query.iter()) {
-            *d = *v;
-        }
-        let res = SfRearrangeOutput {
-            selection: selection_out(&r.selection),
-            num_query: r.query.len() as u32,
-            query,
-            samples: u32::try_from(r.samples).map_err(|_| Error::SizeOverflow)?,
-        };
-        unsafe { put(out, res) }
+        unsafe { put(out, rearrange_out(&r)?) }
     })())
 }
 

@@ -5,7 +5,7 @@ use structformer_runtime::{Error, Planning, PoseOutput, Score, Table};
 use crate::model::SfModel;
 use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
-use crate::types::{pose_out, selection_out, SfObject, SfPoseOutput, SfRearrangeOutput, SF_MAX_OBJECTS, SF_SELECTION_SENTENCE};
+use crate::types::{pose_out, rearrange_out, SfObject, SfPoseOutput, SfRearrangeOutput, SF_SELECTION_SENTENCE};
 
 /// The table in the clouds' frame, for the critic. `sf_table_default` gives the simulator's
 /// table-top frame: surface `z` = 0, `x` 0..1 m, `y` -0.5..0.5 m.
@@ -101,17 +101,7 @@ pub unsafe extern "C" fn sf_rearrange_best(
             Ok(())
         };
         let p = m.model.plan_with(a, &objs, &s, Planning::Best { seed, samples }, &t, &mut write, &mut chosen)?;
-        let r = &p.rearrange;
-        let mut query = [0u8; SF_MAX_OBJECTS];
-        for (d, v) in query.iter_mut().zip(r.query.iter()) {
-            *d = *v;
-        }
-        let res = SfRearrangeOutput {
-            selection: selection_out(&r.selection),
-            num_query: r.query.len() as u32,
-            query,
-            samples: u32::try_from(r.samples).map_err(|_| Error::SizeOverflow)?,
-        };
+        let res = rearrange_out(&p.rearrange)?;
         unsafe { put(best, pose_out(&chosen)) }?;
         unsafe { put(out, res) }?;
         if !best_index.is_null() {

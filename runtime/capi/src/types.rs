@@ -2,7 +2,7 @@
 
 use core::ffi::c_char;
 
-use structformer_runtime::{NetworkConfig, NetworkKind, PoseOutput, SelectionOutput, Transform};
+use structformer_runtime::{Error, NetworkConfig, NetworkKind, PoseOutput, RearrangeOutput, SelectionOutput, Transform};
 
 /// Most objects of any kind a call may pass (the runtime's `MAX_OBJECTS`).
 pub const SF_MAX_OBJECTS: usize = 16;
@@ -205,6 +205,21 @@ pub(crate) fn selection_out(s: &SelectionOutput) -> SfSelectionOutput {
         *d = u8::from(*v);
     }
     o
+}
+
+/// `sf_rearrange`'s and `sf_rearrange_best`'s `out`: the selection, the query indices and
+/// the prediction count.
+pub(crate) fn rearrange_out(r: &RearrangeOutput) -> Result<SfRearrangeOutput, Error> {
+    let mut query = [0u8; SF_MAX_OBJECTS];
+    for (d, v) in query.iter_mut().zip(r.query.iter()) {
+        *d = *v;
+    }
+    Ok(SfRearrangeOutput {
+        selection: selection_out(&r.selection),
+        num_query: r.query.len() as u32,
+        query,
+        samples: u32::try_from(r.samples).map_err(|_| Error::SizeOverflow)?,
+    })
 }
 
 fn transform_out(t: &Transform) -> SfTransform {
