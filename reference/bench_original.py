@@ -39,18 +39,20 @@ import importlib.abc
 import importlib.machinery
 import json
 import os
-import statistics
 import sys
-import time
 import types
 import warnings
 
 import torch
-from safetensors import safe_open
+
+# load/timed as the PyTorch reference's timer uses them. Importing it loads structformer_ref
+# (torch and numpy only: none of the STUBBED packages, no name the original imports) and puts
+# reference/ on sys.path, which the script's own directory already is.
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_reference import load, timed  # noqa: E402
 
 warnings.filterwarnings("ignore")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CASES = os.path.join(ROOT, "tests", "golden", "cases")
 STUBBED = ("open3d", "tqdm", "cv2", "h5py", "trimesh", "PIL", "sklearn", "matplotlib", "torchvision",
            "omegaconf", "warmup_scheduler")
 VOCAB_SIZE = 111  # as reference/bench_reference.py; only the embedding table's row count
@@ -121,21 +123,6 @@ def import_original(checkout):
         PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects as PoseNet
     return types.SimpleNamespace(sel_train=sel_train, pose_train=pose_train, SelNet=RearrangeObjectsPredictorPCT,
                                  PoseNet=PoseNet)
-
-
-def load(name):
-    with safe_open(os.path.join(CASES, name + ".safetensors"), "pt") as f:
-        return {k: f.get_tensor(k) for k in f.keys()}
-
-
-def timed(fn, repeats):
-    fn()  # warm-up
-    out = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        out.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(out)
 
 
 def selection_batch(s, max_objects=11):
