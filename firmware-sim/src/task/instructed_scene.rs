@@ -7,7 +7,7 @@
 
 use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS};
 use crate::rng::Rng;
-use crate::task::scene::{self, Attr, Cmp, Instruction, LayoutBounds, Prop, Query, Reject, Scenario, StructureKind};
+use crate::task::scene::{self, Attr, AttrExt, Cmp, Instruction, LayoutBounds, PropExt, Query, Reject, Scenario, StructureKind};
 use crate::task::vocab::Vocab;
 use structformer_runtime::language::{self as lang, Field, ParsedInstruction};
 
@@ -40,21 +40,13 @@ fn kind_of(s: lang::Shape) -> StructureKind {
 }
 
 fn query_of(q: lang::Query) -> Query {
-    let attr = |a: lang::Attr| match a {
-        lang::Attr::Class => Attr::Class,
-        lang::Attr::Color => Attr::Color,
-        lang::Attr::Material => Attr::Material,
-    };
     match q {
         lang::Query::Class(c) => Query::Direct { attr: Attr::Class, value: c.name().into() },
         lang::Query::Color(c) => Query::Direct { attr: Attr::Color, value: c.name().into() },
         lang::Query::Material(m) => Query::Direct { attr: Attr::Material, value: m.name().into() },
-        lang::Query::SameAs(a) => Query::SameAs { attr: attr(a) },
-        lang::Query::Compare(p, c) => Query::Compare {
-            prop: match p {
-                lang::Prop::Height => Prop::Height,
-                lang::Prop::Volume => Prop::Volume,
-            },
+        lang::Query::SameAs(attr) => Query::SameAs { attr },
+        lang::Query::Compare(prop, c) => Query::Compare {
+            prop,
             cmp: match c {
                 lang::Comparator::Less => Cmp::Less,
                 lang::Comparator::Greater => Cmp::Greater,

@@ -105,8 +105,10 @@ impl Shape {
     }
 }
 
-/// A discrete feature named by the reference.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// A discrete feature named by the reference. (Serde: lowercase names, the simulator's
+/// `Query` serializes it.)
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Attr {
     Class,
     Color,
@@ -131,8 +133,9 @@ impl Attr {
     }
 }
 
-/// A continuous property compared with the anchor's.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// A continuous property compared with the anchor's. (Serde: as `Attr`, `height`/`volume`.)
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Prop {
     Height,
     /// Size (the vocabulary spells the type `volumn`).

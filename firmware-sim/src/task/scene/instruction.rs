@@ -4,23 +4,16 @@
 #[allow(unused_imports)]
 use super::*;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Attr {
-    Class,
-    Color,
-    Material,
+/// The runtime's vocabulary enums (`name`, `token_type` and the serde names are theirs).
+pub use structformer_runtime::language::{Attr, Prop};
+
+/// What the simulator adds to the runtime's `Attr`: the feature's value on an object.
+pub trait AttrExt {
+    fn of(self, o: &ObjectSpec) -> &str;
 }
 
-impl Attr {
-    pub fn name(self) -> &'static str {
-        match self {
-            Attr::Class => "class",
-            Attr::Color => "color",
-            Attr::Material => "material",
-        }
-    }
-    pub fn of(self, o: &ObjectSpec) -> &str {
+impl AttrExt for Attr {
+    fn of(self, o: &ObjectSpec) -> &str {
         match self {
             Attr::Class => &o.class,
             Attr::Color => &o.color,
@@ -29,29 +22,22 @@ impl Attr {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Prop {
-    Height,
-    Volume,
+/// What the simulator adds to the runtime's `Prop`: its value on an object and the margin
+/// the scene generator keeps.
+pub trait PropExt {
+    fn of(self, o: &ObjectSpec) -> f32;
+    fn margin(self) -> f32;
 }
 
-impl Prop {
-    /// The vocabulary's name (the original spells it `volumn`).
-    pub fn token_type(self) -> &'static str {
-        match self {
-            Prop::Height => "height",
-            Prop::Volume => "volumn",
-        }
-    }
-    pub fn of(self, o: &ObjectSpec) -> f32 {
+impl PropExt for Prop {
+    fn of(self, o: &ObjectSpec) -> f32 {
         match self {
             Prop::Height => o.height,
             Prop::Volume => o.volume,
         }
     }
     /// Margin that makes a relation unambiguous (and "equal" tolerance).
-    pub fn margin(self) -> f32 {
+    fn margin(self) -> f32 {
         match self {
             Prop::Height => 0.01,
             Prop::Volume => 2e-5,
