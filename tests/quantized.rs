@@ -170,7 +170,7 @@ fn batched_samples_equal_one_at_a_time_per_type() {
     };
     for q in TYPES {
         let model = Model::load(golden(q)).expect("load");
-        let mut run = |bytes: usize| {
+        let run = |bytes: usize| {
             let mut arena = vec![0u8; bytes];
             let mut outs = vec![PoseOutput::default(); 11];
             model.generate_poses_into(&mut arena, &objects(&qx, None), &objects(&ox, None), &s, Sampling::Sampled { seed: 4 }, &mut outs).expect("poses");
