@@ -5,7 +5,8 @@ use std::collections::BTreeMap;
 
 use structformer_runtime::crc32::crc32;
 use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
-use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
+use structformer_runtime::nets::for_each_tensor_role;
+use structformer_runtime::weights::TensorRole;
 use weights_tool::quant::Quant;
 use weights_tool::sfw_writer::{write_sfw_quant, NetworkSection, VocabSection};
 

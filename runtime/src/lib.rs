@@ -27,8 +27,10 @@
 
 // Layers, each using only those below it: `model` (every `Model` method) -> `pipeline`,
 // `tokenizer`, `critic` -> `nets` (selection, pose: weights, forward pass and arena size of each
-// network) -> `layers` (pct, transformer, mlp, embeddings) -> `kernels`, `sampler`,
-// `weights`, `arena` -> `format` -> `error` -> `network_kind`, `limits`.
+// network; the canonical tensor list) -> `layers` (pct, transformer, mlp, embeddings: each
+// block's weights, loading, forward pass and scratch size) -> `sampler` (the pose heads and
+// dropout masks), `arena` -> `weights` (tensor views and the loader) -> `kernels` -> `format`
+// -> `error` -> `network_kind`, `limits`.
 pub mod arena;
 pub mod critic;
 pub mod crc32;

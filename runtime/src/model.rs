@@ -17,7 +17,7 @@ use crate::language::Shape;
 use crate::pipeline::{PlanOutput, Planning, RearrangeOutput, Split};
 use crate::sampler::Sampling;
 use crate::tokenizer::Tokenizer;
-use crate::weights::{self, tname, TensorSource, Wt, MAX_LAYERS};
+use crate::weights::{tname, TensorSource, Wt, MAX_LAYERS};
 
 pub use crate::nets::{ObjectCloud, D_MODEL, MAX_OBJECTS, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
 
@@ -243,11 +243,11 @@ impl<'a> Model<'a> {
             };
             match cfg.kind {
                 NetworkKind::Selection => {
-                    let w = weights::load_selection(&mut src, cfg)?;
+                    let w = selection::SelectionW::load(&mut src, cfg)?;
                     selection = Some(SelectionNet { cfg: *cfg, w });
                 }
                 NetworkKind::Pose => {
-                    let w = weights::load_pose(&mut src, cfg)?;
+                    let w = pose::PoseW::load(&mut src, cfg)?;
                     pose = Some(PoseNet { cfg: *cfg, w });
                 }
             }

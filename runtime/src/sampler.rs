@@ -3,7 +3,25 @@
 use crate::arena::Arena;
 use crate::error::RunError;
 use crate::kernels::{linear_w, relu};
-use crate::weights::HeadW;
+use crate::error::LoadError;
+use crate::weights::{name, Lin, Loader, TensorSource};
+
+/// `DropoutSampler` as the original runs it: `linear` twice, `predict`.
+#[derive(Clone, Copy, Debug)]
+pub struct HeadW<'a> {
+    pub linear: Lin<'a>,
+    pub predict: Lin<'a>,
+}
+
+impl<'a> HeadW<'a> {
+    /// The head `n` (`struct_dist` or `obj_dist`) reading `d`-wide decoder rows.
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, n: &str, d: usize) -> Result<Self, LoadError> {
+        Ok(HeadW {
+            linear: l.lin(&name(&[n, ".linear"])?, 256, d, true)?,
+            predict: l.lin(&name(&[n, ".predict"])?, 9, 256, true)?,
+        })
+    }
+}
 
 /// How the pose generator's dropout heads run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -118,7 +118,7 @@ fn file_errors_are_typed() {
     let mut tensors = Vec::new();
     let mut rng = Rng(1);
     for c in &cfgs {
-        structformer_runtime::weights::for_each_tensor(c, &mut |name, shape| {
+        structformer_runtime::nets::for_each_tensor(c, &mut |name, shape| {
             let n: usize = shape.iter().map(|&v| v as usize).product();
             tensors.push((
                 name.to_string(),

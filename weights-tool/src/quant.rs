@@ -15,7 +15,8 @@
 //! The runtime dequantises exactly as [`dequant_int8`] / `half` do, so a quantised file gives
 //! the same bits as an f32 file holding the dequantised weights ([`fake_quantize`]).
 
-use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
+use structformer_runtime::nets::for_each_tensor_role;
+use structformer_runtime::weights::TensorRole;
 
 use crate::sfw_writer::NetworkSection;
 

@@ -9,7 +9,8 @@ use structformer_runtime::format::{
     MAGIC, PREAMBLE_LEN, TENSOR_ALIGN,
 };
 use structformer_runtime::limits::MAX_INT8_SCALE;
-use structformer_runtime::weights::{for_each_tensor_role, TensorRole};
+use structformer_runtime::nets::for_each_tensor_role;
+use structformer_runtime::weights::TensorRole;
 
 use crate::quant::{f16_bits, int8_rows, storage, Quant};
 

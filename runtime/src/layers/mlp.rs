@@ -4,7 +4,45 @@ use crate::arena::Arena;
 use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
-use crate::weights::{Lin, MlpW};
+use crate::error::LoadError;
+use crate::weights::{Lin, Loader, Norm, TensorSource};
+
+/// `EncoderMLP(256, 240)`.
+#[derive(Clone, Copy, Debug)]
+pub struct MlpW<'a> {
+    /// `encode_position` (pose network only): Linear, LN, Linear, LN.
+    pub pos: Option<(Lin<'a>, Norm<'a>, Lin<'a>, Norm<'a>)>,
+    pub fc0: Lin<'a>,
+    pub ln1: Norm<'a>,
+    pub fc3: Lin<'a>,
+    pub ln4: Norm<'a>,
+    pub fc6: Lin<'a>,
+}
+
+impl<'a> MlpW<'a> {
+    /// The MLP; `uses_pt` adds the pose network's `encode_position`.
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, uses_pt: bool) -> Result<Self, LoadError> {
+        let pos = if uses_pt {
+            Some((
+                l.lin("mlp.encode_position.0", 256, 3, true)?,
+                l.norm("mlp.encode_position.1", 256)?,
+                l.lin("mlp.encode_position.3", 256, 256, true)?,
+                l.norm("mlp.encode_position.4", 256)?,
+            ))
+        } else {
+            None
+        };
+        let inp = if uses_pt { 512 } else { 256 };
+        Ok(MlpW {
+            pos,
+            fc0: l.lin("mlp.fc_block.0", 480, inp, true)?,
+            ln1: l.norm("mlp.fc_block.1", 480)?,
+            fc3: l.lin("mlp.fc_block.3", 480, 480, true)?,
+            ln4: l.norm("mlp.fc_block.4", 480)?,
+            fc6: l.lin("mlp.fc_block.6", 240, 480, true)?,
+        })
+    }
+}
 
 /// f32 elements of arena scratch [`embed`] needs.
 pub fn scratch_floats(uses_pt: bool) -> usize {

@@ -11,7 +11,95 @@ use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
 use crate::limits::{within, MAX_ABS_COLOUR, MAX_ABS_COORD};
-use crate::weights::{Lin, PctW, SaW};
+use crate::error::LoadError;
+use crate::weights::{dec, name, Lin, Loader, TensorSource};
+
+/// One offset-attention layer of `pt_last` (after_norm folded into `trans`).
+#[derive(Clone, Copy, Debug)]
+pub struct SaW<'a> {
+    /// Shared q/k projection `[16][64]`, no bias.
+    pub qk: Lin<'a>,
+    pub v: Lin<'a>,
+    pub trans: Lin<'a>,
+}
+
+/// Point cloud transformer object encoder, BatchNorms folded.
+#[derive(Clone, Copy, Debug)]
+pub struct PctW<'a> {
+    pub conv1: Lin<'a>,
+    pub gl0: Lin<'a>,
+    pub gl1: Lin<'a>,
+    pub pt_conv1: Lin<'a>,
+    pub pt_conv2: Lin<'a>,
+    pub sa: [SaW<'a>; 2],
+    pub fuse: Lin<'a>,
+    pub linear1: Lin<'a>,
+    pub linear2: Lin<'a>,
+}
+
+impl<'a> SaW<'a> {
+    /// One of the PCT's two offset-attention layers (`k` = 1 or 2).
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, oe: &str, k: usize) -> Result<Self, LoadError> {
+        Ok(SaW {
+            qk: l.lin(
+                &name(&[oe, ".pt_last.sa", &dec(k), ".qk_conv"])?,
+                16,
+                64,
+                false,
+            )?,
+            v: l.lin(
+                &name(&[oe, ".pt_last.sa", &dec(k), ".v_conv"])?,
+                64,
+                64,
+                true,
+            )?,
+            trans: l.lin(
+                &name(&[oe, ".pt_last.sa", &dec(k), ".trans_conv"])?,
+                64,
+                64,
+                true,
+            )?,
+        })
+    }
+}
+
+impl<'a> PctW<'a> {
+    /// The encoder for `c` input channels (3, or 6 with colours).
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, c: usize) -> Result<Self, LoadError> {
+        let oe = "object_encoder";
+        let conv1 = l.lin(&name(&[oe, ".conv1"])?, 64, c, true)?;
+        let gl0 = l.lin(
+            &name(&[oe, ".gather_local_0.conv1"])?,
+            64,
+            128,
+            true,
+        )?;
+        let gl1 = l.lin(
+            &name(&[oe, ".gather_local_1.conv1"])?,
+            64,
+            128,
+            true,
+        )?;
+        let pt_conv1 = l.lin(&name(&[oe, ".pt_last.conv1"])?, 64, 64, true)?;
+        let pt_conv2 = l.lin(&name(&[oe, ".pt_last.conv2"])?, 64, 64, true)?;
+        let sa1 = SaW::load(l, oe, 1)?;
+        let sa2 = SaW::load(l, oe, 2)?;
+        let fuse = l.lin(&name(&[oe, ".conv_fuse"])?, 256, 192, true)?;
+        let linear1 = l.lin(&name(&[oe, ".linear1"])?, 256, 256, true)?;
+        let linear2 = l.lin(&name(&[oe, ".linear2"])?, 256, 256, true)?;
+        Ok(PctW {
+            conv1,
+            gl0,
+            gl1,
+            pt_conv1,
+            pt_conv2,
+            sa: [sa1, sa2],
+            fuse,
+            linear1,
+            linear2,
+        })
+    }
+}
 
 /// Largest supported FPS sample count (stage 1).
 pub const MAX_CENTRES: usize = 1024;

@@ -9,7 +9,86 @@ use crate::kernels::CopyChecked;
 use crate::kernels::{
     add_assign, axpy, dot, layer_norm, layer_norm_rows, linear_ex_w, linear_w, relu, softmax, Layout,
 };
-use crate::weights::{AttnW, DecLayerW, EncLayerW, Lin, Norm};
+use crate::error::LoadError;
+use crate::weights::{name, u32c, Lin, Loader, Norm, TensorSource};
+
+/// Multi-head attention: `in_proj` rows `[Wq; Wk; Wv]`, then `out_proj`.
+#[derive(Clone, Copy, Debug)]
+pub struct AttnW<'a> {
+    pub in_proj: Lin<'a>,
+    pub out: Lin<'a>,
+}
+
+/// Post-norm `TransformerEncoderLayer`.
+#[derive(Clone, Copy, Debug)]
+pub struct EncLayerW<'a> {
+    pub attn: AttnW<'a>,
+    pub ff1: Lin<'a>,
+    pub ff2: Lin<'a>,
+    pub norm1: Norm<'a>,
+    pub norm2: Norm<'a>,
+}
+
+/// Post-norm `TransformerDecoderLayer`.
+#[derive(Clone, Copy, Debug)]
+pub struct DecLayerW<'a> {
+    pub self_attn: AttnW<'a>,
+    pub cross: AttnW<'a>,
+    pub ff1: Lin<'a>,
+    pub ff2: Lin<'a>,
+    pub norm1: Norm<'a>,
+    pub norm2: Norm<'a>,
+    pub norm3: Norm<'a>,
+}
+
+impl<'a> AttnW<'a> {
+    /// The attention block `n` of width `d`.
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, n: &str, d: usize) -> Result<Self, LoadError> {
+        let w = l.wt(
+            &name(&[n, ".in_proj_weight"])?,
+            &[u32c(3 * d)?, u32c(d)?],
+        )?;
+        let b = l.t(&name(&[n, ".in_proj_bias"])?, &[u32c(3 * d)?])?;
+        let out = l.lin(&name(&[n, ".out_proj"])?, d, d, true)?;
+        Ok(AttnW {
+            in_proj: Lin {
+                w,
+                b: Some(b),
+                out_features: u32c(3 * d)?,
+                in_features: u32c(d)?,
+            },
+            out,
+        })
+    }
+}
+
+impl<'a> EncLayerW<'a> {
+    /// Encoder layer `p`.
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, p: &str, d: usize, ff: usize) -> Result<Self, LoadError> {
+        Ok(EncLayerW {
+            attn: AttnW::load(l, &name(&[p, ".self_attn"])?, d)?,
+            ff1: l.lin(&name(&[p, ".linear1"])?, ff, d, true)?,
+            ff2: l.lin(&name(&[p, ".linear2"])?, d, ff, true)?,
+            norm1: l.norm(&name(&[p, ".norm1"])?, d)?,
+            norm2: l.norm(&name(&[p, ".norm2"])?, d)?,
+        })
+    }
+}
+
+impl<'a> DecLayerW<'a> {
+    /// Decoder layer `p`.
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, p: &str, d: usize, ff: usize) -> Result<Self, LoadError> {
+        Ok(DecLayerW {
+            self_attn: AttnW::load(l, &name(&[p, ".self_attn"])?, d)?,
+            cross: AttnW::load(l, &name(&[p, ".multihead_attn"])?, d)?,
+            ff1: l.lin(&name(&[p, ".linear1"])?, ff, d, true)?,
+            ff2: l.lin(&name(&[p, ".linear2"])?, d, ff, true)?,
+            norm1: l.norm(&name(&[p, ".norm1"])?, d)?,
+            norm2: l.norm(&name(&[p, ".norm2"])?, d)?,
+            norm3: l.norm(&name(&[p, ".norm3"])?, d)?,
+        })
+    }
+}
 
 /// Longest key sequence supported (scores live on the stack).
 pub const MAX_SEQ: usize = 64;

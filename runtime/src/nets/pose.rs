@@ -22,7 +22,83 @@ use crate::layers::transformer::{
 };
 use crate::layers::{mlp, pct};
 use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
-use crate::weights::PoseW;
+use crate::error::LoadError;
+use crate::format::NetworkKind;
+use crate::layers::mlp::MlpW;
+use crate::layers::pct::PctW;
+use crate::layers::transformer::{DecLayerW, EncLayerW};
+use crate::sampler::HeadW;
+use crate::weights::{dec, name, Lin, Loader, Norm, TensorSource, MAX_LAYERS};
+
+/// Pose generator weights.
+#[derive(Clone, Debug)]
+pub struct PoseW<'a> {
+    pub pct: PctW<'a>,
+    pub mlp: MlpW<'a>,
+    pub position_encoder: Lin<'a>,
+    pub start_token: &'a [f32],
+    pub downscale: Lin<'a>,
+    pub word: &'a [f32],
+    pub token_type: &'a [f32],
+    pub position: &'a [f32],
+    pub enc_layers: heapless::Vec<EncLayerW<'a>, MAX_LAYERS>,
+    pub enc_norm: Norm<'a>,
+    pub dec_layers: heapless::Vec<DecLayerW<'a>, MAX_LAYERS>,
+    pub dec_norm: Norm<'a>,
+    pub struct_head: HeadW<'a>,
+    pub obj_head: HeadW<'a>,
+}
+
+impl<'a> PoseW<'a> {
+    /// Loads the pose network's tensors from `src` (canonical order).
+    pub(crate) fn load<S: TensorSource<'a>>(src: &mut S, cfg: &NetworkConfig) -> Result<Self, LoadError> {
+        let mut b = Loader::new(src, NetworkKind::Pose);
+        let d = cfg.d_model as usize;
+        let ff = cfg.ff_dim as usize;
+        let pct = PctW::load(&mut b, cfg.in_channels())?;
+        let mlp = MlpW::load(&mut b, true)?;
+        let position_encoder = b.lin("position_encoder.0", 120, 12, true)?;
+        let start_token = b.t("start_token_embeddings.weight", &[1, 240])?;
+        let downscale = b.lin("point_cloud_downscale", 120, 240, true)?;
+        let word = b.t("word_embeddings.weight", &[cfg.vocab_size, 240])?;
+        let token_type = b.t("token_type_embeddings.weight", &[4, 8])?;
+        let position = b.t("position_embeddings.weight", &[cfg.position_rows, 8])?;
+        let too_many = LoadError::UnsupportedConfig {
+            what: "num_layers",
+            value: cfg.num_layers as u64,
+        };
+        let mut enc_layers = heapless::Vec::new();
+        for i in 0..cfg.num_layers as usize {
+            let l = EncLayerW::load(&mut b, &name(&["encoder.encoder.layers.", &dec(i)])?, d, ff)?;
+            enc_layers.push(l).map_err(|_| too_many)?;
+        }
+        let enc_norm = b.norm("encoder.encoder.norm", d)?;
+        let mut dec_layers = heapless::Vec::new();
+        for i in 0..cfg.num_layers as usize {
+            let l = DecLayerW::load(&mut b, &name(&["encoder.decoder.layers.", &dec(i)])?, d, ff)?;
+            dec_layers.push(l).map_err(|_| too_many)?;
+        }
+        let dec_norm = b.norm("encoder.decoder.norm", d)?;
+        let struct_head = HeadW::load(&mut b, "struct_dist", d)?;
+        let obj_head = HeadW::load(&mut b, "obj_dist", d)?;
+        Ok(PoseW {
+            pct,
+            mlp,
+            position_encoder,
+            start_token,
+            downscale,
+            word,
+            token_type,
+            position,
+            enc_layers,
+            enc_norm,
+            dec_layers,
+            dec_norm,
+            struct_head,
+            obj_head,
+        })
+    }
+}
 
 /// Token types of the pose generator.
 const TYPE_WORD: usize = 0;

@@ -16,7 +16,95 @@ use crate::layers::pct::PctDims;
 use crate::layers::transformer::{encoder_layer, encoder_scratch, Dims};
 use crate::layers::{mlp, pct};
 use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE};
-use crate::weights::SelectionW;
+use crate::error::LoadError;
+use crate::format::NetworkKind;
+use crate::layers::mlp::MlpW;
+use crate::layers::pct::PctW;
+use crate::layers::transformer::EncLayerW;
+use crate::weights::{dec, name, Lin, Loader, Norm, TensorSource, MAX_LAYERS};
+
+/// Object selection network weights.
+#[derive(Clone, Debug)]
+pub struct SelectionW<'a> {
+    pub pct: PctW<'a>,
+    pub mlp: MlpW<'a>,
+    pub word: &'a [f32],
+    pub token_type: &'a [f32],
+    pub position: &'a [f32],
+    pub layers: heapless::Vec<EncLayerW<'a>, MAX_LAYERS>,
+    pub head: SelectionHeadW<'a>,
+}
+
+/// `rearrange_object_fier`: Linear, LayerNorm, ReLU, Linear, LayerNorm, ReLU, Linear, one
+/// logit per object (field names are the PyTorch `Sequential` indices).
+#[derive(Clone, Copy, Debug)]
+pub struct SelectionHeadW<'a> {
+    pub fc0: Lin<'a>,
+    pub ln1: Norm<'a>,
+    pub fc3: Lin<'a>,
+    pub ln4: Norm<'a>,
+    pub fc6: Lin<'a>,
+}
+
+impl<'a> SelectionW<'a> {
+    /// Loads the selection network's tensors from `src` (canonical order).
+    pub(crate) fn load<S: TensorSource<'a>>(src: &mut S, cfg: &NetworkConfig) -> Result<Self, LoadError> {
+        let mut b = Loader::new(src, NetworkKind::Selection);
+        let d = cfg.d_model as usize;
+        let ff = cfg.ff_dim as usize;
+        let pct = PctW::load(&mut b, cfg.in_channels())?;
+        let mlp = MlpW::load(&mut b, false)?;
+        let word = b.t("word_embeddings.weight", &[cfg.vocab_size, 240])?;
+        let token_type = b.t("token_type_embeddings.weight", &[2, 8])?;
+        let position = b.t("position_embeddings.weight", &[cfg.position_rows, 8])?;
+        let mut layers = heapless::Vec::new();
+        for i in 0..cfg.num_layers as usize {
+            let l = EncLayerW::load(&mut b, &name(&["encoder.layers.", &dec(i)])?, d, ff)?;
+            layers.push(l).map_err(|_| LoadError::UnsupportedConfig {
+                what: "num_layers",
+                value: cfg.num_layers as u64,
+            })?;
+        }
+        Ok(SelectionW {
+            pct,
+            mlp,
+            word,
+            token_type,
+            position,
+            layers,
+            head: SelectionHeadW::load(&mut b, d)?,
+        })
+    }
+}
+
+impl<'a> SelectionHeadW<'a> {
+    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, d: usize) -> Result<Self, LoadError> {
+        Ok(SelectionHeadW {
+            fc0: l.lin("rearrange_object_fier.0", 256, d, true)?,
+            ln1: l.norm("rearrange_object_fier.1", 256)?,
+            fc3: l.lin("rearrange_object_fier.3", 128, 256, true)?,
+            ln4: l.norm("rearrange_object_fier.4", 128)?,
+            fc6: l.lin("rearrange_object_fier.6", 1, 128, true)?,
+        })
+    }
+
+    /// The logit of one object's encoder output `x` (256). `scratch`: [`HEAD_SCRATCH`] floats.
+    fn logit(&self, x: &[f32], scratch: &mut [f32]) -> Result<f32, RunError> {
+        let (h0, rest) = scratch.split_at_mut_checked(256).ok_or(RunError::Internal)?;
+        let (h1, h2) = rest.split_at_mut_checked(256).ok_or(RunError::Internal)?;
+        let h2 = h2.get_mut(..128).ok_or(RunError::Internal)?;
+        h0.copy_checked(x)?;
+        linear_w(h1, h0, self.fc0.w, self.fc0.b, 1, self.fc0.inp(), self.fc0.out())?;
+        layer_norm(h1, self.ln1.g, self.ln1.b);
+        relu(h1);
+        linear_w(h2, h1, self.fc3.w, self.fc3.b, 1, self.fc3.inp(), self.fc3.out())?;
+        layer_norm(h2, self.ln4.g, self.ln4.b);
+        relu(h2);
+        let mut logit = [0.0f32; 1];
+        linear_w(&mut logit, h2, self.fc6.w, self.fc6.b, 1, self.fc6.inp(), 1)?;
+        Ok(logit[0])
+    }
+}
 
 /// A loaded selection network.
 #[derive(Clone, Debug)]
@@ -123,28 +211,18 @@ pub(crate) fn run(
         encoder_layer(lw, &dims, seq, l, &mut a)?;
     }
     let mut s = a.scope();
-    let h0 = s.take(256)?;
-    let h1 = s.take(256)?;
-    let h2 = s.take(128)?;
+    let scratch = s.take(HEAD_SCRATCH)?;
     for i in 0..n {
         let x = seq
             .get((nw + i) * d..(nw + i) * d + d)
             .ok_or(RunError::Internal)?;
-        h0.copy_checked(x)?;
-        linear_w(h1, h0, w.fier0.w, w.fier0.b, 1, w.fier0.inp(), w.fier0.out())?;
-        layer_norm(h1, w.fier1.g, w.fier1.b);
-        relu(h1);
-        linear_w(h2, h1, w.fier3.w, w.fier3.b, 1, w.fier3.inp(), w.fier3.out())?;
-        layer_norm(h2, w.fier4.g, w.fier4.b);
-        relu(h2);
-        let mut logit = [0.0f32; 1];
-        linear_w(&mut logit, h2, w.fier6.w, w.fier6.b, 1, w.fier6.inp(), 1)?;
-        if !logit[0].is_finite() {
+        let logit = w.head.logit(x, scratch)?;
+        if !logit.is_finite() {
             return Err(RunError::NonFiniteOutput); // a NaN logit would read as "not selected"
         }
-        out.logits.push(logit[0]).map_err(|_| RunError::Internal)?;
+        out.logits.push(logit).map_err(|_| RunError::Internal)?;
         out.selected
-            .push(logit[0] > 0.0)
+            .push(logit > 0.0)
             .map_err(|_| RunError::Internal)?;
     }
     Ok(out)

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
-use structformer_runtime::weights::for_each_tensor;
+use structformer_runtime::nets::for_each_tensor;
 pub use weights_tool::sfw_edit::reseal;
 use weights_tool::sfw_writer::{write_sfw_unchecked, VocabSection};
 pub use weights_tool::sfw_writer::AlignedBytes;
