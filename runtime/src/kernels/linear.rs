@@ -144,21 +144,12 @@ pub fn linear_ex_w(
 ) -> Result<(), RunError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
-        return match w {
-            Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), bias, l),
-            Wt::Float(FloatWt::F16(w)) => linear_core(t, y, x, w, |_| Some(DF16), bias, l),
-            Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, bias, l),
-            Wt::I8F32 { q, scales } => linear_core(t, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
-        };
+        return PerType { f32: t, f16: t, i8: t, i8f32: t }.linear(y, x, w, bias, l);
     }
+    // NEON has no f16 kernel of its own, and dequantised int8 goes through the f32 lanes
     #[cfg(target_arch = "aarch64")]
     if let Some(t) = simd::neon() {
-        return match w {
-            Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), bias, l),
-            Wt::Float(FloatWt::F16(w)) => linear_core(Portable, y, x, w, |_| Some(DF16), bias, l),
-            Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, bias, l),
-            Wt::I8F32 { q, scales } => linear_core(Portable, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
-        };
+        return PerType { f32: t, f16: Portable, i8: t, i8f32: Portable }.linear(y, x, w, bias, l);
     }
     linear_ex_w_portable(y, x, w, bias, l)
 }
@@ -171,11 +162,27 @@ pub(super) fn linear_ex_w_portable(
     bias: Option<&[f32]>,
     l: Layout,
 ) -> Result<(), RunError> {
-    match w {
-        Wt::Float(FloatWt::F32(w)) => linear_core(Portable, y, x, w, |_| Some(DF32), bias, l),
-        Wt::Float(FloatWt::F16(w)) => linear_core(Portable, y, x, w, |_| Some(DF16), bias, l),
-        Wt::I8 { q, scales } => linear_i8(PortableI8, y, x, q, scales, bias, l),
-        Wt::I8F32 { q, scales } => linear_core(Portable, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
+    PerType { f32: Portable, f16: Portable, i8: PortableI8, i8f32: Portable }.linear(y, x, w, bias, l)
+}
+
+/// The kernel each weight type runs on, for one SIMD path: the weight type is matched here
+/// once, whatever the path.
+#[derive(Clone, Copy)]
+struct PerType<A, B, C, E> {
+    f32: A,
+    f16: B,
+    i8: C,
+    i8f32: E,
+}
+
+impl<A: Kern<DF32>, B: Kern<DF16>, C: DotI8, E: Kern<DI8>> PerType<A, B, C, E> {
+    fn linear(self, y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, l: Layout) -> Result<(), RunError> {
+        match w {
+            Wt::Float(FloatWt::F32(w)) => linear_core(self.f32, y, x, w, |_| Some(DF32), bias, l),
+            Wt::Float(FloatWt::F16(w)) => linear_core(self.f16, y, x, w, |_| Some(DF16), bias, l),
+            Wt::I8 { q, scales } => linear_i8(self.i8, y, x, q, scales, bias, l),
+            Wt::I8F32 { q, scales } => linear_core(self.i8f32, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
+        }
     }
 }
 
