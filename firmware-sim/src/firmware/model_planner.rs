@@ -60,6 +60,8 @@ pub struct RuntimeFirmware {
     pose: PoseOutput,
     planning: Planning,
     num_pts: usize,
+    /// The firmware's working memory (bytes): the arena never grows past it.
+    limit: usize,
 }
 
 impl RuntimeFirmware {
@@ -87,7 +89,7 @@ impl RuntimeFirmware {
         }
         let arena = vec![0u8; need];
         drop(m);
-        Ok(RuntimeFirmware { model, arena, pose: PoseOutput::default(), planning: Planning::One(Sampling::Deterministic), num_pts })
+        Ok(RuntimeFirmware { model, arena, limit, pose: PoseOutput::default(), planning: Planning::One(Sampling::Deterministic), num_pts })
     }
 
     /// One sample with the SPEC 5 dropout masks of `seed` instead of deterministic decoding
@@ -101,8 +103,20 @@ impl RuntimeFirmware {
 
     /// How the plan is chosen: one prediction, or the best of B samples by the runtime's
     /// critic (`Planning::Best`; the replies then carry every sample's score).
+    ///
+    /// Best-of-B gets an arena with room to decode up to `pose::MAX_BATCH` samples together
+    /// where the firmware's memory allows (each decoder weight is then read once per step
+    /// for the batch); the bits are those of one-at-a-time decoding either way.
     pub fn with_planning(mut self, planning: Planning) -> Self {
         self.planning = planning;
+        if let Planning::Best { samples, .. } = planning {
+            if let Ok(m) = Model::load(self.model.as_bytes()) {
+                let want = m.arena_bytes_batched(samples as usize);
+                if want > self.arena.len() && want <= self.limit {
+                    self.arena = vec![0u8; want];
+                }
+            }
+        }
         self
     }
 

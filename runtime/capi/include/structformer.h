@@ -359,6 +359,17 @@ int32_t sf_model_config(const SfModel *model,
 // `model` is null or from `sf_model_load`.
 size_t sf_model_arena_bytes(const SfModel *model);
 
+// Bytes of arena with room to decode `batch` pose samples together (1 to 8; larger values
+// count as 8), for `sf_rearrange_best` and sampled pose calls: a call uses the largest
+// batch its arena holds and reads each decoder weight once per step for the batch. The
+// results are the same bits with any arena of at least `sf_model_arena_bytes`. 0 if
+// `model` is null.
+//
+// # Safety
+// `model` is null or from `sf_model_load`.
+size_t sf_model_arena_bytes_batched(const SfModel *model,
+                                    size_t batch);
+
 // Writes the default table (the simulator's) to `*out`.
 //
 // # Safety

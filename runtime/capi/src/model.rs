@@ -103,3 +103,20 @@ pub unsafe extern "C" fn sf_model_arena_bytes(model: *const SfModel) -> usize {
         Err(_) => 0,
     }
 }
+
+/// Bytes of arena with room to decode `batch` pose samples together (1 to 8; larger values
+/// count as 8), for `sf_rearrange_best` and sampled pose calls: a call uses the largest
+/// batch its arena holds and reads each decoder weight once per step for the batch. The
+/// results are the same bits with any arena of at least `sf_model_arena_bytes`. 0 if
+/// `model` is null.
+///
+/// # Safety
+/// `model` is null or from `sf_model_load`.
+#[no_mangle]
+pub unsafe extern "C" fn sf_model_arena_bytes_batched(model: *const SfModel, batch: usize) -> usize {
+    // SAFETY: contract.
+    match unsafe { get(model) } {
+        Ok(m) => m.model.arena_bytes_batched(batch),
+        Err(_) => 0,
+    }
+}

@@ -348,6 +348,17 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     }
     EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, NULL, sc2, 3, &bp2, &bo, &bi2), SF_STATUS_OK);
     CHECK(bi2 == bi && memcmp(sc, sc2, sizeof sc) == 0 && memcmp(&bp, &bp2, sizeof bp) == 0, "best: a second run (default table) differs");
+    /* an arena with room to decode the 3 samples together: the same bits */
+    size_t batched_len = sf_model_arena_bytes_batched(model, 3);
+    CHECK(batched_len >= arena_len && sf_model_arena_bytes_batched(NULL, 3) == 0, "batched arena %zu bytes, minimum %zu", batched_len, arena_len);
+    uint8_t *batched = malloc(batched_len);
+    CHECK(batched != NULL, "malloc");
+    if (batched) {
+        bi2 = 98;
+        EXPECT_STATUS(sf_rearrange_best(model, batched, batched_len, objs, sel_n, sel_sentence, 5, 3, &tb, sc2, 3, &bp2, &bo, &bi2), SF_STATUS_OK);
+        CHECK(bi2 == bi && memcmp(sc, sc2, sizeof sc) == 0 && memcmp(&bp, &bp2, sizeof bp) == 0, "best: the batched arena gives other bits");
+        free(batched);
+    }
     EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 0, &tb, sc, 3, &bp, &bo, NULL), SF_STATUS_OUTPUT_TOO_SMALL);
     EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &tb, sc, 2, &bp, &bo, NULL), SF_STATUS_OUTPUT_TOO_SMALL);
     EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &tb, NULL, 3, &bp, &bo, NULL), SF_STATUS_NULL_POINTER);
