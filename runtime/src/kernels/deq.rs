@@ -65,12 +65,23 @@ impl Deq for DI8 {
 }
 
 /// IEEE binary16 bits to f32, exactly (same bits as `half::f16::to_f32`, NaNs quieted; checked
-/// for all 65536 inputs in the tests). Kept instead of `half`'s conversion because its
-/// branch-free selects let the dequantising loops vectorise: without the F16C/FP16 target
-/// features `half` falls back to a branchy scalar path that halves the f16 kernels' speed
-/// (`benches/kernels.rs`: 1.5-2.0 vs 0.8-1.4 G MAC/s on x86_64). Subnormals go through an
-/// exact int->float conversion and a power-of-two multiply whose operands and result are
-/// normal f32 (no denormal-mode dependence).
+/// for all 65536 inputs in the tests). On hosts with vector units (x86-64, aarch64) this
+/// branch-free form is used instead of `half`'s: its selects let the dequantising loops
+/// vectorise, where `half` without the F16C/FP16 target features falls back to a branchy
+/// scalar path that halves the f16 kernels' speed (`benches/kernels.rs`: 1.5-2.0 vs 0.8-1.4
+/// G MAC/s on x86_64). On 32-bit Arm (the Cortex-M firmware), which has no vector unit,
+/// `half`'s branchy form is the cheaper one: 3% fewer instructions for a whole plan
+/// (`scripts/mcu_icount.sh`, select + poses median 1012.3 M -> 979.7 M), so it is used there.
+/// Subnormals go through an exact int->float conversion and a power-of-two multiply whose
+/// operands and result are normal f32 (no denormal-mode dependence).
+#[cfg(target_arch = "arm")]
+#[inline(always)]
+pub fn f16_to_f32(h: u16) -> f32 {
+    half::f16::from_bits(h).to_f32()
+}
+
+/// See above: the branch-free form for hosts with vector units.
+#[cfg(not(target_arch = "arm"))]
 #[inline(always)]
 pub fn f16_to_f32(h: u16) -> f32 {
     let a = (h & 0x7fff) as u32;
