@@ -18,7 +18,7 @@ export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu"
 
 echo "== aarch64: runtime tests under qemu-aarch64"
-cargo test --release --locked --target "$target" -p structformer-runtime
+cargo test --release --locked --target "$target" -p structformer-kernels -p structformer-runtime
 echo "== aarch64: golden, determinism and quantisation tests under qemu-aarch64"
 cargo test --release --locked --target "$target" -p structformer --test golden_conformance --test determinism --test quantized
 

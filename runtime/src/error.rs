@@ -161,6 +161,17 @@ impl From<RunError> for Error {
     }
 }
 
+impl From<crate::kernels::KernelError> for RunError {
+    fn from(e: crate::kernels::KernelError) -> Self {
+        use crate::kernels::KernelError as K;
+        match e {
+            K::BadLayout => RunError::BadLayout,
+            K::SizeOverflow => RunError::SizeOverflow,
+            K::Internal => RunError::Internal,
+        }
+    }
+}
+
 impl From<TokenizerError> for Error {
     fn from(e: TokenizerError) -> Self {
         Error::Tokenizer(e)

@@ -20,7 +20,7 @@
 //! let poses = model.generate_poses(&mut arena, &query, &others, &sentence5)?;
 //! ```
 #![no_std]
-#![deny(unsafe_code)]
+#![forbid(unsafe_code)]
 #![warn(missing_debug_implementations)]
 // `is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
 #![allow(clippy::manual_is_multiple_of)]
@@ -29,8 +29,8 @@
 // `tokenizer`, `critic` -> `nets` (selection, pose: weights, forward pass and arena size of each
 // network; the canonical tensor list) -> `layers` (pct, transformer, mlp, embeddings: each
 // block's weights, loading, forward pass and scratch size) -> `sampler` (the pose heads and
-// dropout masks), `arena` -> `weights` (tensor views and the loader) -> `kernels` -> `format`
-// -> `error` -> `network_kind`, `limits`.
+// dropout masks), `arena` -> `weights` (tensor views and the loader) -> `format` -> `error` ->
+// `network_kind`, `limits`; below them all, the `kernels` crate, which uses none of them.
 pub mod arena;
 pub mod critic;
 pub mod crc32;
@@ -38,7 +38,9 @@ mod digits;
 pub mod error;
 pub mod error_code;
 pub mod format;
-pub mod kernels;
+/// The numeric kernels (their own crate, `runtime/kernels`: the only place with `unsafe`, for
+/// the SIMD intrinsics).
+pub use structformer_kernels as kernels;
 pub mod language;
 pub mod layers;
 pub mod limits;

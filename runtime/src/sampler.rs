@@ -114,7 +114,7 @@ pub fn head_rows(
     linear_w(h2, h1, l.w, l.b, rows, l.inp(), l.out())?;
     relu(h2);
     let p = &w.predict;
-    linear_w(out.as_flattened_mut(), h2, p.w, p.b, rows, p.inp(), p.out())
+    Ok(linear_w(out.as_flattened_mut(), h2, p.w, p.b, rows, p.inp(), p.out())?)
 }
 
 #[cfg(test)]

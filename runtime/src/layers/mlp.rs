@@ -54,7 +54,7 @@ pub fn scratch_floats(uses_pt: bool) -> usize {
 }
 
 fn lin1(y: &mut [f32], x: &[f32], l: &Lin<'_>) -> Result<(), RunError> {
-    linear_w(y, x, l.w, l.b, 1, l.inp(), l.out())
+    Ok(linear_w(y, x, l.w, l.b, 1, l.inp(), l.out())?)
 }
 
 /// `out[..240] = fc_block([feature, encode_position(center)])` (pose) or `fc_block(feature)`.

@@ -647,11 +647,11 @@ fn lin_t(
     let mut a = arena.scope();
     let wt = a.take(mul(l.out(), l.inp())?)?;
     kernels::transpose_w(wt, l.w, l.out(), l.inp(), l.inp())?;
-    kernels::linear_t(y, x, wt, l.b, rows, l.inp(), l.out())
+    Ok(kernels::linear_t(y, x, wt, l.b, rows, l.inp(), l.out())?)
 }
 
 fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), RunError> {
-    linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())
+    Ok(linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())?)
 }
 
 /// `y[r][o] = W[o][off..off+64] . x[r] (+ bias)` for a `[64][128]` gather conv half.
@@ -669,20 +669,8 @@ fn half_conv(
         l.w
     };
     let b = if bias { l.b } else { None };
-    linear_ex_w(
-        y,
-        x,
-        w,
-        b,
-        Layout {
-            rows,
-            k: 64,
-            out: 64,
-            x_stride: 64,
-            w_stride: 128,
-            y_stride: 64,
-        },
-    )
+    let l = Layout { rows, k: 64, out: 64, x_stride: 64, w_stride: 128, y_stride: 64 };
+    Ok(linear_ex_w(y, x, w, b, l)?)
 }
 
 /// Computes `W2 f_c + b` for a block of centres into `[block][64]`.

@@ -116,7 +116,7 @@ impl Dims {
 }
 
 fn lin_rows(y: &mut [f32], x: &[f32], l: &Lin<'_>, rows: usize) -> Result<(), RunError> {
-    linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())
+    Ok(linear_w(y, x, l.w, l.b, rows, l.inp(), l.out())?)
 }
 
 /// Attention of one query row over `nk` keys/values stored as rows with the given strides.

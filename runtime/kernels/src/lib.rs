@@ -1,4 +1,6 @@
-//! Numeric kernels with a fixed evaluation order.
+//! Numeric kernels of the StructFormer runtime, with a fixed evaluation order. A crate of
+//! their own, as tract-linalg keeps its kernels apart: the SIMD paths need `unsafe`
+//! (intrinsics), and keeping them here lets the runtime itself `forbid(unsafe_code)`.
 //!
 //! Every dot product is computed with 8 independent lane accumulators
 //! (`acc[l] += w[i + l] * x[i + l]` over chunks of 8, then the `k % 8` tail into lanes
@@ -19,6 +21,12 @@
 //! exact integer sums (int8), so every path gives the portable path's bits; the tests compare
 //! them, and [`force_portable`] selects the portable path. Unsafe code is allowed only in
 //! those two files (intrinsics' loads and stores, and calls into `target_feature` functions).
+
+#![no_std]
+#![deny(unsafe_code)]
+#![warn(missing_debug_implementations)]
+// `is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
+#![allow(clippy::manual_is_multiple_of)]
 
 #[cfg(target_arch = "aarch64")]
 mod arm;
@@ -43,6 +51,18 @@ pub use linear_t::*;
 pub use norms::*;
 pub use simd::{force_portable, simd_path};
 pub use vec::*;
+
+/// What a kernel returns for buffers that do not match the shape it is told. The runtime
+/// turns it into its `RunError` variant of the same name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelError {
+    /// Buffers shorter than, or strides inconsistent with, the stated shape.
+    BadLayout,
+    /// A size computation overflowed `usize`.
+    SizeOverflow,
+    /// An index that the checks before it make unreachable (reported instead of panicking).
+    Internal,
+}
 
 #[cfg(test)]
 mod tests;

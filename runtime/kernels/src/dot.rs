@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// Dot product of equal-length slices (extra elements of the longer one are ignored).
 #[inline]

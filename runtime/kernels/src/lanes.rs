@@ -3,7 +3,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 pub(super) const ZERO8: [f32; 8] = [0.0; 8];
 

@@ -13,7 +13,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// Columns per activation scale. Finer than a row because it measurably helps the trained
 /// selection logits (docs/quantization.md: worst 0.047 per row, 0.036 per 64, 0.028 per 32).
@@ -115,12 +115,12 @@ pub(super) fn linear_i8<K: DotI8>(
     scales: &[f32],
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     if !check_layout(&l, x.len(), q.len(), y.len(), bias)? {
         return Ok(());
     }
     if scales.len() < l.out {
-        return Err(RunError::BadLayout);
+        return Err(KernelError::BadLayout);
     }
     // past the checks above, every index below is in range: `Internal` marks the unreachable
     let mut xq = [[0i8; CH]; 4];
@@ -134,7 +134,7 @@ pub(super) fn linear_i8<K: DotI8>(
             let n = (l.k - c0).min(CH);
             for i in 0..g {
                 let s = (r + i) * l.x_stride + c0;
-                let xr = x.get(s..s + n).ok_or(RunError::Internal)?;
+                let xr = x.get(s..s + n).ok_or(KernelError::Internal)?;
                 for (b, sb) in sx[i].iter_mut().enumerate().take(n.div_ceil(QB)) {
                     let (b0, b1) = (b * QB, (b * QB + QB).min(n));
                     let (Some(qb), Some(xb)) = (xq[i].get_mut(b0..b1), xr.get(b0..b1)) else { break };
@@ -145,10 +145,10 @@ pub(super) fn linear_i8<K: DotI8>(
             let nb = n.div_ceil(QB);
             for o in 0..l.out {
                 let s = o * l.w_stride + c0;
-                let w = q.get(s..s + n).ok_or(RunError::Internal)?;
+                let w = q.get(s..s + n).ok_or(KernelError::Internal)?;
                 kern.blocks(w, xs, g, &mut acc);
                 for i in 0..g {
-                    let d = y.get_mut((r + i) * l.y_stride + o).ok_or(RunError::Internal)?;
+                    let d = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
                     // t = Σ_b acc_b * sx_b, blocks in column order
                     let mut t = if c0 == 0 { 0.0 } else { *d };
                     for (b, a) in acc.iter().enumerate().take(nb) {
@@ -163,7 +163,7 @@ pub(super) fn linear_i8<K: DotI8>(
         for i in 0..g {
             let yr = y
                 .get_mut((r + i) * l.y_stride..(r + i) * l.y_stride + l.out)
-                .ok_or(RunError::Internal)?;
+                .ok_or(KernelError::Internal)?;
             for (o, d) in yr.iter_mut().enumerate() {
                 let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
                 *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;

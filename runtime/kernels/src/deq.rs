@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// Exact conversion of stored weights to f32 (one weight type of [`Wt`]).
 pub(crate) trait Deq: Copy {

@@ -2,27 +2,29 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// Writes `wt[i][o] = w[o][i]` for a `[out][k]` weight block (rows `w_stride` apart).
+#[inline]
 pub fn transpose(
     wt: &mut [f32],
     w: &[f32],
     out: usize,
     k: usize,
     w_stride: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     transpose_w(wt, Wt::f32(w), out, k, w_stride)
 }
 
 /// [`transpose`] of any stored weight type, dequantising (exactly as the dot kernels do).
+#[inline]
 pub fn transpose_w(
     wt: &mut [f32],
     w: Wt<'_>,
     out: usize,
     k: usize,
     w_stride: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     match w {
         Wt::Float(FloatWt::F32(w)) => transpose_core(wt, w, |_| Some(DF32), out, k, w_stride),
         Wt::Float(FloatWt::F16(w)) => transpose_core(wt, w, |_| Some(DF16), out, k, w_stride),
@@ -39,17 +41,17 @@ pub(super) fn transpose_core<D: Deq, F: Fn(usize) -> Option<D>>(
     out: usize,
     k: usize,
     w_stride: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     if wt.len() < mul_c(out, k)? || (out > 0 && w.len() < need(out, w_stride, k)?) || k > w_stride {
-        return Err(RunError::BadLayout);
+        return Err(KernelError::BadLayout);
     }
     for o in 0..out {
-        let d = deq(o).ok_or(RunError::BadLayout)?;
+        let d = deq(o).ok_or(KernelError::BadLayout)?;
         let row = w
             .get(o * w_stride..o * w_stride + k)
-            .ok_or(RunError::Internal)?;
+            .ok_or(KernelError::Internal)?;
         for (i, v) in row.iter().enumerate() {
-            *wt.get_mut(i * out + o).ok_or(RunError::Internal)? = d.deq1(*v);
+            *wt.get_mut(i * out + o).ok_or(KernelError::Internal)? = d.deq1(*v);
         }
     }
     Ok(())
@@ -59,6 +61,7 @@ pub(super) fn transpose_core<D: Deq, F: Fn(usize) -> Option<D>>(
 /// summed sequentially over `i` for every output (outer-product form; vectorises over
 /// outputs, no horizontal reductions). Every output is computed with the same sequence of
 /// operations whatever the grouping of rows and outputs.
+#[inline]
 pub fn linear_t(
     y: &mut [f32],
     x: &[f32],
@@ -67,7 +70,7 @@ pub fn linear_t(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
         return super::x86::linear_t_avx2(t, y, x, wt, bias, rows, k, out);
@@ -87,7 +90,7 @@ pub(super) fn linear_t_core(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     if rows == 0 || out == 0 {
         return Ok(());
     }
@@ -96,17 +99,17 @@ pub(super) fn linear_t_core(
         || y.len() < mul_c(rows, out)?
         || bias.is_some_and(|b| b.len() < out)
     {
-        return Err(RunError::BadLayout);
+        return Err(KernelError::BadLayout);
     }
     // past the check above, every index below is in range: `Internal` marks the unreachable
-    let wt = wt.get(..k * out).ok_or(RunError::Internal)?;
+    let wt = wt.get(..k * out).ok_or(KernelError::Internal)?;
     let blocks = out / 16;
     let mut r = 0;
     while r < rows {
         let two = r + 1 < rows;
-        let x0 = x.get(r * k..r * k + k).ok_or(RunError::Internal)?;
+        let x0 = x.get(r * k..r * k + k).ok_or(KernelError::Internal)?;
         let x1 = if two {
-            x.get((r + 1) * k..(r + 2) * k).ok_or(RunError::Internal)?
+            x.get((r + 1) * k..(r + 2) * k).ok_or(KernelError::Internal)?
         } else {
             x0
         };
@@ -124,14 +127,14 @@ pub(super) fn linear_t_core(
             let b16 = bias.and_then(|b| b.get(o0..o0 + 16));
             let y0 = y
                 .get_mut(r * out + o0..r * out + o0 + 16)
-                .ok_or(RunError::Internal)?;
+                .ok_or(KernelError::Internal)?;
             for (l, d) in y0.iter_mut().enumerate() {
                 *d = a0[l] + b16.map(|b| b[l]).unwrap_or(0.0);
             }
             if two {
                 let y1 = y
                     .get_mut((r + 1) * out + o0..(r + 1) * out + o0 + 16)
-                    .ok_or(RunError::Internal)?;
+                    .ok_or(KernelError::Internal)?;
                 for (l, d) in y1.iter_mut().enumerate() {
                     *d = a1[l] + b16.map(|b| b[l]).unwrap_or(0.0);
                 }
@@ -148,7 +151,7 @@ pub(super) fn linear_t_core(
                     acc += v * wr.get(o).copied().unwrap_or(0.0);
                 }
                 let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                *y.get_mut(rr * out + o).ok_or(RunError::Internal)? = acc + b;
+                *y.get_mut(rr * out + o).ok_or(KernelError::Internal)? = acc + b;
             }
         }
         r += 2;

@@ -2,19 +2,19 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// `copy_from_slice` that returns `Internal` on a length mismatch instead of panicking (the
 /// panic path would pull `core::fmt` into firmware images).
 pub trait CopyChecked {
-    fn copy_checked(&mut self, src: &[f32]) -> Result<(), RunError>;
+    fn copy_checked(&mut self, src: &[f32]) -> Result<(), KernelError>;
 }
 
 impl CopyChecked for [f32] {
     #[inline]
-    fn copy_checked(&mut self, src: &[f32]) -> Result<(), RunError> {
+    fn copy_checked(&mut self, src: &[f32]) -> Result<(), KernelError> {
         if self.len() != src.len() {
-            return Err(RunError::BadLayout);
+            return Err(KernelError::BadLayout);
         }
         self.copy_from_slice(src);
         Ok(())

@@ -1,7 +1,7 @@
 //! Kernel tests: the lane order, the linear kernels and the quantised paths.
 
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 mod basic {
     use super::*;
@@ -75,13 +75,13 @@ mod basic {
         let mut y = [0.0f32; 4];
         assert_eq!(
             linear(&mut y, &[0.0; 3], &[0.0; 4], None, 2, 2, 2),
-            Err(RunError::BadLayout)
+            Err(KernelError::BadLayout)
         );
         // a stride shorter than the row, a short bias, weight rows past the end
         let l = Layout { rows: 1, k: 2, out: 2, x_stride: 1, w_stride: 2, y_stride: 2 };
-        assert_eq!(linear_ex_w(&mut y, &[0.0; 4], Wt::f32(&[0.0; 4]), None, l), Err(RunError::BadLayout));
-        assert_eq!(linear(&mut y, &[0.0; 2], &[0.0; 4], Some(&[0.0]), 1, 2, 2), Err(RunError::BadLayout));
-        assert_eq!(Wt::f32(&[0.0; 4]).rows(1, 2, 2).map(|_| ()), Err(RunError::BadLayout));
+        assert_eq!(linear_ex_w(&mut y, &[0.0; 4], Wt::f32(&[0.0; 4]), None, l), Err(KernelError::BadLayout));
+        assert_eq!(linear(&mut y, &[0.0; 2], &[0.0; 4], Some(&[0.0]), 1, 2, 2), Err(KernelError::BadLayout));
+        assert_eq!(Wt::f32(&[0.0; 4]).rows(1, 2, 2).map(|_| ()), Err(KernelError::BadLayout));
         // nothing to compute is not an error
         assert_eq!(linear(&mut y, &[], &[], None, 0, 2, 2), Ok(()));
     }
@@ -160,7 +160,7 @@ mod quant {
         // missing scales are an error, not a panic
         assert_eq!(
             linear_w(&mut y, &x, Wt::I8 { q: &q, scales: &s[..2] }, None, 1, 8, 4),
-            Err(RunError::BadLayout)
+            Err(KernelError::BadLayout)
         );
     }
 }
@@ -246,7 +246,7 @@ mod simd_paths {
     use super::*;
     use std::vec::Vec;
 
-    fn check(run: impl Fn(&mut [f32], &[f32], Wt<'_>, Layout) -> Result<(), RunError>) -> usize {
+    fn check(run: impl Fn(&mut [f32], &[f32], Wt<'_>, Layout) -> Result<(), KernelError>) -> usize {
         let mut r = rnd_state(31);
         let mut n = 0;
         for &(rows, k, out) in &SHAPES {

@@ -15,7 +15,7 @@ use super::int8::{dot_i8, DotI8, NB, QB};
 use super::lanes::{reduce, reduce4, tail};
 use super::linear::Kern;
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 cpufeatures::new!(avx2_f16c, "avx2", "f16c");
 
@@ -319,10 +319,10 @@ pub(super) fn linear_t_avx2(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     let _ = t;
     #[target_feature(enable = "avx2")]
-    fn go(y: &mut [f32], x: &[f32], wt: &[f32], bias: Option<&[f32]>, rows: usize, k: usize, out: usize) -> Result<(), RunError> {
+    fn go(y: &mut [f32], x: &[f32], wt: &[f32], bias: Option<&[f32]>, rows: usize, k: usize, out: usize) -> Result<(), KernelError> {
         super::linear_t::linear_t_core(y, x, wt, bias, rows, k, out)
     }
     // SAFETY: `t` proves AVX2.

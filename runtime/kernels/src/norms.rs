@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// In-place ReLU.
 #[inline]
@@ -65,6 +65,7 @@ pub(super) fn lane_sq_dev(x: &[f32], mean: f32) -> f32 {
 pub const LN_EPS: f32 = 1e-5;
 
 /// In-place LayerNorm of one row: `(x - mean) / sqrt(var + 1e-5) * g + b` (biased variance).
+#[inline]
 pub fn layer_norm(x: &mut [f32], g: &[f32], b: &[f32]) {
     let n = x.len();
     if n == 0 {
@@ -80,6 +81,7 @@ pub fn layer_norm(x: &mut [f32], g: &[f32], b: &[f32]) {
 }
 
 /// LayerNorm applied to each of `rows` rows of width `width`.
+#[inline]
 pub fn layer_norm_rows(x: &mut [f32], width: usize, g: &[f32], b: &[f32]) {
     if width == 0 {
         return;
@@ -90,6 +92,7 @@ pub fn layer_norm_rows(x: &mut [f32], width: usize, g: &[f32], b: &[f32]) {
 }
 
 /// In-place softmax (max-subtracted, `libm::expf`, sequential sum).
+#[inline]
 pub fn softmax(x: &mut [f32]) {
     let mut m = f32::NEG_INFINITY;
     for &v in x.iter() {

@@ -2,7 +2,7 @@
 
 #![allow(unused_imports)]
 use super::*;
-use crate::error::RunError;
+use crate::KernelError;
 
 /// Strided matrix view description for [`linear_ex`].
 #[derive(Clone, Copy, Debug)]
@@ -21,14 +21,14 @@ pub struct Layout {
     pub y_stride: usize,
 }
 
-pub(super) fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, RunError> {
+pub(super) fn need(n_rows: usize, stride: usize, width: usize) -> Result<usize, KernelError> {
     if n_rows == 0 {
         return Ok(0);
     }
     (n_rows - 1)
         .checked_mul(stride)
         .and_then(|v| v.checked_add(width))
-        .ok_or(RunError::SizeOverflow)
+        .ok_or(KernelError::SizeOverflow)
 }
 
 /// A weight matrix as stored in the model file, `[rows][cols]` row-major (PyTorch
@@ -57,13 +57,16 @@ pub enum FloatWt<'a> {
 }
 
 impl<'a> Wt<'a> {
+    #[inline]
     pub fn f32(w: &'a [f32]) -> Self {
         Wt::Float(FloatWt::F32(w))
     }
+    #[inline]
     pub fn f16(w: &'a [u16]) -> Self {
         Wt::Float(FloatWt::F16(w))
     }
     /// Stored elements.
+    #[inline]
     pub fn len(&self) -> usize {
         match self {
             Wt::Float(FloatWt::F32(w)) => w.len(),
@@ -71,43 +74,47 @@ impl<'a> Wt<'a> {
             Wt::I8 { q, .. } | Wt::I8F32 { q, .. } => q.len(),
         }
     }
+    #[inline]
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
     /// Rows `r0..r0 + n` of a matrix with `cols` columns.
-    pub fn rows(self, r0: usize, n: usize, cols: usize) -> Result<Wt<'a>, RunError> {
+    #[inline]
+    pub fn rows(self, r0: usize, n: usize, cols: usize) -> Result<Wt<'a>, KernelError> {
         let (a, b) = (mul_c(r0, cols)?, mul_c(r0 + n, cols)?);
         Ok(match self {
-            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(RunError::BadLayout)?),
-            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(RunError::BadLayout)?),
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(a..b).ok_or(KernelError::BadLayout)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(a..b).ok_or(KernelError::BadLayout)?),
             Wt::I8 { q, scales } => Wt::I8 {
-                q: q.get(a..b).ok_or(RunError::BadLayout)?,
-                scales: scales.get(r0..r0 + n).ok_or(RunError::BadLayout)?,
+                q: q.get(a..b).ok_or(KernelError::BadLayout)?,
+                scales: scales.get(r0..r0 + n).ok_or(KernelError::BadLayout)?,
             },
             Wt::I8F32 { q, scales } => Wt::I8F32 {
-                q: q.get(a..b).ok_or(RunError::BadLayout)?,
-                scales: scales.get(r0..r0 + n).ok_or(RunError::BadLayout)?,
+                q: q.get(a..b).ok_or(KernelError::BadLayout)?,
+                scales: scales.get(r0..r0 + n).ok_or(KernelError::BadLayout)?,
             },
         })
     }
     /// The view starting `c` columns into every row (for a column block of a wider matrix,
     /// used with the full row stride; `c` must be below the stride). Row scales stay indexed
     /// by row.
-    pub fn skip_cols(self, c: usize) -> Result<Wt<'a>, RunError> {
+    #[inline]
+    pub fn skip_cols(self, c: usize) -> Result<Wt<'a>, KernelError> {
         Ok(match self {
-            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(c..).ok_or(RunError::BadLayout)?),
-            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(c..).ok_or(RunError::BadLayout)?),
+            Wt::Float(FloatWt::F32(w)) => Wt::f32(w.get(c..).ok_or(KernelError::BadLayout)?),
+            Wt::Float(FloatWt::F16(w)) => Wt::f16(w.get(c..).ok_or(KernelError::BadLayout)?),
             Wt::I8 { q, scales } => Wt::I8 {
-                q: q.get(c..).ok_or(RunError::BadLayout)?,
+                q: q.get(c..).ok_or(KernelError::BadLayout)?,
                 scales,
             },
             Wt::I8F32 { q, scales } => Wt::I8F32 {
-                q: q.get(c..).ok_or(RunError::BadLayout)?,
+                q: q.get(c..).ok_or(KernelError::BadLayout)?,
                 scales,
             },
         })
     }
     /// This view computing with f32 activations: `I8` becomes `I8F32`, others unchanged.
+    #[inline]
     pub fn f32_activations(self) -> Wt<'a> {
         match self {
             Wt::I8 { q, scales } => Wt::I8F32 { q, scales },
@@ -116,18 +123,19 @@ impl<'a> Wt<'a> {
     }
 }
 
-pub(super) fn mul_c(a: usize, b: usize) -> Result<usize, RunError> {
-    a.checked_mul(b).ok_or(RunError::SizeOverflow)
+pub(super) fn mul_c(a: usize, b: usize) -> Result<usize, KernelError> {
+    a.checked_mul(b).ok_or(KernelError::SizeOverflow)
 }
 
 /// `y[r][o] = dot(w[o][..k], x[r][..k]) + bias[o]` with arbitrary row strides.
+#[inline]
 pub fn linear_ex(
     y: &mut [f32],
     x: &[f32],
     w: &[f32],
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     linear_ex_w(y, x, Wt::f32(w), bias, l)
 }
 
@@ -135,13 +143,14 @@ pub fn linear_ex(
 /// Float weights run the f32 arithmetic on the exactly dequantised values; int8 weights run
 /// in int8 with run-time quantised activations (`int8.rs`). The SIMD path, where the CPU has
 /// one, gives the portable path's bits ([`simd_path`]).
+#[inline]
 pub fn linear_ex_w(
     y: &mut [f32],
     x: &[f32],
     w: Wt<'_>,
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
         return PerType { f32: t, f16: t, i8: t, i8f32: t }.linear(y, x, w, bias, l);
@@ -161,7 +170,7 @@ pub(super) fn linear_ex_w_portable(
     w: Wt<'_>,
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     PerType { f32: Portable, f16: Portable, i8: PortableI8, i8f32: Portable }.linear(y, x, w, bias, l)
 }
 
@@ -176,7 +185,7 @@ struct PerType<A, B, C, E> {
 }
 
 impl<A: Kern<DF32>, B: Kern<DF16>, C: DotI8, E: Kern<DI8>> PerType<A, B, C, E> {
-    fn linear(self, y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, l: Layout) -> Result<(), RunError> {
+    fn linear(self, y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
         match w {
             Wt::Float(FloatWt::F32(w)) => linear_core(self.f32, y, x, w, |_| Some(DF32), bias, l),
             Wt::Float(FloatWt::F16(w)) => linear_core(self.f16, y, x, w, |_| Some(DF16), bias, l),
@@ -216,7 +225,7 @@ impl<D: Deq> Kern<D> for Portable {
 
 /// Checks the kernels' contract: `x`, `w` and `y` (their lengths given) and `bias` hold
 /// the rows and strides `l` states. `Ok(false)` means there is nothing to compute.
-pub(super) fn check_layout(l: &Layout, x: usize, w: usize, y: usize, bias: Option<&[f32]>) -> Result<bool, RunError> {
+pub(super) fn check_layout(l: &Layout, x: usize, w: usize, y: usize, bias: Option<&[f32]>) -> Result<bool, KernelError> {
     if l.rows == 0 || l.out == 0 {
         return Ok(false);
     }
@@ -228,7 +237,7 @@ pub(super) fn check_layout(l: &Layout, x: usize, w: usize, y: usize, bias: Optio
         || y < need(l.rows, l.y_stride, l.out)?
         || bias.is_some_and(|b| b.len() < l.out)
     {
-        return Err(RunError::BadLayout);
+        return Err(KernelError::BadLayout);
     }
     Ok(true)
 }
@@ -241,20 +250,20 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
     deq: F,
     bias: Option<&[f32]>,
     l: Layout,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     if !check_layout(&l, x.len(), w.len(), y.len(), bias)? {
         return Ok(());
     }
     if deq(l.out - 1).is_none() {
-        return Err(RunError::BadLayout);
+        return Err(KernelError::BadLayout);
     }
     // past the checks above, every index below is in range: `Internal` marks the unreachable
     let row = |r: usize| -> &[f32] { x.get(r * l.x_stride..r * l.x_stride + l.k).unwrap_or(&[]) };
-    let wr = |o: usize| -> Result<(D, &[D::E]), RunError> {
-        let d = deq(o).ok_or(RunError::Internal)?;
+    let wr = |o: usize| -> Result<(D, &[D::E]), KernelError> {
+        let d = deq(o).ok_or(KernelError::Internal)?;
         let s = w
             .get(o * l.w_stride..o * l.w_stride + l.k)
-            .ok_or(RunError::Internal)?;
+            .ok_or(KernelError::Internal)?;
         Ok((d, s))
     };
     let mut r = 0;
@@ -265,7 +274,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.x4(d, wrow, [x0, x1, x2, x3]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate() {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(RunError::Internal)?;
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
                 *dst = *v + b;
             }
         }
@@ -283,7 +292,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.x4(d, wrow, [x0, x1, x2, x2]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate().take(left) {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(RunError::Internal)?;
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
                 *dst = *v + b;
             }
         }
@@ -291,7 +300,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
         let x0 = row(r);
         let yr = y
             .get_mut(r * l.y_stride..r * l.y_stride + l.out)
-            .ok_or(RunError::Internal)?;
+            .ok_or(KernelError::Internal)?;
         let mut o = 0;
         // four weight rows per pass over x; each output equals `dot_g(w_o, x)` bit for bit
         while o + 4 <= l.out {
@@ -302,14 +311,14 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
             for (i, v) in v.iter().enumerate() {
                 let b = bias.and_then(|b| b.get(o + i).copied()).unwrap_or(0.0);
-                *yr.get_mut(o + i).ok_or(RunError::Internal)? = *v + b;
+                *yr.get_mut(o + i).ok_or(KernelError::Internal)? = *v + b;
             }
             o += 4;
         }
         while o < l.out {
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             let (d, wrow) = wr(o)?;
-            *yr.get_mut(o).ok_or(RunError::Internal)? = kern.one(d, wrow, x0) + b;
+            *yr.get_mut(o).ok_or(KernelError::Internal)? = kern.one(d, wrow, x0) + b;
             o += 1;
         }
     }
@@ -317,6 +326,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
 }
 
 /// Dense `y[rows][out] = x[rows][k] W^T + b` with `W` in PyTorch `[out][k]` layout.
+#[inline]
 pub fn linear(
     y: &mut [f32],
     x: &[f32],
@@ -325,11 +335,12 @@ pub fn linear(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     linear_w(y, x, Wt::f32(w), bias, rows, k, out)
 }
 
 /// [`linear`] for any stored weight type.
+#[inline]
 pub fn linear_w(
     y: &mut [f32],
     x: &[f32],
@@ -338,7 +349,7 @@ pub fn linear_w(
     rows: usize,
     k: usize,
     out: usize,
-) -> Result<(), RunError> {
+) -> Result<(), KernelError> {
     linear_ex_w(
         y,
         x,
