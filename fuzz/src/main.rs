@@ -11,8 +11,9 @@ use structformer_fuzz::{campaign, replay, Target};
 ///
 /// Each iteration mutates a valid seed (model file with the CRC recomputed, runtime inputs,
 /// checkpoint pickle inside a valid zip, link byte stream) and fails on a panic, a non-finite
-/// number in an Ok result, any heap allocation by the runtime, a reader over its heap budget,
-/// or a call slower than the target's limit. Failing inputs are written to
+/// number in an Ok result, any heap allocation by the runtime, `RunError::Internal` or
+/// `BadLayout` from a model call (the runtime's own bugs, never a bad input's), a reader over
+/// its heap budget, or a call slower than the target's limit. Failing inputs are written to
 /// CORPUS/<target>/<hash>.bin. Exits 1 if anything failed.
 #[derive(Parser, Debug)]
 #[command(version)]
