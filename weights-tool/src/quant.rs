@@ -12,8 +12,9 @@
 //!   in an int8 file: int8 there alone moved the selection logits by up to 0.32; with it in
 //!   f16 and everything else int8, by 0.08.
 //!
-//! The runtime dequantises exactly as [`dequant_int8`] / `half` do, so a quantised file gives
-//! the same bits as an f32 file holding the dequantised weights ([`fake_quantize`]).
+//! The runtime converts f16 exactly as `half` does, so an f16 file gives the same bits as an
+//! f32 file holding the converted weights ([`fake_quantize`]); int8 rows are scaled once per
+//! dot product, so an int8 file matches [`dequant_int8`]'s weights to rounding.
 
 use structformer_runtime::nets::for_each_tensor_role;
 use structformer_runtime::weights::TensorRole;

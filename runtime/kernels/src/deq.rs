@@ -4,16 +4,20 @@
 use super::*;
 use crate::KernelError;
 
-/// Exact conversion of stored weights to f32 (one weight type of [`Wt`]).
+/// Exact conversion of stored weights to f32 (one weight type of [`Wt`]), in two steps:
+/// `deq8`/`deq1` convert the stored elements (f16 -> f32, int8 -> `q as f32`), and `post`
+/// applies what is common to the whole row (int8's row scale), once per dot product instead
+/// of once per weight: a row's value is `post(dot(deq(w), x))`, and a weight's is
+/// `post(deq1(w))`.
 pub(crate) trait Deq: Copy {
     type E: Copy;
     fn deq8(self, w: &[Self::E; 8]) -> [f32; 8];
     fn deq1(self, w: Self::E) -> f32;
-    /// The row scale (1 for unscaled types), for SIMD paths that convert in hardware.
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    /// The row's factor applied to a dot product or a converted weight (identity for
+    /// unscaled types: no operation, so their bits are those of plain f32 arithmetic).
     #[inline(always)]
-    fn scale(self) -> f32 {
-        1.0
+    fn post(self, v: f32) -> f32 {
+        v
     }
 }
 
@@ -45,22 +49,24 @@ impl Deq for DF16 {
     }
 }
 
-/// One row of int8 weights with its scale: `w = q as f32 * scale` (one f32 multiply).
+/// One row of int8 weights with its scale: the lanes sum `q as f32 * x` (exact conversion,
+/// one rounding per product as for f32 weights), and the row's dot product is then multiplied
+/// by `scale` once; a single weight is `q as f32 * scale`.
 #[derive(Clone, Copy)]
 pub(super) struct DI8(pub(super) f32);
 impl Deq for DI8 {
     type E = i8;
     #[inline(always)]
     fn deq8(self, w: &[i8; 8]) -> [f32; 8] {
-        core::array::from_fn(|l| w[l] as f32 * self.0)
+        core::array::from_fn(|l| w[l] as f32)
     }
     #[inline(always)]
     fn deq1(self, w: i8) -> f32 {
-        w as f32 * self.0
+        w as f32
     }
     #[inline(always)]
-    fn scale(self) -> f32 {
-        self.0
+    fn post(self, v: f32) -> f32 {
+        v * self.0
     }
 }
 

@@ -10,11 +10,12 @@
 //! contracts), no `mul_add`. Multi-row variants do exactly the per-row arithmetic of the
 //! single-row one, so results do not depend on how rows are grouped.
 //!
-//! f16 weights and int8 weights with f32 activations ([`Wt::I8F32`]) are dequantised 8 at a
-//! time inside the same loops, exactly (f16 -> f32 is exact, int8 is `q as f32 * row_scale`),
-//! so they run the f32 arithmetic on their dequantised values: same order, same bits as an f32
-//! copy of them. Int8 weights [`Wt::I8`] compute in int8 (`int8.rs`): activations quantised
-//! at run time, exact i32 sums, one fixed float epilogue.
+//! f16 weights are converted 8 at a time inside the same loops, exactly, so they run the f32
+//! arithmetic on their converted values: same order, same bits as an f32 copy of them. Int8
+//! weights with f32 activations ([`Wt::I8F32`]) run the same lanes on `q as f32` and multiply
+//! each row's dot product by its scale once (`Deq::post`). Int8 weights [`Wt::I8`] compute in
+//! int8 (`int8.rs`): activations quantised at run time, exact i32 sums, one fixed float
+//! epilogue.
 //!
 //! SIMD (`simd.rs`): x86-64 AVX2 + F16C (`x86.rs`, detected at run time) and aarch64 NEON
 //! (`arm.rs`) implement the same dot products with the same per-lane operations (float) or

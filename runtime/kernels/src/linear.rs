@@ -275,7 +275,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate() {
                 let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
-                *dst = *v + b;
+                *dst = d.post(*v) + b;
             }
         }
         r += 4;
@@ -293,7 +293,7 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate().take(left) {
                 let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
-                *dst = *v + b;
+                *dst = d.post(*v) + b;
             }
         }
     } else if left == 1 {
@@ -309,16 +309,16 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let (d2, w2) = wr(o + 2)?;
             let (d3, w3) = wr(o + 3)?;
             let v = kern.w4(x0, [d0, d1, d2, d3], [w0, w1, w2, w3]);
-            for (i, v) in v.iter().enumerate() {
+            for (i, (v, d)) in v.iter().zip([d0, d1, d2, d3]).enumerate() {
                 let b = bias.and_then(|b| b.get(o + i).copied()).unwrap_or(0.0);
-                *yr.get_mut(o + i).ok_or(KernelError::Internal)? = *v + b;
+                *yr.get_mut(o + i).ok_or(KernelError::Internal)? = d.post(*v) + b;
             }
             o += 4;
         }
         while o < l.out {
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             let (d, wrow) = wr(o)?;
-            *yr.get_mut(o).ok_or(KernelError::Internal)? = kern.one(d, wrow, x0) + b;
+            *yr.get_mut(o).ok_or(KernelError::Internal)? = d.post(kern.one(d, wrow, x0)) + b;
             o += 1;
         }
     }

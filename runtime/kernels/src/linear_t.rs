@@ -51,7 +51,7 @@ pub(super) fn transpose_core<D: Deq, F: Fn(usize) -> Option<D>>(
             .get(o * w_stride..o * w_stride + k)
             .ok_or(KernelError::Internal)?;
         for (i, v) in row.iter().enumerate() {
-            *wt.get_mut(i * out + o).ok_or(KernelError::Internal)? = d.deq1(*v);
+            *wt.get_mut(i * out + o).ok_or(KernelError::Internal)? = d.post(d.deq1(*v));
         }
     }
     Ok(())

@@ -108,10 +108,10 @@ mod quant {
         }
     }
 
-    /// Every weight type gives the f32 kernel's bits on the dequantised matrix, for every
-    /// row grouping path (4-row, 2/3-row, 1-row x 4 outputs, 1-row tail) and a column view.
+    /// f16 gives the f32 kernel's bits on the converted matrix, and int8 with f32 activations
+    /// those on `q as f32` times each row's scale, for every row grouping path (4-row, 2/3-row, 1-row x 4 outputs, 1-row tail) and a column view.
     #[test]
-    fn quantised_kernels_equal_f32_on_dequantised_weights() {
+    fn quantised_kernels_equal_f32_on_converted_weights() {
         let mut r = rnd_state(99);
         for &(rows, k, out) in &[(1usize, 13usize, 7usize), (5, 64, 9), (7, 33, 4), (3, 8, 16), (1, 256, 13), (6, 20, 5)] {
             let x: [f32; 7 * 256] = core::array::from_fn(|_| r() as f32 / 16777216.0 - 0.5);
@@ -134,7 +134,18 @@ mod quant {
                 let mut y = [0.0f32; 7 * 16];
                 let mut e = [0.0f32; 7 * 16];
                 linear_w(&mut y, &x, wt, Some(&b), rows, k, out).unwrap();
-                linear(&mut e, &x, &deq, Some(&b), rows, k, out).unwrap();
+                if let Wt::I8F32 { q, scales } = wt {
+                    // f32 lanes over `q as f32`, then each row's dot product times its scale
+                    let raw: std::vec::Vec<f32> = q[..out * k].iter().map(|&v| v as f32).collect();
+                    linear(&mut e, &x, &raw, None, rows, k, out).unwrap();
+                    for r in 0..rows {
+                        for o in 0..out {
+                            e[r * out + o] = e[r * out + o] * scales[o] + b[o];
+                        }
+                    }
+                } else {
+                    linear(&mut e, &x, &deq, Some(&b), rows, k, out).unwrap();
+                }
                 // `I8` computes in int8 (tested against `int8_ref::reference` below)
                 if !is_i8 {
                     assert!(y.iter().zip(&e).all(|(a, b)| a.to_bits() == b.to_bits()), "{rows} {k} {out}");

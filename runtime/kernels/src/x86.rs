@@ -31,7 +31,7 @@ pub(crate) fn detect() -> Option<Avx2> {
 
 /// Stored weight element types, with their exact conversion to 8 f32 lanes.
 pub(crate) trait AvxElem: Copy {
-    /// 0: `f32`; 1: IEEE binary16 bits (`u16`); 2: `i8` (times the row scale).
+    /// 0: `f32`; 1: IEEE binary16 bits (`u16`); 2: `i8`.
     const KIND: u8;
 }
 impl AvxElem for f32 {
@@ -44,11 +44,11 @@ impl AvxElem for i8 {
     const KIND: u8 = 2;
 }
 
-/// The 8 elements as f32, as `Deq::deq8` computes them (exact conversions; for int8 then one
-/// multiply by the row scale `s`, as `q as f32 * s`).
+/// The 8 elements as f32, as `Deq::deq8` computes them (exact conversions; int8's row scale
+/// is applied to the whole dot product, `Deq::post`).
 #[target_feature(enable = "avx2,f16c")]
 #[inline]
-fn load8<E: AvxElem>(w: &[E; 8], s: f32) -> __m256 {
+fn load8<E: AvxElem>(w: &[E; 8]) -> __m256 {
     // SAFETY: `w` is 8 readable elements of the type `E::KIND` names (each impl sets its own
     // kind): 32 bytes of f32, 16 of u16 or 8 of i8; unaligned loads of exactly that many.
     unsafe {
@@ -57,7 +57,7 @@ fn load8<E: AvxElem>(w: &[E; 8], s: f32) -> __m256 {
             1 => _mm256_cvtph_ps(_mm_loadu_si128(w.as_ptr().cast())),
             _ => {
                 let q = _mm_loadl_epi64(w.as_ptr().cast());
-                _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(q)), _mm256_set1_ps(s))
+                _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(q))
             }
         }
     }
@@ -82,7 +82,7 @@ where
     let mut a = _mm256_setzero_ps();
     let ((wc, wr), (xc, xr)) = (w.as_chunks::<8>(), x.as_chunks::<8>());
     for (w8, x8) in wc.iter().zip(xc) {
-        a = _mm256_add_ps(a, _mm256_mul_ps(load8(w8, d.scale()), load8(x8, 1.0)));
+        a = _mm256_add_ps(a, _mm256_mul_ps(load8(w8), load8(x8)));
     }
     let mut a = lanes8(a);
     let (t, tn) = deq_tail(d, wr);
@@ -100,11 +100,11 @@ where
     let c = x.map(|r| r.as_chunks::<8>());
     let rr = c.map(|c| c.1);
     for ((((w8, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
-        let w8 = load8(w8, d.scale());
-        a[0] = _mm256_add_ps(a[0], _mm256_mul_ps(w8, load8(v0, 1.0)));
-        a[1] = _mm256_add_ps(a[1], _mm256_mul_ps(w8, load8(v1, 1.0)));
-        a[2] = _mm256_add_ps(a[2], _mm256_mul_ps(w8, load8(v2, 1.0)));
-        a[3] = _mm256_add_ps(a[3], _mm256_mul_ps(w8, load8(v3, 1.0)));
+        let w8 = load8(w8);
+        a[0] = _mm256_add_ps(a[0], _mm256_mul_ps(w8, load8(v0)));
+        a[1] = _mm256_add_ps(a[1], _mm256_mul_ps(w8, load8(v1)));
+        a[2] = _mm256_add_ps(a[2], _mm256_mul_ps(w8, load8(v2)));
+        a[3] = _mm256_add_ps(a[3], _mm256_mul_ps(w8, load8(v3)));
     }
     let mut s = [lanes8(a[0]), lanes8(a[1]), lanes8(a[2]), lanes8(a[3])];
     let (t, tn) = deq_tail(d, wr);
@@ -125,11 +125,11 @@ where
     let c = w.map(|r| r.as_chunks::<8>());
     let rr = c.map(|c| c.1);
     for ((((x8, v0), v1), v2), v3) in xc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
-        let x8 = load8(x8, 1.0);
-        a[0] = _mm256_add_ps(a[0], _mm256_mul_ps(load8(v0, d[0].scale()), x8));
-        a[1] = _mm256_add_ps(a[1], _mm256_mul_ps(load8(v1, d[1].scale()), x8));
-        a[2] = _mm256_add_ps(a[2], _mm256_mul_ps(load8(v2, d[2].scale()), x8));
-        a[3] = _mm256_add_ps(a[3], _mm256_mul_ps(load8(v3, d[3].scale()), x8));
+        let x8 = load8(x8);
+        a[0] = _mm256_add_ps(a[0], _mm256_mul_ps(load8(v0), x8));
+        a[1] = _mm256_add_ps(a[1], _mm256_mul_ps(load8(v1), x8));
+        a[2] = _mm256_add_ps(a[2], _mm256_mul_ps(load8(v2), x8));
+        a[3] = _mm256_add_ps(a[3], _mm256_mul_ps(load8(v3), x8));
     }
     let mut s = [lanes8(a[0]), lanes8(a[1]), lanes8(a[2]), lanes8(a[3])];
     for ((s, dd), r) in s.iter_mut().zip(d).zip(rr) {
@@ -302,7 +302,7 @@ pub(super) fn f16x8(t: Avx2, h: &[u16; 8]) -> [f32; 8] {
     let _ = t;
     #[target_feature(enable = "avx2,f16c")]
     fn go(h: &[u16; 8]) -> [f32; 8] {
-        lanes8(load8(h, 1.0))
+        lanes8(load8(h))
     }
     // SAFETY: `t` proves F16C.
     unsafe { go(h) }
