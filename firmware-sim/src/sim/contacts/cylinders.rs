@@ -26,6 +26,8 @@ use rapier3d::parry::shape::{Shape, ShapeType};
 /// with kept points 0.1. parry's dispatcher is handed shapes, not colliders, so the pads are
 /// known by their shared shapes, taken from the colliders tagged as pads
 /// ([`ColliderTag::is_pad`]) when the world is built ([`FreshCylinderContacts::new`]).
+/// A pad's pressing contact whose recomputation flips its normal is computed again, cold
+/// (`flipped`): warm-started GJK can lose a held object's side to its rim.
 pub struct FreshCylinderContacts {
     /// The pads' shapes (their `SharedShape`s' addresses, fixed while the world lives).
     pads: Vec<usize>,
@@ -87,6 +89,27 @@ fn snap_to_cylinder_side<M, C: Copy>(pos12: &Pose, g1: &dyn Shape, g2: &dyn Shap
     }
 }
 
+/// Least cosine between a pressing pad contact's normal and the normal of its next
+/// computation that is taken without a check (30 degrees).
+pub const PAD_FLIP_COS: f32 = 0.866;
+
+/// The manifolds of `after` whose contact pressed in `before` and whose normal turned more
+/// than 30 degrees ([`PAD_FLIP_COS`]) in one computation: those are computed again, cold.
+/// parry recomputes a kept manifold as soon as one point changes the sign of its separation,
+/// starting GJK from the old normal; so started, it answers a pad pressing 0.3 mm into a
+/// plate's side a few millimetres above its bottom rim with one point 0.7 mm *apart*, along a
+/// normal 60 degrees from the side, where a cold start (parry's `contact`) finds the side,
+/// 0.3 mm deep (traced at a release: the pad lost the plate for two steps, the coupled
+/// fingers closed 2.5 mm and the other pad threw the plate 7.4 cm).
+fn flipped<M, C>(before: &[ContactManifold<M, C>], after: &[ContactManifold<M, C>]) -> Vec<usize> {
+    if before.len() != after.len() {
+        return Vec::new();
+    }
+    (0..after.len())
+        .filter(|&i| before[i].points.iter().any(|p| p.dist < 0.0) && after[i].local_n1.dot(before[i].local_n1) < PAD_FLIP_COS)
+        .collect()
+}
+
 impl QueryDispatcher for FreshCylinderContacts {
     fn intersection_test(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape) -> Result<ShapeIntersection, Unsupported> {
         DefaultQueryDispatcher.intersection_test(pos12, g1, g2)
@@ -127,16 +150,39 @@ impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync> Persiste
         manifolds: &mut Vec<ContactManifold<M, C>>,
         workspace: &mut Option<ContactManifoldsWorkspace>,
     ) -> Result<(), Unsupported> {
-        let fresh = involves_cylinder(g1, g2) && !self.is_pad(g1) && !self.is_pad(g2);
+        let pad = self.is_pad(g1) || self.is_pad(g2);
+        let fresh = involves_cylinder(g1, g2) && !pad;
         if fresh {
             for m in manifolds.iter_mut() {
                 m.mark_shapes_deformed();
             }
         }
+        let before = pad.then(|| manifolds.clone());
         DefaultQueryDispatcher.contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
         if fresh {
             for m in manifolds.iter_mut() {
                 snap_to_cylinder_side(pos12, g1, g2, m);
+            }
+        }
+        if let Some(before) = before {
+            let redo = flipped(&before, manifolds);
+            if !redo.is_empty() {
+                // the old points (for warm starting, matched by feature), with no normal: no
+                // reuse, and GJK starts from the shapes' centres
+                for &i in &redo {
+                    let warm = &mut manifolds[i];
+                    warm.clone_from(&before[i]);
+                    warm.local_n1 = Vector::ZERO;
+                    warm.local_n2 = Vector::ZERO;
+                }
+                let n_before: Vec<Vector> = redo.iter().map(|&i| before[i].local_n1).collect();
+                DefaultQueryDispatcher.contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
+                if log::log_enabled!(log::Level::Debug) {
+                    for (k, &i) in redo.iter().enumerate() {
+                        let m = &manifolds[i];
+                        log::debug!("pad contact flip recomputed cold: {:?} -> {:?}, {} points, deepest {:.4}", n_before[k], m.local_n1, m.points.len(), m.points.iter().map(|p| p.dist).fold(f32::MAX, f32::min));
+                    }
+                }
             }
         }
         Ok(())
@@ -183,6 +229,44 @@ mod tests {
                 assert_eq!((p.local_p1.x, p.local_p1.z), (cyl.radius * n.x / l, cyl.radius * n.z / l), "on the support line");
             }
         }
+    }
+
+    /// A finger pad pressing 0.3 mm into the side of a plate (a cylinder, 3.13 cm by 1.95 cm)
+    /// 5 mm above its bottom rim, as traced at the failed release (seed 2, circle, episode 11):
+    /// the pad's and the plate's poses, the manifold computed cold, then with one point's
+    /// separation (the one on the rim, touching) given the other sign, as the ramping grip
+    /// force left it, so that parry
+    /// recomputes it warm-started from the side normal.
+    fn pad_on_a_plate_rim(d: &dyn PersistentQueryDispatcher<(), ()>, pad: &Cuboid, plate: &Cylinder) -> (Vector, Vec<ContactManifold<(), ()>>) {
+        use rapier3d::math::Rotation as Q;
+        let pad_pose = Pose::from_parts(Vector::new(0.384609, 0.22515577, 0.046249267), Q::from_xyzw(0.99996156, 0.008679061, -0.00025530203, 0.00012989364));
+        let plate_pose = Pose::from_parts(Vector::new(0.38767222, 0.18811223, 0.039615937), Q::from_xyzw(0.64223117, 0.30743822, 0.31305447, 0.62850434));
+        let pos12 = pad_pose.inverse() * plate_pose;
+        let (mut ms, mut ws) = (Vec::<ContactManifold<(), ()>>::new(), None);
+        DefaultQueryDispatcher.contact_manifolds(&pos12, pad, plate, 0.002, &mut ms, &mut ws).unwrap();
+        let side = ms[0].local_n1;
+        assert!(ms[0].points.len() >= 2 && ms[0].points.iter().any(|p| p.dist < 0.0) && ms[0].points.iter().all(|p| p.dist > -0.001), "cold: pressing the side {:?}", ms[0].points);
+        // the point on the rim, touching: its last separation had the other sign
+        let p0 = &mut ms[0].points[0];
+        p0.dist = if p0.dist > 0.0 { -1e-6 } else { 1e-6 };
+        // and the normal the manifold had kept since an earlier computation (world, traced)
+        ms[0].local_n1 = pad_pose.rotation.inverse() * Vector::new(0.017582614, -0.99964017, -0.020185094);
+        ms[0].local_n2 = pos12.rotation.inverse() * -ms[0].local_n1;
+        d.contact_manifolds(&pos12, pad, plate, 0.002, &mut ms, &mut ws).unwrap();
+        (side, ms)
+    }
+
+    #[test]
+    fn a_pressing_pad_contact_keeps_the_side_where_warm_started_gjk_flips_to_the_rim() {
+        let (pad, plate) = (Cuboid::new(Vector::new(0.01, 0.006, 0.011)), Cylinder::new(0.009736696, 0.031301513));
+        let (side, warm) = pad_on_a_plate_rim(&DefaultQueryDispatcher, &pad, &plate);
+        // parry alone: one point 0.7 mm apart along a normal 60 degrees off the side
+        assert!(warm[0].local_n1.dot(side) < PAD_FLIP_COS, "parry's recomputation no longer flips: {:?}", warm[0].local_n1);
+        assert!(warm[0].points.iter().all(|p| p.dist > 0.0), "{:?}", warm[0].points);
+        let (side, ms) = pad_on_a_plate_rim(&FreshCylinderContacts { pads: vec![shape_id(&pad)] }, &pad, &plate);
+        let m = &ms[0];
+        assert!(m.local_n1.dot(side) > 0.999, "normal {:?}, side {side:?}", m.local_n1);
+        assert!(m.points.len() >= 2 && m.points.iter().any(|p| p.dist < 0.0), "still pressing: {:?}", m.points.iter().map(|p| p.dist).collect::<Vec<_>>());
     }
 
     #[test]
