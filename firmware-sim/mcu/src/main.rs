@@ -154,8 +154,14 @@ fn golden(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mu
     let _ = writeln!(uart, "model {} bytes arena {} of {} bytes cases {}", board::word(board::PSRAM), model.arena_bytes(), arena.len(), cases.len());
     let n = 10_000_000;
     let _ = writeln!(uart, "calibration {} instructions in {} ticks", 2 * n as u64, board::calibration_ticks(clock, n));
+    // the kernels' f16 conversion (the FPU's `vcvtb` here) against the portable reference,
+    // on every bit pattern
+    let kernels = structformer_runtime::kernels::f16_to_f32;
+    let reference = structformer_runtime::kernels::f16_to_f32_reference;
+    let differ = (0..=u16::MAX).filter(|&h| kernels(h).to_bits() != reference(h).to_bits()).count();
+    let _ = writeln!(uart, "f16 {differ} of 65536 patterns convert differently from the reference");
     let mut poses: [PoseOutput; 8] = Default::default();
-    let mut ok = true;
+    let mut ok = differ == 0;
     for (i, case) in cases.enumerate() {
         let t0 = clock.ticks();
         let r = case.and_then(|c| run_case(model, arena, &c, &mut poses));

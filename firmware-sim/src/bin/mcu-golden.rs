@@ -114,7 +114,8 @@ fn run(cli: Cli) -> Result<bool, String> {
                     }
                 }
             }
-            ["model", ..] | ["stack", ..] | ["calibration", ..] => println!("board: {line}"),
+            // "f16 0 of 65536 ...": the board's f16 conversion equals the reference everywhere
+            ["model", ..] | ["stack", ..] | ["calibration", ..] | ["f16", "0", ..] => println!("board: {line}"),
             _ => {
                 println!("board: {line}");
                 ok = false;

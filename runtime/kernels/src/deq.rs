@@ -41,7 +41,17 @@ impl Deq for DF16 {
     type E = u16;
     #[inline(always)]
     fn deq8(self, w: &[u16; 8]) -> [f32; 8] {
-        core::array::from_fn(|l| f16_to_f32(w[l]))
+        // written out: `array::from_fn` is not always inlined on thumbv7em
+        [
+            f16_to_f32(w[0]),
+            f16_to_f32(w[1]),
+            f16_to_f32(w[2]),
+            f16_to_f32(w[3]),
+            f16_to_f32(w[4]),
+            f16_to_f32(w[5]),
+            f16_to_f32(w[6]),
+            f16_to_f32(w[7]),
+        ]
     }
     #[inline(always)]
     fn deq1(self, w: u16) -> f32 {
@@ -58,7 +68,8 @@ impl Deq for DI8 {
     type E = i8;
     #[inline(always)]
     fn deq8(self, w: &[i8; 8]) -> [f32; 8] {
-        core::array::from_fn(|l| w[l] as f32)
+        let f = |l: usize| w[l] as f32;
+        [f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7)]
     }
     #[inline(always)]
     fn deq1(self, w: i8) -> f32 {
@@ -71,25 +82,28 @@ impl Deq for DI8 {
 }
 
 /// IEEE binary16 bits to f32, exactly (same bits as `half::f16::to_f32`, NaNs quieted; checked
-/// for all 65536 inputs in the tests). On hosts with vector units (x86-64, aarch64) this
-/// branch-free form is used instead of `half`'s: its selects let the dequantising loops
-/// vectorise, where `half` without the F16C/FP16 target features falls back to a branchy
-/// scalar path that halves the f16 kernels' speed (`benches/kernels.rs`: 1.5-2.0 vs 0.8-1.4
-/// G MAC/s on x86_64). On 32-bit Arm (the Cortex-M firmware), which has no vector unit,
-/// `half`'s branchy form is the cheaper one: 3% fewer instructions for a whole plan
-/// (`scripts/mcu_icount.sh`, select + poses median 1012.3 M -> 979.7 M), so it is used there.
-/// Subnormals go through an exact int->float conversion and a power-of-two multiply whose
-/// operands and result are normal f32 (no denormal-mode dependence).
-#[cfg(target_arch = "arm")]
+/// for all 65536 inputs in the tests). Per target:
+/// - hosts with vector units (x86-64, aarch64): [`f16_to_f32_reference`]'s branch-free form.
+///   Its selects let the dequantising loops vectorise, where `half` without the F16C/FP16
+///   target features falls back to a branchy scalar path that halves the f16 kernels' speed
+///   (`benches/kernels.rs`: 1.5-2.0 vs 0.8-1.4 G MAC/s on x86_64);
+/// - 32-bit Arm (the Cortex-M firmware): `half`'s branchy form, cheaper than the branch-free
+///   one on a core with no vector unit (3% fewer instructions for a whole plan on the
+///   Cortex-M7); the firmware checks it against the reference for all 65536 patterns.
 #[inline(always)]
 pub fn f16_to_f32(h: u16) -> f32 {
-    half::f16::from_bits(h).to_f32()
+    #[cfg(target_arch = "arm")]
+    return half::f16::from_bits(h).to_f32();
+    #[cfg(not(target_arch = "arm"))]
+    f16_to_f32_reference(h)
 }
 
-/// See above: the branch-free form for hosts with vector units.
-#[cfg(not(target_arch = "arm"))]
+/// The branch-free binary16 -> f32 conversion, on every target (the reference the other
+/// forms are checked against). Subnormals go through an exact int->float conversion and a
+/// power-of-two multiply whose operands and result are normal f32 (no denormal-mode
+/// dependence).
 #[inline(always)]
-pub fn f16_to_f32(h: u16) -> f32 {
+pub fn f16_to_f32_reference(h: u16) -> f32 {
     let a = (h & 0x7fff) as u32;
     let sign = ((h & 0x8000) as u32) << 16;
     let normal = (a << 13) + (112 << 23);

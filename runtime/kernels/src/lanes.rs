@@ -69,10 +69,3 @@ pub(super) fn reduce4(a0: &[f32; 8], a1: &[f32; 8], a2: &[f32; 8], a3: &[f32; 8]
     }
     out
 }
-
-pub(super) const ZERO16: [f32; 16] = [0.0; 16];
-
-#[inline(always)]
-pub(super) fn arr16(s: &[f32]) -> &[f32; 16] {
-    <&[f32; 16]>::try_from(s).unwrap_or(&ZERO16)
-}

@@ -20,8 +20,10 @@
 //! SIMD (`simd.rs`): x86-64 AVX2 + F16C (`x86.rs`, detected at run time) and aarch64 NEON
 //! (`arm.rs`) implement the same dot products with the same per-lane operations (float) or
 //! exact integer sums (int8), so every path gives the portable path's bits; the tests compare
-//! them, and [`force_portable`] selects the portable path. Unsafe code is allowed only in
-//! those two files (intrinsics' loads and stores, and calls into `target_feature` functions).
+//! them, and [`force_portable`] selects the portable path. On 32-bit Arm (`cm.rs`, the
+//! Cortex-M firmware) the float kernel is arranged for the FPU's 32 registers, in safe code.
+//! Unsafe code is allowed only in `x86.rs` and `arm.rs` (intrinsics' loads and stores, and
+//! calls into `target_feature` functions).
 
 #![no_std]
 #![deny(unsafe_code)]
@@ -31,6 +33,8 @@
 
 #[cfg(target_arch = "aarch64")]
 mod arm;
+#[cfg(target_arch = "arm")]
+mod cm;
 mod deq;
 mod dot;
 mod int8;

@@ -160,10 +160,15 @@ pub fn linear_ex_w(
     if let Some(t) = simd::neon() {
         return PerType { f32: t, f16: Portable, i8: t, i8f32: Portable }.linear(y, x, w, bias, l);
     }
+    // 32-bit Arm: the float kernel arranged for the Cortex-M's FPU (`cm.rs`), same bits
+    #[cfg(target_arch = "arm")]
+    return super::cm::linear(y, x, w, bias, l);
+    #[cfg(not(target_arch = "arm"))]
     linear_ex_w_portable(y, x, w, bias, l)
 }
 
 /// [`linear_ex_w`] on the portable kernels (the reference the SIMD paths are tested against).
+#[cfg_attr(target_arch = "arm", allow(dead_code))]
 pub(super) fn linear_ex_w_portable(
     y: &mut [f32],
     x: &[f32],

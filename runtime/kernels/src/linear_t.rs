@@ -78,6 +78,16 @@ pub fn linear_t(
     linear_t_core(y, x, wt, bias, rows, k, out)
 }
 
+/// Outputs per block of [`linear_t_core`]: two rows of `LT_BLOCK` accumulators stay in
+/// registers. 16 fills four 256-bit registers on x86-64 (AVX2) and aarch64; the Cortex-M's
+/// FPU has 32 single registers, which 2 x 16 accumulators would fill before the weights and
+/// inputs, so it spills unless the block is 8 (`scripts/mcu_icount.sh`). Every output is a
+/// sequential sum over `i` whatever the block, so the block never changes the bits.
+#[cfg(not(target_arch = "arm"))]
+pub(super) const LT_BLOCK: usize = 16;
+#[cfg(target_arch = "arm")]
+pub(super) const LT_BLOCK: usize = 8;
+
 /// [`linear_t`]'s portable body. Its lanes are independent element-wise operations, so the
 /// AVX2 build of the same source (`x86::linear_t_avx2`, 8-wide instead of SSE2's 4) performs
 /// the same operations per output: same bits (no reassociation, no FMA contraction in Rust).
@@ -101,9 +111,11 @@ pub(super) fn linear_t_core(
     {
         return Err(KernelError::BadLayout);
     }
+    const B: usize = LT_BLOCK;
     // past the check above, every index below is in range: `Internal` marks the unreachable
     let wt = wt.get(..k * out).ok_or(KernelError::Internal)?;
-    let blocks = out / 16;
+    let blocks = out / B;
+    let zero = [0.0f32; B];
     let mut r = 0;
     while r < rows {
         let two = r + 1 < rows;
@@ -114,34 +126,34 @@ pub(super) fn linear_t_core(
             x0
         };
         for ob in 0..blocks {
-            let o0 = ob * 16;
-            let mut a0 = [0.0f32; 16];
-            let mut a1 = [0.0f32; 16];
+            let o0 = ob * B;
+            let mut a0 = [0.0f32; B];
+            let mut a1 = [0.0f32; B];
             for ((wr, &v0), &v1) in wt.chunks_exact(out).zip(x0.iter()).zip(x1.iter()) {
-                let w16 = arr16(wr.get(o0..o0 + 16).unwrap_or(&ZERO16));
-                for l in 0..16 {
-                    a0[l] += v0 * w16[l];
-                    a1[l] += v1 * w16[l];
+                let wb = wr.get(o0..o0 + B).and_then(|s| <&[f32; B]>::try_from(s).ok()).unwrap_or(&zero);
+                for l in 0..B {
+                    a0[l] += v0 * wb[l];
+                    a1[l] += v1 * wb[l];
                 }
             }
-            let b16 = bias.and_then(|b| b.get(o0..o0 + 16));
+            let bb = bias.and_then(|b| b.get(o0..o0 + B));
             let y0 = y
-                .get_mut(r * out + o0..r * out + o0 + 16)
+                .get_mut(r * out + o0..r * out + o0 + B)
                 .ok_or(KernelError::Internal)?;
             for (l, d) in y0.iter_mut().enumerate() {
-                *d = a0[l] + b16.map(|b| b[l]).unwrap_or(0.0);
+                *d = a0[l] + bb.and_then(|b| b.get(l).copied()).unwrap_or(0.0);
             }
             if two {
                 let y1 = y
-                    .get_mut((r + 1) * out + o0..(r + 1) * out + o0 + 16)
+                    .get_mut((r + 1) * out + o0..(r + 1) * out + o0 + B)
                     .ok_or(KernelError::Internal)?;
                 for (l, d) in y1.iter_mut().enumerate() {
-                    *d = a1[l] + b16.map(|b| b[l]).unwrap_or(0.0);
+                    *d = a1[l] + bb.and_then(|b| b.get(l).copied()).unwrap_or(0.0);
                 }
             }
         }
         // remaining outputs: same per-output arithmetic
-        for o in blocks * 16..out {
+        for o in blocks * B..out {
             for (rr, xr) in [(r, x0), (r + 1, x1)]
                 .into_iter()
                 .take(if two { 2 } else { 1 })

@@ -1,0 +1,158 @@
+//! 32-bit Arm (the Cortex-M firmware): the float linear kernel arranged for a core with 32
+//! single FPU registers and no vector unit.
+//!
+//! - The portable kernels pass over one weight row with four input rows (or one input row
+//!   with four weight rows), keeping 8 lane accumulators per row: 32 accumulators, which on a
+//!   Cortex-M7 spill to the stack on every multiply-add. Here those passes take two rows
+//!   (16 accumulators plus 8 weights or inputs: no spills).
+//! - A stored f16 or int8 weight row is converted to f32 once per call, into a stack buffer,
+//!   instead of once per pass: f16 conversion is integer code here (about 14 instructions a
+//!   weight; the FPU's `vcvtb` would need the `sreg` asm class, which stable rustc allows only
+//!   with the unstable `vfp2` feature on this target).
+//!
+//! Each output is still exactly `dot_g`'s arithmetic on the dequantised row (the same lanes,
+//! tail and reduction tree, then the row's `post`), so the bits are the portable path's.
+
+use super::dot::dot_g;
+use super::lanes::*;
+use super::int8::{linear_i8, PortableI8};
+use super::linear::{check_layout, linear_core, Kern};
+use super::*;
+use crate::KernelError;
+
+/// Longest weight row converted into the stack buffer (2 KiB); longer rows take the
+/// two-row passes on the stored weights.
+const ROW: usize = 512;
+
+/// `linear_ex_w` on 32-bit Arm: the weight type matched once, as `PerType` does on the other
+/// paths. f32 weights need no conversion, so they take the two-row passes directly.
+pub(super) fn linear(y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+    match w {
+        Wt::Float(FloatWt::F32(w)) => linear_core(Cm, y, x, w, |_| Some(DF32), bias, l),
+        Wt::Float(FloatWt::F16(w)) => linear_cm(y, x, w, |_| Some(DF16), bias, l),
+        Wt::I8 { q, scales } => linear_i8(PortableI8, y, x, q, scales, bias, l),
+        Wt::I8F32 { q, scales } => linear_cm(y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
+    }
+}
+
+/// `linear_ex_w` for f16 and dequantised-int8 weights on 32-bit Arm (see the module
+/// comment); the same checks and results as `linear_core`.
+pub(super) fn linear_cm<D: Deq, F: Fn(usize) -> Option<D>>(
+    y: &mut [f32],
+    x: &[f32],
+    w: &[D::E],
+    deq: F,
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), KernelError> {
+    if !check_layout(&l, x.len(), w.len(), y.len(), bias)? {
+        return Ok(());
+    }
+    if l.rows < 2 || l.k > ROW {
+        return linear_core(Cm, y, x, w, deq, bias, l);
+    }
+    if deq(l.out - 1).is_none() {
+        return Err(KernelError::BadLayout);
+    }
+    // past the checks above, every index below is in range: `Internal` marks the unreachable
+    let row = |r: usize| -> &[f32] { x.get(r * l.x_stride..r * l.x_stride + l.k).unwrap_or(&[]) };
+    let mut buf = [0.0f32; ROW];
+    let wf = buf.get_mut(..l.k).ok_or(KernelError::Internal)?;
+    for o in 0..l.out {
+        let d = deq(o).ok_or(KernelError::Internal)?;
+        let wrow = w.get(o * l.w_stride..o * l.w_stride + l.k).ok_or(KernelError::Internal)?;
+        // the row's values as `dot_g` converts them (chunks of 8, then the tail)
+        let (wc, wr) = (wrow.chunks_exact(8), wrow.chunks_exact(8).remainder());
+        let (fc, fr) = wf.split_at_mut_checked(l.k - wr.len()).ok_or(KernelError::Internal)?;
+        for (f8, w8) in fc.chunks_exact_mut(8).zip(wc) {
+            if let (Ok(f8), Some(w8)) = (<&mut [f32; 8]>::try_from(f8), arr8g(w8)) {
+                *f8 = d.deq8(w8);
+            }
+        }
+        for (f, e) in fr.iter_mut().zip(wr) {
+            *f = d.deq1(*e);
+        }
+        let wf: &[f32] = wf;
+        let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+        let mut r = 0;
+        while r < l.rows {
+            let two = r + 1 < l.rows;
+            let v = dot_x2(DF32, wf, row(r), row(if two { r + 1 } else { r }));
+            for (i, v) in v.iter().enumerate().take(if two { 2 } else { 1 }) {
+                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
+                *dst = d.post(*v) + b;
+            }
+            r += 2;
+        }
+    }
+    Ok(())
+}
+
+/// The 32-bit Arm grouping of the float dot products (see the module comment).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Cm;
+
+impl<D: Deq> Kern<D> for Cm {
+    #[inline]
+    fn one(self, d: D, w: &[D::E], x: &[f32]) -> f32 {
+        dot_g(d, w, x)
+    }
+    #[inline]
+    fn x4(self, d: D, w: &[D::E], x: [&[f32]; 4]) -> [f32; 4] {
+        let a = dot_x2(d, w, x[0], x[1]);
+        let b = dot_x2(d, w, x[2], x[3]);
+        [a[0], a[1], b[0], b[1]]
+    }
+    #[inline]
+    fn w4(self, x: &[f32], d: [D; 4], w: [&[D::E]; 4]) -> [f32; 4] {
+        let a = dot_w2(x, [d[0], d[1]], [w[0], w[1]]);
+        let b = dot_w2(x, [d[2], d[3]], [w[2], w[3]]);
+        [a[0], a[1], b[0], b[1]]
+    }
+}
+
+/// Two dot products of one weight row with two input rows (each of length `w.len()`), each
+/// equal to `dot_g(d, w, x_r)` bit for bit.
+#[inline(never)]
+fn dot_x2<D: Deq>(d: D, w: &[D::E], x0: &[f32], x1: &[f32]) -> [f32; 2] {
+    let mut a0 = [0.0f32; 8];
+    let mut a1 = [0.0f32; 8];
+    let wc = w.chunks_exact(8);
+    let c0 = x0.chunks_exact(8);
+    let c1 = x1.chunks_exact(8);
+    let (wr, r0, r1) = (wc.remainder(), c0.remainder(), c1.remainder());
+    for ((w8, v0), v1) in wc.zip(c0).zip(c1) {
+        let Some(w8) = arr8g(w8) else { continue };
+        let w8 = d.deq8(w8);
+        lanes(&mut a0, &w8, arr8(v0));
+        lanes(&mut a1, &w8, arr8(v1));
+    }
+    let (t, tn) = deq_tail(d, wr);
+    let t = t.get(..tn).unwrap_or(&[]);
+    tail(&mut a0, t, r0);
+    tail(&mut a1, t, r1);
+    [reduce(&a0), reduce(&a1)]
+}
+
+/// Two dot products of one input row with two weight rows (each with its own dequantiser),
+/// each equal to `dot_g(d[i], w[i], x)` bit for bit.
+#[inline(never)]
+fn dot_w2<D: Deq>(x: &[f32], d: [D; 2], w: [&[D::E]; 2]) -> [f32; 2] {
+    let mut a0 = [0.0f32; 8];
+    let mut a1 = [0.0f32; 8];
+    let xc = x.chunks_exact(8);
+    let c0 = w[0].chunks_exact(8);
+    let c1 = w[1].chunks_exact(8);
+    let (xr, r0, r1) = (xc.remainder(), c0.remainder(), c1.remainder());
+    for ((x8, v0), v1) in xc.zip(c0).zip(c1) {
+        let x8 = arr8(x8);
+        let (Some(v0), Some(v1)) = (arr8g(v0), arr8g(v1)) else { continue };
+        lanes(&mut a0, &d[0].deq8(v0), x8);
+        lanes(&mut a1, &d[1].deq8(v1), x8);
+    }
+    for (a, (dd, r)) in [&mut a0, &mut a1].into_iter().zip(d.into_iter().zip([r0, r1])) {
+        let (t, tn) = deq_tail(dd, r);
+        tail(a, t.get(..tn).unwrap_or(&[]), xr);
+    }
+    [reduce(&a0), reduce(&a1)]
+}
