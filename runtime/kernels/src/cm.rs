@@ -12,10 +12,15 @@
 //!
 //! Each output is still exactly `dot_g`'s arithmetic on the dequantised row (the same lanes,
 //! tail and reduction tree, then the row's `post`), so the bits are the portable path's.
+//!
+//! With the feature `armv7em` (Cortex-M4/M7; stable `cfg` cannot see a 32-bit Arm core's
+//! DSP extension, so the firmware opts in), int8 x int8 dot products use `smlad`.
 
 use super::dot::dot_g;
 use super::lanes::*;
-use super::int8::{linear_i8, PortableI8};
+use super::int8::linear_i8;
+#[cfg(not(feature = "armv7em"))]
+use super::int8::PortableI8;
 use super::linear::{check_layout, linear_core, Kern};
 use super::*;
 use crate::KernelError;
@@ -30,6 +35,9 @@ pub(super) fn linear(y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, 
     match w {
         Wt::Float(FloatWt::F32(w)) => linear_core(Cm, y, x, w, |_| Some(DF32), bias, l),
         Wt::Float(FloatWt::F16(w)) => linear_cm(y, x, w, |_| Some(DF16), bias, l),
+        #[cfg(feature = "armv7em")]
+        Wt::I8 { q, scales } => linear_i8(Dsp, y, x, q, scales, bias, l),
+        #[cfg(not(feature = "armv7em"))]
         Wt::I8 { q, scales } => linear_i8(PortableI8, y, x, q, scales, bias, l),
         Wt::I8F32 { q, scales } => linear_cm(y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
     }
@@ -155,4 +163,89 @@ fn dot_w2<D: Deq>(x: &[f32], d: [D; 2], w: [&[D::E]; 2]) -> [f32; 2] {
         tail(a, t.get(..tn).unwrap_or(&[]), xr);
     }
     [reduce(&a0), reduce(&a1)]
+}
+
+/// The int8 dot products by the Armv7E-M DSP extension (feature `armv7em`): `sxtb16` unpacks
+/// bytes 0 and 2 (or, rotated, 1 and 3) of a word into two signed halfwords, and `smlad` adds
+/// both halfword products to an i32. The sums are exact integers, so they equal the portable
+/// `dot_i8` whatever the order (the firmware's golden digests check it on the board).
+#[cfg(feature = "armv7em")]
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Dsp;
+
+#[cfg(feature = "armv7em")]
+mod dsp {
+    #![allow(unsafe_code)]
+
+    /// Bytes 0 and 2 of `v`, sign-extended into the two halfwords.
+    #[inline(always)]
+    pub(super) fn sxtb16(v: u32) -> u32 {
+        let r: u32;
+        // SAFETY: one register-only DSP instruction (no memory, stack or flags); every
+        // Armv7E-M core has it, which the `armv7em` feature promises.
+        unsafe { core::arch::asm!("sxtb16 {r}, {v}", r = lateout(reg) r, v = in(reg) v, options(pure, nomem, nostack, preserves_flags)) };
+        r
+    }
+
+    /// Bytes 1 and 3 of `v`, sign-extended into the two halfwords.
+    #[inline(always)]
+    pub(super) fn sxtb16_ror8(v: u32) -> u32 {
+        let r: u32;
+        // SAFETY: as in `sxtb16`.
+        unsafe { core::arch::asm!("sxtb16 {r}, {v}, ror #8", r = lateout(reg) r, v = in(reg) v, options(pure, nomem, nostack, preserves_flags)) };
+        r
+    }
+
+    /// `acc + a.lo * b.lo + a.hi * b.hi` (signed halfwords). It sets the Q flag on signed
+    /// overflow, which these sums (`< 2^24`) never reach; nothing reads Q.
+    #[inline(always)]
+    pub(super) fn smlad(a: u32, b: u32, acc: i32) -> i32 {
+        let r: i32;
+        // SAFETY: as in `sxtb16`; Q is a sticky status bit no code here depends on.
+        unsafe { core::arch::asm!("smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b, c = in(reg) acc, options(pure, nomem, nostack)) };
+        r
+    }
+}
+
+#[cfg(feature = "armv7em")]
+#[inline(always)]
+fn word(b: &[i8; 4]) -> u32 {
+    u32::from_le_bytes([b[0] as u8, b[1] as u8, b[2] as u8, b[3] as u8])
+}
+
+#[cfg(feature = "armv7em")]
+impl super::int8::DotI8 for Dsp {
+    #[inline]
+    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
+        let n = w.len().min(x.len());
+        let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
+        let ((wc, wr), (xc, xr)) = (w.as_chunks::<4>(), x.as_chunks::<4>());
+        let mut a = 0i32;
+        for (w4, x4) in wc.iter().zip(xc) {
+            let (w, x) = (word(w4), word(x4));
+            a = dsp::smlad(dsp::sxtb16(w), dsp::sxtb16(x), a);
+            a = dsp::smlad(dsp::sxtb16_ror8(w), dsp::sxtb16_ror8(x), a);
+        }
+        a.wrapping_add(super::int8::dot_i8(wr, xr))
+    }
+    #[inline]
+    fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
+        let n = w.len();
+        let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
+            return [0; 4]; // callers pass rows of w's length
+        };
+        let (wc, wr) = w.as_chunks::<4>();
+        let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<4>());
+        let mut a = [0i32; 4];
+        for ((((w4, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
+            let w = word(w4);
+            let (we, wo) = (dsp::sxtb16(w), dsp::sxtb16_ror8(w));
+            for (a, v) in a.iter_mut().zip([v0, v1, v2, v3]) {
+                let v = word(v);
+                *a = dsp::smlad(we, dsp::sxtb16(v), *a);
+                *a = dsp::smlad(wo, dsp::sxtb16_ror8(v), *a);
+            }
+        }
+        core::array::from_fn(|i| a[i].wrapping_add(super::int8::dot_i8(wr, c[i].1)))
+    }
 }
