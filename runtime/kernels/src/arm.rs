@@ -6,7 +6,10 @@
 //! updated with a separate multiply and add (`fmul`, `fadd`; no `fmla`), so every lane sees
 //! the portable path's operations in order; tails and the reduction tree are the portable
 //! scalar code on the stored lanes. Int8: `smull` (i8 x i8 -> i16, exact) then `sadalp`
-//! (pairwise add into i32 lanes): exact integer sums.
+//! (pairwise add into i32 lanes): exact integer sums. Where the CPU has the dot-product
+//! extension (FEAT_DotProd, Armv8.2 and later; detected at run time on Linux), `sdot` adds four
+//! i8 x i8 products into each i32 lane in one instruction: the same exact sums. Its intrinsic
+//! `vdotq_s32` is unstable in Rust, so it is one line of inline assembly.
 
 #![allow(unsafe_code)]
 
@@ -178,6 +181,106 @@ fn i_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
         }
         core::array::from_fn(|i| vaddvq_s32(a[i]).wrapping_add(dot_i8(wr, c[i].1)))
     }
+/// Proof that the CPU has the dot-product extension (`sdot`); only [`detect_dotprod`] makes
+/// one.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NeonDot(());
+
+/// `Some` where the CPU has FEAT_DotProd: Linux's `AT_HWCAP` bit `HWCAP_ASIMDDP`, read once
+/// and cached. Elsewhere (bare metal, other systems) `None`: the `smull` path.
+pub(crate) fn detect_dotprod() -> Option<NeonDot> {
+    use core::sync::atomic::{AtomicU8, Ordering::Relaxed};
+    static HAS: AtomicU8 = AtomicU8::new(0); // 0 unknown, 1 no, 2 yes
+    let v = match HAS.load(Relaxed) {
+        0 => {
+            let v = if hwcap_asimddp() { 2 } else { 1 };
+            HAS.store(v, Relaxed);
+            v
+        }
+        v => v,
+    };
+    (v == 2).then_some(NeonDot(()))
+}
+
+#[cfg(any(target_os = "linux", target_os = "android"))]
+fn hwcap_asimddp() -> bool {
+    const AT_HWCAP: core::ffi::c_ulong = 16;
+    const HWCAP_ASIMDDP: core::ffi::c_ulong = 1 << 20;
+    extern "C" {
+        fn getauxval(kind: core::ffi::c_ulong) -> core::ffi::c_ulong;
+    }
+    // SAFETY: libc's `getauxval` only reads the process's auxiliary vector.
+    unsafe { getauxval(AT_HWCAP) & HWCAP_ASIMDDP != 0 }
+}
+
+#[cfg(not(any(target_os = "linux", target_os = "android")))]
+fn hwcap_asimddp() -> bool {
+    false
+}
+
+/// `acc[l] += w[4l..4l+4] . x[4l..4l+4]` for the 4 i32 lanes (exact).
+#[target_feature(enable = "neon,dotprod")]
+#[inline]
+fn sdot16(acc: int32x4_t, w: int8x16_t, x: int8x16_t) -> int32x4_t {
+    let mut a = acc;
+    // SAFETY: one register-only instruction of FEAT_DotProd, which this function's target
+    // features require (callers hold a `NeonDot`).
+    unsafe {
+        core::arch::asm!(
+            "sdot {a:v}.4s, {w:v}.16b, {x:v}.16b",
+            a = inout(vreg) a,
+            w = in(vreg) w,
+            x = in(vreg) x,
+            options(pure, nomem, nostack, preserves_flags),
+        );
+    }
+    a
+}
+
+#[target_feature(enable = "neon,dotprod")]
+fn d_dot1(w: &[i8], x: &[i8]) -> i32 {
+    let n = w.len().min(x.len());
+    let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
+    let ((wc, wr), (xc, xr)) = (w.as_chunks::<16>(), x.as_chunks::<16>());
+    let mut a = vdupq_n_s32(0);
+    for (w16, x16) in wc.iter().zip(xc) {
+        a = sdot16(a, ld16(w16), ld16(x16));
+    }
+    vaddvq_s32(a).wrapping_add(dot_i8(wr, xr))
+}
+
+#[target_feature(enable = "neon,dotprod")]
+fn d_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
+    let n = w.len();
+    let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
+        return [0; 4]; // callers pass rows of w's length
+    };
+    let (wc, wr) = w.as_chunks::<16>();
+    let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<16>());
+    let mut a = [vdupq_n_s32(0); 4];
+    for ((((w16, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
+        let w16 = ld16(w16);
+        a[0] = sdot16(a[0], w16, ld16(v0));
+        a[1] = sdot16(a[1], w16, ld16(v1));
+        a[2] = sdot16(a[2], w16, ld16(v2));
+        a[3] = sdot16(a[3], w16, ld16(v3));
+    }
+    core::array::from_fn(|i| vaddvq_s32(a[i]).wrapping_add(dot_i8(wr, c[i].1)))
+}
+
+impl DotI8 for NeonDot {
+    #[inline]
+    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
+        // SAFETY: a `NeonDot` exists only where the CPU has NEON and FEAT_DotProd.
+        unsafe { d_dot1(w, x) }
+    }
+    #[inline]
+    fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
+        // SAFETY: as above.
+        unsafe { d_dot4(w, x) }
+    }
+}
+
 impl DotI8 for Neon {
     #[inline]
     fn dot1(self, w: &[i8], x: &[i8]) -> i32 {

@@ -158,6 +158,9 @@ pub fn linear_ex_w(
     // NEON has no f16 kernel of its own, and dequantised int8 goes through the f32 lanes
     #[cfg(target_arch = "aarch64")]
     if let Some(t) = simd::neon() {
+        if let Some(d) = simd::neon_dot() {
+            return PerType { f32: t, f16: Portable, i8: d, i8f32: Portable }.linear(y, x, w, bias, l);
+        }
         return PerType { f32: t, f16: Portable, i8: t, i8f32: Portable }.linear(y, x, w, bias, l);
     }
     // 32-bit Arm: the float kernel arranged for the Cortex-M's FPU (`cm.rs`), same bits

@@ -12,7 +12,8 @@ pub fn force_portable(on: bool) {
     PORTABLE.store(on, Relaxed);
 }
 
-/// The path the kernels take now: `"avx2"`, `"neon"` or `"portable"`.
+/// The path the kernels take now: `"avx2"`, `"neon"`, `"neon+dotprod"` (NEON, and `sdot` for
+/// int8) or `"portable"`.
 pub fn simd_path() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     if avx2().is_some() {
@@ -20,7 +21,7 @@ pub fn simd_path() -> &'static str {
     }
     #[cfg(target_arch = "aarch64")]
     if neon().is_some() {
-        return "neon";
+        return if neon_dot().is_some() { "neon+dotprod" } else { "neon" };
     }
     "portable"
 }
@@ -42,5 +43,15 @@ pub(super) fn neon() -> Option<super::arm::Neon> {
         None
     } else {
         Some(super::arm::Neon::new())
+    }
+}
+
+#[cfg(target_arch = "aarch64")]
+#[inline]
+pub(super) fn neon_dot() -> Option<super::arm::NeonDot> {
+    if PORTABLE.load(Relaxed) {
+        None
+    } else {
+        super::arm::detect_dotprod()
     }
 }

@@ -313,6 +313,15 @@ mod simd_paths {
                 Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, None, l),
                 Wt::I8F32 { q, scales } => linear_core(Portable, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), None, l),
             });
+            match super::super::arm::detect_dotprod() {
+                Some(d) => {
+                    check(|y, x, w, l| match w {
+                        Wt::I8 { q, scales } => linear_i8(d, y, x, q, scales, None, l),
+                        _ => linear_ex_w_portable(y, x, w, None, l),
+                    });
+                }
+                None => std::eprintln!("no FEAT_DotProd on this CPU: the sdot path not tested"),
+            }
         }
     }
 
@@ -323,7 +332,7 @@ mod simd_paths {
         assert_eq!(simd_path(), "portable");
         force_portable(false);
         if cfg!(target_arch = "aarch64") {
-            assert_eq!(simd_path(), "neon");
+            assert!(simd_path().starts_with("neon"), "{}", simd_path());
         }
     }
 }
