@@ -151,36 +151,52 @@ fn mac16(acc: int32x4_t, w: int8x16_t, x: int8x16_t) -> int32x4_t {
     vpadalq_s16(vpadalq_s16(acc, lo), hi)
 }
 
+/// The int8 dot product of one row, written once for both multiply-accumulates (`mac16`,
+/// `sdot16`); the closure carries its caller's target features.
+#[target_feature(enable = "neon")]
+#[inline]
+fn dot1_by(mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t, w: &[i8], x: &[i8]) -> i32 {
+    let n = w.len().min(x.len());
+    let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
+    let ((wc, wr), (xc, xr)) = (w.as_chunks::<16>(), x.as_chunks::<16>());
+    let mut a = vdupq_n_s32(0);
+    for (w16, x16) in wc.iter().zip(xc) {
+        a = mac(a, ld16(w16), ld16(x16));
+    }
+    vaddvq_s32(a).wrapping_add(dot_i8(wr, xr))
+}
+
+/// One weight row with four input rows, as [`dot1_by`].
+#[target_feature(enable = "neon")]
+#[inline]
+fn dot4_by(mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
+    let n = w.len();
+    let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
+        return [0; 4]; // callers pass rows of w's length
+    };
+    let (wc, wr) = w.as_chunks::<16>();
+    let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<16>());
+    let mut a = [vdupq_n_s32(0); 4];
+    for ((((w16, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
+        let w16 = ld16(w16);
+        a[0] = mac(a[0], w16, ld16(v0));
+        a[1] = mac(a[1], w16, ld16(v1));
+        a[2] = mac(a[2], w16, ld16(v2));
+        a[3] = mac(a[3], w16, ld16(v3));
+    }
+    core::array::from_fn(|i| vaddvq_s32(a[i]).wrapping_add(dot_i8(wr, c[i].1)))
+}
+
 #[target_feature(enable = "neon")]
 fn i_dot1(w: &[i8], x: &[i8]) -> i32 {
-        let n = w.len().min(x.len());
-        let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
-        let ((wc, wr), (xc, xr)) = (w.as_chunks::<16>(), x.as_chunks::<16>());
-        let mut a = vdupq_n_s32(0);
-        for (w16, x16) in wc.iter().zip(xc) {
-            a = mac16(a, ld16(w16), ld16(x16));
-        }
-        vaddvq_s32(a).wrapping_add(dot_i8(wr, xr))
+    dot1_by(|a, w, x| mac16(a, w, x), w, x)
 }
 
 #[target_feature(enable = "neon")]
 fn i_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-        let n = w.len();
-        let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
-            return [0; 4]; // callers pass rows of w's length
-        };
-        let (wc, wr) = w.as_chunks::<16>();
-        let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<16>());
-        let mut a = [vdupq_n_s32(0); 4];
-        for ((((w16, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
-            let w16 = ld16(w16);
-            a[0] = mac16(a[0], w16, ld16(v0));
-            a[1] = mac16(a[1], w16, ld16(v1));
-            a[2] = mac16(a[2], w16, ld16(v2));
-            a[3] = mac16(a[3], w16, ld16(v3));
-        }
-        core::array::from_fn(|i| vaddvq_s32(a[i]).wrapping_add(dot_i8(wr, c[i].1)))
-    }
+    dot4_by(|a, w, x| mac16(a, w, x), w, x)
+}
+
 /// Proof that the CPU has the dot-product extension (`sdot`); only [`detect_dotprod`] makes
 /// one.
 #[derive(Clone, Copy, Debug)]
@@ -239,33 +255,12 @@ fn sdot16(acc: int32x4_t, w: int8x16_t, x: int8x16_t) -> int32x4_t {
 
 #[target_feature(enable = "neon,dotprod")]
 fn d_dot1(w: &[i8], x: &[i8]) -> i32 {
-    let n = w.len().min(x.len());
-    let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
-    let ((wc, wr), (xc, xr)) = (w.as_chunks::<16>(), x.as_chunks::<16>());
-    let mut a = vdupq_n_s32(0);
-    for (w16, x16) in wc.iter().zip(xc) {
-        a = sdot16(a, ld16(w16), ld16(x16));
-    }
-    vaddvq_s32(a).wrapping_add(dot_i8(wr, xr))
+    dot1_by(|a, w, x| sdot16(a, w, x), w, x)
 }
 
 #[target_feature(enable = "neon,dotprod")]
 fn d_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-    let n = w.len();
-    let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
-        return [0; 4]; // callers pass rows of w's length
-    };
-    let (wc, wr) = w.as_chunks::<16>();
-    let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<16>());
-    let mut a = [vdupq_n_s32(0); 4];
-    for ((((w16, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
-        let w16 = ld16(w16);
-        a[0] = sdot16(a[0], w16, ld16(v0));
-        a[1] = sdot16(a[1], w16, ld16(v1));
-        a[2] = sdot16(a[2], w16, ld16(v2));
-        a[3] = sdot16(a[3], w16, ld16(v3));
-    }
-    core::array::from_fn(|i| vaddvq_s32(a[i]).wrapping_add(dot_i8(wr, c[i].1)))
+    dot4_by(|a, w, x| sdot16(a, w, x), w, x)
 }
 
 impl DotI8 for NeonDot {
