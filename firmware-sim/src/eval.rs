@@ -26,7 +26,7 @@ use crate::firmware::planner::{Observation, Plan, Planner};
 use crate::rng::Rng;
 use crate::task::scene::{Scenario, StructureKind};
 use crate::task::vocab::Vocab;
-use crate::sim::world::{tilt_of, yaw_of, World, DT};
+use crate::sim::world::{object_tilt, yaw_of, World, DT};
 use serde::Serialize;
 use std::f32::consts::PI;
 
@@ -296,7 +296,7 @@ pub fn run_scenario(
                 match pick_and_place(&mut ctl, &mut w, &pp) {
                     Ok(()) => break,
                     Err(e) => {
-                        let upright = tilt_of(&w.object_pose(mv.object)) < TILT_TOL;
+                        let upright = object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec) < TILT_TOL;
                         let retry = attempt == 0 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
                         if retry {
                             retries += 1;
@@ -330,7 +330,7 @@ pub fn run_scenario(
         let pos_err = (p.translation.truncate() - g.translation.truncate()).length();
         let z_err = (p.translation.z - g.translation.z).abs();
         let yaw_err = yaw_error(yaw_of(&p), yaw_of(g), spec.symmetry);
-        let tilt = tilt_of(&p);
+        let tilt = object_tilt(&p, spec);
         let ok = if kind == StructureKind::Tower { pos_err < TOWER_POS_TOL && z_err < TOWER_Z_TOL } else { pos_err < POS_TOL } && yaw_err < YAW_TOL && tilt < TILT_TOL;
         if !ok {
             goal_failures.push(format!("query object {k} ({}) off goal: pos {pos_err:.3} m, z {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg", spec.class, yaw_err.to_degrees(), tilt.to_degrees()));
@@ -351,7 +351,7 @@ pub fn run_scenario(
         if !over_table(p.translation.x, p.translation.y) || p.translation.z < -0.02 {
             failures.push(format!("object {i} ({name}) off the table"));
         }
-        if tilt_of(&p) > TILT_TOL {
+        if object_tilt(&p, &w.objects[i].spec) > TILT_TOL {
             failures.push(format!("object {i} ({name}) {}", if s.query.contains(&i) { "tipped over" } else { "knocked over" }));
         }
         let pen = w.max_penetration(i);

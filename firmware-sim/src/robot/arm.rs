@@ -63,6 +63,29 @@ fn extent(pts: &[[f32; 3]], th: f64) -> (f64, f64) {
     })
 }
 
+/// TCP height for a grasp of the points `pts` whose closing direction `(dx, dy)` spans
+/// `lo..hi`: the palm 8 mm above the top (4.8 cm above the TCP), the fingertips 0.9 cm below
+/// the TCP and no lower than 0.5 cm above the table. Where the part that sets the width is
+/// lower than a narrower part above it (a bottle's body under its neck) and the pads would
+/// only graze it, the grasp rises until the pads clear it and hold the part above: a long
+/// necked bottle held by the top 4 mm of its body slipped out in transit (traced: 3 of the 19
+/// oracle failures of seeds 7001 and 7002).
+fn grip_z<'a>(pts: impl Iterator<Item = &'a [f32; 3]> + Clone, dx: f32, dy: f32, lo: f32, hi: f32) -> f32 {
+    let top = pts.clone().map(|p| p[2]).fold(f32::MIN, f32::max);
+    let z = (top - 0.04).max(0.014);
+    let edge = pts.filter(|p| {
+        let t = p[0] * dx + p[1] * dy;
+        t < lo + 0.003 || t > hi - 0.003
+    });
+    let step = edge.map(|p| p[2]).fold(f32::MIN, f32::max);
+    let graze = step - (z - 0.009);
+    if top - step >= 0.025 && graze > 0.0 && graze < 0.015 {
+        step + 0.013
+    } else {
+        z
+    }
+}
+
 /// The grasp closing along the planar direction at angle `th`: centred on the cloud's
 /// extent across and along, the palm above the cloud's top.
 fn grasp_across(pts: &[[f32; 3]], th: f64) -> Grasp {
@@ -73,9 +96,8 @@ fn grasp_across(pts: &[[f32; 3]], th: f64) -> Grasp {
     let (cm, ca) = (0.5 * (lo + hi), 0.5 * (lo_m + hi_m));
     let cx = cm * th.cos() - ca * th.sin();
     let cy = cm * th.sin() + ca * th.cos();
-    let top = pts.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
     // palm 4.8 cm above the TCP, finger pads from 4.1 cm above it to 0.9 cm below it
-    let z = (top - 0.04).max(0.014);
+    let z = grip_z(pts.iter(), th.cos() as f32, th.sin() as f32, lo as f32, hi as f32);
     // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the closing direction
     let yaw = kin::wrap_grasp_yaw(th.cos().atan2(-th.sin())) as f32;
     Grasp { x: cx as f32, y: cy as f32, z, yaw, width }
@@ -170,59 +192,109 @@ fn tool_pose(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
     Pose::from_parts(Vector::new(x, y, z), Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI))
 }
 
+/// Whether object `i` put down at `at` would keep 1 cm from every other object the wrist
+/// camera sees there (its planar bounding box against their points).
+fn footprint_clear(w: &World, i: usize, at: &Pose) -> bool {
+    let [ex, ey] = w.objects[i].spec.planar_half_extents();
+    let inv = at.inverse();
+    let (_, others) = wrist_view(w, i, at.translation.x, at.translation.y);
+    others.iter().all(|p| {
+        let l = inv * Vector::new(p[0], p[1], p[2]);
+        l.x.abs() > ex + 0.01 || l.y.abs() > ey + 0.01
+    })
+}
+
+/// The grasp whose fingers close at tool yaw `yaw` on the line through (x, y): centred on
+/// the part of `own` between the pads (within 8 mm of the line), the palm above its top;
+/// `None` where fewer than 20 points lie there (the pads would miss the object).
+fn grasp_on_line(own: &[[f32; 3]], x: f32, y: f32, yaw: f32) -> Option<Grasp> {
+    let (s, c) = yaw.sin_cos();
+    let slice: Vec<&[f32; 3]> = own.iter().filter(|p| ((p[0] - x) * c + (p[1] - y) * s).abs() < 0.008).collect();
+    if slice.len() < 20 {
+        return None;
+    }
+    let (lo, hi) = slice.iter().fold((f32::MAX, f32::MIN), |a, p| {
+        let t = (p[0] - x) * s - (p[1] - y) * c;
+        (a.0.min(t), a.1.max(t))
+    });
+    // the closing direction is (s, -c); `t` above is measured from (x, y)
+    let o = x * s - y * c;
+    let z = grip_z(slice.iter().copied(), s, -c, o + lo, o + hi);
+    let m = 0.5 * (lo + hi);
+    Some(Grasp { x: x + m * s, y: y - m * c, z, yaw, width: hi - lo })
+}
+
+/// Turns of the closing direction (deg) tried when no grasp across the object clears its
+/// neighbours. The palm is 20 cm long along the closing direction, so a flat object (a knife,
+/// 1.8 cm tall, held with the palm 6 cm above the table) with a taller neighbour 10-13 cm
+/// away on that line puts the palm on the neighbour: the arm stopped 1 cm high and the pads
+/// rolled the knife onto its edge, or closed on air, or knocked the neighbour over (traced:
+/// 11 of the 19 oracle failures of seeds 7001 and 7002). Turned, the closing line passes
+/// beside the neighbour; the pads then meet the object's edges at an angle and turn it flush
+/// as they close, and the in-hand pose measured after the lift absorbs the turn. Only for a
+/// flat top: a lying cylinder rolls between angled pads instead and is held askew.
+const ANGLED_DEG: [f32; 8] = [15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0];
+
 /// Chooses the grasp for `pp` among the candidates of the wrist view `own`, slid along the
 /// object and turned by half a turn: by how far the open fingers and the palm would run
 /// into the other objects at the pick (`others`) and at the release (`at_target`), then the
 /// least slid, then the narrowest, then the least wrist strain, the first of those that
-/// the arm reaches (IK) at the grasp and at the predicted placement.
+/// the arm reaches (IK) at the grasp and at the predicted placement. Where every such grasp
+/// runs into a neighbour at the pick and the object has a flat top, grasps at an angle
+/// across it ([`ANGLED_DEG`]) are scored too, after the straight ones at equal clearance.
 fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]], at_target: &[[f32; 3]]) -> Option<Choice> {
     let sym = w.objects[pp.object].spec.symmetry;
     let obj = w.object_pose(pp.object);
-    let mut scored = Vec::new();
     let cands = grasp_candidates(own);
     let narrowest = cands.first()?.width;
-    // each candidate also slid along the object's long axis (a knife can be held anywhere
-    // on its handle), if the pads there still close on it: a shifted grasp clears what the
-    // 20 cm long palm would hit beside the object
-    let shifted = |g0: &Grasp, d: f32| -> Option<Grasp> {
-        if d == 0.0 {
-            return Some(*g0);
-        }
-        let (s, c) = g0.yaw.sin_cos();
-        let (cx, cy) = (g0.x + d * c, g0.y + d * s);
-        let slice: Vec<&[f32; 3]> = own.iter().filter(|p| ((p[0] - cx) * c + (p[1] - cy) * s).abs() < 0.008).collect();
-        if slice.len() < 20 {
-            return None;
-        }
-        let (lo, hi) = slice.iter().fold((f32::MAX, f32::MIN), |a, p| {
-            let t = (p[0] - cx) * s - (p[1] - cy) * c;
-            (a.0.min(t), a.1.max(t))
-        });
-        let top = slice.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
-        let m = 0.5 * (lo + hi);
-        Some(Grasp { x: cx + m * s, y: cy - m * c, z: (top - 0.04).max(0.014), yaw: g0.yaw, width: hi - lo })
+    // how deep the hand would run into other objects, in 5 mm steps
+    let steps = |v: f32| if v > 0.0 { 1 + (v / 0.005) as u8 } else { 0 };
+    let score = |g0: Grasp, angled: u8, slid: u8| {
+        [0.0, std::f32::consts::PI].map(|flip| {
+            let g = Grasp { yaw: wrap(g0.yaw + flip), ..g0 };
+            let rel = tool_pose(g.x, g.y, g.z, g.yaw).inverse() * obj;
+            let (tx, ty, tz, tyaw) = place_tool(&rel, pp, g.yaw, sym);
+            let pick_hit = steps(hand_intrusion(others, g.x, g.y, g.z, g.yaw, kin::FINGER_MAX as f32));
+            let place_hit = steps(hand_intrusion(at_target, tx, ty, tz, tyaw, 0.5 * g.width));
+            let strain = wrist_strain(g.x, g.y, g.yaw).max(wrist_strain(tx, ty, tyaw));
+            let wide = g.width > narrowest + GRASP_WIDTH_SLACK + 1e-4;
+            ((pick_hit, place_hit, angled, slid, wide as u8, strain), g, (tx, ty, tz, tyaw))
+        })
     };
-    for g0 in cands {
+    let mut scored = Vec::new();
+    for g0 in &cands {
+        // each candidate also slid along the object's long axis (a knife can be held anywhere
+        // on its handle), if the pads there still close on it: a shifted grasp clears what the
+        // 20 cm long palm would hit beside the object
         for d in [0.0f32, 0.02, -0.02, 0.04, -0.04] {
-            let Some(g0) = shifted(&g0, d) else { continue };
-            for flip in [0.0, std::f32::consts::PI] {
-                let g = Grasp { yaw: wrap(g0.yaw + flip), ..g0 };
-                let rel = tool_pose(g.x, g.y, g.z, g.yaw).inverse() * obj;
-                let (tx, ty, tz, tyaw) = place_tool(&rel, pp, g.yaw, sym);
-                // how deep the hand would run into other objects, in 5 mm steps
-                let steps = |v: f32| if v > 0.0 { 1 + (v / 0.005) as u8 } else { 0 };
-                let pick_hit = steps(hand_intrusion(others, g.x, g.y, g.z, g.yaw, kin::FINGER_MAX as f32));
-                let place_hit = steps(hand_intrusion(at_target, tx, ty, tz, tyaw, 0.5 * g.width));
-                let strain = wrist_strain(g.x, g.y, g.yaw).max(wrist_strain(tx, ty, tyaw));
-                let wide = g.width > narrowest + GRASP_WIDTH_SLACK + 1e-4;
-                scored.push(((pick_hit, place_hit, (d.abs() * 50.0).round() as u8, wide as u8, strain), g, (tx, ty, tz, tyaw)));
+            let (s, c) = g0.yaw.sin_cos();
+            let g = if d == 0.0 { Some(*g0) } else { grasp_on_line(own, g0.x + d * c, g0.y + d * s, g0.yaw) };
+            if let Some(g) = g {
+                scored.extend(score(g, 0, (d.abs() * 50.0).round() as u8));
+            }
+        }
+    }
+    // only where the wrist camera sees a flat top (a box's face, not a lying cylinder, which
+    // the angled pads roll and hold askew: traced on a marker and a pen)
+    let top = own.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
+    let flat = own.iter().filter(|p| p[2] > top - 0.002).count() * 5 >= own.len() * 4;
+    if flat && scored.iter().all(|s| s.0 .0 > 0) {
+        let max_w = 2.0 * kin::FINGER_MAX as f32 - 0.012;
+        for g0 in &cands {
+            for (k, deg) in ANGLED_DEG.iter().enumerate() {
+                if let Some(g) = grasp_on_line(own, g0.x, g0.y, wrap(g0.yaw + deg.to_radians())).filter(|g| g.width < max_w) {
+                    scored.extend(score(g, 1 + k as u8 / 2, 0));
+                }
             }
         }
     }
     scored.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal));
     let reach = |x: f32, y: f32, z: f32, yaw: f32| kin::ik(&kin::top_down(x as f64, y as f64, z as f64, yaw as f64), &kin::Q_HOME).is_some();
     let chosen = scored.iter().take(12).find(|(_, g, t)| reach(g.x, g.y, g.z, g.yaw) && reach(t.0, t.1, t.2, t.3)).or(scored.first());
-    chosen.map(|s| Choice { grasp: s.1, place_yaw: s.2 .3, strain: s.0 .4 })
+    if let Some(c) = chosen {
+        debug!("grasp chosen: clearance and order {:?}, {:?}", c.0, c.1);
+    }
+    chosen.map(|s| Choice { grasp: s.1, place_yaw: s.2 .3, strain: s.0 .5 })
 }
 
 /// A grasp chosen by [`choose_grasp`], with the tool yaw it predicts at the placement and
@@ -610,9 +682,24 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
             let flip = if wrist_strain(ch.grasp.x, ch.grasp.y, ch.grasp.yaw) > SPLIT_STRAIN { std::f32::consts::PI } else { 0.0 };
             let d = wrap(ch.place_yaw + flip - centre);
             let turn = if d.abs() > SPLIT_TO { wrap(centre + SPLIT_TO * d.signum() - ch.place_yaw - flip) } else { 0.0 };
-            let first = Pose::from_parts(pp.target.translation, Rotation::from_rotation_z(turn) * pp.target.rotation);
-            pick_and_place_inner(c, w, &PickPlace { target: first, ..*pp }, depth + 1)?;
-            let g2 = grasp_from_cloud(&wrist_view(w, pp.object, tx0, ty0).0).ok_or(SkillError::GraspMissed)?;
+            // put down at the target, or where it is if turned there it would lie on a
+            // neighbour, or failing both at a free spot 6 or 10 cm from the target within
+            // the arm's easy reach (traced: a knife turned part of the way at its place beside
+            // a plate landed on the plate, tilted, and was then picked up onto its edge)
+            let rot = Rotation::from_rotation_z(turn) * pp.target.rotation;
+            let t0 = pp.target.translation;
+            let near = [0.06f32, 0.1].into_iter().flat_map(|r| {
+                (0..8).map(move |k| {
+                    let a = k as f32 * std::f32::consts::FRAC_PI_4;
+                    Vector::new(t0.x + r * a.cos(), t0.y + r * a.sin(), t0.z)
+                })
+            });
+            let easy = |t: &Vector| (0.3..0.7).contains(&t.x.hypot(t.y)) && crate::frames::over_table(t.x, t.y);
+            let spots = [t0, w.object_pose(pp.object).translation].into_iter().chain(near.filter(easy));
+            let mid = spots.into_iter().find(|&t| footprint_clear(w, pp.object, &Pose::from_parts(t, rot))).unwrap_or(t0);
+            debug!("turned in two goes, the first put down at {mid:?} (target {t0:?})");
+            pick_and_place_inner(c, w, &PickPlace { target: Pose::from_parts(mid, rot), ..*pp }, depth + 1)?;
+            let g2 = grasp_from_cloud(&wrist_view(w, pp.object, mid.x, mid.y).0).ok_or(SkillError::GraspMissed)?;
             return pick_and_place_inner(c, w, &PickPlace { grasp: g2, ..*pp }, depth + 1);
         }
         g = ch.grasp;
@@ -624,6 +711,10 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     }
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
+    if log::log_enabled!(log::Level::Debug) {
+        // a hand short of its set point is resting on something: the arm's contacts say what
+        debug!("before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); arm contacts {:?}", w.tcp_pose().translation, g.x, g.y, g.z, w.arm_contacts());
+    }
     let f = c.close(w);
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);

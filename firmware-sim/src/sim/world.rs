@@ -64,6 +64,19 @@ pub fn tilt_of(p: &Pose) -> f32 {
     (p.rotation * Vector::Z).z.clamp(-1.0, 1.0).acos()
 }
 
+/// Tilt of object `spec` at pose `p` as far as its shape shows it: [`tilt_of`], except for
+/// an object that rolls about its x axis ([`ObjectSpec::rolls_about_x`]), whose roll is a
+/// symmetry of its shape; its tilt is how far that axis leaves the table plane. (A pen put
+/// down rolled 11-16 degrees, at its goal, had counted as tipped over: 5 of the 19 oracle
+/// failures of seeds 7001 and 7002.)
+pub fn object_tilt(p: &Pose, spec: &ObjectSpec) -> f32 {
+    if spec.rolls_about_x() {
+        (p.rotation * Vector::X).z.abs().clamp(0.0, 1.0).asin()
+    } else {
+        tilt_of(p)
+    }
+}
+
 fn shape_pose(shape: &Shape, offset: [f32; 3], yaw: f32) -> (Pose, SharedShape) {
     let t = Vector::new(offset[0], offset[1], offset[2]);
     let ry = Rotation::from_rotation_z(yaw);
@@ -265,6 +278,24 @@ impl World {
             r.on_step(self);
             self.recorder = Some(r);
         }
+    }
+
+    /// Active contacts that involve an arm collider: (tag, tag, deepest distance), for tracing
+    /// a hand that stopped short of its set point.
+    pub fn arm_contacts(&self) -> Vec<(Option<ColliderTag>, Option<ColliderTag>, f32)> {
+        let mut out = Vec::new();
+        for pair in self.pw.narrow_phase.contact_pairs() {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let a = ColliderTag::of(&self.pw.colliders[pair.collider1]);
+            let b = ColliderTag::of(&self.pw.colliders[pair.collider2]);
+            if matches!(a, Some(ColliderTag::Arm(_))) || matches!(b, Some(ColliderTag::Arm(_))) {
+                let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
+                out.push((a, b, depth));
+            }
+        }
+        out
     }
 
     /// Steps `n` times.

@@ -106,6 +106,18 @@ impl ObjectSpec {
         ObjectSpec { class: class.into(), color: color.into(), material: material.into(), parts, height, volume, flat_top, symmetry }
     }
 
+    /// Whether turning the object about its x axis leaves its shape unchanged: every part a
+    /// cylinder lying along x on one common axis (a pen, a marker). Such an object put down
+    /// rolled is not tipped over.
+    pub fn rolls_about_x(&self) -> bool {
+        let axis = |p: &Part| match p.shape {
+            Shape::LyingCylinder { r, .. } if p.yaw == 0.0 && p.offset[1] == 0.0 => Some((r, p.offset[2])),
+            _ => None,
+        };
+        let first = self.parts.first().and_then(axis);
+        first.is_some() && self.parts.iter().all(|p| axis(p) == first)
+    }
+
     /// Footprint radius (bounding circle of the parts in the plane).
     pub fn footprint_radius(&self) -> f32 {
         self.parts
