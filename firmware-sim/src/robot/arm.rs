@@ -7,8 +7,9 @@
 //! downward wrist camera ([`wrist_view`]) images the object and its neighbours, and the grasp
 //! is chosen among the object's narrow closing directions, slid along it and turned half a
 //! turn, so that the open hand clears the neighbours at both ends and the wrist reaches
-//! both ends. An object whose turn would take the wrist near the end of its range is turned
-//! in two goes. The release still happens 3 cm above the target; the grip force ramps down
+//! both ends; where none clears them, a flat object is also grasped at an angle across it.
+//! An object whose turn would take the wrist near the end of its range is turned in two
+//! goes, the first put down where its footprint is clear. The release still happens 3 cm above the target; the grip force ramps down
 //! before the fingers open ([`Controller::release`]).
 
 use crate::robot::kin::{self, M4};
@@ -814,6 +815,67 @@ mod tests {
         let close = (g.yaw.sin(), -g.yaw.cos());
         assert!((close.0 * th.cos() + close.1 * th.sin()).abs() < 1e-2, "{g:?}");
         assert!((g.z - 0.014).abs() < 1e-6);
+    }
+
+    /// Top-down points of an upright cylinder (radius `r`, top at `z0..z1` seen from above:
+    /// a disc at `z1` inside `r_in`, a ring at `z0` out to `r`).
+    fn stepped_disc(r_in: f32, z1: f32, r: f32, z0: f32) -> Vec<[f32; 3]> {
+        let mut pts = Vec::new();
+        for i in -40..=40 {
+            for j in -40..=40 {
+                let (x, y) = (i as f32 * 0.0015, j as f32 * 0.0015);
+                let d = x.hypot(y);
+                if d <= r {
+                    pts.push([0.5 + x, 0.1 + y, if d <= r_in { z1 } else { z0 }]);
+                }
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn a_long_necked_bottle_is_held_by_its_neck_and_a_short_necked_one_by_its_body() {
+        // body 5.6 cm wide up to 11.8 cm, neck 2.4 cm wide: 4.5 cm of neck leaves the pads
+        // (4.9 cm below the palm's 8 mm clearance) 4 mm of body; they rise to clear it
+        let long = grasp_from_cloud(&stepped_disc(0.012, 0.163, 0.028, 0.118)).unwrap();
+        assert!((long.z - (0.118 + 0.013)).abs() < 1e-4, "{long:?}");
+        // a 3 cm neck leaves them 1.9 cm of body: the usual height, top - 4 cm
+        let short = grasp_from_cloud(&stepped_disc(0.012, 0.148, 0.028, 0.118)).unwrap();
+        assert!((short.z - (0.148 - 0.04)).abs() < 1e-4, "{short:?}");
+        // a plain cylinder: top - 4 cm
+        let can = grasp_from_cloud(&stepped_disc(0.028, 0.1, 0.028, 0.1)).unwrap();
+        assert!((can.z - 0.06).abs() < 1e-4, "{can:?}");
+    }
+
+    #[test]
+    fn a_knife_between_two_bottles_is_picked_at_an_angle_and_placed() {
+        let mut w = World::new(&kin::Q_HOME);
+        let mut r = Rng::new(8);
+        let knife = crate::task::objects::make("Knife", "red", "metal", &mut r);
+        let bottle = crate::task::objects::make("Bottle", "blue", "glass", &mut r);
+        // long axis along x: the hand closes along y, its palm reaching 10 cm either way
+        let i = w.add_object(&knife, pose_xyz_yaw(0.55, -0.18, 0.0, 0.0));
+        let a = w.add_object(&bottle, pose_xyz_yaw(0.55, -0.065, 0.0, 0.0));
+        let b = w.add_object(&bottle, pose_xyz_yaw(0.55, -0.295, 0.0, 0.0));
+        w.run(60);
+        let (pa, pb) = (w.object_pose(a), w.object_pose(b));
+        let mut c = Controller::new(&w);
+        let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
+        let target = pose_xyz_yaw(0.45, 0.15, 0.0, 0.5);
+        let pp = PickPlace { object: i, grasp: g, target, safe_z: 0.25 };
+        let (own, others) = wrist_view(&w, i, g.x, g.y);
+        let ch = choose_grasp(&w, &pp, &own, &others, &wrist_view(&w, i, 0.45, 0.15).1).unwrap();
+        let close = (ch.grasp.yaw.sin(), -ch.grasp.yaw.cos());
+        assert!(close.1.abs() < 0.97, "the hand still closes along y: {:?}", ch.grasp);
+        pick_and_place(&mut c, &mut w, &pp).unwrap();
+        w.run(120);
+        let p = w.object_pose(i);
+        let d = (p.translation - target.translation).length();
+        assert!(d < 0.005 && tilt_of(&p) < 0.05, "knife at {:?}, tilt {}", p.translation, tilt_of(&p));
+        for (k, p0) in [(a, pa), (b, pb)] {
+            let p1 = w.object_pose(k);
+            assert!((p1.translation - p0.translation).length() < 0.005 && tilt_of(&p1) < 0.05, "bottle {k} moved");
+        }
     }
 
     #[test]

@@ -417,6 +417,25 @@ mod tests {
     use crate::rng::Rng;
 
     #[test]
+    fn a_pen_rolled_about_its_axis_is_not_tilted_but_a_box_is() {
+        let mut r = Rng::new(5);
+        let pen = crate::task::objects::make("Pen", "red", "plastic", &mut r);
+        let bx = crate::task::objects::make("Box", "red", "plastic", &mut r);
+        let flashlight = crate::task::objects::make("Flashlight", "red", "plastic", &mut r);
+        assert!(pen.rolls_about_x() && !bx.rolls_about_x());
+        // its head is wider than its body: the axes differ, so a roll shows
+        assert!(!flashlight.rolls_about_x());
+        let deg = |a: f32| a.to_degrees();
+        let at = |rot: Rotation| Pose::from_parts(Vector::new(0.5, 0.0, 0.01), Rotation::from_rotation_z(0.7) * rot);
+        let rolled = at(Rotation::from_rotation_x(0.5));
+        let pitched = at(Rotation::from_rotation_y(0.5));
+        assert!(deg(object_tilt(&rolled, &pen)) < 1e-3);
+        assert!((deg(object_tilt(&pitched, &pen)) - deg(0.5)).abs() < 1e-3);
+        assert!((deg(object_tilt(&rolled, &bx)) - deg(0.5)).abs() < 1e-3);
+        assert!((deg(object_tilt(&rolled, &flashlight)) - deg(0.5)).abs() < 1e-3);
+    }
+
+    #[test]
     fn urdf_fk_in_rapier_equals_modified_dh_fk() {
         let mut r = Rng::new(21);
         let mut w = World::new(&kin::Q_HOME);
