@@ -9,8 +9,9 @@
 //! turn, so that the open hand clears the neighbours at both ends and the wrist reaches
 //! both ends; where none clears them, a flat object is also grasped at an angle across it.
 //! An object whose turn would take the wrist near the end of its range is turned in two
-//! goes, the first put down where its footprint is clear. The release still happens 3 cm above the target; the grip force ramps down
-//! before the fingers open ([`Controller::release`]).
+//! goes, the first put down where its footprint is clear. The release still happens 3 cm
+//! above the target; the grip force ramps down before the fingers open
+//! ([`Controller::release`]).
 
 use crate::robot::kin::{self, M4};
 use crate::sim::tag::ColliderTag;

@@ -77,6 +77,11 @@ pub fn object_tilt(p: &Pose, spec: &ObjectSpec) -> f32 {
     }
 }
 
+/// The deepest contact distance of a pair (0 or less; negative: penetration).
+fn deepest(pair: &ContactPair) -> f32 {
+    pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min)
+}
+
 fn shape_pose(shape: &Shape, offset: [f32; 3], yaw: f32) -> (Pose, SharedShape) {
     let t = Vector::new(offset[0], offset[1], offset[2]);
     let ry = Rotation::from_rotation_z(yaw);
@@ -291,7 +296,7 @@ impl World {
             let a = ColliderTag::of(&self.pw.colliders[pair.collider1]);
             let b = ColliderTag::of(&self.pw.colliders[pair.collider2]);
             if matches!(a, Some(ColliderTag::Arm(_))) || matches!(b, Some(ColliderTag::Arm(_))) {
-                let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
+                let depth = deepest(pair);
                 out.push((a, b, depth));
             }
         }
@@ -332,7 +337,7 @@ impl World {
             for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
                 if pair.has_any_active_contact() {
                     let other = &self.pw.colliders[if pair.collider1 == *c { pair.collider2 } else { pair.collider1 }];
-                    let depth = pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min);
+                    let depth = deepest(pair);
                     out.push((ColliderTag::of(other), depth, other.position().translation));
                 }
             }
