@@ -56,7 +56,7 @@ ARCH_ARGS = ("kind", "layers", "hidden", "num_pts", "batch_size", "lr", "l2", "w
 # what each epoch trains on and for: a resumed run must keep these too (the values stand for runs
 # recorded before the option existed)
 LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": [], "sym_loss": False,
-             "asym_rot_weight": 1.0}
+             "asym_rot_weight": 1.0, "freeze_bn": False}
 
 
 # --- learning-rate schedule ---------------------------------------------------------------------
@@ -173,8 +173,18 @@ def _progress(msg, final=False):
         print("\r" + msg + " " * 8, end="\n" if final else "", file=sys.stderr, flush=True)
 
 
-def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
+def set_train_mode(model, freeze_bn=False):
+    """model.train(); with freeze_bn every BatchNorm stays in eval mode: normalised with its
+    running statistics, which are not updated (its affine parameters still train)."""
     model.train()
+    if freeze_bn:
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.eval()
+
+
+def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
+    set_train_mode(model, getattr(args, "freeze_bn", False))
     params = [p for p in model.parameters() if p.requires_grad]
     total, count = 0.0, 0
     n_batches = (len(order) + bsz - 1) // bsz
@@ -323,6 +333,10 @@ def parse_args(argv=None):
                          "is fixed by the instruction only to a third of the table, so a high weight lets its "
                          "irreducible error dominate the gradient and the object rotations are not learnt")
     ap.add_argument("--init-from", help="start from this model directory's model.tar weights (fresh optimizer and schedule)")
+    ap.add_argument("--freeze-bn", action="store_true",
+                    help="keep every BatchNorm in eval mode while training: running statistics frozen, affine "
+                         "parameters still trained. Needed with --init-from a from_sfw export, whose BatchNorms "
+                         "are identity (folded into the convs) only with their running statistics")
     ap.add_argument("--sym-loss", action="store_true",
                     help="pose: an n-fold symmetric object's rotation loss is the smallest over its n equivalent "
                          "labels. The data's canonical label jumps by a half turn where a box's turn crosses +-90 "
