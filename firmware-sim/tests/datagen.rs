@@ -5,7 +5,7 @@
 
 use firmware_sim::task::datagen::{run, scene_kind, GenConfig, Split, MAX_OBJECTS, REFERENCE_TYPES};
 use firmware_sim::eval::{observation_rng, observe, world_of, Config};
-use firmware_sim::task::objects::{DimBand, ObjectSpec, Shape};
+use firmware_sim::task::objects::{DimBand, ObjectSpec, Shape, CLASSES};
 use firmware_sim::firmware::planner::{move_from_structformer, pose_from12};
 use firmware_sim::task::scene::{generate_with, matches_query, Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
@@ -80,6 +80,9 @@ fn shards_do_not_depend_on_the_number_of_workers() {
     assert_eq!(m["num_pts"], NUM_PTS);
     assert_eq!(m["max_objects"], 11);
     assert_eq!(m["reference_types"][7], "height_greater");
+    // the shards' `class` values index this list (checked per object in `pose_labels_...`)
+    assert_eq!(m["classes"].as_array().map(|c| c.len()), Some(CLASSES.len()));
+    assert!(CLASSES.iter().enumerate().all(|(i, c)| m["classes"][i] == *c));
     // a non-empty directory is refused without --force
     let e = run(&GenConfig { force: false, ..config(a.clone(), 1) }, &Vocab::project()).unwrap_err();
     assert!(e.contains("--force"), "{e}");
@@ -102,6 +105,7 @@ struct Scene {
     reference_type: i64,
     num_query: i64,
     symmetry: Vec<i64>,
+    class: Vec<i64>,
 }
 
 impl Scene {
@@ -139,6 +143,7 @@ fn scenes() -> Vec<Scene> {
             let (kind, rt, seed, nq) = (i64s(&t, "structure_kind"), i64s(&t, "reference_type"), i64s(&t, "seed"), i64s(&t, "num_query"));
             let rgb = f32s(&t, "rgbs");
             let sym = i64s(&t, "symmetry");
+            let class = i64s(&t, "class");
             assert!(rgb.iter().all(|c| (0.0..=1.0).contains(c)));
             let m = MAX_OBJECTS;
             for j in 0..s {
@@ -151,6 +156,7 @@ fn scenes() -> Vec<Scene> {
                 assert!(rgb[(j * m + n) * NUM_PTS * 3..(j + 1) * m * NUM_PTS * 3].iter().all(|&c| c == 0.0));
                 assert!(isq[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
                 assert!(sym[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
+                assert!(class[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
                 out.push(Scene {
                     split,
                     index,
@@ -167,6 +173,7 @@ fn scenes() -> Vec<Scene> {
                     reference_type: rt[j],
                     num_query: nq[j],
                     symmetry: sym[j * m..j * m + n].to_vec(),
+                    class: class[j * m..j * m + n].to_vec(),
                 });
                 index += 1;
             }
@@ -222,6 +229,8 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
         assert!((yaw_of(&ts) - st.rotation).abs() < 1e-5 && (ts.rotation * Vector::Z - Vector::Z).length() < 1e-6);
         for (i, o) in s.objects.iter().enumerate() {
             assert_eq!(sc.symmetry[i], o.symmetry as i64, "scene {} object {i}", sc.seed);
+            // the class index names the regenerated object's class in the manifest's list
+            assert_eq!(CLASSES.get(sc.class[i] as usize), Some(&o.class.as_str()), "scene {} object {i}", sc.seed);
         }
         for (k, (&i, goal)) in s.query.iter().zip(&s.goals).enumerate() {
             let (c, op, sym) = (sc.centroids[i], &sc.obj_poses[i], sc.symmetry[i]);

@@ -62,7 +62,7 @@ class SceneSet:
         self.cache = cache
         per_scene = {k: [] for k in ("num_objects", "is_query", "selection_sentence", "structure_sentence",
                                      "struct_pose", "obj_poses", "structure_kind", "reference_type",
-                                     "num_query", "seed", "centroids", "symmetry")}
+                                     "num_query", "seed", "centroids", "symmetry", "class")}
         xyz, col = [], []
         data_pts = None
         for path in self.shards:
@@ -83,7 +83,7 @@ class SceneSet:
                 for k in per_scene:
                     if k in keys:
                         per_scene[k].append(f.get_tensor(k))
-                    elif k not in ("seed", "centroids", "symmetry"):  # symmetry: format v2
+                    elif k not in ("seed", "centroids", "symmetry", "class"):  # symmetry: v2; class: v4
                         raise KeyError(f"{path}: tensor {k!r} missing")
         self.data_pts = data_pts
         self.num_pts = data_pts if num_pts is None else num_pts
@@ -99,6 +99,15 @@ class SceneSet:
         self.xyz = torch.cat(xyz).contiguous().float()
         self.rgb = torch.cat(col).contiguous().float() if rgb else None
         self.obj_start = torch.cumsum(self.num_objects, 0) - self.num_objects
+        # per real object (flat index, as xyz): its class index into the manifest's `classes`
+        # (format v4; None before)
+        self.obj_class = None
+        if getattr(self, "class") is not None:
+            cls = getattr(self, "class").long()
+            real = torch.arange(cls.shape[1])[None, :] < self.num_objects[:, None]
+            self.obj_class = cls[real]
+            if bool((self.obj_class < 0).any()):
+                raise ValueError(f"{self.dir}: a real object without a class")
         self._groups = None
         n_scenes = len(self.num_objects)
         # pose-model layout: query objects in index order, then the others

@@ -56,7 +56,7 @@ ARCH_ARGS = ("kind", "layers", "hidden", "num_pts", "batch_size", "lr", "l2", "w
 # what each epoch trains on and for: a resumed run must keep these too (the values stand for runs
 # recorded before the option existed)
 LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": [], "sym_loss": False,
-             "asym_rot_weight": 1.0, "freeze_bn": False}
+             "asym_rot_weight": 1.0, "freeze_bn": False, "class_aux_weight": 0.0}
 
 
 # --- learning-rate schedule ---------------------------------------------------------------------
@@ -151,13 +151,28 @@ def pose_embeddings(model, ds, b, fused=True, encode_padding=False):
     return q, o
 
 
-def pose_forward(model, ds, scenes, fused=True, encode_padding=False):
-    """Teacher-forced raw outputs struct [B, 9], objects [B, 7, 9] and the batch."""
+def pose_forward(model, ds, scenes, fused=True, encode_padding=False, aux=None):
+    """Teacher-forced raw outputs struct [B, 9], objects [B, 7, 9] and the batch; with an
+    `aux` head, b["aux_logits"] / b["aux_class"] are its class logits and labels for every
+    real object (query objects, then the others)."""
     b = ds.pose_batch(scenes)
     q, o = pose_embeddings(model, ds, b, fused, encode_padding)
     s_raw, o_raw = model(None, None, b["qpad"], None, None, b["opad"], b["sentence"], b["sentence_pad"],
                          b["struct_pose"], b["obj_poses"], obj_emb=q, other_emb=o)
+    if aux is not None:
+        emb = torch.cat([q[b["qb"], b["qs"]], o[b["ob"], b["os"]]])
+        b["aux_logits"] = aux(emb)
+        b["aux_class"] = ds.obj_class[torch.cat([b["q_ids"], b["o_ids"]])]
     return s_raw, o_raw, b
+
+
+def class_aux_head(n_classes):
+    """A linear probe on the pose network's point cloud embeddings (240-d) that is trained with
+    them: `--class-aux-weight` adds its cross-entropy to the loss, so the encoder must keep what
+    tells classes apart. Why: fork, knife and spoon differ by millimetres of head width, and the
+    pose-loss gradient alone left the encoder blind to it (docs/training.md, "Table settings").
+    The head is not part of the model's state dict (model.tar keeps the original layout)."""
+    return torch.nn.Linear(240, n_classes)
 
 
 # --- epochs ----------------------------------------------------------------------------------------
@@ -183,9 +198,12 @@ def set_train_mode(model, freeze_bn=False):
                 m.eval()
 
 
-def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
+def train_epoch(model, kind, ds, order, bsz, opt, args, epoch, aux=None):
     set_train_mode(model, getattr(args, "freeze_bn", False))
     params = [p for p in model.parameters() if p.requires_grad]
+    if aux is not None:
+        aux.train()
+        params += list(aux.parameters())
     total, count = 0.0, 0
     n_batches = (len(order) + bsz - 1) // bsz
     t0 = time.perf_counter()
@@ -196,8 +214,10 @@ def train_epoch(model, kind, ds, order, bsz, opt, args, epoch):
             logits, labels, valid = selection_forward(model, ds, scenes, True, args.encode_padding)
             loss = selection_loss(logits, labels, valid)
         else:
-            s_raw, o_raw, b = pose_forward(model, ds, scenes, True, args.encode_padding)
+            s_raw, o_raw, b = pose_forward(model, ds, scenes, True, args.encode_padding, aux)
             loss = pose_loss(model, s_raw, o_raw, b, args)
+            if aux is not None:
+                loss = loss + args.class_aux_weight * torch.nn.functional.cross_entropy(b["aux_logits"], b["aux_class"])
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, GRAD_CLIP)
         opt.step()
@@ -222,9 +242,14 @@ def pose_loss(model, s_raw, o_raw, b, args=None):
 
 
 @torch.no_grad()
-def validate(model, kind, ds, bsz, encode_padding=False, fused=True, args=None):
-    """Validation loss (the training loss in eval mode, teacher forced) and metrics."""
+def validate(model, kind, ds, bsz, encode_padding=False, fused=True, args=None, aux=None, utensils=()):
+    """Validation loss (the training loss in eval mode, teacher forced; without the auxiliary
+    class loss, so the best model is chosen by the poses alone) and metrics; with `aux`, also
+    its class accuracy over every real object and over the classes `utensils`."""
     model.eval()
+    if aux is not None:
+        aux.eval()
+    hit = n_cls = hit_u = n_u = 0
     total, count = 0.0, 0
     if kind == "selection":
         tp = fp = fn = correct = n_obj = 0
@@ -248,8 +273,12 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True, args=None):
     s_err, o_err, r_err, n_o = 0.0, 0.0, 0.0, 0
     for i in range(0, len(scenes_all), bsz):
         scenes = scenes_all[i:i + bsz]
-        s_raw, o_raw, b = pose_forward(model, ds, scenes, fused, encode_padding)
+        s_raw, o_raw, b = pose_forward(model, ds, scenes, fused, encode_padding, aux)
         total += float(pose_loss(model, s_raw, o_raw, b, args)) * len(scenes)
+        if aux is not None:
+            ok = b["aux_logits"].argmax(-1) == b["aux_class"]
+            u = torch.isin(b["aux_class"], torch.tensor(list(utensils), dtype=torch.long))
+            hit, n_cls, hit_u, n_u = hit + int(ok.sum()), n_cls + len(ok), hit_u + int(ok[u].sum()), n_u + int(u.sum())
         count += len(scenes)
         s_err += float((s_raw[:, :3] - b["struct_pose"][:, :3]).norm(dim=-1).sum())
         valid = ~b["qpad"]
@@ -258,9 +287,11 @@ def validate(model, kind, ds, bsz, encode_padding=False, fused=True, args=None):
                                        b["obj_symmetry"])
         r_err += float(torch.rad2deg(rot)[valid].sum())
         n_o += int(valid.sum())
-    return total / max(count, 1), {"struct_pos_cm": 100 * s_err / max(count, 1),
-                                   "obj_pos_cm": 100 * o_err / max(n_o, 1),
-                                   "obj_rot_deg": r_err / max(n_o, 1)}
+    metrics = {"struct_pos_cm": 100 * s_err / max(count, 1), "obj_pos_cm": 100 * o_err / max(n_o, 1),
+               "obj_rot_deg": r_err / max(n_o, 1)}
+    if aux is not None:
+        metrics |= {"class_acc": hit / max(n_cls, 1), "utensil_acc": hit_u / max(n_u, 1)}
+    return total / max(count, 1), metrics
 
 
 # --- saving ----------------------------------------------------------------------------------------
@@ -280,20 +311,20 @@ def write_model_files(out, cfg, vocab_src):
         yaml.safe_dump(cfg, fh, default_flow_style=False, sort_keys=False)
 
 
-def _log_fields(kind):
+def _log_fields(kind, aux=False):
     extra = ["val_acc", "val_precision", "val_recall", "val_f1"] if kind == "selection" else \
-        ["val_struct_pos_cm", "val_obj_pos_cm", "val_obj_rot_deg"]
+        ["val_struct_pos_cm", "val_obj_pos_cm", "val_obj_rot_deg"] + (["val_class_acc", "val_utensil_acc"] if aux else [])
     return ["epoch", "lr", "train_loss", "val_loss"] + extra + ["best", "epoch_s", "elapsed_s"]
 
 
-def _rewrite_log(path, kind, keep_upto):
+def _rewrite_log(path, kind, keep_upto, aux=False):
     """Keep the log rows of epochs <= keep_upto (a resumed run redoes later ones)."""
     rows = []
     if os.path.exists(path):
         with open(path) as fh:
             rows = [r for r in csv.DictReader(fh) if int(r["epoch"]) <= keep_upto]
     with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=_log_fields(kind))
+        w = csv.DictWriter(fh, fieldnames=_log_fields(kind, aux))
         w.writeheader()
         w.writerows(rows)
 
@@ -337,6 +368,10 @@ def parse_args(argv=None):
                     help="keep every BatchNorm in eval mode while training: running statistics frozen, affine "
                          "parameters still trained. Needed with --init-from a from_sfw export, whose BatchNorms "
                          "are identity (folded into the convs) only with their running statistics")
+    ap.add_argument("--class-aux-weight", type=float, default=0.0,
+                    help="pose: add this weight times the cross-entropy of a linear class probe on the point "
+                         "cloud embeddings of every real object, trained with them (needs gen-data format v4's "
+                         "`class`; the probe is saved in last.tar, not in model.tar). 0: off")
     ap.add_argument("--sym-loss", action="store_true",
                     help="pose: an n-fold symmetric object's rotation loss is the smallest over its n equivalent "
                          "labels. The data's canonical label jumps by a half turn where a box's turn crosses +-90 "
@@ -365,6 +400,24 @@ def parse_repeats(specs, names):
             raise SystemExit(f"--repeat-reference {spec!r}: K must be a whole number >= 1")
         out[names.index(name)] = int(k)
     return out
+
+
+class AuxStep:
+    """The model's optimizer, stepping the class probe's own optimizer with it (kept apart so
+    model.tar's optimizer state stays the original's)."""
+
+    def __init__(self, opt, aux_opt):
+        self.opt, self.aux_opt = opt, aux_opt
+
+    def zero_grad(self):
+        self.opt.zero_grad()
+        if self.aux_opt is not None:
+            self.aux_opt.zero_grad()
+
+    def step(self):
+        self.opt.step()
+        if self.aux_opt is not None:
+            self.aux_opt.step()
 
 
 def epoch_scenes(scenes, reference_type, repeats):
@@ -413,6 +466,15 @@ def main(argv=None):
     except FileNotFoundError:
         val = None
         print("no validation split: model.tar is the best by training loss", file=sys.stderr)
+    aux, aux_opt, utensils = None, None, ()
+    if args.class_aux_weight:
+        classes = manifest.get("classes")
+        if args.kind != "pose" or train.obj_class is None or not classes:
+            raise SystemExit("--class-aux-weight: pose only, on data with object classes (gen-data format v4)")
+        utensils = tuple(classes.index(c) for c in ("Fork", "Knife", "Spoon") if c in classes)
+        torch.manual_seed(args.seed + 1)
+        aux = class_aux_head(len(classes))
+        aux_opt = torch.optim.Adam(aux.parameters(), lr=args.lr, weight_decay=args.l2)
     train.groups()
     if val is not None:
         val.groups()
@@ -443,10 +505,13 @@ def main(argv=None):
         torch.set_rng_state(ck["torch_rng_state"])
         start_epoch = int(ck["epoch"]) + 1
         best_val, best_epoch = float(ck["best_val"]), int(ck["best_epoch"])
-        _rewrite_log(log_path, args.kind, start_epoch - 1)
+        if aux is not None:
+            aux.load_state_dict(ck["aux_state_dict"])
+            aux_opt.load_state_dict(ck["aux_optimizer_state_dict"])
+        _rewrite_log(log_path, args.kind, start_epoch - 1, aux is not None)
         print(f"resuming at epoch {start_epoch} (best val {best_val:.5f} at epoch {best_epoch})", file=sys.stderr)
     else:
-        _rewrite_log(log_path, args.kind, -1)
+        _rewrite_log(log_path, args.kind, -1, aux is not None)
 
     scenes = torch.arange(len(train)) if args.kind == "selection" else train.pose_scenes
     if len(scenes) < len(train):
@@ -470,11 +535,13 @@ def main(argv=None):
         lr = opt.param_groups[0]["lr"]
         perm = torch.as_tensor(np.random.default_rng([args.seed, epoch]).permutation(len(scenes)))
         order = scenes[perm]
-        train_loss = train_epoch(model, args.kind, train, order, args.batch_size, opt, args, epoch)
+        train_loss = train_epoch(model, args.kind, train, order, args.batch_size, AuxStep(opt, aux_opt), args,
+                                 epoch, aux)
         sched.step()  # the original steps its warm-up scheduler once per epoch, after training
         rng_state = torch.get_rng_state()
         if val is not None:
-            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding, args=args)
+            val_loss, metrics = validate(model, args.kind, val, args.batch_size, args.encode_padding, args=args,
+                                         aux=aux, utensils=utensils)
         else:
             val_loss, metrics = train_loss, {}
         best = val_loss < best_val
@@ -485,7 +552,9 @@ def main(argv=None):
                          os.path.join(out, "model.tar"))
         _atomic_save({"epoch": epoch, "model_state_dict": model.state_dict(),
                       "optimizer_state_dict": opt.state_dict(), "scheduler_state_dict": sched.state_dict(),
-                      "torch_rng_state": rng_state, "best_val": best_val, "best_epoch": best_epoch},
+                      "torch_rng_state": rng_state, "best_val": best_val, "best_epoch": best_epoch}
+                     | ({"aux_state_dict": aux.state_dict(), "aux_optimizer_state_dict": aux_opt.state_dict()}
+                        if aux is not None else {}),
                      last_path)
         epoch_s = time.perf_counter() - t_epoch
         elapsed = prior + (time.perf_counter() - t_start)
@@ -493,7 +562,7 @@ def main(argv=None):
                "best": int(best), "epoch_s": f"{epoch_s:.1f}", "elapsed_s": f"{elapsed:.1f}"}
         row.update({f"val_{k}": f"{v:.4f}" for k, v in metrics.items()})
         with open(log_path, "a", newline="") as fh:
-            csv.DictWriter(fh, fieldnames=_log_fields(args.kind)).writerow(row)
+            csv.DictWriter(fh, fieldnames=_log_fields(args.kind, aux is not None)).writerow(row)
         shown = "  ".join(f"{k} {v:.4f}" for k, v in metrics.items())
         print(f"epoch {epoch:3d}  lr {lr:.2e}  train {train_loss:.5f}  val {val_loss:.5f}  {shown}  "
               f"({epoch_s:.0f} s){'  *best' if best else ''}", flush=True)

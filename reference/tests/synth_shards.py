@@ -16,12 +16,19 @@ from structformer_ref.scenes import random_object
 from structformer_ref.tokenizer import Tokenizer
 
 
+# firmware-sim's task::objects::CLASSES
+CLASSES = ["Bag", "Basket", "BeerBottle", "Book", "Bottle", "Bowl", "Box", "Calculator", "Can", "Candle", "Cap",
+           "CellPhone", "Controller", "Cup", "Donut", "Flashlight", "Fork", "Glasses", "Hammer", "Jar", "Keyboard",
+           "Knife", "Lamp", "Laptop", "Marker", "Mouse", "Mug", "Pan", "Pen", "Plate", "Pot", "Remote", "Scissors",
+           "Spoon", "Teapot"]
+
+
 def _rz(yaw):
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float64)
 
 
-def _scene(rng, tok, num_pts, n=None, nq=None):
+def _scene(rng, tok, num_pts, n=None, nq=None, with_class=True):
     n = int(rng.integers(3, 9)) if n is None else n
     nq = int(rng.integers(max(1, n - 5), min(n, 7) + 1)) if nq is None else nq
     is_q = np.zeros(n, dtype=np.int64)
@@ -58,10 +65,14 @@ def _scene(rng, tok, num_pts, n=None, nq=None):
                 centroids=cents, selection_sentence=np.asarray(sel, np.int64),
                 structure_sentence=np.asarray(struct_ids, np.int64), struct_pose=struct_pose, obj_poses=obj_poses,
                 structure_kind=kind, reference_type=1, seed=int(rng.integers(1 << 62)), num_query=nq,
-                symmetry=np.array([i % 3 if i < n else -1 for i in range(11)], np.int64))
+                symmetry=np.array([i % 3 if i < n else -1 for i in range(11)], np.int64),
+                # Fork, Knife, Spoon in turn (format v4)
+                **({"class": np.array([(16, 21, 33)[i % 3] if i < n else -1 for i in range(11)], np.int64)}
+                   if with_class else {}))
 
 
-def write_dataset(out, vocab, splits=None, num_pts=128, seed=0, shard_size=16, n_objects=None, n_query=None):
+def write_dataset(out, vocab, splits=None, num_pts=128, seed=0, shard_size=16, n_objects=None, n_query=None,
+                  with_class=True):
     """Write DIR/manifest.json, DIR/type_vocabs.json and DIR/{split}/shard_*.safetensors
     (n_objects / n_query: fixed counts per scene instead of random ones)."""
     splits = splits or {"train": 32, "val": 8, "test": 8}
@@ -72,7 +83,7 @@ def write_dataset(out, vocab, splits=None, num_pts=128, seed=0, shard_size=16, n
     info = {}
     for split, n_scenes in splits.items():
         os.makedirs(os.path.join(out, split), exist_ok=True)
-        scenes = [_scene(rng, tok, num_pts, n_objects, n_query) for _ in range(n_scenes)]
+        scenes = [_scene(rng, tok, num_pts, n_objects, n_query, with_class) for _ in range(n_scenes)]
         shards = 0
         for start in range(0, n_scenes, shard_size):
             part = scenes[start:start + shard_size]
@@ -86,6 +97,8 @@ def write_dataset(out, vocab, splits=None, num_pts=128, seed=0, shard_size=16, n
                 "reference_types": ["direct_class", "direct_color", "direct_material", "same_class", "same_color",
                                     "same_material", "height_less", "height_greater", "height_equal",
                                     "volume_less", "volume_greater", "volume_equal"]}
+    if with_class:
+        manifest["classes"] = CLASSES
     with open(os.path.join(out, "manifest.json"), "w") as fh:
         json.dump(manifest, fh, indent=1)
     return out

@@ -135,6 +135,10 @@ def test_scene_set_layout(tiny):
     with safe_open(ds.shards[0], "pt") as f:
         raw = f.get_tensor("xyzs")
     assert torch.equal(ds.xyz[0], raw[0, 0, :64])
+    # one class per real object (flat, as xyz), format v4
+    with safe_open(ds.shards[0], "pt") as f:
+        cls, n0 = f.get_tensor("class"), int(f.get_tensor("num_objects")[0])
+    assert ds.obj_class[:n0].tolist() == cls[0, :n0].tolist() and len(ds.obj_class) == len(ds.xyz)
     # padded tensors as the original builds them
     qx, qc, ox, oc, b2 = ds.padded_pose([s])
     assert torch.equal(qx[0, :len(q)], raw[s, q, :64]) and float(qx[0, len(q):].abs().sum()) == 0
@@ -342,3 +346,44 @@ def test_sym_loss_forgives_only_the_turns_an_objects_symmetry_hides(trained):
     assert torch.isclose(model.criterion(sp, op, sg, og, valid, 1.0, None, sym, False), plain)
     got = model.criterion(sp, op, sg, og, valid, 1.0, None, sym, True, 3.0)
     assert torch.isclose(got, exact + (3 * per_obj[1] + per_obj[2]) / 3 / div, atol=1e-6)
+
+
+def test_class_aux_loss_trains_a_probe_outside_the_original_layout(tiny, trained, tmp_path):
+    root, logs = trained
+    out = tmp_path / "aux"
+    log = _train(tiny, out, "pose", 2, ["--class-aux-weight", "1"])
+    acc = [float(r["val_utensil_acc"]) for r in log]
+    assert all(0 <= a <= 1 for a in acc) and all(0 <= float(r["val_class_acc"]) <= 1 for r in log)
+    # model.tar keeps the original layout; the probe and its optimizer live in last.tar
+    ck = torch.load(out / "model.tar", map_location="cpu", weights_only=True)
+    assert set(ck) == {"epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict"}
+    plain = torch.load(root / "pose" / "model.tar", map_location="cpu", weights_only=True)
+    assert set(ck["model_state_dict"]) == set(plain["model_state_dict"])
+    last = torch.load(out / "last.tar", map_location="cpu", weights_only=True)
+    assert last["aux_state_dict"]["weight"].shape == (35, 240)
+    # the probe's loss reaches the encoder: same seed and data, other encoder weights
+    enc = "object_encoder.conv1.weight"
+    full = torch.load(root / "pose" / "last.tar", map_location="cpu", weights_only=True)
+    assert not torch.equal(last["model_state_dict"][enc], full["model_state_dict"][enc])
+    # the validation loss (which picks model.tar) is the pose loss alone: epoch 0 of both runs
+    # starts from the same weights, so only the training differs
+    assert log[0]["val_loss"] != "" and float(log[0]["val_loss"]) > 0
+    # resuming restores the probe: the resumed run equals the uninterrupted one
+    out2 = tmp_path / "aux2"
+    _train(tiny, out2, "pose", 1, ["--class-aux-weight", "1"])
+    _train(tiny, out2, "pose", 2, ["--class-aux-weight", "1", "--resume"])
+    resumed = torch.load(out2 / "last.tar", map_location="cpu", weights_only=True)
+    assert torch.equal(resumed["aux_state_dict"]["weight"], last["aux_state_dict"]["weight"])
+    assert torch.equal(resumed["model_state_dict"][enc], last["model_state_dict"][enc])
+    with pytest.raises(SystemExit, match="class_aux_weight"):
+        _train(tiny, out2, "pose", 3, ["--resume"])
+
+
+def test_class_aux_loss_needs_classes_in_the_data(tmp_path):
+    old = write_dataset(str(tmp_path / "v3"), VOCAB, {"train": 8, "val": 4}, num_pts=NUM_PTS, seed=4,
+                        with_class=False)
+    assert D.SceneSet(old, "train", NUM_PTS, rgb=False).obj_class is None
+    with pytest.raises(SystemExit, match="format v4"):
+        _train(old, tmp_path / "m", "pose", 1, ["--class-aux-weight", "1"])
+    with pytest.raises(SystemExit, match="pose only"):
+        _train(old, tmp_path / "s", "selection", 1, ["--class-aux-weight", "1"])

@@ -13,7 +13,7 @@
 //! shards are byte-identical for any `jobs`.
 
 use crate::eval::{self, Config};
-use crate::task::objects::DimBand;
+use crate::task::objects::{DimBand, CLASSES};
 use crate::rng::Rng;
 use crate::task::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
 use crate::task::vocab::{Vocab, VOCAB_JSON};
@@ -176,6 +176,8 @@ pub struct SceneRecord {
     pub num_query: usize,
     /// Per object: rotational symmetry order about its z axis (0 round, 1 none, n n-fold).
     pub symmetry: Vec<u32>,
+    /// Per object: its class, an index into [`CLASSES`] (the manifest's `classes`).
+    pub class: Vec<usize>,
 }
 
 /// The rotation of `p` in f64 (its quaternion normalised in f64 first).
@@ -257,6 +259,8 @@ pub enum SceneReject {
     TooMany,
     /// A reference type the run does not keep.
     Reference,
+    /// An object whose class is not in [`CLASSES`] (a generator bug, not a draw to retry).
+    UnknownClass(String),
 }
 
 /// Whether the scene generator can refer to a `kind` structure's objects by reference type `t`.
@@ -302,6 +306,7 @@ pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, 
         reference_type: reference_type(&s.instruction.query),
         num_query: s.query.len(),
         symmetry: s.objects.iter().map(|o| o.symmetry).collect(),
+        class: s.objects.iter().map(|o| CLASSES.iter().position(|c| *c == o.class).ok_or_else(|| SceneReject::UnknownClass(o.class.clone()))).collect::<Result<_, _>>()?,
     })
 }
 
@@ -314,6 +319,7 @@ pub fn make_scene(cfg: &GenConfig, split: Split, index: usize, vocab: &Vocab) ->
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| try_scene(kind, seed, split.band(), cfg.num_pts, vocab, &cfg.references)));
         match r {
             Ok(Ok(rec)) => return Ok((rec, attempt as usize)),
+            Ok(Err(SceneReject::UnknownClass(c))) => return Err(format!("{} scene {index} ({}, seed {seed}): object class {c:?} is not in the class list", split.name(), kind.name())),
             Ok(Err(_)) => continue,
             Err(e) => {
                 let msg = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
@@ -363,6 +369,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
     let seed = bytes_i64(recs.iter().map(|r| r.seed as i64));
     let nq = bytes_i64(recs.iter().map(|r| r.num_query as i64));
     let sym = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.symmetry.get(k).map_or(-1, |&n| n as i64))));
+    let class = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.class.get(k).map_or(-1, |&c| c as i64))));
     let tensors: Vec<(&str, Dtype, Vec<usize>, &[u8])> = vec![
         ("xyzs", Dtype::F32, vec![s, m, p, 3], &xyz),
         ("rgbs", Dtype::F32, vec![s, m, p, 3], &rgb),
@@ -378,6 +385,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
         ("seed", Dtype::I64, vec![s], &seed),
         ("num_query", Dtype::I64, vec![s], &nq),
         ("symmetry", Dtype::I64, vec![s, m], &sym),
+        ("class", Dtype::I64, vec![s, m], &class),
     ];
     let views = tensors
         .into_iter()
@@ -388,7 +396,7 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
 }
 
 /// Format tag (manifest `format`).
-pub const FORMAT: &str = "firmware-sim gen-data v3";
+pub const FORMAT: &str = "firmware-sim gen-data v4";
 
 #[derive(Serialize, Clone, Debug, Default, PartialEq)]
 pub struct SplitSummary {
@@ -418,6 +426,8 @@ pub struct Manifest {
     pub structure_kinds: [&'static str; 4],
     pub seed: u64,
     pub reference_types: [&'static str; 12],
+    /// The shards' `class` values index this list.
+    pub classes: &'static [&'static str],
     /// The reference types kept (`--reference`); absent when all are.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub references: Vec<&'static str>,
@@ -589,6 +599,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         structure_kinds: STRUCTURE_KINDS,
         seed: cfg.seed,
         reference_types: REFERENCE_TYPES,
+        classes: &CLASSES,
         references: cfg.references.iter().map(|&i| REFERENCE_TYPES[i]).collect(),
         shard_size: cfg.shard_size,
         camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
