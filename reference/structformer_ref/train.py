@@ -56,7 +56,7 @@ ARCH_ARGS = ("kind", "layers", "hidden", "num_pts", "batch_size", "lr", "l2", "w
 # what each epoch trains on and for: a resumed run must keep these too (the values stand for runs
 # recorded before the option existed)
 LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": [], "sym_loss": False,
-             "asym_rot_weight": 1.0, "freeze_bn": False, "class_aux_weight": 0.0}
+             "asym_rot_weight": 1.0, "freeze_bn": False, "class_aux_weight": 0.0, "class_aux_lr": 1e-3}
 
 
 # --- learning-rate schedule ---------------------------------------------------------------------
@@ -372,6 +372,9 @@ def parse_args(argv=None):
                     help="pose: add this weight times the cross-entropy of a linear class probe on the point "
                          "cloud embeddings of every real object, trained with them (needs gen-data format v4's "
                          "`class`; the probe is saved in last.tar, not in model.tar). 0: off")
+    ap.add_argument("--class-aux-lr", type=float, default=1e-3,
+                    help="the class probe's own Adam learning rate, constant (default 1e-3: a probe at the "
+                         "model's fine-tuning rate fits too slowly for its loss to say what the features lack)")
     ap.add_argument("--sym-loss", action="store_true",
                     help="pose: an n-fold symmetric object's rotation loss is the smallest over its n equivalent "
                          "labels. The data's canonical label jumps by a half turn where a box's turn crosses +-90 "
@@ -474,7 +477,7 @@ def main(argv=None):
         utensils = tuple(classes.index(c) for c in ("Fork", "Knife", "Spoon") if c in classes)
         torch.manual_seed(args.seed + 1)
         aux = class_aux_head(len(classes))
-        aux_opt = torch.optim.Adam(aux.parameters(), lr=args.lr, weight_decay=args.l2)
+        aux_opt = torch.optim.Adam(aux.parameters(), lr=args.class_aux_lr, weight_decay=args.l2)
     train.groups()
     if val is not None:
         val.groups()

@@ -387,3 +387,15 @@ def test_class_aux_loss_needs_classes_in_the_data(tmp_path):
         _train(old, tmp_path / "m", "pose", 1, ["--class-aux-weight", "1"])
     with pytest.raises(SystemExit, match="pose only"):
         _train(old, tmp_path / "s", "selection", 1, ["--class-aux-weight", "1"])
+
+
+def test_class_probe_trains_the_encoder_on_the_named_classes(tiny, trained, capsys):
+    from structformer_ref import class_probe
+    root, _ = trained
+    class_probe.main(["--model", str(root / "pose"), "--data", tiny, "--epochs", "1"])
+    out = capsys.readouterr().out
+    assert "Fork, Knife, Spoon:" in out and "epoch 0: train loss" in out
+    accs = [float(t.split()[0].rstrip(",")) for t in out.split("val acc ")[1:]]
+    assert len(accs) == 2 and all(0 <= x <= 1 for x in accs)
+    with pytest.raises(SystemExit, match="Teaspoon"):
+        class_probe.main(["--model", str(root / "pose"), "--data", tiny, "--classes", "Fork,Teaspoon"])
