@@ -110,6 +110,18 @@ pub struct EpisodeResult {
     /// the firmware's whole inference, critic included).
     pub plan_time_s: f64,
     pub plan: Option<Plan>,
+    /// Best-of-B planning only: the candidate carried out (0: the deterministic plan) and
+    /// every candidate's critic score.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic: Option<CriticReport>,
+}
+
+/// The critic's verdicts of one best-of-B planner call.
+#[derive(Clone, Debug, Serialize)]
+pub struct CriticReport {
+    pub chosen: u32,
+    /// Per candidate `[table, collision, support, structure, total]` (m).
+    pub scores: Vec<[f32; 5]>,
 }
 
 fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
@@ -202,6 +214,7 @@ pub fn run_scenario(
     let t_plan = std::time::Instant::now();
     let planned = planner.plan(&obs);
     let plan_time_s = t_plan.elapsed().as_secs_f64();
+    let critic = planner.last_scores().map(|(chosen, scores)| CriticReport { chosen, scores });
     let plan = match planned {
         Ok(p) => Some(p),
         Err(e) => {
@@ -394,6 +407,7 @@ pub fn run_scenario(
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan_time_s,
         plan,
+        critic,
     }
 }
 

@@ -49,9 +49,10 @@ struct ModelArgs {
     /// Sample the pose generator with this dropout seed (default: deterministic decoding).
     #[arg(long)]
     sample_seed: Option<u64>,
-    /// Draw this many dropout samples (seed: --sample-seed, default 0) and carry out the one
-    /// the runtime's critic scores best (on the table, no interpenetration, supported,
-    /// consistent with its structure: docs/critic.md). At most 64.
+    /// Best-of-B planning: score this many candidates with the runtime's critic (on the
+    /// table, no interpenetration, supported, consistent with its structure: docs/critic.md),
+    /// the deterministic plan and B - 1 dropout samples (seed: --sample-seed, default 0).
+    /// The deterministic plan is carried out unless a sample is physically better. At most 64.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     best_of: Option<u32>,
     /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
@@ -128,6 +129,11 @@ enum Cmd {
         /// `demo --instruction` does) from the episode's seed; --structure is then ignored.
         #[arg(long)]
         instruction: Option<String>,
+        /// Run only these episodes (0-based indices below --episodes, comma-separated) of
+        /// each structure, with the scenes and observations they have in the whole run: to
+        /// re-run chosen episodes of an earlier evaluation in another mode.
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<u64>,
     },
     /// Training data for StructFormer: safetensors shards of observed scenes with selection
     /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
@@ -285,6 +291,9 @@ impl<F: Firmware> Planner for SharedPlanner<F> {
     fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError> {
         self.0.borrow_mut().plan(obs)
     }
+    fn last_scores(&self) -> Option<(u32, Vec<[f32; 5]>)> {
+        self.0.borrow().last_scores.clone()
+    }
 }
 
 fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
@@ -323,7 +332,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             let how = match planning {
                 Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
                 Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
-                Planning::Best { seed, samples } => format!("best of {samples} samples by the critic, seed {seed}"),
+                Planning::Best { seed, samples } => format!("best of {samples} by the critic: the deterministic plan and {} samples, seed {seed}", samples - 1),
             };
             println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
             let num_pts = fw.num_pts();
@@ -554,7 +563,7 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction } => {
+        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only } => {
             let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
                 Ok(p) => p,
                 Err(e) => {
@@ -578,11 +587,16 @@ fn main() -> ExitCode {
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
             let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), original_comparators, ..Default::default() };
-            let bar = ProgressBar::new(episodes * kinds.len() as u64);
+            if let Some(k) = only.iter().find(|&&k| k >= episodes) {
+                eprintln!("error: --only {k}: episodes are 0..{episodes}");
+                return ExitCode::from(2);
+            }
+            let chosen: Vec<u64> = (0..episodes).filter(|k| only.is_empty() || only.contains(k)).collect();
+            let bar = ProgressBar::new(chosen.len() as u64 * kinds.len() as u64);
             bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
             let mut results: Vec<EpisodeResult> = Vec::new();
             for &kind in &kinds {
-                for k in 0..episodes {
+                for &k in &chosen {
                     let r = match (&parsed, &instruction) {
                         (Some(p), Some(text)) => match firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band) {
                             Ok(b) => run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut *mk, None),

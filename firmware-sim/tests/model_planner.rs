@@ -11,7 +11,7 @@ use firmware_sim::rng::Rng;
 use firmware_sim::task::scene::{generate, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use std::path::Path;
-use structformer_runtime::Planning;
+use structformer_runtime::{critic, Planning, Score};
 use weights_tool::checkpoint::read_checkpoint;
 use weights_tool::config::read_config;
 use weights_tool::convert::{convert_with, ConvertOptions, ModelDirInput};
@@ -78,17 +78,20 @@ fn golden_model_plans_through_the_link_deterministically() {
                 assert_eq!(postcard::to_allocvec(&pa).unwrap(), postcard::to_allocvec(&b.plan(&obs).unwrap()).unwrap());
                 assert_eq!(pa.selection, plan.selection, "sampling affects only the poses");
                 assert!(a.last_scores.is_none(), "one sample reports no scores");
-                // best of 4 by the critic: every score reported, the lowest chosen, same bits again
+                // best of 4 by the critic: every score reported, the critic's choice with the
+                // deterministic plan as candidate 0, same bits again
                 let best = Planning::Best { seed: 7, samples: 4 };
                 let mut c = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_planning(best));
                 let pc = c.plan(&obs).unwrap();
                 let (chosen, scores) = c.last_scores.clone().expect("scores reported");
                 assert_eq!(scores.len(), 4);
-                assert!(scores.iter().all(|s| s.iter().all(|v| v.is_finite()) && s[4] >= scores[chosen as usize][4]), "{scores:?}");
-                assert!(scores.iter().take(chosen as usize).all(|s| s[4] > scores[chosen as usize][4]), "the first lowest wins");
+                assert!(scores.iter().all(|s| s.iter().all(|v| v.is_finite())), "{scores:?}");
+                let as_score = |s: &[f32; 5]| Score { table: s[0], collision: s[1], support: s[2], structure: s[3], total: s[4] };
+                let scored: Vec<Score> = scores.iter().map(as_score).collect();
+                assert_eq!(critic::best(&scored), Some(chosen as usize), "{scores:?}");
                 assert_eq!(pc.selection, plan.selection);
                 if chosen == 0 {
-                    assert_eq!(postcard::to_allocvec(&pc).unwrap(), postcard::to_allocvec(&pa).unwrap(), "sample 0 is the one-sample plan");
+                    assert_eq!(postcard::to_allocvec(&pc).unwrap(), bytes, "candidate 0 is the deterministic plan");
                 }
                 let mut d = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_planning(best));
                 assert_eq!(postcard::to_allocvec(&d.plan(&obs).unwrap()).unwrap(), postcard::to_allocvec(&pc).unwrap());

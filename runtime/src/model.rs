@@ -12,7 +12,7 @@ use crate::layers::pct::{self, PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS}
 use crate::layers::transformer::MAX_SEQ;
 use crate::nets::pose::{self, PoseNet, PoseOutput, PoseSink};
 use crate::nets::selection::{self, SelectionNet, SelectionOutput};
-use crate::critic::{self, Score, Table};
+use crate::critic::{self, Choice, Score, Table};
 use crate::language::Shape;
 use crate::pipeline::{PlanOutput, Planning, RearrangeOutput, Split};
 use crate::sampler::Sampling;
@@ -373,7 +373,7 @@ impl<'a> Model<'a> {
         sink: &mut PoseSink<'_>,
         batch: usize,
     ) -> Result<usize, RunError> {
-        pose::run_batched(self.pose_net()?, arena, query, others, sentence, mode, samples, sink, Some(batch))
+        pose::run_batched(self.pose_net()?, arena, query, others, sentence, mode, samples, sink, Some(batch), false)
     }
 
     fn pose_net(&self) -> Result<&PoseNet<'a>, RunError> {
@@ -556,10 +556,11 @@ impl<'a> Model<'a> {
     }
 
     /// The whole pipeline with the plan chosen by `planning`: `One(mode)` is
-    /// [`Model::rearrange`] with one prediction; `Best { seed, samples }` draws `samples`
-    /// seeded samples (as `Sampled { seed }`: sample `b` is the same bits either way) and
-    /// keeps the one the critic ([`crate::critic`], on `table`) scores lowest, the first on a
-    /// tie. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
+    /// [`Model::rearrange`] with one prediction; `Best { seed, samples }` decodes candidate 0
+    /// with dropout off (the `Deterministic` plan) and candidates `1..samples` as
+    /// `Sampled { seed }` (candidate `b` is sample `b`'s bits), and keeps the one
+    /// [`critic::Choice`] picks by the critic's scores on `table`: the deterministic plan
+    /// unless a sample has strictly lower physical costs. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
     /// samples, else `OutputTooSmall`); `best` receives the chosen prediction. The critic
     /// takes no arena (see its module), so the arena size is [`Model::arena_bytes`] as ever.
     #[allow(clippy::too_many_arguments)]
@@ -604,23 +605,24 @@ impl<'a> Model<'a> {
         if samples == 0 {
             return Err(RunError::OutputTooSmall { needed: 1, given: 0 });
         }
-        let mode = match planning {
-            Planning::One(mode) => mode,
-            Planning::Best { seed, .. } => Sampling::Sampled { seed },
-        };
         let sp = self.select_split(arena, objects, sentence)?;
         let shape = self.shape_of(&sp.sentence);
-        let mut chosen: Option<(usize, f32)> = None;
-        let n = self.generate_poses_with(arena, &sp.query, &sp.others, &sp.sentence, mode, samples, &mut |b, p| {
+        let mut choice = Choice::default();
+        let mut sink = |b: usize, p: &PoseOutput| {
             let s = critic::score(table, &sp.query, &sp.others, p, shape)?;
             on_score(b, &s)?;
-            if chosen.is_none_or(|(_, t)| s.total < t) {
-                chosen = Some((b, s.total));
+            if choice.offer(b, &s) {
                 best.clone_from(p);
             }
             Ok(())
-        })?;
-        let (index, _) = chosen.ok_or(RunError::Internal)?;
+        };
+        let net = self.pose_net()?;
+        let (q, o, st) = (&sp.query, &sp.others, &sp.sentence);
+        let n = match planning {
+            Planning::One(mode) => pose::run(net, arena, q, o, st, mode, samples, &mut sink)?,
+            Planning::Best { seed, .. } => pose::run_anchored(net, arena, q, o, st, seed, samples, &mut sink)?,
+        };
+        let index = choice.index().ok_or(RunError::Internal)?;
         Ok(PlanOutput {
             rearrange: RearrangeOutput {
                 selection: sp.selection,

@@ -23,7 +23,8 @@ pub struct RearrangeOutput {
 pub enum Planning {
     /// One prediction in this mode, scored.
     One(Sampling),
-    /// `samples` dropout samples from `seed`, each scored by the critic; the best is kept.
+    /// `samples` candidates, each scored by the critic: the deterministic plan, then dropout
+    /// samples `1..samples` from `seed`; [`critic::Choice`](crate::critic::Choice) keeps one.
     Best { seed: u64, samples: u32 },
 }
 

@@ -489,10 +489,11 @@ fn pipeline_selects_then_places() {
     assert_eq!(direct, out[0]);
 }
 
-/// `Best` scores every sample exactly as the critic scores the `Sampled` sample of the same
-/// index, and keeps the lowest; `One` is `rearrange` with its score.
+/// `Best` scores the deterministic plan as candidate 0 and every other candidate exactly as
+/// the critic scores the `Sampled` sample of the same index, and keeps `critic::best`'s
+/// choice among them; `One` is `rearrange` with its score.
 #[test]
-fn best_of_samples_is_the_lowest_critic_score() {
+fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
     let scene = Scene::new(6, 13);
     let c = scene.clouds();
     let (a, n) = (12..40)
@@ -512,9 +513,13 @@ fn best_of_samples_is_the_lowest_critic_score() {
     const B: usize = 6;
     let mut samples = vec![PoseOutput::default(); B];
     let r = m.rearrange(&mut arena, &c, &S9, Sampling::Sampled { seed: 5 }, &mut samples).unwrap();
+    let mut det = vec![PoseOutput::default(); 1];
+    m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut det).unwrap();
+    let mut candidates = samples.clone();
+    candidates[0] = det[0].clone();
     let q: Vec<_> = r.query.iter().map(|&i| c[i as usize]).collect();
     let o: Vec<_> = (0..6).filter(|i| !r.query.contains(&(*i as u8))).map(|i| c[i]).collect();
-    let expect: Vec<Score> = samples.iter().map(|p| critic::score(&t, &q, &o, p, Some(Shape::Circle)).unwrap()).collect();
+    let expect: Vec<Score> = candidates.iter().map(|p| critic::score(&t, &q, &o, p, Some(Shape::Circle)).unwrap()).collect();
 
     let mut scores = vec![Score::default(); B + 2];
     let mut best = PoseOutput::default();
@@ -524,9 +529,10 @@ fn best_of_samples_is_the_lowest_critic_score() {
     assert_eq!(scores[..B], expect[..]);
     assert_eq!(scores[B], Score::default(), "only the samples drawn are written");
     assert_eq!(Some(p.best), critic::best(&expect));
-    assert_eq!(best, samples[p.best]);
-    assert!(expect.iter().all(|s| s.total.is_finite() && s.total >= scores[p.best].total));
-    // the random weights give samples that differ in score, so the choice is not trivially 0
+    assert_eq!(best, candidates[p.best]);
+    assert!(expect.iter().all(|s| s.total.is_finite() && s.physical() >= scores[p.best].physical()));
+    // the random weights give samples that differ from the deterministic plan and in score
+    assert!(samples[1..].iter().all(|s| *s != det[0]));
     assert!(expect.iter().any(|s| s.total != expect[0].total));
     // same call, same bits
     let mut again = vec![Score::default(); B];
@@ -537,8 +543,6 @@ fn best_of_samples_is_the_lowest_critic_score() {
 
     let mut one = PoseOutput::default();
     let p1 = m.plan(&mut arena, &c, &S9, Planning::One(Sampling::Deterministic), &t, &mut scores, &mut one).unwrap();
-    let mut det = vec![PoseOutput::default(); 1];
-    m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut det).unwrap();
     assert_eq!((p1.best, p1.rearrange.samples, &one), (0, 1, &det[0]));
     assert_eq!(scores[0], critic::score(&t, &q, &o, &det[0], Some(Shape::Circle)).unwrap());
 

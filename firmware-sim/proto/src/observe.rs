@@ -75,7 +75,7 @@ impl Replies {
 
 /// Runs the model on one observation (`ids[i]` names `clouds[i]`). `pose` receives the
 /// plan carried out: the one prediction, or with [`Planning::Best`] the sample the critic
-/// (on the default table, the simulator's frame) scores lowest.
+/// (on the default table, the simulator's frame) chooses ([`structformer_runtime::Choice`]).
 pub fn observe(
     model: &Model<'_>,
     arena: &mut [u8],

@@ -187,6 +187,10 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
         "model"
     }
 
+    fn last_scores(&self) -> Option<(u32, Vec<[f32; 5]>)> {
+        self.last_scores.clone()
+    }
+
     fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError> {
         self.seq += 1;
         self.last_scores = None;

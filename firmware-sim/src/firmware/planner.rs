@@ -87,6 +87,11 @@ impl std::fmt::Display for PlanError {
 pub trait Planner {
     fn name(&self) -> &str;
     fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError>;
+    /// After a best-of-B [`Planner::plan`]: the chosen candidate and every candidate's critic
+    /// score `[table, collision, support, structure, total]`; `None` for other planners.
+    fn last_scores(&self) -> Option<(u32, Vec<[f32; 5]>)> {
+        None
+    }
 }
 
 /// Ground-truth planner: the generator's query objects and settled goal poses.

@@ -50,12 +50,14 @@ pub unsafe extern "C" fn sf_table_default(out: *mut SfTable) -> i32 {
     status_of(unsafe { put(out, v) })
 }
 
-/// The whole pipeline as `sf_rearrange`, drawing `samples` dropout samples from `seed`
-/// (sample `b` has the bits `sf_rearrange` in `SF_SAMPLING_SAMPLED` gives) and keeping the
-/// one the critic scores lowest on `table` (null: `sf_table_default`), the first on a tie.
-/// `scores[b]` receives sample `b`'s score (`scores_len` >= `samples`, else
+/// The whole pipeline as `sf_rearrange` with `samples` candidates: candidate 0 is the
+/// `SF_SAMPLING_DETERMINISTIC` plan, candidate `b` >= 1 has the bits sample `b` of
+/// `SF_SAMPLING_SAMPLED` from `seed` gives. Each is scored by the critic on `table` (null:
+/// `sf_table_default`); candidate 0 is kept unless another has strictly lower physical
+/// costs (`table + collision + support`), and among the physically best the lowest
+/// `total` wins, the first on a tie. `scores[b]` receives candidate `b`'s score (`scores_len` >= `samples`, else
 /// `SF_STATUS_OUTPUT_TOO_SMALL`), `best` the chosen prediction, `out` the selection and the
-/// sample count, `*best_index` (if not null) the chosen sample. The arena size is
+/// sample count, `*best_index` (if not null) the chosen candidate. The arena size is
 /// `sf_model_arena_bytes` (the critic takes none).
 ///
 /// # Safety

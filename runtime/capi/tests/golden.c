@@ -328,7 +328,8 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_DETERMINISTIC, 0, NULL, 1, &ro), SF_STATUS_NULL_POINTER);
     EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_DETERMINISTIC, 0, rp, 1, NULL), SF_STATUS_NULL_POINTER);
 
-    /* ---- best of 3 samples by the critic: sample b is sf_rearrange's sample b ---- */
+    /* ---- best of 3 by the critic: candidate 0 is the deterministic plan, candidate b >= 1
+       sf_rearrange's sample b ---- */
     SfTable tb;
     EXPECT_STATUS(sf_table_default(&tb), SF_STATUS_OK);
     CHECK(tb.z == 0.0f && tb.x_min == 0.0f && tb.x_max == 1.0f && tb.y_min == -0.5f && tb.y_max == 0.5f, "default table");
@@ -337,13 +338,20 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     SfRearrangeOutput bo;
     uint32_t bi = 99, bi2 = 98;
     EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_SAMPLED, 5, rp3, 3, &ro), SF_STATUS_OK);
+    EXPECT_STATUS(sf_rearrange(model, arena, arena_len, objs, sel_n, sel_sentence, SF_SAMPLING_DETERMINISTIC, 0, rp3, 1, &ro), SF_STATUS_OK);
     EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, &tb, sc, 3, &bp, &bo, &bi), SF_STATUS_OK);
     CHECK(bi < 3 && bo.samples == 3 && memcmp(&bo.selection, &ro.selection, sizeof so) == 0, "best: index %u, %u samples", bi, bo.samples);
     if (bi < 3) {
-        CHECK(memcmp(&bp, &rp3[bi], sizeof bp) == 0, "the best prediction is not sample %u", bi);
-        for (int b = 0; b < 3; b++) {
-            CHECK(isfinite(sc[b].total) && sc[b].total >= sc[bi].total, "score %d: %g, best %g", b, sc[b].total, sc[bi].total);
-            CHECK(sc[b].total == ((sc[b].table + sc[b].collision) + sc[b].support) + sc[b].structure, "score %d is not its terms' sum", b);
+        CHECK(memcmp(&bp, &rp3[bi], sizeof bp) == 0, "the best prediction is not candidate %u", bi);
+        /* candidate 0 unless strictly beaten on physical costs; then the lowest total among
+           the physically best, the first on a tie */
+        float pbest = (sc[bi].table + sc[bi].collision) + sc[bi].support;
+        CHECK(bi == 0 || pbest < (sc[0].table + sc[0].collision) + sc[0].support, "candidate %u displaced the deterministic plan without lower physical costs", bi);
+        for (uint32_t b = 0; b < 3; b++) {
+            float p = (sc[b].table + sc[b].collision) + sc[b].support;
+            CHECK(isfinite(sc[b].total) && p >= pbest, "score %u: physical %g, chosen %g", b, p, pbest);
+            CHECK(bi == 0 || b == bi || p > pbest || sc[b].total > sc[bi].total || (sc[b].total == sc[bi].total && b > bi), "candidate %u ties the chosen %u on physical costs with a lower total", b, bi);
+            CHECK(sc[b].total == ((sc[b].table + sc[b].collision) + sc[b].support) + sc[b].structure, "score %u is not its terms' sum", b);
         }
     }
     EXPECT_STATUS(sf_rearrange_best(model, arena, arena_len, objs, sel_n, sel_sentence, 5, 3, NULL, sc2, 3, &bp2, &bo, &bi2), SF_STATUS_OK);

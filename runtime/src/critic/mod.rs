@@ -133,15 +133,53 @@ pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>
     Ok(Score { table: table_cost, collision, support, structure, total })
 }
 
-/// Index of the lowest total among `scores` (the first on a tie), `None` if empty.
-pub fn best(scores: &[Score]) -> Option<usize> {
-    let mut best: Option<(usize, f32)> = None;
-    for (i, s) in scores.iter().enumerate() {
-        if best.is_none_or(|(_, t)| s.total < t) {
-            best = Some((i, s.total));
-        }
+impl Score {
+    /// The physical costs, `table + collision + support`: what the critic can judge
+    /// (the structure term cannot see an object's yaw, see [`Choice`]).
+    pub fn physical(&self) -> f32 {
+        finite((self.table + self.collision) + self.support)
     }
-    best.map(|(i, _)| i)
+}
+
+/// Best-of-B's choice among candidates offered in order, candidate 0 the deterministic
+/// plan. A later candidate displaces candidate 0 only with strictly lower physical costs;
+/// among those with the lowest physical costs the lowest total wins, the first on a tie.
+/// So a plan is never traded for a dropout sample on the structure term alone: the
+/// samples' yaw noise, which no term sees, cost more episodes than a lower structure term
+/// gained (docs/critic.md, which also shows why no margin on the physical costs is added).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Choice {
+    best: Option<(usize, f32, f32)>,
+}
+
+impl Choice {
+    /// Offers candidate `index` (offered in increasing order, 0 first); true if it is now
+    /// the choice.
+    pub fn offer(&mut self, index: usize, s: &Score) -> bool {
+        let (p, t) = (s.physical(), s.total);
+        let take = match self.best {
+            None => true,
+            Some((b, bp, bt)) => p < bp || (b != 0 && p == bp && t < bt),
+        };
+        if take {
+            self.best = Some((index, p, t));
+        }
+        take
+    }
+
+    /// The chosen index, `None` before any offer.
+    pub fn index(&self) -> Option<usize> {
+        self.best.map(|(i, _, _)| i)
+    }
+}
+
+/// [`Choice`] over `scores` (index 0 the deterministic plan), `None` if empty.
+pub fn best(scores: &[Score]) -> Option<usize> {
+    let mut c = Choice::default();
+    for (i, s) in scores.iter().enumerate() {
+        c.offer(i, s);
+    }
+    c.index()
 }
 
 /// Most objects (placed plus staying) one critic call sees.

@@ -219,3 +219,35 @@ fn same_plan_same_bits_and_the_first_best_wins_ties() {
     assert_eq!(best(&[a, z, z]), Some(1));
     assert_eq!(best(&[]), None);
 }
+
+fn sc(table: f32, collision: f32, support: f32, structure: f32) -> Score {
+    Score { table, collision, support, structure, total: ((table + collision) + support) + structure }
+}
+
+/// The deterministic plan (index 0) stays unless a sample is physically better; then the
+/// physically best, the lowest total among them, the first on a tie.
+#[test]
+fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
+    assert_eq!(best(&[]), None);
+    // a sample with a lower total from the structure term alone does not displace it
+    assert_eq!(best(&[sc(0.0, 0.0, 0.0, 0.05), sc(0.0, 0.0, 0.0, 0.01)]), Some(0));
+    // nor does one with equal physical costs and a lower total
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.05), sc(0.0, 0.02, 0.0, 0.0)]), Some(0));
+    // strictly lower physical costs do, even with a higher total
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.01, 0.0, 0.5)]), Some(1));
+    // among the physically best samples, the lowest total, then the first
+    let s = [sc(0.03, 0.0, 0.0, 0.0), sc(0.0, 0.0, 0.01, 0.2), sc(0.0, 0.01, 0.0, 0.15), sc(0.0, 0.0, 0.01, 0.1), sc(0.01, 0.0, 0.0, 0.1)];
+    assert_eq!(best(&s), Some(3));
+    // a later sample with lower physical costs still wins after a tie was kept
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.0, 0.0, 0.9)]), Some(2));
+    // offer reports whether the candidate became the choice
+    let mut c = Choice::default();
+    assert!(c.offer(0, &sc(0.0, 0.01, 0.0, 0.0)));
+    assert!(!c.offer(1, &sc(0.0, 0.01, 0.0, 0.0)));
+    assert!(c.offer(2, &sc(0.0, 0.0, 0.0, 0.3)));
+    assert_eq!(c.index(), Some(2));
+    // the worst score (out of range, f32::MAX everywhere) never overflows into a win
+    let w = f32::MAX;
+    assert_eq!(sc(w, w, w, w).physical(), f32::MAX);
+    assert_eq!(best(&[Score { table: w, collision: w, support: w, structure: w, total: w }, sc(0.0, 0.0, 0.0, 1.0)]), Some(1));
+}

@@ -236,12 +236,29 @@ pub(crate) fn run(
     requested: usize,
     sink: &mut PoseSink<'_>,
 ) -> Result<usize, RunError> {
-    run_batched(net, arena, query, others, sentence, mode, requested, sink, None)
+    run_batched(net, arena, query, others, sentence, mode, requested, sink, None, false)
+}
+
+/// [`run`] in `Sampled { seed }` with sample 0 decoded with dropout off: best-of-B planning's
+/// candidates are the deterministic plan and samples `1..requested` (each the bits
+/// `Sampled { seed }` gives for that index).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_anchored(
+    net: &PoseNet<'_>,
+    arena: &mut [u8],
+    query: &[ObjectCloud<'_>],
+    others: &[ObjectCloud<'_>],
+    sentence: &[u32; STRUCTURE_SENTENCE],
+    seed: u64,
+    requested: usize,
+    sink: &mut PoseSink<'_>,
+) -> Result<usize, RunError> {
+    run_batched(net, arena, query, others, sentence, Sampling::Sampled { seed }, requested, sink, None, true)
 }
 
 /// [`run`] decoding at most `batch` samples together (`None`: [`MAX_BATCH`]); fewer where
 /// the arena holds fewer. The results are the same bits whatever the batch, which is what
-/// choosing it exists to test.
+/// choosing it exists to test. `anchor`: sample 0 without dropout (see [`run_anchored`]).
 #[doc(hidden)]
 #[allow(clippy::too_many_arguments)]
 pub fn run_batched(
@@ -254,6 +271,7 @@ pub fn run_batched(
     requested: usize,
     sink: &mut PoseSink<'_>,
     batch: Option<usize>,
+    anchor: bool,
 ) -> Result<usize, RunError> {
     let cfg = &net.cfg;
     let w = &net.w;
@@ -363,7 +381,7 @@ pub fn run_batched(
         Sampling::Sampled { seed } => (seed, true),
     };
     let mask = |b: usize, step: usize, p: f32| -> Option<Mask> {
-        if sampled {
+        if sampled && !(anchor && b == 0) {
             Some(Mask {
                 seed,
                 sample: b as u64,

@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""Episode-by-episode comparison of `firmware-sim eval --json` runs of the same episodes.
+
+    python3 scripts/compare_evals.py BASE.json OTHER.json [MORE.json ...]
+
+BASE and OTHER may each be several files joined with commas (e.g. one per seed), taken in
+order. Per structure: successes of each side, the episodes OTHER gains and loses against
+BASE and, where OTHER is best-of-B planning (`--best-of`), how often the critic kept the
+deterministic plan (candidate 0). An episode where it did must be BASE's episode exactly
+when BASE is the deterministic run (times aside); the script says so if one is not."""
+import collections
+import json
+import sys
+
+ORDER = ["circle", "line", "tower", "dinner"]
+TIMES = {"sim_time_s", "wall_time_s", "plan_time_s", "critic"}
+
+
+def episodes(arg):
+    out = []
+    for path in arg.split(","):
+        out += json.load(open(path))["episodes"]
+    return out
+
+
+def same_episode(x, y):
+    strip = lambda e: {k: v for k, v in e.items() if k not in TIMES}
+    return strip(x) == strip(y) and x["sim_time_s"] == y["sim_time_s"]
+
+
+def compare(base, other):
+    a, b = episodes(base), episodes(other)
+    if [(e["structure"], e["seed"]) for e in a] != [(e["structure"], e["seed"]) for e in b]:
+        sys.exit(f"{base} and {other} do not hold the same episodes")
+    rows = collections.defaultdict(collections.Counter)
+    for x, y in zip(a, b):
+        r = rows[x["structure"]]
+        r["n"] += 1
+        r["base"] += x["success"]
+        r["other"] += y["success"]
+        r["gains"] += y["success"] and not x["success"]
+        r["losses"] += x["success"] and not y["success"]
+        r["scored"] += y.get("critic") is not None
+        if y.get("critic") is not None and y["critic"]["chosen"] == 0:
+            r["kept"] += 1
+            if x.get("critic") is None and not same_episode(x, y):
+                r["kept_differs"] += 1
+    print(f"\n{base} -> {other}\n")
+    print("| structure | episodes | base | other | gains | losses | deterministic plan kept |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    total = collections.Counter()
+    for k in sorted(rows, key=ORDER.index):
+        r = rows[k]
+        total.update(r)
+        kept = r["kept"] if r["scored"] else "n/a"
+        print(f"| {k} | {r['n']} | {r['base']} | {r['other']} | +{r['gains']} | -{r['losses']} | {kept} |")
+    t = total
+    kept = t["kept"] if t["scored"] else "n/a"
+    print(f"| all | {t['n']} | {t['base']} | {t['other']} | +{t['gains']} | -{t['losses']} | {kept} |")
+    if t["kept_differs"]:
+        print(f"\nWARNING: {t['kept_differs']} episodes kept the deterministic plan yet differ from the base run")
+
+
+def main(args):
+    if len(args) < 2 or "-h" in args or "--help" in args:
+        print(__doc__)
+        return 0 if args and ("-h" in args or "--help" in args) else 2
+    for other in args[1:]:
+        compare(args[0], other)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
