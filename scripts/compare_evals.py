@@ -7,7 +7,7 @@ BASE and OTHER may each be several files joined with commas (e.g. one per seed),
 order. Per structure: successes of each side, the episodes OTHER gains and loses against
 BASE and, where OTHER is best-of-B planning (`--best-of`), how often the critic kept the
 deterministic plan (candidate 0). An episode where it did must be BASE's episode exactly
-when BASE is the deterministic run (times aside); the script says so if one is not."""
+(times aside) when BASE is the deterministic run; the script counts those that are not."""
 import collections
 import json
 import sys
@@ -17,10 +17,12 @@ TIMES = {"sim_time_s", "wall_time_s", "plan_time_s", "critic"}
 
 
 def episodes(arg):
-    out = []
+    out, planning = [], set()
     for path in arg.split(","):
-        out += json.load(open(path))["episodes"]
-    return out
+        run = json.load(open(path))
+        out += run["episodes"]
+        planning.add(run.get("planning"))
+    return out, planning
 
 
 def same_episode(x, y):
@@ -29,7 +31,7 @@ def same_episode(x, y):
 
 
 def compare(base, other):
-    a, b = episodes(base), episodes(other)
+    (a, planning), (b, _) = episodes(base), episodes(other)
     if [(e["structure"], e["seed"]) for e in a] != [(e["structure"], e["seed"]) for e in b]:
         sys.exit(f"{base} and {other} do not hold the same episodes")
     rows = collections.defaultdict(collections.Counter)
@@ -43,7 +45,7 @@ def compare(base, other):
         r["scored"] += y.get("critic") is not None
         if y.get("critic") is not None and y["critic"]["chosen"] == 0:
             r["kept"] += 1
-            if x.get("critic") is None and not same_episode(x, y):
+            if not same_episode(x, y):
                 r["kept_differs"] += 1
     print(f"\n{base} -> {other}\n")
     print("| structure | episodes | base | other | gains | losses | deterministic plan kept |")
@@ -57,17 +59,19 @@ def compare(base, other):
     t = total
     kept = t["kept"] if t["scored"] else "n/a"
     print(f"| all | {t['n']} | {t['base']} | {t['other']} | +{t['gains']} | -{t['losses']} | {kept} |")
-    if t["kept_differs"]:
-        print(f"\nWARNING: {t['kept_differs']} episodes kept the deterministic plan yet differ from the base run")
+    if t["kept"]:
+        note = "must be 0: BASE is the deterministic run" if planning == {"deterministic"} else "0 if BASE is the deterministic run"
+        print(f"\nEpisodes that kept the deterministic plan yet differ from BASE's: {t['kept_differs']} ({note})")
+        if planning == {"deterministic"} and t["kept_differs"]:
+            return 1
+    return 0
 
 
 def main(args):
     if len(args) < 2 or "-h" in args or "--help" in args:
         print(__doc__)
         return 0 if args and ("-h" in args or "--help" in args) else 2
-    for other in args[1:]:
-        compare(args[0], other)
-    return 0
+    return max(compare(args[0], other) for other in args[1:])
 
 
 if __name__ == "__main__":

@@ -660,6 +660,12 @@ fn main() -> ExitCode {
             let total_ok = results.iter().filter(|r| r.success).count();
             let summary = json!({
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
+                "planning": match (planner, fw.best_of, fw.sample_seed) {
+                    (PlannerArg::Oracle, ..) => None,
+                    (_, Some(b), s) => Some(format!("best of {b}, seed {}", s.unwrap_or(0))),
+                    (_, None, Some(s)) => Some(format!("sampled, seed {s}")),
+                    (_, None, None) => Some("deterministic".to_string()),
+                },
                 "instruction": instruction,
                 "seed": seed,
                 "criteria": cfg.criteria,

@@ -40,6 +40,7 @@ fn best_of_reports_the_critic_and_only_reruns_an_episode_exactly() {
     let (rc, err, all) = eval("all", &["--best-of", "3"]);
     assert_eq!(rc, 0, "{err}");
     let all = all.unwrap();
+    assert_eq!(all["planning"], "best of 3, seed 0");
     let eps = all["episodes"].as_array().unwrap();
     assert_eq!(eps.len(), 2);
     for e in eps {
@@ -63,7 +64,9 @@ fn best_of_reports_the_critic_and_only_reruns_an_episode_exactly() {
 
     let (rc, err, det) = eval("det", &["--only", "0"]);
     assert_eq!(rc, 0, "{err}");
-    assert!(det.unwrap()["episodes"][0].get("critic").is_none(), "one-sample planning reports no critic");
+    let det = det.unwrap();
+    assert_eq!(det["planning"], "deterministic");
+    assert!(det["episodes"][0].get("critic").is_none(), "one-sample planning reports no critic");
 
     let (rc, err, none) = eval("bad", &["--only", "2"]);
     assert_eq!(rc, 2);
