@@ -292,7 +292,7 @@ impl<F: Firmware> Planner for SharedPlanner<F> {
         self.0.borrow_mut().plan(obs)
     }
     fn last_scores(&self) -> Option<(u32, Vec<[f32; 5]>)> {
-        self.0.borrow().last_scores.clone()
+        self.0.borrow().last_scores()
     }
 }
 
@@ -311,15 +311,20 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
     })
 }
 
-/// The planner factory and the points per cloud it wants (the model's `num_pts`).
-fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
-    let ModelArgs { model, sample_seed, best_of, firmware } = fw_args;
-    let (sample_seed, firmware) = (*sample_seed, *firmware);
-    let planning = match (*best_of, sample_seed) {
+/// How the model planner plans, from `--best-of` and `--sample-seed`.
+fn planning_of(args: &ModelArgs) -> Planning {
+    match (args.best_of, args.sample_seed) {
         (Some(samples), seed) => Planning::Best { seed: seed.unwrap_or(0), samples },
         (None, Some(seed)) => Planning::One(Sampling::Sampled { seed }),
         (None, None) => Planning::One(Sampling::Deterministic),
-    };
+    }
+}
+
+/// The planner factory and the points per cloud it wants (the model's `num_pts`).
+fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
+    let ModelArgs { model, firmware, .. } = fw_args;
+    let firmware = *firmware;
+    let planning = planning_of(fw_args);
     if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
         return Err("--firmware qemu runs the model planner's firmware: use it with --planner model".into());
     }
@@ -660,12 +665,11 @@ fn main() -> ExitCode {
             let total_ok = results.iter().filter(|r| r.success).count();
             let summary = json!({
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
-                "planning": match (planner, fw.best_of, fw.sample_seed) {
-                    (PlannerArg::Oracle, ..) => None,
-                    (_, Some(b), s) => Some(format!("best of {b}, seed {}", s.unwrap_or(0))),
-                    (_, None, Some(s)) => Some(format!("sampled, seed {s}")),
-                    (_, None, None) => Some("deterministic".to_string()),
-                },
+                "planning": (planner == PlannerArg::Model).then(|| match planning_of(&fw) {
+                    Planning::Best { seed, samples } => format!("best of {samples}, seed {seed}"),
+                    Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
+                    Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
+                }),
                 "instruction": instruction,
                 "seed": seed,
                 "criteria": cfg.criteria,
