@@ -1,29 +1,72 @@
-//! The objects of one plan where the plan leaves them: placed clouds moved by their world
-//! motion, staying clouds as observed, each with its bounding box.
+//! The objects of one plan where its execution leaves them: placed clouds moved as a
+//! top-down arm moves them ([`Placement`]), staying clouds as observed, each with its
+//! bounding box.
 
 use crate::error::RunError;
 use crate::limits::{within, MAX_ABS_COORD};
 use crate::nets::pose::PoseOutput;
 use crate::nets::ObjectCloud;
-use crate::rotation::Transform;
 
-use super::MAX_BODIES;
+use super::{Table, MAX_BODIES};
 
-/// One object: its observed points and, if placed, the index of its motion.
+/// A placed object's motion as it is executed. The firmware commands relative motions
+/// (SPEC §5, `ArmCommand::MoveBy` in firmware-sim): turn by the heading of `R_s R_k`'s x axis
+/// about the observed centroid `c_k`, and carry `c_k` to `T_s t_k`. A top-down grasp cannot
+/// tilt an object, and the host never places an object's frame below the table. So the
+/// critic scores this motion, not the predicted 6-DoF one: a plan's predicted tilt or a
+/// centroid predicted inside the table is never executed (docs/critic.md, "Scoring the plan
+/// as the arm executes it").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    /// Cosine and sine of the turn.
+    pub cos: f32,
+    pub sin: f32,
+    /// The observed centroid `c_k`.
+    pub from: [f32; 3],
+    /// Where `c_k` goes: `T_s t_k`, raised as far as its cloud would otherwise reach below
+    /// the table.
+    pub to: [f32; 3],
+}
+
+impl Placement {
+    /// The placement of world motion `k` for a cloud whose lowest observed point is `bottom`.
+    fn of(pose: &PoseOutput, k: usize, bottom: f32, table: &Table) -> Option<Self> {
+        let (t, from) = (pose.world.get(k)?, *pose.centroids.get(k)?);
+        let r = &t.rotation;
+        let n = libm::sqrtf(r[0][0] * r[0][0] + r[1][0] * r[1][0]);
+        // an x axis turned (near) vertical has no heading: no turn
+        let (cos, sin) = if n > 1e-3 { (r[0][0] / n, r[1][0] / n) } else { (1.0, 0.0) };
+        let mut to = t.apply(&from);
+        // the host clamps the object's frame at the table; its lowest observed point stands in
+        // for the frame, which the firmware does not see
+        let low = bottom - from[2] + to[2];
+        if low < table.z {
+            to[2] += table.z - low;
+        }
+        Some(Placement { cos, sin, from, to })
+    }
+
+    /// Where point `p` of the object goes.
+    pub fn apply(&self, p: &[f32; 3]) -> [f32; 3] {
+        let (dx, dy) = (p[0] - self.from[0], p[1] - self.from[1]);
+        [(self.cos * dx - self.sin * dy) + self.to[0], (self.sin * dx + self.cos * dy) + self.to[1], (p[2] - self.from[2]) + self.to[2]]
+    }
+}
+
+/// One object: its observed points and, if placed, its motion.
 #[derive(Clone, Copy, Debug)]
 pub struct Body<'c> {
     pub xyz: &'c [[f32; 3]],
-    /// `Some(k)`: moved by `pose.world[k]`.
-    pub placed: Option<usize>,
+    /// `Some`: placed by this motion (index `k` of the plan); `None`: stays.
+    pub placed: Option<Placement>,
     pub lo: [f32; 3],
     pub hi: [f32; 3],
 }
 
 /// Every object of a plan: the placed ones first (decoding order), then the staying ones.
 #[derive(Debug)]
-pub struct Bodies<'c, 'p> {
+pub struct Bodies<'c> {
     pub list: heapless::Vec<Body<'c>, MAX_BODIES>,
-    pub pose: &'p PoseOutput,
 }
 
 /// Points visited per object when one point of another object probes it (`INNER`) and
@@ -37,8 +80,9 @@ pub fn stride(n: usize, k: usize) -> usize {
     n.div_ceil(k).max(1)
 }
 
-impl<'c, 'p> Bodies<'c, 'p> {
-    pub fn new(query: &[ObjectCloud<'c>], others: &[ObjectCloud<'c>], pose: &'p PoseOutput) -> Result<Self, RunError> {
+impl<'c> Bodies<'c> {
+    /// `pose` must hold one motion per query cloud (checked by the caller).
+    pub fn new(table: &Table, query: &[ObjectCloud<'c>], others: &[ObjectCloud<'c>], pose: &PoseOutput) -> Result<Self, RunError> {
         let total = query.len() + others.len();
         if total > MAX_BODIES {
             return Err(RunError::TooManyObjects { given: u32::try_from(total).unwrap_or(u32::MAX), max: MAX_BODIES as u32 });
@@ -54,10 +98,15 @@ impl<'c, 'p> Bodies<'c, 'p> {
                 let finite = c.xyz.get(j).is_some_and(|p| p.iter().all(|v| v.is_finite()));
                 return Err(if finite { RunError::PointOutOfRange { object, point } } else { RunError::NonFinitePoint { object, point } });
             }
-            let placed = (i < query.len()).then_some(i);
+            let placed = if i < query.len() {
+                let bottom = c.xyz.iter().fold(f32::MAX, |m, p| m.min(p[2]));
+                Some(Placement::of(pose, i, bottom, table).ok_or(RunError::BadPlan)?)
+            } else {
+                None
+            };
             let mut b = Body { xyz: c.xyz, placed, lo: [f32::MAX; 3], hi: [f32::MIN; 3] };
             for j in 0..c.xyz.len() {
-                let p = point(pose, &b, j);
+                let p = b.point(j);
                 for ((lo, hi), v) in b.lo.iter_mut().zip(b.hi.iter_mut()).zip(p) {
                     *lo = lo.min(v);
                     *hi = hi.max(v);
@@ -66,27 +115,22 @@ impl<'c, 'p> Bodies<'c, 'p> {
             // capacity checked above
             list.push(b).map_err(|_| RunError::Internal)?;
         }
-        Ok(Bodies { list, pose })
-    }
-
-    /// Point `j` of body `b` where the plan leaves it.
-    pub fn point(&self, b: &Body<'_>, j: usize) -> [f32; 3] {
-        point(self.pose, b, j)
-    }
-
-    /// Where the plan puts placed body `b`'s centroid (its mean for a staying one is not
-    /// needed).
-    pub fn centre(&self, b: &Body<'_>) -> Option<[f32; 3]> {
-        let k = b.placed?;
-        let t: &Transform = self.pose.world.get(k)?;
-        Some(t.apply(self.pose.centroids.get(k)?))
+        Ok(Bodies { list })
     }
 }
 
-fn point(pose: &PoseOutput, b: &Body<'_>, j: usize) -> [f32; 3] {
-    let p = b.xyz.get(j).copied().unwrap_or_default();
-    match b.placed.and_then(|k| pose.world.get(k)) {
-        Some(t) => t.apply(&p),
-        None => p,
+impl Body<'_> {
+    /// Point `j` where the plan leaves it.
+    pub fn point(&self, j: usize) -> [f32; 3] {
+        let p = self.xyz.get(j).copied().unwrap_or_default();
+        match &self.placed {
+            Some(m) => m.apply(&p),
+            None => p,
+        }
+    }
+
+    /// Where a placed body's centroid goes (a staying one's is not needed).
+    pub fn centre(&self) -> Option<[f32; 3]> {
+        self.placed.map(|m| m.to)
     }
 }

@@ -1,9 +1,10 @@
 //! A deterministic critic of one plan, from the clouds alone (issue 23): the placed objects'
-//! observed clouds moved by the plan's world motions, the objects that stay where they were
-//! seen. Four costs, each in metres, 0 for a plan that satisfies the check:
+//! observed clouds moved as the arm executes the plan's motions ([`bodies::Placement`]: the
+//! yaw of each predicted rotation about the observed centroid, the centroid carried to its
+//! predicted place, never below the table), the objects that stay where they were seen.
+//! Four costs, each in metres, 0 for a plan that satisfies the check:
 //!
-//! * `table` ([`terms::table`]): a placed object's points below the table plane (beyond
-//!   [`BELOW_TOLERANCE`]) or outside the table's extents;
+//! * `table` ([`terms::table`]): how far a placed object reaches outside the table's extents;
 //! * `collision` ([`terms::collision`]): interpenetration of a placed object with any other
 //!   object (placed or staying), a point-in-column test with [`CLEARANCE`];
 //! * `support` ([`terms::support`]): a placed object whose bottom is off the table must rest
@@ -13,7 +14,7 @@
 //!   one column for a tower).
 //!
 //! Memory: no arena. Everything lives in fixed-size locals bounded by [`MAX_OBJECTS`]
-//! (per body a slice, a motion index and a bounding box: under 1.5 KiB for 32 bodies), so the
+//! (per body a slice, its executed motion and a bounding box: under 3 KiB for 32 bodies), so the
 //! critic can run inside a pose sink while the pose network holds the arena.
 //! Bits: f32 arithmetic in fixed loop order and `libm`, so the same plan scores the same bits
 //! on every target. A plan that moves anything beyond `limits::MAX_ABS_COORD` scores `f32::MAX` in every
@@ -39,8 +40,6 @@ pub const CLEARANCE: f32 = 0.006;
 /// Vertical band (m) in which an object's bottom counts as resting on the table or on
 /// another object's points (depth noise and the unseen underside of a partial view).
 pub const CONTACT: f32 = 0.02;
-/// How far (m) a placed cloud may reach below the table plane before it counts.
-pub const BELOW_TOLERANCE: f32 = 0.01;
 
 /// The table in the frame of the clouds. The defaults are the simulator's table-top frame
 /// (`firmware_sim::frames`, SPEC §6): surface at z = 0, usable top x 0..1 m forward of the
@@ -120,7 +119,7 @@ pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>
     let in_range = pose.world.iter().all(|t| within(&t.translation, MAX_ABS_COORD) && t.rotation.iter().all(rot_ok))
         && pose.objects.iter().all(|o| within(&[o[0], o[1], o[2]], MAX_ABS_COORD))
         && pose.centroids.iter().all(|c| within(c, MAX_ABS_COORD));
-    let bodies = Bodies::new(query, others, pose)?;
+    let bodies = Bodies::new(table, query, others, pose)?;
     if !in_range {
         let w = f32::MAX;
         return Ok(Score { table: w, collision: w, support: w, structure: w, total: w });

@@ -1,16 +1,14 @@
 //! The physical terms: on the table, no interpenetration, supported.
 
 use super::bodies::{stride, Bodies, Body, INNER, OUTER};
-use super::{Table, BELOW_TOLERANCE, CLEARANCE, CONTACT};
+use super::{Table, CLEARANCE, CONTACT};
 
-/// Per placed object: how far its lowest point lies below the table plane beyond
-/// [`BELOW_TOLERANCE`], plus how far its farthest point lies outside the table's extents.
-pub fn table(t: &Table, bodies: &Bodies<'_, '_>) -> f32 {
+/// Per placed object: how far its farthest point lies outside the table's extents. (Below
+/// the table it cannot go: its placement is raised onto the table, as the host does.)
+pub fn table(t: &Table, bodies: &Bodies<'_>) -> f32 {
     let mut cost = 0.0f32;
     for b in bodies.list.iter().filter(|b| b.placed.is_some()) {
-        let below = (t.z - b.lo[2] - BELOW_TOLERANCE).max(0.0);
-        let outside = (t.x[0] - b.lo[0]).max(b.hi[0] - t.x[1]).max(t.y[0] - b.lo[1]).max(b.hi[1] - t.y[1]).max(0.0);
-        cost += below + outside;
+        cost += (t.x[0] - b.lo[0]).max(b.hi[0] - t.x[1]).max(t.y[0] - b.lo[1]).max(b.hi[1] - t.y[1]).max(0.0);
     }
     cost
 }
@@ -23,13 +21,13 @@ fn boxes_meet(a: &Body<'_>, b: &Body<'_>, m: f32) -> bool {
 /// How deep point `p` lies inside body `b`, seen as the solid column between `b`'s bottom
 /// and its highest point within [`CLEARANCE`] of `p` horizontally (a partial view shows tops
 /// and sides, not undersides). 0 when no point of `b` is that close.
-fn depth_in(bodies: &Bodies<'_, '_>, b: &Body<'_>, p: &[f32; 3]) -> f32 {
+fn depth_in(b: &Body<'_>, p: &[f32; 3]) -> f32 {
     let r2 = CLEARANCE * CLEARANCE;
     let mut top = f32::MIN;
     let mut j = 0;
     let s = stride(b.xyz.len(), INNER);
     while j < b.xyz.len() {
-        let q = bodies.point(b, j);
+        let q = b.point(j);
         let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
         if dx * dx + dy * dy <= r2 {
             top = top.max(q[2]);
@@ -44,7 +42,7 @@ fn depth_in(bodies: &Bodies<'_, '_>, b: &Body<'_>, p: &[f32; 3]) -> f32 {
 
 /// Sum over ordered pairs (placed object `a`, any other object `b`) of the mean, over
 /// `a`'s probe points, of how deep each lies inside `b` beyond [`CLEARANCE`].
-pub fn collision(bodies: &Bodies<'_, '_>) -> f32 {
+pub fn collision(bodies: &Bodies<'_>) -> f32 {
     let mut cost = 0.0f32;
     for (ia, a) in bodies.list.iter().enumerate().filter(|(_, b)| b.placed.is_some()) {
         let s = stride(a.xyz.len(), OUTER);
@@ -55,8 +53,8 @@ pub fn collision(bodies: &Bodies<'_, '_>) -> f32 {
             let (mut sum, mut probes) = (0.0f32, 0.0f32);
             let mut j = 0;
             while j < a.xyz.len() {
-                let p = bodies.point(a, j);
-                sum += (depth_in(bodies, b, &p) - CLEARANCE).max(0.0);
+                let p = a.point(j);
+                sum += (depth_in(b, &p) - CLEARANCE).max(0.0);
                 probes += 1.0;
                 j += s;
             }
@@ -78,10 +76,10 @@ fn to_rect(x: f32, y: f32, lo: [f32; 2], hi: [f32; 2]) -> f32 {
 /// other objects under its footprint within [`CONTACT`] of its bottom are its support; the
 /// cost is the horizontal distance from its centroid to their extent, or with no support the
 /// drop to the highest surface below it.
-pub fn support(t: &Table, bodies: &Bodies<'_, '_>) -> f32 {
+pub fn support(t: &Table, bodies: &Bodies<'_>) -> f32 {
     let mut cost = 0.0f32;
     for (io, o) in bodies.list.iter().enumerate() {
-        let Some(c) = bodies.centre(o) else { continue };
+        let Some(c) = o.centre() else { continue };
         let bottom = o.lo[2];
         if bottom <= t.z + CONTACT {
             continue;
@@ -95,7 +93,7 @@ pub fn support(t: &Table, bodies: &Bodies<'_, '_>) -> f32 {
             let s = stride(b.xyz.len(), INNER);
             let mut j = 0;
             while j < b.xyz.len() {
-                let q = bodies.point(b, j);
+                let q = b.point(j);
                 j += s;
                 let under = q[0] >= o.lo[0] && q[0] <= o.hi[0] && q[1] >= o.lo[1] && q[1] <= o.hi[1];
                 if !under {

@@ -78,14 +78,54 @@ fn a_box_left_on_the_table_costs_nothing() {
 }
 
 #[test]
-fn table_term_measures_the_overhang_and_the_sinking() {
+fn table_term_measures_the_overhang() {
     // moved to x = 0.98: its far side at 1.01, 1 cm past the table's end
     let s = run(&[cube()], &[], &[[0.48, 0.0, 0.0]]);
     assert!((s.table - 0.01).abs() < 1e-4, "{s:?}");
-    // pushed 4 cm into the table: 3 cm beyond the 1 cm tolerance
-    let s = run(&[cube()], &[], &[[0.0, 0.0, -0.04]]);
-    assert!((s.table - 0.03).abs() < 1e-4, "{s:?}");
     assert_eq!(s.collision + s.support, 0.0);
+}
+
+/// A plan with `rotation` as every object's world rotation, the centroid carried by `shift`.
+fn turned(query: &[Vec<[f32; 3]>], rotation: [[f32; 3]; 3], shift: [f32; 3]) -> PoseOutput {
+    let mut p = plan(query, &[[0.0; 3]], &[[0.0; 2]]);
+    // translation t with R c + t = c + shift: the centroid goes where `shift` says
+    let c = p.centroids[0];
+    let rc = Transform { rotation, translation: [0.0; 3] }.apply(&c);
+    p.world[0] = Transform { rotation, translation: [c[0] + shift[0] - rc[0], c[1] + shift[1] - rc[1], c[2] + shift[2] - rc[2]] };
+    p
+}
+
+#[test]
+fn the_plan_is_scored_as_executed_upright_turned_and_on_the_table() {
+    let q = [cube()];
+    let t = Table::default();
+    // pushed 4 cm into the table: the host puts it on the table instead
+    let sunk = score(&t, &clouds(&q), &[], &turned(&q, I3, [0.0, 0.0, -0.04]), None).unwrap();
+    assert_eq!(sunk, Score::default());
+    // tipped a quarter turn about y (its points would reach 2.5 cm below the table): a
+    // top-down grasp cannot tilt it, so it stands where it was
+    let tipped = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]];
+    let s = score(&t, &clouds(&q), &[], &turned(&q, tipped, [0.0; 3]), None).unwrap();
+    assert_eq!(s, Score::default());
+    // the yaw is executed: a 20 cm long bar at the table's end, turned a quarter turn about
+    // z, goes from lying across the table to sticking 5 cm past its end
+    let bar = [boxed(0.95, 0.0, 0.0, 0.01, 0.1, 0.02)];
+    let quarter = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+    let across = score(&t, &clouds(&bar), &[], &turned(&bar, I3, [0.0; 3]), None).unwrap();
+    assert_eq!(across, Score::default());
+    let along = score(&t, &clouds(&bar), &[], &turned(&bar, quarter, [0.0; 3]), None).unwrap();
+    assert!((along.table - 0.05).abs() < 1e-4, "{along:?}");
+    // and the same turn tilted 30 degrees about its new long axis still executes the turn alone
+    let (c, s30) = (libm::cosf(0.5236), libm::sinf(0.5236));
+    let tilt = [[1.0, 0.0, 0.0], [0.0, c, -s30], [0.0, s30, c]];
+    let mut both = [[0.0f32; 3]; 3];
+    for (i, row) in both.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = (tilt[i][0] * quarter[0][j] + tilt[i][1] * quarter[1][j]) + tilt[i][2] * quarter[2][j];
+        }
+    }
+    let tilted = score(&t, &clouds(&bar), &[], &turned(&bar, both, [0.0; 3]), None).unwrap();
+    assert!((tilted.table - along.table).abs() < 1e-5 && tilted.support == 0.0, "{tilted:?} vs {along:?}");
 }
 
 #[test]
@@ -250,4 +290,10 @@ fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
     let w = f32::MAX;
     assert_eq!(sc(w, w, w, w).physical(), f32::MAX);
     assert_eq!(best(&[Score { table: w, collision: w, support: w, structure: w, total: w }, sc(0.0, 0.0, 0.0, 1.0)]), Some(1));
+}
+
+/// The module's stated stack bound: every body of a full plan in under 3 KiB.
+#[test]
+fn the_bodies_of_a_full_plan_fit_in_3_kib() {
+    assert!(core::mem::size_of::<Bodies<'static>>() < 3 * 1024, "{}", core::mem::size_of::<Bodies<'static>>());
 }
