@@ -7,13 +7,17 @@ BASE and OTHER may each be several files joined with commas (e.g. one per seed),
 order. Per structure: successes of each side, the episodes OTHER gains and loses against
 BASE and, where OTHER is best-of-B planning (`--best-of`), how often the critic kept the
 deterministic plan (candidate 0). An episode where it did must be BASE's episode exactly
-(times aside) when BASE is the deterministic run; the script counts those that are not."""
+(times aside) when BASE is the deterministic run; the script counts those that are not.
+For the episodes where the critic chose a sample, it also counts gains, losses and no change
+by the physical term whose cost fell most from candidate 0 to the chosen one."""
 import collections
 import json
 import sys
 
 ORDER = ["circle", "line", "tower", "dinner"]
 TIMES = {"sim_time_s", "wall_time_s", "plan_time_s", "critic"}
+# the physical terms of a score row [table, collision, support, structure, total]
+PHYSICAL = ["table", "collision", "support"]
 
 
 def episodes(arg):
@@ -35,6 +39,7 @@ def compare(base, other):
     if [(e["structure"], e["seed"]) for e in a] != [(e["structure"], e["seed"]) for e in b]:
         sys.exit(f"{base} and {other} do not hold the same episodes")
     rows = collections.defaultdict(collections.Counter)
+    by_term = collections.defaultdict(collections.Counter)
     for x, y in zip(a, b):
         r = rows[x["structure"]]
         r["n"] += 1
@@ -47,6 +52,12 @@ def compare(base, other):
             r["kept"] += 1
             if not same_episode(x, y):
                 r["kept_differs"] += 1
+        elif y.get("critic") is not None:
+            sc = y["critic"]["scores"]
+            first, chosen = sc[0], sc[y["critic"]["chosen"]]
+            term = max(range(len(PHYSICAL)), key=lambda t: first[t] - chosen[t])
+            outcome = "gains" if y["success"] > x["success"] else "losses" if y["success"] < x["success"] else "same"
+            by_term[PHYSICAL[term]][outcome] += 1
     print(f"\n{base} -> {other}\n")
     print("| structure | episodes | base | other | gains | losses | deterministic plan kept |")
     print("|---|---:|---:|---:|---:|---:|---:|")
@@ -64,6 +75,13 @@ def compare(base, other):
         print(f"\nEpisodes that kept the deterministic plan yet differ from BASE's: {t['kept_differs']} ({note})")
         if planning == {"deterministic"} and t["kept_differs"]:
             return 1
+    if by_term:
+        print("\nSwitched episodes by the physical term whose cost fell most:\n")
+        print("| term | gains | losses | no change |")
+        print("|---|---:|---:|---:|")
+        for k in PHYSICAL:
+            c = by_term[k]
+            print(f"| `{k}` | {c['gains']} | {c['losses']} | {c['same']} |")
     return 0
 
 
