@@ -190,6 +190,20 @@ pub fn run_episode(
     run_scenario(&s, t_wall, cfg, vocab, make_planner, pictures)
 }
 
+/// The critic's choice in episode `seed` of `kind` under best-of-B planning, without carrying
+/// the plan out: the scene, observation and planner of [`run_episode`] (`None`: the planner
+/// reports no scores). An episode whose choice is candidate 0 executes the deterministic plan
+/// bit for bit, so it is the deterministic run's episode; `eval --choices` lists the others.
+pub fn plan_choice(kind: StructureKind, seed: u64, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> Option<u32> {
+    let s = crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
+    let w = world_of(&s);
+    let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
+    let obs = observe(&w, &s, cfg, vocab, &mut rng);
+    let mut planner = make_planner(&s);
+    let _ = planner.plan(&obs);
+    planner.last_scores().map(|(chosen, _)| chosen)
+}
+
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
 /// [`crate::task::instructed_scene`]); `t_wall`: when its wall time started.
 pub fn run_scenario(

@@ -134,6 +134,12 @@ enum Cmd {
         /// re-run chosen episodes of an earlier evaluation in another mode.
         #[arg(long, value_delimiter = ',')]
         only: Vec<u64>,
+        /// With --best-of: plan every episode without carrying it out, and print per
+        /// structure the episodes where the critic chose a sample over the deterministic
+        /// plan, as an --only list. The others execute the deterministic plan, so they equal
+        /// the B = 1 run's episodes (`scripts/compare_evals.py` checks this on full runs).
+        #[arg(long)]
+        choices: bool,
     },
     /// Training data for StructFormer: safetensors shards of observed scenes with selection
     /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
@@ -568,7 +574,7 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only } => {
+        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only, choices } => {
             let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
                 Ok(p) => p,
                 Err(e) => {
@@ -597,6 +603,17 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             let chosen: Vec<u64> = (0..episodes).filter(|k| only.is_empty() || only.contains(k)).collect();
+            if choices {
+                if planner != PlannerArg::Model || fw.best_of.is_none() || parsed.is_some() {
+                    eprintln!("error: --choices needs --planner model and --best-of, without --instruction");
+                    return ExitCode::from(2);
+                }
+                for &kind in &kinds {
+                    let switched: Vec<String> = chosen.iter().filter(|&&k| firmware_sim::eval::plan_choice(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk).is_some_and(|c| c != 0)).map(|k| k.to_string()).collect();
+                    println!("{}: {} of {} episodes chose a sample: --only {}", kind.name(), switched.len(), chosen.len(), switched.join(","));
+                }
+                return ExitCode::SUCCESS;
+            }
             let bar = ProgressBar::new(chosen.len() as u64 * kinds.len() as u64);
             bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
             let mut results: Vec<EpisodeResult> = Vec::new();

@@ -530,7 +530,10 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
     assert_eq!(scores[B], Score::default(), "only the samples drawn are written");
     assert_eq!(Some(p.best), critic::best(&expect));
     assert_eq!(best, candidates[p.best]);
-    assert!(expect.iter().all(|s| s.total.is_finite() && s.physical() >= scores[p.best].physical()));
+    // nothing beats the choice physically by more than the margin (the deterministic plan
+    // kept) or at all (a sample chosen)
+    let slack = if p.best == 0 { critic::MARGIN } else { 0.0 };
+    assert!(expect.iter().all(|s| s.total.is_finite() && s.physical() >= scores[p.best].physical() - slack));
     // the random weights give samples that differ from the deterministic plan and in score
     assert!(samples[1..].iter().all(|s| *s != det[0]));
     assert!(expect.iter().any(|s| s.total != expect[0].total));

@@ -8,6 +8,10 @@
 #include <stddef.h>
 #include <stdint.h>
 
+// Physical costs (m) closer than this count as equal when a sample would displace the
+// deterministic plan (the runtime's `critic::MARGIN`).
+#define SF_CRITIC_MARGIN 0.002
+
 // Highest status code that names a runtime error (codes 1 to this); C-layer codes start at 100.
 #define SF_STATUS_LAST_RUNTIME 38
 
@@ -379,9 +383,9 @@ int32_t sf_table_default(SfTable *out);
 // The whole pipeline as `sf_rearrange` with `samples` candidates: candidate 0 is the
 // `SF_SAMPLING_DETERMINISTIC` plan, candidate `b` >= 1 has the bits sample `b` of
 // `SF_SAMPLING_SAMPLED` from `seed` gives. Each is scored by the critic on `table` (null:
-// `sf_table_default`); candidate 0 is kept unless another has strictly lower physical
-// costs (`table + collision + support`), and among the physically best the lowest
-// `total` wins, the first on a tie. `scores[b]` receives candidate `b`'s score (`scores_len` >= `samples`, else
+// `sf_table_default`); candidate 0 is kept unless another has physical costs
+// (`table + collision + support`) lower by more than `SF_CRITIC_MARGIN`, and among those the
+// physically best win, then the lowest `total`, the first on a tie. `scores[b]` receives candidate `b`'s score (`scores_len` >= `samples`, else
 // `SF_STATUS_OUTPUT_TOO_SMALL`), `best` the chosen prediction, `out` the selection and the
 // sample count, `*best_index` (if not null) the chosen candidate. The arena size is
 // `sf_model_arena_bytes` (the critic takes none).

@@ -7,6 +7,10 @@ use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
 use crate::types::{pose_out, rearrange_out, SfObject, SfPoseOutput, SfRearrangeOutput, SF_SELECTION_SENTENCE};
 
+/// Physical costs (m) closer than this count as equal when a sample would displace the
+/// deterministic plan (the runtime's `critic::MARGIN`).
+pub const SF_CRITIC_MARGIN: f32 = 0.002;
+
 /// The table in the clouds' frame, for the critic. `sf_table_default` gives the simulator's
 /// table-top frame: surface `z` = 0, `x` 0..1 m, `y` -0.5..0.5 m.
 #[repr(C)]
@@ -53,9 +57,9 @@ pub unsafe extern "C" fn sf_table_default(out: *mut SfTable) -> i32 {
 /// The whole pipeline as `sf_rearrange` with `samples` candidates: candidate 0 is the
 /// `SF_SAMPLING_DETERMINISTIC` plan, candidate `b` >= 1 has the bits sample `b` of
 /// `SF_SAMPLING_SAMPLED` from `seed` gives. Each is scored by the critic on `table` (null:
-/// `sf_table_default`); candidate 0 is kept unless another has strictly lower physical
-/// costs (`table + collision + support`), and among the physically best the lowest
-/// `total` wins, the first on a tie. `scores[b]` receives candidate `b`'s score (`scores_len` >= `samples`, else
+/// `sf_table_default`); candidate 0 is kept unless another has physical costs
+/// (`table + collision + support`) lower by more than `SF_CRITIC_MARGIN`, and among those the
+/// physically best win, then the lowest `total`, the first on a tie. `scores[b]` receives candidate `b`'s score (`scores_len` >= `samples`, else
 /// `SF_STATUS_OUTPUT_TOO_SMALL`), `best` the chosen prediction, `out` the selection and the
 /// sample count, `*best_index` (if not null) the chosen candidate. The arena size is
 /// `sf_model_arena_bytes` (the critic takes none).
@@ -111,4 +115,12 @@ pub unsafe extern "C" fn sf_rearrange_best(
         }
         Ok::<(), Fail>(())
     })())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_margin_is_the_runtime_s() {
+        assert_eq!(super::SF_CRITIC_MARGIN.to_bits(), structformer_runtime::critic::MARGIN.to_bits());
+    }
 }

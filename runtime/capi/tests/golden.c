@@ -343,13 +343,14 @@ static void bad_inputs(const uint8_t *bytes, size_t len, void *storage, size_t s
     CHECK(bi < 3 && bo.samples == 3 && memcmp(&bo.selection, &ro.selection, sizeof so) == 0, "best: index %u, %u samples", bi, bo.samples);
     if (bi < 3) {
         CHECK(memcmp(&bp, &rp3[bi], sizeof bp) == 0, "the best prediction is not candidate %u", bi);
-        /* candidate 0 unless strictly beaten on physical costs; then the lowest total among
-           the physically best, the first on a tie */
+        /* candidate 0 unless beaten on physical costs by more than SF_CRITIC_MARGIN; then
+           the physically best of those, the lowest total among them, the first on a tie */
         float pbest = (sc[bi].table + sc[bi].collision) + sc[bi].support;
-        CHECK(bi == 0 || pbest < (sc[0].table + sc[0].collision) + sc[0].support, "candidate %u displaced the deterministic plan without lower physical costs", bi);
+        float bar = ((sc[0].table + sc[0].collision) + sc[0].support) - (float)SF_CRITIC_MARGIN;
+        CHECK(bi == 0 || pbest < bar, "candidate %u displaced the deterministic plan without physical costs lower by the margin", bi);
         for (uint32_t b = 0; b < 3; b++) {
             float p = (sc[b].table + sc[b].collision) + sc[b].support;
-            CHECK(isfinite(sc[b].total) && p >= pbest, "score %u: physical %g, chosen %g", b, p, pbest);
+            CHECK(isfinite(sc[b].total) && (bi == 0 ? (b == 0 || p >= bar) : p >= pbest), "score %u: physical %g, chosen %g", b, p, pbest);
             CHECK(bi == 0 || b == bi || p > pbest || sc[b].total > sc[bi].total || (sc[b].total == sc[bi].total && b > bi), "candidate %u ties the chosen %u on physical costs with a lower total", b, bi);
             CHECK(sc[b].total == ((sc[b].table + sc[b].collision) + sc[b].support) + sc[b].structure, "score %u is not its terms' sum", b);
         }

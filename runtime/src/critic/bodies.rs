@@ -7,7 +7,7 @@ use crate::limits::{within, MAX_ABS_COORD};
 use crate::nets::pose::PoseOutput;
 use crate::nets::ObjectCloud;
 
-use super::{Table, MAX_BODIES};
+use super::{Table, CLEARANCE, MAX_BODIES};
 
 /// A placed object's motion as it is executed. The firmware commands relative motions
 /// (SPEC §5, `ArmCommand::MoveBy` in firmware-sim): turn by the heading of `R_s R_k`'s x axis
@@ -15,7 +15,8 @@ use super::{Table, MAX_BODIES};
 /// tilt an object, and the host never places an object's frame below the table. So the
 /// critic scores this motion, not the predicted 6-DoF one: a plan's predicted tilt or a
 /// centroid predicted inside the table is never executed (docs/critic.md, "Scoring the plan
-/// as the arm executes it").
+/// as the arm executes it"). Nor is a stack placed low: the arm stops lowering an object on
+/// the one it is put on ([`Bodies::new`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Placement {
     /// Cosine and sine of the turn.
@@ -53,6 +54,11 @@ impl Placement {
     }
 }
 
+/// A placed object's bottom more than this (m) above the table is put on another object, a
+/// stack, as the host reads a place (firmware-sim's `ON_TABLE_Z`: it shifts only places below
+/// it clear of their neighbours). Below it, a place that enters another object collides.
+pub const STACKED: f32 = 0.01;
+
 /// One object: its observed points and, if placed, its motion.
 #[derive(Clone, Copy, Debug)]
 pub struct Body<'c> {
@@ -81,13 +87,16 @@ pub fn stride(n: usize, k: usize) -> usize {
 }
 
 impl<'c> Bodies<'c> {
-    /// `pose` must hold one motion per query cloud (checked by the caller).
+    /// `pose` must hold one motion per query cloud (checked by the caller). Placed objects
+    /// go down in decoding order; one whose bottom is placed more than [`STACKED`] above the
+    /// table is put on something, and where it enters an object already there (staying, or
+    /// placed before it) it rests on that object's top instead ([`Body::stack_lift`]): the arm
+    /// lowers it from above and the place stops on contact.
     pub fn new(table: &Table, query: &[ObjectCloud<'c>], others: &[ObjectCloud<'c>], pose: &PoseOutput) -> Result<Self, RunError> {
         let total = query.len() + others.len();
         if total > MAX_BODIES {
             return Err(RunError::TooManyObjects { given: u32::try_from(total).unwrap_or(u32::MAX), max: MAX_BODIES as u32 });
         }
-        let mut list = heapless::Vec::new();
         for (i, c) in query.iter().chain(others.iter()).enumerate() {
             let object = u16::try_from(i).unwrap_or(u16::MAX);
             if c.xyz.is_empty() {
@@ -98,6 +107,12 @@ impl<'c> Bodies<'c> {
                 let finite = c.xyz.get(j).is_some_and(|p| p.iter().all(|v| v.is_finite()));
                 return Err(if finite { RunError::PointOutOfRange { object, point } } else { RunError::NonFinitePoint { object, point } });
             }
+        }
+        // the staying objects first, so that placed ones can rest on them; listed last
+        let mut stay: heapless::Vec<Body<'c>, MAX_BODIES> = heapless::Vec::new();
+        let mut list: heapless::Vec<Body<'c>, MAX_BODIES> = heapless::Vec::new();
+        let order = others.iter().enumerate().map(|(j, c)| (query.len() + j, c)).chain(query.iter().enumerate());
+        for (i, c) in order {
             let placed = if i < query.len() {
                 let bottom = c.xyz.iter().fold(f32::MAX, |m, p| m.min(p[2]));
                 Some(Placement::of(pose, i, bottom, table).ok_or(RunError::BadPlan)?)
@@ -105,14 +120,17 @@ impl<'c> Bodies<'c> {
                 None
             };
             let mut b = Body { xyz: c.xyz, placed, lo: [f32::MAX; 3], hi: [f32::MIN; 3] };
-            for j in 0..c.xyz.len() {
-                let p = b.point(j);
-                for ((lo, hi), v) in b.lo.iter_mut().zip(b.hi.iter_mut()).zip(p) {
-                    *lo = lo.min(v);
-                    *hi = hi.max(v);
-                }
+            b.bound();
+            let lift = if b.placed.is_some() { stay.iter().chain(list.iter()).fold(0.0f32, |l, under| l.max(b.stack_lift(under, table))) } else { 0.0 };
+            if let Some(m) = b.placed.as_mut().filter(|_| lift > 0.0) {
+                m.to[2] += lift;
+                b.bound();
             }
             // capacity checked above
+            if b.placed.is_some() { list.push(b) } else { stay.push(b) }.map_err(|_| RunError::Internal)?;
+        }
+        for b in stay {
+            // capacity checked above (heapless's `extend` would panic instead)
             list.push(b).map_err(|_| RunError::Internal)?;
         }
         Ok(Bodies { list })
@@ -120,6 +138,53 @@ impl<'c> Bodies<'c> {
 }
 
 impl Body<'_> {
+    fn bound(&mut self) {
+        (self.lo, self.hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+        for j in 0..self.xyz.len() {
+            let p = self.point(j);
+            for ((lo, hi), v) in self.lo.iter_mut().zip(self.hi.iter_mut()).zip(p) {
+                *lo = lo.min(v);
+                *hi = hi.max(v);
+            }
+        }
+    }
+
+    /// Highest point of this body within `r` of `p` horizontally, if any (strided to
+    /// [`INNER`] points).
+    pub fn top_near(&self, p: &[f32; 3], r: f32) -> Option<f32> {
+        let mut top = None;
+        let (mut j, s) = (0, stride(self.xyz.len(), INNER));
+        while j < self.xyz.len() {
+            let q = self.point(j);
+            let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+            if dx * dx + dy * dy <= r * r {
+                top = Some(top.map_or(q[2], |t: f32| t.max(q[2])));
+            }
+            j += s;
+        }
+        top
+    }
+
+    /// How far this body must rise to rest on `under`: 0 unless its bottom lies more than
+    /// [`STACKED`] above the table and below `under`'s top, and some of its [`OUTER`] probe
+    /// points lie below `under`'s top within [`CLEARANCE`] of them.
+    fn stack_lift(&self, under: &Body<'_>, table: &Table) -> f32 {
+        let meet = self.lo[0] <= under.hi[0] + CLEARANCE && under.lo[0] <= self.hi[0] + CLEARANCE && self.lo[1] <= under.hi[1] + CLEARANCE && under.lo[1] <= self.hi[1] + CLEARANCE;
+        if !meet || self.lo[2] <= table.z + STACKED || self.lo[2] > under.hi[2] {
+            return 0.0;
+        }
+        let mut lift = 0.0f32;
+        let (mut j, s) = (0, stride(self.xyz.len(), OUTER));
+        while j < self.xyz.len() {
+            let p = self.point(j);
+            if let Some(top) = under.top_near(&p, CLEARANCE) {
+                lift = lift.max(top - p[2]);
+            }
+            j += s;
+        }
+        lift
+    }
+
     /// Point `j` where the plan leaves it.
     pub fn point(&self, j: usize) -> [f32; 3] {
         let p = self.xyz.get(j).copied().unwrap_or_default();

@@ -140,15 +140,22 @@ impl Score {
     }
 }
 
+/// Physical costs (m) closer than this count as equal when a sample would displace the
+/// deterministic plan: differences below the clouds' resolution (the simulated depth camera's
+/// noise alone is 0.5 mm + 1 mm x depth^2, 1.0-1.5 mm over the table) are not evidence.
+pub const MARGIN: f32 = 0.002;
+
 /// Best-of-B's choice among candidates offered in order, candidate 0 the deterministic
-/// plan. A later candidate displaces candidate 0 only with strictly lower physical costs;
-/// among those with the lowest physical costs the lowest total wins, the first on a tie.
-/// So a plan is never traded for a dropout sample on the structure term alone: the
-/// samples' yaw noise, which no term sees, cost more episodes than a lower structure term
-/// gained (docs/critic.md, which also shows why no margin on the physical costs is added).
+/// plan. A later candidate displaces candidate 0 only with physical costs lower by more
+/// than [`MARGIN`]; among those the lowest physical costs win, then the lowest total, the
+/// first on a tie. So a plan is never traded for a dropout sample on the structure term
+/// alone, nor on noise: the samples' yaw noise, which no term sees, cost more episodes than
+/// a lower structure term gained (docs/critic.md).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Choice {
     best: Option<(usize, f32, f32)>,
+    /// Candidate 0's physical costs less [`MARGIN`]: what a sample must beat.
+    bar: f32,
 }
 
 impl Choice {
@@ -157,8 +164,11 @@ impl Choice {
     pub fn offer(&mut self, index: usize, s: &Score) -> bool {
         let (p, t) = (s.physical(), s.total);
         let take = match self.best {
-            None => true,
-            Some((b, bp, bt)) => p < bp || (b != 0 && p == bp && t < bt),
+            None => {
+                self.bar = p - MARGIN;
+                true
+            }
+            Some((b, bp, bt)) => p < self.bar && (b == 0 || p < bp || (p == bp && t < bt)),
         };
         if take {
             self.best = Some((index, p, t));

@@ -22,22 +22,10 @@ fn boxes_meet(a: &Body<'_>, b: &Body<'_>, m: f32) -> bool {
 /// and its highest point within [`CLEARANCE`] of `p` horizontally (a partial view shows tops
 /// and sides, not undersides). 0 when no point of `b` is that close.
 fn depth_in(b: &Body<'_>, p: &[f32; 3]) -> f32 {
-    let r2 = CLEARANCE * CLEARANCE;
-    let mut top = f32::MIN;
-    let mut j = 0;
-    let s = stride(b.xyz.len(), INNER);
-    while j < b.xyz.len() {
-        let q = b.point(j);
-        let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
-        if dx * dx + dy * dy <= r2 {
-            top = top.max(q[2]);
-        }
-        j += s;
+    match b.top_near(p, CLEARANCE) {
+        Some(top) => (top - p[2]).min(p[2] - b.lo[2]).max(0.0),
+        None => 0.0,
     }
-    if top == f32::MIN {
-        return 0.0;
-    }
-    (top - p[2]).min(p[2] - b.lo[2]).max(0.0)
 }
 
 /// Sum over ordered pairs (placed object `a`, any other object `b`) of the mean, over

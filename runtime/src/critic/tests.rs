@@ -250,7 +250,7 @@ fn bad_inputs_are_typed_errors() {
 #[test]
 fn same_plan_same_bits_and_the_first_best_wins_ties() {
     let q = [cube(), boxed(0.3, 0.2, 0.0, 0.03, 0.03, 0.05)];
-    let moves = [[0.0, 0.0, 0.0], [0.21, -0.19, 0.02]];
+    let moves = [[0.0, 0.0, 0.0], [0.21, -0.19, 0.005]];
     let a = run(&q, &[], &moves);
     let b = run(&q, &[], &moves);
     assert_eq!(a.total.to_bits(), b.total.to_bits());
@@ -264,8 +264,8 @@ fn sc(table: f32, collision: f32, support: f32, structure: f32) -> Score {
     Score { table, collision, support, structure, total: ((table + collision) + support) + structure }
 }
 
-/// The deterministic plan (index 0) stays unless a sample is physically better; then the
-/// physically best, the lowest total among them, the first on a tie.
+/// The deterministic plan (index 0) stays unless a sample is physically better by more than
+/// the margin; then the physically best, the lowest total among them, the first on a tie.
 #[test]
 fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
     assert_eq!(best(&[]), None);
@@ -273,13 +273,17 @@ fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
     assert_eq!(best(&[sc(0.0, 0.0, 0.0, 0.05), sc(0.0, 0.0, 0.0, 0.01)]), Some(0));
     // nor does one with equal physical costs and a lower total
     assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.05), sc(0.0, 0.02, 0.0, 0.0)]), Some(0));
-    // strictly lower physical costs do, even with a higher total
+    // nor one physically better by less than the margin
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.02 - 0.9 * MARGIN, 0.0, 0.0)]), Some(0));
+    // lower physical costs by more than the margin do, even with a higher total
     assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.01, 0.0, 0.5)]), Some(1));
     // among the physically best samples, the lowest total, then the first
     let s = [sc(0.03, 0.0, 0.0, 0.0), sc(0.0, 0.0, 0.01, 0.2), sc(0.0, 0.01, 0.0, 0.15), sc(0.0, 0.0, 0.01, 0.1), sc(0.01, 0.0, 0.0, 0.1)];
     assert_eq!(best(&s), Some(3));
     // a later sample with lower physical costs still wins after a tie was kept
     assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.0, 0.0, 0.9)]), Some(2));
+    // a sample within the margin of the chosen one but past the bar still ranks by cost
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.01, 0.0, 0.3), sc(0.0, 0.0095, 0.0, 0.4)]), Some(2));
     // offer reports whether the candidate became the choice
     let mut c = Choice::default();
     assert!(c.offer(0, &sc(0.0, 0.01, 0.0, 0.0)));
@@ -296,4 +300,22 @@ fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
 #[test]
 fn the_bodies_of_a_full_plan_fit_in_3_kib() {
     assert!(core::mem::size_of::<Bodies<'static>>() < 3 * 1024, "{}", core::mem::size_of::<Bodies<'static>>());
+}
+
+#[test]
+fn a_stack_placed_low_rests_on_its_base_and_a_place_on_the_table_collides() {
+    let base = cube(); // 0.5, 0: bottom 0, top 5 cm
+    let top = boxed(0.3, 0.2, 0.0, 0.02, 0.02, 0.04);
+    // its bottom 3 cm into the base (2 cm above the table): the arm stops on the base's top
+    let low = run(&[top.clone()], &[base.clone()], &[[0.2, -0.2, 0.02]]);
+    assert_eq!(low, Score::default(), "{low:?}");
+    // the base placed first in the same plan serves as well
+    let both = run(&[base.clone(), top.clone()], &[], &[[0.0, 0.1, 0.0], [0.2, -0.1, 0.02]]);
+    assert_eq!(both, Score::default(), "{both:?}");
+    // half on the base's edge: it rests there, tilting off it (support, not collision)
+    let edge = run(&[top.clone()], &[base.clone()], &[[0.2 + 0.04, -0.2, 0.02]]);
+    assert!(edge.collision == 0.0 && edge.support > 0.005, "{edge:?}");
+    // its bottom 5 mm above the table: a place on the table, into the base
+    let through = run(&[top], &[base], &[[0.2, -0.2, 0.005]]);
+    assert!(through.collision > 0.005, "{through:?}");
 }
