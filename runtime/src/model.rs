@@ -560,7 +560,7 @@ impl<'a> Model<'a> {
     /// with dropout off (the `Deterministic` plan) and candidates `1..samples` as
     /// `Sampled { seed }` (candidate `b` is sample `b`'s bits), and keeps the one
     /// [`critic::Choice`] picks by the critic's scores on `table`: the deterministic plan
-    /// unless a sample has strictly lower physical costs. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
+    /// unless a sample has physical costs lower by more than [`critic::MARGIN`]. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
     /// samples, else `OutputTooSmall`); `best` receives the chosen prediction. The critic
     /// takes no arena (see its module), so the arena size is [`Model::arena_bytes`] as ever.
     #[allow(clippy::too_many_arguments)]
