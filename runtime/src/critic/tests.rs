@@ -78,14 +78,54 @@ fn a_box_left_on_the_table_costs_nothing() {
 }
 
 #[test]
-fn table_term_measures_the_overhang_and_the_sinking() {
+fn table_term_measures_the_overhang() {
     // moved to x = 0.98: its far side at 1.01, 1 cm past the table's end
     let s = run(&[cube()], &[], &[[0.48, 0.0, 0.0]]);
     assert!((s.table - 0.01).abs() < 1e-4, "{s:?}");
-    // pushed 4 cm into the table: 3 cm beyond the 1 cm tolerance
-    let s = run(&[cube()], &[], &[[0.0, 0.0, -0.04]]);
-    assert!((s.table - 0.03).abs() < 1e-4, "{s:?}");
     assert_eq!(s.collision + s.support, 0.0);
+}
+
+/// A plan with `rotation` as every object's world rotation, the centroid carried by `shift`.
+fn turned(query: &[Vec<[f32; 3]>], rotation: [[f32; 3]; 3], shift: [f32; 3]) -> PoseOutput {
+    let mut p = plan(query, &[[0.0; 3]], &[[0.0; 2]]);
+    // translation t with R c + t = c + shift: the centroid goes where `shift` says
+    let c = p.centroids[0];
+    let rc = Transform { rotation, translation: [0.0; 3] }.apply(&c);
+    p.world[0] = Transform { rotation, translation: [c[0] + shift[0] - rc[0], c[1] + shift[1] - rc[1], c[2] + shift[2] - rc[2]] };
+    p
+}
+
+#[test]
+fn the_plan_is_scored_as_executed_upright_turned_and_on_the_table() {
+    let q = [cube()];
+    let t = Table::default();
+    // pushed 4 cm into the table: the host puts it on the table instead
+    let sunk = score(&t, &clouds(&q), &[], &turned(&q, I3, [0.0, 0.0, -0.04]), None).unwrap();
+    assert_eq!(sunk, Score::default());
+    // tipped a quarter turn about y (its points would reach 2.5 cm below the table): a
+    // top-down grasp cannot tilt it, so it stands where it was
+    let tipped = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]];
+    let s = score(&t, &clouds(&q), &[], &turned(&q, tipped, [0.0; 3]), None).unwrap();
+    assert_eq!(s, Score::default());
+    // the yaw is executed: a 20 cm long bar at the table's end, turned a quarter turn about
+    // z, goes from lying across the table to sticking 5 cm past its end
+    let bar = [boxed(0.95, 0.0, 0.0, 0.01, 0.1, 0.02)];
+    let quarter = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+    let across = score(&t, &clouds(&bar), &[], &turned(&bar, I3, [0.0; 3]), None).unwrap();
+    assert_eq!(across, Score::default());
+    let along = score(&t, &clouds(&bar), &[], &turned(&bar, quarter, [0.0; 3]), None).unwrap();
+    assert!((along.table - 0.05).abs() < 1e-4, "{along:?}");
+    // and the same turn tilted 30 degrees about its new long axis still executes the turn alone
+    let (c, s30) = (libm::cosf(0.5236), libm::sinf(0.5236));
+    let tilt = [[1.0, 0.0, 0.0], [0.0, c, -s30], [0.0, s30, c]];
+    let mut both = [[0.0f32; 3]; 3];
+    for (i, row) in both.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = (tilt[i][0] * quarter[0][j] + tilt[i][1] * quarter[1][j]) + tilt[i][2] * quarter[2][j];
+        }
+    }
+    let tilted = score(&t, &clouds(&bar), &[], &turned(&bar, both, [0.0; 3]), None).unwrap();
+    assert!((tilted.table - along.table).abs() < 1e-5 && tilted.support == 0.0, "{tilted:?} vs {along:?}");
 }
 
 #[test]
@@ -210,7 +250,7 @@ fn bad_inputs_are_typed_errors() {
 #[test]
 fn same_plan_same_bits_and_the_first_best_wins_ties() {
     let q = [cube(), boxed(0.3, 0.2, 0.0, 0.03, 0.03, 0.05)];
-    let moves = [[0.0, 0.0, 0.0], [0.21, -0.19, 0.02]];
+    let moves = [[0.0, 0.0, 0.0], [0.21, -0.19, 0.005]];
     let a = run(&q, &[], &moves);
     let b = run(&q, &[], &moves);
     assert_eq!(a.total.to_bits(), b.total.to_bits());
@@ -224,8 +264,8 @@ fn sc(table: f32, collision: f32, support: f32, structure: f32) -> Score {
     Score { table, collision, support, structure, total: ((table + collision) + support) + structure }
 }
 
-/// The deterministic plan (index 0) stays unless a sample is physically better; then the
-/// physically best, the lowest total among them, the first on a tie.
+/// The deterministic plan (index 0) stays unless a sample is physically better by more than
+/// the margin; then the physically best, the lowest total among them, the first on a tie.
 #[test]
 fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
     assert_eq!(best(&[]), None);
@@ -233,13 +273,17 @@ fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
     assert_eq!(best(&[sc(0.0, 0.0, 0.0, 0.05), sc(0.0, 0.0, 0.0, 0.01)]), Some(0));
     // nor does one with equal physical costs and a lower total
     assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.05), sc(0.0, 0.02, 0.0, 0.0)]), Some(0));
-    // strictly lower physical costs do, even with a higher total
+    // nor one physically better by less than the margin
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.02 - 0.9 * MARGIN, 0.0, 0.0)]), Some(0));
+    // lower physical costs by more than the margin do, even with a higher total
     assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.01, 0.0, 0.5)]), Some(1));
     // among the physically best samples, the lowest total, then the first
     let s = [sc(0.03, 0.0, 0.0, 0.0), sc(0.0, 0.0, 0.01, 0.2), sc(0.0, 0.01, 0.0, 0.15), sc(0.0, 0.0, 0.01, 0.1), sc(0.01, 0.0, 0.0, 0.1)];
     assert_eq!(best(&s), Some(3));
     // a later sample with lower physical costs still wins after a tie was kept
     assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.0, 0.0, 0.9)]), Some(2));
+    // a sample within the margin of the chosen one but past the bar still ranks by cost
+    assert_eq!(best(&[sc(0.0, 0.02, 0.0, 0.0), sc(0.0, 0.01, 0.0, 0.3), sc(0.0, 0.0095, 0.0, 0.4)]), Some(2));
     // offer reports whether the candidate became the choice
     let mut c = Choice::default();
     assert!(c.offer(0, &sc(0.0, 0.01, 0.0, 0.0)));
@@ -250,4 +294,28 @@ fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
     let w = f32::MAX;
     assert_eq!(sc(w, w, w, w).physical(), f32::MAX);
     assert_eq!(best(&[Score { table: w, collision: w, support: w, structure: w, total: w }, sc(0.0, 0.0, 0.0, 1.0)]), Some(1));
+}
+
+/// The module's stated stack bound: every body of a full plan in under 3 KiB.
+#[test]
+fn the_bodies_of_a_full_plan_fit_in_3_kib() {
+    assert!(core::mem::size_of::<Bodies<'static>>() < 3 * 1024, "{}", core::mem::size_of::<Bodies<'static>>());
+}
+
+#[test]
+fn a_stack_placed_low_rests_on_its_base_and_a_place_on_the_table_collides() {
+    let base = cube(); // 0.5, 0: bottom 0, top 5 cm
+    let top = boxed(0.3, 0.2, 0.0, 0.02, 0.02, 0.04);
+    // its bottom 3 cm into the base (2 cm above the table): the arm stops on the base's top
+    let low = run(&[top.clone()], &[base.clone()], &[[0.2, -0.2, 0.02]]);
+    assert_eq!(low, Score::default(), "{low:?}");
+    // the base placed first in the same plan serves as well
+    let both = run(&[base.clone(), top.clone()], &[], &[[0.0, 0.1, 0.0], [0.2, -0.1, 0.02]]);
+    assert_eq!(both, Score::default(), "{both:?}");
+    // half on the base's edge: it rests there, tilting off it (support, not collision)
+    let edge = run(&[top.clone()], &[base.clone()], &[[0.2 + 0.04, -0.2, 0.02]]);
+    assert!(edge.collision == 0.0 && edge.support > 0.005, "{edge:?}");
+    // its bottom 5 mm above the table: a place on the table, into the base
+    let through = run(&[top], &[base], &[[0.2, -0.2, 0.005]]);
+    assert!(through.collision > 0.005, "{through:?}");
 }
