@@ -169,8 +169,7 @@ impl Body<'_> {
     /// [`STACKED`] above the table and below `under`'s top, and some of its [`OUTER`] probe
     /// points lie below `under`'s top within [`CLEARANCE`] of them.
     fn stack_lift(&self, under: &Body<'_>, table: &Table) -> f32 {
-        let meet = self.lo[0] <= under.hi[0] + CLEARANCE && under.lo[0] <= self.hi[0] + CLEARANCE && self.lo[1] <= under.hi[1] + CLEARANCE && under.lo[1] <= self.hi[1] + CLEARANCE;
-        if !meet || self.lo[2] <= table.z + STACKED || self.lo[2] > under.hi[2] {
+        if !self.boxes_meet_horizontally(under, CLEARANCE) || self.lo[2] <= table.z + STACKED || self.lo[2] > under.hi[2] {
             return 0.0;
         }
         let mut lift = 0.0f32;
@@ -183,6 +182,11 @@ impl Body<'_> {
             j += s;
         }
         lift
+    }
+
+    /// Whether the horizontal extents of `self` and `other`, each grown by `m`, overlap.
+    pub fn boxes_meet_horizontally(&self, other: &Body<'_>, m: f32) -> bool {
+        self.lo[0] <= other.hi[0] + m && other.lo[0] <= self.hi[0] + m && self.lo[1] <= other.hi[1] + m && other.lo[1] <= self.hi[1] + m
     }
 
     /// Point `j` where the plan leaves it.

@@ -15,7 +15,7 @@ pub fn table(t: &Table, bodies: &Bodies<'_>) -> f32 {
 
 /// Boxes (grown by `m` horizontally) overlap.
 fn boxes_meet(a: &Body<'_>, b: &Body<'_>, m: f32) -> bool {
-    a.lo[0] <= b.hi[0] + m && b.lo[0] <= a.hi[0] + m && a.lo[1] <= b.hi[1] + m && b.lo[1] <= a.hi[1] + m && a.lo[2] <= b.hi[2] && b.lo[2] <= a.hi[2]
+    a.boxes_meet_horizontally(b, m) && a.lo[2] <= b.hi[2] && b.lo[2] <= a.hi[2]
 }
 
 /// How deep point `p` lies inside body `b`, seen as the solid column between `b`'s bottom
