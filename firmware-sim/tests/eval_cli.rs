@@ -1,6 +1,7 @@
 //! `firmware-sim eval` with best-of-B planning: each episode's JSON carries the critic's
 //! report (the candidate carried out and every candidate's score), and `--only` re-runs
-//! chosen episodes of a run exactly as the whole run ran them.
+//! chosen episodes of a run exactly as the whole run ran them; `--choices` names, without
+//! carrying anything out, the episodes where a sample would be.
 
 use serde_json::Value;
 use std::path::PathBuf;
@@ -9,11 +10,17 @@ use std::process::Command;
 const BIN: &str = env!("CARGO_BIN_EXE_firmware-sim");
 
 fn eval(name: &str, extra: &[&str]) -> (i32, String, Option<Value>) {
+    let (rc, err, _, v) = eval_n(name, "2", extra);
+    (rc, err, v)
+}
+
+/// [`eval`] over `episodes` episodes, with its standard output as well.
+fn eval_n(name: &str, episodes: &str, extra: &[&str]) -> (i32, String, String, Option<Value>) {
     let json = std::env::temp_dir().join(format!("eval_cli_{name}_{}.json", std::process::id()));
     let _ = std::fs::remove_file(&json);
     let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default.sfw");
     let out = Command::new(BIN)
-        .args(["eval", "--planner", "model", "--structure", "tower", "--episodes", "2", "--seed", "5", "--objects", "test", "--criteria", "instruction"])
+        .args(["eval", "--planner", "model", "--structure", "tower", "--episodes", episodes, "--seed", "5", "--objects", "test", "--criteria", "instruction"])
         .arg("--model")
         .arg(&model)
         .arg("--json")
@@ -23,7 +30,7 @@ fn eval(name: &str, extra: &[&str]) -> (i32, String, Option<Value>) {
         .expect("run firmware-sim");
     let v = std::fs::read(&json).ok().map(|b| serde_json::from_slice(&b).expect("eval JSON"));
     let _ = std::fs::remove_file(&json);
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned(), v)
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned(), String::from_utf8_lossy(&out.stdout).into_owned(), v)
 }
 
 /// An episode without its wall-clock times.
@@ -72,4 +79,28 @@ fn best_of_reports_the_critic_and_only_reruns_an_episode_exactly() {
     assert_eq!(rc, 2);
     assert!(err.contains("--only 2") && err.contains("0..2"), "{err}");
     assert!(none.is_none());
+}
+
+#[test]
+fn choices_names_the_episodes_where_a_sample_is_carried_out() {
+    let (rc, err, out, json) = eval_n("choices", "6", &["--best-of", "8", "--choices"]);
+    assert_eq!(rc, 0, "{err}");
+    assert!(json.is_none(), "--choices carries nothing out");
+    let line = out.lines().last().unwrap_or_default();
+    let list = line.rsplit("--only ").next().unwrap_or_default().trim();
+    assert!(line.starts_with("tower: ") && !list.is_empty(), "seed 5's towers have episodes where a sample wins: {out}");
+    let listed: Vec<u64> = list.split(',').map(|k| k.parse().expect("an episode index")).collect();
+    // carried out, a listed episode and an unlisted one: a sample exactly in the listed one
+    let unlisted = (0..6).find(|k| !listed.contains(k)).expect("an episode without a sample");
+    let pair = [listed[0].min(unlisted), listed[0].max(unlisted)];
+    let only = format!("{},{}", pair[0], pair[1]);
+    let (rc, err, _, run) = eval_n("choices_run", "6", &["--best-of", "8", "--only", &only]);
+    assert_eq!(rc, 0, "{err}");
+    let run = run.unwrap();
+    let eps = run["episodes"].as_array().unwrap();
+    assert_eq!(eps.len(), 2);
+    for (e, k) in eps.iter().zip(pair) {
+        let sample = e["critic"]["chosen"].as_u64().expect("a critic report") != 0;
+        assert_eq!(sample, listed.contains(&k), "episode {k}");
+    }
 }
