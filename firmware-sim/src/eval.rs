@@ -196,12 +196,20 @@ pub fn run_episode(
 /// bit for bit, so it is the deterministic run's episode; `eval --choices` lists the others.
 pub fn plan_choice(kind: StructureKind, seed: u64, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> Option<u32> {
     let s = crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
-    let w = world_of(&s);
-    let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
-    let obs = observe(&w, &s, cfg, vocab, &mut rng);
-    let mut planner = make_planner(&s);
+    let (_, _, obs, mut planner) = start(&s, cfg, vocab, make_planner);
     let _ = planner.plan(&obs);
     planner.last_scores().map(|(chosen, _)| chosen)
+}
+
+/// How every episode of `s` starts: its world, the observation the planner is given (the
+/// first draw of the episode's observation noise, which goes on during execution) and the
+/// planner. Shared by [`run_scenario`] and [`plan_choice`], so that both plan from the same bits.
+fn start(s: &Scenario, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> (World, Rng, Observation, Box<dyn Planner>) {
+    let w = world_of(s);
+    let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
+    let obs = observe(&w, s, cfg, vocab, &mut rng);
+    let planner = make_planner(s);
+    (w, rng, obs, planner)
 }
 
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
@@ -215,15 +223,12 @@ pub fn run_scenario(
     mut pictures: Option<&mut Pictures>,
 ) -> EpisodeResult {
     let (kind, seed) = (s.instruction.structure.kind, s.seed);
-    let mut w = world_of(s);
-    let mut rng = observation_rng(kind, seed);
+    let (mut w, mut rng, obs, mut planner) = start(s, cfg, vocab, make_planner);
     if let Some(p) = pictures.as_deref_mut() {
         p.before = Some(capture(&w, &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE), None));
     }
-    let obs = observe(&w, &s, cfg, vocab, &mut rng);
     // object poses when the plan's observation was taken: relative motions apply to these
     let observed: Vec<rapier3d::math::Pose> = (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
-    let mut planner = make_planner(&s);
     let mut failures = Vec::new();
     let t_plan = std::time::Instant::now();
     let planned = planner.plan(&obs);
