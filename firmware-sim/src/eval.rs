@@ -17,9 +17,9 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::robot::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
+use crate::robot::arm::{blocking_neighbour, grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
 use crate::sim::camera::{capture, object_clouds, Camera, ObjectCloud};
-use crate::robot::execution::{clear_shift, execution_order, planar, ON_TABLE_Z};
+use crate::robot::execution::{aside_offset, clear_shift, execution_order, planar, ON_TABLE_Z};
 use crate::frames::over_table;
 use crate::robot::kin;
 use crate::firmware::planner::{Observation, Plan, Planner};
@@ -67,6 +67,18 @@ pub enum Criteria {
     Instruction,
 }
 
+/// A neighbour moved out of the way before a pick it blocked.
+#[derive(Clone, Debug, Serialize)]
+pub struct MovedAside {
+    pub object: usize,
+    /// The object whose pick it blocked.
+    pub before: usize,
+    /// Planar offset it was moved by (m).
+    pub offset: [f32; 2],
+    /// Why its pick and place failed, if it did.
+    pub error: Option<String>,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct ObjectResult {
     pub object: usize,
@@ -104,6 +116,8 @@ pub struct EpisodeResult {
     /// Places shifted clear of an object already there ([`crate::robot::execution::clear_shift`]):
     /// (object, planar shift in m), one per placement attempt.
     pub place_shifts: Vec<(usize, [f32; 2])>,
+    /// Neighbours moved out of the way of a pick first ([`crate::robot::arm::blocking_neighbour`]).
+    pub moved_aside: Vec<MovedAside>,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     /// Wall time of the one planner call (observation in, plan out; for the model planner
@@ -196,12 +210,20 @@ pub fn run_episode(
 /// bit for bit, so it is the deterministic run's episode; `eval --choices` lists the others.
 pub fn plan_choice(kind: StructureKind, seed: u64, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> Option<u32> {
     let s = crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
-    let w = world_of(&s);
-    let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
-    let obs = observe(&w, &s, cfg, vocab, &mut rng);
-    let mut planner = make_planner(&s);
+    let (_, _, obs, mut planner) = start(&s, cfg, vocab, make_planner);
     let _ = planner.plan(&obs);
     planner.last_scores().map(|(chosen, _)| chosen)
+}
+
+/// How every episode of `s` starts: its world, the observation the planner is given (the
+/// first draw of the episode's observation noise, which goes on during execution) and the
+/// planner. Shared by [`run_scenario`] and [`plan_choice`], so that both plan from the same bits.
+fn start(s: &Scenario, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> (World, Rng, Observation, Box<dyn Planner>) {
+    let w = world_of(s);
+    let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
+    let obs = observe(&w, s, cfg, vocab, &mut rng);
+    let planner = make_planner(s);
+    (w, rng, obs, planner)
 }
 
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
@@ -215,15 +237,12 @@ pub fn run_scenario(
     mut pictures: Option<&mut Pictures>,
 ) -> EpisodeResult {
     let (kind, seed) = (s.instruction.structure.kind, s.seed);
-    let mut w = world_of(s);
-    let mut rng = observation_rng(kind, seed);
+    let (mut w, mut rng, obs, mut planner) = start(s, cfg, vocab, make_planner);
     if let Some(p) = pictures.as_deref_mut() {
         p.before = Some(capture(&w, &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE), None));
     }
-    let obs = observe(&w, &s, cfg, vocab, &mut rng);
     // object poses when the plan's observation was taken: relative motions apply to these
     let observed: Vec<rapier3d::math::Pose> = (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
-    let mut planner = make_planner(&s);
     let mut failures = Vec::new();
     let t_plan = std::time::Instant::now();
     let planned = planner.plan(&obs);
@@ -248,6 +267,7 @@ pub fn run_scenario(
     let mut retries = 0;
     let mut executed = Vec::new();
     let mut place_shifts = Vec::new();
+    let mut moved_aside = Vec::new();
     if let Some(plan) = &plan {
         let moves: Vec<&crate::firmware::planner::Move> = plan
             .moves
@@ -297,7 +317,8 @@ pub fn run_scenario(
             }
             // perceive the object where it is now, pick and place it; one retry (perceiving
             // again) when the grasp missed or the object slipped out
-            for attempt in 0..2 {
+            let (mut attempt, mut aside_tried) = (0, false);
+            while attempt < 2 {
                 let mut clouds: Vec<ObjectCloud> = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 if clouds[mv.object].observed < 20 {
                     let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::robot::arm::TRANSIT_SPEED);
@@ -320,11 +341,37 @@ pub fn run_scenario(
                     }
                 }
                 let pp = PickPlace { object: mv.object, grasp, target, safe_z };
+                if !aside_tried {
+                    aside_tried = true;
+                    // a neighbour the hand cannot clear at this pick goes out of the way
+                    // first, unless it is already in its place: then look again
+                    let placed = &executed[..executed.len() - 1];
+                    if let Some(b) = blocking_neighbour(&w, &pp).filter(|b| !placed.contains(b)) {
+                        let keep: Vec<[f32; 2]> = order[n..].iter().flat_map(|&k| goal[k].iter().copied()).chain(planar(&clouds[mv.object].xyz)).collect();
+                        let occupied: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != b).flat_map(|(_, c)| planar(&c.xyz)).collect();
+                        let fp: Vec<[f32; 2]> = planar(&clouds[b].xyz).collect();
+                        let now_b = w.object_pose(b);
+                        let easy = |d: [f32; 2]| {
+                            let (x, y) = (now_b.translation.x + d[0], now_b.translation.y + d[1]);
+                            (0.32..0.68).contains(&x.hypot(y)) && over_table(x, y)
+                        };
+                        if let (Some(d), Some(gb)) = (aside_offset(&fp, &keep, &occupied, easy), grasp_from_cloud(&clouds[b].xyz)) {
+                            // a move by `d` without a turn: the in-hand pose is measured,
+                            // so only the offset matters
+                            let to = rapier3d::math::Pose::from_parts(now_b.translation + rapier3d::math::Vector::new(d[0], d[1], 0.0), now_b.rotation);
+                            let safe_b = (max_top + gb.z + 0.05).max(0.22);
+                            let r = pick_and_place(&mut ctl, &mut w, &PickPlace { object: b, grasp: gb, target: to, safe_z: safe_b });
+                            moved_aside.push(MovedAside { object: b, before: mv.object, offset: d, error: r.err().map(|e| e.to_string()) });
+                            continue;
+                        }
+                    }
+                }
+                attempt += 1;
                 match pick_and_place(&mut ctl, &mut w, &pp) {
                     Ok(()) => break,
                     Err(e) => {
                         let upright = object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec) < TILT_TOL;
-                        let retry = attempt == 0 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
+                        let retry = attempt == 1 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
                         if retry {
                             retries += 1;
                         } else {
@@ -417,6 +464,7 @@ pub fn run_scenario(
         retries,
         execution_order: executed,
         place_shifts,
+        moved_aside,
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan_time_s,
@@ -469,6 +517,18 @@ mod tests {
                 assert_eq!(ea, eb);
             }
         }
+    }
+
+    #[test]
+    fn a_bottle_in_the_way_of_a_pick_is_moved_aside_first() {
+        // seed 7012's circle episode 99 (novel objects): the hand, lowered onto a lying object,
+        // knocked a bottle over until the host learnt to move the bottle out of the way
+        let v = Vocab::project();
+        let cfg = Config { band: crate::task::objects::DimBand::Test, ..Default::default() };
+        let r = run_episode(StructureKind::Circle, 18200738460533598801, &cfg, &v, &mut oracle, None);
+        assert!(!r.moved_aside.is_empty(), "{:?}", r.failures);
+        assert!(r.moved_aside.iter().all(|m| m.error.is_none() && !r.plan.as_ref().unwrap().selection.contains(&m.object)), "{:?}", r.moved_aside);
+        assert!(r.success, "{:?}", r.failures);
     }
 
     #[test]

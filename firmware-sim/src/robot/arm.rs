@@ -142,13 +142,19 @@ pub fn grasp_candidates(pts: &[[f32; 3]]) -> Vec<Grasp> {
 /// palm, looking past the open fingers), segmented like the scene camera. Returns the
 /// points of object `i` and those of every other object.
 pub fn wrist_view(w: &World, i: usize, x: f32, y: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
-    let scan = |x0: f32, x1: f32, y0: f32, y1: f32, step: f32, own: &mut Vec<[f32; 3]>, others: &mut Vec<[f32; 3]>| {
+    let (own, others, _) = wrist_scan(w, i, x, y);
+    (own, others)
+}
+
+/// [`wrist_view`], with the object each of the other points belongs to.
+fn wrist_scan(w: &World, i: usize, x: f32, y: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<usize>) {
+    let scan = |x0: f32, x1: f32, y0: f32, y1: f32, step: f32, own: &mut Vec<[f32; 3]>, others: &mut Vec<([f32; 3], usize)>| {
         let (na, nb) = (((x1 - x0) / step).ceil() as i32, ((y1 - y0) / step).ceil() as i32);
         for a in 0..=na {
             for b in 0..=nb {
                 let (px, py) = (x0 + a as f32 * step, y0 + b as f32 * step);
                 if let Some((k, z)) = w.cast_down(px, py, 1.0) {
-                    if k == i { own.push([px, py, z]) } else { others.push([px, py, z]) }
+                    if k == i { own.push([px, py, z]) } else { others.push(([px, py, z], k)) }
                 }
             }
         }
@@ -156,15 +162,16 @@ pub fn wrist_view(w: &World, i: usize, x: f32, y: f32) -> (Vec<[f32; 3]>, Vec<[f
     let h = WRIST_VIEW_HALF;
     let (mut own, mut others) = (Vec::new(), Vec::new());
     scan(x - h, x + h, y - h, y + h, WRIST_VIEW_STEP, &mut own, &mut others);
+    let (others, ids) = others.into_iter().unzip();
     if own.is_empty() {
-        return (own, others);
+        return (own, others, ids);
     }
     // then the object alone at the full resolution of the camera (1.5 mm), over its box
     let (x0, x1, y0, y1) = own.iter().fold((f32::MAX, f32::MIN, f32::MAX, f32::MIN), |b, p| (b.0.min(p[0]), b.1.max(p[0]), b.2.min(p[1]), b.3.max(p[1])));
     let m = WRIST_VIEW_STEP;
     let mut fine = Vec::new();
     scan(x0 - m, x1 + m, y0 - m, y1 + m, 0.0015, &mut fine, &mut Vec::new());
-    (fine, others)
+    (fine, others, ids)
 }
 
 /// How far (m) any of the points `obst` rises into the space the hand sweeps at a top-down
@@ -196,7 +203,7 @@ fn tool_pose(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
 
 /// Whether object `i` put down at `at` would keep 1 cm from every other object the wrist
 /// camera sees there (its planar bounding box against their points).
-fn footprint_clear(w: &World, i: usize, at: &Pose) -> bool {
+pub(crate) fn footprint_clear(w: &World, i: usize, at: &Pose) -> bool {
     let [ex, ey] = w.objects[i].spec.planar_half_extents();
     let inv = at.inverse();
     let (_, others) = wrist_view(w, i, at.translation.x, at.translation.y);
@@ -296,7 +303,36 @@ fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]]
     if let Some(c) = chosen {
         debug!("grasp chosen: clearance and order {:?}, {:?}", c.0, c.1);
     }
-    chosen.map(|s| Choice { grasp: s.1, place_yaw: s.2 .3, strain: s.0 .5 })
+    chosen.map(|s| Choice { grasp: s.1, place_yaw: s.2 .3, strain: s.0 .5, pick_hit: s.0 .0 })
+}
+
+/// How deep (5 mm steps) the best grasp may run into a neighbour at the pick before the
+/// host moves that neighbour out of the way first. The palm is 20 cm long, and beside a
+/// taller neighbour a lying or low object has no grasp that clears it: the hand came down
+/// on the neighbour and knocked it over (traced: 6 of the 15 oracle failures of seeds
+/// 7011 and 7012, a jar, a can, a candle, two bottles and a mug, 3-6 cm deep).
+pub const BLOCKED_STEPS: u8 = 2;
+
+/// The neighbour that the grasp [`pick_and_place`] would choose for `pp` runs into most,
+/// where it runs in [`BLOCKED_STEPS`] or more, as the wrist camera sees the scene.
+pub fn blocking_neighbour(w: &World, pp: &PickPlace) -> Option<usize> {
+    let g = pp.grasp;
+    let (own, others, ids) = wrist_scan(w, pp.object, g.x, g.y);
+    let (tx, ty) = (pp.target.translation.x, pp.target.translation.y);
+    let ch = choose_grasp(w, pp, &own, &others, &wrist_view(w, pp.object, tx, ty).1)?;
+    if ch.pick_hit < BLOCKED_STEPS {
+        return None;
+    }
+    let c = ch.grasp;
+    let mut worst: Option<(usize, f32)> = None;
+    for j in (0..w.objects.len()).filter(|&j| j != pp.object) {
+        let pts: Vec<[f32; 3]> = others.iter().zip(&ids).filter(|(_, &k)| k == j).map(|(p, _)| *p).collect();
+        let hit = hand_intrusion(&pts, c.x, c.y, c.z, c.yaw, kin::FINGER_MAX as f32);
+        if hit > 0.0 && worst.map_or(true, |(_, h)| hit > h) {
+            worst = Some((j, hit));
+        }
+    }
+    worst.map(|(j, _)| j)
 }
 
 /// A grasp chosen by [`choose_grasp`], with the tool yaw it predicts at the placement and
@@ -305,6 +341,8 @@ struct Choice {
     grasp: Grasp,
     place_yaw: f32,
     strain: f32,
+    /// How deep the hand runs into a neighbour at the pick, in 5 mm steps.
+    pick_hit: u8,
 }
 
 /// Wrist strain (rad, see [`wrist_strain`]) above which an object is turned in two goes:
@@ -652,8 +690,29 @@ fn place_tool(rel: &Pose, pp: &PickPlace, near: f32, symmetry: u32) -> (f32, f32
     (tx, ty, tz, tyaw)
 }
 
+/// Debug log of the objects other than `held` that moved since `start` (more than 3 mm or
+/// 3 degrees of tilt), to tell which phase of a pick and place disturbed a neighbour.
+fn log_disturbed(w: &World, held: usize, start: &[Pose], phase: &str) {
+    if !log::log_enabled!(log::Level::Debug) {
+        return;
+    }
+    for (i, p0) in start.iter().enumerate() {
+        if i == held {
+            continue;
+        }
+        let p = w.object_pose(i);
+        let d = p.translation.distance(p0.translation);
+        let t = crate::sim::world::tilt_of(&p).to_degrees();
+        let t0 = crate::sim::world::tilt_of(p0).to_degrees();
+        if d > 0.003 || (t - t0).abs() > 3.0 {
+            debug!("disturbed in {phase}: object {i} ({}) moved {d:.4} m, tilt {t0:.1} -> {t:.1} deg", w.objects[i].spec.class);
+        }
+    }
+}
+
 fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth: u32) -> Result<(), SkillError> {
     let mut g = pp.grasp;
+    let start: Vec<Pose> = if log::log_enabled!(log::Level::Debug) { (0..w.objects.len()).map(|i| w.object_pose(i)).collect() } else { Vec::new() };
     // the hand is symmetric under a half turn: of the two equivalent grasps take the one
     // whose placement keeps the wrist nearest its middle
     let sym = w.objects[pp.object].spec.symmetry;
@@ -713,11 +772,13 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     }
     c.move_linear(w, g.x, g.y, g.z, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
+    log_disturbed(w, pp.object, &start, "descend");
     if log::log_enabled!(log::Level::Debug) {
         // a hand short of its set point is resting on something: the arm's contacts say what
         debug!("before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); arm contacts {:?}", w.tcp_pose().translation, g.x, g.y, g.z, w.arm_contacts());
     }
     let f = c.close(w);
+    log_disturbed(w, pp.object, &start, "close");
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         debug!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
@@ -731,6 +792,7 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     let z0 = w.object_pose(pp.object).translation.z;
     c.move_linear(w, g.x, g.y, above, g.yaw, APPROACH_SPEED)?;
     c.settle(w, 0.1);
+    log_disturbed(w, pp.object, &start, "lift");
     // held: the object came up with the hand
     if w.object_pose(pp.object).translation.z - z0 < 0.5 * (above - g.z) {
         return Err(SkillError::GraspMissed);
@@ -751,9 +813,11 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
         (tx, ty, tz, tyaw) = place_tool(&rel, pp, tyaw, w.objects[pp.object].spec.symmetry);
         c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     }
+    log_disturbed(w, pp.object, &start, "transit");
     tz += release_lift(w, pp.object, tx, ty, tz, tyaw, g.width);
     c.move_linear(w, tx, ty, tz, tyaw, APPROACH_SPEED)?;
     c.settle(w, 0.15);
+    log_disturbed(w, pp.object, &start, "place-descend");
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
@@ -761,11 +825,13 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
         debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), crate::sim::world::yaw_of(&rel), crate::sim::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
     c.release(w);
+    log_disturbed(w, pp.object, &start, "release");
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         debug!("after release: obj yaw {:.3} pos {:?}", crate::sim::world::yaw_of(&o), o.translation);
     }
     c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
+    log_disturbed(w, pp.object, &start, "retreat");
     Ok(())
 }
 
@@ -846,6 +912,26 @@ mod tests {
         // a plain cylinder: top - 4 cm
         let can = grasp_from_cloud(&stepped_disc(0.028, 0.1, 0.028, 0.1)).unwrap();
         assert!((can.z - 0.06).abs() < 1e-4, "{can:?}");
+    }
+
+    #[test]
+    fn a_pen_beside_a_bottle_is_blocked_by_it_and_one_farther_away_is_not() {
+        let mut r = Rng::new(3);
+        let pen = crate::task::objects::make("Pen", "red", "plastic", &mut r);
+        let bottle = crate::task::objects::make("Bottle", "blue", "glass", &mut r);
+        let blocked = |dy: f32| {
+            let mut w = World::new(&kin::Q_HOME);
+            // a lying pen along x: the hand closes along y, the palm reaching 10 cm either way
+            let i = w.add_object(&pen, pose_xyz_yaw(0.5, 0.0, 0.0, 0.0));
+            let b = w.add_object(&bottle, pose_xyz_yaw(0.5, dy, 0.0, 0.0));
+            w.run(60);
+            let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
+            let pp = PickPlace { object: i, grasp: g, target: pose_xyz_yaw(0.4, -0.2, 0.0, 0.3), safe_z: 0.3 };
+            (blocking_neighbour(&w, &pp), b)
+        };
+        let (near, b) = blocked(0.075);
+        assert_eq!(near, Some(b));
+        assert_eq!(blocked(0.2).0, None);
     }
 
     #[test]

@@ -164,6 +164,42 @@ pub fn execution_order(now: &[Vec<[f32; 2]>], goal: &[Vec<[f32; 2]>]) -> Vec<usi
     order
 }
 
+/// Distance (m) that a neighbour moved out of the way keeps from the places still to be
+/// filled and from the object it blocked: the palm's half length (10 cm) and a margin, so
+/// that it blocks neither that pick nor a later place.
+pub const ASIDE_CLEARANCE: f32 = 0.11;
+/// Distance (m) it keeps from the other objects where it is put down.
+pub const ASIDE_GAP: f32 = 0.01;
+/// Radii (m) and directions of the spots tried for it, the nearest first.
+pub const ASIDE_RADII: [f32; 6] = [0.1, 0.14, 0.18, 0.22, 0.26, 0.3];
+pub const ASIDE_DIRECTIONS: usize = 16;
+
+/// Where to move a neighbour that blocks a pick, as an offset of its footprint `fp`: the
+/// nearest spot on [`ASIDE_RADII`] where the moved footprint keeps [`ASIDE_CLEARANCE`] from
+/// `keep_clear`, [`ASIDE_GAP`] from `occupied`, and where `allowed` holds for the offset
+/// (the caller's test that the object's frame moved by it is on the table and in the arm's
+/// easy reach). `None` where no spot qualifies.
+pub fn aside_offset(fp: &[[f32; 2]], keep_clear: &[[f32; 2]], occupied: &[[f32; 2]], allowed: impl Fn([f32; 2]) -> bool) -> Option<[f32; 2]> {
+    if fp.is_empty() {
+        return None;
+    }
+    let keep = Occupancy::new(keep_clear, ASIDE_CLEARANCE);
+    let taken = Occupancy::new(occupied, ASIDE_GAP);
+    for r in ASIDE_RADII {
+        for k in 0..ASIDE_DIRECTIONS {
+            let a = k as f32 * std::f32::consts::TAU / ASIDE_DIRECTIONS as f32;
+            let d = [r * a.cos(), r * a.sin()];
+            if allowed(d) && fp.iter().all(|p| {
+                let q = [p[0] + d[0], p[1] + d[1]];
+                !keep.contains(q) && !taken.contains(q)
+            }) {
+                return Some(d);
+            }
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -240,5 +276,25 @@ mod tests {
         // a swap of places is a cycle: decoding order
         let goal = vec![square(0.3, 0.0), square(0.0, 0.0)];
         assert_eq!(execution_order(&now, &goal), vec![0, 1]);
+    }
+
+    #[test]
+    fn a_neighbour_goes_aside_clear_of_the_places_and_the_others() {
+        // blocker at the origin; the place still to fill 12 cm to its east, the picked
+        // object just west of it, another object 10 cm to its north
+        let fp = square(0.0, 0.0);
+        let keep: Vec<[f32; 2]> = square(0.12, 0.0).into_iter().chain(square(-0.07, 0.0)).collect();
+        let occupied = square(0.0, 0.1);
+        let d = aside_offset(&fp, &keep, &occupied, |_| true).expect("a spot");
+        let moved: Vec<[f32; 2]> = fp.iter().map(|p| [p[0] + d[0], p[1] + d[1]]).collect();
+        let dist = |a: &[[f32; 2]], b: &[[f32; 2]]| a.iter().flat_map(|p| b.iter().map(move |q| (p[0] - q[0]).hypot(p[1] - q[1]))).fold(f32::MAX, f32::min);
+        assert!(dist(&moved, &keep) >= ASIDE_CLEARANCE - CELL, "{d:?}");
+        assert!(dist(&moved, &occupied) >= ASIDE_GAP - CELL, "{d:?}");
+        // a spot on one of the rings
+        let r = d[0].hypot(d[1]);
+        assert!(ASIDE_RADII.iter().any(|&x| (x - r).abs() < 1e-4), "{r}");
+        // nothing allowed: no spot
+        assert_eq!(aside_offset(&fp, &keep, &occupied, |_| false), None);
+        assert_eq!(aside_offset(&[], &keep, &occupied, |_| true), None);
     }
 }
