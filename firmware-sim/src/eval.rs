@@ -26,7 +26,7 @@ use crate::firmware::planner::{Observation, Plan, Planner};
 use crate::rng::Rng;
 use crate::task::scene::{Scenario, StructureKind};
 use crate::task::vocab::Vocab;
-use crate::sim::world::{object_tilt, yaw_of, World, DT};
+use crate::sim::world::{object_tilt, yaw_error, yaw_of, World, DT};
 use serde::Serialize;
 use std::f32::consts::PI;
 
@@ -136,15 +136,6 @@ pub struct CriticReport {
     pub chosen: u32,
     /// Per candidate `[table, collision, support, structure, total]` (m).
     pub scores: Vec<[f32; 5]>,
-}
-
-fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
-    if symmetry == 0 {
-        return 0.0;
-    }
-    let period = 2.0 * PI / symmetry as f32;
-    let d = (a - b).rem_euclid(period);
-    d.min(period - d)
 }
 
 /// Renders the world from `cam` into an RGB image.

@@ -645,6 +645,10 @@ fn place_yaw(gy: f32, cur_yaw: f32, target_yaw: f32, symmetry: u32) -> f32 {
     }
 }
 
+/// How far (m, rad) a held object may be from its target, planar position and yaw, at the
+/// release height before the hand corrects it there.
+pub const RELEASE_TOL: (f32, f32) = (0.003, 3.0 * std::f32::consts::PI / 180.0);
+
 /// Most the release may be raised above [`PLACE_CLEARANCE`] to keep the hand clear (m).
 pub const MAX_RELEASE_LIFT: f32 = 0.08;
 
@@ -814,14 +818,31 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
         c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     }
     log_disturbed(w, pp.object, &start, "transit");
-    tz += release_lift(w, pp.object, tx, ty, tz, tyaw, g.width);
-    c.move_linear(w, tx, ty, tz, tyaw, APPROACH_SPEED)?;
+    let lift = release_lift(w, pp.object, tx, ty, tz, tyaw, g.width);
+    c.move_linear(w, tx, ty, tz + lift, tyaw, APPROACH_SPEED)?;
     c.settle(w, 0.15);
+    // the descent can shift an object held off its centre or askew (traced: a fork, a spoon
+    // and two flashlights slid 5-8 mm in the hand and turned as it came down, and were put
+    // down 15-49 degrees off): where the object is off its release pose by more than
+    // RELEASE_TOL there, measure it in the hand again and correct at that height
+    for _ in 0..2 {
+        let o = w.object_pose(pp.object);
+        let off = (o.translation.x - pp.target.translation.x).hypot(o.translation.y - pp.target.translation.y);
+        let turn = crate::sim::world::yaw_error(crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), sym);
+        if off < RELEASE_TOL.0 && turn < RELEASE_TOL.1 {
+            break;
+        }
+        debug!("off at the release: {off:.4} m, {:.1} deg: corrected", turn.to_degrees());
+        rel = w.tcp_pose().inverse() * o;
+        (tx, ty, tz, tyaw) = place_tool(&rel, pp, tyaw, sym);
+        c.move_linear(w, tx, ty, tz + lift, tyaw, APPROACH_SPEED)?;
+        c.settle(w, 0.15);
+    }
     log_disturbed(w, pp.object, &start, "place-descend");
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
-        debug!("tcp {:?} commanded ({tx:.4}, {ty:.4}, {tz:.4}); fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
+        debug!("tcp {:?} yaw {:.3} commanded ({tx:.4}, {ty:.4}, {tz:.4}) yaw {tyaw:.3}; fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, crate::sim::world::yaw_of(&w.tcp_pose()), kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
         debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), crate::sim::world::yaw_of(&rel), crate::sim::world::yaw_of(&rel2), o.translation, pp.target.translation);
     }
     c.release(w);

@@ -60,6 +60,17 @@ pub fn yaw_of(p: &Pose) -> f32 {
 }
 
 /// Tilt of a pose: angle between its z axis and the world z.
+/// Yaw difference of `a` and `b` (rad) for an object of rotational `symmetry` order about z
+/// (0: continuous, no yaw error).
+pub fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
+    if symmetry == 0 {
+        return 0.0;
+    }
+    let period = 2.0 * std::f32::consts::PI / symmetry as f32;
+    let d = (a - b).rem_euclid(period);
+    d.min(period - d)
+}
+
 pub fn tilt_of(p: &Pose) -> f32 {
     (p.rotation * Vector::Z).z.clamp(-1.0, 1.0).acos()
 }
