@@ -217,6 +217,26 @@ fn start(s: &Scenario, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut
     (w, rng, obs, planner)
 }
 
+/// Moves object `b`, which blocks the pick of `blocked`, out of the way: by the nearest
+/// offset that keeps it clear of `keep` and of the other objects' `clouds`, within the arm's
+/// easy reach ([`aside_offset`]). `None` where there is no such spot or no grasp of `b`.
+fn move_aside(ctl: &mut Controller, w: &mut World, b: usize, blocked: usize, clouds: &[ObjectCloud], keep: &[[f32; 2]], max_top: f32) -> Option<MovedAside> {
+    let occupied: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != b).flat_map(|(_, c)| planar(&c.xyz)).collect();
+    let fp: Vec<[f32; 2]> = planar(&clouds[b].xyz).collect();
+    let now = w.object_pose(b);
+    let easy = |d: [f32; 2]| {
+        let (x, y) = (now.translation.x + d[0], now.translation.y + d[1]);
+        (0.32..0.68).contains(&x.hypot(y)) && over_table(x, y)
+    };
+    let d = aside_offset(&fp, keep, &occupied, easy)?;
+    let grasp = grasp_from_cloud(&clouds[b].xyz)?;
+    // a move by `d` without a turn: the in-hand pose is measured, so only the offset matters
+    let target = rapier3d::math::Pose::from_parts(now.translation + rapier3d::math::Vector::new(d[0], d[1], 0.0), now.rotation);
+    let safe_z = (max_top + grasp.z + 0.05).max(0.22);
+    let r = pick_and_place(ctl, w, &PickPlace { object: b, grasp, target, safe_z });
+    Some(MovedAside { object: b, before: blocked, offset: d, error: r.err().map(|e| e.to_string()) })
+}
+
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
 /// [`crate::task::instructed_scene`]); `t_wall`: when its wall time started.
 pub fn run_scenario(
@@ -338,21 +358,10 @@ pub fn run_scenario(
                     // first, unless it is already in its place: then look again
                     let placed = &executed[..executed.len() - 1];
                     if let Some(b) = blocking_neighbour(&w, &pp).filter(|b| !placed.contains(b)) {
+                        // keep clear of the places still to be filled and of the blocked object
                         let keep: Vec<[f32; 2]> = order[n..].iter().flat_map(|&k| goal[k].iter().copied()).chain(planar(&clouds[mv.object].xyz)).collect();
-                        let occupied: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != b).flat_map(|(_, c)| planar(&c.xyz)).collect();
-                        let fp: Vec<[f32; 2]> = planar(&clouds[b].xyz).collect();
-                        let now_b = w.object_pose(b);
-                        let easy = |d: [f32; 2]| {
-                            let (x, y) = (now_b.translation.x + d[0], now_b.translation.y + d[1]);
-                            (0.32..0.68).contains(&x.hypot(y)) && over_table(x, y)
-                        };
-                        if let (Some(d), Some(gb)) = (aside_offset(&fp, &keep, &occupied, easy), grasp_from_cloud(&clouds[b].xyz)) {
-                            // a move by `d` without a turn: the in-hand pose is measured,
-                            // so only the offset matters
-                            let to = rapier3d::math::Pose::from_parts(now_b.translation + rapier3d::math::Vector::new(d[0], d[1], 0.0), now_b.rotation);
-                            let safe_b = (max_top + gb.z + 0.05).max(0.22);
-                            let r = pick_and_place(&mut ctl, &mut w, &PickPlace { object: b, grasp: gb, target: to, safe_z: safe_b });
-                            moved_aside.push(MovedAside { object: b, before: mv.object, offset: d, error: r.err().map(|e| e.to_string()) });
+                        if let Some(m) = move_aside(&mut ctl, &mut w, b, mv.object, &clouds, &keep, max_top) {
+                            moved_aside.push(m);
                             continue;
                         }
                     }
