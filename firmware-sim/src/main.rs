@@ -409,6 +409,10 @@ fn print_result(r: &EpisodeResult) {
         for (i, d) in &r.place_shifts {
             println!("  place of object {i} shifted by ({:.3}, {:.3}) m, clear of an object already there", d[0], d[1]);
         }
+        for m in &r.moved_aside {
+            let how = m.error.as_deref().map_or("".to_string(), |e| format!(" (failed: {e})"));
+            println!("  object {} moved by ({:.3}, {:.3}) m out of the way of the pick of object {}{how}", m.object, m.offset[0], m.offset[1], m.before);
+        }
     }
     for o in &r.objects {
         println!("  placed object {} ({}): pos err {:.4} m, z err {:.4} m, yaw err {:.1} deg, tilt {:.1} deg, {}", o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(), if o.ok { "ok" } else { "FAIL" });
