@@ -824,8 +824,15 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     // the descent can shift an object held off its centre or askew (traced: a fork, a spoon
     // and two flashlights slid 5-8 mm in the hand and turned as it came down, and were put
     // down 15-49 degrees off): where the object is off its release pose by more than
-    // RELEASE_TOL there, measure it in the hand again and correct at that height
+    // RELEASE_TOL there, measure it in the hand again and correct at that height. Not where it
+    // already rests on another object: it is off because the place is lower than that
+    // object's top (the model predicts stacked heights 2-3 cm low), which stops it, and
+    // correcting it would drag the tower (traced: 13 model towers of seeds 7402-7403 lost)
     for _ in 0..2 {
+        let on_object = w.contacts_of(pp.object).iter().any(|(t, _, _)| matches!(t, Some(crate::sim::tag::ColliderTag::Object(_))));
+        if on_object {
+            break;
+        }
         let o = w.object_pose(pp.object);
         let off = (o.translation.x - pp.target.translation.x).hypot(o.translation.y - pp.target.translation.y);
         let turn = crate::sim::world::yaw_error(crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), sym);
