@@ -17,16 +17,16 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::robot::arm::{grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
+use crate::robot::arm::{blocking_neighbour, grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
 use crate::sim::camera::{capture, object_clouds, Camera, ObjectCloud};
-use crate::robot::execution::{clear_shift, execution_order, planar, ON_TABLE_Z};
+use crate::robot::execution::{aside_offset, clear_shift, execution_order, planar, ON_TABLE_Z};
 use crate::frames::over_table;
 use crate::robot::kin;
 use crate::firmware::planner::{Observation, Plan, Planner};
 use crate::rng::Rng;
 use crate::task::scene::{Scenario, StructureKind};
 use crate::task::vocab::Vocab;
-use crate::sim::world::{object_tilt, yaw_of, World, DT};
+use crate::sim::world::{object_tilt, yaw_error, yaw_of, World, DT};
 use serde::Serialize;
 use std::f32::consts::PI;
 
@@ -67,6 +67,18 @@ pub enum Criteria {
     Instruction,
 }
 
+/// A neighbour moved out of the way before a pick it blocked.
+#[derive(Clone, Debug, Serialize)]
+pub struct MovedAside {
+    pub object: usize,
+    /// The object whose pick it blocked.
+    pub before: usize,
+    /// Planar offset it was moved by (m).
+    pub offset: [f32; 2],
+    /// Why its pick and place failed, if it did.
+    pub error: Option<String>,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct ObjectResult {
     pub object: usize,
@@ -104,6 +116,8 @@ pub struct EpisodeResult {
     /// Places shifted clear of an object already there ([`crate::robot::execution::clear_shift`]):
     /// (object, planar shift in m), one per placement attempt.
     pub place_shifts: Vec<(usize, [f32; 2])>,
+    /// Neighbours moved out of the way of a pick first ([`crate::robot::arm::blocking_neighbour`]).
+    pub moved_aside: Vec<MovedAside>,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     /// Wall time of the one planner call (observation in, plan out; for the model planner
@@ -122,15 +136,6 @@ pub struct CriticReport {
     pub chosen: u32,
     /// Per candidate `[table, collision, support, structure, total]` (m).
     pub scores: Vec<[f32; 5]>,
-}
-
-fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
-    if symmetry == 0 {
-        return 0.0;
-    }
-    let period = 2.0 * PI / symmetry as f32;
-    let d = (a - b).rem_euclid(period);
-    d.min(period - d)
 }
 
 /// Renders the world from `cam` into an RGB image.
@@ -212,6 +217,26 @@ fn start(s: &Scenario, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut
     (w, rng, obs, planner)
 }
 
+/// Moves object `b`, which blocks the pick of `blocked`, out of the way: by the nearest
+/// offset that keeps it clear of `keep` and of the other objects' `clouds`, within the arm's
+/// easy reach ([`aside_offset`]). `None` where there is no such spot or no grasp of `b`.
+fn move_aside(ctl: &mut Controller, w: &mut World, b: usize, blocked: usize, clouds: &[ObjectCloud], keep: &[[f32; 2]], max_top: f32) -> Option<MovedAside> {
+    let occupied: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != b).flat_map(|(_, c)| planar(&c.xyz)).collect();
+    let fp: Vec<[f32; 2]> = planar(&clouds[b].xyz).collect();
+    let now = w.object_pose(b);
+    let easy = |d: [f32; 2]| {
+        let (x, y) = (now.translation.x + d[0], now.translation.y + d[1]);
+        (0.32..0.68).contains(&x.hypot(y)) && over_table(x, y)
+    };
+    let d = aside_offset(&fp, keep, &occupied, easy)?;
+    let grasp = grasp_from_cloud(&clouds[b].xyz)?;
+    // a move by `d` without a turn: the in-hand pose is measured, so only the offset matters
+    let target = rapier3d::math::Pose::from_parts(now.translation + rapier3d::math::Vector::new(d[0], d[1], 0.0), now.rotation);
+    let safe_z = (max_top + grasp.z + 0.05).max(0.22);
+    let r = pick_and_place(ctl, w, &PickPlace { object: b, grasp, target, safe_z });
+    Some(MovedAside { object: b, before: blocked, offset: d, error: r.err().map(|e| e.to_string()) })
+}
+
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
 /// [`crate::task::instructed_scene`]); `t_wall`: when its wall time started.
 pub fn run_scenario(
@@ -253,6 +278,7 @@ pub fn run_scenario(
     let mut retries = 0;
     let mut executed = Vec::new();
     let mut place_shifts = Vec::new();
+    let mut moved_aside = Vec::new();
     if let Some(plan) = &plan {
         let moves: Vec<&crate::firmware::planner::Move> = plan
             .moves
@@ -302,7 +328,8 @@ pub fn run_scenario(
             }
             // perceive the object where it is now, pick and place it; one retry (perceiving
             // again) when the grasp missed or the object slipped out
-            for attempt in 0..2 {
+            let (mut attempt, mut aside_tried) = (0, false);
+            while attempt < 2 {
                 let mut clouds: Vec<ObjectCloud> = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 if clouds[mv.object].observed < 20 {
                     let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::robot::arm::TRANSIT_SPEED);
@@ -325,11 +352,26 @@ pub fn run_scenario(
                     }
                 }
                 let pp = PickPlace { object: mv.object, grasp, target, safe_z };
+                if !aside_tried {
+                    aside_tried = true;
+                    // a neighbour the hand cannot clear at this pick goes out of the way
+                    // first, unless it is already in its place: then look again
+                    let placed = &executed[..executed.len() - 1];
+                    if let Some(b) = blocking_neighbour(&w, &pp).filter(|b| !placed.contains(b)) {
+                        // keep clear of the places still to be filled and of the blocked object
+                        let keep: Vec<[f32; 2]> = order[n..].iter().flat_map(|&k| goal[k].iter().copied()).chain(planar(&clouds[mv.object].xyz)).collect();
+                        if let Some(m) = move_aside(&mut ctl, &mut w, b, mv.object, &clouds, &keep, max_top) {
+                            moved_aside.push(m);
+                            continue;
+                        }
+                    }
+                }
+                attempt += 1;
                 match pick_and_place(&mut ctl, &mut w, &pp) {
                     Ok(()) => break,
                     Err(e) => {
                         let upright = object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec) < TILT_TOL;
-                        let retry = attempt == 0 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
+                        let retry = attempt == 1 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
                         if retry {
                             retries += 1;
                         } else {
@@ -422,6 +464,7 @@ pub fn run_scenario(
         retries,
         execution_order: executed,
         place_shifts,
+        moved_aside,
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan_time_s,
@@ -474,6 +517,18 @@ mod tests {
                 assert_eq!(ea, eb);
             }
         }
+    }
+
+    #[test]
+    fn a_bottle_in_the_way_of_a_pick_is_moved_aside_first() {
+        // seed 7012's circle episode 99 (novel objects): the hand, lowered onto a lying object,
+        // knocked a bottle over until the host learnt to move the bottle out of the way
+        let v = Vocab::project();
+        let cfg = Config { band: crate::task::objects::DimBand::Test, ..Default::default() };
+        let r = run_episode(StructureKind::Circle, 18200738460533598801, &cfg, &v, &mut oracle, None);
+        assert!(!r.moved_aside.is_empty(), "{:?}", r.failures);
+        assert!(r.moved_aside.iter().all(|m| m.error.is_none() && !r.plan.as_ref().unwrap().selection.contains(&m.object)), "{:?}", r.moved_aside);
+        assert!(r.success, "{:?}", r.failures);
     }
 
     #[test]
