@@ -59,7 +59,6 @@ pub fn yaw_of(p: &Pose) -> f32 {
     x.y.atan2(x.x)
 }
 
-/// Tilt of a pose: angle between its z axis and the world z.
 /// Yaw difference of `a` and `b` (rad) for an object of rotational `symmetry` order about z
 /// (0: continuous, no yaw error).
 pub fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
@@ -71,6 +70,7 @@ pub fn yaw_error(a: f32, b: f32, symmetry: u32) -> f32 {
     d.min(period - d)
 }
 
+/// Tilt of a pose: angle between its z axis and the world z.
 pub fn tilt_of(p: &Pose) -> f32 {
     (p.rotation * Vector::Z).z.clamp(-1.0, 1.0).acos()
 }
