@@ -825,9 +825,9 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     // and two flashlights slid 5-8 mm in the hand and turned as it came down, and were put
     // down 15-49 degrees off): where the object is off its release pose by more than
     // RELEASE_TOL there, measure it in the hand again and correct at that height. Not where it
-    // already rests on another object: it is off because the place is lower than that
-    // object's top (the model predicts stacked heights 2-3 cm low), which stops it, and
-    // correcting it would drag the tower (traced: 13 model towers of seeds 7402-7403 lost)
+    // touches another object (any contact, sideways ones too): on a tower it is off because
+    // it already rests on the object below (the model predicts stacked heights 2-3 cm low),
+    // and correcting it would drag the tower (traced: 13 model towers of seeds 7402-7403 lost)
     for _ in 0..2 {
         let on_object = w.contacts_of(pp.object).iter().any(|(t, _, _)| matches!(t, Some(crate::sim::tag::ColliderTag::Object(_))));
         if on_object {
