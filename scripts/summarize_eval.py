@@ -5,11 +5,22 @@
 
 Per structure: success under each file's deciding criteria, selection right, structure built
 (instruction criteria), goals reached, physically valid, and the most common failure reasons
-(first clause of each failure message, numbers stripped)."""
+(first clause of each failure message, numbers stripped). Then, over all files together,
+selection right by the kind of referent the instruction names (a colour, a class, "the same
+colour as the X", "taller than the X", ...), and whether wrong selections add or miss objects."""
 import collections
 import json
 import re
 import sys
+
+
+def referent(e):
+    """The kind of referent: the first selection token after the structure's own tokens."""
+    t = e["selection_tokens"][len(e["structure_tokens"])]
+    kind, _, value = t.partition(":")
+    if value == "MASK":
+        return f"same {kind} as"
+    return f"{kind} {value}" if kind in ("height", "volumn") else kind
 
 
 def reason(f):
@@ -42,6 +53,19 @@ def main(paths):
                     for f in set(reason(x) for x in e["failures"]):
                         cnt[f] += 1
             print(f"- {k}: " + ("; ".join(f"{f} ({n})" for f, n in cnt.most_common(5)) or "none"))
+    eps = [e for r in runs for e in r["episodes"]]
+    print("\n| referent | episodes | selection right | adds objects | misses objects | both |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for ref in sorted({referent(e) for e in eps}):
+        mine = [e for e in eps if referent(e) == ref]
+        way = collections.Counter()
+        for e in mine:
+            if not e["selection_correct"]:
+                got, want = next(f for f in e["failures"] if f.startswith("selection "))[10:].split(" != ")
+                got, want = set(json.loads(got)), set(json.loads(want))
+                way["adds" if got > want else "misses" if got < want else "both"] += 1
+        right = sum(e["selection_correct"] for e in mine)
+        print(f"| {ref} | {len(mine)} | {right} ({right / len(mine):.0%}) | {way['adds']} | {way['misses']} | {way['both']} |")
 
 
 if __name__ == "__main__":
