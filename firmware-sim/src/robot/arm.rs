@@ -825,12 +825,13 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     // and two flashlights slid 5-8 mm in the hand and turned as it came down, and were put
     // down 15-49 degrees off): where the object is off its release pose by more than
     // RELEASE_TOL there, measure it in the hand again and correct at that height. Not where it
-    // touches another object (any contact, sideways ones too): on a tower it is off because
-    // it already rests on the object below (the model predicts stacked heights 2-3 cm low),
-    // and correcting it would drag the tower (traced: 13 model towers of seeds 7402-7403 lost)
+    // rests on another object (a contact within 45 degrees of vertical): on a tower it is off
+    // because it already rests on the object below (the model predicts stacked heights 2-3 cm
+    // low), and correcting it would drag the tower (traced: 13 model towers of seeds
+    // 7402-7403 lost). A neighbour touched sideways does not stop the object, so it does not
+    // skip the correction (skipping it turned a marker and a spoon 48 degrees on 7031)
     for _ in 0..2 {
-        let on_object = w.contacts_of(pp.object).iter().any(|(t, _, _)| matches!(t, Some(crate::sim::tag::ColliderTag::Object(_))));
-        if on_object {
+        if !w.stacked_contacts(pp.object).is_empty() {
             break;
         }
         let o = w.object_pose(pp.object);

@@ -356,6 +356,24 @@ impl World {
         out
     }
 
+    /// The objects that object `i` touches with a contact whose normal is within 45 degrees
+    /// of vertical: those it rests on, or that rest on it (not those it only presses
+    /// sideways, as a neighbour in a circle).
+    pub fn stacked_contacts(&self, i: usize) -> Vec<usize> {
+        let mut out = Vec::new();
+        for c in self.pw.bodies[self.objects[i].body].colliders() {
+            for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
+                let other = &self.pw.colliders[if pair.collider1 == *c { pair.collider2 } else { pair.collider1 }];
+                let Some(ColliderTag::Object(k)) = ColliderTag::of(other) else { continue };
+                let vertical = pair.manifolds().iter().any(|m| !m.points.is_empty() && m.data.normal.z.abs() > std::f32::consts::FRAC_1_SQRT_2);
+                if pair.has_any_active_contact() && vertical && !out.contains(&k) {
+                    out.push(k);
+                }
+            }
+        }
+        out
+    }
+
     /// Whether both fingers touch object `i`.
     pub fn fingers_touch(&self, i: usize) -> bool {
         let body = self.objects[i].body;
@@ -504,6 +522,24 @@ mod tests {
         let p = w.object_pose(i);
         assert!(p.translation.z.abs() < 2e-3, "{:?}", p.translation);
         assert!(tilt_of(&p) < 0.01);
+    }
+
+    #[test]
+    fn a_box_on_another_is_a_stacked_contact_and_a_box_beside_it_is_not() {
+        let mut w = World::new(&kin::Q_HOME);
+        let bx = |c: &str, seed| crate::task::objects::make("Box", c, "plastic", &mut Rng::new(seed));
+        let (a, b, c) = (bx("red", 1), bx("blue", 2), bx("green", 3));
+        let ia = w.add_object(&a, pose_xyz_yaw(0.5, 0.0, 0.0, 0.0));
+        let ib = w.add_object(&b, pose_xyz_yaw(0.5, 0.0, a.height + 0.002, 0.0));
+        // pressed against a's +x side: a's far face and c's near face overlap by 1 mm
+        let reach = |o: &ObjectSpec, sign: f32| o.parts.iter().map(|p| sign * p.offset[0] + p.half_extents()[0]).fold(0.0, f32::max);
+        let ic = w.add_object(&c, pose_xyz_yaw(0.5 + reach(&a, 1.0) + reach(&c, -1.0) - 0.001, 0.0, 0.0, 0.0));
+        w.run(120);
+        let touches = |i, k| w.contacts_of(i).iter().any(|(t, _, _)| *t == Some(ColliderTag::Object(k)));
+        assert!(touches(ia, ib) && touches(ia, ic), "the boxes must touch for the test to mean anything");
+        assert_eq!(w.stacked_contacts(ib), vec![ia]);
+        assert_eq!(w.stacked_contacts(ic), Vec::<usize>::new());
+        assert_eq!(w.stacked_contacts(ia), vec![ib]);
     }
 
     /// Drops a tall round object 3 cm onto the table (or a box), tilted and turning, as a
