@@ -340,20 +340,20 @@ impl World {
         Rays { qp: self.pw.query_pipeline(), colliders: &self.pw.colliders }
     }
 
+    /// Object `i`'s contact pairs that touch now, each with the other collider.
+    fn active_pairs(&self, i: usize) -> impl Iterator<Item = (&Collider, &ContactPair)> + '_ {
+        self.pw.bodies[self.objects[i].body].colliders().iter().flat_map(move |c| {
+            self.pw.narrow_phase.contact_pairs_with(*c).filter(|pair| pair.has_any_active_contact()).map(move |pair| {
+                let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
+                (&self.pw.colliders[other], pair)
+            })
+        })
+    }
+
     /// Object `i`'s active contacts: the other collider's tag, the deepest point's signed
     /// distance (m, negative when penetrating) and the other collider's position.
     pub fn contacts_of(&self, i: usize) -> Vec<(Option<ColliderTag>, f32, Vector)> {
-        let mut out = Vec::new();
-        for c in self.pw.bodies[self.objects[i].body].colliders() {
-            for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
-                if pair.has_any_active_contact() {
-                    let other = &self.pw.colliders[if pair.collider1 == *c { pair.collider2 } else { pair.collider1 }];
-                    let depth = deepest(pair);
-                    out.push((ColliderTag::of(other), depth, other.position().translation));
-                }
-            }
-        }
-        out
+        self.active_pairs(i).map(|(other, pair)| (ColliderTag::of(other), deepest(pair), other.position().translation)).collect()
     }
 
     /// The objects that object `i` touches with a contact whose normal is within 45 degrees
@@ -361,14 +361,11 @@ impl World {
     /// sideways, as a neighbour in a circle).
     pub fn stacked_contacts(&self, i: usize) -> Vec<usize> {
         let mut out = Vec::new();
-        for c in self.pw.bodies[self.objects[i].body].colliders() {
-            for pair in self.pw.narrow_phase.contact_pairs_with(*c) {
-                let other = &self.pw.colliders[if pair.collider1 == *c { pair.collider2 } else { pair.collider1 }];
-                let Some(ColliderTag::Object(k)) = ColliderTag::of(other) else { continue };
-                let vertical = pair.manifolds().iter().any(|m| !m.points.is_empty() && m.data.normal.z.abs() > std::f32::consts::FRAC_1_SQRT_2);
-                if pair.has_any_active_contact() && vertical && !out.contains(&k) {
-                    out.push(k);
-                }
+        for (other, pair) in self.active_pairs(i) {
+            let Some(ColliderTag::Object(k)) = ColliderTag::of(other) else { continue };
+            let vertical = pair.manifolds().iter().any(|m| !m.points.is_empty() && m.data.normal.z.abs() > std::f32::consts::FRAC_1_SQRT_2);
+            if vertical && !out.contains(&k) {
+                out.push(k);
             }
         }
         out
