@@ -9,9 +9,9 @@ use weights_tool::conform::run_case;
 use weights_tool::golden::{read_case, GoldenCase};
 use weights_tool::sfw_writer::AlignedBytes;
 
-/// Bounds for the int8 default on these cases: measured max 0.0040 (poses) and 0.0354 (logits,
-/// with the selection network's int8 activations; 0.0137 with f32 activations)
-/// (docs/quantization.md, "On the trained default model"); 0.05 keeps a margin of 1.4-12x.
+/// Bounds for the int8 default on these cases (the issue's accuracy criterion for int8
+/// activations): measured max 0.0126 (poses) and 0.0357 (logits) (docs/quantization.md, "On the
+/// trained default model").
 const POSE_TOL: f32 = 0.05;
 const LOGIT_TOL: f32 = 0.05;
 
@@ -52,7 +52,7 @@ fn the_default_model_conforms_on_real_scenes() {
             let tol = if is_sel { LOGIT_TOL } else { POSE_TOL };
             assert!(*err <= tol, "{}: {out}: max |err| {err} > {tol}", r.name);
         }
-        assert_eq!(r.flipped_confident, 0, "{}: a confident selection decision differs from the reference", r.name);
+        assert_eq!(r.flipped, 0, "{}: a selection decision differs from the reference", r.name);
     }
     assert!(sel >= 8 && pose >= 8, "real-scene cases missing: {sel} selection, {pose} pose");
 }

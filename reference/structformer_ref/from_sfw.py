@@ -171,8 +171,10 @@ def _tensor_entry(r):
 # --- the file ---------------------------------------------------------------------------------------
 
 def read_sfw(path):
-    """{'file', 'networks', 'comparators', 'types', 'tokens', 'tensors': {name: f32 ndarray}}.
-    Quantised matrices come back dequantised as the runtime computes them."""
+    """{'file', 'networks', 'comparators', 'types', 'tokens', 'tensors': {name: f32 ndarray},
+    'int8': {name: (q int8 ndarray [rows, cols], row scales f32 ndarray)}}. Quantised matrices
+    come back dequantised in 'tensors' (as the runtime's f32-activation path computes them), and
+    int8 ones also as stored in 'int8' (for `int8_scheme`)."""
     with open(path, "rb") as fh:
         buf = fh.read()
     return parse_sfw(buf, path)
@@ -209,7 +211,7 @@ def parse_sfw(buf, what="model file"):
     if r.pos != header_end:
         raise SfwError(f"{what}: {header_end - r.pos} header bytes left after the records")
 
-    tensors = {}
+    tensors, int8 = {}, {}
     for t in entries:
         name, n = t["name"], int(np.prod(t["shape"], dtype=np.int64))
         esize = {"f32": 4, "f16": 2, "i8": 1}[t["dtype"]]
@@ -226,6 +228,7 @@ def parse_sfw(buf, what="model file"):
             scale = np.frombuffer(buf, "<f4", rows, so).astype(np.float32)
             # `q as f32 * scale[r]`: one f32 multiply, as the runtime
             val = raw.reshape(rows, -1).astype(np.float32) * scale[:, None]
+            int8[name] = (raw.reshape(rows, -1).copy(), scale.copy())
         else:
             val = raw.astype(np.float32)  # f16 -> f32 is exact
         val = val.reshape(t["shape"])
@@ -233,7 +236,7 @@ def parse_sfw(buf, what="model file"):
             raise SfwError(f"{what}: tensor {name} has non-finite values")
         tensors[name] = val
     return {"file": fh, "networks": nets, "comparators": comparators, "types": types, "tokens": tokens,
-            "entries": entries, "tensors": tensors}
+            "entries": entries, "tensors": tensors, "int8": int8}
 
 
 # --- undoing weights-tool convert -----------------------------------------------------------------

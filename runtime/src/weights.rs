@@ -106,11 +106,12 @@ impl<'s, 'a, S: TensorSource<'a>> Loader<'s, 'a, S> {
         let full = name(&[self.kind.prefix(), n])?;
         self.src.take(self.kind, &full, shape)
     }
-    /// A weight matrix `n`, in int8 or f32 activations as [`int8_activations`] says.
+    /// A weight matrix `n` as stored. An int8 matrix computes in int8 (activations quantised
+    /// at run time: docs/contract.md, "Int8 arithmetic"); a file keeps a layer wider by
+    /// storing it in f16 (the point cloud encoder's first conv).
     pub(crate) fn wt(&mut self, n: &str, shape: &[u32]) -> Result<Wt<'a>, LoadError> {
         let full = name(&[self.kind.prefix(), n])?;
-        let w = self.src.take_weight(self.kind, &full, shape)?;
-        Ok(if int8_activations(self.kind, n) { w } else { w.f32_activations() })
+        self.src.take_weight(self.kind, &full, shape)
     }
     /// A linear layer `n` (`n.weight` `[out][inp]`, `n.bias` if `bias`).
     pub(crate) fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, LoadError> {
@@ -131,17 +132,6 @@ impl<'s, 'a, S: TensorSource<'a>> Loader<'s, 'a, S> {
         let b = self.t(&name(&[n, ".bias"])?, &[u32c(dim)?])?;
         Ok(Norm { g, b })
     }
-}
-
-/// Whether an int8 matrix computes in int8 (activations quantised at run time) or with f32
-/// activations (weights dequantised into the f32 kernel). Measured per layer group in
-/// docs/quantization.md ("Int8 activations"): int8 activations in the selection network's
-/// object MLP and transformer layers keep every selection decision and the trained model's
-/// logits within 0.036 of the reference; in the pose network every large group alone pushes
-/// the golden pose outputs past their bounds, so the pose network, the point cloud encoder
-/// (f16 in shipped int8 files anyway) and the small selection heads keep f32 activations.
-fn int8_activations(kind: NetworkKind, n: &str) -> bool {
-    kind == NetworkKind::Selection && (n.starts_with("mlp.") || n.starts_with("encoder.layers."))
 }
 
 pub(crate) fn u32c(v: usize) -> Result<u32, LoadError> {

@@ -7,10 +7,9 @@
 //! * int8: symmetric, one f32 scale per output row, `scale = max|w_row| / 127`,
 //!   `q = round(w / scale)` in [-127, 127]. Per-row scales also absorb the BatchNorm folds,
 //!   which scale whole rows. Per-block scales were measured and not worth their bytes
-//!   (`docs/quantization.md`); [`int8_blocks`] remains for that measurement. The point cloud
-//!   encoder (`object_encoder.*`, 9% of the golden weights, 3% of the original's) stays f16
-//!   in an int8 file: int8 there alone moved the selection logits by up to 0.32; with it in
-//!   f16 and everything else int8, by 0.08.
+//!   (`docs/quantization.md`); [`int8_blocks`] remains for that measurement. Every matrix
+//!   of an int8 file is int8 and computes with int8 activations, except those
+//!   [`f16_in_int8_file`] names, which stay f16 with f32 activations.
 //!
 //! The runtime converts f16 exactly as `half` does, so an f16 file gives the same bits as an
 //! f32 file holding the converted weights ([`fake_quantize`]); int8 rows are scaled once per
@@ -34,9 +33,19 @@ pub enum Quant {
 pub fn storage(quant: Quant, role: TensorRole, name: &str) -> Quant {
     match (role, quant) {
         (TensorRole::F32Only, _) => Quant::F32,
-        (TensorRole::Weight, Quant::Int8) if name.contains("/object_encoder.") => Quant::F16,
+        (TensorRole::Weight, Quant::Int8) if f16_in_int8_file(name) => Quant::F16,
         (TensorRole::Weight, q) => q,
     }
+}
+
+/// The matrices an int8 file keeps in f16 (computed with f32 activations), measured on the
+/// trained default's real scenes (docs/quantization.md, "Which matrices stay f16"): the
+/// selection network's point cloud encoder (int8 there moved the logits by 0.060 with f32
+/// activations and 0.100 with int8 ones, against 0.036 in f16: its features are max-pooled
+/// twice, so its rounding does not average out) and the pose network's first conv (3 raw
+/// coordinates in). Everything else is int8 and computes in int8.
+pub fn f16_in_int8_file(name: &str) -> bool {
+    name.contains("selection/object_encoder.") || name.ends_with("/object_encoder.conv1.weight")
 }
 
 /// A quantisation scheme for measurements ([`fake_quantize`]).

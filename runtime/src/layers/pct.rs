@@ -12,7 +12,7 @@ use crate::kernels::CopyChecked;
 use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
 use crate::limits::{within, MAX_ABS_COLOUR, MAX_ABS_COORD};
 use crate::error::LoadError;
-use crate::weights::{dec, name, Lin, Loader, TensorSource};
+use crate::weights::{dec, name, Lin, Loader, TensorSource, Wt};
 
 /// One offset-attention layer of `pt_last` (after_norm folded into `trans`).
 #[derive(Clone, Copy, Debug)]
@@ -635,8 +635,15 @@ fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], RunError> 
     buf.get_mut(i * w..i * w + w).ok_or(RunError::Internal)
 }
 
-/// `y = x W^T + b` through the transposed (outer-product) kernel; the transposed weight
-/// lives in `arena` for the duration of the call (`out * inp` floats).
+/// Whether a matrix computes in int8 (then it runs through the row kernel, which quantises
+/// each input row once; float weights use the transposed outer-product kernel).
+fn int8(w: &Wt<'_>) -> bool {
+    matches!(w, Wt::I8 { .. })
+}
+
+/// `y = x W^T + b`: int8 matrices through the int8 row kernel, float ones through the
+/// transposed (outer-product) kernel, whose transposed weight lives in `arena` for the
+/// duration of the call (`out * inp` floats).
 fn lin_t(
     y: &mut [f32],
     x: &[f32],
@@ -644,6 +651,9 @@ fn lin_t(
     rows: usize,
     arena: &mut Arena<'_>,
 ) -> Result<(), RunError> {
+    if int8(&l.w) {
+        return lin_rows(y, x, l, rows);
+    }
     let mut a = arena.scope();
     let wt = a.take(mul(l.out(), l.inp())?)?;
     kernels::transpose_w(wt, l.w, l.out(), l.inp(), l.inp())?;
@@ -851,8 +861,11 @@ pub fn encode(
         let q = g.take(QBLOCK * 64)?;
         let conv1_t = g.take(mul(c, 64)?)?;
         kernels::transpose_w(conv1_t, w.conv1.w, 64, c, c)?;
-        let gl0_t = g.take(64 * 64)?;
-        kernels::transpose_w(gl0_t, w.gl0.w, 64, 64, 128)?;
+        let gl0_int8 = int8(&w.gl0.w);
+        let gl0_t = g.take(if gl0_int8 { 0 } else { 64 * 64 })?;
+        if !gl0_int8 {
+            kernels::transpose_w(gl0_t, w.gl0.w, 64, 64, 128)?;
+        }
         let mut start = 0usize;
         while start < n {
             let rows = blk.min(n - start);
@@ -864,7 +877,11 @@ pub fn encode(
             let dst = pm
                 .get_mut(start * 64..(start + rows) * 64)
                 .ok_or(RunError::Internal)?;
-            kernels::linear_t(dst, hb, gl0_t, None, rows, 64, 64)?;
+            if gl0_int8 {
+                half_conv(dst, hb, &w.gl0, rows, false, false)?;
+            } else {
+                kernels::linear_t(dst, hb, gl0_t, None, rows, 64, 64)?;
+            }
             start += rows;
         }
         fps(&p, dist, idx1)?;
@@ -907,7 +924,9 @@ pub fn encode(
         let gath = g.take(QBLOCK * 64)?;
         let pm = g.take(mul(d.s1, 64)?)?;
         let q = g.take(QBLOCK * 64)?;
-        {
+        if int8(&w.gl1.w) {
+            half_conv(pm, f0, &w.gl1, d.s1, false, false)?;
+        } else {
             let mut t = g.scope();
             let gl1_t = t.take(64 * 64)?;
             kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
