@@ -1,24 +1,37 @@
 //! One call of the original configuration (the benchmark's inputs), for instruction-count
-//! profiles: `pct` (one 1024-point object through the point cloud transformer, as
-//! `pct_one_object`) or `pose <B>` (7 query + 5 other objects, B samples, seed 1, as
-//! `pose_7q_5o_b1` / `_b8`, in an arena with room for the batch). The model is converted once
-//! and cached under `target/`:
+//! profiles: `profile [f32|f16|int8] WHAT`, WHAT one of `pct` (one 1024-point object through the
+//! point cloud transformer, as `pct_one_object`), `select` (11 objects, as
+//! `selection_11_objects`), `pose <B>` (7 query + 5 other objects, B samples, seed 1, as
+//! `pose_7q_5o_b1` / `_b8`, in an arena with room for the batch) or `full` (select, then poses
+//! with B = 1, as `full_pipeline`). The model (default f32) is converted once and cached under
+//! `target/`:
 //!
-//! `valgrind --tool=callgrind --toggle-collect='*encode_object*' target/release/examples/profile pct`
+//! `valgrind --tool=callgrind --toggle-collect='*encode_object*' target/release/examples/profile int8 pct`
 //! `valgrind --tool=callgrind --toggle-collect='*generate_poses_into*' target/release/examples/profile pose 8`
 //! then `callgrind_annotate --inclusive=yes callgrind.out.<pid>`.
 
-use structformer::{original_config_model_bytes, pose_inputs, selection_inputs};
+use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
 use structformer_runtime::{pose::MAX_BATCH, Model, NetworkKind, PoseOutput, Sampling};
+use weights_tool::quant::Quant;
 use weights_tool::sfw_writer::AlignedBytes;
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/original_config_f32.sfw");
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let quant = match args.first().map(String::as_str) {
+        Some("f32") => Some(Quant::F32),
+        Some("f16") => Some(Quant::F16),
+        Some("int8") => Some(Quant::Int8),
+        _ => None,
+    };
+    let (quant, label) = match quant {
+        Some(q) => (q, args.remove(0)),
+        None => (Quant::F32, "f32".to_string()),
+    };
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("target/original_config_{label}.sfw"));
     let bytes = match std::fs::read(&cache) {
         Ok(b) => AlignedBytes::from_slice(&b),
         Err(_) => {
-            let b = original_config_model_bytes();
+            let b = original_config_model_bytes_quant(quant);
             std::fs::write(&cache, b.as_bytes()).expect("cache the model");
             b
         }
@@ -31,24 +44,27 @@ fn main() {
             hash = hash.rotate_left(5) ^ x.to_bits();
         }
     };
-    match args.first().map(String::as_str) {
-        Some("pose") => {
-            let b: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1);
-            let p = pose_inputs("pose_max_objects");
-            let mut out = vec![PoseOutput::default(); b];
-            model
-                .generate_poses_into(&mut arena, &p.query_objects(), &p.other_objects(), &p.sentence, Sampling::Sampled { seed: 1 }, &mut out)
-                .expect("pose");
-            for o in &out {
-                mix(&o.structure);
-                o.objects.iter().for_each(|x| mix(x));
-            }
+    let sel = selection_inputs("sel_max_objects_relational");
+    let p = pose_inputs("pose_max_objects");
+    let what = args.first().map(String::as_str).unwrap_or("pct");
+    if what == "select" || what == "full" {
+        let out = model.select(&mut arena, &sel.objects(), &sel.sentence).expect("select");
+        mix(&out.logits);
+    }
+    if what == "pose" || what == "full" {
+        let b: usize = if what == "full" { 1 } else { args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1) };
+        let mut out = vec![PoseOutput::default(); b];
+        model
+            .generate_poses_into(&mut arena, &p.query_objects(), &p.other_objects(), &p.sentence, Sampling::Sampled { seed: 1 }, &mut out)
+            .expect("pose");
+        for o in &out {
+            mix(&o.structure);
+            o.objects.iter().for_each(|x| mix(x));
         }
-        _ => {
-            let sel = selection_inputs("sel_max_objects_relational");
-            let e = model.encode_object(&mut arena, NetworkKind::Selection, &sel.objects()[0]).expect("pct");
-            mix(&e.feature);
-        }
+    }
+    if what == "pct" {
+        let e = model.encode_object(&mut arena, NetworkKind::Selection, &sel.objects()[0]).expect("pct");
+        mix(&e.feature);
     }
     println!("output hash {hash:08x}");
 }

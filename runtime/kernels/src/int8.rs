@@ -62,20 +62,48 @@ pub(super) fn dot_i8(w: &[i8], x: &[i8]) -> i32 {
 
 /// Which i8 dot kernels a call uses (portable or a SIMD path with the same results).
 pub(super) trait DotI8: Copy {
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32;
-    /// One weight row with four input rows.
-    fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4];
-    /// The sums of every [`QB`]-column block of a chunk (`w.len() <= CH`; rows past `g` are
-    /// not needed): `acc[b][r] = Σ_{i in block b} w[i] * x[r][i]`.
+    /// [`linear_i8`] on these kernels (a SIMD path may compile the whole driver for its
+    /// target features, so that its kernels inline into it).
     #[inline]
-    fn blocks(self, w: &[i8], x: [&[i8]; 4], g: usize, acc: &mut [[i32; 4]; NB]) {
+    fn linear(self, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+        linear_i8(self, y, x, q, scales, bias, l)
+    }
+    fn dot1(self, w: &[i8], x: &[i8]) -> i32;
+    /// One row with four others: `[w . x[0], w . x[1], w . x[2], w . x[3]]` over `w.len()`.
+    fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4];
+    /// The sums of every [`QB`]-column block of one quantised input row `x` (at most [`CH`]
+    /// columns) with four weight rows: `acc[b][j] = Σ_{i in block b} w[j][i] * x[i]`. The
+    /// input's block is loaded once for the four rows (a dot product is symmetric, so this
+    /// is [`DotI8::dot4`] with the input row first).
+    #[inline]
+    fn quad(self, w: [&[i8]; 4], x: &[i8], acc: &mut [[i32; 4]; NB]) {
         // index loops, not `chunks(QB)`: its zip's size_hint divides at run time, and the
         // division's panic path must not reach firmware and C ABI builds
         for (b, a) in acc.iter_mut().enumerate() {
-            let (c0, c1) = (b * QB, (b * QB + QB).min(w.len()));
-            let Some(wb) = w.get(c0..c1).filter(|_| c0 < c1) else { break };
-            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..c1).unwrap_or(&[]));
-            *a = if g == 1 { [self.dot1(wb, xb[0]), 0, 0, 0] } else { self.dot4(wb, xb) };
+            let (c0, c1) = (b * QB, (b * QB + QB).min(x.len()));
+            let Some(xb) = x.get(c0..c1).filter(|_| c0 < c1) else { break };
+            let wb: [&[i8]; 4] = core::array::from_fn(|j| w[j].get(c0..c1).unwrap_or(&[]));
+            *a = self.dot4(xb, wb);
+        }
+    }
+    /// The epilogue's running sums for up to four quantised input rows `x[..g]` (their block
+    /// scales `sx`) and four weight rows, over one chunk: with `acc` the block sums of
+    /// [`DotI8::quad`], `t[i][j] = acc[0][j] * sx[i][0]` (or `t[i][j] + acc[0][j] * sx[i][0]`
+    /// when the rows continue an earlier chunk, `first == false`), then
+    /// `t[i][j] = t[i][j] + acc[b][j] * sx[i][b]` for each further block in order: each
+    /// product and sum one f32 rounding.
+    #[inline]
+    fn tile(self, w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
+        for ((xi, sxi), ti) in x.iter().zip(sx).zip(t.iter_mut()).take(g) {
+            let mut acc = [[0i32; 4]; NB];
+            self.quad(w, xi, &mut acc);
+            let nb = xi.len().div_ceil(QB);
+            for (b, (a, &s)) in acc.iter().zip(sxi.iter()).take(nb).enumerate() {
+                for (tj, &aj) in ti.iter_mut().zip(a.iter()) {
+                    let v = aj as f32 * s;
+                    *tj = if first && b == 0 { v } else { *tj + v };
+                }
+            }
         }
     }
 }
@@ -106,7 +134,11 @@ impl DotI8 for PortableI8 {
     }
 }
 
-/// [`linear_ex_w`] for `Wt::I8` (validation as in the float kernel).
+/// [`linear_ex_w`] for `Wt::I8` (validation as in the float kernel). Up to 4 input rows are
+/// quantised at a time (a chunk of [`CH`] columns each); then four outputs at a time take the
+/// block sums of each row with their four weight rows ([`DotI8::quad`]) and run the epilogue
+/// for those four outputs together.
+#[inline(always)]
 pub(super) fn linear_i8<K: DotI8>(
     kern: K,
     y: &mut [f32],
@@ -125,7 +157,6 @@ pub(super) fn linear_i8<K: DotI8>(
     // past the checks above, every index below is in range: `Internal` marks the unreachable
     let mut xq = [[0i8; CH]; 4];
     let mut sx = [[0.0f32; NB]; 4];
-    let mut acc = [[0i32; 4]; NB];
     let mut r = 0;
     while r < l.rows {
         let g = (l.rows - r).min(4);
@@ -141,22 +172,36 @@ pub(super) fn linear_i8<K: DotI8>(
                     *sb = quantise(qb, xb);
                 }
             }
-            let xs: [&[i8]; 4] = core::array::from_fn(|i| xq[i].get(..n).unwrap_or(&[]));
-            let nb = n.div_ceil(QB);
-            for o in 0..l.out {
-                let s = o * l.w_stride + c0;
-                let w = q.get(s..s + n).ok_or(KernelError::Internal)?;
-                kern.blocks(w, xs, g, &mut acc);
-                for i in 0..g {
-                    let d = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
-                    // t = Σ_b acc_b * sx_b, blocks in column order
-                    let mut t = if c0 == 0 { 0.0 } else { *d };
-                    for (b, a) in acc.iter().enumerate().take(nb) {
-                        let v = a[i] as f32 * sx[i][b];
-                        t = if c0 == 0 && b == 0 { v } else { t + v };
-                    }
-                    *d = t;
+            let mut o = 0;
+            while o < l.out {
+                let m = (l.out - o).min(4);
+                // a last group of fewer than 4 outputs repeats its last row (results unused)
+                let mut w: [&[i8]; 4] = [&[]; 4];
+                for (j, wj) in w.iter_mut().enumerate() {
+                    let s = (o + j.min(m - 1)) * l.w_stride + c0;
+                    *wj = q.get(s..s + n).ok_or(KernelError::Internal)?;
                 }
+                // t = Σ_b acc_b * sx_b, blocks in column order, continued across chunks
+                let mut t = [[0.0f32; 4]; 4];
+                for (i, ti) in t.iter_mut().enumerate().take(g) {
+                    let d0 = (r + i) * l.y_stride + o;
+                    let d = y.get(d0..d0 + m).ok_or(KernelError::Internal)?;
+                    if c0 > 0 {
+                        for (tj, dj) in ti.iter_mut().zip(d) {
+                            *tj = *dj;
+                        }
+                    }
+                }
+                let xs: [&[i8]; 4] = core::array::from_fn(|i| xq[i].get(..n).unwrap_or(&[]));
+                kern.tile(w, xs, g, &sx, &mut t, c0 == 0);
+                for (i, ti) in t.iter().enumerate().take(g) {
+                    let d0 = (r + i) * l.y_stride + o;
+                    let d = y.get_mut(d0..d0 + m).ok_or(KernelError::Internal)?;
+                    for (dj, tj) in d.iter_mut().zip(ti) {
+                        *dj = *tj;
+                    }
+                }
+                o += 4;
             }
             c0 += CH;
         }

@@ -197,7 +197,7 @@ impl<A: Kern<DF32>, B: Kern<DF16>, C: DotI8, E: Kern<DI8>> PerType<A, B, C, E> {
         match w {
             Wt::Float(FloatWt::F32(w)) => linear_core(self.f32, y, x, w, |_| Some(DF32), bias, l),
             Wt::Float(FloatWt::F16(w)) => linear_core(self.f16, y, x, w, |_| Some(DF16), bias, l),
-            Wt::I8 { q, scales } => linear_i8(self.i8, y, x, q, scales, bias, l),
+            Wt::I8 { q, scales } => self.i8.linear(y, x, q, scales, bias, l),
             Wt::I8F32 { q, scales } => linear_core(self.i8f32, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
         }
     }

@@ -237,52 +237,92 @@ fn hsum4(a: &[__m256i; 4]) -> [i32; 4] {
     o
 }
 
-/// [`DotI8::blocks`]: every full [`QB`]-column block in registers (two 32-byte steps), the
-/// last partial one by [`i8_dot4`] / [`i8_dot1`].
+/// The four i32 lane sums of `a[0..4]` (exact integer adds, any order).
 #[target_feature(enable = "avx2")]
-fn i8_blocks(w: &[i8], x: [&[i8]; 4], g: usize, acc: &mut [[i32; 4]; NB]) {
-    let n = w.len();
-    let rows = if g == 1 { 1 } else { 4 };
-    if x.iter().take(rows).any(|r| r.len() < n) {
-        // (callers pass rows of w's length) block by block, as the trait's default
-        for (b, a) in acc.iter_mut().enumerate() {
-            let (c0, c1) = (b * QB, (b * QB + QB).min(n));
-            let Some(wb) = w.get(c0..c1).filter(|_| c0 < c1) else { break };
-            let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..c1).unwrap_or(&[]));
-            *a = if g == 1 { [i8_dot1(wb, xb[0]), 0, 0, 0] } else { i8_dot4(wb, xb) };
-        }
-        return;
+#[inline]
+fn hsum4v(a: &[__m256i; 4]) -> __m128i {
+    let h = _mm256_hadd_epi32(_mm256_hadd_epi32(a[0], a[1]), _mm256_hadd_epi32(a[2], a[3]));
+    _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h))
+}
+
+/// [`DotI8::tile`]: for every full [`QB`]-column block, the four weight rows' halves are
+/// loaded once and their absolute values kept in registers for all `g` input rows; per input
+/// row, `sign(x, w) * |w|` pair-summed (exact), the four block sums reduced together, and the
+/// epilogue's `t + acc * sx` run on the four outputs in one 128-bit register (per lane the
+/// scalar operations, in the same order). A last partial block by [`i8_dot4`].
+#[target_feature(enable = "avx2")]
+#[inline]
+fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
+    let g = g.min(4);
+    let n = x[0].len().min(NB * QB);
+    if w.iter().any(|r| r.len() < n) || x.iter().take(g).any(|r| r.len() < n) {
+        return; // callers pass rows of one length
     }
     let full = n / QB;
-    let wc = w.as_chunks::<32>().0;
-    let xc = x.map(|r| r.as_chunks::<32>().0);
-    for (b, a) in acc.iter_mut().enumerate().take(full) {
-        let (Some(w0), Some(w1)) = (wc.get(2 * b), wc.get(2 * b + 1)) else { break };
-        let (w0, w1) = (load32(w0), load32(w1));
-        let (a0, a1) = (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1));
-        let mut v = [_mm256_setzero_si256(); 4];
-        for (vr, xr) in v.iter_mut().zip(&xc).take(rows) {
-            if let (Some(x0), Some(x1)) = (xr.get(2 * b), xr.get(2 * b + 1)) {
-                *vr = _mm256_add_epi32(madd(a0, w0, load32(x0)), madd(a1, w1, load32(x1)));
+    let mut tv = [_mm_setzero_ps(); 4];
+    for (tvi, ti) in tv.iter_mut().zip(t.iter()).take(g) {
+        // SAFETY: `ti` is 4 readable floats.
+        *tvi = unsafe { _mm_loadu_ps(ti.as_ptr()) };
+    }
+    let ones = _mm256_set1_epi16(1);
+    for b in 0..full {
+        let c = b * QB;
+        // SAFETY: `c + 64 <= n` and every weight row holds at least `n` bytes (checked above):
+        // each load reads 32 bytes inside its slice.
+        let wv: [(__m256i, __m256i); 4] = unsafe {
+            let ld = |r: &[i8]| (_mm256_loadu_si256(r.as_ptr().add(c).cast()), _mm256_loadu_si256(r.as_ptr().add(c + 32).cast()));
+            [ld(w[0]), ld(w[1]), ld(w[2]), ld(w[3])]
+        };
+        let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
+        for i in 0..g {
+            // SAFETY: every input row `i < g` holds at least `n` bytes (checked above).
+            let (x0, x1) = unsafe {
+                let p = x[i].as_ptr().add(c);
+                (_mm256_loadu_si256(p.cast()), _mm256_loadu_si256(p.add(32).cast()))
+            };
+            let mut v = [_mm256_setzero_si256(); 4];
+            for (vj, (&(w0, w1), &(a0, a1))) in v.iter_mut().zip(wv.iter().zip(wa.iter())) {
+                let p0 = _mm256_maddubs_epi16(a0, _mm256_sign_epi8(x0, w0));
+                let p1 = _mm256_maddubs_epi16(a1, _mm256_sign_epi8(x1, w1));
+                *vj = _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
             }
+            let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sx[i][b]));
+            tv[i] = if first && b == 0 { acc } else { _mm_add_ps(tv[i], acc) };
         }
-        *a = hsum4(&v);
     }
-    if full * QB < n && full < NB {
+    if full * QB < n {
         let c0 = full * QB;
-        let wb = w.get(c0..).unwrap_or(&[]);
-        let xb: [&[i8]; 4] = core::array::from_fn(|r| x[r].get(c0..n).unwrap_or(&[]));
-        if let Some(a) = acc.get_mut(full) {
-            *a = if g == 1 { [i8_dot1(wb, xb[0]), 0, 0, 0] } else { i8_dot4(wb, xb) };
+        let wb: [&[i8]; 4] = core::array::from_fn(|j| w[j].get(c0..n).unwrap_or(&[]));
+        for i in 0..g {
+            let a = i8_dot4(x[i].get(c0..n).unwrap_or(&[]), wb);
+            // SAFETY: `a` is 4 readable i32.
+            let acc = _mm_mul_ps(_mm_cvtepi32_ps(unsafe { _mm_loadu_si128(a.as_ptr().cast()) }), _mm_set1_ps(sx[i][full]));
+            tv[i] = if first && full == 0 { acc } else { _mm_add_ps(tv[i], acc) };
         }
     }
+    for (tvi, ti) in tv.iter().zip(t.iter_mut()).take(g) {
+        // SAFETY: `ti` is 4 writable floats.
+        unsafe { _mm_storeu_ps(ti.as_mut_ptr(), *tvi) };
+    }
+}
+
+/// The int8 driver (`int8::linear_i8`) compiled for AVX2, so that [`i8_quad_t`] inlines into
+/// it and its quantisation loops vectorise 8-wide (the same operations per value).
+#[target_feature(enable = "avx2")]
+fn linear_i8_avx2(t: Avx2, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+    super::int8::linear_i8(t, y, x, q, scales, bias, l)
 }
 
 impl DotI8 for Avx2 {
     #[inline]
-    fn blocks(self, w: &[i8], x: [&[i8]; 4], g: usize, acc: &mut [[i32; 4]; NB]) {
+    fn linear(self, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
         // SAFETY: an `Avx2` exists only where `detect` found AVX2.
-        unsafe { i8_blocks(w, x, g, acc) }
+        unsafe { linear_i8_avx2(self, y, x, q, scales, bias, l) }
+    }
+    #[inline]
+    fn tile(self, w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
+        // SAFETY: an `Avx2` exists only where `detect` found AVX2.
+        unsafe { i8_tile(w, x, g, sx, t, first) }
     }
     #[inline]
     fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
