@@ -154,6 +154,9 @@ def linear_cases(seed):
             x[2, :min(k, QB)] = np.float32(0.5) + np.arange(min(k, QB), dtype=np.float32) % 7 - 3
             x[2, 0] = 127.0
         x[0, :1] = np.float32(rng.choice([1e-30, 3e5]))  # a tiny or a huge outlier
+        if k >= QB and rows > 3:
+            x[3, :QB] = np.float32(3e-38) * np.sign(x[3, :QB])  # a block below TINY_BLOCK
+            x[3, 1] = np.float32(2.0 ** -120)                     # one at it
         q = rng.integers(-127, 128, (out, k)).astype(np.int8)
         q[0, :] = 127
         sw = (rng.uniform(1e-4, 0.05, out)).astype(np.float32)

@@ -25,6 +25,8 @@ import torch
 import torch.nn.functional as F
 
 QB = 64
+# below this max|x| (2^-120) a block quantises to zeros with scale 0, so 127 / max|x| is finite
+TINY_BLOCK = float(np.float32(2.0 ** -120))
 
 
 def quantise(x):
@@ -37,9 +39,10 @@ def quantise(x):
         x = torch.cat([x, x.new_zeros(x.shape[:-1] + (pad,))], dim=-1)
     xb = x.reshape(x.shape[:-1] + (nb, QB))
     m = xb.abs().amax(dim=-1)
-    inv = torch.where(m > 0, torch.tensor(127.0, dtype=torch.float32) / m, torch.zeros_like(m))
+    live = m >= TINY_BLOCK
+    inv = torch.where(live, torch.tensor(127.0, dtype=torch.float32) / torch.where(live, m, 1.0), 0.0)
     q = torch.round(xb * inv[..., None]).clamp(-127.0, 127.0).to(torch.int64)
-    return q, m / torch.tensor(127.0, dtype=torch.float32)
+    return q, torch.where(live, m / torch.tensor(127.0, dtype=torch.float32), 0.0)
 
 
 def linear(x, q, sw, bias=None):

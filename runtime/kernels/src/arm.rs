@@ -151,22 +151,8 @@ fn mac16(acc: int32x4_t, w: int8x16_t, x: int8x16_t) -> int32x4_t {
     vpadalq_s16(vpadalq_s16(acc, lo), hi)
 }
 
-/// The int8 dot product of one row, written once for both multiply-accumulates (`mac16`,
-/// `sdot16`); the closure carries its caller's target features.
-#[target_feature(enable = "neon")]
-#[inline]
-fn dot1_by(mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t, w: &[i8], x: &[i8]) -> i32 {
-    let n = w.len().min(x.len());
-    let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
-    let ((wc, wr), (xc, xr)) = (w.as_chunks::<16>(), x.as_chunks::<16>());
-    let mut a = vdupq_n_s32(0);
-    for (w16, x16) in wc.iter().zip(xc) {
-        a = mac(a, ld16(w16), ld16(x16));
-    }
-    vaddvq_s32(a).wrapping_add(dot_i8(wr, xr))
-}
-
-/// One weight row with four input rows, as [`dot1_by`].
+/// One row with four others, written once for both multiply-accumulates (`mac16`, `sdot16`);
+/// the closure carries its caller's target features.
 #[target_feature(enable = "neon")]
 #[inline]
 fn dot4_by(mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
@@ -185,11 +171,6 @@ fn dot4_by(mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t, w: &[i8],
         a[3] = mac(a[3], w16, ld16(v3));
     }
     core::array::from_fn(|i| vaddvq_s32(a[i]).wrapping_add(dot_i8(wr, c[i].1)))
-}
-
-#[target_feature(enable = "neon")]
-fn i_dot1(w: &[i8], x: &[i8]) -> i32 {
-    dot1_by(|a, w, x| mac16(a, w, x), w, x)
 }
 
 #[target_feature(enable = "neon")]
@@ -254,37 +235,22 @@ fn sdot16(acc: int32x4_t, w: int8x16_t, x: int8x16_t) -> int32x4_t {
 }
 
 #[target_feature(enable = "neon,dotprod")]
-fn d_dot1(w: &[i8], x: &[i8]) -> i32 {
-    dot1_by(|a, w, x| sdot16(a, w, x), w, x)
-}
-
-#[target_feature(enable = "neon,dotprod")]
 fn d_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
     dot4_by(|a, w, x| sdot16(a, w, x), w, x)
 }
 
 impl DotI8 for NeonDot {
     #[inline]
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
-        // SAFETY: a `NeonDot` exists only where the CPU has NEON and FEAT_DotProd.
-        unsafe { d_dot1(w, x) }
-    }
-    #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-        // SAFETY: as above.
+        // SAFETY: a `NeonDot` exists only where the CPU has NEON and FEAT_DotProd.
         unsafe { d_dot4(w, x) }
     }
 }
 
 impl DotI8 for Neon {
     #[inline]
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
-        // SAFETY: NEON is in the aarch64 baseline.
-        unsafe { i_dot1(w, x) }
-    }
-    #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-        // SAFETY: as above.
+        // SAFETY: NEON is in the aarch64 baseline.
         unsafe { i_dot4(w, x) }
     }
 }

@@ -215,18 +215,43 @@ fn word(b: &[i8; 4]) -> u32 {
 
 #[cfg(feature = "armv7em")]
 impl super::int8::DotI8 for Dsp {
+    /// Four weight rows against one input row, every block in one pass: each input word is
+    /// loaded and sign-extended once (`sxtb16`, both halves) for the four rows, each weight
+    /// word loaded and extended once, then two `smlad` per row and word: 23 instructions for
+    /// 16 multiply-accumulates, with no per-block call.
     #[inline]
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
-        let n = w.len().min(x.len());
-        let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
-        let ((wc, wr), (xc, xr)) = (w.as_chunks::<4>(), x.as_chunks::<4>());
-        let mut a = 0i32;
-        for (w4, x4) in wc.iter().zip(xc) {
-            let (w, x) = (word(w4), word(x4));
-            a = dsp::smlad(dsp::sxtb16(w), dsp::sxtb16(x), a);
-            a = dsp::smlad(dsp::sxtb16_ror8(w), dsp::sxtb16_ror8(x), a);
+    fn quad(self, w: [&[i8]; 4], x: &[i8], acc: &mut [[i32; 4]; super::int8::NB]) {
+        use super::int8::QB;
+        let n = x.len();
+        let (Some(w0), Some(w1), Some(w2), Some(w3)) = (w[0].get(..n), w[1].get(..n), w[2].get(..n), w[3].get(..n)) else {
+            return; // callers pass weight rows of the input's length
+        };
+        for (b, a) in acc.iter_mut().enumerate() {
+            let (c0, c1) = (b * QB, (b * QB + QB).min(n));
+            if c0 >= c1 {
+                break;
+            }
+            fn blk(r: &[i8], c0: usize, c1: usize) -> &[i8] {
+                r.get(c0..c1).unwrap_or(&[])
+            }
+            let (xb, wb) = (blk(x, c0, c1), [blk(w0, c0, c1), blk(w1, c0, c1), blk(w2, c0, c1), blk(w3, c0, c1)]);
+            let (xc, xr) = xb.as_chunks::<4>();
+            let wc = wb.map(|r| r.as_chunks::<4>());
+            let mut s = [0i32; 4];
+            for ((((x4, a4), b4), c4), d4) in xc.iter().zip(wc[0].0).zip(wc[1].0).zip(wc[2].0).zip(wc[3].0) {
+                let xw = word(x4);
+                let (xe, xo) = (dsp::sxtb16(xw), dsp::sxtb16_ror8(xw));
+                for (sj, w4) in s.iter_mut().zip([a4, b4, c4, d4]) {
+                    let ww = word(w4);
+                    *sj = dsp::smlad(dsp::sxtb16(ww), xe, *sj);
+                    *sj = dsp::smlad(dsp::sxtb16_ror8(ww), xo, *sj);
+                }
+            }
+            for (sj, (_, wr)) in s.iter_mut().zip(wc.iter()) {
+                *sj = sj.wrapping_add(super::int8::dot_i8(wr, xr));
+            }
+            *a = s;
         }
-        a.wrapping_add(super::int8::dot_i8(wr, xr))
     }
     #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {

@@ -23,29 +23,37 @@ pub(crate) const CH: usize = 512;
 /// Scale blocks per chunk.
 pub(crate) const NB: usize = CH / QB;
 
-/// Round to nearest, ties to even, for `|v| < 2^22` (exact IEEE adds; vectorises, no libm).
+/// `rint(v).clamp(-127, 127) as i8` (round to nearest, ties to even) for `|v| <= 128` (here `|v| <= 127` up to rounding): the
+/// sum `v + 1.5 * 2^23` lies in `[2^23, 2^24)`, where f32 steps by 1, so its bits are those
+/// of `1.5 * 2^23` plus the rounded integer; read in integers, it vectorises without the
+/// float-to-int cast's saturation code.
 #[inline(always)]
-fn rint(v: f32) -> f32 {
+fn rint_i8(v: f32) -> i8 {
     const M: f32 = 12_582_912.0; // 1.5 * 2^23
-    (v + M) - M
+    let k = (v + M).to_bits() as i32 - M.to_bits() as i32;
+    k.clamp(-127, 127) as i8
 }
 
+/// Below this `max|x|` a block quantises to zeros with scale 0 (so `127 / max|x|` is always
+/// finite: values this small contribute nothing an f32 result could hold next to normal ones).
+pub(crate) const TINY_BLOCK: f32 = f32::from_bits(0x0380_0000); // 2^-120
+
 /// Quantises `x` (at most [`QB`] values) into `q[..x.len()]` as `rint(x * (127 / max|x|))`;
-/// returns the scale `max|x| / 127` (0 for an all-zero block, whose values quantise to 0).
+/// returns the scale `max|x| / 127` (0 for a block whose `max|x|` is below [`TINY_BLOCK`],
+/// zero among them, whose values quantise to 0).
 pub(super) fn quantise(q: &mut [i8], x: &[f32]) -> f32 {
     let mut m = 0.0f32;
     for &v in x {
         let a = v.abs();
         m = if a > m { a } else { m }; // order-free: max is exact
     }
-    if m == 0.0 {
+    if !(m >= TINY_BLOCK) {
         q.iter_mut().for_each(|v| *v = 0);
         return 0.0;
     }
     let inv = 127.0 / m;
     for (d, &v) in q.iter_mut().zip(x) {
-        // |v * inv| <= 127 up to rounding; the clamp and the saturating cast keep it in range
-        *d = rint(v * inv).clamp(-127.0, 127.0) as i8;
+        *d = rint_i8(v * inv);
     }
     m / 127.0
 }
@@ -68,7 +76,6 @@ pub(super) trait DotI8: Copy {
     fn linear(self, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
         linear_i8(self, y, x, q, scales, bias, l)
     }
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32;
     /// One row with four others: `[w . x[0], w . x[1], w . x[2], w . x[3]]` over `w.len()`.
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4];
     /// The sums of every [`QB`]-column block of one quantised input row `x` (at most [`CH`]
@@ -111,10 +118,6 @@ pub(super) trait DotI8: Copy {
 #[derive(Clone, Copy)]
 pub(super) struct PortableI8;
 impl DotI8 for PortableI8 {
-    #[inline]
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
-        dot_i8(w, x)
-    }
     #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
         let n = w.len();

@@ -177,7 +177,8 @@ mod quant {
 }
 
 /// The int8 kernel against its specification, written out independently: per row and block of
-/// `QB` columns `s = max|x| / 127`, `q = rint(x * (127 / max|x|))` clamped to ±127; exact
+/// `QB` columns `s = max|x| / 127`, `q = rint(x * (127 / max|x|))` clamped to ±127 (zeros and
+/// `s = 0` where `max|x| < 2^-120`); exact
 /// integer sums; `y = (Σ_b acc_b as f32 * s_b) * sw + bias`.
 mod int8_ref {
     extern crate std;
@@ -192,7 +193,7 @@ mod int8_ref {
                 .map(|b| {
                     let xb = &xr[b * QB..(b * QB + QB).min(k)];
                     let m = xb.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-                    if m == 0.0 {
+                    if m < 2f32.powi(-120) {
                         return (b * QB, 0.0, std::vec![0; xb.len()]);
                     }
                     let inv = 127.0 / m;

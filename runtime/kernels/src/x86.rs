@@ -225,18 +225,6 @@ fn i8_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
     core::array::from_fn(|i| hsum(a[i]).wrapping_add(dot_i8(wr, xs[i].get(full..).unwrap_or(&[]))))
 }
 
-/// The four lanes-sums of `a[0..4]` (exact integer adds, any order).
-#[target_feature(enable = "avx2")]
-#[inline]
-fn hsum4(a: &[__m256i; 4]) -> [i32; 4] {
-    let h = _mm256_hadd_epi32(_mm256_hadd_epi32(a[0], a[1]), _mm256_hadd_epi32(a[2], a[3]));
-    let v = _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h));
-    let mut o = [0i32; 4];
-    // SAFETY: `o` is 16 writable bytes.
-    unsafe { _mm_storeu_si128(o.as_mut_ptr().cast(), v) };
-    o
-}
-
 /// The four i32 lane sums of `a[0..4]` (exact integer adds, any order).
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -249,7 +237,7 @@ fn hsum4v(a: &[__m256i; 4]) -> __m128i {
 /// loaded once and their absolute values kept in registers for all `g` input rows; per input
 /// row, `sign(x, w) * |w|` pair-summed (exact), the four block sums reduced together, and the
 /// epilogue's `t + acc * sx` run on the four outputs in one 128-bit register (per lane the
-/// scalar operations, in the same order). A last partial block by [`i8_dot4`].
+/// scalar operations, in the same order). A last partial block by [`i8_dot1`].
 #[target_feature(enable = "avx2")]
 #[inline]
 fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
@@ -294,7 +282,9 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
         let c0 = full * QB;
         let wb: [&[i8]; 4] = core::array::from_fn(|j| w[j].get(c0..n).unwrap_or(&[]));
         for i in 0..g {
-            let a = i8_dot4(x[i].get(c0..n).unwrap_or(&[]), wb);
+            // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
+            let xi = x[i].get(c0..n).unwrap_or(&[]);
+            let a = [i8_dot1(wb[0], xi), i8_dot1(wb[1], xi), i8_dot1(wb[2], xi), i8_dot1(wb[3], xi)];
             // SAFETY: `a` is 4 readable i32.
             let acc = _mm_mul_ps(_mm_cvtepi32_ps(unsafe { _mm_loadu_si128(a.as_ptr().cast()) }), _mm_set1_ps(sx[i][full]));
             tv[i] = if first && full == 0 { acc } else { _mm_add_ps(tv[i], acc) };
@@ -323,11 +313,6 @@ impl DotI8 for Avx2 {
     fn tile(self, w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
         // SAFETY: an `Avx2` exists only where `detect` found AVX2.
         unsafe { i8_tile(w, x, g, sx, t, first) }
-    }
-    #[inline]
-    fn dot1(self, w: &[i8], x: &[i8]) -> i32 {
-        // SAFETY: an `Avx2` exists only where `detect` found AVX2.
-        unsafe { i8_dot1(w, x) }
     }
     #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
