@@ -20,7 +20,7 @@ export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch
 echo "== aarch64: runtime tests under qemu-aarch64"
 cargo test --release --locked --target "$target" -p structformer-kernels -p structformer-runtime
 echo "== aarch64: golden, determinism and quantisation tests under qemu-aarch64"
-cargo test --release --locked --target "$target" -p structformer --test golden_conformance --test determinism --test quantized
+cargo test --release --locked --target "$target" -p structformer --test golden_conformance --test determinism --test quantized --test int8_scheme
 
 echo "== aarch64: output digests against x86-64"
 x86=$(cargo run --release --locked --example golden_digest)
