@@ -237,8 +237,30 @@ fn non_finite_results_are_errors_not_ok() {
     assert_eq!(m.generate_poses(&mut arena, &q, &[], &[sel[0], sel[1], sel[2], sel[3], sel[4]]), Err(RunError::NonFiniteOutput));
 }
 
+/// The unselected objects `context_objects` should keep, computed independently (f64,
+/// a sort): nearest centres to the selected objects' mean centre, ties to the lower index.
+fn nearest_context(x: &[Vec<[f32; 3]>], selected: &[bool], max: usize) -> Vec<u8> {
+    let centre = |o: &Vec<[f32; 3]>| -> [f64; 3] {
+        let n = o.len() as f64;
+        core::array::from_fn(|k| o.iter().map(|p| p[k] as f64).sum::<f64>() / n)
+    };
+    let sel: Vec<[f64; 3]> = (0..x.len()).filter(|&i| selected[i]).map(|i| centre(&x[i])).collect();
+    let r: [f64; 3] = core::array::from_fn(|k| sel.iter().map(|c| c[k]).sum::<f64>() / sel.len() as f64);
+    let mut cand: Vec<(f64, usize)> = (0..x.len())
+        .filter(|&i| !selected[i])
+        .map(|i| {
+            let c = centre(&x[i]);
+            ((0..3).map(|k| (c[k] - r[k]) * (c[k] - r[k])).sum(), i)
+        })
+        .collect();
+    cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut keep: Vec<u8> = cand.iter().take(max).map(|c| c.1 as u8).collect();
+    keep.sort();
+    keep
+}
+
 #[test]
-fn finding_8_too_many_unselected_objects_names_the_context_limit() {
+fn finding_8_unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule() {
     let m = Model::load(golden_model_bytes()).unwrap();
     let mut arena = vec![0u8; m.arena_bytes()];
     let (x, c, sel) = selection_inputs();
@@ -247,8 +269,17 @@ fn finding_8_too_many_unselected_objects_names_the_context_limit() {
     let unselected = s.selected.iter().filter(|v| !**v).count();
     assert!(unselected > 5, "the case leaves {unselected} unselected");
     let mut out = [PoseOutput::default()];
-    let r = m.rearrange(&mut arena, &objs, &sel, Sampling::Deterministic, &mut out);
-    assert_eq!(r, Err(RunError::TooManyUnselected { unselected: unselected as u32, max: 5 }));
-    let msg = r.unwrap_err().to_string();
-    assert!(msg.contains("not selected") && msg.contains("context"), "{msg}");
+    let r = m.rearrange(&mut arena, &objs, &sel, Sampling::Deterministic, &mut out).expect("rearrange with 11 objects");
+    let want = nearest_context(&x, &s.selected, 5);
+    assert_eq!(r.context.as_slice(), want.as_slice());
+    assert_eq!(structformer_runtime::context_objects(&objs, &s.selected, 5).count_ones(), 5);
+    // the same bits as the pose call with those context objects
+    let query: Vec<_> = r.query.iter().map(|&i| objs[i as usize]).collect();
+    let others: Vec<_> = r.context.iter().map(|&i| objs[i as usize]).collect();
+    let ps: [u32; 5] = core::array::from_fn(|i| sel[i]);
+    let direct = m.generate_poses(&mut arena, &query, &others, &ps).unwrap();
+    assert_eq!(out[0], direct);
+    // all unselected objects at once exceed the pose network's context: a typed error
+    let all: Vec<_> = (0..objs.len()).filter(|&i| !s.selected[i]).map(|i| objs[i]).collect();
+    assert_eq!(m.generate_poses(&mut arena, &query, &all, &ps), Err(RunError::TooManyObjects { given: unselected as u32, max: 5 }));
 }

@@ -107,8 +107,10 @@ pub enum RunError {
     SizeOverflow,
     /// `rearrange`: more objects were selected than the pose network takes as queries.
     TooManySelected { selected: u32, max: u32 },
-    /// `rearrange`: more objects were left unselected than the pose network's context
-    /// (`max_other_objects`) holds.
+    /// More objects were left unselected than the pose network's context
+    /// (`max_other_objects`) holds. Reserved (code 34): `rearrange` and `plan` keep the
+    /// context objects `context_objects` chooses instead, and `generate_poses` reports too
+    /// many context objects as `TooManyObjects`.
     TooManyUnselected { unselected: u32, max: u32 },
     /// A network produced a NaN or infinity (reported instead of a poisoned result).
     NonFiniteOutput,

@@ -62,7 +62,7 @@ pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};
 pub use critic::{Choice, Score, Table};
-pub use pipeline::{PlanOutput, Planning, RearrangeOutput};
+pub use pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput};
 pub use pose::{PoseOutput, PoseSink};
 pub use rotation::{Pose12, Transform};
 pub use sampler::Sampling;

@@ -14,7 +14,7 @@ use crate::nets::pose::{self, PoseNet, PoseOutput, PoseSink};
 use crate::nets::selection::{self, SelectionNet, SelectionOutput};
 use crate::critic::{self, Choice, Score, Table};
 use crate::language::Shape;
-use crate::pipeline::{PlanOutput, Planning, RearrangeOutput, Split};
+use crate::pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput, Split};
 use crate::sampler::Sampling;
 use crate::tokenizer::Tokenizer;
 use crate::weights::{tname, TensorSource, Wt, MAX_LAYERS};
@@ -458,8 +458,10 @@ impl<'a> Model<'a> {
 
     /// Runs the whole pipeline. The structure sentence is the first 5 tokens of the 9-token
     /// selection sentence. Selected objects (logit > 0) become the query objects in input
-    /// order, the others the context objects. With no object selected, only the structure
-    /// pose is predicted. Needs a file with both networks.
+    /// order, the others the context objects (input order); when more stay unselected than
+    /// the pose network's `max_other_objects`, [`context_objects`](crate::context_objects)
+    /// chooses which (`RearrangeOutput::context` lists them). With no object selected, only
+    /// the structure pose is predicted. Needs a file with both networks.
     pub fn rearrange(
         &self,
         arena: &mut [u8],
@@ -491,6 +493,7 @@ impl<'a> Model<'a> {
         Ok(RearrangeOutput {
             selection: sp.selection,
             query: sp.indices,
+            context: sp.context,
             samples,
         })
     }
@@ -507,20 +510,14 @@ impl<'a> Model<'a> {
             wanted: crate::format::NetworkKind::Pose,
         })?;
         let selection = self.select(arena, objects, sentence)?;
-        // Checked before any pose work, naming the counts that broke the pose network's
-        // limits (not the total object count).
+        // Checked before any pose work, naming the count that broke the pose network's
+        // limit (not the total object count). Unselected objects beyond the context limit
+        // are left out by `context_objects`' rule instead.
         let selected = selection.selected.iter().filter(|s| **s).count();
-        let unselected = selection.selected.len() - selected;
         if selected > pose_cfg.max_objects as usize {
             return Err(RunError::TooManySelected {
                 selected: selected as u32,
                 max: pose_cfg.max_objects,
-            });
-        }
-        if unselected > pose_cfg.max_other_objects as usize {
-            return Err(RunError::TooManyUnselected {
-                unselected: unselected as u32,
-                max: pose_cfg.max_other_objects,
             });
         }
         let mut sp = Split {
@@ -528,14 +525,17 @@ impl<'a> Model<'a> {
             query: heapless::Vec::new(),
             others: heapless::Vec::new(),
             indices: heapless::Vec::new(),
+            context: heapless::Vec::new(),
             sentence: [0u32; STRUCTURE_SENTENCE],
         };
+        let keep = context_objects(objects, &selection.selected, pose_cfg.max_other_objects as usize);
         for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
             if *sel {
                 sp.query.push(*obj).map_err(|_| RunError::Internal)?;
                 sp.indices.push(i as u8).map_err(|_| RunError::Internal)?;
-            } else {
+            } else if keep & (1 << i) != 0 {
                 sp.others.push(*obj).map_err(|_| RunError::Internal)?;
+                sp.context.push(i as u8).map_err(|_| RunError::Internal)?;
             }
         }
         for (d, s) in sp.sentence.iter_mut().zip(sentence.iter()) {
@@ -627,6 +627,7 @@ impl<'a> Model<'a> {
             rearrange: RearrangeOutput {
                 selection: sp.selection,
                 query: sp.indices,
+                context: sp.context,
                 samples: n,
             },
             best: index,
