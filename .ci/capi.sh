@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # CI for the C ABI (runtime/capi): header matches the Rust signatures (cbindgen), the static
 # library's symbol table holds no allocator, no std and no formatting or panic machinery,
-# and the C test program, built with `cc` against the library, passes the golden cases and
-# the bad-input checks. About 4 minutes on 2 cores from a clean clone (most of it compiling).
+# the packaged library (runtime/capi/dist.sh) exports exactly the header's functions and
+# needs only the C library functions docs/firmware.md lists, the C test program, linked
+# against it beside all of libgcc with --fatal-warnings, passes the golden cases and the
+# bad-input checks, and the firmware example that docs/firmware.md quotes verbatim builds
+# and runs on models/default.sfw. About 4 minutes on 2 cores from a clean clone (most of it
+# compiling).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -71,17 +75,33 @@ fi
 obj_text=$(size -A "$tmp"/$ours | awk '$1 ~ /^\.text/ {t += $2} END {print t}')
 echo "ok: $(echo "$exported" | wc -l) functions, no allocator, no std, no core::fmt, no panic_fmt; archive $(stat -c %s "$lib") bytes, library code (.text) $obj_text bytes"
 
+echo "== capi: the packaged library exports only the sf_ API"
+dist=$(runtime/capi/dist.sh | tail -n 1)
+dist=runtime/capi/$dist
+nm "$dist" >"$tmp/dist_nm.txt"
+dist_globals=$(awk 'NF == 3 && $2 ~ /^[A-TV-Z]$/ {print $3}' "$tmp/dist_nm.txt" | sort -u)
+dist_undefined=$(awk 'NF == 2 && $1 ~ /^[Uuw]$/ {print $2}' "$tmp/dist_nm.txt" | sort -u | tr '\n' ' ')
+if [[ "$dist_globals" != "$declared" ]]; then
+    echo "$dist: global symbols other than the header's functions:"; diff <(echo "$declared") <(echo "$dist_globals"); exit 1
+fi
+# what the C runtime must provide: exactly the list in docs/firmware.md ("Linking from C")
+[[ "$dist_undefined" == "bcmp memcpy memset " ]] || { echo "$dist needs: $dist_undefined(docs/firmware.md lists bcmp memcpy memset)"; exit 1; }
+echo "ok: $dist: $(echo "$dist_globals" | wc -l) global symbols, all sf_; undefined: $dist_undefined"
+
 echo "== capi: C test against the golden cases"
 cargo build --release --locked -p weights-tool --bin weights-tool
 cargo build --release --locked --example capi_cases --example golden_digest
 ./target/release/weights-tool convert tests/golden/selection tests/golden/pose -o "$tmp/golden.sfw"
 ./target/release/examples/capi_cases "$tmp/cases.bin"
 cflags=(-std=c11 -O2 -Wall -Wextra -Werror -pedantic -I runtime/capi/include)
-cc "${cflags[@]}" runtime/capi/tests/golden.c "$lib" -lm -o "$tmp/golden"
+# every object of libgcc linked too: a symbol both define is a "multiple definition" error
+# (cargo's own libstructformer.a fails this: it carries compiler-rt's copies)
+libgcc=(-static-libgcc -Wl,--fatal-warnings -Wl,--whole-archive "$dist" "$(cc -print-libgcc-file-name)" -Wl,--no-whole-archive)
+cc "${cflags[@]}" runtime/capi/tests/golden.c "${libgcc[@]}" -lm -o "$tmp/golden"
 "$tmp/golden" "$tmp/golden.sfw" "$tmp/cases.bin" | tee "$tmp/c.txt"
 echo "linked C test binary: $(stat -c %s "$tmp/golden") bytes"
 # the comparison must be able to fail: with a 1e-6 tolerance the f32 errors (~1e-5) fail it
-cc "${cflags[@]}" -DTOL=1e-6f runtime/capi/tests/golden.c "$lib" -lm -o "$tmp/golden_strict"
+cc "${cflags[@]}" -DTOL=1e-6f runtime/capi/tests/golden.c "$dist" -lm -o "$tmp/golden_strict"
 if "$tmp/golden_strict" "$tmp/golden.sfw" "$tmp/cases.bin" >/dev/null 2>&1; then
     echo "the C test passed with a 1e-6 tolerance: it cannot fail"; exit 1
 fi
@@ -91,4 +111,14 @@ rust=$(./target/release/examples/golden_digest | grep '^digest f32 ')
 c=$(grep '^digest f32 ' "$tmp/c.txt")
 echo "Rust: $rust; C: $c"
 [[ "$rust" == "$c" ]] || { echo "C ABI outputs differ from the Rust API's"; exit 1; }
+
+echo "== capi: the firmware example of docs/firmware.md, every buffer static, on models/default.sfw"
+./target/release/weights-tool header models/default.sfw --prefix SF_DEFAULT -o "$tmp/default_model.h"
+diff -u runtime/capi/examples/default_model.h "$tmp/default_model.h" || { echo "runtime/capi/examples/default_model.h is out of date: target/release/weights-tool header models/default.sfw --prefix SF_DEFAULT -o runtime/capi/examples/default_model.h"; exit 1; }
+bash .ci/verbatim.sh docs/firmware.md
+want=$(./target/release/examples/capi_cases --scene tests/golden/default_cases/sel_real_test_tower_0.safetensors "$tmp/scene.bin")
+cc "${cflags[@]}" -I runtime/capi/examples runtime/capi/examples/firmware.c "${libgcc[@]}" -o "$tmp/firmware"
+"$tmp/firmware" models/default.sfw "$tmp/scene.bin" | tee "$tmp/firmware.txt"
+# its sentence, built from words, is the one recorded with the scene
+grep -qx "$want" "$tmp/firmware.txt" || { echo "the example's sentence is not the scene's ($want)"; exit 1; }
 echo "capi: ok"

@@ -4,6 +4,10 @@
 //!
 //! `cargo run --release --example capi_cases -- OUT.bin`
 //!
+//! `capi_cases --scene CASE.safetensors OUT.bin` instead writes one selection case's scene
+//! for the firmware example (`runtime/capi/examples/firmware.c`): objects n, points p, xyz
+//! `[n][p][3]`, rgb `[n][p][3]`, and prints the case's sentence as `sentence ID ...`.
+//!
 //! Layout (all integers u32 unless noted, floats f32): magic `SFCASES1`, case count, then per
 //! case: name length + bytes, kind (0 selection, 1 pose),
 //! selection: objects n, points p, xyz `[n][p][3]`, rgb `[n][p][3]`, sentence `[9]`, logits `[n]`;
@@ -38,8 +42,13 @@ fn dim(a: &Array<f32>, i: usize) -> u32 {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if let [flag, case, out_path] = args.as_slice() {
+        if flag == "--scene" {
+            return scene(case, out_path);
+        }
+    }
     let [out_path] = args.as_slice() else {
-        eprintln!("usage: capi_cases OUT.bin\n\nWrites tests/golden/cases/*.safetensors as the flat file runtime/capi/tests/golden.c reads.");
+        eprintln!("usage: capi_cases OUT.bin | capi_cases --scene CASE.safetensors OUT.bin\n\nWrites tests/golden/cases/*.safetensors as the flat file runtime/capi/tests/golden.c reads,\nor one selection case's objects for runtime/capi/examples/firmware.c.");
         std::process::exit(2);
     };
     let cases = golden_cases();
@@ -82,4 +91,25 @@ fn main() {
         std::process::exit(1);
     });
     eprintln!("wrote {} cases ({} bytes) to {out_path}", cases.len(), out.len());
+}
+
+fn scene(case: &str, out_path: &str) {
+    let c = weights_tool::golden::read_case(std::path::Path::new(case)).unwrap_or_else(|e| {
+        eprintln!("{case}: {e}");
+        std::process::exit(1);
+    });
+    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &c.case else {
+        eprintln!("{case}: not a selection case");
+        std::process::exit(1);
+    };
+    let mut out = Vec::new();
+    u32s(&mut out, &[dim(xyzs, 0), dim(xyzs, 1)]);
+    f32s(&mut out, xyzs);
+    f32s(&mut out, rgbs);
+    std::fs::write(out_path, &out).unwrap_or_else(|e| {
+        eprintln!("cannot write {out_path}: {e}");
+        std::process::exit(1);
+    });
+    let ids: Vec<String> = ids(sentence).iter().map(|i| i.to_string()).collect();
+    println!("sentence {}", ids.join(" "));
 }

@@ -8,5 +8,6 @@ pub mod sfw_edit;
 pub mod sfw_writer;
 pub mod conform;
 pub mod quant;
+pub mod model_header;
 #[cfg(test)]
 mod test_fixtures;

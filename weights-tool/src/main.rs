@@ -71,6 +71,22 @@ enum Cmd {
         #[arg(long)]
         tensors: bool,
     },
+    /// Write a C header (or Rust constants) with a model file's sizes and limits: file bytes
+    /// and CRC, the arena every call fits in (the worst case over all calls), the batched
+    /// arena, and per network the most objects, points per object and whether colours are
+    /// used. Firmware sizes its static buffers by them.
+    Header {
+        file: PathBuf,
+        /// Prefix of the C macro names (and of the include guard `PREFIX_H`).
+        #[arg(long, default_value = "SF_MODEL")]
+        prefix: String,
+        /// Write Rust `pub const`s instead of a C header.
+        #[arg(long)]
+        rust: bool,
+        /// Output file; default: standard output.
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+    },
     /// Run golden cases (SPEC section 7) and print the largest absolute error per output;
     /// exits 1 when any exceeds the tolerance.
     Conform {
@@ -224,6 +240,24 @@ fn run(cli: Cli) -> Result<bool, String> {
             Ok(true)
         }
         Cmd::Inspect { file, tensors } => inspect(&file, tensors).map(|_| true),
+        Cmd::Header { file, prefix, rust, out } => {
+            if !rust && !(prefix.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
+                return Err(format!("--prefix {prefix:?}: not a C identifier"));
+            }
+            let bytes = load_file(&file)?;
+            let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", file.display()))?;
+            let source = file.display().to_string();
+            let text = if rust {
+                weights_tool::model_header::rust_consts(&model, bytes.as_bytes(), &source)
+            } else {
+                weights_tool::model_header::c_header(&model, bytes.as_bytes(), &prefix, &source)
+            };
+            match out {
+                Some(o) => std::fs::write(&o, text).map_err(|e| format!("{}: {e}", o.display()))?,
+                None => print!("{text}"),
+            }
+            Ok(true)
+        }
         Cmd::Conform { file, cases, tol } => conform(&file, &cases, tol),
     }
 }

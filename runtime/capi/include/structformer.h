@@ -8,6 +8,17 @@
 #include <stddef.h>
 #include <stdint.h>
 
+// Bytes of model storage that suffice on every target (`sf_model_storage_size()` is at
+// most this; a build where it would be more fails to compile), for a static buffer:
+// `static _Alignas(SF_MODEL_STORAGE_ALIGN) uint8_t storage[SF_MODEL_STORAGE_SIZE];`.
+// Fixed, with room above the real size, so that firmware built against this header keeps
+// working with a later library whose model grows a little.
+#define SF_MODEL_STORAGE_SIZE 24576
+
+// Alignment (bytes) that suffices for the model storage on every target
+// (`sf_model_storage_align()` is at most this).
+#define SF_MODEL_STORAGE_ALIGN 8
+
 // Physical costs (m) closer than this count as equal when a sample would displace the
 // deterministic plan (the runtime's `critic::MARGIN`).
 #define SF_CRITIC_MARGIN 0.002
@@ -174,6 +185,13 @@ typedef struct {
   uint8_t query[SF_MAX_OBJECTS];
   // Pose predictions written.
   uint32_t samples;
+  // Indices (ascending) of the unselected objects the pose network saw as context: all
+  // of them when at most the pose network's `max_other_objects` (5) stay unselected,
+  // otherwise the 5 whose centres (mean of their points) are nearest to the mean of the
+  // selected objects' centres (of all objects' centres when none is selected), ties to
+  // the lower index. The others are ignored by the pose network.
+  uint32_t num_context;
+  uint8_t context[SF_MAX_OBJECTS];
 } SfRearrangeOutput;
 
 // Result of `sf_encode_object`: the object's centre and 256-d feature.
@@ -327,10 +345,10 @@ int32_t sf_encode_object(const SfModel *model,
                          const SfObject *object,
                          SfEncoded *out);
 
-// Bytes of storage `sf_model_load` needs for one model.
+// Bytes of storage `sf_model_load` needs for one model (at most `SF_MODEL_STORAGE_SIZE`).
 size_t sf_model_storage_size(void);
 
-// Alignment (bytes) the model storage must have.
+// Alignment (bytes) the model storage must have (at most `SF_MODEL_STORAGE_ALIGN`).
 size_t sf_model_storage_align(void);
 
 // Parses and checks a `.sfw` model (magic, version, CRC, every tensor's shape, bounds and

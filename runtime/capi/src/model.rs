@@ -23,13 +23,26 @@ pub(crate) fn kind(k: u32) -> Result<NetworkKind, Fail> {
     }
 }
 
-/// Bytes of storage `sf_model_load` needs for one model.
+/// Bytes of model storage that suffice on every target (`sf_model_storage_size()` is at
+/// most this; a build where it would be more fails to compile), for a static buffer:
+/// `static _Alignas(SF_MODEL_STORAGE_ALIGN) uint8_t storage[SF_MODEL_STORAGE_SIZE];`.
+/// Fixed, with room above the real size, so that firmware built against this header keeps
+/// working with a later library whose model grows a little.
+pub const SF_MODEL_STORAGE_SIZE: usize = 24_576;
+/// Alignment (bytes) that suffices for the model storage on every target
+/// (`sf_model_storage_align()` is at most this).
+pub const SF_MODEL_STORAGE_ALIGN: usize = 8;
+
+const _: () = assert!(size_of::<SfModel>() <= SF_MODEL_STORAGE_SIZE, "SF_MODEL_STORAGE_SIZE is too small for SfModel");
+const _: () = assert!(align_of::<SfModel>() <= SF_MODEL_STORAGE_ALIGN, "SF_MODEL_STORAGE_ALIGN is too small for SfModel");
+
+/// Bytes of storage `sf_model_load` needs for one model (at most `SF_MODEL_STORAGE_SIZE`).
 #[no_mangle]
 pub extern "C" fn sf_model_storage_size() -> usize {
     size_of::<SfModel>()
 }
 
-/// Alignment (bytes) the model storage must have.
+/// Alignment (bytes) the model storage must have (at most `SF_MODEL_STORAGE_ALIGN`).
 #[no_mangle]
 pub extern "C" fn sf_model_storage_align() -> usize {
     align_of::<SfModel>()
@@ -120,3 +133,4 @@ pub unsafe extern "C" fn sf_model_arena_bytes_batched(model: *const SfModel, bat
         Err(_) => 0,
     }
 }
+

@@ -135,6 +135,13 @@ pub struct SfRearrangeOutput {
     pub query: [u8; SF_MAX_OBJECTS],
     /// Pose predictions written.
     pub samples: u32,
+    /// Indices (ascending) of the unselected objects the pose network saw as context: all
+    /// of them when at most the pose network's `max_other_objects` (5) stay unselected,
+    /// otherwise the 5 whose centres (mean of their points) are nearest to the mean of the
+    /// selected objects' centres (of all objects' centres when none is selected), ties to
+    /// the lower index. The others are ignored by the pose network.
+    pub num_context: u32,
+    pub context: [u8; SF_MAX_OBJECTS],
 }
 
 /// Result of `sf_encode_object`: the object's centre and 256-d feature.
@@ -214,11 +221,17 @@ pub(crate) fn rearrange_out(r: &RearrangeOutput) -> Result<SfRearrangeOutput, Ru
     for (d, v) in query.iter_mut().zip(r.query.iter()) {
         *d = *v;
     }
+    let mut context = [0u8; SF_MAX_OBJECTS];
+    for (d, v) in context.iter_mut().zip(r.context.iter()) {
+        *d = *v;
+    }
     Ok(SfRearrangeOutput {
         selection: selection_out(&r.selection),
         num_query: r.query.len() as u32,
         query,
         samples: u32::try_from(r.samples).map_err(|_| RunError::SizeOverflow)?,
+        num_context: r.context.len() as u32,
+        context,
     })
 }
 

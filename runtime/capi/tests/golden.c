@@ -120,8 +120,64 @@ static int cases_run = 0, sel_cases = 0, det_cases = 0, sampled_cases = 0;
 static float *sel_xyz, *sel_rgb;
 static uint32_t sel_n, sel_p, sel_sentence[9];
 static char sel_name[128];
-static int have_red = 0;
+static int have_red = 0, cluttered = 0;
 static uint32_t red_expected; /* sel_single_object's query feature, color:red (tests/golden/README.md) */
+
+/* The context objects sf_rearrange documents when more than 5 stay unselected, computed
+   here independently (double precision, a sort): the 5 unselected objects whose centres are
+   nearest to the mean centre of the selected ones, ties to the lower index; ascending. */
+static uint32_t nearest_context(const float *xyz, const uint8_t *selected, uint32_t n, uint32_t p, uint32_t max, uint8_t *out) {
+    double c[SF_MAX_OBJECTS][3] = {{0}}, ref[3] = {0, 0, 0}, d2[SF_MAX_OBJECTS];
+    uint32_t ns = 0, cand[SF_MAX_OBJECTS], nc = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        for (uint32_t k = 0; k < p; k++)
+            for (int a = 0; a < 3; a++) c[i][a] += xyz[((size_t)i * p + k) * 3 + a];
+        for (int a = 0; a < 3; a++) c[i][a] /= p;
+        if (selected[i]) { ns++; for (int a = 0; a < 3; a++) ref[a] += c[i][a]; }
+    }
+    for (int a = 0; a < 3; a++) ref[a] /= ns ? ns : 1;
+    for (uint32_t i = 0; i < n; i++) {
+        if (selected[i]) continue;
+        d2[i] = 0;
+        for (int a = 0; a < 3; a++) d2[i] += (c[i][a] - ref[a]) * (c[i][a] - ref[a]);
+        uint32_t j = nc++; /* insertion sort by (distance, index) */
+        while (j > 0 && d2[cand[j - 1]] > d2[i]) { cand[j] = cand[j - 1]; j--; }
+        cand[j] = i;
+    }
+    uint32_t m = nc < max ? nc : max;
+    uint8_t keep[SF_MAX_OBJECTS] = {0};
+    for (uint32_t j = 0; j < m; j++) keep[cand[j]] = 1;
+    uint32_t w = 0;
+    for (uint32_t i = 0; i < n; i++) if (keep[i]) out[w++] = (uint8_t)i;
+    return w;
+}
+
+/* An 11-object scene with more than 5 objects unselected: sf_rearrange takes the documented
+   context objects, and its poses are sf_generate_poses' bits with exactly those. */
+static void cluttered_rearrange(const char *name, const SfObject *objs, const float *xyz, uint32_t n, uint32_t p, const uint32_t *sentence) {
+    SfRearrangeOutput ro;
+    SfPoseOutput rp, gp;
+    int32_t st = sf_rearrange(model, arena, arena_len, objs, n, sentence, SF_SAMPLING_DETERMINISTIC, 0, &rp, 1, &ro);
+    CHECK(st == SF_STATUS_OK, "%s: sf_rearrange: %s", name, sf_status_message(st));
+    if (st != SF_STATUS_OK) return;
+    uint32_t unselected = n - ro.num_query;
+    CHECK(unselected > 5, "%s: only %u objects unselected", name, unselected);
+    uint8_t want[SF_MAX_OBJECTS];
+    uint32_t nw = nearest_context(xyz, ro.selection.selected, n, p, 5, want);
+    CHECK(ro.num_context == 5 && nw == 5 && memcmp(ro.context, want, 5) == 0,
+          "%s: context %u objects [%u %u %u %u %u], want [%u %u %u %u %u]", name, ro.num_context,
+          ro.context[0], ro.context[1], ro.context[2], ro.context[3], ro.context[4], want[0], want[1], want[2], want[3], want[4]);
+    SfObject q[SF_MAX_OBJECTS], o[SF_MAX_OBJECTS];
+    for (uint32_t k = 0; k < ro.num_query; k++) q[k] = objs[ro.query[k]];
+    for (uint32_t k = 0; k < ro.num_context; k++) o[k] = objs[ro.context[k]];
+    EXPECT_STATUS(sf_generate_poses(model, arena, arena_len, q, ro.num_query, o, ro.num_context, sentence, SF_SAMPLING_DETERMINISTIC, 0, &gp, 1, NULL), SF_STATUS_OK);
+    CHECK(memcmp(rp.structure, gp.structure, sizeof gp.structure) == 0 && memcmp(rp.objects, gp.objects, sizeof gp.objects) == 0,
+          "%s: sf_rearrange's poses differ from sf_generate_poses' with its context objects", name);
+    /* every unselected object as context is more than the pose network takes */
+    for (uint32_t i = 0, k = 0; i < n; i++) if (!ro.selection.selected[i]) o[k++] = objs[i];
+    EXPECT_STATUS(sf_generate_poses(model, arena, arena_len, q, ro.num_query, o, unselected, sentence, SF_SAMPLING_DETERMINISTIC, 0, &gp, 1, NULL), SF_STATUS_TOO_MANY_OBJECTS);
+    printf("%-36s rearrange with %u unselected: context %u %u %u %u %u\n", name, unselected, ro.context[0], ro.context[1], ro.context[2], ro.context[3], ro.context[4]);
+}
 
 static void run_selection(const char *name, Reader *r) {
     uint32_t n = rd_u32(r), p = rd_u32(r);
@@ -150,6 +206,10 @@ static void run_selection(const char *name, Reader *r) {
     }
     cases_run++;
     sel_cases++;
+    if (strcmp(name, "sel_max_objects_relational") == 0) {
+        cluttered_rearrange(name, objs, xyz, n, p, sentence);
+        cluttered++;
+    }
     if (strcmp(name, "sel_single_object") == 0) {
         have_red = 1;
         red_expected = sentence[5];
@@ -481,6 +541,7 @@ int main(int argc, char **argv) {
     }
     CHECK(r.p == r.end, "trailing bytes in the cases file");
     CHECK(sel_cases >= 6 && det_cases >= 6 && sampled_cases >= 2, "golden suite incomplete: %d/%d/%d", sel_cases, det_cases, sampled_cases);
+    CHECK(cluttered == 1, "the 11-object case sel_max_objects_relational is missing");
     printf("digest f32 %08x\n", digest);
     bad_inputs(bytes, len, storage, storage_len);
     printf("%d golden cases, %s (%d failures)\n", cases_run, failures ? "FAILED" : "ok", failures);

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Builds the C library and packages it for linking beside any C runtime: one relocatable object
+# (a partial link of our LTO object with the compiler_builtins members it needs) whose only
+# global symbols are the `sf_` functions of include/structformer.h; what it needs from
+# outside stays undefined (memcpy, memset, bcmp, ...; docs/firmware.md lists them). cargo's
+# libstructformer.a also exports compiler-rt's helpers (__mulsc3, __absvdi2, ...), which can
+# collide with libgcc's in a C link.
+#
+#   runtime/capi/dist.sh [TRIPLE] [CARGO ARGS...]
+#     -> runtime/capi/target/dist/TRIPLE/libstructformer.a (default TRIPLE: the host's)
+#
+# Tools: ld and objcopy for the host; for another target TRIPLE's binutils, found as
+# $LD/$OBJCOPY, or arm-none-eabi-ld/-objcopy for thumbv*-none-eabi*.
+set -euo pipefail
+cd "$(dirname "$0")"
+host=$(rustc -vV | sed -n 's/^host: //p')
+triple=${1:-$host}
+shift || true
+case $triple in
+    "$host") cross=(); built=target/release/libstructformer.a; ld=${LD:-ld}; objcopy=${OBJCOPY:-objcopy} ;;
+    thumbv*-none-eabi*) cross=(--target "$triple"); built=target/$triple/release/libstructformer.a; ld=${LD:-arm-none-eabi-ld}; objcopy=${OBJCOPY:-arm-none-eabi-objcopy} ;;
+    *) cross=(--target "$triple"); built=target/$triple/release/libstructformer.a; ld=${LD:?set LD and OBJCOPY to $triple binutils}; objcopy=${OBJCOPY:?set OBJCOPY} ;;
+esac
+cargo build --release --locked "${cross[@]}" "$@"
+out=target/dist/$triple
+mkdir -p "$out"
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+ours=$(ar t "$built" | grep '^structformer-')
+[[ $(wc -w <<<"$ours") == 1 ]] || { echo "expected one structformer object in $built, found: $ours" >&2; exit 1; }
+(cd "$work" && ar x "$OLDPWD/$built" "$ours")
+# the sf_ functions the header declares are the ones kept global
+grep -oE '\bsf_[a-z_0-9]+\(' include/structformer.h | tr -d '(' | sort -u >"$work/keep.txt"
+# the archive after our object: only the members our object needs are linked in
+"$ld" -r -o "$work/combined.o" "$work/$ours" "$built"
+"$objcopy" --keep-global-symbols="$work/keep.txt" --strip-debug "$work/combined.o" "$work/structformer.o"
+rm -f "$out/libstructformer.a"
+ar rcsD "$out/libstructformer.a" "$work/structformer.o"
+echo "$out/libstructformer.a"
