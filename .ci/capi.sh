@@ -14,11 +14,13 @@ root=$PWD
 need=()
 command -v cc >/dev/null || need+=(gcc libc6-dev)
 command -v nm >/dev/null || need+=(binutils)
+command -v arm-none-eabi-gcc >/dev/null || need+=(gcc-arm-none-eabi libnewlib-arm-none-eabi)
 if ((${#need[@]})) || ! command -v cbindgen >/dev/null; then
     apt-get update -qq
     ((${#need[@]} == 0)) || apt-get install -y -qq "${need[@]}" >/dev/null
     command -v cbindgen >/dev/null || apt-get install -y -qq cbindgen >/dev/null || true
 fi
+[ -d "$(rustc --print sysroot)/lib/rustlib/thumbv7em-none-eabihf/lib" ] || rustup target add thumbv7em-none-eabihf
 # the committed header is cbindgen 0.24.3's output (Debian 12's package); other versions
 # format differently, so build that one where the distribution has another
 cbindgen_version=0.24.3
@@ -121,4 +123,21 @@ cc "${cflags[@]}" -I runtime/capi/examples runtime/capi/examples/firmware.c "${l
 "$tmp/firmware" models/default.sfw "$tmp/scene.bin" | tee "$tmp/firmware.txt"
 # its sentence, built from words, is the one recorded with the scene
 grep -qx "$want" "$tmp/firmware.txt" || { echo "the example's sentence is not the scene's ($want)"; exit 1; }
+
+echo "== capi: Cortex-M7 (thumbv7em-none-eabihf, feature armv7em): symbols, and the example linked with newlib and libgcc"
+m7=runtime/capi/$(runtime/capi/dist.sh thumbv7em-none-eabihf --features armv7em | tail -n 1)
+arm-none-eabi-nm "$m7" >"$tmp/m7_nm.txt"
+m7_globals=$(awk 'NF == 3 && $2 ~ /^[A-TV-Z]$/ {print $3}' "$tmp/m7_nm.txt" | sort -u)
+m7_undefined=$(awk 'NF == 2 {print $2}' "$tmp/m7_nm.txt" | sort -u | tr '\n' ' ')
+[[ "$m7_globals" == "$declared" ]] || { echo "$m7: global symbols other than the header's functions:"; diff <(echo "$declared") <(echo "$m7_globals"); exit 1; }
+# docs/firmware.md: on Cortex-M the library needs nothing from the C runtime
+[[ -z "$m7_undefined" ]] || { echo "$m7 needs: $m7_undefined(docs/firmware.md says nothing)"; exit 1; }
+# no f64 on the Cortex-M paths but the two argued in docs/firmware.md ("No f64 on Cortex-M")
+bash .ci/f64-calls.sh "$m7" '^structformer_runtime::(layers::pct::center|tokenizer::Tokenizer::bin)$'
+m7flags=(-mcpu=cortex-m7 -mthumb -mfpu=fpv5-sp-d16 -mfloat-abi=hard)
+# -z noexecstack: newlib's own crt objects lack .note.GNU-stack, which ld warns about
+arm-none-eabi-gcc "${m7flags[@]}" "${cflags[@]}" -I runtime/capi/examples --specs=rdimon.specs runtime/capi/examples/firmware.c \
+    -Wl,-z,noexecstack -Wl,--fatal-warnings -Wl,--whole-archive "$m7" "$(arm-none-eabi-gcc "${m7flags[@]}" -print-libgcc-file-name)" -Wl,--no-whole-archive \
+    -o "$tmp/firmware_m7.elf"
+echo "ok: $m7: $(echo "$m7_globals" | wc -l) global symbols, all sf_, nothing undefined; firmware example linked for the Cortex-M7 ($(arm-none-eabi-size "$tmp/firmware_m7.elf" | awk 'NR == 2 {print $1}') bytes of text)"
 echo "capi: ok"

@@ -12,9 +12,9 @@ cd "$(dirname "$0")/.."
 
 sudo=""
 [ "$(id -u)" -ne 0 ] && sudo="sudo"
-if ! command -v qemu-system-arm >/dev/null || ! command -v jq >/dev/null; then
+if ! command -v qemu-system-arm >/dev/null || ! command -v jq >/dev/null || ! command -v arm-none-eabi-objdump >/dev/null; then
     $sudo apt-get update -qq
-    $sudo apt-get install -y -qq qemu-system-arm jq >/dev/null
+    $sudo apt-get install -y -qq qemu-system-arm jq binutils-arm-none-eabi >/dev/null
 fi
 # the target's standard library present (however it came) or added now
 [ -d "$(rustc --print sysroot)/lib/rustlib/thumbv7em-none-eabihf/lib" ] || rustup target add thumbv7em-none-eabihf
@@ -22,6 +22,8 @@ qemu-system-arm --version | head -n1
 
 # from its own directory: its .cargo/config.toml picks the target and the linker script
 (cd firmware-sim/mcu && cargo build --release)
+# no f64 on the firmware's paths but the object centre (docs/firmware.md, "No f64 on the Cortex-M paths")
+bash .ci/f64-calls.sh firmware-sim/mcu/target/thumbv7em-none-eabihf/release/sf-mcu '^structformer_runtime::layers::pct::center$'
 cargo build --release -p weights-tool -p firmware-sim
 out=target/cortex-m
 mkdir -p "$out"

@@ -419,7 +419,7 @@ pub fn parse(bytes: &[u8]) -> Result<Header<'_>, LoadError> {
     }
     for t in header.types() {
         if let TypeKind::Continuous { min, max, bins } = t.kind {
-            if !(min.is_finite() && max.is_finite() && max > min && bins > 0) {
+            if !(min.is_finite() && max.is_finite() && finite_gt(max, min) && bins > 0) {
                 return Err(LoadError::UnsupportedConfig {
                     what: "continuous vocabulary type range",
                     value: bins as u64,
@@ -473,6 +473,21 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), LoadError> {
     Ok(())
 }
 
+/// `a > b` for finite (non-NaN) `a` and `b`, on their bits: integer instructions only, so
+/// loading a model calls no soft-double helper on a single-precision FPU (Cortex-M4F/M7).
+fn finite_gt(a: f64, b: f64) -> bool {
+    // sign-magnitude to two's complement: order-preserving, and -0.0 equals +0.0 as in `>`
+    let key = |x: f64| {
+        let bits = x.to_bits() as i64;
+        if bits < 0 {
+            -(bits & i64::MAX)
+        } else {
+            bits
+        }
+    };
+    key(a) > key(b)
+}
+
 /// Views `len` bytes at `offset` of `bytes` as f32 values, in place.
 /// Fails with `Misaligned` when the address is not 4-byte aligned (the runtime never copies).
 pub(crate) fn f32_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[f32], LoadError> {
@@ -516,4 +531,17 @@ pub(crate) fn i8_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[i8], Load
     let sub = sub_aligned::<i8>(bytes, offset, len)?;
     // alignment and length were checked by `sub_aligned`
     bytemuck::try_cast_slice(sub).map_err(|_| LoadError::Misaligned { offset })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn finite_gt_is_greater_than_on_finite_values() {
+        let v = [0.0, -0.0, 1.0, -1.0, 0.5, -0.5, f64::MIN, f64::MAX, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 5e-324, -5e-324, 3.25, 1e300, -1e-300];
+        for a in v {
+            for b in v {
+                assert_eq!(super::finite_gt(a, b), a > b, "{a} > {b}");
+            }
+        }
+    }
 }

@@ -94,7 +94,11 @@ pub fn context_objects(objects: &[ObjectCloud<'_>], selected: &[bool], max_other
     if all.count_ones() as usize <= max_others {
         return all;
     }
-    let centres: heapless::Vec<[f32; 3], 32> = objects.iter().take(n).map(centre).collect();
+    let mut centres = [[0.0f32; 3]; 32];
+    for (c, o) in centres.iter_mut().zip(objects.iter().take(n)) {
+        *c = centre(o);
+    }
+    let centres = centres.get(..n).unwrap_or(&[]);
     let any_selected = (0..n).any(|i| !is_context(i));
     let mut reference = [0.0f32; 3];
     let mut count = 0u32;

@@ -6,6 +6,7 @@
  *   cc -std=c11 -Wall -Wextra -Werror -pedantic -I runtime/capi/include -I runtime/capi/examples \
  *      runtime/capi/examples/firmware.c libstructformer.a -o firmware
  *   ./firmware models/default.sfw SCENE.bin     (capi_cases --scene writes SCENE.bin) */
+#include <inttypes.h>
 #include <stdint.h>
 #include <stdio.h>
 
@@ -61,7 +62,7 @@ int main(int argc, char **argv) {
     uint32_t head[2];
     if (!m || !s || !read_exactly(m, model_bytes, sizeof model_bytes) || fgetc(m) != EOF || !read_exactly(s, head, sizeof head) ||
         head[0] > MAX_OBJECTS || head[1] != NUM_POINTS || !read_exactly(s, xyz, head[0] * sizeof xyz[0]) || !read_exactly(s, rgb, head[0] * sizeof rgb[0])) {
-        fprintf(stderr, "usage: firmware MODEL.sfw SCENE.bin (the model this example was built for, a scene of at most %d objects of %d points)\n", MAX_OBJECTS, NUM_POINTS);
+        fprintf(stderr, "usage: firmware MODEL.sfw SCENE.bin (the model this example was built for, a scene of at most %u objects of %u points)\n", MAX_OBJECTS, NUM_POINTS);
         return 2;
     }
     uint32_t sentence[SF_SELECTION_SENTENCE];
@@ -73,16 +74,16 @@ int main(int argc, char **argv) {
     if (st == SF_STATUS_OK) st = instruction(sentence);
     if (st == SF_STATUS_OK) st = rearrange(head[0], sentence);
     if (st != SF_STATUS_OK) {
-        fprintf(stderr, "status %d: %s\n", st, sf_status_message(st));
+        fprintf(stderr, "status %" PRId32 ": %s\n", st, sf_status_message(st));
         return 1;
     }
     printf("sentence");
-    for (int i = 0; i < SF_SELECTION_SENTENCE; i++) printf(" %u", sentence[i]);
+    for (int i = 0; i < SF_SELECTION_SENTENCE; i++) printf(" %" PRIu32, sentence[i]);
     printf("\nselected");
-    for (uint32_t k = 0; k < out.num_query; k++) printf(" %u", out.query[k]);
-    printf("\n%u samples\n", out.samples);
+    for (uint32_t k = 0; k < out.num_query; k++) printf(" %u", (unsigned)out.query[k]);
+    printf("\n%" PRIu32 " samples\n", out.samples);
     for (uint32_t k = 0; k < out.num_query; k++)
-        printf("sample 0: object %u moves by (%.3f, %.3f, %.3f) m\n", out.query[k], poses[0].world[k].translation[0],
+        printf("sample 0: object %u moves by (%.3f, %.3f, %.3f) m\n", (unsigned)out.query[k], poses[0].world[k].translation[0],
                poses[0].world[k].translation[1], poses[0].world[k].translation[2]);
     return 0;
 }

@@ -236,7 +236,10 @@ fn check_point(object: u16, i: usize, p: &[f32; 3], max: f32) -> Result<(), RunE
 }
 
 /// Object centre as agreed with the reference: f32 coordinates summed as f64 in point order,
-/// divided by N in f64, cast to f32.
+/// divided by N in f64, cast to f32. The one f64 computation of inference (f32 sums round
+/// differently); kept out of line so the Cortex-M symbol checks (`.ci/f64-calls.sh`) can
+/// name it as the only caller of the soft-double helpers there.
+#[inline(never)]
 pub fn center(xyz: &[[f32; 3]]) -> [f32; 3] {
     let mut s = [0.0f64; 3];
     for p in xyz {
