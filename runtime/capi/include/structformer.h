@@ -75,54 +75,96 @@
 #define SF_WORD_COMPARE 4
 
 // What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
-// names one failure and `sf_status_message` describes it.
+// names one failure and `sf_status_message` describes it. "Inference calls": sf_select,
+// sf_generate_poses, sf_rearrange, sf_rearrange_best, sf_encode_object; "tokenizer calls":
+// sf_vocab_size, sf_token_lookup, sf_token_bin, sf_token_id, sf_structure_sentence,
+// sf_selection_sentence.
 enum SfStatus
 #ifdef __cplusplus
   : int32_t
 #endif // __cplusplus
  {
   SF_STATUS_OK = 0,
+  // sf_model_load: not a `.sfw` file.
   SF_STATUS_BAD_MAGIC = 1,
+  // sf_model_load: another format version.
   SF_STATUS_UNSUPPORTED_VERSION = 2,
+  // sf_model_load: `len` shorter than the file says.
   SF_STATUS_TRUNCATED = 3,
+  // sf_model_load: the file's CRC-32 does not match its bytes.
   SF_STATUS_CRC_MISMATCH = 4,
+  // sf_model_load: the header does not decode.
   SF_STATUS_HEADER_DECODE = 5,
+  // sf_model_load: a configuration value outside the runtime's limits.
   SF_STATUS_UNSUPPORTED_CONFIG = 6,
+  // sf_model_load: a tensor stored in a type it cannot have.
   SF_STATUS_UNSUPPORTED_DTYPE = 7,
+  // sf_model_load: a tensor the network needs is absent.
   SF_STATUS_TENSOR_MISSING = 8,
+  // sf_model_load: a tensor has the wrong shape.
   SF_STATUS_TENSOR_SHAPE = 9,
+  // sf_model_load: tensor data outside the file.
   SF_STATUS_TENSOR_OUT_OF_BOUNDS = 10,
+  // sf_model_load: model bytes (or a tensor in them) not 4-byte aligned.
   SF_STATUS_MISALIGNED = 11,
+  // sf_model_load: the same network twice.
   SF_STATUS_DUPLICATE_NETWORK = 12,
+  // sf_model_config and the inference calls: the file has no network of that kind.
   SF_STATUS_WRONG_NETWORK = 13,
+  // sf_model_load: a big-endian target.
   SF_STATUS_UNSUPPORTED_PLATFORM = 14,
+  // Inference calls: a coordinate or colour is NaN or infinite.
   SF_STATUS_NON_FINITE_POINT = 15,
+  // Inference calls: an object with no points.
   SF_STATUS_EMPTY_OBJECT = 16,
+  // Inference calls: `num_points` differs from the network's `num_pts`.
   SF_STATUS_POINT_COUNT = 17,
+  // Inference calls: `rgb` null where the network reads colours.
   SF_STATUS_MISSING_RGB = 18,
+  // sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: more objects than the network takes (or than `SF_MAX_OBJECTS`).
   SF_STATUS_TOO_MANY_OBJECTS = 19,
+  // sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: a token id not below the vocabulary size.
   SF_STATUS_TOKEN_OUT_OF_RANGE = 20,
+  // sf_generate_poses, sf_rearrange, sf_rearrange_best: no objects and an all-PAD sentence.
   SF_STATUS_EMPTY_SEQUENCE = 21,
+  // sf_generate_poses, sf_rearrange (no output slot), sf_rearrange_best (`samples` 0 or `scores_len < samples`).
   SF_STATUS_OUTPUT_TOO_SMALL = 22,
+  // Tokenizer calls: a type, value or comparator the vocabulary lacks.
   SF_STATUS_UNKNOWN_TOKEN = 23,
+  // Tokenizer calls: a continuous value outside its type's range, or NaN.
   SF_STATUS_VALUE_OUT_OF_RANGE = 24,
+  // Tokenizer calls: the file carries no vocabulary.
   SF_STATUS_NO_VOCABULARY = 25,
+  // Inference calls: the arena is shorter than the call needs (`sf_model_arena_bytes` suffices).
   SF_STATUS_ARENA_TOO_SMALL = 26,
+  // sf_model_load and the inference calls: a size computation overflowed.
   SF_STATUS_SIZE_OVERFLOW = 27,
+  // Any call: an internal consistency check failed (a bug).
   SF_STATUS_INTERNAL = 28,
+  // Inference calls: a finite coordinate or colour beyond 1e4.
   SF_STATUS_POINT_OUT_OF_RANGE = 29,
+  // sf_model_load: a weight is NaN or infinite.
   SF_STATUS_NON_FINITE_WEIGHT = 30,
+  // sf_model_load: an int8 row scale NaN, negative or too large.
   SF_STATUS_SCALE_OUT_OF_RANGE = 31,
+  // sf_model_load: tensor data overlaps the header or another tensor.
   SF_STATUS_TENSOR_OVERLAP = 32,
+  // sf_rearrange, sf_rearrange_best: more objects selected than the pose network's query limit.
   SF_STATUS_TOO_MANY_SELECTED = 33,
+  // Reserved, returned by no call: the pipeline keeps the nearest unselected objects as context.
   SF_STATUS_TOO_MANY_UNSELECTED = 34,
+  // Inference calls: a network produced a NaN or infinity.
   SF_STATUS_NON_FINITE_OUTPUT = 35,
+  // sf_rearrange_best: the table is not finite or has an empty extent.
   SF_STATUS_BAD_TABLE = 36,
+  // sf_rearrange_best: a prediction the critic cannot score.
   SF_STATUS_BAD_PLAN = 37,
+  // Inference calls: kernel buffers inconsistent with their shape (a bug).
   SF_STATUS_BAD_LAYOUT = 38,
   // A required pointer argument is null.
   SF_STATUS_NULL_POINTER = 100,
-  // An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
+  // An enum-like argument has an unknown value, an array pointer is not aligned for its
+  // element type, or a length's bytes exceed `PTRDIFF_MAX` (e.g. `num_points = SIZE_MAX`).
   SF_STATUS_INVALID_ARGUMENT = 101,
   // The model storage is smaller than `sf_model_storage_size()` or not aligned to
   // `sf_model_storage_align()`.

@@ -14,52 +14,94 @@ use structformer_runtime::Error;
 use structformer_runtime::{LoadError, RunError, TokenizerError};
 
 /// What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
-/// names one failure and `sf_status_message` describes it.
+/// names one failure and `sf_status_message` describes it. "Inference calls": sf_select,
+/// sf_generate_poses, sf_rearrange, sf_rearrange_best, sf_encode_object; "tokenizer calls":
+/// sf_vocab_size, sf_token_lookup, sf_token_bin, sf_token_id, sf_structure_sentence,
+/// sf_selection_sentence.
 #[repr(i32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SfStatus {
     Ok = 0,
+    /// sf_model_load: not a `.sfw` file.
     BadMagic = 1,
+    /// sf_model_load: another format version.
     UnsupportedVersion = 2,
+    /// sf_model_load: `len` shorter than the file says.
     Truncated = 3,
+    /// sf_model_load: the file's CRC-32 does not match its bytes.
     CrcMismatch = 4,
+    /// sf_model_load: the header does not decode.
     HeaderDecode = 5,
+    /// sf_model_load: a configuration value outside the runtime's limits.
     UnsupportedConfig = 6,
+    /// sf_model_load: a tensor stored in a type it cannot have.
     UnsupportedDtype = 7,
+    /// sf_model_load: a tensor the network needs is absent.
     TensorMissing = 8,
+    /// sf_model_load: a tensor has the wrong shape.
     TensorShape = 9,
+    /// sf_model_load: tensor data outside the file.
     TensorOutOfBounds = 10,
+    /// sf_model_load: model bytes (or a tensor in them) not 4-byte aligned.
     Misaligned = 11,
+    /// sf_model_load: the same network twice.
     DuplicateNetwork = 12,
+    /// sf_model_config and the inference calls: the file has no network of that kind.
     WrongNetwork = 13,
+    /// sf_model_load: a big-endian target.
     UnsupportedPlatform = 14,
+    /// Inference calls: a coordinate or colour is NaN or infinite.
     NonFinitePoint = 15,
+    /// Inference calls: an object with no points.
     EmptyObject = 16,
+    /// Inference calls: `num_points` differs from the network's `num_pts`.
     PointCount = 17,
+    /// Inference calls: `rgb` null where the network reads colours.
     MissingRgb = 18,
+    /// sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: more objects than the network takes (or than `SF_MAX_OBJECTS`).
     TooManyObjects = 19,
+    /// sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: a token id not below the vocabulary size.
     TokenOutOfRange = 20,
+    /// sf_generate_poses, sf_rearrange, sf_rearrange_best: no objects and an all-PAD sentence.
     EmptySequence = 21,
+    /// sf_generate_poses, sf_rearrange (no output slot), sf_rearrange_best (`samples` 0 or `scores_len < samples`).
     OutputTooSmall = 22,
+    /// Tokenizer calls: a type, value or comparator the vocabulary lacks.
     UnknownToken = 23,
+    /// Tokenizer calls: a continuous value outside its type's range, or NaN.
     ValueOutOfRange = 24,
+    /// Tokenizer calls: the file carries no vocabulary.
     NoVocabulary = 25,
+    /// Inference calls: the arena is shorter than the call needs (`sf_model_arena_bytes` suffices).
     ArenaTooSmall = 26,
+    /// sf_model_load and the inference calls: a size computation overflowed.
     SizeOverflow = 27,
+    /// Any call: an internal consistency check failed (a bug).
     Internal = 28,
+    /// Inference calls: a finite coordinate or colour beyond 1e4.
     PointOutOfRange = 29,
+    /// sf_model_load: a weight is NaN or infinite.
     NonFiniteWeight = 30,
+    /// sf_model_load: an int8 row scale NaN, negative or too large.
     ScaleOutOfRange = 31,
+    /// sf_model_load: tensor data overlaps the header or another tensor.
     TensorOverlap = 32,
+    /// sf_rearrange, sf_rearrange_best: more objects selected than the pose network's query limit.
     TooManySelected = 33,
+    /// Reserved, returned by no call: the pipeline keeps the nearest unselected objects as context.
     TooManyUnselected = 34,
+    /// Inference calls: a network produced a NaN or infinity.
     NonFiniteOutput = 35,
+    /// sf_rearrange_best: the table is not finite or has an empty extent.
     BadTable = 36,
+    /// sf_rearrange_best: a prediction the critic cannot score.
     BadPlan = 37,
+    /// Inference calls: kernel buffers inconsistent with their shape (a bug).
     BadLayout = 38,
     /// A required pointer argument is null.
     NullPointer = 100,
-    /// An enum-like argument has an unknown value, or a float array pointer is not 4-byte aligned.
+    /// An enum-like argument has an unknown value, an array pointer is not aligned for its
+    /// element type, or a length's bytes exceed `PTRDIFF_MAX` (e.g. `num_points = SIZE_MAX`).
     InvalidArgument = 101,
     /// The model storage is smaller than `sf_model_storage_size()` or not aligned to
     /// `sf_model_storage_align()`.
