@@ -279,7 +279,16 @@ fn finding_8_unselected_objects_beyond_the_context_limit_are_chosen_by_the_docum
     let ps: [u32; 5] = core::array::from_fn(|i| sel[i]);
     let direct = m.generate_poses(&mut arena, &query, &others, &ps).unwrap();
     assert_eq!(out[0], direct);
-    // all unselected objects at once exceed the pose network's context: a typed error
+
+    // the critic of plan() scores against every unselected object, not only the context
+    let mut scores = [structformer_runtime::Score::default(); 2];
+    let mut best = PoseOutput::default();
+    let table = structformer_runtime::Table::default();
+    let p = m.plan(&mut arena, &objs, &sel, structformer_runtime::Planning::Best { seed: 3, samples: 2 }, &table, &mut scores, &mut best).expect("plan with 11 objects");
+    assert_eq!(p.rearrange.context, r.context);
     let all: Vec<_> = (0..objs.len()).filter(|&i| !s.selected[i]).map(|i| objs[i]).collect();
+    let rescored = structformer_runtime::critic::score(&table, &query, &all, &best, m.shape_of(&ps)).unwrap();
+    assert_eq!(rescored, scores[p.best]);
+    // all unselected objects at once exceed the pose network's context: a typed error
     assert_eq!(m.generate_poses(&mut arena, &query, &all, &ps), Err(RunError::TooManyObjects { given: unselected as u32, max: 5 }));
 }

@@ -526,6 +526,7 @@ impl<'a> Model<'a> {
             others: heapless::Vec::new(),
             indices: heapless::Vec::new(),
             context: heapless::Vec::new(),
+            unselected: heapless::Vec::new(),
             sentence: [0u32; STRUCTURE_SENTENCE],
         };
         let keep = context_objects(objects, &selection.selected, pose_cfg.max_other_objects as usize);
@@ -533,9 +534,12 @@ impl<'a> Model<'a> {
             if *sel {
                 sp.query.push(*obj).map_err(|_| RunError::Internal)?;
                 sp.indices.push(i as u8).map_err(|_| RunError::Internal)?;
-            } else if keep & (1 << i) != 0 {
-                sp.others.push(*obj).map_err(|_| RunError::Internal)?;
-                sp.context.push(i as u8).map_err(|_| RunError::Internal)?;
+            } else {
+                sp.unselected.push(*obj).map_err(|_| RunError::Internal)?;
+                if keep & (1 << i) != 0 {
+                    sp.others.push(*obj).map_err(|_| RunError::Internal)?;
+                    sp.context.push(i as u8).map_err(|_| RunError::Internal)?;
+                }
             }
         }
         for (d, s) in sp.sentence.iter_mut().zip(sentence.iter()) {
@@ -562,6 +566,8 @@ impl<'a> Model<'a> {
     /// [`critic::Choice`] picks by the critic's scores on `table`: the deterministic plan
     /// unless a sample has physical costs lower by more than [`critic::MARGIN`]. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
     /// samples, else `OutputTooSmall`); `best` receives the chosen prediction. The critic
+    /// scores against every unselected object, also those beyond the pose network's context
+    /// ([`context_objects`](crate::context_objects)). The critic
     /// takes no arena (see its module), so the arena size is [`Model::arena_bytes`] as ever.
     #[allow(clippy::too_many_arguments)]
     pub fn plan(
@@ -609,7 +615,8 @@ impl<'a> Model<'a> {
         let shape = self.shape_of(&sp.sentence);
         let mut choice = Choice::default();
         let mut sink = |b: usize, p: &PoseOutput| {
-            let s = critic::score(table, &sp.query, &sp.others, p, shape)?;
+            // every object left on the table, not only the pose network's context
+            let s = critic::score(table, &sp.query, &sp.unselected, p, shape)?;
             on_score(b, &s)?;
             if choice.offer(b, &s) {
                 best.clone_from(p);

@@ -64,6 +64,9 @@ pub(crate) struct Split<'o> {
     pub others: heapless::Vec<ObjectCloud<'o>, MAX_OBJECTS>,
     pub indices: heapless::Vec<u8, MAX_OBJECTS>,
     pub context: heapless::Vec<u8, MAX_OBJECTS>,
+    /// Every unselected object (the critic's obstacles); `others` is the part the pose
+    /// network sees.
+    pub unselected: heapless::Vec<ObjectCloud<'o>, MAX_OBJECTS>,
     pub sentence: [u32; STRUCTURE_SENTENCE],
 }
 

@@ -108,3 +108,46 @@ pub fn rust_consts(model: &Model<'_>, bytes: &[u8], source: &str) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sfw_writer::AlignedBytes;
+
+    fn value(text: &str, prefix: &str) -> u64 {
+        let line = text.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} in\n{text}"));
+        let v = line[prefix.len()..].trim().trim_end_matches(';').trim_end_matches('u');
+        match v.strip_prefix("0x") {
+            Some(h) => u64::from_str_radix(h, 16).unwrap(),
+            None => v.parse().unwrap(),
+        }
+    }
+
+    #[test]
+    fn both_outputs_state_the_model_s_sizes_and_limits() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default.sfw");
+        let bytes = AlignedBytes::from_slice(&std::fs::read(path).expect("models/default.sfw"));
+        let m = Model::load(bytes.as_bytes()).unwrap();
+        let (sel, pose) = (m.selection_config().unwrap(), m.pose_config().unwrap());
+        let c = c_header(&m, bytes.as_bytes(), "SF_X", "default.sfw");
+        let r = rust_consts(&m, bytes.as_bytes(), "default.sfw");
+        let crc = u32::from_le_bytes(bytes.as_bytes()[24..28].try_into().unwrap());
+        for (name, want) in [
+            ("MODEL_BYTES", bytes.as_bytes().len() as u64),
+            ("ARENA_BYTES", m.arena_bytes() as u64),
+            ("ARENA_BYTES_BATCHED", m.arena_bytes_batched(MAX_BATCH) as u64),
+            ("SELECTION_MAX_OBJECTS", sel.max_objects as u64),
+            ("SELECTION_NUM_POINTS", sel.num_pts as u64),
+            ("SELECTION_USE_RGB", sel.use_rgb as u64),
+            ("POSE_MAX_OBJECTS", pose.max_objects as u64),
+            ("POSE_MAX_OTHERS", pose.max_other_objects as u64),
+            ("POSE_USE_RGB", pose.use_rgb as u64),
+            ("MODEL_CRC32", crc as u64),
+        ] {
+            assert_eq!(value(&c, &format!("#define SF_X_{name} ")), want, "C {name}");
+            let ty = if name == "MODEL_CRC32" { "u32" } else { "usize" };
+            assert_eq!(value(&r, &format!("pub const {name}: {ty} = ")), want, "Rust {name}");
+        }
+        assert!(c.contains("#ifndef SF_X_H\n#define SF_X_H\n") && c.trim_end().ends_with("#endif /* SF_X_H */"));
+    }
+}
