@@ -280,7 +280,9 @@ fn finding_8_unselected_objects_beyond_the_context_limit_are_chosen_by_the_docum
     let direct = m.generate_poses(&mut arena, &query, &others, &ps).unwrap();
     assert_eq!(out[0], direct);
 
-    // the critic of plan() scores against every unselected object, not only the context
+    // plan() takes the same context; the score it reports for its choice is the critic's
+    // against every unselected object (on this scene the object left out of the context
+    // changes no cost, so this does not tell the two obstacle sets apart)
     let mut scores = [structformer_runtime::Score::default(); 2];
     let mut best = PoseOutput::default();
     let table = structformer_runtime::Table::default();
