@@ -14,7 +14,7 @@ use crate::nets::pose::{self, PoseNet, PoseOutput, PoseSink};
 use crate::nets::selection::{self, SelectionNet, SelectionOutput};
 use crate::critic::{self, Choice, Score, Table};
 use crate::language::Shape;
-use crate::pipeline::{PlanOutput, Planning, RearrangeOutput, Split};
+use crate::pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput, Split};
 use crate::sampler::Sampling;
 use crate::tokenizer::Tokenizer;
 use crate::weights::{tname, TensorSource, Wt, MAX_LAYERS};
@@ -458,8 +458,10 @@ impl<'a> Model<'a> {
 
     /// Runs the whole pipeline. The structure sentence is the first 5 tokens of the 9-token
     /// selection sentence. Selected objects (logit > 0) become the query objects in input
-    /// order, the others the context objects. With no object selected, only the structure
-    /// pose is predicted. Needs a file with both networks.
+    /// order, the others the context objects (input order); when more stay unselected than
+    /// the pose network's `max_other_objects`, [`context_objects`](crate::context_objects)
+    /// chooses which (`RearrangeOutput::context` lists them). With no object selected, only
+    /// the structure pose is predicted. Needs a file with both networks.
     pub fn rearrange(
         &self,
         arena: &mut [u8],
@@ -491,6 +493,7 @@ impl<'a> Model<'a> {
         Ok(RearrangeOutput {
             selection: sp.selection,
             query: sp.indices,
+            context: sp.context,
             samples,
         })
     }
@@ -507,20 +510,14 @@ impl<'a> Model<'a> {
             wanted: crate::format::NetworkKind::Pose,
         })?;
         let selection = self.select(arena, objects, sentence)?;
-        // Checked before any pose work, naming the counts that broke the pose network's
-        // limits (not the total object count).
+        // Checked before any pose work, naming the count that broke the pose network's
+        // limit (not the total object count). Unselected objects beyond the context limit
+        // are left out by `context_objects`' rule instead.
         let selected = selection.selected.iter().filter(|s| **s).count();
-        let unselected = selection.selected.len() - selected;
         if selected > pose_cfg.max_objects as usize {
             return Err(RunError::TooManySelected {
                 selected: selected as u32,
                 max: pose_cfg.max_objects,
-            });
-        }
-        if unselected > pose_cfg.max_other_objects as usize {
-            return Err(RunError::TooManyUnselected {
-                unselected: unselected as u32,
-                max: pose_cfg.max_other_objects,
             });
         }
         let mut sp = Split {
@@ -528,14 +525,21 @@ impl<'a> Model<'a> {
             query: heapless::Vec::new(),
             others: heapless::Vec::new(),
             indices: heapless::Vec::new(),
+            context: heapless::Vec::new(),
+            unselected: heapless::Vec::new(),
             sentence: [0u32; STRUCTURE_SENTENCE],
         };
+        let keep = context_objects(objects, &selection.selected, pose_cfg.max_other_objects as usize);
         for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
             if *sel {
                 sp.query.push(*obj).map_err(|_| RunError::Internal)?;
                 sp.indices.push(i as u8).map_err(|_| RunError::Internal)?;
             } else {
-                sp.others.push(*obj).map_err(|_| RunError::Internal)?;
+                sp.unselected.push(*obj).map_err(|_| RunError::Internal)?;
+                if keep & (1 << i) != 0 {
+                    sp.others.push(*obj).map_err(|_| RunError::Internal)?;
+                    sp.context.push(i as u8).map_err(|_| RunError::Internal)?;
+                }
             }
         }
         for (d, s) in sp.sentence.iter_mut().zip(sentence.iter()) {
@@ -562,6 +566,8 @@ impl<'a> Model<'a> {
     /// [`critic::Choice`] picks by the critic's scores on `table`: the deterministic plan
     /// unless a sample has physical costs lower by more than [`critic::MARGIN`]. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
     /// samples, else `OutputTooSmall`); `best` receives the chosen prediction. The critic
+    /// scores against every unselected object, also those beyond the pose network's context
+    /// ([`context_objects`](crate::context_objects)). The critic
     /// takes no arena (see its module), so the arena size is [`Model::arena_bytes`] as ever.
     #[allow(clippy::too_many_arguments)]
     pub fn plan(
@@ -609,7 +615,8 @@ impl<'a> Model<'a> {
         let shape = self.shape_of(&sp.sentence);
         let mut choice = Choice::default();
         let mut sink = |b: usize, p: &PoseOutput| {
-            let s = critic::score(table, &sp.query, &sp.others, p, shape)?;
+            // every object left on the table, not only the pose network's context
+            let s = critic::score(table, &sp.query, &sp.unselected, p, shape)?;
             on_score(b, &s)?;
             if choice.offer(b, &s) {
                 best.clone_from(p);
@@ -627,6 +634,7 @@ impl<'a> Model<'a> {
             rearrange: RearrangeOutput {
                 selection: sp.selection,
                 query: sp.indices,
+                context: sp.context,
                 samples: n,
             },
             best: index,
