@@ -10,6 +10,7 @@
 //! - [`eval`]: episodes and their results; [`rng`]: the deterministic random numbers;
 //!   [`frames`]: the table-top frame.
 
+pub mod campaign;
 pub mod eval;
 pub mod firmware;
 pub mod rng;

@@ -12,7 +12,6 @@ use firmware_sim::task::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
 use structformer_runtime::{Planning, Sampling};
 use serde_json::json;
-use std::collections::BTreeMap;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
@@ -140,6 +139,24 @@ enum Cmd {
         /// the B = 1 run's episodes (`scripts/compare_evals.py` checks this on full runs).
         #[arg(long)]
         choices: bool,
+        /// Episodes run at once, each on its own thread with its own planner (default: every
+        /// core). The JSON is the same whatever the number, wall-clock times aside.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run only slice I of N (0-based, e.g. 0/4) of the episodes, to spread one evaluation
+        /// over machines; `merge` joins the N --json outputs into the whole run's JSON.
+        #[arg(long)]
+        shard: Option<firmware_sim::campaign::Shard>,
+    },
+    /// Joins the --json outputs of `eval --shard I/N` (every shard of one run, in any order)
+    /// into exactly the JSON the whole run writes.
+    Merge {
+        /// The shards' JSON files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Where to write the merged JSON.
+        #[arg(long)]
+        json: PathBuf,
     },
     /// Training data for StructFormer: safetensors shards of observed scenes with selection
     /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
@@ -166,8 +183,8 @@ enum Cmd {
         /// Scenes per shard file.
         #[arg(long, default_value_t = 256)]
         shard_size: usize,
-        /// Worker threads (the output does not depend on it).
-        #[arg(long, default_value_t = 2)]
+        /// Worker threads (default: every core; the output does not depend on it).
+        #[arg(long, default_value_t = firmware_sim::campaign::default_jobs())]
         jobs: usize,
         /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
         #[arg(long)]
@@ -345,7 +362,11 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
                 Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
                 Planning::Best { seed, samples } => format!("best of {samples} by the critic: the deterministic plan and {} samples, seed {seed}", samples - 1),
             };
-            println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
+            // said once, though `eval --jobs` makes one planner per thread
+            static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+            if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
+            }
             let num_pts = fw.num_pts();
             if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
@@ -578,7 +599,29 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only, choices } => {
+        Cmd::Merge { inputs, json } => {
+            let docs: Result<Vec<serde_json::Value>, String> = inputs
+                .iter()
+                .map(|p| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display())).and_then(|b| serde_json::from_slice(&b).map_err(|e| format!("{}: not JSON: {e}", p.display()))))
+                .collect();
+            match docs.and_then(|d| firmware_sim::campaign::merge(&d)) {
+                Ok(doc) => {
+                    let n = doc["episodes"].as_array().map_or(0, Vec::len);
+                    let ok = doc["episodes"].as_array().into_iter().flatten().filter(|e| e["success"] == true).count();
+                    println!("merged {} shards: {ok}/{n} episodes succeeded", inputs.len());
+                    if let Err(e) = std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json")) {
+                        eprintln!("error: cannot write {}: {e}", json.display());
+                        return ExitCode::FAILURE;
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only, choices, jobs, shard } => {
             let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
                 Ok(p) => p,
                 Err(e) => {
@@ -618,59 +661,47 @@ fn main() -> ExitCode {
                 }
                 return ExitCode::SUCCESS;
             }
-            let bar = ProgressBar::new(chosen.len() as u64 * kinds.len() as u64);
+            // every episode of the run in order, then this shard's slice of them
+            let items: Vec<(StructureKind, u64)> = kinds.iter().flat_map(|&kind| chosen.iter().map(move |&k| (kind, k))).collect();
+            let slice = shard.map_or(0..items.len(), |s| s.range(items.len()));
+            let jobs = jobs.unwrap_or_else(firmware_sim::campaign::default_jobs).max(1);
+            // one emulated board serves the run: episodes go to it one at a time
+            let jobs = if fw.firmware == FirmwareArg::Qemu { 1 } else { jobs };
+            let bar = ProgressBar::new(slice.len() as u64);
             bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
-            let mut results: Vec<EpisodeResult> = Vec::new();
-            for &kind in &kinds {
-                for &k in &chosen {
-                    let r = match (&parsed, &instruction) {
-                        (Some(p), Some(text)) => match firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band) {
-                            Ok(b) => run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut *mk, None),
-                            Err(e) => {
-                                bar.finish_and_clear();
-                                eprintln!("error: episode {k}: {e}");
-                                return ExitCode::from(2);
-                            }
-                        },
-                        _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk, None),
-                    };
-                    bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
-                    bar.inc(1);
-                    results.push(r);
+            let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
+                let (kind, k) = items[slice.start + i];
+                let r = match (&parsed, &instruction) {
+                    (Some(p), Some(text)) => {
+                        let b = firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band).map_err(|e| format!("episode {k}: {e}"))?;
+                        run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut **mk, None)
+                    }
+                    _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut **mk, None),
+                };
+                bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
+                bar.inc(1);
+                Ok(r)
+            };
+            let ran = if jobs == 1 {
+                (0..slice.len()).map(|i| episode(&mut mk, i)).collect()
+            } else {
+                drop(mk);
+                firmware_sim::campaign::run_ordered(jobs, slice.len(), || make_planner(planner, &fw).map(|m| m.0), episode)
+            };
+            let results: Vec<EpisodeResult> = match ran {
+                Ok(r) => r,
+                Err(e) => {
+                    bar.finish_and_clear();
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
                 }
-            }
+            };
             bar.finish();
-            let mut per = BTreeMap::new();
             let kinds: Vec<StructureKind> = if parsed.is_some() { results.first().and_then(|r| StructureKind::parse(&r.structure)).into_iter().collect() } else { kinds };
             for &kind in &kinds {
                 let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.structure == kind.name()).collect();
                 let n = rs.len();
                 let ok = rs.iter().filter(|r| r.success).count();
-                let mut modes: BTreeMap<String, usize> = BTreeMap::new();
-                for r in rs.iter().filter(|r| !r.success) {
-                    for f in &r.failures {
-                        let key = f.split(':').next_back().unwrap_or(f).split(" off goal").next().unwrap_or(f);
-                        let key = if f.contains("off goal") { "placement off goal".to_string() } else { key.trim().split(" (").next().unwrap_or(key).to_string() };
-                        *modes.entry(key).or_default() += 1;
-                    }
-                }
-                per.insert(
-                    kind.name(),
-                    json!({
-                        "episodes": n,
-                        "successes": ok,
-                        "success_rate": ok as f64 / n.max(1) as f64,
-                        "selection_accuracy": rs.iter().filter(|r| r.selection_correct).count() as f64 / n.max(1) as f64,
-                        "structure_built_rate": rs.iter().filter(|r| r.structure_built).count() as f64 / n.max(1) as f64,
-                        "goals_reached_rate": rs.iter().filter(|r| r.goals_reached).count() as f64 / n.max(1) as f64,
-                        "physically_valid_rate": rs.iter().filter(|r| r.physically_valid).count() as f64 / n.max(1) as f64,
-                        "distractors_moved": rs.iter().map(|r| r.distractors_moved).sum::<usize>(),
-                        "mean_sim_time_s": rs.iter().map(|r| r.sim_time_s).sum::<f64>() / n.max(1) as f64,
-                        "mean_wall_time_s": rs.iter().map(|r| r.wall_time_s).sum::<f64>() / n.max(1) as f64,
-                        "mean_plan_time_s": rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64,
-                        "failure_modes": modes,
-                    }),
-                );
                 let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
                 println!(
                     "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}; plan {:.1} ms per call",
@@ -684,7 +715,7 @@ fn main() -> ExitCode {
                 );
             }
             let total_ok = results.iter().filter(|r| r.success).count();
-            let summary = json!({
+            let header = json!({
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
                 "planning": (planner == PlannerArg::Model).then(|| match planning_of(&fw) {
                     Planning::Best { seed, samples } => format!("best of {samples}, seed {seed}"),
@@ -696,12 +727,17 @@ fn main() -> ExitCode {
                 "criteria": cfg.criteria,
                 "objects": format!("{:?}", cfg.band).to_lowercase(),
                 "num_pts": cfg.num_pts,
-                "per_structure": per,
-                "success_rate": total_ok as f64 / results.len().max(1) as f64,
-                "mean_sim_time_s": results.iter().map(|r| r.sim_time_s).sum::<f64>() / results.len().max(1) as f64,
-                "mean_wall_time_s": results.iter().map(|r| r.wall_time_s).sum::<f64>() / results.len().max(1) as f64,
-                "episodes": results,
             });
+            let header = header.as_object().cloned().unwrap_or_default();
+            // an instructed run's one structure is its episodes' (None: found from them)
+            let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+            let structures = parsed.is_none().then_some(names.as_slice());
+            let episodes_json: Vec<serde_json::Value> = results.iter().map(|r| serde_json::to_value(r).expect("json")).collect();
+            let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
+            if let Some(s) = shard {
+                summary[firmware_sim::campaign::SHARD_KEY] = firmware_sim::campaign::shard_record(s, structures, items.len());
+                println!("shard {s}: episodes {}..{} of the run's {}", slice.start, slice.end, items.len());
+            }
             println!("overall: {total_ok}/{} ({:.1}%)", results.len(), 100.0 * summary["success_rate"].as_f64().unwrap_or(0.0));
             if let Some(p) = json {
                 if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
