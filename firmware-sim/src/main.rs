@@ -158,8 +158,9 @@ enum Cmd {
         #[arg(long)]
         json: PathBuf,
     },
-    /// Training data for StructFormer: safetensors shards of observed scenes with selection
-    /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
+    /// Training data for StructFormer: safetensors shards of observed scenes, each labelled
+    /// with the objects the instruction names and their goal poses in the structure's frame
+    /// (format: firmware-sim/DATA.md).
     GenData {
         #[arg(long, value_enum)]
         structure: StructureArg,
@@ -408,7 +409,7 @@ fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg
     Ok(s)
 }
 
-fn print_result(r: &EpisodeResult) {
+fn print_result(r: &EpisodeResult, criteria: Criteria) {
     println!("instruction: {}", r.instruction);
     println!("structure tokens: {:?}", r.structure_tokens);
     println!("selection tokens: {:?}", r.selection_tokens);
@@ -435,8 +436,21 @@ fn print_result(r: &EpisodeResult) {
             println!("  object {} moved by ({:.3}, {:.3}) m out of the way of the pick of object {}{how}", m.object, m.offset[0], m.offset[1], m.before);
         }
     }
+    if !r.objects.is_empty() {
+        // a measurement against the scene generator's own goals: the verdict's test only under
+        // goal criteria, so worded apart from it
+        let judges = match criteria {
+            Criteria::Goal => "what the goal criteria judge",
+            Criteria::Instruction => "one of the arrangements the instruction allows, for reference; the verdict uses the instruction criteria",
+        };
+        println!("where each object ended up, against the pose the scene generator chose for it ({judges}):");
+    }
     for o in &r.objects {
-        println!("  placed object {} ({}): pos err {:.4} m, z err {:.4} m, yaw err {:.1} deg, tilt {:.1} deg, {}", o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(), if o.ok { "ok" } else { "FAIL" });
+        println!(
+            "  object {} ({}): {:.3} m from that goal in the plane, {:.3} m in height, yaw {:.1} deg off, tilt {:.1} deg: {}",
+            o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(),
+            if o.ok { "within the goal tolerances" } else { "outside the goal tolerances" }
+        );
     }
     println!("distractors moved: {}", r.distractors_moved);
     println!(
@@ -447,7 +461,11 @@ fn print_result(r: &EpisodeResult) {
         r.goals_reached,
         r.physically_valid
     );
-    println!("verdict: {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
+    let decided = match criteria {
+        Criteria::Instruction => "instruction criteria: the right objects selected, the instructed structure built to the resolution of its tokens, physically valid",
+        Criteria::Goal => "goal criteria: the right objects selected, each within the tolerances of the generator's goal, physically valid",
+    };
+    println!("verdict ({decided}): {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
     println!("time: simulated {:.1} s, wall {:.2} s", r.sim_time_s, r.wall_time_s);
 }
 
@@ -586,7 +604,7 @@ fn main() -> ExitCode {
                     run_episode(kind, seed, &cfg, &vocab, &mut *mk, Some(&mut pics))
                 }
             };
-            print_result(&r);
+            print_result(&r, cfg.criteria);
             let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
             let captions = firmware_sim::sim::pictures::Captions { instruction: &r.instruction, tokens: &tokens, success: r.success, reasons: &r.failures };
             match firmware_sim::sim::pictures::write_all(&out, &pics, &captions) {

@@ -71,7 +71,8 @@ enum Cmd {
         #[arg(long)]
         tensors: bool,
     },
-    /// Run golden cases (SPEC section 7) and print the largest absolute error per output;
+    /// Run golden cases (inputs and the PyTorch reference's outputs, in safetensors files) and
+    /// print the largest absolute error per output;
     /// exits 1 when any exceeds the tolerance.
     Conform {
         file: PathBuf,

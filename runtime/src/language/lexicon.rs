@@ -36,6 +36,22 @@ pub(crate) enum Sense {
     Compare(Prop, Comparator),
     /// A word that only makes sense inside a relation ("than", "as", "tall", "colour").
     RelationPart,
+    /// Something a person asks for that the model's instruction has no token for: refused,
+    /// saying what the model can do instead.
+    Beyond(Limit),
+}
+
+/// What the model cannot express, for the refusal's message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Limit {
+    /// A structure other than a circle, a line, a tower or a table setting.
+    Structure,
+    /// An order among the objects (by size, by colour).
+    Order,
+    /// A place relative to another object rather than on the table.
+    Relative,
+    /// Objects named by exclusion ("all but the red ones").
+    Exclusion,
 }
 
 pub(crate) struct Entry {
@@ -372,6 +388,22 @@ pub(crate) static LEXICON: &[Entry] = &[
     e("thanks", Filler),
     e("thank you", Filler),
     e("put", Filler),
+    e("use", Filler),
+    e("using", Filler),
+    e("grab", Filler),
+    e("grabbing", Filler),
+    e("pick", Filler),
+    e("pick up", Filler),
+    e("picking up", Filler),
+    e("taking", Filler),
+    e("getting", Filler),
+    e("setting", Filler),
+    e("organising", Filler),
+    e("organizing", Filler),
+    e("sort", Filler),
+    e("group", Filler),
+    e("collect", Filler),
+    e("together", Filler),
     e("putting", Filler),
     e("place", Filler),
     e("placing", Filler),
@@ -470,4 +502,36 @@ pub(crate) static LEXICON: &[Entry] = &[
     e("us", Filler),
     e("we", Filler),
     e("mind", Filler),
+    // what the instruction cannot say: refused with what the model can do instead
+    e("square", Beyond(Limit::Structure)),
+    e("squares", Beyond(Limit::Structure)),
+    e("rectangle", Beyond(Limit::Structure)),
+    e("triangle", Beyond(Limit::Structure)),
+    e("triangles", Beyond(Limit::Structure)),
+    e("pyramid", Beyond(Limit::Structure)),
+    e("grid", Beyond(Limit::Structure)),
+    e("spiral", Beyond(Limit::Structure)),
+    e("zigzag", Beyond(Limit::Structure)),
+    e("cross", Beyond(Limit::Structure)),
+    e("star", Beyond(Limit::Structure)),
+    e("heart", Beyond(Limit::Structure)),
+    e("arc", Beyond(Limit::Structure)),
+    e("by size", Beyond(Limit::Order)),
+    e("by height", Beyond(Limit::Order)),
+    e("by colour", Beyond(Limit::Order)),
+    e("by color", Beyond(Limit::Order)),
+    e("in order", Beyond(Limit::Order)),
+    e("sorted", Beyond(Limit::Order)),
+    e("from smallest to largest", Beyond(Limit::Order)),
+    e("from largest to smallest", Beyond(Limit::Order)),
+    e("next to", Beyond(Limit::Relative)),
+    e("beside", Beyond(Limit::Relative)),
+    e("between", Beyond(Limit::Relative)),
+    e("behind", Beyond(Limit::Relative)),
+    e("in front of", Beyond(Limit::Relative)),
+    e("except", Beyond(Limit::Exclusion)),
+    e("excluding", Beyond(Limit::Exclusion)),
+    e("apart from", Beyond(Limit::Exclusion)),
+    e("all but", Beyond(Limit::Exclusion)),
+    e("not", Beyond(Limit::Exclusion)),
 ];

@@ -17,6 +17,6 @@ mod parse;
 mod suggest;
 pub mod vocab;
 
-pub use parse::{parse, Anchor, ParseError, ParsedInstruction, Query, MAX_WORDS};
+pub use parse::{parse, Anchor, Limit, ParseError, ParsedInstruction, Query, MAX_WORDS};
 pub use suggest::Suggestions;
 pub use vocab::{Attr, Class, Color, Comparator, Field, Material, Prop, Shape};

@@ -12,6 +12,7 @@
 //! ("the middle left", "the top center", "the middle of the table"). "corner" needs both.
 
 use super::lexicon::{Entry, Sense, LEXICON};
+pub use super::lexicon::Limit;
 use super::suggest::{suggest, Suggestions};
 use super::vocab::{compare_token, Attr, Class, Color, Comparator, Field, Material, Prop, Shape};
 use core::fmt;
@@ -120,6 +121,9 @@ pub enum ParseError<'a> {
     NoSize { size: &'a str, shape: Shape },
     /// "corner" without both a top/bottom and a left/right word.
     CornerNeedsTwoSides { corner: &'a str },
+    /// A request the model has no token for (a square, an order by size, a place next to an
+    /// object, an exclusion): the words, and which kind of request it is.
+    Beyond { words: &'a str, limit: Limit },
 }
 
 impl fmt::Display for ParseError<'_> {
@@ -162,6 +166,12 @@ impl fmt::Display for ParseError<'_> {
             ParseError::CornerNeedsTwoSides { corner } => {
                 write!(f, "\"{corner}\" needs a top/bottom and a left/right side (e.g. \"the top left corner\")")
             }
+            ParseError::Beyond { words, limit } => match limit {
+                Limit::Structure => write!(f, "\"{words}\": the model builds only circles, lines, towers and table settings"),
+                Limit::Order => write!(f, "\"{words}\": the model cannot order the objects; it places the ones it selects in one structure, in their own order"),
+                Limit::Relative => write!(f, "\"{words}\": the model cannot place things relative to another object; it puts the structure at the top, middle or bottom and the left, center or right of the table"),
+                Limit::Exclusion => write!(f, "\"{words}\": the model cannot name objects by exclusion; it selects them by one colour, material or class, or by one relation to another object (\"taller than the red mug\")"),
+            },
         }
     }
 }
@@ -297,6 +307,7 @@ pub fn parse(text: &str) -> Result<ParsedInstruction, ParseError<'_>> {
                 anchor_of = Some((span, false));
             }
             Sense::RelationPart => return Err(ParseError::IncompleteRelation { word: span }),
+            Sense::Beyond(limit) => return Err(ParseError::Beyond { words: span, limit }),
         }
     }
     if let Some((relation, false)) = anchor_of {
@@ -430,6 +441,47 @@ mod tests {
             assert!(!msg.is_empty(), "{t}");
         }
         assert!(parse("zzzz qqqq").err().map(|e| e.to_string()).unwrap_or_default().contains("no similar word"));
+    }
+
+    #[test]
+    fn everyday_verbs_are_read_as_the_instruction_they_ask_for() {
+        let want = ok("put the blue objects in a circle");
+        for t in [
+            "use the blue objects to make a circle",
+            "using the blue things, form a circle",
+            "take the blue objects and put them in a circle",
+            "get the blue objects into a circle",
+            "grab the blue objects and place them in a circle",
+            "pick up the blue things and set them in a circle",
+            "place the blue objects in a circle",
+            "set the blue objects in a circle",
+            "arrange the blue objects in a circle",
+            "organise the blue objects into a circle",
+            "organize the blue objects into a circle",
+            "group the blue objects together in a circle",
+            "sort the blue objects into a circle",
+            "collect the blue things in a circle",
+        ] {
+            assert_eq!(parse(t), Ok(want), "{t}");
+        }
+        // the relation phrase still wins over the verb
+        assert_eq!(ok("sort the objects of the same sort as the red mug in a line").query, Some(Query::SameAs(super::super::vocab::Attr::Class)));
+    }
+
+    #[test]
+    fn refusals_name_what_the_model_cannot_express() {
+        for (t, words, limit, says) in [
+            ("put the blue objects in a square", "square", Limit::Structure, "circles, lines, towers and table settings"),
+            ("build a pyramid of the red mugs", "pyramid", Limit::Structure, "only circles"),
+            ("line up the blue things by size", "by size", Limit::Order, "cannot order"),
+            ("put the red things next to the blue bowl", "next to", Limit::Relative, "relative to another object"),
+            ("put everything except the red mugs in a line", "except", Limit::Exclusion, "by exclusion"),
+            ("put the objects that are not red in a circle", "not", Limit::Exclusion, "by exclusion"),
+        ] {
+            let e = parse(t).expect_err(t);
+            assert_eq!(e, ParseError::Beyond { words, limit }, "{t}");
+            assert!(e.to_string().contains(says), "{e}");
+        }
     }
 
     #[test]
