@@ -29,7 +29,11 @@ def test_parse_reports_only_what_the_sentence_says():
     assert p["shape"] == "shape:line" and p["query"] == "color:blue" and p["position_y"] == "position_y:2"
     assert p["radius"] is None and p["rotation"] is None and p["anchor"]["class"] is None
     with pytest.raises(sf.InstructionError, match="unknown word"):
+        sf.parse("put the blue things in a wobble")
+    # what the model cannot express is refused saying what it can do
+    with pytest.raises(sf.InstructionError, match="only circles, lines, towers and table settings"):
         sf.parse("put the blue things in a zigzag")
+    assert sf.parse("grab the blue things and use them to make a circle")["shape"] == "shape:circle"
 
 
 def test_sentence_forms_agree(model, repo):
