@@ -63,6 +63,19 @@
 // `SfWord.kind`: relation on a continuous `ty`; `value` is the comparator (`less`, ...).
 #define SF_WORD_COMPARE 4
 
+// Major version of this library and header (semantic versioning: a new major version may
+// change the ABI).
+#define SF_VERSION_MAJOR 0
+
+// Minor version (additions only).
+#define SF_VERSION_MINOR 1
+
+// Patch version (fixes only).
+#define SF_VERSION_PATCH 0
+
+// `SF_VERSION_MAJOR << 16 | SF_VERSION_MINOR << 8 | SF_VERSION_PATCH`: 0.1.0 is `0x000100`.
+#define SF_VERSION 256
+
 // What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
 // names one failure and `sf_status_message` describes it.
 enum SfStatus
@@ -470,6 +483,9 @@ int32_t sf_selection_sentence(const SfModel *model,
                               const SfWord *anchors,
                               size_t num_anchors,
                               uint32_t *out);
+
+// The library's version, `SF_VERSION` of the header it was built with.
+uint32_t sf_version(void);
 
 #ifdef __cplusplus
 } // extern "C"

@@ -20,6 +20,7 @@ mod ptr;
 mod status;
 mod tokens;
 mod types;
+mod version;
 
 pub use infer::*;
 pub use model::*;
@@ -27,6 +28,7 @@ pub use plan::*;
 pub use status::*;
 pub use tokens::*;
 pub use types::*;
+pub use version::*;
 
 /// Unreachable in the release library: it links no panic path (the symbol check fails the
 /// build otherwise). Kept because `no_std` requires one.
