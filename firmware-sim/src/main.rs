@@ -148,15 +148,22 @@ enum Cmd {
         #[arg(long)]
         shard: Option<firmware_sim::campaign::Shard>,
     },
-    /// Joins the --json outputs of `eval --shard I/N` (every shard of one run, in any order)
-    /// into exactly the JSON the whole run writes.
+    /// Joins the outputs of `--shard I/N` runs (every shard of one run, in any order) into
+    /// exactly what the whole run writes: the --json files of `eval` (give --json), or the
+    /// directories of `gen-data` (give --out).
     Merge {
-        /// The shards' JSON files.
+        /// The shards' JSON files (eval) or directories (gen-data).
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
-        /// Where to write the merged JSON.
+        /// Where to write the merged evaluation JSON.
+        #[arg(long, required_unless_present = "out", conflicts_with = "out")]
+        json: Option<PathBuf>,
+        /// Where to write the merged data set (must be empty or absent unless --force).
         #[arg(long)]
-        json: PathBuf,
+        out: Option<PathBuf>,
+        /// Overwrite the data set files of a non-empty --out.
+        #[arg(long)]
+        force: bool,
     },
     /// Training data for StructFormer: safetensors shards of observed scenes, each labelled
     /// with the objects the instruction names and their goal poses in the structure's frame
@@ -194,6 +201,10 @@ enum Cmd {
         /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
         #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::task::datagen::REFERENCE_TYPES))]
         reference: Vec<String>,
+        /// Write only slice I of N (0-based, e.g. 0/4) of the data set's files, to spread one
+        /// data set over machines; `merge --out` joins the N directories into the whole one.
+        #[arg(long)]
+        shard: Option<firmware_sim::campaign::Shard>,
     },
     /// Selection and goal poses for your own segmented scene, printed as JSON: one PLY file
     /// per object (points in the table frame, metres) and a structured instruction.
@@ -475,7 +486,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
-        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference } => {
+        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference, shard } => {
             // clap checked the names
             let references: Vec<usize> = reference.iter().filter_map(|r| firmware_sim::task::datagen::REFERENCE_TYPES.iter().position(|t| t == r)).collect();
             let structures = match structure {
@@ -485,12 +496,14 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = firmware_sim::task::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references };
+            let cfg = firmware_sim::task::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references, shard };
             match firmware_sim::task::datagen::run(&cfg, &vocab) {
                 Ok(s) => {
                     for (name, sp) in &s.manifest.splits {
                         println!("{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}", sp.scenes, sp.shards, sp.rejects, sp.per_structure);
                     }
+                    // a --shard run writes its slice of the scenes
+                    let scenes: usize = s.manifest.splits.values().map(|sp| sp.scenes).sum();
                     println!(
                         "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) in {}",
                         scenes,
@@ -617,7 +630,20 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Merge { inputs, json } => {
+        Cmd::Merge { inputs, out: Some(out), force, .. } => match firmware_sim::task::datagen::merge(&inputs, &out, force) {
+            Ok(m) => {
+                let scenes: u64 = ["train", "val", "test"].iter().map(|s| m["splits"][s]["scenes"].as_u64().unwrap_or(0)).sum();
+                println!("merged {} shards: {scenes} scenes in {}", inputs.len(), out.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Cmd::Merge { inputs, json, .. } => {
+            // clap requires --json without --out
+            let json = json.unwrap_or_default();
             let docs: Result<Vec<serde_json::Value>, String> = inputs
                 .iter()
                 .map(|p| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display())).and_then(|b| serde_json::from_slice(&b).map_err(|e| format!("{}: not JSON: {e}", p.display()))))

@@ -31,6 +31,7 @@ fn config(out: PathBuf, jobs: usize) -> GenConfig {
         force: true,
         progress: false,
         references: Vec::new(),
+        shard: None,
     }
 }
 
@@ -56,6 +57,33 @@ fn files(dir: &Path) -> Vec<PathBuf> {
         v.extend(f);
     }
     v
+}
+
+#[test]
+fn three_slices_merged_are_the_whole_data_set() {
+    let (a, _) = datasets();
+    let v = Vocab::project();
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let dirs: Vec<PathBuf> = (0..3).map(|i| tmp.join(format!("datagen_slice{i}"))).collect();
+    for (i, d) in dirs.iter().enumerate() {
+        run(&GenConfig { shard: Some(firmware_sim::campaign::Shard { index: i, count: 3 }), ..config(d.clone(), 2) }, &v).expect("gen-data --shard");
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap()).unwrap();
+        assert_eq!(m["shard"]["index"], i);
+    }
+    let merged = tmp.join("datagen_merged");
+    let mut reversed = dirs.clone();
+    reversed.reverse();
+    firmware_sim::task::datagen::merge(&reversed, &merged, true).expect("merge");
+    let (fa, fm) = (files(a), files(&merged));
+    assert_eq!(fa.iter().map(|p| p.strip_prefix(a).unwrap()).collect::<Vec<_>>(), fm.iter().map(|p| p.strip_prefix(&merged).unwrap()).collect::<Vec<_>>());
+    for (x, y) in fa.iter().zip(&fm) {
+        assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{} differs", y.display());
+    }
+    for f in ["manifest.json", "type_vocabs.json"] {
+        assert_eq!(std::fs::read_to_string(a.join(f)).unwrap(), std::fs::read_to_string(merged.join(f)).unwrap(), "{f} differs");
+    }
+    let e = firmware_sim::task::datagen::merge(&dirs[..2], &tmp.join("datagen_merged_bad"), true).unwrap_err();
+    assert!(e.contains("needs each of 0..3"), "{e}");
 }
 
 #[test]

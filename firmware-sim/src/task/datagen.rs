@@ -11,6 +11,10 @@
 //! Determinism: a scene is a pure function of (seed, split, index); workers take scene
 //! indices from a shared counter and the writer puts the scenes in index order, so the
 //! shards are byte-identical for any `jobs`.
+//!
+//! Across machines: `--shard I/N` writes the I-th of N contiguous slices of the data set's
+//! files (each file a pure function of its scenes) with a manifest of that slice, and
+//! [`merge`] joins the N directories into exactly the directory one run writes.
 
 use crate::eval::{self, Config};
 use crate::task::objects::{DimBand, CLASSES};
@@ -107,6 +111,8 @@ pub struct GenConfig {
     /// [`REFERENCE_TYPES`]); empty keeps every type. Targeted data for a weak reference type:
     /// the others are rejected like occluded scenes, so seeds stay a function of the index.
     pub references: Vec<usize>,
+    /// Write only this slice of the data set's files (`None`: all of them).
+    pub shard: Option<crate::campaign::Shard>,
 }
 
 /// Scenes per split, `[train, val, test]`: val and test are rounded shares of `scenes`,
@@ -435,6 +441,18 @@ pub struct Manifest {
     pub camera: [usize; 2],
     pub min_observed_pixels: usize,
     pub train_fraction_of_dimension_ranges: f64,
+    /// A `--shard` run's slice of the data set (absent from a whole one; [`merge`] drops it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardRecord>,
+}
+
+/// Which slice of a data set a `--shard` run wrote.
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct ShardRecord {
+    pub index: usize,
+    pub count: usize,
+    /// Scenes per split of the whole data set, `[train, val, test]`.
+    pub scenes_in_data_set: [usize; 3],
 }
 
 /// What a run did.
@@ -498,7 +516,12 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
     let sizes = split_sizes(cfg.scenes, cfg.val_frac, cfg.test_frac)?;
     prepare_out(&cfg.out, cfg.force)?;
     let t0 = std::time::Instant::now();
-    let items: Vec<(Split, usize)> = Split::ALL.iter().zip(sizes).flat_map(|(&sp, n)| (0..n).map(move |i| (sp, i))).collect();
+    // the data set's files in order, as (split, first scene, end); a shard writes a slice
+    let size = cfg.shard_size;
+    let files: Vec<(Split, usize, usize)> =
+        Split::ALL.iter().zip(sizes).flat_map(|(&sp, n)| (0..n.div_ceil(size)).map(move |j| (sp, j * size, ((j + 1) * size).min(n)))).collect();
+    let chosen = cfg.shard.map_or(0..files.len(), |s| s.range(files.len()));
+    let items: Vec<(Split, usize)> = files[chosen].iter().flat_map(|&(sp, a, b)| (a..b).map(move |i| (sp, i))).collect();
     let bar = if cfg.progress { indicatif::ProgressBar::new(items.len() as u64) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} scenes, {per_sec}, {msg} [{elapsed_precise} < {eta_precise}]")
@@ -507,7 +530,10 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
     let mut splits: BTreeMap<&'static str, SplitSummary> = Split::ALL
         .iter()
         .zip(sizes)
-        .map(|(sp, n)| (sp.name(), SplitSummary { scenes: n, dim_band: if sp.band() == DimBand::Test { "test" } else { "train" }, ..Default::default() }))
+        .map(|(sp, _)| {
+            let scenes = items.iter().filter(|(s, _)| s == sp).count();
+            (sp.name(), SplitSummary { scenes, dim_band: if sp.band() == DimBand::Test { "test" } else { "train" }, ..Default::default() })
+        })
         .collect();
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
@@ -555,9 +581,10 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
                 rejects += rej;
                 shard.push(rec);
                 written += 1;
-                let last_of_split = i + 1 == summ.scenes;
-                if shard.len() == cfg.shard_size || last_of_split {
-                    let name = format!("{}/shard_{:05}.safetensors", sp.name(), summ.shards);
+                // a file ends every `shard_size` scenes of its split, and with the split
+                let end_of_file = (i + 1) % cfg.shard_size == 0 || i + 1 == sizes[sp as usize];
+                if end_of_file {
+                    let name = format!("{}/shard_{:05}.safetensors", sp.name(), i / cfg.shard_size);
                     let data = match shard_bytes(&shard, cfg.num_pts) {
                         Ok(d) => d,
                         Err(e) => {
@@ -605,6 +632,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
         min_observed_pixels: MIN_OBSERVED,
         train_fraction_of_dimension_ranges: crate::task::objects::TRAIN_FRACTION,
+        shard: cfg.shard.map(|s| ShardRecord { index: s.index, count: s.count, scenes_in_data_set: sizes }),
     };
     let mpath = cfg.out.join("manifest.json");
     let mut mjson = serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
@@ -613,6 +641,88 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
     let vpath = cfg.out.join("type_vocabs.json");
     std::fs::write(&vpath, VOCAB_JSON).map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
     Ok(GenSummary { manifest, seconds: t0.elapsed().as_secs_f64(), bytes })
+}
+
+/// Joins the directories of a data set's `--shard` runs (every shard `0/N .. N-1/N`, any
+/// order) into `out`: their files copied, the manifest's per-split figures summed and its file
+/// lists concatenated in shard order, which gives exactly the directory one run writes.
+/// Returns the merged manifest.
+pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::Value, String> {
+    use serde_json::Value;
+    let mut parts: Vec<(u64, PathBuf, Value)> = Vec::new();
+    for dir in inputs {
+        let path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let m: Value = serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+        let i = m["shard"]["index"].as_u64().ok_or_else(|| format!("{}: not a shard's manifest (written without --shard?)", path.display()))?;
+        parts.push((i, dir.clone(), m));
+    }
+    parts.sort_by_key(|p| p.0);
+    let first = parts.first().map(|p| p.2.clone()).ok_or("nothing to merge")?;
+    let n = first["shard"]["count"].as_u64().unwrap_or(0);
+    let have: Vec<u64> = parts.iter().map(|p| p.0).collect();
+    if have != (0..n).collect::<Vec<_>>() {
+        return Err(format!("shards {have:?} given; a data set split {n} ways needs each of 0..{n} once"));
+    }
+    // everything but the slice's own figures must agree: the same data set
+    let settings = |m: &Value| {
+        let mut m = m.clone();
+        if let Some(o) = m.as_object_mut() {
+            o.remove("splits");
+            if let Some(s) = o.get_mut("shard").and_then(Value::as_object_mut) {
+                s.remove("index");
+            }
+        }
+        m
+    };
+    if let Some((i, dir, _)) = parts.iter().find(|p| settings(&p.2) != settings(&first)) {
+        return Err(format!("{}: shard {i} is of another data set (seed, sizes or settings differ)", dir.display()));
+    }
+    if parts.iter().any(|(_, d, _)| d.canonicalize().ok() == out.canonicalize().ok()) {
+        return Err(format!("{}: the output cannot be one of the shards", out.display()));
+    }
+    prepare_out(out, force)?;
+    let mut merged = first.clone();
+    for (k, sp) in Split::ALL.iter().enumerate() {
+        let name = sp.name();
+        let (mut scenes, mut shards, mut rejects) = (0u64, 0u64, 0u64);
+        let mut files: Vec<Value> = Vec::new();
+        let mut per: BTreeMap<String, u64> = BTreeMap::new();
+        for (_, dir, m) in &parts {
+            let s = &m["splits"][name];
+            scenes += s["scenes"].as_u64().unwrap_or(0);
+            shards += s["shards"].as_u64().unwrap_or(0);
+            rejects += s["rejects"].as_u64().unwrap_or(0);
+            for (kind, c) in s["per_structure"].as_object().into_iter().flatten() {
+                *per.entry(kind.clone()).or_default() += c.as_u64().unwrap_or(0);
+            }
+            for f in s["files"].as_array().into_iter().flatten() {
+                let rel = f.as_str().ok_or("a file name that is not a string")?;
+                std::fs::copy(dir.join(rel), out.join(rel)).map_err(|e| format!("{}: {e}", dir.join(rel).display()))?;
+                files.push(f.clone());
+            }
+        }
+        let want = first["shard"]["scenes_in_data_set"][k].as_u64().unwrap_or(0);
+        if scenes != want {
+            return Err(format!("{name}: {scenes} scenes in the shards; the data set has {want}"));
+        }
+        let s = &mut merged["splits"][name];
+        s["scenes"] = scenes.into();
+        s["shards"] = shards.into();
+        s["files"] = Value::Array(files);
+        s["rejects"] = rejects.into();
+        s["per_structure"] = Value::Object(per.into_iter().map(|(k, v)| (k, v.into())).collect());
+    }
+    if let Some(o) = merged.as_object_mut() {
+        o.remove("shard");
+    }
+    let mut text = serde_json::to_string_pretty(&merged).map_err(|e| format!("manifest: {e}"))?;
+    text.push('\n');
+    let mpath = out.join("manifest.json");
+    std::fs::write(&mpath, text).map_err(|e| format!("cannot write {}: {e}", mpath.display()))?;
+    let vpath = out.join("type_vocabs.json");
+    std::fs::write(&vpath, VOCAB_JSON).map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
+    Ok(merged)
 }
 
 #[cfg(test)]
