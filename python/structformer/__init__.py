@@ -9,7 +9,7 @@ from the robot, y to its left, z up from the table) and one `(n, 3)` array of co
     model = sf.Model("models/default.sfw")
     plan = model.plan(points, colours, "put the blue objects in a line on the left")
     plan.selection          # the objects to move, in placing order
-    plan.rotation[k], plan.translation[k]   # object plan.selection[k]: p' = R p + t
+    plan.poses.rotation[k], plan.poses.translation[k]   # object plan.selection[k]: p' = R p + t
 
 Instructions are English (read by the runtime's parser, as `firmware-sim parse`), structured
 keywords (`shape="circle", size="large", select="color:blue"`, as `firmware-sim plan`'s
