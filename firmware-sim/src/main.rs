@@ -12,7 +12,6 @@ use firmware_sim::task::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
 use structformer_runtime::{Planning, Sampling};
 use serde_json::json;
-use std::collections::BTreeMap;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
@@ -140,9 +139,35 @@ enum Cmd {
         /// the B = 1 run's episodes (`scripts/compare_evals.py` checks this on full runs).
         #[arg(long)]
         choices: bool,
+        /// Episodes run at once, each on its own thread with its own planner (default: every
+        /// core). The JSON is the same whatever the number, wall-clock times aside.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run only slice I of N (0-based, e.g. 0/4) of the episodes, to spread one evaluation
+        /// over machines; `merge` joins the N --json outputs into the whole run's JSON.
+        #[arg(long)]
+        shard: Option<firmware_sim::campaign::Shard>,
     },
-    /// Training data for StructFormer: safetensors shards of observed scenes with selection
-    /// and SPEC 5 pose labels (format: firmware-sim/DATA.md).
+    /// Joins the outputs of `--shard I/N` runs (every shard of one run, in any order) into
+    /// exactly what the whole run writes: the --json files of `eval` (give --json), or the
+    /// directories of `gen-data` (give --out).
+    Merge {
+        /// The shards' JSON files (eval) or directories (gen-data).
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Where to write the merged evaluation JSON.
+        #[arg(long, required_unless_present = "out", conflicts_with = "out")]
+        json: Option<PathBuf>,
+        /// Where to write the merged data set (must be empty or absent unless --force).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite the data set files of a non-empty --out.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Training data for StructFormer: safetensors shards of observed scenes, each labelled
+    /// with the objects the instruction names and their goal poses in the structure's frame
+    /// (format: firmware-sim/DATA.md).
     GenData {
         #[arg(long, value_enum)]
         structure: StructureArg,
@@ -166,8 +191,8 @@ enum Cmd {
         /// Scenes per shard file.
         #[arg(long, default_value_t = 256)]
         shard_size: usize,
-        /// Worker threads (the output does not depend on it).
-        #[arg(long, default_value_t = 2)]
+        /// Worker threads (default: every core; the output does not depend on it).
+        #[arg(long, default_value_t = firmware_sim::campaign::default_jobs())]
         jobs: usize,
         /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
         #[arg(long)]
@@ -176,6 +201,10 @@ enum Cmd {
         /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
         #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::task::datagen::REFERENCE_TYPES))]
         reference: Vec<String>,
+        /// Write only slice I of N (0-based, e.g. 0/4) of the data set's files, to spread one
+        /// data set over machines; `merge --out` joins the N directories into the whole one.
+        #[arg(long)]
+        shard: Option<firmware_sim::campaign::Shard>,
     },
     /// Selection and goal poses for your own segmented scene, printed as JSON: one PLY file
     /// per object (points in the table frame, metres) and a structured instruction.
@@ -345,7 +374,11 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
                 Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
                 Planning::Best { seed, samples } => format!("best of {samples} by the critic: the deterministic plan and {} samples, seed {seed}", samples - 1),
             };
-            println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
+            // said once, though `eval --jobs` makes one planner per thread
+            static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+            if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
+            }
             let num_pts = fw.num_pts();
             if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
@@ -387,7 +420,7 @@ fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg
     Ok(s)
 }
 
-fn print_result(r: &EpisodeResult) {
+fn print_result(r: &EpisodeResult, criteria: Criteria) {
     println!("instruction: {}", r.instruction);
     println!("structure tokens: {:?}", r.structure_tokens);
     println!("selection tokens: {:?}", r.selection_tokens);
@@ -414,8 +447,21 @@ fn print_result(r: &EpisodeResult) {
             println!("  object {} moved by ({:.3}, {:.3}) m out of the way of the pick of object {}{how}", m.object, m.offset[0], m.offset[1], m.before);
         }
     }
+    if !r.objects.is_empty() {
+        // a measurement against the scene generator's own goals: the verdict's test only under
+        // goal criteria, so worded apart from it
+        let judges = match criteria {
+            Criteria::Goal => "what the goal criteria judge",
+            Criteria::Instruction => "one of the arrangements the instruction allows, for reference; the verdict uses the instruction criteria",
+        };
+        println!("where each object ended up, against the pose the scene generator chose for it ({judges}):");
+    }
     for o in &r.objects {
-        println!("  placed object {} ({}): pos err {:.4} m, z err {:.4} m, yaw err {:.1} deg, tilt {:.1} deg, {}", o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(), if o.ok { "ok" } else { "FAIL" });
+        println!(
+            "  object {} ({}): {:.3} m from that goal in the plane, {:.3} m in height, yaw {:.1} deg off, tilt {:.1} deg: {}",
+            o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(),
+            if o.ok { "within the goal tolerances" } else { "outside the goal tolerances" }
+        );
     }
     println!("distractors moved: {}", r.distractors_moved);
     println!(
@@ -426,7 +472,11 @@ fn print_result(r: &EpisodeResult) {
         r.goals_reached,
         r.physically_valid
     );
-    println!("verdict: {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
+    let decided = match criteria {
+        Criteria::Instruction => "instruction criteria: the right objects selected, the instructed structure built to the resolution of its tokens, physically valid",
+        Criteria::Goal => "goal criteria: the right objects selected, each within the tolerances of the generator's goal, physically valid",
+    };
+    println!("verdict ({decided}): {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
     println!("time: simulated {:.1} s, wall {:.2} s", r.sim_time_s, r.wall_time_s);
 }
 
@@ -436,7 +486,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
-        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference } => {
+        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference, shard } => {
             // clap checked the names
             let references: Vec<usize> = reference.iter().filter_map(|r| firmware_sim::task::datagen::REFERENCE_TYPES.iter().position(|t| t == r)).collect();
             let structures = match structure {
@@ -446,12 +496,14 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = firmware_sim::task::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references };
+            let cfg = firmware_sim::task::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references, shard };
             match firmware_sim::task::datagen::run(&cfg, &vocab) {
                 Ok(s) => {
                     for (name, sp) in &s.manifest.splits {
                         println!("{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}", sp.scenes, sp.shards, sp.rejects, sp.per_structure);
                     }
+                    // a --shard run writes its slice of the scenes
+                    let scenes: usize = s.manifest.splits.values().map(|sp| sp.scenes).sum();
                     println!(
                         "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) in {}",
                         scenes,
@@ -565,7 +617,7 @@ fn main() -> ExitCode {
                     run_episode(kind, seed, &cfg, &vocab, &mut *mk, Some(&mut pics))
                 }
             };
-            print_result(&r);
+            print_result(&r, cfg.criteria);
             let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
             let captions = firmware_sim::sim::pictures::Captions { instruction: &r.instruction, tokens: &tokens, success: r.success, reasons: &r.failures };
             match firmware_sim::sim::pictures::write_all(&out, &pics, &captions) {
@@ -578,7 +630,42 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only, choices } => {
+        Cmd::Merge { inputs, out: Some(out), force, .. } => match firmware_sim::task::datagen::merge(&inputs, &out, force) {
+            Ok(m) => {
+                let scenes: u64 = ["train", "val", "test"].iter().map(|s| m["splits"][s]["scenes"].as_u64().unwrap_or(0)).sum();
+                println!("merged {} shards: {scenes} scenes in {}", inputs.len(), out.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Cmd::Merge { inputs, json, .. } => {
+            // clap requires --json without --out
+            let json = json.unwrap_or_default();
+            let docs: Result<Vec<serde_json::Value>, String> = inputs
+                .iter()
+                .map(|p| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display())).and_then(|b| serde_json::from_slice(&b).map_err(|e| format!("{}: not JSON: {e}", p.display()))))
+                .collect();
+            match docs.and_then(|d| firmware_sim::campaign::merge(&d)) {
+                Ok(doc) => {
+                    let n = doc["episodes"].as_array().map_or(0, Vec::len);
+                    let ok = doc["episodes"].as_array().into_iter().flatten().filter(|e| e["success"] == true).count();
+                    println!("merged {} shards: {ok}/{n} episodes succeeded", inputs.len());
+                    if let Err(e) = std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json")) {
+                        eprintln!("error: cannot write {}: {e}", json.display());
+                        return ExitCode::FAILURE;
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only, choices, jobs, shard } => {
             let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
                 Ok(p) => p,
                 Err(e) => {
@@ -618,59 +705,47 @@ fn main() -> ExitCode {
                 }
                 return ExitCode::SUCCESS;
             }
-            let bar = ProgressBar::new(chosen.len() as u64 * kinds.len() as u64);
+            // every episode of the run in order, then this shard's slice of them
+            let items: Vec<(StructureKind, u64)> = kinds.iter().flat_map(|&kind| chosen.iter().map(move |&k| (kind, k))).collect();
+            let slice = shard.map_or(0..items.len(), |s| s.range(items.len()));
+            let jobs = jobs.unwrap_or_else(firmware_sim::campaign::default_jobs).max(1);
+            // one emulated board serves the run: episodes go to it one at a time
+            let jobs = if fw.firmware == FirmwareArg::Qemu { 1 } else { jobs };
+            let bar = ProgressBar::new(slice.len() as u64);
             bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
-            let mut results: Vec<EpisodeResult> = Vec::new();
-            for &kind in &kinds {
-                for &k in &chosen {
-                    let r = match (&parsed, &instruction) {
-                        (Some(p), Some(text)) => match firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band) {
-                            Ok(b) => run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut *mk, None),
-                            Err(e) => {
-                                bar.finish_and_clear();
-                                eprintln!("error: episode {k}: {e}");
-                                return ExitCode::from(2);
-                            }
-                        },
-                        _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk, None),
-                    };
-                    bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
-                    bar.inc(1);
-                    results.push(r);
+            let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
+                let (kind, k) = items[slice.start + i];
+                let r = match (&parsed, &instruction) {
+                    (Some(p), Some(text)) => {
+                        let b = firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band).map_err(|e| format!("episode {k}: {e}"))?;
+                        run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut **mk, None)
+                    }
+                    _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut **mk, None),
+                };
+                bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
+                bar.inc(1);
+                Ok(r)
+            };
+            let ran = if jobs == 1 {
+                (0..slice.len()).map(|i| episode(&mut mk, i)).collect()
+            } else {
+                drop(mk);
+                firmware_sim::campaign::run_ordered(jobs, slice.len(), || make_planner(planner, &fw).map(|m| m.0), episode)
+            };
+            let results: Vec<EpisodeResult> = match ran {
+                Ok(r) => r,
+                Err(e) => {
+                    bar.finish_and_clear();
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
                 }
-            }
+            };
             bar.finish();
-            let mut per = BTreeMap::new();
             let kinds: Vec<StructureKind> = if parsed.is_some() { results.first().and_then(|r| StructureKind::parse(&r.structure)).into_iter().collect() } else { kinds };
             for &kind in &kinds {
                 let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.structure == kind.name()).collect();
                 let n = rs.len();
                 let ok = rs.iter().filter(|r| r.success).count();
-                let mut modes: BTreeMap<String, usize> = BTreeMap::new();
-                for r in rs.iter().filter(|r| !r.success) {
-                    for f in &r.failures {
-                        let key = f.split(':').next_back().unwrap_or(f).split(" off goal").next().unwrap_or(f);
-                        let key = if f.contains("off goal") { "placement off goal".to_string() } else { key.trim().split(" (").next().unwrap_or(key).to_string() };
-                        *modes.entry(key).or_default() += 1;
-                    }
-                }
-                per.insert(
-                    kind.name(),
-                    json!({
-                        "episodes": n,
-                        "successes": ok,
-                        "success_rate": ok as f64 / n.max(1) as f64,
-                        "selection_accuracy": rs.iter().filter(|r| r.selection_correct).count() as f64 / n.max(1) as f64,
-                        "structure_built_rate": rs.iter().filter(|r| r.structure_built).count() as f64 / n.max(1) as f64,
-                        "goals_reached_rate": rs.iter().filter(|r| r.goals_reached).count() as f64 / n.max(1) as f64,
-                        "physically_valid_rate": rs.iter().filter(|r| r.physically_valid).count() as f64 / n.max(1) as f64,
-                        "distractors_moved": rs.iter().map(|r| r.distractors_moved).sum::<usize>(),
-                        "mean_sim_time_s": rs.iter().map(|r| r.sim_time_s).sum::<f64>() / n.max(1) as f64,
-                        "mean_wall_time_s": rs.iter().map(|r| r.wall_time_s).sum::<f64>() / n.max(1) as f64,
-                        "mean_plan_time_s": rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64,
-                        "failure_modes": modes,
-                    }),
-                );
                 let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
                 println!(
                     "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}; plan {:.1} ms per call",
@@ -684,7 +759,7 @@ fn main() -> ExitCode {
                 );
             }
             let total_ok = results.iter().filter(|r| r.success).count();
-            let summary = json!({
+            let header = json!({
                 "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
                 "planning": (planner == PlannerArg::Model).then(|| match planning_of(&fw) {
                     Planning::Best { seed, samples } => format!("best of {samples}, seed {seed}"),
@@ -696,12 +771,17 @@ fn main() -> ExitCode {
                 "criteria": cfg.criteria,
                 "objects": format!("{:?}", cfg.band).to_lowercase(),
                 "num_pts": cfg.num_pts,
-                "per_structure": per,
-                "success_rate": total_ok as f64 / results.len().max(1) as f64,
-                "mean_sim_time_s": results.iter().map(|r| r.sim_time_s).sum::<f64>() / results.len().max(1) as f64,
-                "mean_wall_time_s": results.iter().map(|r| r.wall_time_s).sum::<f64>() / results.len().max(1) as f64,
-                "episodes": results,
             });
+            let header = header.as_object().cloned().unwrap_or_default();
+            // an instructed run's one structure is its episodes' (None: found from them)
+            let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+            let structures = parsed.is_none().then_some(names.as_slice());
+            let episodes_json: Vec<serde_json::Value> = results.iter().map(|r| serde_json::to_value(r).expect("json")).collect();
+            let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
+            if let Some(s) = shard {
+                summary[firmware_sim::campaign::SHARD_KEY] = firmware_sim::campaign::shard_record(s, structures, items.len());
+                println!("shard {s}: episodes {}..{} of the run's {}", slice.start, slice.end, items.len());
+            }
             println!("overall: {total_ok}/{} ({:.1}%)", results.len(), 100.0 * summary["success_rate"].as_f64().unwrap_or(0.0));
             if let Some(p) = json {
                 if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
