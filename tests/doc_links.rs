@@ -112,7 +112,7 @@ fn contract_sections() -> BTreeSet<u32> {
 #[test]
 fn every_spec_citation_names_a_section_of_the_contract() {
     let sections = contract_sections();
-    assert_eq!(sections, (1..=7).collect::<BTreeSet<_>>());
+    assert_eq!(sections, (1..=8).collect::<BTreeSet<_>>());
     let mut bad = Vec::new();
     let mut cited = 0;
     for f in files(&["rs", "md", "py", "sh", "toml"]) {
