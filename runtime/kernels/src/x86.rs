@@ -262,10 +262,10 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
             [ld(w[0]), ld(w[1]), ld(w[2]), ld(w[3])]
         };
         let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
-        for i in 0..g {
+        for ((xi, sxi), tvi) in x.iter().zip(sx.iter()).zip(tv.iter_mut()).take(g) {
             // SAFETY: every input row `i < g` holds at least `n` bytes (checked above).
             let (x0, x1) = unsafe {
-                let p = x[i].as_ptr().add(c);
+                let p = xi.as_ptr().add(c);
                 (_mm256_loadu_si256(p.cast()), _mm256_loadu_si256(p.add(32).cast()))
             };
             let mut v = [_mm256_setzero_si256(); 4];
@@ -274,20 +274,21 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
                 let p1 = _mm256_maddubs_epi16(a1, _mm256_sign_epi8(x1, w1));
                 *vj = _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
             }
-            let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sx[i][b]));
-            tv[i] = if first && b == 0 { acc } else { _mm_add_ps(tv[i], acc) };
+            let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sxi.get(b).copied().unwrap_or(0.0)));
+            *tvi = if first && b == 0 { acc } else { _mm_add_ps(*tvi, acc) };
         }
     }
     if full * QB < n {
         let c0 = full * QB;
         let wb: [&[i8]; 4] = core::array::from_fn(|j| w[j].get(c0..n).unwrap_or(&[]));
-        for i in 0..g {
+        for ((xi, sxi), tvi) in x.iter().zip(sx.iter()).zip(tv.iter_mut()).take(g) {
             // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
-            let xi = x[i].get(c0..n).unwrap_or(&[]);
+            let xi = xi.get(c0..n).unwrap_or(&[]);
             let a = [i8_dot1(wb[0], xi), i8_dot1(wb[1], xi), i8_dot1(wb[2], xi), i8_dot1(wb[3], xi)];
             // SAFETY: `a` is 4 readable i32.
-            let acc = _mm_mul_ps(_mm_cvtepi32_ps(unsafe { _mm_loadu_si128(a.as_ptr().cast()) }), _mm_set1_ps(sx[i][full]));
-            tv[i] = if first && full == 0 { acc } else { _mm_add_ps(tv[i], acc) };
+            let a = unsafe { _mm_loadu_si128(a.as_ptr().cast()) };
+            let acc = _mm_mul_ps(_mm_cvtepi32_ps(a), _mm_set1_ps(sxi.get(full).copied().unwrap_or(0.0)));
+            *tvi = if first && full == 0 { acc } else { _mm_add_ps(*tvi, acc) };
         }
     }
     for (tvi, ti) in tv.iter().zip(t.iter_mut()).take(g) {
