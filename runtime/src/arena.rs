@@ -131,6 +131,18 @@ impl<'a> Arena<'a> {
 
     /// Takes `n` zeroed elements.
     pub fn take(&mut self, n: usize) -> Result<&'a mut [f32], RunError> {
+        self.take_filled(n, true)
+    }
+
+    /// Takes `n` elements holding whatever the arena held (earlier calls' values): for a
+    /// buffer its caller writes in full before reading any of it, where zeroing would be
+    /// wasted work (the point cloud encoder's per-point features, 256 KiB an object at the
+    /// original configuration). Results never depend on the old contents.
+    pub fn take_overwritten(&mut self, n: usize) -> Result<&'a mut [f32], RunError> {
+        self.take_filled(n, false)
+    }
+
+    fn take_filled(&mut self, n: usize, zero: bool) -> Result<&'a mut [f32], RunError> {
         if self.mode == Mode::Count {
             self.offset = self.offset.checked_add(n).ok_or(RunError::SizeOverflow)?;
             if self.offset > self.peak.get() {
@@ -158,7 +170,9 @@ impl<'a> Arena<'a> {
         if self.offset > self.peak.get() {
             self.peak.set(self.offset);
         }
-        a.fill(0.0);
+        if zero {
+            a.fill(0.0);
+        }
         Ok(a)
     }
 

@@ -856,7 +856,8 @@ pub fn encode(
     {
         let mut g = a.scope();
         let dist = g.take(n)?;
-        let pm = g.take(mul(n, 64)?)?;
+        // every row is written by the per-point loop below before the grouping reads any
+        let pm = g.take_overwritten(mul(n, 64)?)?;
         let blk = BLOCK.min(n);
         let hb = g.take(mul(blk, 64)?)?;
         let xb = g.take(mul(blk, c)?)?;
@@ -925,7 +926,8 @@ pub fn encode(
         let mut g = a.scope();
         let dist = g.take(d.s1)?;
         let gath = g.take(QBLOCK * 64)?;
-        let pm = g.take(mul(d.s1, 64)?)?;
+        // written in full (all `s1` rows) before the grouping reads it
+        let pm = g.take_overwritten(mul(d.s1, 64)?)?;
         let q = g.take(QBLOCK * 64)?;
         if int8(&w.gl1.w) {
             half_conv(pm, f0, &w.gl1, d.s1, false, false)?;
