@@ -36,6 +36,37 @@ pub const TOWER_Z_TOL: f32 = 0.015;
 pub const YAW_TOL: f32 = 15.0 * PI / 180.0;
 pub const TILT_TOL: f32 = 10.0 * PI / 180.0;
 pub const MOVED_TOL: f32 = 0.01;
+/// The arm's reach for a command's target: the Panda's 855 mm, measured in the plane from the
+/// base axis (the host refuses a target further out before the arm moves).
+pub const REACH: f32 = 0.855;
+/// Heights a command's target may have above the table (m).
+pub const TARGET_Z: (f32, f32) = (-0.05, 0.5);
+
+/// Checks one command of a plan before the arm moves: a known object, finite numbers, a
+/// target over the table, at a sane height and within reach. `observed`: every object's pose
+/// when the plan's observation was taken (relative motions apply to it).
+pub fn check_move(mv: &crate::firmware::planner::Move, observed: &[rapier3d::math::Pose]) -> Result<(), String> {
+    let Some(at) = observed.get(mv.object) else {
+        return Err(format!("unknown object {} (the scene has {})", mv.object, observed.len()));
+    };
+    if !mv.is_finite() {
+        return Err("non-finite numbers".into());
+    }
+    let t = mv.target(at).translation;
+    if ![t.x, t.y, t.z].iter().all(|v| v.is_finite()) {
+        return Err("a non-finite target".into());
+    }
+    if !over_table(t.x, t.y) {
+        return Err(format!("target ({:.3}, {:.3}) outside the table", t.x, t.y));
+    }
+    if !(TARGET_Z.0..=TARGET_Z.1).contains(&t.z) {
+        return Err(format!("target height {:.3} m outside {:?}", t.z, TARGET_Z));
+    }
+    if t.x.hypot(t.y) > REACH {
+        return Err(format!("target ({:.3}, {:.3}) beyond the arm's reach ({REACH} m)", t.x, t.y));
+    }
+    Ok(())
+}
 
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -128,6 +159,33 @@ pub struct EpisodeResult {
     /// every candidate's critic score.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critic: Option<CriticReport>,
+    /// Commands of the plan the host refused before the arm moved ([`check_move`]); a
+    /// refusal ends the episode without a motion.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub refused: Vec<Refusal>,
+    /// Planners over a firmware link: what the link went through for this episode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkReport>,
+}
+
+/// A command the host refused.
+#[derive(Clone, Debug, Serialize)]
+pub struct Refusal {
+    /// Its position in the plan's moves.
+    pub command: usize,
+    pub object: usize,
+    pub reason: String,
+}
+
+/// The link's record of one episode.
+#[derive(Clone, Debug, Serialize)]
+pub struct LinkReport {
+    pub injected: crate::firmware::link::Injected,
+    pub frames_rejected: u64,
+    pub retries: u64,
+    pub resets: u64,
+    /// Arm commands from the firmware the host carried out.
+    pub commands_executed: usize,
 }
 
 /// The critic's verdicts of one best-of-B planner call.
@@ -259,6 +317,7 @@ pub fn run_scenario(
     let planned = planner.plan(&obs);
     let plan_time_s = t_plan.elapsed().as_secs_f64();
     let critic = planner.last_scores().map(|(chosen, scores)| CriticReport { chosen, scores });
+    let link = planner.link_record();
     let plan = match planned {
         Ok(p) => Some(p),
         Err(e) => {
@@ -279,18 +338,17 @@ pub fn run_scenario(
     let mut executed = Vec::new();
     let mut place_shifts = Vec::new();
     let mut moved_aside = Vec::new();
-    if let Some(plan) = &plan {
-        let moves: Vec<&crate::firmware::planner::Move> = plan
-            .moves
-            .iter()
-            .filter(|mv| {
-                let known = mv.object < w.objects.len();
-                if !known {
-                    failures.push(format!("move of unknown object {}", mv.object));
-                }
-                known
-            })
-            .collect();
+    // every command is checked before the arm moves; one refused, none runs
+    let refused: Vec<Refusal> = plan
+        .iter()
+        .flat_map(|p| p.moves.iter().enumerate())
+        .filter_map(|(k, mv)| check_move(mv, &observed).err().map(|reason| Refusal { command: k, object: mv.object, reason }))
+        .collect();
+    for r in &refused {
+        failures.push(format!("command refused: move {} of object {}: {}", r.command, r.object, r.reason));
+    }
+    if let Some(plan) = plan.as_ref().filter(|_| refused.is_empty()) {
+        let moves: Vec<&crate::firmware::planner::Move> = plan.moves.iter().collect();
         // footprints from the planner's observation: where each object stands, and the same
         // points carried by its move
         let now: Vec<Vec<[f32; 2]>> = moves.iter().map(|mv| planar(&obs.clouds[mv.object].xyz).collect()).collect();
@@ -462,14 +520,16 @@ pub fn run_scenario(
         objects,
         distractors_moved,
         retries,
-        execution_order: executed,
         place_shifts,
         moved_aside,
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan_time_s,
+        link: link.map(|l| LinkReport { injected: l.injected, frames_rejected: l.frames_rejected, retries: l.retries, resets: l.resets, commands_executed: executed.len() }),
+        execution_order: executed,
         plan,
         critic,
+        refused,
     }
 }
 

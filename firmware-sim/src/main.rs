@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::eval::{episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures};
-use firmware_sim::firmware::link::{Firmware, LinkPlanner};
+use firmware_sim::firmware::link::{FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport};
 use firmware_sim::firmware::qemu::QemuFirmware;
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
@@ -61,6 +61,16 @@ struct ModelArgs {
     /// firmware built, the error says how).
     #[arg(long, value_enum, default_value = "in-process")]
     firmware: FirmwareArg,
+    /// Inject link faults between host and firmware, e.g.
+    /// `flip=1e-4,drop=1e-4,lose=1e-3,dup=1e-3,trunc=1e-3,delay=1e-3,reset=0.05`: per byte
+    /// bit flips and dropped bytes, per frame lost, duplicated, truncated and delayed frames,
+    /// per request a firmware reset (in process only). Each episode's JSON gains a `link`
+    /// record; docs/firmware.md has the protocol that survives them.
+    #[arg(long)]
+    link_faults: Option<String>,
+    /// Seed of the injected faults (each episode draws its own stream from it and its seed).
+    #[arg(long, default_value_t = 0)]
+    fault_seed: u64,
 }
 
 #[derive(Subcommand)]
@@ -288,9 +298,9 @@ type PlannerFactory = Box<dyn FnMut(&Scenario) -> Box<dyn Planner>>;
 const DEFAULT_MODEL: &str = "models/default.sfw";
 
 /// One firmware (one model buffer, one arena) serving every episode of a run.
-struct SharedPlanner<F: Firmware>(Rc<RefCell<LinkPlanner<F>>>);
+struct SharedPlanner<T: Transport>(Rc<RefCell<LinkPlanner<T>>>);
 
-impl<F: Firmware> Planner for SharedPlanner<F> {
+impl<T: Transport> Planner for SharedPlanner<T> {
     fn name(&self) -> &str {
         "model"
     }
@@ -299,6 +309,9 @@ impl<F: Firmware> Planner for SharedPlanner<F> {
     }
     fn last_scores(&self) -> Option<(u32, Vec<[f32; 5]>)> {
         self.0.borrow().last_scores()
+    }
+    fn link_record(&self) -> Option<LinkRecord> {
+        self.0.borrow().link_record()
     }
 }
 
@@ -328,8 +341,13 @@ fn planning_of(args: &ModelArgs) -> Planning {
 
 /// The planner factory and the points per cloud it wants (the model's `num_pts`).
 fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
-    let ModelArgs { model, firmware, .. } = fw_args;
+    let ModelArgs { model, firmware, link_faults, fault_seed, .. } = fw_args;
     let firmware = *firmware;
+    let faults = link_faults.as_deref().map(FaultSpec::parse).transpose()?;
+    if faults.is_some() && kind != PlannerArg::Model {
+        return Err("--link-faults acts on the model planner's firmware link: use it with --planner model".into());
+    }
+    let fault_seed = *fault_seed;
     let planning = planning_of(fw_args);
     if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
         return Err("--firmware qemu runs the model planner's firmware: use it with --planner model".into());
@@ -339,7 +357,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
         PlannerArg::Model => {
             let path = model_path(model)?;
             let bytes = ModelBytes::read(&path)?;
-            let fw = RuntimeFirmware::new(bytes).map_err(|e| format!("{}: {e}", path.display()))?.with_planning(planning);
+            let fw = RuntimeFirmware::new(bytes.clone()).map_err(|e| format!("{}: {e}", path.display()))?.with_planning(planning);
             let how = match planning {
                 Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
                 Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
@@ -347,15 +365,33 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             };
             println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
             let num_pts = fw.num_pts();
-            if firmware == FirmwareArg::Qemu {
+            let model_crc = structformer_runtime::crc32::crc32(bytes.as_bytes());
+            let transport: Box<dyn Transport> = if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
-                let board = QemuFirmware::boot(&elf, &std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?, planning)?;
+                let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)?;
                 println!("firmware: {} on {} (mps2-an500, Cortex-M7)", elf.display(), firmware_sim::firmware::qemu::QEMU);
-                let shared = Rc::new(RefCell::new(LinkPlanner::new(board)));
-                return Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts));
-            }
-            let shared = Rc::new(RefCell::new(LinkPlanner::new(fw)));
-            Ok((Box::new(move |_: &Scenario| Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>), num_pts))
+                Box::new(board)
+            } else {
+                Box::new(Loopback::new(fw))
+            };
+            let transport = match faults {
+                Some(spec) => {
+                    println!("link faults: {spec:?}, seed {fault_seed}");
+                    Box::new(Faulty::new(transport, spec, fault_seed)) as Box<dyn Transport>
+                }
+                None => transport,
+            };
+            let mut planner = LinkPlanner::over(transport);
+            planner.client.expect_model_crc = Some(model_crc);
+            let shared = Rc::new(RefCell::new(planner));
+            Ok((
+                Box::new(move |s: &Scenario| {
+                    // each episode's faults from the fault seed and its own seed
+                    shared.borrow_mut().client.transport.reseed(s.seed);
+                    Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>
+                }),
+                num_pts,
+            ))
         }
     }
 }

@@ -1,10 +1,11 @@
 //! The model planner's plumbing: the golden checkpoints (randomised 2-layer networks,
-//! converted in-process) run as firmware behind the postcard + COBS link on generated
+//! converted in-process) run as firmware behind the framed link on generated
 //! scenes. Planning step only (no pick-and-place physics); success is not asserted.
 
 use firmware_sim::sim::camera::{capture, object_clouds, Camera};
 use firmware_sim::eval::{world_of, Config};
-use firmware_sim::firmware::link::{encode, Deframer, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
+use firmware_sim::firmware::link::{decode_replies, run_request, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
+use firmware_proto::link::ReplyBuf;
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Observation, PlanError, Planner, Target};
 use firmware_sim::rng::Rng;
@@ -122,12 +123,19 @@ fn bad_inputs_become_error_messages() {
     let mut many = RuntimeFirmware::new(golden_model()).unwrap().with_planning(Planning::Best { seed: 1, samples: 65 });
     let r = many.handle(HostMsg::Observe { seq: 4, structure: [0; 5], selection: [0; 9], objects: vec![obj(1024, 0.0)] });
     assert!(matches!(&r[..], [FirmwareMsg::Error { seq: 4, message }] if message.contains("65 samples")), "{r:?}");
-    // the replies of an error survive the framing
+    // the replies of an error survive the reply buffer
     let r = fw.handle(HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects: vec![obj(3, 0.0)] });
-    let mut wire = Vec::new();
-    encode(&r[0], &mut wire);
-    let back: Vec<Result<FirmwareMsg, String>> = Deframer::default().push(&wire);
-    assert_eq!(back, vec![Ok(r[0].clone())]);
+    let request = postcard::to_allocvec(&HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects: vec![obj(3, 0.0)] }).unwrap();
+    let mut buf = vec![0u8; firmware_proto::wire::MAX_REPLY];
+    let mut out = ReplyBuf::new(&mut buf);
+    run_request(&mut fw, 1, &request, &mut out);
+    let n = out.len();
+    assert_eq!(decode_replies(1, &buf[..n]), Ok(r));
+    // a request that does not decode is one error reply
+    let mut out = ReplyBuf::new(&mut buf);
+    run_request(&mut fw, 2, &[9, 9, 9], &mut out);
+    let n = out.len();
+    assert!(matches!(&decode_replies(2, &buf[..n]).unwrap()[..], [FirmwareMsg::Error { seq: 2, message }] if message.starts_with("bad request")));
     // a file that is not a model is refused at construction
     assert!(RuntimeFirmware::new(ModelBytes::new(b"not a model file")).is_err());
 }

@@ -1,15 +1,14 @@
-//! The Cortex-M firmware's side of the link (`firmware-proto`) against the host's
-//! (`firmware_sim::firmware::link`): the same bytes on the wire both ways, and typed errors for bad frames.
+//! The Cortex-M firmware's side of the link (`firmware-proto`'s borrowed decoding and
+//! replies) against the host's owned messages: the same postcard bytes both ways, and typed
+//! errors for bad messages.
 
 use firmware_proto::cobs;
-use firmware_proto::wire::{decode_host, frame_reply, ArmCommand as PArm, Host, Observation, Reply, WireError, MAX_POINTS};
-use firmware_sim::firmware::link::{cobs_decode, cobs_encode, encode, ArmCommand, FirmwareMsg, HostMsg, WireObject};
+use firmware_proto::wire::{decode_host, ArmCommand as PArm, Host, Observation, Reply, WireError, MAX_POINTS};
+use firmware_sim::firmware::link::{ArmCommand, FirmwareMsg, HostMsg, WireObject};
 use structformer_runtime::MAX_OBJECTS;
 
-fn host_frame(msg: &HostMsg) -> Vec<u8> {
-    let mut out = Vec::new();
-    encode(msg, &mut out);
-    out
+fn host_message(msg: &HostMsg) -> Vec<u8> {
+    postcard::to_allocvec(msg).unwrap()
 }
 
 /// Deterministic pseudo-random floats covering zeros, negatives and odd bit patterns.
@@ -24,10 +23,8 @@ fn floats(n: usize, seed: u32) -> Vec<[f32; 3]> {
     (0..n).map(|_| [next(), next(), next()]).collect()
 }
 
-fn decode(frame: &[u8], obs: &mut Observation) -> Result<Host, WireError> {
-    let mut f = frame[..frame.len() - 1].to_vec();
-    let n = cobs::decode_in_place(&mut f).expect("cobs");
-    decode_host(&f[..n], obs)
+fn decode(msg: &[u8], obs: &mut Observation) -> Result<Host, WireError> {
+    decode_host(msg, obs)
 }
 
 #[test]
@@ -37,7 +34,7 @@ fn the_firmware_decodes_every_field_the_host_sends() {
         .collect();
     let msg = HostMsg::Observe { seq: 0x1234_5678, structure: [1, 200, 70000, 0, u32::MAX], selection: [9, 8, 7, 6, 5, 4, 3, 2, 1 << 30], objects: objects.clone() };
     let mut obs = Box::new(Observation::new());
-    let got = decode(&host_frame(&msg), &mut obs).unwrap();
+    let got = decode(&host_message(&msg), &mut obs).unwrap();
     assert_eq!(got, Host::Observe { seq: 0x1234_5678, structure: [1, 200, 70000, 0, u32::MAX], selection: [9, 8, 7, 6, 5, 4, 3, 2, 1 << 30] });
     assert_eq!(obs.count, objects.len());
     for (i, o) in objects.iter().enumerate() {
@@ -46,7 +43,7 @@ fn the_firmware_decodes_every_field_the_host_sends() {
         assert_eq!(bits(obs.xyz(i)), bits(&o.xyz), "object {i} xyz");
         assert_eq!(obs.rgb(i).map(bits), if o.rgb.is_empty() { None } else { Some(bits(&o.rgb)) }, "object {i} rgb");
     }
-    assert_eq!(decode(&host_frame(&HostMsg::Ping { seq: 7 }), &mut obs), Ok(Host::Ping { seq: 7 }));
+    assert_eq!(decode(&host_message(&HostMsg::Ping { seq: 7 }), &mut obs), Ok(Host::Ping { seq: 7 }));
 }
 
 #[test]
@@ -54,8 +51,8 @@ fn bad_host_messages_are_typed_errors() {
     let mut obs = Box::new(Observation::new());
     let cloud = |n| WireObject { id: 0, xyz: vec![[0.5; 3]; n], rgb: vec![] };
     let obs_msg = |objects| HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects };
-    assert_eq!(decode(&host_frame(&obs_msg(vec![cloud(1); MAX_OBJECTS + 1])), &mut obs), Err(WireError::TooManyObjects(MAX_OBJECTS + 1)));
-    assert_eq!(decode(&host_frame(&obs_msg(vec![cloud(MAX_POINTS + 1)])), &mut obs), Err(WireError::TooManyPoints(MAX_POINTS + 1)));
+    assert_eq!(decode(&host_message(&obs_msg(vec![cloud(1); MAX_OBJECTS + 1])), &mut obs), Err(WireError::TooManyObjects(MAX_OBJECTS + 1)));
+    assert_eq!(decode(&host_message(&obs_msg(vec![cloud(MAX_POINTS + 1)])), &mut obs), Err(WireError::TooManyPoints(MAX_POINTS + 1)));
     let mut bytes = postcard::to_allocvec(&obs_msg(vec![cloud(3)])).unwrap();
     let full = bytes.clone();
     for cut in [0, 1, 5, full.len() - 1] {
@@ -89,19 +86,32 @@ fn the_firmware_replies_are_the_host_messages_bytes() {
         (Reply::Error { seq: 5, message: &long }, FirmwareMsg::Error { seq: 5, message: long.clone() }),
         (Reply::Scores { seq: 6, best: 63, scores: &scores }, FirmwareMsg::Scores { seq: 6, best: 63, scores: scores.clone() }),
     ];
-    for (reply, msg) in pairs {
-        let mut want = Vec::new();
-        encode(&msg, &mut want);
-        let (mut scratch, mut out) = ([0u8; 2048], [0u8; 2100]);
-        let n = frame_reply(&reply, &mut scratch, &mut out).expect("fits");
-        assert_eq!(&out[..n], &want[..], "{msg:?}");
+    let mut all = vec![0u8; firmware_proto::wire::MAX_REPLY];
+    let mut stream = firmware_proto::link::ReplyBuf::new(&mut all);
+    for (reply, msg) in &pairs {
+        let want = postcard::to_allocvec(msg).unwrap();
+        let mut out = [0u8; 2048];
+        let got = postcard::to_slice(reply, &mut out).expect("fits");
+        assert_eq!(&got[..], &want[..], "{msg:?}");
+        assert!(stream.push(reply));
     }
-    // too small a buffer is None, not a panic
-    assert_eq!(frame_reply(&Reply::Error { seq: 5, message: &long }, &mut [0u8; 64], &mut [0u8; 2100]), None);
+    // the replies back to back, as the firmware stores them, decode in order (seq aside)
+    let n = stream.len();
+    let mut rest = &all[..n];
+    for (_, msg) in &pairs {
+        let (m, r) = postcard::take_from_bytes::<FirmwareMsg>(rest).unwrap();
+        assert_eq!(&m, msg);
+        rest = r;
+    }
+    assert!(rest.is_empty());
+    // too small a buffer is refused, not a panic
+    let mut small = [0u8; 64];
+    let mut b = firmware_proto::link::ReplyBuf::new(&mut small);
+    assert!(!b.push(&Reply::Error { seq: 5, message: &long }) && b.overflowed() && b.is_empty());
 }
 
-/// The link's original hand-written COBS encoder, kept here as the reference the bytes on
-/// the wire must still match now that both sides frame with the `cobs` crate.
+/// The link's original hand-written COBS encoder, kept as the reference for the `cobs`
+/// crate's encoding both sides frame with.
 fn reference_cobs(data: &[u8]) -> Vec<u8> {
     let mut out = vec![0];
     let (mut code_idx, mut code) = (0, 1u8);
@@ -123,19 +133,17 @@ fn reference_cobs(data: &[u8]) -> Vec<u8> {
 }
 
 #[test]
-fn cobs_framing_is_the_hosts() {
+fn cobs_framing_is_the_reference_encoding() {
     for len in [0usize, 1, 2, 253, 254, 255, 256, 508, 509, 1000] {
         for zeros in [0usize, 1, 3, 254] {
             let data: Vec<u8> = (0..len).map(|i| if zeros > 0 && i % zeros == 0 { 0 } else { (i * 7 % 255 + 1) as u8 }).collect();
-            let mut want = Vec::new();
-            cobs_encode(&data, &mut want);
-            assert_eq!(want, reference_cobs(&data), "len {len} zeros every {zeros}: the original bytes");
+            let want = reference_cobs(&data);
             let mut out = vec![0u8; cobs::max_encoded_len(len)];
             let n = cobs::encode(&data, &mut out).unwrap();
-            assert_eq!(&out[..n], &want[..], "len {len} zeros every {zeros}");
+            assert_eq!(&out[..n], &want[..], "len {len} zeros every {zeros}: the original bytes");
             let mut f = want[..want.len() - 1].to_vec();
             let m = cobs::decode_in_place(&mut f).unwrap();
-            assert_eq!(&f[..m], &cobs_decode(&want[..want.len() - 1]).unwrap()[..]);
+            assert_eq!(&f[..m], &data[..]);
         }
     }
 }

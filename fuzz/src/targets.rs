@@ -4,7 +4,10 @@
 
 use std::sync::OnceLock;
 
-use firmware_sim::firmware::link::{encode, Deframer, HostMsg, WireObject, MAX_FRAME};
+use firmware_proto::frame::{chunk, chunks, Deframer, Frame, Kind, MAX_WIRE};
+use firmware_proto::link::{ReplyBuf, Server};
+use firmware_proto::wire::{decode_host, Observation, Reply, MAX_HOST_MSG, MAX_REPLY};
+use firmware_sim::firmware::link::{encode_frame, HostMsg, WireObject};
 use structformer_runtime::format::NetworkKind;
 use structformer_runtime::limits::{MAX_ABS_COLOUR, MAX_ABS_COORD, MAX_ARENA_BYTES};
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, RunError, Sampling};
@@ -27,7 +30,8 @@ pub enum Target {
     Inputs,
     /// `read_checkpoint_bytes` on mutated pickles inside valid zip archives.
     Checkpoint,
-    /// The link's deframer and postcard decoder on mutated byte streams.
+    /// The firmware's end of the link (deframer, check, chunk reassembly, request decoding)
+    /// on mutated streams of frames.
     Link,
 }
 
@@ -53,8 +57,8 @@ impl Target {
             // pickle budget (64 MiB, up to 2x for vector growth), tensor data and the
             // archive index, both bounded by the input
             Target::Checkpoint => (160 << 20) + 16 * input_len,
-            // one frame buffer, its decoded copy and the decoded message, per input byte
-            Target::Link => 4 * MAX_FRAME + 64 * input_len,
+            // the firmware's request, reply and observation buffers, and the answers
+            Target::Link => MAX_HOST_MSG + MAX_REPLY + std::mem::size_of::<Observation>() + (1 << 20) + 64 * input_len,
         }
     }
 
@@ -127,13 +131,14 @@ pub fn generate(target: Target, r: &mut Rng) -> Vec<u8> {
         Target::Link => {
             let mut stream = Vec::new();
             for _ in 0..1 + r.below(4) {
+                let seq = r.next() as u32;
                 let msg = if r.chance(3) {
-                    HostMsg::Ping { seq: r.next() as u32 }
+                    HostMsg::Ping { seq }
                 } else {
                     let n = r.below(4);
                     let pts = r.below(80);
                     HostMsg::Observe {
-                        seq: r.next() as u32,
+                        seq,
                         structure: std::array::from_fn(|_| r.interesting_u32()),
                         selection: std::array::from_fn(|_| r.interesting_u32()),
                         objects: (0..n)
@@ -141,15 +146,26 @@ pub fn generate(target: Target, r: &mut Rng) -> Vec<u8> {
                             .collect(),
                     }
                 };
-                encode(&msg, &mut stream);
+                let bytes = postcard::to_allocvec(&msg).unwrap_or_default();
+                let n = chunks(bytes.len()).unwrap_or(1);
+                for i in 0..n {
+                    if let Some(f) = Frame::new(Kind::Put, seq, i, n, chunk(&bytes, i)) {
+                        stream.extend(encode_frame(&f));
+                    }
+                }
+                for j in 0..r.below(3) {
+                    if let Some(f) = Frame::new(Kind::Get, seq, j as u16, 0, &[]) {
+                        stream.extend(encode_frame(&f));
+                    }
+                }
             }
             mutate::bytes(r, &mut stream, 1 << 20);
             if r.chance(16) {
                 // a long run without a delimiter
-                let n = MAX_FRAME + r.below(MAX_FRAME);
+                let n = MAX_WIRE + r.below(1 << 16);
                 stream.extend(std::iter::repeat_n(1 + r.below(255) as u8, n));
             }
-            // first byte: chunk size of the delivery
+            // first byte: chunk size of the delivery (kept for the corpus format)
             let mut b = vec![r.next() as u8];
             b.extend(stream);
             b
@@ -369,13 +385,24 @@ pub fn run(target: Target, input: &[u8]) -> Result<(), Finding> {
             Ok(())
         }
         Target::Link => {
-            let chunk = 1 + *input.first().unwrap_or(&0) as usize * 97;
-            let mut d = Deframer::default();
-            for c in input.get(1..).unwrap_or(&[]).chunks(chunk) {
-                let msgs: Vec<Result<HostMsg, String>> = d.push(c);
-                drop(msgs);
-                if d.buffered() > MAX_FRAME {
-                    return Err(format!("deframer holds {} bytes", d.buffered()));
+            let mut server = Server::new(vec![0u8; MAX_HOST_MSG], vec![0u8; MAX_REPLY]);
+            let mut obs = Box::new(Observation::new());
+            let (mut fw, mut host) = (Deframer::new(), Deframer::new());
+            let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| {
+                let ok = decode_host(req, &mut obs).is_ok();
+                out.push(&Reply::Error { seq, message: if ok { "decoded" } else { "bad request" } });
+            };
+            for &b in input.get(1..).unwrap_or(&[]) {
+                if fw.buffered() >= MAX_WIRE {
+                    return Err(format!("deframer holds {} bytes", fw.buffered()));
+                }
+                let Some(Ok(f)) = fw.push(b) else { continue };
+                let Some(answer) = server.handle(&f, &mut run) else { continue };
+                // every answer is a well-formed frame the host reads back unchanged
+                let wire = encode_frame(&answer);
+                let back: Vec<_> = wire.iter().filter_map(|&c| host.push(c)).collect();
+                if back != [Ok(answer)] {
+                    return Err(format!("the answer {answer:?} reads back as {back:?}"));
                 }
             }
             Ok(())

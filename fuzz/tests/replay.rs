@@ -90,7 +90,7 @@ fn issue_findings_pass_the_harness() {
     p.push(b'.');
     let st = seeds::small_checkpoint().1;
     assert_eq!(check(Target::Checkpoint, &seeds::checkpoint_archive(&p, &st)), Ok(()));
-    // an oversized link stream stays within the frame limit
+    // an oversized link stream stays within the frame buffer
     let mut s = vec![255u8];
     s.extend(std::iter::repeat_n(7u8, 64 << 20));
     assert_eq!(check(Target::Link, &s), Ok(()));

@@ -2,8 +2,9 @@
 //!
 //! The model lives in the PSRAM used as external flash (`board::PSRAM`, filled by the host's
 //! QEMU loader). Two modes, chosen by what the host loaded:
-//! - **link** (default): the simulator's postcard + COBS protocol over UART0, answered by
-//!   `firmware_proto::observe` exactly as the host's in-process firmware answers it;
+//! - **link** (default): the simulator's protocol over UART0 (checked, chunked frames,
+//!   `firmware_proto::link`; docs/firmware.md), its requests answered by
+//!   `firmware_proto::observe` exactly as the host's in-process firmware answers them;
 //! - **golden** (a case blob at `board::CASES`): runs every case and prints, per case, the
 //!   CRC-32 of its outputs and its instruction count, then the stack high-water mark, and
 //!   exits through semihosting.
@@ -17,7 +18,9 @@ use core::fmt::Write;
 use cortex_m_rt::entry;
 use firmware_proto::cases::{run_case, Cases, MAGIC};
 use firmware_proto::observe::{observe, ObserveError};
-use firmware_proto::wire::{decode_host, frame_reply, Host, Observation, Reply, MAX_HOST_MSG};
+use firmware_proto::frame::{Deframer, Frame, Hello, MAX_WIRE, VERSION};
+use firmware_proto::link::{ReplyBuf, Server};
+use firmware_proto::wire::{decode_host, Host, Observation, Reply, MAX_HOST_MSG, MAX_REPLY};
 use structformer_runtime::{Model, ObjectCloud, Planning, PoseOutput, Sampling, MAX_OBJECTS};
 
 /// Working memory of the runtime (the golden models need 404 KiB, models/default.sfw 254 KiB).
@@ -28,8 +31,9 @@ struct Arena([u8; ARENA_BYTES]);
 
 static mut ARENA: Arena = Arena([0; ARENA_BYTES]);
 static mut OBSERVATION: Observation = Observation::new();
-/// One received COBS frame (decoded in place).
-static mut FRAME: [u8; MAX_HOST_MSG + MAX_HOST_MSG / 254 + 2] = [0; MAX_HOST_MSG + MAX_HOST_MSG / 254 + 2];
+/// The request being reassembled from its chunks, and the replies of the last one run.
+static mut REQUEST: [u8; MAX_HOST_MSG] = [0; MAX_HOST_MSG];
+static mut REPLY: [u8; MAX_REPLY] = [0; MAX_REPLY];
 
 #[entry]
 fn main() -> ! {
@@ -38,10 +42,14 @@ fn main() -> ! {
     let clock = Clock::start(cp.SYST);
     let mut uart = Uart::init();
     // SAFETY: `main` runs once and is the only user of these statics.
-    let (arena, obs, frame) = unsafe {
-        (&mut (*core::ptr::addr_of_mut!(ARENA)).0, &mut *core::ptr::addr_of_mut!(OBSERVATION), &mut *core::ptr::addr_of_mut!(FRAME))
+    let (arena, obs, request, reply) = unsafe {
+        (
+            &mut (*core::ptr::addr_of_mut!(ARENA)).0,
+            &mut *core::ptr::addr_of_mut!(OBSERVATION),
+            &mut (&mut *core::ptr::addr_of_mut!(REQUEST))[..],
+            &mut (&mut *core::ptr::addr_of_mut!(REPLY))[..],
+        )
     };
-    let len = board::word(board::PSRAM) as usize;
     let seed = board::word(board::PSRAM + 8) as u64 | (board::word(board::PSRAM + 12) as u64) << 32;
     // the flag word: 0 deterministic, 1 one sample, 2 | B << 16 the best of B by the critic
     let flag = board::word(board::PSRAM + 4);
@@ -51,86 +59,86 @@ fn main() -> ! {
         _ => Planning::One(Sampling::Sampled { seed }),
     };
     // no model (or a length past the PSRAM): load an empty file, the runtime's typed error
-    let len = if len > board::PSRAM_LEN - board::MODEL_HEADER { 0 } else { len };
-    let model = Model::load(board::memory(board::PSRAM + board::MODEL_HEADER, len));
+    let model = Model::load(board::memory(board::PSRAM + board::MODEL_HEADER, model_len()));
     if board::word(board::CASES) == u32::from_le_bytes(MAGIC) {
         golden(&model, arena, &clock, &stack, &mut uart)
     } else {
-        serve(&model, arena, obs, frame, planning, &mut uart)
+        serve(&model, arena, obs, request, reply, planning, &mut uart)
     }
 }
 
-/// Link mode: frames in, replies out, forever.
-fn serve(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], obs: &mut Observation, frame: &mut [u8], planning: Planning, uart: &mut Uart) -> ! {
-    let mut scratch = [0u8; 2048];
-    let mut out = [0u8; 2048 + 2048 / 254 + 2];
-    let mut send = |uart: &mut Uart, r: &Reply<'_>| match frame_reply(r, &mut scratch, &mut out) {
-        Some(n) => uart.write(&out[..n]),
-        None => fail("reply larger than the transmit buffer"),
+/// Link mode: announces itself, then answers every checked frame, forever. A frame that
+/// fails its check is dropped (the host's timeout resends it).
+fn serve(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], obs: &mut Observation, request: &mut [u8], reply: &mut [u8], planning: Planning, uart: &mut Uart) -> ! {
+    let model_bytes = board::memory(board::PSRAM + board::MODEL_HEADER, model_len());
+    let hello = Hello { version: VERSION, model_crc: structformer_runtime::crc32::crc32(model_bytes), arena_bytes: arena.len() as u32, max_request: request.len() as u32 };
+    let mut wire = [0u8; MAX_WIRE];
+    let mut send = |uart: &mut Uart, f: &Frame| {
+        let n = f.encode(&mut wire);
+        uart.write(&wire[..n]);
     };
+    send(uart, &Server::<&mut [u8]>::hello(&hello));
+    let mut server = Server::new(request, reply);
+    let mut deframer = Deframer::new();
     loop {
-        // one frame: bytes up to the delimiter; an over-long one is dropped whole
-        let mut n = 0;
-        let mut overflow = false;
-        loop {
-            let b = uart.read();
-            if b == 0 {
-                break;
-            }
-            if n < frame.len() {
-                frame[n] = b;
-                n += 1;
-            } else {
-                overflow = true;
-            }
+        let Some(Ok(frame)) = deframer.push(uart.read()) else { continue };
+        let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| run_request(model, arena, obs, planning, seq, req, out);
+        if let Some(answer) = server.handle(&frame, &mut run) {
+            send(uart, &answer);
         }
-        if n == 0 && !overflow {
-            continue;
+    }
+}
+
+/// Runs one reassembled request and writes its replies; any error is one `Error` reply.
+fn run_request(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], obs: &mut Observation, planning: Planning, seq: u32, req: &[u8], out: &mut ReplyBuf<'_>) {
+    let mut msg: heapless::String<256> = heapless::String::new();
+    match decode_host(req, obs) {
+        Err(e) => {
+            let _ = write!(msg, "bad request: {e}");
         }
-        let mut msg: heapless::String<160> = heapless::String::new();
-        let host = if overflow {
-            let _ = write!(msg, "bad frame: longer than the firmware's {} byte buffer", frame.len());
-            None
-        } else {
-            match firmware_proto::cobs::decode_in_place(&mut frame[..n]) {
+        Ok(Host::Ping { seq }) => {
+            out.push(&Reply::Pong { seq });
+            return;
+        }
+        Ok(Host::Observe { seq, selection, .. }) => {
+            let result = match model {
+                Err(e) => Err(ObserveError::Model(*e)),
+                Ok(model) => {
+                    let mut clouds = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
+                    for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
+                        *c = ObjectCloud { xyz: obs.xyz(i), rgb: obs.rgb(i) };
+                    }
+                    let mut pose = PoseOutput::default();
+                    observe(model, arena, &obs.ids[..obs.count], &clouds[..obs.count], &selection, planning, &mut pose)
+                }
+            };
+            match result {
+                Ok(replies) => {
+                    replies.emit(seq, &mut |r| {
+                        out.push(r);
+                    });
+                    if !out.overflowed() {
+                        return;
+                    }
+                    out.clear();
+                    let _ = write!(msg, "replies longer than the firmware's {} byte buffer", MAX_REPLY);
+                }
                 Err(e) => {
-                    let _ = write!(msg, "bad frame: {e:?}");
-                    None
-                }
-                Ok(m) => match decode_host(&frame[..m], obs) {
-                    Ok(h) => Some(h),
-                    Err(e) => {
-                        let _ = write!(msg, "bad frame: {e}");
-                        None
-                    }
-                },
-            }
-        };
-        match host {
-            None => send(uart, &Reply::Error { seq: 0, message: &msg }),
-            Some(Host::Ping { seq }) => send(uart, &Reply::Pong { seq }),
-            Some(Host::Observe { seq, selection, .. }) => {
-                let result = match model {
-                    Err(e) => Err(ObserveError::Model(*e)),
-                    Ok(model) => {
-                        let mut clouds = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
-                        for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
-                            *c = ObjectCloud { xyz: obs.xyz(i), rgb: obs.rgb(i) };
-                        }
-                        let mut pose = PoseOutput::default();
-                        observe(model, arena, &obs.ids[..obs.count], &clouds[..obs.count], &selection, planning, &mut pose)
-                    }
-                };
-                match result {
-                    Ok(replies) => replies.emit(seq, &mut |r| send(uart, r)),
-                    Err(e) => {
-                        let mut m: heapless::String<256> = heapless::String::new();
-                        let _ = write!(m, "{e}");
-                        send(uart, &Reply::Error { seq, message: &m });
-                    }
+                    let _ = write!(msg, "{e}");
                 }
             }
         }
+    }
+    out.push(&Reply::Error { seq, message: &msg });
+}
+
+/// The model file's length from the PSRAM header (0 when it does not fit the PSRAM).
+fn model_len() -> usize {
+    let len = board::word(board::PSRAM) as usize;
+    if len > board::PSRAM_LEN - board::MODEL_HEADER {
+        0
+    } else {
+        len
     }
 }
 

@@ -1,5 +1,7 @@
-//! The link's messages as the firmware sees them (postcard wire format; the host's types are
-//! `firmware_sim::link::{HostMsg, FirmwareMsg}`, and a test there checks the bytes agree).
+//! The link's messages (postcard wire format), as the firmware sees them and, with the
+//! `alloc` feature, as the host owns them (`HostMsg`, `FirmwareMsg`; a test in
+//! `firmware-sim/tests/wire_identity.rs` checks the bytes agree). A request or the replies to
+//! it travel as one message split into checked chunks ([`crate::frame`], [`crate::link`]).
 //!
 //! Host messages are decoded field by field with postcard's own primitive decoding into a
 //! caller-owned [`Observation`] (the clouds are too large to move by value on an MCU stack).
@@ -13,9 +15,13 @@ use structformer_runtime::MAX_OBJECTS;
 /// 1024 and 512).
 pub const MAX_POINTS: usize = 1024;
 
-/// Largest `Observe` frame payload: tag, seq, 14 tokens, count, and per object id, two
+/// Largest `Observe` message: tag, seq, 14 tokens, count, and per object id, two
 /// lengths and the points (varints at their widest).
 pub const MAX_HOST_MSG: usize = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * MAX_POINTS * 12);
+
+/// Room for the replies to one request: `Selection`, `Poses`, `Scores` of 64 samples and 16
+/// `Arm` commands at their widest take about 3.2 KB; an `Error` about 300 bytes.
+pub const MAX_REPLY: usize = 4096;
 
 /// An arm command (the host's `firmware_sim::link::ArmCommand` is this type).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -171,9 +177,68 @@ pub fn decode_host(mut buf: &[u8], obs: &mut Observation) -> Result<Host, WireEr
     Ok(msg)
 }
 
-/// Serialises `reply` with postcard and COBS-frames it into `out` (delimiter included);
-/// `scratch` holds the unframed bytes. `None` if either buffer is too short.
-pub fn frame_reply(reply: &Reply<'_>, scratch: &mut [u8], out: &mut [u8]) -> Option<usize> {
-    let bytes = postcard::to_slice(reply, scratch).ok()?;
-    crate::cobs::encode(bytes, out)
+/// The host's owned messages (the same postcard bytes as [`decode_host`] reads and [`Reply`]
+/// writes; `firmware-sim/tests/wire_identity.rs` checks it).
+#[cfg(feature = "alloc")]
+mod owned {
+    use super::ArmCommand;
+    use alloc::string::String;
+    use alloc::vec::Vec;
+    use serde::{Deserialize, Serialize};
+
+    /// One object as sent to the firmware.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    pub struct WireObject {
+        pub id: u16,
+        pub xyz: Vec<[f32; 3]>,
+        pub rgb: Vec<[f32; 3]>,
+    }
+
+    /// A request from the host.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    pub enum HostMsg {
+        Ping { seq: u32 },
+        Observe { seq: u32, structure: [u32; 5], selection: [u32; 9], objects: Vec<WireObject> },
+    }
+
+    impl HostMsg {
+        pub fn seq(&self) -> u32 {
+            match self {
+                HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
+            }
+        }
+    }
+
+    /// A reply of the firmware, owned ([`super::Reply`] borrowed).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    pub enum FirmwareMsg {
+        Pong { seq: u32 },
+        /// Selection logits, one per object of the observation, in its order.
+        Selection { seq: u32, ids: Vec<u16>, logits: Vec<f32> },
+        /// Predicted structure pose and per-object poses (12 numbers each, SPEC section 5).
+        Poses { seq: u32, structure: [f32; 12], objects: Vec<(u16, [f32; 12])> },
+        Arm { seq: u32, command: ArmCommand },
+        Done { seq: u32 },
+        Error { seq: u32, message: String },
+        /// Best-of-B planning: the chosen sample and each sample's critic score
+        /// `[table, collision, support, structure, total]` (metres).
+        Scores { seq: u32, best: u32, scores: Vec<[f32; 5]> },
+    }
+
+    impl FirmwareMsg {
+        pub fn seq(&self) -> u32 {
+            match self {
+                FirmwareMsg::Pong { seq }
+                | FirmwareMsg::Selection { seq, .. }
+                | FirmwareMsg::Poses { seq, .. }
+                | FirmwareMsg::Arm { seq, .. }
+                | FirmwareMsg::Done { seq }
+                | FirmwareMsg::Error { seq, .. }
+                | FirmwareMsg::Scores { seq, .. } => *seq,
+            }
+        }
+    }
 }
+
+#[cfg(feature = "alloc")]
+pub use owned::{FirmwareMsg, HostMsg, WireObject};

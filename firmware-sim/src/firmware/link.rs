@@ -1,188 +1,662 @@
-//! The firmware boundary: postcard-serialized, COBS-framed messages over a byte channel,
-//! exactly as over a serial line. The simulator is the host; the runtime runs behind a
-//! [`Firmware`] (observation in; selection, poses and arm commands out).
+//! The firmware boundary, host side: requests and replies as postcard messages split into
+//! checked frames ([`firmware_proto::frame`]: header, at most 255 payload bytes, CRC-32,
+//! COBS), over a byte [`Transport`], exactly as over a serial line. The simulator is the host;
+//! the runtime runs behind a [`Firmware`] (observation in; selection, poses and arm commands
+//! out), in process ([`Loopback`]) or on the emulated board ([`crate::firmware::qemu`]).
 //!
-//! The `model` planner plugs in here: implement [`Firmware`] on top of
-//! `structformer-runtime` (selection network on the selection sentence and the clouds,
-//! then the pose generator on the selected clouds, then [`crate::firmware::planner::move_from_structformer`]
-//! to turn predicted poses into [`ArmCommand::PickPlace`]), and hand it to [`LinkPlanner`].
+//! [`Client`] is the host's end of the protocol (docs/firmware.md): stop-and-wait per chunk,
+//! every frame answered by one frame, a frame that fails its check dropped and counted, an
+//! answer to another frame (stale, duplicated, reordered) rejected by its `seq` and index, a
+//! frame unanswered within its timeout sent again up to [`MAX_RETRIES`] times, and a
+//! firmware reset (its `Hello`, or a `Nak` saying it holds nothing) answered by sending the
+//! request again from its first chunk, up to [`MAX_RESETS`] times. Past those bounds the
+//! request fails with a named [`LinkError`].
+//!
+//! [`Faulty`] injects link faults (bit flips, dropped bytes, lost, duplicated, truncated and
+//! delayed frames, firmware resets) from a seed, for tests and `--link-faults`.
 
 use crate::firmware::planner::{Move, Observation, Plan, PlanError, Planner, Target};
-use firmware_proto::cobs;
-use serde::{Deserialize, Serialize};
+use crate::rng::Rng;
+use firmware_proto::frame::{chunk, chunks, Deframer, Frame, Hello, Kind, NakCode, MAX_PAYLOAD, MAX_WIRE, VERSION};
+use firmware_proto::link::{ReplyBuf, Server};
+use firmware_proto::wire::{MAX_HOST_MSG, MAX_REPLY};
+use serde::Serialize;
 use std::collections::VecDeque;
+use std::time::Duration;
 
-/// COBS encoding (no zero bytes in the output) followed by the 0x00 frame delimiter: the
-/// firmware's framing ([`firmware_proto::cobs`], over the `cobs` crate) on a `Vec`.
-pub fn cobs_encode(data: &[u8], out: &mut Vec<u8>) {
-    let start = out.len();
-    out.resize(start + cobs::max_encoded_len(data.len()), 0);
-    let n = cobs::encode(data, &mut out[start..]).expect("sized for the worst case");
-    out.truncate(start + n);
+pub use firmware_proto::wire::{ArmCommand, FirmwareMsg, HostMsg, WireObject};
+
+/// Times one frame is sent again when its answer does not come in time.
+pub const MAX_RETRIES: u32 = 16;
+/// Firmware resets survived by one request before it fails.
+pub const MAX_RESETS: u32 = 8;
+
+/// One frame on the wire (COBS and its delimiter).
+pub fn encode_frame(f: &Frame) -> Vec<u8> {
+    let mut w = [0u8; MAX_WIRE];
+    let n = f.encode(&mut w);
+    w[..n].to_vec()
 }
 
-/// Decodes one COBS frame (without its delimiter).
-pub fn cobs_decode(frame: &[u8]) -> Result<Vec<u8>, String> {
-    let mut out = frame.to_vec();
-    match cobs::decode_in_place(&mut out) {
-        Ok(n) => {
-            out.truncate(n);
-            Ok(out)
-        }
-        Err(cobs::CobsError::ZeroInFrame) => Err("zero byte inside a COBS frame".into()),
-        Err(cobs::CobsError::Truncated) => Err("truncated COBS frame".into()),
-    }
-}
-
-/// One object as sent to the firmware.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct WireObject {
-    pub id: u16,
-    pub xyz: Vec<[f32; 3]>,
-    pub rgb: Vec<[f32; 3]>,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub enum HostMsg {
-    Ping { seq: u32 },
-    Observe { seq: u32, structure: [u32; 5], selection: [u32; 9], objects: Vec<WireObject> },
-}
-
-/// An arm command, the same type the firmware sends.
-pub use firmware_proto::wire::ArmCommand;
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub enum FirmwareMsg {
-    Pong { seq: u32 },
-    /// Selection logits, one per object of the observation, in its order.
-    Selection { seq: u32, ids: Vec<u16>, logits: Vec<f32> },
-    /// Predicted structure pose and per-object poses (12 numbers each, SPEC section 5).
-    Poses { seq: u32, structure: [f32; 12], objects: Vec<(u16, [f32; 12])> },
-    Arm { seq: u32, command: ArmCommand },
-    Done { seq: u32 },
-    Error { seq: u32, message: String },
-    /// Best-of-B planning: the chosen sample and each sample's critic score
-    /// `[table, collision, support, structure, total]` (metres).
-    Scores { seq: u32, best: u32, scores: Vec<[f32; 5]> },
-}
-
-pub fn encode<T: Serialize>(msg: &T, out: &mut Vec<u8>) {
-    let bytes = postcard::to_allocvec(msg).expect("postcard serialises");
-    cobs_encode(&bytes, out);
-}
-
-/// Most bytes of one encoded frame (without its delimiter). The largest legitimate
-/// message, an `Observe` of 16 objects at the runtime's 8192-point limit with colours, is
-/// about 3.2 MB; anything longer is refused instead of buffered without bound.
-pub const MAX_FRAME: usize = 4 << 20;
-
-/// Splits a byte stream into frames at the delimiter, decoding complete ones. A frame
-/// longer than [`MAX_FRAME`] yields one error and is skipped up to the next delimiter.
-#[derive(Default)]
-pub struct Deframer {
-    buf: Vec<u8>,
-    /// The current frame overran [`MAX_FRAME`] (already reported); drop bytes until 0.
-    overrun: bool,
-}
-
-impl Deframer {
-    pub fn push<T: for<'de> Deserialize<'de>>(&mut self, bytes: &[u8]) -> Vec<Result<T, String>> {
-        let mut out = Vec::new();
-        for &b in bytes {
-            if b == 0 {
-                if !self.buf.is_empty() && !self.overrun {
-                    out.push(cobs_decode(&self.buf).and_then(|d| postcard::from_bytes(&d).map_err(|e| e.to_string())));
-                }
-                self.buf.clear();
-                self.overrun = false;
-            } else if self.overrun {
-                // skipping the rest of an oversized frame
-            } else if self.buf.len() == MAX_FRAME {
-                out.push(Err(format!("frame longer than {MAX_FRAME} bytes")));
-                self.buf = Vec::new(); // give the memory back, not just the length
-                self.overrun = true;
-            } else {
-                self.buf.push(b);
-            }
-        }
-        out
-    }
-
-    /// Bytes buffered for the frame in progress (at most [`MAX_FRAME`]).
-    pub fn buffered(&self) -> usize {
-        self.buf.len()
-    }
-}
-
-/// The firmware side: handles one decoded message, returns its replies.
+/// The firmware side: handles one decoded request, returns its replies.
 pub trait Firmware {
     fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg>;
+    /// What the firmware announces after boot (model CRC, arena).
+    fn hello(&self) -> Hello {
+        Hello { version: VERSION, model_crc: 0, arena_bytes: 0, max_request: MAX_HOST_MSG as u32 }
+    }
 }
 
-/// A byte channel with the firmware at its far end (in-process stand-in for a serial line:
-/// bytes in, bytes out, delivered in chunks of `mtu`).
-pub struct ByteLink<F: Firmware> {
+/// Runs one reassembled request on `fw` and writes its replies (the firmware's application
+/// layer over [`Server`]): a request that does not decode, or replies that do not fit, give
+/// one `Error` reply.
+pub fn run_request<F: Firmware + ?Sized>(fw: &mut F, seq: u32, request: &[u8], out: &mut ReplyBuf<'_>) {
+    let replies = match postcard::from_bytes::<HostMsg>(request) {
+        Ok(msg) => fw.handle(msg),
+        Err(e) => vec![FirmwareMsg::Error { seq, message: format!("bad request: {e}") }],
+    };
+    for r in &replies {
+        if !out.push(r) {
+            out.clear();
+            out.push(&FirmwareMsg::Error { seq, message: format!("replies longer than the firmware's {MAX_REPLY}-byte buffer") });
+            return;
+        }
+    }
+}
+
+/// A byte channel with the firmware at its far end.
+pub trait Transport {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), String>;
+    /// Bytes from the firmware, `None` when none came within `timeout`. An error: the far
+    /// end is gone (the emulator exited).
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String>;
+    /// Resets the firmware (fault injection); `false` where this transport cannot.
+    fn reset_firmware(&mut self) -> bool {
+        false
+    }
+    /// Faults injected since the last [`Transport::reseed`] (`None`: no injection).
+    fn injected(&self) -> Option<Injected> {
+        None
+    }
+    /// Restarts fault injection from `seed` (one stream per episode) and zeroes its counts.
+    fn reseed(&mut self, _seed: u64) {}
+}
+
+impl Transport for Box<dyn Transport> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+        (**self).send(bytes)
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        (**self).recv(timeout)
+    }
+    fn reset_firmware(&mut self) -> bool {
+        (**self).reset_firmware()
+    }
+    fn injected(&self) -> Option<Injected> {
+        (**self).injected()
+    }
+    fn reseed(&mut self, seed: u64) {
+        (**self).reseed(seed)
+    }
+}
+
+/// The firmware in this process, behind the same frames and [`Server`] as the board's: bytes
+/// in, bytes out. Every frame is answered at once, so a `recv` that finds nothing means the
+/// answer will never come: the host's timeout.
+pub struct Loopback<F: Firmware> {
     pub firmware: F,
-    fw_rx: Deframer,
+    server: Server<Vec<u8>>,
+    rx: Deframer,
     to_host: VecDeque<u8>,
-    pub mtu: usize,
+    /// Frames the firmware dropped (failed check).
+    pub frames_rejected: u64,
     pub bytes_sent: usize,
     pub bytes_received: usize,
 }
 
-impl<F: Firmware> ByteLink<F> {
+impl<F: Firmware> Loopback<F> {
+    /// A firmware just booted: its `Hello` is waiting for the host.
     pub fn new(firmware: F) -> Self {
-        ByteLink { firmware, fw_rx: Deframer::default(), to_host: VecDeque::new(), mtu: 64, bytes_sent: 0, bytes_received: 0 }
+        let mut l = Loopback {
+            server: Server::new(vec![0; firmware.hello().max_request as usize], vec![0; MAX_REPLY]),
+            firmware,
+            rx: Deframer::new(),
+            to_host: VecDeque::new(),
+            frames_rejected: 0,
+            bytes_sent: 0,
+            bytes_received: 0,
+        };
+        l.announce();
+        l
     }
 
-    /// Host writes bytes; the firmware consumes them chunk by chunk.
-    pub fn write(&mut self, bytes: &[u8]) {
+    fn announce(&mut self) {
+        self.to_host.extend(encode_frame(&Server::<Vec<u8>>::hello(&self.firmware.hello())));
+    }
+}
+
+impl<F: Firmware> Transport for Loopback<F> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
         self.bytes_sent += bytes.len();
-        for chunk in bytes.chunks(self.mtu.max(1)) {
-            for m in self.fw_rx.push::<HostMsg>(chunk) {
-                let replies = match m {
-                    Ok(msg) => self.firmware.handle(msg),
-                    Err(e) => vec![FirmwareMsg::Error { seq: 0, message: format!("bad frame: {e}") }],
-                };
-                let mut out = Vec::new();
-                for r in &replies {
-                    encode(r, &mut out);
+        for &b in bytes {
+            match self.rx.push(b) {
+                None => {}
+                Some(Err(_)) => self.frames_rejected += 1,
+                Some(Ok(f)) => {
+                    let fw = &mut self.firmware;
+                    if let Some(answer) = self.server.handle(&f, &mut |seq, req, out| run_request(fw, seq, req, out)) {
+                        self.to_host.extend(encode_frame(&answer));
+                    }
                 }
-                self.to_host.extend(out);
+            }
+        }
+        Ok(())
+    }
+
+    fn recv(&mut self, _timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        if self.to_host.is_empty() {
+            return Ok(None);
+        }
+        self.bytes_received += self.to_host.len();
+        Ok(Some(self.to_host.drain(..).collect()))
+    }
+
+    /// The firmware resets while it handles the last frame sent: the answer is lost with
+    /// its state, and it announces itself again.
+    fn reset_firmware(&mut self) -> bool {
+        self.server.reset();
+        self.rx = Deframer::new();
+        self.to_host.clear();
+        self.announce();
+        true
+    }
+}
+
+/// Why a request failed. Each names the link fault that ended it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LinkError {
+    /// A frame was sent `1 + MAX_RETRIES` times without a valid answer.
+    Timeout { seq: u32, frame: String },
+    /// The firmware reset more than [`MAX_RESETS`] times during one request.
+    Resets { seq: u32, resets: u32 },
+    /// The firmware refused the request (too large, inconsistent chunks).
+    Refused { seq: u32, why: String },
+    /// The firmware speaks another protocol version or runs another model.
+    Firmware(String),
+    /// Replies that passed their checks but do not decode (a firmware bug, not noise).
+    Replies { seq: u32, why: String },
+    /// The channel itself failed (the emulator exited).
+    Transport(String),
+}
+
+impl std::fmt::Display for LinkError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            LinkError::Timeout { seq, frame } => write!(f, "timeout: no valid answer to {frame} of request {seq} after {MAX_RETRIES} retries"),
+            LinkError::Resets { seq, resets } => write!(f, "firmware reset {resets} times during request {seq} (at most {MAX_RESETS})"),
+            LinkError::Refused { seq, why } => write!(f, "request {seq} refused by the firmware: {why}"),
+            LinkError::Firmware(s) => write!(f, "firmware: {s}"),
+            LinkError::Replies { seq, why } => write!(f, "replies to request {seq}: {why}"),
+            LinkError::Transport(s) => write!(f, "transport: {s}"),
+        }
+    }
+}
+
+/// What the host's end counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LinkStats {
+    pub frames_sent: u64,
+    /// Frames dropped: failed check, or an answer to another frame (stale, duplicated,
+    /// reordered).
+    pub frames_rejected: u64,
+    /// Frames sent again after a timeout.
+    pub retries: u64,
+    /// Firmware resets noticed (each restarts the request).
+    pub resets: u64,
+}
+
+/// The answer to one frame.
+enum Answer {
+    Ack(Frame),
+    Data(Frame),
+    Nak(NakCode, u16),
+    /// The firmware announced itself again: it reset.
+    Reset,
+}
+
+/// The host's end of the protocol over a [`Transport`].
+pub struct Client<T: Transport> {
+    pub transport: T,
+    rx: Deframer,
+    pending: VecDeque<u8>,
+    seq: u32,
+    /// The firmware's announcement, once one arrived.
+    pub hello: Option<Hello>,
+    /// The model CRC the firmware must announce (`None`: any).
+    pub expect_model_crc: Option<u32>,
+    /// How long a frame's answer may take, and the answer to a request's last chunk (which
+    /// runs the request).
+    pub frame_timeout: Duration,
+    pub run_timeout: Duration,
+    pub stats: LinkStats,
+}
+
+impl<T: Transport> Client<T> {
+    pub fn new(transport: T) -> Self {
+        Client {
+            transport,
+            rx: Deframer::new(),
+            pending: VecDeque::new(),
+            seq: 0,
+            hello: None,
+            expect_model_crc: None,
+            frame_timeout: Duration::from_secs(5),
+            run_timeout: Duration::from_secs(600),
+            stats: LinkStats::default(),
+        }
+    }
+
+    /// The seq the next request gets.
+    pub fn next_seq(&self) -> u32 {
+        self.seq.wrapping_add(1)
+    }
+
+    fn check_hello(&mut self, f: &Frame) -> Result<bool, LinkError> {
+        let Some(h) = Hello::from_bytes(f.payload()) else {
+            self.stats.frames_rejected += 1;
+            return Ok(false);
+        };
+        if h.version != VERSION {
+            return Err(LinkError::Firmware(format!("protocol version {}, the host speaks {VERSION}", h.version)));
+        }
+        if let Some(crc) = self.expect_model_crc.filter(|&c| c != h.model_crc) {
+            return Err(LinkError::Firmware(format!("runs a model with CRC-32 {:08x}, the host gave {crc:08x}", h.model_crc)));
+        }
+        let first = self.hello.is_none();
+        self.hello = Some(h);
+        Ok(!first)
+    }
+
+    /// Sends `f` and waits for its answer; again after each timeout, up to [`MAX_RETRIES`].
+    fn exchange(&mut self, f: &Frame, timeout: Duration, what: impl Fn() -> String) -> Result<Answer, LinkError> {
+        let wire = encode_frame(f);
+        for attempt in 0..=MAX_RETRIES {
+            if attempt > 0 {
+                self.stats.retries += 1;
+            }
+            self.stats.frames_sent += 1;
+            self.transport.send(&wire).map_err(LinkError::Transport)?;
+            let deadline = std::time::Instant::now() + timeout;
+            loop {
+                while let Some(b) = self.pending.pop_front() {
+                    let Some(r) = self.rx.push(b) else { continue };
+                    let Ok(g) = r else {
+                        self.stats.frames_rejected += 1;
+                        continue;
+                    };
+                    if g.kind == Kind::Hello {
+                        if self.check_hello(&g)? {
+                            return Ok(Answer::Reset);
+                        }
+                        continue;
+                    }
+                    if g.seq != f.seq || g.index != f.index {
+                        self.stats.frames_rejected += 1;
+                        continue;
+                    }
+                    match (f.kind, g.kind) {
+                        (Kind::Put, Kind::Ack) => return Ok(Answer::Ack(g)),
+                        (Kind::Get, Kind::Data) => return Ok(Answer::Data(g)),
+                        (_, Kind::Nak) if g.payload().len() == 3 => {
+                            let p = g.payload();
+                            if let Some(code) = NakCode::from_u8(p[0]) {
+                                return Ok(Answer::Nak(code, u16::from_le_bytes([p[1], p[2]])));
+                            }
+                            self.stats.frames_rejected += 1;
+                        }
+                        _ => self.stats.frames_rejected += 1,
+                    }
+                }
+                let left = deadline.saturating_duration_since(std::time::Instant::now());
+                if left.is_zero() {
+                    break;
+                }
+                match self.transport.recv(left).map_err(LinkError::Transport)? {
+                    Some(bytes) => self.pending.extend(bytes),
+                    None => break,
+                }
+            }
+        }
+        Err(LinkError::Timeout { seq: f.seq, frame: what() })
+    }
+
+    /// Sends one request and returns its replies (all carrying its `seq`).
+    pub fn request(&mut self, msg: &HostMsg) -> Result<Vec<FirmwareMsg>, LinkError> {
+        let seq = msg.seq();
+        self.seq = seq;
+        let bytes = postcard::to_allocvec(msg).map_err(|e| LinkError::Refused { seq, why: format!("cannot serialise: {e}") })?;
+        let n = chunks(bytes.len()).ok_or_else(|| LinkError::Refused { seq, why: format!("{} bytes is more than 65535 chunks", bytes.len()) })?;
+        let mut resets = 0u32;
+        let mut reset = |stats: &mut LinkStats| {
+            resets += 1;
+            stats.resets += 1;
+            if resets > MAX_RESETS {
+                Err(LinkError::Resets { seq, resets })
+            } else {
+                Ok(())
+            }
+        };
+        'request: loop {
+            // the request, chunk by chunk
+            let mut i = 0u16;
+            let mut reply_len = 0usize;
+            while i < n {
+                let f = Frame::new(Kind::Put, seq, i, n, chunk(&bytes, i)).ok_or_else(|| LinkError::Refused { seq, why: "chunk too long".into() })?;
+                let timeout = if i + 1 == n { self.run_timeout } else { self.frame_timeout };
+                match self.exchange(&f, timeout, || format!("chunk {i} of {n}"))? {
+                    Answer::Ack(_) if i + 1 < n => i += 1,
+                    Answer::Ack(a) => match <[u8; 4]>::try_from(a.payload()) {
+                        Ok(b) => {
+                            reply_len = u32::from_le_bytes(b) as usize;
+                            i += 1;
+                        }
+                        // an Ack of the last chunk without the replies' length: ask again
+                        Err(_) => self.stats.frames_rejected += 1,
+                    },
+                    Answer::Nak(NakCode::OutOfOrder, e) if e < i => {
+                        // the firmware lost chunks: it reset
+                        reset(&mut self.stats)?;
+                        i = e;
+                    }
+                    Answer::Nak(code, e) => return Err(LinkError::Refused { seq, why: format!("{code:?} at chunk {i} of {n} (expected {e})") }),
+                    Answer::Reset => {
+                        reset(&mut self.stats)?;
+                        continue 'request;
+                    }
+                    Answer::Data(_) => return Err(LinkError::Replies { seq, why: "Data answering a Put".into() }),
+                }
+            }
+            // the replies, chunk by chunk
+            let m = chunks(reply_len).unwrap_or(u16::MAX);
+            let mut replies = vec![0u8; reply_len];
+            let mut j = 0u16;
+            while j < m {
+                let f = Frame::new(Kind::Get, seq, j, 0, &[]).ok_or_else(|| LinkError::Refused { seq, why: "empty frame".into() })?;
+                match self.exchange(&f, self.frame_timeout, || format!("reply chunk {j} of {m}"))? {
+                    Answer::Data(d) => {
+                        let want = chunk(&replies, j).len();
+                        if d.count != m || d.payload().len() != want {
+                            // the check passed, so this is a firmware that holds other
+                            // replies under this seq: stale state, start again
+                            self.stats.frames_rejected += 1;
+                            reset(&mut self.stats)?;
+                            continue 'request;
+                        }
+                        let at = j as usize * MAX_PAYLOAD;
+                        replies[at..at + want].copy_from_slice(d.payload());
+                        j += 1;
+                    }
+                    Answer::Nak(NakCode::NoReply, _) | Answer::Reset => {
+                        reset(&mut self.stats)?;
+                        continue 'request;
+                    }
+                    Answer::Nak(code, e) => return Err(LinkError::Refused { seq, why: format!("{code:?} at reply chunk {j} of {m} (expected {e})") }),
+                    Answer::Ack(_) => return Err(LinkError::Replies { seq, why: "Ack answering a Get".into() }),
+                }
+            }
+            return decode_replies(seq, &replies);
+        }
+    }
+}
+
+/// The postcard messages of one reply stream, each carrying `seq`.
+pub fn decode_replies(seq: u32, mut bytes: &[u8]) -> Result<Vec<FirmwareMsg>, LinkError> {
+    let mut out = Vec::new();
+    while !bytes.is_empty() {
+        let (m, rest) = postcard::take_from_bytes::<FirmwareMsg>(bytes).map_err(|e| LinkError::Replies { seq, why: e.to_string() })?;
+        if m.seq() != seq {
+            return Err(LinkError::Replies { seq, why: format!("a reply to request {}", m.seq()) });
+        }
+        out.push(m);
+        bytes = rest;
+    }
+    Ok(out)
+}
+
+/// Fault rates: per byte (`flip`, `drop`), per frame (`lose`, `dup`, `trunc`, `delay`), per
+/// request (`reset`). `delay`: the frame arrives after the next frame in its direction.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FaultSpec {
+    pub flip: f64,
+    pub drop: f64,
+    pub lose: f64,
+    pub dup: f64,
+    pub trunc: f64,
+    pub delay: f64,
+    pub reset: f64,
+}
+
+impl FaultSpec {
+    /// Parses `flip=1e-4,drop=1e-4,lose=1e-3,...` (any subset; rates in 0..=1).
+    pub fn parse(s: &str) -> Result<FaultSpec, String> {
+        let mut f = FaultSpec::default();
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (k, v) = part.split_once('=').ok_or_else(|| format!("link fault `{part}`: expected NAME=RATE"))?;
+            let v: f64 = v.trim().parse().map_err(|e| format!("link fault `{part}`: {e}"))?;
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("link fault `{part}`: a rate is between 0 and 1"));
+            }
+            let slot = match k.trim() {
+                "flip" => &mut f.flip,
+                "drop" => &mut f.drop,
+                "lose" => &mut f.lose,
+                "dup" => &mut f.dup,
+                "trunc" => &mut f.trunc,
+                "delay" => &mut f.delay,
+                "reset" => &mut f.reset,
+                other => return Err(format!("link fault `{other}`: one of flip, drop, lose, dup, trunc, delay, reset")),
+            };
+            *slot = v;
+        }
+        Ok(f)
+    }
+}
+
+/// Faults injected, by kind.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Injected {
+    pub flip: u64,
+    pub drop: u64,
+    pub lose: u64,
+    pub dup: u64,
+    pub trunc: u64,
+    pub delay: u64,
+    pub reset: u64,
+}
+
+impl Injected {
+    pub fn total(&self) -> u64 {
+        self.flip + self.drop + self.lose + self.dup + self.trunc + self.delay + self.reset
+    }
+}
+
+/// One direction of a faulty wire.
+#[derive(Default)]
+struct Direction {
+    /// Bytes of a frame not yet closed by its delimiter.
+    partial: Vec<u8>,
+    held: Option<Vec<u8>>,
+}
+
+/// A [`Transport`] with faults injected in both directions, deterministic given the seed.
+pub struct Faulty<T: Transport> {
+    pub inner: T,
+    spec: FaultSpec,
+    seed: u64,
+    rng: Rng,
+    injected: Injected,
+    out: Direction,
+    inn: Direction,
+    /// Requests already seen (their first chunk), and the host frames left before a reset.
+    last_request: Option<u32>,
+    reset_in: Option<usize>,
+}
+
+impl<T: Transport> Faulty<T> {
+    pub fn new(inner: T, spec: FaultSpec, seed: u64) -> Self {
+        Faulty { inner, spec, seed, rng: Rng::derive(seed, 0x11f7), injected: Injected::default(), out: Direction::default(), inn: Direction::default(), last_request: None, reset_in: None }
+    }
+
+    /// Passes the complete frames of `bytes` through the faults; keeps an unfinished tail.
+    fn pass(spec: &FaultSpec, rng: &mut Rng, injected: &mut Injected, dir: &mut Direction, bytes: &[u8]) -> (Vec<u8>, Vec<Vec<u8>>) {
+        let mut out = Vec::new();
+        let mut frames = Vec::new();
+        for &b in bytes {
+            dir.partial.push(b);
+            if b != 0 {
+                continue;
+            }
+            let mut f = std::mem::take(&mut dir.partial);
+            frames.push(f.clone());
+            if rng.chance(spec.lose) {
+                injected.lose += 1;
+                continue;
+            }
+            if f.len() > 1 && rng.chance(spec.trunc) {
+                injected.trunc += 1;
+                let keep = rng.below(f.len() - 1);
+                f.truncate(keep);
+                f.push(0);
+            }
+            let body = f.len() - 1;
+            let mut g = Vec::with_capacity(f.len());
+            for &c in &f[..body] {
+                if rng.chance(spec.drop) {
+                    injected.drop += 1;
+                } else if rng.chance(spec.flip) {
+                    injected.flip += 1;
+                    g.push(c ^ (1 << rng.below(8)));
+                } else {
+                    g.push(c);
+                }
+            }
+            g.push(0);
+            let copies = if rng.chance(spec.dup) {
+                injected.dup += 1;
+                2
+            } else {
+                1
+            };
+            if dir.held.is_none() && rng.chance(spec.delay) {
+                injected.delay += 1;
+                dir.held = Some(g.repeat(copies));
+                continue;
+            }
+            for _ in 0..copies {
+                out.extend_from_slice(&g);
+            }
+            if let Some(h) = dir.held.take() {
+                out.extend(h);
+            }
+        }
+        (out, frames)
+    }
+}
+
+impl<T: Transport> Transport for Faulty<T> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let (out, frames) = Self::pass(&self.spec, &mut self.rng, &mut self.injected, &mut self.out, bytes);
+        // a reset is drawn once per request, at its first chunk, and falls on one of the
+        // next frames the host sends (about as many as the request has chunks)
+        for f in &frames {
+            let mut d = Deframer::new();
+            let Some(Ok(h)) = f.iter().find_map(|&b| d.push(b)) else { continue };
+            if h.kind == Kind::Put && h.index == 0 && self.last_request != Some(h.seq) {
+                self.last_request = Some(h.seq);
+                if self.spec.reset > 0.0 && self.rng.chance(self.spec.reset) {
+                    self.reset_in = Some(self.rng.below(2 * h.count as usize + 2));
+                }
+            }
+        }
+        self.inner.send(&out)?;
+        match self.reset_in {
+            Some(0) => {
+                self.reset_in = None;
+                if self.inner.reset_firmware() {
+                    self.injected.reset += 1;
+                }
+            }
+            Some(k) => self.reset_in = Some(k - 1),
+            None => {}
+        }
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        match self.inner.recv(timeout)? {
+            None => Ok(None),
+            Some(bytes) => {
+                let (out, _) = Self::pass(&self.spec, &mut self.rng, &mut self.injected, &mut self.inn, &bytes);
+                Ok(Some(out))
             }
         }
     }
 
-    /// Host reads up to `max` bytes.
-    pub fn read(&mut self, max: usize) -> Vec<u8> {
-        let n = max.min(self.to_host.len());
-        self.bytes_received += n;
-        self.to_host.drain(..n).collect()
+    fn reset_firmware(&mut self) -> bool {
+        self.inner.reset_firmware()
+    }
+
+    fn injected(&self) -> Option<Injected> {
+        Some(self.injected)
+    }
+
+    fn reseed(&mut self, seed: u64) {
+        self.rng = Rng::derive(self.seed, seed);
+        self.injected = Injected::default();
+        self.out.held = None;
+        self.inn.held = None;
+        self.reset_in = None;
     }
 }
 
 /// Structure pose and per-object poses as the firmware reported them.
 pub type PosesReport = ([f32; 12], Vec<(u16, [f32; 12])>);
 
+/// The link's record of one planner call.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LinkRecord {
+    pub injected: Injected,
+    pub frames_rejected: u64,
+    pub retries: u64,
+    pub resets: u64,
+}
+
 /// A planner that sends the observation to a firmware and turns its replies into a plan.
-pub struct LinkPlanner<F: Firmware> {
-    pub link: ByteLink<F>,
-    rx: Deframer,
-    seq: u32,
+pub struct LinkPlanner<T: Transport> {
+    pub client: Client<T>,
     /// The last selection and poses reported (for logging).
     pub last_selection: Vec<(u16, f32)>,
     pub last_poses: Option<PosesReport>,
     /// The last critic scores reported (best-of-B planning): chosen sample, every score.
     pub last_scores: Option<(u32, Vec<[f32; 5]>)>,
+    /// The link's counts over the last call.
+    pub last_link: LinkRecord,
 }
 
-impl<F: Firmware> LinkPlanner<F> {
+impl<F: Firmware> LinkPlanner<Loopback<F>> {
+    /// The firmware in this process.
     pub fn new(firmware: F) -> Self {
-        LinkPlanner { link: ByteLink::new(firmware), rx: Deframer::default(), seq: 0, last_selection: Vec::new(), last_poses: None, last_scores: None }
+        LinkPlanner::over(Loopback::new(firmware))
     }
 }
 
-impl<F: Firmware> Planner for LinkPlanner<F> {
+impl<T: Transport> LinkPlanner<T> {
+    pub fn over(transport: T) -> Self {
+        LinkPlanner { client: Client::new(transport), last_selection: Vec::new(), last_poses: None, last_scores: None, last_link: LinkRecord::default() }
+    }
+}
+
+impl<T: Transport> Planner for LinkPlanner<T> {
     fn name(&self) -> &str {
         "model"
     }
@@ -191,10 +665,13 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
         self.last_scores.clone()
     }
 
+    fn link_record(&self) -> Option<LinkRecord> {
+        Some(self.last_link)
+    }
+
     fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError> {
-        self.seq += 1;
         self.last_scores = None;
-        let seq = self.seq;
+        let seq = self.client.next_seq();
         let objects = obs
             .clouds
             .iter()
@@ -202,35 +679,33 @@ impl<F: Firmware> Planner for LinkPlanner<F> {
             .filter(|(_, c)| !c.xyz.is_empty())
             .map(|(i, c)| WireObject { id: i as u16, xyz: c.xyz.clone(), rgb: c.rgb.clone() })
             .collect();
-        let mut bytes = Vec::new();
-        encode(&HostMsg::Observe { seq, structure: obs.structure_tokens, selection: obs.selection_tokens, objects }, &mut bytes);
-        self.link.write(&bytes);
+        let before = self.client.stats;
+        let replies = self.client.request(&HostMsg::Observe { seq, structure: obs.structure_tokens, selection: obs.selection_tokens, objects });
+        let s = self.client.stats;
+        self.last_link = LinkRecord {
+            injected: self.client.transport.injected().unwrap_or_default(),
+            frames_rejected: s.frames_rejected - before.frames_rejected,
+            retries: s.retries - before.retries,
+            resets: s.resets - before.resets,
+        };
+        let replies = replies.map_err(|e| PlanError::Link(e.to_string()))?;
         let mut plan = Plan { selection: Vec::new(), moves: Vec::new() };
-        loop {
-            let chunk = self.link.read(64);
-            if chunk.is_empty() {
-                return Err(PlanError::Link("firmware went quiet before Done".into()));
-            }
-            for m in self.rx.push::<FirmwareMsg>(&chunk) {
-                match m.map_err(PlanError::Link)? {
-                    FirmwareMsg::Selection { ids, logits, .. } => {
-                        self.last_selection = ids.iter().copied().zip(logits.iter().copied()).collect();
-                        plan.selection = ids.iter().zip(&logits).filter(|(_, &l)| l > 0.0).map(|(&i, _)| i as usize).collect();
-                    }
-                    FirmwareMsg::Poses { structure, objects, .. } => self.last_poses = Some((structure, objects)),
-                    FirmwareMsg::Scores { best, scores, .. } => self.last_scores = Some((best, scores)),
-                    FirmwareMsg::Arm { command: ArmCommand::PickPlace { object, x, y, z, yaw }, .. } => {
-                        plan.moves.push(Move { object: object as usize, target: Target::Pose { x, y, z, yaw } })
-                    }
-                    FirmwareMsg::Arm { command: ArmCommand::MoveBy { object, from, to, yaw }, .. } => {
-                        plan.moves.push(Move { object: object as usize, target: Target::Motion { from, to, yaw } })
-                    }
-                    FirmwareMsg::Arm { command: ArmCommand::Home, .. } | FirmwareMsg::Pong { .. } => {}
-                    FirmwareMsg::Done { .. } => return Ok(plan),
-                    FirmwareMsg::Error { message, .. } => return Err(PlanError::Firmware(message)),
+        for m in replies {
+            match m {
+                FirmwareMsg::Selection { ids, logits, .. } => {
+                    self.last_selection = ids.iter().copied().zip(logits.iter().copied()).collect();
+                    plan.selection = ids.iter().zip(&logits).filter(|(_, &l)| l > 0.0).map(|(&i, _)| i as usize).collect();
                 }
+                FirmwareMsg::Poses { structure, objects, .. } => self.last_poses = Some((structure, objects)),
+                FirmwareMsg::Scores { best, scores, .. } => self.last_scores = Some((best, scores)),
+                FirmwareMsg::Arm { command: ArmCommand::PickPlace { object, x, y, z, yaw }, .. } => plan.moves.push(Move { object: object as usize, target: Target::Pose { x, y, z, yaw } }),
+                FirmwareMsg::Arm { command: ArmCommand::MoveBy { object, from, to, yaw }, .. } => plan.moves.push(Move { object: object as usize, target: Target::Motion { from, to, yaw } }),
+                FirmwareMsg::Arm { command: ArmCommand::Home, .. } | FirmwareMsg::Pong { .. } => {}
+                FirmwareMsg::Done { .. } => return Ok(plan),
+                FirmwareMsg::Error { message, .. } => return Err(PlanError::Firmware(message)),
             }
         }
+        Err(PlanError::Link(format!("replies to request {seq} end without Done")))
     }
 }
 
@@ -239,55 +714,15 @@ mod tests {
     use super::*;
     use crate::sim::camera::ObjectCloud;
 
-    #[test]
-    fn cobs_round_trips_edge_cases_without_zero_bytes() {
-        let cases: Vec<Vec<u8>> = vec![vec![], vec![0], vec![0, 0], vec![1, 2, 0, 3], (1..=254).collect(), (1..=255).collect(), (0..=255).cycle().take(1000).collect()];
-        for c in cases {
-            let mut enc = Vec::new();
-            cobs_encode(&c, &mut enc);
-            assert_eq!(*enc.last().unwrap(), 0);
-            assert!(!enc[..enc.len() - 1].contains(&0));
-            assert_eq!(cobs_decode(&enc[..enc.len() - 1]).unwrap(), c);
-        }
-        // known vector from the COBS paper / Wikipedia
-        let mut enc = Vec::new();
-        cobs_encode(&[0x11, 0x22, 0x00, 0x33], &mut enc);
-        assert_eq!(enc, [0x03, 0x11, 0x22, 0x02, 0x33, 0x00]);
-        assert!(cobs_decode(&[0x05, 0x11]).is_err());
-    }
-
-    /// Issue 18, finding 7: 64 MiB without a delimiter used to be buffered whole.
-    #[test]
-    fn oversized_frames_are_refused_and_skipped() {
-        let mut d = Deframer::default();
-        let mut errors = 0;
-        for _ in 0..64 {
-            let got: Vec<Result<HostMsg, String>> = d.push(&vec![0x55u8; 1 << 20]);
-            for g in got {
-                assert_eq!(g, Err(format!("frame longer than {MAX_FRAME} bytes")));
-                errors += 1;
-            }
-            assert!(d.buffered() <= MAX_FRAME);
-        }
-        assert_eq!(errors, 1, "one error per oversized frame");
-        // the stream resynchronises at the next delimiter: the tail is dropped, the next frame decodes
-        let mut wire = vec![0x55, 0x55, 0];
-        encode(&HostMsg::Ping { seq: 5 }, &mut wire);
-        let got: Vec<Result<HostMsg, String>> = d.push(&wire);
-        assert_eq!(got, vec![Ok(HostMsg::Ping { seq: 5 })]);
-        // a frame of exactly MAX_FRAME bytes is still accepted (and fails only in decoding)
-        let mut big = vec![0x55u8; MAX_FRAME];
-        big.push(0);
-        let got: Vec<Result<HostMsg, String>> = d.push(&big);
-        assert_eq!(got.len(), 1);
-        assert_ne!(got[0], Err(format!("frame longer than {MAX_FRAME} bytes")));
-    }
-
     /// A stand-in firmware: selects objects whose mean color is red-dominant and asks to put
-    /// them in a row, through poses and arm commands.
-    struct RedRow;
+    /// them in a row, through poses and arm commands; counts the requests it runs.
+    #[derive(Default)]
+    struct RedRow {
+        runs: usize,
+    }
     impl Firmware for RedRow {
         fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
+            self.runs += 1;
             match msg {
                 HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],
                 HostMsg::Observe { seq, objects, structure, .. } => {
@@ -312,20 +747,91 @@ mod tests {
         }
     }
 
+    fn obs() -> Observation {
+        let cloud = |r: f32, g: f32| ObjectCloud { xyz: (0..1024).map(|i| [0.5, i as f32 * 1e-4, 0.01]).collect(), rgb: vec![[r, g, 0.1]; 1024], observed: 100 };
+        Observation { clouds: vec![cloud(0.9, 0.1), cloud(0.1, 0.9), ObjectCloud::default(), cloud(0.8, 0.2)], structure_tokens: [7, 0, 0, 0, 0], selection_tokens: [0; 9], text: String::new() }
+    }
+
     #[test]
-    fn a_plan_comes_back_through_the_framed_link() {
-        let cloud = |r: f32, g: f32| ObjectCloud { xyz: vec![[0.5, 0.0, 0.01]; 1024], rgb: vec![[r, g, 0.1]; 1024], observed: 100 };
-        let obs = Observation { clouds: vec![cloud(0.9, 0.1), cloud(0.1, 0.9), ObjectCloud::default(), cloud(0.8, 0.2)], structure_tokens: [7, 0, 0, 0, 0], selection_tokens: [0; 9], text: String::new() };
-        let mut p = LinkPlanner::new(RedRow);
-        let plan = p.plan(&obs).unwrap();
+    fn a_plan_comes_back_through_the_chunked_link() {
+        let mut p = LinkPlanner::new(RedRow::default());
+        let plan = p.plan(&obs()).unwrap();
         assert_eq!(plan.selection, vec![0, 3]);
         assert_eq!(plan.moves.len(), 2);
         assert_eq!(plan.moves[1].object, 3);
         assert_eq!(plan.moves[1].target, Target::Pose { x: 0.5, y: 0.2, z: 0.0, yaw: 0.0 });
         assert_eq!(p.last_selection.len(), 3, "the unseen object is not sent");
-        // 3 clouds x 1024 x 6 floats went over the wire
-        assert!(p.link.bytes_sent > 3 * 1024 * 6 * 4);
+        // 3 clouds x 1024 x 6 floats went over the wire, in frames of at most 255 payload bytes
+        let t = &p.client.transport;
+        assert!(t.bytes_sent > 3 * 1024 * 6 * 4);
+        assert!(p.client.stats.frames_sent as usize >= 3 * 1024 * 6 * 4 / MAX_PAYLOAD);
+        assert_eq!(p.client.hello.map(|h| h.version), Some(VERSION), "the boot announcement was read");
+        assert_eq!(p.last_link, LinkRecord::default());
         // a second exchange works on the same link
-        assert_eq!(p.plan(&obs).unwrap(), plan);
+        assert_eq!(p.plan(&obs()).unwrap(), plan);
+        assert_eq!(p.client.transport.firmware.runs, 2);
+    }
+
+    #[test]
+    fn under_faults_every_plan_is_the_fault_free_one_or_a_named_link_error() {
+        let want = LinkPlanner::new(RedRow::default()).plan(&obs()).unwrap();
+        let spec = FaultSpec { flip: 1e-3, drop: 1e-3, lose: 0.01, dup: 0.01, trunc: 0.01, delay: 0.01, reset: 0.3 };
+        let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 7));
+        let (mut ok, mut injected) = (0, Injected::default());
+        for episode in 0..12 {
+            p.client.transport.reseed(episode);
+            match p.plan(&obs()) {
+                Ok(plan) => {
+                    assert_eq!(plan, want, "episode {episode}");
+                    ok += 1;
+                }
+                Err(e) => assert!(matches!(e, PlanError::Link(_)), "{e}"),
+            }
+            let i = p.last_link.injected;
+            for (a, b) in [(&mut injected.flip, i.flip), (&mut injected.reset, i.reset), (&mut injected.delay, i.delay), (&mut injected.trunc, i.trunc)] {
+                *a += b;
+            }
+        }
+        eprintln!("{ok} of 12 completed; injected {injected:?}; host {:?}", p.client.stats);
+        assert!(ok >= 10, "{ok} of 12 completed");
+        assert!(injected.flip > 50 && injected.reset > 0 && injected.delay > 0 && injected.trunc > 0, "{injected:?}");
+        assert!(p.client.stats.resets > 0 && p.client.stats.retries > 0 && p.client.stats.frames_rejected > 0, "{:?}", p.client.stats);
+    }
+
+    #[test]
+    fn a_dead_link_is_a_named_timeout_and_no_plan() {
+        struct Silent;
+        impl Transport for Silent {
+            fn send(&mut self, _: &[u8]) -> Result<(), String> {
+                Ok(())
+            }
+            fn recv(&mut self, _: Duration) -> Result<Option<Vec<u8>>, String> {
+                Ok(None)
+            }
+        }
+        let mut p = LinkPlanner::over(Silent);
+        let e = p.plan(&obs()).unwrap_err().to_string();
+        assert!(e.contains("timeout") && e.contains("chunk 0 of"), "{e}");
+        assert_eq!(p.client.stats.retries, MAX_RETRIES as u64);
+    }
+
+    #[test]
+    fn stale_duplicated_and_reordered_answers_are_rejected() {
+        // every firmware frame twice, and each held back behind the next
+        let spec = FaultSpec { dup: 1.0, delay: 0.5, ..FaultSpec::default() };
+        let want = LinkPlanner::new(RedRow::default()).plan(&obs()).unwrap();
+        let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 3));
+        assert_eq!(p.plan(&obs()).unwrap(), want);
+        assert!(p.last_link.frames_rejected > 100, "{:?}", p.last_link);
+        assert_eq!(p.client.transport.inner.firmware.runs, 1, "duplicated last chunks ran nothing twice");
+    }
+
+    #[test]
+    fn fault_specs_parse_and_name_their_errors() {
+        let f = FaultSpec::parse("flip=1e-4,drop=1e-4,lose=1e-3,dup=1e-3,trunc=1e-3,delay=0.01,reset=0.05").unwrap();
+        assert_eq!(f, FaultSpec { flip: 1e-4, drop: 1e-4, lose: 1e-3, dup: 1e-3, trunc: 1e-3, delay: 0.01, reset: 0.05 });
+        assert!(FaultSpec::parse("flop=1").unwrap_err().contains("one of flip"));
+        assert!(FaultSpec::parse("flip=2").unwrap_err().contains("between 0 and 1"));
+        assert!(FaultSpec::parse("flip").is_err());
     }
 }

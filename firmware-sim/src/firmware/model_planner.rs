@@ -62,6 +62,8 @@ pub struct RuntimeFirmware {
     num_pts: usize,
     /// The firmware's working memory (bytes): the arena never grows past it.
     limit: usize,
+    /// CRC-32 of the model file, announced after boot.
+    model_crc: u32,
 }
 
 impl RuntimeFirmware {
@@ -89,7 +91,8 @@ impl RuntimeFirmware {
         }
         let arena = vec![0u8; need];
         drop(m);
-        Ok(RuntimeFirmware { model, arena, limit, pose: PoseOutput::default(), planning: Planning::One(Sampling::Deterministic), num_pts })
+        let model_crc = structformer_runtime::crc32::crc32(model.as_bytes());
+        Ok(RuntimeFirmware { model, arena, limit, model_crc, pose: PoseOutput::default(), planning: Planning::One(Sampling::Deterministic), num_pts })
     }
 
     /// One sample with the SPEC 5 dropout masks of `seed` instead of deterministic decoding
@@ -164,6 +167,11 @@ fn owned(r: &Reply<'_>) -> FirmwareMsg {
 }
 
 impl Firmware for RuntimeFirmware {
+    fn hello(&self) -> firmware_proto::frame::Hello {
+        let arena_bytes = u32::try_from(self.arena.len()).unwrap_or(u32::MAX);
+        firmware_proto::frame::Hello { version: firmware_proto::frame::VERSION, model_crc: self.model_crc, arena_bytes, max_request: firmware_proto::wire::MAX_HOST_MSG as u32 }
+    }
+
     fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
         match msg {
             HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],

@@ -92,6 +92,11 @@ pub trait Planner {
     fn last_scores(&self) -> Option<(u32, Vec<[f32; 5]>)> {
         None
     }
+    /// After a [`Planner::plan`] over a firmware link: what the link injected, rejected,
+    /// retried; `None` for planners without a link.
+    fn link_record(&self) -> Option<crate::firmware::link::LinkRecord> {
+        None
+    }
 }
 
 /// Ground-truth planner: the generator's query objects and settled goal poses.

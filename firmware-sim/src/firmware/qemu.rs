@@ -1,13 +1,12 @@
 //! Hardware in the loop: the Cortex-M firmware (`firmware-sim/mcu`) on QEMU's `mps2-an500`
 //! (Cortex-M7), its UART0 on QEMU's stdin/stdout.
 //!
-//! [`QemuFirmware`] is a [`Firmware`] whose `handle` sends the message's exact wire bytes
-//! (postcard + COBS, [`link::encode`]) to the emulated board and returns the board's decoded
-//! replies, so a [`crate::firmware::link::LinkPlanner`] over it runs every inference on the emulated
-//! microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
+//! [`QemuFirmware`] is a link [`Transport`] to the emulated board: a
+//! [`crate::firmware::link::LinkPlanner`] over it sends the same frames as to the in-process
+//! firmware and runs every inference on the emulated microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
 //! loader, after a 16-byte header: length, planning flag, seed low and high words.
 
-use crate::firmware::link::{self, Deframer, Firmware, FirmwareMsg, HostMsg};
+use crate::firmware::link::Transport;
 use std::io::{Read, Write};
 use structformer_runtime::{Planning, Sampling};
 use std::path::{Path, PathBuf};
@@ -23,8 +22,6 @@ pub const MODEL_HEADER: usize = 16;
 /// Where the firmware looks for a golden-case blob, and its room.
 pub const CASES: u32 = 0x0010_0000;
 pub const CASES_LEN: usize = 3 << 20;
-/// How long one reply may take (a default-model call is about 10 s of emulation).
-const REPLY_TIMEOUT: Duration = Duration::from_secs(600);
 
 const BUILD: &str = "rustup target add thumbv7em-none-eabihf && (cd firmware-sim/mcu && cargo build --release)";
 
@@ -173,10 +170,9 @@ impl Drop for Board {
     }
 }
 
-/// The firmware on the emulated board, behind the [`Firmware`] trait.
+/// The firmware on the emulated board as the link's [`Transport`]: its UART's bytes.
 pub struct QemuFirmware {
     board: Board,
-    rx: Deframer,
     pub bytes_sent: usize,
 }
 
@@ -184,43 +180,22 @@ impl QemuFirmware {
     /// Boots the firmware with `model` in its external flash, planning as `planning`.
     pub fn boot(elf: &Path, model: &[u8], planning: Planning) -> Result<Self, String> {
         let board = Board::boot(elf, &psram_image(model, planning)?, None)?;
-        Ok(QemuFirmware { board, rx: Deframer::default(), bytes_sent: 0 })
-    }
-
-    fn exchange(&mut self, msg: &HostMsg) -> Result<Vec<FirmwareMsg>, String> {
-        let seq = match msg {
-            HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
-        };
-        let mut bytes = Vec::new();
-        link::encode(msg, &mut bytes);
-        self.bytes_sent += bytes.len();
-        self.board.write(&bytes)?;
-        let mut replies = Vec::new();
-        loop {
-            let chunk = self.board.read(REPLY_TIMEOUT).ok_or_else(|| format!("the emulated firmware went quiet ({})", self.board.exit_status()))?;
-            for m in self.rx.push::<FirmwareMsg>(&chunk) {
-                let m = m.map_err(|e| format!("bad frame from the emulated firmware: {e}"))?;
-                let last = match &m {
-                    FirmwareMsg::Done { .. } | FirmwareMsg::Pong { .. } => true,
-                    // an error for a frame it could not read has seq 0
-                    FirmwareMsg::Error { seq: s, .. } => *s == seq || *s == 0,
-                    _ => false,
-                };
-                replies.push(m);
-                if last {
-                    return Ok(replies);
-                }
-            }
-        }
+        Ok(QemuFirmware { board, bytes_sent: 0 })
     }
 }
 
-impl Firmware for QemuFirmware {
-    fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
-        let seq = match &msg {
-            HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
-        };
-        self.exchange(&msg).unwrap_or_else(|message| vec![FirmwareMsg::Error { seq, message: format!("qemu: {message}") }])
+impl Transport for QemuFirmware {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+        self.bytes_sent += bytes.len();
+        self.board.write(bytes)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        match self.board.rx.recv_timeout(timeout) {
+            Ok(b) => Ok(Some(b)),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Ok(None),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => Err(format!("the emulated firmware's output closed ({})", self.board.exit_status())),
+        }
     }
 }
 
