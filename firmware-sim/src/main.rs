@@ -383,6 +383,12 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             };
             let mut planner = LinkPlanner::over(transport);
             planner.client.expect_model_crc = Some(model_crc);
+            if firmware == FirmwareArg::Qemu {
+                // the emulated board answers a frame in well under a millisecond of its time;
+                // a run of the default model takes about 5 s of wall time
+                planner.client.frame_timeout = std::time::Duration::from_millis(250);
+                planner.client.run_timeout = std::time::Duration::from_secs(120);
+            }
             let shared = Rc::new(RefCell::new(planner));
             Ok((
                 Box::new(move |s: &Scenario| {

@@ -232,6 +232,9 @@ pub struct Client<T: Transport> {
     seq: u32,
     /// The firmware's announcement, once one arrived.
     pub hello: Option<Hello>,
+    /// Whether an answer came since the last `Hello`: until one does, another `Hello` is a
+    /// duplicate, not a new reset (the request restarts from its first chunk either way).
+    answered: bool,
     /// The model CRC the firmware must announce (`None`: any).
     pub expect_model_crc: Option<u32>,
     /// How long a frame's answer may take, and the answer to a request's last chunk (which
@@ -249,6 +252,7 @@ impl<T: Transport> Client<T> {
             pending: VecDeque::new(),
             seq: 0,
             hello: None,
+            answered: false,
             expect_model_crc: None,
             frame_timeout: Duration::from_secs(5),
             run_timeout: Duration::from_secs(600),
@@ -274,7 +278,14 @@ impl<T: Transport> Client<T> {
         }
         let first = self.hello.is_none();
         self.hello = Some(h);
-        Ok(!first)
+        if first || !self.answered {
+            if !first {
+                self.stats.frames_rejected += 1;
+            }
+            return Ok(false);
+        }
+        self.answered = false;
+        Ok(true)
     }
 
     /// Sends `f` and waits for its answer; again after each timeout, up to [`MAX_RETRIES`].
@@ -304,6 +315,7 @@ impl<T: Transport> Client<T> {
                         self.stats.frames_rejected += 1;
                         continue;
                     }
+                    self.answered = true;
                     match (f.kind, g.kind) {
                         (Kind::Put, Kind::Ack) => return Ok(Answer::Ack(g)),
                         (Kind::Get, Kind::Data) => return Ok(Answer::Data(g)),

@@ -90,9 +90,10 @@ pub fn psram_image(model: &[u8], planning: Planning) -> Result<Vec<u8>, String> 
     Ok(img)
 }
 
-/// A running emulated board: its UART as a byte stream.
+/// A running emulated board: its UART as a byte stream, and QEMU's monitor.
 pub struct Board {
     child: Child,
+    monitor: PathBuf,
     stdin: Option<ChildStdin>,
     rx: Receiver<Vec<u8>>,
     _scratch: Scratch,
@@ -107,8 +108,10 @@ impl Board {
             let p = scratch.0.join(name);
             std::fs::write(&p, bytes).map(|_| p.clone()).map_err(|e| format!("cannot write {}: {e}", p.display()))
         };
+        let monitor = scratch.0.join("monitor.sock");
         let mut cmd = Command::new(QEMU);
-        cmd.args(["-M", "mps2-an500", "-display", "none", "-monitor", "none", "-serial", "stdio"]);
+        cmd.args(["-M", "mps2-an500", "-display", "none", "-serial", "stdio"]);
+        cmd.arg("-monitor").arg(format!("unix:{},server=on,wait=off", monitor.display()));
         cmd.args(["-semihosting-config", "enable=on,target=native", "-icount", "shift=0", "-kernel"]).arg(elf);
         let p = write("psram.bin", psram)?;
         cmd.arg("-device").arg(format!("loader,file={},addr={PSRAM:#x},force-raw=on", p.display()));
@@ -130,7 +133,27 @@ impl Board {
                 }
             }
         });
-        Ok(Board { stdin: child.stdin.take(), child, rx, _scratch: scratch })
+        Ok(Board { stdin: child.stdin.take(), child, monitor, rx, _scratch: scratch })
+    }
+
+    /// Resets the board (QEMU's `system_reset`): the firmware boots again from its flash,
+    /// its RAM state lost.
+    pub fn reset(&mut self) -> Result<(), String> {
+        use std::os::unix::net::UnixStream;
+        let mut m = UnixStream::connect(&self.monitor).map_err(|e| format!("QEMU monitor {}: {e}", self.monitor.display()))?;
+        m.write_all(b"system_reset\n").map_err(|e| format!("QEMU monitor: {e}"))?;
+        // the monitor echoes the command, then prompts again once it has run it
+        m.set_read_timeout(Some(Duration::from_secs(5))).map_err(|e| format!("QEMU monitor: {e}"))?;
+        let mut seen = Vec::new();
+        let mut buf = [0u8; 256];
+        let done = |s: &[u8]| String::from_utf8_lossy(s).split_once("system_reset").is_some_and(|(_, after)| after.contains("(qemu)"));
+        while !done(&seen) {
+            match m.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => seen.extend_from_slice(&buf[..n]),
+            }
+        }
+        Ok(())
     }
 
     pub fn write(&mut self, bytes: &[u8]) -> Result<(), String> {
@@ -185,6 +208,10 @@ impl QemuFirmware {
 }
 
 impl Transport for QemuFirmware {
+    fn reset_firmware(&mut self) -> bool {
+        self.board.reset().is_ok()
+    }
+
     fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
         self.bytes_sent += bytes.len();
         self.board.write(bytes)
