@@ -622,6 +622,46 @@ mod tests {
     }
 
     #[test]
+    fn a_plan_with_an_unsafe_command_is_refused_before_the_arm_moves() {
+        use crate::firmware::planner::{Move, PlanError, Target};
+        struct Fixed(Plan);
+        impl Planner for Fixed {
+            fn name(&self) -> &str {
+                "fixed"
+            }
+            fn plan(&mut self, _: &Observation) -> Result<Plan, PlanError> {
+                Ok(self.0.clone())
+            }
+        }
+        let v = Vocab::project();
+        let cfg = Config { cam_width: 80, cam_height: 60, ..Default::default() };
+        let seed = 13382970043324668455u64;
+        let s = crate::task::scene::generate_with(StructureKind::Line, seed, &v, false, cfg.band);
+        let goal = |k: usize| Target::Pose { x: s.goals[k].translation.x, y: s.goals[k].translation.y, z: s.goals[k].translation.z, yaw: yaw_of(&s.goals[k]) };
+        let good = Move { object: s.query[0], target: goal(0) };
+        let bad = [
+            (Move { object: 99, target: goal(1) }, "unknown object 99"),
+            (Move { object: s.query[1], target: Target::Pose { x: f32::NAN, y: 0.0, z: 0.0, yaw: 0.0 } }, "non-finite"),
+            (Move { object: s.query[1], target: Target::Pose { x: 0.5, y: 0.7, z: 0.0, yaw: 0.0 } }, "outside the table"),
+            (Move { object: s.query[1], target: Target::Pose { x: 0.95, y: 0.45, z: 0.0, yaw: 0.0 } }, "beyond the arm's reach"),
+            (Move { object: s.query[1], target: Target::Pose { x: 0.5, y: 0.0, z: 0.9, yaw: 0.0 } }, "height"),
+            (Move { object: s.query[1], target: Target::Motion { from: [0.0; 3], to: [f32::MAX, 0.0, 0.0], yaw: 0.0 } }, "outside the table"),
+        ];
+        for (mv, why) in bad {
+            let plan = Plan { selection: s.query.clone(), moves: vec![good, mv] };
+            let r = run_episode(StructureKind::Line, seed, &cfg, &v, &mut |_: &Scenario| Box::new(Fixed(plan.clone())) as Box<dyn Planner>, None);
+            assert!(!r.success && r.execution_order.is_empty(), "{why}: nothing moves, not even the good command");
+            assert_eq!(r.refused.len(), 1, "{why}");
+            assert_eq!(r.refused[0].command, 1);
+            assert!(r.refused[0].reason.contains(why), "{why}: {}", r.refused[0].reason);
+            assert!(r.failures.iter().any(|f| f.starts_with("command refused: move 1") && f.contains(why)), "{:?}", r.failures);
+            assert_eq!(r.distractors_moved, 0);
+        }
+        // the same plan without the bad command is carried out
+        assert!(check_move(&good, &s.initial).is_ok());
+    }
+
+    #[test]
     fn doing_nothing_fails_the_criteria() {
         struct Idle;
         impl Planner for Idle {

@@ -578,15 +578,16 @@ impl<T: Transport> Faulty<T> {
 impl<T: Transport> Transport for Faulty<T> {
     fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
         let (out, frames) = Self::pass(&self.spec, &mut self.rng, &mut self.injected, &mut self.out, bytes);
-        // a reset is drawn once per request, at its first chunk, and falls on one of the
-        // next frames the host sends (about as many as the request has chunks)
+        // a reset is drawn once per request, at its first chunk, and strikes while the
+        // firmware handles one of the request's chunks or its first reply chunks
         for f in &frames {
             let mut d = Deframer::new();
             let Some(Ok(h)) = f.iter().find_map(|&b| d.push(b)) else { continue };
             if h.kind == Kind::Put && h.index == 0 && self.last_request != Some(h.seq) {
                 self.last_request = Some(h.seq);
+                self.reset_in = None;
                 if self.spec.reset > 0.0 && self.rng.chance(self.spec.reset) {
-                    self.reset_in = Some(self.rng.below(2 * h.count as usize + 2));
+                    self.reset_in = Some(self.rng.below(h.count as usize + 2));
                 }
             }
         }
@@ -808,6 +809,41 @@ mod tests {
         assert!(ok >= 10, "{ok} of 12 completed");
         assert!(injected.flip > 50 && injected.reset > 0 && injected.delay > 0 && injected.trunc > 0, "{injected:?}");
         assert!(p.client.stats.resets > 0 && p.client.stats.retries > 0 && p.client.stats.frames_rejected > 0, "{:?}", p.client.stats);
+    }
+
+    #[test]
+    fn each_fault_alone_is_survived() {
+        let want = LinkPlanner::new(RedRow::default()).plan(&obs()).unwrap();
+        let one = |f: fn(&mut FaultSpec)| {
+            let mut spec = FaultSpec::default();
+            f(&mut spec);
+            spec
+        };
+        let specs = [
+            one(|s| s.flip = 2e-3),
+            one(|s| s.drop = 2e-3),
+            one(|s| s.lose = 0.05),
+            one(|s| s.dup = 0.2),
+            one(|s| s.trunc = 0.05),
+            one(|s| s.delay = 0.2),
+            one(|s| s.reset = 1.0),
+        ];
+        for spec in specs {
+            let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 5));
+            for episode in 0..3 {
+                p.client.transport.reseed(episode);
+                assert_eq!(p.plan(&obs()).unwrap(), want, "{spec:?}");
+                assert!(p.last_link.injected.total() > 0, "{spec:?}");
+            }
+            if spec.reset > 0.0 {
+                assert!(p.client.stats.resets >= 3, "{:?}", p.client.stats);
+                // a request that reset after it ran is run again (the firmware forgot it),
+                // but never twice within one boot
+                assert!(p.client.transport.inner.firmware.runs <= 3 + p.last_link.injected.reset as usize * 3);
+            } else {
+                assert_eq!(p.client.transport.inner.firmware.runs, 3, "{spec:?}: each request ran once");
+            }
+        }
     }
 
     #[test]
