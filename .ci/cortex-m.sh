@@ -3,7 +3,9 @@
 # runs the golden cases on it under qemu-system-arm (mps2-an500, Cortex-M7) and compares each
 # case's output digest with x86-64's (f32 per network: the two-network f32 file is over the
 # board's 16 MiB PSRAM; f16 and int8 with both networks; models/default.sfw on its own
-# cases), then checks that `firmware-sim eval --firmware qemu` writes the in-process JSON.
+# cases), then checks that `firmware-sim eval --firmware qemu` writes the in-process JSON,
+# and that episodes under injected link faults (in process and on the board, with a real
+# board reset) equal their fault-free runs (about 1.5 min more).
 # Run time: 11 min wall after `cargo test --workspace --release`, measured 2026-12-17 on a
 # 2-core machine shared with other builds (the golden cases on the board 5.1 min of it; the
 # firmware build, the conversions and the two 2-episode evals the rest).
@@ -56,4 +58,26 @@ for run in "" _best; do
         exit 1
     fi
 done
-echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's (deterministic and best of 4)"
+# the link under injected faults: every episode equal to the fault-free run (but for times
+# and the link record) or ended by a named link error, and faults really injected. In
+# process: the two episodes above under every fault kind; on the board: one episode with a
+# firmware reset in its request (QEMU's system_reset) and milder rates (each lost frame there
+# costs a 250 ms timeout).
+faults="flip=1e-3,drop=1e-3,lose=0.01,dup=0.01,trunc=0.01,delay=0.01,reset=0.5"
+$sim "${args[@]}" --link-faults "$faults" --fault-seed 1 --json "$out/in_process_faults.json"
+qargs=(eval --planner model --structure tower --episodes 1 --seed 5)
+$sim "${qargs[@]}" --json "$out/in_process_one.json"
+$sim "${qargs[@]}" --firmware qemu --link-faults "flip=2e-4,drop=2e-4,lose=2e-3,dup=2e-3,trunc=2e-3,delay=2e-3,reset=1" --fault-seed 2 --json "$out/qemu_faults.json"
+same_or_link_error='def strip: walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s, .link) else . end);
+  [range($a[0].episodes | length) as $i | ($a[0].episodes[$i] | strip) == ($b[0].episodes[$i] | strip) or (($b[0].episodes[$i].failures[0] // "") | startswith("planner: link: "))] | all
+  and ([$b[0].episodes[].link.injected[]] | add) > 0'
+for pair in "in_process in_process_faults" "in_process_one qemu_faults"; do
+    set -- $pair
+    if [ "$(jq -n --slurpfile a "$out/$1.json" --slurpfile b "$out/$2.json" "$same_or_link_error")" != true ]; then
+        jq -c '.episodes[] | {link, failures}' "$out/$2.json" >&2
+        echo "FAIL: $2: an episode under link faults differs from its fault-free run without a link error" >&2
+        exit 1
+    fi
+    jq -c '.episodes[] | {link, failures}' "$out/$2.json"
+done
+echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's (deterministic and best of 4); episodes under link faults equal their fault-free runs"
