@@ -5,7 +5,7 @@
 //! - [`sim`]: the physics world, the RGB-D camera and the demo pictures.
 //! - [`robot`]: the Panda's kinematics, its motions and grasps, and plan execution.
 //! - [`task`]: objects, scenes, instructions, success criteria and training data.
-//! - [`firmware`]: the planners, the postcard + COBS link and the firmware behind it
+//! - [`firmware`]: the planners, the checked, chunked firmware link and the firmware behind it
 //!   (in-process or on an emulated Cortex-M7).
 //! - [`eval`]: episodes and their results; [`rng`]: the deterministic random numbers;
 //!   [`frames`]: the table-top frame.

@@ -468,6 +468,16 @@ fn print_result(r: &EpisodeResult) {
         r.goals_reached,
         r.physically_valid
     );
+    for c in &r.refused {
+        println!("refused: move {} of object {}: {}", c.command, c.object, c.reason);
+    }
+    if let Some(l) = &r.link {
+        let i = &l.injected;
+        println!(
+            "link: injected {} (flip {}, drop {}, lose {}, dup {}, trunc {}, delay {}, reset {}); {} frames rejected, {} retries, {} resets; {} commands executed",
+            i.total(), i.flip, i.drop, i.lose, i.dup, i.trunc, i.delay, i.reset, l.frames_rejected, l.retries, l.resets, l.commands_executed
+        );
+    }
     println!("verdict: {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
     println!("time: simulated {:.1} s, wall {:.2} s", r.sim_time_s, r.wall_time_s);
 }

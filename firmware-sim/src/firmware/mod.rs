@@ -1,8 +1,9 @@
-//! The firmware boundary: planners, the postcard + COBS link, and the firmware behind it.
+//! The firmware boundary: planners, the checked and chunked link, and the firmware behind it.
 //!
 //! - [`planner`]: the `Planner` trait and the oracle.
-//! - [`link`]: the postcard + COBS firmware link. **The model planner plugs in as a
-//!   [`link::Firmware`] implementation over `structformer-runtime`, wrapped in
+//! - [`link`]: the firmware link (CRC-32 frames of at most 255 payload bytes, retries,
+//!   resets, fault injection). **The model planner plugs in as a [`link::Firmware`]
+//!   implementation over `structformer-runtime`, wrapped in
 //!   [`link::LinkPlanner`]**, and is selected in `main.rs` (`make_planner`,
 //!   `PlannerArg::Model`).
 //! - [`model_planner`]: that firmware, [`model_planner::RuntimeFirmware`].
