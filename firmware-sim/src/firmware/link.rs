@@ -372,8 +372,8 @@ impl<T: Transport> Client<T> {
                             reply_len = u32::from_le_bytes(b) as usize;
                             i += 1;
                         }
-                        // an Ack of the last chunk without the replies' length: ask again
-                        Err(_) => self.stats.frames_rejected += 1,
+                        // it passed its check, so the firmware sent it so: a bug, not noise
+                        Err(_) => return Err(LinkError::Replies { seq, why: "the last chunk's Ack carries no reply length".into() }),
                     },
                     Answer::Nak(NakCode::OutOfOrder, e) if e < i => {
                         // the firmware lost chunks: it reset

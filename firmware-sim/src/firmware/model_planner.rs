@@ -169,7 +169,10 @@ fn owned(r: &Reply<'_>) -> FirmwareMsg {
 impl Firmware for RuntimeFirmware {
     fn hello(&self) -> firmware_proto::frame::Hello {
         let arena_bytes = u32::try_from(self.arena.len()).unwrap_or(u32::MAX);
-        firmware_proto::frame::Hello { version: firmware_proto::frame::VERSION, model_crc: self.model_crc, arena_bytes, max_request: firmware_proto::wire::MAX_HOST_MSG as u32 }
+        // room for 16 clouds of the model's points (the Cortex-M build has a fixed buffer)
+        let longest = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * self.num_pts * 12);
+        let max_request = u32::try_from(longest.max(firmware_proto::wire::MAX_HOST_MSG)).unwrap_or(u32::MAX);
+        firmware_proto::frame::Hello { version: firmware_proto::frame::VERSION, model_crc: self.model_crc, arena_bytes, max_request }
     }
 
     fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
