@@ -50,7 +50,9 @@ $sim "${args[@]}" --firmware qemu --json "$out/qemu.json"
 best=(eval --planner model --structure tower --episodes 1 --seed 5 --best-of 4)
 $sim "${best[@]}" --json "$out/in_process_best.json"
 $sim "${best[@]}" --firmware qemu --json "$out/qemu_best.json"
-untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s) else . end)'
+# wall times aside, and the link record: on the board its retries depend on wall-clock
+# timing (a frame answered after the 250 ms timeout on a loaded machine is sent again)
+untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s, .link) else . end)'
 for run in "" _best; do
     if ! cmp <(jq -S "$untimed" "$out/in_process$run.json") <(jq -S "$untimed" "$out/qemu$run.json"); then
         diff <(jq -S "$untimed" "$out/in_process$run.json") <(jq -S "$untimed" "$out/qemu$run.json") | head -n 40
