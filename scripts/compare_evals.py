@@ -15,7 +15,8 @@ import json
 import sys
 
 ORDER = ["circle", "line", "tower", "dinner"]
-TIMES = {"sim_time_s", "wall_time_s", "plan_time_s", "critic"}
+# left out of the episode comparison (the link record: what a faulty link went through)
+TIMES = {"sim_time_s", "wall_time_s", "plan_time_s", "critic", "link"}
 # the physical terms of a score row [table, collision, support, structure, total]
 PHYSICAL = ["table", "collision", "support"]
 
