@@ -288,7 +288,9 @@ impl<T: Transport> Client<T> {
         Ok(true)
     }
 
-    /// Sends `f` and waits for its answer; again after each timeout, up to [`MAX_RETRIES`].
+    /// Sends `f` and waits for its answer; again after each timeout, up to [`MAX_RETRIES`]
+    /// times, waiting `timeout`, then twice, four and eight times as long (the run timeout of
+    /// a last chunk is not multiplied).
     fn exchange(&mut self, f: &Frame, timeout: Duration, what: impl Fn() -> String) -> Result<Answer, LinkError> {
         let wire = encode_frame(f);
         for attempt in 0..=MAX_RETRIES {
@@ -297,7 +299,11 @@ impl<T: Transport> Client<T> {
             }
             self.stats.frames_sent += 1;
             self.transport.send(&wire).map_err(LinkError::Transport)?;
-            let deadline = std::time::Instant::now() + timeout;
+            // a frame's wait doubles with each of the first retries (up to 8 x): a firmware
+            // that is rebooting, or a loaded host, gets seconds rather than a burst of
+            // resends; the run of a request has its own long timeout, not multiplied
+            let wait = if timeout < self.run_timeout { timeout.saturating_mul(1 << attempt.min(3)) } else { timeout };
+            let deadline = std::time::Instant::now() + wait;
             loop {
                 while let Some(b) = self.pending.pop_front() {
                     let Some(r) = self.rx.push(b) else { continue };
