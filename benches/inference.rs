@@ -19,7 +19,11 @@ fn benches(c: &mut Criterion) {
     let pose = pose_inputs("pose_max_objects");
     let (q, o, ps) = (pose.query_objects(), pose.other_objects(), pose.sentence);
 
-    for (quant, label) in [(Quant::F32, "f32"), (Quant::F16, "f16"), (Quant::Int8, "int8")] {
+    for (quant, label) in [
+        (Quant::F32, "f32"),
+        (Quant::F16, "f16"),
+        (Quant::Int8, "int8"),
+    ] {
         let bytes = original_config_model_bytes_quant(quant);
         let model = Model::load(bytes.as_bytes()).expect("load");
         // room for the pose decoder's largest batch (B samples decoded together, 8 at most);
@@ -29,23 +33,60 @@ fn benches(c: &mut Criterion) {
         let mut g = c.benchmark_group(format!("original_config_{label}"));
         g.sample_size(20);
         g.bench_function("pct_one_object", |b| {
-            b.iter(|| model.encode_object(&mut arena, NetworkKind::Selection, &sel_objs[0]).expect("pct"))
+            b.iter(|| {
+                model
+                    .encode_object(&mut arena, NetworkKind::Selection, &sel_objs[0])
+                    .expect("pct")
+            })
         });
-        g.bench_function("selection_11_objects", |b| b.iter(|| model.select(&mut arena, &sel_objs, &ss).expect("select")));
+        g.bench_function("selection_11_objects", |b| {
+            b.iter(|| model.select(&mut arena, &sel_objs, &ss).expect("select"))
+        });
         let mut out1 = vec![PoseOutput::default(); 1];
         g.bench_function("pose_7q_5o_b1", |b| {
-            b.iter(|| model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out1).expect("pose"))
+            b.iter(|| {
+                model
+                    .generate_poses_into(
+                        &mut arena,
+                        &q,
+                        &o,
+                        &ps,
+                        Sampling::Sampled { seed: 1 },
+                        &mut out1,
+                    )
+                    .expect("pose")
+            })
         });
         let mut out8 = vec![PoseOutput::default(); 8];
         g.bench_function("pose_7q_5o_b8", |b| {
-            b.iter(|| model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out8).expect("pose"))
+            b.iter(|| {
+                model
+                    .generate_poses_into(
+                        &mut arena,
+                        &q,
+                        &o,
+                        &ps,
+                        Sampling::Sampled { seed: 1 },
+                        &mut out8,
+                    )
+                    .expect("pose")
+            })
         });
         // Full pipeline, as the Python timers run it: selection on the 11 objects, then pose
         // generation on the 7 + 5 objects of the pose case, one sample.
         g.bench_function("full_pipeline", |b| {
             b.iter(|| {
                 model.select(&mut arena, &sel_objs, &ss).expect("select");
-                model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out1).expect("pose")
+                model
+                    .generate_poses_into(
+                        &mut arena,
+                        &q,
+                        &o,
+                        &ps,
+                        Sampling::Sampled { seed: 1 },
+                        &mut out1,
+                    )
+                    .expect("pose")
             })
         });
         g.finish();

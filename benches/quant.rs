@@ -11,7 +11,9 @@ use structformer_runtime::{Model, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 
 fn benches(c: &mut Criterion) {
-    structformer_runtime::kernels::force_portable(std::env::var_os("STRUCTFORMER_PORTABLE").is_some_and(|v| v == "1"));
+    structformer_runtime::kernels::force_portable(
+        std::env::var_os("STRUCTFORMER_PORTABLE").is_some_and(|v| v == "1"),
+    );
     eprintln!("kernels: {}", structformer_runtime::kernels::simd_path());
     let sel = selection_inputs("sel_max_objects_relational");
     let (sel_objs, ss) = (sel.objects(), sel.sentence);
@@ -20,7 +22,11 @@ fn benches(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("original_config_weights");
     g.sample_size(10);
-    for (name, quant) in [("f32", Quant::F32), ("f16", Quant::F16), ("int8", Quant::Int8)] {
+    for (name, quant) in [
+        ("f32", Quant::F32),
+        ("f16", Quant::F16),
+        ("int8", Quant::Int8),
+    ] {
         let bytes = original_config_model_bytes_quant(quant);
         let model = Model::load(bytes.as_bytes()).expect("load");
         let mut arena = vec![0u8; model.arena_bytes()];
@@ -29,7 +35,18 @@ fn benches(c: &mut Criterion) {
         });
         let mut out1 = vec![PoseOutput::default(); 1];
         g.bench_function(format!("pose_7q_5o_b1/{name}"), |b| {
-            b.iter(|| model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out1).expect("pose"))
+            b.iter(|| {
+                model
+                    .generate_poses_into(
+                        &mut arena,
+                        &q,
+                        &o,
+                        &ps,
+                        Sampling::Sampled { seed: 1 },
+                        &mut out1,
+                    )
+                    .expect("pose")
+            })
         });
     }
     g.finish();

@@ -27,13 +27,22 @@ struct Work {
 impl Work {
     fn mm(rows: usize, k: usize, out: usize) -> Work {
         let (r, k, o) = (rows as f64, k as f64, out as f64);
-        Work { mac: r * k * o, act: 4.0 * r * (k + o) }
+        Work {
+            mac: r * k * o,
+            act: 4.0 * r * (k + o),
+        }
     }
     fn add(self, o: Work) -> Work {
-        Work { mac: self.mac + o.mac, act: self.act + o.act }
+        Work {
+            mac: self.mac + o.mac,
+            act: self.act + o.act,
+        }
     }
     fn times(self, n: f64) -> Work {
-        Work { mac: self.mac * n, act: self.act * n }
+        Work {
+            mac: self.mac * n,
+            act: self.act * n,
+        }
     }
 }
 
@@ -45,7 +54,13 @@ fn sum(v: &[Work]) -> Work {
 /// neighbours; `c` input channels), in the runtime's decomposition (`layers/pct.rs`).
 fn pct(c: usize) -> Work {
     let (n, s1, s2) = (1024, 128, 32);
-    let sa = sum(&[Work::mm(s2, 64, 16), Work::mm(s2, 16, s2), Work::mm(s2, 64, 64), Work::mm(s2, s2, 64), Work::mm(s2, 64, 64)]);
+    let sa = sum(&[
+        Work::mm(s2, 64, 16),
+        Work::mm(s2, 16, s2),
+        Work::mm(s2, 64, 64),
+        Work::mm(s2, s2, 64),
+        Work::mm(s2, 64, 64),
+    ]);
     sum(&[
         Work::mm(n, c, 64),
         Work::mm(s1, c, 64),
@@ -62,28 +77,76 @@ fn pct(c: usize) -> Work {
 
 /// One transformer encoder layer on `t` rows (d = 256, feed-forward `ff`).
 fn enc_layer(t: usize, ff: usize) -> Work {
-    let attn = Work { mac: 2.0 * (t * t * 256) as f64, act: 0.0 };
-    sum(&[Work::mm(t, 256, 768), attn, Work::mm(t, 256, 256), Work::mm(t, 256, ff), Work::mm(t, ff, 256)])
+    let attn = Work {
+        mac: 2.0 * (t * t * 256) as f64,
+        act: 0.0,
+    };
+    sum(&[
+        Work::mm(t, 256, 768),
+        attn,
+        Work::mm(t, 256, 256),
+        Work::mm(t, 256, ff),
+        Work::mm(t, ff, 256),
+    ])
 }
 
 fn selection() -> Work {
     let objs = 11.0;
-    let mlp = sum(&[Work::mm(1, 256, 480), Work::mm(1, 480, 480), Work::mm(1, 480, 240)]);
-    let heads = sum(&[Work::mm(1, 256, 256), Work::mm(1, 256, 128), Work::mm(1, 128, 1)]);
-    sum(&[pct(6).times(objs), mlp.times(objs), enc_layer(20, 32).times(8.0), heads.times(objs)])
+    let mlp = sum(&[
+        Work::mm(1, 256, 480),
+        Work::mm(1, 480, 480),
+        Work::mm(1, 480, 240),
+    ]);
+    let heads = sum(&[
+        Work::mm(1, 256, 256),
+        Work::mm(1, 256, 128),
+        Work::mm(1, 128, 1),
+    ]);
+    sum(&[
+        pct(6).times(objs),
+        mlp.times(objs),
+        enc_layer(20, 32).times(8.0),
+        heads.times(objs),
+    ])
 }
 
 /// The pose generator on 7 query + 5 other objects, `b` samples decoded together.
 fn pose(b: usize) -> Work {
     let objs = 12.0;
-    let mlp = sum(&[Work::mm(1, 3, 256), Work::mm(1, 256, 256), Work::mm(1, 512, 480), Work::mm(1, 480, 480), Work::mm(1, 480, 240)]);
-    let mut w = sum(&[pct(3).times(objs), mlp.times(objs), Work::mm(7, 240, 120), enc_layer(17, 512).times(8.0)]);
+    let mlp = sum(&[
+        Work::mm(1, 3, 256),
+        Work::mm(1, 256, 256),
+        Work::mm(1, 512, 480),
+        Work::mm(1, 480, 480),
+        Work::mm(1, 480, 240),
+    ]);
+    let mut w = sum(&[
+        pct(3).times(objs),
+        mlp.times(objs),
+        Work::mm(7, 240, 120),
+        enc_layer(17, 512).times(8.0),
+    ]);
     w = w.add(Work::mm(17, 256, 512).times(8.0)); // cross-attention keys and values, once
     for step in 0..8usize {
         let t = step + 1;
-        let attn = Work { mac: 2.0 * ((t + 17) * 256) as f64, act: 0.0 };
-        let layer = sum(&[Work::mm(1, 256, 768), Work::mm(1, 256, 256), Work::mm(1, 256, 256), Work::mm(1, 256, 256), Work::mm(1, 256, 512), Work::mm(1, 512, 256), attn]);
-        let heads = sum(&[Work::mm(1, 256, 256).times(2.0), Work::mm(1, 256, 9), Work::mm(1, 12, 120)]);
+        let attn = Work {
+            mac: 2.0 * ((t + 17) * 256) as f64,
+            act: 0.0,
+        };
+        let layer = sum(&[
+            Work::mm(1, 256, 768),
+            Work::mm(1, 256, 256),
+            Work::mm(1, 256, 256),
+            Work::mm(1, 256, 256),
+            Work::mm(1, 256, 512),
+            Work::mm(1, 512, 256),
+            attn,
+        ]);
+        let heads = sum(&[
+            Work::mm(1, 256, 256).times(2.0),
+            Work::mm(1, 256, 9),
+            Work::mm(1, 12, 120),
+        ]);
         w = w.add(layer.times(8.0).add(heads).times(b as f64));
     }
     w
@@ -94,7 +157,14 @@ fn weight_bytes(file: &[u8], prefix: &str) -> f64 {
     let h = format::parse(file).expect("parse");
     h.tensors()
         .filter(|t| t.name.starts_with(prefix))
-        .map(|t| t.len as f64 + if matches!(t.dtype, DType::I8RowScaled { .. }) { 4.0 * t.shape.dims[0] as f64 } else { 0.0 })
+        .map(|t| {
+            t.len as f64
+                + if matches!(t.dtype, DType::I8RowScaled { .. }) {
+                    4.0 * t.shape.dims[0] as f64
+                } else {
+                    0.0
+                }
+        })
         .sum()
 }
 
@@ -114,7 +184,9 @@ mod peak {
             }
         }
         let mut s = [0.0f32; 8];
-        let t = a.iter().fold(_mm256_setzero_ps(), |x, y| _mm256_add_ps(x, *y));
+        let t = a
+            .iter()
+            .fold(_mm256_setzero_ps(), |x, y| _mm256_add_ps(x, *y));
         _mm256_storeu_ps(s.as_mut_ptr(), t);
         s.iter().sum()
     }
@@ -123,7 +195,11 @@ mod peak {
     /// `vpaddd`), `iters` times: 384 multiply-accumulates an iteration.
     #[target_feature(enable = "avx2")]
     pub unsafe fn i8_loop(iters: u64) -> i32 {
-        let (w, x, ones) = (_mm256_set1_epi8(3), _mm256_set1_epi8(-5), _mm256_set1_epi16(1));
+        let (w, x, ones) = (
+            _mm256_set1_epi8(3),
+            _mm256_set1_epi8(-5),
+            _mm256_set1_epi16(1),
+        );
         let mut a = [_mm256_setzero_si256(); 12];
         for i in 0..iters {
             let x = _mm256_add_epi8(x, _mm256_set1_epi8(i as i8 & 1));
@@ -132,7 +208,9 @@ mod peak {
             }
         }
         let mut s = [0i32; 8];
-        let t = a.iter().fold(_mm256_setzero_si256(), |x, y| _mm256_add_epi32(x, *y));
+        let t = a
+            .iter()
+            .fold(_mm256_setzero_si256(), |x, y| _mm256_add_epi32(x, *y));
         _mm256_storeu_si256(s.as_mut_ptr().cast(), t);
         s.iter().fold(0i32, |p, q| p.wrapping_add(*q))
     }
@@ -168,8 +246,18 @@ fn main() {
         }
         let iters = 20_000_000u64;
         // SAFETY: AVX2 was detected above.
-        let tf = median(|| { black_box(unsafe { peak::f32_loop(black_box(iters)) }); }, 5);
-        let ti = median(|| { black_box(unsafe { peak::i8_loop(black_box(iters)) }); }, 5);
+        let tf = median(
+            || {
+                black_box(unsafe { peak::f32_loop(black_box(iters)) });
+            },
+            5,
+        );
+        let ti = median(
+            || {
+                black_box(unsafe { peak::i8_loop(black_box(iters)) });
+            },
+            5,
+        );
         let peak_f32 = 96.0 * iters as f64 / tf.as_secs_f64();
         let peak_i8 = 384.0 * iters as f64 / ti.as_secs_f64();
         let (src, mut dst) = (vec![1u8; 64 << 20], vec![0u8; 64 << 20]);
@@ -188,32 +276,136 @@ fn main() {
             let bytes = original_config_model_bytes_quant(quant);
             let file = bytes.as_bytes();
             let model = Model::load(file).expect("load");
-            let mut arena = vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
+            let mut arena =
+                vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
             let dec = weight_bytes(file, "pose/encoder.decoder.");
             let pose_w = weight_bytes(file, "pose/") + 7.0 * dec; // decoder weights once per step
             let sel_w = weight_bytes(file, "selection/");
             let pct_w = weight_bytes(file, "selection/object_encoder.");
             // the int8 file's selection encoder is f16 (f32 arithmetic)
-            let peak = |int8_share: f64| 1.0 / ((1.0 - int8_share) / peak_f32 + int8_share / if quant == Quant::Int8 { peak_i8 } else { peak_f32 });
-            let pct_share = |w: Work, pcts: f64| if quant == Quant::Int8 { 1.0 - pcts * pct(6).mac / w.mac } else { 0.0 };
+            let peak = |int8_share: f64| {
+                1.0 / ((1.0 - int8_share) / peak_f32
+                    + int8_share
+                        / if quant == Quant::Int8 {
+                            peak_i8
+                        } else {
+                            peak_f32
+                        })
+            };
+            let pct_share = |w: Work, pcts: f64| {
+                if quant == Quant::Int8 {
+                    1.0 - pcts * pct(6).mac / w.mac
+                } else {
+                    0.0
+                }
+            };
             let mut out1 = vec![PoseOutput::default(); 1];
             let mut out8 = vec![PoseOutput::default(); 8];
             let rows: Vec<(&str, Work, f64, f64, Duration)> = vec![
-                ("pct_one_object", pct(6), pct_w, 0.0, median(|| { black_box(model.encode_object(&mut arena, NetworkKind::Selection, &sel_objs[0]).expect("pct")); }, 21)),
-                ("selection_11_objects", selection(), sel_w, pct_share(selection(), 11.0), median(|| { black_box(model.select(&mut arena, &sel_objs, &ss).expect("select")); }, 11)),
-                ("pose_7q_5o_b1", pose(1), pose_w, if quant == Quant::Int8 { 1.0 } else { 0.0 }, median(|| { black_box(model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out1).expect("pose")); }, 11)),
-                ("pose_7q_5o_b8", pose(8), pose_w, if quant == Quant::Int8 { 1.0 } else { 0.0 }, median(|| { black_box(model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out8).expect("pose")); }, 7)),
+                (
+                    "pct_one_object",
+                    pct(6),
+                    pct_w,
+                    0.0,
+                    median(
+                        || {
+                            black_box(
+                                model
+                                    .encode_object(&mut arena, NetworkKind::Selection, &sel_objs[0])
+                                    .expect("pct"),
+                            );
+                        },
+                        21,
+                    ),
+                ),
+                (
+                    "selection_11_objects",
+                    selection(),
+                    sel_w,
+                    pct_share(selection(), 11.0),
+                    median(
+                        || {
+                            black_box(model.select(&mut arena, &sel_objs, &ss).expect("select"));
+                        },
+                        11,
+                    ),
+                ),
+                (
+                    "pose_7q_5o_b1",
+                    pose(1),
+                    pose_w,
+                    if quant == Quant::Int8 { 1.0 } else { 0.0 },
+                    median(
+                        || {
+                            black_box(
+                                model
+                                    .generate_poses_into(
+                                        &mut arena,
+                                        &q,
+                                        &o,
+                                        &ps,
+                                        Sampling::Sampled { seed: 1 },
+                                        &mut out1,
+                                    )
+                                    .expect("pose"),
+                            );
+                        },
+                        11,
+                    ),
+                ),
+                (
+                    "pose_7q_5o_b8",
+                    pose(8),
+                    pose_w,
+                    if quant == Quant::Int8 { 1.0 } else { 0.0 },
+                    median(
+                        || {
+                            black_box(
+                                model
+                                    .generate_poses_into(
+                                        &mut arena,
+                                        &q,
+                                        &o,
+                                        &ps,
+                                        Sampling::Sampled { seed: 1 },
+                                        &mut out8,
+                                    )
+                                    .expect("pose"),
+                            );
+                        },
+                        7,
+                    ),
+                ),
             ];
             let full_w = selection().add(pose(1));
-            let full_share = if quant == Quant::Int8 { 1.0 - 11.0 * pct(6).mac / full_w.mac } else { 0.0 };
+            let full_share = if quant == Quant::Int8 {
+                1.0 - 11.0 * pct(6).mac / full_w.mac
+            } else {
+                0.0
+            };
             let full_t = median(
                 || {
                     model.select(&mut arena, &sel_objs, &ss).expect("select");
-                    model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 1 }, &mut out1).expect("pose");
+                    model
+                        .generate_poses_into(
+                            &mut arena,
+                            &q,
+                            &o,
+                            &ps,
+                            Sampling::Sampled { seed: 1 },
+                            &mut out1,
+                        )
+                        .expect("pose");
                 },
                 7,
             );
-            let all = rows.into_iter().chain(std::iter::once(("full_pipeline", full_w, sel_w + pose_w, full_share, full_t)));
+            let all = rows.into_iter().chain(std::iter::once((
+                "full_pipeline",
+                full_w,
+                sel_w + pose_w,
+                full_share,
+                full_t,
+            )));
             for (name, w, wb, share, t) in all {
                 let (tc, tm) = (w.mac / peak(share), wb / (bw / 2.0));
                 let floor = tc.max(tm);
@@ -224,7 +416,11 @@ fn main() {
                     wb / 1e6,
                     w.act / 1e6,
                     floor * 1e3,
-                    if tc >= tm { "arithmetic" } else { "weight bytes" },
+                    if tc >= tm {
+                        "arithmetic"
+                    } else {
+                        "weight bytes"
+                    },
                     100.0 * floor * 1e3 / ms
                 );
             }

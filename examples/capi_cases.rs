@@ -33,7 +33,9 @@ fn f32s(out: &mut Vec<u8>, a: &Array<f32>) {
 }
 
 fn ids(v: &[i64]) -> Vec<u32> {
-    v.iter().map(|&i| u32::try_from(i).expect("token id")).collect()
+    v.iter()
+        .map(|&i| u32::try_from(i).expect("token id"))
+        .collect()
 }
 
 fn dim(a: &Array<f32>, i: usize) -> u32 {
@@ -58,16 +60,40 @@ fn main() {
         u32s(&mut out, &[c.name.len() as u32]);
         out.extend_from_slice(c.name.as_bytes());
         match &c.case {
-            GoldenCase::Selection { xyzs, rgbs, sentence, logits } => {
+            GoldenCase::Selection {
+                xyzs,
+                rgbs,
+                sentence,
+                logits,
+            } => {
                 u32s(&mut out, &[0, dim(xyzs, 0), dim(xyzs, 1)]);
                 f32s(&mut out, xyzs);
                 f32s(&mut out, rgbs);
                 u32s(&mut out, &ids(sentence));
                 f32s(&mut out, logits);
             }
-            GoldenCase::Pose { xyzs, rgbs, other_xyzs, other_rgbs, sentence, dropout, struct_pose, obj_poses } => {
+            GoldenCase::Pose {
+                xyzs,
+                rgbs,
+                other_xyzs,
+                other_rgbs,
+                sentence,
+                dropout,
+                struct_pose,
+                obj_poses,
+            } => {
                 let p = dim(xyzs, 1).max(dim(other_xyzs, 1));
-                u32s(&mut out, &[1, dim(xyzs, 0), dim(other_xyzs, 0), p, rgbs.is_some() as u32, other_rgbs.is_some() as u32]);
+                u32s(
+                    &mut out,
+                    &[
+                        1,
+                        dim(xyzs, 0),
+                        dim(other_xyzs, 0),
+                        p,
+                        rgbs.is_some() as u32,
+                        other_rgbs.is_some() as u32,
+                    ],
+                );
                 f32s(&mut out, xyzs);
                 f32s(&mut out, other_xyzs);
                 for a in [rgbs, other_rgbs].into_iter().flatten() {
@@ -86,11 +112,17 @@ fn main() {
             }
         }
     }
-    std::fs::File::create(out_path).and_then(|mut f| f.write_all(&out)).unwrap_or_else(|e| {
-        eprintln!("cannot write {out_path}: {e}");
-        std::process::exit(1);
-    });
-    eprintln!("wrote {} cases ({} bytes) to {out_path}", cases.len(), out.len());
+    std::fs::File::create(out_path)
+        .and_then(|mut f| f.write_all(&out))
+        .unwrap_or_else(|e| {
+            eprintln!("cannot write {out_path}: {e}");
+            std::process::exit(1);
+        });
+    eprintln!(
+        "wrote {} cases ({} bytes) to {out_path}",
+        cases.len(),
+        out.len()
+    );
 }
 
 fn scene(case: &str, out_path: &str) {
@@ -98,7 +130,13 @@ fn scene(case: &str, out_path: &str) {
         eprintln!("{case}: {e}");
         std::process::exit(1);
     });
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &c.case else {
+    let GoldenCase::Selection {
+        xyzs,
+        rgbs,
+        sentence,
+        ..
+    } = &c.case
+    else {
         eprintln!("{case}: not a selection case");
         std::process::exit(1);
     };

@@ -25,7 +25,10 @@ fn feed(crc: &mut Crc32, v: &[f32]) {
 }
 
 fn ids<const N: usize>(v: &[i64]) -> [u32; N] {
-    core::array::from_fn(|i| v.get(i).map_or(u32::MAX, |&x| u32::try_from(x).unwrap_or(u32::MAX)))
+    core::array::from_fn(|i| {
+        v.get(i)
+            .map_or(u32::MAX, |&x| u32::try_from(x).unwrap_or(u32::MAX))
+    })
 }
 
 fn main() {
@@ -37,10 +40,26 @@ fn main() {
         structformer_runtime::kernels::force_portable(true);
     }
     eprintln!("kernels: {}", structformer_runtime::kernels::simd_path());
-    let dirs = [model_dir_input(&golden_dir().join("selection")), model_dir_input(&golden_dir().join("pose"))];
+    let dirs = [
+        model_dir_input(&golden_dir().join("selection")),
+        model_dir_input(&golden_dir().join("pose")),
+    ];
     let cases = golden_cases();
-    for (q, label) in [(Quant::F32, "f32"), (Quant::F16, "f16"), (Quant::Int8, "int8")] {
-        let bytes = AlignedBytes::from_slice(&convert_with(&dirs, ConvertOptions { quant: q, ..Default::default() }).expect("convert golden checkpoints"));
+    for (q, label) in [
+        (Quant::F32, "f32"),
+        (Quant::F16, "f16"),
+        (Quant::Int8, "int8"),
+    ] {
+        let bytes = AlignedBytes::from_slice(
+            &convert_with(
+                &dirs,
+                ConvertOptions {
+                    quant: q,
+                    ..Default::default()
+                },
+            )
+            .expect("convert golden checkpoints"),
+        );
         let model = Model::load(bytes.as_bytes()).expect("load");
         // room for the largest pose batch: the digests then cover the batched decoder (the
         // minimum arena decodes one sample at a time, with the same bits: tests/quantized.rs)
@@ -48,21 +67,45 @@ fn main() {
         let mut crc = Crc32::new();
         for c in &cases {
             match &c.case {
-                GoldenCase::Selection { xyzs, rgbs, sentence, .. } => {
+                GoldenCase::Selection {
+                    xyzs,
+                    rgbs,
+                    sentence,
+                    ..
+                } => {
                     let (x, col) = (clouds(xyzs), clouds(rgbs));
-                    let out = model.select(&mut arena, &objects(&x, Some(&col)), &ids::<9>(sentence)).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+                    let out = model
+                        .select(&mut arena, &objects(&x, Some(&col)), &ids::<9>(sentence))
+                        .unwrap_or_else(|e| panic!("{}: {e}", c.name));
                     feed(&mut crc, &out.logits);
                 }
-                GoldenCase::Pose { xyzs, rgbs, other_xyzs, other_rgbs, sentence, dropout, .. } => {
+                GoldenCase::Pose {
+                    xyzs,
+                    rgbs,
+                    other_xyzs,
+                    other_rgbs,
+                    sentence,
+                    dropout,
+                    ..
+                } => {
                     let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
                     let (qc, oc) = (rgbs.as_ref().map(clouds), other_rgbs.as_ref().map(clouds));
                     let (mode, b) = match dropout {
                         Dropout::Off => (Sampling::Deterministic, 1),
-                        Dropout::Sampled { seed, samples } => (Sampling::Sampled { seed: *seed }, *samples),
+                        Dropout::Sampled { seed, samples } => {
+                            (Sampling::Sampled { seed: *seed }, *samples)
+                        }
                     };
                     let mut outs = vec![PoseOutput::default(); b];
                     model
-                        .generate_poses_into(&mut arena, &objects(&qx, qc.as_deref()), &objects(&ox, oc.as_deref()), &ids::<5>(sentence), mode, &mut outs)
+                        .generate_poses_into(
+                            &mut arena,
+                            &objects(&qx, qc.as_deref()),
+                            &objects(&ox, oc.as_deref()),
+                            &ids::<5>(sentence),
+                            mode,
+                            &mut outs,
+                        )
                         .unwrap_or_else(|e| panic!("{}: {e}", c.name));
                     for o in &outs {
                         feed(&mut crc, &o.structure);

@@ -27,7 +27,8 @@ fn main() {
         Some(q) => (q, args.remove(0)),
         None => (Quant::F32, "f32".to_string()),
     };
-    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("target/original_config_{label}.sfw"));
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("target/original_config_{label}.sfw"));
     let bytes = match std::fs::read(&cache) {
         Ok(b) => AlignedBytes::from_slice(&b),
         Err(_) => {
@@ -48,14 +49,27 @@ fn main() {
     let p = pose_inputs("pose_max_objects");
     let what = args.first().map(String::as_str).unwrap_or("pct");
     if what == "select" || what == "full" {
-        let out = model.select(&mut arena, &sel.objects(), &sel.sentence).expect("select");
+        let out = model
+            .select(&mut arena, &sel.objects(), &sel.sentence)
+            .expect("select");
         mix(&out.logits);
     }
     if what == "pose" || what == "full" {
-        let b: usize = if what == "full" { 1 } else { args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1) };
+        let b: usize = if what == "full" {
+            1
+        } else {
+            args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1)
+        };
         let mut out = vec![PoseOutput::default(); b];
         model
-            .generate_poses_into(&mut arena, &p.query_objects(), &p.other_objects(), &p.sentence, Sampling::Sampled { seed: 1 }, &mut out)
+            .generate_poses_into(
+                &mut arena,
+                &p.query_objects(),
+                &p.other_objects(),
+                &p.sentence,
+                Sampling::Sampled { seed: 1 },
+                &mut out,
+            )
             .expect("pose");
         for o in &out {
             mix(&o.structure);
@@ -63,7 +77,9 @@ fn main() {
         }
     }
     if what == "pct" {
-        let e = model.encode_object(&mut arena, NetworkKind::Selection, &sel.objects()[0]).expect("pct");
+        let e = model
+            .encode_object(&mut arena, NetworkKind::Selection, &sel.objects()[0])
+            .expect("pct");
         mix(&e.feature);
     }
     println!("output hash {hash:08x}");

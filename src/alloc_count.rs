@@ -76,6 +76,9 @@ pub fn measure<T>(f: impl FnOnce() -> T) -> (T, Usage) {
     let peak = PEAK.with(Cell::get);
     // keep an enclosing measurement's peak correct
     PEAK.with(|p| p.set(outer_peak.max(peak)));
-    let u = Usage { peak: (peak - base).max(0) as usize, calls: CALLS.with(Cell::get) - calls };
+    let u = Usage {
+        peak: (peak - base).max(0) as usize,
+        calls: CALLS.with(Cell::get) - calls,
+    };
     (r, u)
 }

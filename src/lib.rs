@@ -16,7 +16,9 @@ use weights_tool::vocab::read_vocab;
 
 /// `tests/golden/` of this checkout.
 pub fn golden_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests").join("golden")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("golden")
 }
 
 /// The golden cases (`tests/golden/cases/*.safetensors`), sorted by name.
@@ -30,17 +32,27 @@ pub fn golden_case_paths() -> Vec<PathBuf> {
 }
 
 pub fn golden_cases() -> Vec<CaseFile> {
-    golden_case_paths().iter().map(|p| read_case(p).expect("golden case")).collect()
+    golden_case_paths()
+        .iter()
+        .map(|p| read_case(p).expect("golden case"))
+        .collect()
 }
 
 pub fn golden_case(name: &str) -> CaseFile {
-    read_case(&golden_dir().join("cases").join(format!("{name}.safetensors"))).expect("golden case")
+    read_case(
+        &golden_dir()
+            .join("cases")
+            .join(format!("{name}.safetensors")),
+    )
+    .expect("golden case")
 }
 
 /// An original-layout model directory read for conversion (vocabulary beside config.yaml).
 pub fn model_dir_input(dir: &Path) -> ModelDirInput {
     ModelDirInput {
-        state_dict: read_checkpoint(&dir.join("model.tar")).expect("model.tar").state_dict,
+        state_dict: read_checkpoint(&dir.join("model.tar"))
+            .expect("model.tar")
+            .state_dict,
         config: read_config(&dir.join("config.yaml")).expect("config.yaml"),
         vocab: Some(read_vocab(&dir.join("type_vocabs.json")).expect("vocabulary")),
     }
@@ -51,8 +63,14 @@ pub fn golden_model_bytes() -> &'static [u8] {
     static BYTES: OnceLock<AlignedBytes> = OnceLock::new();
     BYTES
         .get_or_init(|| {
-            let dirs = [model_dir_input(&golden_dir().join("selection")), model_dir_input(&golden_dir().join("pose"))];
-            AlignedBytes::from_slice(&convert_with(&dirs, ConvertOptions::default()).expect("convert golden checkpoints"))
+            let dirs = [
+                model_dir_input(&golden_dir().join("selection")),
+                model_dir_input(&golden_dir().join("pose")),
+            ];
+            AlignedBytes::from_slice(
+                &convert_with(&dirs, ConvertOptions::default())
+                    .expect("convert golden checkpoints"),
+            )
         })
         .as_bytes()
 }
@@ -60,14 +78,26 @@ pub fn golden_model_bytes() -> &'static [u8] {
 /// `[n][P][3]` array -> one point list per object.
 pub fn clouds(a: &Array<f32>) -> Vec<Vec<[f32; 3]>> {
     let p = a.shape.get(1).copied().unwrap_or(0);
-    a.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>().chunks(p.max(1)).map(|c| c.to_vec()).collect()
+    a.data
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect::<Vec<_>>()
+        .chunks(p.max(1))
+        .map(|c| c.to_vec())
+        .collect()
 }
 
 /// Borrowed runtime views of point lists (and optional colours).
-pub fn objects<'a>(xyz: &'a [Vec<[f32; 3]>], rgb: Option<&'a [Vec<[f32; 3]>]>) -> Vec<ObjectCloud<'a>> {
+pub fn objects<'a>(
+    xyz: &'a [Vec<[f32; 3]>],
+    rgb: Option<&'a [Vec<[f32; 3]>]>,
+) -> Vec<ObjectCloud<'a>> {
     xyz.iter()
         .enumerate()
-        .map(|(i, x)| ObjectCloud { xyz: x, rgb: rgb.and_then(|r| r.get(i)).map(|r| r.as_slice()) })
+        .map(|(i, x)| ObjectCloud {
+            xyz: x,
+            rgb: rgb.and_then(|r| r.get(i)).map(|r| r.as_slice()),
+        })
         .collect()
 }
 
@@ -80,8 +110,13 @@ pub fn original_config_model_bytes() -> AlignedBytes {
 
 /// [`original_config_model_bytes`] with the linear-layer matrices stored as `quant`.
 pub fn original_config_model_bytes_quant(quant: weights_tool::quant::Quant) -> AlignedBytes {
-    let opts = ConvertOptions { quant, ..ConvertOptions::default() };
-    AlignedBytes::from_slice(&convert_with(&original_config_inputs(), opts).expect("convert original configuration"))
+    let opts = ConvertOptions {
+        quant,
+        ..ConvertOptions::default()
+    };
+    AlignedBytes::from_slice(
+        &convert_with(&original_config_inputs(), opts).expect("convert original configuration"),
+    )
 }
 
 /// The two synthetic original-configuration model directories (see [`original_config_model_bytes`]).
@@ -90,16 +125,23 @@ pub fn original_config_inputs() -> Vec<ModelDirInput> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let vocab = read_vocab(&root.join("models").join("type_vocabs.json")).expect("vocabulary");
     let mut inputs = Vec::new();
-    for (keys, golden) in [("selection_network.txt", "selection"), ("pose_generator.txt", "pose")] {
-        let text = std::fs::read_to_string(root.join("reference").join("keys").join(keys)).expect("key list");
+    for (keys, golden) in [
+        ("selection_network.txt", "selection"),
+        ("pose_generator.txt", "pose"),
+    ] {
+        let text = std::fs::read_to_string(root.join("reference").join("keys").join(keys))
+            .expect("key list");
         let mut sd = StateDict::new();
         let mut state = 0x9E37_79B9_7F4A_7C15u64;
         for line in text.lines() {
             // `name [d0, d1] dtype`
             let (name, rest) = line.split_once(' ').expect("key line");
             let (dims, dtype) = rest.rsplit_once(' ').expect("key line");
-            let mut shape: Vec<usize> =
-                dims.trim_matches(|c| c == '[' || c == ']').split(',').filter_map(|d| d.trim().parse().ok()).collect();
+            let mut shape: Vec<usize> = dims
+                .trim_matches(|c| c == '[' || c == ']')
+                .split(',')
+                .filter_map(|d| d.trim().parse().ok())
+                .collect();
             if name == "word_embeddings.weight" {
                 shape[0] = vocab.tokens.len();
             }
@@ -107,13 +149,20 @@ pub fn original_config_inputs() -> Vec<ModelDirInput> {
             let data = if dtype == "int64" {
                 TensorData::I64(vec![0; n.max(1)])
             } else {
-                let positive = name.ends_with("running_var") || name.contains("norm") && name.ends_with("weight");
+                let positive = name.ends_with("running_var")
+                    || name.contains("norm") && name.ends_with("weight");
                 TensorData::F32(
                     (0..n)
                         .map(|_| {
-                            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                            state = state
+                                .wrapping_mul(6364136223846793005)
+                                .wrapping_add(1442695040888963407);
                             let u = (state >> 40) as f32 / 16_777_216.0 - 0.5;
-                            if positive { 1.0 + 0.2 * u } else { 0.1 * u }
+                            if positive {
+                                1.0 + 0.2 * u
+                            } else {
+                                0.1 * u
+                            }
                         })
                         .collect(),
                 )
@@ -125,11 +174,16 @@ pub fn original_config_inputs() -> Vec<ModelDirInput> {
             let k = sd[&format!("object_encoder.pt_last.{sa}.k_conv.weight")].clone();
             sd.insert(format!("object_encoder.pt_last.{sa}.q_conv.weight"), k);
         }
-        let yaml = std::fs::read_to_string(golden_dir().join(golden).join("config.yaml")).expect("config");
+        let yaml =
+            std::fs::read_to_string(golden_dir().join(golden).join("config.yaml")).expect("config");
         let yaml = yaml.replace("encoder_num_layers: 2", "encoder_num_layers: 8");
         let config = weights_tool::config::parse_config(&yaml).expect("config");
         assert_eq!(config.model.encoder_num_layers, 8);
-        inputs.push(ModelDirInput { state_dict: sd, config, vocab: Some(vocab.clone()) });
+        inputs.push(ModelDirInput {
+            state_dict: sd,
+            config,
+            vocab: Some(vocab.clone()),
+        });
     }
     inputs
 }
@@ -149,10 +203,20 @@ impl SelectionInputs {
 
 pub fn selection_inputs(case: &str) -> SelectionInputs {
     let c = golden_case(case);
-    let weights_tool::golden::GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &c.case else {
+    let weights_tool::golden::GoldenCase::Selection {
+        xyzs,
+        rgbs,
+        sentence,
+        ..
+    } = &c.case
+    else {
         panic!("{case} is not a selection case")
     };
-    SelectionInputs { xyz: clouds(xyzs), rgb: clouds(rgbs), sentence: core::array::from_fn(|i| sentence[i] as u32) }
+    SelectionInputs {
+        xyz: clouds(xyzs),
+        rgb: clouds(rgbs),
+        sentence: core::array::from_fn(|i| sentence[i] as u32),
+    }
 }
 
 /// A pose golden case as runtime inputs (colours left out: the pose generator ignores them).
@@ -173,10 +237,20 @@ impl PoseInputs {
 
 pub fn pose_inputs(case: &str) -> PoseInputs {
     let c = golden_case(case);
-    let weights_tool::golden::GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &c.case else {
+    let weights_tool::golden::GoldenCase::Pose {
+        xyzs,
+        other_xyzs,
+        sentence,
+        ..
+    } = &c.case
+    else {
         panic!("{case} is not a pose case")
     };
-    PoseInputs { query: clouds(xyzs), others: clouds(other_xyzs), sentence: core::array::from_fn(|i| sentence[i] as u32) }
+    PoseInputs {
+        query: clouds(xyzs),
+        others: clouds(other_xyzs),
+        sentence: core::array::from_fn(|i| sentence[i] as u32),
+    }
 }
 
 /// SplitMix64: a seeded, dependency-free source of positions and bytes for property tests
@@ -194,7 +268,11 @@ impl Rng {
     }
     /// Uniform in `0..n` (0 when `n` is 0).
     pub fn below(&mut self, n: usize) -> usize {
-        if n == 0 { 0 } else { (self.next() % n as u64) as usize }
+        if n == 0 {
+            0
+        } else {
+            (self.next() % n as u64) as usize
+        }
     }
     pub fn chance(&mut self, one_in: usize) -> bool {
         self.below(one_in) == 0
@@ -206,7 +284,16 @@ impl Rng {
     pub fn interesting_u32(&mut self) -> u32 {
         match self.below(8) {
             0 => *self.pick(&[0, 1, 2, 3, 7, 8, 16, 63, 64, 255, 256, 1024]),
-            1 => *self.pick(&[u32::MAX, u32::MAX - 1, i32::MAX as u32, 1 << 20, 1 << 16, 65_535, 8192, 8193]),
+            1 => *self.pick(&[
+                u32::MAX,
+                u32::MAX - 1,
+                i32::MAX as u32,
+                1 << 20,
+                1 << 16,
+                65_535,
+                8192,
+                8193,
+            ]),
             2 => 1u32 << self.below(32),
             3 => (1u32 << self.below(32)).wrapping_sub(1),
             _ => self.next() as u32 % 4096,
@@ -218,7 +305,17 @@ impl Rng {
             0 => f32::NAN,
             1 => f32::INFINITY,
             2 => f32::NEG_INFINITY,
-            3 => *self.pick(&[f32::MAX, f32::MIN, f32::MIN_POSITIVE, -0.0, 1e30, 1e19, 1e4, -1e4, 65504.0]),
+            3 => *self.pick(&[
+                f32::MAX,
+                f32::MIN,
+                f32::MIN_POSITIVE,
+                -0.0,
+                1e30,
+                1e19,
+                1e4,
+                -1e4,
+                65504.0,
+            ]),
             4 => f32::from_bits(self.next() as u32),
             _ => (self.next() as u32 as f32 / u32::MAX as f32 - 0.5) * 4.0,
         }
@@ -232,7 +329,11 @@ pub use weights_tool::sfw_edit::reseal;
 /// The phase and variant of `e`, e.g. `Load(TensorShape`: tests count the kinds of error
 /// their corruptions reach.
 pub fn error_kind(e: &structformer_runtime::Error) -> String {
-    format!("{e:?}").split([' ', '{', ')']).next().unwrap_or("").to_string()
+    format!("{e:?}")
+        .split([' ', '{', ')'])
+        .next()
+        .unwrap_or("")
+        .to_string()
 }
 
 /// Loads a (possibly corrupted) model file and, if that succeeds, runs a selection case:

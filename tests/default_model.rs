@@ -20,8 +20,13 @@ fn root() -> PathBuf {
 }
 
 fn default_model() -> AlignedBytes {
-    let bytes = std::fs::read(root().join("models").join("default.sfw")).expect("models/default.sfw is shipped");
-    assert!(bytes.len() <= 30 * 1024 * 1024, "default model {} bytes > 30 MiB", bytes.len());
+    let bytes = std::fs::read(root().join("models").join("default.sfw"))
+        .expect("models/default.sfw is shipped");
+    assert!(
+        bytes.len() <= 30 * 1024 * 1024,
+        "default model {} bytes > 30 MiB",
+        bytes.len()
+    );
     AlignedBytes::from_slice(&bytes) // aligned, as firmware would place it in flash
 }
 
@@ -29,13 +34,17 @@ fn default_model() -> AlignedBytes {
 fn the_default_model_conforms_on_real_scenes() {
     let bytes = default_model();
     let model = Model::load(bytes.as_bytes()).expect("default model loads");
-    assert!(model.selection_config().is_some() && model.pose_config().is_some(), "both networks shipped");
+    assert!(
+        model.selection_config().is_some() && model.pose_config().is_some(),
+        "both networks shipped"
+    );
     let mut arena = vec![0u8; model.arena_bytes()];
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(root().join("tests").join("golden").join("default_cases"))
-        .expect("tests/golden/default_cases")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
-        .collect();
+    let mut paths: Vec<PathBuf> =
+        std::fs::read_dir(root().join("tests").join("golden").join("default_cases"))
+            .expect("tests/golden/default_cases")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
+            .collect();
     paths.sort();
     let (mut sel, mut pose) = (0, 0);
     for p in &paths {
@@ -52,7 +61,14 @@ fn the_default_model_conforms_on_real_scenes() {
             let tol = if is_sel { LOGIT_TOL } else { POSE_TOL };
             assert!(*err <= tol, "{}: {out}: max |err| {err} > {tol}", r.name);
         }
-        assert_eq!(r.flipped, 0, "{}: a selection decision differs from the reference", r.name);
+        assert_eq!(
+            r.flipped, 0,
+            "{}: a selection decision differs from the reference",
+            r.name
+        );
     }
-    assert!(sel >= 8 && pose >= 8, "real-scene cases missing: {sel} selection, {pose} pose");
+    assert!(
+        sel >= 8 && pose >= 8,
+        "real-scene cases missing: {sel} selection, {pose} pose"
+    );
 }

@@ -6,14 +6,23 @@ use structformer_runtime::{Model, PoseOutput, Sampling, SelectionOutput};
 
 fn selection(model: &Model<'_>, arena: &mut [u8]) -> SelectionOutput {
     let inp = selection_inputs("sel_max_objects_relational");
-    model.select(arena, &inp.objects(), &inp.sentence).expect("select")
+    model
+        .select(arena, &inp.objects(), &inp.sentence)
+        .expect("select")
 }
 
 fn sampled(model: &Model<'_>, arena: &mut [u8], seed: u64) -> Vec<PoseOutput> {
     let inp = pose_inputs("pose_sampled_max_objects");
     let mut out = vec![PoseOutput::default(); 3];
     model
-        .generate_poses_into(arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed }, &mut out)
+        .generate_poses_into(
+            arena,
+            &inp.query_objects(),
+            &inp.other_objects(),
+            &inp.sentence,
+            Sampling::Sampled { seed },
+            &mut out,
+        )
         .expect("poses");
     out
 }
@@ -23,7 +32,13 @@ fn bits(v: &[f32]) -> Vec<u32> {
 }
 
 fn pose_bits(p: &[PoseOutput]) -> Vec<u32> {
-    p.iter().flat_map(|o| bits(&o.structure).into_iter().chain(o.objects.iter().flat_map(|x| bits(x)))).collect()
+    p.iter()
+        .flat_map(|o| {
+            bits(&o.structure)
+                .into_iter()
+                .chain(o.objects.iter().flat_map(|x| bits(x)))
+        })
+        .collect()
 }
 
 #[test]
@@ -62,7 +77,9 @@ fn object_subsets_do_not_depend_on_call_history() {
     let mut arena = vec![0u8; model.arena_bytes()];
     let inp = selection_inputs("sel_max_objects_relational");
     let (objs, s) = (inp.objects(), inp.sentence);
-    let alone = model.select(&mut vec![0u8; model.arena_bytes()], &objs[..5], &s).expect("select");
+    let alone = model
+        .select(&mut vec![0u8; model.arena_bytes()], &objs[..5], &s)
+        .expect("select");
     let _ = model.select(&mut arena, &objs, &s).expect("select");
     let after = model.select(&mut arena, &objs[..5], &s).expect("select");
     assert_eq!(bits(&alone.logits), bits(&after.logits));
@@ -77,24 +94,47 @@ fn per_sample_sinks_give_the_output_slice_bits() {
     let inp = pose_inputs("pose_sampled_max_objects");
     let mut got = Vec::new();
     let n = model
-        .generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 11 }, 3, &mut |b, p| {
-            assert_eq!(b, got.len());
-            got.push(p.clone());
-            Ok(())
-        })
+        .generate_poses_with(
+            &mut arena,
+            &inp.query_objects(),
+            &inp.other_objects(),
+            &inp.sentence,
+            Sampling::Sampled { seed: 11 },
+            3,
+            &mut |b, p| {
+                assert_eq!(b, got.len());
+                got.push(p.clone());
+                Ok(())
+            },
+        )
         .expect("poses");
     assert_eq!(n, 3);
     assert_eq!(pose_bits(&got), pose_bits(&want));
 
     let sel = selection_inputs("sel_duplicate_points");
     let mut slice_out = vec![PoseOutput::default(); 2];
-    let r1 = model.rearrange(&mut arena, &sel.objects(), &sel.sentence, Sampling::Sampled { seed: 5 }, &mut slice_out).expect("rearrange");
+    let r1 = model
+        .rearrange(
+            &mut arena,
+            &sel.objects(),
+            &sel.sentence,
+            Sampling::Sampled { seed: 5 },
+            &mut slice_out,
+        )
+        .expect("rearrange");
     let mut sink_out = Vec::new();
     let r2 = model
-        .rearrange_with(&mut arena, &sel.objects(), &sel.sentence, Sampling::Sampled { seed: 5 }, 2, &mut |_, p| {
-            sink_out.push(p.clone());
-            Ok(())
-        })
+        .rearrange_with(
+            &mut arena,
+            &sel.objects(),
+            &sel.sentence,
+            Sampling::Sampled { seed: 5 },
+            2,
+            &mut |_, p| {
+                sink_out.push(p.clone());
+                Ok(())
+            },
+        )
         .expect("rearrange_with");
     assert_eq!(r1, r2);
     assert_eq!(pose_bits(&slice_out), pose_bits(&sink_out));
@@ -106,13 +146,42 @@ fn a_sink_error_stops_the_call() {
     let mut arena = vec![0u8; model.arena_bytes()];
     let inp = pose_inputs("pose_sampled_circle");
     let mut calls = 0;
-    let stop = structformer_runtime::RunError::OutputTooSmall { needed: 2, given: 1 };
-    let r = model.generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 7 }, 4, &mut |b, _| {
-        calls += 1;
-        if b == 1 { Err(stop) } else { Ok(()) }
-    });
+    let stop = structformer_runtime::RunError::OutputTooSmall {
+        needed: 2,
+        given: 1,
+    };
+    let r = model.generate_poses_with(
+        &mut arena,
+        &inp.query_objects(),
+        &inp.other_objects(),
+        &inp.sentence,
+        Sampling::Sampled { seed: 7 },
+        4,
+        &mut |b, _| {
+            calls += 1;
+            if b == 1 {
+                Err(stop)
+            } else {
+                Ok(())
+            }
+        },
+    );
     assert_eq!(r, Err(stop));
     assert_eq!(calls, 2);
-    let none = model.generate_poses_with(&mut arena, &inp.query_objects(), &inp.other_objects(), &inp.sentence, Sampling::Sampled { seed: 7 }, 0, &mut |_, _| Ok(()));
-    assert!(matches!(none, Err(structformer_runtime::RunError::OutputTooSmall { needed: 1, given: 0 })));
+    let none = model.generate_poses_with(
+        &mut arena,
+        &inp.query_objects(),
+        &inp.other_objects(),
+        &inp.sentence,
+        Sampling::Sampled { seed: 7 },
+        0,
+        &mut |_, _| Ok(()),
+    );
+    assert!(matches!(
+        none,
+        Err(structformer_runtime::RunError::OutputTooSmall {
+            needed: 1,
+            given: 0
+        })
+    ));
 }

@@ -36,7 +36,20 @@ fn files(ext: &[&str]) -> Vec<PathBuf> {
 /// GitHub's anchor of a heading: lower case, spaces to '-', punctuation other than '-' and
 /// '_' dropped.
 fn slug(heading: &str) -> String {
-    heading.trim().to_lowercase().chars().filter_map(|c| if c == ' ' { Some('-') } else if c.is_alphanumeric() || c == '-' || c == '_' { Some(c) } else { None }).collect()
+    heading
+        .trim()
+        .to_lowercase()
+        .chars()
+        .filter_map(|c| {
+            if c == ' ' {
+                Some('-')
+            } else if c.is_alphanumeric() || c == '-' || c == '_' {
+                Some(c)
+            } else {
+                None
+            }
+        })
+        .collect()
 }
 
 fn anchors(md: &str) -> BTreeSet<String> {
@@ -86,15 +99,26 @@ fn every_relative_link_resolves() {
             if target.contains("://") || target.starts_with("mailto:") {
                 continue;
             }
-            let (path, anchor) = target.split_once('#').map_or((target.as_str(), None), |(p, a)| (p, Some(a)));
-            let file = if path.is_empty() { md.clone() } else { md.parent().unwrap().join(path) };
-            let shown = format!("{}:{line}: {target}", md.strip_prefix(root()).unwrap().display());
+            let (path, anchor) = target
+                .split_once('#')
+                .map_or((target.as_str(), None), |(p, a)| (p, Some(a)));
+            let file = if path.is_empty() {
+                md.clone()
+            } else {
+                md.parent().unwrap().join(path)
+            };
+            let shown = format!(
+                "{}:{line}: {target}",
+                md.strip_prefix(root()).unwrap().display()
+            );
             if !file.exists() {
                 dead.push(format!("{shown} (no such file)"));
                 continue;
             }
             if let Some(a) = anchor {
-                if file.extension().is_some_and(|x| x == "md") && !anchors(&std::fs::read_to_string(&file).unwrap()).contains(a) {
+                if file.extension().is_some_and(|x| x == "md")
+                    && !anchors(&std::fs::read_to_string(&file).unwrap()).contains(a)
+                {
                     dead.push(format!("{shown} (no such heading)"));
                 }
             }
@@ -106,7 +130,10 @@ fn every_relative_link_resolves() {
 /// Section numbers `docs/contract.md` has (`## n. Title`).
 fn contract_sections() -> BTreeSet<u32> {
     let text = std::fs::read_to_string(root().join("docs/contract.md")).unwrap();
-    text.lines().filter_map(|l| l.strip_prefix("## ")).filter_map(|l| l.split('.').next()?.parse().ok()).collect()
+    text.lines()
+        .filter_map(|l| l.strip_prefix("## "))
+        .filter_map(|l| l.split('.').next()?.parse().ok())
+        .collect()
 }
 
 #[test]
@@ -121,26 +148,46 @@ fn every_spec_citation_names_a_section_of_the_contract() {
             let mut rest = line;
             while let Some(i) = rest.find("SPEC") {
                 rest = &rest[i + 4..];
-                let t = rest.trim_start_matches([' ', '§']).trim_start_matches("section ").trim_start_matches("sections ").trim_start_matches('§');
+                let t = rest
+                    .trim_start_matches([' ', '§'])
+                    .trim_start_matches("section ")
+                    .trim_start_matches("sections ")
+                    .trim_start_matches('§');
                 let digits: String = t.chars().take_while(|c| c.is_ascii_digit()).collect();
                 if let Ok(s) = digits.parse::<u32>() {
                     cited += 1;
                     if !sections.contains(&s) {
-                        bad.push(format!("{}:{}: SPEC {s}", f.strip_prefix(root()).unwrap().display(), n + 1));
+                        bad.push(format!(
+                            "{}:{}: SPEC {s}",
+                            f.strip_prefix(root()).unwrap().display(),
+                            n + 1
+                        ));
                     }
                 }
             }
         }
     }
-    assert!(cited > 20, "only {cited} citations found: the scan is broken");
-    assert!(bad.is_empty(), "citations of sections the contract lacks:\n{}", bad.join("\n"));
+    assert!(
+        cited > 20,
+        "only {cited} citations found: the scan is broken"
+    );
+    assert!(
+        bad.is_empty(),
+        "citations of sections the contract lacks:\n{}",
+        bad.join("\n")
+    );
     // the appendix the code cites exists too
-    assert!(std::fs::read_to_string(root().join("docs/contract.md")).unwrap().contains("## Appendix"));
+    assert!(std::fs::read_to_string(root().join("docs/contract.md"))
+        .unwrap()
+        .contains("## Appendix"));
 }
 
 #[test]
 fn no_file_cites_the_missing_notes_directory() {
-    assert!(!root().join("notes").exists(), "notes/ exists now: drop this test");
+    assert!(
+        !root().join("notes").exists(),
+        "notes/ exists now: drop this test"
+    );
     let mut bad = Vec::new();
     for f in files(&["rs", "md", "py", "sh"]) {
         let text = std::fs::read_to_string(&f).unwrap();
@@ -149,7 +196,11 @@ fn no_file_cites_the_missing_notes_directory() {
         }
         for (n, line) in text.lines().enumerate() {
             if line.contains("notes/") {
-                bad.push(format!("{}:{}", f.strip_prefix(root()).unwrap().display(), n + 1));
+                bad.push(format!(
+                    "{}:{}",
+                    f.strip_prefix(root()).unwrap().display(),
+                    n + 1
+                ));
             }
         }
     }
@@ -158,13 +209,18 @@ fn no_file_cites_the_missing_notes_directory() {
 
 #[test]
 fn the_readme_stays_under_8_kb() {
-    let n = std::fs::metadata(Path::new(&root()).join("README.md")).unwrap().len();
+    let n = std::fs::metadata(Path::new(&root()).join("README.md"))
+        .unwrap()
+        .len();
     assert!(n < 8 * 1024, "README.md is {n} bytes");
 }
 
 #[test]
 fn the_link_scanner_sees_links_and_anchors() {
     let md = "# A title\n## 5. Pose generator (`Prior`)\n[x](a.md#b) and [y](c.md)\n```\n[not](a link)\n```\n";
-    assert_eq!(links(md), vec![(3, "a.md#b".to_string()), (3, "c.md".to_string())]);
+    assert_eq!(
+        links(md),
+        vec![(3, "a.md#b".to_string()), (3, "c.md".to_string())]
+    );
     assert!(anchors(md).contains("a-title") && anchors(md).contains("5-pose-generator-prior"));
 }

@@ -17,17 +17,27 @@ fn every_golden_case_conforms_at_f32() {
     for case in &cases {
         match &case.case {
             GoldenCase::Selection { .. } => selection += 1,
-            GoldenCase::Pose { dropout: weights_tool::golden::Dropout::Off, .. } => det += 1,
+            GoldenCase::Pose {
+                dropout: weights_tool::golden::Dropout::Off,
+                ..
+            } => det += 1,
             GoldenCase::Pose { .. } => sampled += 1,
         }
         let r = run_case(&model, &mut arena, case).unwrap_or_else(|e| panic!("{e}"));
         for (out, err, n) in &r.errors {
             assert!(*n > 0, "{}: {out}: nothing compared", r.name);
-            assert!(*err <= TOL, "{}: {out}: max |err| {err:e} > {TOL:e}", r.name);
+            assert!(
+                *err <= TOL,
+                "{}: {out}: max |err| {err:e} > {TOL:e}",
+                r.name
+            );
         }
         assert_eq!(r.flipped, 0, "{}: selection decisions differ", r.name);
     }
-    assert!(selection >= 6 && det >= 6 && sampled >= 2, "golden suite incomplete: {selection}/{det}/{sampled}");
+    assert!(
+        selection >= 6 && det >= 6 && sampled >= 2,
+        "golden suite incomplete: {selection}/{det}/{sampled}"
+    );
 }
 
 #[test]

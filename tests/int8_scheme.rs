@@ -30,7 +30,12 @@ fn cases_dir() -> PathBuf {
 fn f32s(st: &SafeTensors<'_>, name: &str) -> Option<Vec<f32>> {
     let t = st.tensor(name).ok()?;
     assert_eq!(t.dtype(), safetensors::Dtype::F32, "{name}");
-    Some(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+    Some(
+        t.data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect(),
+    )
 }
 
 fn i8s(st: &SafeTensors<'_>, name: &str) -> Vec<i8> {
@@ -38,16 +43,24 @@ fn i8s(st: &SafeTensors<'_>, name: &str) -> Vec<i8> {
     assert_eq!(t.dtype(), safetensors::Dtype::I64, "{name}");
     t.data()
         .chunks_exact(8)
-        .map(|b| i8::try_from(i64::from_le_bytes(b.try_into().expect("8 bytes"))).expect("int8 weight"))
+        .map(|b| {
+            i8::try_from(i64::from_le_bytes(b.try_into().expect("8 bytes"))).expect("int8 weight")
+        })
         .collect()
 }
 
 #[test]
 fn int8_products_equal_the_reference_bit_for_bit() {
-    let bytes = std::fs::read(cases_dir().join("linear_cases.safetensors")).expect("linear_cases.safetensors");
+    let bytes = std::fs::read(cases_dir().join("linear_cases.safetensors"))
+        .expect("linear_cases.safetensors");
     let st = SafeTensors::deserialize(&bytes).expect("safetensors");
     let (_, header) = SafeTensors::read_metadata(&bytes).expect("metadata");
-    let meta: BTreeMap<String, String> = header.metadata().iter().flatten().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let meta: BTreeMap<String, String> = header
+        .metadata()
+        .iter()
+        .flatten()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
     let n: usize = meta["cases"].parse().expect("case count");
     assert!(n >= 10, "{n} cases");
     let mut compared = 0;
@@ -64,9 +77,22 @@ fn int8_products_equal_the_reference_bit_for_bit() {
             let k = q.len() / out;
             let rows = x.len() / k;
             let mut y = vec![f32::NAN; rows * out];
-            linear_w(&mut y, &x, Wt::I8 { q: &q, scales: &sw }, bias.as_deref(), rows, k, out).expect("kernel");
+            linear_w(
+                &mut y,
+                &x,
+                Wt::I8 { q: &q, scales: &sw },
+                bias.as_deref(),
+                rows,
+                k,
+                out,
+            )
+            .expect("kernel");
             for (j, (g, w)) in y.iter().zip(&want).enumerate() {
-                assert_eq!(g.to_bits(), w.to_bits(), "case {i} ({rows}x{k}x{out}) value {j}: {g} against {w} (portable {portable})");
+                assert_eq!(
+                    g.to_bits(),
+                    w.to_bits(),
+                    "case {i} ({rows}x{k}x{out}) value {j}: {g} against {w} (portable {portable})"
+                );
             }
             compared += y.len();
         }
@@ -91,22 +117,39 @@ const SENSITIVE_FACTOR: f32 = 4.0;
 /// Runs every `sel_`/`pose_` case of `dir` on `file` against [`EXACT_TOL`] and the cases' own
 /// sensitivity; returns (exact outputs, outputs).
 fn networks_match(file: &[u8], dir: &std::path::Path) -> (usize, usize) {
-    let crc = format!("{:08x}", u32::from_le_bytes(file[24..28].try_into().expect("crc")));
+    let crc = format!(
+        "{:08x}",
+        u32::from_le_bytes(file[24..28].try_into().expect("crc"))
+    );
     let model = Model::load(file).expect("load");
     let mut arena = vec![0u8; model.arena_bytes()];
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .expect("cases")
         .map(|e| e.expect("entry").path())
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("sel_") || n.starts_with("pose_")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("sel_") || n.starts_with("pose_"))
+        })
         .collect();
     paths.sort();
     let (mut failures, mut exact, mut outputs) = (Vec::new(), 0, 0);
     for p in &paths {
         let case = read_case(p).expect("case");
-        assert_eq!(case.metadata.get("model_crc32"), Some(&crc), "{}: made for another int8 file: regenerate {}", case.name, dir.display());
+        assert_eq!(
+            case.metadata.get("model_crc32"),
+            Some(&crc),
+            "{}: made for another int8 file: regenerate {}",
+            case.name,
+            dir.display()
+        );
         let r = run_case(&model, &mut arena, &case).expect("run");
         for (out, err, _) in &r.errors {
-            let sens: f32 = case.metadata.get(&format!("sensitivity_{out}")).and_then(|v| v.parse().ok()).expect("sensitivity");
+            let sens: f32 = case
+                .metadata
+                .get(&format!("sensitivity_{out}"))
+                .and_then(|v| v.parse().ok())
+                .expect("sensitivity");
             let bound = EXACT_TOL.max(SENSITIVE_FACTOR * sens);
             println!("{:<36} {out:<12} {err:.3e} (reference's own sensitivity {sens:.1e}, bound {bound:.1e})", r.name);
             if *err <= EXACT_TOL {
@@ -118,7 +161,10 @@ fn networks_match(file: &[u8], dir: &std::path::Path) -> (usize, usize) {
             outputs += 1;
         }
         if r.flipped > 0 {
-            failures.push(format!("{}: {} selection decisions differ from the emulation", r.name, r.flipped));
+            failures.push(format!(
+                "{}: {} selection decisions differ from the emulation",
+                r.name, r.flipped
+            ));
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
@@ -132,18 +178,35 @@ fn int8_golden_networks_match_the_reference_emulation() {
         structformer::model_dir_input(&golden_dir().join("selection")),
         structformer::model_dir_input(&golden_dir().join("pose")),
     ];
-    let file = AlignedBytes::from_slice(&convert_with(&dirs, ConvertOptions { quant: Quant::Int8, ..Default::default() }).expect("convert"));
+    let file = AlignedBytes::from_slice(
+        &convert_with(
+            &dirs,
+            ConvertOptions {
+                quant: Quant::Int8,
+                ..Default::default()
+            },
+        )
+        .expect("convert"),
+    );
     let (exact, outputs) = networks_match(file.as_bytes(), &cases_dir());
     assert!(outputs >= 22, "{outputs} outputs");
     // the insensitive outputs are what tests the arithmetic end to end: there must be many
-    assert!(exact * 2 >= outputs, "only {exact} of {outputs} outputs exact");
+    assert!(
+        exact * 2 >= outputs,
+        "only {exact} of {outputs} outputs exact"
+    );
 }
 
 #[test]
 fn the_default_model_matches_the_reference_emulation() {
-    let bytes = std::fs::read(golden_dir().join("../../models/default.sfw")).expect("models/default.sfw");
+    let bytes =
+        std::fs::read(golden_dir().join("../../models/default.sfw")).expect("models/default.sfw");
     let file = AlignedBytes::from_slice(&bytes);
-    let (exact, outputs) = networks_match(file.as_bytes(), &golden_dir().join("default_int8_cases"));
+    let (exact, outputs) =
+        networks_match(file.as_bytes(), &golden_dir().join("default_int8_cases"));
     assert!(outputs >= 24, "{outputs} outputs");
-    assert!(exact * 2 >= outputs, "only {exact} of {outputs} outputs exact");
+    assert!(
+        exact * 2 >= outputs,
+        "only {exact} of {outputs} outputs exact"
+    );
 }

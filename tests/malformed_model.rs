@@ -30,7 +30,14 @@ fn truncations_and_flips_are_errors() {
         b[at] ^= 1 << rng.below(8);
         let e = load(&b).unwrap_err();
         assert!(
-            matches!(e, Error::Load(LoadError::CrcMismatch { .. }) | Error::Load(LoadError::BadMagic) | Error::Load(LoadError::UnsupportedVersion { .. }) | Error::Load(LoadError::Truncated { .. }) | Error::Load(LoadError::HeaderDecode)),
+            matches!(
+                e,
+                Error::Load(LoadError::CrcMismatch { .. })
+                    | Error::Load(LoadError::BadMagic)
+                    | Error::Load(LoadError::UnsupportedVersion { .. })
+                    | Error::Load(LoadError::Truncated { .. })
+                    | Error::Load(LoadError::HeaderDecode)
+            ),
             "flip at {at}: {e:?}"
         );
     }
@@ -39,7 +46,10 @@ fn truncations_and_flips_are_errors() {
     assert_eq!(load(&b).unwrap_err(), Error::Load(LoadError::BadMagic));
     let mut b = good.clone();
     b[8..12].copy_from_slice(&2u32.to_le_bytes());
-    assert!(matches!(load(&b).unwrap_err(), Error::Load(LoadError::UnsupportedVersion { found: 2, .. })));
+    assert!(matches!(
+        load(&b).unwrap_err(),
+        Error::Load(LoadError::UnsupportedVersion { found: 2, .. })
+    ));
 }
 
 #[test]
@@ -53,7 +63,11 @@ fn resealed_header_corruptions_never_panic() {
         let mut b = good.clone();
         for _ in 0..1 + rng.below(3) {
             let at = 32 + rng.below(hlen);
-            b[at] = if rng.below(2) == 0 { b[at] ^ (1 << rng.below(8)) } else { rng.next() as u8 };
+            b[at] = if rng.below(2) == 0 {
+                b[at] ^ (1 << rng.below(8))
+            } else {
+                rng.next() as u8
+            };
         }
         reseal(&mut b);
         match load(&b) {
@@ -79,6 +93,9 @@ fn out_of_range_tensor_data_is_refused() {
         b[16..24].copy_from_slice(&keep.to_le_bytes());
         reseal(&mut b);
         let e = load(&b).unwrap_err();
-        assert!(matches!(e, Error::Load(LoadError::TensorOutOfBounds { file_len, .. }) if file_len == keep), "keep {keep}: {e:?}");
+        assert!(
+            matches!(e, Error::Load(LoadError::TensorOutOfBounds { file_len, .. }) if file_len == keep),
+            "keep {keep}: {e:?}"
+        );
     }
 }

@@ -1,10 +1,10 @@
 //! Zero heap allocations during inference: a counting global allocator wraps the system one,
 //! and every runtime call between the two readings must leave the count unchanged.
 
+use structformer::alloc_count::{calls, Counting};
 use structformer::{clouds, golden_case, golden_model_bytes, objects};
 use structformer_runtime::{Model, PoseOutput, Sampling, StructureInstruction, Word};
 use weights_tool::golden::GoldenCase;
-use structformer::alloc_count::{calls, Counting};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -15,10 +15,26 @@ fn inference_allocates_nothing() {
     let bytes = golden_model_bytes();
     let sel_case = golden_case("sel_max_objects_relational");
     let pose_case = golden_case("pose_sampled_max_objects");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &sel_case.case else { unreachable!() };
+    let GoldenCase::Selection {
+        xyzs,
+        rgbs,
+        sentence,
+        ..
+    } = &sel_case.case
+    else {
+        unreachable!()
+    };
     let (sx, sc) = (clouds(xyzs), clouds(rgbs));
     let ss: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &pose_case.case else { unreachable!() };
+    let GoldenCase::Pose {
+        xyzs,
+        other_xyzs,
+        sentence,
+        ..
+    } = &pose_case.case
+    else {
+        unreachable!()
+    };
     let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
     let ps: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
     let sel_objs = objects(&sx, Some(&sc));
@@ -29,16 +45,47 @@ fn inference_allocates_nothing() {
     let before = calls();
     let model = Model::load(bytes).expect("load");
     let sel = model.select(&mut arena, &sel_objs, &ss).expect("select");
-    let det = model.generate_poses(&mut arena, &q, &o, &ps).expect("poses");
-    let n = model.generate_poses_into(&mut arena, &q, &o, &ps, Sampling::Sampled { seed: 3 }, &mut out).expect("sampled");
+    let det = model
+        .generate_poses(&mut arena, &q, &o, &ps)
+        .expect("poses");
+    let n = model
+        .generate_poses_into(
+            &mut arena,
+            &q,
+            &o,
+            &ps,
+            Sampling::Sampled { seed: 3 },
+            &mut out,
+        )
+        .expect("sampled");
     let tok = model.tokenizer().expect("tokenizer");
-    let s = StructureInstruction { shape: "circle", rotation: 0.5, position_x: 0.5, position_y: 0.0, radius: Some(0.1) };
+    let s = StructureInstruction {
+        shape: "circle",
+        rotation: 0.5,
+        position_x: 0.5,
+        position_y: 0.0,
+        radius: Some(0.1),
+    };
     let structure = tok.structure_sentence(&s).expect("tokenize");
-    let words = tok.selection_sentence(&s, &Word::Discrete { ty: "color", value: "red" }, &[]).expect("tokenize");
+    let words = tok
+        .selection_sentence(
+            &s,
+            &Word::Discrete {
+                ty: "color",
+                value: "red",
+            },
+            &[],
+        )
+        .expect("tokenize");
     let bad = model.select(&mut arena[..16], &sel_objs, &ss);
     let after = calls();
 
-    assert_eq!(after - before, 0, "the runtime allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "the runtime allocated {} times",
+        after - before
+    );
     // and the counter does count
     let boxed = std::hint::black_box(Box::new([0u8; 64]));
     assert!(calls() > after && boxed[0] == 0);

@@ -1,8 +1,8 @@
 //! The English instruction parser allocates nothing: a counting global allocator wraps the
 //! system one, and parsing (successes and every kind of error) must leave the count unchanged.
 
-use structformer_runtime::language::parse;
 use structformer::alloc_count::{calls, Counting};
+use structformer_runtime::language::parse;
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;

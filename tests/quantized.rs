@@ -6,11 +6,16 @@
 
 use std::sync::OnceLock;
 
-use structformer::{clouds, golden_case, golden_cases, golden_dir, load_and_run_selection, model_dir_input, objects, original_config_model_bytes_quant, reseal, Rng};
+use structformer::{
+    clouds, golden_case, golden_cases, golden_dir, load_and_run_selection, model_dir_input,
+    objects, original_config_model_bytes_quant, reseal, Rng,
+};
 use structformer_runtime::format::DType;
 use structformer_runtime::{Error, LoadError, Model, PoseOutput, Sampling};
 use weights_tool::conform::run_case;
-use weights_tool::convert::{convert_sections, convert_with, write_file, ConvertOptions, ModelDirInput};
+use weights_tool::convert::{
+    convert_sections, convert_with, write_file, ConvertOptions, ModelDirInput,
+};
 use weights_tool::golden::GoldenCase;
 use weights_tool::quant::{fake_quantize, Quant};
 use weights_tool::sfw_writer::AlignedBytes;
@@ -23,7 +28,10 @@ use structformer::alloc_count::calls as allocs;
 const TYPES: [Quant; 3] = [Quant::F32, Quant::F16, Quant::Int8];
 
 fn golden_inputs() -> [ModelDirInput; 2] {
-    [model_dir_input(&golden_dir().join("selection")), model_dir_input(&golden_dir().join("pose"))]
+    [
+        model_dir_input(&golden_dir().join("selection")),
+        model_dir_input(&golden_dir().join("pose")),
+    ]
 }
 
 /// Both golden networks converted as `q`, once per process.
@@ -31,7 +39,21 @@ fn golden(q: Quant) -> &'static [u8] {
     static FILES: OnceLock<Vec<AlignedBytes>> = OnceLock::new();
     let files = FILES.get_or_init(|| {
         let dirs = golden_inputs();
-        TYPES.iter().map(|&q| AlignedBytes::from_slice(&convert_with(&dirs, ConvertOptions { quant: q, ..Default::default() }).expect("convert"))).collect()
+        TYPES
+            .iter()
+            .map(|&q| {
+                AlignedBytes::from_slice(
+                    &convert_with(
+                        &dirs,
+                        ConvertOptions {
+                            quant: q,
+                            ..Default::default()
+                        },
+                    )
+                    .expect("convert"),
+                )
+            })
+            .collect()
     });
     files[TYPES.iter().position(|&t| t == q).expect("type")].as_bytes()
 }
@@ -74,32 +96,54 @@ fn accuracy_table_and_bounds() {
         for case in &cases {
             let r = run_case(&model, &mut arena, case).expect("case");
             for ((out, err, _), mean) in r.errors.iter().zip(&r.mean) {
-                let idx = rows.iter().position(|x| x.0 == r.name && x.1 == *out).unwrap_or_else(|| {
-                    rows.push((r.name.clone(), out, vec![(0.0, 0.0); 3]));
-                    rows.len() - 1
-                });
+                let idx = rows
+                    .iter()
+                    .position(|x| x.0 == r.name && x.1 == *out)
+                    .unwrap_or_else(|| {
+                        rows.push((r.name.clone(), out, vec![(0.0, 0.0); 3]));
+                        rows.len() - 1
+                    });
                 rows[idx].2[ti] = (*err, *mean);
                 let (max_b, mean_b) = bounds(q);
                 if !(*err <= max_b && *mean <= mean_b) {
-                    failures.push(format!("{} {} {out}: max {err} (bound {max_b}), mean {mean} (bound {mean_b})", name(q), r.name));
+                    failures.push(format!(
+                        "{} {} {out}: max {err} (bound {max_b}), mean {mean} (bound {mean_b})",
+                        name(q),
+                        r.name
+                    ));
                 }
             }
             // f32: every decision; quantised: every decision the reference is confident about
             if r.flipped_confident > 0 || (q == Quant::F32 && r.flipped > 0) {
-                failures.push(format!("{} {}: {} selection decisions differ", name(q), r.name, r.flipped));
+                failures.push(format!(
+                    "{} {}: {} selection decisions differ",
+                    name(q),
+                    r.name,
+                    r.flipped
+                ));
             }
         }
     }
     for (case, out, v) in &rows {
-        let cells: Vec<String> = v.iter().map(|(m, a)| format!("{m:.2e} | {a:.2e}")).collect();
+        let cells: Vec<String> = v
+            .iter()
+            .map(|(m, a)| format!("{m:.2e} | {a:.2e}"))
+            .collect();
         println!("| {case} | {out} | {} |", cells.join(" | "));
     }
     for (ti, &q) in TYPES.iter().enumerate() {
         for out in ["logits", "struct_pose", "obj_poses"] {
-            let sel: Vec<(f32, f32)> = rows.iter().filter(|r| r.1 == out).map(|r| r.2[ti]).collect();
+            let sel: Vec<(f32, f32)> = rows
+                .iter()
+                .filter(|r| r.1 == out)
+                .map(|r| r.2[ti])
+                .collect();
             let worst = sel.iter().map(|e| e.0).fold(0.0, f32::max);
             let mean = sel.iter().map(|e| e.1).sum::<f32>() / sel.len().max(1) as f32;
-            println!("{:>5} {out:<12} worst max {worst:.3e}, average mean {mean:.3e}", name(q));
+            println!(
+                "{:>5} {out:<12} worst max {worst:.3e}, average mean {mean:.3e}",
+                name(q)
+            );
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
@@ -113,13 +157,22 @@ fn accuracy_table_and_bounds() {
 fn f16_files_equal_their_dequantised_f32_twin() {
     let dirs = golden_inputs();
     for q in [Quant::F16] {
-        let (mut secs, vocab) = convert_sections(&dirs, ConvertOptions::default()).expect("sections");
+        let (mut secs, vocab) =
+            convert_sections(&dirs, ConvertOptions::default()).expect("sections");
         fake_quantize(&mut secs, q).expect("fake quantise");
         let twin = AlignedBytes::from_slice(&write_file(&secs, &vocab, Quant::F32).expect("write"));
-        for case in ["sel_max_objects_relational", "pose_sampled_max_objects", "pose_max_objects"] {
+        for case in [
+            "sel_max_objects_relational",
+            "pose_sampled_max_objects",
+            "pose_max_objects",
+        ] {
             let a = outputs(golden(q), case);
             let b = outputs(twin.as_bytes(), case);
-            assert!(a.len() > 10 && a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{} {case}", name(q));
+            assert!(
+                a.len() > 10 && a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{} {case}",
+                name(q)
+            );
         }
     }
 }
@@ -130,17 +183,47 @@ fn outputs(bytes: &[u8], case: &str) -> Vec<f32> {
     let mut arena = vec![0u8; model.arena_bytes()];
     let c = golden_case(case);
     match &c.case {
-        GoldenCase::Selection { xyzs, rgbs, sentence, .. } => {
+        GoldenCase::Selection {
+            xyzs,
+            rgbs,
+            sentence,
+            ..
+        } => {
             let (x, cl) = (clouds(xyzs), clouds(rgbs));
             let s: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-            model.select(&mut arena, &objects(&x, Some(&cl)), &s).expect("select").logits.to_vec()
+            model
+                .select(&mut arena, &objects(&x, Some(&cl)), &s)
+                .expect("select")
+                .logits
+                .to_vec()
         }
-        GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } => {
+        GoldenCase::Pose {
+            xyzs,
+            other_xyzs,
+            sentence,
+            ..
+        } => {
             let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
             let s: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
             let mut outs = vec![PoseOutput::default(); 4];
-            model.generate_poses_into(&mut arena, &objects(&qx, None), &objects(&ox, None), &s, Sampling::Sampled { seed: 9 }, &mut outs).expect("poses");
-            outs.iter().flat_map(|o| o.structure.iter().copied().chain(o.objects.iter().flatten().copied())).collect()
+            model
+                .generate_poses_into(
+                    &mut arena,
+                    &objects(&qx, None),
+                    &objects(&ox, None),
+                    &s,
+                    Sampling::Sampled { seed: 9 },
+                    &mut outs,
+                )
+                .expect("poses");
+            outs.iter()
+                .flat_map(|o| {
+                    o.structure
+                        .iter()
+                        .copied()
+                        .chain(o.objects.iter().flatten().copied())
+                })
+                .collect()
         }
     }
 }
@@ -153,7 +236,11 @@ fn two_runs_are_bit_identical_per_type() {
             // a second, independent copy of the file at another address
             let copy = AlignedBytes::from_slice(golden(q));
             let b = outputs(copy.as_bytes(), case);
-            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{} {case}", name(q));
+            assert!(
+                a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{} {case}",
+                name(q)
+            );
         }
     }
 }
@@ -164,18 +251,43 @@ fn two_runs_are_bit_identical_per_type() {
 #[test]
 fn batched_samples_equal_one_at_a_time_per_type() {
     let c = golden_case("pose_sampled_max_objects");
-    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &c.case else { unreachable!() };
+    let GoldenCase::Pose {
+        xyzs,
+        other_xyzs,
+        sentence,
+        ..
+    } = &c.case
+    else {
+        unreachable!()
+    };
     let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
     let s: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
     let bits = |o: &[PoseOutput]| -> Vec<u32> {
-        o.iter().flat_map(|o| o.structure.iter().chain(o.objects.iter().flatten()).map(|v| v.to_bits()).collect::<Vec<_>>()).collect()
+        o.iter()
+            .flat_map(|o| {
+                o.structure
+                    .iter()
+                    .chain(o.objects.iter().flatten())
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
     };
     for q in TYPES {
         let model = Model::load(golden(q)).expect("load");
         let run = |bytes: usize| {
             let mut arena = vec![0u8; bytes];
             let mut outs = vec![PoseOutput::default(); 11];
-            model.generate_poses_into(&mut arena, &objects(&qx, None), &objects(&ox, None), &s, Sampling::Sampled { seed: 4 }, &mut outs).expect("poses");
+            model
+                .generate_poses_into(
+                    &mut arena,
+                    &objects(&qx, None),
+                    &objects(&ox, None),
+                    &s,
+                    Sampling::Sampled { seed: 4 },
+                    &mut outs,
+                )
+                .expect("poses");
             bits(&outs)
         };
         let one = run(model.arena_bytes());
@@ -194,7 +306,12 @@ fn dtype_bytes(bytes: &[u8]) -> std::collections::BTreeMap<&'static str, u64> {
             DType::F16 => "f16",
             DType::I8RowScaled { .. } => "i8",
         };
-        *by.entry(k).or_insert(0) += t.len + if k == "i8" { t.shape.dims[0] as u64 * 4 } else { 0 };
+        *by.entry(k).or_insert(0) += t.len
+            + if k == "i8" {
+                t.shape.dims[0] as u64 * 4
+            } else {
+                0
+            };
     }
     by
 }
@@ -202,7 +319,10 @@ fn dtype_bytes(bytes: &[u8]) -> std::collections::BTreeMap<&'static str, u64> {
 #[test]
 fn file_sizes_within_limits() {
     let golden_f32 = golden(Quant::F32).len() as f64;
-    let orig: Vec<AlignedBytes> = TYPES.iter().map(|&q| original_config_model_bytes_quant(q)).collect();
+    let orig: Vec<AlignedBytes> = TYPES
+        .iter()
+        .map(|&q| original_config_model_bytes_quant(q))
+        .collect();
     let orig_f32 = orig[0].as_bytes().len() as f64;
     for (i, &q) in TYPES.iter().enumerate() {
         let g = golden(q).len() as f64;
@@ -221,7 +341,11 @@ fn file_sizes_within_limits() {
             Quant::F16 => 0.55,
             Quant::Int8 => 0.30,
         };
-        assert!(g <= limit * golden_f32 && o <= limit * orig_f32, "{}: over {limit}", name(q));
+        assert!(
+            g <= limit * golden_f32 && o <= limit * orig_f32,
+            "{}: over {limit}",
+            name(q)
+        );
     }
     // the quantised original configuration still runs in the f32 arena bound
     let m = Model::load(orig[2].as_bytes()).expect("load");
@@ -232,10 +356,26 @@ fn file_sizes_within_limits() {
 fn quantised_inference_allocates_nothing() {
     let sel = golden_case("sel_max_objects_relational");
     let pose = golden_case("pose_sampled_max_objects");
-    let GoldenCase::Selection { xyzs, rgbs, sentence, .. } = &sel.case else { unreachable!() };
+    let GoldenCase::Selection {
+        xyzs,
+        rgbs,
+        sentence,
+        ..
+    } = &sel.case
+    else {
+        unreachable!()
+    };
     let (sx, sc) = (clouds(xyzs), clouds(rgbs));
     let ss: [u32; 9] = core::array::from_fn(|i| sentence[i] as u32);
-    let GoldenCase::Pose { xyzs, other_xyzs, sentence, .. } = &pose.case else { unreachable!() };
+    let GoldenCase::Pose {
+        xyzs,
+        other_xyzs,
+        sentence,
+        ..
+    } = &pose.case
+    else {
+        unreachable!()
+    };
     let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
     let ps: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
     let sel_objs = objects(&sx, Some(&sc));
@@ -247,10 +387,27 @@ fn quantised_inference_allocates_nothing() {
         let before = allocs();
         let model = Model::load(bytes).expect("load");
         let s = model.select(&mut arena, &sel_objs, &ss).expect("select");
-        let n = model.generate_poses_into(&mut arena, &qo, &oo, &ps, Sampling::Sampled { seed: 3 }, &mut out).expect("sampled");
-        let d = model.generate_poses(&mut arena, &qo, &oo, &ps).expect("deterministic");
+        let n = model
+            .generate_poses_into(
+                &mut arena,
+                &qo,
+                &oo,
+                &ps,
+                Sampling::Sampled { seed: 3 },
+                &mut out,
+            )
+            .expect("sampled");
+        let d = model
+            .generate_poses(&mut arena, &qo, &oo, &ps)
+            .expect("deterministic");
         let after = allocs();
-        assert_eq!(after - before, 0, "{}: the runtime allocated {} times", name(q), after - before);
+        assert_eq!(
+            after - before,
+            0,
+            "{}: the runtime allocated {} times",
+            name(q),
+            after - before
+        );
         assert!(s.logits.len() == 11 && n == 4 && d.objects.len() == qo.len());
     }
     let boxed = std::hint::black_box(Box::new([0u8; 64]));
@@ -262,25 +419,47 @@ fn quantised_inference_allocates_nothing() {
 #[test]
 fn corrupted_quantised_files_error_cleanly() {
     for q in [Quant::F16, Quant::Int8] {
-        let good = convert_with(&[model_dir_input(&golden_dir().join("selection"))], ConvertOptions { quant: q, ..Default::default() }).expect("convert");
+        let good = convert_with(
+            &[model_dir_input(&golden_dir().join("selection"))],
+            ConvertOptions {
+                quant: q,
+                ..Default::default()
+            },
+        )
+        .expect("convert");
         assert!(load_and_run_selection(&good).is_ok());
         let hlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
         let mut rng = Rng(11);
-        for cut in (0..32 + hlen + 64).step_by(7).chain((0..100).map(|_| rng.below(good.len()))) {
-            assert!(load_and_run_selection(&good[..cut]).is_err(), "{} truncated at {cut} loads", name(q));
+        for cut in (0..32 + hlen + 64)
+            .step_by(7)
+            .chain((0..100).map(|_| rng.below(good.len())))
+        {
+            assert!(
+                load_and_run_selection(&good[..cut]).is_err(),
+                "{} truncated at {cut} loads",
+                name(q)
+            );
         }
         for _ in 0..200 {
             let mut b = good.clone();
             let at = rng.below(b.len());
             b[at] ^= 1 << rng.below(8);
-            assert!(load_and_run_selection(&b).is_err(), "{} flip at {at} loads", name(q));
+            assert!(
+                load_and_run_selection(&b).is_err(),
+                "{} flip at {at} loads",
+                name(q)
+            );
         }
         let (mut errs, mut kinds) = (0, std::collections::BTreeSet::new());
         for _ in 0..800 {
             let mut b = good.clone();
             for _ in 0..1 + rng.below(3) {
                 let at = 32 + rng.below(hlen);
-                b[at] = if rng.below(2) == 0 { b[at] ^ (1 << rng.below(8)) } else { rng.next() as u8 };
+                b[at] = if rng.below(2) == 0 {
+                    b[at] ^ (1 << rng.below(8))
+                } else {
+                    rng.next() as u8
+                };
             }
             reseal(&mut b);
             if let Err(e) = load_and_run_selection(&b) {
@@ -288,11 +467,21 @@ fn corrupted_quantised_files_error_cleanly() {
                 kinds.insert(structformer::error_kind(&e));
             }
         }
-        println!("{}: 800 resealed header corruptions, {errs} errors {kinds:?}", name(q));
+        println!(
+            "{}: 800 resealed header corruptions, {errs} errors {kinds:?}",
+            name(q)
+        );
         assert!(errs > 500 && kinds.len() >= 4, "{errs} {kinds:?}");
     }
     // a non-finite int8 row scale (CRC resealed) is refused at load
-    let good = convert_with(&[model_dir_input(&golden_dir().join("selection"))], ConvertOptions { quant: Quant::Int8, ..Default::default() }).expect("convert");
+    let good = convert_with(
+        &[model_dir_input(&golden_dir().join("selection"))],
+        ConvertOptions {
+            quant: Quant::Int8,
+            ..Default::default()
+        },
+    )
+    .expect("convert");
     let m = Model::load(AlignedBytes::from_slice(&good).as_bytes()).map(|m| {
         m.header().tensors().find_map(|t| match t.dtype {
             DType::I8RowScaled { scales_offset } => Some(scales_offset as usize),
@@ -303,5 +492,8 @@ fn corrupted_quantised_files_error_cleanly() {
     let mut b = good.clone();
     b[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);
-    assert!(matches!(load_and_run_selection(&b).unwrap_err(), Error::Load(LoadError::ScaleOutOfRange { .. })));
+    assert!(matches!(
+        load_and_run_selection(&b).unwrap_err(),
+        Error::Load(LoadError::ScaleOutOfRange { .. })
+    ));
 }

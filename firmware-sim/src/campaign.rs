@@ -24,9 +24,16 @@ pub struct Shard {
 impl std::str::FromStr for Shard {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("--shard {s}: expected I/N with 0 <= I < N, e.g. 0/4 (the first of four slices)");
+        let bad = || {
+            format!(
+                "--shard {s}: expected I/N with 0 <= I < N, e.g. 0/4 (the first of four slices)"
+            )
+        };
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
-        let (index, count) = (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        let (index, count) = (
+            i.trim().parse::<usize>().map_err(|_| bad())?,
+            n.trim().parse::<usize>().map_err(|_| bad())?,
+        );
         if count == 0 || index >= count {
             return Err(bad());
         }
@@ -84,16 +91,26 @@ where
             if r.is_err() {
                 stop.store(true, Ordering::Relaxed);
             }
-            slots.lock().map_err(|_| "a worker thread panicked".to_string())?[i] = Some(r);
+            slots
+                .lock()
+                .map_err(|_| "a worker thread panicked".to_string())?[i] = Some(r);
         }
         Ok(())
     };
     let threads = jobs.clamp(1, n.max(1));
     let made: Vec<Result<(), String>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err("a worker thread panicked".into()))).collect()
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("a worker thread panicked".into()))
+            })
+            .collect()
     });
-    let slots = slots.into_inner().map_err(|_| "a worker thread panicked".to_string())?;
+    let slots = slots
+        .into_inner()
+        .map_err(|_| "a worker thread panicked".to_string())?;
     let mut out = Vec::with_capacity(n);
     for s in slots {
         match s {
@@ -103,14 +120,23 @@ where
         }
     }
     if out.len() < n {
-        return Err(made.into_iter().find_map(Result::err).unwrap_or_else(|| "an episode did not run".into()));
+        return Err(made
+            .into_iter()
+            .find_map(Result::err)
+            .unwrap_or_else(|| "an episode did not run".into()));
     }
     Ok(out)
 }
 
 /// The failure-mode key of a failure line (as the per-structure `failure_modes` count them).
 fn failure_mode(f: &str) -> String {
-    let key = f.split(':').next_back().unwrap_or(f).split(" off goal").next().unwrap_or(f);
+    let key = f
+        .split(':')
+        .next_back()
+        .unwrap_or(f)
+        .split(" off goal")
+        .next()
+        .unwrap_or(f);
     if f.contains("off goal") {
         "placement off goal".to_string()
     } else {
@@ -123,10 +149,16 @@ fn per_structure(rs: &[&Value]) -> Value {
     let n = rs.len();
     let flag = |k: &str| rs.iter().filter(|r| r[k].as_bool() == Some(true)).count();
     let rate = |k: &str| flag(k) as f64 / n.max(1) as f64;
-    let mean = |k: &str| rs.iter().map(|r| r[k].as_f64().unwrap_or(0.0)).sum::<f64>() / n.max(1) as f64;
+    let mean =
+        |k: &str| rs.iter().map(|r| r[k].as_f64().unwrap_or(0.0)).sum::<f64>() / n.max(1) as f64;
     let mut modes: BTreeMap<String, usize> = BTreeMap::new();
     for r in rs.iter().filter(|r| r["success"].as_bool() != Some(true)) {
-        for f in r["failures"].as_array().into_iter().flatten().filter_map(Value::as_str) {
+        for f in r["failures"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_str)
+        {
             *modes.entry(failure_mode(f)).or_default() += 1;
         }
     }
@@ -150,9 +182,21 @@ fn per_structure(rs: &[&Value]) -> Value {
 /// num_pts), the episodes in order, and the figures computed from them, per structure (the
 /// names as episodes carry them; `None`: the first episode's, as for a run of one instruction)
 /// and overall.
-pub fn summary(header: &Map<String, Value>, structures: Option<&[&str]>, episodes: Vec<Value>) -> Value {
-    let first: Vec<&str> = episodes.first().and_then(|e| e["structure"].as_str()).into_iter().collect();
-    let names: Vec<String> = structures.unwrap_or(&first).iter().map(|s| s.to_string()).collect();
+pub fn summary(
+    header: &Map<String, Value>,
+    structures: Option<&[&str]>,
+    episodes: Vec<Value>,
+) -> Value {
+    let first: Vec<&str> = episodes
+        .first()
+        .and_then(|e| e["structure"].as_str())
+        .into_iter()
+        .collect();
+    let names: Vec<String> = structures
+        .unwrap_or(&first)
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     let mut per = Map::new();
     for name in &names {
         let name = name.as_str();
@@ -160,8 +204,17 @@ pub fn summary(header: &Map<String, Value>, structures: Option<&[&str]>, episode
         per.insert(name.to_string(), per_structure(&rs));
     }
     let n = episodes.len();
-    let ok = episodes.iter().filter(|r| r["success"].as_bool() == Some(true)).count();
-    let mean = |k: &str| episodes.iter().map(|r| r[k].as_f64().unwrap_or(0.0)).sum::<f64>() / n.max(1) as f64;
+    let ok = episodes
+        .iter()
+        .filter(|r| r["success"].as_bool() == Some(true))
+        .count();
+    let mean = |k: &str| {
+        episodes
+            .iter()
+            .map(|r| r[k].as_f64().unwrap_or(0.0))
+            .sum::<f64>()
+            / n.max(1) as f64
+    };
     let mut doc = header.clone();
     doc.insert("per_structure".into(), Value::Object(per));
     doc.insert("success_rate".into(), json!(ok as f64 / n.max(1) as f64));
@@ -187,17 +240,31 @@ pub fn merge(docs: &[Value]) -> Result<Value, String> {
     let mut header: Option<Map<String, Value>> = None;
     let mut run: Option<&Value> = None;
     for (k, d) in docs.iter().enumerate() {
-        let obj = d.as_object().ok_or_else(|| format!("input {k}: not an evaluation document"))?;
-        let s = obj.get(SHARD_KEY).ok_or_else(|| format!("input {k}: not a shard (no `{SHARD_KEY}` record: written without --shard?)"))?;
+        let obj = d
+            .as_object()
+            .ok_or_else(|| format!("input {k}: not an evaluation document"))?;
+        let s = obj.get(SHARD_KEY).ok_or_else(|| {
+            format!("input {k}: not a shard (no `{SHARD_KEY}` record: written without --shard?)")
+        })?;
         let (Some(i), Some(n)) = (s["index"].as_u64(), s["count"].as_u64()) else {
             return Err(format!("input {k}: a malformed `{SHARD_KEY}` record"));
         };
         if *count.get_or_insert(n) != n {
-            return Err(format!("input {k}: shard {i}/{n} of a run split {} ways", count.unwrap_or(n)));
+            return Err(format!(
+                "input {k}: shard {i}/{n} of a run split {} ways",
+                count.unwrap_or(n)
+            ));
         }
         // the run's own fields, without the summary figures that merging recomputes
         let mut h = obj.clone();
-        for key in [SHARD_KEY, "per_structure", "success_rate", "mean_sim_time_s", "mean_wall_time_s", "episodes"] {
+        for key in [
+            SHARD_KEY,
+            "per_structure",
+            "success_rate",
+            "mean_sim_time_s",
+            "mean_wall_time_s",
+            "episodes",
+        ] {
             h.remove(key);
         }
         match &header {
@@ -208,7 +275,11 @@ pub fn merge(docs: &[Value]) -> Result<Value, String> {
         let this = (&s["structures"], &s["episodes_in_run"]);
         match run {
             None => run = Some(s),
-            Some(r) if (&r["structures"], &r["episodes_in_run"]) != this => return Err(format!("input {k}: shard {i}/{n} is of another run (other episodes)")),
+            Some(r) if (&r["structures"], &r["episodes_in_run"]) != this => {
+                return Err(format!(
+                    "input {k}: shard {i}/{n} is of another run (other episodes)"
+                ))
+            }
             Some(_) => {}
         }
         parts.push((i as usize, d));
@@ -217,19 +288,30 @@ pub fn merge(docs: &[Value]) -> Result<Value, String> {
     parts.sort_by_key(|p| p.0);
     let have: Vec<usize> = parts.iter().map(|p| p.0).collect();
     if have != (0..n).collect::<Vec<_>>() {
-        return Err(format!("shards {have:?} given; a run split {n} ways needs each of 0..{n} once"));
+        return Err(format!(
+            "shards {have:?} given; a run split {n} ways needs each of 0..{n} once"
+        ));
     }
     let run = run.ok_or("nothing to merge")?;
-    let structures: Option<Vec<&str>> = run["structures"].as_array().map(|a| a.iter().filter_map(Value::as_str).collect());
+    let structures: Option<Vec<&str>> = run["structures"]
+        .as_array()
+        .map(|a| a.iter().filter_map(Value::as_str).collect());
     let mut episodes = Vec::new();
     for (_, d) in &parts {
         episodes.extend(d["episodes"].as_array().into_iter().flatten().cloned());
     }
     let total = run["episodes_in_run"].as_u64().unwrap_or(0) as usize;
     if episodes.len() != total {
-        return Err(format!("{} episodes in the shards; the run has {total}", episodes.len()));
+        return Err(format!(
+            "{} episodes in the shards; the run has {total}",
+            episodes.len()
+        ));
     }
-    Ok(summary(&header.unwrap_or_default(), structures.as_deref(), episodes))
+    Ok(summary(
+        &header.unwrap_or_default(),
+        structures.as_deref(),
+        episodes,
+    ))
 }
 
 #[cfg(test)]
@@ -240,7 +322,9 @@ mod tests {
     fn shards_cover_the_run_in_order_once() {
         for total in [0usize, 1, 2, 7, 100] {
             for count in 1..6 {
-                let all: Vec<usize> = (0..count).flat_map(|i| Shard { index: i, count }.range(total)).collect();
+                let all: Vec<usize> = (0..count)
+                    .flat_map(|i| Shard { index: i, count }.range(total))
+                    .collect();
                 assert_eq!(all, (0..total).collect::<Vec<_>>(), "{total} in {count}");
             }
         }
@@ -253,15 +337,36 @@ mod tests {
     #[test]
     fn results_come_back_in_order_whatever_the_threads() {
         for jobs in [1, 2, 5] {
-            let r = run_ordered(jobs, 23, || Ok(0u64), |calls, i| {
-                *calls += 1;
-                Ok(i * i)
-            });
+            let r = run_ordered(
+                jobs,
+                23,
+                || Ok(0u64),
+                |calls, i| {
+                    *calls += 1;
+                    Ok(i * i)
+                },
+            );
             assert_eq!(r.unwrap(), (0..23).map(|i| i * i).collect::<Vec<_>>());
         }
-        let e = run_ordered(2, 10, || Ok(()), |_, i| if i == 3 { Err(format!("item {i}")) } else { Ok(i) });
+        let e = run_ordered(
+            2,
+            10,
+            || Ok(()),
+            |_, i| {
+                if i == 3 {
+                    Err(format!("item {i}"))
+                } else {
+                    Ok(i)
+                }
+            },
+        );
         assert_eq!(e.unwrap_err(), "item 3");
-        let e = run_ordered(2, 10, || Err::<(), _>("no planner".to_string()), |_, i| Ok(i));
+        let e = run_ordered(
+            2,
+            10,
+            || Err::<(), _>("no planner".to_string()),
+            |_, i| Ok(i),
+        );
         assert_eq!(e.unwrap_err(), "no planner");
     }
 
@@ -274,15 +379,24 @@ mod tests {
 
     #[test]
     fn merged_shards_are_the_whole_run() {
-        let header: Map<String, Value> = json!({ "planner": "oracle", "seed": 3 }).as_object().unwrap().clone();
+        let header: Map<String, Value> = json!({ "planner": "oracle", "seed": 3 })
+            .as_object()
+            .unwrap()
+            .clone();
         let structures = ["circle", "line"];
-        let eps: Vec<Value> = (0..5).map(|k| episode(structures[k % 2], k % 3 != 0, 0.37 * k as f64)).collect();
+        let eps: Vec<Value> = (0..5)
+            .map(|k| episode(structures[k % 2], k % 3 != 0, 0.37 * k as f64))
+            .collect();
         let whole = summary(&header, Some(&structures), eps.clone());
         for count in 1..=5 {
             let mut docs: Vec<Value> = (0..count)
                 .map(|i| {
                     let sh = Shard { index: i, count };
-                    let mut d = summary(&header, Some(&structures), eps[sh.range(eps.len())].to_vec());
+                    let mut d = summary(
+                        &header,
+                        Some(&structures),
+                        eps[sh.range(eps.len())].to_vec(),
+                    );
                     d[SHARD_KEY] = shard_record(sh, Some(&structures), eps.len());
                     d
                 })
@@ -290,8 +404,14 @@ mod tests {
             docs.reverse();
             assert_eq!(merge(&docs).unwrap(), whole, "{count} shards");
             // through text, as files carry them
-            let text: Vec<Value> = docs.iter().map(|d| serde_json::from_str(&serde_json::to_string_pretty(d).unwrap()).unwrap()).collect();
-            assert_eq!(serde_json::to_string_pretty(&merge(&text).unwrap()).unwrap(), serde_json::to_string_pretty(&whole).unwrap());
+            let text: Vec<Value> = docs
+                .iter()
+                .map(|d| serde_json::from_str(&serde_json::to_string_pretty(d).unwrap()).unwrap())
+                .collect();
+            assert_eq!(
+                serde_json::to_string_pretty(&merge(&text).unwrap()).unwrap(),
+                serde_json::to_string_pretty(&whole).unwrap()
+            );
             if count > 1 {
                 let e = merge(&docs[1..]).unwrap_err();
                 assert!(e.contains("needs each of"), "{e}");

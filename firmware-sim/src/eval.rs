@@ -17,16 +17,18 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::robot::arm::{blocking_neighbour, grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError};
-use crate::sim::camera::{capture, object_clouds, Camera, ObjectCloud};
-use crate::robot::execution::{aside_offset, clear_shift, execution_order, planar, ON_TABLE_Z};
-use crate::frames::over_table;
-use crate::robot::kin;
 use crate::firmware::planner::{Observation, Plan, Planner};
+use crate::frames::over_table;
 use crate::rng::Rng;
+use crate::robot::arm::{
+    blocking_neighbour, grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError,
+};
+use crate::robot::execution::{aside_offset, clear_shift, execution_order, planar, ON_TABLE_Z};
+use crate::robot::kin;
+use crate::sim::camera::{capture, object_clouds, Camera, ObjectCloud};
+use crate::sim::world::{object_tilt, yaw_error, yaw_of, World, DT};
 use crate::task::scene::{Scenario, StructureKind};
 use crate::task::vocab::Vocab;
-use crate::sim::world::{object_tilt, yaw_error, yaw_of, World, DT};
 use serde::Serialize;
 use std::f32::consts::PI;
 
@@ -45,9 +47,16 @@ pub const TARGET_Z: (f32, f32) = (-0.05, 0.5);
 /// Checks one command of a plan before the arm moves: a known object, finite numbers, a
 /// target over the table, at a sane height and within reach. `observed`: every object's pose
 /// when the plan's observation was taken (relative motions apply to it).
-pub fn check_move(mv: &crate::firmware::planner::Move, observed: &[rapier3d::math::Pose]) -> Result<(), String> {
+pub fn check_move(
+    mv: &crate::firmware::planner::Move,
+    observed: &[rapier3d::math::Pose],
+) -> Result<(), String> {
     let Some(at) = observed.get(mv.object) else {
-        return Err(format!("unknown object {} (the scene has {})", mv.object, observed.len()));
+        return Err(format!(
+            "unknown object {} (the scene has {})",
+            mv.object,
+            observed.len()
+        ));
     };
     if !mv.is_finite() {
         return Err("non-finite numbers".into());
@@ -63,7 +72,10 @@ pub fn check_move(mv: &crate::firmware::planner::Move, observed: &[rapier3d::mat
         return Err(format!("target height {:.3} m outside {:?}", t.z, TARGET_Z));
     }
     if t.x.hypot(t.y) > REACH {
-        return Err(format!("target ({:.3}, {:.3}) beyond the arm's reach ({REACH} m)", t.x, t.y));
+        return Err(format!(
+            "target ({:.3}, {:.3}) beyond the arm's reach ({REACH} m)",
+            t.x, t.y
+        ));
     }
     Ok(())
 }
@@ -82,7 +94,14 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { num_pts: 1024, criteria: Criteria::Goal, band: crate::task::objects::DimBand::Any, cam_width: 320, cam_height: 240, original_comparators: false }
+        Config {
+            num_pts: 1024,
+            criteria: Criteria::Goal,
+            band: crate::task::objects::DimBand::Any,
+            cam_width: 320,
+            cam_height: 240,
+            original_comparators: false,
+        }
     }
 }
 
@@ -199,7 +218,9 @@ pub struct CriticReport {
 /// Renders the world from `cam` into an RGB image.
 pub fn picture(w: &World, cam: &Camera) -> image::RgbImage {
     let fr = capture(w, cam, None);
-    image::RgbImage::from_fn(cam.width as u32, cam.height as u32, |u, v| image::Rgb(fr.rgb[v as usize * cam.width + u as usize]))
+    image::RgbImage::from_fn(cam.width as u32, cam.height as u32, |u, v| {
+        image::Rgb(fr.rgb[v as usize * cam.width + u as usize])
+    })
 }
 
 /// What an episode records for its pictures ([`crate::sim::pictures`]): top-down frames before
@@ -221,7 +242,12 @@ pub fn observe(w: &World, s: &Scenario, cfg: &Config, vocab: &Vocab, rng: &mut R
     let cam = Camera::scene(cfg.cam_width, cfg.cam_height);
     let fr = capture(w, &cam, Some(rng));
     let clouds = object_clouds(&fr, w.objects.len(), cfg.num_pts, rng);
-    Observation { clouds, structure_tokens: s.structured.structure_ids(vocab), selection_tokens: s.structured.selection_ids(vocab), text: s.text.clone() }
+    Observation {
+        clouds,
+        structure_tokens: s.structured.structure_ids(vocab),
+        selection_tokens: s.structured.selection_ids(vocab),
+        text: s.text.clone(),
+    }
 }
 
 /// The random stream of an episode's observations (depth noise, cloud resampling).
@@ -249,7 +275,8 @@ pub fn run_episode(
     pictures: Option<&mut Pictures>,
 ) -> EpisodeResult {
     let t_wall = std::time::Instant::now();
-    let s = crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
+    let s =
+        crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
     run_scenario(&s, t_wall, cfg, vocab, make_planner, pictures)
 }
 
@@ -257,8 +284,15 @@ pub fn run_episode(
 /// the plan out: the scene, observation and planner of [`run_episode`] (`None`: the planner
 /// reports no scores). An episode whose choice is candidate 0 executes the deterministic plan
 /// bit for bit, so it is the deterministic run's episode; `eval --choices` lists the others.
-pub fn plan_choice(kind: StructureKind, seed: u64, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> Option<u32> {
-    let s = crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
+pub fn plan_choice(
+    kind: StructureKind,
+    seed: u64,
+    cfg: &Config,
+    vocab: &Vocab,
+    make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>,
+) -> Option<u32> {
+    let s =
+        crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
     let (_, _, obs, mut planner) = start(&s, cfg, vocab, make_planner);
     let _ = planner.plan(&obs);
     planner.last_scores().map(|(chosen, _)| chosen)
@@ -267,7 +301,12 @@ pub fn plan_choice(kind: StructureKind, seed: u64, cfg: &Config, vocab: &Vocab, 
 /// How every episode of `s` starts: its world, the observation the planner is given (the
 /// first draw of the episode's observation noise, which goes on during execution) and the
 /// planner. Shared by [`run_scenario`] and [`plan_choice`], so that both plan from the same bits.
-fn start(s: &Scenario, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>) -> (World, Rng, Observation, Box<dyn Planner>) {
+fn start(
+    s: &Scenario,
+    cfg: &Config,
+    vocab: &Vocab,
+    make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>,
+) -> (World, Rng, Observation, Box<dyn Planner>) {
     let w = world_of(s);
     let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
     let obs = observe(&w, s, cfg, vocab, &mut rng);
@@ -278,8 +317,21 @@ fn start(s: &Scenario, cfg: &Config, vocab: &Vocab, make_planner: &mut dyn FnMut
 /// Moves object `b`, which blocks the pick of `blocked`, out of the way: by the nearest
 /// offset that keeps it clear of `keep` and of the other objects' `clouds`, within the arm's
 /// easy reach ([`aside_offset`]). `None` where there is no such spot or no grasp of `b`.
-fn move_aside(ctl: &mut Controller, w: &mut World, b: usize, blocked: usize, clouds: &[ObjectCloud], keep: &[[f32; 2]], max_top: f32) -> Option<MovedAside> {
-    let occupied: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != b).flat_map(|(_, c)| planar(&c.xyz)).collect();
+fn move_aside(
+    ctl: &mut Controller,
+    w: &mut World,
+    b: usize,
+    blocked: usize,
+    clouds: &[ObjectCloud],
+    keep: &[[f32; 2]],
+    max_top: f32,
+) -> Option<MovedAside> {
+    let occupied: Vec<[f32; 2]> = clouds
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != b)
+        .flat_map(|(_, c)| planar(&c.xyz))
+        .collect();
     let fp: Vec<[f32; 2]> = planar(&clouds[b].xyz).collect();
     let now = w.object_pose(b);
     let easy = |d: [f32; 2]| {
@@ -289,10 +341,27 @@ fn move_aside(ctl: &mut Controller, w: &mut World, b: usize, blocked: usize, clo
     let d = aside_offset(&fp, keep, &occupied, easy)?;
     let grasp = grasp_from_cloud(&clouds[b].xyz)?;
     // a move by `d` without a turn: the in-hand pose is measured, so only the offset matters
-    let target = rapier3d::math::Pose::from_parts(now.translation + rapier3d::math::Vector::new(d[0], d[1], 0.0), now.rotation);
+    let target = rapier3d::math::Pose::from_parts(
+        now.translation + rapier3d::math::Vector::new(d[0], d[1], 0.0),
+        now.rotation,
+    );
     let safe_z = (max_top + grasp.z + 0.05).max(0.22);
-    let r = pick_and_place(ctl, w, &PickPlace { object: b, grasp, target, safe_z });
-    Some(MovedAside { object: b, before: blocked, offset: d, error: r.err().map(|e| e.to_string()) })
+    let r = pick_and_place(
+        ctl,
+        w,
+        &PickPlace {
+            object: b,
+            grasp,
+            target,
+            safe_z,
+        },
+    );
+    Some(MovedAside {
+        object: b,
+        before: blocked,
+        offset: d,
+        error: r.err().map(|e| e.to_string()),
+    })
 }
 
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
@@ -308,15 +377,22 @@ pub fn run_scenario(
     let (kind, seed) = (s.instruction.structure.kind, s.seed);
     let (mut w, mut rng, obs, mut planner) = start(s, cfg, vocab, make_planner);
     if let Some(p) = pictures.as_deref_mut() {
-        p.before = Some(capture(&w, &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE), None));
+        p.before = Some(capture(
+            &w,
+            &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE),
+            None,
+        ));
     }
     // object poses when the plan's observation was taken: relative motions apply to these
-    let observed: Vec<rapier3d::math::Pose> = (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
+    let observed: Vec<rapier3d::math::Pose> =
+        (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
     let mut failures = Vec::new();
     let t_plan = std::time::Instant::now();
     let planned = planner.plan(&obs);
     let plan_time_s = t_plan.elapsed().as_secs_f64();
-    let critic = planner.last_scores().map(|(chosen, scores)| CriticReport { chosen, scores });
+    let critic = planner
+        .last_scores()
+        .map(|(chosen, scores)| CriticReport { chosen, scores });
     let link = planner.link_record();
     let plan = match planned {
         Ok(p) => Some(p),
@@ -325,7 +401,10 @@ pub fn run_scenario(
             None
         }
     };
-    let mut sel = plan.as_ref().map(|p| p.selection.clone()).unwrap_or_default();
+    let mut sel = plan
+        .as_ref()
+        .map(|p| p.selection.clone())
+        .unwrap_or_default();
     sel.sort_unstable();
     let mut want = s.query.clone();
     want.sort_unstable();
@@ -342,21 +421,41 @@ pub fn run_scenario(
     let refused: Vec<Refusal> = plan
         .iter()
         .flat_map(|p| p.moves.iter().enumerate())
-        .filter_map(|(k, mv)| check_move(mv, &observed).err().map(|reason| Refusal { command: k, object: mv.object, reason }))
+        .filter_map(|(k, mv)| {
+            check_move(mv, &observed).err().map(|reason| Refusal {
+                command: k,
+                object: mv.object,
+                reason,
+            })
+        })
         .collect();
     for r in &refused {
-        failures.push(format!("command refused: move {} of object {}: {}", r.command, r.object, r.reason));
+        failures.push(format!(
+            "command refused: move {} of object {}: {}",
+            r.command, r.object, r.reason
+        ));
     }
     if let Some(plan) = plan.as_ref().filter(|_| refused.is_empty()) {
         let moves: Vec<&crate::firmware::planner::Move> = plan.moves.iter().collect();
         // footprints from the planner's observation: where each object stands, and the same
         // points carried by its move
-        let now: Vec<Vec<[f32; 2]>> = moves.iter().map(|mv| planar(&obs.clouds[mv.object].xyz).collect()).collect();
+        let now: Vec<Vec<[f32; 2]>> = moves
+            .iter()
+            .map(|mv| planar(&obs.clouds[mv.object].xyz).collect())
+            .collect();
         let goal: Vec<Vec<[f32; 2]>> = moves
             .iter()
             .map(|mv| {
                 let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
-                obs.clouds[mv.object].xyz.iter().map(|p| carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2]) + carry.translation).map(|q| [q.x, q.y]).collect()
+                obs.clouds[mv.object]
+                    .xyz
+                    .iter()
+                    .map(|p| {
+                        carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2])
+                            + carry.translation
+                    })
+                    .map(|q| [q.x, q.y])
+                    .collect()
             })
             .collect();
         if let Some(p) = pictures.as_deref_mut() {
@@ -366,14 +465,27 @@ pub fn run_scenario(
                 .map(|(k, mv)| {
                     let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
                     let from = obs.clouds[mv.object].xyz.clone();
-                    let to = from.iter().map(|p| carry * rapier3d::math::Vector::new(p[0], p[1], p[2])).map(|q| [q.x, q.y, q.z]).collect();
+                    let to = from
+                        .iter()
+                        .map(|p| carry * rapier3d::math::Vector::new(p[0], p[1], p[2]))
+                        .map(|q| [q.x, q.y, q.z])
+                        .collect();
                     let o = &w.objects[mv.object].spec;
-                    crate::sim::pictures::Footprint { object: mv.object, order: k, label: format!("{} {} {}", o.color, o.material, o.class), from, to }
+                    crate::sim::pictures::Footprint {
+                        object: mv.object,
+                        order: k,
+                        label: format!("{} {} {}", o.color, o.material, o.class),
+                        from,
+                        to,
+                    }
                 })
                 .collect();
             if p.animate {
                 let every = (crate::sim::pictures::GIF_EVERY_S / DT).round() as u64;
-                w.recorder = Some(crate::sim::pictures::Recorder::new(crate::sim::pictures::gif_camera(), every));
+                w.recorder = Some(crate::sim::pictures::Recorder::new(
+                    crate::sim::pictures::gif_camera(),
+                    every,
+                ));
             }
         }
         let order = execution_order(&now, &goal);
@@ -382,7 +494,16 @@ pub fn run_scenario(
             executed.push(mv.object);
             if let Some(r) = w.recorder.as_mut() {
                 let o = &w.objects[mv.object].spec;
-                r.caption = format!("move {} of {}: goal {}, object {} ({} {} {})", n + 1, order.len(), k + 1, mv.object, o.color, o.material, o.class);
+                r.caption = format!(
+                    "move {} of {}: goal {}, object {} ({} {} {})",
+                    n + 1,
+                    order.len(),
+                    k + 1,
+                    mv.object,
+                    o.color,
+                    o.material,
+                    o.class
+                );
             }
             // perceive the object where it is now, pick and place it; one retry (perceiving
             // again) when the grasp missed or the object slipped out
@@ -390,26 +511,45 @@ pub fn run_scenario(
             while attempt < 2 {
                 let mut clouds: Vec<ObjectCloud> = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 if clouds[mv.object].observed < 20 {
-                    let _ = ctl.move_linear(&mut w, 0.35, 0.0, 0.45, 0.0, crate::robot::arm::TRANSIT_SPEED);
+                    let _ = ctl.move_linear(
+                        &mut w,
+                        0.35,
+                        0.0,
+                        0.45,
+                        0.0,
+                        crate::robot::arm::TRANSIT_SPEED,
+                    );
                     clouds = observe(&w, &s, cfg, vocab, &mut rng).clouds;
                 }
                 let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
                     failures.push(format!("object {} not visible", mv.object));
                     break;
                 };
-                let max_top = (0..w.objects.len()).map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height).fold(0.0, f32::max);
+                let max_top = (0..w.objects.len())
+                    .map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height)
+                    .fold(0.0, f32::max);
                 let safe_z = (max_top + grasp.z + 0.05).max(0.22);
                 let mut target = mv.target(&observed[mv.object]);
                 if target.translation.z < ON_TABLE_Z {
                     // a place on the table that something already covers: shift it clear
-                    let others: Vec<[f32; 2]> = clouds.iter().enumerate().filter(|&(i, _)| i != mv.object).flat_map(|(_, c)| planar(&c.xyz)).collect();
+                    let others: Vec<[f32; 2]> = clouds
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, _)| i != mv.object)
+                        .flat_map(|(_, c)| planar(&c.xyz))
+                        .collect();
                     if let Some(d) = clear_shift(&goal[k], &others).filter(|d| *d != [0.0, 0.0]) {
                         target.translation.x += d[0];
                         target.translation.y += d[1];
                         place_shifts.push((mv.object, d));
                     }
                 }
-                let pp = PickPlace { object: mv.object, grasp, target, safe_z };
+                let pp = PickPlace {
+                    object: mv.object,
+                    grasp,
+                    target,
+                    safe_z,
+                };
                 if !aside_tried {
                     aside_tried = true;
                     // a neighbour the hand cannot clear at this pick goes out of the way
@@ -417,8 +557,14 @@ pub fn run_scenario(
                     let placed = &executed[..executed.len() - 1];
                     if let Some(b) = blocking_neighbour(&w, &pp).filter(|b| !placed.contains(b)) {
                         // keep clear of the places still to be filled and of the blocked object
-                        let keep: Vec<[f32; 2]> = order[n..].iter().flat_map(|&k| goal[k].iter().copied()).chain(planar(&clouds[mv.object].xyz)).collect();
-                        if let Some(m) = move_aside(&mut ctl, &mut w, b, mv.object, &clouds, &keep, max_top) {
+                        let keep: Vec<[f32; 2]> = order[n..]
+                            .iter()
+                            .flat_map(|&k| goal[k].iter().copied())
+                            .chain(planar(&clouds[mv.object].xyz))
+                            .collect();
+                        if let Some(m) =
+                            move_aside(&mut ctl, &mut w, b, mv.object, &clouds, &keep, max_top)
+                        {
                             moved_aside.push(m);
                             continue;
                         }
@@ -428,12 +574,19 @@ pub fn run_scenario(
                 match pick_and_place(&mut ctl, &mut w, &pp) {
                     Ok(()) => break,
                     Err(e) => {
-                        let upright = object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec) < TILT_TOL;
-                        let retry = attempt == 1 && upright && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
+                        let upright =
+                            object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec)
+                                < TILT_TOL;
+                        let retry = attempt == 1
+                            && upright
+                            && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
                         if retry {
                             retries += 1;
                         } else {
-                            failures.push(format!("object {} ({}): {e}", mv.object, w.objects[mv.object].spec.class));
+                            failures.push(format!(
+                                "object {} ({}): {e}",
+                                mv.object, w.objects[mv.object].spec.class
+                            ));
                             break;
                         }
                     }
@@ -443,7 +596,14 @@ pub fn run_scenario(
     }
     // back home, then let everything settle
     let tcp = kin::pos(&kin::fk_tcp(&ctl.q_cmd));
-    let _ = ctl.move_linear(&mut w, tcp[0] as f32, tcp[1] as f32, (tcp[2] as f32).max(0.35), 0.0, crate::robot::arm::APPROACH_SPEED);
+    let _ = ctl.move_linear(
+        &mut w,
+        tcp[0] as f32,
+        tcp[1] as f32,
+        (tcp[2] as f32).max(0.35),
+        0.0,
+        crate::robot::arm::APPROACH_SPEED,
+    );
     if let Some(r) = w.recorder.as_mut() {
         r.caption = "back home, settling".into();
     }
@@ -463,14 +623,32 @@ pub fn run_scenario(
         let z_err = (p.translation.z - g.translation.z).abs();
         let yaw_err = yaw_error(yaw_of(&p), yaw_of(g), spec.symmetry);
         let tilt = object_tilt(&p, spec);
-        let ok = if kind == StructureKind::Tower { pos_err < TOWER_POS_TOL && z_err < TOWER_Z_TOL } else { pos_err < POS_TOL } && yaw_err < YAW_TOL && tilt < TILT_TOL;
+        let ok = if kind == StructureKind::Tower {
+            pos_err < TOWER_POS_TOL && z_err < TOWER_Z_TOL
+        } else {
+            pos_err < POS_TOL
+        } && yaw_err < YAW_TOL
+            && tilt < TILT_TOL;
         if !ok {
             goal_failures.push(format!("query object {k} ({}) off goal: pos {pos_err:.3} m, z {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg", spec.class, yaw_err.to_degrees(), tilt.to_degrees()));
         }
-        objects.push(ObjectResult { object: i, class: spec.class.clone(), pos_err, z_err, yaw_err, tilt, ok });
+        objects.push(ObjectResult {
+            object: i,
+            class: spec.class.clone(),
+            pos_err,
+            z_err,
+            yaw_err,
+            tilt,
+            ok,
+        });
     }
-    let placed: Vec<(&crate::task::objects::ObjectSpec, rapier3d::math::Pose)> = s.query.iter().map(|&i| (&w.objects[i].spec, w.object_pose(i))).collect();
-    let instruction_failures = crate::task::criteria::instruction_failures(kind, &s.structured.structure, vocab, &placed);
+    let placed: Vec<(&crate::task::objects::ObjectSpec, rapier3d::math::Pose)> = s
+        .query
+        .iter()
+        .map(|&i| (&w.objects[i].spec, w.object_pose(i)))
+        .collect();
+    let instruction_failures =
+        crate::task::criteria::instruction_failures(kind, &s.structured.structure, vocab, &placed);
     let n_before_physics = failures.len();
     let mut distractors_moved = 0;
     for i in 0..w.objects.len() {
@@ -484,13 +662,24 @@ pub fn run_scenario(
             failures.push(format!("object {i} ({name}) off the table"));
         }
         if object_tilt(&p, &w.objects[i].spec) > TILT_TOL {
-            failures.push(format!("object {i} ({name}) {}", if s.query.contains(&i) { "tipped over" } else { "knocked over" }));
+            failures.push(format!(
+                "object {i} ({name}) {}",
+                if s.query.contains(&i) {
+                    "tipped over"
+                } else {
+                    "knocked over"
+                }
+            ));
         }
         let pen = w.max_penetration(i);
         if pen > 0.005 {
-            failures.push(format!("object {i} ({name}) interpenetrates ({:.1} mm)", pen * 1000.0));
+            failures.push(format!(
+                "object {i} ({name}) interpenetrates ({:.1} mm)",
+                pen * 1000.0
+            ));
         }
-        if !s.query.contains(&i) && (p.translation - s.initial[i].translation).length() > MOVED_TOL {
+        if !s.query.contains(&i) && (p.translation - s.initial[i].translation).length() > MOVED_TOL
+        {
             distractors_moved += 1;
         }
     }
@@ -499,10 +688,18 @@ pub fn run_scenario(
     let structure_built = instruction_failures.is_empty();
     match cfg.criteria {
         Criteria::Goal => failures.extend(goal_failures),
-        Criteria::Instruction => failures.extend(instruction_failures.iter().map(|f| format!("instruction: {f}"))),
+        Criteria::Instruction => failures.extend(
+            instruction_failures
+                .iter()
+                .map(|f| format!("instruction: {f}")),
+        ),
     }
     if let Some(p) = pictures {
-        p.after = Some(capture(&w, &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE), None));
+        p.after = Some(capture(
+            &w,
+            &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE),
+            None,
+        ));
     }
     EpisodeResult {
         structure: kind.name().into(),
@@ -525,7 +722,13 @@ pub fn run_scenario(
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan_time_s,
-        link: link.map(|l| LinkReport { injected: l.injected, frames_rejected: l.frames_rejected, retries: l.retries, resets: l.resets, commands_executed: executed.len() }),
+        link: link.map(|l| LinkReport {
+            injected: l.injected,
+            frames_rejected: l.frames_rejected,
+            retries: l.retries,
+            resets: l.resets,
+            commands_executed: executed.len(),
+        }),
         execution_order: executed,
         plan,
         critic,
@@ -550,7 +753,11 @@ mod tests {
     #[test]
     fn oracle_succeeds_on_one_scene_of_every_structure_deterministically() {
         let v = Vocab::project();
-        let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
+        let cfg = Config {
+            cam_width: 160,
+            cam_height: 120,
+            ..Default::default()
+        };
         let cases = [
             (StructureKind::Circle, 13382970043324668455u64),
             (StructureKind::Line, 13382970043324668455),
@@ -559,13 +766,23 @@ mod tests {
         ];
         for (kind, seed) in cases {
             let a = run_episode(kind, seed, &cfg, &v, &mut oracle, None);
-            eprintln!("{kind:?}: {:?} sim {:.1}s wall {:.2}s", a.failures, a.sim_time_s, a.wall_time_s);
+            eprintln!(
+                "{kind:?}: {:?} sim {:.1}s wall {:.2}s",
+                a.failures, a.sim_time_s, a.wall_time_s
+            );
             assert!(a.success, "{kind:?}: {:?}", a.failures);
             assert!(a.objects.iter().all(|o| o.ok) && a.selection_correct);
             // every move executed once, whatever the order
             let mut done = a.execution_order.clone();
             done.sort_unstable();
-            let mut planned: Vec<usize> = a.plan.as_ref().unwrap().moves.iter().map(|m| m.object).collect();
+            let mut planned: Vec<usize> = a
+                .plan
+                .as_ref()
+                .unwrap()
+                .moves
+                .iter()
+                .map(|m| m.object)
+                .collect();
             planned.sort_unstable();
             assert_eq!(done, planned);
             if kind == StructureKind::Tower {
@@ -584,10 +801,27 @@ mod tests {
         // seed 7012's circle episode 99 (novel objects): the hand, lowered onto a lying object,
         // knocked a bottle over until the host learnt to move the bottle out of the way
         let v = Vocab::project();
-        let cfg = Config { band: crate::task::objects::DimBand::Test, ..Default::default() };
-        let r = run_episode(StructureKind::Circle, 18200738460533598801, &cfg, &v, &mut oracle, None);
+        let cfg = Config {
+            band: crate::task::objects::DimBand::Test,
+            ..Default::default()
+        };
+        let r = run_episode(
+            StructureKind::Circle,
+            18200738460533598801,
+            &cfg,
+            &v,
+            &mut oracle,
+            None,
+        );
         assert!(!r.moved_aside.is_empty(), "{:?}", r.failures);
-        assert!(r.moved_aside.iter().all(|m| m.error.is_none() && !r.plan.as_ref().unwrap().selection.contains(&m.object)), "{:?}", r.moved_aside);
+        assert!(
+            r.moved_aside
+                .iter()
+                .all(|m| m.error.is_none()
+                    && !r.plan.as_ref().unwrap().selection.contains(&m.object)),
+            "{:?}",
+            r.moved_aside
+        );
         assert!(r.success, "{:?}", r.failures);
     }
 
@@ -600,25 +834,62 @@ mod tests {
             fn name(&self) -> &str {
                 "swap"
             }
-            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::firmware::planner::PlanError> {
+            fn plan(
+                &mut self,
+                _: &Observation,
+            ) -> Result<Plan, crate::firmware::planner::PlanError> {
                 Ok(self.0.clone())
             }
         }
         let v = Vocab::project();
-        let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
+        let cfg = Config {
+            cam_width: 160,
+            cam_height: 120,
+            ..Default::default()
+        };
         let seed = 13382970043324668455u64;
         let s = crate::task::scene::generate_with(StructureKind::Line, seed, &v, false, cfg.band);
         let (a, b) = (s.query[0], s.query[1]);
-        let pose = |p: &rapier3d::math::Pose| crate::firmware::planner::Target::Pose { x: p.translation.x, y: p.translation.y, z: p.translation.z, yaw: yaw_of(p) };
-        let moves = vec![crate::firmware::planner::Move { object: a, target: pose(&s.initial[b]) }, crate::firmware::planner::Move { object: b, target: pose(&s.goals[1]) }];
-        let plan = Plan { selection: vec![a, b], moves };
-        let r = run_episode(StructureKind::Line, seed, &cfg, &v, &mut |_: &Scenario| Box::new(Swap(plan.clone())) as Box<dyn Planner>, None);
+        let pose = |p: &rapier3d::math::Pose| crate::firmware::planner::Target::Pose {
+            x: p.translation.x,
+            y: p.translation.y,
+            z: p.translation.z,
+            yaw: yaw_of(p),
+        };
+        let moves = vec![
+            crate::firmware::planner::Move {
+                object: a,
+                target: pose(&s.initial[b]),
+            },
+            crate::firmware::planner::Move {
+                object: b,
+                target: pose(&s.goals[1]),
+            },
+        ];
+        let plan = Plan {
+            selection: vec![a, b],
+            moves,
+        };
+        let r = run_episode(
+            StructureKind::Line,
+            seed,
+            &cfg,
+            &v,
+            &mut |_: &Scenario| Box::new(Swap(plan.clone())) as Box<dyn Planner>,
+            None,
+        );
         assert_eq!(r.execution_order, vec![b, a], "{:?}", r.failures);
         let (oa, ob) = (&r.objects[0], &r.objects[1]);
         assert!(ob.pos_err < POS_TOL && ob.tilt < TILT_TOL, "{ob:?}");
         // a is judged against its own goal, which it was not sent to; it is upright
         assert!(oa.tilt < TILT_TOL, "{oa:?} {:?}", r.failures);
-        assert!(!r.failures.iter().any(|f| f.contains("tipped") || f.contains("knocked")), "{:?}", r.failures);
+        assert!(
+            !r.failures
+                .iter()
+                .any(|f| f.contains("tipped") || f.contains("knocked")),
+            "{:?}",
+            r.failures
+        );
     }
 
     #[test]
@@ -634,27 +905,122 @@ mod tests {
             }
         }
         let v = Vocab::project();
-        let cfg = Config { cam_width: 80, cam_height: 60, ..Default::default() };
+        let cfg = Config {
+            cam_width: 80,
+            cam_height: 60,
+            ..Default::default()
+        };
         let seed = 13382970043324668455u64;
         let s = crate::task::scene::generate_with(StructureKind::Line, seed, &v, false, cfg.band);
-        let goal = |k: usize| Target::Pose { x: s.goals[k].translation.x, y: s.goals[k].translation.y, z: s.goals[k].translation.z, yaw: yaw_of(&s.goals[k]) };
-        let good = Move { object: s.query[0], target: goal(0) };
+        let goal = |k: usize| Target::Pose {
+            x: s.goals[k].translation.x,
+            y: s.goals[k].translation.y,
+            z: s.goals[k].translation.z,
+            yaw: yaw_of(&s.goals[k]),
+        };
+        let good = Move {
+            object: s.query[0],
+            target: goal(0),
+        };
         let bad = [
-            (Move { object: 99, target: goal(1) }, "unknown object 99"),
-            (Move { object: s.query[1], target: Target::Pose { x: f32::NAN, y: 0.0, z: 0.0, yaw: 0.0 } }, "non-finite"),
-            (Move { object: s.query[1], target: Target::Pose { x: 0.5, y: 0.7, z: 0.0, yaw: 0.0 } }, "outside the table"),
-            (Move { object: s.query[1], target: Target::Pose { x: 0.95, y: 0.45, z: 0.0, yaw: 0.0 } }, "beyond the arm's reach"),
-            (Move { object: s.query[1], target: Target::Pose { x: 0.5, y: 0.0, z: 0.9, yaw: 0.0 } }, "height"),
-            (Move { object: s.query[1], target: Target::Motion { from: [0.0; 3], to: [f32::MAX, 0.0, 0.0], yaw: 0.0 } }, "outside the table"),
+            (
+                Move {
+                    object: 99,
+                    target: goal(1),
+                },
+                "unknown object 99",
+            ),
+            (
+                Move {
+                    object: s.query[1],
+                    target: Target::Pose {
+                        x: f32::NAN,
+                        y: 0.0,
+                        z: 0.0,
+                        yaw: 0.0,
+                    },
+                },
+                "non-finite",
+            ),
+            (
+                Move {
+                    object: s.query[1],
+                    target: Target::Pose {
+                        x: 0.5,
+                        y: 0.7,
+                        z: 0.0,
+                        yaw: 0.0,
+                    },
+                },
+                "outside the table",
+            ),
+            (
+                Move {
+                    object: s.query[1],
+                    target: Target::Pose {
+                        x: 0.95,
+                        y: 0.45,
+                        z: 0.0,
+                        yaw: 0.0,
+                    },
+                },
+                "beyond the arm's reach",
+            ),
+            (
+                Move {
+                    object: s.query[1],
+                    target: Target::Pose {
+                        x: 0.5,
+                        y: 0.0,
+                        z: 0.9,
+                        yaw: 0.0,
+                    },
+                },
+                "height",
+            ),
+            (
+                Move {
+                    object: s.query[1],
+                    target: Target::Motion {
+                        from: [0.0; 3],
+                        to: [f32::MAX, 0.0, 0.0],
+                        yaw: 0.0,
+                    },
+                },
+                "outside the table",
+            ),
         ];
         for (mv, why) in bad {
-            let plan = Plan { selection: s.query.clone(), moves: vec![good, mv] };
-            let r = run_episode(StructureKind::Line, seed, &cfg, &v, &mut |_: &Scenario| Box::new(Fixed(plan.clone())) as Box<dyn Planner>, None);
-            assert!(!r.success && r.execution_order.is_empty(), "{why}: nothing moves, not even the good command");
+            let plan = Plan {
+                selection: s.query.clone(),
+                moves: vec![good, mv],
+            };
+            let r = run_episode(
+                StructureKind::Line,
+                seed,
+                &cfg,
+                &v,
+                &mut |_: &Scenario| Box::new(Fixed(plan.clone())) as Box<dyn Planner>,
+                None,
+            );
+            assert!(
+                !r.success && r.execution_order.is_empty(),
+                "{why}: nothing moves, not even the good command"
+            );
             assert_eq!(r.refused.len(), 1, "{why}");
             assert_eq!(r.refused[0].command, 1);
-            assert!(r.refused[0].reason.contains(why), "{why}: {}", r.refused[0].reason);
-            assert!(r.failures.iter().any(|f| f.starts_with("command refused: move 1") && f.contains(why)), "{:?}", r.failures);
+            assert!(
+                r.refused[0].reason.contains(why),
+                "{why}: {}",
+                r.refused[0].reason
+            );
+            assert!(
+                r.failures
+                    .iter()
+                    .any(|f| f.starts_with("command refused: move 1") && f.contains(why)),
+                "{:?}",
+                r.failures
+            );
             assert_eq!(r.distractors_moved, 0);
         }
         // the same plan without the bad command is carried out
@@ -668,13 +1034,30 @@ mod tests {
             fn name(&self) -> &str {
                 "idle"
             }
-            fn plan(&mut self, _: &Observation) -> Result<Plan, crate::firmware::planner::PlanError> {
-                Ok(Plan { selection: vec![], moves: vec![] })
+            fn plan(
+                &mut self,
+                _: &Observation,
+            ) -> Result<Plan, crate::firmware::planner::PlanError> {
+                Ok(Plan {
+                    selection: vec![],
+                    moves: vec![],
+                })
             }
         }
         let v = Vocab::project();
-        let cfg = Config { cam_width: 80, cam_height: 60, ..Default::default() };
-        let r = run_episode(StructureKind::Circle, 1, &cfg, &v, &mut |_: &Scenario| Box::new(Idle) as Box<dyn Planner>, None);
+        let cfg = Config {
+            cam_width: 80,
+            cam_height: 60,
+            ..Default::default()
+        };
+        let r = run_episode(
+            StructureKind::Circle,
+            1,
+            &cfg,
+            &v,
+            &mut |_: &Scenario| Box::new(Idle) as Box<dyn Planner>,
+            None,
+        );
         assert!(!r.success && !r.selection_correct);
         assert!(r.objects.iter().all(|o| !o.ok));
     }

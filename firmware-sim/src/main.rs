@@ -1,24 +1,31 @@
 //! `firmware-sim`: demo and evaluation of the simulated robot.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use firmware_sim::eval::{episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures};
-use firmware_sim::firmware::link::{FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport};
-use firmware_sim::firmware::qemu::QemuFirmware;
+use firmware_sim::eval::{
+    episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures,
+};
+use firmware_sim::firmware::link::{
+    FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport,
+};
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
-use firmware_sim::task::scene::{Scenario, StructureKind};
+use firmware_sim::firmware::qemu::QemuFirmware;
 use firmware_sim::task::objects::DimBand;
+use firmware_sim::task::scene::{Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
-use structformer_runtime::{Planning, Sampling};
 use serde_json::json;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
 use std::process::ExitCode;
+use std::rc::Rc;
+use structformer_runtime::{Planning, Sampling};
 
 #[derive(Parser)]
-#[command(name = "firmware-sim", about = "Table-top Panda simulator driving the StructFormer firmware")]
+#[command(
+    name = "firmware-sim",
+    about = "Table-top Panda simulator driving the StructFormer firmware"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -280,7 +287,9 @@ enum Cmd {
     /// "anchor": {"class", "color", "material"}}, each a vocabulary token ("shape:circle",
     /// "height:greater", "material:MASK") or null where the sentence does not say.
     /// Exits with status 2 and a message if the sentence cannot be parsed.
-    #[command(after_help = "What it understands (words, bins, defaults): docs/instructions.md\n\nExamples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\"")]
+    #[command(
+        after_help = "What it understands (words, bins, defaults): docs/instructions.md\n\nExamples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\""
+    )]
     Parse {
         /// The instruction (quote it).
         text: String,
@@ -348,7 +357,12 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
     if let Some(p) = model {
         return Ok(p.clone());
     }
-    let candidates = [PathBuf::from(DEFAULT_MODEL), Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(DEFAULT_MODEL)];
+    let candidates = [
+        PathBuf::from(DEFAULT_MODEL),
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join(DEFAULT_MODEL),
+    ];
     candidates.into_iter().find(|p| p.is_file()).ok_or_else(|| {
         format!(
             "no --model given and no {DEFAULT_MODEL}: trained models come with a later issue. \
@@ -362,7 +376,10 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
 /// How the model planner plans, from `--best-of` and `--sample-seed`.
 fn planning_of(args: &ModelArgs) -> Planning {
     match (args.best_of, args.sample_seed) {
-        (Some(samples), seed) => Planning::Best { seed: seed.unwrap_or(0), samples },
+        (Some(samples), seed) => Planning::Best {
+            seed: seed.unwrap_or(0),
+            samples,
+        },
         (None, Some(seed)) => Planning::One(Sampling::Sampled { seed }),
         (None, None) => Planning::One(Sampling::Deterministic),
     }
@@ -370,23 +387,39 @@ fn planning_of(args: &ModelArgs) -> Planning {
 
 /// The planner factory and the points per cloud it wants (the model's `num_pts`).
 fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
-    let ModelArgs { model, firmware, link_faults, fault_seed, .. } = fw_args;
+    let ModelArgs {
+        model,
+        firmware,
+        link_faults,
+        fault_seed,
+        ..
+    } = fw_args;
     let firmware = *firmware;
     let faults = link_faults.as_deref().map(FaultSpec::parse).transpose()?;
     if faults.is_some() && kind != PlannerArg::Model {
-        return Err("--link-faults acts on the model planner's firmware link: use it with --planner model".into());
+        return Err(
+            "--link-faults acts on the model planner's firmware link: use it with --planner model"
+                .into(),
+        );
     }
     let fault_seed = *fault_seed;
     let planning = planning_of(fw_args);
     if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
-        return Err("--firmware qemu runs the model planner's firmware: use it with --planner model".into());
+        return Err(
+            "--firmware qemu runs the model planner's firmware: use it with --planner model".into(),
+        );
     }
     match kind {
-        PlannerArg::Oracle => Ok((Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>), Config::default().num_pts)),
+        PlannerArg::Oracle => Ok((
+            Box::new(|s: &Scenario| Box::new(Oracle::new(s)) as Box<dyn Planner>),
+            Config::default().num_pts,
+        )),
         PlannerArg::Model => {
             let path = model_path(model)?;
             let bytes = ModelBytes::read(&path)?;
-            let fw = RuntimeFirmware::new(bytes.clone()).map_err(|e| format!("{}: {e}", path.display()))?.with_planning(planning);
+            let fw = RuntimeFirmware::new(bytes.clone())
+                .map_err(|e| format!("{}: {e}", path.display()))?
+                .with_planning(planning);
             let how = match planning {
                 Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
                 Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
@@ -395,14 +428,22 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             // said once, though `eval --jobs` makes one planner per thread
             static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
             if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
-                println!("model planner: {} (arena {} bytes, {how})", path.display(), fw.arena_bytes());
+                println!(
+                    "model planner: {} (arena {} bytes, {how})",
+                    path.display(),
+                    fw.arena_bytes()
+                );
             }
             let num_pts = fw.num_pts();
             let model_crc = structformer_runtime::crc32::crc32(bytes.as_bytes());
             let transport: Box<dyn Transport> = if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
                 let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)?;
-                println!("firmware: {} on {} (mps2-an500, Cortex-M7)", elf.display(), firmware_sim::firmware::qemu::QEMU);
+                println!(
+                    "firmware: {} on {} (mps2-an500, Cortex-M7)",
+                    elf.display(),
+                    firmware_sim::firmware::qemu::QEMU
+                );
                 Box::new(board)
             } else {
                 Box::new(Loopback::new(fw))
@@ -437,14 +478,29 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
 
 /// The scene for a typed instruction: parses it, applies and prints the defaults for what it
 /// leaves open (`forced`: `--structure`, the shape when the sentence names none).
-fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg: &Config, vocab: &Vocab) -> Result<Scenario, String> {
+fn instructed_scenario(
+    text: &str,
+    forced: Option<StructureKind>,
+    seed: u64,
+    cfg: &Config,
+    vocab: &Vocab,
+) -> Result<Scenario, String> {
     use structformer_runtime::language::{parse, Shape};
     let mut p = parse(text).map_err(|e| format!("cannot parse the instruction: {e}"))?;
-    println!("parsed: {}", firmware_sim::task::instruction_json::to_json(&p));
+    println!(
+        "parsed: {}",
+        firmware_sim::task::instruction_json::to_json(&p)
+    );
     if let Some(k) = forced {
         let shape = [Shape::Circle, Shape::Line, Shape::Tower, Shape::Dinner][k as usize];
         match p.shape {
-            Some(s) if s != shape => return Err(format!("--structure {} contradicts the instruction's {}", k.name(), s.describe())),
+            Some(s) if s != shape => {
+                return Err(format!(
+                    "--structure {} contradicts the instruction's {}",
+                    k.name(),
+                    s.describe()
+                ))
+            }
             Some(_) => {}
             None => {
                 println!("default applied: shape = {} (--structure)", shape.token());
@@ -452,13 +508,23 @@ fn instructed_scenario(text: &str, forced: Option<StructureKind>, seed: u64, cfg
             }
         }
     }
-    let built = firmware_sim::task::instructed_scene::build(&p, text, seed, vocab, cfg.original_comparators, cfg.band)?;
+    let built = firmware_sim::task::instructed_scene::build(
+        &p,
+        text,
+        seed,
+        vocab,
+        cfg.original_comparators,
+        cfg.band,
+    )?;
     for d in &built.defaults {
         println!("default applied: {} = {} ({})", d.field, d.token, d.why);
     }
     let s = built.scenario;
     let anchor = s.anchor.map(|a| &s.objects[a]);
-    println!("as the simulator words it: {}", firmware_sim::task::scene::render(&s.instruction, anchor, vocab));
+    println!(
+        "as the simulator words it: {}",
+        firmware_sim::task::scene::render(&s.instruction, anchor, vocab)
+    );
     Ok(s)
 }
 
@@ -479,13 +545,19 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
         }
         let decoded: Vec<usize> = p.moves.iter().map(|m| m.object).collect();
         if decoded != r.execution_order {
-            println!("executed in the order {:?} (a place was still occupied)", r.execution_order);
+            println!(
+                "executed in the order {:?} (a place was still occupied)",
+                r.execution_order
+            );
         }
         for (i, d) in &r.place_shifts {
             println!("  place of object {i} shifted by ({:.3}, {:.3}) m, clear of an object already there", d[0], d[1]);
         }
         for m in &r.moved_aside {
-            let how = m.error.as_deref().map_or("".to_string(), |e| format!(" (failed: {e})"));
+            let how = m
+                .error
+                .as_deref()
+                .map_or("".to_string(), |e| format!(" (failed: {e})"));
             println!("  object {} moved by ({:.3}, {:.3}) m out of the way of the pick of object {}{how}", m.object, m.offset[0], m.offset[1], m.before);
         }
     }
@@ -515,7 +587,10 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
         r.physically_valid
     );
     for c in &r.refused {
-        println!("refused: move {} of object {}: {}", c.command, c.object, c.reason);
+        println!(
+            "refused: move {} of object {}: {}",
+            c.command, c.object, c.reason
+        );
     }
     if let Some(l) = &r.link {
         let i = &l.injected;
@@ -528,8 +603,18 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
         Criteria::Instruction => "instruction criteria: the right objects selected, the instructed structure built to the resolution of its tokens, physically valid",
         Criteria::Goal => "goal criteria: the right objects selected, each within the tolerances of the generator's goal, physically valid",
     };
-    println!("verdict ({decided}): {}", if r.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", r.failures.join("; ")) });
-    println!("time: simulated {:.1} s, wall {:.2} s", r.sim_time_s, r.wall_time_s);
+    println!(
+        "verdict ({decided}): {}",
+        if r.success {
+            "SUCCESS".to_string()
+        } else {
+            format!("FAILURE: {}", r.failures.join("; "))
+        }
+    );
+    println!(
+        "time: simulated {:.1} s, wall {:.2} s",
+        r.sim_time_s, r.wall_time_s
+    );
 }
 
 fn main() -> ExitCode {
@@ -538,9 +623,29 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
-        Cmd::GenData { structure, scenes, seed, out, num_pts, val_frac, test_frac, shard_size, jobs, force, reference, shard } => {
+        Cmd::GenData {
+            structure,
+            scenes,
+            seed,
+            out,
+            num_pts,
+            val_frac,
+            test_frac,
+            shard_size,
+            jobs,
+            force,
+            reference,
+            shard,
+        } => {
             // clap checked the names
-            let references: Vec<usize> = reference.iter().filter_map(|r| firmware_sim::task::datagen::REFERENCE_TYPES.iter().position(|t| t == r)).collect();
+            let references: Vec<usize> = reference
+                .iter()
+                .filter_map(|r| {
+                    firmware_sim::task::datagen::REFERENCE_TYPES
+                        .iter()
+                        .position(|t| t == r)
+                })
+                .collect();
             let structures = match structure {
                 StructureArg::All => StructureKind::ALL.to_vec(),
                 StructureArg::Circle => vec![StructureKind::Circle],
@@ -548,11 +653,28 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = firmware_sim::task::datagen::GenConfig { structures, scenes, seed, out: out.clone(), num_pts, val_frac, test_frac, shard_size, jobs, force, progress: true, references, shard };
+            let cfg = firmware_sim::task::datagen::GenConfig {
+                structures,
+                scenes,
+                seed,
+                out: out.clone(),
+                num_pts,
+                val_frac,
+                test_frac,
+                shard_size,
+                jobs,
+                force,
+                progress: true,
+                references,
+                shard,
+            };
             match firmware_sim::task::datagen::run(&cfg, &vocab) {
                 Ok(s) => {
                     for (name, sp) in &s.manifest.splits {
-                        println!("{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}", sp.scenes, sp.shards, sp.rejects, sp.per_structure);
+                        println!(
+                            "{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}",
+                            sp.scenes, sp.shards, sp.rejects, sp.per_structure
+                        );
                     }
                     // a --shard run writes its slice of the scenes
                     let scenes: usize = s.manifest.splits.values().map(|sp| sp.scenes).sum();
@@ -573,15 +695,38 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Cmd::Plan { scene, instruction, shape, size, x, y, facing, select, anchor, model, seed } => {
+        Cmd::Plan {
+            scene,
+            instruction,
+            shape,
+            size,
+            x,
+            y,
+            facing,
+            select,
+            anchor,
+            model,
+            seed,
+        } => {
             let result = (|| -> Result<serde_json::Value, String> {
                 let ins = match instruction {
-                    Some(text) => firmware_sim::task::user_plan::PlanInstruction::from_english(&text)?,
+                    Some(text) => {
+                        firmware_sim::task::user_plan::PlanInstruction::from_english(&text)?
+                    }
                     // clap requires both without --instruction
-                    None => firmware_sim::task::user_plan::PlanInstruction { shape: shape.unwrap_or_default(), size, x, y, facing, select: select.unwrap_or_default(), anchor },
+                    None => firmware_sim::task::user_plan::PlanInstruction {
+                        shape: shape.unwrap_or_default(),
+                        size,
+                        x,
+                        y,
+                        facing,
+                        select: select.unwrap_or_default(),
+                        anchor,
+                    },
                 };
                 let tokens = ins.tokens(&vocab)?;
-                let objects = firmware_sim::task::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
+                let objects =
+                    firmware_sim::task::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
                 let bytes = ModelBytes::read(&model_path(&model)?)?;
                 firmware_sim::task::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
             })();
@@ -596,7 +741,12 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Cmd::ExportScene { seed, structure, out, num_pts } => {
+        Cmd::ExportScene {
+            seed,
+            structure,
+            out,
+            num_pts,
+        } => {
             let kind = match structure {
                 Some(StructureArg::Circle) => StructureKind::Circle,
                 Some(StructureArg::Line) => StructureKind::Line,
@@ -606,23 +756,52 @@ fn main() -> ExitCode {
             };
             let s = firmware_sim::task::scene::generate(kind, seed, &vocab, false);
             let w = firmware_sim::eval::world_of(&s);
-            let cfg = Config { num_pts, ..Default::default() };
-            let obs = firmware_sim::eval::observe(&w, &s, &cfg, &vocab, &mut firmware_sim::eval::observation_rng(kind, seed));
+            let cfg = Config {
+                num_pts,
+                ..Default::default()
+            };
+            let obs = firmware_sim::eval::observe(
+                &w,
+                &s,
+                &cfg,
+                &vocab,
+                &mut firmware_sim::eval::observation_rng(kind, seed),
+            );
             if let Err(e) = std::fs::create_dir_all(&out) {
                 eprintln!("error: cannot create {}: {e}", out.display());
                 return ExitCode::from(2);
             }
-            for (i, c) in obs.clouds.iter().enumerate().filter(|(_, c)| !c.xyz.is_empty()) {
+            for (i, c) in obs
+                .clouds
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| !c.xyz.is_empty())
+            {
                 let p = out.join(format!("object_{i:02}.ply"));
                 if let Err(e) = firmware_sim::task::ply_scene::write_object(&p, &c.xyz, &c.rgb) {
                     eprintln!("error: cannot write {}: {e}", p.display());
                     return ExitCode::from(2);
                 }
                 let o = &s.objects[i];
-                println!("{}: {} {} {}{}", p.display(), o.color, o.material, o.class, if s.query.contains(&i) { " (to move)" } else { "" });
+                println!(
+                    "{}: {} {} {}{}",
+                    p.display(),
+                    o.color,
+                    o.material,
+                    o.class,
+                    if s.query.contains(&i) {
+                        " (to move)"
+                    } else {
+                        ""
+                    }
+                );
             }
             println!("instruction: {}", s.text);
-            println!("plan it: cargo run --release -p firmware-sim -- plan {} {}", out.display(), firmware_sim::task::user_plan::flags_for(&s.structured.selection).join(" "));
+            println!(
+                "plan it: cargo run --release -p firmware-sim -- plan {} {}",
+                out.display(),
+                firmware_sim::task::user_plan::flags_for(&s.structured.selection).join(" ")
+            );
             ExitCode::SUCCESS
         }
         Cmd::Parse { text } => match structformer_runtime::language::parse(&text) {
@@ -639,7 +818,17 @@ fn main() -> ExitCode {
             print!("{}", firmware_sim::robot::kin::panda_urdf());
             ExitCode::SUCCESS
         }
-        Cmd::Demo { instruction, seed, structure, out, no_gif, planner, fw, criteria, objects } => {
+        Cmd::Demo {
+            instruction,
+            seed,
+            structure,
+            out,
+            no_gif,
+            planner,
+            fw,
+            criteria,
+            objects,
+        } => {
             let (mut mk, num_pts) = match make_planner(planner, &fw) {
                 Ok(m) => m,
                 Err(e) => {
@@ -654,11 +843,26 @@ fn main() -> ExitCode {
                 Some(StructureArg::Dinner) => Some(StructureKind::Dinner),
                 _ => None,
             };
-            let mut pics = Pictures { animate: !no_gif, ..Default::default() };
-            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), ..Default::default() };
+            let mut pics = Pictures {
+                animate: !no_gif,
+                ..Default::default()
+            };
+            let cfg = Config {
+                num_pts,
+                criteria: criteria_for(criteria, planner),
+                band: band_of(objects),
+                ..Default::default()
+            };
             let r = match &instruction {
                 Some(t) => match instructed_scenario(t, forced, seed, &cfg, &vocab) {
-                    Ok(sc) => run_scenario(&sc, std::time::Instant::now(), &cfg, &vocab, &mut *mk, Some(&mut pics)),
+                    Ok(sc) => run_scenario(
+                        &sc,
+                        std::time::Instant::now(),
+                        &cfg,
+                        &vocab,
+                        &mut *mk,
+                        Some(&mut pics),
+                    ),
                     Err(e) => {
                         eprintln!("error: {e}");
                         return ExitCode::from(2);
@@ -671,9 +875,21 @@ fn main() -> ExitCode {
             };
             print_result(&r, cfg.criteria);
             let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
-            let captions = firmware_sim::sim::pictures::Captions { instruction: &r.instruction, tokens: &tokens, success: r.success, reasons: &r.failures };
+            let captions = firmware_sim::sim::pictures::Captions {
+                instruction: &r.instruction,
+                tokens: &tokens,
+                success: r.success,
+                reasons: &r.failures,
+            };
             match firmware_sim::sim::pictures::write_all(&out, &pics, &captions) {
-                Ok(paths) => println!("pictures: {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
+                Ok(paths) => println!(
+                    "pictures: {}",
+                    paths
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::FAILURE;
@@ -682,10 +898,22 @@ fn main() -> ExitCode {
             // a structure not built is a result, not an error: the verdict above says which
             ExitCode::SUCCESS
         }
-        Cmd::Merge { inputs, out: Some(out), force, .. } => match firmware_sim::task::datagen::merge(&inputs, &out, force) {
+        Cmd::Merge {
+            inputs,
+            out: Some(out),
+            force,
+            ..
+        } => match firmware_sim::task::datagen::merge(&inputs, &out, force) {
             Ok(m) => {
-                let scenes: u64 = ["train", "val", "test"].iter().map(|s| m["splits"][s]["scenes"].as_u64().unwrap_or(0)).sum();
-                println!("merged {} shards: {scenes} scenes in {}", inputs.len(), out.display());
+                let scenes: u64 = ["train", "val", "test"]
+                    .iter()
+                    .map(|s| m["splits"][s]["scenes"].as_u64().unwrap_or(0))
+                    .sum();
+                println!(
+                    "merged {} shards: {scenes} scenes in {}",
+                    inputs.len(),
+                    out.display()
+                );
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -698,14 +926,31 @@ fn main() -> ExitCode {
             let json = json.unwrap_or_default();
             let docs: Result<Vec<serde_json::Value>, String> = inputs
                 .iter()
-                .map(|p| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display())).and_then(|b| serde_json::from_slice(&b).map_err(|e| format!("{}: not JSON: {e}", p.display()))))
+                .map(|p| {
+                    std::fs::read(p)
+                        .map_err(|e| format!("{}: {e}", p.display()))
+                        .and_then(|b| {
+                            serde_json::from_slice(&b)
+                                .map_err(|e| format!("{}: not JSON: {e}", p.display()))
+                        })
+                })
                 .collect();
             match docs.and_then(|d| firmware_sim::campaign::merge(&d)) {
                 Ok(doc) => {
                     let n = doc["episodes"].as_array().map_or(0, Vec::len);
-                    let ok = doc["episodes"].as_array().into_iter().flatten().filter(|e| e["success"] == true).count();
-                    println!("merged {} shards: {ok}/{n} episodes succeeded", inputs.len());
-                    if let Err(e) = std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json")) {
+                    let ok = doc["episodes"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter(|e| e["success"] == true)
+                        .count();
+                    println!(
+                        "merged {} shards: {ok}/{n} episodes succeeded",
+                        inputs.len()
+                    );
+                    if let Err(e) =
+                        std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json"))
+                    {
                         eprintln!("error: cannot write {}: {e}", json.display());
                         return ExitCode::FAILURE;
                     }
@@ -717,8 +962,27 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Cmd::Eval { planner, fw, structure, episodes, seed, json, criteria, objects, original_comparators, instruction, only, choices, jobs, shard } => {
-            let parsed = match instruction.as_deref().map(structformer_runtime::language::parse).transpose() {
+        Cmd::Eval {
+            planner,
+            fw,
+            structure,
+            episodes,
+            seed,
+            json,
+            criteria,
+            objects,
+            original_comparators,
+            instruction,
+            only,
+            choices,
+            jobs,
+            shard,
+        } => {
+            let parsed = match instruction
+                .as_deref()
+                .map(structformer_runtime::language::parse)
+                .transpose()
+            {
                 Ok(p) => p,
                 Err(e) => {
                     eprintln!("error: cannot parse the instruction: {e}");
@@ -740,41 +1004,101 @@ fn main() -> ExitCode {
                 StructureArg::Tower => vec![StructureKind::Tower],
                 StructureArg::Dinner => vec![StructureKind::Dinner],
             };
-            let cfg = Config { num_pts, criteria: criteria_for(criteria, planner), band: band_of(objects), original_comparators, ..Default::default() };
+            let cfg = Config {
+                num_pts,
+                criteria: criteria_for(criteria, planner),
+                band: band_of(objects),
+                original_comparators,
+                ..Default::default()
+            };
             if let Some(k) = only.iter().find(|&&k| k >= episodes) {
                 eprintln!("error: --only {k}: episodes are 0..{episodes}");
                 return ExitCode::from(2);
             }
-            let chosen: Vec<u64> = (0..episodes).filter(|k| only.is_empty() || only.contains(k)).collect();
+            let chosen: Vec<u64> = (0..episodes)
+                .filter(|k| only.is_empty() || only.contains(k))
+                .collect();
             if choices {
                 if planner != PlannerArg::Model || fw.best_of.is_none() || parsed.is_some() {
                     eprintln!("error: --choices needs --planner model and --best-of, without --instruction");
                     return ExitCode::from(2);
                 }
                 for &kind in &kinds {
-                    let switched: Vec<String> = chosen.iter().filter(|&&k| firmware_sim::eval::plan_choice(kind, episode_seed(seed, k), &cfg, &vocab, &mut *mk).is_some_and(|c| c != 0)).map(|k| k.to_string()).collect();
-                    println!("{}: {} of {} episodes chose a sample: --only {}", kind.name(), switched.len(), chosen.len(), switched.join(","));
+                    let switched: Vec<String> = chosen
+                        .iter()
+                        .filter(|&&k| {
+                            firmware_sim::eval::plan_choice(
+                                kind,
+                                episode_seed(seed, k),
+                                &cfg,
+                                &vocab,
+                                &mut *mk,
+                            )
+                            .is_some_and(|c| c != 0)
+                        })
+                        .map(|k| k.to_string())
+                        .collect();
+                    println!(
+                        "{}: {} of {} episodes chose a sample: --only {}",
+                        kind.name(),
+                        switched.len(),
+                        chosen.len(),
+                        switched.join(",")
+                    );
                 }
                 return ExitCode::SUCCESS;
             }
             // every episode of the run in order, then this shard's slice of them
-            let items: Vec<(StructureKind, u64)> = kinds.iter().flat_map(|&kind| chosen.iter().map(move |&k| (kind, k))).collect();
+            let items: Vec<(StructureKind, u64)> = kinds
+                .iter()
+                .flat_map(|&kind| chosen.iter().map(move |&k| (kind, k)))
+                .collect();
             let slice = shard.map_or(0..items.len(), |s| s.range(items.len()));
-            let jobs = jobs.unwrap_or_else(firmware_sim::campaign::default_jobs).max(1);
+            let jobs = jobs
+                .unwrap_or_else(firmware_sim::campaign::default_jobs)
+                .max(1);
             // one emulated board serves the run: episodes go to it one at a time
-            let jobs = if fw.firmware == FirmwareArg::Qemu { 1 } else { jobs };
+            let jobs = if fw.firmware == FirmwareArg::Qemu {
+                1
+            } else {
+                jobs
+            };
             let bar = ProgressBar::new(slice.len() as u64);
-            bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").unwrap());
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
+                )
+                .unwrap(),
+            );
             let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
                 let (kind, k) = items[slice.start + i];
                 let r = match (&parsed, &instruction) {
                     (Some(p), Some(text)) => {
-                        let b = firmware_sim::task::instructed_scene::build(p, text, episode_seed(seed, k), &vocab, cfg.original_comparators, cfg.band).map_err(|e| format!("episode {k}: {e}"))?;
-                        run_scenario(&b.scenario, std::time::Instant::now(), &cfg, &vocab, &mut **mk, None)
+                        let b = firmware_sim::task::instructed_scene::build(
+                            p,
+                            text,
+                            episode_seed(seed, k),
+                            &vocab,
+                            cfg.original_comparators,
+                            cfg.band,
+                        )
+                        .map_err(|e| format!("episode {k}: {e}"))?;
+                        run_scenario(
+                            &b.scenario,
+                            std::time::Instant::now(),
+                            &cfg,
+                            &vocab,
+                            &mut **mk,
+                            None,
+                        )
                     }
                     _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut **mk, None),
                 };
-                bar.set_message(format!("{} {}", kind.name(), if r.success { "ok" } else { "fail" }));
+                bar.set_message(format!(
+                    "{} {}",
+                    kind.name(),
+                    if r.success { "ok" } else { "fail" }
+                ));
                 bar.inc(1);
                 Ok(r)
             };
@@ -782,7 +1106,12 @@ fn main() -> ExitCode {
                 (0..slice.len()).map(|i| episode(&mut mk, i)).collect()
             } else {
                 drop(mk);
-                firmware_sim::campaign::run_ordered(jobs, slice.len(), || make_planner(planner, &fw).map(|m| m.0), episode)
+                firmware_sim::campaign::run_ordered(
+                    jobs,
+                    slice.len(),
+                    || make_planner(planner, &fw).map(|m| m.0),
+                    episode,
+                )
             };
             let results: Vec<EpisodeResult> = match ran {
                 Ok(r) => r,
@@ -793,9 +1122,20 @@ fn main() -> ExitCode {
                 }
             };
             bar.finish();
-            let kinds: Vec<StructureKind> = if parsed.is_some() { results.first().and_then(|r| StructureKind::parse(&r.structure)).into_iter().collect() } else { kinds };
+            let kinds: Vec<StructureKind> = if parsed.is_some() {
+                results
+                    .first()
+                    .and_then(|r| StructureKind::parse(&r.structure))
+                    .into_iter()
+                    .collect()
+            } else {
+                kinds
+            };
             for &kind in &kinds {
-                let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.structure == kind.name()).collect();
+                let rs: Vec<&EpisodeResult> = results
+                    .iter()
+                    .filter(|r| r.structure == kind.name())
+                    .collect();
                 let n = rs.len();
                 let ok = rs.iter().filter(|r| r.success).count();
                 let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
@@ -828,15 +1168,30 @@ fn main() -> ExitCode {
             // an instructed run's one structure is its episodes' (None: found from them)
             let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
             let structures = parsed.is_none().then_some(names.as_slice());
-            let episodes_json: Vec<serde_json::Value> = results.iter().map(|r| serde_json::to_value(r).expect("json")).collect();
+            let episodes_json: Vec<serde_json::Value> = results
+                .iter()
+                .map(|r| serde_json::to_value(r).expect("json"))
+                .collect();
             let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
             if let Some(s) = shard {
-                summary[firmware_sim::campaign::SHARD_KEY] = firmware_sim::campaign::shard_record(s, structures, items.len());
-                println!("shard {s}: episodes {}..{} of the run's {}", slice.start, slice.end, items.len());
+                summary[firmware_sim::campaign::SHARD_KEY] =
+                    firmware_sim::campaign::shard_record(s, structures, items.len());
+                println!(
+                    "shard {s}: episodes {}..{} of the run's {}",
+                    slice.start,
+                    slice.end,
+                    items.len()
+                );
             }
-            println!("overall: {total_ok}/{} ({:.1}%)", results.len(), 100.0 * summary["success_rate"].as_f64().unwrap_or(0.0));
+            println!(
+                "overall: {total_ok}/{} ({:.1}%)",
+                results.len(),
+                100.0 * summary["success_rate"].as_f64().unwrap_or(0.0)
+            );
             if let Some(p) = json {
-                if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
+                if let Err(e) =
+                    std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json"))
+                {
                     eprintln!("cannot write {}: {e}", p.display());
                     return ExitCode::FAILURE;
                 }

@@ -3,13 +3,15 @@
 //! One small dataset (10 scenes over all structures and splits, 2-scene shards) is generated
 //! twice, with 1 and with 2 workers, and shared by the tests.
 
-use firmware_sim::task::datagen::{run, scene_kind, GenConfig, Split, MAX_OBJECTS, REFERENCE_TYPES};
 use firmware_sim::eval::{observation_rng, observe, world_of, Config};
-use firmware_sim::task::objects::{DimBand, ObjectSpec, Shape, CLASSES};
 use firmware_sim::firmware::planner::{move_from_structformer, pose_from12};
+use firmware_sim::sim::world::yaw_of;
+use firmware_sim::task::datagen::{
+    run, scene_kind, GenConfig, Split, MAX_OBJECTS, REFERENCE_TYPES,
+};
+use firmware_sim::task::objects::{DimBand, ObjectSpec, Shape, CLASSES};
 use firmware_sim::task::scene::{generate_with, matches_query, Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
-use firmware_sim::sim::world::yaw_of;
 use rapier3d::math::{Pose, Vector};
 use safetensors::SafeTensors;
 use std::path::{Path, PathBuf};
@@ -44,7 +46,10 @@ fn datasets() -> &'static (PathBuf, PathBuf) {
         let (a, b) = (tmp.join("datagen_jobs1"), tmp.join("datagen_jobs2"));
         let sa = run(&config(a.clone(), 1), &v).expect("gen-data, 1 job");
         let sb = run(&config(b.clone(), 2), &v).expect("gen-data, 2 jobs");
-        eprintln!("gen-data: 10 scenes in {:.2} s (1 job), {:.2} s (2 jobs), {} bytes", sa.seconds, sb.seconds, sb.bytes);
+        eprintln!(
+            "gen-data: 10 scenes in {:.2} s (1 job), {:.2} s (2 jobs), {} bytes",
+            sa.seconds, sb.seconds, sb.bytes
+        );
         (a, b)
     })
 }
@@ -52,7 +57,10 @@ fn datasets() -> &'static (PathBuf, PathBuf) {
 fn files(dir: &Path) -> Vec<PathBuf> {
     let mut v = Vec::new();
     for sp in ["train", "val", "test"] {
-        let mut f: Vec<PathBuf> = std::fs::read_dir(dir.join(sp)).expect("split dir").map(|e| e.expect("entry").path()).collect();
+        let mut f: Vec<PathBuf> = std::fs::read_dir(dir.join(sp))
+            .expect("split dir")
+            .map(|e| e.expect("entry").path())
+            .collect();
         f.sort();
         v.extend(f);
     }
@@ -64,10 +72,21 @@ fn three_slices_merged_are_the_whole_data_set() {
     let (a, _) = datasets();
     let v = Vocab::project();
     let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    let dirs: Vec<PathBuf> = (0..3).map(|i| tmp.join(format!("datagen_slice{i}"))).collect();
+    let dirs: Vec<PathBuf> = (0..3)
+        .map(|i| tmp.join(format!("datagen_slice{i}")))
+        .collect();
     for (i, d) in dirs.iter().enumerate() {
-        run(&GenConfig { shard: Some(firmware_sim::campaign::Shard { index: i, count: 3 }), ..config(d.clone(), 2) }, &v).expect("gen-data --shard");
-        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap()).unwrap();
+        run(
+            &GenConfig {
+                shard: Some(firmware_sim::campaign::Shard { index: i, count: 3 }),
+                ..config(d.clone(), 2)
+            },
+            &v,
+        )
+        .expect("gen-data --shard");
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap())
+                .unwrap();
         assert_eq!(m["shard"]["index"], i);
     }
     let merged = tmp.join("datagen_merged");
@@ -75,14 +94,31 @@ fn three_slices_merged_are_the_whole_data_set() {
     reversed.reverse();
     firmware_sim::task::datagen::merge(&reversed, &merged, true).expect("merge");
     let (fa, fm) = (files(a), files(&merged));
-    assert_eq!(fa.iter().map(|p| p.strip_prefix(a).unwrap()).collect::<Vec<_>>(), fm.iter().map(|p| p.strip_prefix(&merged).unwrap()).collect::<Vec<_>>());
+    assert_eq!(
+        fa.iter()
+            .map(|p| p.strip_prefix(a).unwrap())
+            .collect::<Vec<_>>(),
+        fm.iter()
+            .map(|p| p.strip_prefix(&merged).unwrap())
+            .collect::<Vec<_>>()
+    );
     for (x, y) in fa.iter().zip(&fm) {
-        assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{} differs", y.display());
+        assert_eq!(
+            std::fs::read(x).unwrap(),
+            std::fs::read(y).unwrap(),
+            "{} differs",
+            y.display()
+        );
     }
     for f in ["manifest.json", "type_vocabs.json"] {
-        assert_eq!(std::fs::read_to_string(a.join(f)).unwrap(), std::fs::read_to_string(merged.join(f)).unwrap(), "{f} differs");
+        assert_eq!(
+            std::fs::read_to_string(a.join(f)).unwrap(),
+            std::fs::read_to_string(merged.join(f)).unwrap(),
+            "{f} differs"
+        );
     }
-    let e = firmware_sim::task::datagen::merge(&dirs[..2], &tmp.join("datagen_merged_bad"), true).unwrap_err();
+    let e = firmware_sim::task::datagen::merge(&dirs[..2], &tmp.join("datagen_merged_bad"), true)
+        .unwrap_err();
     assert!(e.contains("needs each of 0..3"), "{e}");
 }
 
@@ -91,28 +127,63 @@ fn shards_do_not_depend_on_the_number_of_workers() {
     let (a, b) = datasets();
     let (fa, fb) = (files(a), files(b));
     // 5 train scenes in 3 shards (the last one short), 2 val, 3 test in 2
-    let names: Vec<String> = fa.iter().map(|p| p.strip_prefix(a).unwrap().display().to_string()).collect();
+    let names: Vec<String> = fa
+        .iter()
+        .map(|p| p.strip_prefix(a).unwrap().display().to_string())
+        .collect();
     assert_eq!(
         names,
-        ["train/shard_00000.safetensors", "train/shard_00001.safetensors", "train/shard_00002.safetensors", "val/shard_00000.safetensors", "test/shard_00000.safetensors", "test/shard_00001.safetensors"]
+        [
+            "train/shard_00000.safetensors",
+            "train/shard_00001.safetensors",
+            "train/shard_00002.safetensors",
+            "val/shard_00000.safetensors",
+            "test/shard_00000.safetensors",
+            "test/shard_00001.safetensors"
+        ]
     );
     assert_eq!(fa.len(), fb.len());
     for (x, y) in fa.iter().zip(&fb) {
-        assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{} differs", x.display());
+        assert_eq!(
+            std::fs::read(x).unwrap(),
+            std::fs::read(y).unwrap(),
+            "{} differs",
+            x.display()
+        );
     }
-    assert_eq!(std::fs::read(a.join("manifest.json")).unwrap(), std::fs::read(b.join("manifest.json")).unwrap());
-    assert_eq!(std::fs::read_to_string(a.join("type_vocabs.json")).unwrap(), firmware_sim::task::vocab::VOCAB_JSON);
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        std::fs::read(a.join("manifest.json")).unwrap(),
+        std::fs::read(b.join("manifest.json")).unwrap()
+    );
+    assert_eq!(
+        std::fs::read_to_string(a.join("type_vocabs.json")).unwrap(),
+        firmware_sim::task::vocab::VOCAB_JSON
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(m["splits"]["train"]["scenes"], 5);
     assert_eq!(m["splits"]["test"]["shards"], 2);
     assert_eq!(m["num_pts"], NUM_PTS);
     assert_eq!(m["max_objects"], 11);
     assert_eq!(m["reference_types"][7], "height_greater");
     // the shards' `class` values index this list (checked per object in `pose_labels_...`)
-    assert_eq!(m["classes"].as_array().map(|c| c.len()), Some(CLASSES.len()));
-    assert!(CLASSES.iter().enumerate().all(|(i, c)| m["classes"][i] == *c));
+    assert_eq!(
+        m["classes"].as_array().map(|c| c.len()),
+        Some(CLASSES.len())
+    );
+    assert!(CLASSES
+        .iter()
+        .enumerate()
+        .all(|(i, c)| m["classes"][i] == *c));
     // a non-empty directory is refused without --force
-    let e = run(&GenConfig { force: false, ..config(a.clone(), 1) }, &Vocab::project()).unwrap_err();
+    let e = run(
+        &GenConfig {
+            force: false,
+            ..config(a.clone(), 1)
+        },
+        &Vocab::project(),
+    )
+    .unwrap_err();
     assert!(e.contains("--force"), "{e}");
 }
 
@@ -145,13 +216,19 @@ impl Scene {
 fn f32s(t: &SafeTensors, name: &str) -> Vec<f32> {
     let v = t.tensor(name).unwrap_or_else(|e| panic!("{name}: {e}"));
     assert_eq!(v.dtype(), safetensors::Dtype::F32, "{name}");
-    v.data().chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect()
+    v.data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .collect()
 }
 
 fn i64s(t: &SafeTensors, name: &str) -> Vec<i64> {
     let v = t.tensor(name).unwrap_or_else(|e| panic!("{name}: {e}"));
     assert_eq!(v.dtype(), safetensors::Dtype::I64, "{name}");
-    v.data().chunks_exact(8).map(|b| i64::from_le_bytes(b.try_into().unwrap())).collect()
+    v.data()
+        .chunks_exact(8)
+        .map(|b| i64::from_le_bytes(b.try_into().unwrap()))
+        .collect()
 }
 
 fn scenes() -> Vec<Scene> {
@@ -159,16 +236,37 @@ fn scenes() -> Vec<Scene> {
     let mut out = Vec::new();
     for split in [Split::Train, Split::Val, Split::Test] {
         let mut index = 0;
-        for f in files(a).iter().filter(|p| p.parent().unwrap().ends_with(split.name())) {
+        for f in files(a)
+            .iter()
+            .filter(|p| p.parent().unwrap().ends_with(split.name()))
+        {
             let bytes = std::fs::read(f).unwrap();
             let t = SafeTensors::deserialize(&bytes).unwrap();
             let s = t.tensor("seed").unwrap().shape()[0];
-            assert_eq!(t.tensor("xyzs").unwrap().shape(), [s, MAX_OBJECTS, NUM_PTS, 3]);
+            assert_eq!(
+                t.tensor("xyzs").unwrap().shape(),
+                [s, MAX_OBJECTS, NUM_PTS, 3]
+            );
             assert_eq!(t.tensor("obj_poses").unwrap().shape(), [s, MAX_OBJECTS, 12]);
             assert_eq!(t.tensor("selection_sentence").unwrap().shape(), [s, 9]);
-            let (xyz, cen, sp, op) = (f32s(&t, "xyzs"), f32s(&t, "centroids"), f32s(&t, "struct_pose"), f32s(&t, "obj_poses"));
-            let (nobj, isq, sel, st) = (i64s(&t, "num_objects"), i64s(&t, "is_query"), i64s(&t, "selection_sentence"), i64s(&t, "structure_sentence"));
-            let (kind, rt, seed, nq) = (i64s(&t, "structure_kind"), i64s(&t, "reference_type"), i64s(&t, "seed"), i64s(&t, "num_query"));
+            let (xyz, cen, sp, op) = (
+                f32s(&t, "xyzs"),
+                f32s(&t, "centroids"),
+                f32s(&t, "struct_pose"),
+                f32s(&t, "obj_poses"),
+            );
+            let (nobj, isq, sel, st) = (
+                i64s(&t, "num_objects"),
+                i64s(&t, "is_query"),
+                i64s(&t, "selection_sentence"),
+                i64s(&t, "structure_sentence"),
+            );
+            let (kind, rt, seed, nq) = (
+                i64s(&t, "structure_kind"),
+                i64s(&t, "reference_type"),
+                i64s(&t, "seed"),
+                i64s(&t, "num_query"),
+            );
             let rgb = f32s(&t, "rgbs");
             let sym = i64s(&t, "symmetry");
             let class = i64s(&t, "class");
@@ -176,12 +274,22 @@ fn scenes() -> Vec<Scene> {
             let m = MAX_OBJECTS;
             for j in 0..s {
                 let n = nobj[j] as usize;
-                let x3 = |v: &[f32]| v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>();
-                let x12 = |v: &[f32]| v.chunks_exact(12).map(|c| <[f32; 12]>::try_from(c).unwrap()).collect::<Vec<_>>();
+                let x3 = |v: &[f32]| {
+                    v.chunks_exact(3)
+                        .map(|c| [c[0], c[1], c[2]])
+                        .collect::<Vec<_>>()
+                };
+                let x12 = |v: &[f32]| {
+                    v.chunks_exact(12)
+                        .map(|c| <[f32; 12]>::try_from(c).unwrap())
+                        .collect::<Vec<_>>()
+                };
                 let pts = x3(&xyz[j * m * NUM_PTS * 3..(j + 1) * m * NUM_PTS * 3]);
                 // padding is zeros (points and colours) and -1 in is_query
                 assert!(pts[n * NUM_PTS..].iter().all(|p| *p == [0.0; 3]));
-                assert!(rgb[(j * m + n) * NUM_PTS * 3..(j + 1) * m * NUM_PTS * 3].iter().all(|&c| c == 0.0));
+                assert!(rgb[(j * m + n) * NUM_PTS * 3..(j + 1) * m * NUM_PTS * 3]
+                    .iter()
+                    .all(|&c| c == 0.0));
                 assert!(isq[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
                 assert!(sym[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
                 assert!(class[j * m + n..(j + 1) * m].iter().all(|&q| q == -1));
@@ -218,10 +326,24 @@ fn regenerate(sc: &Scene, v: &Vocab) -> (Scenario, Vec<Pose>) {
     assert_eq!(kind, scene_kind(&StructureKind::ALL, sc.index));
     let s = generate_with(kind, sc.seed, v, false, sc.split.band());
     let w = world_of(&s);
-    let obs = observe(&w, &s, &Config { num_pts: NUM_PTS, ..Config::default() }, v, &mut observation_rng(kind, sc.seed));
+    let obs = observe(
+        &w,
+        &s,
+        &Config {
+            num_pts: NUM_PTS,
+            ..Config::default()
+        },
+        v,
+        &mut observation_rng(kind, sc.seed),
+    );
     assert_eq!(s.objects.len(), sc.n);
     for (k, c) in obs.clouds.iter().enumerate() {
-        assert_eq!(c.xyz, sc.cloud(k), "scene {} object {k}: cloud differs", sc.seed);
+        assert_eq!(
+            c.xyz,
+            sc.cloud(k),
+            "scene {} object {k}: cloud differs",
+            sc.seed
+        );
         assert_eq!(structformer_runtime::pct::center(&c.xyz), sc.centroids[k]);
         assert!(c.observed >= 30);
     }
@@ -254,11 +376,23 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
         // structure frame: (Rz(rotation), (x, y, 0))
         let ts = pose_from12(&sc.struct_pose);
         assert!((ts.translation - Vector::new(st.x, st.y, 0.0)).length() < 1e-6);
-        assert!((yaw_of(&ts) - st.rotation).abs() < 1e-5 && (ts.rotation * Vector::Z - Vector::Z).length() < 1e-6);
+        assert!(
+            (yaw_of(&ts) - st.rotation).abs() < 1e-5
+                && (ts.rotation * Vector::Z - Vector::Z).length() < 1e-6
+        );
         for (i, o) in s.objects.iter().enumerate() {
-            assert_eq!(sc.symmetry[i], o.symmetry as i64, "scene {} object {i}", sc.seed);
+            assert_eq!(
+                sc.symmetry[i], o.symmetry as i64,
+                "scene {} object {i}",
+                sc.seed
+            );
             // the class index names the regenerated object's class in the manifest's list
-            assert_eq!(CLASSES.get(sc.class[i] as usize), Some(&o.class.as_str()), "scene {} object {i}", sc.seed);
+            assert_eq!(
+                CLASSES.get(sc.class[i] as usize),
+                Some(&o.class.as_str()),
+                "scene {} object {i}",
+                sc.seed
+            );
         }
         for (k, (&i, goal)) in s.query.iter().zip(&s.goals).enumerate() {
             let (c, op, sym) = (sc.centroids[i], &sc.obj_poses[i], sc.symmetry[i]);
@@ -273,8 +407,16 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
             // firmware's motion is a turn about z only, so its tilt is the initial one)
             let yaw = yaw_diff(yaw_of(&t), yaw_of(goal), sym);
             (worst_pos, worst_yaw) = (worst_pos.max(pos), worst_yaw.max(yaw));
-            assert!(pos < 1e-4, "scene {} query {k}: goal missed by {pos} m", sc.seed);
-            assert!(yaw < 1e-3, "scene {} query {k}: yaw off by {yaw} rad (symmetry {sym})", sc.seed);
+            assert!(
+                pos < 1e-4,
+                "scene {} query {k}: goal missed by {pos} m",
+                sc.seed
+            );
+            assert!(
+                yaw < 1e-3,
+                "scene {} query {k}: yaw off by {yaw} rad (symmetry {sym})",
+                sc.seed
+            );
             // the full SPEC 5 motion p' = T_s (R_k (p - c) + t_k) takes the object frame to the
             // goal modulo symmetry
             let motion = ts * pose_from12(op) * Pose::from_translation(-v3(c));
@@ -286,17 +428,36 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
             // n-fold ones, and the goal itself for objects without symmetry
             let lyaw = op[6].atan2(op[3]);
             match sym {
-                0 => assert!(lyaw.abs() < 1e-3, "scene {} query {k}: round object's label yaw {lyaw}", sc.seed),
+                0 => assert!(
+                    lyaw.abs() < 1e-3,
+                    "scene {} query {k}: round object's label yaw {lyaw}",
+                    sc.seed
+                ),
                 1 => assert!(g.rotation.angle_between(goal.rotation) < 1e-3),
-                n => assert!(lyaw.abs() <= std::f32::consts::PI / n as f32 + 1e-3, "scene {} query {k}: label yaw {lyaw}", sc.seed),
+                n => assert!(
+                    lyaw.abs() <= std::f32::consts::PI / n as f32 + 1e-3,
+                    "scene {} query {k}: label yaw {lyaw}",
+                    sc.seed
+                ),
             }
             symmetric += (sym != 1) as usize;
             // and the moved cloud's centroid is c' = R_delta (c - o_i) + o_g
             let rd = g.rotation * initial[i].rotation.inverse();
             let want = rd * (v3(c) - initial[i].translation) + goal.translation;
-            let moved: Vec<[f32; 3]> = sc.cloud(i).iter().map(|p| { let q = motion * v3(*p); [q.x, q.y, q.z] }).collect();
+            let moved: Vec<[f32; 3]> = sc
+                .cloud(i)
+                .iter()
+                .map(|p| {
+                    let q = motion * v3(*p);
+                    [q.x, q.y, q.z]
+                })
+                .collect();
             let got = v3(structformer_runtime::pct::center(&moved));
-            assert!((got - want).length() < 1e-5, "scene {} query {k}: moved centroid {got:?} vs {want:?}", sc.seed);
+            assert!(
+                (got - want).length() < 1e-5,
+                "scene {} query {k}: moved centroid {got:?} vs {want:?}",
+                sc.seed
+            );
             checked += 1;
         }
         // non-query objects carry zero poses
@@ -304,8 +465,13 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
             assert_eq!(sc.obj_poses[i], [0.0; 12]);
         }
     }
-    assert!(symmetric >= 5, "only {symmetric} symmetric query objects checked");
-    eprintln!("{checked} query objects; worst position error {worst_pos:.2e} m, yaw {worst_yaw:.2e} rad");
+    assert!(
+        symmetric >= 5,
+        "only {symmetric} symmetric query objects checked"
+    );
+    eprintln!(
+        "{checked} query objects; worst position error {worst_pos:.2e} m, yaw {worst_yaw:.2e} rad"
+    );
     assert!(checked >= 25);
 }
 
@@ -321,22 +487,47 @@ fn selection_labels_tokens_and_reference_types_match_the_query() {
             if Some(i) == s.anchor {
                 assert!(!q);
             } else {
-                assert_eq!(q, matches_query(&s.instruction.query, o, anchor), "scene {} object {i}: {}", sc.seed, s.text);
+                assert_eq!(
+                    q,
+                    matches_query(&s.instruction.query, o, anchor),
+                    "scene {} object {i}: {}",
+                    sc.seed,
+                    s.text
+                );
             }
         }
         assert_eq!(sc.num_query as usize, s.query.len());
-        assert_eq!(sc.is_query.iter().filter(|&&q| q == 1).count(), s.query.len());
-        assert_eq!(sc.selection, s.structured.selection_ids(&v).map(|t| t as i64));
-        assert_eq!(sc.structure, s.structured.structure_ids(&v).map(|t| t as i64));
+        assert_eq!(
+            sc.is_query.iter().filter(|&&q| q == 1).count(),
+            s.query.len()
+        );
+        assert_eq!(
+            sc.selection,
+            s.structured.selection_ids(&v).map(|t| t as i64)
+        );
+        assert_eq!(
+            sc.structure,
+            s.structured.structure_ids(&v).map(|t| t as i64)
+        );
         // explicit comparators in relational queries
         let rt = REFERENCE_TYPES[sc.reference_type as usize];
         if let Some(cmp) = rt.strip_prefix("height_").or(rt.strip_prefix("volume_")) {
-            let ty = if rt.starts_with("height") { "height" } else { "volumn" };
-            assert_eq!(v.token(sc.selection[5] as u32), Some(format!("{ty}:{cmp}").as_str()));
+            let ty = if rt.starts_with("height") {
+                "height"
+            } else {
+                "volumn"
+            };
+            assert_eq!(
+                v.token(sc.selection[5] as u32),
+                Some(format!("{ty}:{cmp}").as_str())
+            );
         } else {
             let kind = if rt.starts_with("same") { "MASK" } else { "" };
             let tok = v.token(sc.selection[5] as u32).unwrap();
-            assert!(tok.starts_with(rt.rsplit('_').next().unwrap()) && tok.ends_with(kind), "{rt} vs {tok}");
+            assert!(
+                tok.starts_with(rt.rsplit('_').next().unwrap()) && tok.ends_with(kind),
+                "{rt} vs {tok}"
+            );
         }
     }
 }
@@ -374,15 +565,25 @@ fn test_split_objects_have_novel_dimensions() {
     for sc in scenes() {
         let (s, _) = regenerate(&sc, &v);
         for o in &s.objects {
-            let Some((h, lo, hi)) = drawn_height(o) else { continue };
+            let Some((h, lo, hi)) = drawn_height(o) else {
+                continue;
+            };
             let cut = lo + 0.8 * (hi - lo);
             match sc.split.band() {
                 DimBand::Test => {
-                    assert!(h >= cut - 1e-6 && h <= hi + 1e-6, "{} height {h} outside the test band [{cut}, {hi}]", o.class);
+                    assert!(
+                        h >= cut - 1e-6 && h <= hi + 1e-6,
+                        "{} height {h} outside the test band [{cut}, {hi}]",
+                        o.class
+                    );
                     test += 1;
                 }
                 _ => {
-                    assert!(h >= lo - 1e-6 && h <= cut + 1e-6, "{} height {h} outside the train band [{lo}, {cut}]", o.class);
+                    assert!(
+                        h >= lo - 1e-6 && h <= cut + 1e-6,
+                        "{} height {h} outside the train band [{lo}, {cut}]",
+                        o.class
+                    );
                     train += 1;
                 }
             }
@@ -396,24 +597,52 @@ fn test_split_objects_have_novel_dimensions() {
 fn a_reference_filter_keeps_only_its_types_and_refuses_impossible_ones() {
     let v = Vocab::project();
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("datagen_class_only");
-    let keep = ["direct_class", "same_class"].map(|n| REFERENCE_TYPES.iter().position(|t| *t == n).unwrap());
-    let cfg = GenConfig { structures: vec![StructureKind::Circle, StructureKind::Line], scenes: 6, val_frac: 0.0, test_frac: 0.0, references: keep.to_vec(), ..config(out.clone(), 2) };
+    let keep = ["direct_class", "same_class"]
+        .map(|n| REFERENCE_TYPES.iter().position(|t| *t == n).unwrap());
+    let cfg = GenConfig {
+        structures: vec![StructureKind::Circle, StructureKind::Line],
+        scenes: 6,
+        val_frac: 0.0,
+        test_frac: 0.0,
+        references: keep.to_vec(),
+        ..config(out.clone(), 2)
+    };
     let sum = run(&cfg, &v).expect("class-only gen-data");
     // most circle and line scenes refer by colour, material or a comparison: they were rejected
-    assert!(sum.manifest.splits["train"].rejects >= 3, "{:?}", sum.manifest.splits["train"]);
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
-    assert_eq!(m["references"], serde_json::json!(["direct_class", "same_class"]));
+    assert!(
+        sum.manifest.splits["train"].rejects >= 3,
+        "{:?}",
+        sum.manifest.splits["train"]
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        m["references"],
+        serde_json::json!(["direct_class", "same_class"])
+    );
     let mut seen = 0;
     for f in files(&out) {
         let bytes = std::fs::read(&f).unwrap();
         let t = SafeTensors::deserialize(&bytes).unwrap();
         for rt in i64s(&t, "reference_type") {
-            assert!(keep.contains(&(rt as usize)), "{}: reference type {}", f.display(), REFERENCE_TYPES[rt as usize]);
+            assert!(
+                keep.contains(&(rt as usize)),
+                "{}: reference type {}",
+                f.display(),
+                REFERENCE_TYPES[rt as usize]
+            );
             seen += 1;
         }
     }
     assert_eq!(seen, 6);
     // towers never refer by class: an error, not 4096 rejected seeds per scene
-    let e = run(&GenConfig { structures: vec![StructureKind::Tower], ..cfg }, &v).unwrap_err();
+    let e = run(
+        &GenConfig {
+            structures: vec![StructureKind::Tower],
+            ..cfg
+        },
+        &v,
+    )
+    .unwrap_err();
     assert!(e.contains("tower") && e.contains("direct_class"), "{e}");
 }

@@ -20,7 +20,21 @@ fn eval_n(name: &str, episodes: &str, extra: &[&str]) -> (i32, String, String, O
     let _ = std::fs::remove_file(&json);
     let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default.sfw");
     let out = Command::new(BIN)
-        .args(["eval", "--planner", "model", "--structure", "tower", "--episodes", episodes, "--seed", "5", "--objects", "test", "--criteria", "instruction"])
+        .args([
+            "eval",
+            "--planner",
+            "model",
+            "--structure",
+            "tower",
+            "--episodes",
+            episodes,
+            "--seed",
+            "5",
+            "--objects",
+            "test",
+            "--criteria",
+            "instruction",
+        ])
         .arg("--model")
         .arg(&model)
         .arg("--json")
@@ -28,9 +42,16 @@ fn eval_n(name: &str, episodes: &str, extra: &[&str]) -> (i32, String, String, O
         .args(extra)
         .output()
         .expect("run firmware-sim");
-    let v = std::fs::read(&json).ok().map(|b| serde_json::from_slice(&b).expect("eval JSON"));
+    let v = std::fs::read(&json)
+        .ok()
+        .map(|b| serde_json::from_slice(&b).expect("eval JSON"));
     let _ = std::fs::remove_file(&json);
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned(), String::from_utf8_lossy(&out.stdout).into_owned(), v)
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        v,
+    )
 }
 
 /// An episode without its wall-clock times.
@@ -52,11 +73,18 @@ fn best_of_reports_the_critic_and_only_reruns_an_episode_exactly() {
     assert_eq!(eps.len(), 2);
     for e in eps {
         let c = &e["critic"];
-        let scores = c["scores"].as_array().expect("critic scores in a best-of episode");
+        let scores = c["scores"]
+            .as_array()
+            .expect("critic scores in a best-of episode");
         assert_eq!(scores.len(), 3);
         assert!(c["chosen"].as_u64().unwrap() < 3);
         for s in scores {
-            let s: Vec<f64> = s.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let s: Vec<f64> = s
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
             assert_eq!(s.len(), 5);
             assert!(s.iter().all(|v| v.is_finite() && *v >= 0.0), "{s:?}");
         }
@@ -67,13 +95,20 @@ fn best_of_reports_the_critic_and_only_reruns_an_episode_exactly() {
     let one = one.unwrap();
     let only = one["episodes"].as_array().unwrap();
     assert_eq!(only.len(), 1);
-    assert_eq!(timeless(&only[0]), timeless(&eps[1]), "--only 1 is the whole run's episode 1");
+    assert_eq!(
+        timeless(&only[0]),
+        timeless(&eps[1]),
+        "--only 1 is the whole run's episode 1"
+    );
 
     let (rc, err, det) = eval("det", &["--only", "0"]);
     assert_eq!(rc, 0, "{err}");
     let det = det.unwrap();
     assert_eq!(det["planning"], "deterministic");
-    assert!(det["episodes"][0].get("critic").is_none(), "one-sample planning reports no critic");
+    assert!(
+        det["episodes"][0].get("critic").is_none(),
+        "one-sample planning reports no critic"
+    );
 
     let (rc, err, none) = eval("bad", &["--only", "2"]);
     assert_eq!(rc, 2);
@@ -88,10 +123,18 @@ fn choices_names_the_episodes_where_a_sample_is_carried_out() {
     assert!(json.is_none(), "--choices carries nothing out");
     let line = out.lines().last().unwrap_or_default();
     let list = line.rsplit("--only ").next().unwrap_or_default().trim();
-    assert!(line.starts_with("tower: ") && !list.is_empty(), "seed 5's towers have episodes where a sample wins: {out}");
-    let listed: Vec<u64> = list.split(',').map(|k| k.parse().expect("an episode index")).collect();
+    assert!(
+        line.starts_with("tower: ") && !list.is_empty(),
+        "seed 5's towers have episodes where a sample wins: {out}"
+    );
+    let listed: Vec<u64> = list
+        .split(',')
+        .map(|k| k.parse().expect("an episode index"))
+        .collect();
     // carried out, a listed episode and an unlisted one: a sample exactly in the listed one
-    let unlisted = (0..6).find(|k| !listed.contains(k)).expect("an episode without a sample");
+    let unlisted = (0..6)
+        .find(|k| !listed.contains(k))
+        .expect("an episode without a sample");
     let pair = [listed[0].min(unlisted), listed[0].max(unlisted)];
     let only = format!("{},{}", pair[0], pair[1]);
     let (rc, err, _, run) = eval_n("choices_run", "6", &["--best-of", "8", "--only", &only]);

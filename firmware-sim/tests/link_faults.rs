@@ -14,7 +14,17 @@ fn eval(name: &str, extra: &[&str]) -> Value {
     let _ = std::fs::remove_file(&json);
     let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default.sfw");
     let out = Command::new(BIN)
-        .args(["eval", "--planner", "model", "--structure", "tower", "--episodes", "4", "--seed", "11"])
+        .args([
+            "eval",
+            "--planner",
+            "model",
+            "--structure",
+            "tower",
+            "--episodes",
+            "4",
+            "--seed",
+            "11",
+        ])
         .arg("--model")
         .arg(&model)
         .arg("--json")
@@ -22,7 +32,11 @@ fn eval(name: &str, extra: &[&str]) -> Value {
         .args(extra)
         .output()
         .expect("run firmware-sim");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v = serde_json::from_slice(&std::fs::read(&json).expect("eval JSON")).expect("JSON");
     let _ = std::fs::remove_file(&json);
     v
@@ -40,22 +54,49 @@ fn untimed(e: &Value) -> Value {
 #[test]
 fn faulty_episodes_equal_the_fault_free_ones_or_end_with_a_named_link_error() {
     let clean = eval("clean", &[]);
-    let faults = ["--link-faults", "flip=1e-3,drop=1e-3,lose=0.01,dup=0.01,trunc=0.01,delay=0.01,reset=0.5", "--fault-seed", "3"];
+    let faults = [
+        "--link-faults",
+        "flip=1e-3,drop=1e-3,lose=0.01,dup=0.01,trunc=0.01,delay=0.01,reset=0.5",
+        "--fault-seed",
+        "3",
+    ];
     let faulty = eval("faulty", &faults);
-    let (clean, faulty) = (clean["episodes"].as_array().unwrap(), faulty["episodes"].as_array().unwrap());
+    let (clean, faulty) = (
+        clean["episodes"].as_array().unwrap(),
+        faulty["episodes"].as_array().unwrap(),
+    );
     assert_eq!(clean.len(), faulty.len());
     let (mut completed, mut injected) = (0, 0);
     for (c, f) in clean.iter().zip(faulty) {
         let link = &f["link"];
-        injected += link["injected"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum::<u64>();
-        assert_eq!(c["link"]["injected"]["flip"], 0, "no faults without --link-faults");
+        injected += link["injected"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum::<u64>();
+        assert_eq!(
+            c["link"]["injected"]["flip"], 0,
+            "no faults without --link-faults"
+        );
         if untimed(c) == untimed(f) {
             completed += 1;
-            assert_eq!(link["commands_executed"].as_u64().unwrap() as usize, c["execution_order"].as_array().unwrap().len());
+            assert_eq!(
+                link["commands_executed"].as_u64().unwrap() as usize,
+                c["execution_order"].as_array().unwrap().len()
+            );
         } else {
             // aborted by the link: named, and nothing moved
-            let failures: Vec<&str> = f["failures"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-            assert!(failures.iter().any(|m| m.starts_with("planner: link: ")), "{failures:?}");
+            let failures: Vec<&str> = f["failures"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_str().unwrap())
+                .collect();
+            assert!(
+                failures.iter().any(|m| m.starts_with("planner: link: ")),
+                "{failures:?}"
+            );
             assert!(f["plan"].is_null() && link["commands_executed"] == 0, "{f}");
         }
     }
@@ -75,7 +116,10 @@ fn a_link_that_loses_everything_is_a_named_timeout() {
     let v = eval("dead", &["--link-faults", "lose=1"]);
     for e in v["episodes"].as_array().unwrap() {
         let f = e["failures"][0].as_str().unwrap();
-        assert!(f.starts_with("planner: link: timeout: no valid answer to chunk 0 of"), "{f}");
+        assert!(
+            f.starts_with("planner: link: timeout: no valid answer to chunk 0 of"),
+            "{f}"
+        );
         assert_eq!(e["link"]["commands_executed"], 0);
         assert_eq!(e["link"]["retries"], 16);
     }

@@ -2,13 +2,15 @@
 //! converted in-process) run as firmware behind the framed link on generated
 //! scenes. Planning step only (no pick-and-place physics); success is not asserted.
 
-use firmware_sim::sim::camera::{capture, object_clouds, Camera};
-use firmware_sim::eval::{world_of, Config};
-use firmware_sim::firmware::link::{decode_replies, run_request, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject};
 use firmware_proto::link::ReplyBuf;
+use firmware_sim::eval::{world_of, Config};
+use firmware_sim::firmware::link::{
+    decode_replies, run_request, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject,
+};
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Observation, PlanError, Planner, Target};
 use firmware_sim::rng::Rng;
+use firmware_sim::sim::camera::{capture, object_clouds, Camera};
 use firmware_sim::task::scene::{generate, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use std::path::Path;
@@ -23,32 +25,56 @@ fn golden_model() -> ModelBytes {
     let input = |net: &str| {
         let dir = golden.join(net);
         ModelDirInput {
-            state_dict: read_checkpoint(&dir.join("model.tar")).expect("model.tar").state_dict,
+            state_dict: read_checkpoint(&dir.join("model.tar"))
+                .expect("model.tar")
+                .state_dict,
             config: read_config(&dir.join("config.yaml")).expect("config.yaml"),
             vocab: Some(read_vocab(&dir.join("type_vocabs.json")).expect("vocabulary")),
         }
     };
-    let bytes = convert_with(&[input("selection"), input("pose")], ConvertOptions::default()).expect("convert golden checkpoints");
+    let bytes = convert_with(
+        &[input("selection"), input("pose")],
+        ConvertOptions::default(),
+    )
+    .expect("convert golden checkpoints");
     ModelBytes::new(&bytes)
 }
 
 /// The observation an episode starts from (as `eval::run_episode` takes it).
 fn observation(kind: StructureKind, seed: u64) -> Observation {
     let v = Vocab::project();
-    let cfg = Config { cam_width: 160, cam_height: 120, ..Default::default() };
+    let cfg = Config {
+        cam_width: 160,
+        cam_height: 120,
+        ..Default::default()
+    };
     let s = generate(kind, seed, &v, cfg.original_comparators);
     let w = world_of(&s);
     let mut rng = Rng::derive(seed, 0xca3e_0000 + kind as u64);
-    let fr = capture(&w, &Camera::scene(cfg.cam_width, cfg.cam_height), Some(&mut rng));
+    let fr = capture(
+        &w,
+        &Camera::scene(cfg.cam_width, cfg.cam_height),
+        Some(&mut rng),
+    );
     let clouds = object_clouds(&fr, w.objects.len(), cfg.num_pts, &mut rng);
-    Observation { clouds, structure_tokens: s.structured.structure_ids(&v), selection_tokens: s.structured.selection_ids(&v), text: s.text.clone() }
+    Observation {
+        clouds,
+        structure_tokens: s.structured.structure_ids(&v),
+        selection_tokens: s.structured.selection_ids(&v),
+        text: s.text.clone(),
+    }
 }
 
 #[test]
 fn golden_model_plans_through_the_link_deterministically() {
     let model = golden_model();
     let mut planned = 0;
-    for (kind, seed) in [(StructureKind::Circle, 1u64), (StructureKind::Line, 2), (StructureKind::Tower, 3), (StructureKind::Dinner, 4)] {
+    for (kind, seed) in [
+        (StructureKind::Circle, 1u64),
+        (StructureKind::Line, 2),
+        (StructureKind::Tower, 3),
+        (StructureKind::Dinner, 4),
+    ] {
         let obs = observation(kind, seed);
         let sent = obs.clouds.iter().filter(|c| !c.xyz.is_empty()).count();
         let mut p = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap());
@@ -58,44 +84,107 @@ fn golden_model_plans_through_the_link_deterministically() {
                 planned += 1;
                 // one logit per object sent, in its order; the selection is the positive ones
                 assert_eq!(p.last_selection.len(), sent, "{kind:?}");
-                let positive: Vec<usize> = p.last_selection.iter().filter(|(_, l)| *l > 0.0).map(|(i, _)| *i as usize).collect();
+                let positive: Vec<usize> = p
+                    .last_selection
+                    .iter()
+                    .filter(|(_, l)| *l > 0.0)
+                    .map(|(i, _)| *i as usize)
+                    .collect();
                 assert_eq!(plan.selection, positive);
                 // one PickPlace per selected object, in decoding order (input order), all finite
                 assert_eq!(plan.moves.len(), plan.selection.len(), "{kind:?}");
-                assert_eq!(plan.moves.iter().map(|m| m.object).collect::<Vec<_>>(), plan.selection);
-                assert!(plan.moves.iter().all(|m| m.is_finite() && matches!(m.target, Target::Motion { .. })));
+                assert_eq!(
+                    plan.moves.iter().map(|m| m.object).collect::<Vec<_>>(),
+                    plan.selection
+                );
+                assert!(plan
+                    .moves
+                    .iter()
+                    .all(|m| m.is_finite() && matches!(m.target, Target::Motion { .. })));
                 let (structure, poses) = p.last_poses.clone().expect("poses reported");
                 assert!(structure.iter().all(|v| v.is_finite()));
-                assert_eq!(poses.iter().map(|(i, _)| *i as usize).collect::<Vec<_>>(), plan.selection);
+                assert_eq!(
+                    poses.iter().map(|(i, _)| *i as usize).collect::<Vec<_>>(),
+                    plan.selection
+                );
                 // deterministic: a fresh firmware and the same firmware again give the same bytes
                 let bytes = postcard::to_allocvec(&plan).unwrap();
                 let mut q = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap());
-                assert_eq!(postcard::to_allocvec(&q.plan(&obs).unwrap()).unwrap(), bytes, "{kind:?}");
-                assert_eq!(postcard::to_allocvec(&p.plan(&obs).unwrap()).unwrap(), bytes, "{kind:?}");
+                assert_eq!(
+                    postcard::to_allocvec(&q.plan(&obs).unwrap()).unwrap(),
+                    bytes,
+                    "{kind:?}"
+                );
+                assert_eq!(
+                    postcard::to_allocvec(&p.plan(&obs).unwrap()).unwrap(),
+                    bytes,
+                    "{kind:?}"
+                );
                 // sampled decoding: same seed, same bits
-                let mut a = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_sampling_seed(Some(7)));
-                let mut b = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_sampling_seed(Some(7)));
+                let mut a = LinkPlanner::new(
+                    RuntimeFirmware::new(model.clone())
+                        .unwrap()
+                        .with_sampling_seed(Some(7)),
+                );
+                let mut b = LinkPlanner::new(
+                    RuntimeFirmware::new(model.clone())
+                        .unwrap()
+                        .with_sampling_seed(Some(7)),
+                );
                 let pa = a.plan(&obs).unwrap();
-                assert_eq!(postcard::to_allocvec(&pa).unwrap(), postcard::to_allocvec(&b.plan(&obs).unwrap()).unwrap());
-                assert_eq!(pa.selection, plan.selection, "sampling affects only the poses");
+                assert_eq!(
+                    postcard::to_allocvec(&pa).unwrap(),
+                    postcard::to_allocvec(&b.plan(&obs).unwrap()).unwrap()
+                );
+                assert_eq!(
+                    pa.selection, plan.selection,
+                    "sampling affects only the poses"
+                );
                 assert!(a.last_scores.is_none(), "one sample reports no scores");
                 // best of 4 by the critic: every score reported, the critic's choice with the
                 // deterministic plan as candidate 0, same bits again
-                let best = Planning::Best { seed: 7, samples: 4 };
-                let mut c = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_planning(best));
+                let best = Planning::Best {
+                    seed: 7,
+                    samples: 4,
+                };
+                let mut c = LinkPlanner::new(
+                    RuntimeFirmware::new(model.clone())
+                        .unwrap()
+                        .with_planning(best),
+                );
                 let pc = c.plan(&obs).unwrap();
                 let (chosen, scores) = c.last_scores.clone().expect("scores reported");
                 assert_eq!(scores.len(), 4);
-                assert!(scores.iter().all(|s| s.iter().all(|v| v.is_finite())), "{scores:?}");
-                let as_score = |s: &[f32; 5]| Score { table: s[0], collision: s[1], support: s[2], structure: s[3], total: s[4] };
+                assert!(
+                    scores.iter().all(|s| s.iter().all(|v| v.is_finite())),
+                    "{scores:?}"
+                );
+                let as_score = |s: &[f32; 5]| Score {
+                    table: s[0],
+                    collision: s[1],
+                    support: s[2],
+                    structure: s[3],
+                    total: s[4],
+                };
                 let scored: Vec<Score> = scores.iter().map(as_score).collect();
                 assert_eq!(critic::best(&scored), Some(chosen as usize), "{scores:?}");
                 assert_eq!(pc.selection, plan.selection);
                 if chosen == 0 {
-                    assert_eq!(postcard::to_allocvec(&pc).unwrap(), bytes, "candidate 0 is the deterministic plan");
+                    assert_eq!(
+                        postcard::to_allocvec(&pc).unwrap(),
+                        bytes,
+                        "candidate 0 is the deterministic plan"
+                    );
                 }
-                let mut d = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap().with_planning(best));
-                assert_eq!(postcard::to_allocvec(&d.plan(&obs).unwrap()).unwrap(), postcard::to_allocvec(&pc).unwrap());
+                let mut d = LinkPlanner::new(
+                    RuntimeFirmware::new(model.clone())
+                        .unwrap()
+                        .with_planning(best),
+                );
+                assert_eq!(
+                    postcard::to_allocvec(&d.plan(&obs).unwrap()).unwrap(),
+                    postcard::to_allocvec(&pc).unwrap()
+                );
                 assert_eq!(d.last_scores, c.last_scores);
             }
             // the random networks may select more objects than the pose network takes (7 query,
@@ -113,19 +202,62 @@ fn golden_model_plans_through_the_link_deterministically() {
 #[test]
 fn bad_inputs_become_error_messages() {
     let mut fw = RuntimeFirmware::new(golden_model()).unwrap();
-    assert_eq!(fw.handle(HostMsg::Ping { seq: 3 }), vec![FirmwareMsg::Pong { seq: 3 }]);
-    let obj = |n: usize, v: f32| WireObject { id: 0, xyz: vec![[0.5, 0.0, v]; n], rgb: vec![[0.5; 3]; n] };
-    for objects in [vec![obj(10, 0.0)], vec![obj(1024, f32::NAN)], (0..20).map(|_| obj(1024, 0.0)).collect()] {
-        let r = fw.handle(HostMsg::Observe { seq: 9, structure: [0; 5], selection: [0; 9], objects });
-        assert!(matches!(&r[..], [FirmwareMsg::Error { seq: 9, .. }]), "{r:?}");
+    assert_eq!(
+        fw.handle(HostMsg::Ping { seq: 3 }),
+        vec![FirmwareMsg::Pong { seq: 3 }]
+    );
+    let obj = |n: usize, v: f32| WireObject {
+        id: 0,
+        xyz: vec![[0.5, 0.0, v]; n],
+        rgb: vec![[0.5; 3]; n],
+    };
+    for objects in [
+        vec![obj(10, 0.0)],
+        vec![obj(1024, f32::NAN)],
+        (0..20).map(|_| obj(1024, 0.0)).collect(),
+    ] {
+        let r = fw.handle(HostMsg::Observe {
+            seq: 9,
+            structure: [0; 5],
+            selection: [0; 9],
+            objects,
+        });
+        assert!(
+            matches!(&r[..], [FirmwareMsg::Error { seq: 9, .. }]),
+            "{r:?}"
+        );
     }
     // more samples than the firmware keeps scores for
-    let mut many = RuntimeFirmware::new(golden_model()).unwrap().with_planning(Planning::Best { seed: 1, samples: 65 });
-    let r = many.handle(HostMsg::Observe { seq: 4, structure: [0; 5], selection: [0; 9], objects: vec![obj(1024, 0.0)] });
-    assert!(matches!(&r[..], [FirmwareMsg::Error { seq: 4, message }] if message.contains("65 samples")), "{r:?}");
+    let mut many = RuntimeFirmware::new(golden_model())
+        .unwrap()
+        .with_planning(Planning::Best {
+            seed: 1,
+            samples: 65,
+        });
+    let r = many.handle(HostMsg::Observe {
+        seq: 4,
+        structure: [0; 5],
+        selection: [0; 9],
+        objects: vec![obj(1024, 0.0)],
+    });
+    assert!(
+        matches!(&r[..], [FirmwareMsg::Error { seq: 4, message }] if message.contains("65 samples")),
+        "{r:?}"
+    );
     // the replies of an error survive the reply buffer
-    let r = fw.handle(HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects: vec![obj(3, 0.0)] });
-    let request = postcard::to_allocvec(&HostMsg::Observe { seq: 1, structure: [0; 5], selection: [0; 9], objects: vec![obj(3, 0.0)] }).unwrap();
+    let r = fw.handle(HostMsg::Observe {
+        seq: 1,
+        structure: [0; 5],
+        selection: [0; 9],
+        objects: vec![obj(3, 0.0)],
+    });
+    let request = postcard::to_allocvec(&HostMsg::Observe {
+        seq: 1,
+        structure: [0; 5],
+        selection: [0; 9],
+        objects: vec![obj(3, 0.0)],
+    })
+    .unwrap();
     let mut buf = vec![0u8; firmware_proto::wire::MAX_REPLY];
     let mut out = ReplyBuf::new(&mut buf);
     run_request(&mut fw, 1, &request, &mut out);
@@ -135,7 +267,9 @@ fn bad_inputs_become_error_messages() {
     let mut out = ReplyBuf::new(&mut buf);
     run_request(&mut fw, 2, &[9, 9, 9], &mut out);
     let n = out.len();
-    assert!(matches!(&decode_replies(2, &buf[..n]).unwrap()[..], [FirmwareMsg::Error { seq: 2, message }] if message.starts_with("bad request")));
+    assert!(
+        matches!(&decode_replies(2, &buf[..n]).unwrap()[..], [FirmwareMsg::Error { seq: 2, message }] if message.starts_with("bad request"))
+    );
     // a file that is not a model is refused at construction
     assert!(RuntimeFirmware::new(ModelBytes::new(b"not a model file")).is_err());
 }
@@ -147,7 +281,17 @@ fn arena_beyond_the_firmware_memory_is_refused() {
     let model = golden_model();
     let need = RuntimeFirmware::new(model.clone()).unwrap().arena_bytes();
     assert!(need <= firmware_sim::firmware::model_planner::MAX_ARENA_BYTES);
-    let err = RuntimeFirmware::with_arena_limit(model.clone(), need - 1).err().expect("refused");
-    assert!(err.contains(&need.to_string()) && err.contains(&(need - 1).to_string()), "{err}");
-    assert_eq!(RuntimeFirmware::with_arena_limit(model, need).unwrap().arena_bytes(), need);
+    let err = RuntimeFirmware::with_arena_limit(model.clone(), need - 1)
+        .err()
+        .expect("refused");
+    assert!(
+        err.contains(&need.to_string()) && err.contains(&(need - 1).to_string()),
+        "{err}"
+    );
+    assert_eq!(
+        RuntimeFirmware::with_arena_limit(model, need)
+            .unwrap()
+            .arena_bytes(),
+        need
+    );
 }

@@ -9,7 +9,14 @@ const CASES: &str = include_str!("data/parse_cases.tsv");
 /// The JSON object a line's expected tokens describe.
 fn expected(tokens: &str) -> Value {
     let mut top = Map::new();
-    for k in ["shape", "radius", "position_x", "position_y", "rotation", "query"] {
+    for k in [
+        "shape",
+        "radius",
+        "position_x",
+        "position_y",
+        "rotation",
+        "query",
+    ] {
         top.insert(k.into(), Value::Null);
     }
     let mut anchor = json!({"class": null, "color": null, "material": null});
@@ -37,15 +44,26 @@ fn expected(tokens: &str) -> Value {
 fn parse_command_passes_the_phrasing_table() {
     let exe = env!("CARGO_BIN_EXE_firmware-sim");
     let (mut n, mut failures) = (0, Vec::new());
-    for line in CASES.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
-        let (text, want) = line.split_once('\t').unwrap_or_else(|| panic!("no tab in {line:?}"));
+    for line in CASES
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+    {
+        let (text, want) = line
+            .split_once('\t')
+            .unwrap_or_else(|| panic!("no tab in {line:?}"));
         n += 1;
-        let out = Command::new(exe).args(["parse", text]).output().expect("run firmware-sim");
+        let out = Command::new(exe)
+            .args(["parse", text])
+            .output()
+            .expect("run firmware-sim");
         let stdout = String::from_utf8_lossy(&out.stdout);
         let stderr = String::from_utf8_lossy(&out.stderr);
         if let Some(msg) = want.strip_prefix("error: ") {
             if out.status.code() != Some(2) || !stderr.contains(msg) || !stdout.is_empty() {
-                failures.push(format!("{text:?}: want status 2 and {msg:?}, got {:?} {stdout} {stderr}", out.status.code()));
+                failures.push(format!(
+                    "{text:?}: want status 2 and {msg:?}, got {:?} {stdout} {stderr}",
+                    out.status.code()
+                ));
             }
             continue;
         }
@@ -62,7 +80,9 @@ fn parse_command_passes_the_phrasing_table() {
             }
         };
         if stdout.lines().count() != 1 || !stdout.starts_with("{\"shape\":") {
-            failures.push(format!("{text:?}: not one line starting with shape: {stdout}"));
+            failures.push(format!(
+                "{text:?}: not one line starting with shape: {stdout}"
+            ));
         }
         let want = expected(want);
         if got != want {
@@ -70,5 +90,10 @@ fn parse_command_passes_the_phrasing_table() {
         }
     }
     assert!(n >= 150, "only {n} phrasings");
-    assert!(failures.is_empty(), "{} of {n} phrasings wrong:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {n} phrasings wrong:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }

@@ -3,9 +3,11 @@
 //! its bins are the vocabulary's, and every sentence `scene::render` writes parses back to
 //! the tokens `scene::structured` gives.
 
-use firmware_sim::task::objects;
 use firmware_sim::rng::Rng;
-use firmware_sim::task::scene::{self, Attr, Cmp, Instruction, Prop, Query, StructureKind, StructureParams};
+use firmware_sim::task::objects;
+use firmware_sim::task::scene::{
+    self, Attr, Cmp, Instruction, Prop, Query, StructureKind, StructureParams,
+};
 use firmware_sim::task::vocab::Vocab;
 use structformer_runtime::language::{self, vocab as lv};
 
@@ -13,19 +15,40 @@ use structformer_runtime::language::{self, vocab as lv};
 fn every_parser_token_is_in_the_vocabulary() {
     let v = Vocab::project();
     let mut toks: Vec<&str> = Vec::new();
-    toks.extend(lv::Class::NAMES.iter().map(|n| lv::Class::from_name(n).unwrap().token()));
-    toks.extend(lv::Color::NAMES.iter().map(|n| lv::Color::from_name(n).unwrap().token()));
-    toks.extend(lv::Material::NAMES.iter().map(|n| lv::Material::from_name(n).unwrap().token()));
+    toks.extend(
+        lv::Class::NAMES
+            .iter()
+            .map(|n| lv::Class::from_name(n).unwrap().token()),
+    );
+    toks.extend(
+        lv::Color::NAMES
+            .iter()
+            .map(|n| lv::Color::from_name(n).unwrap().token()),
+    );
+    toks.extend(
+        lv::Material::NAMES
+            .iter()
+            .map(|n| lv::Material::from_name(n).unwrap().token()),
+    );
     toks.extend(lv::Shape::ALL.iter().map(|s| s.token()));
     for a in [lv::Attr::Class, lv::Attr::Color, lv::Attr::Material] {
         toks.push(a.mask_token());
     }
     for p in [lv::Prop::Height, lv::Prop::Volume] {
-        for c in [lv::Comparator::Less, lv::Comparator::Greater, lv::Comparator::Equal] {
+        for c in [
+            lv::Comparator::Less,
+            lv::Comparator::Greater,
+            lv::Comparator::Equal,
+        ] {
             toks.push(lv::compare_token(p, c));
         }
     }
-    for f in [lv::Field::Radius, lv::Field::PositionX, lv::Field::PositionY, lv::Field::Rotation] {
+    for f in [
+        lv::Field::Radius,
+        lv::Field::PositionX,
+        lv::Field::PositionY,
+        lv::Field::Rotation,
+    ] {
         let c = v.continuous(f.name()).expect("continuous field");
         assert_eq!(c.bins, usize::from(f.bins()), "{}", f.name());
         assert_eq!((c.min, c.max), f.range(), "{}", f.name());
@@ -42,7 +65,10 @@ fn every_parser_token_is_in_the_vocabulary() {
     assert_eq!(lv::Class::NAMES, v.discrete("class"));
     assert_eq!(lv::Color::NAMES, v.discrete("color"));
     assert_eq!(lv::Material::NAMES, v.discrete("material"));
-    assert_eq!(lv::Shape::ALL.map(|s| s.name()).as_slice(), v.discrete("shape"));
+    assert_eq!(
+        lv::Shape::ALL.map(|s| s.name()).as_slice(),
+        v.discrete("shape")
+    );
     for t in toks {
         assert!(v.id(t).is_some(), "{t} not in the vocabulary");
     }
@@ -73,13 +99,22 @@ fn every_rendering_of_the_generator_parses_back_to_its_tokens() {
     let v = Vocab::project();
     let mut queries = Vec::new();
     for c in objects::CLASSES {
-        queries.push(Query::Direct { attr: Attr::Class, value: c.into() });
+        queries.push(Query::Direct {
+            attr: Attr::Class,
+            value: c.into(),
+        });
     }
     for c in objects::COLORS {
-        queries.push(Query::Direct { attr: Attr::Color, value: c.into() });
+        queries.push(Query::Direct {
+            attr: Attr::Color,
+            value: c.into(),
+        });
     }
     for m in objects::MATERIALS {
-        queries.push(Query::Direct { attr: Attr::Material, value: m.into() });
+        queries.push(Query::Direct {
+            attr: Attr::Material,
+            value: m.into(),
+        });
     }
     for attr in [Attr::Class, Attr::Color, Attr::Material] {
         queries.push(Query::SameAs { attr });
@@ -96,10 +131,28 @@ fn every_rendering_of_the_generator_parses_back_to_its_tokens() {
             // every bin of every field over the queries, and every anchor class
             let k = qi + kind as usize;
             let rotation = -2.9 + 1.5 * (k % 4) as f32;
-            let (x, y) = (0.15 + 0.33 * (k % 3) as f32, -0.4 + 0.33 * ((k / 3) % 3) as f32);
-            let radius = matches!(kind, StructureKind::Circle | StructureKind::Line).then_some(0.05 + 0.1 * (k % 3) as f32);
-            let anchor = objects::make(objects::CLASSES[k % 35], objects::COLORS[k % 6], objects::MATERIALS[k % 3], &mut r);
-            let ins = Instruction { structure: StructureParams { kind, rotation, x, y, radius }, query: q.clone() };
+            let (x, y) = (
+                0.15 + 0.33 * (k % 3) as f32,
+                -0.4 + 0.33 * ((k / 3) % 3) as f32,
+            );
+            let radius = matches!(kind, StructureKind::Circle | StructureKind::Line)
+                .then_some(0.05 + 0.1 * (k % 3) as f32);
+            let anchor = objects::make(
+                objects::CLASSES[k % 35],
+                objects::COLORS[k % 6],
+                objects::MATERIALS[k % 3],
+                &mut r,
+            );
+            let ins = Instruction {
+                structure: StructureParams {
+                    kind,
+                    rotation,
+                    x,
+                    y,
+                    radius,
+                },
+                query: q.clone(),
+            };
             let text = scene::render(&ins, Some(&anchor), &v);
             let want = scene::structured(&ins, Some(&anchor), &v, false).selection;
             let p = language::parse(&text).unwrap_or_else(|e| panic!("{text}: {e}"));

@@ -29,8 +29,14 @@ pub enum Failure {
     Panic(String),
     /// A non-finite `Ok`, an allocation in the runtime, an arena beyond the maximum, ...
     Bad(String),
-    OverBudget { peak: usize, budget: usize },
-    Slow { ms: u128, limit: u128 },
+    OverBudget {
+        peak: usize,
+        budget: usize,
+    },
+    Slow {
+        ms: u128,
+        limit: u128,
+    },
 }
 
 impl Failure {
@@ -38,7 +44,10 @@ impl Failure {
     pub fn signature(&self) -> String {
         match self {
             Failure::Panic(m) => format!("panic: {m}"),
-            Failure::Bad(m) => format!("bad: {}", m.split(|c: char| c.is_ascii_digit()).next().unwrap_or(m)),
+            Failure::Bad(m) => format!(
+                "bad: {}",
+                m.split(|c: char| c.is_ascii_digit()).next().unwrap_or(m)
+            ),
             Failure::OverBudget { .. } => "over heap budget".into(),
             Failure::Slow { .. } => "too slow".into(),
         }
@@ -47,13 +56,21 @@ impl Failure {
 
 /// Runs one input through `target`, checking every failure condition.
 pub fn check(target: Target, input: &[u8]) -> Result<(), Failure> {
-    check_with(target.heap_budget(input.len()), target.time_limit_ms(), || targets::run(target, input))
+    check_with(
+        target.heap_budget(input.len()),
+        target.time_limit_ms(),
+        || targets::run(target, input),
+    )
 }
 
 /// Runs `f` under `catch_unwind`, the allocation counter and the thread's CPU clock: a
 /// panic, an `Err`, a heap peak above `budget` bytes or more than `limit_ms` of CPU time is
 /// a [`Failure`].
-pub fn check_with(budget: usize, limit_ms: u128, f: impl FnOnce() -> Result<(), String>) -> Result<(), Failure> {
+pub fn check_with(
+    budget: usize,
+    limit_ms: u128,
+    f: impl FnOnce() -> Result<(), String>,
+) -> Result<(), Failure> {
     let t = thread_cpu();
     let (r, usage) = alloc_count::measure(|| catch_unwind(AssertUnwindSafe(f)));
     let ms = thread_cpu().saturating_sub(t).as_millis();
@@ -70,10 +87,16 @@ pub fn check_with(budget: usize, limit_ms: u128, f: impl FnOnce() -> Result<(), 
         Ok(Ok(())) => {}
     }
     if usage.peak > budget {
-        return Err(Failure::OverBudget { peak: usage.peak, budget });
+        return Err(Failure::OverBudget {
+            peak: usage.peak,
+            budget,
+        });
     }
     if ms > limit_ms {
-        return Err(Failure::Slow { ms, limit: limit_ms });
+        return Err(Failure::Slow {
+            ms,
+            limit: limit_ms,
+        });
     }
     Ok(())
 }
@@ -81,7 +104,10 @@ pub fn check_with(budget: usize, limit_ms: u128, f: impl FnOnce() -> Result<(), 
 /// CPU time this thread has used: the time limit is about the code under test, not about
 /// how busy the machine is (a campaign runs under `nice` beside other work).
 pub fn thread_cpu() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec; the call only writes it.
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     if rc != 0 {
@@ -102,12 +128,21 @@ pub struct Report {
 
 /// FNV-1a, to name saved inputs by content.
 fn hash(b: &[u8]) -> u64 {
-    b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| (h ^ x as u64).wrapping_mul(0x100_0000_01b3))
+    b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| {
+        (h ^ x as u64).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// Fuzzes `target` for `seconds` (or `max_iters`, whichever first) from `seed`, saving every
 /// failing input under `corpus/<target>/`. `tick` is called after each iteration.
-pub fn campaign(target: Target, seconds: f64, max_iters: u64, seed: u64, corpus: &Path, mut tick: impl FnMut(&Report)) -> std::io::Result<Report> {
+pub fn campaign(
+    target: Target,
+    seconds: f64,
+    max_iters: u64,
+    seed: u64,
+    corpus: &Path,
+    mut tick: impl FnMut(&Report),
+) -> std::io::Result<Report> {
     let mut rep = Report::default();
     let mut rng = mutate::Rng(seed ^ (target as u64).wrapping_mul(0x9E37_79B9));
     let start = Instant::now();
@@ -140,7 +175,9 @@ pub fn replay(target: Target, dir: &Path) -> std::io::Result<Vec<(PathBuf, Failu
     if !dir.exists() {
         return Ok(bad);
     }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?.map(|e| e.map(|e| e.path())).collect::<Result<_, _>>()?;
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .map(|e| e.map(|e| e.path()))
+        .collect::<Result<_, _>>()?;
     files.sort();
     for f in files.into_iter().filter(|f| f.is_file()) {
         let input = std::fs::read(&f)?;

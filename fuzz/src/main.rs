@@ -43,7 +43,11 @@ struct Args {
 
 fn main() -> ExitCode {
     let a = Args::parse();
-    let targets = if a.target.is_empty() { Target::ALL.to_vec() } else { a.target.clone() };
+    let targets = if a.target.is_empty() {
+        Target::ALL.to_vec()
+    } else {
+        a.target.clone()
+    };
     let mut failed = false;
     for t in targets {
         if a.replay {
@@ -62,13 +66,24 @@ fn main() -> ExitCode {
             }
             continue;
         }
-        let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new((a.seconds * 1000.0) as u64) };
-        bar.set_style(ProgressStyle::with_template("{prefix:>10} [{bar:30}] {elapsed}/{duration} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "));
+        let bar = if a.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new((a.seconds * 1000.0) as u64)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{prefix:>10} [{bar:30}] {elapsed}/{duration} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
         bar.set_prefix(t.name());
         let r = campaign(t, a.seconds, a.max_iters, a.seed, &a.corpus, |r| {
             if r.iterations % 16 == 0 {
                 bar.set_position(r.elapsed.as_millis() as u64);
-                bar.set_message(format!("{} iterations, {} failures", r.iterations, r.failures));
+                bar.set_message(format!(
+                    "{} iterations, {} failures",
+                    r.iterations, r.failures
+                ));
             }
         });
         bar.finish_and_clear();
@@ -94,5 +109,9 @@ fn main() -> ExitCode {
             }
         }
     }
-    if failed { ExitCode::FAILURE } else { ExitCode::SUCCESS }
+    if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
 }

@@ -14,8 +14,18 @@ use crate::mutate::Rng;
 
 /// Tokens of the seed model's vocabulary (id = index).
 pub const TOKENS: [&str; 12] = [
-    "PAD", "CLS", "shape:MASK", "shape:circle", "shape:line", "radius:MASK", "radius:less",
-    "radius:greater", "radius:0", "radius:1", "radius:2", "color:red",
+    "PAD",
+    "CLS",
+    "shape:MASK",
+    "shape:circle",
+    "shape:line",
+    "radius:MASK",
+    "radius:less",
+    "radius:greater",
+    "radius:0",
+    "radius:1",
+    "radius:2",
+    "color:red",
 ];
 
 /// A small configuration (1 layer, 64 points) so one run takes milliseconds.
@@ -53,11 +63,16 @@ pub fn small_model(quant: Quant) -> Vec<u8> {
         for_each_tensor_role(&config, &mut |name, shape, role| {
             let n: usize = shape.iter().map(|&d| d as usize).product();
             let fan_in = shape.last().copied().unwrap_or(1).max(1) as f32;
-            let norm_gain = role == TensorRole::F32Only && name.contains("norm") && name.ends_with(".weight");
+            let norm_gain =
+                role == TensorRole::F32Only && name.contains("norm") && name.ends_with(".weight");
             let data = (0..n)
                 .map(|_| {
                     let u = (r.next() >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
-                    if norm_gain { 1.0 + 0.1 * u } else { 2.0 * u / fan_in.sqrt() }
+                    if norm_gain {
+                        1.0 + 0.1 * u
+                    } else {
+                        2.0 * u / fan_in.sqrt()
+                    }
                 })
                 .collect();
             tensors.insert(name.to_string(), (shape.to_vec(), data));
@@ -71,7 +86,14 @@ pub fn small_model(quant: Quant) -> Vec<u8> {
         comparators: vec!["less".into(), "greater".into()],
         types: vec![
             ("shape".into(), TypeKind::Discrete),
-            ("radius".into(), TypeKind::Continuous { min: 0.0, max: 0.3, bins: 3 }),
+            (
+                "radius".into(),
+                TypeKind::Continuous {
+                    min: 0.0,
+                    max: 0.3,
+                    bins: 3,
+                },
+            ),
             ("color".into(), TypeKind::Discrete),
         ],
         tokens: TOKENS.iter().map(|s| s.to_string()).collect(),
@@ -184,26 +206,40 @@ pub fn state_dict_pickle(tensors: &[(&str, &[u32], &str, u32)]) -> Vec<u8> {
 
 /// A small checkpoint archive with three tensors.
 pub fn small_checkpoint() -> (Vec<u8>, Vec<(String, Vec<u8>)>) {
-    let tensors: [(&str, &[u32], &str, u32); 3] =
-        [("linear.weight", &[4, 3], "0", 12), ("linear.bias", &[4], "1", 4), ("norm.weight", &[2, 2], "2", 4)];
+    let tensors: [(&str, &[u32], &str, u32); 3] = [
+        ("linear.weight", &[4, 3], "0", 12),
+        ("linear.bias", &[4], "1", 4),
+        ("norm.weight", &[2, 2], "2", 4),
+    ];
     let pkl = state_dict_pickle(&tensors);
     let storages: Vec<(String, Vec<u8>)> = tensors
         .iter()
-        .map(|(_, _, key, n)| (format!("archive/data/{key}"), (0..*n).flat_map(|i| (i as f32 * 0.25).to_le_bytes()).collect()))
+        .map(|(_, _, key, n)| {
+            (
+                format!("archive/data/{key}"),
+                (0..*n)
+                    .flat_map(|i| (i as f32 * 0.25).to_le_bytes())
+                    .collect(),
+            )
+        })
         .collect();
     (pkl, storages)
 }
 
 /// The archive around a (mutated) pickle.
 pub fn checkpoint_archive(pkl: &[u8], storages: &[(String, Vec<u8>)]) -> Vec<u8> {
-    let mut entries: Vec<(&str, &[u8])> = vec![("archive/data.pkl", pkl), ("archive/byteorder", b"little")];
+    let mut entries: Vec<(&str, &[u8])> =
+        vec![("archive/data.pkl", pkl), ("archive/byteorder", b"little")];
     entries.extend(storages.iter().map(|(n, d)| (n.as_str(), d.as_slice())));
     zip(&entries)
 }
 
 /// `parts` with only the `kind` network, its tensors and their bytes (a smaller, faster
 /// seed; offsets moved down with the data).
-pub fn single_network(parts: &weights_tool::sfw_edit::SfwParts, kind: NetworkKind) -> weights_tool::sfw_edit::SfwParts {
+pub fn single_network(
+    parts: &weights_tool::sfw_edit::SfwParts,
+    kind: NetworkKind,
+) -> weights_tool::sfw_edit::SfwParts {
     use structformer_runtime::format::DType;
     let mut p = parts.clone();
     p.networks.retain(|n| n.kind == kind);
@@ -212,7 +248,12 @@ pub fn single_network(parts: &weights_tool::sfw_edit::SfwParts, kind: NetworkKin
         DType::I8RowScaled { scales_offset } => scales_offset + t.shape.dims[0] as u64 * 4,
         _ => t.offset + t.len,
     };
-    let lo = p.tensors.iter().map(|t| t.offset).min().unwrap_or(p.data_start);
+    let lo = p
+        .tensors
+        .iter()
+        .map(|t| t.offset)
+        .min()
+        .unwrap_or(p.data_start);
     let hi = p.tensors.iter().map(end).max().unwrap_or(p.data_start);
     let shift = lo - p.data_start; // both multiples of 64
     p.data = p.data[(lo - p.data_start) as usize..(hi - p.data_start) as usize].to_vec();

@@ -36,7 +36,13 @@ pub enum Target {
 }
 
 impl Target {
-    pub const ALL: [Target; 5] = [Target::Loader, Target::ModelRun, Target::Inputs, Target::Checkpoint, Target::Link];
+    pub const ALL: [Target; 5] = [
+        Target::Loader,
+        Target::ModelRun,
+        Target::Inputs,
+        Target::Checkpoint,
+        Target::Link,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -53,12 +59,20 @@ impl Target {
     /// harness's buffers around them and the host-side readers' stated budgets.
     pub fn heap_budget(self, input_len: usize) -> usize {
         match self {
-            Target::Loader | Target::ModelRun | Target::Inputs => MAX_ARENA_BYTES + 8 * input_len + (16 << 20),
+            Target::Loader | Target::ModelRun | Target::Inputs => {
+                MAX_ARENA_BYTES + 8 * input_len + (16 << 20)
+            }
             // pickle budget (64 MiB, up to 2x for vector growth), tensor data and the
             // archive index, both bounded by the input
             Target::Checkpoint => (160 << 20) + 16 * input_len,
             // the firmware's request, reply and observation buffers, and the answers
-            Target::Link => MAX_HOST_MSG + MAX_REPLY + std::mem::size_of::<Observation>() + (1 << 20) + 64 * input_len,
+            Target::Link => {
+                MAX_HOST_MSG
+                    + MAX_REPLY
+                    + std::mem::size_of::<Observation>()
+                    + (1 << 20)
+                    + 64 * input_len
+            }
         }
     }
 
@@ -84,12 +98,23 @@ struct Seeds {
 fn seeds() -> &'static Seeds {
     static S: OnceLock<Seeds> = OnceLock::new();
     S.get_or_init(|| {
-        let models: Vec<Vec<u8>> = [Quant::F32, Quant::F16, Quant::Int8].into_iter().map(seeds::small_model).collect();
-        let mut parts: Vec<SfwParts> = models.iter().map(|m| SfwParts::parse(m).expect("seed parses")).collect();
+        let models: Vec<Vec<u8>> = [Quant::F32, Quant::F16, Quant::Int8]
+            .into_iter()
+            .map(seeds::small_model)
+            .collect();
+        let mut parts: Vec<SfwParts> = models
+            .iter()
+            .map(|m| SfwParts::parse(m).expect("seed parses"))
+            .collect();
         parts.push(seeds::single_network(&parts[0], NetworkKind::Selection));
         parts.push(seeds::single_network(&parts[2], NetworkKind::Pose));
         let (checkpoint_pkl, storages) = seeds::small_checkpoint();
-        Seeds { models, parts, checkpoint_pkl, storages }
+        Seeds {
+            models,
+            parts,
+            checkpoint_pkl,
+            storages,
+        }
     })
 }
 
@@ -120,12 +145,18 @@ pub fn generate(target: Target, r: &mut Rng) -> Vec<u8> {
             mutate::bytes(r, &mut p, 4 << 20);
             if r.chance(4) {
                 // splice in a run of one opcode: container and nesting bombs
-                let op = *r.pick(&[b']', b'}', b'(', b')', 0x85, 0x86, b'N', b'2', 0x94, b't', b'l', b'a', b'e']);
+                let op = *r.pick(&[
+                    b']', b'}', b'(', b')', 0x85, 0x86, b'N', b'2', 0x94, b't', b'l', b'a', b'e',
+                ]);
                 let at = r.below(p.len() + 1);
                 let times = 1 + r.below(1 << 20);
                 p.splice(at..at, std::iter::repeat_n(op, times));
             }
-            let storages = if r.chance(8) { &[][..] } else { &s.storages[..] };
+            let storages = if r.chance(8) {
+                &[][..]
+            } else {
+                &s.storages[..]
+            };
             seeds::checkpoint_archive(&p, storages)
         }
         Target::Link => {
@@ -142,7 +173,11 @@ pub fn generate(target: Target, r: &mut Rng) -> Vec<u8> {
                         structure: std::array::from_fn(|_| r.interesting_u32()),
                         selection: std::array::from_fn(|_| r.interesting_u32()),
                         objects: (0..n)
-                            .map(|i| WireObject { id: i as u16, xyz: vec![[r.interesting_f32(), 0.1, 0.2]; pts], rgb: vec![[0.5; 3]; pts] })
+                            .map(|i| WireObject {
+                                id: i as u16,
+                                xyz: vec![[r.interesting_f32(), 0.1, 0.2]; pts],
+                                rgb: vec![[0.5; 3]; pts],
+                            })
                             .collect(),
                     }
                 };
@@ -204,9 +239,17 @@ fn model_file(r: &mut Rng, keep_loadable: bool) -> Vec<u8> {
         let mut b = s.models[i % s.models.len()].clone();
         let hl = u32::from_le_bytes(b[12..16].try_into().unwrap_or([0; 4])) as usize;
         for _ in 0..1 + r.below(4) {
-            let at = if r.chance(2) { 8 + r.below(24 + hl) } else { r.below(b.len()) };
+            let at = if r.chance(2) {
+                8 + r.below(24 + hl)
+            } else {
+                r.below(b.len())
+            };
             if at < b.len() {
-                b[at] = if r.chance(2) { b[at] ^ (1 << r.below(8)) } else { r.next() as u8 };
+                b[at] = if r.chance(2) {
+                    b[at] ^ (1 << r.below(8))
+                } else {
+                    r.next() as u8
+                };
             }
         }
         if !r.chance(8) {
@@ -216,7 +259,10 @@ fn model_file(r: &mut Rng, keep_loadable: bool) -> Vec<u8> {
     }
     // header edits leave the data alone: clone the records only
     let full = &s.parts[i];
-    let mut p = SfwParts { data: Vec::new(), ..full.clone_header() };
+    let mut p = SfwParts {
+        data: Vec::new(),
+        ..full.clone_header()
+    };
     let mut data_edited = false;
     for _ in 0..1 + r.below(3) {
         if keep_loadable || r.chance(8) {
@@ -229,11 +275,19 @@ fn model_file(r: &mut Rng, keep_loadable: bool) -> Vec<u8> {
             edit(r, &mut p, false);
         }
     }
-    if data_edited { p.build() } else { p.build_with(&full.data) }
+    if data_edited {
+        p.build()
+    } else {
+        p.build_with(&full.data)
+    }
 }
 
 fn edit(r: &mut Rng, p: &mut SfwParts, weights_only: bool) {
-    let choice = if weights_only { 6 + r.below(2) } else { r.below(8) };
+    let choice = if weights_only {
+        6 + r.below(2)
+    } else {
+        r.below(8)
+    };
     match choice {
         0 | 1 => {
             // a configuration field set to an interesting value
@@ -271,7 +325,9 @@ fn edit(r: &mut Rng, p: &mut SfwParts, weights_only: bool) {
                     e.dtype = *r.pick(&[
                         structformer_runtime::format::DType::F32,
                         structformer_runtime::format::DType::F16,
-                        structformer_runtime::format::DType::I8RowScaled { scales_offset: e.offset + e.len.div_ceil(64) * 64 },
+                        structformer_runtime::format::DType::I8RowScaled {
+                            scales_offset: e.offset + e.len.div_ceil(64) * 64,
+                        },
                     ])
                 }
             }
@@ -309,7 +365,11 @@ fn edit(r: &mut Rng, p: &mut SfwParts, weights_only: bool) {
                 1 => p.comparators.push("less".into()),
                 2 => {
                     if let Some(t) = p.types.get_mut(0) {
-                        t.1 = structformer_runtime::format::TypeKind::Continuous { min: r.interesting_f32() as f64, max: r.interesting_f32() as f64, bins: r.interesting_u32() };
+                        t.1 = structformer_runtime::format::TypeKind::Continuous {
+                            min: r.interesting_f32() as f64,
+                            max: r.interesting_f32() as f64,
+                            bins: r.interesting_u32(),
+                        };
                     }
                 }
                 _ => p.networks.truncate(1),
@@ -328,7 +388,11 @@ fn edit(r: &mut Rng, p: &mut SfwParts, weights_only: bool) {
                 for _ in 0..1 + r.below(8) {
                     if len >= 4 {
                         let k = at + 4 * r.below(len / 4);
-                        let v = if r.chance(3) { r.interesting_f32() } else { f32::from_le_bytes(p.data[k..k + 4].try_into().unwrap_or([0; 4])) * 8.0 };
+                        let v = if r.chance(3) {
+                            r.interesting_f32()
+                        } else {
+                            f32::from_le_bytes(p.data[k..k + 4].try_into().unwrap_or([0; 4])) * 8.0
+                        };
                         p.data[k..k + 4].copy_from_slice(&v.to_le_bytes());
                     }
                 }
@@ -351,13 +415,18 @@ pub fn run(target: Target, input: &[u8]) -> Result<(), Finding> {
                 Err(_) => return Ok(()),
             };
             if no_alloc("arena_bytes", || m.arena_bytes())? > MAX_ARENA_BYTES {
-                return Err(format!("loaded model asks for a {}-byte arena", m.arena_bytes()));
+                return Err(format!(
+                    "loaded model asks for a {}-byte arena",
+                    m.arena_bytes()
+                ));
             }
             Ok(())
         }
         Target::ModelRun => {
             let a = AlignedBytes::from_slice(input);
-            let Ok(m) = no_alloc("Model::load", || Model::load(a.as_bytes()))? else { return Ok(()) };
+            let Ok(m) = no_alloc("Model::load", || Model::load(a.as_bytes()))? else {
+                return Ok(());
+            };
             let need = m.arena_bytes();
             if need > MAX_ARENA_BYTES {
                 return Err(format!("loaded model asks for a {need}-byte arena"));
@@ -368,7 +437,9 @@ pub fn run(target: Target, input: &[u8]) -> Result<(), Finding> {
         }
         Target::Inputs => {
             let m = seed_model();
-            let mut r = Rng(u64::from_le_bytes(std::array::from_fn(|i| input.get(i).copied().unwrap_or(0))));
+            let mut r = Rng(u64::from_le_bytes(std::array::from_fn(|i| {
+                input.get(i).copied().unwrap_or(0)
+            })));
             let mut arena = vec![0u8; m.arena_bytes()];
             run_all(m, &mut arena, &mut r, input)
         }
@@ -390,14 +461,19 @@ pub fn run(target: Target, input: &[u8]) -> Result<(), Finding> {
             let (mut fw, mut host) = (Deframer::new(), Deframer::new());
             let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| {
                 let ok = decode_host(req, &mut obs).is_ok();
-                out.push(&Reply::Error { seq, message: if ok { "decoded" } else { "bad request" } });
+                out.push(&Reply::Error {
+                    seq,
+                    message: if ok { "decoded" } else { "bad request" },
+                });
             };
             for &b in input.get(1..).unwrap_or(&[]) {
                 if fw.buffered() >= MAX_WIRE {
                     return Err(format!("deframer holds {} bytes", fw.buffered()));
                 }
                 let Some(Ok(f)) = fw.push(b) else { continue };
-                let Some(answer) = server.handle(&f, &mut run) else { continue };
+                let Some(answer) = server.handle(&f, &mut run) else {
+                    continue;
+                };
                 // every answer is a well-formed frame the host reads back unchanged
                 let wire = encode_frame(&answer);
                 let back: Vec<_> = wire.iter().filter_map(|&c| host.push(c)).collect();
@@ -414,7 +490,10 @@ pub fn run(target: Target, input: &[u8]) -> Result<(), Finding> {
 fn no_alloc<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, Finding> {
     let (v, u) = crate::alloc_count::measure(f);
     if u.calls > 0 {
-        return Err(format!("{what} allocated {} bytes in {} calls", u.peak, u.calls));
+        return Err(format!(
+            "{what} allocated {} bytes in {} calls",
+            u.peak, u.calls
+        ));
     }
     Ok(v)
 }
@@ -422,7 +501,10 @@ fn no_alloc<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, Finding> {
 /// [`no_alloc`] for a runtime call, which must also not fail with `Internal` or
 /// `BadLayout`: the runtime hands its kernels shapes from a validated configuration, so
 /// either means a bug, not a bad input.
-fn run_call<T>(what: &str, f: impl FnOnce() -> Result<T, RunError>) -> Result<Result<T, RunError>, Finding> {
+fn run_call<T>(
+    what: &str,
+    f: impl FnOnce() -> Result<T, RunError>,
+) -> Result<Result<T, RunError>, Finding> {
     let r = no_alloc(what, f)?;
     if let Err(e @ (RunError::Internal | RunError::BadLayout)) = r {
         return Err(format!("{what}: {e:?}"));
@@ -443,17 +525,29 @@ fn clouds(r: &mut Rng, input: &[u8], num_pts: usize, n: usize) -> Clouds {
     for o in 0..n {
         let mode = byte(8 + o);
         let scale = match mode % 8 {
-            0 => 0.0,                   // every point the same
-            1 => 1e-30,                 // nearly coincident
-            2 => MAX_ABS_COORD / 2.0,   // huge, in range
+            0 => 0.0,                 // every point the same
+            1 => 1e-30,               // nearly coincident
+            2 => MAX_ABS_COORD / 2.0, // huge, in range
             _ => 0.1,
         };
-        let centre = [(byte(20 + o) as f32 - 128.0) / 64.0, (byte(40 + o) as f32 - 128.0) / 64.0, 0.0];
-        let count = if mode % 23 == 0 { num_pts + byte(60 + o) as usize % 3 } else { num_pts };
+        let centre = [
+            (byte(20 + o) as f32 - 128.0) / 64.0,
+            (byte(40 + o) as f32 - 128.0) / 64.0,
+            0.0,
+        ];
+        let count = if mode % 23 == 0 {
+            num_pts + byte(60 + o) as usize % 3
+        } else {
+            num_pts
+        };
         let mut pts: Vec<[f32; 3]> = (0..count)
             .map(|_| {
                 let u = |r: &mut Rng| (r.next() >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
-                [centre[0] + scale * u(r), centre[1] + scale * u(r), centre[2] + scale * u(r)]
+                [
+                    centre[0] + scale * u(r),
+                    centre[1] + scale * u(r),
+                    centre[2] + scale * u(r),
+                ]
             })
             .collect();
         let mut col: Vec<[f32; 3]> = (0..count).map(|_| [0.5; 3]).collect();
@@ -464,7 +558,12 @@ fn clouds(r: &mut Rng, input: &[u8], num_pts: usize, n: usize) -> Clouds {
                 1 => -MAX_ABS_COORD,
                 2 => r.interesting_f32(),
                 3 => MAX_ABS_COLOUR,
-                _ => f32::from_bits(u32::from_le_bytes([byte(120 + k), byte(121 + k), byte(122 + k), byte(123 + k)])),
+                _ => f32::from_bits(u32::from_le_bytes([
+                    byte(120 + k),
+                    byte(121 + k),
+                    byte(122 + k),
+                    byte(123 + k),
+                ])),
             };
             let i = r.below(count.max(1));
             if let Some(p) = pts.get_mut(i) {
@@ -486,14 +585,24 @@ fn finite_pose(o: &PoseOutput) -> bool {
     o.structure.iter().all(|v| v.is_finite())
         && o.objects.iter().flatten().all(|v| v.is_finite())
         && o.centroids.iter().flatten().all(|v| v.is_finite())
-        && o.world.iter().all(|t| t.rotation.iter().flatten().chain(t.translation.iter()).all(|v| v.is_finite()))
+        && o.world.iter().all(|t| {
+            t.rotation
+                .iter()
+                .flatten()
+                .chain(t.translation.iter())
+                .all(|v| v.is_finite())
+        })
 }
 
 /// Selection, pose generation and the whole pipeline on inputs derived from `input`. Every
 /// `Ok` must be free of non-finite numbers; errors are fine.
 fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result<(), Finding> {
     let byte = |i: usize| input.get(i % input.len().max(1)).copied().unwrap_or(0);
-    let vocab = m.selection_config().or(m.pose_config()).map(|c| c.vocab_size).unwrap_or(1);
+    let vocab = m
+        .selection_config()
+        .or(m.pose_config())
+        .map(|c| c.vocab_size)
+        .unwrap_or(1);
     let token = |i: usize| -> u32 {
         match byte(200 + i) % 16 {
             0 => 0,
@@ -504,7 +613,11 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
     };
     let sel: [u32; 9] = std::array::from_fn(token);
     let st: [u32; 5] = std::array::from_fn(|i| token(i + 9));
-    let num_pts = m.selection_config().or(m.pose_config()).map(|c| c.num_pts as usize).unwrap_or(1);
+    let num_pts = m
+        .selection_config()
+        .or(m.pose_config())
+        .map(|c| c.num_pts as usize)
+        .unwrap_or(1);
     let n = byte(0) as usize % 14;
     let c = clouds(r, input, num_pts.min(8192), n);
     let with_rgb = byte(1) % 5 != 0;
@@ -512,11 +625,24 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
         .xyz
         .iter()
         .zip(&c.rgb)
-        .map(|(x, rgb)| ObjectCloud { xyz: x, rgb: if with_rgb { Some(rgb) } else { None } })
+        .map(|(x, rgb)| ObjectCloud {
+            xyz: x,
+            rgb: if with_rgb { Some(rgb) } else { None },
+        })
         .collect();
-    let mode = if byte(2) % 2 == 0 { Sampling::Deterministic } else { Sampling::Sampled { seed: byte(3) as u64 } };
+    let mode = if byte(2) % 2 == 0 {
+        Sampling::Deterministic
+    } else {
+        Sampling::Sampled {
+            seed: byte(3) as u64,
+        }
+    };
     let mut out = vec![PoseOutput::default(); 1 + byte(4) as usize % 3];
-    let arena_len = if byte(5) % 11 == 0 { arena.len() / 2 } else { arena.len() };
+    let arena_len = if byte(5) % 11 == 0 {
+        arena.len() / 2
+    } else {
+        arena.len()
+    };
     let arena = &mut arena[..arena_len];
     if let Ok(s) = run_call("select", || m.select(arena, &objs, &sel))? {
         if !s.logits.iter().all(|l| l.is_finite()) {
@@ -525,13 +651,21 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
     }
     let nq = (byte(6) as usize % 9).min(objs.len());
     let (q, o) = objs.split_at(nq);
-    match run_call("generate_poses_into", || m.generate_poses_into(arena, q, o, &st, mode, &mut out))? {
-        Ok(k) if !out[..k.min(out.len())].iter().all(finite_pose) => return Err("generate_poses: Ok with a non-finite pose".into()),
+    match run_call("generate_poses_into", || {
+        m.generate_poses_into(arena, q, o, &st, mode, &mut out)
+    })? {
+        Ok(k) if !out[..k.min(out.len())].iter().all(finite_pose) => {
+            return Err("generate_poses: Ok with a non-finite pose".into())
+        }
         _ => {}
     }
-    match run_call("rearrange", || m.rearrange(arena, &objs, &sel, mode, &mut out))? {
+    match run_call("rearrange", || {
+        m.rearrange(arena, &objs, &sel, mode, &mut out)
+    })? {
         Ok(res) => {
-            if !res.selection.logits.iter().all(|l| l.is_finite()) || !out[..res.samples.min(out.len())].iter().all(finite_pose) {
+            if !res.selection.logits.iter().all(|l| l.is_finite())
+                || !out[..res.samples.min(out.len())].iter().all(finite_pose)
+            {
                 return Err("rearrange: Ok with a non-finite number".into());
             }
         }
@@ -540,7 +674,12 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
     if let Some(obj) = objs.first() {
         for kind in [NetworkKind::Selection, NetworkKind::Pose] {
             if let Ok(e) = run_call("encode_object", || m.encode_object(arena, kind, obj))? {
-                if !e.feature.iter().chain(e.center.iter()).all(|v| v.is_finite()) {
+                if !e
+                    .feature
+                    .iter()
+                    .chain(e.center.iter())
+                    .all(|v| v.is_finite())
+                {
                     return Err("encode_object: Ok with a non-finite feature".into());
                 }
             }

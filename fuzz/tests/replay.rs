@@ -5,7 +5,9 @@
 
 use std::path::Path;
 
-use structformer_fuzz::{alloc_count, campaign, check, check_with, replay, seeds, targets, Failure, Target};
+use structformer_fuzz::{
+    alloc_count, campaign, check, check_with, replay, seeds, targets, Failure, Target,
+};
 
 fn corpus() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fuzz_corpus")
@@ -21,15 +23,25 @@ fn committed_corpus_replays_clean() {
 
 #[test]
 fn seeds_are_valid() {
-    for q in [weights_tool::quant::Quant::F32, weights_tool::quant::Quant::F16, weights_tool::quant::Quant::Int8] {
+    for q in [
+        weights_tool::quant::Quant::F32,
+        weights_tool::quant::Quant::F16,
+        weights_tool::quant::Quant::Int8,
+    ] {
         let m = seeds::small_model(q);
         let a = weights_tool::sfw_writer::AlignedBytes::from_slice(&m);
         structformer_runtime::Model::load(a.as_bytes()).unwrap();
         assert_eq!(check(Target::Loader, &m), Ok(()));
         assert_eq!(check(Target::ModelRun, &m), Ok(()));
     }
-    let full = weights_tool::sfw_edit::SfwParts::parse(&seeds::small_model(weights_tool::quant::Quant::Int8)).unwrap();
-    for kind in [structformer_runtime::NetworkKind::Selection, structformer_runtime::NetworkKind::Pose] {
+    let full = weights_tool::sfw_edit::SfwParts::parse(&seeds::small_model(
+        weights_tool::quant::Quant::Int8,
+    ))
+    .unwrap();
+    for kind in [
+        structformer_runtime::NetworkKind::Selection,
+        structformer_runtime::NetworkKind::Pose,
+    ] {
         let one = seeds::single_network(&full, kind).build();
         assert!(one.len() < full.data.len(), "{kind:?}");
         let a = weights_tool::sfw_edit::SfwParts::parse(&one).unwrap();
@@ -39,7 +51,8 @@ fn seeds_are_valid() {
         structformer_runtime::Model::load(b.as_bytes()).unwrap();
     }
     let (pkl, st) = seeds::small_checkpoint();
-    let ck = weights_tool::checkpoint::read_checkpoint_bytes(&seeds::checkpoint_archive(&pkl, &st)).unwrap();
+    let ck = weights_tool::checkpoint::read_checkpoint_bytes(&seeds::checkpoint_archive(&pkl, &st))
+        .unwrap();
     assert_eq!(ck.epoch, Some(3));
     assert_eq!(ck.state_dict.len(), 3);
     assert_eq!(ck.state_dict["linear.weight"].shape, vec![4, 3]);
@@ -50,15 +63,24 @@ fn seeds_are_valid() {
 fn harness_detects_failures() {
     let quiet = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    assert_eq!(check_with(1 << 20, 1000, || panic!("boom")), Err(Failure::Panic("boom".into())));
+    assert_eq!(
+        check_with(1 << 20, 1000, || panic!("boom")),
+        Err(Failure::Panic("boom".into()))
+    );
     std::panic::set_hook(quiet);
-    assert_eq!(check_with(1 << 20, 1000, || Err("NaN in Ok".into())), Err(Failure::Bad("NaN in Ok".into())));
+    assert_eq!(
+        check_with(1 << 20, 1000, || Err("NaN in Ok".into())),
+        Err(Failure::Bad("NaN in Ok".into()))
+    );
     let over = check_with(1000, 1000, || {
         let v = vec![1u8; 4096];
         std::hint::black_box(&v);
         Ok(())
     });
-    assert!(matches!(over, Err(Failure::OverBudget { budget: 1000, peak }) if peak >= 4096), "{over:?}");
+    assert!(
+        matches!(over, Err(Failure::OverBudget { budget: 1000, peak }) if peak >= 4096),
+        "{over:?}"
+    );
     let slow = check_with(1 << 20, 5, || {
         // busy for 30 ms of CPU time (sleeping would not count)
         let t = structformer_fuzz::thread_cpu();
@@ -68,7 +90,10 @@ fn harness_detects_failures() {
         }
         Ok(())
     });
-    assert!(matches!(slow, Err(Failure::Slow { limit: 5, .. })), "{slow:?}");
+    assert!(
+        matches!(slow, Err(Failure::Slow { limit: 5, .. })),
+        "{slow:?}"
+    );
     // allocations are counted per call, and nested measurements see only their own
     let ((), outer) = alloc_count::measure(|| {
         let ((), inner) = alloc_count::measure(|| {
@@ -89,7 +114,10 @@ fn issue_findings_pass_the_harness() {
     p.extend(std::iter::repeat_n(0x85u8, 1_000_000));
     p.push(b'.');
     let st = seeds::small_checkpoint().1;
-    assert_eq!(check(Target::Checkpoint, &seeds::checkpoint_archive(&p, &st)), Ok(()));
+    assert_eq!(
+        check(Target::Checkpoint, &seeds::checkpoint_archive(&p, &st)),
+        Ok(())
+    );
     // an oversized link stream stays within the frame buffer
     let mut s = vec![255u8];
     s.extend(std::iter::repeat_n(7u8, 64 << 20));

@@ -16,7 +16,10 @@ pub struct Floats(pub usize);
 
 impl Floats {
     pub fn plus(self, n: usize) -> Result<Floats, RunError> {
-        self.0.checked_add(n).map(Floats).ok_or(RunError::SizeOverflow)
+        self.0
+            .checked_add(n)
+            .map(Floats)
+            .ok_or(RunError::SizeOverflow)
     }
     pub fn max(self, o: Floats) -> Floats {
         Floats(self.0.max(o.0))
@@ -117,7 +120,9 @@ impl<'a> Arena<'a> {
     /// f32 elements `lay_out` takes, from running it on an arena without storage that only
     /// counts (its slices are empty). A layout sized this way and the same layout run on
     /// real storage cannot disagree.
-    pub fn count(lay_out: impl FnOnce(&mut Arena<'_>) -> Result<(), RunError>) -> Result<usize, RunError> {
+    pub fn count(
+        lay_out: impl FnOnce(&mut Arena<'_>) -> Result<(), RunError>,
+    ) -> Result<usize, RunError> {
         let peak = Cell::new(0);
         let mut a = Arena {
             rest: &mut [],

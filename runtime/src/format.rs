@@ -537,7 +537,23 @@ pub(crate) fn i8_view(bytes: &[u8], offset: u64, len: u64) -> Result<&[i8], Load
 mod tests {
     #[test]
     fn finite_gt_is_greater_than_on_finite_values() {
-        let v = [0.0, -0.0, 1.0, -1.0, 0.5, -0.5, f64::MIN, f64::MAX, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 5e-324, -5e-324, 3.25, 1e300, -1e-300];
+        let v = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            -0.5,
+            f64::MIN,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            5e-324,
+            -5e-324,
+            3.25,
+            1e300,
+            -1e-300,
+        ];
         for a in v {
             for b in v {
                 assert_eq!(super::finite_gt(a, b), a > b, "{a} > {b}");

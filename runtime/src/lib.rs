@@ -32,8 +32,8 @@
 // dropout masks), `arena` -> `weights` (tensor views and the loader) -> `format` -> `error` ->
 // `network_kind`, `limits`; below them all, the `kernels` crate, which uses none of them.
 pub mod arena;
-pub mod critic;
 pub mod crc32;
+pub mod critic;
 mod digits;
 pub mod error;
 pub mod error_code;
@@ -57,11 +57,11 @@ pub mod weights;
 pub use layers::{mlp, pct, transformer};
 pub use nets::{pose, selection};
 
+pub use critic::{Choice, Score, Table};
 pub use error::{Error, LoadError, RunError, TensorName, TokenizerError};
 pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};
-pub use critic::{Choice, Score, Table};
 pub use pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput};
 pub use pose::{PoseOutput, PoseSink};
 pub use rotation::{Pose12, Transform};

@@ -2,18 +2,18 @@
 //! and resolves every tensor in place; the calls run the networks of `nets`.
 
 use crate::arena::{bytes_for, Floats};
+use crate::critic::{self, Choice, Score, Table};
 use crate::error::{LoadError, RunError, TensorName, TokenizerError};
-use crate::limits::{MAX_FF_DIM, MAX_INT8_SCALE, MAX_POSITION_ROWS, MAX_VOCAB};
 use crate::format::{
     self, f32_view, i8_view, u16_view, DType, Header, NetworkConfig, NetworkKind, Records,
     TensorEntry,
 };
+use crate::language::Shape;
 use crate::layers::pct::{self, PctDims, MAX_CENTRES, MAX_NEIGHBOURS, MAX_POINTS};
 use crate::layers::transformer::MAX_SEQ;
+use crate::limits::{MAX_FF_DIM, MAX_INT8_SCALE, MAX_POSITION_ROWS, MAX_VOCAB};
 use crate::nets::pose::{self, PoseNet, PoseOutput, PoseSink};
 use crate::nets::selection::{self, SelectionNet, SelectionOutput};
-use crate::critic::{self, Choice, Score, Table};
-use crate::language::Shape;
 use crate::pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput, Split};
 use crate::sampler::Sampling;
 use crate::tokenizer::Tokenizer;
@@ -35,7 +35,12 @@ struct TableSource<'h, 'a> {
 }
 
 impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
-    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], LoadError> {
+    fn take(
+        &mut self,
+        kind: NetworkKind,
+        name: &str,
+        shape: &[u32],
+    ) -> Result<&'a [f32], LoadError> {
         let e = self.entry(kind, name, shape)?;
         if e.dtype != DType::F32 {
             return Err(LoadError::UnsupportedDtype);
@@ -45,7 +50,12 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
         Ok(v)
     }
 
-    fn take_weight(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<Wt<'a>, LoadError> {
+    fn take_weight(
+        &mut self,
+        kind: NetworkKind,
+        name: &str,
+        shape: &[u32],
+    ) -> Result<Wt<'a>, LoadError> {
         let e = self.entry(kind, name, shape)?;
         let b = self.header.bytes;
         Ok(match e.dtype {
@@ -58,7 +68,10 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
                 let v = u16_view(b, e.offset, e.len)?;
                 // exponent all ones: infinity or NaN
                 if v.iter().any(|h| h & 0x7c00 == 0x7c00) {
-                    return Err(LoadError::NonFiniteWeight { network: kind, name: TensorName::new(name) });
+                    return Err(LoadError::NonFiniteWeight {
+                        network: kind,
+                        name: TensorName::new(name),
+                    });
                 }
                 Wt::f16(v)
             }
@@ -67,9 +80,15 @@ impl<'a> TensorSource<'a> for TableSource<'_, 'a> {
                 let scales = f32_view(b, scales_offset, rows * 4)?;
                 // a NaN, negative or huge scale would poison every output silently
                 if !scales.iter().all(|s| (0.0..=MAX_INT8_SCALE).contains(s)) {
-                    return Err(LoadError::ScaleOutOfRange { network: kind, name: TensorName::new(name) });
+                    return Err(LoadError::ScaleOutOfRange {
+                        network: kind,
+                        name: TensorName::new(name),
+                    });
                 }
-                Wt::I8 { q: i8_view(b, e.offset, e.len)?, scales }
+                Wt::I8 {
+                    q: i8_view(b, e.offset, e.len)?,
+                    scales,
+                }
             }
         })
     }
@@ -80,7 +99,10 @@ fn all_finite(v: &[f32], kind: NetworkKind, name: &str) -> Result<(), LoadError>
     if v.iter().all(|x| x.is_finite()) {
         Ok(())
     } else {
-        Err(LoadError::NonFiniteWeight { network: kind, name: TensorName::new(name) })
+        Err(LoadError::NonFiniteWeight {
+            network: kind,
+            name: TensorName::new(name),
+        })
     }
 }
 
@@ -89,7 +111,12 @@ impl<'a> TableSource<'_, 'a> {
     /// the previous hit and wraps around once, so a file in canonical order (with any extra
     /// entries between) resolves in one pass over the table, and any order in at most
     /// `n_tensors` (<= `limits::MAX_TENSORS`) steps per tensor.
-    fn entry(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<TensorEntry<'a>, LoadError> {
+    fn entry(
+        &mut self,
+        kind: NetworkKind,
+        name: &str,
+        shape: &[u32],
+    ) -> Result<TensorEntry<'a>, LoadError> {
         let mut it = self.cursor;
         let mut found = None;
         for _ in 0..self.header.file.n_tensors {
@@ -317,7 +344,12 @@ impl<'a> Model<'a> {
     /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
     /// centre and 256-d feature. The pipeline calls this once per object; it is public for
     /// benchmarks and for firmware that caches object features between instructions.
-    pub fn encode_object(&self, arena: &mut [u8], kind: NetworkKind, object: &ObjectCloud<'_>) -> Result<pct::Encoded, RunError> {
+    pub fn encode_object(
+        &self,
+        arena: &mut [u8],
+        kind: NetworkKind,
+        object: &ObjectCloud<'_>,
+    ) -> Result<pct::Encoded, RunError> {
         let (cfg, w) = match kind {
             NetworkKind::Selection => self.selection.as_ref().map(|n| (&n.cfg, &n.w.pct)),
             NetworkKind::Pose => self.pose.as_ref().map(|n| (&n.cfg, &n.w.pct)),
@@ -330,7 +362,12 @@ impl<'a> Model<'a> {
         let peak = core::cell::Cell::new(0);
         let mut a = crate::arena::Arena::new(storage, &peak);
         let e = pct::encode(w, &pd, object.xyz, object.rgb, &mut a)?;
-        if !(e.center.iter().chain(e.feature.iter()).all(|v| v.is_finite())) {
+        if !(e
+            .center
+            .iter()
+            .chain(e.feature.iter())
+            .all(|v| v.is_finite()))
+        {
             return Err(RunError::NonFiniteOutput);
         }
         Ok(e)
@@ -373,7 +410,18 @@ impl<'a> Model<'a> {
         sink: &mut PoseSink<'_>,
         batch: usize,
     ) -> Result<usize, RunError> {
-        pose::run_batched(self.pose_net()?, arena, query, others, sentence, mode, samples, sink, Some(batch), false)
+        pose::run_batched(
+            self.pose_net()?,
+            arena,
+            query,
+            others,
+            sentence,
+            mode,
+            samples,
+            sink,
+            Some(batch),
+            false,
+        )
     }
 
     fn pose_net(&self) -> Result<&PoseNet<'a>, RunError> {
@@ -424,10 +472,19 @@ impl<'a> Model<'a> {
         out: &mut [PoseOutput],
     ) -> Result<usize, RunError> {
         let n = out.len();
-        pose::run(self.pose_net()?, arena, query, others, sentence, mode, n, &mut |b, p| {
-            out.get_mut(b).ok_or(RunError::Internal)?.clone_from(p);
-            Ok(())
-        })
+        pose::run(
+            self.pose_net()?,
+            arena,
+            query,
+            others,
+            sentence,
+            mode,
+            n,
+            &mut |b, p| {
+                out.get_mut(b).ok_or(RunError::Internal)?.clone_from(p);
+                Ok(())
+            },
+        )
     }
 
     /// [`Model::generate_poses_into`] without an output array: `sink(b, &pose)` receives
@@ -445,7 +502,16 @@ impl<'a> Model<'a> {
         samples: usize,
         sink: &mut PoseSink<'_>,
     ) -> Result<usize, RunError> {
-        pose::run(self.pose_net()?, arena, query, others, sentence, mode, samples, sink)
+        pose::run(
+            self.pose_net()?,
+            arena,
+            query,
+            others,
+            sentence,
+            mode,
+            samples,
+            sink,
+        )
     }
 
     /// Arena f32 elements a pose call needs (for tests of the size computation).
@@ -489,7 +555,15 @@ impl<'a> Model<'a> {
         sink: &mut PoseSink<'_>,
     ) -> Result<RearrangeOutput, RunError> {
         let sp = self.select_split(arena, objects, sentence)?;
-        let samples = self.generate_poses_with(arena, &sp.query, &sp.others, &sp.sentence, mode, samples, sink)?;
+        let samples = self.generate_poses_with(
+            arena,
+            &sp.query,
+            &sp.others,
+            &sp.sentence,
+            mode,
+            samples,
+            sink,
+        )?;
         Ok(RearrangeOutput {
             selection: sp.selection,
             query: sp.indices,
@@ -529,7 +603,11 @@ impl<'a> Model<'a> {
             unselected: heapless::Vec::new(),
             sentence: [0u32; STRUCTURE_SENTENCE],
         };
-        let keep = context_objects(objects, &selection.selected, pose_cfg.max_other_objects as usize);
+        let keep = context_objects(
+            objects,
+            &selection.selected,
+            pose_cfg.max_other_objects as usize,
+        );
         for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
             if *sel {
                 sp.query.push(*obj).map_err(|_| RunError::Internal)?;
@@ -553,7 +631,14 @@ impl<'a> Model<'a> {
     /// file has no vocabulary or the sentence no known shape token).
     pub fn shape_of(&self, sentence: &[u32]) -> Option<Shape> {
         for &id in sentence {
-            let Some(value) = self.header.tokens().nth(id as usize).and_then(|t| t.strip_prefix("shape:")) else { continue };
+            let Some(value) = self
+                .header
+                .tokens()
+                .nth(id as usize)
+                .and_then(|t| t.strip_prefix("shape:"))
+            else {
+                continue;
+            };
             return Shape::ALL.into_iter().find(|s| s.name() == value);
         }
         None
@@ -587,10 +672,18 @@ impl<'a> Model<'a> {
                 given: u32::try_from(scores.len()).unwrap_or(u32::MAX),
             });
         }
-        self.plan_with(arena, objects, sentence, planning, table, &mut |b, s| {
-            *scores.get_mut(b).ok_or(RunError::Internal)? = *s;
-            Ok(())
-        }, best)
+        self.plan_with(
+            arena,
+            objects,
+            sentence,
+            planning,
+            table,
+            &mut |b, s| {
+                *scores.get_mut(b).ok_or(RunError::Internal)? = *s;
+                Ok(())
+            },
+            best,
+        )
     }
 
     /// [`Model::plan`] handing each sample's score to `on_score(b, &score)` instead of
@@ -609,7 +702,10 @@ impl<'a> Model<'a> {
         table.check()?;
         let samples = planning.samples();
         if samples == 0 {
-            return Err(RunError::OutputTooSmall { needed: 1, given: 0 });
+            return Err(RunError::OutputTooSmall {
+                needed: 1,
+                given: 0,
+            });
         }
         let sp = self.select_split(arena, objects, sentence)?;
         let shape = self.shape_of(&sp.sentence);
@@ -627,7 +723,9 @@ impl<'a> Model<'a> {
         let (q, o, st) = (&sp.query, &sp.others, &sp.sentence);
         let n = match planning {
             Planning::One(mode) => pose::run(net, arena, q, o, st, mode, samples, &mut sink)?,
-            Planning::Best { seed, .. } => pose::run_anchored(net, arena, q, o, st, seed, samples, &mut sink)?,
+            Planning::Best { seed, .. } => {
+                pose::run_anchored(net, arena, q, o, st, seed, samples, &mut sink)?
+            }
         };
         let index = choice.index().ok_or(RunError::Internal)?;
         Ok(PlanOutput {

@@ -93,7 +93,9 @@ fn centre(o: &ObjectCloud<'_>) -> [f32; 3] {
 pub fn context_objects(objects: &[ObjectCloud<'_>], selected: &[bool], max_others: usize) -> u32 {
     let n = objects.len().min(selected.len()).min(32);
     let is_context = |i: usize| selected.get(i).is_some_and(|s| !*s);
-    let all = (0..n).filter(|&i| is_context(i)).fold(0u32, |m, i| m | 1 << i);
+    let all = (0..n)
+        .filter(|&i| is_context(i))
+        .fold(0u32, |m, i| m | 1 << i);
     if all.count_ones() as usize <= max_others {
         return all;
     }
@@ -116,7 +118,11 @@ pub fn context_objects(objects: &[ObjectCloud<'_>], selected: &[bool], max_other
     let reference = reference.map(|r| r / count.max(1) as f32);
     let d2 = |i: usize| -> f32 {
         centres.get(i).map_or(f32::INFINITY, |c| {
-            let d = [c[0] - reference[0], c[1] - reference[1], c[2] - reference[2]];
+            let d = [
+                c[0] - reference[0],
+                c[1] - reference[1],
+                c[2] - reference[2],
+            ];
             d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         })
     };
@@ -160,7 +166,10 @@ mod tests {
         sel[0] = true;
         // 1 and 2 away: objects 2, 4 (distance 1), then 3 and 6 (distance 2): 3 wins the tie
         assert_eq!(context_objects(&objs, &sel, 3), 1 << 2 | 1 << 3 | 1 << 4);
-        assert_eq!(context_objects(&objs, &sel, 4), 1 << 2 | 1 << 3 | 1 << 4 | 1 << 6);
+        assert_eq!(
+            context_objects(&objs, &sel, 4),
+            1 << 2 | 1 << 3 | 1 << 4 | 1 << 6
+        );
         // at or under the limit: every unselected object
         assert_eq!(context_objects(&objs, &sel, 6), 0b111_1110);
         assert_eq!(context_objects(&objs, &sel, 0), 0);

@@ -1,9 +1,9 @@
 //! SPEC §5: counter-based dropout masks and the `DropoutSampler` heads.
 
 use crate::arena::Arena;
+use crate::error::LoadError;
 use crate::error::RunError;
 use crate::kernels::{linear_w, relu};
-use crate::error::LoadError;
 use crate::weights::{name, Lin, Loader, TensorSource};
 
 /// `DropoutSampler` as the original runs it: `linear` twice, `predict`.
@@ -15,7 +15,11 @@ pub struct HeadW<'a> {
 
 impl<'a> HeadW<'a> {
     /// The head `n` (`struct_dist` or `obj_dist`) reading `d`-wide decoder rows.
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, n: &str, d: usize) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        n: &str,
+        d: usize,
+    ) -> Result<Self, LoadError> {
         Ok(HeadW {
             linear: l.lin(&name(&[n, ".linear"])?, 256, d, true)?,
             predict: l.lin(&name(&[n, ".predict"])?, 9, 256, true)?,
@@ -114,7 +118,15 @@ pub fn head_rows(
     linear_w(h2, h1, l.w, l.b, rows, l.inp(), l.out())?;
     relu(h2);
     let p = &w.predict;
-    Ok(linear_w(out.as_flattened_mut(), h2, p.w, p.b, rows, p.inp(), p.out())?)
+    Ok(linear_w(
+        out.as_flattened_mut(),
+        h2,
+        p.w,
+        p.b,
+        rows,
+        p.inp(),
+        p.out(),
+    )?)
 }
 
 #[cfg(test)]

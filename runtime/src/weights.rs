@@ -17,7 +17,12 @@ pub const MAX_LAYERS: usize = 12;
 /// Something that hands out a named tensor of an expected shape.
 pub trait TensorSource<'a> {
     /// An f32 tensor (embeddings, norms, biases).
-    fn take(&mut self, kind: NetworkKind, name: &str, shape: &[u32]) -> Result<&'a [f32], LoadError>;
+    fn take(
+        &mut self,
+        kind: NetworkKind,
+        name: &str,
+        shape: &[u32],
+    ) -> Result<&'a [f32], LoadError>;
     /// A linear layer's `[out][in]` weight matrix, in any stored weight type.
     fn take_weight(
         &mut self,
@@ -99,7 +104,11 @@ pub(crate) struct Loader<'s, 'a, S: TensorSource<'a>> {
 
 impl<'s, 'a, S: TensorSource<'a>> Loader<'s, 'a, S> {
     pub(crate) fn new(src: &'s mut S, kind: NetworkKind) -> Self {
-        Loader { src, kind, _p: core::marker::PhantomData }
+        Loader {
+            src,
+            kind,
+            _p: core::marker::PhantomData,
+        }
     }
     /// An f32 tensor `n` (the network's prefix is added).
     pub(crate) fn t(&mut self, n: &str, shape: &[u32]) -> Result<&'a [f32], LoadError> {
@@ -114,17 +123,25 @@ impl<'s, 'a, S: TensorSource<'a>> Loader<'s, 'a, S> {
         self.src.take_weight(self.kind, &full, shape)
     }
     /// A linear layer `n` (`n.weight` `[out][inp]`, `n.bias` if `bias`).
-    pub(crate) fn lin(&mut self, n: &str, out: usize, inp: usize, bias: bool) -> Result<Lin<'a>, LoadError> {
-        let w = self.wt(
-            &name(&[n, ".weight"])?,
-            &[u32c(out)?, u32c(inp)?],
-        )?;
+    pub(crate) fn lin(
+        &mut self,
+        n: &str,
+        out: usize,
+        inp: usize,
+        bias: bool,
+    ) -> Result<Lin<'a>, LoadError> {
+        let w = self.wt(&name(&[n, ".weight"])?, &[u32c(out)?, u32c(inp)?])?;
         let b = if bias {
             Some(self.t(&name(&[n, ".bias"])?, &[u32c(out)?])?)
         } else {
             None
         };
-        Ok(Lin { w, b, out_features: u32c(out)?, in_features: u32c(inp)? })
+        Ok(Lin {
+            w,
+            b,
+            out_features: u32c(out)?,
+            in_features: u32c(inp)?,
+        })
     }
     /// LayerNorm parameters `n.weight`, `n.bias`.
     pub(crate) fn norm(&mut self, n: &str, dim: usize) -> Result<Norm<'a>, LoadError> {

@@ -9,7 +9,8 @@ use structformer_runtime::format::{NetworkConfig, NetworkKind};
 use structformer_runtime::language::Shape;
 use structformer_runtime::sampler::{keep, uniform};
 use structformer_runtime::{
-    critic, LoadError, RunError, TokenizerError, Model, ObjectCloud, Planning, PoseOutput, Sampling, Score, StructureInstruction, Table, Word,
+    critic, LoadError, Model, ObjectCloud, Planning, PoseOutput, RunError, Sampling, Score,
+    StructureInstruction, Table, TokenizerError, Word,
 };
 
 const NPTS: u32 = 160;
@@ -158,7 +159,9 @@ fn file_errors_are_typed() {
     // shuffled tensor order still loads (slow path of the lookup)
     let mut shuffled = tensors.clone();
     shuffled.reverse();
-    assert!(Model::load(AlignedBytes::from_slice(&write(&cfgs, &shuffled, true)).as_bytes()).is_ok());
+    assert!(
+        Model::load(AlignedBytes::from_slice(&write(&cfgs, &shuffled, true)).as_bytes()).is_ok()
+    );
 
     // unsupported configuration
     let mut c = small_configs();
@@ -437,8 +440,15 @@ fn mask_formula_by_hand() {
     // and the SplitMix64 finaliser; its mix(1) = 0x5692161d100b05e5 matches the reference).
     let u = uniform(1234, 3, 2, 17);
     assert_eq!(u, 4_785_436.0 / 16_777_216.0);
-    for (j, want) in [8_547_434u32, 16_249_902, 3_857_006, 13_088_996].into_iter().enumerate() {
-        assert_eq!(uniform(9, 0, 0, j as u64), want as f32 / 16_777_216.0, "j {j}");
+    for (j, want) in [8_547_434u32, 16_249_902, 3_857_006, 13_088_996]
+        .into_iter()
+        .enumerate()
+    {
+        assert_eq!(
+            uniform(9, 0, 0, j as u64),
+            want as f32 / 16_777_216.0,
+            "j {j}"
+        );
     }
     // keep is u >= p
     assert!(keep(1234, 3, 2, 17, u));
@@ -507,55 +517,145 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
     let m = Model::load(a.as_bytes()).unwrap();
     assert_eq!(m.shape_of(&S5), Some(Shape::Circle));
     assert_eq!(m.shape_of(&[0, 8, 9, 0, 0]), None);
-    assert_eq!(m.shape_of(&[2, 0, 0, 0, 0]), None, "shape:MASK names no shape");
+    assert_eq!(
+        m.shape_of(&[2, 0, 0, 0, 0]),
+        None,
+        "shape:MASK names no shape"
+    );
     let mut arena = vec![0u8; n];
     let t = Table::default();
     const B: usize = 6;
     let mut samples = vec![PoseOutput::default(); B];
-    let r = m.rearrange(&mut arena, &c, &S9, Sampling::Sampled { seed: 5 }, &mut samples).unwrap();
+    let r = m
+        .rearrange(
+            &mut arena,
+            &c,
+            &S9,
+            Sampling::Sampled { seed: 5 },
+            &mut samples,
+        )
+        .unwrap();
     let mut det = vec![PoseOutput::default(); 1];
-    m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut det).unwrap();
+    m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut det)
+        .unwrap();
     let mut candidates = samples.clone();
     candidates[0] = det[0].clone();
     let q: Vec<_> = r.query.iter().map(|&i| c[i as usize]).collect();
-    let o: Vec<_> = (0..6).filter(|i| !r.query.contains(&(*i as u8))).map(|i| c[i]).collect();
-    let expect: Vec<Score> = candidates.iter().map(|p| critic::score(&t, &q, &o, p, Some(Shape::Circle)).unwrap()).collect();
+    let o: Vec<_> = (0..6)
+        .filter(|i| !r.query.contains(&(*i as u8)))
+        .map(|i| c[i])
+        .collect();
+    let expect: Vec<Score> = candidates
+        .iter()
+        .map(|p| critic::score(&t, &q, &o, p, Some(Shape::Circle)).unwrap())
+        .collect();
 
     let mut scores = vec![Score::default(); B + 2];
     let mut best = PoseOutput::default();
-    let p = m.plan(&mut arena, &c, &S9, Planning::Best { seed: 5, samples: B as u32 }, &t, &mut scores, &mut best).unwrap();
+    let p = m
+        .plan(
+            &mut arena,
+            &c,
+            &S9,
+            Planning::Best {
+                seed: 5,
+                samples: B as u32,
+            },
+            &t,
+            &mut scores,
+            &mut best,
+        )
+        .unwrap();
     assert_eq!(p.rearrange.samples, B);
     assert_eq!(p.rearrange.query, r.query);
     assert_eq!(scores[..B], expect[..]);
-    assert_eq!(scores[B], Score::default(), "only the samples drawn are written");
+    assert_eq!(
+        scores[B],
+        Score::default(),
+        "only the samples drawn are written"
+    );
     assert_eq!(Some(p.best), critic::best(&expect));
     assert_eq!(best, candidates[p.best]);
     // nothing beats the choice physically by more than the margin (the deterministic plan
     // kept) or at all (a sample chosen)
     let slack = if p.best == 0 { critic::MARGIN } else { 0.0 };
-    assert!(expect.iter().all(|s| s.total.is_finite() && s.physical() >= scores[p.best].physical() - slack));
+    assert!(expect
+        .iter()
+        .all(|s| s.total.is_finite() && s.physical() >= scores[p.best].physical() - slack));
     // the random weights give samples that differ from the deterministic plan and in score
     assert!(samples[1..].iter().all(|s| *s != det[0]));
     assert!(expect.iter().any(|s| s.total != expect[0].total));
     // same call, same bits
     let mut again = vec![Score::default(); B];
     let mut best2 = PoseOutput::default();
-    let p2 = m.plan(&mut arena, &c, &S9, Planning::Best { seed: 5, samples: B as u32 }, &t, &mut again, &mut best2).unwrap();
+    let p2 = m
+        .plan(
+            &mut arena,
+            &c,
+            &S9,
+            Planning::Best {
+                seed: 5,
+                samples: B as u32,
+            },
+            &t,
+            &mut again,
+            &mut best2,
+        )
+        .unwrap();
     assert_eq!((p2.best, &best2), (p.best, &best));
-    assert!(again.iter().zip(&scores).all(|(x, y)| x.total.to_bits() == y.total.to_bits()));
+    assert!(again
+        .iter()
+        .zip(&scores)
+        .all(|(x, y)| x.total.to_bits() == y.total.to_bits()));
 
     let mut one = PoseOutput::default();
-    let p1 = m.plan(&mut arena, &c, &S9, Planning::One(Sampling::Deterministic), &t, &mut scores, &mut one).unwrap();
+    let p1 = m
+        .plan(
+            &mut arena,
+            &c,
+            &S9,
+            Planning::One(Sampling::Deterministic),
+            &t,
+            &mut scores,
+            &mut one,
+        )
+        .unwrap();
     assert_eq!((p1.best, p1.rearrange.samples, &one), (0, 1, &det[0]));
-    assert_eq!(scores[0], critic::score(&t, &q, &o, &det[0], Some(Shape::Circle)).unwrap());
+    assert_eq!(
+        scores[0],
+        critic::score(&t, &q, &o, &det[0], Some(Shape::Circle)).unwrap()
+    );
 
     let best_of = |samples: u32, scores: &mut [Score], table: &Table| {
-        m.plan(&mut vec![0u8; n], &c, &S9, Planning::Best { seed: 5, samples }, table, scores, &mut PoseOutput::default())
+        m.plan(
+            &mut vec![0u8; n],
+            &c,
+            &S9,
+            Planning::Best { seed: 5, samples },
+            table,
+            scores,
+            &mut PoseOutput::default(),
+        )
     };
-    assert_eq!(best_of(0, &mut scores, &t).unwrap_err(), RunError::OutputTooSmall { needed: 1, given: 0 });
-    assert_eq!(best_of(4, &mut scores[..3], &t).unwrap_err(), RunError::OutputTooSmall { needed: 4, given: 3 });
+    assert_eq!(
+        best_of(0, &mut scores, &t).unwrap_err(),
+        RunError::OutputTooSmall {
+            needed: 1,
+            given: 0
+        }
+    );
+    assert_eq!(
+        best_of(4, &mut scores[..3], &t).unwrap_err(),
+        RunError::OutputTooSmall {
+            needed: 4,
+            given: 3
+        }
+    );
     let bad = Table { x: [0.5, 0.5], ..t };
-    assert_eq!(best_of(2, &mut scores, &bad).unwrap_err(), RunError::BadTable);
+    assert_eq!(
+        best_of(2, &mut scores, &bad).unwrap_err(),
+        RunError::BadTable
+    );
 }
 
 #[test]
@@ -662,7 +762,10 @@ fn tokenizer_uses_file_vocabulary() {
     };
     assert_eq!(t.token_id(&Word::Pad).unwrap(), 0);
     // the test vocabulary has no rotation/position types
-    assert_eq!(t.structure_sentence(&s).unwrap_err(), TokenizerError::UnknownToken);
+    assert_eq!(
+        t.structure_sentence(&s).unwrap_err(),
+        TokenizerError::UnknownToken
+    );
 }
 
 #[test]
@@ -687,7 +790,10 @@ fn corrupted_headers_never_panic() {
     for at in 8..32 {
         let mut b = good.clone();
         b[at] ^= 0xFF;
-        assert!(Model::load(AlignedBytes::from_slice(&b).as_bytes()).is_err(), "byte {at}");
+        assert!(
+            Model::load(AlignedBytes::from_slice(&b).as_bytes()).is_err(),
+            "byte {at}"
+        );
     }
     for cut in [0, 7, 31, 33, good.len() / 2] {
         assert!(Model::load(AlignedBytes::from_slice(&good[..cut]).as_bytes()).is_err());
@@ -707,7 +813,11 @@ fn pose_bits(p: &PoseOutput) -> Vec<u32> {
     p.structure
         .iter()
         .chain(p.objects.iter().flatten())
-        .chain(p.world.iter().flat_map(|t| t.rotation.iter().flatten().chain(t.translation.iter())))
+        .chain(
+            p.world
+                .iter()
+                .flat_map(|t| t.rotation.iter().flatten().chain(t.translation.iter())),
+        )
         .chain(p.centroids.iter().flatten())
         .map(|v| v.to_bits())
         .collect()
@@ -725,13 +835,24 @@ fn linear_rows_equal_one_row_for_every_weight_type() {
             .map(|_| {
                 let h = rng.next_u32() as u16;
                 // exponent all ones is infinity or NaN: flip it to a finite value
-                if h & 0x7c00 == 0x7c00 { h ^ 0x4000 } else { h }
+                if h & 0x7c00 == 0x7c00 {
+                    h ^ 0x4000
+                } else {
+                    h
+                }
             })
             .collect();
         let wq: Vec<i8> = (0..k * out).map(|_| rng.next_u32() as i8).collect();
         let sc: Vec<f32> = (0..out).map(|_| 0.001 + 0.01 * rng.uni().abs()).collect();
         let bias: Vec<f32> = (0..out).map(|_| rng.uni()).collect();
-        for wt in [Wt::f32(&wf), Wt::f16(&wh), Wt::I8 { q: &wq, scales: &sc }] {
+        for wt in [
+            Wt::f32(&wf),
+            Wt::f16(&wh),
+            Wt::I8 {
+                q: &wq,
+                scales: &sc,
+            },
+        ] {
             for rows in 1..=9 {
                 let x: Vec<f32> = (0..rows * k).map(|_| rng.uni()).collect();
                 let mut y = vec![0.0f32; rows * out];
@@ -740,7 +861,11 @@ fn linear_rows_equal_one_row_for_every_weight_type() {
                     let mut y1 = vec![0.0f32; out];
                     linear_w(&mut y1, &x[r * k..(r + 1) * k], wt, Some(&bias), 1, k, out).unwrap();
                     let b = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-                    assert_eq!(b(&y[r * out..(r + 1) * out]), b(&y1), "k {k} out {out} rows {rows} row {r}");
+                    assert_eq!(
+                        b(&y[r * out..(r + 1) * out]),
+                        b(&y1),
+                        "k {k} out {out} rows {rows} row {r}"
+                    );
                 }
             }
         }
@@ -762,11 +887,20 @@ fn batched_decoding_equals_one_sample_at_a_time() {
     let run = |arena: &mut [u8], samples: usize, seed: u64, batch: usize| -> Vec<Vec<u32>> {
         let mut v = Vec::new();
         let got = m
-            .generate_poses_batched(arena, &c[..5], &c[5..8], &S5, Sampling::Sampled { seed }, samples, &mut |b, p| {
-                assert_eq!(b, v.len(), "samples in order");
-                v.push(pose_bits(p));
-                Ok(())
-            }, batch)
+            .generate_poses_batched(
+                arena,
+                &c[..5],
+                &c[5..8],
+                &S5,
+                Sampling::Sampled { seed },
+                samples,
+                &mut |b, p| {
+                    assert_eq!(b, v.len(), "samples in order");
+                    v.push(pose_bits(p));
+                    Ok(())
+                },
+                batch,
+            )
             .unwrap();
         assert_eq!(got, samples);
         v
@@ -776,7 +910,10 @@ fn batched_decoding_equals_one_sample_at_a_time() {
         assert_ne!(one[0], one[1]);
         for batch in [2, 3, 8] {
             for samples in [1, 2, 3, 7, 8, 9, 17] {
-                assert!(run(&mut arena, samples, seed, batch) == one[..samples], "seed {seed} batch {batch} samples {samples}");
+                assert!(
+                    run(&mut arena, samples, seed, batch) == one[..samples],
+                    "seed {seed} batch {batch} samples {samples}"
+                );
             }
         }
         // the minimum arena decodes one sample at a time, a middle one 3 together: same bits
@@ -784,7 +921,8 @@ fn batched_decoding_equals_one_sample_at_a_time() {
         assert!(run(&mut arena[..sizes[2]], 9, seed, 8) == one[..9]);
     }
     // deterministic: one prediction, whatever the arena
-    let det = |arena: &mut [u8]| pose_bits(&m.generate_poses(arena, &c[..5], &c[5..8], &S5).unwrap());
+    let det =
+        |arena: &mut [u8]| pose_bits(&m.generate_poses(arena, &c[..5], &c[5..8], &S5).unwrap());
     let full = det(&mut arena);
     assert_eq!(det(&mut arena[..n]), full);
 }

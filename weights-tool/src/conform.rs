@@ -28,25 +28,38 @@ impl CaseReport {
 #[derive(Debug, thiserror::Error)]
 pub enum ConformError {
     #[error("{case}: runtime error: {err}")]
-    Runtime { case: String, err: structformer_runtime::RunError },
+    Runtime {
+        case: String,
+        err: structformer_runtime::RunError,
+    },
     #[error("{case}: {msg}")]
     Case { case: String, msg: String },
 }
 
 fn clouds(a: &Array<f32>) -> Vec<Vec<[f32; 3]>> {
-    let (n, p) = (a.shape.first().copied().unwrap_or(0), a.shape.get(1).copied().unwrap_or(0));
+    let (n, p) = (
+        a.shape.first().copied().unwrap_or(0),
+        a.shape.get(1).copied().unwrap_or(0),
+    );
     (0..n)
-        .map(|i| (0..p).map(|j| {
-            let k = (i * p + j) * 3;
-            [a.data[k], a.data[k + 1], a.data[k + 2]]
-        }).collect())
+        .map(|i| {
+            (0..p)
+                .map(|j| {
+                    let k = (i * p + j) * 3;
+                    [a.data[k], a.data[k + 1], a.data[k + 2]]
+                })
+                .collect()
+        })
         .collect()
 }
 
 fn objects<'a>(xyz: &'a [Vec<[f32; 3]>], rgb: Option<&'a [Vec<[f32; 3]>]>) -> Vec<ObjectCloud<'a>> {
     xyz.iter()
         .enumerate()
-        .map(|(i, x)| ObjectCloud { xyz: x, rgb: rgb.and_then(|r| r.get(i)).map(|r| r.as_slice()) })
+        .map(|(i, x)| ObjectCloud {
+            xyz: x,
+            rgb: rgb.and_then(|r| r.get(i)).map(|r| r.as_slice()),
+        })
         .collect()
 }
 
@@ -58,7 +71,11 @@ fn max_abs(got: impl IntoIterator<Item = f32>, want: &[f32]) -> (f32, usize, f32
     let mut n = 0;
     for (g, w) in got.into_iter().zip(want) {
         let d = (g - w).abs();
-        worst = if d.is_finite() { worst.max(d) } else { f32::INFINITY };
+        worst = if d.is_finite() {
+            worst.max(d)
+        } else {
+            f32::INFINITY
+        };
         sum += d as f64;
         n += 1;
     }
@@ -69,7 +86,10 @@ fn max_abs(got: impl IntoIterator<Item = f32>, want: &[f32]) -> (f32, usize, f32
 }
 
 fn sentence<const N: usize>(case: &str, ids: &[i64]) -> Result<[u32; N], ConformError> {
-    let bad = || ConformError::Case { case: case.into(), msg: format!("sentence has {} ids, want {N} non-negative", ids.len()) };
+    let bad = || ConformError::Case {
+        case: case.into(),
+        msg: format!("sentence has {} ids, want {N} non-negative", ids.len()),
+    };
     if ids.len() != N {
         return Err(bad());
     }
@@ -81,11 +101,23 @@ fn sentence<const N: usize>(case: &str, ids: &[i64]) -> Result<[u32; N], Conform
 }
 
 /// Runs one case. `arena` must be at least `model.arena_bytes()` long.
-pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &CaseFile) -> Result<CaseReport, ConformError> {
+pub fn run_case(
+    model: &Model<'_>,
+    arena: &mut [u8],
+    case: &CaseFile,
+) -> Result<CaseReport, ConformError> {
     let name = case.name.clone();
-    let rt = |err| ConformError::Runtime { case: name.clone(), err };
+    let rt = |err| ConformError::Runtime {
+        case: name.clone(),
+        err,
+    };
     match &case.case {
-        GoldenCase::Selection { xyzs, rgbs, sentence: ids, logits } => {
+        GoldenCase::Selection {
+            xyzs,
+            rgbs,
+            sentence: ids,
+            logits,
+        } => {
             let x = clouds(xyzs);
             let c = clouds(rgbs);
             let objs = objects(&x, Some(&c));
@@ -94,11 +126,30 @@ pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &CaseFile) -> Result<
             let (err, n, mean) = max_abs(out.logits.iter().copied(), &logits.data);
             let differ = |(g, w): &(&f32, &f32)| (**g > 0.0) != (**w > 0.0);
             let flipped = out.logits.iter().zip(&logits.data).filter(differ).count();
-            let flipped_confident =
-                out.logits.iter().zip(&logits.data).filter(|p| differ(p) && p.1.abs() >= 1.0).count();
-            Ok(CaseReport { name, errors: vec![("logits", err, n)], flipped, mean: vec![mean], flipped_confident })
+            let flipped_confident = out
+                .logits
+                .iter()
+                .zip(&logits.data)
+                .filter(|p| differ(p) && p.1.abs() >= 1.0)
+                .count();
+            Ok(CaseReport {
+                name,
+                errors: vec![("logits", err, n)],
+                flipped,
+                mean: vec![mean],
+                flipped_confident,
+            })
         }
-        GoldenCase::Pose { xyzs, rgbs, other_xyzs, other_rgbs, sentence: ids, dropout, struct_pose, obj_poses } => {
+        GoldenCase::Pose {
+            xyzs,
+            rgbs,
+            other_xyzs,
+            other_rgbs,
+            sentence: ids,
+            dropout,
+            struct_pose,
+            obj_poses,
+        } => {
             let (qx, ox) = (clouds(xyzs), clouds(other_xyzs));
             let qc = rgbs.as_ref().map(clouds);
             let oc = other_rgbs.as_ref().map(clouds);
@@ -110,12 +161,19 @@ pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &CaseFile) -> Result<
                 Dropout::Sampled { seed, samples } => (Sampling::Sampled { seed: *seed }, *samples),
             };
             let mut outs = vec![PoseOutput::default(); b];
-            let written = model.generate_poses_into(arena, &q, &o, &s, mode, &mut outs).map_err(rt)?;
+            let written = model
+                .generate_poses_into(arena, &q, &o, &s, mode, &mut outs)
+                .map_err(rt)?;
             if written != b {
-                return Err(ConformError::Case { case: name, msg: format!("runtime wrote {written} samples, want {b}") });
+                return Err(ConformError::Case {
+                    case: name,
+                    msg: format!("runtime wrote {written} samples, want {b}"),
+                });
             }
             let st = outs.iter().flat_map(|p| p.structure.iter().copied());
-            let ob = outs.iter().flat_map(|p| p.objects.iter().flat_map(|o| o.iter().copied()));
+            let ob = outs
+                .iter()
+                .flat_map(|p| p.objects.iter().flat_map(|o| o.iter().copied()));
             let (es, ns, ms) = max_abs(st, &struct_pose.data);
             let (eo, no, mo) = max_abs(ob, &obj_poses.data);
             Ok(CaseReport {

@@ -106,7 +106,11 @@ pub fn convert_with(dirs: &[ModelDirInput], opts: ConvertOptions) -> Result<Vec<
 }
 
 /// Writes converted sections (from [`convert_sections`]) as a `.sfw` file.
-pub fn write_file(sections: &[NetworkSection], vocab: &VocabSection, quant: Quant) -> Result<Vec<u8>, ConvertError> {
+pub fn write_file(
+    sections: &[NetworkSection],
+    vocab: &VocabSection,
+    quant: Quant,
+) -> Result<Vec<u8>, ConvertError> {
     let producer = concat!("weights-tool ", env!("CARGO_PKG_VERSION"));
     Ok(write_sfw_quant(producer, sections, vocab, quant)?)
 }

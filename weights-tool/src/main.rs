@@ -8,15 +8,19 @@ use clap::{Parser, Subcommand, ValueEnum};
 use structformer_runtime::format::{DType, NetworkConfig};
 use structformer_runtime::Model;
 use weights_tool::checkpoint::read_checkpoint;
-use weights_tool::conform::run_case;
 use weights_tool::config::read_config;
+use weights_tool::conform::run_case;
 use weights_tool::convert::{convert_with, ConvertOptions, ModelDirInput};
 use weights_tool::golden::read_case;
 use weights_tool::sfw_writer::AlignedBytes;
 use weights_tool::vocab::read_vocab;
 
 #[derive(Parser)]
-#[command(name = "weights-tool", version, about = "Convert, inspect and check StructFormer model files (.sfw)")]
+#[command(
+    name = "weights-tool",
+    version,
+    about = "Convert, inspect and check StructFormer model files (.sfw)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -101,7 +105,11 @@ enum Cmd {
     },
 }
 
-fn find_vocab(dir: &Path, explicit: Option<&Path>, vocab_dir: Option<&str>) -> Result<PathBuf, String> {
+fn find_vocab(
+    dir: &Path,
+    explicit: Option<&Path>,
+    vocab_dir: Option<&str>,
+) -> Result<PathBuf, String> {
     if let Some(v) = explicit {
         return Ok(v.to_path_buf());
     }
@@ -128,11 +136,17 @@ fn find_vocab(dir: &Path, explicit: Option<&Path>, vocab_dir: Option<&str>) -> R
 }
 
 fn read_dir_input(dir: &Path, vocab: Option<&Path>) -> Result<ModelDirInput, String> {
-    let config = read_config(&dir.join("config.yaml")).map_err(|e| format!("{}/config.yaml: {e}", dir.display()))?;
+    let config = read_config(&dir.join("config.yaml"))
+        .map_err(|e| format!("{}/config.yaml: {e}", dir.display()))?;
     let vpath = find_vocab(dir, vocab, config.dataset.vocab_dir.as_deref())?;
     let vocab = read_vocab(&vpath).map_err(|e| format!("{}: {e}", vpath.display()))?;
-    let ckpt = read_checkpoint(&dir.join("model.tar")).map_err(|e| format!("{}/model.tar: {e}", dir.display()))?;
-    Ok(ModelDirInput { state_dict: ckpt.state_dict, config, vocab: Some(vocab) })
+    let ckpt = read_checkpoint(&dir.join("model.tar"))
+        .map_err(|e| format!("{}/model.tar: {e}", dir.display()))?;
+    Ok(ModelDirInput {
+        state_dict: ckpt.state_dict,
+        config,
+        vocab: Some(vocab),
+    })
 }
 
 fn load_file(path: &Path) -> Result<AlignedBytes, String> {
@@ -143,7 +157,15 @@ fn load_file(path: &Path) -> Result<AlignedBytes, String> {
 fn describe(c: &NetworkConfig) -> String {
     format!(
         "{:?}: {} layers, {} heads, d {}, ff {}, num_pts {}, rgb {}, dropout struct {} / object {}",
-        c.kind, c.num_layers, c.num_heads, c.d_model, c.ff_dim, c.num_pts, c.use_rgb, c.structure_dropout, c.object_dropout
+        c.kind,
+        c.num_layers,
+        c.num_heads,
+        c.d_model,
+        c.ff_dim,
+        c.num_pts,
+        c.use_rgb,
+        c.structure_dropout,
+        c.object_dropout
     )
 }
 
@@ -159,36 +181,66 @@ fn inspect(path: &Path, list: bool) -> Result<(), String> {
     let bytes = load_file(path)?;
     let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     let h = model.header();
-    println!("{}: {} bytes, producer {:?}", path.display(), bytes.as_bytes().len(), h.file.producer);
-    for c in [model.selection_config(), model.pose_config()].into_iter().flatten() {
+    println!(
+        "{}: {} bytes, producer {:?}",
+        path.display(),
+        bytes.as_bytes().len(),
+        h.file.producer
+    );
+    for c in [model.selection_config(), model.pose_config()]
+        .into_iter()
+        .flatten()
+    {
         println!("  {}", describe(c));
     }
     println!(
         "  vocabulary: {} tokens, {} types, comparators as {}",
         h.tokens().count(),
         h.types().count(),
-        if h.file.comparator_as_mask { "MASK (original quirk)" } else { "explicit tokens" }
+        if h.file.comparator_as_mask {
+            "MASK (original quirk)"
+        } else {
+            "explicit tokens"
+        }
     );
     let (mut n, mut bytes_total) = (0usize, 0u64);
     let mut by_type = std::collections::BTreeMap::<&str, (usize, u64)>::new();
     for t in h.tensors() {
         n += 1;
         // int8 tensors also own their f32 row scales
-        let len = t.len + if let DType::I8RowScaled { .. } = t.dtype { t.shape.dims[0] as u64 * 4 } else { 0 };
+        let len = t.len
+            + if let DType::I8RowScaled { .. } = t.dtype {
+                t.shape.dims[0] as u64 * 4
+            } else {
+                0
+            };
         bytes_total += len;
         let e = by_type.entry(dtype_name(&t.dtype)).or_default();
         e.0 += 1;
         e.1 += len;
         if list {
             let dims = &t.shape.dims[..(t.shape.rank as usize).min(4)];
-            println!("    {:<70} {:>4} {:?} @{}", t.name, dtype_name(&t.dtype), dims, t.offset);
+            println!(
+                "    {:<70} {:>4} {:?} @{}",
+                t.name,
+                dtype_name(&t.dtype),
+                dims,
+                t.offset
+            );
         }
     }
     println!("  tensors: {n}, {bytes_total} bytes of weights");
     for (k, (c, b)) in by_type {
-        println!("    {k}: {c} tensors, {b} bytes{}", if k == "i8" { " (with row scales)" } else { "" });
+        println!(
+            "    {k}: {c} tensors, {b} bytes{}",
+            if k == "i8" { " (with row scales)" } else { "" }
+        );
     }
-    println!("  arena: {} bytes ({:.1} KiB)", model.arena_bytes(), model.arena_bytes() as f64 / 1024.0);
+    println!(
+        "  arena: {} bytes ({:.1} KiB)",
+        model.arena_bytes(),
+        model.arena_bytes() as f64 / 1024.0
+    );
     Ok(())
 }
 
@@ -196,7 +248,11 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
     let bytes = load_file(path)?;
     let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     // default by the file's weight types: f32 1e-3, f16 0.05, int8 0.25 (docs/quantization.md)
-    let kinds: Vec<&str> = model.header().tensors().map(|t| dtype_name(&t.dtype)).collect();
+    let kinds: Vec<&str> = model
+        .header()
+        .tensors()
+        .map(|t| dtype_name(&t.dtype))
+        .collect();
     let tol = tol.unwrap_or(if kinds.contains(&"i8") {
         0.25
     } else if kinds.contains(&"f16") {
@@ -206,7 +262,10 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
     });
     let mut arena = vec![0u8; model.arena_bytes()];
     let mut ok = true;
-    println!("{:<40} {:<12} {:>12} {:>12} {:>6}", "case", "output", "max |err|", "mean |err|", "");
+    println!(
+        "{:<40} {:<12} {:>12} {:>12} {:>6}",
+        "case", "output", "max |err|", "mean |err|", ""
+    );
     for c in cases {
         let case = read_case(c).map_err(|e| format!("{}: {e}", c.display()))?;
         match run_case(&model, &mut arena, &case) {
@@ -214,10 +273,20 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
                 for ((out, err, _), mean) in r.errors.iter().zip(&r.mean) {
                     let pass = *err <= tol;
                     ok &= pass;
-                    println!("{:<40} {:<12} {:>12.3e} {:>12.3e} {:>6}", r.name, out, err, mean, if pass { "ok" } else { "FAIL" });
+                    println!(
+                        "{:<40} {:<12} {:>12.3e} {:>12.3e} {:>6}",
+                        r.name,
+                        out,
+                        err,
+                        mean,
+                        if pass { "ok" } else { "FAIL" }
+                    );
                 }
                 if r.flipped > 0 {
-                    println!("{:<40} {:<12} {:>12} decisions differ", r.name, "selected", r.flipped);
+                    println!(
+                        "{:<40} {:<12} {:>12} decisions differ",
+                        r.name, "selected", r.flipped
+                    );
                 }
             }
             Err(e) => {
@@ -226,27 +295,60 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
             }
         }
     }
-    println!("{} (tolerance {tol:e})", if ok { "all cases within tolerance" } else { "FAILED" });
+    println!(
+        "{} (tolerance {tol:e})",
+        if ok {
+            "all cases within tolerance"
+        } else {
+            "FAILED"
+        }
+    );
     Ok(ok)
 }
 
 fn run(cli: Cli) -> Result<bool, String> {
     match cli.cmd {
-        Cmd::Convert { model_dirs, vocab, quant, explicit_comparators, out } => {
-            let inputs = model_dirs.iter().map(|d| read_dir_input(d, vocab.as_deref())).collect::<Result<Vec<_>, _>>()?;
-            let opts = ConvertOptions { comparator_as_mask: !explicit_comparators, quant: quant.into() };
+        Cmd::Convert {
+            model_dirs,
+            vocab,
+            quant,
+            explicit_comparators,
+            out,
+        } => {
+            let inputs = model_dirs
+                .iter()
+                .map(|d| read_dir_input(d, vocab.as_deref()))
+                .collect::<Result<Vec<_>, _>>()?;
+            let opts = ConvertOptions {
+                comparator_as_mask: !explicit_comparators,
+                quant: quant.into(),
+            };
             let bytes = convert_with(&inputs, opts).map_err(|e| e.to_string())?;
             std::fs::write(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
             eprintln!("wrote {} ({} bytes)", out.display(), bytes.len());
             Ok(true)
         }
         Cmd::Inspect { file, tensors } => inspect(&file, tensors).map(|_| true),
-        Cmd::Header { file, prefix, rust, out } => {
-            if !rust && !(prefix.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
+        Cmd::Header {
+            file,
+            prefix,
+            rust,
+            out,
+        } => {
+            if !rust
+                && !(prefix
+                    .chars()
+                    .next()
+                    .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+                    && prefix
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_'))
+            {
                 return Err(format!("--prefix {prefix:?}: not a C identifier"));
             }
             let bytes = load_file(&file)?;
-            let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", file.display()))?;
+            let model =
+                Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", file.display()))?;
             let source = file.display().to_string();
             let text = if rust {
                 weights_tool::model_header::rust_consts(&model, bytes.as_bytes(), &source)

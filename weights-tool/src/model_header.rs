@@ -20,8 +20,19 @@ struct Item {
 
 fn items(model: &Model<'_>, bytes: &[u8]) -> Vec<Item> {
     let mut v = Vec::new();
-    let mut add = |name: &str, value: u64, doc: &str| v.push(Item { name: name.into(), value, hex: false, doc: doc.into() });
-    add("MODEL_BYTES", bytes.len() as u64, "Bytes of the model file (4-byte aligned in memory; 64 is better).");
+    let mut add = |name: &str, value: u64, doc: &str| {
+        v.push(Item {
+            name: name.into(),
+            value,
+            hex: false,
+            doc: doc.into(),
+        })
+    };
+    add(
+        "MODEL_BYTES",
+        bytes.len() as u64,
+        "Bytes of the model file (4-byte aligned in memory; 64 is better).",
+    );
     add(
         "ARENA_BYTES",
         model.arena_bytes() as u64,
@@ -33,21 +44,60 @@ fn items(model: &Model<'_>, bytes: &[u8]) -> Vec<Item> {
         "Arena with room to decode 8 pose samples together (sf_model_arena_bytes_batched(model, 8)): faster sampled calls, the same bits.",
     );
     let net = |v: &mut Vec<Item>, prefix: &str, c: Option<&NetworkConfig>, objects_doc: &str| {
-        let mut add = |name: String, value: u64, doc: &str| v.push(Item { name, value, hex: false, doc: doc.into() });
-        add(format!("HAS_{prefix}"), c.is_some() as u64, "1 if the file has this network.");
+        let mut add = |name: String, value: u64, doc: &str| {
+            v.push(Item {
+                name,
+                value,
+                hex: false,
+                doc: doc.into(),
+            })
+        };
+        add(
+            format!("HAS_{prefix}"),
+            c.is_some() as u64,
+            "1 if the file has this network.",
+        );
         if let Some(c) = c {
-            add(format!("{prefix}_MAX_OBJECTS"), c.max_objects as u64, objects_doc);
+            add(
+                format!("{prefix}_MAX_OBJECTS"),
+                c.max_objects as u64,
+                objects_doc,
+            );
             if prefix == "POSE" {
                 add("POSE_MAX_OTHERS".into(), c.max_other_objects as u64, "Most context objects of sf_generate_poses; sf_rearrange keeps this many unselected objects (the nearest).");
             }
-            add(format!("{prefix}_NUM_POINTS"), c.num_pts as u64, "Points every object must have (SfObject.num_points).");
-            add(format!("{prefix}_USE_RGB"), c.use_rgb as u64, "1 if every object needs colours (SfObject.rgb not null).");
-            add(format!("{prefix}_VOCAB_SIZE"), c.vocab_size as u64, "Token ids must be below this.");
+            add(
+                format!("{prefix}_NUM_POINTS"),
+                c.num_pts as u64,
+                "Points every object must have (SfObject.num_points).",
+            );
+            add(
+                format!("{prefix}_USE_RGB"),
+                c.use_rgb as u64,
+                "1 if every object needs colours (SfObject.rgb not null).",
+            );
+            add(
+                format!("{prefix}_VOCAB_SIZE"),
+                c.vocab_size as u64,
+                "Token ids must be below this.",
+            );
         }
     };
-    net(&mut v, "SELECTION", model.selection_config(), "Most objects of sf_select and sf_rearrange.");
-    net(&mut v, "POSE", model.pose_config(), "Most query objects of sf_generate_poses; sf_rearrange fails if more are selected.");
-    let crc = bytes.get(CRC_OFFSET..CRC_OFFSET + 4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+    net(
+        &mut v,
+        "SELECTION",
+        model.selection_config(),
+        "Most objects of sf_select and sf_rearrange.",
+    );
+    net(
+        &mut v,
+        "POSE",
+        model.pose_config(),
+        "Most query objects of sf_generate_poses; sf_rearrange fails if more are selected.",
+    );
+    let crc = bytes
+        .get(CRC_OFFSET..CRC_OFFSET + 4)
+        .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
     v.push(Item {
         name: "MODEL_CRC32".into(),
         value: crc as u64,
@@ -84,7 +134,11 @@ pub fn c_header(model: &Model<'_>, bytes: &[u8], prefix: &str, source: &str) -> 
     for it in items(model, bytes) {
         let lines = wrap(&it.doc, 92);
         let _ = writeln!(s, "/* {} */", lines.join("\n * "));
-        let value = if it.hex { format!("0x{:08x}u", it.value) } else { format!("{}u", it.value) };
+        let value = if it.hex {
+            format!("0x{:08x}u", it.value)
+        } else {
+            format!("{}u", it.value)
+        };
         let _ = writeln!(s, "#define {prefix}_{} {value}", it.name);
     }
     let _ = writeln!(s, "\n#endif /* {prefix}_H */");
@@ -115,8 +169,14 @@ mod tests {
     use crate::sfw_writer::AlignedBytes;
 
     fn value(text: &str, prefix: &str) -> u64 {
-        let line = text.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} in\n{text}"));
-        let v = line[prefix.len()..].trim().trim_end_matches(';').trim_end_matches('u');
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("no {prefix} in\n{text}"));
+        let v = line[prefix.len()..]
+            .trim()
+            .trim_end_matches(';')
+            .trim_end_matches('u');
         match v.strip_prefix("0x") {
             Some(h) => u64::from_str_radix(h, 16).unwrap(),
             None => v.parse().unwrap(),
@@ -135,7 +195,10 @@ mod tests {
         for (name, want) in [
             ("MODEL_BYTES", bytes.as_bytes().len() as u64),
             ("ARENA_BYTES", m.arena_bytes() as u64),
-            ("ARENA_BYTES_BATCHED", m.arena_bytes_batched(MAX_BATCH) as u64),
+            (
+                "ARENA_BYTES_BATCHED",
+                m.arena_bytes_batched(MAX_BATCH) as u64,
+            ),
             ("SELECTION_MAX_OBJECTS", sel.max_objects as u64),
             ("SELECTION_NUM_POINTS", sel.num_pts as u64),
             ("SELECTION_USE_RGB", sel.use_rgb as u64),
@@ -144,10 +207,25 @@ mod tests {
             ("POSE_USE_RGB", pose.use_rgb as u64),
             ("MODEL_CRC32", crc as u64),
         ] {
-            assert_eq!(value(&c, &format!("#define SF_X_{name} ")), want, "C {name}");
-            let ty = if name == "MODEL_CRC32" { "u32" } else { "usize" };
-            assert_eq!(value(&r, &format!("pub const {name}: {ty} = ")), want, "Rust {name}");
+            assert_eq!(
+                value(&c, &format!("#define SF_X_{name} ")),
+                want,
+                "C {name}"
+            );
+            let ty = if name == "MODEL_CRC32" {
+                "u32"
+            } else {
+                "usize"
+            };
+            assert_eq!(
+                value(&r, &format!("pub const {name}: {ty} = ")),
+                want,
+                "Rust {name}"
+            );
         }
-        assert!(c.contains("#ifndef SF_X_H\n#define SF_X_H\n") && c.trim_end().ends_with("#endif /* SF_X_H */"));
+        assert!(
+            c.contains("#ifndef SF_X_H\n#define SF_X_H\n")
+                && c.trim_end().ends_with("#endif /* SF_X_H */")
+        );
     }
 }

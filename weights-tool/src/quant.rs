@@ -76,7 +76,10 @@ pub fn f16_bits(data: &[f32]) -> Result<Vec<u16>, String> {
 /// cols` is per row). Returns `(q, scales)`, scales in row-major block order.
 pub fn int8_blocks(data: &[f32], cols: usize, block: usize) -> Result<(Vec<i8>, Vec<f32>), String> {
     if cols == 0 || block == 0 || !cols.is_multiple_of(block) || !data.len().is_multiple_of(cols) {
-        return Err(format!("int8: {} values do not split into rows of {cols} / blocks of {block}", data.len()));
+        return Err(format!(
+            "int8: {} values do not split into rows of {cols} / blocks of {block}",
+            data.len()
+        ));
     }
     if let Some(v) = data.iter().find(|v| !v.is_finite()) {
         return Err(format!("int8: non-finite weight {v}"));
@@ -88,7 +91,11 @@ pub fn int8_blocks(data: &[f32], cols: usize, block: usize) -> Result<(Vec<i8>, 
         let s = m / 127.0;
         scales.push(s);
         for &v in blk {
-            let r = if s > 0.0 { (v as f64 / s as f64).round_ties_even().clamp(-127.0, 127.0) } else { 0.0 };
+            let r = if s > 0.0 {
+                (v as f64 / s as f64).round_ties_even().clamp(-127.0, 127.0)
+            } else {
+                0.0
+            };
             q.push(r as i8);
         }
     }
@@ -102,14 +109,20 @@ pub fn int8_rows(data: &[f32], cols: usize) -> Result<(Vec<i8>, Vec<f32>), Strin
 
 /// `q * scale` in f32, as the runtime's kernels compute it.
 pub fn dequant_int8(q: &[i8], scales: &[f32], block: usize) -> Vec<f32> {
-    q.iter().enumerate().map(|(i, &v)| v as f32 * scales[i / block]).collect()
+    q.iter()
+        .enumerate()
+        .map(|(i, &v)| v as f32 * scales[i / block])
+        .collect()
 }
 
 /// One `[rows][cols]` matrix quantised under `scheme` and dequantised again (as the runtime
 /// sees it).
 pub fn fake_quant_tensor(data: &[f32], cols: usize, scheme: Scheme) -> Result<Vec<f32>, String> {
     Ok(match scheme {
-        Scheme::F16 => f16_bits(data)?.into_iter().map(|h| half::f16::from_bits(h).to_f32()).collect(),
+        Scheme::F16 => f16_bits(data)?
+            .into_iter()
+            .map(|h| half::f16::from_bits(h).to_f32())
+            .collect(),
         Scheme::Int8Rows => {
             let (q, s) = int8_rows(data, cols)?;
             dequant_int8(&q, &s, cols)
@@ -142,13 +155,20 @@ pub fn fake_quantize_with(
         let mut todo = Vec::new();
         for_each_tensor_role(&sec.config, &mut |name, shape, role| {
             if let Some(s) = pick(name, role) {
-                todo.push((name.to_string(), shape.get(1).copied().unwrap_or(1) as usize, s));
+                todo.push((
+                    name.to_string(),
+                    shape.get(1).copied().unwrap_or(1) as usize,
+                    s,
+                ));
             }
             Ok(())
         })
         .map_err(|e| e.to_string())?;
         for (name, cols, scheme) in todo {
-            let (_, data) = sec.tensors.get_mut(&name).ok_or_else(|| format!("{name} missing"))?;
+            let (_, data) = sec
+                .tensors
+                .get_mut(&name)
+                .ok_or_else(|| format!("{name} missing"))?;
             *data = fake_quant_tensor(data, cols, scheme)?;
         }
     }
@@ -161,7 +181,9 @@ mod tests {
 
     #[test]
     fn int8_rows_round_trip_within_half_a_step() {
-        let w: Vec<f32> = (0..64).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.013).collect();
+        let w: Vec<f32> = (0..64)
+            .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.013)
+            .collect();
         let (q, s) = int8_rows(&w, 16).unwrap();
         assert_eq!(s.len(), 4);
         let d = dequant_int8(&q, &s, 16);

@@ -49,7 +49,13 @@ impl SfwParts {
             tokens: h.tokens().map(str::to_string).collect(),
             tensors: h
                 .tensors()
-                .map(|t| Entry { name: t.name.to_string(), dtype: t.dtype, shape: t.shape, offset: t.offset, len: t.len })
+                .map(|t| Entry {
+                    name: t.name.to_string(),
+                    dtype: t.dtype,
+                    shape: t.shape,
+                    offset: t.offset,
+                    len: t.len,
+                })
                 .collect(),
             data: h.bytes[data_start as usize..].to_vec(),
             data_start,
@@ -83,7 +89,9 @@ impl SfwParts {
         }
         for e in &self.tensors {
             let dtype = match e.dtype {
-                DType::I8RowScaled { scales_offset } => DType::I8RowScaled { scales_offset: scales_offset.wrapping_add(shift) },
+                DType::I8RowScaled { scales_offset } => DType::I8RowScaled {
+                    scales_offset: scales_offset.wrapping_add(shift),
+                },
                 d => d,
             };
             put(postcard::to_allocvec(&TensorEntry {
@@ -130,7 +138,10 @@ impl SfwParts {
 
     /// Index into `data` of absolute file offset `offset`, if it lies in the data region.
     pub fn data_index(&self, offset: u64) -> Option<usize> {
-        offset.checked_sub(self.data_start).map(|i| i as usize).filter(|&i| i < self.data.len())
+        offset
+            .checked_sub(self.data_start)
+            .map(|i| i as usize)
+            .filter(|&i| i < self.data.len())
     }
 }
 
@@ -139,7 +150,11 @@ impl SfwParts {
 /// on a buffer shorter than the preamble. The one `reseal` of the workspace: the root
 /// package's tests, the fuzzer and the runtime's tests use it.
 pub fn reseal(b: &mut [u8]) {
-    let Some(len) = b.get(16..24).and_then(|f| f.try_into().ok()).map(u64::from_le_bytes) else {
+    let Some(len) = b
+        .get(16..24)
+        .and_then(|f| f.try_into().ok())
+        .map(u64::from_le_bytes)
+    else {
         return;
     };
     let end = usize::try_from(len).unwrap_or(usize::MAX).min(b.len());

@@ -81,7 +81,10 @@ struct Payload {
 
 fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
     let kind = storage(quant, p.role, p.name);
-    let err = |msg: String| WriteError::Quantise { name: p.name.to_string(), msg };
+    let err = |msg: String| WriteError::Quantise {
+        name: p.name.to_string(),
+        msg,
+    };
     let le = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
     // Refused for every storage type: the runtime would refuse the file anyway, and a
     // named tensor and index say more than a failed verification.
@@ -89,10 +92,18 @@ fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
         return Err(err(format!("non-finite weight {v} at element {i}")));
     }
     Ok(match kind {
-        Quant::F32 => Payload { kind, data: le(p.data), scales: vec![] },
+        Quant::F32 => Payload {
+            kind,
+            data: le(p.data),
+            scales: vec![],
+        },
         Quant::F16 => Payload {
             kind,
-            data: f16_bits(p.data).map_err(err)?.iter().flat_map(|h| h.to_le_bytes()).collect(),
+            data: f16_bits(p.data)
+                .map_err(err)?
+                .iter()
+                .flat_map(|h| h.to_le_bytes())
+                .collect(),
             scales: vec![],
         },
         Quant::Int8 => {
@@ -103,7 +114,11 @@ fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
                     "int8 row scale {big} exceeds the runtime's limit {MAX_INT8_SCALE} (weights beyond the f16 range)"
                 )));
             }
-            Payload { kind, data: q.iter().map(|v| *v as u8).collect(), scales: le(&s) }
+            Payload {
+                kind,
+                data: q.iter().map(|v| *v as u8).collect(),
+                scales: le(&s),
+            }
         }
     })
 }
@@ -186,10 +201,16 @@ pub fn write_sfw_quant(
         }
     }
 
-    let payloads = plan.iter().map(|p| encode_tensor(p, quant)).collect::<Result<Vec<_>, _>>()?;
+    let payloads = plan
+        .iter()
+        .map(|p| encode_tensor(p, quant))
+        .collect::<Result<Vec<_>, _>>()?;
     let configs: Vec<&NetworkConfig> = networks.iter().map(|n| &n.config).collect();
-    let tensors: Vec<(&str, &[u32], Payload)> =
-        plan.iter().zip(payloads).map(|(p, pl)| (p.name, p.shape.as_slice(), pl)).collect();
+    let tensors: Vec<(&str, &[u32], Payload)> = plan
+        .iter()
+        .zip(payloads)
+        .map(|(p, pl)| (p.name, p.shape.as_slice(), pl))
+        .collect();
     let out = lay_out(producer, &configs, vocab, &tensors)?;
     // Verify with the runtime itself (from a 4-byte aligned copy).
     let aligned = AlignedBytes::from_slice(&out);
@@ -213,7 +234,11 @@ fn lay_out(
             .map(|(_, _, pl)| {
                 let d = align_up(off);
                 let s = align_up(d + pl.data.len() as u64);
-                off = if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 };
+                off = if pl.scales.is_empty() {
+                    d + pl.data.len() as u64
+                } else {
+                    s + pl.scales.len() as u64
+                };
                 (d, s)
             })
             .collect()
@@ -246,8 +271,8 @@ fn lay_out(
         }
         let offsets = place(data_start);
         for (&(name, shape, ref pl), &(off, scales_offset)) in tensors.iter().zip(&offsets) {
-            let shape = Shape::new(shape)
-                .ok_or_else(|| WriteError::Encode(format!("rank of {name}")))?;
+            let shape =
+                Shape::new(shape).ok_or_else(|| WriteError::Encode(format!("rank of {name}")))?;
             let dtype = match pl.kind {
                 Quant::F32 => DType::F32,
                 Quant::F16 => DType::F16,
@@ -276,7 +301,13 @@ fn lay_out(
     let end = tensors
         .iter()
         .zip(&offsets)
-        .map(|((_, _, pl), &(d, s))| if pl.scales.is_empty() { d + pl.data.len() as u64 } else { s + pl.scales.len() as u64 })
+        .map(|((_, _, pl), &(d, s))| {
+            if pl.scales.is_empty() {
+                d + pl.data.len() as u64
+            } else {
+                s + pl.scales.len() as u64
+            }
+        })
         .max()
         .unwrap_or(start)
         .max(start);
@@ -310,7 +341,15 @@ pub fn write_sfw_unchecked(
         .iter()
         .map(|(n, s, d)| {
             let data = d.iter().flat_map(|x| x.to_le_bytes()).collect();
-            (n.as_str(), s.as_slice(), Payload { kind: Quant::F32, data, scales: vec![] })
+            (
+                n.as_str(),
+                s.as_slice(),
+                Payload {
+                    kind: Quant::F32,
+                    data,
+                    scales: vec![],
+                },
+            )
         })
         .collect();
     lay_out(producer, &configs, vocab, &tensors)
@@ -331,8 +370,13 @@ impl AlignedBytes {
     }
     /// Places the bytes `shift` bytes after a 64-byte boundary.
     pub fn with_shift(b: &[u8], shift: usize) -> Self {
-        let mut a = AlignedBytes { words: vec![[0u64; 8]; (b.len() + shift).div_ceil(64)], shift, len: b.len() };
-        bytemuck::cast_slice_mut::<[u64; 8], u8>(&mut a.words)[shift..shift + b.len()].copy_from_slice(b);
+        let mut a = AlignedBytes {
+            words: vec![[0u64; 8]; (b.len() + shift).div_ceil(64)],
+            shift,
+            len: b.len(),
+        };
+        bytemuck::cast_slice_mut::<[u64; 8], u8>(&mut a.words)[shift..shift + b.len()]
+            .copy_from_slice(b);
         a
     }
     pub fn as_bytes(&self) -> &[u8] {

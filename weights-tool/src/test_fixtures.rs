@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use serde_json::Value as Json;
 
 pub fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
 }
 
 /// `expected.json[section]`.

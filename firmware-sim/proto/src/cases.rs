@@ -64,7 +64,10 @@ impl<'a> Cases<'a> {
         if words[1] != VERSION {
             return Err(CaseError::Blob("unknown version"));
         }
-        Ok(Cases { words: &words[3..], left: words[2] as usize })
+        Ok(Cases {
+            words: &words[3..],
+            left: words[2] as usize,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -98,7 +101,9 @@ impl<'a> Iterator for Cases<'a> {
 impl<'a> Cases<'a> {
     fn parse(&mut self) -> Result<Case<'a>, CaseError> {
         let w = self.words;
-        let h = w.get(..HEADER_WORDS).ok_or(CaseError::Blob("truncated case header"))?;
+        let h = w
+            .get(..HEADER_WORDS)
+            .ok_or(CaseError::Blob("truncated case header"))?;
         let (kind, nq, no, pts, flags) = (h[0], h[1] as usize, h[2] as usize, h[3] as usize, h[4]);
         if kind > 1 || nq > MAX_OBJECTS || no > MAX_OBJECTS || pts > 1 << 20 {
             return Err(CaseError::Blob("case header out of range"));
@@ -113,39 +118,80 @@ impl<'a> Cases<'a> {
         };
         let mut rest = &w[HEADER_WORDS..];
         let mut take = |n: usize| -> Result<&'a [[f32; 3]], CaseError> {
-            let words = rest.get(..n * pts * 3).ok_or(CaseError::Blob("truncated clouds"))?;
+            let words = rest
+                .get(..n * pts * 3)
+                .ok_or(CaseError::Blob("truncated clouds"))?;
             rest = &rest[n * pts * 3..];
             Ok(floats(words))
         };
         let qx = take(nq)?;
-        let qc = if flags & 1 != 0 { Some(take(nq)?) } else { None };
+        let qc = if flags & 1 != 0 {
+            Some(take(nq)?)
+        } else {
+            None
+        };
         let ox = take(no)?;
-        let oc = if flags & 2 != 0 { Some(take(no)?) } else { None };
+        let oc = if flags & 2 != 0 {
+            Some(take(no)?)
+        } else {
+            None
+        };
         let split = |x: &'a [[f32; 3]], c: Option<&'a [[f32; 3]]>, n: usize| {
-            let mut out = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
+            let mut out = [ObjectCloud {
+                xyz: &[],
+                rgb: None,
+            }; MAX_OBJECTS];
             for (i, o) in out.iter_mut().take(n).enumerate() {
-                *o = ObjectCloud { xyz: &x[i * pts..(i + 1) * pts], rgb: c.map(|c| &c[i * pts..(i + 1) * pts]) };
+                *o = ObjectCloud {
+                    xyz: &x[i * pts..(i + 1) * pts],
+                    rgb: c.map(|c| &c[i * pts..(i + 1) * pts]),
+                };
             }
             out
         };
         self.words = rest;
-        Ok(Case { pose: kind == 1, query: split(qx, qc, nq), nq, others: split(ox, oc, no), no, sentence, sampling, samples: h[17] as usize })
+        Ok(Case {
+            pose: kind == 1,
+            query: split(qx, qc, nq),
+            nq,
+            others: split(ox, oc, no),
+            no,
+            sentence,
+            sampling,
+            samples: h[17] as usize,
+        })
     }
 }
 
 /// Runs one case and returns the CRC-32 of its outputs.
-pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &Case<'_>, poses: &mut [PoseOutput]) -> Result<u32, CaseError> {
+pub fn run_case(
+    model: &Model<'_>,
+    arena: &mut [u8],
+    case: &Case<'_>,
+    poses: &mut [PoseOutput],
+) -> Result<u32, CaseError> {
     let mut crc = Crc32::new();
     let mut put = |v: f32| crc.update(&v.to_le_bytes());
     if !case.pose {
-        let out = model.select(arena, &case.query[..case.nq], &case.sentence).map_err(CaseError::Runtime)?;
+        let out = model
+            .select(arena, &case.query[..case.nq], &case.sentence)
+            .map_err(CaseError::Runtime)?;
         out.logits.iter().for_each(|&v| put(v));
     } else {
         let b = case.samples.max(1);
         let poses = poses.get_mut(..b).ok_or(CaseError::TooManySamples(b))?;
         let mut s5 = [0u32; 5];
         s5.copy_from_slice(&case.sentence[..5]);
-        let n = model.generate_poses_into(arena, &case.query[..case.nq], &case.others[..case.no], &s5, case.sampling, poses).map_err(CaseError::Runtime)?;
+        let n = model
+            .generate_poses_into(
+                arena,
+                &case.query[..case.nq],
+                &case.others[..case.no],
+                &s5,
+                case.sampling,
+                poses,
+            )
+            .map_err(CaseError::Runtime)?;
         for p in &poses[..n] {
             p.structure.iter().for_each(|&v| put(v));
             p.objects.iter().flatten().for_each(|&v| put(v));
@@ -156,7 +202,15 @@ pub fn run_case(model: &Model<'_>, arena: &mut [u8], case: &Case<'_>, poses: &mu
 
 /// Host side: appends one case to a blob being built (start one with [`blob_header`]).
 #[cfg(feature = "alloc")]
-pub fn push_case(blob: &mut alloc::vec::Vec<u8>, pose: bool, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>], sentence: &[u32], sampling: Sampling, samples: usize) {
+pub fn push_case(
+    blob: &mut alloc::vec::Vec<u8>,
+    pose: bool,
+    query: &[ObjectCloud<'_>],
+    others: &[ObjectCloud<'_>],
+    sentence: &[u32],
+    sampling: Sampling,
+    samples: usize,
+) {
     let pts = query.first().or(others.first()).map_or(0, |c| c.xyz.len());
     let has_rgb = |c: &[ObjectCloud<'_>]| !c.is_empty() && c.iter().all(|o| o.rgb.is_some());
     let flags = has_rgb(query) as u32 | (has_rgb(others) as u32) << 1;
@@ -166,13 +220,23 @@ pub fn push_case(blob: &mut alloc::vec::Vec<u8>, pose: bool, query: &[ObjectClou
         Sampling::Deterministic => (0, 0),
         Sampling::Sampled { seed } => (1, seed),
     };
-    let mut words = alloc::vec![pose as u32, query.len() as u32, others.len() as u32, pts as u32, flags];
+    let mut words = alloc::vec![
+        pose as u32,
+        query.len() as u32,
+        others.len() as u32,
+        pts as u32,
+        flags
+    ];
     words.extend_from_slice(&s9);
     words.extend_from_slice(&[mode, seed as u32, (seed >> 32) as u32, samples as u32]);
     for w in words {
         blob.extend_from_slice(&w.to_le_bytes());
     }
-    let mut cloud = |c: &[[f32; 3]]| c.iter().flatten().for_each(|v| blob.extend_from_slice(&v.to_le_bytes()));
+    let mut cloud = |c: &[[f32; 3]]| {
+        c.iter()
+            .flatten()
+            .for_each(|v| blob.extend_from_slice(&v.to_le_bytes()))
+    };
     query.iter().for_each(|o| cloud(o.xyz));
     if flags & 1 != 0 {
         query.iter().for_each(|o| cloud(o.rgb.unwrap_or(&[])));

@@ -84,10 +84,18 @@ mod tests {
         let mut data = [7u8; 509];
         data[0] = 0;
         let n = encode(&data, &mut out).unwrap();
-        assert_eq!(&out[n - 3..n], &[0x07, 0x01, 0x00], "a zero then 508 = 2 x 254 non-zero bytes");
+        assert_eq!(
+            &out[n - 3..n],
+            &[0x07, 0x01, 0x00],
+            "a zero then 508 = 2 x 254 non-zero bytes"
+        );
         let n = encode(&run[..253], &mut out).unwrap();
         assert_eq!((n, out[0]), (255, 0xFE), "no extra block after a short one");
-        assert_eq!(encode(&run, &mut [0u8; 256]), None, "the extra block needs room too");
+        assert_eq!(
+            encode(&run, &mut [0u8; 256]),
+            None,
+            "the extra block needs room too"
+        );
     }
 
     #[test]
@@ -95,7 +103,13 @@ mod tests {
         let mut out = [0u8; 4];
         assert_eq!(encode(&[1, 2, 3, 4], &mut out), None);
         assert_eq!(encode(&[], &mut []), None);
-        assert_eq!(decode_in_place(&mut [0x05, 0x11]), Err(CobsError::Truncated));
-        assert_eq!(decode_in_place(&mut [0x00, 0x01]), Err(CobsError::ZeroInFrame));
+        assert_eq!(
+            decode_in_place(&mut [0x05, 0x11]),
+            Err(CobsError::Truncated)
+        );
+        assert_eq!(
+            decode_in_place(&mut [0x00, 0x01]),
+            Err(CobsError::ZeroInFrame)
+        );
     }
 }

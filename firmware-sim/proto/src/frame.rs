@@ -121,7 +121,12 @@ impl Hello {
             return None;
         }
         let u32_at = |i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
-        Some(Hello { version: u16::from_le_bytes([b[0], b[1]]), model_crc: u32_at(2), arena_bytes: u32_at(6), max_request: u32_at(10) })
+        Some(Hello {
+            version: u16::from_le_bytes([b[0], b[1]]),
+            model_crc: u32_at(2),
+            arena_bytes: u32_at(6),
+            max_request: u32_at(10),
+        })
     }
 }
 
@@ -144,7 +149,14 @@ impl Frame {
         }
         let mut data = [0u8; MAX_PAYLOAD];
         data[..payload.len()].copy_from_slice(payload);
-        Some(Frame { kind, seq, index, count, len: payload.len() as u8, data })
+        Some(Frame {
+            kind,
+            seq,
+            index,
+            count,
+            len: payload.len() as u8,
+            data,
+        })
     }
 
     /// A frame of a payload known to fit (at most [`MAX_PAYLOAD`] bytes are taken).
@@ -152,7 +164,14 @@ impl Frame {
         let n = payload.len().min(MAX_PAYLOAD);
         let mut data = [0u8; MAX_PAYLOAD];
         data[..n].copy_from_slice(&payload[..n]);
-        Frame { kind, seq, index, count, len: n as u8, data }
+        Frame {
+            kind,
+            seq,
+            index,
+            count,
+            len: n as u8,
+            data,
+        }
     }
 
     pub fn payload(&self) -> &[u8] {
@@ -245,7 +264,11 @@ pub struct Deframer {
 
 impl Deframer {
     pub const fn new() -> Self {
-        Deframer { buf: [0; MAX_WIRE], n: 0, overrun: false }
+        Deframer {
+            buf: [0; MAX_WIRE],
+            n: 0,
+            overrun: false,
+        }
     }
 
     /// Takes one byte; at a delimiter closing a non-empty frame, the checked frame or why it
@@ -350,7 +373,10 @@ mod tests {
         for bit in 0..n * 8 {
             let mut r = raw;
             r[bit / 8] ^= 1 << (bit % 8);
-            assert!(Frame::from_raw(&r[..n]).is_err(), "bit {bit} of the raw frame");
+            assert!(
+                Frame::from_raw(&r[..n]).is_err(),
+                "bit {bit} of the raw frame"
+            );
         }
         // and on the wire, COBS included: a flip either breaks the COBS, splits the frame at
         // a new zero, or reaches the check; nothing decodes
@@ -382,7 +408,10 @@ mod tests {
             x[..drop].copy_from_slice(&w[..drop]);
             x[drop..m - 1].copy_from_slice(&w[drop + 1..m]);
             let (got, k) = deframe(&x[..m - 1]);
-            assert!(k == 1 && matches!(got[0], Some(Err(_))), "byte {drop} dropped");
+            assert!(
+                k == 1 && matches!(got[0], Some(Err(_))),
+                "byte {drop} dropped"
+            );
         }
         assert_eq!(Frame::from_raw(&[1, 2, 3]), Err(FrameError::Short));
     }
@@ -444,17 +473,39 @@ mod tests {
 
     #[test]
     fn messages_split_into_bounded_chunks() {
-        assert_eq!((chunks(0), chunks(1), chunks(255), chunks(256), chunks(70_000)), (Some(1), Some(1), Some(1), Some(2), Some(275)));
+        assert_eq!(
+            (
+                chunks(0),
+                chunks(1),
+                chunks(255),
+                chunks(256),
+                chunks(70_000)
+            ),
+            (Some(1), Some(1), Some(1), Some(2), Some(275))
+        );
         assert_eq!(chunks(255 * 65535), Some(65535));
         assert_eq!(chunks(255 * 65535 + 1), None);
         let msg: [u8; 600] = core::array::from_fn(|i| i as u8);
-        assert_eq!((chunk(&msg, 0).len(), chunk(&msg, 1).len(), chunk(&msg, 2).len(), chunk(&msg, 3).len()), (255, 255, 90, 0));
+        assert_eq!(
+            (
+                chunk(&msg, 0).len(),
+                chunk(&msg, 1).len(),
+                chunk(&msg, 2).len(),
+                chunk(&msg, 3).len()
+            ),
+            (255, 255, 90, 0)
+        );
         assert_eq!(chunk(&msg, 2)[0], msg[510]);
     }
 
     #[test]
     fn hello_round_trips() {
-        let h = Hello { version: VERSION, model_crc: 0xdead_beef, arena_bytes: 655_360, max_request: 393_505 };
+        let h = Hello {
+            version: VERSION,
+            model_crc: 0xdead_beef,
+            arena_bytes: 655_360,
+            max_request: 393_505,
+        };
         assert_eq!(Hello::from_bytes(&h.to_bytes()), Some(h));
         assert_eq!(Hello::from_bytes(&[0; 13]), None);
     }

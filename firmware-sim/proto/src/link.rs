@@ -24,7 +24,11 @@ pub struct ReplyBuf<'a> {
 
 impl<'a> ReplyBuf<'a> {
     pub fn new(buf: &'a mut [u8]) -> Self {
-        ReplyBuf { buf, len: 0, overflow: false }
+        ReplyBuf {
+            buf,
+            len: 0,
+            overflow: false,
+        }
     }
 
     /// Appends one message; `false` (and nothing written) if it does not fit.
@@ -92,7 +96,13 @@ pub struct Server<B> {
 
 impl<B: AsRef<[u8]> + AsMut<[u8]>> Server<B> {
     pub fn new(request: B, reply: B) -> Self {
-        Server { request, reply, rx: None, done: None, stats: ServerStats::default() }
+        Server {
+            request,
+            reply,
+            rx: None,
+            done: None,
+            stats: ServerStats::default(),
+        }
     }
 
     /// Longest request this server reassembles.
@@ -115,7 +125,11 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Server<B> {
     /// Answers one checked frame from the host. `run(seq, request, replies)` executes a
     /// complete request; its replies must fit `replies` (on overflow the handler should clear
     /// it and write a shorter error reply). `None` for frames the host never sends.
-    pub fn handle(&mut self, f: &Frame, run: &mut dyn FnMut(u32, &[u8], &mut ReplyBuf<'_>)) -> Option<Frame> {
+    pub fn handle(
+        &mut self,
+        f: &Frame,
+        run: &mut dyn FnMut(u32, &[u8], &mut ReplyBuf<'_>),
+    ) -> Option<Frame> {
         match f.kind {
             Kind::Put => Some(self.put(f, run)),
             Kind::Get => Some(self.get(f)),
@@ -144,7 +158,12 @@ impl<B: AsRef<[u8]> + AsMut<[u8]>> Server<B> {
             return nak(seq, i, NakCode::TooLarge, 0);
         }
         if i == 0 {
-            self.rx = Some(Rx { seq, count: n, next: 0, len: 0 });
+            self.rx = Some(Rx {
+                seq,
+                count: n,
+                next: 0,
+                len: 0,
+            });
         }
         let Some(rx) = self.rx.as_mut().filter(|rx| rx.seq == seq) else {
             self.stats.refused += 1;
@@ -256,11 +275,19 @@ mod tests {
                 assert_eq!(a.payload().len(), 4);
             }
         }
-        let len = u32::from_le_bytes(s.handle(&put(7, n - 1, n, chunk(&msg, n - 1)), &mut run).unwrap().payload().try_into().unwrap()) as usize;
+        let len = u32::from_le_bytes(
+            s.handle(&put(7, n - 1, n, chunk(&msg, n - 1)), &mut run)
+                .unwrap()
+                .payload()
+                .try_into()
+                .unwrap(),
+        ) as usize;
         let mut got = [0u8; 4096];
         let m = chunks(len).unwrap();
         for j in 0..m {
-            let d = s.handle(&Frame::new(Kind::Get, 7, j, 0, &[]).unwrap(), &mut run).unwrap();
+            let d = s
+                .handle(&Frame::new(Kind::Get, 7, j, 0, &[]).unwrap(), &mut run)
+                .unwrap();
             assert_eq!((d.kind, d.index, d.count), (Kind::Data, j, m));
             got[j as usize * MAX_PAYLOAD..][..d.payload().len()].copy_from_slice(d.payload());
         }
@@ -278,27 +305,79 @@ mod tests {
         let mut s = Server::new(&mut req[..], &mut rep[..]);
         let mut run = |seq: u32, r: &[u8], out: &mut ReplyBuf<'_>| echo_twice(seq, r, out);
         let full = [1u8; 255];
-        let nak_of = |f: Frame| (f.kind, f.payload()[0], u16::from_le_bytes([f.payload()[1], f.payload()[2]]));
+        let nak_of = |f: Frame| {
+            (
+                f.kind,
+                f.payload()[0],
+                u16::from_le_bytes([f.payload()[1], f.payload()[2]]),
+            )
+        };
         // chunk 1 of a request never started
-        assert_eq!(nak_of(s.handle(&put(3, 1, 3, &full), &mut run).unwrap()), (Kind::Nak, NakCode::OutOfOrder as u8, 0));
+        assert_eq!(
+            nak_of(s.handle(&put(3, 1, 3, &full), &mut run).unwrap()),
+            (Kind::Nak, NakCode::OutOfOrder as u8, 0)
+        );
         s.handle(&put(3, 0, 3, &full), &mut run).unwrap();
         // chunk 2 before chunk 1
-        assert_eq!(nak_of(s.handle(&put(3, 2, 3, &[1]), &mut run).unwrap()), (Kind::Nak, NakCode::OutOfOrder as u8, 1));
+        assert_eq!(
+            nak_of(s.handle(&put(3, 2, 3, &[1]), &mut run).unwrap()),
+            (Kind::Nak, NakCode::OutOfOrder as u8, 1)
+        );
         // a short chunk that is not the last, and a changed count
-        assert_eq!(nak_of(s.handle(&put(3, 1, 3, &[1]), &mut run).unwrap()).1, NakCode::Inconsistent as u8);
-        assert_eq!(nak_of(s.handle(&put(3, 1, 4, &full), &mut run).unwrap()).1, NakCode::Inconsistent as u8);
+        assert_eq!(
+            nak_of(s.handle(&put(3, 1, 3, &[1]), &mut run).unwrap()).1,
+            NakCode::Inconsistent as u8
+        );
+        assert_eq!(
+            nak_of(s.handle(&put(3, 1, 4, &full), &mut run).unwrap()).1,
+            NakCode::Inconsistent as u8
+        );
         // too large for the buffer (5 chunks > 1024 bytes)
-        assert_eq!(nak_of(s.handle(&put(4, 0, 6, &full), &mut run).unwrap()).1, NakCode::TooLarge as u8);
+        assert_eq!(
+            nak_of(s.handle(&put(4, 0, 6, &full), &mut run).unwrap()).1,
+            NakCode::TooLarge as u8
+        );
         // replies of a request not run
-        assert_eq!(nak_of(s.handle(&Frame::new(Kind::Get, 3, 0, 0, &[]).unwrap(), &mut run).unwrap()).1, NakCode::NoReply as u8);
+        assert_eq!(
+            nak_of(
+                s.handle(&Frame::new(Kind::Get, 3, 0, 0, &[]).unwrap(), &mut run)
+                    .unwrap()
+            )
+            .1,
+            NakCode::NoReply as u8
+        );
         s.handle(&put(3, 1, 3, &full), &mut run).unwrap();
-        assert_eq!(s.handle(&put(3, 2, 3, &[9]), &mut run).unwrap().payload().len(), 4);
-        assert_eq!(s.handle(&Frame::new(Kind::Get, 3, 0, 0, &[]).unwrap(), &mut run).unwrap().kind, Kind::Data);
+        assert_eq!(
+            s.handle(&put(3, 2, 3, &[9]), &mut run)
+                .unwrap()
+                .payload()
+                .len(),
+            4
+        );
+        assert_eq!(
+            s.handle(&Frame::new(Kind::Get, 3, 0, 0, &[]).unwrap(), &mut run)
+                .unwrap()
+                .kind,
+            Kind::Data
+        );
         // after a reset nothing is held: the host learns to start again
         s.reset();
-        assert_eq!(nak_of(s.handle(&Frame::new(Kind::Get, 3, 0, 0, &[]).unwrap(), &mut run).unwrap()).1, NakCode::NoReply as u8);
-        assert_eq!(nak_of(s.handle(&put(3, 2, 3, &[9]), &mut run).unwrap()), (Kind::Nak, NakCode::OutOfOrder as u8, 0));
+        assert_eq!(
+            nak_of(
+                s.handle(&Frame::new(Kind::Get, 3, 0, 0, &[]).unwrap(), &mut run)
+                    .unwrap()
+            )
+            .1,
+            NakCode::NoReply as u8
+        );
+        assert_eq!(
+            nak_of(s.handle(&put(3, 2, 3, &[9]), &mut run).unwrap()),
+            (Kind::Nak, NakCode::OutOfOrder as u8, 0)
+        );
         // frames only a firmware sends are not answered
-        assert_eq!(s.handle(&Frame::new(Kind::Ack, 3, 0, 0, &[]).unwrap(), &mut run), None);
+        assert_eq!(
+            s.handle(&Frame::new(Kind::Ack, 3, 0, 0, &[]).unwrap(), &mut run),
+            None
+        );
     }
 }

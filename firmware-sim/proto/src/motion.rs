@@ -60,7 +60,11 @@ fn mul(a: Quat, b: Quat) -> Quat {
 fn rotate(q: Quat, v: [f32; 3]) -> [f32; 3] {
     let [x, y, z, w] = q;
     // t = 2 (q_v x v); v' = v + w t + q_v x t
-    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    let t = [
+        2.0 * (y * v[2] - z * v[1]),
+        2.0 * (z * v[0] - x * v[2]),
+        2.0 * (x * v[1] - y * v[0]),
+    ];
     [
         v[0] + w * t[0] + (y * t[2] - z * t[1]),
         v[1] + w * t[1] + (z * t[0] - x * t[2]),
@@ -70,11 +74,19 @@ fn rotate(q: Quat, v: [f32; 3]) -> [f32; 3] {
 
 /// The motion for one object: `(from, to, yaw)` with `from` the observed centroid `c_k`,
 /// `to = T_s t_k` and `yaw` the heading of `R_s R_k`'s x axis (radians, world frame).
-pub fn move_by(structure: &[f32; 12], object: &[f32; 12], centroid: [f32; 3]) -> ([f32; 3], [f32; 3], f32) {
+pub fn move_by(
+    structure: &[f32; 12],
+    object: &[f32; 12],
+    centroid: [f32; 3],
+) -> ([f32; 3], [f32; 3], f32) {
     let qs = quat_of(structure);
     let qk = quat_of(object);
     let r = rotate(qs, [object[0], object[1], object[2]]);
-    let to = [r[0] + structure[0], r[1] + structure[1], r[2] + structure[2]];
+    let to = [
+        r[0] + structure[0],
+        r[1] + structure[1],
+        r[2] + structure[2],
+    ];
     let x = rotate(mul(qs, qk), [1.0, 0.0, 0.0]);
     (centroid, to, libm::atan2f(x[1], x[0]))
 }
@@ -95,7 +107,10 @@ mod tests {
         let op = pose([0.1, 0.0, 0.02], core::f32::consts::FRAC_PI_6);
         let (from, to, yaw) = move_by(&sp, &op, [0.3, -0.2, 0.01]);
         assert_eq!(from, [0.3, -0.2, 0.01]);
-        assert!((to[0] - 0.5).abs() < 1e-6 && (to[1] - 0.2).abs() < 1e-6 && (to[2] - 0.02).abs() < 1e-6, "{to:?}");
+        assert!(
+            (to[0] - 0.5).abs() < 1e-6 && (to[1] - 0.2).abs() < 1e-6 && (to[2] - 0.02).abs() < 1e-6,
+            "{to:?}"
+        );
         let want = core::f32::consts::FRAC_PI_2 + core::f32::consts::FRAC_PI_6;
         assert!((yaw - want).abs() < 1e-5, "{yaw} vs {want}");
     }
@@ -113,10 +128,16 @@ mod tests {
             let mut p = [0.0; 12];
             p[3..].copy_from_slice(&m);
             let q = quat_of(&p);
-            for (k, axis) in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]].into_iter().enumerate() {
+            for (k, axis) in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+                .into_iter()
+                .enumerate()
+            {
                 let v = rotate(q, axis);
                 for (row, got) in v.iter().enumerate() {
-                    assert!((got - m[row * 3 + k]).abs() < 1e-6, "{m:?}: column {k} row {row}: {got}");
+                    assert!(
+                        (got - m[row * 3 + k]).abs() < 1e-6,
+                        "{m:?}: column {k} row {row}: {got}"
+                    );
                 }
             }
         }

@@ -12,7 +12,9 @@
 use crate::motion::move_by;
 use crate::wire::{ArmCommand, Reply};
 use heapless::Vec;
-use structformer_runtime::{LoadError, Model, ObjectCloud, Planning, PoseOutput, RunError, Score, Table, MAX_OBJECTS};
+use structformer_runtime::{
+    LoadError, Model, ObjectCloud, Planning, PoseOutput, RunError, Score, Table, MAX_OBJECTS,
+};
 
 /// Most samples one `Observe` may score ([`Planning::Best`]); the scores are kept for the
 /// `Scores` reply (20 bytes each).
@@ -25,8 +27,13 @@ pub enum ObserveError {
     TooManyObjects(usize),
     Runtime(RunError),
     NoSample,
-    QueryMismatch { query: usize, poses: usize },
-    NonFinite { object: u16 },
+    QueryMismatch {
+        query: usize,
+        poses: usize,
+    },
+    NonFinite {
+        object: u16,
+    },
     TooManySamples(usize),
 }
 
@@ -34,12 +41,22 @@ impl core::fmt::Display for ObserveError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             ObserveError::Model(e) => write!(f, "model file: {e}"),
-            ObserveError::TooManyObjects(n) => write!(f, "{n} objects observed, the firmware takes at most {MAX_OBJECTS}"),
+            ObserveError::TooManyObjects(n) => write!(
+                f,
+                "{n} objects observed, the firmware takes at most {MAX_OBJECTS}"
+            ),
             ObserveError::Runtime(e) => write!(f, "runtime: {e}"),
             ObserveError::NoSample => f.write_str("runtime: no pose sample written"),
-            ObserveError::QueryMismatch { query, poses } => write!(f, "runtime: {query} query objects but {poses} poses"),
-            ObserveError::NonFinite { object } => write!(f, "runtime: non-finite placement for object {object}"),
-            ObserveError::TooManySamples(n) => write!(f, "{n} samples asked, the firmware scores at most {MAX_SAMPLES}"),
+            ObserveError::QueryMismatch { query, poses } => {
+                write!(f, "runtime: {query} query objects but {poses} poses")
+            }
+            ObserveError::NonFinite { object } => {
+                write!(f, "runtime: non-finite placement for object {object}")
+            }
+            ObserveError::TooManySamples(n) => write!(
+                f,
+                "{n} samples asked, the firmware scores at most {MAX_SAMPLES}"
+            ),
         }
     }
 }
@@ -61,10 +78,22 @@ pub struct Replies {
 impl Replies {
     /// Hands the messages to `emit` in wire order.
     pub fn emit(&self, seq: u32, emit: &mut dyn FnMut(&Reply<'_>)) {
-        emit(&Reply::Selection { seq, ids: &self.ids, logits: &self.logits });
-        emit(&Reply::Poses { seq, structure: self.structure, objects: &self.poses });
+        emit(&Reply::Selection {
+            seq,
+            ids: &self.ids,
+            logits: &self.logits,
+        });
+        emit(&Reply::Poses {
+            seq,
+            structure: self.structure,
+            objects: &self.poses,
+        });
         if !self.scores.is_empty() {
-            emit(&Reply::Scores { seq, best: self.best, scores: &self.scores });
+            emit(&Reply::Scores {
+                seq,
+                best: self.best,
+                scores: &self.scores,
+            });
         }
         for &command in &self.moves {
             emit(&Reply::Arm { seq, command });
@@ -92,13 +121,30 @@ pub fn observe(
         return Err(ObserveError::TooManySamples(planning.samples()));
     }
     let mut scores: Vec<[f32; 5], MAX_SAMPLES> = Vec::new();
-    let mut keep = |_: usize, s: &Score| scores.push([s.table, s.collision, s.support, s.structure, s.total]).map_err(|_| RunError::Internal);
-    let out = model.plan_with(arena, clouds, selection, planning, &Table::default(), &mut keep, pose).map_err(ObserveError::Runtime)?;
+    let mut keep = |_: usize, s: &Score| {
+        scores
+            .push([s.table, s.collision, s.support, s.structure, s.total])
+            .map_err(|_| RunError::Internal)
+    };
+    let out = model
+        .plan_with(
+            arena,
+            clouds,
+            selection,
+            planning,
+            &Table::default(),
+            &mut keep,
+            pose,
+        )
+        .map_err(ObserveError::Runtime)?;
     if out.rearrange.samples == 0 {
         return Err(ObserveError::NoSample);
     }
     let p = &*pose;
-    let mut r = Replies { structure: p.structure, ..Replies::default() };
+    let mut r = Replies {
+        structure: p.structure,
+        ..Replies::default()
+    };
     if matches!(planning, Planning::Best { .. }) {
         r.best = u32::try_from(out.best).unwrap_or(u32::MAX);
         r.scores = scores;
@@ -108,8 +154,14 @@ pub fn observe(
     let _ = r.ids.extend_from_slice(ids);
     let _ = r.logits.extend_from_slice(&out.selection.logits);
     let n = out.query.len();
-    if n != p.objects.len() || n != p.centroids.len() || out.query.iter().any(|&q| q as usize >= ids.len()) {
-        return Err(ObserveError::QueryMismatch { query: n, poses: p.objects.len() });
+    if n != p.objects.len()
+        || n != p.centroids.len()
+        || out.query.iter().any(|&q| q as usize >= ids.len())
+    {
+        return Err(ObserveError::QueryMismatch {
+            query: n,
+            poses: p.objects.len(),
+        });
     }
     for (k, &q) in out.query.iter().enumerate() {
         let id = ids[q as usize];
@@ -118,7 +170,12 @@ pub fn observe(
             return Err(ObserveError::NonFinite { object: id });
         }
         let _ = r.poses.push((id, p.objects[k]));
-        let _ = r.moves.push(ArmCommand::MoveBy { object: id, from, to, yaw });
+        let _ = r.moves.push(ArmCommand::MoveBy {
+            object: id,
+            from,
+            to,
+            yaw,
+        });
     }
     Ok(r)
 }

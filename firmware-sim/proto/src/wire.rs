@@ -17,7 +17,8 @@ pub const MAX_POINTS: usize = 1024;
 
 /// Largest `Observe` message: tag, seq, 14 tokens, count, and per object id, two
 /// lengths and the points (varints at their widest).
-pub const MAX_HOST_MSG: usize = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * MAX_POINTS * 12);
+pub const MAX_HOST_MSG: usize =
+    1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * MAX_POINTS * 12);
 
 /// Room for the replies to one request: `Selection`, `Poses`, `Scores` of 64 samples and 16
 /// `Arm` commands at their widest take about 3.2 KB; an `Error` about 300 bytes.
@@ -27,26 +28,59 @@ pub const MAX_REPLY: usize = 4096;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ArmCommand {
     /// Pick `object` and place its frame at (x, y, z) with yaw (world frame).
-    PickPlace { object: u16, x: f32, y: f32, z: f32, yaw: f32 },
+    PickPlace {
+        object: u16,
+        x: f32,
+        y: f32,
+        z: f32,
+        yaw: f32,
+    },
     /// Pick `object` and move it rigidly: turn by `yaw` about the vertical through `from`
     /// (its observed centroid), carrying `from` to `to` (world frame). The host applies the
     /// motion to the grasp, so the firmware needs no object frame.
-    MoveBy { object: u16, from: [f32; 3], to: [f32; 3], yaw: f32 },
+    MoveBy {
+        object: u16,
+        from: [f32; 3],
+        to: [f32; 3],
+        yaw: f32,
+    },
     Home,
 }
 
 /// Borrowed mirror of `firmware_sim::link::FirmwareMsg` (same variants, fields and order).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub enum Reply<'a> {
-    Pong { seq: u32 },
-    Selection { seq: u32, ids: &'a [u16], logits: &'a [f32] },
-    Poses { seq: u32, structure: [f32; 12], objects: &'a [(u16, [f32; 12])] },
-    Arm { seq: u32, command: ArmCommand },
-    Done { seq: u32 },
-    Error { seq: u32, message: &'a str },
+    Pong {
+        seq: u32,
+    },
+    Selection {
+        seq: u32,
+        ids: &'a [u16],
+        logits: &'a [f32],
+    },
+    Poses {
+        seq: u32,
+        structure: [f32; 12],
+        objects: &'a [(u16, [f32; 12])],
+    },
+    Arm {
+        seq: u32,
+        command: ArmCommand,
+    },
+    Done {
+        seq: u32,
+    },
+    Error {
+        seq: u32,
+        message: &'a str,
+    },
     /// With best-of-B planning: the chosen sample and every sample's critic score
     /// `[table, collision, support, structure, total]` (after `Poses`, before the moves).
-    Scores { seq: u32, best: u32, scores: &'a [[f32; 5]] },
+    Scores {
+        seq: u32,
+        best: u32,
+        scores: &'a [[f32; 5]],
+    },
 }
 
 /// The objects of one `Observe`, in message order.
@@ -95,8 +129,14 @@ impl Default for Observation {
 /// A decoded host message; `Observe`'s objects are in the [`Observation`] passed to [`decode_host`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Host {
-    Ping { seq: u32 },
-    Observe { seq: u32, structure: [u32; 5], selection: [u32; 9] },
+    Ping {
+        seq: u32,
+    },
+    Observe {
+        seq: u32,
+        structure: [u32; 5],
+        selection: [u32; 9],
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -116,8 +156,14 @@ impl core::fmt::Display for WireError {
         match self {
             WireError::Malformed => f.write_str("truncated or malformed message"),
             WireError::UnknownMessage(t) => write!(f, "unknown message tag {t}"),
-            WireError::TooManyObjects(n) => write!(f, "{n} objects observed, the firmware takes at most {MAX_OBJECTS}"),
-            WireError::TooManyPoints(n) => write!(f, "a cloud of {n} points, the firmware buffers take at most {MAX_POINTS}"),
+            WireError::TooManyObjects(n) => write!(
+                f,
+                "{n} objects observed, the firmware takes at most {MAX_OBJECTS}"
+            ),
+            WireError::TooManyPoints(n) => write!(
+                f,
+                "a cloud of {n} points, the firmware buffers take at most {MAX_POINTS}"
+            ),
             WireError::Trailing => f.write_str("bytes after the end of the message"),
         }
     }
@@ -129,7 +175,10 @@ fn take<'a, T: Deserialize<'a>>(buf: &mut &'a [u8]) -> Result<T, WireError> {
     Ok(v)
 }
 
-fn take_points<'a>(buf: &mut &'a [u8], out: &mut [[f32; 3]; MAX_POINTS]) -> Result<usize, WireError> {
+fn take_points<'a>(
+    buf: &mut &'a [u8],
+    out: &mut [[f32; 3]; MAX_POINTS],
+) -> Result<usize, WireError> {
     let n: usize = take(buf)?;
     if n > MAX_POINTS {
         return Err(WireError::TooManyPoints(n));
@@ -151,7 +200,9 @@ fn take_points<'a>(buf: &mut &'a [u8], out: &mut [[f32; 3]; MAX_POINTS]) -> Resu
 pub fn decode_host(mut buf: &[u8], obs: &mut Observation) -> Result<Host, WireError> {
     let tag: u32 = take(&mut buf)?;
     let msg = match tag {
-        0 => Host::Ping { seq: take(&mut buf)? },
+        0 => Host::Ping {
+            seq: take(&mut buf)?,
+        },
         1 => {
             let seq = take(&mut buf)?;
             let structure = take(&mut buf)?;
@@ -167,7 +218,11 @@ pub fn decode_host(mut buf: &[u8], obs: &mut Observation) -> Result<Host, WireEr
                 obs.rgb_len[i] = take_points(&mut buf, &mut obs.rgb[i])?;
             }
             obs.count = count;
-            Host::Observe { seq, structure, selection }
+            Host::Observe {
+                seq,
+                structure,
+                selection,
+            }
         }
         t => return Err(WireError::UnknownMessage(t)),
     };
@@ -197,8 +252,15 @@ mod owned {
     /// A request from the host.
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     pub enum HostMsg {
-        Ping { seq: u32 },
-        Observe { seq: u32, structure: [u32; 5], selection: [u32; 9], objects: Vec<WireObject> },
+        Ping {
+            seq: u32,
+        },
+        Observe {
+            seq: u32,
+            structure: [u32; 5],
+            selection: [u32; 9],
+            objects: Vec<WireObject>,
+        },
     }
 
     impl HostMsg {
@@ -212,17 +274,39 @@ mod owned {
     /// A reply of the firmware, owned ([`super::Reply`] borrowed).
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     pub enum FirmwareMsg {
-        Pong { seq: u32 },
+        Pong {
+            seq: u32,
+        },
         /// Selection logits, one per object of the observation, in its order.
-        Selection { seq: u32, ids: Vec<u16>, logits: Vec<f32> },
+        Selection {
+            seq: u32,
+            ids: Vec<u16>,
+            logits: Vec<f32>,
+        },
         /// Predicted structure pose and per-object poses (12 numbers each, SPEC section 5).
-        Poses { seq: u32, structure: [f32; 12], objects: Vec<(u16, [f32; 12])> },
-        Arm { seq: u32, command: ArmCommand },
-        Done { seq: u32 },
-        Error { seq: u32, message: String },
+        Poses {
+            seq: u32,
+            structure: [f32; 12],
+            objects: Vec<(u16, [f32; 12])>,
+        },
+        Arm {
+            seq: u32,
+            command: ArmCommand,
+        },
+        Done {
+            seq: u32,
+        },
+        Error {
+            seq: u32,
+            message: String,
+        },
         /// Best-of-B planning: the chosen sample and each sample's critic score
         /// `[table, collision, support, structure, total]` (metres).
-        Scores { seq: u32, best: u32, scores: Vec<[f32; 5]> },
+        Scores {
+            seq: u32,
+            best: u32,
+            scores: Vec<[f32; 5]>,
+        },
     }
 
     impl FirmwareMsg {

@@ -17,7 +17,9 @@
 
 use crate::firmware::planner::{Move, Observation, Plan, PlanError, Planner, Target};
 use crate::rng::Rng;
-use firmware_proto::frame::{chunk, chunks, Deframer, Frame, Hello, Kind, NakCode, MAX_PAYLOAD, MAX_WIRE, VERSION};
+use firmware_proto::frame::{
+    chunk, chunks, Deframer, Frame, Hello, Kind, NakCode, MAX_PAYLOAD, MAX_WIRE, VERSION,
+};
 use firmware_proto::link::{ReplyBuf, Server};
 use firmware_proto::wire::{MAX_HOST_MSG, MAX_REPLY};
 use serde::Serialize;
@@ -43,22 +45,38 @@ pub trait Firmware {
     fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg>;
     /// What the firmware announces after boot (model CRC, arena).
     fn hello(&self) -> Hello {
-        Hello { version: VERSION, model_crc: 0, arena_bytes: 0, max_request: MAX_HOST_MSG as u32 }
+        Hello {
+            version: VERSION,
+            model_crc: 0,
+            arena_bytes: 0,
+            max_request: MAX_HOST_MSG as u32,
+        }
     }
 }
 
 /// Runs one reassembled request on `fw` and writes its replies (the firmware's application
 /// layer over [`Server`]): a request that does not decode, or replies that do not fit, give
 /// one `Error` reply.
-pub fn run_request<F: Firmware + ?Sized>(fw: &mut F, seq: u32, request: &[u8], out: &mut ReplyBuf<'_>) {
+pub fn run_request<F: Firmware + ?Sized>(
+    fw: &mut F,
+    seq: u32,
+    request: &[u8],
+    out: &mut ReplyBuf<'_>,
+) {
     let replies = match postcard::from_bytes::<HostMsg>(request) {
         Ok(msg) => fw.handle(msg),
-        Err(e) => vec![FirmwareMsg::Error { seq, message: format!("bad request: {e}") }],
+        Err(e) => vec![FirmwareMsg::Error {
+            seq,
+            message: format!("bad request: {e}"),
+        }],
     };
     for r in &replies {
         if !out.push(r) {
             out.clear();
-            out.push(&FirmwareMsg::Error { seq, message: format!("replies longer than the firmware's {MAX_REPLY}-byte buffer") });
+            out.push(&FirmwareMsg::Error {
+                seq,
+                message: format!("replies longer than the firmware's {MAX_REPLY}-byte buffer"),
+            });
             return;
         }
     }
@@ -118,7 +136,10 @@ impl<F: Firmware> Loopback<F> {
     /// A firmware just booted: its `Hello` is waiting for the host.
     pub fn new(firmware: F) -> Self {
         let mut l = Loopback {
-            server: Server::new(vec![0; firmware.hello().max_request as usize], vec![0; MAX_REPLY]),
+            server: Server::new(
+                vec![0; firmware.hello().max_request as usize],
+                vec![0; MAX_REPLY],
+            ),
             firmware,
             rx: Deframer::new(),
             to_host: VecDeque::new(),
@@ -131,7 +152,9 @@ impl<F: Firmware> Loopback<F> {
     }
 
     fn announce(&mut self) {
-        self.to_host.extend(encode_frame(&Server::<Vec<u8>>::hello(&self.firmware.hello())));
+        self.to_host.extend(encode_frame(&Server::<Vec<u8>>::hello(
+            &self.firmware.hello(),
+        )));
     }
 }
 
@@ -144,7 +167,10 @@ impl<F: Firmware> Transport for Loopback<F> {
                 Some(Err(_)) => self.frames_rejected += 1,
                 Some(Ok(f)) => {
                     let fw = &mut self.firmware;
-                    if let Some(answer) = self.server.handle(&f, &mut |seq, req, out| run_request(fw, seq, req, out)) {
+                    if let Some(answer) = self
+                        .server
+                        .handle(&f, &mut |seq, req, out| run_request(fw, seq, req, out))
+                    {
                         self.to_host.extend(encode_frame(&answer));
                     }
                 }
@@ -192,9 +218,17 @@ pub enum LinkError {
 impl std::fmt::Display for LinkError {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         match self {
-            LinkError::Timeout { seq, frame } => write!(f, "timeout: no valid answer to {frame} of request {seq} after {MAX_RETRIES} retries"),
-            LinkError::Resets { seq, resets } => write!(f, "firmware reset {resets} times during request {seq} (at most {MAX_RESETS})"),
-            LinkError::Refused { seq, why } => write!(f, "request {seq} refused by the firmware: {why}"),
+            LinkError::Timeout { seq, frame } => write!(
+                f,
+                "timeout: no valid answer to {frame} of request {seq} after {MAX_RETRIES} retries"
+            ),
+            LinkError::Resets { seq, resets } => write!(
+                f,
+                "firmware reset {resets} times during request {seq} (at most {MAX_RESETS})"
+            ),
+            LinkError::Refused { seq, why } => {
+                write!(f, "request {seq} refused by the firmware: {why}")
+            }
             LinkError::Firmware(s) => write!(f, "firmware: {s}"),
             LinkError::Replies { seq, why } => write!(f, "replies to request {seq}: {why}"),
             LinkError::Transport(s) => write!(f, "transport: {s}"),
@@ -271,10 +305,16 @@ impl<T: Transport> Client<T> {
             return Ok(false);
         };
         if h.version != VERSION {
-            return Err(LinkError::Firmware(format!("protocol version {}, the host speaks {VERSION}", h.version)));
+            return Err(LinkError::Firmware(format!(
+                "protocol version {}, the host speaks {VERSION}",
+                h.version
+            )));
         }
         if let Some(crc) = self.expect_model_crc.filter(|&c| c != h.model_crc) {
-            return Err(LinkError::Firmware(format!("runs a model with CRC-32 {:08x}, the host gave {crc:08x}", h.model_crc)));
+            return Err(LinkError::Firmware(format!(
+                "runs a model with CRC-32 {:08x}, the host gave {crc:08x}",
+                h.model_crc
+            )));
         }
         let first = self.hello.is_none();
         self.hello = Some(h);
@@ -291,7 +331,12 @@ impl<T: Transport> Client<T> {
     /// Sends `f` and waits for its answer; again after each timeout, up to [`MAX_RETRIES`]
     /// times, waiting `timeout`, then twice, four and eight times as long (the run timeout of
     /// a last chunk is not multiplied).
-    fn exchange(&mut self, f: &Frame, timeout: Duration, what: impl Fn() -> String) -> Result<Answer, LinkError> {
+    fn exchange(
+        &mut self,
+        f: &Frame,
+        timeout: Duration,
+        what: impl Fn() -> String,
+    ) -> Result<Answer, LinkError> {
         let wire = encode_frame(f);
         for attempt in 0..=MAX_RETRIES {
             if attempt > 0 {
@@ -302,7 +347,11 @@ impl<T: Transport> Client<T> {
             // a frame's wait doubles with each of the first retries (up to 8 x): a firmware
             // that is rebooting, or a loaded host, gets seconds rather than a burst of
             // resends; the run of a request has its own long timeout, not multiplied
-            let wait = if timeout < self.run_timeout { timeout.saturating_mul(1 << attempt.min(3)) } else { timeout };
+            let wait = if timeout < self.run_timeout {
+                timeout.saturating_mul(1 << attempt.min(3))
+            } else {
+                timeout
+            };
             let deadline = std::time::Instant::now() + wait;
             loop {
                 while let Some(b) = self.pending.pop_front() {
@@ -345,15 +394,24 @@ impl<T: Transport> Client<T> {
                 }
             }
         }
-        Err(LinkError::Timeout { seq: f.seq, frame: what() })
+        Err(LinkError::Timeout {
+            seq: f.seq,
+            frame: what(),
+        })
     }
 
     /// Sends one request and returns its replies (all carrying its `seq`).
     pub fn request(&mut self, msg: &HostMsg) -> Result<Vec<FirmwareMsg>, LinkError> {
         let seq = msg.seq();
         self.seq = seq;
-        let bytes = postcard::to_allocvec(msg).map_err(|e| LinkError::Refused { seq, why: format!("cannot serialise: {e}") })?;
-        let n = chunks(bytes.len()).ok_or_else(|| LinkError::Refused { seq, why: format!("{} bytes is more than 65535 chunks", bytes.len()) })?;
+        let bytes = postcard::to_allocvec(msg).map_err(|e| LinkError::Refused {
+            seq,
+            why: format!("cannot serialise: {e}"),
+        })?;
+        let n = chunks(bytes.len()).ok_or_else(|| LinkError::Refused {
+            seq,
+            why: format!("{} bytes is more than 65535 chunks", bytes.len()),
+        })?;
         let mut resets = 0u32;
         let mut reset = |stats: &mut LinkStats| {
             resets += 1;
@@ -369,8 +427,17 @@ impl<T: Transport> Client<T> {
             let mut i = 0u16;
             let mut reply_len = 0usize;
             while i < n {
-                let f = Frame::new(Kind::Put, seq, i, n, chunk(&bytes, i)).ok_or_else(|| LinkError::Refused { seq, why: "chunk too long".into() })?;
-                let timeout = if i + 1 == n { self.run_timeout } else { self.frame_timeout };
+                let f = Frame::new(Kind::Put, seq, i, n, chunk(&bytes, i)).ok_or_else(|| {
+                    LinkError::Refused {
+                        seq,
+                        why: "chunk too long".into(),
+                    }
+                })?;
+                let timeout = if i + 1 == n {
+                    self.run_timeout
+                } else {
+                    self.frame_timeout
+                };
                 match self.exchange(&f, timeout, || format!("chunk {i} of {n}"))? {
                     Answer::Ack(_) if i + 1 < n => i += 1,
                     Answer::Ack(a) => match <[u8; 4]>::try_from(a.payload()) {
@@ -379,19 +446,34 @@ impl<T: Transport> Client<T> {
                             i += 1;
                         }
                         // it passed its check, so the firmware sent it so: a bug, not noise
-                        Err(_) => return Err(LinkError::Replies { seq, why: "the last chunk's Ack carries no reply length".into() }),
+                        Err(_) => {
+                            return Err(LinkError::Replies {
+                                seq,
+                                why: "the last chunk's Ack carries no reply length".into(),
+                            })
+                        }
                     },
                     Answer::Nak(NakCode::OutOfOrder, e) if e < i => {
                         // the firmware lost chunks: it reset
                         reset(&mut self.stats)?;
                         i = e;
                     }
-                    Answer::Nak(code, e) => return Err(LinkError::Refused { seq, why: format!("{code:?} at chunk {i} of {n} (expected {e})") }),
+                    Answer::Nak(code, e) => {
+                        return Err(LinkError::Refused {
+                            seq,
+                            why: format!("{code:?} at chunk {i} of {n} (expected {e})"),
+                        })
+                    }
                     Answer::Reset => {
                         reset(&mut self.stats)?;
                         continue 'request;
                     }
-                    Answer::Data(_) => return Err(LinkError::Replies { seq, why: "Data answering a Put".into() }),
+                    Answer::Data(_) => {
+                        return Err(LinkError::Replies {
+                            seq,
+                            why: "Data answering a Put".into(),
+                        })
+                    }
                 }
             }
             // the replies, chunk by chunk
@@ -399,7 +481,11 @@ impl<T: Transport> Client<T> {
             let mut replies = vec![0u8; reply_len];
             let mut j = 0u16;
             while j < m {
-                let f = Frame::new(Kind::Get, seq, j, 0, &[]).ok_or_else(|| LinkError::Refused { seq, why: "empty frame".into() })?;
+                let f =
+                    Frame::new(Kind::Get, seq, j, 0, &[]).ok_or_else(|| LinkError::Refused {
+                        seq,
+                        why: "empty frame".into(),
+                    })?;
                 match self.exchange(&f, self.frame_timeout, || format!("reply chunk {j} of {m}"))? {
                     Answer::Data(d) => {
                         let want = chunk(&replies, j).len();
@@ -418,8 +504,18 @@ impl<T: Transport> Client<T> {
                         reset(&mut self.stats)?;
                         continue 'request;
                     }
-                    Answer::Nak(code, e) => return Err(LinkError::Refused { seq, why: format!("{code:?} at reply chunk {j} of {m} (expected {e})") }),
-                    Answer::Ack(_) => return Err(LinkError::Replies { seq, why: "Ack answering a Get".into() }),
+                    Answer::Nak(code, e) => {
+                        return Err(LinkError::Refused {
+                            seq,
+                            why: format!("{code:?} at reply chunk {j} of {m} (expected {e})"),
+                        })
+                    }
+                    Answer::Ack(_) => {
+                        return Err(LinkError::Replies {
+                            seq,
+                            why: "Ack answering a Get".into(),
+                        })
+                    }
                 }
             }
             return decode_replies(seq, &replies);
@@ -431,9 +527,16 @@ impl<T: Transport> Client<T> {
 pub fn decode_replies(seq: u32, mut bytes: &[u8]) -> Result<Vec<FirmwareMsg>, LinkError> {
     let mut out = Vec::new();
     while !bytes.is_empty() {
-        let (m, rest) = postcard::take_from_bytes::<FirmwareMsg>(bytes).map_err(|e| LinkError::Replies { seq, why: e.to_string() })?;
+        let (m, rest) =
+            postcard::take_from_bytes::<FirmwareMsg>(bytes).map_err(|e| LinkError::Replies {
+                seq,
+                why: e.to_string(),
+            })?;
         if m.seq() != seq {
-            return Err(LinkError::Replies { seq, why: format!("a reply to request {}", m.seq()) });
+            return Err(LinkError::Replies {
+                seq,
+                why: format!("a reply to request {}", m.seq()),
+            });
         }
         out.push(m);
         bytes = rest;
@@ -459,8 +562,13 @@ impl FaultSpec {
     pub fn parse(s: &str) -> Result<FaultSpec, String> {
         let mut f = FaultSpec::default();
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let (k, v) = part.split_once('=').ok_or_else(|| format!("link fault `{part}`: expected NAME=RATE"))?;
-            let v: f64 = v.trim().parse().map_err(|e| format!("link fault `{part}`: {e}"))?;
+            let (k, v) = part
+                .split_once('=')
+                .ok_or_else(|| format!("link fault `{part}`: expected NAME=RATE"))?;
+            let v: f64 = v
+                .trim()
+                .parse()
+                .map_err(|e| format!("link fault `{part}`: {e}"))?;
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("link fault `{part}`: a rate is between 0 and 1"));
             }
@@ -472,7 +580,11 @@ impl FaultSpec {
                 "trunc" => &mut f.trunc,
                 "delay" => &mut f.delay,
                 "reset" => &mut f.reset,
-                other => return Err(format!("link fault `{other}`: one of flip, drop, lose, dup, trunc, delay, reset")),
+                other => {
+                    return Err(format!(
+                        "link fault `{other}`: one of flip, drop, lose, dup, trunc, delay, reset"
+                    ))
+                }
             };
             *slot = v;
         }
@@ -522,11 +634,27 @@ pub struct Faulty<T: Transport> {
 
 impl<T: Transport> Faulty<T> {
     pub fn new(inner: T, spec: FaultSpec, seed: u64) -> Self {
-        Faulty { inner, spec, seed, rng: Rng::derive(seed, 0x11f7), injected: Injected::default(), out: Direction::default(), inn: Direction::default(), last_request: None, reset_in: None }
+        Faulty {
+            inner,
+            spec,
+            seed,
+            rng: Rng::derive(seed, 0x11f7),
+            injected: Injected::default(),
+            out: Direction::default(),
+            inn: Direction::default(),
+            last_request: None,
+            reset_in: None,
+        }
     }
 
     /// Passes the complete frames of `bytes` through the faults; keeps an unfinished tail.
-    fn pass(spec: &FaultSpec, rng: &mut Rng, injected: &mut Injected, dir: &mut Direction, bytes: &[u8]) -> (Vec<u8>, Vec<Vec<u8>>) {
+    fn pass(
+        spec: &FaultSpec,
+        rng: &mut Rng,
+        injected: &mut Injected,
+        dir: &mut Direction,
+        bytes: &[u8],
+    ) -> (Vec<u8>, Vec<Vec<u8>>) {
         let mut out = Vec::new();
         let mut frames = Vec::new();
         for &b in bytes {
@@ -583,12 +711,20 @@ impl<T: Transport> Faulty<T> {
 
 impl<T: Transport> Transport for Faulty<T> {
     fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
-        let (out, frames) = Self::pass(&self.spec, &mut self.rng, &mut self.injected, &mut self.out, bytes);
+        let (out, frames) = Self::pass(
+            &self.spec,
+            &mut self.rng,
+            &mut self.injected,
+            &mut self.out,
+            bytes,
+        );
         // a reset is drawn once per request, at its first chunk, and strikes while the
         // firmware handles one of the request's chunks or its first reply chunks
         for f in &frames {
             let mut d = Deframer::new();
-            let Some(Ok(h)) = f.iter().find_map(|&b| d.push(b)) else { continue };
+            let Some(Ok(h)) = f.iter().find_map(|&b| d.push(b)) else {
+                continue;
+            };
             if h.kind == Kind::Put && h.index == 0 && self.last_request != Some(h.seq) {
                 self.last_request = Some(h.seq);
                 self.reset_in = None;
@@ -615,7 +751,13 @@ impl<T: Transport> Transport for Faulty<T> {
         match self.inner.recv(timeout)? {
             None => Ok(None),
             Some(bytes) => {
-                let (out, _) = Self::pass(&self.spec, &mut self.rng, &mut self.injected, &mut self.inn, &bytes);
+                let (out, _) = Self::pass(
+                    &self.spec,
+                    &mut self.rng,
+                    &mut self.injected,
+                    &mut self.inn,
+                    &bytes,
+                );
                 Ok(Some(out))
             }
         }
@@ -671,7 +813,13 @@ impl<F: Firmware> LinkPlanner<Loopback<F>> {
 
 impl<T: Transport> LinkPlanner<T> {
     pub fn over(transport: T) -> Self {
-        LinkPlanner { client: Client::new(transport), last_selection: Vec::new(), last_poses: None, last_scores: None, last_link: LinkRecord::default() }
+        LinkPlanner {
+            client: Client::new(transport),
+            last_selection: Vec::new(),
+            last_poses: None,
+            last_scores: None,
+            last_link: LinkRecord::default(),
+        }
     }
 }
 
@@ -696,10 +844,19 @@ impl<T: Transport> Planner for LinkPlanner<T> {
             .iter()
             .enumerate()
             .filter(|(_, c)| !c.xyz.is_empty())
-            .map(|(i, c)| WireObject { id: i as u16, xyz: c.xyz.clone(), rgb: c.rgb.clone() })
+            .map(|(i, c)| WireObject {
+                id: i as u16,
+                xyz: c.xyz.clone(),
+                rgb: c.rgb.clone(),
+            })
             .collect();
         let before = self.client.stats;
-        let replies = self.client.request(&HostMsg::Observe { seq, structure: obs.structure_tokens, selection: obs.selection_tokens, objects });
+        let replies = self.client.request(&HostMsg::Observe {
+            seq,
+            structure: obs.structure_tokens,
+            selection: obs.selection_tokens,
+            objects,
+        });
         let s = self.client.stats;
         self.last_link = LinkRecord {
             injected: self.client.transport.injected().unwrap_or_default(),
@@ -708,23 +865,64 @@ impl<T: Transport> Planner for LinkPlanner<T> {
             resets: s.resets - before.resets,
         };
         let replies = replies.map_err(|e| PlanError::Link(e.to_string()))?;
-        let mut plan = Plan { selection: Vec::new(), moves: Vec::new() };
+        let mut plan = Plan {
+            selection: Vec::new(),
+            moves: Vec::new(),
+        };
         for m in replies {
             match m {
                 FirmwareMsg::Selection { ids, logits, .. } => {
                     self.last_selection = ids.iter().copied().zip(logits.iter().copied()).collect();
-                    plan.selection = ids.iter().zip(&logits).filter(|(_, &l)| l > 0.0).map(|(&i, _)| i as usize).collect();
+                    plan.selection = ids
+                        .iter()
+                        .zip(&logits)
+                        .filter(|(_, &l)| l > 0.0)
+                        .map(|(&i, _)| i as usize)
+                        .collect();
                 }
-                FirmwareMsg::Poses { structure, objects, .. } => self.last_poses = Some((structure, objects)),
+                FirmwareMsg::Poses {
+                    structure, objects, ..
+                } => self.last_poses = Some((structure, objects)),
                 FirmwareMsg::Scores { best, scores, .. } => self.last_scores = Some((best, scores)),
-                FirmwareMsg::Arm { command: ArmCommand::PickPlace { object, x, y, z, yaw }, .. } => plan.moves.push(Move { object: object as usize, target: Target::Pose { x, y, z, yaw } }),
-                FirmwareMsg::Arm { command: ArmCommand::MoveBy { object, from, to, yaw }, .. } => plan.moves.push(Move { object: object as usize, target: Target::Motion { from, to, yaw } }),
-                FirmwareMsg::Arm { command: ArmCommand::Home, .. } | FirmwareMsg::Pong { .. } => {}
+                FirmwareMsg::Arm {
+                    command:
+                        ArmCommand::PickPlace {
+                            object,
+                            x,
+                            y,
+                            z,
+                            yaw,
+                        },
+                    ..
+                } => plan.moves.push(Move {
+                    object: object as usize,
+                    target: Target::Pose { x, y, z, yaw },
+                }),
+                FirmwareMsg::Arm {
+                    command:
+                        ArmCommand::MoveBy {
+                            object,
+                            from,
+                            to,
+                            yaw,
+                        },
+                    ..
+                } => plan.moves.push(Move {
+                    object: object as usize,
+                    target: Target::Motion { from, to, yaw },
+                }),
+                FirmwareMsg::Arm {
+                    command: ArmCommand::Home,
+                    ..
+                }
+                | FirmwareMsg::Pong { .. } => {}
                 FirmwareMsg::Done { .. } => return Ok(plan),
                 FirmwareMsg::Error { message, .. } => return Err(PlanError::Firmware(message)),
             }
         }
-        Err(PlanError::Link(format!("replies to request {seq} end without Done")))
+        Err(PlanError::Link(format!(
+            "replies to request {seq} end without Done"
+        )))
     }
 }
 
@@ -744,19 +942,46 @@ mod tests {
             self.runs += 1;
             match msg {
                 HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],
-                HostMsg::Observe { seq, objects, structure, .. } => {
+                HostMsg::Observe {
+                    seq,
+                    objects,
+                    structure,
+                    ..
+                } => {
                     assert_eq!(structure[0], 7);
-                    let logits: Vec<f32> = objects.iter().map(|o| o.rgb.iter().map(|c| c[0] - c[1]).sum::<f32>() / o.rgb.len() as f32).collect();
+                    let logits: Vec<f32> = objects
+                        .iter()
+                        .map(|o| {
+                            o.rgb.iter().map(|c| c[0] - c[1]).sum::<f32>() / o.rgb.len() as f32
+                        })
+                        .collect();
                     let ids: Vec<u16> = objects.iter().map(|o| o.id).collect();
-                    let mut out = vec![FirmwareMsg::Selection { seq, ids: ids.clone(), logits: logits.clone() }];
+                    let mut out = vec![FirmwareMsg::Selection {
+                        seq,
+                        ids: ids.clone(),
+                        logits: logits.clone(),
+                    }];
                     let mut ident = [0f32; 12];
                     ident[3] = 1.0;
                     ident[7] = 1.0;
                     ident[11] = 1.0;
-                    out.push(FirmwareMsg::Poses { seq, structure: ident, objects: ids.iter().map(|&i| (i, ident)).collect() });
+                    out.push(FirmwareMsg::Poses {
+                        seq,
+                        structure: ident,
+                        objects: ids.iter().map(|&i| (i, ident)).collect(),
+                    });
                     for (k, (&i, &l)) in ids.iter().zip(&logits).enumerate() {
                         if l > 0.0 {
-                            out.push(FirmwareMsg::Arm { seq, command: ArmCommand::PickPlace { object: i, x: 0.5, y: 0.1 * k as f32, z: 0.0, yaw: 0.0 } });
+                            out.push(FirmwareMsg::Arm {
+                                seq,
+                                command: ArmCommand::PickPlace {
+                                    object: i,
+                                    x: 0.5,
+                                    y: 0.1 * k as f32,
+                                    z: 0.0,
+                                    yaw: 0.0,
+                                },
+                            });
                         }
                     }
                     out.push(FirmwareMsg::Done { seq });
@@ -767,8 +992,22 @@ mod tests {
     }
 
     fn obs() -> Observation {
-        let cloud = |r: f32, g: f32| ObjectCloud { xyz: (0..1024).map(|i| [0.5, i as f32 * 1e-4, 0.01]).collect(), rgb: vec![[r, g, 0.1]; 1024], observed: 100 };
-        Observation { clouds: vec![cloud(0.9, 0.1), cloud(0.1, 0.9), ObjectCloud::default(), cloud(0.8, 0.2)], structure_tokens: [7, 0, 0, 0, 0], selection_tokens: [0; 9], text: String::new() }
+        let cloud = |r: f32, g: f32| ObjectCloud {
+            xyz: (0..1024).map(|i| [0.5, i as f32 * 1e-4, 0.01]).collect(),
+            rgb: vec![[r, g, 0.1]; 1024],
+            observed: 100,
+        };
+        Observation {
+            clouds: vec![
+                cloud(0.9, 0.1),
+                cloud(0.1, 0.9),
+                ObjectCloud::default(),
+                cloud(0.8, 0.2),
+            ],
+            structure_tokens: [7, 0, 0, 0, 0],
+            selection_tokens: [0; 9],
+            text: String::new(),
+        }
     }
 
     #[test]
@@ -778,13 +1017,25 @@ mod tests {
         assert_eq!(plan.selection, vec![0, 3]);
         assert_eq!(plan.moves.len(), 2);
         assert_eq!(plan.moves[1].object, 3);
-        assert_eq!(plan.moves[1].target, Target::Pose { x: 0.5, y: 0.2, z: 0.0, yaw: 0.0 });
+        assert_eq!(
+            plan.moves[1].target,
+            Target::Pose {
+                x: 0.5,
+                y: 0.2,
+                z: 0.0,
+                yaw: 0.0
+            }
+        );
         assert_eq!(p.last_selection.len(), 3, "the unseen object is not sent");
         // 3 clouds x 1024 x 6 floats went over the wire, in frames of at most 255 payload bytes
         let t = &p.client.transport;
         assert!(t.bytes_sent > 3 * 1024 * 6 * 4);
         assert!(p.client.stats.frames_sent as usize >= 3 * 1024 * 6 * 4 / MAX_PAYLOAD);
-        assert_eq!(p.client.hello.map(|h| h.version), Some(VERSION), "the boot announcement was read");
+        assert_eq!(
+            p.client.hello.map(|h| h.version),
+            Some(VERSION),
+            "the boot announcement was read"
+        );
         assert_eq!(p.last_link, LinkRecord::default());
         // a second exchange works on the same link
         assert_eq!(p.plan(&obs()).unwrap(), plan);
@@ -794,7 +1045,15 @@ mod tests {
     #[test]
     fn under_faults_every_plan_is_the_fault_free_one_or_a_named_link_error() {
         let want = LinkPlanner::new(RedRow::default()).plan(&obs()).unwrap();
-        let spec = FaultSpec { flip: 1e-3, drop: 1e-3, lose: 0.01, dup: 0.01, trunc: 0.01, delay: 0.01, reset: 0.3 };
+        let spec = FaultSpec {
+            flip: 1e-3,
+            drop: 1e-3,
+            lose: 0.01,
+            dup: 0.01,
+            trunc: 0.01,
+            delay: 0.01,
+            reset: 0.3,
+        };
         let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 7));
         let (mut ok, mut injected) = (0, Injected::default());
         for episode in 0..12 {
@@ -807,14 +1066,31 @@ mod tests {
                 Err(e) => assert!(matches!(e, PlanError::Link(_)), "{e}"),
             }
             let i = p.last_link.injected;
-            for (a, b) in [(&mut injected.flip, i.flip), (&mut injected.reset, i.reset), (&mut injected.delay, i.delay), (&mut injected.trunc, i.trunc)] {
+            for (a, b) in [
+                (&mut injected.flip, i.flip),
+                (&mut injected.reset, i.reset),
+                (&mut injected.delay, i.delay),
+                (&mut injected.trunc, i.trunc),
+            ] {
                 *a += b;
             }
         }
-        eprintln!("{ok} of 12 completed; injected {injected:?}; host {:?}", p.client.stats);
+        eprintln!(
+            "{ok} of 12 completed; injected {injected:?}; host {:?}",
+            p.client.stats
+        );
         assert!(ok >= 10, "{ok} of 12 completed");
-        assert!(injected.flip > 50 && injected.reset > 0 && injected.delay > 0 && injected.trunc > 0, "{injected:?}");
-        assert!(p.client.stats.resets > 0 && p.client.stats.retries > 0 && p.client.stats.frames_rejected > 0, "{:?}", p.client.stats);
+        assert!(
+            injected.flip > 50 && injected.reset > 0 && injected.delay > 0 && injected.trunc > 0,
+            "{injected:?}"
+        );
+        assert!(
+            p.client.stats.resets > 0
+                && p.client.stats.retries > 0
+                && p.client.stats.frames_rejected > 0,
+            "{:?}",
+            p.client.stats
+        );
     }
 
     #[test]
@@ -845,9 +1121,15 @@ mod tests {
                 assert!(p.client.stats.resets >= 3, "{:?}", p.client.stats);
                 // a request that reset after it ran is run again (the firmware forgot it),
                 // but never twice within one boot
-                assert!(p.client.transport.inner.firmware.runs <= 3 + p.last_link.injected.reset as usize * 3);
+                assert!(
+                    p.client.transport.inner.firmware.runs
+                        <= 3 + p.last_link.injected.reset as usize * 3
+                );
             } else {
-                assert_eq!(p.client.transport.inner.firmware.runs, 3, "{spec:?}: each request ran once");
+                assert_eq!(
+                    p.client.transport.inner.firmware.runs, 3,
+                    "{spec:?}: each request ran once"
+                );
             }
         }
     }
@@ -872,20 +1154,45 @@ mod tests {
     #[test]
     fn stale_duplicated_and_reordered_answers_are_rejected() {
         // every firmware frame twice, and each held back behind the next
-        let spec = FaultSpec { dup: 1.0, delay: 0.5, ..FaultSpec::default() };
+        let spec = FaultSpec {
+            dup: 1.0,
+            delay: 0.5,
+            ..FaultSpec::default()
+        };
         let want = LinkPlanner::new(RedRow::default()).plan(&obs()).unwrap();
         let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 3));
         assert_eq!(p.plan(&obs()).unwrap(), want);
         assert!(p.last_link.frames_rejected > 100, "{:?}", p.last_link);
-        assert_eq!(p.client.transport.inner.firmware.runs, 1, "duplicated last chunks ran nothing twice");
+        assert_eq!(
+            p.client.transport.inner.firmware.runs, 1,
+            "duplicated last chunks ran nothing twice"
+        );
     }
 
     #[test]
     fn fault_specs_parse_and_name_their_errors() {
-        let f = FaultSpec::parse("flip=1e-4,drop=1e-4,lose=1e-3,dup=1e-3,trunc=1e-3,delay=0.01,reset=0.05").unwrap();
-        assert_eq!(f, FaultSpec { flip: 1e-4, drop: 1e-4, lose: 1e-3, dup: 1e-3, trunc: 1e-3, delay: 0.01, reset: 0.05 });
-        assert!(FaultSpec::parse("flop=1").unwrap_err().contains("one of flip"));
-        assert!(FaultSpec::parse("flip=2").unwrap_err().contains("between 0 and 1"));
+        let f = FaultSpec::parse(
+            "flip=1e-4,drop=1e-4,lose=1e-3,dup=1e-3,trunc=1e-3,delay=0.01,reset=0.05",
+        )
+        .unwrap();
+        assert_eq!(
+            f,
+            FaultSpec {
+                flip: 1e-4,
+                drop: 1e-4,
+                lose: 1e-3,
+                dup: 1e-3,
+                trunc: 1e-3,
+                delay: 0.01,
+                reset: 0.05
+            }
+        );
+        assert!(FaultSpec::parse("flop=1")
+            .unwrap_err()
+            .contains("one of flip"));
+        assert!(FaultSpec::parse("flip=2")
+            .unwrap_err()
+            .contains("between 0 and 1"));
         assert!(FaultSpec::parse("flip").is_err());
     }
 }

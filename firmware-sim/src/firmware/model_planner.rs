@@ -39,7 +39,10 @@ impl ModelBytes {
     pub fn new(bytes: &[u8]) -> Self {
         let mut words = vec![0u32; bytes.len().div_ceil(4)];
         bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
-        ModelBytes { words: words.into(), len: bytes.len() }
+        ModelBytes {
+            words: words.into(),
+            len: bytes.len(),
+        }
     }
 
     /// The file bytes (4-byte aligned).
@@ -49,7 +52,9 @@ impl ModelBytes {
 
     /// Reads a model file from disk.
     pub fn read(path: &std::path::Path) -> Result<Self, String> {
-        std::fs::read(path).map(|b| ModelBytes::new(&b)).map_err(|e| format!("cannot read {}: {e}", path.display()))
+        std::fs::read(path)
+            .map(|b| ModelBytes::new(&b))
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))
     }
 }
 
@@ -80,19 +85,31 @@ impl RuntimeFirmware {
         if m.selection_config().is_none() || m.pose_config().is_none() {
             return Err("model file: the model planner needs both networks (selection and pose) in one .sfw".into());
         }
-        let (Some(sc), Some(pc)) = (m.selection_config(), m.pose_config()) else { unreachable!("checked above") };
+        let (Some(sc), Some(pc)) = (m.selection_config(), m.pose_config()) else {
+            unreachable!("checked above")
+        };
         if sc.num_pts != pc.num_pts {
             return Err(format!("model file: the networks take different clouds ({} and {} points); the firmware sends one cloud per object to both", sc.num_pts, pc.num_pts));
         }
         let num_pts = sc.num_pts as usize;
         let need = m.arena_bytes();
         if need > limit {
-            return Err(format!("model file: needs a {need}-byte arena, the firmware has {limit} bytes"));
+            return Err(format!(
+                "model file: needs a {need}-byte arena, the firmware has {limit} bytes"
+            ));
         }
         let arena = vec![0u8; need];
         drop(m);
         let model_crc = structformer_runtime::crc32::crc32(model.as_bytes());
-        Ok(RuntimeFirmware { model, arena, limit, model_crc, pose: PoseOutput::default(), planning: Planning::One(Sampling::Deterministic), num_pts })
+        Ok(RuntimeFirmware {
+            model,
+            arena,
+            limit,
+            model_crc,
+            pose: PoseOutput::default(),
+            planning: Planning::One(Sampling::Deterministic),
+            num_pts,
+        })
     }
 
     /// One sample with the SPEC 5 dropout masks of `seed` instead of deterministic decoding
@@ -132,21 +149,42 @@ impl RuntimeFirmware {
         self.num_pts
     }
 
-    fn observe(&mut self, seq: u32, selection: &[u32; 9], objects: &[WireObject]) -> Result<Vec<FirmwareMsg>, String> {
+    fn observe(
+        &mut self,
+        seq: u32,
+        selection: &[u32; 9],
+        objects: &[WireObject],
+    ) -> Result<Vec<FirmwareMsg>, String> {
         // zero-copy parse of the owned buffer (header + CRC check; no allocation)
-        let model = Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
+        let model =
+            Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
         if objects.len() > MAX_OBJECTS {
             return Err(ObserveError::TooManyObjects(objects.len()).to_string());
         }
-        let mut clouds = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
+        let mut clouds = [ObjectCloud {
+            xyz: &[],
+            rgb: None,
+        }; MAX_OBJECTS];
         let mut ids = [0u16; MAX_OBJECTS];
         for ((c, id), o) in clouds.iter_mut().zip(&mut ids).zip(objects) {
-            *c = ObjectCloud { xyz: &o.xyz, rgb: if o.rgb.is_empty() { None } else { Some(&o.rgb) } };
+            *c = ObjectCloud {
+                xyz: &o.xyz,
+                rgb: if o.rgb.is_empty() { None } else { Some(&o.rgb) },
+            };
             *id = o.id;
         }
         let n = objects.len();
         // the handler the Cortex-M firmware runs too (same replies, same bits)
-        let r = observe(&model, &mut self.arena, &ids[..n], &clouds[..n], selection, self.planning, &mut self.pose).map_err(|e| e.to_string())?;
+        let r = observe(
+            &model,
+            &mut self.arena,
+            &ids[..n],
+            &clouds[..n],
+            selection,
+            self.planning,
+            &mut self.pose,
+        )
+        .map_err(|e| e.to_string())?;
         let mut replies = Vec::with_capacity(3 + r.moves.len());
         r.emit(seq, &mut |m| replies.push(owned(m)));
         Ok(replies)
@@ -157,12 +195,31 @@ impl RuntimeFirmware {
 fn owned(r: &Reply<'_>) -> FirmwareMsg {
     match *r {
         Reply::Pong { seq } => FirmwareMsg::Pong { seq },
-        Reply::Selection { seq, ids, logits } => FirmwareMsg::Selection { seq, ids: ids.to_vec(), logits: logits.to_vec() },
-        Reply::Poses { seq, structure, objects } => FirmwareMsg::Poses { seq, structure, objects: objects.to_vec() },
+        Reply::Selection { seq, ids, logits } => FirmwareMsg::Selection {
+            seq,
+            ids: ids.to_vec(),
+            logits: logits.to_vec(),
+        },
+        Reply::Poses {
+            seq,
+            structure,
+            objects,
+        } => FirmwareMsg::Poses {
+            seq,
+            structure,
+            objects: objects.to_vec(),
+        },
         Reply::Arm { seq, command } => FirmwareMsg::Arm { seq, command },
         Reply::Done { seq } => FirmwareMsg::Done { seq },
-        Reply::Error { seq, message } => FirmwareMsg::Error { seq, message: message.into() },
-        Reply::Scores { seq, best, scores } => FirmwareMsg::Scores { seq, best, scores: scores.to_vec() },
+        Reply::Error { seq, message } => FirmwareMsg::Error {
+            seq,
+            message: message.into(),
+        },
+        Reply::Scores { seq, best, scores } => FirmwareMsg::Scores {
+            seq,
+            best,
+            scores: scores.to_vec(),
+        },
     }
 }
 
@@ -171,14 +228,25 @@ impl Firmware for RuntimeFirmware {
         let arena_bytes = u32::try_from(self.arena.len()).unwrap_or(u32::MAX);
         // room for 16 clouds of the model's points (the Cortex-M build has a fixed buffer)
         let longest = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * self.num_pts * 12);
-        let max_request = u32::try_from(longest.max(firmware_proto::wire::MAX_HOST_MSG)).unwrap_or(u32::MAX);
-        firmware_proto::frame::Hello { version: firmware_proto::frame::VERSION, model_crc: self.model_crc, arena_bytes, max_request }
+        let max_request =
+            u32::try_from(longest.max(firmware_proto::wire::MAX_HOST_MSG)).unwrap_or(u32::MAX);
+        firmware_proto::frame::Hello {
+            version: firmware_proto::frame::VERSION,
+            model_crc: self.model_crc,
+            arena_bytes,
+            max_request,
+        }
     }
 
     fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
         match msg {
             HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],
-            HostMsg::Observe { seq, selection, objects, .. } => match self.observe(seq, &selection, &objects) {
+            HostMsg::Observe {
+                seq,
+                selection,
+                objects,
+                ..
+            } => match self.observe(seq, &selection, &objects) {
                 Ok(r) => r,
                 Err(message) => vec![FirmwareMsg::Error { seq, message }],
             },

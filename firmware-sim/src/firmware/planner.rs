@@ -28,7 +28,11 @@ pub enum Target {
     /// object's pose at observation time, which is what a real host does when it applies
     /// a relative motion to the grasp it makes (the held object moves with the hand), so
     /// the firmware never needs the object's yaw, which a partial cloud does not reveal.
-    Motion { from: [f32; 3], to: [f32; 3], yaw: f32 },
+    Motion {
+        from: [f32; 3],
+        to: [f32; 3],
+        yaw: f32,
+    },
 }
 
 /// One pick-and-place of the plan.
@@ -45,8 +49,14 @@ impl Move {
             Target::Pose { x, y, z, yaw } => crate::sim::world::pose_xyz_yaw(x, y, z, yaw),
             Target::Motion { from, to, yaw } => {
                 let turn = Rotation::from_rotation_z(yaw);
-                let p = turn * (observed.translation - Vector::new(from[0], from[1], from[2])) + Vector::new(to[0], to[1], to[2]);
-                crate::sim::world::pose_xyz_yaw(p.x, p.y, p.z.max(0.0), crate::sim::world::yaw_of(observed) + yaw)
+                let p = turn * (observed.translation - Vector::new(from[0], from[1], from[2]))
+                    + Vector::new(to[0], to[1], to[2]);
+                crate::sim::world::pose_xyz_yaw(
+                    p.x,
+                    p.y,
+                    p.z.max(0.0),
+                    crate::sim::world::yaw_of(observed) + yaw,
+                )
             }
         }
     }
@@ -55,7 +65,9 @@ impl Move {
     pub fn is_finite(&self) -> bool {
         match self.target {
             Target::Pose { x, y, z, yaw } => [x, y, z, yaw].iter().all(|v| v.is_finite()),
-            Target::Motion { from, to, yaw } => from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite()),
+            Target::Motion { from, to, yaw } => {
+                from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite())
+            }
         }
     }
 }
@@ -110,9 +122,22 @@ impl Oracle {
             .query
             .iter()
             .zip(&s.goals)
-            .map(|(&i, g)| Move { object: i, target: Target::Pose { x: g.translation.x, y: g.translation.y, z: g.translation.z, yaw: crate::sim::world::yaw_of(g) } })
+            .map(|(&i, g)| Move {
+                object: i,
+                target: Target::Pose {
+                    x: g.translation.x,
+                    y: g.translation.y,
+                    z: g.translation.z,
+                    yaw: crate::sim::world::yaw_of(g),
+                },
+            })
             .collect();
-        Oracle { plan: Plan { selection: s.query.clone(), moves } }
+        Oracle {
+            plan: Plan {
+                selection: s.query.clone(),
+                moves,
+            },
+        }
     }
 }
 
@@ -130,22 +155,40 @@ impl Planner for Oracle {
 pub fn pose_to12(p: &Pose) -> [f32; 12] {
     let m = rapier3d::glamx::Mat3::from_quat(p.rotation);
     let t = p.translation;
-    [t.x, t.y, t.z, m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, m.x_axis.z, m.y_axis.z, m.z_axis.z]
+    [
+        t.x, t.y, t.z, m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y,
+        m.x_axis.z, m.y_axis.z, m.z_axis.z,
+    ]
 }
 
 /// A pose as StructFormer writes it: `x, y, z, R00..R22` (row-major).
 pub fn pose_from12(p: &[f32; 12]) -> Pose {
-    let m = rapier3d::glamx::Mat3::from_cols(Vector::new(p[3], p[6], p[9]), Vector::new(p[4], p[7], p[10]), Vector::new(p[5], p[8], p[11]));
-    Pose::from_parts(Vector::new(p[0], p[1], p[2]), Rotation::from_mat3(&m).normalize())
+    let m = rapier3d::glamx::Mat3::from_cols(
+        Vector::new(p[3], p[6], p[9]),
+        Vector::new(p[4], p[7], p[10]),
+        Vector::new(p[5], p[8], p[11]),
+    );
+    Pose::from_parts(
+        Vector::new(p[0], p[1], p[2]),
+        Rotation::from_mat3(&m).normalize(),
+    )
 }
 
 /// Converts a StructFormer prediction for one object (SPEC section 5: the object's points move
 /// as `p' = T_s (R_k (p - c_k) + t_k)`) into a top-down motion: the centroid `c_k` goes to
 /// `T_s t_k`, and the object turns by the yaw part of `R_s R_k` (tilts cannot be placed).
 /// The arithmetic is `firmware_proto::motion::move_by`, the firmware's (host and Cortex-M).
-pub fn move_from_structformer(object: usize, struct_pose: &[f32; 12], obj_pose: &[f32; 12], centroid: [f32; 3]) -> Move {
+pub fn move_from_structformer(
+    object: usize,
+    struct_pose: &[f32; 12],
+    obj_pose: &[f32; 12],
+    centroid: [f32; 3],
+) -> Move {
     let (from, to, yaw) = firmware_proto::motion::move_by(struct_pose, obj_pose, centroid);
-    Move { object, target: Target::Motion { from, to, yaw } }
+    Move {
+        object,
+        target: Target::Motion { from, to, yaw },
+    }
 }
 
 #[cfg(test)]
@@ -158,23 +201,45 @@ mod tests {
         // structure frame at (0.5, 0.1, 0) turned 90 degrees; object to (0.1, 0, 0.02) in it, turned 30 degrees
         let rs = Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2);
         let m = rapier3d::glamx::Mat3::from_quat(rs);
-        let row = |m: &rapier3d::glamx::Mat3, t: [f32; 3]| [t[0], t[1], t[2], m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, m.x_axis.z, m.y_axis.z, m.z_axis.z];
+        let row = |m: &rapier3d::glamx::Mat3, t: [f32; 3]| {
+            [
+                t[0], t[1], t[2], m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y,
+                m.z_axis.y, m.x_axis.z, m.y_axis.z, m.z_axis.z,
+            ]
+        };
         let sp = row(&m, [0.5, 0.1, 0.0]);
-        let mk = rapier3d::glamx::Mat3::from_quat(Rotation::from_rotation_z(std::f32::consts::FRAC_PI_6));
+        let mk = rapier3d::glamx::Mat3::from_quat(Rotation::from_rotation_z(
+            std::f32::consts::FRAC_PI_6,
+        ));
         let op = row(&mk, [0.1, 0.0, 0.02]);
         let current = pose_xyz_yaw(0.3, -0.2, 0.0, 0.2);
         let centroid = [0.3, -0.2, 0.01];
         let mv = move_from_structformer(3, &sp, &op, centroid);
         let t = mv.target(&current);
         // centroid goes to T_s * t_k = (0.5, 0.2, 0.02); frame origin is 1 cm below the centroid
-        assert!((t.translation.x - 0.5).abs() < 1e-5 && (t.translation.y - 0.2).abs() < 1e-5 && (t.translation.z - 0.01).abs() < 1e-5, "{t:?}");
+        assert!(
+            (t.translation.x - 0.5).abs() < 1e-5
+                && (t.translation.y - 0.2).abs() < 1e-5
+                && (t.translation.z - 0.01).abs() < 1e-5,
+            "{t:?}"
+        );
         let want_yaw = 0.2 + std::f32::consts::FRAC_PI_2 + std::f32::consts::FRAC_PI_6;
-        assert!((yaw_of(&t) - want_yaw).abs() < 1e-4, "{} vs {want_yaw}", yaw_of(&t));
+        assert!(
+            (yaw_of(&t) - want_yaw).abs() < 1e-4,
+            "{} vs {want_yaw}",
+            yaw_of(&t)
+        );
         // the same motion applied to an object whose frame is off its centroid turns that
         // offset too: a rigid motion, not a placement of the frame
         let off = pose_xyz_yaw(0.32, -0.2, 0.0, 0.2);
         let t2 = mv.target(&off);
-        let r = Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2 + std::f32::consts::FRAC_PI_6) * Vector::new(0.02, 0.0, 0.0);
-        assert!((t2.translation.x - (0.5 + r.x)).abs() < 1e-5 && (t2.translation.y - (0.2 + r.y)).abs() < 1e-5, "{t2:?}");
+        let r =
+            Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2 + std::f32::consts::FRAC_PI_6)
+                * Vector::new(0.02, 0.0, 0.0);
+        assert!(
+            (t2.translation.x - (0.5 + r.x)).abs() < 1e-5
+                && (t2.translation.y - (0.2 + r.y)).abs() < 1e-5,
+            "{t2:?}"
+        );
     }
 }

@@ -8,11 +8,11 @@
 
 use crate::firmware::link::Transport;
 use std::io::{Read, Write};
-use structformer_runtime::{Planning, Sampling};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{channel, Receiver};
 use std::time::Duration;
+use structformer_runtime::{Planning, Sampling};
 
 pub const QEMU: &str = "qemu-system-arm";
 /// The board's PSRAM and where the firmware expects the model (see `firmware-sim/mcu/src/board.rs`).
@@ -23,13 +23,15 @@ pub const MODEL_HEADER: usize = 16;
 pub const CASES: u32 = 0x0010_0000;
 pub const CASES_LEN: usize = 3 << 20;
 
-const BUILD: &str = "rustup target add thumbv7em-none-eabihf && (cd firmware-sim/mcu && cargo build --release)";
+const BUILD: &str =
+    "rustup target add thumbv7em-none-eabihf && (cd firmware-sim/mcu && cargo build --release)";
 
 /// The firmware ELF: `$SF_MCU_ELF`, else the release build inside the source tree.
 pub fn firmware_elf() -> PathBuf {
     match std::env::var_os("SF_MCU_ELF") {
         Some(p) => PathBuf::from(p),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("mcu/target/thumbv7em-none-eabihf/release/sf-mcu"),
+        None => Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("mcu/target/thumbv7em-none-eabihf/release/sf-mcu"),
     }
 }
 
@@ -57,7 +59,11 @@ impl Scratch {
     fn new() -> Result<Self, String> {
         use std::sync::atomic::{AtomicUsize, Ordering};
         static N: AtomicUsize = AtomicUsize::new(0);
-        let d = std::env::temp_dir().join(format!("sf-qemu-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+        let d = std::env::temp_dir().join(format!(
+            "sf-qemu-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
         std::fs::create_dir_all(&d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
         Ok(Scratch(d))
     }
@@ -80,7 +86,11 @@ pub fn psram_image(model: &[u8], planning: Planning) -> Result<Vec<u8>, String> 
         Planning::One(Sampling::Deterministic) => (0, 0),
         Planning::One(Sampling::Sampled { seed }) => (1, seed),
         Planning::Best { seed, samples } if samples < 1 << 16 => (2 | samples << 16, seed),
-        Planning::Best { samples, .. } => return Err(format!("{samples} samples: the firmware header holds at most 65535")),
+        Planning::Best { samples, .. } => {
+            return Err(format!(
+                "{samples} samples: the firmware header holds at most 65535"
+            ))
+        }
     };
     let mut img = Vec::with_capacity(MODEL_HEADER + model.len());
     for w in [model.len() as u32, flag, seed as u32, (seed >> 32) as u32] {
@@ -106,23 +116,47 @@ impl Board {
         let scratch = Scratch::new()?;
         let write = |name: &str, bytes: &[u8]| {
             let p = scratch.0.join(name);
-            std::fs::write(&p, bytes).map(|_| p.clone()).map_err(|e| format!("cannot write {}: {e}", p.display()))
+            std::fs::write(&p, bytes)
+                .map(|_| p.clone())
+                .map_err(|e| format!("cannot write {}: {e}", p.display()))
         };
         let monitor = scratch.0.join("monitor.sock");
         let mut cmd = Command::new(QEMU);
         cmd.args(["-M", "mps2-an500", "-display", "none", "-serial", "stdio"]);
-        cmd.arg("-monitor").arg(format!("unix:{},server=on,wait=off", monitor.display()));
-        cmd.args(["-semihosting-config", "enable=on,target=native", "-icount", "shift=0", "-kernel"]).arg(elf);
+        cmd.arg("-monitor")
+            .arg(format!("unix:{},server=on,wait=off", monitor.display()));
+        cmd.args([
+            "-semihosting-config",
+            "enable=on,target=native",
+            "-icount",
+            "shift=0",
+            "-kernel",
+        ])
+        .arg(elf);
         let p = write("psram.bin", psram)?;
-        cmd.arg("-device").arg(format!("loader,file={},addr={PSRAM:#x},force-raw=on", p.display()));
+        cmd.arg("-device").arg(format!(
+            "loader,file={},addr={PSRAM:#x},force-raw=on",
+            p.display()
+        ));
         if let Some(c) = cases {
             if c.len() > CASES_LEN {
-                return Err(format!("the case blob is {} bytes, the board holds {CASES_LEN}", c.len()));
+                return Err(format!(
+                    "the case blob is {} bytes, the board holds {CASES_LEN}",
+                    c.len()
+                ));
             }
             let p = write("cases.bin", c)?;
-            cmd.arg("-device").arg(format!("loader,file={},addr={CASES:#x},force-raw=on", p.display()));
+            cmd.arg("-device").arg(format!(
+                "loader,file={},addr={CASES:#x},force-raw=on",
+                p.display()
+            ));
         }
-        let mut child = cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().map_err(|e| format!("cannot start {QEMU}: {e}"))?;
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("cannot start {QEMU}: {e}"))?;
         let mut stdout = child.stdout.take().ok_or("no stdout")?;
         let (tx, rx) = channel();
         std::thread::spawn(move || {
@@ -133,20 +167,33 @@ impl Board {
                 }
             }
         });
-        Ok(Board { stdin: child.stdin.take(), child, monitor, rx, _scratch: scratch })
+        Ok(Board {
+            stdin: child.stdin.take(),
+            child,
+            monitor,
+            rx,
+            _scratch: scratch,
+        })
     }
 
     /// Resets the board (QEMU's `system_reset`): the firmware boots again from its flash,
     /// its RAM state lost.
     pub fn reset(&mut self) -> Result<(), String> {
         use std::os::unix::net::UnixStream;
-        let mut m = UnixStream::connect(&self.monitor).map_err(|e| format!("QEMU monitor {}: {e}", self.monitor.display()))?;
-        m.write_all(b"system_reset\n").map_err(|e| format!("QEMU monitor: {e}"))?;
+        let mut m = UnixStream::connect(&self.monitor)
+            .map_err(|e| format!("QEMU monitor {}: {e}", self.monitor.display()))?;
+        m.write_all(b"system_reset\n")
+            .map_err(|e| format!("QEMU monitor: {e}"))?;
         // the monitor echoes the command, then prompts again once it has run it
-        m.set_read_timeout(Some(Duration::from_secs(5))).map_err(|e| format!("QEMU monitor: {e}"))?;
+        m.set_read_timeout(Some(Duration::from_secs(5)))
+            .map_err(|e| format!("QEMU monitor: {e}"))?;
         let mut seen = Vec::new();
         let mut buf = [0u8; 256];
-        let done = |s: &[u8]| String::from_utf8_lossy(s).split_once("system_reset").is_some_and(|(_, after)| after.contains("(qemu)"));
+        let done = |s: &[u8]| {
+            String::from_utf8_lossy(s)
+                .split_once("system_reset")
+                .is_some_and(|(_, after)| after.contains("(qemu)"))
+        };
         while !done(&seen) {
             match m.read(&mut buf) {
                 Ok(0) | Err(_) => break,
@@ -158,7 +205,10 @@ impl Board {
 
     pub fn write(&mut self, bytes: &[u8]) -> Result<(), String> {
         let stdin = self.stdin.as_mut().ok_or("board input closed")?;
-        stdin.write_all(bytes).and_then(|_| stdin.flush()).map_err(|e| format!("writing to the board: {e} ({})", self.exit_status()))
+        stdin
+            .write_all(bytes)
+            .and_then(|_| stdin.flush())
+            .map_err(|e| format!("writing to the board: {e} ({})", self.exit_status()))
     }
 
     /// The next bytes from the board; `None` once it has exited (or after the timeout).
@@ -171,7 +221,9 @@ impl Board {
         drop(self.stdin.take());
         let mut out = Vec::new();
         let deadline = std::time::Instant::now() + timeout;
-        while let Some(chunk) = self.read(deadline.saturating_duration_since(std::time::Instant::now())) {
+        while let Some(chunk) =
+            self.read(deadline.saturating_duration_since(std::time::Instant::now()))
+        {
             out.extend_from_slice(&chunk);
         }
         let ok = self.child.wait().map(|s| s.success()).unwrap_or(false);
@@ -203,7 +255,10 @@ impl QemuFirmware {
     /// Boots the firmware with `model` in its external flash, planning as `planning`.
     pub fn boot(elf: &Path, model: &[u8], planning: Planning) -> Result<Self, String> {
         let board = Board::boot(elf, &psram_image(model, planning)?, None)?;
-        Ok(QemuFirmware { board, bytes_sent: 0 })
+        Ok(QemuFirmware {
+            board,
+            bytes_sent: 0,
+        })
     }
 }
 
@@ -221,7 +276,10 @@ impl Transport for QemuFirmware {
         match self.board.rx.recv_timeout(timeout) {
             Ok(b) => Ok(Some(b)),
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Ok(None),
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => Err(format!("the emulated firmware's output closed ({})", self.board.exit_status())),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => Err(format!(
+                "the emulated firmware's output closed ({})",
+                self.board.exit_status()
+            )),
         }
     }
 }
@@ -232,15 +290,29 @@ mod tests {
 
     #[test]
     fn a_missing_qemu_or_firmware_names_the_command_to_run() {
-        let e = check_ready_with(Some(std::ffi::OsStr::new("/nonexistent")), Path::new("/nonexistent/sf-mcu")).unwrap_err();
-        assert!(e.contains("qemu-system-arm not found") && e.contains("apt-get install qemu-system-arm"), "{e}");
+        let e = check_ready_with(
+            Some(std::ffi::OsStr::new("/nonexistent")),
+            Path::new("/nonexistent/sf-mcu"),
+        )
+        .unwrap_err();
+        assert!(
+            e.contains("qemu-system-arm not found")
+                && e.contains("apt-get install qemu-system-arm"),
+            "{e}"
+        );
         let e = check_ready_with(None, Path::new("/nonexistent/sf-mcu")).unwrap_err();
         assert!(e.contains("apt-get install qemu-system-arm"), "{e}");
         // a directory holding a file named qemu-system-arm passes the first check
         let dir = Scratch::new().unwrap();
         std::fs::write(dir.0.join(QEMU), b"").unwrap();
-        let e = check_ready_with(Some(dir.0.as_os_str()), Path::new("/nonexistent/sf-mcu")).unwrap_err();
-        assert!(e.contains("firmware not built") && e.contains("(cd firmware-sim/mcu && cargo build --release)") && e.contains("rustup target add thumbv7em-none-eabihf"), "{e}");
+        let e = check_ready_with(Some(dir.0.as_os_str()), Path::new("/nonexistent/sf-mcu"))
+            .unwrap_err();
+        assert!(
+            e.contains("firmware not built")
+                && e.contains("(cd firmware-sim/mcu && cargo build --release)")
+                && e.contains("rustup target add thumbv7em-none-eabihf"),
+            "{e}"
+        );
         let elf = dir.0.join("sf-mcu");
         std::fs::write(&elf, b"").unwrap();
         assert_eq!(check_ready_with(Some(dir.0.as_os_str()), &elf), Ok(()));
@@ -249,12 +321,38 @@ mod tests {
     #[test]
     fn the_psram_image_is_header_then_model_and_refuses_what_does_not_fit() {
         let det = Planning::One(Sampling::Deterministic);
-        let img = psram_image(&[1, 2, 3], Planning::One(Sampling::Sampled { seed: 0x1_0000_0002 })).unwrap();
-        assert_eq!(img, [3, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 1, 2, 3]);
-        assert_eq!(&psram_image(&[9], det).unwrap()[..8], &[1, 0, 0, 0, 0, 0, 0, 0]);
-        let best = psram_image(&[9], Planning::Best { seed: 7, samples: 32 }).unwrap();
+        let img = psram_image(
+            &[1, 2, 3],
+            Planning::One(Sampling::Sampled {
+                seed: 0x1_0000_0002,
+            }),
+        )
+        .unwrap();
+        assert_eq!(
+            img,
+            [3, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 1, 2, 3]
+        );
+        assert_eq!(
+            &psram_image(&[9], det).unwrap()[..8],
+            &[1, 0, 0, 0, 0, 0, 0, 0]
+        );
+        let best = psram_image(
+            &[9],
+            Planning::Best {
+                seed: 7,
+                samples: 32,
+            },
+        )
+        .unwrap();
         assert_eq!(&best[4..12], &[2, 0, 32, 0, 7, 0, 0, 0]);
-        assert!(psram_image(&[9], Planning::Best { seed: 7, samples: 1 << 16 }).is_err());
+        assert!(psram_image(
+            &[9],
+            Planning::Best {
+                seed: 7,
+                samples: 1 << 16
+            }
+        )
+        .is_err());
         let e = psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER + 1], det).unwrap_err();
         assert!(e.contains("16 MiB PSRAM"), "{e}");
         assert!(psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER], det).is_ok());

@@ -72,7 +72,13 @@ fn extent(pts: &[[f32; 3]], th: f64) -> (f64, f64) {
 /// only graze it, the grasp rises until the pads clear it and hold the part above: a long
 /// necked bottle held by the top 4 mm of its body slipped out in transit (traced: 3 of the 19
 /// oracle failures of seeds 7001 and 7002).
-fn grip_z<'a>(pts: impl Iterator<Item = &'a [f32; 3]> + Clone, dx: f32, dy: f32, lo: f32, hi: f32) -> f32 {
+fn grip_z<'a>(
+    pts: impl Iterator<Item = &'a [f32; 3]> + Clone,
+    dx: f32,
+    dy: f32,
+    lo: f32,
+    hi: f32,
+) -> f32 {
     let top = pts.clone().map(|p| p[2]).fold(f32::MIN, f32::max);
     let z = (top - 0.04).max(0.014);
     let edge = pts.filter(|p| {
@@ -99,10 +105,22 @@ fn grasp_across(pts: &[[f32; 3]], th: f64) -> Grasp {
     let cx = cm * th.cos() - ca * th.sin();
     let cy = cm * th.sin() + ca * th.cos();
     // palm 4.8 cm above the TCP, finger pads from 4.1 cm above it to 0.9 cm below it
-    let z = grip_z(pts.iter(), th.cos() as f32, th.sin() as f32, lo as f32, hi as f32);
+    let z = grip_z(
+        pts.iter(),
+        th.cos() as f32,
+        th.sin() as f32,
+        lo as f32,
+        hi as f32,
+    );
     // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the closing direction
     let yaw = kin::wrap_grasp_yaw(th.cos().atan2(-th.sin())) as f32;
-    Grasp { x: cx as f32, y: cy as f32, z, yaw, width }
+    Grasp {
+        x: cx as f32,
+        y: cy as f32,
+        z,
+        yaw,
+        width,
+    }
 }
 
 /// Top-down grasps of a cloud, the narrowest first: every closing direction at most
@@ -114,10 +132,12 @@ pub fn grasp_candidates(pts: &[[f32; 3]]) -> Vec<Grasp> {
     if pts.len() < 10 {
         return Vec::new();
     }
-    let widths: Vec<f64> = (0..180).map(|k| {
-        let (lo, hi) = extent(pts, (k as f64).to_radians());
-        hi - lo
-    }).collect();
+    let widths: Vec<f64> = (0..180)
+        .map(|k| {
+            let (lo, hi) = extent(pts, (k as f64).to_radians());
+            hi - lo
+        })
+        .collect();
     let best = (0..180).fold(0, |b, k| if widths[k] < widths[b] - 1e-9 { k } else { b });
     let mut out = vec![grasp_across(pts, (best as f64).to_radians())];
     for d in (5..180).step_by(5) {
@@ -130,7 +150,11 @@ pub fn grasp_candidates(pts: &[[f32; 3]]) -> Vec<Grasp> {
     let max_w = 2.0 * kin::FINGER_MAX - 0.012;
     for k in 0..180 {
         let (a, b) = (widths[(k + 179) % 180], widths[(k + 1) % 180]);
-        if widths[k] <= a && widths[k] < b && widths[k] > widths[best] + GRASP_WIDTH_SLACK as f64 && widths[k] < max_w {
+        if widths[k] <= a
+            && widths[k] < b
+            && widths[k] > widths[best] + GRASP_WIDTH_SLACK as f64
+            && widths[k] < max_w
+        {
             out.push(grasp_across(pts, (k as f64).to_radians()));
         }
     }
@@ -148,29 +172,62 @@ pub fn wrist_view(w: &World, i: usize, x: f32, y: f32) -> (Vec<[f32; 3]>, Vec<[f
 
 /// [`wrist_view`], with the object each of the other points belongs to.
 fn wrist_scan(w: &World, i: usize, x: f32, y: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<usize>) {
-    let scan = |x0: f32, x1: f32, y0: f32, y1: f32, step: f32, own: &mut Vec<[f32; 3]>, others: &mut Vec<([f32; 3], usize)>| {
-        let (na, nb) = (((x1 - x0) / step).ceil() as i32, ((y1 - y0) / step).ceil() as i32);
+    let scan = |x0: f32,
+                x1: f32,
+                y0: f32,
+                y1: f32,
+                step: f32,
+                own: &mut Vec<[f32; 3]>,
+                others: &mut Vec<([f32; 3], usize)>| {
+        let (na, nb) = (
+            ((x1 - x0) / step).ceil() as i32,
+            ((y1 - y0) / step).ceil() as i32,
+        );
         for a in 0..=na {
             for b in 0..=nb {
                 let (px, py) = (x0 + a as f32 * step, y0 + b as f32 * step);
                 if let Some((k, z)) = w.cast_down(px, py, 1.0) {
-                    if k == i { own.push([px, py, z]) } else { others.push(([px, py, z], k)) }
+                    if k == i {
+                        own.push([px, py, z])
+                    } else {
+                        others.push(([px, py, z], k))
+                    }
                 }
             }
         }
     };
     let h = WRIST_VIEW_HALF;
     let (mut own, mut others) = (Vec::new(), Vec::new());
-    scan(x - h, x + h, y - h, y + h, WRIST_VIEW_STEP, &mut own, &mut others);
+    scan(
+        x - h,
+        x + h,
+        y - h,
+        y + h,
+        WRIST_VIEW_STEP,
+        &mut own,
+        &mut others,
+    );
     let (others, ids) = others.into_iter().unzip();
     if own.is_empty() {
         return (own, others, ids);
     }
     // then the object alone at the full resolution of the camera (1.5 mm), over its box
-    let (x0, x1, y0, y1) = own.iter().fold((f32::MAX, f32::MIN, f32::MAX, f32::MIN), |b, p| (b.0.min(p[0]), b.1.max(p[0]), b.2.min(p[1]), b.3.max(p[1])));
+    let (x0, x1, y0, y1) = own
+        .iter()
+        .fold((f32::MAX, f32::MIN, f32::MAX, f32::MIN), |b, p| {
+            (b.0.min(p[0]), b.1.max(p[0]), b.2.min(p[1]), b.3.max(p[1]))
+        });
     let m = WRIST_VIEW_STEP;
     let mut fine = Vec::new();
-    scan(x0 - m, x1 + m, y0 - m, y1 + m, 0.0015, &mut fine, &mut Vec::new());
+    scan(
+        x0 - m,
+        x1 + m,
+        y0 - m,
+        y1 + m,
+        0.0015,
+        &mut fine,
+        &mut Vec::new(),
+    );
     (fine, others, ids)
 }
 
@@ -198,7 +255,10 @@ fn hand_intrusion(obst: &[[f32; 3]], x: f32, y: f32, z: f32, yaw: f32, inner: f3
 }
 
 fn tool_pose(x: f32, y: f32, z: f32, yaw: f32) -> Pose {
-    Pose::from_parts(Vector::new(x, y, z), Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI))
+    Pose::from_parts(
+        Vector::new(x, y, z),
+        Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI),
+    )
 }
 
 /// Whether object `i` put down at `at` would keep 1 cm from every other object the wrist
@@ -218,7 +278,10 @@ pub(crate) fn footprint_clear(w: &World, i: usize, at: &Pose) -> bool {
 /// `None` where fewer than 20 points lie there (the pads would miss the object).
 fn grasp_on_line(own: &[[f32; 3]], x: f32, y: f32, yaw: f32) -> Option<Grasp> {
     let (s, c) = yaw.sin_cos();
-    let slice: Vec<&[f32; 3]> = own.iter().filter(|p| ((p[0] - x) * c + (p[1] - y) * s).abs() < 0.008).collect();
+    let slice: Vec<&[f32; 3]> = own
+        .iter()
+        .filter(|p| ((p[0] - x) * c + (p[1] - y) * s).abs() < 0.008)
+        .collect();
     if slice.len() < 20 {
         return None;
     }
@@ -230,7 +293,13 @@ fn grasp_on_line(own: &[[f32; 3]], x: f32, y: f32, yaw: f32) -> Option<Grasp> {
     let o = x * s - y * c;
     let z = grip_z(slice.iter().copied(), s, -c, o + lo, o + hi);
     let m = 0.5 * (lo + hi);
-    Some(Grasp { x: x + m * s, y: y - m * c, z, yaw, width: hi - lo })
+    Some(Grasp {
+        x: x + m * s,
+        y: y - m * c,
+        z,
+        yaw,
+        width: hi - lo,
+    })
 }
 
 /// Turns of the closing direction (deg) tried when no grasp across the object clears its
@@ -251,7 +320,13 @@ const ANGLED_DEG: [f32; 8] = [15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0
 /// the arm reaches (IK) at the grasp and at the predicted placement. Where every such grasp
 /// runs into a neighbour at the pick and the object has a flat top, grasps at an angle
 /// across it ([`ANGLED_DEG`]) are scored too, after the straight ones at equal clearance.
-fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]], at_target: &[[f32; 3]]) -> Option<Choice> {
+fn choose_grasp(
+    w: &World,
+    pp: &PickPlace,
+    own: &[[f32; 3]],
+    others: &[[f32; 3]],
+    at_target: &[[f32; 3]],
+) -> Option<Choice> {
     let sym = w.objects[pp.object].spec.symmetry;
     let obj = w.object_pose(pp.object);
     let cands = grasp_candidates(own);
@@ -260,14 +335,28 @@ fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]]
     let steps = |v: f32| if v > 0.0 { 1 + (v / 0.005) as u8 } else { 0 };
     let score = |g0: Grasp, angled: u8, slid: u8| {
         [0.0, std::f32::consts::PI].map(|flip| {
-            let g = Grasp { yaw: wrap(g0.yaw + flip), ..g0 };
+            let g = Grasp {
+                yaw: wrap(g0.yaw + flip),
+                ..g0
+            };
             let rel = tool_pose(g.x, g.y, g.z, g.yaw).inverse() * obj;
             let (tx, ty, tz, tyaw) = place_tool(&rel, pp, g.yaw, sym);
-            let pick_hit = steps(hand_intrusion(others, g.x, g.y, g.z, g.yaw, kin::FINGER_MAX as f32));
+            let pick_hit = steps(hand_intrusion(
+                others,
+                g.x,
+                g.y,
+                g.z,
+                g.yaw,
+                kin::FINGER_MAX as f32,
+            ));
             let place_hit = steps(hand_intrusion(at_target, tx, ty, tz, tyaw, 0.5 * g.width));
             let strain = wrist_strain(g.x, g.y, g.yaw).max(wrist_strain(tx, ty, tyaw));
             let wide = g.width > narrowest + GRASP_WIDTH_SLACK + 1e-4;
-            ((pick_hit, place_hit, angled, slid, wide as u8, strain), g, (tx, ty, tz, tyaw))
+            (
+                (pick_hit, place_hit, angled, slid, wide as u8, strain),
+                g,
+                (tx, ty, tz, tyaw),
+            )
         })
     };
     let mut scored = Vec::new();
@@ -277,7 +366,11 @@ fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]]
         // 20 cm long palm would hit beside the object
         for d in [0.0f32, 0.02, -0.02, 0.04, -0.04] {
             let (s, c) = g0.yaw.sin_cos();
-            let g = if d == 0.0 { Some(*g0) } else { grasp_on_line(own, g0.x + d * c, g0.y + d * s, g0.yaw) };
+            let g = if d == 0.0 {
+                Some(*g0)
+            } else {
+                grasp_on_line(own, g0.x + d * c, g0.y + d * s, g0.yaw)
+            };
             if let Some(g) = g {
                 scored.extend(score(g, 0, (d.abs() * 50.0).round() as u8));
             }
@@ -291,19 +384,36 @@ fn choose_grasp(w: &World, pp: &PickPlace, own: &[[f32; 3]], others: &[[f32; 3]]
         let max_w = 2.0 * kin::FINGER_MAX as f32 - 0.012;
         for g0 in &cands {
             for (k, deg) in ANGLED_DEG.iter().enumerate() {
-                if let Some(g) = grasp_on_line(own, g0.x, g0.y, wrap(g0.yaw + deg.to_radians())).filter(|g| g.width < max_w) {
+                if let Some(g) = grasp_on_line(own, g0.x, g0.y, wrap(g0.yaw + deg.to_radians()))
+                    .filter(|g| g.width < max_w)
+                {
                     scored.extend(score(g, 1 + k as u8 / 2, 0));
                 }
             }
         }
     }
     scored.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal));
-    let reach = |x: f32, y: f32, z: f32, yaw: f32| kin::ik(&kin::top_down(x as f64, y as f64, z as f64, yaw as f64), &kin::Q_HOME).is_some();
-    let chosen = scored.iter().take(12).find(|(_, g, t)| reach(g.x, g.y, g.z, g.yaw) && reach(t.0, t.1, t.2, t.3)).or(scored.first());
+    let reach = |x: f32, y: f32, z: f32, yaw: f32| {
+        kin::ik(
+            &kin::top_down(x as f64, y as f64, z as f64, yaw as f64),
+            &kin::Q_HOME,
+        )
+        .is_some()
+    };
+    let chosen = scored
+        .iter()
+        .take(12)
+        .find(|(_, g, t)| reach(g.x, g.y, g.z, g.yaw) && reach(t.0, t.1, t.2, t.3))
+        .or(scored.first());
     if let Some(c) = chosen {
         debug!("grasp chosen: clearance and order {:?}, {:?}", c.0, c.1);
     }
-    chosen.map(|s| Choice { grasp: s.1, place_yaw: s.2 .3, strain: s.0 .5, pick_hit: s.0 .0 })
+    chosen.map(|s| Choice {
+        grasp: s.1,
+        place_yaw: s.2 .3,
+        strain: s.0 .5,
+        pick_hit: s.0 .0,
+    })
 }
 
 /// How deep (5 mm steps) the best grasp may run into a neighbour at the pick before the
@@ -326,7 +436,12 @@ pub fn blocking_neighbour(w: &World, pp: &PickPlace) -> Option<usize> {
     let c = ch.grasp;
     let mut worst: Option<(usize, f32)> = None;
     for j in (0..w.objects.len()).filter(|&j| j != pp.object) {
-        let pts: Vec<[f32; 3]> = others.iter().zip(&ids).filter(|(_, &k)| k == j).map(|(p, _)| *p).collect();
+        let pts: Vec<[f32; 3]> = others
+            .iter()
+            .zip(&ids)
+            .filter(|(_, &k)| k == j)
+            .map(|(p, _)| *p)
+            .collect();
         let hit = hand_intrusion(&pts, c.x, c.y, c.z, c.yaw, kin::FINGER_MAX as f32);
         if hit > 0.0 && worst.map_or(true, |(_, h)| hit > h) {
             worst = Some((j, hit));
@@ -387,14 +502,18 @@ fn smooth(s: f64) -> (f64, f64) {
 
 impl Controller {
     pub fn new(world: &World) -> Self {
-        Controller { q_cmd: world.arm_q() }
+        Controller {
+            q_cmd: world.arm_q(),
+        }
     }
 
     /// Joint-space motion to `q`, within the joint speed limits.
     pub fn move_joints(&mut self, w: &mut World, q: &[f64; 7]) {
         let q0 = self.q_cmd;
         // min-jerk peak speed is 1.875 x mean: keep it under half the limit
-        let t = (0..7).map(|k| 1.875 * (q[k] - q0[k]).abs() / (0.5 * kin::QD_MAX[k])).fold(0.3, f64::max);
+        let t = (0..7)
+            .map(|k| 1.875 * (q[k] - q0[k]).abs() / (0.5 * kin::QD_MAX[k]))
+            .fold(0.3, f64::max);
         let n = (t / DT as f64).ceil() as usize;
         for i in 1..=n {
             let (p, v) = smooth(i as f64 / n as f64);
@@ -415,7 +534,15 @@ impl Controller {
 
     /// Joint path of a straight-line Cartesian motion of the TCP to a top-down pose (IK at
     /// every step, warm-started), turning the tool by `dyaw`.
-    fn plan_linear(&self, x: f32, y: f32, z: f32, yaw0: f64, dyaw: f64, speed: f64) -> Option<Vec<[f64; 7]>> {
+    fn plan_linear(
+        &self,
+        x: f32,
+        y: f32,
+        z: f32,
+        yaw0: f64,
+        dyaw: f64,
+        speed: f64,
+    ) -> Option<Vec<[f64; 7]>> {
         self.plan_linear_with(x, y, z, yaw0, dyaw, speed, false)
     }
 
@@ -426,29 +553,49 @@ impl Controller {
     /// far from home that alone exceeds the limits (traced: a spoon's release 4 cm above
     /// the table with the wrist turned 1.9 rad, unreachable by every other plan).
     #[allow(clippy::too_many_arguments)]
-    fn plan_linear_with(&self, x: f32, y: f32, z: f32, yaw0: f64, dyaw: f64, speed: f64, rate_limit: bool) -> Option<Vec<[f64; 7]>> {
+    fn plan_linear_with(
+        &self,
+        x: f32,
+        y: f32,
+        z: f32,
+        yaw0: f64,
+        dyaw: f64,
+        speed: f64,
+        rate_limit: bool,
+    ) -> Option<Vec<[f64; 7]>> {
         let p0 = kin::pos(&kin::fk_tcp(&self.q_cmd));
-        let d = ((x as f64 - p0[0]).powi(2) + (y as f64 - p0[1]).powi(2) + (z as f64 - p0[2]).powi(2)).sqrt();
+        let d =
+            ((x as f64 - p0[0]).powi(2) + (y as f64 - p0[1]).powi(2) + (z as f64 - p0[2]).powi(2))
+                .sqrt();
         let t = (1.875 * d / speed).max(1.875 * dyaw.abs() / 0.8).max(0.2);
         let n = (t / DT as f64).ceil() as usize;
         let mut q = self.q_cmd;
         let mut path = Vec::with_capacity(n);
         for i in 1..=n {
             let (s, _) = smooth(i as f64 / n as f64);
-            let g = kin::top_down(p0[0] + (x as f64 - p0[0]) * s, p0[1] + (y as f64 - p0[1]) * s, p0[2] + (z as f64 - p0[2]) * s, yaw0 + dyaw * s);
+            let g = kin::top_down(
+                p0[0] + (x as f64 - p0[0]) * s,
+                p0[1] + (y as f64 - p0[1]) * s,
+                p0[2] + (z as f64 - p0[2]) * s,
+                yaw0 + dyaw * s,
+            );
             let mut sol = kin::ik_dls(&g, &q, 30);
             if sol.pos_err > 2e-3 || sol.rot_err > 2e-2 {
                 return None;
             }
             // respect the joint speed limits
-            let over = (0..7).map(|k| (sol.q[k] - q[k]).abs() / (kin::QD_MAX[k] * DT as f64)).fold(0.0, f64::max);
+            let over = (0..7)
+                .map(|k| (sol.q[k] - q[k]).abs() / (kin::QD_MAX[k] * DT as f64))
+                .fold(0.0, f64::max);
             if over > 1.0 {
                 if !rate_limit {
                     return None;
                 }
                 sol.q = std::array::from_fn(|k| q[k] + (sol.q[k] - q[k]) / over);
                 let e = kin::pose_error(&kin::fk_tcp(&sol.q), &g);
-                if e[..3].iter().map(|v| v * v).sum::<f64>().sqrt() > 2e-3 || e[3..].iter().map(|v| v * v).sum::<f64>().sqrt() > 2e-2 {
+                if e[..3].iter().map(|v| v * v).sum::<f64>().sqrt() > 2e-3
+                    || e[3..].iter().map(|v| v * v).sum::<f64>().sqrt() > 2e-2
+                {
                     return None;
                 }
             }
@@ -460,7 +607,15 @@ impl Controller {
 
     /// Straight-line Cartesian motion of the TCP to a top-down pose. The tool turns the short
     /// way round unless the wrist limits require the long way.
-    pub fn move_linear(&mut self, w: &mut World, x: f32, y: f32, z: f32, yaw: f32, speed: f64) -> Result<(), SkillError> {
+    pub fn move_linear(
+        &mut self,
+        w: &mut World,
+        x: f32,
+        y: f32,
+        z: f32,
+        yaw: f32,
+        speed: f64,
+    ) -> Result<(), SkillError> {
         let start = kin::fk_tcp(&self.q_cmd);
         let yaw0 = start[1][0].atan2(start[0][0]);
         let mut dyaw = yaw as f64 - yaw0;
@@ -472,7 +627,10 @@ impl Controller {
         }
         let long = dyaw - std::f64::consts::TAU * dyaw.signum();
         let plan = |c: &Self| {
-            [1.0, 0.5].iter().find_map(|&f| c.plan_linear(x, y, z, yaw0, dyaw, speed * f).or_else(|| c.plan_linear(x, y, z, yaw0, long, speed * f)))
+            [1.0, 0.5].iter().find_map(|&f| {
+                c.plan_linear(x, y, z, yaw0, dyaw, speed * f)
+                    .or_else(|| c.plan_linear(x, y, z, yaw0, long, speed * f))
+            })
         };
         let path = match plan(self) {
             Some(p) => p,
@@ -481,8 +639,11 @@ impl Controller {
                 // their ranges, found from the goal's IK) and try again
                 let cur = kin::fk_tcp(&self.q_cmd);
                 let goal = kin::top_down(x as f64, y as f64, z as f64, yaw as f64);
-                let seed = kin::ik(&goal, &kin::Q_HOME).map(|s| s.q).unwrap_or(kin::Q_HOME);
-                let unreachable = || SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}"));
+                let seed = kin::ik(&goal, &kin::Q_HOME)
+                    .map(|s| s.q)
+                    .unwrap_or(kin::Q_HOME);
+                let unreachable =
+                    || SkillError::Unreachable(format!("({x:.3}, {y:.3}, {z:.3}) yaw {yaw:.2}"));
                 let p0 = kin::pos(&cur);
                 if p0[2] >= 0.15 && z >= 0.15 {
                     // free space above everything: a joint-space move will do
@@ -503,16 +664,26 @@ impl Controller {
                         let sol = kin::ik(&goal, &seed).ok_or_else(unreachable)?;
                         let back = Controller { q_cmd: sol.q };
                         let (bx, by, bz) = (p0[0] as f32, p0[1] as f32, p0[2] as f32);
-                        let path = [1.0, 0.5]
-                            .iter()
-                            .find_map(|&f| back.plan_linear(bx, by, bz, yaw as f64, -dyaw, speed * f).or_else(|| back.plan_linear(bx, by, bz, yaw as f64, -long, speed * f)));
+                        let path = [1.0, 0.5].iter().find_map(|&f| {
+                            back.plan_linear(bx, by, bz, yaw as f64, -dyaw, speed * f)
+                                .or_else(|| {
+                                    back.plan_linear(bx, by, bz, yaw as f64, -long, speed * f)
+                                })
+                        });
                         let Some(path) = path else {
                             // last resort: the forward plan, its redundancy drift rate-limited
-                            let path = self.plan_linear_with(x, y, z, yaw0, dyaw, 0.5 * speed, true).ok_or_else(unreachable)?;
+                            let path = self
+                                .plan_linear_with(x, y, z, yaw0, dyaw, 0.5 * speed, true)
+                                .ok_or_else(unreachable)?;
                             return Ok(self.follow(w, &path));
                         };
                         self.move_joints(w, path.last().expect("a path has steps"));
-                        path.iter().rev().skip(1).copied().chain(std::iter::once(sol.q)).collect()
+                        path.iter()
+                            .rev()
+                            .skip(1)
+                            .copied()
+                            .chain(std::iter::once(sol.q))
+                            .collect()
                     }
                 }
             }
@@ -536,7 +707,8 @@ impl Controller {
 
     /// Joint-space move to a top-down pose (used for the first approach from home).
     pub fn move_to_pose(&mut self, w: &mut World, goal: &M4) -> Result<(), SkillError> {
-        let sol = kin::ik(goal, &self.q_cmd).ok_or_else(|| SkillError::Unreachable(format!("{:?}", kin::pos(goal))))?;
+        let sol = kin::ik(goal, &self.q_cmd)
+            .ok_or_else(|| SkillError::Unreachable(format!("{:?}", kin::pos(goal))))?;
         self.move_joints(w, &sol.q);
         Ok(())
     }
@@ -619,7 +791,14 @@ pub fn pick_and_place(c: &mut Controller, w: &mut World, pp: &PickPlace) -> Resu
             let t = kin::fk_tcp(&c.q_cmd);
             t[1][0].atan2(t[0][0]) as f32
         };
-        let _ = c.move_linear(w, tcp[0] as f32, tcp[1] as f32, pp.safe_z.max(tcp[2] as f32), yaw, APPROACH_SPEED);
+        let _ = c.move_linear(
+            w,
+            tcp[0] as f32,
+            tcp[1] as f32,
+            pp.safe_z.max(tcp[2] as f32),
+            yaw,
+            APPROACH_SPEED,
+        );
     }
     r
 }
@@ -640,7 +819,9 @@ fn place_yaw(gy: f32, cur_yaw: f32, target_yaw: f32, symmetry: u32) -> f32 {
     let t = wrap(target_yaw + gy - cur_yaw);
     match symmetry {
         0 => gy,
-        2 if wrap(t + std::f32::consts::PI - gy).abs() < wrap(t - gy).abs() => wrap(t + std::f32::consts::PI),
+        2 if wrap(t + std::f32::consts::PI - gy).abs() < wrap(t - gy).abs() => {
+            wrap(t + std::f32::consts::PI)
+        }
         _ => t,
     }
 }
@@ -709,14 +890,26 @@ fn log_disturbed(w: &World, held: usize, start: &[Pose], phase: &str) {
         let t = crate::sim::world::tilt_of(&p).to_degrees();
         let t0 = crate::sim::world::tilt_of(p0).to_degrees();
         if d > 0.003 || (t - t0).abs() > 3.0 {
-            debug!("disturbed in {phase}: object {i} ({}) moved {d:.4} m, tilt {t0:.1} -> {t:.1} deg", w.objects[i].spec.class);
+            debug!(
+                "disturbed in {phase}: object {i} ({}) moved {d:.4} m, tilt {t0:.1} -> {t:.1} deg",
+                w.objects[i].spec.class
+            );
         }
     }
 }
 
-fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth: u32) -> Result<(), SkillError> {
+fn pick_and_place_inner(
+    c: &mut Controller,
+    w: &mut World,
+    pp: &PickPlace,
+    depth: u32,
+) -> Result<(), SkillError> {
     let mut g = pp.grasp;
-    let start: Vec<Pose> = if log::log_enabled!(log::Level::Debug) { (0..w.objects.len()).map(|i| w.object_pose(i)).collect() } else { Vec::new() };
+    let start: Vec<Pose> = if log::log_enabled!(log::Level::Debug) {
+        (0..w.objects.len()).map(|i| w.object_pose(i)).collect()
+    } else {
+        Vec::new()
+    };
     // the hand is symmetric under a half turn: of the two equivalent grasps take the one
     // whose placement keeps the wrist nearest its middle
     let sym = w.objects[pp.object].spec.symmetry;
@@ -724,13 +917,23 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     let target_yaw = crate::sim::world::yaw_of(&pp.target);
     let (gx, gyy) = (g.x, g.y);
     let (px, py) = (pp.target.translation.x, pp.target.translation.y);
-    let cost = |gy: f32| wrist_strain(gx, gyy, gy).max(wrist_strain(px, py, place_yaw(gy, cur_yaw, target_yaw, sym)));
+    let cost = |gy: f32| {
+        wrist_strain(gx, gyy, gy).max(wrist_strain(
+            px,
+            py,
+            place_yaw(gy, cur_yaw, target_yaw, sym),
+        ))
+    };
     let alt = wrap(g.yaw + std::f32::consts::PI);
     if cost(alt) < cost(g.yaw) {
         g.yaw = alt;
     }
     // the approach only needs to be reachable: the grasp is chosen again from the wrist
-    let approach_yaw = if wrist_strain(gx, gyy, g.yaw) > 2.6 { wrap(g.yaw + std::f32::consts::PI) } else { g.yaw };
+    let approach_yaw = if wrist_strain(gx, gyy, g.yaw) > 2.6 {
+        wrap(g.yaw + std::f32::consts::PI)
+    } else {
+        g.yaw
+    };
     c.open(w);
     let mut above = pp.safe_z.max(g.z + 0.12);
     c.move_linear(w, g.x, g.y, above, approach_yaw, TRANSIT_SPEED)?;
@@ -744,9 +947,17 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
             // turn it in two goes: first to the target turned only part of the way
             let centre = ty0.atan2(tx0) + std::f32::consts::FRAC_PI_4;
             // with the grasp the wrist takes comfortably (the hand's half turn if need be)
-            let flip = if wrist_strain(ch.grasp.x, ch.grasp.y, ch.grasp.yaw) > SPLIT_STRAIN { std::f32::consts::PI } else { 0.0 };
+            let flip = if wrist_strain(ch.grasp.x, ch.grasp.y, ch.grasp.yaw) > SPLIT_STRAIN {
+                std::f32::consts::PI
+            } else {
+                0.0
+            };
             let d = wrap(ch.place_yaw + flip - centre);
-            let turn = if d.abs() > SPLIT_TO { wrap(centre + SPLIT_TO * d.signum() - ch.place_yaw - flip) } else { 0.0 };
+            let turn = if d.abs() > SPLIT_TO {
+                wrap(centre + SPLIT_TO * d.signum() - ch.place_yaw - flip)
+            } else {
+                0.0
+            };
             // put down at the target, or where it is if turned there it would lie on a
             // neighbour, or failing both at a free spot 6 or 10 cm from the target within
             // the arm's easy reach (traced: a knife turned part of the way at its place beside
@@ -759,12 +970,28 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
                     Vector::new(t0.x + r * a.cos(), t0.y + r * a.sin(), t0.z)
                 })
             });
-            let easy = |t: &Vector| (0.3..0.7).contains(&t.x.hypot(t.y)) && crate::frames::over_table(t.x, t.y);
-            let spots = [t0, w.object_pose(pp.object).translation].into_iter().chain(near.filter(easy));
-            let mid = spots.into_iter().find(|&t| footprint_clear(w, pp.object, &Pose::from_parts(t, rot))).unwrap_or(t0);
+            let easy = |t: &Vector| {
+                (0.3..0.7).contains(&t.x.hypot(t.y)) && crate::frames::over_table(t.x, t.y)
+            };
+            let spots = [t0, w.object_pose(pp.object).translation]
+                .into_iter()
+                .chain(near.filter(easy));
+            let mid = spots
+                .into_iter()
+                .find(|&t| footprint_clear(w, pp.object, &Pose::from_parts(t, rot)))
+                .unwrap_or(t0);
             debug!("turned in two goes, the first put down at {mid:?} (target {t0:?})");
-            pick_and_place_inner(c, w, &PickPlace { target: Pose::from_parts(mid, rot), ..*pp }, depth + 1)?;
-            let g2 = grasp_from_cloud(&wrist_view(w, pp.object, mid.x, mid.y).0).ok_or(SkillError::GraspMissed)?;
+            pick_and_place_inner(
+                c,
+                w,
+                &PickPlace {
+                    target: Pose::from_parts(mid, rot),
+                    ..*pp
+                },
+                depth + 1,
+            )?;
+            let g2 = grasp_from_cloud(&wrist_view(w, pp.object, mid.x, mid.y).0)
+                .ok_or(SkillError::GraspMissed)?;
             return pick_and_place_inner(c, w, &PickPlace { grasp: g2, ..*pp }, depth + 1);
         }
         g = ch.grasp;
@@ -779,7 +1006,14 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     log_disturbed(w, pp.object, &start, "descend");
     if log::log_enabled!(log::Level::Debug) {
         // a hand short of its set point is resting on something: the arm's contacts say what
-        debug!("before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); arm contacts {:?}", w.tcp_pose().translation, g.x, g.y, g.z, w.arm_contacts());
+        debug!(
+            "before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); arm contacts {:?}",
+            w.tcp_pose().translation,
+            g.x,
+            g.y,
+            g.z,
+            w.arm_contacts()
+        );
     }
     let f = c.close(w);
     log_disturbed(w, pp.object, &start, "close");
@@ -802,11 +1036,17 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
         return Err(SkillError::GraspMissed);
     }
     let rel_lift = w.tcp_pose().inverse() * w.object_pose(pp.object);
-    let held = |w: &World| (w.tcp_pose().inverse() * w.object_pose(pp.object)).translation.distance(rel_lift.translation) < 0.03;
+    let held = |w: &World| {
+        (w.tcp_pose().inverse() * w.object_pose(pp.object))
+            .translation
+            .distance(rel_lift.translation)
+            < 0.03
+    };
     // transit above the target with the tool computed from the in-hand pose measured after
     // the lift, then re-measure (in-hand slip in transit) and correct before descending
     let mut rel = w.tcp_pose().inverse() * w.object_pose(pp.object);
-    let (mut tx, mut ty, mut tz, mut tyaw) = place_tool(&rel, pp, g.yaw, w.objects[pp.object].spec.symmetry);
+    let (mut tx, mut ty, mut tz, mut tyaw) =
+        place_tool(&rel, pp, g.yaw, w.objects[pp.object].spec.symmetry);
     c.move_linear(w, tx, ty, above, tyaw, TRANSIT_SPEED)?;
     for _ in 0..2 {
         c.settle(w, 0.1);
@@ -835,12 +1075,20 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
             break;
         }
         let o = w.object_pose(pp.object);
-        let off = (o.translation.x - pp.target.translation.x).hypot(o.translation.y - pp.target.translation.y);
-        let turn = crate::sim::world::yaw_error(crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), sym);
+        let off = (o.translation.x - pp.target.translation.x)
+            .hypot(o.translation.y - pp.target.translation.y);
+        let turn = crate::sim::world::yaw_error(
+            crate::sim::world::yaw_of(&o),
+            crate::sim::world::yaw_of(&pp.target),
+            sym,
+        );
         if off < RELEASE_TOL.0 && turn < RELEASE_TOL.1 {
             break;
         }
-        debug!("off at the release: {off:.4} m, {:.1} deg: corrected", turn.to_degrees());
+        debug!(
+            "off at the release: {off:.4} m, {:.1} deg: corrected",
+            turn.to_degrees()
+        );
         rel = w.tcp_pose().inverse() * o;
         (tx, ty, tz, tyaw) = place_tool(&rel, pp, tyaw, sym);
         c.move_linear(w, tx, ty, tz + lift, tyaw, APPROACH_SPEED)?;
@@ -857,7 +1105,11 @@ fn pick_and_place_inner(c: &mut Controller, w: &mut World, pp: &PickPlace, depth
     log_disturbed(w, pp.object, &start, "release");
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        debug!("after release: obj yaw {:.3} pos {:?}", crate::sim::world::yaw_of(&o), o.translation);
+        debug!(
+            "after release: obj yaw {:.3} pos {:?}",
+            crate::sim::world::yaw_of(&o),
+            o.translation
+        );
     }
     c.move_linear(w, tx, ty, above, tyaw, APPROACH_SPEED)?;
     log_disturbed(w, pp.object, &start, "retreat");
@@ -876,7 +1128,8 @@ pub fn top_points(w: &World, i: usize) -> Vec<[f32; 3]> {
         for b in 0..=steps {
             let x = p.translation.x - r + 2.0 * r * a as f32 / steps as f32;
             let y = p.translation.y - r + 2.0 * r * b as f32 / steps as f32;
-            let ray = rapier3d::prelude::Ray::new(Vector::new(x, y, 1.0), Vector::new(0.0, 0.0, -1.0));
+            let ray =
+                rapier3d::prelude::Ray::new(Vector::new(x, y, 1.0), Vector::new(0.0, 0.0, -1.0));
             if let Some((Some(ColliderTag::Object(hit)), t)) = rays.cast(&ray, 2.0) {
                 if hit == i {
                     out.push([x, y, 1.0 - t]);
@@ -900,8 +1153,15 @@ mod tests {
         let mut pts = Vec::new();
         for i in 0..40 {
             for j in 0..16 {
-                let (a, b) = (-0.05 + 0.1 * i as f32 / 39.0, -0.02 + 0.04 * j as f32 / 15.0);
-                pts.push([0.5 + a * th.cos() - b * th.sin(), 0.1 + a * th.sin() + b * th.cos(), 0.03]);
+                let (a, b) = (
+                    -0.05 + 0.1 * i as f32 / 39.0,
+                    -0.02 + 0.04 * j as f32 / 15.0,
+                );
+                pts.push([
+                    0.5 + a * th.cos() - b * th.sin(),
+                    0.1 + a * th.sin() + b * th.cos(),
+                    0.03,
+                ]);
             }
         }
         let g = grasp_from_cloud(&pts).unwrap();
@@ -909,7 +1169,10 @@ mod tests {
         assert!((g.x - 0.5).abs() < 1e-3 && (g.y - 0.1).abs() < 1e-3);
         // closing direction (sin yaw, -cos yaw) is perpendicular to the long side
         let close = (g.yaw.sin(), -g.yaw.cos());
-        assert!((close.0 * th.cos() + close.1 * th.sin()).abs() < 1e-2, "{g:?}");
+        assert!(
+            (close.0 * th.cos() + close.1 * th.sin()).abs() < 1e-2,
+            "{g:?}"
+        );
         assert!((g.z - 0.014).abs() < 1e-6);
     }
 
@@ -955,7 +1218,12 @@ mod tests {
             let b = w.add_object(&bottle, pose_xyz_yaw(0.5, dy, 0.0, 0.0));
             w.run(60);
             let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
-            let pp = PickPlace { object: i, grasp: g, target: pose_xyz_yaw(0.4, -0.2, 0.0, 0.3), safe_z: 0.3 };
+            let pp = PickPlace {
+                object: i,
+                grasp: g,
+                target: pose_xyz_yaw(0.4, -0.2, 0.0, 0.3),
+                safe_z: 0.3,
+            };
             (blocking_neighbour(&w, &pp), b)
         };
         let (near, b) = blocked(0.075);
@@ -978,19 +1246,36 @@ mod tests {
         let mut c = Controller::new(&w);
         let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
         let target = pose_xyz_yaw(0.45, 0.15, 0.0, 0.5);
-        let pp = PickPlace { object: i, grasp: g, target, safe_z: 0.25 };
+        let pp = PickPlace {
+            object: i,
+            grasp: g,
+            target,
+            safe_z: 0.25,
+        };
         let (own, others) = wrist_view(&w, i, g.x, g.y);
         let ch = choose_grasp(&w, &pp, &own, &others, &wrist_view(&w, i, 0.45, 0.15).1).unwrap();
         let close = (ch.grasp.yaw.sin(), -ch.grasp.yaw.cos());
-        assert!(close.1.abs() < 0.97, "the hand still closes along y: {:?}", ch.grasp);
+        assert!(
+            close.1.abs() < 0.97,
+            "the hand still closes along y: {:?}",
+            ch.grasp
+        );
         pick_and_place(&mut c, &mut w, &pp).unwrap();
         w.run(120);
         let p = w.object_pose(i);
         let d = (p.translation - target.translation).length();
-        assert!(d < 0.005 && tilt_of(&p) < 0.05, "knife at {:?}, tilt {}", p.translation, tilt_of(&p));
+        assert!(
+            d < 0.005 && tilt_of(&p) < 0.05,
+            "knife at {:?}, tilt {}",
+            p.translation,
+            tilt_of(&p)
+        );
         for (k, p0) in [(a, pa), (b, pb)] {
             let p1 = w.object_pose(k);
-            assert!((p1.translation - p0.translation).length() < 0.005 && tilt_of(&p1) < 0.05, "bottle {k} moved");
+            assert!(
+                (p1.translation - p0.translation).length() < 0.005 && tilt_of(&p1) < 0.05,
+                "bottle {k} moved"
+            );
         }
     }
 
@@ -1004,16 +1289,28 @@ mod tests {
         let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
         let target = pose_xyz_yaw(0.6, -0.15, 0.0, -0.3);
         let t0 = w.time;
-        pick_and_place(&mut c, &mut w, &PickPlace { object: i, grasp: g, target, safe_z: 0.2 }).unwrap();
+        pick_and_place(
+            &mut c,
+            &mut w,
+            &PickPlace {
+                object: i,
+                grasp: g,
+                target,
+                safe_z: 0.2,
+            },
+        )
+        .unwrap();
         w.run(120);
         let p = w.object_pose(i);
         let d = (p.translation - target.translation).length();
         let dyaw = (yaw_of(&p) - yaw_of(&target)).rem_euclid(std::f32::consts::PI);
         let dyaw = dyaw.min(std::f32::consts::PI - dyaw);
-        eprintln!("placed within {d:.4} m, yaw {dyaw:.3}, sim {:.2} s", w.time - t0);
+        eprintln!(
+            "placed within {d:.4} m, yaw {dyaw:.3}, sim {:.2} s",
+            w.time - t0
+        );
         assert!(d < 0.005, "position error {d}");
         assert!(dyaw < 0.035, "yaw error {dyaw}");
         assert!(tilt_of(&p) < 0.05);
     }
 }
-

@@ -42,18 +42,29 @@ pub struct Occupancy {
 
 impl Occupancy {
     pub fn new(points: &[[f32; 2]], margin: f32) -> Self {
-        let finite = || points.iter().filter(|p| p[0].is_finite() && p[1].is_finite());
+        let finite = || {
+            points
+                .iter()
+                .filter(|p| p[0].is_finite() && p[1].is_finite())
+        };
         let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
         for p in finite() {
             lo = [lo[0].min(p[0]), lo[1].min(p[1])];
             hi = [hi[0].max(p[0]), hi[1].max(p[1])];
         }
         if lo[0] > hi[0] {
-            return Occupancy { x0: 0.0, y0: 0.0, nx: 0, ny: 0, cells: Vec::new() };
+            return Occupancy {
+                x0: 0.0,
+                y0: 0.0,
+                nx: 0,
+                ny: 0,
+                cells: Vec::new(),
+            };
         }
         let pad = margin + CELL;
         let (x0, y0) = (lo[0] - pad, lo[1] - pad);
-        let size = |a: f32, b: f32| ((((b - a) + 2.0 * pad) / CELL).ceil() as usize + 1).min(MAX_CELLS);
+        let size =
+            |a: f32, b: f32| ((((b - a) + 2.0 * pad) / CELL).ceil() as usize + 1).min(MAX_CELLS);
         let (nx, ny) = (size(lo[0], hi[0]), size(lo[1], hi[1]));
         let mut cells = vec![false; nx * ny];
         let r = (margin / CELL).ceil() as i64;
@@ -68,7 +79,13 @@ impl Occupancy {
                 }
             }
         }
-        Occupancy { x0, y0, nx, ny, cells }
+        Occupancy {
+            x0,
+            y0,
+            nx,
+            ny,
+            cells,
+        }
     }
 
     /// Whether `p` is within the margin of the points (its cell's centre is).
@@ -105,18 +122,24 @@ pub fn clear_shift(goal: &[[f32; 2]], others: &[[f32; 2]]) -> Option<[f32; 2]> {
     }
     let mean = |ps: &[[f32; 2]]| {
         let n = ps.len() as f32;
-        ps.iter().fold([0.0f32; 2], |c, p| [c[0] + p[0] / n, c[1] + p[1] / n])
+        ps.iter()
+            .fold([0.0f32; 2], |c, p| [c[0] + p[0] / n, c[1] + p[1] / n])
     };
     let (centre, hit) = (mean(goal), mean(&touching));
     let away = (centre[1] - hit[1]).atan2(centre[0] - hit[0]);
-    let mut dirs: Vec<f32> = (0..SHIFT_DIRECTIONS).map(|k| away + std::f32::consts::TAU * k as f32 / SHIFT_DIRECTIONS as f32).collect();
+    let mut dirs: Vec<f32> = (0..SHIFT_DIRECTIONS)
+        .map(|k| away + std::f32::consts::TAU * k as f32 / SHIFT_DIRECTIONS as f32)
+        .collect();
     dirs.sort_by(|a, b| (1.0 - (a - away).cos()).total_cmp(&(1.0 - (b - away).cos())));
     let steps = (MAX_SHIFT / SHIFT_STEP).round() as usize;
     for s in 1..=steps {
         let r = SHIFT_STEP * s as f32;
         for &d in &dirs {
             let shift = [r * d.cos(), r * d.sin()];
-            if !goal.iter().any(|p| occ.contains([p[0] + shift[0], p[1] + shift[1]])) {
+            if !goal
+                .iter()
+                .any(|p| occ.contains([p[0] + shift[0], p[1] + shift[1]]))
+            {
                 return Some(shift);
             }
         }
@@ -150,7 +173,9 @@ pub fn execution_order(now: &[Vec<[f32; 2]>], goal: &[Vec<[f32; 2]>]) -> Vec<usi
     }
     let mut done = vec![false; n];
     let mut order = Vec::with_capacity(n);
-    let ready = |i: usize, done: &[bool], with_clear: bool| (0..n).all(|j| done[j] || !(stack[i][j] || with_clear && clear[i][j]));
+    let ready = |i: usize, done: &[bool], with_clear: bool| {
+        (0..n).all(|j| done[j] || !(stack[i][j] || with_clear && clear[i][j]))
+    };
     while order.len() < n {
         let pending = || (0..n).filter(|&i| !done[i]);
         let next = pending()
@@ -179,7 +204,12 @@ pub const ASIDE_DIRECTIONS: usize = 16;
 /// `keep_clear`, [`ASIDE_GAP`] from `occupied`, and where `allowed` holds for the offset
 /// (the caller's test that the object's frame moved by it is on the table and in the arm's
 /// easy reach). `None` where no spot qualifies.
-pub fn aside_offset(fp: &[[f32; 2]], keep_clear: &[[f32; 2]], occupied: &[[f32; 2]], allowed: impl Fn([f32; 2]) -> bool) -> Option<[f32; 2]> {
+pub fn aside_offset(
+    fp: &[[f32; 2]],
+    keep_clear: &[[f32; 2]],
+    occupied: &[[f32; 2]],
+    allowed: impl Fn([f32; 2]) -> bool,
+) -> Option<[f32; 2]> {
     if fp.is_empty() {
         return None;
     }
@@ -189,10 +219,12 @@ pub fn aside_offset(fp: &[[f32; 2]], keep_clear: &[[f32; 2]], occupied: &[[f32; 
         for k in 0..ASIDE_DIRECTIONS {
             let a = k as f32 * std::f32::consts::TAU / ASIDE_DIRECTIONS as f32;
             let d = [r * a.cos(), r * a.sin()];
-            if allowed(d) && fp.iter().all(|p| {
-                let q = [p[0] + d[0], p[1] + d[1]];
-                !keep.contains(q) && !taken.contains(q)
-            }) {
+            if allowed(d)
+                && fp.iter().all(|p| {
+                    let q = [p[0] + d[0], p[1] + d[1]];
+                    !keep.contains(q) && !taken.contains(q)
+                })
+            {
                 return Some(d);
             }
         }
@@ -206,7 +238,14 @@ mod tests {
 
     /// A 4 cm square of points 2 mm apart (a cloud's density) centred at (x, y).
     fn square(x: f32, y: f32) -> Vec<[f32; 2]> {
-        (0..441).map(|k| [x - 0.02 + 0.002 * (k % 21) as f32, y - 0.02 + 0.002 * (k / 21) as f32]).collect()
+        (0..441)
+            .map(|k| {
+                [
+                    x - 0.02 + 0.002 * (k % 21) as f32,
+                    y - 0.02 + 0.002 * (k / 21) as f32,
+                ]
+            })
+            .collect()
     }
 
     #[test]
@@ -214,12 +253,24 @@ mod tests {
         // squares 4 cm wide: centres 5 cm apart leave a 1 cm gap (< margin), 6.5 cm a 2.5 cm gap
         let m = FOOTPRINT_MARGIN;
         assert!(footprints_overlap(&square(0.0, 0.0), &square(0.05, 0.0), m));
-        assert!(!footprints_overlap(&square(0.0, 0.0), &square(0.065, 0.0), m));
+        assert!(!footprints_overlap(
+            &square(0.0, 0.0),
+            &square(0.065, 0.0),
+            m
+        ));
         assert!(!footprints_overlap(&square(0.0, 0.0), &[], m));
         // offset grids (points of one between points of the other) overlap all the same
-        assert!(footprints_overlap(&square(0.001, 0.001), &square(0.0, 0.0), TOUCH_MARGIN));
+        assert!(footprints_overlap(
+            &square(0.001, 0.001),
+            &square(0.0, 0.0),
+            TOUCH_MARGIN
+        ));
         // non-finite points are ignored
-        assert!(!footprints_overlap(&square(0.0, 0.0), &[[f32::NAN, 0.0], [0.5, f32::INFINITY]], m));
+        assert!(!footprints_overlap(
+            &square(0.0, 0.0),
+            &[[f32::NAN, 0.0], [0.5, f32::INFINITY]],
+            m
+        ));
     }
 
     #[test]
@@ -247,23 +298,44 @@ mod tests {
     fn a_place_touching_an_object_is_shifted_away_from_it_by_the_least_that_clears() {
         let cat = |v: &[Vec<[f32; 2]>]| v.concat();
         let touches = |g: &[[f32; 2]], s: [f32; 2], o: &[[f32; 2]]| {
-            footprints_overlap(&g.iter().map(|p| [p[0] + s[0], p[1] + s[1]]).collect::<Vec<_>>(), o, TOUCH_MARGIN)
+            footprints_overlap(
+                &g.iter()
+                    .map(|p| [p[0] + s[0], p[1] + s[1]])
+                    .collect::<Vec<_>>(),
+                o,
+                TOUCH_MARGIN,
+            )
         };
         // 4 cm squares, centres 4 cm apart: they touch; it moves right, away, by one or two steps
         let others = cat(&[square(0.0, 0.0), square(0.3, 0.3)]);
         let s = clear_shift(&square(0.04, 0.0), &others).unwrap();
-        assert!(s[0] > 0.0 && s[0].hypot(s[1]) <= 2.0 * SHIFT_STEP + 1e-6, "{s:?}");
+        assert!(
+            s[0] > 0.0 && s[0].hypot(s[1]) <= 2.0 * SHIFT_STEP + 1e-6,
+            "{s:?}"
+        );
         assert!(!touches(&square(0.04, 0.0), s, &others));
         // a clear place is left alone; one on top of an object cannot be cleared in range
-        assert_eq!(clear_shift(&square(0.1, 0.0), &square(0.0, 0.0)), Some([0.0, 0.0]));
+        assert_eq!(
+            clear_shift(&square(0.1, 0.0), &square(0.0, 0.0)),
+            Some([0.0, 0.0])
+        );
         assert_eq!(clear_shift(&square(0.0, 0.0), &square(0.0, 0.0)), None);
         // wedged between two neighbours, no shift along the row clears it, and across the
         // row it would have to go 4.5 cm: the place is left as predicted
-        assert_eq!(clear_shift(&square(0.04, 0.0), &cat(&[square(0.0, 0.0), square(0.08, 0.0)])), None);
+        assert_eq!(
+            clear_shift(
+                &square(0.04, 0.0),
+                &cat(&[square(0.0, 0.0), square(0.08, 0.0)])
+            ),
+            None
+        );
         // with a 1.4 cm gap on the right it goes right, 0.5 to 0.9 cm, in at most two steps
         let others = cat(&[square(0.0, 0.0), square(0.094, 0.0)]);
         let s = clear_shift(&square(0.04, 0.0), &others).unwrap();
-        assert!(s[0] > 0.0045 && s[0] < 0.0095 && s[0].hypot(s[1]) < 0.0101, "{s:?}");
+        assert!(
+            s[0] > 0.0045 && s[0] < 0.0095 && s[0].hypot(s[1]) < 0.0101,
+            "{s:?}"
+        );
         assert!(!touches(&square(0.04, 0.0), s, &others));
     }
 
@@ -283,11 +355,18 @@ mod tests {
         // blocker at the origin; the place still to fill 12 cm to its east, the picked
         // object just west of it, another object 10 cm to its north
         let fp = square(0.0, 0.0);
-        let keep: Vec<[f32; 2]> = square(0.12, 0.0).into_iter().chain(square(-0.07, 0.0)).collect();
+        let keep: Vec<[f32; 2]> = square(0.12, 0.0)
+            .into_iter()
+            .chain(square(-0.07, 0.0))
+            .collect();
         let occupied = square(0.0, 0.1);
         let d = aside_offset(&fp, &keep, &occupied, |_| true).expect("a spot");
         let moved: Vec<[f32; 2]> = fp.iter().map(|p| [p[0] + d[0], p[1] + d[1]]).collect();
-        let dist = |a: &[[f32; 2]], b: &[[f32; 2]]| a.iter().flat_map(|p| b.iter().map(move |q| (p[0] - q[0]).hypot(p[1] - q[1]))).fold(f32::MAX, f32::min);
+        let dist = |a: &[[f32; 2]], b: &[[f32; 2]]| {
+            a.iter()
+                .flat_map(|p| b.iter().map(move |q| (p[0] - q[0]).hypot(p[1] - q[1])))
+                .fold(f32::MAX, f32::min)
+        };
         assert!(dist(&moved, &keep) >= ASIDE_CLEARANCE - CELL, "{d:?}");
         assert!(dist(&moved, &occupied) >= ASIDE_GAP - CELL, "{d:?}");
         // a spot on one of the rings

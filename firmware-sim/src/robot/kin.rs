@@ -9,7 +9,9 @@ pub const DH_A: [f64; 7] = [0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088];
 /// Modified-DH `d_i` (m).
 pub const DH_D: [f64; 7] = [0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0];
 /// Modified-DH `alpha_{i-1}` (rad).
-pub const DH_ALPHA: [f64; 7] = [0.0, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2];
+pub const DH_ALPHA: [f64; 7] = [
+    0.0, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2,
+];
 /// Flange offset along joint-7 z.
 pub const FLANGE_D: f64 = 0.107;
 /// Tool centre point beyond the flange (between the fingertips).
@@ -19,14 +21,24 @@ pub const HAND_YAW: f64 = -FRAC_PI_4;
 /// Height of the finger joints above the flange (Franka hand).
 pub const FINGER_Z: f64 = 0.0584;
 /// Joint limits (rad).
-pub const Q_MIN: [f64; 7] = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973];
+pub const Q_MIN: [f64; 7] = [
+    -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
+];
 pub const Q_MAX: [f64; 7] = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973];
 /// Joint speed limits (rad/s).
 pub const QD_MAX: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
 /// Finger travel (m, each).
 pub const FINGER_MAX: f64 = 0.04;
 /// Franka's "ready" configuration; tool pointing straight down.
-pub const Q_HOME: [f64; 7] = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
+pub const Q_HOME: [f64; 7] = [
+    0.0,
+    -FRAC_PI_4,
+    0.0,
+    -3.0 * FRAC_PI_4,
+    0.0,
+    FRAC_PI_2,
+    FRAC_PI_4,
+];
 
 /// Homogeneous transform, row-major.
 pub type M4 = [[f64; 4]; 4];
@@ -51,12 +63,22 @@ pub fn mul(a: &M4, b: &M4) -> M4 {
 
 pub fn rot_x(t: f64) -> M4 {
     let (s, c) = t.sin_cos();
-    [[1.0, 0.0, 0.0, 0.0], [0.0, c, -s, 0.0], [0.0, s, c, 0.0], [0.0, 0.0, 0.0, 1.0]]
+    [
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, c, -s, 0.0],
+        [0.0, s, c, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
 }
 
 pub fn rot_z(t: f64) -> M4 {
     let (s, c) = t.sin_cos();
-    [[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+    [
+        [c, -s, 0.0, 0.0],
+        [s, c, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
 }
 
 pub fn trans(x: f64, y: f64, z: f64) -> M4 {
@@ -69,7 +91,10 @@ pub fn trans(x: f64, y: f64, z: f64) -> M4 {
 
 /// Craig's link transform `RotX(alpha) TransX(a) RotZ(theta) TransZ(d)`.
 pub fn mdh(a: f64, alpha: f64, d: f64, theta: f64) -> M4 {
-    mul(&mul(&rot_x(alpha), &trans(a, 0.0, 0.0)), &mul(&rot_z(theta), &trans(0.0, 0.0, d)))
+    mul(
+        &mul(&rot_x(alpha), &trans(a, 0.0, 0.0)),
+        &mul(&rot_z(theta), &trans(0.0, 0.0, d)),
+    )
 }
 
 /// Frames of joints 1..7 (index 0..6), the flange (7), the hand (8) and the TCP (9).
@@ -102,7 +127,11 @@ fn col(m: &M4, j: usize) -> [f64; 3] {
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -113,7 +142,12 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 pub fn top_down(x: f64, y: f64, z: f64, yaw: f64) -> M4 {
     let (s, c) = yaw.sin_cos();
     // columns: x_t = (c, s, 0), y_t = (s, -c, 0), z_t = (0, 0, -1)
-    [[c, s, 0.0, x], [s, -c, 0.0, y], [0.0, 0.0, -1.0, z], [0.0, 0.0, 0.0, 1.0]]
+    [
+        [c, s, 0.0, x],
+        [s, -c, 0.0, y],
+        [0.0, 0.0, -1.0, z],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
 }
 
 /// Position error and rotation error (axis-angle, world frame) from `cur` to `goal`.
@@ -149,7 +183,9 @@ pub fn jacobian(q: &[f64; 7]) -> [[f64; 7]; 6] {
 /// Solves `A x = b` for a small dense system (Gaussian elimination, partial pivoting).
 fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> [f64; 6] {
     for c in 0..6 {
-        let p = (c..6).max_by(|&i, &k| a[i][c].abs().total_cmp(&a[k][c].abs())).unwrap_or(c);
+        let p = (c..6)
+            .max_by(|&i, &k| a[i][c].abs().total_cmp(&a[k][c].abs()))
+            .unwrap_or(c);
         a.swap(c, p);
         b.swap(c, p);
         let d = a[c][c];
@@ -218,7 +254,12 @@ pub fn ik_dls(goal: &M4, q0: &[f64; 7], max_iter: usize) -> IkSolution {
         }
         it += 1;
     }
-    IkSolution { q, pos_err: pe, rot_err: re, iterations: it }
+    IkSolution {
+        q,
+        pos_err: pe,
+        rot_err: re,
+        iterations: it,
+    }
 }
 
 /// IK with restarts: tries `q0`, the home pose, and a few deterministic perturbations.
@@ -234,7 +275,9 @@ pub fn ik(goal: &M4, q0: &[f64; 7]) -> Option<IkSolution> {
     for s in seeds {
         let sol = ik_dls(goal, &s, 300);
         let ok = sol.pos_err < 2e-4 && sol.rot_err < 2e-3;
-        let better = best.as_ref().is_none_or(|b| sol.pos_err + 0.1 * sol.rot_err < b.pos_err + 0.1 * b.rot_err);
+        let better = best
+            .as_ref()
+            .is_none_or(|b| sol.pos_err + 0.1 * sol.rot_err < b.pos_err + 0.1 * b.rot_err);
         if better {
             best = Some(sol);
         }
@@ -268,14 +311,38 @@ struct LinkGeom {
 }
 
 const LINK_GEOM: [LinkGeom; 8] = [
-    LinkGeom { mass: 4.0, cyl: Some((0.07, 0.2, 0.1)) },    // link0 base
-    LinkGeom { mass: 2.7, cyl: Some((0.06, 0.16, -0.12)) }, // link1
-    LinkGeom { mass: 2.7, cyl: Some((0.06, 0.12, 0.0)) },   // link2
-    LinkGeom { mass: 2.4, cyl: Some((0.055, 0.14, -0.07)) }, // link3
-    LinkGeom { mass: 2.4, cyl: Some((0.055, 0.12, 0.0)) },  // link4
-    LinkGeom { mass: 3.0, cyl: Some((0.05, 0.16, -0.17)) }, // link5
-    LinkGeom { mass: 1.5, cyl: Some((0.045, 0.08, 0.0)) },  // link6
-    LinkGeom { mass: 0.5, cyl: Some((0.045, 0.05, 0.06)) }, // link7
+    LinkGeom {
+        mass: 4.0,
+        cyl: Some((0.07, 0.2, 0.1)),
+    }, // link0 base
+    LinkGeom {
+        mass: 2.7,
+        cyl: Some((0.06, 0.16, -0.12)),
+    }, // link1
+    LinkGeom {
+        mass: 2.7,
+        cyl: Some((0.06, 0.12, 0.0)),
+    }, // link2
+    LinkGeom {
+        mass: 2.4,
+        cyl: Some((0.055, 0.14, -0.07)),
+    }, // link3
+    LinkGeom {
+        mass: 2.4,
+        cyl: Some((0.055, 0.12, 0.0)),
+    }, // link4
+    LinkGeom {
+        mass: 3.0,
+        cyl: Some((0.05, 0.16, -0.17)),
+    }, // link5
+    LinkGeom {
+        mass: 1.5,
+        cyl: Some((0.045, 0.08, 0.0)),
+    }, // link6
+    LinkGeom {
+        mass: 0.5,
+        cyl: Some((0.045, 0.05, 0.06)),
+    }, // link7
 ];
 
 fn inertial(mass: f64) -> String {
@@ -288,7 +355,11 @@ fn inertial(mass: f64) -> String {
 
 fn f(x: f64) -> String {
     let r = (x * 1e9).round() / 1e9;
-    if r == 0.0 { "0".into() } else { format!("{r}") }
+    if r == 0.0 {
+        "0".into()
+    } else {
+        format!("{r}")
+    }
 }
 
 /// The Panda URDF, generated from the modified-DH numbers above. A Craig link transform
@@ -342,7 +413,8 @@ pub fn panda_urdf() -> String {
         ));
     }
     s.push_str("</robot>\n");
-    s.replace("panda_leftfinger2", "panda_rightfinger").replace("panda_leftfinger1", "panda_leftfinger")
+    s.replace("panda_leftfinger2", "panda_rightfinger")
+        .replace("panda_leftfinger1", "panda_leftfinger")
 }
 
 /// The committed URDF.
@@ -359,7 +431,11 @@ mod tests {
 
     #[test]
     fn committed_urdf_is_the_generated_one() {
-        assert_eq!(PANDA_URDF, panda_urdf(), "regenerate with `firmware-sim urdf > assets/panda.urdf`");
+        assert_eq!(
+            PANDA_URDF,
+            panda_urdf(),
+            "regenerate with `firmware-sim urdf > assets/panda.urdf`"
+        );
     }
 
     #[test]
@@ -385,7 +461,10 @@ mod tests {
                 qp[k] += 1e-6;
                 let e = pose_error(&fk_tcp(&q), &fk_tcp(&qp));
                 for row in 0..6 {
-                    assert!((e[row] / 1e-6 - j[row][k]).abs() < 1e-4, "row {row} col {k}");
+                    assert!(
+                        (e[row] / 1e-6 - j[row][k]).abs() < 1e-4,
+                        "row {row} col {k}"
+                    );
                 }
             }
         }
@@ -396,11 +475,17 @@ mod tests {
         let mut r = Rng::new(11);
         let mut q = Q_HOME;
         for i in 0..60 {
-            let goal = top_down(r.uniform(0.3, 0.75), r.uniform(-0.35, 0.35), r.uniform(0.02, 0.35), r.uniform(-FRAC_PI_2, FRAC_PI_2));
+            let goal = top_down(
+                r.uniform(0.3, 0.75),
+                r.uniform(-0.35, 0.35),
+                r.uniform(0.02, 0.35),
+                r.uniform(-FRAC_PI_2, FRAC_PI_2),
+            );
             let sol = ik(&goal, &q).unwrap_or_else(|| panic!("pose {i} unreachable: {goal:?}"));
             let p = pos(&fk_tcp(&sol.q));
             let g = pos(&goal);
-            let err = ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt();
+            let err =
+                ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt();
             assert!(err < 1e-3, "pose {i}: {err}");
             for k in 0..7 {
                 assert!(sol.q[k] >= Q_MIN[k] && sol.q[k] <= Q_MAX[k]);

@@ -2,10 +2,10 @@
 //! noise, shaded color, instance segmentation, and per-object partial-view point clouds
 //! resampled to `num_pts`.
 
-use crate::task::objects::color_rgb;
 use crate::rng::Rng;
 use crate::sim::tag::ColliderTag;
 use crate::sim::world::World;
+use crate::task::objects::color_rgb;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::prelude::*;
 
@@ -42,7 +42,17 @@ pub fn look_at(eye: Vector, target: Vector) -> Pose {
 impl Camera {
     /// A pinhole camera of focal length `f` pixels, centred, at `pose`, seeing up to 3 m.
     fn pinhole(width: usize, height: usize, f: f32, pose: Pose, noise: (f32, f32)) -> Camera {
-        Camera { width, height, fx: f, fy: f, cx: width as f32 / 2.0, cy: height as f32 / 2.0, pose, noise, max_depth: 3.0 }
+        Camera {
+            width,
+            height,
+            fx: f,
+            fy: f,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
+            pose,
+            noise,
+            max_depth: 3.0,
+        }
     }
 
     /// The scene camera: opposite the robot, above the table, looking at the work area.
@@ -54,13 +64,21 @@ impl Camera {
     /// A top-down view of the table (for pictures).
     pub fn top_down(width: usize, height: usize) -> Camera {
         let eye = Vector::new(0.5, 0.0, 1.6);
-        let m = rapier3d::glamx::Mat3::from_cols(Vector::new(0.0, -1.0, 0.0), Vector::new(-1.0, 0.0, 0.0), Vector::new(0.0, 0.0, -1.0));
+        let m = rapier3d::glamx::Mat3::from_cols(
+            Vector::new(0.0, -1.0, 0.0),
+            Vector::new(-1.0, 0.0, 0.0),
+            Vector::new(0.0, 0.0, -1.0),
+        );
         let pose = Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize());
         Camera::pinhole(width, height, 1.0 * width as f32, pose, (0.0, 0.0))
     }
 
     pub fn ray_dir_cam(&self, u: usize, v: usize) -> Vector {
-        Vector::new((u as f32 + 0.5 - self.cx) / self.fx, (v as f32 + 0.5 - self.cy) / self.fy, 1.0)
+        Vector::new(
+            (u as f32 + 0.5 - self.cx) / self.fx,
+            (v as f32 + 0.5 - self.cy) / self.fy,
+            1.0,
+        )
     }
 }
 
@@ -111,12 +129,19 @@ fn shade(base: [u8; 3], f: Finish, normal: Vector, view: Vector) -> [u8; 3] {
     let (body, white) = match f {
         Finish::Matte | Finish::Plastic => {
             let k = 0.45 + 0.55 * diffuse;
-            let hl = if f == Finish::Plastic { 0.25 * spec.powi(20) } else { 0.0 };
+            let hl = if f == Finish::Plastic {
+                0.25 * spec.powi(20)
+            } else {
+                0.0
+            };
             (b.map(|c| c * k), hl)
         }
         Finish::Metal => {
             let k = 0.3 + 0.5 * diffuse;
-            (b.map(|c| (0.55 * c + 0.45 * 110.0) * k), 0.6 * spec.powi(12))
+            (
+                b.map(|c| (0.55 * c + 0.45 * 110.0) * k),
+                0.6 * spec.powi(12),
+            )
         }
         Finish::Glass => {
             let k = 0.75 + 0.25 * diffuse;
@@ -129,7 +154,14 @@ fn shade(base: [u8; 3], f: Finish, normal: Vector, view: Vector) -> [u8; 3] {
 /// Renders a frame. `rng` drives the depth noise (None: noiseless).
 pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame {
     let n = cam.width * cam.height;
-    let mut fr = Frame { width: cam.width, height: cam.height, depth: vec![0.0; n], rgb: vec![[235, 235, 240]; n], seg: vec![SEG_NONE; n], points: vec![[0.0; 3]; n] };
+    let mut fr = Frame {
+        width: cam.width,
+        height: cam.height,
+        depth: vec![0.0; n],
+        rgb: vec![[235, 235, 240]; n],
+        seg: vec![SEG_NONE; n],
+        points: vec![[0.0; 3]; n],
+    };
     let rays = world.rays();
     for v in 0..cam.height {
         for u in 0..cam.width {
@@ -137,13 +169,19 @@ pub fn capture(world: &World, cam: &Camera, mut rng: Option<&mut Rng>) -> Frame 
             let dc = cam.ray_dir_cam(u, v);
             let dir = cam.pose.rotation * dc;
             let ray = Ray::new(cam.pose.translation, dir);
-            let Some((tag, hit)) = rays.cast_with_normal(&ray, cam.max_depth) else { continue };
+            let Some((tag, hit)) = rays.cast_with_normal(&ray, cam.max_depth) else {
+                continue;
+            };
             let (seg, base, finish) = match tag {
                 Some(ColliderTag::Table) => (SEG_TABLE, [150, 120, 90], Finish::Matte),
                 Some(ColliderTag::Arm(_)) => (SEG_ARM, [200, 200, 205], Finish::Matte),
                 Some(ColliderTag::Object(idx)) => {
                     let spec = &world.objects[idx].spec;
-                    (SEG_OBJECT0 + idx as u16, color_rgb(&spec.color), Finish::of_material(&spec.material))
+                    (
+                        SEG_OBJECT0 + idx as u16,
+                        color_rgb(&spec.color),
+                        Finish::of_material(&spec.material),
+                    )
                 }
                 None => (SEG_NONE, [0, 0, 0], Finish::Matte),
             };
@@ -175,7 +213,12 @@ pub struct ObjectCloud {
 /// Per-object clouds for objects `0..n_objects`, each resampled to `num_pts` (random subset
 /// without replacement when enough pixels were seen, with replacement otherwise). Objects
 /// not seen at all get an empty cloud.
-pub fn object_clouds(fr: &Frame, n_objects: usize, num_pts: usize, rng: &mut Rng) -> Vec<ObjectCloud> {
+pub fn object_clouds(
+    fr: &Frame,
+    n_objects: usize,
+    num_pts: usize,
+    rng: &mut Rng,
+) -> Vec<ObjectCloud> {
     let mut idx: Vec<Vec<usize>> = vec![Vec::new(); n_objects];
     for (i, &s) in fr.seg.iter().enumerate() {
         if s >= SEG_OBJECT0 && ((s - SEG_OBJECT0) as usize) < n_objects {
@@ -197,7 +240,10 @@ pub fn object_clouds(fr: &Frame, n_objects: usize, num_pts: usize, rng: &mut Rng
             };
             ObjectCloud {
                 xyz: chosen.iter().map(|&i| fr.points[i]).collect(),
-                rgb: chosen.iter().map(|&i| fr.rgb[i].map(|c| c as f32 / 255.0)).collect(),
+                rgb: chosen
+                    .iter()
+                    .map(|&i| fr.rgb[i].map(|c| c as f32 / 255.0))
+                    .collect(),
                 observed,
             }
         })
@@ -223,13 +269,26 @@ mod tests {
                 let i = w.add_object(&b, pose_xyz_yaw(0.55, -0.1, 0.0, 0.4));
                 w.step();
                 let cl = &object_clouds(&capture(&w, &cam, None), 1, 256, &mut Rng::new(1))[i];
-                assert!(cl.rgb.iter().all(|p| (0..3).all(|c| p[top] >= p[c])), "{color} {material}: hue lost");
-                means.push([0, 1, 2].map(|c| cl.rgb.iter().map(|p| p[c]).sum::<f32>() / cl.rgb.len() as f32));
+                assert!(
+                    cl.rgb.iter().all(|p| (0..3).all(|c| p[top] >= p[c])),
+                    "{color} {material}: hue lost"
+                );
+                means.push(
+                    [0, 1, 2]
+                        .map(|c| cl.rgb.iter().map(|p| p[c]).sum::<f32>() / cl.rgb.len() as f32),
+                );
             }
             for a in 0..3 {
                 for b in a + 1..3 {
-                    let d = (0..3).map(|c| (means[a][c] - means[b][c]).abs()).fold(0.0, f32::max);
-                    assert!(d > 0.1, "{color}: materials {a} and {b} look alike ({:?} vs {:?})", means[a], means[b]);
+                    let d = (0..3)
+                        .map(|c| (means[a][c] - means[b][c]).abs())
+                        .fold(0.0, f32::max);
+                    assert!(
+                        d > 0.1,
+                        "{color}: materials {a} and {b} look alike ({:?} vs {:?})",
+                        means[a],
+                        means[b]
+                    );
                 }
             }
         }
@@ -258,12 +317,22 @@ mod tests {
         let top = clouds[i].xyz.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
         assert!((top - b.height).abs() < 3e-3, "top {top} vs {}", b.height);
         let c: [f32; 2] = [0, 1].map(|a| clouds[i].xyz.iter().map(|p| p[a]).sum::<f32>() / 256.0);
-        assert!((c[0] - 0.55).abs() < 0.04 && (c[1] + 0.1).abs() < 0.04, "{c:?}");
-        assert!(clouds[i].rgb.iter().all(|p| p[1] > p[0] && p[1] > p[2]), "green object");
+        assert!(
+            (c[0] - 0.55).abs() < 0.04 && (c[1] + 0.1).abs() < 0.04,
+            "{c:?}"
+        );
+        assert!(
+            clouds[i].rgb.iter().all(|p| p[1] > p[0] && p[1] > p[2]),
+            "green object"
+        );
         // noise is deterministic per seed and actually perturbs depth
         let a = capture(&w, &cam, Some(&mut Rng::new(9)));
         let a2 = capture(&w, &cam, Some(&mut Rng::new(9)));
         assert_eq!(a.depth, a2.depth);
-        assert!(a.depth.iter().zip(&fr.depth).any(|(x, y)| (x - y).abs() > 1e-4));
+        assert!(a
+            .depth
+            .iter()
+            .zip(&fr.depth)
+            .any(|(x, y)| (x - y).abs() > 1e-4));
     }
 }

@@ -48,7 +48,12 @@ pub fn top_camera(size: usize) -> Camera {
 /// Pixel coordinates of the world point `p` in `cam`, or `None` behind the camera.
 pub fn project(cam: &Camera, p: [f32; 3]) -> Option<(f32, f32)> {
     let q = cam.pose.inverse() * Vector::new(p[0], p[1], p[2]);
-    (q.z > 1e-3).then(|| (cam.fx * q.x / q.z + cam.cx - 0.5, cam.fy * q.y / q.z + cam.cy - 0.5))
+    (q.z > 1e-3).then(|| {
+        (
+            cam.fx * q.x / q.z + cam.cx - 0.5,
+            cam.fy * q.y / q.z + cam.cy - 0.5,
+        )
+    })
 }
 
 /// One planned move, as drawn: the object's cloud where the planner saw it, and the same
@@ -76,20 +81,28 @@ pub struct Recorder {
 
 impl Recorder {
     pub fn new(cam: Camera, every: u64) -> Self {
-        Recorder { every: every.max(1), cam, caption: String::new(), frames: Vec::new() }
+        Recorder {
+            every: every.max(1),
+            cam,
+            caption: String::new(),
+            frames: Vec::new(),
+        }
     }
 
     /// Called by [`World::step`] after each step.
     pub fn on_step(&mut self, w: &World) {
         if w.steps.is_multiple_of(self.every) {
-            self.frames.push((render(&capture(w, &self.cam, None)), self.caption.clone()));
+            self.frames
+                .push((render(&capture(w, &self.cam, None)), self.caption.clone()));
         }
     }
 }
 
 /// A frame's colours as an image.
 pub fn render(fr: &Frame) -> RgbImage {
-    RgbImage::from_fn(fr.width as u32, fr.height as u32, |u, v| Rgb(fr.rgb[v as usize * fr.width + u as usize]))
+    RgbImage::from_fn(fr.width as u32, fr.height as u32, |u, v| {
+        Rgb(fr.rgb[v as usize * fr.width + u as usize])
+    })
 }
 
 /// Words of `text` wrapped to lines no wider than `width` px.
@@ -98,7 +111,11 @@ fn wrap(text: &str, scale: f32, width: u32) -> Vec<String> {
     let mut lines = Vec::new();
     let mut line = String::new();
     for word in text.split_whitespace() {
-        let candidate = if line.is_empty() { word.to_string() } else { format!("{line} {word}") };
+        let candidate = if line.is_empty() {
+            word.to_string()
+        } else {
+            format!("{line} {word}")
+        };
         if !line.is_empty() && text_size(PxScale::from(scale), &f, &candidate).0 > width {
             lines.push(std::mem::replace(&mut line, word.to_string()));
         } else {
@@ -115,8 +132,19 @@ fn wrap(text: &str, scale: f32, width: u32) -> Vec<String> {
 fn text_band(width: u32, items: &[(&str, f32, Rgb<u8>)], bg: Rgb<u8>) -> RgbImage {
     let f = font();
     let pad = 12u32;
-    let laid: Vec<(String, f32, Rgb<u8>)> = items.iter().flat_map(|&(t, s, c)| wrap(t, s, width - 2 * pad).into_iter().map(move |l| (l, s, c))).collect();
-    let height = pad * 2 + laid.iter().map(|(_, s, _)| (s * 1.3).ceil() as u32).sum::<u32>();
+    let laid: Vec<(String, f32, Rgb<u8>)> = items
+        .iter()
+        .flat_map(|&(t, s, c)| {
+            wrap(t, s, width - 2 * pad)
+                .into_iter()
+                .map(move |l| (l, s, c))
+        })
+        .collect();
+    let height = pad * 2
+        + laid
+            .iter()
+            .map(|(_, s, _)| (s * 1.3).ceil() as u32)
+            .sum::<u32>();
     let mut img = RgbImage::from_pixel(width, height, bg);
     let mut y = pad as f32;
     for (l, s, c) in &laid {
@@ -142,7 +170,8 @@ fn vstack(parts: &[RgbImage]) -> RgbImage {
 /// Places images side by side with a white gap.
 fn hstack(parts: &[RgbImage], gap: u32) -> RgbImage {
     let h = parts.iter().map(|p| p.height()).max().unwrap_or(1);
-    let w = parts.iter().map(|p| p.width()).sum::<u32>() + gap * parts.len().saturating_sub(1) as u32;
+    let w =
+        parts.iter().map(|p| p.width()).sum::<u32>() + gap * parts.len().saturating_sub(1) as u32;
     let mut out = RgbImage::from_pixel(w.max(1), h, PAPER);
     let mut x = 0;
     for p in parts {
@@ -153,10 +182,20 @@ fn hstack(parts: &[RgbImage], gap: u32) -> RgbImage {
 }
 
 fn thick_line(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), r: i32, c: Rgb<u8>) {
-    let n = ((b.0 - a.0).hypot(b.1 - a.1) / (r.max(1) as f32 * 0.5)).ceil().max(1.0) as usize;
+    let n = ((b.0 - a.0).hypot(b.1 - a.1) / (r.max(1) as f32 * 0.5))
+        .ceil()
+        .max(1.0) as usize;
     for i in 0..=n {
         let t = i as f32 / n as f32;
-        draw_filled_circle_mut(img, ((a.0 + t * (b.0 - a.0)) as i32, (a.1 + t * (b.1 - a.1)) as i32), r, c);
+        draw_filled_circle_mut(
+            img,
+            (
+                (a.0 + t * (b.0 - a.0)) as i32,
+                (a.1 + t * (b.1 - a.1)) as i32,
+            ),
+            r,
+            c,
+        );
     }
 }
 
@@ -173,8 +212,14 @@ fn arrow(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), c: Rgb<u8>) {
     thick_line(img, a, base, 1, c);
     let tri = [
         Point::new(b.0 as i32, b.1 as i32),
-        Point::new((base.0 - uy * head * 0.5) as i32, (base.1 + ux * head * 0.5) as i32),
-        Point::new((base.0 + uy * head * 0.5) as i32, (base.1 - ux * head * 0.5) as i32),
+        Point::new(
+            (base.0 - uy * head * 0.5) as i32,
+            (base.1 + ux * head * 0.5) as i32,
+        ),
+        Point::new(
+            (base.0 + uy * head * 0.5) as i32,
+            (base.1 - ux * head * 0.5) as i32,
+        ),
     ];
     if tri[0] != tri[1] && tri[1] != tri[2] && tri[0] != tri[2] {
         draw_polygon_mut(img, &tri, c);
@@ -185,31 +230,63 @@ fn arrow(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), c: Rgb<u8>) {
 fn badge(img: &mut RgbImage, at: (f32, f32), n: usize, r: i32, fill: Rgb<u8>, ink: Rgb<u8>) {
     let f = font();
     // kept inside the picture, whole
-    let (x, y) = ((at.0 as i32).clamp(r + 2, img.width() as i32 - r - 3), (at.1 as i32).clamp(r + 2, img.height() as i32 - r - 3));
+    let (x, y) = (
+        (at.0 as i32).clamp(r + 2, img.width() as i32 - r - 3),
+        (at.1 as i32).clamp(r + 2, img.height() as i32 - r - 3),
+    );
     draw_filled_circle_mut(img, (x, y), r + 2, ink);
     draw_filled_circle_mut(img, (x, y), r, fill);
     let s = PxScale::from(r as f32 * 1.5);
     let t = (n + 1).to_string();
     let (w, _) = text_size(s, &f, &t);
-    draw_text_mut(img, ink, x - w as i32 / 2, y - (r as f32 * 0.8) as i32, s, &f, &t);
+    draw_text_mut(
+        img,
+        ink,
+        x - w as i32 / 2,
+        y - (r as f32 * 0.8) as i32,
+        s,
+        &f,
+        &t,
+    );
 }
 
 /// The convex hull of the projected points (image coordinates), at least a triangle.
 fn hull(cam: &Camera, pts: &[[f32; 3]]) -> Option<Vec<Point<f32>>> {
-    let img: Vec<Point<i32>> = pts.iter().filter_map(|&p| project(cam, p)).filter(|p| p.0.is_finite() && p.1.is_finite()).map(|(x, y)| Point::new(x.round() as i32, y.round() as i32)).collect();
+    let img: Vec<Point<i32>> = pts
+        .iter()
+        .filter_map(|&p| project(cam, p))
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .map(|(x, y)| Point::new(x.round() as i32, y.round() as i32))
+        .collect();
     let h = imageproc::geometry::convex_hull(img);
-    (h.len() >= 3).then(|| h.into_iter().map(|p| Point::new(p.x as f32, p.y as f32)).collect())
+    (h.len() >= 3).then(|| {
+        h.into_iter()
+            .map(|p| Point::new(p.x as f32, p.y as f32))
+            .collect()
+    })
 }
 
 fn centre(poly: &[Point<f32>]) -> (f32, f32) {
     let n = poly.len().max(1) as f32;
-    (poly.iter().map(|p| p.x).sum::<f32>() / n, poly.iter().map(|p| p.y).sum::<f32>() / n)
+    (
+        poly.iter().map(|p| p.x).sum::<f32>() / n,
+        poly.iter().map(|p| p.y).sum::<f32>() / n,
+    )
 }
 
 /// A footprint: the hull lightened (filled) or only outlined, with its number.
-fn draw_footprint(img: &mut RgbImage, poly: &[Point<f32>], order: usize, filled: bool, badge_r: i32) {
+fn draw_footprint(
+    img: &mut RgbImage,
+    poly: &[Point<f32>],
+    order: usize,
+    filled: bool,
+    badge_r: i32,
+) {
     if filled {
-        let ip: Vec<Point<i32>> = poly.iter().map(|p| Point::new(p.x as i32, p.y as i32)).collect();
+        let ip: Vec<Point<i32>> = poly
+            .iter()
+            .map(|p| Point::new(p.x as i32, p.y as i32))
+            .collect();
         let mut mask = image::GrayImage::new(img.width(), img.height());
         if ip.first() != ip.last() {
             draw_polygon_mut(&mut mask, &ip, image::Luma([255]));
@@ -229,7 +306,13 @@ fn draw_footprint(img: &mut RgbImage, poly: &[Point<f32>], order: usize, filled:
         for k in (0..n).step_by(2) {
             let t0 = k as f32 / n as f32;
             let t1 = ((k + 1) as f32 / n as f32).min(1.0);
-            thick_line(img, (a.x + t0 * (b.x - a.x), a.y + t0 * (b.y - a.y)), (a.x + t1 * (b.x - a.x), a.y + t1 * (b.y - a.y)), w, INK);
+            thick_line(
+                img,
+                (a.x + t0 * (b.x - a.x), a.y + t0 * (b.y - a.y)),
+                (a.x + t1 * (b.x - a.x), a.y + t1 * (b.y - a.y)),
+                w,
+                INK,
+            );
         }
     }
     badge(img, centre(poly), order, badge_r, PAPER, INK);
@@ -250,7 +333,11 @@ fn outline_object(img: &mut RgbImage, fr: &Frame, object: usize, r: i32) -> Opti
             corner = Some(corner.map_or((u, v), |c| (c.0.min(u), c.1.min(v))));
             let inside = |du: isize, dv: isize| {
                 let (x, y) = (u as isize + du, v as isize + dv);
-                x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && fr.seg[y as usize * w + x as usize] == id
+                x >= 0
+                    && y >= 0
+                    && (x as usize) < w
+                    && (y as usize) < h
+                    && fr.seg[y as usize * w + x as usize] == id
             };
             if !(inside(1, 0) && inside(-1, 0) && inside(0, 1) && inside(0, -1)) {
                 edge.push((u as i32, v as i32));
@@ -273,11 +360,23 @@ pub struct Captions<'a> {
 }
 
 fn header(c: &Captions, what: &str, width: u32) -> RgbImage {
-    text_band(width, &[(what, 15.0, GREY), (c.instruction, 24.0, INK), (c.tokens, 13.0, GREY)], PAPER)
+    text_band(
+        width,
+        &[
+            (what, 15.0, GREY),
+            (c.instruction, 24.0, INK),
+            (c.tokens, 13.0, GREY),
+        ],
+        PAPER,
+    )
 }
 
 fn verdict_band(c: &Captions, width: u32) -> RgbImage {
-    let title = if c.success { "SUCCESS".to_string() } else { "FAILURE".to_string() };
+    let title = if c.success {
+        "SUCCESS".to_string()
+    } else {
+        "FAILURE".to_string()
+    };
     let mut items: Vec<(&str, f32, Rgb<u8>)> = vec![(title.as_str(), 26.0, PAPER)];
     let shown: Vec<&String> = c.reasons.iter().take(4).collect();
     for r in &shown {
@@ -292,7 +391,10 @@ fn verdict_band(c: &Captions, width: u32) -> RgbImage {
 
 fn legend(fps: &[Footprint], width: u32) -> RgbImage {
     let mut lines = vec!["Thick outline: object the firmware selected, numbered in decoding order. Dashed, lightened: its predicted goal footprint (the points it saw, moved by the plan); arrow: the move.".to_string()];
-    let list: Vec<String> = fps.iter().map(|f| format!("{}: object {} ({})", f.order + 1, f.object, f.label)).collect();
+    let list: Vec<String> = fps
+        .iter()
+        .map(|f| format!("{}: object {} ({})", f.order + 1, f.object, f.label))
+        .collect();
     if list.is_empty() {
         lines.push("No object selected.".into());
     } else {
@@ -330,7 +432,15 @@ pub fn plan_picture(before: &Frame, cam: &Camera, fps: &[Footprint], c: &Caption
         }
     }
     let w = img.width();
-    vstack(&[header(c, "PLAN, before execution (top view; robot at the bottom)", w), img, legend(fps, w)])
+    vstack(&[
+        header(
+            c,
+            "PLAN, before execution (top view; robot at the bottom)",
+            w,
+        ),
+        img,
+        legend(fps, w),
+    ])
 }
 
 /// After execution: the scene from above, the predicted footprints outlined, and the verdict.
@@ -342,7 +452,15 @@ pub fn result_picture(after: &Frame, cam: &Camera, fps: &[Footprint], c: &Captio
         }
     }
     let w = img.width();
-    vstack(&[header(c, "RESULT, after execution (dashed: the predicted goal footprints)", w), img, verdict_band(c, w)])
+    vstack(&[
+        header(
+            c,
+            "RESULT, after execution (dashed: the predicted goal footprints)",
+            w,
+        ),
+        img,
+        verdict_band(c, w),
+    ])
 }
 
 /// The plan and the result side by side.
@@ -352,18 +470,37 @@ pub fn summary_picture(plan: &RgbImage, result: &RgbImage) -> RgbImage {
 
 /// Writes the animation: each recorded frame with the goal footprints outlined, the
 /// instruction above and the frame's caption below; the last frame, held, carries the verdict.
-pub fn write_gif(path: &Path, frames: &[(RgbImage, String)], cam: &Camera, fps: &[Footprint], c: &Captions) -> Result<(), String> {
+pub fn write_gif(
+    path: &Path,
+    frames: &[(RgbImage, String)],
+    cam: &Camera,
+    fps: &[Footprint],
+    c: &Captions,
+) -> Result<(), String> {
     use image::codecs::gif::{GifEncoder, Repeat};
     use image::{Delay, Frame as GifFrame};
-    let file = std::fs::File::create(path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    let file =
+        std::fs::File::create(path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     let mut enc = GifEncoder::new_with_speed(std::io::BufWriter::new(file), 10);
-    enc.set_repeat(Repeat::Infinite).map_err(|e| format!("{}: {e}", path.display()))?;
-    let polys: Vec<(usize, Vec<Point<f32>>)> = fps.iter().filter_map(|f| hull(cam, &f.to).map(|p| (f.order, p))).collect();
+    enc.set_repeat(Repeat::Infinite)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let polys: Vec<(usize, Vec<Point<f32>>)> = fps
+        .iter()
+        .filter_map(|f| hull(cam, &f.to).map(|p| (f.order, p)))
+        .collect();
     let w = frames.first().map_or(GIF_SIZE.0 as u32, |f| f.0.width());
     let top = text_band(w, &[(c.instruction, 15.0, INK)], PAPER);
     let verdict = {
-        let t = if c.success { "SUCCESS".to_string() } else { format!("FAILURE: {}", c.reasons.first().map_or("", |s| s.as_str())) };
-        text_band(w, &[(t.as_str(), 14.0, PAPER)], if c.success { GOOD } else { BAD })
+        let t = if c.success {
+            "SUCCESS".to_string()
+        } else {
+            format!("FAILURE: {}", c.reasons.first().map_or("", |s| s.as_str()))
+        };
+        text_band(
+            w,
+            &[(t.as_str(), 14.0, PAPER)],
+            if c.success { GOOD } else { BAD },
+        )
     };
     for (i, (img, caption)) in frames.iter().enumerate() {
         let mut img = img.clone();
@@ -371,29 +508,45 @@ pub fn write_gif(path: &Path, frames: &[(RgbImage, String)], cam: &Camera, fps: 
             draw_footprint(&mut img, p, *order, false, 7);
         }
         let last = i + 1 == frames.len();
-        let bottom = if last { verdict.clone() } else { text_band(w, &[(caption.as_str(), 14.0, GREY)], PAPER) };
+        let bottom = if last {
+            verdict.clone()
+        } else {
+            text_band(w, &[(caption.as_str(), 14.0, GREY)], PAPER)
+        };
         let full = vstack(&[top.clone(), img, bottom]);
         let rgba = image::DynamicImage::ImageRgb8(full).to_rgba8();
         let delay = Delay::from_numer_denom_ms(if last { 4000 } else { 150 }, 1);
-        enc.encode_frame(GifFrame::from_parts(rgba, 0, 0, delay)).map_err(|e| format!("{}: {e}", path.display()))?;
+        enc.encode_frame(GifFrame::from_parts(rgba, 0, 0, delay))
+            .map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
 }
 
 /// Writes `plan.png`, `result.png`, `summary.png` and (with frames) `execution.gif` into
 /// `out`; returns the paths written.
-pub fn write_all(out: &Path, pics: &crate::eval::Pictures, c: &Captions) -> Result<Vec<PathBuf>, String> {
+pub fn write_all(
+    out: &Path,
+    pics: &crate::eval::Pictures,
+    c: &Captions,
+) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let cam = top_camera(TOP_SIZE);
     let mut written = Vec::new();
     let save = |img: &RgbImage, name: &str, written: &mut Vec<PathBuf>| -> Result<(), String> {
         let p = out.join(name);
-        img.save(&p).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        img.save(&p)
+            .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
         written.push(p);
         Ok(())
     };
-    let plan = pics.before.as_ref().map(|b| plan_picture(b, &cam, &pics.footprints, c));
-    let result = pics.after.as_ref().map(|a| result_picture(a, &cam, &pics.footprints, c));
+    let plan = pics
+        .before
+        .as_ref()
+        .map(|b| plan_picture(b, &cam, &pics.footprints, c));
+    let result = pics
+        .after
+        .as_ref()
+        .map(|a| result_picture(a, &cam, &pics.footprints, c));
     if let Some(p) = &plan {
         save(p, "plan.png", &mut written)?;
     }
@@ -415,7 +568,8 @@ pub fn write_all(out: &Path, pics: &crate::eval::Pictures, c: &Captions) -> Resu
 /// close over the work area so the arm and the objects fill the frame.
 pub fn gif_camera() -> Camera {
     let mut c = Camera::scene(GIF_SIZE.0, GIF_SIZE.1);
-    c.pose = crate::sim::camera::look_at(Vector::new(1.0, -0.35, 0.62), Vector::new(0.45, 0.0, 0.05));
+    c.pose =
+        crate::sim::camera::look_at(Vector::new(1.0, -0.35, 0.62), Vector::new(0.45, 0.0, 0.05));
     c.fx = 1.05 * GIF_SIZE.0 as f32;
     c.fy = c.fx;
     c
@@ -433,7 +587,10 @@ mod tests {
                 let d = cam.pose.rotation * cam.ray_dir_cam(u, v);
                 let p = cam.pose.translation + d * 0.9;
                 let (x, y) = project(&cam, [p.x, p.y, p.z]).expect("in front");
-                assert!((x - u as f32).abs() < 1e-2 && (y - v as f32).abs() < 1e-2, "{u},{v} -> {x},{y}");
+                assert!(
+                    (x - u as f32).abs() < 1e-2 && (y - v as f32).abs() < 1e-2,
+                    "{u},{v} -> {x},{y}"
+                );
             }
         }
         // the table centre is straight below the top camera, the robot side at the bottom
@@ -442,7 +599,10 @@ mod tests {
         assert!((x - 99.5).abs() < 0.5 && (y - 99.5).abs() < 0.5, "{x},{y}");
         let (_, y_near) = project(&cam, [0.2, 0.0, 0.0]).unwrap();
         assert!(y_near > y);
-        assert!(project(&cam, [0.5, 0.0, 2.0]).is_none(), "behind the camera");
+        assert!(
+            project(&cam, [0.5, 0.0, 2.0]).is_none(),
+            "behind the camera"
+        );
     }
 
     #[test]
@@ -452,7 +612,10 @@ mod tests {
         assert!(lines.len() > 2);
         assert_eq!(lines.join(" "), t);
         for l in &lines {
-            assert!(text_size(PxScale::from(20.0), &font(), l).0 <= 300 || !l.contains(' '), "{l}");
+            assert!(
+                text_size(PxScale::from(20.0), &font(), l).0 <= 300 || !l.contains(' '),
+                "{l}"
+            );
         }
     }
 }

@@ -54,7 +54,13 @@ mod tests {
 
     #[test]
     fn tags_round_trip_and_keep_their_user_data_words() {
-        for t in [ColliderTag::Table, ColliderTag::Arm(0), ColliderTag::Arm(10), ColliderTag::Object(0), ColliderTag::Object(70_000)] {
+        for t in [
+            ColliderTag::Table,
+            ColliderTag::Arm(0),
+            ColliderTag::Arm(10),
+            ColliderTag::Object(0),
+            ColliderTag::Object(70_000),
+        ] {
             assert_eq!(ColliderTag::decode(t.encode()), Some(t));
         }
         // the words the world has always written
@@ -64,6 +70,10 @@ mod tests {
         assert_eq!(ColliderTag::decode(0), None, "rapier's default user data");
         assert_eq!(ColliderTag::decode(4 << 64), None);
         assert!(ColliderTag::Arm(9).is_pad() && ColliderTag::Arm(10).is_pad());
-        assert!(!ColliderTag::Arm(8).is_pad() && !ColliderTag::Object(9).is_pad() && !ColliderTag::Table.is_pad());
+        assert!(
+            !ColliderTag::Arm(8).is_pad()
+                && !ColliderTag::Object(9).is_pad()
+                && !ColliderTag::Table.is_pad()
+        );
     }
 }

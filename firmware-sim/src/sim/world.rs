@@ -90,7 +90,11 @@ pub fn object_tilt(p: &Pose, spec: &ObjectSpec) -> f32 {
 
 /// The deepest contact distance of a pair (0 or less; negative: penetration).
 fn deepest(pair: &ContactPair) -> f32 {
-    pair.manifolds().iter().flat_map(|m| m.points.iter()).map(|p| p.dist).fold(0.0f32, f32::min)
+    pair.manifolds()
+        .iter()
+        .flat_map(|m| m.points.iter())
+        .map(|p| p.dist)
+        .fold(0.0f32, f32::min)
 }
 
 fn shape_pose(shape: &Shape, offset: [f32; 3], yaw: f32) -> (Pose, SharedShape) {
@@ -98,8 +102,14 @@ fn shape_pose(shape: &Shape, offset: [f32; 3], yaw: f32) -> (Pose, SharedShape) 
     let ry = Rotation::from_rotation_z(yaw);
     match *shape {
         Shape::Cuboid { hx, hy, hz } => (Pose::from_parts(t, ry), SharedShape::cuboid(hx, hy, hz)),
-        Shape::Cylinder { r, hh } => (Pose::from_parts(t, ry * Rotation::from_rotation_x(FRAC_PI_2)), SharedShape::cylinder(hh, r)),
-        Shape::LyingCylinder { r, hh } => (Pose::from_parts(t, ry * Rotation::from_rotation_z(FRAC_PI_2)), SharedShape::cylinder(hh, r)),
+        Shape::Cylinder { r, hh } => (
+            Pose::from_parts(t, ry * Rotation::from_rotation_x(FRAC_PI_2)),
+            SharedShape::cylinder(hh, r),
+        ),
+        Shape::LyingCylinder { r, hh } => (
+            Pose::from_parts(t, ry * Rotation::from_rotation_z(FRAC_PI_2)),
+            SharedShape::cylinder(hh, r),
+        ),
         Shape::Ball { r } => (Pose::from_parts(t, ry), SharedShape::ball(r)),
     }
 }
@@ -118,23 +128,35 @@ impl World {
         // descending hand then keeps pushing on stale points near a cup's rim (10 N through an
         // 8 mm gap, traced), tipping tall round objects. Refresh after 2 mm; stacks at rest
         // still recycle (turning recycling off made towers jitter).
-        pw.integration_parameters.normalized_contact_recycle_distance = 0.002;
+        pw.integration_parameters
+            .normalized_contact_recycle_distance = 0.002;
         // table: 1.6 x 1.4 m slab whose top is z = 0
-        let table = pw.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.4, 0.0, -0.05)));
+        let table =
+            pw.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.4, 0.0, -0.05)));
         pw.insert_collider(
             ColliderBuilder::cuboid(0.8, 0.7, 0.05)
                 .friction(0.6)
-                .collision_groups(InteractionGroups::new(G_TABLE, G_HAND | G_OBJ, InteractionTestMode::And))
+                .collision_groups(InteractionGroups::new(
+                    G_TABLE,
+                    G_HAND | G_OBJ,
+                    InteractionTestMode::And,
+                ))
                 .user_data(ColliderTag::Table.encode()),
             Some(table),
         );
         let opts = UrdfLoaderOptions {
             make_roots_fixed: true,
-            rigid_body_blueprint: RigidBodyBuilder::dynamic().gravity_scale(0.0).can_sleep(false),
-            collider_blueprint: ColliderBuilder::default().density(0.0).friction(1.5).friction_combine_rule(CoefficientCombineRule::Max),
+            rigid_body_blueprint: RigidBodyBuilder::dynamic()
+                .gravity_scale(0.0)
+                .can_sleep(false),
+            collider_blueprint: ColliderBuilder::default()
+                .density(0.0)
+                .friction(1.5)
+                .friction_combine_rule(CoefficientCombineRule::Max),
             ..Default::default()
         };
-        let (robot, _) = UrdfRobot::from_str(kin::PANDA_URDF, opts, std::path::Path::new(".")).expect("panda.urdf loads");
+        let (robot, _) = UrdfRobot::from_str(kin::PANDA_URDF, opts, std::path::Path::new("."))
+            .expect("panda.urdf loads");
         let handles = robot.insert_using_multibody_joints(
             &mut pw.bodies,
             &mut pw.colliders,
@@ -147,27 +169,66 @@ impl World {
             let g = if i >= 8 { G_HAND } else { G_ARM };
             for c in &l.colliders {
                 let co = &mut pw.colliders[c.handle];
-                co.set_collision_groups(InteractionGroups::new(g, G_OBJ | if g == G_HAND { G_TABLE } else { Group::NONE }, InteractionTestMode::And));
+                co.set_collision_groups(InteractionGroups::new(
+                    g,
+                    G_OBJ | if g == G_HAND { G_TABLE } else { Group::NONE },
+                    InteractionTestMode::And,
+                ));
                 co.user_data = ColliderTag::Arm(i).encode();
             }
         }
-        let finger_colliders: Vec<ColliderHandle> = handles.links[9].colliders.iter().chain(&handles.links[10].colliders).map(|c| c.handle).collect();
+        let finger_colliders: Vec<ColliderHandle> = handles.links[9]
+            .colliders
+            .iter()
+            .chain(&handles.links[10].colliders)
+            .map(|c| c.handle)
+            .collect();
         for h in &finger_colliders {
             pw.colliders[*h].set_active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
         }
-        pw.narrow_phase.set_query_dispatcher(FreshCylinderContacts::new(&pw.colliders));
-        let jh: Vec<MultibodyJointHandle> = handles.joints.iter().map(|j| j.joint.expect("multibody joint")).collect();
+        pw.narrow_phase
+            .set_query_dispatcher(FreshCylinderContacts::new(&pw.colliders));
+        let jh: Vec<MultibodyJointHandle> = handles
+            .joints
+            .iter()
+            .map(|j| j.joint.expect("multibody joint"))
+            .collect();
         // joints in URDF order: 7 revolute, hand (fixed), 2 fingers
-        let link_of = |h: MultibodyJointHandle, pw: &PhysicsWorld| pw.multibody_joints.get(h).map(|(_, l)| l).unwrap();
+        let link_of = |h: MultibodyJointHandle, pw: &PhysicsWorld| {
+            pw.multibody_joints.get(h).map(|(_, l)| l).unwrap()
+        };
         let joint_links: [usize; 7] = std::array::from_fn(|i| link_of(jh[i], &pw));
         let finger_links = [link_of(jh[8], &pw), link_of(jh[9], &pw)];
-        let arm = Arm { multibody_joint: jh[0], joint_links, finger_links, finger_colliders, link_bodies };
+        let arm = Arm {
+            multibody_joint: jh[0],
+            joint_links,
+            finger_links,
+            finger_colliders,
+            link_bodies,
+        };
         // the two fingers are mechanically coupled, as in the Franka hand (a mimic joint)
         {
             let (mb, _) = pw.multibody_joints.get_mut(arm.multibody_joint).unwrap();
-            mb.add_dof_coupling(MultibodyDofCoupling { link1: arm.finger_links[0], dof1: 0, axis1: 0, link2: arm.finger_links[1], dof2: 0, axis2: 0, coeff: 1.0, offset: 0.0 });
+            mb.add_dof_coupling(MultibodyDofCoupling {
+                link1: arm.finger_links[0],
+                dof1: 0,
+                axis1: 0,
+                link2: arm.finger_links[1],
+                dof2: 0,
+                axis2: 0,
+                coeff: 1.0,
+                offset: 0.0,
+            });
         }
-        let mut w = World { pw, arm, objects: Vec::new(), time: 0.0, steps: 0, hooks: PadContactFilter::default(), recorder: None };
+        let mut w = World {
+            pw,
+            arm,
+            objects: Vec::new(),
+            time: 0.0,
+            steps: 0,
+            hooks: PadContactFilter::default(),
+            recorder: None,
+        };
         w.set_arm_configuration(q, kin::FINGER_MAX as f32);
         w.command_arm(q, &[0.0; 7]);
         w.command_gripper(kin::FINGER_MAX as f32, 20.0);
@@ -176,7 +237,11 @@ impl World {
 
     /// Places the arm at `q` directly (initialisation only: not used during an episode).
     pub fn set_arm_configuration(&mut self, q: &[f64; 7], finger: f32) {
-        let (mb, _) = self.pw.multibody_joints.get_mut(self.arm.multibody_joint).unwrap();
+        let (mb, _) = self
+            .pw
+            .multibody_joints
+            .get_mut(self.arm.multibody_joint)
+            .unwrap();
         let cur = Self::read_q(mb, &self.arm);
         let curf = mb.link(self.arm.finger_links[0]).unwrap().joint.coords()[0];
         let mut disp = vec![0.0f32; mb.ndofs()];
@@ -200,14 +265,24 @@ impl World {
 
     /// Measured joint positions.
     pub fn arm_q(&self) -> [f64; 7] {
-        let (mb, _) = self.pw.multibody_joints.get(self.arm.multibody_joint).unwrap();
+        let (mb, _) = self
+            .pw
+            .multibody_joints
+            .get(self.arm.multibody_joint)
+            .unwrap();
         Self::read_q(mb, &self.arm)
     }
 
     /// Measured finger positions (m, each).
     pub fn fingers(&self) -> [f32; 2] {
-        let (mb, _) = self.pw.multibody_joints.get(self.arm.multibody_joint).unwrap();
-        self.arm.finger_links.map(|l| mb.link(l).unwrap().joint.coords()[0])
+        let (mb, _) = self
+            .pw
+            .multibody_joints
+            .get(self.arm.multibody_joint)
+            .unwrap();
+        self.arm
+            .finger_links
+            .map(|l| mb.link(l).unwrap().joint.coords()[0])
     }
 
     /// Pose of a link body.
@@ -222,21 +297,35 @@ impl World {
 
     /// Position-control set points for the seven joints (with feed-forward velocity).
     pub fn command_arm(&mut self, q: &[f64; 7], qd: &[f64; 7]) {
-        let (mb, _) = self.pw.multibody_joints.get_mut(self.arm.multibody_joint).unwrap();
+        let (mb, _) = self
+            .pw
+            .multibody_joints
+            .get_mut(self.arm.multibody_joint)
+            .unwrap();
         for i in 0..7 {
             let l = mb.link_mut(self.arm.joint_links[i]).unwrap();
-            l.joint.data.set_motor(JointAxis::AngX, q[i] as f32, qd[i] as f32, 4000.0, 130.0);
+            l.joint
+                .data
+                .set_motor(JointAxis::AngX, q[i] as f32, qd[i] as f32, 4000.0, 130.0);
             l.joint.data.set_motor_max_force(JointAxis::AngX, 1e4);
         }
     }
 
     /// Gripper: each finger driven towards `width_each` with at most `max_force` newtons.
     pub fn command_gripper(&mut self, width_each: f32, max_force: f32) {
-        let (mb, _) = self.pw.multibody_joints.get_mut(self.arm.multibody_joint).unwrap();
+        let (mb, _) = self
+            .pw
+            .multibody_joints
+            .get_mut(self.arm.multibody_joint)
+            .unwrap();
         for fl in self.arm.finger_links {
             let l = mb.link_mut(fl).unwrap();
-            l.joint.data.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
-            l.joint.data.set_motor(JointAxis::LinX, width_each, 0.0, 2000.0, 40.0);
+            l.joint
+                .data
+                .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+            l.joint
+                .data
+                .set_motor(JointAxis::LinX, width_each, 0.0, 2000.0, 40.0);
             l.joint.data.set_motor_max_force(JointAxis::LinX, max_force);
         }
     }
@@ -246,7 +335,11 @@ impl World {
         let (density, friction, restitution) = material_props(&spec.material);
         let idx = self.objects.len();
         let body = self.pw.insert_body(
-            RigidBodyBuilder::dynamic().pose(pose).angular_damping(0.2).linear_damping(0.05).user_data(idx as u128),
+            RigidBodyBuilder::dynamic()
+                .pose(pose)
+                .angular_damping(0.2)
+                .linear_damping(0.05)
+                .user_data(idx as u128),
         );
         for p in &spec.parts {
             let (lp, shape) = shape_pose(&p.shape, p.offset, p.yaw);
@@ -256,12 +349,19 @@ impl World {
                     .density(density)
                     .friction(friction)
                     .restitution(restitution)
-                    .collision_groups(InteractionGroups::new(G_OBJ, G_OBJ | G_TABLE | G_HAND | G_ARM, InteractionTestMode::And))
+                    .collision_groups(InteractionGroups::new(
+                        G_OBJ,
+                        G_OBJ | G_TABLE | G_HAND | G_ARM,
+                        InteractionTestMode::And,
+                    ))
                     .user_data(ColliderTag::Object(idx).encode()),
                 Some(body),
             );
         }
-        self.objects.push(SimObject { spec: spec.clone(), body });
+        self.objects.push(SimObject {
+            spec: spec.clone(),
+            body,
+        });
         idx
     }
 
@@ -325,8 +425,12 @@ impl World {
     /// height of the first object hit, or `None` (table or nothing). The depth camera at
     /// the wrist of [`crate::robot::arm`] is made of these.
     pub fn cast_down(&self, x: f32, y: f32, z0: f32) -> Option<(usize, f32)> {
-        let not_arm = |_: ColliderHandle, co: &Collider| !matches!(ColliderTag::of(co), Some(ColliderTag::Arm(_)));
-        let qp = self.pw.query_pipeline_with_filter(QueryFilter::default().predicate(&not_arm));
+        let not_arm = |_: ColliderHandle, co: &Collider| {
+            !matches!(ColliderTag::of(co), Some(ColliderTag::Arm(_)))
+        };
+        let qp = self
+            .pw
+            .query_pipeline_with_filter(QueryFilter::default().predicate(&not_arm));
         let ray = Ray::new(Vector::new(x, y, z0), Vector::new(0.0, 0.0, -1.0));
         let (h, t) = qp.cast_ray(&ray, z0 + 0.05, true)?;
         match ColliderTag::of(&self.pw.colliders[h]) {
@@ -337,23 +441,45 @@ impl World {
 
     /// Ray casts against every collider of the world, each hit with its collider's tag.
     pub fn rays(&self) -> Rays<'_> {
-        Rays { qp: self.pw.query_pipeline(), colliders: &self.pw.colliders }
+        Rays {
+            qp: self.pw.query_pipeline(),
+            colliders: &self.pw.colliders,
+        }
     }
 
     /// Object `i`'s contact pairs that touch now, each with the other collider.
     fn active_pairs(&self, i: usize) -> impl Iterator<Item = (&Collider, &ContactPair)> + '_ {
-        self.pw.bodies[self.objects[i].body].colliders().iter().flat_map(move |c| {
-            self.pw.narrow_phase.contact_pairs_with(*c).filter(|pair| pair.has_any_active_contact()).map(move |pair| {
-                let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
-                (&self.pw.colliders[other], pair)
+        self.pw.bodies[self.objects[i].body]
+            .colliders()
+            .iter()
+            .flat_map(move |c| {
+                self.pw
+                    .narrow_phase
+                    .contact_pairs_with(*c)
+                    .filter(|pair| pair.has_any_active_contact())
+                    .map(move |pair| {
+                        let other = if pair.collider1 == *c {
+                            pair.collider2
+                        } else {
+                            pair.collider1
+                        };
+                        (&self.pw.colliders[other], pair)
+                    })
             })
-        })
     }
 
     /// Object `i`'s active contacts: the other collider's tag, the deepest point's signed
     /// distance (m, negative when penetrating) and the other collider's position.
     pub fn contacts_of(&self, i: usize) -> Vec<(Option<ColliderTag>, f32, Vector)> {
-        self.active_pairs(i).map(|(other, pair)| (ColliderTag::of(other), deepest(pair), other.position().translation)).collect()
+        self.active_pairs(i)
+            .map(|(other, pair)| {
+                (
+                    ColliderTag::of(other),
+                    deepest(pair),
+                    other.position().translation,
+                )
+            })
+            .collect()
     }
 
     /// The objects that object `i` touches with a contact whose normal is within 45 degrees
@@ -362,8 +488,12 @@ impl World {
     pub fn stacked_contacts(&self, i: usize) -> Vec<usize> {
         let mut out = Vec::new();
         for (other, pair) in self.active_pairs(i) {
-            let Some(ColliderTag::Object(k)) = ColliderTag::of(other) else { continue };
-            let vertical = pair.manifolds().iter().any(|m| !m.points.is_empty() && m.data.normal.z.abs() > std::f32::consts::FRAC_1_SQRT_2);
+            let Some(ColliderTag::Object(k)) = ColliderTag::of(other) else {
+                continue;
+            };
+            let vertical = pair.manifolds().iter().any(|m| {
+                !m.points.is_empty() && m.data.normal.z.abs() > std::f32::consts::FRAC_1_SQRT_2
+            });
             if vertical && !out.contains(&k) {
                 out.push(k);
             }
@@ -399,10 +529,19 @@ impl World {
                 if b.parent() == Some(body) || h == *c {
                     continue;
                 }
-                if !matches!(ColliderTag::of(b), Some(ColliderTag::Object(_) | ColliderTag::Table)) {
+                if !matches!(
+                    ColliderTag::of(b),
+                    Some(ColliderTag::Object(_) | ColliderTag::Table)
+                ) {
                     continue;
                 }
-                if let Ok(Some(ct)) = rapier3d::parry::query::contact(a.position(), a.shape(), b.position(), b.shape(), 0.0) {
+                if let Ok(Some(ct)) = rapier3d::parry::query::contact(
+                    a.position(),
+                    a.shape(),
+                    b.position(),
+                    b.shape(),
+                    0.0,
+                ) {
                     worst = worst.max(-ct.dist);
                 }
             }
@@ -426,7 +565,11 @@ impl Rays<'_> {
     }
 
     /// As [`Rays::cast`], with the surface normal at the hit.
-    pub fn cast_with_normal(&self, ray: &Ray, max_toi: f32) -> Option<(Option<ColliderTag>, RayIntersection)> {
+    pub fn cast_with_normal(
+        &self,
+        ray: &Ray,
+        max_toi: f32,
+    ) -> Option<(Option<ColliderTag>, RayIntersection)> {
         let (h, hit) = self.qp.cast_ray_and_get_normal(ray, max_toi, true)?;
         Some((ColliderTag::of(&self.colliders[h]), hit))
     }
@@ -439,7 +582,10 @@ pub fn m4_to_pose(m: &kin::M4) -> Pose {
         Vector::new(m[0][1] as f32, m[1][1] as f32, m[2][1] as f32),
         Vector::new(m[0][2] as f32, m[1][2] as f32, m[2][2] as f32),
     );
-    Pose::from_parts(Vector::new(m[0][3] as f32, m[1][3] as f32, m[2][3] as f32), Rotation::from_mat3(&mat).normalize())
+    Pose::from_parts(
+        Vector::new(m[0][3] as f32, m[1][3] as f32, m[2][3] as f32),
+        Rotation::from_mat3(&mat).normalize(),
+    )
 }
 
 #[cfg(test)]
@@ -457,7 +603,12 @@ mod tests {
         // its head is wider than its body: the axes differ, so a roll shows
         assert!(!flashlight.rolls_about_x());
         let deg = |a: f32| a.to_degrees();
-        let at = |rot: Rotation| Pose::from_parts(Vector::new(0.5, 0.0, 0.01), Rotation::from_rotation_z(0.7) * rot);
+        let at = |rot: Rotation| {
+            Pose::from_parts(
+                Vector::new(0.5, 0.0, 0.01),
+                Rotation::from_rotation_z(0.7) * rot,
+            )
+        };
         let rolled = at(Rotation::from_rotation_x(0.5));
         let pitched = at(Rotation::from_rotation_y(0.5));
         assert!(deg(object_tilt(&rolled, &pen)) < 1e-3);
@@ -481,7 +632,12 @@ mod tests {
             for (link, fr) in [(1usize, 0usize), (2, 1), (3, 2), (4, 3), (7, 6), (8, 8)] {
                 let a = w.link_pose(link);
                 let b = m4_to_pose(&frames[fr]);
-                assert!((a.translation - b.translation).length() < 1e-4, "link {link}: {:?} vs {:?}", a.translation, b.translation);
+                assert!(
+                    (a.translation - b.translation).length() < 1e-4,
+                    "link {link}: {:?} vs {:?}",
+                    a.translation,
+                    b.translation
+                );
                 let d = a.rotation.inverse() * b.rotation;
                 let ang = 2.0 * d.xyz().length().min(1.0).asin();
                 assert!(ang < 1e-3, "link {link} rotation off by {ang}");
@@ -503,11 +659,19 @@ mod tests {
         w.run(480);
         let q = w.arm_q();
         for k in 0..7 {
-            assert!((q[k] - goal[k]).abs() < 2e-3, "joint {k}: {} vs {}", q[k], goal[k]);
+            assert!(
+                (q[k] - goal[k]).abs() < 2e-3,
+                "joint {k}: {} vs {}",
+                q[k],
+                goal[k]
+            );
         }
         // fingers open under their motor
         let f = w.fingers();
-        assert!((f[0] - 0.04).abs() < 2e-3 && (f[1] - 0.04).abs() < 2e-3, "{f:?}");
+        assert!(
+            (f[0] - 0.04).abs() < 2e-3 && (f[1] - 0.04).abs() < 2e-3,
+            "{f:?}"
+        );
     }
 
     #[test]
@@ -524,16 +688,37 @@ mod tests {
     #[test]
     fn a_box_on_another_is_a_stacked_contact_and_a_box_beside_it_is_not() {
         let mut w = World::new(&kin::Q_HOME);
-        let bx = |c: &str, seed| crate::task::objects::make("Box", c, "plastic", &mut Rng::new(seed));
+        let bx =
+            |c: &str, seed| crate::task::objects::make("Box", c, "plastic", &mut Rng::new(seed));
         let (a, b, c) = (bx("red", 1), bx("blue", 2), bx("green", 3));
         let ia = w.add_object(&a, pose_xyz_yaw(0.5, 0.0, 0.0, 0.0));
         let ib = w.add_object(&b, pose_xyz_yaw(0.5, 0.0, a.height + 0.002, 0.0));
         // pressed against a's +x side: a's far face and c's near face overlap by 1 mm
-        let reach = |o: &ObjectSpec, sign: f32| o.parts.iter().map(|p| sign * p.offset[0] + p.half_extents()[0]).fold(0.0, f32::max);
-        let ic = w.add_object(&c, pose_xyz_yaw(0.5 + reach(&a, 1.0) + reach(&c, -1.0) - 0.001, 0.0, 0.0, 0.0));
+        let reach = |o: &ObjectSpec, sign: f32| {
+            o.parts
+                .iter()
+                .map(|p| sign * p.offset[0] + p.half_extents()[0])
+                .fold(0.0, f32::max)
+        };
+        let ic = w.add_object(
+            &c,
+            pose_xyz_yaw(
+                0.5 + reach(&a, 1.0) + reach(&c, -1.0) - 0.001,
+                0.0,
+                0.0,
+                0.0,
+            ),
+        );
         w.run(120);
-        let touches = |i, k| w.contacts_of(i).iter().any(|(t, _, _)| *t == Some(ColliderTag::Object(k)));
-        assert!(touches(ia, ib) && touches(ia, ic), "the boxes must touch for the test to mean anything");
+        let touches = |i, k| {
+            w.contacts_of(i)
+                .iter()
+                .any(|(t, _, _)| *t == Some(ColliderTag::Object(k)))
+        };
+        assert!(
+            touches(ia, ib) && touches(ia, ic),
+            "the boxes must touch for the test to mean anything"
+        );
         assert_eq!(w.stacked_contacts(ib), vec![ia]);
         assert_eq!(w.stacked_contacts(ic), Vec::<usize>::new());
         assert_eq!(w.stacked_contacts(ia), vec![ib]);
@@ -543,14 +728,24 @@ mod tests {
     /// release from the gripper can leave it; returns the largest tilt after the first second.
     fn drop_tilted(class: &str, seed: u64, on_box: bool, tilt_deg: f32, angvel: [f32; 3]) -> f32 {
         let mut w = World::new(&kin::Q_HOME);
-        let o = crate::task::objects::make(class, "red", *Rng::new(seed).pick(&crate::task::objects::MATERIALS), &mut Rng::new(seed));
+        let o = crate::task::objects::make(
+            class,
+            "red",
+            *Rng::new(seed).pick(&crate::task::objects::MATERIALS),
+            &mut Rng::new(seed),
+        );
         let mut z0 = 0.0;
         if on_box {
-            let base = crate::task::objects::make("Box", "blue", "plastic", &mut Rng::new(seed + 100));
+            let base =
+                crate::task::objects::make("Box", "blue", "plastic", &mut Rng::new(seed + 100));
             z0 = base.height;
             w.add_object(&base, pose_xyz_yaw(0.5, 0.1, 0.0, 0.2));
         }
-        let p = Pose::from_parts(Vector::new(0.5, 0.1, z0 + 0.03), Rotation::from_rotation_x(tilt_deg.to_radians()) * Rotation::from_rotation_z(0.3 * seed as f32));
+        let p = Pose::from_parts(
+            Vector::new(0.5, 0.1, z0 + 0.03),
+            Rotation::from_rotation_x(tilt_deg.to_radians())
+                * Rotation::from_rotation_z(0.3 * seed as f32),
+        );
         let i = w.add_object(&o, p);
         w.set_object_angvel(i, Vector::new(angvel[0], angvel[1], angvel[2]));
         let mut worst = 0.0f32;

@@ -24,10 +24,10 @@
 //!
 //! Yaw checks respect an object's symmetry (none for round objects, a half turn for two-fold).
 
+use crate::sim::world::yaw_of;
 use crate::task::objects::ObjectSpec;
 use crate::task::scene::StructureKind;
 use crate::task::vocab::Vocab;
-use crate::sim::world::yaw_of;
 use rapier3d::math::Pose;
 use std::f32::consts::{PI, TAU};
 
@@ -57,7 +57,10 @@ fn bin_range(v: &Vocab, token: &str) -> Option<(f32, f32)> {
     let b: usize = b.parse().ok()?;
     let c = v.continuous(ty)?;
     let w = (c.max - c.min) / c.bins as f64;
-    Some(((c.min + w * b as f64) as f32, (c.min + w * (b + 1) as f64) as f32))
+    Some((
+        (c.min + w * b as f64) as f32,
+        (c.min + w * (b + 1) as f64) as f32,
+    ))
 }
 
 fn within(x: f32, (lo, hi): (f32, f32), slack: f32) -> bool {
@@ -87,46 +90,83 @@ fn yaw_err(spec: &ObjectSpec, yaw: f32, want: f32) -> f32 {
 /// Checks the final poses `placed` (query objects in decoding order) against the structure
 /// tokens `tokens` (`shape, rotation, position_x, position_y, radius`). Returns the reasons the
 /// structure is not the one instructed; empty when it is.
-pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab, placed: &[(&ObjectSpec, Pose)]) -> Vec<String> {
+pub fn instruction_failures(
+    kind: StructureKind,
+    tokens: &[String; 5],
+    v: &Vocab,
+    placed: &[(&ObjectSpec, Pose)],
+) -> Vec<String> {
     let mut f = Vec::new();
     let n = placed.len();
     if n == 0 {
         return vec!["no object placed".into()];
     }
-    let (Some(rot), Some(px), Some(py)) = (bin_range(v, &tokens[1]), bin_range(v, &tokens[2]), bin_range(v, &tokens[3])) else {
+    let (Some(rot), Some(px), Some(py)) = (
+        bin_range(v, &tokens[1]),
+        bin_range(v, &tokens[2]),
+        bin_range(v, &tokens[3]),
+    ) else {
         return vec![format!("instruction tokens not understood: {tokens:?}")];
     };
-    let xy: Vec<[f32; 2]> = placed.iter().map(|(_, p)| [p.translation.x, p.translation.y]).collect();
-    let mean = [xy.iter().map(|p| p[0]).sum::<f32>() / n as f32, xy.iter().map(|p| p[1]).sum::<f32>() / n as f32];
+    let xy: Vec<[f32; 2]> = placed
+        .iter()
+        .map(|(_, p)| [p.translation.x, p.translation.y])
+        .collect();
+    let mean = [
+        xy.iter().map(|p| p[0]).sum::<f32>() / n as f32,
+        xy.iter().map(|p| p[1]).sum::<f32>() / n as f32,
+    ];
     let centre_in_bins = |c: [f32; 2], what: &str, f: &mut Vec<String>| {
         if !within(c[0], px, BIN_SLACK) || !within(c[1], py, BIN_SLACK) {
-            f.push(format!("{what} at ({:.3}, {:.3}) outside the instructed position x {px:.2?} y {py:.2?}", c[0], c[1]));
+            f.push(format!(
+                "{what} at ({:.3}, {:.3}) outside the instructed position x {px:.2?} y {py:.2?}",
+                c[0], c[1]
+            ));
         }
     };
     match kind {
         StructureKind::Circle => {
             centre_in_bins(mean, "circle centre", &mut f);
             let radius = bin_range(v, &tokens[4]);
-            let r: Vec<f32> = xy.iter().map(|p| (p[0] - mean[0]).hypot(p[1] - mean[1])).collect();
+            let r: Vec<f32> = xy
+                .iter()
+                .map(|p| (p[0] - mean[0]).hypot(p[1] - mean[1]))
+                .collect();
             let rm = r.iter().sum::<f32>() / n as f32;
             if let Some(rb) = radius {
                 if !within(rm, rb, BIN_SLACK) {
-                    f.push(format!("circle radius {rm:.3} m outside the instructed {rb:.2?}"));
+                    f.push(format!(
+                        "circle radius {rm:.3} m outside the instructed {rb:.2?}"
+                    ));
                 }
             } else {
                 f.push(format!("circle without a radius token: {}", tokens[4]));
             }
             if let Some(k) = (0..n).find(|&k| (r[k] - rm).abs() > SHAPE_TOL) {
-                f.push(format!("object {k} off the circle by {:.3} m", (r[k] - rm).abs()));
+                f.push(format!(
+                    "object {k} off the circle by {:.3} m",
+                    (r[k] - rm).abs()
+                ));
             }
             if n >= 2 {
-                let mut ang: Vec<f32> = xy.iter().map(|p| (p[1] - mean[1]).atan2(p[0] - mean[0])).collect();
+                let mut ang: Vec<f32> = xy
+                    .iter()
+                    .map(|p| (p[1] - mean[1]).atan2(p[0] - mean[0]))
+                    .collect();
                 ang.sort_by(f32::total_cmp);
                 let even = TAU / n as f32;
                 for k in 0..n {
-                    let gap = if k + 1 < n { ang[k + 1] - ang[k] } else { ang[0] + TAU - ang[k] };
+                    let gap = if k + 1 < n {
+                        ang[k + 1] - ang[k]
+                    } else {
+                        ang[0] + TAU - ang[k]
+                    };
                     if gap < 0.5 * even || gap > 1.5 * even {
-                        f.push(format!("uneven circle: a gap of {:.0} deg (even: {:.0})", gap.to_degrees(), even.to_degrees()));
+                        f.push(format!(
+                            "uneven circle: a gap of {:.0} deg (even: {:.0})",
+                            gap.to_degrees(),
+                            even.to_degrees()
+                        ));
                         break;
                     }
                 }
@@ -135,7 +175,11 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
                 let tangent = (c[1] - mean[1]).atan2(c[0] - mean[0]) + PI / 2.0;
                 let e = yaw_err(spec, yaw_of(p), tangent);
                 if e > YAW_TOL {
-                    f.push(format!("object {k} ({}) not tangent to the circle: {:.0} deg off", spec.class, e.to_degrees()));
+                    f.push(format!(
+                        "object {k} ({}) not tangent to the circle: {:.0} deg off",
+                        spec.class,
+                        e.to_degrees()
+                    ));
                 }
             }
         }
@@ -151,7 +195,10 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
             }
             let phi = 0.5 * (2.0 * sxy).atan2(sxx - syy);
             let d = [phi.cos(), phi.sin()];
-            let mut along: Vec<f32> = xy.iter().map(|p| (p[0] - mean[0]) * d[0] + (p[1] - mean[1]) * d[1]).collect();
+            let mut along: Vec<f32> = xy
+                .iter()
+                .map(|p| (p[0] - mean[0]) * d[0] + (p[1] - mean[1]) * d[1])
+                .collect();
             for (k, p) in xy.iter().enumerate() {
                 let across = (-(p[0] - mean[0]) * d[1] + (p[1] - mean[1]) * d[0]).abs();
                 if across > SHAPE_TOL {
@@ -161,35 +208,61 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
             along.sort_by(f32::total_cmp);
             let half = 0.5 * (along[n - 1] - along[0]);
             match bin_range(v, &tokens[4]) {
-                Some(rb) if !within(half, rb, BIN_SLACK) => f.push(format!("line half length {half:.3} m outside the instructed {rb:.2?}")),
+                Some(rb) if !within(half, rb, BIN_SLACK) => f.push(format!(
+                    "line half length {half:.3} m outside the instructed {rb:.2?}"
+                )),
                 None => f.push(format!("line without a length token: {}", tokens[4])),
                 _ => {}
             }
             if n >= 3 {
                 let gap_mean = (along[n - 1] - along[0]) / (n - 1) as f32;
-                if along.windows(2).any(|w| w[1] - w[0] < 0.5 * gap_mean || w[1] - w[0] > 1.5 * gap_mean) {
+                if along
+                    .windows(2)
+                    .any(|w| w[1] - w[0] < 0.5 * gap_mean || w[1] - w[0] > 1.5 * gap_mean)
+                {
                     f.push("unevenly spaced line".into());
                 }
             }
             // the generator lays objects along the frame's y axis: direction = rotation + pi/2
             let frame_rot = phi - PI / 2.0;
             if !angle_in(frame_rot, rot, ROT_SLACK, PI) {
-                f.push(format!("line direction {:.0} deg outside the instructed rotation {:.0?} deg", frame_rot.to_degrees(), [rot.0.to_degrees(), rot.1.to_degrees()]));
+                f.push(format!(
+                    "line direction {:.0} deg outside the instructed rotation {:.0?} deg",
+                    frame_rot.to_degrees(),
+                    [rot.0.to_degrees(), rot.1.to_degrees()]
+                ));
             }
             for (k, (spec, p)) in placed.iter().enumerate() {
-                let e = yaw_err(spec, yaw_of(p), frame_rot).min(yaw_err(spec, yaw_of(p), frame_rot + PI));
+                let e = yaw_err(spec, yaw_of(p), frame_rot).min(yaw_err(
+                    spec,
+                    yaw_of(p),
+                    frame_rot + PI,
+                ));
                 if e > YAW_TOL {
-                    f.push(format!("object {k} ({}) not turned with the line: {:.0} deg off", spec.class, e.to_degrees()));
+                    f.push(format!(
+                        "object {k} ({}) not turned with the line: {:.0} deg off",
+                        spec.class,
+                        e.to_degrees()
+                    ));
                 }
             }
         }
         StructureKind::Tower => {
             let mut order: Vec<usize> = (0..n).collect();
-            order.sort_by(|&a, &b| placed[a].1.translation.z.total_cmp(&placed[b].1.translation.z));
+            order.sort_by(|&a, &b| {
+                placed[a]
+                    .1
+                    .translation
+                    .z
+                    .total_cmp(&placed[b].1.translation.z)
+            });
             let base = &placed[order[0]];
             centre_in_bins(xy[order[0]], "tower base", &mut f);
             if base.1.translation.z.abs() > TOWER_Z_TOL {
-                f.push(format!("tower base {:.3} m above the table", base.1.translation.z));
+                f.push(format!(
+                    "tower base {:.3} m above the table",
+                    base.1.translation.z
+                ));
             }
             for w in order.windows(2) {
                 let (lo, hi) = (&placed[w[0]], &placed[w[1]]);
@@ -218,9 +291,17 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
                 s += a.sin();
                 c += a.cos();
             }
-            let theta = if s == 0.0 && c == 0.0 { yaw_of(&placed[pi].1) } else { s.atan2(c) };
+            let theta = if s == 0.0 && c == 0.0 {
+                yaw_of(&placed[pi].1)
+            } else {
+                s.atan2(c)
+            };
             if !angle_in(theta, rot, ROT_SLACK, TAU) {
-                f.push(format!("table setting turned {:.0} deg, outside the instructed rotation {:.0?} deg", theta.to_degrees(), [rot.0.to_degrees(), rot.1.to_degrees()]));
+                f.push(format!(
+                    "table setting turned {:.0} deg, outside the instructed rotation {:.0?} deg",
+                    theta.to_degrees(),
+                    [rot.0.to_degrees(), rot.1.to_degrees()]
+                ));
             }
             let (cs, sn) = (theta.cos(), theta.sin());
             for (k, (spec, p)) in placed.iter().enumerate() {
@@ -228,11 +309,18 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
                 let want = [plate[0] + cs * lx - sn * ly, plate[1] + sn * lx + cs * ly];
                 let d = (xy[k][0] - want[0]).hypot(xy[k][1] - want[1]);
                 if d > DINNER_TOL {
-                    f.push(format!("object {k} ({}) {d:.3} m from its place in the setting", spec.class));
+                    f.push(format!(
+                        "object {k} ({}) {d:.3} m from its place in the setting",
+                        spec.class
+                    ));
                 }
                 let e = yaw_err(spec, yaw_of(p), theta);
                 if e > YAW_TOL {
-                    f.push(format!("object {k} ({}) not turned with the setting: {:.0} deg off", spec.class, e.to_degrees()));
+                    f.push(format!(
+                        "object {k} ({}) not turned with the setting: {:.0} deg off",
+                        spec.class,
+                        e.to_degrees()
+                    ));
                 }
             }
         }
@@ -243,8 +331,8 @@ pub fn instruction_failures(kind: StructureKind, tokens: &[String; 5], v: &Vocab
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::scene::generate;
     use crate::sim::world::pose_xyz_yaw;
+    use crate::task::scene::generate;
 
     fn goals(kind: StructureKind, seed: u64) -> (crate::task::scene::Scenario, Vec<Pose>) {
         let s = generate(kind, seed, &Vocab::project(), false);
@@ -253,12 +341,27 @@ mod tests {
     }
 
     fn check(s: &crate::task::scene::Scenario, poses: &[Pose]) -> Vec<String> {
-        let placed: Vec<(&ObjectSpec, Pose)> = s.query.iter().zip(poses).map(|(&i, p)| (&s.objects[i], *p)).collect();
-        instruction_failures(s.instruction.structure.kind, &s.structured.structure, &Vocab::project(), &placed)
+        let placed: Vec<(&ObjectSpec, Pose)> = s
+            .query
+            .iter()
+            .zip(poses)
+            .map(|(&i, p)| (&s.objects[i], *p))
+            .collect();
+        instruction_failures(
+            s.instruction.structure.kind,
+            &s.structured.structure,
+            &Vocab::project(),
+            &placed,
+        )
     }
 
     fn moved(p: &Pose, dx: f32, dy: f32, dyaw: f32) -> Pose {
-        pose_xyz_yaw(p.translation.x + dx, p.translation.y + dy, p.translation.z, yaw_of(p) + dyaw)
+        pose_xyz_yaw(
+            p.translation.x + dx,
+            p.translation.y + dy,
+            p.translation.z,
+            yaw_of(p) + dyaw,
+        )
     }
 
     #[test]
@@ -283,19 +386,35 @@ mod tests {
                 let last = a.len() - 1;
                 let st = &s.instruction.structure;
                 let dir = match kind {
-                    StructureKind::Circle => (a[last].translation.y - st.y).atan2(a[last].translation.x - st.x),
+                    StructureKind::Circle => {
+                        (a[last].translation.y - st.y).atan2(a[last].translation.x - st.x)
+                    }
                     _ => st.rotation,
                 };
                 a[last] = moved(&a[last], 0.08 * dir.cos(), 0.08 * dir.sin(), 0.0);
-                assert!(!check(&s, &a).is_empty(), "{kind:?} {seed}: displaced object accepted");
+                assert!(
+                    !check(&s, &a).is_empty(),
+                    "{kind:?} {seed}: displaced object accepted"
+                );
                 // the whole structure 40 cm away: outside the position bins
-                let b: Vec<Pose> = g.iter().map(|p| moved(p, 0.0, if p.translation.y > 0.0 { -0.4 } else { 0.4 }, 0.0)).collect();
-                assert!(!check(&s, &b).is_empty(), "{kind:?} {seed}: shifted structure accepted");
+                let b: Vec<Pose> = g
+                    .iter()
+                    .map(|p| moved(p, 0.0, if p.translation.y > 0.0 { -0.4 } else { 0.4 }, 0.0))
+                    .collect();
+                assert!(
+                    !check(&s, &b).is_empty(),
+                    "{kind:?} {seed}: shifted structure accepted"
+                );
             }
         }
         // a line turned a quarter about its centre (objects kept apart) is the wrong rotation
         let (s, g) = goals(StructureKind::Line, 1);
-        let c = g.iter().fold([0.0f32; 2], |a, p| [a[0] + p.translation.x / g.len() as f32, a[1] + p.translation.y / g.len() as f32]);
+        let c = g.iter().fold([0.0f32; 2], |a, p| {
+            [
+                a[0] + p.translation.x / g.len() as f32,
+                a[1] + p.translation.y / g.len() as f32,
+            ]
+        });
         let t: Vec<Pose> = g
             .iter()
             .map(|p| {
@@ -303,12 +422,21 @@ mod tests {
                 pose_xyz_yaw(c[0] - dy, c[1] + dx, p.translation.z, yaw_of(p) + PI / 2.0)
             })
             .collect();
-        assert!(check(&s, &t).iter().any(|m| m.contains("rotation")), "{:?}", check(&s, &t));
+        assert!(
+            check(&s, &t).iter().any(|m| m.contains("rotation")),
+            "{:?}",
+            check(&s, &t)
+        );
         // a tower taken apart: the top object on the table beside the others
         let (s, g) = goals(StructureKind::Tower, 2);
         let mut t = g.clone();
         let top = t.len() - 1;
-        t[top] = pose_xyz_yaw(g[0].translation.x + 0.1, g[0].translation.y, 0.0, yaw_of(&g[top]));
+        t[top] = pose_xyz_yaw(
+            g[0].translation.x + 0.1,
+            g[0].translation.y,
+            0.0,
+            yaw_of(&g[top]),
+        );
         assert!(!check(&s, &t).is_empty());
     }
 }

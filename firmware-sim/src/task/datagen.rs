@@ -17,8 +17,8 @@
 //! [`merge`] joins the N directories into exactly the directory one run writes.
 
 use crate::eval::{self, Config};
-use crate::task::objects::{DimBand, CLASSES};
 use crate::rng::Rng;
+use crate::task::objects::{DimBand, CLASSES};
 use crate::task::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
 use crate::task::vocab::{Vocab, VOCAB_JSON};
 use rapier3d::glamx::{DMat3, DQuat, DVec3, DVec4};
@@ -124,7 +124,10 @@ pub fn split_sizes(scenes: usize, val_frac: f64, test_frac: f64) -> Result<[usiz
         }
     }
     if val_frac + test_frac > 1.0 {
-        return Err(format!("--val-frac + --test-frac must be at most 1, got {}", val_frac + test_frac));
+        return Err(format!(
+            "--val-frac + --test-frac must be at most 1, got {}",
+            val_frac + test_frac
+        ));
     }
     let test = ((scenes as f64 * test_frac).round() as usize).min(scenes);
     let val = ((scenes as f64 * val_frac).round() as usize).min(scenes - test);
@@ -199,7 +202,11 @@ fn t64(p: &Pose) -> DVec3 {
 /// SPEC 5's 12 numbers: the translation, then the rotation row by row.
 fn to12(t: DVec3, r: &DMat3) -> [f32; 12] {
     let mut o = [0f32; 12];
-    for (o, v) in o.iter_mut().zip(t.to_array().into_iter().chain(r.transpose().to_cols_array())) {
+    for (o, v) in o.iter_mut().zip(
+        t.to_array()
+            .into_iter()
+            .chain(r.transpose().to_cols_array()),
+    ) {
         *o = v as f32;
     }
     o
@@ -211,7 +218,11 @@ fn to12(t: DVec3, r: &DMat3) -> [f32; 12] {
 /// `c' = R_delta (c - o_i) + o_g`, `R_k = R_s^T R_delta`, `t_k = R_s^T (c' - t_s)`.
 /// `R_g` is first made canonical modulo the object's symmetry ([`canonical_goal`]).
 /// Computed in f64, stored as f32.
-pub fn labels(s: &Scenario, observed: &[Pose], centroids: &[[f32; 3]]) -> ([f32; 12], Vec<[f32; 12]>) {
+pub fn labels(
+    s: &Scenario,
+    observed: &[Pose],
+    centroids: &[[f32; 3]],
+) -> ([f32; 12], Vec<[f32; 12]>) {
     let st = &s.instruction.structure;
     let rs = DMat3::from_rotation_z(st.rotation as f64);
     let ts = DVec3::new(st.x as f64, st.y as f64, 0.0);
@@ -271,12 +282,22 @@ pub enum SceneReject {
 
 /// Whether the scene generator can refer to a `kind` structure's objects by reference type `t`.
 pub fn reference_possible(kind: StructureKind, t: usize) -> bool {
-    let by_class = matches!(REFERENCE_TYPES.get(t), Some(&"direct_class") | Some(&"same_class"));
+    let by_class = matches!(
+        REFERENCE_TYPES.get(t),
+        Some(&"direct_class") | Some(&"same_class")
+    );
     !by_class || crate::task::scene::refers_by_class(kind)
 }
 
 /// Generates, observes and labels one scene from `seed` (no retry).
-pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, vocab: &Vocab, references: &[usize]) -> Result<SceneRecord, SceneReject> {
+pub fn try_scene(
+    kind: StructureKind,
+    seed: u64,
+    band: DimBand,
+    num_pts: usize,
+    vocab: &Vocab,
+    references: &[usize],
+) -> Result<SceneRecord, SceneReject> {
     let s = generate_with(kind, seed, vocab, false, band);
     if !references.is_empty() && !references.contains(&reference_type(&s.instruction.query)) {
         return Err(SceneReject::Reference);
@@ -286,13 +307,21 @@ pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, 
         return Err(SceneReject::TooMany);
     }
     let w = eval::world_of(&s);
-    let cfg = Config { num_pts, original_comparators: false, ..Config::default() };
+    let cfg = Config {
+        num_pts,
+        original_comparators: false,
+        ..Config::default()
+    };
     let obs = eval::observe(&w, &s, &cfg, vocab, &mut eval::observation_rng(kind, seed));
     if obs.clouds.iter().any(|c| c.observed < MIN_OBSERVED) {
         return Err(SceneReject::Occluded);
     }
     let observed: Vec<Pose> = (0..n).map(|i| w.object_pose(i)).collect();
-    let centroids: Vec<[f32; 3]> = obs.clouds.iter().map(|c| structformer_runtime::pct::center(&c.xyz)).collect();
+    let centroids: Vec<[f32; 3]> = obs
+        .clouds
+        .iter()
+        .map(|c| structformer_runtime::pct::center(&c.xyz))
+        .collect();
     let (struct_pose, qposes) = labels(&s, &observed, &centroids);
     let mut obj_poses = vec![[0f32; 12]; n];
     for (&i, p) in s.query.iter().zip(qposes) {
@@ -312,24 +341,61 @@ pub fn try_scene(kind: StructureKind, seed: u64, band: DimBand, num_pts: usize, 
         reference_type: reference_type(&s.instruction.query),
         num_query: s.query.len(),
         symmetry: s.objects.iter().map(|o| o.symmetry).collect(),
-        class: s.objects.iter().map(|o| CLASSES.iter().position(|c| *c == o.class).ok_or_else(|| SceneReject::UnknownClass(o.class.clone()))).collect::<Result<_, _>>()?,
+        class: s
+            .objects
+            .iter()
+            .map(|o| {
+                CLASSES
+                    .iter()
+                    .position(|c| *c == o.class)
+                    .ok_or_else(|| SceneReject::UnknownClass(o.class.clone()))
+            })
+            .collect::<Result<_, _>>()?,
     })
 }
 
 /// Scene `index` of `split`: the first attempt seed that gives a kept scene, and the number
 /// of rejected attempts before it.
-pub fn make_scene(cfg: &GenConfig, split: Split, index: usize, vocab: &Vocab) -> Result<(SceneRecord, usize), String> {
+pub fn make_scene(
+    cfg: &GenConfig,
+    split: Split,
+    index: usize,
+    vocab: &Vocab,
+) -> Result<(SceneRecord, usize), String> {
     let kind = scene_kind(&cfg.structures, index);
     for attempt in 0..MAX_ATTEMPTS {
         let seed = scene_seed(cfg.seed, split, index, attempt);
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| try_scene(kind, seed, split.band(), cfg.num_pts, vocab, &cfg.references)));
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            try_scene(
+                kind,
+                seed,
+                split.band(),
+                cfg.num_pts,
+                vocab,
+                &cfg.references,
+            )
+        }));
         match r {
             Ok(Ok(rec)) => return Ok((rec, attempt as usize)),
-            Ok(Err(SceneReject::UnknownClass(c))) => return Err(format!("{} scene {index} ({}, seed {seed}): object class {c:?} is not in the class list", split.name(), kind.name())),
+            Ok(Err(SceneReject::UnknownClass(c))) => {
+                return Err(format!(
+                "{} scene {index} ({}, seed {seed}): object class {c:?} is not in the class list",
+                split.name(),
+                kind.name()
+            ))
+            }
             Ok(Err(_)) => continue,
             Err(e) => {
-                let msg = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
-                return Err(format!("{} scene {index} ({}, seed {seed}): generation failed: {msg}", split.name(), kind.name()));
+                let msg = e
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default();
+                return Err(format!(
+                    "{} scene {index} ({}, seed {seed}): generation failed: {msg}",
+                    split.name(),
+                    kind.name()
+                ));
             }
         }
     }
@@ -350,32 +416,59 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
     let (m, p) = (MAX_OBJECTS, num_pts);
     static ZERO3: [f32; 3] = [0.0; 3];
     static ZERO12: [f32; 12] = [0.0; 12];
-    let pad_pts = |v: &Vec<Vec<[f32; 3]>>, k: usize| -> Vec<[f32; 3]> { v.get(k).cloned().unwrap_or_else(|| vec![ZERO3; p]) };
+    let pad_pts = |v: &Vec<Vec<[f32; 3]>>, k: usize| -> Vec<[f32; 3]> {
+        v.get(k).cloned().unwrap_or_else(|| vec![ZERO3; p])
+    };
     let mut xyz = Vec::with_capacity(s * m * p * 12);
     let mut rgb = Vec::with_capacity(s * m * p * 12);
     for r in recs {
         for k in 0..m {
             let (a, b) = (pad_pts(&r.xyz, k), pad_pts(&r.rgb, k));
             if a.len() != p || b.len() != p {
-                return Err(format!("scene {}: object {k} has {} points, expected {p}", r.seed, a.len()));
+                return Err(format!(
+                    "scene {}: object {k} has {} points, expected {p}",
+                    r.seed,
+                    a.len()
+                ));
             }
             xyz.extend(bytes_f32(a.iter().flatten()));
             rgb.extend(bytes_f32(b.iter().flatten()));
         }
     }
     let num_objects = bytes_i64(recs.iter().map(|r| r.xyz.len() as i64));
-    let is_query = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.is_query.get(k).map_or(-1, |&q| q as i64))));
-    let centroids = bytes_f32(recs.iter().flat_map(|r| (0..m).flat_map(move |k| r.centroids.get(k).unwrap_or(&ZERO3).iter())));
-    let sel = bytes_i64(recs.iter().flat_map(|r| r.selection.iter().map(|&t| t as i64)));
-    let stru = bytes_i64(recs.iter().flat_map(|r| r.structure.iter().map(|&t| t as i64)));
+    let is_query = bytes_i64(
+        recs.iter()
+            .flat_map(|r| (0..m).map(|k| r.is_query.get(k).map_or(-1, |&q| q as i64))),
+    );
+    let centroids = bytes_f32(
+        recs.iter()
+            .flat_map(|r| (0..m).flat_map(move |k| r.centroids.get(k).unwrap_or(&ZERO3).iter())),
+    );
+    let sel = bytes_i64(
+        recs.iter()
+            .flat_map(|r| r.selection.iter().map(|&t| t as i64)),
+    );
+    let stru = bytes_i64(
+        recs.iter()
+            .flat_map(|r| r.structure.iter().map(|&t| t as i64)),
+    );
     let struct_pose = bytes_f32(recs.iter().flat_map(|r| r.struct_pose.iter()));
-    let obj_poses = bytes_f32(recs.iter().flat_map(|r| (0..m).flat_map(move |k| r.obj_poses.get(k).unwrap_or(&ZERO12).iter())));
+    let obj_poses = bytes_f32(
+        recs.iter()
+            .flat_map(|r| (0..m).flat_map(move |k| r.obj_poses.get(k).unwrap_or(&ZERO12).iter())),
+    );
     let kind = bytes_i64(recs.iter().map(|r| r.kind as i64));
     let reft = bytes_i64(recs.iter().map(|r| r.reference_type as i64));
     let seed = bytes_i64(recs.iter().map(|r| r.seed as i64));
     let nq = bytes_i64(recs.iter().map(|r| r.num_query as i64));
-    let sym = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.symmetry.get(k).map_or(-1, |&n| n as i64))));
-    let class = bytes_i64(recs.iter().flat_map(|r| (0..m).map(|k| r.class.get(k).map_or(-1, |&c| c as i64))));
+    let sym = bytes_i64(
+        recs.iter()
+            .flat_map(|r| (0..m).map(|k| r.symmetry.get(k).map_or(-1, |&n| n as i64))),
+    );
+    let class = bytes_i64(
+        recs.iter()
+            .flat_map(|r| (0..m).map(|k| r.class.get(k).map_or(-1, |&c| c as i64))),
+    );
     let tensors: Vec<(&str, Dtype, Vec<usize>, &[u8])> = vec![
         ("xyzs", Dtype::F32, vec![s, m, p, 3], &xyz),
         ("rgbs", Dtype::F32, vec![s, m, p, 3], &rgb),
@@ -395,7 +488,11 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
     ];
     let views = tensors
         .into_iter()
-        .map(|(n, d, sh, b)| TensorView::new(d, sh, b).map(|v| (n, v)).map_err(|e| format!("tensor {n}: {e}")))
+        .map(|(n, d, sh, b)| {
+            TensorView::new(d, sh, b)
+                .map(|v| (n, v))
+                .map_err(|e| format!("tensor {n}: {e}"))
+        })
         .collect::<Result<Vec<_>, _>>()?;
     // no metadata map: safetensors would write it in hash order (not reproducible)
     safetensors::serialize(views, None).map_err(|e| format!("safetensors: {e}"))
@@ -468,21 +565,29 @@ fn prepare_out(out: &Path, force: bool) -> Result<(), String> {
         if !out.is_dir() {
             return Err(format!("{} exists and is not a directory", out.display()));
         }
-        let non_empty = std::fs::read_dir(out).map_err(|e| format!("cannot read {}: {e}", out.display()))?.next().is_some();
+        let non_empty = std::fs::read_dir(out)
+            .map_err(|e| format!("cannot read {}: {e}", out.display()))?
+            .next()
+            .is_some();
         if non_empty {
             if !force {
-                return Err(format!("{} exists and is not empty (pass --force to overwrite its dataset)", out.display()));
+                return Err(format!(
+                    "{} exists and is not empty (pass --force to overwrite its dataset)",
+                    out.display()
+                ));
             }
             for sp in Split::ALL {
                 let d = out.join(sp.name());
                 if d.exists() {
-                    std::fs::remove_dir_all(&d).map_err(|e| format!("cannot remove {}: {e}", d.display()))?;
+                    std::fs::remove_dir_all(&d)
+                        .map_err(|e| format!("cannot remove {}: {e}", d.display()))?;
                 }
             }
             for f in ["manifest.json", "type_vocabs.json"] {
                 let p = out.join(f);
                 if p.exists() {
-                    std::fs::remove_file(&p).map_err(|e| format!("cannot remove {}: {e}", p.display()))?;
+                    std::fs::remove_file(&p)
+                        .map_err(|e| format!("cannot remove {}: {e}", p.display()))?;
                 }
             }
         }
@@ -518,21 +623,46 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
     let t0 = std::time::Instant::now();
     // the data set's files in order, as (split, first scene, end); a shard writes a slice
     let size = cfg.shard_size;
-    let files: Vec<(Split, usize, usize)> =
-        Split::ALL.iter().zip(sizes).flat_map(|(&sp, n)| (0..n.div_ceil(size)).map(move |j| (sp, j * size, ((j + 1) * size).min(n)))).collect();
+    let files: Vec<(Split, usize, usize)> = Split::ALL
+        .iter()
+        .zip(sizes)
+        .flat_map(|(&sp, n)| {
+            (0..n.div_ceil(size)).map(move |j| (sp, j * size, ((j + 1) * size).min(n)))
+        })
+        .collect();
     let chosen = cfg.shard.map_or(0..files.len(), |s| s.range(files.len()));
-    let items: Vec<(Split, usize)> = files[chosen].iter().flat_map(|&(sp, a, b)| (a..b).map(move |i| (sp, i))).collect();
-    let bar = if cfg.progress { indicatif::ProgressBar::new(items.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    let items: Vec<(Split, usize)> = files[chosen]
+        .iter()
+        .flat_map(|&(sp, a, b)| (a..b).map(move |i| (sp, i)))
+        .collect();
+    let bar = if cfg.progress {
+        indicatif::ProgressBar::new(items.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} scenes, {per_sec}, {msg} [{elapsed_precise} < {eta_precise}]")
-            .expect("progress template"),
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} scenes, {per_sec}, {msg} [{elapsed_precise} < {eta_precise}]",
+        )
+        .expect("progress template"),
     );
     let mut splits: BTreeMap<&'static str, SplitSummary> = Split::ALL
         .iter()
         .zip(sizes)
         .map(|(sp, _)| {
             let scenes = items.iter().filter(|(s, _)| s == sp).count();
-            (sp.name(), SplitSummary { scenes, dim_band: if sp.band() == DimBand::Test { "test" } else { "train" }, ..Default::default() })
+            (
+                sp.name(),
+                SplitSummary {
+                    scenes,
+                    dim_band: if sp.band() == DimBand::Test {
+                        "test"
+                    } else {
+                        "train"
+                    },
+                    ..Default::default()
+                },
+            )
         })
         .collect();
     let next = AtomicUsize::new(0);
@@ -629,18 +759,31 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         classes: &CLASSES,
         references: cfg.references.iter().map(|&i| REFERENCE_TYPES[i]).collect(),
         shard_size: cfg.shard_size,
-        camera: { let c = Config::default(); [c.cam_width, c.cam_height] },
+        camera: {
+            let c = Config::default();
+            [c.cam_width, c.cam_height]
+        },
         min_observed_pixels: MIN_OBSERVED,
         train_fraction_of_dimension_ranges: crate::task::objects::TRAIN_FRACTION,
-        shard: cfg.shard.map(|s| ShardRecord { index: s.index, count: s.count, scenes_in_data_set: sizes }),
+        shard: cfg.shard.map(|s| ShardRecord {
+            index: s.index,
+            count: s.count,
+            scenes_in_data_set: sizes,
+        }),
     };
     let mpath = cfg.out.join("manifest.json");
-    let mut mjson = serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
+    let mut mjson =
+        serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
     mjson.push('\n');
     std::fs::write(&mpath, mjson).map_err(|e| format!("cannot write {}: {e}", mpath.display()))?;
     let vpath = cfg.out.join("type_vocabs.json");
-    std::fs::write(&vpath, VOCAB_JSON).map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
-    Ok(GenSummary { manifest, seconds: t0.elapsed().as_secs_f64(), bytes })
+    std::fs::write(&vpath, VOCAB_JSON)
+        .map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
+    Ok(GenSummary {
+        manifest,
+        seconds: t0.elapsed().as_secs_f64(),
+        bytes,
+    })
 }
 
 /// Joins the directories of a data set's `--shard` runs (every shard `0/N .. N-1/N`, any
@@ -652,17 +795,29 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
     let mut parts: Vec<(u64, PathBuf, Value)> = Vec::new();
     for dir in inputs {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let m: Value = serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
-        let i = m["shard"]["index"].as_u64().ok_or_else(|| format!("{}: not a shard's manifest (written without --shard?)", path.display()))?;
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let m: Value = serde_json::from_str(&text)
+            .map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+        let i = m["shard"]["index"].as_u64().ok_or_else(|| {
+            format!(
+                "{}: not a shard's manifest (written without --shard?)",
+                path.display()
+            )
+        })?;
         parts.push((i, dir.clone(), m));
     }
     parts.sort_by_key(|p| p.0);
-    let first = parts.first().map(|p| p.2.clone()).ok_or("nothing to merge")?;
+    let first = parts
+        .first()
+        .map(|p| p.2.clone())
+        .ok_or("nothing to merge")?;
     let n = first["shard"]["count"].as_u64().unwrap_or(0);
     let have: Vec<u64> = parts.iter().map(|p| p.0).collect();
     if have != (0..n).collect::<Vec<_>>() {
-        return Err(format!("shards {have:?} given; a data set split {n} ways needs each of 0..{n} once"));
+        return Err(format!(
+            "shards {have:?} given; a data set split {n} ways needs each of 0..{n} once"
+        ));
     }
     // everything but the slice's own figures must agree: the same data set
     let settings = |m: &Value| {
@@ -676,10 +831,19 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
         m
     };
     if let Some((i, dir, _)) = parts.iter().find(|p| settings(&p.2) != settings(&first)) {
-        return Err(format!("{}: shard {i} is of another data set (seed, sizes or settings differ)", dir.display()));
+        return Err(format!(
+            "{}: shard {i} is of another data set (seed, sizes or settings differ)",
+            dir.display()
+        ));
     }
-    if parts.iter().any(|(_, d, _)| d.canonicalize().ok() == out.canonicalize().ok()) {
-        return Err(format!("{}: the output cannot be one of the shards", out.display()));
+    if parts
+        .iter()
+        .any(|(_, d, _)| d.canonicalize().ok() == out.canonicalize().ok())
+    {
+        return Err(format!(
+            "{}: the output cannot be one of the shards",
+            out.display()
+        ));
     }
     prepare_out(out, force)?;
     let mut merged = first.clone();
@@ -698,13 +862,18 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
             }
             for f in s["files"].as_array().into_iter().flatten() {
                 let rel = f.as_str().ok_or("a file name that is not a string")?;
-                std::fs::copy(dir.join(rel), out.join(rel)).map_err(|e| format!("{}: {e}", dir.join(rel).display()))?;
+                std::fs::copy(dir.join(rel), out.join(rel))
+                    .map_err(|e| format!("{}: {e}", dir.join(rel).display()))?;
                 files.push(f.clone());
             }
         }
-        let want = first["shard"]["scenes_in_data_set"][k].as_u64().unwrap_or(0);
+        let want = first["shard"]["scenes_in_data_set"][k]
+            .as_u64()
+            .unwrap_or(0);
         if scenes != want {
-            return Err(format!("{name}: {scenes} scenes in the shards; the data set has {want}"));
+            return Err(format!(
+                "{name}: {scenes} scenes in the shards; the data set has {want}"
+            ));
         }
         let s = &mut merged["splits"][name];
         s["scenes"] = scenes.into();
@@ -721,7 +890,8 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
     let mpath = out.join("manifest.json");
     std::fs::write(&mpath, text).map_err(|e| format!("cannot write {}: {e}", mpath.display()))?;
     let vpath = out.join("type_vocabs.json");
-    std::fs::write(&vpath, VOCAB_JSON).map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
+    std::fs::write(&vpath, VOCAB_JSON)
+        .map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
     Ok(merged)
 }
 
@@ -743,19 +913,49 @@ mod tests {
     #[test]
     fn reference_types_cover_the_table() {
         use Query::*;
-        assert_eq!(reference_type(&Direct { attr: Attr::Material, value: "glass".into() }), 2);
+        assert_eq!(
+            reference_type(&Direct {
+                attr: Attr::Material,
+                value: "glass".into()
+            }),
+            2
+        );
         assert_eq!(reference_type(&SameAs { attr: Attr::Class }), 3);
-        assert_eq!(reference_type(&Compare { prop: Prop::Height, cmp: Cmp::Equal }), 8);
-        assert_eq!(reference_type(&Compare { prop: Prop::Volume, cmp: Cmp::Less }), 9);
-        assert_eq!(reference_type(&Compare { prop: Prop::Volume, cmp: Cmp::Equal }), 11);
+        assert_eq!(
+            reference_type(&Compare {
+                prop: Prop::Height,
+                cmp: Cmp::Equal
+            }),
+            8
+        );
+        assert_eq!(
+            reference_type(&Compare {
+                prop: Prop::Volume,
+                cmp: Cmp::Less
+            }),
+            9
+        );
+        assert_eq!(
+            reference_type(&Compare {
+                prop: Prop::Volume,
+                cmp: Cmp::Equal
+            }),
+            11
+        );
     }
 
     #[test]
     fn pose_to12_inverts_pose_from12() {
         use crate::firmware::planner::{pose_from12, pose_to12};
-        let p = Pose::from_parts(rapier3d::math::Vector::new(0.3, -0.1, 0.05), rapier3d::math::Rotation::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.1, -0.2, 1.3));
+        let p = Pose::from_parts(
+            rapier3d::math::Vector::new(0.3, -0.1, 0.05),
+            rapier3d::math::Rotation::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.1, -0.2, 1.3),
+        );
         let q = pose_from12(&pose_to12(&p));
-        assert!((q.translation - p.translation).length() < 1e-7 && q.rotation.angle_between(p.rotation) < 1e-4);
+        assert!(
+            (q.translation - p.translation).length() < 1e-7
+                && q.rotation.angle_between(p.rotation) < 1e-4
+        );
         // row-major: R01 is the x component of the y axis
         let m = rapier3d::glamx::Mat3::from_quat(p.rotation);
         assert_eq!(pose_to12(&p)[4], m.y_axis.x);

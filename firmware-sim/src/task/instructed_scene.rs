@@ -5,9 +5,12 @@
 //! (identified by the features the sentence gives it), and a goal structure inside the bins
 //! the sentence names, validated in the physics engine like the generator's.
 
-use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS};
 use crate::rng::Rng;
-use crate::task::scene::{self, Attr, AttrExt, Cmp, Instruction, LayoutBounds, PropExt, Query, Reject, Scenario, StructureKind};
+use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS};
+use crate::task::scene::{
+    self, Attr, AttrExt, Cmp, Instruction, LayoutBounds, PropExt, Query, Reject, Scenario,
+    StructureKind,
+};
 use crate::task::vocab::Vocab;
 use structformer_runtime::language::{self as lang, Field, ParsedInstruction};
 
@@ -41,9 +44,18 @@ fn kind_of(s: lang::Shape) -> StructureKind {
 
 fn query_of(q: lang::Query) -> Query {
     match q {
-        lang::Query::Class(c) => Query::Direct { attr: Attr::Class, value: c.name().into() },
-        lang::Query::Color(c) => Query::Direct { attr: Attr::Color, value: c.name().into() },
-        lang::Query::Material(m) => Query::Direct { attr: Attr::Material, value: m.name().into() },
+        lang::Query::Class(c) => Query::Direct {
+            attr: Attr::Class,
+            value: c.name().into(),
+        },
+        lang::Query::Color(c) => Query::Direct {
+            attr: Attr::Color,
+            value: c.name().into(),
+        },
+        lang::Query::Material(m) => Query::Direct {
+            attr: Attr::Material,
+            value: m.name().into(),
+        },
         lang::Query::SameAs(attr) => Query::SameAs { attr },
         lang::Query::Compare(prop, c) => Query::Compare {
             prop,
@@ -66,7 +78,9 @@ struct AnchorWant {
 
 impl AnchorWant {
     fn matches(&self, o: &ObjectSpec) -> bool {
-        self.class.is_none_or(|c| o.class == c) && self.color.is_none_or(|c| o.color == c) && self.material.is_none_or(|m| o.material == m)
+        self.class.is_none_or(|c| o.class == c)
+            && self.color.is_none_or(|c| o.color == c)
+            && self.material.is_none_or(|m| o.material == m)
     }
 }
 
@@ -100,7 +114,12 @@ fn check_feasible(kind: StructureKind, q: &Query, anchor: &AnchorWant) -> Result
 }
 
 fn stackable_list() -> String {
-    CLASSES.iter().filter(|c| objects::stackable(c)).copied().collect::<Vec<_>>().join(", ")
+    CLASSES
+        .iter()
+        .filter(|c| objects::stackable(c))
+        .copied()
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// An object drawn with the anchor's given features (a stackable class when the members
@@ -117,7 +136,13 @@ fn draw_anchor(r: &mut Rng, band: DimBand, want: &AnchorWant, stackable_class: b
 
 /// One attempt at the cast: the members (first), distractors and the anchor (last); and
 /// how many members.
-fn cast(kind: StructureKind, q: &Query, want: &AnchorWant, r: &mut Rng, band: DimBand) -> Result<(Vec<ObjectSpec>, usize, Option<usize>), Reject> {
+fn cast(
+    kind: StructureKind,
+    q: &Query,
+    want: &AnchorWant,
+    r: &mut Rng,
+    band: DimBand,
+) -> Result<(Vec<ObjectSpec>, usize, Option<usize>), Reject> {
     let n = match kind {
         StructureKind::Circle | StructureKind::Line => 3 + r.below(3),
         StructureKind::Tower => 2 + r.below(2),
@@ -144,7 +169,12 @@ fn cast(kind: StructureKind, q: &Query, want: &AnchorWant, r: &mut Rng, band: Di
             }
         }
         Query::SameAs { attr } => {
-            let a = draw_anchor(r, band, want, kind == StructureKind::Tower && *attr == Attr::Class);
+            let a = draw_anchor(
+                r,
+                band,
+                want,
+                kind == StructureKind::Tower && *attr == Attr::Class,
+            );
             let value = attr.of(&a).to_string();
             if *attr == Attr::Class {
                 classes = vec![Some(value.clone()); n];
@@ -174,7 +204,9 @@ fn cast(kind: StructureKind, q: &Query, want: &AnchorWant, r: &mut Rng, band: Di
                         break;
                     }
                 }
-                objs.push(found.ok_or(Reject("no object satisfies the comparison with this anchor"))?);
+                objs.push(found.ok_or(Reject(
+                    "no object satisfies the comparison with this anchor",
+                ))?);
             }
             for _ in 0..n_distract {
                 objs.push(distractor(r, band, |o| cmp.clearly_not(prop.of(o), av, m))?);
@@ -186,7 +218,11 @@ fn cast(kind: StructureKind, q: &Query, want: &AnchorWant, r: &mut Rng, band: Di
     Ok((objs, n, anchor))
 }
 
-fn distractor(r: &mut Rng, band: DimBand, ok: impl Fn(&ObjectSpec) -> bool) -> Result<ObjectSpec, Reject> {
+fn distractor(
+    r: &mut Rng,
+    band: DimBand,
+    ok: impl Fn(&ObjectSpec) -> bool,
+) -> Result<ObjectSpec, Reject> {
     for _ in 0..400 {
         let o = objects::random_object_in(r, band);
         if ok(&o) {
@@ -209,11 +245,22 @@ fn bounds(p: &ParsedInstruction) -> LayoutBounds {
 
 /// Builds the scene for `p` (`text`: the sentence, kept as the episode's instruction).
 /// Deterministic in `seed`. Errors say why the instruction cannot be staged.
-pub fn build(p: &ParsedInstruction, text: &str, seed: u64, vocab: &Vocab, original_comparators: bool, band: DimBand) -> Result<Instructed, String> {
+pub fn build(
+    p: &ParsedInstruction,
+    text: &str,
+    seed: u64,
+    vocab: &Vocab,
+    original_comparators: bool,
+    band: DimBand,
+) -> Result<Instructed, String> {
     let mut defaults = Vec::new();
     let mut pick = Rng::derive(seed, 0x1a57_0000);
     let shape = p.shape.unwrap_or_else(|| {
-        defaults.push(AppliedDefault { field: "shape", token: "shape:circle".into(), why: "no structure given" });
+        defaults.push(AppliedDefault {
+            field: "shape",
+            token: "shape:circle".into(),
+            why: "no structure given",
+        });
         lang::Shape::Circle
     });
     let kind = kind_of(shape);
@@ -224,25 +271,59 @@ pub fn build(p: &ParsedInstruction, text: &str, seed: u64, vocab: &Vocab, origin
         Some(q) => query_of(q),
         None => {
             let c = *pick.pick(&COLORS);
-            defaults.push(AppliedDefault { field: "query", token: format!("color:{c}"), why: "no objects named: a colour drawn from the seed" });
-            Query::Direct { attr: Attr::Color, value: c.into() }
+            defaults.push(AppliedDefault {
+                field: "query",
+                token: format!("color:{c}"),
+                why: "no objects named: a colour drawn from the seed",
+            });
+            Query::Direct {
+                attr: Attr::Color,
+                value: c.into(),
+            }
         }
     };
-    let want = AnchorWant { class: p.anchor.class.map(|c| c.name()), color: p.anchor.color.map(|c| c.name()), material: p.anchor.material.map(|m| m.name()) };
+    let want = AnchorWant {
+        class: p.anchor.class.map(|c| c.name()),
+        color: p.anchor.color.map(|c| c.name()),
+        material: p.anchor.material.map(|m| m.name()),
+    };
     check_feasible(kind, &query, &want)?;
     let b = bounds(p);
     if let Some((lo, hi)) = b.x.filter(|(lo, hi)| lo >= hi) {
-        return Err(format!("position_x:{} is out of the arm's reach ({lo:.2}..{hi:.2} m)", p.position_x.unwrap_or(0)));
+        return Err(format!(
+            "position_x:{} is out of the arm's reach ({lo:.2}..{hi:.2} m)",
+            p.position_x.unwrap_or(0)
+        ));
     }
     let mut last = "";
     for attempt in 0..ATTEMPTS {
         let mut r = Rng::derive(seed, 0x1a57_1000 + attempt);
-        match try_build(kind, &query, &want, &b, seed, text, &mut r, vocab, original_comparators, band) {
+        match try_build(
+            kind,
+            &query,
+            &want,
+            &b,
+            seed,
+            text,
+            &mut r,
+            vocab,
+            original_comparators,
+            band,
+        ) {
             Ok(s) => {
                 // fields the sentence left open took the scene's values: report them
-                for (field, given, i) in [("rotation", p.rotation.is_some(), 1), ("position_x", p.position_x.is_some(), 2), ("position_y", p.position_y.is_some(), 3), ("radius", p.radius.is_some(), 4)] {
+                for (field, given, i) in [
+                    ("rotation", p.rotation.is_some(), 1),
+                    ("position_x", p.position_x.is_some(), 2),
+                    ("position_y", p.position_y.is_some(), 3),
+                    ("radius", p.radius.is_some(), 4),
+                ] {
                     if !given && (field != "radius" || shape.has_radius()) {
-                        defaults.push(AppliedDefault { field, token: s.structured.structure[i].clone(), why: "not given: the scene's layout" });
+                        defaults.push(AppliedDefault {
+                            field,
+                            token: s.structured.structure[i].clone(),
+                            why: "not given: the scene's layout",
+                        });
                     }
                 }
                 if query.clone() != s.instruction.query {
@@ -250,7 +331,11 @@ pub fn build(p: &ParsedInstruction, text: &str, seed: u64, vocab: &Vocab, origin
                 }
                 if let Some(ai) = s.anchor {
                     let a = &s.objects[ai];
-                    for (field, given, v) in [("anchor class", want.class.is_some(), &a.class), ("anchor color", want.color.is_some(), &a.color), ("anchor material", want.material.is_some(), &a.material)] {
+                    for (field, given, v) in [
+                        ("anchor class", want.class.is_some(), &a.class),
+                        ("anchor color", want.color.is_some(), &a.color),
+                        ("anchor material", want.material.is_some(), &a.material),
+                    ] {
                         if !given {
                             let ty = field.trim_start_matches("anchor ");
                             defaults.push(AppliedDefault { field, token: format!("{ty}:{v}"), why: "not given: the anchor in the scene (the model reads all three)" });
@@ -258,7 +343,10 @@ pub fn build(p: &ParsedInstruction, text: &str, seed: u64, vocab: &Vocab, origin
                     }
                 }
                 check_tokens(p, &s)?;
-                return Ok(Instructed { scenario: s, defaults });
+                return Ok(Instructed {
+                    scenario: s,
+                    defaults,
+                });
             }
             Err(Reject(why)) => last = why,
         }
@@ -271,12 +359,26 @@ pub fn build(p: &ParsedInstruction, text: &str, seed: u64, vocab: &Vocab, origin
 /// The scene's tokens carry every field the sentence gave, unchanged.
 fn check_tokens(p: &ParsedInstruction, s: &Scenario) -> Result<(), String> {
     let st = &s.structured.selection;
-    let given = [(p.shape_token(), 0), (p.rotation_token(), 1), (p.position_x_token(), 2), (p.position_y_token(), 3), (p.radius_token(), 4), (p.query_token(), 5)];
-    let anchor = [(p.anchor.class.map(|c| c.token()), 6), (p.anchor.color.map(|c| c.token()), 7), (p.anchor.material.map(|m| m.token()), 8)];
+    let given = [
+        (p.shape_token(), 0),
+        (p.rotation_token(), 1),
+        (p.position_x_token(), 2),
+        (p.position_y_token(), 3),
+        (p.radius_token(), 4),
+        (p.query_token(), 5),
+    ];
+    let anchor = [
+        (p.anchor.class.map(|c| c.token()), 6),
+        (p.anchor.color.map(|c| c.token()), 7),
+        (p.anchor.material.map(|m| m.token()), 8),
+    ];
     for (tok, i) in given.into_iter().chain(anchor) {
         if let Some(t) = tok {
             if st[i] != t {
-                return Err(format!("internal: the scene's token {} differs from the instruction's {t}", st[i]));
+                return Err(format!(
+                    "internal: the scene's token {} differs from the instruction's {t}",
+                    st[i]
+                ));
             }
         }
     }
@@ -284,7 +386,18 @@ fn check_tokens(p: &ParsedInstruction, s: &Scenario) -> Result<(), String> {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn try_build(kind: StructureKind, q: &Query, want: &AnchorWant, b: &LayoutBounds, seed: u64, text: &str, r: &mut Rng, vocab: &Vocab, oc: bool, band: DimBand) -> Result<Scenario, Reject> {
+fn try_build(
+    kind: StructureKind,
+    q: &Query,
+    want: &AnchorWant,
+    b: &LayoutBounds,
+    seed: u64,
+    text: &str,
+    r: &mut Rng,
+    vocab: &Vocab,
+    oc: bool,
+    band: DimBand,
+) -> Result<Scenario, Reject> {
     let (objs, n, anchor) = cast(kind, q, want, r, band)?;
     // shuffle so that an object's index says nothing about its role
     let mut perm: Vec<usize> = (0..objs.len()).collect(); // new index -> cast index
@@ -302,7 +415,10 @@ fn try_build(kind: StructureKind, q: &Query, want: &AnchorWant, b: &LayoutBounds
         if scene::matches_query(q, o, a_obj) != query.contains(&i) {
             return Err(Reject("ambiguous selection"));
         }
-        if a_obj.is_some_and(|a| want.matches(o) || (a.class == o.class && a.color == o.color && a.material == o.material)) {
+        if a_obj.is_some_and(|a| {
+            want.matches(o)
+                || (a.class == o.class && a.color == o.color && a.material == o.material)
+        }) {
             return Err(Reject("anchor not unique"));
         }
     }
@@ -312,7 +428,20 @@ fn try_build(kind: StructureKind, q: &Query, want: &AnchorWant, b: &LayoutBounds
     let init = scene::initial_layout(&objects, &query, &goals, r)?;
     let all: Vec<&ObjectSpec> = objects.iter().collect();
     let initial = scene::settle(&all, &init, 0.5)?;
-    let instruction = Instruction { structure: params, query: q.clone() };
+    let instruction = Instruction {
+        structure: params,
+        query: q.clone(),
+    };
     let structured = scene::structured(&instruction, a_obj, vocab, oc);
-    Ok(Scenario { seed, objects, initial, query, goals, anchor, instruction, structured, text: text.to_string() })
+    Ok(Scenario {
+        seed,
+        objects,
+        initial,
+        query,
+        goals,
+        anchor,
+        instruction,
+        structured,
+        text: text.to_string(),
+    })
 }

@@ -8,9 +8,41 @@ use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
 
 pub const CLASSES: [&str; 35] = [
-    "Bag", "Basket", "BeerBottle", "Book", "Bottle", "Bowl", "Box", "Calculator", "Can", "Candle", "Cap", "CellPhone",
-    "Controller", "Cup", "Donut", "Flashlight", "Fork", "Glasses", "Hammer", "Jar", "Keyboard", "Knife", "Lamp", "Laptop",
-    "Marker", "Mouse", "Mug", "Pan", "Pen", "Plate", "Pot", "Remote", "Scissors", "Spoon", "Teapot",
+    "Bag",
+    "Basket",
+    "BeerBottle",
+    "Book",
+    "Bottle",
+    "Bowl",
+    "Box",
+    "Calculator",
+    "Can",
+    "Candle",
+    "Cap",
+    "CellPhone",
+    "Controller",
+    "Cup",
+    "Donut",
+    "Flashlight",
+    "Fork",
+    "Glasses",
+    "Hammer",
+    "Jar",
+    "Keyboard",
+    "Knife",
+    "Lamp",
+    "Laptop",
+    "Marker",
+    "Mouse",
+    "Mug",
+    "Pan",
+    "Pen",
+    "Plate",
+    "Pot",
+    "Remote",
+    "Scissors",
+    "Spoon",
+    "Teapot",
 ];
 pub const MATERIALS: [&str; 3] = ["glass", "metal", "plastic"];
 pub const COLORS: [&str; 6] = ["blue", "cyan", "green", "magenta", "red", "yellow"];
@@ -40,12 +72,24 @@ pub fn material_props(m: &str) -> (f32, f32, f32) {
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 pub enum Shape {
     /// Half extents.
-    Cuboid { hx: f32, hy: f32, hz: f32 },
+    Cuboid {
+        hx: f32,
+        hy: f32,
+        hz: f32,
+    },
     /// Upright cylinder (axis z), radius and half height.
-    Cylinder { r: f32, hh: f32 },
+    Cylinder {
+        r: f32,
+        hh: f32,
+    },
     /// Cylinder lying along x.
-    LyingCylinder { r: f32, hh: f32 },
-    Ball { r: f32 },
+    LyingCylinder {
+        r: f32,
+        hh: f32,
+    },
+    Ball {
+        r: f32,
+    },
 }
 
 /// One primitive of an object, centred at `offset` (object frame), turned `yaw` about z.
@@ -58,7 +102,11 @@ pub struct Part {
 
 impl Part {
     fn at(shape: Shape, x: f32, y: f32, z: f32) -> Self {
-        Part { shape, offset: [x, y, z], yaw: 0.0 }
+        Part {
+            shape,
+            offset: [x, y, z],
+            yaw: 0.0,
+        }
     }
     pub fn volume(&self) -> f32 {
         use std::f32::consts::PI;
@@ -100,10 +148,26 @@ pub struct ObjectSpec {
 }
 
 impl ObjectSpec {
-    fn finish(class: &str, color: &str, material: &str, parts: Vec<Part>, flat_top: bool, symmetry: u32) -> Self {
+    fn finish(
+        class: &str,
+        color: &str,
+        material: &str,
+        parts: Vec<Part>,
+        flat_top: bool,
+        symmetry: u32,
+    ) -> Self {
         let height = parts.iter().map(|p| p.top()).fold(0.0, f32::max);
         let volume = parts.iter().map(|p| p.volume()).sum();
-        ObjectSpec { class: class.into(), color: color.into(), material: material.into(), parts, height, volume, flat_top, symmetry }
+        ObjectSpec {
+            class: class.into(),
+            color: color.into(),
+            material: material.into(),
+            parts,
+            height,
+            volume,
+            flat_top,
+            symmetry,
+        }
     }
 
     /// Whether turning the object about its x axis leaves its shape unchanged: every part a
@@ -111,7 +175,9 @@ impl ObjectSpec {
     /// rolled is not tipped over.
     pub fn rolls_about_x(&self) -> bool {
         let axis = |p: &Part| match p.shape {
-            Shape::LyingCylinder { r, .. } if p.yaw == 0.0 && p.offset[1] == 0.0 => Some((r, p.offset[2])),
+            Shape::LyingCylinder { r, .. } if p.yaw == 0.0 && p.offset[1] == 0.0 => {
+                Some((r, p.offset[2]))
+            }
             _ => None,
         };
         let first = self.parts.first().and_then(axis);
@@ -153,7 +219,10 @@ impl ObjectSpec {
                 let e = p.half_extents();
                 [e[0], e[1]]
             })
-            .fold([0.0, 0.0], |a, b| if b[0] * b[1] > a[0] * a[1] { b } else { a })
+            .fold(
+                [0.0, 0.0],
+                |a, b| if b[0] * b[1] > a[0] * a[1] { b } else { a },
+            )
     }
 }
 
@@ -161,7 +230,16 @@ fn cyl(r: f32, h: f32, z0: f32) -> Part {
     Part::at(Shape::Cylinder { r, hh: h / 2.0 }, 0.0, 0.0, z0 + h / 2.0)
 }
 fn cuboid(lx: f32, ly: f32, lz: f32, x: f32, y: f32, z0: f32) -> Part {
-    Part::at(Shape::Cuboid { hx: lx / 2.0, hy: ly / 2.0, hz: lz / 2.0 }, x, y, z0 + lz / 2.0)
+    Part::at(
+        Shape::Cuboid {
+            hx: lx / 2.0,
+            hy: ly / 2.0,
+            hz: lz / 2.0,
+        },
+        x,
+        y,
+        z0 + lz / 2.0,
+    )
 }
 fn lying(r: f32, len: f32, x: f32, z0: f32) -> Part {
     Part::at(Shape::LyingCylinder { r, hh: len / 2.0 }, x, 0.0, z0 + r)
@@ -219,39 +297,103 @@ pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimB
     let (parts, flat, sym): (Vec<Part>, bool, u32) = match class {
         "Bag" => {
             let (w, d, h) = (u(0.08, 0.11), u(0.045, 0.06), u(0.05, 0.08));
-            (vec![cuboid(w, d, h, 0.0, 0.0, 0.0), cuboid(w * 0.6, 0.012, 0.02, 0.0, 0.0, h)], false, 2)
+            (
+                vec![
+                    cuboid(w, d, h, 0.0, 0.0, 0.0),
+                    cuboid(w * 0.6, 0.012, 0.02, 0.0, 0.0, h),
+                ],
+                false,
+                2,
+            )
         }
         "Basket" => {
             let (w, d, h) = (u(0.08, 0.1), u(0.05, 0.062), u(0.04, 0.06));
             (vec![cuboid(w, d, h, 0.0, 0.0, 0.0)], true, 2)
         }
         "BeerBottle" | "Bottle" => {
-            let (rr, h) = if class == "Bottle" { (u(0.025, 0.031), u(0.08, 0.12)) } else { (u(0.024, 0.028), u(0.09, 0.12)) };
-            (vec![cyl(rr, h, 0.0), cyl(rr * 0.45, u(0.03, 0.05), h)], false, 0)
+            let (rr, h) = if class == "Bottle" {
+                (u(0.025, 0.031), u(0.08, 0.12))
+            } else {
+                (u(0.024, 0.028), u(0.09, 0.12))
+            };
+            (
+                vec![cyl(rr, h, 0.0), cyl(rr * 0.45, u(0.03, 0.05), h)],
+                false,
+                0,
+            )
         }
-        "Book" => (vec![cuboid(u(0.09, 0.13), u(0.05, 0.062), u(0.025, 0.04), 0.0, 0.0, 0.0)], true, 2),
+        "Book" => (
+            vec![cuboid(
+                u(0.09, 0.13),
+                u(0.05, 0.062),
+                u(0.025, 0.04),
+                0.0,
+                0.0,
+                0.0,
+            )],
+            true,
+            2,
+        ),
         "Bowl" => (vec![cyl(u(0.028, 0.032), u(0.035, 0.05), 0.0)], true, 0),
         "Box" => {
             let s = u(0.045, 0.06);
-            (vec![cuboid(s * u(1.0, 1.4), s, u(0.035, 0.07), 0.0, 0.0, 0.0)], true, 2)
+            (
+                vec![cuboid(s * u(1.0, 1.4), s, u(0.035, 0.07), 0.0, 0.0, 0.0)],
+                true,
+                2,
+            )
         }
-        "Calculator" => (vec![cuboid(u(0.08, 0.1), u(0.05, 0.06), u(0.02, 0.028), 0.0, 0.0, 0.0)], true, 2),
+        "Calculator" => (
+            vec![cuboid(
+                u(0.08, 0.1),
+                u(0.05, 0.06),
+                u(0.02, 0.028),
+                0.0,
+                0.0,
+                0.0,
+            )],
+            true,
+            2,
+        ),
         "Can" => (vec![cyl(u(0.026, 0.031), u(0.06, 0.11), 0.0)], true, 0),
         "Candle" => (vec![cyl(u(0.02, 0.03), u(0.05, 0.1), 0.0)], true, 0),
         "Cap" => {
             let rr = u(0.028, 0.031);
-            (vec![cyl(rr, u(0.035, 0.045), 0.0), cuboid(0.03, rr * 1.6, 0.008, rr + 0.012, 0.0, 0.0)], false, 1)
+            (
+                vec![
+                    cyl(rr, u(0.035, 0.045), 0.0),
+                    cuboid(0.03, rr * 1.6, 0.008, rr + 0.012, 0.0, 0.0),
+                ],
+                false,
+                1,
+            )
         }
-        "CellPhone" => (vec![cuboid(u(0.09, 0.12), u(0.045, 0.055), 0.02, 0.0, 0.0, 0.0)], true, 2),
+        "CellPhone" => (
+            vec![cuboid(u(0.09, 0.12), u(0.045, 0.055), 0.02, 0.0, 0.0, 0.0)],
+            true,
+            2,
+        ),
         "Controller" => {
             let w = u(0.1, 0.12);
-            (vec![cuboid(w * 0.5, 0.05, 0.03, 0.0, 0.0, 0.0), cyl_at(0.025, 0.03, -w * 0.3), cyl_at(0.025, 0.03, w * 0.3)], false, 2)
+            (
+                vec![
+                    cuboid(w * 0.5, 0.05, 0.03, 0.0, 0.0, 0.0),
+                    cyl_at(0.025, 0.03, -w * 0.3),
+                    cyl_at(0.025, 0.03, w * 0.3),
+                ],
+                false,
+                2,
+            )
         }
         "Cup" => (vec![cyl(u(0.026, 0.031), u(0.06, 0.09), 0.0)], true, 0),
         "Donut" => (vec![cyl(u(0.028, 0.032), u(0.025, 0.035), 0.0)], true, 0),
         "Flashlight" => {
             let (rr, l) = (u(0.016, 0.02), u(0.11, 0.15));
-            (vec![lying(rr, l, 0.0, 0.0), lying(rr * 1.3, 0.03, l / 2.0, 0.0)], false, 1)
+            (
+                vec![lying(rr, l, 0.0, 0.0), lying(rr * 1.3, 0.03, l / 2.0, 0.0)],
+                false,
+                1,
+            )
         }
         "Fork" | "Knife" | "Spoon" => {
             let l = u(0.13, 0.16);
@@ -265,45 +407,131 @@ pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimB
             p.push(cuboid(l * 0.3, head_w, 0.018, l * 0.35, 0.0, 0.0));
             (p, false, 1)
         }
-        "Glasses" => (vec![cuboid(u(0.11, 0.13), 0.04, u(0.025, 0.03), 0.0, 0.0, 0.0)], false, 2),
+        "Glasses" => (
+            vec![cuboid(u(0.11, 0.13), 0.04, u(0.025, 0.03), 0.0, 0.0, 0.0)],
+            false,
+            2,
+        ),
         "Hammer" => {
             let l = u(0.13, 0.16);
-            (vec![cuboid(l, 0.025, 0.025, 0.0, 0.0, 0.0), cuboid(0.03, 0.05, 0.03, l / 2.0 - 0.015, 0.0, 0.0)], false, 1)
+            (
+                vec![
+                    cuboid(l, 0.025, 0.025, 0.0, 0.0, 0.0),
+                    cuboid(0.03, 0.05, 0.03, l / 2.0 - 0.015, 0.0, 0.0),
+                ],
+                false,
+                1,
+            )
         }
         "Jar" => {
             let (rr, h) = (u(0.028, 0.032), u(0.06, 0.09));
             (vec![cyl(rr, h, 0.0), cyl(rr * 0.85, 0.015, h)], true, 0)
         }
-        "Keyboard" => (vec![cuboid(u(0.16, 0.2), u(0.055, 0.062), 0.025, 0.0, 0.0, 0.0)], true, 2),
+        "Keyboard" => (
+            vec![cuboid(u(0.16, 0.2), u(0.055, 0.062), 0.025, 0.0, 0.0, 0.0)],
+            true,
+            2,
+        ),
         "Lamp" => {
             let h = u(0.1, 0.14);
-            (vec![cyl(0.032, 0.02, 0.0), cyl(0.008, h - 0.05, 0.02), cyl(0.03, 0.03, h - 0.03)], false, 0)
+            (
+                vec![
+                    cyl(0.032, 0.02, 0.0),
+                    cyl(0.008, h - 0.05, 0.02),
+                    cyl(0.03, 0.03, h - 0.03),
+                ],
+                false,
+                0,
+            )
         }
-        "Laptop" => (vec![cuboid(u(0.12, 0.15), u(0.055, 0.062), u(0.025, 0.03), 0.0, 0.0, 0.0)], true, 2),
+        "Laptop" => (
+            vec![cuboid(
+                u(0.12, 0.15),
+                u(0.055, 0.062),
+                u(0.025, 0.03),
+                0.0,
+                0.0,
+                0.0,
+            )],
+            true,
+            2,
+        ),
         "Marker" | "Pen" => {
-            let (rr, l) = if class == "Pen" { (0.011, u(0.11, 0.14)) } else { (u(0.013, 0.016), u(0.1, 0.13)) };
+            let (rr, l) = if class == "Pen" {
+                (0.011, u(0.11, 0.14))
+            } else {
+                (u(0.013, 0.016), u(0.1, 0.13))
+            };
             (vec![lying(rr, l, 0.0, 0.0)], false, 2)
         }
-        "Mouse" => (vec![cuboid(u(0.08, 0.1), u(0.05, 0.06), u(0.03, 0.04), 0.0, 0.0, 0.0)], true, 2),
+        "Mouse" => (
+            vec![cuboid(
+                u(0.08, 0.1),
+                u(0.05, 0.06),
+                u(0.03, 0.04),
+                0.0,
+                0.0,
+                0.0,
+            )],
+            true,
+            2,
+        ),
         "Mug" => {
             let (rr, h) = (u(0.027, 0.031), u(0.07, 0.09));
-            (vec![cyl(rr, h, 0.0), cuboid(0.02, 0.012, h * 0.6, rr + 0.008, 0.0, h * 0.2)], true, 1)
+            (
+                vec![
+                    cyl(rr, h, 0.0),
+                    cuboid(0.02, 0.012, h * 0.6, rr + 0.008, 0.0, h * 0.2),
+                ],
+                true,
+                1,
+            )
         }
         "Pan" => {
             let rr = u(0.029, 0.032);
-            (vec![cyl(rr, 0.03, 0.0), cuboid(0.07, 0.018, 0.015, rr + 0.033, 0.0, 0.012)], false, 1)
+            (
+                vec![
+                    cyl(rr, 0.03, 0.0),
+                    cuboid(0.07, 0.018, 0.015, rr + 0.033, 0.0, 0.012),
+                ],
+                false,
+                1,
+            )
         }
         "Plate" => (vec![cyl(u(0.03, 0.032), u(0.018, 0.022), 0.0)], true, 0),
         "Pot" => {
             let (rr, h) = (u(0.029, 0.032), u(0.05, 0.07));
-            (vec![cyl(rr, h, 0.0), cuboid(0.015, 0.02, 0.012, rr + 0.006, 0.0, h - 0.02), cuboid(0.015, 0.02, 0.012, -rr - 0.006, 0.0, h - 0.02)], true, 2)
+            (
+                vec![
+                    cyl(rr, h, 0.0),
+                    cuboid(0.015, 0.02, 0.012, rr + 0.006, 0.0, h - 0.02),
+                    cuboid(0.015, 0.02, 0.012, -rr - 0.006, 0.0, h - 0.02),
+                ],
+                true,
+                2,
+            )
         }
-        "Remote" => (vec![cuboid(u(0.12, 0.16), u(0.04, 0.05), 0.022, 0.0, 0.0, 0.0)], true, 2),
-        "Scissors" => (vec![cuboid(u(0.1, 0.13), 0.03, 0.02, 0.0, 0.0, 0.0), cuboid(0.035, 0.055, 0.02, -0.05, 0.0, 0.0)], false, 1),
+        "Remote" => (
+            vec![cuboid(u(0.12, 0.16), u(0.04, 0.05), 0.022, 0.0, 0.0, 0.0)],
+            true,
+            2,
+        ),
+        "Scissors" => (
+            vec![
+                cuboid(u(0.1, 0.13), 0.03, 0.02, 0.0, 0.0, 0.0),
+                cuboid(0.035, 0.055, 0.02, -0.05, 0.0, 0.0),
+            ],
+            false,
+            1,
+        ),
         "Teapot" => {
             let (rr, h) = (u(0.028, 0.031), u(0.06, 0.08));
             (
-                vec![cyl(rr, h, 0.0), cuboid(0.03, 0.012, 0.012, rr + 0.012, 0.0, h * 0.5), cuboid(0.012, 0.012, h * 0.5, -rr - 0.006, 0.0, h * 0.3)],
+                vec![
+                    cyl(rr, h, 0.0),
+                    cuboid(0.03, 0.012, 0.012, rr + 0.012, 0.0, h * 0.5),
+                    cuboid(0.012, 0.012, h * 0.5, -rr - 0.006, 0.0, h * 0.3),
+                ],
                 false,
                 1,
             )
@@ -334,7 +562,21 @@ pub fn random_object_in(r: &mut Rng, band: DimBand) -> ObjectSpec {
 pub fn stackable(class: &str) -> bool {
     matches!(
         class,
-        "Basket" | "Book" | "Bowl" | "Box" | "Calculator" | "Can" | "Candle" | "CellPhone" | "Cup" | "Donut" | "Laptop" | "Mouse" | "Plate" | "Remote" | "Keyboard"
+        "Basket"
+            | "Book"
+            | "Bowl"
+            | "Box"
+            | "Calculator"
+            | "Can"
+            | "Candle"
+            | "CellPhone"
+            | "Cup"
+            | "Donut"
+            | "Laptop"
+            | "Mouse"
+            | "Plate"
+            | "Remote"
+            | "Keyboard"
     )
 }
 
@@ -349,14 +591,30 @@ mod tests {
         assert_eq!(DimBand::Any.range(1.0, 2.0), (1.0, 2.0));
         // Any is the historical draw, bit for bit
         let (mut a, mut b) = (Rng::new(4), Rng::new(4));
-        assert_eq!(DimBand::Any.draw(&mut a, 0.026, 0.031), b.uniform_f32(0.026, 0.031));
+        assert_eq!(
+            DimBand::Any.draw(&mut a, 0.026, 0.031),
+            b.uniform_f32(0.026, 0.031)
+        );
         let mut r = Rng::new(6);
         for _ in 0..200 {
-            let (tr, te) = (make_in("Can", "red", "metal", &mut r, DimBand::Train), make_in("Can", "red", "metal", &mut r, DimBand::Test));
-            let Shape::Cylinder { r: r0, hh: h0 } = tr.parts[0].shape else { panic!() };
-            let Shape::Cylinder { r: r1, hh: h1 } = te.parts[0].shape else { panic!() };
-            assert!((0.026..=0.030 + 1e-6).contains(&r0) && (0.030 - 1e-6..=0.031).contains(&r1), "{r0} {r1}");
-            assert!((0.03..=0.05 + 1e-6).contains(&h0) && (0.05 - 1e-6..=0.055).contains(&h1), "{h0} {h1}");
+            let (tr, te) = (
+                make_in("Can", "red", "metal", &mut r, DimBand::Train),
+                make_in("Can", "red", "metal", &mut r, DimBand::Test),
+            );
+            let Shape::Cylinder { r: r0, hh: h0 } = tr.parts[0].shape else {
+                panic!()
+            };
+            let Shape::Cylinder { r: r1, hh: h1 } = te.parts[0].shape else {
+                panic!()
+            };
+            assert!(
+                (0.026..=0.030 + 1e-6).contains(&r0) && (0.030 - 1e-6..=0.031).contains(&r1),
+                "{r0} {r1}"
+            );
+            assert!(
+                (0.03..=0.05 + 1e-6).contains(&h0) && (0.05 - 1e-6..=0.055).contains(&h1),
+                "{h0} {h1}"
+            );
         }
     }
 
@@ -373,11 +631,24 @@ mod tests {
             for k in 0..30 {
                 let band = [DimBand::Any, DimBand::Train, DimBand::Test][k % 3];
                 let o = make_in(c, "red", "metal", &mut r, band);
-                assert!(o.height > 0.015 && hv.bin(o.height as f64).is_some(), "{c} height {}", o.height);
-                assert!(o.volume > 0.0 && vv.bin(o.volume as f64).is_some(), "{c} volume {}", o.volume);
+                assert!(
+                    o.height > 0.015 && hv.bin(o.height as f64).is_some(),
+                    "{c} height {}",
+                    o.height
+                );
+                assert!(
+                    o.volume > 0.0 && vv.bin(o.volume as f64).is_some(),
+                    "{c} volume {}",
+                    o.volume
+                );
                 let e = o.planar_half_extents();
                 assert!(2.0 * e[0].min(e[1]) <= 0.066, "{c} not graspable: {e:?}");
-                assert!(o.parts.iter().all(|p| p.offset[2] - p.half_extents()[2] >= -1e-6), "{c} below its support");
+                assert!(
+                    o.parts
+                        .iter()
+                        .all(|p| p.offset[2] - p.half_extents()[2] >= -1e-6),
+                    "{c} below its support"
+                );
             }
         }
     }

@@ -6,8 +6,8 @@
 //! floats). ASCII and both binary encodings are read; faces and other elements are ignored.
 //! A directory is read in file-name order, which is the object order of the output.
 
-use crate::sim::camera::ObjectCloud;
 use crate::rng::Rng;
+use crate::sim::camera::ObjectCloud;
 use ply_rs_bw::ply::{DefaultElement, Property};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -35,7 +35,11 @@ pub enum SceneError {
     /// A vertex element with no vertices.
     EmptyObject { file: PathBuf },
     /// A coordinate or colour that is NaN or infinite, or a list where a number belongs.
-    BadValue { file: PathBuf, vertex: usize, property: String },
+    BadValue {
+        file: PathBuf,
+        vertex: usize,
+        property: String,
+    },
     /// A float colour outside [0, 1].
     ColourRange { file: PathBuf, vertex: usize },
     /// Only some of `red`, `green`, `blue` present.
@@ -77,37 +81,78 @@ fn scalar(p: &Property) -> Option<(f64, bool)> {
 /// Reads one object's PLY file.
 pub fn read_object(file: &Path) -> Result<UserObject, SceneError> {
     let f = file.to_path_buf();
-    let bytes = std::fs::read(file).map_err(|e| SceneError::Io { file: f.clone(), message: e.to_string() })?;
+    let bytes = std::fs::read(file).map_err(|e| SceneError::Io {
+        file: f.clone(),
+        message: e.to_string(),
+    })?;
     if !bytes.starts_with(b"ply") {
-        return Err(SceneError::NotPly { file: f, message: "it does not start with `ply`".into() });
+        return Err(SceneError::NotPly {
+            file: f,
+            message: "it does not start with `ply`".into(),
+        });
     }
     let parser = ply_rs_bw::parser::Parser::<DefaultElement>::new();
-    let ply = parser.read_ply(&mut bytes.as_slice()).map_err(|e| SceneError::NotPly { file: f.clone(), message: e.to_string() })?;
+    let ply = parser
+        .read_ply(&mut bytes.as_slice())
+        .map_err(|e| SceneError::NotPly {
+            file: f.clone(),
+            message: e.to_string(),
+        })?;
     let Some(def) = ply.header.elements.get("vertex") else {
-        return Err(SceneError::MissingProperty { file: f, property: "vertex".into() });
+        return Err(SceneError::MissingProperty {
+            file: f,
+            property: "vertex".into(),
+        });
     };
     for axis in ["x", "y", "z"] {
         if !def.properties.contains_key(axis) {
-            return Err(SceneError::MissingProperty { file: f, property: axis.into() });
+            return Err(SceneError::MissingProperty {
+                file: f,
+                property: axis.into(),
+            });
         }
     }
-    let colours = ["red", "green", "blue"].iter().filter(|c| def.properties.contains_key(**c)).count();
+    let colours = ["red", "green", "blue"]
+        .iter()
+        .filter(|c| def.properties.contains_key(**c))
+        .count();
     if colours != 0 && colours != 3 {
         return Err(SceneError::PartialColour { file: f });
     }
-    let vertices = ply.payload.get("vertex").map(|v| v.as_slice()).unwrap_or(&[]);
+    let vertices = ply
+        .payload
+        .get("vertex")
+        .map(|v| v.as_slice())
+        .unwrap_or(&[]);
     if vertices.is_empty() {
         return Err(SceneError::EmptyObject { file: f });
     }
-    let value = |vertex: usize, e: &DefaultElement, name: &str| -> Result<(f64, bool), SceneError> {
-        e.get(name).and_then(scalar).filter(|(v, _)| v.is_finite()).ok_or_else(|| SceneError::BadValue { file: f.clone(), vertex, property: name.into() })
-    };
+    let value =
+        |vertex: usize, e: &DefaultElement, name: &str| -> Result<(f64, bool), SceneError> {
+            e.get(name)
+                .and_then(scalar)
+                .filter(|(v, _)| v.is_finite())
+                .ok_or_else(|| SceneError::BadValue {
+                    file: f.clone(),
+                    vertex,
+                    property: name.into(),
+                })
+        };
     let mut xyz = Vec::with_capacity(vertices.len());
     let mut rgb = Vec::new();
     for (i, e) in vertices.iter().enumerate() {
-        let p = [value(i, e, "x")?.0, value(i, e, "y")?.0, value(i, e, "z")?.0].map(|v| v as f32);
+        let p = [
+            value(i, e, "x")?.0,
+            value(i, e, "y")?.0,
+            value(i, e, "z")?.0,
+        ]
+        .map(|v| v as f32);
         if p.iter().any(|v| !v.is_finite()) {
-            return Err(SceneError::BadValue { file: f.clone(), vertex: i, property: "x, y or z (beyond f32)".into() });
+            return Err(SceneError::BadValue {
+                file: f.clone(),
+                vertex: i,
+                property: "x, y or z (beyond f32)".into(),
+            });
         }
         xyz.push(p);
         if colours == 3 {
@@ -119,13 +164,20 @@ pub fn read_object(file: &Path) -> Result<UserObject, SceneError> {
                 } else if (0.0..=1.0).contains(&v) {
                     v as f32
                 } else {
-                    return Err(SceneError::ColourRange { file: f.clone(), vertex: i });
+                    return Err(SceneError::ColourRange {
+                        file: f.clone(),
+                        vertex: i,
+                    });
                 };
             }
             rgb.push(c);
         }
     }
-    Ok(UserObject { file: f, xyz, rgb: (colours == 3).then_some(rgb) })
+    Ok(UserObject {
+        file: f,
+        xyz,
+        rgb: (colours == 3).then_some(rgb),
+    })
 }
 
 /// Reads a scene: every `.ply` file of a directory (in file-name order), or the files given.
@@ -133,8 +185,16 @@ pub fn read_scene(paths: &[PathBuf]) -> Result<Vec<UserObject>, SceneError> {
     let mut files = Vec::new();
     for p in paths {
         if p.is_dir() {
-            let rd = std::fs::read_dir(p).map_err(|e| SceneError::Io { file: p.clone(), message: e.to_string() })?;
-            let mut found: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|f| f.is_file() && f.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply"))).collect();
+            let rd = std::fs::read_dir(p).map_err(|e| SceneError::Io {
+                file: p.clone(),
+                message: e.to_string(),
+            })?;
+            let mut found: Vec<PathBuf> = rd
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| {
+                    f.is_file() && f.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply"))
+                })
+                .collect();
             if found.is_empty() {
                 return Err(SceneError::NoObjects { path: p.clone() });
             }
@@ -145,7 +205,9 @@ pub fn read_scene(paths: &[PathBuf]) -> Result<Vec<UserObject>, SceneError> {
         }
     }
     if files.is_empty() {
-        return Err(SceneError::NoObjects { path: PathBuf::from(".") });
+        return Err(SceneError::NoObjects {
+            path: PathBuf::from("."),
+        });
     }
     files.iter().map(|f| read_object(f)).collect()
 }
@@ -186,7 +248,11 @@ pub fn resample(o: &UserObject, num_pts: usize, seed: u64, index: usize) -> Obje
     };
     ObjectCloud {
         xyz: chosen.iter().map(|&i| o.xyz[i]).collect(),
-        rgb: o.rgb.as_ref().map(|c| chosen.iter().map(|&i| c[i]).collect()).unwrap_or_default(),
+        rgb: o
+            .rgb
+            .as_ref()
+            .map(|c| chosen.iter().map(|&i| c[i]).collect())
+            .unwrap_or_default(),
         observed: n,
     }
 }
@@ -214,11 +280,17 @@ mod tests {
     fn ascii_and_binary_files_read_the_same_points() {
         let d = tmp("enc");
         let a = read_object(&write(&d, "a.ply", ASCII.as_bytes())).unwrap();
-        assert_eq!(a.xyz, vec![[0.5, 0.1, 0.02], [0.51, 0.1, 0.03], [0.5, 0.11, 0.0]]);
+        assert_eq!(
+            a.xyz,
+            vec![[0.5, 0.1, 0.02], [0.51, 0.1, 0.03], [0.5, 0.11, 0.0]]
+        );
         assert_eq!(a.rgb.as_ref().unwrap()[1], [1.0, 0.0, 0.2]);
         // binary little endian, double coordinates and float colours, no faces
         let mut b = b"ply\nformat binary_little_endian 1.0\ncomment from a test\nelement vertex 2\nproperty double x\nproperty double y\nproperty double z\nproperty float red\nproperty float green\nproperty float blue\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
-        for (p, c) in [([0.5f64, 0.1, 0.02], [1.0f32, 0.0, 0.0]), ([0.6, -0.2, 0.05], [0.0, 0.5, 1.0])] {
+        for (p, c) in [
+            ([0.5f64, 0.1, 0.02], [1.0f32, 0.0, 0.0]),
+            ([0.6, -0.2, 0.05], [0.0, 0.5, 1.0]),
+        ] {
             p.iter().for_each(|v| b.extend(v.to_le_bytes()));
             c.iter().for_each(|v| b.extend(v.to_le_bytes()));
         }
@@ -236,25 +308,77 @@ mod tests {
         // a directory reads in file-name order, other files skipped
         write(&d, "notes.txt", b"not an object");
         let scene = read_scene(std::slice::from_ref(&d)).unwrap();
-        assert_eq!(scene.iter().map(|o| o.file.file_name().unwrap().to_str().unwrap()).collect::<Vec<_>>(), ["a.ply", "b.ply"]);
+        assert_eq!(
+            scene
+                .iter()
+                .map(|o| o.file.file_name().unwrap().to_str().unwrap())
+                .collect::<Vec<_>>(),
+            ["a.ply", "b.ply"]
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]
     fn each_bad_file_gets_its_own_error_naming_the_file() {
         let d = tmp("bad");
-        let header = |props: &str, n: usize| format!("ply\nformat ascii 1.0\nelement vertex {n}\n{props}end_header\n");
+        let header = |props: &str, n: usize| {
+            format!("ply\nformat ascii 1.0\nelement vertex {n}\n{props}end_header\n")
+        };
         let xyz = "property float x\nproperty float y\nproperty float z\n";
         type Case = (&'static str, String, fn(&SceneError) -> bool);
         let cases: Vec<Case> = vec![
-            ("text.ply", "hello".into(), |e| matches!(e, SceneError::NotPly { .. })),
-            ("trunc.ply", format!("{}0.1 0.2\n", header(xyz, 2)), |e| matches!(e, SceneError::NotPly { .. })),
-            ("noz.ply", format!("{}0.1 0.2\n", header("property float x\nproperty float y\n", 1)), |e| matches!(e, SceneError::MissingProperty { property, .. } if property == "z")),
-            ("empty.ply", header(xyz, 0), |e| matches!(e, SceneError::EmptyObject { .. })),
-            ("nan.ply", format!("{}0.1 nan 0.2\n", header(xyz, 1)), |e| matches!(e, SceneError::BadValue { .. } | SceneError::NotPly { .. })),
-            ("inf.ply", format!("{}0.1 0.2 1e300\n", header("property double x\nproperty double y\nproperty double z\n", 1)), |e| matches!(e, SceneError::BadValue { vertex: 0, .. })),
-            ("colour.ply", format!("{}0.1 0.2 0.3 2.0 0 0\n", header(&format!("{xyz}property float red\nproperty float green\nproperty float blue\n"), 1)), |e| matches!(e, SceneError::ColourRange { vertex: 0, .. })),
-            ("partial.ply", format!("{}0.1 0.2 0.3 9\n", header(&format!("{xyz}property uchar red\n"), 1)), |e| matches!(e, SceneError::PartialColour { .. })),
+            ("text.ply", "hello".into(), |e| {
+                matches!(e, SceneError::NotPly { .. })
+            }),
+            ("trunc.ply", format!("{}0.1 0.2\n", header(xyz, 2)), |e| {
+                matches!(e, SceneError::NotPly { .. })
+            }),
+            (
+                "noz.ply",
+                format!(
+                    "{}0.1 0.2\n",
+                    header("property float x\nproperty float y\n", 1)
+                ),
+                |e| matches!(e, SceneError::MissingProperty { property, .. } if property == "z"),
+            ),
+            ("empty.ply", header(xyz, 0), |e| {
+                matches!(e, SceneError::EmptyObject { .. })
+            }),
+            ("nan.ply", format!("{}0.1 nan 0.2\n", header(xyz, 1)), |e| {
+                matches!(e, SceneError::BadValue { .. } | SceneError::NotPly { .. })
+            }),
+            (
+                "inf.ply",
+                format!(
+                    "{}0.1 0.2 1e300\n",
+                    header(
+                        "property double x\nproperty double y\nproperty double z\n",
+                        1
+                    )
+                ),
+                |e| matches!(e, SceneError::BadValue { vertex: 0, .. }),
+            ),
+            (
+                "colour.ply",
+                format!(
+                    "{}0.1 0.2 0.3 2.0 0 0\n",
+                    header(
+                        &format!(
+                            "{xyz}property float red\nproperty float green\nproperty float blue\n"
+                        ),
+                        1
+                    )
+                ),
+                |e| matches!(e, SceneError::ColourRange { vertex: 0, .. }),
+            ),
+            (
+                "partial.ply",
+                format!(
+                    "{}0.1 0.2 0.3 9\n",
+                    header(&format!("{xyz}property uchar red\n"), 1)
+                ),
+                |e| matches!(e, SceneError::PartialColour { .. }),
+            ),
         ];
         for (name, body, ok) in cases {
             let p = write(&d, name, body.as_bytes());
@@ -263,16 +387,25 @@ mod tests {
             assert!(e.to_string().contains(name), "{name}: {e}");
         }
         let missing = read_object(&d.join("absent.ply")).unwrap_err();
-        assert!(matches!(missing, SceneError::Io { .. }) && missing.to_string().contains("absent.ply"));
+        assert!(
+            matches!(missing, SceneError::Io { .. }) && missing.to_string().contains("absent.ply")
+        );
         let empty_dir = tmp("emptydir");
-        assert!(matches!(read_scene(std::slice::from_ref(&empty_dir)), Err(SceneError::NoObjects { .. })));
+        assert!(matches!(
+            read_scene(std::slice::from_ref(&empty_dir)),
+            Err(SceneError::NoObjects { .. })
+        ));
         let _ = std::fs::remove_dir_all(&d);
         let _ = std::fs::remove_dir_all(&empty_dir);
     }
 
     #[test]
     fn resampling_gives_the_model_count_deterministically() {
-        let o = UserObject { file: "o.ply".into(), xyz: (0..10).map(|i| [i as f32, 0.0, 0.0]).collect(), rgb: None };
+        let o = UserObject {
+            file: "o.ply".into(),
+            xyz: (0..10).map(|i| [i as f32, 0.0, 0.0]).collect(),
+            rgb: None,
+        };
         for n in [4, 10, 25] {
             let a = resample(&o, n, 7, 2);
             assert_eq!(a.xyz.len(), n);

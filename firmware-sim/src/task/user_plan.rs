@@ -39,15 +39,29 @@ impl PlanInstruction {
     /// the same defaults as for flags.
     pub fn from_english(text: &str) -> Result<Self, String> {
         let p = structformer_runtime::language::parse(text).map_err(|e| e.to_string())?;
-        let shape = p.shape.ok_or("the sentence names no structure (circle, line, tower or table setting)")?;
-        let query = p.query.ok_or("the sentence does not say which objects to move")?;
+        let shape = p
+            .shape
+            .ok_or("the sentence names no structure (circle, line, tower or table setting)")?;
+        let query = p
+            .query
+            .ok_or("the sentence does not say which objects to move")?;
         let select = match query.token().split_once(':') {
             Some((ty, "MASK")) => format!("same:{ty}"),
             _ => query.token().to_string(),
         };
-        let word = |words: &[&str], b: Option<u8>| b.and_then(|b| words.get(b as usize)).map(|w| w.to_string());
+        let word = |words: &[&str], b: Option<u8>| {
+            b.and_then(|b| words.get(b as usize)).map(|w| w.to_string())
+        };
         let a = p.anchor;
-        let anchor = [a.class.map(|c| c.token()), a.color.map(|c| c.token()), a.material.map(|m| m.token())].into_iter().flatten().map(String::from).collect();
+        let anchor = [
+            a.class.map(|c| c.token()),
+            a.color.map(|c| c.token()),
+            a.material.map(|m| m.token()),
+        ]
+        .into_iter()
+        .flatten()
+        .map(String::from)
+        .collect();
         Ok(PlanInstruction {
             shape: shape.name().to_string(),
             size: word(&SIZE_WORDS, p.radius),
@@ -68,9 +82,21 @@ pub struct Tokens {
     pub defaults: Vec<String>,
 }
 
-fn word_bin(field: &str, given: &Option<String>, words: &[&str], default: &str, defaults: &mut Vec<String>) -> Result<usize, String> {
-    let w = given.as_deref().map(str::to_lowercase).unwrap_or_else(|| default.to_string());
-    let b = words.iter().position(|x| *x == w).ok_or_else(|| format!("--{field} {w}: expected one of {}", words.join(", ")))?;
+fn word_bin(
+    field: &str,
+    given: &Option<String>,
+    words: &[&str],
+    default: &str,
+    defaults: &mut Vec<String>,
+) -> Result<usize, String> {
+    let w = given
+        .as_deref()
+        .map(str::to_lowercase)
+        .unwrap_or_else(|| default.to_string());
+    let b = words
+        .iter()
+        .position(|x| *x == w)
+        .ok_or_else(|| format!("--{field} {w}: expected one of {}", words.join(", ")))?;
     if given.is_none() {
         defaults.push(format!("{field} {default} (not given)"));
     }
@@ -86,12 +112,21 @@ impl PlanInstruction {
             "line" | "row" => "line",
             "tower" | "stack" => "tower",
             "dinner" | "table-setting" | "table_setting" => "dinner",
-            s => return Err(format!("--shape {s}: expected circle, line, tower or dinner (the table setting)")),
+            s => {
+                return Err(format!(
+                    "--shape {s}: expected circle, line, tower or dinner (the table setting)"
+                ))
+            }
         };
         let radius = if matches!(shape, "circle" | "line") {
-            format!("radius:{}", word_bin("size", &self.size, &SIZE_WORDS, "medium", &mut defaults)?)
+            format!(
+                "radius:{}",
+                word_bin("size", &self.size, &SIZE_WORDS, "medium", &mut defaults)?
+            )
         } else if let Some(s) = &self.size {
-            return Err(format!("--size {s}: a {shape} has no size (only circles and lines do)"));
+            return Err(format!(
+                "--size {s}: a {shape} has no size (only circles and lines do)"
+            ));
         } else {
             "PAD".to_string()
         };
@@ -102,28 +137,65 @@ impl PlanInstruction {
         let ty = if ty == "volume" { "volumn" } else { ty };
         let (query, needs_anchor) = match ty {
             "color" | "material" | "class" => (format!("{ty}:{value}"), false),
-            "same" if ["color", "material", "class"].contains(&value) => (format!("{value}:MASK"), true),
-            "same" => return Err(format!("--select same:{value}: expected same:color, same:material or same:class")),
-            "height" | "volumn" if ["less", "greater", "equal"].contains(&value) => (format!("{ty}:{value}"), true),
-            "height" | "volumn" => return Err(format!("--select {}: expected less, greater or equal", self.select)),
-            _ => return Err(format!("--select {}: unknown type `{ty}` (color, material, class, same, height, volume)", self.select)),
+            "same" if ["color", "material", "class"].contains(&value) => {
+                (format!("{value}:MASK"), true)
+            }
+            "same" => {
+                return Err(format!(
+                    "--select same:{value}: expected same:color, same:material or same:class"
+                ))
+            }
+            "height" | "volumn" if ["less", "greater", "equal"].contains(&value) => {
+                (format!("{ty}:{value}"), true)
+            }
+            "height" | "volumn" => {
+                return Err(format!(
+                    "--select {}: expected less, greater or equal",
+                    self.select
+                ))
+            }
+            _ => {
+                return Err(format!(
+                "--select {}: unknown type `{ty}` (color, material, class, same, height, volume)",
+                self.select
+            ))
+            }
         };
         if v.id(&query).is_none() || query.ends_with(":MASK") && !needs_anchor {
-            return Err(format!("--select {}: `{value}` is not in the vocabulary{}", self.select, choices(v, ty)));
+            return Err(format!(
+                "--select {}: `{value}` is not in the vocabulary{}",
+                self.select,
+                choices(v, ty)
+            ));
         }
         let mut anchor = ["PAD".to_string(), "PAD".to_string(), "PAD".to_string()];
         if needs_anchor {
             if self.anchor.is_empty() {
-                return Err(format!("--select {}: needs --anchor (e.g. --anchor class:Mug,color:red)", self.select));
+                return Err(format!(
+                    "--select {}: needs --anchor (e.g. --anchor class:Mug,color:red)",
+                    self.select
+                ));
             }
             for (k, ty) in ["class", "color", "material"].iter().enumerate() {
                 anchor[k] = format!("{ty}:MASK");
             }
             for a in &self.anchor {
-                let (aty, aval) = a.split_once(':').ok_or_else(|| format!("--anchor {a}: expected TYPE:VALUE"))?;
-                let k = ["class", "color", "material"].iter().position(|t| *t == aty).ok_or_else(|| format!("--anchor {a}: the anchor is described by class, color and material"))?;
+                let (aty, aval) = a
+                    .split_once(':')
+                    .ok_or_else(|| format!("--anchor {a}: expected TYPE:VALUE"))?;
+                let k = ["class", "color", "material"]
+                    .iter()
+                    .position(|t| *t == aty)
+                    .ok_or_else(|| {
+                        format!(
+                            "--anchor {a}: the anchor is described by class, color and material"
+                        )
+                    })?;
                 if v.id(a).is_none() || aval == "MASK" {
-                    return Err(format!("--anchor {a}: `{aval}` is not in the vocabulary{}", choices(v, aty)));
+                    return Err(format!(
+                        "--anchor {a}: `{aval}` is not in the vocabulary{}",
+                        choices(v, aty)
+                    ));
                 }
                 anchor[k] = a.clone();
             }
@@ -141,27 +213,49 @@ impl PlanInstruction {
             anchor[1].clone(),
             anchor[2].clone(),
         ];
-        Ok(Tokens { selection, defaults })
+        Ok(Tokens {
+            selection,
+            defaults,
+        })
     }
 }
 
 /// The `plan` flags that say what a 9-token selection sentence says (the inverse of
 /// [`PlanInstruction::tokens`] for the sentences the generator writes).
 pub fn flags_for(tokens: &[String; 9]) -> Vec<String> {
-    let bin = |t: &str| t.split(':').nth(1).and_then(|b| b.parse::<usize>().ok()).unwrap_or(0);
+    let bin = |t: &str| {
+        t.split(':')
+            .nth(1)
+            .and_then(|b| b.parse::<usize>().ok())
+            .unwrap_or(0)
+    };
     let word = |words: &[&str], t: &str| words.get(bin(t)).copied().unwrap_or("?").to_string();
-    let mut f = vec!["--shape".into(), tokens[0].trim_start_matches("shape:").to_string()];
+    let mut f = vec![
+        "--shape".into(),
+        tokens[0].trim_start_matches("shape:").to_string(),
+    ];
     if tokens[4] != "PAD" {
         f.extend(["--size".into(), word(&SIZE_WORDS, &tokens[4])]);
     }
-    f.extend(["--x".into(), word(&X_WORDS, &tokens[2]), "--y".into(), word(&Y_WORDS, &tokens[3]), "--facing".into(), word(&ROT_WORDS, &tokens[1])]);
+    f.extend([
+        "--x".into(),
+        word(&X_WORDS, &tokens[2]),
+        "--y".into(),
+        word(&Y_WORDS, &tokens[3]),
+        "--facing".into(),
+        word(&ROT_WORDS, &tokens[1]),
+    ]);
     let select = match tokens[5].split_once(':') {
         Some((t, "MASK")) => format!("same:{t}"),
         Some(("volumn", c)) => format!("volume:{c}"),
         _ => tokens[5].clone(),
     };
     f.extend(["--select".into(), select]);
-    let anchor: Vec<&str> = tokens[6..].iter().filter(|t| *t != "PAD" && !t.ends_with(":MASK")).map(|t| t.as_str()).collect();
+    let anchor: Vec<&str> = tokens[6..]
+        .iter()
+        .filter(|t| *t != "PAD" && !t.ends_with(":MASK"))
+        .map(|t| t.as_str())
+        .collect();
     if !anchor.is_empty() {
         f.extend(["--anchor".into(), anchor.join(",")]);
     }
@@ -170,43 +264,81 @@ pub fn flags_for(tokens: &[String; 9]) -> Vec<String> {
 
 fn choices(v: &Vocab, ty: &str) -> String {
     match v.types.iter().find(|(t, _)| t == ty) {
-        Some((_, crate::task::vocab::TypeDef::Discrete(values))) => format!(" (one of {})", values.join(", ")),
+        Some((_, crate::task::vocab::TypeDef::Discrete(values))) => {
+            format!(" (one of {})", values.join(", "))
+        }
         _ => String::new(),
     }
 }
 
 /// Runs the model on the scene and builds the JSON answer. `seed` drives the resampling of
 /// clouds to the model's point count.
-pub fn plan(model_bytes: &[u8], objects: &[UserObject], tokens: &Tokens, seed: u64) -> Result<Value, String> {
+pub fn plan(
+    model_bytes: &[u8],
+    objects: &[UserObject],
+    tokens: &Tokens,
+    seed: u64,
+) -> Result<Value, String> {
     let model = Model::load(model_bytes).map_err(|e| format!("model file: {e}"))?;
     let (Some(sc), Some(pc)) = (model.selection_config(), model.pose_config()) else {
-        return Err("model file: `plan` needs both networks (selection and pose) in one .sfw".into());
+        return Err(
+            "model file: `plan` needs both networks (selection and pose) in one .sfw".into(),
+        );
     };
     if sc.num_pts != pc.num_pts {
-        return Err(format!("model file: the networks take different clouds ({} and {} points)", sc.num_pts, pc.num_pts));
+        return Err(format!(
+            "model file: the networks take different clouds ({} and {} points)",
+            sc.num_pts, pc.num_pts
+        ));
     }
     if objects.len() > MAX_OBJECTS {
-        return Err(format!("{} objects: the model takes at most {MAX_OBJECTS} (the selection network's maximum)", objects.len()));
+        return Err(format!(
+            "{} objects: the model takes at most {MAX_OBJECTS} (the selection network's maximum)",
+            objects.len()
+        ));
     }
     let num_pts = sc.num_pts as usize;
     let needs_rgb = sc.use_rgb;
     if let Some(o) = objects.iter().find(|o| needs_rgb && o.rgb.is_none()) {
-        return Err(format!("{}: no colours (red, green, blue), which the selection network needs", o.file.display()));
+        return Err(format!(
+            "{}: no colours (red, green, blue), which the selection network needs",
+            o.file.display()
+        ));
     }
-    let clouds: Vec<crate::sim::camera::ObjectCloud> = objects.iter().enumerate().map(|(i, o)| resample(o, num_pts, seed, i)).collect();
+    let clouds: Vec<crate::sim::camera::ObjectCloud> = objects
+        .iter()
+        .enumerate()
+        .map(|(i, o)| resample(o, num_pts, seed, i))
+        .collect();
     // ids from the model file's own vocabulary (a model trained elsewhere may number them
     // differently from models/type_vocabs.json)
     let tok = model.tokenizer().map_err(|e| format!("model file: {e}"))?;
     let mut sentence = [0u32; 9];
     for (k, t) in tokens.selection.iter().enumerate() {
         if let Some((ty, value)) = t.split_once(':') {
-            sentence[k] = tok.lookup(ty, value).map_err(|_| format!("the model's vocabulary has no token {t}"))?;
+            sentence[k] = tok
+                .lookup(ty, value)
+                .map_err(|_| format!("the model's vocabulary has no token {t}"))?;
         }
     }
-    let inputs: Vec<ObjectCloud> = clouds.iter().map(|c| ObjectCloud { xyz: &c.xyz, rgb: if c.rgb.is_empty() { None } else { Some(&c.rgb) } }).collect();
+    let inputs: Vec<ObjectCloud> = clouds
+        .iter()
+        .map(|c| ObjectCloud {
+            xyz: &c.xyz,
+            rgb: if c.rgb.is_empty() { None } else { Some(&c.rgb) },
+        })
+        .collect();
     let mut arena = vec![0u8; model.arena_bytes()];
     let mut poses = [PoseOutput::default()];
-    let out = model.rearrange(&mut arena, &inputs, &sentence, Sampling::Deterministic, &mut poses).map_err(|e| format!("runtime: {e}"))?;
+    let out = model
+        .rearrange(
+            &mut arena,
+            &inputs,
+            &sentence,
+            Sampling::Deterministic,
+            &mut poses,
+        )
+        .map_err(|e| format!("runtime: {e}"))?;
     let pose = &poses[0];
     let name = |i: usize| objects[i].file.display().to_string();
     let per_object: Vec<Value> = objects
@@ -229,8 +361,11 @@ pub fn plan(model_bytes: &[u8], objects: &[UserObject], tokens: &Tokens, seed: u
         .enumerate()
         .map(|(k, &q)| {
             let q = q as usize;
-            let mv = move_from_structformer(q, &pose.structure, &pose.objects[k], pose.centroids[k]);
-            let Target::Motion { from, to, yaw } = mv.target else { unreachable!("move_from_structformer gives a motion") };
+            let mv =
+                move_from_structformer(q, &pose.structure, &pose.objects[k], pose.centroids[k]);
+            let Target::Motion { from, to, yaw } = mv.target else {
+                unreachable!("move_from_structformer gives a motion")
+            };
             let w = &pose.world[k];
             json!({
                 "order": k,
@@ -260,22 +395,73 @@ mod tests {
     use super::*;
 
     fn ins(shape: &str, select: &str, anchor: &[&str]) -> PlanInstruction {
-        PlanInstruction { shape: shape.into(), select: select.into(), anchor: anchor.iter().map(|s| s.to_string()).collect(), ..Default::default() }
+        PlanInstruction {
+            shape: shape.into(),
+            select: select.into(),
+            anchor: anchor.iter().map(|s| s.to_string()).collect(),
+            ..Default::default()
+        }
     }
 
     #[test]
     fn words_become_the_generator_tokens_with_defaults_reported() {
         let v = Vocab::project();
-        let t = PlanInstruction { size: Some("large".into()), x: Some("top".into()), y: Some("left".into()), facing: Some("west".into()), ..ins("circle", "color:blue", &[]) }.tokens(&v).unwrap();
-        assert_eq!(t.selection, ["shape:circle", "rotation:3", "position_x:2", "position_y:2", "radius:2", "color:blue", "PAD", "PAD", "PAD"].map(String::from));
+        let t = PlanInstruction {
+            size: Some("large".into()),
+            x: Some("top".into()),
+            y: Some("left".into()),
+            facing: Some("west".into()),
+            ..ins("circle", "color:blue", &[])
+        }
+        .tokens(&v)
+        .unwrap();
+        assert_eq!(
+            t.selection,
+            [
+                "shape:circle",
+                "rotation:3",
+                "position_x:2",
+                "position_y:2",
+                "radius:2",
+                "color:blue",
+                "PAD",
+                "PAD",
+                "PAD"
+            ]
+            .map(String::from)
+        );
         assert!(t.defaults.is_empty());
-        let t = ins("tower", "height:greater", &["class:Mug", "color:red"]).tokens(&v).unwrap();
-        assert_eq!(t.selection, ["shape:tower", "rotation:2", "position_x:1", "position_y:1", "PAD", "height:greater", "class:Mug", "color:red", "material:MASK"].map(String::from));
+        let t = ins("tower", "height:greater", &["class:Mug", "color:red"])
+            .tokens(&v)
+            .unwrap();
+        assert_eq!(
+            t.selection,
+            [
+                "shape:tower",
+                "rotation:2",
+                "position_x:1",
+                "position_y:1",
+                "PAD",
+                "height:greater",
+                "class:Mug",
+                "color:red",
+                "material:MASK"
+            ]
+            .map(String::from)
+        );
         assert_eq!(t.defaults.len(), 3, "{:?}", t.defaults);
-        let t = ins("line", "same:material", &["material:glass"]).tokens(&v).unwrap();
+        let t = ins("line", "same:material", &["material:glass"])
+            .tokens(&v)
+            .unwrap();
         assert_eq!(t.selection[5], "material:MASK");
         assert_eq!(t.selection[4], "radius:1");
-        assert_eq!(ins("dinner", "volume:less", &["class:Plate"]).tokens(&v).unwrap().selection[5], "volumn:less");
+        assert_eq!(
+            ins("dinner", "volume:less", &["class:Plate"])
+                .tokens(&v)
+                .unwrap()
+                .selection[5],
+            "volumn:less"
+        );
         // every token is one the vocabulary has
         for tok in &t.selection {
             assert!(tok == "PAD" || v.id(tok).is_some(), "{tok}");
@@ -285,16 +471,48 @@ mod tests {
     #[test]
     fn english_gives_the_same_tokens_as_the_flags() {
         let v = Vocab::project();
-        let flags = PlanInstruction { size: Some("large".into()), y: Some("left".into()), ..ins("circle", "color:blue", &[]) };
-        let english = PlanInstruction::from_english("Please put the blue objects in a large circle on the left").unwrap();
+        let flags = PlanInstruction {
+            size: Some("large".into()),
+            y: Some("left".into()),
+            ..ins("circle", "color:blue", &[])
+        };
+        let english = PlanInstruction::from_english(
+            "Please put the blue objects in a large circle on the left",
+        )
+        .unwrap();
         assert_eq!(english, flags);
         assert_eq!(english.tokens(&v).unwrap(), flags.tokens(&v).unwrap());
-        let t = PlanInstruction::from_english("stack the objects taller than the red mug into a tower").unwrap().tokens(&v).unwrap();
-        assert_eq!(t.selection[5..], ["height:greater", "class:Mug", "color:red", "material:MASK"].map(String::from));
-        let t = PlanInstruction::from_english("line up the things made of the same material as the glass bowl, facing west").unwrap().tokens(&v).unwrap();
-        assert_eq!(t.selection[..6], ["shape:line", "rotation:3", "position_x:1", "position_y:1", "radius:1", "material:MASK"].map(String::from));
+        let t =
+            PlanInstruction::from_english("stack the objects taller than the red mug into a tower")
+                .unwrap()
+                .tokens(&v)
+                .unwrap();
+        assert_eq!(
+            t.selection[5..],
+            ["height:greater", "class:Mug", "color:red", "material:MASK"].map(String::from)
+        );
+        let t = PlanInstruction::from_english(
+            "line up the things made of the same material as the glass bowl, facing west",
+        )
+        .unwrap()
+        .tokens(&v)
+        .unwrap();
+        assert_eq!(
+            t.selection[..6],
+            [
+                "shape:line",
+                "rotation:3",
+                "position_x:1",
+                "position_y:1",
+                "radius:1",
+                "material:MASK"
+            ]
+            .map(String::from)
+        );
         assert!(PlanInstruction::from_english("put the blue objects somewhere").is_err());
-        assert!(PlanInstruction::from_english("make a circle").unwrap_err().contains("which objects"));
+        assert!(PlanInstruction::from_english("make a circle")
+            .unwrap_err()
+            .contains("which objects"));
     }
 
     #[test]
@@ -302,18 +520,45 @@ mod tests {
         let v = Vocab::project();
         let cases: Vec<(PlanInstruction, &str)> = vec![
             (ins("pyramid", "color:blue", &[]), "--shape pyramid"),
-            (PlanInstruction { size: Some("huge".into()), ..ins("circle", "color:blue", &[]) }, "small, medium, large"),
-            (PlanInstruction { size: Some("large".into()), ..ins("tower", "color:blue", &[]) }, "no size"),
-            (PlanInstruction { facing: Some("up".into()), ..ins("line", "color:blue", &[]) }, "south, east, north, west"),
+            (
+                PlanInstruction {
+                    size: Some("huge".into()),
+                    ..ins("circle", "color:blue", &[])
+                },
+                "small, medium, large",
+            ),
+            (
+                PlanInstruction {
+                    size: Some("large".into()),
+                    ..ins("tower", "color:blue", &[])
+                },
+                "no size",
+            ),
+            (
+                PlanInstruction {
+                    facing: Some("up".into()),
+                    ..ins("line", "color:blue", &[])
+                },
+                "south, east, north, west",
+            ),
             (ins("line", "color:purple", &[]), "blue, cyan"),
             (ins("line", "class:mug", &[]), "Mug"),
             (ins("line", "blue", &[]), "TYPE:VALUE"),
             (ins("line", "same:size", &[]), "same:color"),
             (ins("line", "height:more", &[]), "less, greater or equal"),
             (ins("line", "height:greater", &[]), "needs --anchor"),
-            (ins("line", "color:blue", &["class:Mug"]), "names the objects directly"),
-            (ins("line", "same:color", &["shape:circle"]), "class, color and material"),
-            (ins("line", "same:color", &["color:MASK"]), "not in the vocabulary"),
+            (
+                ins("line", "color:blue", &["class:Mug"]),
+                "names the objects directly",
+            ),
+            (
+                ins("line", "same:color", &["shape:circle"]),
+                "class, color and material",
+            ),
+            (
+                ins("line", "same:color", &["color:MASK"]),
+                "not in the vocabulary",
+            ),
             (ins("line", "color:MASK", &[]), "not in the vocabulary"),
         ];
         for (i, want) in cases {

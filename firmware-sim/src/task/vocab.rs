@@ -99,7 +99,18 @@ pub struct Vocab {
 pub const PAD: u32 = 0;
 pub const CLS: u32 = 1;
 const POSE_TYPES: [&str; 12] = [
-    "obj_x", "obj_y", "obj_z", "obj_rr", "obj_rp", "obj_ry", "struct_x", "struct_y", "struct_z", "struct_rr", "struct_rp", "struct_ry",
+    "obj_x",
+    "obj_y",
+    "obj_z",
+    "obj_rr",
+    "obj_rp",
+    "obj_ry",
+    "struct_x",
+    "struct_y",
+    "struct_z",
+    "struct_rr",
+    "struct_rp",
+    "struct_ry",
 ];
 
 impl Vocab {
@@ -123,7 +134,11 @@ impl Vocab {
                 Node::Obj(m) => TypeDef::Discrete(m.into_iter().map(|(c, _)| c).collect()),
                 Node::Arr(a) => match a.as_slice() {
                     [Node::Num(lo), Node::Num(hi), Node::Num(b)] if *b >= 1.0 && hi > lo => {
-                        TypeDef::Continuous(Continuous { min: *lo, max: *hi, bins: *b as usize })
+                        TypeDef::Continuous(Continuous {
+                            min: *lo,
+                            max: *hi,
+                            bins: *b as usize,
+                        })
                     }
                     _ => return Err(format!("{k}: expected [min, max, bins]")),
                 },
@@ -142,8 +157,17 @@ impl Vocab {
                 }
             }
         }
-        let ids = tokens.iter().enumerate().map(|(i, t)| (t.clone(), i as u32)).collect();
-        Ok(Vocab { types, comparators, tokens, ids })
+        let ids = tokens
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (t.clone(), i as u32))
+            .collect();
+        Ok(Vocab {
+            types,
+            comparators,
+            tokens,
+            ids,
+        })
     }
 
     /// The project vocabulary.

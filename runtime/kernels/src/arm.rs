@@ -68,54 +68,54 @@ impl Acc {
 
 #[target_feature(enable = "neon")]
 fn f_one(w: &[f32], x: &[f32]) -> f32 {
-        let n = w.len().min(x.len());
-        let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
-        let ((wc, wr), (xc, xr)) = (w.as_chunks::<8>(), x.as_chunks::<8>());
-        let mut a = Acc::zero();
-        for (w8, x8) in wc.iter().zip(xc) {
-            a.step(ld(w8), ld(x8));
-        }
-        let mut a = a.lanes();
-        tail(&mut a, wr, xr);
-        reduce(&a)
+    let n = w.len().min(x.len());
+    let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
+    let ((wc, wr), (xc, xr)) = (w.as_chunks::<8>(), x.as_chunks::<8>());
+    let mut a = Acc::zero();
+    for (w8, x8) in wc.iter().zip(xc) {
+        a.step(ld(w8), ld(x8));
+    }
+    let mut a = a.lanes();
+    tail(&mut a, wr, xr);
+    reduce(&a)
 }
 
 #[target_feature(enable = "neon")]
 fn f_x4(w: &[f32], x: [&[f32]; 4]) -> [f32; 4] {
-        let (wc, wr) = w.as_chunks::<8>();
-        let c = x.map(|r| r.as_chunks::<8>());
-        let mut a = [Acc::zero(); 4];
-        for ((((w8, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
-            let w8 = ld(w8);
-            a[0].step(w8, ld(v0));
-            a[1].step(w8, ld(v1));
-            a[2].step(w8, ld(v2));
-            a[3].step(w8, ld(v3));
-        }
-        let mut s = [a[0].lanes(), a[1].lanes(), a[2].lanes(), a[3].lanes()];
-        for (s, c) in s.iter_mut().zip(c) {
-            tail(s, wr, c.1);
-        }
-        reduce4(&s[0], &s[1], &s[2], &s[3])
+    let (wc, wr) = w.as_chunks::<8>();
+    let c = x.map(|r| r.as_chunks::<8>());
+    let mut a = [Acc::zero(); 4];
+    for ((((w8, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
+        let w8 = ld(w8);
+        a[0].step(w8, ld(v0));
+        a[1].step(w8, ld(v1));
+        a[2].step(w8, ld(v2));
+        a[3].step(w8, ld(v3));
+    }
+    let mut s = [a[0].lanes(), a[1].lanes(), a[2].lanes(), a[3].lanes()];
+    for (s, c) in s.iter_mut().zip(c) {
+        tail(s, wr, c.1);
+    }
+    reduce4(&s[0], &s[1], &s[2], &s[3])
 }
 
 #[target_feature(enable = "neon")]
 fn f_w4(x: &[f32], w: [&[f32]; 4]) -> [f32; 4] {
-        let (xc, xr) = x.as_chunks::<8>();
-        let c = w.map(|r| r.as_chunks::<8>());
-        let mut a = [Acc::zero(); 4];
-        for ((((x8, v0), v1), v2), v3) in xc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
-            let x8 = ld(x8);
-            a[0].step(ld(v0), x8);
-            a[1].step(ld(v1), x8);
-            a[2].step(ld(v2), x8);
-            a[3].step(ld(v3), x8);
-        }
-        let mut s = [a[0].lanes(), a[1].lanes(), a[2].lanes(), a[3].lanes()];
-        for (s, c) in s.iter_mut().zip(c) {
-            tail(s, c.1, xr);
-        }
-        reduce4(&s[0], &s[1], &s[2], &s[3])
+    let (xc, xr) = x.as_chunks::<8>();
+    let c = w.map(|r| r.as_chunks::<8>());
+    let mut a = [Acc::zero(); 4];
+    for ((((x8, v0), v1), v2), v3) in xc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
+        let x8 = ld(x8);
+        a[0].step(ld(v0), x8);
+        a[1].step(ld(v1), x8);
+        a[2].step(ld(v2), x8);
+        a[3].step(ld(v3), x8);
+    }
+    let mut s = [a[0].lanes(), a[1].lanes(), a[2].lanes(), a[3].lanes()];
+    for (s, c) in s.iter_mut().zip(c) {
+        tail(s, c.1, xr);
+    }
+    reduce4(&s[0], &s[1], &s[2], &s[3])
 }
 
 // SAFETY (every `unsafe` call below): NEON is in the aarch64 baseline, so the
@@ -155,9 +155,15 @@ fn mac16(acc: int32x4_t, w: int8x16_t, x: int8x16_t) -> int32x4_t {
 /// the closure carries its caller's target features.
 #[target_feature(enable = "neon")]
 #[inline]
-fn dot4_by(mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
+fn dot4_by(
+    mac: impl Fn(int32x4_t, int8x16_t, int8x16_t) -> int32x4_t,
+    w: &[i8],
+    x: [&[i8]; 4],
+) -> [i32; 4] {
     let n = w.len();
-    let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
+    let (Some(x0), Some(x1), Some(x2), Some(x3)) =
+        (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
+    else {
         return [0; 4]; // callers pass rows of w's length
     };
     let (wc, wr) = w.as_chunks::<16>();

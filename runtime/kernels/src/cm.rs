@@ -17,10 +17,10 @@
 //! DSP extension, so the firmware opts in), int8 x int8 dot products use `smlad`.
 
 use super::dot::dot_g;
-use super::lanes::*;
 use super::int8::linear_i8;
 #[cfg(not(feature = "armv7em"))]
 use super::int8::PortableI8;
+use super::lanes::*;
 use super::linear::{check_layout, linear_core, Kern};
 use super::*;
 use crate::KernelError;
@@ -31,7 +31,13 @@ const ROW: usize = 512;
 
 /// `linear_ex_w` on 32-bit Arm: the weight type matched once, as `PerType` does on the other
 /// paths. f32 weights need no conversion, so they take the two-row passes directly.
-pub(super) fn linear(y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+pub(super) fn linear(
+    y: &mut [f32],
+    x: &[f32],
+    w: Wt<'_>,
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), KernelError> {
     match w {
         Wt::Float(FloatWt::F32(w)) => linear_core(Cm, y, x, w, |_| Some(DF32), bias, l),
         Wt::Float(FloatWt::F16(w)) => linear_cm(y, x, w, |_| Some(DF16), bias, l),
@@ -68,10 +74,14 @@ pub(super) fn linear_cm<D: Deq, F: Fn(usize) -> Option<D>>(
     let wf = buf.get_mut(..l.k).ok_or(KernelError::Internal)?;
     for o in 0..l.out {
         let d = deq(o).ok_or(KernelError::Internal)?;
-        let wrow = w.get(o * l.w_stride..o * l.w_stride + l.k).ok_or(KernelError::Internal)?;
+        let wrow = w
+            .get(o * l.w_stride..o * l.w_stride + l.k)
+            .ok_or(KernelError::Internal)?;
         // the row's values as `dot_g` converts them (chunks of 8, then the tail)
         let (wc, wr) = (wrow.chunks_exact(8), wrow.chunks_exact(8).remainder());
-        let (fc, fr) = wf.split_at_mut_checked(l.k - wr.len()).ok_or(KernelError::Internal)?;
+        let (fc, fr) = wf
+            .split_at_mut_checked(l.k - wr.len())
+            .ok_or(KernelError::Internal)?;
         for (f8, w8) in fc.chunks_exact_mut(8).zip(wc) {
             if let (Ok(f8), Some(w8)) = (<&mut [f32; 8]>::try_from(f8), arr8g(w8)) {
                 *f8 = d.deq8(w8);
@@ -87,7 +97,9 @@ pub(super) fn linear_cm<D: Deq, F: Fn(usize) -> Option<D>>(
             let two = r + 1 < l.rows;
             let v = dot_x2(DF32, wf, row(r), row(if two { r + 1 } else { r }));
             for (i, v) in v.iter().enumerate().take(if two { 2 } else { 1 }) {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
+                let dst = y
+                    .get_mut((r + i) * l.y_stride + o)
+                    .ok_or(KernelError::Internal)?;
                 *dst = d.post(*v) + b;
             }
             r += 2;
@@ -154,11 +166,16 @@ fn dot_w2<D: Deq>(x: &[f32], d: [D; 2], w: [&[D::E]; 2]) -> [f32; 2] {
     let (xr, r0, r1) = (xc.remainder(), c0.remainder(), c1.remainder());
     for ((x8, v0), v1) in xc.zip(c0).zip(c1) {
         let x8 = arr8(x8);
-        let (Some(v0), Some(v1)) = (arr8g(v0), arr8g(v1)) else { continue };
+        let (Some(v0), Some(v1)) = (arr8g(v0), arr8g(v1)) else {
+            continue;
+        };
         lanes(&mut a0, &d[0].deq8(v0), x8);
         lanes(&mut a1, &d[1].deq8(v1), x8);
     }
-    for (a, (dd, r)) in [&mut a0, &mut a1].into_iter().zip(d.into_iter().zip([r0, r1])) {
+    for (a, (dd, r)) in [&mut a0, &mut a1]
+        .into_iter()
+        .zip(d.into_iter().zip([r0, r1]))
+    {
         let (t, tn) = deq_tail(dd, r);
         tail(a, t.get(..tn).unwrap_or(&[]), xr);
     }
@@ -183,7 +200,9 @@ mod dsp {
         let r: u32;
         // SAFETY: one register-only DSP instruction (no memory, stack or flags); every
         // Armv7E-M core has it, which the `armv7em` feature promises.
-        unsafe { core::arch::asm!("sxtb16 {r}, {v}", r = lateout(reg) r, v = in(reg) v, options(pure, nomem, nostack, preserves_flags)) };
+        unsafe {
+            core::arch::asm!("sxtb16 {r}, {v}", r = lateout(reg) r, v = in(reg) v, options(pure, nomem, nostack, preserves_flags))
+        };
         r
     }
 
@@ -192,7 +211,9 @@ mod dsp {
     pub(super) fn sxtb16_ror8(v: u32) -> u32 {
         let r: u32;
         // SAFETY: as in `sxtb16`.
-        unsafe { core::arch::asm!("sxtb16 {r}, {v}, ror #8", r = lateout(reg) r, v = in(reg) v, options(pure, nomem, nostack, preserves_flags)) };
+        unsafe {
+            core::arch::asm!("sxtb16 {r}, {v}, ror #8", r = lateout(reg) r, v = in(reg) v, options(pure, nomem, nostack, preserves_flags))
+        };
         r
     }
 
@@ -202,7 +223,9 @@ mod dsp {
     pub(super) fn smlad(a: u32, b: u32, acc: i32) -> i32 {
         let r: i32;
         // SAFETY: as in `sxtb16`; Q is a sticky status bit no code here depends on.
-        unsafe { core::arch::asm!("smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b, c = in(reg) acc, options(pure, nomem, nostack)) };
+        unsafe {
+            core::arch::asm!("smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b, c = in(reg) acc, options(pure, nomem, nostack))
+        };
         r
     }
 }
@@ -223,7 +246,9 @@ impl super::int8::DotI8 for Dsp {
     fn quad(self, w: [&[i8]; 4], x: &[i8], acc: &mut [[i32; 4]; super::int8::NB]) {
         use super::int8::QB;
         let n = x.len();
-        let (Some(w0), Some(w1), Some(w2), Some(w3)) = (w[0].get(..n), w[1].get(..n), w[2].get(..n), w[3].get(..n)) else {
+        let (Some(w0), Some(w1), Some(w2), Some(w3)) =
+            (w[0].get(..n), w[1].get(..n), w[2].get(..n), w[3].get(..n))
+        else {
             return; // callers pass weight rows of the input's length
         };
         for (b, a) in acc.iter_mut().enumerate() {
@@ -234,11 +259,25 @@ impl super::int8::DotI8 for Dsp {
             fn blk(r: &[i8], c0: usize, c1: usize) -> &[i8] {
                 r.get(c0..c1).unwrap_or(&[])
             }
-            let (xb, wb) = (blk(x, c0, c1), [blk(w0, c0, c1), blk(w1, c0, c1), blk(w2, c0, c1), blk(w3, c0, c1)]);
+            let (xb, wb) = (
+                blk(x, c0, c1),
+                [
+                    blk(w0, c0, c1),
+                    blk(w1, c0, c1),
+                    blk(w2, c0, c1),
+                    blk(w3, c0, c1),
+                ],
+            );
             let (xc, xr) = xb.as_chunks::<4>();
             let wc = wb.map(|r| r.as_chunks::<4>());
             let mut s = [0i32; 4];
-            for ((((x4, a4), b4), c4), d4) in xc.iter().zip(wc[0].0).zip(wc[1].0).zip(wc[2].0).zip(wc[3].0) {
+            for ((((x4, a4), b4), c4), d4) in xc
+                .iter()
+                .zip(wc[0].0)
+                .zip(wc[1].0)
+                .zip(wc[2].0)
+                .zip(wc[3].0)
+            {
                 let xw = word(x4);
                 let (xe, xo) = (dsp::sxtb16(xw), dsp::sxtb16_ror8(xw));
                 for (sj, w4) in s.iter_mut().zip([a4, b4, c4, d4]) {
@@ -256,13 +295,16 @@ impl super::int8::DotI8 for Dsp {
     #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
         let n = w.len();
-        let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
+        let (Some(x0), Some(x1), Some(x2), Some(x3)) =
+            (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
+        else {
             return [0; 4]; // callers pass rows of w's length
         };
         let (wc, wr) = w.as_chunks::<4>();
         let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<4>());
         let mut a = [0i32; 4];
-        for ((((w4, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0) {
+        for ((((w4, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0)
+        {
             let w = word(w4);
             let (we, wo) = (dsp::sxtb16(w), dsp::sxtb16_ror8(w));
             for (a, v) in a.iter_mut().zip([v0, v1, v2, v3]) {

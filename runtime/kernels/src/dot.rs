@@ -31,7 +31,14 @@ pub(super) fn dot_g<D: Deq>(d: D, w: &[D::E], x: &[f32]) -> f32 {
 
 /// Four dot products of one weight row with four input rows (all of length `w.len()`).
 #[inline(never)]
-pub(super) fn dot_x4<D: Deq>(d: D, w: &[D::E], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32]) -> [f32; 4] {
+pub(super) fn dot_x4<D: Deq>(
+    d: D,
+    w: &[D::E],
+    x0: &[f32],
+    x1: &[f32],
+    x2: &[f32],
+    x3: &[f32],
+) -> [f32; 4] {
     let mut a0 = [0.0f32; 8];
     let mut a1 = [0.0f32; 8];
     let mut a2 = [0.0f32; 8];

@@ -73,7 +73,15 @@ pub(super) trait DotI8: Copy {
     /// [`linear_i8`] on these kernels (a SIMD path may compile the whole driver for its
     /// target features, so that its kernels inline into it).
     #[inline]
-    fn linear(self, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+    fn linear(
+        self,
+        y: &mut [f32],
+        x: &[f32],
+        q: &[i8],
+        scales: &[f32],
+        bias: Option<&[f32]>,
+        l: Layout,
+    ) -> Result<(), KernelError> {
         linear_i8(self, y, x, q, scales, bias, l)
     }
     /// One row with four others: `[w . x[0], w . x[1], w . x[2], w . x[3]]` over `w.len()`.
@@ -88,7 +96,9 @@ pub(super) trait DotI8: Copy {
         // division's panic path must not reach firmware and C ABI builds
         for (b, a) in acc.iter_mut().enumerate() {
             let (c0, c1) = (b * QB, (b * QB + QB).min(x.len()));
-            let Some(xb) = x.get(c0..c1).filter(|_| c0 < c1) else { break };
+            let Some(xb) = x.get(c0..c1).filter(|_| c0 < c1) else {
+                break;
+            };
             let wb: [&[i8]; 4] = core::array::from_fn(|j| w[j].get(c0..c1).unwrap_or(&[]));
             *a = self.dot4(xb, wb);
         }
@@ -100,7 +110,15 @@ pub(super) trait DotI8: Copy {
     /// `t[i][j] = t[i][j] + acc[b][j] * sx[i][b]` for each further block in order: each
     /// product and sum one f32 rounding.
     #[inline]
-    fn tile(self, w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
+    fn tile(
+        self,
+        w: [&[i8]; 4],
+        x: [&[i8]; 4],
+        g: usize,
+        sx: &[[f32; NB]; 4],
+        t: &mut [[f32; 4]; 4],
+        first: bool,
+    ) {
         for ((xi, sxi), ti) in x.iter().zip(sx).zip(t.iter_mut()).take(g) {
             let mut acc = [[0i32; 4]; NB];
             self.quad(w, xi, &mut acc);
@@ -121,7 +139,8 @@ impl DotI8 for PortableI8 {
     #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
         let n = w.len();
-        let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
+        let (Some(x0), Some(x1), Some(x2), Some(x3)) =
+            (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
         else {
             return [0; 4]; // callers pass rows of w's length
         };
@@ -171,7 +190,9 @@ pub(super) fn linear_i8<K: DotI8>(
                 let xr = x.get(s..s + n).ok_or(KernelError::Internal)?;
                 for (b, sb) in sx[i].iter_mut().enumerate().take(n.div_ceil(QB)) {
                     let (b0, b1) = (b * QB, (b * QB + QB).min(n));
-                    let (Some(qb), Some(xb)) = (xq[i].get_mut(b0..b1), xr.get(b0..b1)) else { break };
+                    let (Some(qb), Some(xb)) = (xq[i].get_mut(b0..b1), xr.get(b0..b1)) else {
+                        break;
+                    };
                     *sb = quantise(qb, xb);
                 }
             }

@@ -153,15 +153,33 @@ pub fn linear_ex_w(
 ) -> Result<(), KernelError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
-        return PerType { f32: t, f16: t, i8: t, i8f32: t }.linear(y, x, w, bias, l);
+        return PerType {
+            f32: t,
+            f16: t,
+            i8: t,
+            i8f32: t,
+        }
+        .linear(y, x, w, bias, l);
     }
     // NEON has no f16 kernel of its own, and dequantised int8 goes through the f32 lanes
     #[cfg(target_arch = "aarch64")]
     if let Some(t) = simd::neon() {
         if let Some(d) = simd::neon_dot() {
-            return PerType { f32: t, f16: Portable, i8: d, i8f32: Portable }.linear(y, x, w, bias, l);
+            return PerType {
+                f32: t,
+                f16: Portable,
+                i8: d,
+                i8f32: Portable,
+            }
+            .linear(y, x, w, bias, l);
         }
-        return PerType { f32: t, f16: Portable, i8: t, i8f32: Portable }.linear(y, x, w, bias, l);
+        return PerType {
+            f32: t,
+            f16: Portable,
+            i8: t,
+            i8f32: Portable,
+        }
+        .linear(y, x, w, bias, l);
     }
     // 32-bit Arm: the float kernel arranged for the Cortex-M's FPU (`cm.rs`), same bits
     #[cfg(target_arch = "arm")]
@@ -179,7 +197,13 @@ pub(super) fn linear_ex_w_portable(
     bias: Option<&[f32]>,
     l: Layout,
 ) -> Result<(), KernelError> {
-    PerType { f32: Portable, f16: Portable, i8: PortableI8, i8f32: Portable }.linear(y, x, w, bias, l)
+    PerType {
+        f32: Portable,
+        f16: Portable,
+        i8: PortableI8,
+        i8f32: Portable,
+    }
+    .linear(y, x, w, bias, l)
 }
 
 /// The kernel each weight type runs on, for one SIMD path: the weight type is matched here
@@ -193,12 +217,27 @@ struct PerType<A, B, C, E> {
 }
 
 impl<A: Kern<DF32>, B: Kern<DF16>, C: DotI8, E: Kern<DI8>> PerType<A, B, C, E> {
-    fn linear(self, y: &mut [f32], x: &[f32], w: Wt<'_>, bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+    fn linear(
+        self,
+        y: &mut [f32],
+        x: &[f32],
+        w: Wt<'_>,
+        bias: Option<&[f32]>,
+        l: Layout,
+    ) -> Result<(), KernelError> {
         match w {
             Wt::Float(FloatWt::F32(w)) => linear_core(self.f32, y, x, w, |_| Some(DF32), bias, l),
             Wt::Float(FloatWt::F16(w)) => linear_core(self.f16, y, x, w, |_| Some(DF16), bias, l),
             Wt::I8 { q, scales } => self.i8.linear(y, x, q, scales, bias, l),
-            Wt::I8F32 { q, scales } => linear_core(self.i8f32, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
+            Wt::I8F32 { q, scales } => linear_core(
+                self.i8f32,
+                y,
+                x,
+                q,
+                |o| scales.get(o).map(|&s| DI8(s)),
+                bias,
+                l,
+            ),
         }
     }
 }
@@ -233,7 +272,13 @@ impl<D: Deq> Kern<D> for Portable {
 
 /// Checks the kernels' contract: `x`, `w` and `y` (their lengths given) and `bias` hold
 /// the rows and strides `l` states. `Ok(false)` means there is nothing to compute.
-pub(super) fn check_layout(l: &Layout, x: usize, w: usize, y: usize, bias: Option<&[f32]>) -> Result<bool, KernelError> {
+pub(super) fn check_layout(
+    l: &Layout,
+    x: usize,
+    w: usize,
+    y: usize,
+    bias: Option<&[f32]>,
+) -> Result<bool, KernelError> {
     if l.rows == 0 || l.out == 0 {
         return Ok(false);
     }
@@ -282,7 +327,9 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.x4(d, wrow, [x0, x1, x2, x3]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate() {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
+                let dst = y
+                    .get_mut((r + i) * l.y_stride + o)
+                    .ok_or(KernelError::Internal)?;
                 *dst = d.post(*v) + b;
             }
         }
@@ -300,7 +347,9 @@ pub(super) fn linear_core<D: Deq, K: Kern<D>, F: Fn(usize) -> Option<D>>(
             let v = kern.x4(d, wrow, [x0, x1, x2, x2]);
             let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
             for (i, v) in v.iter().enumerate().take(left) {
-                let dst = y.get_mut((r + i) * l.y_stride + o).ok_or(KernelError::Internal)?;
+                let dst = y
+                    .get_mut((r + i) * l.y_stride + o)
+                    .ok_or(KernelError::Internal)?;
                 *dst = d.post(*v) + b;
             }
         }

@@ -121,7 +121,8 @@ pub(super) fn linear_t_core(
         let two = r + 1 < rows;
         let x0 = x.get(r * k..r * k + k).ok_or(KernelError::Internal)?;
         let x1 = if two {
-            x.get((r + 1) * k..(r + 2) * k).ok_or(KernelError::Internal)?
+            x.get((r + 1) * k..(r + 2) * k)
+                .ok_or(KernelError::Internal)?
         } else {
             x0
         };
@@ -130,7 +131,10 @@ pub(super) fn linear_t_core(
             let mut a0 = [0.0f32; B];
             let mut a1 = [0.0f32; B];
             for ((wr, &v0), &v1) in wt.chunks_exact(out).zip(x0.iter()).zip(x1.iter()) {
-                let wb = wr.get(o0..o0 + B).and_then(|s| <&[f32; B]>::try_from(s).ok()).unwrap_or(&zero);
+                let wb = wr
+                    .get(o0..o0 + B)
+                    .and_then(|s| <&[f32; B]>::try_from(s).ok())
+                    .unwrap_or(&zero);
                 for l in 0..B {
                     a0[l] += v0 * wb[l];
                     a1[l] += v1 * wb[l];
@@ -197,7 +201,10 @@ mod tests_t {
             linear_t(&mut y, &x, &wt, Some(&b), rows, k, out).unwrap();
             let mut yp = [0.0f32; 5 * 64];
             linear_t_core(&mut yp, &x, &wt, Some(&b), rows, k, out).unwrap();
-            assert!(y.iter().zip(&yp).all(|(a, b)| a.to_bits() == b.to_bits()), "SIMD path differs");
+            assert!(
+                y.iter().zip(&yp).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "SIMD path differs"
+            );
             for r in 0..rows {
                 for o in 0..out {
                     let mut acc = 0.0f32;

@@ -21,7 +21,11 @@ pub fn simd_path() -> &'static str {
     }
     #[cfg(target_arch = "aarch64")]
     if neon().is_some() {
-        return if neon_dot().is_some() { "neon+dotprod" } else { "neon" };
+        return if neon_dot().is_some() {
+            "neon+dotprod"
+        } else {
+            "neon"
+        };
     }
     "portable"
 }

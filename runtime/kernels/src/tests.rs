@@ -78,10 +78,26 @@ mod basic {
             Err(KernelError::BadLayout)
         );
         // a stride shorter than the row, a short bias, weight rows past the end
-        let l = Layout { rows: 1, k: 2, out: 2, x_stride: 1, w_stride: 2, y_stride: 2 };
-        assert_eq!(linear_ex_w(&mut y, &[0.0; 4], Wt::f32(&[0.0; 4]), None, l), Err(KernelError::BadLayout));
-        assert_eq!(linear(&mut y, &[0.0; 2], &[0.0; 4], Some(&[0.0]), 1, 2, 2), Err(KernelError::BadLayout));
-        assert_eq!(Wt::f32(&[0.0; 4]).rows(1, 2, 2).map(|_| ()), Err(KernelError::BadLayout));
+        let l = Layout {
+            rows: 1,
+            k: 2,
+            out: 2,
+            x_stride: 1,
+            w_stride: 2,
+            y_stride: 2,
+        };
+        assert_eq!(
+            linear_ex_w(&mut y, &[0.0; 4], Wt::f32(&[0.0; 4]), None, l),
+            Err(KernelError::BadLayout)
+        );
+        assert_eq!(
+            linear(&mut y, &[0.0; 2], &[0.0; 4], Some(&[0.0]), 1, 2, 2),
+            Err(KernelError::BadLayout)
+        );
+        assert_eq!(
+            Wt::f32(&[0.0; 4]).rows(1, 2, 2).map(|_| ()),
+            Err(KernelError::BadLayout)
+        );
         // nothing to compute is not an error
         assert_eq!(linear(&mut y, &[], &[], None, 0, 2, 2), Ok(()));
     }
@@ -113,20 +129,41 @@ mod quant {
     #[test]
     fn quantised_kernels_equal_f32_on_converted_weights() {
         let mut r = rnd_state(99);
-        for &(rows, k, out) in &[(1usize, 13usize, 7usize), (5, 64, 9), (7, 33, 4), (3, 8, 16), (1, 256, 13), (6, 20, 5)] {
+        for &(rows, k, out) in &[
+            (1usize, 13usize, 7usize),
+            (5, 64, 9),
+            (7, 33, 4),
+            (3, 8, 16),
+            (1, 256, 13),
+            (6, 20, 5),
+        ] {
             let x: [f32; 7 * 256] = core::array::from_fn(|_| r() as f32 / 16777216.0 - 0.5);
             let q: [i8; 16 * 256] = core::array::from_fn(|_| (r() % 255) as i32 as i8 ^ 0x40);
             let h: [u16; 16 * 256] = core::array::from_fn(|_| (r() as u16 & 0x3fff) | 0x2000);
             let scales: [f32; 16] = core::array::from_fn(|_| r() as f32 / 1e9);
             let b: [f32; 16] = core::array::from_fn(|_| r() as f32 / 16777216.0);
-            for wt in [Wt::I8 { q: &q, scales: &scales }, Wt::I8F32 { q: &q, scales: &scales }, Wt::f16(&h)] {
+            for wt in [
+                Wt::I8 {
+                    q: &q,
+                    scales: &scales,
+                },
+                Wt::I8F32 {
+                    q: &q,
+                    scales: &scales,
+                },
+                Wt::f16(&h),
+            ] {
                 let is_i8 = matches!(wt, Wt::I8 { .. });
                 let mut deq = [0.0f32; 16 * 256];
                 for o in 0..out {
                     for i in 0..k {
                         deq[o * k + i] = match wt {
-                            Wt::I8 { q, scales } | Wt::I8F32 { q, scales } => q[o * k + i] as f32 * scales[o],
-                            Wt::Float(FloatWt::F16(h)) => half::f16::from_bits(h[o * k + i]).to_f32(),
+                            Wt::I8 { q, scales } | Wt::I8F32 { q, scales } => {
+                                q[o * k + i] as f32 * scales[o]
+                            }
+                            Wt::Float(FloatWt::F16(h)) => {
+                                half::f16::from_bits(h[o * k + i]).to_f32()
+                            }
                             Wt::Float(FloatWt::F32(w)) => w[o * k + i],
                         };
                     }
@@ -148,7 +185,10 @@ mod quant {
                 }
                 // `I8` computes in int8 (tested against `int8_ref::reference` below)
                 if !is_i8 {
-                    assert!(y.iter().zip(&e).all(|(a, b)| a.to_bits() == b.to_bits()), "{rows} {k} {out}");
+                    assert!(
+                        y.iter().zip(&e).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{rows} {k} {out}"
+                    );
                 }
                 let mut t = [0.0f32; 16 * 256];
                 let mut te = [0.0f32; 16 * 256];
@@ -162,15 +202,40 @@ mod quant {
         let s = [0.5f32, 0.25, 2.0, 1.0];
         let x = [1.0f32, -2.0, 0.5, 3.0, 0.0, 1.5, -0.25, 2.0];
         let mut y = [0.0f32; 4];
-        let l = Layout { rows: 1, k: 8, out: 4, x_stride: 8, w_stride: 16, y_stride: 4 };
+        let l = Layout {
+            rows: 1,
+            k: 8,
+            out: 4,
+            x_stride: 8,
+            w_stride: 16,
+            y_stride: 4,
+        };
         let w = Wt::I8 { q: &q, scales: &s }.skip_cols(8).unwrap();
         linear_ex_w(&mut y, &x, w, None, l).unwrap();
-        let wq: std::vec::Vec<i8> = (0..4).flat_map(|o| q[o * 16 + 8..o * 16 + 16].iter().copied()).collect();
+        let wq: std::vec::Vec<i8> = (0..4)
+            .flat_map(|o| q[o * 16 + 8..o * 16 + 16].iter().copied())
+            .collect();
         let want = super::int8_ref::reference(&x, &wq, &s, None, 1, 8, 4);
-        assert_eq!(y.map(f32::to_bits).to_vec(), want.iter().map(|v| v.to_bits()).collect::<std::vec::Vec<_>>());
+        assert_eq!(
+            y.map(f32::to_bits).to_vec(),
+            want.iter()
+                .map(|v| v.to_bits())
+                .collect::<std::vec::Vec<_>>()
+        );
         // missing scales are an error, not a panic
         assert_eq!(
-            linear_w(&mut y, &x, Wt::I8 { q: &q, scales: &s[..2] }, None, 1, 8, 4),
+            linear_w(
+                &mut y,
+                &x,
+                Wt::I8 {
+                    q: &q,
+                    scales: &s[..2]
+                },
+                None,
+                1,
+                8,
+                4
+            ),
             Err(KernelError::BadLayout)
         );
     }
@@ -185,7 +250,15 @@ mod int8_ref {
     use super::*;
     use std::vec::Vec;
 
-    pub(super) fn reference(x: &[f32], q: &[i8], sw: &[f32], bias: Option<&[f32]>, rows: usize, k: usize, out: usize) -> Vec<f32> {
+    pub(super) fn reference(
+        x: &[f32],
+        q: &[i8],
+        sw: &[f32],
+        bias: Option<&[f32]>,
+        rows: usize,
+        k: usize,
+        out: usize,
+    ) -> Vec<f32> {
         let mut y = std::vec![0.0f32; rows * out];
         for r in 0..rows {
             let xr = &x[r * k..r * k + k];
@@ -197,13 +270,23 @@ mod int8_ref {
                         return (b * QB, 0.0, std::vec![0; xb.len()]);
                     }
                     let inv = 127.0 / m;
-                    (b * QB, m / 127.0, xb.iter().map(|v| libm::rintf(v * inv).clamp(-127.0, 127.0) as i8).collect())
+                    (
+                        b * QB,
+                        m / 127.0,
+                        xb.iter()
+                            .map(|v| libm::rintf(v * inv).clamp(-127.0, 127.0) as i8)
+                            .collect(),
+                    )
                 })
                 .collect();
             for o in 0..out {
                 let mut t = 0.0f32;
                 for (bi, (c0, s, xq)) in blocks.iter().enumerate() {
-                    let acc: i64 = xq.iter().enumerate().map(|(i, &v)| v as i64 * q[o * k + c0 + i] as i64).sum();
+                    let acc: i64 = xq
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &v)| v as i64 * q[o * k + c0 + i] as i64)
+                        .sum();
                     let v = acc as i32 as f32 * s;
                     t = if bi == 0 { v } else { t + v };
                 }
@@ -224,28 +307,70 @@ mod int8_ref {
     /// Shapes covering every row grouping (1, 2, 3, 4, 4 + tail), SIMD tails (k around 8, 16,
     /// 32) and several blocks (k > QB, with a short last block).
     pub(super) const SHAPES: [(usize, usize, usize); 12] = [
-        (1, 1, 1), (1, 7, 5), (2, 8, 3), (3, 9, 4), (4, 31, 7), (5, 32, 9), (6, 33, 2),
-        (9, 64, 5), (1, 100, 13), (7, 513, 3), (2, 1030, 6), (5, 1536, 2),
+        (1, 1, 1),
+        (1, 7, 5),
+        (2, 8, 3),
+        (3, 9, 4),
+        (4, 31, 7),
+        (5, 32, 9),
+        (6, 33, 2),
+        (9, 64, 5),
+        (1, 100, 13),
+        (7, 513, 3),
+        (2, 1030, 6),
+        (5, 1536, 2),
     ];
 
     #[test]
     fn int8_kernel_matches_its_specification() {
         let mut r = rnd_state(7);
         for &(rows, k, out) in &SHAPES {
-            let x: Vec<f32> = (0..rows * k).map(|i| if i % 97 == 5 { 0.0 } else { r() as f32 / 4e6 - 2.0 }).collect();
+            let x: Vec<f32> = (0..rows * k)
+                .map(|i| {
+                    if i % 97 == 5 {
+                        0.0
+                    } else {
+                        r() as f32 / 4e6 - 2.0
+                    }
+                })
+                .collect();
             let q: Vec<i8> = (0..out * k).map(|_| r() as u8 as i8).collect(); // includes -128
             let sw: Vec<f32> = (0..out).map(|_| r() as f32 / 1e9).collect();
             let b: Vec<f32> = (0..out).map(|_| r() as f32 / 1e7).collect();
             let mut y = std::vec![0.0f32; rows * out];
-            linear_w(&mut y, &x, Wt::I8 { q: &q, scales: &sw }, Some(&b), rows, k, out).unwrap();
+            linear_w(
+                &mut y,
+                &x,
+                Wt::I8 { q: &q, scales: &sw },
+                Some(&b),
+                rows,
+                k,
+                out,
+            )
+            .unwrap();
             let want = reference(&x, &q, &sw, Some(&b), rows, k, out);
             for (i, (a, e)) in y.iter().zip(&want).enumerate() {
-                assert_eq!(a.to_bits(), e.to_bits(), "{rows} {k} {out} at {i}: {a} vs {e}");
+                assert_eq!(
+                    a.to_bits(),
+                    e.to_bits(),
+                    "{rows} {k} {out} at {i}: {a} vs {e}"
+                );
             }
             // an all-zero input gives exactly the bias
             let z = std::vec![0.0f32; rows * k];
-            linear_w(&mut y, &z, Wt::I8 { q: &q, scales: &sw }, Some(&b), rows, k, out).unwrap();
-            assert!(y.chunks(out).all(|row| row.iter().zip(&b).all(|(a, b)| a.to_bits() == b.to_bits())));
+            linear_w(
+                &mut y,
+                &z,
+                Wt::I8 { q: &q, scales: &sw },
+                Some(&b),
+                rows,
+                k,
+                out,
+            )
+            .unwrap();
+            assert!(y
+                .chunks(out)
+                .all(|row| row.iter().zip(&b).all(|(a, b)| a.to_bits() == b.to_bits())));
         }
     }
 }
@@ -263,18 +388,39 @@ mod simd_paths {
         let mut n = 0;
         for &(rows, k, out) in &SHAPES {
             for pad in [0usize, 3] {
-                let l = Layout { rows, k, out, x_stride: k + pad, w_stride: k + 2 * pad, y_stride: out + pad };
-                let x: Vec<f32> = (0..rows * l.x_stride).map(|_| r() as f32 / 4e6 - 2.0).collect();
-                let w: Vec<f32> = (0..out * l.w_stride).map(|_| r() as f32 / 8e6 - 1.0).collect();
-                let h: Vec<u16> = (0..out * l.w_stride).map(|_| (r() as u16 & 0x3fff) | 0x2000 | ((r() as u16 & 1) << 15)).collect();
+                let l = Layout {
+                    rows,
+                    k,
+                    out,
+                    x_stride: k + pad,
+                    w_stride: k + 2 * pad,
+                    y_stride: out + pad,
+                };
+                let x: Vec<f32> = (0..rows * l.x_stride)
+                    .map(|_| r() as f32 / 4e6 - 2.0)
+                    .collect();
+                let w: Vec<f32> = (0..out * l.w_stride)
+                    .map(|_| r() as f32 / 8e6 - 1.0)
+                    .collect();
+                let h: Vec<u16> = (0..out * l.w_stride)
+                    .map(|_| (r() as u16 & 0x3fff) | 0x2000 | ((r() as u16 & 1) << 15))
+                    .collect();
                 let q: Vec<i8> = (0..out * l.w_stride).map(|_| r() as u8 as i8).collect();
                 let sw: Vec<f32> = (0..out).map(|_| r() as f32 / 1e9).collect();
-                for wt in [Wt::f32(&w), Wt::f16(&h), Wt::I8 { q: &q, scales: &sw }, Wt::I8F32 { q: &q, scales: &sw }] {
+                for wt in [
+                    Wt::f32(&w),
+                    Wt::f16(&h),
+                    Wt::I8 { q: &q, scales: &sw },
+                    Wt::I8F32 { q: &q, scales: &sw },
+                ] {
                     let mut a = std::vec![0.0f32; rows * l.y_stride];
                     let mut e = std::vec![0.0f32; rows * l.y_stride];
                     run(&mut a, &x, wt, l).unwrap();
                     linear_ex_w_portable(&mut e, &x, wt, None, l).unwrap();
-                    assert!(a.iter().zip(&e).all(|(a, e)| a.to_bits() == e.to_bits()), "{wt:?} {l:?}");
+                    assert!(
+                        a.iter().zip(&e).all(|(a, e)| a.to_bits() == e.to_bits()),
+                        "{wt:?} {l:?}"
+                    );
                     n += 1;
                 }
             }
@@ -292,14 +438,21 @@ mod simd_paths {
                 Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), None, l),
                 Wt::Float(FloatWt::F16(w)) => linear_core(t, y, x, w, |_| Some(DF16), None, l),
                 Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, None, l),
-                Wt::I8F32 { q, scales } => linear_core(t, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), None, l),
+                Wt::I8F32 { q, scales } => {
+                    linear_core(t, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), None, l)
+                }
             });
             // F16C converts every bit pattern as `f16_to_f32` does
             for h0 in (0..=u16::MAX).step_by(8) {
                 let h: [u16; 8] = core::array::from_fn(|i| h0 + i as u16);
                 let got = super::super::x86::f16x8(t, &h);
                 for i in 0..8 {
-                    assert_eq!(got[i].to_bits(), f16_to_f32(h[i]).to_bits(), "{:#06x}", h[i]);
+                    assert_eq!(
+                        got[i].to_bits(),
+                        f16_to_f32(h[i]).to_bits(),
+                        "{:#06x}",
+                        h[i]
+                    );
                 }
             }
         } else {
@@ -310,9 +463,19 @@ mod simd_paths {
             let t = super::super::arm::Neon::new();
             check(|y, x, w, l| match w {
                 Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), None, l),
-                Wt::Float(FloatWt::F16(w)) => linear_core(Portable, y, x, w, |_| Some(DF16), None, l),
+                Wt::Float(FloatWt::F16(w)) => {
+                    linear_core(Portable, y, x, w, |_| Some(DF16), None, l)
+                }
                 Wt::I8 { q, scales } => linear_i8(t, y, x, q, scales, None, l),
-                Wt::I8F32 { q, scales } => linear_core(Portable, y, x, q, |o| scales.get(o).map(|&s| DI8(s)), None, l),
+                Wt::I8F32 { q, scales } => linear_core(
+                    Portable,
+                    y,
+                    x,
+                    q,
+                    |o| scales.get(o).map(|&s| DI8(s)),
+                    None,
+                    l,
+                ),
             });
             match super::super::arm::detect_dotprod() {
                 Some(d) => {

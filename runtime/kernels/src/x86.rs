@@ -205,7 +205,9 @@ fn i8_dot1(w: &[i8], x: &[i8]) -> i32 {
 #[target_feature(enable = "avx2")]
 fn i8_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
     let n = w.len();
-    let (Some(x0), Some(x1), Some(x2), Some(x3)) = (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n)) else {
+    let (Some(x0), Some(x1), Some(x2), Some(x3)) =
+        (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
+    else {
         return [0; 4]; // callers pass rows of w's length
     };
     let full = n / 32 * 32;
@@ -240,7 +242,14 @@ fn hsum4v(a: &[__m256i; 4]) -> __m128i {
 /// scalar operations, in the same order). A last partial block by [`i8_dot1`].
 #[target_feature(enable = "avx2")]
 #[inline]
-fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
+fn i8_tile(
+    w: [&[i8]; 4],
+    x: [&[i8]; 4],
+    g: usize,
+    sx: &[[f32; NB]; 4],
+    t: &mut [[f32; 4]; 4],
+    first: bool,
+) {
     let g = g.min(4);
     let n = x[0].len().min(NB * QB);
     if w.iter().any(|r| r.len() < n) || x.iter().take(g).any(|r| r.len() < n) {
@@ -258,7 +267,12 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
         // SAFETY: `c + 64 <= n` and every weight row holds at least `n` bytes (checked above):
         // each load reads 32 bytes inside its slice.
         let wv: [(__m256i, __m256i); 4] = unsafe {
-            let ld = |r: &[i8]| (_mm256_loadu_si256(r.as_ptr().add(c).cast()), _mm256_loadu_si256(r.as_ptr().add(c + 32).cast()));
+            let ld = |r: &[i8]| {
+                (
+                    _mm256_loadu_si256(r.as_ptr().add(c).cast()),
+                    _mm256_loadu_si256(r.as_ptr().add(c + 32).cast()),
+                )
+            };
             [ld(w[0]), ld(w[1]), ld(w[2]), ld(w[3])]
         };
         let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
@@ -266,7 +280,10 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
             // SAFETY: every input row `i < g` holds at least `n` bytes (checked above).
             let (x0, x1) = unsafe {
                 let p = xi.as_ptr().add(c);
-                (_mm256_loadu_si256(p.cast()), _mm256_loadu_si256(p.add(32).cast()))
+                (
+                    _mm256_loadu_si256(p.cast()),
+                    _mm256_loadu_si256(p.add(32).cast()),
+                )
             };
             let mut v = [_mm256_setzero_si256(); 4];
             for (vj, (&(w0, w1), &(a0, a1))) in v.iter_mut().zip(wv.iter().zip(wa.iter())) {
@@ -274,8 +291,15 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
                 let p1 = _mm256_maddubs_epi16(a1, _mm256_sign_epi8(x1, w1));
                 *vj = _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
             }
-            let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sxi.get(b).copied().unwrap_or(0.0)));
-            *tvi = if first && b == 0 { acc } else { _mm_add_ps(*tvi, acc) };
+            let acc = _mm_mul_ps(
+                _mm_cvtepi32_ps(hsum4v(&v)),
+                _mm_set1_ps(sxi.get(b).copied().unwrap_or(0.0)),
+            );
+            *tvi = if first && b == 0 {
+                acc
+            } else {
+                _mm_add_ps(*tvi, acc)
+            };
         }
     }
     if full * QB < n {
@@ -284,11 +308,23 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
         for ((xi, sxi), tvi) in x.iter().zip(sx.iter()).zip(tv.iter_mut()).take(g) {
             // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
             let xi = xi.get(c0..n).unwrap_or(&[]);
-            let a = [i8_dot1(wb[0], xi), i8_dot1(wb[1], xi), i8_dot1(wb[2], xi), i8_dot1(wb[3], xi)];
+            let a = [
+                i8_dot1(wb[0], xi),
+                i8_dot1(wb[1], xi),
+                i8_dot1(wb[2], xi),
+                i8_dot1(wb[3], xi),
+            ];
             // SAFETY: `a` is 4 readable i32.
             let a = unsafe { _mm_loadu_si128(a.as_ptr().cast()) };
-            let acc = _mm_mul_ps(_mm_cvtepi32_ps(a), _mm_set1_ps(sxi.get(full).copied().unwrap_or(0.0)));
-            *tvi = if first && full == 0 { acc } else { _mm_add_ps(*tvi, acc) };
+            let acc = _mm_mul_ps(
+                _mm_cvtepi32_ps(a),
+                _mm_set1_ps(sxi.get(full).copied().unwrap_or(0.0)),
+            );
+            *tvi = if first && full == 0 {
+                acc
+            } else {
+                _mm_add_ps(*tvi, acc)
+            };
         }
     }
     for (tvi, ti) in tv.iter().zip(t.iter_mut()).take(g) {
@@ -300,18 +336,42 @@ fn i8_tile(w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut 
 /// The int8 driver (`int8::linear_i8`) compiled for AVX2, so that [`i8_quad_t`] inlines into
 /// it and its quantisation loops vectorise 8-wide (the same operations per value).
 #[target_feature(enable = "avx2")]
-fn linear_i8_avx2(t: Avx2, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+fn linear_i8_avx2(
+    t: Avx2,
+    y: &mut [f32],
+    x: &[f32],
+    q: &[i8],
+    scales: &[f32],
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), KernelError> {
     super::int8::linear_i8(t, y, x, q, scales, bias, l)
 }
 
 impl DotI8 for Avx2 {
     #[inline]
-    fn linear(self, y: &mut [f32], x: &[f32], q: &[i8], scales: &[f32], bias: Option<&[f32]>, l: Layout) -> Result<(), KernelError> {
+    fn linear(
+        self,
+        y: &mut [f32],
+        x: &[f32],
+        q: &[i8],
+        scales: &[f32],
+        bias: Option<&[f32]>,
+        l: Layout,
+    ) -> Result<(), KernelError> {
         // SAFETY: an `Avx2` exists only where `detect` found AVX2.
         unsafe { linear_i8_avx2(self, y, x, q, scales, bias, l) }
     }
     #[inline]
-    fn tile(self, w: [&[i8]; 4], x: [&[i8]; 4], g: usize, sx: &[[f32; NB]; 4], t: &mut [[f32; 4]; 4], first: bool) {
+    fn tile(
+        self,
+        w: [&[i8]; 4],
+        x: [&[i8]; 4],
+        g: usize,
+        sx: &[[f32; NB]; 4],
+        t: &mut [[f32; 4]; 4],
+        first: bool,
+    ) {
         // SAFETY: an `Avx2` exists only where `detect` found AVX2.
         unsafe { i8_tile(w, x, g, sx, t, first) }
     }
@@ -348,7 +408,15 @@ pub(super) fn linear_t_avx2(
 ) -> Result<(), KernelError> {
     let _ = t;
     #[target_feature(enable = "avx2")]
-    fn go(y: &mut [f32], x: &[f32], wt: &[f32], bias: Option<&[f32]>, rows: usize, k: usize, out: usize) -> Result<(), KernelError> {
+    fn go(
+        y: &mut [f32],
+        x: &[f32],
+        wt: &[f32],
+        bias: Option<&[f32]>,
+        rows: usize,
+        k: usize,
+        out: usize,
+    ) -> Result<(), KernelError> {
         super::linear_t::linear_t_core(y, x, wt, bias, rows, k, out)
     }
     // SAFETY: `t` proves AVX2.

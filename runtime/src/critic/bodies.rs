@@ -36,7 +36,11 @@ impl Placement {
         let r = &t.rotation;
         let n = libm::sqrtf(r[0][0] * r[0][0] + r[1][0] * r[1][0]);
         // an x axis turned (near) vertical has no heading: no turn
-        let (cos, sin) = if n > 1e-3 { (r[0][0] / n, r[1][0] / n) } else { (1.0, 0.0) };
+        let (cos, sin) = if n > 1e-3 {
+            (r[0][0] / n, r[1][0] / n)
+        } else {
+            (1.0, 0.0)
+        };
         let mut to = t.apply(&from);
         // the host clamps the object's frame at the table; its lowest observed point stands in
         // for the frame, which the firmware does not see
@@ -50,7 +54,11 @@ impl Placement {
     /// Where point `p` of the object goes.
     pub fn apply(&self, p: &[f32; 3]) -> [f32; 3] {
         let (dx, dy) = (p[0] - self.from[0], p[1] - self.from[1]);
-        [(self.cos * dx - self.sin * dy) + self.to[0], (self.sin * dx + self.cos * dy) + self.to[1], (p[2] - self.from[2]) + self.to[2]]
+        [
+            (self.cos * dx - self.sin * dy) + self.to[0],
+            (self.sin * dx + self.cos * dy) + self.to[1],
+            (p[2] - self.from[2]) + self.to[2],
+        ]
     }
 }
 
@@ -92,10 +100,18 @@ impl<'c> Bodies<'c> {
     /// table is put on something, and where it enters an object already there (staying, or
     /// placed before it) it rests on that object's top instead ([`Body::stack_lift`]): the arm
     /// lowers it from above and the place stops on contact.
-    pub fn new(table: &Table, query: &[ObjectCloud<'c>], others: &[ObjectCloud<'c>], pose: &PoseOutput) -> Result<Self, RunError> {
+    pub fn new(
+        table: &Table,
+        query: &[ObjectCloud<'c>],
+        others: &[ObjectCloud<'c>],
+        pose: &PoseOutput,
+    ) -> Result<Self, RunError> {
         let total = query.len() + others.len();
         if total > MAX_BODIES {
-            return Err(RunError::TooManyObjects { given: u32::try_from(total).unwrap_or(u32::MAX), max: MAX_BODIES as u32 });
+            return Err(RunError::TooManyObjects {
+                given: u32::try_from(total).unwrap_or(u32::MAX),
+                max: MAX_BODIES as u32,
+            });
         }
         for (i, c) in query.iter().chain(others.iter()).enumerate() {
             let object = u16::try_from(i).unwrap_or(u16::MAX);
@@ -104,14 +120,25 @@ impl<'c> Bodies<'c> {
             }
             if let Some(j) = c.xyz.iter().position(|p| !within(p, MAX_ABS_COORD)) {
                 let point = u32::try_from(j).unwrap_or(u32::MAX);
-                let finite = c.xyz.get(j).is_some_and(|p| p.iter().all(|v| v.is_finite()));
-                return Err(if finite { RunError::PointOutOfRange { object, point } } else { RunError::NonFinitePoint { object, point } });
+                let finite = c
+                    .xyz
+                    .get(j)
+                    .is_some_and(|p| p.iter().all(|v| v.is_finite()));
+                return Err(if finite {
+                    RunError::PointOutOfRange { object, point }
+                } else {
+                    RunError::NonFinitePoint { object, point }
+                });
             }
         }
         // the staying objects first, so that placed ones can rest on them; listed last
         let mut stay: heapless::Vec<Body<'c>, MAX_BODIES> = heapless::Vec::new();
         let mut list: heapless::Vec<Body<'c>, MAX_BODIES> = heapless::Vec::new();
-        let order = others.iter().enumerate().map(|(j, c)| (query.len() + j, c)).chain(query.iter().enumerate());
+        let order = others
+            .iter()
+            .enumerate()
+            .map(|(j, c)| (query.len() + j, c))
+            .chain(query.iter().enumerate());
         for (i, c) in order {
             let placed = if i < query.len() {
                 let bottom = c.xyz.iter().fold(f32::MAX, |m, p| m.min(p[2]));
@@ -119,15 +146,31 @@ impl<'c> Bodies<'c> {
             } else {
                 None
             };
-            let mut b = Body { xyz: c.xyz, placed, lo: [f32::MAX; 3], hi: [f32::MIN; 3] };
+            let mut b = Body {
+                xyz: c.xyz,
+                placed,
+                lo: [f32::MAX; 3],
+                hi: [f32::MIN; 3],
+            };
             b.bound();
-            let lift = if b.placed.is_some() { stay.iter().chain(list.iter()).fold(0.0f32, |l, under| l.max(b.stack_lift(under, table))) } else { 0.0 };
+            let lift = if b.placed.is_some() {
+                stay.iter()
+                    .chain(list.iter())
+                    .fold(0.0f32, |l, under| l.max(b.stack_lift(under, table)))
+            } else {
+                0.0
+            };
             if let Some(m) = b.placed.as_mut().filter(|_| lift > 0.0) {
                 m.to[2] += lift;
                 b.bound();
             }
             // capacity checked above
-            if b.placed.is_some() { list.push(b) } else { stay.push(b) }.map_err(|_| RunError::Internal)?;
+            if b.placed.is_some() {
+                list.push(b)
+            } else {
+                stay.push(b)
+            }
+            .map_err(|_| RunError::Internal)?;
         }
         for b in stay {
             // capacity checked above (heapless's `extend` would panic instead)
@@ -169,7 +212,10 @@ impl Body<'_> {
     /// [`STACKED`] above the table and below `under`'s top, and some of its [`OUTER`] probe
     /// points lie below `under`'s top within [`CLEARANCE`] of them.
     fn stack_lift(&self, under: &Body<'_>, table: &Table) -> f32 {
-        if !self.boxes_meet_horizontally(under, CLEARANCE) || self.lo[2] <= table.z + STACKED || self.lo[2] > under.hi[2] {
+        if !self.boxes_meet_horizontally(under, CLEARANCE)
+            || self.lo[2] <= table.z + STACKED
+            || self.lo[2] > under.hi[2]
+        {
             return 0.0;
         }
         let mut lift = 0.0f32;
@@ -186,7 +232,10 @@ impl Body<'_> {
 
     /// Whether the horizontal extents of `self` and `other`, each grown by `m`, overlap.
     pub fn boxes_meet_horizontally(&self, other: &Body<'_>, m: f32) -> bool {
-        self.lo[0] <= other.hi[0] + m && other.lo[0] <= self.hi[0] + m && self.lo[1] <= other.hi[1] + m && other.lo[1] <= self.hi[1] + m
+        self.lo[0] <= other.hi[0] + m
+            && other.lo[0] <= self.hi[0] + m
+            && self.lo[1] <= other.hi[1] + m
+            && other.lo[1] <= self.hi[1] + m
     }
 
     /// Point `j` where the plan leaves it.

@@ -56,14 +56,20 @@ pub struct Table {
 
 impl Default for Table {
     fn default() -> Self {
-        Table { z: 0.0, x: [0.0, 1.0], y: [-0.5, 0.5] }
+        Table {
+            z: 0.0,
+            x: [0.0, 1.0],
+            y: [-0.5, 0.5],
+        }
     }
 }
 
 impl Table {
     /// Finite, with non-empty extents, or `BadTable`.
     pub fn check(&self) -> Result<(), RunError> {
-        let ok = [self.z, self.x[0], self.x[1], self.y[0], self.y[1]].iter().all(|v| v.is_finite())
+        let ok = [self.z, self.x[0], self.x[1], self.y[0], self.y[1]]
+            .iter()
+            .all(|v| v.is_finite())
             && self.x[0] < self.x[1]
             && self.y[0] < self.y[1];
         if ok {
@@ -99,7 +105,13 @@ fn finite(v: f32) -> f32 {
 /// consistency term). Fails with `BadTable`, `BadPlan` (the pose does
 /// not match the query count, or holds a non-finite number), `TooManyObjects`,
 /// `EmptyObject`, `NonFinitePoint` or `PointOutOfRange` (as the networks).
-pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>], pose: &PoseOutput, shape: Option<Shape>) -> Result<Score, RunError> {
+pub fn score(
+    table: &Table,
+    query: &[ObjectCloud<'_>],
+    others: &[ObjectCloud<'_>],
+    pose: &PoseOutput,
+    shape: Option<Shape>,
+) -> Result<Score, RunError> {
     table.check()?;
     let n = query.len();
     if n != pose.world.len() || n != pose.objects.len() || n != pose.centroids.len() {
@@ -109,27 +121,48 @@ pub fn score(table: &Table, query: &[ObjectCloud<'_>], others: &[ObjectCloud<'_>
     let pose_ok = fin(&pose.structure)
         && pose.objects.iter().all(|p| fin(p))
         && pose.centroids.iter().all(|c| fin(c))
-        && pose.world.iter().all(|t| fin(&t.translation) && t.rotation.iter().all(|r| fin(r)));
+        && pose
+            .world
+            .iter()
+            .all(|t| fin(&t.translation) && t.rotation.iter().all(|r| fin(r)));
     if !pose_ok {
         return Err(RunError::BadPlan);
     }
     // Beyond these the plan is off any table; bounding them keeps every product below
     // overflow (points are bounded the same way in `Bodies::new`).
     let rot_ok = |r: &[f32; 3]| within(r, 1.001);
-    let in_range = pose.world.iter().all(|t| within(&t.translation, MAX_ABS_COORD) && t.rotation.iter().all(rot_ok))
-        && pose.objects.iter().all(|o| within(&[o[0], o[1], o[2]], MAX_ABS_COORD))
+    let in_range = pose
+        .world
+        .iter()
+        .all(|t| within(&t.translation, MAX_ABS_COORD) && t.rotation.iter().all(rot_ok))
+        && pose
+            .objects
+            .iter()
+            .all(|o| within(&[o[0], o[1], o[2]], MAX_ABS_COORD))
         && pose.centroids.iter().all(|c| within(c, MAX_ABS_COORD));
     let bodies = Bodies::new(table, query, others, pose)?;
     if !in_range {
         let w = f32::MAX;
-        return Ok(Score { table: w, collision: w, support: w, structure: w, total: w });
+        return Ok(Score {
+            table: w,
+            collision: w,
+            support: w,
+            structure: w,
+            total: w,
+        });
     }
     let table_cost = finite(terms::table(table, &bodies));
     let collision = finite(terms::collision(&bodies));
     let support = finite(terms::support(table, &bodies));
     let structure = finite(structure::consistency(shape, pose));
     let total = finite(((table_cost + collision) + support) + structure);
-    Ok(Score { table: table_cost, collision, support, structure, total })
+    Ok(Score {
+        table: table_cost,
+        collision,
+        support,
+        structure,
+        total,
+    })
 }
 
 impl Score {

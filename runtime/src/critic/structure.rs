@@ -61,10 +61,14 @@ fn circle(p: &[[f32; 2]]) -> f32 {
         let _ = th.push(libm::atan2f(q[1], q[0]));
     }
     mean /= n;
-    let spread = p.iter().fold(0.0f32, |m, q| m.max((hypot(q[0], q[1]) - mean).abs()));
+    let spread = p
+        .iter()
+        .fold(0.0f32, |m, q| m.max((hypot(q[0], q[1]) - mean).abs()));
     sort(&mut th);
     let even = TAU / n;
-    let (Some(&first), Some(&last)) = (th.first(), th.last()) else { return 0.0 };
+    let (Some(&first), Some(&last)) = (th.first(), th.last()) else {
+        return 0.0;
+    };
     let mut gap_dev = (first + TAU - last - even).abs();
     for w in th.windows(2) {
         if let [a, b] = w {
@@ -101,7 +105,9 @@ fn line(p: &[[f32; 2]]) -> f32 {
         off = off.max((x * d[1] - y * d[0]).abs());
     }
     sort(&mut s);
-    let (Some(&lo), Some(&hi)) = (s.first(), s.last()) else { return 0.0 };
+    let (Some(&lo), Some(&hi)) = (s.first(), s.last()) else {
+        return 0.0;
+    };
     let steps = (s.len() - 1) as f32;
     let mut uneven = 0.0f32;
     for (k, v) in s.iter().enumerate() {
@@ -120,5 +126,6 @@ fn tower(p: &[[f32; 2]]) -> f32 {
         my += q[1];
     }
     (mx, my) = (mx / n, my / n);
-    p.iter().fold(0.0f32, |m, q| m.max(hypot(q[0] - mx, q[1] - my)))
+    p.iter()
+        .fold(0.0f32, |m, q| m.max(hypot(q[0] - mx, q[1] - my)))
 }

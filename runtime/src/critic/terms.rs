@@ -8,7 +8,11 @@ use super::{Table, CLEARANCE, CONTACT};
 pub fn table(t: &Table, bodies: &Bodies<'_>) -> f32 {
     let mut cost = 0.0f32;
     for b in bodies.list.iter().filter(|b| b.placed.is_some()) {
-        cost += (t.x[0] - b.lo[0]).max(b.hi[0] - t.x[1]).max(t.y[0] - b.lo[1]).max(b.hi[1] - t.y[1]).max(0.0);
+        cost += (t.x[0] - b.lo[0])
+            .max(b.hi[0] - t.x[1])
+            .max(t.y[0] - b.lo[1])
+            .max(b.hi[1] - t.y[1])
+            .max(0.0);
     }
     cost
 }
@@ -32,7 +36,12 @@ fn depth_in(b: &Body<'_>, p: &[f32; 3]) -> f32 {
 /// `a`'s probe points, of how deep each lies inside `b` beyond [`CLEARANCE`].
 pub fn collision(bodies: &Bodies<'_>) -> f32 {
     let mut cost = 0.0f32;
-    for (ia, a) in bodies.list.iter().enumerate().filter(|(_, b)| b.placed.is_some()) {
+    for (ia, a) in bodies
+        .list
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.placed.is_some())
+    {
         let s = stride(a.xyz.len(), OUTER);
         for (ib, b) in bodies.list.iter().enumerate() {
             if ia == ib || !boxes_meet(a, b, CLEARANCE) {
@@ -83,7 +92,8 @@ pub fn support(t: &Table, bodies: &Bodies<'_>) -> f32 {
             while j < b.xyz.len() {
                 let q = b.point(j);
                 j += s;
-                let under = q[0] >= o.lo[0] && q[0] <= o.hi[0] && q[1] >= o.lo[1] && q[1] <= o.hi[1];
+                let under =
+                    q[0] >= o.lo[0] && q[0] <= o.hi[0] && q[1] >= o.lo[1] && q[1] <= o.hi[1];
                 if !under {
                     continue;
                 }
@@ -97,7 +107,11 @@ pub fn support(t: &Table, bodies: &Bodies<'_>) -> f32 {
                 }
             }
         }
-        cost += if lo[0] <= hi[0] { to_rect(c[0], c[1], lo, hi) } else { bottom - below };
+        cost += if lo[0] <= hi[0] {
+            to_rect(c[0], c[1], lo, hi)
+        } else {
+            bottom - below
+        };
     }
     cost
 }

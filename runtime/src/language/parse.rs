@@ -11,8 +11,8 @@
 //! "middle" or "center" gives the centre bin of whichever axis the sentence leaves open
 //! ("the middle left", "the top center", "the middle of the table"). "corner" needs both.
 
-use super::lexicon::{Entry, Sense, LEXICON};
 pub use super::lexicon::Limit;
+use super::lexicon::{Entry, Sense, LEXICON};
 use super::suggest::{suggest, Suggestions};
 use super::vocab::{compare_token, Attr, Class, Color, Comparator, Field, Material, Prop, Shape};
 use core::fmt;
@@ -110,9 +110,16 @@ pub enum ParseError<'a> {
     /// More than [`MAX_WORDS`] words.
     TooManyWords { max: usize },
     /// A word the lexicon does not have, with the nearest words it has.
-    UnknownWord { word: &'a str, suggestions: Suggestions },
+    UnknownWord {
+        word: &'a str,
+        suggestions: Suggestions,
+    },
     /// Two different values for one field ("a circle ... in a line").
-    Conflict { field: &'static str, first: &'a str, second: &'a str },
+    Conflict {
+        field: &'static str,
+        first: &'a str,
+        second: &'a str,
+    },
     /// A relation ("taller than") with no colour, material or class after it.
     MissingAnchor { relation: &'a str },
     /// A word that only works inside a relation ("than", "tall", "colour", "same").
@@ -180,11 +187,15 @@ impl fmt::Display for ParseError<'_> {
 fn words(text: &str) -> Result<heapless::Vec<(usize, usize), MAX_WORDS>, ParseError<'_>> {
     let mut out = heapless::Vec::new();
     let mut start = None;
-    for (i, ch) in text.char_indices().chain(core::iter::once((text.len(), ' '))) {
+    for (i, ch) in text
+        .char_indices()
+        .chain(core::iter::once((text.len(), ' ')))
+    {
         match (ch.is_alphanumeric(), start) {
             (true, None) => start = Some(i),
             (false, Some(s)) => {
-                out.push((s, i)).map_err(|_| ParseError::TooManyWords { max: MAX_WORDS })?;
+                out.push((s, i))
+                    .map_err(|_| ParseError::TooManyWords { max: MAX_WORDS })?;
                 start = None;
             }
             _ => {}
@@ -226,7 +237,11 @@ impl<'a, T: PartialEq + Copy> Slot<'a, T> {
     }
     fn set(&mut self, field: &'static str, v: T, span: &'a str) -> Result<(), ParseError<'a>> {
         match self.value {
-            Some((old, first)) if old != v => Err(ParseError::Conflict { field, first, second: span }),
+            Some((old, first)) if old != v => Err(ParseError::Conflict {
+                field,
+                first,
+                second: span,
+            }),
             Some(_) => Ok(()),
             None => {
                 self.value = Some((v, span));
@@ -263,13 +278,19 @@ pub fn parse(text: &str) -> Result<ParsedInstruction, ParseError<'_>> {
     while let Some(&(start, end)) = ws.get(at) {
         let Some((entry, n)) = longest_match(text, &ws, at) else {
             let word = text.get(start..end).unwrap_or("");
-            return Err(ParseError::UnknownWord { word, suggestions: suggest(word) });
+            return Err(ParseError::UnknownWord {
+                word,
+                suggestions: suggest(word),
+            });
         };
         let last_end = ws.get(at + n - 1).map(|&(_, e)| e).unwrap_or(end);
         let span = text.get(start..last_end).unwrap_or("");
         at += n;
         if let Some((relation, has_feature)) = anchor_of {
-            let feature = matches!(entry.sense, Sense::Color(_) | Sense::Material(_) | Sense::Class(_));
+            let feature = matches!(
+                entry.sense,
+                Sense::Color(_) | Sense::Material(_) | Sense::Class(_)
+            );
             let in_phrase = feature || matches!(entry.sense, Sense::Article | Sense::Generic);
             if in_phrase {
                 match entry.sense {
@@ -296,7 +317,9 @@ pub fn parse(text: &str) -> Result<ParsedInstruction, ParseError<'_>> {
             Sense::Corner => corner = Some(span),
             Sense::Facing(b) => rotation.set("facing direction", b, span)?,
             Sense::Color(c) => query.set("reference", Query::Color(Color::from_index(c)), span)?,
-            Sense::Material(m) => query.set("reference", Query::Material(Material::from_index(m)), span)?,
+            Sense::Material(m) => {
+                query.set("reference", Query::Material(Material::from_index(m)), span)?
+            }
             Sense::Class(c) => query.set("reference", Query::Class(Class::from_index(c)), span)?,
             Sense::SameAs(a) => {
                 query.set("reference", Query::SameAs(a), span)?;
@@ -385,11 +408,28 @@ mod tests {
     #[test]
     fn anchors_take_any_subset_of_features() {
         let p = ok("the objects shorter than the metal one in a line");
-        assert_eq!(p.query, Some(Query::Compare(Prop::Height, Comparator::Less)));
-        assert_eq!(p.anchor, Anchor { class: None, color: None, material: Material::from_name("metal") });
+        assert_eq!(
+            p.query,
+            Some(Query::Compare(Prop::Height, Comparator::Less))
+        );
+        assert_eq!(
+            p.anchor,
+            Anchor {
+                class: None,
+                color: None,
+                material: Material::from_name("metal")
+            }
+        );
         let p = ok("stack the things as tall as the green plastic cup");
         assert_eq!(p.query_token(), Some("height:equal"));
-        assert_eq!((p.anchor.class, p.anchor.color, p.anchor.material), (Class::from_name("Cup"), Color::from_name("green"), Material::from_name("plastic")));
+        assert_eq!(
+            (p.anchor.class, p.anchor.color, p.anchor.material),
+            (
+                Class::from_name("Cup"),
+                Color::from_name("green"),
+                Material::from_name("plastic")
+            )
+        );
         // the anchor phrase ends at the first word that is not part of it
         let p = ok("the objects with the same material as the mug in a circle on the left");
         assert_eq!(p.query_token(), Some("material:MASK"));
@@ -401,19 +441,49 @@ mod tests {
 
     #[test]
     fn tricky_words() {
-        assert_eq!(ok("the glasses in a line").query_token(), Some("class:Glasses"));
-        assert_eq!(ok("the glass things in a line").query_token(), Some("material:glass"));
-        assert_eq!(ok("the scissors in a line").query_token(), Some("class:Scissors"));
-        assert_eq!(ok("the knives in a line").query_token(), Some("class:Knife"));
-        assert_eq!(ok("can you put the cans in a row").query_token(), Some("class:Can"));
-        assert_eq!(ok("line up the beer bottles").query_token(), Some("class:BeerBottle"));
-        assert_eq!(ok("line up the bottles").query_token(), Some("class:Bottle"));
-        assert_eq!(ok("stack the mugs on top of each other").shape, Some(Shape::Tower));
+        assert_eq!(
+            ok("the glasses in a line").query_token(),
+            Some("class:Glasses")
+        );
+        assert_eq!(
+            ok("the glass things in a line").query_token(),
+            Some("material:glass")
+        );
+        assert_eq!(
+            ok("the scissors in a line").query_token(),
+            Some("class:Scissors")
+        );
+        assert_eq!(
+            ok("the knives in a line").query_token(),
+            Some("class:Knife")
+        );
+        assert_eq!(
+            ok("can you put the cans in a row").query_token(),
+            Some("class:Can")
+        );
+        assert_eq!(
+            ok("line up the beer bottles").query_token(),
+            Some("class:BeerBottle")
+        );
+        assert_eq!(
+            ok("line up the bottles").query_token(),
+            Some("class:Bottle")
+        );
+        assert_eq!(
+            ok("stack the mugs on top of each other").shape,
+            Some(Shape::Tower)
+        );
         let p = ok("set the table with the yellow objects");
-        assert_eq!((p.shape, p.query_token()), (Some(Shape::Dinner), Some("color:yellow")));
+        assert_eq!(
+            (p.shape, p.query_token()),
+            (Some(Shape::Dinner), Some("color:yellow"))
+        );
         // "lower" is a position, "lower than" a comparison
         assert_eq!(ok("a line in the lower left").position_x, Some(0));
-        assert_eq!(ok("the objects lower than the can").query_token(), Some("height:less"));
+        assert_eq!(
+            ok("the objects lower than the can").query_token(),
+            Some("height:less")
+        );
         // "large" is a size, "as large as" a comparison
         let p = ok("a large line of the things as large as the box");
         assert_eq!((p.radius, p.query_token()), (Some(2), Some("volumn:equal")));
@@ -423,24 +493,84 @@ mod tests {
     fn every_error_is_typed_and_explained() {
         assert_eq!(parse(" ,.! "), Err(ParseError::Empty));
         let long = "the ".repeat(MAX_WORDS + 1);
-        assert_eq!(parse(&long), Err(ParseError::TooManyWords { max: MAX_WORDS }));
+        assert_eq!(
+            parse(&long),
+            Err(ParseError::TooManyWords { max: MAX_WORDS })
+        );
         match parse("put the blu mugs in a circle") {
-            Err(ParseError::UnknownWord { word: "blu", suggestions }) => assert_eq!(suggestions.as_slice().first(), Some(&"blue")),
+            Err(ParseError::UnknownWord {
+                word: "blu",
+                suggestions,
+            }) => assert_eq!(suggestions.as_slice().first(), Some(&"blue")),
             r => panic!("{r:?}"),
         }
-        assert!(matches!(parse("a circle and a line"), Err(ParseError::Conflict { field: "structure", first: "circle", second: "line" })));
-        assert!(matches!(parse("the red mugs"), Err(ParseError::Conflict { field: "reference", .. })));
-        assert!(matches!(parse("the objects taller than the red blue mug"), Err(ParseError::Conflict { field: "anchor colour", .. })));
-        assert_eq!(parse("the things taller than the object"), Err(ParseError::MissingAnchor { relation: "taller than" }));
-        assert_eq!(parse("the objects bigger than"), Err(ParseError::MissingAnchor { relation: "bigger than" }));
-        assert_eq!(parse("the tall objects"), Err(ParseError::IncompleteRelation { word: "tall" }));
-        assert_eq!(parse("a small tower"), Err(ParseError::NoSize { size: "small", shape: Shape::Tower }));
-        assert_eq!(parse("a line in the left corner"), Err(ParseError::CornerNeedsTwoSides { corner: "corner" }));
-        for t in ["", "blu", "circle line", "red mugs", "taller than", "tall", "small tower", "left corner"] {
+        assert!(matches!(
+            parse("a circle and a line"),
+            Err(ParseError::Conflict {
+                field: "structure",
+                first: "circle",
+                second: "line"
+            })
+        ));
+        assert!(matches!(
+            parse("the red mugs"),
+            Err(ParseError::Conflict {
+                field: "reference",
+                ..
+            })
+        ));
+        assert!(matches!(
+            parse("the objects taller than the red blue mug"),
+            Err(ParseError::Conflict {
+                field: "anchor colour",
+                ..
+            })
+        ));
+        assert_eq!(
+            parse("the things taller than the object"),
+            Err(ParseError::MissingAnchor {
+                relation: "taller than"
+            })
+        );
+        assert_eq!(
+            parse("the objects bigger than"),
+            Err(ParseError::MissingAnchor {
+                relation: "bigger than"
+            })
+        );
+        assert_eq!(
+            parse("the tall objects"),
+            Err(ParseError::IncompleteRelation { word: "tall" })
+        );
+        assert_eq!(
+            parse("a small tower"),
+            Err(ParseError::NoSize {
+                size: "small",
+                shape: Shape::Tower
+            })
+        );
+        assert_eq!(
+            parse("a line in the left corner"),
+            Err(ParseError::CornerNeedsTwoSides { corner: "corner" })
+        );
+        for t in [
+            "",
+            "blu",
+            "circle line",
+            "red mugs",
+            "taller than",
+            "tall",
+            "small tower",
+            "left corner",
+        ] {
             let msg = parse(t).err().map(|e| e.to_string()).unwrap_or_default();
             assert!(!msg.is_empty(), "{t}");
         }
-        assert!(parse("zzzz qqqq").err().map(|e| e.to_string()).unwrap_or_default().contains("no similar word"));
+        assert!(parse("zzzz qqqq")
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+            .contains("no similar word"));
     }
 
     #[test]
@@ -465,18 +595,51 @@ mod tests {
             assert_eq!(parse(t), Ok(want), "{t}");
         }
         // the relation phrase still wins over the verb
-        assert_eq!(ok("sort the objects of the same sort as the red mug in a line").query, Some(Query::SameAs(super::super::vocab::Attr::Class)));
+        assert_eq!(
+            ok("sort the objects of the same sort as the red mug in a line").query,
+            Some(Query::SameAs(super::super::vocab::Attr::Class))
+        );
     }
 
     #[test]
     fn refusals_name_what_the_model_cannot_express() {
         for (t, words, limit, says) in [
-            ("put the blue objects in a square", "square", Limit::Structure, "circles, lines, towers and table settings"),
-            ("build a pyramid of the red mugs", "pyramid", Limit::Structure, "only circles"),
-            ("line up the blue things by size", "by size", Limit::Order, "cannot order"),
-            ("put the red things next to the blue bowl", "next to", Limit::Relative, "relative to another object"),
-            ("put everything except the red mugs in a line", "except", Limit::Exclusion, "by exclusion"),
-            ("put the objects that are not red in a circle", "not", Limit::Exclusion, "by exclusion"),
+            (
+                "put the blue objects in a square",
+                "square",
+                Limit::Structure,
+                "circles, lines, towers and table settings",
+            ),
+            (
+                "build a pyramid of the red mugs",
+                "pyramid",
+                Limit::Structure,
+                "only circles",
+            ),
+            (
+                "line up the blue things by size",
+                "by size",
+                Limit::Order,
+                "cannot order",
+            ),
+            (
+                "put the red things next to the blue bowl",
+                "next to",
+                Limit::Relative,
+                "relative to another object",
+            ),
+            (
+                "put everything except the red mugs in a line",
+                "except",
+                Limit::Exclusion,
+                "by exclusion",
+            ),
+            (
+                "put the objects that are not red in a circle",
+                "not",
+                Limit::Exclusion,
+                "by exclusion",
+            ),
         ] {
             let e = parse(t).expect_err(t);
             assert_eq!(e, ParseError::Beyond { words, limit }, "{t}");
@@ -486,7 +649,15 @@ mod tests {
 
     #[test]
     fn non_ascii_and_digits_are_words_too() {
-        assert!(matches!(parse("put the mugs in a circlé"), Err(ParseError::UnknownWord { word: "circlé", .. })));
-        assert!(matches!(parse("put 3 mugs in a circle"), Err(ParseError::UnknownWord { word: "3", .. })));
+        assert!(matches!(
+            parse("put the mugs in a circlé"),
+            Err(ParseError::UnknownWord {
+                word: "circlé", ..
+            })
+        ));
+        assert!(matches!(
+            parse("put 3 mugs in a circle"),
+            Err(ParseError::UnknownWord { word: "3", .. })
+        ));
     }
 }

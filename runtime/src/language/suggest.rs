@@ -69,7 +69,10 @@ pub(crate) fn suggest(word: &str) -> Suggestions {
             }
         }
     }
-    let mut out = Suggestions { words: [""; 3], len: 0 };
+    let mut out = Suggestions {
+        words: [""; 3],
+        len: 0,
+    };
     for (d, w) in best {
         if d != usize::MAX {
             if let Some(slot) = out.words.get_mut(usize::from(out.len)) {
@@ -98,7 +101,10 @@ mod tests {
         assert_eq!(suggest("blu").as_slice().first(), Some(&"blue"));
         assert_eq!(suggest("cirlce").as_slice().first(), Some(&"circle"));
         let g = suggest("glases");
-        assert!(g.as_slice().contains(&"glasses") && g.as_slice().contains(&"glass"), "{g:?}");
+        assert!(
+            g.as_slice().contains(&"glasses") && g.as_slice().contains(&"glass"),
+            "{g:?}"
+        );
         assert!(suggest("qqqqqqqqqqqq").as_slice().is_empty());
     }
 }

@@ -1,10 +1,10 @@
 //! SPEC §3: the object embedding MLP (`EncoderMLP(256, 240)`).
 
 use crate::arena::Arena;
+use crate::error::LoadError;
 use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
-use crate::error::LoadError;
 use crate::weights::{Lin, Loader, Norm, TensorSource};
 
 /// `EncoderMLP(256, 240)`.
@@ -21,7 +21,10 @@ pub struct MlpW<'a> {
 
 impl<'a> MlpW<'a> {
     /// The MLP; `uses_pt` adds the pose network's `encode_position`.
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, uses_pt: bool) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        uses_pt: bool,
+    ) -> Result<Self, LoadError> {
         let pos = if uses_pt {
             Some((
                 l.lin("mlp.encode_position.0", 256, 3, true)?,

@@ -7,11 +7,11 @@
 //! monotone, `max_n relu(P_n + Q_c) = relu(max_n P_n + Q_c)` exactly.
 
 use crate::arena::{mul, Arena, Floats};
+use crate::error::LoadError;
 use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{self, dot, leaky, linear_ex_w, linear_w, relu, Layout};
 use crate::limits::{within, MAX_ABS_COLOUR, MAX_ABS_COORD};
-use crate::error::LoadError;
 use crate::weights::{dec, name, Lin, Loader, TensorSource, Wt};
 
 /// One offset-attention layer of `pt_last` (after_norm folded into `trans`).
@@ -39,7 +39,11 @@ pub struct PctW<'a> {
 
 impl<'a> SaW<'a> {
     /// One of the PCT's two offset-attention layers (`k` = 1 or 2).
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, oe: &str, k: usize) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        oe: &str,
+        k: usize,
+    ) -> Result<Self, LoadError> {
         Ok(SaW {
             qk: l.lin(
                 &name(&[oe, ".pt_last.sa", &dec(k), ".qk_conv"])?,
@@ -65,21 +69,14 @@ impl<'a> SaW<'a> {
 
 impl<'a> PctW<'a> {
     /// The encoder for `c` input channels (3, or 6 with colours).
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, c: usize) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        c: usize,
+    ) -> Result<Self, LoadError> {
         let oe = "object_encoder";
         let conv1 = l.lin(&name(&[oe, ".conv1"])?, 64, c, true)?;
-        let gl0 = l.lin(
-            &name(&[oe, ".gather_local_0.conv1"])?,
-            64,
-            128,
-            true,
-        )?;
-        let gl1 = l.lin(
-            &name(&[oe, ".gather_local_1.conv1"])?,
-            64,
-            128,
-            true,
-        )?;
+        let gl0 = l.lin(&name(&[oe, ".gather_local_0.conv1"])?, 64, 128, true)?;
+        let gl1 = l.lin(&name(&[oe, ".gather_local_1.conv1"])?, 64, 128, true)?;
         let pt_conv1 = l.lin(&name(&[oe, ".pt_last.conv1"])?, 64, 64, true)?;
         let pt_conv2 = l.lin(&name(&[oe, ".pt_last.conv2"])?, 64, 64, true)?;
         let sa1 = SaW::load(l, oe, 1)?;
@@ -341,7 +338,11 @@ pub fn fps(pts: &Soa<'_>, dist: &mut [f32], out: &mut [u32]) -> Result<(), RunEr
             .enumerate()
             .find(|(_, c8)| max8(c8) == best)
             .ok_or(RunError::Internal)?;
-        far = ci * 8 + chunk.iter().position(|&v| v == best).ok_or(RunError::Internal)?;
+        far = ci * 8
+            + chunk
+                .iter()
+                .position(|&v| v == best)
+                .ok_or(RunError::Internal)?;
     }
     Ok(())
 }
@@ -676,13 +677,16 @@ fn half_conv(
     second_half: bool,
     bias: bool,
 ) -> Result<(), RunError> {
-    let w = if second_half {
-        l.w.skip_cols(64)?
-    } else {
-        l.w
-    };
+    let w = if second_half { l.w.skip_cols(64)? } else { l.w };
     let b = if bias { l.b } else { None };
-    let l = Layout { rows, k: 64, out: 64, x_stride: 64, w_stride: 128, y_stride: 64 };
+    let l = Layout {
+        rows,
+        k: 64,
+        out: 64,
+        x_stride: 64,
+        w_stride: 128,
+        y_stride: 64,
+    };
     Ok(linear_ex_w(y, x, w, b, l)?)
 }
 
@@ -842,7 +846,9 @@ pub fn encode(
     let c = d.c;
     let input_row = |i: usize, dst: &mut [f32]| -> Result<(), RunError> {
         let q = p.get(i)?;
-        let (a3, b3) = dst.split_at_mut_checked(3.min(dst.len())).ok_or(RunError::Internal)?;
+        let (a3, b3) = dst
+            .split_at_mut_checked(3.min(dst.len()))
+            .ok_or(RunError::Internal)?;
         a3.copy_checked(q.get(..a3.len()).ok_or(RunError::Internal)?)?;
         if c == 6 {
             let col = rgb.and_then(|r| r.get(i)).ok_or(RunError::Internal)?;
@@ -910,7 +916,10 @@ pub fn encode(
         let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
             let rows = blk.len();
             for (r, &ci) in blk.iter().enumerate() {
-                input_row(ci as usize, xc.get_mut(r * c..r * c + c).ok_or(RunError::Internal)?)?;
+                input_row(
+                    ci as usize,
+                    xc.get_mut(r * c..r * c + c).ok_or(RunError::Internal)?,
+                )?;
             }
             let hcb = hc.get_mut(..rows * 64).ok_or(RunError::Internal)?;
             kernels::linear_t(hcb, &xc, conv1_t, w.conv1.b, rows, c, 64)?;
@@ -1022,7 +1031,11 @@ mod tests {
         for n in [1usize, 7, 8, 9, 64, N] {
             let sub: [f32; 3 * N] = core::array::from_fn(|i| {
                 let (a, j) = (i / N, i % N);
-                if j < n { flat[a * N + j] } else { 0.0 }
+                if j < n {
+                    flat[a * N + j]
+                } else {
+                    0.0
+                }
             });
             let (x, y, z) = (&sub[..n], &sub[N..N + n], &sub[2 * N..2 * N + n]);
             let pts = Soa { x, y, z };

@@ -4,12 +4,13 @@
 //! key set: their softmax weight is exactly zero in PyTorch as well.
 
 use crate::arena::{mul, Arena, Floats};
+use crate::error::LoadError;
 use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{
-    add_assign, axpy, dot, layer_norm, layer_norm_rows, linear_ex_w, linear_w, relu, softmax, Layout,
+    add_assign, axpy, dot, layer_norm, layer_norm_rows, linear_ex_w, linear_w, relu, softmax,
+    Layout,
 };
-use crate::error::LoadError;
 use crate::weights::{name, u32c, Lin, Loader, Norm, TensorSource};
 
 /// Multi-head attention: `in_proj` rows `[Wq; Wk; Wv]`, then `out_proj`.
@@ -43,11 +44,12 @@ pub struct DecLayerW<'a> {
 
 impl<'a> AttnW<'a> {
     /// The attention block `n` of width `d`.
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, n: &str, d: usize) -> Result<Self, LoadError> {
-        let w = l.wt(
-            &name(&[n, ".in_proj_weight"])?,
-            &[u32c(3 * d)?, u32c(d)?],
-        )?;
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        n: &str,
+        d: usize,
+    ) -> Result<Self, LoadError> {
+        let w = l.wt(&name(&[n, ".in_proj_weight"])?, &[u32c(3 * d)?, u32c(d)?])?;
         let b = l.t(&name(&[n, ".in_proj_bias"])?, &[u32c(3 * d)?])?;
         let out = l.lin(&name(&[n, ".out_proj"])?, d, d, true)?;
         Ok(AttnW {
@@ -64,7 +66,12 @@ impl<'a> AttnW<'a> {
 
 impl<'a> EncLayerW<'a> {
     /// Encoder layer `p`.
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, p: &str, d: usize, ff: usize) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        p: &str,
+        d: usize,
+        ff: usize,
+    ) -> Result<Self, LoadError> {
         Ok(EncLayerW {
             attn: AttnW::load(l, &name(&[p, ".self_attn"])?, d)?,
             ff1: l.lin(&name(&[p, ".linear1"])?, ff, d, true)?,
@@ -77,7 +84,12 @@ impl<'a> EncLayerW<'a> {
 
 impl<'a> DecLayerW<'a> {
     /// Decoder layer `p`.
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, p: &str, d: usize, ff: usize) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        p: &str,
+        d: usize,
+        ff: usize,
+    ) -> Result<Self, LoadError> {
         Ok(DecLayerW {
             self_attn: AttnW::load(l, &name(&[p, ".self_attn"])?, d)?,
             cross: AttnW::load(l, &name(&[p, ".multihead_attn"])?, d)?,
@@ -210,7 +222,9 @@ fn self_attention(
     let ks = qkv.get(d..).ok_or(RunError::Internal)?;
     let vs = qkv.get(2 * d..).ok_or(RunError::Internal)?;
     for i in 0..l {
-        let qi = qkv.get(i * 3 * d..i * 3 * d + d).ok_or(RunError::Internal)?;
+        let qi = qkv
+            .get(i * 3 * d..i * 3 * d + d)
+            .ok_or(RunError::Internal)?;
         let oi = att.get_mut(i * d..i * d + d).ok_or(RunError::Internal)?;
         attend(qi, ks, 3 * d, vs, 3 * d, l, dims, oi)?;
     }
@@ -282,14 +296,18 @@ impl<'a> DecoderCache<'a> {
         }
         let per_row = self.layers * self.t * d;
         for buf in [&mut *self.self_k, &mut *self.self_v] {
-            let (first, rest) = buf.split_at_mut_checked(per_row).ok_or(RunError::Internal)?;
+            let (first, rest) = buf
+                .split_at_mut_checked(per_row)
+                .ok_or(RunError::Internal)?;
             for li in 0..self.layers {
                 let at = (li * self.t + pos) * d;
                 let src = first.get(at..at + d).ok_or(RunError::Internal)?;
                 // by index, not chunks_exact_mut: a zero chunk size would link core's panic
                 for r in 0..self.rows.saturating_sub(1) {
                     let dst = mul(r, per_row)? + at;
-                    rest.get_mut(dst..dst + d).ok_or(RunError::Internal)?.copy_checked(src)?;
+                    rest.get_mut(dst..dst + d)
+                        .ok_or(RunError::Internal)?
+                        .copy_checked(src)?;
                 }
             }
         }
@@ -297,7 +315,14 @@ impl<'a> DecoderCache<'a> {
     }
 
     /// Row `r`'s keys or values of layer `li`, `[t][d]`.
-    fn self_rows(buf: &[f32], r: usize, li: usize, layers: usize, t: usize, d: usize) -> Result<&[f32], RunError> {
+    fn self_rows(
+        buf: &[f32],
+        r: usize,
+        li: usize,
+        layers: usize,
+        t: usize,
+        d: usize,
+    ) -> Result<&[f32], RunError> {
         let at = (r * layers + li) * t * d;
         buf.get(at..at + t * d).ok_or(RunError::Internal)
     }
@@ -378,7 +403,9 @@ pub fn decoder_step(
         // self attention (causal), each row over its own slots
         lin_rows(qkv, x, &lw.self_attn.in_proj, rows)?;
         for r in 0..rows {
-            let qkv_r = qkv.get(r * 3 * d..(r + 1) * 3 * d).ok_or(RunError::Internal)?;
+            let qkv_r = qkv
+                .get(r * 3 * d..(r + 1) * 3 * d)
+                .ok_or(RunError::Internal)?;
             let at = ((r * nl + li) * t + pos) * d;
             cache
                 .self_k
@@ -393,7 +420,16 @@ pub fn decoder_step(
             let ks = DecoderCache::self_rows(cache.self_k, r, li, nl, t, d)?;
             let vs = DecoderCache::self_rows(cache.self_v, r, li, nl, t, d)?;
             let att_r = att.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?;
-            attend(qkv_r.get(..d).ok_or(RunError::Internal)?, ks, d, vs, d, pos + 1, dims, att_r)?;
+            attend(
+                qkv_r.get(..d).ok_or(RunError::Internal)?,
+                ks,
+                d,
+                vs,
+                d,
+                pos + 1,
+                dims,
+                att_r,
+            )?;
         }
         lin_rows(o, att, &lw.self_attn.out, rows)?;
         add_assign(x, o);
@@ -403,8 +439,14 @@ pub fn decoder_step(
         let qb = lw.cross.in_proj.b.and_then(|b| b.get(..d));
         linear_w(q, x, qw, qb, rows, d, d)?;
         let cb = li * s * d;
-        let ck = cache.cross_k.get(cb..cb + s * d).ok_or(RunError::Internal)?;
-        let cv = cache.cross_v.get(cb..cb + s * d).ok_or(RunError::Internal)?;
+        let ck = cache
+            .cross_k
+            .get(cb..cb + s * d)
+            .ok_or(RunError::Internal)?;
+        let cv = cache
+            .cross_v
+            .get(cb..cb + s * d)
+            .ok_or(RunError::Internal)?;
         for r in 0..rows {
             let qr = q.get(r * d..(r + 1) * d).ok_or(RunError::Internal)?;
             let ar = att.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?;
@@ -430,7 +472,11 @@ pub fn decoder_step(
 /// machinery into the C library (`.ci/capi.sh` forbids it).
 fn norm_rows(x: &mut [f32], rows: usize, d: usize, n: &Norm<'_>) -> Result<(), RunError> {
     for r in 0..rows {
-        layer_norm(x.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?, n.g, n.b);
+        layer_norm(
+            x.get_mut(r * d..(r + 1) * d).ok_or(RunError::Internal)?,
+            n.g,
+            n.b,
+        );
     }
     Ok(())
 }

@@ -8,26 +8,25 @@
 use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena};
+use crate::error::LoadError;
 use crate::error::RunError;
-use crate::kernels::CopyChecked;
 use crate::format::NetworkConfig;
+use crate::format::NetworkKind;
+use crate::kernels::CopyChecked;
 use crate::kernels::{linear_ex_w, linear_w, Layout};
-use crate::rotation::{pose_from_output, Pose12, Transform};
-use crate::sampler::{head_rows, Mask, Sampling, HEAD_SCRATCH};
 use crate::layers::embeddings::{check_tokens, token_tail, PAD};
+use crate::layers::mlp::MlpW;
 use crate::layers::pct::PctDims;
+use crate::layers::pct::PctW;
 use crate::layers::transformer::{
-    decoder_step, encoder_layer, encoder_scratch, final_norm, step_scratch,
-    DecoderCache, Dims,
+    decoder_step, encoder_layer, encoder_scratch, final_norm, step_scratch, DecoderCache, Dims,
 };
+use crate::layers::transformer::{DecLayerW, EncLayerW};
 use crate::layers::{mlp, pct};
 use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
-use crate::error::LoadError;
-use crate::format::NetworkKind;
-use crate::layers::mlp::MlpW;
-use crate::layers::pct::PctW;
-use crate::layers::transformer::{DecLayerW, EncLayerW};
+use crate::rotation::{pose_from_output, Pose12, Transform};
 use crate::sampler::HeadW;
+use crate::sampler::{head_rows, Mask, Sampling, HEAD_SCRATCH};
 use crate::weights::{dec, name, Lin, Loader, Norm, TensorSource, MAX_LAYERS};
 
 /// Pose generator weights.
@@ -51,7 +50,10 @@ pub struct PoseW<'a> {
 
 impl<'a> PoseW<'a> {
     /// Loads the pose network's tensors from `src` (canonical order).
-    pub(crate) fn load<S: TensorSource<'a>>(src: &mut S, cfg: &NetworkConfig) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        src: &mut S,
+        cfg: &NetworkConfig,
+    ) -> Result<Self, LoadError> {
         let mut b = Loader::new(src, NetworkKind::Pose);
         let d = cfg.d_model as usize;
         let ff = cfg.ff_dim as usize;
@@ -145,7 +147,12 @@ pub fn arena_floats(cfg: &NetworkConfig, nq: usize, no: usize) -> Result<usize, 
 }
 
 /// [`arena_floats`] for decoding `batch` samples together (clamped to `1..=MAX_BATCH`).
-pub fn arena_floats_batch(cfg: &NetworkConfig, nq: usize, no: usize, batch: usize) -> Result<usize, RunError> {
+pub fn arena_floats_batch(
+    cfg: &NetworkConfig,
+    nq: usize,
+    no: usize,
+    batch: usize,
+) -> Result<usize, RunError> {
     let ls = STRUCTURE_SENTENCE
         .checked_add(nq)
         .and_then(|v| v.checked_add(no))
@@ -165,7 +172,13 @@ struct State<'a> {
 }
 
 impl<'a> State<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, RunError> {
+    fn lay_out(
+        a: &mut Arena<'a>,
+        cfg: &NetworkConfig,
+        nq: usize,
+        ls: usize,
+        bc: usize,
+    ) -> Result<Self, RunError> {
         let obj = pct::scratch_floats(&PctDims::of(cfg))?.max(mlp::scratch_floats(true));
         let enc = encoder_scratch(ls, &Dims::of(cfg))?;
         let dec = Arena::count(|a| Decoder::lay_out(a, cfg, nq, ls, bc).map(|_| ()))?;
@@ -197,7 +210,13 @@ struct Decoder<'a> {
 }
 
 impl<'a> Decoder<'a> {
-    fn lay_out(a: &mut Arena<'a>, cfg: &NetworkConfig, nq: usize, ls: usize, bc: usize) -> Result<Self, RunError> {
+    fn lay_out(
+        a: &mut Arena<'a>,
+        cfg: &NetworkConfig,
+        nq: usize,
+        ls: usize,
+        bc: usize,
+    ) -> Result<Self, RunError> {
         let d = cfg.d_model as usize;
         Ok(Decoder {
             cache: DecoderCache::new(a, cfg.num_layers as usize, ls, nq + 1, d, bc)?,
@@ -236,7 +255,9 @@ pub(crate) fn run(
     requested: usize,
     sink: &mut PoseSink<'_>,
 ) -> Result<usize, RunError> {
-    run_batched(net, arena, query, others, sentence, mode, requested, sink, None, false)
+    run_batched(
+        net, arena, query, others, sentence, mode, requested, sink, None, false,
+    )
 }
 
 /// [`run`] in `Sampled { seed }` with sample 0 decoded with dropout off: best-of-B planning's
@@ -253,7 +274,18 @@ pub(crate) fn run_anchored(
     requested: usize,
     sink: &mut PoseSink<'_>,
 ) -> Result<usize, RunError> {
-    run_batched(net, arena, query, others, sentence, Sampling::Sampled { seed }, requested, sink, None, true)
+    run_batched(
+        net,
+        arena,
+        query,
+        others,
+        sentence,
+        Sampling::Sampled { seed },
+        requested,
+        sink,
+        None,
+        true,
+    )
 }
 
 /// [`run`] decoding at most `batch` samples together (`None`: [`MAX_BATCH`]); fewer where
@@ -300,13 +332,16 @@ pub fn run_batched(
     }
     // the largest batch the arena holds, at most `batch` (one sample at a time needs least)
     let cap = crate::arena::f32_capacity(arena).0;
-    let mut bc = batch.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH.min(samples.max(1)));
+    let mut bc = batch
+        .unwrap_or(MAX_BATCH)
+        .clamp(1, MAX_BATCH.min(samples.max(1)));
     while bc > 1 && State::floats(cfg, nq, ls, bc)? > cap {
         bc -= 1;
     }
     let storage = as_f32_storage(arena, State::floats(cfg, nq, ls, bc)?)?;
     let peak = Cell::new(0);
-    let State { src, down, region } = State::lay_out(&mut Arena::new(storage, &peak), cfg, nq, ls, bc)?;
+    let State { src, down, region } =
+        State::lay_out(&mut Arena::new(storage, &peak), cfg, nq, ls, bc)?;
     let mut region = Arena::region(region, &peak);
     let d = cfg.d_model as usize;
     let dims = Dims::of(cfg);
@@ -361,7 +396,14 @@ pub fn run_batched(
     final_norm(src, d, &w.enc_norm);
     // ---- decoder ----
     // the decoder takes the region over from the encoder
-    let Decoder { mut cache, x, dec0, prev, poses, scratch } = Decoder::lay_out(&mut region, cfg, nq, ls, bc)?;
+    let Decoder {
+        mut cache,
+        x,
+        dec0,
+        prev,
+        poses,
+        scratch,
+    } = Decoder::lay_out(&mut region, cfg, nq, ls, bc)?;
     let mut a = Arena::region(scratch, &peak);
     cache.fill_cross(&w.dec_layers, src, d)?;
     // slot 0 does not depend on any sample: decoded once (row 0), its keys/values shared
@@ -372,7 +414,16 @@ pub fn run_batched(
             .copy_checked(w.start_token.get(..240).ok_or(RunError::Internal)?)?;
         token_tail(x0, w.position, 0, w.token_type, TYPE_STRUCT)?;
     }
-    decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, 0, x, 1, &mut a)?;
+    decoder_step(
+        &w.dec_layers,
+        &w.dec_norm,
+        &dims,
+        &mut cache,
+        0,
+        x,
+        1,
+        &mut a,
+    )?;
     cache.share_slot(0, d)?;
     dec0.copy_checked(x.get(..d).ok_or(RunError::Internal)?)?;
 
@@ -406,7 +457,13 @@ pub fn run_batched(
         for r in 0..rows {
             row_mut(xs, r, d)?.copy_checked(dec0)?;
         }
-        head_rows(&w.struct_head, xs, heads, |r| mask(b0 + r, 0, cfg.structure_dropout), &mut a)?;
+        head_rows(
+            &w.struct_head,
+            xs,
+            heads,
+            |r| mask(b0 + r, 0, cfg.structure_dropout),
+            &mut a,
+        )?;
         let structures: [Pose12; MAX_BATCH] =
             core::array::from_fn(|r| heads.get(r).map(pose_from_output).unwrap_or_default());
         for (s, p) in structures.iter().zip(prev.chunks_exact_mut(12)).take(rows) {
@@ -436,8 +493,23 @@ pub fn run_batched(
                     .copy_checked(content)?;
                 token_tail(xr, w.position, k, w.token_type, TYPE_QUERY)?;
             }
-            decoder_step(&w.dec_layers, &w.dec_norm, &dims, &mut cache, k + 1, xs, rows, &mut a)?;
-            head_rows(&w.obj_head, xs, heads, |r| mask(b0 + r, k + 1, cfg.object_dropout), &mut a)?;
+            decoder_step(
+                &w.dec_layers,
+                &w.dec_norm,
+                &dims,
+                &mut cache,
+                k + 1,
+                xs,
+                rows,
+                &mut a,
+            )?;
+            head_rows(
+                &w.obj_head,
+                xs,
+                heads,
+                |r| mask(b0 + r, k + 1, cfg.object_dropout),
+                &mut a,
+            )?;
             for (r, h) in heads.iter().enumerate() {
                 let pose = pose_from_output(h);
                 row_mut(prev, r, 12)?.copy_checked(&pose)?;

@@ -7,20 +7,20 @@
 use core::cell::Cell;
 
 use crate::arena::{as_f32_storage, mul, Arena};
+use crate::error::LoadError;
 use crate::error::RunError;
 use crate::format::NetworkConfig;
+use crate::format::NetworkKind;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
 use crate::layers::embeddings::{check_tokens, embedding_row, token_tail, PAD};
+use crate::layers::mlp::MlpW;
 use crate::layers::pct::PctDims;
+use crate::layers::pct::PctW;
+use crate::layers::transformer::EncLayerW;
 use crate::layers::transformer::{encoder_layer, encoder_scratch, Dims};
 use crate::layers::{mlp, pct};
 use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE};
-use crate::error::LoadError;
-use crate::format::NetworkKind;
-use crate::layers::mlp::MlpW;
-use crate::layers::pct::PctW;
-use crate::layers::transformer::EncLayerW;
 use crate::weights::{dec, name, Lin, Loader, Norm, TensorSource, MAX_LAYERS};
 
 /// Object selection network weights.
@@ -48,7 +48,10 @@ pub struct SelectionHeadW<'a> {
 
 impl<'a> SelectionW<'a> {
     /// Loads the selection network's tensors from `src` (canonical order).
-    pub(crate) fn load<S: TensorSource<'a>>(src: &mut S, cfg: &NetworkConfig) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        src: &mut S,
+        cfg: &NetworkConfig,
+    ) -> Result<Self, LoadError> {
         let mut b = Loader::new(src, NetworkKind::Selection);
         let d = cfg.d_model as usize;
         let ff = cfg.ff_dim as usize;
@@ -78,7 +81,10 @@ impl<'a> SelectionW<'a> {
 }
 
 impl<'a> SelectionHeadW<'a> {
-    pub(crate) fn load<S: TensorSource<'a>>(l: &mut Loader<'_, 'a, S>, d: usize) -> Result<Self, LoadError> {
+    pub(crate) fn load<S: TensorSource<'a>>(
+        l: &mut Loader<'_, 'a, S>,
+        d: usize,
+    ) -> Result<Self, LoadError> {
         Ok(SelectionHeadW {
             fc0: l.lin("rearrange_object_fier.0", 256, d, true)?,
             ln1: l.norm("rearrange_object_fier.1", 256)?,
@@ -90,14 +96,32 @@ impl<'a> SelectionHeadW<'a> {
 
     /// The logit of one object's encoder output `x` (256). `scratch`: [`HEAD_SCRATCH`] floats.
     fn logit(&self, x: &[f32], scratch: &mut [f32]) -> Result<f32, RunError> {
-        let (h0, rest) = scratch.split_at_mut_checked(256).ok_or(RunError::Internal)?;
+        let (h0, rest) = scratch
+            .split_at_mut_checked(256)
+            .ok_or(RunError::Internal)?;
         let (h1, h2) = rest.split_at_mut_checked(256).ok_or(RunError::Internal)?;
         let h2 = h2.get_mut(..128).ok_or(RunError::Internal)?;
         h0.copy_checked(x)?;
-        linear_w(h1, h0, self.fc0.w, self.fc0.b, 1, self.fc0.inp(), self.fc0.out())?;
+        linear_w(
+            h1,
+            h0,
+            self.fc0.w,
+            self.fc0.b,
+            1,
+            self.fc0.inp(),
+            self.fc0.out(),
+        )?;
         layer_norm(h1, self.ln1.g, self.ln1.b);
         relu(h1);
-        linear_w(h2, h1, self.fc3.w, self.fc3.b, 1, self.fc3.inp(), self.fc3.out())?;
+        linear_w(
+            h2,
+            h1,
+            self.fc3.w,
+            self.fc3.b,
+            1,
+            self.fc3.inp(),
+            self.fc3.out(),
+        )?;
         layer_norm(h2, self.ln4.g, self.ln4.b);
         relu(h2);
         let mut logit = [0.0f32; 1];

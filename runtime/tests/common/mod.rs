@@ -6,8 +6,8 @@
 use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
 use structformer_runtime::nets::for_each_tensor;
 pub use weights_tool::sfw_edit::reseal;
-use weights_tool::sfw_writer::{write_sfw_unchecked, VocabSection};
 pub use weights_tool::sfw_writer::AlignedBytes;
+use weights_tool::sfw_writer::{write_sfw_unchecked, VocabSection};
 
 pub struct Rng(pub u64);
 impl Rng {
@@ -129,13 +129,23 @@ pub fn write(
             comparators: vec!["less".into(), "greater".into()],
             types: vec![
                 ("shape".into(), TypeKind::Discrete),
-                ("radius".into(), TypeKind::Continuous { min: 0.0, max: 0.3, bins: 3 }),
+                (
+                    "radius".into(),
+                    TypeKind::Continuous {
+                        min: 0.0,
+                        max: 0.3,
+                        bins: 3,
+                    },
+                ),
                 ("color".into(), TypeKind::Discrete),
             ],
             tokens: TOKENS.iter().map(|t| t.to_string()).collect(),
         }
     } else {
-        VocabSection { comparator_as_mask: true, ..VocabSection::default() }
+        VocabSection {
+            comparator_as_mask: true,
+            ..VocabSection::default()
+        }
     };
     write_sfw_unchecked("runtime tests", nets, &vocab, tensors).expect("encode")
 }

@@ -6,8 +6,9 @@ use rapier3d::geometry::ColliderSet;
 use rapier3d::math::{Pose, Real, Vector};
 use rapier3d::parry::query::details::NormalConstraints;
 use rapier3d::parry::query::{
-    ClosestPoints, Contact, ContactManifold, ContactManifoldsWorkspace, DefaultQueryDispatcher, NonlinearRigidMotion, PersistentQueryDispatcher, QueryDispatcher,
-    ShapeCastHit, ShapeCastOptions, ShapeDistance, ShapeIntersection, Unsupported,
+    ClosestPoints, Contact, ContactManifold, ContactManifoldsWorkspace, DefaultQueryDispatcher,
+    NonlinearRigidMotion, PersistentQueryDispatcher, QueryDispatcher, ShapeCastHit,
+    ShapeCastOptions, ShapeDistance, ShapeIntersection, Unsupported,
 };
 use rapier3d::parry::shape::{Shape, ShapeType};
 
@@ -37,7 +38,11 @@ impl FreshCylinderContacts {
     /// The dispatcher for a world whose colliders are `colliders`: the pads are those tagged
     /// as pads.
     pub fn new(colliders: &ColliderSet) -> FreshCylinderContacts {
-        let pads = colliders.iter().filter(|(_, c)| ColliderTag::of(c).is_some_and(ColliderTag::is_pad)).map(|(_, c)| shape_id(c.shape())).collect();
+        let pads = colliders
+            .iter()
+            .filter(|(_, c)| ColliderTag::of(c).is_some_and(ColliderTag::is_pad))
+            .map(|(_, c)| shape_id(c.shape()))
+            .collect();
         FreshCylinderContacts { pads }
     }
 
@@ -60,7 +65,12 @@ fn involves_cylinder(g1: &dyn Shape, g2: &dyn Shape) -> bool {
 /// converges on a curved surface only to a fraction of a degree, and a contact a quarter
 /// of a millimetre off the support line rolls a pen dropped 1 mm onto the table by a few
 /// tenths of a degree (about 0.1 mm at a goal's frame origin).
-fn snap_to_cylinder_side<M, C: Copy>(pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape, m: &mut ContactManifold<M, C>) {
+fn snap_to_cylinder_side<M, C: Copy>(
+    pos12: &Pose,
+    g1: &dyn Shape,
+    g2: &dyn Shape,
+    m: &mut ContactManifold<M, C>,
+) {
     let side = |c: &rapier3d::parry::shape::Cylinder, n: Vector| -> Option<(f32, f32)> {
         let l = (n.x * n.x + n.z * n.z).sqrt();
         // parry's side feature is used below 60 degrees from the side
@@ -106,24 +116,56 @@ fn flipped<M, C>(before: &[ContactManifold<M, C>], after: &[ContactManifold<M, C
         return Vec::new();
     }
     (0..after.len())
-        .filter(|&i| before[i].points.iter().any(|p| p.dist < 0.0) && after[i].local_n1.dot(before[i].local_n1) < PAD_FLIP_COS)
+        .filter(|&i| {
+            before[i].points.iter().any(|p| p.dist < 0.0)
+                && after[i].local_n1.dot(before[i].local_n1) < PAD_FLIP_COS
+        })
         .collect()
 }
 
 impl QueryDispatcher for FreshCylinderContacts {
-    fn intersection_test(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape) -> Result<ShapeIntersection, Unsupported> {
+    fn intersection_test(
+        &self,
+        pos12: &Pose,
+        g1: &dyn Shape,
+        g2: &dyn Shape,
+    ) -> Result<ShapeIntersection, Unsupported> {
         DefaultQueryDispatcher.intersection_test(pos12, g1, g2)
     }
-    fn distance(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape) -> Result<ShapeDistance, Unsupported> {
+    fn distance(
+        &self,
+        pos12: &Pose,
+        g1: &dyn Shape,
+        g2: &dyn Shape,
+    ) -> Result<ShapeDistance, Unsupported> {
         DefaultQueryDispatcher.distance(pos12, g1, g2)
     }
-    fn contact(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape, prediction: Real) -> Result<Option<Contact>, Unsupported> {
+    fn contact(
+        &self,
+        pos12: &Pose,
+        g1: &dyn Shape,
+        g2: &dyn Shape,
+        prediction: Real,
+    ) -> Result<Option<Contact>, Unsupported> {
         DefaultQueryDispatcher.contact(pos12, g1, g2, prediction)
     }
-    fn closest_points(&self, pos12: &Pose, g1: &dyn Shape, g2: &dyn Shape, max_dist: Real) -> Result<ClosestPoints, Unsupported> {
+    fn closest_points(
+        &self,
+        pos12: &Pose,
+        g1: &dyn Shape,
+        g2: &dyn Shape,
+        max_dist: Real,
+    ) -> Result<ClosestPoints, Unsupported> {
         DefaultQueryDispatcher.closest_points(pos12, g1, g2, max_dist)
     }
-    fn cast_shapes(&self, pos12: &Pose, vel12: Vector, g1: &dyn Shape, g2: &dyn Shape, options: ShapeCastOptions) -> Result<Option<ShapeCastHit>, Unsupported> {
+    fn cast_shapes(
+        &self,
+        pos12: &Pose,
+        vel12: Vector,
+        g1: &dyn Shape,
+        g2: &dyn Shape,
+        options: ShapeCastOptions,
+    ) -> Result<Option<ShapeCastHit>, Unsupported> {
         DefaultQueryDispatcher.cast_shapes(pos12, vel12, g1, g2, options)
     }
     fn cast_shapes_nonlinear(
@@ -140,7 +182,9 @@ impl QueryDispatcher for FreshCylinderContacts {
     }
 }
 
-impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync> PersistentQueryDispatcher<M, C> for FreshCylinderContacts {
+impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync>
+    PersistentQueryDispatcher<M, C> for FreshCylinderContacts
+{
     fn contact_manifolds(
         &self,
         pos12: &Pose,
@@ -158,7 +202,8 @@ impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync> Persiste
             }
         }
         let before = pad.then(|| manifolds.clone());
-        DefaultQueryDispatcher.contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
+        DefaultQueryDispatcher
+            .contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
         if fresh {
             for m in manifolds.iter_mut() {
                 snap_to_cylinder_side(pos12, g1, g2, m);
@@ -176,7 +221,8 @@ impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync> Persiste
                     warm.local_n2 = Vector::ZERO;
                 }
                 let n_before: Vec<Vector> = redo.iter().map(|&i| before[i].local_n1).collect();
-                DefaultQueryDispatcher.contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
+                DefaultQueryDispatcher
+                    .contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace)?;
                 if log::log_enabled!(log::Level::Debug) {
                     for (k, &i) in redo.iter().enumerate() {
                         let m = &manifolds[i];
@@ -197,7 +243,8 @@ impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync> Persiste
         prediction: Real,
         manifold: &mut ContactManifold<M, C>,
     ) -> Result<(), Unsupported> {
-        DefaultQueryDispatcher.contact_manifold_convex_convex(pos12, g1, g2, n1, n2, prediction, manifold)
+        DefaultQueryDispatcher
+            .contact_manifold_convex_convex(pos12, g1, g2, n1, n2, prediction, manifold)
     }
 }
 
@@ -209,13 +256,21 @@ mod tests {
 
     /// A cylinder lying on its side (parry's axis is y) on a slab turned 0.2 rad about that
     /// axis, so the contact normal is off the vertical; returns the manifolds.
-    fn lying_on_a_tilted_slab(d: &FreshCylinderContacts, cyl: &Cylinder) -> Vec<ContactManifold<(), ()>> {
+    fn lying_on_a_tilted_slab(
+        d: &FreshCylinderContacts,
+        cyl: &Cylinder,
+    ) -> Vec<ContactManifold<(), ()>> {
         let slab = Cuboid::new(Vector::new(0.3, 0.3, 0.05));
-        let down = Rotation::from_rotation_y(0.2) * Vector::new(0.0, 0.0, -(cyl.radius + 0.05 - 0.001));
+        let down =
+            Rotation::from_rotation_y(0.2) * Vector::new(0.0, 0.0, -(cyl.radius + 0.05 - 0.001));
         let pos12 = Pose::from_parts(down, Rotation::from_rotation_y(0.2));
         let (mut manifolds, mut ws) = (Vec::new(), None);
-        d.contact_manifolds(&pos12, cyl, &slab, 0.002, &mut manifolds, &mut ws).unwrap();
-        assert!(manifolds.iter().any(|m| !m.points.is_empty()), "the two touch");
+        d.contact_manifolds(&pos12, cyl, &slab, 0.002, &mut manifolds, &mut ws)
+            .unwrap();
+        assert!(
+            manifolds.iter().any(|m| !m.points.is_empty()),
+            "the two touch"
+        );
         manifolds
     }
 
@@ -226,7 +281,11 @@ mod tests {
             let n = m.local_n1;
             let l = (n.x * n.x + n.z * n.z).sqrt();
             for p in &m.points {
-                assert_eq!((p.local_p1.x, p.local_p1.z), (cyl.radius * n.x / l, cyl.radius * n.z / l), "on the support line");
+                assert_eq!(
+                    (p.local_p1.x, p.local_p1.z),
+                    (cyl.radius * n.x / l, cyl.radius * n.z / l),
+                    "on the support line"
+                );
             }
         }
     }
@@ -237,48 +296,109 @@ mod tests {
     /// separation (the one on the rim, touching) given the other sign, as the ramping grip
     /// force left it, so that parry
     /// recomputes it warm-started from the side normal.
-    fn pad_on_a_plate_rim(d: &dyn PersistentQueryDispatcher<(), ()>, pad: &Cuboid, plate: &Cylinder) -> (Vector, Vec<ContactManifold<(), ()>>) {
+    fn pad_on_a_plate_rim(
+        d: &dyn PersistentQueryDispatcher<(), ()>,
+        pad: &Cuboid,
+        plate: &Cylinder,
+    ) -> (Vector, Vec<ContactManifold<(), ()>>) {
         use rapier3d::math::Rotation as Q;
-        let pad_pose = Pose::from_parts(Vector::new(0.384609, 0.22515577, 0.046249267), Q::from_xyzw(0.99996156, 0.008679061, -0.00025530203, 0.00012989364));
-        let plate_pose = Pose::from_parts(Vector::new(0.38767222, 0.18811223, 0.039615937), Q::from_xyzw(0.64223117, 0.30743822, 0.31305447, 0.62850434));
+        let pad_pose = Pose::from_parts(
+            Vector::new(0.384609, 0.22515577, 0.046249267),
+            Q::from_xyzw(0.99996156, 0.008679061, -0.00025530203, 0.00012989364),
+        );
+        let plate_pose = Pose::from_parts(
+            Vector::new(0.38767222, 0.18811223, 0.039615937),
+            Q::from_xyzw(0.64223117, 0.30743822, 0.31305447, 0.62850434),
+        );
         let pos12 = pad_pose.inverse() * plate_pose;
         let (mut ms, mut ws) = (Vec::<ContactManifold<(), ()>>::new(), None);
-        DefaultQueryDispatcher.contact_manifolds(&pos12, pad, plate, 0.002, &mut ms, &mut ws).unwrap();
+        DefaultQueryDispatcher
+            .contact_manifolds(&pos12, pad, plate, 0.002, &mut ms, &mut ws)
+            .unwrap();
         let side = ms[0].local_n1;
-        assert!(ms[0].points.len() >= 2 && ms[0].points.iter().any(|p| p.dist < 0.0) && ms[0].points.iter().all(|p| p.dist > -0.001), "cold: pressing the side {:?}", ms[0].points);
+        assert!(
+            ms[0].points.len() >= 2
+                && ms[0].points.iter().any(|p| p.dist < 0.0)
+                && ms[0].points.iter().all(|p| p.dist > -0.001),
+            "cold: pressing the side {:?}",
+            ms[0].points
+        );
         // the point on the rim, touching: its last separation had the other sign
         let p0 = &mut ms[0].points[0];
         p0.dist = if p0.dist > 0.0 { -1e-6 } else { 1e-6 };
         // and the normal the manifold had kept since an earlier computation (world, traced)
-        ms[0].local_n1 = pad_pose.rotation.inverse() * Vector::new(0.017582614, -0.99964017, -0.020185094);
+        ms[0].local_n1 =
+            pad_pose.rotation.inverse() * Vector::new(0.017582614, -0.99964017, -0.020185094);
         ms[0].local_n2 = pos12.rotation.inverse() * -ms[0].local_n1;
-        d.contact_manifolds(&pos12, pad, plate, 0.002, &mut ms, &mut ws).unwrap();
+        d.contact_manifolds(&pos12, pad, plate, 0.002, &mut ms, &mut ws)
+            .unwrap();
         (side, ms)
     }
 
     #[test]
     fn a_pressing_pad_contact_keeps_the_side_where_warm_started_gjk_flips_to_the_rim() {
-        let (pad, plate) = (Cuboid::new(Vector::new(0.01, 0.006, 0.011)), Cylinder::new(0.009736696, 0.031301513));
+        let (pad, plate) = (
+            Cuboid::new(Vector::new(0.01, 0.006, 0.011)),
+            Cylinder::new(0.009736696, 0.031301513),
+        );
         let (side, warm) = pad_on_a_plate_rim(&DefaultQueryDispatcher, &pad, &plate);
         // parry alone: one point 0.7 mm apart along a normal 60 degrees off the side
-        assert!(warm[0].local_n1.dot(side) < PAD_FLIP_COS, "parry's recomputation no longer flips: {:?}", warm[0].local_n1);
-        assert!(warm[0].points.iter().all(|p| p.dist > 0.0), "{:?}", warm[0].points);
-        let (side, ms) = pad_on_a_plate_rim(&FreshCylinderContacts { pads: vec![shape_id(&pad)] }, &pad, &plate);
+        assert!(
+            warm[0].local_n1.dot(side) < PAD_FLIP_COS,
+            "parry's recomputation no longer flips: {:?}",
+            warm[0].local_n1
+        );
+        assert!(
+            warm[0].points.iter().all(|p| p.dist > 0.0),
+            "{:?}",
+            warm[0].points
+        );
+        let (side, ms) = pad_on_a_plate_rim(
+            &FreshCylinderContacts {
+                pads: vec![shape_id(&pad)],
+            },
+            &pad,
+            &plate,
+        );
         let m = &ms[0];
-        assert!(m.local_n1.dot(side) > 0.999, "normal {:?}, side {side:?}", m.local_n1);
-        assert!(m.points.len() >= 2 && m.points.iter().any(|p| p.dist < 0.0), "still pressing: {:?}", m.points.iter().map(|p| p.dist).collect::<Vec<_>>());
+        assert!(
+            m.local_n1.dot(side) > 0.999,
+            "normal {:?}, side {side:?}",
+            m.local_n1
+        );
+        assert!(
+            m.points.len() >= 2 && m.points.iter().any(|p| p.dist < 0.0),
+            "still pressing: {:?}",
+            m.points.iter().map(|p| p.dist).collect::<Vec<_>>()
+        );
     }
 
     #[test]
     fn pad_contacts_are_left_as_parry_computes_them() {
         let cyl = Cylinder::new(0.08, 0.03);
-        let as_pad = FreshCylinderContacts { pads: vec![shape_id(&cyl)] };
+        let as_pad = FreshCylinderContacts {
+            pads: vec![shape_id(&cyl)],
+        };
         let (mut want, mut ws) = (Vec::<ContactManifold<(), ()>>::new(), None);
         let slab = Cuboid::new(Vector::new(0.3, 0.3, 0.05));
-        let down = Rotation::from_rotation_y(0.2) * Vector::new(0.0, 0.0, -(cyl.radius + 0.05 - 0.001));
-        DefaultQueryDispatcher.contact_manifolds(&Pose::from_parts(down, Rotation::from_rotation_y(0.2)), &cyl, &slab, 0.002, &mut want, &mut ws).unwrap();
+        let down =
+            Rotation::from_rotation_y(0.2) * Vector::new(0.0, 0.0, -(cyl.radius + 0.05 - 0.001));
+        DefaultQueryDispatcher
+            .contact_manifolds(
+                &Pose::from_parts(down, Rotation::from_rotation_y(0.2)),
+                &cyl,
+                &slab,
+                0.002,
+                &mut want,
+                &mut ws,
+            )
+            .unwrap();
         let got = lying_on_a_tilted_slab(&as_pad, &cyl);
-        let pts = |ms: &[ContactManifold<(), ()>]| ms.iter().flat_map(|m| m.points.iter().map(|p| (p.local_p1, p.local_p2, p.dist))).collect::<Vec<_>>();
+        let pts = |ms: &[ContactManifold<(), ()>]| {
+            ms.iter()
+                .flat_map(|m| m.points.iter().map(|p| (p.local_p1, p.local_p2, p.dist)))
+                .collect::<Vec<_>>()
+        };
         assert_eq!(pts(&got), pts(&want));
     }
 }

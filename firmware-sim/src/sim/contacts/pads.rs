@@ -22,9 +22,16 @@ pub struct PadContactFilter {
 
 impl PhysicsHooks for PadContactFilter {
     fn modify_solver_contacts(&self, ctx: &mut ContactModificationContext) {
-        let key = (ctx.collider1.into_raw_parts().0, ctx.collider2.into_raw_parts().0);
+        let key = (
+            ctx.collider1.into_raw_parts().0,
+            ctx.collider2.into_raw_parts().0,
+        );
         let Some(m) = ctx.rigid_mut() else { return };
-        let depth = -m.solver_contacts.iter().map(|c| c.dist).fold(0.0f32, f32::min);
+        let depth = -m
+            .solver_contacts
+            .iter()
+            .map(|c| c.dist)
+            .fold(0.0f32, f32::min);
         if !self.admit(key, depth) {
             m.solver_contacts.clear();
         }
@@ -78,14 +85,21 @@ mod tests {
     #[test]
     fn a_pad_pressing_in_step_by_step_is_kept() {
         let f = PadContactFilter::default();
-        assert_eq!(run(&f, &[0.5, 1.0, 1.8, 3.0, 6.0, 9.0, 12.0]), [true; 7], "a pad that really sinks in keeps its contacts");
+        assert_eq!(
+            run(&f, &[0.5, 1.0, 1.8, 3.0, 6.0, 9.0, 12.0]),
+            [true; 7],
+            "a pad that really sinks in keeps its contacts"
+        );
     }
 
     #[test]
     fn a_deep_contact_out_of_nothing_is_dropped_until_it_goes() {
         let f = PadContactFilter::default();
         // the EPA artefact: 20 mm deep at once, for three steps; then a real 1 mm contact
-        assert_eq!(run(&f, &[1.0, 20.0, 21.0, 19.0, 1.0]), [true, false, false, false, true]);
+        assert_eq!(
+            run(&f, &[1.0, 20.0, 21.0, 19.0, 1.0]),
+            [true, false, false, false, true]
+        );
         // other pairs are judged on their own
         f.next_step();
         assert!(f.admit((1, 3), 0.004) && !f.admit((1, 4), 0.006));

@@ -27,11 +27,17 @@ pub fn resist_rolling(pw: &mut PhysicsWorld, bodies: impl Iterator<Item = RigidB
         }
         for &c in rb.colliders() {
             for pair in pw.narrow_phase.contact_pairs_with(c) {
-                let other = if pair.collider1 == c { pair.collider2 } else { pair.collider1 };
+                let other = if pair.collider1 == c {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
                 let ocol = &pw.colliders[other];
                 let tag = ColliderTag::of(ocol);
                 // object pairs once, from their first collider
-                if matches!(tag, Some(ColliderTag::Arm(_))) || (matches!(tag, Some(ColliderTag::Object(_))) && pair.collider1 != c) {
+                if matches!(tag, Some(ColliderTag::Arm(_)))
+                    || (matches!(tag, Some(ColliderTag::Object(_))) && pair.collider1 != c)
+                {
                     continue;
                 }
                 let ob = ocol.parent().filter(|h| pw.bodies[*h].is_dynamic());
@@ -84,10 +90,25 @@ mod tests {
     fn the_kick_opposes_the_roll_in_proportion_to_the_push() {
         let up = Vector::Z;
         let (imp, wp) = rolling_kick(Vector::new(2.0, 0.0, 0.5), up, 4.0).unwrap();
-        assert_eq!(wp, Vector::new(2.0, 0.0, 0.0), "the spin about the normal is not rolling");
-        assert!((imp - Vector::new(-ROLLING_RESISTANCE * 4.0, 0.0, 0.0)).length() < 1e-9, "{imp:?}");
-        assert_eq!(rolling_kick(Vector::new(0.0, 0.0, 3.0), up, 4.0), None, "a pure spin");
-        assert_eq!(rolling_kick(Vector::new(2.0, 0.0, 0.0), up, 0.0), None, "no push");
+        assert_eq!(
+            wp,
+            Vector::new(2.0, 0.0, 0.0),
+            "the spin about the normal is not rolling"
+        );
+        assert!(
+            (imp - Vector::new(-ROLLING_RESISTANCE * 4.0, 0.0, 0.0)).length() < 1e-9,
+            "{imp:?}"
+        );
+        assert_eq!(
+            rolling_kick(Vector::new(0.0, 0.0, 3.0), up, 4.0),
+            None,
+            "a pure spin"
+        );
+        assert_eq!(
+            rolling_kick(Vector::new(2.0, 0.0, 0.0), up, 0.0),
+            None,
+            "no push"
+        );
     }
 
     #[test]
@@ -98,7 +119,13 @@ mod tests {
         let mut w = World::new(&kin::Q_HOME);
         let o = crate::task::objects::make("Can", "red", "metal", &mut Rng::new(0));
         let r = o.planar_half_extents()[0];
-        let i = w.add_object(&o, Pose::from_parts(Vector::new(0.5, 0.0, r + 0.0005), Rotation::from_rotation_y(FRAC_PI_2)));
+        let i = w.add_object(
+            &o,
+            Pose::from_parts(
+                Vector::new(0.5, 0.0, r + 0.0005),
+                Rotation::from_rotation_y(FRAC_PI_2),
+            ),
+        );
         w.set_object_angvel(i, Vector::new(2.0, 0.0, 0.0));
         w.set_object_linvel(i, Vector::new(0.0, -2.0 * r, 0.0));
         let mut out = String::new();

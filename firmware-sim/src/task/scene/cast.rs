@@ -12,10 +12,22 @@ pub(super) struct Cast {
     pub(super) query_spec: Query,
 }
 
-pub(crate) fn random_with(r: &mut Rng, band: DimBand, class: Option<&str>, color: Option<&str>, material: Option<&str>) -> ObjectSpec {
-    let class = class.map(String::from).unwrap_or_else(|| r.pick(&CLASSES).to_string());
-    let color = color.map(String::from).unwrap_or_else(|| r.pick(&COLORS).to_string());
-    let material = material.map(String::from).unwrap_or_else(|| r.pick(&MATERIALS).to_string());
+pub(crate) fn random_with(
+    r: &mut Rng,
+    band: DimBand,
+    class: Option<&str>,
+    color: Option<&str>,
+    material: Option<&str>,
+) -> ObjectSpec {
+    let class = class
+        .map(String::from)
+        .unwrap_or_else(|| r.pick(&CLASSES).to_string());
+    let color = color
+        .map(String::from)
+        .unwrap_or_else(|| r.pick(&COLORS).to_string());
+    let material = material
+        .map(String::from)
+        .unwrap_or_else(|| r.pick(&MATERIALS).to_string());
     objects::make_in(&class, &color, &material, r, band)
 }
 
@@ -62,7 +74,11 @@ pub(super) fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Ca
     let mut anchor = None;
     if mode < 5 {
         // direct reference
-        let attr = if fixed_class { *r.pick(&[Attr::Color, Attr::Material]) } else { *r.pick(&[Attr::Class, Attr::Color, Attr::Material]) };
+        let attr = if fixed_class {
+            *r.pick(&[Attr::Color, Attr::Material])
+        } else {
+            *r.pick(&[Attr::Class, Attr::Color, Attr::Material])
+        };
         let value = match attr {
             Attr::Class => r.pick(&CLASSES).to_string(),
             Attr::Color => r.pick(&COLORS).to_string(),
@@ -87,7 +103,11 @@ pub(super) fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Ca
         }
         query_spec = Query::Direct { attr, value };
     } else if mode < 8 {
-        let attr = if fixed_class { *r.pick(&[Attr::Color, Attr::Material]) } else { *r.pick(&[Attr::Class, Attr::Color, Attr::Material]) };
+        let attr = if fixed_class {
+            *r.pick(&[Attr::Color, Attr::Material])
+        } else {
+            *r.pick(&[Attr::Class, Attr::Color, Attr::Material])
+        };
         let a = objects::random_object_in(r, band);
         let value = attr.of(&a).to_string();
         for c in &classes {
@@ -117,7 +137,11 @@ pub(super) fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Ca
         for c in &classes {
             let mut found = None;
             for _ in 0..400 {
-                let o = if cmp == Cmp::Equal && c.is_none() && r.chance(0.5) { random_with(r, band, Some(&a.class), None, None) } else { random_with(r, band, c.as_deref(), None, None) };
+                let o = if cmp == Cmp::Equal && c.is_none() && r.chance(0.5) {
+                    random_with(r, band, Some(&a.class), None, None)
+                } else {
+                    random_with(r, band, c.as_deref(), None, None)
+                };
                 if cmp.holds(prop.of(&o), av, m) {
                     found = Some(o);
                     break;
@@ -143,11 +167,18 @@ pub(super) fn cast(kind: StructureKind, r: &mut Rng, band: DimBand) -> Result<Ca
     // the anchor must be identifiable by (class, color, material)
     if let Some(ai) = anchor {
         let a = &objs[ai];
-        if objs.iter().enumerate().any(|(i, o)| i != ai && o.class == a.class && o.color == a.color && o.material == a.material) {
+        if objs.iter().enumerate().any(|(i, o)| {
+            i != ai && o.class == a.class && o.color == a.color && o.material == a.material
+        }) {
             return Err(Reject("anchor not unique"));
         }
     }
-    Ok(Cast { objects: objs, query: (0..n).collect(), anchor, query_spec })
+    Ok(Cast {
+        objects: objs,
+        query: (0..n).collect(),
+        anchor,
+        query_spec,
+    })
 }
 
 /// Whether object `o` is referred to by the query (ground truth of the selection).
@@ -155,6 +186,8 @@ pub fn matches_query(q: &Query, o: &ObjectSpec, anchor: Option<&ObjectSpec>) -> 
     match q {
         Query::Direct { attr, value } => attr.of(o) == value,
         Query::SameAs { attr } => anchor.is_some_and(|a| attr.of(a) == attr.of(o)),
-        Query::Compare { prop, cmp } => anchor.is_some_and(|a| cmp.holds(prop.of(o), prop.of(a), prop.margin())),
+        Query::Compare { prop, cmp } => {
+            anchor.is_some_and(|a| cmp.holds(prop.of(o), prop.of(a), prop.margin()))
+        }
     }
 }

@@ -109,22 +109,35 @@ pub struct StructuredInstruction {
 
 impl StructuredInstruction {
     pub fn structure_ids(&self, v: &Vocab) -> [u32; 5] {
-        self.structure.clone().map(|t| v.id(&t).unwrap_or_else(|| panic!("token {t} not in vocabulary")))
+        self.structure.clone().map(|t| {
+            v.id(&t)
+                .unwrap_or_else(|| panic!("token {t} not in vocabulary"))
+        })
     }
     pub fn selection_ids(&self, v: &Vocab) -> [u32; 9] {
-        self.selection.clone().map(|t| v.id(&t).unwrap_or_else(|| panic!("token {t} not in vocabulary")))
+        self.selection.clone().map(|t| {
+            v.id(&t)
+                .unwrap_or_else(|| panic!("token {t} not in vocabulary"))
+        })
     }
 }
 
 pub(super) fn bin_token(v: &Vocab, ty: &str, x: f32) -> String {
     let c = v.continuous(ty).expect("continuous type");
-    let b = c.bin(x as f64).unwrap_or_else(|| panic!("{ty} value {x} outside [{}, {}]", c.min, c.max));
+    let b = c
+        .bin(x as f64)
+        .unwrap_or_else(|| panic!("{ty} value {x} outside [{}, {}]", c.min, c.max));
     format!("{ty}:{b}")
 }
 
 /// The structured instruction. `original_comparators`: map a comparator to `type:MASK` as
 /// the original tokenizer does (original checkpoints need it).
-pub fn structured(ins: &Instruction, anchor: Option<&ObjectSpec>, v: &Vocab, original_comparators: bool) -> StructuredInstruction {
+pub fn structured(
+    ins: &Instruction,
+    anchor: Option<&ObjectSpec>,
+    v: &Vocab,
+    original_comparators: bool,
+) -> StructuredInstruction {
     let s = &ins.structure;
     let structure = [
         format!("shape:{}", s.kind.name()),
@@ -149,7 +162,11 @@ pub fn structured(ins: &Instruction, anchor: Option<&ObjectSpec>, v: &Vocab, ori
     };
     let mut anchor_toks = ["PAD".to_string(), "PAD".to_string(), "PAD".to_string()];
     if let (Some(a), false) = (anchor, matches!(ins.query, Query::Direct { .. })) {
-        anchor_toks = [format!("class:{}", a.class), format!("color:{}", a.color), format!("material:{}", a.material)];
+        anchor_toks = [
+            format!("class:{}", a.class),
+            format!("color:{}", a.color),
+            format!("material:{}", a.material),
+        ];
     }
     let selection = [
         structure[0].clone(),
@@ -162,5 +179,8 @@ pub fn structured(ins: &Instruction, anchor: Option<&ObjectSpec>, v: &Vocab, ori
         anchor_toks[1].clone(),
         anchor_toks[2].clone(),
     ];
-    StructuredInstruction { structure, selection }
+    StructuredInstruction {
+        structure,
+        selection,
+    }
 }

@@ -21,7 +21,12 @@ pub(super) fn draw_in(r: &mut Rng, bound: Option<(f32, f32)>, lo: f32, hi: f32) 
 }
 
 /// Goal poses (object frames) for the structure, before physical validation.
-pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng, b: &LayoutBounds) -> Result<(StructureParams, Vec<Pose>), Reject> {
+pub(crate) fn goal_layout(
+    kind: StructureKind,
+    objs: &[&ObjectSpec],
+    r: &mut Rng,
+    b: &LayoutBounds,
+) -> Result<(StructureParams, Vec<Pose>), Reject> {
     let rot = draw_in(r, b.rotation, -PI, PI);
     let n = objs.len();
     let fp: Vec<f32> = objs.iter().map(|o| o.footprint_radius()).collect();
@@ -56,7 +61,10 @@ pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng
         }
         StructureKind::Line => {
             // objects across the line direction, spaced to clear each other
-            let spacing = (0..n - 1).map(|k| objs[k].planar_half_extents()[1] + objs[k + 1].planar_half_extents()[1]).fold(0.0, f32::max) + 0.035;
+            let spacing = (0..n - 1)
+                .map(|k| objs[k].planar_half_extents()[1] + objs[k + 1].planar_half_extents()[1])
+                .fold(0.0, f32::max)
+                + 0.035;
             let need = spacing * (n - 1) as f32 / 2.0;
             let half = match b.radius {
                 None => need * r.uniform_f32(1.0, 1.25),
@@ -91,7 +99,11 @@ pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng
         }
         StructureKind::Dinner => {
             // the plate's footprint sets the layout (query objects come in scene-index order)
-            let rp = objs.iter().find(|o| o.class == "Plate").ok_or(Reject("table setting without a plate"))?.footprint_radius();
+            let rp = objs
+                .iter()
+                .find(|o| o.class == "Plate")
+                .ok_or(Reject("table setting without a plate"))?
+                .footprint_radius();
             for o in objs {
                 let (lx, ly) = match o.class.as_str() {
                     "Plate" => (0.0, 0.0),
@@ -107,7 +119,18 @@ pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng
         }
     };
     // footprints inside the work area and (except the tower) apart from each other
-    let boxes: Vec<Obb> = objs.iter().zip(&poses).map(|(o, p)| obb(o, p.translation.x, p.translation.y, crate::sim::world::yaw_of(p))).collect();
+    let boxes: Vec<Obb> = objs
+        .iter()
+        .zip(&poses)
+        .map(|(o, p)| {
+            obb(
+                o,
+                p.translation.x,
+                p.translation.y,
+                crate::sim::world::yaw_of(p),
+            )
+        })
+        .collect();
     if !boxes.iter().all(obb_in_area) {
         return Err(Reject("structure leaves the work area"));
     }
@@ -120,7 +143,16 @@ pub(crate) fn goal_layout(kind: StructureKind, objs: &[&ObjectSpec], r: &mut Rng
             }
         }
     }
-    Ok((StructureParams { kind, rotation: rot, x: cx, y: cy, radius }, poses))
+    Ok((
+        StructureParams {
+            kind,
+            rotation: rot,
+            x: cx,
+            y: cy,
+            radius,
+        },
+        poses,
+    ))
 }
 
 /// Settles objects at `poses` in a fresh world; returns the settled poses or rejects if

@@ -7,11 +7,11 @@
 //! collision-free poses: the paper's time reversal). This module holds the structure
 //! parameters, the [`Scenario`] and its generation from a seed.
 
-use crate::robot::kin;
-use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS, MATERIALS};
 use crate::rng::Rng;
-use crate::task::vocab::Vocab;
+use crate::robot::kin;
 use crate::sim::world::{pose_xyz_yaw, tilt_of, World};
+use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS, MATERIALS};
+use crate::task::vocab::Vocab;
 use rapier3d::math::Pose;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::{PI, TAU};
@@ -38,7 +38,12 @@ pub enum StructureKind {
 }
 
 impl StructureKind {
-    pub const ALL: [StructureKind; 4] = [StructureKind::Circle, StructureKind::Line, StructureKind::Tower, StructureKind::Dinner];
+    pub const ALL: [StructureKind; 4] = [
+        StructureKind::Circle,
+        StructureKind::Line,
+        StructureKind::Tower,
+        StructureKind::Dinner,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             StructureKind::Circle => "circle",
@@ -84,7 +89,9 @@ pub struct Scenario {
 
 impl Scenario {
     pub fn distractors(&self) -> Vec<usize> {
-        (0..self.objects.len()).filter(|i| !self.query.contains(i) && Some(*i) != self.anchor).collect()
+        (0..self.objects.len())
+            .filter(|i| !self.query.contains(i) && Some(*i) != self.anchor)
+            .collect()
     }
 }
 
@@ -94,13 +101,24 @@ pub struct Reject(pub &'static str);
 
 /// Generates an episode for `kind` from `seed` (deterministic; retries internally), object
 /// dimensions over their full ranges.
-pub fn generate(kind: StructureKind, seed: u64, vocab: &Vocab, original_comparators: bool) -> Scenario {
+pub fn generate(
+    kind: StructureKind,
+    seed: u64,
+    vocab: &Vocab,
+    original_comparators: bool,
+) -> Scenario {
     generate_with(kind, seed, vocab, original_comparators, DimBand::Any)
 }
 
 /// [`generate`] with every object's dimensions drawn in `band` (training data: `Train` for
 /// train / val scenes, `Test` for the novel-object test split).
-pub fn generate_with(kind: StructureKind, seed: u64, vocab: &Vocab, original_comparators: bool, band: DimBand) -> Scenario {
+pub fn generate_with(
+    kind: StructureKind,
+    seed: u64,
+    vocab: &Vocab,
+    original_comparators: bool,
+    band: DimBand,
+) -> Scenario {
     for attempt in 0..1000u64 {
         let mut r = Rng::derive(seed, attempt * 4 + kind as u64);
         if let Ok(s) = try_generate(kind, seed, &mut r, vocab, original_comparators, band) {
@@ -116,14 +134,27 @@ fn shuffle_cast(c: &mut Cast, r: &mut Rng) {
     let mut perm: Vec<usize> = (0..c.objects.len()).collect(); // new index -> old index
     r.shuffle(&mut perm);
     let objects = perm.iter().map(|&o| c.objects[o].clone()).collect();
-    let mut query: Vec<usize> = (0..perm.len()).filter(|&j| c.query.contains(&perm[j])).collect();
+    let mut query: Vec<usize> = (0..perm.len())
+        .filter(|&j| c.query.contains(&perm[j]))
+        .collect();
     query.sort_unstable();
-    c.anchor = c.anchor.map(|a| perm.iter().position(|&o| o == a).expect("anchor in the permutation"));
+    c.anchor = c.anchor.map(|a| {
+        perm.iter()
+            .position(|&o| o == a)
+            .expect("anchor in the permutation")
+    });
     c.objects = objects;
     c.query = query;
 }
 
-fn try_generate(kind: StructureKind, seed: u64, r: &mut Rng, vocab: &Vocab, oc: bool, band: DimBand) -> Result<Scenario, Reject> {
+fn try_generate(
+    kind: StructureKind,
+    seed: u64,
+    r: &mut Rng,
+    vocab: &Vocab,
+    oc: bool,
+    band: DimBand,
+) -> Result<Scenario, Reject> {
     let mut c = cast(kind, r, band)?;
     shuffle_cast(&mut c, r);
     let anchor = c.anchor.map(|a| &c.objects[a]);
@@ -142,10 +173,23 @@ fn try_generate(kind: StructureKind, seed: u64, r: &mut Rng, vocab: &Vocab, oc: 
     let init = initial_layout(&c.objects, &c.query, &goals, r)?;
     let all: Vec<&ObjectSpec> = c.objects.iter().collect();
     let initial = settle(&all, &init, 0.5)?;
-    let instruction = Instruction { structure: params, query: c.query_spec.clone() };
+    let instruction = Instruction {
+        structure: params,
+        query: c.query_spec.clone(),
+    };
     let structured = structured(&instruction, anchor, vocab, oc);
     let text = render(&instruction, anchor, vocab);
-    Ok(Scenario { seed, objects: c.objects.clone(), initial, query: c.query, goals, anchor: c.anchor, instruction, structured, text })
+    Ok(Scenario {
+        seed,
+        objects: c.objects.clone(),
+        initial,
+        query: c.query,
+        goals,
+        anchor: c.anchor,
+        instruction,
+        structured,
+        text,
+    })
 }
 
 #[cfg(test)]
@@ -165,13 +209,24 @@ mod tests {
                 assert_eq!(s.goals.len(), s.query.len());
                 // the tokens exist in the vocabulary, the shape token is right
                 let ids = s.structured.selection_ids(&v);
-                assert_eq!(v.token(ids[0]), Some(format!("shape:{}", kind.name()).as_str()));
-                assert_eq!(s.structured.structure_ids(&v)[4] == crate::task::vocab::PAD, matches!(kind, StructureKind::Tower | StructureKind::Dinner));
+                assert_eq!(
+                    v.token(ids[0]),
+                    Some(format!("shape:{}", kind.name()).as_str())
+                );
+                assert_eq!(
+                    s.structured.structure_ids(&v)[4] == crate::task::vocab::PAD,
+                    matches!(kind, StructureKind::Tower | StructureKind::Dinner)
+                );
                 // the query selects exactly the query objects
                 let anchor = s.anchor.map(|a| &s.objects[a]);
                 for (i, o) in s.objects.iter().enumerate() {
                     if Some(i) != s.anchor {
-                        assert_eq!(matches_query(&s.instruction.query, o, anchor), s.query.contains(&i), "{}", s.text);
+                        assert_eq!(
+                            matches_query(&s.instruction.query, o, anchor),
+                            s.query.contains(&i),
+                            "{}",
+                            s.text
+                        );
                     }
                 }
                 // initial poses reachable and apart
@@ -202,9 +257,16 @@ mod tests {
             anchor_not_last += s.anchor.is_some_and(|a| a + 1 != s.objects.len()) as usize;
             // a table setting has its plate among the query objects and the layout centred on it
             if s.instruction.structure.kind == StructureKind::Dinner {
-                let k = s.query.iter().position(|&i| s.objects[i].class == "Plate").expect("plate");
+                let k = s
+                    .query
+                    .iter()
+                    .position(|&i| s.objects[i].class == "Plate")
+                    .expect("plate");
                 let (p, st) = (&s.goals[k], &s.instruction.structure);
-                assert!((p.translation.x - st.x).abs() < 0.01 && (p.translation.y - st.y).abs() < 0.01, "{p:?} {st:?}");
+                assert!(
+                    (p.translation.x - st.x).abs() < 0.01 && (p.translation.y - st.y).abs() < 0.01,
+                    "{p:?} {st:?}"
+                );
             }
         }
         assert!(not_prefix >= 6, "{not_prefix}");
@@ -216,18 +278,58 @@ mod tests {
         let v = Vocab::project();
         let a = objects::make("Mug", "red", "glass", &mut Rng::new(1));
         let ins = Instruction {
-            structure: StructureParams { kind: StructureKind::Circle, rotation: 0.3, x: 0.5, y: 0.3, radius: Some(0.12) },
-            query: Query::Compare { prop: Prop::Height, cmp: Cmp::Greater },
+            structure: StructureParams {
+                kind: StructureKind::Circle,
+                rotation: 0.3,
+                x: 0.5,
+                y: 0.3,
+                radius: Some(0.12),
+            },
+            query: Query::Compare {
+                prop: Prop::Height,
+                cmp: Cmp::Greater,
+            },
         };
         let s = structured(&ins, Some(&a), &v, false);
-        assert_eq!(s.selection, ["shape:circle", "rotation:2", "position_x:1", "position_y:2", "radius:1", "height:greater", "class:Mug", "color:red", "material:glass"]);
+        assert_eq!(
+            s.selection,
+            [
+                "shape:circle",
+                "rotation:2",
+                "position_x:1",
+                "position_y:2",
+                "radius:1",
+                "height:greater",
+                "class:Mug",
+                "color:red",
+                "material:glass"
+            ]
+        );
         let so = structured(&ins, Some(&a), &v, true);
         assert_eq!(so.selection[5], "height:MASK");
         let t = render(&ins, Some(&a), &v);
         assert_eq!(t, "Put the objects taller than the red glass mug in a medium circle in the middle left of the table, facing north.");
-        let d = Instruction { structure: StructureParams { kind: StructureKind::Tower, rotation: -3.0, x: 0.2, y: -0.4, radius: None }, query: Query::Direct { attr: Attr::Class, value: "Box".into() } };
-        assert_eq!(render(&d, None, &v), "Stack the boxes into a tower in the bottom right of the table, facing south.");
-        assert_eq!(structured(&d, None, &v, false).selection[5..], ["class:Box", "PAD", "PAD", "PAD"]);
+        let d = Instruction {
+            structure: StructureParams {
+                kind: StructureKind::Tower,
+                rotation: -3.0,
+                x: 0.2,
+                y: -0.4,
+                radius: None,
+            },
+            query: Query::Direct {
+                attr: Attr::Class,
+                value: "Box".into(),
+            },
+        };
+        assert_eq!(
+            render(&d, None, &v),
+            "Stack the boxes into a tower in the bottom right of the table, facing south."
+        );
+        assert_eq!(
+            structured(&d, None, &v, false).selection[5..],
+            ["class:Box", "PAD", "PAD", "PAD"]
+        );
     }
 
     #[test]

@@ -25,7 +25,8 @@ pub(super) fn plural(class: &str) -> String {
     } else {
         s.push('s');
     }
-    s.replace("glasseses", "glasses").replace("scissorses", "scissors")
+    s.replace("glasseses", "glasses")
+        .replace("scissorses", "scissors")
 }
 
 pub(super) fn lower_class(class: &str) -> String {
@@ -43,11 +44,18 @@ pub(super) fn lower_class(class: &str) -> String {
 pub fn render(ins: &Instruction, anchor: Option<&ObjectSpec>, v: &Vocab) -> String {
     let s = &ins.structure;
     let bin = |ty: &str, x: f32| v.continuous(ty).and_then(|c| c.bin(x as f64)).unwrap_or(0);
-    let anchor_np = anchor.map(|a| format!("the {} {} {}", a.color, a.material, lower_class(&a.class))).unwrap_or_default();
+    let anchor_np = anchor
+        .map(|a| format!("the {} {} {}", a.color, a.material, lower_class(&a.class)))
+        .unwrap_or_default();
     let objs = match &ins.query {
-        Query::Direct { attr: Attr::Class, value } => format!("the {}", plural(value)),
+        Query::Direct {
+            attr: Attr::Class,
+            value,
+        } => format!("the {}", plural(value)),
         Query::Direct { value, .. } => format!("the {value} objects"),
-        Query::SameAs { attr } => format!("the objects with the same {} as {anchor_np}", attr.name()),
+        Query::SameAs { attr } => {
+            format!("the objects with the same {} as {anchor_np}", attr.name())
+        }
         Query::Compare { prop, cmp } => {
             let rel = match (prop, cmp) {
                 (Prop::Height, Cmp::Less) => "shorter than",
@@ -60,14 +68,24 @@ pub fn render(ins: &Instruction, anchor: Option<&ObjectSpec>, v: &Vocab) -> Stri
             format!("the objects {rel} {anchor_np}")
         }
     };
-    let place = format!("in the {} {} of the table", X_WORDS[bin("position_x", s.x)], Y_WORDS[bin("position_y", s.y)]);
+    let place = format!(
+        "in the {} {} of the table",
+        X_WORDS[bin("position_x", s.x)],
+        Y_WORDS[bin("position_y", s.y)]
+    );
     let facing = ROT_WORDS[bin("rotation", s.rotation)];
     match s.kind {
         StructureKind::Circle => {
-            format!("Put {objs} in a {} circle {place}, facing {facing}.", SIZE_WORDS[bin("radius", s.radius.unwrap_or(0.0))])
+            format!(
+                "Put {objs} in a {} circle {place}, facing {facing}.",
+                SIZE_WORDS[bin("radius", s.radius.unwrap_or(0.0))]
+            )
         }
         StructureKind::Line => {
-            format!("Put {objs} in a {} line {place}, facing {facing}.", SIZE_WORDS[bin("radius", s.radius.unwrap_or(0.0))])
+            format!(
+                "Put {objs} in a {} line {place}, facing {facing}.",
+                SIZE_WORDS[bin("radius", s.radius.unwrap_or(0.0))]
+            )
         }
         StructureKind::Tower => format!("Stack {objs} into a tower {place}, facing {facing}."),
         StructureKind::Dinner => format!("Set the table with {objs} {place}, facing {facing}."),
