@@ -43,8 +43,9 @@ pub enum Wt<'a> {
     /// Symmetric int8 with one f32 scale per row: `w[o][i] = q[o][i] as f32 * scales[o]`,
     /// computed in int8: activations quantised at run time, exact i32 sums (`int8.rs`).
     I8 { q: &'a [i8], scales: &'a [f32] },
-    /// The same stored int8 weights, dequantised into the f32 kernel (f32 activations): for
-    /// the layers where int8 activations cost accuracy (`weights.rs`, docs/quantization.md).
+    /// The same stored int8 weights, dequantised into the f32 kernel (f32 activations). The
+    /// runtime computes every int8 matrix in int8; this form remains for the kernel
+    /// benchmarks and tests that compare the two.
     I8F32 { q: &'a [i8], scales: &'a [f32] },
 }
 
@@ -112,14 +113,6 @@ impl<'a> Wt<'a> {
                 scales,
             },
         })
-    }
-    /// This view computing with f32 activations: `I8` becomes `I8F32`, others unchanged.
-    #[inline]
-    pub fn f32_activations(self) -> Wt<'a> {
-        match self {
-            Wt::I8 { q, scales } => Wt::I8F32 { q, scales },
-            w => w,
-        }
     }
 }
 
