@@ -5,7 +5,7 @@ use firmware_sim::eval::{
     episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures,
 };
 use firmware_sim::firmware::link::{
-    FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport,
+    await_hello, Client, FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport,
 };
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
@@ -436,7 +436,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             }
             let num_pts = fw.num_pts();
             let model_crc = structformer_runtime::crc32::crc32(bytes.as_bytes());
-            let transport: Box<dyn Transport> = if firmware == FirmwareArg::Qemu {
+            let mut transport: Box<dyn Transport> = if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
                 let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)?;
                 println!(
@@ -448,6 +448,14 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             } else {
                 Box::new(Loopback::new(fw))
             };
+            // the host connects (reads the firmware's announcement) before faults start
+            let boot = std::time::Duration::from_secs(if firmware == FirmwareArg::Qemu {
+                120
+            } else {
+                5
+            });
+            let hello = await_hello(&mut transport, boot, Some(model_crc))
+                .map_err(|e| format!("firmware link: {e}"))?;
             let transport = match faults {
                 Some(spec) => {
                     println!("link faults: {spec:?}, seed {fault_seed}");
@@ -455,7 +463,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
                 }
                 None => transport,
             };
-            let mut planner = LinkPlanner::over(transport);
+            let mut planner = LinkPlanner::with_client(Client::connected(transport, hello));
             planner.client.expect_model_crc = Some(model_crc);
             if firmware == FirmwareArg::Qemu {
                 // the emulated board answers a frame in well under a millisecond of its time;
@@ -467,7 +475,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             Ok((
                 Box::new(move |s: &Scenario| {
                     // each episode's faults from the fault seed and its own seed
-                    shared.borrow_mut().client.transport.reseed(s.seed);
+                    shared.borrow_mut().client.begin_episode(s.seed);
                     Box::new(SharedPlanner(shared.clone())) as Box<dyn Planner>
                 }),
                 num_pts,

@@ -60,7 +60,8 @@ fn faulty_episodes_equal_the_fault_free_ones_or_end_with_a_named_link_error() {
         "--fault-seed",
         "3",
     ];
-    let faulty = eval("faulty", &faults);
+    // on three threads, so that episodes follow other episodes on the same link
+    let faulty = eval("faulty", &[&faults[..], &["--jobs", "3"]].concat());
     let (clean, faulty) = (
         clean["episodes"].as_array().unwrap(),
         faulty["episodes"].as_array().unwrap(),
@@ -102,8 +103,8 @@ fn faulty_episodes_equal_the_fault_free_ones_or_end_with_a_named_link_error() {
     }
     assert!(completed >= 3, "{completed} of 4 completed");
     assert!(injected > 500, "{injected} faults injected");
-    // the same fault seed, the same faults and the same link record
-    let again = eval("again", &faults);
+    // the same fault seed, the same faults and the same link record, on one thread
+    let again = eval("again", &[&faults[..], &["--jobs", "1"]].concat());
     let links = |v: &[Value]| v.iter().map(|e| e["link"].clone()).collect::<Vec<_>>();
     assert_eq!(links(again["episodes"].as_array().unwrap()), links(faulty));
     // and another seed, other faults

@@ -96,7 +96,10 @@ pub trait Transport {
     fn injected(&self) -> Option<Injected> {
         None
     }
-    /// Restarts fault injection from `seed` (one stream per episode) and zeroes its counts.
+    /// A new episode starts: fault injection restarts from `seed` (one stream per episode)
+    /// with its counts zeroed, and bytes still in flight from the last episode are dropped
+    /// where this transport can drop them, so that an episode's link record depends on its
+    /// own seed alone, not on what ran before it on the same link (`eval --jobs`).
     fn reseed(&mut self, _seed: u64) {}
 }
 
@@ -196,6 +199,14 @@ impl<F: Firmware> Transport for Loopback<F> {
         self.announce();
         true
     }
+
+    /// Between episodes the wire goes quiet: answers the host has not read (duplicates, an
+    /// announcement after a late reset) and a half-received frame are gone. The firmware
+    /// keeps its state.
+    fn reseed(&mut self, _seed: u64) {
+        self.rx = Deframer::new();
+        self.to_host.clear();
+    }
 }
 
 /// Why a request failed. Each names the link fault that ended it.
@@ -294,9 +305,31 @@ impl<T: Transport> Client<T> {
         }
     }
 
+    /// A client over a firmware whose announcement `hello` was already read ([`await_hello`]).
+    pub fn connected(transport: T, hello: Hello) -> Self {
+        let mut c = Client::new(transport);
+        c.hello = Some(hello);
+        c
+    }
+
     /// The seq the next request gets.
     pub fn next_seq(&self) -> u32 {
         self.seq.wrapping_add(1)
+    }
+
+    /// Starts episode `seed` on this link: the transport's faults restart from `seed` and
+    /// bytes in flight are dropped ([`Transport::reseed`]), and requests are numbered from
+    /// `seed << 8`. The episode's frames, faults and link record then depend on `seed`
+    /// alone, not on the episodes this link carried before (the same bits at `eval --jobs
+    /// 1` and `--jobs N`). Consecutive seeds give disjoint seq ranges of 256 requests, so
+    /// the firmware never takes a new request for a finished one.
+    pub fn begin_episode(&mut self, seed: u64) {
+        self.transport.reseed(seed);
+        self.pending.clear();
+        self.rx = Deframer::new();
+        // the boot announcement was read: a `Hello` from here on is a reset
+        self.answered = self.hello.is_some();
+        self.seq = (seed as u32) << 8;
     }
 
     fn check_hello(&mut self, f: &Frame) -> Result<bool, LinkError> {
@@ -544,6 +577,51 @@ pub fn decode_replies(seq: u32, mut bytes: &[u8]) -> Result<Vec<FirmwareMsg>, Li
     Ok(out)
 }
 
+/// Waits up to `timeout` for the firmware's boot announcement on `t`, with no faults in
+/// between (a host connects before it plans), and checks its protocol version and, where
+/// given, its model CRC.
+pub fn await_hello<T: Transport>(
+    t: &mut T,
+    timeout: Duration,
+    expect_model_crc: Option<u32>,
+) -> Result<Hello, LinkError> {
+    let deadline = std::time::Instant::now() + timeout;
+    let mut rx = Deframer::new();
+    loop {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        let bytes = match t.recv(left).map_err(LinkError::Transport)? {
+            Some(b) => b,
+            None => {
+                return Err(LinkError::Firmware(format!(
+                    "no announcement (Hello) within {timeout:?}"
+                )))
+            }
+        };
+        for b in bytes {
+            let Some(Ok(f)) = rx.push(b) else { continue };
+            let Some(h) = (f.kind == Kind::Hello)
+                .then(|| Hello::from_bytes(f.payload()))
+                .flatten()
+            else {
+                continue;
+            };
+            if h.version != VERSION {
+                return Err(LinkError::Firmware(format!(
+                    "protocol version {}, the host speaks {VERSION}",
+                    h.version
+                )));
+            }
+            if let Some(crc) = expect_model_crc.filter(|&c| c != h.model_crc) {
+                return Err(LinkError::Firmware(format!(
+                    "runs a model with CRC-32 {:08x}, the host gave {crc:08x}",
+                    h.model_crc
+                )));
+            }
+            return Ok(h);
+        }
+    }
+}
+
 /// Fault rates: per byte (`flip`, `drop`), per frame (`lose`, `dup`, `trunc`, `delay`), per
 /// request (`reset`). `delay`: the frame arrives after the next frame in its direction.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -772,10 +850,12 @@ impl<T: Transport> Transport for Faulty<T> {
     }
 
     fn reseed(&mut self, seed: u64) {
+        self.inner.reseed(seed);
         self.rng = Rng::derive(self.seed, seed);
         self.injected = Injected::default();
-        self.out.held = None;
-        self.inn.held = None;
+        self.out = Direction::default();
+        self.inn = Direction::default();
+        self.last_request = None;
         self.reset_in = None;
     }
 }
@@ -813,8 +893,12 @@ impl<F: Firmware> LinkPlanner<Loopback<F>> {
 
 impl<T: Transport> LinkPlanner<T> {
     pub fn over(transport: T) -> Self {
+        Self::with_client(Client::new(transport))
+    }
+
+    pub fn with_client(client: Client<T>) -> Self {
         LinkPlanner {
-            client: Client::new(transport),
+            client,
             last_selection: Vec::new(),
             last_poses: None,
             last_scores: None,
@@ -1057,7 +1141,7 @@ mod tests {
         let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 7));
         let (mut ok, mut injected) = (0, Injected::default());
         for episode in 0..12 {
-            p.client.transport.reseed(episode);
+            p.client.begin_episode(episode);
             match p.plan(&obs()) {
                 Ok(plan) => {
                     assert_eq!(plan, want, "episode {episode}");
@@ -1113,7 +1197,7 @@ mod tests {
         for spec in specs {
             let mut p = LinkPlanner::over(Faulty::new(Loopback::new(RedRow::default()), spec, 5));
             for episode in 0..3 {
-                p.client.transport.reseed(episode);
+                p.client.begin_episode(episode);
                 assert_eq!(p.plan(&obs()).unwrap(), want, "{spec:?}");
                 assert!(p.last_link.injected.total() > 0, "{spec:?}");
             }
