@@ -39,13 +39,14 @@ tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 sock="$tmp/monitor.sock"
 qemu="$(command -v qemu-system-arm)"
-# mcu-golden starts `qemu-system-arm ... -monitor none`: a wrapper first on PATH moves the
-# monitor to a socket and leaves every other argument as it is
+# mcu-golden starts `qemu-system-arm ... -monitor unix:...` (its own socket, used only to
+# reset the board under link faults): a wrapper first on PATH moves the monitor to this
+# script's socket and leaves every other argument as it is
 cat >"$tmp/qemu-system-arm" <<EOF
 #!/usr/bin/env bash
 args=(); prev=""
 for a in "\$@"; do
-    if [ "\$prev" = "-monitor" ] && [ "\$a" = "none" ]; then a="unix:$sock,server=on,wait=off"; fi
+    if [ "\$prev" = "-monitor" ]; then a="unix:$sock,server=on,wait=off"; fi
     args+=("\$a"); prev="\$a"
 done
 exec "$qemu" "\${args[@]}"

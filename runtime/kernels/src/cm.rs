@@ -17,9 +17,8 @@
 //! DSP extension, so the firmware opts in), int8 x int8 dot products use `smlad`.
 
 use super::dot::dot_g;
-use super::int8::linear_i8;
 #[cfg(not(feature = "armv7em"))]
-use super::int8::PortableI8;
+use super::int8::{linear_i8, PortableI8};
 use super::lanes::*;
 use super::linear::{check_layout, linear_core, Kern};
 use super::*;
@@ -42,7 +41,7 @@ pub(super) fn linear(
         Wt::Float(FloatWt::F32(w)) => linear_core(Cm, y, x, w, |_| Some(DF32), bias, l),
         Wt::Float(FloatWt::F16(w)) => linear_cm(y, x, w, |_| Some(DF16), bias, l),
         #[cfg(feature = "armv7em")]
-        Wt::I8 { q, scales } => linear_i8(Dsp, y, x, q, scales, bias, l),
+        Wt::I8 { q, scales } => linear_i8_dsp(y, x, q, scales, bias, l),
         #[cfg(not(feature = "armv7em"))]
         Wt::I8 { q, scales } => linear_i8(PortableI8, y, x, q, scales, bias, l),
         Wt::I8F32 { q, scales } => linear_cm(y, x, q, |o| scales.get(o).map(|&s| DI8(s)), bias, l),
@@ -187,10 +186,6 @@ fn dot_w2<D: Deq>(x: &[f32], d: [D; 2], w: [&[D::E]; 2]) -> [f32; 2] {
 /// both halfword products to an i32. The sums are exact integers, so they equal the portable
 /// `dot_i8` whatever the order (the firmware's golden digests check it on the board).
 #[cfg(feature = "armv7em")]
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Dsp;
-
-#[cfg(feature = "armv7em")]
 mod dsp {
     #![allow(unsafe_code)]
 
@@ -217,6 +212,62 @@ mod dsp {
         r
     }
 
+    /// `a[i] += Σ_g Σ_k w[g][k] * x_ik` over the groups `g` both hold, where `x[g]` holds
+    /// input row `i`'s four quantised values of group `g` sign-extended as
+    /// `[2i] = (v0, v2), [2i + 1] = (v1, v3)`: per group one weight word loaded and
+    /// extended, four `ldrd` and eight `smlad` (17 instructions with the loop's, for 16
+    /// multiply-accumulates). Written as assembly because the compiler's allocation of this
+    /// loop kept 4 of its 11 live values on the stack (32 instructions a group).
+    #[inline(always)]
+    pub(super) fn dot_groups(w: &[[i8; 4]], x: &[[u32; 8]], a: &mut [i32; 4]) {
+        let n = w.len().min(x.len());
+        if n == 0 {
+            return;
+        }
+        let (wp, xp) = (w.as_ptr(), x.as_ptr());
+        let end = wp.wrapping_add(n);
+        let [mut a0, mut a1, mut a2, mut a3] = *a;
+        // SAFETY: the loop reads `n` words from `w` (4-byte loads, which Armv7-M performs
+        // unaligned) and `n` groups of 32 bytes from `x` (word-aligned `ldrd`), `n` being
+        // at most either slice's length, and writes only registers; `smlad` may set the
+        // sticky Q flag, which nothing reads (sums < 2^24).
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldr {wo}, [{wp}], #4",
+                "sxtb16 {we}, {wo}",
+                "sxtb16 {wo}, {wo}, ror #8",
+                "ldrd {t0}, {t1}, [{xp}], #8",
+                "smlad {a0}, {we}, {t0}, {a0}",
+                "smlad {a0}, {wo}, {t1}, {a0}",
+                "ldrd {t0}, {t1}, [{xp}], #8",
+                "smlad {a1}, {we}, {t0}, {a1}",
+                "smlad {a1}, {wo}, {t1}, {a1}",
+                "ldrd {t0}, {t1}, [{xp}], #8",
+                "smlad {a2}, {we}, {t0}, {a2}",
+                "smlad {a2}, {wo}, {t1}, {a2}",
+                "ldrd {t0}, {t1}, [{xp}], #8",
+                "smlad {a3}, {we}, {t0}, {a3}",
+                "smlad {a3}, {wo}, {t1}, {a3}",
+                "cmp {wp}, {end}",
+                "bne 2b",
+                wp = inout(reg) wp => _,
+                xp = inout(reg) xp => _,
+                end = in(reg) end,
+                a0 = inout(reg) a0,
+                a1 = inout(reg) a1,
+                a2 = inout(reg) a2,
+                a3 = inout(reg) a3,
+                we = out(reg) _,
+                wo = out(reg) _,
+                t0 = out(reg) _,
+                t1 = out(reg) _,
+                options(readonly, nostack),
+            );
+        }
+        *a = [a0, a1, a2, a3];
+    }
+
     /// `acc + a.lo * b.lo + a.hi * b.hi` (signed halfwords). It sets the Q flag on signed
     /// overflow, which these sums (`< 2^24`) never reach; nothing reads Q.
     #[inline(always)]
@@ -236,83 +287,131 @@ fn word(b: &[i8; 4]) -> u32 {
     u32::from_le_bytes([b[0] as u8, b[1] as u8, b[2] as u8, b[3] as u8])
 }
 
+/// The first `b.len()` (at most 4) bytes of `b` as a word, zero above.
 #[cfg(feature = "armv7em")]
-impl super::int8::DotI8 for Dsp {
-    /// Four weight rows against one input row, every block in one pass: each input word is
-    /// loaded and sign-extended once (`sxtb16`, both halves) for the four rows, each weight
-    /// word loaded and extended once, then two `smlad` per row and word: 23 instructions for
-    /// 16 multiply-accumulates, with no per-block call.
-    #[inline]
-    fn quad(self, w: [&[i8]; 4], x: &[i8], acc: &mut [[i32; 4]; super::int8::NB]) {
-        use super::int8::QB;
-        let n = x.len();
-        let (Some(w0), Some(w1), Some(w2), Some(w3)) =
-            (w[0].get(..n), w[1].get(..n), w[2].get(..n), w[3].get(..n))
-        else {
-            return; // callers pass weight rows of the input's length
-        };
-        for (b, a) in acc.iter_mut().enumerate() {
-            let (c0, c1) = (b * QB, (b * QB + QB).min(n));
-            if c0 >= c1 {
-                break;
-            }
-            fn blk(r: &[i8], c0: usize, c1: usize) -> &[i8] {
-                r.get(c0..c1).unwrap_or(&[])
-            }
-            let (xb, wb) = (
-                blk(x, c0, c1),
-                [
-                    blk(w0, c0, c1),
-                    blk(w1, c0, c1),
-                    blk(w2, c0, c1),
-                    blk(w3, c0, c1),
-                ],
-            );
-            let (xc, xr) = xb.as_chunks::<4>();
-            let wc = wb.map(|r| r.as_chunks::<4>());
-            let mut s = [0i32; 4];
-            for ((((x4, a4), b4), c4), d4) in xc
-                .iter()
-                .zip(wc[0].0)
-                .zip(wc[1].0)
-                .zip(wc[2].0)
-                .zip(wc[3].0)
-            {
-                let xw = word(x4);
-                let (xe, xo) = (dsp::sxtb16(xw), dsp::sxtb16_ror8(xw));
-                for (sj, w4) in s.iter_mut().zip([a4, b4, c4, d4]) {
-                    let ww = word(w4);
-                    *sj = dsp::smlad(dsp::sxtb16(ww), xe, *sj);
-                    *sj = dsp::smlad(dsp::sxtb16_ror8(ww), xo, *sj);
+#[inline(always)]
+fn tail_word(b: &[i8]) -> u32 {
+    let mut w = [0i8; 4];
+    for (d, &v) in w.iter_mut().zip(b) {
+        *d = v;
+    }
+    word(&w)
+}
+
+/// Column groups (4 columns each) in one chunk of the activation buffer.
+#[cfg(feature = "armv7em")]
+const GROUPS: usize = super::int8::CH / 4;
+
+/// `linear_i8` arranged for the DSP extension, with the same quantisation, exact sums and
+/// epilogue (so the same bits): up to four input rows are quantised a chunk at a time and
+/// stored already sign-extended for `smlad`, interleaved by column group, so that the inner
+/// loop over one weight row loads each weight word once, extends it (two `sxtb16`) and
+/// multiplies it with the four rows' extended words (four `ldrd`, eight `smlad`): 15
+/// instructions for 16 multiply-accumulates, 11 registers live, where four weight rows
+/// against one input row needed 23 and spilled.
+#[cfg(feature = "armv7em")]
+fn linear_i8_dsp(
+    y: &mut [f32],
+    x: &[f32],
+    q: &[i8],
+    scales: &[f32],
+    bias: Option<&[f32]>,
+    l: Layout,
+) -> Result<(), KernelError> {
+    use super::int8::{quantise, CH, NB, QB};
+    if !check_layout(&l, x.len(), q.len(), y.len(), bias)? {
+        return Ok(());
+    }
+    if scales.len() < l.out {
+        return Err(KernelError::BadLayout);
+    }
+    // xe[c / 4] = [row 0 bytes 0, 2; row 0 bytes 1, 3; row 1 ...; row 3 bytes 1, 3] of the
+    // quantised columns c..c + 4 (rows past the group's last hold stale values, unused)
+    let mut xe = [[0u32; 8]; GROUPS];
+    let mut qb = [0i8; QB];
+    let mut sx = [[0.0f32; NB]; 4];
+    let mut r = 0;
+    while r < l.rows {
+        let g = (l.rows - r).min(4);
+        let mut c0 = 0;
+        while c0 < l.k || (c0 == 0 && l.k == 0) {
+            let n = (l.k - c0).min(CH);
+            let nb = n.div_ceil(QB);
+            for i in 0..g {
+                let s = (r + i) * l.x_stride + c0;
+                let xr = x.get(s..s + n).ok_or(KernelError::Internal)?;
+                for (b, sb) in sx[i].iter_mut().enumerate().take(nb) {
+                    let (b0, b1) = (b * QB, (b * QB + QB).min(n));
+                    let (Some(qv), Some(xb)) = (qb.get_mut(..b1 - b0), xr.get(b0..b1)) else {
+                        break;
+                    };
+                    *sb = quantise(qv, xb);
+                    for (q4, e) in qv.chunks(4).zip(xe.iter_mut().skip(b0 / 4)) {
+                        let w = tail_word(q4);
+                        e[2 * i] = dsp::sxtb16(w);
+                        e[2 * i + 1] = dsp::sxtb16_ror8(w);
+                    }
                 }
             }
-            for (sj, (_, wr)) in s.iter_mut().zip(wc.iter()) {
-                *sj = sj.wrapping_add(super::int8::dot_i8(wr, xr));
+            for o in 0..l.out {
+                let s = o * l.w_stride + c0;
+                let wr = q.get(s..s + n).ok_or(KernelError::Internal)?;
+                // t = Σ_b acc_b * sx_b, blocks in column order, continued across chunks
+                let mut t = [0.0f32; 4];
+                if c0 > 0 {
+                    for (i, ti) in t.iter_mut().enumerate().take(g) {
+                        *ti = *y
+                            .get((r + i) * l.y_stride + o)
+                            .ok_or(KernelError::Internal)?;
+                    }
+                }
+                for b in 0..nb {
+                    let (b0, b1) = (b * QB, (b * QB + QB).min(n));
+                    let (Some(wb), Some(xb)) = (wr.get(b0..b1), xe.get(b0 / 4..b1.div_ceil(4)))
+                    else {
+                        break;
+                    };
+                    let acc = dot_block(wb, xb);
+                    for ((ti, &a), sxi) in t.iter_mut().zip(&acc).zip(&sx) {
+                        let v = a as f32 * sxi[b];
+                        *ti = if c0 == 0 && b == 0 { v } else { *ti + v };
+                    }
+                }
+                for (i, ti) in t.iter().enumerate().take(g) {
+                    *y.get_mut((r + i) * l.y_stride + o)
+                        .ok_or(KernelError::Internal)? = *ti;
+                }
             }
-            *a = s;
+            c0 += CH;
+        }
+        for i in 0..g {
+            let yr = y
+                .get_mut((r + i) * l.y_stride..(r + i) * l.y_stride + l.out)
+                .ok_or(KernelError::Internal)?;
+            for (o, d) in yr.iter_mut().enumerate() {
+                let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+                *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;
+            }
+        }
+        r += g;
+    }
+    Ok(())
+}
+
+/// One block's exact sums of a weight row `w` with the four extended input rows `x` (one
+/// entry per 4 columns; a last partial group's missing weights count as zero).
+#[cfg(feature = "armv7em")]
+#[inline(always)]
+fn dot_block(w: &[i8], x: &[[u32; 8]]) -> [i32; 4] {
+    let (wc, wt) = w.as_chunks::<4>();
+    let mut a = [0i32; 4];
+    dsp::dot_groups(wc, x, &mut a);
+    if let (false, Some(e)) = (wt.is_empty(), x.get(wc.len())) {
+        let ww = tail_word(wt);
+        let (we, wo) = (dsp::sxtb16(ww), dsp::sxtb16_ror8(ww));
+        for (i, ai) in a.iter_mut().enumerate() {
+            *ai = dsp::smlad(wo, e[2 * i + 1], dsp::smlad(we, e[2 * i], *ai));
         }
     }
-    #[inline]
-    fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-        let n = w.len();
-        let (Some(x0), Some(x1), Some(x2), Some(x3)) =
-            (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
-        else {
-            return [0; 4]; // callers pass rows of w's length
-        };
-        let (wc, wr) = w.as_chunks::<4>();
-        let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<4>());
-        let mut a = [0i32; 4];
-        for ((((w4, v0), v1), v2), v3) in wc.iter().zip(c[0].0).zip(c[1].0).zip(c[2].0).zip(c[3].0)
-        {
-            let w = word(w4);
-            let (we, wo) = (dsp::sxtb16(w), dsp::sxtb16_ror8(w));
-            for (a, v) in a.iter_mut().zip([v0, v1, v2, v3]) {
-                let v = word(v);
-                *a = dsp::smlad(we, dsp::sxtb16(v), *a);
-                *a = dsp::smlad(wo, dsp::sxtb16_ror8(v), *a);
-            }
-        }
-        core::array::from_fn(|i| a[i].wrapping_add(super::int8::dot_i8(wr, c[i].1)))
-    }
+    a
 }

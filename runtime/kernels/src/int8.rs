@@ -59,6 +59,7 @@ pub(super) fn quantise(q: &mut [i8], x: &[f32]) -> f32 {
 }
 
 /// Exact `Σ w[i] * x[i]` over the common length (portable; the reference for every SIMD path).
+#[cfg_attr(feature = "armv7em", allow(dead_code))] // the DSP driver has its own loop
 #[inline]
 pub(super) fn dot_i8(w: &[i8], x: &[i8]) -> i32 {
     let mut a = 0i32;
