@@ -39,13 +39,16 @@ pub fn storage(quant: Quant, role: TensorRole, name: &str) -> Quant {
 }
 
 /// The matrices an int8 file keeps in f16 (computed with f32 activations), measured on the
-/// trained default's real scenes (docs/quantization.md, "Which matrices stay f16"): the
-/// selection network's point cloud encoder (int8 there moved the logits by 0.060 with f32
-/// activations and 0.100 with int8 ones, against 0.036 in f16: its features are max-pooled
-/// twice, so its rounding does not average out) and the pose network's first conv (3 raw
-/// coordinates in). Everything else is int8 and computes in int8.
+/// trained default's real scenes (docs/quantization.md, "Int8: where it computes in int8"):
+/// the selection network's encoder stages before its last pooling, that is its grouping
+/// convs and its attention stack `pt_last` (with them in int8 the logits moved by up to
+/// 0.100, against 0.039 with them in f16: their features are max-pooled, so their rounding
+/// does not average out), and both encoders' first conv (raw coordinates in). Everything
+/// else, the selection encoder's `conv_fuse` (two thirds of its multiply-accumulates) and
+/// its linear layers among it, is int8 and computes in int8.
 pub fn f16_in_int8_file(name: &str) -> bool {
-    name.contains("selection/object_encoder.") || name.ends_with("/object_encoder.conv1.weight")
+    let sel = |part: &str| name.contains(&format!("selection/object_encoder.{part}"));
+    sel("gather_local_") || sel("pt_last.") || name.ends_with("/object_encoder.conv1.weight")
 }
 
 /// A quantisation scheme for measurements ([`fake_quantize`]).

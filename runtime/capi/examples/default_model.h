@@ -4,7 +4,7 @@
 #define SF_DEFAULT_H
 
 /* Bytes of the model file (4-byte aligned in memory; 64 is better). */
-#define SF_DEFAULT_MODEL_BYTES 9173092u
+#define SF_DEFAULT_MODEL_BYTES 8995940u
 /* Arena that suffices for every call on this model (any alignment): the worst case over all
  * calls (sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best, sf_encode_object) with
  * inputs up to the limits below; sf_model_arena_bytes() returns it. */
@@ -37,6 +37,6 @@
 #define SF_DEFAULT_POSE_VOCAB_SIZE 111u
 /* CRC-32 stored at byte 24 of the file (little-endian), over the bytes after its 32-byte
  * preamble: compare it to tell this model from another. */
-#define SF_DEFAULT_MODEL_CRC32 0x6c5f297fu
+#define SF_DEFAULT_MODEL_CRC32 0x671b4fb0u
 
 #endif /* SF_DEFAULT_H */
