@@ -9,6 +9,7 @@
 //! the committed corpus in `tests/fuzz_corpus/`.
 
 pub use structformer::alloc_count;
+pub mod findings;
 pub mod mutate;
 pub mod seeds;
 pub mod targets;
@@ -124,21 +125,44 @@ pub struct Report {
     /// Unique failure signature -> (count, saved file).
     pub unique: BTreeMap<String, (u64, PathBuf)>,
     pub elapsed: Duration,
+    /// CPU time the campaign's thread used (generating, running and checking inputs).
+    pub cpu: Duration,
+}
+
+/// When a campaign on one target stops: at whichever limit comes first.
+#[derive(Clone, Copy, Debug)]
+pub struct Budget {
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Seconds of the campaign thread's CPU time (a campaign under `nice` on a busy machine
+    /// gets less CPU than wall time; this makes its size independent of the load).
+    pub cpu_seconds: f64,
+    pub max_iters: u64,
+}
+
+impl Budget {
+    /// At most `seconds` of wall time or `max_iters` iterations.
+    pub fn wall(seconds: f64, max_iters: u64) -> Budget {
+        Budget {
+            seconds,
+            cpu_seconds: f64::INFINITY,
+            max_iters,
+        }
+    }
 }
 
 /// FNV-1a, to name saved inputs by content.
-fn hash(b: &[u8]) -> u64 {
+pub fn hash(b: &[u8]) -> u64 {
     b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| {
         (h ^ x as u64).wrapping_mul(0x100_0000_01b3)
     })
 }
 
-/// Fuzzes `target` for `seconds` (or `max_iters`, whichever first) from `seed`, saving every
-/// failing input under `corpus/<target>/`. `tick` is called after each iteration.
+/// Fuzzes `target` within `budget` from `seed`, saving every failing input under
+/// `corpus/<target>/`. `tick` is called after each iteration.
 pub fn campaign(
     target: Target,
-    seconds: f64,
-    max_iters: u64,
+    budget: Budget,
     seed: u64,
     corpus: &Path,
     mut tick: impl FnMut(&Report),
@@ -146,40 +170,58 @@ pub fn campaign(
     let mut rep = Report::default();
     let mut rng = mutate::Rng(seed ^ (target as u64).wrapping_mul(0x9E37_79B9));
     let start = Instant::now();
+    let cpu0 = thread_cpu();
     // the default hook would print every caught panic; failures are reported instead
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    while start.elapsed().as_secs_f64() < seconds && rep.iterations < max_iters {
+    while start.elapsed().as_secs_f64() < budget.seconds
+        && rep.cpu.as_secs_f64() < budget.cpu_seconds
+        && rep.iterations < budget.max_iters
+    {
         let input = targets::generate(target, &mut rng);
         rep.iterations += 1;
         if let Err(f) = check(target, &input) {
             rep.failures += 1;
-            let dir = corpus.join(target.name());
-            std::fs::create_dir_all(&dir)?;
-            let path = dir.join(format!("{:016x}.bin", hash(&input)));
+            let path = corpus_path(corpus, target, &input);
+            std::fs::create_dir_all(corpus.join(target.name()))?;
             std::fs::write(&path, &input)?;
             let e = rep.unique.entry(f.signature()).or_insert((0, path));
             e.0 += 1;
         }
         rep.elapsed = start.elapsed();
+        rep.cpu = thread_cpu().saturating_sub(cpu0);
         tick(&rep);
     }
     std::panic::set_hook(hook);
     rep.elapsed = start.elapsed();
+    rep.cpu = thread_cpu().saturating_sub(cpu0);
     Ok(rep)
 }
 
-/// Replays every file in `dir`; returns `(file, failure)` for each that still fails.
+/// Where `input` is saved under `corpus/<target>/`.
+pub fn corpus_path(corpus: &Path, target: Target, input: &[u8]) -> PathBuf {
+    corpus
+        .join(target.name())
+        .join(format!("{:016x}.bin", hash(input)))
+}
+
+/// Replays every file in `dir`; returns `(file, failure)` for each that still fails. A
+/// missing folder, or one without inputs, is an error: a replay of nothing tests nothing.
 pub fn replay(target: Target, dir: &Path) -> std::io::Result<Vec<(PathBuf, Failure)>> {
     let mut bad = Vec::new();
-    if !dir.exists() {
-        return Ok(bad);
-    }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", dir.display())))?
         .map(|e| e.map(|e| e.path()))
         .collect::<Result<_, _>>()?;
+    files.retain(|f| f.is_file() && f.extension().is_some_and(|x| x == "bin"));
     files.sort();
-    for f in files.into_iter().filter(|f| f.is_file()) {
+    if files.is_empty() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            format!("{}: no inputs (*.bin) to replay", dir.display()),
+        ));
+    }
+    for f in files {
         let input = std::fs::read(&f)?;
         if let Err(e) = check(target, &input) {
             bad.push((f, e));

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use structformer_fuzz::{campaign, replay, Target};
+use structformer_fuzz::{campaign, replay, Budget, Target};
 
 /// Structure-aware mutation fuzzing of the StructFormer runtime and tools (stable Rust).
 ///
@@ -21,9 +21,13 @@ struct Args {
     /// Target to fuzz; repeat for several. Default: all five, one after another.
     #[arg(long, value_enum)]
     target: Vec<Target>,
-    /// Seconds per target.
+    /// Seconds of wall time per target.
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
+    /// Seconds of CPU time per target (stops at this or --seconds, whichever comes first):
+    /// a campaign's size that does not depend on how busy the machine is.
+    #[arg(long, default_value_t = f64::INFINITY)]
+    cpu_seconds: f64,
     /// Stop a target after this many iterations even if time is left (a bounded CI pass).
     #[arg(long, default_value_t = u64::MAX)]
     max_iters: u64,
@@ -36,6 +40,10 @@ struct Args {
     /// Instead of fuzzing, replay every saved input under CORPUS/<target>/.
     #[arg(long)]
     replay: bool,
+    /// Instead of fuzzing, write the inputs of the findings that were fixed
+    /// (`structformer_fuzz::findings`) to CORPUS/<target>/.
+    #[arg(long)]
+    write_findings: bool,
     /// No progress bar (logs, CI).
     #[arg(long)]
     quiet: bool,
@@ -48,6 +56,21 @@ fn main() -> ExitCode {
     } else {
         a.target.clone()
     };
+    if a.write_findings {
+        for f in structformer_fuzz::findings::all() {
+            let path = structformer_fuzz::corpus_path(&a.corpus, f.target, &f.input);
+            let written = std::fs::create_dir_all(path.parent().unwrap_or(&a.corpus))
+                .and_then(|()| std::fs::write(&path, &f.input));
+            match written {
+                Ok(()) => println!("{} ({} bytes): {}", path.display(), f.input.len(), f.what),
+                Err(e) => {
+                    eprintln!("{}: {e}", path.display());
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
+        return ExitCode::SUCCESS;
+    }
     let mut failed = false;
     for t in targets {
         if a.replay {
@@ -77,7 +100,12 @@ fn main() -> ExitCode {
                 .progress_chars("=> "),
         );
         bar.set_prefix(t.name());
-        let r = campaign(t, a.seconds, a.max_iters, a.seed, &a.corpus, |r| {
+        let budget = Budget {
+            seconds: a.seconds,
+            cpu_seconds: a.cpu_seconds,
+            max_iters: a.max_iters,
+        };
+        let r = campaign(t, budget, a.seed, &a.corpus, |r| {
             if r.iterations % 16 == 0 {
                 bar.set_position(r.elapsed.as_millis() as u64);
                 bar.set_message(format!(
@@ -90,11 +118,13 @@ fn main() -> ExitCode {
         match r {
             Ok(r) => {
                 println!(
-                    "{}: {} iterations in {:.1} s ({:.0}/s), {} failures, {} unique",
+                    "{}: {} iterations in {:.1} s wall, {:.1} s CPU ({:.0}/CPU s), seed {}, {} failures, {} unique",
                     t.name(),
                     r.iterations,
                     r.elapsed.as_secs_f64(),
-                    r.iterations as f64 / r.elapsed.as_secs_f64().max(1e-9),
+                    r.cpu.as_secs_f64(),
+                    r.iterations as f64 / r.cpu.as_secs_f64().max(1e-9),
+                    a.seed,
                     r.failures,
                     r.unique.len()
                 );

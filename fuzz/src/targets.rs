@@ -4,10 +4,17 @@
 
 use std::sync::OnceLock;
 
-use firmware_proto::frame::{chunk, chunks, Deframer, Frame, Kind, MAX_WIRE};
+use std::time::Duration;
+
+use firmware_proto::frame::{
+    chunk, chunks, Deframer, Frame, Hello, Kind, MAX_PAYLOAD, MAX_WIRE, VERSION,
+};
 use firmware_proto::link::{ReplyBuf, Server};
 use firmware_proto::wire::{decode_host, Observation, Reply, MAX_HOST_MSG, MAX_REPLY};
-use firmware_sim::firmware::link::{encode_frame, HostMsg, WireObject};
+use firmware_sim::firmware::link::{
+    encode_frame, Client, FirmwareMsg, HostMsg, Loopback, Transport, WireObject, MAX_RESETS,
+    MAX_RETRIES,
+};
 use structformer_runtime::format::NetworkKind;
 use structformer_runtime::limits::{MAX_ABS_COLOUR, MAX_ABS_COORD, MAX_ARENA_BYTES};
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, RunError, Sampling};
@@ -160,51 +167,306 @@ pub fn generate(target: Target, r: &mut Rng) -> Vec<u8> {
             seeds::checkpoint_archive(&p, storages)
         }
         Target::Link => {
-            let mut stream = Vec::new();
-            for _ in 0..1 + r.below(4) {
-                let seq = r.next() as u32;
-                let msg = if r.chance(3) {
-                    HostMsg::Ping { seq }
-                } else {
-                    let n = r.below(4);
-                    let pts = r.below(80);
-                    HostMsg::Observe {
-                        seq,
-                        structure: std::array::from_fn(|_| r.interesting_u32()),
-                        selection: std::array::from_fn(|_| r.interesting_u32()),
-                        objects: (0..n)
-                            .map(|i| WireObject {
-                                id: i as u16,
-                                xyz: vec![[r.interesting_f32(), 0.1, 0.2]; pts],
-                                rgb: vec![[0.5; 3]; pts],
-                            })
-                            .collect(),
-                    }
-                };
-                let bytes = postcard::to_allocvec(&msg).unwrap_or_default();
-                let n = chunks(bytes.len()).unwrap_or(1);
-                for i in 0..n {
-                    if let Some(f) = Frame::new(Kind::Put, seq, i, n, chunk(&bytes, i)) {
-                        stream.extend(encode_frame(&f));
-                    }
-                }
-                for j in 0..r.below(3) {
-                    if let Some(f) = Frame::new(Kind::Get, seq, j as u16, 0, &[]) {
-                        stream.extend(encode_frame(&f));
-                    }
-                }
+            if r.chance(2) {
+                host_stream(r)
+            } else {
+                firmware_stream(r)
             }
-            mutate::bytes(r, &mut stream, 1 << 20);
-            if r.chance(16) {
-                // a long run without a delimiter
-                let n = MAX_WIRE + r.below(1 << 16);
-                stream.extend(std::iter::repeat_n(1 + r.below(255) as u8, n));
-            }
-            // first byte: chunk size of the delivery (kept for the corpus format)
-            let mut b = vec![r.next() as u8];
-            b.extend(stream);
-            b
         }
+    }
+}
+
+/// Frame-level mutations of a list of frames, each kept well-formed (valid check) so that
+/// they reach the protocol logic behind the check: a frame dropped, duplicated, moved,
+/// truncated to its prefix, or re-made with another kind, seq, index, count or payload.
+fn mutate_frames(r: &mut Rng, frames: &mut Vec<Frame>, kinds: &[Kind]) {
+    for _ in 0..r.below(6) {
+        if frames.is_empty() {
+            break;
+        }
+        let i = r.below(frames.len());
+        let f = frames[i];
+        let remade = |kind: Kind, seq: u32, index: u16, count: u16, p: &[u8]| {
+            Frame::new(kind, seq, index, count, p).unwrap_or(f)
+        };
+        match r.below(9) {
+            0 => {
+                frames.remove(i);
+            }
+            1 => frames.insert(r.below(frames.len() + 1), f),
+            2 => {
+                let j = r.below(frames.len());
+                frames.swap(i, j);
+            }
+            3 => frames[i] = remade(*r.pick(kinds), f.seq, f.index, f.count, f.payload()),
+            4 => {
+                let seq = match r.below(3) {
+                    0 => f.seq.wrapping_add(1),
+                    1 => f.seq.wrapping_sub(1),
+                    _ => r.interesting_u32(),
+                };
+                frames[i] = remade(f.kind, seq, f.index, f.count, f.payload());
+            }
+            5 => {
+                let index = match r.below(3) {
+                    0 => f.index.wrapping_add(1),
+                    1 => f.index.wrapping_sub(1),
+                    _ => r.interesting_u32() as u16,
+                };
+                frames[i] = remade(f.kind, f.seq, index, f.count, f.payload());
+            }
+            6 => {
+                let count = match r.below(3) {
+                    0 => f.count.wrapping_add(1),
+                    1 => f.count.wrapping_sub(1),
+                    _ => r.interesting_u32() as u16,
+                };
+                frames[i] = remade(f.kind, f.seq, f.index, count, f.payload());
+            }
+            7 => {
+                let mut p = f.payload().to_vec();
+                mutate::bytes(r, &mut p, MAX_PAYLOAD);
+                p.truncate(MAX_PAYLOAD);
+                frames[i] = remade(f.kind, f.seq, f.index, f.count, &p);
+            }
+            _ => {
+                let n = r.below(f.payload().len() + 1);
+                frames[i] = remade(f.kind, f.seq, f.index, f.count, &f.payload()[..n]);
+            }
+        }
+    }
+}
+
+/// Encoded frames, back to back, then byte edits and sometimes a long run without a
+/// delimiter.
+fn wire_of(r: &mut Rng, frames: &[Frame]) -> Vec<u8> {
+    let mut stream: Vec<u8> = frames.iter().flat_map(encode_frame).collect();
+    if r.chance(2) {
+        mutate::bytes(r, &mut stream, 1 << 20);
+    }
+    if r.chance(16) {
+        let n = MAX_WIRE + r.below(1 << 16);
+        let at = r.below(stream.len() + 1);
+        stream.splice(at..at, std::iter::repeat_n(1 + r.below(255) as u8, n));
+    }
+    stream
+}
+
+/// A random request: a `Ping`, or an `Observe` of up to 3 objects of up to 80 points.
+fn request(r: &mut Rng, seq: u32) -> HostMsg {
+    if r.chance(3) {
+        HostMsg::Ping { seq }
+    } else {
+        let n = r.below(4);
+        let pts = r.below(80);
+        HostMsg::Observe {
+            seq,
+            structure: std::array::from_fn(|_| r.interesting_u32()),
+            selection: std::array::from_fn(|_| r.interesting_u32()),
+            objects: (0..n)
+                .map(|i| WireObject {
+                    id: i as u16,
+                    xyz: vec![[r.interesting_f32(), 0.1, 0.2]; pts],
+                    rgb: vec![[0.5; 3]; pts],
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The frames a host sends for `msg`: its `Put` chunks, then `gets` `Get`s.
+fn put_frames(msg: &HostMsg, gets: usize) -> Vec<Frame> {
+    let seq = msg.seq();
+    let bytes = postcard::to_allocvec(msg).unwrap_or_default();
+    let n = chunks(bytes.len()).unwrap_or(1);
+    let mut frames: Vec<Frame> = (0..n)
+        .filter_map(|i| Frame::new(Kind::Put, seq, i, n, chunk(&bytes, i)))
+        .collect();
+    frames.extend((0..gets).filter_map(|j| Frame::new(Kind::Get, seq, j as u16, 0, &[])));
+    frames
+}
+
+/// The wire bytes of a `Ping` with sequence number `seq` and one `Get` of its reply.
+pub fn ping_stream(seq: u32) -> Vec<u8> {
+    put_frames(&HostMsg::Ping { seq }, 1)
+        .iter()
+        .flat_map(encode_frame)
+        .collect()
+}
+
+/// First byte even: the firmware's end, on what a host sends (requests as `Put` chunks and
+/// `Get`s, mutated at the frame and the byte level).
+fn firmware_stream(r: &mut Rng) -> Vec<u8> {
+    let mut frames = Vec::new();
+    for _ in 0..1 + r.below(4) {
+        let seq = r.next() as u32;
+        frames.extend(put_frames(&request(r, seq), r.below(3)));
+    }
+    mutate_frames(
+        r,
+        &mut frames,
+        &[Kind::Put, Kind::Get, Kind::Ack, Kind::Hello],
+    );
+    let mut b = vec![(r.next() as u8) & !1];
+    b.extend(wire_of(r, &frames));
+    b
+}
+
+/// The request the host end sends in the `link` target (its seq is [`HOST_SEQ`]).
+const HOST_SEQ: u32 = 0x0501;
+
+fn host_request(input: &[u8]) -> HostMsg {
+    // the second byte picks the request: a Ping, or Observes of one to three chunks and more
+    let pick = input.get(1).copied().unwrap_or(0);
+    if pick % 4 == 0 {
+        return HostMsg::Ping { seq: HOST_SEQ };
+    }
+    let pts = [4usize, 12, 40][pick as usize % 4 - 1];
+    HostMsg::Observe {
+        seq: HOST_SEQ,
+        structure: [1, 2, 3, 4, 5],
+        selection: [1, 2, 3, 4, 5, 6, 7, 8, 9],
+        objects: (0..3)
+            .map(|i| WireObject {
+                id: i,
+                xyz: vec![[0.25, -0.5, 0.125]; pts],
+                rgb: vec![[0.5; 3]; pts],
+            })
+            .collect(),
+    }
+}
+
+/// A firmware for the host end's recordings: a `Pong`, or a selection and poses for every
+/// object (replies of several chunks).
+struct Echo;
+
+impl firmware_sim::firmware::link::Firmware for Echo {
+    fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
+        match msg {
+            HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],
+            HostMsg::Observe { seq, objects, .. } => {
+                let ids: Vec<u16> = objects.iter().map(|o| o.id).collect();
+                vec![
+                    FirmwareMsg::Selection {
+                        seq,
+                        ids: ids.clone(),
+                        logits: ids.iter().map(|&i| i as f32 - 1.5).collect(),
+                    },
+                    FirmwareMsg::Poses {
+                        seq,
+                        structure: [0.5; 12],
+                        objects: ids
+                            .iter()
+                            .cycle()
+                            .take(16 * ids.len())
+                            .map(|&i| (i, [i as f32; 12]))
+                            .collect(),
+                    },
+                ]
+            }
+        }
+    }
+}
+
+/// The frames a real firmware ([`Loopback`] around [`Echo`]) answers the host end's request
+/// with: `Ack`s, the last carrying the replies' length, then `Data`.
+fn recorded_answers(msg: &HostMsg) -> Vec<Frame> {
+    let mut lb = Loopback::new(Echo);
+    let _ = lb.recv(Duration::ZERO); // its Hello
+    let mut host = Deframer::new();
+    let mut answers = Vec::new();
+    for f in put_frames(msg, 0) {
+        let _ = lb.send(&encode_frame(&f));
+        if let Ok(Some(b)) = lb.recv(Duration::ZERO) {
+            answers.extend(
+                b.iter()
+                    .filter_map(|&c| host.push(c))
+                    .filter_map(Result::ok),
+            );
+        }
+    }
+    let len = answers
+        .last()
+        .and_then(|a| <[u8; 4]>::try_from(a.payload()).ok())
+        .map_or(0, |b| u32::from_le_bytes(b) as usize);
+    for j in 0..chunks(len).unwrap_or(1) {
+        if let Some(g) = Frame::new(Kind::Get, msg.seq(), j, 0, &[]) {
+            let _ = lb.send(&encode_frame(&g));
+        }
+        if let Ok(Some(b)) = lb.recv(Duration::ZERO) {
+            answers.extend(
+                b.iter()
+                    .filter_map(|&c| host.push(c))
+                    .filter_map(Result::ok),
+            );
+        }
+    }
+    answers
+}
+
+/// First byte odd: the host's end ([`Client::request`]) on what a firmware answers: a real
+/// firmware's answers, mutated at the frame level (with `Hello`s and `Nak`s of every code
+/// mixed in) and the byte level.
+fn host_stream(r: &mut Rng) -> Vec<u8> {
+    let pick = r.next() as u8;
+    let msg = host_request(&[1, pick]);
+    let mut frames = recorded_answers(&msg);
+    for _ in 0..r.below(3) {
+        let at = r.below(frames.len() + 1);
+        let f = if r.chance(2) {
+            let h = Hello {
+                version: if r.chance(8) { 1 } else { VERSION },
+                model_crc: 0,
+                arena_bytes: 0,
+                max_request: MAX_HOST_MSG as u32,
+            };
+            Frame::new(Kind::Hello, 0, 0, 0, &h.to_bytes())
+        } else {
+            let e = (r.below(4) as u16).to_le_bytes();
+            let code = 1 + r.below(5) as u8;
+            Frame::new(
+                Kind::Nak,
+                HOST_SEQ,
+                r.below(4) as u16,
+                0,
+                &[code, e[0], e[1]],
+            )
+        };
+        if let Some(f) = f {
+            frames.insert(at, f);
+        }
+    }
+    mutate_frames(
+        r,
+        &mut frames,
+        &[Kind::Ack, Kind::Nak, Kind::Data, Kind::Hello, Kind::Put],
+    );
+    // first byte: odd, and how many bytes each `recv` delivers (1 to 128)
+    let mut b = vec![(r.next() as u8) | 1, pick];
+    b.extend(wire_of(r, &frames));
+    b
+}
+
+/// A firmware that is only a recording: each `recv` hands out the next `piece` bytes,
+/// whatever the host sent; `None` (a timeout) once it is used up.
+struct Script<'a> {
+    bytes: &'a [u8],
+    piece: usize,
+    sent: usize,
+}
+
+impl Transport for Script<'_> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+        self.sent += bytes.len();
+        Ok(())
+    }
+    fn recv(&mut self, _timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        if self.bytes.is_empty() {
+            return Ok(None);
+        }
+        let (now, rest) = self.bytes.split_at(self.piece.min(self.bytes.len()));
+        self.bytes = rest;
+        Ok(Some(now.to_vec()))
     }
 }
 
@@ -455,35 +717,82 @@ pub fn run(target: Target, input: &[u8]) -> Result<(), Finding> {
             }
             Ok(())
         }
-        Target::Link => {
-            let mut server = Server::new(vec![0u8; MAX_HOST_MSG], vec![0u8; MAX_REPLY]);
-            let mut obs = Box::new(Observation::new());
-            let (mut fw, mut host) = (Deframer::new(), Deframer::new());
-            let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| {
-                let ok = decode_host(req, &mut obs).is_ok();
-                out.push(&Reply::Error {
-                    seq,
-                    message: if ok { "decoded" } else { "bad request" },
-                });
-            };
-            for &b in input.get(1..).unwrap_or(&[]) {
-                if fw.buffered() >= MAX_WIRE {
-                    return Err(format!("deframer holds {} bytes", fw.buffered()));
-                }
-                let Some(Ok(f)) = fw.push(b) else { continue };
-                let Some(answer) = server.handle(&f, &mut run) else {
-                    continue;
-                };
-                // every answer is a well-formed frame the host reads back unchanged
-                let wire = encode_frame(&answer);
-                let back: Vec<_> = wire.iter().filter_map(|&c| host.push(c)).collect();
-                if back != [Ok(answer)] {
-                    return Err(format!("the answer {answer:?} reads back as {back:?}"));
-                }
-            }
-            Ok(())
+        Target::Link if input.first().is_some_and(|b| b & 1 == 1) => host_end(input),
+        Target::Link => firmware_end(input),
+    }
+}
+
+/// The firmware's end of the link (`Deframer`, `Server`, requests decoded into an
+/// `Observation`) on `input[1..]`: every answer must be a frame that reads back as itself.
+fn firmware_end(input: &[u8]) -> Result<(), Finding> {
+    let mut server = Server::new(vec![0u8; MAX_HOST_MSG], vec![0u8; MAX_REPLY]);
+    let mut obs = Box::new(Observation::new());
+    let (mut fw, mut host) = (Deframer::new(), Deframer::new());
+    let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| {
+        let ok = decode_host(req, &mut obs).is_ok();
+        out.push(&Reply::Error {
+            seq,
+            message: if ok { "decoded" } else { "bad request" },
+        });
+    };
+    for &b in input.get(1..).unwrap_or(&[]) {
+        if fw.buffered() >= MAX_WIRE {
+            return Err(format!("deframer holds {} bytes", fw.buffered()));
+        }
+        let Some(Ok(f)) = fw.push(b) else { continue };
+        let Some(answer) = server.handle(&f, &mut run) else {
+            continue;
+        };
+        // every answer is a well-formed frame the host reads back unchanged
+        let wire = encode_frame(&answer);
+        let back: Vec<_> = wire.iter().filter_map(|&c| host.push(c)).collect();
+        if back != [Ok(answer)] {
+            return Err(format!("the answer {answer:?} reads back as {back:?}"));
         }
     }
+    Ok(())
+}
+
+/// The host's end ([`Client::request`]) of one request against the firmware's answers in
+/// `input[2..]`, delivered `input[0] / 2 + 1` bytes per `recv`: it must end (replies or a
+/// named error, within its retry and reset bounds), and replies it accepts carry its seq.
+fn host_end(input: &[u8]) -> Result<(), Finding> {
+    let msg = host_request(input);
+    let script = Script {
+        bytes: input.get(2..).unwrap_or(&[]),
+        piece: input[0] as usize / 2 + 1,
+        sent: 0,
+    };
+    let hello = Hello {
+        version: VERSION,
+        model_crc: 0,
+        arena_bytes: 0,
+        max_request: MAX_HOST_MSG as u32,
+    };
+    let mut c = Client::connected(script, hello);
+    // the script answers at once or never, so no wait runs out on the clock: the outcome
+    // depends on the input alone
+    c.frame_timeout = Duration::from_secs(60);
+    c.run_timeout = Duration::from_secs(120);
+    match c.request(&msg) {
+        Ok(replies) => {
+            if let Some(m) = replies.iter().find(|m| m.seq() != HOST_SEQ) {
+                return Err(format!("accepted a reply to another request: {m:?}"));
+            }
+        }
+        Err(e) => {
+            let _ = e.to_string();
+        }
+    }
+    // stop-and-wait: at most one frame per answer and retries, never a flood
+    let frames = c.stats.frames_sent;
+    let bound = (chunks(MAX_HOST_MSG).unwrap_or(u16::MAX) as u64 + 1)
+        * (MAX_RETRIES as u64 + 1)
+        * (MAX_RESETS as u64 + 2);
+    if frames > bound {
+        return Err(format!("the host sent {frames} frames"));
+    }
+    Ok(())
 }
 
 /// Runs a runtime call, which must not touch the heap (`no_std`, no alloc by design).

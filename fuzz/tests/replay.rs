@@ -6,7 +6,8 @@
 use std::path::Path;
 
 use structformer_fuzz::{
-    alloc_count, campaign, check, check_with, replay, seeds, targets, Failure, Target,
+    alloc_count, campaign, check, check_with, corpus_path, findings, replay, seeds, targets,
+    Budget, Failure, Target,
 };
 
 fn corpus() -> std::path::PathBuf {
@@ -16,8 +17,72 @@ fn corpus() -> std::path::PathBuf {
 #[test]
 fn committed_corpus_replays_clean() {
     for t in Target::ALL {
-        let bad = replay(t, &corpus().join(t.name())).unwrap();
+        // a missing or empty folder is an error: every target has inputs to replay
+        let bad = replay(t, &corpus().join(t.name())).unwrap_or_else(|e| panic!("{e}"));
         assert!(bad.is_empty(), "{}: {bad:?}", t.name());
+    }
+}
+
+#[test]
+fn replay_of_nothing_fails() {
+    let dir = std::env::temp_dir().join(format!("sf-fuzz-empty-{}", std::process::id()));
+    assert!(replay(Target::Link, &dir).is_err(), "missing folder");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("README.md"), "not an input").unwrap();
+    assert!(replay(Target::Link, &dir).is_err(), "folder without inputs");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The rebuilt findings are committed (`fuzz --write-findings --corpus tests/fuzz_corpus`)
+/// and still reach the checks that fixed them.
+#[test]
+fn findings_are_committed_and_refused() {
+    use structformer_runtime::{LoadError, Model, RunError};
+    for f in findings::all() {
+        let path = corpus_path(&corpus(), f.target, &f.input);
+        assert!(
+            path.is_file(),
+            "{}: {} is not committed (run fuzz --write-findings --corpus tests/fuzz_corpus)",
+            f.what,
+            path.display()
+        );
+        let b = weights_tool::sfw_writer::AlignedBytes::from_slice(&f.input);
+        match f.target {
+            Target::Loader => {
+                let e = Model::load(b.as_bytes()).map(|_| ()).unwrap_err();
+                assert!(
+                    matches!(
+                        e,
+                        LoadError::UnsupportedConfig { .. } | LoadError::NonFiniteWeight { .. }
+                    ),
+                    "{}: {e:?}",
+                    f.what
+                );
+            }
+            Target::ModelRun => {
+                let m = Model::load(b.as_bytes()).unwrap();
+                let mut arena = vec![0u8; m.arena_bytes()];
+                let x = vec![[0.1f32, 0.2, 0.3]; m.selection_config().unwrap().num_pts as usize];
+                let objs = [structformer_runtime::ObjectCloud {
+                    xyz: &x,
+                    rgb: Some(&x),
+                }];
+                assert_eq!(
+                    m.select(&mut arena, &objs, &[1; 9]).map(|_| ()),
+                    Err(RunError::NonFiniteOutput),
+                    "{}",
+                    f.what
+                );
+            }
+            Target::Checkpoint => {
+                assert!(
+                    weights_tool::checkpoint::read_checkpoint_bytes(&f.input).is_err(),
+                    "{}",
+                    f.what
+                );
+            }
+            Target::Inputs | Target::Link => {}
+        }
     }
 }
 
@@ -128,7 +193,7 @@ fn issue_findings_pass_the_harness() {
 fn short_seeded_pass_finds_nothing() {
     let dir = std::env::temp_dir().join(format!("sf-fuzz-{}", std::process::id()));
     for t in Target::ALL {
-        let r = campaign(t, 30.0, 25, 7, &dir, |_| {}).unwrap();
+        let r = campaign(t, Budget::wall(30.0, 25), 7, &dir, |_| {}).unwrap();
         assert_eq!(r.failures, 0, "{}: {:?}", t.name(), r.unique);
         assert_eq!(r.iterations, 25);
     }

@@ -474,6 +474,18 @@ impl<T: Transport> Client<T> {
                 match self.exchange(&f, timeout, || format!("chunk {i} of {n}"))? {
                     Answer::Ack(_) if i + 1 < n => i += 1,
                     Answer::Ack(a) => match <[u8; 4]>::try_from(a.payload()) {
+                        // the firmware's replies fit its MAX_REPLY-byte buffer: a longer
+                        // length is a firmware bug, not a size to allocate
+                        Ok(b) if u32::from_le_bytes(b) as usize > MAX_REPLY => {
+                            return Err(LinkError::Replies {
+                                seq,
+                                why: format!(
+                                    "the last chunk's Ack announces {} bytes of replies, more \
+                                     than the firmware's {MAX_REPLY}-byte buffer",
+                                    u32::from_le_bytes(b)
+                                ),
+                            })
+                        }
                         Ok(b) => {
                             reply_len = u32::from_le_bytes(b) as usize;
                             i += 1;
@@ -1233,6 +1245,37 @@ mod tests {
         let e = p.plan(&obs()).unwrap_err().to_string();
         assert!(e.contains("timeout") && e.contains("chunk 0 of"), "{e}");
         assert_eq!(p.client.stats.retries, MAX_RETRIES as u64);
+    }
+
+    /// Found by the fuzzer's `link` target (host end): an `Ack` that passes its check but
+    /// announces up to 4 GiB of replies made the host allocate that much; now a named error.
+    #[test]
+    fn an_announced_reply_longer_than_the_firmware_buffer_is_refused() {
+        struct Liar(Vec<u8>);
+        impl Transport for Liar {
+            fn send(&mut self, _: &[u8]) -> Result<(), String> {
+                Ok(())
+            }
+            fn recv(&mut self, _: Duration) -> Result<Option<Vec<u8>>, String> {
+                Ok(Some(std::mem::take(&mut self.0)).filter(|b| !b.is_empty()))
+            }
+        }
+        let hello = Hello {
+            version: VERSION,
+            model_crc: 0,
+            arena_bytes: 0,
+            max_request: MAX_HOST_MSG as u32,
+        };
+        for len in [MAX_REPLY as u32 + 1, u32::MAX] {
+            let ack = Frame::new(Kind::Ack, 9, 0, 1, &len.to_le_bytes()).unwrap();
+            let mut c = Client::connected(Liar(encode_frame(&ack)), hello);
+            // before, the host allocated `len` bytes and then timed out asking for them
+            let e = c.request(&HostMsg::Ping { seq: 9 }).unwrap_err();
+            assert!(
+                matches!(&e, LinkError::Replies { seq: 9, why } if why.contains("buffer")),
+                "{len}: {e}"
+            );
+        }
     }
 
     #[test]
