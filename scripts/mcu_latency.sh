@@ -29,7 +29,7 @@ keep=""
 from=""
 while [ $# -gt 0 ]; do
     case "$1" in
-        -h|--help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
         --model) model="$2"; shift 2 ;;
         --log) keep="$2"; shift 2 ;;
         --from-log) from="$2"; shift 2 ;;
