@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# CI: a short, seeded, bounded fuzz pass of every target (issue 18), then a replay of the
-# committed failure corpus. Fixed seed and iteration caps, so every run tries the same inputs
-# (a slower machine stops at the time cap, i.e. on a prefix of the same sequence). At most
-# ~80 s of fuzzing; measured 56 s in all on the shared 2-core machine, after the workspace
-# build that `cargo test` already did. Needs only the Rust toolchain (the fuzzer is a
-# stable-Rust workspace member: no nightly, no cargo-fuzz).
+# CI: a short, seeded, bounded fuzz pass of every target, then a replay of the committed
+# failure corpus (tests/fuzz_corpus: a target folder that is missing or empty fails it).
+# Fixed seed and iteration caps, so every run tries the same inputs (a slower machine stops
+# at the time cap, i.e. on a prefix of the same sequence). At most 80 s of fuzzing, after the
+# workspace build that `cargo test` already did. Needs only the Rust toolchain (the fuzzer is
+# a stable-Rust workspace member: no nightly, no cargo-fuzz).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -p structformer-fuzz

@@ -179,7 +179,8 @@ fn run(cli: Cli) -> Result<bool, String> {
         packed.retain(|(name, _)| name.contains(only.as_str()));
     }
     // x86-64 digests: the same blob parsed and run by the same code as on the board; a
-    // case the runtime refuses here is reported and not sent
+    // case the runtime refuses here is reported, not sent, and fails the run
+    let mut refused = false;
     let mut arena = vec![0u8; model.arena_bytes()];
     let mut poses = vec![PoseOutput::default(); 8];
     let mut names = Vec::new();
@@ -206,20 +207,23 @@ fn run(cli: Cli) -> Result<bool, String> {
                 host.push(crc);
                 bodies.push(body);
             }
-            Err(e) => println!("{name:<40} refused on this host: {e}"),
+            Err(e) => {
+                println!("{name:<40} refused on this host: {e}");
+                refused = true;
+            }
         }
     }
     if cli.host_only {
         for (name, crc) in names.iter().zip(&host) {
             println!("{name:<40} {crc:08x}");
         }
-        return Ok(true);
+        return Ok(!refused);
     }
     // the board, one boot per batch of cases that fits its case memory
     let t0 = Instant::now();
     let mut board_crc = vec![None; names.len()];
     let mut insns = vec![0u64; names.len()];
-    let mut ok = true;
+    let mut ok = !refused;
     let mut first = 0;
     while first < names.len() {
         let mut last = first;
