@@ -371,7 +371,10 @@ mod study {
     }
 
     /// `n` objects of `pts` points each, xyz and rgb.
-    fn scene(kind: Kind, n: usize, pts: usize, seed: u64) -> Vec<(Vec<[f32; 3]>, Vec<[f32; 3]>)> {
+    /// One object's points and colours.
+    type Cloud = (Vec<[f32; 3]>, Vec<[f32; 3]>);
+
+    fn scene(kind: Kind, n: usize, pts: usize, seed: u64) -> Vec<Cloud> {
         let mut r = Rng::new(seed);
         (0..n)
             .map(|i| {
@@ -449,7 +452,7 @@ mod study {
             .collect()
     }
 
-    fn views(s: &[(Vec<[f32; 3]>, Vec<[f32; 3]>)], rgb: bool) -> Vec<ObjectCloud<'_>> {
+    fn views(s: &[Cloud], rgb: bool) -> Vec<ObjectCloud<'_>> {
         s.iter()
             .map(|(x, c)| ObjectCloud {
                 xyz: x,
