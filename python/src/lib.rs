@@ -39,9 +39,13 @@ impl Loaded {
         // stays at its address, unmodified, until `Loaded` is dropped; `model` (the only
         // holder of the slice) is dropped first, and the `'static` never leaves this struct
         // (every method hands out owned copies of results).
-        let bytes: &'static [u8] = unsafe { core::slice::from_raw_parts(words.as_ptr().cast::<u8>(), data.len()) };
+        let bytes: &'static [u8] =
+            unsafe { core::slice::from_raw_parts(words.as_ptr().cast::<u8>(), data.len()) };
         let model = Model::load(bytes)?;
-        Ok(Loaded { model, _bytes: words })
+        Ok(Loaded {
+            model,
+            _bytes: words,
+        })
     }
 }
 
@@ -71,7 +75,9 @@ fn raise(py: Python<'_>, e: Error) -> PyErr {
 /// Points (or colours) from native-endian float32 bytes, three per point.
 fn triples(what: &str, object: usize, b: &[u8]) -> PyResult<Vec<[f32; 3]>> {
     if b.len() % 12 != 0 {
-        return Err(PyValueError::new_err(format!("object {object}: {what} bytes are not a whole number of float32 triples")));
+        return Err(PyValueError::new_err(format!(
+            "object {object}: {what} bytes are not a whole number of float32 triples"
+        )));
     }
     Ok(b.chunks_exact(12)
         .map(|c| {
@@ -92,13 +98,21 @@ fn clouds(objects: Vec<(Vec<u8>, Option<Vec<u8>>)>, first: usize) -> PyResult<Ve
         .into_iter()
         .enumerate()
         .map(|(i, (xyz, rgb))| {
-            Ok(Cloud { xyz: triples("point", first + i, &xyz)?, rgb: rgb.map(|c| triples("colour", first + i, &c)).transpose()? })
+            Ok(Cloud {
+                xyz: triples("point", first + i, &xyz)?,
+                rgb: rgb.map(|c| triples("colour", first + i, &c)).transpose()?,
+            })
         })
         .collect()
 }
 
 fn borrowed(c: &[Cloud]) -> Vec<ObjectCloud<'_>> {
-    c.iter().map(|c| ObjectCloud { xyz: &c.xyz, rgb: c.rgb.as_deref() }).collect()
+    c.iter()
+        .map(|c| ObjectCloud {
+            xyz: &c.xyz,
+            rgb: c.rgb.as_deref(),
+        })
+        .collect()
 }
 
 fn sampling(seed: Option<u64>) -> Sampling {
@@ -113,10 +127,28 @@ fn sampling(seed: Option<u64>) -> Sampling {
 fn pose_dict<'py>(py: Python<'py>, p: &PoseOutput) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new_bound(py);
     d.set_item("structure", p.structure.to_vec())?;
-    d.set_item("objects", p.objects.iter().map(|o| o.to_vec()).collect::<Vec<_>>())?;
-    d.set_item("rotation", p.world.iter().map(|w| w.rotation.to_vec()).collect::<Vec<_>>())?;
-    d.set_item("translation", p.world.iter().map(|w| w.translation.to_vec()).collect::<Vec<_>>())?;
-    d.set_item("centroids", p.centroids.iter().map(|c| c.to_vec()).collect::<Vec<_>>())?;
+    d.set_item(
+        "objects",
+        p.objects.iter().map(|o| o.to_vec()).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "rotation",
+        p.world
+            .iter()
+            .map(|w| w.rotation.to_vec())
+            .collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "translation",
+        p.world
+            .iter()
+            .map(|w| w.translation.to_vec())
+            .collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "centroids",
+        p.centroids.iter().map(|c| c.to_vec()).collect::<Vec<_>>(),
+    )?;
     let moves: Vec<(Vec<f32>, Vec<f32>, f32)> = p
         .objects
         .iter()
@@ -131,7 +163,10 @@ fn pose_dict<'py>(py: Python<'py>, p: &PoseOutput) -> PyResult<Bound<'py, PyDict
 }
 
 /// The network configuration as a dict (`None` for a network the file lacks).
-fn config<'py>(py: Python<'py>, c: Option<&structformer_runtime::NetworkConfig>) -> PyResult<Option<Bound<'py, PyDict>>> {
+fn config<'py>(
+    py: Python<'py>,
+    c: Option<&structformer_runtime::NetworkConfig>,
+) -> PyResult<Option<Bound<'py, PyDict>>> {
     let Some(c) = c else { return Ok(None) };
     let d = PyDict::new_bound(py);
     d.set_item("num_pts", c.num_pts)?;
@@ -178,15 +213,27 @@ impl NativeModel {
 
     /// The file's token list (`PAD` first); a token's id is its index.
     fn vocabulary(&self) -> Vec<String> {
-        self.loaded.model.header().tokens().map(String::from).collect()
+        self.loaded
+            .model
+            .header()
+            .tokens()
+            .map(String::from)
+            .collect()
     }
 
     /// Selection: `(logits, selected)` for the objects (`(xyz bytes, rgb bytes or None)`)
     /// and the 9 token ids.
-    fn select(&mut self, py: Python<'_>, objects: Vec<(Vec<u8>, Option<Vec<u8>>)>, sentence: [u32; 9]) -> PyResult<(Vec<f32>, Vec<bool>)> {
+    fn select(
+        &mut self,
+        py: Python<'_>,
+        objects: Vec<(Vec<u8>, Option<Vec<u8>>)>,
+        sentence: [u32; 9],
+    ) -> PyResult<(Vec<f32>, Vec<bool>)> {
         let c = clouds(objects, 0)?;
         let NativeModel { loaded, arena } = self;
-        let out = py.allow_threads(|| loaded.model.select(arena, &borrowed(&c), &sentence)).map_err(|e| raise(py, e.into()))?;
+        let out = py
+            .allow_threads(|| loaded.model.select(arena, &borrowed(&c), &sentence))
+            .map_err(|e| raise(py, e.into()))?;
         Ok((out.logits.to_vec(), out.selected.to_vec()))
     }
 
@@ -210,7 +257,16 @@ impl NativeModel {
         let mut outs = vec![PoseOutput::default(); n];
         let NativeModel { loaded, arena } = self;
         let written = py
-            .allow_threads(|| loaded.model.generate_poses_into(arena, &borrowed(&q), &borrowed(&o), &sentence, mode, &mut outs))
+            .allow_threads(|| {
+                loaded.model.generate_poses_into(
+                    arena,
+                    &borrowed(&q),
+                    &borrowed(&o),
+                    &sentence,
+                    mode,
+                    &mut outs,
+                )
+            })
             .map_err(|e| raise(py, e.into()))?;
         let list = PyList::empty_bound(py);
         for p in outs.iter().take(written) {
@@ -232,9 +288,22 @@ impl NativeModel {
         let mut outs = [PoseOutput::default()];
         let NativeModel { loaded, arena } = self;
         let r = py
-            .allow_threads(|| loaded.model.rearrange(arena, &borrowed(&c), &sentence, Sampling::Deterministic, &mut outs))
+            .allow_threads(|| {
+                loaded.model.rearrange(
+                    arena,
+                    &borrowed(&c),
+                    &sentence,
+                    Sampling::Deterministic,
+                    &mut outs,
+                )
+            })
             .map_err(|e| raise(py, e.into()))?;
-        Ok((r.selection.logits.to_vec(), r.selection.selected.to_vec(), r.query.to_vec(), pose_dict(py, &outs[0])?))
+        Ok((
+            r.selection.logits.to_vec(),
+            r.selection.selected.to_vec(),
+            r.query.to_vec(),
+            pose_dict(py, &outs[0])?,
+        ))
     }
 }
 
@@ -247,7 +316,10 @@ fn parse<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyDict>> {
     let p = match language::parse(text) {
         Ok(p) => p,
         Err(e) => {
-            let exc = py.import_bound("structformer.errors")?.getattr("InstructionError")?.call1((e.to_string(),))?;
+            let exc = py
+                .import_bound("structformer.errors")?
+                .getattr("InstructionError")?
+                .call1((e.to_string(),))?;
             return Err(PyErr::from_value_bound(exc));
         }
     };

@@ -27,7 +27,9 @@ impl Rng {
     }
 
     fn derive(seed: u64, stream: u64) -> Self {
-        Rng::new(mix64(seed ^ mix64(stream.wrapping_mul(0x2545_F491_4F6C_DD1D))))
+        Rng::new(mix64(
+            seed ^ mix64(stream.wrapping_mul(0x2545_F491_4F6C_DD1D)),
+        ))
     }
 
     fn next_u64(&mut self) -> u64 {

@@ -162,7 +162,10 @@ impl Stack {
             unsafe { write_volatile(a as *mut u32, PAINT) };
             a += 4;
         }
-        Stack { bottom: (bottom + 3) & !3, top }
+        Stack {
+            bottom: (bottom + 3) & !3,
+            top,
+        }
     }
 
     /// The deepest stack use so far, in bytes (from the first overwritten word).

@@ -17,9 +17,9 @@ use board::{Clock, Stack, Uart};
 use core::fmt::Write;
 use cortex_m_rt::entry;
 use firmware_proto::cases::{run_case, Cases, MAGIC};
-use firmware_proto::observe::{observe, ObserveError};
 use firmware_proto::frame::{Deframer, Frame, Hello, MAX_WIRE, VERSION};
 use firmware_proto::link::{ReplyBuf, Server};
+use firmware_proto::observe::{observe, ObserveError};
 use firmware_proto::wire::{decode_host, Host, Observation, Reply, MAX_HOST_MSG, MAX_REPLY};
 use structformer_runtime::{Model, ObjectCloud, Planning, PoseOutput, Sampling, MAX_OBJECTS};
 
@@ -55,11 +55,17 @@ fn main() -> ! {
     let flag = board::word(board::PSRAM + 4);
     let planning = match flag & 0xffff {
         0 => Planning::One(Sampling::Deterministic),
-        2 => Planning::Best { seed, samples: flag >> 16 },
+        2 => Planning::Best {
+            seed,
+            samples: flag >> 16,
+        },
         _ => Planning::One(Sampling::Sampled { seed }),
     };
     // no model (or a length past the PSRAM): load an empty file, the runtime's typed error
-    let model = Model::load(board::memory(board::PSRAM + board::MODEL_HEADER, model_len()));
+    let model = Model::load(board::memory(
+        board::PSRAM + board::MODEL_HEADER,
+        model_len(),
+    ));
     if board::word(board::CASES) == u32::from_le_bytes(MAGIC) {
         golden(&model, arena, &clock, &stack, &mut uart)
     } else {
@@ -69,9 +75,22 @@ fn main() -> ! {
 
 /// Link mode: announces itself, then answers every checked frame, forever. A frame that
 /// fails its check is dropped (the host's timeout resends it).
-fn serve(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], obs: &mut Observation, request: &mut [u8], reply: &mut [u8], planning: Planning, uart: &mut Uart) -> ! {
+fn serve(
+    model: &Result<Model<'_>, structformer_runtime::LoadError>,
+    arena: &mut [u8],
+    obs: &mut Observation,
+    request: &mut [u8],
+    reply: &mut [u8],
+    planning: Planning,
+    uart: &mut Uart,
+) -> ! {
     let model_bytes = board::memory(board::PSRAM + board::MODEL_HEADER, model_len());
-    let hello = Hello { version: VERSION, model_crc: structformer_runtime::crc32::crc32(model_bytes), arena_bytes: arena.len() as u32, max_request: request.len() as u32 };
+    let hello = Hello {
+        version: VERSION,
+        model_crc: structformer_runtime::crc32::crc32(model_bytes),
+        arena_bytes: arena.len() as u32,
+        max_request: request.len() as u32,
+    };
     let mut wire = [0u8; MAX_WIRE];
     let mut send = |uart: &mut Uart, f: &Frame| {
         let n = f.encode(&mut wire);
@@ -81,8 +100,12 @@ fn serve(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut
     let mut server = Server::new(request, reply);
     let mut deframer = Deframer::new();
     loop {
-        let Some(Ok(frame)) = deframer.push(uart.read()) else { continue };
-        let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| run_request(model, arena, obs, planning, seq, req, out);
+        let Some(Ok(frame)) = deframer.push(uart.read()) else {
+            continue;
+        };
+        let mut run = |seq: u32, req: &[u8], out: &mut ReplyBuf<'_>| {
+            run_request(model, arena, obs, planning, seq, req, out)
+        };
         if let Some(answer) = server.handle(&frame, &mut run) {
             send(uart, &answer);
         }
@@ -90,7 +113,15 @@ fn serve(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut
 }
 
 /// Runs one reassembled request and writes its replies; any error is one `Error` reply.
-fn run_request(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], obs: &mut Observation, planning: Planning, seq: u32, req: &[u8], out: &mut ReplyBuf<'_>) {
+fn run_request(
+    model: &Result<Model<'_>, structformer_runtime::LoadError>,
+    arena: &mut [u8],
+    obs: &mut Observation,
+    planning: Planning,
+    seq: u32,
+    req: &[u8],
+    out: &mut ReplyBuf<'_>,
+) {
     let mut msg: heapless::String<256> = heapless::String::new();
     match decode_host(req, obs) {
         Err(e) => {
@@ -104,12 +135,26 @@ fn run_request(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena
             let result = match model {
                 Err(e) => Err(ObserveError::Model(*e)),
                 Ok(model) => {
-                    let mut clouds = [ObjectCloud { xyz: &[], rgb: None }; MAX_OBJECTS];
+                    let mut clouds = [ObjectCloud {
+                        xyz: &[],
+                        rgb: None,
+                    }; MAX_OBJECTS];
                     for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
-                        *c = ObjectCloud { xyz: obs.xyz(i), rgb: obs.rgb(i) };
+                        *c = ObjectCloud {
+                            xyz: obs.xyz(i),
+                            rgb: obs.rgb(i),
+                        };
                     }
                     let mut pose = PoseOutput::default();
-                    observe(model, arena, &obs.ids[..obs.count], &clouds[..obs.count], &selection, planning, &mut pose)
+                    observe(
+                        model,
+                        arena,
+                        &obs.ids[..obs.count],
+                        &clouds[..obs.count],
+                        &selection,
+                        planning,
+                        &mut pose,
+                    )
                 }
             };
             match result {
@@ -121,7 +166,11 @@ fn run_request(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena
                         return;
                     }
                     out.clear();
-                    let _ = write!(msg, "replies longer than the firmware's {} byte buffer", MAX_REPLY);
+                    let _ = write!(
+                        msg,
+                        "replies longer than the firmware's {} byte buffer",
+                        MAX_REPLY
+                    );
                 }
                 Err(e) => {
                     let _ = write!(msg, "{e}");
@@ -143,7 +192,13 @@ fn model_len() -> usize {
 }
 
 /// Golden mode: one line per case, then the stack high-water mark; exits QEMU.
-fn golden(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mut [u8], clock: &Clock, stack: &Stack, uart: &mut Uart) -> ! {
+fn golden(
+    model: &Result<Model<'_>, structformer_runtime::LoadError>,
+    arena: &mut [u8],
+    clock: &Clock,
+    stack: &Stack,
+    uart: &mut Uart,
+) -> ! {
     let model = match model {
         Ok(m) => m,
         Err(e) => {
@@ -151,7 +206,8 @@ fn golden(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mu
             exit(false)
         }
     };
-    let words = unsafe { core::slice::from_raw_parts(board::CASES as *const u32, board::CASES_LEN / 4) };
+    let words =
+        unsafe { core::slice::from_raw_parts(board::CASES as *const u32, board::CASES_LEN / 4) };
     let cases = match Cases::new(words) {
         Ok(c) => c,
         Err(e) => {
@@ -159,15 +215,32 @@ fn golden(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mu
             exit(false)
         }
     };
-    let _ = writeln!(uart, "model {} bytes arena {} of {} bytes cases {}", board::word(board::PSRAM), model.arena_bytes(), arena.len(), cases.len());
+    let _ = writeln!(
+        uart,
+        "model {} bytes arena {} of {} bytes cases {}",
+        board::word(board::PSRAM),
+        model.arena_bytes(),
+        arena.len(),
+        cases.len()
+    );
     let n = 10_000_000;
-    let _ = writeln!(uart, "calibration {} instructions in {} ticks", 2 * n as u64, board::calibration_ticks(clock, n));
+    let _ = writeln!(
+        uart,
+        "calibration {} instructions in {} ticks",
+        2 * n as u64,
+        board::calibration_ticks(clock, n)
+    );
     // the kernels' f16 conversion (the FPU's `vcvtb` here) against the portable reference,
     // on every bit pattern
     let kernels = structformer_runtime::kernels::f16_to_f32;
     let reference = structformer_runtime::kernels::f16_to_f32_reference;
-    let differ = (0..=u16::MAX).filter(|&h| kernels(h).to_bits() != reference(h).to_bits()).count();
-    let _ = writeln!(uart, "f16 {differ} of 65536 patterns convert differently from the reference");
+    let differ = (0..=u16::MAX)
+        .filter(|&h| kernels(h).to_bits() != reference(h).to_bits())
+        .count();
+    let _ = writeln!(
+        uart,
+        "f16 {differ} of 65536 patterns convert differently from the reference"
+    );
     let mut poses: [PoseOutput; 8] = Default::default();
     let mut ok = differ == 0;
     for (i, case) in cases.enumerate() {
@@ -184,13 +257,22 @@ fn golden(model: &Result<Model<'_>, structformer_runtime::LoadError>, arena: &mu
             }
         }
     }
-    let _ = writeln!(uart, "stack {} of {} bytes", stack.high_water(), stack.size());
+    let _ = writeln!(
+        uart,
+        "stack {} of {} bytes",
+        stack.high_water(),
+        stack.size()
+    );
     exit(ok)
 }
 
 fn exit(ok: bool) -> ! {
     use cortex_m_semihosting::debug;
-    debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
+    debug::exit(if ok {
+        debug::EXIT_SUCCESS
+    } else {
+        debug::EXIT_FAILURE
+    });
     loop {}
 }
 

@@ -1,14 +1,14 @@
 //! Inference calls: selection, pose generation (deterministic or B seeded samples), the
 //! whole rearrangement pipeline, and one object's encoding.
 
-use structformer_runtime::{RunError, PoseOutput, Sampling};
+use structformer_runtime::{PoseOutput, RunError, Sampling};
 
 use crate::model::{kind, SfModel};
 use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
 use crate::types::{
-    pose_out, rearrange_out, selection_out, SfEncoded, SfObject, SfPoseOutput, SfRearrangeOutput, SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED,
-    SF_SELECTION_SENTENCE, SF_STRUCTURE_SENTENCE,
+    pose_out, rearrange_out, selection_out, SfEncoded, SfObject, SfPoseOutput, SfRearrangeOutput,
+    SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED, SF_SELECTION_SENTENCE, SF_STRUCTURE_SENTENCE,
 };
 
 fn sampling(mode: u32, seed: u64) -> Result<Sampling, Fail> {
@@ -20,7 +20,10 @@ fn sampling(mode: u32, seed: u64) -> Result<Sampling, Fail> {
 }
 
 /// A sink writing prediction `b` to `out[b]` (`out` valid for `len` writes).
-fn writer(out: *mut SfPoseOutput, len: usize) -> impl FnMut(usize, &PoseOutput) -> Result<(), RunError> {
+fn writer(
+    out: *mut SfPoseOutput,
+    len: usize,
+) -> impl FnMut(usize, &PoseOutput) -> Result<(), RunError> {
     move |b, p| {
         if b >= len {
             return Err(RunError::Internal);
@@ -97,7 +100,9 @@ pub unsafe extern "C" fn sf_generate_poses(
         if out.is_null() {
             return Err(SfStatus::NullPointer.into());
         }
-        let n = m.model.generate_poses_with(a, &q, &o, &s, mode, out_len, &mut writer(out, out_len))?;
+        let n =
+            m.model
+                .generate_poses_with(a, &q, &o, &s, mode, out_len, &mut writer(out, out_len))?;
         if !written.is_null() {
             unsafe { put(written, n) }?;
         }
@@ -136,7 +141,9 @@ pub unsafe extern "C" fn sf_rearrange(
         if poses.is_null() || out.is_null() {
             return Err(SfStatus::NullPointer.into());
         }
-        let r = m.model.rearrange_with(a, &objs, &s, mode, poses_len, &mut writer(poses, poses_len))?;
+        let r =
+            m.model
+                .rearrange_with(a, &objs, &s, mode, poses_len, &mut writer(poses, poses_len))?;
         unsafe { put(out, rearrange_out(&r)?) }
     })())
 }
@@ -147,7 +154,14 @@ pub unsafe extern "C" fn sf_rearrange(
 /// # Safety
 /// As `sf_select`; `object` valid for one read, `out` for one write.
 #[no_mangle]
-pub unsafe extern "C" fn sf_encode_object(model: *const SfModel, arena: *mut u8, arena_len: usize, kind: u32, object: *const SfObject, out: *mut SfEncoded) -> i32 {
+pub unsafe extern "C" fn sf_encode_object(
+    model: *const SfModel,
+    arena: *mut u8,
+    arena_len: usize,
+    kind: u32,
+    object: *const SfObject,
+    out: *mut SfEncoded,
+) -> i32 {
     status_of((|| {
         // SAFETY (all): the function's contract.
         let m = unsafe { get(model) }?;
@@ -158,6 +172,14 @@ pub unsafe extern "C" fn sf_encode_object(model: *const SfModel, arena: *mut u8,
             return Err(SfStatus::NullPointer.into());
         }
         let e = m.model.encode_object(a, k, &o)?;
-        unsafe { put(out, SfEncoded { center: e.center, feature: e.feature }) }
+        unsafe {
+            put(
+                out,
+                SfEncoded {
+                    center: e.center,
+                    feature: e.feature,
+                },
+            )
+        }
     })())
 }

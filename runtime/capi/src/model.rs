@@ -3,7 +3,7 @@
 use core::ffi::c_void;
 use core::mem::{align_of, size_of};
 
-use structformer_runtime::{RunError, Model, NetworkKind};
+use structformer_runtime::{Model, NetworkKind, RunError};
 
 use crate::ptr::{get, put, slice};
 use crate::status::{status_of, Fail, SfStatus};
@@ -33,8 +33,14 @@ pub const SF_MODEL_STORAGE_SIZE: usize = 24_576;
 /// (`sf_model_storage_align()` is at most this).
 pub const SF_MODEL_STORAGE_ALIGN: usize = 8;
 
-const _: () = assert!(size_of::<SfModel>() <= SF_MODEL_STORAGE_SIZE, "SF_MODEL_STORAGE_SIZE is too small for SfModel");
-const _: () = assert!(align_of::<SfModel>() <= SF_MODEL_STORAGE_ALIGN, "SF_MODEL_STORAGE_ALIGN is too small for SfModel");
+const _: () = assert!(
+    size_of::<SfModel>() <= SF_MODEL_STORAGE_SIZE,
+    "SF_MODEL_STORAGE_SIZE is too small for SfModel"
+);
+const _: () = assert!(
+    align_of::<SfModel>() <= SF_MODEL_STORAGE_ALIGN,
+    "SF_MODEL_STORAGE_ALIGN is too small for SfModel"
+);
 
 /// Bytes of storage `sf_model_load` needs for one model (at most `SF_MODEL_STORAGE_SIZE`).
 #[no_mangle]
@@ -57,7 +63,13 @@ pub extern "C" fn sf_model_storage_align() -> usize {
 /// `bytes` valid for `len` bytes, `storage` for `storage_len` writable bytes, `model` for
 /// one pointer write; each may be null (then `SF_STATUS_NULL_POINTER`).
 #[no_mangle]
-pub unsafe extern "C" fn sf_model_load(bytes: *const u8, len: usize, storage: *mut c_void, storage_len: usize, model: *mut *const SfModel) -> i32 {
+pub unsafe extern "C" fn sf_model_load(
+    bytes: *const u8,
+    len: usize,
+    storage: *mut c_void,
+    storage_len: usize,
+    model: *mut *const SfModel,
+) -> i32 {
     if !model.is_null() {
         // SAFETY: non-null, writable by contract.
         unsafe { model.write(core::ptr::null()) };
@@ -88,7 +100,11 @@ pub unsafe extern "C" fn sf_model_load(bytes: *const u8, len: usize, storage: *m
 /// # Safety
 /// `model` from `sf_model_load`; `out` valid for one write. Either may be null.
 #[no_mangle]
-pub unsafe extern "C" fn sf_model_config(model: *const SfModel, kind: u32, out: *mut SfNetworkConfig) -> i32 {
+pub unsafe extern "C" fn sf_model_config(
+    model: *const SfModel,
+    kind: u32,
+    out: *mut SfNetworkConfig,
+) -> i32 {
     status_of((|| {
         // SAFETY: contract.
         let m = unsafe { get(model) }?;
@@ -126,11 +142,13 @@ pub unsafe extern "C" fn sf_model_arena_bytes(model: *const SfModel) -> usize {
 /// # Safety
 /// `model` is null or from `sf_model_load`.
 #[no_mangle]
-pub unsafe extern "C" fn sf_model_arena_bytes_batched(model: *const SfModel, batch: usize) -> usize {
+pub unsafe extern "C" fn sf_model_arena_bytes_batched(
+    model: *const SfModel,
+    batch: usize,
+) -> usize {
     // SAFETY: contract.
     match unsafe { get(model) } {
         Ok(m) => m.model.arena_bytes_batched(batch),
         Err(_) => 0,
     }
 }
-

@@ -1,11 +1,13 @@
 //! Best of B seeded samples by the runtime's critic (`structformer_runtime::critic`).
 
-use structformer_runtime::{RunError, Planning, PoseOutput, Score, Table};
+use structformer_runtime::{Planning, PoseOutput, RunError, Score, Table};
 
 use crate::model::SfModel;
 use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
-use crate::types::{pose_out, rearrange_out, SfObject, SfPoseOutput, SfRearrangeOutput, SF_SELECTION_SENTENCE};
+use crate::types::{
+    pose_out, rearrange_out, SfObject, SfPoseOutput, SfRearrangeOutput, SF_SELECTION_SENTENCE,
+};
 
 /// Physical costs (m) closer than this count as equal when a sample would displace the
 /// deterministic plan (the runtime's `critic::MARGIN`).
@@ -35,11 +37,21 @@ pub struct SfScore {
 }
 
 fn table_in(t: &SfTable) -> Table {
-    Table { z: t.z, x: [t.x_min, t.x_max], y: [t.y_min, t.y_max] }
+    Table {
+        z: t.z,
+        x: [t.x_min, t.x_max],
+        y: [t.y_min, t.y_max],
+    }
 }
 
 fn score_out(s: &Score) -> SfScore {
-    SfScore { table: s.table, collision: s.collision, support: s.support, structure: s.structure, total: s.total }
+    SfScore {
+        table: s.table,
+        collision: s.collision,
+        support: s.support,
+        structure: s.structure,
+        total: s.total,
+    }
 }
 
 /// Writes the default table (the simulator's) to `*out`.
@@ -49,7 +61,13 @@ fn score_out(s: &Score) -> SfScore {
 #[no_mangle]
 pub unsafe extern "C" fn sf_table_default(out: *mut SfTable) -> i32 {
     let t = Table::default();
-    let v = SfTable { z: t.z, x_min: t.x[0], x_max: t.x[1], y_min: t.y[0], y_max: t.y[1] };
+    let v = SfTable {
+        z: t.z,
+        x_min: t.x[0],
+        x_max: t.x[1],
+        y_min: t.y[0],
+        y_max: t.y[1],
+    };
     // SAFETY: the function's contract.
     status_of(unsafe { put(out, v) })
 }
@@ -90,12 +108,20 @@ pub unsafe extern "C" fn sf_rearrange_best(
         let a = unsafe { self::arena(arena, arena_len) }?;
         let objs = unsafe { self::objects(objects, num_objects) }?;
         let s = unsafe { tokens::<SF_SELECTION_SENTENCE>(sentence) }?;
-        let t = if table.is_null() { Table::default() } else { table_in(unsafe { get(table) }?) };
+        let t = if table.is_null() {
+            Table::default()
+        } else {
+            table_in(unsafe { get(table) }?)
+        };
         if scores.is_null() || best.is_null() || out.is_null() {
             return Err(SfStatus::NullPointer.into());
         }
         if scores_len < samples as usize {
-            return Err(RunError::OutputTooSmall { needed: samples, given: u32::try_from(scores_len).unwrap_or(u32::MAX) }.into());
+            return Err(RunError::OutputTooSmall {
+                needed: samples,
+                given: u32::try_from(scores_len).unwrap_or(u32::MAX),
+            }
+            .into());
         }
         let mut chosen = PoseOutput::default();
         let mut write = |b: usize, sc: &Score| {
@@ -106,12 +132,25 @@ pub unsafe extern "C" fn sf_rearrange_best(
             unsafe { scores.add(b).write(score_out(sc)) };
             Ok(())
         };
-        let p = m.model.plan_with(a, &objs, &s, Planning::Best { seed, samples }, &t, &mut write, &mut chosen)?;
+        let p = m.model.plan_with(
+            a,
+            &objs,
+            &s,
+            Planning::Best { seed, samples },
+            &t,
+            &mut write,
+            &mut chosen,
+        )?;
         let res = rearrange_out(&p.rearrange)?;
         unsafe { put(best, pose_out(&chosen)) }?;
         unsafe { put(out, res) }?;
         if !best_index.is_null() {
-            unsafe { put(best_index, u32::try_from(p.best).map_err(|_| RunError::SizeOverflow)?) }?;
+            unsafe {
+                put(
+                    best_index,
+                    u32::try_from(p.best).map_err(|_| RunError::SizeOverflow)?,
+                )
+            }?;
         }
         Ok::<(), Fail>(())
     })())
@@ -121,6 +160,9 @@ pub unsafe extern "C" fn sf_rearrange_best(
 mod tests {
     #[test]
     fn the_margin_is_the_runtime_s() {
-        assert_eq!(super::SF_CRITIC_MARGIN.to_bits(), structformer_runtime::critic::MARGIN.to_bits());
+        assert_eq!(
+            super::SF_CRITIC_MARGIN.to_bits(),
+            structformer_runtime::critic::MARGIN.to_bits()
+        );
     }
 }

@@ -2,7 +2,7 @@
 
 use core::mem::{align_of, size_of};
 
-use structformer_runtime::{RunError, ObjectCloud};
+use structformer_runtime::{ObjectCloud, RunError};
 
 use crate::status::{Fail, SfStatus};
 use crate::types::{SfObject, SfStr, SF_MAX_OBJECTS};
@@ -41,7 +41,9 @@ pub(crate) unsafe fn slice<'a, T>(p: *const T, len: usize) -> Result<&'a [T], Fa
         return Err(SfStatus::NullPointer.into());
     }
     // a length no allocation can have (from_raw_parts requires <= isize::MAX bytes)
-    let fits = len.checked_mul(size_of::<T>()).is_some_and(|b| b <= isize::MAX as usize);
+    let fits = len
+        .checked_mul(size_of::<T>())
+        .is_some_and(|b| b <= isize::MAX as usize);
     if !p.is_aligned() || !fits {
         return Err(SfStatus::InvalidArgument.into());
     }
@@ -99,9 +101,16 @@ pub(crate) unsafe fn object<'a>(o: &SfObject) -> Result<ObjectCloud<'a>, Fail> {
 ///
 /// # Safety
 /// As [`slice`] for `p`, `n`, and [`object`] for each element.
-pub(crate) unsafe fn objects<'a>(p: *const SfObject, n: usize) -> Result<heapless::Vec<ObjectCloud<'a>, SF_MAX_OBJECTS>, Fail> {
+pub(crate) unsafe fn objects<'a>(
+    p: *const SfObject,
+    n: usize,
+) -> Result<heapless::Vec<ObjectCloud<'a>, SF_MAX_OBJECTS>, Fail> {
     if n > SF_MAX_OBJECTS {
-        return Err(RunError::TooManyObjects { given: u32::try_from(n).unwrap_or(u32::MAX), max: SF_MAX_OBJECTS as u32 }.into());
+        return Err(RunError::TooManyObjects {
+            given: u32::try_from(n).unwrap_or(u32::MAX),
+            max: SF_MAX_OBJECTS as u32,
+        }
+        .into());
     }
     // SAFETY: forwarded.
     let src = unsafe { slice(p, n) }?;

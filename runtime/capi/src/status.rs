@@ -210,47 +210,193 @@ mod tests {
         let k = NetworkKind::Pose;
         let pairs = [
             (Error::Load(LoadError::BadMagic), SfStatus::BadMagic),
-            (Error::Load(LoadError::UnsupportedVersion { found: 0, supported: 1 }), SfStatus::UnsupportedVersion),
-            (Error::Load(LoadError::Truncated { needed: 1, given: 0 }), SfStatus::Truncated),
-            (Error::Load(LoadError::CrcMismatch { stored: 0, computed: 1 }), SfStatus::CrcMismatch),
+            (
+                Error::Load(LoadError::UnsupportedVersion {
+                    found: 0,
+                    supported: 1,
+                }),
+                SfStatus::UnsupportedVersion,
+            ),
+            (
+                Error::Load(LoadError::Truncated {
+                    needed: 1,
+                    given: 0,
+                }),
+                SfStatus::Truncated,
+            ),
+            (
+                Error::Load(LoadError::CrcMismatch {
+                    stored: 0,
+                    computed: 1,
+                }),
+                SfStatus::CrcMismatch,
+            ),
             (Error::Load(LoadError::HeaderDecode), SfStatus::HeaderDecode),
-            (Error::Load(LoadError::UnsupportedConfig { what: "x", value: 0 }), SfStatus::UnsupportedConfig),
-            (Error::Load(LoadError::UnsupportedDtype), SfStatus::UnsupportedDtype),
-            (Error::Load(LoadError::TensorMissing { network: k, name: n }), SfStatus::TensorMissing),
-            (Error::Load(LoadError::TensorShape { network: k, name: n, expected: [0; 4], found: [1; 4] }), SfStatus::TensorShape),
-            (Error::Load(LoadError::TensorOutOfBounds { offset: 0, len: 1, file_len: 0 }), SfStatus::TensorOutOfBounds),
-            (Error::Load(LoadError::Misaligned { offset: 1 }), SfStatus::Misaligned),
-            (Error::Load(LoadError::DuplicateNetwork), SfStatus::DuplicateNetwork),
-            (Error::Run(RunError::WrongNetwork { wanted: k }), SfStatus::WrongNetwork),
-            (Error::Load(LoadError::UnsupportedPlatform), SfStatus::UnsupportedPlatform),
-            (Error::Run(RunError::NonFinitePoint { object: 0, point: 0 }), SfStatus::NonFinitePoint),
-            (Error::Run(RunError::EmptyObject { object: 0 }), SfStatus::EmptyObject),
-            (Error::Run(RunError::PointCount { object: 0, given: 1, expected: 2 }), SfStatus::PointCount),
-            (Error::Run(RunError::MissingRgb { object: 0 }), SfStatus::MissingRgb),
-            (Error::Run(RunError::TooManyObjects { given: 2, max: 1 }), SfStatus::TooManyObjects),
-            (Error::Run(RunError::TokenOutOfRange { id: 9, vocab: 1 }), SfStatus::TokenOutOfRange),
+            (
+                Error::Load(LoadError::UnsupportedConfig {
+                    what: "x",
+                    value: 0,
+                }),
+                SfStatus::UnsupportedConfig,
+            ),
+            (
+                Error::Load(LoadError::UnsupportedDtype),
+                SfStatus::UnsupportedDtype,
+            ),
+            (
+                Error::Load(LoadError::TensorMissing {
+                    network: k,
+                    name: n,
+                }),
+                SfStatus::TensorMissing,
+            ),
+            (
+                Error::Load(LoadError::TensorShape {
+                    network: k,
+                    name: n,
+                    expected: [0; 4],
+                    found: [1; 4],
+                }),
+                SfStatus::TensorShape,
+            ),
+            (
+                Error::Load(LoadError::TensorOutOfBounds {
+                    offset: 0,
+                    len: 1,
+                    file_len: 0,
+                }),
+                SfStatus::TensorOutOfBounds,
+            ),
+            (
+                Error::Load(LoadError::Misaligned { offset: 1 }),
+                SfStatus::Misaligned,
+            ),
+            (
+                Error::Load(LoadError::DuplicateNetwork),
+                SfStatus::DuplicateNetwork,
+            ),
+            (
+                Error::Run(RunError::WrongNetwork { wanted: k }),
+                SfStatus::WrongNetwork,
+            ),
+            (
+                Error::Load(LoadError::UnsupportedPlatform),
+                SfStatus::UnsupportedPlatform,
+            ),
+            (
+                Error::Run(RunError::NonFinitePoint {
+                    object: 0,
+                    point: 0,
+                }),
+                SfStatus::NonFinitePoint,
+            ),
+            (
+                Error::Run(RunError::EmptyObject { object: 0 }),
+                SfStatus::EmptyObject,
+            ),
+            (
+                Error::Run(RunError::PointCount {
+                    object: 0,
+                    given: 1,
+                    expected: 2,
+                }),
+                SfStatus::PointCount,
+            ),
+            (
+                Error::Run(RunError::MissingRgb { object: 0 }),
+                SfStatus::MissingRgb,
+            ),
+            (
+                Error::Run(RunError::TooManyObjects { given: 2, max: 1 }),
+                SfStatus::TooManyObjects,
+            ),
+            (
+                Error::Run(RunError::TokenOutOfRange { id: 9, vocab: 1 }),
+                SfStatus::TokenOutOfRange,
+            ),
             (Error::Run(RunError::EmptySequence), SfStatus::EmptySequence),
-            (Error::Run(RunError::OutputTooSmall { needed: 1, given: 0 }), SfStatus::OutputTooSmall),
-            (Error::Tokenizer(TokenizerError::UnknownToken), SfStatus::UnknownToken),
-            (Error::Tokenizer(TokenizerError::ValueOutOfRange), SfStatus::ValueOutOfRange),
-            (Error::Tokenizer(TokenizerError::NoVocabulary), SfStatus::NoVocabulary),
-            (Error::Run(RunError::ArenaTooSmall { needed: 1, given: 0 }), SfStatus::ArenaTooSmall),
+            (
+                Error::Run(RunError::OutputTooSmall {
+                    needed: 1,
+                    given: 0,
+                }),
+                SfStatus::OutputTooSmall,
+            ),
+            (
+                Error::Tokenizer(TokenizerError::UnknownToken),
+                SfStatus::UnknownToken,
+            ),
+            (
+                Error::Tokenizer(TokenizerError::ValueOutOfRange),
+                SfStatus::ValueOutOfRange,
+            ),
+            (
+                Error::Tokenizer(TokenizerError::NoVocabulary),
+                SfStatus::NoVocabulary,
+            ),
+            (
+                Error::Run(RunError::ArenaTooSmall {
+                    needed: 1,
+                    given: 0,
+                }),
+                SfStatus::ArenaTooSmall,
+            ),
             (Error::Run(RunError::SizeOverflow), SfStatus::SizeOverflow),
             (Error::Run(RunError::Internal), SfStatus::Internal),
-            (Error::Run(RunError::PointOutOfRange { object: 0, point: 0 }), SfStatus::PointOutOfRange),
-            (Error::Load(LoadError::NonFiniteWeight { network: k, name: n }), SfStatus::NonFiniteWeight),
-            (Error::Load(LoadError::ScaleOutOfRange { network: k, name: n }), SfStatus::ScaleOutOfRange),
-            (Error::Load(LoadError::TensorOverlap { offset: 0 }), SfStatus::TensorOverlap),
-            (Error::Run(RunError::TooManySelected { selected: 6, max: 5 }), SfStatus::TooManySelected),
-            (Error::Run(RunError::TooManyUnselected { unselected: 6, max: 5 }), SfStatus::TooManyUnselected),
-            (Error::Run(RunError::NonFiniteOutput), SfStatus::NonFiniteOutput),
+            (
+                Error::Run(RunError::PointOutOfRange {
+                    object: 0,
+                    point: 0,
+                }),
+                SfStatus::PointOutOfRange,
+            ),
+            (
+                Error::Load(LoadError::NonFiniteWeight {
+                    network: k,
+                    name: n,
+                }),
+                SfStatus::NonFiniteWeight,
+            ),
+            (
+                Error::Load(LoadError::ScaleOutOfRange {
+                    network: k,
+                    name: n,
+                }),
+                SfStatus::ScaleOutOfRange,
+            ),
+            (
+                Error::Load(LoadError::TensorOverlap { offset: 0 }),
+                SfStatus::TensorOverlap,
+            ),
+            (
+                Error::Run(RunError::TooManySelected {
+                    selected: 6,
+                    max: 5,
+                }),
+                SfStatus::TooManySelected,
+            ),
+            (
+                Error::Run(RunError::TooManyUnselected {
+                    unselected: 6,
+                    max: 5,
+                }),
+                SfStatus::TooManyUnselected,
+            ),
+            (
+                Error::Run(RunError::NonFiniteOutput),
+                SfStatus::NonFiniteOutput,
+            ),
             (Error::Run(RunError::BadTable), SfStatus::BadTable),
             (Error::Run(RunError::BadPlan), SfStatus::BadPlan),
             (Error::Run(RunError::BadLayout), SfStatus::BadLayout),
             (Error::Load(LoadError::SizeOverflow), SfStatus::SizeOverflow),
         ];
         // every code once, and SizeOverflow from both phases
-        assert_eq!(pairs.len(), MAX_ERROR_CODE as usize + 1, "a runtime error has no SfStatus");
+        assert_eq!(
+            pairs.len(),
+            MAX_ERROR_CODE as usize + 1,
+            "a runtime error has no SfStatus"
+        );
         assert_eq!(SF_STATUS_LAST_RUNTIME, i32::from(MAX_ERROR_CODE));
         let unknown = message(-1);
         for (e, s) in pairs {
@@ -258,7 +404,12 @@ mod tests {
             assert_eq!(status_of(Err(Fail::Runtime(e))), s as i32);
             assert_ne!(message(s as i32), unknown, "{s:?} has no message");
         }
-        for s in [SfStatus::NullPointer, SfStatus::InvalidArgument, SfStatus::BadStorage, SfStatus::InvalidUtf8] {
+        for s in [
+            SfStatus::NullPointer,
+            SfStatus::InvalidArgument,
+            SfStatus::BadStorage,
+            SfStatus::InvalidUtf8,
+        ] {
             assert_ne!(message(s as i32), unknown, "{s:?} has no message");
             assert!(s as i32 > i32::from(MAX_ERROR_CODE));
         }

@@ -2,14 +2,15 @@
 
 use core::ffi::c_char;
 
-use structformer_runtime::{TokenizerError, StructureInstruction, Tokenizer, Word};
+use structformer_runtime::{StructureInstruction, Tokenizer, TokenizerError, Word};
 
 use crate::model::SfModel;
 use crate::ptr::{get, put, slice, str};
 use crate::status::{status_of, Fail, SfStatus};
 use crate::types::{
-    SfStr, SfStructureInstruction, SfWord, SF_COMPARATORS_AS_MASK, SF_COMPARATORS_EXPLICIT, SF_COMPARATORS_FILE, SF_SELECTION_SENTENCE,
-    SF_STRUCTURE_SENTENCE, SF_WORD_COMPARE, SF_WORD_CONTINUOUS, SF_WORD_DISCRETE, SF_WORD_MASK, SF_WORD_PAD,
+    SfStr, SfStructureInstruction, SfWord, SF_COMPARATORS_AS_MASK, SF_COMPARATORS_EXPLICIT,
+    SF_COMPARATORS_FILE, SF_SELECTION_SENTENCE, SF_STRUCTURE_SENTENCE, SF_WORD_COMPARE,
+    SF_WORD_CONTINUOUS, SF_WORD_DISCRETE, SF_WORD_MASK, SF_WORD_PAD,
 };
 
 /// Most anchor words of a selection sentence.
@@ -35,17 +36,30 @@ unsafe fn word<'a>(w: &SfWord) -> Result<Word<'a>, Fail> {
     // SAFETY (all): forwarded.
     Ok(match w.kind {
         SF_WORD_PAD => Word::Pad,
-        SF_WORD_DISCRETE => Word::Discrete { ty: unsafe { str(w.ty) }?, value: unsafe { str(w.value) }? },
-        SF_WORD_CONTINUOUS => Word::Continuous { ty: unsafe { str(w.ty) }?, value: w.number },
-        SF_WORD_MASK => Word::Mask { ty: unsafe { str(w.ty) }? },
-        SF_WORD_COMPARE => Word::Compare { ty: unsafe { str(w.ty) }?, comparator: unsafe { str(w.value) }? },
+        SF_WORD_DISCRETE => Word::Discrete {
+            ty: unsafe { str(w.ty) }?,
+            value: unsafe { str(w.value) }?,
+        },
+        SF_WORD_CONTINUOUS => Word::Continuous {
+            ty: unsafe { str(w.ty) }?,
+            value: w.number,
+        },
+        SF_WORD_MASK => Word::Mask {
+            ty: unsafe { str(w.ty) }?,
+        },
+        SF_WORD_COMPARE => Word::Compare {
+            ty: unsafe { str(w.ty) }?,
+            comparator: unsafe { str(w.value) }?,
+        },
         _ => return Err(SfStatus::InvalidArgument.into()),
     })
 }
 
 /// # Safety
 /// `s` valid for one read, its strings as `SfStr` says.
-unsafe fn instruction<'a>(s: *const SfStructureInstruction) -> Result<StructureInstruction<'a>, Fail> {
+unsafe fn instruction<'a>(
+    s: *const SfStructureInstruction,
+) -> Result<StructureInstruction<'a>, Fail> {
     // SAFETY (all): forwarded.
     let s = unsafe { get(s) }?;
     Ok(StructureInstruction {
@@ -53,7 +67,11 @@ unsafe fn instruction<'a>(s: *const SfStructureInstruction) -> Result<StructureI
         rotation: s.rotation,
         position_x: s.position_x,
         position_y: s.position_y,
-        radius: if s.has_radius != 0 { Some(s.radius) } else { None },
+        radius: if s.has_radius != 0 {
+            Some(s.radius)
+        } else {
+            None
+        },
     })
 }
 
@@ -75,7 +93,9 @@ fn write_ids<const N: usize>(out: *mut u32, ids: &[u32; N]) -> Result<(), Fail> 
 #[no_mangle]
 pub unsafe extern "C" fn sf_vocab_size(model: *const SfModel, out: *mut u32) -> i32 {
     // SAFETY (all): the function's contract.
-    status_of((|| unsafe { put(out, tokenizer(model, SF_COMPARATORS_FILE)?.vocab_size()) })())
+    status_of((|| unsafe {
+        put(out, tokenizer(model, SF_COMPARATORS_FILE)?.vocab_size())
+    })())
 }
 
 /// Id of the token `"{ty}:{value}"` (strings as pointer + length).
@@ -83,12 +103,29 @@ pub unsafe extern "C" fn sf_vocab_size(model: *const SfModel, out: *mut u32) -> 
 /// # Safety
 /// `ty`/`value` valid for their lengths (may be null when the length is 0), `id` for one write.
 #[no_mangle]
-pub unsafe extern "C" fn sf_token_lookup(model: *const SfModel, ty: *const c_char, ty_len: usize, value: *const c_char, value_len: usize, id: *mut u32) -> i32 {
+pub unsafe extern "C" fn sf_token_lookup(
+    model: *const SfModel,
+    ty: *const c_char,
+    ty_len: usize,
+    value: *const c_char,
+    value_len: usize,
+    id: *mut u32,
+) -> i32 {
     status_of((|| {
         // SAFETY (all): the function's contract.
         let t = unsafe { tokenizer(model, SF_COMPARATORS_FILE) }?;
-        let ty = unsafe { str(SfStr { ptr: ty, len: ty_len }) }?;
-        let value = unsafe { str(SfStr { ptr: value, len: value_len }) }?;
+        let ty = unsafe {
+            str(SfStr {
+                ptr: ty,
+                len: ty_len,
+            })
+        }?;
+        let value = unsafe {
+            str(SfStr {
+                ptr: value,
+                len: value_len,
+            })
+        }?;
         unsafe { put(id, t.lookup(ty, value)?) }
     })())
 }
@@ -98,11 +135,22 @@ pub unsafe extern "C" fn sf_token_lookup(model: *const SfModel, ty: *const c_cha
 /// # Safety
 /// As `sf_token_lookup`.
 #[no_mangle]
-pub unsafe extern "C" fn sf_token_bin(model: *const SfModel, ty: *const c_char, ty_len: usize, value: f64, bin: *mut u32) -> i32 {
+pub unsafe extern "C" fn sf_token_bin(
+    model: *const SfModel,
+    ty: *const c_char,
+    ty_len: usize,
+    value: f64,
+    bin: *mut u32,
+) -> i32 {
     status_of((|| {
         // SAFETY (all): the function's contract.
         let t = unsafe { tokenizer(model, SF_COMPARATORS_FILE) }?;
-        let ty = unsafe { str(SfStr { ptr: ty, len: ty_len }) }?;
+        let ty = unsafe {
+            str(SfStr {
+                ptr: ty,
+                len: ty_len,
+            })
+        }?;
         unsafe { put(bin, t.bin(ty, value)?) }
     })())
 }
@@ -112,7 +160,12 @@ pub unsafe extern "C" fn sf_token_bin(model: *const SfModel, ty: *const c_char, 
 /// # Safety
 /// `word` valid for one read (its strings as `SfStr` says), `id` for one write.
 #[no_mangle]
-pub unsafe extern "C" fn sf_token_id(model: *const SfModel, comparators: u32, word: *const SfWord, id: *mut u32) -> i32 {
+pub unsafe extern "C" fn sf_token_id(
+    model: *const SfModel,
+    comparators: u32,
+    word: *const SfWord,
+    id: *mut u32,
+) -> i32 {
     status_of((|| {
         // SAFETY (all): the function's contract.
         let t = unsafe { tokenizer(model, comparators) }?;
@@ -126,7 +179,11 @@ pub unsafe extern "C" fn sf_token_id(model: *const SfModel, comparators: u32, wo
 /// # Safety
 /// `instruction` valid for one read, `out` for 5 writes.
 #[no_mangle]
-pub unsafe extern "C" fn sf_structure_sentence(model: *const SfModel, instruction: *const SfStructureInstruction, out: *mut u32) -> i32 {
+pub unsafe extern "C" fn sf_structure_sentence(
+    model: *const SfModel,
+    instruction: *const SfStructureInstruction,
+    out: *mut u32,
+) -> i32 {
     status_of((|| {
         // SAFETY (all): the function's contract.
         let t = unsafe { tokenizer(model, SF_COMPARATORS_FILE) }?;
@@ -165,6 +222,9 @@ pub unsafe extern "C" fn sf_selection_sentence(
             *d = unsafe { self::word(w) }?;
         }
         let n = src.len().min(MAX_ANCHORS);
-        write_ids(out, &t.selection_sentence(&s, &q, a.get(..n).unwrap_or(&[]))?)
+        write_ids(
+            out,
+            &t.selection_sentence(&s, &q, a.get(..n).unwrap_or(&[]))?,
+        )
     })())
 }

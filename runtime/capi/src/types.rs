@@ -2,7 +2,9 @@
 
 use core::ffi::c_char;
 
-use structformer_runtime::{RunError, NetworkConfig, NetworkKind, PoseOutput, RearrangeOutput, SelectionOutput, Transform};
+use structformer_runtime::{
+    NetworkConfig, NetworkKind, PoseOutput, RearrangeOutput, RunError, SelectionOutput, Transform,
+};
 
 /// Most objects of any kind a call may pass (the runtime's `MAX_OBJECTS`).
 pub const SF_MAX_OBJECTS: usize = 16;
@@ -204,7 +206,11 @@ pub(crate) fn config_out(c: &NetworkConfig) -> SfNetworkConfig {
 }
 
 pub(crate) fn selection_out(s: &SelectionOutput) -> SfSelectionOutput {
-    let mut o = SfSelectionOutput { num_objects: s.logits.len() as u32, logits: [0.0; SF_MAX_OBJECTS], selected: [0; SF_MAX_OBJECTS] };
+    let mut o = SfSelectionOutput {
+        num_objects: s.logits.len() as u32,
+        logits: [0.0; SF_MAX_OBJECTS],
+        selected: [0; SF_MAX_OBJECTS],
+    };
     for (d, v) in o.logits.iter_mut().zip(s.logits.iter()) {
         *d = *v;
     }
@@ -236,11 +242,17 @@ pub(crate) fn rearrange_out(r: &RearrangeOutput) -> Result<SfRearrangeOutput, Ru
 }
 
 fn transform_out(t: &Transform) -> SfTransform {
-    SfTransform { rotation: t.rotation, translation: t.translation }
+    SfTransform {
+        rotation: t.rotation,
+        translation: t.translation,
+    }
 }
 
 pub(crate) fn pose_out(p: &PoseOutput) -> SfPoseOutput {
-    let zero = SfTransform { rotation: [[0.0; 3]; 3], translation: [0.0; 3] };
+    let zero = SfTransform {
+        rotation: [[0.0; 3]; 3],
+        translation: [0.0; 3],
+    };
     let mut o = SfPoseOutput {
         structure: p.structure,
         num_objects: p.objects.len() as u32,

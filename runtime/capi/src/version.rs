@@ -27,7 +27,10 @@ mod tests {
         assert_eq!(SF_VERSION_MAJOR, part(env!("CARGO_PKG_VERSION_MAJOR")));
         assert_eq!(SF_VERSION_MINOR, part(env!("CARGO_PKG_VERSION_MINOR")));
         assert_eq!(SF_VERSION_PATCH, part(env!("CARGO_PKG_VERSION_PATCH")));
-        assert_eq!(SF_VERSION, SF_VERSION_MAJOR << 16 | SF_VERSION_MINOR << 8 | SF_VERSION_PATCH);
+        assert_eq!(
+            SF_VERSION,
+            SF_VERSION_MAJOR << 16 | SF_VERSION_MINOR << 8 | SF_VERSION_PATCH
+        );
         assert_eq!(sf_version(), SF_VERSION);
     }
 }
