@@ -1,8 +1,8 @@
 //! How close each inference benchmark comes to this machine's limits, measured in one run:
 //! the multiply-accumulates and the weight and activation bytes each benchmark must move
 //! (counted from the original configuration below), this core's peak for the kernels' own
-//! instruction mix (f32: separate multiply and add, 8 lanes; int8: `vpmaddubsw` + `vpmaddwd`
-//! + `vpaddd`, 32 multiply-accumulates), its copy bandwidth (a 64 MiB copy), and each
+//! instruction mix (f32: separate multiply and add, 8 lanes; int8: `vpmaddubsw`, `vpmaddwd`
+//! and `vpaddd`, 32 multiply-accumulates), its copy bandwidth (a 64 MiB copy), and each
 //! benchmark's median time (one thread). The floor of a benchmark is the larger of its
 //! arithmetic at peak and its weight bytes at copy bandwidth; the table prints the fraction of
 //! that floor each benchmark reaches.
@@ -187,7 +187,8 @@ mod peak {
         let t = a
             .iter()
             .fold(_mm256_setzero_ps(), |x, y| _mm256_add_ps(x, *y));
-        _mm256_storeu_ps(s.as_mut_ptr(), t);
+        // SAFETY: `s` holds the 8 f32 lanes the store writes.
+        unsafe { _mm256_storeu_ps(s.as_mut_ptr(), t) };
         s.iter().sum()
     }
 
@@ -211,7 +212,8 @@ mod peak {
         let t = a
             .iter()
             .fold(_mm256_setzero_si256(), |x, y| _mm256_add_epi32(x, *y));
-        _mm256_storeu_si256(s.as_mut_ptr().cast(), t);
+        // SAFETY: `s` holds the 8 i32 lanes the store writes (unaligned store).
+        unsafe { _mm256_storeu_si256(s.as_mut_ptr().cast(), t) };
         s.iter().fold(0i32, |p, q| p.wrapping_add(*q))
     }
 }

@@ -259,6 +259,8 @@ pub fn pose_inputs(case: &str) -> PoseInputs {
 pub struct Rng(pub u64);
 
 impl Rng {
+    /// The next 64 bits (an endless generator, not an `Iterator`: it has no end to signal).
+    #[allow(clippy::should_implement_trait)]
     pub fn next(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;

@@ -155,6 +155,8 @@ fn networks_match(file: &[u8], dir: &std::path::Path) -> (usize, usize) {
             if *err <= EXACT_TOL {
                 exact += 1;
             }
+            // negated so that a NaN error fails too
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(*err <= bound) {
                 failures.push(format!("{} {out}: {err} (bound {bound})", r.name));
             }

@@ -21,8 +21,11 @@ fn parts() -> SfwParts {
     SfwParts::parse(golden_model_bytes()).expect("golden file parses")
 }
 
+/// One point list per object.
+type Clouds = Vec<Vec<[f32; 3]>>;
+
 /// Selection inputs with 11 objects, colours and the sentence.
-fn selection_inputs() -> (Vec<Vec<[f32; 3]>>, Vec<Vec<[f32; 3]>>, [u32; 9]) {
+fn selection_inputs() -> (Clouds, Clouds, [u32; 9]) {
     let sel = golden_case("sel_max_objects_relational");
     let GoldenCase::Selection {
         xyzs,

@@ -509,7 +509,7 @@ pub fn run_scenario(
             // again) when the grasp missed or the object slipped out
             let (mut attempt, mut aside_tried) = (0, false);
             while attempt < 2 {
-                let mut clouds: Vec<ObjectCloud> = observe(&w, &s, cfg, vocab, &mut rng).clouds;
+                let mut clouds: Vec<ObjectCloud> = observe(&w, s, cfg, vocab, &mut rng).clouds;
                 if clouds[mv.object].observed < 20 {
                     let _ = ctl.move_linear(
                         &mut w,
@@ -519,7 +519,7 @@ pub fn run_scenario(
                         0.0,
                         crate::robot::arm::TRANSIT_SPEED,
                     );
-                    clouds = observe(&w, &s, cfg, vocab, &mut rng).clouds;
+                    clouds = observe(&w, s, cfg, vocab, &mut rng).clouds;
                 }
                 let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
                     failures.push(format!("object {} not visible", mv.object));
@@ -829,7 +829,7 @@ mod tests {
     fn a_move_onto_an_object_still_in_place_waits_for_it() {
         // a plan that first puts query object a where query object b still stands, then b at
         // its goal: the host moves b first, and a lands upright where b stood
-        struct Swap(crate::firmware::planner::Plan);
+        struct Swap(Plan);
         impl Planner for Swap {
             fn name(&self) -> &str {
                 "swap"

@@ -84,7 +84,7 @@ fn scenes_carry_out_exactly_the_typed_instruction() {
                 );
             }
         }
-        assert!(s.distractors().len() >= 1, "{text}");
+        assert!(!s.distractors().is_empty(), "{text}");
         // deterministic in the seed
         let (s2, _) = staged(text, 7);
         assert_eq!(

@@ -31,10 +31,10 @@ fn every_parser_token_is_in_the_vocabulary() {
             .map(|n| lv::Material::from_name(n).unwrap().token()),
     );
     toks.extend(lv::Shape::ALL.iter().map(|s| s.token()));
-    for a in [lv::Attr::Class, lv::Attr::Color, lv::Attr::Material] {
+    for a in [Attr::Class, Attr::Color, Attr::Material] {
         toks.push(a.mask_token());
     }
-    for p in [lv::Prop::Height, lv::Prop::Volume] {
+    for p in [Prop::Height, Prop::Volume] {
         for c in [
             lv::Comparator::Less,
             lv::Comparator::Greater,

@@ -20,7 +20,7 @@ fn floats(n: usize, seed: u32) -> Vec<[f32; 3]> {
         x ^= x << 13;
         x ^= x >> 17;
         x ^= x << 5;
-        if x % 7 == 0 {
+        if x.is_multiple_of(7) {
             0.0
         } else {
             f32::from_bits(x & 0xBFFF_FFFF)

@@ -15,6 +15,8 @@ use structformer_fuzz::{campaign, replay, Target};
 /// `BadLayout` from a model call (the runtime's own bugs, never a bad input's), a reader over
 /// its heap budget, or a call slower than the target's limit. Failing inputs are written to
 /// CORPUS/<target>/<hash>.bin. Exits 1 if anything failed.
+// this text is also the `--help` output, where `<target>` is literal, not an HTML tag
+#[allow(rustdoc::invalid_html_tags)]
 #[derive(Parser, Debug)]
 #[command(version)]
 struct Args {

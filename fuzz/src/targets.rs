@@ -67,11 +67,7 @@ impl Target {
             Target::Checkpoint => (160 << 20) + 16 * input_len,
             // the firmware's request, reply and observation buffers, and the answers
             Target::Link => {
-                MAX_HOST_MSG
-                    + MAX_REPLY
-                    + std::mem::size_of::<Observation>()
-                    + (1 << 20)
-                    + 64 * input_len
+                MAX_HOST_MSG + MAX_REPLY + size_of::<Observation>() + (1 << 20) + 64 * input_len
             }
         }
     }
@@ -659,17 +655,14 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
         }
         _ => {}
     }
-    match run_call("rearrange", || {
+    if let Ok(res) = run_call("rearrange", || {
         m.rearrange(arena, &objs, &sel, mode, &mut out)
     })? {
-        Ok(res) => {
-            if !res.selection.logits.iter().all(|l| l.is_finite())
-                || !out[..res.samples.min(out.len())].iter().all(finite_pose)
-            {
-                return Err("rearrange: Ok with a non-finite number".into());
-            }
+        if !res.selection.logits.iter().all(|l| l.is_finite())
+            || !out[..res.samples.min(out.len())].iter().all(finite_pose)
+        {
+            return Err("rearrange: Ok with a non-finite number".into());
         }
-        Err(_) => {}
     }
     if let Some(obj) = objs.first() {
         for kind in [NetworkKind::Selection, NetworkKind::Pose] {

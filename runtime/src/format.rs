@@ -447,7 +447,7 @@ fn check_entry(t: &TensorEntry<'_>, file_len: u64) -> Result<(), LoadError> {
     if end > file_len {
         return Err(oob);
     }
-    if t.offset % TENSOR_ALIGN != 0 {
+    if !t.offset.is_multiple_of(TENSOR_ALIGN) {
         return Err(LoadError::Misaligned { offset: t.offset });
     }
     if let DType::I8RowScaled { scales_offset } = t.dtype {
@@ -510,10 +510,10 @@ fn sub_aligned<T>(bytes: &[u8], offset: u64, len: u64) -> Result<&[u8], LoadErro
     let n = usize::try_from(len).map_err(|_| oob)?;
     let end = start.checked_add(n).ok_or(oob)?;
     let sub = bytes.get(start..end).ok_or(oob)?;
-    if n % core::mem::size_of::<T>() != 0 {
+    if n % size_of::<T>() != 0 {
         return Err(oob);
     }
-    if (sub.as_ptr() as usize) % core::mem::align_of::<T>() != 0 {
+    if !(sub.as_ptr() as usize).is_multiple_of(align_of::<T>()) {
         return Err(LoadError::Misaligned { offset });
     }
     Ok(sub)

@@ -22,8 +22,6 @@
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_debug_implementations)]
-// `is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
-#![allow(clippy::manual_is_multiple_of)]
 
 // Layers, each using only those below it: `model` (every `Model` method) -> `pipeline`,
 // `tokenizer`, `critic` -> `nets` (selection, pose: weights, forward pass and arena size of each

@@ -172,7 +172,7 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), LoadError> {
     if c.d_model as usize != D_MODEL {
         return Err(unsupported("d_model", c.d_model));
     }
-    if c.num_heads == 0 || c.d_model % c.num_heads != 0 {
+    if c.num_heads == 0 || !c.d_model.is_multiple_of(c.num_heads) {
         return Err(unsupported("num_heads", c.num_heads));
     }
     if c.num_layers == 0 || c.num_layers as usize > MAX_LAYERS {
@@ -382,7 +382,7 @@ impl<'a> Model<'a> {
         sentence: &[u32; SELECTION_SENTENCE],
     ) -> Result<SelectionOutput, RunError> {
         let net = self.selection.as_ref().ok_or(RunError::WrongNetwork {
-            wanted: crate::format::NetworkKind::Selection,
+            wanted: NetworkKind::Selection,
         })?;
         selection::run(net, arena, objects, sentence)
     }
@@ -525,7 +525,7 @@ impl<'a> Model<'a> {
     /// Runs the whole pipeline. The structure sentence is the first 5 tokens of the 9-token
     /// selection sentence. Selected objects (logit > 0) become the query objects in input
     /// order, the others the context objects (input order); when more stay unselected than
-    /// the pose network's `max_other_objects`, [`context_objects`](crate::context_objects)
+    /// the pose network's `max_other_objects`, [`context_objects`]
     /// chooses which (`RearrangeOutput::context` lists them). With no object selected, only
     /// the structure pose is predicted. Needs a file with both networks.
     pub fn rearrange(
@@ -581,7 +581,7 @@ impl<'a> Model<'a> {
         sentence: &[u32; SELECTION_SENTENCE],
     ) -> Result<Split<'o>, RunError> {
         let pose_cfg = self.pose_config().ok_or(RunError::WrongNetwork {
-            wanted: crate::format::NetworkKind::Pose,
+            wanted: NetworkKind::Pose,
         })?;
         let selection = self.select(arena, objects, sentence)?;
         // Checked before any pose work, naming the count that broke the pose network's
@@ -652,7 +652,7 @@ impl<'a> Model<'a> {
     /// unless a sample has physical costs lower by more than [`critic::MARGIN`]. Every prediction is scored: `scores[b]` for sample `b` (`scores.len()` >= the
     /// samples, else `OutputTooSmall`); `best` receives the chosen prediction. The critic
     /// scores against every unselected object, also those beyond the pose network's context
-    /// ([`context_objects`](crate::context_objects)). The critic
+    /// ([`context_objects`]). The critic
     /// takes no arena (see its module), so the arena size is [`Model::arena_bytes`] as ever.
     #[allow(clippy::too_many_arguments)]
     pub fn plan(

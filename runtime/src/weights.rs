@@ -1,4 +1,4 @@
-//! In-place tensor views (`Lin`, `Norm`) and the [`Loader`] that names and fetches them.
+//! In-place tensor views (`Lin`, `Norm`) and the `Loader` that names and fetches them.
 //!
 //! Each block's weight struct and its `load` live beside its forward pass (`layers/pct.rs`,
 //! `layers/mlp.rs`, `layers/transformer.rs`, `sampler.rs`, `nets/`). A network's `load` asks a

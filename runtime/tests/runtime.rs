@@ -803,7 +803,7 @@ fn corrupted_headers_never_panic() {
 
 #[test]
 fn model_struct_is_small() {
-    let size = std::mem::size_of::<Model<'static>>();
+    let size = size_of::<Model<'static>>();
     eprintln!("size_of::<Model>() = {size} bytes");
     // 17,376 B: about 215 weight views of 40 B (int8 views carry which activations they use)
     assert!(size < 18 * 1024, "{size}");

@@ -335,15 +335,14 @@ fn run(cli: Cli) -> Result<bool, String> {
             rust,
             out,
         } => {
-            if !rust
-                && !(prefix
+            let c_identifier = prefix
+                .chars()
+                .next()
+                .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+                && prefix
                     .chars()
-                    .next()
-                    .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
-                    && prefix
-                        .chars()
-                        .all(|c| c.is_ascii_alphanumeric() || c == '_'))
-            {
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_');
+            if !rust && !c_identifier {
                 return Err(format!("--prefix {prefix:?}: not a C identifier"));
             }
             let bytes = load_file(&file)?;

@@ -273,6 +273,8 @@ fn exit(ok: bool) -> ! {
     } else {
         debug::EXIT_FAILURE
     });
+    // not reached: the semihosting exit stops the emulator
+    #[allow(clippy::empty_loop)]
     loop {}
 }
 

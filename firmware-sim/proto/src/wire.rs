@@ -175,10 +175,7 @@ fn take<'a, T: Deserialize<'a>>(buf: &mut &'a [u8]) -> Result<T, WireError> {
     Ok(v)
 }
 
-fn take_points<'a>(
-    buf: &mut &'a [u8],
-    out: &mut [[f32; 3]; MAX_POINTS],
-) -> Result<usize, WireError> {
+fn take_points(buf: &mut &[u8], out: &mut [[f32; 3]; MAX_POINTS]) -> Result<usize, WireError> {
     let n: usize = take(buf)?;
     if n > MAX_POINTS {
         return Err(WireError::TooManyPoints(n));

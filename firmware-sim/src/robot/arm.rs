@@ -443,7 +443,7 @@ pub fn blocking_neighbour(w: &World, pp: &PickPlace) -> Option<usize> {
             .map(|(p, _)| *p)
             .collect();
         let hit = hand_intrusion(&pts, c.x, c.y, c.z, c.yaw, kin::FINGER_MAX as f32);
-        if hit > 0.0 && worst.map_or(true, |(_, h)| hit > h) {
+        if hit > 0.0 && worst.is_none_or(|(_, h)| hit > h) {
             worst = Some((j, hit));
         }
     }
@@ -675,7 +675,10 @@ impl Controller {
                             let path = self
                                 .plan_linear_with(x, y, z, yaw0, dyaw, 0.5 * speed, true)
                                 .ok_or_else(unreachable)?;
-                            return Ok(self.follow(w, &path));
+                            return {
+                                self.follow(w, &path);
+                                Ok(())
+                            };
                         };
                         self.move_joints(w, path.last().expect("a path has steps"));
                         path.iter()

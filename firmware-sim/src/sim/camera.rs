@@ -35,8 +35,8 @@ pub fn look_at(eye: Vector, target: Vector) -> Pose {
     let f = (target - eye).normalize();
     let r = f.cross(Vector::Z).normalize(); // camera x (right)
     let d = f.cross(r); // camera y (down)
-    let m = rapier3d::glamx::Mat3::from_cols(r, d, f);
-    Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize())
+    let m = Mat3::from_cols(r, d, f);
+    Pose::from_parts(eye, Rotation::from_mat3(&m).normalize())
 }
 
 impl Camera {
@@ -64,12 +64,12 @@ impl Camera {
     /// A top-down view of the table (for pictures).
     pub fn top_down(width: usize, height: usize) -> Camera {
         let eye = Vector::new(0.5, 0.0, 1.6);
-        let m = rapier3d::glamx::Mat3::from_cols(
+        let m = Mat3::from_cols(
             Vector::new(0.0, -1.0, 0.0),
             Vector::new(-1.0, 0.0, 0.0),
             Vector::new(0.0, 0.0, -1.0),
         );
-        let pose = Pose::from_parts(eye, rapier3d::math::Rotation::from_mat3(&m).normalize());
+        let pose = Pose::from_parts(eye, Rotation::from_mat3(&m).normalize());
         Camera::pinhole(width, height, 1.0 * width as f32, pose, (0.0, 0.0))
     }
 

@@ -577,7 +577,7 @@ impl Rays<'_> {
 
 /// Converts a kinematics transform to a rapier pose.
 pub fn m4_to_pose(m: &kin::M4) -> Pose {
-    let mat = rapier3d::glamx::Mat3::from_cols(
+    let mat = Mat3::from_cols(
         Vector::new(m[0][0] as f32, m[1][0] as f32, m[2][0] as f32),
         Vector::new(m[0][1] as f32, m[1][1] as f32, m[2][1] as f32),
         Vector::new(m[0][2] as f32, m[1][2] as f32, m[2][2] as f32),
@@ -731,7 +731,7 @@ mod tests {
         let o = crate::task::objects::make(
             class,
             "red",
-            *Rng::new(seed).pick(&crate::task::objects::MATERIALS),
+            Rng::new(seed).pick::<&str>(&crate::task::objects::MATERIALS),
             &mut Rng::new(seed),
         );
         let mut z0 = 0.0;

@@ -247,7 +247,7 @@ pub fn labels(
 
 /// The goal rotation `R_g Rz(theta)`, turned about the object's own z axis by the angle of its
 /// symmetry group (any angle for a round object, a multiple of 2 pi / n for n-fold, none for
-/// 1) that brings the label's yaw, `yaw(R_s^T R_g Rz(theta) R_i^T)`, nearest to 0. The
+/// n = 1) that brings the label's yaw, `yaw(R_s^T R_g Rz(theta) R_i^T)`, nearest to 0. The
 /// object occupies the same space either way, but without this the label of a round object
 /// carries its unobservable initial yaw, and a box's is ambiguous by a half turn: noise the
 /// network can only average. The canonical label is a function of what the network sees.

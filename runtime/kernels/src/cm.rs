@@ -237,13 +237,13 @@ fn word(b: &[i8; 4]) -> u32 {
 }
 
 #[cfg(feature = "armv7em")]
-impl super::int8::DotI8 for Dsp {
+impl DotI8 for Dsp {
     /// Four weight rows against one input row, every block in one pass: each input word is
     /// loaded and sign-extended once (`sxtb16`, both halves) for the four rows, each weight
     /// word loaded and extended once, then two `smlad` per row and word: 23 instructions for
     /// 16 multiply-accumulates, with no per-block call.
     #[inline]
-    fn quad(self, w: [&[i8]; 4], x: &[i8], acc: &mut [[i32; 4]; super::int8::NB]) {
+    fn quad(self, w: [&[i8]; 4], x: &[i8], acc: &mut [[i32; 4]; NB]) {
         use super::int8::QB;
         let n = x.len();
         let (Some(w0), Some(w1), Some(w2), Some(w3)) =
@@ -287,7 +287,7 @@ impl super::int8::DotI8 for Dsp {
                 }
             }
             for (sj, (_, wr)) in s.iter_mut().zip(wc.iter()) {
-                *sj = sj.wrapping_add(super::int8::dot_i8(wr, xr));
+                *sj = sj.wrapping_add(dot_i8(wr, xr));
             }
             *a = s;
         }
@@ -313,6 +313,6 @@ impl super::int8::DotI8 for Dsp {
                 *a = dsp::smlad(wo, dsp::sxtb16_ror8(v), *a);
             }
         }
-        core::array::from_fn(|i| a[i].wrapping_add(super::int8::dot_i8(wr, c[i].1)))
+        core::array::from_fn(|i| a[i].wrapping_add(dot_i8(wr, c[i].1)))
     }
 }

@@ -47,6 +47,8 @@ pub(super) fn quantise(q: &mut [i8], x: &[f32]) -> f32 {
         let a = v.abs();
         m = if a > m { a } else { m }; // order-free: max is exact
     }
+    // written negated so that a NaN maximum takes this branch too
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(m >= TINY_BLOCK) {
         q.iter_mut().for_each(|v| *v = 0);
         return 0.0;

@@ -28,8 +28,6 @@
 #![no_std]
 #![deny(unsafe_code)]
 #![warn(missing_debug_implementations)]
-// `is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
-#![allow(clippy::manual_is_multiple_of)]
 
 #[cfg(target_arch = "aarch64")]
 mod arm;

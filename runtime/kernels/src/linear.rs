@@ -176,7 +176,7 @@ pub fn linear_ex_w(
     }
     // 32-bit Arm: the float kernel arranged for the Cortex-M's FPU (`cm.rs`), same bits
     #[cfg(target_arch = "arm")]
-    return super::cm::linear(y, x, w, bias, l);
+    return cm::linear(y, x, w, bias, l);
     #[cfg(not(target_arch = "arm"))]
     linear_ex_w_portable(y, x, w, bias, l)
 }

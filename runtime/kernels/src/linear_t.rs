@@ -73,7 +73,7 @@ pub fn linear_t(
 ) -> Result<(), KernelError> {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = simd::avx2() {
-        return super::x86::linear_t_avx2(t, y, x, wt, bias, rows, k, out);
+        return x86::linear_t_avx2(t, y, x, wt, bias, rows, k, out);
     }
     linear_t_core(y, x, wt, bias, rows, k, out)
 }

@@ -215,7 +215,7 @@ mod quant {
         let wq: std::vec::Vec<i8> = (0..4)
             .flat_map(|o| q[o * 16 + 8..o * 16 + 16].iter().copied())
             .collect();
-        let want = super::int8_ref::reference(&x, &wq, &s, None, 1, 8, 4);
+        let want = int8_ref::reference(&x, &wq, &s, None, 1, 8, 4);
         assert_eq!(
             y.map(f32::to_bits).to_vec(),
             want.iter()
@@ -433,7 +433,7 @@ mod simd_paths {
         // the dispatching entry point, whatever it picks on this CPU
         assert!(check(|y, x, w, l| linear_ex_w(y, x, w, None, l)) > 0);
         #[cfg(target_arch = "x86_64")]
-        if let Some(t) = super::super::x86::detect() {
+        if let Some(t) = x86::detect() {
             check(|y, x, w, l| match w {
                 Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), None, l),
                 Wt::Float(FloatWt::F16(w)) => linear_core(t, y, x, w, |_| Some(DF16), None, l),
@@ -445,7 +445,7 @@ mod simd_paths {
             // F16C converts every bit pattern as `f16_to_f32` does
             for h0 in (0..=u16::MAX).step_by(8) {
                 let h: [u16; 8] = core::array::from_fn(|i| h0 + i as u16);
-                let got = super::super::x86::f16x8(t, &h);
+                let got = x86::f16x8(t, &h);
                 for i in 0..8 {
                     assert_eq!(
                         got[i].to_bits(),
@@ -460,7 +460,7 @@ mod simd_paths {
         }
         #[cfg(target_arch = "aarch64")]
         {
-            let t = super::super::arm::Neon::new();
+            let t = arm::Neon::new();
             check(|y, x, w, l| match w {
                 Wt::Float(FloatWt::F32(w)) => linear_core(t, y, x, w, |_| Some(DF32), None, l),
                 Wt::Float(FloatWt::F16(w)) => {
@@ -477,7 +477,7 @@ mod simd_paths {
                     l,
                 ),
             });
-            match super::super::arm::detect_dotprod() {
+            match arm::detect_dotprod() {
                 Some(d) => {
                     check(|y, x, w, l| match w {
                         Wt::I8 { q, scales } => linear_i8(d, y, x, q, scales, None, l),

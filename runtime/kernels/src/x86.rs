@@ -345,7 +345,7 @@ fn linear_i8_avx2(
     bias: Option<&[f32]>,
     l: Layout,
 ) -> Result<(), KernelError> {
-    super::int8::linear_i8(t, y, x, q, scales, bias, l)
+    linear_i8(t, y, x, q, scales, bias, l)
 }
 
 impl DotI8 for Avx2 {
@@ -417,7 +417,7 @@ pub(super) fn linear_t_avx2(
         k: usize,
         out: usize,
     ) -> Result<(), KernelError> {
-        super::linear_t::linear_t_core(y, x, wt, bias, rows, k, out)
+        linear_t_core(y, x, wt, bias, rows, k, out)
     }
     // SAFETY: `t` proves AVX2.
     unsafe { go(y, x, wt, bias, rows, k, out) }

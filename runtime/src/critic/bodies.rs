@@ -96,9 +96,9 @@ pub fn stride(n: usize, k: usize) -> usize {
 
 impl<'c> Bodies<'c> {
     /// `pose` must hold one motion per query cloud (checked by the caller). Placed objects
-    /// go down in decoding order; one whose bottom is placed more than [`STACKED`] above the
+    /// go down in decoding order; one whose bottom is placed more than `STACKED` above the
     /// table is put on something, and where it enters an object already there (staying, or
-    /// placed before it) it rests on that object's top instead ([`Body::stack_lift`]): the arm
+    /// placed before it) it rests on that object's top instead (`Body::stack_lift`): the arm
     /// lowers it from above and the place stops on contact.
     pub fn new(
         table: &Table,

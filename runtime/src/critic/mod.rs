@@ -1,5 +1,5 @@
 //! A deterministic critic of one plan, from the clouds alone (issue 23): the placed objects'
-//! observed clouds moved as the arm executes the plan's motions ([`bodies::Placement`]: the
+//! observed clouds moved as the arm executes the plan's motions (`bodies::Placement`: the
 //! yaw of each predicted rotation about the observed centroid, the centroid carried to its
 //! predicted place, never below the table), the objects that stay where they were seen.
 //! Four costs, each in metres, 0 for a plan that satisfies the check:

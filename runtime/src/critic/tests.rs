@@ -166,6 +166,8 @@ fn the_plan_is_scored_as_executed_upright_turned_and_on_the_table() {
     .unwrap();
     assert!((along.table - 0.05).abs() < 1e-4, "{along:?}");
     // and the same turn tilted 30 degrees about its new long axis still executes the turn alone
+    // 30 degrees to four digits, as the expected values were computed
+    #[allow(clippy::approx_constant)]
     let (c, s30) = (libm::cosf(0.5236), libm::sinf(0.5236));
     let tilt = [[1.0, 0.0, 0.0], [0.0, c, -s30], [0.0, s30, c]];
     let mut both = [[0.0f32; 3]; 3];
@@ -477,9 +479,9 @@ fn choice_keeps_the_deterministic_plan_unless_physically_beaten() {
 #[test]
 fn the_bodies_of_a_full_plan_fit_in_3_kib() {
     assert!(
-        core::mem::size_of::<Bodies<'static>>() < 3 * 1024,
+        size_of::<Bodies<'static>>() < 3 * 1024,
         "{}",
-        core::mem::size_of::<Bodies<'static>>()
+        size_of::<Bodies<'static>>()
     );
 }
 

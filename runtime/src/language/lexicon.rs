@@ -69,7 +69,7 @@ const fn class(name: &str) -> Sense {
     let mut i = 0;
     while i < names.len() {
         if const_eq(names[i], name) {
-            return Sense::Class(i as u8);
+            return Class(i as u8);
         }
         i += 1;
     }
@@ -81,7 +81,7 @@ const fn color(name: &str) -> Sense {
     let mut i = 0;
     while i < names.len() {
         if const_eq(names[i], name) {
-            return Sense::Color(i as u8);
+            return Color(i as u8);
         }
         i += 1;
     }
@@ -93,7 +93,7 @@ const fn material(name: &str) -> Sense {
     let mut i = 0;
     while i < names.len() {
         if const_eq(names[i], name) {
-            return Sense::Material(i as u8);
+            return Material(i as u8);
         }
         i += 1;
     }

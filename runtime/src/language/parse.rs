@@ -597,7 +597,7 @@ mod tests {
         // the relation phrase still wins over the verb
         assert_eq!(
             ok("sort the objects of the same sort as the red mug in a line").query,
-            Some(Query::SameAs(super::super::vocab::Attr::Class))
+            Some(Query::SameAs(Attr::Class))
         );
     }
 

@@ -177,7 +177,7 @@ fn detach_children(rc: &mut Rc<[Value]>, out: &mut Vec<Rc<[Value]>>) {
 pub const MEMORY_BUDGET: u64 = 64 << 20;
 
 /// Bytes charged per value slot (stack, list, tuple or dict entry).
-const VALUE_BYTES: u64 = std::mem::size_of::<Value>() as u64;
+const VALUE_BYTES: u64 = size_of::<Value>() as u64;
 
 /// Hashable view of the key types that occur in practice, for SETITEM dedup.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -386,7 +386,7 @@ impl<'a> Machine<'a> {
     }
 
     fn new_obj(&mut self, o: Obj) -> Result<usize, CheckpointError> {
-        self.charge(std::mem::size_of::<Obj>() as u64)?;
+        self.charge(size_of::<Obj>() as u64)?;
         self.objects.push(o);
         Ok(self.objects.len() - 1)
     }
@@ -459,7 +459,7 @@ impl<'a> Machine<'a> {
     }
 
     fn set_items(&mut self, items: Vec<Value>) -> Result<(), CheckpointError> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return Err(self.err("SETITEMS with an odd number of values"));
         }
         // two values, the hash key and its index entry per item

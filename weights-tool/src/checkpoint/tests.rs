@@ -494,9 +494,7 @@ fn deeply_nested_tuples_drop_without_overflow() {
     ));
     // the same through MARK ... TUPLE, inside a state dict position: a clean layout error
     let mut p = vec![0x80, 2];
-    for _ in 0..500_000 {
-        p.push(b'(');
-    }
+    p.extend(std::iter::repeat_n(b'(', 500_000));
     p.push(b'N');
     p.extend(std::iter::repeat_n(b't', 500_000));
     p.push(b'.');

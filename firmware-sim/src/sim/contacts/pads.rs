@@ -12,12 +12,15 @@ use rapier3d::prelude::{ContactModificationContext, PhysicsHooks};
 /// presses into an object sink through it (seen on caps), hence the jump test.
 pub const PAD_DEPTH_JUMP: f32 = 0.005;
 
+/// Per pad/object collider pair: the step and depth last given to the solver.
+type LastContacts = std::collections::HashMap<(u32, u32), (u64, f32)>;
+
 /// Physics hooks of the world (called for finger-pad pairs only): see [`PAD_DEPTH_JUMP`].
 #[derive(Default)]
 pub struct PadContactFilter {
     /// Step counter and, per pad/object collider pair, the step and depth last given to the
     /// solver.
-    state: std::sync::Mutex<(u64, std::collections::HashMap<(u32, u32), (u64, f32)>)>,
+    state: std::sync::Mutex<(u64, LastContacts)>,
 }
 
 impl PhysicsHooks for PadContactFilter {

@@ -1,9 +1,9 @@
-//! Scenes and instructions as in the paper, one job per module: [`instruction`] (query objects
+//! Scenes and instructions as in the paper, one job per module: `instruction` (query objects
 //! named by a direct feature or by a relation to an anchor object, the structured instruction:
-//! token fields of SPEC section 6), [`wording`] (its natural-language rendering), [`cast`]
-//! (query objects, distractors and the anchor), [`layout`] (goal arrangements for circle,
+//! token fields of SPEC section 6), `wording` (its natural-language rendering), `cast`
+//! (query objects, distractors and the anchor), `layout` (goal arrangements for circle,
 //! line, tower and table setting (`dinner`), validated in the physics engine) and
-//! [`placement`] (the initial scene obtained by moving the query objects out to random
+//! `placement` (the initial scene obtained by moving the query objects out to random
 //! collision-free poses: the paper's time reversal). This module holds the structure
 //! parameters, the [`Scenario`] and its generation from a seed.
 
