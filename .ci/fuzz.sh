@@ -7,7 +7,7 @@
 # stable-Rust workspace member: no nightly, no cargo-fuzz).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -p structformer-fuzz
+cargo build --release --locked -p structformer-fuzz
 out=$(mktemp -d)
 fz() { target/release/fuzz --quiet --seed 18 --corpus "$out" "$@"; }
 fz --target loader --seconds 20 --max-iters 400
