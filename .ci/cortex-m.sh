@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# Cortex-M in CI (issue 20): builds the firmware (firmware-sim/mcu) for thumbv7em-none-eabihf,
+# Cortex-M in CI: builds the firmware (firmware-sim/mcu) for thumbv7em-none-eabihf,
 # runs the golden cases on it under qemu-system-arm (mps2-an500, Cortex-M7) and compares each
 # case's output digest with x86-64's (f32 per network: the two-network f32 file is over the
 # board's 16 MiB PSRAM; f16 and int8 with both networks; models/default.sfw on its own
 # cases), then checks that `firmware-sim eval --firmware qemu` writes the in-process JSON,
 # and that episodes under injected link faults (in process and on the board, with a real
 # board reset) equal their fault-free runs (about 1.5 min more).
-# Run time: 11 min wall after `cargo test --workspace --release`, measured 2026-12-17 on a
-# 2-core machine shared with other builds (the golden cases on the board 5.1 min of it; the
-# firmware build, the conversions and the two 2-episode evals the rest).
+# Run time: 11 min wall after `cargo test --workspace --release`, on a 2-core machine shared
+# with other builds (the golden cases on the board 5.1 min of it; the firmware build, the
+# conversions and the two 2-episode evals the rest); `.ci/run` prints each step's time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# CI: a short, seeded, bounded fuzz pass of every target (issue 18), then a replay of the
+# CI: a short, seeded, bounded fuzz pass of every target, then a replay of the
 # committed failure corpus. Fixed seed and iteration caps, so every run tries the same inputs
 # (a slower machine stops at the time cap, i.e. on a prefix of the same sequence). At most
 # ~80 s of fuzzing; measured 56 s in all on the shared 2-core machine, after the workspace

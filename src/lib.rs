@@ -101,7 +101,7 @@ pub fn objects<'a>(
         .collect()
 }
 
-/// The original configuration (8 layers, SPEC appendix key lists in `reference/keys/`) with
+/// The original configuration (8 layers, contract appendix key lists in `reference/keys/`) with
 /// deterministic synthetic weights and the project vocabulary: what benchmarks and size
 /// measurements run on (timing and memory do not depend on weight values).
 pub fn original_config_model_bytes() -> AlignedBytes {

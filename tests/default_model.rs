@@ -9,7 +9,7 @@ use weights_tool::conform::run_case;
 use weights_tool::golden::{read_case, GoldenCase};
 use weights_tool::sfw_writer::AlignedBytes;
 
-/// Bounds for the int8 default on these cases (the issue's accuracy criterion for int8
+/// Bounds for the int8 default on these cases (the accuracy criterion for int8
 /// activations): measured max 0.0126 (poses) and 0.0357 (logits) (docs/quantization.md, "On the
 /// trained default model").
 const POSE_TOL: f32 = 0.05;

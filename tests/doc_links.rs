@@ -1,5 +1,5 @@
 //! The documentation holds together: every relative link in the repository's Markdown files
-//! points at a file that exists (and, with `#anchor`, at a heading of it), every "SPEC §n"
+//! points at a file that exists (and, with `#anchor`, at a heading of it), every "contract §n"
 //! citation in code and docs names a section of `docs/contract.md`, nothing cites the
 //! `notes/` directory that does not exist, and the README stays under 8 KB.
 //! Rerun alone with `cargo test --release --test doc_links`.
@@ -137,7 +137,7 @@ fn contract_sections() -> BTreeSet<u32> {
 }
 
 #[test]
-fn every_spec_citation_names_a_section_of_the_contract() {
+fn every_contract_citation_names_a_section_of_the_contract() {
     let sections = contract_sections();
     assert_eq!(sections, (1..=8).collect::<BTreeSet<_>>());
     let mut bad = Vec::new();
@@ -145,20 +145,18 @@ fn every_spec_citation_names_a_section_of_the_contract() {
     for f in files(&["rs", "md", "py", "sh", "toml"]) {
         let text = std::fs::read_to_string(&f).unwrap();
         for (n, line) in text.lines().enumerate() {
-            let mut rest = line;
-            while let Some(i) = rest.find("SPEC") {
-                rest = &rest[i + 4..];
-                let t = rest
-                    .trim_start_matches([' ', '§'])
-                    .trim_start_matches("section ")
-                    .trim_start_matches("sections ")
-                    .trim_start_matches('§');
+            // "Contract §n" at the start of a sentence too
+            let line = line.to_lowercase();
+            let mut rest = line.as_str();
+            while let Some(i) = rest.find("contract §") {
+                rest = &rest[i + "contract §".len()..];
+                let t = rest;
                 let digits: String = t.chars().take_while(|c| c.is_ascii_digit()).collect();
                 if let Ok(s) = digits.parse::<u32>() {
                     cited += 1;
                     if !sections.contains(&s) {
                         bad.push(format!(
-                            "{}:{}: SPEC {s}",
+                            "{}:{}: contract §{s}",
                             f.strip_prefix(root()).unwrap().display(),
                             n + 1
                         ));

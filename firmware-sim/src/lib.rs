@@ -1,4 +1,4 @@
-//! Host-side simulator for the StructFormer firmware (issue 5).
+//! Host-side simulator for the StructFormer firmware.
 //!
 //! The source is grouped in rooms:
 //!
@@ -18,7 +18,7 @@ pub mod robot;
 pub mod sim;
 pub mod task;
 
-/// The table-top frame of SPEC section 6: robot base at the origin, table surface at z = 0,
+/// The table-top frame of contract §6: robot base at the origin, table surface at z = 0,
 /// x forward from the robot, y lateral, z up. Metres.
 pub mod frames {
     /// Forward extent of the usable table, metres from the robot base.

@@ -1,4 +1,4 @@
-//! `gen-data`: reproducibility across worker counts, label consistency (the SPEC 5 labels move
+//! `gen-data`: reproducibility across worker counts, label consistency (the contract §5 labels move
 //! each query object onto its goal), the novel-object dimension bands, selection labels.
 //! One small dataset (10 scenes over all structures and splits, 2-scene shards) is generated
 //! twice, with 1 and with 2 workers, and shared by the tests.
@@ -417,7 +417,7 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
                 "scene {} query {k}: yaw off by {yaw} rad (symmetry {sym})",
                 sc.seed
             );
-            // the full SPEC 5 motion p' = T_s (R_k (p - c) + t_k) takes the object frame to the
+            // the full contract §5 motion p' = T_s (R_k (p - c) + t_k) takes the object frame to the
             // goal modulo symmetry
             let motion = ts * pose_from12(op) * Pose::from_translation(-v3(c));
             let g = motion * initial[i];

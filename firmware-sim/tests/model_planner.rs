@@ -274,7 +274,7 @@ fn bad_inputs_become_error_messages() {
     assert!(RuntimeFirmware::new(ModelBytes::new(b"not a model file")).is_err());
 }
 
-/// Issue 18, finding 4: the arena is checked against the firmware's memory before it is
+/// The arena is checked against the firmware's memory before it is
 /// allocated (and the runtime's limits keep any accepted file's arena small).
 #[test]
 fn arena_beyond_the_firmware_memory_is_refused() {

@@ -1,4 +1,4 @@
-"""Golden-format cases (SPEC 7) from real scenes of a gen-data split and trained models.
+"""Golden-format cases (contract §7) from real scenes of a gen-data split and trained models.
 
     python -m structformer_ref.cases_from_data --selection-dir M --pose-dir M --data DIR \
         --split test --per-structure 6 --out CASES

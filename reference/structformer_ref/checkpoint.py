@@ -1,4 +1,4 @@
-"""Write an original-layout StructFormer model directory (SPEC section 1).
+"""Write an original-layout StructFormer model directory (contract §1).
 
     python -m structformer_ref.checkpoint --kind pose --layers 2 --out DIR
 

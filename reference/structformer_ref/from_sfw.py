@@ -1,4 +1,4 @@
-"""Turn a `.sfw` model file back into original-layout model directories (SPEC section 1).
+"""Turn a `.sfw` model file back into original-layout model directories (contract §1).
 
     python -m structformer_ref.from_sfw ../models/default.sfw --out DIR [--vocab FILE]
 

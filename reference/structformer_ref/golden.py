@@ -1,10 +1,10 @@
-"""Export golden cases (SPEC section 7) from original-layout model directories.
+"""Export golden cases (contract §7) from original-layout model directories.
 
     python -m structformer_ref.golden --selection-dir tests/golden/selection \\
         --pose-dir tests/golden/pose --out tests/golden/cases
 
 Pose outputs are computed the original's way: one full forward pass of the whole network per
-decoding step (`inference.decode_full`). Sampled cases use the SPEC's counter-based masks.
+decoding step (`inference.decode_full`). Sampled cases use the contract's counter-based masks (§5).
 Also writes `tokenizer_cases.json`: structured instructions and the ids they must give.
 """
 

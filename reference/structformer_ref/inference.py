@@ -54,7 +54,7 @@ def select(model, xyzs, rgbs, sentence_ids, max_num_all_objects=11):
 
 
 def sampler_masks(seed, samples, n_query, p_struct, p_obj):
-    """SPEC masks for every sample and step: struct [B, 256], objects [B, n_query, 256]."""
+    """Contract §5 masks for every sample and step: struct [B, 256], objects [B, n_query, 256]."""
     sm = np.stack([dropout_scale(seed, b, 0, p_struct) for b in range(samples)])
     om = np.stack([np.stack([dropout_scale(seed, b, k + 1, p_obj) for k in range(n_query)])
                    for b in range(samples)]) if n_query else np.zeros((samples, 0, 256), np.float32)

@@ -5,7 +5,7 @@ import os
 from .models import PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects, RearrangeObjectsPredictorPCT
 
 KEYS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "keys")
-# The SPEC appendix lists the original configuration with an 80-token vocabulary.
+# The contract appendix lists the original configuration with an 80-token vocabulary.
 ORIGINAL_VOCAB = 80
 
 

@@ -1,4 +1,4 @@
-"""Both StructFormer networks with the original state-dict names and shapes (SPEC sections 3-5).
+"""Both StructFormer networks with the original state-dict names and shapes (contract §3-5).
 
 Forward passes take already tokenised, already padded batches; `inference.py` builds
 them from unpadded objects the way the original datasets do.
@@ -26,7 +26,7 @@ class DropoutSampler(nn.Module):
         self.dropout_rate = dropout_rate
 
     def forward(self, x, mask=None):
-        """mask: explicit dropout multipliers (sampled mode, SPEC masks). Without one, the
+        """mask: explicit dropout multipliers (sampled mode, contract §5 masks). Without one, the
         dropout is random while training and off in eval mode (deterministic mode)."""
         x = F.relu(self.linear(x))
         if mask is not None:

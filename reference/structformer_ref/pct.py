@@ -1,6 +1,6 @@
-"""Point cloud transformer object encoder (SPEC section 2), original module names.
+"""Point cloud transformer object encoder (contract §2), original module names.
 
-Differences from the original, both fixed by the SPEC's determinism conventions:
+Differences from the original, both fixed by the contract's determinism conventions (§2):
 - farthest point sampling starts at index 0 instead of a random index;
 - squared distances are `(dx*dx + dy*dy) + dz*dz`, evaluated in that order, and
   neighbours are sorted stably (ties to the lower index).

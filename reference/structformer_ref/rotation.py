@@ -6,7 +6,7 @@ import torch
 
 
 def rotation_from_6d(x):
-    """x [..., 6] = (a, b) -> R [..., 3, 3] with columns e1, e2, e3 (SPEC section 5)."""
+    """x [..., 6] = (a, b) -> R [..., 3, 3] with columns e1, e2, e3 (contract §5)."""
     a, b = x[..., 0:3], x[..., 3:6]
     e1 = a / torch.clamp(torch.linalg.vector_norm(a, dim=-1, keepdim=True), min=1e-8)
     e3 = torch.cross(e1, b, dim=-1)

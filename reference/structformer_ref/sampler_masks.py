@@ -1,4 +1,4 @@
-"""Counter-based dropout masks of the pose generator's samplers (SPEC section 5).
+"""Counter-based dropout masks of the pose generator's samplers (contract §5).
 
 Every mask value is a pure function of (seed, sample b, step s, feature j), so any
 evaluation order gives the same bits.

@@ -1,4 +1,4 @@
-"""Vocabulary and structured-instruction tokenizer (SPEC section 6).
+"""Vocabulary and structured-instruction tokenizer (contract §6).
 
 Token ids follow the original Tokenizer's construction from a `type_vocabs*.json`
 file, read in the file's key order.

@@ -1,4 +1,4 @@
-"""Token ids against SPEC section 6, written out independently of the Tokenizer's loop."""
+"""Token ids against contract §6, written out independently of the Tokenizer's loop."""
 
 import json
 from collections import OrderedDict

@@ -31,6 +31,6 @@ pub(crate) fn within(p: &[f32; 3], max: f32) -> bool {
 }
 
 /// Bytes of arena that suffice for any file these limits admit (the largest configuration,
-/// 12 layers, 8192 points, 16 objects; `tests/issue18.rs` computes it). A firmware that
+/// 12 layers, 8192 points, 16 objects; `tests/load_and_input_checks.rs` computes it). A firmware that
 /// accepts arbitrary model files can size its memory from this.
 pub const MAX_ARENA_BYTES: usize = 64 << 20;

@@ -341,7 +341,7 @@ impl<'a> Model<'a> {
         }
     }
 
-    /// Runs one network's point cloud transformer on one object (SPEC §2): the object's
+    /// Runs one network's point cloud transformer on one object (contract §2): the object's
     /// centre and 256-d feature. The pipeline calls this once per object; it is public for
     /// benchmarks and for firmware that caches object features between instructions.
     pub fn encode_object(

@@ -1,4 +1,4 @@
-//! SPEC §5: 6D rotation representation (Zhou et al. 2019) to a rotation matrix, and poses.
+//! Contract §5: 6D rotation representation (Zhou et al. 2019) to a rotation matrix, and poses.
 
 /// A pose as the network uses it: `[x, y, z, R00, R01, R02, R10, R11, R12, R20, R21, R22]`.
 pub type Pose12 = [f32; 12];

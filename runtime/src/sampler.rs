@@ -1,4 +1,4 @@
-//! SPEC §5: counter-based dropout masks and the `DropoutSampler` heads.
+//! Contract §5: counter-based dropout masks and the `DropoutSampler` heads.
 
 use crate::arena::Arena;
 use crate::error::LoadError;
@@ -32,11 +32,11 @@ impl<'a> HeadW<'a> {
 pub enum Sampling {
     /// Dropout off (`p = 0`): one deterministic prediction.
     Deterministic,
-    /// Dropout on with the counter-based masks of SPEC §5; sample `b` uses counter `b`.
+    /// Dropout on with the counter-based masks of contract §5; sample `b` uses counter `b`.
     Sampled { seed: u64 },
 }
 
-/// The SplitMix64 finaliser of SPEC §5 (wrapping u64 arithmetic).
+/// The SplitMix64 finaliser of contract §5 (wrapping u64 arithmetic).
 #[inline]
 pub fn mix(mut z: u64) -> u64 {
     z ^= z >> 30;

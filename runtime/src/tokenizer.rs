@@ -1,4 +1,4 @@
-//! SPEC §6: structured instruction -> token ids, using the vocabulary stored in the model file.
+//! Contract §6: structured instruction -> token ids, using the vocabulary stored in the model file.
 //!
 //! Token strings are `"type:value"`; ids are their index in the file's token list
 //! (`PAD = 0`, `CLS = 1`, ...). Continuous values are binned as the original:

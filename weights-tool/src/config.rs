@@ -1,4 +1,4 @@
-//! Reader for the OmegaConf `config.yaml` of an original model directory (SPEC section 1).
+//! Reader for the OmegaConf `config.yaml` of an original model directory (contract §1).
 //!
 //! Only the `model.*` and `dataset.*` keys the converter needs are typed; the
 //! whole document is kept in `raw` for anything else. OmegaConf writes `???`

@@ -1,4 +1,4 @@
-//! `weights-tool conform`: run SPEC §7 golden cases through the runtime and report the
+//! `weights-tool conform`: run contract §7 golden cases through the runtime and report the
 //! largest absolute error per output.
 
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling};

@@ -1,4 +1,4 @@
-//! Original StructFormer checkpoints (SPEC Appendix names) -> `.sfw` runtime tensors.
+//! Original StructFormer checkpoints (contract appendix names) -> `.sfw` runtime tensors.
 //!
 //! * Every BatchNorm is folded into its preceding conv/linear (`bn1` -> `conv1`,
 //!   `gather_local_*.bn1` -> `.conv1`, `pt_last.bn1/bn2` -> `conv1/conv2`,

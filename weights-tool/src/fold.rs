@@ -1,4 +1,4 @@
-//! BatchNorm folding (SPEC §2): an inference-mode `BatchNorm1d` after a linear map
+//! BatchNorm folding (contract §2): an inference-mode `BatchNorm1d` after a linear map
 //! `y = W x (+ b)` is `y' = s (W x + b - mean) + beta` with `s = gamma / sqrt(var + eps)`,
 //! i.e. a linear map with `W' = s W`, `b' = s (b - mean) + beta`. Computed in f64.
 

@@ -1,4 +1,4 @@
-//! Reader for golden conformance cases (SPEC section 7): one safetensors file each.
+//! Reader for golden conformance cases (contract §7): one safetensors file each.
 //!
 //! Shapes are validated here so that the runner can index without checks.
 

@@ -1,4 +1,4 @@
-//! Reader for `type_vocabs*.json` and the token-id rule of SPEC section 6.
+//! Reader for `type_vocabs*.json` and the token-id rule of contract §6.
 //!
 //! Ids depend on the file's key order, so the JSON is parsed with serde_json's
 //! `preserve_order` (an insertion-ordered map; a repeated key keeps its first
@@ -282,7 +282,7 @@ mod tests {
         assert_eq!(v.id("comparator:MASK"), None);
     }
 
-    /// Hand-checked against SPEC section 6 for a tiny vocabulary.
+    /// Hand-checked against contract §6 for a tiny vocabulary.
     #[test]
     fn token_ids_by_hand() {
         let v = Vocabulary::from_json_str(

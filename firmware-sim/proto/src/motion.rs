@@ -1,5 +1,5 @@
 //! A StructFormer prediction for one object as the relative arm motion the firmware sends
-//! (`ArmCommand::MoveBy`). SPEC section 5: the object's points move as
+//! (`ArmCommand::MoveBy`). contract §5: the object's points move as
 //! `p' = T_s (R_k (p - c_k) + t_k)`, so the centroid `c_k` goes to `T_s t_k` and the object
 //! turns by the yaw of `R_s R_k` (tilts cannot be placed top-down).
 //!

@@ -4,7 +4,7 @@
 //!
 //! [`Model::plan`] on the clouds and the 9-token selection sentence, then the replies in
 //! order: `Selection` (one logit per object sent), `Poses` (structure pose, then each query
-//! object's SPEC 5 pose in decoding order), with [`Planning::Best`] a `Scores` reply (the
+//! object's contract §5 pose in decoding order), with [`Planning::Best`] a `Scores` reply (the
 //! chosen sample and every sample's critic score), one `MoveBy` per query object, `Done`.
 //! Everything is computed before the first reply is emitted: an error gives one `Error` reply
 //! and nothing else.

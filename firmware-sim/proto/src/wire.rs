@@ -280,7 +280,7 @@ mod owned {
             ids: Vec<u16>,
             logits: Vec<f32>,
         },
-        /// Predicted structure pose and per-object poses (12 numbers each, SPEC section 5).
+        /// Predicted structure pose and per-object poses (12 numbers each, contract §5).
         Poses {
             seq: u32,
             structure: [f32; 12],

@@ -5,7 +5,7 @@
 //! allocates nothing beyond the reply messages the link layer needs). On
 //! [`HostMsg::Observe`] it runs [`Model::plan`] on the clouds and the 9-token selection
 //! sentence and answers, in order: [`FirmwareMsg::Selection`] (one logit per object sent),
-//! [`FirmwareMsg::Poses`] (structure pose, then each query object's SPEC 5 pose in decoding
+//! [`FirmwareMsg::Poses`] (structure pose, then each query object's contract §5 pose in decoding
 //! order), with best-of-B planning [`FirmwareMsg::Scores`], one [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy) per selected object in decoding order, then
 //! [`FirmwareMsg::Done`]. A runtime error becomes one [`FirmwareMsg::Error`] (the host's
 //! [`crate::firmware::planner::PlanError::Firmware`]); nothing panics on input. The handler is
@@ -112,7 +112,7 @@ impl RuntimeFirmware {
         })
     }
 
-    /// One sample with the SPEC 5 dropout masks of `seed` instead of deterministic decoding
+    /// One sample with the contract §5 dropout masks of `seed` instead of deterministic decoding
     /// (`None`: deterministic).
     pub fn with_sampling_seed(self, seed: Option<u64>) -> Self {
         self.with_planning(Planning::One(match seed {

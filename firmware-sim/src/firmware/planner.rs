@@ -174,7 +174,7 @@ pub fn pose_from12(p: &[f32; 12]) -> Pose {
     )
 }
 
-/// Converts a StructFormer prediction for one object (SPEC section 5: the object's points move
+/// Converts a StructFormer prediction for one object (contract §5: the object's points move
 /// as `p' = T_s (R_k (p - c_k) + t_k)`) into a top-down motion: the centroid `c_k` goes to
 /// `T_s t_k`, and the object turns by the yaw part of `R_s R_k` (tilts cannot be placed).
 /// The arithmetic is `firmware_proto::motion::move_by`, the firmware's (host and Cortex-M).

@@ -6,7 +6,7 @@
 //! upper 20%, so test objects are novel), its world built as the evaluation builds it
 //! ([`crate::eval::world_of`]) and observed as the evaluation observes it
 //! ([`crate::eval::observe`], same camera, noise stream and resampling). Labels are the
-//! SPEC 5 targets that move each query object's observed cloud onto its settled goal.
+//! Contract §5 targets that move each query object's observed cloud onto its settled goal.
 //!
 //! Determinism: a scene is a pure function of (seed, split, index); workers take scene
 //! indices from a shared counter and the writer puts the scenes in index order, so the
@@ -199,7 +199,7 @@ fn t64(p: &Pose) -> DVec3 {
     p.translation.as_dvec3()
 }
 
-/// SPEC 5's 12 numbers: the translation, then the rotation row by row.
+/// Contract §5's 12 numbers: the translation, then the rotation row by row.
 fn to12(t: DVec3, r: &DMat3) -> [f32; 12] {
     let mut o = [0f32; 12];
     for (o, v) in o.iter_mut().zip(
@@ -212,7 +212,7 @@ fn to12(t: DVec3, r: &DMat3) -> [f32; 12] {
     o
 }
 
-/// SPEC 5 labels of a scene: the structure frame `T_s = (Rz(rotation), (x, y, 0))`, and per
+/// Contract §5 labels of a scene: the structure frame `T_s = (Rz(rotation), (x, y, 0))`, and per
 /// query object `k` (parallel to `s.query`), with `T_i` its pose when observed (`observed`),
 /// `T_g` its settled goal and `c` its cloud centroid: `R_delta = R_g R_i^T`,
 /// `c' = R_delta (c - o_i) + o_g`, `R_k = R_s^T R_delta`, `t_k = R_s^T (c' - t_s)`.

@@ -1,4 +1,4 @@
-//! The project vocabulary (`models/type_vocabs.json`) and token ids as SPEC section 6 defines
+//! The project vocabulary (`models/type_vocabs.json`) and token ids as contract §6 defines
 //! them. Key order matters, so the JSON is read with an order-preserving visitor.
 
 use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};

@@ -10,7 +10,7 @@ use crate::nets::ObjectCloud;
 use super::{Table, CLEARANCE, MAX_BODIES};
 
 /// A placed object's motion as it is executed. The firmware commands relative motions
-/// (SPEC §5, `ArmCommand::MoveBy` in firmware-sim): turn by the heading of `R_s R_k`'s x axis
+/// (contract §5, `ArmCommand::MoveBy` in firmware-sim): turn by the heading of `R_s R_k`'s x axis
 /// about the observed centroid `c_k`, and carry `c_k` to `T_s t_k`. A top-down grasp cannot
 /// tilt an object, and the host never places an object's frame below the table. So the
 /// critic scores this motion, not the predicted 6-DoF one: a plan's predicted tilt or a

@@ -1,4 +1,4 @@
-//! A deterministic critic of one plan, from the clouds alone (issue 23): the placed objects'
+//! A deterministic critic of one plan, from the clouds alone: the placed objects'
 //! observed clouds moved as the arm executes the plan's motions (`bodies::Placement`: the
 //! yaw of each predicted rotation about the observed centroid, the centroid carried to its
 //! predicted place, never below the table), the objects that stay where they were seen.
@@ -42,7 +42,7 @@ pub const CLEARANCE: f32 = 0.006;
 pub const CONTACT: f32 = 0.02;
 
 /// The table in the frame of the clouds. The defaults are the simulator's table-top frame
-/// (`firmware_sim::frames`, SPEC §6): surface at z = 0, usable top x 0..1 m forward of the
+/// (`firmware_sim::frames`, contract §6): surface at z = 0, usable top x 0..1 m forward of the
 /// robot base, y -0.5..0.5 m.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Table {

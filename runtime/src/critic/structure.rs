@@ -1,5 +1,5 @@
 //! Whether a plan agrees with its own structure: the predicted centroid positions `t_k` in
-//! the structure frame (whose origin is the structure's centre, SPEC §5 labels) must form the
+//! the structure frame (whose origin is the structure's centre, contract §5 labels) must form the
 //! shape the sentence names. Costs in metres. No indexing that could panic: the C ABI links
 //! no panic path.
 

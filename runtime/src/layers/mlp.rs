@@ -1,4 +1,4 @@
-//! SPEC §3: the object embedding MLP (`EncoderMLP(256, 240)`).
+//! Contract §3: the object embedding MLP (`EncoderMLP(256, 240)`).
 
 use crate::arena::Arena;
 use crate::error::LoadError;

@@ -1,4 +1,4 @@
-//! SPEC §2: point cloud transformer object encoder, BatchNorms folded at conversion.
+//! Contract §2: point cloud transformer object encoder, BatchNorms folded at conversion.
 //!
 //! Memory plan per object (N points, S1/K1, S2/K2 grouping sizes):
 //! the grouped features `[S1][K1][128]` are never materialised. The gather conv of

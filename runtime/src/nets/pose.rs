@@ -1,4 +1,4 @@
-//! SPEC §5: pose generator (`PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects`),
+//! Contract §5: pose generator (`PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects`),
 //! encoder once, decoder incrementally with cached cross- and self-attention keys/values.
 //!
 //! PAD words and absent objects are masked keys (encoder self-attention and decoder

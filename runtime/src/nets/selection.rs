@@ -1,4 +1,4 @@
-//! SPEC §4: object selection network (`RearrangeObjectsPredictorPCT`).
+//! Contract §4: object selection network (`RearrangeObjectsPredictorPCT`).
 //!
 //! PAD words and absent objects are masked as keys in the original; masked keys get exactly
 //! zero attention weight and only object outputs are read, so they are left out of the

@@ -1,4 +1,4 @@
-//! Reader for PyTorch zip-format `torch.save` checkpoints (`model.tar`, SPEC section 1).
+//! Reader for PyTorch zip-format `torch.save` checkpoints (`model.tar`, contract §1).
 //!
 //! Only the model state dict is materialised. Everything else in the pickle
 //! (optimizer moments, scheduler state) is parsed into inert values and dropped;

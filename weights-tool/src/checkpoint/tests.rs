@@ -476,7 +476,8 @@ fn on_small_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> 
         .unwrap()
 }
 
-/// Finding 1 of issue 18: a million nested tuples aborted the process on drop.
+/// Deeply nested tuples (a million levels would overflow the stack in a recursive drop) are
+/// freed without recursion, and past the memory budget they are an error, not an abort.
 #[test]
 fn deeply_nested_tuples_drop_without_overflow() {
     // N, then TUPLE1 n times, then STOP: ((((None,),),)...)
@@ -487,7 +488,7 @@ fn deeply_nested_tuples_drop_without_overflow() {
         on_small_stack(move || pickle::unpickle(&p).map(|u| u.as_dict(&u.root).is_some()))
     };
     assert!(!nested(600_000).unwrap(), "the root is a tuple, not a dict");
-    // the issue's million: over the memory budget now, and still no abort
+    // a million: over the memory budget, and still no abort
     assert!(matches!(
         nested(1_000_000),
         Err(CheckpointError::PickleBudget { .. })
@@ -508,7 +509,8 @@ fn deeply_nested_tuples_drop_without_overflow() {
     assert!(ok);
 }
 
-/// Finding 2 of issue 18: 20 MB of EMPTY_LIST grew to 1.66 GB before aborting.
+/// Opcodes that allocate (20 MB of EMPTY_LIST would grow to gigabytes) are charged to the
+/// reader's memory budget and stop with an error at its limit.
 #[test]
 fn pickle_allocations_are_budgeted() {
     let limit = pickle::MEMORY_BUDGET;

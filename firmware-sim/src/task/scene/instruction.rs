@@ -1,5 +1,5 @@
 //! The instruction: how the query names its objects (a feature, or a relation to an anchor),
-//! and its structured tokens (SPEC section 6).
+//! and its structured tokens (contract §6).
 
 #[allow(unused_imports)]
 use super::*;
@@ -98,7 +98,7 @@ pub struct Instruction {
     pub query: Query,
 }
 
-/// Token fields of the structured instruction (SPEC section 6).
+/// Token fields of the structured instruction (contract §6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StructuredInstruction {
     /// 5 structure tokens: shape, rotation, position_x, position_y, radius.

@@ -1,6 +1,6 @@
 //! Scenes and instructions as in the paper, one job per module: `instruction` (query objects
 //! named by a direct feature or by a relation to an anchor object, the structured instruction:
-//! token fields of SPEC section 6), `wording` (its natural-language rendering), `cast`
+//! token fields of contract §6), `wording` (its natural-language rendering), `cast`
 //! (query objects, distractors and the anchor), `layout` (goal arrangements for circle,
 //! line, tower and table setting (`dinner`), validated in the physics engine) and
 //! `placement` (the initial scene obtained by moving the query objects out to random
@@ -57,7 +57,7 @@ impl StructureKind {
     }
 }
 
-/// Structure parameters (SPEC section 6 structure sentence).
+/// Structure parameters (contract §6 structure sentence).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StructureParams {
     pub kind: StructureKind,

@@ -1,5 +1,7 @@
-//! Regression tests for the findings of issue 18's fuzzing campaign (one test per finding,
-//! numbered as in the issue), on the golden checkpoints converted by `weights-tool`. Header
+//! What the loader, the converter and the runtime refuse, on the golden checkpoints converted
+//! by `weights-tool`: configurations beyond the runtime's limits, oversized or inconsistent
+//! tensor tables, non-finite weights, inputs beyond the stated ranges and non-finite results;
+//! and which unselected objects the pipeline keeps when there are more than fit. Header
 //! edits go through `weights_tool::sfw_edit`, which recomputes the CRC, so each edit reaches
 //! the check it targets.
 
@@ -60,7 +62,7 @@ fn set_f32(p: &mut SfwParts, name: &str, v: f32) {
 }
 
 #[test]
-fn finding_4_configuration_limits_are_checked_at_load() {
+fn configuration_limits_are_checked_at_load() {
     assert!(load(&parts().build()).is_ok(), "rebuilding unchanged loads");
     type Edit = fn(&mut structformer_runtime::NetworkConfig);
     let cases: [(&str, Edit, u64); 5] = [
@@ -127,7 +129,7 @@ fn finding_4_configuration_limits_are_checked_at_load() {
 }
 
 #[test]
-fn finding_5_tensor_table_is_bounded_and_resolved_in_one_pass() {
+fn tensor_table_is_bounded_and_resolved_in_one_pass() {
     // junk entries between every real one (zero-length, so no byte overlap) still load
     let mut p = parts();
     let real = std::mem::take(&mut p.tensors);
@@ -157,7 +159,7 @@ fn finding_5_tensor_table_is_bounded_and_resolved_in_one_pass() {
         p.tensors.len(),
         t.elapsed()
     );
-    // the issue's million junk entries are refused by count before any lookup
+    // a million junk entries are refused by count before any lookup
     let e = p.tensors[0].clone();
     p.tensors.resize(MAX_TENSORS as usize + 1, e);
     assert_eq!(
@@ -179,7 +181,7 @@ impl ZeroShape for Entry {
 }
 
 #[test]
-fn finding_6_weights_are_checked_once_at_load() {
+fn weights_are_checked_once_at_load() {
     let name = "selection/encoder.layers.0.linear1.weight";
     for v in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
         let mut p = parts();
@@ -272,7 +274,7 @@ fn finding_6_weights_are_checked_once_at_load() {
 }
 
 #[test]
-fn finding_6_converter_refuses_non_finite_weights_for_every_type() {
+fn converter_refuses_non_finite_weights_for_every_type() {
     for quant in [Quant::F32, Quant::F16, Quant::Int8] {
         for (name, v) in [
             ("encoder.layers.1.linear2.weight", f32::NAN),
@@ -304,7 +306,7 @@ fn finding_6_converter_refuses_non_finite_weights_for_every_type() {
 }
 
 #[test]
-fn finding_3_inputs_beyond_the_stated_ranges_are_errors() {
+fn inputs_beyond_the_stated_ranges_are_errors() {
     let m = Model::load(golden_model_bytes()).unwrap();
     let mut arena = vec![0u8; m.arena_bytes()];
     let (mut x, mut c, sel) = selection_inputs();
@@ -427,7 +429,7 @@ fn nearest_context(x: &[Vec<[f32; 3]>], selected: &[bool], max: usize) -> Vec<u8
 }
 
 #[test]
-fn finding_8_unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule() {
+fn unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule() {
     let m = Model::load(golden_model_bytes()).unwrap();
     let mut arena = vec![0u8; m.arena_bytes()];
     let (x, c, sel) = selection_inputs();
