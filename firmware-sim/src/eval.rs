@@ -17,7 +17,7 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::firmware::planner::{Observation, Plan, Planner};
+use crate::firmware::planner::{Observation, Plan, PlanError, Planner};
 use crate::frames::over_table;
 use crate::rng::Rng;
 use crate::robot::arm::{
@@ -281,21 +281,23 @@ pub fn run_episode(
 }
 
 /// The critic's choice in episode `seed` of `kind` under best-of-B planning, without carrying
-/// the plan out: the scene, observation and planner of [`run_episode`] (`None`: the planner
-/// reports no scores). An episode whose choice is candidate 0 executes the deterministic plan
-/// bit for bit, so it is the deterministic run's episode; `eval --choices` lists the others.
+/// the plan out: the scene, observation and planner of [`run_episode`] (`Ok(None)`: the
+/// planner reports no scores). An episode whose choice is candidate 0 executes the
+/// deterministic plan bit for bit, so it is the deterministic run's episode; `eval --choices`
+/// lists the others. A failed plan is returned as the error: that episode is not the
+/// deterministic run's either.
 pub fn plan_choice(
     kind: StructureKind,
     seed: u64,
     cfg: &Config,
     vocab: &Vocab,
     make_planner: &mut dyn FnMut(&Scenario) -> Box<dyn Planner>,
-) -> Option<u32> {
+) -> Result<Option<u32>, PlanError> {
     let s =
         crate::task::scene::generate_with(kind, seed, vocab, cfg.original_comparators, cfg.band);
     let (_, _, obs, mut planner) = start(&s, cfg, vocab, make_planner);
-    let _ = planner.plan(&obs);
-    planner.last_scores().map(|(chosen, _)| chosen)
+    planner.plan(&obs)?;
+    Ok(planner.last_scores().map(|(chosen, _)| chosen))
 }
 
 /// How every episode of `s` starts: its world, the observation the planner is given (the
@@ -834,10 +836,7 @@ mod tests {
             fn name(&self) -> &str {
                 "swap"
             }
-            fn plan(
-                &mut self,
-                _: &Observation,
-            ) -> Result<Plan, crate::firmware::planner::PlanError> {
+            fn plan(&mut self, _: &Observation) -> Result<Plan, PlanError> {
                 Ok(self.0.clone())
             }
         }
@@ -1034,10 +1033,7 @@ mod tests {
             fn name(&self) -> &str {
                 "idle"
             }
-            fn plan(
-                &mut self,
-                _: &Observation,
-            ) -> Result<Plan, crate::firmware::planner::PlanError> {
+            fn plan(&mut self, _: &Observation) -> Result<Plan, PlanError> {
                 Ok(Plan {
                     selection: vec![],
                     moves: vec![],

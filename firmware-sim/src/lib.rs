@@ -25,8 +25,6 @@ pub mod frames {
     pub const TABLE_X: (f32, f32) = (0.0, 1.0);
     /// Lateral extent of the usable table.
     pub const TABLE_Y: (f32, f32) = (-0.5, 0.5);
-    /// Height of the table surface.
-    pub const TABLE_Z: f32 = 0.0;
 
     /// Whether a point lies over the usable table surface.
     pub fn over_table(x: f32, y: f32) -> bool {

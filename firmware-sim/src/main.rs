@@ -1035,14 +1035,21 @@ fn main() -> ExitCode {
                     let switched: Vec<String> = chosen
                         .iter()
                         .filter(|&&k| {
-                            firmware_sim::eval::plan_choice(
+                            match firmware_sim::eval::plan_choice(
                                 kind,
                                 episode_seed(seed, k),
                                 &cfg,
                                 &vocab,
                                 &mut *mk,
-                            )
-                            .is_some_and(|c| c != 0)
+                            ) {
+                                Ok(choice) => choice.is_some_and(|c| c != 0),
+                                // listed, so that it is run: a failed plan is not the
+                                // deterministic run's episode
+                                Err(e) => {
+                                    eprintln!("{} episode {k}: planner: {e}", kind.name());
+                                    true
+                                }
+                            }
                         })
                         .map(|k| k.to_string())
                         .collect();

@@ -13,7 +13,7 @@
 //! above the target; the grip force ramps down before the fingers open
 //! ([`Controller::release`]).
 
-use crate::robot::kin::{self, M4};
+use crate::robot::kin;
 use crate::sim::tag::ColliderTag;
 use crate::sim::world::{World, DT};
 use log::debug;
@@ -706,14 +706,6 @@ impl Controller {
         }
         self.q_cmd = prev;
         w.command_arm(&prev, &[0.0; 7]);
-    }
-
-    /// Joint-space move to a top-down pose (used for the first approach from home).
-    pub fn move_to_pose(&mut self, w: &mut World, goal: &M4) -> Result<(), SkillError> {
-        let sol = kin::ik(goal, &self.q_cmd)
-            .ok_or_else(|| SkillError::Unreachable(format!("{:?}", kin::pos(goal))))?;
-        self.move_joints(w, &sol.q);
-        Ok(())
     }
 
     /// Opens at the hand's speed (set point ramping open at 5 cm/s per finger).

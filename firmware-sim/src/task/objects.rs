@@ -208,22 +208,6 @@ impl ObjectSpec {
         }
         m
     }
-
-    /// Half extents of the top face's support (for stacking): the largest part touching the top.
-    pub fn top_support_half(&self) -> [f32; 2] {
-        let h = self.height;
-        self.parts
-            .iter()
-            .filter(|p| (p.top() - h).abs() < 1e-4)
-            .map(|p| {
-                let e = p.half_extents();
-                [e[0], e[1]]
-            })
-            .fold(
-                [0.0, 0.0],
-                |a, b| if b[0] * b[1] > a[0] * a[1] { b } else { a },
-            )
-    }
 }
 
 fn cyl(r: f32, h: f32, z0: f32) -> Part {
@@ -543,11 +527,6 @@ pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimB
 
 fn cyl_at(r: f32, h: f32, x: f32) -> Part {
     Part::at(Shape::Cylinder { r, hh: h / 2.0 }, x, 0.0, h / 2.0)
-}
-
-/// A random object of a random class, color and material.
-pub fn random_object(r: &mut Rng) -> ObjectSpec {
-    random_object_in(r, DimBand::Any)
 }
 
 /// A random object of a random class, color and material, dimensions drawn in `band`.

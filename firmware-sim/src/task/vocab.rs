@@ -76,10 +76,6 @@ impl Continuous {
         let w = (self.max - self.min) / self.bins as f64;
         Some((((v - self.min) / w).floor() as usize).min(self.bins - 1))
     }
-    pub fn bin_centre(&self, b: usize) -> f64 {
-        let w = (self.max - self.min) / self.bins as f64;
-        self.min + w * (b as f64 + 0.5)
-    }
 }
 
 #[derive(Clone, Debug)]
