@@ -65,7 +65,7 @@ fn set_f32(p: &mut SfwParts, name: &str, v: f32) {
 fn configuration_limits_are_checked_at_load() {
     assert!(load(&parts().build()).is_ok(), "rebuilding unchanged loads");
     type Edit = fn(&mut structformer_runtime::NetworkConfig);
-    let cases: [(&str, Edit, u64); 5] = [
+    let cases: [(&str, Edit, u64); 8] = [
         ("num_pts", |c| c.num_pts = 1 << 20, 1 << 20),
         (
             "num_pts",
@@ -86,6 +86,22 @@ fn configuration_limits_are_checked_at_load() {
             "position_rows",
             |c| c.position_rows = MAX_POSITION_ROWS + 1,
             MAX_POSITION_ROWS as u64 + 1,
+        ),
+        // a rate is reported as found: its f32 bit pattern
+        (
+            "structure_dropout (f32 bits)",
+            |c| c.structure_dropout = 1.0,
+            1.0f32.to_bits() as u64,
+        ),
+        (
+            "object_dropout (f32 bits)",
+            |c| c.object_dropout = -0.25,
+            (-0.25f32).to_bits() as u64,
+        ),
+        (
+            "encoder_dropout (f32 bits)",
+            |c| c.encoder_dropout = f32::NAN,
+            f32::NAN.to_bits() as u64,
         ),
     ];
     for (what, edit, value) in cases {

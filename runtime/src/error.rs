@@ -24,7 +24,9 @@ pub enum LoadError {
     CrcMismatch { stored: u32, computed: u32 },
     /// The postcard-encoded header could not be decoded.
     HeaderDecode,
-    /// A header value is outside what this runtime supports (layer count, sizes, ...).
+    /// A header value is outside what this runtime supports (layer count, sizes, ...): `what`
+    /// names the field, `value` is the value found (for a dropout rate its `f32::to_bits`,
+    /// which `what` says).
     UnsupportedConfig { what: &'static str, value: u64 },
     /// A tensor's dtype is not allowed for that tensor (embeddings, norms and biases must be
     /// `F32`; int8 needs a rank-2 shape and finite, non-negative row scales).

@@ -199,12 +199,14 @@ pub fn validate_config(c: &NetworkConfig) -> Result<(), LoadError> {
     if k2 == 0 || k2 as usize > MAX_NEIGHBOURS || k2 > s1 {
         return Err(unsupported("pct_neighbours[1]", k2));
     }
-    for p in [c.structure_dropout, c.object_dropout, c.encoder_dropout] {
+    for (what, p) in [
+        ("structure_dropout (f32 bits)", c.structure_dropout),
+        ("object_dropout (f32 bits)", c.object_dropout),
+        ("encoder_dropout (f32 bits)", c.encoder_dropout),
+    ] {
         if !(0.0..1.0).contains(&p) {
-            return Err(LoadError::UnsupportedConfig {
-                what: "dropout rate",
-                value: 0,
-            });
+            // the rate as found, NaN and sign included: its bit pattern
+            return Err(unsupported(what, p.to_bits()));
         }
     }
     if c.vocab_size == 0 || c.vocab_size > MAX_VOCAB {
