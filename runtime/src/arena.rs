@@ -36,6 +36,19 @@ pub fn mul3(a: usize, b: usize, c: usize) -> Result<usize, RunError> {
     mul(mul(a, b)?, c)
 }
 
+/// Row `i` of a row-major buffer of rows `w` wide (`Internal` past its end: the callers sized
+/// the buffer).
+#[inline]
+pub(crate) fn row(buf: &[f32], i: usize, w: usize) -> Result<&[f32], RunError> {
+    buf.get(i * w..i * w + w).ok_or(RunError::Internal)
+}
+
+/// [`row`], mutable.
+#[inline]
+pub(crate) fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], RunError> {
+    buf.get_mut(i * w..i * w + w).ok_or(RunError::Internal)
+}
+
 /// Usable f32 elements of a byte buffer and the bytes lost to alignment.
 pub fn f32_capacity(buf: &[u8]) -> (usize, usize) {
     let addr = buf.as_ptr() as usize;

@@ -1,7 +1,10 @@
 //! Contract §5: 6D rotation representation (Zhou et al. 2019) to a rotation matrix, and poses.
 
 /// A pose as the network uses it: `[x, y, z, R00, R01, R02, R10, R11, R12, R20, R21, R22]`.
-pub type Pose12 = [f32; 12];
+pub type Pose12 = [f32; POSE_LEN];
+
+/// Numbers in a [`Pose12`]: the translation, then the rotation row by row.
+pub(crate) const POSE_LEN: usize = 12;
 
 fn norm3(v: &[f32; 3]) -> f32 {
     libm::sqrtf((v[0] * v[0] + v[1] * v[1]) + v[2] * v[2])

@@ -24,6 +24,13 @@ pub(crate) fn embedding_row(table: &[f32], row: usize, width: usize) -> Result<&
         .ok_or(RunError::Internal)
 }
 
+/// Width of a token's content part: the word embedding, or an object's embedding.
+pub(crate) const TOKEN_CONTENT: usize = 240;
+/// Width of a token's position embedding, after the content.
+pub(crate) const TOKEN_POSITION: usize = 8;
+/// Width of a token's type embedding, last.
+pub(crate) const TOKEN_TYPE: usize = 8;
+
 /// Writes `[content(240), position(8), type(8)]`.
 pub(crate) fn token_tail(
     dst: &mut [f32],
@@ -32,12 +39,13 @@ pub(crate) fn token_tail(
     type_table: &[f32],
     ty: usize,
 ) -> Result<(), RunError> {
-    let p = embedding_row(pos_table, pos, 8)?;
-    let t = embedding_row(type_table, ty, 8)?;
-    dst.get_mut(240..248)
+    let p = embedding_row(pos_table, pos, TOKEN_POSITION)?;
+    let t = embedding_row(type_table, ty, TOKEN_TYPE)?;
+    let type_at = TOKEN_CONTENT + TOKEN_POSITION;
+    dst.get_mut(TOKEN_CONTENT..type_at)
         .ok_or(RunError::Internal)?
         .copy_checked(p)?;
-    dst.get_mut(248..256)
+    dst.get_mut(type_at..type_at + TOKEN_TYPE)
         .ok_or(RunError::Internal)?
         .copy_checked(t)?;
     Ok(())

@@ -5,6 +5,7 @@ use crate::error::LoadError;
 use crate::error::RunError;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
+use crate::layers::embeddings::TOKEN_CONTENT;
 use crate::weights::{Lin, Loader, Norm, TensorSource};
 
 /// `EncoderMLP(256, 240)`.
@@ -42,7 +43,7 @@ impl<'a> MlpW<'a> {
             ln1: l.norm("mlp.fc_block.1", 480)?,
             fc3: l.lin("mlp.fc_block.3", 480, 480, true)?,
             ln4: l.norm("mlp.fc_block.4", 480)?,
-            fc6: l.lin("mlp.fc_block.6", 240, 480, true)?,
+            fc6: l.lin("mlp.fc_block.6", TOKEN_CONTENT, 480, true)?,
         })
     }
 }
@@ -95,6 +96,6 @@ pub fn embed(
     lin1(h2, h1, &w.fc3)?;
     layer_norm(h2, w.ln4.g, w.ln4.b);
     relu(h2);
-    let out = out.get_mut(..240).ok_or(RunError::Internal)?;
+    let out = out.get_mut(..TOKEN_CONTENT).ok_or(RunError::Internal)?;
     lin1(out, h2, &w.fc6)
 }

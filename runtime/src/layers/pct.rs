@@ -6,7 +6,7 @@
 //! point and per centre only `Q_c = (W2 h_c + b) - P_c`; and because ReLU (and LeakyReLU) is
 //! monotone, `max_n relu(P_n + Q_c) = relu(max_n P_n + Q_c)` exactly.
 
-use crate::arena::{mul, Arena, Floats};
+use crate::arena::{mul, row, row_mut, Arena, Floats};
 use crate::error::LoadError;
 use crate::error::RunError;
 use crate::kernels::CopyChecked;
@@ -629,14 +629,6 @@ fn sift_down(h: &mut [u64], mut i: usize) {
     if let Some(slot) = h.get_mut(i) {
         *slot = key;
     }
-}
-
-fn row(buf: &[f32], i: usize, w: usize) -> Result<&[f32], RunError> {
-    buf.get(i * w..i * w + w).ok_or(RunError::Internal)
-}
-
-fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], RunError> {
-    buf.get_mut(i * w..i * w + w).ok_or(RunError::Internal)
 }
 
 /// Whether a matrix computes in int8 (then it runs through the row kernel, which quantises

@@ -23,6 +23,12 @@ pub(crate) fn check_count(n: usize, max: u32) -> Result<(), RunError> {
 pub const MAX_OBJECTS: usize = 16;
 /// Fixed transformer width of StructFormer (240 content + 8 position + 8 type).
 pub const D_MODEL: usize = 256;
+const _: () = assert!(
+    crate::layers::embeddings::TOKEN_CONTENT
+        + crate::layers::embeddings::TOKEN_POSITION
+        + crate::layers::embeddings::TOKEN_TYPE
+        == D_MODEL
+);
 /// Selection sentence length.
 pub const SELECTION_SENTENCE: usize = 9;
 /// Structure (pose) sentence length.

@@ -7,14 +7,14 @@
 
 use core::cell::Cell;
 
-use crate::arena::{as_f32_storage, mul, Arena};
+use crate::arena::{as_f32_storage, mul, row_mut, Arena};
 use crate::error::LoadError;
 use crate::error::RunError;
 use crate::format::NetworkConfig;
 use crate::format::NetworkKind;
 use crate::kernels::CopyChecked;
 use crate::kernels::{linear_ex_w, linear_w, Layout};
-use crate::layers::embeddings::{check_tokens, token_tail, PAD};
+use crate::layers::embeddings::{check_tokens, token_tail, PAD, TOKEN_CONTENT};
 use crate::layers::mlp::MlpW;
 use crate::layers::pct::PctDims;
 use crate::layers::pct::PctW;
@@ -24,7 +24,7 @@ use crate::layers::transformer::{
 use crate::layers::transformer::{DecLayerW, EncLayerW};
 use crate::layers::{mlp, pct};
 use crate::nets::{check_count, ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
-use crate::rotation::{pose_from_output, Pose12, Transform};
+use crate::rotation::{pose_from_output, Pose12, Transform, POSE_LEN};
 use crate::sampler::HeadW;
 use crate::sampler::{head_rows, Mask, Sampling, HEAD_SCRATCH};
 use crate::weights::{dec, name, Lin, Loader, Norm, TensorSource, MAX_LAYERS};
@@ -59,10 +59,13 @@ impl<'a> PoseW<'a> {
         let ff = cfg.ff_dim as usize;
         let pct = PctW::load(&mut b, cfg.in_channels())?;
         let mlp = MlpW::load(&mut b, true)?;
-        let position_encoder = b.lin("position_encoder.0", 120, 12, true)?;
-        let start_token = b.t("start_token_embeddings.weight", &[1, 240])?;
-        let downscale = b.lin("point_cloud_downscale", 120, 240, true)?;
-        let word = b.t("word_embeddings.weight", &[cfg.vocab_size, 240])?;
+        let position_encoder = b.lin("position_encoder.0", POSE_CODE, POSE_LEN, true)?;
+        let start_token = b.t("start_token_embeddings.weight", &[1, TOKEN_CONTENT as u32])?;
+        let downscale = b.lin("point_cloud_downscale", DOWNSCALED, TOKEN_CONTENT, true)?;
+        let word = b.t(
+            "word_embeddings.weight",
+            &[cfg.vocab_size, TOKEN_CONTENT as u32],
+        )?;
         let token_type = b.t("token_type_embeddings.weight", &[4, 8])?;
         let position = b.t("position_embeddings.weight", &[cfg.position_rows, 8])?;
         let too_many = LoadError::UnsupportedConfig {
@@ -101,6 +104,12 @@ impl<'a> PoseW<'a> {
         })
     }
 }
+
+/// A decoder input's content is `[pose code, downscaled object]`: the position encoder of the
+/// previous pose (`POSE_CODE` wide), then the query object's token through
+/// `point_cloud_downscale` (`DOWNSCALED` wide).
+const POSE_CODE: usize = TOKEN_CONTENT / 2;
+const DOWNSCALED: usize = TOKEN_CONTENT - POSE_CODE;
 
 /// Token types of the pose generator.
 const TYPE_WORD: usize = 0;
@@ -184,7 +193,7 @@ impl<'a> State<'a> {
         let dec = Arena::count(|a| Decoder::lay_out(a, cfg, nq, ls, bc).map(|_| ()))?;
         Ok(State {
             src: a.take(mul(ls, cfg.d_model as usize)?)?,
-            down: a.take(mul(nq, 120)?)?,
+            down: a.take(mul(nq, DOWNSCALED)?)?,
             region: a.take(obj.max(enc).max(dec))?,
         })
     }
@@ -222,8 +231,8 @@ impl<'a> Decoder<'a> {
             cache: DecoderCache::new(a, cfg.num_layers as usize, ls, nq + 1, d, bc)?,
             x: a.take(mul(bc, d)?)?,
             dec0: a.take(d)?,
-            prev: a.take(mul(bc, 12)?)?,
-            poses: a.take(crate::arena::mul3(bc, nq, 12)?)?,
+            prev: a.take(mul(bc, POSE_LEN)?)?,
+            poses: a.take(crate::arena::mul3(bc, nq, POSE_LEN)?)?,
             scratch: a.take(step_scratch(&Dims::of(cfg), bc)?.max(mul(HEAD_SCRATCH, bc)?))?,
         })
     }
@@ -238,10 +247,6 @@ fn all_finite(o: &PoseOutput) -> bool {
         && o.world
             .iter()
             .all(|t| t.rotation.iter().all(|r| fin(r)) && fin(&t.translation))
-}
-
-fn row_mut(buf: &mut [f32], i: usize, w: usize) -> Result<&mut [f32], RunError> {
-    buf.get_mut(i * w..i * w + w).ok_or(RunError::Internal)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -355,9 +360,9 @@ pub fn run_batched(
         let dst = row_mut(src, r, d)?;
         let e = w
             .word
-            .get(id as usize * 240..id as usize * 240 + 240)
+            .get(id as usize * TOKEN_CONTENT..id as usize * TOKEN_CONTENT + TOKEN_CONTENT)
             .ok_or(RunError::Internal)?;
-        dst.get_mut(..240)
+        dst.get_mut(..TOKEN_CONTENT)
             .ok_or(RunError::Internal)?
             .copy_checked(e)?;
         token_tail(dst, w.position, pos, w.token_type, TYPE_WORD)?;
@@ -377,9 +382,9 @@ pub fn run_batched(
         if ty == TYPE_QUERY {
             *centroids.get_mut(pos).ok_or(RunError::Internal)? = enc.center;
             let ds = w.downscale;
-            let content = dst.get(..240).ok_or(RunError::Internal)?;
+            let content = dst.get(..TOKEN_CONTENT).ok_or(RunError::Internal)?;
             linear_w(
-                row_mut(down, pos, 120)?,
+                row_mut(down, pos, DOWNSCALED)?,
                 content,
                 ds.w,
                 ds.b,
@@ -409,9 +414,13 @@ pub fn run_batched(
     // slot 0 does not depend on any sample: decoded once (row 0), its keys/values shared
     {
         let x0 = x.get_mut(..d).ok_or(RunError::Internal)?;
-        x0.get_mut(..240)
+        x0.get_mut(..TOKEN_CONTENT)
             .ok_or(RunError::Internal)?
-            .copy_checked(w.start_token.get(..240).ok_or(RunError::Internal)?)?;
+            .copy_checked(
+                w.start_token
+                    .get(..TOKEN_CONTENT)
+                    .ok_or(RunError::Internal)?,
+            )?;
         token_tail(x0, w.position, 0, w.token_type, TYPE_STRUCT)?;
     }
     decoder_step(
@@ -466,7 +475,11 @@ pub fn run_batched(
         )?;
         let structures: [Pose12; MAX_BATCH] =
             core::array::from_fn(|r| heads.get(r).map(pose_from_output).unwrap_or_default());
-        for (s, p) in structures.iter().zip(prev.chunks_exact_mut(12)).take(rows) {
+        for (s, p) in structures
+            .iter()
+            .zip(prev.chunks_exact_mut(POSE_LEN))
+            .take(rows)
+        {
             p.copy_checked(s)?;
         }
         for k in 0..nq {
@@ -480,15 +493,15 @@ pub fn run_batched(
                     rows,
                     k: pe.inp(),
                     out: pe.out(),
-                    x_stride: 12,
+                    x_stride: POSE_LEN,
                     w_stride: pe.inp(),
                     y_stride: d,
                 },
             )?;
-            let content = row_mut(down, k, 120)?;
+            let content = row_mut(down, k, DOWNSCALED)?;
             for r in 0..rows {
                 let xr = row_mut(xs, r, d)?;
-                xr.get_mut(120..240)
+                xr.get_mut(POSE_CODE..TOKEN_CONTENT)
                     .ok_or(RunError::Internal)?
                     .copy_checked(content)?;
                 token_tail(xr, w.position, k, w.token_type, TYPE_QUERY)?;
@@ -512,8 +525,8 @@ pub fn run_batched(
             )?;
             for (r, h) in heads.iter().enumerate() {
                 let pose = pose_from_output(h);
-                row_mut(prev, r, 12)?.copy_checked(&pose)?;
-                row_mut(poses, r * nq + k, 12)?.copy_checked(&pose)?;
+                row_mut(prev, r, POSE_LEN)?.copy_checked(&pose)?;
+                row_mut(poses, r * nq + k, POSE_LEN)?.copy_checked(&pose)?;
             }
         }
         for r in 0..rows {
@@ -523,8 +536,8 @@ pub fn run_batched(
             o.world.clear();
             o.centroids.clear();
             for k in 0..nq {
-                let mut pose: Pose12 = [0.0; 12];
-                pose.copy_checked(row_mut(poses, r * nq + k, 12)?)?;
+                let mut pose: Pose12 = [0.0; POSE_LEN];
+                pose.copy_checked(row_mut(poses, r * nq + k, POSE_LEN)?)?;
                 let c = *centroids.get(k).ok_or(RunError::Internal)?;
                 o.objects.push(pose).map_err(|_| RunError::Internal)?;
                 o.world

@@ -13,7 +13,7 @@ use crate::format::NetworkConfig;
 use crate::format::NetworkKind;
 use crate::kernels::CopyChecked;
 use crate::kernels::{layer_norm, linear_w, relu};
-use crate::layers::embeddings::{check_tokens, embedding_row, token_tail, PAD};
+use crate::layers::embeddings::{check_tokens, embedding_row, token_tail, PAD, TOKEN_CONTENT};
 use crate::layers::mlp::MlpW;
 use crate::layers::pct::PctDims;
 use crate::layers::pct::PctW;
@@ -57,7 +57,10 @@ impl<'a> SelectionW<'a> {
         let ff = cfg.ff_dim as usize;
         let pct = PctW::load(&mut b, cfg.in_channels())?;
         let mlp = MlpW::load(&mut b, false)?;
-        let word = b.t("word_embeddings.weight", &[cfg.vocab_size, 240])?;
+        let word = b.t(
+            "word_embeddings.weight",
+            &[cfg.vocab_size, TOKEN_CONTENT as u32],
+        )?;
         let token_type = b.t("token_type_embeddings.weight", &[2, 8])?;
         let position = b.t("position_embeddings.weight", &[cfg.position_rows, 8])?;
         let mut layers = heapless::Vec::new();
@@ -214,9 +217,9 @@ pub(crate) fn run(
             continue;
         }
         let dst = seq.get_mut(r * d..r * d + d).ok_or(RunError::Internal)?;
-        dst.get_mut(..240)
+        dst.get_mut(..TOKEN_CONTENT)
             .ok_or(RunError::Internal)?
-            .copy_checked(embedding_row(w.word, id as usize, 240)?)?;
+            .copy_checked(embedding_row(w.word, id as usize, TOKEN_CONTENT)?)?;
         token_tail(dst, w.position, pos, w.token_type, 0)?;
         r += 1;
     }
