@@ -5,7 +5,7 @@
 # examples/golden_digest.rs) to equal x86-64's bit for bit; also runs the C ABI test
 # (runtime/capi/tests/golden.c, cross-compiled) under qemu-aarch64 and compares its digest.
 # Measured: 9.3 min of CPU (user), 34 min wall on 2 cores shared with other jobs (load ~10);
-# expect about 12-15 min alone on 2 cores. The quantisation tests under QEMU dominate.
+# expect about 12-15 min alone on 2 cores (`.ci/run` prints the step's time).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target=aarch64-unknown-linux-gnu
@@ -20,7 +20,11 @@ export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch
 echo "== aarch64: runtime tests under qemu-aarch64"
 cargo test --release --locked --target "$target" -p structformer-kernels -p structformer-runtime
 echo "== aarch64: golden, determinism and quantisation tests under qemu-aarch64"
-cargo test --release --locked --target "$target" -p structformer --test golden_conformance --test determinism --test quantized --test int8_scheme
+# Two quantisation tests check nothing the target's arithmetic decides and cost the most under
+# emulation: file sizes (the converter's byte counts, on the original configuration's three
+# conversions) and allocation counts; they run natively in `cargo test --workspace`.
+cargo test --release --locked --target "$target" -p structformer --test golden_conformance --test determinism --test quantized --test int8_scheme \
+    -- --skip file_sizes_within_limits --skip quantised_inference_allocates_nothing
 
 echo "== aarch64: output digests against x86-64"
 x86=$(cargo run --release --locked --example golden_digest)

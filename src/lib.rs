@@ -341,9 +341,15 @@ pub fn error_kind(e: &structformer_runtime::Error) -> String {
 /// Loads a (possibly corrupted) model file and, if that succeeds, runs a selection case:
 /// either may fail, neither may panic.
 pub fn load_and_run_selection(b: &[u8]) -> Result<(), structformer_runtime::Error> {
-    let a = AlignedBytes::from_slice(b);
-    let m = structformer_runtime::Model::load(a.as_bytes())?;
-    let inp = selection_inputs("sel_single_object");
+    load_and_run_selection_in_place(AlignedBytes::from_slice(b).as_bytes())
+}
+
+/// [`load_and_run_selection`] on bytes already aligned for the loader (an [`AlignedBytes`]
+/// or a prefix of one), without copying them.
+pub fn load_and_run_selection_in_place(b: &[u8]) -> Result<(), structformer_runtime::Error> {
+    static INPUTS: OnceLock<SelectionInputs> = OnceLock::new();
+    let m = structformer_runtime::Model::load(b)?;
+    let inp = INPUTS.get_or_init(|| selection_inputs("sel_single_object"));
     let mut arena = vec![0u8; m.arena_bytes().min(64 << 20)];
     m.select(&mut arena, &inp.objects(), &inp.sentence)?;
     Ok(())

@@ -7,8 +7,9 @@
 use std::sync::OnceLock;
 
 use structformer::{
-    clouds, golden_case, golden_cases, golden_dir, load_and_run_selection, model_dir_input,
-    objects, original_config_model_bytes_quant, reseal, Rng,
+    clouds, golden_case, golden_cases, golden_dir, load_and_run_selection,
+    load_and_run_selection_in_place, model_dir_input, objects, original_config_model_bytes_quant,
+    reseal, Rng,
 };
 use structformer_runtime::format::DType;
 use structformer_runtime::{Error, LoadError, Model, PoseOutput, Sampling};
@@ -418,16 +419,21 @@ fn quantised_inference_allocates_nothing() {
 
 #[test]
 fn corrupted_quantised_files_error_cleanly() {
+    // each corruption is made in place in one aligned working copy and put back after its check
+    let load = load_and_run_selection_in_place;
     for q in [Quant::F16, Quant::Int8] {
-        let good = convert_with(
-            &[model_dir_input(&golden_dir().join("selection"))],
-            ConvertOptions {
-                quant: q,
-                ..Default::default()
-            },
-        )
-        .expect("convert");
-        assert!(load_and_run_selection(&good).is_ok());
+        let file = AlignedBytes::from_slice(
+            &convert_with(
+                &[model_dir_input(&golden_dir().join("selection"))],
+                ConvertOptions {
+                    quant: q,
+                    ..Default::default()
+                },
+            )
+            .expect("convert"),
+        );
+        let good = file.as_bytes();
+        assert!(load(good).is_ok());
         let hlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
         let mut rng = Rng(11);
         for cut in (0..32 + hlen + 64)
@@ -435,24 +441,24 @@ fn corrupted_quantised_files_error_cleanly() {
             .chain((0..100).map(|_| rng.below(good.len())))
         {
             assert!(
-                load_and_run_selection(&good[..cut]).is_err(),
+                load(&good[..cut]).is_err(),
                 "{} truncated at {cut} loads",
                 name(q)
             );
         }
+        let mut work = file.clone();
         for _ in 0..200 {
-            let mut b = good.clone();
-            let at = rng.below(b.len());
-            b[at] ^= 1 << rng.below(8);
-            assert!(
-                load_and_run_selection(&b).is_err(),
-                "{} flip at {at} loads",
-                name(q)
-            );
+            let at = rng.below(good.len());
+            let bit = 1 << rng.below(8);
+            work.as_bytes_mut()[at] ^= bit;
+            let loads = load(work.as_bytes()).is_ok();
+            work.as_bytes_mut()[at] ^= bit;
+            assert!(!loads, "{} flip at {at} loads", name(q));
         }
+        let head = &good[..32 + hlen];
         let (mut errs, mut kinds) = (0, std::collections::BTreeSet::new());
         for _ in 0..800 {
-            let mut b = good.clone();
+            let b = work.as_bytes_mut();
             for _ in 0..1 + rng.below(3) {
                 let at = 32 + rng.below(hlen);
                 b[at] = if rng.below(2) == 0 {
@@ -461,12 +467,14 @@ fn corrupted_quantised_files_error_cleanly() {
                     rng.next() as u8
                 };
             }
-            reseal(&mut b);
-            if let Err(e) = load_and_run_selection(&b) {
+            reseal(b);
+            if let Err(e) = load(work.as_bytes()) {
                 errs += 1;
                 kinds.insert(structformer::error_kind(&e));
             }
+            work.as_bytes_mut()[..head.len()].copy_from_slice(head);
         }
+        assert_eq!(work.as_bytes(), good, "every corruption was put back");
         println!(
             "{}: 800 resealed header corruptions, {errs} errors {kinds:?}",
             name(q)

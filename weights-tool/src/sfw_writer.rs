@@ -382,4 +382,9 @@ impl AlignedBytes {
     pub fn as_bytes(&self) -> &[u8] {
         &bytemuck::cast_slice::<[u64; 8], u8>(&self.words)[self.shift..self.shift + self.len]
     }
+    /// The bytes, to edit in place (a test's corruption, put back after the check).
+    pub fn as_bytes_mut(&mut self) -> &mut [u8] {
+        &mut bytemuck::cast_slice_mut::<[u64; 8], u8>(&mut self.words)
+            [self.shift..self.shift + self.len]
+    }
 }
