@@ -132,7 +132,7 @@ pub fn original_config_inputs() -> Vec<ModelDirInput> {
         let text = std::fs::read_to_string(root.join("reference").join("keys").join(keys))
             .expect("key list");
         let mut sd = StateDict::new();
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut lcg = test_support::Lcg(0x9E37_79B9_7F4A_7C15);
         for line in text.lines() {
             // `name [d0, d1] dtype`
             let (name, rest) = line.split_once(' ').expect("key line");
@@ -154,10 +154,7 @@ pub fn original_config_inputs() -> Vec<ModelDirInput> {
                 TensorData::F32(
                     (0..n)
                         .map(|_| {
-                            state = state
-                                .wrapping_mul(6364136223846793005)
-                                .wrapping_add(1442695040888963407);
-                            let u = (state >> 40) as f32 / 16_777_216.0 - 0.5;
+                            let u = lcg.centred();
                             if positive {
                                 1.0 + 0.2 * u
                             } else {
@@ -253,76 +250,9 @@ pub fn pose_inputs(case: &str) -> PoseInputs {
     }
 }
 
-/// SplitMix64: a seeded, dependency-free source of positions and bytes for property tests
-/// and the fuzzer (`structformer-fuzz` re-exports it); the same sequence everywhere.
-#[derive(Clone, Debug)]
-pub struct Rng(pub u64);
-
-impl Rng {
-    /// The next 64 bits (an endless generator, not an `Iterator`: it has no end to signal).
-    #[allow(clippy::should_implement_trait)]
-    pub fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in `0..n` (0 when `n` is 0).
-    pub fn below(&mut self, n: usize) -> usize {
-        if n == 0 {
-            0
-        } else {
-            (self.next() % n as u64) as usize
-        }
-    }
-    pub fn chance(&mut self, one_in: usize) -> bool {
-        self.below(one_in) == 0
-    }
-    pub fn pick<'a, T>(&mut self, xs: &'a [T]) -> &'a T {
-        &xs[self.below(xs.len())]
-    }
-    /// A u32 biased to boundary values.
-    pub fn interesting_u32(&mut self) -> u32 {
-        match self.below(8) {
-            0 => *self.pick(&[0, 1, 2, 3, 7, 8, 16, 63, 64, 255, 256, 1024]),
-            1 => *self.pick(&[
-                u32::MAX,
-                u32::MAX - 1,
-                i32::MAX as u32,
-                1 << 20,
-                1 << 16,
-                65_535,
-                8192,
-                8193,
-            ]),
-            2 => 1u32 << self.below(32),
-            3 => (1u32 << self.below(32)).wrapping_sub(1),
-            _ => self.next() as u32 % 4096,
-        }
-    }
-    /// An f32 biased to special and extreme values.
-    pub fn interesting_f32(&mut self) -> f32 {
-        match self.below(10) {
-            0 => f32::NAN,
-            1 => f32::INFINITY,
-            2 => f32::NEG_INFINITY,
-            3 => *self.pick(&[
-                f32::MAX,
-                f32::MIN,
-                f32::MIN_POSITIVE,
-                -0.0,
-                1e30,
-                1e19,
-                1e4,
-                -1e4,
-                65504.0,
-            ]),
-            4 => f32::from_bits(self.next() as u32),
-            _ => (self.next() as u32 as f32 / u32::MAX as f32 - 0.5) * 4.0,
-        }
-    }
-}
+/// SplitMix64 (`test_support::Rng`): the property tests' and the fuzzer's seeded source of
+/// positions and bytes (`structformer-fuzz` re-exports it).
+pub use test_support::Rng;
 
 /// Recomputes a model file's CRC after an edit (over bytes 32..file_len, as the loader
 /// checks it), so a corruption reaches the header decoder instead of stopping at the checksum.

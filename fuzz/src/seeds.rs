@@ -3,8 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use structformer_runtime::crc32::crc32;
-use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
+use structformer_runtime::format::{NetworkConfig, NetworkKind};
 use structformer_runtime::nets::for_each_tensor_role;
 use structformer_runtime::weights::TensorRole;
 use weights_tool::quant::Quant;
@@ -13,20 +12,7 @@ use weights_tool::sfw_writer::{write_sfw_quant, NetworkSection, VocabSection};
 use crate::mutate::Rng;
 
 /// Tokens of the seed model's vocabulary (id = index).
-pub const TOKENS: [&str; 12] = [
-    "PAD",
-    "CLS",
-    "shape:MASK",
-    "shape:circle",
-    "shape:line",
-    "radius:MASK",
-    "radius:less",
-    "radius:greater",
-    "radius:0",
-    "radius:1",
-    "radius:2",
-    "color:red",
-];
+pub use test_support::vocab::TOKENS;
 
 /// A small configuration (1 layer, 64 points) so one run takes milliseconds.
 pub fn small_config(kind: NetworkKind) -> NetworkConfig {
@@ -83,70 +69,16 @@ pub fn small_model(quant: Quant) -> Vec<u8> {
     }
     let vocab = VocabSection {
         comparator_as_mask: true,
-        comparators: vec!["less".into(), "greater".into()],
-        types: vec![
-            ("shape".into(), TypeKind::Discrete),
-            (
-                "radius".into(),
-                TypeKind::Continuous {
-                    min: 0.0,
-                    max: 0.3,
-                    bins: 3,
-                },
-            ),
-            ("color".into(), TypeKind::Discrete),
-        ],
-        tokens: TOKENS.iter().map(|s| s.to_string()).collect(),
+        comparators: test_support::vocab::comparators(),
+        types: test_support::vocab::types(),
+        tokens: test_support::vocab::tokens(),
     };
     write_sfw_quant("structformer-fuzz seed", &sections, &vocab, quant).expect("seed model writes")
 }
 
 /// A stored (uncompressed) zip archive, as `torch.save` writes them.
 pub fn zip(entries: &[(&str, &[u8])]) -> Vec<u8> {
-    let mut out = Vec::new();
-    let mut central = Vec::new();
-    for (name, data) in entries {
-        let crc = crc32(data);
-        let off = out.len() as u32;
-        let head = |sig: u32, central: bool| {
-            let mut h = Vec::new();
-            h.extend(sig.to_le_bytes());
-            if central {
-                h.extend(20u16.to_le_bytes()); // version made by
-            }
-            h.extend(20u16.to_le_bytes()); // version needed
-            h.extend(0u16.to_le_bytes()); // flags
-            h.extend(0u16.to_le_bytes()); // method: stored
-            h.extend(0u32.to_le_bytes()); // time, date
-            h.extend(crc.to_le_bytes());
-            h.extend((data.len() as u32).to_le_bytes());
-            h.extend((data.len() as u32).to_le_bytes());
-            h.extend((name.len() as u16).to_le_bytes());
-            h.extend(0u16.to_le_bytes()); // extra
-            if central {
-                h.extend(0u16.to_le_bytes()); // comment
-                h.extend(0u16.to_le_bytes()); // disk
-                h.extend(0u16.to_le_bytes()); // internal attributes
-                h.extend(0u32.to_le_bytes()); // external attributes
-                h.extend(off.to_le_bytes());
-            }
-            h.extend(name.as_bytes());
-            h
-        };
-        out.extend(head(0x0403_4b50, false));
-        out.extend_from_slice(data);
-        central.extend(head(0x0201_4b50, true));
-    }
-    let cd_off = out.len() as u32;
-    out.extend(&central);
-    out.extend(0x0605_4b50u32.to_le_bytes());
-    out.extend([0u8; 4]);
-    out.extend((entries.len() as u16).to_le_bytes());
-    out.extend((entries.len() as u16).to_le_bytes());
-    out.extend((central.len() as u32).to_le_bytes());
-    out.extend(cd_off.to_le_bytes());
-    out.extend(0u16.to_le_bytes());
-    out
+    test_support::stored_zip(entries, 0)
 }
 
 /// A protocol-2 pickle of `{"model_state_dict": {name: tensor}, "epoch": 3}` with one

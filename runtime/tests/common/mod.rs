@@ -3,26 +3,13 @@
 //! (`write_sfw_unchecked`, so that tests can also write files the loader must refuse).
 #![allow(dead_code)]
 
-use structformer_runtime::format::{NetworkConfig, NetworkKind, TypeKind};
+use structformer_runtime::format::{NetworkConfig, NetworkKind};
 use structformer_runtime::nets::for_each_tensor;
+/// The runtime tests' generator (synthetic weights and clouds).
+pub use test_support::Lcg as Rng;
 pub use weights_tool::sfw_edit::reseal;
 pub use weights_tool::sfw_writer::AlignedBytes;
 use weights_tool::sfw_writer::{write_sfw_unchecked, VocabSection};
-
-pub struct Rng(pub u64);
-impl Rng {
-    pub fn next_u32(&mut self) -> u32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 33) as u32
-    }
-    /// Uniform in [-1, 1).
-    pub fn uni(&mut self) -> f32 {
-        (self.next_u32() as f32 / 1073741824.0) - 1.0
-    }
-}
 
 pub fn config(kind: NetworkKind, layers: u32, ff: u32, num_pts: u32) -> NetworkConfig {
     NetworkConfig {
@@ -61,21 +48,6 @@ pub fn original_configs() -> [NetworkConfig; 2] {
         config(NetworkKind::Pose, 8, 512, 1024),
     ]
 }
-
-pub const TOKENS: [&str; 12] = [
-    "PAD",
-    "CLS",
-    "shape:MASK",
-    "shape:circle",
-    "shape:line",
-    "radius:MASK",
-    "radius:less",
-    "radius:greater",
-    "radius:0",
-    "radius:1",
-    "radius:2",
-    "color:red",
-];
 
 /// Writes a file with the given networks and random weights (scaled by 1/sqrt(fan_in);
 /// LayerNorm gammas around 1). `seed` varies the weights.
@@ -126,20 +98,9 @@ pub fn write(
     let vocab = if with_vocab {
         VocabSection {
             comparator_as_mask: true,
-            comparators: vec!["less".into(), "greater".into()],
-            types: vec![
-                ("shape".into(), TypeKind::Discrete),
-                (
-                    "radius".into(),
-                    TypeKind::Continuous {
-                        min: 0.0,
-                        max: 0.3,
-                        bins: 3,
-                    },
-                ),
-                ("color".into(), TypeKind::Discrete),
-            ],
-            tokens: TOKENS.iter().map(|t| t.to_string()).collect(),
+            comparators: test_support::vocab::comparators(),
+            types: test_support::vocab::types(),
+            tokens: test_support::vocab::tokens(),
         }
     } else {
         VocabSection {

@@ -134,52 +134,8 @@ fn byte_flips_fail_cleanly_or_change_nothing() {
 
 // ---- hand-built archives and pickles ---------------------------------------
 
-/// A classic (non-zip64) archive of the given entries; `method` 0 is stored.
-fn build_zip(entries: &[(&str, &[u8])], method: u16) -> Vec<u8> {
-    let mut out = Vec::new();
-    let mut central = Vec::new();
-    for (name, data) in entries {
-        let offset = out.len() as u32;
-        let crc = crc32fast::hash(data);
-        let mut h = Vec::new();
-        h.extend(0x0403_4b50u32.to_le_bytes());
-        h.extend(20u16.to_le_bytes());
-        h.extend(0u16.to_le_bytes());
-        h.extend(method.to_le_bytes());
-        h.extend([0u8; 4]);
-        h.extend(crc.to_le_bytes());
-        h.extend((data.len() as u32).to_le_bytes());
-        h.extend((data.len() as u32).to_le_bytes());
-        h.extend((name.len() as u16).to_le_bytes());
-        h.extend(0u16.to_le_bytes());
-        h.extend(name.as_bytes());
-        out.extend(h);
-        out.extend(*data);
-        central.extend(0x0201_4b50u32.to_le_bytes());
-        central.extend(20u16.to_le_bytes());
-        central.extend(20u16.to_le_bytes());
-        central.extend(0u16.to_le_bytes());
-        central.extend(method.to_le_bytes());
-        central.extend([0u8; 4]);
-        central.extend(crc.to_le_bytes());
-        central.extend((data.len() as u32).to_le_bytes());
-        central.extend((data.len() as u32).to_le_bytes());
-        central.extend((name.len() as u16).to_le_bytes());
-        central.extend([0u8; 12]);
-        central.extend(offset.to_le_bytes());
-        central.extend(name.as_bytes());
-    }
-    let cd_offset = out.len() as u32;
-    out.extend(&central);
-    out.extend(0x0605_4b50u32.to_le_bytes());
-    out.extend([0u8; 4]);
-    out.extend((entries.len() as u16).to_le_bytes());
-    out.extend((entries.len() as u16).to_le_bytes());
-    out.extend((central.len() as u32).to_le_bytes());
-    out.extend(cd_offset.to_le_bytes());
-    out.extend(0u16.to_le_bytes());
-    out
-}
+// a classic (non-zip64) archive of the given entries; `method` 0 is stored
+use test_support::stored_zip as build_zip;
 
 fn unicode(s: &str) -> Vec<u8> {
     let mut v = vec![b'X'];
