@@ -20,11 +20,16 @@ export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch
 echo "== aarch64: runtime tests under qemu-aarch64"
 cargo test --release --locked --target "$target" -p structformer-kernels -p structformer-runtime
 echo "== aarch64: golden, determinism and quantisation tests under qemu-aarch64"
-# Two quantisation tests check nothing the target's arithmetic decides and cost the most under
-# emulation: file sizes (the converter's byte counts, on the original configuration's three
-# conversions) and allocation counts; they run natively in `cargo test --workspace`.
+# Under emulation (measured under qemu-aarch64 on the loaded 2-core machine: 422 s for the
+# whole quantisation binary): two quantisation tests that check nothing the target's
+# arithmetic decides are skipped (file sizes, the converter's byte counts; allocation counts,
+# of a runtime that cannot allocate), and the corrupted-file test runs the first quarter of
+# its corruptions (161 s of it in full). All of them run in full natively
+# (`cargo test --workspace`); the golden digests below compare every output bit.
+export STRUCTFORMER_TEST_EMULATED=1
 cargo test --release --locked --target "$target" -p structformer --test golden_conformance --test determinism --test quantized --test int8_scheme \
     -- --skip file_sizes_within_limits --skip quantised_inference_allocates_nothing
+unset STRUCTFORMER_TEST_EMULATED
 
 echo "== aarch64: output digests against x86-64"
 x86=$(cargo run --release --locked --example golden_digest)

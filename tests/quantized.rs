@@ -421,6 +421,14 @@ fn quantised_inference_allocates_nothing() {
 fn corrupted_quantised_files_error_cleanly() {
     // each corruption is made in place in one aligned working copy and put back after its check
     let load = load_and_run_selection_in_place;
+    // under emulation (.ci/cross-aarch64.sh sets STRUCTFORMER_TEST_EMULATED) a quarter of the
+    // corruptions, the first of the same sequence: the checks are the target's integer code,
+    // and the full set runs natively
+    let share = if std::env::var_os("STRUCTFORMER_TEST_EMULATED").is_some() {
+        4
+    } else {
+        1
+    };
     for q in [Quant::F16, Quant::Int8] {
         let file = AlignedBytes::from_slice(
             &convert_with(
@@ -438,7 +446,7 @@ fn corrupted_quantised_files_error_cleanly() {
         let mut rng = Rng(11);
         for cut in (0..32 + hlen + 64)
             .step_by(7)
-            .chain((0..100).map(|_| rng.below(good.len())))
+            .chain((0..100 / share).map(|_| rng.below(good.len())))
         {
             assert!(
                 load(&good[..cut]).is_err(),
@@ -447,7 +455,7 @@ fn corrupted_quantised_files_error_cleanly() {
             );
         }
         let mut work = file.clone();
-        for _ in 0..200 {
+        for _ in 0..200 / share {
             let at = rng.below(good.len());
             let bit = 1 << rng.below(8);
             work.as_bytes_mut()[at] ^= bit;
@@ -457,7 +465,7 @@ fn corrupted_quantised_files_error_cleanly() {
         }
         let head = &good[..32 + hlen];
         let (mut errs, mut kinds) = (0, std::collections::BTreeSet::new());
-        for _ in 0..800 {
+        for _ in 0..800 / share {
             let b = work.as_bytes_mut();
             for _ in 0..1 + rng.below(3) {
                 let at = 32 + rng.below(hlen);
@@ -476,10 +484,11 @@ fn corrupted_quantised_files_error_cleanly() {
         }
         assert_eq!(work.as_bytes(), good, "every corruption was put back");
         println!(
-            "{}: 800 resealed header corruptions, {errs} errors {kinds:?}",
-            name(q)
+            "{}: {} resealed header corruptions, {errs} errors {kinds:?}",
+            name(q),
+            800 / share
         );
-        assert!(errs > 500 && kinds.len() >= 4, "{errs} {kinds:?}");
+        assert!(errs > 500 / share && kinds.len() >= 4, "{errs} {kinds:?}");
     }
     // a non-finite int8 row scale (CRC resealed) is refused at load
     let good = convert_with(
