@@ -1,4 +1,4 @@
-//! Host-side simulator for the StructFormer firmware (issue 5).
+//! Host-side simulator for the StructFormer firmware.
 //!
 //! The source is grouped in rooms:
 //!
@@ -18,15 +18,13 @@ pub mod robot;
 pub mod sim;
 pub mod task;
 
-/// The table-top frame of SPEC section 6: robot base at the origin, table surface at z = 0,
+/// The table-top frame of contract §6: robot base at the origin, table surface at z = 0,
 /// x forward from the robot, y lateral, z up. Metres.
 pub mod frames {
     /// Forward extent of the usable table, metres from the robot base.
     pub const TABLE_X: (f32, f32) = (0.0, 1.0);
     /// Lateral extent of the usable table.
     pub const TABLE_Y: (f32, f32) = (-0.5, 0.5);
-    /// Height of the table surface.
-    pub const TABLE_Z: f32 = 0.0;
 
     /// Whether a point lies over the usable table surface.
     pub fn over_table(x: f32, y: f32) -> bool {

@@ -1,5 +1,5 @@
 //! The inputs that found bugs, rebuilt as harness inputs: the eight findings of the first
-//! external campaign (each fixed, and a regression test in `tests/issue18.rs`, the
+//! external campaign (each fixed, and a regression test in `tests/load_and_input_checks.rs`, the
 //! checkpoint reader's tests, the link's tests and `firmware-sim/tests/model_planner.rs`),
 //! in the form each target replays, on the harness's small seeds instead of the 17 MB model.
 //!

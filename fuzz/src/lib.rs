@@ -1,5 +1,5 @@
 //! A structure-aware mutation fuzzer on stable Rust (no nightly, no cargo-fuzz) for the
-//! inputs issue 18 found failures in: model files, runtime inputs, checkpoints and the link.
+//! inputs an external campaign found failures in: model files, runtime inputs, checkpoints and the link.
 //!
 //! Each iteration mutates a valid seed with the target's own mutators ([`targets::generate`]),
 //! runs it ([`targets::run`]) under `catch_unwind` and a counting global allocator, and

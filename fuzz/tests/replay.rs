@@ -171,9 +171,9 @@ fn harness_detects_failures() {
     assert!(outer.calls >= 1 && outer.peak >= 800);
 }
 
-/// Two of issue 18's findings as harness inputs: both pass now.
+/// Two of the external campaign's findings as harness inputs: both pass now.
 #[test]
-fn issue_findings_pass_the_harness() {
+fn earlier_findings_pass_the_harness() {
     // a million nested tuples: used to abort; now refused within the pickle budget
     let mut p = vec![0x80, 2, b'N'];
     p.extend(std::iter::repeat_n(0x85u8, 1_000_000));

@@ -13,7 +13,7 @@
 //! above the target; the grip force ramps down before the fingers open
 //! ([`Controller::release`]).
 
-use crate::robot::kin::{self, M4};
+use crate::robot::kin;
 use crate::sim::tag::ColliderTag;
 use crate::sim::world::{World, DT};
 use log::debug;
@@ -443,7 +443,7 @@ pub fn blocking_neighbour(w: &World, pp: &PickPlace) -> Option<usize> {
             .map(|(p, _)| *p)
             .collect();
         let hit = hand_intrusion(&pts, c.x, c.y, c.z, c.yaw, kin::FINGER_MAX as f32);
-        if hit > 0.0 && worst.map_or(true, |(_, h)| hit > h) {
+        if hit > 0.0 && worst.is_none_or(|(_, h)| hit > h) {
             worst = Some((j, hit));
         }
     }
@@ -675,7 +675,10 @@ impl Controller {
                             let path = self
                                 .plan_linear_with(x, y, z, yaw0, dyaw, 0.5 * speed, true)
                                 .ok_or_else(unreachable)?;
-                            return Ok(self.follow(w, &path));
+                            return {
+                                self.follow(w, &path);
+                                Ok(())
+                            };
                         };
                         self.move_joints(w, path.last().expect("a path has steps"));
                         path.iter()
@@ -703,14 +706,6 @@ impl Controller {
         }
         self.q_cmd = prev;
         w.command_arm(&prev, &[0.0; 7]);
-    }
-
-    /// Joint-space move to a top-down pose (used for the first approach from home).
-    pub fn move_to_pose(&mut self, w: &mut World, goal: &M4) -> Result<(), SkillError> {
-        let sol = kin::ik(goal, &self.q_cmd)
-            .ok_or_else(|| SkillError::Unreachable(format!("{:?}", kin::pos(goal))))?;
-        self.move_joints(w, &sol.q);
-        Ok(())
     }
 
     /// Opens at the hand's speed (set point ramping open at 5 cm/s per finger).

@@ -1,4 +1,4 @@
-//! The project vocabulary (`models/type_vocabs.json`) and token ids as SPEC section 6 defines
+//! The project vocabulary (`models/type_vocabs.json`) and token ids as contract §6 defines
 //! them. Key order matters, so the JSON is read with an order-preserving visitor.
 
 use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};
@@ -75,10 +75,6 @@ impl Continuous {
         }
         let w = (self.max - self.min) / self.bins as f64;
         Some((((v - self.min) / w).floor() as usize).min(self.bins - 1))
-    }
-    pub fn bin_centre(&self, b: usize) -> f64 {
-        let w = (self.max - self.min) / self.bins as f64;
-        self.min + w * (b as f64 + 0.5)
     }
 }
 

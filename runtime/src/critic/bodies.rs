@@ -10,7 +10,7 @@ use crate::nets::ObjectCloud;
 use super::{Table, CLEARANCE, MAX_BODIES};
 
 /// A placed object's motion as it is executed. The firmware commands relative motions
-/// (SPEC §5, `ArmCommand::MoveBy` in firmware-sim): turn by the heading of `R_s R_k`'s x axis
+/// (contract §5, `ArmCommand::MoveBy` in firmware-sim): turn by the heading of `R_s R_k`'s x axis
 /// about the observed centroid `c_k`, and carry `c_k` to `T_s t_k`. A top-down grasp cannot
 /// tilt an object, and the host never places an object's frame below the table. So the
 /// critic scores this motion, not the predicted 6-DoF one: a plan's predicted tilt or a
@@ -96,9 +96,9 @@ pub fn stride(n: usize, k: usize) -> usize {
 
 impl<'c> Bodies<'c> {
     /// `pose` must hold one motion per query cloud (checked by the caller). Placed objects
-    /// go down in decoding order; one whose bottom is placed more than [`STACKED`] above the
+    /// go down in decoding order; one whose bottom is placed more than `STACKED` above the
     /// table is put on something, and where it enters an object already there (staying, or
-    /// placed before it) it rests on that object's top instead ([`Body::stack_lift`]): the arm
+    /// placed before it) it rests on that object's top instead (`Body::stack_lift`): the arm
     /// lowers it from above and the place stops on contact.
     pub fn new(
         table: &Table,

@@ -134,52 +134,8 @@ fn byte_flips_fail_cleanly_or_change_nothing() {
 
 // ---- hand-built archives and pickles ---------------------------------------
 
-/// A classic (non-zip64) archive of the given entries; `method` 0 is stored.
-fn build_zip(entries: &[(&str, &[u8])], method: u16) -> Vec<u8> {
-    let mut out = Vec::new();
-    let mut central = Vec::new();
-    for (name, data) in entries {
-        let offset = out.len() as u32;
-        let crc = crc32fast::hash(data);
-        let mut h = Vec::new();
-        h.extend(0x0403_4b50u32.to_le_bytes());
-        h.extend(20u16.to_le_bytes());
-        h.extend(0u16.to_le_bytes());
-        h.extend(method.to_le_bytes());
-        h.extend([0u8; 4]);
-        h.extend(crc.to_le_bytes());
-        h.extend((data.len() as u32).to_le_bytes());
-        h.extend((data.len() as u32).to_le_bytes());
-        h.extend((name.len() as u16).to_le_bytes());
-        h.extend(0u16.to_le_bytes());
-        h.extend(name.as_bytes());
-        out.extend(h);
-        out.extend(*data);
-        central.extend(0x0201_4b50u32.to_le_bytes());
-        central.extend(20u16.to_le_bytes());
-        central.extend(20u16.to_le_bytes());
-        central.extend(0u16.to_le_bytes());
-        central.extend(method.to_le_bytes());
-        central.extend([0u8; 4]);
-        central.extend(crc.to_le_bytes());
-        central.extend((data.len() as u32).to_le_bytes());
-        central.extend((data.len() as u32).to_le_bytes());
-        central.extend((name.len() as u16).to_le_bytes());
-        central.extend([0u8; 12]);
-        central.extend(offset.to_le_bytes());
-        central.extend(name.as_bytes());
-    }
-    let cd_offset = out.len() as u32;
-    out.extend(&central);
-    out.extend(0x0605_4b50u32.to_le_bytes());
-    out.extend([0u8; 4]);
-    out.extend((entries.len() as u16).to_le_bytes());
-    out.extend((entries.len() as u16).to_le_bytes());
-    out.extend((central.len() as u32).to_le_bytes());
-    out.extend(cd_offset.to_le_bytes());
-    out.extend(0u16.to_le_bytes());
-    out
-}
+// a classic (non-zip64) archive of the given entries; `method` 0 is stored
+use test_support::stored_zip as build_zip;
 
 fn unicode(s: &str) -> Vec<u8> {
     let mut v = vec![b'X'];
@@ -476,7 +432,8 @@ fn on_small_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> 
         .unwrap()
 }
 
-/// Finding 1 of issue 18: a million nested tuples aborted the process on drop.
+/// Deeply nested tuples (a million levels would overflow the stack in a recursive drop) are
+/// freed without recursion, and past the memory budget they are an error, not an abort.
 #[test]
 fn deeply_nested_tuples_drop_without_overflow() {
     // N, then TUPLE1 n times, then STOP: ((((None,),),)...)
@@ -487,16 +444,14 @@ fn deeply_nested_tuples_drop_without_overflow() {
         on_small_stack(move || pickle::unpickle(&p).map(|u| u.as_dict(&u.root).is_some()))
     };
     assert!(!nested(600_000).unwrap(), "the root is a tuple, not a dict");
-    // the issue's million: over the memory budget now, and still no abort
+    // a million: over the memory budget, and still no abort
     assert!(matches!(
         nested(1_000_000),
         Err(CheckpointError::PickleBudget { .. })
     ));
     // the same through MARK ... TUPLE, inside a state dict position: a clean layout error
     let mut p = vec![0x80, 2];
-    for _ in 0..500_000 {
-        p.push(b'(');
-    }
+    p.extend(std::iter::repeat_n(b'(', 500_000));
     p.push(b'N');
     p.extend(std::iter::repeat_n(b't', 500_000));
     p.push(b'.');
@@ -510,7 +465,8 @@ fn deeply_nested_tuples_drop_without_overflow() {
     assert!(ok);
 }
 
-/// Finding 2 of issue 18: 20 MB of EMPTY_LIST grew to 1.66 GB before aborting.
+/// Opcodes that allocate (20 MB of EMPTY_LIST would grow to gigabytes) are charged to the
+/// reader's memory budget and stop with an error at its limit.
 #[test]
 fn pickle_allocations_are_budgeted() {
     let limit = pickle::MEMORY_BUDGET;
