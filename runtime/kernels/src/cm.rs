@@ -300,7 +300,7 @@ fn tail_word(b: &[i8]) -> u32 {
 
 /// Column groups (4 columns each) in one chunk of the activation buffer.
 #[cfg(feature = "armv7em")]
-const GROUPS: usize = super::int8::CH / 4;
+const GROUPS: usize = CH / 4;
 
 /// `linear_i8` arranged for the DSP extension, with the same quantisation, exact sums and
 /// epilogue (so the same bits): up to four input rows are quantised a chunk at a time and
