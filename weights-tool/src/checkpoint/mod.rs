@@ -79,7 +79,7 @@ pub enum CheckpointError {
     ByteOrder(String),
     #[error("malformed pickle at byte {offset}: {msg}")]
     Pickle { offset: usize, msg: String },
-    #[error("pickle at byte {offset} needs more than its memory budget of {limit} bytes (values, containers, memo, strings)")]
+    #[error("pickle at byte {offset} needs more than its memory budget of {limit} bytes (values, containers, memo, strings, dict keys hashed)")]
     PickleBudget { offset: usize, limit: u64 },
     #[error("unsupported pickle opcode 0x{opcode:02x} at byte {offset}")]
     UnsupportedOpcode { opcode: u8, offset: usize },

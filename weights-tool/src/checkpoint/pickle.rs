@@ -172,8 +172,9 @@ fn detach_children(rc: &mut Rc<[Value]>, out: &mut Vec<Rc<[Value]>>) {
 }
 
 /// Bytes of values, containers, memo entries and strings one pickle may
-/// allocate, counted as they are created (pops do not refund). Real state dicts
-/// need a few MB; a hostile one is refused well before memory runs out.
+/// allocate, counted as they are created (pops do not refund), and bytes of dict
+/// keys hashed (once per insertion). Real state dicts need a few MB; a hostile one
+/// is refused well before memory runs out or hashing takes seconds.
 pub const MEMORY_BUDGET: u64 = 64 << 20;
 
 /// Bytes charged per value slot (stack, list, tuple or dict entry).
@@ -462,8 +463,18 @@ impl<'a> Machine<'a> {
         if items.len() % 2 != 0 {
             return Err(self.err("SETITEMS with an odd number of values"));
         }
-        // two values, the hash key and its index entry per item
+        // two values, the hash key and its index entry per item; and the bytes hashed: a
+        // key is hashed at every insertion, so DUPs of one long string key would otherwise
+        // cost (copies x length) of work for a few bytes of input each
+        let hashed = items.iter().step_by(2).fold(0u64, |n, k| {
+            n.saturating_add(match k {
+                Value::Str(s) => s.len() as u64,
+                Value::Bytes(b) => b.len() as u64,
+                _ => 0,
+            })
+        });
         self.charge((items.len() as u64).saturating_mul(2 * VALUE_BYTES))?;
+        self.charge(hashed)?;
         let target = self.top()?.clone();
         let d = self.dict_mut(&target)?;
         let mut it = items.into_iter();

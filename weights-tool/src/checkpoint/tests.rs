@@ -510,6 +510,32 @@ fn deeply_nested_tuples_drop_without_overflow() {
     assert!(ok);
 }
 
+/// Found by the fuzzer's `checkpoint` target (tests/fuzz_corpus/checkpoint/acf9e6de4b70511a.bin,
+/// 16 s of CPU): DUPs of one long string key, then SETITEMS, hashed the whole key at every
+/// insertion. The bytes hashed are charged to the budget now.
+#[test]
+fn reinserting_a_long_key_is_budgeted() {
+    let mut p = vec![0x80, 2, b'}', b'('];
+    p.push(b'X');
+    p.extend((64u32 << 10).to_le_bytes());
+    p.extend(std::iter::repeat_n(b'k', 64 << 10));
+    p.extend(std::iter::repeat_n(b'2', 2 * 1100 - 1));
+    p.extend([b'u', b'.']);
+    let t = std::time::Instant::now();
+    assert!(matches!(
+        pickle::unpickle(&p),
+        Err(CheckpointError::PickleBudget { .. })
+    ));
+    println!("refused in {:?}", t.elapsed());
+    // short keys, as in a real state dict, are nowhere near it
+    let mut p = vec![
+        0x80, 2, b'}', b'(', b'X', 4, 0, 0, 0, b'k', b'e', b'y', b's',
+    ];
+    p.extend(std::iter::repeat_n(b'2', 2 * 1100 - 1));
+    p.extend([b'u', b'.']);
+    assert!(pickle::unpickle(&p).is_ok());
+}
+
 /// Finding 2 of issue 18: 20 MB of EMPTY_LIST grew to 1.66 GB before aborting.
 #[test]
 fn pickle_allocations_are_budgeted() {
