@@ -318,7 +318,7 @@ fn linear_i8_dsp(
     bias: Option<&[f32]>,
     l: Layout,
 ) -> Result<(), KernelError> {
-    use super::int8::{quantise, CH, NB, QB};
+    use super::int8::{quantise, scale_rows, CH, NB, QB};
     if !check_layout(&l, x.len(), q.len(), y.len(), bias)? {
         return Ok(());
     }
@@ -384,15 +384,7 @@ fn linear_i8_dsp(
             }
             c0 += CH;
         }
-        for i in 0..g {
-            let yr = y
-                .get_mut((r + i) * l.y_stride..(r + i) * l.y_stride + l.out)
-                .ok_or(KernelError::Internal)?;
-            for (o, d) in yr.iter_mut().enumerate() {
-                let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;
-            }
-        }
+        scale_rows(y, &l, r..r + g, scales, bias)?;
         r += g;
     }
     Ok(())

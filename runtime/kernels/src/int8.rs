@@ -232,16 +232,30 @@ pub(super) fn linear_i8<K: DotI8>(
             }
             c0 += CH;
         }
-        for i in 0..g {
-            let yr = y
-                .get_mut((r + i) * l.y_stride..(r + i) * l.y_stride + l.out)
-                .ok_or(KernelError::Internal)?;
-            for (o, d) in yr.iter_mut().enumerate() {
-                let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;
-            }
-        }
+        scale_rows(y, &l, r..r + g, scales, bias)?;
         r += g;
+    }
+    Ok(())
+}
+
+/// The epilogue's last step for the finished rows `rows` of `y`: `y = t * sw[o] + bias[o]`
+/// (the running sums `t` already in `y`). Shared by every int8 driver, so they round alike.
+#[inline]
+pub(super) fn scale_rows(
+    y: &mut [f32],
+    l: &Layout,
+    rows: core::ops::Range<usize>,
+    scales: &[f32],
+    bias: Option<&[f32]>,
+) -> Result<(), KernelError> {
+    for r in rows {
+        let yr = y
+            .get_mut(r * l.y_stride..r * l.y_stride + l.out)
+            .ok_or(KernelError::Internal)?;
+        for (o, d) in yr.iter_mut().enumerate() {
+            let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+            *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;
+        }
     }
     Ok(())
 }
