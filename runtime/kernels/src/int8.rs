@@ -210,13 +210,11 @@ pub(super) fn linear_i8<K: DotI8>(
                 }
                 // t = Σ_b acc_b * sx_b, blocks in column order, continued across chunks
                 let mut t = [[0.0f32; 4]; 4];
-                for (i, ti) in t.iter_mut().enumerate().take(g) {
-                    let d0 = (r + i) * l.y_stride + o;
-                    let d = y.get(d0..d0 + m).ok_or(KernelError::Internal)?;
-                    if c0 > 0 {
-                        for (tj, dj) in ti.iter_mut().zip(d) {
-                            *tj = *dj;
-                        }
+                if c0 > 0 {
+                    for (i, ti) in t.iter_mut().enumerate().take(g) {
+                        let d0 = (r + i) * l.y_stride + o;
+                        let d = y.get(d0..d0 + m).ok_or(KernelError::Internal)?;
+                        copy4(ti, d);
                     }
                 }
                 let xs: [&[i8]; 4] = core::array::from_fn(|i| xq[i].get(..n).unwrap_or(&[]));
@@ -224,9 +222,7 @@ pub(super) fn linear_i8<K: DotI8>(
                 for (i, ti) in t.iter().enumerate().take(g) {
                     let d0 = (r + i) * l.y_stride + o;
                     let d = y.get_mut(d0..d0 + m).ok_or(KernelError::Internal)?;
-                    for (dj, tj) in d.iter_mut().zip(ti) {
-                        *dj = *tj;
-                    }
+                    copy4(d, ti);
                 }
                 o += 4;
             }
@@ -236,6 +232,23 @@ pub(super) fn linear_i8<K: DotI8>(
         r += g;
     }
     Ok(())
+}
+
+/// `dst[..] = src[..]` over the shorter length (at most 4): a fixed 4-float move in the
+/// common case, so the driver's output loop makes no library call per group of outputs.
+#[inline(always)]
+fn copy4(dst: &mut [f32], src: &[f32]) {
+    match (
+        <&mut [f32; 4]>::try_from(&mut *dst),
+        <&[f32; 4]>::try_from(src),
+    ) {
+        (Ok(d), Ok(s)) => *d = *s,
+        _ => {
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d = *s;
+            }
+        }
+    }
 }
 
 /// The epilogue's last step for the finished rows `rows` of `y`: `y = t * sw[o] + bias[o]`
@@ -248,13 +261,28 @@ pub(super) fn scale_rows(
     scales: &[f32],
     bias: Option<&[f32]>,
 ) -> Result<(), KernelError> {
+    let sw = scales.get(..l.out).ok_or(KernelError::Internal)?;
+    let b = match bias {
+        Some(b) => Some(b.get(..l.out).ok_or(KernelError::Internal)?),
+        None => None,
+    };
     for r in rows {
         let yr = y
             .get_mut(r * l.y_stride..r * l.y_stride + l.out)
             .ok_or(KernelError::Internal)?;
-        for (o, d) in yr.iter_mut().enumerate() {
-            let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-            *d = *d * scales.get(o).copied().unwrap_or(0.0) + b;
+        // slices of one length, no per-element lookups, so both loops vectorise; without a
+        // bias the `+ 0.0` stays (it turns a `-0.0` product into `+0.0`, as with a zero bias)
+        match b {
+            Some(b) => {
+                for ((d, &s), &bo) in yr.iter_mut().zip(sw).zip(b) {
+                    *d = *d * s + bo;
+                }
+            }
+            None => {
+                for (d, &s) in yr.iter_mut().zip(sw) {
+                    *d = *d * s + 0.0;
+                }
+            }
         }
     }
     Ok(())
