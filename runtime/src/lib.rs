@@ -6,7 +6,7 @@
 //!   `&mut [u8]` arena whose size [`Model::arena_bytes`] computes from the header. Every
 //!   buffer whose size depends on the configuration (activations, caches, the PCT's centre
 //!   index lists) is taken from the arena; the stack holds only fixed-size locals, the
-//!   largest being the PCT's counting-sort buckets (2 KiB), its kNN heap (1 KiB) and
+//!   largest being the PCT's radix-sort buckets (2 KiB), its kNN heap (1 KiB) and
 //!   neighbour list (512 B), and the 1 KiB object feature (the Cortex-M firmware measures
 //!   its whole stack high-water mark, `docs/firmware.md`).
 //! * Bit-reproducible: fixed summation orders, no FMA, software `libm`, counter-based
