@@ -17,16 +17,18 @@
 //! Distractors (and the anchor) that moved more than 1 cm are counted and reported; they
 //! fail the episode only if knocked over or pushed off the table.
 
-use crate::firmware::planner::{Observation, Plan, PlanError, Planner};
+use crate::firmware::planner::{Plan, PlanError, Planner};
 use crate::frames::over_table;
+use crate::kin;
 use crate::rng::Rng;
 use crate::robot::arm::{
     blocking_neighbour, grasp_from_cloud, pick_and_place, Controller, PickPlace, SkillError,
 };
 use crate::robot::execution::{aside_offset, clear_shift, execution_order, planar, ON_TABLE_Z};
-use crate::robot::kin;
-use crate::sim::camera::{capture, object_clouds, Camera, ObjectCloud};
+use crate::sim::camera::{capture, Camera, ObjectCloud};
+use crate::sim::pictures::Pictures;
 use crate::sim::world::{object_tilt, yaw_error, yaw_of, World, DT};
+use crate::task::observation::{observation_rng, observe, world_of, Observation, SCENE_CAMERA};
 use crate::task::scene::{Scenario, StructureKind};
 use crate::task::vocab::Vocab;
 use serde::Serialize;
@@ -98,10 +100,17 @@ impl Default for Config {
             num_pts: 1024,
             criteria: Criteria::Goal,
             band: crate::task::objects::DimBand::Any,
-            cam_width: 320,
-            cam_height: 240,
+            cam_width: SCENE_CAMERA.0,
+            cam_height: SCENE_CAMERA.1,
             original_comparators: false,
         }
+    }
+}
+
+impl Config {
+    /// The scene camera at this configuration's resolution.
+    pub fn scene_camera(&self) -> Camera {
+        Camera::scene(self.cam_width, self.cam_height)
     }
 }
 
@@ -223,48 +232,6 @@ pub fn picture(w: &World, cam: &Camera) -> image::RgbImage {
     })
 }
 
-/// What an episode records for its pictures ([`crate::sim::pictures`]): top-down frames before
-/// and after, the plan's moves as footprints and, with `animate`, animation frames.
-#[derive(Default)]
-pub struct Pictures {
-    /// Record the animation (costs a render per frame).
-    pub animate: bool,
-    pub before: Option<crate::sim::camera::Frame>,
-    pub after: Option<crate::sim::camera::Frame>,
-    pub footprints: Vec<crate::sim::pictures::Footprint>,
-    pub frames: Vec<(image::RgbImage, String)>,
-}
-
-/// What the planner is given: a noisy capture of the scene camera (`cfg`'s resolution, depth
-/// noise drawn from `rng`), per-object clouds of `cfg.num_pts` points and the instruction's
-/// token ids. `gen-data` ([`crate::task::datagen`]) records exactly this.
-pub fn observe(w: &World, s: &Scenario, cfg: &Config, vocab: &Vocab, rng: &mut Rng) -> Observation {
-    let cam = Camera::scene(cfg.cam_width, cfg.cam_height);
-    let fr = capture(w, &cam, Some(rng));
-    let clouds = object_clouds(&fr, w.objects.len(), cfg.num_pts, rng);
-    Observation {
-        clouds,
-        structure_tokens: s.structured.structure_ids(vocab),
-        selection_tokens: s.structured.selection_ids(vocab),
-        text: s.text.clone(),
-    }
-}
-
-/// The random stream of an episode's observations (depth noise, cloud resampling).
-pub fn observation_rng(kind: StructureKind, seed: u64) -> Rng {
-    Rng::derive(seed, 0xca3e_0000 + kind as u64)
-}
-
-/// Builds the world of a scenario (objects at their initial poses, arm at home).
-pub fn world_of(s: &Scenario) -> World {
-    let mut w = World::new(&kin::Q_HOME);
-    for (o, p) in s.objects.iter().zip(&s.initial) {
-        w.add_object(o, *p);
-    }
-    w.run((0.3 / DT) as usize);
-    w
-}
-
 /// Runs one episode with the planner `make_planner` builds for its scenario.
 pub fn run_episode(
     kind: StructureKind,
@@ -311,7 +278,7 @@ fn start(
 ) -> (World, Rng, Observation, Box<dyn Planner>) {
     let w = world_of(s);
     let mut rng = observation_rng(s.instruction.structure.kind, s.seed);
-    let obs = observe(&w, s, cfg, vocab, &mut rng);
+    let obs = observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng);
     let planner = make_planner(s);
     (w, rng, obs, planner)
 }
@@ -511,7 +478,8 @@ pub fn run_scenario(
             // again) when the grasp missed or the object slipped out
             let (mut attempt, mut aside_tried) = (0, false);
             while attempt < 2 {
-                let mut clouds: Vec<ObjectCloud> = observe(&w, s, cfg, vocab, &mut rng).clouds;
+                let mut clouds: Vec<ObjectCloud> =
+                    observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng).clouds;
                 if clouds[mv.object].observed < 20 {
                     let _ = ctl.move_linear(
                         &mut w,
@@ -521,7 +489,8 @@ pub fn run_scenario(
                         0.0,
                         crate::robot::arm::TRANSIT_SPEED,
                     );
-                    clouds = observe(&w, s, cfg, vocab, &mut rng).clouds;
+                    clouds =
+                        observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng).clouds;
                 }
                 let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
                     failures.push(format!("object {} not visible", mv.object));
@@ -644,7 +613,7 @@ pub fn run_scenario(
             ok,
         });
     }
-    let placed: Vec<(&crate::task::objects::ObjectSpec, rapier3d::math::Pose)> = s
+    let placed: Vec<(&crate::sim::body::ObjectSpec, rapier3d::math::Pose)> = s
         .query
         .iter()
         .map(|&i| (&w.objects[i].spec, w.object_pose(i)))

@@ -1,20 +1,33 @@
 //! Host-side simulator for the StructFormer firmware.
 //!
-//! The source is grouped in rooms:
+//! The source is grouped in rooms, in layers: each room imports only from its own layer and
+//! those below it (`tests/layering.rs` checks every `crate::` path outside test modules).
+//! Bottom first:
 //!
-//! - [`sim`]: the physics world, the RGB-D camera and the demo pictures.
-//! - [`robot`]: the Panda's kinematics, its motions and grasps, and plan execution.
-//! - [`task`]: objects, scenes, instructions, success criteria and training data.
-//! - [`firmware`]: the planners, the checked, chunked firmware link and the firmware behind it
-//!   (in-process or on an emulated Cortex-M7).
-//! - [`eval`]: episodes and their results; [`rng`]: the deterministic random numbers;
-//!   [`frames`]: the table-top frame.
+//! 1. Foundations: [`rng`] (the deterministic random numbers), [`frames`] (the table-top
+//!    frame), [`kin`] (the Panda's kinematics and URDF), [`shard`] (slices of a run); above
+//!    them [`sim`], the physics world with the objects it is given ([`sim::body`]), the RGB-D
+//!    camera and the demo pictures.
+//! 2. [`robot`]: the Panda's motions and grasps, and plan execution.
+//! 3. [`task`]: objects, scenes, instructions, what a planner observes of a scene, success
+//!    criteria and training data.
+//! 4. [`firmware`]: the planners, the checked, chunked firmware link and the firmware behind it
+//!    (in-process or on an emulated Cortex-M7).
+//! 5. [`eval`] (episodes and their results) and [`campaign`] (evaluations on many threads
+//!    and machines); on top of everything the command line (`main.rs`) and the other
+//!    binaries (`bin/`).
+//!
+//! A type both sides of a boundary need lives in the lower room: the planner's
+//! [`task::observation::Observation`] is the task's, the demo's
+//! [`sim::pictures::Pictures`] the pictures', not the evaluation's.
 
 pub mod campaign;
 pub mod eval;
 pub mod firmware;
+pub mod kin;
 pub mod rng;
 pub mod robot;
+pub mod shard;
 pub mod sim;
 pub mod task;
 

@@ -2,15 +2,17 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::eval::{
-    episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult, Pictures,
+    episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult,
 };
 use firmware_sim::firmware::link::{
     await_hello, Client, FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport,
 };
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::firmware::planner::{Observation, Oracle, Plan, PlanError, Planner, Target};
+use firmware_sim::firmware::planner::{Oracle, Plan, PlanError, Planner, Target};
 use firmware_sim::firmware::qemu::QemuFirmware;
+use firmware_sim::sim::pictures::Pictures;
 use firmware_sim::task::objects::DimBand;
+use firmware_sim::task::observation::Observation;
 use firmware_sim::task::scene::{Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -163,7 +165,7 @@ enum Cmd {
         /// Run only slice I of N (0-based, e.g. 0/4) of the episodes, to spread one evaluation
         /// over machines; `merge` joins the N --json outputs into the whole run's JSON.
         #[arg(long)]
-        shard: Option<firmware_sim::campaign::Shard>,
+        shard: Option<firmware_sim::shard::Shard>,
     },
     /// Joins the outputs of `--shard I/N` runs (every shard of one run, in any order) into
     /// exactly what the whole run writes: the --json files of `eval` (give --json), or the
@@ -221,7 +223,7 @@ enum Cmd {
         /// Write only slice I of N (0-based, e.g. 0/4) of the data set's files, to spread one
         /// data set over machines; `merge --out` joins the N directories into the whole one.
         #[arg(long)]
-        shard: Option<firmware_sim::campaign::Shard>,
+        shard: Option<firmware_sim::shard::Shard>,
     },
     /// Selection and goal poses for your own segmented scene, printed as JSON: one PLY file
     /// per object (points in the table frame, metres) and a structured instruction.
@@ -763,17 +765,18 @@ fn main() -> ExitCode {
                 _ => StructureKind::ALL[(seed % 4) as usize],
             };
             let s = firmware_sim::task::scene::generate(kind, seed, &vocab, false);
-            let w = firmware_sim::eval::world_of(&s);
+            let w = firmware_sim::task::observation::world_of(&s);
             let cfg = Config {
                 num_pts,
                 ..Default::default()
             };
-            let obs = firmware_sim::eval::observe(
+            let obs = firmware_sim::task::observation::observe(
                 &w,
                 &s,
-                &cfg,
+                &cfg.scene_camera(),
+                cfg.num_pts,
                 &vocab,
-                &mut firmware_sim::eval::observation_rng(kind, seed),
+                &mut firmware_sim::task::observation::observation_rng(kind, seed),
             );
             if let Err(e) = std::fs::create_dir_all(&out) {
                 eprintln!("error: cannot create {}: {e}", out.display());
@@ -823,7 +826,7 @@ fn main() -> ExitCode {
             }
         },
         Cmd::Urdf => {
-            print!("{}", firmware_sim::robot::kin::panda_urdf());
+            print!("{}", firmware_sim::kin::panda_urdf());
             ExitCode::SUCCESS
         }
         Cmd::Demo {

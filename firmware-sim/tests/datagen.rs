@@ -3,13 +3,15 @@
 //! One small dataset (10 scenes over all structures and splits, 2-scene shards) is generated
 //! twice, with 1 and with 2 workers, and shared by the tests.
 
-use firmware_sim::eval::{observation_rng, observe, world_of, Config};
-use firmware_sim::firmware::planner::{move_from_structformer, pose_from12};
-use firmware_sim::sim::world::yaw_of;
+use firmware_sim::firmware::planner::move_from_structformer;
+use firmware_sim::sim::body::{ObjectSpec, Shape};
+use firmware_sim::sim::camera::Camera;
+use firmware_sim::sim::world::{pose_from12, yaw_of};
 use firmware_sim::task::datagen::{
     run, scene_kind, GenConfig, Split, MAX_OBJECTS, REFERENCE_TYPES,
 };
-use firmware_sim::task::objects::{DimBand, ObjectSpec, Shape, CLASSES};
+use firmware_sim::task::objects::{DimBand, CLASSES};
+use firmware_sim::task::observation::{observation_rng, observe, world_of, SCENE_CAMERA};
 use firmware_sim::task::scene::{generate_with, matches_query, Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use rapier3d::math::{Pose, Vector};
@@ -78,7 +80,7 @@ fn three_slices_merged_are_the_whole_data_set() {
     for (i, d) in dirs.iter().enumerate() {
         run(
             &GenConfig {
-                shard: Some(firmware_sim::campaign::Shard { index: i, count: 3 }),
+                shard: Some(firmware_sim::shard::Shard { index: i, count: 3 }),
                 ..config(d.clone(), 2)
             },
             &v,
@@ -329,10 +331,8 @@ fn regenerate(sc: &Scene, v: &Vocab) -> (Scenario, Vec<Pose>) {
     let obs = observe(
         &w,
         &s,
-        &Config {
-            num_pts: NUM_PTS,
-            ..Config::default()
-        },
+        &Camera::scene(SCENE_CAMERA.0, SCENE_CAMERA.1),
+        NUM_PTS,
         v,
         &mut observation_rng(kind, sc.seed),
     );

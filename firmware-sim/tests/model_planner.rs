@@ -3,14 +3,16 @@
 //! scenes. Planning step only (no pick-and-place physics); success is not asserted.
 
 use firmware_proto::link::ReplyBuf;
-use firmware_sim::eval::{world_of, Config};
+use firmware_sim::eval::Config;
 use firmware_sim::firmware::link::{
     decode_replies, run_request, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject,
 };
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::firmware::planner::{Observation, PlanError, Planner, Target};
+use firmware_sim::firmware::planner::{PlanError, Planner, Target};
 use firmware_sim::rng::Rng;
 use firmware_sim::sim::camera::{capture, object_clouds, Camera};
+use firmware_sim::task::observation::world_of;
+use firmware_sim::task::observation::Observation;
 use firmware_sim::task::scene::{generate, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use std::path::Path;

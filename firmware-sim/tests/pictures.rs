@@ -3,10 +3,10 @@
 //! top views, the selected objects outlined, the footprints drawn, the verdict band coloured
 //! by the outcome, and an animation of more than one frame.
 
-use firmware_sim::eval::{run_episode, Config, Pictures};
+use firmware_sim::eval::{run_episode, Config};
 use firmware_sim::firmware::planner::{Oracle, Planner};
 use firmware_sim::sim::camera::SEG_OBJECT0;
-use firmware_sim::sim::pictures::{top_camera, write_all, Captions, TOP_SIZE};
+use firmware_sim::sim::pictures::{top_camera, write_all, Captions, Pictures, TOP_SIZE};
 use firmware_sim::task::scene::{Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 

@@ -3,10 +3,11 @@
 //! for the same clouds behind the link, with the instruction given as words; bad files and
 //! bad words fail with exit status 2 and a message that names them.
 
-use firmware_sim::eval::{observation_rng, observe, world_of, Config};
+use firmware_sim::eval::Config;
 use firmware_sim::firmware::link::LinkPlanner;
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Planner, Target};
+use firmware_sim::task::observation::{observation_rng, observe, world_of};
 use firmware_sim::task::scene::{generate, StructureKind};
 use firmware_sim::task::user_plan::flags_for;
 use firmware_sim::task::vocab::Vocab;
@@ -57,7 +58,14 @@ fn a_scene_saved_as_ply_files_plans_as_the_firmware_does() {
     for (kind, seed) in [(StructureKind::Line, 5u64), (StructureKind::Circle, 4)] {
         let s = generate(kind, seed, &v, false);
         let w = world_of(&s);
-        let obs = observe(&w, &s, &cfg, &v, &mut observation_rng(kind, seed));
+        let obs = observe(
+            &w,
+            &s,
+            &cfg.scene_camera(),
+            cfg.num_pts,
+            &v,
+            &mut observation_rng(kind, seed),
+        );
         let dir = tmp(&format!("scene{seed}"));
         for (i, c) in obs.clouds.iter().enumerate() {
             write_ply(&dir.join(format!("object_{i:02}.ply")), &c.xyz, &c.rgb);

@@ -15,8 +15,9 @@
 //! [`Faulty`] injects link faults (bit flips, dropped bytes, lost, duplicated, truncated and
 //! delayed frames, firmware resets) from a seed, for tests and `--link-faults`.
 
-use crate::firmware::planner::{Move, Observation, Plan, PlanError, Planner, Target};
+use crate::firmware::planner::{Move, Plan, PlanError, Planner, Target};
 use crate::rng::Rng;
+use crate::task::observation::Observation;
 use firmware_proto::frame::{
     chunk, chunks, Deframer, Frame, Hello, Kind, NakCode, MAX_PAYLOAD, MAX_WIRE, VERSION,
 };

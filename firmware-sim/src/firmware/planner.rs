@@ -2,20 +2,10 @@
 //! generator's ground truth; a runtime-backed `model` planner talks to the firmware through
 //! [`crate::firmware::link::LinkPlanner`] (its firmware side implements [`crate::firmware::link::Firmware`]).
 
-use crate::sim::camera::ObjectCloud;
+use crate::task::observation::Observation;
 use crate::task::scene::Scenario;
 use rapier3d::math::{Pose, Rotation, Vector};
 use serde::{Deserialize, Serialize};
-
-/// What the planner sees: one segmented, resampled cloud per object id, and the instruction
-/// as token ids (structure sentence and selection sentence).
-#[derive(Clone, Debug)]
-pub struct Observation {
-    pub clouds: Vec<ObjectCloud>,
-    pub structure_tokens: [u32; 5],
-    pub selection_tokens: [u32; 9],
-    pub text: String,
-}
 
 /// Where a top-down placement puts an object: only a translation and a turn about the
 /// world z axis are possible.
@@ -148,30 +138,6 @@ impl Planner for Oracle {
     fn plan(&mut self, _obs: &Observation) -> Result<Plan, PlanError> {
         Ok(self.plan.clone())
     }
-}
-
-/// A pose in StructFormer's 12 numbers, `x, y, z, R00..R22` (row-major): the inverse of
-/// [`pose_from12`].
-pub fn pose_to12(p: &Pose) -> [f32; 12] {
-    let m = rapier3d::glamx::Mat3::from_quat(p.rotation);
-    let t = p.translation;
-    [
-        t.x, t.y, t.z, m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y,
-        m.x_axis.z, m.y_axis.z, m.z_axis.z,
-    ]
-}
-
-/// A pose as StructFormer writes it: `x, y, z, R00..R22` (row-major).
-pub fn pose_from12(p: &[f32; 12]) -> Pose {
-    let m = rapier3d::glamx::Mat3::from_cols(
-        Vector::new(p[3], p[6], p[9]),
-        Vector::new(p[4], p[7], p[10]),
-        Vector::new(p[5], p[8], p[11]),
-    );
-    Pose::from_parts(
-        Vector::new(p[0], p[1], p[2]),
-        Rotation::from_mat3(&m).normalize(),
-    )
 }
 
 /// Converts a StructFormer prediction for one object (contract §5: the object's points move

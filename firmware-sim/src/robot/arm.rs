@@ -13,7 +13,7 @@
 //! above the target; the grip force ramps down before the fingers open
 //! ([`Controller::release`]).
 
-use crate::robot::kin;
+use crate::kin;
 use crate::sim::tag::ColliderTag;
 use crate::sim::world::{World, DT};
 use log::debug;

@@ -3,9 +3,9 @@
 //! resampled to `num_pts`.
 
 use crate::rng::Rng;
+use crate::sim::body::color_rgb;
 use crate::sim::tag::ColliderTag;
 use crate::sim::world::World;
-use crate::task::objects::color_rgb;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::prelude::*;
 
@@ -253,7 +253,7 @@ pub fn object_clouds(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::kin;
+    use crate::kin;
     use crate::sim::world::pose_xyz_yaw;
 
     #[test]

@@ -3,7 +3,7 @@
 //! arrow to it), the outcome after execution with the verdict, and an animated GIF of the
 //! arm carrying the plan out.
 //!
-//! Everything is drawn from what the episode recorded ([`crate::eval::Pictures`]): rendered
+//! Everything is drawn from what the episode recorded ([`Pictures`]): rendered
 //! frames with their segmentation, and the planner's own clouds moved by its moves, so a
 //! footprint shows exactly where the plan sends the points the firmware saw.
 
@@ -15,6 +15,18 @@ use imageproc::drawing::{draw_filled_circle_mut, draw_polygon_mut, draw_text_mut
 use imageproc::point::Point;
 use rapier3d::math::Vector;
 use std::path::{Path, PathBuf};
+
+/// What an episode records for its pictures (drawn by [`write_all`]): top-down frames before
+/// and after, the plan's moves as footprints and, with `animate`, animation frames.
+#[derive(Default)]
+pub struct Pictures {
+    /// Record the animation (costs a render per frame).
+    pub animate: bool,
+    pub before: Option<Frame>,
+    pub after: Option<Frame>,
+    pub footprints: Vec<Footprint>,
+    pub frames: Vec<(RgbImage, String)>,
+}
 
 /// Side of the top-down pictures (px).
 pub const TOP_SIZE: usize = 800;
@@ -524,11 +536,7 @@ pub fn write_gif(
 
 /// Writes `plan.png`, `result.png`, `summary.png` and (with frames) `execution.gif` into
 /// `out`; returns the paths written.
-pub fn write_all(
-    out: &Path,
-    pics: &crate::eval::Pictures,
-    c: &Captions,
-) -> Result<Vec<PathBuf>, String> {
+pub fn write_all(out: &Path, pics: &Pictures, c: &Captions) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let cam = top_camera(TOP_SIZE);
     let mut written = Vec::new();

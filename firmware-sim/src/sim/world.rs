@@ -7,8 +7,8 @@
 
 use super::contacts::{cylinders::FreshCylinderContacts, pads::PadContactFilter, rolling};
 use super::tag::ColliderTag;
-use crate::robot::kin;
-use crate::task::objects::{material_props, ObjectSpec, Shape};
+use crate::kin;
+use crate::sim::body::{material_props, ObjectSpec, Shape};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
@@ -585,6 +585,30 @@ pub fn m4_to_pose(m: &kin::M4) -> Pose {
     Pose::from_parts(
         Vector::new(m[0][3] as f32, m[1][3] as f32, m[2][3] as f32),
         Rotation::from_mat3(&mat).normalize(),
+    )
+}
+
+/// A pose in StructFormer's 12 numbers, `x, y, z, R00..R22` (row-major): the inverse of
+/// [`pose_from12`].
+pub fn pose_to12(p: &Pose) -> [f32; 12] {
+    let m = Mat3::from_quat(p.rotation);
+    let t = p.translation;
+    [
+        t.x, t.y, t.z, m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y,
+        m.x_axis.z, m.y_axis.z, m.z_axis.z,
+    ]
+}
+
+/// A pose as StructFormer writes it: `x, y, z, R00..R22` (row-major).
+pub fn pose_from12(p: &[f32; 12]) -> Pose {
+    let m = Mat3::from_cols(
+        Vector::new(p[3], p[6], p[9]),
+        Vector::new(p[4], p[7], p[10]),
+        Vector::new(p[5], p[8], p[11]),
+    );
+    Pose::from_parts(
+        Vector::new(p[0], p[1], p[2]),
+        Rotation::from_mat3(&m).normalize(),
     )
 }
 

@@ -24,8 +24,8 @@
 //!
 //! Yaw checks respect an object's symmetry (none for round objects, a half turn for two-fold).
 
+use crate::sim::body::ObjectSpec;
 use crate::sim::world::yaw_of;
-use crate::task::objects::ObjectSpec;
 use crate::task::scene::StructureKind;
 use crate::task::vocab::Vocab;
 use rapier3d::math::Pose;

@@ -4,8 +4,8 @@
 //! Each scene is a [`crate::task::scene::generate_with`] scenario (object dimensions from the
 //! split's [`DimBand`]: train / val draw the lower 80% of every dimension range, test the
 //! upper 20%, so test objects are novel), its world built as the evaluation builds it
-//! ([`crate::eval::world_of`]) and observed as the evaluation observes it
-//! ([`crate::eval::observe`], same camera, noise stream and resampling). Labels are the
+//! ([`crate::task::observation::world_of`]) and observed as the evaluation observes it
+//! ([`crate::task::observation::observe`], same camera, noise stream and resampling). Labels are the
 //! Contract §5 targets that move each query object's observed cloud onto its settled goal.
 //!
 //! Determinism: a scene is a pure function of (seed, split, index); workers take scene
@@ -16,9 +16,10 @@
 //! files (each file a pure function of its scenes) with a manifest of that slice, and
 //! [`merge`] joins the N directories into exactly the directory one run writes.
 
-use crate::eval::{self, Config};
 use crate::rng::Rng;
+use crate::sim::camera::Camera;
 use crate::task::objects::{DimBand, CLASSES};
+use crate::task::observation::{observation_rng, observe, world_of, SCENE_CAMERA};
 use crate::task::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
 use crate::task::vocab::{Vocab, VOCAB_JSON};
 use rapier3d::glamx::{DMat3, DQuat, DVec3, DVec4};
@@ -112,7 +113,7 @@ pub struct GenConfig {
     /// the others are rejected like occluded scenes, so seeds stay a function of the index.
     pub references: Vec<usize>,
     /// Write only this slice of the data set's files (`None`: all of them).
-    pub shard: Option<crate::campaign::Shard>,
+    pub shard: Option<crate::shard::Shard>,
 }
 
 /// Scenes per split, `[train, val, test]`: val and test are rounded shares of `scenes`,
@@ -306,13 +307,16 @@ pub fn try_scene(
     if n > MAX_OBJECTS || s.query.len() > MAX_QUERY || n - s.query.len() > MAX_OTHER {
         return Err(SceneReject::TooMany);
     }
-    let w = eval::world_of(&s);
-    let cfg = Config {
+    let w = world_of(&s);
+    let cam = Camera::scene(SCENE_CAMERA.0, SCENE_CAMERA.1);
+    let obs = observe(
+        &w,
+        &s,
+        &cam,
         num_pts,
-        original_comparators: false,
-        ..Config::default()
-    };
-    let obs = eval::observe(&w, &s, &cfg, vocab, &mut eval::observation_rng(kind, seed));
+        vocab,
+        &mut observation_rng(kind, seed),
+    );
     if obs.clouds.iter().any(|c| c.observed < MIN_OBSERVED) {
         return Err(SceneReject::Occluded);
     }
@@ -759,10 +763,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         classes: &CLASSES,
         references: cfg.references.iter().map(|&i| REFERENCE_TYPES[i]).collect(),
         shard_size: cfg.shard_size,
-        camera: {
-            let c = Config::default();
-            [c.cam_width, c.cam_height]
-        },
+        camera: [SCENE_CAMERA.0, SCENE_CAMERA.1],
         min_observed_pixels: MIN_OBSERVED,
         train_fraction_of_dimension_ranges: crate::task::objects::TRAIN_FRACTION,
         shard: cfg.shard.map(|s| ShardRecord {
@@ -946,7 +947,7 @@ mod tests {
 
     #[test]
     fn pose_to12_inverts_pose_from12() {
-        use crate::firmware::planner::{pose_from12, pose_to12};
+        use crate::sim::world::{pose_from12, pose_to12};
         let p = Pose::from_parts(
             rapier3d::math::Vector::new(0.3, -0.1, 0.05),
             rapier3d::math::Rotation::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.1, -0.2, 1.3),

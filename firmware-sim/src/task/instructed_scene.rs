@@ -6,7 +6,8 @@
 //! the sentence names, validated in the physics engine like the generator's.
 
 use crate::rng::Rng;
-use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS};
+use crate::sim::body::ObjectSpec;
+use crate::task::objects::{self, DimBand, CLASSES, COLORS};
 use crate::task::scene::{
     self, Attr, AttrExt, Cmp, Instruction, LayoutBounds, PropExt, Query, Reject, Scenario,
     StructureKind,

@@ -7,6 +7,7 @@
 //! - [`instructed_scene`]: the scene built for a typed instruction (`demo --instruction`),
 //!   with the defaults it applied; [`instruction_json`]: the JSON form of a parsed English
 //!   instruction (`firmware-sim parse`).
+//! - [`observation`]: the world of a scenario and what a planner observes of it.
 //! - [`vocab`]: the token vocabulary shared with the model.
 //! - [`criteria`]: the placement criteria deciding an episode's success.
 //! - [`datagen`]: `gen-data`, training data in safetensors shards (`DATA.md`).
@@ -18,6 +19,7 @@ pub mod datagen;
 pub mod instructed_scene;
 pub mod instruction_json;
 pub mod objects;
+pub mod observation;
 pub mod ply_scene;
 pub mod scene;
 pub mod user_plan;

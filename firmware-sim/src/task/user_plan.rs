@@ -3,10 +3,10 @@
 //! `docs/contract.md` §6, and the runtime selects the objects and predicts their poses; the
 //! answer is one JSON document (`docs/plan.md`).
 
-use crate::firmware::planner::{move_from_structformer, Target};
 use crate::task::ply_scene::{resample, UserObject};
 use crate::task::scene::{ROT_WORDS, SIZE_WORDS, X_WORDS, Y_WORDS};
 use crate::task::vocab::Vocab;
+use firmware_proto::motion::move_by;
 use serde_json::{json, Value};
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
 
@@ -361,11 +361,8 @@ pub fn plan(
         .enumerate()
         .map(|(k, &q)| {
             let q = q as usize;
-            let mv =
-                move_from_structformer(q, &pose.structure, &pose.objects[k], pose.centroids[k]);
-            let Target::Motion { from, to, yaw } = mv.target else {
-                unreachable!("move_from_structformer gives a motion")
-            };
+            // the firmware's top-down motion for this prediction (host and Cortex-M)
+            let (from, to, yaw) = move_by(&pose.structure, &pose.objects[k], pose.centroids[k]);
             let w = &pose.world[k];
             json!({
                 "order": k,

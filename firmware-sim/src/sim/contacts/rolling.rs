@@ -80,8 +80,8 @@ fn rolling_kick(w_rel: Vector, n: Vector, j: f32) -> Option<(Vector, Vector)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kin;
     use crate::rng::Rng;
-    use crate::robot::kin;
     use crate::sim::world::{World, DT};
     use rapier3d::math::{Pose, Rotation};
     use std::f32::consts::FRAC_PI_2;

@@ -7,10 +7,11 @@
 //! collision-free poses: the paper's time reversal). This module holds the structure
 //! parameters, the [`Scenario`] and its generation from a seed.
 
+use crate::kin;
 use crate::rng::Rng;
-use crate::robot::kin;
+use crate::sim::body::ObjectSpec;
 use crate::sim::world::{pose_xyz_yaw, tilt_of, World};
-use crate::task::objects::{self, DimBand, ObjectSpec, CLASSES, COLORS, MATERIALS};
+use crate::task::objects::{self, DimBand, CLASSES, COLORS, MATERIALS};
 use crate::task::vocab::Vocab;
 use rapier3d::math::Pose;
 use serde::{Deserialize, Serialize};

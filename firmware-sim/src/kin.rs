@@ -418,7 +418,7 @@ pub fn panda_urdf() -> String {
 }
 
 /// The committed URDF.
-pub const PANDA_URDF: &str = include_str!("../../assets/panda.urdf");
+pub const PANDA_URDF: &str = include_str!("../assets/panda.urdf");
 
 #[cfg(test)]
 mod tests {
