@@ -84,204 +84,25 @@ struct ModelArgs {
 #[derive(Subcommand)]
 enum Cmd {
     /// One episode: prints the instruction, selection, poses and verdict; writes pictures.
-    Demo {
-        /// An English instruction (see `firmware-sim parse --help`): parsed, then carried out in
-        /// a scene built for it (seeded by --seed); the defaults for what it leaves open are
-        /// printed. E.g. "put all the blue things in a line on the left".
-        #[arg(long)]
-        instruction: Option<String>,
-        /// Scene seed (the `seed` of an episode in an eval JSON reproduces that episode).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Structure (default: the instruction's, else chosen by the seed).
-        #[arg(long, value_enum)]
-        structure: Option<StructureArg>,
-        /// Directory for the pictures: plan.png (the plan over the scene before execution),
-        /// result.png (after, with the verdict), summary.png (both) and execution.gif.
-        #[arg(long, default_value = "demo_out")]
-        out: PathBuf,
-        /// Skip the animated GIF of the arm (rendering its frames adds a few seconds).
-        #[arg(long)]
-        no_gif: bool,
-        /// `model` (structformer-runtime behind the firmware link; the shipped
-        /// models/default.sfw unless --model is given) or `oracle` (the generator's goals).
-        #[arg(long, value_enum, default_value = "model")]
-        planner: PlannerArg,
-        #[command(flatten)]
-        fw: ModelArgs,
-        /// Placement criteria deciding success: `goal` (each object at the generator's goal;
-        /// default for the oracle) or `instruction` (the instructed structure to the resolution
-        /// of its tokens; default for the model). Both are always reported.
-        #[arg(long, value_enum)]
-        criteria: Option<CriteriaArg>,
-        /// Object dimensions: `any` (full ranges), `train` (the 80% training bands) or
-        /// `test` (the held-out 20%: the novel objects of gen-data's test split).
-        #[arg(long, value_enum, default_value = "any")]
-        objects: BandArg,
-    },
+    Demo(DemoArgs),
     /// Evaluation over many episodes with a JSON summary.
-    Eval {
-        #[arg(long, value_enum)]
-        planner: PlannerArg,
-        #[command(flatten)]
-        fw: ModelArgs,
-        #[arg(long, value_enum, default_value = "all")]
-        structure: StructureArg,
-        #[arg(long, default_value_t = 20)]
-        episodes: u64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// Placement criteria deciding success (see `demo --help`).
-        #[arg(long, value_enum)]
-        criteria: Option<CriteriaArg>,
-        /// Object dimensions: `any` (full ranges), `train` (the 80% training bands) or
-        /// `test` (the held-out 20%: the novel objects of gen-data's test split).
-        #[arg(long, value_enum, default_value = "any")]
-        objects: BandArg,
-        /// Map comparators to `type:MASK` as the original tokenizer does.
-        #[arg(long)]
-        original_comparators: bool,
-        /// Evaluate one English instruction: every episode builds a scene for it (as
-        /// `demo --instruction` does) from the episode's seed; --structure is then ignored.
-        #[arg(long)]
-        instruction: Option<String>,
-        /// Run only these episodes (0-based indices below --episodes, comma-separated) of
-        /// each structure, with the scenes and observations they have in the whole run: to
-        /// re-run chosen episodes of an earlier evaluation in another mode.
-        #[arg(long, value_delimiter = ',')]
-        only: Vec<u64>,
-        /// With --best-of: plan every episode without carrying it out, and print per
-        /// structure the episodes where the critic chose a sample over the deterministic
-        /// plan, as an --only list. The others execute the deterministic plan, so they equal
-        /// the B = 1 run's episodes (`scripts/compare_evals.py` checks this on full runs).
-        #[arg(long)]
-        choices: bool,
-        /// Episodes run at once, each on its own thread with its own planner (default: every
-        /// core). The JSON is the same whatever the number, wall-clock times aside.
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// Run only slice I of N (0-based, e.g. 0/4) of the episodes, to spread one evaluation
-        /// over machines; `merge` joins the N --json outputs into the whole run's JSON.
-        #[arg(long)]
-        shard: Option<firmware_sim::shard::Shard>,
-    },
+    Eval(EvalArgs),
     /// Joins the outputs of `--shard I/N` runs (every shard of one run, in any order) into
     /// exactly what the whole run writes: the --json files of `eval` (give --json), or the
     /// directories of `gen-data` (give --out).
-    Merge {
-        /// The shards' JSON files (eval) or directories (gen-data).
-        #[arg(required = true)]
-        inputs: Vec<PathBuf>,
-        /// Where to write the merged evaluation JSON.
-        #[arg(long, required_unless_present = "out", conflicts_with = "out")]
-        json: Option<PathBuf>,
-        /// Where to write the merged data set (must be empty or absent unless --force).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Overwrite the data set files of a non-empty --out.
-        #[arg(long)]
-        force: bool,
-    },
+    Merge(MergeArgs),
     /// Training data for StructFormer: safetensors shards of observed scenes, each labelled
     /// with the objects the instruction names and their goal poses in the structure's frame
     /// (format: firmware-sim/DATA.md).
-    GenData {
-        #[arg(long, value_enum)]
-        structure: StructureArg,
-        /// Total scenes over all splits (and structures: `all` takes them round-robin).
-        #[arg(long)]
-        scenes: usize,
-        #[arg(long)]
-        seed: u64,
-        /// Output directory (must be empty or absent unless --force).
-        #[arg(long)]
-        out: PathBuf,
-        /// Points per object cloud.
-        #[arg(long, default_value_t = 512)]
-        num_pts: usize,
-        /// Share of the scenes in the validation split (objects from the training dimension band).
-        #[arg(long, default_value_t = 0.1)]
-        val_frac: f64,
-        /// Share of the scenes in the test split (novel objects: the upper 20% of every dimension range).
-        #[arg(long, default_value_t = 0.1)]
-        test_frac: f64,
-        /// Scenes per shard file.
-        #[arg(long, default_value_t = 256)]
-        shard_size: usize,
-        /// Worker threads (default: every core; the output does not depend on it).
-        #[arg(long, default_value_t = firmware_sim::campaign::default_jobs())]
-        jobs: usize,
-        /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
-        #[arg(long)]
-        force: bool,
-        /// Keep only scenes of these reference types (comma-separated); default all. Extra data
-        /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
-        #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::task::datagen::REFERENCE_TYPES))]
-        reference: Vec<String>,
-        /// Write only slice I of N (0-based, e.g. 0/4) of the data set's files, to spread one
-        /// data set over machines; `merge --out` joins the N directories into the whole one.
-        #[arg(long)]
-        shard: Option<firmware_sim::shard::Shard>,
-    },
+    GenData(GenDataArgs),
     /// Selection and goal poses for your own segmented scene, printed as JSON: one PLY file
     /// per object (points in the table frame, metres) and a structured instruction.
     /// Format and output: docs/plan.md. Example:
     /// `plan scene/ --shape circle --size large --select color:blue`
-    Plan {
-        /// A directory of .ply files (read in file-name order) or the object files themselves.
-        #[arg(required = true)]
-        scene: Vec<PathBuf>,
-        /// The instruction in English (as `parse` reads it), instead of the flags below, e.g.
-        /// "put the blue objects in a large circle on the left".
-        #[arg(long, conflicts_with_all = ["shape", "size", "x", "y", "facing", "select", "anchor"])]
-        instruction: Option<String>,
-        /// circle, line, tower or dinner (the table setting).
-        #[arg(long, required_unless_present = "instruction")]
-        shape: Option<String>,
-        /// small, medium or large (circles and lines; default medium).
-        #[arg(long)]
-        size: Option<String>,
-        /// Where along x, away from the robot: bottom, middle or top (default middle).
-        #[arg(long)]
-        x: Option<String>,
-        /// Where along y: right, center or left (default center).
-        #[arg(long)]
-        y: Option<String>,
-        /// north, east, south or west (default north).
-        #[arg(long)]
-        facing: Option<String>,
-        /// The objects to move: color:blue, material:metal, class:Mug; same:color,
-        /// same:material, same:class; height:greater|less|equal, volume:greater|less|equal.
-        #[arg(long, required_unless_present = "instruction")]
-        select: Option<String>,
-        /// The anchor of same: and comparisons, by any of class, color, material
-        /// (comma-separated, e.g. class:Mug,color:red).
-        #[arg(long, value_delimiter = ',')]
-        anchor: Vec<String>,
-        /// Model file (default: models/default.sfw).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Seed of the resampling of each cloud to the model's point count.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
+    Plan(PlanArgs),
     /// Writes a simulated scene as one PLY file per object (what `plan` reads) and prints
     /// the `plan` command for its instruction: a sample of the format to start from.
-    ExportScene {
-        /// Scene seed (as `demo --seed`; the structure follows from it unless --structure).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long, value_enum)]
-        structure: Option<StructureArg>,
-        /// Output directory (created).
-        #[arg(long)]
-        out: PathBuf,
-        /// Points per object (the shipped model takes 512; other counts are resampled).
-        #[arg(long, default_value_t = 512)]
-        num_pts: usize,
-    },
+    ExportScene(ExportSceneArgs),
     /// Prints the Panda URDF generated from the modified-DH parameters.
     Urdf,
     /// Parses an English instruction and prints its structured fields as one JSON object:
@@ -292,10 +113,212 @@ enum Cmd {
     #[command(
         after_help = "What it understands (words, bins, defaults): docs/instructions.md\n\nExamples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\""
     )]
-    Parse {
-        /// The instruction (quote it).
-        text: String,
-    },
+    Parse(ParseArgs),
+}
+
+// The arguments of each subcommand, one struct each (its help is the doc comment of its
+// variant of `Cmd`).
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// An English instruction (see `firmware-sim parse --help`): parsed, then carried out in
+    /// a scene built for it (seeded by --seed); the defaults for what it leaves open are
+    /// printed. E.g. "put all the blue things in a line on the left".
+    #[arg(long)]
+    instruction: Option<String>,
+    /// Scene seed (the `seed` of an episode in an eval JSON reproduces that episode).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Structure (default: the instruction's, else chosen by the seed).
+    #[arg(long, value_enum)]
+    structure: Option<StructureArg>,
+    /// Directory for the pictures: plan.png (the plan over the scene before execution),
+    /// result.png (after, with the verdict), summary.png (both) and execution.gif.
+    #[arg(long, default_value = "demo_out")]
+    out: PathBuf,
+    /// Skip the animated GIF of the arm (rendering its frames adds a few seconds).
+    #[arg(long)]
+    no_gif: bool,
+    /// `model` (structformer-runtime behind the firmware link; the shipped
+    /// models/default.sfw unless --model is given) or `oracle` (the generator's goals).
+    #[arg(long, value_enum, default_value = "model")]
+    planner: PlannerArg,
+    #[command(flatten)]
+    fw: ModelArgs,
+    /// Placement criteria deciding success: `goal` (each object at the generator's goal;
+    /// default for the oracle) or `instruction` (the instructed structure to the resolution
+    /// of its tokens; default for the model). Both are always reported.
+    #[arg(long, value_enum)]
+    criteria: Option<CriteriaArg>,
+    /// Object dimensions: `any` (full ranges), `train` (the 80% training bands) or
+    /// `test` (the held-out 20%: the novel objects of gen-data's test split).
+    #[arg(long, value_enum, default_value = "any")]
+    objects: BandArg,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    #[arg(long, value_enum)]
+    planner: PlannerArg,
+    #[command(flatten)]
+    fw: ModelArgs,
+    #[arg(long, value_enum, default_value = "all")]
+    structure: StructureArg,
+    #[arg(long, default_value_t = 20)]
+    episodes: u64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Placement criteria deciding success (see `demo --help`).
+    #[arg(long, value_enum)]
+    criteria: Option<CriteriaArg>,
+    /// Object dimensions: `any` (full ranges), `train` (the 80% training bands) or
+    /// `test` (the held-out 20%: the novel objects of gen-data's test split).
+    #[arg(long, value_enum, default_value = "any")]
+    objects: BandArg,
+    /// Map comparators to `type:MASK` as the original tokenizer does.
+    #[arg(long)]
+    original_comparators: bool,
+    /// Evaluate one English instruction: every episode builds a scene for it (as
+    /// `demo --instruction` does) from the episode's seed; --structure is then ignored.
+    #[arg(long)]
+    instruction: Option<String>,
+    /// Run only these episodes (0-based indices below --episodes, comma-separated) of
+    /// each structure, with the scenes and observations they have in the whole run: to
+    /// re-run chosen episodes of an earlier evaluation in another mode.
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<u64>,
+    /// With --best-of: plan every episode without carrying it out, and print per
+    /// structure the episodes where the critic chose a sample over the deterministic
+    /// plan, as an --only list. The others execute the deterministic plan, so they equal
+    /// the B = 1 run's episodes (`scripts/compare_evals.py` checks this on full runs).
+    #[arg(long)]
+    choices: bool,
+    /// Episodes run at once, each on its own thread with its own planner (default: every
+    /// core). The JSON is the same whatever the number, wall-clock times aside.
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run only slice I of N (0-based, e.g. 0/4) of the episodes, to spread one evaluation
+    /// over machines; `merge` joins the N --json outputs into the whole run's JSON.
+    #[arg(long)]
+    shard: Option<firmware_sim::shard::Shard>,
+}
+
+#[derive(clap::Args)]
+struct MergeArgs {
+    /// The shards' JSON files (eval) or directories (gen-data).
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// Where to write the merged evaluation JSON.
+    #[arg(long, required_unless_present = "out", conflicts_with = "out")]
+    json: Option<PathBuf>,
+    /// Where to write the merged data set (must be empty or absent unless --force).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Overwrite the data set files of a non-empty --out.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(clap::Args)]
+struct GenDataArgs {
+    #[arg(long, value_enum)]
+    structure: StructureArg,
+    /// Total scenes over all splits (and structures: `all` takes them round-robin).
+    #[arg(long)]
+    scenes: usize,
+    #[arg(long)]
+    seed: u64,
+    /// Output directory (must be empty or absent unless --force).
+    #[arg(long)]
+    out: PathBuf,
+    /// Points per object cloud.
+    #[arg(long, default_value_t = 512)]
+    num_pts: usize,
+    /// Share of the scenes in the validation split (objects from the training dimension band).
+    #[arg(long, default_value_t = 0.1)]
+    val_frac: f64,
+    /// Share of the scenes in the test split (novel objects: the upper 20% of every dimension range).
+    #[arg(long, default_value_t = 0.1)]
+    test_frac: f64,
+    /// Scenes per shard file.
+    #[arg(long, default_value_t = 256)]
+    shard_size: usize,
+    /// Worker threads (default: every core; the output does not depend on it).
+    #[arg(long, default_value_t = firmware_sim::campaign::default_jobs())]
+    jobs: usize,
+    /// Overwrite the dataset files (manifest, vocabulary, split directories) of a non-empty --out.
+    #[arg(long)]
+    force: bool,
+    /// Keep only scenes of these reference types (comma-separated); default all. Extra data
+    /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
+    #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::task::datagen::REFERENCE_TYPES))]
+    reference: Vec<String>,
+    /// Write only slice I of N (0-based, e.g. 0/4) of the data set's files, to spread one
+    /// data set over machines; `merge --out` joins the N directories into the whole one.
+    #[arg(long)]
+    shard: Option<firmware_sim::shard::Shard>,
+}
+
+#[derive(clap::Args)]
+struct PlanArgs {
+    /// A directory of .ply files (read in file-name order) or the object files themselves.
+    #[arg(required = true)]
+    scene: Vec<PathBuf>,
+    /// The instruction in English (as `parse` reads it), instead of the flags below, e.g.
+    /// "put the blue objects in a large circle on the left".
+    #[arg(long, conflicts_with_all = ["shape", "size", "x", "y", "facing", "select", "anchor"])]
+    instruction: Option<String>,
+    /// circle, line, tower or dinner (the table setting).
+    #[arg(long, required_unless_present = "instruction")]
+    shape: Option<String>,
+    /// small, medium or large (circles and lines; default medium).
+    #[arg(long)]
+    size: Option<String>,
+    /// Where along x, away from the robot: bottom, middle or top (default middle).
+    #[arg(long)]
+    x: Option<String>,
+    /// Where along y: right, center or left (default center).
+    #[arg(long)]
+    y: Option<String>,
+    /// north, east, south or west (default north).
+    #[arg(long)]
+    facing: Option<String>,
+    /// The objects to move: color:blue, material:metal, class:Mug; same:color,
+    /// same:material, same:class; height:greater|less|equal, volume:greater|less|equal.
+    #[arg(long, required_unless_present = "instruction")]
+    select: Option<String>,
+    /// The anchor of same: and comparisons, by any of class, color, material
+    /// (comma-separated, e.g. class:Mug,color:red).
+    #[arg(long, value_delimiter = ',')]
+    anchor: Vec<String>,
+    /// Model file (default: models/default.sfw).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Seed of the resampling of each cloud to the model's point count.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(clap::Args)]
+struct ExportSceneArgs {
+    /// Scene seed (as `demo --seed`; the structure follows from it unless --structure).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, value_enum)]
+    structure: Option<StructureArg>,
+    /// Output directory (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Points per object (the shipped model takes 512; other counts are resampled).
+    #[arg(long, default_value_t = 512)]
+    num_pts: usize,
+}
+
+#[derive(clap::Args)]
+struct ParseArgs {
+    /// The instruction (quote it).
+    text: String,
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq)]
@@ -627,594 +650,632 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
     );
 }
 
+/// Parses the command line and runs the subcommand.
 fn main() -> ExitCode {
     // RUST_LOG=firmware_sim=debug for the arm's grasp traces
     env_logger::init();
     let cli = Cli::parse();
     let vocab = Vocab::project();
     match cli.cmd {
-        Cmd::GenData {
-            structure,
-            scenes,
-            seed,
-            out,
-            num_pts,
-            val_frac,
-            test_frac,
-            shard_size,
-            jobs,
-            force,
-            reference,
-            shard,
-        } => {
-            // clap checked the names
-            let references: Vec<usize> = reference
-                .iter()
-                .filter_map(|r| {
-                    firmware_sim::task::datagen::REFERENCE_TYPES
-                        .iter()
-                        .position(|t| t == r)
-                })
-                .collect();
-            let structures = match structure {
-                StructureArg::All => StructureKind::ALL.to_vec(),
-                StructureArg::Circle => vec![StructureKind::Circle],
-                StructureArg::Line => vec![StructureKind::Line],
-                StructureArg::Tower => vec![StructureKind::Tower],
-                StructureArg::Dinner => vec![StructureKind::Dinner],
-            };
-            let cfg = firmware_sim::task::datagen::GenConfig {
-                structures,
-                scenes,
-                seed,
-                out: out.clone(),
-                num_pts,
-                val_frac,
-                test_frac,
-                shard_size,
-                jobs,
-                force,
-                progress: true,
-                references,
-                shard,
-            };
-            match firmware_sim::task::datagen::run(&cfg, &vocab) {
-                Ok(s) => {
-                    for (name, sp) in &s.manifest.splits {
-                        println!(
-                            "{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}",
-                            sp.scenes, sp.shards, sp.rejects, sp.per_structure
-                        );
-                    }
-                    // a --shard run writes its slice of the scenes
-                    let scenes: usize = s.manifest.splits.values().map(|sp| sp.scenes).sum();
-                    println!(
-                        "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) in {}",
-                        scenes,
-                        s.seconds,
-                        scenes as f64 / s.seconds.max(1e-9),
-                        s.bytes,
-                        s.bytes as f64 / scenes.max(1) as f64,
-                        out.display()
-                    );
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            }
+        Cmd::Demo(args) => demo(args, &vocab),
+        Cmd::Eval(args) => eval(args, &vocab),
+        Cmd::Merge(args) => merge(args),
+        Cmd::GenData(args) => gen_data(args, &vocab),
+        Cmd::Plan(args) => plan(args, &vocab),
+        Cmd::ExportScene(args) => export_scene(args, &vocab),
+        Cmd::Urdf => urdf(),
+        Cmd::Parse(args) => parse(args),
+    }
+}
+
+/// `demo`: one episode, its account printed and its pictures written.
+fn demo(args: DemoArgs, vocab: &Vocab) -> ExitCode {
+    let DemoArgs {
+        instruction,
+        seed,
+        structure,
+        out,
+        no_gif,
+        planner,
+        fw,
+        criteria,
+        objects,
+    } = args;
+    let (mut mk, num_pts) = match make_planner(planner, &fw) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
         }
-        Cmd::Plan {
-            scene,
-            instruction,
-            shape,
-            size,
-            x,
-            y,
-            facing,
-            select,
-            anchor,
-            model,
-            seed,
-        } => {
-            let result = (|| -> Result<serde_json::Value, String> {
-                let ins = match instruction {
-                    Some(text) => {
-                        firmware_sim::task::user_plan::PlanInstruction::from_english(&text)?
-                    }
-                    // clap requires both without --instruction
-                    None => firmware_sim::task::user_plan::PlanInstruction {
-                        shape: shape.unwrap_or_default(),
-                        size,
-                        x,
-                        y,
-                        facing,
-                        select: select.unwrap_or_default(),
-                        anchor,
-                    },
-                };
-                let tokens = ins.tokens(&vocab)?;
-                let objects =
-                    firmware_sim::task::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
-                let bytes = ModelBytes::read(&model_path(&model)?)?;
-                firmware_sim::task::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
-            })();
-            match result {
-                Ok(doc) => {
-                    println!("{}", serde_json::to_string_pretty(&doc).expect("json"));
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            }
-        }
-        Cmd::ExportScene {
-            seed,
-            structure,
-            out,
-            num_pts,
-        } => {
-            let kind = match structure {
-                Some(StructureArg::Circle) => StructureKind::Circle,
-                Some(StructureArg::Line) => StructureKind::Line,
-                Some(StructureArg::Tower) => StructureKind::Tower,
-                Some(StructureArg::Dinner) => StructureKind::Dinner,
-                _ => StructureKind::ALL[(seed % 4) as usize],
-            };
-            let s = firmware_sim::task::scene::generate(kind, seed, &vocab, false);
-            let w = firmware_sim::task::observation::world_of(&s);
-            let cfg = Config {
-                num_pts,
-                ..Default::default()
-            };
-            let obs = firmware_sim::task::observation::observe(
-                &w,
-                &s,
-                &cfg.scene_camera(),
-                cfg.num_pts,
-                &vocab,
-                &mut firmware_sim::task::observation::observation_rng(kind, seed),
-            );
-            if let Err(e) = std::fs::create_dir_all(&out) {
-                eprintln!("error: cannot create {}: {e}", out.display());
-                return ExitCode::from(2);
-            }
-            for (i, c) in obs
-                .clouds
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| !c.xyz.is_empty())
-            {
-                let p = out.join(format!("object_{i:02}.ply"));
-                if let Err(e) = firmware_sim::task::ply_scene::write_object(&p, &c.xyz, &c.rgb) {
-                    eprintln!("error: cannot write {}: {e}", p.display());
-                    return ExitCode::from(2);
-                }
-                let o = &s.objects[i];
-                println!(
-                    "{}: {} {} {}{}",
-                    p.display(),
-                    o.color,
-                    o.material,
-                    o.class,
-                    if s.query.contains(&i) {
-                        " (to move)"
-                    } else {
-                        ""
-                    }
-                );
-            }
-            println!("instruction: {}", s.text);
-            println!(
-                "plan it: cargo run --release -p firmware-sim -- plan {} {}",
-                out.display(),
-                firmware_sim::task::user_plan::flags_for(&s.structured.selection).join(" ")
-            );
-            ExitCode::SUCCESS
-        }
-        Cmd::Parse { text } => match structformer_runtime::language::parse(&text) {
-            Ok(p) => {
-                println!("{}", firmware_sim::task::instruction_json::to_json(&p));
-                ExitCode::SUCCESS
-            }
+    };
+    let forced = match structure {
+        Some(StructureArg::Circle) => Some(StructureKind::Circle),
+        Some(StructureArg::Line) => Some(StructureKind::Line),
+        Some(StructureArg::Tower) => Some(StructureKind::Tower),
+        Some(StructureArg::Dinner) => Some(StructureKind::Dinner),
+        _ => None,
+    };
+    let mut pics = Pictures {
+        animate: !no_gif,
+        ..Default::default()
+    };
+    let cfg = Config {
+        num_pts,
+        criteria: criteria_for(criteria, planner),
+        band: band_of(objects),
+        ..Default::default()
+    };
+    let r = match &instruction {
+        Some(t) => match instructed_scenario(t, forced, seed, &cfg, vocab) {
+            Ok(sc) => run_scenario(
+                &sc,
+                std::time::Instant::now(),
+                &cfg,
+                vocab,
+                &mut *mk,
+                Some(&mut pics),
+            ),
             Err(e) => {
                 eprintln!("error: {e}");
-                ExitCode::from(2)
+                return ExitCode::from(2);
             }
         },
-        Cmd::Urdf => {
-            print!("{}", firmware_sim::kin::panda_urdf());
-            ExitCode::SUCCESS
+        None => {
+            let kind = forced.unwrap_or(StructureKind::ALL[(seed % 4) as usize]);
+            run_episode(kind, seed, &cfg, vocab, &mut *mk, Some(&mut pics))
         }
-        Cmd::Demo {
-            instruction,
-            seed,
-            structure,
-            out,
-            no_gif,
-            planner,
-            fw,
-            criteria,
-            objects,
-        } => {
-            let (mut mk, num_pts) = match make_planner(planner, &fw) {
-                Ok(m) => m,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let forced = match structure {
-                Some(StructureArg::Circle) => Some(StructureKind::Circle),
-                Some(StructureArg::Line) => Some(StructureKind::Line),
-                Some(StructureArg::Tower) => Some(StructureKind::Tower),
-                Some(StructureArg::Dinner) => Some(StructureKind::Dinner),
-                _ => None,
-            };
-            let mut pics = Pictures {
-                animate: !no_gif,
-                ..Default::default()
-            };
-            let cfg = Config {
-                num_pts,
-                criteria: criteria_for(criteria, planner),
-                band: band_of(objects),
-                ..Default::default()
-            };
-            let r = match &instruction {
-                Some(t) => match instructed_scenario(t, forced, seed, &cfg, &vocab) {
-                    Ok(sc) => run_scenario(
-                        &sc,
-                        std::time::Instant::now(),
+    };
+    print_result(&r, cfg.criteria);
+    let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
+    let captions = firmware_sim::sim::pictures::Captions {
+        instruction: &r.instruction,
+        tokens: &tokens,
+        success: r.success,
+        reasons: &r.failures,
+    };
+    match firmware_sim::sim::pictures::write_all(&out, &pics, &captions) {
+        Ok(paths) => println!(
+            "pictures: {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    // a structure not built is a result, not an error: the verdict above says which
+    ExitCode::SUCCESS
+}
+
+/// `eval`: many episodes (or, with --choices, only their plans), a summary per structure
+/// and the JSON document.
+fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
+    let EvalArgs {
+        planner,
+        fw,
+        structure,
+        episodes,
+        seed,
+        json,
+        criteria,
+        objects,
+        original_comparators,
+        instruction,
+        only,
+        choices,
+        jobs,
+        shard,
+    } = args;
+    let parsed = match instruction
+        .as_deref()
+        .map(structformer_runtime::language::parse)
+        .transpose()
+    {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: cannot parse the instruction: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let (mut mk, num_pts) = match make_planner(planner, &fw) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let kinds: Vec<StructureKind> = match structure {
+        _ if parsed.is_some() => vec![StructureKind::Circle], // one run of instructed episodes
+        StructureArg::All => StructureKind::ALL.to_vec(),
+        StructureArg::Circle => vec![StructureKind::Circle],
+        StructureArg::Line => vec![StructureKind::Line],
+        StructureArg::Tower => vec![StructureKind::Tower],
+        StructureArg::Dinner => vec![StructureKind::Dinner],
+    };
+    let cfg = Config {
+        num_pts,
+        criteria: criteria_for(criteria, planner),
+        band: band_of(objects),
+        original_comparators,
+        ..Default::default()
+    };
+    if let Some(k) = only.iter().find(|&&k| k >= episodes) {
+        eprintln!("error: --only {k}: episodes are 0..{episodes}");
+        return ExitCode::from(2);
+    }
+    let chosen: Vec<u64> = (0..episodes)
+        .filter(|k| only.is_empty() || only.contains(k))
+        .collect();
+    if choices {
+        if planner != PlannerArg::Model || fw.best_of.is_none() || parsed.is_some() {
+            eprintln!(
+                "error: --choices needs --planner model and --best-of, without --instruction"
+            );
+            return ExitCode::from(2);
+        }
+        for &kind in &kinds {
+            let switched: Vec<String> = chosen
+                .iter()
+                .filter(|&&k| {
+                    match firmware_sim::eval::plan_choice(
+                        kind,
+                        episode_seed(seed, k),
                         &cfg,
-                        &vocab,
+                        vocab,
                         &mut *mk,
-                        Some(&mut pics),
-                    ),
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::from(2);
+                    ) {
+                        Ok(choice) => choice.is_some_and(|c| c != 0),
+                        // listed, so that it is run: a failed plan is not the
+                        // deterministic run's episode
+                        Err(e) => {
+                            eprintln!("{} episode {k}: planner: {e}", kind.name());
+                            true
+                        }
                     }
-                },
-                None => {
-                    let kind = forced.unwrap_or(StructureKind::ALL[(seed % 4) as usize]);
-                    run_episode(kind, seed, &cfg, &vocab, &mut *mk, Some(&mut pics))
-                }
-            };
-            print_result(&r, cfg.criteria);
-            let tokens = format!("tokens: {}", r.selection_tokens.join(" "));
-            let captions = firmware_sim::sim::pictures::Captions {
-                instruction: &r.instruction,
-                tokens: &tokens,
-                success: r.success,
-                reasons: &r.failures,
-            };
-            match firmware_sim::sim::pictures::write_all(&out, &pics, &captions) {
-                Ok(paths) => println!(
-                    "pictures: {}",
-                    paths
-                        .iter()
-                        .map(|p| p.display().to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::FAILURE;
-                }
-            }
-            // a structure not built is a result, not an error: the verdict above says which
-            ExitCode::SUCCESS
-        }
-        Cmd::Merge {
-            inputs,
-            out: Some(out),
-            force,
-            ..
-        } => match firmware_sim::task::datagen::merge(&inputs, &out, force) {
-            Ok(m) => {
-                let scenes: u64 = ["train", "val", "test"]
-                    .iter()
-                    .map(|s| m["splits"][s]["scenes"].as_u64().unwrap_or(0))
-                    .sum();
-                println!(
-                    "merged {} shards: {scenes} scenes in {}",
-                    inputs.len(),
-                    out.display()
-                );
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
-        },
-        Cmd::Merge { inputs, json, .. } => {
-            // clap requires --json without --out
-            let json = json.unwrap_or_default();
-            let docs: Result<Vec<serde_json::Value>, String> = inputs
-                .iter()
-                .map(|p| {
-                    std::fs::read(p)
-                        .map_err(|e| format!("{}: {e}", p.display()))
-                        .and_then(|b| {
-                            serde_json::from_slice(&b)
-                                .map_err(|e| format!("{}: not JSON: {e}", p.display()))
-                        })
                 })
+                .map(|k| k.to_string())
                 .collect();
-            match docs.and_then(|d| firmware_sim::campaign::merge(&d)) {
-                Ok(doc) => {
-                    let n = doc["episodes"].as_array().map_or(0, Vec::len);
-                    let ok = doc["episodes"]
-                        .as_array()
-                        .into_iter()
-                        .flatten()
-                        .filter(|e| e["success"] == true)
-                        .count();
-                    println!(
-                        "merged {} shards: {ok}/{n} episodes succeeded",
-                        inputs.len()
-                    );
-                    if let Err(e) =
-                        std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json"))
-                    {
-                        eprintln!("error: cannot write {}: {e}", json.display());
-                        return ExitCode::FAILURE;
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            }
-        }
-        Cmd::Eval {
-            planner,
-            fw,
-            structure,
-            episodes,
-            seed,
-            json,
-            criteria,
-            objects,
-            original_comparators,
-            instruction,
-            only,
-            choices,
-            jobs,
-            shard,
-        } => {
-            let parsed = match instruction
-                .as_deref()
-                .map(structformer_runtime::language::parse)
-                .transpose()
-            {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("error: cannot parse the instruction: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let (mut mk, num_pts) = match make_planner(planner, &fw) {
-                Ok(m) => m,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let kinds: Vec<StructureKind> = match structure {
-                _ if parsed.is_some() => vec![StructureKind::Circle], // one run of instructed episodes
-                StructureArg::All => StructureKind::ALL.to_vec(),
-                StructureArg::Circle => vec![StructureKind::Circle],
-                StructureArg::Line => vec![StructureKind::Line],
-                StructureArg::Tower => vec![StructureKind::Tower],
-                StructureArg::Dinner => vec![StructureKind::Dinner],
-            };
-            let cfg = Config {
-                num_pts,
-                criteria: criteria_for(criteria, planner),
-                band: band_of(objects),
-                original_comparators,
-                ..Default::default()
-            };
-            if let Some(k) = only.iter().find(|&&k| k >= episodes) {
-                eprintln!("error: --only {k}: episodes are 0..{episodes}");
-                return ExitCode::from(2);
-            }
-            let chosen: Vec<u64> = (0..episodes)
-                .filter(|k| only.is_empty() || only.contains(k))
-                .collect();
-            if choices {
-                if planner != PlannerArg::Model || fw.best_of.is_none() || parsed.is_some() {
-                    eprintln!("error: --choices needs --planner model and --best-of, without --instruction");
-                    return ExitCode::from(2);
-                }
-                for &kind in &kinds {
-                    let switched: Vec<String> = chosen
-                        .iter()
-                        .filter(|&&k| {
-                            match firmware_sim::eval::plan_choice(
-                                kind,
-                                episode_seed(seed, k),
-                                &cfg,
-                                &vocab,
-                                &mut *mk,
-                            ) {
-                                Ok(choice) => choice.is_some_and(|c| c != 0),
-                                // listed, so that it is run: a failed plan is not the
-                                // deterministic run's episode
-                                Err(e) => {
-                                    eprintln!("{} episode {k}: planner: {e}", kind.name());
-                                    true
-                                }
-                            }
-                        })
-                        .map(|k| k.to_string())
-                        .collect();
-                    println!(
-                        "{}: {} of {} episodes chose a sample: --only {}",
-                        kind.name(),
-                        switched.len(),
-                        chosen.len(),
-                        switched.join(",")
-                    );
-                }
-                return ExitCode::SUCCESS;
-            }
-            // every episode of the run in order, then this shard's slice of them
-            let items: Vec<(StructureKind, u64)> = kinds
-                .iter()
-                .flat_map(|&kind| chosen.iter().map(move |&k| (kind, k)))
-                .collect();
-            let slice = shard.map_or(0..items.len(), |s| s.range(items.len()));
-            let jobs = jobs
-                .unwrap_or_else(firmware_sim::campaign::default_jobs)
-                .max(1);
-            // one emulated board serves the run: episodes go to it one at a time
-            let jobs = if fw.firmware == FirmwareArg::Qemu {
-                1
-            } else {
-                jobs
-            };
-            let bar = ProgressBar::new(slice.len() as u64);
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
-                )
-                .unwrap(),
-            );
-            let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
-                let (kind, k) = items[slice.start + i];
-                let r = match (&parsed, &instruction) {
-                    (Some(p), Some(text)) => {
-                        let b = firmware_sim::task::instructed_scene::build(
-                            p,
-                            text,
-                            episode_seed(seed, k),
-                            &vocab,
-                            cfg.original_comparators,
-                            cfg.band,
-                        )
-                        .map_err(|e| format!("episode {k}: {e}"))?;
-                        run_scenario(
-                            &b.scenario,
-                            std::time::Instant::now(),
-                            &cfg,
-                            &vocab,
-                            &mut **mk,
-                            None,
-                        )
-                    }
-                    _ => run_episode(kind, episode_seed(seed, k), &cfg, &vocab, &mut **mk, None),
-                };
-                bar.set_message(format!(
-                    "{} {}",
-                    kind.name(),
-                    if r.success { "ok" } else { "fail" }
-                ));
-                bar.inc(1);
-                Ok(r)
-            };
-            let ran = if jobs == 1 {
-                (0..slice.len()).map(|i| episode(&mut mk, i)).collect()
-            } else {
-                drop(mk);
-                firmware_sim::campaign::run_ordered(
-                    jobs,
-                    slice.len(),
-                    || make_planner(planner, &fw).map(|m| m.0),
-                    episode,
-                )
-            };
-            let results: Vec<EpisodeResult> = match ran {
-                Ok(r) => r,
-                Err(e) => {
-                    bar.finish_and_clear();
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            bar.finish();
-            let kinds: Vec<StructureKind> = if parsed.is_some() {
-                results
-                    .first()
-                    .and_then(|r| StructureKind::parse(&r.structure))
-                    .into_iter()
-                    .collect()
-            } else {
-                kinds
-            };
-            for &kind in &kinds {
-                let rs: Vec<&EpisodeResult> = results
-                    .iter()
-                    .filter(|r| r.structure == kind.name())
-                    .collect();
-                let n = rs.len();
-                let ok = rs.iter().filter(|r| r.success).count();
-                let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
-                println!(
-                    "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}; plan {:.1} ms per call",
-                    kind.name(),
-                    100.0 * ok as f64 / n.max(1) as f64,
-                    count(|r| r.selection_correct),
-                    count(|r| r.structure_built),
-                    count(|r| r.goals_reached),
-                    count(|r| r.physically_valid),
-                    1e3 * rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64
-                );
-            }
-            let total_ok = results.iter().filter(|r| r.success).count();
-            let header = json!({
-                "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
-                "planning": (planner == PlannerArg::Model).then(|| match planning_of(&fw) {
-                    Planning::Best { seed, samples } => format!("best of {samples}, seed {seed}"),
-                    Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
-                    Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
-                }),
-                "instruction": instruction,
-                "seed": seed,
-                "criteria": cfg.criteria,
-                "objects": format!("{:?}", cfg.band).to_lowercase(),
-                "num_pts": cfg.num_pts,
-            });
-            let header = header.as_object().cloned().unwrap_or_default();
-            // an instructed run's one structure is its episodes' (None: found from them)
-            let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
-            let structures = parsed.is_none().then_some(names.as_slice());
-            let episodes_json: Vec<serde_json::Value> = results
-                .iter()
-                .map(|r| serde_json::to_value(r).expect("json"))
-                .collect();
-            let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
-            if let Some(s) = shard {
-                summary[firmware_sim::campaign::SHARD_KEY] =
-                    firmware_sim::campaign::shard_record(s, structures, items.len());
-                println!(
-                    "shard {s}: episodes {}..{} of the run's {}",
-                    slice.start,
-                    slice.end,
-                    items.len()
-                );
-            }
             println!(
-                "overall: {total_ok}/{} ({:.1}%)",
-                results.len(),
-                100.0 * summary["success_rate"].as_f64().unwrap_or(0.0)
+                "{}: {} of {} episodes chose a sample: --only {}",
+                kind.name(),
+                switched.len(),
+                chosen.len(),
+                switched.join(",")
             );
-            if let Some(p) = json {
-                if let Err(e) =
-                    std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json"))
-                {
-                    eprintln!("cannot write {}: {e}", p.display());
-                    return ExitCode::FAILURE;
-                }
+        }
+        return ExitCode::SUCCESS;
+    }
+    // every episode of the run in order, then this shard's slice of them
+    let items: Vec<(StructureKind, u64)> = kinds
+        .iter()
+        .flat_map(|&kind| chosen.iter().map(move |&k| (kind, k)))
+        .collect();
+    let slice = shard.map_or(0..items.len(), |s| s.range(items.len()));
+    let jobs = jobs
+        .unwrap_or_else(firmware_sim::campaign::default_jobs)
+        .max(1);
+    // one emulated board serves the run: episodes go to it one at a time
+    let jobs = if fw.firmware == FirmwareArg::Qemu {
+        1
+    } else {
+        jobs
+    };
+    let bar = ProgressBar::new(slice.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
+        )
+        .unwrap(),
+    );
+    let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
+        let (kind, k) = items[slice.start + i];
+        let r = match (&parsed, &instruction) {
+            (Some(p), Some(text)) => {
+                let b = firmware_sim::task::instructed_scene::build(
+                    p,
+                    text,
+                    episode_seed(seed, k),
+                    vocab,
+                    cfg.original_comparators,
+                    cfg.band,
+                )
+                .map_err(|e| format!("episode {k}: {e}"))?;
+                run_scenario(
+                    &b.scenario,
+                    std::time::Instant::now(),
+                    &cfg,
+                    vocab,
+                    &mut **mk,
+                    None,
+                )
+            }
+            _ => run_episode(kind, episode_seed(seed, k), &cfg, vocab, &mut **mk, None),
+        };
+        bar.set_message(format!(
+            "{} {}",
+            kind.name(),
+            if r.success { "ok" } else { "fail" }
+        ));
+        bar.inc(1);
+        Ok(r)
+    };
+    let ran = if jobs == 1 {
+        (0..slice.len()).map(|i| episode(&mut mk, i)).collect()
+    } else {
+        drop(mk);
+        firmware_sim::campaign::run_ordered(
+            jobs,
+            slice.len(),
+            || make_planner(planner, &fw).map(|m| m.0),
+            episode,
+        )
+    };
+    let results: Vec<EpisodeResult> = match ran {
+        Ok(r) => r,
+        Err(e) => {
+            bar.finish_and_clear();
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    bar.finish();
+    let kinds: Vec<StructureKind> = if parsed.is_some() {
+        results
+            .first()
+            .and_then(|r| StructureKind::parse(&r.structure))
+            .into_iter()
+            .collect()
+    } else {
+        kinds
+    };
+    for &kind in &kinds {
+        let rs: Vec<&EpisodeResult> = results
+            .iter()
+            .filter(|r| r.structure == kind.name())
+            .collect();
+        let n = rs.len();
+        let ok = rs.iter().filter(|r| r.success).count();
+        let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
+        println!(
+            "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}; plan {:.1} ms per call",
+            kind.name(),
+            100.0 * ok as f64 / n.max(1) as f64,
+            count(|r| r.selection_correct),
+            count(|r| r.structure_built),
+            count(|r| r.goals_reached),
+            count(|r| r.physically_valid),
+            1e3 * rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64
+        );
+    }
+    let total_ok = results.iter().filter(|r| r.success).count();
+    let header = json!({
+        "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
+        "planning": (planner == PlannerArg::Model).then(|| match planning_of(&fw) {
+            Planning::Best { seed, samples } => format!("best of {samples}, seed {seed}"),
+            Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
+            Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
+        }),
+        "instruction": instruction,
+        "seed": seed,
+        "criteria": cfg.criteria,
+        "objects": format!("{:?}", cfg.band).to_lowercase(),
+        "num_pts": cfg.num_pts,
+    });
+    let header = header.as_object().cloned().unwrap_or_default();
+    // an instructed run's one structure is its episodes' (None: found from them)
+    let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+    let structures = parsed.is_none().then_some(names.as_slice());
+    let episodes_json: Vec<serde_json::Value> = results
+        .iter()
+        .map(|r| serde_json::to_value(r).expect("json"))
+        .collect();
+    let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
+    if let Some(s) = shard {
+        summary[firmware_sim::campaign::SHARD_KEY] =
+            firmware_sim::campaign::shard_record(s, structures, items.len());
+        println!(
+            "shard {s}: episodes {}..{} of the run's {}",
+            slice.start,
+            slice.end,
+            items.len()
+        );
+    }
+    println!(
+        "overall: {total_ok}/{} ({:.1}%)",
+        results.len(),
+        100.0 * summary["success_rate"].as_f64().unwrap_or(0.0)
+    );
+    if let Some(p) = json {
+        if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
+            eprintln!("cannot write {}: {e}", p.display());
+            return ExitCode::FAILURE;
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// `merge`: the shards of a data set (--out) or of an evaluation (--json) joined.
+fn merge(args: MergeArgs) -> ExitCode {
+    match args.out {
+        Some(out) => merge_data(&args.inputs, &out, args.force),
+        None => merge_eval(&args.inputs, args.json),
+    }
+}
+
+/// `merge --out`: the directories of `gen-data --shard` runs joined into one data set.
+fn merge_data(inputs: &[PathBuf], out: &Path, force: bool) -> ExitCode {
+    match firmware_sim::task::datagen::merge(inputs, out, force) {
+        Ok(m) => {
+            let scenes: u64 = ["train", "val", "test"]
+                .iter()
+                .map(|s| m["splits"][s]["scenes"].as_u64().unwrap_or(0))
+                .sum();
+            println!(
+                "merged {} shards: {scenes} scenes in {}",
+                inputs.len(),
+                out.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// `merge --json`: the JSON documents of `eval --shard` runs joined into the whole run's.
+fn merge_eval(inputs: &[PathBuf], json: Option<PathBuf>) -> ExitCode {
+    // clap requires --json without --out
+    let json = json.unwrap_or_default();
+    let docs: Result<Vec<serde_json::Value>, String> = inputs
+        .iter()
+        .map(|p| {
+            std::fs::read(p)
+                .map_err(|e| format!("{}: {e}", p.display()))
+                .and_then(|b| {
+                    serde_json::from_slice(&b)
+                        .map_err(|e| format!("{}: not JSON: {e}", p.display()))
+                })
+        })
+        .collect();
+    match docs.and_then(|d| firmware_sim::campaign::merge(&d)) {
+        Ok(doc) => {
+            let n = doc["episodes"].as_array().map_or(0, Vec::len);
+            let ok = doc["episodes"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter(|e| e["success"] == true)
+                .count();
+            println!(
+                "merged {} shards: {ok}/{n} episodes succeeded",
+                inputs.len()
+            );
+            if let Err(e) = std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json"))
+            {
+                eprintln!("error: cannot write {}: {e}", json.display());
+                return ExitCode::FAILURE;
             }
             ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// `gen-data`: the training data set written.
+fn gen_data(args: GenDataArgs, vocab: &Vocab) -> ExitCode {
+    let GenDataArgs {
+        structure,
+        scenes,
+        seed,
+        out,
+        num_pts,
+        val_frac,
+        test_frac,
+        shard_size,
+        jobs,
+        force,
+        reference,
+        shard,
+    } = args;
+    // clap checked the names
+    let references: Vec<usize> = reference
+        .iter()
+        .filter_map(|r| {
+            firmware_sim::task::datagen::REFERENCE_TYPES
+                .iter()
+                .position(|t| t == r)
+        })
+        .collect();
+    let structures = match structure {
+        StructureArg::All => StructureKind::ALL.to_vec(),
+        StructureArg::Circle => vec![StructureKind::Circle],
+        StructureArg::Line => vec![StructureKind::Line],
+        StructureArg::Tower => vec![StructureKind::Tower],
+        StructureArg::Dinner => vec![StructureKind::Dinner],
+    };
+    let cfg = firmware_sim::task::datagen::GenConfig {
+        structures,
+        scenes,
+        seed,
+        out: out.clone(),
+        num_pts,
+        val_frac,
+        test_frac,
+        shard_size,
+        jobs,
+        force,
+        progress: true,
+        references,
+        shard,
+    };
+    match firmware_sim::task::datagen::run(&cfg, vocab) {
+        Ok(s) => {
+            for (name, sp) in &s.manifest.splits {
+                println!(
+                    "{name:>5}: {} scenes in {} shards, {} rejected attempts, {:?}",
+                    sp.scenes, sp.shards, sp.rejects, sp.per_structure
+                );
+            }
+            // a --shard run writes its slice of the scenes
+            let scenes: usize = s.manifest.splits.values().map(|sp| sp.scenes).sum();
+            println!(
+                "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) in {}",
+                scenes,
+                s.seconds,
+                scenes as f64 / s.seconds.max(1e-9),
+                s.bytes,
+                s.bytes as f64 / scenes.max(1) as f64,
+                out.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// `plan`: the selection and goal poses for a user's PLY scene, printed as JSON.
+fn plan(args: PlanArgs, vocab: &Vocab) -> ExitCode {
+    let PlanArgs {
+        scene,
+        instruction,
+        shape,
+        size,
+        x,
+        y,
+        facing,
+        select,
+        anchor,
+        model,
+        seed,
+    } = args;
+    let result = (|| -> Result<serde_json::Value, String> {
+        let ins = match instruction {
+            Some(text) => firmware_sim::task::user_plan::PlanInstruction::from_english(&text)?,
+            // clap requires both without --instruction
+            None => firmware_sim::task::user_plan::PlanInstruction {
+                shape: shape.unwrap_or_default(),
+                size,
+                x,
+                y,
+                facing,
+                select: select.unwrap_or_default(),
+                anchor,
+            },
+        };
+        let tokens = ins.tokens(vocab)?;
+        let objects =
+            firmware_sim::task::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
+        let bytes = ModelBytes::read(&model_path(&model)?)?;
+        firmware_sim::task::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
+    })();
+    match result {
+        Ok(doc) => {
+            println!("{}", serde_json::to_string_pretty(&doc).expect("json"));
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// `export-scene`: a simulated scene written as PLY files, with its `plan` command.
+fn export_scene(args: ExportSceneArgs, vocab: &Vocab) -> ExitCode {
+    let ExportSceneArgs {
+        seed,
+        structure,
+        out,
+        num_pts,
+    } = args;
+    let kind = match structure {
+        Some(StructureArg::Circle) => StructureKind::Circle,
+        Some(StructureArg::Line) => StructureKind::Line,
+        Some(StructureArg::Tower) => StructureKind::Tower,
+        Some(StructureArg::Dinner) => StructureKind::Dinner,
+        _ => StructureKind::ALL[(seed % 4) as usize],
+    };
+    let s = firmware_sim::task::scene::generate(kind, seed, vocab, false);
+    let w = firmware_sim::task::observation::world_of(&s);
+    let cfg = Config {
+        num_pts,
+        ..Default::default()
+    };
+    let obs = firmware_sim::task::observation::observe(
+        &w,
+        &s,
+        &cfg.scene_camera(),
+        cfg.num_pts,
+        vocab,
+        &mut firmware_sim::task::observation::observation_rng(kind, seed),
+    );
+    if let Err(e) = std::fs::create_dir_all(&out) {
+        eprintln!("error: cannot create {}: {e}", out.display());
+        return ExitCode::from(2);
+    }
+    for (i, c) in obs
+        .clouds
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| !c.xyz.is_empty())
+    {
+        let p = out.join(format!("object_{i:02}.ply"));
+        if let Err(e) = firmware_sim::task::ply_scene::write_object(&p, &c.xyz, &c.rgb) {
+            eprintln!("error: cannot write {}: {e}", p.display());
+            return ExitCode::from(2);
+        }
+        let o = &s.objects[i];
+        println!(
+            "{}: {} {} {}{}",
+            p.display(),
+            o.color,
+            o.material,
+            o.class,
+            if s.query.contains(&i) {
+                " (to move)"
+            } else {
+                ""
+            }
+        );
+    }
+    println!("instruction: {}", s.text);
+    println!(
+        "plan it: cargo run --release -p firmware-sim -- plan {} {}",
+        out.display(),
+        firmware_sim::task::user_plan::flags_for(&s.structured.selection).join(" ")
+    );
+    ExitCode::SUCCESS
+}
+
+/// `urdf`: the Panda URDF printed.
+fn urdf() -> ExitCode {
+    print!("{}", firmware_sim::kin::panda_urdf());
+    ExitCode::SUCCESS
+}
+
+/// `parse`: an English instruction's structured fields printed as JSON.
+fn parse(args: ParseArgs) -> ExitCode {
+    let ParseArgs { text } = args;
+    match structformer_runtime::language::parse(&text) {
+        Ok(p) => {
+            println!("{}", firmware_sim::task::instruction_json::to_json(&p));
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
         }
     }
 }
