@@ -70,8 +70,7 @@ fn extent(pts: &[[f32; 3]], th: f64) -> (f64, f64) {
 /// the TCP and no lower than 0.5 cm above the table. Where the part that sets the width is
 /// lower than a narrower part above it (a bottle's body under its neck) and the pads would
 /// only graze it, the grasp rises until the pads clear it and hold the part above: a long
-/// necked bottle held by the top 4 mm of its body slipped out in transit (traced: 3 of the 19
-/// oracle failures of seeds 7001 and 7002).
+/// necked bottle held by the top 4 mm of its body slips out in transit.
 fn grip_z<'a>(
     pts: impl Iterator<Item = &'a [f32; 3]> + Clone,
     dx: f32,
@@ -306,11 +305,11 @@ fn grasp_on_line(own: &[[f32; 3]], x: f32, y: f32, yaw: f32) -> Option<Grasp> {
 /// neighbours. The palm is 20 cm long along the closing direction, so a flat object (a knife,
 /// 1.8 cm tall, held with the palm 6 cm above the table) with a taller neighbour 10-13 cm
 /// away on that line puts the palm on the neighbour: the arm stopped 1 cm high and the pads
-/// rolled the knife onto its edge, or closed on air, or knocked the neighbour over (traced:
-/// 11 of the 19 oracle failures of seeds 7001 and 7002). Turned, the closing line passes
-/// beside the neighbour; the pads then meet the object's edges at an angle and turn it flush
-/// as they close, and the in-hand pose measured after the lift absorbs the turn. Only for a
-/// flat top: a lying cylinder rolls between angled pads instead and is held askew.
+/// rolled the knife onto its edge, or closed on air, or knocked the neighbour over. Turned,
+/// the closing line passes beside the neighbour; the pads then meet the object's edges at an
+/// angle and turn it flush as they close, and the in-hand pose measured after the lift
+/// absorbs the turn. Only for a flat top: a lying cylinder rolls between angled pads instead
+/// and is held askew.
 const ANGLED_DEG: [f32; 8] = [15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0];
 
 /// Chooses the grasp for `pp` among the candidates of the wrist view `own`, slid along the
@@ -419,8 +418,8 @@ fn choose_grasp(
 /// How deep (5 mm steps) the best grasp may run into a neighbour at the pick before the
 /// host moves that neighbour out of the way first. The palm is 20 cm long, and beside a
 /// taller neighbour a lying or low object has no grasp that clears it: the hand came down
-/// on the neighbour and knocked it over (traced: 6 of the 15 oracle failures of seeds
-/// 7011 and 7012, a jar, a can, a candle, two bottles and a mug, 3-6 cm deep).
+/// on the neighbour and knocked it over (jars, cans, candles, bottles and mugs, run into
+/// 3-6 cm deep).
 pub const BLOCKED_STEPS: u8 = 2;
 
 /// The neighbour that the grasp [`pick_and_place`] would choose for `pp` runs into most,
@@ -1062,9 +1061,9 @@ fn pick_and_place_inner(
     // RELEASE_TOL there, measure it in the hand again and correct at that height. Not where it
     // rests on another object (a contact within 45 degrees of vertical): on a tower it is off
     // because it already rests on the object below (the model predicts stacked heights 2-3 cm
-    // low), and correcting it would drag the tower (traced: 13 model towers of seeds
-    // 7402-7403 lost). A neighbour touched sideways does not stop the object, so it does not
-    // skip the correction (skipping it turned a marker and a spoon 48 degrees on 7031)
+    // low), and correcting it would drag the tower apart. A neighbour touched sideways does
+    // not stop the object, so it does not skip the correction (skipping it left markers and
+    // spoons turned by up to 48 degrees)
     for _ in 0..2 {
         if !w.stacked_contacts(pp.object).is_empty() {
             break;
