@@ -9,6 +9,7 @@
 
 use crate::sim::camera::{capture, Camera, Frame, SEG_OBJECT0};
 use crate::sim::world::World;
+use crate::sim::SimError;
 use ab_glyph::{FontRef, PxScale};
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_polygon_mut, draw_text_mut, text_size};
@@ -488,14 +489,19 @@ pub fn write_gif(
     cam: &Camera,
     fps: &[Footprint],
     c: &Captions,
-) -> Result<(), String> {
+) -> Result<(), SimError> {
     use image::codecs::gif::{GifEncoder, Repeat};
     use image::{Delay, Frame as GifFrame};
-    let file =
-        std::fs::File::create(path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    let file = std::fs::File::create(path).map_err(|source| SimError::CreateFile {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let gif_error = |source| SimError::EncodeGif {
+        path: path.to_path_buf(),
+        source,
+    };
     let mut enc = GifEncoder::new_with_speed(std::io::BufWriter::new(file), 10);
-    enc.set_repeat(Repeat::Infinite)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    enc.set_repeat(Repeat::Infinite).map_err(gif_error)?;
     let polys: Vec<(usize, Vec<Point<f32>>)> = fps
         .iter()
         .filter_map(|f| hull(cam, &f.to).map(|p| (f.order, p)))
@@ -529,21 +535,26 @@ pub fn write_gif(
         let rgba = image::DynamicImage::ImageRgb8(full).to_rgba8();
         let delay = Delay::from_numer_denom_ms(if last { 4000 } else { 150 }, 1);
         enc.encode_frame(GifFrame::from_parts(rgba, 0, 0, delay))
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(gif_error)?;
     }
     Ok(())
 }
 
 /// Writes `plan.png`, `result.png`, `summary.png` and (with frames) `execution.gif` into
 /// `out`; returns the paths written.
-pub fn write_all(out: &Path, pics: &Pictures, c: &Captions) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+pub fn write_all(out: &Path, pics: &Pictures, c: &Captions) -> Result<Vec<PathBuf>, SimError> {
+    std::fs::create_dir_all(out).map_err(|source| SimError::CreateDir {
+        path: out.to_path_buf(),
+        source,
+    })?;
     let cam = top_camera(TOP_SIZE);
     let mut written = Vec::new();
-    let save = |img: &RgbImage, name: &str, written: &mut Vec<PathBuf>| -> Result<(), String> {
+    let save = |img: &RgbImage, name: &str, written: &mut Vec<PathBuf>| -> Result<(), SimError> {
         let p = out.join(name);
-        img.save(&p)
-            .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        img.save(&p).map_err(|source| SimError::SaveImage {
+            path: p.clone(),
+            source,
+        })?;
         written.push(p);
         Ok(())
     };
