@@ -517,7 +517,7 @@ fn instructed_scenario(
     seed: u64,
     cfg: &Config,
     vocab: &Vocab,
-) -> Result<Scenario, String> {
+) -> Result<Scenario, Box<dyn std::error::Error>> {
     use structformer_runtime::language::{parse, Shape};
     let mut p = parse(text).map_err(|e| format!("cannot parse the instruction: {e}"))?;
     println!(
@@ -532,7 +532,8 @@ fn instructed_scenario(
                     "--structure {} contradicts the instruction's {}",
                     k.name(),
                     s.describe()
-                ))
+                )
+                .into())
             }
             Some(_) => {}
             None => {
@@ -1160,7 +1161,7 @@ fn plan(args: PlanArgs, vocab: &Vocab) -> ExitCode {
         model,
         seed,
     } = args;
-    let result = (|| -> Result<serde_json::Value, String> {
+    let result = (|| -> Result<serde_json::Value, Box<dyn std::error::Error>> {
         let ins = match instruction {
             Some(text) => firmware_sim::task::user_plan::PlanInstruction::from_english(&text)?,
             // clap requires both without --instruction
@@ -1175,10 +1176,14 @@ fn plan(args: PlanArgs, vocab: &Vocab) -> ExitCode {
             },
         };
         let tokens = ins.tokens(vocab)?;
-        let objects =
-            firmware_sim::task::ply_scene::read_scene(&scene).map_err(|e| e.to_string())?;
+        let objects = firmware_sim::task::ply_scene::read_scene(&scene)?;
         let bytes = ModelBytes::read(&model_path(&model)?)?;
-        firmware_sim::task::user_plan::plan(bytes.as_bytes(), &objects, &tokens, seed)
+        Ok(firmware_sim::task::user_plan::plan(
+            bytes.as_bytes(),
+            &objects,
+            &tokens,
+            seed,
+        )?)
     })();
     match result {
         Ok(doc) => {

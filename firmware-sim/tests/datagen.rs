@@ -120,7 +120,8 @@ fn three_slices_merged_are_the_whole_data_set() {
         );
     }
     let e = firmware_sim::task::datagen::merge(&dirs[..2], &tmp.join("datagen_merged_bad"), true)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("needs each of 0..3"), "{e}");
 }
 
@@ -185,7 +186,8 @@ fn shards_do_not_depend_on_the_number_of_workers() {
         },
         &Vocab::project(),
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("--force"), "{e}");
 }
 
@@ -643,6 +645,7 @@ fn a_reference_filter_keeps_only_its_types_and_refuses_impossible_ones() {
         },
         &v,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("tower") && e.contains("direct_class"), "{e}");
 }

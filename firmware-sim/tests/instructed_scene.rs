@@ -111,7 +111,7 @@ fn instructions_that_cannot_be_staged_say_why() {
     ] {
         let p = parse(text).unwrap();
         let e = build(&p, text, 3, &v, false, DimBand::Any).expect_err(text);
-        assert!(e.contains(why), "{text}: {e}");
+        assert!(e.to_string().contains(why), "{text}: {e}");
     }
 }
 

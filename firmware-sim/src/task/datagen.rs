@@ -22,6 +22,7 @@ use crate::task::objects::{DimBand, CLASSES};
 use crate::task::observation::{observation_rng, observe, world_of, SCENE_CAMERA};
 use crate::task::scene::{generate_with, Attr, Cmp, Prop, Query, Scenario, StructureKind};
 use crate::task::vocab::{Vocab, VOCAB_JSON};
+use crate::task::TaskError;
 use rapier3d::glamx::{DMat3, DQuat, DVec3, DVec4};
 use rapier3d::math::Pose;
 use safetensors::tensor::TensorView;
@@ -118,17 +119,19 @@ pub struct GenConfig {
 
 /// Scenes per split, `[train, val, test]`: val and test are rounded shares of `scenes`,
 /// train the rest.
-pub fn split_sizes(scenes: usize, val_frac: f64, test_frac: f64) -> Result<[usize; 3], String> {
+pub fn split_sizes(scenes: usize, val_frac: f64, test_frac: f64) -> Result<[usize; 3], TaskError> {
     for (name, f) in [("--val-frac", val_frac), ("--test-frac", test_frac)] {
         if !(0.0..=1.0).contains(&f) {
-            return Err(format!("{name} must be in [0, 1], got {f}"));
+            return Err(TaskError::Data(format!(
+                "{name} must be in [0, 1], got {f}"
+            )));
         }
     }
     if val_frac + test_frac > 1.0 {
-        return Err(format!(
+        return Err(TaskError::Data(format!(
             "--val-frac + --test-frac must be at most 1, got {}",
             val_frac + test_frac
-        ));
+        )));
     }
     let test = ((scenes as f64 * test_frac).round() as usize).min(scenes);
     let val = ((scenes as f64 * val_frac).round() as usize).min(scenes - test);
@@ -365,7 +368,7 @@ pub fn make_scene(
     split: Split,
     index: usize,
     vocab: &Vocab,
-) -> Result<(SceneRecord, usize), String> {
+) -> Result<(SceneRecord, usize), TaskError> {
     let kind = scene_kind(&cfg.structures, index);
     for attempt in 0..MAX_ATTEMPTS {
         let seed = scene_seed(cfg.seed, split, index, attempt);
@@ -382,11 +385,11 @@ pub fn make_scene(
         match r {
             Ok(Ok(rec)) => return Ok((rec, attempt as usize)),
             Ok(Err(SceneReject::UnknownClass(c))) => {
-                return Err(format!(
+                return Err(TaskError::Scene(format!(
                 "{} scene {index} ({}, seed {seed}): object class {c:?} is not in the class list",
                 split.name(),
                 kind.name()
-            ))
+            )))
             }
             Ok(Err(_)) => continue,
             Err(e) => {
@@ -395,15 +398,15 @@ pub fn make_scene(
                     .cloned()
                     .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
                     .unwrap_or_default();
-                return Err(format!(
+                return Err(TaskError::Scene(format!(
                     "{} scene {index} ({}, seed {seed}): generation failed: {msg}",
                     split.name(),
                     kind.name()
-                ));
+                )));
             }
         }
     }
-    Err(format!("{} scene {index} ({}): no kept scene (objects visible, a kept reference type) in {MAX_ATTEMPTS} seeds", split.name(), kind.name()))
+    Err(TaskError::Scene(format!("{} scene {index} ({}): no kept scene (objects visible, a kept reference type) in {MAX_ATTEMPTS} seeds", split.name(), kind.name())))
 }
 
 fn bytes_f32<'a>(it: impl Iterator<Item = &'a f32>) -> Vec<u8> {
@@ -415,7 +418,7 @@ fn bytes_i64(it: impl Iterator<Item = i64>) -> Vec<u8> {
 }
 
 /// The safetensors bytes of a shard (padded to [`MAX_OBJECTS`], `num_pts` points).
-pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, String> {
+pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, TaskError> {
     let s = recs.len();
     let (m, p) = (MAX_OBJECTS, num_pts);
     static ZERO3: [f32; 3] = [0.0; 3];
@@ -429,11 +432,11 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
         for k in 0..m {
             let (a, b) = (pad_pts(&r.xyz, k), pad_pts(&r.rgb, k));
             if a.len() != p || b.len() != p {
-                return Err(format!(
+                return Err(TaskError::Data(format!(
                     "scene {}: object {k} has {} points, expected {p}",
                     r.seed,
                     a.len()
-                ));
+                )));
             }
             xyz.extend(bytes_f32(a.iter().flatten()));
             rgb.extend(bytes_f32(b.iter().flatten()));
@@ -495,11 +498,11 @@ pub fn shard_bytes(recs: &[SceneRecord], num_pts: usize) -> Result<Vec<u8>, Stri
         .map(|(n, d, sh, b)| {
             TensorView::new(d, sh, b)
                 .map(|v| (n, v))
-                .map_err(|e| format!("tensor {n}: {e}"))
+                .map_err(|e| TaskError::Data(format!("tensor {n}: {e}")))
         })
         .collect::<Result<Vec<_>, _>>()?;
     // no metadata map: safetensors would write it in hash order (not reproducible)
-    safetensors::serialize(views, None).map_err(|e| format!("safetensors: {e}"))
+    safetensors::serialize(views, None).map_err(|e| TaskError::Data(format!("safetensors: {e}")))
 }
 
 /// Format tag (manifest `format`).
@@ -564,61 +567,69 @@ pub struct GenSummary {
     pub bytes: u64,
 }
 
-fn prepare_out(out: &Path, force: bool) -> Result<(), String> {
+fn prepare_out(out: &Path, force: bool) -> Result<(), TaskError> {
     if out.exists() {
         if !out.is_dir() {
-            return Err(format!("{} exists and is not a directory", out.display()));
+            return Err(TaskError::Data(format!(
+                "{} exists and is not a directory",
+                out.display()
+            )));
         }
         let non_empty = std::fs::read_dir(out)
-            .map_err(|e| format!("cannot read {}: {e}", out.display()))?
+            .map_err(|e| TaskError::io(format!("cannot read {}", out.display()), e))?
             .next()
             .is_some();
         if non_empty {
             if !force {
-                return Err(format!(
+                return Err(TaskError::Data(format!(
                     "{} exists and is not empty (pass --force to overwrite its dataset)",
                     out.display()
-                ));
+                )));
             }
             for sp in Split::ALL {
                 let d = out.join(sp.name());
                 if d.exists() {
                     std::fs::remove_dir_all(&d)
-                        .map_err(|e| format!("cannot remove {}: {e}", d.display()))?;
+                        .map_err(|e| TaskError::io(format!("cannot remove {}", d.display()), e))?;
                 }
             }
             for f in ["manifest.json", "type_vocabs.json"] {
                 let p = out.join(f);
                 if p.exists() {
                     std::fs::remove_file(&p)
-                        .map_err(|e| format!("cannot remove {}: {e}", p.display()))?;
+                        .map_err(|e| TaskError::io(format!("cannot remove {}", p.display()), e))?;
                 }
             }
         }
     }
     for sp in Split::ALL {
         let d = out.join(sp.name());
-        std::fs::create_dir_all(&d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
+        std::fs::create_dir_all(&d)
+            .map_err(|e| TaskError::io(format!("cannot create {}", d.display()), e))?;
     }
     Ok(())
 }
 
 /// Runs `gen-data`.
-pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
+pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, TaskError> {
     if cfg.structures.is_empty() {
-        return Err("no structure given".into());
+        return Err(TaskError::Data("no structure given".into()));
     }
     if cfg.num_pts == 0 || cfg.shard_size == 0 || cfg.jobs == 0 {
-        return Err("--num-pts, --shard-size and --jobs must be positive".into());
+        return Err(TaskError::Data(
+            "--num-pts, --shard-size and --jobs must be positive".into(),
+        ));
     }
     if let Some(&bad) = cfg.references.iter().find(|&&t| t >= REFERENCE_TYPES.len()) {
-        return Err(format!("reference type index {bad} out of range"));
+        return Err(TaskError::Data(format!(
+            "reference type index {bad} out of range"
+        )));
     }
     if !cfg.references.is_empty() {
         for &k in &cfg.structures {
             if !cfg.references.iter().any(|&t| reference_possible(k, t)) {
                 let kept: Vec<&str> = cfg.references.iter().map(|&t| REFERENCE_TYPES[t]).collect();
-                return Err(format!("no {} scene refers to its objects by {} (towers and table settings never refer by class)", k.name(), kept.join(" or ")));
+                return Err(TaskError::Data(format!("no {} scene refers to its objects by {} (towers and table settings never refer by class)", k.name(), kept.join(" or "))));
             }
         }
     }
@@ -672,9 +683,9 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let mut bytes = 0u64;
-    let mut result: Result<(), String> = Ok(());
+    let mut result: Result<(), TaskError> = Ok(());
     std::thread::scope(|scope| {
-        let (tx, rx) = mpsc::channel::<(usize, Result<(SceneRecord, usize), String>)>();
+        let (tx, rx) = mpsc::channel::<(usize, Result<(SceneRecord, usize), TaskError>)>();
         for _ in 0..cfg.jobs.min(items.len().max(1)) {
             let tx = tx.clone();
             let (items, next, stop) = (&items, &next, &stop);
@@ -728,7 +739,7 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
                     };
                     let path = cfg.out.join(&name);
                     if let Err(e) = std::fs::write(&path, &data) {
-                        result = Err(format!("cannot write {}: {e}", path.display()));
+                        result = Err(TaskError::io(format!("cannot write {}", path.display()), e));
                         break;
                     }
                     bytes += data.len() as u64;
@@ -773,13 +784,14 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
         }),
     };
     let mpath = cfg.out.join("manifest.json");
-    let mut mjson =
-        serde_json::to_string_pretty(&manifest).map_err(|e| format!("manifest: {e}"))?;
+    let mut mjson = serde_json::to_string_pretty(&manifest)
+        .map_err(|e| TaskError::Data(format!("manifest: {e}")))?;
     mjson.push('\n');
-    std::fs::write(&mpath, mjson).map_err(|e| format!("cannot write {}: {e}", mpath.display()))?;
+    std::fs::write(&mpath, mjson)
+        .map_err(|e| TaskError::io(format!("cannot write {}", mpath.display()), e))?;
     let vpath = cfg.out.join("type_vocabs.json");
     std::fs::write(&vpath, VOCAB_JSON)
-        .map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
+        .map_err(|e| TaskError::io(format!("cannot write {}", vpath.display()), e))?;
     Ok(GenSummary {
         manifest,
         seconds: t0.elapsed().as_secs_f64(),
@@ -791,20 +803,20 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, String> {
 /// order) into `out`: their files copied, the manifest's per-split figures summed and its file
 /// lists concatenated in shard order, which gives exactly the directory one run writes.
 /// Returns the merged manifest.
-pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::Value, String> {
+pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::Value, TaskError> {
     use serde_json::Value;
     let mut parts: Vec<(u64, PathBuf, Value)> = Vec::new();
     for dir in inputs {
         let path = dir.join("manifest.json");
-        let text =
-            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| TaskError::io(path.display().to_string(), e))?;
         let m: Value = serde_json::from_str(&text)
-            .map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+            .map_err(|e| TaskError::Data(format!("{}: not JSON: {e}", path.display())))?;
         let i = m["shard"]["index"].as_u64().ok_or_else(|| {
-            format!(
+            TaskError::Data(format!(
                 "{}: not a shard's manifest (written without --shard?)",
                 path.display()
-            )
+            ))
         })?;
         parts.push((i, dir.clone(), m));
     }
@@ -812,13 +824,13 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
     let first = parts
         .first()
         .map(|p| p.2.clone())
-        .ok_or("nothing to merge")?;
+        .ok_or_else(|| TaskError::Data("nothing to merge".into()))?;
     let n = first["shard"]["count"].as_u64().unwrap_or(0);
     let have: Vec<u64> = parts.iter().map(|p| p.0).collect();
     if have != (0..n).collect::<Vec<_>>() {
-        return Err(format!(
+        return Err(TaskError::Data(format!(
             "shards {have:?} given; a data set split {n} ways needs each of 0..{n} once"
-        ));
+        )));
     }
     // everything but the slice's own figures must agree: the same data set
     let settings = |m: &Value| {
@@ -832,19 +844,19 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
         m
     };
     if let Some((i, dir, _)) = parts.iter().find(|p| settings(&p.2) != settings(&first)) {
-        return Err(format!(
+        return Err(TaskError::Data(format!(
             "{}: shard {i} is of another data set (seed, sizes or settings differ)",
             dir.display()
-        ));
+        )));
     }
     if parts
         .iter()
         .any(|(_, d, _)| d.canonicalize().ok() == out.canonicalize().ok())
     {
-        return Err(format!(
+        return Err(TaskError::Data(format!(
             "{}: the output cannot be one of the shards",
             out.display()
-        ));
+        )));
     }
     prepare_out(out, force)?;
     let mut merged = first.clone();
@@ -862,9 +874,11 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
                 *per.entry(kind.clone()).or_default() += c.as_u64().unwrap_or(0);
             }
             for f in s["files"].as_array().into_iter().flatten() {
-                let rel = f.as_str().ok_or("a file name that is not a string")?;
+                let rel = f
+                    .as_str()
+                    .ok_or_else(|| TaskError::Data("a file name that is not a string".into()))?;
                 std::fs::copy(dir.join(rel), out.join(rel))
-                    .map_err(|e| format!("{}: {e}", dir.join(rel).display()))?;
+                    .map_err(|e| TaskError::io(dir.join(rel).display().to_string(), e))?;
                 files.push(f.clone());
             }
         }
@@ -872,9 +886,9 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
             .as_u64()
             .unwrap_or(0);
         if scenes != want {
-            return Err(format!(
+            return Err(TaskError::Data(format!(
                 "{name}: {scenes} scenes in the shards; the data set has {want}"
-            ));
+            )));
         }
         let s = &mut merged["splits"][name];
         s["scenes"] = scenes.into();
@@ -886,13 +900,15 @@ pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<serde_json::
     if let Some(o) = merged.as_object_mut() {
         o.remove("shard");
     }
-    let mut text = serde_json::to_string_pretty(&merged).map_err(|e| format!("manifest: {e}"))?;
+    let mut text = serde_json::to_string_pretty(&merged)
+        .map_err(|e| TaskError::Data(format!("manifest: {e}")))?;
     text.push('\n');
     let mpath = out.join("manifest.json");
-    std::fs::write(&mpath, text).map_err(|e| format!("cannot write {}: {e}", mpath.display()))?;
+    std::fs::write(&mpath, text)
+        .map_err(|e| TaskError::io(format!("cannot write {}", mpath.display()), e))?;
     let vpath = out.join("type_vocabs.json");
     std::fs::write(&vpath, VOCAB_JSON)
-        .map_err(|e| format!("cannot write {}: {e}", vpath.display()))?;
+        .map_err(|e| TaskError::io(format!("cannot write {}", vpath.display()), e))?;
     Ok(merged)
 }
 

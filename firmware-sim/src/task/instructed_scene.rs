@@ -13,6 +13,7 @@ use crate::task::scene::{
     StructureKind,
 };
 use crate::task::vocab::Vocab;
+use crate::task::TaskError;
 use structformer_runtime::language::{self as lang, Field, ParsedInstruction};
 
 /// Attempts before giving up on an instruction.
@@ -99,16 +100,16 @@ fn intersect(a: Option<(f32, f32)>, lo: f32, hi: f32) -> Option<(f32, f32)> {
 }
 
 /// Why an instruction cannot be staged, before any attempt.
-fn check_feasible(kind: StructureKind, q: &Query, anchor: &AnchorWant) -> Result<(), String> {
+fn check_feasible(kind: StructureKind, q: &Query, anchor: &AnchorWant) -> Result<(), TaskError> {
     match (kind, q) {
         (StructureKind::Dinner, Query::Direct { attr: Attr::Class, .. } | Query::SameAs { attr: Attr::Class }) => {
-            Err("a table setting is a plate with a fork, knife, spoon or cup: name its objects by colour, material or a comparison, not by class".into())
+            Err(TaskError::Scene("a table setting is a plate with a fork, knife, spoon or cup: name its objects by colour, material or a comparison, not by class".into()))
         }
         (StructureKind::Tower, Query::Direct { attr: Attr::Class, value }) if !objects::stackable(value) => {
-            Err(format!("{value} objects cannot be stacked (stackable: {})", stackable_list()))
+            Err(TaskError::Scene(format!("{value} objects cannot be stacked (stackable: {})", stackable_list())))
         }
         (StructureKind::Tower, Query::SameAs { attr: Attr::Class }) if anchor.class.is_some_and(|c| !objects::stackable(c)) => {
-            Err(format!("{} objects cannot be stacked (stackable: {})", anchor.class.unwrap_or(""), stackable_list()))
+            Err(TaskError::Scene(format!("{} objects cannot be stacked (stackable: {})", anchor.class.unwrap_or(""), stackable_list())))
         }
         _ => Ok(()),
     }
@@ -253,7 +254,7 @@ pub fn build(
     vocab: &Vocab,
     original_comparators: bool,
     band: DimBand,
-) -> Result<Instructed, String> {
+) -> Result<Instructed, TaskError> {
     let mut defaults = Vec::new();
     let mut pick = Rng::derive(seed, 0x1a57_0000);
     let shape = p.shape.unwrap_or_else(|| {
@@ -266,7 +267,10 @@ pub fn build(
     });
     let kind = kind_of(shape);
     if p.radius.is_some() && !shape.has_radius() {
-        return Err(format!("a {} has no size", shape.describe()));
+        return Err(TaskError::Scene(format!(
+            "a {} has no size",
+            shape.describe()
+        )));
     }
     let query = match p.query {
         Some(q) => query_of(q),
@@ -291,10 +295,10 @@ pub fn build(
     check_feasible(kind, &query, &want)?;
     let b = bounds(p);
     if let Some((lo, hi)) = b.x.filter(|(lo, hi)| lo >= hi) {
-        return Err(format!(
+        return Err(TaskError::Scene(format!(
             "position_x:{} is out of the arm's reach ({lo:.2}..{hi:.2} m)",
             p.position_x.unwrap_or(0)
-        ));
+        )));
     }
     let mut last = "";
     for attempt in 0..ATTEMPTS {
@@ -328,7 +332,9 @@ pub fn build(
                     }
                 }
                 if query.clone() != s.instruction.query {
-                    return Err("internal: the scene's query differs from the instruction's".into());
+                    return Err(TaskError::Scene(
+                        "internal: the scene's query differs from the instruction's".into(),
+                    ));
                 }
                 if let Some(ai) = s.anchor {
                     let a = &s.objects[ai];
@@ -352,13 +358,13 @@ pub fn build(
             Err(Reject(why)) => last = why,
         }
     }
-    Err(format!(
+    Err(TaskError::Scene(format!(
         "could not stage this instruction in {ATTEMPTS} attempts (last reason: {last}). The arm reaches objects 0.33-0.70 m from its base, so structures near the top or bottom edge (position_x 2 or 0) and large circles rarely fit"
-    ))
+    )))
 }
 
 /// The scene's tokens carry every field the sentence gave, unchanged.
-fn check_tokens(p: &ParsedInstruction, s: &Scenario) -> Result<(), String> {
+fn check_tokens(p: &ParsedInstruction, s: &Scenario) -> Result<(), TaskError> {
     let st = &s.structured.selection;
     let given = [
         (p.shape_token(), 0),
@@ -376,10 +382,10 @@ fn check_tokens(p: &ParsedInstruction, s: &Scenario) -> Result<(), String> {
     for (tok, i) in given.into_iter().chain(anchor) {
         if let Some(t) = tok {
             if st[i] != t {
-                return Err(format!(
+                return Err(TaskError::Scene(format!(
                     "internal: the scene's token {} differs from the instruction's {t}",
                     st[i]
-                ));
+                )));
             }
         }
     }

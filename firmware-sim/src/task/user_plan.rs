@@ -6,6 +6,7 @@
 use crate::task::ply_scene::{resample, UserObject};
 use crate::task::scene::{ROT_WORDS, SIZE_WORDS, X_WORDS, Y_WORDS};
 use crate::task::vocab::Vocab;
+use crate::task::TaskError;
 use firmware_proto::motion::move_by;
 use serde_json::{json, Value};
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
@@ -37,14 +38,17 @@ impl PlanInstruction {
     /// The words an English sentence gives (`structformer_runtime::language::parse`); the
     /// fields it leaves unsaid stay `None`, so [`PlanInstruction::tokens`] applies and reports
     /// the same defaults as for flags.
-    pub fn from_english(text: &str) -> Result<Self, String> {
-        let p = structformer_runtime::language::parse(text).map_err(|e| e.to_string())?;
-        let shape = p
-            .shape
-            .ok_or("the sentence names no structure (circle, line, tower or table setting)")?;
-        let query = p
-            .query
-            .ok_or("the sentence does not say which objects to move")?;
+    pub fn from_english(text: &str) -> Result<Self, TaskError> {
+        let p = structformer_runtime::language::parse(text)
+            .map_err(|e| TaskError::Instruction(e.to_string()))?;
+        let shape = p.shape.ok_or_else(|| {
+            TaskError::Instruction(
+                "the sentence names no structure (circle, line, tower or table setting)".into(),
+            )
+        })?;
+        let query = p.query.ok_or_else(|| {
+            TaskError::Instruction("the sentence does not say which objects to move".into())
+        })?;
         let select = match query.token().split_once(':') {
             Some((ty, "MASK")) => format!("same:{ty}"),
             _ => query.token().to_string(),
@@ -88,15 +92,17 @@ fn word_bin(
     words: &[&str],
     default: &str,
     defaults: &mut Vec<String>,
-) -> Result<usize, String> {
+) -> Result<usize, TaskError> {
     let w = given
         .as_deref()
         .map(str::to_lowercase)
         .unwrap_or_else(|| default.to_string());
-    let b = words
-        .iter()
-        .position(|x| *x == w)
-        .ok_or_else(|| format!("--{field} {w}: expected one of {}", words.join(", ")))?;
+    let b = words.iter().position(|x| *x == w).ok_or_else(|| {
+        TaskError::Instruction(format!(
+            "--{field} {w}: expected one of {}",
+            words.join(", ")
+        ))
+    })?;
     if given.is_none() {
         defaults.push(format!("{field} {default} (not given)"));
     }
@@ -105,7 +111,7 @@ fn word_bin(
 
 impl PlanInstruction {
     /// The selection sentence as vocabulary tokens; errors name the flag and the choices.
-    pub fn tokens(&self, v: &Vocab) -> Result<Tokens, String> {
+    pub fn tokens(&self, v: &Vocab) -> Result<Tokens, TaskError> {
         let mut defaults = Vec::new();
         let shape = match self.shape.to_lowercase().as_str() {
             "circle" | "ring" => "circle",
@@ -113,9 +119,9 @@ impl PlanInstruction {
             "tower" | "stack" => "tower",
             "dinner" | "table-setting" | "table_setting" => "dinner",
             s => {
-                return Err(format!(
+                return Err(TaskError::Instruction(format!(
                     "--shape {s}: expected circle, line, tower or dinner (the table setting)"
-                ))
+                )))
             }
         };
         let radius = if matches!(shape, "circle" | "line") {
@@ -124,16 +130,16 @@ impl PlanInstruction {
                 word_bin("size", &self.size, &SIZE_WORDS, "medium", &mut defaults)?
             )
         } else if let Some(s) = &self.size {
-            return Err(format!(
+            return Err(TaskError::Instruction(format!(
                 "--size {s}: a {shape} has no size (only circles and lines do)"
-            ));
+            )));
         } else {
             "PAD".to_string()
         };
         let x = word_bin("x", &self.x, &X_WORDS, "middle", &mut defaults)?;
         let y = word_bin("y", &self.y, &Y_WORDS, "center", &mut defaults)?;
         let rot = word_bin("facing", &self.facing, &ROT_WORDS, "north", &mut defaults)?;
-        let (ty, value) = self.select.split_once(':').ok_or_else(|| format!("--select {}: expected TYPE:VALUE, e.g. color:blue, class:Mug, same:color, height:greater", self.select))?;
+        let (ty, value) = self.select.split_once(':').ok_or_else(|| TaskError::Instruction(format!("--select {}: expected TYPE:VALUE, e.g. color:blue, class:Mug, same:color, height:greater", self.select)))?;
         let ty = if ty == "volume" { "volumn" } else { ty };
         let (query, needs_anchor) = match ty {
             "color" | "material" | "class" => (format!("{ty}:{value}"), false),
@@ -141,66 +147,66 @@ impl PlanInstruction {
                 (format!("{value}:MASK"), true)
             }
             "same" => {
-                return Err(format!(
+                return Err(TaskError::Instruction(format!(
                     "--select same:{value}: expected same:color, same:material or same:class"
-                ))
+                )))
             }
             "height" | "volumn" if ["less", "greater", "equal"].contains(&value) => {
                 (format!("{ty}:{value}"), true)
             }
             "height" | "volumn" => {
-                return Err(format!(
+                return Err(TaskError::Instruction(format!(
                     "--select {}: expected less, greater or equal",
                     self.select
-                ))
+                )))
             }
             _ => {
-                return Err(format!(
+                return Err(TaskError::Instruction(format!(
                 "--select {}: unknown type `{ty}` (color, material, class, same, height, volume)",
                 self.select
-            ))
+            )))
             }
         };
         if v.id(&query).is_none() || query.ends_with(":MASK") && !needs_anchor {
-            return Err(format!(
+            return Err(TaskError::Instruction(format!(
                 "--select {}: `{value}` is not in the vocabulary{}",
                 self.select,
                 choices(v, ty)
-            ));
+            )));
         }
         let mut anchor = ["PAD".to_string(), "PAD".to_string(), "PAD".to_string()];
         if needs_anchor {
             if self.anchor.is_empty() {
-                return Err(format!(
+                return Err(TaskError::Instruction(format!(
                     "--select {}: needs --anchor (e.g. --anchor class:Mug,color:red)",
                     self.select
-                ));
+                )));
             }
             for (k, ty) in ["class", "color", "material"].iter().enumerate() {
                 anchor[k] = format!("{ty}:MASK");
             }
             for a in &self.anchor {
-                let (aty, aval) = a
-                    .split_once(':')
-                    .ok_or_else(|| format!("--anchor {a}: expected TYPE:VALUE"))?;
+                let (aty, aval) = a.split_once(':').ok_or_else(|| {
+                    TaskError::Instruction(format!("--anchor {a}: expected TYPE:VALUE"))
+                })?;
                 let k = ["class", "color", "material"]
                     .iter()
                     .position(|t| *t == aty)
                     .ok_or_else(|| {
-                        format!(
+                        TaskError::Instruction(format!(
                             "--anchor {a}: the anchor is described by class, color and material"
-                        )
+                        ))
                     })?;
                 if v.id(a).is_none() || aval == "MASK" {
-                    return Err(format!(
+                    return Err(TaskError::Instruction(format!(
                         "--anchor {a}: `{aval}` is not in the vocabulary{}",
                         choices(v, aty)
-                    ));
+                    )));
                 }
                 anchor[k] = a.clone();
             }
         } else if !self.anchor.is_empty() {
-            return Err(format!("--anchor: `--select {}` names the objects directly; an anchor belongs to same: and comparisons", self.select));
+            return Err(TaskError::Instruction(format!("--anchor: `--select {}` names the objects directly; an anchor belongs to same: and comparisons", self.select)));
         }
         let selection = [
             format!("shape:{shape}"),
@@ -278,32 +284,33 @@ pub fn plan(
     objects: &[UserObject],
     tokens: &Tokens,
     seed: u64,
-) -> Result<Value, String> {
-    let model = Model::load(model_bytes).map_err(|e| format!("model file: {e}"))?;
+) -> Result<Value, TaskError> {
+    let model =
+        Model::load(model_bytes).map_err(|e| TaskError::Model(format!("model file: {e}")))?;
     let (Some(sc), Some(pc)) = (model.selection_config(), model.pose_config()) else {
-        return Err(
+        return Err(TaskError::Model(
             "model file: `plan` needs both networks (selection and pose) in one .sfw".into(),
-        );
+        ));
     };
     if sc.num_pts != pc.num_pts {
-        return Err(format!(
+        return Err(TaskError::Model(format!(
             "model file: the networks take different clouds ({} and {} points)",
             sc.num_pts, pc.num_pts
-        ));
+        )));
     }
     if objects.len() > MAX_OBJECTS {
-        return Err(format!(
+        return Err(TaskError::Model(format!(
             "{} objects: the model takes at most {MAX_OBJECTS} (the selection network's maximum)",
             objects.len()
-        ));
+        )));
     }
     let num_pts = sc.num_pts as usize;
     let needs_rgb = sc.use_rgb;
     if let Some(o) = objects.iter().find(|o| needs_rgb && o.rgb.is_none()) {
-        return Err(format!(
+        return Err(TaskError::Model(format!(
             "{}: no colours (red, green, blue), which the selection network needs",
             o.file.display()
-        ));
+        )));
     }
     let clouds: Vec<crate::sim::camera::ObjectCloud> = objects
         .iter()
@@ -312,13 +319,15 @@ pub fn plan(
         .collect();
     // ids from the model file's own vocabulary (a model trained elsewhere may number them
     // differently from models/type_vocabs.json)
-    let tok = model.tokenizer().map_err(|e| format!("model file: {e}"))?;
+    let tok = model
+        .tokenizer()
+        .map_err(|e| TaskError::Model(format!("model file: {e}")))?;
     let mut sentence = [0u32; 9];
     for (k, t) in tokens.selection.iter().enumerate() {
         if let Some((ty, value)) = t.split_once(':') {
-            sentence[k] = tok
-                .lookup(ty, value)
-                .map_err(|_| format!("the model's vocabulary has no token {t}"))?;
+            sentence[k] = tok.lookup(ty, value).map_err(|_| {
+                TaskError::Model(format!("the model's vocabulary has no token {t}"))
+            })?;
         }
     }
     let inputs: Vec<ObjectCloud> = clouds
@@ -338,7 +347,7 @@ pub fn plan(
             Sampling::Deterministic,
             &mut poses,
         )
-        .map_err(|e| format!("runtime: {e}"))?;
+        .map_err(|e| TaskError::Model(format!("runtime: {e}")))?;
     let pose = &poses[0];
     let name = |i: usize| objects[i].file.display().to_string();
     let per_object: Vec<Value> = objects
@@ -509,6 +518,7 @@ mod tests {
         assert!(PlanInstruction::from_english("put the blue objects somewhere").is_err());
         assert!(PlanInstruction::from_english("make a circle")
             .unwrap_err()
+            .to_string()
             .contains("which objects"));
     }
 
@@ -560,7 +570,7 @@ mod tests {
         ];
         for (i, want) in cases {
             let e = i.tokens(&v).expect_err(want);
-            assert!(e.contains(want), "{e} (wanted {want})");
+            assert!(e.to_string().contains(want), "{e} (wanted {want})");
         }
     }
 }

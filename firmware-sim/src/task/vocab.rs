@@ -1,6 +1,7 @@
 //! The project vocabulary (`models/type_vocabs.json`) and token ids as contract §6 defines
 //! them. Key order matters, so the JSON is read with an order-preserving visitor.
 
+use crate::task::TaskError;
 use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};
 use std::collections::HashMap;
 
@@ -110,9 +111,11 @@ const POSE_TYPES: [&str; 12] = [
 ];
 
 impl Vocab {
-    pub fn parse(json: &str) -> Result<Self, String> {
-        let Node::Obj(top) = serde_json::from_str::<Node>(json).map_err(|e| e.to_string())? else {
-            return Err("vocabulary must be a JSON object".into());
+    pub fn parse(json: &str) -> Result<Self, TaskError> {
+        let Node::Obj(top) =
+            serde_json::from_str::<Node>(json).map_err(|e| TaskError::Vocab(e.to_string()))?
+        else {
+            return Err(TaskError::Vocab("vocabulary must be a JSON object".into()));
         };
         let mut comparators = Vec::new();
         let mut types = Vec::new();
@@ -136,9 +139,13 @@ impl Vocab {
                             bins: *b as usize,
                         })
                     }
-                    _ => return Err(format!("{k}: expected [min, max, bins]")),
+                    _ => return Err(TaskError::Vocab(format!("{k}: expected [min, max, bins]"))),
                 },
-                _ => return Err(format!("{k}: expected an object or [min, max, bins]")),
+                _ => {
+                    return Err(TaskError::Vocab(format!(
+                        "{k}: expected an object or [min, max, bins]"
+                    )))
+                }
             };
             types.push((k, def));
         }
