@@ -20,25 +20,56 @@ pub fn default_jobs() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// What fails in this room, with the message the command line prints.
+#[derive(Debug, PartialEq)]
+pub enum CampaignError {
+    /// A worker could not be made or an item failed ([`run_ordered`]): its message.
+    Worker(String),
+    /// A worker thread panicked.
+    Panicked,
+    /// An item did not run, with no failure to report.
+    NotRun,
+    /// The documents given to [`merge`] are not the shards of one run.
+    Merge(String),
+}
+
+impl std::fmt::Display for CampaignError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CampaignError::Worker(m) | CampaignError::Merge(m) => f.write_str(m),
+            CampaignError::Panicked => f.write_str("a worker thread panicked"),
+            CampaignError::NotRun => f.write_str("an episode did not run"),
+        }
+    }
+}
+
+impl std::error::Error for CampaignError {}
+
 /// Runs `run(worker, i)` for every `i` in `0..n` on `jobs` threads and returns the results in
 /// index order. Each thread makes its own worker with `make` (a planner need not be `Send`:
 /// it is made and used in one thread). The first error stops the remaining items and is
-/// returned (the lowest-index error if several threads fail).
-pub fn run_ordered<T, W, M, R>(jobs: usize, n: usize, make: M, run: R) -> Result<Vec<T>, String>
+/// returned (the lowest-index error if several threads fail), as [`CampaignError::Worker`].
+pub fn run_ordered<T, W, E, M, R>(
+    jobs: usize,
+    n: usize,
+    make: M,
+    run: R,
+) -> Result<Vec<T>, CampaignError>
 where
     T: Send,
-    M: Fn() -> Result<W, String> + Sync,
-    R: Fn(&mut W, usize) -> Result<T, String> + Sync,
+    E: std::fmt::Display + Send,
+    M: Fn() -> Result<W, E> + Sync,
+    R: Fn(&mut W, usize) -> Result<T, E> + Sync,
 {
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
-    let slots: Mutex<Vec<Option<Result<T, String>>>> = Mutex::new((0..n).map(|_| None).collect());
+    let slots: Mutex<Vec<Option<Result<T, E>>>> = Mutex::new((0..n).map(|_| None).collect());
     let work = || {
         let mut worker = match make() {
             Ok(w) => w,
             Err(e) => {
                 stop.store(true, Ordering::Relaxed);
-                return Err(e);
+                return Err(CampaignError::Worker(e.to_string()));
             }
         };
         while !stop.load(Ordering::Relaxed) {
@@ -50,31 +81,24 @@ where
             if r.is_err() {
                 stop.store(true, Ordering::Relaxed);
             }
-            slots
-                .lock()
-                .map_err(|_| "a worker thread panicked".to_string())?[i] = Some(r);
+            slots.lock().map_err(|_| CampaignError::Panicked)?[i] = Some(r);
         }
         Ok(())
     };
     let threads = jobs.clamp(1, n.max(1));
-    let made: Vec<Result<(), String>> = std::thread::scope(|s| {
+    let made: Vec<Result<(), CampaignError>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
         handles
             .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err("a worker thread panicked".into()))
-            })
+            .map(|h| h.join().unwrap_or(Err(CampaignError::Panicked)))
             .collect()
     });
-    let slots = slots
-        .into_inner()
-        .map_err(|_| "a worker thread panicked".to_string())?;
+    let slots = slots.into_inner().map_err(|_| CampaignError::Panicked)?;
     let mut out = Vec::with_capacity(n);
     for s in slots {
         match s {
             Some(Ok(t)) => out.push(t),
-            Some(Err(e)) => return Err(e),
+            Some(Err(e)) => return Err(CampaignError::Worker(e.to_string())),
             None => break,
         }
     }
@@ -82,7 +106,7 @@ where
         return Err(made
             .into_iter()
             .find_map(Result::err)
-            .unwrap_or_else(|| "an episode did not run".into()));
+            .unwrap_or(CampaignError::NotRun));
     }
     Ok(out)
 }
@@ -193,26 +217,30 @@ pub fn shard_record(shard: Shard, structures: Option<&[&str]>, total: usize) -> 
 
 /// Joins the documents of shards `0/N .. N-1/N` of one run (any order) into the whole run's
 /// document. Fails, saying why, unless every shard of one run is there exactly once.
-pub fn merge(docs: &[Value]) -> Result<Value, String> {
+pub fn merge(docs: &[Value]) -> Result<Value, CampaignError> {
     let mut parts: Vec<(usize, &Value)> = Vec::new();
     let mut count = None;
     let mut header: Option<Map<String, Value>> = None;
     let mut run: Option<&Value> = None;
     for (k, d) in docs.iter().enumerate() {
-        let obj = d
-            .as_object()
-            .ok_or_else(|| format!("input {k}: not an evaluation document"))?;
+        let obj = d.as_object().ok_or_else(|| {
+            CampaignError::Merge(format!("input {k}: not an evaluation document"))
+        })?;
         let s = obj.get(SHARD_KEY).ok_or_else(|| {
-            format!("input {k}: not a shard (no `{SHARD_KEY}` record: written without --shard?)")
+            CampaignError::Merge(format!(
+                "input {k}: not a shard (no `{SHARD_KEY}` record: written without --shard?)"
+            ))
         })?;
         let (Some(i), Some(n)) = (s["index"].as_u64(), s["count"].as_u64()) else {
-            return Err(format!("input {k}: a malformed `{SHARD_KEY}` record"));
+            return Err(CampaignError::Merge(format!(
+                "input {k}: a malformed `{SHARD_KEY}` record"
+            )));
         };
         if *count.get_or_insert(n) != n {
-            return Err(format!(
+            return Err(CampaignError::Merge(format!(
                 "input {k}: shard {i}/{n} of a run split {} ways",
                 count.unwrap_or(n)
-            ));
+            )));
         }
         // the run's own fields, without the summary figures that merging recomputes
         let mut h = obj.clone();
@@ -228,30 +256,30 @@ pub fn merge(docs: &[Value]) -> Result<Value, String> {
         }
         match &header {
             None => header = Some(h),
-            Some(first) if *first != h => return Err(format!("input {k}: shard {i}/{n} is of another run (planner, seed, instruction or settings differ)")),
+            Some(first) if *first != h => return Err(CampaignError::Merge(format!("input {k}: shard {i}/{n} is of another run (planner, seed, instruction or settings differ)"))),
             Some(_) => {}
         }
         let this = (&s["structures"], &s["episodes_in_run"]);
         match run {
             None => run = Some(s),
             Some(r) if (&r["structures"], &r["episodes_in_run"]) != this => {
-                return Err(format!(
+                return Err(CampaignError::Merge(format!(
                     "input {k}: shard {i}/{n} is of another run (other episodes)"
-                ))
+                )))
             }
             Some(_) => {}
         }
         parts.push((i as usize, d));
     }
-    let n = count.ok_or("nothing to merge")? as usize;
+    let n = count.ok_or_else(|| CampaignError::Merge("nothing to merge".into()))? as usize;
     parts.sort_by_key(|p| p.0);
     let have: Vec<usize> = parts.iter().map(|p| p.0).collect();
     if have != (0..n).collect::<Vec<_>>() {
-        return Err(format!(
+        return Err(CampaignError::Merge(format!(
             "shards {have:?} given; a run split {n} ways needs each of 0..{n} once"
-        ));
+        )));
     }
-    let run = run.ok_or("nothing to merge")?;
+    let run = run.ok_or_else(|| CampaignError::Merge("nothing to merge".into()))?;
     let structures: Option<Vec<&str>> = run["structures"]
         .as_array()
         .map(|a| a.iter().filter_map(Value::as_str).collect());
@@ -261,10 +289,10 @@ pub fn merge(docs: &[Value]) -> Result<Value, String> {
     }
     let total = run["episodes_in_run"].as_u64().unwrap_or(0) as usize;
     if episodes.len() != total {
-        return Err(format!(
+        return Err(CampaignError::Merge(format!(
             "{} episodes in the shards; the run has {total}",
             episodes.len()
-        ));
+        )));
     }
     Ok(summary(
         &header.unwrap_or_default(),
@@ -283,7 +311,7 @@ mod tests {
             let r = run_ordered(
                 jobs,
                 23,
-                || Ok(0u64),
+                || Ok::<_, String>(0u64),
                 |calls, i| {
                     *calls += 1;
                     Ok(i * i)
@@ -303,14 +331,14 @@ mod tests {
                 }
             },
         );
-        assert_eq!(e.unwrap_err(), "item 3");
+        assert_eq!(e.unwrap_err(), CampaignError::Worker("item 3".into()));
         let e = run_ordered(
             2,
             10,
             || Err::<(), _>("no planner".to_string()),
             |_, i| Ok(i),
         );
-        assert_eq!(e.unwrap_err(), "no planner");
+        assert_eq!(e.unwrap_err().to_string(), "no planner");
     }
 
     fn episode(structure: &str, success: bool, wall: f64) -> Value {
@@ -356,13 +384,19 @@ mod tests {
                 serde_json::to_string_pretty(&whole).unwrap()
             );
             if count > 1 {
-                let e = merge(&docs[1..]).unwrap_err();
+                let e = merge(&docs[1..]).unwrap_err().to_string();
                 assert!(e.contains("needs each of"), "{e}");
                 let mut other = docs.clone();
                 other[0]["seed"] = json!(4);
-                assert!(merge(&other).unwrap_err().contains("another run"));
+                assert!(merge(&other)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("another run"));
             }
         }
-        assert!(merge(&[whole]).unwrap_err().contains("not a shard"));
+        assert!(merge(&[whole])
+            .unwrap_err()
+            .to_string()
+            .contains("not a shard"));
     }
 }

@@ -420,7 +420,11 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
         ..
     } = fw_args;
     let firmware = *firmware;
-    let faults = link_faults.as_deref().map(FaultSpec::parse).transpose()?;
+    let faults = link_faults
+        .as_deref()
+        .map(FaultSpec::parse)
+        .transpose()
+        .map_err(|e| e.to_string())?;
     if faults.is_some() && kind != PlannerArg::Model {
         return Err(
             "--link-faults acts on the model planner's firmware link: use it with --planner model"
@@ -441,7 +445,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
         )),
         PlannerArg::Model => {
             let path = model_path(model)?;
-            let bytes = ModelBytes::read(&path)?;
+            let bytes = ModelBytes::read(&path).map_err(|e| e.to_string())?;
             let fw = RuntimeFirmware::new(bytes.clone())
                 .map_err(|e| format!("{}: {e}", path.display()))?
                 .with_planning(planning);
@@ -463,7 +467,8 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             let model_crc = structformer_runtime::crc32::crc32(bytes.as_bytes());
             let mut transport: Box<dyn Transport> = if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
-                let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)?;
+                let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)
+                    .map_err(|e| e.to_string())?;
                 println!(
                     "firmware: {} on {} (mps2-an500, Cortex-M7)",
                     elf.display(),
@@ -914,6 +919,7 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
             || make_planner(planner, &fw).map(|m| m.0),
             episode,
         )
+        .map_err(|e| e.to_string())
     };
     let results: Vec<EpisodeResult> = match ran {
         Ok(r) => r,
@@ -1044,7 +1050,7 @@ fn merge_eval(inputs: &[PathBuf], json: Option<PathBuf>) -> ExitCode {
                 })
         })
         .collect();
-    match docs.and_then(|d| firmware_sim::campaign::merge(&d)) {
+    match docs.and_then(|d| firmware_sim::campaign::merge(&d).map_err(|e| e.to_string())) {
         Ok(doc) => {
             let n = doc["episodes"].as_array().map_or(0, Vec::len);
             let ok = doc["episodes"]

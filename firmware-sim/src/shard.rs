@@ -8,14 +8,26 @@ pub struct Shard {
     pub count: usize,
 }
 
+/// A `--shard` value that is not `I/N` with `0 <= I < N`: the text given.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ShardError(pub String);
+
+impl std::fmt::Display for ShardError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "--shard {}: expected I/N with 0 <= I < N, e.g. 0/4 (the first of four slices)",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for ShardError {}
+
 impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || {
-            format!(
-                "--shard {s}: expected I/N with 0 <= I < N, e.g. 0/4 (the first of four slices)"
-            )
-        };
+    type Err = ShardError;
+    fn from_str(s: &str) -> Result<Self, ShardError> {
+        let bad = || ShardError(s.to_string());
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let (index, count) = (
             i.trim().parse::<usize>().map_err(|_| bad())?,

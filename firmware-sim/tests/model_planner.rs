@@ -285,7 +285,8 @@ fn arena_beyond_the_firmware_memory_is_refused() {
     assert!(need <= firmware_sim::firmware::model_planner::MAX_ARENA_BYTES);
     let err = RuntimeFirmware::with_arena_limit(model.clone(), need - 1)
         .err()
-        .expect("refused");
+        .expect("refused")
+        .to_string();
     assert!(
         err.contains(&need.to_string()) && err.contains(&(need - 1).to_string()),
         "{err}"

@@ -241,10 +241,14 @@ fn run(cli: Cli) -> Result<bool, String> {
             &psram_image(
                 &bytes,
                 structformer_runtime::Planning::One(Sampling::Deterministic),
-            )?,
+            )
+            .map_err(|e| e.to_string())?,
             Some(&blob),
-        )?;
-        let (out, exited_ok) = board.read_to_end(Duration::from_secs(cli.timeout))?;
+        )
+        .map_err(|e| e.to_string())?;
+        let (out, exited_ok) = board
+            .read_to_end(Duration::from_secs(cli.timeout))
+            .map_err(|e| e.to_string())?;
         ok &= exited_ok;
         let text = String::from_utf8_lossy(&out);
         for line in text.lines() {

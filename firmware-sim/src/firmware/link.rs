@@ -16,6 +16,7 @@
 //! delayed frames, firmware resets) from a seed, for tests and `--link-faults`.
 
 use crate::firmware::planner::{Move, Plan, PlanError, Planner, Target};
+use crate::firmware::FirmwareError;
 use crate::rng::Rng;
 use crate::task::observation::Observation;
 use firmware_proto::frame::{
@@ -650,18 +651,20 @@ pub struct FaultSpec {
 
 impl FaultSpec {
     /// Parses `flip=1e-4,drop=1e-4,lose=1e-3,...` (any subset; rates in 0..=1).
-    pub fn parse(s: &str) -> Result<FaultSpec, String> {
+    pub fn parse(s: &str) -> Result<FaultSpec, FirmwareError> {
         let mut f = FaultSpec::default();
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let (k, v) = part
-                .split_once('=')
-                .ok_or_else(|| format!("link fault `{part}`: expected NAME=RATE"))?;
+            let (k, v) = part.split_once('=').ok_or_else(|| {
+                FirmwareError::Faults(format!("link fault `{part}`: expected NAME=RATE"))
+            })?;
             let v: f64 = v
                 .trim()
                 .parse()
-                .map_err(|e| format!("link fault `{part}`: {e}"))?;
+                .map_err(|e| FirmwareError::Faults(format!("link fault `{part}`: {e}")))?;
             if !(0.0..=1.0).contains(&v) {
-                return Err(format!("link fault `{part}`: a rate is between 0 and 1"));
+                return Err(FirmwareError::Faults(format!(
+                    "link fault `{part}`: a rate is between 0 and 1"
+                )));
             }
             let slot = match k.trim() {
                 "flip" => &mut f.flip,
@@ -672,9 +675,9 @@ impl FaultSpec {
                 "delay" => &mut f.delay,
                 "reset" => &mut f.reset,
                 other => {
-                    return Err(format!(
+                    return Err(FirmwareError::Faults(format!(
                         "link fault `{other}`: one of flip, drop, lose, dup, trunc, delay, reset"
-                    ))
+                    )))
                 }
             };
             *slot = v;
@@ -1317,9 +1320,11 @@ mod tests {
         );
         assert!(FaultSpec::parse("flop=1")
             .unwrap_err()
+            .to_string()
             .contains("one of flip"));
         assert!(FaultSpec::parse("flip=2")
             .unwrap_err()
+            .to_string()
             .contains("between 0 and 1"));
         assert!(FaultSpec::parse("flip").is_err());
     }

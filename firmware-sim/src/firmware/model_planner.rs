@@ -18,6 +18,7 @@
 //! motion to the grasp it makes ([`crate::firmware::planner::Target::Motion`]).
 
 use crate::firmware::link::{Firmware, FirmwareMsg, HostMsg, WireObject};
+use crate::firmware::FirmwareError;
 use firmware_proto::observe::{observe, ObserveError};
 use firmware_proto::wire::Reply;
 use std::sync::Arc;
@@ -51,10 +52,10 @@ impl ModelBytes {
     }
 
     /// Reads a model file from disk.
-    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+    pub fn read(path: &std::path::Path) -> Result<Self, FirmwareError> {
         std::fs::read(path)
             .map(|b| ModelBytes::new(&b))
-            .map_err(|e| format!("cannot read {}: {e}", path.display()))
+            .map_err(|e| FirmwareError::io(format!("cannot read {}", path.display()), e))
     }
 }
 
@@ -74,29 +75,30 @@ pub struct RuntimeFirmware {
 impl RuntimeFirmware {
     /// Validates the model file (both networks needed) and allocates the arena. Deterministic
     /// decoding (dropout off); see [`RuntimeFirmware::with_sampling_seed`].
-    pub fn new(model: ModelBytes) -> Result<Self, String> {
+    pub fn new(model: ModelBytes) -> Result<Self, FirmwareError> {
         Self::with_arena_limit(model, MAX_ARENA_BYTES)
     }
 
     /// [`RuntimeFirmware::new`] on a firmware with `limit` bytes of working memory: a model
     /// whose [`Model::arena_bytes`] exceeds it is refused here, before anything is allocated.
-    pub fn with_arena_limit(model: ModelBytes, limit: usize) -> Result<Self, String> {
-        let m = Model::load(model.as_bytes()).map_err(|e| format!("model file: {e}"))?;
+    pub fn with_arena_limit(model: ModelBytes, limit: usize) -> Result<Self, FirmwareError> {
+        let m = Model::load(model.as_bytes())
+            .map_err(|e| FirmwareError::Model(format!("model file: {e}")))?;
         if m.selection_config().is_none() || m.pose_config().is_none() {
-            return Err("model file: the model planner needs both networks (selection and pose) in one .sfw".into());
+            return Err(FirmwareError::Model("model file: the model planner needs both networks (selection and pose) in one .sfw".into()));
         }
         let (Some(sc), Some(pc)) = (m.selection_config(), m.pose_config()) else {
             unreachable!("checked above")
         };
         if sc.num_pts != pc.num_pts {
-            return Err(format!("model file: the networks take different clouds ({} and {} points); the firmware sends one cloud per object to both", sc.num_pts, pc.num_pts));
+            return Err(FirmwareError::Model(format!("model file: the networks take different clouds ({} and {} points); the firmware sends one cloud per object to both", sc.num_pts, pc.num_pts)));
         }
         let num_pts = sc.num_pts as usize;
         let need = m.arena_bytes();
         if need > limit {
-            return Err(format!(
+            return Err(FirmwareError::Model(format!(
                 "model file: needs a {need}-byte arena, the firmware has {limit} bytes"
-            ));
+            )));
         }
         let arena = vec![0u8; need];
         drop(m);

@@ -7,6 +7,7 @@
 //! loader, after a 16-byte header: length, planning flag, seed low and high words.
 
 use crate::firmware::link::Transport;
+use crate::firmware::FirmwareError;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
@@ -36,18 +37,18 @@ pub fn firmware_elf() -> PathBuf {
 }
 
 /// Checks that QEMU and the firmware are there; the error says which command to run.
-pub fn check_ready(elf: &Path) -> Result<(), String> {
+pub fn check_ready(elf: &Path) -> Result<(), FirmwareError> {
     check_ready_with(std::env::var_os("PATH").as_deref(), elf)
 }
 
 /// [`check_ready`] with `path` as the `PATH` to search.
-pub fn check_ready_with(path: Option<&std::ffi::OsStr>, elf: &Path) -> Result<(), String> {
+pub fn check_ready_with(path: Option<&std::ffi::OsStr>, elf: &Path) -> Result<(), FirmwareError> {
     let found = path.is_some_and(|p| std::env::split_paths(p).any(|d| d.join(QEMU).is_file()));
     if !found {
-        return Err(format!("{QEMU} not found on PATH: install it (Debian/Ubuntu: `sudo apt-get install qemu-system-arm`)"));
+        return Err(FirmwareError::Qemu(format!("{QEMU} not found on PATH: install it (Debian/Ubuntu: `sudo apt-get install qemu-system-arm`)")));
     }
     if !elf.is_file() {
-        return Err(format!("firmware not built ({} is missing): run `{BUILD}` in the repository root (or set SF_MCU_ELF)", elf.display()));
+        return Err(FirmwareError::Qemu(format!("firmware not built ({} is missing): run `{BUILD}` in the repository root (or set SF_MCU_ELF)", elf.display())));
     }
     Ok(())
 }
@@ -56,7 +57,7 @@ pub fn check_ready_with(path: Option<&std::ffi::OsStr>, elf: &Path) -> Result<()
 struct Scratch(PathBuf);
 
 impl Scratch {
-    fn new() -> Result<Self, String> {
+    fn new() -> Result<Self, FirmwareError> {
         use std::sync::atomic::{AtomicUsize, Ordering};
         static N: AtomicUsize = AtomicUsize::new(0);
         let d = std::env::temp_dir().join(format!(
@@ -64,7 +65,8 @@ impl Scratch {
             std::process::id(),
             N.fetch_add(1, Ordering::Relaxed)
         ));
-        std::fs::create_dir_all(&d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
+        std::fs::create_dir_all(&d)
+            .map_err(|e| FirmwareError::io(format!("cannot create {}", d.display()), e))?;
         Ok(Scratch(d))
     }
 }
@@ -78,18 +80,18 @@ impl Drop for Scratch {
 /// The PSRAM image: header then the model file. The header's flag word is 0
 /// (deterministic), 1 (one sample from the seed) or `2 | B << 16` (the best of B samples by
 /// the critic, B < 65536).
-pub fn psram_image(model: &[u8], planning: Planning) -> Result<Vec<u8>, String> {
+pub fn psram_image(model: &[u8], planning: Planning) -> Result<Vec<u8>, FirmwareError> {
     if model.len() > PSRAM_LEN - MODEL_HEADER {
-        return Err(format!("the model file is {} bytes; the board's 16 MiB PSRAM holds at most {} after the header", model.len(), PSRAM_LEN - MODEL_HEADER));
+        return Err(FirmwareError::Qemu(format!("the model file is {} bytes; the board's 16 MiB PSRAM holds at most {} after the header", model.len(), PSRAM_LEN - MODEL_HEADER)));
     }
     let (flag, seed) = match planning {
         Planning::One(Sampling::Deterministic) => (0, 0),
         Planning::One(Sampling::Sampled { seed }) => (1, seed),
         Planning::Best { seed, samples } if samples < 1 << 16 => (2 | samples << 16, seed),
         Planning::Best { samples, .. } => {
-            return Err(format!(
+            return Err(FirmwareError::Qemu(format!(
                 "{samples} samples: the firmware header holds at most 65535"
-            ))
+            )))
         }
     };
     let mut img = Vec::with_capacity(MODEL_HEADER + model.len());
@@ -111,14 +113,14 @@ pub struct Board {
 
 impl Board {
     /// Boots `elf` with `psram` in the PSRAM and, if given, a golden-case blob.
-    pub fn boot(elf: &Path, psram: &[u8], cases: Option<&[u8]>) -> Result<Self, String> {
+    pub fn boot(elf: &Path, psram: &[u8], cases: Option<&[u8]>) -> Result<Self, FirmwareError> {
         check_ready(elf)?;
         let scratch = Scratch::new()?;
         let write = |name: &str, bytes: &[u8]| {
             let p = scratch.0.join(name);
             std::fs::write(&p, bytes)
                 .map(|_| p.clone())
-                .map_err(|e| format!("cannot write {}: {e}", p.display()))
+                .map_err(|e| FirmwareError::io(format!("cannot write {}", p.display()), e))
         };
         let monitor = scratch.0.join("monitor.sock");
         let mut cmd = Command::new(QEMU);
@@ -140,10 +142,10 @@ impl Board {
         ));
         if let Some(c) = cases {
             if c.len() > CASES_LEN {
-                return Err(format!(
+                return Err(FirmwareError::Qemu(format!(
                     "the case blob is {} bytes, the board holds {CASES_LEN}",
                     c.len()
-                ));
+                )));
             }
             let p = write("cases.bin", c)?;
             cmd.arg("-device").arg(format!(
@@ -156,8 +158,11 @@ impl Board {
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
-            .map_err(|e| format!("cannot start {QEMU}: {e}"))?;
-        let mut stdout = child.stdout.take().ok_or("no stdout")?;
+            .map_err(|e| FirmwareError::io(format!("cannot start {QEMU}"), e))?;
+        let mut stdout = child
+            .stdout
+            .take()
+            .ok_or_else(|| FirmwareError::Qemu("no stdout".into()))?;
         let (tx, rx) = channel();
         std::thread::spawn(move || {
             let mut buf = vec![0u8; 1 << 16];
@@ -178,15 +183,16 @@ impl Board {
 
     /// Resets the board (QEMU's `system_reset`): the firmware boots again from its flash,
     /// its RAM state lost.
-    pub fn reset(&mut self) -> Result<(), String> {
+    pub fn reset(&mut self) -> Result<(), FirmwareError> {
         use std::os::unix::net::UnixStream;
-        let mut m = UnixStream::connect(&self.monitor)
-            .map_err(|e| format!("QEMU monitor {}: {e}", self.monitor.display()))?;
+        let mut m = UnixStream::connect(&self.monitor).map_err(|e| {
+            FirmwareError::io(format!("QEMU monitor {}", self.monitor.display()), e)
+        })?;
         m.write_all(b"system_reset\n")
-            .map_err(|e| format!("QEMU monitor: {e}"))?;
+            .map_err(|e| FirmwareError::io("QEMU monitor".into(), e))?;
         // the monitor echoes the command, then prompts again once it has run it
         m.set_read_timeout(Some(Duration::from_secs(5)))
-            .map_err(|e| format!("QEMU monitor: {e}"))?;
+            .map_err(|e| FirmwareError::io("QEMU monitor".into(), e))?;
         let mut seen = Vec::new();
         let mut buf = [0u8; 256];
         let done = |s: &[u8]| {
@@ -203,12 +209,20 @@ impl Board {
         Ok(())
     }
 
-    pub fn write(&mut self, bytes: &[u8]) -> Result<(), String> {
-        let stdin = self.stdin.as_mut().ok_or("board input closed")?;
+    pub fn write(&mut self, bytes: &[u8]) -> Result<(), FirmwareError> {
+        let stdin = self
+            .stdin
+            .as_mut()
+            .ok_or_else(|| FirmwareError::Qemu("board input closed".into()))?;
         stdin
             .write_all(bytes)
             .and_then(|_| stdin.flush())
-            .map_err(|e| format!("writing to the board: {e} ({})", self.exit_status()))
+            .map_err(|e| {
+                FirmwareError::Qemu(format!(
+                    "writing to the board: {e} ({})",
+                    self.exit_status()
+                ))
+            })
     }
 
     /// The next bytes from the board; `None` once it has exited (or after the timeout).
@@ -217,7 +231,7 @@ impl Board {
     }
 
     /// Everything the board prints until it exits (golden mode).
-    pub fn read_to_end(mut self, timeout: Duration) -> Result<(Vec<u8>, bool), String> {
+    pub fn read_to_end(mut self, timeout: Duration) -> Result<(Vec<u8>, bool), FirmwareError> {
         drop(self.stdin.take());
         let mut out = Vec::new();
         let deadline = std::time::Instant::now() + timeout;
@@ -253,7 +267,7 @@ pub struct QemuFirmware {
 
 impl QemuFirmware {
     /// Boots the firmware with `model` in its external flash, planning as `planning`.
-    pub fn boot(elf: &Path, model: &[u8], planning: Planning) -> Result<Self, String> {
+    pub fn boot(elf: &Path, model: &[u8], planning: Planning) -> Result<Self, FirmwareError> {
         let board = Board::boot(elf, &psram_image(model, planning)?, None)?;
         Ok(QemuFirmware {
             board,
@@ -269,7 +283,7 @@ impl Transport for QemuFirmware {
 
     fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
         self.bytes_sent += bytes.len();
-        self.board.write(bytes)
+        self.board.write(bytes).map_err(|e| e.to_string())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
@@ -294,19 +308,23 @@ mod tests {
             Some(std::ffi::OsStr::new("/nonexistent")),
             Path::new("/nonexistent/sf-mcu"),
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(
             e.contains("qemu-system-arm not found")
                 && e.contains("apt-get install qemu-system-arm"),
             "{e}"
         );
-        let e = check_ready_with(None, Path::new("/nonexistent/sf-mcu")).unwrap_err();
+        let e = check_ready_with(None, Path::new("/nonexistent/sf-mcu"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("apt-get install qemu-system-arm"), "{e}");
         // a directory holding a file named qemu-system-arm passes the first check
         let dir = Scratch::new().unwrap();
         std::fs::write(dir.0.join(QEMU), b"").unwrap();
         let e = check_ready_with(Some(dir.0.as_os_str()), Path::new("/nonexistent/sf-mcu"))
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("firmware not built")
                 && e.contains("(cd firmware-sim/mcu && cargo build --release)")
@@ -315,7 +333,7 @@ mod tests {
         );
         let elf = dir.0.join("sf-mcu");
         std::fs::write(&elf, b"").unwrap();
-        assert_eq!(check_ready_with(Some(dir.0.as_os_str()), &elf), Ok(()));
+        assert!(check_ready_with(Some(dir.0.as_os_str()), &elf).is_ok());
     }
 
     #[test]
@@ -353,7 +371,9 @@ mod tests {
             }
         )
         .is_err());
-        let e = psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER + 1], det).unwrap_err();
+        let e = psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER + 1], det)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("16 MiB PSRAM"), "{e}");
         assert!(psram_image(&vec![0; PSRAM_LEN - MODEL_HEADER], det).is_ok());
     }
