@@ -20,6 +20,11 @@
 //! A type both sides of a boundary need lives in the lower room: the planner's
 //! [`task::observation::Observation`] is the task's, the demo's
 //! [`sim::pictures::Pictures`] the pictures', not the evaluation's.
+//!
+//! A room reports its failures with its own error type, whose message is what the command
+//! line prints: [`shard::ShardError`], [`sim::SimError`], [`task::TaskError`],
+//! [`firmware::FirmwareError`] (a plan's own failures: [`firmware::planner::PlanError`]) and
+//! [`campaign::CampaignError`].
 
 pub mod campaign;
 pub mod eval;
