@@ -3,14 +3,16 @@
 //! scenes. Planning step only (no pick-and-place physics); success is not asserted.
 
 use firmware_proto::link::ReplyBuf;
-use firmware_sim::eval::{world_of, Config};
+use firmware_sim::eval::Config;
 use firmware_sim::firmware::link::{
     decode_replies, run_request, Firmware, FirmwareMsg, HostMsg, LinkPlanner, WireObject,
 };
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
-use firmware_sim::firmware::planner::{Observation, PlanError, Planner, Target};
+use firmware_sim::firmware::planner::{PlanError, Planner, Target};
 use firmware_sim::rng::Rng;
 use firmware_sim::sim::camera::{capture, object_clouds, Camera};
+use firmware_sim::task::observation::world_of;
+use firmware_sim::task::observation::Observation;
 use firmware_sim::task::scene::{generate, StructureKind};
 use firmware_sim::task::vocab::Vocab;
 use std::path::Path;
@@ -283,7 +285,8 @@ fn arena_beyond_the_firmware_memory_is_refused() {
     assert!(need <= firmware_sim::firmware::model_planner::MAX_ARENA_BYTES);
     let err = RuntimeFirmware::with_arena_limit(model.clone(), need - 1)
         .err()
-        .expect("refused");
+        .expect("refused")
+        .to_string();
     assert!(
         err.contains(&need.to_string()) && err.contains(&(need - 1).to_string()),
         "{err}"
