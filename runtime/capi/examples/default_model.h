@@ -8,7 +8,7 @@
 /* Arena that suffices for every call on this model (any alignment): the worst case over all
  * calls (sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best, sf_encode_object) with
  * inputs up to the limits below; sf_model_arena_bytes() returns it. */
-#define SF_DEFAULT_ARENA_BYTES 258307u
+#define SF_DEFAULT_ARENA_BYTES 260611u
 /* Arena with room to decode 8 pose samples together (sf_model_arena_bytes_batched(model, 8)):
  * faster sampled calls, the same bits. */
 #define SF_DEFAULT_ARENA_BYTES_BATCHED 762147u

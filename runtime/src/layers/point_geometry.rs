@@ -119,6 +119,8 @@ pub struct Ordered<'a> {
     pub pos_of: &'a [f32],
     /// Chunk boxes, six arrays of `chunks` values: lower x, y, z, then upper x, y, z.
     pub boxes: &'a [f32],
+    /// `first[ch]`: the lowest original index in chunk `ch` (as `f32::from_bits`).
+    pub first: &'a [f32],
     /// Number of chunks, `ceil(n / CHUNK)`.
     pub chunks: usize,
 }
@@ -178,7 +180,7 @@ pub fn order_floats(n: usize) -> Result<usize, RunError> {
         .plus(n)?
         .plus(n)?
         .plus(n)?
-        .plus(mul(n.div_ceil(CHUNK), 6)?)
+        .plus(mul(n.div_ceil(CHUNK), 7)?)
         .map(|f| f.0)
 }
 
@@ -209,6 +211,7 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
     let pos_of = arena.take(n)?;
     let cell = arena.take(n)?;
     let boxes = arena.take(mul(chunks, 6)?)?;
+    let first = arena.take(chunks)?;
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for i in 0..n {
@@ -239,6 +242,9 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
         *pos_of
             .get_mut(o.to_bits() as usize)
             .ok_or(RunError::Internal)? = f32::from_bits(pos as u32);
+    }
+    for (f, part) in first.iter_mut().zip(orig.chunks(CHUNK)) {
+        *f = f32::from_bits(part.iter().map(|v| v.to_bits()).min().unwrap_or(u32::MAX));
     }
     let (xs, rest) = buf.split_at_mut_checked(n).ok_or(RunError::Internal)?;
     let (ys, zs) = rest.split_at_mut_checked(n).ok_or(RunError::Internal)?;
@@ -272,6 +278,7 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
         orig,
         pos_of,
         boxes,
+        first,
         chunks,
     })
 }
@@ -383,6 +390,11 @@ pub fn fps(
             while bits != 0 {
                 let ch = g * 8 + bits.trailing_zeros() as usize;
                 bits &= bits - 1;
+                // a chunk whose lowest original index is above the pick cannot win the tie
+                // (all points equal: every chunk ties, and this skips all but the first)
+                if o.first.get(ch).is_none_or(|f| f.to_bits() > pick.0) {
+                    continue;
+                }
                 let p0 = ch * CHUNK;
                 let d8 = dist
                     .get(p0..(p0 + CHUNK).min(n))
