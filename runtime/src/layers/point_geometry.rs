@@ -451,21 +451,29 @@ pub fn knn(
     for ch in a..b {
         best.offer(o, ch, c)?;
     }
-    // then every other chunk whose box is not beyond the k-th distance: 8 boxes at a time
-    // against it as a bit mask (a vector compare), kept at equality (an equal distance with a
-    // lower original index must still enter)
+    // then every other chunk that may hold a key below the k-th: its box not beyond the k-th
+    // distance, and at equality only if its lowest original index is below the k-th key's
+    // (all points equal: every distance ties, and this reads only the chunks of low index);
+    // 8 boxes at a time as a bit mask
     for (g, lg) in lb.chunks(8).enumerate() {
+        let fg = o.first.get(g * 8..).ok_or(RunError::Internal)?;
+        let (worst, root) = best.bound();
         let mut bits = 0u32;
-        for (j, &l) in lg.iter().enumerate() {
+        for (j, (&l, &f)) in lg.iter().zip(fg).enumerate() {
             let ch = g * 8 + j;
-            bits |= u32::from(l <= best.worst && !(a..b).contains(&ch)) << j;
+            let may = l < worst || (l == worst && f.to_bits() <= root);
+            bits |= u32::from(may && !(a..b).contains(&ch)) << j;
         }
         while bits != 0 {
             let j = bits.trailing_zeros() as usize;
             bits &= bits - 1;
-            // the k-th distance may have tightened since the mask was made
-            if lg.get(j).is_some_and(|&l| l <= best.worst) {
-                best.offer(o, g * 8 + j, c)?;
+            // the k-th key may have come down since the mask was made
+            let (worst, root) = best.bound();
+            let (l, f) = (lg.get(j).copied(), fg.get(j).map(|v| v.to_bits()));
+            if let (Some(l), Some(f)) = (l, f) {
+                if l < worst || (l == worst && f <= root) {
+                    best.offer(o, g * 8 + j, c)?;
+                }
             }
         }
     }
@@ -488,6 +496,19 @@ struct Nearest {
 }
 
 impl Nearest {
+    /// The k-th distance and the k-th key's original index (`+inf` and `u32::MAX` until `k`
+    /// keys are in): a point can enter only below that distance, or at it with a lower index.
+    #[inline(always)]
+    fn bound(&self) -> (f32, u32) {
+        if self.filled < self.k {
+            return (f32::INFINITY, u32::MAX);
+        }
+        (
+            self.worst,
+            self.heap.first().map_or(u32::MAX, |&r| r as u32),
+        )
+    }
+
     /// Offers the points of chunk `ch`.
     #[inline(always)]
     fn offer(&mut self, o: &Ordered<'_>, ch: usize, c: &[f32; 3]) -> Result<(), RunError> {
