@@ -2,16 +2,17 @@
 //! and k nearest neighbours, apart from the layers that use them.
 //!
 //! Both searches run on points permuted into a spatially coherent order ([`order_points`]:
-//! Morton order of a 64-cell grid per axis,
-//! radix sort) and cut into chunks of [`CHUNK`] consecutive points,
-//! each with its bounding box. A chunk whose box is provably too far is skipped without
-//! computing its distances: in kNN, when the box's lower bound exceeds the current k-th
-//! distance; in FPS, when it is at least the largest running minimum in the chunk (then no
-//! point of it can come closer). The bound uses the distances' own f32 expression on the box's
-//! corner coordinates, and rounding is monotone, so it never exceeds a distance computed for a
-//! point inside the box: a skipped chunk is one whose every point would have left the result
-//! unchanged. Results are keyed by original index, so they are exactly those of the plain
-//! searches in original order (`fps_plain`, `knn_plain` in the tests), whatever the order.
+//! the Morton order of a 64-cell grid per axis, by radix sort) and cut into chunks of
+//! [`CHUNK`] consecutive points, each with its bounding box. A chunk whose box is provably
+//! too far is skipped without computing its distances: in kNN, when the box's lower bound
+//! exceeds the current k-th distance (or equals it and the chunk's lowest original index is
+//! above the k-th key's); in FPS, when it is at least the largest running minimum in the
+//! chunk (then no point of it can come closer). The bound uses the distances' own f32
+//! expression on the box's faces, and rounding is monotone, so it never exceeds a distance
+//! computed for a point inside the box: a skipped chunk is one whose every point would have
+//! left the result unchanged. Results are keyed by original index, so they are exactly those
+//! of the plain searches in original order (`fps_plain`, `knn_plain` in the tests), whatever
+//! the order.
 
 use crate::arena::{mul, Arena, Floats};
 use crate::error::RunError;
@@ -40,7 +41,7 @@ pub fn center(xyz: &[[f32; 3]]) -> [f32; 3] {
 }
 
 /// Squared distance `(dx*dx + dy*dy) + dz*dz` in f32, no FMA, `d = p - c` per axis (the
-/// searches compute it in lanes, [`Soa::dists_from`]; this one is the tests' reference).
+/// searches compute it in lanes, `Soa::chunk_dists`; this one is the tests' reference).
 #[cfg(test)]
 pub fn dist2(p: &[f32; 3], c: &[f32; 3]) -> f32 {
     let dx = p[0] - c[0];
