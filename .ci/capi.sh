@@ -133,7 +133,7 @@ m7_undefined=$(awk 'NF == 2 {print $2}' "$tmp/m7_nm.txt" | sort -u | tr '\n' ' '
 # docs/firmware.md: on Cortex-M the library needs nothing from the C runtime
 [[ -z "$m7_undefined" ]] || { echo "$m7 needs: $m7_undefined(docs/firmware.md says nothing)"; exit 1; }
 # no f64 on the Cortex-M paths but the two argued in docs/firmware.md ("No f64 on Cortex-M")
-bash .ci/f64-calls.sh "$m7" '^structformer_runtime::(layers::pct::center|tokenizer::Tokenizer::bin)$'
+bash .ci/f64-calls.sh "$m7" '^structformer_runtime::(layers::point_geometry::center|tokenizer::Tokenizer::bin)$'
 m7flags=(-mcpu=cortex-m7 -mthumb -mfpu=fpv5-sp-d16 -mfloat-abi=hard)
 # -z noexecstack: newlib's own crt objects lack .note.GNU-stack, which ld warns about
 arm-none-eabi-gcc "${m7flags[@]}" "${cflags[@]}" -I runtime/capi/examples --specs=rdimon.specs runtime/capi/examples/firmware.c \

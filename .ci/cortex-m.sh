@@ -25,7 +25,7 @@ qemu-system-arm --version | head -n1
 # from its own directory: its .cargo/config.toml picks the target and the linker script
 (cd firmware-sim/mcu && cargo build --release --locked)
 # no f64 on the firmware's paths but the object centre (docs/firmware.md, "No f64 on the Cortex-M paths")
-bash .ci/f64-calls.sh firmware-sim/mcu/target/thumbv7em-none-eabihf/release/sf-mcu '^structformer_runtime::layers::pct::center$'
+bash .ci/f64-calls.sh firmware-sim/mcu/target/thumbv7em-none-eabihf/release/sf-mcu '^structformer_runtime::layers::point_geometry::center$'
 cargo build --release --locked -p weights-tool -p firmware-sim
 out=target/cortex-m
 mkdir -p "$out"

@@ -28,7 +28,8 @@ fn benches(c: &mut Criterion) {
         let model = Model::load(bytes.as_bytes()).expect("load");
         // room for the pose decoder's largest batch (B samples decoded together, 8 at most);
         // the minimum, `arena_bytes()`, decodes them one at a time with the same bits
-        let mut arena = vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
+        let mut arena =
+            vec![0u8; model.arena_bytes_batched(structformer_runtime::nets::pose::MAX_BATCH)];
 
         let mut g = c.benchmark_group(format!("original_config_{label}"));
         g.sample_size(20);

@@ -279,7 +279,7 @@ fn main() {
             let file = bytes.as_bytes();
             let model = Model::load(file).expect("load");
             let mut arena =
-                vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
+                vec![0u8; model.arena_bytes_batched(structformer_runtime::nets::pose::MAX_BATCH)];
             let dec = weight_bytes(file, "pose/encoder.decoder.");
             let pose_w = weight_bytes(file, "pose/") + 7.0 * dec; // decoder weights once per step
             let sel_w = weight_bytes(file, "selection/");

@@ -63,7 +63,8 @@ fn main() {
         let model = Model::load(bytes.as_bytes()).expect("load");
         // room for the largest pose batch: the digests then cover the batched decoder (the
         // minimum arena decodes one sample at a time, with the same bits: tests/quantized.rs)
-        let mut arena = vec![0u8; model.arena_bytes_batched(structformer_runtime::pose::MAX_BATCH)];
+        let mut arena =
+            vec![0u8; model.arena_bytes_batched(structformer_runtime::nets::pose::MAX_BATCH)];
         let mut crc = Crc32::new();
         for c in &cases {
             match &c.case {

@@ -11,7 +11,7 @@
 //! then `callgrind_annotate --inclusive=yes callgrind.out.<pid>`.
 
 use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
-use structformer_runtime::{pose::MAX_BATCH, Model, NetworkKind, PoseOutput, Sampling};
+use structformer_runtime::{nets::pose::MAX_BATCH, Model, NetworkKind, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 use weights_tool::sfw_writer::AlignedBytes;
 

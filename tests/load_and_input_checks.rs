@@ -136,8 +136,8 @@ fn configuration_limits_are_checked_at_load() {
     pose.max_objects = 16;
     pose.max_other_objects = 16;
     let floats = [
-        structformer_runtime::selection::arena_floats(&sel, 16).unwrap(),
-        structformer_runtime::pose::arena_floats(&pose, 7, 5).unwrap(),
+        structformer_runtime::nets::selection::arena_floats(&sel, 16).unwrap(),
+        structformer_runtime::nets::pose::arena_floats(&pose, 7, 5).unwrap(),
     ];
     let bytes = floats.iter().max().unwrap() * 4 + 3;
     println!("largest arena under the limits: {bytes} bytes");

@@ -346,7 +346,10 @@ fn regenerate(sc: &Scene, v: &Vocab) -> (Scenario, Vec<Pose>) {
             "scene {} object {k}: cloud differs",
             sc.seed
         );
-        assert_eq!(structformer_runtime::pct::center(&c.xyz), sc.centroids[k]);
+        assert_eq!(
+            structformer_runtime::layers::pct::center(&c.xyz),
+            sc.centroids[k]
+        );
         assert!(c.observed >= 30);
     }
     let poses = (0..sc.n).map(|i| w.object_pose(i)).collect();
@@ -454,7 +457,7 @@ fn pose_labels_move_every_query_object_onto_its_goal() {
                     [q.x, q.y, q.z]
                 })
                 .collect();
-            let got = v3(structformer_runtime::pct::center(&moved));
+            let got = v3(structformer_runtime::layers::pct::center(&moved));
             assert!(
                 (got - want).length() < 1e-5,
                 "scene {} query {k}: moved centroid {got:?} vs {want:?}",

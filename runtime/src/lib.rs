@@ -51,18 +51,14 @@ pub mod sampler;
 pub mod tokenizer;
 pub mod weights;
 
-// the layers' and networks' modules under their former top-level paths
-pub use layers::{mlp, pct, transformer};
-pub use nets::{pose, selection};
-
 pub use critic::{Choice, Score, Table};
 pub use error::{Error, LoadError, RunError, TensorName, TokenizerError};
 pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};
+pub use nets::pose::{PoseOutput, PoseSink};
+pub use nets::selection::SelectionOutput;
 pub use pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput};
-pub use pose::{PoseOutput, PoseSink};
 pub use rotation::{Pose12, Transform};
 pub use sampler::Sampling;
-pub use selection::SelectionOutput;
 pub use tokenizer::{StructureInstruction, Tokenizer, Word};

@@ -331,8 +331,8 @@ fn original_configuration_arena_under_512k() {
     // Model::arena_bytes() = max over networks of these, times 4, plus 3 alignment bytes
     // (checked against a loaded model in `arena_bytes_suffice_exactly_for_maxima`).
     let [sel, pose] = original_configs();
-    let s = structformer_runtime::selection::arena_floats(&sel, 11).unwrap();
-    let p = structformer_runtime::pose::arena_floats(&pose, 7, 5).unwrap();
+    let s = structformer_runtime::nets::selection::arena_floats(&sel, 11).unwrap();
+    let p = structformer_runtime::nets::pose::arena_floats(&pose, 7, 5).unwrap();
     let n = s.max(p) * 4 + 3;
     eprintln!(
         "original configuration: selection {} B, pose {} B, arena_bytes = {n} ({:.1} KiB)",

@@ -4,7 +4,7 @@
 use std::fmt::Write;
 
 use structformer_runtime::format::NetworkConfig;
-use structformer_runtime::pose::MAX_BATCH;
+use structformer_runtime::nets::pose::MAX_BATCH;
 use structformer_runtime::Model;
 
 /// Byte offset of the CRC-32 in a `.sfw` file's preamble (over the bytes after the preamble).

@@ -327,7 +327,7 @@ pub fn try_scene(
     let centroids: Vec<[f32; 3]> = obs
         .clouds
         .iter()
-        .map(|c| structformer_runtime::pct::center(&c.xyz))
+        .map(|c| structformer_runtime::layers::pct::center(&c.xyz))
         .collect();
     let (struct_pose, qposes) = labels(&s, &observed, &centroids);
     let mut obj_poses = vec![[0f32; 12]; n];
