@@ -118,12 +118,17 @@ pub struct Ordered<'a> {
     pub orig: &'a [f32],
     /// `pos_of[i]`: position of original point `i` (as `f32::from_bits`).
     pub pos_of: &'a [f32],
-    /// Chunk boxes, six arrays of `chunks` values: lower x, y, z, then upper x, y, z.
+    /// Chunk boxes, six arrays of [`Ordered::chunks`] values: lower x, y, z, then upper x, y, z.
     pub boxes: &'a [f32],
     /// `first[ch]`: the lowest original index in chunk `ch` (as `f32::from_bits`).
     pub first: &'a [f32],
+}
+
+impl Ordered<'_> {
     /// Number of chunks, `ceil(n / CHUNK)`.
-    pub chunks: usize,
+    pub fn chunks(&self) -> usize {
+        self.pts.len().div_ceil(CHUNK)
+    }
 }
 
 /// Morton cells per axis (bits): 64 cells, so a chunk's box is a few point spacings wide.
@@ -280,7 +285,6 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
         pos_of,
         boxes,
         first,
-        chunks,
     })
 }
 
@@ -290,7 +294,7 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
 /// for any point inside, so the bound never exceeds a point's computed distance.
 /// Branch-free selects, so it vectorises across chunks.
 fn box_lower_bounds(o: &Ordered<'_>, c: &[f32; 3], lb: &mut [f32]) -> Result<(), RunError> {
-    let m = o.chunks;
+    let m = o.chunks();
     let lb = lb.get_mut(..m).ok_or(RunError::Internal)?;
     for (a, &ca) in c.iter().enumerate() {
         let lo = o.boxes.get(a * m..(a + 1) * m).ok_or(RunError::Internal)?;
@@ -326,8 +330,8 @@ pub fn fps(
 ) -> Result<(), RunError> {
     let pts = &o.pts;
     let n = pts.len();
-    let m = o.chunks;
-    if n == 0 || m != n.div_ceil(CHUNK) {
+    let m = o.chunks();
+    if n == 0 {
         return Err(RunError::BadLayout);
     }
     let dist = dist.get_mut(..n).ok_or(RunError::BadLayout)?;
@@ -429,10 +433,7 @@ pub fn knn(
 ) -> Result<usize, RunError> {
     let pts = &o.pts;
     let n = pts.len();
-    let m = o.chunks;
-    if m != n.div_ceil(CHUNK) {
-        return Err(RunError::BadLayout);
-    }
+    let m = o.chunks();
     let k = k.min(MAX_NEIGHBOURS).min(n);
     if k == 0 {
         return Ok(0);
