@@ -674,6 +674,12 @@ fn main() -> ExitCode {
     }
 }
 
+/// Prints `error: {e}` and gives exit status 2 (an argument, file or input refused).
+fn usage_error(e: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(2)
+}
+
 /// `demo`: one episode, its account printed and its pictures written.
 fn demo(args: DemoArgs, vocab: &Vocab) -> ExitCode {
     let DemoArgs {
@@ -689,10 +695,7 @@ fn demo(args: DemoArgs, vocab: &Vocab) -> ExitCode {
     } = args;
     let (mut mk, num_pts) = match make_planner(planner, &fw) {
         Ok(m) => m,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return usage_error(e),
     };
     let forced = match structure {
         Some(StructureArg::Circle) => Some(StructureKind::Circle),
@@ -721,10 +724,7 @@ fn demo(args: DemoArgs, vocab: &Vocab) -> ExitCode {
                 &mut *mk,
                 Some(&mut pics),
             ),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::from(2);
-            }
+            Err(e) => return usage_error(e),
         },
         None => {
             let kind = forced.unwrap_or(StructureKind::ALL[(seed % 4) as usize]);
@@ -789,10 +789,7 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
     };
     let (mut mk, num_pts) = match make_planner(planner, &fw) {
         Ok(m) => m,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return usage_error(e),
     };
     let kinds: Vec<StructureKind> = match structure {
         _ if parsed.is_some() => vec![StructureKind::Circle], // one run of instructed episodes
@@ -1028,10 +1025,7 @@ fn merge_data(inputs: &[PathBuf], out: &Path, force: bool) -> ExitCode {
             );
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => usage_error(e),
     }
 }
 
@@ -1070,10 +1064,7 @@ fn merge_eval(inputs: &[PathBuf], json: Option<PathBuf>) -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => usage_error(e),
     }
 }
 
@@ -1145,10 +1136,7 @@ fn gen_data(args: GenDataArgs, vocab: &Vocab) -> ExitCode {
             );
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => usage_error(e),
     }
 }
 
@@ -1196,10 +1184,7 @@ fn plan(args: PlanArgs, vocab: &Vocab) -> ExitCode {
             println!("{}", serde_json::to_string_pretty(&doc).expect("json"));
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => usage_error(e),
     }
 }
 
@@ -1284,9 +1269,6 @@ fn parse(args: ParseArgs) -> ExitCode {
             println!("{}", firmware_sim::task::instruction_json::to_json(&p));
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => usage_error(e),
     }
 }
