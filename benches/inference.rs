@@ -10,6 +10,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, NetworkKind, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 
@@ -47,13 +48,11 @@ fn benches(c: &mut Criterion) {
         g.bench_function("pose_7q_5o_b1", |b| {
             b.iter(|| {
                 model
-                    .generate_poses_into(
+                    .poses(
                         &mut arena,
-                        &q,
-                        &o,
-                        &ps,
-                        Sampling::Sampled { seed: 1 },
-                        &mut out1,
+                        &PoseRequest::new(&q, &o, &ps)
+                            .sampling(Sampling::Sampled { seed: 1 }, out1.len()),
+                        &mut into_slice(&mut out1),
                     )
                     .expect("pose")
             })
@@ -62,13 +61,11 @@ fn benches(c: &mut Criterion) {
         g.bench_function("pose_7q_5o_b8", |b| {
             b.iter(|| {
                 model
-                    .generate_poses_into(
+                    .poses(
                         &mut arena,
-                        &q,
-                        &o,
-                        &ps,
-                        Sampling::Sampled { seed: 1 },
-                        &mut out8,
+                        &PoseRequest::new(&q, &o, &ps)
+                            .sampling(Sampling::Sampled { seed: 1 }, out8.len()),
+                        &mut into_slice(&mut out8),
                     )
                     .expect("pose")
             })
@@ -79,13 +76,11 @@ fn benches(c: &mut Criterion) {
             b.iter(|| {
                 model.select(&mut arena, &sel_objs, &ss).expect("select");
                 model
-                    .generate_poses_into(
+                    .poses(
                         &mut arena,
-                        &q,
-                        &o,
-                        &ps,
-                        Sampling::Sampled { seed: 1 },
-                        &mut out1,
+                        &PoseRequest::new(&q, &o, &ps)
+                            .sampling(Sampling::Sampled { seed: 1 }, out1.len()),
+                        &mut into_slice(&mut out1),
                     )
                     .expect("pose")
             })

@@ -7,6 +7,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 
@@ -37,13 +38,11 @@ fn benches(c: &mut Criterion) {
         g.bench_function(format!("pose_7q_5o_b1/{name}"), |b| {
             b.iter(|| {
                 model
-                    .generate_poses_into(
+                    .poses(
                         &mut arena,
-                        &q,
-                        &o,
-                        &ps,
-                        Sampling::Sampled { seed: 1 },
-                        &mut out1,
+                        &PoseRequest::new(&q, &o, &ps)
+                            .sampling(Sampling::Sampled { seed: 1 }, out1.len()),
+                        &mut into_slice(&mut out1),
                     )
                     .expect("pose")
             })

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
 use structformer_runtime::format::{self, DType};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, NetworkKind, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 
@@ -341,13 +342,11 @@ fn main() {
                         || {
                             black_box(
                                 model
-                                    .generate_poses_into(
+                                    .poses(
                                         &mut arena,
-                                        &q,
-                                        &o,
-                                        &ps,
-                                        Sampling::Sampled { seed: 1 },
-                                        &mut out1,
+                                        &PoseRequest::new(&q, &o, &ps)
+                                            .sampling(Sampling::Sampled { seed: 1 }, out1.len()),
+                                        &mut into_slice(&mut out1),
                                     )
                                     .expect("pose"),
                             );
@@ -364,13 +363,11 @@ fn main() {
                         || {
                             black_box(
                                 model
-                                    .generate_poses_into(
+                                    .poses(
                                         &mut arena,
-                                        &q,
-                                        &o,
-                                        &ps,
-                                        Sampling::Sampled { seed: 1 },
-                                        &mut out8,
+                                        &PoseRequest::new(&q, &o, &ps)
+                                            .sampling(Sampling::Sampled { seed: 1 }, out8.len()),
+                                        &mut into_slice(&mut out8),
                                     )
                                     .expect("pose"),
                             );
@@ -389,13 +386,11 @@ fn main() {
                 || {
                     model.select(&mut arena, &sel_objs, &ss).expect("select");
                     model
-                        .generate_poses_into(
+                        .poses(
                             &mut arena,
-                            &q,
-                            &o,
-                            &ps,
-                            Sampling::Sampled { seed: 1 },
-                            &mut out1,
+                            &PoseRequest::new(&q, &o, &ps)
+                                .sampling(Sampling::Sampled { seed: 1 }, out1.len()),
+                            &mut into_slice(&mut out1),
                         )
                         .expect("pose");
                 },

@@ -12,6 +12,7 @@
 
 use structformer::{clouds, golden_cases, golden_dir, model_dir_input, objects};
 use structformer_runtime::crc32::Crc32;
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, PoseOutput, Sampling};
 use weights_tool::convert::{convert_with, ConvertOptions};
 use weights_tool::golden::{Dropout, GoldenCase};
@@ -99,13 +100,15 @@ fn main() {
                     };
                     let mut outs = vec![PoseOutput::default(); b];
                     model
-                        .generate_poses_into(
+                        .poses(
                             &mut arena,
-                            &objects(&qx, qc.as_deref()),
-                            &objects(&ox, oc.as_deref()),
-                            &ids::<5>(sentence),
-                            mode,
-                            &mut outs,
+                            &PoseRequest::new(
+                                &objects(&qx, qc.as_deref()),
+                                &objects(&ox, oc.as_deref()),
+                                &ids::<5>(sentence),
+                            )
+                            .sampling(mode, outs.len()),
+                            &mut into_slice(&mut outs),
                         )
                         .unwrap_or_else(|e| panic!("{}: {e}", c.name));
                     for o in &outs {

@@ -7,10 +7,11 @@
 //! `target/`:
 //!
 //! `valgrind --tool=callgrind --toggle-collect='*encode_object*' target/release/examples/profile int8 pct`
-//! `valgrind --tool=callgrind --toggle-collect='*generate_poses_into*' target/release/examples/profile pose 8`
+//! `valgrind --tool=callgrind --toggle-collect='*Model*poses*' target/release/examples/profile pose 8`
 //! then `callgrind_annotate --inclusive=yes callgrind.out.<pid>`.
 
 use structformer::{original_config_model_bytes_quant, pose_inputs, selection_inputs};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{nets::pose::MAX_BATCH, Model, NetworkKind, PoseOutput, Sampling};
 use weights_tool::quant::Quant;
 use weights_tool::sfw_writer::AlignedBytes;
@@ -62,13 +63,11 @@ fn main() {
         };
         let mut out = vec![PoseOutput::default(); b];
         model
-            .generate_poses_into(
+            .poses(
                 &mut arena,
-                &p.query_objects(),
-                &p.other_objects(),
-                &p.sentence,
-                Sampling::Sampled { seed: 1 },
-                &mut out,
+                &PoseRequest::new(&p.query_objects(), &p.other_objects(), &p.sentence)
+                    .sampling(Sampling::Sampled { seed: 1 }, out.len()),
+                &mut into_slice(&mut out),
             )
             .expect("pose");
         for o in &out {

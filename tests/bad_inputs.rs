@@ -1,6 +1,7 @@
 //! Each bad input gets its typed error (docs/runtime.md, "Errors"), never a panic.
 
 use structformer::{clouds, golden_case, golden_model_bytes, objects};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{
     Model, ObjectCloud, PoseOutput, RunError, Sampling, StructureInstruction, TokenizerError, Word,
 };
@@ -62,9 +63,14 @@ fn non_finite_points() {
             }
         );
         if obj < 7 {
-            let err = m
-                .generate_poses(&mut arena, &objects(&inp.x[..7], None), &[], &inp.pose)
-                .unwrap_err();
+            let err = test_support::poses_once(
+                &m,
+                &mut arena,
+                &objects(&inp.x[..7], None),
+                &[],
+                &inp.pose,
+            )
+            .unwrap_err();
             assert_eq!(
                 err,
                 RunError::NonFinitePoint {
@@ -73,7 +79,8 @@ fn non_finite_points() {
                 }
             );
             // as a context object it is caught too
-            let err = m.generate_poses(
+            let err = test_support::poses_once(
+                &m,
                 &mut arena,
                 &objects(&inp.x[7..8], None),
                 &objects(&inp.x[..5], None),
@@ -116,8 +123,7 @@ fn empty_objects_and_wrong_point_counts() {
         rgb: None,
     }];
     assert_eq!(
-        m.generate_poses(&mut arena, &q, &[], &inp.pose)
-            .unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &q, &[], &inp.pose).unwrap_err(),
         RunError::PointCount {
             object: 0,
             given: 1000,
@@ -146,14 +152,12 @@ fn too_many_objects() {
     );
     let q = objects(&x[..8], None);
     assert_eq!(
-        m.generate_poses(&mut arena, &q, &[], &inp.pose)
-            .unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &q, &[], &inp.pose).unwrap_err(),
         RunError::TooManyObjects { given: 8, max: 7 }
     );
     let o = objects(&x[..6], None);
     assert_eq!(
-        m.generate_poses(&mut arena, &q[..2], &o, &inp.pose)
-            .unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &q[..2], &o, &inp.pose).unwrap_err(),
         RunError::TooManyObjects { given: 6, max: 5 }
     );
 }
@@ -176,7 +180,7 @@ fn token_ids_beyond_the_vocabulary() {
     p[0] = u32::MAX;
     let q = objects(&inp.x[..2], None);
     assert_eq!(
-        m.generate_poses(&mut arena, &q, &[], &p).unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &q, &[], &p).unwrap_err(),
         RunError::TokenOutOfRange {
             id: u32::MAX,
             vocab: 111
@@ -259,13 +263,11 @@ fn too_small_an_arena_reports_the_size_needed() {
     let q = objects(&inp.x[..7], None);
     let mut out = [PoseOutput::default()];
     let err = m
-        .generate_poses_into(
+        .poses(
             &mut small,
-            &q,
-            &[],
-            &inp.pose,
-            Sampling::Sampled { seed: 1 },
-            &mut out,
+            &PoseRequest::new(&q, &[], &inp.pose)
+                .sampling(Sampling::Sampled { seed: 1 }, out.len()),
+            &mut into_slice(&mut out),
         )
         .unwrap_err();
     assert!(
@@ -274,13 +276,10 @@ fn too_small_an_arena_reports_the_size_needed() {
     );
     let mut arena = vec![0u8; need];
     let err = m
-        .generate_poses_into(
+        .poses(
             &mut arena,
-            &q,
-            &[],
-            &inp.pose,
-            Sampling::Sampled { seed: 1 },
-            &mut [],
+            &PoseRequest::new(&q, &[], &inp.pose).sampling(Sampling::Sampled { seed: 1 }, 0),
+            &mut into_slice::<PoseOutput>(&mut []),
         )
         .unwrap_err();
     assert!(matches!(err, RunError::OutputTooSmall { .. }), "{err:?}");

@@ -2,6 +2,7 @@
 //! (a larger arena, the maxima, other calls in between) never changes a result.
 
 use structformer::{golden_model_bytes, pose_inputs, selection_inputs};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, PoseOutput, Sampling, SelectionOutput};
 
 fn selection(model: &Model<'_>, arena: &mut [u8]) -> SelectionOutput {
@@ -15,13 +16,11 @@ fn sampled(model: &Model<'_>, arena: &mut [u8], seed: u64) -> Vec<PoseOutput> {
     let inp = pose_inputs("pose_sampled_max_objects");
     let mut out = vec![PoseOutput::default(); 3];
     model
-        .generate_poses_into(
+        .poses(
             arena,
-            &inp.query_objects(),
-            &inp.other_objects(),
-            &inp.sentence,
-            Sampling::Sampled { seed },
-            &mut out,
+            &PoseRequest::new(&inp.query_objects(), &inp.other_objects(), &inp.sentence)
+                .sampling(Sampling::Sampled { seed }, out.len()),
+            &mut into_slice(&mut out),
         )
         .expect("poses");
     out
@@ -87,20 +86,17 @@ fn object_subsets_do_not_depend_on_call_history() {
 
 #[test]
 fn per_sample_sinks_give_the_output_slice_bits() {
-    // generate_poses_with / rearrange_with (what the C ABI uses) against the slice APIs
+    // per-sample callbacks (what the C ABI uses) against `into_slice` arrays
     let model = Model::load(golden_model_bytes()).expect("load");
     let mut arena = vec![0u8; model.arena_bytes()];
     let want = sampled(&model, &mut arena, 11);
     let inp = pose_inputs("pose_sampled_max_objects");
     let mut got = Vec::new();
     let n = model
-        .generate_poses_with(
+        .poses(
             &mut arena,
-            &inp.query_objects(),
-            &inp.other_objects(),
-            &inp.sentence,
-            Sampling::Sampled { seed: 11 },
-            3,
+            &PoseRequest::new(&inp.query_objects(), &inp.other_objects(), &inp.sentence)
+                .sampling(Sampling::Sampled { seed: 11 }, 3),
             &mut |b, p| {
                 assert_eq!(b, got.len());
                 got.push(p.clone());
@@ -119,12 +115,13 @@ fn per_sample_sinks_give_the_output_slice_bits() {
             &sel.objects(),
             &sel.sentence,
             Sampling::Sampled { seed: 5 },
-            &mut slice_out,
+            slice_out.len(),
+            &mut into_slice(&mut slice_out),
         )
         .expect("rearrange");
     let mut sink_out = Vec::new();
     let r2 = model
-        .rearrange_with(
+        .rearrange(
             &mut arena,
             &sel.objects(),
             &sel.sentence,
@@ -135,7 +132,7 @@ fn per_sample_sinks_give_the_output_slice_bits() {
                 Ok(())
             },
         )
-        .expect("rearrange_with");
+        .expect("rearrange with a sink");
     assert_eq!(r1, r2);
     assert_eq!(pose_bits(&slice_out), pose_bits(&sink_out));
 }
@@ -150,13 +147,10 @@ fn a_sink_error_stops_the_call() {
         needed: 2,
         given: 1,
     };
-    let r = model.generate_poses_with(
+    let r = model.poses(
         &mut arena,
-        &inp.query_objects(),
-        &inp.other_objects(),
-        &inp.sentence,
-        Sampling::Sampled { seed: 7 },
-        4,
+        &PoseRequest::new(&inp.query_objects(), &inp.other_objects(), &inp.sentence)
+            .sampling(Sampling::Sampled { seed: 7 }, 4),
         &mut |b, _| {
             calls += 1;
             if b == 1 {
@@ -168,13 +162,10 @@ fn a_sink_error_stops_the_call() {
     );
     assert_eq!(r, Err(stop));
     assert_eq!(calls, 2);
-    let none = model.generate_poses_with(
+    let none = model.poses(
         &mut arena,
-        &inp.query_objects(),
-        &inp.other_objects(),
-        &inp.sentence,
-        Sampling::Sampled { seed: 7 },
-        0,
+        &PoseRequest::new(&inp.query_objects(), &inp.other_objects(), &inp.sentence)
+            .sampling(Sampling::Sampled { seed: 7 }, 0),
         &mut |_, _| Ok(()),
     );
     assert!(matches!(

@@ -8,6 +8,7 @@
 use structformer::{clouds, golden_case, golden_dir, golden_model_bytes, model_dir_input, objects};
 use structformer_runtime::format::{DType, NetworkKind};
 use structformer_runtime::limits::*;
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{LoadError, Model, PoseOutput, RunError, Sampling};
 use weights_tool::convert::{convert_with, ConvertError, ConvertOptions};
 use weights_tool::golden::GoldenCase;
@@ -130,7 +131,7 @@ fn configuration_limits_are_checked_at_load() {
         c.num_layers = 12;
         c.pct_samples = [1024, 256];
         c.pct_neighbours = [128, 128];
-        structformer_runtime::model::validate_config(c).unwrap_or_else(|e| panic!("{e}"));
+        structformer_runtime::format::validate_config(c).unwrap_or_else(|e| panic!("{e}"));
     }
     sel.max_objects = 16;
     pose.max_objects = 16;
@@ -337,7 +338,7 @@ fn inputs_beyond_the_stated_ranges_are_errors() {
     let q = objects(&x[..4], None);
     let pose_sentence = [sel[0], sel[1], sel[2], sel[3], sel[4]];
     assert_eq!(
-        m.generate_poses(&mut arena, &q, &[], &pose_sentence),
+        test_support::poses_once(&m, &mut arena, &q, &[], &pose_sentence),
         Err(RunError::PointOutOfRange {
             object: 3,
             point: 5
@@ -376,13 +377,15 @@ fn inputs_beyond_the_stated_ranges_are_errors() {
         .expect("in range");
     assert!(out.logits.iter().all(|l| l.is_finite()));
     let mut poses = [PoseOutput::default()];
-    let r = m.generate_poses_into(
+    let r = m.poses(
         &mut arena,
-        &objects(&x[..5], None),
-        &objects(&x[5..10], None),
-        &pose_sentence,
-        Sampling::Deterministic,
-        &mut poses,
+        &PoseRequest::new(
+            &objects(&x[..5], None),
+            &objects(&x[5..10], None),
+            &pose_sentence,
+        )
+        .sampling(Sampling::Deterministic, poses.len()),
+        &mut into_slice(&mut poses),
     );
     assert_eq!(r, Ok(1));
 }
@@ -408,7 +411,8 @@ fn non_finite_results_are_errors_not_ok() {
     let m = Model::load(b.as_bytes()).unwrap();
     let q = objects(&x[..3], None);
     assert_eq!(
-        m.generate_poses(
+        test_support::poses_once(
+            &m,
             &mut arena,
             &q,
             &[],
@@ -455,7 +459,14 @@ fn unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule
     assert!(unselected > 5, "the case leaves {unselected} unselected");
     let mut out = [PoseOutput::default()];
     let r = m
-        .rearrange(&mut arena, &objs, &sel, Sampling::Deterministic, &mut out)
+        .rearrange(
+            &mut arena,
+            &objs,
+            &sel,
+            Sampling::Deterministic,
+            out.len(),
+            &mut into_slice(&mut out),
+        )
         .expect("rearrange with 11 objects");
     let want = nearest_context(&x, &s.selected, 5);
     assert_eq!(r.context.as_slice(), want.as_slice());
@@ -467,7 +478,7 @@ fn unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule
     let query: Vec<_> = r.query.iter().map(|&i| objs[i as usize]).collect();
     let others: Vec<_> = r.context.iter().map(|&i| objs[i as usize]).collect();
     let ps: [u32; 5] = core::array::from_fn(|i| sel[i]);
-    let direct = m.generate_poses(&mut arena, &query, &others, &ps).unwrap();
+    let direct = test_support::poses_once(&m, &mut arena, &query, &others, &ps).unwrap();
     assert_eq!(out[0], direct);
 
     // plan() takes the same context; the score it reports for its choice is the critic's
@@ -486,7 +497,7 @@ fn unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule
                 samples: 2,
             },
             &table,
-            &mut scores,
+            &mut into_slice(&mut scores),
             &mut best,
         )
         .expect("plan with 11 objects");
@@ -500,7 +511,7 @@ fn unselected_objects_beyond_the_context_limit_are_chosen_by_the_documented_rule
     assert_eq!(rescored, scores[p.best]);
     // all unselected objects at once exceed the pose network's context: a typed error
     assert_eq!(
-        m.generate_poses(&mut arena, &query, &all, &ps),
+        test_support::poses_once(&m, &mut arena, &query, &all, &ps),
         Err(RunError::TooManyObjects {
             given: unselected as u32,
             max: 5

@@ -5,6 +5,7 @@
 use firmware_proto::cases::{blob_header, push_case, run_case, CaseError, Cases};
 use structformer::{clouds, golden_case, golden_model_bytes};
 use structformer_runtime::crc32::Crc32;
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling};
 use weights_tool::golden::{Dropout, GoldenCase};
 
@@ -87,13 +88,15 @@ fn a_packed_case_gives_the_digest_of_the_direct_call() {
     );
     let mut outs = vec![PoseOutput::default(); samples];
     let n = model
-        .generate_poses_into(
+        .poses(
             &mut arena,
-            &objs(&q, None),
-            &objs(&o, None),
-            &s5.clone().try_into().unwrap(),
-            Sampling::Sampled { seed },
-            &mut outs,
+            &PoseRequest::new(
+                &objs(&q, None),
+                &objs(&o, None),
+                &s5.clone().try_into().unwrap(),
+            )
+            .sampling(Sampling::Sampled { seed }, outs.len()),
+            &mut into_slice(&mut outs),
         )
         .unwrap();
     assert_eq!(n, samples);

@@ -3,6 +3,7 @@
 
 use structformer::alloc_count::{calls, Counting};
 use structformer::{clouds, golden_case, golden_model_bytes, objects};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, PoseOutput, Sampling, StructureInstruction, Word};
 use weights_tool::golden::GoldenCase;
 
@@ -45,17 +46,12 @@ fn inference_allocates_nothing() {
     let before = calls();
     let model = Model::load(bytes).expect("load");
     let sel = model.select(&mut arena, &sel_objs, &ss).expect("select");
-    let det = model
-        .generate_poses(&mut arena, &q, &o, &ps)
-        .expect("poses");
+    let det = test_support::poses_once(&model, &mut arena, &q, &o, &ps).expect("poses");
     let n = model
-        .generate_poses_into(
+        .poses(
             &mut arena,
-            &q,
-            &o,
-            &ps,
-            Sampling::Sampled { seed: 3 },
-            &mut out,
+            &PoseRequest::new(&q, &o, &ps).sampling(Sampling::Sampled { seed: 3 }, out.len()),
+            &mut into_slice(&mut out),
         )
         .expect("sampled");
     let tok = model.tokenizer().expect("tokenizer");

@@ -2,6 +2,7 @@
 //! most 512 KiB of arena, with the maxima, through both networks and the pipeline.
 
 use structformer::{original_config_model_bytes, selection_inputs};
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Model, PoseOutput, Sampling};
 
 #[test]
@@ -45,13 +46,11 @@ fn original_configuration_fits_512_kib_of_arena() {
     assert!(out.logits.iter().all(|l| l.is_finite()));
     let mut poses = vec![PoseOutput::default(); 2];
     model
-        .generate_poses_into(
+        .poses(
             &mut arena,
-            &objs[..7],
-            &objs[7..],
-            &[s[0], s[1], s[2], s[3], s[4]],
-            Sampling::Sampled { seed: 5 },
-            &mut poses,
+            &PoseRequest::new(&objs[..7], &objs[7..], &[s[0], s[1], s[2], s[3], s[4]])
+                .sampling(Sampling::Sampled { seed: 5 }, poses.len()),
+            &mut into_slice(&mut poses),
         )
         .expect("7 query + 4 others");
     assert!(poses

@@ -12,6 +12,7 @@ use structformer::{
     reseal, Rng,
 };
 use structformer_runtime::format::DType;
+use structformer_runtime::{into_slice, PoseRequest};
 use structformer_runtime::{Error, LoadError, Model, PoseOutput, Sampling};
 use weights_tool::conform::run_case;
 use weights_tool::convert::{
@@ -208,13 +209,11 @@ fn outputs(bytes: &[u8], case: &str) -> Vec<f32> {
             let s: [u32; 5] = core::array::from_fn(|i| sentence[i] as u32);
             let mut outs = vec![PoseOutput::default(); 4];
             model
-                .generate_poses_into(
+                .poses(
                     &mut arena,
-                    &objects(&qx, None),
-                    &objects(&ox, None),
-                    &s,
-                    Sampling::Sampled { seed: 9 },
-                    &mut outs,
+                    &PoseRequest::new(&objects(&qx, None), &objects(&ox, None), &s)
+                        .sampling(Sampling::Sampled { seed: 9 }, outs.len()),
+                    &mut into_slice(&mut outs),
                 )
                 .expect("poses");
             outs.iter()
@@ -280,13 +279,11 @@ fn batched_samples_equal_one_at_a_time_per_type() {
             let mut arena = vec![0u8; bytes];
             let mut outs = vec![PoseOutput::default(); 11];
             model
-                .generate_poses_into(
+                .poses(
                     &mut arena,
-                    &objects(&qx, None),
-                    &objects(&ox, None),
-                    &s,
-                    Sampling::Sampled { seed: 4 },
-                    &mut outs,
+                    &PoseRequest::new(&objects(&qx, None), &objects(&ox, None), &s)
+                        .sampling(Sampling::Sampled { seed: 4 }, outs.len()),
+                    &mut into_slice(&mut outs),
                 )
                 .expect("poses");
             bits(&outs)
@@ -389,18 +386,13 @@ fn quantised_inference_allocates_nothing() {
         let model = Model::load(bytes).expect("load");
         let s = model.select(&mut arena, &sel_objs, &ss).expect("select");
         let n = model
-            .generate_poses_into(
+            .poses(
                 &mut arena,
-                &qo,
-                &oo,
-                &ps,
-                Sampling::Sampled { seed: 3 },
-                &mut out,
+                &PoseRequest::new(&qo, &oo, &ps).sampling(Sampling::Sampled { seed: 3 }, out.len()),
+                &mut into_slice(&mut out),
             )
             .expect("sampled");
-        let d = model
-            .generate_poses(&mut arena, &qo, &oo, &ps)
-            .expect("deterministic");
+        let d = test_support::poses_once(&model, &mut arena, &qo, &oo, &ps).expect("deterministic");
         let after = allocs();
         assert_eq!(
             after - before,

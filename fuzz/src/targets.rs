@@ -17,7 +17,9 @@ use firmware_sim::firmware::link::{
 };
 use structformer_runtime::format::NetworkKind;
 use structformer_runtime::limits::{MAX_ABS_COLOUR, MAX_ABS_COORD, MAX_ARENA_BYTES};
-use structformer_runtime::{Model, ObjectCloud, PoseOutput, RunError, Sampling};
+use structformer_runtime::{
+    into_slice, History, Model, ObjectCloud, PoseOutput, PoseRequest, RunError, Sampling,
+};
 use weights_tool::checkpoint::read_checkpoint_bytes;
 use weights_tool::quant::Quant;
 use weights_tool::sfw_edit::{reseal, SfwParts};
@@ -956,16 +958,35 @@ fn run_all(m: &Model<'_>, arena: &mut [u8], r: &mut Rng, input: &[u8]) -> Result
     }
     let nq = (byte(6) as usize % 9).min(objs.len());
     let (q, o) = objs.split_at(nq);
-    match run_call("generate_poses_into", || {
-        m.generate_poses_into(arena, q, o, &st, mode, &mut out)
-    })? {
+    // a closed-loop history on some inputs: up to nq + 1 placed poses (one too many is
+    // `BadPlan`), their values from the input, non-finite and huge ones included
+    let pose_value = |i: usize| -> f32 {
+        match byte(300 + i) % 8 {
+            0 => f32::NAN,
+            1 => f32::INFINITY,
+            2 => 2.0 * MAX_ABS_COORD,
+            b => (b as f32 - 5.0) * 0.25,
+        }
+    };
+    let placed: Vec<[f32; 12]> = (0..byte(7) as usize % (nq + 2))
+        .map(|k| std::array::from_fn(|j| pose_value(12 * (k + 1) + j)))
+        .collect();
+    let mut req = PoseRequest::new(q, o, &st).sampling(mode, out.len());
+    if byte(8) % 3 == 0 {
+        req = req.placed(History {
+            structure: std::array::from_fn(pose_value),
+            objects: &placed,
+        });
+    }
+    match run_call("poses", || m.poses(arena, &req, &mut into_slice(&mut out)))? {
         Ok(k) if !out[..k.min(out.len())].iter().all(finite_pose) => {
-            return Err("generate_poses: Ok with a non-finite pose".into())
+            return Err("poses: Ok with a non-finite pose".into())
         }
         _ => {}
     }
     if let Ok(res) = run_call("rearrange", || {
-        m.rearrange(arena, &objs, &sel, mode, &mut out)
+        let n = out.len();
+        m.rearrange(arena, &objs, &sel, mode, n, &mut into_slice(&mut out))
     })? {
         if !res.selection.logits.iter().all(|l| l.is_finite())
             || !out[..res.samples.min(out.len())].iter().all(finite_pose)

@@ -14,7 +14,9 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use structformer_runtime::language::{self, Query};
-use structformer_runtime::{Error, Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
+use structformer_runtime::{
+    into_slice, Error, Model, ObjectCloud, PoseOutput, PoseRequest, Sampling, MAX_OBJECTS,
+};
 
 /// A loaded model and the bytes it borrows.
 ///
@@ -258,14 +260,9 @@ impl NativeModel {
         let NativeModel { loaded, arena } = self;
         let written = py
             .allow_threads(|| {
-                loaded.model.generate_poses_into(
-                    arena,
-                    &borrowed(&q),
-                    &borrowed(&o),
-                    &sentence,
-                    mode,
-                    &mut outs,
-                )
+                let (q, o) = (borrowed(&q), borrowed(&o));
+                let req = PoseRequest::new(&q, &o, &sentence).sampling(mode, n);
+                loaded.model.poses(arena, &req, &mut into_slice(&mut outs))
             })
             .map_err(|e| raise(py, e.into()))?;
         let list = PyList::empty_bound(py);
@@ -294,7 +291,8 @@ impl NativeModel {
                     &borrowed(&c),
                     &sentence,
                     Sampling::Deterministic,
-                    &mut outs,
+                    1,
+                    &mut into_slice(&mut outs),
                 )
             })
             .map_err(|e| raise(py, e.into()))?;

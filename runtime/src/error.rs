@@ -111,7 +111,7 @@ pub enum RunError {
     TooManySelected { selected: u32, max: u32 },
     /// More objects were left unselected than the pose network's context
     /// (`max_other_objects`) holds. Reserved (code 34): `rearrange` and `plan` keep the
-    /// context objects `context_objects` chooses instead, and `generate_poses` reports too
+    /// context objects `context_objects` chooses instead, and `poses` reports too
     /// many context objects as `TooManyObjects`.
     TooManyUnselected { unselected: u32, max: u32 },
     /// A network produced a NaN or infinity (reported instead of a poisoned result).
@@ -119,7 +119,8 @@ pub enum RunError {
     /// The critic's table geometry is not finite or has an empty extent.
     BadTable,
     /// A plan handed to the critic does not match its objects (pose count) or holds a NaN
-    /// or infinity.
+    /// or infinity; or a closed-loop history (`PoseRequest::placed`) has more poses than
+    /// query objects or a value that is not finite or beyond `limits::MAX_ABS_COORD`.
     BadPlan,
     /// A kernel was given buffers shorter than, or strides inconsistent with, the shape it
     /// was told (the kernels are public; inside the runtime the shapes come from the

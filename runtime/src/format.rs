@@ -21,6 +21,9 @@ pub const TENSOR_ALIGN: u64 = 64;
 
 pub use crate::network_kind::NetworkKind;
 
+mod validate;
+pub use validate::validate_config;
+
 /// First header record.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
 pub struct FileHeader<'a> {

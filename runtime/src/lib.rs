@@ -17,7 +17,8 @@
 //! let model = Model::load(bytes)?;
 //! let mut arena = [0u8; 600 * 1024]; // or model.arena_bytes()
 //! let sel = model.select(&mut arena, &objects, &sentence9)?;
-//! let poses = model.generate_poses(&mut arena, &query, &others, &sentence5)?;
+//! let req = PoseRequest::new(&query, &others, &sentence5);
+//! model.poses(&mut arena, &req, &mut |_, poses| Ok(println!("{:?}", poses.world)))?;
 //! ```
 #![no_std]
 #![forbid(unsafe_code)]
@@ -48,6 +49,7 @@ mod network_kind;
 pub mod pipeline;
 pub mod rotation;
 pub mod sampler;
+mod tensor_table;
 pub mod tokenizer;
 pub mod weights;
 
@@ -56,9 +58,9 @@ pub use error::{Error, LoadError, RunError, TensorName, TokenizerError};
 pub use error_code::MAX_ERROR_CODE;
 pub use format::{NetworkConfig, NetworkKind};
 pub use model::{Model, ObjectCloud, MAX_OBJECTS};
-pub use nets::pose::{PoseOutput, PoseSink};
+pub use nets::pose::{History, PoseOutput, PoseRequest, PoseSink};
 pub use nets::selection::SelectionOutput;
-pub use pipeline::{context_objects, PlanOutput, Planning, RearrangeOutput};
+pub use pipeline::{context_objects, into_slice, PlanOutput, Planning, RearrangeOutput};
 pub use rotation::{Pose12, Transform};
 pub use sampler::Sampling;
 pub use tokenizer::{StructureInstruction, Tokenizer, Word};

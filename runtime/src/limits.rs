@@ -12,6 +12,22 @@ pub const MAX_FF_DIM: u32 = 8192;
 pub const MAX_VOCAB: u32 = 65_536;
 /// Most position-embedding rows (`position_rows`; 11 and 7 in the original).
 pub const MAX_POSITION_ROWS: u32 = 256;
+/// Fixed transformer width of StructFormer (240 content + 8 position + 8 type).
+pub const D_MODEL: usize = 256;
+/// Selection sentence length (words).
+pub const SELECTION_SENTENCE: usize = 9;
+/// Structure (pose) sentence length (words).
+pub const STRUCTURE_SENTENCE: usize = 5;
+/// Most objects of any kind a call may pass (the configured maxima must not exceed this).
+pub const MAX_OBJECTS: usize = 16;
+/// Most encoder and decoder layers.
+pub const MAX_LAYERS: usize = 12;
+/// Most PCT sampling centres (`pct_samples[0]`).
+pub const MAX_CENTRES: usize = 1024;
+/// Largest kNN neighbourhood (`pct_neighbours`).
+pub const MAX_NEIGHBOURS: usize = 128;
+/// Longest transformer key sequence (the attention scores live on the stack).
+pub const MAX_SEQ: usize = 64;
 /// Most tensor-table entries (both networks need 449 in the original configuration, 617 at
 /// 12 layers).
 pub const MAX_TENSORS: u32 = 4096;

@@ -1,9 +1,125 @@
 //! Instruction + all objects -> selection -> pose generation on the selected objects
-//! (in the given order, the rest as context) -> world motion of each selected object.
+//! (in the given order, the rest as context) -> world motion of each selected object, and,
+//! for a plan, the critic's choice among the predictions.
 
-use crate::nets::selection::SelectionOutput;
-use crate::nets::{ObjectCloud, MAX_OBJECTS, STRUCTURE_SENTENCE};
+use crate::critic::{self, Choice, Score, Table};
+use crate::error::RunError;
+use crate::format::Header;
+use crate::language::Shape;
+use crate::nets::pose::{self, PoseNet, PoseOutput, PoseRequest, PoseSink};
+use crate::nets::selection::{self, SelectionNet, SelectionOutput};
+use crate::nets::{ObjectCloud, MAX_OBJECTS, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
 use crate::sampler::Sampling;
+
+/// What the pipeline runs on: both networks of a file and its vocabulary.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Nets<'m, 'a> {
+    pub header: &'m Header<'a>,
+    pub selection: &'m SelectionNet<'a>,
+    pub pose: &'m PoseNet<'a>,
+}
+
+/// A sink that writes prediction `b` to `out[b]` (`OutputTooSmall` past its end), for
+/// callers that want an array: `model.poses(&mut arena, &req, &mut into_slice(&mut out))`.
+/// Works for the critic's scores as well.
+pub fn into_slice<T: Clone>(out: &mut [T]) -> impl FnMut(usize, &T) -> Result<(), RunError> + '_ {
+    move |b, v| {
+        let given = out.len();
+        let slot = out.get_mut(b).ok_or(RunError::OutputTooSmall {
+            needed: u32::try_from(b.saturating_add(1)).unwrap_or(u32::MAX),
+            given: u32::try_from(given).unwrap_or(u32::MAX),
+        })?;
+        slot.clone_from(v);
+        Ok(())
+    }
+}
+
+/// [`Model::rearrange`](crate::Model::rearrange).
+pub(crate) fn rearrange(
+    nets: Nets<'_, '_>,
+    arena: &mut [u8],
+    objects: &[ObjectCloud<'_>],
+    sentence: &[u32; SELECTION_SENTENCE],
+    mode: Sampling,
+    samples: usize,
+    sink: &mut PoseSink<'_>,
+) -> Result<RearrangeOutput, RunError> {
+    let sp = select_split(nets, arena, objects, sentence)?;
+    let req = PoseRequest::new(&sp.query, &sp.others, &sp.sentence).sampling(mode, samples);
+    let samples = pose::run(nets.pose, arena, &req, sink)?;
+    Ok(RearrangeOutput {
+        selection: sp.selection,
+        query: sp.indices,
+        context: sp.context,
+        samples,
+    })
+}
+
+/// [`Model::plan`](crate::Model::plan).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn plan(
+    nets: Nets<'_, '_>,
+    arena: &mut [u8],
+    objects: &[ObjectCloud<'_>],
+    sentence: &[u32; SELECTION_SENTENCE],
+    planning: Planning,
+    table: &Table,
+    on_score: &mut dyn FnMut(usize, &Score) -> Result<(), RunError>,
+    best: &mut PoseOutput,
+) -> Result<PlanOutput, RunError> {
+    table.check()?;
+    let samples = planning.samples();
+    if samples == 0 {
+        return Err(RunError::OutputTooSmall {
+            needed: 1,
+            given: 0,
+        });
+    }
+    let sp = select_split(nets, arena, objects, sentence)?;
+    let shape = shape_of(nets.header, &sp.sentence);
+    let mut choice = Choice::default();
+    let mut sink = |b: usize, p: &PoseOutput| {
+        // every object left on the table, not only the pose network's context
+        let s = critic::score(table, &sp.query, &sp.unselected, p, shape)?;
+        on_score(b, &s)?;
+        if choice.offer(b, &s) {
+            best.clone_from(p);
+        }
+        Ok(())
+    };
+    let req = PoseRequest::new(&sp.query, &sp.others, &sp.sentence);
+    let req = match planning {
+        Planning::One(mode) => req.sampling(mode, samples),
+        Planning::Best { seed, .. } => req.sampling(Sampling::Sampled { seed }, samples).anchored(),
+    };
+    let n = pose::run(nets.pose, arena, &req, &mut sink)?;
+    let index = choice.index().ok_or(RunError::Internal)?;
+    Ok(PlanOutput {
+        rearrange: RearrangeOutput {
+            selection: sp.selection,
+            query: sp.indices,
+            context: sp.context,
+            samples: n,
+        },
+        best: index,
+    })
+}
+
+/// The structure the sentence's `shape` token names, for the critic (`None` when the file
+/// has no vocabulary or the sentence no known shape token).
+pub(crate) fn shape_of(header: &Header<'_>, sentence: &[u32]) -> Option<Shape> {
+    for &id in sentence {
+        let Some(value) = header
+            .tokens()
+            .nth(id as usize)
+            .and_then(|t| t.strip_prefix("shape:"))
+        else {
+            continue;
+        };
+        return Shape::ALL.into_iter().find(|s| s.name() == value);
+    }
+    None
+}
 
 /// Result of [`Model::rearrange`](crate::Model::rearrange).
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -28,7 +144,7 @@ pub enum Planning {
     /// One prediction in this mode, scored.
     One(Sampling),
     /// `samples` candidates, each scored by the critic: the deterministic plan, then dropout
-    /// samples `1..samples` from `seed`; [`critic::Choice`](crate::critic::Choice) keeps one.
+    /// samples `1..samples` from `seed`; [`critic::Choice`] keeps one.
     Best { seed: u64, samples: u32 },
 }
 
@@ -58,7 +174,7 @@ pub struct PlanOutput {
 }
 
 /// The selection's split of the objects into the pose network's inputs.
-pub(crate) struct Split<'o> {
+struct Split<'o> {
     pub selection: SelectionOutput,
     pub query: heapless::Vec<ObjectCloud<'o>, MAX_OBJECTS>,
     pub others: heapless::Vec<ObjectCloud<'o>, MAX_OBJECTS>,
@@ -68,6 +184,60 @@ pub(crate) struct Split<'o> {
     /// network sees.
     pub unselected: heapless::Vec<ObjectCloud<'o>, MAX_OBJECTS>,
     pub sentence: [u32; STRUCTURE_SENTENCE],
+}
+
+/// Runs the selection and splits `objects` into the pose network's query (selected, input
+/// order) and context objects, with the structure sentence (the selection sentence's first
+/// 5 tokens).
+fn select_split<'o>(
+    nets: Nets<'_, '_>,
+    arena: &mut [u8],
+    objects: &[ObjectCloud<'o>],
+    sentence: &[u32; SELECTION_SENTENCE],
+) -> Result<Split<'o>, RunError> {
+    let pose_cfg = &nets.pose.cfg;
+    let selection = selection::run(nets.selection, arena, objects, sentence)?;
+    // Checked before any pose work, naming the count that broke the pose network's limit
+    // (not the total object count). Unselected objects beyond the context limit are left out
+    // by `context_objects`' rule instead.
+    let selected = selection.selected.iter().filter(|s| **s).count();
+    if selected > pose_cfg.max_objects as usize {
+        return Err(RunError::TooManySelected {
+            selected: selected as u32,
+            max: pose_cfg.max_objects,
+        });
+    }
+    let mut sp = Split {
+        selection: SelectionOutput::default(),
+        query: heapless::Vec::new(),
+        others: heapless::Vec::new(),
+        indices: heapless::Vec::new(),
+        context: heapless::Vec::new(),
+        unselected: heapless::Vec::new(),
+        sentence: [0u32; STRUCTURE_SENTENCE],
+    };
+    let keep = context_objects(
+        objects,
+        &selection.selected,
+        pose_cfg.max_other_objects as usize,
+    );
+    for (i, (obj, sel)) in objects.iter().zip(selection.selected.iter()).enumerate() {
+        if *sel {
+            sp.query.push(*obj).map_err(|_| RunError::Internal)?;
+            sp.indices.push(i as u8).map_err(|_| RunError::Internal)?;
+        } else {
+            sp.unselected.push(*obj).map_err(|_| RunError::Internal)?;
+            if keep & (1 << i) != 0 {
+                sp.others.push(*obj).map_err(|_| RunError::Internal)?;
+                sp.context.push(i as u8).map_err(|_| RunError::Internal)?;
+            }
+        }
+    }
+    for (d, s) in sp.sentence.iter_mut().zip(sentence.iter()) {
+        *d = *s;
+    }
+    sp.selection = selection;
+    Ok(sp)
 }
 
 /// Mean of an object's points, summed in point order in f32 (the same bits on every target).

@@ -11,8 +11,7 @@ use crate::error::{LoadError, TensorName};
 use crate::format::NetworkKind;
 pub use crate::kernels::Wt;
 
-/// Hard cap on transformer layers (keeps `Model` a fixed, modest size).
-pub const MAX_LAYERS: usize = 12;
+pub use crate::limits::MAX_LAYERS;
 
 /// Something that hands out a named tensor of an expected shape.
 pub trait TensorSource<'a> {

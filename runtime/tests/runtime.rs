@@ -12,6 +12,7 @@ use structformer_runtime::{
     critic, LoadError, Model, ObjectCloud, Planning, PoseOutput, RunError, Sampling, Score,
     StructureInstruction, Table, TokenizerError, Word,
 };
+use structformer_runtime::{into_slice, History, PoseRequest};
 
 const NPTS: u32 = 160;
 
@@ -180,8 +181,7 @@ fn wrong_network() {
     let mut arena = vec![0u8; n];
     let scene = Scene::new(2, 1);
     assert_eq!(
-        m.generate_poses(&mut arena, &scene.clouds(), &[], &S5)
-            .unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &scene.clouds(), &[], &S5).unwrap_err(),
         RunError::WrongNetwork {
             wanted: NetworkKind::Pose
         }
@@ -240,13 +240,18 @@ fn input_errors_are_typed() {
         RunError::TooManyObjects { given: 12, max: 11 }
     );
     assert_eq!(
-        m.generate_poses(&mut arena, &many.clouds()[..8], &[], &S5)
-            .unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &many.clouds()[..8], &[], &S5).unwrap_err(),
         RunError::TooManyObjects { given: 8, max: 7 }
     );
     assert_eq!(
-        m.generate_poses(&mut arena, &many.clouds()[..2], &many.clouds()[2..8], &S5)
-            .unwrap_err(),
+        test_support::poses_once(
+            &m,
+            &mut arena,
+            &many.clouds()[..2],
+            &many.clouds()[2..8],
+            &S5
+        )
+        .unwrap_err(),
         RunError::TooManyObjects { given: 6, max: 5 }
     );
 
@@ -258,17 +263,14 @@ fn input_errors_are_typed() {
     );
 
     assert_eq!(
-        m.generate_poses(&mut arena, &[], &[], &[0; 5]).unwrap_err(),
+        test_support::poses_once(&m, &mut arena, &[], &[], &[0; 5]).unwrap_err(),
         RunError::EmptySequence
     );
     assert!(matches!(
-        m.generate_poses_into(
+        m.poses(
             &mut arena,
-            &clouds,
-            &[],
-            &S5,
-            Sampling::Sampled { seed: 1 },
-            &mut []
+            &PoseRequest::new(&clouds, &[], &S5).sampling(Sampling::Sampled { seed: 1 }, 0),
+            &mut into_slice::<PoseOutput>(&mut [])
         ),
         Err(RunError::OutputTooSmall { .. })
     ));
@@ -299,7 +301,8 @@ fn arena_bytes_suffice_exactly_for_maxima() {
         &[3, 8, 4, 5, 9, 11, 2, 6, 7],
     )
     .unwrap();
-    m.generate_poses(
+    test_support::poses_once(
+        &m,
         &mut bytes[..pose_floats * 4],
         &c[..7],
         &c[7..12],
@@ -316,7 +319,8 @@ fn arena_bytes_suffice_exactly_for_maxima() {
         Err(RunError::ArenaTooSmall { .. })
     ));
     assert!(matches!(
-        m.generate_poses(
+        test_support::poses_once(
+            &m,
             &mut bytes[..pose_floats * 4 - 4],
             &c[..7],
             &c[7..12],
@@ -351,12 +355,10 @@ fn deterministic_and_arena_independent() {
     let c = scene.clouds();
     let mut arena = vec![0u8; n];
     let s1 = m.select(&mut arena, &c, &S9).unwrap();
-    let p1 = m.generate_poses(&mut arena, &c[..3], &c[3..], &S5).unwrap();
+    let p1 = test_support::poses_once(&m, &mut arena, &c[..3], &c[3..], &S5).unwrap();
     let mut dirty = vec![0xA5u8; n + 17];
     let s2 = m.select(&mut dirty[5..], &c, &S9).unwrap();
-    let p2 = m
-        .generate_poses(&mut dirty[3..], &c[..3], &c[3..], &S5)
-        .unwrap();
+    let p2 = test_support::poses_once(&m, &mut dirty[3..], &c[..3], &c[3..], &S5).unwrap();
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&s1.logits), bits(&s2.logits));
     assert_eq!(bits(&p1.structure), bits(&p2.structure));
@@ -382,29 +384,25 @@ fn sampled_masks_are_counter_based() {
     let mut five = vec![PoseOutput::default(); 5];
     let mut two = vec![PoseOutput::default(); 2];
     assert_eq!(
-        m.generate_poses_into(
+        m.poses(
             &mut arena,
-            &c[..3],
-            &c[3..],
-            &S5,
-            Sampling::Sampled { seed: 77 },
-            &mut five
+            &PoseRequest::new(&c[..3], &c[3..], &S5)
+                .sampling(Sampling::Sampled { seed: 77 }, five.len()),
+            &mut into_slice(&mut five)
         )
         .unwrap(),
         5
     );
-    m.generate_poses_into(
+    m.poses(
         &mut arena,
-        &c[..3],
-        &c[3..],
-        &S5,
-        Sampling::Sampled { seed: 77 },
-        &mut two,
+        &PoseRequest::new(&c[..3], &c[3..], &S5)
+            .sampling(Sampling::Sampled { seed: 77 }, two.len()),
+        &mut into_slice(&mut two),
     )
     .unwrap();
     assert_eq!(two[..], five[..2]);
     assert_ne!(five[0].structure, five[1].structure);
-    let det = m.generate_poses(&mut arena, &c[..3], &c[3..], &S5).unwrap();
+    let det = test_support::poses_once(&m, &mut arena, &c[..3], &c[3..], &S5).unwrap();
     assert_ne!(det.structure, five[0].structure);
     // world transform is T_s (R_k (p - c_k) + t_k)
     let o = &five[3];
@@ -477,7 +475,14 @@ fn pipeline_selects_then_places() {
     let mut arena = vec![0u8; n];
     let mut out = vec![PoseOutput::default(); 1];
     let r = m
-        .rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut out)
+        .rearrange(
+            &mut arena,
+            &c,
+            &S9,
+            Sampling::Deterministic,
+            out.len(),
+            &mut into_slice(&mut out),
+        )
         .expect("1 to 6 selected of 6 fits the pose network");
     let sel: Vec<usize> = r
         .selection
@@ -493,9 +498,7 @@ fn pipeline_selects_then_places() {
     assert_eq!(out[0].objects.len(), sel.len());
     let q: Vec<_> = sel.iter().map(|&i| c[i]).collect();
     let o: Vec<_> = (0..6).filter(|i| !sel.contains(i)).map(|i| c[i]).collect();
-    let direct = m
-        .generate_poses(&mut arena, &q, &o, &[3, 8, 0, 0, 9])
-        .unwrap();
+    let direct = test_support::poses_once(&m, &mut arena, &q, &o, &[3, 8, 0, 0, 9]).unwrap();
     assert_eq!(direct, out[0]);
 }
 
@@ -532,12 +535,20 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
             &c,
             &S9,
             Sampling::Sampled { seed: 5 },
-            &mut samples,
+            samples.len(),
+            &mut into_slice(&mut samples),
         )
         .unwrap();
     let mut det = vec![PoseOutput::default(); 1];
-    m.rearrange(&mut arena, &c, &S9, Sampling::Deterministic, &mut det)
-        .unwrap();
+    m.rearrange(
+        &mut arena,
+        &c,
+        &S9,
+        Sampling::Deterministic,
+        det.len(),
+        &mut into_slice(&mut det),
+    )
+    .unwrap();
     let mut candidates = samples.clone();
     candidates[0] = det[0].clone();
     let q: Vec<_> = r.query.iter().map(|&i| c[i as usize]).collect();
@@ -562,7 +573,7 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
                 samples: B as u32,
             },
             &t,
-            &mut scores,
+            &mut into_slice(&mut scores),
             &mut best,
         )
         .unwrap();
@@ -598,7 +609,7 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
                 samples: B as u32,
             },
             &t,
-            &mut again,
+            &mut into_slice(&mut again),
             &mut best2,
         )
         .unwrap();
@@ -616,7 +627,7 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
             &S9,
             Planning::One(Sampling::Deterministic),
             &t,
-            &mut scores,
+            &mut into_slice(&mut scores),
             &mut one,
         )
         .unwrap();
@@ -633,7 +644,7 @@ fn best_of_samples_is_the_critics_choice_with_the_deterministic_plan_first() {
             &S9,
             Planning::Best { seed: 5, samples },
             table,
-            scores,
+            &mut into_slice(scores),
             &mut PoseOutput::default(),
         )
     };
@@ -887,19 +898,16 @@ fn batched_decoding_equals_one_sample_at_a_time() {
     let run = |arena: &mut [u8], samples: usize, seed: u64, batch: usize| -> Vec<Vec<u32>> {
         let mut v = Vec::new();
         let got = m
-            .generate_poses_batched(
+            .poses(
                 arena,
-                &c[..5],
-                &c[5..8],
-                &S5,
-                Sampling::Sampled { seed },
-                samples,
+                &PoseRequest::new(&c[..5], &c[5..8], &S5)
+                    .sampling(Sampling::Sampled { seed }, samples)
+                    .max_batch(batch),
                 &mut |b, p| {
                     assert_eq!(b, v.len(), "samples in order");
                     v.push(pose_bits(p));
                     Ok(())
                 },
-                batch,
             )
             .unwrap();
         assert_eq!(got, samples);
@@ -921,8 +929,114 @@ fn batched_decoding_equals_one_sample_at_a_time() {
         assert!(run(&mut arena[..sizes[2]], 9, seed, 8) == one[..9]);
     }
     // deterministic: one prediction, whatever the arena
-    let det =
-        |arena: &mut [u8]| pose_bits(&m.generate_poses(arena, &c[..5], &c[5..8], &S5).unwrap());
+    let det = |arena: &mut [u8]| {
+        pose_bits(&test_support::poses_once(&m, arena, &c[..5], &c[5..8], &S5).unwrap())
+    };
     let full = det(&mut arena);
     assert_eq!(det(&mut arena[..n]), full);
+}
+
+/// Closed loop: a history made of the decoder's own predictions changes nothing (the
+/// decoder takes its earlier outputs as inputs either way), for every history length, with
+/// dropout off and for each sample with dropout on.
+#[test]
+fn a_history_of_the_decoders_own_poses_gives_the_same_bits() {
+    let (a, n) = load(&build(&small_configs(), 21));
+    let m = Model::load(a.as_bytes()).unwrap();
+    let scene = Scene::new(7, 22);
+    let c = scene.clouds();
+    let mut arena = vec![0u8; n];
+    let (q, o) = (&c[..4], &c[4..]);
+    let open = test_support::poses_once(&m, &mut arena, q, o, &S5).unwrap();
+    for k in 0..=q.len() {
+        let h = History {
+            structure: open.structure,
+            objects: &open.objects[..k],
+        };
+        let mut got = [PoseOutput::default()];
+        let req = PoseRequest::new(q, o, &S5).placed(h);
+        m.poses(&mut arena, &req, &mut into_slice(&mut got))
+            .unwrap();
+        assert_eq!(pose_bits(&got[0]), pose_bits(&open), "{k} placed");
+    }
+    let mode = Sampling::Sampled { seed: 3 };
+    let mut samples = vec![PoseOutput::default(); 3];
+    let req = PoseRequest::new(q, o, &S5).sampling(mode, 3);
+    m.poses(&mut arena, &req, &mut into_slice(&mut samples))
+        .unwrap();
+    for (b, s) in samples.iter().enumerate() {
+        let h = History {
+            structure: s.structure,
+            objects: &s.objects[..2],
+        };
+        let mut got = vec![PoseOutput::default(); b + 1];
+        let req = PoseRequest::new(q, o, &S5).sampling(mode, b + 1).placed(h);
+        m.poses(&mut arena, &req, &mut into_slice(&mut got))
+            .unwrap();
+        assert_eq!(pose_bits(&got[b]), pose_bits(s), "sample {b}");
+    }
+}
+
+/// Closed loop: the placed poses are repeated as given, the structure frame is the given
+/// one, and the objects decoded after them follow where they are.
+#[test]
+fn placed_poses_condition_the_objects_after_them() {
+    let (a, n) = load(&build(&small_configs(), 23));
+    let m = Model::load(a.as_bytes()).unwrap();
+    let scene = Scene::new(7, 24);
+    let c = scene.clouds();
+    let mut arena = vec![0u8; n];
+    let (q, o) = (&c[..4], &c[4..]);
+    let open = test_support::poses_once(&m, &mut arena, q, o, &S5).unwrap();
+    let mut moved = open.objects[0];
+    moved[0] += 0.05;
+    moved[1] -= 0.03;
+    let placed = [moved, open.objects[1]];
+    let mut got = [PoseOutput::default()];
+    let req = PoseRequest::new(q, o, &S5).placed(History {
+        structure: open.structure,
+        objects: &placed,
+    });
+    m.poses(&mut arena, &req, &mut into_slice(&mut got))
+        .unwrap();
+    let got = &got[0];
+    assert_eq!(got.structure, open.structure);
+    assert_eq!(&got.objects[..2], &placed[..]);
+    // object 1 is given unchanged, but decoded after a moved object 0, objects 2 and 3 move
+    for k in 2..4 {
+        assert_ne!(got.objects[k], open.objects[k], "object {k}");
+    }
+    assert_eq!(got.world.len(), 4);
+}
+
+#[test]
+fn a_bad_history_is_bad_plan() {
+    let (a, n) = load(&build(&small_configs(), 25));
+    let m = Model::load(a.as_bytes()).unwrap();
+    let scene = Scene::new(5, 26);
+    let c = scene.clouds();
+    let mut arena = vec![0u8; n];
+    let (q, o) = (&c[..2], &c[2..]);
+    let ok = [[0.0f32; 12]; 3];
+    let mut nan = ok;
+    nan[1][4] = f32::NAN;
+    let mut huge = ok;
+    huge[0][0] = 2.0 * structformer_runtime::limits::MAX_ABS_COORD;
+    type Case<'c> = (&'c str, [f32; 12], &'c [[f32; 12]]);
+    let cases: [Case<'_>; 4] = [
+        ("more placed than query objects", ok[0], &ok[..3]),
+        ("NaN in a placed pose", ok[0], &nan[..2]),
+        ("out of range", ok[0], &huge[..1]),
+        ("infinite structure", [f32::INFINITY; 12], &ok[..1]),
+    ];
+    for (what, structure, objects) in cases {
+        let req = PoseRequest::new(q, o, &S5).placed(History { structure, objects });
+        let r = m.poses(&mut arena, &req, &mut |_, _| Ok(()));
+        assert_eq!(r, Err(RunError::BadPlan), "{what}");
+    }
+    let req = PoseRequest::new(q, o, &S5).placed(History {
+        structure: ok[0],
+        objects: &ok[..2],
+    });
+    assert_eq!(m.poses(&mut arena, &req, &mut |_, _| Ok(())), Ok(1));
 }

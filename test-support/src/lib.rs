@@ -151,3 +151,18 @@ pub fn stored_zip(entries: &[(&str, &[u8])], method: u16) -> Vec<u8> {
     out.extend(0u16.to_le_bytes()); // comment length
     out
 }
+
+/// One deterministic pose prediction (dropout off), the common case of the tests.
+pub fn poses_once(
+    model: &structformer_runtime::Model<'_>,
+    arena: &mut [u8],
+    query: &[structformer_runtime::ObjectCloud<'_>],
+    others: &[structformer_runtime::ObjectCloud<'_>],
+    sentence: &[u32; structformer_runtime::limits::STRUCTURE_SENTENCE],
+) -> Result<structformer_runtime::PoseOutput, structformer_runtime::RunError> {
+    let mut out = [structformer_runtime::PoseOutput::default()];
+    let req = structformer_runtime::PoseRequest::new(query, others, sentence);
+    model.poses(arena, &req, &mut structformer_runtime::into_slice(&mut out))?;
+    let [o] = out;
+    Ok(o)
+}

@@ -1,7 +1,7 @@
 //! `weights-tool conform`: run contract §7 golden cases through the runtime and report the
 //! largest absolute error per output.
 
-use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling};
+use structformer_runtime::{into_slice, Model, ObjectCloud, PoseOutput, PoseRequest, Sampling};
 
 use crate::golden::{Array, CaseFile, Dropout, GoldenCase};
 
@@ -161,8 +161,9 @@ pub fn run_case(
                 Dropout::Sampled { seed, samples } => (Sampling::Sampled { seed: *seed }, *samples),
             };
             let mut outs = vec![PoseOutput::default(); b];
+            let req = PoseRequest::new(&q, &o, &s).sampling(mode, b);
             let written = model
-                .generate_poses_into(arena, &q, &o, &s, mode, &mut outs)
+                .poses(arena, &req, &mut into_slice(&mut outs))
                 .map_err(rt)?;
             if written != b {
                 return Err(ConformError::Case {

@@ -142,7 +142,7 @@ pub fn write_sfw_quant(
 ) -> Result<Vec<u8>, WriteError> {
     let mut plan: Vec<Planned<'_>> = Vec::new();
     for net in networks {
-        structformer_runtime::model::validate_config(&net.config).map_err(WriteError::Config)?;
+        structformer_runtime::format::validate_config(&net.config).map_err(WriteError::Config)?;
         let kind = net.config.kind;
         let mut missing = Vec::new();
         let mut shape_err = None;

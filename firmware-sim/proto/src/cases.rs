@@ -12,7 +12,9 @@
 //! samples, then the f32 clouds: query xyz, query rgb, other xyz, other rgb (those present).
 
 use structformer_runtime::crc32::Crc32;
-use structformer_runtime::{Model, ObjectCloud, PoseOutput, RunError, Sampling, MAX_OBJECTS};
+use structformer_runtime::{
+    into_slice, Model, ObjectCloud, PoseOutput, PoseRequest, RunError, Sampling, MAX_OBJECTS,
+};
 
 pub const MAGIC: [u8; 4] = *b"SFGC";
 pub const VERSION: u32 = 1;
@@ -182,15 +184,10 @@ pub fn run_case(
         let poses = poses.get_mut(..b).ok_or(CaseError::TooManySamples(b))?;
         let mut s5 = [0u32; 5];
         s5.copy_from_slice(&case.sentence[..5]);
+        let req = PoseRequest::new(&case.query[..case.nq], &case.others[..case.no], &s5)
+            .sampling(case.sampling, b);
         let n = model
-            .generate_poses_into(
-                arena,
-                &case.query[..case.nq],
-                &case.others[..case.no],
-                &s5,
-                case.sampling,
-                poses,
-            )
+            .poses(arena, &req, &mut into_slice(poses))
             .map_err(CaseError::Runtime)?;
         for p in &poses[..n] {
             p.structure.iter().for_each(|&v| put(v));

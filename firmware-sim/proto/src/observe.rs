@@ -127,7 +127,7 @@ pub fn observe(
             .map_err(|_| RunError::Internal)
     };
     let out = model
-        .plan_with(
+        .plan(
             arena,
             clouds,
             selection,

@@ -9,6 +9,7 @@ use crate::task::vocab::Vocab;
 use crate::task::TaskError;
 use firmware_proto::motion::move_by;
 use serde_json::{json, Value};
+use structformer_runtime::into_slice;
 use structformer_runtime::{Model, ObjectCloud, PoseOutput, Sampling, MAX_OBJECTS};
 
 /// The instruction as words; `None` fields take the defaults of [`PlanInstruction::tokens`],
@@ -345,7 +346,8 @@ pub fn plan(
             &inputs,
             &sentence,
             Sampling::Deterministic,
-            &mut poses,
+            poses.len(),
+            &mut into_slice(&mut poses),
         )
         .map_err(|e| TaskError::Model(format!("runtime: {e}")))?;
     let pose = &poses[0];

@@ -89,7 +89,7 @@
 
 // What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
 // names one failure and `sf_status_message` describes it. "Inference calls": sf_select,
-// sf_generate_poses, sf_rearrange, sf_rearrange_best, sf_encode_object; "tokenizer calls":
+// sf_generate_poses, sf_generate_poses_placed, sf_rearrange, sf_rearrange_best, sf_encode_object; "tokenizer calls":
 // sf_vocab_size, sf_token_lookup, sf_token_bin, sf_token_id, sf_structure_sentence,
 // sf_selection_sentence.
 enum SfStatus
@@ -134,13 +134,13 @@ enum SfStatus
   SF_STATUS_POINT_COUNT = 17,
   // Inference calls: `rgb` null where the network reads colours.
   SF_STATUS_MISSING_RGB = 18,
-  // sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: more objects than the network takes (or than `SF_MAX_OBJECTS`).
+  // sf_select, sf_generate_poses(_placed), sf_rearrange, sf_rearrange_best: more objects than the network takes (or than `SF_MAX_OBJECTS`).
   SF_STATUS_TOO_MANY_OBJECTS = 19,
-  // sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: a token id not below the vocabulary size.
+  // sf_select, sf_generate_poses(_placed), sf_rearrange, sf_rearrange_best: a token id not below the vocabulary size.
   SF_STATUS_TOKEN_OUT_OF_RANGE = 20,
-  // sf_generate_poses, sf_rearrange, sf_rearrange_best: no objects and an all-PAD sentence.
+  // sf_generate_poses(_placed), sf_rearrange, sf_rearrange_best: no objects and an all-PAD sentence.
   SF_STATUS_EMPTY_SEQUENCE = 21,
-  // sf_generate_poses, sf_rearrange (no output slot), sf_rearrange_best (`samples` 0 or `scores_len < samples`).
+  // sf_generate_poses(_placed), sf_rearrange (no output slot), sf_rearrange_best (`samples` 0 or `scores_len < samples`).
   SF_STATUS_OUTPUT_TOO_SMALL = 22,
   // Tokenizer calls: a type, value or comparator the vocabulary lacks.
   SF_STATUS_UNKNOWN_TOKEN = 23,
@@ -170,7 +170,7 @@ enum SfStatus
   SF_STATUS_NON_FINITE_OUTPUT = 35,
   // sf_rearrange_best: the table is not finite or has an empty extent.
   SF_STATUS_BAD_TABLE = 36,
-  // sf_rearrange_best: a prediction the critic cannot score.
+  // sf_rearrange_best: a prediction the critic cannot score; sf_generate_poses_placed: more placed poses than query objects, or a value not finite or beyond 1e4.
   SF_STATUS_BAD_PLAN = 37,
   // Inference calls: kernel buffers inconsistent with their shape (a bug).
   SF_STATUS_BAD_LAYOUT = 38,
@@ -230,6 +230,20 @@ typedef struct {
   // Per query object: the centroid used.
   float centroids[SF_MAX_OBJECTS][3];
 } SfPoseOutput;
+
+// Closed loop (`sf_generate_poses_placed`): the structure frame of the plan being built and
+// the poses, in that frame, of the first `num_placed` query objects as they now are on the
+// table. Fill it from an earlier `SfPoseOutput` (its `structure` and `objects`), with the
+// placed objects' poses as measured.
+typedef struct {
+  // Structure frame in the world frame, as `SfPoseOutput::structure`.
+  float structure[12];
+  // Query objects placed (entries `0..num_placed` below are read; at most the number of
+  // query objects).
+  uint32_t num_placed;
+  // Per placed query object (decoding order), as `SfPoseOutput::objects`.
+  float objects[SF_MAX_OBJECTS][12];
+} SfHistory;
 
 // Result of `sf_rearrange` besides the pose predictions.
 typedef struct {
@@ -368,6 +382,30 @@ int32_t sf_generate_poses(const SfModel *model,
                           SfPoseOutput *out,
                           size_t out_len,
                           size_t *written);
+
+// Closed-loop pose generation: `sf_generate_poses` with the structure frame and the first
+// `history->num_placed` query objects' poses given (where those objects now are) instead of
+// predicted; the decoder takes them as its history and predicts the remaining objects,
+// each output repeating the given poses. With `num_placed` 0 and the structure of an earlier
+// deterministic output, the result is that output's bits. `SF_STATUS_BAD_PLAN` when
+// `num_placed` exceeds `num_query` or a given value is not finite or beyond 1e4.
+//
+// # Safety
+// As `sf_generate_poses`; `history` valid for one read.
+int32_t sf_generate_poses_placed(const SfModel *model,
+                                 uint8_t *arena,
+                                 size_t arena_len,
+                                 const SfObject *query,
+                                 size_t num_query,
+                                 const SfObject *others,
+                                 size_t num_others,
+                                 const uint32_t *sentence,
+                                 uint32_t mode,
+                                 uint64_t seed,
+                                 const SfHistory *history,
+                                 SfPoseOutput *out,
+                                 size_t out_len,
+                                 size_t *written);
 
 // The whole pipeline: selection on all objects with the 9-token `sentence`, then pose
 // generation for the selected objects (input order) with the others as context and the

@@ -1,13 +1,13 @@
 //! Inference calls: selection, pose generation (deterministic or B seeded samples), the
 //! whole rearrangement pipeline, and one object's encoding.
 
-use structformer_runtime::{PoseOutput, RunError, Sampling};
+use structformer_runtime::{History, PoseOutput, PoseRequest, RunError, Sampling};
 
 use crate::model::{kind, SfModel};
 use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
 use crate::types::{
-    pose_out, rearrange_out, selection_out, SfEncoded, SfObject, SfPoseOutput, SfRearrangeOutput,
+    pose_out, rearrange_out, selection_out, SfEncoded, SfHistory, SfObject, SfPoseOutput, SfRearrangeOutput,
     SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED, SF_SELECTION_SENTENCE, SF_STRUCTURE_SENTENCE,
 };
 
@@ -100,9 +100,64 @@ pub unsafe extern "C" fn sf_generate_poses(
         if out.is_null() {
             return Err(SfStatus::NullPointer.into());
         }
-        let n =
-            m.model
-                .generate_poses_with(a, &q, &o, &s, mode, out_len, &mut writer(out, out_len))?;
+        let req = PoseRequest::new(&q, &o, &s).sampling(mode, out_len);
+        let n = m.model.poses(a, &req, &mut writer(out, out_len))?;
+        if !written.is_null() {
+            unsafe { put(written, n) }?;
+        }
+        Ok(())
+    })())
+}
+
+/// Closed-loop pose generation: `sf_generate_poses` with the structure frame and the first
+/// `history->num_placed` query objects' poses given (where those objects now are) instead of
+/// predicted; the decoder takes them as its history and predicts the remaining objects,
+/// each output repeating the given poses. With `num_placed` 0 and the structure of an earlier
+/// deterministic output, the result is that output's bits. `SF_STATUS_BAD_PLAN` when
+/// `num_placed` exceeds `num_query` or a given value is not finite or beyond 1e4.
+///
+/// # Safety
+/// As `sf_generate_poses`; `history` valid for one read.
+#[no_mangle]
+pub unsafe extern "C" fn sf_generate_poses_placed(
+    model: *const SfModel,
+    arena: *mut u8,
+    arena_len: usize,
+    query: *const SfObject,
+    num_query: usize,
+    others: *const SfObject,
+    num_others: usize,
+    sentence: *const u32,
+    mode: u32,
+    seed: u64,
+    history: *const SfHistory,
+    out: *mut SfPoseOutput,
+    out_len: usize,
+    written: *mut usize,
+) -> i32 {
+    status_of((|| {
+        // SAFETY (all): the function's contract.
+        let m = unsafe { get(model) }?;
+        let a = unsafe { self::arena(arena, arena_len) }?;
+        let q = unsafe { self::objects(query, num_query) }?;
+        let o = unsafe { self::objects(others, num_others) }?;
+        let s = unsafe { tokens::<SF_STRUCTURE_SENTENCE>(sentence) }?;
+        let mode = sampling(mode, seed)?;
+        if out.is_null() {
+            return Err(SfStatus::NullPointer.into());
+        }
+        let h = unsafe { get(history) }?;
+        let placed = h
+            .objects
+            .get(..h.num_placed as usize)
+            .ok_or(RunError::BadPlan)?;
+        let req = PoseRequest::new(&q, &o, &s)
+            .sampling(mode, out_len)
+            .placed(History {
+                structure: h.structure,
+                objects: placed,
+            });
+        let n = m.model.poses(a, &req, &mut writer(out, out_len))?;
         if !written.is_null() {
             unsafe { put(written, n) }?;
         }
@@ -141,9 +196,9 @@ pub unsafe extern "C" fn sf_rearrange(
         if poses.is_null() || out.is_null() {
             return Err(SfStatus::NullPointer.into());
         }
-        let r =
-            m.model
-                .rearrange_with(a, &objs, &s, mode, poses_len, &mut writer(poses, poses_len))?;
+        let r = m
+            .model
+            .rearrange(a, &objs, &s, mode, poses_len, &mut writer(poses, poses_len))?;
         unsafe { put(out, rearrange_out(&r)?) }
     })())
 }

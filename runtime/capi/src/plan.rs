@@ -132,7 +132,7 @@ pub unsafe extern "C" fn sf_rearrange_best(
             unsafe { scores.add(b).write(score_out(sc)) };
             Ok(())
         };
-        let p = m.model.plan_with(
+        let p = m.model.plan(
             a,
             &objs,
             &s,

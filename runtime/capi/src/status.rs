@@ -15,7 +15,7 @@ use structformer_runtime::{LoadError, RunError, TokenizerError};
 
 /// What an `sf_` function returns (as `int32_t`). `SF_STATUS_OK` is 0; every other value
 /// names one failure and `sf_status_message` describes it. "Inference calls": sf_select,
-/// sf_generate_poses, sf_rearrange, sf_rearrange_best, sf_encode_object; "tokenizer calls":
+/// sf_generate_poses, sf_generate_poses_placed, sf_rearrange, sf_rearrange_best, sf_encode_object; "tokenizer calls":
 /// sf_vocab_size, sf_token_lookup, sf_token_bin, sf_token_id, sf_structure_sentence,
 /// sf_selection_sentence.
 #[repr(i32)]
@@ -58,13 +58,13 @@ pub enum SfStatus {
     PointCount = 17,
     /// Inference calls: `rgb` null where the network reads colours.
     MissingRgb = 18,
-    /// sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: more objects than the network takes (or than `SF_MAX_OBJECTS`).
+    /// sf_select, sf_generate_poses(_placed), sf_rearrange, sf_rearrange_best: more objects than the network takes (or than `SF_MAX_OBJECTS`).
     TooManyObjects = 19,
-    /// sf_select, sf_generate_poses, sf_rearrange, sf_rearrange_best: a token id not below the vocabulary size.
+    /// sf_select, sf_generate_poses(_placed), sf_rearrange, sf_rearrange_best: a token id not below the vocabulary size.
     TokenOutOfRange = 20,
-    /// sf_generate_poses, sf_rearrange, sf_rearrange_best: no objects and an all-PAD sentence.
+    /// sf_generate_poses(_placed), sf_rearrange, sf_rearrange_best: no objects and an all-PAD sentence.
     EmptySequence = 21,
-    /// sf_generate_poses, sf_rearrange (no output slot), sf_rearrange_best (`samples` 0 or `scores_len < samples`).
+    /// sf_generate_poses(_placed), sf_rearrange (no output slot), sf_rearrange_best (`samples` 0 or `scores_len < samples`).
     OutputTooSmall = 22,
     /// Tokenizer calls: a type, value or comparator the vocabulary lacks.
     UnknownToken = 23,
@@ -94,7 +94,7 @@ pub enum SfStatus {
     NonFiniteOutput = 35,
     /// sf_rearrange_best: the table is not finite or has an empty extent.
     BadTable = 36,
-    /// sf_rearrange_best: a prediction the critic cannot score.
+    /// sf_rearrange_best: a prediction the critic cannot score; sf_generate_poses_placed: more placed poses than query objects, or a value not finite or beyond 1e4.
     BadPlan = 37,
     /// Inference calls: kernel buffers inconsistent with their shape (a bug).
     BadLayout = 38,

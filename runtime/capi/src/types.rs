@@ -126,6 +126,22 @@ pub struct SfPoseOutput {
     pub centroids: [[f32; 3]; SF_MAX_OBJECTS],
 }
 
+/// Closed loop (`sf_generate_poses_placed`): the structure frame of the plan being built and
+/// the poses, in that frame, of the first `num_placed` query objects as they now are on the
+/// table. Fill it from an earlier `SfPoseOutput` (its `structure` and `objects`), with the
+/// placed objects' poses as measured.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct SfHistory {
+    /// Structure frame in the world frame, as `SfPoseOutput::structure`.
+    pub structure: [f32; 12],
+    /// Query objects placed (entries `0..num_placed` below are read; at most the number of
+    /// query objects).
+    pub num_placed: u32,
+    /// Per placed query object (decoding order), as `SfPoseOutput::objects`.
+    pub objects: [[f32; 12]; SF_MAX_OBJECTS],
+}
+
 /// Result of `sf_rearrange` besides the pose predictions.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]

@@ -265,6 +265,35 @@ static void run_pose(const char *name, Reader *r) {
             CHECK(memcmp(again, out, b * sizeof *out) == 0, "%s: a second sampled run differs", name);
             free(again);
         }
+        if (!sampled && nq > 0) {
+            /* closed loop: a history of the output's own first k poses gives the same bits;
+               a moved first object changes the objects decoded after it */
+            SfHistory h;
+            memset(&h, 0, sizeof h);
+            memcpy(h.structure, out[0].structure, sizeof h.structure);
+            memcpy(h.objects, out[0].objects, sizeof h.objects);
+            for (uint32_t k = 0; k <= nq; k++) {
+                SfPoseOutput cl;
+                h.num_placed = k;
+                EXPECT_STATUS(sf_generate_poses_placed(model, arena, arena_len, q, nq, no ? o : NULL, no, sentence, SF_SAMPLING_DETERMINISTIC, 0, &h, &cl, 1, NULL), SF_STATUS_OK);
+                CHECK(memcmp(&cl, &out[0], sizeof cl) == 0, "%s: %u placed poses of its own change the output", name, k);
+            }
+            if (nq > 1) {
+                SfPoseOutput cl;
+                h.num_placed = 1;
+                h.objects[0][0] += 0.05f;
+                EXPECT_STATUS(sf_generate_poses_placed(model, arena, arena_len, q, nq, no ? o : NULL, no, sentence, SF_SAMPLING_DETERMINISTIC, 0, &h, &cl, 1, NULL), SF_STATUS_OK);
+                CHECK(cl.objects[0][0] == h.objects[0][0], "%s: the placed pose is not repeated", name);
+                CHECK(memcmp(cl.objects[1], out[0].objects[1], sizeof cl.objects[1]) != 0, "%s: a moved first object changes nothing after it", name);
+            }
+            h.num_placed = nq + 1;
+            SfPoseOutput bad;
+            EXPECT_STATUS(sf_generate_poses_placed(model, arena, arena_len, q, nq, no ? o : NULL, no, sentence, SF_SAMPLING_DETERMINISTIC, 0, &h, &bad, 1, NULL), SF_STATUS_BAD_PLAN);
+            h.num_placed = 1;
+            h.objects[0][3] = NAN;
+            EXPECT_STATUS(sf_generate_poses_placed(model, arena, arena_len, q, nq, no ? o : NULL, no, sentence, SF_SAMPLING_DETERMINISTIC, 0, &h, &bad, 1, NULL), SF_STATUS_BAD_PLAN);
+            EXPECT_STATUS(sf_generate_poses_placed(model, arena, arena_len, q, nq, no ? o : NULL, no, sentence, SF_SAMPLING_DETERMINISTIC, 0, NULL, &bad, 1, NULL), SF_STATUS_NULL_POINTER);
+        }
     }
     if (sampled) sampled_cases++; else det_cases++;
     cases_run++;

@@ -102,8 +102,7 @@ impl<'a> PctW<'a> {
     }
 }
 
-/// Largest supported FPS sample count (stage 1).
-pub const MAX_CENTRES: usize = 1024;
+pub use crate::limits::MAX_CENTRES;
 /// Largest supported `num_pts` (`limits::MAX_NUM_PTS`).
 pub const MAX_POINTS: usize = crate::limits::MAX_NUM_PTS as usize;
 /// Points processed per block when computing per-point features.

@@ -17,8 +17,7 @@
 use crate::arena::{mul, Arena, Floats};
 use crate::error::RunError;
 
-/// Largest supported kNN neighbourhood.
-pub const MAX_NEIGHBOURS: usize = 128;
+pub use crate::limits::MAX_NEIGHBOURS;
 /// Points per chunk of the spatial order: one bounding box, one 8-lane distance step.
 pub const CHUNK: usize = 8;
 /// Initial running-minimum distance of FPS (as the reference: +inf).

@@ -102,8 +102,7 @@ impl<'a> DecLayerW<'a> {
     }
 }
 
-/// Longest key sequence supported (scores live on the stack).
-pub const MAX_SEQ: usize = 64;
+pub use crate::limits::MAX_SEQ;
 
 /// Transformer sizes.
 #[derive(Clone, Copy, Debug)]

@@ -19,20 +19,13 @@ pub(crate) fn check_count(n: usize, max: u32) -> Result<(), RunError> {
     Ok(())
 }
 
-/// Most objects of any kind a call may pass (the configured maxima must not exceed this).
-pub const MAX_OBJECTS: usize = 16;
-/// Fixed transformer width of StructFormer (240 content + 8 position + 8 type).
-pub const D_MODEL: usize = 256;
+pub use crate::limits::{D_MODEL, MAX_OBJECTS, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
 const _: () = assert!(
     crate::layers::embeddings::TOKEN_CONTENT
         + crate::layers::embeddings::TOKEN_POSITION
         + crate::layers::embeddings::TOKEN_TYPE
         == D_MODEL
 );
-/// Selection sentence length.
-pub const SELECTION_SENTENCE: usize = 9;
-/// Structure (pose) sentence length.
-pub const STRUCTURE_SENTENCE: usize = 5;
 
 /// One object's point cloud. `xyz.len()` must equal the model's `num_pts`; `rgb`, when the
 /// network uses colour, must have the same length.
