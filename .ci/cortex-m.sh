@@ -3,7 +3,8 @@
 # runs the golden cases on it under qemu-system-arm (mps2-an500, Cortex-M7) and compares each
 # case's output digest with x86-64's (f32 per network: the two-network f32 file is over the
 # board's 16 MiB PSRAM; f16 and int8 with both networks; models/default.sfw on its own
-# cases), then checks that `firmware-sim eval --firmware qemu` writes the in-process JSON,
+# cases), then checks that `firmware-sim eval --firmware qemu` writes the in-process JSON
+# (deterministic, best-of-4 and closed-loop episodes),
 # and that episodes under injected link faults (in process and on the board, with a real
 # board reset) equal their fault-free runs (about 1.5 min more).
 # Run time: 11 min wall after `cargo test --workspace --release`, on a 2-core machine shared
@@ -52,13 +53,19 @@ $sim "${args[@]}" --firmware qemu --json "$out/qemu.json"
 best=(eval --planner model --structure tower --episodes 1 --seed 5 --best-of 4)
 $sim "${best[@]}" --json "$out/in_process_best.json"
 $sim "${best[@]}" --firmware qemu --json "$out/qemu_best.json"
+# and closed-loop placement (a Replan after each placement, answered on the board)
+closed=(eval --planner model --structure tower --episodes 1 --seed 5 --closed-loop)
+$sim "${closed[@]}" --json "$out/in_process_closed.json"
+$sim "${closed[@]}" --firmware qemu --json "$out/qemu_closed.json"
+jq -e '[.episodes[].replan_times_s | length] | add > 0' "$out/qemu_closed.json" >/dev/null ||
+    { echo "FAIL: the closed-loop episode on the board made no replan" >&2; exit 1; }
 # wall times aside, and the link record: on the board its retries depend on wall-clock
 # timing (a frame answered after the 250 ms timeout on a loaded machine is sent again)
-untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s, .link) else . end)'
-for run in "" _best; do
+untimed='walk(if type == "object" then del(.wall_time_s, .mean_wall_time_s, .plan_time_s, .mean_plan_time_s, .replan_times_s, .link) else . end)'
+for run in "" _best _closed; do
     if ! cmp <(jq -S "$untimed" "$out/in_process$run.json") <(jq -S "$untimed" "$out/qemu$run.json"); then
         diff <(jq -S "$untimed" "$out/in_process$run.json") <(jq -S "$untimed" "$out/qemu$run.json") | head -n 40
-        echo "FAIL: the QEMU firmware's episode JSON differs from the in-process run's${run:+ (best of 4)}" >&2
+        echo "FAIL: the QEMU firmware's episode JSON differs from the in-process run's${run:+ ($run)}" >&2
         exit 1
     fi
 done

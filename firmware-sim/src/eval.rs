@@ -92,6 +92,10 @@ pub struct Config {
     pub cam_width: usize,
     pub cam_height: usize,
     pub original_comparators: bool,
+    /// Closed-loop placement: after each object is placed, observe again and have the
+    /// planner decode the remaining objects with the placed ones where they are
+    /// ([`Planner::replan`]); planners that plan once ignore it.
+    pub closed_loop: bool,
 }
 
 impl Default for Config {
@@ -103,6 +107,7 @@ impl Default for Config {
             cam_width: SCENE_CAMERA.0,
             cam_height: SCENE_CAMERA.1,
             original_comparators: false,
+            closed_loop: false,
         }
     }
 }
@@ -182,6 +187,10 @@ pub struct EpisodeResult {
     /// Wall time of the one planner call (observation in, plan out; for the model planner
     /// the firmware's whole inference, critic included).
     pub plan_time_s: f64,
+    /// Closed loop: the wall time of each replan after a placement (observation in, the
+    /// remaining moves out), in order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub replan_times_s: Vec<f64>,
     pub plan: Option<Plan>,
     /// Best-of-B planning only: the candidate carried out (0: the deterministic plan) and
     /// every candidate's critic score.
@@ -335,6 +344,21 @@ fn move_aside(
 
 /// Runs the episode of a given scenario (e.g. one built for a typed instruction,
 /// [`crate::task::instructed_scene`]); `t_wall`: when its wall time started.
+/// The planar footprint of an object's observed points carried by its move.
+fn carried(
+    mv: &crate::firmware::planner::Move,
+    observed: &[rapier3d::math::Pose],
+    obs: &Observation,
+) -> Vec<[f32; 2]> {
+    let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
+    obs.clouds[mv.object]
+        .xyz
+        .iter()
+        .map(|p| carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2]) + carry.translation)
+        .map(|q| [q.x, q.y])
+        .collect()
+}
+
 pub fn run_scenario(
     s: &Scenario,
     t_wall: std::time::Instant,
@@ -356,6 +380,7 @@ pub fn run_scenario(
     let observed: Vec<rapier3d::math::Pose> =
         (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
     let mut failures = Vec::new();
+    let mut replan_times_s = Vec::new();
     let t_plan = std::time::Instant::now();
     let planned = planner.plan(&obs);
     let plan_time_s = t_plan.elapsed().as_secs_f64();
@@ -405,27 +430,16 @@ pub fn run_scenario(
         ));
     }
     if let Some(plan) = plan.as_ref().filter(|_| refused.is_empty()) {
-        let moves: Vec<&crate::firmware::planner::Move> = plan.moves.iter().collect();
+        let mut moves: Vec<crate::firmware::planner::Move> = plan.moves.clone();
         // footprints from the planner's observation: where each object stands, and the same
         // points carried by its move
         let now: Vec<Vec<[f32; 2]>> = moves
             .iter()
             .map(|mv| planar(&obs.clouds[mv.object].xyz).collect())
             .collect();
-        let goal: Vec<Vec<[f32; 2]>> = moves
+        let mut goal: Vec<Vec<[f32; 2]>> = moves
             .iter()
-            .map(|mv| {
-                let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
-                obs.clouds[mv.object]
-                    .xyz
-                    .iter()
-                    .map(|p| {
-                        carry.rotation * rapier3d::math::Vector::new(p[0], p[1], p[2])
-                            + carry.translation
-                    })
-                    .map(|q| [q.x, q.y])
-                    .collect()
-            })
+            .map(|mv| carried(mv, &observed, &obs))
             .collect();
         if let Some(p) = pictures.as_deref_mut() {
             p.footprints = moves
@@ -458,6 +472,7 @@ pub fn run_scenario(
             }
         }
         let order = execution_order(&now, &goal);
+        let mut placed_ok = Vec::new();
         for (n, &k) in order.iter().enumerate() {
             let mv = moves[k];
             executed.push(mv.object);
@@ -543,7 +558,10 @@ pub fn run_scenario(
                 }
                 attempt += 1;
                 match pick_and_place(&mut ctl, &mut w, &pp) {
-                    Ok(()) => break,
+                    Ok(()) => {
+                        placed_ok.push(mv.object);
+                        break;
+                    }
                     Err(e) => {
                         let upright =
                             object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec)
@@ -561,6 +579,37 @@ pub fn run_scenario(
                             break;
                         }
                     }
+                }
+            }
+            let last = placed_ok.last() == Some(&mv.object);
+            if cfg.closed_loop && last && n + 1 < order.len() {
+                let now = observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng);
+                let motions: Vec<(usize, rapier3d::math::Pose)> = placed_ok
+                    .iter()
+                    .map(|&i| (i, w.object_pose(i) * observed[i].inverse()))
+                    .collect();
+                let t = std::time::Instant::now();
+                match planner.replan(&now, &motions) {
+                    Some(Ok(p)) => {
+                        replan_times_s.push(t.elapsed().as_secs_f64());
+                        for m in p.moves {
+                            let Some(j) = moves.iter().position(|x| x.object == m.object) else {
+                                continue;
+                            };
+                            match check_move(&m, &observed) {
+                                Ok(()) => {
+                                    goal[j] = carried(&m, &observed, &obs);
+                                    moves[j] = m;
+                                }
+                                Err(reason) => failures.push(format!(
+                                    "closed-loop move of object {} refused, the first plan's kept: {reason}",
+                                    m.object
+                                )),
+                            }
+                        }
+                    }
+                    Some(Err(e)) => failures.push(format!("closed-loop replan: {e}")),
+                    None => {}
                 }
             }
         }
@@ -693,6 +742,7 @@ pub fn run_scenario(
         sim_time_s: w.time,
         wall_time_s: t_wall.elapsed().as_secs_f64(),
         plan_time_s,
+        replan_times_s,
         link: link.map(|l| LinkReport {
             injected: l.injected,
             frames_rejected: l.frames_rejected,

@@ -63,6 +63,12 @@ struct ModelArgs {
     /// The deterministic plan is carried out unless a sample is physically better. At most 64.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     best_of: Option<u32>,
+    /// Closed-loop placement: after each object is placed, observe the table again and
+    /// decode the remaining objects' poses with the placed ones where they now are (the
+    /// firmware's `Replan`: the decoder takes the placed poses as its history), so a tower
+    /// stacks on the block that is really there. The original plans once (the default).
+    #[arg(long)]
+    closed_loop: bool,
     /// Where the model planner's firmware runs: `in-process` (the runtime in this process)
     /// or `qemu` (the Cortex-M firmware, firmware-sim/mcu, on qemu-system-arm's mps2-an500:
     /// every inference on the emulated microcontroller; needs qemu-system-arm and the
@@ -375,6 +381,13 @@ impl<T: Transport> Planner for SharedPlanner<T> {
     }
     fn link_record(&self) -> Option<LinkRecord> {
         self.0.borrow().link_record()
+    }
+    fn replan(
+        &mut self,
+        obs: &Observation,
+        placed: &[(usize, rapier3d::math::Pose)],
+    ) -> Option<Result<Plan, PlanError>> {
+        self.0.borrow_mut().replan(obs, placed)
     }
 }
 
@@ -712,6 +725,7 @@ fn demo(args: DemoArgs, vocab: &Vocab) -> ExitCode {
         num_pts,
         criteria: criteria_for(criteria, planner),
         band: band_of(objects),
+        closed_loop: fw.closed_loop,
         ..Default::default()
     };
     let r = match &instruction {
@@ -804,6 +818,7 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
         criteria: criteria_for(criteria, planner),
         band: band_of(objects),
         original_comparators,
+        closed_loop: fw.closed_loop,
         ..Default::default()
     };
     if let Some(k) = only.iter().find(|&&k| k >= episodes) {
@@ -954,6 +969,18 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
             count(|r| r.physically_valid),
             1e3 * rs.iter().map(|r| r.plan_time_s).sum::<f64>() / n.max(1) as f64
         );
+        let replans: Vec<f64> = rs
+            .iter()
+            .flat_map(|r| r.replan_times_s.iter().copied())
+            .collect();
+        if !replans.is_empty() {
+            println!(
+                "{:>7}  closed loop: {} replans, {:.1} ms each",
+                "",
+                replans.len(),
+                1e3 * replans.iter().sum::<f64>() / replans.len() as f64
+            );
+        }
     }
     let total_ok = results.iter().filter(|r| r.success).count();
     let header = json!({
@@ -968,6 +995,7 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
         "criteria": cfg.criteria,
         "objects": format!("{:?}", cfg.band).to_lowercase(),
         "num_pts": cfg.num_pts,
+        "closed_loop": cfg.closed_loop,
     });
     let header = header.as_object().cloned().unwrap_or_default();
     // an instructed run's one structure is its episodes' (None: found from them)

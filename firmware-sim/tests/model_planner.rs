@@ -298,3 +298,118 @@ fn arena_beyond_the_firmware_memory_is_refused() {
         need
     );
 }
+
+/// The firmware's `Replan` with a history of its own `Observe` poses answers those poses
+/// again, bit for bit, and a move for each object not placed.
+#[test]
+fn a_replan_with_the_firmwares_own_poses_repeats_them() {
+    let model = golden_model();
+    let mut checked = 0;
+    for (kind, seed) in [(StructureKind::Tower, 3u64), (StructureKind::Circle, 1)] {
+        let obs = observation(kind, seed);
+        let mut p = LinkPlanner::new(RuntimeFirmware::new(model.clone()).unwrap());
+        let Ok(plan) = p.plan(&obs) else { continue };
+        let (frame, poses) = p.last_poses.clone().expect("poses reported");
+        if poses.len() < 2 {
+            continue;
+        }
+        let objects: Vec<WireObject> = obs
+            .clouds
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| !c.xyz.is_empty())
+            .map(|(i, c)| WireObject {
+                id: i as u16,
+                xyz: c.xyz.clone(),
+                rgb: c.rgb.clone(),
+            })
+            .collect();
+        let mut fw = RuntimeFirmware::new(model.clone()).unwrap();
+        for k in 0..=poses.len() {
+            let msg = HostMsg::Replan {
+                seq: 5,
+                structure: core::array::from_fn(|i| obs.selection_tokens[i]),
+                frame,
+                query: poses.iter().map(|(i, _)| *i).collect(),
+                placed: poses[..k].iter().map(|(_, q)| *q).collect(),
+                objects: objects.clone(),
+            };
+            let replies = fw.handle(msg);
+            assert!(
+                !replies
+                    .iter()
+                    .any(|m| matches!(m, FirmwareMsg::Selection { .. })),
+                "a replan selects nothing"
+            );
+            let got = replies.iter().find_map(|m| match m {
+                FirmwareMsg::Poses {
+                    structure, objects, ..
+                } => Some((*structure, objects.clone())),
+                _ => None,
+            });
+            assert_eq!(got, Some((frame, poses.clone())), "{kind:?}, {k} placed");
+            let moved: Vec<usize> = replies
+                .iter()
+                .filter_map(|m| match m {
+                    FirmwareMsg::Arm {
+                        command: firmware_sim::firmware::link::ArmCommand::MoveBy { object, .. },
+                        ..
+                    } => Some(*object as usize),
+                    _ => None,
+                })
+                .collect();
+            assert_eq!(moved, plan.selection[k..], "{kind:?}, {k} placed");
+            assert!(matches!(replies.last(), Some(FirmwareMsg::Done { .. })));
+        }
+        // a query object that was not sent, or more placed poses than query objects
+        for (query, placed) in [(vec![999u16], vec![]), (vec![poses[0].0], vec![frame; 2])] {
+            let replies = fw.handle(HostMsg::Replan {
+                seq: 6,
+                structure: [0; 5],
+                frame,
+                query,
+                placed,
+                objects: objects.clone(),
+            });
+            assert!(
+                matches!(&replies[..], [FirmwareMsg::Error { .. }]),
+                "{replies:?}"
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked > 0, "no scene with two query objects");
+}
+
+/// The host's closed loop: after a placement, the planner sends the placed objects' poses
+/// and gets back the moves of the others only; a placed object it did not plan is refused.
+#[test]
+fn the_link_planner_replans_the_objects_not_placed() {
+    let model = golden_model();
+    let obs = observation(StructureKind::Tower, 3);
+    let mut p = LinkPlanner::new(RuntimeFirmware::new(model).unwrap());
+    let plan = p.plan(&obs).expect("plan");
+    assert!(plan.moves.len() >= 2, "{plan:?}");
+    let first = plan.moves[0].object;
+    // the first object carried 2 cm further than planned
+    let shifted =
+        rapier3d::math::Pose::from_translation(rapier3d::math::Vector::new(0.02, 0.0, 0.0));
+    let again = p
+        .replan(&obs, &[(first, shifted)])
+        .expect("the link planner closes the loop")
+        .expect("replan");
+    assert_eq!(
+        again.moves.iter().map(|m| m.object).collect::<Vec<_>>(),
+        plan.moves[1..].iter().map(|m| m.object).collect::<Vec<_>>()
+    );
+    assert!(again.moves.iter().all(|m| m.is_finite()));
+    let twice = p.replan(&obs, &[(first, shifted)]).unwrap().unwrap();
+    assert_eq!(twice, again, "deterministic");
+    let stranger = (0..obs.clouds.len())
+        .find(|i| !plan.selection.contains(i))
+        .expect("an unselected object");
+    assert!(matches!(
+        p.replan(&obs, &[(stranger, shifted)]),
+        Some(Err(PlanError::Unsupported(_)))
+    ));
+}

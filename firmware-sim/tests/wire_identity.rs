@@ -84,6 +84,87 @@ fn the_firmware_decodes_every_field_the_host_sends() {
 }
 
 #[test]
+fn the_firmware_decodes_a_replan_and_bounds_it() {
+    let objects: Vec<WireObject> = (0..MAX_OBJECTS as u16)
+        .map(|i| WireObject {
+            id: 40 + i,
+            xyz: floats(MAX_POINTS - i as usize * 50, 7 + i as u32),
+            rgb: vec![],
+        })
+        .collect();
+    let frame: [f32; 12] = core::array::from_fn(|i| f32::from_bits(0x3f80_0000 + i as u32 * 977));
+    let placed: Vec<[f32; 12]> = (0..MAX_OBJECTS)
+        .map(|k| core::array::from_fn(|i| (k * 12 + i) as f32 * -0.125))
+        .collect();
+    let msg = HostMsg::Replan {
+        seq: u32::MAX,
+        structure: [3, 0, u32::MAX, 70000, 1],
+        frame,
+        query: (0..MAX_OBJECTS as u16).rev().map(|i| 40 + i).collect(),
+        placed: placed.clone(),
+        objects: objects.clone(),
+    };
+    let bytes = host_message(&msg);
+    // the longest Replan fits the firmware's request buffer
+    assert!(
+        bytes.len() <= firmware_proto::wire::MAX_HOST_MSG,
+        "{}",
+        bytes.len()
+    );
+    let mut obs = Box::new(Observation::new());
+    assert_eq!(
+        decode(&bytes, &mut obs),
+        Ok(Host::Replan {
+            seq: u32::MAX,
+            structure: [3, 0, u32::MAX, 70000, 1],
+            frame
+        })
+    );
+    assert_eq!(obs.query_len, MAX_OBJECTS);
+    assert_eq!(obs.query[0], 40 + MAX_OBJECTS as u16 - 1);
+    assert_eq!(&obs.placed[..obs.placed_len], &placed[..]);
+    assert_eq!(obs.count, MAX_OBJECTS);
+    assert_eq!(obs.xyz(3).len(), MAX_POINTS - 150);
+    // more placed poses than query objects, more query objects than the firmware takes
+    let few = HostMsg::Replan {
+        seq: 1,
+        structure: [0; 5],
+        frame,
+        query: vec![40],
+        placed: placed[..2].to_vec(),
+        objects: vec![],
+    };
+    assert_eq!(
+        decode(&host_message(&few), &mut obs),
+        Err(WireError::TooManyPlaced {
+            placed: 2,
+            query: 1
+        })
+    );
+    let many = HostMsg::Replan {
+        seq: 1,
+        structure: [0; 5],
+        frame,
+        query: vec![40; MAX_OBJECTS + 1],
+        placed: vec![],
+        objects: vec![],
+    };
+    assert_eq!(
+        decode(&host_message(&many), &mut obs),
+        Err(WireError::TooManyObjects(MAX_OBJECTS + 1))
+    );
+    // an Observe after a Replan carries no query
+    let observe = HostMsg::Observe {
+        seq: 2,
+        structure: [0; 5],
+        selection: [0; 9],
+        objects: objects[..1].to_vec(),
+    };
+    decode(&host_message(&observe), &mut obs).unwrap();
+    assert_eq!((obs.query_len, obs.placed_len), (0, 0));
+}
+
+#[test]
 fn bad_host_messages_are_typed_errors() {
     let mut obs = Box::new(Observation::new());
     let cloud = |n| WireObject {

@@ -342,7 +342,7 @@ impl firmware_sim::firmware::link::Firmware for Echo {
     fn handle(&mut self, msg: HostMsg) -> Vec<FirmwareMsg> {
         match msg {
             HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],
-            HostMsg::Observe { seq, objects, .. } => {
+            HostMsg::Observe { seq, objects, .. } | HostMsg::Replan { seq, objects, .. } => {
                 let ids: Vec<u16> = objects.iter().map(|o| o.id).collect();
                 vec![
                     FirmwareMsg::Selection {

@@ -19,7 +19,7 @@ use cortex_m_rt::entry;
 use firmware_proto::cases::{run_case, Cases, MAGIC};
 use firmware_proto::frame::{Deframer, Frame, Hello, MAX_WIRE, VERSION};
 use firmware_proto::link::{ReplyBuf, Server};
-use firmware_proto::observe::{observe, ObserveError};
+use firmware_proto::observe::{observe, replan, ObserveError, Replan};
 use firmware_proto::wire::{decode_host, Host, Observation, Reply, MAX_HOST_MSG, MAX_REPLY};
 use structformer_runtime::{Model, ObjectCloud, Planning, PoseOutput, Sampling, MAX_OBJECTS};
 
@@ -132,53 +132,100 @@ fn run_request(
             return;
         }
         Ok(Host::Observe { seq, selection, .. }) => {
-            let result = match model {
-                Err(e) => Err(ObserveError::Model(*e)),
-                Ok(model) => {
-                    let mut clouds = [ObjectCloud {
-                        xyz: &[],
-                        rgb: None,
-                    }; MAX_OBJECTS];
-                    for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
-                        *c = ObjectCloud {
-                            xyz: obs.xyz(i),
-                            rgb: obs.rgb(i),
-                        };
-                    }
+            let result = model
+                .as_ref()
+                .map_err(|e| ObserveError::Model(*e))
+                .and_then(|model| {
+                    let (clouds, n) = clouds_of(obs);
                     let mut pose = PoseOutput::default();
                     observe(
                         model,
                         arena,
-                        &obs.ids[..obs.count],
-                        &clouds[..obs.count],
+                        &obs.ids[..n],
+                        &clouds[..n],
                         &selection,
                         planning,
                         &mut pose,
                     )
-                }
-            };
-            match result {
-                Ok(replies) => {
-                    replies.emit(seq, &mut |r| {
-                        out.push(r);
-                    });
-                    if !out.overflowed() {
-                        return;
-                    }
-                    out.clear();
-                    let _ = write!(
-                        msg,
-                        "replies longer than the firmware's {} byte buffer",
-                        MAX_REPLY
-                    );
-                }
-                Err(e) => {
-                    let _ = write!(msg, "{e}");
-                }
-            }
+                });
+            emit_or_error(result, seq, out, &mut msg);
+        }
+        Ok(Host::Replan {
+            seq,
+            structure,
+            frame,
+        }) => {
+            let result = model
+                .as_ref()
+                .map_err(|e| ObserveError::Model(*e))
+                .and_then(|model| {
+                    let (clouds, n) = clouds_of(obs);
+                    let req = Replan {
+                        query: &obs.query[..obs.query_len],
+                        structure: &structure,
+                        frame,
+                        placed: &obs.placed[..obs.placed_len],
+                    };
+                    let mut pose = PoseOutput::default();
+                    replan(
+                        model,
+                        arena,
+                        &obs.ids[..n],
+                        &clouds[..n],
+                        &req,
+                        planning,
+                        &mut pose,
+                    )
+                });
+            emit_or_error(result, seq, out, &mut msg);
         }
     }
-    out.push(&Reply::Error { seq, message: &msg });
+    if !msg.is_empty() {
+        out.push(&Reply::Error { seq, message: &msg });
+    }
+}
+
+/// The observation's clouds as the runtime takes them, and their count.
+fn clouds_of(obs: &Observation) -> ([ObjectCloud<'_>; MAX_OBJECTS], usize) {
+    let mut clouds = [ObjectCloud {
+        xyz: &[],
+        rgb: None,
+    }; MAX_OBJECTS];
+    for (i, c) in clouds.iter_mut().enumerate().take(obs.count) {
+        *c = ObjectCloud {
+            xyz: obs.xyz(i),
+            rgb: obs.rgb(i),
+        };
+    }
+    (clouds, obs.count)
+}
+
+/// Writes the replies, or an error message into `msg` (sent by the caller): the handler's
+/// own error, or replies longer than the reply buffer.
+fn emit_or_error(
+    result: Result<firmware_proto::observe::Replies, ObserveError>,
+    seq: u32,
+    out: &mut ReplyBuf<'_>,
+    msg: &mut heapless::String<256>,
+) {
+    match result {
+        Ok(replies) => {
+            replies.emit(seq, &mut |r| {
+                out.push(r);
+            });
+            if out.overflowed() {
+                out.clear();
+                let _ = write!(
+                    msg,
+                    "replies longer than the firmware's {} byte buffer",
+                    MAX_REPLY
+                );
+            }
+        }
+        Err(e) => {
+            let _ = write!(msg, "{e}");
+        }
+    }
 }
 
 /// The model file's length from the PSRAM header (0 when it does not fit the PSRAM).

@@ -8,12 +8,17 @@
 //! chosen sample and every sample's critic score), one `MoveBy` per query object, `Done`.
 //! Everything is computed before the first reply is emitted: an error gives one `Error` reply
 //! and nothing else.
+//!
+//! [`replan`] answers a closed-loop `Replan`: the query objects' poses decoded with the
+//! structure frame and the placed objects' poses as the decoder's history, then `Poses` (every
+//! query object), one `MoveBy` per object not yet placed, `Done`; no selection.
 
 use crate::motion::move_by;
 use crate::wire::{ArmCommand, Reply};
 use heapless::Vec;
 use structformer_runtime::{
-    LoadError, Model, ObjectCloud, Planning, PoseOutput, RunError, Score, Table, MAX_OBJECTS,
+    context_objects, into_slice, History, LoadError, Model, ObjectCloud, Planning, PoseOutput,
+    PoseRequest, RunError, Sampling, Score, Table, MAX_OBJECTS,
 };
 
 /// Most samples one `Observe` may score ([`Planning::Best`]); the scores are kept for the
@@ -35,6 +40,10 @@ pub enum ObserveError {
         object: u16,
     },
     TooManySamples(usize),
+    /// A `Replan` names a query object that is not among the objects sent, or twice.
+    UnknownQuery {
+        object: u16,
+    },
 }
 
 impl core::fmt::Display for ObserveError {
@@ -57,6 +66,10 @@ impl core::fmt::Display for ObserveError {
                 f,
                 "{n} samples asked, the firmware scores at most {MAX_SAMPLES}"
             ),
+            ObserveError::UnknownQuery { object } => write!(
+                f,
+                "query object {object} is not among the objects sent, or named twice"
+            ),
         }
     }
 }
@@ -73,16 +86,20 @@ pub struct Replies {
     /// `[table, collision, support, structure, total]`; empty otherwise.
     pub best: u32,
     pub scores: Vec<[f32; 5], MAX_SAMPLES>,
+    /// `false` for a `Replan`, which answers without a `Selection`.
+    pub with_selection: bool,
 }
 
 impl Replies {
     /// Hands the messages to `emit` in wire order.
     pub fn emit(&self, seq: u32, emit: &mut dyn FnMut(&Reply<'_>)) {
-        emit(&Reply::Selection {
-            seq,
-            ids: &self.ids,
-            logits: &self.logits,
-        });
+        if self.with_selection {
+            emit(&Reply::Selection {
+                seq,
+                ids: &self.ids,
+                logits: &self.logits,
+            });
+        }
         emit(&Reply::Poses {
             seq,
             structure: self.structure,
@@ -143,6 +160,7 @@ pub fn observe(
     let p = &*pose;
     let mut r = Replies {
         structure: p.structure,
+        with_selection: true,
         ..Replies::default()
     };
     if matches!(planning, Planning::Best { .. }) {
@@ -170,6 +188,112 @@ pub fn observe(
             return Err(ObserveError::NonFinite { object: id });
         }
         let _ = r.poses.push((id, p.objects[k]));
+        let _ = r.moves.push(ArmCommand::MoveBy {
+            object: id,
+            from,
+            to,
+            yaw,
+        });
+    }
+    Ok(r)
+}
+
+/// What a closed-loop `Replan` asks: the query objects by id in decoding order, the
+/// structure sentence, the structure frame and the placed objects' poses.
+#[derive(Clone, Copy, Debug)]
+pub struct Replan<'r> {
+    pub query: &'r [u16],
+    pub structure: &'r [u32; 5],
+    pub frame: [f32; 12],
+    pub placed: &'r [[f32; 12]],
+}
+
+/// Runs a closed-loop `Replan` on one observation (`ids[i]` names `clouds[i]`): the pose
+/// network on the query objects, every other object as context (the nearest
+/// `max_other_objects` when more are sent, as the pipeline chooses them), with `frame` and
+/// `placed` as the decoder's history. The sampling follows `planning` (`One(mode)`: that
+/// mode, one prediction; best-of-B: its deterministic candidate). `pose` receives the
+/// prediction.
+pub fn replan(
+    model: &Model<'_>,
+    arena: &mut [u8],
+    ids: &[u16],
+    clouds: &[ObjectCloud<'_>],
+    req: &Replan<'_>,
+    planning: Planning,
+    pose: &mut PoseOutput,
+) -> Result<Replies, ObserveError> {
+    if clouds.len() > MAX_OBJECTS || ids.len() != clouds.len() || req.query.len() > MAX_OBJECTS {
+        return Err(ObserveError::TooManyObjects(clouds.len().max(ids.len())));
+    }
+    let empty = ObjectCloud {
+        xyz: &[],
+        rgb: None,
+    };
+    let mut query = [empty; MAX_OBJECTS];
+    let mut is_query = [false; MAX_OBJECTS];
+    for (slot, &id) in query.iter_mut().zip(req.query) {
+        let i = ids
+            .iter()
+            .position(|&x| x == id)
+            .filter(|&i| !is_query[i])
+            .ok_or(ObserveError::UnknownQuery { object: id })?;
+        is_query[i] = true;
+        *slot = clouds[i];
+    }
+    let max_others = model
+        .pose_config()
+        .map_or(0, |c| c.max_other_objects as usize);
+    let keep = context_objects(clouds, &is_query[..clouds.len()], max_others);
+    let mut others = [empty; MAX_OBJECTS];
+    let mut no = 0;
+    for (i, c) in clouds.iter().enumerate() {
+        if keep & (1 << i) != 0 {
+            others[no] = *c;
+            no += 1;
+        }
+    }
+    let mode = match planning {
+        Planning::One(mode) => mode,
+        Planning::Best { .. } => Sampling::Deterministic,
+    };
+    let nq = req.query.len();
+    let request = PoseRequest::new(&query[..nq], &others[..no], req.structure)
+        .sampling(mode, 1)
+        .placed(History {
+            structure: req.frame,
+            objects: req.placed,
+        });
+    let n = model
+        .poses(
+            arena,
+            &request,
+            &mut into_slice(core::slice::from_mut(pose)),
+        )
+        .map_err(ObserveError::Runtime)?;
+    if n == 0 {
+        return Err(ObserveError::NoSample);
+    }
+    let p = &*pose;
+    if p.objects.len() != nq || p.centroids.len() != nq {
+        return Err(ObserveError::QueryMismatch {
+            query: nq,
+            poses: p.objects.len(),
+        });
+    }
+    let mut r = Replies {
+        structure: p.structure,
+        ..Replies::default()
+    };
+    for (k, &id) in req.query.iter().enumerate() {
+        let _ = r.poses.push((id, p.objects[k]));
+        if k < req.placed.len() {
+            continue;
+        }
+        let (from, to, yaw) = move_by(&p.structure, &p.objects[k], p.centroids[k]);
+        if !from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite()) {
+            return Err(ObserveError::NonFinite { object: id });
+        }
         let _ = r.moves.push(ArmCommand::MoveBy {
             object: id,
             from,

@@ -15,10 +15,23 @@ use structformer_runtime::MAX_OBJECTS;
 /// 1024 and 512).
 pub const MAX_POINTS: usize = 1024;
 
-/// Largest `Observe` message: tag, seq, 14 tokens, count, and per object id, two
-/// lengths and the points (varints at their widest).
-pub const MAX_HOST_MSG: usize =
-    1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * MAX_POINTS * 12);
+/// Largest host message for clouds of at most `points` points: a `Replan` (tag, seq, 5
+/// tokens, the structure frame, the query ids and placed poses with their lengths, the
+/// objects) is longer than an `Observe` (tag, seq, 14 tokens, the objects) by at most
+/// `12 * 4 + 5 + 16 * 3 + 5 + 16 * 48 - 9 * 5` bytes (varints at their widest).
+pub const fn max_host_msg(points: usize) -> usize {
+    let objects = 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * points * 12);
+    let observe = 1 + 5 + 14 * 5 + objects;
+    let replan = 1 + 5 + 5 * 5 + 12 * 4 + 5 + MAX_OBJECTS * 3 + 5 + MAX_OBJECTS * 48 + objects;
+    if observe > replan {
+        observe
+    } else {
+        replan
+    }
+}
+
+/// Largest host message the firmware buffers take ([`max_host_msg`] of [`MAX_POINTS`]).
+pub const MAX_HOST_MSG: usize = max_host_msg(MAX_POINTS);
 
 /// Room for the replies to one request: `Selection`, `Poses`, `Scores` of 64 samples and 16
 /// `Arm` commands at their widest take about 3.2 KB; an `Error` about 300 bytes.
@@ -83,7 +96,8 @@ pub enum Reply<'a> {
     },
 }
 
-/// The objects of one `Observe`, in message order.
+/// The objects of one `Observe` or `Replan`, in message order, and a `Replan`'s query and
+/// placed poses.
 pub struct Observation {
     pub count: usize,
     pub ids: [u16; MAX_OBJECTS],
@@ -91,6 +105,12 @@ pub struct Observation {
     pub rgb: [[[f32; 3]; MAX_POINTS]; MAX_OBJECTS],
     pub xyz_len: [usize; MAX_OBJECTS],
     pub rgb_len: [usize; MAX_OBJECTS],
+    /// `Replan`: the query objects' ids in decoding order (`query_len` of them).
+    pub query: [u16; MAX_OBJECTS],
+    pub query_len: usize,
+    /// `Replan`: the poses of the first `placed_len` query objects.
+    pub placed: [[f32; 12]; MAX_OBJECTS],
+    pub placed_len: usize,
 }
 
 impl Observation {
@@ -102,6 +122,10 @@ impl Observation {
             rgb: [[[0.0; 3]; MAX_POINTS]; MAX_OBJECTS],
             xyz_len: [0; MAX_OBJECTS],
             rgb_len: [0; MAX_OBJECTS],
+            query: [0; MAX_OBJECTS],
+            query_len: 0,
+            placed: [[0.0; 12]; MAX_OBJECTS],
+            placed_len: 0,
         }
     }
 
@@ -127,7 +151,7 @@ impl Default for Observation {
 }
 
 /// A decoded host message; `Observe`'s objects are in the [`Observation`] passed to [`decode_host`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Host {
     Ping {
         seq: u32,
@@ -136,6 +160,13 @@ pub enum Host {
         seq: u32,
         structure: [u32; 5],
         selection: [u32; 9],
+    },
+    /// Closed loop: the query objects' poses again, the structure frame `frame` and the
+    /// first placed query objects' poses given (in the [`Observation`]), no selection.
+    Replan {
+        seq: u32,
+        structure: [u32; 5],
+        frame: [f32; 12],
     },
 }
 
@@ -147,6 +178,11 @@ pub enum WireError {
     UnknownMessage(u32),
     TooManyObjects(usize),
     TooManyPoints(usize),
+    /// A `Replan` with more placed poses than query objects.
+    TooManyPlaced {
+        placed: usize,
+        query: usize,
+    },
     /// Bytes left after a complete message.
     Trailing,
 }
@@ -164,6 +200,9 @@ impl core::fmt::Display for WireError {
                 f,
                 "a cloud of {n} points, the firmware buffers take at most {MAX_POINTS}"
             ),
+            WireError::TooManyPlaced { placed, query } => {
+                write!(f, "{placed} placed poses for {query} query objects")
+            }
             WireError::Trailing => f.write_str("bytes after the end of the message"),
         }
     }
@@ -193,6 +232,22 @@ fn take_points(buf: &mut &[u8], out: &mut [[f32; 3]; MAX_POINTS]) -> Result<usiz
     Ok(n)
 }
 
+/// The objects of a message: their count, then each one's id, points and colours.
+fn take_objects(buf: &mut &[u8], obs: &mut Observation) -> Result<(), WireError> {
+    let count: usize = take(buf)?;
+    if count > MAX_OBJECTS {
+        return Err(WireError::TooManyObjects(count));
+    }
+    obs.count = 0;
+    for i in 0..count {
+        obs.ids[i] = take(buf)?;
+        obs.xyz_len[i] = take_points(buf, &mut obs.xyz[i])?;
+        obs.rgb_len[i] = take_points(buf, &mut obs.rgb[i])?;
+    }
+    obs.count = count;
+    Ok(())
+}
+
 /// Decodes one postcard `HostMsg` (a whole decoded frame).
 pub fn decode_host(mut buf: &[u8], obs: &mut Observation) -> Result<Host, WireError> {
     let tag: u32 = take(&mut buf)?;
@@ -204,21 +259,45 @@ pub fn decode_host(mut buf: &[u8], obs: &mut Observation) -> Result<Host, WireEr
             let seq = take(&mut buf)?;
             let structure = take(&mut buf)?;
             let selection = take(&mut buf)?;
-            let count: usize = take(&mut buf)?;
-            if count > MAX_OBJECTS {
-                return Err(WireError::TooManyObjects(count));
-            }
-            obs.count = 0;
-            for i in 0..count {
-                obs.ids[i] = take(&mut buf)?;
-                obs.xyz_len[i] = take_points(&mut buf, &mut obs.xyz[i])?;
-                obs.rgb_len[i] = take_points(&mut buf, &mut obs.rgb[i])?;
-            }
-            obs.count = count;
+            obs.query_len = 0;
+            obs.placed_len = 0;
+            take_objects(&mut buf, obs)?;
             Host::Observe {
                 seq,
                 structure,
                 selection,
+            }
+        }
+        2 => {
+            let seq = take(&mut buf)?;
+            let structure = take(&mut buf)?;
+            let frame = take(&mut buf)?;
+            obs.query_len = 0;
+            obs.placed_len = 0;
+            let nq: usize = take(&mut buf)?;
+            if nq > MAX_OBJECTS {
+                return Err(WireError::TooManyObjects(nq));
+            }
+            for q in obs.query.iter_mut().take(nq) {
+                *q = take(&mut buf)?;
+            }
+            let np: usize = take(&mut buf)?;
+            if np > nq {
+                return Err(WireError::TooManyPlaced {
+                    placed: np,
+                    query: nq,
+                });
+            }
+            for p in obs.placed.iter_mut().take(np) {
+                *p = take(&mut buf)?;
+            }
+            obs.query_len = nq;
+            obs.placed_len = np;
+            take_objects(&mut buf, obs)?;
+            Host::Replan {
+                seq,
+                structure,
+                frame,
             }
         }
         t => return Err(WireError::UnknownMessage(t)),
@@ -258,12 +337,26 @@ mod owned {
             selection: [u32; 9],
             objects: Vec<WireObject>,
         },
+        /// Closed loop: poses of `query` (ids, decoding order) with the structure frame
+        /// `frame` and the first `placed.len()` query objects' poses given (where they are
+        /// now); every other object sent is context. Answered by `Poses` (all query
+        /// objects), one `MoveBy` per query object not placed, and `Done`.
+        Replan {
+            seq: u32,
+            structure: [u32; 5],
+            frame: [f32; 12],
+            query: Vec<u16>,
+            placed: Vec<[f32; 12]>,
+            objects: Vec<WireObject>,
+        },
     }
 
     impl HostMsg {
         pub fn seq(&self) -> u32 {
             match self {
-                HostMsg::Ping { seq } | HostMsg::Observe { seq, .. } => *seq,
+                HostMsg::Ping { seq }
+                | HostMsg::Observe { seq, .. }
+                | HostMsg::Replan { seq, .. } => *seq,
             }
         }
     }

@@ -24,6 +24,7 @@ use firmware_proto::frame::{
 };
 use firmware_proto::link::{ReplyBuf, Server};
 use firmware_proto::wire::{MAX_HOST_MSG, MAX_REPLY};
+use rapier3d::math::Pose;
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -898,6 +899,8 @@ pub struct LinkPlanner<T: Transport> {
     pub last_scores: Option<(u32, Vec<[f32; 5]>)>,
     /// The link's counts over the last call.
     pub last_link: LinkRecord,
+    /// The last plan's state for a closed-loop replan.
+    closed_loop: Option<ClosedLoop>,
 }
 
 impl<F: Firmware> LinkPlanner<Loopback<F>> {
@@ -919,6 +922,7 @@ impl<T: Transport> LinkPlanner<T> {
             last_poses: None,
             last_scores: None,
             last_link: LinkRecord::default(),
+            closed_loop: None,
         }
     }
 }
@@ -938,25 +942,58 @@ impl<T: Transport> Planner for LinkPlanner<T> {
 
     fn plan(&mut self, obs: &Observation) -> Result<Plan, PlanError> {
         self.last_scores = None;
+        self.closed_loop = None;
         let seq = self.client.next_seq();
-        let objects = obs
-            .clouds
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| !c.xyz.is_empty())
-            .map(|(i, c)| WireObject {
-                id: i as u16,
-                xyz: c.xyz.clone(),
-                rgb: c.rgb.clone(),
-            })
-            .collect();
-        let before = self.client.stats;
-        let replies = self.client.request(&HostMsg::Observe {
+        let objects = wire_objects(obs.clouds.iter().enumerate());
+        let plan = self.exchange(
             seq,
-            structure: obs.structure_tokens,
-            selection: obs.selection_tokens,
-            objects,
-        });
+            &HostMsg::Observe {
+                seq,
+                structure: obs.structure_tokens,
+                selection: obs.selection_tokens,
+                objects,
+            },
+        )?;
+        // what a closed-loop replan needs: the frame, the decoding order, each query object's
+        // cloud and centroid at this observation
+        if let Some((frame, poses)) = &self.last_poses {
+            let centroids = plan
+                .moves
+                .iter()
+                .filter_map(|m| match m.target {
+                    Target::Motion { from, .. } => Some((m.object, from)),
+                    Target::Pose { .. } => None,
+                })
+                .collect();
+            self.closed_loop = Some(ClosedLoop {
+                frame: *frame,
+                query: poses.iter().map(|(id, _)| *id as usize).collect(),
+                centroids,
+                clouds: obs.clouds.clone(),
+                // the pose network's sentence as the firmware's pipeline takes it: the
+                // selection sentence's first 5 tokens
+                structure: core::array::from_fn(|i| obs.selection_tokens[i]),
+            });
+        }
+        Ok(plan)
+    }
+
+    fn replan(
+        &mut self,
+        obs: &Observation,
+        placed: &[(usize, Pose)],
+    ) -> Option<Result<Plan, PlanError>> {
+        let cl = self.closed_loop.as_ref()?;
+        Some(self.replan_with(cl.clone(), obs, placed))
+    }
+}
+
+impl<T: Transport> LinkPlanner<T> {
+    /// Sends `msg` (request `seq`), records the link's counts, and turns the replies into a
+    /// plan (the selection, poses and scores reported are kept in `last_*`).
+    fn exchange(&mut self, seq: u32, msg: &HostMsg) -> Result<Plan, PlanError> {
+        let before = self.client.stats;
+        let replies = self.client.request(msg);
         let s = self.client.stats;
         self.last_link = LinkRecord {
             injected: self.client.transport.injected().unwrap_or_default(),
@@ -1024,12 +1061,172 @@ impl<T: Transport> Planner for LinkPlanner<T> {
             "replies to request {seq} end without Done"
         )))
     }
+
+    /// The closed-loop request: the query objects in the order placed, then the rest in
+    /// decoding order, their clouds from the plan's observation (the motions stay relative
+    /// to it); every other object as observed now. Each placed object's pose in the
+    /// structure frame comes from its motion `M`: `R_k = R_s^T R_M`,
+    /// `t_k = R_s^T (M c_k - t_s)`, so that `T_s (R_k (p - c_k) + t_k) = M p`.
+    fn replan_with(
+        &mut self,
+        cl: ClosedLoop,
+        obs: &Observation,
+        placed: &[(usize, Pose)],
+    ) -> Result<Plan, PlanError> {
+        let mut query: Vec<usize> = placed.iter().map(|(i, _)| *i).collect();
+        if query.iter().any(|i| !cl.query.contains(i)) {
+            return Err(PlanError::Unsupported(
+                "a placed object is not a query object of the plan".into(),
+            ));
+        }
+        let rest: Vec<usize> = cl
+            .query
+            .iter()
+            .filter(|i| !query.contains(i))
+            .copied()
+            .collect();
+        query.extend(rest);
+        let poses = placed
+            .iter()
+            .map(|(i, m)| {
+                let c = cl
+                    .centroids
+                    .iter()
+                    .find(|(j, _)| j == i)
+                    .map(|(_, c)| *c)
+                    .ok_or_else(|| PlanError::Unsupported(format!("no centroid of object {i}")))?;
+                Ok(pose_in_frame(&cl.frame, m, c))
+            })
+            .collect::<Result<Vec<_>, PlanError>>()?;
+        let clouds = obs.clouds.iter().enumerate().map(|(i, c)| {
+            if query.contains(&i) {
+                (i, cl.clouds.get(i).unwrap_or(c))
+            } else {
+                (i, c)
+            }
+        });
+        let seq = self.client.next_seq();
+        let msg = HostMsg::Replan {
+            seq,
+            structure: cl.structure,
+            frame: cl.frame,
+            query: query.iter().map(|&i| i as u16).collect(),
+            placed: poses,
+            objects: wire_objects(clouds),
+        };
+        let plan = self.exchange(seq, &msg);
+        self.closed_loop = Some(cl);
+        let mut plan = plan?;
+        plan.selection = query;
+        Ok(plan)
+    }
+}
+
+/// The clouds sent to the firmware, each named by its index (empty ones left out).
+fn wire_objects<'c>(
+    clouds: impl Iterator<Item = (usize, &'c crate::sim::camera::ObjectCloud)>,
+) -> Vec<WireObject> {
+    clouds
+        .filter(|(_, c)| !c.xyz.is_empty())
+        .map(|(i, c)| WireObject {
+            id: i as u16,
+            xyz: c.xyz.clone(),
+            rgb: c.rgb.clone(),
+        })
+        .collect()
+}
+
+/// An object's contract §5 pose in the structure frame `frame` after the rigid motion `m` of
+/// its points, its centroid `c` at the plan's observation.
+pub fn pose_in_frame(frame: &[f32; 12], m: &Pose, c: [f32; 3]) -> [f32; 12] {
+    let rs = [
+        [frame[3], frame[4], frame[5]],
+        [frame[6], frame[7], frame[8]],
+        [frame[9], frame[10], frame[11]],
+    ];
+    let rm = rapier3d::glamx::Mat3::from_quat(m.rotation);
+    // row-major R_M
+    let rm = [
+        [rm.x_axis.x, rm.y_axis.x, rm.z_axis.x],
+        [rm.x_axis.y, rm.y_axis.y, rm.z_axis.y],
+        [rm.x_axis.z, rm.y_axis.z, rm.z_axis.z],
+    ];
+    let mc = *m * rapier3d::math::Vector::new(c[0], c[1], c[2]);
+    let d = [mc.x - frame[0], mc.y - frame[1], mc.z - frame[2]];
+    let mut out = [0.0f32; 12];
+    for r in 0..3 {
+        // (R_s^T d)_r = sum_j R_s[j][r] d_j
+        out[r] = (0..3).map(|j| rs[j][r] * d[j]).sum();
+        for col in 0..3 {
+            out[3 + 3 * r + col] = (0..3).map(|j| rs[j][r] * rm[j][col]).sum();
+        }
+    }
+    out
+}
+
+/// What a closed-loop replan needs from the plan it continues.
+#[derive(Clone, Debug)]
+struct ClosedLoop {
+    frame: [f32; 12],
+    /// Query objects in decoding order.
+    query: Vec<usize>,
+    /// Each query object's observed centroid (its move's `from`).
+    centroids: Vec<(usize, [f32; 3])>,
+    /// The plan's observation.
+    clouds: Vec<crate::sim::camera::ObjectCloud>,
+    structure: [u32; 5],
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::sim::camera::ObjectCloud;
+
+    /// `pose_in_frame` inverts the contract's motion: with the pose it gives, every point
+    /// moves as the rigid motion does.
+    #[test]
+    fn a_placed_pose_in_the_frame_reproduces_the_motion() {
+        use rapier3d::math::{Rotation, Vector};
+        let rs = rapier3d::glamx::Mat3::from_quat(Rotation::from_rotation_z(0.7));
+        let frame = [
+            0.4,
+            -0.1,
+            0.02,
+            rs.x_axis.x,
+            rs.y_axis.x,
+            rs.z_axis.x,
+            rs.x_axis.y,
+            rs.y_axis.y,
+            rs.z_axis.y,
+            rs.x_axis.z,
+            rs.y_axis.z,
+            rs.z_axis.z,
+        ];
+        let m = Pose::from_parts(
+            Vector::new(0.1, 0.25, 0.03),
+            Rotation::from_rotation_z(-1.1) * Rotation::from_rotation_x(0.2),
+        );
+        let c = [0.3, 0.05, 0.04];
+        let k = pose_in_frame(&frame, &m, c);
+        let r = |a: &[f32], v: [f32; 3]| -> [f32; 3] {
+            core::array::from_fn(|i| (0..3).map(|j| a[3 + 3 * i + j] * v[j]).sum())
+        };
+        for p in [[0.3f32, 0.05, 0.04], [0.35, 0.0, 0.02], [-0.2, 0.4, 0.1]] {
+            // T_s (R_k (p - c) + t_k)
+            let local = r(&k, [p[0] - c[0], p[1] - c[1], p[2] - c[2]]);
+            let inner = [local[0] + k[0], local[1] + k[1], local[2] + k[2]];
+            let world = r(&frame, inner);
+            let want = m * Vector::new(p[0], p[1], p[2]);
+            let got = [
+                world[0] + frame[0],
+                world[1] + frame[1],
+                world[2] + frame[2],
+            ];
+            for (g, w) in got.iter().zip([want.x, want.y, want.z]) {
+                assert!((g - w).abs() < 1e-5, "{got:?} vs {want:?}");
+            }
+        }
+    }
 
     /// A stand-in firmware: selects objects whose mean color is red-dominant and asks to put
     /// them in a row, through poses and arm commands; counts the requests it runs.
@@ -1042,6 +1239,10 @@ mod tests {
             self.runs += 1;
             match msg {
                 HostMsg::Ping { seq } => vec![FirmwareMsg::Pong { seq }],
+                HostMsg::Replan { seq, .. } => vec![FirmwareMsg::Error {
+                    seq,
+                    message: "no closed loop".into(),
+                }],
                 HostMsg::Observe {
                     seq,
                     objects,

@@ -19,7 +19,7 @@
 
 use crate::firmware::link::{Firmware, FirmwareMsg, HostMsg, WireObject};
 use crate::firmware::FirmwareError;
-use firmware_proto::observe::{observe, ObserveError};
+use firmware_proto::observe::{observe, replan, ObserveError, Replan};
 use firmware_proto::wire::Reply;
 use std::sync::Arc;
 use structformer_runtime::{Model, ObjectCloud, Planning, PoseOutput, Sampling, MAX_OBJECTS};
@@ -160,21 +160,7 @@ impl RuntimeFirmware {
         // zero-copy parse of the owned buffer (header + CRC check; no allocation)
         let model =
             Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
-        if objects.len() > MAX_OBJECTS {
-            return Err(ObserveError::TooManyObjects(objects.len()).to_string());
-        }
-        let mut clouds = [ObjectCloud {
-            xyz: &[],
-            rgb: None,
-        }; MAX_OBJECTS];
-        let mut ids = [0u16; MAX_OBJECTS];
-        for ((c, id), o) in clouds.iter_mut().zip(&mut ids).zip(objects) {
-            *c = ObjectCloud {
-                xyz: &o.xyz,
-                rgb: if o.rgb.is_empty() { None } else { Some(&o.rgb) },
-            };
-            *id = o.id;
-        }
+        let (ids, clouds) = inputs(objects)?;
         let n = objects.len();
         // the handler the Cortex-M firmware runs too (same replies, same bits)
         let r = observe(
@@ -187,10 +173,61 @@ impl RuntimeFirmware {
             &mut self.pose,
         )
         .map_err(|e| e.to_string())?;
-        let mut replies = Vec::with_capacity(3 + r.moves.len());
-        r.emit(seq, &mut |m| replies.push(owned(m)));
-        Ok(replies)
+        Ok(owned_replies(seq, &r))
     }
+
+    fn replan(
+        &mut self,
+        seq: u32,
+        req: &Replan<'_>,
+        objects: &[WireObject],
+    ) -> Result<Vec<FirmwareMsg>, String> {
+        let model =
+            Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
+        let (ids, clouds) = inputs(objects)?;
+        let n = objects.len();
+        let r = replan(
+            &model,
+            &mut self.arena,
+            &ids[..n],
+            &clouds[..n],
+            req,
+            self.planning,
+            &mut self.pose,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(owned_replies(seq, &r))
+    }
+}
+
+/// The objects sent as the runtime takes them: their ids and clouds.
+#[allow(clippy::type_complexity)]
+fn inputs(
+    objects: &[WireObject],
+) -> Result<([u16; MAX_OBJECTS], [ObjectCloud<'_>; MAX_OBJECTS]), String> {
+    if objects.len() > MAX_OBJECTS {
+        return Err(ObserveError::TooManyObjects(objects.len()).to_string());
+    }
+    let mut clouds = [ObjectCloud {
+        xyz: &[],
+        rgb: None,
+    }; MAX_OBJECTS];
+    let mut ids = [0u16; MAX_OBJECTS];
+    for ((c, id), o) in clouds.iter_mut().zip(&mut ids).zip(objects) {
+        *c = ObjectCloud {
+            xyz: &o.xyz,
+            rgb: if o.rgb.is_empty() { None } else { Some(&o.rgb) },
+        };
+        *id = o.id;
+    }
+    Ok((ids, clouds))
+}
+
+/// The shared handler's replies as the host's messages, in wire order.
+fn owned_replies(seq: u32, r: &firmware_proto::observe::Replies) -> Vec<FirmwareMsg> {
+    let mut replies = Vec::with_capacity(3 + r.moves.len());
+    r.emit(seq, &mut |m| replies.push(owned(m)));
+    replies
 }
 
 /// The host's message for a reply of the shared handler (the same postcard bytes).
@@ -229,7 +266,7 @@ impl Firmware for RuntimeFirmware {
     fn hello(&self) -> firmware_proto::frame::Hello {
         let arena_bytes = u32::try_from(self.arena.len()).unwrap_or(u32::MAX);
         // room for 16 clouds of the model's points (the Cortex-M build has a fixed buffer)
-        let longest = 1 + 5 + 14 * 5 + 5 + MAX_OBJECTS * (3 + 2 * 5 + 2 * self.num_pts * 12);
+        let longest = firmware_proto::wire::max_host_msg(self.num_pts);
         let max_request =
             u32::try_from(longest.max(firmware_proto::wire::MAX_HOST_MSG)).unwrap_or(u32::MAX);
         firmware_proto::frame::Hello {
@@ -252,6 +289,25 @@ impl Firmware for RuntimeFirmware {
                 Ok(r) => r,
                 Err(message) => vec![FirmwareMsg::Error { seq, message }],
             },
+            HostMsg::Replan {
+                seq,
+                structure,
+                frame,
+                query,
+                placed,
+                objects,
+            } => {
+                let req = Replan {
+                    query: &query,
+                    structure: &structure,
+                    frame,
+                    placed: &placed,
+                };
+                match self.replan(seq, &req, &objects) {
+                    Ok(r) => r,
+                    Err(message) => vec![FirmwareMsg::Error { seq, message }],
+                }
+            }
         }
     }
 }

@@ -99,6 +99,18 @@ pub trait Planner {
     fn link_record(&self) -> Option<crate::firmware::link::LinkRecord> {
         None
     }
+    /// Closed loop, after some moves of the last [`Planner::plan`] were carried out: the
+    /// moves of the objects not yet placed, decoded again with the placed ones where they
+    /// are now. `obs` is a new observation of the table; `placed` lists, in the order they
+    /// were placed, each placed object and the rigid motion it underwent since the plan's
+    /// observation (world frame). `None`: this planner plans once.
+    fn replan(
+        &mut self,
+        _obs: &Observation,
+        _placed: &[(usize, Pose)],
+    ) -> Option<Result<Plan, PlanError>> {
+        None
+    }
 }
 
 /// Ground-truth planner: the generator's query objects and settled goal poses.
