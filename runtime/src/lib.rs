@@ -30,27 +30,37 @@
 // block's weights, loading, forward pass and scratch size) -> `sampler` (the pose heads and
 // dropout masks), `arena` -> `weights` (tensor views and the loader) -> `format` -> `error` ->
 // `network_kind`, `limits`; below them all, the `kernels` crate, which uses none of them.
+// The API a user reads: the root's re-exports below, and the modules `critic`, `format`,
+// `language`, `limits`, `rotation` and `crc32`. The blocks under it (`layers`, `nets`,
+// `sampler`, `arena`, `weights`, the kernels) stay public for the workspace's tests,
+// benchmarks and tools but are hidden from the documentation: they are not a stable API.
+#[doc(hidden)]
 pub mod arena;
 pub mod crc32;
 pub mod critic;
 mod digits;
-pub mod error;
-pub mod error_code;
+mod error;
+mod error_code;
 pub mod format;
 /// The numeric kernels (their own crate, `runtime/kernels`: the only place with `unsafe`, for
 /// the SIMD intrinsics).
+#[doc(hidden)]
 pub use structformer_kernels as kernels;
 pub mod language;
+#[doc(hidden)]
 pub mod layers;
 pub mod limits;
-pub mod model;
+mod model;
+#[doc(hidden)]
 pub mod nets;
 mod network_kind;
-pub mod pipeline;
+mod pipeline;
 pub mod rotation;
+#[doc(hidden)]
 pub mod sampler;
 mod tensor_table;
-pub mod tokenizer;
+mod tokenizer;
+#[doc(hidden)]
 pub mod weights;
 
 pub use critic::{Choice, Score, Table};

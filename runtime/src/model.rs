@@ -16,7 +16,8 @@ use crate::sampler::Sampling;
 use crate::tensor_table::TableSource;
 use crate::tokenizer::Tokenizer;
 
-pub use crate::nets::{ObjectCloud, D_MODEL, MAX_OBJECTS, SELECTION_SENTENCE, STRUCTURE_SENTENCE};
+use crate::nets::SELECTION_SENTENCE;
+pub use crate::nets::{ObjectCloud, MAX_OBJECTS};
 
 /// A loaded model file (one or both networks), borrowing the file bytes.
 #[derive(Clone)]

@@ -412,157 +412,197 @@ pub fn encode(
     }
     let ctr = center(xyz);
     let mut a = arena.scope();
-    let n = d.n;
-    let pbuf = a.take(mul(n, 3)?)?;
-    {
-        let (px, rest) = pbuf.split_at_mut_checked(n).ok_or(RunError::Internal)?;
-        let (py, pz) = rest.split_at_mut_checked(n).ok_or(RunError::Internal)?;
-        for ((((x, y), z), q), _) in px
-            .iter_mut()
-            .zip(py.iter_mut())
-            .zip(pz.iter_mut())
-            .zip(xyz.iter())
-            .zip(0..n)
-        {
-            *x = q[0] - ctr[0];
-            *y = q[1] - ctr[1];
-            *z = q[2] - ctr[2];
-        }
-    }
-    let p = Soa::from_flat(pbuf, n)?;
+    let pbuf = a.take(mul(d.n, 3)?)?;
+    centred(xyz, &ctr, pbuf)?;
+    let p = Soa::from_flat(pbuf, d.n)?;
     let cbuf = a.take(mul(d.s1, 3)?)?;
     let f0 = a.take(mul(d.s1, 64)?)?;
     let f1 = a.take(mul(d.s2, 64)?)?;
-    let c = d.c;
-    let input_row = |i: usize, dst: &mut [f32]| -> Result<(), RunError> {
-        let q = p.get(i)?;
-        let (a3, b3) = dst
-            .split_at_mut_checked(3.min(dst.len()))
-            .ok_or(RunError::Internal)?;
-        a3.copy_checked(q.get(..a3.len()).ok_or(RunError::Internal)?)?;
-        if c == 6 {
-            let col = rgb.and_then(|r| r.get(i)).ok_or(RunError::Internal)?;
-            b3.copy_checked(col.get(..b3.len()).ok_or(RunError::Internal)?)?;
-        }
-        Ok(())
-    };
-
     let idx1 = a.take_u32(d.s1)?;
-    // ---- stage 1: per-point features, FPS, kNN, gather_local_0 ----
-    {
-        let mut g = a.scope();
-        let dist = g.take(n)?;
-        // every row is written by the per-point loop below before the grouping reads any
-        let pm = g.take_overwritten(mul(n, 64)?)?;
-        let blk = BLOCK.min(n);
-        let hb = g.take(mul(blk, 64)?)?;
-        let xb = g.take(mul(blk, c)?)?;
-        let hc = g.take(QBLOCK * 64)?;
-        let q = g.take(QBLOCK * 64)?;
-        let conv1_t = g.take(mul(c, 64)?)?;
-        kernels::transpose_w(conv1_t, w.conv1.w, 64, c, c)?;
-        let gl0_int8 = int8(&w.gl0.w);
-        let gl0_t = g.take(if gl0_int8 { 0 } else { 64 * 64 })?;
-        if !gl0_int8 {
-            kernels::transpose_w(gl0_t, w.gl0.w, 64, 64, 128)?;
-        }
-        let mut start = 0usize;
-        while start < n {
-            let rows = blk.min(n - start);
-            for r in 0..rows {
-                input_row(start + r, row_mut(xb, r, c)?)?;
-            }
-            kernels::linear_t(hb, xb, conv1_t, w.conv1.b, rows, c, 64)?;
-            relu(hb);
-            let dst = pm
-                .get_mut(start * 64..(start + rows) * 64)
-                .ok_or(RunError::Internal)?;
-            if gl0_int8 {
-                half_conv(dst, hb, &w.gl0, rows, false, false)?;
-            } else {
-                kernels::linear_t(dst, hb, gl0_t, None, rows, 64, 64)?;
-            }
-            start += rows;
-        }
-        let ord = order_points(&p, &mut g)?;
-        let fs = g.take(fps_scratch_floats(n)?)?;
-        fps(&ord, dist, fs, idx1)?;
-        {
-            let s1 = d.s1;
-            let (cxs, rest) = cbuf.split_at_mut_checked(s1).ok_or(RunError::Internal)?;
-            let (cys, czs) = rest.split_at_mut_checked(s1).ok_or(RunError::Internal)?;
-            for ((((x, y), z), &ci), _) in cxs
-                .iter_mut()
-                .zip(cys.iter_mut())
-                .zip(czs.iter_mut())
-                .zip(idx1.iter())
-                .zip(0..s1)
-            {
-                let q3 = p.get(ci as usize)?;
-                *x = q3[0];
-                *y = q3[1];
-                *z = q3[2];
-            }
-        }
-        let mut xc = [0.0f32; QBLOCK * 6];
-        let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
-            let rows = blk.len();
-            for (r, &ci) in blk.iter().enumerate() {
-                input_row(
-                    ci as usize,
-                    xc.get_mut(r * c..r * c + c).ok_or(RunError::Internal)?,
-                )?;
-            }
-            let hcb = hc.get_mut(..rows * 64).ok_or(RunError::Internal)?;
-            kernels::linear_t(hcb, &xc, conv1_t, w.conv1.b, rows, c, 64)?;
-            relu(hcb);
-            half_conv(qout, hcb, &w.gl0, rows, true, true)
-        };
-        group(&p, idx1, d.k1, pm, &mut fc, q, f0, dist, &ord)?;
-    }
+    stage1(w, d, &p, rgb, cbuf, idx1, f0, &mut a.scope())?;
     let cx = Soa::from_flat(cbuf, d.s1)?;
-    // ---- stage 2: on the S1 centres with features f0 ----
+    stage2(w, d, &cx, f0, f1, &mut a.scope())?;
+    let feature = pool(w, d.s2, f1, &mut a.scope())?;
+    Ok(Encoded {
+        center: ctr,
+        feature,
+    })
+}
+
+/// The points less their centre, as three coordinate arrays in `pbuf` (`[x..., y..., z...]`).
+fn centred(xyz: &[[f32; 3]], ctr: &[f32; 3], pbuf: &mut [f32]) -> Result<(), RunError> {
+    let n = xyz.len();
+    let (px, rest) = pbuf.split_at_mut_checked(n).ok_or(RunError::Internal)?;
+    let (py, pz) = rest.split_at_mut_checked(n).ok_or(RunError::Internal)?;
+    for (((x, y), z), q) in px
+        .iter_mut()
+        .zip(py.iter_mut())
+        .zip(pz.iter_mut())
+        .zip(xyz.iter())
     {
-        let mut g = a.scope();
-        let dist = g.take(d.s1)?;
-        let gath = g.take(QBLOCK * 64)?;
-        // written in full (all `s1` rows) before the grouping reads it
-        let pm = g.take_overwritten(mul(d.s1, 64)?)?;
-        let q = g.take(QBLOCK * 64)?;
-        if int8(&w.gl1.w) {
-            half_conv(pm, f0, &w.gl1, d.s1, false, false)?;
-        } else {
-            let mut t = g.scope();
-            let gl1_t = t.take(64 * 64)?;
-            kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
-            kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
-        }
-        let idx2 = g.take_u32(d.s2)?;
-        let ord = order_points(&cx, &mut g)?;
-        let fs = g.take(fps_scratch_floats(d.s1)?)?;
-        fps(&ord, dist, fs, idx2)?;
-        let f0r: &[f32] = f0;
-        let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
-            for (r, &ci) in blk.iter().enumerate() {
-                row_mut(gath, r, 64)?.copy_checked(row(f0r, ci as usize, 64)?)?;
-            }
-            half_conv(qout, gath, &w.gl1, blk.len(), true, true)
-        };
-        group(&cx, idx2, d.k2, pm, &mut fc, q, f1, dist, &ord)?;
+        *x = q[0] - ctr[0];
+        *y = q[1] - ctr[1];
+        *z = q[2] - ctr[2];
     }
-    // ---- pt_last, conv_fuse, max pool, linear1/linear2 ----
-    let m = d.s2;
-    let mut g = a.scope();
+    Ok(())
+}
+
+/// Point `i`'s input row: its centred coordinates, then its colour when the network takes
+/// 6 channels.
+fn input_row(
+    p: &Soa<'_>,
+    rgb: Option<&[[f32; 3]]>,
+    c: usize,
+    i: usize,
+    dst: &mut [f32],
+) -> Result<(), RunError> {
+    let q = p.get(i)?;
+    let (a3, b3) = dst
+        .split_at_mut_checked(3.min(dst.len()))
+        .ok_or(RunError::Internal)?;
+    a3.copy_checked(q.get(..a3.len()).ok_or(RunError::Internal)?)?;
+    if c == 6 {
+        let col = rgb.and_then(|r| r.get(i)).ok_or(RunError::Internal)?;
+        b3.copy_checked(col.get(..b3.len()).ok_or(RunError::Internal)?)?;
+    }
+    Ok(())
+}
+
+/// Stage 1 on the `n` points: per-point features (`conv1`, then `gather_local_0`'s first
+/// half), FPS of `s1` centres (`idx1`, their coordinates into `cbuf`), kNN and grouping into
+/// the centres' features `f0`.
+#[allow(clippy::too_many_arguments)]
+fn stage1(
+    w: &PctW<'_>,
+    d: &PctDims,
+    p: &Soa<'_>,
+    rgb: Option<&[[f32; 3]]>,
+    cbuf: &mut [f32],
+    idx1: &mut [u32],
+    f0: &mut [f32],
+    g: &mut Arena<'_>,
+) -> Result<(), RunError> {
+    let (n, c) = (d.n, d.c);
+    let dist = g.take(n)?;
+    // every row is written by the per-point loop below before the grouping reads any
+    let pm = g.take_overwritten(mul(n, 64)?)?;
+    let blk = BLOCK.min(n);
+    let hb = g.take(mul(blk, 64)?)?;
+    let xb = g.take(mul(blk, c)?)?;
+    let hc = g.take(QBLOCK * 64)?;
+    let q = g.take(QBLOCK * 64)?;
+    let conv1_t = g.take(mul(c, 64)?)?;
+    kernels::transpose_w(conv1_t, w.conv1.w, 64, c, c)?;
+    let gl0_int8 = int8(&w.gl0.w);
+    let gl0_t = g.take(if gl0_int8 { 0 } else { 64 * 64 })?;
+    if !gl0_int8 {
+        kernels::transpose_w(gl0_t, w.gl0.w, 64, 64, 128)?;
+    }
+    let mut start = 0usize;
+    while start < n {
+        let rows = blk.min(n - start);
+        for r in 0..rows {
+            input_row(p, rgb, c, start + r, row_mut(xb, r, c)?)?;
+        }
+        kernels::linear_t(hb, xb, conv1_t, w.conv1.b, rows, c, 64)?;
+        relu(hb);
+        let dst = pm
+            .get_mut(start * 64..(start + rows) * 64)
+            .ok_or(RunError::Internal)?;
+        if gl0_int8 {
+            half_conv(dst, hb, &w.gl0, rows, false, false)?;
+        } else {
+            kernels::linear_t(dst, hb, gl0_t, None, rows, 64, 64)?;
+        }
+        start += rows;
+    }
+    let ord = order_points(p, g)?;
+    let fs = g.take(fps_scratch_floats(n)?)?;
+    fps(&ord, dist, fs, idx1)?;
+    let s1 = d.s1;
+    let (cxs, rest) = cbuf.split_at_mut_checked(s1).ok_or(RunError::Internal)?;
+    let (cys, czs) = rest.split_at_mut_checked(s1).ok_or(RunError::Internal)?;
+    for (((x, y), z), &ci) in cxs
+        .iter_mut()
+        .zip(cys.iter_mut())
+        .zip(czs.iter_mut())
+        .zip(idx1.iter())
+    {
+        let q3 = p.get(ci as usize)?;
+        *x = q3[0];
+        *y = q3[1];
+        *z = q3[2];
+    }
+    // a centre's own row of the grouped difference: its features recomputed from its input
+    let mut xc = [0.0f32; QBLOCK * 6];
+    let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
+        let rows = blk.len();
+        for (r, &ci) in blk.iter().enumerate() {
+            input_row(
+                p,
+                rgb,
+                c,
+                ci as usize,
+                xc.get_mut(r * c..r * c + c).ok_or(RunError::Internal)?,
+            )?;
+        }
+        let hcb = hc.get_mut(..rows * 64).ok_or(RunError::Internal)?;
+        kernels::linear_t(hcb, &xc, conv1_t, w.conv1.b, rows, c, 64)?;
+        relu(hcb);
+        half_conv(qout, hcb, &w.gl0, rows, true, true)
+    };
+    group(p, idx1, d.k1, pm, &mut fc, q, f0, dist, &ord)
+}
+
+/// Stage 2 on the `s1` centres `cx` with features `f0`: `gather_local_1`'s first half, FPS of
+/// `s2` centres, kNN and grouping into `f1`.
+fn stage2(
+    w: &PctW<'_>,
+    d: &PctDims,
+    cx: &Soa<'_>,
+    f0: &[f32],
+    f1: &mut [f32],
+    g: &mut Arena<'_>,
+) -> Result<(), RunError> {
+    let dist = g.take(d.s1)?;
+    let gath = g.take(QBLOCK * 64)?;
+    // written in full (all `s1` rows) before the grouping reads it
+    let pm = g.take_overwritten(mul(d.s1, 64)?)?;
+    let q = g.take(QBLOCK * 64)?;
+    if int8(&w.gl1.w) {
+        half_conv(pm, f0, &w.gl1, d.s1, false, false)?;
+    } else {
+        let mut t = g.scope();
+        let gl1_t = t.take(64 * 64)?;
+        kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
+        kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
+    }
+    let idx2 = g.take_u32(d.s2)?;
+    let ord = order_points(cx, g)?;
+    let fs = g.take(fps_scratch_floats(d.s1)?)?;
+    fps(&ord, dist, fs, idx2)?;
+    let mut fc = |blk: &[u32], qout: &mut [f32]| -> Result<(), RunError> {
+        for (r, &ci) in blk.iter().enumerate() {
+            row_mut(gath, r, 64)?.copy_checked(row(f0, ci as usize, 64)?)?;
+        }
+        half_conv(qout, gath, &w.gl1, blk.len(), true, true)
+    };
+    group(cx, idx2, d.k2, pm, &mut fc, q, f1, dist, &ord)
+}
+
+/// The `m` stage-2 features `f1` to the object feature: `pt_last` (two convolutions and two
+/// offset-attention layers), `conv_fuse` on their concatenation, max pool, `linear1`, `linear2`.
+fn pool(w: &PctW<'_>, m: usize, f1: &[f32], g: &mut Arena<'_>) -> Result<[f32; 256], RunError> {
     let tmp = g.take(mul(m, 64)?)?;
     let y = g.take(mul(m, 64)?)?;
     let y1 = g.take(mul(m, 64)?)?;
     let y2 = g.take(mul(m, 64)?)?;
-    lin_t(tmp, f1, &w.pt_conv1, m, &mut g)?;
+    lin_t(tmp, f1, &w.pt_conv1, m, g)?;
     relu(tmp);
-    lin_t(y, tmp, &w.pt_conv2, m, &mut g)?;
+    lin_t(y, tmp, &w.pt_conv2, m, g)?;
     relu(y);
-    sa_layer(&w.sa[0], y, m, y1, &mut g)?;
-    sa_layer(&w.sa[1], y1, m, y2, &mut g)?;
+    sa_layer(&w.sa[0], y, m, y1, g)?;
+    sa_layer(&w.sa[1], y1, m, y2, g)?;
     let mut h = g.scope();
     let z = h.take(mul(m, 192)?)?;
     let u = h.take(mul(m, 256)?)?;
@@ -590,8 +630,5 @@ pub fn encode(
     relu(hid);
     let mut feature = [0.0f32; 256];
     lin_rows(&mut feature, hid, &w.linear2, 1)?;
-    Ok(Encoded {
-        center: ctr,
-        feature,
-    })
+    Ok(feature)
 }
