@@ -380,7 +380,6 @@ pub fn run_scenario(
     let observed: Vec<rapier3d::math::Pose> =
         (0..w.objects.len()).map(|i| w.object_pose(i)).collect();
     let mut failures = Vec::new();
-    let mut replan_times_s = Vec::new();
     let t_plan = std::time::Instant::now();
     let planned = planner.plan(&obs);
     let plan_time_s = t_plan.elapsed().as_secs_f64();
@@ -406,11 +405,6 @@ pub fn run_scenario(
     if !selection_correct {
         failures.push(format!("selection {sel:?} != {want:?}"));
     }
-    let mut ctl = Controller::new(&w);
-    let mut retries = 0;
-    let mut executed = Vec::new();
-    let mut place_shifts = Vec::new();
-    let mut moved_aside = Vec::new();
     // every command is checked before the arm moves; one refused, none runs
     let refused: Vec<Refusal> = plan
         .iter()
@@ -429,195 +423,342 @@ pub fn run_scenario(
             r.command, r.object, r.reason
         ));
     }
+    let mut ctl = Controller::new(&w);
+    let mut ex = Execution::default();
     if let Some(plan) = plan.as_ref().filter(|_| refused.is_empty()) {
-        let mut moves: Vec<crate::firmware::planner::Move> = plan.moves.clone();
-        // footprints from the planner's observation: where each object stands, and the same
-        // points carried by its move
-        let now: Vec<Vec<[f32; 2]>> = moves
-            .iter()
-            .map(|mv| planar(&obs.clouds[mv.object].xyz).collect())
-            .collect();
-        let mut goal: Vec<Vec<[f32; 2]>> = moves
-            .iter()
-            .map(|mv| carried(mv, &observed, &obs))
-            .collect();
-        if let Some(p) = pictures.as_deref_mut() {
-            p.footprints = moves
+        let run = Run {
+            s,
+            cfg,
+            vocab,
+            obs: &obs,
+            observed: &observed,
+        };
+        ex = execute(
+            &run,
+            &mut w,
+            &mut rng,
+            &mut ctl,
+            &mut *planner,
+            plan,
+            pictures.as_deref_mut(),
+            &mut failures,
+        );
+    }
+    settle(&mut ctl, &mut w, pictures.as_deref_mut());
+    let v = verdict(s, vocab, &w);
+    let physically_valid = v.physics_failures.is_empty();
+    let goals_reached = v.goal_failures.is_empty();
+    let structure_built = v.instruction_failures.is_empty();
+    failures.extend(v.physics_failures);
+    match cfg.criteria {
+        Criteria::Goal => failures.extend(v.goal_failures),
+        Criteria::Instruction => failures.extend(
+            v.instruction_failures
                 .iter()
-                .enumerate()
-                .map(|(k, mv)| {
-                    let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
-                    let from = obs.clouds[mv.object].xyz.clone();
-                    let to = from
-                        .iter()
-                        .map(|p| carry * rapier3d::math::Vector::new(p[0], p[1], p[2]))
-                        .map(|q| [q.x, q.y, q.z])
-                        .collect();
-                    let o = &w.objects[mv.object].spec;
-                    crate::sim::pictures::Footprint {
-                        object: mv.object,
-                        order: k,
-                        label: format!("{} {} {}", o.color, o.material, o.class),
-                        from,
-                        to,
-                    }
-                })
-                .collect();
-            if p.animate {
-                let every = (crate::sim::pictures::GIF_EVERY_S / DT).round() as u64;
-                w.recorder = Some(crate::sim::pictures::Recorder::new(
-                    crate::sim::pictures::gif_camera(),
-                    every,
-                ));
-            }
-        }
-        let order = execution_order(&now, &goal);
-        let mut placed_ok = Vec::new();
-        for (n, &k) in order.iter().enumerate() {
-            let mv = moves[k];
-            executed.push(mv.object);
-            if let Some(r) = w.recorder.as_mut() {
-                let o = &w.objects[mv.object].spec;
-                r.caption = format!(
-                    "move {} of {}: goal {}, object {} ({} {} {})",
-                    n + 1,
-                    order.len(),
-                    k + 1,
-                    mv.object,
-                    o.color,
-                    o.material,
-                    o.class
-                );
-            }
-            // perceive the object where it is now, pick and place it; one retry (perceiving
-            // again) when the grasp missed or the object slipped out
-            let (mut attempt, mut aside_tried) = (0, false);
-            while attempt < 2 {
-                let mut clouds: Vec<ObjectCloud> =
-                    observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng).clouds;
-                if clouds[mv.object].observed < 20 {
-                    let _ = ctl.move_linear(
-                        &mut w,
-                        0.35,
-                        0.0,
-                        0.45,
-                        0.0,
-                        crate::robot::arm::TRANSIT_SPEED,
-                    );
-                    clouds =
-                        observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng).clouds;
-                }
-                let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
-                    failures.push(format!("object {} not visible", mv.object));
-                    break;
-                };
-                let max_top = (0..w.objects.len())
-                    .map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height)
-                    .fold(0.0, f32::max);
-                let safe_z = (max_top + grasp.z + 0.05).max(0.22);
-                let mut target = mv.target(&observed[mv.object]);
-                if target.translation.z < ON_TABLE_Z {
-                    // a place on the table that something already covers: shift it clear
-                    let others: Vec<[f32; 2]> = clouds
-                        .iter()
-                        .enumerate()
-                        .filter(|&(i, _)| i != mv.object)
-                        .flat_map(|(_, c)| planar(&c.xyz))
-                        .collect();
-                    if let Some(d) = clear_shift(&goal[k], &others).filter(|d| *d != [0.0, 0.0]) {
-                        target.translation.x += d[0];
-                        target.translation.y += d[1];
-                        place_shifts.push((mv.object, d));
-                    }
-                }
-                let pp = PickPlace {
-                    object: mv.object,
-                    grasp,
-                    target,
-                    safe_z,
-                };
-                if !aside_tried {
-                    aside_tried = true;
-                    // a neighbour the hand cannot clear at this pick goes out of the way
-                    // first, unless it is already in its place: then look again
-                    let placed = &executed[..executed.len() - 1];
-                    if let Some(b) = blocking_neighbour(&w, &pp).filter(|b| !placed.contains(b)) {
-                        // keep clear of the places still to be filled and of the blocked object
-                        let keep: Vec<[f32; 2]> = order[n..]
-                            .iter()
-                            .flat_map(|&k| goal[k].iter().copied())
-                            .chain(planar(&clouds[mv.object].xyz))
-                            .collect();
-                        if let Some(m) =
-                            move_aside(&mut ctl, &mut w, b, mv.object, &clouds, &keep, max_top)
-                        {
-                            moved_aside.push(m);
-                            continue;
-                        }
-                    }
-                }
-                attempt += 1;
-                match pick_and_place(&mut ctl, &mut w, &pp) {
-                    Ok(()) => {
-                        placed_ok.push(mv.object);
-                        break;
-                    }
-                    Err(e) => {
-                        let upright =
-                            object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec)
-                                < TILT_TOL;
-                        let retry = attempt == 1
-                            && upright
-                            && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
-                        if retry {
-                            retries += 1;
-                        } else {
-                            failures.push(format!(
-                                "object {} ({}): {e}",
-                                mv.object, w.objects[mv.object].spec.class
-                            ));
-                            break;
-                        }
-                    }
-                }
-            }
-            let last = placed_ok.last() == Some(&mv.object);
-            if cfg.closed_loop && last && n + 1 < order.len() {
-                let now = observe(&w, s, &cfg.scene_camera(), cfg.num_pts, vocab, &mut rng);
-                let motions: Vec<(usize, rapier3d::math::Pose)> = placed_ok
+                .map(|f| format!("instruction: {f}")),
+        ),
+    }
+    if let Some(p) = pictures {
+        p.after = Some(capture(
+            &w,
+            &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE),
+            None,
+        ));
+    }
+    EpisodeResult {
+        structure: kind.name().into(),
+        seed,
+        instruction: s.text.clone(),
+        structure_tokens: s.structured.structure.to_vec(),
+        selection_tokens: s.structured.selection.to_vec(),
+        success: failures.is_empty(),
+        selection_correct,
+        goals_reached,
+        structure_built,
+        instruction_failures: v.instruction_failures,
+        physically_valid,
+        failures,
+        objects: v.objects,
+        distractors_moved: v.distractors_moved,
+        retries: ex.retries,
+        place_shifts: ex.place_shifts,
+        moved_aside: ex.moved_aside,
+        sim_time_s: w.time,
+        wall_time_s: t_wall.elapsed().as_secs_f64(),
+        plan_time_s,
+        replan_times_s: ex.replan_times_s,
+        link: link.map(|l| LinkReport {
+            injected: l.injected,
+            frames_rejected: l.frames_rejected,
+            retries: l.retries,
+            resets: l.resets,
+            commands_executed: ex.executed.len(),
+        }),
+        execution_order: ex.executed,
+        plan,
+        critic,
+        refused,
+    }
+}
+
+/// What the episode's execution leaves for the result.
+#[derive(Default)]
+struct Execution {
+    retries: usize,
+    executed: Vec<usize>,
+    place_shifts: Vec<(usize, [f32; 2])>,
+    moved_aside: Vec<MovedAside>,
+    replan_times_s: Vec<f64>,
+}
+
+/// What an episode runs on, fixed once its plan is made.
+#[derive(Clone, Copy)]
+struct Run<'r> {
+    s: &'r Scenario,
+    cfg: &'r Config,
+    vocab: &'r Vocab,
+    /// The plan's observation and the object poses when it was taken (relative motions
+    /// apply to these).
+    obs: &'r Observation,
+    observed: &'r [rapier3d::math::Pose],
+}
+
+/// The moves not yet carried out and their goal footprints, updated by a closed-loop replan.
+struct Remaining<'m> {
+    moves: &'m mut [crate::firmware::planner::Move],
+    goal: &'m mut [Vec<[f32; 2]>],
+}
+
+/// Carries out `plan` (every move already checked): in the execution order, each object
+/// perceived where it is now, picked and placed, with one retry and a neighbour moved aside
+/// where the hand cannot clear it; with closed-loop placement, a replan after each placement.
+#[allow(clippy::too_many_arguments)]
+fn execute(
+    run: &Run<'_>,
+    w: &mut World,
+    rng: &mut Rng,
+    ctl: &mut Controller,
+    planner: &mut dyn Planner,
+    plan: &Plan,
+    pictures: Option<&mut Pictures>,
+    failures: &mut Vec<String>,
+) -> Execution {
+    let Run {
+        s,
+        cfg,
+        vocab,
+        obs,
+        observed,
+    } = *run;
+    let mut ex = Execution::default();
+    let mut moves: Vec<crate::firmware::planner::Move> = plan.moves.clone();
+    // footprints from the planner's observation: where each object stands, and the same
+    // points carried by its move
+    let now: Vec<Vec<[f32; 2]>> = moves
+        .iter()
+        .map(|mv| planar(&obs.clouds[mv.object].xyz).collect())
+        .collect();
+    let mut goal: Vec<Vec<[f32; 2]>> = moves.iter().map(|mv| carried(mv, observed, obs)).collect();
+    if let Some(p) = pictures {
+        p.footprints = moves
+            .iter()
+            .enumerate()
+            .map(|(k, mv)| {
+                let carry = mv.target(&observed[mv.object]) * observed[mv.object].inverse();
+                let from = obs.clouds[mv.object].xyz.clone();
+                let to = from
                     .iter()
-                    .map(|&i| (i, w.object_pose(i) * observed[i].inverse()))
+                    .map(|p| carry * rapier3d::math::Vector::new(p[0], p[1], p[2]))
+                    .map(|q| [q.x, q.y, q.z])
                     .collect();
-                let t = std::time::Instant::now();
-                match planner.replan(&now, &motions) {
-                    Some(Ok(p)) => {
-                        replan_times_s.push(t.elapsed().as_secs_f64());
-                        for m in p.moves {
-                            let Some(j) = moves.iter().position(|x| x.object == m.object) else {
-                                continue;
-                            };
-                            match check_move(&m, &observed) {
-                                Ok(()) => {
-                                    goal[j] = carried(&m, &observed, &obs);
-                                    moves[j] = m;
-                                }
-                                Err(reason) => failures.push(format!(
-                                    "closed-loop move of object {} refused, the first plan's kept: {reason}",
-                                    m.object
-                                )),
-                            }
-                        }
-                    }
-                    Some(Err(e)) => failures.push(format!("closed-loop replan: {e}")),
-                    None => {}
+                let o = &w.objects[mv.object].spec;
+                crate::sim::pictures::Footprint {
+                    object: mv.object,
+                    order: k,
+                    label: format!("{} {} {}", o.color, o.material, o.class),
+                    from,
+                    to,
                 }
-            }
+            })
+            .collect();
+        if p.animate {
+            let every = (crate::sim::pictures::GIF_EVERY_S / DT).round() as u64;
+            w.recorder = Some(crate::sim::pictures::Recorder::new(
+                crate::sim::pictures::gif_camera(),
+                every,
+            ));
         }
     }
-    // back home, then let everything settle
+    let order = execution_order(&now, &goal);
+    let mut placed_ok = Vec::new();
+    for (n, &k) in order.iter().enumerate() {
+        let mv = moves[k];
+        ex.executed.push(mv.object);
+        if let Some(r) = w.recorder.as_mut() {
+            let o = &w.objects[mv.object].spec;
+            r.caption = format!(
+                "move {} of {}: goal {}, object {} ({} {} {})",
+                n + 1,
+                order.len(),
+                k + 1,
+                mv.object,
+                o.color,
+                o.material,
+                o.class
+            );
+        }
+        // perceive the object where it is now, pick and place it; one retry (perceiving
+        // again) when the grasp missed or the object slipped out
+        let (mut attempt, mut aside_tried) = (0, false);
+        while attempt < 2 {
+            let mut clouds: Vec<ObjectCloud> =
+                observe(w, s, &cfg.scene_camera(), cfg.num_pts, vocab, rng).clouds;
+            if clouds[mv.object].observed < 20 {
+                let _ = ctl.move_linear(w, 0.35, 0.0, 0.45, 0.0, crate::robot::arm::TRANSIT_SPEED);
+                clouds = observe(w, s, &cfg.scene_camera(), cfg.num_pts, vocab, rng).clouds;
+            }
+            let Some(grasp) = grasp_from_cloud(&clouds[mv.object].xyz) else {
+                failures.push(format!("object {} not visible", mv.object));
+                break;
+            };
+            let max_top = (0..w.objects.len())
+                .map(|i| w.object_pose(i).translation.z + w.objects[i].spec.height)
+                .fold(0.0, f32::max);
+            let safe_z = (max_top + grasp.z + 0.05).max(0.22);
+            let mut target = mv.target(&observed[mv.object]);
+            if target.translation.z < ON_TABLE_Z {
+                // a place on the table that something already covers: shift it clear
+                let others: Vec<[f32; 2]> = clouds
+                    .iter()
+                    .enumerate()
+                    .filter(|&(i, _)| i != mv.object)
+                    .flat_map(|(_, c)| planar(&c.xyz))
+                    .collect();
+                if let Some(d) = clear_shift(&goal[k], &others).filter(|d| *d != [0.0, 0.0]) {
+                    target.translation.x += d[0];
+                    target.translation.y += d[1];
+                    ex.place_shifts.push((mv.object, d));
+                }
+            }
+            let pp = PickPlace {
+                object: mv.object,
+                grasp,
+                target,
+                safe_z,
+            };
+            if !aside_tried {
+                aside_tried = true;
+                // a neighbour the hand cannot clear at this pick goes out of the way
+                // first, unless it is already in its place: then look again
+                let placed = &ex.executed[..ex.executed.len() - 1];
+                if let Some(b) = blocking_neighbour(w, &pp).filter(|b| !placed.contains(b)) {
+                    // keep clear of the places still to be filled and of the blocked object
+                    let keep: Vec<[f32; 2]> = order[n..]
+                        .iter()
+                        .flat_map(|&k| goal[k].iter().copied())
+                        .chain(planar(&clouds[mv.object].xyz))
+                        .collect();
+                    if let Some(m) = move_aside(ctl, w, b, mv.object, &clouds, &keep, max_top) {
+                        ex.moved_aside.push(m);
+                        continue;
+                    }
+                }
+            }
+            attempt += 1;
+            match pick_and_place(ctl, w, &pp) {
+                Ok(()) => {
+                    placed_ok.push(mv.object);
+                    break;
+                }
+                Err(e) => {
+                    let upright =
+                        object_tilt(&w.object_pose(mv.object), &w.objects[mv.object].spec)
+                            < TILT_TOL;
+                    let retry = attempt == 1
+                        && upright
+                        && matches!(e, SkillError::GraspMissed | SkillError::Dropped);
+                    if retry {
+                        ex.retries += 1;
+                    } else {
+                        failures.push(format!(
+                            "object {} ({}): {e}",
+                            mv.object, w.objects[mv.object].spec.class
+                        ));
+                        break;
+                    }
+                }
+            }
+        }
+        let last = placed_ok.last() == Some(&mv.object);
+        if cfg.closed_loop && last && n + 1 < order.len() {
+            let mut rest = Remaining {
+                moves: &mut moves,
+                goal: &mut goal,
+            };
+            replan_rest(
+                run, w, rng, planner, &placed_ok, &mut rest, &mut ex, failures,
+            );
+        }
+    }
+    ex
+}
+
+/// Closed loop, after a placement: observes the table again and asks the planner for the
+/// remaining moves with the placed objects (`placed`, in the order placed) where they are;
+/// each new move replaces the old one if it passes [`check_move`].
+#[allow(clippy::too_many_arguments)]
+fn replan_rest(
+    run: &Run<'_>,
+    w: &World,
+    rng: &mut Rng,
+    planner: &mut dyn Planner,
+    placed: &[usize],
+    rest: &mut Remaining<'_>,
+    ex: &mut Execution,
+    failures: &mut Vec<String>,
+) {
+    let now = observe(
+        w,
+        run.s,
+        &run.cfg.scene_camera(),
+        run.cfg.num_pts,
+        run.vocab,
+        rng,
+    );
+    let motions: Vec<(usize, rapier3d::math::Pose)> = placed
+        .iter()
+        .map(|&i| (i, w.object_pose(i) * run.observed[i].inverse()))
+        .collect();
+    let t = std::time::Instant::now();
+    match planner.replan(&now, &motions) {
+        Some(Ok(p)) => {
+            ex.replan_times_s.push(t.elapsed().as_secs_f64());
+            for m in p.moves {
+                let Some(j) = rest.moves.iter().position(|x| x.object == m.object) else {
+                    continue;
+                };
+                match check_move(&m, run.observed) {
+                    Ok(()) => {
+                        rest.goal[j] = carried(&m, run.observed, run.obs);
+                        rest.moves[j] = m;
+                    }
+                    Err(reason) => failures.push(format!(
+                        "closed-loop move of object {} refused, the first plan's kept: {reason}",
+                        m.object
+                    )),
+                }
+            }
+        }
+        Some(Err(e)) => failures.push(format!("closed-loop replan: {e}")),
+        None => {}
+    }
+}
+
+/// Back home, then a second for everything to settle (the animation's frames kept).
+fn settle(ctl: &mut Controller, w: &mut World, pictures: Option<&mut Pictures>) {
     let tcp = kin::pos(&kin::fk_tcp(&ctl.q_cmd));
     let _ = ctl.move_linear(
-        &mut w,
+        w,
         tcp[0] as f32,
         tcp[1] as f32,
         (tcp[2] as f32).max(0.35),
@@ -627,13 +768,26 @@ pub fn run_scenario(
     if let Some(r) = w.recorder.as_mut() {
         r.caption = "back home, settling".into();
     }
-    ctl.move_joints(&mut w, &kin::Q_HOME);
+    ctl.move_joints(w, &kin::Q_HOME);
     w.run((1.0 / DT) as usize);
-    if let (Some(r), Some(p)) = (w.recorder.take(), pictures.as_deref_mut()) {
+    if let (Some(r), Some(p)) = (w.recorder.take(), pictures) {
         p.frames = r.frames;
     }
+}
 
-    // verdict
+/// The verdict after the world settled: each query object against its goal, the
+/// instruction's criteria, and the physical checks of every object.
+struct Verdict {
+    objects: Vec<ObjectResult>,
+    goal_failures: Vec<String>,
+    instruction_failures: Vec<String>,
+    physics_failures: Vec<String>,
+    distractors_moved: usize,
+}
+
+fn verdict(s: &Scenario, vocab: &Vocab, w: &World) -> Verdict {
+    let kind = s.instruction.structure.kind;
+    let mut failures = Vec::new();
     let mut goal_failures = Vec::new();
     let mut objects = Vec::new();
     for (k, (&i, g)) in s.query.iter().zip(&s.goals).enumerate() {
@@ -669,7 +823,6 @@ pub fn run_scenario(
         .collect();
     let instruction_failures =
         crate::task::criteria::instruction_failures(kind, &s.structured.structure, vocab, &placed);
-    let n_before_physics = failures.len();
     let mut distractors_moved = 0;
     for i in 0..w.objects.len() {
         let p = w.object_pose(i);
@@ -703,57 +856,12 @@ pub fn run_scenario(
             distractors_moved += 1;
         }
     }
-    let physically_valid = failures.len() == n_before_physics;
-    let goals_reached = goal_failures.is_empty();
-    let structure_built = instruction_failures.is_empty();
-    match cfg.criteria {
-        Criteria::Goal => failures.extend(goal_failures),
-        Criteria::Instruction => failures.extend(
-            instruction_failures
-                .iter()
-                .map(|f| format!("instruction: {f}")),
-        ),
-    }
-    if let Some(p) = pictures {
-        p.after = Some(capture(
-            &w,
-            &crate::sim::pictures::top_camera(crate::sim::pictures::TOP_SIZE),
-            None,
-        ));
-    }
-    EpisodeResult {
-        structure: kind.name().into(),
-        seed,
-        instruction: s.text.clone(),
-        structure_tokens: s.structured.structure.to_vec(),
-        selection_tokens: s.structured.selection.to_vec(),
-        success: failures.is_empty(),
-        selection_correct,
-        goals_reached,
-        structure_built,
-        instruction_failures,
-        physically_valid,
-        failures,
+    Verdict {
         objects,
+        goal_failures,
+        instruction_failures,
+        physics_failures: failures,
         distractors_moved,
-        retries,
-        place_shifts,
-        moved_aside,
-        sim_time_s: w.time,
-        wall_time_s: t_wall.elapsed().as_secs_f64(),
-        plan_time_s,
-        replan_times_s,
-        link: link.map(|l| LinkReport {
-            injected: l.injected,
-            frames_rejected: l.frames_rejected,
-            retries: l.retries,
-            resets: l.resets,
-            commands_executed: executed.len(),
-        }),
-        execution_order: executed,
-        plan,
-        critic,
-        refused,
     }
 }
 
