@@ -405,6 +405,14 @@ fn the_link_planner_replans_the_objects_not_placed() {
     assert!(again.moves.iter().all(|m| m.is_finite()));
     let twice = p.replan(&obs, &[(first, shifted)]).unwrap().unwrap();
     assert_eq!(twice, again, "deterministic");
+    // the second object placed ahead of the first: no prefix of the decoding order is
+    // placed yet, so no history, and every query object gets its move again
+    let second = plan.moves[1].object;
+    let ahead = p.replan(&obs, &[(second, shifted)]).unwrap().unwrap();
+    assert_eq!(
+        ahead.moves.iter().map(|m| m.object).collect::<Vec<_>>(),
+        plan.selection
+    );
     let stranger = (0..obs.clouds.len())
         .find(|i| !plan.selection.contains(i))
         .expect("an unselected object");

@@ -1062,10 +1062,12 @@ impl<T: Transport> LinkPlanner<T> {
         )))
     }
 
-    /// The closed-loop request: the query objects in the order placed, then the rest in
-    /// decoding order, their clouds from the plan's observation (the motions stay relative
-    /// to it); every other object as observed now. Each placed object's pose in the
-    /// structure frame comes from its motion `M`: `R_k = R_s^T R_M`,
+    /// The closed-loop request: the query objects in the plan's decoding order, their clouds
+    /// from the plan's observation (the motions stay relative to it); every other object as
+    /// observed now. The history is the longest prefix of the decoding order whose objects
+    /// are all placed (the decoder was trained on its own order, so an object placed ahead of
+    /// its turn joins the history when the objects before it are placed). Each placed object's
+    /// pose in the structure frame comes from its motion `M`: `R_k = R_s^T R_M`,
     /// `t_k = R_s^T (M c_k - t_s)`, so that `T_s (R_k (p - c_k) + t_k) = M p`.
     fn replan_with(
         &mut self,
@@ -1073,29 +1075,24 @@ impl<T: Transport> LinkPlanner<T> {
         obs: &Observation,
         placed: &[(usize, Pose)],
     ) -> Result<Plan, PlanError> {
-        let mut query: Vec<usize> = placed.iter().map(|(i, _)| *i).collect();
-        if query.iter().any(|i| !cl.query.contains(i)) {
+        if placed.iter().any(|(i, _)| !cl.query.contains(i)) {
             return Err(PlanError::Unsupported(
                 "a placed object is not a query object of the plan".into(),
             ));
         }
-        let rest: Vec<usize> = cl
-            .query
+        let motion = |i: usize| placed.iter().find(|(j, _)| *j == i).map(|(_, m)| *m);
+        let query = cl.query.clone();
+        let poses = query
             .iter()
-            .filter(|i| !query.contains(i))
-            .copied()
-            .collect();
-        query.extend(rest);
-        let poses = placed
-            .iter()
+            .map_while(|&i| motion(i).map(|m| (i, m)))
             .map(|(i, m)| {
                 let c = cl
                     .centroids
                     .iter()
-                    .find(|(j, _)| j == i)
+                    .find(|(j, _)| *j == i)
                     .map(|(_, c)| *c)
                     .ok_or_else(|| PlanError::Unsupported(format!("no centroid of object {i}")))?;
-                Ok(pose_in_frame(&cl.frame, m, c))
+                Ok(pose_in_frame(&cl.frame, &m, c))
             })
             .collect::<Result<Vec<_>, PlanError>>()?;
         let clouds = obs.clouds.iter().enumerate().map(|(i, c)| {
