@@ -12,8 +12,8 @@ use firmware_proto::frame::{
 use firmware_proto::link::{ReplyBuf, Server};
 use firmware_proto::wire::{decode_host, Observation, Reply, MAX_HOST_MSG, MAX_REPLY};
 use firmware_sim::firmware::link::{
-    encode_frame, Client, FirmwareMsg, HostMsg, Loopback, Transport, WireObject, MAX_RESETS,
-    MAX_RETRIES,
+    encode_frame, Client, FirmwareMsg, HostMsg, LinkError, Loopback, Transport, WireObject,
+    MAX_RESETS, MAX_RETRIES,
 };
 use structformer_runtime::format::NetworkKind;
 use structformer_runtime::limits::{MAX_ABS_COLOUR, MAX_ABS_COORD, MAX_ARENA_BYTES};
@@ -454,11 +454,11 @@ struct Script<'a> {
 }
 
 impl Transport for Script<'_> {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.sent += bytes.len();
         Ok(())
     }
-    fn recv(&mut self, _timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+    fn recv(&mut self, _timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
         if self.bytes.is_empty() {
             return Ok(None);
         }

@@ -87,10 +87,10 @@ pub fn run_request<F: Firmware + ?Sized>(
 
 /// A byte channel with the firmware at its far end.
 pub trait Transport {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), String>;
-    /// Bytes from the firmware, `None` when none came within `timeout`. An error: the far
-    /// end is gone (the emulator exited).
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String>;
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError>;
+    /// Bytes from the firmware, `None` when none came within `timeout`. An error
+    /// (`LinkError::Transport`): the far end is gone (the emulator exited).
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError>;
     /// Resets the firmware (fault injection); `false` where this transport cannot.
     fn reset_firmware(&mut self) -> bool {
         false
@@ -107,10 +107,10 @@ pub trait Transport {
 }
 
 impl Transport for Box<dyn Transport> {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         (**self).send(bytes)
     }
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
         (**self).recv(timeout)
     }
     fn reset_firmware(&mut self) -> bool {
@@ -165,7 +165,7 @@ impl<F: Firmware> Loopback<F> {
 }
 
 impl<F: Firmware> Transport for Loopback<F> {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.bytes_sent += bytes.len();
         for &b in bytes {
             match self.rx.push(b) {
@@ -185,7 +185,7 @@ impl<F: Firmware> Transport for Loopback<F> {
         Ok(())
     }
 
-    fn recv(&mut self, _timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+    fn recv(&mut self, _timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
         if self.to_host.is_empty() {
             return Ok(None);
         }
@@ -379,7 +379,7 @@ impl<T: Transport> Client<T> {
                 self.stats.retries += 1;
             }
             self.stats.frames_sent += 1;
-            self.transport.send(&wire).map_err(LinkError::Transport)?;
+            self.transport.send(&wire)?;
             // a frame's wait doubles with each of the first retries (up to 8 x): a firmware
             // that is rebooting, or a loaded host, gets seconds rather than a burst of
             // resends; the run of a request has its own long timeout, not multiplied
@@ -424,7 +424,7 @@ impl<T: Transport> Client<T> {
                 if left.is_zero() {
                     break;
                 }
-                match self.transport.recv(left).map_err(LinkError::Transport)? {
+                match self.transport.recv(left)? {
                     Some(bytes) => self.pending.extend(bytes),
                     None => break,
                 }
@@ -604,7 +604,7 @@ pub fn await_hello<T: Transport>(
     let mut rx = Deframer::new();
     loop {
         let left = deadline.saturating_duration_since(std::time::Instant::now());
-        let bytes = match t.recv(left).map_err(LinkError::Transport)? {
+        let bytes = match t.recv(left)? {
             Some(b) => b,
             None => {
                 return Err(LinkError::Firmware(format!(
@@ -805,7 +805,7 @@ impl<T: Transport> Faulty<T> {
 }
 
 impl<T: Transport> Transport for Faulty<T> {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         let (out, frames) = Self::pass(
             &self.spec,
             &mut self.rng,
@@ -842,7 +842,7 @@ impl<T: Transport> Transport for Faulty<T> {
         Ok(())
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
         match self.inner.recv(timeout)? {
             None => Ok(None),
             Some(bytes) => {
@@ -1436,10 +1436,10 @@ mod tests {
     fn a_dead_link_is_a_named_timeout_and_no_plan() {
         struct Silent;
         impl Transport for Silent {
-            fn send(&mut self, _: &[u8]) -> Result<(), String> {
+            fn send(&mut self, _: &[u8]) -> Result<(), LinkError> {
                 Ok(())
             }
-            fn recv(&mut self, _: Duration) -> Result<Option<Vec<u8>>, String> {
+            fn recv(&mut self, _: Duration) -> Result<Option<Vec<u8>>, LinkError> {
                 Ok(None)
             }
         }
@@ -1455,10 +1455,10 @@ mod tests {
     fn an_announced_reply_longer_than_the_firmware_buffer_is_refused() {
         struct Liar(Vec<u8>);
         impl Transport for Liar {
-            fn send(&mut self, _: &[u8]) -> Result<(), String> {
+            fn send(&mut self, _: &[u8]) -> Result<(), LinkError> {
                 Ok(())
             }
-            fn recv(&mut self, _: Duration) -> Result<Option<Vec<u8>>, String> {
+            fn recv(&mut self, _: Duration) -> Result<Option<Vec<u8>>, LinkError> {
                 Ok(Some(std::mem::take(&mut self.0)).filter(|b| !b.is_empty()))
             }
         }

@@ -156,10 +156,9 @@ impl RuntimeFirmware {
         seq: u32,
         selection: &[u32; 9],
         objects: &[WireObject],
-    ) -> Result<Vec<FirmwareMsg>, String> {
+    ) -> Result<Vec<FirmwareMsg>, ObserveError> {
         // zero-copy parse of the owned buffer (header + CRC check; no allocation)
-        let model =
-            Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
+        let model = Model::load(self.model.as_bytes()).map_err(ObserveError::Model)?;
         let (ids, clouds) = inputs(objects)?;
         let n = objects.len();
         // the handler the Cortex-M firmware runs too (same replies, same bits)
@@ -171,8 +170,7 @@ impl RuntimeFirmware {
             selection,
             self.planning,
             &mut self.pose,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         Ok(owned_replies(seq, &r))
     }
 
@@ -181,9 +179,8 @@ impl RuntimeFirmware {
         seq: u32,
         req: &Replan<'_>,
         objects: &[WireObject],
-    ) -> Result<Vec<FirmwareMsg>, String> {
-        let model =
-            Model::load(self.model.as_bytes()).map_err(|e| ObserveError::Model(e).to_string())?;
+    ) -> Result<Vec<FirmwareMsg>, ObserveError> {
+        let model = Model::load(self.model.as_bytes()).map_err(ObserveError::Model)?;
         let (ids, clouds) = inputs(objects)?;
         let n = objects.len();
         let r = replan(
@@ -194,8 +191,7 @@ impl RuntimeFirmware {
             req,
             self.planning,
             &mut self.pose,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         Ok(owned_replies(seq, &r))
     }
 }
@@ -204,9 +200,9 @@ impl RuntimeFirmware {
 #[allow(clippy::type_complexity)]
 fn inputs(
     objects: &[WireObject],
-) -> Result<([u16; MAX_OBJECTS], [ObjectCloud<'_>; MAX_OBJECTS]), String> {
+) -> Result<([u16; MAX_OBJECTS], [ObjectCloud<'_>; MAX_OBJECTS]), ObserveError> {
     if objects.len() > MAX_OBJECTS {
-        return Err(ObserveError::TooManyObjects(objects.len()).to_string());
+        return Err(ObserveError::TooManyObjects(objects.len()));
     }
     let mut clouds = [ObjectCloud {
         xyz: &[],
@@ -287,7 +283,10 @@ impl Firmware for RuntimeFirmware {
                 ..
             } => match self.observe(seq, &selection, &objects) {
                 Ok(r) => r,
-                Err(message) => vec![FirmwareMsg::Error { seq, message }],
+                Err(e) => vec![FirmwareMsg::Error {
+                    seq,
+                    message: e.to_string(),
+                }],
             },
             HostMsg::Replan {
                 seq,
@@ -305,7 +304,10 @@ impl Firmware for RuntimeFirmware {
                 };
                 match self.replan(seq, &req, &objects) {
                     Ok(r) => r,
-                    Err(message) => vec![FirmwareMsg::Error { seq, message }],
+                    Err(e) => vec![FirmwareMsg::Error {
+                        seq,
+                        message: e.to_string(),
+                    }],
                 }
             }
         }

@@ -6,7 +6,7 @@
 //! firmware and runs every inference on the emulated microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
 //! loader, after a 16-byte header: length, planning flag, seed low and high words.
 
-use crate::firmware::link::Transport;
+use crate::firmware::link::{LinkError, Transport};
 use crate::firmware::FirmwareError;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -281,19 +281,23 @@ impl Transport for QemuFirmware {
         self.board.reset().is_ok()
     }
 
-    fn send(&mut self, bytes: &[u8]) -> Result<(), String> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.bytes_sent += bytes.len();
-        self.board.write(bytes).map_err(|e| e.to_string())
+        self.board
+            .write(bytes)
+            .map_err(|e| LinkError::Transport(e.to_string()))
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
         match self.board.rx.recv_timeout(timeout) {
             Ok(b) => Ok(Some(b)),
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Ok(None),
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => Err(format!(
-                "the emulated firmware's output closed ({})",
-                self.board.exit_status()
-            )),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                Err(LinkError::Transport(format!(
+                    "the emulated firmware's output closed ({})",
+                    self.board.exit_status()
+                )))
+            }
         }
     }
 }
