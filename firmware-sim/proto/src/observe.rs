@@ -91,6 +91,23 @@ pub struct Replies {
 }
 
 impl Replies {
+    /// The `MoveBy` of query object `k` of `p` (input id `id`): its centroid carried to
+    /// `T_s t_k`, turned by the yaw part of `R_s R_k`; `NonFinite` if a number is not finite.
+    fn push_move(&mut self, id: u16, p: &PoseOutput, k: usize) -> Result<(), ObserveError> {
+        let (from, to, yaw) = move_by(&p.structure, &p.objects[k], p.centroids[k]);
+        if !from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite()) {
+            return Err(ObserveError::NonFinite { object: id });
+        }
+        // capacity MAX_OBJECTS, checked by the callers and the runtime
+        let _ = self.moves.push(ArmCommand::MoveBy {
+            object: id,
+            from,
+            to,
+            yaw,
+        });
+        Ok(())
+    }
+
     /// Hands the messages to `emit` in wire order.
     pub fn emit(&self, seq: u32, emit: &mut dyn FnMut(&Reply<'_>)) {
         if self.with_selection {
@@ -183,17 +200,8 @@ pub fn observe(
     }
     for (k, &q) in out.query.iter().enumerate() {
         let id = ids[q as usize];
-        let (from, to, yaw) = move_by(&p.structure, &p.objects[k], p.centroids[k]);
-        if !from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite()) {
-            return Err(ObserveError::NonFinite { object: id });
-        }
         let _ = r.poses.push((id, p.objects[k]));
-        let _ = r.moves.push(ArmCommand::MoveBy {
-            object: id,
-            from,
-            to,
-            yaw,
-        });
+        r.push_move(id, p, k)?;
     }
     Ok(r)
 }
@@ -287,19 +295,9 @@ pub fn replan(
     };
     for (k, &id) in req.query.iter().enumerate() {
         let _ = r.poses.push((id, p.objects[k]));
-        if k < req.placed.len() {
-            continue;
+        if k >= req.placed.len() {
+            r.push_move(id, p, k)?;
         }
-        let (from, to, yaw) = move_by(&p.structure, &p.objects[k], p.centroids[k]);
-        if !from.iter().chain(&to).chain(&[yaw]).all(|v| v.is_finite()) {
-            return Err(ObserveError::NonFinite { object: id });
-        }
-        let _ = r.moves.push(ArmCommand::MoveBy {
-            object: id,
-            from,
-            to,
-            yaw,
-        });
     }
     Ok(r)
 }

@@ -7,8 +7,9 @@ use crate::model::{kind, SfModel};
 use crate::ptr::{arena, get, objects, put, tokens};
 use crate::status::{status_of, Fail, SfStatus};
 use crate::types::{
-    pose_out, rearrange_out, selection_out, SfEncoded, SfHistory, SfObject, SfPoseOutput, SfRearrangeOutput,
-    SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED, SF_SELECTION_SENTENCE, SF_STRUCTURE_SENTENCE,
+    pose_out, rearrange_out, selection_out, SfEncoded, SfHistory, SfObject, SfPoseOutput,
+    SfRearrangeOutput, SF_SAMPLING_DETERMINISTIC, SF_SAMPLING_SAMPLED, SF_SELECTION_SENTENCE,
+    SF_STRUCTURE_SENTENCE,
 };
 
 fn sampling(mode: u32, seed: u64) -> Result<Sampling, Fail> {
@@ -89,24 +90,23 @@ pub unsafe extern "C" fn sf_generate_poses(
     out_len: usize,
     written: *mut usize,
 ) -> i32 {
-    status_of((|| {
-        // SAFETY (all): the function's contract.
-        let m = unsafe { get(model) }?;
-        let a = unsafe { self::arena(arena, arena_len) }?;
-        let q = unsafe { self::objects(query, num_query) }?;
-        let o = unsafe { self::objects(others, num_others) }?;
-        let s = unsafe { tokens::<SF_STRUCTURE_SENTENCE>(sentence) }?;
-        let mode = sampling(mode, seed)?;
-        if out.is_null() {
-            return Err(SfStatus::NullPointer.into());
-        }
-        let req = PoseRequest::new(&q, &o, &s).sampling(mode, out_len);
-        let n = m.model.poses(a, &req, &mut writer(out, out_len))?;
-        if !written.is_null() {
-            unsafe { put(written, n) }?;
-        }
-        Ok(())
-    })())
+    let call = PoseCall {
+        model,
+        arena,
+        arena_len,
+        query,
+        num_query,
+        others,
+        num_others,
+        sentence,
+        mode,
+        seed,
+        out,
+        out_len,
+        written,
+    };
+    // SAFETY: the function's contract is the call's
+    status_of(unsafe { call.run(None) })
 }
 
 /// Closed-loop pose generation: `sf_generate_poses` with the structure frame and the first
@@ -135,34 +135,78 @@ pub unsafe extern "C" fn sf_generate_poses_placed(
     out_len: usize,
     written: *mut usize,
 ) -> i32 {
-    status_of((|| {
-        // SAFETY (all): the function's contract.
-        let m = unsafe { get(model) }?;
-        let a = unsafe { self::arena(arena, arena_len) }?;
-        let q = unsafe { self::objects(query, num_query) }?;
-        let o = unsafe { self::objects(others, num_others) }?;
-        let s = unsafe { tokens::<SF_STRUCTURE_SENTENCE>(sentence) }?;
-        let mode = sampling(mode, seed)?;
-        if out.is_null() {
+    let call = PoseCall {
+        model,
+        arena,
+        arena_len,
+        query,
+        num_query,
+        others,
+        num_others,
+        sentence,
+        mode,
+        seed,
+        out,
+        out_len,
+        written,
+    };
+    // SAFETY: the function's contract is the call's, and `history`'s
+    status_of(unsafe { call.run(Some(history)) })
+}
+
+/// The arguments of `sf_generate_poses` and `sf_generate_poses_placed`.
+struct PoseCall {
+    model: *const SfModel,
+    arena: *mut u8,
+    arena_len: usize,
+    query: *const SfObject,
+    num_query: usize,
+    others: *const SfObject,
+    num_others: usize,
+    sentence: *const u32,
+    mode: u32,
+    seed: u64,
+    out: *mut SfPoseOutput,
+    out_len: usize,
+    written: *mut usize,
+}
+
+impl PoseCall {
+    /// Runs the pose network, with `history` (null: `NullPointer`) in the closed loop.
+    ///
+    /// # Safety
+    /// As `sf_generate_poses`; `history`, when given, valid for one read.
+    unsafe fn run(&self, history: Option<*const SfHistory>) -> Result<(), Fail> {
+        // SAFETY (all): the caller's contract.
+        let m = unsafe { get(self.model) }?;
+        let a = unsafe { arena(self.arena, self.arena_len) }?;
+        let q = unsafe { objects(self.query, self.num_query) }?;
+        let o = unsafe { objects(self.others, self.num_others) }?;
+        let s = unsafe { tokens::<SF_STRUCTURE_SENTENCE>(self.sentence) }?;
+        let mode = sampling(self.mode, self.seed)?;
+        if self.out.is_null() {
             return Err(SfStatus::NullPointer.into());
         }
-        let h = unsafe { get(history) }?;
-        let placed = h
-            .objects
-            .get(..h.num_placed as usize)
-            .ok_or(RunError::BadPlan)?;
-        let req = PoseRequest::new(&q, &o, &s)
-            .sampling(mode, out_len)
-            .placed(History {
+        let mut req = PoseRequest::new(&q, &o, &s).sampling(mode, self.out_len);
+        if let Some(h) = history {
+            let h = unsafe { get(h) }?;
+            let placed = h
+                .objects
+                .get(..h.num_placed as usize)
+                .ok_or(RunError::BadPlan)?;
+            req = req.placed(History {
                 structure: h.structure,
                 objects: placed,
             });
-        let n = m.model.poses(a, &req, &mut writer(out, out_len))?;
-        if !written.is_null() {
-            unsafe { put(written, n) }?;
+        }
+        let n = m
+            .model
+            .poses(a, &req, &mut writer(self.out, self.out_len))?;
+        if !self.written.is_null() {
+            unsafe { put(self.written, n) }?;
         }
         Ok(())
-    })())
+    }
 }
 
 /// The whole pipeline: selection on all objects with the 9-token `sentence`, then pose
