@@ -331,7 +331,6 @@ fn u32c(v: usize, what: &str) -> Result<u32, ConvertError> {
 
 fn convert_network(d: &ModelDirInput) -> Result<NetworkSection, ConvertError> {
     let m = &d.config.model;
-    let ds = &d.config.dataset;
     let kind = match m.name.as_str() {
         "structformer" => NetworkKind::Pose,
         "object_selection_network" => NetworkKind::Selection,
@@ -345,11 +344,53 @@ fn convert_network(d: &ModelDirInput) -> Result<NetworkSection, ConvertError> {
         NetworkKind::Pose => !m.ignore_rgb.unwrap_or(false),
     };
     let c_in = if use_rgb { 6 } else { 3 };
-    let layers = m.encoder_num_layers;
-    let ff = m.encoder_hidden_dim;
+    let layout = original_layout(
+        kind,
+        c_in,
+        m.encoder_num_layers,
+        m.encoder_hidden_dim,
+        vocab,
+        pos_rows,
+    );
+    check_layout(kind, sd, &layout)?;
+    let config = network_config(d, kind, use_rgb, vocab, pos_rows)?;
+    let _ = dim(sd, "object_encoder.conv1.weight", 1);
+    let mut t = Tensors {
+        kind,
+        sd,
+        out: BTreeMap::new(),
+    };
+    t.fold_object_encoder(c_in)?;
+    // Everything else passes through unchanged, minus what the runtime does not use.
+    let folded_or_dropped = |n: &str| -> bool {
+        n.starts_with("object_encoder.")
+            && n != "object_encoder.linear2.weight"
+            && n != "object_encoder.linear2.bias"
+            || n.ends_with(".num_batches_tracked")
+            || n.starts_with("struct_dist.linear2.")
+            || n.starts_with("obj_dist.linear2.")
+            || (kind == NetworkKind::Selection && n.starts_with("mlp.encode_position."))
+    };
+    for (name, shape, int) in &layout {
+        if *int || folded_or_dropped(name) {
+            continue;
+        }
+        let v = t.f32s(name)?.to_vec();
+        t.put(name, shape, v);
+    }
+    Ok(NetworkSection {
+        config,
+        tensors: t.out,
+    })
+}
 
-    // ---- layout check: all problems at once ----
-    let layout = original_layout(kind, c_in, layers, ff, vocab, pos_rows);
+/// Every tensor of the original layout present with its shape and dtype, and nothing else;
+/// all problems reported at once.
+fn check_layout(
+    kind: NetworkKind,
+    sd: &BTreeMap<String, Tensor>,
+    layout: &[(String, Vec<usize>, bool)],
+) -> Result<(), ConvertError> {
     let expected: BTreeMap<&str, (&Vec<usize>, bool)> = layout
         .iter()
         .map(|(n, s, i)| (n.as_str(), (s, *i)))
@@ -393,7 +434,19 @@ fn convert_network(d: &ModelDirInput) -> Result<NetworkSection, ConvertError> {
             misshapen,
         });
     }
+    Ok(())
+}
 
+/// The runtime's configuration of one network from its `config.yaml` and state dict sizes.
+fn network_config(
+    d: &ModelDirInput,
+    kind: NetworkKind,
+    use_rgb: bool,
+    vocab: usize,
+    pos_rows: usize,
+) -> Result<NetworkConfig, ConvertError> {
+    let m = &d.config.model;
+    let ds = &d.config.dataset;
     let (max_objects, max_other) = match kind {
         NetworkKind::Selection => (req(ds.max_num_all_objects, "max_num_all_objects")?, 0),
         NetworkKind::Pose => (
@@ -408,12 +461,12 @@ fn convert_network(d: &ModelDirInput) -> Result<NetworkSection, ConvertError> {
             m.object_dropout.unwrap_or(0.0),
         ),
     };
-    let config = NetworkConfig {
+    Ok(NetworkConfig {
         kind,
-        num_layers: u32c(layers, "encoder_num_layers")?,
+        num_layers: u32c(m.encoder_num_layers, "encoder_num_layers")?,
         num_heads: u32c(m.num_attention_heads, "num_attention_heads")?,
         d_model: 256,
-        ff_dim: u32c(ff, "encoder_hidden_dim")?,
+        ff_dim: u32c(m.encoder_hidden_dim, "encoder_hidden_dim")?,
         encoder_dropout: m.encoder_dropout as f32,
         structure_dropout: sd_p as f32,
         object_dropout: od_p as f32,
@@ -426,173 +479,122 @@ fn convert_network(d: &ModelDirInput) -> Result<NetworkSection, ConvertError> {
         sentence_len: if kind == NetworkKind::Selection { 9 } else { 5 },
         vocab_size: u32c(vocab, "vocabulary size")?,
         position_rows: u32c(pos_rows, "position_embeddings rows")?,
-    };
-    let _ = dim(sd, "object_encoder.conv1.weight", 1);
+    })
+}
 
-    // ---- mapping ----
-    let prefix = kind.prefix();
-    let f32s = |name: &str| -> Result<&[f32], ConvertError> {
-        match sd.get(name).map(|t: &Tensor| &t.data) {
+/// The converted tensors of one network, read from its state dict.
+struct Tensors<'s> {
+    kind: NetworkKind,
+    sd: &'s BTreeMap<String, Tensor>,
+    out: BTreeMap<String, (Vec<u32>, Vec<f32>)>,
+}
+
+impl<'s> Tensors<'s> {
+    fn f32s(&self, name: &str) -> Result<&'s [f32], ConvertError> {
+        match self.sd.get(name).map(|t: &Tensor| &t.data) {
             Some(TensorData::F32(v)) => Ok(v.as_slice()),
             _ => Err(ConvertError::Tensor {
-                network: kind,
+                network: self.kind,
                 msg: format!("{name} missing or not float"),
             }),
         }
-    };
-    let bn = |p: &str| -> Result<BatchNorm<'_>, ConvertError> {
-        Ok(BatchNorm {
-            weight: f32s(&format!("{p}.weight"))?,
-            bias: f32s(&format!("{p}.bias"))?,
-            running_mean: f32s(&format!("{p}.running_mean"))?,
-            running_var: f32s(&format!("{p}.running_var"))?,
-        })
-    };
-    let mut out: BTreeMap<String, (Vec<u32>, Vec<f32>)> = BTreeMap::new();
-    let mut put = |name: &str, shape: &[usize], data: Vec<f32>| {
-        out.insert(
-            format!("{prefix}{name}"),
+    }
+
+    fn put(&mut self, name: &str, shape: &[usize], data: Vec<f32>) {
+        self.out.insert(
+            format!("{}{name}", self.kind.prefix()),
             (shape.iter().map(|&v| v as u32).collect(), data),
         );
-    };
-    let fold = |w: &str,
-                o: usize,
-                i: usize,
-                b: Option<&str>,
-                bnp: &str|
-     -> Result<(Vec<f32>, Vec<f32>), ConvertError> {
+    }
+
+    /// `w` (`o x i`, optional bias `b`) with the BatchNorm `bnp` that follows it folded in.
+    fn fold(
+        &self,
+        w: &str,
+        o: usize,
+        i: usize,
+        b: Option<&str>,
+        bnp: &str,
+    ) -> Result<(Vec<f32>, Vec<f32>), ConvertError> {
         let bias = match b {
-            Some(b) => Some(f32s(b)?),
+            Some(b) => Some(self.f32s(b)?),
             None => None,
         };
-        fold_bn(f32s(w)?, o, i, bias, &bn(bnp)?).map_err(|e| ConvertError::Tensor {
-            network: kind,
+        let bn = BatchNorm {
+            weight: self.f32s(&format!("{bnp}.weight"))?,
+            bias: self.f32s(&format!("{bnp}.bias"))?,
+            running_mean: self.f32s(&format!("{bnp}.running_mean"))?,
+            running_var: self.f32s(&format!("{bnp}.running_var"))?,
+        };
+        fold_bn(self.f32s(w)?, o, i, bias, &bn).map_err(|e| ConvertError::Tensor {
+            network: self.kind,
             msg: format!("{w}: {e}"),
         })
-    };
-    let oe = "object_encoder";
-    let mut put_folded = |dst: &str,
-                          w: &str,
-                          o: usize,
-                          i: usize,
-                          b: Option<&str>,
-                          bnp: &str|
-     -> Result<(), ConvertError> {
-        let (wf, bf) = fold(w, o, i, b, bnp)?;
-        put(&format!("{dst}.weight"), &[o, i], wf);
-        put(&format!("{dst}.bias"), &[o], bf);
+    }
+
+    /// [`Tensors::fold`] of `{src}.weight` and `bnp` stored as `{dst}.weight` and `.bias`.
+    fn put_folded(
+        &mut self,
+        dst: &str,
+        src: &str,
+        o: usize,
+        i: usize,
+        b: Option<&str>,
+        bnp: &str,
+    ) -> Result<(), ConvertError> {
+        let (wf, bf) = self.fold(&format!("{src}.weight"), o, i, b, bnp)?;
+        self.put(&format!("{dst}.weight"), &[o, i], wf);
+        self.put(&format!("{dst}.bias"), &[o], bf);
         Ok(())
-    };
-    put_folded(
-        &format!("{oe}.conv1"),
-        &format!("{oe}.conv1.weight"),
-        64,
-        c_in,
-        None,
-        &format!("{oe}.bn1"),
-    )?;
-    for g in ["gather_local_0", "gather_local_1"] {
-        put_folded(
-            &format!("{oe}.{g}.conv1"),
-            &format!("{oe}.{g}.conv1.weight"),
-            64,
-            128,
+    }
+
+    /// The point cloud encoder with every BatchNorm folded into the layer before it and the
+    /// offset attention's shared q/k matrix stored once.
+    fn fold_object_encoder(&mut self, c_in: usize) -> Result<(), ConvertError> {
+        let oe = "object_encoder";
+        let conv1 = format!("{oe}.conv1");
+        self.put_folded(&conv1, &conv1, 64, c_in, None, &format!("{oe}.bn1"))?;
+        for g in ["gather_local_0", "gather_local_1"] {
+            let c = format!("{oe}.{g}.conv1");
+            self.put_folded(&c, &c, 64, 128, None, &format!("{oe}.{g}.bn1"))?;
+        }
+        for (conv, bn) in [("conv1", "bn1"), ("conv2", "bn2")] {
+            let c = format!("{oe}.pt_last.{conv}");
+            self.put_folded(&c, &c, 64, 64, None, &format!("{oe}.pt_last.{bn}"))?;
+        }
+        for sa in ["sa1", "sa2"] {
+            let p = format!("{oe}.pt_last.{sa}");
+            let q = self.f32s(&format!("{p}.q_conv.weight"))?;
+            let k = self.f32s(&format!("{p}.k_conv.weight"))?;
+            if q != k {
+                return Err(ConvertError::Tensor {
+                    network: self.kind,
+                    msg: format!(
+                        "{p}: q_conv and k_conv differ; the architecture shares one matrix"
+                    ),
+                });
+            }
+            self.put(&format!("{p}.qk_conv.weight"), &[16, 64], q.to_vec());
+            let v = self.f32s(&format!("{p}.v_conv.weight"))?.to_vec();
+            self.put(&format!("{p}.v_conv.weight"), &[64, 64], v);
+            let vb = self.f32s(&format!("{p}.v_conv.bias"))?.to_vec();
+            self.put(&format!("{p}.v_conv.bias"), &[64], vb);
+            let t = format!("{p}.trans_conv");
+            let tb = format!("{t}.bias");
+            self.put_folded(&t, &t, 64, 64, Some(&tb), &format!("{p}.after_norm"))?;
+        }
+        let (wf, bf) = self.fold(
+            &format!("{oe}.conv_fuse.0.weight"),
+            256,
+            192,
             None,
-            &format!("{oe}.{g}.bn1"),
+            &format!("{oe}.conv_fuse.1"),
         )?;
+        self.put(&format!("{oe}.conv_fuse.weight"), &[256, 192], wf);
+        self.put(&format!("{oe}.conv_fuse.bias"), &[256], bf);
+        let l1 = format!("{oe}.linear1");
+        self.put_folded(&l1, &l1, 256, 256, None, &format!("{oe}.bn6"))
     }
-    put_folded(
-        &format!("{oe}.pt_last.conv1"),
-        &format!("{oe}.pt_last.conv1.weight"),
-        64,
-        64,
-        None,
-        &format!("{oe}.pt_last.bn1"),
-    )?;
-    put_folded(
-        &format!("{oe}.pt_last.conv2"),
-        &format!("{oe}.pt_last.conv2.weight"),
-        64,
-        64,
-        None,
-        &format!("{oe}.pt_last.bn2"),
-    )?;
-    for sa in ["sa1", "sa2"] {
-        let p = format!("{oe}.pt_last.{sa}");
-        let q = f32s(&format!("{p}.q_conv.weight"))?;
-        let k = f32s(&format!("{p}.k_conv.weight"))?;
-        if q != k {
-            return Err(ConvertError::Tensor {
-                network: kind,
-                msg: format!("{p}: q_conv and k_conv differ; the architecture shares one matrix"),
-            });
-        }
-        out.insert(
-            format!("{prefix}{p}.qk_conv.weight"),
-            (vec![16, 64], q.to_vec()),
-        );
-        out.insert(
-            format!("{prefix}{p}.v_conv.weight"),
-            (vec![64, 64], f32s(&format!("{p}.v_conv.weight"))?.to_vec()),
-        );
-        out.insert(
-            format!("{prefix}{p}.v_conv.bias"),
-            (vec![64], f32s(&format!("{p}.v_conv.bias"))?.to_vec()),
-        );
-        let (wf, bf) = fold(
-            &format!("{p}.trans_conv.weight"),
-            64,
-            64,
-            Some(&format!("{p}.trans_conv.bias")),
-            &format!("{p}.after_norm"),
-        )?;
-        out.insert(format!("{prefix}{p}.trans_conv.weight"), (vec![64, 64], wf));
-        out.insert(format!("{prefix}{p}.trans_conv.bias"), (vec![64], bf));
-    }
-    let mut put2 = |name: &str, shape: &[usize], data: Vec<f32>| {
-        out.insert(
-            format!("{prefix}{name}"),
-            (shape.iter().map(|&v| v as u32).collect(), data),
-        );
-    };
-    let (wf, bf) = fold(
-        &format!("{oe}.conv_fuse.0.weight"),
-        256,
-        192,
-        None,
-        &format!("{oe}.conv_fuse.1"),
-    )?;
-    put2(&format!("{oe}.conv_fuse.weight"), &[256, 192], wf);
-    put2(&format!("{oe}.conv_fuse.bias"), &[256], bf);
-    let (wf, bf) = fold(
-        &format!("{oe}.linear1.weight"),
-        256,
-        256,
-        None,
-        &format!("{oe}.bn6"),
-    )?;
-    put2(&format!("{oe}.linear1.weight"), &[256, 256], wf);
-    put2(&format!("{oe}.linear1.bias"), &[256], bf);
-    // Everything else passes through unchanged, minus what the runtime does not use.
-    let folded_or_dropped = |n: &str| -> bool {
-        n.starts_with("object_encoder.")
-            && n != "object_encoder.linear2.weight"
-            && n != "object_encoder.linear2.bias"
-            || n.ends_with(".num_batches_tracked")
-            || n.starts_with("struct_dist.linear2.")
-            || n.starts_with("obj_dist.linear2.")
-            || (kind == NetworkKind::Selection && n.starts_with("mlp.encode_position."))
-    };
-    for (name, shape, int) in &layout {
-        if *int || folded_or_dropped(name) {
-            continue;
-        }
-        put2(name, shape, f32s(name)?.to_vec());
-    }
-    Ok(NetworkSection {
-        config,
-        tensors: out,
-    })
 }
 
 #[cfg(test)]
