@@ -29,7 +29,7 @@ fn eval_n(name: &str, episodes: &str, extra: &[&str]) -> (i32, String, String, O
             "--episodes",
             episodes,
             "--seed",
-            "5",
+            "6",
             "--objects",
             "test",
             "--criteria",
@@ -125,7 +125,7 @@ fn choices_names_the_episodes_where_a_sample_is_carried_out() {
     let list = line.rsplit("--only ").next().unwrap_or_default().trim();
     assert!(
         line.starts_with("tower: ") && !list.is_empty(),
-        "seed 5's towers have episodes where a sample wins: {out}"
+        "seed 6's towers have episodes where a sample wins: {out}"
     );
     let listed: Vec<u64> = list
         .split(',')

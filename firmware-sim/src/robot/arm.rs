@@ -93,16 +93,23 @@ fn grip_z<'a>(
     }
 }
 
+/// Whether the finger pads of a grasp with the TCP at height `z` hold the object where its
+/// top-down cloud has the point `p`: the top there at least 2 mm above the fingertips (0.9 cm
+/// below the TCP, and no lower than 0.5 cm above the table). A knife's blade or a fork's
+/// neck and tines, 3-5 mm thick, pass under the pads: a grasp there closes on air.
+fn holdable(p: &[f32; 3], z: f32) -> bool {
+    p[2] >= z - 0.009 + 0.002
+}
+
 /// The grasp closing along the planar direction at angle `th`: centred on the cloud's
-/// extent across and along, the palm above the cloud's top.
+/// extent across and along, the palm above the cloud's top. Where fewer than a quarter of
+/// the points within 8 mm of that centre line are high enough to hold ([`holdable`]: a
+/// knife whose blade reaches past its middle), the grasp is centred along the object on the
+/// extent of the points the pads can hold instead (the knife's handle).
 fn grasp_across(pts: &[[f32; 3]], th: f64) -> Grasp {
     let (lo, hi) = extent(pts, th);
     let (lo_m, hi_m) = extent(pts, th + std::f64::consts::FRAC_PI_2);
     let width = (hi - lo) as f32;
-    // centre: middle of the extent across, middle of the extent along the major axis
-    let (cm, ca) = (0.5 * (lo + hi), 0.5 * (lo_m + hi_m));
-    let cx = cm * th.cos() - ca * th.sin();
-    let cy = cm * th.sin() + ca * th.cos();
     // palm 4.8 cm above the TCP, finger pads from 4.1 cm above it to 0.9 cm below it
     let z = grip_z(
         pts.iter(),
@@ -111,6 +118,28 @@ fn grasp_across(pts: &[[f32; 3]], th: f64) -> Grasp {
         lo as f32,
         hi as f32,
     );
+    // centre: middle of the extent across, middle of the extent along the major axis
+    let (cm, mut ca) = (0.5 * (lo + hi), 0.5 * (lo_m + hi_m));
+    let along = |p: &[f32; 3]| -(p[0] as f64) * th.sin() + p[1] as f64 * th.cos();
+    let (n, held) = pts
+        .iter()
+        .filter(|p| (along(p) - ca).abs() < 0.008)
+        .fold((0usize, 0usize), |a, p| {
+            (a.0 + 1, a.1 + holdable(p, z) as usize)
+        });
+    if 4 * held < n {
+        let (l, h) = pts
+            .iter()
+            .filter(|p| holdable(p, z))
+            .fold((f64::MAX, f64::MIN), |a, p| {
+                (a.0.min(along(p)), a.1.max(along(p)))
+            });
+        if l <= h {
+            ca = 0.5 * (l + h);
+        }
+    }
+    let cx = cm * th.cos() - ca * th.sin();
+    let cy = cm * th.sin() + ca * th.cos();
     // fingers close along the tool y axis = (sin yaw, -cos yaw): make it the closing direction
     let yaw = kin::wrap_grasp_yaw(th.cos().atan2(-th.sin())) as f32;
     Grasp {
@@ -274,7 +303,8 @@ pub(crate) fn footprint_clear(w: &World, i: usize, at: &Pose) -> bool {
 
 /// The grasp whose fingers close at tool yaw `yaw` on the line through (x, y): centred on
 /// the part of `own` between the pads (within 8 mm of the line), the palm above its top;
-/// `None` where fewer than 20 points lie there (the pads would miss the object).
+/// `None` where fewer than 20 points lie there, or fewer than 20 the pads can hold
+/// ([`holdable`]: a knife's blade), since the pads would miss the object.
 fn grasp_on_line(own: &[[f32; 3]], x: f32, y: f32, yaw: f32) -> Option<Grasp> {
     let (s, c) = yaw.sin_cos();
     let slice: Vec<&[f32; 3]> = own
@@ -291,6 +321,9 @@ fn grasp_on_line(own: &[[f32; 3]], x: f32, y: f32, yaw: f32) -> Option<Grasp> {
     // the closing direction is (s, -c); `t` above is measured from (x, y)
     let o = x * s - y * c;
     let z = grip_z(slice.iter().copied(), s, -c, o + lo, o + hi);
+    if slice.iter().filter(|p| holdable(p, z)).count() < 20 {
+        return None;
+    }
     let m = 0.5 * (lo + hi);
     Some(Grasp {
         x: x + m * s,
@@ -376,9 +409,25 @@ fn choose_grasp(
         }
     }
     // only where the wrist camera sees a flat top (a box's face, not a lying cylinder, which
-    // the angled pads roll and hold askew: traced on a marker and a pen)
+    // the angled pads roll and hold askew: traced on a marker and a pen), or, on an object
+    // under 3 cm with parts too low to hold, where the part the pads close on at the
+    // narrowest grasp is flat (the handle of a knife, fork or spoon)
     let top = own.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
-    let flat = own.iter().filter(|p| p[2] > top - 0.002).count() * 5 >= own.len() * 4;
+    let flat_top = |pts: &[&[f32; 3]]| {
+        let t = pts.iter().map(|p| p[2]).fold(f32::MIN, f32::max);
+        !pts.is_empty() && pts.iter().filter(|p| p[2] > t - 0.002).count() * 5 >= pts.len() * 4
+    };
+    let flat = flat_top(&own.iter().collect::<Vec<_>>())
+        || (top < 0.03 && own.iter().any(|p| !holdable(p, cands[0].z)) && {
+            let g = cands[0];
+            let (s, c) = g.yaw.sin_cos();
+            let held: Vec<&[f32; 3]> = own
+                .iter()
+                .filter(|p| ((p[0] - g.x) * c + (p[1] - g.y) * s).abs() < 0.008)
+                .filter(|p| holdable(p, g.z))
+                .collect();
+            held.len() >= 20 && flat_top(&held)
+        });
     if flat && scored.iter().all(|s| s.0 .0 > 0) {
         let max_w = 2.0 * kin::FINGER_MAX as f32 - 0.012;
         for g0 in &cands {
@@ -1269,6 +1318,50 @@ mod tests {
             assert!(
                 (p1.translation - p0.translation).length() < 0.005 && tilt_of(&p1) < 0.05,
                 "bottle {k} moved"
+            );
+        }
+    }
+
+    #[test]
+    fn fork_knife_and_spoon_are_held_by_their_handles_and_placed_the_right_way_round() {
+        use crate::task::objects::{make_in, DimBand};
+        let mut r = Rng::new(40);
+        for (k, class) in ["Fork", "Knife", "Spoon"].into_iter().enumerate() {
+            let band = [DimBand::Test, DimBand::Train, DimBand::Test][k];
+            let o = make_in(class, "blue", "metal", &mut r, band);
+            let mut w = World::new(&kin::Q_HOME);
+            let i = w.add_object(&o, pose_xyz_yaw(0.5, -0.15, 0.0, 0.3));
+            w.run(60);
+            let mut c = Controller::new(&w);
+            let g = grasp_from_cloud(&top_points(&w, i)).unwrap();
+            // turned by most of a half turn: the wrong way round would be 150 degrees off
+            let target = pose_xyz_yaw(0.45, 0.15, 0.0, -0.9);
+            let pp = PickPlace {
+                object: i,
+                grasp: g,
+                target,
+                safe_z: 0.25,
+            };
+            let (own, others) = wrist_view(&w, i, g.x, g.y);
+            let ch =
+                choose_grasp(&w, &pp, &own, &others, &wrist_view(&w, i, 0.45, 0.15).1).unwrap();
+            // the grasp's centre lies on the handle (part 0), not on the tines, blade or bowl
+            let l = w.object_pose(i).inverse() * Vector::new(ch.grasp.x, ch.grasp.y, 0.0);
+            let h = o.parts[0];
+            assert!(
+                (l.x - h.offset[0]).abs() < h.half_extents()[0] && l.y.abs() < 0.01,
+                "{class} held at {l:?}"
+            );
+            pick_and_place(&mut c, &mut w, &pp).unwrap();
+            w.run(120);
+            let p = w.object_pose(i);
+            let d = (p.translation - target.translation).length();
+            let dyaw = crate::sim::world::yaw_error(yaw_of(&p), yaw_of(&target), o.symmetry);
+            assert!(
+                d < 0.005 && dyaw < 0.05 && tilt_of(&p) < 0.05,
+                "{class} at {:?}, {d:.4} m and {dyaw:.3} rad off, tilt {}",
+                p.translation,
+                tilt_of(&p)
             );
         }
     }

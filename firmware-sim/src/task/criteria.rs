@@ -40,14 +40,18 @@ pub const TOWER_Z_TOL: f32 = 0.015;
 pub const DINNER_TOL: f32 = 0.03;
 
 /// Place of a table-setting member relative to the plate (structure frame, x forward), for a
-/// plate of footprint radius `rp`. Shared with the scene generator.
+/// plate of footprint radius `rp`: the fork on the left, the knife and then the spoon on the
+/// right, each along x (head forward) beside the plate, the cup (`_`) beyond the knife's
+/// tip. Shared with the scene generator (`scene::goal_layout`), whose footprint check keeps
+/// the members 8 mm apart: the knife-spoon gap is 1.1 cm or more for the widest blade and bowl,
+/// and the cup clears the longest knife's tip (11.35 cm ahead of its middle) by 2.5 mm.
 pub fn dinner_offset(class: &str, rp: f32) -> (f32, f32) {
     match class {
         "Plate" => (0.0, 0.0),
         "Fork" => (0.0, rp + 0.04),
         "Knife" => (0.0, -(rp + 0.04)),
         "Spoon" => (0.0, -(rp + 0.085)),
-        _ => (rp + 0.09, -(rp + 0.02)),
+        _ => (rp + 0.125, -(rp + 0.04)),
     }
 }
 

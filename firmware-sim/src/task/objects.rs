@@ -217,18 +217,9 @@ pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimB
                 1,
             )
         }
-        "Fork" | "Knife" | "Spoon" => {
-            let l = u(0.13, 0.16);
-            // flat enough not to roll: 2.6 cm wide, 1.8 cm tall handle
-            let mut p = vec![cuboid(l * 0.7, 0.026, 0.018, -l * 0.15, 0.0, 0.0)];
-            let head_w = match class {
-                "Fork" => 0.034,
-                "Spoon" => 0.038,
-                _ => 0.028,
-            };
-            p.push(cuboid(l * 0.3, head_w, 0.018, l * 0.35, 0.0, 0.0));
-            (p, false, 1)
-        }
+        "Fork" => (fork(&mut u), false, 1),
+        "Knife" => (knife(&mut u), false, 1),
+        "Spoon" => (spoon(&mut u), false, 1),
         "Glasses" => (
             vec![cuboid(u(0.11, 0.13), 0.04, u(0.025, 0.03), 0.0, 0.0, 0.0)],
             false,
@@ -363,6 +354,73 @@ pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimB
     ObjectSpec::from_parts(class, color, material, parts, flat, sym)
 }
 
+// Cutlery: dinner pieces lying flat, long axis along x, the head (tines, blade, bowl) at +x,
+// the origin in the middle of the length. Every piece is held by its handle, so the handles
+// are 0.9-1.4 cm thick and cover the middle of the length, where the hand closes by default:
+// the fingertips stop 0.5 cm above the table (`robot::arm`), so a 3-5 mm blade, neck or row
+// of tines cannot be held, which also keeps the three ends apart on camera. Each end differs
+// from the other by centimetres of width or millimetres of height, so none of them has a
+// half-turn symmetry (symmetry 1).
+
+/// A dinner fork, 17.3-19.7 cm: a handle, a narrow neck, and a head of four tines beyond a
+/// bridge, neck and head 4-5 mm thick.
+fn fork(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
+    let (lh, hw, hh) = (u(0.105, 0.115), u(0.016, 0.020), u(0.010, 0.013));
+    let (ln, nw) = (u(0.022, 0.028), u(0.008, 0.010));
+    let (lb, lt, fw, th) = (
+        u(0.008, 0.010),
+        u(0.038, 0.044),
+        u(0.024, 0.028),
+        u(0.004, 0.005),
+    );
+    let x0 = -(lh + ln + lb + lt) / 2.0;
+    let mut p = vec![
+        cuboid(lh, hw, hh, x0 + lh / 2.0, 0.0, 0.0),
+        cuboid(ln, nw, th, x0 + lh + ln / 2.0, 0.0, 0.0),
+        cuboid(lb, fw, th, x0 + lh + ln + lb / 2.0, 0.0, 0.0),
+    ];
+    // four tines, each 16% of the head's width, three gaps of 12% (3-3.4 mm) between them
+    let tw = 0.16 * fw;
+    let pitch = (fw - tw) / 3.0;
+    for k in 0..4 {
+        let y = -fw / 2.0 + tw / 2.0 + k as f32 * pitch;
+        p.push(cuboid(lt, tw, th, x0 + lh + ln + lb + lt / 2.0, y, 0.0));
+    }
+    p
+}
+
+/// A dinner knife, 20.5-22.7 cm: a handle 1.5-1.8 cm wide and 1.1-1.4 cm thick, and a
+/// blade 1.9-2.3 cm wide and 3-4 mm thick with a round tip.
+fn knife(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
+    let (lh, hw, hh) = (u(0.115, 0.125), u(0.015, 0.018), u(0.011, 0.014));
+    let (lb, bw, bt) = (u(0.090, 0.102), u(0.019, 0.023), u(0.003, 0.004));
+    let x0 = -(lh + lb) / 2.0;
+    let body = lb - bw / 2.0;
+    vec![
+        cuboid(lh, hw, hh, x0 + lh / 2.0, 0.0, 0.0),
+        cuboid(body, bw, bt, x0 + lh + body / 2.0, 0.0, 0.0),
+        cyl_at(bw / 2.0, bt, x0 + lh + body),
+    ]
+}
+
+/// A dinner spoon, 17.5-19.5 cm: a handle 0.9-1.1 cm thick and an oval bowl 6-6.8 cm long,
+/// 4-4.5 cm wide, rising 1.6-2 cm in its middle: one upright cylinder as wide as the bowl and
+/// one lower and narrower at either end. (The volume counts the cylinders' overlap twice:
+/// about a fifth of the bowl.)
+fn spoon(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
+    let (lh, hw, hh) = (u(0.115, 0.127), u(0.014, 0.018), u(0.009, 0.011));
+    let (lb, bw, bh) = (u(0.060, 0.068), u(0.040, 0.045), u(0.016, 0.020));
+    let x0 = -(lh + lb) / 2.0;
+    let xb = x0 + lh + lb / 2.0;
+    let (r0, r1) = (bw / 2.0, 0.7 * bw / 2.0);
+    vec![
+        cuboid(lh, hw, hh, x0 + lh / 2.0, 0.0, 0.0),
+        cyl_at(r0, bh, xb),
+        cyl_at(r1, 0.75 * bh, xb - (lb / 2.0 - r1)),
+        cyl_at(r1, 0.75 * bh, xb + (lb / 2.0 - r1)),
+    ]
+}
+
 fn cyl_at(r: f32, h: f32, x: f32) -> Part {
     Part::at(Shape::Cylinder { r, hh: h / 2.0 }, x, 0.0, h / 2.0)
 }
@@ -449,7 +507,7 @@ mod tests {
                 let band = [DimBand::Any, DimBand::Train, DimBand::Test][k % 3];
                 let o = make_in(c, "red", "metal", &mut r, band);
                 assert!(
-                    o.height > 0.015 && hv.bin(o.height as f64).is_some(),
+                    o.height > 0.009 && hv.bin(o.height as f64).is_some(),
                     "{c} height {}",
                     o.height
                 );
@@ -466,6 +524,125 @@ mod tests {
                         .all(|p| p.offset[2] - p.half_extents()[2] >= -1e-6),
                     "{c} below its support"
                 );
+            }
+        }
+    }
+
+    /// Top height and width across (y) of the parts of `o` over the planar point (x, ·).
+    fn profile(o: &ObjectSpec, x: f32) -> (f32, f32, usize) {
+        let over: Vec<&Part> = o
+            .parts
+            .iter()
+            .filter(|p| (x - p.offset[0]).abs() <= p.half_extents()[0])
+            .collect();
+        let top = over.iter().map(|p| p.top()).fold(0.0, f32::max);
+        let (lo, hi) = over.iter().fold((f32::MAX, f32::MIN), |a, p| {
+            let e = p.half_extents()[1];
+            (a.0.min(p.offset[1] - e), a.1.max(p.offset[1] + e))
+        });
+        (top, if over.is_empty() { 0.0 } else { hi - lo }, over.len())
+    }
+
+    #[test]
+    fn cutlery_is_dinner_sized_and_each_end_shows_its_direction() {
+        let mut r = Rng::new(40);
+        for (class, len) in [
+            ("Fork", (0.173, 0.197)),
+            ("Knife", (0.205, 0.227)),
+            ("Spoon", (0.175, 0.195)),
+        ] {
+            let (mut train_max, mut test_min) = (0.0f32, f32::MAX);
+            for k in 0..60 {
+                let band = [DimBand::Any, DimBand::Train, DimBand::Test][k % 3];
+                let o = make_in(class, "red", "metal", &mut r, band);
+                let [ex, ey] = o.planar_half_extents();
+                let l = 2.0 * ex;
+                assert!(
+                    (len.0 - 1e-5..=len.1 + 1e-5).contains(&l),
+                    "{class} {l} m long"
+                );
+                match band {
+                    DimBand::Train => train_max = train_max.max(l),
+                    DimBand::Test => test_min = test_min.min(l),
+                    DimBand::Any => {}
+                }
+                // the hand closes across the middle of the length: a handle the pads hold
+                let (mid_top, _, _) = profile(&o, 0.0);
+                assert!(mid_top >= 0.009, "{class}: {mid_top} m thick in the middle");
+                let (tail, tail_w, _) = profile(&o, -0.4 * l);
+                let (head, head_w, head_n) = profile(&o, 0.4 * l);
+                let (head_top, head_wide) = (0..=50).fold((0.0f32, 0.0f32), |a, j| {
+                    let (t, w, _) = profile(&o, (0.3 + 0.2 * j as f32 / 50.0) * l);
+                    (a.0.max(t), a.1.max(w))
+                });
+                match class {
+                    "Fork" => {
+                        // four separate tines, 3-5 mm thick, beyond a handle twice as thick
+                        assert_eq!(head_n, 4, "{class}: {:?}", o.parts);
+                        assert!(head <= 0.005 && tail >= 0.010, "{head} {tail}");
+                        let mut ys: Vec<f32> = o.parts[3..].iter().map(|p| p.offset[1]).collect();
+                        ys.sort_by(f32::total_cmp);
+                        let gap = ys[1] - ys[0] - 2.0 * o.parts[3].half_extents()[1];
+                        assert!(gap > 0.0028, "tines {gap} m apart");
+                        assert!(head_w > tail_w + 0.003, "{head_w} {tail_w}");
+                    }
+                    "Knife" => {
+                        // a thin, wide blade and a thick, narrow handle
+                        assert!(tail - head >= 0.0065, "{head} {tail}");
+                        assert!(head_w > tail_w + 0.0009, "{head_w} {tail_w}");
+                    }
+                    _ => {
+                        // the bowl rises above the handle and is more than twice as wide
+                        assert!(head_top >= tail + 0.0045, "{head_top} {tail}");
+                        assert!(head_wide > 2.0 * tail_w, "{head_wide} {tail_w}");
+                    }
+                }
+                // turned by half a turn it would look different: no two-fold symmetry
+                assert!(
+                    (head - tail).abs() >= 0.004 || (head_w - tail_w).abs() >= 0.004,
+                    "{class} ends alike"
+                );
+                assert_eq!(o.symmetry, 1);
+                assert!(!o.flat_top && !stackable(class));
+                assert!(2.0 * ey <= 0.046, "{class} {ey}");
+            }
+            // novel cutlery is longer than any drawn for training
+            assert!(
+                train_max <= test_min + 1e-6,
+                "{class}: {train_max} {test_min}"
+            );
+        }
+    }
+
+    #[test]
+    fn cutlery_dropped_turning_and_tilted_lies_still_and_flat() {
+        use crate::kin;
+        use crate::sim::world::{tilt_of, World, DT};
+        use rapier3d::math::{Pose, Rotation, Vector};
+        let mut r = Rng::new(41);
+        for class in ["Fork", "Knife", "Spoon"] {
+            for (k, band) in [DimBand::Train, DimBand::Test].into_iter().enumerate() {
+                let o = make_in(class, "red", ["metal", "plastic"][k], &mut r, band);
+                let mut w = World::new(&kin::Q_HOME);
+                // released 3 cm up as from the gripper, a few degrees off and turning
+                let p = Pose::from_parts(
+                    Vector::new(0.5, 0.1, 0.03),
+                    Rotation::from_rotation_x(0.05) * Rotation::from_rotation_y(-0.04),
+                );
+                let i = w.add_object(&o, p);
+                w.set_object_angvel(i, Vector::new(0.5, 0.5, 1.5));
+                w.run((2.0 / DT) as usize);
+                let q = w.object_pose(i);
+                let (v, av) = w.object_speed(i);
+                assert!(
+                    tilt_of(&q) < 0.02 && v < 0.005 && av < 0.05,
+                    "{class} {band:?}: tilt {} speed {v} {av}",
+                    tilt_of(&q)
+                );
+                assert!(q.translation.z.abs() < 0.002, "{class} {:?}", q.translation);
+                // and put down at rest where it is, it stays there
+                let at = crate::sim::world::pose_xyz_yaw(0.5, -0.1, 0.0, 0.7);
+                crate::task::scene::settle(&[&o], &[at], 0.8).unwrap();
             }
         }
     }

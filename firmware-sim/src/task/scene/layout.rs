@@ -105,13 +105,7 @@ pub(crate) fn goal_layout(
                 .ok_or(Reject("table setting without a plate"))?
                 .footprint_radius();
             for o in objs {
-                let (lx, ly) = match o.class.as_str() {
-                    "Plate" => (0.0, 0.0),
-                    "Fork" => (0.0, rp + 0.04),
-                    "Knife" => (0.0, -(rp + 0.04)),
-                    "Spoon" => (0.0, -(rp + 0.085)),
-                    _ => (rp + 0.09, -(rp + 0.02)),
-                };
+                let (lx, ly) = crate::task::criteria::dinner_offset(&o.class, rp);
                 let (x, y) = frame(cx, cy, lx, ly);
                 poses.push(pose_xyz_yaw(x, y, 0.0, rot));
             }
