@@ -977,6 +977,13 @@ fn pick_and_place_inner(
     } else {
         g.yaw
     };
+    debug!(
+        "pick and place of object {} ({}) at {:?} tilt {:.3}",
+        pp.object,
+        w.objects[pp.object].spec.class,
+        w.object_pose(pp.object).translation,
+        crate::sim::world::tilt_of(&w.object_pose(pp.object))
+    );
     c.open(w);
     let mut above = pp.safe_z.max(g.z + 0.12);
     c.move_linear(w, g.x, g.y, above, approach_yaw, TRANSIT_SPEED)?;
@@ -1050,11 +1057,13 @@ fn pick_and_place_inner(
     if log::log_enabled!(log::Level::Debug) {
         // a hand short of its set point is resting on something: the arm's contacts say what
         debug!(
-            "before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); arm contacts {:?}",
+            "before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); object at {:?} tilt {:.3}; arm contacts {:?}",
             w.tcp_pose().translation,
             g.x,
             g.y,
             g.z,
+            w.object_pose(pp.object).translation,
+            crate::sim::world::tilt_of(&w.object_pose(pp.object)),
             w.arm_contacts()
         );
     }

@@ -43,8 +43,9 @@ pub const DINNER_TOL: f32 = 0.03;
 /// plate of footprint radius `rp`: the fork on the left, the knife and then the spoon on the
 /// right, each along x (head forward) beside the plate, the cup (`_`) beyond the knife's
 /// tip. Shared with the scene generator (`scene::goal_layout`), whose footprint check keeps
-/// the members 8 mm apart: the knife-spoon gap is 1.1 cm or more for the widest blade and bowl,
-/// and the cup clears the longest knife's tip (11.35 cm ahead of its middle) by 2.5 mm.
+/// the members 8 mm apart: the knife-spoon gap is 1.0 cm or more for the widest blade and bowl,
+/// and the cup's nearest edge is 1.05 cm or more beyond the longest knife's tip (11.35 cm ahead
+/// of its middle).
 pub fn dinner_offset(class: &str, rp: f32) -> (f32, f32) {
     match class {
         "Plate" => (0.0, 0.0),

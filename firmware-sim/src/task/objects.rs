@@ -356,7 +356,7 @@ pub fn make_in(class: &str, color: &str, material: &str, r: &mut Rng, band: DimB
 
 // Cutlery: dinner pieces lying flat, long axis along x, the head (tines, blade, bowl) at +x,
 // the origin in the middle of the length. Every piece is held by its handle, so the handles
-// are 0.9-1.4 cm thick and cover the middle of the length, where the hand closes by default:
+// are 0.9-1.7 cm thick and cover the middle of the length, where the hand closes by default:
 // the fingertips stop 0.5 cm above the table (`robot::arm`), so a 3-5 mm blade, neck or row
 // of tines cannot be held, which also keeps the three ends apart on camera. Each end differs
 // from the other by centimetres of width or millimetres of height, so none of them has a
@@ -389,11 +389,13 @@ fn fork(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
     p
 }
 
-/// A dinner knife, 20.5-22.7 cm: a handle 1.5-1.8 cm wide and 1.1-1.4 cm thick, and a
-/// blade 1.9-2.3 cm wide and 3-4 mm thick with a round tip.
+/// A dinner knife, 20.5-22.7 cm: a handle 1.5-1.8 cm wide and 1.4-1.7 cm thick, and a
+/// blade 2.1-2.5 cm wide and 3-4 mm thick with a round tip. The handle is the thickest of the
+/// three: squeezed by pads that reach only its upper part, a thinner one on a blade barely
+/// wider rolled onto its edge (the fork's tines and the spoon's bowl keep those flat).
 fn knife(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
-    let (lh, hw, hh) = (u(0.115, 0.125), u(0.015, 0.018), u(0.011, 0.014));
-    let (lb, bw, bt) = (u(0.090, 0.102), u(0.019, 0.023), u(0.003, 0.004));
+    let (lh, hw, hh) = (u(0.115, 0.125), u(0.015, 0.018), u(0.014, 0.017));
+    let (lb, bw, bt) = (u(0.090, 0.102), u(0.021, 0.025), u(0.003, 0.004));
     let x0 = -(lh + lb) / 2.0;
     let body = lb - bw / 2.0;
     vec![
