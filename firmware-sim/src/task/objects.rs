@@ -407,8 +407,8 @@ fn knife(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
 
 /// A dinner spoon, 17.5-19.5 cm: a handle 0.9-1.1 cm thick and an oval bowl 6-6.8 cm long,
 /// 4-4.5 cm wide, rising 1.6-2 cm in its middle: one upright cylinder as wide as the bowl and
-/// one lower and narrower at either end. (The volume counts the cylinders' overlap twice:
-/// about a fifth of the bowl.)
+/// one lower and narrower at either end. (The volume counts the cylinders' overlaps twice:
+/// the bowl counts about a third more than it holds, still in the lowest volume bin.)
 fn spoon(u: &mut impl FnMut(f32, f32) -> f32) -> Vec<Part> {
     let (lh, hw, hh) = (u(0.115, 0.127), u(0.014, 0.018), u(0.009, 0.011));
     let (lb, bw, bh) = (u(0.060, 0.068), u(0.040, 0.045), u(0.016, 0.020));
