@@ -60,7 +60,7 @@ def cli_plan(cli, scene, args, model):
         # other point counts: both sides resample with the same seeded stream
         (8, 300, ["--shape", "tower", "--select", "height:less", "--anchor", "color:red", "--seed", "4"],
          dict(shape="tower", select="height:less", anchor=["color:red"], seed=4)),
-        (8, 700, ["--instruction", "line up the red objects on the right"], dict(instruction="line up the red objects on the right")),
+        (9, 700, ["--instruction", "line up the red objects on the right"], dict(instruction="line up the red objects on the right")),
     ],
 )
 def test_exported_scene_plans_as_the_command_does(cli, tmp_path, repo, model, seed, num_pts, args, python):
