@@ -983,8 +983,11 @@ impl<T: Transport> Planner for LinkPlanner<T> {
         obs: &Observation,
         placed: &[(usize, Pose)],
     ) -> Option<Result<Plan, PlanError>> {
-        let cl = self.closed_loop.as_ref()?;
-        Some(self.replan_with(cl.clone(), obs, placed))
+        // taken for the call and put back: the plan's state serves every replan of it
+        let cl = self.closed_loop.take()?;
+        let r = self.replan_with(&cl, obs, placed);
+        self.closed_loop = Some(cl);
+        Some(r)
     }
 }
 
@@ -1071,7 +1074,7 @@ impl<T: Transport> LinkPlanner<T> {
     /// `t_k = R_s^T (M c_k - t_s)`, so that `T_s (R_k (p - c_k) + t_k) = M p`.
     fn replan_with(
         &mut self,
-        cl: ClosedLoop,
+        cl: &ClosedLoop,
         obs: &Observation,
         placed: &[(usize, Pose)],
     ) -> Result<Plan, PlanError> {
@@ -1111,9 +1114,7 @@ impl<T: Transport> LinkPlanner<T> {
             placed: poses,
             objects: wire_objects(clouds),
         };
-        let plan = self.exchange(seq, &msg);
-        self.closed_loop = Some(cl);
-        let mut plan = plan?;
+        let mut plan = self.exchange(seq, &msg)?;
         plan.selection = query;
         Ok(plan)
     }
