@@ -91,4 +91,4 @@ for pair in "in_process in_process_faults" "in_process_one qemu_faults"; do
     fi
     jq -c '.episodes[] | {link, failures}' "$out/$2.json"
 done
-echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's (deterministic and best of 4); episodes under link faults equal their fault-free runs"
+echo "cortex-m: digests equal x86-64's; HIL episode JSON equals the in-process run's (deterministic, best of 4 and closed loop); episodes under link faults equal their fault-free runs"

@@ -46,38 +46,65 @@ pub const REACH: f32 = 0.855;
 /// Heights a command's target may have above the table (m).
 pub const TARGET_Z: (f32, f32) = (-0.05, 0.5);
 
+/// Why the host refuses one command of a plan before the arm moves ([`check_move`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum BadMove {
+    UnknownObject { object: usize, objects: usize },
+    NonFinite,
+    NonFiniteTarget,
+    OffTable { x: f32, y: f32 },
+    Height(f32),
+    OutOfReach { x: f32, y: f32 },
+}
+
+impl std::fmt::Display for BadMove {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            BadMove::UnknownObject { object, objects } => {
+                write!(f, "unknown object {object} (the scene has {objects})")
+            }
+            BadMove::NonFinite => f.write_str("non-finite numbers"),
+            BadMove::NonFiniteTarget => f.write_str("a non-finite target"),
+            BadMove::OffTable { x, y } => write!(f, "target ({x:.3}, {y:.3}) outside the table"),
+            BadMove::Height(z) => write!(f, "target height {z:.3} m outside {TARGET_Z:?}"),
+            BadMove::OutOfReach { x, y } => write!(
+                f,
+                "target ({x:.3}, {y:.3}) beyond the arm's reach ({REACH} m)"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for BadMove {}
+
 /// Checks one command of a plan before the arm moves: a known object, finite numbers, a
 /// target over the table, at a sane height and within reach. `observed`: every object's pose
 /// when the plan's observation was taken (relative motions apply to it).
 pub fn check_move(
     mv: &crate::firmware::planner::Move,
     observed: &[rapier3d::math::Pose],
-) -> Result<(), String> {
+) -> Result<(), BadMove> {
     let Some(at) = observed.get(mv.object) else {
-        return Err(format!(
-            "unknown object {} (the scene has {})",
-            mv.object,
-            observed.len()
-        ));
+        return Err(BadMove::UnknownObject {
+            object: mv.object,
+            objects: observed.len(),
+        });
     };
     if !mv.is_finite() {
-        return Err("non-finite numbers".into());
+        return Err(BadMove::NonFinite);
     }
     let t = mv.target(at).translation;
     if ![t.x, t.y, t.z].iter().all(|v| v.is_finite()) {
-        return Err("a non-finite target".into());
+        return Err(BadMove::NonFiniteTarget);
     }
     if !over_table(t.x, t.y) {
-        return Err(format!("target ({:.3}, {:.3}) outside the table", t.x, t.y));
+        return Err(BadMove::OffTable { x: t.x, y: t.y });
     }
     if !(TARGET_Z.0..=TARGET_Z.1).contains(&t.z) {
-        return Err(format!("target height {:.3} m outside {:?}", t.z, TARGET_Z));
+        return Err(BadMove::Height(t.z));
     }
     if t.x.hypot(t.y) > REACH {
-        return Err(format!(
-            "target ({:.3}, {:.3}) beyond the arm's reach ({REACH} m)",
-            t.x, t.y
-        ));
+        return Err(BadMove::OutOfReach { x: t.x, y: t.y });
     }
     Ok(())
 }
@@ -413,7 +440,7 @@ pub fn run_scenario(
             check_move(mv, &observed).err().map(|reason| Refusal {
                 command: k,
                 object: mv.object,
-                reason,
+                reason: reason.to_string(),
             })
         })
         .collect();

@@ -835,36 +835,7 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
             );
             return ExitCode::from(2);
         }
-        for &kind in &kinds {
-            let switched: Vec<String> = chosen
-                .iter()
-                .filter(|&&k| {
-                    match firmware_sim::eval::plan_choice(
-                        kind,
-                        episode_seed(seed, k),
-                        &cfg,
-                        vocab,
-                        &mut *mk,
-                    ) {
-                        Ok(choice) => choice.is_some_and(|c| c != 0),
-                        // listed, so that it is run: a failed plan is not the
-                        // deterministic run's episode
-                        Err(e) => {
-                            eprintln!("{} episode {k}: planner: {e}", kind.name());
-                            true
-                        }
-                    }
-                })
-                .map(|k| k.to_string())
-                .collect();
-            println!(
-                "{}: {} of {} episodes chose a sample: --only {}",
-                kind.name(),
-                switched.len(),
-                chosen.len(),
-                switched.join(",")
-            );
-        }
+        list_choices(&kinds, &chosen, seed, &cfg, vocab, &mut mk);
         return ExitCode::SUCCESS;
     }
     // every episode of the run in order, then this shard's slice of them
@@ -882,66 +853,20 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
     } else {
         jobs
     };
-    let bar = ProgressBar::new(slice.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
-        )
-        .unwrap(),
-    );
-    let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
-        let (kind, k) = items[slice.start + i];
-        let r = match (&parsed, &instruction) {
-            (Some(p), Some(text)) => {
-                let b = firmware_sim::task::instructed_scene::build(
-                    p,
-                    text,
-                    episode_seed(seed, k),
-                    vocab,
-                    cfg.original_comparators,
-                    cfg.band,
-                )
-                .map_err(|e| format!("episode {k}: {e}"))?;
-                run_scenario(
-                    &b.scenario,
-                    std::time::Instant::now(),
-                    &cfg,
-                    vocab,
-                    &mut **mk,
-                    None,
-                )
-            }
-            _ => run_episode(kind, episode_seed(seed, k), &cfg, vocab, &mut **mk, None),
-        };
-        bar.set_message(format!(
-            "{} {}",
-            kind.name(),
-            if r.success { "ok" } else { "fail" }
-        ));
-        bar.inc(1);
-        Ok(r)
+    let run = EpisodeRun {
+        items: &items[slice.clone()],
+        instructed: parsed.as_ref().zip(instruction.as_deref()),
+        seed,
+        cfg: &cfg,
+        vocab,
     };
-    let ran = if jobs == 1 {
-        (0..slice.len()).map(|i| episode(&mut mk, i)).collect()
-    } else {
-        drop(mk);
-        firmware_sim::campaign::run_ordered(
-            jobs,
-            slice.len(),
-            || make_planner(planner, &fw).map(|m| m.0),
-            episode,
-        )
-        .map_err(|e| e.to_string())
-    };
-    let results: Vec<EpisodeResult> = match ran {
+    let results = match run.run(jobs, mk, || make_planner(planner, &fw).map(|m| m.0)) {
         Ok(r) => r,
         Err(e) => {
-            bar.finish_and_clear();
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
-    bar.finish();
     let kinds: Vec<StructureKind> = if parsed.is_some() {
         results
             .first()
@@ -951,7 +876,174 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
     } else {
         kinds
     };
-    for &kind in &kinds {
+    print_eval_table(&kinds, &results);
+    let header = eval_header(planner, &fw, instruction.as_deref(), seed, &cfg);
+    // an instructed run's one structure is its episodes' (None: found from them)
+    let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+    let structures = parsed.is_none().then_some(names.as_slice());
+    let episodes_json: Vec<serde_json::Value> = results
+        .iter()
+        .map(|r| serde_json::to_value(r).expect("json"))
+        .collect();
+    let total_ok = results.iter().filter(|r| r.success).count();
+    let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
+    if let Some(s) = shard {
+        summary[firmware_sim::campaign::SHARD_KEY] =
+            firmware_sim::campaign::shard_record(s, structures, items.len());
+        println!(
+            "shard {s}: episodes {}..{} of the run's {}",
+            slice.start,
+            slice.end,
+            items.len()
+        );
+    }
+    println!(
+        "overall: {total_ok}/{} ({:.1}%)",
+        results.len(),
+        100.0 * summary["success_rate"].as_f64().unwrap_or(0.0)
+    );
+    if let Some(p) = json {
+        if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
+            eprintln!("cannot write {}: {e}", p.display());
+            return ExitCode::FAILURE;
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// `eval --choices`: per structure, the episodes whose best-of plan chose a sample over the
+/// deterministic candidate, as an `--only` list.
+fn list_choices(
+    kinds: &[StructureKind],
+    chosen: &[u64],
+    seed: u64,
+    cfg: &Config,
+    vocab: &Vocab,
+    mk: &mut PlannerFactory,
+) {
+    for &kind in kinds {
+        let switched: Vec<String> = chosen
+            .iter()
+            .filter(|&&k| {
+                match firmware_sim::eval::plan_choice(
+                    kind,
+                    episode_seed(seed, k),
+                    cfg,
+                    vocab,
+                    &mut **mk,
+                ) {
+                    Ok(choice) => choice.is_some_and(|c| c != 0),
+                    // listed, so that it is run: a failed plan is not the
+                    // deterministic run's episode
+                    Err(e) => {
+                        eprintln!("{} episode {k}: planner: {e}", kind.name());
+                        true
+                    }
+                }
+            })
+            .map(|k| k.to_string())
+            .collect();
+        println!(
+            "{}: {} of {} episodes chose a sample: --only {}",
+            kind.name(),
+            switched.len(),
+            chosen.len(),
+            switched.join(",")
+        );
+    }
+}
+
+/// The episodes an `eval` runs (this shard's slice), and what each is built from.
+struct EpisodeRun<'a> {
+    items: &'a [(StructureKind, u64)],
+    /// `--instruction`: every episode a scene built for it.
+    instructed: Option<(
+        &'a structformer_runtime::language::ParsedInstruction,
+        &'a str,
+    )>,
+    seed: u64,
+    cfg: &'a Config,
+    vocab: &'a Vocab,
+}
+
+impl EpisodeRun<'_> {
+    /// Every episode in order, on `jobs` threads (each with its own planner from `factory`;
+    /// one thread keeps `mk`), under a progress bar.
+    fn run(
+        &self,
+        jobs: usize,
+        mut mk: PlannerFactory,
+        factory: impl Fn() -> Result<PlannerFactory, String> + Sync,
+    ) -> Result<Vec<EpisodeResult>, String> {
+        let bar = ProgressBar::new(self.items.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
+            )
+            .unwrap(),
+        );
+        let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
+            let (kind, k) = self.items[i];
+            let r = self.one(kind, k, mk)?;
+            bar.set_message(format!(
+                "{} {}",
+                kind.name(),
+                if r.success { "ok" } else { "fail" }
+            ));
+            bar.inc(1);
+            Ok(r)
+        };
+        let ran = if jobs == 1 {
+            (0..self.items.len()).map(|i| episode(&mut mk, i)).collect()
+        } else {
+            drop(mk);
+            firmware_sim::campaign::run_ordered(jobs, self.items.len(), factory, episode)
+                .map_err(|e| e.to_string())
+        };
+        match &ran {
+            Ok(_) => bar.finish(),
+            Err(_) => bar.finish_and_clear(),
+        }
+        ran
+    }
+
+    /// Episode `k` of structure `kind` (or of the instruction).
+    fn one(
+        &self,
+        kind: StructureKind,
+        k: u64,
+        mk: &mut PlannerFactory,
+    ) -> Result<EpisodeResult, String> {
+        let seed = episode_seed(self.seed, k);
+        Ok(match self.instructed {
+            Some((p, text)) => {
+                let b = firmware_sim::task::instructed_scene::build(
+                    p,
+                    text,
+                    seed,
+                    self.vocab,
+                    self.cfg.original_comparators,
+                    self.cfg.band,
+                )
+                .map_err(|e| format!("episode {k}: {e}"))?;
+                run_scenario(
+                    &b.scenario,
+                    std::time::Instant::now(),
+                    self.cfg,
+                    self.vocab,
+                    &mut **mk,
+                    None,
+                )
+            }
+            None => run_episode(kind, seed, self.cfg, self.vocab, &mut **mk, None),
+        })
+    }
+}
+
+/// One line per structure: successes and what each criterion counted, the mean plan time and,
+/// closed loop, the replans.
+fn print_eval_table(kinds: &[StructureKind], results: &[EpisodeResult]) {
+    for &kind in kinds {
         let rs: Vec<&EpisodeResult> = results
             .iter()
             .filter(|r| r.structure == kind.name())
@@ -982,10 +1074,19 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
             );
         }
     }
-    let total_ok = results.iter().filter(|r| r.success).count();
+}
+
+/// The eval JSON's header: how the run was planned and judged.
+fn eval_header(
+    planner: PlannerArg,
+    fw: &ModelArgs,
+    instruction: Option<&str>,
+    seed: u64,
+    cfg: &Config,
+) -> serde_json::Map<String, serde_json::Value> {
     let header = json!({
         "planner": match planner { PlannerArg::Oracle => "oracle", PlannerArg::Model => "model" },
-        "planning": (planner == PlannerArg::Model).then(|| match planning_of(&fw) {
+        "planning": (planner == PlannerArg::Model).then(|| match planning_of(fw) {
             Planning::Best { seed, samples } => format!("best of {samples}, seed {seed}"),
             Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
             Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
@@ -997,37 +1098,7 @@ fn eval(args: EvalArgs, vocab: &Vocab) -> ExitCode {
         "num_pts": cfg.num_pts,
         "closed_loop": cfg.closed_loop,
     });
-    let header = header.as_object().cloned().unwrap_or_default();
-    // an instructed run's one structure is its episodes' (None: found from them)
-    let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
-    let structures = parsed.is_none().then_some(names.as_slice());
-    let episodes_json: Vec<serde_json::Value> = results
-        .iter()
-        .map(|r| serde_json::to_value(r).expect("json"))
-        .collect();
-    let mut summary = firmware_sim::campaign::summary(&header, structures, episodes_json);
-    if let Some(s) = shard {
-        summary[firmware_sim::campaign::SHARD_KEY] =
-            firmware_sim::campaign::shard_record(s, structures, items.len());
-        println!(
-            "shard {s}: episodes {}..{} of the run's {}",
-            slice.start,
-            slice.end,
-            items.len()
-        );
-    }
-    println!(
-        "overall: {total_ok}/{} ({:.1}%)",
-        results.len(),
-        100.0 * summary["success_rate"].as_f64().unwrap_or(0.0)
-    );
-    if let Some(p) = json {
-        if let Err(e) = std::fs::write(&p, serde_json::to_string_pretty(&summary).expect("json")) {
-            eprintln!("cannot write {}: {e}", p.display());
-            return ExitCode::FAILURE;
-        }
-    }
-    ExitCode::SUCCESS
+    header.as_object().cloned().unwrap_or_default()
 }
 
 /// `merge`: the shards of a data set (--out) or of an evaluation (--json) joined.

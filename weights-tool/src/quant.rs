@@ -20,6 +20,25 @@ use structformer_runtime::weights::TensorRole;
 
 use crate::sfw_writer::NetworkSection;
 
+/// Why a tensor cannot be stored under a scheme.
+#[derive(Debug, thiserror::Error)]
+pub enum QuantError {
+    #[error("weight {0} is outside the f16 range")]
+    OutsideF16(f32),
+    #[error("int8: {len} values do not split into rows of {cols} / blocks of {block}")]
+    Shape {
+        len: usize,
+        cols: usize,
+        block: usize,
+    },
+    #[error("int8: non-finite weight {0}")]
+    NonFinite(f32),
+    #[error("{0} missing")]
+    Missing(String),
+    #[error("{0}")]
+    Layout(String),
+}
+
 /// Weight type of a converted file.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum Quant {
@@ -62,12 +81,12 @@ pub enum Scheme {
 }
 
 /// f32 -> f16 bit patterns (round to nearest even).
-pub fn f16_bits(data: &[f32]) -> Result<Vec<u16>, String> {
+pub fn f16_bits(data: &[f32]) -> Result<Vec<u16>, QuantError> {
     data.iter()
         .map(|&v| {
             let h = half::f16::from_f32(v);
             if v.is_finite() && !h.is_finite() {
-                Err(format!("weight {v} is outside the f16 range"))
+                Err(QuantError::OutsideF16(v))
             } else {
                 Ok(h.to_bits())
             }
@@ -77,15 +96,20 @@ pub fn f16_bits(data: &[f32]) -> Result<Vec<u16>, String> {
 
 /// Symmetric int8 with one scale per `block` elements (`block` divides `cols`; `block ==
 /// cols` is per row). Returns `(q, scales)`, scales in row-major block order.
-pub fn int8_blocks(data: &[f32], cols: usize, block: usize) -> Result<(Vec<i8>, Vec<f32>), String> {
+pub fn int8_blocks(
+    data: &[f32],
+    cols: usize,
+    block: usize,
+) -> Result<(Vec<i8>, Vec<f32>), QuantError> {
     if cols == 0 || block == 0 || !cols.is_multiple_of(block) || !data.len().is_multiple_of(cols) {
-        return Err(format!(
-            "int8: {} values do not split into rows of {cols} / blocks of {block}",
-            data.len()
-        ));
+        return Err(QuantError::Shape {
+            len: data.len(),
+            cols,
+            block,
+        });
     }
     if let Some(v) = data.iter().find(|v| !v.is_finite()) {
-        return Err(format!("int8: non-finite weight {v}"));
+        return Err(QuantError::NonFinite(*v));
     }
     let mut q = Vec::with_capacity(data.len());
     let mut scales = Vec::with_capacity(data.len() / block);
@@ -106,7 +130,7 @@ pub fn int8_blocks(data: &[f32], cols: usize, block: usize) -> Result<(Vec<i8>, 
 }
 
 /// [`int8_blocks`] with one scale per row.
-pub fn int8_rows(data: &[f32], cols: usize) -> Result<(Vec<i8>, Vec<f32>), String> {
+pub fn int8_rows(data: &[f32], cols: usize) -> Result<(Vec<i8>, Vec<f32>), QuantError> {
     int8_blocks(data, cols, cols)
 }
 
@@ -120,7 +144,11 @@ pub fn dequant_int8(q: &[i8], scales: &[f32], block: usize) -> Vec<f32> {
 
 /// One `[rows][cols]` matrix quantised under `scheme` and dequantised again (as the runtime
 /// sees it).
-pub fn fake_quant_tensor(data: &[f32], cols: usize, scheme: Scheme) -> Result<Vec<f32>, String> {
+pub fn fake_quant_tensor(
+    data: &[f32],
+    cols: usize,
+    scheme: Scheme,
+) -> Result<Vec<f32>, QuantError> {
     Ok(match scheme {
         Scheme::F16 => f16_bits(data)?
             .into_iter()
@@ -141,7 +169,7 @@ pub fn fake_quant_tensor(data: &[f32], cols: usize, scheme: Scheme) -> Result<Ve
 
 /// Replaces every tensor of `sections` by its dequantised value as a `quant` file stores it
 /// (an f32 file the runtime must run to the same bits as the `quant` file).
-pub fn fake_quantize(sections: &mut [NetworkSection], quant: Quant) -> Result<(), String> {
+pub fn fake_quantize(sections: &mut [NetworkSection], quant: Quant) -> Result<(), QuantError> {
     fake_quantize_with(sections, &|name, role| match storage(quant, role, name) {
         Quant::F32 => None,
         Quant::F16 => Some(Scheme::F16),
@@ -153,7 +181,7 @@ pub fn fake_quantize(sections: &mut [NetworkSection], quant: Quant) -> Result<()
 pub fn fake_quantize_with(
     sections: &mut [NetworkSection],
     pick: &dyn Fn(&str, TensorRole) -> Option<Scheme>,
-) -> Result<(), String> {
+) -> Result<(), QuantError> {
     for sec in sections.iter_mut() {
         let mut todo = Vec::new();
         for_each_tensor_role(&sec.config, &mut |name, shape, role| {
@@ -166,12 +194,12 @@ pub fn fake_quantize_with(
             }
             Ok(())
         })
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| QuantError::Layout(e.to_string()))?;
         for (name, cols, scheme) in todo {
             let (_, data) = sec
                 .tensors
                 .get_mut(&name)
-                .ok_or_else(|| format!("{name} missing"))?;
+                .ok_or_else(|| QuantError::Missing(name.clone()))?;
             *data = fake_quant_tensor(data, cols, scheme)?;
         }
     }

@@ -100,7 +100,7 @@ fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
         Quant::F16 => Payload {
             kind,
             data: f16_bits(p.data)
-                .map_err(err)?
+                .map_err(|e| err(e.to_string()))?
                 .iter()
                 .flat_map(|h| h.to_le_bytes())
                 .collect(),
@@ -108,7 +108,7 @@ fn encode_tensor(p: &Planned<'_>, quant: Quant) -> Result<Payload, WriteError> {
         },
         Quant::Int8 => {
             let cols = p.shape.get(1).copied().unwrap_or(1) as usize;
-            let (q, s) = int8_rows(p.data, cols).map_err(err)?;
+            let (q, s) = int8_rows(p.data, cols).map_err(|e| err(e.to_string()))?;
             if let Some(big) = s.iter().find(|v| **v > MAX_INT8_SCALE) {
                 return Err(err(format!(
                     "int8 row scale {big} exceeds the runtime's limit {MAX_INT8_SCALE} (weights beyond the f16 range)"
