@@ -345,7 +345,8 @@ mod tests {
         json!({ "structure": structure, "success": success, "selection_correct": true, "structure_built": success,
                 "goals_reached": success, "physically_valid": true, "distractors_moved": 1, "sim_time_s": 0.1 + wall,
                 "wall_time_s": wall, "plan_time_s": wall / 3.0,
-                "failures": if success { vec![] } else { vec!["instruction: not a line (2.1 cm off)".to_string()] } })
+                "failures": if success { vec![] } else { vec!["instruction: not a line (2.1 cm \
+                    off)".to_string()] } })
     }
 
     #[test]

@@ -831,7 +831,13 @@ fn verdict(s: &Scenario, vocab: &Vocab, w: &World) -> Verdict {
         } && yaw_err < YAW_TOL
             && tilt < TILT_TOL;
         if !ok {
-            goal_failures.push(format!("query object {k} ({}) off goal: pos {pos_err:.3} m, z {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg", spec.class, yaw_err.to_degrees(), tilt.to_degrees()));
+            goal_failures.push(format!(
+                "query object {k} ({}) off goal: pos {pos_err:.3} m, z \
+                {z_err:.3} m, yaw {:.1} deg, tilt {:.1} deg",
+                spec.class,
+                yaw_err.to_degrees(),
+                tilt.to_degrees()
+            ));
         }
         objects.push(ObjectResult {
             object: i,

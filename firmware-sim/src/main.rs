@@ -116,9 +116,10 @@ enum Cmd {
     /// "anchor": {"class", "color", "material"}}, each a vocabulary token ("shape:circle",
     /// "height:greater", "material:MASK") or null where the sentence does not say.
     /// Exits with status 2 and a message if the sentence cannot be parsed.
-    #[command(
-        after_help = "What it understands (words, bins, defaults): docs/instructions.md\n\nExamples:\n  firmware-sim parse \"put all the blue things in a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red mug in the top right corner\""
-    )]
+    #[command(after_help = "What it understands (words, bins, defaults): \
+            docs/instructions.md\n\nExamples:\n  firmware-sim parse \"put all the blue things in \
+            a line on the left\"\n  firmware-sim parse \"stack the objects taller than the red \
+            mug in the top right corner\"")]
     Parse(ParseArgs),
 }
 
@@ -244,7 +245,8 @@ struct GenDataArgs {
     /// Share of the scenes in the validation split (objects from the training dimension band).
     #[arg(long, default_value_t = 0.1)]
     val_frac: f64,
-    /// Share of the scenes in the test split (novel objects: the upper 20% of every dimension range).
+    /// Share of the scenes in the test split (novel objects: the upper 20% of every dimension
+    /// range).
     #[arg(long, default_value_t = 0.1)]
     test_frac: f64,
     /// Scenes per shard file.
@@ -465,7 +467,11 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             let how = match planning {
                 Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
                 Planning::One(Sampling::Sampled { seed }) => format!("sampled, seed {seed}"),
-                Planning::Best { seed, samples } => format!("best of {samples} by the critic: the deterministic plan and {} samples, seed {seed}", samples - 1),
+                Planning::Best { seed, samples } => format!(
+                    "best of {samples} by the critic: the \
+                    deterministic plan and {} samples, seed {seed}",
+                    samples - 1
+                ),
             };
             // said once, though `eval --jobs` makes one planner per thread
             static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
@@ -588,9 +594,14 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
         println!("selection: {:?}", p.selection);
         for m in &p.moves {
             match m.target {
-                Target::Pose { x, y, z, yaw } => println!("  object {} -> frame at x {x:.3} y {y:.3} z {z:.3}, yaw {yaw:.3}", m.object),
+                Target::Pose { x, y, z, yaw } => println!(
+                    "  object {} -> frame at x {x:.3} y \
+                    {y:.3} z {z:.3}, yaw {yaw:.3}",
+                    m.object
+                ),
                 Target::Motion { from, to, yaw } => println!(
-                    "  object {} -> centroid ({:.3}, {:.3}, {:.3}) to ({:.3}, {:.3}, {:.3}), turn {:.3} rad",
+                    "  object {} -> centroid ({:.3}, {:.3}, {:.3}) to ({:.3}, {:.3}, {:.3}), turn \
+                        {:.3} rad",
                     m.object, from[0], from[1], from[2], to[0], to[1], to[2], yaw
                 ),
             }
@@ -603,14 +614,22 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
             );
         }
         for (i, d) in &r.place_shifts {
-            println!("  place of object {i} shifted by ({:.3}, {:.3}) m, clear of an object already there", d[0], d[1]);
+            println!(
+                "  place of object {i} shifted by ({:.3}, {:.3}) m, clear of an object \
+                already there",
+                d[0], d[1]
+            );
         }
         for m in &r.moved_aside {
             let how = m
                 .error
                 .as_deref()
                 .map_or("".to_string(), |e| format!(" (failed: {e})"));
-            println!("  object {} moved by ({:.3}, {:.3}) m out of the way of the pick of object {}{how}", m.object, m.offset[0], m.offset[1], m.before);
+            println!(
+                "  object {} moved by ({:.3}, {:.3}) m out of the way of the pick of object \
+                {}{how}",
+                m.object, m.offset[0], m.offset[1], m.before
+            );
         }
     }
     if !r.objects.is_empty() {
@@ -618,23 +637,44 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
         // goal criteria, so worded apart from it
         let judges = match criteria {
             Criteria::Goal => "what the goal criteria judge",
-            Criteria::Instruction => "one of the arrangements the instruction allows, for reference; the verdict uses the instruction criteria",
+            Criteria::Instruction => {
+                "one of the arrangements the instruction allows, for \
+                reference; the verdict uses the instruction criteria"
+            }
         };
-        println!("where each object ended up, against the pose the scene generator chose for it ({judges}):");
+        println!(
+            "where each object ended up, against the pose the scene generator chose for it \
+            ({judges}):"
+        );
     }
     for o in &r.objects {
         println!(
-            "  object {} ({}): {:.3} m from that goal in the plane, {:.3} m in height, yaw {:.1} deg off, tilt {:.1} deg: {}",
-            o.object, o.class, o.pos_err, o.z_err, o.yaw_err.to_degrees(), o.tilt.to_degrees(),
-            if o.ok { "within the goal tolerances" } else { "outside the goal tolerances" }
+            "  object {} ({}): {:.3} m from that goal in the plane, {:.3} m in height, yaw {:.1} \
+                deg off, tilt {:.1} deg: {}",
+            o.object,
+            o.class,
+            o.pos_err,
+            o.z_err,
+            o.yaw_err.to_degrees(),
+            o.tilt.to_degrees(),
+            if o.ok {
+                "within the goal tolerances"
+            } else {
+                "outside the goal tolerances"
+            }
         );
     }
     println!("distractors moved: {}", r.distractors_moved);
     println!(
-        "selection right: {}; structure built (instruction criteria): {}{}; goals reached: {}; physically valid: {}",
+        "selection right: {}; structure built (instruction criteria): {}{}; goals reached: {}; \
+            physically valid: {}",
         r.selection_correct,
         r.structure_built,
-        if r.instruction_failures.is_empty() { String::new() } else { format!(" ({})", r.instruction_failures.join("; ")) },
+        if r.instruction_failures.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", r.instruction_failures.join("; "))
+        },
         r.goals_reached,
         r.physically_valid
     );
@@ -647,13 +687,31 @@ fn print_result(r: &EpisodeResult, criteria: Criteria) {
     if let Some(l) = &r.link {
         let i = &l.injected;
         println!(
-            "link: injected {} (flip {}, drop {}, lose {}, dup {}, trunc {}, delay {}, reset {}); {} frames rejected, {} retries, {} resets; {} commands executed",
-            i.total(), i.flip, i.drop, i.lose, i.dup, i.trunc, i.delay, i.reset, l.frames_rejected, l.retries, l.resets, l.commands_executed
+            "link: injected {} (flip {}, drop {}, lose {}, dup {}, trunc {}, delay {}, reset {}); \
+                {} frames rejected, {} retries, {} resets; {} commands executed",
+            i.total(),
+            i.flip,
+            i.drop,
+            i.lose,
+            i.dup,
+            i.trunc,
+            i.delay,
+            i.reset,
+            l.frames_rejected,
+            l.retries,
+            l.resets,
+            l.commands_executed
         );
     }
     let decided = match criteria {
-        Criteria::Instruction => "instruction criteria: the right objects selected, the instructed structure built to the resolution of its tokens, physically valid",
-        Criteria::Goal => "goal criteria: the right objects selected, each within the tolerances of the generator's goal, physically valid",
+        Criteria::Instruction => {
+            "instruction criteria: the right objects selected, the \
+            instructed structure built to the resolution of its tokens, physically valid"
+        }
+        Criteria::Goal => {
+            "goal criteria: the right objects selected, each within the tolerances \
+            of the generator's goal, physically valid"
+        }
     };
     println!(
         "verdict ({decided}): {}",
@@ -1052,7 +1110,8 @@ fn print_eval_table(kinds: &[StructureKind], results: &[EpisodeResult]) {
         let ok = rs.iter().filter(|r| r.success).count();
         let count = |f: fn(&EpisodeResult) -> bool| rs.iter().filter(|r| f(r)).count();
         println!(
-            "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, physically valid {}; plan {:.1} ms per call",
+            "{:>7}: {ok}/{n} ({:.1}%)   selection right {}, structure built {}, goals reached {}, \
+                physically valid {}; plan {:.1} ms per call",
             kind.name(),
             100.0 * ok as f64 / n.max(1) as f64,
             count(|r| r.selection_correct),
@@ -1225,7 +1284,8 @@ fn gen_data(args: GenDataArgs, vocab: &Vocab) -> ExitCode {
             // a --shard run writes its slice of the scenes
             let scenes: usize = s.manifest.splits.values().map(|sp| sp.scenes).sum();
             println!(
-                "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) in {}",
+                "{} scenes in {:.1} s ({:.2} scenes/s, {jobs} jobs), {} bytes ({:.0} bytes/scene) \
+                    in {}",
                 scenes,
                 s.seconds,
                 scenes as f64 / s.seconds.max(1e-9),

@@ -22,7 +22,8 @@ use weights_tool::golden::{read_case, Array, Dropout, GoldenCase};
 #[derive(Parser)]
 #[command(
     name = "mcu-golden",
-    about = "Golden cases on the Cortex-M firmware (QEMU mps2-an500) against this host, compared by output digest"
+    about = "Golden cases on the Cortex-M firmware (QEMU mps2-an500) against this host, compared \
+        by output digest"
 )]
 struct Cli {
     /// Model file (.sfw) to put in the board's PSRAM (at most 16 MiB); cases for a network it

@@ -6,14 +6,17 @@
 //! [`HostMsg::Observe`] it runs [`Model::plan`] on the clouds and the 9-token selection
 //! sentence and answers, in order: [`FirmwareMsg::Selection`] (one logit per object sent),
 //! [`FirmwareMsg::Poses`] (structure pose, then each query object's contract §5 pose in decoding
-//! order), with best-of-B planning [`FirmwareMsg::Scores`], one [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy) per selected object in decoding order, then
+//! order), with best-of-B planning [`FirmwareMsg::Scores`], one
+//! [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy) per selected object in
+//! decoding order, then
 //! [`FirmwareMsg::Done`]. A runtime error becomes one [`FirmwareMsg::Error`] (the host's
 //! [`crate::firmware::planner::PlanError::Firmware`]); nothing panics on input. The handler is
 //! `firmware_proto::observe`, the code the Cortex-M firmware (`firmware-sim/mcu`) runs.
 //!
 //! **Arm commands are relative motions.** The firmware only sees clouds, and an object's yaw
 //! is not observable from an unlabelled partial cloud, so it cannot name a target pose for
-//! the object's frame. It sends [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy): turn by the yaw part of `R_s R_k`
+//! the object's frame. It sends [`ArmCommand::MoveBy`](crate::firmware::link::ArmCommand::MoveBy):
+//! turn by the yaw part of `R_s R_k`
 //! about the observed centroid `c_k` and carry `c_k` to `T_s t_k`; the host applies that
 //! motion to the grasp it makes ([`crate::firmware::planner::Target::Motion`]).
 
@@ -85,13 +88,21 @@ impl RuntimeFirmware {
         let m = Model::load(model.as_bytes())
             .map_err(|e| FirmwareError::Model(format!("model file: {e}")))?;
         if m.selection_config().is_none() || m.pose_config().is_none() {
-            return Err(FirmwareError::Model("model file: the model planner needs both networks (selection and pose) in one .sfw".into()));
+            return Err(FirmwareError::Model(
+                "model file: the model planner needs both networks \
+                (selection and pose) in one .sfw"
+                    .into(),
+            ));
         }
         let (Some(sc), Some(pc)) = (m.selection_config(), m.pose_config()) else {
             unreachable!("checked above")
         };
         if sc.num_pts != pc.num_pts {
-            return Err(FirmwareError::Model(format!("model file: the networks take different clouds ({} and {} points); the firmware sends one cloud per object to both", sc.num_pts, pc.num_pts)));
+            return Err(FirmwareError::Model(format!(
+                "model file: the networks take different \
+                clouds ({} and {} points); the firmware sends one cloud per object to both",
+                sc.num_pts, pc.num_pts
+            )));
         }
         let num_pts = sc.num_pts as usize;
         let need = m.arena_bytes();

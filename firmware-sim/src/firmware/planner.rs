@@ -1,6 +1,7 @@
 //! Planners: what the robot is told to do from an observation. The `oracle` reads the
 //! generator's ground truth; a runtime-backed `model` planner talks to the firmware through
-//! [`crate::firmware::link::LinkPlanner`] (its firmware side implements [`crate::firmware::link::Firmware`]).
+//! [`crate::firmware::link::LinkPlanner`] (its firmware side implements
+//! [`crate::firmware::link::Firmware`]).
 
 use crate::task::observation::Observation;
 use crate::task::scene::Scenario;
@@ -176,7 +177,8 @@ mod tests {
 
     #[test]
     fn structformer_pose_conversion_moves_the_centroid_to_the_predicted_place() {
-        // structure frame at (0.5, 0.1, 0) turned 90 degrees; object to (0.1, 0, 0.02) in it, turned 30 degrees
+        // structure frame at (0.5, 0.1, 0) turned 90 degrees; object to (0.1, 0, 0.02) in it,
+        // turned 30 degrees
         let rs = Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2);
         let m = rapier3d::glamx::Mat3::from_quat(rs);
         let row = |m: &rapier3d::glamx::Mat3, t: [f32; 3]| {

@@ -3,7 +3,8 @@
 //!
 //! [`QemuFirmware`] is a link [`Transport`] to the emulated board: a
 //! [`crate::firmware::link::LinkPlanner`] over it sends the same frames as to the in-process
-//! firmware and runs every inference on the emulated microcontroller. The model goes into the board's PSRAM (external flash) through QEMU's
+//! firmware and runs every inference on the emulated microcontroller. The model goes into the
+//! board's PSRAM (external flash) through QEMU's
 //! loader, after a 16-byte header: length, planning flag, seed low and high words.
 
 use crate::firmware::link::{LinkError, Transport};
@@ -16,7 +17,8 @@ use std::time::Duration;
 use structformer_runtime::{Planning, Sampling};
 
 pub const QEMU: &str = "qemu-system-arm";
-/// The board's PSRAM and where the firmware expects the model (see `firmware-sim/mcu/src/board.rs`).
+/// The board's PSRAM and where the firmware expects the model (see
+/// `firmware-sim/mcu/src/board.rs`).
 pub const PSRAM: u32 = 0x6000_0000;
 pub const PSRAM_LEN: usize = 16 << 20;
 pub const MODEL_HEADER: usize = 16;
@@ -45,10 +47,17 @@ pub fn check_ready(elf: &Path) -> Result<(), FirmwareError> {
 pub fn check_ready_with(path: Option<&std::ffi::OsStr>, elf: &Path) -> Result<(), FirmwareError> {
     let found = path.is_some_and(|p| std::env::split_paths(p).any(|d| d.join(QEMU).is_file()));
     if !found {
-        return Err(FirmwareError::Qemu(format!("{QEMU} not found on PATH: install it (Debian/Ubuntu: `sudo apt-get install qemu-system-arm`)")));
+        return Err(FirmwareError::Qemu(format!(
+            "{QEMU} not found on PATH: install it \
+            (Debian/Ubuntu: `sudo apt-get install qemu-system-arm`)"
+        )));
     }
     if !elf.is_file() {
-        return Err(FirmwareError::Qemu(format!("firmware not built ({} is missing): run `{BUILD}` in the repository root (or set SF_MCU_ELF)", elf.display())));
+        return Err(FirmwareError::Qemu(format!(
+            "firmware not built ({} is missing): run `{BUILD}` \
+            in the repository root (or set SF_MCU_ELF)",
+            elf.display()
+        )));
     }
     Ok(())
 }
@@ -82,7 +91,12 @@ impl Drop for Scratch {
 /// the critic, B < 65536).
 pub fn psram_image(model: &[u8], planning: Planning) -> Result<Vec<u8>, FirmwareError> {
     if model.len() > PSRAM_LEN - MODEL_HEADER {
-        return Err(FirmwareError::Qemu(format!("the model file is {} bytes; the board's 16 MiB PSRAM holds at most {} after the header", model.len(), PSRAM_LEN - MODEL_HEADER)));
+        return Err(FirmwareError::Qemu(format!(
+            "the model file is {} bytes; the board's 16 MiB \
+            PSRAM holds at most {} after the header",
+            model.len(),
+            PSRAM_LEN - MODEL_HEADER
+        )));
     }
     let (flag, seed) = match planning {
         Planning::One(Sampling::Deterministic) => (0, 0),

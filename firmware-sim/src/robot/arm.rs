@@ -50,7 +50,8 @@ pub const WRIST_VIEW_HALF: f32 = 0.12;
 pub const WRIST_VIEW_STEP: f32 = 0.004;
 
 /// Chooses a top-down grasp from an object's point cloud: the fingers close along the
-/// planar direction in which the cloud is narrowest, centred on the cloud's extent along that axis, at
+/// planar direction in which the cloud is narrowest, centred on the cloud's extent along that axis,
+/// at
 /// a depth that keeps the palm above the object and the fingertips above the table.
 pub fn grasp_from_cloud(pts: &[[f32; 3]]) -> Option<Grasp> {
     grasp_candidates(pts).into_iter().next()
@@ -1057,7 +1058,8 @@ fn pick_and_place_inner(
     if log::log_enabled!(log::Level::Debug) {
         // a hand short of its set point is resting on something: the arm's contacts say what
         debug!(
-            "before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); object at {:?} tilt {:.3}; arm contacts {:?}",
+            "before close: tcp {:?} set point ({:.4}, {:.4}, {:.4}); object at {:?} tilt {:.3}; \
+                arm contacts {:?}",
             w.tcp_pose().translation,
             g.x,
             g.y,
@@ -1071,7 +1073,16 @@ fn pick_and_place_inner(
     log_disturbed(w, pp.object, &start, "close");
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
-        debug!("closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies {:?} {:?} obj h {}", o.translation, w.fingers_touch(pp.object), w.tcp_pose().translation, w.link_pose(9).translation, w.link_pose(10).translation, w.objects[pp.object].spec.height);
+        debug!(
+            "closed: fingers {f:?} grasp {g:?} object at {:?} touch {} tcp {:?} finger bodies \
+            {:?} {:?} obj h {}",
+            o.translation,
+            w.fingers_touch(pp.object),
+            w.tcp_pose().translation,
+            w.link_pose(9).translation,
+            w.link_pose(10).translation,
+            w.objects[pp.object].spec.height
+        );
         for (tag, depth, pos) in w.contacts_of(pp.object) {
             debug!("  contact with {tag:?} depth {depth:.4} pos {pos:?}");
         }
@@ -1150,8 +1161,25 @@ fn pick_and_place_inner(
     if log::log_enabled!(log::Level::Debug) {
         let o = w.object_pose(pp.object);
         let rel2 = w.tcp_pose().inverse() * o;
-        debug!("tcp {:?} yaw {:.3} commanded ({tx:.4}, {ty:.4}, {tz:.4}) yaw {tyaw:.3}; fk(q_cmd) {:?}; rel t {:?} at lift {:?}", w.tcp_pose().translation, crate::sim::world::yaw_of(&w.tcp_pose()), kin::pos(&kin::fk_tcp(&c.q_cmd)), rel2.translation, rel.translation);
-        debug!("before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos {:?} target {:?}", crate::sim::world::yaw_of(&o), crate::sim::world::yaw_of(&pp.target), crate::sim::world::yaw_of(&rel), crate::sim::world::yaw_of(&rel2), o.translation, pp.target.translation);
+        debug!(
+            "tcp {:?} yaw {:.3} commanded ({tx:.4}, {ty:.4}, {tz:.4}) yaw {tyaw:.3}; fk(q_cmd) \
+            {:?}; rel t {:?} at lift {:?}",
+            w.tcp_pose().translation,
+            crate::sim::world::yaw_of(&w.tcp_pose()),
+            kin::pos(&kin::fk_tcp(&c.q_cmd)),
+            rel2.translation,
+            rel.translation
+        );
+        debug!(
+            "before release: obj yaw {:.3} target {:.3}; rel yaw at lift {:.3} now {:.3}; pos \
+            {:?} target {:?}",
+            crate::sim::world::yaw_of(&o),
+            crate::sim::world::yaw_of(&pp.target),
+            crate::sim::world::yaw_of(&rel),
+            crate::sim::world::yaw_of(&rel2),
+            o.translation,
+            pp.target.translation
+        );
     }
     c.release(w);
     log_disturbed(w, pp.object, &start, "release");

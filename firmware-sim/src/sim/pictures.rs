@@ -403,7 +403,8 @@ fn verdict_band(c: &Captions, width: u32) -> RgbImage {
 }
 
 fn legend(fps: &[Footprint], width: u32) -> RgbImage {
-    let mut lines = vec!["Thick outline: object the firmware selected, numbered in decoding order. Dashed, lightened: its predicted goal footprint (the points it saw, moved by the plan); arrow: the move.".to_string()];
+    let mut lines = vec!["Thick outline: object the firmware selected, numbered in decoding \
+        order. Dashed, lightened: its predicted goal footprint (the points it saw, moved by the plan); arrow: the move.".to_string()];
     let list: Vec<String> = fps
         .iter()
         .map(|f| format!("{}: object {} ({})", f.order + 1, f.object, f.label))
@@ -626,7 +627,8 @@ mod tests {
 
     #[test]
     fn wrapping_keeps_every_word_within_the_width() {
-        let t = "Put the objects with the same material as the magenta plastic cap in a large circle in the middle left of the table, facing north.";
+        let t = "Put the objects with the same material as the magenta plastic cap in a large \
+            circle in the middle left of the table, facing north.";
         let lines = wrap(t, 20.0, 300);
         assert!(lines.len() > 2);
         assert_eq!(lines.join(" "), t);

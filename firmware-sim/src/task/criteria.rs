@@ -274,7 +274,11 @@ pub fn instruction_failures(
                 let dxy = (hi.1.translation.truncate() - lo.1.translation.truncate()).length();
                 let dz = hi.1.translation.z - (lo.1.translation.z + lo.0.height);
                 if dxy > TOWER_XY_TOL || dz.abs() > TOWER_Z_TOL {
-                    f.push(format!("object {} not stacked on object {}: {dxy:.3} m aside, {dz:.3} m above its top", w[1], w[0]));
+                    f.push(format!(
+                        "object {} not stacked on object {}: {dxy:.3} m aside, {dz:.3} \
+                        m above its top",
+                        w[1], w[0]
+                    ));
                 }
             }
         }

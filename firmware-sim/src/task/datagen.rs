@@ -5,7 +5,8 @@
 //! split's [`DimBand`]: train / val draw the lower 80% of every dimension range, test the
 //! upper 20%, so test objects are novel), its world built as the evaluation builds it
 //! ([`crate::task::observation::world_of`]) and observed as the evaluation observes it
-//! ([`crate::task::observation::observe`], same camera, noise stream and resampling). Labels are the
+//! ([`crate::task::observation::observe`], same camera, noise stream and resampling). Labels are
+//! the
 //! Contract §5 targets that move each query object's observed cloud onto its settled goal.
 //!
 //! Determinism: a scene is a pure function of (seed, split, index); workers take scene
@@ -406,7 +407,12 @@ pub fn make_scene(
             }
         }
     }
-    Err(TaskError::Scene(format!("{} scene {index} ({}): no kept scene (objects visible, a kept reference type) in {MAX_ATTEMPTS} seeds", split.name(), kind.name())))
+    Err(TaskError::Scene(format!(
+        "{} scene {index} ({}): no kept scene (objects visible, a kept \
+        reference type) in {MAX_ATTEMPTS} seeds",
+        split.name(),
+        kind.name()
+    )))
 }
 
 fn bytes_f32<'a>(it: impl Iterator<Item = &'a f32>) -> Vec<u8> {
@@ -629,7 +635,12 @@ pub fn run(cfg: &GenConfig, vocab: &Vocab) -> Result<GenSummary, TaskError> {
         for &k in &cfg.structures {
             if !cfg.references.iter().any(|&t| reference_possible(k, t)) {
                 let kept: Vec<&str> = cfg.references.iter().map(|&t| REFERENCE_TYPES[t]).collect();
-                return Err(TaskError::Data(format!("no {} scene refers to its objects by {} (towers and table settings never refer by class)", k.name(), kept.join(" or "))));
+                return Err(TaskError::Data(format!(
+                    "no {} scene refers to its objects by {} \
+                    (towers and table settings never refer by class)",
+                    k.name(),
+                    kept.join(" or ")
+                )));
             }
         }
     }

@@ -102,14 +102,35 @@ fn intersect(a: Option<(f32, f32)>, lo: f32, hi: f32) -> Option<(f32, f32)> {
 /// Why an instruction cannot be staged, before any attempt.
 fn check_feasible(kind: StructureKind, q: &Query, anchor: &AnchorWant) -> Result<(), TaskError> {
     match (kind, q) {
-        (StructureKind::Dinner, Query::Direct { attr: Attr::Class, .. } | Query::SameAs { attr: Attr::Class }) => {
-            Err(TaskError::Scene("a table setting is a plate with a fork, knife, spoon or cup: name its objects by colour, material or a comparison, not by class".into()))
-        }
-        (StructureKind::Tower, Query::Direct { attr: Attr::Class, value }) if !objects::stackable(value) => {
-            Err(TaskError::Scene(format!("{value} objects cannot be stacked (stackable: {})", stackable_list())))
-        }
-        (StructureKind::Tower, Query::SameAs { attr: Attr::Class }) if anchor.class.is_some_and(|c| !objects::stackable(c)) => {
-            Err(TaskError::Scene(format!("{} objects cannot be stacked (stackable: {})", anchor.class.unwrap_or(""), stackable_list())))
+        (
+            StructureKind::Dinner,
+            Query::Direct {
+                attr: Attr::Class, ..
+            }
+            | Query::SameAs { attr: Attr::Class },
+        ) => Err(TaskError::Scene(
+            "a table setting is a plate with a fork, knife, spoon or cup: \
+                name its objects by colour, material or a comparison, not by class"
+                .into(),
+        )),
+        (
+            StructureKind::Tower,
+            Query::Direct {
+                attr: Attr::Class,
+                value,
+            },
+        ) if !objects::stackable(value) => Err(TaskError::Scene(format!(
+            "{value} objects cannot be stacked (stackable: {})",
+            stackable_list()
+        ))),
+        (StructureKind::Tower, Query::SameAs { attr: Attr::Class })
+            if anchor.class.is_some_and(|c| !objects::stackable(c)) =>
+        {
+            Err(TaskError::Scene(format!(
+                "{} objects cannot be stacked (stackable: {})",
+                anchor.class.unwrap_or(""),
+                stackable_list()
+            )))
         }
         _ => Ok(()),
     }
@@ -359,7 +380,8 @@ pub fn build(
         }
     }
     Err(TaskError::Scene(format!(
-        "could not stage this instruction in {ATTEMPTS} attempts (last reason: {last}). The arm reaches objects 0.33-0.70 m from its base, so structures near the top or bottom edge (position_x 2 or 0) and large circles rarely fit"
+        "could not stage this instruction in {ATTEMPTS} attempts (last reason: {last}). The arm \
+            reaches objects 0.33-0.70 m from its base, so structures near the top or bottom edge (position_x 2 or 0) and large circles rarely fit"
     )))
 }
 

@@ -207,7 +207,11 @@ impl PlanInstruction {
                 anchor[k] = a.clone();
             }
         } else if !self.anchor.is_empty() {
-            return Err(TaskError::Instruction(format!("--anchor: `--select {}` names the objects directly; an anchor belongs to same: and comparisons", self.select)));
+            return Err(TaskError::Instruction(format!(
+                "--anchor: `--select {}` names the objects \
+                directly; an anchor belongs to same: and comparisons",
+                self.select
+            )));
         }
         let selection = [
             format!("shape:{shape}"),

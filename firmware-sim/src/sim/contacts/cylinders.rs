@@ -226,7 +226,14 @@ impl<M: Default + Clone + Send + Sync, C: Default + Copy + Send + Sync>
                 if log::log_enabled!(log::Level::Debug) {
                     for (k, &i) in redo.iter().enumerate() {
                         let m = &manifolds[i];
-                        log::debug!("pad contact flip recomputed cold: {:?} -> {:?}, {} points, deepest {:.4}", n_before[k], m.local_n1, m.points.len(), m.points.iter().map(|p| p.dist).fold(f32::MAX, f32::min));
+                        log::debug!(
+                            "pad contact flip recomputed cold: {:?} -> {:?}, {} points, \
+                            deepest {:.4}",
+                            n_before[k],
+                            m.local_n1,
+                            m.points.len(),
+                            m.points.iter().map(|p| p.dist).fold(f32::MAX, f32::min)
+                        );
                     }
                 }
             }

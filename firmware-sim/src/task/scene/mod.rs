@@ -309,7 +309,11 @@ mod tests {
         let so = structured(&ins, Some(&a), &v, true);
         assert_eq!(so.selection[5], "height:MASK");
         let t = render(&ins, Some(&a), &v);
-        assert_eq!(t, "Put the objects taller than the red glass mug in a medium circle in the middle left of the table, facing north.");
+        assert_eq!(
+            t,
+            "Put the objects taller than the red glass mug in a medium circle in the \
+            middle left of the table, facing north."
+        );
         let d = Instruction {
             structure: StructureParams {
                 kind: StructureKind::Tower,
