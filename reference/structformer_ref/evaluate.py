@@ -17,7 +17,8 @@
     and "shape rot sym", the same for R_k alone (the object's turn within the structure frame:
     what makes it tangent to a circle or across a line whatever the frame's own error).
 (b) Selection precision / recall / F1 (selected iff logit > 0) per reference type and overall,
-    plus the share of scenes whose whole selection is right.
+    plus the share of scenes whose whole selection is right and, on format v4 data, which
+    classes were added or missed under which referent (`confusions`).
 Either model may be left out. Object encodings use the precomputed-grouping path of pct.py,
 which is bit-identical to the default one; only real objects are encoded (padding does not
 change any result in eval mode).
@@ -168,8 +169,10 @@ def evaluate_selection(model_dir, data_dir, split, batch_size=32, comparator_as_
     if comparator_as_mask:
         ds.selection_sentence = _mask_comparators(ds.selection_sentence, tok)
     ds.groups(verbose=log)
-    names = D.load_manifest(data_dir).get("reference_types") or list(D.REFERENCE_TYPES)
-    stats = {}
+    manifest = D.load_manifest(data_dir)
+    names = manifest.get("reference_types") or list(D.REFERENCE_TYPES)
+    classes = manifest.get("classes") if ds.obj_class is not None else None
+    stats, confusions = {}, {}
     model.eval()
     with torch.no_grad():
         for i in range(0, len(ds), batch_size):
@@ -187,6 +190,15 @@ def evaluate_selection(model_dir, data_dir, split, batch_size=32, comparator_as_
                     st["fp"] += int((p & ~g).sum())
                     st["fn"] += int((~p & g).sum())
                     st["exact"] += int(bool((p == g).all()))
+                if classes is not None and not bool((p == g).all()):
+                    # which classes were wanted and which were added or missed: the referents
+                    # and look-alikes the network confuses (format v4 data only)
+                    cls = ds.obj_class[ds.obj_start[s] + torch.arange(len(p))]
+                    wanted = "+".join(sorted({classes[c] for c in cls[g].tolist()}))
+                    for kind, m in (("added", p & ~g), ("missed", ~p & g)):
+                        for c in cls[m].tolist():
+                            key = f"{names[int(ds.reference_type[s])]}: {wanted} {kind} {classes[c]}"
+                            confusions[key] = confusions.get(key, 0) + 1
             if log:
                 print(f"\rselection: {min(i + batch_size, len(ds))}/{len(ds)} scenes", end="", file=sys.stderr)
     if log:
@@ -199,8 +211,9 @@ def evaluate_selection(model_dir, data_dir, split, batch_size=32, comparator_as_
         rec = st["tp"] / (st["tp"] + st["fn"]) if st["tp"] + st["fn"] else float("nan")
         f1 = 2 * prec * rec / (prec + rec) if prec + rec > 0 else float("nan")
         rows[key] = dict(st, precision=prec, recall=rec, f1=f1, scene_accuracy=st["exact"] / st["scenes"])
+    top = dict(sorted(confusions.items(), key=lambda kv: (-kv[1], kv[0])))
     return {"model": os.path.abspath(model_dir), "split": split, "comparator_as_mask": comparator_as_mask,
-            "by_reference_type": rows}
+            "by_reference_type": rows, "confusions": top}
 
 
 def _f(x, nd=2):
@@ -230,6 +243,10 @@ def markdown(result):
             out.append(f"| {name} | {r['scenes']} | {r['objects']} | {_f(r['precision'], 3)} | "
                        f"{_f(r['recall'], 3)} | {_f(r['f1'], 3)} | {_f(r['scene_accuracy'], 3)} |")
         out.append("")
+        if s.get("confusions"):
+            out += ["Wrong selections (reference: the wanted classes, then an object added or missed):", ""]
+            out += [f"- {k}: {n}" for k, n in list(s["confusions"].items())[:20]]
+            out.append("")
     return "\n".join(out)
 
 
