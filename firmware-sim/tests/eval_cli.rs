@@ -118,26 +118,26 @@ fn best_of_reports_the_critic_and_only_reruns_an_episode_exactly() {
 
 #[test]
 fn choices_names_the_episodes_where_a_sample_is_carried_out() {
-    let (rc, err, out, json) = eval_n("choices", "6", &["--best-of", "8", "--choices"]);
+    let (rc, err, out, json) = eval_n("choices", "20", &["--best-of", "8", "--choices"]);
     assert_eq!(rc, 0, "{err}");
     assert!(json.is_none(), "--choices carries nothing out");
     let line = out.lines().last().unwrap_or_default();
     let list = line.rsplit("--only ").next().unwrap_or_default().trim();
     assert!(
         line.starts_with("tower: ") && !list.is_empty(),
-        "seed 6's towers have episodes where a sample wins: {out}"
+        "seed 6's first 20 towers have episodes where a sample wins: {out}"
     );
     let listed: Vec<u64> = list
         .split(',')
         .map(|k| k.parse().expect("an episode index"))
         .collect();
     // carried out, a listed episode and an unlisted one: a sample exactly in the listed one
-    let unlisted = (0..6)
+    let unlisted = (0..20)
         .find(|k| !listed.contains(k))
         .expect("an episode without a sample");
     let pair = [listed[0].min(unlisted), listed[0].max(unlisted)];
     let only = format!("{},{}", pair[0], pair[1]);
-    let (rc, err, _, run) = eval_n("choices_run", "6", &["--best-of", "8", "--only", &only]);
+    let (rc, err, _, run) = eval_n("choices_run", "20", &["--best-of", "8", "--only", &only]);
     assert_eq!(rc, 0, "{err}");
     let run = run.unwrap();
     let eps = run["episodes"].as_array().unwrap();
