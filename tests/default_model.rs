@@ -10,7 +10,7 @@ use weights_tool::golden::{read_case, GoldenCase};
 use weights_tool::sfw_writer::AlignedBytes;
 
 /// Bounds for the int8 default on these cases (the accuracy criterion for int8
-/// activations): measured max 0.0154 (poses, but for the one below) and 0.0389 (logits)
+/// activations): measured max 0.0161 (poses, but for the one below) and 0.0389 (logits)
 /// (docs/quantization.md, "On the trained default model").
 const POSE_TOL: f32 = 0.05;
 const LOGIT_TOL: f32 = 0.05;

@@ -208,7 +208,7 @@ class SceneSet:
         obj_sym = torch.full((bsz, MAX_QUERY), -1, dtype=torch.long)
         if self.symmetry is not None:
             obj_sym[qb, qs] = self.symmetry[scenes[qb], self.query_slot[scenes][qb, qs]].long()
-        return {"obj_symmetry": obj_sym, "scenes": scenes, "q_ids": q[qb, qs], "qb": qb, "qs": qs, "o_ids": o[ob, os_], "ob": ob,
+        return {"obj_symmetry": obj_sym, "scenes": scenes, "structure_kind": self.structure_kind[scenes], "q_ids": q[qb, qs], "qb": qb, "qs": qs, "o_ids": o[ob, os_], "ob": ob,
                 "os": os_, "qpad": qpad, "opad": opad, "sentence": sent, "sentence_pad": sent == 0,
                 "struct_pose": self.struct_pose[scenes].float(), "obj_poses": obj_poses}
 

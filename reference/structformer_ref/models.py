@@ -203,7 +203,8 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
                   struct_pos_weight=None, obj_symmetry=None, sym_min=False, asym_rot_weight=1.0):
         """The original loss: one MSE per output key (x, y, z, rotation) summed, rotation MSE
         divided by theta_loss_divide, padded objects ignored. pos_weight scales the position
-        MSEs (original: 1); struct_pos_weight, if given, the structure's instead.
+        MSEs (original: 1), a float or one weight per object slot [B, Q]; struct_pos_weight, if
+        given, the structure's instead.
 
         Not original, with obj_symmetry [B, Q]: sym_min makes an n-fold object's rotation error
         the smallest over its n equivalent labels R_k Rz(2 pi m / n). The data's canonical label
@@ -218,7 +219,10 @@ class PriorContinuousOutEncoderDecoderStructPCT6DDropoutAllObjects(nn.Module):
         if not bool(obj_valid.any()):
             return loss
         op, og = self.to_pose12(obj_pred)[obj_valid], obj_gt[obj_valid]
-        loss = loss + pos_weight * ((op[:, :3] - og[:, :3]) ** 2).mean(dim=0).sum()
+        if torch.is_tensor(pos_weight):  # one weight per object [B, Q]
+            loss = loss + (pos_weight[obj_valid] * ((op[:, :3] - og[:, :3]) ** 2).sum(dim=-1)).mean()
+        else:
+            loss = loss + pos_weight * ((op[:, :3] - og[:, :3]) ** 2).mean(dim=0).sum()
         per_obj = ((op[:, 3:] - og[:, 3:]) ** 2).mean(dim=-1)               # [N]
         if obj_symmetry is not None:
             sym = obj_symmetry[obj_valid]

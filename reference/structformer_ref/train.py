@@ -56,7 +56,8 @@ ARCH_ARGS = ("kind", "layers", "hidden", "num_pts", "batch_size", "lr", "l2", "w
 # what each epoch trains on and for: a resumed run must keep these too (the values stand for runs
 # recorded before the option existed)
 LOSS_ARGS = {"pos_weight": 1.0, "struct_pos_weight": None, "repeat_reference": [], "sym_loss": False,
-             "asym_rot_weight": 1.0, "freeze_bn": False, "class_aux_weight": 0.0, "class_aux_lr": 1e-3}
+             "asym_rot_weight": 1.0, "freeze_bn": False, "class_aux_weight": 0.0, "class_aux_lr": 1e-3,
+             "pos_weight_for": []}
 
 
 # --- learning-rate schedule ---------------------------------------------------------------------
@@ -237,7 +238,17 @@ def pose_loss(model, s_raw, o_raw, b, args=None):
         sym = b["obj_symmetry"]
         if not bool((sym[~b["qpad"]] >= 0).all()):
             raise SystemExit("--sym-loss / --asym-rot-weight need every object's symmetry (gen-data format v2 or later)")
-    return model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], opt["pos_weight"],
+    pos_weight = opt["pos_weight"]
+    if opt["pos_weight_for"]:
+        if opt["struct_pos_weight"] is None:
+            raise SystemExit("--pos-weight-for needs --struct-pos-weight (the structure's own weight)")
+        # one weight per scene by its structure: [B, 1], broadcast over the query slots
+        per_kind = torch.full((len(D.STRUCTURES),), float(pos_weight))
+        for spec in opt["pos_weight_for"]:
+            name, _, w = spec.partition("=")
+            per_kind[D.STRUCTURES.index(name)] = float(w)
+        pos_weight = per_kind[b["structure_kind"]][:, None].expand_as(b["qpad"])
+    return model.criterion(s_raw, o_raw, b["struct_pose"], b["obj_poses"], ~b["qpad"], pos_weight,
                            opt["struct_pos_weight"], sym, opt["sym_loss"], opt["asym_rot_weight"])
 
 
@@ -379,6 +390,10 @@ def parse_args(argv=None):
                     help="pose: an n-fold symmetric object's rotation loss is the smallest over its n equivalent "
                          "labels. The data's canonical label jumps by a half turn where a box's turn crosses +-90 "
                          "degrees; near there the plain loss can only be met by averaging the two")
+    ap.add_argument("--pos-weight-for", action="append", default=[], metavar="STRUCTURE=W",
+                    help="pose: the objects' position weight in scenes of STRUCTURE (circle, line, tower, "
+                         "dinner) instead of --pos-weight; repeatable. A table setting's utensils need a "
+                         "high one (their places differ by class), a circle's rotations a low one")
     ap.add_argument("--asym-rot-weight", type=float, default=1.0,
                     help="pose: weight of asymmetric objects' rotation loss (utensils, teapots, caps; symmetry 1), "
                          "which must tell front from back: a circle needs them all turned the same way round")
