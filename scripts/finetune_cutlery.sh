@@ -45,16 +45,7 @@ WT=$ROOT/target/release/weights-tool
     --data "$DATA" --num-pts 512 --warmup 0 --batch-size 32 --threads 1 --lr 1e-4 --epochs 10 --lr-restart 10 \
     --pos-weight 30 --struct-pos-weight 1 --sym-loss --asym-rot-weight 3 --freeze-bn \
     --init-from "$OUT/export/pose") > "$OUT/pose.log" 2>&1
-"$PY" - "$OUT/pose" "$OUT/pose_last" <<'PY'
-import os, shutil, sys, torch
-src, dst = sys.argv[1], sys.argv[2]
-os.makedirs(dst, exist_ok=True)
-ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
-torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
-           os.path.join(dst, "model.tar"))
-for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
-    shutil.copy(os.path.join(src, f), dst)
-PY
+(cd reference && "$PY" -m structformer_ref.last_epoch "$OUT/pose" "$OUT/pose_last")
 
 # 4. one int8 file with both networks
 "$WT" convert "$OUT/export/selection" "$OUT/pose_last" --explicit-comparators --quant int8 -o models/default.sfw

@@ -23,16 +23,7 @@ mkdir -p "$OUT"
 # last_epoch_dir SRC DST: a model directory whose model.tar is SRC's LAST epoch (last.tar, in
 # the original layout) instead of its best-by-validation one
 last_epoch_dir() {
-  "$PY" - "$1" "$2" <<'PY'
-import os, shutil, sys, torch
-src, dst = sys.argv[1], sys.argv[2]
-os.makedirs(dst, exist_ok=True)
-ck = torch.load(os.path.join(src, "last.tar"), map_location="cpu", weights_only=False)
-torch.save({k: ck[k] for k in ("epoch", "model_state_dict", "optimizer_state_dict", "scheduler_state_dict")},
-           os.path.join(dst, "model.tar"))
-for f in ("config.yaml", "type_vocabs.json", "log.csv", "train_args.json"):
-    shutil.copy(os.path.join(src, f), dst)
-PY
+  (cd "$ROOT/reference" && "$PY" -m structformer_ref.last_epoch "$1" "$2")
 }
 
 # relation_repeats ARRAY K: appends "--repeat-reference T=K" for the six height and volume
