@@ -37,6 +37,6 @@
 #define SF_DEFAULT_POSE_VOCAB_SIZE 111u
 /* CRC-32 stored at byte 24 of the file (little-endian), over the bytes after its 32-byte
  * preamble: compare it to tell this model from another. */
-#define SF_DEFAULT_MODEL_CRC32 0x671b4fb0u
+#define SF_DEFAULT_MODEL_CRC32 0x33a247feu
 
 #endif /* SF_DEFAULT_H */
