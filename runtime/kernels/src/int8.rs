@@ -87,6 +87,53 @@ pub(super) trait DotI8: Copy {
     ) -> Result<(), KernelError> {
         linear_i8(self, y, x, q, scales, bias, l)
     }
+    /// The outputs of input rows `r..r + g` for one chunk (columns `c0..c0 + n`, quantised in
+    /// `xq` with block scales `sx`): four outputs at a time take the block sums of each row
+    /// with their four weight rows ([`DotI8::tile`]), the running sums `t` kept in `y` across
+    /// chunks. A SIMD path may replace the loop with its own, computing the same values.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn outputs(
+        self,
+        y: &mut [f32],
+        q: &[i8],
+        xq: &[[i8; CH]; 4],
+        sx: &[[f32; NB]; 4],
+        g: usize,
+        n: usize,
+        c0: usize,
+        r: usize,
+        l: &Layout,
+    ) -> Result<(), KernelError> {
+        let mut o = 0;
+        while o < l.out {
+            let m = (l.out - o).min(4);
+            // a last group of fewer than 4 outputs repeats its last row (results unused)
+            let mut w: [&[i8]; 4] = [&[]; 4];
+            for (j, wj) in w.iter_mut().enumerate() {
+                let s = (o + j.min(m - 1)) * l.w_stride + c0;
+                *wj = q.get(s..s + n).ok_or(KernelError::Internal)?;
+            }
+            // t = Σ_b acc_b * sx_b, blocks in column order, continued across chunks
+            let mut t = [[0.0f32; 4]; 4];
+            if c0 > 0 {
+                for (i, ti) in t.iter_mut().enumerate().take(g) {
+                    let d0 = (r + i) * l.y_stride + o;
+                    let d = y.get(d0..d0 + m).ok_or(KernelError::Internal)?;
+                    copy4(ti, d);
+                }
+            }
+            let xs: [&[i8]; 4] = core::array::from_fn(|i| xq[i].get(..n).unwrap_or(&[]));
+            self.tile(w, xs, g, sx, &mut t, c0 == 0);
+            for (i, ti) in t.iter().enumerate().take(g) {
+                let d0 = (r + i) * l.y_stride + o;
+                let d = y.get_mut(d0..d0 + m).ok_or(KernelError::Internal)?;
+                copy4(d, ti);
+            }
+            o += 4;
+        }
+        Ok(())
+    }
     /// One row with four others: `[w . x[0], w . x[1], w . x[2], w . x[3]]` over `w.len()`.
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4];
     /// The sums of every [`QB`]-column block of one quantised input row `x` (at most [`CH`]
@@ -199,33 +246,7 @@ pub(super) fn linear_i8<K: DotI8>(
                     *sb = quantise(qb, xb);
                 }
             }
-            let mut o = 0;
-            while o < l.out {
-                let m = (l.out - o).min(4);
-                // a last group of fewer than 4 outputs repeats its last row (results unused)
-                let mut w: [&[i8]; 4] = [&[]; 4];
-                for (j, wj) in w.iter_mut().enumerate() {
-                    let s = (o + j.min(m - 1)) * l.w_stride + c0;
-                    *wj = q.get(s..s + n).ok_or(KernelError::Internal)?;
-                }
-                // t = Σ_b acc_b * sx_b, blocks in column order, continued across chunks
-                let mut t = [[0.0f32; 4]; 4];
-                if c0 > 0 {
-                    for (i, ti) in t.iter_mut().enumerate().take(g) {
-                        let d0 = (r + i) * l.y_stride + o;
-                        let d = y.get(d0..d0 + m).ok_or(KernelError::Internal)?;
-                        copy4(ti, d);
-                    }
-                }
-                let xs: [&[i8]; 4] = core::array::from_fn(|i| xq[i].get(..n).unwrap_or(&[]));
-                kern.tile(w, xs, g, &sx, &mut t, c0 == 0);
-                for (i, ti) in t.iter().enumerate().take(g) {
-                    let d0 = (r + i) * l.y_stride + o;
-                    let d = y.get_mut(d0..d0 + m).ok_or(KernelError::Internal)?;
-                    copy4(d, ti);
-                }
-                o += 4;
-            }
+            kern.outputs(y, q, &xq, &sx, g, n, c0, r, &l)?;
             c0 += CH;
         }
         scale_rows(y, &l, r..r + g, scales, bias)?;

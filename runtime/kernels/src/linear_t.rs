@@ -25,6 +25,20 @@ pub fn transpose_w(
     k: usize,
     w_stride: usize,
 ) -> Result<(), KernelError> {
+    #[cfg(target_arch = "x86_64")]
+    if out.is_multiple_of(8) && k.is_multiple_of(8) {
+        if let Some(t) = simd::avx2() {
+            match w {
+                Wt::Float(FloatWt::F32(w)) => {
+                    return x86::transpose_avx2(t, wt, w, out, k, w_stride)
+                }
+                Wt::Float(FloatWt::F16(w)) => {
+                    return x86::transpose_avx2(t, wt, w, out, k, w_stride)
+                }
+                _ => {}
+            }
+        }
+    }
     match w {
         Wt::Float(FloatWt::F32(w)) => transpose_core(wt, w, |_| Some(DF32), out, k, w_stride),
         Wt::Float(FloatWt::F16(w)) => transpose_core(wt, w, |_| Some(DF16), out, k, w_stride),
@@ -191,6 +205,7 @@ mod tests_t {
             (5, 6, 20),
             (3, 64, 16),
             (4, 13, 35),
+            (5, 64, 64),
         ] {
             let x: [f32; 5 * 64] = core::array::from_fn(|_| rnd());
             let w: [f32; 64 * 64] = core::array::from_fn(|_| rnd());

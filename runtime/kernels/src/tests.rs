@@ -489,6 +489,42 @@ mod simd_paths {
         }
     }
 
+    /// The dispatching transpose (8 x 8 register blocks on AVX2 where the sizes allow) against
+    /// the portable element loop, for f32 and f16 weights, packed and strided.
+    #[test]
+    fn transposes_equal_the_portable_one() {
+        let mut r = rnd_state(47);
+        for &(out, k, stride) in &[
+            (8usize, 8usize, 8usize),
+            (64, 64, 128),
+            (16, 24, 24),
+            (64, 6, 6),
+            (12, 8, 8),
+        ] {
+            let w: Vec<f32> = (0..out * stride).map(|_| r() as f32 / 8e6 - 1.0).collect();
+            let h: Vec<u16> = (0..out * stride).map(|_| r() as u16).collect();
+            for wt in [Wt::f32(&w), Wt::f16(&h)] {
+                let mut a = std::vec![0.0f32; out * k];
+                let mut e = std::vec![0.0f32; out * k];
+                transpose_w(&mut a, wt, out, k, stride).unwrap();
+                match wt {
+                    Wt::Float(FloatWt::F32(w)) => {
+                        transpose_core(&mut e, w, |_| Some(DF32), out, k, stride)
+                    }
+                    Wt::Float(FloatWt::F16(w)) => {
+                        transpose_core(&mut e, w, |_| Some(DF16), out, k, stride)
+                    }
+                    _ => unreachable!(),
+                }
+                .unwrap();
+                assert!(
+                    a.iter().zip(&e).all(|(a, e)| a.to_bits() == e.to_bits()),
+                    "{wt:?} {out} {k} {stride}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn force_portable_switches_the_path() {
         // (other tests may run meanwhile: every path gives the same bits, so they cannot tell)

@@ -11,7 +11,7 @@
 
 use core::arch::x86_64::*;
 
-use super::int8::{dot_i8, DotI8, NB, QB};
+use super::int8::{dot_i8, DotI8, PortableI8, CH, NB, QB};
 use super::lanes::{reduce, reduce4, tail};
 use super::linear::Kern;
 use super::*;
@@ -202,31 +202,6 @@ fn i8_dot1(w: &[i8], x: &[i8]) -> i32 {
     hsum(a).wrapping_add(dot_i8(wr, xr))
 }
 
-#[target_feature(enable = "avx2")]
-fn i8_dot4(w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-    let n = w.len();
-    let (Some(x0), Some(x1), Some(x2), Some(x3)) =
-        (x[0].get(..n), x[1].get(..n), x[2].get(..n), x[3].get(..n))
-    else {
-        return [0; 4]; // callers pass rows of w's length
-    };
-    let full = n / 32 * 32;
-    let mut a = [_mm256_setzero_si256(); 4];
-    let (wc, _) = w.as_chunks::<32>();
-    let c = [x0, x1, x2, x3].map(|r| r.as_chunks::<32>().0);
-    for ((((w32, v0), v1), v2), v3) in wc.iter().zip(c[0]).zip(c[1]).zip(c[2]).zip(c[3]) {
-        let wv = load32(w32);
-        let wa = _mm256_abs_epi8(wv);
-        a[0] = _mm256_add_epi32(a[0], madd(wa, wv, load32(v0)));
-        a[1] = _mm256_add_epi32(a[1], madd(wa, wv, load32(v1)));
-        a[2] = _mm256_add_epi32(a[2], madd(wa, wv, load32(v2)));
-        a[3] = _mm256_add_epi32(a[3], madd(wa, wv, load32(v3)));
-    }
-    let wr = w.get(full..).unwrap_or(&[]);
-    let xs = [x0, x1, x2, x3];
-    core::array::from_fn(|i| hsum(a[i]).wrapping_add(dot_i8(wr, xs[i].get(full..).unwrap_or(&[]))))
-}
-
 /// The four i32 lane sums of `a[0..4]` (exact integer adds, any order).
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -235,105 +210,7 @@ fn hsum4v(a: &[__m256i; 4]) -> __m128i {
     _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h))
 }
 
-/// [`DotI8::tile`]: for every full [`QB`]-column block, the four weight rows' halves are
-/// loaded once and their absolute values kept in registers for all `g` input rows; per input
-/// row, `sign(x, w) * |w|` pair-summed (exact), the four block sums reduced together, and the
-/// epilogue's `t + acc * sx` run on the four outputs in one 128-bit register (per lane the
-/// scalar operations, in the same order). A last partial block by [`i8_dot1`].
-#[target_feature(enable = "avx2")]
-#[inline]
-fn i8_tile(
-    w: [&[i8]; 4],
-    x: [&[i8]; 4],
-    g: usize,
-    sx: &[[f32; NB]; 4],
-    t: &mut [[f32; 4]; 4],
-    first: bool,
-) {
-    let g = g.min(4);
-    let n = x[0].len().min(NB * QB);
-    if w.iter().any(|r| r.len() < n) || x.iter().take(g).any(|r| r.len() < n) {
-        return; // callers pass rows of one length
-    }
-    let full = n / QB;
-    let mut tv = [_mm_setzero_ps(); 4];
-    for (tvi, ti) in tv.iter_mut().zip(t.iter()).take(g) {
-        // SAFETY: `ti` is 4 readable floats.
-        *tvi = unsafe { _mm_loadu_ps(ti.as_ptr()) };
-    }
-    let ones = _mm256_set1_epi16(1);
-    for b in 0..full {
-        let c = b * QB;
-        // SAFETY: `c + 64 <= n` and every weight row holds at least `n` bytes (checked above):
-        // each load reads 32 bytes inside its slice.
-        let wv: [(__m256i, __m256i); 4] = unsafe {
-            let ld = |r: &[i8]| {
-                (
-                    _mm256_loadu_si256(r.as_ptr().add(c).cast()),
-                    _mm256_loadu_si256(r.as_ptr().add(c + 32).cast()),
-                )
-            };
-            [ld(w[0]), ld(w[1]), ld(w[2]), ld(w[3])]
-        };
-        let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
-        for ((xi, sxi), tvi) in x.iter().zip(sx.iter()).zip(tv.iter_mut()).take(g) {
-            // SAFETY: every input row `i < g` holds at least `n` bytes (checked above).
-            let (x0, x1) = unsafe {
-                let p = xi.as_ptr().add(c);
-                (
-                    _mm256_loadu_si256(p.cast()),
-                    _mm256_loadu_si256(p.add(32).cast()),
-                )
-            };
-            let mut v = [_mm256_setzero_si256(); 4];
-            for (vj, (&(w0, w1), &(a0, a1))) in v.iter_mut().zip(wv.iter().zip(wa.iter())) {
-                let p0 = _mm256_maddubs_epi16(a0, _mm256_sign_epi8(x0, w0));
-                let p1 = _mm256_maddubs_epi16(a1, _mm256_sign_epi8(x1, w1));
-                *vj = _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
-            }
-            let acc = _mm_mul_ps(
-                _mm_cvtepi32_ps(hsum4v(&v)),
-                _mm_set1_ps(sxi.get(b).copied().unwrap_or(0.0)),
-            );
-            *tvi = if first && b == 0 {
-                acc
-            } else {
-                _mm_add_ps(*tvi, acc)
-            };
-        }
-    }
-    if full * QB < n {
-        let c0 = full * QB;
-        let wb: [&[i8]; 4] = core::array::from_fn(|j| w[j].get(c0..n).unwrap_or(&[]));
-        for ((xi, sxi), tvi) in x.iter().zip(sx.iter()).zip(tv.iter_mut()).take(g) {
-            // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
-            let xi = xi.get(c0..n).unwrap_or(&[]);
-            let a = [
-                i8_dot1(wb[0], xi),
-                i8_dot1(wb[1], xi),
-                i8_dot1(wb[2], xi),
-                i8_dot1(wb[3], xi),
-            ];
-            // SAFETY: `a` is 4 readable i32.
-            let a = unsafe { _mm_loadu_si128(a.as_ptr().cast()) };
-            let acc = _mm_mul_ps(
-                _mm_cvtepi32_ps(a),
-                _mm_set1_ps(sxi.get(full).copied().unwrap_or(0.0)),
-            );
-            *tvi = if first && full == 0 {
-                acc
-            } else {
-                _mm_add_ps(*tvi, acc)
-            };
-        }
-    }
-    for (tvi, ti) in tv.iter().zip(t.iter_mut()).take(g) {
-        // SAFETY: `ti` is 4 writable floats.
-        unsafe { _mm_storeu_ps(ti.as_mut_ptr(), *tvi) };
-    }
-}
-
-/// The int8 driver (`int8::linear_i8`) compiled for AVX2, so that [`i8_quad_t`] inlines into
+/// The int8 driver (`int8::linear_i8`) compiled for AVX2, so that [`i8_outputs`] inlines into
 /// it and its quantisation loops vectorise 8-wide (the same operations per value).
 #[target_feature(enable = "avx2")]
 fn linear_i8_avx2(
@@ -363,22 +240,32 @@ impl DotI8 for Avx2 {
         unsafe { linear_i8_avx2(self, y, x, q, scales, bias, l) }
     }
     #[inline]
-    fn tile(
+    fn outputs(
         self,
-        w: [&[i8]; 4],
-        x: [&[i8]; 4],
-        g: usize,
+        y: &mut [f32],
+        q: &[i8],
+        xq: &[[i8; CH]; 4],
         sx: &[[f32; NB]; 4],
-        t: &mut [[f32; 4]; 4],
-        first: bool,
-    ) {
+        g: usize,
+        n: usize,
+        c0: usize,
+        r: usize,
+        l: &Layout,
+    ) -> Result<(), KernelError> {
         // SAFETY: an `Avx2` exists only where `detect` found AVX2.
-        unsafe { i8_tile(w, x, g, sx, t, first) }
+        unsafe {
+            match g {
+                1 => i8_outputs::<1>(y, q, xq, sx, n, c0, r, l),
+                2 => i8_outputs::<2>(y, q, xq, sx, n, c0, r, l),
+                3 => i8_outputs::<3>(y, q, xq, sx, n, c0, r, l),
+                _ => i8_outputs::<4>(y, q, xq, sx, n, c0, r, l),
+            }
+        }
     }
     #[inline]
     fn dot4(self, w: &[i8], x: [&[i8]; 4]) -> [i32; 4] {
-        // SAFETY: as above.
-        unsafe { i8_dot4(w, x) }
+        // not reached by this path's driver (`outputs` replaces the tile loop)
+        PortableI8.dot4(w, x)
     }
 }
 
@@ -394,7 +281,11 @@ pub(super) fn f16x8(t: Avx2, h: &[u16; 8]) -> [f32; 8] {
     unsafe { go(h) }
 }
 
-/// [`linear_t`] compiled for AVX2: the portable source, vectorised 8-wide (same bits).
+/// [`linear_t`] on AVX2: blocks of 4 rows x 16 outputs in eight 256-bit accumulators (each
+/// weight vector loaded once for 4 rows), every output still `0.0 + x0*w0 + x1*w1 + ...` in
+/// order with a separate multiply and add, then `+ bias` (or `+ 0.0`): the portable bits. Rows
+/// past the last full 4 and outputs past the last full 16 take the portable source compiled
+/// for AVX2, which performs the same per-output operations.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn linear_t_avx2(
     t: Avx2,
@@ -408,7 +299,7 @@ pub(super) fn linear_t_avx2(
 ) -> Result<(), KernelError> {
     let _ = t;
     #[target_feature(enable = "avx2")]
-    fn go(
+    fn rest(
         y: &mut [f32],
         x: &[f32],
         wt: &[f32],
@@ -419,6 +310,311 @@ pub(super) fn linear_t_avx2(
     ) -> Result<(), KernelError> {
         linear_t_core(y, x, wt, bias, rows, k, out)
     }
-    // SAFETY: `t` proves AVX2.
-    unsafe { go(y, x, wt, bias, rows, k, out) }
+    if rows == 0 || out == 0 {
+        return Ok(());
+    }
+    if x.len() < mul_c(rows, k)?
+        || wt.len() < mul_c(k, out)?
+        || y.len() < mul_c(rows, out)?
+        || bias.is_some_and(|b| b.len() < out)
+    {
+        return Err(KernelError::BadLayout);
+    }
+    let full = rows / 4 * 4;
+    let blocks = out / 16;
+    for r in (0..full).step_by(4) {
+        // SAFETY: AVX2 is proven by `t`; rows `r..r + 4` of `x` (`k` each) and of `y` (`out`
+        // each), the weight's `k x out` and `bias[..out]` are in range by the checks above, and
+        // every output block `o0..o0 + 16` lies below `out`.
+        unsafe { t4x16(y, x, wt, bias, r, k, out, blocks) };
+        if blocks * 16 < out {
+            for rr in r..r + 4 {
+                let xr = x.get(rr * k..rr * k + k).ok_or(KernelError::Internal)?;
+                for o in blocks * 16..out {
+                    let mut acc = 0.0f32;
+                    for (i, &v) in xr.iter().enumerate() {
+                        acc += v * *wt.get(i * out + o).ok_or(KernelError::Internal)?;
+                    }
+                    let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+                    *y.get_mut(rr * out + o).ok_or(KernelError::Internal)? = acc + b;
+                }
+            }
+        }
+    }
+    if full < rows {
+        let (xs, ys) = (x.get(full * k..), y.get_mut(full * out..));
+        let (xs, ys) = xs.zip(ys).ok_or(KernelError::Internal)?;
+        // SAFETY: `t` proves AVX2.
+        return unsafe { rest(ys, xs, wt, bias, rows - full, k, out) };
+    }
+    Ok(())
+}
+
+/// Rows `r..r + 4`, outputs `0..16 * blocks` of [`linear_t_avx2`].
+///
+/// # Safety
+/// AVX2 must be present; `x` must hold rows `r..r + 4` of `k` values, `y` rows `r..r + 4` of
+/// `out`, `wt` `k * out` values, `bias` (when given) `out`, and `16 * blocks <= out`.
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn t4x16(
+    y: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    r: usize,
+    k: usize,
+    out: usize,
+    blocks: usize,
+) {
+    // SAFETY: every pointer below stays inside the ranges the caller guarantees.
+    unsafe {
+        let xp = x.as_ptr().add(r * k);
+        let yp = y.as_mut_ptr().add(r * out);
+        for ob in 0..blocks {
+            let o0 = ob * 16;
+            let mut a = [_mm256_setzero_ps(); 8];
+            for i in 0..k {
+                let wp = wt.as_ptr().add(i * out + o0);
+                let w0 = _mm256_loadu_ps(wp);
+                let w1 = _mm256_loadu_ps(wp.add(8));
+                for rr in 0..4 {
+                    let v = _mm256_broadcast_ss(&*xp.add(rr * k + i));
+                    a[2 * rr] = _mm256_add_ps(a[2 * rr], _mm256_mul_ps(v, w0));
+                    a[2 * rr + 1] = _mm256_add_ps(a[2 * rr + 1], _mm256_mul_ps(v, w1));
+                }
+            }
+            let (b0, b1) = match bias {
+                Some(b) => (
+                    _mm256_loadu_ps(b.as_ptr().add(o0)),
+                    _mm256_loadu_ps(b.as_ptr().add(o0 + 8)),
+                ),
+                None => (_mm256_setzero_ps(), _mm256_setzero_ps()),
+            };
+            for rr in 0..4 {
+                let d = yp.add(rr * out + o0);
+                _mm256_storeu_ps(d, _mm256_add_ps(a[2 * rr], b0));
+                _mm256_storeu_ps(d.add(8), _mm256_add_ps(a[2 * rr + 1], b1));
+            }
+        }
+    }
+}
+
+/// [`transpose_w`] of f32 or f16 weights on AVX2 when `out` and `k` are multiples of 8:
+/// 8 x 8 blocks, each row converted exactly (`load8`, as the dot kernels convert) and the block
+/// transposed in registers. Element for element the portable transpose's values.
+pub(super) fn transpose_avx2<E: AvxElem>(
+    t: Avx2,
+    wt: &mut [f32],
+    w: &[E],
+    out: usize,
+    k: usize,
+    w_stride: usize,
+) -> Result<(), KernelError> {
+    let _ = t;
+    #[target_feature(enable = "avx2,f16c")]
+    fn go<E: AvxElem>(
+        wt: &mut [f32],
+        w: &[E],
+        out: usize,
+        k: usize,
+        w_stride: usize,
+    ) -> Result<(), KernelError> {
+        if !out.is_multiple_of(8)
+            || !k.is_multiple_of(8)
+            || wt.len() < mul_c(out, k)?
+            || (out > 0 && w.len() < need(out, w_stride, k)?)
+            || k > w_stride
+        {
+            return Err(KernelError::BadLayout);
+        }
+        for o0 in (0..out).step_by(8) {
+            for i0 in (0..k).step_by(8) {
+                let mut r = [_mm256_setzero_ps(); 8];
+                for (j, rj) in r.iter_mut().enumerate() {
+                    let s = (o0 + j) * w_stride + i0;
+                    let src = w.get(s..s + 8).ok_or(KernelError::Internal)?;
+                    *rj = load8(<&[E; 8]>::try_from(src).map_err(|_| KernelError::Internal)?);
+                }
+                let c = tr8(r);
+                for (i, ci) in c.iter().enumerate() {
+                    let d = (i0 + i) * out + o0;
+                    let dst = wt.get_mut(d..d + 8).ok_or(KernelError::Internal)?;
+                    // SAFETY: `dst` is 8 writable f32.
+                    unsafe { _mm256_storeu_ps(dst.as_mut_ptr(), *ci) };
+                }
+            }
+        }
+        Ok(())
+    }
+    // SAFETY: `t` proves AVX2 and F16C.
+    unsafe { go(wt, w, out, k, w_stride) }
+}
+
+/// The 8 x 8 transpose of rows `r`: lane `i` of output `j` is lane `j` of `r[i]`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn tr8(r: [__m256; 8]) -> [__m256; 8] {
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(u0, u4),
+        _mm256_permute2f128_ps::<0x20>(u1, u5),
+        _mm256_permute2f128_ps::<0x20>(u2, u6),
+        _mm256_permute2f128_ps::<0x20>(u3, u7),
+        _mm256_permute2f128_ps::<0x31>(u0, u4),
+        _mm256_permute2f128_ps::<0x31>(u1, u5),
+        _mm256_permute2f128_ps::<0x31>(u2, u6),
+        _mm256_permute2f128_ps::<0x31>(u3, u7),
+    ]
+}
+
+/// [`DotI8::outputs`] for `G` input rows: the portable loop's values (per output the tile's
+/// `t + acc_b * sx_b` over the blocks in order), with the four weight rows' pointers stepped
+/// along the outputs and the running sums of all `G` rows kept in registers, so the loop
+/// costs no slice set-up or bounds checks per group of four outputs.
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn i8_outputs<const G: usize>(
+    y: &mut [f32],
+    q: &[i8],
+    xq: &[[i8; CH]; 4],
+    sx: &[[f32; NB]; 4],
+    n: usize,
+    c0: usize,
+    r: usize,
+    l: &Layout,
+) -> Result<(), KernelError> {
+    let g = G.min(4);
+    if l.out == 0 || g == 0 {
+        return Ok(());
+    }
+    // every weight row `o < out` holds columns `c0..c0 + n`, every output row `r + i < r + g`
+    // holds `out` values: checked once here, so the pointer reads below stay in range
+    if n > CH
+        || q.len() < need(l.out, l.w_stride, c0 + n)?
+        || y.len() < need(r + g, l.y_stride, l.out)?
+    {
+        return Err(KernelError::Internal);
+    }
+    let full = n / QB;
+    let first = c0 == 0;
+    let ones = _mm256_set1_epi16(1);
+    let mut o = 0;
+    while o < l.out {
+        let m = (l.out - o).min(4);
+        // a last group of fewer than 4 outputs repeats its last row (results unused)
+        // SAFETY: rows `o + min(j, m - 1) < out`, their chunks in range (checked above).
+        let wp: [*const i8; 4] = unsafe {
+            let p0 = q.as_ptr().add(o * l.w_stride + c0);
+            let last = (m - 1) * l.w_stride;
+            [
+                p0,
+                p0.add(l.w_stride.min(last)),
+                p0.add((2 * l.w_stride).min(last)),
+                p0.add(last),
+            ]
+        };
+        let mut tv = [_mm_setzero_ps(); G];
+        if !first {
+            for (i, tvi) in tv.iter_mut().enumerate() {
+                let d0 = (r + i) * l.y_stride + o;
+                let mut t4 = [0.0f32; 4];
+                t4[..m].copy_from_slice(y.get(d0..d0 + m).ok_or(KernelError::Internal)?);
+                // SAFETY: `t4` is 4 readable floats.
+                *tvi = unsafe { _mm_loadu_ps(t4.as_ptr()) };
+            }
+        }
+        for b in 0..full {
+            let c = b * QB;
+            // SAFETY: `c + 64 <= n`: each load reads 32 bytes of a weight row's chunk.
+            let wv: [(__m256i, __m256i); 4] = unsafe {
+                wp.map(|p| {
+                    (
+                        _mm256_loadu_si256(p.add(c).cast()),
+                        _mm256_loadu_si256(p.add(c + 32).cast()),
+                    )
+                })
+            };
+            let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
+            for (i, tvi) in tv.iter_mut().enumerate() {
+                let xi = &xq[i];
+                // SAFETY: `c + 64 <= n <= CH`: two 32-byte loads inside the row.
+                let (x0, x1) = unsafe {
+                    let p = xi.as_ptr().add(c);
+                    (
+                        _mm256_loadu_si256(p.cast()),
+                        _mm256_loadu_si256(p.add(32).cast()),
+                    )
+                };
+                let mut v = [_mm256_setzero_si256(); 4];
+                for (vj, (&(w0, w1), &(a0, a1))) in v.iter_mut().zip(wv.iter().zip(wa.iter())) {
+                    let p0 = _mm256_maddubs_epi16(a0, _mm256_sign_epi8(x0, w0));
+                    let p1 = _mm256_maddubs_epi16(a1, _mm256_sign_epi8(x1, w1));
+                    *vj =
+                        _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
+                }
+                let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sx[i][b]));
+                *tvi = if first && b == 0 {
+                    acc
+                } else {
+                    _mm_add_ps(*tvi, acc)
+                };
+            }
+        }
+        if full * QB < n {
+            let cb = full * QB;
+            let len = n - cb;
+            // SAFETY: columns `cb..n` of each weight row's chunk are in range (checked above).
+            let wb: [&[i8]; 4] = wp.map(|p| unsafe { core::slice::from_raw_parts(p.add(cb), len) });
+            for (i, tvi) in tv.iter_mut().enumerate() {
+                let xi = xq[i].get(cb..n).ok_or(KernelError::Internal)?;
+                // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
+                let a = [
+                    i8_dot1(wb[0], xi),
+                    i8_dot1(wb[1], xi),
+                    i8_dot1(wb[2], xi),
+                    i8_dot1(wb[3], xi),
+                ];
+                // SAFETY: `a` is 4 readable i32.
+                let a = unsafe { _mm_loadu_si128(a.as_ptr().cast()) };
+                let acc = _mm_mul_ps(_mm_cvtepi32_ps(a), _mm_set1_ps(sx[i][full]));
+                *tvi = if first && full == 0 {
+                    acc
+                } else {
+                    _mm_add_ps(*tvi, acc)
+                };
+            }
+        }
+        for (i, tvi) in tv.iter().enumerate() {
+            let d0 = (r + i) * l.y_stride + o;
+            if m == 4 {
+                let d = y.get_mut(d0..d0 + 4).ok_or(KernelError::Internal)?;
+                // SAFETY: `d` is 4 writable floats.
+                unsafe { _mm_storeu_ps(d.as_mut_ptr(), *tvi) };
+            } else {
+                let mut t4 = [0.0f32; 4];
+                // SAFETY: `t4` is 4 writable floats.
+                unsafe { _mm_storeu_ps(t4.as_mut_ptr(), *tvi) };
+                let d = y.get_mut(d0..d0 + m).ok_or(KernelError::Internal)?;
+                d.copy_from_slice(&t4[..m]);
+            }
+        }
+        o += 4;
+    }
+    Ok(())
 }

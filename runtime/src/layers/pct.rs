@@ -254,7 +254,8 @@ fn lin_t(
         return lin_rows(y, x, l, rows);
     }
     let mut a = arena.scope();
-    let wt = a.take(mul(l.out(), l.inp())?)?;
+    // the transpose writes every element
+    let wt = a.take_overwritten(mul(l.out(), l.inp())?)?;
     kernels::transpose_w(wt, l.w, l.out(), l.inp(), l.inp())?;
     Ok(kernels::linear_t(y, x, wt, l.b, rows, l.inp(), l.out())?)
 }
@@ -491,10 +492,11 @@ fn stage1(
     let xb = g.take(mul(blk, c)?)?;
     let hc = g.take(QBLOCK * 64)?;
     let q = g.take(QBLOCK * 64)?;
-    let conv1_t = g.take(mul(c, 64)?)?;
+    // the transposes write every element
+    let conv1_t = g.take_overwritten(mul(c, 64)?)?;
     kernels::transpose_w(conv1_t, w.conv1.w, 64, c, c)?;
     let gl0_int8 = int8(&w.gl0.w);
-    let gl0_t = g.take(if gl0_int8 { 0 } else { 64 * 64 })?;
+    let gl0_t = g.take_overwritten(if gl0_int8 { 0 } else { 64 * 64 })?;
     if !gl0_int8 {
         kernels::transpose_w(gl0_t, w.gl0.w, 64, 64, 128)?;
     }
@@ -573,7 +575,7 @@ fn stage2(
         half_conv(pm, f0, &w.gl1, d.s1, false, false)?;
     } else {
         let mut t = g.scope();
-        let gl1_t = t.take(64 * 64)?;
+        let gl1_t = t.take_overwritten(64 * 64)?;
         kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
         kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
     }
