@@ -1,20 +1,23 @@
 //! `firmware-sim`: demo and evaluation of the simulated robot.
 
 use clap::{Parser, Subcommand, ValueEnum};
+use firmware_sim::campaign::CampaignError;
 use firmware_sim::eval::{
     episode_seed, run_episode, run_scenario, Config, Criteria, EpisodeResult,
 };
 use firmware_sim::firmware::link::{
-    await_hello, Client, FaultSpec, Faulty, LinkPlanner, LinkRecord, Loopback, Transport,
+    await_hello, Client, FaultSpec, Faulty, LinkError, LinkPlanner, LinkRecord, Loopback, Transport,
 };
 use firmware_sim::firmware::model_planner::{ModelBytes, RuntimeFirmware};
 use firmware_sim::firmware::planner::{Oracle, Plan, PlanError, Planner, Target};
 use firmware_sim::firmware::qemu::QemuFirmware;
+use firmware_sim::firmware::FirmwareError;
 use firmware_sim::sim::pictures::Pictures;
 use firmware_sim::task::objects::DimBand;
 use firmware_sim::task::observation::Observation;
 use firmware_sim::task::scene::{Scenario, StructureKind};
 use firmware_sim::task::vocab::Vocab;
+use firmware_sim::task::TaskError;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::cell::RefCell;
@@ -393,7 +396,62 @@ impl<T: Transport> Planner for SharedPlanner<T> {
     }
 }
 
-fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
+/// What a subcommand fails on before or while it runs (printed as `error: ...`).
+#[derive(Debug)]
+enum CliError {
+    /// No `--model` and no `models/default.sfw` here or beside the sources.
+    NoModel,
+    /// An option only the model planner takes (`--link-faults`, `--firmware qemu`) with
+    /// another planner.
+    ModelPlannerOnly(&'static str),
+    /// The model file, the firmware image, QEMU or a `--link-faults` specification.
+    Firmware {
+        path: Option<PathBuf>,
+        source: FirmwareError,
+    },
+    /// The firmware's announcement on the link.
+    Link(LinkError),
+    /// An episode's scene for the instruction could not be built.
+    Episode { k: u64, source: TaskError },
+    /// A worker of `--jobs N` could not be made or an episode failed.
+    Campaign(CampaignError),
+}
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CliError::NoModel => write!(
+                f,
+                "no --model given and no {DEFAULT_MODEL} (run from the repository, or pass the \
+                 file). For a plumbing test (randomised 2-layer golden networks, expect ~0% \
+                 success), convert the golden checkpoints and pass the file: `cargo run \
+                 --release -p weights-tool -- convert tests/golden/selection tests/golden/pose \
+                 -o target/golden.sfw` then `--planner model --model target/golden.sfw`"
+            ),
+            CliError::ModelPlannerOnly(what) => {
+                write!(f, "{what}: use it with --planner model")
+            }
+            CliError::Firmware {
+                path: Some(p),
+                source,
+            } => write!(f, "{}: {source}", p.display()),
+            CliError::Firmware { path: None, source } => write!(f, "{source}"),
+            CliError::Link(e) => write!(f, "firmware link: {e}"),
+            CliError::Episode { k, source } => write!(f, "episode {k}: {source}"),
+            CliError::Campaign(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl From<FirmwareError> for CliError {
+    fn from(source: FirmwareError) -> Self {
+        CliError::Firmware { path: None, source }
+    }
+}
+
+fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, CliError> {
     if let Some(p) = model {
         return Ok(p.clone());
     }
@@ -403,14 +461,10 @@ fn model_path(model: &Option<PathBuf>) -> Result<PathBuf, String> {
             .join("..")
             .join(DEFAULT_MODEL),
     ];
-    candidates.into_iter().find(|p| p.is_file()).ok_or_else(|| {
-        format!(
-            "no --model given and no {DEFAULT_MODEL}: trained models come with a later issue. \
-             For a plumbing test (randomised 2-layer golden networks, expect ~0% success), convert the golden checkpoints \
-             and pass the file: `cargo run --release -p weights-tool -- convert tests/golden/selection tests/golden/pose -o target/golden.sfw` \
-             then `--planner model --model target/golden.sfw`"
-        )
-    })
+    candidates
+        .into_iter()
+        .find(|p| p.is_file())
+        .ok_or(CliError::NoModel)
 }
 
 /// How the model planner plans, from `--best-of` and `--sample-seed`.
@@ -426,7 +480,10 @@ fn planning_of(args: &ModelArgs) -> Planning {
 }
 
 /// The planner factory and the points per cloud it wants (the model's `num_pts`).
-fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory, usize), String> {
+fn make_planner(
+    kind: PlannerArg,
+    fw_args: &ModelArgs,
+) -> Result<(PlannerFactory, usize), CliError> {
     let ModelArgs {
         model,
         firmware,
@@ -435,23 +492,18 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
         ..
     } = fw_args;
     let firmware = *firmware;
-    let faults = link_faults
-        .as_deref()
-        .map(FaultSpec::parse)
-        .transpose()
-        .map_err(|e| e.to_string())?;
+    let faults = link_faults.as_deref().map(FaultSpec::parse).transpose()?;
     if faults.is_some() && kind != PlannerArg::Model {
-        return Err(
-            "--link-faults acts on the model planner's firmware link: use it with --planner model"
-                .into(),
-        );
+        return Err(CliError::ModelPlannerOnly(
+            "--link-faults acts on the model planner's firmware link",
+        ));
     }
     let fault_seed = *fault_seed;
     let planning = planning_of(fw_args);
     if firmware == FirmwareArg::Qemu && kind != PlannerArg::Model {
-        return Err(
-            "--firmware qemu runs the model planner's firmware: use it with --planner model".into(),
-        );
+        return Err(CliError::ModelPlannerOnly(
+            "--firmware qemu runs the model planner's firmware",
+        ));
     }
     match kind {
         PlannerArg::Oracle => Ok((
@@ -460,9 +512,12 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
         )),
         PlannerArg::Model => {
             let path = model_path(model)?;
-            let bytes = ModelBytes::read(&path).map_err(|e| e.to_string())?;
+            let bytes = ModelBytes::read(&path)?;
             let fw = RuntimeFirmware::new(bytes.clone())
-                .map_err(|e| format!("{}: {e}", path.display()))?
+                .map_err(|source| CliError::Firmware {
+                    path: Some(path.clone()),
+                    source,
+                })?
                 .with_planning(planning);
             let how = match planning {
                 Planning::One(Sampling::Deterministic) => "deterministic".to_string(),
@@ -486,8 +541,7 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             let model_crc = structformer_runtime::crc32::crc32(bytes.as_bytes());
             let mut transport: Box<dyn Transport> = if firmware == FirmwareArg::Qemu {
                 let elf = firmware_sim::firmware::qemu::firmware_elf();
-                let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)
-                    .map_err(|e| e.to_string())?;
+                let board = QemuFirmware::boot(&elf, bytes.as_bytes(), planning)?;
                 println!(
                     "firmware: {} on {} (mps2-an500, Cortex-M7)",
                     elf.display(),
@@ -503,8 +557,8 @@ fn make_planner(kind: PlannerArg, fw_args: &ModelArgs) -> Result<(PlannerFactory
             } else {
                 5
             });
-            let hello = await_hello(&mut transport, boot, Some(model_crc))
-                .map_err(|e| format!("firmware link: {e}"))?;
+            let hello =
+                await_hello(&mut transport, boot, Some(model_crc)).map_err(CliError::Link)?;
             let transport = match faults {
                 Some(spec) => {
                     println!("link faults: {spec:?}, seed {fault_seed}");
@@ -1031,8 +1085,8 @@ impl EpisodeRun<'_> {
         &self,
         jobs: usize,
         mut mk: PlannerFactory,
-        factory: impl Fn() -> Result<PlannerFactory, String> + Sync,
-    ) -> Result<Vec<EpisodeResult>, String> {
+        factory: impl Fn() -> Result<PlannerFactory, CliError> + Sync,
+    ) -> Result<Vec<EpisodeResult>, CliError> {
         let bar = ProgressBar::new(self.items.len() as u64);
         bar.set_style(
             ProgressStyle::with_template(
@@ -1040,7 +1094,7 @@ impl EpisodeRun<'_> {
             )
             .unwrap(),
         );
-        let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, String> {
+        let episode = |mk: &mut PlannerFactory, i: usize| -> Result<EpisodeResult, CliError> {
             let (kind, k) = self.items[i];
             let r = self.one(kind, k, mk)?;
             bar.set_message(format!(
@@ -1056,7 +1110,7 @@ impl EpisodeRun<'_> {
         } else {
             drop(mk);
             firmware_sim::campaign::run_ordered(jobs, self.items.len(), factory, episode)
-                .map_err(|e| e.to_string())
+                .map_err(CliError::Campaign)
         };
         match &ran {
             Ok(_) => bar.finish(),
@@ -1071,7 +1125,7 @@ impl EpisodeRun<'_> {
         kind: StructureKind,
         k: u64,
         mk: &mut PlannerFactory,
-    ) -> Result<EpisodeResult, String> {
+    ) -> Result<EpisodeResult, CliError> {
         let seed = episode_seed(self.seed, k);
         Ok(match self.instructed {
             Some((p, text)) => {
@@ -1083,7 +1137,7 @@ impl EpisodeRun<'_> {
                     self.cfg.original_comparators,
                     self.cfg.band,
                 )
-                .map_err(|e| format!("episode {k}: {e}"))?;
+                .map_err(|source| CliError::Episode { k, source })?;
                 run_scenario(
                     &b.scenario,
                     std::time::Instant::now(),

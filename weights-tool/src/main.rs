@@ -105,16 +105,55 @@ enum Cmd {
     },
 }
 
+/// What a command fails on, with the file or argument it concerns (exit status 2).
+#[derive(Debug, thiserror::Error)]
+enum CliError {
+    /// Reading, parsing or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    File {
+        path: PathBuf,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A checkpoint directory without a vocabulary, whose config names one this machine lacks.
+    #[error(
+        "{}: no type_vocabs*.json here and dataset.vocab_dir ({vocab_dir}) does not exist on this machine; pass --vocab FILE",
+        dir.display()
+    )]
+    VocabDirMissing { dir: PathBuf, vocab_dir: String },
+    /// A checkpoint directory without a vocabulary, and none named in its config.
+    #[error(
+        "{}: no type_vocabs*.json and no dataset.vocab_dir; pass --vocab FILE",
+        dir.display()
+    )]
+    NoVocab { dir: PathBuf },
+    /// `header --prefix` that C cannot use as an identifier.
+    #[error("--prefix {0:?}: not a C identifier")]
+    BadPrefix(String),
+    /// The converter refused the checkpoints.
+    #[error(transparent)]
+    Convert(#[from] weights_tool::convert::ConvertError),
+}
+
+/// `map_err` for an operation on `path`.
+fn file_err<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
+    path: &Path,
+) -> impl FnOnce(E) -> CliError + '_ {
+    move |e| CliError::File {
+        path: path.to_path_buf(),
+        source: e.into(),
+    }
+}
+
 fn find_vocab(
     dir: &Path,
     explicit: Option<&Path>,
     vocab_dir: Option<&str>,
-) -> Result<PathBuf, String> {
+) -> Result<PathBuf, CliError> {
     if let Some(v) = explicit {
         return Ok(v.to_path_buf());
     }
     let mut local: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .map_err(file_err(dir))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
@@ -127,21 +166,22 @@ fn find_vocab(
     }
     match vocab_dir {
         Some(v) if Path::new(v).is_file() => Ok(PathBuf::from(v)),
-        Some(v) => Err(format!(
-            "{}: no type_vocabs*.json here and dataset.vocab_dir ({v}) does not exist on this machine; pass --vocab FILE",
-            dir.display()
-        )),
-        None => Err(format!("{}: no type_vocabs*.json and no dataset.vocab_dir; pass --vocab FILE", dir.display())),
+        Some(v) => Err(CliError::VocabDirMissing {
+            dir: dir.to_path_buf(),
+            vocab_dir: v.to_string(),
+        }),
+        None => Err(CliError::NoVocab {
+            dir: dir.to_path_buf(),
+        }),
     }
 }
 
-fn read_dir_input(dir: &Path, vocab: Option<&Path>) -> Result<ModelDirInput, String> {
-    let config = read_config(&dir.join("config.yaml"))
-        .map_err(|e| format!("{}/config.yaml: {e}", dir.display()))?;
+fn read_dir_input(dir: &Path, vocab: Option<&Path>) -> Result<ModelDirInput, CliError> {
+    let config =
+        read_config(&dir.join("config.yaml")).map_err(file_err(&dir.join("config.yaml")))?;
     let vpath = find_vocab(dir, vocab, config.dataset.vocab_dir.as_deref())?;
-    let vocab = read_vocab(&vpath).map_err(|e| format!("{}: {e}", vpath.display()))?;
-    let ckpt = read_checkpoint(&dir.join("model.tar"))
-        .map_err(|e| format!("{}/model.tar: {e}", dir.display()))?;
+    let vocab = read_vocab(&vpath).map_err(file_err(&vpath))?;
+    let ckpt = read_checkpoint(&dir.join("model.tar")).map_err(file_err(&dir.join("model.tar")))?;
     Ok(ModelDirInput {
         state_dict: ckpt.state_dict,
         config,
@@ -149,8 +189,8 @@ fn read_dir_input(dir: &Path, vocab: Option<&Path>) -> Result<ModelDirInput, Str
     })
 }
 
-fn load_file(path: &Path) -> Result<AlignedBytes, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+fn load_file(path: &Path) -> Result<AlignedBytes, CliError> {
+    let bytes = std::fs::read(path).map_err(file_err(path))?;
     Ok(AlignedBytes::from_slice(&bytes))
 }
 
@@ -177,9 +217,9 @@ fn dtype_name(d: &DType) -> &'static str {
     }
 }
 
-fn inspect(path: &Path, list: bool) -> Result<(), String> {
+fn inspect(path: &Path, list: bool) -> Result<(), CliError> {
     let bytes = load_file(path)?;
-    let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    let model = Model::load(bytes.as_bytes()).map_err(file_err(path))?;
     let h = model.header();
     println!(
         "{}: {} bytes, producer {:?}",
@@ -244,9 +284,9 @@ fn inspect(path: &Path, list: bool) -> Result<(), String> {
     Ok(())
 }
 
-fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, String> {
+fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, CliError> {
     let bytes = load_file(path)?;
-    let model = Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    let model = Model::load(bytes.as_bytes()).map_err(file_err(path))?;
     // default by the file's weight types: f32 1e-3, f16 0.05, int8 0.25 (docs/quantization.md)
     let kinds: Vec<&str> = model
         .header()
@@ -267,7 +307,7 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
         "case", "output", "max |err|", "mean |err|", ""
     );
     for c in cases {
-        let case = read_case(c).map_err(|e| format!("{}: {e}", c.display()))?;
+        let case = read_case(c).map_err(file_err(c))?;
         match run_case(&model, &mut arena, &case) {
             Ok(r) => {
                 for ((out, err, _), mean) in r.errors.iter().zip(&r.mean) {
@@ -306,7 +346,7 @@ fn conform(path: &Path, cases: &[PathBuf], tol: Option<f32>) -> Result<bool, Str
     Ok(ok)
 }
 
-fn run(cli: Cli) -> Result<bool, String> {
+fn run(cli: Cli) -> Result<bool, CliError> {
     match cli.cmd {
         Cmd::Convert {
             model_dirs,
@@ -323,8 +363,8 @@ fn run(cli: Cli) -> Result<bool, String> {
                 comparator_as_mask: !explicit_comparators,
                 quant: quant.into(),
             };
-            let bytes = convert_with(&inputs, opts).map_err(|e| e.to_string())?;
-            std::fs::write(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
+            let bytes = convert_with(&inputs, opts)?;
+            std::fs::write(&out, &bytes).map_err(file_err(&out))?;
             eprintln!("wrote {} ({} bytes)", out.display(), bytes.len());
             Ok(true)
         }
@@ -343,11 +383,10 @@ fn run(cli: Cli) -> Result<bool, String> {
                     .chars()
                     .all(|c| c.is_ascii_alphanumeric() || c == '_');
             if !rust && !c_identifier {
-                return Err(format!("--prefix {prefix:?}: not a C identifier"));
+                return Err(CliError::BadPrefix(prefix));
             }
             let bytes = load_file(&file)?;
-            let model =
-                Model::load(bytes.as_bytes()).map_err(|e| format!("{}: {e}", file.display()))?;
+            let model = Model::load(bytes.as_bytes()).map_err(file_err(&file))?;
             let source = file.display().to_string();
             let text = if rust {
                 weights_tool::model_header::rust_consts(&model, bytes.as_bytes(), &source)
@@ -355,7 +394,7 @@ fn run(cli: Cli) -> Result<bool, String> {
                 weights_tool::model_header::c_header(&model, bytes.as_bytes(), &prefix, &source)
             };
             match out {
-                Some(o) => std::fs::write(&o, text).map_err(|e| format!("{}: {e}", o.display()))?,
+                Some(o) => std::fs::write(&o, text).map_err(file_err(&o))?,
                 None => print!("{text}"),
             }
             Ok(true)

@@ -13,6 +13,7 @@
 use clap::Parser;
 use firmware_proto::cases::{blob_header, push_case, run_case, Cases};
 use firmware_sim::firmware::qemu::{firmware_elf, psram_image, Board, CASES_LEN};
+use firmware_sim::firmware::FirmwareError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -67,9 +68,51 @@ fn objects<'a>(x: &[&'a [[f32; 3]]], c: Option<&[&'a [[f32; 3]]]>) -> Vec<Object
         .collect()
 }
 
-fn tokens(ids: &[i64]) -> Result<Vec<u32>, String> {
+/// What stops a run before the digests are compared (exit status 2).
+#[derive(Debug)]
+enum RunError {
+    /// A model or case file could not be read or parsed.
+    File {
+        path: PathBuf,
+        source: Box<dyn std::error::Error>,
+    },
+    /// A case's token id that does not fit the runtime's token ids.
+    Token(i64),
+    /// The board: its memory image, QEMU, or its output.
+    Board(FirmwareError),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::File { path, source } => write!(f, "{}: {source}", path.display()),
+            RunError::Token(t) => write!(f, "token {t} out of range"),
+            RunError::Board(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+impl From<FirmwareError> for RunError {
+    fn from(e: FirmwareError) -> Self {
+        RunError::Board(e)
+    }
+}
+
+/// `map_err` for an operation on `path`.
+fn file_err<E: Into<Box<dyn std::error::Error>>>(
+    path: &std::path::Path,
+) -> impl FnOnce(E) -> RunError + '_ {
+    move |e| RunError::File {
+        path: path.to_path_buf(),
+        source: e.into(),
+    }
+}
+
+fn tokens(ids: &[i64]) -> Result<Vec<u32>, RunError> {
     ids.iter()
-        .map(|&t| u32::try_from(t).map_err(|_| format!("token {t} out of range")))
+        .map(|&t| u32::try_from(t).map_err(|_| RunError::Token(t)))
         .collect()
 }
 
@@ -93,12 +136,10 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> Result<bool, String> {
-    let bytes = std::fs::read(&cli.model)
-        .map_err(|e| format!("cannot read {}: {e}", cli.model.display()))?;
+fn run(cli: Cli) -> Result<bool, RunError> {
+    let bytes = std::fs::read(&cli.model).map_err(file_err(&cli.model))?;
     let aligned = firmware_sim::firmware::model_planner::ModelBytes::new(&bytes);
-    let model =
-        Model::load(aligned.as_bytes()).map_err(|e| format!("{}: {e}", cli.model.display()))?;
+    let model = Model::load(aligned.as_bytes()).map_err(file_err(&cli.model))?;
     let (has_sel, has_pose) = (
         model.selection_config().is_some(),
         model.pose_config().is_some(),
@@ -108,7 +149,7 @@ fn run(cli: Cli) -> Result<bool, String> {
     let mut sel_sentence = None;
     let mut pose_sentence = None;
     for path in &cli.cases {
-        let c = read_case(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let c = read_case(path).map_err(file_err(path))?;
         let mut body = Vec::new();
         match &c.case {
             GoldenCase::Selection {
@@ -194,14 +235,16 @@ fn run(cli: Cli) -> Result<bool, String> {
             .chunks_exact(4)
             .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
-        let r = Cases::new(&words)
-            .map_err(|e| e.to_string())?
-            .next()
-            .ok_or("empty case blob")?
-            .map_err(|e| e.to_string())
-            .and_then(|case| {
+        // (a blob this host packed: its parse cannot fail short of a packing bug, which is
+        // then reported as the case's refusal)
+        let r = match Cases::new(&words).map(|mut c| c.next()) {
+            Ok(Some(Ok(case))) => {
                 run_case(&model, &mut arena, &case, &mut poses).map_err(|e| e.to_string())
-            });
+            }
+            Ok(Some(Err(e))) => Err(e.to_string()),
+            Ok(None) => Err("empty case blob".to_string()),
+            Err(e) => Err(e.to_string()),
+        };
         match r {
             Ok(crc) => {
                 names.push(name);
@@ -242,14 +285,10 @@ fn run(cli: Cli) -> Result<bool, String> {
             &psram_image(
                 &bytes,
                 structformer_runtime::Planning::One(Sampling::Deterministic),
-            )
-            .map_err(|e| e.to_string())?,
+            )?,
             Some(&blob),
-        )
-        .map_err(|e| e.to_string())?;
-        let (out, exited_ok) = board
-            .read_to_end(Duration::from_secs(cli.timeout))
-            .map_err(|e| e.to_string())?;
+        )?;
+        let (out, exited_ok) = board.read_to_end(Duration::from_secs(cli.timeout))?;
         ok &= exited_ok;
         let text = String::from_utf8_lossy(&out);
         for line in text.lines() {
