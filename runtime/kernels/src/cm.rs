@@ -268,6 +268,104 @@ mod dsp {
         *a = [a0, a1, a2, a3];
     }
 
+    /// [`dot_groups`] for input row 0 alone (a group of one row: a decoder step at B = 1):
+    /// two groups per iteration, each one weight word loaded and extended, one `ldrd` of the
+    /// row's two extended words and two `smlad` (14 instructions for 8 multiply-accumulates,
+    /// where the four-row loop spends 17 on 4 useful ones); an odd last group in Rust.
+    #[inline(always)]
+    pub(super) fn dot_groups1(w: &[[i8; 4]], x: &[[u32; 8]], a: &mut i32) {
+        let n = w.len().min(x.len());
+        let pairs = n / 2;
+        let mut a0 = *a;
+        if pairs > 0 {
+            let (wp, xp) = (w.as_ptr(), x.as_ptr());
+            let end = wp.wrapping_add(2 * pairs);
+            // SAFETY: the loop reads `2 * pairs <= n` words from `w` (4-byte `ldr`, which
+            // Armv7-M performs unaligned) and the first 8 bytes of as many 32-byte groups of
+            // `x` (word-aligned `ldrd`), and writes only registers; Q as in `dot_groups`.
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldr {w0}, [{wp}], #4",
+                    "ldr {w1}, [{wp}], #4",
+                    "sxtb16 {e0}, {w0}",
+                    "sxtb16 {w0}, {w0}, ror #8",
+                    "sxtb16 {e1}, {w1}",
+                    "sxtb16 {w1}, {w1}, ror #8",
+                    "ldrd {t0}, {t1}, [{xp}], #32",
+                    "smlad {a0}, {e0}, {t0}, {a0}",
+                    "smlad {a0}, {w0}, {t1}, {a0}",
+                    "ldrd {t0}, {t1}, [{xp}], #32",
+                    "smlad {a0}, {e1}, {t0}, {a0}",
+                    "smlad {a0}, {w1}, {t1}, {a0}",
+                    "cmp {wp}, {end}",
+                    "bne 2b",
+                    wp = inout(reg) wp => _,
+                    xp = inout(reg) xp => _,
+                    end = in(reg) end,
+                    a0 = inout(reg) a0,
+                    w0 = out(reg) _,
+                    w1 = out(reg) _,
+                    e0 = out(reg) _,
+                    e1 = out(reg) _,
+                    t0 = out(reg) _,
+                    t1 = out(reg) _,
+                    options(readonly, nostack),
+                );
+            }
+        }
+        if let (true, Some(wl), Some(xl)) = (n % 2 == 1, w.get(n - 1), x.get(n - 1)) {
+            let ww = super::word(wl);
+            a0 = smlad(sxtb16_ror8(ww), xl[1], smlad(sxtb16(ww), xl[0], a0));
+        }
+        *a = a0;
+    }
+
+    /// [`dot_groups`] for input rows 0 and 1 (a group of two rows): per group one weight word
+    /// loaded and extended, two `ldrd` and four `smlad` (12 instructions for 8
+    /// multiply-accumulates, where the four-row loop spends 17).
+    #[inline(always)]
+    pub(super) fn dot_groups2(w: &[[i8; 4]], x: &[[u32; 8]], a: &mut [i32; 4]) {
+        let n = w.len().min(x.len());
+        if n == 0 {
+            return;
+        }
+        let (wp, xp) = (w.as_ptr(), x.as_ptr());
+        let end = wp.wrapping_add(n);
+        let [mut a0, mut a1, _, _] = *a;
+        // SAFETY: the loop reads `n` words from `w` (unaligned `ldr`) and the first 16 bytes
+        // of `n` 32-byte groups of `x` (word-aligned `ldrd`), and writes only registers.
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldr {wo}, [{wp}], #4",
+                "sxtb16 {we}, {wo}",
+                "sxtb16 {wo}, {wo}, ror #8",
+                "ldrd {t0}, {t1}, [{xp}]",
+                "smlad {a0}, {we}, {t0}, {a0}",
+                "smlad {a0}, {wo}, {t1}, {a0}",
+                "ldrd {t0}, {t1}, [{xp}, #8]",
+                "smlad {a1}, {we}, {t0}, {a1}",
+                "smlad {a1}, {wo}, {t1}, {a1}",
+                "add {xp}, {xp}, #32",
+                "cmp {wp}, {end}",
+                "bne 2b",
+                wp = inout(reg) wp => _,
+                xp = inout(reg) xp => _,
+                end = in(reg) end,
+                a0 = inout(reg) a0,
+                a1 = inout(reg) a1,
+                we = out(reg) _,
+                wo = out(reg) _,
+                t0 = out(reg) _,
+                t1 = out(reg) _,
+                options(readonly, nostack),
+            );
+        }
+        a[0] = a0;
+        a[1] = a1;
+    }
+
     /// `acc + a.lo * b.lo + a.hi * b.hi` (signed halfwords). It sets the Q flag on signed
     /// overflow, which these sums (`< 2^24`) never reach; nothing reads Q.
     #[inline(always)]
@@ -371,7 +469,7 @@ fn linear_i8_dsp(
                     else {
                         break;
                     };
-                    let acc = dot_block(wb, xb);
+                    let acc = dot_block(wb, xb, g);
                     for ((ti, &a), sxi) in t.iter_mut().zip(&acc).zip(&sx) {
                         let v = a as f32 * sxi[b];
                         *ti = if c0 == 0 && b == 0 { v } else { *ti + v };
@@ -390,14 +488,19 @@ fn linear_i8_dsp(
     Ok(())
 }
 
-/// One block's exact sums of a weight row `w` with the four extended input rows `x` (one
-/// entry per 4 columns; a last partial group's missing weights count as zero).
+/// One block's exact sums of a weight row `w` with the first `g` of the four extended input
+/// rows `x` (one entry per 4 columns; a last partial group's missing weights count as zero).
 #[cfg(feature = "armv7em")]
 #[inline(always)]
-fn dot_block(w: &[i8], x: &[[u32; 8]]) -> [i32; 4] {
+fn dot_block(w: &[i8], x: &[[u32; 8]], g: usize) -> [i32; 4] {
     let (wc, wt) = w.as_chunks::<4>();
     let mut a = [0i32; 4];
-    dsp::dot_groups(wc, x, &mut a);
+    // rows past the group's last are not read back (their sums may be left at zero)
+    match g {
+        1 => dsp::dot_groups1(wc, x, &mut a[0]),
+        2 => dsp::dot_groups2(wc, x, &mut a),
+        _ => dsp::dot_groups(wc, x, &mut a),
+    }
     if let (false, Some(e)) = (wt.is_empty(), x.get(wc.len())) {
         let ww = tail_word(wt);
         let (we, wo) = (dsp::sxtb16(ww), dsp::sxtb16_ror8(ww));
