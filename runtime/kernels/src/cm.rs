@@ -510,3 +510,153 @@ fn dot_block(w: &[i8], x: &[[u32; 8]], g: usize) -> [i32; 4] {
     }
     a
 }
+
+/// [`linear_t`] on a Cortex-M4F/M7 FPU (feature `armv7em`, hard-float ABI): blocks of 4 rows
+/// x 4 outputs in 16 FPU registers, per column one `vldm` of the 4 rows' inputs (transposed
+/// once per row block into a stack buffer), one `vldm` of the 4 weights and 16 `vmla` (19
+/// instructions and the loop's 2 for 16 multiply-accumulates; the compiled 2 x 8 block takes
+/// about 29). `vmla` rounds the product before the add, as Rust's `acc + x * w` does, and each
+/// output starts at `0.0` and sums its columns in order, then `+ bias` (or `+ 0.0`): the
+/// portable bits. Rows past the last 4, outputs past the last 4 and `k > 64` take the portable
+/// source.
+#[cfg(all(feature = "armv7em", target_abi = "eabihf"))]
+pub(super) fn linear_t_vfp(
+    y: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<(), KernelError> {
+    use super::linear_t::linear_t_core;
+    const KMAX: usize = 64;
+    if rows < 4 || out < 4 || k == 0 || k > KMAX {
+        return linear_t_core(y, x, wt, bias, rows, k, out);
+    }
+    if x.len() < mul_c(rows, k)?
+        || wt.len() < mul_c(k, out)?
+        || y.len() < mul_c(rows, out)?
+        || bias.is_some_and(|b| b.len() < out)
+    {
+        return Err(KernelError::BadLayout);
+    }
+    let full = rows / 4 * 4;
+    let blocks = out / 4;
+    let zeros = [0.0f32; 16];
+    let mut xt = [0.0f32; 4 * KMAX];
+    for r0 in (0..full).step_by(4) {
+        for r in 0..4 {
+            let xr = x
+                .get((r0 + r) * k..(r0 + r + 1) * k)
+                .ok_or(KernelError::Internal)?;
+            for (i, &v) in xr.iter().enumerate() {
+                *xt.get_mut(i * 4 + r).ok_or(KernelError::Internal)? = v;
+            }
+        }
+        for ob in 0..blocks {
+            let o0 = ob * 4;
+            let mut t = [0.0f32; 16];
+            vfp::block4x4(
+                &xt,
+                wt.get(o0..).ok_or(KernelError::Internal)?,
+                k,
+                out,
+                &zeros,
+                &mut t,
+            );
+            for r in 0..4 {
+                let d0 = (r0 + r) * out + o0;
+                let d = y.get_mut(d0..d0 + 4).ok_or(KernelError::Internal)?;
+                let tr = t.get(r * 4..r * 4 + 4).ok_or(KernelError::Internal)?;
+                for (j, (dv, &tv)) in d.iter_mut().zip(tr).enumerate() {
+                    let b = bias.and_then(|b| b.get(o0 + j).copied()).unwrap_or(0.0);
+                    *dv = tv + b;
+                }
+            }
+        }
+        if blocks * 4 < out {
+            for rr in r0..r0 + 4 {
+                let xr = x.get(rr * k..rr * k + k).ok_or(KernelError::Internal)?;
+                for o in blocks * 4..out {
+                    let mut acc = 0.0f32;
+                    for (i, &v) in xr.iter().enumerate() {
+                        acc += v * *wt.get(i * out + o).ok_or(KernelError::Internal)?;
+                    }
+                    let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+                    *y.get_mut(rr * out + o).ok_or(KernelError::Internal)? = acc + b;
+                }
+            }
+        }
+    }
+    if full < rows {
+        let (xs, ys) = (x.get(full * k..), y.get_mut(full * out..));
+        let (xs, ys) = xs.zip(ys).ok_or(KernelError::Internal)?;
+        return linear_t_core(ys, xs, wt, bias, rows - full, k, out);
+    }
+    Ok(())
+}
+
+#[cfg(all(feature = "armv7em", target_abi = "eabihf"))]
+mod vfp {
+    #![allow(unsafe_code)]
+
+    /// `t[4 r + j] = 0.0 + Σ_i xt[4 i + r] * w[i * out + j]` (in order of `i`, each product
+    /// rounded before its add) for `r, j < 4`: one 4 x 4 block of [`super::linear_t_vfp`].
+    /// The FPU registers it uses (s0-s23) are saved and restored inside the block, since
+    /// stable Rust cannot name them as operands on this target.
+    #[inline(always)]
+    pub(super) fn block4x4(
+        xt: &[f32],
+        w: &[f32],
+        k: usize,
+        out: usize,
+        zeros: &[f32; 16],
+        t: &mut [f32; 16],
+    ) {
+        // the reads below: `4 k` inputs and, per column `i`, weights `i * out .. + 4`
+        if k == 0 || xt.len() < 4 * k || out < 4 || w.len() < (k - 1) * out + 4 {
+            return;
+        }
+        let ws = out * 4;
+        // SAFETY: the loop reads `4 k` floats from `xt` and 4 floats at `w + i * out` for
+        // `i < k` (checked above), 16 from `zeros`, writes 16 to `t`, and restores every FPU
+        // register it touches; the stack is used only by the balanced vpush / vpop.
+        unsafe {
+            core::arch::asm!(
+                "vpush {{d0-d11}}",
+                "vldmia {zp}, {{s0-s15}}",
+                "2:",
+                "vldmia {xp}!, {{s20-s23}}",
+                "vldmia {wp}, {{s16-s19}}",
+                "add {wp}, {wp}, {ws}",
+                "vmla.f32 s0, s20, s16",
+                "vmla.f32 s1, s20, s17",
+                "vmla.f32 s2, s20, s18",
+                "vmla.f32 s3, s20, s19",
+                "vmla.f32 s4, s21, s16",
+                "vmla.f32 s5, s21, s17",
+                "vmla.f32 s6, s21, s18",
+                "vmla.f32 s7, s21, s19",
+                "vmla.f32 s8, s22, s16",
+                "vmla.f32 s9, s22, s17",
+                "vmla.f32 s10, s22, s18",
+                "vmla.f32 s11, s22, s19",
+                "vmla.f32 s12, s23, s16",
+                "vmla.f32 s13, s23, s17",
+                "vmla.f32 s14, s23, s18",
+                "vmla.f32 s15, s23, s19",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                "vstmia {tp}, {{s0-s15}}",
+                "vpop {{d0-d11}}",
+                xp = inout(reg) xt.as_ptr() => _,
+                wp = inout(reg) w.as_ptr() => _,
+                ws = in(reg) ws,
+                n = inout(reg) k => _,
+                zp = in(reg) zeros.as_ptr(),
+                tp = in(reg) t.as_mut_ptr(),
+            );
+        }
+    }
+}

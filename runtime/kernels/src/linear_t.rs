@@ -89,7 +89,14 @@ pub fn linear_t(
     if let Some(t) = simd::avx2() {
         return x86::linear_t_avx2(t, y, x, wt, bias, rows, k, out);
     }
-    linear_t_core(y, x, wt, bias, rows, k, out)
+    #[cfg(all(target_arch = "arm", feature = "armv7em", target_abi = "eabihf"))]
+    {
+        cm::linear_t_vfp(y, x, wt, bias, rows, k, out)
+    }
+    #[cfg(not(all(target_arch = "arm", feature = "armv7em", target_abi = "eabihf")))]
+    {
+        linear_t_core(y, x, wt, bias, rows, k, out)
+    }
 }
 
 /// Outputs per block of [`linear_t_core`]: two rows of `LT_BLOCK` accumulators stay in

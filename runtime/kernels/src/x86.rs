@@ -488,7 +488,7 @@ fn tr8(r: [__m256; 8]) -> [__m256; 8] {
 /// along the outputs and the running sums of all `G` rows kept in registers, so the loop
 /// costs no slice set-up or bounds checks per group of four outputs.
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+#[allow(clippy::too_many_arguments)]
 fn i8_outputs<const G: usize>(
     y: &mut [f32],
     q: &[i8],
@@ -532,11 +532,13 @@ fn i8_outputs<const G: usize>(
         let mut tv = [_mm_setzero_ps(); G];
         if !first {
             for (i, tvi) in tv.iter_mut().enumerate() {
-                let d0 = (r + i) * l.y_stride + o;
                 let mut t4 = [0.0f32; 4];
-                t4[..m].copy_from_slice(y.get(d0..d0 + m).ok_or(KernelError::Internal)?);
-                // SAFETY: `t4` is 4 readable floats.
-                *tvi = unsafe { _mm_loadu_ps(t4.as_ptr()) };
+                // SAFETY: outputs `o..o + m` of row `r + i < r + g` are in `y` (checked above).
+                unsafe {
+                    let src = y.as_ptr().add((r + i) * l.y_stride + o);
+                    core::ptr::copy_nonoverlapping(src, t4.as_mut_ptr(), m);
+                    *tvi = _mm_loadu_ps(t4.as_ptr());
+                }
             }
         }
         for b in 0..full {
@@ -552,7 +554,10 @@ fn i8_outputs<const G: usize>(
             };
             let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
             for (i, tvi) in tv.iter_mut().enumerate() {
-                let xi = &xq[i];
+                // (`i < G <= 4`: both always there)
+                let (Some(xi), Some(sxi)) = (xq.get(i), sx.get(i)) else {
+                    continue;
+                };
                 // SAFETY: `c + 64 <= n <= CH`: two 32-byte loads inside the row.
                 let (x0, x1) = unsafe {
                     let p = xi.as_ptr().add(c);
@@ -568,7 +573,8 @@ fn i8_outputs<const G: usize>(
                     *vj =
                         _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
                 }
-                let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sx[i][b]));
+                let sb = sxi.get(b).copied().unwrap_or(0.0);
+                let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sb));
                 *tvi = if first && b == 0 {
                     acc
                 } else {
@@ -581,8 +587,8 @@ fn i8_outputs<const G: usize>(
             let len = n - cb;
             // SAFETY: columns `cb..n` of each weight row's chunk are in range (checked above).
             let wb: [&[i8]; 4] = wp.map(|p| unsafe { core::slice::from_raw_parts(p.add(cb), len) });
-            for (i, tvi) in tv.iter_mut().enumerate() {
-                let xi = xq[i].get(cb..n).ok_or(KernelError::Internal)?;
+            for ((tvi, xi), sxi) in tv.iter_mut().zip(xq.iter()).zip(sx.iter()) {
+                let xi = xi.get(cb..n).ok_or(KernelError::Internal)?;
                 // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
                 let a = [
                     i8_dot1(wb[0], xi),
@@ -592,7 +598,8 @@ fn i8_outputs<const G: usize>(
                 ];
                 // SAFETY: `a` is 4 readable i32.
                 let a = unsafe { _mm_loadu_si128(a.as_ptr().cast()) };
-                let acc = _mm_mul_ps(_mm_cvtepi32_ps(a), _mm_set1_ps(sx[i][full]));
+                let sb = sxi.get(full).copied().unwrap_or(0.0);
+                let acc = _mm_mul_ps(_mm_cvtepi32_ps(a), _mm_set1_ps(sb));
                 *tvi = if first && full == 0 {
                     acc
                 } else {
@@ -601,17 +608,16 @@ fn i8_outputs<const G: usize>(
             }
         }
         for (i, tvi) in tv.iter().enumerate() {
-            let d0 = (r + i) * l.y_stride + o;
-            if m == 4 {
-                let d = y.get_mut(d0..d0 + 4).ok_or(KernelError::Internal)?;
-                // SAFETY: `d` is 4 writable floats.
-                unsafe { _mm_storeu_ps(d.as_mut_ptr(), *tvi) };
-            } else {
-                let mut t4 = [0.0f32; 4];
-                // SAFETY: `t4` is 4 writable floats.
-                unsafe { _mm_storeu_ps(t4.as_mut_ptr(), *tvi) };
-                let d = y.get_mut(d0..d0 + m).ok_or(KernelError::Internal)?;
-                d.copy_from_slice(&t4[..m]);
+            // SAFETY: outputs `o..o + m` of row `r + i < r + g` are in `y` (checked above).
+            unsafe {
+                let d = y.as_mut_ptr().add((r + i) * l.y_stride + o);
+                if m == 4 {
+                    _mm_storeu_ps(d, *tvi);
+                } else {
+                    let mut t4 = [0.0f32; 4];
+                    _mm_storeu_ps(t4.as_mut_ptr(), *tvi);
+                    core::ptr::copy_nonoverlapping(t4.as_ptr(), d, m);
+                }
             }
         }
         o += 4;
