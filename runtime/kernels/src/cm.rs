@@ -215,55 +215,113 @@ mod dsp {
     /// `a[i] += Σ_g Σ_k w[g][k] * x_ik` over the groups `g` both hold, where `x[g]` holds
     /// input row `i`'s four quantised values of group `g` sign-extended as
     /// `[2i] = (v0, v2), [2i + 1] = (v1, v3)`: per group one weight word loaded and
-    /// extended, four `ldrd` and eight `smlad` (17 instructions with the loop's, for 16
-    /// multiply-accumulates). Written as assembly because the compiler's allocation of this
-    /// loop kept 4 of its 11 live values on the stack (32 instructions a group).
+    /// extended, four `ldrd` and eight `smlad`, two groups per iteration (32 instructions
+    /// with the loop's, for 32 multiply-accumulates; an odd last group alone). Written as
+    /// assembly because the compiler's allocation of this loop kept 4 of its 11 live values
+    /// on the stack (32 instructions a group).
     #[inline(always)]
     pub(super) fn dot_groups(w: &[[i8; 4]], x: &[[u32; 8]], a: &mut [i32; 4]) {
         let n = w.len().min(x.len());
         if n == 0 {
             return;
         }
-        let (wp, xp) = (w.as_ptr(), x.as_ptr());
-        let end = wp.wrapping_add(n);
         let [mut a0, mut a1, mut a2, mut a3] = *a;
-        // SAFETY: the loop reads `n` words from `w` (4-byte loads, which Armv7-M performs
-        // unaligned) and `n` groups of 32 bytes from `x` (word-aligned `ldrd`), `n` being
-        // at most either slice's length, and writes only registers; `smlad` may set the
-        // sticky Q flag, which nothing reads (sums < 2^24).
-        unsafe {
-            core::arch::asm!(
-                "2:",
-                "ldr {wo}, [{wp}], #4",
-                "sxtb16 {we}, {wo}",
-                "sxtb16 {wo}, {wo}, ror #8",
-                "ldrd {t0}, {t1}, [{xp}], #8",
-                "smlad {a0}, {we}, {t0}, {a0}",
-                "smlad {a0}, {wo}, {t1}, {a0}",
-                "ldrd {t0}, {t1}, [{xp}], #8",
-                "smlad {a1}, {we}, {t0}, {a1}",
-                "smlad {a1}, {wo}, {t1}, {a1}",
-                "ldrd {t0}, {t1}, [{xp}], #8",
-                "smlad {a2}, {we}, {t0}, {a2}",
-                "smlad {a2}, {wo}, {t1}, {a2}",
-                "ldrd {t0}, {t1}, [{xp}], #8",
-                "smlad {a3}, {we}, {t0}, {a3}",
-                "smlad {a3}, {wo}, {t1}, {a3}",
-                "cmp {wp}, {end}",
-                "bne 2b",
-                wp = inout(reg) wp => _,
-                xp = inout(reg) xp => _,
-                end = in(reg) end,
-                a0 = inout(reg) a0,
-                a1 = inout(reg) a1,
-                a2 = inout(reg) a2,
-                a3 = inout(reg) a3,
-                we = out(reg) _,
-                wo = out(reg) _,
-                t0 = out(reg) _,
-                t1 = out(reg) _,
-                options(readonly, nostack),
-            );
+        let pairs = n / 2;
+        let (mut wp, mut xp) = (w.as_ptr(), x.as_ptr());
+        if pairs > 0 {
+            let end = wp.wrapping_add(2 * pairs);
+            // SAFETY: as below, for the first `2 * pairs <= n` groups; the pointers come out
+            // at group `2 * pairs`.
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldr {wo}, [{wp}], #4",
+                    "sxtb16 {we}, {wo}",
+                    "sxtb16 {wo}, {wo}, ror #8",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a0}, {we}, {t0}, {a0}",
+                    "smlad {a0}, {wo}, {t1}, {a0}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a1}, {we}, {t0}, {a1}",
+                    "smlad {a1}, {wo}, {t1}, {a1}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a2}, {we}, {t0}, {a2}",
+                    "smlad {a2}, {wo}, {t1}, {a2}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a3}, {we}, {t0}, {a3}",
+                    "smlad {a3}, {wo}, {t1}, {a3}",
+                    "ldr {wo}, [{wp}], #4",
+                    "sxtb16 {we}, {wo}",
+                    "sxtb16 {wo}, {wo}, ror #8",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a0}, {we}, {t0}, {a0}",
+                    "smlad {a0}, {wo}, {t1}, {a0}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a1}, {we}, {t0}, {a1}",
+                    "smlad {a1}, {wo}, {t1}, {a1}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a2}, {we}, {t0}, {a2}",
+                    "smlad {a2}, {wo}, {t1}, {a2}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a3}, {we}, {t0}, {a3}",
+                    "smlad {a3}, {wo}, {t1}, {a3}",
+                    "cmp {wp}, {end}",
+                    "bne 2b",
+                    wp = inout(reg) wp,
+                    xp = inout(reg) xp,
+                    end = in(reg) end,
+                    a0 = inout(reg) a0,
+                    a1 = inout(reg) a1,
+                    a2 = inout(reg) a2,
+                    a3 = inout(reg) a3,
+                    we = out(reg) _,
+                    wo = out(reg) _,
+                    t0 = out(reg) _,
+                    t1 = out(reg) _,
+                    options(readonly, nostack),
+                );
+            }
+        }
+        if n % 2 == 1 {
+            let end = wp.wrapping_add(1);
+            // SAFETY: the loop reads the last word of `w` (4-byte loads, which Armv7-M
+            // performs unaligned) and the last group of 32 bytes of `x` (word-aligned `ldrd`),
+            // and writes only registers; `smlad` may set the sticky Q flag, which nothing
+            // reads (sums < 2^24).
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldr {wo}, [{wp}], #4",
+                    "sxtb16 {we}, {wo}",
+                    "sxtb16 {wo}, {wo}, ror #8",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a0}, {we}, {t0}, {a0}",
+                    "smlad {a0}, {wo}, {t1}, {a0}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a1}, {we}, {t0}, {a1}",
+                    "smlad {a1}, {wo}, {t1}, {a1}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a2}, {we}, {t0}, {a2}",
+                    "smlad {a2}, {wo}, {t1}, {a2}",
+                    "ldrd {t0}, {t1}, [{xp}], #8",
+                    "smlad {a3}, {we}, {t0}, {a3}",
+                    "smlad {a3}, {wo}, {t1}, {a3}",
+                    "cmp {wp}, {end}",
+                    "bne 2b",
+                    wp = inout(reg) wp => _,
+                    xp = inout(reg) xp => _,
+                    end = in(reg) end,
+                    a0 = inout(reg) a0,
+                    a1 = inout(reg) a1,
+                    a2 = inout(reg) a2,
+                    a3 = inout(reg) a3,
+                    we = out(reg) _,
+                    wo = out(reg) _,
+                    t0 = out(reg) _,
+                    t1 = out(reg) _,
+                    options(readonly, nostack),
+                );
+            }
         }
         *a = [a0, a1, a2, a3];
     }
