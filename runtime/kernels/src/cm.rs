@@ -587,17 +587,13 @@ pub(super) fn linear_t_vfp(
     k: usize,
     out: usize,
 ) -> Result<(), KernelError> {
-    use super::linear_t::linear_t_core;
+    use super::linear_t::{check_t, linear_t_core, tail_outputs};
     const KMAX: usize = 64;
     if rows < 4 || out < 4 || k == 0 || k > KMAX {
         return linear_t_core(y, x, wt, bias, rows, k, out);
     }
-    if x.len() < mul_c(rows, k)?
-        || wt.len() < mul_c(k, out)?
-        || y.len() < mul_c(rows, out)?
-        || bias.is_some_and(|b| b.len() < out)
-    {
-        return Err(KernelError::BadLayout);
+    if !check_t(y.len(), x.len(), wt.len(), bias, rows, k, out)? {
+        return Ok(());
     }
     let full = rows / 4 * 4;
     let blocks = out / 4;
@@ -633,19 +629,7 @@ pub(super) fn linear_t_vfp(
                 }
             }
         }
-        if blocks * 4 < out {
-            for rr in r0..r0 + 4 {
-                let xr = x.get(rr * k..rr * k + k).ok_or(KernelError::Internal)?;
-                for o in blocks * 4..out {
-                    let mut acc = 0.0f32;
-                    for (i, &v) in xr.iter().enumerate() {
-                        acc += v * *wt.get(i * out + o).ok_or(KernelError::Internal)?;
-                    }
-                    let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                    *y.get_mut(rr * out + o).ok_or(KernelError::Internal)? = acc + b;
-                }
-            }
-        }
+        tail_outputs(y, x, wt, bias, r0..r0 + 4, k, out, blocks * 4)?;
     }
     if full < rows {
         let (xs, ys) = (x.get(full * k..), y.get_mut(full * out..));

@@ -122,15 +122,8 @@ pub(super) fn linear_t_core(
     k: usize,
     out: usize,
 ) -> Result<(), KernelError> {
-    if rows == 0 || out == 0 {
+    if !check_t(y.len(), x.len(), wt.len(), bias, rows, k, out)? {
         return Ok(());
-    }
-    if x.len() < mul_c(rows, k)?
-        || wt.len() < mul_c(k, out)?
-        || y.len() < mul_c(rows, out)?
-        || bias.is_some_and(|b| b.len() < out)
-    {
-        return Err(KernelError::BadLayout);
     }
     const B: usize = LT_BLOCK;
     // past the check above, every index below is in range: `Internal` marks the unreachable
@@ -178,20 +171,62 @@ pub(super) fn linear_t_core(
             }
         }
         // remaining outputs: same per-output arithmetic
-        for o in blocks * B..out {
-            for (rr, xr) in [(r, x0), (r + 1, x1)]
-                .into_iter()
-                .take(if two { 2 } else { 1 })
-            {
-                let mut acc = 0.0f32;
-                for (wr, &v) in wt.chunks_exact(out).zip(xr.iter()) {
-                    acc += v * wr.get(o).copied().unwrap_or(0.0);
-                }
-                let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                *y.get_mut(rr * out + o).ok_or(KernelError::Internal)? = acc + b;
-            }
-        }
+        let rr = if two { r..r + 2 } else { r..r + 1 };
+        tail_outputs(y, x, wt, bias, rr, k, out, blocks * B)?;
         r += 2;
+    }
+    Ok(())
+}
+
+/// [`linear_t`]'s layout check on the buffers' lengths: `Ok(false)` when there is nothing to
+/// compute, `BadLayout` when a buffer is too short for the shape.
+pub(super) fn check_t(
+    y: usize,
+    x: usize,
+    wt: usize,
+    bias: Option<&[f32]>,
+    rows: usize,
+    k: usize,
+    out: usize,
+) -> Result<bool, KernelError> {
+    if rows == 0 || out == 0 {
+        return Ok(false);
+    }
+    if x < mul_c(rows, k)?
+        || wt < mul_c(k, out)?
+        || y < mul_c(rows, out)?
+        || bias.is_some_and(|b| b.len() < out)
+    {
+        return Err(KernelError::BadLayout);
+    }
+    Ok(true)
+}
+
+/// Outputs `o_from..out` of the rows `rows`, one at a time: `0.0 + x[r][0] * wt[0][o] + ...`
+/// in order of the columns, then `+ bias[o]` (or `+ 0.0`). The per-output arithmetic of every
+/// blocked form, for the outputs past its last block. Layout checked by [`check_t`].
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(super) fn tail_outputs(
+    y: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    rows: core::ops::Range<usize>,
+    k: usize,
+    out: usize,
+    o_from: usize,
+) -> Result<(), KernelError> {
+    for r in rows {
+        let xr = x.get(r * k..r * k + k).ok_or(KernelError::Internal)?;
+        for o in o_from..out {
+            let mut acc = 0.0f32;
+            for (wr, &v) in wt.chunks_exact(out).zip(xr.iter()) {
+                acc += v * wr.get(o).copied().unwrap_or(0.0);
+            }
+            let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+            *y.get_mut(r * out + o).ok_or(KernelError::Internal)? = acc + b;
+        }
     }
     Ok(())
 }

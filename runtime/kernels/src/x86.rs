@@ -310,15 +310,8 @@ pub(super) fn linear_t_avx2(
     ) -> Result<(), KernelError> {
         linear_t_core(y, x, wt, bias, rows, k, out)
     }
-    if rows == 0 || out == 0 {
+    if !check_t(y.len(), x.len(), wt.len(), bias, rows, k, out)? {
         return Ok(());
-    }
-    if x.len() < mul_c(rows, k)?
-        || wt.len() < mul_c(k, out)?
-        || y.len() < mul_c(rows, out)?
-        || bias.is_some_and(|b| b.len() < out)
-    {
-        return Err(KernelError::BadLayout);
     }
     let full = rows / 4 * 4;
     let blocks = out / 16;
@@ -327,19 +320,7 @@ pub(super) fn linear_t_avx2(
         // each), the weight's `k x out` and `bias[..out]` are in range by the checks above, and
         // every output block `o0..o0 + 16` lies below `out`.
         unsafe { t4x16(y, x, wt, bias, r, k, out, blocks) };
-        if blocks * 16 < out {
-            for rr in r..r + 4 {
-                let xr = x.get(rr * k..rr * k + k).ok_or(KernelError::Internal)?;
-                for o in blocks * 16..out {
-                    let mut acc = 0.0f32;
-                    for (i, &v) in xr.iter().enumerate() {
-                        acc += v * *wt.get(i * out + o).ok_or(KernelError::Internal)?;
-                    }
-                    let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
-                    *y.get_mut(rr * out + o).ok_or(KernelError::Internal)? = acc + b;
-                }
-            }
-        }
+        tail_outputs(y, x, wt, bias, r..r + 4, k, out, blocks * 16)?;
     }
     if full < rows {
         let (xs, ys) = (x.get(full * k..), y.get_mut(full * out..));
