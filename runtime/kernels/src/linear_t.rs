@@ -109,9 +109,11 @@ pub(super) const LT_BLOCK: usize = 16;
 #[cfg(target_arch = "arm")]
 pub(super) const LT_BLOCK: usize = 8;
 
-/// [`linear_t`]'s portable body. Its lanes are independent element-wise operations, so the
-/// AVX2 build of the same source (`x86::linear_t_avx2`, 8-wide instead of SSE2's 4) performs
-/// the same operations per output: same bits (no reassociation, no FMA contraction in Rust).
+/// [`linear_t`]'s portable body. Its lanes are independent element-wise operations, so any
+/// build of the same source (SSE2's 4 lanes, or AVX2's 8 for the rows `x86::linear_t_avx2`
+/// leaves to it) performs the same operations per output: same bits (no reassociation, no
+/// FMA contraction in Rust). The blocked forms (`x86::t4x16`, `cm::linear_t_vfp`) keep
+/// those operations per output.
 #[inline(always)]
 pub(super) fn linear_t_core(
     y: &mut [f32],
