@@ -282,6 +282,9 @@ mod dsp {
                 );
             }
         }
+        // an odd last group: the same loop body once (written in Rust with `smlad` calls it
+        // cost the firmware 11 M more instructions per scene, through the register
+        // allocation of the pair loop above)
         if n % 2 == 1 {
             let end = wp.wrapping_add(1);
             // SAFETY: the loop reads the last word of `w` (4-byte loads, which Armv7-M
