@@ -41,12 +41,12 @@ pub(crate) const TINY_BLOCK: f32 = f32::from_bits(0x0380_0000); // 2^-120
 /// Quantises `x` (at most [`QB`] values) into `q[..x.len()]` as `rint(x * (127 / max|x|))`;
 /// returns the scale `max|x| / 127` (0 for a block whose `max|x|` is below [`TINY_BLOCK`],
 /// zero among them, whose values quantise to 0).
+///
+/// Inlined on vector units, so that it is compiled for the SIMD driver's target features;
+/// the Cortex-M driver keeps it a call (smaller, and fewer instructions there).
+#[cfg_attr(not(target_arch = "arm"), inline(always))]
 pub(super) fn quantise(q: &mut [i8], x: &[f32]) -> f32 {
-    let mut m = 0.0f32;
-    for &v in x {
-        let a = v.abs();
-        m = if a > m { a } else { m }; // order-free: max is exact
-    }
+    let m = max_abs(x);
     // written negated so that a NaN maximum takes this branch too
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(m >= TINY_BLOCK) {
@@ -58,6 +58,32 @@ pub(super) fn quantise(q: &mut [i8], x: &[f32]) -> f32 {
         *d = rint_i8(v * inv);
     }
     m / 127.0
+}
+
+/// `max(0, max |x[i]|)` over the values that are not NaN (`a > m` never takes a NaN). On
+/// vector units in 8 lanes, then the lanes: the maximum is exact and order-free, so the lanes
+/// give the plain loop's value, and the lane loop vectorises where the plain one (a float
+/// reduction) cannot. On 32-bit Arm (scalar FPU) the plain loop, which needs fewer registers.
+#[inline(always)]
+fn max_abs(x: &[f32]) -> f32 {
+    let pick = |m: f32, a: f32| if a > m { a } else { m };
+    let mut m = 0.0f32;
+    #[cfg(not(target_arch = "arm"))]
+    let x = {
+        let (c8, rest) = x.as_chunks::<8>();
+        let mut l = [0.0f32; 8];
+        for c in c8 {
+            for (m, &v) in l.iter_mut().zip(c) {
+                *m = pick(*m, v.abs());
+            }
+        }
+        m = l.iter().fold(m, |m, &a| pick(m, a));
+        rest
+    };
+    for &v in x {
+        m = pick(m, v.abs());
+    }
+    m
 }
 
 /// Exact `Σ w[i] * x[i]` over the common length (portable; the reference for every SIMD path).

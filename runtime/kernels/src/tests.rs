@@ -305,8 +305,9 @@ mod int8_ref {
     }
 
     /// Shapes covering every row grouping (1, 2, 3, 4, 4 + tail), SIMD tails (k around 8, 16,
-    /// 32) and several blocks (k > QB, with a short last block).
-    pub(super) const SHAPES: [(usize, usize, usize); 12] = [
+    /// 32), short last blocks of every SIMD step (32, 16, scalar: k = 100, 122, 240) and several
+    /// blocks (k > QB).
+    pub(super) const SHAPES: [(usize, usize, usize); 14] = [
         (1, 1, 1),
         (1, 7, 5),
         (2, 8, 3),
@@ -316,6 +317,8 @@ mod int8_ref {
         (6, 33, 2),
         (9, 64, 5),
         (1, 100, 13),
+        (2, 122, 5),
+        (5, 240, 9),
         (7, 513, 3),
         (2, 1030, 6),
         (5, 1536, 2),

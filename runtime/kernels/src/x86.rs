@@ -165,43 +165,6 @@ float_kern!(DF32);
 float_kern!(DF16);
 float_kern!(DI8);
 
-#[target_feature(enable = "avx2")]
-#[inline]
-fn load32(p: &[i8; 32]) -> __m256i {
-    // SAFETY: `p` is 32 readable bytes.
-    unsafe { _mm256_loadu_si256(p.as_ptr().cast()) }
-}
-
-#[target_feature(enable = "avx2")]
-#[inline]
-fn hsum(v: __m256i) -> i32 {
-    let mut a = [0i32; 8];
-    // SAFETY: `a` is 32 writable bytes.
-    unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) };
-    a.iter().fold(0i32, |s, v| s.wrapping_add(*v))
-}
-
-/// `w * x` for 32 bytes, pair-summed into 8 i32 lanes (exact for `|x| <= 127`).
-#[target_feature(enable = "avx2")]
-#[inline]
-fn madd(wabs: __m256i, w: __m256i, x: __m256i) -> __m256i {
-    let p = _mm256_maddubs_epi16(wabs, _mm256_sign_epi8(x, w));
-    _mm256_madd_epi16(p, _mm256_set1_epi16(1))
-}
-
-#[target_feature(enable = "avx2")]
-fn i8_dot1(w: &[i8], x: &[i8]) -> i32 {
-    let n = w.len().min(x.len());
-    let (w, x) = (w.get(..n).unwrap_or(&[]), x.get(..n).unwrap_or(&[]));
-    let ((wc, wr), (xc, xr)) = (w.as_chunks::<32>(), x.as_chunks::<32>());
-    let mut a = _mm256_setzero_si256();
-    for (w32, x32) in wc.iter().zip(xc) {
-        let wv = load32(w32);
-        a = _mm256_add_epi32(a, madd(_mm256_abs_epi8(wv), wv, load32(x32)));
-    }
-    hsum(a).wrapping_add(dot_i8(wr, xr))
-}
-
 /// The four i32 lane sums of `a[0..4]` (exact integer adds, any order).
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -464,10 +427,121 @@ fn tr8(r: [__m256; 8]) -> [__m256; 8] {
     ]
 }
 
+/// `sign(x, w)` with the 32 weight bytes read from memory at `w + off` as the operand of
+/// `vpsignb` itself: the weights' absolute values stay in registers across the input rows
+/// and the weights are read again from L1 per row, so 16 vector registers suffice for four
+/// weight rows (a plain load would be merged with the one the absolute values come from,
+/// and its register spilled).
+///
+/// # Safety
+/// AVX2 must be present; `w + off .. w + off + 32` must be readable.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn sign_mem(x: __m256i, w: *const i8, off: usize) -> __m256i {
+    let r: __m256i;
+    // SAFETY: the caller guarantees the 32 bytes; register-only otherwise.
+    unsafe {
+        core::arch::asm!(
+            "vpsignb {r}, {x}, ymmword ptr [{w} + {off}]",
+            r = lateout(ymm_reg) r,
+            x = in(ymm_reg) x,
+            w = in(reg) w,
+            off = in(reg) off,
+            options(pure, readonly, nostack, preserves_flags),
+        );
+    }
+    r
+}
+
+/// The exact sums of one input row's 64-column block (`x0`, `x1`, quantised) with four
+/// weight rows (`wp[j] + c`, their absolute values `wa[j]`), as four i32 lanes.
+///
+/// # Safety
+/// AVX2 must be present; each `wp[j] + c .. wp[j] + c + 64` must be readable.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn block4(
+    wa: &[(__m256i, __m256i); 4],
+    wp: &[*const i8; 4],
+    c: usize,
+    x0: __m256i,
+    x1: __m256i,
+) -> __m128i {
+    let ones = _mm256_set1_epi16(1);
+    let mut v = [_mm256_setzero_si256(); 4];
+    for (vj, (&(a0, a1), &p)) in v.iter_mut().zip(wa.iter().zip(wp.iter())) {
+        // SAFETY: the caller guarantees both 32-byte halves.
+        let (s0, s1) = unsafe { (sign_mem(x0, p, c), sign_mem(x1, p, c + 32)) };
+        let p0 = _mm256_maddubs_epi16(a0, s0);
+        let p1 = _mm256_maddubs_epi16(a1, s1);
+        *vj = _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
+    }
+    hsum4v(&v)
+}
+
+/// The exact sums of one input row's last, partial block (`len < 64` columns at `xp`) with
+/// four weight rows (`wp[j] + cb`): 32- and 16-column steps, then the scalar rest.
+///
+/// # Safety
+/// AVX2 must be present; `xp .. xp + len` and each `wp[j] + cb .. wp[j] + cb + len` must be
+/// readable.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn partial4(wp: &[*const i8; 4], cb: usize, xp: *const i8, len: usize) -> __m128i {
+    let ones = _mm256_set1_epi16(1);
+    let mut v = [_mm256_setzero_si256(); 4];
+    let mut c = 0;
+    if len >= 32 {
+        // SAFETY: 32 bytes of the row and of each weight row (len >= 32).
+        let x = unsafe { _mm256_loadu_si256(xp.cast()) };
+        for (vj, &p) in v.iter_mut().zip(wp.iter()) {
+            let w = unsafe { _mm256_loadu_si256(p.add(cb).cast()) };
+            let pr = _mm256_maddubs_epi16(_mm256_abs_epi8(w), _mm256_sign_epi8(x, w));
+            *vj = _mm256_madd_epi16(pr, ones);
+        }
+        c = 32;
+    }
+    let ones16 = _mm_set1_epi16(1);
+    let mut h = hsum4v(&v);
+    if len - c >= 16 {
+        // SAFETY: 16 bytes of the row and of each weight row from column c (c + 16 <= len).
+        let x = unsafe { _mm_loadu_si128(xp.add(c).cast()) };
+        let mut u = [_mm_setzero_si128(); 4];
+        for (uj, &p) in u.iter_mut().zip(wp.iter()) {
+            let w = unsafe { _mm_loadu_si128(p.add(cb + c).cast()) };
+            let pr = _mm_maddubs_epi16(_mm_abs_epi8(w), _mm_sign_epi8(x, w));
+            *uj = _mm_madd_epi16(pr, ones16);
+        }
+        let s = _mm_hadd_epi32(_mm_hadd_epi32(u[0], u[1]), _mm_hadd_epi32(u[2], u[3]));
+        h = _mm_add_epi32(h, s);
+        c += 16;
+    }
+    if c < len {
+        // SAFETY: columns c..len of the row and of each weight row (the caller's ranges).
+        let (x, w) = unsafe {
+            (
+                core::slice::from_raw_parts(xp.add(c), len - c),
+                wp.map(|p| core::slice::from_raw_parts(p.add(cb + c), len - c)),
+            )
+        };
+        let t = [
+            dot_i8(w[0], x),
+            dot_i8(w[1], x),
+            dot_i8(w[2], x),
+            dot_i8(w[3], x),
+        ];
+        // SAFETY: `t` is 4 readable i32.
+        h = _mm_add_epi32(h, unsafe { _mm_loadu_si128(t.as_ptr().cast()) });
+    }
+    h
+}
+
 /// [`DotI8::outputs`] for `G` input rows: the portable loop's values (per output the tile's
 /// `t + acc_b * sx_b` over the blocks in order), with the four weight rows' pointers stepped
-/// along the outputs and the running sums of all `G` rows kept in registers, so the loop
-/// costs no slice set-up or bounds checks per group of four outputs.
+/// along the outputs and the running sums of the `G` rows held apart from `y` until the
+/// group of four outputs is done, so the loop costs no slice set-up or bounds checks per
+/// group. Per 64-column block the four weight rows' absolute values are taken once, in eight
+/// registers, for all `G` rows ([`block4`]); a last, shorter block takes [`partial4`].
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
 fn i8_outputs<const G: usize>(
@@ -494,68 +568,70 @@ fn i8_outputs<const G: usize>(
     }
     let full = n / QB;
     let first = c0 == 0;
-    let ones = _mm256_set1_epi16(1);
+    let ws = l.w_stride;
     let mut o = 0;
     while o < l.out {
         let m = (l.out - o).min(4);
-        // a last group of fewer than 4 outputs repeats its last row (results unused)
-        // SAFETY: rows `o + min(j, m - 1) < out`, their chunks in range (checked above).
+        // SAFETY: rows `o + min(j, m - 1) < out`, their chunks in range (checked above); a
+        // last group of fewer than 4 outputs repeats its last row (results unused).
         let wp: [*const i8; 4] = unsafe {
-            let p0 = q.as_ptr().add(o * l.w_stride + c0);
-            let last = (m - 1) * l.w_stride;
-            [
-                p0,
-                p0.add(l.w_stride.min(last)),
-                p0.add((2 * l.w_stride).min(last)),
-                p0.add(last),
-            ]
+            let p0 = q.as_ptr().add(o * ws + c0);
+            if m == 4 {
+                [p0, p0.add(ws), p0.add(2 * ws), p0.add(3 * ws)]
+            } else {
+                let last = (m - 1) * ws;
+                [
+                    p0,
+                    p0.add(ws.min(last)),
+                    p0.add((2 * ws).min(last)),
+                    p0.add(last),
+                ]
+            }
         };
         let mut tv = [_mm_setzero_ps(); G];
         if !first {
             for (i, tvi) in tv.iter_mut().enumerate() {
-                let mut t4 = [0.0f32; 4];
                 // SAFETY: outputs `o..o + m` of row `r + i < r + g` are in `y` (checked above).
                 unsafe {
                     let src = y.as_ptr().add((r + i) * l.y_stride + o);
-                    core::ptr::copy_nonoverlapping(src, t4.as_mut_ptr(), m);
-                    *tvi = _mm_loadu_ps(t4.as_ptr());
+                    if m == 4 {
+                        *tvi = _mm_loadu_ps(src);
+                    } else {
+                        let mut t4 = [0.0f32; 4];
+                        core::ptr::copy_nonoverlapping(src, t4.as_mut_ptr(), m);
+                        *tvi = _mm_loadu_ps(t4.as_ptr());
+                    }
                 }
             }
         }
         for b in 0..full {
             let c = b * QB;
             // SAFETY: `c + 64 <= n`: each load reads 32 bytes of a weight row's chunk.
-            let wv: [(__m256i, __m256i); 4] = unsafe {
+            let wa: [(__m256i, __m256i); 4] = unsafe {
                 wp.map(|p| {
                     (
-                        _mm256_loadu_si256(p.add(c).cast()),
-                        _mm256_loadu_si256(p.add(c + 32).cast()),
+                        _mm256_abs_epi8(_mm256_loadu_si256(p.add(c).cast())),
+                        _mm256_abs_epi8(_mm256_loadu_si256(p.add(c + 32).cast())),
                     )
                 })
             };
-            let wa = wv.map(|(w0, w1)| (_mm256_abs_epi8(w0), _mm256_abs_epi8(w1)));
             for (i, tvi) in tv.iter_mut().enumerate() {
                 // (`i < G <= 4`: both always there)
                 let (Some(xi), Some(sxi)) = (xq.get(i), sx.get(i)) else {
                     continue;
                 };
-                // SAFETY: `c + 64 <= n <= CH`: two 32-byte loads inside the row.
-                let (x0, x1) = unsafe {
+                // SAFETY: `c + 64 <= n <= CH`: two 32-byte loads inside the row, and the
+                // weight rows' blocks as above.
+                let s = unsafe {
                     let p = xi.as_ptr().add(c);
-                    (
+                    let (x0, x1) = (
                         _mm256_loadu_si256(p.cast()),
                         _mm256_loadu_si256(p.add(32).cast()),
-                    )
+                    );
+                    block4(&wa, &wp, c, x0, x1)
                 };
-                let mut v = [_mm256_setzero_si256(); 4];
-                for (vj, (&(w0, w1), &(a0, a1))) in v.iter_mut().zip(wv.iter().zip(wa.iter())) {
-                    let p0 = _mm256_maddubs_epi16(a0, _mm256_sign_epi8(x0, w0));
-                    let p1 = _mm256_maddubs_epi16(a1, _mm256_sign_epi8(x1, w1));
-                    *vj =
-                        _mm256_add_epi32(_mm256_madd_epi16(p0, ones), _mm256_madd_epi16(p1, ones));
-                }
                 let sb = sxi.get(b).copied().unwrap_or(0.0);
-                let acc = _mm_mul_ps(_mm_cvtepi32_ps(hsum4v(&v)), _mm_set1_ps(sb));
+                let acc = _mm_mul_ps(_mm_cvtepi32_ps(s), _mm_set1_ps(sb));
                 *tvi = if first && b == 0 {
                     acc
                 } else {
@@ -566,19 +642,11 @@ fn i8_outputs<const G: usize>(
         if full * QB < n {
             let cb = full * QB;
             let len = n - cb;
-            // SAFETY: columns `cb..n` of each weight row's chunk are in range (checked above).
-            let wb: [&[i8]; 4] = wp.map(|p| unsafe { core::slice::from_raw_parts(p.add(cb), len) });
             for ((tvi, xi), sxi) in tv.iter_mut().zip(xq.iter()).zip(sx.iter()) {
-                let xi = xi.get(cb..n).ok_or(KernelError::Internal)?;
                 // weights first: `|w|` is the unsigned operand, exact for a stored -128 as well
-                let a = [
-                    i8_dot1(wb[0], xi),
-                    i8_dot1(wb[1], xi),
-                    i8_dot1(wb[2], xi),
-                    i8_dot1(wb[3], xi),
-                ];
-                // SAFETY: `a` is 4 readable i32.
-                let a = unsafe { _mm_loadu_si128(a.as_ptr().cast()) };
+                // SAFETY: columns `cb..n` of the row (n <= CH) and of each weight row's chunk
+                // (checked above).
+                let a = unsafe { partial4(&wp, cb, xi.as_ptr().add(cb), len) };
                 let sb = sxi.get(full).copied().unwrap_or(0.0);
                 let acc = _mm_mul_ps(_mm_cvtepi32_ps(a), _mm_set1_ps(sb));
                 *tvi = if first && full == 0 {
