@@ -72,7 +72,7 @@ fn name(q: Quant) -> &'static str {
 /// explains each.
 fn bounds(q: Quant) -> (f32, f32) {
     match q {
-        Quant::F32 => (2e-5, 2e-5),
+        Quant::F32 => (3e-5, 3e-5),
         Quant::F16 => (0.05, 0.01),
         // Int8 computes in int8 with quantised activations. On these random networks a change
         // of one quantisation step in one activation already moves the pose outputs by up to

@@ -286,6 +286,22 @@ fn half_conv(
     Ok(linear_ex_w(y, x, w, b, l)?)
 }
 
+/// The centre half `y = W2 x + b` of a `[64][128]` gather conv for `rows` centres: int8
+/// weights through the row kernel, float ones through the transposed kernel on `w2t`, the
+/// half already transposed by the caller (`[64][64]`), as for the per-point half.
+fn centre_half(
+    y: &mut [f32],
+    x: &[f32],
+    l: &Lin<'_>,
+    w2t: &[f32],
+    rows: usize,
+) -> Result<(), RunError> {
+    if int8(&l.w) {
+        return half_conv(y, x, l, rows, true, true);
+    }
+    Ok(kernels::linear_t(y, x, w2t, l.b, rows, 64, 64)?)
+}
+
 /// Computes `W2 f_c + b` for a block of centres into `[block][64]`.
 type CentreFn<'f> = dyn FnMut(&[u32], &mut [f32]) -> Result<(), RunError> + 'f;
 
@@ -518,6 +534,11 @@ fn stage1(
         }
         start += rows;
     }
+    if !gl0_int8 {
+        // the per-point half is done: the buffer takes the centre half's transpose
+        kernels::transpose_w(gl0_t, w.gl0.w.skip_cols(64)?, 64, 64, 128)?;
+    }
+    let gl0_t: &[f32] = gl0_t;
     let ord = order_points(p, g)?;
     let fs = g.take(fps_scratch_floats(n)?)?;
     fps(&ord, dist, fs, idx1)?;
@@ -551,7 +572,7 @@ fn stage1(
         let hcb = hc.get_mut(..rows * 64).ok_or(RunError::Internal)?;
         kernels::linear_t(hcb, &xc, conv1_t, w.conv1.b, rows, c, 64)?;
         relu(hcb);
-        half_conv(qout, hcb, &w.gl0, rows, true, true)
+        centre_half(qout, hcb, &w.gl0, gl0_t, rows)
     };
     group(p, idx1, d.k1, pm, &mut fc, q, f0, dist, &ord)
 }
@@ -571,14 +592,18 @@ fn stage2(
     // written in full (all `s1` rows) before the grouping reads it
     let pm = g.take_overwritten(mul(d.s1, 64)?)?;
     let q = g.take(QBLOCK * 64)?;
-    if int8(&w.gl1.w) {
+    let gl1_int8 = int8(&w.gl1.w);
+    // the transposes write every element
+    let gl1_t = g.take_overwritten(if gl1_int8 { 0 } else { 64 * 64 })?;
+    if gl1_int8 {
         half_conv(pm, f0, &w.gl1, d.s1, false, false)?;
     } else {
-        let mut t = g.scope();
-        let gl1_t = t.take_overwritten(64 * 64)?;
         kernels::transpose_w(gl1_t, w.gl1.w, 64, 64, 128)?;
         kernels::linear_t(pm, f0, gl1_t, None, d.s1, 64, 64)?;
+        // then the centre half's transpose in the same buffer
+        kernels::transpose_w(gl1_t, w.gl1.w.skip_cols(64)?, 64, 64, 128)?;
     }
+    let gl1_t: &[f32] = gl1_t;
     let idx2 = g.take_u32(d.s2)?;
     let ord = order_points(cx, g)?;
     let fs = g.take(fps_scratch_floats(d.s1)?)?;
@@ -587,7 +612,7 @@ fn stage2(
         for (r, &ci) in blk.iter().enumerate() {
             row_mut(gath, r, 64)?.copy_checked(row(f0, ci as usize, 64)?)?;
         }
-        half_conv(qout, gath, &w.gl1, blk.len(), true, true)
+        centre_half(qout, gath, &w.gl1, gl1_t, blk.len())
     };
     group(cx, idx2, d.k2, pm, &mut fc, q, f1, dist, &ord)
 }
