@@ -368,9 +368,10 @@ fn sa_layer(
     arena: &mut Arena<'_>,
 ) -> Result<(), RunError> {
     let mut a = arena.scope();
-    let qk = a.take(mul(m, 16)?)?;
-    let e = a.take(mul(m, m)?)?;
-    let v = a.take(mul(m, 64)?)?;
+    // `qk`, `e` and `v` are written in full before any read; `r` and `colsum` accumulate
+    let qk = a.take_overwritten(mul(m, 16)?)?;
+    let e = a.take_overwritten(mul(m, m)?)?;
+    let v = a.take_overwritten(mul(m, 64)?)?;
     let r = a.take(mul(m, 64)?)?;
     let colsum = a.take(m)?;
     lin_t(qk, x, &w.qk, m, &mut a)?;
@@ -620,10 +621,11 @@ fn stage2(
 /// The `m` stage-2 features `f1` to the object feature: `pt_last` (two convolutions and two
 /// offset-attention layers), `conv_fuse` on their concatenation, max pool, `linear1`, `linear2`.
 fn pool(w: &PctW<'_>, m: usize, f1: &[f32], g: &mut Arena<'_>) -> Result<[f32; 256], RunError> {
-    let tmp = g.take(mul(m, 64)?)?;
-    let y = g.take(mul(m, 64)?)?;
-    let y1 = g.take(mul(m, 64)?)?;
-    let y2 = g.take(mul(m, 64)?)?;
+    // every buffer below is written in full (by a linear kernel or a copy) before any read
+    let tmp = g.take_overwritten(mul(m, 64)?)?;
+    let y = g.take_overwritten(mul(m, 64)?)?;
+    let y1 = g.take_overwritten(mul(m, 64)?)?;
+    let y2 = g.take_overwritten(mul(m, 64)?)?;
     lin_t(tmp, f1, &w.pt_conv1, m, g)?;
     relu(tmp);
     lin_t(y, tmp, &w.pt_conv2, m, g)?;
@@ -631,8 +633,8 @@ fn pool(w: &PctW<'_>, m: usize, f1: &[f32], g: &mut Arena<'_>) -> Result<[f32; 2
     sa_layer(&w.sa[0], y, m, y1, g)?;
     sa_layer(&w.sa[1], y1, m, y2, g)?;
     let mut h = g.scope();
-    let z = h.take(mul(m, 192)?)?;
-    let u = h.take(mul(m, 256)?)?;
+    let z = h.take_overwritten(mul(m, 192)?)?;
+    let u = h.take_overwritten(mul(m, 256)?)?;
     let gmax = h.take(256)?;
     let hid = h.take(256)?;
     for i in 0..m {

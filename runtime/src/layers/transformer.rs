@@ -192,10 +192,12 @@ pub fn encoder_layer(
 ) -> Result<(), RunError> {
     let d = dims.d;
     let mut a = arena.scope();
-    let qkv = a.take(mul(l, 3 * d)?)?;
+    // written in full by the linear kernels before any read (the attention output `att`,
+    // written head by head, stays zeroed)
+    let qkv = a.take_overwritten(mul(l, 3 * d)?)?;
     let att = a.take(mul(l, d)?)?;
-    let proj = a.take(mul(l, d)?)?;
-    let ff = a.take(mul(l, dims.ff)?)?;
+    let proj = a.take_overwritten(mul(l, d)?)?;
+    let ff = a.take_overwritten(mul(l, dims.ff)?)?;
     self_attention(&w.attn, dims, x, l, qkv, att, proj)?;
     add_assign(x, proj);
     layer_norm_rows(x, d, w.norm1.g, w.norm1.b);
@@ -392,11 +394,12 @@ pub fn decoder_step(
     }
     let x = x.get_mut(..mul(rows, d)?).ok_or(RunError::BadLayout)?;
     let mut a = arena.scope();
-    let qkv = a.take(mul(rows, 3 * d)?)?;
+    // written in full by the linear kernels before any read (`att` stays zeroed, as above)
+    let qkv = a.take_overwritten(mul(rows, 3 * d)?)?;
     let att = a.take(mul(rows, d)?)?;
-    let o = a.take(mul(rows, d)?)?;
-    let q = a.take(mul(rows, d)?)?;
-    let ff = a.take(mul(rows, dims.ff)?)?;
+    let o = a.take_overwritten(mul(rows, d)?)?;
+    let q = a.take_overwritten(mul(rows, d)?)?;
+    let ff = a.take_overwritten(mul(rows, dims.ff)?)?;
     let (s, t, nl) = (cache.s, cache.t, cache.layers);
     for (li, lw) in layers.iter().enumerate() {
         // self attention (causal), each row over its own slots
