@@ -153,7 +153,10 @@ fn per_structure(rs: &[&Value]) -> Value {
         "structure_built_rate": rate("structure_built"),
         "goals_reached_rate": rate("goals_reached"),
         "physically_valid_rate": rate("physically_valid"),
-        "distractors_moved": rs.iter().map(|r| r["distractors_moved"].as_u64().unwrap_or(0)).sum::<u64>(),
+        "distractors_moved": rs
+            .iter()
+            .map(|r| r["distractors_moved"].as_u64().unwrap_or(0))
+            .sum::<u64>(),
         "mean_sim_time_s": mean("sim_time_s"),
         "mean_wall_time_s": mean("wall_time_s"),
         "mean_plan_time_s": mean("plan_time_s"),
@@ -212,7 +215,12 @@ pub const SHARD_KEY: &str = "shard";
 
 /// What a shard's document records of its place in the run.
 pub fn shard_record(shard: Shard, structures: Option<&[&str]>, total: usize) -> Value {
-    json!({ "index": shard.index, "count": shard.count, "structures": structures, "episodes_in_run": total })
+    json!({
+        "index": shard.index,
+        "count": shard.count,
+        "structures": structures,
+        "episodes_in_run": total,
+    })
 }
 
 /// Joins the documents of shards `0/N .. N-1/N` of one run (any order) into the whole run's
@@ -256,7 +264,12 @@ pub fn merge(docs: &[Value]) -> Result<Value, CampaignError> {
         }
         match &header {
             None => header = Some(h),
-            Some(first) if *first != h => return Err(CampaignError::Merge(format!("input {k}: shard {i}/{n} is of another run (planner, seed, instruction or settings differ)"))),
+            Some(first) if *first != h => {
+                return Err(CampaignError::Merge(format!(
+                    "input {k}: shard {i}/{n} is of another run (planner, seed, instruction or \
+                     settings differ)"
+                )))
+            }
             Some(_) => {}
         }
         let this = (&s["structures"], &s["episodes_in_run"]);
@@ -342,9 +355,17 @@ mod tests {
     }
 
     fn episode(structure: &str, success: bool, wall: f64) -> Value {
-        json!({ "structure": structure, "success": success, "selection_correct": true, "structure_built": success,
-                "goals_reached": success, "physically_valid": true, "distractors_moved": 1, "sim_time_s": 0.1 + wall,
-                "wall_time_s": wall, "plan_time_s": wall / 3.0,
+        json!({
+            "structure": structure,
+            "success": success,
+            "selection_correct": true,
+            "structure_built": success,
+            "goals_reached": success,
+            "physically_valid": true,
+            "distractors_moved": 1,
+            "sim_time_s": 0.1 + wall,
+            "wall_time_s": wall,
+            "plan_time_s": wall / 3.0,
                 "failures": if success { vec![] } else { vec!["instruction: not a line (2.1 cm \
                     off)".to_string()] } })
     }

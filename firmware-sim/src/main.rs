@@ -13,6 +13,7 @@ use firmware_sim::firmware::planner::{Oracle, Plan, PlanError, Planner, Target};
 use firmware_sim::firmware::qemu::QemuFirmware;
 use firmware_sim::firmware::FirmwareError;
 use firmware_sim::sim::pictures::Pictures;
+use firmware_sim::task::datagen::REFERENCE_TYPES;
 use firmware_sim::task::objects::DimBand;
 use firmware_sim::task::observation::Observation;
 use firmware_sim::task::scene::{Scenario, StructureKind};
@@ -263,7 +264,11 @@ struct GenDataArgs {
     force: bool,
     /// Keep only scenes of these reference types (comma-separated); default all. Extra data
     /// for a weak type, e.g. `--structure circle --reference direct_class,same_class`.
-    #[arg(long, value_delimiter = ',', value_parser = clap::builder::PossibleValuesParser::new(firmware_sim::task::datagen::REFERENCE_TYPES))]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_parser = clap::builder::PossibleValuesParser::new(REFERENCE_TYPES)
+    )]
     reference: Vec<String>,
     /// Write only slice I of N (0-based, e.g. 0/4) of the data set's files, to spread one
     /// data set over machines; `merge --out` joins the N directories into the whole one.
@@ -1299,11 +1304,7 @@ fn gen_data(args: GenDataArgs, vocab: &Vocab) -> ExitCode {
     // clap checked the names
     let references: Vec<usize> = reference
         .iter()
-        .filter_map(|r| {
-            firmware_sim::task::datagen::REFERENCE_TYPES
-                .iter()
-                .position(|t| t == r)
-        })
+        .filter_map(|r| REFERENCE_TYPES.iter().position(|t| t == r))
         .collect();
     let structures = match structure {
         StructureArg::All => StructureKind::ALL.to_vec(),

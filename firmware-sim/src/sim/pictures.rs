@@ -403,8 +403,12 @@ fn verdict_band(c: &Captions, width: u32) -> RgbImage {
 }
 
 fn legend(fps: &[Footprint], width: u32) -> RgbImage {
-    let mut lines = vec!["Thick outline: object the firmware selected, numbered in decoding \
-        order. Dashed, lightened: its predicted goal footprint (the points it saw, moved by the plan); arrow: the move.".to_string()];
+    let mut lines = vec![
+        "Thick outline: object the firmware selected, numbered in decoding \
+        order. Dashed, lightened: its predicted goal footprint (the points it saw, moved by the \
+        plan); arrow: the move."
+            .to_string(),
+    ];
     let list: Vec<String> = fps
         .iter()
         .map(|f| format!("{}: object {} ({})", f.order + 1, f.object, f.label))

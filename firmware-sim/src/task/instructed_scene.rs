@@ -366,7 +366,12 @@ pub fn build(
                     ] {
                         if !given {
                             let ty = field.trim_start_matches("anchor ");
-                            defaults.push(AppliedDefault { field, token: format!("{ty}:{v}"), why: "not given: the anchor in the scene (the model reads all three)" });
+                            defaults.push(AppliedDefault {
+                                field,
+                                token: format!("{ty}:{v}"),
+                                why: "not given: the anchor in the scene (the model reads all \
+                                      three)",
+                            });
                         }
                     }
                 }
@@ -381,7 +386,8 @@ pub fn build(
     }
     Err(TaskError::Scene(format!(
         "could not stage this instruction in {ATTEMPTS} attempts (last reason: {last}). The arm \
-            reaches objects 0.33-0.70 m from its base, so structures near the top or bottom edge (position_x 2 or 0) and large circles rarely fit"
+            reaches objects 0.33-0.70 m from its base, so structures near the top or bottom edge \
+            (position_x 2 or 0) and large circles rarely fit"
     )))
 }
 

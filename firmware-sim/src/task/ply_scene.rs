@@ -252,8 +252,13 @@ pub fn read_scene(paths: &[PathBuf]) -> Result<Vec<UserObject>, SceneError> {
 /// [0, 1] when `rgb` has one per point).
 pub fn write_object(path: &Path, xyz: &[[f32; 3]], rgb: &[[f32; 3]]) -> std::io::Result<()> {
     let colour = !rgb.is_empty() && rgb.len() == xyz.len();
-    let mut b = format!("ply\nformat binary_little_endian 1.0\ncomment one segmented object, \
-        table frame (x forward, y left, z up; metres)\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\n", xyz.len()).into_bytes();
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment one segmented object, table frame \
+         (x forward, y left, z up; metres)\nelement vertex {}\nproperty float x\n\
+         property float y\nproperty float z\n",
+        xyz.len()
+    )
+    .into_bytes();
     if colour {
         b.extend_from_slice(b"property float red\nproperty float green\nproperty float blue\n");
     }
@@ -312,7 +317,9 @@ mod tests {
     }
 
     const ASCII: &str = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty \
-        float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n0.5 0.1 0.02 255 0 0\n0.51 0.1 0.03 255 0 51\n0.5 0.11 0.0 0 0 0\n";
+        float y\nproperty float z\nproperty uchar red\nproperty uchar green\n\
+        property uchar blue\nend_header\n0.5 0.1 0.02 255 0 0\n0.51 0.1 0.03 255 0 51\n\
+        0.5 0.11 0.0 0 0 0\n";
 
     #[test]
     fn ascii_and_binary_files_read_the_same_points() {
@@ -325,7 +332,10 @@ mod tests {
         assert_eq!(a.rgb.as_ref().unwrap()[1], [1.0, 0.0, 0.2]);
         // binary little endian, double coordinates and float colours, no faces
         let mut b = b"ply\nformat binary_little_endian 1.0\ncomment from a test\nelement vertex \
-            2\nproperty double x\nproperty double y\nproperty double z\nproperty float red\nproperty float green\nproperty float blue\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
+            2\nproperty double x\nproperty double y\nproperty double z\nproperty float red\n\
+            property float green\nproperty float blue\nelement face 0\n\
+            property list uchar int vertex_indices\nend_header\n"
+            .to_vec();
         for (p, c) in [
             ([0.5f64, 0.1, 0.02], [1.0f32, 0.0, 0.0]),
             ([0.6, -0.2, 0.05], [0.0, 0.5, 1.0]),

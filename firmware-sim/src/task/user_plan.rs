@@ -140,7 +140,13 @@ impl PlanInstruction {
         let x = word_bin("x", &self.x, &X_WORDS, "middle", &mut defaults)?;
         let y = word_bin("y", &self.y, &Y_WORDS, "center", &mut defaults)?;
         let rot = word_bin("facing", &self.facing, &ROT_WORDS, "north", &mut defaults)?;
-        let (ty, value) = self.select.split_once(':').ok_or_else(|| TaskError::Instruction(format!("--select {}: expected TYPE:VALUE, e.g. color:blue, class:Mug, same:color, height:greater", self.select)))?;
+        let (ty, value) = self.select.split_once(':').ok_or_else(|| {
+            TaskError::Instruction(format!(
+                "--select {}: expected TYPE:VALUE, e.g. color:blue, class:Mug, same:color, \
+                 height:greater",
+                self.select
+            ))
+        })?;
         let ty = if ty == "volume" { "volumn" } else { ty };
         let (query, needs_anchor) = match ty {
             "color" | "material" | "class" => (format!("{ty}:{value}"), false),
