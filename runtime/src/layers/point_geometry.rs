@@ -295,20 +295,20 @@ pub fn order_points<'a>(p: &Soa<'_>, arena: &mut Arena<'a>) -> Result<Ordered<'a
 fn box_lower_bounds(o: &Ordered<'_>, c: &[f32; 3], lb: &mut [f32]) -> Result<(), RunError> {
     let m = o.chunks();
     let lb = lb.get_mut(..m).ok_or(RunError::Internal)?;
-    for (a, &ca) in c.iter().enumerate() {
-        let lo = o.boxes.get(a * m..(a + 1) * m).ok_or(RunError::Internal)?;
-        let hi = o
-            .boxes
-            .get((3 + a) * m..(4 + a) * m)
-            .ok_or(RunError::Internal)?;
-        for ((l, &bl), &bh) in lb.iter_mut().zip(lo).zip(hi) {
-            let below = bl - ca;
-            let above = ca - bh;
-            let d = if below > above { below } else { above };
-            let d = if d > 0.0 { d } else { 0.0 };
-            let sq = d * d;
-            *l = if a == 0 { sq } else { *l + sq };
-        }
+    let side = |a: usize| o.boxes.get(a * m..(a + 1) * m).ok_or(RunError::Internal);
+    let (lx, ly, lz, hx, hy, hz) = (side(0)?, side(1)?, side(2)?, side(3)?, side(4)?, side(5)?);
+    // one pass over the chunks, the three axes' terms summed in the order x, y, z
+    let term = |lo: f32, hi: f32, ca: f32| {
+        let below = lo - ca;
+        let above = ca - hi;
+        let d = if below > above { below } else { above };
+        let d = if d > 0.0 { d } else { 0.0 };
+        d * d
+    };
+    let lows = lx.iter().zip(ly).zip(lz);
+    let highs = hx.iter().zip(hy).zip(hz);
+    for (l, (((x0, y0), z0), ((x1, y1), z1))) in lb.iter_mut().zip(lows.zip(highs)) {
+        *l = (term(*x0, *x1, c[0]) + term(*y0, *y1, c[1])) + term(*z0, *z1, c[2]);
     }
     Ok(())
 }
@@ -358,10 +358,7 @@ pub fn fps(
         // running minimum
         for (g, lg) in lb.chunks(8).enumerate() {
             let cg = cmax.get(g * 8..).ok_or(RunError::Internal)?;
-            let mut bits = 0u32;
-            for (j, (&l, &cm)) in lg.iter().zip(cg).enumerate() {
-                bits |= u32::from(l < cm) << j;
-            }
+            let mut bits = mask8(lg, cg, |l, cm| l < cm);
             while bits != 0 {
                 let ch = g * 8 + bits.trailing_zeros() as usize;
                 bits &= bits - 1;
@@ -387,10 +384,7 @@ pub fn fps(
         // the lowest original index holding it, among the chunks that reach it
         let mut pick = (u32::MAX, usize::MAX);
         for (g, cg) in cmax.chunks(8).enumerate() {
-            let mut bits = 0u32;
-            for (j, &cm) in cg.iter().enumerate() {
-                bits |= u32::from(cm == best) << j;
-            }
+            let mut bits = mask8(cg, cg, |cm, _| cm == best);
             while bits != 0 {
                 let ch = g * 8 + bits.trailing_zeros() as usize;
                 bits &= bits - 1;
@@ -459,11 +453,15 @@ pub fn knn(
     for (g, lg) in lb.chunks(8).enumerate() {
         let fg = o.first.get(g * 8..).ok_or(RunError::Internal)?;
         let (worst, root) = best.bound();
-        let mut bits = 0u32;
-        for (j, (&l, &f)) in lg.iter().zip(fg).enumerate() {
-            let ch = g * 8 + j;
-            let may = l < worst || (l == worst && f.to_bits() <= root);
-            bits |= u32::from(may && !(a..b).contains(&ch)) << j;
+        let mut bits = mask8(lg, fg, |l, f| {
+            l < worst || (l == worst && f.to_bits() <= root)
+        });
+        // less the window's chunks, read already
+        let (g0, g1) = (g * 8, g * 8 + 8);
+        let (lo, hi) = (a.max(g0), b.min(g1));
+        if lo < hi {
+            let span = ((1u32 << (hi - g0)) - 1) & !((1u32 << (lo - g0)) - 1);
+            bits &= !span;
         }
         while bits != 0 {
             let j = bits.trailing_zeros() as usize;
@@ -569,6 +567,26 @@ fn min_update_tail(d: &mut [f32], t: &[f32; CHUNK]) -> f32 {
         mx = if v > mx { v } else { mx };
     }
     mx
+}
+
+/// Bit `j` set where `f(a[j], b[j])`, over the common length (at most 8): a full group is
+/// one fixed-width compare (a vector compare and a move of its sign bits).
+#[inline(always)]
+fn mask8(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> bool) -> u32 {
+    if let (Some(a8), Some(b8)) = (a.first_chunk::<8>(), b.first_chunk::<8>()) {
+        if a.len() == 8 {
+            let mut bits = 0u32;
+            for j in 0..8 {
+                bits |= u32::from(f(a8[j], b8[j])) << j;
+            }
+            return bits;
+        }
+    }
+    let mut bits = 0u32;
+    for (j, (&x, &y)) in a.iter().zip(b).take(8).enumerate() {
+        bits |= u32::from(f(x, y)) << j;
+    }
+    bits
 }
 
 /// Largest value of a chunk of at most 8 (`-inf` if empty), as [`min8`].
