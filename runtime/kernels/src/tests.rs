@@ -492,6 +492,63 @@ mod simd_paths {
         }
     }
 
+    /// The running maxima over gathered rows on the dispatching path against the portable
+    /// select, with signed zeros, NaN and infinities among the values (their order decides
+    /// which zero or NaN survives, so it must be the same select in the same order).
+    #[test]
+    fn max_rows_equals_the_portable_select() {
+        let mut r = rnd_state(5);
+        let specials = [
+            0.0f32,
+            -0.0,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1.0,
+            -1.0,
+        ];
+        let src: Vec<f32> = (0..40 * 64)
+            .map(|_| {
+                let v = r();
+                if v.is_multiple_of(5) {
+                    specials[(v as usize / 5) % specials.len()]
+                } else {
+                    v as f32 / 4e6 - 2.0
+                }
+            })
+            .collect();
+        for width in [64usize, 16, 3] {
+            let n = src.len() / width;
+            let rows: Vec<u32> = (0..32).map(|_| r() % n as u32).collect();
+            for init in [f32::NEG_INFINITY, -0.0, 0.0, f32::NAN] {
+                let mut got = std::vec![init; width];
+                max_rows(&mut got, &src, &rows, width).unwrap();
+                let mut want = std::vec![init; width];
+                for &row in &rows {
+                    for (c, o) in want.iter_mut().enumerate() {
+                        let v = src[row as usize * width + c];
+                        *o = if v > *o { v } else { *o };
+                    }
+                }
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "width {width}, init {init}"
+                );
+            }
+        }
+        let mut o = [0.0f32; 64];
+        assert_eq!(
+            max_rows(&mut o, &src, &[40], 64),
+            Err(KernelError::BadLayout)
+        );
+        assert_eq!(
+            max_rows(&mut o[..8], &src, &[0], 64),
+            Err(KernelError::BadLayout)
+        );
+    }
+
     /// The dispatching transpose (8 x 8 register blocks on AVX2 where the sizes allow) against
     /// the portable element loop, for f32 and f16 weights, packed and strided.
     #[test]

@@ -36,3 +36,32 @@ pub fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
         *d += a * *v;
     }
 }
+
+/// `out[c] = if v > out[c] { v } else { out[c] }` with `v = src[r * width + c]`, for every row
+/// `r` of `rows` in order, `c < width` (the running maximum over gathered rows, as the point
+/// cloud encoder's grouping takes it over a centre's neighbours). The select is exactly
+/// x86's `maxps(v, out)`, so the AVX2 path (a 64-wide row's running maxima in eight registers
+/// across all rows) gives the same bits, signed zeros and NaN included. `BadLayout` if a row
+/// lies outside `src` (`out` is then unspecified) or `out` is shorter than `width`.
+pub fn max_rows(
+    out: &mut [f32],
+    src: &[f32],
+    rows: &[u32],
+    width: usize,
+) -> Result<(), KernelError> {
+    let out = out.get_mut(..width).ok_or(KernelError::BadLayout)?;
+    #[cfg(target_arch = "x86_64")]
+    if width == 64 {
+        if let Some(t) = simd::avx2() {
+            return x86::max_rows64(t, out, src, rows);
+        }
+    }
+    for &r in rows {
+        let s = r as usize * width;
+        let row = src.get(s..s + width).ok_or(KernelError::BadLayout)?;
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o = if v > *o { v } else { *o };
+        }
+    }
+    Ok(())
+}

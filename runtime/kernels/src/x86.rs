@@ -673,3 +673,39 @@ fn i8_outputs<const G: usize>(
     }
     Ok(())
 }
+
+/// [`max_rows`] for 64-wide rows on AVX2: the 64 running maxima stay in eight registers
+/// while the rows stream through `vmaxps(v, out)`, which is `if v > out { v } else { out }`
+/// lane by lane.
+pub(super) fn max_rows64(
+    t: Avx2,
+    out: &mut [f32],
+    src: &[f32],
+    rows: &[u32],
+) -> Result<(), KernelError> {
+    let _ = t;
+    #[target_feature(enable = "avx2")]
+    fn go(out: &mut [f32; 64], src: &[f32], rows: &[u32]) -> Result<(), KernelError> {
+        let mut m: [__m256; 8] = core::array::from_fn(|i| {
+            // SAFETY: `out` is 64 readable f32; lanes 8 i .. 8 i + 8.
+            unsafe { _mm256_loadu_ps(out.as_ptr().add(8 * i)) }
+        });
+        for &r in rows {
+            let s = r as usize * 64;
+            let row = src.get(s..s + 64).ok_or(KernelError::BadLayout)?;
+            for (i, mi) in m.iter_mut().enumerate() {
+                // SAFETY: `row` is 64 readable f32; lanes 8 i .. 8 i + 8.
+                let v = unsafe { _mm256_loadu_ps(row.as_ptr().add(8 * i)) };
+                *mi = _mm256_max_ps(v, *mi);
+            }
+        }
+        for (i, mi) in m.iter().enumerate() {
+            // SAFETY: `out` is 64 writable f32.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(8 * i), *mi) };
+        }
+        Ok(())
+    }
+    let out: &mut [f32; 64] = out.try_into().map_err(|_| KernelError::BadLayout)?;
+    // SAFETY: an `Avx2` exists only where `detect` found AVX2.
+    unsafe { go(out, src, rows) }
+}

@@ -344,13 +344,7 @@ fn group(
             let cnt = knn(ord, start, &c, k, &mut nb, scratch)?;
             let o = row_mut(out, i, 64)?;
             o.fill(f32::NEG_INFINITY);
-            for &j in nb.get(..cnt).ok_or(RunError::Internal)? {
-                let pj = row(pm, j as usize, 64)?;
-                for (ov, pv) in o.iter_mut().zip(pj.iter()) {
-                    // branch-free select (vectorises); no NaN here
-                    *ov = if *pv > *ov { *pv } else { *ov };
-                }
-            }
+            kernels::max_rows(o, pm, nb.get(..cnt).ok_or(RunError::Internal)?, 64)?;
             for (ov, qv) in o.iter_mut().zip(q.iter()) {
                 *ov += *qv;
             }
