@@ -300,7 +300,8 @@ fn copy4(dst: &mut [f32], src: &[f32]) {
 
 /// The epilogue's last step for the finished rows `rows` of `y`: `y = t * sw[o] + bias[o]`
 /// (the running sums `t` already in `y`). Shared by every int8 driver, so they round alike.
-#[inline]
+/// Inlined on vector units, so that it vectorises with the SIMD driver's target features.
+#[cfg_attr(not(target_arch = "arm"), inline(always))]
 pub(super) fn scale_rows(
     y: &mut [f32],
     l: &Layout,
