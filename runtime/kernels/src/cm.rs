@@ -648,9 +648,9 @@ mod vfp {
 
     /// `t[4 r + j] = 0.0 + Σ_i xt[4 i + r] * w[i * out + j]` (in order of `i`, each product
     /// rounded before its add) for `r, j < 4`: one 4 x 4 block of [`super::linear_t_vfp`].
-    /// Two columns per loop iteration (an odd last one after it). The FPU registers it uses
-    /// (s0-s31) are saved and restored inside the block, since stable Rust cannot name them
-    /// as operands on this target.
+    /// Two columns per loop iteration (an odd first one alone, entering the loop's second
+    /// half). The FPU registers it uses (s0-s31) are saved and restored inside the block,
+    /// since stable Rust cannot name them as operands on this target.
     #[inline(always)]
     pub(super) fn block4x4(
         xt: &[f32],
@@ -672,8 +672,13 @@ mod vfp {
             core::arch::asm!(
                 "vpush {{d0-d15}}",
                 "vldmia {zp}, {{s0-s15}}",
-                "cmp {n}, #0",
-                "beq 3f",
+                // an odd first column alone: loaded as the second of a pair
+                "cmp {odd}, #0",
+                "beq 2f",
+                "vldmia {xp}!, {{s28-s31}}",
+                "vldmia {wp}, {{s24-s27}}",
+                "add {wp}, {wp}, {ws}",
+                "b 3f",
                 // two columns per iteration: column i into s20-s23 / s16-s19, i + 1 into
                 // s28-s31 / s24-s27, each output's adds still in the order of i
                 "2:",
@@ -699,6 +704,7 @@ mod vfp {
                 "vmla.f32 s13, s23, s17",
                 "vmla.f32 s14, s23, s18",
                 "vmla.f32 s15, s23, s19",
+                "3:",
                 "vmla.f32 s0, s28, s24",
                 "vmla.f32 s1, s28, s25",
                 "vmla.f32 s2, s28, s26",
@@ -717,35 +723,12 @@ mod vfp {
                 "vmla.f32 s15, s31, s27",
                 "subs {n}, {n}, #1",
                 "bne 2b",
-                // an odd last column
-                "3:",
-                "cmp {odd}, #0",
-                "beq 4f",
-                "vldmia {xp}!, {{s20-s23}}",
-                "vldmia {wp}, {{s16-s19}}",
-                "vmla.f32 s0, s20, s16",
-                "vmla.f32 s1, s20, s17",
-                "vmla.f32 s2, s20, s18",
-                "vmla.f32 s3, s20, s19",
-                "vmla.f32 s4, s21, s16",
-                "vmla.f32 s5, s21, s17",
-                "vmla.f32 s6, s21, s18",
-                "vmla.f32 s7, s21, s19",
-                "vmla.f32 s8, s22, s16",
-                "vmla.f32 s9, s22, s17",
-                "vmla.f32 s10, s22, s18",
-                "vmla.f32 s11, s22, s19",
-                "vmla.f32 s12, s23, s16",
-                "vmla.f32 s13, s23, s17",
-                "vmla.f32 s14, s23, s18",
-                "vmla.f32 s15, s23, s19",
-                "4:",
                 "vstmia {tp}, {{s0-s15}}",
                 "vpop {{d0-d15}}",
                 xp = inout(reg) xt.as_ptr() => _,
                 wp = inout(reg) w.as_ptr() => _,
                 ws = in(reg) ws,
-                n = inout(reg) k / 2 => _,
+                n = inout(reg) k.div_ceil(2) => _,
                 odd = in(reg) k % 2,
                 zp = in(reg) zeros.as_ptr(),
                 tp = in(reg) t.as_mut_ptr(),
