@@ -492,6 +492,34 @@ mod simd_paths {
         }
     }
 
+    /// `axpy` on the dispatching path against the portable loop, for rows on both sides of
+    /// the SIMD threshold and unequal lengths.
+    #[test]
+    fn axpy_equals_the_portable_one() {
+        let mut r = rnd_state(9);
+        for (ny, nx) in [
+            (7usize, 7usize),
+            (16, 16),
+            (30, 30),
+            (64, 64),
+            (65, 40),
+            (33, 70),
+        ] {
+            let x: Vec<f32> = (0..nx).map(|_| r() as f32 / 4e6 - 2.0).collect();
+            let y0: Vec<f32> = (0..ny).map(|_| r() as f32 / 4e6 - 2.0).collect();
+            let a = r() as f32 / 8e6 - 1.0;
+            let (mut got, mut want) = (y0.clone(), y0.clone());
+            axpy(&mut got, a, &x);
+            for (d, v) in want.iter_mut().zip(&x) {
+                *d += a * *v;
+            }
+            assert!(got
+                .iter()
+                .zip(&want)
+                .all(|(g, w)| g.to_bits() == w.to_bits()));
+        }
+    }
+
     /// The running maxima over gathered rows on the dispatching path against the portable
     /// select, with signed zeros, NaN and infinities among the values (their order decides
     /// which zero or NaN survives, so it must be the same select in the same order).

@@ -29,9 +29,21 @@ pub fn add_assign(y: &mut [f32], x: &[f32]) {
     }
 }
 
-/// `y += a * x` element-wise (separate multiply and add, no FMA).
+/// `y += a * x` element-wise (separate multiply and add, no FMA), over the common length.
+/// Rows of 16 or more take AVX2 where the CPU has it: the same two operations per element.
 #[inline]
 pub fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if y.len() >= 16 {
+        if let Some(t) = simd::avx2() {
+            return x86::axpy(t, y, a, x);
+        }
+    }
+    axpy_portable(y, a, x);
+}
+
+#[inline(always)]
+pub(crate) fn axpy_portable(y: &mut [f32], a: f32, x: &[f32]) {
     for (d, v) in y.iter_mut().zip(x.iter()) {
         *d += a * *v;
     }

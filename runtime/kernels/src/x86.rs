@@ -709,3 +709,15 @@ pub(super) fn max_rows64(
     // SAFETY: an `Avx2` exists only where `detect` found AVX2.
     unsafe { go(out, src, rows) }
 }
+
+/// [`axpy`] on AVX2: [`axpy_portable`]'s loop compiled for 8 lanes (the same multiply and add
+/// per element).
+pub(super) fn axpy(t: Avx2, y: &mut [f32], a: f32, x: &[f32]) {
+    let _ = t;
+    #[target_feature(enable = "avx2")]
+    fn go(y: &mut [f32], a: f32, x: &[f32]) {
+        axpy_portable(y, a, x);
+    }
+    // SAFETY: an `Avx2` exists only where `detect` found AVX2.
+    unsafe { go(y, a, x) }
+}
