@@ -574,12 +574,12 @@ fn dot_block(w: &[i8], x: &[[u32; 8]], g: usize) -> [i32; 4] {
 
 /// [`linear_t`] on a Cortex-M4F/M7 FPU (feature `armv7em`, hard-float ABI): blocks of 4 rows
 /// x 4 outputs in 16 FPU registers, per column one `vldm` of the 4 rows' inputs (transposed
-/// once per row block into a stack buffer), one `vldm` of the 4 weights and 16 `vmla` (19
-/// instructions and the loop's 2 for 16 multiply-accumulates; the compiled 2 x 8 block takes
-/// about 29). `vmla` rounds the product before the add, as Rust's `acc + x * w` does, and each
-/// output starts at `0.0` and sums its columns in order, then `+ bias` (or `+ 0.0`): the
-/// portable bits. Rows past the last 4, outputs past the last 4 and `k > 64` take the portable
-/// source.
+/// once per row block into a stack buffer), one `vldm` of the 4 weights and 16 `vmla`, two
+/// columns per loop iteration (38 instructions for 32 multiply-accumulates; the compiled
+/// 2 x 8 block takes about 58). `vmla` rounds the product before the add, as Rust's
+/// `acc + x * w` does, and each output starts at `0.0` and sums its columns in order, then
+/// `+ bias` (or `+ 0.0`): the portable bits. Rows past the last 4, outputs past the last 4
+/// and `k > 64` take the portable source.
 #[cfg(all(feature = "armv7em", target_abi = "eabihf"))]
 pub(super) fn linear_t_vfp(
     y: &mut [f32],
